@@ -1,0 +1,254 @@
+"""Graph coloring of constraints for Gauss-Seidel batches.
+
+Two constraints are adjacent when they share a particle; constraints of one color share no particle and
+can be projected in parallel. The full coloring runs Warp's CPU graph coloring
+(``wp.utils.graph_coloring_assign`` + ``graph_coloring_balance``); after a remesh, ``recolor_changed``
+recolors only the constraints whose particles changed, keeping every other color.
+
+``elements`` is an ``(k, a)`` integer array: the particle ids of each of ``k`` constraints; entries < 0
+are padding (a constraint with fewer than ``a`` particles) and are ignored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .errors import InputError
+
+# A particle used by more constraints than this contributes no clique to the edge list handed to Warp
+# (its clique alone would be valence*(valence-1)/2 edges); its constraints are made distinct afterwards
+# by the incremental greedy recolor instead. A clique of v constraints needs v colors either way.
+DEFAULT_MAX_VALENCE = 64
+
+
+def _check_elements(elements, num_particles) -> np.ndarray:
+    elements = np.asarray(elements)
+    if elements.ndim == 1:
+        elements = elements.reshape(-1, 1)
+    if elements.ndim != 2:
+        raise InputError(f"constraint elements must be a (k, a) array, got shape {elements.shape}")
+    if elements.size and not np.issubdtype(elements.dtype, np.integer):
+        raise InputError(f"constraint elements must be integer particle ids, got dtype {elements.dtype}")
+    elements = elements.astype(np.int64, copy=False)
+    if elements.size and elements.max() >= num_particles:
+        raise InputError(f"constraint elements reference particle {int(elements.max())} >= num_particles {num_particles}")
+    return elements
+
+
+def _incidences(elements: np.ndarray):
+    """(particle, constraint) incidence pairs sorted by particle, padding dropped."""
+    k, a = elements.shape
+    flat = elements.ravel()
+    cid = np.repeat(np.arange(k, dtype=np.int64), a)
+    keep = flat >= 0
+    flat, cid = flat[keep], cid[keep]
+    order = np.argsort(flat, kind="stable")
+    return flat[order], cid[order]
+
+
+def _sorted_unique(x: np.ndarray):
+    """Unique values of a sorted array with the start and size of each run (sort-based, no hashing)."""
+    if x.size == 0:
+        return x, np.empty(0, np.int64), np.empty(0, np.int64)
+    start = np.flatnonzero(np.concatenate(([True], x[1:] != x[:-1])))
+    sizes = np.diff(np.append(start, x.size))
+    return x[start], start, sizes
+
+
+def _group_pairs(sizes: np.ndarray, starts: np.ndarray):
+    """For groups [starts[g], starts[g]+sizes[g]) of a sorted array: all index pairs (i < j) within a group."""
+    if sizes.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    # Each position i in a group of size v at local index l pairs with the v-1-l positions after it.
+    pos = np.repeat(starts, sizes) + (np.arange(int(sizes.sum()), dtype=np.int64) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+    local = pos - np.repeat(starts, sizes)
+    reps = np.repeat(sizes, sizes) - 1 - local
+    total = int(reps.sum())
+    src = np.repeat(pos, reps)
+    step = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(reps) - reps, reps)
+    return src, src + 1 + step
+
+
+def constraint_graph_edges(elements, num_particles: int, max_valence: int = DEFAULT_MAX_VALENCE):
+    """Edges (m, 2) int32 (i < j, unique) of the constraint adjacency graph, and the ids of particles
+    whose valence exceeds ``max_valence`` (their cliques are left out)."""
+    elements = _check_elements(elements, num_particles)
+    k = elements.shape[0]
+    part, cid = _incidences(elements)
+    if part.size == 0:
+        return np.empty((0, 2), np.int32), np.empty(0, np.int64)
+    uniq, starts, sizes = _sorted_unique(part)
+    small = (sizes > 1) & (sizes <= max_valence)
+    high = uniq[sizes > max_valence]
+    i, j = _group_pairs(sizes[small], starts[small])
+    ci, cj = cid[i], cid[j]
+    lo, hi = np.minimum(ci, cj), np.maximum(ci, cj)
+    keep = lo != hi
+    key = np.sort(lo[keep] * k + hi[keep])
+    key, _, _ = _sorted_unique(key)  # two triangles sharing an edge meet at two particles
+    edges = np.empty((key.size, 2), np.int32)
+    edges[:, 0] = key // k
+    edges[:, 1] = key % k
+    return edges, high
+
+
+def color_constraints(
+    elements,
+    num_particles: int,
+    balance_ratio: float | None = 1.1,
+    max_valence: int = DEFAULT_MAX_VALENCE,
+    algorithm=None,
+) -> tuple[np.ndarray, int]:
+    """Colors ``k`` constraints so that no two of one color share a particle.
+
+    Returns ``(colors (k,) int32, num_colors)``. ``balance_ratio`` is the target largest/smallest color
+    group ratio handed to ``wp.utils.graph_coloring_balance`` (``None`` skips balancing).
+    ``algorithm`` is a ``wp.utils.GraphColoringAlgorithm`` (default MCS).
+    """
+    elements = _check_elements(elements, num_particles)
+    k = elements.shape[0]
+    if k == 0:
+        return np.empty(0, np.int32), 0
+    edges, high = constraint_graph_edges(elements, num_particles, max_valence)
+    if edges.shape[0] == 0:
+        colors = np.zeros(k, np.int32)
+    else:
+        if algorithm is None:
+            algorithm = wp.utils.GraphColoringAlgorithm.MCS
+        edges_wp = wp.array(edges, dtype=wp.int32, device="cpu")
+        colors_wp = wp.zeros(k, dtype=wp.int32, device="cpu")
+        n = wp.utils.graph_coloring_assign(edges_wp, colors_wp, algorithm)
+        if balance_ratio is not None and n > 1:
+            wp.utils.graph_coloring_balance(edges_wp, colors_wp, n, float(balance_ratio))
+        colors = colors_wp.numpy().astype(np.int32, copy=True)
+    if high.size:
+        colors = _repair_high_valence(elements, colors, high, num_particles)
+    return colors, int(colors.max()) + 1
+
+
+def _repair_high_valence(elements, colors, high, num_particles):
+    """Makes the constraints of each high-valence particle distinct: all but the first constraint of each
+    repeated (particle, color) pair are recolored greedily."""
+    part, cid = _incidences(elements)
+    sel = np.isin(part, high)
+    p, c = part[sel], cid[sel]
+    key = p * (int(colors.max()) + 2) + colors[c]
+    order = np.lexsort((c, key))
+    key, c = key[order], c[order]
+    dup = np.zeros(key.size, bool)
+    dup[1:] = key[1:] == key[:-1]
+    changed = np.unique(c[dup])
+    if changed.size == 0:
+        return colors
+    new, _ = recolor_changed(elements, colors, changed, num_particles)
+    return new
+
+
+def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[np.ndarray, int]:
+    """Recolors the constraints ``changed_ids`` (whose particles changed), keeping every other color.
+
+    Each changed constraint gets the smallest color not used by any of its neighbours (a new color
+    when all are taken). The changed constraints are colored in deterministic parallel rounds
+    (Jones-Plassmann with the constraint id as priority: a changed constraint is colored once no
+    uncolored changed neighbour has a smaller id), which gives the same result as coloring them one
+    by one in id order. Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
+    """
+    elements = _check_elements(elements, num_particles)
+    k = elements.shape[0]
+    colors = np.array(colors, dtype=np.int32, copy=True)
+    if colors.shape != (k,):
+        raise InputError(f"colors must have shape ({k},), got {colors.shape}")
+    changed = np.asarray(changed_ids, dtype=np.int64).ravel()
+    if changed.size and (changed.min() < 0 or changed.max() >= k):
+        raise InputError(f"changed constraint ids must lie in [0, {k})")
+    is_changed = np.zeros(k, bool)
+    is_changed[changed] = True
+    changed = np.flatnonzero(is_changed)  # unique, sorted
+    if changed.size == 0:
+        return colors, (int(colors.max()) + 1 if k else 0)
+
+    # The neighbourhood: constraints touching a particle of a changed constraint.
+    touched = np.zeros(num_particles + 1, bool)  # slot num_particles absorbs padding (-1 -> last)
+    ce = elements[changed]
+    touched[ce[ce >= 0]] = True
+    el = np.where(elements >= 0, elements, num_particles)
+    hood = np.nonzero(touched[el].any(axis=1))[0]
+
+    # CSR particle -> constraints of the neighbourhood.
+    part, cid = _incidences(elements[hood])
+    cid = hood[cid]
+    uniq, starts, sizes = _sorted_unique(part)
+    slot = np.full(num_particles, -1, np.int64)
+    slot[uniq] = np.arange(uniq.size)
+
+    # (changed constraint index in `changed`, neighbour constraint id) pairs.
+    a = elements.shape[1]
+    ci = np.repeat(np.arange(changed.size, dtype=np.int64), a)
+    cp = ce.ravel()
+    keep = cp >= 0
+    ci, cp = ci[keep], cp[keep]
+    g = slot[cp]
+    reps = sizes[g]
+    src = np.repeat(ci, reps)
+    off = np.arange(int(reps.sum()), dtype=np.int64) - np.repeat(np.cumsum(reps) - reps, reps)
+    nbr = cid[np.repeat(starts[g], reps) + off]
+    keep = nbr != changed[src]
+    src, nbr = src[keep], nbr[keep]
+
+    colors[changed] = -1
+    nbr_changed = is_changed[nbr]
+    pending = np.ones(changed.size, bool)
+    while pending.any():
+        # Blocked: a pending changed neighbour with a smaller id.
+        blocking = nbr_changed & (colors[nbr] < 0) & (nbr < changed[src]) & pending[src]
+        blocked = np.zeros(changed.size, bool)
+        blocked[src[blocking]] = True
+        ready = pending & ~blocked
+        width = int(colors.max()) + 2
+        used = np.zeros((changed.size, width), bool)
+        m = ready[src] & (colors[nbr] >= 0)
+        used[src[m], colors[nbr[m]]] = True
+        rows = np.nonzero(ready)[0]
+        colors[changed[rows]] = np.argmin(used[rows], axis=1).astype(np.int32)
+        pending &= ~ready
+    return colors, int(colors.max()) + 1
+
+
+def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
+    """One permutation for a solver: ``order`` (k,) int32 constraint ids sorted by color (ids ascending
+    within a color) and ``offsets`` (num_colors+1,) int32, so color c is ``order[offsets[c]:offsets[c+1]]``.
+    ``np.split(order, offsets[1:-1])`` gives the per-color arrays of ``wp.utils.graph_coloring_get_groups``."""
+    colors = np.asarray(colors)
+    order = np.argsort(colors, kind="stable").astype(np.int32)
+    counts = np.bincount(colors, minlength=num_colors) if colors.size else np.zeros(num_colors, np.int64)
+    offsets = np.zeros(num_colors + 1, np.int32)
+    np.cumsum(counts, out=offsets[1:])
+    return order, offsets
+
+
+def validate_coloring(elements, colors) -> bool:
+    """True when no two constraints of one color share a particle (and every color is >= 0)."""
+    elements = np.asarray(elements)
+    if elements.ndim == 1:
+        elements = elements.reshape(-1, 1)
+    colors = np.asarray(colors)
+    if colors.shape != (elements.shape[0],):
+        return False
+    if colors.size == 0:
+        return True
+    if colors.min() < 0:
+        return False
+    part, cid = _incidences(elements.astype(np.int64))
+    # A (particle, color) pair must be used by one constraint only.
+    key = part * (int(colors.max()) + 1) + colors[cid]
+    order = np.lexsort((cid, key))
+    key, cid = key[order], cid[order]
+    same = (key[1:] == key[:-1]) & (cid[1:] != cid[:-1])
+    return not bool(same.any())
+
+
+def color_balance(colors, num_colors: int) -> float:
+    """Largest / smallest color group size (inf when a color is empty)."""
+    counts = np.bincount(np.asarray(colors), minlength=num_colors)
+    return float(counts.max() / counts.min()) if counts.min() > 0 else float("inf")

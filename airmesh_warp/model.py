@@ -1,0 +1,221 @@
+"""The immutable device model (topology, masses, rest data, colorings) and the mutable state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
+from .coloring import color_constraints, color_groups
+from .errors import InputError
+from .triangulate import triangulate_air
+
+
+@dataclass
+class ConstraintSet:
+    """One kind of constraint on the device, with its Gauss-Seidel coloring.
+
+    ``order`` lists the constraint ids color by color; color c is ``order[offsets[c]:offsets[c+1]]``.
+    """
+
+    elements: np.ndarray  # (k, a) particle ids, host copy
+    elements_wp: wp.array
+    rest: wp.array
+    compliance: wp.array | None
+    lambdas: wp.array | None
+    order: wp.array
+    offsets: list[int]
+
+    @property
+    def count(self) -> int:
+        return len(self.elements)
+
+    @property
+    def num_colors(self) -> int:
+        return len(self.offsets) - 1
+
+
+@dataclass
+class KinematicSet:
+    """Scripted particles: particle ``particle[k]`` sits at ``transform[body[k]] * local[k]``."""
+
+    particle: wp.array
+    local: wp.array
+    body: wp.array
+    colliders: list[ColliderInfo]
+    xforms: wp.array | None = None  # (substeps, bodies), filled per frame by the solver
+
+
+@dataclass
+class DriverSet:
+    start: wp.array
+    count: wp.array
+    omega: wp.array
+    strength: wp.array
+    drivers: list[SpinDriver]
+
+
+@dataclass
+class Model:
+    """Everything that does not change while stepping (except the air topology, which only the
+    remesher rewrites, in place)."""
+
+    name: str
+    dimension: int
+    device: wp.context.Device
+    num_particles: int
+    rest_positions: np.ndarray  # (n, 3) float64, the builder's positions
+    initial_velocities: np.ndarray
+    inv_mass_np: np.ndarray
+    inv_mass: wp.array
+    objects: list[ObjectInfo]
+    colliders: list[ColliderInfo]
+    air: ConstraintSet
+    min_area_fraction: float
+    distances: ConstraintSet | None = None
+    areas: ConstraintSet | None = None
+    kinematics: KinematicSet | None = None
+    drivers: DriverSet | None = None
+    # the independent intersection check: every boundary segment, its owner, the strands among owners
+    check_segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    check_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    owner_names: list[str] = field(default_factory=list)
+    thin_owners: list[int] = field(default_factory=list)
+    constrained_edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+
+    def state(self) -> "State":
+        """A fresh state at the builder's initial positions and velocities."""
+        return State(
+            x=wp.array(self.rest_positions.astype(np.float32), dtype=wp.vec3, device=self.device),
+            v=wp.array(self.initial_velocities.astype(np.float32), dtype=wp.vec3, device=self.device),
+            x_prev=wp.zeros(self.num_particles, dtype=wp.vec3, device=self.device),
+        )
+
+
+@dataclass
+class State:
+    """What changes while stepping: positions [m] and velocities [m/s] of every particle."""
+
+    x: wp.array
+    v: wp.array
+    x_prev: wp.array
+    time: float = 0.0
+
+
+def _constraint_set(elements, rest, compliance, num_particles, device, with_lambdas) -> ConstraintSet:
+    elements = np.asarray(elements, dtype=np.int32)
+    colors, num_colors = color_constraints(elements, num_particles)
+    order, offsets = color_groups(colors, num_colors)
+    vec = wp.vec2i if elements.shape[1] == 2 else wp.vec3i
+    return ConstraintSet(
+        elements=elements,
+        elements_wp=wp.array(elements, dtype=vec, device=device),
+        rest=wp.array(np.asarray(rest, dtype=np.float32), dtype=wp.float32, device=device),
+        compliance=None if compliance is None else wp.array(np.asarray(compliance, np.float32), device=device),
+        lambdas=wp.zeros(len(elements), dtype=wp.float32, device=device) if with_lambdas else None,
+        order=wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device),
+        offsets=[int(o) for o in offsets],
+    )
+
+
+def recolor(cs: ConstraintSet, num_particles: int, device) -> None:
+    """Rebuilds the coloring of a constraint set from its host elements (after remeshing)."""
+    colors, num_colors = color_constraints(cs.elements, num_particles)
+    order, offsets = color_groups(colors, num_colors)
+    cs.order = wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device)
+    cs.offsets = [int(o) for o in offsets]
+
+
+def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
+    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+
+
+def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
+    device = wp.get_device(device)
+    x, v, inv_mass = builder.arrays()
+    n = len(x)
+    if not any(c.is_container for c in builder.colliders):
+        raise InputError(f"scene '{builder.name}': it has no container")
+
+    # Owners for the triangulation and the intersection check: objects first, then colliders.
+    owners = [(o.name, o.boundary, o.kind != "strand") for o in builder.objects]
+    owners += [(c.name, c.boundary, c.closed) for c in builder.colliders]
+    seg_list, owner_list = [], []
+    for k, (_, boundary, _) in enumerate(owners):
+        seg_list.append(boundary)
+        owner_list.append(np.full(len(boundary), k))
+    segments = np.vstack(seg_list).astype(np.int64)
+    segment_owner = np.concatenate(owner_list).astype(np.int64)
+    owner_names = [name for name, _, _ in owners]
+    closed_owners = [k for k, (_, _, closed) in enumerate(owners) if closed]
+    thin_owners = [k for k, (_, _, closed) in enumerate(owners) if not closed]
+
+    air_tris = triangulate_air(x[:, :2], segments, segment_owner, owner_names, closed_owners).triangles
+    rest_c = _signed_double_area(x, air_tris)
+    if len(air_tris) == 0 or np.any(rest_c <= 0.0):
+        raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")
+
+    model = Model(
+        name=builder.name,
+        dimension=builder.dimension,
+        device=device,
+        num_particles=n,
+        rest_positions=x,
+        initial_velocities=v,
+        inv_mass_np=inv_mass,
+        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
+        objects=builder.objects,
+        colliders=builder.colliders,
+        air=_constraint_set(air_tris, rest_c, None, n, device, with_lambdas=False),
+        min_area_fraction=float(min_area_fraction),
+        check_segments=segments,
+        check_owner=segment_owner,
+        owner_names=owner_names,
+        thin_owners=thin_owners,
+        constrained_edges=segments,
+    )
+
+    if builder.distances:
+        d = np.array(builder.distances)
+        pairs = d[:, :2].astype(np.int32)
+        rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+        if np.any(rest <= 0.0):
+            raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
+        model.distances = _constraint_set(pairs, rest, d[:, 2], n, device, with_lambdas=True)
+    if builder.areas:
+        a = np.array(builder.areas)
+        tris = a[:, :3].astype(np.int32)
+        rest = 0.5 * _signed_double_area(x, tris)
+        if np.any(rest <= 0.0):
+            raise InputError(f"scene '{builder.name}': an object triangle has zero or negative area")
+        model.areas = _constraint_set(tris, rest, a[:, 3], n, device, with_lambdas=True)
+
+    moving = [c for c in builder.colliders if c.motion is not None]
+    if moving:
+        particle, local, body = [], [], []
+        for b, c in enumerate(moving):
+            idx = c.indices
+            particle.append(idx)
+            local.append(x[idx] - np.asarray(c.pivot))
+            body.append(np.full(len(idx), b))
+        model.kinematics = KinematicSet(
+            particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
+            local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
+            body=wp.array(np.concatenate(body).astype(np.int32), device=device),
+            colliders=moving,
+        )
+
+    if builder.spin_drivers:
+        by_name = {o.name: o for o in builder.objects}
+        drv = builder.spin_drivers
+        model.drivers = DriverSet(
+            start=wp.array(np.array([by_name[d.object_name].start for d in drv], np.int32), device=device),
+            count=wp.array(np.array([by_name[d.object_name].count for d in drv], np.int32), device=device),
+            omega=wp.array(np.array([d.omega for d in drv], np.float32), device=device),
+            strength=wp.array(np.array([d.strength for d in drv], np.float32), device=device),
+            drivers=drv,
+        )
+    return model

@@ -1,0 +1,30 @@
+"""A scene definition: a name, its parameters, and a function that builds it into a SceneBuilder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from .builder import SceneBuilder
+from .params import SOLVER_PARAMS, Param, param_table, resolve
+
+
+@dataclass
+class SceneDef:
+    """``build(values)`` receives every resolved parameter (scene and solver) and returns a builder.
+    ``solver_defaults`` changes the default of shared solver parameters for this scene."""
+
+    name: str
+    dimension: int
+    summary: str
+    params: tuple[Param, ...]
+    build: Callable[[dict[str, Any]], SceneBuilder]
+    solver_defaults: dict[str, Any] = field(default_factory=dict)
+
+    def parameters(self) -> dict[str, Param]:
+        """Every parameter of this scene, its own first, then the solver's with this scene's defaults."""
+        shared = [p.with_default(p.parse(self.solver_defaults[p.name])) if p.name in self.solver_defaults else p for p in SOLVER_PARAMS]
+        return param_table(list(self.params) + shared)
+
+    def resolve(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        return resolve(self.parameters(), overrides or {}, self.name)

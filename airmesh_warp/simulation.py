@@ -1,0 +1,241 @@
+"""A scene run end to end: build, tessellate, then per frame solve, remesh, measure, record."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import warp as wp
+
+from .errors import SimulationError
+from .intersections import count_segment_intersections
+from .kernels import metrics as mk
+from .model import Model, recolor
+from .scene import SceneDef
+from .solver import Solver, SolverSettings
+
+
+@dataclass
+class FrameMetrics:
+    frame: int
+    inverted: int  # air elements with signed area <= 0 at the end of the frame
+    min_quality: float
+    max_air_violation: float  # largest (c_min - C) / C_rest
+    max_distance_error: float  # largest relative edge-length error of object constraints
+    intersections: int  # by the independent segment check (-1 when not run)
+    flips: int
+    remesh_ms: float
+    step_ms: float
+
+
+@dataclass
+class RunSummary:
+    scene: str
+    device: str
+    solver: str
+    frames: int
+    wall_s: float
+    ms_per_frame: float
+    max_inverted: int
+    intersections: int
+    flips: int
+    min_quality: float
+    remesh_ms_per_frame: float
+    out: str | None = None
+    status: str = "ok"
+
+    def line(self) -> str:
+        return (
+            f"frames={self.frames} wall_s={self.wall_s:.3f} ms_per_frame={self.ms_per_frame:.3f} "
+            f"max_inverted={self.max_inverted} intersections={self.intersections} out={self.out}"
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Simulation:
+    """Builds ``scene`` with ``values`` (resolved parameters) on ``device`` and steps it frame by frame.
+
+    Example::
+
+        sim = Simulation(BUILTIN["pile_2d"], BUILTIN["pile_2d"].resolve({"bodies": 5}), device="cpu")
+        for _ in range(10):
+            sim.step_frame()
+        print(sim.positions()[:3], sim.history[-1])
+    """
+
+    def __init__(self, scene: SceneDef, values: dict[str, Any], device=None):
+        self.scene = scene
+        self.values = values
+        builder = scene.build(values)
+        self.model: Model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+        self.device = self.model.device
+        self.solver = Solver(
+            self.model,
+            SolverSettings(
+                mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
+                gravity=values["gravity"], damping=values["damping"],
+            ),
+        )
+        self.state = self.model.state()
+        self.frame = 0
+        self.substeps = values["substeps"]
+        self.frame_dt = 1.0 / values["fps"]
+        self.dt = self.frame_dt / self.substeps
+        self.remesh_interval = values["remesh_interval"]
+        self.quality_floor = values["quality_floor"]
+        self.remesher = None
+        if self.remesh_interval > 0 or self.quality_floor > 0.0:
+            from .remesh import Remesher
+
+            self.remesher = Remesher(
+                self.model.air.elements, self.model.constrained_edges, self.device,
+                flip_quality=values["flip_quality"], flip_hysteresis=values["flip_hysteresis"],
+            )
+        n_air = self.model.air.count
+        self.air_quality = wp.zeros(n_air, dtype=wp.float32, device=self.device)
+        self._fm = wp.zeros(3, dtype=wp.float32, device=self.device)
+        self._im = wp.zeros(2, dtype=wp.int32, device=self.device)
+        self.check_intersections = bool(values["check_intersections"])
+        self.topology_changed = True  # frame 0 writes the topology
+        self.history: list[FrameMetrics] = [self.measure(flips=0, remesh_ms=0.0, step_ms=0.0)]
+        if self.check_intersections:
+            self.history[0].intersections = self.count_intersections()
+
+    # -- stepping --------------------------------------------------------------------------------
+
+    def positions(self) -> np.ndarray:
+        """(n, 3) particle positions [m] in solver order, on the host."""
+        return self.state.x.numpy()
+
+    def step_frame(self) -> FrameMetrics:
+        """Advances one frame (substeps, remeshing as configured), measures it and returns its metrics.
+
+        Raises SimulationError when the state went non-finite (the state is then not recorded).
+        """
+        t0 = time.perf_counter()
+        flips, remesh_ms = 0, 0.0
+        self.solver.set_kinematics(self.state.time, self.dt, self.substeps)
+        chunk = self.remesh_interval if self.remesher is not None and self.remesh_interval > 0 else self.substeps
+        done = 0
+        while done < self.substeps:
+            n = min(chunk, self.substeps - done)
+            self.solver.advance(self.state, self.dt, n, first=done)
+            done += n
+            if self.remesher is not None and self.remesh_interval > 0:
+                f, ms = self.remesh()
+                flips += f
+                remesh_ms += ms
+        m = self.measure(flips, remesh_ms, 0.0)
+        if self.remesher is not None and self.quality_floor > 0.0 and m.min_quality < self.quality_floor:
+            f, ms = self.remesh()
+            if f:
+                flips += f
+                remesh_ms += ms
+                m = self.measure(flips, remesh_ms, 0.0)
+        wp.synchronize_device(self.device)
+        m.step_ms = (time.perf_counter() - t0) * 1e3
+        self.frame += 1
+        m.frame = self.frame
+        self._check_finite()
+        if self.check_intersections:
+            m.intersections = self.count_intersections()
+        self.history.append(m)
+        return m
+
+    def remesh(self) -> tuple[int, float]:
+        """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
+        result = self.remesher.remesh(self.state.x)
+        if result.flips == 0:
+            return 0, result.milliseconds
+        t0 = time.perf_counter()
+        air = self.model.air
+        changed = np.asarray(result.changed_triangles, dtype=np.int64)
+        tris = self.remesher.triangles.astype(np.int32)
+        # The flipped pair shares the quad's rest area: each new triangle gets the mean rest of the changed ones
+        # that it replaced, so that the minimum areas stay on the scale of the original air elements.
+        rest = air.rest.numpy()
+        if hasattr(result, "pairs") and result.pairs is not None and len(result.pairs):
+            pairs = np.asarray(result.pairs)
+            mean = 0.5 * (rest[pairs[:, 0]] + rest[pairs[:, 1]])
+            rest[pairs[:, 0]] = mean
+            rest[pairs[:, 1]] = mean
+        else:
+            rest[changed] = rest[changed].mean()
+        air.elements = tris
+        air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
+        air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+        recolor(air, self.model.num_particles, self.device)
+        self.solver.invalidate_graphs()
+        self.topology_changed = True
+        return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    # -- measuring -------------------------------------------------------------------------------
+
+    def measure(self, flips: int, remesh_ms: float, step_ms: float) -> FrameMetrics:
+        m, dev = self.model, self.device
+        wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[self._fm, self._im], device=dev)
+        wp.launch(
+            mk.measure_air_triangles, dim=m.air.count,
+            inputs=[m.air.elements_wp, m.air.rest, m.min_area_fraction, self.state.x],
+            outputs=[self.air_quality, self._fm, self._im], device=dev,
+        )
+        if m.distances is not None:
+            wp.launch(mk.measure_distances, dim=m.distances.count, inputs=[m.distances.elements_wp, m.distances.rest, self.state.x], outputs=[self._fm], device=dev)
+        wp.launch(mk.find_non_finite, dim=m.num_particles, inputs=[self.state.x, self.state.v], outputs=[self._im], device=dev)
+        fm, im = self._fm.numpy(), self._im.numpy()
+        self._bad_particle = int(im[1])
+        return FrameMetrics(self.frame, int(im[0]), float(fm[0]), float(fm[1]), float(fm[2]), -1, flips, remesh_ms, step_ms)
+
+    def _check_finite(self) -> None:
+        if self._bad_particle != int(mk.NO_PARTICLE):
+            i = self._bad_particle
+            owner = self.owner_of_particle(i)
+            raise SimulationError(f"the state became non-finite at frame {self.frame} (first bad particle {i}, of '{owner}')", self.frame)
+
+    def owner_of_particle(self, i: int) -> str:
+        for o in list(self.model.objects) + list(self.model.colliders):
+            if o.start <= i < o.start + o.count:
+                return o.name
+        return "?"
+
+    def count_intersections(self, positions: np.ndarray | None = None) -> int:
+        """Intersecting boundary-segment pairs by the exact check that ignores the air mesh."""
+        m = self.model
+        p = self.positions() if positions is None else positions
+        return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
+
+    # -- the whole run ---------------------------------------------------------------------------
+
+    def run(self, frames: int, on_frame: Callable[["Simulation", FrameMetrics], None] | None = None) -> RunSummary:
+        """Steps ``frames`` frames, calling ``on_frame`` after each (and once for frame 0)."""
+        t0 = time.perf_counter()
+        if on_frame:
+            on_frame(self, self.history[0])
+        for _ in range(frames):
+            m = self.step_frame()
+            if on_frame:
+                on_frame(self, m)
+        return self.summary(time.perf_counter() - t0)
+
+    def summary(self, wall_s: float, out: str | None = None, status: str = "ok") -> RunSummary:
+        h = self.history[1:] or self.history
+        steps = [m.step_ms for m in h]
+        return RunSummary(
+            scene=self.scene.name,
+            device=str(self.device),
+            solver=self.values["solver"],
+            frames=len(self.history) - 1,
+            wall_s=wall_s,
+            ms_per_frame=float(np.mean(steps)) if steps else 0.0,
+            max_inverted=max(m.inverted for m in self.history),
+            intersections=sum(max(m.intersections, 0) for m in self.history),
+            flips=sum(m.flips for m in self.history),
+            min_quality=min(m.min_quality for m in self.history),
+            remesh_ms_per_frame=float(np.mean([m.remesh_ms for m in h])) if h else 0.0,
+            out=out,
+            status=status,
+        )

@@ -1,0 +1,154 @@
+"""The PBD solver: substeps x iterations of drive, predict, kinematics, constraints, velocity update.
+
+One substep, as in Mueller's Ten Minute Physics:
+
+    x_prev = x;  v += g dt;  x += v dt           # predict_positions
+    place scripted particles                     # apply_kinematics
+    repeat iterations times:                     # object constraints, then air constraints
+        project distances, areas, air elements
+    v = (x - x_prev) / dt                        # update_velocities
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .errors import InputError
+from .kernels import constraints as ck
+from .kernels import integrate as ik
+from .model import ConstraintSet, Model, State
+
+SOLVER_MODES = ("gs", "jacobi", "serial")
+
+
+@dataclass
+class SolverSettings:
+    """mode: gs | jacobi | serial; relaxation: Jacobi over-relaxation factor; gravity [m/s^2] along y;
+    damping [1/s]; use_graph: capture the substep loop as a CUDA graph on CUDA devices."""
+
+    mode: str = "gs"
+    iterations: int = 4
+    relaxation: float = 1.0
+    gravity: float = -9.81
+    damping: float = 0.0
+    use_graph: bool = True
+
+    def __post_init__(self):
+        if self.mode not in SOLVER_MODES:
+            raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
+
+
+class Solver:
+    def __init__(self, model: Model, settings: SolverSettings):
+        self.model = model
+        self.settings = settings
+        dev = model.device
+        self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
+        self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
+        self._graphs: dict = {}
+        self._xforms_host = None
+
+    def invalidate_graphs(self) -> None:
+        """Called after the topology or the colorings changed (remeshing)."""
+        self._graphs.clear()
+
+    # -- kinematics ------------------------------------------------------------------------------
+
+    def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:
+        """Uploads the scripted transforms of the next ``substeps`` substeps starting at time t0 [s]."""
+        kin = self.model.kinematics
+        if kin is None:
+            return
+        host = np.zeros((substeps, len(kin.colliders), 7), dtype=np.float32)
+        for s in range(substeps):
+            t = t0 + (s + 1) * dt
+            for b, col in enumerate(kin.colliders):
+                (dx, dy, dz), angle = col.motion(t)
+                host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
+                host[s, b, 3:] = (0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2))
+        if kin.xforms is None or kin.xforms.shape[0] != substeps:
+            kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
+            self.invalidate_graphs()
+        else:
+            kin.xforms.assign(wp.array(host, dtype=wp.transform, device="cpu"))
+
+    # -- constraint projection -------------------------------------------------------------------
+
+    def _project(self, kernel, cs: ConstraintSet, extra_inputs: list, lambdas, x) -> None:
+        """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
+        dev = self.model.device
+        outs = [x, self._delta, self._count]
+        head_args = lambda offset, serial, acc: [cs.order, offset, serial, acc, cs.elements_wp, cs.rest, *extra_inputs]
+        tail = [lambdas] if lambdas is not None else []
+        mode = self.settings.mode
+        if mode == "gs":
+            for c in range(cs.num_colors):
+                n = cs.offsets[c + 1] - cs.offsets[c]
+                if n > 0:
+                    wp.launch(kernel, dim=n, inputs=head_args(cs.offsets[c], 0, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+        elif mode == "jacobi":
+            wp.launch(kernel, dim=cs.count, inputs=head_args(0, 0, 1) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+        else:
+            wp.launch(kernel, dim=1, inputs=head_args(0, cs.count, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+
+    def _apply_jacobi(self, x) -> None:
+        if self.settings.mode == "jacobi":
+            wp.launch(
+                ik.apply_jacobi_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation],
+                outputs=[x], device=self.model.device,
+            )
+
+    def _iterate(self, x, dt: float) -> None:
+        m = self.model
+        inv_dt_sq = 1.0 / (dt * dt)
+        if m.distances is not None:
+            self._project(ck.solve_distances, m.distances, [m.distances.compliance, inv_dt_sq], m.distances.lambdas, x)
+        if m.areas is not None:
+            self._project(ck.solve_triangle_areas, m.areas, [m.areas.compliance, inv_dt_sq], m.areas.lambdas, x)
+        self._apply_jacobi(x)
+        # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
+        self._project(ck.solve_air_triangles, m.air, [m.min_area_fraction], None, x)
+        self._apply_jacobi(x)
+
+    # -- stepping --------------------------------------------------------------------------------
+
+    def substep(self, state: State, dt: float, k: int = 0) -> None:
+        """Advances one substep of length dt [s]; ``k`` indexes the uploaded kinematic transforms."""
+        m, s, dev = self.model, self.settings, self.model.device
+        if m.drivers is not None:
+            d = m.drivers
+            wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[d.start, d.count, d.omega, d.strength], outputs=[state.x, state.v], device=dev)
+        wp.launch(
+            ik.predict_positions, dim=m.num_particles, inputs=[m.inv_mass, wp.vec3(0.0, s.gravity, 0.0), s.damping, dt],
+            outputs=[state.x, state.v, state.x_prev], device=dev,
+        )
+        if m.kinematics is not None:
+            kin = m.kinematics
+            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, k], outputs=[state.x], device=dev)
+        for cs in (m.distances, m.areas):
+            if cs is not None:
+                cs.lambdas.zero_()
+        for _ in range(s.iterations):
+            self._iterate(state.x, dt)
+        wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
+
+    def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
+        """Runs substeps first..first+substeps-1 of the uploaded transforms; on CUDA as one graph."""
+        dev = self.model.device
+        if dev.is_cuda and self.settings.use_graph:
+            key = (id(state.x), dt, substeps, first)
+            graph = self._graphs.get(key)
+            if graph is None:
+                with wp.ScopedCapture(device=dev) as capture:
+                    for k in range(substeps):
+                        self.substep(state, dt, first + k)
+                graph = self._graphs[key] = capture.graph
+            wp.capture_launch(graph)
+        else:
+            for k in range(substeps):
+                self.substep(state, dt, first + k)
+        state.time += dt * substeps

@@ -1,0 +1,727 @@
+"""Host-side 2D air triangulation: a constrained Delaunay triangulation (CDT) with exact predicates.
+
+The air mesh is the CDT of all scene vertices with every object, strand, collider and container
+segment as a constraint, restricted to the region inside the container and outside every solid.
+
+Algorithm (all decisions use exact predicates, so degenerate inputs such as grids are handled):
+
+1. Validate the input (finite coordinates, no coincident vertices, no zero-length or duplicate
+   segments, no vertex shared by two owners, closed owners form closed loops).
+2. Incremental Delaunay triangulation inside a large enclosing triangle, inserting points in
+   Hilbert-curve order and locating each by a visibility walk from the last triangle; Lawson flips
+   restore the empty-circle property.
+3. Insert each segment: walk along it collecting the crossed triangles (a crossed constrained edge or
+   a vertex on the segment is an input error), then retriangulate the two pseudo-polygons of the
+   cavity with their constrained Delaunay triangulation (Anglada 1997; Shewchuk & Brown 2015).
+4. Flood-fill triangles across unconstrained and thin edges; the nesting depth of each region (BFS
+   over closed-owner edges from the outside) tells air (odd) from solid or outside (even), and finds
+   objects outside the container or inside one another.
+
+The mesh lives in flat Python lists of half-edges: half-edge ``e`` belongs to triangle ``e // 3``,
+runs from ``V[e]`` to ``V[next(e)]``, and ``TW[e]`` is its twin (-1 on the enclosing triangle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .predicates import (
+    CCW_ERRBOUND,
+    ICC_ERRBOUND,
+    SAFE_MAX,
+    SAFE_MIN,
+    exact_integer_coordinates,
+    incircle_int,
+    orient2d_int,
+    orient2d_many,
+)
+
+__all__ = ["TriangulationError", "AirTriangulation", "triangulate_air", "hilbert_order"]
+
+
+class TriangulationError(InputError):
+    """The scene geometry cannot be triangulated (overlap, touching, degenerate or open loops)."""
+
+
+@dataclass
+class AirTriangulation:
+    """The air mesh.
+
+    Attributes:
+        points: (n, 2) float64, the input vertices (unchanged; no Steiner points).
+        triangles: (k, 3) int32 vertex indices, every triangle counter-clockwise (positive area).
+        neighbors: (k, 3) int32; ``neighbors[t, i]`` is the air triangle across the edge
+            ``(triangles[t, i], triangles[t, (i + 1) % 3])``, or -1 where that edge bounds the air
+            (a solid's or the container's segment).
+        edge_segment: (k, 3) int32; index into the input ``segments`` of the constrained segment on
+            that edge, or -1 for an unconstrained edge. Thin (strand) segments have air on both sides.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    neighbors: np.ndarray
+    edge_segment: np.ndarray
+
+    def areas(self) -> np.ndarray:
+        """Signed areas of the triangles (all positive)."""
+        p = self.points[self.triangles]
+        e1 = p[:, 1] - p[:, 0]
+        e2 = p[:, 2] - p[:, 0]
+        return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+# ----------------------------------------------------------------------------------------------
+# Input validation
+# ----------------------------------------------------------------------------------------------
+
+
+def _fmt(p) -> str:
+    return f"({p[0]:.6g}, {p[1]:.6g})"
+
+
+class _Names:
+    """Owner-id to quoted-name formatting for error messages."""
+
+    def __init__(self, owner_names):
+        self.names = list(owner_names)
+
+    def __call__(self, owner: int) -> str:
+        if 0 <= owner < len(self.names):
+            return f"'{self.names[owner]}'"
+        return f"#{owner}"
+
+    def pair(self, o1: int, o2: int) -> str:
+        a, b = sorted((int(o1), int(o2)))
+        return f"objects {self(a)} and {self(b)}"
+
+
+def _validate_arrays(points, segments, segment_owner, owner_names):
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
+        raise TriangulationError(f"points must have shape (n >= 3, 2), got {pts.shape}")
+    pts = pts.astype(np.float64)  # exact for float32 and ints of reasonable size
+    if not np.all(np.isfinite(pts)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])
+        raise TriangulationError(f"vertex {bad} has a non-finite coordinate")
+    segs = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
+    owner = np.asarray(segment_owner, dtype=np.int64).reshape(-1)
+    if owner.shape[0] != segs.shape[0]:
+        raise TriangulationError(f"segment_owner has {owner.shape[0]} entries for {segs.shape[0]} segments")
+    if segs.size and (segs.min() < 0 or segs.max() >= len(pts)):
+        raise TriangulationError(f"a segment refers to a vertex outside 0..{len(pts) - 1}")
+    if owner.size and (owner.min() < 0 or owner.max() >= len(owner_names)):
+        raise TriangulationError("a segment owner has no entry in owner_names")
+    return pts, segs, owner
+
+
+def _check_vertices_and_segments(pts, segs, owner, names: _Names, closed: set[int]) -> np.ndarray:
+    """Checks the combinatorial input; returns the owner of each vertex (-1 if in no segment)."""
+    n = len(pts)
+    # Zero-length segments.
+    same = np.flatnonzero(segs[:, 0] == segs[:, 1])
+    if same.size:
+        s = int(same[0])
+        raise TriangulationError(f"object {names(owner[s])} has a zero-length segment at vertex {segs[s, 0]}")
+
+    # Vertex owners: a vertex used by segments of two owners means the objects touch.
+    vowner = np.full(n, -1, dtype=np.int64)
+    ends = segs.reshape(-1)
+    end_owner = np.repeat(owner, 2)
+    order = np.lexsort((end_owner, ends))
+    e_sorted, o_sorted = ends[order], end_owner[order]
+    clash = np.flatnonzero((e_sorted[1:] == e_sorted[:-1]) & (o_sorted[1:] != o_sorted[:-1]))
+    if clash.size:
+        i = clash[0]
+        v = int(e_sorted[i])
+        raise TriangulationError(
+            f"{names.pair(o_sorted[i], o_sorted[i + 1])} overlap or touch at {_fmt(pts[v])} (shared vertex {v})"
+        )
+    vowner[ends] = end_owner
+
+    # Coincident vertices (exact comparison after sorting).
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    sp = pts[order]
+    dup = np.flatnonzero(np.all(sp[1:] == sp[:-1], axis=1))
+    if dup.size:
+        i, j = int(order[dup[0]]), int(order[dup[0] + 1])
+        i, j = min(i, j), max(i, j)
+        oi, oj = vowner[i], vowner[j]
+        where = f"at {_fmt(pts[i])} (vertices {i} and {j})"
+        if oi >= 0 and oj >= 0 and oi != oj:
+            raise TriangulationError(f"{names.pair(oi, oj)} overlap or touch {where}")
+        who = f"object {names(oi if oi >= 0 else oj)}" if max(oi, oj) >= 0 else "the scene"
+        raise TriangulationError(f"{who} has coincident vertices {where}")
+
+    # Duplicate segments (same owner; different owners were caught as a shared vertex).
+    key = np.sort(segs, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    ks = key[order]
+    dup = np.flatnonzero(np.all(ks[1:] == ks[:-1], axis=1))
+    if dup.size:
+        s = int(order[dup[0]])
+        raise TriangulationError(
+            f"object {names(owner[s])} has a duplicate segment between vertices {key[s, 0]} and {key[s, 1]}"
+        )
+
+    # Closed owners must form closed loops: every vertex of theirs has exactly two segments.
+    is_closed = np.isin(owner, np.fromiter(closed, dtype=np.int64, count=len(closed)))
+    deg = np.bincount(segs[is_closed].reshape(-1), minlength=n)
+    bad = np.flatnonzero((deg != 0) & (deg != 2))
+    if bad.size:
+        v = int(bad[0])
+        what = "is not a closed loop" if deg[v] == 1 else "touches itself"
+        raise TriangulationError(f"the boundary of object {names(vowner[v])} {what} at vertex {v} {_fmt(pts[v])}")
+    return vowner
+
+
+def hilbert_order(pts: np.ndarray, bits: int = 16) -> np.ndarray:
+    """Indices of ``pts`` sorted along a Hilbert curve (ties by index, so deterministic).
+
+    Consecutive points are then close together, which keeps the point-location walks short.
+    """
+    lo = pts.min(axis=0)
+    extent = float(np.max(pts.max(axis=0) - lo))
+    side = (1 << bits) - 1
+    scale = side / extent if extent > 0 else 0.0
+    q = np.clip(((pts - lo) * scale).astype(np.int64), 0, side)
+    x, y = q[:, 0].copy(), q[:, 1].copy()
+    d = np.zeros(len(pts), dtype=np.int64)
+    s = 1 << (bits - 1)
+    while s > 0:
+        rx = (x & s) > 0
+        ry = (y & s) > 0
+        d += s * s * ((3 * rx.astype(np.int64)) ^ ry.astype(np.int64))
+        # Rotate the quadrant so that the curve inside it has the canonical orientation.
+        flip = ~ry & rx
+        x[flip] = side - x[flip]
+        y[flip] = side - y[flip]
+        swap = ~ry
+        x[swap], y[swap] = y[swap], x[swap].copy()
+        s >>= 1
+    return np.lexsort((np.arange(len(pts)), d))
+
+
+# ----------------------------------------------------------------------------------------------
+# The mesh
+# ----------------------------------------------------------------------------------------------
+
+
+def _nxt(e: int) -> int:
+    return e - 2 if e % 3 == 2 else e + 1
+
+
+def _prv(e: int) -> int:
+    return e + 2 if e % 3 == 0 else e - 1
+
+
+class _Mesh:
+    """Half-edge triangulation in flat lists, with exact predicates on vertex indices."""
+
+    def __init__(self, pts: np.ndarray):
+        n = len(pts)
+        self.n = n
+        lo = pts.min(axis=0)
+        extent = float(np.max(pts.max(axis=0) - lo))
+        # Enclosing triangle on a power-of-two grid, so its coordinates are exact and far enough
+        # out that every input point is strictly inside: the box [x0, x0 + 2M]^2 holds the points.
+        m = 2.0 ** np.ceil(np.log2(max(extent, 2.0**-900)))
+        x0 = float(np.floor(lo[0] / m) * m)
+        y0 = float(np.floor(lo[1] / m) * m)
+        sup = [(x0 - 4 * m, y0 - 4 * m), (x0 + 12 * m, y0 - 4 * m), (x0 - 4 * m, y0 + 12 * m)]
+        self.X = pts[:, 0].tolist() + [p[0] for p in sup]
+        self.Y = pts[:, 1].tolist() + [p[1] for p in sup]
+        self._ix = None  # exact integer coordinates, built on the first exact fallback
+        self._iy = None
+        self.filter_ok = self._filter_is_safe()
+        self.V = [n, n + 1, n + 2]
+        self.TW = [-1, -1, -1]
+        self.C: list[int] = []  # constrained segment index per half-edge, -1 if none
+        self.vedge: list[int] = []  # one outgoing half-edge per vertex
+
+    def _filter_is_safe(self) -> bool:
+        """Whether every non-zero coordinate difference lies in the filter's safe range."""
+        for coords in (self.X, self.Y):
+            u = np.unique(np.asarray(coords))
+            if len(u) > 1 and (float(np.min(np.diff(u))) < 2.0 * SAFE_MIN or float(u[-1] - u[0]) > 0.5 * SAFE_MAX):
+                return False
+        return True
+
+    # -- exact predicates -------------------------------------------------------------------
+
+    def _ints(self):
+        if self._ix is None:
+            k = exact_integer_coordinates(self.X + self.Y)
+            self._ix, self._iy = k[: len(self.X)], k[len(self.X) :]
+        return self._ix, self._iy
+
+    def orient_exact(self, a: int, b: int, c: int) -> int:
+        ix, iy = self._ints()
+        return orient2d_int(ix[a], iy[a], ix[b], iy[b], ix[c], iy[c])
+
+    def incircle_exact(self, a: int, b: int, c: int, d: int) -> int:
+        ix, iy = self._ints()
+        return incircle_int(ix[a], iy[a], ix[b], iy[b], ix[c], iy[c], ix[d], iy[d])
+
+    def make_predicates(self):
+        """Returns filtered ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` closures on indices.
+
+        They are closures over local lists because attribute look-ups dominate in the hot loops.
+        """
+        X, Y = self.X, self.Y
+        ccw_bound = CCW_ERRBOUND if self.filter_ok else float("inf")
+        icc_bound = ICC_ERRBOUND if self.filter_ok else float("inf")
+        orient_exact, incircle_exact = self.orient_exact, self.incircle_exact
+
+        def orient(a: int, b: int, c: int) -> int:
+            cx, cy = X[c], Y[c]
+            left = (X[a] - cx) * (Y[b] - cy)
+            right = (Y[a] - cy) * (X[b] - cx)
+            det = left - right
+            eb = ccw_bound * (abs(left) + abs(right))  # NaN in exact-only mode: no shortcut fires
+            if det > eb:
+                return 1
+            if -det > eb:
+                return -1
+            if eb == 0.0:
+                return 0
+            return orient_exact(a, b, c)
+
+        def incircle(a: int, b: int, c: int, d: int) -> int:
+            dx, dy = X[d], Y[d]
+            adx, ady = X[a] - dx, Y[a] - dy
+            bdx, bdy = X[b] - dx, Y[b] - dy
+            cdx, cdy = X[c] - dx, Y[c] - dy
+            bc1, bc2 = bdx * cdy, cdx * bdy
+            ca1, ca2 = cdx * ady, adx * cdy
+            ab1, ab2 = adx * bdy, bdx * ady
+            al = adx * adx + ady * ady
+            bl = bdx * bdx + bdy * bdy
+            cl = cdx * cdx + cdy * cdy
+            det = al * (bc1 - bc2) + bl * (ca1 - ca2) + cl * (ab1 - ab2)
+            eb = icc_bound * ((abs(bc1) + abs(bc2)) * al + (abs(ca1) + abs(ca2)) * bl + (abs(ab1) + abs(ab2)) * cl)
+            if det > eb:
+                return 1
+            if -det > eb:
+                return -1
+            if eb == 0.0:
+                return 0
+            return incircle_exact(a, b, c, d)
+
+        return orient, incircle
+
+    # -- point insertion ----------------------------------------------------------------------
+
+    def insert_points(self, order) -> None:
+        """Incremental Delaunay insertion of the input points in the given order."""
+        V, TW = self.V, self.TW
+        orient, incircle = self.make_predicates()
+
+        def flip(e: int) -> tuple[int, int]:
+            """Flips the edge of half-edge e; returns the two new outer half-edges opposite V[prev(e)].
+
+            Before: triangles (a, b, p) on e = a->b and (b, a, q) on its twin.
+            After:  (q, p, a) in e's triangle slots and (p, q, b) in the twin's slots.
+            """
+            tw = TW[e]
+            r = e % 3
+            base = e - r
+            en = base + (r + 1) % 3
+            ep = base + (r + 2) % 3
+            r = tw % 3
+            base = tw - r
+            tn = base + (r + 1) % 3
+            tp = base + (r + 2) % 3
+            a, b, p, q = V[e], V[en], V[ep], V[tp]
+            V[e], V[en], V[ep] = q, p, a
+            V[tw], V[tn], V[tp] = p, q, b
+            x_en, x_ep, x_tn, x_tp = TW[en], TW[ep], TW[tn], TW[tp]
+            TW[en] = x_ep
+            TW[ep] = x_tn
+            TW[tn] = x_tp
+            TW[tp] = x_en
+            if x_ep >= 0:
+                TW[x_ep] = en
+            if x_tn >= 0:
+                TW[x_tn] = ep
+            if x_tp >= 0:
+                TW[x_tp] = tn
+            if x_en >= 0:
+                TW[x_en] = tp
+            return ep, tn
+
+        def legalize(stack: list[int]) -> None:
+            """Lawson flips; each stacked half-edge has the new point as its triangle's apex."""
+            while stack:
+                e = stack.pop()
+                tw = TW[e]
+                if tw < 0:
+                    continue
+                r = e % 3
+                base = e - r
+                a = V[e]
+                b = V[base + (r + 1) % 3]
+                p = V[base + (r + 2) % 3]
+                r = tw % 3
+                q = V[tw - r + (r + 2) % 3]
+                if incircle(a, b, p, q) > 0:
+                    stack.extend(flip(e))
+
+        t = 0
+        for p in order:
+            # Visibility walk; it terminates on Delaunay triangulations (Edelsbrunner 1990).
+            while True:
+                e0 = 3 * t
+                a, b, c = V[e0], V[e0 + 1], V[e0 + 2]
+                o0 = orient(a, b, p)
+                if o0 < 0:
+                    t = TW[e0] // 3
+                    continue
+                o1 = orient(b, c, p)
+                if o1 < 0:
+                    t = TW[e0 + 1] // 3
+                    continue
+                o2 = orient(c, a, p)
+                if o2 < 0:
+                    t = TW[e0 + 2] // 3
+                    continue
+                break
+            # Split t into (a, b, p), (b, c, p), (c, a, p); the old edges keep their first slots.
+            t1 = len(V) // 3
+            f0, g0 = 3 * t1, 3 * t1 + 3
+            V[e0 + 2] = p
+            V.extend((b, c, p, c, a, p))
+            tw1, tw2 = TW[e0 + 1], TW[e0 + 2]
+            TW[e0 + 1] = f0 + 2
+            TW[e0 + 2] = g0 + 1
+            TW.extend((tw1, g0 + 2, e0 + 1, tw2, e0 + 2, f0 + 1))
+            if tw1 >= 0:
+                TW[tw1] = f0
+            if tw2 >= 0:
+                TW[tw2] = g0
+            stack = [e0, f0, g0]
+            # A point on an edge leaves a zero-area triangle on that edge: flip it away at once.
+            on_edge = e0 if o0 == 0 else f0 if o1 == 0 else g0 if o2 == 0 else -1
+            if on_edge >= 0:
+                stack.remove(on_edge)
+                stack.extend(flip(on_edge))
+            legalize(stack)
+            t = e0 // 3
+
+        self.C = [-1] * len(V)
+        vedge = np.zeros(len(self.X), dtype=np.int64)
+        vedge[np.asarray(V)] = np.arange(len(V))
+        self.vedge = vedge.tolist()
+
+    # -- segment insertion --------------------------------------------------------------------
+
+    def insert_segments(self, segs: np.ndarray, owner: np.ndarray, vowner: np.ndarray, names: _Names) -> None:
+        """Inserts every segment as a constrained edge (raising TriangulationError on conflicts)."""
+        orient, incircle = self.make_predicates()
+        for s in range(len(segs)):
+            self._insert_segment(s, int(segs[s, 0]), int(segs[s, 1]), owner, vowner, names, orient, incircle)
+
+    def _conflict_vertex(self, s: int, v: int, owner, vowner, names: _Names, a: int, b: int):
+        pt = (self.X[v], self.Y[v])
+        if v >= self.n:  # cannot happen: the enclosing triangle is outside every segment
+            raise RuntimeError("internal error: a segment passes through the enclosing triangle")
+        if vowner[v] >= 0 and vowner[v] != owner[s]:
+            return TriangulationError(f"{names.pair(owner[s], vowner[v])} overlap or touch at {_fmt(pt)}")
+        if vowner[v] < 0:
+            return TriangulationError(
+                f"the segment {a}-{b} of object {names(owner[s])} passes exactly through vertex {v} at {_fmt(pt)}"
+            )
+        return TriangulationError(
+            f"object {names(owner[s])} intersects itself: its segment {a}-{b} passes through its vertex {v} at {_fmt(pt)}"
+        )
+
+    def _conflict_segment(self, s: int, s2: int, owner, names: _Names, a: int, b: int):
+        near = _fmt(((self.X[a] + self.X[b]) / 2, (self.Y[a] + self.Y[b]) / 2))
+        if owner[s] != owner[s2]:
+            return TriangulationError(f"{names.pair(owner[s], owner[s2])} overlap or touch near {near}")
+        return TriangulationError(f"object {names(owner[s])} intersects itself near {near}")
+
+    def _insert_segment(self, s, a, b, owner, vowner, names, orient, incircle) -> None:
+        V, TW, C, vedge = self.V, self.TW, self.C, self.vedge
+        # Rotate counter-clockwise around a to find the edge a-b or the triangle (a, u, w) whose
+        # wedge contains the direction of b: u strictly right of a->b, w strictly left.
+        e = start = vedge[a]
+        X, Y = self.X, self.Y
+        ou = None
+        while True:
+            u = V[_nxt(e)]
+            if u == b:
+                C[e] = s
+                C[TW[e]] = s
+                return
+            if ou is None:
+                ou = orient(a, b, u)
+            w = V[_prv(e)]
+            ow = orient(a, b, w)
+            for v, o in ((u, ou), (w, ow)):
+                if o == 0 and v != b and (X[v] - X[a]) * (X[b] - X[a]) + (Y[v] - Y[a]) * (Y[b] - Y[a]) > 0:
+                    # A neighbour collinear with a->b on b's side lies inside the segment, because
+                    # b itself cannot lie inside the edge a-v of a triangulation.
+                    raise self._conflict_vertex(s, v, owner, vowner, names, a, b)
+            if ou < 0 and ow > 0:
+                break
+            e = TW[_prv(e)]
+            ou = ow
+            if e == start or e < 0:
+                raise RuntimeError("internal error: no triangle around a vertex contains the segment")
+        # Walk along a->b collecting the crossed triangles and the two boundary chains.
+        h = _nxt(e)  # u -> w, crossed
+        tris = [e // 3]
+        crossed = []
+        left, right = [w], [u]
+        while True:
+            if C[h] >= 0:
+                raise self._conflict_segment(s, C[h], owner, names, a, b)
+            crossed.append(h)
+            g = TW[h]  # w -> u in the next triangle (w, u, v)
+            tris.append(g // 3)
+            v = V[_prv(g)]
+            if v == b:
+                break
+            o = orient(a, b, v)
+            if o == 0:
+                raise self._conflict_vertex(s, v, owner, vowner, names, a, b)
+            if o > 0:
+                left.append(v)
+                h = _nxt(g)  # u -> v
+            else:
+                right.append(v)
+                h = _prv(g)  # v -> w
+        # The cavity's boundary: every half-edge of the crossed triangles that was not crossed.
+        inside = set(crossed)
+        inside.update(TW[h] for h in crossed)
+        boundary = {}
+        for t in tris:
+            for k in range(3 * t, 3 * t + 3):
+                if k not in inside:
+                    boundary[(V[k], V[_nxt(k)])] = (TW[k], C[k])
+        new_tris: list[tuple[int, int, int]] = []
+        self._triangulate_pseudo_polygon(a, b, left, new_tris, incircle)
+        self._triangulate_pseudo_polygon(b, a, right[::-1], new_tris, incircle)
+        if len(new_tris) != len(tris):
+            raise RuntimeError("internal error: cavity retriangulation changed the triangle count")
+        # Write the new triangles into the freed slots and stitch their twins.
+        slot_of = {}
+        for t, tri in zip(tris, new_tris):
+            for k in range(3):
+                V[3 * t + k] = tri[k]
+                slot_of[(tri[k], tri[(k + 1) % 3])] = 3 * t + k
+        for (x, y), k in slot_of.items():
+            vedge[x] = k
+            twin = slot_of.get((y, x))
+            if twin is not None:
+                TW[k] = twin
+                C[k] = s if (x, y) in ((a, b), (b, a)) else -1
+            else:
+                outer, cons = boundary[(x, y)]
+                TW[k] = outer
+                C[k] = cons
+                if outer >= 0:
+                    TW[outer] = k
+
+    @staticmethod
+    def _triangulate_pseudo_polygon(a: int, b: int, chain: list[int], out: list, incircle) -> None:
+        """CDT of the polygon a, b, chain[-1], ..., chain[0] (chain left of a->b, ordered from a).
+
+        Picks the chain vertex c whose circle with a, b holds no other chain vertex, emits (a, b, c)
+        and recurses (with an explicit stack) on the two sub-chains.
+        """
+        stack = [(a, b, chain)]
+        while stack:
+            a, b, chain = stack.pop()
+            if not chain:
+                continue
+            ci = 0
+            c = chain[0]
+            for i in range(1, len(chain)):
+                if incircle(a, b, c, chain[i]) > 0:
+                    ci, c = i, chain[i]
+            out.append((a, b, c))
+            stack.append((a, c, chain[:ci]))
+            stack.append((c, b, chain[ci + 1 :]))
+
+    # -- region classification ----------------------------------------------------------------
+
+    def components(self, seg_is_closed: list[bool]) -> list[int]:
+        """Labels triangles connected across unconstrained and thin edges; returns label per triangle."""
+        V, TW, C = self.V, self.TW, self.C
+        ntri = len(V) // 3
+        comp = [-1] * ntri
+        label = 0
+        for t0 in range(ntri):
+            if comp[t0] >= 0:
+                continue
+            comp[t0] = label
+            stack = [t0]
+            while stack:
+                t = stack.pop()
+                for k in (3 * t, 3 * t + 1, 3 * t + 2):
+                    tw = TW[k]
+                    if tw < 0:
+                        continue
+                    c = C[k]
+                    if c >= 0 and seg_is_closed[c]:
+                        continue
+                    u = tw // 3
+                    if comp[u] < 0:
+                        comp[u] = label
+                        stack.append(u)
+            label += 1
+        return comp
+
+
+def _classify(mesh: _Mesh, segs, owner, vowner, closed: set[int], container: int, names: _Names) -> np.ndarray:
+    """Returns a boolean air mask over the mesh triangles, raising on misplaced objects."""
+    seg_is_closed = [int(o) in closed for o in owner]
+    comp = np.asarray(mesh.components(seg_is_closed), dtype=np.int64)
+    ncomp = int(comp.max()) + 1
+    V = np.asarray(mesh.V, dtype=np.int64)
+    TW = np.asarray(mesh.TW, dtype=np.int64)
+    C = np.asarray(mesh.C, dtype=np.int64)
+    # Region adjacency across closed-owner segments.
+    is_wall = C >= 0
+    is_wall[is_wall] = np.asarray(seg_is_closed, dtype=bool)[C[is_wall]]
+    walls = np.flatnonzero(is_wall)
+    ca = comp[walls // 3]
+    cb = comp[TW[walls] // 3]
+    wall_owner = owner[C[walls]]
+    adjacency: list[set[int]] = [set() for _ in range(ncomp)]
+    bounding: list[set[int]] = [set() for _ in range(ncomp)]
+    for x, y, o in zip(ca.tolist(), cb.tolist(), wall_owner.tolist()):
+        adjacency[x].add(y)
+        bounding[x].add(o)
+    # Nesting depth: breadth-first from the region touching the enclosing triangle. Loops do not
+    # cross or touch (checked during insertion), so the BFS distance is the number of loops around.
+    outside = int(comp[int(np.flatnonzero(V >= mesh.n)[0]) // 3])
+    depth = [-1] * ncomp
+    depth[outside] = 0
+    frontier = [outside]
+    while frontier:
+        nxt = []
+        for x in frontier:
+            for y in sorted(adjacency[x]):
+                if depth[y] < 0:
+                    depth[y] = depth[x] + 1
+                    nxt.append(y)
+        frontier = nxt
+    for x in range(ncomp):
+        owners = sorted(bounding[x])
+        if depth[x] == 0:
+            others = [o for o in owners if o != container]
+            if others:
+                raise TriangulationError(f"object {names(others[0])} is not inside the container {names(container)}")
+        elif depth[x] % 2 == 0 and len(owners) > 1:
+            raise TriangulationError(f"{names.pair(owners[0], owners[1])} overlap (one lies inside the other)")
+    depth_arr = np.asarray(depth, dtype=np.int64)
+    tri_depth = depth_arr[comp]
+    air = tri_depth % 2 == 1
+    _check_thin_and_loose(mesh, segs, owner, vowner, seg_is_closed, tri_depth, bounding, comp, container, names)
+    return air
+
+
+def _check_thin_and_loose(mesh, segs, owner, vowner, seg_is_closed, tri_depth, bounding, comp, container, names):
+    """Strands, open colliders and loose vertices must lie in the air."""
+    vedge = np.asarray(mesh.vedge[: mesh.n], dtype=np.int64)
+    vdepth = tri_depth[vedge // 3]
+    thin_vertex = np.zeros(mesh.n, dtype=bool)
+    thin = np.flatnonzero(~np.asarray(seg_is_closed, dtype=bool))
+    thin_vertex[segs[thin].reshape(-1)] = True
+    check = thin_vertex | (vowner < 0)
+    bad = np.flatnonzero(check & (vdepth % 2 == 0))
+    if bad.size:
+        v = int(bad[0])
+        what = f"object {names(vowner[v])}" if vowner[v] >= 0 else f"vertex {v}"
+        if vdepth[v] == 0:
+            raise TriangulationError(f"{what} is not inside the container {names(container)}")
+        host = sorted(bounding[int(comp[vedge[v] // 3])])
+        host_name = names(host[0]) if host else "a solid"
+        raise TriangulationError(f"{what} lies inside object {host_name}")
+
+
+def _infer_container(pts, segs, owner, closed: set[int]) -> int:
+    """The closed owner with the largest bounding box (the container must enclose everything)."""
+    best, best_area = -1, -1.0
+    for o in sorted(closed):
+        vs = segs[owner == o].reshape(-1)
+        if vs.size == 0:
+            continue
+        p = pts[vs]
+        ext = p.max(axis=0) - p.min(axis=0)
+        area = float(ext[0] * ext[1])
+        if area > best_area:
+            best, best_area = o, area
+    return best
+
+
+def triangulate_air(
+    points,
+    segments,
+    segment_owner,
+    owner_names,
+    closed_owners,
+    container_owner: int | None = None,
+) -> AirTriangulation:
+    """Builds the 2D air mesh: the CDT of the scene restricted to the air region.
+
+    Args:
+        points: (n, 2) vertices of all objects, colliders and the container (float32 or float64;
+            converted to float64 exactly). They are the mesh vertices; no Steiner points are added.
+        segments: (m, 2) vertex-index pairs, the constrained edges.
+        segment_owner: (m,) owner id of each segment.
+        owner_names: ``owner_names[o]`` names owner ``o`` in error messages.
+        closed_owners: ids of owners whose segments form closed loops bounding a solid (solid objects,
+            closed colliders) plus the container's id; other owners are thin (air on both sides).
+        container_owner: the container's id; by default the closed owner with the largest bounding box.
+
+    Returns:
+        The :class:`AirTriangulation`.
+
+    Raises:
+        TriangulationError: coincident vertices, zero-length or duplicate segments, objects that
+            overlap or touch, self-intersecting or open loops, a segment through a vertex, or an object
+            outside the container.
+    """
+    names = _Names(owner_names)
+    pts, segs, owner = _validate_arrays(points, segments, segment_owner, owner_names)
+    closed = {int(o) for o in closed_owners}
+    container = _infer_container(pts, segs, owner, closed) if container_owner is None else int(container_owner)
+    if container < 0 or container not in closed or not np.any(owner == container):
+        raise TriangulationError("the scene has no closed container boundary")
+    vowner = _check_vertices_and_segments(pts, segs, owner, names, closed)
+
+    mesh = _Mesh(pts)
+    mesh.insert_points(hilbert_order(pts).tolist())
+    mesh.insert_segments(segs, owner, vowner, names)
+    air = _classify(mesh, segs, owner, vowner, closed, container, names)
+    return _extract(mesh, pts, air)
+
+
+def _extract(mesh: _Mesh, pts: np.ndarray, air: np.ndarray) -> AirTriangulation:
+    """Packs the air triangles into arrays and re-checks their orientation exactly."""
+    V = np.asarray(mesh.V, dtype=np.int64).reshape(-1, 3)
+    TW = np.asarray(mesh.TW, dtype=np.int64).reshape(-1, 3)
+    C = np.asarray(mesh.C, dtype=np.int64).reshape(-1, 3)
+    keep = np.flatnonzero(air)
+    new_index = np.full(len(V) + 1, -1, dtype=np.int64)  # slot -1 maps a missing twin to -1
+    new_index[keep] = np.arange(len(keep))
+    tri = V[keep]
+    nbr_tri = np.where(TW[keep] >= 0, TW[keep] // 3, -1)
+    neighbors = new_index[nbr_tri]
+    result = AirTriangulation(
+        points=pts,
+        triangles=tri.astype(np.int32),
+        neighbors=neighbors.astype(np.int32),
+        edge_segment=C[keep].astype(np.int32),
+    )
+    # With exact predicates and valid constraints this cannot fail; it guards against bugs.
+    o = orient2d_many(pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]])
+    if np.any(o <= 0):
+        raise RuntimeError(f"internal error: {int(np.sum(o <= 0))} air triangles are not counter-clockwise")
+    return result

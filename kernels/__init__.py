@@ -1,0 +1,1 @@
+"""Warp kernels and the ``@wp.func`` formulas they share (installed as ``airmesh_warp.kernels``)."""

@@ -1,0 +1,185 @@
+"""Constraint projections of the 2D solver, one kernel per kind of element.
+
+Every kernel serves the three solver modes with one code path:
+
+- ``gs``: launched once per color with ``dim`` = the color's size; ``order[offset + tid]`` names the
+  constraint, corrections are written straight into ``x`` (no two constraints of a color share a particle).
+- ``jacobi``: launched over all constraints with ``accumulate = 1``; corrections are summed into
+  ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas``.
+- ``serial``: launched with ``dim = 1`` and ``serial_count = n``: one thread walks every constraint in
+  turn, the accuracy reference.
+"""
+
+import warp as wp
+
+from .geometry import (
+    air_triangle_c,
+    air_triangle_grad1,
+    air_triangle_grad2,
+    air_triangle_grad3,
+    cross_2d,
+)
+
+
+@wp.func
+def move_particle(
+    i: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32)
+):
+    if accumulate != 0:
+        wp.atomic_add(delta, i, d)
+        wp.atomic_add(count, i, 1)
+    else:
+        x[i] = x[i] + d
+
+
+@wp.func
+def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: float, w3: float, c_min: float):
+    """Step length s along the mass-weighted gradient that lifts C back to exactly c_min.
+
+    Moving p_i by s * w_i * grad_i changes C = (p2-p1)x(p3-p1) by s*S + s^2*Q with S = sum w_i |grad_i|^2:
+    C is quadratic along that line, so we solve the quadratic (stable form) instead of the linearisation,
+    and one projection restores an inverted triangle to c_min exactly. Returns 0 when C >= c_min.
+    """
+    c = air_triangle_c(p1, p2, p3)
+    r = c_min - c
+    if r <= 0.0:
+        return 0.0
+    d1 = air_triangle_grad1(p1, p2, p3) * w1
+    d2 = air_triangle_grad2(p1, p2, p3) * w2
+    d3 = air_triangle_grad3(p1, p2, p3) * w3
+    s_lin = wp.dot(d1, air_triangle_grad1(p1, p2, p3)) + wp.dot(d2, air_triangle_grad2(p1, p2, p3)) + wp.dot(
+        d3, air_triangle_grad3(p1, p2, p3)
+    )
+    if s_lin <= 0.0:
+        return 0.0
+    q = cross_2d(d2 - d1, d3 - d1)
+    disc = s_lin * s_lin + 4.0 * q * r
+    if disc < 0.0:
+        return r / s_lin
+    return 2.0 * r / (s_lin + wp.sqrt(disc))
+
+
+@wp.kernel
+def solve_air_triangles(
+    order: wp.array(dtype=wp.int32),
+    offset: int,
+    serial_count: int,
+    accumulate: int,
+    tris: wp.array(dtype=wp.vec3i),
+    rest_c: wp.array(dtype=wp.float32),
+    min_fraction: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= min_fraction * C_rest."""
+    tid = wp.tid()
+    n = wp.max(serial_count, 1)
+    for k in range(n):
+        e = order[offset + tid + k]
+        t = tris[e]
+        i = t[0]
+        j = t[1]
+        l = t[2]
+        p1 = x[i]
+        p2 = x[j]
+        p3 = x[l]
+        w1 = inv_mass[i]
+        w2 = inv_mass[j]
+        w3 = inv_mass[l]
+        s = air_triangle_step(p1, p2, p3, w1, w2, w3, min_fraction * rest_c[e])
+        if s > 0.0:
+            if w1 > 0.0:
+                move_particle(i, air_triangle_grad1(p1, p2, p3) * (s * w1), accumulate, x, delta, count)
+            if w2 > 0.0:
+                move_particle(j, air_triangle_grad2(p1, p2, p3) * (s * w2), accumulate, x, delta, count)
+            if w3 > 0.0:
+                move_particle(l, air_triangle_grad3(p1, p2, p3) * (s * w3), accumulate, x, delta, count)
+
+
+@wp.kernel
+def solve_distances(
+    order: wp.array(dtype=wp.int32),
+    offset: int,
+    serial_count: int,
+    accumulate: int,
+    pairs: wp.array(dtype=wp.vec2i),
+    rest: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32),
+    inv_dt_sq: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
+    tid = wp.tid()
+    n = wp.max(serial_count, 1)
+    for k in range(n):
+        e = order[offset + tid + k]
+        i = pairs[e][0]
+        j = pairs[e][1]
+        w1 = inv_mass[i]
+        w2 = inv_mass[j]
+        d = x[i] - x[j]
+        length = wp.length(d)
+        alpha = compliance[e] * inv_dt_sq
+        denom = w1 + w2 + alpha
+        if length > 1.0e-12 and denom > 0.0:
+            nrm = d / length
+            dlambda = (rest[e] - length - alpha * lambdas[e]) / denom
+            lambdas[e] = lambdas[e] + dlambda
+            if w1 > 0.0:
+                move_particle(i, nrm * (w1 * dlambda), accumulate, x, delta, count)
+            if w2 > 0.0:
+                move_particle(j, nrm * (-w2 * dlambda), accumulate, x, delta, count)
+
+
+@wp.kernel
+def solve_triangle_areas(
+    order: wp.array(dtype=wp.int32),
+    offset: int,
+    serial_count: int,
+    accumulate: int,
+    tris: wp.array(dtype=wp.vec3i),
+    rest_area: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32),
+    inv_dt_sq: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
+    tid = wp.tid()
+    n = wp.max(serial_count, 1)
+    for k in range(n):
+        e = order[offset + tid + k]
+        t = tris[e]
+        i = t[0]
+        j = t[1]
+        l = t[2]
+        p1 = x[i]
+        p2 = x[j]
+        p3 = x[l]
+        w1 = inv_mass[i]
+        w2 = inv_mass[j]
+        w3 = inv_mass[l]
+        g1 = air_triangle_grad1(p1, p2, p3) * 0.5
+        g2 = air_triangle_grad2(p1, p2, p3) * 0.5
+        g3 = air_triangle_grad3(p1, p2, p3) * 0.5
+        alpha = compliance[e] * inv_dt_sq
+        denom = w1 * wp.dot(g1, g1) + w2 * wp.dot(g2, g2) + w3 * wp.dot(g3, g3) + alpha
+        if denom > 0.0:
+            c = 0.5 * air_triangle_c(p1, p2, p3) - rest_area[e]
+            dlambda = (-c - alpha * lambdas[e]) / denom
+            lambdas[e] = lambdas[e] + dlambda
+            if w1 > 0.0:
+                move_particle(i, g1 * (w1 * dlambda), accumulate, x, delta, count)
+            if w2 > 0.0:
+                move_particle(j, g2 * (w2 * dlambda), accumulate, x, delta, count)
+            if w3 > 0.0:
+                move_particle(l, g3 * (w3 * dlambda), accumulate, x, delta, count)

@@ -1,0 +1,96 @@
+"""Kernels of the PBD loop around the constraint solve: drive, predict, kinematics, velocities."""
+
+import warp as wp
+
+
+@wp.kernel
+def drive_spin(
+    body_start: wp.array(dtype=wp.int32),
+    body_count: wp.array(dtype=wp.int32),
+    omega: wp.array(dtype=wp.float32),
+    strength: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """Scripted driver: pulls a body's velocities toward a rigid spin about its centroid [rad/s].
+
+    The driver acts on velocities only, so the air constraints still decide where particles may go:
+    a locked air mesh stops the body however hard it is driven.
+    """
+    b = wp.tid()
+    start = body_start[b]
+    n = body_count[b]
+    c = wp.vec3(0.0)
+    vc = wp.vec3(0.0)
+    for k in range(n):
+        c += x[start + k]
+        vc += v[start + k]
+    c = c / float(n)
+    vc = vc / float(n)
+    w = omega[b]
+    s = strength[b]
+    for k in range(n):
+        r = x[start + k] - c
+        target = vc + wp.vec3(-w * r[1], w * r[0], 0.0)
+        v[start + k] = v[start + k] + s * (target - v[start + k])
+
+
+@wp.kernel
+def predict_positions(
+    inv_mass: wp.array(dtype=wp.float32),
+    gravity: wp.vec3,
+    damping: float,
+    dt: float,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    x_prev: wp.array(dtype=wp.vec3),
+):
+    """x_prev = x; v += g dt (damped); x += v dt. Kinematic particles (w = 0) keep v."""
+    i = wp.tid()
+    x_prev[i] = x[i]
+    if inv_mass[i] > 0.0:
+        vi = (v[i] + gravity * dt) * wp.max(0.0, 1.0 - damping * dt)
+        v[i] = vi
+        x[i] = x[i] + vi * dt
+
+
+@wp.kernel
+def apply_kinematics(
+    particle: wp.array(dtype=wp.int32),
+    local: wp.array(dtype=wp.vec3),
+    body: wp.array(dtype=wp.int32),
+    xforms: wp.array2d(dtype=wp.transform),
+    substep: int,
+    x: wp.array(dtype=wp.vec3),
+):
+    """Places each scripted particle at its body's transform for this substep."""
+    k = wp.tid()
+    x[particle[k]] = wp.transform_point(xforms[substep, body[k]], local[k])
+
+
+@wp.kernel
+def update_velocities(
+    x: wp.array(dtype=wp.vec3),
+    x_prev: wp.array(dtype=wp.vec3),
+    inv_dt: float,
+    v: wp.array(dtype=wp.vec3),
+):
+    """v = (x - x_prev) / dt: the PBD velocity update."""
+    i = wp.tid()
+    v[i] = (x[i] - x_prev[i]) * inv_dt
+
+
+@wp.kernel
+def apply_jacobi_deltas(
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+    relaxation: float,
+    x: wp.array(dtype=wp.vec3),
+):
+    """Jacobi: x += relaxation * (sum of corrections) / (number of constraints that moved x); then clear."""
+    i = wp.tid()
+    n = count[i]
+    if n > 0:
+        x[i] = x[i] + delta[i] * (relaxation / float(n))
+        delta[i] = wp.vec3(0.0)
+        count[i] = 0

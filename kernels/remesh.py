@@ -1,0 +1,97 @@
+"""Warp kernels of the 2D air-mesh remesher: triangle quality and edge-flip candidates.
+
+Edge layout (kept by ``airmesh_warp.remesh.Remesher``): edge ``e`` has vertices ``(a, b) =
+edge_vertices[e]`` and triangles ``(t0, t1) = edge_triangles[e]`` where ``t0`` holds the half-edge
+a->b, so t0 = (a, b, c) up to rotation, and ``t1`` holds b->a, t1 = (b, a, d); ``t1 = -1`` on the
+boundary. Flipping a-b into c-d rewrites t0 = (c, a, d) and t1 = (d, b, c), both CCW when the quad
+a, d, b, c is strictly convex.
+"""
+
+import warp as wp
+
+from .geometry import triangle_quality
+
+
+@wp.func
+def half_edge_slot(tri: wp.vec3i, a: int, b: int):
+    """Local index i with tri[i] == a and tri[(i+1)%3] == b, or -1."""
+    if tri[0] == a and tri[1] == b:
+        return 0
+    if tri[1] == a and tri[2] == b:
+        return 1
+    if tri[2] == a and tri[0] == b:
+        return 2
+    return -1
+
+
+@wp.kernel
+def compute_triangle_quality(
+    positions: wp.array(dtype=wp.vec3),
+    triangles: wp.array(dtype=wp.vec3i),
+    quality: wp.array(dtype=float),
+):
+    t = wp.tid()
+    tri = triangles[t]
+    quality[t] = triangle_quality(positions[tri[0]], positions[tri[1]], positions[tri[2]])
+
+
+@wp.kernel
+def min_reduce(values: wp.array(dtype=float), result: wp.array(dtype=float)):
+    """result[0] = min(result[0], values[i]); initialise result[0] to a large value first."""
+    i = wp.tid()
+    wp.atomic_min(result, 0, values[i])
+
+
+@wp.kernel
+def mark_flip_candidates(
+    positions: wp.array(dtype=wp.vec3),
+    triangles: wp.array(dtype=wp.vec3i),
+    edge_vertices: wp.array(dtype=wp.vec2i),
+    edge_triangles: wp.array(dtype=wp.vec2i),
+    edge_ids: wp.array(dtype=wp.int32),
+    flip_quality: float,
+    flip_hysteresis: float,
+    flags: wp.array(dtype=wp.int32),
+    gains: wp.array(dtype=float),
+):
+    """For edge ``edge_ids[i]``: flags[i] = 1 when min(q(t0), q(t1)) < flip_quality, the quad is strictly
+    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area) and the min
+    quality after the flip exceeds the min before by more than flip_hysteresis; gains[i] = after - before
+    (0 when not flagged)."""
+    i = wp.tid()
+    e = edge_ids[i]
+    flags[i] = 0
+    gains[i] = 0.0
+    ev = edge_vertices[e]
+    et = edge_triangles[e]
+    if et[0] < 0 or et[1] < 0:
+        return
+    a = ev[0]
+    b = ev[1]
+    tri0 = triangles[et[0]]
+    tri1 = triangles[et[1]]
+    s0 = half_edge_slot(tri0, a, b)
+    s1 = half_edge_slot(tri1, b, a)
+    if s0 < 0 or s1 < 0:
+        return
+    c = tri0[(s0 + 2) % 3]
+    d = tri1[(s1 + 2) % 3]
+    if c == d:
+        return
+    pa = positions[a]
+    pb = positions[b]
+    pc = positions[c]
+    pd = positions[d]
+    q0 = triangle_quality(pa, pb, pc)
+    q1 = triangle_quality(pb, pa, pd)
+    before = wp.min(q0, q1)
+    if before >= flip_quality:
+        return
+    n0 = triangle_quality(pc, pa, pd)
+    n1 = triangle_quality(pd, pb, pc)
+    after = wp.min(n0, n1)
+    if q0 <= 0.0 or q1 <= 0.0 or after <= 0.0:
+        return
+    if after > before + flip_hysteresis:
+        flags[i] = 1
+        gains[i] = after - before

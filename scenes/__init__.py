@@ -1,0 +1,8 @@
+"""Built-in scenes (installed as ``airmesh_warp.scenes``). Each module defines ``SCENE``."""
+
+from __future__ import annotations
+
+from . import box_rotate_2d, mixer_2d, pile_2d, stack_compress_2d
+
+BUILTIN = {m.SCENE.name: m.SCENE for m in (stack_compress_2d, pile_2d, box_rotate_2d, mixer_2d)}
+DEFAULT_SCENE = "pile_2d"

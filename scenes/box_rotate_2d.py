@@ -1,0 +1,40 @@
+"""The seed report's Fig. 2: a dynamic box in a container, turned by a spin driver.
+
+Without remeshing the air triangles between box and walls degenerate and lock the box; with
+remeshing it turns freely.
+"""
+
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.params import Param
+from airmesh_warp.scene import SceneDef
+
+PARAMS = (
+    Param("spin", 3.0, "rad/s", "driven angular velocity of the box"),
+    Param("box_size", 0.5, "m", "side of the box", low=1e-3),
+    Param("container", 1.0, "m", "side of the square container", low=1e-3),
+    Param("drive_strength", 0.3, "", "fraction of the spin error the driver removes per substep", low=0.0, high=1.0),
+    Param("density", 100.0, "kg/m^2", "box density", low=1e-6),
+)
+
+
+def build(p) -> SceneBuilder:
+    b = SceneBuilder("box_rotate_2d")
+    c = p["container"]
+    if p["box_size"] * 0.7072 >= c / 2:
+        from airmesh_warp.errors import InputError
+
+        raise InputError("box_rotate_2d: the box does not fit the container when turned (box_size too large)")
+    b.add_box("box", (c / 2, c / 2), (p["box_size"], p["box_size"]), density=p["density"])
+    b.add_spin_driver("box", p["spin"], p["drive_strength"])
+    b.set_container(0.0, 0.0, c, c)
+    return b
+
+
+SCENE = SceneDef(
+    name="box_rotate_2d",
+    dimension=2,
+    summary="a box turned inside a container: locks without remeshing, turns freely with it",
+    params=PARAMS,
+    build=build,
+    solver_defaults={"frames": 300, "gravity": 0.0, "damping": 0.0},
+)

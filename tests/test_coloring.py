@@ -1,0 +1,159 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from airmesh_warp.coloring import (
+    color_balance,
+    color_constraints,
+    color_groups,
+    constraint_graph_edges,
+    recolor_changed,
+    validate_coloring,
+)
+from airmesh_warp.errors import InputError
+
+
+def grid_triangles(n):
+    idx = np.arange((n + 1) * (n + 1)).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]), (n + 1) ** 2
+
+
+def brute_edges(elements):
+    k = len(elements)
+    out = set()
+    for i in range(k):
+        si = set(int(x) for x in elements[i] if x >= 0)
+        for j in range(i + 1, k):
+            if si & set(int(x) for x in elements[j] if x >= 0):
+                out.add((i, j))
+    return out
+
+
+def test_edges_match_brute_force():
+    rng = np.random.default_rng(1)
+    el = rng.integers(0, 30, size=(60, 3))
+    el[rng.random(el.shape) < 0.1] = -1  # padding
+    edges, high = constraint_graph_edges(el, 30, max_valence=1000)
+    assert high.size == 0
+    assert set(map(tuple, edges.tolist())) == brute_edges(el)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_random_meshes_valid(seed):
+    rng = np.random.default_rng(seed)
+    tris, n = grid_triangles(12)
+    # air triangles plus random distance constraints on the same particles
+    pairs = rng.integers(0, n, size=(150, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    for el in (tris, pairs, rng.integers(0, 40, size=(200, 3))):
+        num = int(el.max()) + 1
+        colors, nc = color_constraints(el, num)
+        assert colors.dtype == np.int32 and colors.shape == (len(el),)
+        assert colors.min() == 0 and colors.max() == nc - 1
+        assert validate_coloring(el, colors)
+
+
+def test_balance_on_grid():
+    tris, n = grid_triangles(20)
+    colors, nc = color_constraints(tris, n, balance_ratio=1.1)
+    assert validate_coloring(tris, colors)
+    assert color_balance(colors, nc) <= 1.15
+    assert nc <= 10
+    unbalanced, nc2 = color_constraints(tris, n, balance_ratio=None)
+    assert validate_coloring(tris, unbalanced)
+
+
+def test_validate_detects_conflict():
+    tris, n = grid_triangles(4)
+    colors, _ = color_constraints(tris, n)
+    bad = colors.copy()
+    # triangles 0 and 16 (same cell) share an edge
+    bad[16] = bad[0]
+    assert not validate_coloring(tris, bad)
+    assert not validate_coloring(tris, -np.ones(len(tris), np.int32))
+
+
+def test_groups():
+    tris, n = grid_triangles(6)
+    colors, nc = color_constraints(tris, n)
+    order, offsets = color_groups(colors, nc)
+    assert offsets[0] == 0 and offsets[-1] == len(tris)
+    assert sorted(order.tolist()) == list(range(len(tris)))
+    for c in range(nc):
+        g = order[offsets[c] : offsets[c + 1]]
+        assert np.all(colors[g] == c)
+        assert np.all(np.diff(g) > 0)
+
+
+def test_high_valence_fan():
+    # 200 triangles around one centre particle: a clique of 200 constraints
+    m = 200
+    el = np.stack([np.zeros(m, int), 1 + np.arange(m), 1 + (np.arange(m) + 1) % m], axis=1)
+    colors, nc = color_constraints(el, m + 1, max_valence=16)
+    assert validate_coloring(el, colors)
+    assert nc == m
+
+
+def test_empty_and_isolated():
+    colors, nc = color_constraints(np.empty((0, 3), int), 5)
+    assert colors.shape == (0,) and nc == 0
+    colors, nc = color_constraints(np.array([[0, 1], [2, 3]]), 4)
+    assert nc == 1 and validate_coloring(np.array([[0, 1], [2, 3]]), colors)
+    with pytest.raises(InputError):
+        color_constraints(np.array([[0, 9]]), 4)
+
+
+def test_recolor_keeps_unchanged_and_is_valid():
+    rng = np.random.default_rng(3)
+    tris, n = grid_triangles(15)
+    colors, nc = color_constraints(tris, n)
+    # rewrite some triangles to random particles (like a remesh would, locally)
+    new = tris.copy()
+    changed = rng.choice(len(tris), 40, replace=False)
+    new[changed] = rng.integers(0, n, size=(40, 3))
+    c2, nc2 = recolor_changed(new, colors, changed, n)
+    assert validate_coloring(new, c2)
+    keep = np.setdiff1d(np.arange(len(tris)), changed)
+    assert np.array_equal(c2[keep], colors[keep])
+    assert nc2 >= nc - 1 and nc2 == c2.max() + 1
+
+
+def test_recolor_matches_sequential_greedy():
+    rng = np.random.default_rng(4)
+    el = rng.integers(0, 25, size=(80, 3))
+    colors, _ = color_constraints(el, 25)
+    changed = np.sort(rng.choice(80, 20, replace=False))
+    c2, _ = recolor_changed(el, colors, changed, 25)
+    ref = colors.copy()
+    ref[changed] = -1
+    for i in changed:
+        used = {int(ref[j]) for j in range(80) if j != i and ref[j] >= 0 and set(el[i]) & set(el[j])}
+        c = 0
+        while c in used:
+            c += 1
+        ref[i] = c
+    assert np.array_equal(c2, ref)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 30),
+    k=st.integers(1, 60),
+    a=st.integers(1, 4),
+    seed=st.integers(0, 2**31 - 1),
+    frac=st.floats(0.0, 1.0),
+)
+def test_incremental_property(n, k, a, seed, frac):
+    rng = np.random.default_rng(seed)
+    el = rng.integers(0, n, size=(k, a))
+    colors, _ = color_constraints(el, n, max_valence=int(rng.integers(2, 10)))
+    assert validate_coloring(el, colors)
+    changed = np.flatnonzero(rng.random(k) < frac)
+    el2 = el.copy()
+    el2[changed] = rng.integers(0, n, size=(changed.size, a))
+    c2, nc2 = recolor_changed(el2, colors, changed, n)
+    assert validate_coloring(el2, c2)
+    unchanged = np.setdiff1d(np.arange(k), changed)
+    assert np.array_equal(c2[unchanged], colors[unchanged])

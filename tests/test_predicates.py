@@ -1,0 +1,162 @@
+"""Exact predicates against Fraction arithmetic on random and near-degenerate inputs."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from airmesh_warp.predicates import (
+    incircle,
+    incircle_exact,
+    incircle_many,
+    orient2d,
+    orient2d_exact,
+    orient2d_many,
+)
+
+
+def _sign(v):
+    return (v > 0) - (v < 0)
+
+
+def ref_orient(a, b, c):
+    ax, ay, bx, by, cx, cy = (Fraction(float(v)) for v in (*a, *b, *c))
+    return _sign((ax - cx) * (by - cy) - (ay - cy) * (bx - cx))
+
+
+def ref_incircle(a, b, c, d):
+    ax, ay, bx, by, cx, cy, dx, dy = (Fraction(float(v)) for v in (*a, *b, *c, *d))
+    m = [(ax - dx, ay - dy), (bx - dx, by - dy), (cx - dx, cy - dy)]
+    rows = [(x, y, x * x + y * y) for x, y in m]
+    (a1, a2, a3), (b1, b2, b3), (c1, c2, c3) = rows
+    det = a1 * (b2 * c3 - b3 * c2) - a2 * (b1 * c3 - b3 * c1) + a3 * (b1 * c2 - b2 * c1)
+    return _sign(det)
+
+
+def _near_collinear(rng, k):
+    """Points on a line, each coordinate nudged by a few ulps (the classic filter killer)."""
+    a = rng.uniform(-10, 10, 2)
+    b = rng.uniform(-10, 10, 2)
+    t = rng.uniform(-1, 2, (k, 3))
+    pts = a + t[..., None] * (b - a)
+    ulps = rng.integers(-2, 3, pts.shape)
+    return np.nextafter(pts, np.where(ulps > 0, np.inf, -np.inf)) * (ulps != 0) + pts * (ulps == 0)
+
+
+def _near_cocircular(rng, k):
+    c = rng.uniform(-5, 5, 2)
+    r = rng.uniform(0.1, 10)
+    ang = rng.uniform(0, 2 * np.pi, (k, 4))
+    pts = c + r * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    ulps = rng.integers(-1, 2, pts.shape)
+    return np.where(ulps > 0, np.nextafter(pts, np.inf), np.where(ulps < 0, np.nextafter(pts, -np.inf), pts))
+
+
+def test_orient_random_and_near_collinear():
+    rng = np.random.default_rng(1)
+    cases = list(rng.uniform(-1, 1, (300, 3, 2))) + list(_near_collinear(rng, 1500))
+    # Exactly collinear triples (dyadic steps along lines with small integer slopes), then nudged.
+    for _ in range(300):
+        base = rng.integers(-50, 50, 2) * 0.125
+        step = rng.integers(-5, 6, 2) * 0.25
+        tri = np.array([base + k * step for k in rng.integers(-4, 5, 3)])
+        cases.append(tri)
+        cases.append(np.nextafter(tri, tri + np.array([[0, 0], [0, 0], [0, 1]])))
+    for a, b, c in cases:
+        ref = ref_orient(a, b, c)
+        assert orient2d(a, b, c) == ref
+        assert orient2d_exact(a, b, c) == ref
+    arr = np.asarray(cases)
+    many = orient2d_many(arr[:, 0], arr[:, 1], arr[:, 2])
+    assert many.dtype == np.int8
+    assert many.tolist() == [ref_orient(*c) for c in cases]
+    # The nudged cases must actually exercise all three signs.
+    assert set(many.tolist()) == {-1, 0, 1}
+
+
+def test_orient_exactly_collinear_and_grid():
+    for a, b, c in [((0, 0), (1, 1), (2, 2)), ((0.1, 0.1), (0.2, 0.2), (0.3, 0.3)), ((0.5, 0.5), (12, 12), (24, 24))]:
+        assert orient2d(a, b, c) == ref_orient(a, b, c)
+    # 0.1, 0.2, 0.3 are not exactly collinear in binary; the filter must not pretend they are.
+    assert orient2d((0.1, 0.1), (0.2, 0.2), (0.3, 0.3)) == ref_orient((0.1, 0.1), (0.2, 0.2), (0.3, 0.3))
+    g = [(x * 0.1, y * 0.1) for x in range(4) for y in range(4)]
+    for a in g[:6]:
+        for b in g:
+            for c in g[::3]:
+                assert orient2d(a, b, c) == ref_orient(a, b, c)
+    assert orient2d((0, 0), (1, 0), (0, 1)) == 1
+    assert orient2d((0, 0), (0, 1), (1, 0)) == -1
+
+
+def test_incircle_random_and_near_cocircular():
+    rng = np.random.default_rng(2)
+    cases = list(rng.uniform(-1, 1, (300, 4, 2))) + list(_near_cocircular(rng, 1000))
+    for a, b, c, d in cases:
+        ref = ref_incircle(a, b, c, d)
+        assert incircle(a, b, c, d) == ref
+        assert incircle_exact(a, b, c, d) == ref
+    arr = np.asarray(cases)
+    many = incircle_many(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
+    assert many.tolist() == [ref_incircle(*c) for c in cases]
+
+
+def test_incircle_cocircular_grid():
+    # Corners of grid squares are exactly co-circular; scaled by 0.1 they are not exactly so.
+    for s in (1.0, 0.1, 1e-3, 3.0):
+        sq = [(0, 0), (s, 0), (s, s), (0, s)]
+        assert incircle(*sq) == ref_incircle(*sq)
+    assert incircle((0, 0), (1, 0), (1, 1), (0, 1)) == 0
+    assert incircle((0, 0), (1, 0), (0, 1), (0.25, 0.25)) == 1
+    assert incircle((0, 0), (1, 0), (0, 1), (2, 2)) == -1
+    g = [(x * 0.5, y * 0.5) for x in range(4) for y in range(4)]
+    rng = np.random.default_rng(3)
+    idx = rng.integers(0, len(g), (500, 4))
+    arr = np.asarray(g)[idx]
+    many = incircle_many(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
+    assert many.tolist() == [ref_incircle(*c) for c in arr]
+    assert 0 in many.tolist()
+
+
+def test_float32_and_extreme_magnitudes():
+    a32 = np.array([0.1, 0.1], dtype=np.float32)
+    b32 = np.array([0.3, 0.3], dtype=np.float32)
+    c32 = np.array([0.7, 0.7], dtype=np.float32)
+    assert orient2d(a32, b32, c32) == ref_orient(a32.astype(float), b32.astype(float), c32.astype(float))
+    # Tiny and huge coordinates bypass the filter (underflow/overflow) and stay exact.
+    for s in (1e-300, 1e-160, 1e150, 1e300):
+        pts = [(0, 0), (s, 0), (s, s), (0, s)]
+        assert orient2d(pts[0], pts[1], pts[2]) == 1
+        assert incircle(*pts) == 0
+        assert incircle(pts[0], pts[1], pts[2], (s / 2, s / 2)) == 1
+    tiny = [(5e-324, 0.0), (0.0, 5e-324), (1e-320, 1e-320)]
+    assert orient2d(*tiny) == ref_orient(*tiny)
+
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+point = st.tuples(finite, finite)
+
+
+@settings(max_examples=300, deadline=None)
+@given(point, point, point, point)
+def test_hypothesis_against_fractions(a, b, c, d):
+    assert orient2d(a, b, c) == ref_orient(a, b, c)
+    assert incircle(a, b, c, d) == ref_incircle(a, b, c, d)
+
+
+@settings(max_examples=200, deadline=None)
+@given(point, point, st.floats(min_value=-2, max_value=3), st.integers(-3, 3), st.integers(-3, 3))
+def test_hypothesis_near_collinear(a, b, t, ux, uy):
+    c = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
+    for k, u in ((0, ux), (1, uy)):
+        for _ in range(abs(u)):
+            c[k] = float(np.nextafter(c[k], np.inf if u > 0 else -np.inf))
+    assert orient2d(a, b, c) == ref_orient(a, b, c)
+
+
+@pytest.mark.parametrize("shape", [(0, 2), (5, 2)])
+def test_many_shapes(shape):
+    z = np.zeros(shape)
+    assert orient2d_many(z, z, z).shape == (shape[0],)
+    assert incircle_many(z, z, z, z).shape == (shape[0],)
