@@ -112,9 +112,10 @@ def _cmd_run(args) -> int:
     wp.config.quiet = True
     t0 = time.perf_counter()
     sim = Simulation(scene, values, device=device)
+    objects, colliders = sim_prims(sim)
     writer = StageWriter(
         out, fps=values["fps"], scene_name=scene.name, dimension=scene.dimension, parameters=values,
-        objects=sim_prims(sim)[0], colliders=sim_prims(sim)[1], write_air=not args.no_air, version=__version__,
+        objects=objects, colliders=colliders, write_air=not args.no_air, version=__version__,
     )
     progress = _Progress(values["frames"], not args.quiet)
 

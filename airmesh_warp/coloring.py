@@ -145,14 +145,20 @@ def _repair_high_valence(elements, colors, high, num_particles):
     return new
 
 
+def recolor_priority(ids) -> np.ndarray:
+    """Order key of recolor_changed (smaller first): a bijective multiplicative hash of the id."""
+    return (np.asarray(ids, dtype=np.uint64) * np.uint64(2654435761)) & np.uint64(0xFFFFFFFF)
+
+
 def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[np.ndarray, int]:
     """Recolors the constraints ``changed_ids`` (whose particles changed), keeping every other color.
 
     Each changed constraint gets the smallest color not used by any of its neighbours (a new color
     when all are taken). The changed constraints are colored in deterministic parallel rounds
-    (Jones-Plassmann with the constraint id as priority: a changed constraint is colored once no
-    uncolored changed neighbour has a smaller id), which gives the same result as coloring them one
-    by one in id order. Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
+    (Jones-Plassmann: a changed constraint is colored once no uncolored changed neighbour has a
+    higher ``recolor_priority``), which gives the same result as coloring them one by one in priority
+    order; the priority is a hash of the id, so neighbouring ids do not form long chains of rounds.
+    Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
     """
     elements = _check_elements(elements, num_particles)
     k = elements.shape[0]
@@ -198,20 +204,28 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
 
     colors[changed] = -1
     nbr_changed = is_changed[nbr]
+    prio = np.zeros(k, np.uint64)
+    prio[changed] = recolor_priority(changed)
     pending = np.ones(changed.size, bool)
+    src_prio = prio[changed[src]]
     while pending.any():
-        # Blocked: a pending changed neighbour with a smaller id.
-        blocking = nbr_changed & (colors[nbr] < 0) & (nbr < changed[src]) & pending[src]
+        # Blocked: a pending changed neighbour that comes first.
+        blocking = nbr_changed & (colors[nbr] < 0) & (prio[nbr] < src_prio)
         blocked = np.zeros(changed.size, bool)
         blocked[src[blocking]] = True
         ready = pending & ~blocked
+        rows = np.flatnonzero(ready)
+        rowpos = np.full(changed.size, -1, np.int64)
+        rowpos[rows] = np.arange(rows.size)
         width = int(colors.max()) + 2
-        used = np.zeros((changed.size, width), bool)
+        used = np.zeros((rows.size, width), bool)
         m = ready[src] & (colors[nbr] >= 0)
-        used[src[m], colors[nbr[m]]] = True
-        rows = np.nonzero(ready)[0]
-        colors[changed[rows]] = np.argmin(used[rows], axis=1).astype(np.int32)
+        used[rowpos[src[m]], colors[nbr[m]]] = True
+        colors[changed[rows]] = np.argmin(used, axis=1).astype(np.int32)
         pending &= ~ready
+        # Only the pairs of still pending constraints matter from here on.
+        keep = pending[src]
+        src, nbr, nbr_changed, src_prio = src[keep], nbr[keep], nbr_changed[keep], src_prio[keep]
     return colors, int(colors.max()) + 1
 
 

@@ -108,10 +108,12 @@ def _pairs_within_groups(sorted_vals: np.ndarray, keys_sorted: np.ndarray):
 def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
     """Conservative candidate pairs ``(i, j)``, ``i != j``, possibly repeated, in any order."""
     m = len(seg)
-    if float(np.max(np.abs(xy), initial=0.0)) > 1e300:
-        # Keep differences finite. Scaling by a power of two is monotone (exact unless it
-        # underflows), so bounding-box overlaps are preserved: still conservative.
-        xy = np.ldexp(xy, -64)
+    maxabs = float(np.max(np.abs(xy), initial=0.0))
+    if maxabs > 0.0:
+        # Normalise to |x| < 1 so that differences stay finite and cell sizes normal. Scaling by
+        # a power of two is monotone (exact unless it underflows), so bounding-box overlaps are
+        # preserved: the broad phase stays conservative.
+        xy = np.ldexp(xy, -int(np.frexp(maxabs)[1]))
     a = xy[seg[:, 0]]
     b = xy[seg[:, 1]]
     lo = np.minimum(a, b)
@@ -125,7 +127,7 @@ def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
     h = float(np.percentile(positive, 90)) if positive.size else 0.0
     if not np.isfinite(h) or h <= 0.0:
         h = span if np.isfinite(span) and span > 0 else 1.0
-    h = max(h, span / _MAX_CELLS_PER_AXIS)
+    h = max(h, span / _MAX_CELLS_PER_AXIS, 2.0**-900)
     # Keep the number of pieces bounded (a few very long segments are fine; many are too).
     for _ in range(2200):
         with np.errstate(over="ignore", invalid="ignore"):
@@ -156,10 +158,10 @@ def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
 
     # Monotone cell-index map: floor((x - x0) / h) is monotone in x in floating point, so two
     # overlapping boxes always share a cell.
-    clo = np.floor((box_lo - dom_lo) * (1.0 / h)).astype(np.int64)
-    chi = np.floor((box_hi - dom_lo) * (1.0 / h)).astype(np.int64)
-    np.clip(clo, -1, _MAX_CELLS_PER_AXIS + 1, out=clo)
-    np.clip(chi, -1, _MAX_CELLS_PER_AXIS + 1, out=chi)
+    inv_h = 1.0 / h
+    lim = float(_MAX_CELLS_PER_AXIS + 1)
+    clo = np.clip(np.floor((box_lo - dom_lo) * inv_h), -1.0, lim).astype(np.int64)
+    chi = np.clip(np.floor((box_hi - dom_lo) * inv_h), -1.0, lim).astype(np.int64)
     ncx = chi[:, 0] - clo[:, 0] + 1
     ncy = chi[:, 1] - clo[:, 1] + 1
     base_x = int(clo[:, 0].min())
@@ -215,9 +217,9 @@ def _exact_int(v: float) -> int:
 
 def _orient_filtered(p, q, r):
     """Sign of orient(p, q, r) per row: (+1, 0, -1) where certain, and an 'undecided' mask."""
-    left = (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1])
-    right = (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        left = (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1])
+        right = (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
         det = left - right
         bound = _ERRBOUND_A * (np.abs(left) + np.abs(right)) + _TINY
         pos = det > bound

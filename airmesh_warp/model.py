@@ -27,6 +27,7 @@ class ConstraintSet:
     lambdas: wp.array | None
     order: wp.array
     offsets: list[int]
+    natural: wp.array | None = None  # 0..k-1: the serial reference walks constraints in id order
 
     @property
     def count(self) -> int:
@@ -117,6 +118,7 @@ def _constraint_set(elements, rest, compliance, num_particles, device, with_lamb
         lambdas=wp.zeros(len(elements), dtype=wp.float32, device=device) if with_lambdas else None,
         order=wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device),
         offsets=[int(o) for o in offsets],
+        natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
     )
 
 
@@ -153,7 +155,12 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     closed_owners = [k for k, (_, _, closed) in enumerate(owners) if closed]
     thin_owners = [k for k, (_, _, closed) in enumerate(owners) if not closed]
 
-    air_tris = triangulate_air(x[:, :2], segments, segment_owner, owner_names, closed_owners).triangles
+    # Only boundary vertices take part in the air mesh: interior particles of a body (a blob's centre) lie
+    # inside a solid, where there is no air.
+    used = np.unique(segments)
+    local = np.full(n, -1, dtype=np.int64)
+    local[used] = np.arange(len(used))
+    air_tris = used[triangulate_air(x[used, :2], local[segments], segment_owner, owner_names, closed_owners).triangles]
     rest_c = _signed_double_area(x, air_tris)
     if len(air_tris) == 0 or np.any(rest_c <= 0.0):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")

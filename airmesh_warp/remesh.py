@@ -17,10 +17,13 @@ import warp as wp
 from .errors import InputError
 from .kernels import remesh as kr
 
-# Defaults chosen by benchmarks/bench_remesh.py (see the report there): flips start once a triangle's
-# quality drops below 0.5 and must raise the pair's min quality by more than 0.02.
-DEFAULT_FLIP_QUALITY = 0.5
-DEFAULT_FLIP_HYSTERESIS = 0.02
+# Defaults chosen with the parameter sweep of benchmarks/bench_remesh.py: a pair is flipped once its
+# min quality drops below 0.8 and the flip raises it by more than 0.01. Up to 0.8 the threshold itself
+# prevents flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter.
+# The hysteresis is absolute, so it must stay small: 0.02 and more block the small but needed gains
+# of very thin pairs, which then invert under further motion.
+DEFAULT_FLIP_QUALITY = 0.8
+DEFAULT_FLIP_HYSTERESIS = 0.01
 DEFAULT_MAX_ROUNDS = 16
 
 _QUALITY_SCALE = 4.0 * np.sqrt(3.0)

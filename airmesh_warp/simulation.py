@@ -153,18 +153,12 @@ class Simulation:
             return 0, result.milliseconds
         t0 = time.perf_counter()
         air = self.model.air
-        changed = np.asarray(result.changed_triangles, dtype=np.int64)
         tris = self.remesher.triangles.astype(np.int32)
-        # The flipped pair shares the quad's rest area: each new triangle gets the mean rest of the changed ones
-        # that it replaced, so that the minimum areas stay on the scale of the original air elements.
+        # A flip replaces two triangles by two others over the same quad: both new ones get the pair's mean
+        # rest value, so that the minimum areas stay on the scale of the original air elements.
         rest = air.rest.numpy()
-        if hasattr(result, "pairs") and result.pairs is not None and len(result.pairs):
-            pairs = np.asarray(result.pairs)
-            mean = 0.5 * (rest[pairs[:, 0]] + rest[pairs[:, 1]])
-            rest[pairs[:, 0]] = mean
-            rest[pairs[:, 1]] = mean
-        else:
-            rest[changed] = rest[changed].mean()
+        for t0, t1 in result.flip_pairs:
+            rest[t0] = rest[t1] = 0.5 * (rest[t0] + rest[t1])
         air.elements = tris
         air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
         air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))

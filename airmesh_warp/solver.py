@@ -28,7 +28,8 @@ SOLVER_MODES = ("gs", "jacobi", "serial")
 @dataclass
 class SolverSettings:
     """mode: gs | jacobi | serial; relaxation: Jacobi over-relaxation factor; gravity [m/s^2] along y;
-    damping [1/s]; use_graph: capture the substep loop as a CUDA graph on CUDA devices."""
+    damping [1/s]; use_graph: capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU graph
+    on the CPU, which cuts the per-launch overhead from microseconds to a fraction of one)."""
 
     mode: str = "gs"
     iterations: int = 4
@@ -82,7 +83,12 @@ class Solver:
         """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
         dev = self.model.device
         outs = [x, self._delta, self._count]
-        head_args = lambda offset, serial, acc: [cs.order, offset, serial, acc, cs.elements_wp, cs.rest, *extra_inputs]
+        def head_args(offset, serial, acc):
+            # Colored order for gs; the serial reference walks constraints in id order, which differs from
+            # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
+            order = cs.natural if serial else cs.order
+            return [order, offset, serial, acc, cs.elements_wp, cs.rest, *extra_inputs]
+
         tail = [lambdas] if lambdas is not None else []
         mode = self.settings.mode
         if mode == "gs":
@@ -137,9 +143,9 @@ class Solver:
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
-        """Runs substeps first..first+substeps-1 of the uploaded transforms; on CUDA as one graph."""
+        """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""
         dev = self.model.device
-        if dev.is_cuda and self.settings.use_graph:
+        if self.settings.use_graph:
             key = (id(state.x), dt, substeps, first)
             graph = self._graphs.get(key)
             if graph is None:

@@ -209,6 +209,15 @@ def hilbert_order(pts: np.ndarray, bits: int = 16) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 
 
+def _same_direction(ux: float, uy: float, vx: float, vy: float) -> bool:
+    """For collinear non-zero vectors u, v: whether they point the same way.
+
+    Compares signs only (float subtraction preserves the sign exactly), so no rounding or underflow
+    can make it wrong.
+    """
+    return (ux > 0) - (ux < 0) == (vx > 0) - (vx < 0) and (uy > 0) - (uy < 0) == (vy > 0) - (vy < 0)
+
+
 def _nxt(e: int) -> int:
     return e - 2 if e % 3 == 2 else e + 1
 
@@ -227,7 +236,7 @@ class _Mesh:
         extent = float(np.max(pts.max(axis=0) - lo))
         # Enclosing triangle on a power-of-two grid, so its coordinates are exact and far enough
         # out that every input point is strictly inside: the box [x0, x0 + 2M]^2 holds the points.
-        m = 2.0 ** np.ceil(np.log2(max(extent, 2.0**-900)))
+        m = float(2.0 ** np.ceil(np.log2(max(extent, 2.0**-900))))
         x0 = float(np.floor(lo[0] / m) * m)
         y0 = float(np.floor(lo[1] / m) * m)
         sup = [(x0 - 4 * m, y0 - 4 * m), (x0 + 12 * m, y0 - 4 * m), (x0 - 4 * m, y0 + 12 * m)]
@@ -461,7 +470,7 @@ class _Mesh:
             w = V[_prv(e)]
             ow = orient(a, b, w)
             for v, o in ((u, ou), (w, ow)):
-                if o == 0 and v != b and (X[v] - X[a]) * (X[b] - X[a]) + (Y[v] - Y[a]) * (Y[b] - Y[a]) > 0:
+                if o == 0 and v != b and _same_direction(X[v] - X[a], Y[v] - Y[a], X[b] - X[a], Y[b] - Y[a]):
                     # A neighbour collinear with a->b on b's side lies inside the segment, because
                     # b itself cannot lie inside the edge a-v of a triangulation.
                     raise self._conflict_vertex(s, v, owner, vowner, names, a, b)
@@ -646,7 +655,10 @@ def _check_thin_and_loose(mesh, segs, owner, vowner, seg_is_closed, tri_depth, b
 
 
 def _infer_container(pts, segs, owner, closed: set[int]) -> int:
-    """The closed owner with the largest bounding box (the container must enclose everything)."""
+    """The closed owner with the largest bounding box (the container must enclose everything).
+
+    The box is measured by width + height, which cannot overflow and is largest for an enclosing box.
+    """
     best, best_area = -1, -1.0
     for o in sorted(closed):
         vs = segs[owner == o].reshape(-1)
@@ -654,7 +666,7 @@ def _infer_container(pts, segs, owner, closed: set[int]) -> int:
             continue
         p = pts[vs]
         ext = p.max(axis=0) - p.min(axis=0)
-        area = float(ext[0] * ext[1])
+        area = float(ext[0]) + float(ext[1])
         if area > best_area:
             best, best_area = o, area
     return best

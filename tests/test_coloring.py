@@ -9,6 +9,7 @@ from airmesh_warp.coloring import (
     color_groups,
     constraint_graph_edges,
     recolor_changed,
+    recolor_priority,
     validate_coloring,
 )
 from airmesh_warp.errors import InputError
@@ -128,7 +129,7 @@ def test_recolor_matches_sequential_greedy():
     c2, _ = recolor_changed(el, colors, changed, 25)
     ref = colors.copy()
     ref[changed] = -1
-    for i in changed:
+    for i in changed[np.argsort(recolor_priority(changed))]:
         used = {int(ref[j]) for j in range(80) if j != i and ref[j] >= 0 and set(el[i]) & set(el[j])}
         c = 0
         while c in used:

@@ -25,10 +25,10 @@ def grid_mesh(n, rng=None, jitter=0.0):
     return np.concatenate([t1, t2]).astype(np.int32), p
 
 
-def to_device(p2):
+def to_device(p2, device=DEVICE):
     p3 = np.zeros((p2.shape[0], 3), np.float32)
     p3[:, :2] = p2
-    return wp.array(p3, dtype=wp.vec3, device=DEVICE)
+    return wp.array(p3, dtype=wp.vec3, device=device)
 
 
 def edge_set(tris):
@@ -53,16 +53,16 @@ def shear(p, s):
     return q
 
 
-def test_sheared_grid_improves():
+def test_sheared_grid_improves(device):
     tris, p0 = grid_mesh(12)
     p = float32_points(shear(p0, 2.5))
     # a constrained polyline along row 6 and a column segment
     row = np.arange(6 * 13, 7 * 13)
     cons = np.stack([row[:-1], row[1:]], 1)
     assert not validate_triangulation(p, tris, cons)
-    r = Remesher(tris, cons, device=DEVICE)
+    r = Remesher(tris, cons, device=device)
     q_before = qualities(p, tris).min()
-    res = r.remesh(to_device(p))
+    res = r.remesh(to_device(p, device))
     assert res.flips > 0 and res.rounds >= 1
     assert r.validate(p) == []
     assert validate_triangulation(p, r.triangles, cons) == []
@@ -73,7 +73,7 @@ def test_sheared_grid_improves():
     assert set(changed.tolist()) <= set(res.changed_triangles.tolist())
     assert np.array_equal(r.triangles_device.numpy(), r.triangles)
     # Converged: a second call flips nothing.
-    again = r.remesh(to_device(p))
+    again = r.remesh(to_device(p, device))
     assert again.flips == 0 and again.changed_triangles.size == 0
 
 
@@ -108,21 +108,22 @@ def test_rotated_core_twist():
     assert res.flips > 0 and res.min_quality > q0
 
 
-def test_kernel_flags_match_reference():
+def test_kernel_flags_match_reference(device):
     rng = np.random.default_rng(5)
     tris, p0 = grid_mesh(8, rng=rng, jitter=0.2)
     p = float32_points(shear(p0, 1.3))
     fq, hy = 0.45, 0.01
-    r = Remesher(tris, None, device=DEVICE, flip_quality=fq, flip_hysteresis=hy)
+    r = Remesher(tris, None, device=device, flip_quality=fq, flip_hysteresis=hy)
     ids = np.flatnonzero(r.candidate).astype(np.int32)
-    flags = wp.empty(ids.size, dtype=wp.int32, device=DEVICE)
-    gains = wp.empty(ids.size, dtype=float, device=DEVICE)
+    flags = wp.empty(ids.size, dtype=wp.int32, device=device)
+    gains = wp.empty(ids.size, dtype=float, device=device)
+    ids_dev = wp.array(ids, dtype=wp.int32, device=device)
     wp.launch(
         kr.mark_flip_candidates,
         dim=ids.size,
-        inputs=[to_device(p), r.triangles_device, r._ev_dev, r._et_dev, wp.array(ids, dtype=wp.int32, device=DEVICE), fq, hy],
+        inputs=[to_device(p, device), r.triangles_device, r._ev_dev, r._et_dev, ids_dev, fq, hy],
         outputs=[flags, gains],
-        device=DEVICE,
+        device=device,
     )
     a, b, c, d, *_ = r._quads(ids.astype(np.int64))
     before = np.minimum(_quality64(p[a], p[b], p[c]), _quality64(p[b], p[a], p[d]))
