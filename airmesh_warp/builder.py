@@ -67,6 +67,25 @@ def _loop_segments(start: int, count: int) -> np.ndarray:
     return np.stack([start + i, start + (i + 1) % count], axis=1)
 
 
+def _subdivide(points: np.ndarray, spacing: float | None, closed: bool) -> np.ndarray:
+    """Inserts points along each edge so that no piece is longer than ``spacing``.
+
+    Long collider edges make fans of sliver air triangles that invert at the slightest tilt of what
+    they press on; vertices at the spacing of the objects keep the air elements between them regular.
+    """
+    if not spacing:
+        return points
+    out = []
+    n = len(points)
+    for k in range(n if closed else n - 1):
+        a, b = points[k], points[(k + 1) % n]
+        pieces = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing - 1e-9)))
+        out.extend(a + (b - a) * s / pieces for s in range(pieces))
+    if not closed:
+        out.append(points[-1])
+    return np.array(out)
+
+
 def _polygon_area(points: np.ndarray) -> float:
     x, y = points[:, 0], points[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
@@ -254,11 +273,15 @@ class SceneBuilder:
 
     # -- colliders -------------------------------------------------------------------------------
 
-    def add_collider(self, name, points, closed=True, motion: Motion | None = None, pivot=None) -> ColliderInfo:
+    def add_collider(self, name, points, closed=True, motion: Motion | None = None, pivot=None, spacing=None) -> ColliderInfo:
         """Kinematic geometry: a closed counter-clockwise polygon or an open polyline, optionally moved by
-        ``motion(t) -> ((dx, dy, dz), angle)`` about ``pivot`` (default: its centroid)."""
+        ``motion(t) -> ((dx, dy, dz), angle)`` about ``pivot`` (default: its centroid). ``spacing`` [m]
+        subdivides its edges."""
         self._check_name(name)
         points = np.asarray(points, dtype=np.float64)
+        if pivot is None:
+            pivot = tuple(points.mean(axis=0)) + (0.0,)
+        points = _subdivide(points, spacing, closed)
         n = len(points)
         if closed and (n < 3 or _polygon_area(points) <= 0.0):
             raise InputError(f"collider '{name}': a closed collider needs 3+ points counter-clockwise")
@@ -270,8 +293,6 @@ class SceneBuilder:
         else:
             boundary = np.stack([start + np.arange(n - 1), start + np.arange(1, n)], axis=1)
             faces, curve = None, np.arange(n)
-        if pivot is None:
-            pivot = tuple(points.mean(axis=0)) + (0.0,)
         col = ColliderInfo(name, start, n, boundary, closed, faces, curve, motion, tuple(float(p) for p in pivot))
         self.colliders.append(col)
         return col
@@ -283,15 +304,9 @@ class SceneBuilder:
             raise InputError(f"scene '{self.name}': the container is set twice")
         if not (x1 > x0 and y1 > y0):
             raise InputError(f"scene '{self.name}': the container needs x1 > x0 and y1 > y0")
-        corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-        loop = []
-        for k in range(4):
-            a, b = np.array(corners[k]), np.array(corners[(k + 1) % 4])
-            pieces = 1 if not spacing else max(1, int(round(np.linalg.norm(b - a) / spacing)))
-            for s in range(pieces):
-                loop.append(a + (b - a) * s / pieces)
         self._check_name(name)
-        start = self._add_particles(np.array(loop), 0.0)
+        loop = _subdivide(np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], dtype=np.float64), spacing, True)
+        start = self._add_particles(loop, 0.0)
         col = ColliderInfo(name, start, len(loop), _loop_segments(start, len(loop)), True, is_container=True)
         # The container is an inside-out boundary: USD shows it as its wall polyline.
         col.curve = np.append(np.arange(len(loop)), 0)

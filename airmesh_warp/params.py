@@ -68,6 +68,7 @@ SOLVER_PARAMS = (
     Param("substeps", 8, "", "PBD substeps per frame", low=1, high=10000),
     Param("iterations", 4, "", "solver iterations per substep", low=1, high=10000),
     Param("solver", "gs", "", "gs (graph-colored Gauss-Seidel), jacobi, or serial (reference)", choices=("gs", "jacobi", "serial")),
+    Param("air_passes", 2, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000),
     Param("relaxation", 1.0, "", "Jacobi over-relaxation factor", low=0.01, high=2.0),
     Param("gravity", -9.81, "m/s^2", "gravity along y"),
     Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),

@@ -77,7 +77,7 @@ class Simulation:
             self.model,
             SolverSettings(
                 mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
-                gravity=values["gravity"], damping=values["damping"],
+                gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
             ),
         )
         self.state = self.model.state()

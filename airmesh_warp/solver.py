@@ -37,6 +37,7 @@ class SolverSettings:
     gravity: float = -9.81
     damping: float = 0.0
     use_graph: bool = True
+    air_passes: int = 1
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -140,6 +141,11 @@ class Solver:
                 cs.lambdas.zero_()
         for _ in range(s.iterations):
             self._iterate(state.x, dt)
+        # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
+        # after the iterations, the objects stay slightly deformed rather than passing through each other.
+        for _ in range(s.air_passes):
+            self._project(ck.solve_air_triangles, m.air, [m.min_area_fraction], None, state.x)
+            self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:

@@ -3,7 +3,9 @@
     python benchmarks/bench_remesh.py [--device cpu] [--quick]
 
 Part 1: a jittered grid triangulation (random diagonals) of ~1k / 10k / 100k triangles is sheared by
-1.5 so that most edges want to flip; one remesh call is timed (fresh Remesher per repetition), then
+1.5 so that most edges want to flip (global), or a small disc in it (radius 0.1 of the side) is
+turned by 0.6 rad (local, a few % of the triangles change); one remesh call is timed (fresh Remesher per repetition, starting from the mesh remeshed to convergence on the
+undistorted points), then
 the air triangles are recolored in full (``color_constraints``, balanced to 1.1 and unbalanced) and
 incrementally (``recolor_changed`` on the changed triangles). Also timed: a remesh call that finds
 nothing to flip (the steady state), Remesher construction, and the min-quality reduction (atomic-min
@@ -82,13 +84,22 @@ def timed(fn, reps):
     return out, statistics.median(ts)
 
 
-def bench_sizes(device, sizes, reps):
+def bench_sizes(device, sizes, reps, distortion="shear"):
     rows = []
     for n in sizes:
         rng = np.random.default_rng(n)
         tris, p0 = grid_mesh(n, rng)
         num_particles = p0.shape[0]
-        p = shear(p0, 1.5).astype(np.float32).astype(np.float64)
+        # Start from the converged mesh of the undistorted points, so only the distortion causes flips.
+        r0 = Remesher(tris, None, device=device)
+        r0.remesh(to_device(p0.astype(np.float32).astype(np.float64), device))
+        tris = r0.triangles.copy()
+        if distortion == "shear":  # global: most edges flip
+            p = shear(p0, 1.5)
+        else:  # local: a disc of radius 0.1 n turned by 0.6 rad, blended out to 0.2 n
+            p = twist(p0, n / 2.0, 0.1 * n, 0.2 * n, 0.6)
+        p = p.astype(np.float32).astype(np.float64)
+        assert validate_triangulation(p, tris) == [], "the distortion itself inverted triangles"
         pos = to_device(p, device)
         r, t_init = timed(lambda: Remesher(tris, None, device=device), reps)
         r.remesh(pos)  # warm-up (kernel load)
@@ -135,6 +146,7 @@ def bench_sizes(device, sizes, reps):
         assert abs(m1 - m2) < 1e-6
 
         row = dict(
+            distortion=distortion,
             triangles=len(tris),
             particles=num_particles,
             flips=res.flips,
@@ -277,8 +289,10 @@ def main():
     wp.init()
     sizes = [22, 71] if args.quick else [22, 71, 224]  # 968, 10082, 100352 triangles
     reps = 3 if args.quick else 5
-    print(f"device {args.device}: remesh after a 1.5 shear of a jittered grid")
-    rows = bench_sizes(args.device, sizes, reps)
+    print(f"device {args.device}: remesh after a 1.5 shear of a jittered grid (global distortion)")
+    rows = bench_sizes(args.device, sizes, reps, "shear")
+    print(f"device {args.device}: remesh after turning a small disc (radius 0.1 side) by 0.6 rad (local distortion)")
+    rows += bench_sizes(args.device, sizes, reps, "twist")
     steps = 100 if args.quick else 300
     fqs = [0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0]
     hys = [0.0, 0.01, 0.02, 0.05, 0.1]

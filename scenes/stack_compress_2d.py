@@ -49,7 +49,8 @@ def build(p) -> SceneBuilder:
     def motion(time):
         return (0.0, -stroke * press_hold_release(time, *timing), 0.0), 0.0
 
-    b.add_collider("piston", [(x0, start), (x0 + p["piston_width"], start), (x0 + p["piston_width"], start + height), (x0, start + height)], motion=motion)
+    b.add_collider("piston", [(x0, start), (x0 + p["piston_width"], start), (x0 + p["piston_width"], start + height), (x0, start + height)],
+                   motion=motion, spacing=(w - 2 * clearance) / p["segments"])
     b.set_container(0.0, 0.0, w, start + height + 0.05 * w, spacing=0.1 * w)
     return b
 
