@@ -111,7 +111,9 @@ class SceneBuilder:
         self.distances: list[tuple[int, int, float]] = []  # (i, j, compliance); rest from positions
         self.areas: list[tuple[int, int, int, float]] = []  # (i, j, k, compliance); rest from positions
         self.spin_drivers: list[SpinDriver] = []
-        self.parameters: dict = {}
+        # Called with the Simulation after every frame: scripted parts that react to the state (a piston
+        # that presses until the gaps are closed) read it here and plan their next frame.
+        self.frame_hooks: list[Callable] = []
 
     # -- particles -------------------------------------------------------------------------------
 
@@ -181,9 +183,10 @@ class SceneBuilder:
         self.objects.append(obj)
         return obj
 
-    def add_blob(self, name, center, radius, segments=12, velocity=(0.0, 0.0), density=1.0, compliance=1e-4) -> ObjectInfo:
+    def add_blob(self, name, center, radius, segments=12, velocity=(0.0, 0.0), density=1.0, compliance=1e-4, area_compliance=0.0) -> ObjectInfo:
         """A soft round body: a ring plus a centre particle, fan triangles with XPBD area, ring, spoke and
-        skip-one distances (the skip-one edges give it bending stiffness)."""
+        skip-one distances (the skip-one edges give it bending stiffness). ``compliance`` [m/N] is that of
+        the edges, ``area_compliance`` [m^2/N] that of the areas (0: incompressible)."""
         self._check_name(name)
         if radius <= 0.0 or segments < 3:
             raise InputError(f"object '{name}': a blob needs radius > 0 and segments >= 3")
@@ -198,15 +201,16 @@ class SceneBuilder:
             self.distances.append((start + k, start + c, compliance))
             self.distances.append((start + k, start + (k + 2) % segments, compliance))
         for f in faces:
-            self.areas.append((start + f[0], start + f[1], start + f[2], compliance))
+            self.areas.append((start + f[0], start + f[1], start + f[2], area_compliance))
         obj = ObjectInfo(name, "solid", start, segments + 1, faces, _loop_segments(start, segments))
         self.objects.append(obj)
         return obj
 
-    def add_strip(self, name, x0, x1, y, thickness, segments, density=1.0, compliance=1e-6, pin_ends=True) -> ObjectInfo:
+    def add_strip(self, name, x0, x1, y, thickness, segments, density=1.0, compliance=1e-6, area_compliance=0.0, pin_ends=True) -> ObjectInfo:
         """A thin deformable strip: a 2 x (segments+1) grid of particles with XPBD edge distances and areas.
 
         With ``pin_ends`` its four end particles are fixed, so that it springs back like a drum skin.
+        ``compliance`` [m/N] is that of the edges, ``area_compliance`` [m^2/N] that of the areas.
         The particles run along the bottom row left to right, then the top row right to left, which
         makes the boundary loop the particle order itself (counter-clockwise).
         """
@@ -243,7 +247,7 @@ class SceneBuilder:
         for u, v in sorted(edges):
             self.distances.append((start + u, start + v, compliance))
         for f in faces:
-            self.areas.append((start + f[0], start + f[1], start + f[2], compliance))
+            self.areas.append((start + f[0], start + f[1], start + f[2], area_compliance))
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
         return obj

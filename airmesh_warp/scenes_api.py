@@ -12,7 +12,7 @@ A scene file::
     center = [0.6, 0.8]
     size = [0.3, 0.2]
     angle = 0.3                        # optional: velocity, density
-    [[blob]]                           # center, radius; optional: segments, velocity, density, compliance
+    [[blob]]                           # center, radius; optional: segments, velocity, density, compliance, area_compliance
     [[strip]]                          # x0, x1, y, thickness, segments; optional: density, compliance, pin_ends
     [[strand]]                         # points; optional: pinned, density, compliance
     [[collider]]                       # points; optional: closed (fixed geometry)
@@ -31,8 +31,8 @@ from .scene import SceneDef
 
 _BODY_ARGS = {
     "box": ({"name", "center", "size"}, {"angle", "velocity", "density"}),
-    "blob": ({"name", "center", "radius"}, {"segments", "velocity", "density", "compliance"}),
-    "strip": ({"name", "x0", "x1", "y", "thickness", "segments"}, {"density", "compliance", "pin_ends"}),
+    "blob": ({"name", "center", "radius"}, {"segments", "velocity", "density", "compliance", "area_compliance"}),
+    "strip": ({"name", "x0", "x1", "y", "thickness", "segments"}, {"density", "compliance", "area_compliance", "pin_ends"}),
     "strand": ({"name", "points"}, {"pinned", "density", "compliance"}),
     "collider": ({"name", "points"}, {"closed"}),
 }

@@ -71,6 +71,7 @@ class Simulation:
         self.scene = scene
         self.values = values
         builder = scene.build(values)
+        self.frame_hooks = list(builder.frame_hooks)
         self.model: Model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
         self.device = self.model.device
         self.solver = Solver(
@@ -144,6 +145,8 @@ class Simulation:
         if self.check_intersections:
             m.intersections = self.count_intersections()
         self.history.append(m)
+        for hook in self.frame_hooks:
+            hook(self)
         return m
 
     def remesh(self) -> tuple[int, float]:

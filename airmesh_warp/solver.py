@@ -52,11 +52,16 @@ class Solver:
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
-        self._xforms_host = None
+        self._uses: dict = {}
+        # Capturing costs more than launching (on the CPU, Warp's graph capture records each launch at some
+        # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
+        # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
+        self.capture_after = 2 if model.device.is_cuda else 24
 
     def invalidate_graphs(self) -> None:
         """Called after the topology or the colorings changed (remeshing)."""
         self._graphs.clear()
+        self._uses.clear()
 
     # -- kinematics ------------------------------------------------------------------------------
 
@@ -151,8 +156,9 @@ class Solver:
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
         """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""
         dev = self.model.device
-        if self.settings.use_graph:
-            key = (id(state.x), dt, substeps, first)
+        key = (id(state.x), dt, substeps, first)
+        uses = self._uses[key] = self._uses.get(key, 0) + 1
+        if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=dev) as capture:

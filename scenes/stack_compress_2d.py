@@ -1,57 +1,107 @@
 """Thin elastic strips pinned at both ends, pressed flat by a piston, held, released.
 
-The hard part is the squeeze: every gap closes to ``compress_ratio`` of its rest height, so the air
-triangles between layers are nearly flat, yet the layers must keep their order and spring back.
+The hard part is the squeeze: the piston goes down until the gaps under it total at most
+``compress_ratio`` of their rest height, so the air triangles between layers are nearly flat, yet the
+layers must keep their order and spring back once the piston withdraws.
 """
+
+from __future__ import annotations
+
+import numpy as np
 
 from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
-
-from ._common import press_hold_release
 
 PARAMS = (
     Param("layers", 6, "", "number of strips", low=1, high=200),
     Param("compress_ratio", 0.01, "", "the gaps under the piston total at most this fraction of their rest height", low=0.0, high=1.0),
     Param("segments", 24, "", "segments along each strip", low=2, high=4096),
     Param("width", 1.0, "m", "inner width of the container", low=0.01),
-    Param("thickness", 0.02, "m", "strip thickness", low=1e-5),
-    Param("gap", 0.03, "m", "rest gap between strips (and below the first, above the last)", low=1e-5),
-    Param("piston_width", 0.5, "m", "width of the piston", low=1e-3),
-    Param("compliance", 2e-5, "m/N", "XPBD compliance of the strips' edges and areas", low=0.0),
+    Param("thickness", 0.01, "m", "strip thickness", low=1e-5),
+    Param("gap", 0.015, "m", "rest gap between strips (and below the first, above the last)", low=1e-5),
+    Param("piston_width", 0.4, "m", "width of the piston", low=1e-3),
+    Param("compliance", 2e-5, "m/N", "XPBD compliance of the strips' edges", low=0.0),
+    Param("area_compliance", 0.0, "m^2/N", "XPBD compliance of the strips' areas (0: incompressible)", low=0.0),
     Param("density", 50.0, "kg/m^2", "strip density", low=1e-6),
     Param("wait_time", 0.1, "s", "time before the piston starts", low=0.0),
-    Param("press_time", 1.0, "s", "time the piston takes to press", low=1e-3),
-    Param("hold_time", 0.5, "s", "time the piston holds", low=0.0),
-    Param("release_time", 0.5, "s", "time the piston takes to withdraw", low=1e-3),
+    Param("press_speed", 0.15, "m/s", "speed of the piston going down", low=1e-4),
+    Param("hold_time", 0.5, "s", "time the piston holds at full press", low=0.0),
+    Param("release_speed", 0.3, "m/s", "speed of the piston going back up", low=1e-4),
 )
 
 
-def piston_bottom_target(p) -> float:
-    """Height of the piston's lower face at full press: the strips' rest thickness plus the allowed gaps."""
-    rest_gaps = (p["layers"] + 1) * p["gap"]
-    return p["layers"] * p["thickness"] + p["compress_ratio"] * rest_gaps
+class Piston:
+    """Presses until the measured gaps close to ``compress_ratio``, holds, withdraws to its start.
+
+    Its motion is planned a frame ahead (``motion(t)`` is read for the substeps of the next frame) and
+    re-planned after each frame from the measured gaps, through the builder's frame hook.
+    """
+
+    def __init__(self, p, layers, floor_y, rest_bottom):
+        self.p = p
+        self.layers = layers  # per layer: (bottom particle, top particle) of the middle column
+        self.floor_y = floor_y
+        self.rest_bottom = rest_bottom
+        self.rest_gaps = (p["layers"] + 1) * p["gap"]
+        self.phase = "wait"
+        self.t0, self.y0, self.speed = 0.0, 0.0, 0.0  # offset(t) = y0 + speed * (t - t0)
+        self.hold_until = None
+        self.min_gaps = float("inf")
+
+    def offset(self, t: float) -> float:
+        return self.y0 + self.speed * (t - self.t0)
+
+    def motion(self, t: float):
+        return (0.0, min(0.0, self.offset(t)), 0.0), 0.0
+
+    def gap_total(self, x: np.ndarray) -> float:
+        """Air height in the middle column: piston to floor minus the strips' own thicknesses."""
+        piston = self.rest_bottom + self.offset(self.now)
+        strips = sum(x[top, 1] - x[bottom, 1] for bottom, top in self.layers)
+        return piston - self.floor_y - strips
+
+    def __call__(self, sim) -> None:
+        self.now = t = sim.state.time
+        y = self.offset(t)
+        p = self.p
+        if self.phase == "wait" and t >= p["wait_time"]:
+            self.phase, self.t0, self.y0, self.speed = "press", t, y, -p["press_speed"]
+        elif self.phase == "press":
+            gaps = self.gap_total(sim.positions())
+            self.min_gaps = min(self.min_gaps, gaps)
+            if gaps <= p["compress_ratio"] * self.rest_gaps:
+                self.phase, self.t0, self.y0, self.speed = "hold", t, y, 0.0
+                self.hold_until = t + p["hold_time"]
+        elif self.phase == "hold":
+            self.min_gaps = min(self.min_gaps, self.gap_total(sim.positions()))
+            if t >= self.hold_until:
+                self.phase, self.t0, self.y0, self.speed = "release", t, y, p["release_speed"]
+        elif self.phase == "release" and y >= 0.0:
+            self.phase, self.t0, self.y0, self.speed = "done", t, 0.0, 0.0
 
 
 def build(p) -> SceneBuilder:
     b = SceneBuilder("stack_compress_2d")
-    w, t, g, n = p["width"], p["thickness"], p["gap"], p["layers"]
+    w, t, g, n, segs = p["width"], p["thickness"], p["gap"], p["layers"], p["segments"]
     clearance = 0.02 * w
+    middle = []
     for k in range(n):
         y = g + t / 2 + k * (t + g)
-        b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, p["segments"], density=p["density"], compliance=p["compliance"])
+        strip = b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, segs, density=p["density"],
+                            compliance=p["compliance"], area_compliance=p["area_compliance"])
+        i = segs // 2  # bottom row runs left to right, the top row back: top of i is 2*(segs+1)-1-i
+        middle.append((strip.start + i, strip.start + 2 * (segs + 1) - 1 - i))
     start = n * (t + g) + g  # the piston's lower face starts one gap above the top layer
-    height = 0.1 * w
-    stroke = start - piston_bottom_target(p)
+    piston = Piston(p, middle, 0.0, start)
     x0 = (w - p["piston_width"]) / 2
-    timing = (p["wait_time"], p["press_time"], p["hold_time"], p["release_time"])
-
-    def motion(time):
-        return (0.0, -stroke * press_hold_release(time, *timing), 0.0), 0.0
-
-    b.add_collider("piston", [(x0, start), (x0 + p["piston_width"], start), (x0 + p["piston_width"], start + height), (x0, start + height)],
-                   motion=motion, spacing=(w - 2 * clearance) / p["segments"])
+    height = 0.1 * w
+    corners = [(x0, start), (x0 + p["piston_width"], start), (x0 + p["piston_width"], start + height), (x0, start + height)]
+    # the piston's face gets vertices at the strips' spacing, so the air between them stays regular
+    b.add_collider("piston", corners, motion=piston.motion, spacing=(w - 2 * clearance) / segs)
     b.set_container(0.0, 0.0, w, start + height + 0.05 * w, spacing=0.1 * w)
+    b.frame_hooks.append(piston)
+    b.piston = piston
     return b
 
 
@@ -61,5 +111,5 @@ SCENE = SceneDef(
     summary="elastic strips pressed flat by a piston, held, released: order kept, layers spring back",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 180, "gravity": 0.0, "damping": 2.0, "substeps": 10, "iterations": 4},
+    solver_defaults={"frames": 200, "gravity": 0.0, "damping": 2.0, "substeps": 10, "iterations": 4},
 )
