@@ -97,7 +97,11 @@ class Solver:
 
         tail = [lambdas] if lambdas is not None else []
         mode = self.settings.mode
-        if mode == "gs":
+        if mode == "gs" and not dev.is_cuda:
+            # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
+            # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
+            wp.launch(kernel, dim=cs.count, inputs=head_args(0, 0, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+        elif mode == "gs":
             for c in range(cs.num_colors):
                 n = cs.offsets[c + 1] - cs.offsets[c]
                 if n > 0:
