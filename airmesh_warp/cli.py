@@ -107,9 +107,6 @@ def _cmd_run(args) -> int:
         preview = Filmstrip(args.preview, values["frames"])
     device = _resolve_device(args.device)
 
-    import warp as wp
-
-    wp.config.quiet = True
     t0 = time.perf_counter()
     sim = Simulation(scene, values, device=device)
     objects, colliders = sim_prims(sim)
@@ -169,6 +166,9 @@ def sim_prims(sim):
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # Warp's start-up banner would otherwise land in the summary on stdout
     args = _parser().parse_args(argv)
     try:
         if args.command == "scenes":

@@ -8,7 +8,7 @@ import numpy as np
 import warp as wp
 
 from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
-from .coloring import color_constraints, color_groups
+from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .triangulate import triangulate_air
 
@@ -28,6 +28,7 @@ class ConstraintSet:
     order: wp.array
     offsets: list[int]
     natural: wp.array | None = None  # 0..k-1: the serial reference walks constraints in id order
+    colors: np.ndarray | None = None  # (k,) color of each constraint, host copy
 
     @property
     def count(self) -> int:
@@ -119,12 +120,23 @@ def _constraint_set(elements, rest, compliance, num_particles, device, with_lamb
         order=wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device),
         offsets=[int(o) for o in offsets],
         natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
+        colors=np.asarray(colors),
     )
 
 
-def recolor(cs: ConstraintSet, num_particles: int, device) -> None:
-    """Rebuilds the coloring of a constraint set from its host elements (after remeshing)."""
-    colors, num_colors = color_constraints(cs.elements, num_particles)
+# Measured (benchmarks/bench_remesh.py): recoloring only the changed constraints wins while few change;
+# past about a third of them a full (unbalanced) coloring is faster and balances better.
+INCREMENTAL_RECOLOR_LIMIT = 0.3
+
+
+def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray | None = None) -> None:
+    """Rebuilds the coloring of a constraint set from its host elements (after remeshing): only the
+    ``changed`` constraints where few changed, all of them otherwise."""
+    if changed is not None and cs.colors is not None and len(changed) <= INCREMENTAL_RECOLOR_LIMIT * cs.count:
+        colors, num_colors = recolor_changed(cs.elements, cs.colors, changed, num_particles)
+    else:
+        colors, num_colors = color_constraints(cs.elements, num_particles, balance_ratio=None)
+    cs.colors = np.asarray(colors)
     order, offsets = color_groups(colors, num_colors)
     cs.order = wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device)
     cs.offsets = [int(o) for o in offsets]

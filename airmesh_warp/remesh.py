@@ -18,12 +18,12 @@ from .errors import InputError
 from .kernels import remesh as kr
 
 # Defaults chosen with the parameter sweep of benchmarks/bench_remesh.py: a pair is flipped once its
-# min quality drops below 0.8 and the flip raises it by more than 0.01. Up to 0.8 the threshold itself
-# prevents flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter.
-# The hysteresis is absolute, so it must stay small: 0.02 and more block the small but needed gains
-# of very thin pairs, which then invert under further motion.
+# min quality drops below 0.8 and the flip raises it by more than 5 % of itself. Up to 0.8 the threshold
+# itself prevents flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter.
+# The hysteresis is relative: an absolute one (we measured 0.01) blocks the small but needed gains of
+# sliver pairs (q ~ 1e-3 between bodies resting on a floor), which then invert at the slightest tilt.
 DEFAULT_FLIP_QUALITY = 0.8
-DEFAULT_FLIP_HYSTERESIS = 0.01
+DEFAULT_FLIP_HYSTERESIS = 0.05
 DEFAULT_MAX_ROUNDS = 16
 
 _QUALITY_SCALE = 4.0 * np.sqrt(3.0)
@@ -231,7 +231,7 @@ class Remesher:
             & (_cross64(pc, pa, pd) > 0.0)
             & (_cross64(pd, pb, pc) > 0.0)
         )
-        ok = convex & (after > 0.0) & (after > before + self.flip_hysteresis) & (c != d)
+        ok = convex & (after > 0.0) & (after > before * (1.0 + self.flip_hysteresis)) & (c != d)
         # The new edge c-d must not exist already (only possible in a folded mesh).
         base = self._key_base
         newkey = np.minimum(c, d) * base + np.maximum(c, d)

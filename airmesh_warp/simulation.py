@@ -160,12 +160,12 @@ class Simulation:
         # A flip replaces two triangles by two others over the same quad: both new ones get the pair's mean
         # rest value, so that the minimum areas stay on the scale of the original air elements.
         rest = air.rest.numpy()
-        for t0, t1 in result.flip_pairs:
-            rest[t0] = rest[t1] = 0.5 * (rest[t0] + rest[t1])
+        for a, b in result.flip_pairs:
+            rest[a] = rest[b] = 0.5 * (rest[a] + rest[b])
         air.elements = tris
         air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
         air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
-        recolor(air, self.model.num_particles, self.device)
+        recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
         self.solver.invalidate_graphs()
         self.topology_changed = True
         return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3

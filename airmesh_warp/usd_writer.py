@@ -432,6 +432,9 @@ class StageWriter:
             ok = self.stage.GetRootLayer().Export(tmp)
             if not ok:
                 raise InputError(f"USD could not write {self.path!r}")
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result is an ordinary file
             os.replace(tmp, full)
             self._saved = True
         except BaseException:

@@ -285,7 +285,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="small sizes, few repetitions")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "remesh.json"))
     args = ap.parse_args()
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     wp.init()
     sizes = [22, 71] if args.quick else [22, 71, 224]  # 968, 10082, 100352 triangles
     reps = 3 if args.quick else 5

@@ -56,7 +56,8 @@ def mark_flip_candidates(
 ):
     """For edge ``edge_ids[i]``: flags[i] = 1 when min(q(t0), q(t1)) < flip_quality, the quad is strictly
     convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area) and the min
-    quality after the flip exceeds the min before by more than flip_hysteresis; gains[i] = after - before
+    quality after the flip exceeds the min before by more than the fraction flip_hysteresis of it;
+    gains[i] = after - before
     (0 when not flagged)."""
     i = wp.tid()
     e = edge_ids[i]
@@ -92,6 +93,6 @@ def mark_flip_candidates(
     after = wp.min(n0, n1)
     if q0 <= 0.0 or q1 <= 0.0 or after <= 0.0:
         return
-    if after > before + flip_hysteresis:
+    if after > before * (1.0 + flip_hysteresis):
         flags[i] = 1
         gains[i] = after - before

@@ -47,7 +47,7 @@ def build(p) -> SceneBuilder:
             b.add_blob(f"blob_{k}", (x, y), 0.4 * s * scale, segments=10, density=p["density"])
         else:
             b.add_box(f"box_{k}", (x, y), (0.7 * s * scale, 0.7 * s * scale), angle=rng.uniform(0, math.pi), density=p["density"])
-    b.set_container(0.0, 0.0, c, c, spacing=0.2 * c)
+    b.set_container(0.0, 0.0, c, c, spacing=0.5 * s)  # wall vertices at the bodies' scale keep the air regular
     return b
 
 

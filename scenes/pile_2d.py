@@ -38,7 +38,7 @@ def build(p) -> SceneBuilder:
             aspect = rng.uniform(0.6, 1.0)
             b.add_box(f"box_{k}", (cx, cy), (s * scale, s * scale * aspect), angle=rng.uniform(0, np.pi), velocity=velocity, density=p["density"])
     top = 0.6 * s + s + rows * cell + s
-    b.set_container(0.0, 0.0, w, top, spacing=s)
+    b.set_container(0.0, 0.0, w, top, spacing=0.5 * s)  # wall vertices at the bodies' scale keep the air regular
     return b
 
 
