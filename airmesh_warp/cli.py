@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
 import time
 
 from .errors import InputError, SimulationError
+
+
+_COMMAND_MODULES: tuple[str, ...] = ()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,6 +40,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     r.add_argument("--preview", metavar="PATH.png", help="write a filmstrip of the run (needs matplotlib)")
+    s.set_defaults(handler=lambda args: _cmd_scenes(args.name))
+    r.set_defaults(handler=_cmd_run)
+    # Further commands live in their own modules, each with add_parser(subparsers) that sets its handler.
+    for name in _COMMAND_MODULES:
+        importlib.import_module(f"airmesh_warp.{name}").add_parser(sub)
     return p
 
 
@@ -171,9 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     wp.config.log_level = wp.LOG_WARNING  # Warp's start-up banner would otherwise land in the summary on stdout
     args = _parser().parse_args(argv)
     try:
-        if args.command == "scenes":
-            return _cmd_scenes(args.name)
-        return _cmd_run(args)
+        return args.handler(args)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

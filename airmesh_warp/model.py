@@ -29,6 +29,8 @@ class ConstraintSet:
     offsets: list[int]
     natural: wp.array | None = None  # 0..k-1: the serial reference walks constraints in id order
     colors: np.ndarray | None = None  # (k,) color of each constraint, host copy
+    c_min: wp.array | None = None  # unilateral constraints: the minimum value of C (air: a fraction of rest)
+    min_fraction: np.ndarray | None = None  # unilateral constraints: c_min / rest per element, host copy
 
     @property
     def count(self) -> int:
@@ -75,7 +77,6 @@ class Model:
     objects: list[ObjectInfo]
     colliders: list[ColliderInfo]
     air: ConstraintSet
-    min_area_fraction: float
     distances: ConstraintSet | None = None
     areas: ConstraintSet | None = None
     kinematics: KinematicSet | None = None
@@ -142,6 +143,17 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
     cs.offsets = [int(o) for o in offsets]
 
 
+def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarray | None = None) -> None:
+    """c_min = min_fraction * rest per air element (rest: host values, default the device copy)."""
+    rest = air.rest.numpy() if rest is None else rest
+    air.min_fraction = np.asarray(min_fraction, dtype=np.float64)
+    c_min = (air.min_fraction * rest).astype(np.float32)
+    if air.c_min is None:
+        air.c_min = wp.array(c_min, dtype=wp.float32, device=air.rest.device)
+    else:
+        air.c_min.assign(wp.array(c_min, dtype=wp.float32, device="cpu"))
+
+
 def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
     return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
@@ -189,13 +201,14 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
         objects=builder.objects,
         colliders=builder.colliders,
         air=_constraint_set(air_tris, rest_c, None, n, device, with_lambdas=False),
-        min_area_fraction=float(min_area_fraction),
         check_segments=segments,
         check_owner=segment_owner,
         owner_names=owner_names,
         thin_owners=thin_owners,
         constrained_edges=segments,
     )
+
+    set_air_minimum(model.air, np.full(len(air_tris), float(min_area_fraction)))
 
     if builder.distances:
         d = np.array(builder.distances)

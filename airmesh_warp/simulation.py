@@ -12,7 +12,7 @@ import warp as wp
 from .errors import SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
-from .model import Model, recolor
+from .model import Model, recolor, set_air_minimum
 from .scene import SceneDef
 from .solver import Solver, SolverSettings
 
@@ -160,11 +160,14 @@ class Simulation:
         # A flip replaces two triangles by two others over the same quad: both new ones get the pair's mean
         # rest value, so that the minimum areas stay on the scale of the original air elements.
         rest = air.rest.numpy()
+        fraction = air.min_fraction.copy()
         for a, b in result.flip_pairs:
             rest[a] = rest[b] = 0.5 * (rest[a] + rest[b])
+            fraction[a] = fraction[b] = 0.5 * (fraction[a] + fraction[b])
         air.elements = tris
         air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
         air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+        set_air_minimum(air, fraction, rest)
         recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
         self.solver.invalidate_graphs()
         self.topology_changed = True
@@ -177,7 +180,7 @@ class Simulation:
         wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[self._fm, self._im], device=dev)
         wp.launch(
             mk.measure_air_triangles, dim=m.air.count,
-            inputs=[m.air.elements_wp, m.air.rest, m.min_area_fraction, self.state.x],
+            inputs=[m.air.elements_wp, m.air.rest, m.air.c_min, self.state.x],
             outputs=[self.air_quality, self._fm, self._im], device=dev,
         )
         if m.distances is not None:

@@ -85,7 +85,7 @@ class Solver:
 
     # -- constraint projection -------------------------------------------------------------------
 
-    def _project(self, kernel, cs: ConstraintSet, extra_inputs: list, lambdas, x) -> None:
+    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x) -> None:
         """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
         dev = self.model.device
         outs = [x, self._delta, self._count]
@@ -93,7 +93,7 @@ class Solver:
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
             order = cs.natural if serial else cs.order
-            return [order, offset, serial, acc, cs.elements_wp, cs.rest, *extra_inputs]
+            return [order, offset, serial, acc, cs.elements_wp, *data]
 
         tail = [lambdas] if lambdas is not None else []
         mode = self.settings.mode
@@ -122,12 +122,14 @@ class Solver:
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
-            self._project(ck.solve_distances, m.distances, [m.distances.compliance, inv_dt_sq], m.distances.lambdas, x)
+            d = m.distances
+            self._project(ck.solve_distances, d, [d.rest, d.compliance, inv_dt_sq], d.lambdas, x)
         if m.areas is not None:
-            self._project(ck.solve_triangle_areas, m.areas, [m.areas.compliance, inv_dt_sq], m.areas.lambdas, x)
+            a = m.areas
+            self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(ck.solve_air_triangles, m.air, [m.min_area_fraction], None, x)
+        self._project(ck.solve_air_triangles, m.air, [m.air.c_min], None, x)
         self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
@@ -153,7 +155,7 @@ class Solver:
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project(ck.solve_air_triangles, m.air, [m.min_area_fraction], None, state.x)
+            self._project(ck.solve_air_triangles, m.air, [m.air.c_min], None, state.x)
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
 

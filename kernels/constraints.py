@@ -66,14 +66,13 @@ def solve_air_triangles(
     serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
-    rest_c: wp.array(dtype=wp.float32),
-    min_fraction: float,
+    c_min: wp.array(dtype=wp.float32),
     inv_mass: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= min_fraction * C_rest."""
+    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest)."""
     tid = wp.tid()
     n = wp.max(serial_count, 1)
     for k in range(n):
@@ -88,7 +87,7 @@ def solve_air_triangles(
         w1 = inv_mass[i]
         w2 = inv_mass[j]
         w3 = inv_mass[l]
-        s = air_triangle_step(p1, p2, p3, w1, w2, w3, min_fraction * rest_c[e])
+        s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
         if s > 0.0:
             if w1 > 0.0:
                 move_particle(i, air_triangle_grad1(p1, p2, p3) * (s * w1), accumulate, x, delta, count)

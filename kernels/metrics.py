@@ -22,7 +22,7 @@ def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
 def measure_air_triangles(
     tris: wp.array(dtype=wp.vec3i),
     rest_c: wp.array(dtype=wp.float32),
-    min_fraction: float,
+    c_min: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
     quality: wp.array(dtype=wp.float32),
     fm: wp.array(dtype=wp.float32),
@@ -40,7 +40,7 @@ def measure_air_triangles(
     wp.atomic_min(fm, 0, q)
     if c <= 0.0:
         wp.atomic_add(im, 0, 1)
-    violation = (min_fraction * rest_c[e] - c) / rest_c[e]
+    violation = (c_min[e] - c) / rest_c[e]
     if violation > 0.0:
         wp.atomic_max(fm, 1, violation)
 
