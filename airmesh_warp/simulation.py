@@ -109,8 +109,9 @@ class Simulation:
     # -- stepping --------------------------------------------------------------------------------
 
     def positions(self) -> np.ndarray:
-        """(n, 3) particle positions [m] in solver order, on the host."""
-        return self.state.x.numpy()
+        """(n, 3) particle positions [m] in solver order: a host copy (on the CPU ``numpy()`` is a view that
+        the next step would overwrite)."""
+        return self.state.x.numpy().copy()
 
     def step_frame(self) -> FrameMetrics:
         """Advances one frame (substeps, remeshing as configured), measures it and returns its metrics.
