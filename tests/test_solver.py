@@ -1,0 +1,103 @@
+"""The solver's building blocks: one air projection, colorings, and gs / jacobi against serial."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
+from airmesh_warp.coloring import validate_coloring
+from airmesh_warp.kernels import constraints as ck
+
+
+def c2d(p, t):
+    a, b, c = p[t[0]], p[t[1]], p[t[2]]
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+@pytest.mark.parametrize("w", [(1.0, 1.0, 1.0), (0.5, 2.0, 1.0), (0.0, 0.0, 3.0)])
+def test_one_projection_restores_an_inverted_triangle_and_conserves_momentum(device, w):
+    p0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.3, -0.4, 0.0]])
+    rest = 0.8
+    c_min = 0.01 * rest
+    x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
+    args = [
+        wp.array([0], dtype=wp.int32, device=device), 0, 0, 0,
+        wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
+        wp.array([c_min], dtype=wp.float32, device=device),
+        wp.array(np.array(w, np.float32), device=device),
+    ]
+    delta = wp.zeros(3, dtype=wp.vec3, device=device)
+    count = wp.zeros(3, dtype=wp.int32, device=device)
+    assert c2d(p0, [0, 1, 2]) < 0
+    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count], device=device)
+    p1 = x.numpy().astype(np.float64)
+    assert c2d(p1, [0, 1, 2]) == pytest.approx(c_min, rel=1e-3)
+    moving = np.array(w) > 0
+    masses = 1.0 / np.array(w)[moving]
+    dp = (p1 - p0)[moving]
+    if moving.all():  # no kinematic corner: the corrections carry no momentum
+        np.testing.assert_allclose((masses[:, None] * dp).sum(0), 0.0, atol=1e-6)
+    assert np.all(p1[~moving] == p0[~moving]), "kinematic corners never move"
+
+
+def test_colorings_are_valid_before_and_after_remeshing():
+    scene = load_scene("box_rotate_2d")
+    sim = Simulation(scene, scene.resolve({}), device="cpu")
+    m = sim.model
+
+    def check():
+        for cs in (m.air, m.distances):
+            colors = np.empty(cs.count, np.int32)
+            order = cs.order.numpy()
+            for c in range(cs.num_colors):
+                colors[order[cs.offsets[c] : cs.offsets[c + 1]]] = c
+            assert sorted(order) == list(range(cs.count))
+            assert validate_coloring(cs.elements, colors)
+
+    check()
+    flips = 0
+    for _ in range(40):
+        flips += sim.step_frame().flips
+        check()
+    assert flips > 0
+
+
+def squeezed_state():
+    """A stack mid-press: many air and object constraints active and in conflict."""
+    scene = load_scene("stack_compress_2d")
+    values = scene.resolve({"layers": 3, "segments": 12, "press_speed": 0.3})
+    sim = Simulation(scene, values, device="cpu")
+    for _ in range(14):
+        sim.step_frame()
+    return sim
+
+
+def one_substep(sim, **settings):
+    state = sim.model.state()
+    state.x.assign(sim.state.x)
+    state.v.assign(sim.state.v)
+    state.time = sim.state.time
+    v = sim.values
+    solver = Solver(sim.model, SolverSettings(gravity=v["gravity"], damping=v["damping"], air_passes=0, use_graph=False, **settings))
+    solver.set_kinematics(state.time, sim.dt, 1)
+    solver.advance(state, sim.dt, 1)
+    return state.x.numpy().astype(np.float64)
+
+
+def test_gs_agrees_with_serial_as_iterations_grow():
+    sim = squeezed_state()
+    diffs = []
+    for k in (1, 4, 64):
+        gs = one_substep(sim, mode="gs", iterations=k)
+        serial = one_substep(sim, mode="serial", iterations=k)
+        diffs.append(np.abs(gs - serial).max())
+    assert diffs[0] > 0.0, "colored and id order really are different sweeps"
+    assert diffs[2] < diffs[0] and diffs[2] < 1e-4, diffs
+
+
+def test_jacobi_converges():
+    """Jacobi approaches the converged solution of the substep (serial with many iterations)."""
+    sim = squeezed_state()
+    reference = one_substep(sim, mode="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, mode="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
+    assert errors[2] < errors[1] < errors[0], errors
