@@ -10,6 +10,7 @@ __version__ = "0.1.0"
 from .builder import SceneBuilder
 from .errors import InputError, SimulationError
 from .model import Model, State
+from .runner import record_run
 from .scene import SceneDef
 from .scenes_api import list_scenes, load_scene
 from .simulation import FrameMetrics, RunSummary, Simulation
@@ -30,4 +31,5 @@ __all__ = [
     "__version__",
     "list_scenes",
     "load_scene",
+    "record_run",
 ]

@@ -12,7 +12,7 @@ import time
 from .errors import InputError, SimulationError
 
 
-_COMMAND_MODULES: tuple[str, ...] = ()
+_COMMAND_MODULES: tuple[str, ...] = ("bench",)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -93,11 +93,11 @@ def _resolve_device(name: str | None):
 
 
 def _cmd_run(args) -> int:
-    from . import __version__
     from .params import parse_set_options
+    from .runner import record_run
     from .scenes_api import load_scene
     from .simulation import Simulation
-    from .usd_writer import StageWriter, check_writable
+    from .usd_writer import check_writable
 
     scene = load_scene(args.scene)
     overrides = parse_set_options(args.set)
@@ -106,9 +106,7 @@ def _cmd_run(args) -> int:
             overrides[key] = getattr(args, key)
     values = scene.resolve(overrides)
     out = args.out or os.path.join("out", f"{scene.name}.usdc")
-    if args.out is None:
-        os.makedirs("out", exist_ok=True)
-    check_writable(out)
+    check_writable(out)  # before the (possibly long) build, so that a bad path fails at once
     preview = None
     if args.preview:
         from .preview import Filmstrip
@@ -118,60 +116,25 @@ def _cmd_run(args) -> int:
 
     t0 = time.perf_counter()
     sim = Simulation(scene, values, device=device)
-    objects, colliders = sim_prims(sim)
-    writer = StageWriter(
-        out, fps=values["fps"], scene_name=scene.name, dimension=scene.dimension, parameters=values,
-        objects=objects, colliders=colliders, write_air=not args.no_air, version=__version__,
-    )
     progress = _Progress(values["frames"], not args.quiet)
 
-    def record(s: Simulation, m) -> None:
-        positions = s.positions()
-        air = s.model.air.elements if s.topology_changed else None
-        s.topology_changed = False
-        writer.add_frame(
-            m.frame, positions, inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
-            air_elements=air, air_quality=s.air_quality.numpy(),
-        )
+    def on_frame(s: Simulation, m) -> None:
         if preview is not None:
             preview.offer(s, m)
         progress.update(m.frame)
 
-    status, code = "ok", 0
-    try:
-        record(sim, sim.history[0])
-        for _ in range(values["frames"]):
-            record(sim, sim.step_frame())
-    except SimulationError as exc:
-        progress.close()
-        print(f"error: {exc}; the stage keeps frames 0 to {exc.frame - 1}", file=sys.stderr)
-        status, code = "non-finite", 1
-    except BaseException:
-        writer.discard()
-        raise
-    else:
-        progress.close()
-    writer.save()
+    summary = record_run(sim, out, write_air=not args.no_air, on_frame=on_frame)
+    progress.close()
+    summary.wall_s = time.perf_counter() - t0
     if preview is not None:
         preview.save(sim)
-    summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    if summary.status != "ok":
+        print(f"error: {summary.error}; the stage keeps frames 0 to {summary.failed_frame - 1}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary.as_dict()))
     else:
         print(summary.line())
-    return code
-
-
-def sim_prims(sim):
-    """The USD prims of a simulation's objects and colliders."""
-    from .usd_writer import PrimSpec
-
-    objects = [PrimSpec(o.name, o.kind, o.indices, o.faces, None if o.curve is None else [o.curve]) for o in sim.model.objects]
-    colliders = [
-        PrimSpec(c.name, "collider", c.indices, c.faces, None if c.curve is None else [c.curve], animated=c.motion is not None)
-        for c in sim.model.colliders
-    ]
-    return objects, colliders
+    return 0 if summary.status == "ok" else 1
 
 
 def main(argv: list[str] | None = None) -> int:

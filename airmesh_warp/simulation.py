@@ -45,6 +45,8 @@ class RunSummary:
     remesh_ms_per_frame: float
     out: str | None = None
     status: str = "ok"
+    failed_frame: int | None = None
+    error: str | None = None
 
     def line(self) -> str:
         return (

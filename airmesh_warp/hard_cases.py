@@ -1,0 +1,552 @@
+"""A catalogue of 2D hard cases: scene variants with what must hold, run as tests and as a bench suite.
+
+Each case is a function ``case(device, size) -> list[dict]`` (``size``: ``"quick"`` for the tests and
+``bench --quick``, ``"full"`` for the real thing) returning one row per variant with the common
+columns of :data:`COLUMNS` plus ``ok`` (what must hold, held) and ``detail`` (what was measured).
+``SUITES["hard"]`` runs every case; ``airmesh_warp.bench`` imports :data:`SUITES`.
+
+What "must hold" means per case is written in its docstring; the numbers we measured are in
+docs/LIMITS.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import warp as wp
+
+from .errors import InputError, SimulationError
+from .scene import SceneDef
+from .simulation import Simulation
+
+COLUMNS = ("case", "device", "frames", "max_inverted", "intersections", "max_speed", "energy_drift", "finite", "ms_per_frame")
+
+try:  # the bench module (another helper's) may define Suite; keep one definition when it does
+    from .bench import Suite  # type: ignore  # noqa: F401
+except Exception:  # noqa: BLE001 - bench.py absent or importing us back
+
+    @dataclass
+    class Suite:
+        """A named group of bench cases: ``run(device, quick) -> list[dict]`` (one row per case)."""
+
+        name: str
+        description: str
+        run: Callable[[str, bool], list[dict]]
+
+
+def _scene(name: str) -> SceneDef:
+    from .scenes import BUILTIN
+    from .scenes.hard_2d import SCENES
+
+    return BUILTIN[name] if name in BUILTIN else SCENES[name]
+
+
+# -- running and measuring ---------------------------------------------------------------------------
+
+
+class Tracker:
+    """Per-frame measurements of a run beyond FrameMetrics: speed, energy, finiteness.
+
+    Energy is kinetic plus gravitational, E = sum_i m_i (|v_i|^2 / 2 - g y_i), over dynamic particles;
+    ``energy_drift`` is (E_end - E_0) relative to the largest |E| seen (negative: dissipated).
+    """
+
+    def __init__(self, sim: Simulation):
+        w = sim.model.inv_mass_np
+        self.dynamic = w > 0.0
+        self.mass = np.where(self.dynamic, 1.0 / np.where(self.dynamic, w, 1.0), 0.0)
+        self.gravity = float(sim.values["gravity"])
+        self.energy: list[float] = []
+        self.speed: list[float] = []
+        self.record(sim)
+
+    def record(self, sim: Simulation) -> None:
+        x = sim.positions().astype(np.float64)
+        v = sim.state.v.numpy().astype(np.float64)
+        speed2 = np.sum(v * v, axis=1)
+        self.speed.append(float(np.sqrt(speed2[self.dynamic].max())) if self.dynamic.any() else 0.0)
+        self.energy.append(float(np.sum(self.mass * (0.5 * speed2 - self.gravity * x[:, 1]))))
+
+    @property
+    def energy_drift(self) -> float:
+        e = np.array(self.energy)
+        scale = max(float(np.max(np.abs(e - e[0]))), abs(e[0]), 1e-30)
+        return float((e[-1] - e[0]) / scale)
+
+
+def simulate(
+    scene: str | SceneDef,
+    overrides: dict[str, Any],
+    device,
+    frames: int,
+    case: str,
+    setup: Callable[[Simulation], None] | None = None,
+    on_frame: Callable[[Simulation], None] | None = None,
+) -> tuple[Simulation | None, dict, Tracker | None]:
+    """Runs a scene for ``frames`` frames and returns (simulation, row, tracker).
+
+    ``setup(sim)`` runs once before the first frame, ``on_frame(sim)`` after each. A SimulationError
+    stops the run: the row says ``finite = False`` and names the error; an InputError is re-raised.
+    """
+    scene_def = _scene(scene) if isinstance(scene, str) else scene
+    values = scene_def.resolve({"frames": frames, **overrides})
+    sim = Simulation(scene_def, values, device=device)
+    if setup is not None:
+        setup(sim)
+    tracker = Tracker(sim)
+    error = None
+    try:
+        for _ in range(frames):
+            sim.step_frame()
+            tracker.record(sim)
+            if on_frame is not None:
+                on_frame(sim)
+    except SimulationError as exc:
+        error = str(exc)
+    h = sim.history[1:] or sim.history
+    row = {
+        "case": case,
+        "device": str(sim.device),
+        "frames": len(sim.history) - 1,
+        "max_inverted": max(m.inverted for m in sim.history),
+        "intersections": sum(max(m.intersections, 0) for m in sim.history),
+        "max_speed": max(tracker.speed),
+        "energy_drift": tracker.energy_drift,
+        "finite": error is None,
+        "ms_per_frame": float(np.mean([m.step_ms for m in h])),
+        "final_inverted": sim.history[-1].inverted,
+        "final_intersections": sim.history[-1].intersections,
+    }
+    if error:
+        row["error"] = error
+    return sim, row, tracker
+
+
+def _frames_of(sim: Simulation, key: str) -> np.ndarray:
+    return np.array([getattr(m, key) for m in sim.history])
+
+
+def longest_run(flags) -> int:
+    """Length of the longest run of consecutive true values."""
+    best = cur = 0
+    for f in flags:
+        cur = cur + 1 if f else 0
+        best = max(best, cur)
+    return best
+
+
+def _finish(row: dict, ok: bool, detail: str) -> dict:
+    row["ok"] = bool(ok and row["finite"])
+    row["detail"] = detail
+    return row
+
+
+def _object(sim: Simulation, name: str):
+    return next(o for o in sim.model.objects if o.name == name)
+
+
+# -- the cases ---------------------------------------------------------------------------------------
+
+
+def case_total_compression(device, size="quick") -> list[dict]:
+    """Strips pressed until the gaps total 1e-4 of their rest height, held, released.
+
+    Must hold: zero intersections by the independent check in every frame, the layer order kept in the
+    middle column while pressed, and after the release every strip particle back within 5 % of one gap
+    of its rest position (the shapes recover), no inverted air triangle at the end.
+    """
+    hold = 1000 if size == "full" else 40
+    fps = 60.0
+    o = {"compress_ratio": 1e-4, "min_area_fraction": 1e-5, "hold_time": hold / fps, "layers": 6}
+    scene = _scene("stack_compress_2d")
+    values = scene.resolve(o)
+    # wait + press + hold + release + settle, in frames
+    rest_gaps = (values["layers"] + 1) * values["gap"]
+    frames = int(fps * (values["wait_time"] + rest_gaps / values["press_speed"] + values["hold_time"]
+                        + rest_gaps / values["release_speed"]) + 20) + 90
+    order_bad = []
+
+    def check_order(sim):
+        x = sim.positions()
+        ys = [x[i, 1] for pair in sim.piston_pairs for i in pair]
+        order_bad.append(bool(np.any(np.diff(ys) < 0.0)))
+
+    def setup(sim):
+        # the piston (a frame hook of the builder) knows the middle column; we read the same particles
+        sim.piston_pairs = sim.frame_hooks[0].layers
+
+    sim, row, _ = simulate("stack_compress_2d", o, device, frames, "total_compression", setup, check_order)
+    piston = sim.frame_hooks[0]
+    strips = np.concatenate([ob.indices for ob in sim.model.objects])
+    err = np.abs(sim.positions()[strips, :2] - sim.model.rest_positions[strips, :2]).max()
+    recovered = err < 0.05 * values["gap"]
+    ok = row["intersections"] == 0 and not any(order_bad) and recovered and row["final_inverted"] == 0
+    ratio = piston.min_gaps / piston.rest_gaps
+    return [_finish(row, ok, f"min gaps {ratio:.2e} of rest, phase {piston.phase}, order flips {sum(order_bad)}, "
+                             f"shape error after release {err / values['gap']:.3f} gap")]
+
+
+def _shot(device, speed, overrides, frames, case):
+    sim, row, _ = simulate("shot_2d", overrides, device, frames, case)
+    x = sim.positions()
+    bullet = _object(sim, "bullet").indices
+    w = sim.values["width"]
+    inside = np.all((x[:, 0] >= 0.0) & (x[:, 0] <= w))
+    if sim.values["target"]:
+        target = _object(sim, "target").indices
+        ordered = x[bullet, 0].max() < x[target, 0].min()
+    else:
+        ordered = True
+    ok = inside and ordered and row["intersections"] == 0
+    persist = longest_run(_frames_of(sim, "inverted") > 0)
+    return _finish(row, ok, f"speed {speed} m/s, order kept {bool(ordered)}, inside {bool(inside)}, "
+                            f"inverted frames in a row {persist}, final inverted {row['final_inverted']}")
+
+
+def case_fast_impact(device, size="quick") -> list[dict]:
+    """A box shot at 10, 50 and 100 m/s at a box resting in front of a wall, and boxes dropped at those
+    speeds onto a pile. At 100 m/s and the default 8 substeps at 60 fps a box moves 0.21 m per
+    substep, past several air triangles of 0.05 m.
+
+    Must hold: no tunneling (the bullet stays in front of the target, everything inside the
+    container) and zero intersections by the independent check.
+    """
+    rows = []
+    for speed in (10.0, 50.0, 100.0):
+        rows.append(_shot(device, speed, {"speed": speed}, 30 if size == "quick" else 120, f"impact_shot_{speed:g}"))
+    bodies = 6 if size == "quick" else 20
+    for speed in (10.0, 50.0, 100.0):
+        sim, row, _ = simulate("pile_2d", {"drop_speed": speed, "bodies": bodies}, device, 30 if size == "quick" else 120, f"impact_pile_{speed:g}")
+        x = sim.positions()
+        inside = bool(np.all((x[:, 1] >= 0.0) & (x[:, 0] >= 0.0) & (x[:, 0] <= sim.values["width"])))
+        rows.append(_finish(row, inside and row["intersections"] == 0,
+                            f"drop {speed} m/s, {bodies} bodies, all inside {inside}, final inverted {row['final_inverted']}"))
+    return rows
+
+
+def case_large_steps(device, size="quick") -> list[dict]:
+    """One substep of 1/30 s with one iteration (and no extra air passes) on a pile of bodies.
+
+    Must hold: the state stays finite, and inverted air triangles left over at a frame's end are repaired
+    within 5 frames (no run of more than 5 frames with inversions, none in the last frame).
+    """
+    bodies = 6 if size == "quick" else 20
+    frames = 60 if size == "quick" else 300
+    o = {"bodies": bodies, "fps": 30.0, "substeps": 1, "iterations": 1, "air_passes": 0}
+    sim, row, _ = simulate("pile_2d", o, device, frames, "large_steps")
+    persist = longest_run(_frames_of(sim, "inverted") > 0)
+    ok = persist <= 5 and row["final_inverted"] == 0
+    return [_finish(row, ok, f"longest run of frames with inversions {persist}, "
+                             f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}")]
+
+
+def case_mass_ratio(device, size="quick") -> list[dict]:
+    """A column of boxes with densities alternating 1:1000, heavy on top and heavy below.
+
+    Must hold: zero intersections, the column keeps its order, no inverted air triangle at the end,
+    and it comes to rest (max speed at the end below 0.05 m/s).
+    """
+    rows = []
+    frames = 90 if size == "quick" else 300
+    for heavy_on_top in (True, False):
+        boxes = 4 if size == "quick" else 8
+        o = {"heavy_on_top": heavy_on_top, "boxes": boxes, "ratio": 1000.0}
+        sim, row, tr = simulate("mass_stack_2d", o, device, frames, f"mass_ratio_1000_{'heavy_top' if heavy_on_top else 'light_top'}")
+        x = sim.positions()
+        cy = [x[_object(sim, f"box_{k}").indices, 1].mean() for k in range(boxes)]
+        ordered = bool(np.all(np.diff(cy) > 0))
+        ok = ordered and row["intersections"] == 0 and row["final_inverted"] == 0 and tr.speed[-1] < 0.05
+        rows.append(_finish(row, ok, f"order kept {ordered}, end speed {tr.speed[-1]:.3g} m/s, "
+                                     f"distance error {sim.history[-1].max_distance_error:.2e}"))
+    return rows
+
+
+def case_many_layers(device, size="quick") -> list[dict]:
+    """Free strips (50 at full size) dropped on each other under gravity, then pressed by a piston.
+
+    Must hold: zero intersections, the strips keep their order in the middle column, finite.
+    """
+    layers = 12 if size == "quick" else 50
+    frames = 150
+    sim, row, _ = simulate("layers_2d", {"layers": layers}, device, frames, f"many_layers_{layers}")
+    x = sim.positions()
+    mids = []
+    for ob in sim.model.objects:
+        m = ob.count // 2
+        i = m // 2  # middle of the bottom row; its top partner is count - 1 - i
+        mids += [x[ob.start + i, 1], x[ob.start + ob.count - 1 - i, 1]]
+    ordered = bool(np.all(np.diff(mids) > 0))
+    ok = ordered and row["intersections"] == 0
+    return [_finish(row, ok, f"order kept {ordered}, final inverted {row['final_inverted']}")]
+
+
+def case_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list[dict]:
+    """Two pinned strands; between two frames the middle third of the lower one is moved through the
+    upper one (to ``depth`` separations above its rest height), as if dragged through while ignoring the
+    air. It is held there kinematically (inverse mass 0) for ``hold`` frames, then let go.
+
+    The air mesh was built before the crossing, so its triangles between the strands are now inverted;
+    restoring them pulls the strand back to its own side (the paper's untangling). Must hold: the order
+    is back (every point of strand_0 below strand_1's), no intersection and no inversion, within the run.
+    ``detail`` gives the frames the recovery took after the release.
+    """
+    rows = []
+    frames = 90 if size == "quick" else 240
+    for hold in hold_frames:
+        state = {}
+
+        def setup(sim, hold=hold):
+            s0 = _object(sim, "strand_0")
+            n = s0.count
+            dragged = s0.start + np.arange(n // 3, n - n // 3)
+            x = sim.positions()
+            sep = sim.values["separation"]
+            x[dragged, 1] += depth * sep
+            sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
+            state["dragged"] = dragged
+            state["w"] = sim.model.inv_mass.numpy().copy()
+            if hold > 0:
+                w = state["w"].copy()
+                w[dragged] = 0.0
+                sim.model.inv_mass.assign(wp.array(w, dtype=wp.float32, device="cpu"))
+            state["frames_after_release"] = None
+            state["inverted_at_start"] = sim.measure(0, 0.0, 0.0).inverted
+
+        def on_frame(sim, hold=hold):
+            if sim.frame == hold and hold > 0:
+                sim.model.inv_mass.assign(wp.array(state["w"], dtype=wp.float32, device="cpu"))
+            if sim.frame < hold:
+                return
+            x = sim.positions()
+            s0, s1 = _object(sim, "strand_0"), _object(sim, "strand_1")
+            below = bool(np.all(x[s0.indices, 1] < x[s1.indices, 1]))
+            m = sim.history[-1]
+            good = below and m.inverted == 0 and m.intersections == 0
+            if good and state["frames_after_release"] is None:
+                state["frames_after_release"] = sim.frame - hold
+            elif not good:
+                state["frames_after_release"] = None
+
+        sim, row, _ = simulate("strands_2d", {}, device, frames, f"entangled_hold_{hold}", setup, on_frame)
+        rec = state["frames_after_release"]
+        rows.append(_finish(row, rec is not None,
+                            f"inverted after the crossing {state['inverted_at_start']}, recovered "
+                            f"{'never' if rec is None else f'{rec} frames'} after the release"))
+        row["recovery_frames"] = rec
+    return rows
+
+
+def case_long_run(device, size="quick") -> list[dict]:
+    """A pile left resting: 100k substeps at full size (12,500 frames of 8 substeps), 3,000 in quick.
+
+    The first fifth settles; afterwards must hold: no dynamic particle moves more than 1 mm from where it
+    was when settling ended (no drift, no creeping), and the state stays finite with no inversions.
+    """
+    substeps_total = 100_000 if size == "full" else 3_000
+    values = _scene("pile_2d").resolve({})
+    frames = substeps_total // values["substeps"]
+    settle = frames // 5
+    bodies = 20 if size == "full" else 6
+    mark = {}
+
+    def on_frame(sim):
+        if sim.frame == settle:
+            mark["x"] = sim.positions().copy()
+        if sim.frame == settle + (frames - settle) // 2:
+            mark["x_half"] = sim.positions().copy()
+
+    sim, row, tr = simulate("pile_2d", {"bodies": bodies, "check_intersections": size != "full"}, device, frames, "long_run", None, on_frame)
+    if size == "full":  # the check is costly every frame for 12,500 frames: run it on the final state
+        row["intersections"] = sim.count_intersections()
+    dyn = sim.model.inv_mass_np > 0.0
+    x = sim.positions()
+    drift = float(np.abs(x[dyn, :2] - mark["x"][dyn, :2]).max())
+    drift_half = float(np.abs(mark["x_half"][dyn, :2] - mark["x"][dyn, :2]).max())
+    ok = drift < 1e-3 and row["intersections"] == 0 and row["max_inverted"] == 0
+    row["substeps"] = frames * values["substeps"]
+    return [_finish(row, ok, f"{frames * values['substeps']} substeps, drift after settling {drift * 1e3:.3f} mm "
+                             f"(first half {drift_half * 1e3:.3f} mm), end speed {tr.speed[-1]:.2e} m/s")]
+
+
+def degenerate_scenes() -> dict[str, tuple[Callable[[], Any], str | None]]:
+    """Degenerate inputs: name -> (builds a SceneBuilder, expected InputError fragment or None if handled)."""
+    from .builder import SceneBuilder
+
+    def base(name):
+        b = SceneBuilder(name)
+        b.set_container(0.0, 0.0, 1.0, 1.0, spacing=0.1)
+        return b
+
+    def coincident_bodies():
+        b = base("coincident_bodies")
+        b.add_rigid_polygon("a", [(0.2, 0.2), (0.4, 0.2), (0.4, 0.4), (0.2, 0.4)])
+        b.add_rigid_polygon("b", [(0.4, 0.4), (0.6, 0.4), (0.6, 0.6), (0.4, 0.6)])  # shares the corner (0.4, 0.4)
+        return b
+
+    def repeated_vertex():
+        b = base("repeated_vertex")
+        b.add_rigid_polygon("a", [(0.2, 0.2), (0.4, 0.2), (0.4, 0.2), (0.4, 0.4), (0.2, 0.4)])
+        return b
+
+    def collinear_corner():
+        b = base("collinear_corner")  # a square with a fifth corner on its bottom edge: a zero-area fan triangle
+        b.add_rigid_polygon("a", [(0.2, 0.2), (0.3, 0.2), (0.4, 0.2), (0.4, 0.4), (0.2, 0.4)])
+        return b
+
+    def flat_polygon():
+        b = base("flat_polygon")
+        b.add_rigid_polygon("a", [(0.2, 0.2), (0.3, 0.2), (0.4, 0.2)])
+        return b
+
+    def zero_area_blob_triangle():
+        b = base("strip_zero_thickness")
+        b.add_strip("s", 0.1, 0.9, 0.5, 0.0, 8)
+        return b
+
+    def strand_repeated_point():
+        b = base("strand_repeated_point")
+        b.add_strand("s", [(0.2, 0.5), (0.4, 0.5), (0.4, 0.5), (0.6, 0.5)])
+        return b
+
+    def strand_collinear():
+        b = base("strand_collinear")
+        b.add_strand("s", [(0.2, 0.5), (0.3, 0.5), (0.4, 0.5), (0.6, 0.5)])
+        return b
+
+    def strand_on_wall():
+        b = base("strand_on_wall")  # a strand lying along the container's bottom wall
+        b.add_strand("s", [(0.25, 0.0), (0.45, 0.0)])
+        return b
+
+    def sliver_gap():
+        b = base("sliver_gap")  # a box 1e-6 m above the floor: the air triangles below it are slivers
+        b.add_box("a", (0.5, 0.1 + 1e-6), (0.3, 0.2))
+        return b
+
+    def crossing_strands():
+        b = base("crossing_strands")
+        b.add_strand("s", [(0.2, 0.2), (0.8, 0.8)])
+        b.add_strand("t", [(0.2, 0.8), (0.8, 0.2)])
+        return b
+
+    def tiny_box():
+        b = base("tiny_box")  # 1e-5 m: far below the wall spacing, still a valid body
+        b.add_box("a", (0.5, 0.5), (1e-5, 1e-5))
+        return b
+
+    return {
+        "coincident_bodies": (coincident_bodies, "touch"),
+        "repeated_vertex": (repeated_vertex, "coincident"),
+        "collinear_corner": (collinear_corner, None),
+        "flat_polygon": (flat_polygon, "positive area"),
+        "strip_zero_thickness": (zero_area_blob_triangle, "thickness > 0"),
+        "strand_repeated_point": (strand_repeated_point, "coincident"),
+        "strand_collinear": (strand_collinear, None),
+        "strand_on_wall": (strand_on_wall, ""),
+        "sliver_gap": (sliver_gap, None),
+        "crossing_strands": (crossing_strands, ""),
+        "tiny_box": (tiny_box, None),
+    }
+
+
+def scene_of(builder_fn: Callable, solver_defaults: dict | None = None, name: str | None = None) -> SceneDef:
+    """Wraps a function returning a SceneBuilder as a SceneDef without parameters of its own."""
+    return SceneDef(name or builder_fn.__name__, 2, "ad-hoc scene", (), lambda p: builder_fn(), solver_defaults or {})
+
+
+def case_degenerate(device, size="quick") -> list[dict]:
+    """Degenerate geometry: refused with a clear InputError, or handled (runs with no intersection and
+    no inversion). Must hold: each input gets the expected outcome."""
+    rows = []
+    for name, (fn, expect) in degenerate_scenes().items():
+        try:
+            sim, row, _ = simulate(scene_of(fn, {"gravity": -9.81}), {}, device, 20, f"degenerate_{name}")
+        except InputError as exc:
+            row = {k: None for k in COLUMNS}
+            row.update(case=f"degenerate_{name}", device=str(device), frames=0, finite=True)
+            ok = expect is not None and expect.lower() in str(exc).lower()
+            rows.append(_finish(row, ok, f"refused: {exc}"))
+            continue
+        ok = expect is None and row["intersections"] == 0 and row["final_inverted"] == 0
+        rows.append(_finish(row, ok, "handled" if expect is None else f"ran, but '{expect}' refusal was expected"))
+    return rows
+
+
+CASES: dict[str, Callable[..., list[dict]]] = {
+    "total_compression": case_total_compression,
+    "fast_impact": case_fast_impact,
+    "large_steps": case_large_steps,
+    "mass_ratio": case_mass_ratio,
+    "many_layers": case_many_layers,
+    "entangled": case_entangled,
+    "long_run": case_long_run,
+    "degenerate": case_degenerate,
+}
+
+
+# -- limits: which settings an impact speed needs ----------------------------------------------------
+
+
+def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2, 4, 8, 16), iterations=(1, 4), frames=40) -> list[dict]:
+    """The shot at a target in front of a wall for each speed x substeps x iterations: does it tunnel,
+    do intersections or inversions persist? (docs/LIMITS.md is written from this table.)"""
+    rows = []
+    for it in iterations:
+        for sub in substeps:
+            for speed in speeds:
+                row = _shot(device, speed, {"speed": speed, "substeps": sub, "iterations": it}, frames,
+                            f"shot_{speed:g}_s{sub}_i{it}")
+                row.update(speed=speed, substeps=sub, iterations=it)
+                row["inverted_run"] = int(row["detail"].split("inverted frames in a row ")[1].split(",")[0])
+                rows.append(row)
+    return rows
+
+
+def run_hard(device, quick: bool) -> list[dict]:
+    rows = []
+    for fn in CASES.values():
+        rows += fn(device, "quick" if quick else "full")
+    return rows
+
+
+SUITES: dict[str, Suite] = {
+    "hard": Suite(
+        name="hard",
+        description="2D hard cases: total compression, fast impact, large steps, mass ratios, many layers, "
+                    "entangled start, long runs, degenerate geometry",
+        run=run_hard,
+    ),
+}
+
+
+def format_rows(rows: list[dict]) -> str:
+    """A plain text table of the common columns plus ok and detail."""
+    cols = list(COLUMNS) + ["ok", "detail"]
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3g}"
+        return "-" if v is None else str(v)
+
+    table = [[fmt(r.get(c)) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(t[i]) for t in table)) if table else len(c) for i, c in enumerate(cols)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(cols, widths))]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(t, widths)) for t in table]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m airmesh_warp.hard_cases [full] [case ...]
+    import sys
+
+    wp.config.log_level = wp.LOG_WARNING
+    args = sys.argv[1:]
+    size = "full" if args and args[0] == "full" else "quick"
+    names = [a for a in args if a in CASES] or list(CASES)
+    for name in names:
+        t0 = time.perf_counter()
+        print(format_rows(CASES[name]("cpu", size)), flush=True)
+        print(f"# {name}: {time.perf_counter() - t0:.1f} s", flush=True)

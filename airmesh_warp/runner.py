@@ -1,0 +1,72 @@
+"""A whole run written to USD: what ``airmesh run`` does, as one call for Python users."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from .errors import SimulationError
+from .simulation import FrameMetrics, RunSummary, Simulation
+from .usd_writer import PrimSpec, StageWriter, check_writable
+
+
+def prims_of(sim: Simulation) -> tuple[list[PrimSpec], list[PrimSpec]]:
+    """The USD prims of a simulation's objects and colliders."""
+    objects = [PrimSpec(o.name, o.kind, o.indices, o.faces, None if o.curve is None else [o.curve]) for o in sim.model.objects]
+    colliders = [
+        PrimSpec(c.name, "collider", c.indices, c.faces, None if c.curve is None else [c.curve], animated=c.motion is not None)
+        for c in sim.model.colliders
+    ]
+    return objects, colliders
+
+
+def record_run(
+    sim: Simulation,
+    out: str,
+    *,
+    frames: int | None = None,
+    write_air: bool = True,
+    on_frame: Callable[[Simulation, FrameMetrics], None] | None = None,
+) -> RunSummary:
+    """Steps ``frames`` frames (default: the scene's) and writes the stage ``out`` atomically.
+
+    A run that goes non-finite keeps the stage valid up to the last good frame and returns a summary
+    with ``status = "non-finite"`` and ``failed_frame``; any other error leaves no file behind.
+    """
+    from . import __version__
+
+    check_writable(out)
+    values = sim.values
+    frames = values["frames"] if frames is None else frames
+    objects, colliders = prims_of(sim)
+    writer = StageWriter(
+        out, fps=values["fps"], scene_name=sim.scene.name, dimension=sim.scene.dimension, parameters=values,
+        objects=objects, colliders=colliders, write_air=write_air, version=__version__,
+    )
+    t0 = time.perf_counter()
+
+    def record(m: FrameMetrics) -> None:
+        air = sim.model.air.elements if sim.topology_changed else None
+        sim.topology_changed = False
+        writer.add_frame(
+            m.frame, sim.positions(), inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
+            air_elements=air, air_quality=sim.air_quality.numpy(),
+        )
+        if on_frame is not None:
+            on_frame(sim, m)
+
+    status, failed = "ok", None
+    try:
+        record(sim.history[-1])
+        for _ in range(frames):
+            record(sim.step_frame())
+    except SimulationError as exc:
+        status, failed = "non-finite", exc
+    except BaseException:
+        writer.discard()
+        raise
+    writer.save()
+    summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    summary.failed_frame = None if failed is None else failed.frame
+    summary.error = None if failed is None else str(failed)
+    return summary
