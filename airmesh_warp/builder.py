@@ -6,6 +6,7 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -13,9 +14,40 @@ import numpy as np
 
 from .errors import InputError
 
-# A scripted motion maps time [s] to (translation [m], rotation angle about +z [rad]) applied to the
-# collider's rest points about its pivot.
-Motion = Callable[[float], tuple[tuple[float, float, float], float]]
+# A scripted motion maps time [s] to (translation [m], rotation) applied to the collider's rest points
+# about its pivot. The rotation is an angle about +z [rad] (the 2D form) or, for 3D colliders, a unit
+# quaternion (x, y, z, w) (see rotation_quaternion).
+Motion = Callable[[float], tuple[tuple[float, float, float], "float | tuple[float, float, float, float]"]]
+
+
+def rotation_quaternion(rotation) -> tuple[float, float, float, float]:
+    """The (x, y, z, w) quaternion of a Motion's rotation: an angle about +z [rad] or a quaternion."""
+    if isinstance(rotation, (int, float, np.floating, np.integer)):
+        return (0.0, 0.0, math.sin(rotation / 2), math.cos(rotation / 2))
+    q = tuple(float(c) for c in rotation)
+    if len(q) != 4:
+        raise InputError(f"a motion's rotation must be an angle or a quaternion (x, y, z, w), got {rotation!r}")
+    return q
+
+
+def axis_angle_quaternion(axis, angle: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a rotation by ``angle`` [rad] about ``axis``."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    s = math.sin(angle / 2)
+    return (float(a[0] * s), float(a[1] * s), float(a[2] * s), math.cos(angle / 2))
+
+
+def quaternion_product(q, r) -> tuple[float, float, float, float]:
+    """q * r (apply r first), both (x, y, z, w)."""
+    x1, y1, z1, w1 = q
+    x2, y2, z2, w2 = r
+    return (
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    )
 
 
 @dataclass
@@ -53,6 +85,21 @@ class ColliderInfo:
     @property
     def indices(self) -> np.ndarray:
         return np.arange(self.start, self.start + self.count)
+
+
+@dataclass
+class LayerCheck:
+    """3D: layers that must keep their order (global vertex ids per layer, innermost/lowest first).
+
+    ``kind = "stack"``: sheets with one grid, layer k above layer k-1 in y at every vertex (vertical
+    probes, :func:`airmesh_warp.intersections3d.layer_order_violations`). ``kind = "nested"``: closed
+    surfaces with the same local ``triangles``, every vertex of layer k-1 inside the surface of layer k.
+    """
+
+    name: str
+    kind: str
+    layers: list[np.ndarray]
+    triangles: np.ndarray | None = None
 
 
 @dataclass
@@ -114,6 +161,10 @@ class SceneBuilder:
         # Called with the Simulation after every frame: scripted parts that react to the state (a piston
         # that presses until the gaps are closed) read it here and plan their next frame.
         self.frame_hooks: list[Callable] = []
+        # 3D only (see the 3D section below): the air region and the layer-order checks.
+        self.air_layers: list[tuple[list[np.ndarray], np.ndarray]] = []
+        self.air_tets: list[np.ndarray] = []
+        self.layer_checks: list[LayerCheck] = []
 
     # -- particles -------------------------------------------------------------------------------
 
@@ -326,6 +377,8 @@ class SceneBuilder:
 
     def arrays(self):
         """Positions (n, 3), velocities (n, 3) and inverse masses (n,) as float64 numpy arrays."""
+        if self.dimension == 3:
+            return self._arrays_3d()
         pts = np.vstack(self._points) if self._points else np.zeros((0, 2))
         vel = np.vstack(self._velocities) if self._velocities else np.zeros((0, 2))
         z = np.zeros((len(pts), 1))
@@ -337,3 +390,307 @@ class SceneBuilder:
         from .model import build_model
 
         return build_model(self, device, min_area_fraction=min_area_fraction)
+
+    # =============================================================================================
+    # 3D: sheets (cloth), closed surface colliders and the air region. Used with dimension=3 only;
+    # positions are (n, 3) [m]. Air tetrahedra are built where the scene says collisions can happen
+    # (``add_air_layers``: prisms between layers with one triangulation, split into tets, conforming by
+    # construction; ``add_air_tets``: explicit tets, checked to conform).
+    # =============================================================================================
+
+    def _require_3d(self, what: str) -> None:
+        if self.dimension != 3:
+            raise InputError(f"scene '{self.name}': {what} needs a 3D scene (SceneBuilder(dimension=3))")
+
+    def _add_particles_3d(self, points, masses, velocity=(0.0, 0.0, 0.0)) -> int:
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (len(points),))
+        if not np.all(np.isfinite(points)):
+            raise InputError(f"scene '{self.name}': a particle position is not finite")
+        start = self._count
+        self._points.append(points)
+        vel = np.zeros((len(points), 3))
+        vel[:] = np.asarray(velocity, dtype=np.float64)
+        self._velocities.append(vel)
+        with np.errstate(divide="ignore"):
+            self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
+        self._count += len(points)
+        return start
+
+    def _arrays_3d(self):
+        if any(p.shape[1] != 3 for p in self._points):
+            raise InputError(f"scene '{self.name}': a 2D object was added to a 3D scene")
+        pts = np.vstack(self._points) if self._points else np.zeros((0, 3))
+        vel = np.vstack(self._velocities) if self._velocities else np.zeros((0, 3))
+        inv = np.concatenate(self._inv_mass) if self._inv_mass else np.zeros(0)
+        return pts, vel, inv
+
+    def points_of(self, info) -> np.ndarray:
+        """The rest positions (count, 3) of an object or collider, in its local order."""
+        pts, _, _ = self._arrays_3d()
+        return pts[info.start : info.start + info.count]
+
+    def add_sheet(self, name, points, triangles, density, stretch_compliance, bend_compliance, pinned=(), velocity=(0.0, 0.0, 0.0)) -> ObjectInfo:
+        """A cloth sheet: particles at ``points`` (n, 3) [m], ``triangles`` (f, 3) local ids.
+
+        Mass: each triangle's ``density`` [kg/m^2] times its area, split among its corners. Stretch: XPBD
+        distance on every edge, ``stretch_compliance`` [m/N]. Bending: XPBD distance between the two
+        vertices opposite each interior edge, ``bend_compliance`` [m/N]. We chose this over dihedral or
+        isometric bending because it reuses ``solve_distances`` and its coloring (no second kernel, no
+        per-constraint angle bookkeeping), and the air mesh, not the bending model, is what this
+        simulator tests; its known drawback is that it also stiffens in-plane shear a little.
+        ``pinned``: local ids of fixed vertices (inverse mass 0).
+        """
+        self._require_3d("add_sheet")
+        self._check_name(name)
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        tris = _check_triangles(name, triangles, len(points))
+        areas = _triangle_areas(points, tris)
+        if np.any(areas <= 0.0):
+            raise InputError(f"sheet '{name}': triangle {int(np.argmin(areas))} has zero area")
+        if not density > 0.0:
+            raise InputError(f"sheet '{name}': density must be positive, got {density}")
+        masses = np.zeros(len(points))
+        for k in range(3):
+            np.add.at(masses, tris[:, k], density * areas / 3.0)
+        if np.any(masses <= 0.0):
+            raise InputError(f"sheet '{name}': vertex {int(np.argmin(masses))} belongs to no triangle")
+        pinned = np.asarray(list(pinned), dtype=np.int64)
+        if len(pinned) and (pinned.min() < 0 or pinned.max() >= len(points)):
+            raise InputError(f"sheet '{name}': a pinned vertex id is outside 0..{len(points) - 1}")
+        masses[pinned] = 0.0
+        start = self._add_particles_3d(points, masses, velocity)
+        free = masses > 0.0
+        edges, opposite = _edges_and_bending_pairs(tris)
+        for u, v in edges:
+            if free[u] or free[v]:
+                self.distances.append((start + u, start + v, float(stretch_compliance)))
+        taken = {tuple(e) for e in edges.tolist()}
+        for u, v in opposite:
+            if (u, v) not in taken and (free[u] or free[v]):
+                taken.add((u, v))
+                self.distances.append((start + u, start + v, float(bend_compliance)))
+        obj = ObjectInfo(name, "sheet", start, len(points), tris.astype(np.int32), np.zeros((0, 2), np.int64))
+        self.objects.append(obj)
+        return obj
+
+    def add_surface_collider(self, name, points, triangles, motion: Motion | None = None, pivot=None) -> ColliderInfo:
+        """A kinematic closed triangle surface (outward winding): its vertices are particles of the air
+        mesh with inverse mass 0, moved by ``motion(t) -> ((dx, dy, dz), rotation)`` about ``pivot``
+        (default: the centroid of its vertices); see :data:`Motion`."""
+        self._require_3d("add_surface_collider")
+        self._check_name(name)
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        tris = _check_triangles(name, triangles, len(points))
+        edges = np.sort(tris[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        _, counts = np.unique(edges, axis=0, return_counts=True)
+        if np.any(counts != 2):
+            raise InputError(f"collider '{name}': the surface is not closed ({int(np.sum(counts != 2))} edges not shared by two triangles)")
+        if pivot is None:
+            pivot = points.mean(axis=0)
+        start = self._add_particles_3d(points, 0.0)
+        col = ColliderInfo(name, start, len(points), np.zeros((0, 2), np.int64), True, tris.astype(np.int32), None, motion,
+                           tuple(float(c) for c in pivot))
+        self.colliders.append(col)
+        return col
+
+    def add_box_collider(self, name, center, size, segments=(1, 1, 1), motion=None) -> ColliderInfo:
+        """A box [m] centred at ``center`` with ``segments`` (nx, ny, nz) grid cells along each axis."""
+        return self.add_surface_collider(name, *box_surface(center, size, segments), motion=motion, pivot=center)
+
+    def add_plane_collider(self, name, center, size, thickness, segments=(1, 1), motion=None) -> ColliderInfo:
+        """A horizontal plate (a thin closed box): ``size`` (sx, sz) [m], top face at center[1] + thickness/2."""
+        sx, sz = size
+        return self.add_box_collider(name, center, (sx, thickness, sz), (segments[0], 1, segments[1]), motion)
+
+    def add_sphere_collider(self, name, center, radius, segments=8, motion=None) -> ColliderInfo:
+        """A sphere: an equiangular cube sphere with ``segments`` x ``segments`` cells on each of its six faces."""
+        return self.add_surface_collider(name, *sphere_surface(center, radius, segments), motion=motion, pivot=center)
+
+    def add_capsule_collider(self, name, center, radius, half_length, around=16, along=8, cap_rings=4, motion=None) -> ColliderInfo:
+        """A capsule along x: a cylinder of ``half_length`` [m] either side of ``center`` capped by hemispheres."""
+        return self.add_surface_collider(
+            name, *capsule_surface(center, radius, half_length, around, along, cap_rings), motion=motion, pivot=center
+        )
+
+    def add_air_layers(self, layers, triangles) -> None:
+        """Air between consecutive layers (lists of global vertex ids, one per layer, same local order)
+        that share the local ``triangles``: one prism per triangle and gap, three tets each
+        (:func:`airmesh_warp.tetrahedralize.layered_tets`)."""
+        self._require_3d("add_air_layers")
+        self.air_layers.append(([np.asarray(ids, dtype=np.int64) for ids in layers], np.asarray(triangles, dtype=np.int64)))
+
+    def add_air_tets(self, tets) -> None:
+        """Explicit air tetrahedra (k, 4) of global ids; ``finalize`` rejects them (InputError) unless every
+        sheet or collider triangle whose corners are all air vertices is a face of the air mesh."""
+        self._require_3d("add_air_tets")
+        self.air_tets.append(np.asarray(tets, dtype=np.int64).reshape(-1, 4))
+
+    def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
+        """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""
+        self._require_3d("add_layer_check")
+        if kind not in ("stack", "nested"):
+            raise InputError(f"layer check '{name}': kind must be 'stack' or 'nested', got '{kind}'")
+        check = LayerCheck(name, kind, [np.asarray(ids, dtype=np.int64) for ids in layers],
+                           None if triangles is None else np.asarray(triangles, dtype=np.int64))
+        self.layer_checks.append(check)
+        return check
+
+
+# -- 3D surface meshes (local ids, outward winding for closed surfaces) ------------------------------
+
+
+def _check_triangles(name, triangles, n) -> np.ndarray:
+    tris = np.asarray(triangles)
+    if tris.ndim != 2 or tris.shape[1] != 3 or len(tris) == 0 or not np.issubdtype(tris.dtype, np.integer):
+        raise InputError(f"'{name}': triangles must be a non-empty integer array of shape (f, 3)")
+    tris = tris.astype(np.int64)
+    if tris.min() < 0 or tris.max() >= n:
+        raise InputError(f"'{name}': a triangle references a vertex outside 0..{n - 1}")
+    return tris
+
+
+def _triangle_areas(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = points[tris[:, 0]], points[tris[:, 1]], points[tris[:, 2]]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def _edges_and_bending_pairs(tris: np.ndarray):
+    """Unique edges (e, 2) and, for each edge shared by exactly two triangles, the pair of vertices
+    opposite it (sorted pairs)."""
+    corners = [(0, 1, 2), (1, 2, 0), (2, 0, 1)]
+    half = np.concatenate([np.stack([tris[:, a], tris[:, b], tris[:, c]], axis=1) for a, b, c in corners])
+    key = np.sort(half[:, :2], axis=1)
+    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    interior = np.nonzero(counts[inv] == 2)[0]
+    order = interior[np.argsort(inv[interior], kind="stable")]
+    opp = half[order, 2].reshape(-1, 2)
+    return uniq, np.unique(np.sort(opp, axis=1), axis=0)
+
+
+def grid_triangles(nu: int, nv: int, wrap_v: bool = False) -> np.ndarray:
+    """Triangles of an nu x nv vertex grid (vertex (i, j) has id i*nv + j), each cell split along the
+    same diagonal; ``wrap_v`` closes the grid around j (a tube)."""
+    cells_v = nv if wrap_v else nv - 1
+    i, j = np.meshgrid(np.arange(nu - 1), np.arange(cells_v), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    a = i * nv + j
+    b = i * nv + (j + 1) % nv
+    c = a + nv
+    d = b + nv
+    return np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.int64)
+
+
+def square_sheet(center, size: float, resolution: int):
+    """A horizontal square grid at height center[1]: (r*r, 3) points, vertex (i, j) at x_i, z_j."""
+    if resolution < 2:
+        raise InputError(f"a square sheet needs a resolution of at least 2, got {resolution}")
+    s = np.linspace(-0.5 * size, 0.5 * size, resolution)
+    x, z = np.meshgrid(s, s, indexing="ij")
+    pts = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], 1) + np.asarray(center, dtype=np.float64)
+    return pts, grid_triangles(resolution, resolution)
+
+
+def _orient_outward(points: np.ndarray, tris: np.ndarray, center) -> np.ndarray:
+    """Winds every triangle of a convex surface so that its normal points away from ``center``."""
+    a, b, c = points[tris[:, 0]], points[tris[:, 1]], points[tris[:, 2]]
+    n = np.cross(b - a, c - a)
+    flip = np.einsum("ij,ij->i", n, (a + b + c) / 3.0 - np.asarray(center)) < 0.0
+    tris = tris.copy()
+    tris[flip, 1], tris[flip, 2] = tris[flip, 2].copy(), tris[flip, 1].copy()
+    return tris
+
+
+def _weld(points: np.ndarray, tris: np.ndarray, tol: float):
+    """Merges coincident vertices (within ``tol``), keeping first occurrences in order."""
+    key = np.round(points / tol).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return points[first[order]], rank[inv.reshape(-1)][tris]
+
+
+def _unit_cube_surface(segments, spacing=None):
+    """Six grid faces of [-1, 1]^3 with (nx, ny, nz) cells along the axes, welded; ``spacing`` maps the
+    face coordinates in [-1, 1] (default: uniform)."""
+    nx, ny, nz = (int(k) for k in segments)
+    if min(nx, ny, nz) < 1:
+        raise InputError(f"a box needs at least one cell per axis, got {segments}")
+    f = spacing or (lambda u: u)
+    pts, tris = [], []
+    for axis, (nu, nv) in ((0, (ny, nz)), (1, (nx, nz)), (2, (nx, ny))):
+        u_axis, v_axis = [k for k in range(3) if k != axis]
+        u, v = np.meshgrid(f(np.linspace(-1, 1, nu + 1)), f(np.linspace(-1, 1, nv + 1)), indexing="ij")
+        for side in (-1.0, 1.0):
+            p = np.zeros((u.size, 3))
+            p[:, axis] = side
+            p[:, u_axis] = u.ravel()
+            p[:, v_axis] = v.ravel()
+            tris.append(grid_triangles(nu + 1, nv + 1) + sum(len(q) for q in pts))
+            pts.append(p)
+    points, tris = _weld(np.vstack(pts), np.vstack(tris), 1e-9)
+    return points, _orient_outward(points, tris, np.zeros(3))
+
+
+def box_surface(center, size, segments=(1, 1, 1)):
+    """Closed box surface: (n, 3) points, (f, 3) outward triangles; face grids of ``segments`` cells."""
+    size = np.asarray(size, dtype=np.float64)
+    if np.any(size <= 0.0):
+        raise InputError(f"a box needs a positive size, got {tuple(size)}")
+    unit, tris = _unit_cube_surface(segments)
+    return unit * (0.5 * size) + np.asarray(center, dtype=np.float64), tris
+
+
+def sphere_surface(center, radius: float, segments: int = 8):
+    """Equiangular cube sphere: every face a ``segments`` x ``segments`` grid of equal angles, whose top
+    face (+y) is vertex-for-vertex the grid of a square sheet (same ids order as ``square_sheet``)."""
+    if radius <= 0.0:
+        raise InputError(f"a sphere needs a positive radius, got {radius}")
+    unit, tris = _unit_cube_surface((segments, segments, segments), spacing=lambda u: np.tan(0.25 * np.pi * u))
+    unit = unit / np.linalg.norm(unit, axis=1, keepdims=True)
+    return unit * radius + np.asarray(center, dtype=np.float64), tris
+
+
+def capsule_surface(center, radius: float, half_length: float, around: int = 16, along: int = 8, cap_rings: int = 4):
+    """Capsule along x: rings of ``around`` vertices, ``along`` cells on the cylinder, ``cap_rings``
+    rings per hemisphere (the last one a pole vertex). Vertex order: -x pole, rings from -x to +x, +x pole."""
+    if radius <= 0.0 or half_length < 0.0 or around < 3 or along < 1 or cap_rings < 1:
+        raise InputError("a capsule needs radius > 0, half_length >= 0, around >= 3, along >= 1, cap_rings >= 1")
+    rings = []  # (x, ring radius)
+    for m in range(cap_rings - 1, 0, -1):
+        phi = 0.5 * np.pi * m / cap_rings
+        rings.append((-half_length - radius * np.sin(phi), radius * np.cos(phi)))
+    for k in range(along + 1):
+        rings.append((-half_length + 2.0 * half_length * k / along, radius))
+    for m in range(1, cap_rings):
+        phi = 0.5 * np.pi * m / cap_rings
+        rings.append((half_length + radius * np.sin(phi), radius * np.cos(phi)))
+    alpha = 2.0 * np.pi * np.arange(around) / around
+    pts = [np.array([[-half_length - radius, 0.0, 0.0]])]
+    for x, r in rings:
+        pts.append(np.stack([np.full(around, x), r * np.cos(alpha), r * np.sin(alpha)], 1))
+    pts.append(np.array([[half_length + radius, 0.0, 0.0]]))
+    points = np.vstack(pts)
+    nr = len(rings)
+    last = len(points) - 1
+    j = np.arange(around)
+    fan_lo = np.stack([np.zeros(around, np.int64), 1 + (j + 1) % around, 1 + j], 1)
+    band = grid_triangles(nr, around, wrap_v=True) + 1
+    top = 1 + (nr - 1) * around
+    fan_hi = np.stack([np.full(around, last), top + j, top + (j + 1) % around], 1)
+    tris = np.concatenate([fan_lo, band, fan_hi]).astype(np.int64)
+    return points + np.asarray(center, dtype=np.float64), _orient_outward(points, tris, np.zeros(3))
+
+
+def match_vertices(points: np.ndarray, targets: np.ndarray, tol: float) -> np.ndarray:
+    """For each target (m, 3), the id of the point (n, 3) within ``tol`` of it; InputError if any is missing."""
+    key = {tuple(k): i for i, k in enumerate(np.round(np.asarray(points) / tol).astype(np.int64).tolist())}
+    out = []
+    for k in np.round(np.asarray(targets) / tol).astype(np.int64).tolist():
+        i = key.get(tuple(k))
+        if i is None:
+            raise InputError(f"no vertex at {np.asarray(k) * tol} (within {tol})")
+        out.append(i)
+    return np.asarray(out, dtype=np.int64)

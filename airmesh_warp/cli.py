@@ -12,7 +12,7 @@ import time
 from .errors import InputError, SimulationError
 
 
-_COMMAND_MODULES: tuple[str, ...] = ("bench",)
+_COMMAND_MODULES: tuple[str, ...] = ("bench", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -147,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `airmesh scenes | head`: the reader left; not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

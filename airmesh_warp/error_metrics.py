@@ -147,6 +147,8 @@ class RunRecord:
     positions: list[np.ndarray] = field(default_factory=list)
     frame_errors: list[dict] = field(default_factory=list)
     step_ms: list[float] = field(default_factory=list)
+    remesh_ms: list[float] = field(default_factory=list)
+    flips: list[int] = field(default_factory=list)
     intersections: list[int] = field(default_factory=list)
     device_inverted: list[int] = field(default_factory=list)
     status: str = "ok"
@@ -172,6 +174,9 @@ class RunRecord:
         out["intersections"] = int(sum(max(i, 0) for i in self.intersections))
         steps = self.step_ms[1:] or self.step_ms  # the first frame pays for warm-up (allocations, first launches)
         out["ms_per_frame"] = float(np.mean(steps)) if steps else float("nan")
+        out["ms_per_frame_median"] = float(np.median(steps)) if steps else float("nan")
+        out["remesh_ms_per_frame"] = float(np.mean(self.remesh_ms[1:] or self.remesh_ms)) if self.remesh_ms else 0.0
+        out["flips"] = int(sum(self.flips))
         return out
 
 
@@ -199,6 +204,8 @@ def record_run(sim, frames: int) -> RunRecord:
             rec.status = "non-finite"
             break
         rec.step_ms.append(m.step_ms)
+        rec.remesh_ms.append(m.remesh_ms)
+        rec.flips.append(m.flips)
         take(m)
     return rec
 

@@ -162,12 +162,13 @@ def case_total_compression(device, size="quick") -> list[dict]:
     hold = 1000 if size == "full" else 40
     fps = 60.0
     o = {"compress_ratio": 1e-4, "min_area_fraction": 1e-5, "hold_time": hold / fps, "layers": 6}
-    scene = _scene("stack_compress_2d")
+    scene = _scene("squeeze_2d")
     values = scene.resolve(o)
     # wait + press + hold + release + settle, in frames
     rest_gaps = (values["layers"] + 1) * values["gap"]
+    # wait + press + (up to 30 frames of approach) + hold + release + settle
     frames = int(fps * (values["wait_time"] + rest_gaps / values["press_speed"] + values["hold_time"]
-                        + rest_gaps / values["release_speed"]) + 20) + 90
+                        + rest_gaps / values["release_speed"])) + 60 + 90
     order_bad = []
 
     def check_order(sim):
@@ -179,31 +180,39 @@ def case_total_compression(device, size="quick") -> list[dict]:
         # the piston (a frame hook of the builder) knows the middle column; we read the same particles
         sim.piston_pairs = sim.frame_hooks[0].layers
 
-    sim, row, _ = simulate("stack_compress_2d", o, device, frames, "total_compression", setup, check_order)
+    sim, row, _ = simulate("squeeze_2d", o, device, frames, "total_compression", setup, check_order)
     piston = sim.frame_hooks[0]
     strips = np.concatenate([ob.indices for ob in sim.model.objects])
     err = np.abs(sim.positions()[strips, :2] - sim.model.rest_positions[strips, :2]).max()
     recovered = err < 0.05 * values["gap"]
-    ok = row["intersections"] == 0 and not any(order_bad) and recovered and row["final_inverted"] == 0
     ratio = piston.min_gaps / piston.rest_gaps
-    return [_finish(row, ok, f"min gaps {ratio:.2e} of rest, phase {piston.phase}, order flips {sum(order_bad)}, "
+    row["min_gap_ratio"] = ratio
+    reached = ratio <= o["compress_ratio"] * 1.0001
+    ok = reached and row["intersections"] == 0 and not any(order_bad) and recovered and row["final_inverted"] == 0
+    return [_finish(row, ok, f"min gaps {ratio:.2e} of rest (target {o['compress_ratio']:g}, stalled "
+                             f"{getattr(piston, 'stalled', False)}), phase {piston.phase}, order flips {sum(order_bad)}, "
                              f"shape error after release {err / values['gap']:.3f} gap")]
 
 
 def _shot(device, speed, overrides, frames, case):
-    sim, row, _ = simulate("shot_2d", overrides, device, frames, case)
-    x = sim.positions()
-    bullet = _object(sim, "bullet").indices
-    w = sim.values["width"]
-    inside = np.all((x[:, 0] >= 0.0) & (x[:, 0] <= w))
-    if sim.values["target"]:
-        target = _object(sim, "target").indices
-        ordered = x[bullet, 0].max() < x[target, 0].min()
-    else:
-        ordered = True
-    ok = inside and ordered and row["intersections"] == 0
+    """The shot of ``shot_2d``. Tunneling shows as the bullet ahead of the target while they still
+    overlap in height, or as any particle outside the container, at some frame's end."""
+    seen = {"passed": False, "outside": False}
+
+    def on_frame(sim):
+        x = sim.positions()
+        w, h = sim.values["width"], sim.values["height"]
+        seen["outside"] |= bool(np.any((x[:, 0] < 0.0) | (x[:, 0] > w) | (x[:, 1] < 0.0) | (x[:, 1] > h)))
+        if sim.values["target"]:
+            b, t = x[_object(sim, "bullet").indices], x[_object(sim, "target").indices]
+            overlap_y = b[:, 1].min() < t[:, 1].max() and t[:, 1].min() < b[:, 1].max()
+            seen["passed"] |= bool(overlap_y and b[:, 0].mean() > t[:, 0].mean())
+
+    sim, row, _ = simulate("shot_2d", overrides, device, frames, case, None, on_frame)
+    ok = not seen["passed"] and not seen["outside"] and row["intersections"] == 0
     persist = longest_run(_frames_of(sim, "inverted") > 0)
-    return _finish(row, ok, f"speed {speed} m/s, order kept {bool(ordered)}, inside {bool(inside)}, "
+    row["inverted_run"] = persist
+    return _finish(row, ok, f"speed {speed:g} m/s, passed through {seen['passed']}, left the container {seen['outside']}, "
                             f"inverted frames in a row {persist}, final inverted {row['final_inverted']}")
 
 
@@ -229,19 +238,24 @@ def case_fast_impact(device, size="quick") -> list[dict]:
 
 
 def case_large_steps(device, size="quick") -> list[dict]:
-    """One substep of 1/30 s with one iteration (and no extra air passes) on a pile of bodies.
+    """One substep of 1/30 s with one iteration on a pile of bodies, with no extra air passes and with
+    the default 4.
 
     Must hold: the state stays finite, and inverted air triangles left over at a frame's end are repaired
     within 5 frames (no run of more than 5 frames with inversions, none in the last frame).
     """
+    rows = []
     bodies = 6 if size == "quick" else 20
     frames = 60 if size == "quick" else 300
-    o = {"bodies": bodies, "fps": 30.0, "substeps": 1, "iterations": 1, "air_passes": 0}
-    sim, row, _ = simulate("pile_2d", o, device, frames, "large_steps")
-    persist = longest_run(_frames_of(sim, "inverted") > 0)
-    ok = persist <= 5 and row["final_inverted"] == 0
-    return [_finish(row, ok, f"longest run of frames with inversions {persist}, "
-                             f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}")]
+    for passes in (0, 4):
+        o = {"bodies": bodies, "fps": 30.0, "substeps": 1, "iterations": 1, "air_passes": passes}
+        sim, row, _ = simulate("pile_2d", o, device, frames, f"large_steps_passes_{passes}")
+        persist = longest_run(_frames_of(sim, "inverted") > 0)
+        row["inverted_run"] = persist
+        ok = persist <= 5 and row["final_inverted"] == 0
+        rows.append(_finish(row, ok, f"air_passes {passes}: longest run of frames with inversions {persist}, "
+                                     f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}"))
+    return rows
 
 
 def case_mass_ratio(device, size="quick") -> list[dict]:
@@ -501,7 +515,6 @@ def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2
                 row = _shot(device, speed, {"speed": speed, "substeps": sub, "iterations": it}, frames,
                             f"shot_{speed:g}_s{sub}_i{it}")
                 row.update(speed=speed, substeps=sub, iterations=it)
-                row["inverted_run"] = int(row["detail"].split("inverted frames in a row ")[1].split(",")[0])
                 rows.append(row)
     return rows
 

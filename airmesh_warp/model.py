@@ -87,6 +87,11 @@ class Model:
     owner_names: list[str] = field(default_factory=list)
     thin_owners: list[int] = field(default_factory=list)
     constrained_edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    # 3D: every sheet and collider triangle (global ids) and its owner for the independent triangle check,
+    # and the layers whose order is checked (builder.LayerCheck)
+    check_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
+    check_triangle_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    layer_checks: list = field(default_factory=list)
 
     def state(self) -> "State":
         """A fresh state at the builder's initial positions and velocities."""
@@ -111,7 +116,7 @@ def _constraint_set(elements, rest, compliance, num_particles, device, with_lamb
     elements = np.asarray(elements, dtype=np.int32)
     colors, num_colors = color_constraints(elements, num_particles)
     order, offsets = color_groups(colors, num_colors)
-    vec = wp.vec2i if elements.shape[1] == 2 else wp.vec3i
+    vec = {2: wp.vec2i, 3: wp.vec3i, 4: wp.vec4i}[elements.shape[1]]
     return ConstraintSet(
         elements=elements,
         elements_wp=wp.array(elements, dtype=vec, device=device),
@@ -160,6 +165,10 @@ def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 
 def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
+    if builder.dimension == 3:
+        from .model3d import build_model3d
+
+        return build_model3d(builder, device, min_area_fraction)
     device = wp.get_device(device)
     x, v, inv_mass = builder.arrays()
     n = len(x)

@@ -9,9 +9,10 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
-from .errors import SimulationError
+from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
+from .kernels import metrics3d as mk3
 from .model import Model, recolor, set_air_minimum
 from .scene import SceneDef
 from .solver import Solver, SolverSettings
@@ -28,6 +29,7 @@ class FrameMetrics:
     flips: int
     remesh_ms: float
     step_ms: float
+    order_violations: int = -1  # 3D: vertices out of layer order (-1 when not run)
 
 
 @dataclass
@@ -45,6 +47,7 @@ class RunSummary:
     remesh_ms_per_frame: float
     out: str | None = None
     status: str = "ok"
+    order_violations: int = 0  # 3D: summed over frames
     failed_frame: int | None = None
     error: str | None = None
 
@@ -91,6 +94,9 @@ class Simulation:
         self.remesh_interval = values["remesh_interval"]
         self.quality_floor = values["quality_floor"]
         self.remesher = None
+        if self.model.dimension == 3 and (self.remesh_interval > 0 or self.quality_floor > 0.0):
+            # The paper limits 3D air meshes to small relative motion; there is no 3D remesher here.
+            raise InputError(f"scene '{scene.name}': 3D scenes have no remesher; set remesh_interval=0 and quality_floor=0")
         if self.remesh_interval > 0 or self.quality_floor > 0.0:
             from .remesh import Remesher
 
@@ -107,6 +113,7 @@ class Simulation:
         self.history: list[FrameMetrics] = [self.measure(flips=0, remesh_ms=0.0, step_ms=0.0)]
         if self.check_intersections:
             self.history[0].intersections = self.count_intersections()
+            self.history[0].order_violations = self.count_order_violations()
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -147,6 +154,7 @@ class Simulation:
         self._check_finite()
         if self.check_intersections:
             m.intersections = self.count_intersections()
+            m.order_violations = self.count_order_violations()
         self.history.append(m)
         for hook in self.frame_hooks:
             hook(self)
@@ -182,7 +190,7 @@ class Simulation:
         m, dev = self.model, self.device
         wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[self._fm, self._im], device=dev)
         wp.launch(
-            mk.measure_air_triangles, dim=m.air.count,
+            mk3.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=m.air.count,
             inputs=[m.air.elements_wp, m.air.rest, m.air.c_min, self.state.x],
             outputs=[self.air_quality, self._fm, self._im], device=dev,
         )
@@ -209,7 +217,19 @@ class Simulation:
         """Intersecting boundary-segment pairs by the exact check that ignores the air mesh."""
         m = self.model
         p = self.positions() if positions is None else positions
+        if m.dimension == 3:
+            from .intersections3d import count_triangle_intersections
+
+            return count_triangle_intersections(p, m.check_triangles, m.check_triangle_owner, device=self.device)
         return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
+
+    def count_order_violations(self, positions: np.ndarray | None = None) -> int:
+        """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
+        if self.model.dimension != 3 or not self.model.layer_checks:
+            return 0
+        from .model3d import layer_order_violations_3d
+
+        return layer_order_violations_3d(self.model, self.positions() if positions is None else positions)
 
     # -- the whole run ---------------------------------------------------------------------------
 
@@ -241,4 +261,5 @@ class Simulation:
             remesh_ms_per_frame=float(np.mean([m.remesh_ms for m in h])) if h else 0.0,
             out=out,
             status=status,
+            order_violations=sum(max(m.order_violations, 0) for m in self.history),
         )

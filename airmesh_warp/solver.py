@@ -11,14 +11,15 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from .builder import rotation_quaternion
 from .errors import InputError
 from .kernels import constraints as ck
+from .kernels import constraints3d as ck3
 from .kernels import integrate as ik
 from .model import ConstraintSet, Model, State
 
@@ -52,6 +53,8 @@ class Solver:
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
+        self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self._uses: dict = {}
         # Capturing costs more than launching (on the CPU, Warp's graph capture records each launch at some
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
@@ -74,9 +77,9 @@ class Solver:
         for s in range(substeps):
             t = t0 + (s + 1) * dt
             for b, col in enumerate(kin.colliders):
-                (dx, dy, dz), angle = col.motion(t)
+                (dx, dy, dz), rotation = col.motion(t)
                 host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
-                host[s, b, 3:] = (0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2))
+                host[s, b, 3:] = rotation_quaternion(rotation)
         if kin.xforms is None or kin.xforms.shape[0] != substeps:
             kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
@@ -129,7 +132,7 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(ck.solve_air_triangles, m.air, [m.air.c_min], None, x)
+        self._project(self._air_kernel, m.air, [m.air.c_min], None, x)
         self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
@@ -155,7 +158,7 @@ class Solver:
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project(ck.solve_air_triangles, m.air, [m.air.c_min], None, state.x)
+            self._project(self._air_kernel, m.air, [m.air.c_min], None, state.x)
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
 

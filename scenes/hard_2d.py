@@ -3,6 +3,7 @@
 Each is a :class:`SceneDef` like the built-in scenes; none is registered in ``scenes/__init__.py``
 (``SCENES`` below lists them for whoever wants to).
 
+- ``squeeze_2d``: stack_compress_2d with a piston that slows down near its target (total compression).
 - ``shot_2d``: a box shot at a wall, optionally at a second box resting against it (fast impact).
 - ``mass_stack_2d``: a column of boxes whose densities alternate by a ratio (1:1000).
 - ``layers_2d``: free (unpinned) strips dropped on each other under gravity, then pressed by a piston.
@@ -21,7 +22,57 @@ from airmesh_warp.errors import InputError
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from . import stack_compress_2d
 from ._common import press_hold_release
+
+# -- total compression -----------------------------------------------------------------------------
+
+
+class ApproachingPiston(stack_compress_2d.Piston):
+    """stack_compress_2d's piston, but slowing down as it nears the target: each frame it covers at
+    most half of what is left to the target gap total, and it holds once the gaps stop closing (2 %
+    over 30 frames) even short of the target (``stalled``). At a fixed press speed, a piston planned one
+    frame ahead overshoots by up to press_speed / fps (2.5 mm at the defaults, 2.4 % of the rest gaps),
+    so it cannot stop at 1e-4 of the rest gaps without driving into the incompressible strips."""
+
+    def __call__(self, sim) -> None:
+        if self.phase != "press":
+            return super().__call__(sim)
+        self.now = t = sim.state.time
+        y = self.offset(t)
+        gaps = self.gap_total(sim.positions())
+        self.min_gaps = min(self.min_gaps, gaps)
+        target = self.p["compress_ratio"] * self.rest_gaps
+        self.recent = (getattr(self, "recent", []) + [gaps])[-30:]
+        # Stalled: the gaps shrank by less than 2 % over the last 30 frames; the strips give instead.
+        self.stalled = len(self.recent) == 30 and self.recent[-1] > 0.98 * self.recent[0]
+        if gaps <= target or self.stalled:
+            self.phase, self.t0, self.y0, self.speed = "hold", t, y, 0.0
+            self.hold_until = t + self.p["hold_time"]
+        else:
+            self.t0, self.y0 = t, y
+            self.speed = -min(self.p["press_speed"], 0.5 * (gaps - target) / sim.frame_dt)
+
+
+def _build_squeeze(p) -> SceneBuilder:
+    b = stack_compress_2d.build(p)
+    old = b.piston
+    piston = ApproachingPiston(p, old.layers, old.floor_y, old.rest_bottom)
+    next(c for c in b.colliders if c.name == "piston").motion = piston.motion
+    b.frame_hooks = [piston]
+    b.piston = piston
+    b.name = "squeeze_2d"
+    return b
+
+
+SQUEEZE = SceneDef(
+    name="squeeze_2d",
+    dimension=2,
+    summary="stack_compress_2d with a piston that slows down near the target: total compression",
+    params=stack_compress_2d.PARAMS,
+    build=_build_squeeze,
+    solver_defaults={**stack_compress_2d.SCENE.solver_defaults, "frames": 300},
+)
 
 # -- fast impact -----------------------------------------------------------------------------------
 
@@ -247,4 +298,4 @@ RANDOM = SceneDef(
 )
 
 
-SCENES = {s.name: s for s in (SHOT, MASS_STACK, LAYERS, STRANDS, RANDOM)}
+SCENES = {s.name: s for s in (SQUEEZE, SHOT, MASS_STACK, LAYERS, STRANDS, RANDOM)}

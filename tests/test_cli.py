@@ -143,10 +143,16 @@ def test_scene_file_runs(tmp_path, capsys):
         'name = "two"\nsummary = "two boxes"\n[container]\nbounds = [0, 0, 2, 2]\nspacing = 0.25\n'
         '[[box]]\nname = "a"\ncenter = [0.6, 0.5]\nsize = [0.3, 0.3]\n'
         '[[blob]]\nname = "b"\ncenter = [1.3, 0.8]\nradius = 0.2\n'
-        '[parameters]\nframes = 3\n'
+        '[[strand]]\nname = "rope"\npoints = [[0.2, 0.3], [0.6, 0.3], [1.0, 0.3], [1.4, 0.3], [1.8, 0.3]]\npinned = [0, 4]\n'
+        '[parameters]\nframes = 40\n'
     )
     code, out, _ = run_cli(capsys, "run", str(path), "--json", "--out", str(tmp_path / "two.usda"))
-    assert code == 0 and json.loads(out)["frames"] == 3
+    summary = json.loads(out)
+    assert code == 0 and summary["frames"] == 40
+    assert summary["intersections"] == 0 and summary["max_inverted"] == 0, "the box lands on the rope, not through it"
+    stage = Usd.Stage.Open(str(tmp_path / "two.usda"))
+    rope = stage.GetPrimAtPath("/World/Objects/rope")
+    assert rope.GetTypeName() == "BasisCurves" and rope.GetAttribute("airmesh:kind").Get() == "strand"
 
 
 def test_non_finite_stops_with_exit_1_and_a_valid_stage(tmp_path, capsys):

@@ -1,0 +1,158 @@
+"""The 3D model: the same :class:`~airmesh_warp.model.Model` as in 2D, with (k, 4) air tetrahedra.
+
+``build_model`` (model.py) branches here for ``dimension == 3``. The air region comes from the builder:
+``add_air_layers`` (prisms between layers of one triangulation, three tets each, conforming by
+construction) and ``add_air_tets`` (explicit tets). Whatever the route, a mesh that does not conform to
+the objects is never simulated: every sheet or collider triangle whose three corners are air vertices
+must be a face of some air tet, else InputError.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .builder import LayerCheck, SceneBuilder
+from .errors import InputError
+from .tetrahedralize import check_conforming, layered_tets, nonpositive_tets
+
+
+def _tet_c(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    a, b, c, d = (x[tets[:, k]] for k in range(4))
+    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+
+
+def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
+    """The positively oriented air tets (k, 4) of a 3D builder, checked to conform to its surfaces."""
+    parts = []
+    for layers, tris in builder.air_layers:
+        try:
+            parts.append(layered_tets(layers, tris, x).astype(np.int64))
+        except InputError as exc:
+            raise InputError(f"scene '{builder.name}': the layered air mesh cannot be built: {exc}") from None
+    for tets in builder.air_tets:
+        if tets.size and (tets.min() < 0 or tets.max() >= len(x)):
+            raise InputError(f"scene '{builder.name}': an air tet references a particle outside 0..{len(x) - 1}")
+        parts.append(tets)
+    if not parts:
+        raise InputError(f"scene '{builder.name}': a 3D scene needs an air region (add_air_layers or add_air_tets)")
+    tets = np.concatenate(parts)
+    bad = nonpositive_tets(x, tets)
+    if len(bad):
+        raise InputError(
+            f"scene '{builder.name}': {len(bad)} of {len(tets)} air tetrahedra are flat or inverted at the start "
+            f"(first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
+        )
+    key = np.sort(tets, axis=1)
+    if len(np.unique(key, axis=0)) != len(tets):
+        raise InputError(f"scene '{builder.name}': the air region has the same tetrahedron twice")
+    # Conformity: a surface triangle spanned by air vertices but not an air face would cut through air tets,
+    # so that a collision across it would go unseen.
+    in_air = np.zeros(len(x), dtype=bool)
+    in_air[tets.ravel()] = True
+    for owner in list(builder.objects) + list(builder.colliders):
+        if owner.faces is None:
+            continue
+        tris = owner.start + owner.faces.astype(np.int64)
+        claimed = tris[in_air[tris].all(axis=1)]
+        missing = check_conforming(tets, claimed)
+        if len(missing):
+            raise InputError(
+                f"scene '{builder.name}': the air mesh does not conform to '{owner.name}': {len(missing)} of its "
+                f"triangles are not air faces (first {claimed[missing[0]].tolist()})"
+            )
+    return tets.astype(np.int32)
+
+
+def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
+    """Every sheet and collider triangle (global ids) and its owner index, for the intersection check."""
+    tris, owner = [], []
+    for k, o in enumerate(list(model.objects) + list(model.colliders)):
+        if o.faces is not None:
+            tris.append(o.start + o.faces.astype(np.int64))
+            owner.append(np.full(len(o.faces), k, dtype=np.int64))
+    if not tris:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    return np.concatenate(tris), np.concatenate(owner)
+
+
+def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3):
+    """Tetrahedralizes the air of a 3D builder and returns the device Model (see model.build_model)."""
+    from .model import KinematicSet, Model, _constraint_set, set_air_minimum
+
+    device = wp.get_device(device)
+    x, v, inv_mass = builder.arrays()
+    n = len(x)
+    if builder.spin_drivers:
+        raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
+    tets = air_tets(builder, x)
+    rest_c = _tet_c(x, tets.astype(np.int64))
+    if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
+        raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
+
+    model = Model(
+        name=builder.name,
+        dimension=3,
+        device=device,
+        num_particles=n,
+        rest_positions=x,
+        initial_velocities=v,
+        inv_mass_np=inv_mass,
+        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
+        objects=builder.objects,
+        colliders=builder.colliders,
+        air=_constraint_set(tets, rest_c, None, n, device, with_lambdas=False),
+    )
+    model.check_triangles, model.check_triangle_owner = surface_triangles(model)
+    model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
+    model.layer_checks = list(builder.layer_checks)
+    set_air_minimum(model.air, np.full(len(tets), float(min_area_fraction)))
+
+    if builder.distances:
+        d = np.array(builder.distances)
+        pairs = d[:, :2].astype(np.int32)
+        rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+        if np.any(rest <= 0.0):
+            raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
+        model.distances = _constraint_set(pairs, rest, d[:, 2], n, device, with_lambdas=True)
+
+    moving = [c for c in builder.colliders if c.motion is not None]
+    if moving:
+        particle, local, body = [], [], []
+        for b, c in enumerate(moving):
+            idx = c.indices
+            particle.append(idx)
+            local.append(x[idx] - np.asarray(c.pivot))
+            body.append(np.full(len(idx), b))
+        model.kinematics = KinematicSet(
+            particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
+            local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
+            body=wp.array(np.concatenate(body).astype(np.int32), device=device),
+            colliders=moving,
+        )
+    return model
+
+
+def layer_order_violations_3d(model, x: np.ndarray) -> int:
+    """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place)."""
+    from .intersections3d import layer_order_violations
+    from .kernels import metrics3d as mk3
+
+    total = 0
+    for check in model.layer_checks:
+        if check.kind == "stack":
+            total += len(layer_order_violations(x, check.layers))
+            continue
+        count = wp.zeros(1, dtype=wp.int32, device=model.device)
+        xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=model.device)
+        for k in range(1, len(check.layers)):
+            outer = check.layers[k]
+            mesh = wp.Mesh(
+                points=wp.array(np.asarray(x[outer], dtype=np.float32), dtype=wp.vec3, device=model.device),
+                indices=wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=model.device),
+                support_winding_number=True,
+            )
+            ids = wp.array(check.layers[k - 1].astype(np.int32), dtype=wp.int32, device=model.device)
+            wp.launch(mk3.count_points_not_inside, dim=len(check.layers[k - 1]), inputs=[mesh.id, xs, ids, 1.0e6], outputs=[count], device=model.device)
+        total += int(count.numpy()[0])
+    return total

@@ -1,0 +1,50 @@
+"""Per-frame metrics of the 3D air mesh (same layout of ``fm`` / ``im`` as ``kernels/metrics.py``),
+and the nested-layer order check."""
+
+import warp as wp
+
+from .geometry import air_tet_c, tet_quality
+
+
+@wp.kernel
+def measure_air_tets(
+    tets: wp.array(dtype=wp.vec4i),
+    rest_c: wp.array(dtype=wp.float32),
+    c_min: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    quality: wp.array(dtype=wp.float32),
+    fm: wp.array(dtype=wp.float32),
+    im: wp.array(dtype=wp.int32),
+):
+    """Inverted count (C <= 0), minimum tet quality (paper eq. 4) and the largest violation below c_min
+    relative to rest."""
+    e = wp.tid()
+    t = tets[e]
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    p4 = x[t[3]]
+    c = air_tet_c(p1, p2, p3, p4)
+    q = tet_quality(p1, p2, p3, p4)
+    quality[e] = q
+    wp.atomic_min(fm, 0, q)
+    if c <= 0.0:
+        wp.atomic_add(im, 0, 1)
+    violation = (c_min[e] - c) / rest_c[e]
+    if violation > 0.0:
+        wp.atomic_max(fm, 1, violation)
+
+
+@wp.kernel
+def count_points_not_inside(
+    mesh: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    ids: wp.array(dtype=wp.int32),
+    max_dist: float,
+    count: wp.array(dtype=wp.int32),
+):
+    """Counts the points x[ids[k]] that are not inside the closed mesh (winding number below 1/2)."""
+    k = wp.tid()
+    q = wp.mesh_query_point_sign_winding_number(mesh, x[ids[k]], max_dist, 2.0, 0.5)
+    if not q.result or q.sign >= 0.0:
+        wp.atomic_add(count, 0, 1)

@@ -1,0 +1,60 @@
+"""Square cloth sheets stacked a gap apart, dropped onto a fixed sphere: they drape, stay ordered and
+never pass through each other or the sphere.
+
+The air is layered: one prism per grid triangle and gap, from the sphere's top face (an equiangular cube
+sphere whose +y face has the sheets' grid, vertex for vertex) through every sheet. The sheets are as
+wide as that face reaches along its diagonals, so that they drape over the cap the air covers; a sheet
+much wider would hang beside the sphere where no air protects it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from airmesh_warp.builder import SceneBuilder, grid_triangles, match_vertices, square_sheet
+from airmesh_warp.params import Param
+from airmesh_warp.scene import SceneDef
+
+PARAMS = (
+    Param("layers", 5, "", "number of sheets", low=1, high=64),
+    Param("resolution", 32, "", "vertices along each side of a sheet (and of each face of the sphere)", low=3, high=1024),
+    Param("radius", 0.5, "m", "sphere radius", low=1e-3),
+    Param("gap", 0.02, "m", "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5),
+    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
+    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
+    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+)
+
+
+def build(p) -> SceneBuilder:
+    b = SceneBuilder("layers_drop_3d", dimension=3)
+    n, r, g, res = p["layers"], p["radius"], p["gap"], p["resolution"]
+    sphere = b.add_sphere_collider("sphere", (0.0, 0.0, 0.0), r, segments=res - 1)
+    # The sphere's +y face, in the sheets' (i, j) grid order: equal angles from -45 to +45 degrees.
+    t = np.tan(0.25 * np.pi * np.linspace(-1.0, 1.0, res))
+    u, w = np.meshgrid(t, t, indexing="ij")
+    cap = np.stack([u.ravel(), np.ones(u.size), w.ravel()], 1)
+    cap = r * cap / np.linalg.norm(cap, axis=1, keepdims=True)
+    cap_ids = sphere.start + match_vertices(b.points_of(sphere), cap, 1e-6 * r)
+    # The face's corners lie at arc length r * acos(1/sqrt(3)) from its centre: a sheet whose half-diagonal
+    # is that arc wraps onto the face without overhanging its corners, where no air would hold it.
+    size = np.sqrt(2.0) * r * np.arccos(1.0 / np.sqrt(3.0))
+    layers = [cap_ids]
+    tris = grid_triangles(res, res)
+    for k in range(n):
+        pts, _ = square_sheet((0.0, r + (k + 1) * g, 0.0), size, res)
+        sheet = b.add_sheet(f"sheet_{k}", pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
+        layers.append(sheet.indices)
+    b.add_air_layers(layers, tris)
+    b.add_layer_check("sheets", layers[1:], kind="stack")
+    return b
+
+
+SCENE = SceneDef(
+    name="layers_drop_3d",
+    dimension=3,
+    summary="stacked cloth sheets dropped onto a fixed sphere: they drape, ordered, without intersections",
+    params=PARAMS,
+    build=build,
+    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0, "quality_floor": 0.0},
+)
