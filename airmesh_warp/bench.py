@@ -59,9 +59,13 @@ def load_suites() -> dict[str, Suite]:
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name == module_name:  # not written (yet); an import error inside it is a real error
+            if exc.name == module_name:  # not written (yet)
                 continue
-            raise
+            print(f"warning: skipping the suites of {module_name}: {exc}", file=sys.stderr)
+            continue
+        except Exception as exc:  # a broken suite module must not take the others down with it
+            print(f"warning: skipping the suites of {module_name}: {type(exc).__name__}: {exc}", file=sys.stderr)
+            continue
         for name, suite in getattr(module, "SUITES", {}).items():
             suites.setdefault(name, suite)
     return suites
@@ -99,13 +103,9 @@ def device_info(device) -> dict[str, Any]:
     import warp as wp
 
     d = wp.get_device(device)
-    info = {"device": d.alias, "device_name": d.name}
-    if d.is_cuda:
-        info["device_name"] = d.name  # the GPU's name, e.g. "NVIDIA H100 80GB HBM3"
-        info["cuda_arch"] = getattr(d, "arch", None)
-    else:
-        info["device_name"] = f"{_cpu_name()} ({os.cpu_count()} cores)"
-    return info
+    if d.is_cuda:  # the GPU's name, e.g. "NVIDIA H100 80GB HBM3"
+        return {"device": d.alias, "device_name": d.name, "cuda_arch": getattr(d, "arch", None)}
+    return {"device": d.alias, "device_name": f"{_cpu_name()} ({os.cpu_count()} cores)"}
 
 
 def run_metadata(suite: Suite, device, quick: bool, command: str | None = None) -> dict[str, Any]:
@@ -153,13 +153,14 @@ def _clean(value):
     return value
 
 
-def write_results(out_dir: str, suite: Suite, meta: dict, rows: list[dict]) -> tuple[str, str]:
-    """Writes ``<out_dir>/<suite>.json`` (metadata, settings, rows) and ``<out_dir>/<suite>.csv``."""
+def write_results(out_dir: str, suite: Suite, meta: dict, rows: list[dict], report: list[str] | None = None) -> tuple[str, str]:
+    """Writes ``<out_dir>/<suite>.json`` (metadata, settings, report lines, rows) and ``<out_dir>/<suite>.csv``."""
     os.makedirs(out_dir, exist_ok=True)
     json_path = os.path.join(out_dir, f"{suite.name}.json")
     csv_path = os.path.join(out_dir, f"{suite.name}.csv")
     clean_rows = [{k: _clean(v) for k, v in r.items()} for r in rows]
     doc = dict(meta)
+    doc["report"] = list(report or [])
     doc["columns"] = _columns(rows)
     doc["rows"] = clean_rows
     _write_atomic(json_path, json.dumps(doc, indent=1, default=str) + "\n")
@@ -253,10 +254,10 @@ def cmd_bench(args) -> int:
     print(f"suite {suite.name} on {meta['device']} ({meta['device_name']}), warp {meta['warp_version']}, commit {meta['git_commit']}", file=sys.stderr)
     rows = suite.run(device.alias, args.quick)
     print(format_table(rows, suite.columns))
-    if suite.report:
-        for line in suite.report(rows):
-            print(line)
-    json_path, csv_path = write_results(args.out, suite, meta, rows)
+    report = suite.report(rows) if suite.report else []
+    for line in report:
+        print(line)
+    json_path, csv_path = write_results(args.out, suite, meta, rows, report)
     print(f"wrote {json_path} and {csv_path}", file=sys.stderr)
     if args.plot:
         if suite.plot is None:

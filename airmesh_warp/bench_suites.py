@@ -20,7 +20,7 @@ import warp as wp
 
 from .bench import Suite
 from .builder import SceneBuilder
-from .error_metrics import RunRecord, compare, record_run
+from .error_metrics import RunRecord, compare, measure_run
 from .params import Param
 from .scene import SceneDef
 from .simulation import Simulation
@@ -52,7 +52,7 @@ def _scene(name: str) -> SceneDef:
 
 def _recorded(scene: SceneDef, overrides: dict, frames: int, device: str) -> tuple[RunRecord, Simulation]:
     sim = Simulation(scene, scene.resolve(overrides), device=device)
-    return record_run(sim, frames), sim
+    return measure_run(sim, frames), sim
 
 
 def accuracy_rows(
@@ -144,7 +144,7 @@ def _setting_name(key: tuple) -> str:
 def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
     """Lines that name the setting the fronts suggest as defaults, and why.
 
-    Rule: among settings robust on every scene, those whose trajectory error is within ``tolerance`` x the
+    Rule: among parallel settings (gs, jacobi) robust on every scene, those whose trajectory error is within ``tolerance`` x the
     smallest robust error of the grid on every scene; of these, the one with the least total ms per frame
     (each scene's ms divided by that scene's fastest robust setting, then averaged: no scene dominates).
     """
@@ -162,7 +162,11 @@ def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
         bad = [r for r in runs if r["scene"] == scene and not r["robust"]]
         if bad:
             lines.append(f"{scene}: not robust (inversions, intersections or non-finite): " + ", ".join(_setting_name(_setting_key(r)) for r in bad))
-    robust_everywhere = {k: v for k, v in by_key.items() if len(v) == len(scenes) and all(r["robust"] for r in v.values())}
+    # The serial solver is the reference: one thread, as fast as gs only on the CPU (whose backend runs every
+    # launch's threads one after another anyway). It is on the fronts, but never a default.
+    robust_everywhere = {
+        k: v for k, v in by_key.items() if k[0] != "serial" and len(v) == len(scenes) and all(r["robust"] for r in v.values())
+    }
     if not robust_everywhere:
         lines.append("no setting of the grid is robust on every scene")
         return lines
@@ -184,7 +188,7 @@ def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
     on_fronts = sum(1 for s in scenes if v[s]["front_trajectory"])
     lines.append(
         f"suggested default: {_setting_name(key)}: the cheapest setting (mean {cost(v):.2f}x the fastest robust "
-        f"setting per scene) that is robust on all {len(scenes)} scenes and keeps the trajectory error within "
+        f"parallel setting per scene) that is robust on all {len(scenes)} scenes and keeps the trajectory error within "
         f"{tolerance:g}x the grid's best on each (worst ratio {err_ratio(v):.2f}); on the trajectory front in "
         f"{on_fronts} of {len(scenes)} scenes"
     )
@@ -244,6 +248,7 @@ def _pareto_settings(quick: bool) -> dict:
 
 def _plot_pareto(rows: list[dict], out_dir: str, name: str = "pareto") -> list[str]:
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     paths = []
@@ -262,6 +267,7 @@ def _plot_pareto(rows: list[dict], out_dir: str, name: str = "pareto") -> list[s
             ax.plot([r["ms_per_frame"] for r in front], [max(r[key], 1e-9) for r in front], "k-", lw=1, label="front")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())  # log minor labels overlap on a narrow axis
             ax.set_title(scene)
             ax.set_xlabel("ms per frame")
             ax.set_ylabel(label)
@@ -279,15 +285,29 @@ def _plot_pareto(rows: list[dict], out_dir: str, name: str = "pareto") -> list[s
 GRID_PARAMS = (
     Param("bodies", 100, "", "number of bodies", low=1, high=10_000_000),
     Param("size", 0.1, "m", "typical body size", low=1e-4),
-    Param("blob_fraction", 0.5, "", "fraction of the bodies that are soft blobs", low=0.0, high=1.0),
-    Param("blob_segments", 8, "", "ring particles of a blob", low=3, high=64),
+    Param("blob_fraction", 0.75, "", "fraction of the bodies that are soft blobs", low=0.0, high=1.0),
+    Param("blob_segments", 24, "", "ring particles of a blob", low=3, high=64),
     Param("seed", 3, "", "random seed", low=0),
 )
 
 
+class _ManyBodiesBuilder(SceneBuilder):
+    """SceneBuilder whose duplicate-name check is a set look-up: the base class compares each new name with
+    every earlier one, which is quadratic and takes minutes at 10^5 bodies."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._names: set[str] = set()
+
+    def _check_name(self, name: str) -> None:
+        if name in self._names:
+            super()._check_name(name)  # raises the base class's error
+        self._names.add(name)
+
+
 def build_body_grid(p) -> SceneBuilder:
     """Many small boxes and blobs on a square grid in one big container: the air mesh grows with the bodies."""
-    b = SceneBuilder("bench_grid_2d")
+    b = _ManyBodiesBuilder("bench_grid_2d")
     rng = np.random.default_rng(p["seed"])
     n, s = p["bodies"], p["size"]
     cols = max(1, math.ceil(math.sqrt(n)))
@@ -313,8 +333,8 @@ BODY_GRID = SceneDef(
 )
 
 # Air triangles to aim at; the grid of bodies gets about this many (the table gives the exact count).
-SCALING_TARGETS = {"cpu": (1_000, 10_000, 100_000), "cpu_quick": (1_000, 10_000), "cuda": (1_000, 10_000, 100_000, 1_000_000), "cuda_quick": (1_000, 100_000, 1_000_000)}
-AIR_TRIANGLES_PER_BODY = 8.2  # measured on the grid above (blob_fraction 0.5, 8-segment blobs): 8.7 at 100 bodies, 8.3 at 1000
+SCALING_TARGETS = {"cpu": (1_000, 10_000, 100_000), "cpu_quick": (1_000, 10_000), "cuda": (1_000, 10_000, 100_000, 1_000_000), "cuda_quick": (1_000, 10_000, 100_000)}
+AIR_TRIANGLES_PER_BODY = 21.5  # measured on the grid above (3/4 blobs of 24 segments): 22.5 at 100 bodies, 21.1 at 4000
 
 # Bytes each projection reads and writes (float32 = int32 = 4 B, vec3 = 12 B), counting an element's own data
 # and every particle it touches once per projection, i.e. as if no cache shared particles between elements:
@@ -326,6 +346,13 @@ PARTICLE_BYTES = (4 + 12 * 5) + (12 * 3)  # predict (mass, x r+w, v r+w, x_prev 
 
 # Nominal peak memory bandwidth [B/s] by GPU name.
 NOMINAL_BANDWIDTH = (("H200", 4.8e12), ("H100 PCIe", 2.0e12), ("H100", 3.35e12), ("A100", 2.0e12))
+
+
+def projections_per_substep(model, iterations: int, air_passes: int) -> int:
+    """Constraint projections of one substep: every constraint once per iteration, air once more per pass."""
+    d = model.distances.count if model.distances is not None else 0
+    a = model.areas.count if model.areas is not None else 0
+    return iterations * (d + a + model.air.count) + air_passes * model.air.count
 
 
 def bytes_per_substep(model, iterations: int, air_passes: int) -> int:
@@ -431,6 +458,8 @@ def _run_scaling(device: str, quick: bool) -> list[dict]:
             "frames_timed": reps,
             "ms_per_substep": ms,
             "ns_per_air_element": ms * 1e6 / m.air.count,
+            "projections_per_substep": projections_per_substep(m, v["iterations"], v["air_passes"]),
+            "ns_per_projection": ms * 1e6 / projections_per_substep(m, v["iterations"], v["air_passes"]),
             "bytes_per_substep": nbytes,
             "achieved_GBps": achieved / 1e9,
             "copy_GBps": measured_bw / 1e9,
@@ -604,7 +633,7 @@ SUITES = {
     "scaling": Suite(
         "scaling", "ms per substep against air triangles (1k to 1M on CUDA), cost per element, bytes per second",
         _run_scaling,
-        ("air_elements", "particles", "air_colors", "build_s", "ms_per_substep", "ns_per_air_element", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
+        ("air_elements", "particles", "distances", "areas", "air_colors", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
         _scaling_settings, None, _plot_scaling,
     ),
     "launch_overhead": Suite(

@@ -92,8 +92,11 @@ class LayerCheck:
     """3D: layers that must keep their order (global vertex ids per layer, innermost/lowest first).
 
     ``kind = "stack"``: sheets with one grid, layer k above layer k-1 in y at every vertex (vertical
-    probes, :func:`airmesh_warp.intersections3d.layer_order_violations`). ``kind = "nested"``: closed
-    surfaces with the same local ``triangles``, every vertex of layer k-1 inside the surface of layer k.
+    probes, :func:`airmesh_warp.intersections3d.layer_order_violations`); for flat stacks.
+    ``kind = "sheets"``: open sheets with the same local ``triangles`` that may slide along each other
+    (draped cloth): every vertex of layer k stays on the side of layer k-1's surface where it started.
+    ``kind = "nested"``: closed surfaces with the same local ``triangles``, every vertex of layer k-1
+    inside the surface of layer k.
     """
 
     name: str
@@ -529,8 +532,10 @@ class SceneBuilder:
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
         """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""
         self._require_3d("add_layer_check")
-        if kind not in ("stack", "nested"):
-            raise InputError(f"layer check '{name}': kind must be 'stack' or 'nested', got '{kind}'")
+        if kind not in ("stack", "sheets", "nested"):
+            raise InputError(f"layer check '{name}': kind must be 'stack', 'sheets' or 'nested', got '{kind}'")
+        if kind != "stack" and triangles is None:
+            raise InputError(f"layer check '{name}': kind '{kind}' needs the layers' triangles")
         check = LayerCheck(name, kind, [np.asarray(ids, dtype=np.int64) for ids in layers],
                            None if triangles is None else np.asarray(triangles, dtype=np.int64))
         self.layer_checks.append(check)
@@ -570,8 +575,14 @@ def _edges_and_bending_pairs(tris: np.ndarray):
 
 
 def grid_triangles(nu: int, nv: int, wrap_v: bool = False) -> np.ndarray:
-    """Triangles of an nu x nv vertex grid (vertex (i, j) has id i*nv + j), each cell split along the
-    same diagonal; ``wrap_v`` closes the grid around j (a tube)."""
+    """Triangles of an nu x nv vertex grid (vertex (i, j) has id i*nv + j); ``wrap_v`` closes the grid
+    around j (a tube).
+
+    The diagonals radiate from the grid's centre ("union jack"), so that the triangulation is symmetric
+    under a half turn about its centre, and also mirror symmetric about both centre lines when the cell
+    counts are even (a tube alternates them like a checkerboard). One diagonal everywhere makes a sheet
+    anisotropic, and a sheet draped on a sphere then creeps off to one side.
+    """
     cells_v = nv if wrap_v else nv - 1
     i, j = np.meshgrid(np.arange(nu - 1), np.arange(cells_v), indexing="ij")
     i, j = i.ravel(), j.ravel()
@@ -579,7 +590,16 @@ def grid_triangles(nu: int, nv: int, wrap_v: bool = False) -> np.ndarray:
     b = i * nv + (j + 1) % nv
     c = a + nv
     d = b + nv
-    return np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.int64)
+    if wrap_v:
+        even = (i + j) % 2 == 0
+    else:
+        ci, cj = 2 * i - (nu - 2), 2 * j - (nv - 2)  # twice the cell centre's offset from the grid centre
+        # on a middle row or column (odd cell count) alternate by the distance from the centre, which a
+        # half turn keeps
+        even = np.where(ci * cj != 0, ci * cj < 0, ((np.abs(ci) + np.abs(cj)) // 2) % 2 == 0)
+    first = np.where(even[:, None], np.stack([a, c, b], 1), np.stack([a, c, d], 1))
+    second = np.where(even[:, None], np.stack([b, c, d], 1), np.stack([a, d, b], 1))
+    return np.concatenate([first, second]).astype(np.int64)
 
 
 def square_sheet(center, size: float, resolution: int):
@@ -694,3 +714,26 @@ def match_vertices(points: np.ndarray, targets: np.ndarray, tol: float) -> np.nd
             raise InputError(f"no vertex at {np.asarray(k) * tol} (within {tol})")
         out.append(i)
     return np.asarray(out, dtype=np.int64)
+
+
+def radial_order(points: np.ndarray, res: int) -> np.ndarray:
+    """Ids of a res x res horizontal grid sorted by distance from its centre; ties (mirror images) by
+    checkerboard parity, then by the angle modulo a half turn, so that the order, like the grid's
+    triangulation, is symmetric under a half turn: the pushes of the air then cancel in sum.
+
+    The layered tetrahedralization cuts every prism side by the diagonal through its smallest id. With
+    ids in grid order those diagonals all lean one way, and the pressed air pushes the whole stack
+    sideways (it slid off the sphere within two seconds); numbered from the centre out they lean
+    radially, symmetrically, and the pushes cancel.
+    """
+    d = points[:, [0, 2]] - points[:, [0, 2]].mean(axis=0)
+    r = np.round(np.hypot(d[:, 0], d[:, 1]) / (np.ptp(d) + 1e-300), 9)
+    i, j = np.divmod(np.arange(len(points)), res)
+    return np.lexsort((np.round(np.mod(np.arctan2(d[:, 1], d[:, 0]), np.pi), 9), (i + j) % 2, r))
+
+
+def renumber(points: np.ndarray, tris: np.ndarray, order: np.ndarray):
+    """Points listed in ``order``, triangles rewritten to match."""
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return points[order], rank[tris]

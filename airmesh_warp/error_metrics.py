@@ -180,7 +180,7 @@ class RunRecord:
         return out
 
 
-def record_run(sim, frames: int) -> RunRecord:
+def measure_run(sim, frames: int) -> RunRecord:
     """Steps ``sim`` (a Simulation) ``frames`` frames, recording positions and errors after each.
 
     A non-finite state ends the record early with status "non-finite" (the frames before it are kept).

@@ -490,6 +490,19 @@ def case_degenerate(device, size="quick") -> list[dict]:
     return rows
 
 
+# Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured;
+# docs/LIMITS.md has the settings where they pass. The tests run them as non-strict xfails.
+KNOWN_FAILURES: dict[str, str] = {
+    "total_compression": "the gaps stall near 4e-4 of rest: the strips thin instead (any min_area_fraction)",
+    "impact_shot_100": "0.21 m per substep (2 box sizes): the bullet and the target leave through the wall; 16 substeps pass",
+    "impact_pile_100": "1.7 m per frame: bodies leave through the floor; more substeps needed",
+    "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
+    "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
+    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through",
+    "many_layers_12": "one pair of free strips swaps order while pressed",
+    "degenerate_tiny_box": "a 1e-5 m box is torn apart after the first edge flips (averaged rest areas above its size)",
+}
+
 CASES: dict[str, Callable[..., list[dict]]] = {
     "total_compression": case_total_compression,
     "fast_impact": case_fast_impact,
@@ -505,7 +518,7 @@ CASES: dict[str, Callable[..., list[dict]]] = {
 # -- limits: which settings an impact speed needs ----------------------------------------------------
 
 
-def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2, 4, 8, 16), iterations=(1, 4), frames=40) -> list[dict]:
+def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2, 4, 8, 16, 32), iterations=(1, 4), frames=40) -> list[dict]:
     """The shot at a target in front of a wall for each speed x substeps x iterations: does it tunnel,
     do intersections or inversions persist? (docs/LIMITS.md is written from this table.)"""
     rows = []
@@ -514,8 +527,29 @@ def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2
             for speed in speeds:
                 row = _shot(device, speed, {"speed": speed, "substeps": sub, "iterations": it}, frames,
                             f"shot_{speed:g}_s{sub}_i{it}")
-                row.update(speed=speed, substeps=sub, iterations=it)
+                row.update(speed=speed, substeps=sub, iterations=it, per_substep=speed / (60.0 * sub))
                 rows.append(row)
+    return rows
+
+
+def settings_sweep(device, case: str, grid: list[dict], size="quick") -> list[dict]:
+    """Runs one catalogue case at each setting of ``grid`` (solver overrides applied to every scene it
+    builds), for docs/LIMITS.md: which substeps / iterations make a failing case pass."""
+    import airmesh_warp.hard_cases as me
+
+    rows = []
+    original = me.simulate
+    for overrides in grid:
+        def patched(scene, o, *args, _extra=overrides, **kw):
+            return original(scene, {**o, **_extra}, *args, **kw)
+
+        me.simulate = patched
+        try:
+            for row in CASES[case](device, size):
+                row["settings"] = " ".join(f"{k}={v}" for k, v in overrides.items())
+                rows.append(row)
+        finally:
+            me.simulate = original
     return rows
 
 

@@ -133,26 +133,58 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     return model
 
 
+def _surface_mesh(x: np.ndarray, ids: np.ndarray, triangles: np.ndarray, device, winding: bool) -> wp.Mesh:
+    return wp.Mesh(
+        points=wp.array(np.asarray(x[ids], dtype=np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device),
+        support_winding_number=winding,
+    )
+
+
+def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None):
+    """Side (+1/-1) of each vertex of layer k relative to the surface of layer k-1, and the count of those
+    that differ from ``expected``."""
+    from .kernels import metrics3d as mk3
+
+    dev = model.device
+    mesh = _surface_mesh(x, check.layers[k - 1], check.triangles, dev, winding=False)
+    ids = wp.array(check.layers[k].astype(np.int32), dtype=wp.int32, device=dev)
+    xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+    count = wp.zeros(1, dtype=wp.int32, device=dev)
+    exp = np.ones(len(check.layers[k]), np.float32) if expected is None else expected
+    wp.launch(mk3.count_points_off_side, dim=len(exp), inputs=[mesh.id, xs, ids, wp.array(exp, device=dev), 1.0e6], outputs=[count], device=dev)
+    return int(count.numpy()[0])
+
+
 def layer_order_violations_3d(model, x: np.ndarray) -> int:
     """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place)."""
     from .intersections3d import layer_order_violations
     from .kernels import metrics3d as mk3
 
+    dev = model.device
     total = 0
     for check in model.layer_checks:
         if check.kind == "stack":
             total += len(layer_order_violations(x, check.layers))
-            continue
-        count = wp.zeros(1, dtype=wp.int32, device=model.device)
-        xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=model.device)
-        for k in range(1, len(check.layers)):
-            outer = check.layers[k]
-            mesh = wp.Mesh(
-                points=wp.array(np.asarray(x[outer], dtype=np.float32), dtype=wp.vec3, device=model.device),
-                indices=wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=model.device),
-                support_winding_number=True,
-            )
-            ids = wp.array(check.layers[k - 1].astype(np.int32), dtype=wp.int32, device=model.device)
-            wp.launch(mk3.count_points_not_inside, dim=len(check.layers[k - 1]), inputs=[mesh.id, xs, ids, 1.0e6], outputs=[count], device=model.device)
-        total += int(count.numpy()[0])
+        elif check.kind == "sheets":
+            # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
+            # layer pair, as the layers start apart.
+            if getattr(check, "sides", None) is None:
+                check.sides = []
+                for k in range(1, len(check.layers)):
+                    off = _sheet_sides(model, check, model.rest_positions, k)
+                    sign = 1.0 if off == 0 else -1.0
+                    if off not in (0, len(check.layers[k])):
+                        raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
+                    check.sides.append(np.full(len(check.layers[k]), sign, np.float32))
+            for k in range(1, len(check.layers)):
+                total += _sheet_sides(model, check, x, k, check.sides[k - 1])
+        else:
+            count = wp.zeros(1, dtype=wp.int32, device=dev)
+            xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+            for k in range(1, len(check.layers)):
+                mesh = _surface_mesh(x, check.layers[k], check.triangles, dev, winding=True)
+                ids = wp.array(check.layers[k - 1].astype(np.int32), dtype=wp.int32, device=dev)
+                wp.launch(mk3.count_points_not_inside, dim=len(ids), inputs=[mesh.id, xs, ids, 1.0e6], outputs=[count], device=dev)
+            total += int(count.numpy()[0])
     return total

@@ -84,6 +84,7 @@ class Simulation:
             SolverSettings(
                 mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
                 gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
+                air_friction=values.get("air_friction", 0.0),
             ),
         )
         self.state = self.model.state()

@@ -24,6 +24,8 @@ from .kernels import integrate as ik
 from .model import ConstraintSet, Model, State
 
 SOLVER_MODES = ("gs", "jacobi", "serial")
+# 3D friction acts in air tets pressed below this multiple of their minimum volume
+AIR_CONTACT_FACTOR = 2.0
 
 
 @dataclass
@@ -39,6 +41,7 @@ class SolverSettings:
     damping: float = 0.0
     use_graph: bool = True
     air_passes: int = 1
+    air_friction: float = 0.0  # 3D: velocity pull per substep between the vertices of pressed air tets
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -161,6 +164,12 @@ class Solver:
             self._project(self._air_kernel, m.air, [m.air.c_min], None, state.x)
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
+        if m.dimension == 3 and s.air_friction > 0.0:
+            wp.launch(
+                ck3.damp_air_contacts, dim=m.air.count, inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, m.inv_mass, state.x, state.v],
+                outputs=[self._delta, self._count], device=dev,
+            )
+            wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
         """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""

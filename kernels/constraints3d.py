@@ -166,3 +166,43 @@ def air_tet_c_and_gradients(
     grads[4 * k + 1] = air_tet_grad2(p1, p2, p3, p4)
     grads[4 * k + 2] = air_tet_grad3(p1, p2, p3, p4)
     grads[4 * k + 3] = air_tet_grad4(p1, p2, p3, p4)
+
+
+@wp.kernel
+def damp_air_contacts(
+    tets: wp.array(dtype=wp.vec4i),
+    c_min: wp.array(dtype=wp.float32),
+    contact_factor: float,
+    strength: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Contact friction through the air: where a tet is pressed (C < contact_factor * c_min) its free
+    vertices' velocities are pulled by ``strength`` (per substep, in [0, 1]) toward the tet's mean velocity
+    (that of its kinematic vertices where it has some). Accumulated into dv / count (Jacobi), applied by
+    integrate.apply_jacobi_deltas on v. Without it, layers slide on each other without resistance (a
+    sheared prism keeps its volume), and a sheet draped on a sphere slides off."""
+    e = wp.tid()
+    t = tets[e]
+    if air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]]) >= contact_factor * c_min[e]:
+        return
+    v_all = wp.vec3(0.0)
+    v_kin = wp.vec3(0.0)
+    n_kin = float(0.0)
+    for k in range(4):
+        vi = v[t[k]]
+        v_all += vi
+        if inv_mass[t[k]] == 0.0:
+            v_kin += vi
+            n_kin += 1.0
+    target = v_all * 0.25
+    if n_kin > 0.0:
+        target = v_kin / n_kin
+    for k in range(4):
+        i = t[k]
+        if inv_mass[i] > 0.0:
+            wp.atomic_add(dv, i, (target - v[i]) * strength)
+            wp.atomic_add(count, i, 1)

@@ -48,3 +48,21 @@ def count_points_not_inside(
     q = wp.mesh_query_point_sign_winding_number(mesh, x[ids[k]], max_dist, 2.0, 0.5)
     if not q.result or q.sign >= 0.0:
         wp.atomic_add(count, 0, 1)
+
+
+@wp.kernel
+def count_points_off_side(
+    mesh: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    ids: wp.array(dtype=wp.int32),
+    expected: wp.array(dtype=wp.float32),
+    max_dist: float,
+    count: wp.array(dtype=wp.int32),
+):
+    """Counts the points x[ids[k]] not on the side ``expected[k]`` (+1 / -1) of an open surface, by the
+    normal of its closest point (0 in ``expected``: not checked)."""
+    k = wp.tid()
+    if expected[k] != 0.0:
+        q = wp.mesh_query_point_sign_normal(mesh, x[ids[k]], max_dist)
+        if not q.result or q.sign * expected[k] <= 0.0:
+            wp.atomic_add(count, 0, 1)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from airmesh_warp.builder import SceneBuilder, grid_triangles, match_vertices, square_sheet
+from airmesh_warp.builder import SceneBuilder, match_vertices, radial_order, renumber, sphere_surface, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
@@ -19,8 +19,10 @@ PARAMS = (
     Param("layers", 5, "", "number of sheets", low=1, high=64),
     Param("resolution", 32, "", "vertices along each side of a sheet (and of each face of the sphere)", low=3, high=1024),
     Param("radius", 0.5, "m", "sphere radius", low=1e-3),
+    Param("coverage", 0.85, "", "sheet half-diagonal as a fraction of the arc from the sphere's top to its top face's corner", low=0.1, high=1.0),
     Param("gap", 0.02, "m", "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5),
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
+    Param("air_friction", 0.5, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
 )
@@ -29,24 +31,28 @@ PARAMS = (
 def build(p) -> SceneBuilder:
     b = SceneBuilder("layers_drop_3d", dimension=3)
     n, r, g, res = p["layers"], p["radius"], p["gap"], p["resolution"]
-    sphere = b.add_sphere_collider("sphere", (0.0, 0.0, 0.0), r, segments=res - 1)
-    # The sphere's +y face, in the sheets' (i, j) grid order: equal angles from -45 to +45 degrees.
+    # The sheets' (i, j) grid and the sphere's +y face, which has that grid at equal angles from -45 to
+    # +45 degrees, both numbered from the centre out.
+    flat, grid_tris = square_sheet((0.0, 0.0, 0.0), 1.0, res)
+    order = radial_order(flat, res)
+    tris = renumber(flat, grid_tris, order)[1]
+    sphere_pts, sphere_tris = sphere_surface((0.0, 0.0, 0.0), r, res - 1)
     t = np.tan(0.25 * np.pi * np.linspace(-1.0, 1.0, res))
     u, w = np.meshgrid(t, t, indexing="ij")
     cap = np.stack([u.ravel(), np.ones(u.size), w.ravel()], 1)
-    cap = r * cap / np.linalg.norm(cap, axis=1, keepdims=True)
-    cap_ids = sphere.start + match_vertices(b.points_of(sphere), cap, 1e-6 * r)
+    cap_local = match_vertices(sphere_pts, r * cap / np.linalg.norm(cap, axis=1, keepdims=True), 1e-6 * r)[order]
+    rest = np.setdiff1d(np.arange(len(sphere_pts)), cap_local)
+    sphere = b.add_surface_collider("sphere", *renumber(sphere_pts, sphere_tris, np.concatenate([cap_local, rest])), pivot=(0.0, 0.0, 0.0))
+    layers = [sphere.start + np.arange(res * res)]
     # The face's corners lie at arc length r * acos(1/sqrt(3)) from its centre: a sheet whose half-diagonal
     # is that arc wraps onto the face without overhanging its corners, where no air would hold it.
-    size = np.sqrt(2.0) * r * np.arccos(1.0 / np.sqrt(3.0))
-    layers = [cap_ids]
-    tris = grid_triangles(res, res)
+    size = p["coverage"] * np.sqrt(2.0) * r * np.arccos(1.0 / np.sqrt(3.0))
     for k in range(n):
-        pts, _ = square_sheet((0.0, r + (k + 1) * g, 0.0), size, res)
+        pts = (flat[order] * size) + np.array([0.0, r + (k + 1) * g, 0.0])
         sheet = b.add_sheet(f"sheet_{k}", pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
         layers.append(sheet.indices)
     b.add_air_layers(layers, tris)
-    b.add_layer_check("sheets", layers[1:], kind="stack")
+    b.add_layer_check("sheets", layers[1:], kind="sheets", triangles=tris)
     return b
 
 
@@ -56,5 +62,8 @@ SCENE = SceneDef(
     summary="stacked cloth sheets dropped onto a fixed sphere: they drape, ordered, without intersections",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0, "quality_floor": 0.0},
+    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0, "quality_floor": 0.0,
+                    # resting layers keep 5% of their gap: more than gravity moves a layer in one substep, so
+                    # that the few air passes per substep never leave a layer pushed through the one below
+                    "min_area_fraction": 0.05},
 )

@@ -104,7 +104,7 @@ def test_trajectory_error_of_a_known_shift_is_its_size():
 def test_recorded_simulation_against_itself_and_a_shifted_copy():
     scene = BUILTIN["pile_2d"]
     sim = Simulation(scene, scene.resolve({"bodies": 2, "width": 0.8, "substeps": 2, "iterations": 1}), device="cpu")
-    rec = em.record_run(sim, 3)
+    rec = em.measure_run(sim, 3)
     assert rec.status == "ok" and rec.frames == 3
     assert rec.scale == pytest.approx(np.hypot(0.8, np.ptp(sim.model.rest_positions[sim.model.colliders[0].indices][:, 1])))
     assert em.compare(rec, rec) == {"trajectory_error": 0.0, "final_error": 0.0}

@@ -65,7 +65,7 @@ def scenes(draw):
 
 
 @settings(max_examples=int(os.environ.get("AIRMESH_FUZZ_EXAMPLES", "12")), deadline=None,
-          suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+          suppress_health_check=[HealthCheck.too_slow], derandomize=True, database=None)
 @given(scenes())
 def test_random_scenes_never_intersect(bodies):
     row = run_scene(bodies)
@@ -74,17 +74,31 @@ def test_random_scenes_never_intersect(bodies):
     assert row["final_inverted"] == 0, (bodies, row)
 
 
-# Minimal failing scenes found by the fuzzer (hypothesis shrinking), defaults otherwise
-# (gs, 8 substeps, 4 iterations, 4 air passes, 60 fps, gravity -9.81), 30 frames.
+# Minimal failing scenes found by the fuzzer (hypothesis shrinking, then by hand), defaults otherwise
+# (gs, 8 substeps, 4 iterations, 4 air passes, remeshing every substep, 60 fps, gravity -9.81).
+# name: (bodies, overrides, frames, expected: "fails" | "passes")
+LONE_STRAND = [(1, "strand", 0.4, 0.6241210047278164, 0.0, 3.7660285614184117, 3)]
 FOUND = {
-    # filled from the shrunk examples; see the report to the lead
+    # A 6 cm strand of 3 points, tilted 36 degrees, dropped 0.1 m onto the floor: at frame 12 its lower
+    # end is 0.17 mm below the floor for one frame (1 inverted air triangle, 1 intersection), repaired
+    # the frame after. Shrunk from a 4-body scene (two boxes, two strands, all at rest).
+    "lone_strand_defaults": (LONE_STRAND, {}, 30, "fails"),
+    "lone_strand_serial": (LONE_STRAND, {"solver": "serial"}, 30, "fails"),
+    "lone_strand_jacobi": (LONE_STRAND, {"solver": "jacobi"}, 30, "fails"),
+    # ... and the settings at which the same scene passes
+    "lone_strand_16_substeps": (LONE_STRAND, {"substeps": 16}, 60, "passes"),
+    "lone_strand_8_iterations": (LONE_STRAND, {"iterations": 8}, 60, "passes"),
+    "lone_strand_no_remeshing": (LONE_STRAND, {"remesh_interval": 0, "quality_floor": 0.0}, 60, "passes"),
 }
 
 
-@pytest.mark.parametrize("name", sorted(FOUND))
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=pytest.mark.xfail(reason="found by the fuzzer, reported to the lead", strict=False))
+     if FOUND[n][3] == "fails" else n for n in sorted(FOUND)],
+)
 def test_found_scene(name):
-    bodies, overrides, status = FOUND[name]
-    if status == "fails":
-        pytest.xfail(f"known failure {name}: reported to the lead")
-    row = run_scene(bodies, **overrides)
-    assert row["intersections"] == 0 and row["final_inverted"] == 0, row
+    bodies, overrides, frames, _ = FOUND[name]
+    row = run_scene(bodies, frames=frames, **overrides)
+    assert row["finite"], row
+    assert row["intersections"] == 0 and row["final_inverted"] == 0 and row["max_inverted"] == 0, row

@@ -1,0 +1,87 @@
+"""Three (or more) closed layers of cloth around a capsule that sways and turns: the body pushes the
+layers through the air between them; nothing intersects and no layer passes another.
+
+The layers are offset copies of the capsule's surface (the same mesh pushed out along the capsule's
+normals by gap, 2 gap, ...), so that the air is layered, one prism per body triangle and gap. The body
+moves a few tenths of its length and turns by a few tens of degrees: motion that the fixed air mesh
+follows without remeshing (the paper limits 3D air meshes to such small relative motion).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from airmesh_warp.builder import SceneBuilder, axis_angle_quaternion, capsule_surface, quaternion_product
+from airmesh_warp.params import Param
+from airmesh_warp.scene import SceneDef
+from airmesh_warp.scenes._common import smoothstep
+
+PARAMS = (
+    Param("layers", 3, "", "number of cloth layers", low=1, high=32),
+    Param("radius", 0.1, "m", "capsule radius", low=1e-3),
+    Param("half_length", 0.15, "m", "half length of the capsule's cylinder", low=0.0),
+    Param("around", 24, "", "vertices around the capsule", low=6, high=1024),
+    Param("along", 12, "", "cells along the cylinder", low=1, high=1024),
+    Param("cap_rings", 6, "", "rings per hemispherical cap", low=2, high=256),
+    Param("gap", 0.015, "m", "rest gap between the body and the first layer, and between layers", low=1e-5),
+    Param("density", 0.2, "kg/m^2", "cloth density", low=1e-6),
+    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the cloth's edges", low=0.0),
+    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    Param("air_friction", 0.3, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
+    Param("sway", 0.08, "m", "amplitude of the body's sideways motion", low=0.0),
+    Param("turn", 25.0, "deg", "amplitude of the body's turn about z (half of it about y)", low=0.0, high=90.0),
+    Param("period", 1.5, "s", "period of the motion", low=0.05),
+    Param("ramp", 0.3, "s", "the motion fades in over this time", low=0.0),
+)
+
+
+def capsule_offset(points: np.ndarray, half_length: float, distance: float) -> np.ndarray:
+    """Points of a capsule along x centred at the origin, pushed out along its normals by ``distance``."""
+    axis = np.zeros_like(points)
+    axis[:, 0] = np.clip(points[:, 0], -half_length, half_length)
+    n = points - axis
+    return points + distance * n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+class BodyMotion:
+    """Sway in x and y and a turn about z and y, faded in by a smoothstep ramp."""
+
+    def __init__(self, p):
+        self.p = p
+
+    def __call__(self, t: float):
+        p = self.p
+        fade = smoothstep(t / p["ramp"]) if p["ramp"] > 0.0 else 1.0
+        phase = 2.0 * math.pi * t / p["period"]
+        a = fade * math.sin(phase)
+        turn = math.radians(p["turn"]) * a
+        q = quaternion_product(axis_angle_quaternion((0.0, 0.0, 1.0), turn), axis_angle_quaternion((0.0, 1.0, 0.0), 0.5 * turn))
+        return (p["sway"] * a, 0.5 * p["sway"] * fade * math.sin(2.0 * phase), 0.0), q
+
+
+def build(p) -> SceneBuilder:
+    b = SceneBuilder("cloth_on_moving_body_3d", dimension=3)
+    r, h, g = p["radius"], p["half_length"], p["gap"]
+    pts, tris = capsule_surface((0.0, 0.0, 0.0), r, h, p["around"], p["along"], p["cap_rings"])
+    body = b.add_surface_collider("body", pts, tris, motion=BodyMotion(p), pivot=(0.0, 0.0, 0.0))
+    layers = [body.indices]
+    for k in range(p["layers"]):
+        sheet = b.add_sheet(f"layer_{k}", capsule_offset(pts, h, (k + 1) * g), tris, p["density"],
+                            p["stretch_compliance"], p["bend_compliance"])
+        layers.append(sheet.indices)
+    b.add_air_layers(layers, tris)
+    b.add_layer_check("layers", layers, kind="nested", triangles=tris)
+    return b
+
+
+SCENE = SceneDef(
+    name="cloth_on_moving_body_3d",
+    dimension=3,
+    summary="closed cloth layers around a swaying, turning capsule: no intersections, no swapped layers",
+    params=PARAMS,
+    build=build,
+    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0,
+                     "quality_floor": 0.0, "min_area_fraction": 0.05},
+)

@@ -1,0 +1,161 @@
+"""A stack of square cloth sheets, pinned along their borders like drum skins, pressed by a plate until
+the gaps under it total at most ``compress_ratio`` of their rest height, held, released: the sheets keep
+their order and spring back.
+
+The air is layered over one grid: from the floor's top face through every sheet, and from the top sheet
+to the plate's bottom face (a centred part of the grid). As in stack_compress_2d, a frame hook measures
+the gaps under the plate and plans its next frame: it presses, slowing down as the gaps close (a plate
+moving more than the remaining gap in one frame would crush the air against the fixed floor), holds,
+and withdraws.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from airmesh_warp.builder import SceneBuilder, box_surface, grid_triangles, match_vertices, radial_order, renumber, square_sheet
+from airmesh_warp.params import Param
+from airmesh_warp.scene import SceneDef
+
+PARAMS = (
+    Param("layers", 5, "", "number of sheets", low=1, high=64),
+    Param("resolution", 32, "", "vertices along each side of a sheet", low=4, high=1024),
+    Param("compress_ratio", 0.01, "", "the gaps under the plate total at most this fraction of their rest height", low=0.0, high=1.0),
+    Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01),
+    Param("gap", 0.01, "m", "rest gap between sheets, below the first and above the last", low=1e-5),
+    Param("plate_fraction", 0.4, "", "side of the plate as a fraction of the sheets' side", low=0.05, high=0.9),
+    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
+    Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
+    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    Param("air_friction", 0.0, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
+    Param("wait_time", 0.05, "s", "time before the plate starts", low=0.0),
+    Param("press_speed", 0.1, "m/s", "top speed of the plate going down", low=1e-4),
+    Param("hold_time", 0.3, "s", "time the plate holds at full press", low=0.0),
+    Param("release_speed", 0.2, "m/s", "speed of the plate going back up", low=1e-4),
+)
+
+
+class Plate:
+    """Presses until the measured gaps under the plate close to ``compress_ratio``, holds, withdraws.
+
+    ``motion(t)`` interpolates between the offsets planned at the last two frame ends; the hook
+    (``__call__``, after each frame) measures and plans the next one.
+    """
+
+    def __init__(self, p, column, floor_y, bottom_y):
+        self.p = p
+        self.column = column  # the sheets' particles nearest the centre, bottom to top
+        self.floor_y = floor_y
+        self.bottom_y = bottom_y  # the plate's lower face at rest
+        self.rest_gaps = bottom_y - floor_y
+        self.target = p["compress_ratio"] * self.rest_gaps
+        self.phase = "wait"
+        self.t0, self.y0, self.t1, self.y1 = 0.0, 0.0, 1.0, 0.0  # offset: y0 at t0 to y1 at t1
+        self.hold_until = None
+        self.min_gaps = float("inf")
+        self.min_single_gap = float("inf")
+        self.final_gaps = None
+
+    def offset(self, t: float) -> float:
+        u = min(max((t - self.t0) / (self.t1 - self.t0), 0.0), 1.0)
+        return self.y0 + u * (self.y1 - self.y0)
+
+    def motion(self, t: float):
+        return (0.0, self.offset(t), 0.0), 0.0
+
+    def gaps(self, x: np.ndarray) -> np.ndarray:
+        """The gaps of the centre column: floor to first sheet, ..., last sheet to the plate."""
+        ys = np.concatenate([[self.floor_y], x[self.column, 1], [self.bottom_y + self.offset(self.now)]])
+        return np.diff(ys)
+
+    def report(self) -> dict:
+        return {"phase": self.phase, "min_gaps_ratio": self.min_gaps / self.rest_gaps,
+                "final_gaps_ratio": None if self.final_gaps is None else self.final_gaps / self.rest_gaps}
+
+    def __call__(self, sim) -> None:
+        p = self.p
+        self.now = t = sim.state.time
+        y = self.offset(t)
+        dt = 1.0 / p["fps"]
+        gaps = self.gaps(sim.positions())
+        total = float(gaps.sum())
+        if self.phase in ("press", "hold"):
+            self.min_gaps = min(self.min_gaps, total)
+            self.min_single_gap = min(self.min_single_gap, float(gaps.min()))
+        if self.phase == "wait" and t >= p["wait_time"]:
+            self.phase = "press"
+        if self.phase == "press" and total <= self.target:
+            self.phase, self.hold_until = "hold", t + p["hold_time"]
+        elif self.phase == "hold" and t >= self.hold_until:
+            self.phase = "release"
+        elif self.phase == "release" and y >= 0.0:
+            self.phase = "done"
+        if self.phase == "done" or (self.phase == "release" and self.final_gaps is None and y >= 0.0):
+            self.final_gaps = total
+        step = 0.0
+        if self.phase == "press":
+            # at most the top speed, and never more than half of what is left above half the target
+            step = -min(p["press_speed"] * dt, max(0.0, 0.5 * (total - 0.5 * self.target)))
+        elif self.phase == "release":
+            step = min(p["release_speed"] * dt, -y)
+        self.t0, self.y0, self.t1, self.y1 = t, y, t + dt, y + step
+
+
+def build(p) -> SceneBuilder:
+    b = SceneBuilder("layers_squeeze_3d", dimension=3)
+    n, res, w, g = p["layers"], p["resolution"], p["width"], p["gap"]
+    flat, grid_tris = square_sheet((0.0, 0.0, 0.0), w, res)
+    order = radial_order(flat, res)
+    tris = renumber(flat, grid_tris, order)[1]
+    cell = w / (res - 1)
+
+    # the floor: a box whose top face (y = 0) is the sheets' grid, its vertices first, in the sheets' order
+    floor_pts, floor_tris = box_surface((0.0, -0.05 * w, 0.0), (w, 0.1 * w, w), (res - 1, 1, res - 1))
+    top = match_vertices(floor_pts, flat, 1e-6 * w)[order]
+    rest = np.setdiff1d(np.arange(len(floor_pts)), top)
+    floor = b.add_surface_collider("floor", *renumber(floor_pts, floor_tris, np.concatenate([top, rest])))
+    layers = [floor.start + np.arange(res * res)]
+
+    i, j = np.divmod(np.arange(res * res), res)
+    border = (i == 0) | (j == 0) | (i == res - 1) | (j == res - 1)
+    for k in range(n):
+        pts = flat[order] + np.array([0.0, (k + 1) * g, 0.0])
+        sheet = b.add_sheet(f"sheet_{k}", pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"],
+                            pinned=np.nonzero(border[order])[0])
+        layers.append(sheet.indices)
+    b.add_air_layers(layers, tris)
+    b.add_layer_check("sheets", layers[1:], kind="stack")
+
+    # the plate: its lower face is the centred m x m part of the grid, one gap above the top sheet
+    m = int(round(p["plate_fraction"] * (res - 1))) + 1
+    m += (res - m) % 2  # centred: as many grid lines either side
+    lo = (res - m) // 2
+    sub = (lo + np.arange(m))[:, None] * res + (lo + np.arange(m))[None, :]
+    sub = sub.ravel()  # grid ids of the part, in its own (i, j) order
+    plate_w = (m - 1) * cell
+    bottom_y = (n + 1) * g
+    plate_pts, plate_tris = box_surface((0.0, bottom_y + 0.05 * w, 0.0), (plate_w, 0.1 * w, plate_w), (m - 1, 1, m - 1))
+    face = match_vertices(plate_pts, flat[sub] + np.array([0.0, bottom_y, 0.0]), 1e-6 * w)
+    others = np.setdiff1d(np.arange(len(plate_pts)), face)
+    plate_ids = np.concatenate([face, others])
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    plate = Plate(p, None, 0.0, bottom_y)
+    col = b.add_surface_collider("plate", *renumber(plate_pts, plate_tris, plate_ids), motion=plate.motion,
+                                 pivot=(0.0, bottom_y + 0.05 * w, 0.0))
+    b.add_air_layers([layers[-1][rank[sub]], col.start + np.arange(m * m)], grid_triangles(m, m))
+    plate.column = np.array([ids[0] for ids in layers[1:]])  # local id 0: the vertex nearest the centre
+    b.frame_hooks.append(plate)
+    b.plate = plate
+    return b
+
+
+SCENE = SceneDef(
+    name="layers_squeeze_3d",
+    dimension=3,
+    summary="pinned cloth sheets pressed flat by a plate, held, released: order kept, layers spring back",
+    params=PARAMS,
+    build=build,
+    solver_defaults={"frames": 150, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 4,
+                     "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.002},
+)
