@@ -157,6 +157,7 @@ class SceneBuilder:
         self._inv_mass: list[np.ndarray] = []
         self._count = 0
         self.objects: list[ObjectInfo] = []
+        self._names: set[str] = set()  # of objects and colliders: a set keeps 100k-body scenes linear
         self.colliders: list[ColliderInfo] = []
         self.distances: list[tuple[int, int, float]] = []  # (i, j, compliance); rest from positions
         self.areas: list[tuple[int, int, int, float]] = []  # (i, j, k, compliance); rest from positions
@@ -191,8 +192,9 @@ class SceneBuilder:
         return start
 
     def _check_name(self, name: str) -> None:
-        if any(o.name == name for o in self.objects) or any(c.name == name for c in self.colliders):
+        if name in self._names:
             raise InputError(f"scene '{self.name}': two objects are named '{name}'")
+        self._names.add(name)
 
     @staticmethod
     def _lumped_masses(points: np.ndarray, faces: np.ndarray, density: float) -> np.ndarray:

@@ -144,7 +144,8 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
         colors, num_colors = color_constraints(cs.elements, num_particles, balance_ratio=None)
     cs.colors = np.asarray(colors)
     order, offsets = color_groups(colors, num_colors)
-    cs.order = wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device)
+    # in place: launches captured in a graph keep pointing at the same array
+    cs.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
     cs.offsets = [int(o) for o in offsets]
 
 
@@ -193,7 +194,10 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     used = np.unique(segments)
     local = np.full(n, -1, dtype=np.int64)
     local[used] = np.arange(len(used))
-    air_tris = used[triangulate_air(x[used, :2], local[segments], segment_owner, owner_names, closed_owners).triangles]
+    container_owner = len(builder.objects) + next(k for k, c in enumerate(builder.colliders) if c.is_container)
+    air_tris = used[
+        triangulate_air(x[used, :2], local[segments], segment_owner, owner_names, closed_owners, container_owner=container_owner).triangles
+    ]
     rest_c = _signed_double_area(x, air_tris)
     if len(air_tris) == 0 or np.any(rest_c <= 0.0):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")

@@ -11,7 +11,7 @@ from .errors import InputError
 
 class Filmstrip:
     """Keeps copies of ``panels`` evenly spaced frames and draws them: objects filled, colliders grey,
-    air triangles outlined and colored by quality (2D)."""
+    air triangles outlined and colored by quality (2D); shaded sheets and translucent colliders (3D)."""
 
     def __init__(self, path: str, frames: int, panels: int = 6):
         try:
@@ -35,6 +35,9 @@ class Filmstrip:
         import matplotlib
 
         matplotlib.use("Agg")
+        if sim.model.dimension == 3:
+            self._save_3d(sim)
+            return
         import matplotlib.pyplot as plt
         from matplotlib.collections import PolyCollection
 
@@ -69,5 +72,45 @@ class Filmstrip:
         fig.tight_layout()
         tmp = self.path + ".tmp.png"
         fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        os.replace(tmp, self.path)
+
+    def _save_3d(self, sim) -> None:
+        """3D: the sheets shaded by their normals' tilt (light from above), the colliders grey and
+        translucent, seen obliquely with mplot3d (axes: x, z, y up)."""
+        import matplotlib.pyplot as plt
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        model = sim.model
+        n = max(len(self.shots), 1)
+        fig = plt.figure(figsize=(3.4 * n, 3.6))
+        everything = np.vstack([shot[1] for shot in self.shots]) if self.shots else model.rest_positions
+        lo, hi = everything.min(0), everything.max(0)
+        mid, half = 0.5 * (lo + hi), 0.5 * float((hi - lo).max()) or 1.0
+        light = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
+        for k, (frame, x, _, q) in enumerate(self.shots):
+            ax = fig.add_subplot(1, n, k + 1, projection="3d")
+            for c in model.colliders:
+                tri = x[c.start + c.faces][:, :, [0, 2, 1]]
+                ax.add_collection3d(Poly3DCollection(tri, facecolors=(0.45, 0.45, 0.48, 0.25), edgecolors="none"))
+            for j, o in enumerate(model.objects):
+                if o.faces is None:
+                    continue
+                tri = x[o.start + o.faces]
+                nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+                shade = 0.35 + 0.65 * np.abs(nrm @ light)
+                base = np.array(plt.get_cmap("tab10")(j % 10)[:3])
+                ax.add_collection3d(Poly3DCollection(tri[:, :, [0, 2, 1]], facecolors=shade[:, None] * base, edgecolors="none"))
+            ax.set_xlim(mid[0] - half, mid[0] + half)
+            ax.set_ylim(mid[2] - half, mid[2] + half)
+            ax.set_zlim(mid[1] - half, mid[1] + half)
+            ax.view_init(elev=20, azim=-60)
+            ax.set_axis_off()
+            ax.set_title(f"frame {frame}  min q {q.min():.3f}", fontsize=9)
+        fig.suptitle(f"{model.name}: sheets shaded, colliders grey", fontsize=10)
+        fig.tight_layout()
+        tmp = self.path + ".tmp.png"
+        fig.savefig(tmp, dpi=100)
         plt.close(fig)
         os.replace(tmp, self.path)

@@ -181,7 +181,7 @@ class Simulation:
         air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
         set_air_minimum(air, fraction, rest)
         recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
-        self.solver.invalidate_graphs()
+        self.solver.topology_changed()
         self.topology_changed = True
         return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
 

@@ -65,9 +65,18 @@ class Solver:
         self.capture_after = 2 if model.device.is_cuda else 24
 
     def invalidate_graphs(self) -> None:
-        """Called after the topology or the colorings changed (remeshing)."""
+        """Forgets every captured graph (their launches no longer match the model)."""
         self._graphs.clear()
         self._uses.clear()
+
+    def topology_changed(self) -> None:
+        """Called after remeshing rewrote the air elements and their coloring, in place.
+
+        Only the per-color launches of ``gs`` on CUDA depend on the coloring's sizes; every other launch
+        reads the rewritten arrays through the same pointers, so its captured graph stays valid.
+        """
+        if self.model.device.is_cuda and self.settings.mode == "gs":
+            self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
 

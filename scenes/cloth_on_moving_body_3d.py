@@ -82,6 +82,9 @@ SCENE = SceneDef(
     summary="closed cloth layers around a swaying, turning capsule: no intersections, no swapped layers",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0,
-                     "quality_floor": 0.0, "min_area_fraction": 0.05},
+    solver_defaults={"frames": 120, "substeps": 8, "damping": 1.0, "remesh_interval": 0,
+                     "quality_floor": 0.0, "min_area_fraction": 0.05,
+                     # the layers landing on the body under gravity at the start left a few tets inverted
+                     # with 4 + 4 sweeps (measured at 12 x 6 and 24 x 12)
+                     "iterations": 8, "air_passes": 12},
 )

@@ -62,7 +62,11 @@ SCENE = SceneDef(
     summary="stacked cloth sheets dropped onto a fixed sphere: they drape, ordered, without intersections",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 120, "substeps": 8, "iterations": 4, "damping": 1.0, "remesh_interval": 0, "quality_floor": 0.0,
+    solver_defaults={"frames": 120, "substeps": 8, "damping": 1.0,
+                    # with 4 iterations the landing sheets, not yet stretched back, overlapped themselves
+                    # in their plane (a few triangle pairs at resolution 8 to 12; the air, between the
+                    # layers, cannot see that)
+                    "iterations": 8, "remesh_interval": 0, "quality_floor": 0.0,
                     # resting layers keep 5% of their gap: more than gravity moves a layer in one substep, so
                     # that the few air passes per substep never leave a layer pushed through the one below
                     "min_area_fraction": 0.05},

@@ -54,7 +54,7 @@ class Plate:
         self.hold_until = None
         self.min_gaps = float("inf")
         self.min_single_gap = float("inf")
-        self.final_gaps = None
+        self.recovered = 1.0
 
     def offset(self, t: float) -> float:
         u = min(max((t - self.t0) / (self.t1 - self.t0), 0.0), 1.0)
@@ -69,8 +69,9 @@ class Plate:
         return np.diff(ys)
 
     def report(self) -> dict:
-        return {"phase": self.phase, "min_gaps_ratio": self.min_gaps / self.rest_gaps,
-                "final_gaps_ratio": None if self.final_gaps is None else self.final_gaps / self.rest_gaps}
+        """min_gaps_ratio: the smallest total of the gaps under the plate over their rest total;
+        recovered: the sheets' heights at the centre over their rest heights, after the last frame."""
+        return {"phase": self.phase, "min_gaps_ratio": self.min_gaps / self.rest_gaps, "recovered": self.recovered}
 
     def __call__(self, sim) -> None:
         p = self.p
@@ -90,8 +91,8 @@ class Plate:
             self.phase = "release"
         elif self.phase == "release" and y >= 0.0:
             self.phase = "done"
-        if self.phase == "done" or (self.phase == "release" and self.final_gaps is None and y >= 0.0):
-            self.final_gaps = total
+        heights = np.cumsum(gaps[:-1])
+        self.recovered = float(np.min(heights / (self.p["gap"] * np.arange(1, len(heights) + 1))))
         step = 0.0
         if self.phase == "press":
             # at most the top speed, and never more than half of what is left above half the target
@@ -156,6 +157,9 @@ SCENE = SceneDef(
     summary="pinned cloth sheets pressed flat by a plate, held, released: order kept, layers spring back",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 150, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 4,
-                     "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.002},
+    solver_defaults={"frames": 150, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 8,
+                     "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.002,
+                     # the pressed stack needs more sweeps than the 2D strips: 4 + 4 left a few tets
+                     # inverted at the plate's edge (measured at resolution 8 and 12)
+                     "air_passes": 12},
 )

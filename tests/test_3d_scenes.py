@@ -1,0 +1,122 @@
+"""The 3D scenes end to end on the CPU at small size: no triangle intersection by the independent check
+in any frame, no inverted air tet at any frame end, layers in order; the USD layout; non-conforming air."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from airmesh_warp.builder import SceneBuilder, grid_triangles, square_sheet
+from airmesh_warp.errors import InputError
+from airmesh_warp.scenes import BUILTIN
+from airmesh_warp.simulation import Simulation
+
+SMALL = {
+    "layers_drop_3d": {"layers": 3, "resolution": 10, "frames": 40},
+    "layers_squeeze_3d": {"layers": 3, "resolution": 8, "frames": 110},
+    "cloth_on_moving_body_3d": {"around": 12, "along": 6, "cap_rings": 3, "frames": 60},
+}
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_scene_keeps_layers_apart(name):
+    scene = BUILTIN[name]
+    assert scene.dimension == 3
+    sim = Simulation(scene, scene.resolve(SMALL[name]), device="cpu")
+    assert sim.model.air.elements.shape[1] == 4
+    frames = [sim.step_frame() for _ in range(SMALL[name]["frames"])]
+    assert [m.inverted for m in sim.history] == [0] * len(sim.history)
+    assert [m.intersections for m in sim.history] == [0] * len(sim.history)
+    assert [m.order_violations for m in sim.history] == [0] * len(sim.history)
+    assert np.isfinite(sim.positions()).all()
+    if name == "layers_squeeze_3d":
+        report = sim.frame_hooks[0].report()
+        assert report["min_gaps_ratio"] <= 0.01
+        assert report["phase"] == "done" and report["recovered"] > 0.5
+    assert frames[-1].frame == SMALL[name]["frames"]
+
+
+def test_usd_layout_of_a_3d_run(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from airmesh_warp.cli import main
+
+    out = tmp_path / "drop.usda"
+    code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "3", "--out", str(out), "--quiet",
+                 "--set", "layers=2", "--set", "resolution=5"])
+    assert code == 0
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetRootLayer().customLayerData["airmesh:dimension"] == 3
+    air = stage.GetPrimAtPath("/World/Air")
+    assert air.GetTypeName() == "TetMesh"
+    tets = UsdGeom.TetMesh(air).GetTetVertexIndicesAttr().Get(0)
+    assert len(tets) == 2 * 16 * 2 * 3  # 2 gaps, 4 x 4 cells of 2 triangles, 3 tets per prism
+    assert len(UsdGeom.TetMesh(air).GetPointsAttr().GetTimeSamples()) == 4
+    sheet = stage.GetPrimAtPath("/World/Objects/sheet_0")
+    assert sheet.GetTypeName() == "Mesh" and sheet.GetAttribute("airmesh:kind").Get() == "sheet"
+    assert len(UsdGeom.Mesh(sheet).GetPointsAttr().GetTimeSamples()) == 4
+    assert stage.GetPrimAtPath("/World/Colliders/sphere").GetTypeName() == "Mesh"
+
+
+def test_preview_3d(tmp_path):
+    from airmesh_warp.cli import main
+
+    png = tmp_path / "p.png"
+    code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "2", "--out", str(tmp_path / "a.usdc"), "--quiet",
+                 "--set", "layers=2", "--set", "resolution=5", "--preview", str(png)])
+    assert code == 0 and png.stat().st_size > 1000
+
+
+def two_sheets():
+    b = SceneBuilder("bad_air", dimension=3)
+    pts, tris = square_sheet((0.0, 0.0, 0.0), 1.0, 3)
+    low = b.add_sheet("low", pts, tris, 1.0, 0.0, 0.0, pinned=range(9))
+    high = b.add_sheet("high", pts + [0.0, 0.1, 0.0], tris, 1.0, 0.0, 0.0)
+    return b, low, high
+
+
+def test_layered_air_conforms():
+    b, low, high = two_sheets()
+    b.add_air_layers([low.indices, high.indices], grid_triangles(3, 3))
+    model = b.finalize("cpu")
+    assert model.air.count == 8 * 3
+
+
+def test_non_conforming_air_is_rejected():
+    b, low, high = two_sheets()
+    # a tet fan over the two sheets' corners: sheet triangles spanned by air vertices cut through its tets
+    corners = [0, 2, 6, 8]
+    ids = [low.start + c for c in corners] + [high.start + c for c in corners]
+    tets = np.array([[ids[0], ids[1], ids[2], ids[4]], [ids[1], ids[3], ids[2], ids[7]], [ids[4], ids[5], ids[6], ids[1]]])
+    b.add_air_tets(tets)
+    with pytest.raises(InputError, match="conform|flat or inverted"):
+        b.finalize("cpu")
+
+
+def test_3d_scene_rejects_remeshing():
+    scene = BUILTIN["layers_drop_3d"]
+    with pytest.raises(InputError, match="remesh"):
+        Simulation(scene, scene.resolve({"layers": 1, "resolution": 4, "remesh_interval": 2}), device="cpu")
+
+
+def test_quaternion_motion_moves_a_collider_rigidly():
+    from airmesh_warp.builder import axis_angle_quaternion, match_vertices
+    from airmesh_warp.kernels import integrate as ik
+    from airmesh_warp.solver import Solver, SolverSettings
+
+    b = SceneBuilder("turn", dimension=3)
+    box = b.add_box_collider("box", (0.0, 0.0, 0.0), (0.4, 0.2, 0.4), segments=(2, 1, 2),
+                             motion=lambda t: ((0.0, 0.1 * t, 0.0), axis_angle_quaternion((1, 0, 0), t)))
+    pts, tris = square_sheet((0.0, 0.15, 0.0), 0.4, 3)
+    sheet = b.add_sheet("s", pts, tris, 1.0, 0.0, 0.0)
+    rest = b.points_of(box)
+    top = box.start + match_vertices(rest, pts - [0.0, 0.05, 0.0], 1e-9)
+    b.add_air_layers([top, sheet.indices], tris)
+    model = b.finalize("cpu")
+    solver = Solver(model, SolverSettings())
+    solver.set_kinematics(0.0, 0.5, 1)  # the transform at t = 0.5 s
+    kin = model.kinematics
+    x = model.state().x
+    wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, 0], outputs=[x], device="cpu")
+    c, s = np.cos(0.5), np.sin(0.5)
+    rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    np.testing.assert_allclose(x.numpy()[box.indices], rest @ rot.T + [0.0, 0.05, 0.0], atol=1e-6)
