@@ -38,17 +38,17 @@ from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
-from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, set_air_minimum
+from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips, set_air_minimum
 from .scene import SceneDef
-from .simulation import FrameMetrics
-from .solver import Solver, SolverSettings
+from .simulation import FrameMetrics, solver_settings
+from .solver import Solver
 
 # Parameters the merged solver applies to every replica alike: points that differ in one of these can
 # not share a batch. Everything else (scene parameters, min_area_fraction, quality_floor,
 # check_intersections) is per replica.
 SHARED_PARAMS = (
     "frames", "fps", "substeps", "iterations", "solver", "air_passes", "relaxation", "gravity", "damping",
-    "remesh_interval", "flip_quality", "flip_hysteresis",
+    "air_friction", "remesh_interval", "flip_quality", "flip_hysteresis",
 )
 
 
@@ -293,13 +293,7 @@ class BatchSimulation:
         self.model, self.ranges = merge_models(models, device)
         self.device = self.model.device
         v = self.values
-        self.solver = Solver(
-            self.model,
-            SolverSettings(
-                mode=v["solver"], iterations=v["iterations"], relaxation=v["relaxation"],
-                gravity=v["gravity"], damping=v["damping"], air_passes=v["air_passes"],
-            ),
-        )
+        self.solver = Solver(self.model, solver_settings(v))
         self.state = self.model.state()
         self.frame = 0
         self.substeps = v["substeps"]
@@ -474,16 +468,8 @@ class BatchSimulation:
     def _apply_flips(self, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray) -> None:
         """Simulation.remesh's update of the air constraints, with each replica recolored on its own."""
         air = self.model.air
-        tris = np.asarray(triangles, dtype=np.int32)
-        rest = air.rest.numpy().copy()
-        fraction = air.min_fraction.copy()
-        for a, b in flip_pairs:
-            rest[a] = rest[b] = 0.5 * (rest[a] + rest[b])
-            fraction[a] = fraction[b] = 0.5 * (fraction[a] + fraction[b])
-        air.elements = tris
-        air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
-        air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
-        set_air_minimum(air, fraction, rest)
+        apply_air_flips(air, triangles, flip_pairs, changed, self.state.x.numpy())
+        tris = air.elements
         owner = self._replica_of_air(changed)
         colors = air.colors.copy()
         for r in np.unique(owner):

@@ -505,10 +505,8 @@ KNOWN_FAILURES: dict[str, str] = {
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
     "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
     "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through",
-    "many_layers_12": "one pair of free strips swaps order while pressed",
-    "long_run": "resting bodies creep: a box on the floor slides at ~7 mm/s for ever (no friction; the flat air "
-                "triangles under it push it sideways every substep)",
-    "degenerate_tiny_box": "a 1e-5 m box is torn apart after the first edge flips (averaged rest areas above its size)",
+    "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
+                "friction): the flat air triangles under a box push it sideways a little every substep",
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {

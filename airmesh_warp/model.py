@@ -160,6 +160,31 @@ def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarr
         air.c_min.assign(wp.array(c_min, dtype=wp.float32, device="cpu"))
 
 
+def apply_air_flips(air: ConstraintSet, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray, x: np.ndarray) -> None:
+    """Rewrites the air constraints after edge flips, in place (host and device copies).
+
+    A flip replaces two triangles by two others over the same quad: both new ones get the pair's mean rest
+    value and minimum fraction, so that the minimum areas stay on the scale of the original air elements.
+    But never a minimum above half of what the new triangle has now (``x``: positions at flip time): next
+    to a body smaller than the averaged rest scale, that minimum would tear the body apart.
+    """
+    tris = np.asarray(triangles, dtype=np.int32)
+    rest = air.rest.numpy().copy()
+    fraction = air.min_fraction.copy()
+    for a, b in flip_pairs:
+        rest[a] = rest[b] = 0.5 * (rest[a] + rest[b])
+        fraction[a] = fraction[b] = 0.5 * (fraction[a] + fraction[b])
+    if len(changed):
+        now = _signed_double_area(np.asarray(x, dtype=np.float64), tris[changed])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cap = np.where(fraction[changed] > 0.0, 0.5 * now / fraction[changed], np.inf)
+        rest[changed] = np.minimum(rest[changed], cap)
+    air.elements = tris
+    air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
+    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    set_air_minimum(air, fraction, rest)
+
+
 def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
     return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])

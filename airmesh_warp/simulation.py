@@ -13,7 +13,7 @@ from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
-from .model import Model, recolor, set_air_minimum
+from .model import Model, apply_air_flips, recolor
 from .scene import SceneDef
 from .solver import Solver, SolverSettings
 
@@ -61,6 +61,15 @@ class RunSummary:
         return asdict(self)
 
 
+def solver_settings(values: dict[str, Any]) -> SolverSettings:
+    """The solver's settings from resolved parameters."""
+    return SolverSettings(
+        mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
+        gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
+        air_friction=values["air_friction"],
+    )
+
+
 class Simulation:
     """Builds ``scene`` with ``values`` (resolved parameters) on ``device`` and steps it frame by frame.
 
@@ -79,14 +88,7 @@ class Simulation:
         self.frame_hooks = list(builder.frame_hooks)
         self.model: Model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
         self.device = self.model.device
-        self.solver = Solver(
-            self.model,
-            SolverSettings(
-                mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
-                gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
-                air_friction=values.get("air_friction", 0.0),
-            ),
-        )
+        self.solver = Solver(self.model, solver_settings(values))
         self.state = self.model.state()
         self.frame = 0
         self.substeps = values["substeps"]
@@ -169,17 +171,7 @@ class Simulation:
         t0 = time.perf_counter()
         air = self.model.air
         tris = self.remesher.triangles.astype(np.int32)
-        # A flip replaces two triangles by two others over the same quad: both new ones get the pair's mean
-        # rest value, so that the minimum areas stay on the scale of the original air elements.
-        rest = air.rest.numpy()
-        fraction = air.min_fraction.copy()
-        for a, b in result.flip_pairs:
-            rest[a] = rest[b] = 0.5 * (rest[a] + rest[b])
-            fraction[a] = fraction[b] = 0.5 * (fraction[a] + fraction[b])
-        air.elements = tris
-        air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
-        air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
-        set_air_minimum(air, fraction, rest)
+        apply_air_flips(air, tris, result.flip_pairs, result.changed_triangles, self.state.x.numpy())
         recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
         self.solver.topology_changed()
         self.topology_changed = True

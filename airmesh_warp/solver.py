@@ -24,7 +24,7 @@ from .kernels import integrate as ik
 from .model import ConstraintSet, Model, State
 
 SOLVER_MODES = ("gs", "jacobi", "serial")
-# 3D friction acts in air tets pressed below this multiple of their minimum volume
+# friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
 
 
@@ -41,7 +41,7 @@ class SolverSettings:
     damping: float = 0.0
     use_graph: bool = True
     air_passes: int = 1
-    air_friction: float = 0.0  # 3D: velocity pull per substep between the vertices of pressed air tets
+    air_friction: float = 0.0  # velocity pull per substep between the vertices of pressed air elements
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -55,6 +55,10 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
+        owner = np.full(model.num_particles, -1, dtype=np.int32)  # which object or collider a particle is of
+        for k, part in enumerate(list(model.objects) + list(model.colliders)):
+            owner[part.start : part.start + part.count] = k
+        self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
@@ -173,9 +177,11 @@ class Solver:
             self._project(self._air_kernel, m.air, [m.air.c_min], None, state.x)
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
-        if m.dimension == 3 and s.air_friction > 0.0:
+        if s.air_friction > 0.0:
+            damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
             wp.launch(
-                ck3.damp_air_contacts, dim=m.air.count, inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, m.inv_mass, state.x, state.v],
+                damp, dim=m.air.count,
+                inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, m.inv_mass, self._owner, state.x, state.v],
                 outputs=[self._delta, self._count], device=dev,
             )
             wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)

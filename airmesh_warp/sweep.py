@@ -376,7 +376,7 @@ def _reference_record(scene, values: dict):
     key = json.dumps(values, sort_keys=True, default=str)
     if key not in _REFERENCE_CACHE:
         try:
-            _REFERENCE_CACHE[key] = error_metrics.record_run(Simulation(scene, values, device=_REFERENCE_DEVICE[0]), values["frames"])
+            _REFERENCE_CACHE[key] = error_metrics.measure_run(Simulation(scene, values, device=_REFERENCE_DEVICE[0]), values["frames"])
         except InputError:
             _REFERENCE_CACHE[key] = None
     return _REFERENCE_CACHE[key]

@@ -182,3 +182,49 @@ def solve_triangle_areas(
                 move_particle(j, g2 * (w2 * dlambda), accumulate, x, delta, count)
             if w3 > 0.0:
                 move_particle(l, g3 * (w3 * dlambda), accumulate, x, delta, count)
+
+
+@wp.kernel
+def damp_air_triangle_contacts(
+    tris: wp.array(dtype=wp.vec3i),
+    c_min: wp.array(dtype=wp.float32),
+    contact_factor: float,
+    strength: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    owner: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Contact friction through the air (2D): where an air triangle is pressed (C < contact_factor * c_min),
+    its free vertices' velocities are pulled by ``strength`` toward the triangle's mass-weighted mean velocity
+    (that of its kinematic vertices where it has some). Accumulated into dv / count, applied by apply_jacobi_deltas on v.
+    Without it nothing resists sliding: a box resting on flat air triangles creeps sideways for ever."""
+    e = wp.tid()
+    t = tris[e]
+    if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]]:
+        return  # flat air along one object's own boundary (a straight strand, a subdivided side) is no contact
+    if air_triangle_c(x[t[0]], x[t[1]], x[t[2]]) >= contact_factor * c_min[e]:
+        return
+    # the mass-weighted mean, so that the pull carries no momentum (kinematic corners: infinite mass)
+    p_all = wp.vec3(0.0)
+    m_all = float(0.0)
+    v_kin = wp.vec3(0.0)
+    n_kin = float(0.0)
+    for k in range(3):
+        w = inv_mass[t[k]]
+        if w == 0.0:
+            v_kin += v[t[k]]
+            n_kin += 1.0
+        else:
+            p_all += v[t[k]] / w
+            m_all += 1.0 / w
+    target = p_all / m_all
+    if n_kin > 0.0:
+        target = v_kin / n_kin
+    for k in range(3):
+        i = t[k]
+        if inv_mass[i] > 0.0:
+            wp.atomic_add(dv, i, (target - v[i]) * strength)
+            wp.atomic_add(count, i, 1)

@@ -175,6 +175,7 @@ def damp_air_contacts(
     contact_factor: float,
     strength: float,
     inv_mass: wp.array(dtype=wp.float32),
+    owner: wp.array(dtype=wp.int32),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dv: wp.array(dtype=wp.vec3),
@@ -187,8 +188,12 @@ def damp_air_contacts(
     sheared prism keeps its volume), and a sheet draped on a sphere slides off."""
     e = wp.tid()
     t = tets[e]
+    if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]] and owner[t[2]] == owner[t[3]]:
+        return  # air within one object's own surface is no contact
     if air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]]) >= contact_factor * c_min[e]:
         return
+    # the plain mean (the 2D kernel weights by mass; here the mass-weighted pull was measured to let the
+    # small drape of tests/test_3d_scenes.py fold: kept as tuned, see BENCHMARKS/LIMITS)
     v_all = wp.vec3(0.0)
     v_kin = wp.vec3(0.0)
     n_kin = float(0.0)

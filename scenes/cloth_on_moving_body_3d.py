@@ -29,7 +29,6 @@ PARAMS = (
     Param("density", 0.2, "kg/m^2", "cloth density", low=1e-6),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the cloth's edges", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
-    Param("air_friction", 0.3, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
     Param("sway", 0.08, "m", "amplitude of the body's sideways motion", low=0.0),
     Param("turn", 25.0, "deg", "amplitude of the body's turn about z (half of it about y)", low=0.0, high=90.0),
     Param("period", 1.5, "s", "period of the motion", low=0.05),
@@ -82,7 +81,7 @@ SCENE = SceneDef(
     summary="closed cloth layers around a swaying, turning capsule: no intersections, no swapped layers",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 120, "substeps": 8, "damping": 1.0, "remesh_interval": 0,
+    solver_defaults={"air_friction": 0.3, "frames": 120, "substeps": 8, "damping": 1.0, "remesh_interval": 0,
                      "quality_floor": 0.0, "min_area_fraction": 0.05,
                      # the layers landing on the body under gravity at the start left a few tets inverted
                      # with 4 + 4 sweeps (measured at 12 x 6 and 24 x 12)

@@ -22,7 +22,6 @@ PARAMS = (
     Param("coverage", 0.85, "", "sheet half-diagonal as a fraction of the arc from the sphere's top to its top face's corner", low=0.1, high=1.0),
     Param("gap", 0.02, "m", "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5),
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
-    Param("air_friction", 0.5, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
 )
@@ -62,7 +61,7 @@ SCENE = SceneDef(
     summary="stacked cloth sheets dropped onto a fixed sphere: they drape, ordered, without intersections",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 120, "substeps": 8, "damping": 1.0,
+    solver_defaults={"air_friction": 0.5, "frames": 120, "substeps": 8, "damping": 1.0,
                     # with 4 iterations the landing sheets, not yet stretched back, overlapped themselves
                     # in their plane (a few triangle pairs at resolution 8 to 12; the air, between the
                     # layers, cannot see that)

@@ -27,7 +27,6 @@ PARAMS = (
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
     Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
-    Param("air_friction", 0.0, "", "friction in pressed air: velocity pull per substep toward the air tet's mean (0..1)", low=0.0, high=1.0),
     Param("wait_time", 0.05, "s", "time before the plate starts", low=0.0),
     Param("press_speed", 0.1, "m/s", "top speed of the plate going down", low=1e-4),
     Param("hold_time", 0.3, "s", "time the plate holds at full press", low=0.0),
@@ -157,7 +156,7 @@ SCENE = SceneDef(
     summary="pinned cloth sheets pressed flat by a plate, held, released: order kept, layers spring back",
     params=PARAMS,
     build=build,
-    solver_defaults={"frames": 150, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 8,
+    solver_defaults={"air_friction": 0.0, "frames": 150, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 8,
                      "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.002,
                      # the pressed stack needs more sweeps than the 2D strips: 4 + 4 left a few tets
                      # inverted at the plate's edge (measured at resolution 8 and 12)
