@@ -70,9 +70,16 @@ class Piston:
         elif self.phase == "press":
             gaps = self.gap_total(sim.positions())
             self.min_gaps = min(self.min_gaps, gaps)
-            if gaps <= p["compress_ratio"] * self.rest_gaps:
+            target = p["compress_ratio"] * self.rest_gaps
+            if gaps <= target:
                 self.phase, self.t0, self.y0, self.speed = "hold", t, y, 0.0
                 self.hold_until = t + p["hold_time"]
+            else:
+                # Planned a frame ahead, a constant speed would overshoot by up to speed * frame time, far
+                # beyond a small target: near it, cover at most half of what is left to (half) the target.
+                left = gaps - 0.5 * target
+                self.t0, self.y0 = t, y
+                self.speed = -min(p["press_speed"], 0.5 * left / sim.frame_dt)
         elif self.phase == "hold":
             self.min_gaps = min(self.min_gaps, self.gap_total(sim.positions()))
             if t >= self.hold_until:
