@@ -79,7 +79,7 @@ class Piston:
                 # beyond a small target: near it, cover at most half of what is left to (half) the target.
                 left = gaps - 0.5 * target
                 self.t0, self.y0 = t, y
-                self.speed = -min(p["press_speed"], 0.5 * left / sim.frame_dt)
+                self.speed = -min(p["press_speed"], 0.5 * left * p["fps"])
         elif self.phase == "hold":
             self.min_gaps = min(self.min_gaps, self.gap_total(sim.positions()))
             if t >= self.hold_until:
