@@ -38,7 +38,7 @@ from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
-from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips, set_air_minimum
+from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips
 from .scene import SceneDef
 from .simulation import FrameMetrics, solver_settings
 from .solver import Solver

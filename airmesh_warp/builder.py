@@ -7,7 +7,7 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -176,15 +176,22 @@ class SceneBuilder:
     def num_particles(self) -> int:
         return self._count
 
-    def _add_particles(self, points, masses, velocity=(0.0, 0.0)) -> int:
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    def _add_particles(self, points, masses, velocity=None) -> int:
+        """Adds particles of 2D or 3D points (the scene's dimension); stores them with z = 0 in 2D."""
+        points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        d = points.shape[1]
+        if d != self.dimension:
+            raise InputError(f"scene '{self.name}': a {d}D object was added to a {self.dimension}D scene")
         masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (len(points),))
         if not np.all(np.isfinite(points)):
             raise InputError(f"scene '{self.name}': a particle position is not finite")
         start = self._count
-        self._points.append(points)
-        vel = np.zeros((len(points), 2))
-        vel[:] = np.asarray(velocity, dtype=np.float64)
+        padded = np.zeros((len(points), 3))
+        padded[:, :d] = points
+        self._points.append(padded)
+        vel = np.zeros((len(points), 3))
+        if velocity is not None:
+            vel[:, :d] = np.asarray(velocity, dtype=np.float64)
         self._velocities.append(vel)
         with np.errstate(divide="ignore"):
             self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
@@ -308,7 +315,7 @@ class SceneBuilder:
         self.objects.append(obj)
         return obj
 
-    def add_strand(self, name, points, density=1.0, compliance=1e-6, pinned=()) -> ObjectInfo:
+    def add_strand(self, name, points, density=1.0, compliance=1e-6, pinned=(), velocity=(0.0, 0.0)) -> ObjectInfo:
         """A thin polyline with air on both sides: XPBD segment and skip-one (bending) distances.
         ``density`` is per length [kg/m]."""
         self._check_name(name)
@@ -321,7 +328,7 @@ class SceneBuilder:
         masses[:-1] += density * seg / 2
         masses[1:] += density * seg / 2
         masses[list(pinned)] = 0.0
-        start = self._add_particles(points, masses)
+        start = self._add_particles(points, masses, velocity)
         for i in range(n - 1):
             self.distances.append((start + i, start + i + 1, compliance))
         for i in range(n - 2):
@@ -381,14 +388,11 @@ class SceneBuilder:
     # -- output ----------------------------------------------------------------------------------
 
     def arrays(self):
-        """Positions (n, 3), velocities (n, 3) and inverse masses (n,) as float64 numpy arrays."""
-        if self.dimension == 3:
-            return self._arrays_3d()
-        pts = np.vstack(self._points) if self._points else np.zeros((0, 2))
-        vel = np.vstack(self._velocities) if self._velocities else np.zeros((0, 2))
-        z = np.zeros((len(pts), 1))
+        """Positions (n, 3), velocities (n, 3) and inverse masses (n,) as float64 numpy arrays (z = 0 in 2D)."""
+        pts = np.vstack(self._points) if self._points else np.zeros((0, 3))
+        vel = np.vstack(self._velocities) if self._velocities else np.zeros((0, 3))
         inv = np.concatenate(self._inv_mass) if self._inv_mass else np.zeros(0)
-        return np.hstack([pts, z]), np.hstack([vel, z]), inv
+        return pts, vel, inv
 
     def finalize(self, device=None, min_area_fraction: float = 1e-3):
         """Tessellates the air, colors the constraints and returns the device :class:`Model`."""
@@ -407,32 +411,9 @@ class SceneBuilder:
         if self.dimension != 3:
             raise InputError(f"scene '{self.name}': {what} needs a 3D scene (SceneBuilder(dimension=3))")
 
-    def _add_particles_3d(self, points, masses, velocity=(0.0, 0.0, 0.0)) -> int:
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (len(points),))
-        if not np.all(np.isfinite(points)):
-            raise InputError(f"scene '{self.name}': a particle position is not finite")
-        start = self._count
-        self._points.append(points)
-        vel = np.zeros((len(points), 3))
-        vel[:] = np.asarray(velocity, dtype=np.float64)
-        self._velocities.append(vel)
-        with np.errstate(divide="ignore"):
-            self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
-        self._count += len(points)
-        return start
-
-    def _arrays_3d(self):
-        if any(p.shape[1] != 3 for p in self._points):
-            raise InputError(f"scene '{self.name}': a 2D object was added to a 3D scene")
-        pts = np.vstack(self._points) if self._points else np.zeros((0, 3))
-        vel = np.vstack(self._velocities) if self._velocities else np.zeros((0, 3))
-        inv = np.concatenate(self._inv_mass) if self._inv_mass else np.zeros(0)
-        return pts, vel, inv
-
     def points_of(self, info) -> np.ndarray:
         """The rest positions (count, 3) of an object or collider, in its local order."""
-        pts, _, _ = self._arrays_3d()
+        pts, _, _ = self.arrays()
         return pts[info.start : info.start + info.count]
 
     def add_sheet(self, name, points, triangles, density, stretch_compliance, bend_compliance, pinned=(), velocity=(0.0, 0.0, 0.0)) -> ObjectInfo:
@@ -464,7 +445,7 @@ class SceneBuilder:
         if len(pinned) and (pinned.min() < 0 or pinned.max() >= len(points)):
             raise InputError(f"sheet '{name}': a pinned vertex id is outside 0..{len(points) - 1}")
         masses[pinned] = 0.0
-        start = self._add_particles_3d(points, masses, velocity)
+        start = self._add_particles(points, masses, velocity)
         free = masses > 0.0
         edges, opposite = _edges_and_bending_pairs(tris)
         for u, v in edges:
@@ -493,7 +474,7 @@ class SceneBuilder:
             raise InputError(f"collider '{name}': the surface is not closed ({int(np.sum(counts != 2))} edges not shared by two triangles)")
         if pivot is None:
             pivot = points.mean(axis=0)
-        start = self._add_particles_3d(points, 0.0)
+        start = self._add_particles(points, 0.0)
         col = ColliderInfo(name, start, len(points), np.zeros((0, 2), np.int64), True, tris.astype(np.int32), None, motion,
                            tuple(float(c) for c in pivot))
         self.colliders.append(col)

@@ -9,7 +9,7 @@ import os
 import sys
 import time
 
-from .errors import InputError, SimulationError
+from .errors import InputError
 
 
 _COMMAND_MODULES: tuple[str, ...] = ("bench", "sweep")

@@ -11,7 +11,7 @@ docs/LIMITS.md.
 
 from __future__ import annotations
 
-import math
+
 import time
 from dataclasses import dataclass
 from typing import Any, Callable

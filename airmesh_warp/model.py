@@ -190,6 +190,37 @@ def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
 
 
+def distance_set(builder: SceneBuilder, x: np.ndarray, device) -> ConstraintSet | None:
+    """The builder's XPBD distance constraints, rest lengths from the positions x, colored."""
+    if not builder.distances:
+        return None
+    d = np.array(builder.distances)
+    pairs = d[:, :2].astype(np.int32)
+    rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+    if np.any(rest <= 0.0):
+        raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
+    return _constraint_set(pairs, rest, d[:, 2], len(x), device, with_lambdas=True)
+
+
+def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet | None:
+    """The scripted colliders' particles with their positions about each collider's pivot."""
+    moving = [c for c in builder.colliders if c.motion is not None]
+    if not moving:
+        return None
+    particle, local, body = [], [], []
+    for b, c in enumerate(moving):
+        idx = c.indices
+        particle.append(idx)
+        local.append(x[idx] - np.asarray(c.pivot))
+        body.append(np.full(len(idx), b))
+    return KinematicSet(
+        particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
+        local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
+        body=wp.array(np.concatenate(body).astype(np.int32), device=device),
+        colliders=moving,
+    )
+
+
 def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
     if builder.dimension == 3:
         from .model3d import build_model3d
@@ -248,13 +279,7 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
 
     set_air_minimum(model.air, np.full(len(air_tris), float(min_area_fraction)))
 
-    if builder.distances:
-        d = np.array(builder.distances)
-        pairs = d[:, :2].astype(np.int32)
-        rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
-        if np.any(rest <= 0.0):
-            raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
-        model.distances = _constraint_set(pairs, rest, d[:, 2], n, device, with_lambdas=True)
+    model.distances = distance_set(builder, x, device)
     if builder.areas:
         a = np.array(builder.areas)
         tris = a[:, :3].astype(np.int32)
@@ -262,21 +287,7 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
         if np.any(rest <= 0.0):
             raise InputError(f"scene '{builder.name}': an object triangle has zero or negative area")
         model.areas = _constraint_set(tris, rest, a[:, 3], n, device, with_lambdas=True)
-
-    moving = [c for c in builder.colliders if c.motion is not None]
-    if moving:
-        particle, local, body = [], [], []
-        for b, c in enumerate(moving):
-            idx = c.indices
-            particle.append(idx)
-            local.append(x[idx] - np.asarray(c.pivot))
-            body.append(np.full(len(idx), b))
-        model.kinematics = KinematicSet(
-            particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
-            local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
-            body=wp.array(np.concatenate(body).astype(np.int32), device=device),
-            colliders=moving,
-        )
+    model.kinematics = kinematic_set(builder, x, device)
 
     if builder.spin_drivers:
         by_name = {o.name: o for o in builder.objects}

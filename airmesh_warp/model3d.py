@@ -78,7 +78,7 @@ def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
 
 def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3):
     """Tetrahedralizes the air of a 3D builder and returns the device Model (see model.build_model)."""
-    from .model import KinematicSet, Model, _constraint_set, set_air_minimum
+    from .model import Model, _constraint_set, distance_set, kinematic_set, set_air_minimum
 
     device = wp.get_device(device)
     x, v, inv_mass = builder.arrays()
@@ -108,28 +108,8 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     model.layer_checks = list(builder.layer_checks)
     set_air_minimum(model.air, np.full(len(tets), float(min_area_fraction)))
 
-    if builder.distances:
-        d = np.array(builder.distances)
-        pairs = d[:, :2].astype(np.int32)
-        rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
-        if np.any(rest <= 0.0):
-            raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
-        model.distances = _constraint_set(pairs, rest, d[:, 2], n, device, with_lambdas=True)
-
-    moving = [c for c in builder.colliders if c.motion is not None]
-    if moving:
-        particle, local, body = [], [], []
-        for b, c in enumerate(moving):
-            idx = c.indices
-            particle.append(idx)
-            local.append(x[idx] - np.asarray(c.pivot))
-            body.append(np.full(len(idx), b))
-        model.kinematics = KinematicSet(
-            particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
-            local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
-            body=wp.array(np.concatenate(body).astype(np.int32), device=device),
-            colliders=moving,
-        )
+    model.distances = distance_set(builder, x, device)
+    model.kinematics = kinematic_set(builder, x, device)
     return model
 
 

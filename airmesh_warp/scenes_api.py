@@ -33,7 +33,7 @@ _BODY_ARGS = {
     "box": ({"name", "center", "size"}, {"angle", "velocity", "density"}),
     "blob": ({"name", "center", "radius"}, {"segments", "velocity", "density", "compliance", "area_compliance"}),
     "strip": ({"name", "x0", "x1", "y", "thickness", "segments"}, {"density", "compliance", "area_compliance", "pin_ends"}),
-    "strand": ({"name", "points"}, {"pinned", "density", "compliance"}),
+    "strand": ({"name", "points"}, {"pinned", "density", "compliance", "velocity"}),
     "collider": ({"name", "points"}, {"closed"}),
 }
 _TOP_KEYS = {"name", "summary", "dimension", "container", "parameters"} | set(_BODY_ARGS)

@@ -268,9 +268,7 @@ def add_body(b: SceneBuilder, k: int, spec, size: float, density: float = 100.0)
     else:
         t = np.linspace(-half, half, extra)
         pts = np.stack([cx + t * math.cos(angle), cy + t * math.sin(angle)], axis=1)
-        b.add_strand(f"strand_{k}", pts, density=density * size)
-        # add_strand has no velocity argument (yet): set the block of velocities it just appended
-        b._velocities[-1][:] = velocity
+        b.add_strand(f"strand_{k}", pts, density=density * size, velocity=velocity)
 
 
 def _build_random(p) -> SceneBuilder:

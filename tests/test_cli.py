@@ -1,7 +1,6 @@
 """The command line and the USD stage, as CONTRACT.md fixes them."""
 
 import json
-import os
 import subprocess
 import sys
 

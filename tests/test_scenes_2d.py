@@ -7,7 +7,6 @@ spring-back (stack), rest (pile), locking without remeshing and free turning wit
 """
 
 import numpy as np
-import pytest
 
 from airmesh_warp import Simulation, load_scene
 
