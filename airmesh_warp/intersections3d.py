@@ -2,14 +2,23 @@
 
 * :func:`find_triangle_intersections` / :func:`count_triangle_intersections`: all pairs of
   triangles that share no vertex (same or different owner) and intersect, each pair once as
-  ``(i, j)`` with ``i < j``, rows sorted. Broad phase: a ``wp.Bvh`` over the triangles' boxes
-  (float32, padded outwards by a relative 1e-6 plus the float32 rounding), queried per triangle
-  with ``wp.bvh_query_aabb``; narrow phase: ``wp.intersect_tri_tri`` (Moeller 1997) on float64
-  coordinates rescaled per pair to a unit box. Semantics of that test (Warp 1.19,
-  ``native/intersect_tri.h``): touching counts as intersecting, coplanar overlapping triangles
-  intersect, and plane distances below 1e-6 of the (rescaled) pair size are treated as zero, so
-  gaps smaller than about 1e-6 of the pair's extent count as contact. Clear cases (gap or
-  penetration well above that) are decided correctly.
+  ``(i, j)`` with ``i < j``, rows sorted. EXACT for the given coordinates (float32 or float64,
+  converted exactly to float64): closed triangles, so touching (a shared point) counts as
+  intersecting and any gap, however small, does not.
+
+  Broad phase (device): a ``wp.Bvh`` over float32 boxes that contain the triangles (rounded
+  outwards), queried per triangle with ``wp.bvh_query_aabb`` (closed box test); the kernel emits
+  every overlapping pair, no geometric decision (``kernels/intersect3d.py``). Narrow phase (host,
+  vectorized numpy, float64): signs from ``predicates3d.orient3d_np`` (floating-point filter with a
+  proven error bound, exact integer fallback on undecided rows):
+
+  1. B's vertices against A's plane, then A's against B's: all strictly on one side -> apart;
+  2. otherwise the Guigue-Devillers interval test on the planes' common line, from two more
+     orientation signs (see ``_interval_test`` for the derivation of the sign conditions);
+  3. coplanar pairs: exact 2D test (``predicates.orient2d_many``) after dropping a coordinate
+     axis along which the normal's component is exactly non-zero (edge-edge crossings, collinear
+     overlaps, containment);
+  4. pairs with a degenerate (zero-area) triangle: scalar exact test in Python integers.
 * :func:`layer_order_ok`: on vertical probes through a stack of sheets, layer k stays above layer
   k-1 in y (the up axis is +Y).
 """
@@ -21,6 +30,9 @@ import warp as wp
 
 from .errors import InputError
 from .kernels import intersect3d as _k
+from .predicates import CCW_ERRBOUND, SAFE_MAX, SAFE_MIN, exact_integer_coordinates, orient2d_many
+from .predicates3d import O3D_BOUND, orient3d_np
+from .predicates3d import _TINY as _TINY3
 
 __all__ = [
     "find_triangle_intersections",
@@ -53,51 +65,406 @@ def _prepare(points, triangles, owner):
     return p, t, o
 
 
+# ----------------------------------------------------------------------------------------------
+# broad phase (device)
+# ----------------------------------------------------------------------------------------------
+
+# Candidate buffer size of the last call (rows), so that steady per-frame calls launch once.
+_capacity_hint = {"rows": 0}
+
+
 def _boxes(p: np.ndarray, t: np.ndarray):
+    """float32 boxes that contain the float64 triangles: rounded to nearest, then one ulp outwards."""
     v = p[t]  # (f, 3, 3)
-    lo = v.min(axis=1)
-    hi = v.max(axis=1)
-    pad = 1e-6 * (hi - lo).max(axis=1, keepdims=True) + 1e-30
-    lo32 = np.nextafter((lo - pad).astype(np.float32), np.float32(-np.inf))
-    hi32 = np.nextafter((hi + pad).astype(np.float32), np.float32(np.inf))
+    with np.errstate(over="ignore"):
+        lo32 = np.nextafter(v.min(axis=1).astype(np.float32), np.float32(-np.inf))
+        hi32 = np.nextafter(v.max(axis=1).astype(np.float32), np.float32(np.inf))
     return lo32, hi32
+
+
+def _candidate_pairs(p, t, o, device, include_same_owner: bool) -> np.ndarray:
+    """(m, 2) int64 candidates ``(i, j)``, ``i < j``: overlapping boxes, no shared vertex, owner filter."""
+    f = len(t)
+    lo32, hi32 = _boxes(p, t)
+    lowers = wp.array(lo32, dtype=wp.vec3, device=device)
+    uppers = wp.array(hi32, dtype=wp.vec3, device=device)
+    bvh = wp.Bvh(lowers, uppers)
+    tris = wp.array(t, dtype=wp.int32, device=device)
+    own = wp.array(o, dtype=wp.int32, device=device)
+    same = 1 if include_same_owner else 0
+    capacity = max(1024, 4 * f, _capacity_hint["rows"])
+    count = wp.zeros(1, dtype=wp.int32, device=device)
+    for _ in range(3):
+        count.zero_()
+        pairs = wp.empty((capacity, 2), dtype=wp.int32, device=device)
+        wp.launch(
+            _k.collect_candidate_pairs,
+            dim=f,
+            inputs=[bvh.id, lowers, uppers, tris, own, same, capacity, count, pairs],
+            device=device,
+        )
+        total = int(count.numpy()[0])
+        if total < 0:
+            raise InputError("too many candidate triangle pairs (int32 counter overflow)")
+        if total <= capacity:
+            break
+        capacity = total + total // 4 + 1024  # overflow: rerun once with room for all of them
+    else:  # pragma: no cover - the count is exact after the first overflow
+        raise RuntimeError("candidate pair buffer kept overflowing")
+    _capacity_hint["rows"] = min(max(1024, total + total // 4), 1 << 28)
+    if total == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    return pairs[:total].numpy().astype(np.int64)
+
+
+# ----------------------------------------------------------------------------------------------
+# exact narrow phase (host, vectorized float64 with exact fallback)
+# ----------------------------------------------------------------------------------------------
+
+_ROT = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]], dtype=np.int64)
+# projection dropping axis k: the two remaining coordinates (cyclic order)
+_PROJ = np.array([[1, 2], [2, 0], [0, 1]], dtype=np.int64)
+_NEXT = np.array([1, 2, 0], dtype=np.int64)
+
+# Layout of the narrow phase: coordinate-major, so that every array operation runs over contiguous
+# rows. A batch of triangles is X[c, v, r] (coordinate c, vertex v, pair r); points are P[c, ...].
+
+
+def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
+    """The points of ``x`` (coordinate-major, broadcast to ``shape``) at ``idx``, as (u, dim) rows."""
+    return np.broadcast_to(x, x.shape[:1] + shape)[(slice(None),) + idx].T
+
+
+def _orient3d_soa(a, b, c, d) -> np.ndarray:
+    """Exact ``orient3d(a, b, c, d)`` over broadcast coordinate-major point arrays (3, ...) -> int8.
+
+    The floating-point stage is ``predicates3d.orient3d_np``'s, term for term (the same
+    differences, products and order of operations, so its proven bound ``O3D_BOUND * permanent``
+    applies, with the same guards); entries it cannot decide go to ``orient3d_np`` itself, which
+    ends in its exact integer fallback. Broadcasting shares the terms of ``a, b, c`` between points.
+    """
+    with np.errstate(all="ignore"):
+        bx, by, bz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        cx, cy, cz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        dx, dy, dz = d[0] - a[0], d[1] - a[1], d[2] - a[2]
+        p1 = cx * dy
+        p2 = dx * cy
+        p3 = dx * by
+        p4 = bx * dy
+        p5 = bx * cy
+        p6 = cx * by
+        det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
+        perm = (np.abs(p1) + np.abs(p2)) * np.abs(bz) + (np.abs(p3) + np.abs(p4)) * np.abs(cz)
+        perm = perm + (np.abs(p5) + np.abs(p6)) * np.abs(dz)
+        decided = (np.abs(det) > O3D_BOUND * perm) & (perm > _TINY3) & (perm < 1e280)
+        out = np.sign(det).astype(np.int8)
+    out *= decided
+    zero = perm == 0.0
+    if zero.any():
+        # exactly zero when every product has an exactly-zero factor and no difference underflows
+        for v in (bx, by, bz, cx, cy, cz, dx, dy, dz):
+            av = np.abs(v)
+            zero &= (av == 0.0) | ((av > 1e-140) & (av < 1e140))
+        decided |= zero
+    if not decided.all():
+        idx = np.nonzero(~decided)
+        shape = out.shape
+        out[idx] = orient3d_np(*(_rows_of(x, shape, idx) for x in (a, b, c, d)))
+    return out
+
+
+def _orient2d_soa(a, b, c, safe_inputs: bool = False) -> np.ndarray:
+    """Exact ``orient2d(a, b, c)`` over broadcast coordinate-major 2D point arrays (2, ...) -> int8.
+
+    Shewchuk's filter on ``(b - a) x (c - a)``: two products of once-rounded input differences, so
+    the bound ``predicates.CCW_ERRBOUND * (|left| + |right|)`` holds; it is trusted only when every
+    non-zero difference lies in ``[SAFE_MIN, SAFE_MAX]`` (as in ``orient2d_many``, which decides the
+    remaining entries, exactly if need be). ``safe_inputs``: the caller has checked that this holds
+    for all differences of the inputs (``_inputs_safe``).
+    """
+    with np.errstate(all="ignore"):
+        ux, uy = b[0] - a[0], b[1] - a[1]
+        vx, vy = c[0] - a[0], c[1] - a[1]
+        left = ux * vy
+        right = uy * vx
+        det = left - right
+        bound = CCW_ERRBOUND * (np.abs(left) + np.abs(right))
+        decided = np.abs(det) > bound
+        out = np.sign(det).astype(np.int8)
+    out *= decided
+    decided |= bound == 0.0  # both products exactly zero: the determinant is exactly zero
+    if not safe_inputs:
+        for v in (ux, uy, vx, vy):
+            av = np.abs(v)
+            decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
+    if not decided.all():
+        idx = np.nonzero(~decided)
+        shape = out.shape
+        out[idx] = orient2d_many(*(_rows_of(x, shape, idx) for x in (a, b, c)))
+    return out
+
+
+def _inputs_safe(p: np.ndarray) -> bool:
+    """True when every non-zero difference of two coordinates of ``p`` lies in [SAFE_MIN, SAFE_MAX].
+
+    Sufficient: all |x| <= SAFE_MAX / 2 and every non-zero |x| >= 2**-98; such an x is a multiple of
+    2**-150 (its ulp is at least that), so distinct coordinates differ by at least 2**-150 > SAFE_MIN.
+    """
+    ax = np.abs(p)
+    return bool(ax.max(initial=0.0) <= 0.5 * SAFE_MAX and ((ax == 0.0) | (ax >= 2.0**-98)).all())
+
+
+def _sides(T: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """(3, n) int8: ``orient3d(T0, T1, T2, Q_j)`` for triangle batches T, Q (3, 3, n)."""
+    return _orient3d_soa(T[:, 0, None], T[:, 1, None], T[:, 2, None], Q)
+
+
+def _project(X: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(2, 3, n): the batch X (3, 3, n) without coordinate ``axis[r]`` in row r (cyclic order kept)."""
+    return np.take_along_axis(X, _PROJ[axis].T[:, None, :], axis=0)
+
+
+def _coplanar_axis(A: np.ndarray, B: np.ndarray, safe: bool):
+    """For pairs with B in A's plane: a projection axis and the (exact) orientations of A and B there.
+
+    The axis is the largest component of A's floating-point normal, kept when A's exact orientation
+    along it is non-zero; else the first axis with a non-zero exact orientation. A zero orientation
+    that remains marks a degenerate triangle (B's normal is parallel to A's when neither is).
+    """
+    with np.errstate(all="ignore"):
+        u = A[:, 1] - A[:, 0]
+        v = A[:, 2] - A[:, 0]
+        nrm = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+        axis = np.nan_to_num(np.abs(nrm)).argmax(axis=0)
+    A2 = _project(A, axis)
+    sa = _orient2d_soa(A2[:, 0], A2[:, 1], A2[:, 2], safe)
+    redo = np.flatnonzero(sa == 0)
+    if len(redo):
+        X = A[:, :, redo][_PROJ]  # (3 axes, 2, 3, u)
+        o = _orient2d_soa(X[:, :, 0].swapaxes(0, 1), X[:, :, 1].swapaxes(0, 1), X[:, :, 2].swapaxes(0, 1))
+        nz = o != 0  # (3 axes, u)
+        axis[redo] = nz.argmax(axis=0)
+        sa[redo] = o[axis[redo], np.arange(len(redo))]
+    B2 = _project(B, axis)
+    sb = _orient2d_soa(B2[:, 0], B2[:, 1], B2[:, 2], safe)
+    return axis, sa, sb
+
+
+def _apex(s: np.ndarray):
+    """Per pair of side signs s (3, n) (not all equal and non-zero, not all zero): apex vertex, sign.
+
+    After multiplying the signs by ``sgn`` the apex is ``>= 0`` and the other two are ``<= 0``; the
+    apex is zero only when the other two are both strictly negative.
+    """
+    pos = s > 0
+    neg = s < 0
+    cp = pos.sum(axis=0)
+    cn = neg.sum(axis=0)
+    apex = np.where(cp == 1, pos.argmax(axis=0), np.where(cn == 1, neg.argmax(axis=0), (s == 0).argmax(axis=0)))
+    sgn = np.where(cp == 1, 1, np.where(cn == 1, -1, np.where(cp == 2, -1, 1)))
+    return apex, sgn
+
+
+def _interval_test(A, B, sa, sb) -> np.ndarray:
+    """Non-coplanar, non-degenerate pairs whose triangles both reach the other's plane.
+
+    ``sa[k, r] = orient3d(B0, B1, B2, A_k)`` and ``sb[k, r] = orient3d(A0, A1, A2, B_k)``. Each
+    triangle is rotated so that its apex comes first (``_apex``); the sign normalization of ``sa``
+    is done by swapping B1, B2 (which negates ``sa`` and only permutes ``sb``) and that of ``sb``
+    by swapping A1, A2. With nA, nB the normals, d = nA x nB the direction of the planes' common
+    line L and t(X) = d.X, the apex conditions give: A ∩ L = [P2, P1] with t(P2) <= t(P1) (P1 on
+    edge A0A1, P2 on A0A2) and B ∩ L = [Q1, Q2] with t(Q1) <= t(Q2) (Q1 on B0B1, Q2 on B0B2), and
+    ``orient3d(A0, A1, B0, B1) = (Q1 - P1).((B1 - B0) x (A1 - A0))`` where
+    ``d.((B1 - B0) x (A1 - A0)) = (nA.(B1 - B0)) (nB.(A1 - A0)) > 0`` (both factors < 0), so its
+    sign is that of t(Q1) - t(P1); likewise ``orient3d(A0, A2, B0, B2)`` has the sign of
+    t(Q2) - t(P2). The closed intervals overlap iff ``orient3d(A0, A1, B0, B1) <= 0`` and
+    ``orient3d(A0, A2, B0, B2) >= 0`` (the Guigue-Devillers test).
+    """
+    n = A.shape[2]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    apa, sga = _apex(sa)
+    apb, sgb = _apex(sb)
+    oa = _ROT[apa]
+    ob = _ROT[apb]
+    swap = sgb < 0
+    oa[swap, 1], oa[swap, 2] = oa[swap, 2], oa[swap, 1].copy()
+    swap = sga < 0
+    ob[swap, 1], ob[swap, 2] = ob[swap, 2], ob[swap, 1].copy()
+    A_ = np.take_along_axis(A, oa.T[None], axis=1)
+    B_ = np.take_along_axis(B, ob.T[None], axis=1)
+    # rows: (A0, A1, B0, B1) and (A0, A2, B0, B2)
+    o = _orient3d_soa(A_[:, 0, None], A_[:, 1:3], B_[:, 0, None], B_[:, 1:3])  # (2, n)
+    return (o[0] <= 0) & (o[1] >= 0)
+
+
+def _coplanar_test(A, B, axis, sa, sb, safe: bool = False) -> np.ndarray:
+    """Coplanar non-degenerate pairs: exact 2D test after dropping ``axis`` (normal component != 0).
+
+    ``sa``, ``sb``: orientations of A and B in that projection (non-zero). The projection is an
+    affine bijection of the common plane, so it keeps (non-)intersection. Two closed triangles with
+    non-empty interiors are disjoint iff an edge line of one has the whole other triangle strictly on
+    its outer side (separating axis theorem for the Minkowski difference A - B, whose edge normals
+    are the edge normals of A and of -B; each such edge's support value is negative iff that holds).
+    """
+    n = A.shape[2]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    A2 = _project(A, axis)  # (2, 3, n)
+    B2 = _project(B, axis)
+    hit = np.zeros(n, dtype=bool)
+    # o[i, j, r] = orient2d(A_i, A_i+1, B_j): B_j strictly outside edge i iff o * sa < 0
+    o = _orient2d_soa(A2[:, :, None], A2[:, _NEXT, None], B2[:, None], safe)
+    live = np.flatnonzero(~((o * sa) < 0).all(axis=1).any(axis=0))
+    A2, B2 = A2[:, :, live], B2[:, :, live]
+    o = _orient2d_soa(B2[:, :, None], B2[:, _NEXT, None], A2[:, None], safe)
+    hit[live] = ~((o * sb[live]) < 0).all(axis=1).any(axis=0)
+    return hit
+
+
+# --- scalar exact path (pairs with a degenerate triangle), Python integers -------------------
+
+
+def _sgn(x: int) -> int:
+    return (x > 0) - (x < 0)
+
+
+def _o3(a, b, c, d) -> int:
+    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    wx, wy, wz = d[0] - a[0], d[1] - a[1], d[2] - a[2]
+    return _sgn(ux * (vy * wz - vz * wy) - uy * (vx * wz - vz * wx) + uz * (vx * wy - vy * wx))
+
+
+def _o2(a, b, c) -> int:
+    return _sgn((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+
+def _seg_seg_2d(p, q, r, s) -> bool:
+    """Closed segments (possibly points) in 2D."""
+    d1, d2, d3, d4 = _o2(p, q, r), _o2(p, q, s), _o2(r, s, p), _o2(r, s, q)
+    if d1 == 0 and d2 == 0 and d3 == 0 and d4 == 0:  # collinear (or points): box overlap
+        return all(min(p[k], q[k]) <= max(r[k], s[k]) and min(r[k], s[k]) <= max(p[k], q[k]) for k in (0, 1))
+    return d1 * d2 <= 0 and d3 * d4 <= 0
+
+
+def _proj(p, k):
+    i, j = _PROJ[k]
+    return (p[i], p[j])
+
+
+def _seg_seg_3d(p, q, r, s) -> bool:
+    """Closed segments (possibly points) in 3D: coplanar and meeting in all three axis projections
+    (one of them is injective on the points' affine hull, and none loses a true intersection)."""
+    if _o3(p, q, r, s) != 0:
+        return False
+    return all(_seg_seg_2d(_proj(p, k), _proj(q, k), _proj(r, k), _proj(s, k)) for k in range(3))
+
+
+def _seg_tri(p, q, tri) -> bool:
+    """Closed segment (possibly a point) against a closed, possibly degenerate, triangle."""
+    a, b, c = tri
+    u = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+    v = (c[0] - a[0], c[1] - a[1], c[2] - a[2])
+    nrm = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    edges = ((a, b), (b, c), (c, a))
+    if nrm == (0, 0, 0):  # degenerate: the triangle is the union of its edges
+        return any(_seg_seg_3d(p, q, e0, e1) for e0, e1 in edges)
+    sp = _sgn(sum(nrm[k] * (p[k] - a[k]) for k in range(3)))
+    sq = _sgn(sum(nrm[k] * (q[k] - a[k]) for k in range(3)))
+    if sp * sq > 0:
+        return False
+    if sp == 0 and sq == 0:  # in the plane: 2D along an axis with a non-zero normal component
+        k = next(k for k in range(3) if nrm[k] != 0)
+        P, Q = _proj(p, k), _proj(q, k)
+        t2 = [_proj(x, k) for x in (a, b, c)]
+        o = [_o2(t2[e], t2[(e + 1) % 3], P) for e in range(3)]
+        if not (max(o) > 0 and min(o) < 0):
+            return True
+        return any(_seg_seg_2d(P, Q, t2[e], t2[(e + 1) % 3]) for e in range(3))
+    # the segment's line crosses the plane once, inside the segment: is that point in the triangle?
+    w = (_o3(p, q, a, b), _o3(p, q, b, c), _o3(p, q, c, a))
+    return not (max(w) > 0 and min(w) < 0)
+
+
+def _exact_pair(A: np.ndarray, B: np.ndarray) -> bool:
+    """Exact closed triangle-triangle test for any (also degenerate) pair, in integers.
+
+    The intersection of two closed triangles is convex; if non-empty it has a point on an edge of
+    one triangle (its extreme points along any direction lie on the triangles' boundaries; a
+    degenerate triangle is its own boundary), so the pair meets iff an edge of one meets the other.
+    """
+    ints = exact_integer_coordinates(np.concatenate([A.ravel(), B.ravel()]).tolist())
+    pts = [tuple(ints[3 * i : 3 * i + 3]) for i in range(6)]
+    a, b = pts[:3], pts[3:]
+    for T, U in ((a, b), (b, a)):
+        for e in range(3):
+            if _seg_tri(T[e], T[(e + 1) % 3], U):
+                return True
+    return False
+
+
+# Pairs per block of the narrow phase: the temporaries of a block stay in the CPU caches.
+_BLOCK = 4096
+
+
+def _decide_pairs(p: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(m,) bool: exactly, do the closed triangles ``t[ia]`` and ``t[ib]`` (float64 points) meet?"""
+    m = len(ia)
+    hit = np.zeros(m, dtype=bool)
+    if m == 0:
+        return hit
+    pT = np.ascontiguousarray(p.T)
+    safe = _inputs_safe(p)
+    for s in range(0, m, _BLOCK):
+        hit[s : s + _BLOCK] = _decide_block(pT, t, ia[s : s + _BLOCK], ib[s : s + _BLOCK], safe)
+    return hit
+
+
+def _decide_block(pT: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray, safe: bool) -> np.ndarray:
+    m = len(ia)
+    hit = np.zeros(m, dtype=bool)
+    A = pT[:, t[ia].T]  # (3 coords, 3 vertices, m)
+    B = pT[:, t[ib].T]
+    sb = _sides(A, B)  # B's vertices against A's plane
+    live = ~((sb > 0).all(axis=0) | (sb < 0).all(axis=0))
+    zb = (sb == 0).all(axis=0)  # coplanar, or A degenerate
+    rest = np.flatnonzero(live & ~zb)
+    Ar, Br = A[:, :, rest], B[:, :, rest]
+    sa = _sides(Br, Ar)  # A's vertices against B's plane
+    live_a = ~((sa > 0).all(axis=0) | (sa < 0).all(axis=0))
+    za = (sa == 0).all(axis=0)  # here: B degenerate (A is not, and A in B's plane would give zb)
+    g = np.flatnonzero(live_a & ~za)
+    hit[rest[g]] = _interval_test(Ar[:, :, g], Br[:, :, g], sa[:, g], sb[:, rest[g]])
+    scalar = [rest[live_a & za]]
+    cop = np.flatnonzero(live & zb)
+    if len(cop):
+        Ac, Bc = A[:, :, cop], B[:, :, cop]
+        axis, sa_, sb_ = _coplanar_axis(Ac, Bc, safe)
+        ok = np.flatnonzero((sa_ != 0) & (sb_ != 0))  # both non-degenerate: truly coplanar
+        hit[cop[ok]] = _coplanar_test(Ac[:, :, ok], Bc[:, :, ok], axis[ok], sa_[ok], sb_[ok], safe)
+        scalar.append(cop[(sa_ == 0) | (sb_ == 0)])
+    for r in np.concatenate(scalar):
+        hit[r] = _exact_pair(A[:, :, r].T, B[:, :, r].T)
+    return hit
 
 
 def find_triangle_intersections(points, triangles, owner=None, device=None, include_same_owner: bool = True):
     """(k, 2) int64 array of intersecting triangle pairs ``(i, j)``, ``i < j``, that share no vertex.
 
-    ``owner`` (f,) labels each triangle with its object; with ``include_same_owner=False`` only
-    pairs of different owners are reported (default: all pairs, self-intersections included).
-    ``device``: a Warp device (default: Warp's default device).
+    Exact for the given coordinates (float32 or float64, converted exactly to float64): closed
+    triangles, so touching counts as intersecting. ``owner`` (f,) labels each triangle with its
+    object; with ``include_same_owner=False`` only pairs of different owners are reported (default:
+    all pairs, self-intersections included). ``device``: a Warp device for the broad phase (default:
+    Warp's default device).
     """
     p, t, o = _prepare(points, triangles, owner)
     f = len(t)
     if f < 2:
         return np.zeros((0, 2), dtype=np.int64)
     device = wp.get_device(device)
-    lo32, hi32 = _boxes(p, t)
-    lowers = wp.array(lo32, dtype=wp.vec3, device=device)
-    uppers = wp.array(hi32, dtype=wp.vec3, device=device)
-    bvh = wp.Bvh(lowers, uppers)
-    pts = wp.array(p, dtype=wp.vec3d, device=device)
-    tris = wp.array(t, dtype=wp.int32, device=device)
-    own = wp.array(o, dtype=wp.int32, device=device)
-    same = 1 if include_same_owner else 0
-    counts = wp.zeros(f, dtype=wp.int32, device=device)
-    wp.launch(_k.count_tri_pairs, dim=f, inputs=[bvh.id, lowers, uppers, pts, tris, own, same, counts], device=device)
-    c = counts.numpy().astype(np.int64)
-    total = int(c.sum())
-    if total == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(c)[:-1]]).astype(np.int32)
-    out = wp.zeros((total, 2), dtype=wp.int32, device=device)
-    wp.launch(
-        _k.write_tri_pairs,
-        dim=f,
-        inputs=[bvh.id, lowers, uppers, pts, tris, own, same, wp.array(offsets, dtype=wp.int32, device=device), out],
-        device=device,
-    )
-    pairs = out.numpy().astype(np.int64)
+    cand = _candidate_pairs(p, t, o, device, include_same_owner)
+    pairs = cand[_decide_pairs(p, t, cand[:, 0], cand[:, 1])]
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return pairs[order]
 

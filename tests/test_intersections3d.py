@@ -1,6 +1,9 @@
+from itertools import combinations
+
 import numpy as np
 import pytest
 
+from airmesh_warp import intersections3d as i3d
 from airmesh_warp.intersections3d import (
     count_triangle_intersections,
     find_triangle_intersections,
@@ -138,3 +141,207 @@ def test_brute_force_agreement_random():
             checked += 1
             assert ((i, j) in got) == ref, (i, j, ref)
     assert checked > 5000 and len(got) > 50
+
+
+# ----------------------------------------------------------------------------------------------
+# exactness: an independent exact reference (rational LP feasibility) and near-degenerate cases
+# ----------------------------------------------------------------------------------------------
+
+
+def _basic_solution_nonneg(cols, rhs):
+    """Exact (integer Gauss-Jordan): independent columns, a consistent system, a solution >= 0?"""
+    s, nr = len(cols), len(rhs)
+    M = [[cols[k][r] for k in range(s)] + [rhs[r]] for r in range(nr)]
+    for c in range(s):
+        pr = next((r for r in range(c, nr) if M[r][c] != 0), None)
+        if pr is None:
+            return False  # dependent columns: not a basic solution
+        M[c], M[pr] = M[pr], M[c]
+        p = M[c][c]
+        for r in range(nr):
+            if r != c and M[r][c] != 0:
+                f = M[r][c]
+                M[r] = [x * p - f * y for x, y in zip(M[r], M[c])]
+    if any(M[r][s] != 0 for r in range(s, nr)):
+        return False  # inconsistent
+    return all(M[k][k] * M[k][s] >= 0 for k in range(s))  # x_k = M[k][s] / M[k][k]
+
+
+def exact_ref(A, B):
+    """Do the closed triangles A, B (3x3 floats, possibly degenerate) share a point? Exactly.
+
+    Rational feasibility of sum_i l_i A_i = sum_j m_j B_j with l, m >= 0, sum l = sum m = 1: it is
+    feasible iff it has a basic feasible solution (independent support columns), enumerated here.
+    All coordinates are scaled by one common power of two to integers (exact), so integer
+    elimination decides every basic solution's signs exactly.
+    """
+    ratios = [float(x).as_integer_ratio() for v in list(A) + list(B) for x in v]
+    den = max(d for _, d in ratios)
+    ints = [n * (den // d) for n, d in ratios]
+    a = [ints[3 * i : 3 * i + 3] for i in range(3)]
+    b = [ints[3 * i : 3 * i + 3] for i in range(3, 6)]
+    cols = [a[i] + [1, 0] for i in range(3)] + [[-x for x in b[j]] + [0, 1] for j in range(3)]
+    for s in range(2, 6):
+        for S in combinations(range(6), s):
+            if S[0] < 3 <= S[-1] and _basic_solution_nonneg([cols[k] for k in S], [0, 0, 0, 1, 1]):
+                return True
+    return False
+
+
+def test_exact_reference_sanity():
+    base = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0]], float)
+    assert exact_ref(base, base + [0.5, 0.5, 0])  # coplanar overlap
+    assert exact_ref(base, base + [2, 0, 0])  # coplanar, touching at a vertex
+    assert not exact_ref(base, base + [2.001, 0, 0])
+    assert exact_ref(base, np.array([[1, 1, 0], [1, 1, 1], [2, 2, 1]], float))  # vertex on the edge
+    assert not exact_ref(base, np.array([[1, 1, 1e-300], [1, 1, 1], [2, 2, 1]], float))
+    assert exact_ref(base, np.array([[0.5, 0.5, -1], [0.5, 0.5, 1], [0.5, -1, 0.2]], float))
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _gen_pairs(rng, n):
+    """(n, 2, 3, 3) pairs: random, nearly/exactly coplanar, touching / nearly touching, degenerate."""
+    out = []
+    for k in range(n):
+        kind = k % 10
+        A = rng.random((3, 3))
+        if kind == 0:  # random
+            B = rng.random((3, 3))
+        elif kind == 1:  # nearly coplanar: B in A's plane (rounded) plus tiny normal noise
+            nrm = _unit(np.cross(A[1] - A[0], A[2] - A[0]))
+            w = rng.random((3, 3)) * 1.6 - 0.3
+            w /= w.sum(1, keepdims=True)
+            B = w @ A + nrm * rng.choice([0.0, 1e-17, 1e-15, 1e-12, 1e-9]) * rng.standard_normal((3, 1))
+        elif kind == 2:  # exactly coplanar in an axis plane (a float32 cloth sheet), or 1e-7 off it
+            y = np.float32(rng.random())
+            A = np.stack([rng.random(3), np.full(3, y), rng.random(3)], 1).astype(np.float32).astype(float)
+            B = np.stack([rng.random(3), np.full(3, y), rng.random(3)], 1).astype(np.float32).astype(float)
+            if rng.random() < 0.5:
+                B[:, 1] += rng.choice([1e-7, -1e-7, 0.0]) * rng.standard_normal(3)
+        elif kind == 3:  # exactly coplanar, tilted plane x + y + z = 1 (dyadic coordinates)
+            xy = rng.integers(0, 16, size=(2, 3, 2)) / 16.0
+            A, B = (np.concatenate([q, 1.0 - q.sum(1, keepdims=True)], 1) for q in xy)
+        elif kind == 4:  # a vertex of B on A (vertex, edge midpoint, centroid), exactly or nearly
+            A = rng.integers(0, 8, size=(3, 3)) / 8.0
+            which = rng.integers(3)
+            i = rng.integers(3)
+            q = A[i] if which == 0 else (0.5 * (A[i] + A[(i + 1) % 3]) if which == 1 else A.mean(0))
+            B = rng.integers(0, 8, size=(3, 3)) / 8.0
+            B[0] = q + rng.choice([0.0, 0.0, 1e-16, -1e-16, 1e-12]) * rng.standard_normal(3)
+        elif kind == 5:  # an edge of B through a point of an edge of A, nearly
+            i = rng.integers(3)
+            m = A[i] + rng.random() * (A[(i + 1) % 3] - A[i])
+            d = rng.standard_normal(3)
+            B = np.stack([m + 0.3 * d, m - 0.3 * rng.random() * d, rng.random(3)])
+            B[:2] += rng.choice([0.0, 1e-16, 1e-13, 1e-10]) * rng.standard_normal(3)
+        elif kind == 6:  # degenerate triangles: collinear or repeated vertices (exact)
+            A = rng.integers(0, 8, size=(3, 3)) / 8.0
+            B = rng.integers(0, 8, size=(3, 3)) / 8.0
+            A[2] = 0.5 * (A[0] + A[1]) if rng.random() < 0.5 else A[rng.integers(2)]
+            if rng.random() < 0.5:
+                B[2] = 0.5 * (B[0] + B[1]) if rng.random() < 0.5 else B[0]
+        elif kind == 7:  # coplanar small integer grids: shared positions, collinear edges
+            A = np.zeros((3, 3))
+            B = np.zeros((3, 3))
+            A[:, [0, 2]] = rng.integers(0, 4, size=(3, 2))
+            B[:, [0, 2]] = rng.integers(0, 4, size=(3, 2))
+            perm = rng.permutation(3)
+            A, B = A[:, perm], B[:, perm]
+        elif kind == 8:  # parallel planes at tiny gaps, overlapping in projection
+            nrm = _unit(np.cross(A[1] - A[0], A[2] - A[0]))
+            B = A[[1, 2, 0]] * 0.9 + 0.1 * A.mean(0) + nrm * rng.choice([0.0, 1e-16, 1e-10, -1e-10])
+        else:  # float32: a vertex of B rounded onto A's plane
+            A = A.astype(np.float32).astype(float)
+            w = rng.random(3)
+            B = rng.random((3, 3))
+            B[0] = (w / w.sum()) @ A
+            B = B.astype(np.float32).astype(float)
+        out.append(np.stack([A, B]))
+    return np.array(out, dtype=np.float64)
+
+
+def test_narrow_phase_matches_exact_reference():
+    X = _gen_pairs(np.random.default_rng(5), 2000)
+    n = len(X)
+    got = i3d._decide_pairs(X.reshape(-1, 3), np.arange(6 * n).reshape(2 * n, 3), 2 * np.arange(n), 2 * np.arange(n) + 1)
+    ref = np.array([exact_ref(x[0], x[1]) for x in X])
+    assert 0.2 < ref.mean() < 0.8
+    bad = np.flatnonzero(got != ref)
+    assert len(bad) == 0, [(int(b), int(b % 10), bool(ref[b])) for b in bad[:10]]
+
+
+def test_api_matches_exact_reference_near_degenerate():
+    X = _gen_pairs(np.random.default_rng(6), 1000)
+    n = len(X)
+    X = X + (8.0 * np.arange(n))[:, None, None, None] * np.array([1.0, 0.0, 0.0])  # pairs far apart
+    got = {tuple(r) for r in find_triangle_intersections(X.reshape(-1, 3), np.arange(6 * n).reshape(2 * n, 3), device=DEV).tolist()}
+    ref = {(2 * k, 2 * k + 1) for k in range(n) if exact_ref(X[k, 0], X[k, 1])}
+    assert got == ref
+
+
+def _flat_pair(noise=0.0, seed=0):
+    """Two triangles of one flat float32 cloth sheet (cell h = 1/54, at y = 0.498042) in diagonal
+    cells: A = (0.00926, 0.10186), (0.02778, 0.10186), (0.02778, 0.12038) and B = (0.02778, 0.08333),
+    (0.0463, 0.08333), (0.0463, 0.10186) in (x, z), 0.013 apart; ``noise``: normal noise in y."""
+    h = 1.0 / 54.0
+    g = [(i + 0.5) * h for i in range(7)]
+    y = 0.498042
+    A = [[g[0], y, g[5]], [g[1], y, g[5]], [g[1], y, g[6]]]
+    B = [[g[1], y, g[4]], [g[2], y, g[4]], [g[2], y, g[5]]]
+    P = np.array(A + B, dtype=np.float64)
+    if noise:
+        P[:, 1] += noise * np.random.default_rng(seed).standard_normal(6)
+    return P.astype(np.float32), np.array([[0, 1, 2], [3, 4, 5]])
+
+
+def test_coplanar_cloth_near_miss_is_not_an_intersection():
+    P, T = _flat_pair()
+    assert count_triangle_intersections(P, T, device=DEV) == 0
+    assert count_triangle_intersections(P.astype(np.float64), T, device=DEV) == 0
+    # float32 noise ~1e-7 in y: nearly coplanar, still 0.013 apart in the plane (wp.intersect_tri_tri
+    # reported some of these as intersecting)
+    for noise in (3e-8, 1e-7):
+        for seed in range(60):
+            P, T = _flat_pair(noise, seed)
+            assert count_triangle_intersections(P, T, device=DEV) == 0, (noise, seed)
+            assert not exact_ref(P[:3].astype(float), P[3:].astype(float))
+
+
+def test_coplanar_overlap_and_touching_count():
+    P, T = _flat_pair()
+    P2 = P.copy()
+    P2[3:] += np.array([-0.009, 0.0, 0.012], np.float32)  # B slides into A: coplanar overlap
+    assert exact_ref(P2[:3], P2[3:])
+    assert count_triangle_intersections(P2, T, device=DEV) == 1
+    base = np.array([[0, 0, 0], [2, 0, 0], [0, 0, 2]], float)
+    T = np.array([[0, 1, 2], [3, 4, 5]])
+    # touching at a vertex only (same position, different vertex ids)
+    assert count_triangle_intersections(np.concatenate([base, base + [2, 0, 0]]), T, device=DEV) == 1
+    assert count_triangle_intersections(np.concatenate([base, base + [2 + 1e-12, 0, 0]]), T, device=DEV) == 0
+    # a vertex of B on A's hypotenuse (coplanar), and just off it
+    B = np.array([[1, 0, 1], [3, 0, 1], [2, 0, 3]], float)
+    assert count_triangle_intersections(np.concatenate([base, B]), T, device=DEV) == 1
+    assert count_triangle_intersections(np.concatenate([base, B + [1e-12, 0, 0]]), T, device=DEV) == 0
+    # sharing an edge by position only: counts; sharing a vertex id: skipped
+    B = np.array([[2, 0, 0], [0, 0, 2], [2, 0, 2]], float)
+    assert count_triangle_intersections(np.concatenate([base, B]), T, device=DEV) == 1
+    assert count_triangle_intersections(np.concatenate([base, B]), [[0, 1, 2], [1, 2, 5]], device=DEV) == 0
+    # a shared vertex id skips the pair even when the triangles overlap
+    P = np.concatenate([base, [[1.5, 0, 1.5], [-1, 0, 0.5]]])
+    assert count_triangle_intersections(P, [[0, 1, 2], [0, 3, 4]], device=DEV) == 0
+    assert count_triangle_intersections(np.concatenate([P, P[:1]]), [[0, 1, 2], [5, 3, 4]], device=DEV) == 1
+
+
+def test_candidate_buffer_overflow_retry_and_float32():
+    rng = np.random.default_rng(3)
+    f = 60  # all in one unit box: ~all pairs are candidates, far more than the first buffer
+    P = rng.random((3 * f, 3)).astype(np.float32)
+    T = np.arange(3 * f).reshape(f, 3)
+    i3d._capacity_hint["rows"] = 0
+    got = find_triangle_intersections(P, T, device=DEV)
+    ref = [[i, j] for i in range(f) for j in range(i + 1, f) if exact_ref(P[T[i]].astype(float), P[T[j]].astype(float))]
+    assert got.tolist() == ref and len(ref) > 100
+    assert find_triangle_intersections(P.astype(np.float64), T, device=DEV).tolist() == ref
