@@ -2,11 +2,15 @@
 
 One substep, as in Mueller's Ten Minute Physics:
 
+    drive spun bodies                            # drive_spin (scenes with a spin driver)
     x_prev = x;  v += g dt;  x += v dt           # predict_positions
     place scripted particles                     # apply_kinematics
     repeat iterations times:                     # object constraints, then air constraints
         project distances, areas, air elements
+    repeat air_passes times:                     # the air constraints alone
+        project air elements
     v = (x - x_prev) / dt                        # update_velocities
+    pull velocities together in pressed air      # damp_air_*_contacts (air_friction > 0)
 """
 
 from __future__ import annotations
