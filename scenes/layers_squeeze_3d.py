@@ -3,7 +3,9 @@ the gaps under it total at most ``compress_ratio`` of their rest height, held, r
 their order and spring back.
 
 The air is layered over one grid: from the floor's top face through every sheet, and from the top sheet
-to the plate's bottom face (a centred part of the grid). As in stack_compress_2d, a frame hook measures
+to the plate's bottom face (a centred part of the grid, whose outer band of width ``plate_round`` curves up
+so that the sheets wrap a rounded edge: a sharp box edge folds a 32-res sheet over one cell, and the
+thin air between the folded sheets then inverts). As in stack_compress_2d, a frame hook measures
 the gaps under the plate and plans its next frame: it presses, slowing down as the gaps close (a plate
 moving more than the remaining gap in one frame would crush the air against the fixed floor), holds,
 and withdraws.
@@ -22,13 +24,15 @@ PARAMS = (
     Param("resolution", 32, "", "vertices along each side of a sheet", low=4, high=1024),
     Param("compress_ratio", 0.01, "", "the gaps under the plate total at most this fraction of their rest height", low=0.0, high=1.0),
     Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01),
-    Param("gap", 0.01, "m", "rest gap between sheets, below the first and above the last", low=1e-5),
+    Param("gap", 0.005, "m", "rest gap between sheets, below the first and above the last", low=1e-5),
     Param("plate_fraction", 0.4, "", "side of the plate as a fraction of the sheets' side", low=0.05, high=0.9),
+    Param("plate_round", 0.1, "m", "width of the band along the plate's lower edges where its lower face curves up "
+          "(a parabola rising half the band at an edge, 45 degrees there, the whole band at a corner); 0: a sharp box edge", low=0.0),
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
     Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
     Param("wait_time", 0.05, "s", "time before the plate starts", low=0.0),
-    Param("press_speed", 0.1, "m/s", "top speed of the plate going down", low=1e-4),
+    Param("press_speed", 0.05, "m/s", "top speed of the plate going down", low=1e-4),
     Param("hold_time", 0.3, "s", "time the plate holds at full press", low=0.0),
     Param("release_speed", 0.2, "m/s", "speed of the plate going back up", low=1e-4),
 )
@@ -134,15 +138,24 @@ def build(p) -> SceneBuilder:
     sub = sub.ravel()  # grid ids of the part, in its own (i, j) order
     plate_w = (m - 1) * cell
     bottom_y = (n + 1) * g
-    plate_pts, plate_tris = box_surface((0.0, bottom_y + 0.05 * w, 0.0), (plate_w, 0.1 * w, plate_w), (m - 1, 1, m - 1))
+    band = min(p["plate_round"], 0.5 * plate_w)
+    plate_h = 0.1 * w + band  # the rounded corners rise by up to band: keep the plate's top above them
+    plate_pts, plate_tris = box_surface((0.0, bottom_y + 0.5 * plate_h, 0.0), (plate_w, plate_h, plate_w), (m - 1, 1, m - 1))
     face = match_vertices(plate_pts, flat[sub] + np.array([0.0, bottom_y, 0.0]), 1e-6 * w)
+    if band > 0.0:
+        # round the lower edges: beyond the flat middle the face rises as d^2 / (2 band), d the distance
+        # past the flat part along x and z (corners take both), so a 32-res sheet wrapping the edge bends
+        # over several cells rather than folding over one
+        fx = plate_pts[face]
+        d = np.maximum(np.abs(fx[:, [0, 2]]) - (0.5 * plate_w - band), 0.0)
+        plate_pts[face, 1] += (d ** 2).sum(1) / (2.0 * band)
     others = np.setdiff1d(np.arange(len(plate_pts)), face)
     plate_ids = np.concatenate([face, others])
     rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
     plate = Plate(p, None, 0.0, bottom_y)
     col = b.add_surface_collider("plate", *renumber(plate_pts, plate_tris, plate_ids), motion=plate.motion,
-                                 pivot=(0.0, bottom_y + 0.05 * w, 0.0))
+                                 pivot=(0.0, bottom_y + 0.5 * plate_h, 0.0))
     b.add_air_layers([layers[-1][rank[sub]], col.start + np.arange(m * m)], grid_triangles(m, m))
     plate.column = np.array([ids[0] for ids in layers[1:]])  # local id 0: the vertex nearest the centre
     b.frame_hooks.append(plate)
