@@ -1,4 +1,4 @@
-"""A catalogue of 2D hard cases: scene variants with what must hold, run as tests and as a bench suite.
+"""A catalogue of hard cases (2D, and 3D: the ``3d_`` cases): scene variants with what must hold, run as tests and as a bench suite.
 
 Each case is a function ``case(device, size) -> list[dict]`` (``size``: ``"quick"`` for the tests and
 ``bench --quick``, ``"full"`` for the real thing) returning one row per variant with the common
@@ -41,8 +41,9 @@ except Exception:  # noqa: BLE001 - bench.py absent or importing us back
 def _scene(name: str) -> SceneDef:
     from .scenes import BUILTIN
     from .scenes.hard_2d import SCENES
+    from .scenes.hard_3d import SCENES as SCENES_3D
 
-    return BUILTIN[name] if name in BUILTIN else SCENES[name]
+    return BUILTIN[name] if name in BUILTIN else SCENES[name] if name in SCENES else SCENES_3D[name]
 
 
 # -- running and measuring ---------------------------------------------------------------------------
@@ -120,6 +121,8 @@ def simulate(
         "ms_per_frame": float(np.mean([m.step_ms for m in h])),
         "final_inverted": sim.history[-1].inverted,
         "final_intersections": sim.history[-1].intersections,
+        # 3D: vertices out of layer order, summed over frames (0 in 2D)
+        "order_violations": sum(max(m.order_violations, 0) for m in sim.history),
     }
     if error:
         row["error"] = error
@@ -496,6 +499,154 @@ def case_degenerate(device, size="quick") -> list[dict]:
     return rows
 
 
+# -- the 3D cases ------------------------------------------------------------------------------------
+#
+# The independent check in 3D is the exact triangle-triangle test run by Simulation every frame
+# (FrameMetrics.intersections), with the inverted air tets (.inverted) and the vertices out of layer
+# order by the scene's layer checks (.order_violations). Quick sizes are small resolutions (8 or 9
+# vertices a side) so that each case runs in seconds on the CPU.
+
+
+def _frames_clean(sim: Simulation) -> np.ndarray:
+    """Per frame (0 included): no inverted air tet, no intersecting triangle pair, layers in order."""
+    return np.array([m.inverted == 0 and m.intersections == 0 and m.order_violations == 0 for m in sim.history])
+
+
+def case_3d_total_compression(device, size="quick") -> list[dict]:
+    """layers_squeeze_3d: pinned sheets pressed by a plate until the gaps under it total 1e-4 of their
+    rest height (min_area_fraction 1e-5, below it), held, released.
+
+    Must hold: the gaps reach the target, and in every frame zero intersections by the exact triangle
+    check, zero inverted air tets and zero vertices out of layer order.
+    """
+    o = {"compress_ratio": 1e-4, "min_area_fraction": 1e-5}
+    o.update({"layers": 3, "resolution": 8} if size == "quick" else {"layers": 5, "resolution": 16})
+    values = _scene("layers_squeeze_3d").resolve(o)
+    rest_gaps = (values["layers"] + 1) * values["gap"]
+    frames = int(values["fps"] * (values["wait_time"] + rest_gaps / values["press_speed"] + values["hold_time"]
+                                  + rest_gaps / values["release_speed"])) + 60 + 30
+    sim, row, _ = simulate("layers_squeeze_3d", o, device, frames, "3d_total_compression")
+    plate = sim.frame_hooks[0]
+    report = plate.report()
+    ratio = float(report["min_gaps_ratio"])
+    row["min_gap_ratio"] = ratio
+    reached = ratio <= o["compress_ratio"] * 1.0001
+    clean = _frames_clean(sim)
+    ok = reached and bool(clean.all())
+    bad = np.nonzero(~clean)[0]
+    return [_finish(row, ok, f"{values['layers']} sheets at resolution {values['resolution']}: min gaps {ratio:.2e} of rest "
+                             f"(target {o['compress_ratio']:g}), phase {report['phase']}, recovered {report['recovered']:.2f}, frames with inversions/"
+                             f"intersections/order violations {len(bad)}" + (f" ({bad[0]} to {bad[-1]})" if len(bad) else "")
+                             + f", max order violations {max(m.order_violations for m in sim.history)}")]
+
+
+def case_3d_fast_impact(device, size="quick") -> list[dict]:
+    """layers_drop_3d with every sheet thrown down at 10, 50 and 100 m/s onto the sphere (``impact_drop_3d``).
+    At 100 m/s and 8 substeps at 60 fps a sheet moves 0.21 m per substep: ten gaps (0.02 m).
+
+    Must hold: no tunneling: no sheet vertex ever inside the sphere (closer than 0.9 of its radius to
+    its centre, at any frame's end), no vertex out of layer order (a sheet through another), and zero
+    intersections by the exact triangle check.
+    """
+    rows = []
+    o = {"layers": 3, "resolution": 8} if size == "quick" else {"layers": 5, "resolution": 16}
+    frames = 30 if size == "quick" else 120
+    for speed in (10.0, 50.0, 100.0):
+        seen = {"inside": 0}
+
+        def on_frame(sim):
+            x = sim.positions()
+            sheets = np.concatenate([ob.indices for ob in sim.model.objects])
+            d = np.linalg.norm(x[sheets], axis=1)  # the sphere is centred at the origin
+            seen["inside"] = max(seen["inside"], int(np.sum(d < 0.9 * sim.values["radius"])))
+
+        sim, row, _ = simulate("impact_drop_3d", {**o, "drop_speed": speed}, device, frames, f"3d_impact_{speed:g}", None, on_frame)
+        row["inside_sphere"] = seen["inside"]
+        ok = seen["inside"] == 0 and row["order_violations"] == 0 and row["intersections"] == 0
+        persist = longest_run(_frames_of(sim, "inverted") > 0)
+        rows.append(_finish(row, ok, f"drop {speed:g} m/s ({speed / (sim.values['fps'] * sim.values['substeps']) / sim.values['gap']:.1f} "
+                                     f"gaps per substep), {o['layers']} sheets at resolution {o['resolution']}: at most "
+                                     f"{seen['inside']} vertices inside the sphere, order violations {row['order_violations']}, "
+                                     f"inverted frames in a row {persist}, final inverted {row['final_inverted']}"))
+    return rows
+
+
+def case_3d_many_layers(device, size="quick") -> list[dict]:
+    """layers_drop_3d with 20 sheets (50 at full size) dropped onto the sphere.
+
+    Must hold: zero intersections by the exact triangle check and zero vertices out of layer order in
+    every frame, no inverted air tet at the end, finite.
+    """
+    layers = 20 if size == "quick" else 50
+    o = {"layers": layers, "resolution": 8 if size == "quick" else 12}
+    frames = 60 if size == "quick" else 120
+    sim, row, tr = simulate("layers_drop_3d", o, device, frames, f"3d_many_layers_{layers}")
+    ok = row["intersections"] == 0 and row["order_violations"] == 0 and row["final_inverted"] == 0
+    return [_finish(row, ok, f"{layers} sheets at resolution {o['resolution']}: order violations {row['order_violations']}, "
+                             f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}, "
+                             f"final inverted {row['final_inverted']}, end speed {tr.speed[-1]:.2g} m/s")]
+
+
+def case_3d_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list[dict]:
+    """Two sheets pinned at their borders (``sheets_3d``); between two frames the middle third (in both
+    directions) of the lower one is moved through the upper one, to ``depth`` gaps above its rest height,
+    as if dragged through while ignoring the air. Held kinematically (inverse mass 0) for ``hold``
+    frames, then let go.
+
+    The air tets between the two sheets are then inverted over the dragged part; restoring them should
+    pull the sheet back to its side. Must hold: within the run, the order is back (no vertex out of
+    layer order), with no inverted air tet and no intersection, and it stays so. ``detail`` gives the
+    frames the recovery took after the release.
+    """
+    rows = []
+    frames = 90 if size == "quick" else 240
+    o = {"resolution": 9} if size == "quick" else {"resolution": 24}
+    for hold in hold_frames:
+        state = {}
+
+        def setup(sim, hold=hold):
+            s0 = _object(sim, "sheet_0")
+            res = sim.values["resolution"]
+            i, j = np.divmod(np.arange(s0.count), res)
+            mid = lambda k: (k >= res // 3) & (k < res - res // 3)  # noqa: E731
+            dragged = s0.start + np.nonzero(mid(i) & mid(j))[0]
+            x = sim.positions()
+            x[dragged, 1] += depth * sim.values["gap"]
+            sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
+            state["dragged"] = dragged
+            state["w"] = sim.model.inv_mass.numpy().copy()
+            if hold > 0:
+                w = state["w"].copy()
+                w[dragged] = 0.0
+                sim.model.inv_mass.assign(wp.array(w, dtype=wp.float32, device="cpu"))
+            start = sim.measure(0, 0.0, 0.0)
+            state["inverted_at_start"] = start.inverted
+            state["intersections_at_start"] = sim.count_intersections()
+            state["order_at_start"] = sim.count_order_violations()
+
+        def on_frame(sim, hold=hold):
+            if sim.frame == hold and hold > 0:
+                sim.model.inv_mass.assign(wp.array(state["w"], dtype=wp.float32, device="cpu"))
+
+        sim, row, _ = simulate("sheets_3d", o, device, frames, f"3d_entangled_hold_{hold}", setup, on_frame)
+        clean = _frames_clean(sim)[hold + 1:]  # frames after the release (frame hold + 1 on)
+        rec = None
+        if len(clean) and clean[-1]:
+            last_bad = np.nonzero(~clean)[0]
+            rec = int(last_bad[-1] + 2) if len(last_bad) else 1
+        row["recovery_frames"] = rec
+        every = _frames_clean(sim)[1:]
+        bad = np.nonzero(~every)[0]
+        since = None if not every[-1] else (int(bad[-1]) + 2 if len(bad) else 1)  # frame from which on all is clean
+        rows.append(_finish(row, rec is not None,
+                            f"{len(state['dragged'])} vertices dragged {depth:g} gaps up: inverted tets "
+                            f"{state['inverted_at_start']}, intersecting pairs {state['intersections_at_start']}, vertices "
+                            f"out of order {state['order_at_start']} after the crossing; clean from frame "
+                            f"{'never' if since is None else since}, "
+                            f"{'never' if rec is None else f'{rec} frames'} after the release"))
+    return rows
+
+
 # Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured;
 # docs/LIMITS.md has the settings where they pass. The tests run them as non-strict xfails.
 KNOWN_FAILURES: dict[str, str] = {
@@ -507,6 +658,11 @@ KNOWN_FAILURES: dict[str, str] = {
     "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
                 "friction): the flat air triangles under a box push it sideways a little every substep",
+    "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
+                            "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
+                            "1 inverted tet, no intersection; 32 substeps or 32 iterations do not fix it",
+    "3d_impact_50": "5.2 gaps (0.10 m) per substep: the sheets tunnel into the sphere and through each other; passes at 16 substeps",
+    "3d_impact_100": "10.4 gaps (0.21 m) per substep: the sheets tunnel into the sphere and through each other; passes at 24 substeps",
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {
@@ -518,6 +674,10 @@ CASES: dict[str, Callable[..., list[dict]]] = {
     "entangled": case_entangled,
     "long_run": case_long_run,
     "degenerate": case_degenerate,
+    "3d_total_compression": case_3d_total_compression,
+    "3d_fast_impact": case_3d_fast_impact,
+    "3d_many_layers": case_3d_many_layers,
+    "3d_entangled": case_3d_entangled,
 }
 
 
@@ -569,8 +729,9 @@ def run_hard(device, quick: bool) -> list[dict]:
 SUITES: dict[str, Suite] = {
     "hard": Suite(
         name="hard",
-        description="2D hard cases: total compression, fast impact, large steps, mass ratios, many layers, "
-                    "entangled start, long runs, degenerate geometry",
+        description="hard cases: total compression, fast impact, large steps, mass ratios, many layers, "
+                    "entangled start, long runs, degenerate geometry (2D); total compression, fast impact, many "
+                    "layers, entangled start (3D)",
         run=run_hard,
     ),
 }

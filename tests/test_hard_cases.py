@@ -1,4 +1,4 @@
-"""The 2D hard-case catalogue at test size (CPU), the non-finite guard, and determinism.
+"""The hard-case catalogue (2D and 3D) at test size (CPU), the non-finite guard, and determinism.
 
 Each catalogue row is a test: it passes when what the case says must hold, held. Rows that fail at
 the current defaults are listed in ``hard_cases.KNOWN_FAILURES`` with the settings where they pass
@@ -24,6 +24,10 @@ ROWS = {
     "entangled": ["entangled_hold_0", "entangled_hold_10"],
     "long_run": ["long_run"],
     "degenerate": [f"degenerate_{n}" for n in hc.degenerate_scenes()],
+    "3d_total_compression": ["3d_total_compression"],
+    "3d_fast_impact": [f"3d_impact_{s}" for s in (10, 50, 100)],
+    "3d_many_layers": ["3d_many_layers_20"],
+    "3d_entangled": ["3d_entangled_hold_0", "3d_entangled_hold_10"],
 }
 
 
@@ -64,6 +68,33 @@ def test_entangled_recovers_quickly():
     rows = case_rows("entangled")
     for name in ("entangled_hold_0", "entangled_hold_10"):
         assert rows[name]["recovery_frames"] is not None and rows[name]["recovery_frames"] <= 5, rows[name]["detail"]
+
+
+def test_3d_entangled_recovers_quickly():
+    """3D untangling: after part of a sheet was dragged through the next, the order is back, with no
+    inverted tet and no intersection, within 5 frames of the release."""
+    rows = case_rows("3d_entangled")
+    for name in ("3d_entangled_hold_0", "3d_entangled_hold_10"):
+        assert rows[name]["recovery_frames"] is not None and rows[name]["recovery_frames"] <= 5, rows[name]["detail"]
+
+
+def test_3d_rows_report_order_violations():
+    for case in [c for c in hc.CASES if c.startswith("3d_")]:
+        for row in case_rows(case).values():
+            assert isinstance(row["order_violations"], int) and row["order_violations"] >= 0, row
+
+
+def test_impact_drop_3d_starts_with_the_drop_speed():
+    """The variant scene gives every sheet particle (and no sphere vertex) the downward speed."""
+    from airmesh_warp.scenes.hard_3d import IMPACT_DROP
+    from airmesh_warp.simulation import Simulation
+
+    sim = Simulation(IMPACT_DROP, IMPACT_DROP.resolve({"layers": 2, "resolution": 5, "drop_speed": 7.0}), device="cpu")
+    v = sim.state.v.numpy()
+    sheets = np.concatenate([o.indices for o in sim.model.objects])
+    others = np.setdiff1d(np.arange(len(v)), sheets)
+    assert np.allclose(v[sheets], [0.0, -7.0, 0.0])
+    assert np.all(v[others] == 0.0)
 
 
 def test_degenerate_refusals_are_input_errors():
