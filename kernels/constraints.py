@@ -184,6 +184,25 @@ def solve_triangle_areas(
                 move_particle(l, g3 * (w3 * dlambda), accumulate, x, delta, count)
 
 
+@wp.func
+def contact_target(momentum: wp.vec3, mass: float, v_kinematic: wp.vec3, n_kinematic: float):
+    """The velocity pressed air pulls its free vertices toward: that of its kinematic vertices where it has
+    some, else their mass-weighted mean, so that the pull carries no momentum."""
+    if n_kinematic > 0.0:
+        return v_kinematic / n_kinematic
+    return momentum / mass
+
+
+@wp.func
+def pull_velocity(
+    i: int, target: wp.vec3, strength: float, inv_mass: wp.array(dtype=wp.float32), v: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+):
+    if inv_mass[i] > 0.0:
+        wp.atomic_add(dv, i, (target - v[i]) * strength)
+        wp.atomic_add(count, i, 1)
+
+
 @wp.kernel
 def damp_air_triangle_contacts(
     tris: wp.array(dtype=wp.vec3i),
@@ -207,9 +226,8 @@ def damp_air_triangle_contacts(
         return  # flat air along one object's own boundary (a straight strand, a subdivided side) is no contact
     if air_triangle_c(x[t[0]], x[t[1]], x[t[2]]) >= contact_factor * c_min[e]:
         return
-    # the mass-weighted mean, so that the pull carries no momentum (kinematic corners: infinite mass)
-    p_all = wp.vec3(0.0)
-    m_all = float(0.0)
+    momentum = wp.vec3(0.0)
+    mass = float(0.0)
     v_kin = wp.vec3(0.0)
     n_kin = float(0.0)
     for k in range(3):
@@ -218,13 +236,8 @@ def damp_air_triangle_contacts(
             v_kin += v[t[k]]
             n_kin += 1.0
         else:
-            p_all += v[t[k]] / w
-            m_all += 1.0 / w
-    target = p_all / m_all
-    if n_kin > 0.0:
-        target = v_kin / n_kin
+            momentum += v[t[k]] / w
+            mass += 1.0 / w
+    target = contact_target(momentum, mass, v_kin, n_kin)
     for k in range(3):
-        i = t[k]
-        if inv_mass[i] > 0.0:
-            wp.atomic_add(dv, i, (target - v[i]) * strength)
-            wp.atomic_add(count, i, 1)
+        pull_velocity(t[k], target, strength, inv_mass, v, dv, count)

@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import move_particle
+from .constraints import contact_target, move_particle, pull_velocity
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -182,8 +182,8 @@ def damp_air_contacts(
     count: wp.array(dtype=wp.int32),
 ):
     """Contact friction through the air: where a tet is pressed (C < contact_factor * c_min) its free
-    vertices' velocities are pulled by ``strength`` (per substep, in [0, 1]) toward the tet's mean velocity
-    (that of its kinematic vertices where it has some). Accumulated into dv / count (Jacobi), applied by
+    vertices' velocities are pulled by ``strength`` (per substep, in [0, 1]) toward the tet's mass-weighted mean
+    velocity (that of its kinematic vertices where it has some). Accumulated into dv / count (Jacobi), applied by
     integrate.apply_jacobi_deltas on v. Without it, layers slide on each other without resistance (a
     sheared prism keeps its volume), and a sheet draped on a sphere slides off."""
     e = wp.tid()
@@ -192,22 +192,18 @@ def damp_air_contacts(
         return  # air within one object's own surface is no contact
     if air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]]) >= contact_factor * c_min[e]:
         return
-    # the plain mean (the 2D kernel weights by mass; here the mass-weighted pull was measured to let the
-    # small drape of tests/test_3d_scenes.py fold: kept as tuned, see BENCHMARKS/LIMITS)
-    v_all = wp.vec3(0.0)
+    momentum = wp.vec3(0.0)
+    mass = float(0.0)
     v_kin = wp.vec3(0.0)
     n_kin = float(0.0)
     for k in range(4):
-        vi = v[t[k]]
-        v_all += vi
-        if inv_mass[t[k]] == 0.0:
-            v_kin += vi
+        w = inv_mass[t[k]]
+        if w == 0.0:
+            v_kin += v[t[k]]
             n_kin += 1.0
-    target = v_all * 0.25
-    if n_kin > 0.0:
-        target = v_kin / n_kin
+        else:
+            momentum += v[t[k]] / w
+            mass += 1.0 / w
+    target = contact_target(momentum, mass, v_kin, n_kin)
     for k in range(4):
-        i = t[k]
-        if inv_mass[i] > 0.0:
-            wp.atomic_add(dv, i, (target - v[i]) * strength)
-            wp.atomic_add(count, i, 1)
+        pull_velocity(t[k], target, strength, inv_mass, v, dv, count)

@@ -18,6 +18,22 @@ def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
     im[1] = NO_PARTICLE
 
 
+@wp.func
+def record_air_element(
+    e: int, c: float, q: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
+    quality: wp.array(dtype=wp.float32), fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32),
+):
+    """Adds air element e (constraint value c, quality q) to the frame's metrics: its quality, the minimum
+    quality, the inverted count (c <= 0) and the largest violation below c_min relative to rest."""
+    quality[e] = q
+    wp.atomic_min(fm, 0, q)
+    if c <= 0.0:
+        wp.atomic_add(im, 0, 1)
+    violation = (c_min[e] - c) / rest_c[e]
+    if violation > 0.0:
+        wp.atomic_max(fm, 1, violation)
+
+
 @wp.kernel
 def measure_air_triangles(
     tris: wp.array(dtype=wp.vec3i),
@@ -36,13 +52,7 @@ def measure_air_triangles(
     p3 = x[t[2]]
     c = air_triangle_c(p1, p2, p3)
     q = triangle_quality(p1, p2, p3)
-    quality[e] = q
-    wp.atomic_min(fm, 0, q)
-    if c <= 0.0:
-        wp.atomic_add(im, 0, 1)
-    violation = (c_min[e] - c) / rest_c[e]
-    if violation > 0.0:
-        wp.atomic_max(fm, 1, violation)
+    record_air_element(e, c, q, rest_c, c_min, quality, fm, im)
 
 
 @wp.kernel

@@ -4,6 +4,7 @@ and the nested-layer order check."""
 import warp as wp
 
 from .geometry import air_tet_c, tet_quality
+from .metrics import record_air_element
 
 
 @wp.kernel
@@ -26,13 +27,7 @@ def measure_air_tets(
     p4 = x[t[3]]
     c = air_tet_c(p1, p2, p3, p4)
     q = tet_quality(p1, p2, p3, p4)
-    quality[e] = q
-    wp.atomic_min(fm, 0, q)
-    if c <= 0.0:
-        wp.atomic_add(im, 0, 1)
-    violation = (c_min[e] - c) / rest_c[e]
-    if violation > 0.0:
-        wp.atomic_max(fm, 1, violation)
+    record_air_element(e, c, q, rest_c, c_min, quality, fm, im)
 
 
 @wp.kernel
