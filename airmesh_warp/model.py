@@ -221,6 +221,30 @@ def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet 
     )
 
 
+def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float) -> Model:
+    """What 2D and 3D models share: particles, the air constraints with their minimum, object distances and
+    the scripted colliders (the dimension's own parts are added by build_model / build_model3d)."""
+    x, v, inv_mass = builder.arrays()
+    n = len(x)
+    model = Model(
+        name=builder.name,
+        dimension=builder.dimension,
+        device=device,
+        num_particles=n,
+        rest_positions=x,
+        initial_velocities=v,
+        inv_mass_np=inv_mass,
+        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
+        objects=builder.objects,
+        colliders=builder.colliders,
+        air=_constraint_set(air_elements, air_rest, None, n, device, with_lambdas=False),
+    )
+    set_air_minimum(model.air, np.full(len(air_elements), float(min_area_fraction)))
+    model.distances = distance_set(builder, x, device)
+    model.kinematics = kinematic_set(builder, x, device)
+    return model
+
+
 def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
     if builder.dimension == 3:
         from .model3d import build_model3d
@@ -258,28 +282,12 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     if len(air_tris) == 0 or np.any(rest_c <= 0.0):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")
 
-    model = Model(
-        name=builder.name,
-        dimension=builder.dimension,
-        device=device,
-        num_particles=n,
-        rest_positions=x,
-        initial_velocities=v,
-        inv_mass_np=inv_mass,
-        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
-        objects=builder.objects,
-        colliders=builder.colliders,
-        air=_constraint_set(air_tris, rest_c, None, n, device, with_lambdas=False),
-        check_segments=segments,
-        check_owner=segment_owner,
-        owner_names=owner_names,
-        thin_owners=thin_owners,
-        constrained_edges=segments,
-    )
-
-    set_air_minimum(model.air, np.full(len(air_tris), float(min_area_fraction)))
-
-    model.distances = distance_set(builder, x, device)
+    model = assemble_model(builder, device, air_tris, rest_c, min_area_fraction)
+    model.check_segments = segments
+    model.check_owner = segment_owner
+    model.owner_names = owner_names
+    model.thin_owners = thin_owners
+    model.constrained_edges = segments
     if builder.areas:
         a = np.array(builder.areas)
         tris = a[:, :3].astype(np.int32)
@@ -287,7 +295,6 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
         if np.any(rest <= 0.0):
             raise InputError(f"scene '{builder.name}': an object triangle has zero or negative area")
         model.areas = _constraint_set(tris, rest, a[:, 3], n, device, with_lambdas=True)
-    model.kinematics = kinematic_set(builder, x, device)
 
     if builder.spin_drivers:
         by_name = {o.name: o for o in builder.objects}

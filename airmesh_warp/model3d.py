@@ -78,11 +78,10 @@ def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
 
 def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3):
     """Tetrahedralizes the air of a 3D builder and returns the device Model (see model.build_model)."""
-    from .model import Model, _constraint_set, distance_set, kinematic_set, set_air_minimum
+    from .model import assemble_model
 
     device = wp.get_device(device)
-    x, v, inv_mass = builder.arrays()
-    n = len(x)
+    x = builder.arrays()[0]
     if builder.spin_drivers:
         raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
     tets = air_tets(builder, x)
@@ -90,26 +89,10 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
 
-    model = Model(
-        name=builder.name,
-        dimension=3,
-        device=device,
-        num_particles=n,
-        rest_positions=x,
-        initial_velocities=v,
-        inv_mass_np=inv_mass,
-        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
-        objects=builder.objects,
-        colliders=builder.colliders,
-        air=_constraint_set(tets, rest_c, None, n, device, with_lambdas=False),
-    )
+    model = assemble_model(builder, device, tets, rest_c, min_area_fraction)
     model.check_triangles, model.check_triangle_owner = surface_triangles(model)
     model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
     model.layer_checks = list(builder.layer_checks)
-    set_air_minimum(model.air, np.full(len(tets), float(min_area_fraction)))
-
-    model.distances = distance_set(builder, x, device)
-    model.kinematics = kinematic_set(builder, x, device)
     return model
 
 
