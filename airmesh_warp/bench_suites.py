@@ -334,6 +334,8 @@ BODY_GRID = SceneDef(
 
 # Air triangles to aim at; the grid of bodies gets about this many (the table gives the exact count).
 SCALING_TARGETS = {"cpu": (1_000, 10_000, 100_000), "cpu_quick": (1_000, 10_000), "cuda": (1_000, 10_000, 100_000, 1_000_000), "cuda_quick": (1_000, 10_000, 100_000)}
+# serial is the reference the GPU solvers are measured against (issue #5: gs and jacobi on CUDA >= 100x it)
+SCALING_SOLVERS = {"cpu": ("gs", "serial"), "cuda": ("gs", "jacobi")}
 AIR_TRIANGLES_PER_BODY = 21.5  # measured on the grid above (3/4 blobs of 24 segments): 22.5 at 100 bodies, 21.1 at 4000
 
 # Bytes each projection reads and writes (float32 = int32 = 4 B, vec3 = 12 B), counting an element's own data
@@ -427,7 +429,8 @@ def time_substeps(sim: Simulation, substeps: int, use_graph: bool, min_seconds: 
 
 def _run_scaling(device: str, quick: bool) -> list[dict]:
     dev = wp.get_device(device)
-    targets = SCALING_TARGETS[("cuda" if dev.is_cuda else "cpu") + ("_quick" if quick else "")]
+    kind = "cuda" if dev.is_cuda else "cpu"
+    targets = SCALING_TARGETS[kind + ("_quick" if quick else "")]
     measured_bw = copy_bandwidth(device)
     nominal = nominal_bandwidth(device)
     _log(f"scaling: copy bandwidth {measured_bw / 1e9:.1f} GB/s" + (f", nominal {nominal / 1e12:.2f} TB/s" if nominal else ""))
@@ -437,40 +440,46 @@ def _run_scaling(device: str, quick: bool) -> list[dict]:
         t0 = time.perf_counter()
         sim = Simulation(BODY_GRID, BODY_GRID.resolve({"bodies": bodies}), device=device)
         build_s = time.perf_counter() - t0
-        v = sim.values
-        ms, reps = time_substeps(sim, v["substeps"], use_graph=True)
-        m = sim.model
-        nbytes = bytes_per_substep(m, v["iterations"], v["air_passes"])
-        achieved = nbytes / (ms * 1e-3)
-        row = {
-            "target_air_elements": target,
-            "bodies": bodies,
-            "air_elements": m.air.count,
-            "particles": m.num_particles,
-            "distances": m.distances.count if m.distances is not None else 0,
-            "areas": m.areas.count if m.areas is not None else 0,
-            "air_colors": m.air.num_colors,
-            "solver": v["solver"],
-            "substeps": v["substeps"],
-            "iterations": v["iterations"],
-            "air_passes": v["air_passes"],
-            "build_s": build_s,
-            "frames_timed": reps,
-            "ms_per_substep": ms,
-            "ns_per_air_element": ms * 1e6 / m.air.count,
-            "projections_per_substep": projections_per_substep(m, v["iterations"], v["air_passes"]),
-            "ns_per_projection": ms * 1e6 / projections_per_substep(m, v["iterations"], v["air_passes"]),
-            "bytes_per_substep": nbytes,
-            "achieved_GBps": achieved / 1e9,
-            "copy_GBps": measured_bw / 1e9,
-            "share_of_copy": achieved / measured_bw,
-            "nominal_GBps": nominal / 1e9 if nominal else None,
-            "share_of_nominal": achieved / nominal if nominal else None,
-        }
-        rows.append(row)
-        _log(f"  {m.air.count} air triangles: {ms:.3f} ms/substep, {row['ns_per_air_element']:.1f} ns per air element, {row['achieved_GBps']:.2f} GB/s (build {build_s:.1f} s)")
+        for solver in SCALING_SOLVERS[kind]:
+            sim.solver.settings.mode = solver
+            rows.append(_scaling_row(sim, build_s, measured_bw, nominal))
         del sim
     return rows
+
+
+def _scaling_row(sim: Simulation, build_s: float, measured_bw: float, nominal: float | None) -> dict[str, Any]:
+    v, m, solver = sim.values, sim.model, sim.solver.settings.mode
+    ms, reps = time_substeps(sim, v["substeps"], use_graph=True)
+    projections = projections_per_substep(m, v["iterations"], v["air_passes"])
+    nbytes = bytes_per_substep(m, v["iterations"], v["air_passes"])
+    achieved = nbytes / (ms * 1e-3)
+    row = {
+        "bodies": v["bodies"],
+        "air_elements": m.air.count,
+        "particles": m.num_particles,
+        "distances": m.distances.count if m.distances is not None else 0,
+        "areas": m.areas.count if m.areas is not None else 0,
+        "air_colors": m.air.num_colors,
+        "solver": solver,
+        "substeps": v["substeps"],
+        "iterations": v["iterations"],
+        "air_passes": v["air_passes"],
+        "build_s": build_s,
+        "frames_timed": reps,
+        "ms_per_substep": ms,
+        "ns_per_air_element": ms * 1e6 / m.air.count,
+        "projections_per_substep": projections,
+        "ns_per_projection": ms * 1e6 / projections,
+        "bytes_per_substep": nbytes,
+        "achieved_GBps": achieved / 1e9,
+        "copy_GBps": measured_bw / 1e9,
+        "share_of_copy": achieved / measured_bw,
+        "nominal_GBps": nominal / 1e9 if nominal else None,
+        "share_of_nominal": achieved / nominal if nominal else None,
+    }
+    _log(f"  {m.air.count} air triangles, {solver}: {ms:.3f} ms/substep, {row['ns_per_air_element']:.1f} ns per air element, "
+         f"{row['achieved_GBps']:.2f} GB/s (build {build_s:.1f} s)")
+    return row
 
 
 def _scaling_settings(quick: bool) -> dict:
@@ -478,6 +487,7 @@ def _scaling_settings(quick: bool) -> dict:
         "scene": BODY_GRID.name,
         "scene_parameters": {k: p.default for k, p in BODY_GRID.parameters().items() if k not in ("frames",)},
         "targets": {k: list(v) for k, v in SCALING_TARGETS.items()},
+        "solvers": {k: list(v) for k, v in SCALING_SOLVERS.items()},
         "timing": "mean wall time of whole frames of `substeps` substeps stepped by Solver.advance (graph captured), "
         "divided by substeps; remeshing and metrics off",
         "bytes_model": {
@@ -494,12 +504,15 @@ def _scaling_settings(quick: bool) -> dict:
 def _plot_scaling(rows: list[dict], out_dir: str) -> list[str]:
     import matplotlib.pyplot as plt
 
-    n = [r["air_elements"] for r in rows]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.8))
-    a.loglog(n, [r["ms_per_substep"] for r in rows], "o-")
+    for solver in dict.fromkeys(r["solver"] for r in rows):
+        mine = [r for r in rows if r["solver"] == solver]
+        n = [r["air_elements"] for r in mine]
+        a.loglog(n, [r["ms_per_substep"] for r in mine], "o-", label=solver)
+        b.semilogx(n, [r["achieved_GBps"] for r in mine], "o-", label=f"{solver} achieved")
     a.set_xlabel("air triangles")
     a.set_ylabel("ms per substep")
-    b.semilogx(n, [r["achieved_GBps"] for r in rows], "o-", label="achieved")
+    a.legend()
     b.axhline(rows[0]["copy_GBps"], ls="--", c="k", label="copy")
     if rows[0].get("nominal_GBps"):
         b.axhline(rows[0]["nominal_GBps"], ls=":", c="r", label="nominal")
@@ -633,7 +646,7 @@ SUITES = {
     "scaling": Suite(
         "scaling", "ms per substep against air triangles (1k to 1M on CUDA), cost per element, bytes per second",
         _run_scaling,
-        ("air_elements", "particles", "distances", "areas", "air_colors", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
+        ("air_elements", "particles", "distances", "areas", "air_colors", "solver", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
         _scaling_settings, None, _plot_scaling,
     ),
     "launch_overhead": Suite(

@@ -19,6 +19,8 @@ from .errors import InputError
 # A particle used by more constraints than this contributes no clique to the edge list handed to Warp
 # (its clique alone would be valence*(valence-1)/2 edges); its constraints are made distinct afterwards
 # by the incremental greedy recolor instead. A clique of v constraints needs v colors either way.
+# Balancing evens the colors' sizes, not their number (the number of gs launches); it is not worth minutes.
+BALANCE_LIMIT = 300_000
 DEFAULT_MAX_VALENCE = 64
 
 
@@ -103,7 +105,8 @@ def color_constraints(
     """Colors ``k`` constraints so that no two of one color share a particle.
 
     Returns ``(colors (k,) int32, num_colors)``. ``balance_ratio`` is the target largest/smallest color
-    group ratio handed to ``wp.utils.graph_coloring_balance`` (``None`` skips balancing).
+    group ratio handed to ``wp.utils.graph_coloring_balance`` (``None`` skips balancing; so do sets above
+    ``BALANCE_LIMIT``, where its cost grows with the square of their size: 4.5 s for 255k constraints).
     ``algorithm`` is a ``wp.utils.GraphColoringAlgorithm`` (default MCS).
     """
     elements = _check_elements(elements, num_particles)
@@ -119,7 +122,7 @@ def color_constraints(
         edges_wp = wp.array(edges, dtype=wp.int32, device="cpu")
         colors_wp = wp.zeros(k, dtype=wp.int32, device="cpu")
         n = wp.utils.graph_coloring_assign(edges_wp, colors_wp, algorithm)
-        if balance_ratio is not None and n > 1:
+        if balance_ratio is not None and n > 1 and k <= BALANCE_LIMIT:
             wp.utils.graph_coloring_balance(edges_wp, colors_wp, n, float(balance_ratio))
         colors = colors_wp.numpy().astype(np.int32, copy=True)
     if high.size:

@@ -655,14 +655,24 @@ KNOWN_FAILURES: dict[str, str] = {
     "impact_pile_100": "1.7 m per frame: bodies leave through the floor; more substeps needed",
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
     "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
-    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through",
+    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through; "
+                                 "contact_mass_ratio 10 passes",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
                 "friction): the flat air triangles under a box push it sideways a little every substep",
     "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
                             "1 inverted tet, no intersection; 32 substeps or 32 iterations do not fix it",
     "3d_impact_50": "5.2 gaps (0.10 m) per substep: the sheets tunnel into the sphere and through each other; passes at 16 substeps",
-    "3d_impact_100": "10.4 gaps (0.21 m) per substep: the sheets tunnel into the sphere and through each other; passes at 24 substeps",
+    "3d_impact_100": "10.4 gaps (0.21 m) per substep: the sheets tunnel into the sphere and through each other; passes at 32 substeps or 24 x 16 iterations",
+}
+
+# The setting at which each known failure passes what it must hold (at "quick" size, measured; the tests
+# run each). Failures not listed here have no passing setting yet (docs/LIMITS.md says what was tried).
+PASSING_SETTINGS: dict[str, dict] = {
+    "impact_shot_100": {"substeps": 16},
+    "mass_ratio_1000_heavy_top": {"contact_mass_ratio": 10.0},
+    "3d_impact_50": {"substeps": 16},
+    "3d_impact_100": {"substeps": 32},
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {

@@ -46,6 +46,7 @@ class SolverSettings:
     use_graph: bool = True
     air_passes: int = 1
     air_friction: float = 0.0  # velocity pull per substep between the vertices of pressed air elements
+    contact_mass_ratio: float = 0.0  # > 0: air constraints see no vertex more than this many times lighter than another
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -152,7 +153,7 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(self._air_kernel, m.air, [m.air.c_min], None, x)
+        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x)
         self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
@@ -178,7 +179,7 @@ class Solver:
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project(self._air_kernel, m.air, [m.air.c_min], None, state.x)
+            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x)
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0:

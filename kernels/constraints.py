@@ -33,6 +33,31 @@ def move_particle(
 
 
 @wp.func
+def limit_mass_ratio(w: float, w_heaviest: float, ratio: float):
+    """Inverse mass w as seen by an air constraint whose heaviest moving vertex has w_heaviest: at most
+    ratio times w_heaviest (ratio <= 0: unlimited). A light body under a heavy one then yields only like a
+    ratio-times lighter one, which Gauss-Seidel can support in a few iterations (1:1000 it cannot)."""
+    if ratio > 0.0 and w > 0.0:
+        return wp.min(w, w_heaviest * ratio)
+    return w
+
+
+@wp.func
+def heaviest(w1: float, w2: float, w3: float, w4: float):
+    """The smallest positive inverse mass of up to four (pass 0 for unused slots), or 0 if none moves."""
+    h = float(1.0e30)
+    if w1 > 0.0:
+        h = wp.min(h, w1)
+    if w2 > 0.0:
+        h = wp.min(h, w2)
+    if w3 > 0.0:
+        h = wp.min(h, w3)
+    if w4 > 0.0:
+        h = wp.min(h, w4)
+    return h
+
+
+@wp.func
 def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: float, w3: float, c_min: float):
     """Step length s along the mass-weighted gradient that lifts C back to exactly c_min.
 
@@ -67,12 +92,14 @@ def solve_air_triangles(
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
     c_min: wp.array(dtype=wp.float32),
+    mass_ratio: float,
     inv_mass: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest)."""
+    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
+    mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
     n = wp.max(serial_count, 1)
     for k in range(n):
@@ -87,6 +114,11 @@ def solve_air_triangles(
         w1 = inv_mass[i]
         w2 = inv_mass[j]
         w3 = inv_mass[l]
+        if mass_ratio > 0.0:
+            h = heaviest(w1, w2, w3, 0.0)
+            w1 = limit_mass_ratio(w1, h, mass_ratio)
+            w2 = limit_mass_ratio(w2, h, mass_ratio)
+            w3 = limit_mass_ratio(w3, h, mass_ratio)
         s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
         if s > 0.0:
             if w1 > 0.0:

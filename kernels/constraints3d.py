@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import contact_target, move_particle, pull_velocity
+from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -114,12 +114,14 @@ def solve_air_tets(
     accumulate: int,
     tets: wp.array(dtype=wp.vec4i),
     c_min: wp.array(dtype=wp.float32),
+    mass_ratio: float,
     inv_mass: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min."""
+    """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
+    in solve_air_triangles)."""
     tid = wp.tid()
     n = wp.max(serial_count, 1)
     for k in range(n):
@@ -137,6 +139,12 @@ def solve_air_tets(
         w2 = inv_mass[i2]
         w3 = inv_mass[i3]
         w4 = inv_mass[i4]
+        if mass_ratio > 0.0:
+            h = heaviest(w1, w2, w3, w4)
+            w1 = limit_mass_ratio(w1, h, mass_ratio)
+            w2 = limit_mass_ratio(w2, h, mass_ratio)
+            w3 = limit_mass_ratio(w3, h, mass_ratio)
+            w4 = limit_mass_ratio(w4, h, mass_ratio)
         s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
         if s > 0.0:
             if w1 > 0.0:

@@ -53,6 +53,19 @@ def test_hard_case(case, name):
     assert row["ok"], row["detail"]
 
 
+def _case_of(name: str) -> str:
+    return next(case for case, rows in ROWS.items() if name in rows)
+
+
+@pytest.mark.parametrize("name", sorted(hc.PASSING_SETTINGS))
+def test_known_failure_passes_at_its_setting(name):
+    """What LIMITS.md says a failing case needs is enough: the row passes at that setting."""
+    assert name in hc.KNOWN_FAILURES
+    settings = hc.PASSING_SETTINGS[name]
+    rows = {r["case"]: r for r in hc.settings_sweep("cpu", _case_of(name), [settings])}
+    assert rows[name]["ok"], (settings, rows[name]["detail"])
+
+
 def test_every_case_row_is_listed():
     """ROWS above names every row the catalogue produces (so none goes untested)."""
     assert set(ROWS) == set(hc.CASES)

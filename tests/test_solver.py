@@ -14,23 +14,27 @@ def c2d(p, t):
     return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
 
+def project_triangle(device, p0, w, c_min, mass_ratio=0.0):
+    x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
+    args = [
+        wp.array([0], dtype=wp.int32, device=device), 0, 0, 0,
+        wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
+        wp.array([c_min], dtype=wp.float32, device=device), mass_ratio,
+        wp.array(np.array(w, np.float32), device=device),
+    ]
+    delta = wp.zeros(3, dtype=wp.vec3, device=device)
+    count = wp.zeros(3, dtype=wp.int32, device=device)
+    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count], device=device)
+    return x.numpy().astype(np.float64)
+
+
 @pytest.mark.parametrize("w", [(1.0, 1.0, 1.0), (0.5, 2.0, 1.0), (0.0, 0.0, 3.0)])
 def test_one_projection_restores_an_inverted_triangle_and_conserves_momentum(device, w):
     p0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.3, -0.4, 0.0]])
     rest = 0.8
     c_min = 0.01 * rest
-    x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
-    args = [
-        wp.array([0], dtype=wp.int32, device=device), 0, 0, 0,
-        wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
-        wp.array([c_min], dtype=wp.float32, device=device),
-        wp.array(np.array(w, np.float32), device=device),
-    ]
-    delta = wp.zeros(3, dtype=wp.vec3, device=device)
-    count = wp.zeros(3, dtype=wp.int32, device=device)
     assert c2d(p0, [0, 1, 2]) < 0
-    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count], device=device)
-    p1 = x.numpy().astype(np.float64)
+    p1 = project_triangle(device, p0, w, c_min)
     assert c2d(p1, [0, 1, 2]) == pytest.approx(c_min, rel=1e-3)
     moving = np.array(w) > 0
     masses = 1.0 / np.array(w)[moving]
@@ -38,6 +42,20 @@ def test_one_projection_restores_an_inverted_triangle_and_conserves_momentum(dev
     if moving.all():  # no kinematic corner: the corrections carry no momentum
         np.testing.assert_allclose((masses[:, None] * dp).sum(0), 0.0, atol=1e-6)
     assert np.all(p1[~moving] == p0[~moving]), "kinematic corners never move"
+
+
+def test_contact_mass_ratio_limits_how_much_the_light_vertex_moves():
+    """1:1000 masses: exact weights move the light vertex 1000x the heavy ones; contact_mass_ratio 10 makes it
+    at most 10x (in proportion to their gradients), and the projection still lands on c_min."""
+    p0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, -0.2, 0.0]])
+    w = (1e-3, 1e-3, 1.0)
+    for ratio, expected in ((0.0, 1000.0), (10.0, 10.0)):
+        p1 = project_triangle("cpu", p0, w, 0.01, mass_ratio=ratio)
+        assert c2d(p1, [0, 1, 2]) == pytest.approx(0.01, rel=1e-3)
+        # each vertex moves s * w_i * |grad_i C|, with |grad_3 C| = |p2 - p1| and |grad_1 C| = |p3 - p2|
+        light = np.linalg.norm(p1[2] - p0[2]) / np.linalg.norm(p0[1] - p0[0])
+        heavy = np.linalg.norm(p1[0] - p0[0]) / np.linalg.norm(p0[2] - p0[1])
+        assert light / heavy == pytest.approx(expected, rel=0.05)
 
 
 def test_colorings_are_valid_before_and_after_remeshing():
