@@ -81,12 +81,14 @@ class Simulation:
         print(sim.positions()[:3], sim.history[-1])
     """
 
-    def __init__(self, scene: SceneDef, values: dict[str, Any], device=None):
+    def __init__(self, scene: SceneDef, values: dict[str, Any], device=None, model: Model | None = None):
+        """``model``: one built before from the same scene and scene parameters (benchmarks reuse one across
+        solver settings, since building is the slow part); it is used as it is, so it must not be remeshed."""
         self.scene = scene
         self.values = values
         builder = scene.build(values)
         self.frame_hooks = list(builder.frame_hooks)
-        self.model: Model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+        self.model: Model = model or builder.finalize(device, min_area_fraction=values["min_area_fraction"])
         self.device = self.model.device
         self.solver = Solver(self.model, solver_settings(values))
         self.state = self.model.state()

@@ -2,7 +2,7 @@
 checks, reported separately), at their default size or at a "catwalk" size.
 
     python benchmarks/bench_3d.py                       # every 3D scene at its defaults, on the CPU
-    python benchmarks/bench_3d.py --catwalk --device cuda:0
+    python benchmarks/bench_3d.py --catwalk --device cuda:0 --variants gs,jacobi,jacobi:4x4
     python benchmarks/bench_3d.py --frames 20 --scenes layers_drop_3d
 
 --catwalk: the paper's largest 3D example had about 110k cloth triangles and 320k air tets; here
@@ -24,36 +24,57 @@ import warp as wp
 CATWALK = {"layers_drop_3d": {"layers": 28, "resolution": 44}}
 
 
-def bench(name: str, overrides: dict, frames: int, device: str, check: bool) -> dict:
+def bench(name: str, overrides: dict, variants: list[dict], frames: int, device: str, check: bool) -> list[dict]:
+    """One row per solver variant (solver, substeps, iterations overrides) of one scene, built once."""
     from airmesh_warp.scenes import BUILTIN
     from airmesh_warp.simulation import Simulation
 
     scene = BUILTIN[name]
-    values = scene.resolve({**overrides, "frames": frames, "check_intersections": False})
-    t0 = time.perf_counter()
-    sim = Simulation(scene, values, device=device)
-    build_s = time.perf_counter() - t0
-    sim.step_frame()  # compiles, warms up
-    steps, checks, inverted, hits, order = [], [], 0, 0, 0
-    for _ in range(frames):
-        m = sim.step_frame()
-        steps.append(m.step_ms)
-        inverted = max(inverted, m.inverted)
-        if check:
-            t1 = time.perf_counter()
-            hits += sim.count_intersections()
-            order += sim.count_order_violations()
-            checks.append((time.perf_counter() - t1) * 1e3)
-    sheets = sum(len(o.faces) for o in sim.model.objects if o.faces is not None)
-    return {
-        "scene": name, "overrides": overrides, "device": str(sim.device), "frames": frames,
-        "particles": sim.model.num_particles, "sheet_triangles": sheets, "air_tets": sim.model.air.count,
-        "air_colors": sim.model.air.num_colors, "substeps": values["substeps"], "iterations": values["iterations"],
-        "air_passes": values["air_passes"], "build_s": round(build_s, 3),
-        "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
-        "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
-        "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
-    }
+    rows, model = [], None
+    for variant in variants:
+        values = scene.resolve({**overrides, **variant, "frames": frames, "check_intersections": False})
+        t0 = time.perf_counter()
+        sim = Simulation(scene, values, device=device, model=model)
+        build_s = time.perf_counter() - t0
+        model = sim.model
+        sim.step_frame()  # compiles, warms up
+        steps, checks, inverted, hits, order = [], [], 0, 0, 0
+        for _ in range(frames):
+            m = sim.step_frame()
+            steps.append(m.step_ms)
+            inverted = max(inverted, m.inverted)
+            if check:
+                t1 = time.perf_counter()
+                hits += sim.count_intersections()
+                order += sim.count_order_violations()
+                checks.append((time.perf_counter() - t1) * 1e3)
+        sheets = sum(len(o.faces) for o in sim.model.objects if o.faces is not None)
+        rows.append({
+            "scene": name, "overrides": overrides, "device": str(sim.device), "frames": frames, "solver": values["solver"],
+            "particles": sim.model.num_particles, "sheet_triangles": sheets, "air_tets": sim.model.air.count,
+            "air_colors": sim.model.air.num_colors, "substeps": values["substeps"], "iterations": values["iterations"],
+            "air_passes": values["air_passes"], "build_s": round(build_s, 3),
+            "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
+            "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
+            "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
+        })
+        r = rows[-1]
+        print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
+              f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}", flush=True)
+    return rows
+
+
+def parse_variants(text: str) -> list[dict]:
+    """'gs,jacobi:4x4' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4}]"""
+    out = []
+    for item in text.split(","):
+        solver, _, steps = item.partition(":")
+        v = {"solver": solver}
+        if steps:
+            sub, it = steps.split("x")
+            v.update(substeps=int(sub), iterations=int(it))
+        out.append(v)
+    return out
 
 
 def main() -> None:
@@ -62,18 +83,21 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--catwalk", action="store_true", help="the large size (layers_drop_3d, ~100k triangles, ~300k tets)")
     ap.add_argument("--scenes", default="layers_drop_3d,layers_squeeze_3d,cloth_on_moving_body_3d")
+    ap.add_argument("--variants", default="gs", help="solver[:SUBSTEPSxITERATIONS],... each on the same built scene")
     ap.add_argument("--no-check", action="store_true", help="skip the per-frame intersection and layer checks")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_3d.json"))
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
     names = list(CATWALK) if args.catwalk else args.scenes.split(",")
-    rows = [bench(n, CATWALK.get(n, {}) if args.catwalk else {}, args.frames, args.device, not args.no_check) for n in names]
-    head = f"{'scene':26} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
+    variants = parse_variants(args.variants)
+    rows = [r for n in names for r in bench(n, CATWALK.get(n, {}) if args.catwalk else {}, variants, args.frames, args.device, not args.no_check)]
+    head = f"{'scene':26} {'solver':14} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
     print(head)
     for r in rows:
         chk = "-" if r["check_ms_per_frame"] is None else f"{r['check_ms_per_frame']:.1f}"
-        print(f"{r['scene']:26} {r['particles']:9d} {r['sheet_triangles']:9d} {r['air_tets']:8d} {r['ms_per_frame']:9.1f} {chk:>9} "
+        setting = f"{r['solver']} {r['substeps']}x{r['iterations']}"
+        print(f"{r['scene']:26} {setting:14} {r['particles']:9d} {r['sheet_triangles']:9d} {r['air_tets']:8d} {r['ms_per_frame']:9.1f} {chk:>9} "
               f"{r['max_inverted']:4d} {str(r['intersections']):>6} {str(r['order_violations']):>6}")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
