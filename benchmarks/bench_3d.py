@@ -1,5 +1,6 @@
 """Milliseconds per frame of the 3D scenes (solve + metrics + the independent intersection and layer
-checks, reported separately), at their default size or at a "catwalk" size.
+checks, reported separately), at their default size or at a "catwalk" size. The checks stop at the first
+frame with an intersecting pair or a vertex out of layer order (the setting is not robust; the row says when).
 
     python benchmarks/bench_3d.py                       # every 3D scene at its defaults, on the CPU
     python benchmarks/bench_3d.py --catwalk --device cuda:0 --variants gs,jacobi,jacobi:4x4
@@ -7,6 +8,8 @@ checks, reported separately), at their default size or at a "catwalk" size.
 
 --catwalk: the paper's largest 3D example had about 110k cloth triangles and 320k air tets; here
 layers_drop_3d with 28 layers of 44 x 44 (about 104k sheet triangles, 311k tets) stands in for it.
+--dancer: the paper's CPU example (47k cloth triangles, 165k air tets, 2 frames/s on one thread): 13 layers
+of 45 x 45.
 Prints a table and writes benchmarks/results/bench_3d.json.
 """
 
@@ -22,6 +25,7 @@ import numpy as np
 import warp as wp
 
 CATWALK = {"layers_drop_3d": {"layers": 28, "resolution": 44}}
+DANCER = {"layers_drop_3d": {"layers": 13, "resolution": 45}}  # the paper's CPU example: ~47k cloth triangles, ~165k tets
 
 
 def bench(name: str, overrides: dict, variants: list[dict], frames: int, device: str, check: bool) -> list[dict]:
@@ -38,16 +42,18 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         build_s = time.perf_counter() - t0
         model = sim.model
         sim.step_frame()  # compiles, warms up
-        steps, checks, inverted, hits, order = [], [], 0, 0, 0
+        steps, checks, inverted, hits, order, first_bad = [], [], 0, 0, 0, None
         for _ in range(frames):
             m = sim.step_frame()
             steps.append(m.step_ms)
             inverted = max(inverted, m.inverted)
-            if check:
+            if check and first_bad is None:  # a tangled state makes the check slow, and one bad frame decides
                 t1 = time.perf_counter()
                 hits += sim.count_intersections()
                 order += sim.count_order_violations()
                 checks.append((time.perf_counter() - t1) * 1e3)
+                if hits or order:
+                    first_bad = sim.frame
         sheets = sum(len(o.faces) for o in sim.model.objects if o.faces is not None)
         rows.append({
             "scene": name, "overrides": overrides, "device": str(sim.device), "frames": frames, "solver": values["solver"],
@@ -57,6 +63,7 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
             "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
+            "first_bad_frame": first_bad,  # the check stops there: intersections and order count that frame and before
         })
         r = rows[-1]
         print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
@@ -83,15 +90,17 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--catwalk", action="store_true", help="the large size (layers_drop_3d, ~100k triangles, ~300k tets)")
     ap.add_argument("--scenes", default="layers_drop_3d,layers_squeeze_3d,cloth_on_moving_body_3d")
+    ap.add_argument("--dancer", action="store_true", help="the paper's CPU size (layers_drop_3d, ~47k triangles)")
     ap.add_argument("--variants", default="gs", help="solver[:SUBSTEPSxITERATIONS],... each on the same built scene")
     ap.add_argument("--no-check", action="store_true", help="skip the per-frame intersection and layer checks")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_3d.json"))
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    names = list(CATWALK) if args.catwalk else args.scenes.split(",")
+    preset = CATWALK if args.catwalk else DANCER if args.dancer else {}
+    names = list(preset) or args.scenes.split(",")
     variants = parse_variants(args.variants)
-    rows = [r for n in names for r in bench(n, CATWALK.get(n, {}) if args.catwalk else {}, variants, args.frames, args.device, not args.no_check)]
+    rows = [r for n in names for r in bench(n, preset.get(n, {}), variants, args.frames, args.device, not args.no_check)]
     head = f"{'scene':26} {'solver':14} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
     print(head)
     for r in rows:
@@ -101,14 +110,14 @@ def main() -> None:
               f"{r['max_inverted']:4d} {str(r['intersections']):>6} {str(r['order_violations']):>6}")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
-              "warp": wp.config.version, "catwalk": args.catwalk, "rows": rows}
+              "warp": wp.config.version, "catwalk": args.catwalk, "dancer": args.dancer, "rows": rows}
     if os.path.exists(args.out):
         with open(args.out) as f:
             old = json.load(f)
         runs = old.get("runs", []) if isinstance(old, dict) else []
     else:
         runs = []
-    runs = [r for r in runs if not (r["catwalk"] == args.catwalk and r["rows"] and r["rows"][0]["device"] == rows[0]["device"])]
+    runs = [r for r in runs if not (r["catwalk"] == args.catwalk and r.get("dancer", False) == args.dancer and r["rows"] and r["rows"][0]["device"] == rows[0]["device"])]
     runs.append(result)
     with open(args.out, "w") as f:
         json.dump({"runs": runs}, f, indent=1)
