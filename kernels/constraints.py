@@ -111,6 +111,8 @@ def solve_air_triangles(
         p1 = x[i]
         p2 = x[j]
         p3 = x[l]
+        if air_triangle_c(p1, p2, p3) >= c_min[e]:
+            continue  # most air triangles are satisfied: skip their masses' loads
         w1 = inv_mass[i]
         w2 = inv_mass[j]
         w3 = inv_mass[l]

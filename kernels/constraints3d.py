@@ -135,6 +135,8 @@ def solve_air_tets(
         p2 = x[i2]
         p3 = x[i3]
         p4 = x[i4]
+        if det3(p2 - p1, p3 - p1, p4 - p1) >= c_min[e]:
+            continue  # most air tets are satisfied: skip their masses' loads
         w1 = inv_mass[i1]
         w2 = inv_mass[i2]
         w3 = inv_mass[i3]
