@@ -662,7 +662,7 @@ KNOWN_FAILURES: dict[str, str] = {
                 "it sideways a little every projection",
     "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
-                            "1 inverted tet, no intersection; 32 substeps or 32 iterations do not fix it",
+                            "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it",
     "3d_impact_50": "5.2 gaps (0.10 m) per substep: the sheets tunnel into the sphere and through each other; passes at 16 substeps",
     "3d_impact_100": "10.4 gaps (0.21 m) per substep: the sheets tunnel into the sphere and through each other; passes at 32 substeps or 24 x 16 iterations",
 }
@@ -674,6 +674,7 @@ PASSING_SETTINGS: dict[str, dict] = {
     "mass_ratio_1000_heavy_top": {"contact_mass_ratio": 10.0},
     "3d_impact_50": {"substeps": 16},
     "3d_impact_100": {"substeps": 32},
+    "3d_total_compression": {"min_area_fraction": 1e-4},
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {
