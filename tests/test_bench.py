@@ -185,3 +185,21 @@ def test_count_launches_counts_and_restores():
         for _ in range(3):
             wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device="cpu")
     assert counter.count == 3 and wp.launch is launch
+
+
+def test_cuda_check_cpu_reference_is_current():
+    """benchmarks/results/cuda_check_cpu.npz is what the GPU machine compares CUDA against (its Warp cannot
+    run CPU kernels): it must be what the current code computes, or regenerate it with
+    `python benchmarks/cuda_check.py --write-cpu-reference`."""
+    import importlib.util
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("cuda_check", os.path.join(root, "benchmarks", "cuda_check.py"))
+    cc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cc)
+    with np.load(os.path.join(cc.RESULTS, "cuda_check_cpu.npz")) as f:
+        stored, metrics = f["box_rotate_2d/gs"], json.loads(str(f["metrics"]))["box_rotate_2d/gs"]
+    x, m = cc.run(BUILTIN["box_rotate_2d"], {"solver": "gs"}, metrics["frames"], "cpu")
+    assert np.array_equal(x, stored), "the CPU reference is stale: regenerate it"
+    assert m["flips"] == metrics["flips"]
