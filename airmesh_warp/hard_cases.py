@@ -155,12 +155,15 @@ def _object(sim: Simulation, name: str):
 # -- the cases ---------------------------------------------------------------------------------------
 
 
+RECOVERY_FRAMES = 300  # frames after the release before the shapes are judged
+
+
 def case_total_compression(device, size="quick") -> list[dict]:
     """Strips pressed until the gaps total 1e-4 of their rest height, held, released.
 
     Must hold: zero intersections by the independent check in every frame, the layer order kept in the
-    middle column while pressed, and after the release every strip particle back within 5 % of one gap
-    of its rest position (the shapes recover), no inverted air triangle at the end.
+    middle column while pressed, and RECOVERY_FRAMES after the release every strip particle back within
+    5 % of one gap of its rest position (the shapes recover), no inverted air triangle at the end.
     """
     hold = 1000 if size == "full" else 40
     fps = 60.0
@@ -170,14 +173,20 @@ def case_total_compression(device, size="quick") -> list[dict]:
     # wait + press + hold + release + settle, in frames
     rest_gaps = (values["layers"] + 1) * values["gap"]
     # wait + press + (up to 30 frames of approach) + hold + release + settle
+    # (the strips need about 200 frames after the release to come back within 5 % of a gap: damping 2/s)
     frames = int(fps * (values["wait_time"] + rest_gaps / values["press_speed"] + values["hold_time"]
-                        + rest_gaps / values["release_speed"])) + 60 + 90
+                        + rest_gaps / values["release_speed"])) + 60 + RECOVERY_FRAMES
     order_bad = []
+    recovered_at = []
 
     def check_order(sim):
         x = sim.positions()
         ys = [x[i, 1] for pair in sim.piston_pairs for i in pair]
         order_bad.append(bool(np.any(np.diff(ys) < 0.0)))
+        if sim.frame_hooks[0].phase == "done" and not recovered_at:
+            strips = np.concatenate([ob.indices for ob in sim.model.objects])
+            if np.abs(x[strips, :2] - sim.model.rest_positions[strips, :2]).max() < 0.05 * values["gap"]:
+                recovered_at.append(sim.frame)
 
     def setup(sim):
         # the piston (a frame hook of the builder) knows the middle column; we read the same particles
@@ -192,9 +201,10 @@ def case_total_compression(device, size="quick") -> list[dict]:
     row["min_gap_ratio"] = ratio
     reached = ratio <= o["compress_ratio"] * 1.0001
     ok = reached and row["intersections"] == 0 and not any(order_bad) and recovered and row["final_inverted"] == 0
-    return [_finish(row, ok, f"min gaps {ratio:.2e} of rest (target {o['compress_ratio']:g}, stalled "
+    return [_finish(row, ok, f"min gaps {ratio:.4e} of rest (target {o['compress_ratio']:g}, stalled "
                              f"{getattr(piston, 'stalled', False)}), phase {piston.phase}, order flips {sum(order_bad)}, "
-                             f"shape error after release {err / values['gap']:.3f} gap")]
+                             f"shape error at the end {err / values['gap']:.3f} gap (within 5 % from frame "
+                             f"{recovered_at[0] if recovered_at else 'never'})")]
 
 
 def _shot(device, speed, overrides, frames, case):
@@ -534,7 +544,7 @@ def case_3d_total_compression(device, size="quick") -> list[dict]:
     clean = _frames_clean(sim)
     ok = reached and bool(clean.all())
     bad = np.nonzero(~clean)[0]
-    return [_finish(row, ok, f"{values['layers']} sheets at resolution {values['resolution']}: min gaps {ratio:.2e} of rest "
+    return [_finish(row, ok, f"{values['layers']} sheets at resolution {values['resolution']}: min gaps {ratio:.4e} of rest "
                              f"(target {o['compress_ratio']:g}), phase {report['phase']}, recovered {report['recovered']:.2f}, frames with inversions/"
                              f"intersections/order violations {len(bad)}" + (f" ({bad[0]} to {bad[-1]})" if len(bad) else "")
                              + f", max order violations {max(m.order_violations for m in sim.history)}")]
@@ -650,7 +660,8 @@ def case_3d_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> l
 # Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured;
 # docs/LIMITS.md has the settings where they pass. The tests run them as non-strict xfails.
 KNOWN_FAILURES: dict[str, str] = {
-    "total_compression": "the gaps stall near 4e-4 of rest: the strips thin instead (any min_area_fraction)",
+    "total_compression": "the gaps stall near 4e-4 of rest: the strips thin instead (any min_area_fraction); 40 substeps "
+                         "reach 1.004e-4, 64 reach 9.99e-5 but the shapes then take over 900 frames to recover",
     "impact_shot_100": "0.21 m per substep (2 box sizes): the bullet and the target leave through the wall; 16 substeps pass",
     "impact_pile_100": "1.7 m per frame: bodies leave through the floor; more substeps needed",
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
