@@ -19,9 +19,9 @@ from .errors import InputError
 # A particle used by more constraints than this contributes no clique to the edge list handed to Warp
 # (its clique alone would be valence*(valence-1)/2 edges); its constraints are made distinct afterwards
 # by the incremental greedy recolor instead. A clique of v constraints needs v colors either way.
+DEFAULT_MAX_VALENCE = 64
 # Balancing evens the colors' sizes, not their number (the number of gs launches); it is not worth minutes.
 BALANCE_LIMIT = 300_000
-DEFAULT_MAX_VALENCE = 64
 
 
 def _check_elements(elements, num_particles) -> np.ndarray:

@@ -184,17 +184,18 @@ def case_total_compression(device, size="quick") -> list[dict]:
         ys = [x[i, 1] for pair in sim.piston_pairs for i in pair]
         order_bad.append(bool(np.any(np.diff(ys) < 0.0)))
         if sim.frame_hooks[0].phase == "done" and not recovered_at:
-            strips = np.concatenate([ob.indices for ob in sim.model.objects])
-            if np.abs(x[strips, :2] - sim.model.rest_positions[strips, :2]).max() < 0.05 * values["gap"]:
+            s = sim.strip_particles
+            if np.abs(x[s, :2] - sim.model.rest_positions[s, :2]).max() < 0.05 * values["gap"]:
                 recovered_at.append(sim.frame)
 
     def setup(sim):
         # the piston (a frame hook of the builder) knows the middle column; we read the same particles
         sim.piston_pairs = sim.frame_hooks[0].layers
+        sim.strip_particles = np.concatenate([ob.indices for ob in sim.model.objects])
 
     sim, row, _ = simulate("squeeze_2d", o, device, frames, "total_compression", setup, check_order)
     piston = sim.frame_hooks[0]
-    strips = np.concatenate([ob.indices for ob in sim.model.objects])
+    strips = sim.strip_particles
     err = np.abs(sim.positions()[strips, :2] - sim.model.rest_positions[strips, :2]).max()
     recovered = err < 0.05 * values["gap"]
     ratio = piston.min_gaps / piston.rest_gaps

@@ -44,7 +44,7 @@ def limit_mass_ratio(w: float, w_heaviest: float, ratio: float):
 
 @wp.func
 def heaviest(w1: float, w2: float, w3: float, w4: float):
-    """The smallest positive inverse mass of up to four (pass 0 for unused slots), or 0 if none moves."""
+    """The smallest positive inverse mass of up to four (pass 0 for unused slots); 1e30 if none moves."""
     h = float(1.0e30)
     if w1 > 0.0:
         h = wp.min(h, w1)
