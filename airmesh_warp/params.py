@@ -71,7 +71,7 @@ SOLVER_PARAMS = (
     Param("air_passes", 4, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000),
     Param("air_friction", 0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0),
     Param("contact_mass_ratio", 0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0),
-    Param("relaxation", 1.0, "", "Jacobi over-relaxation factor", low=0.01, high=2.0),
+    Param("relaxation", 1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop)", low=0.01, high=2.0),
     Param("gravity", -9.81, "m/s^2", "gravity along y"),
     Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),
     Param("min_area_fraction", 1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5),
