@@ -64,22 +64,29 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
             "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
             "first_bad_frame": first_bad,  # the check stops there: intersections and order count that frame and before
+            "air_active_set": values["air_active_set"],
+            "active": sim.solver.active.summary() if sim.solver.active is not None else None,
         })
         r = rows[-1]
         print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
-              f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}", flush=True)
+              f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}, "
+              f"first bad frame {first_bad}, active set {r['active']}", flush=True)
     return rows
 
 
 def parse_variants(text: str) -> list[dict]:
-    """'gs,jacobi:4x4' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4}]"""
+    """'gs,jacobi:4x4,gs:8x4:off' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4},
+    {"solver": "gs", "substeps": 8, "iterations": 4, "air_active_set": "off"}] (the third field: air_active_set)"""
     out = []
     for item in text.split(","):
-        solver, _, steps = item.partition(":")
+        solver, _, rest = item.partition(":")
+        steps, _, active = rest.partition(":")
         v = {"solver": solver}
         if steps:
             sub, it = steps.split("x")
             v.update(substeps=int(sub), iterations=int(it))
+        if active:
+            v["air_active_set"] = active
         out.append(v)
     return out
 
@@ -92,6 +99,7 @@ def main() -> None:
     ap.add_argument("--scenes", default="layers_drop_3d,layers_squeeze_3d,cloth_on_moving_body_3d")
     ap.add_argument("--dancer", action="store_true", help="the paper's CPU size (layers_drop_3d, ~47k triangles)")
     ap.add_argument("--variants", default="gs", help="solver[:SUBSTEPSxITERATIONS],... each on the same built scene")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a scene or solver parameter for every variant")
     ap.add_argument("--no-check", action="store_true", help="skip the per-frame intersection and layer checks")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_3d.json"))
     args = ap.parse_args()
@@ -100,7 +108,8 @@ def main() -> None:
     preset = CATWALK if args.catwalk else DANCER if args.dancer else {}
     names = list(preset) or args.scenes.split(",")
     variants = parse_variants(args.variants)
-    rows = [r for n in names for r in bench(n, preset.get(n, {}), variants, args.frames, args.device, not args.no_check)]
+    extra = dict(item.split("=", 1) for item in args.set)
+    rows = [r for n in names for r in bench(n, {**preset.get(n, {}), **extra}, variants, args.frames, args.device, not args.no_check)]
     head = f"{'scene':26} {'solver':14} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
     print(head)
     for r in rows:

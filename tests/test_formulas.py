@@ -127,3 +127,48 @@ def test_air_step_solves_the_quadratic_exactly(device):
     assert np.all(s[~active] == 0.0)
     # restored to c_min wherever the quadratic has a root (it always has one when the linear term dominates)
     np.testing.assert_allclose(c1[active], c_min[active], rtol=2e-3, atol=2e-5)
+
+
+@wp.kernel
+def eval_reach_bounds(p: wp.array(dtype=wp.vec3), d: float, out: wp.array(dtype=wp.float32)):
+    t = wp.tid()
+    out[2 * t] = g.air_triangle_reach_bound(p[4 * t], p[4 * t + 1], p[4 * t + 2], d)
+    out[2 * t + 1] = g.air_tet_reach_bound(p[4 * t], p[4 * t + 1], p[4 * t + 2], p[4 * t + 3], d)
+
+
+def c3d(p):
+    return np.einsum("...i,...i", np.cross(p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :]), p[..., 3, :] - p[..., 0, :])
+
+
+@pytest.mark.parametrize("d", [1e-3, 0.05, 0.5])
+def test_reach_bounds_hold_for_every_move_within_reach(device, d):
+    """|C(p + delta) - C(p)| <= bound whenever every |delta_i| <= d (the active set's guarantee), and the bound
+    is not loose: moving each vertex by d along its own gradient of C comes within a factor 2 of its linear part."""
+    rng = np.random.default_rng(7)
+    n = 200
+    p = rng.uniform(-1, 1, size=(n, 4, 3))
+    p2 = p.copy()
+    p2[..., 2] = 0.0
+    bounds = np.zeros(2 * n, dtype=np.float32)
+    for pts, col in ((p2, 0), (p, 1)):
+        out = wp.zeros(2 * n, dtype=wp.float32, device=device)
+        wp.launch(eval_reach_bounds, dim=n, inputs=[wp.array(pts.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=device), d],
+                  outputs=[out], device=device)
+        bounds[col::2] = out.numpy()[col::2]
+    tri_bound, tet_bound = bounds[0::2].astype(np.float64), bounds[1::2].astype(np.float64)
+    for _ in range(50):
+        delta = rng.normal(size=(n, 4, 3))
+        delta *= d * rng.uniform(0, 1, size=(n, 4, 1)) / np.linalg.norm(delta, axis=2, keepdims=True)
+        d2 = delta.copy()
+        d2[..., 2] = 0.0
+        tri_change = np.abs(c2d(*(p2 + d2)[:, :3].transpose(1, 0, 2)) - c2d(*p2[:, :3].transpose(1, 0, 2)))
+        assert np.all(tri_change <= tri_bound * (1 + 1e-5) + 1e-7)
+        assert np.all(np.abs(c3d(p + delta) - c3d(p)) <= tet_bound * (1 + 1e-5) + 1e-7)
+    # the worst first-order move: each vertex by d along its gradient of C
+    e1, e2, e3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    grads = np.stack([-(np.cross(e2, e3) + np.cross(e3, e1) + np.cross(e1, e2)), np.cross(e2, e3), np.cross(e3, e1), np.cross(e1, e2)], axis=1)
+    unit = grads / np.linalg.norm(grads, axis=2, keepdims=True)
+    gain = c3d(p + d * unit) - c3d(p)
+    linear = 2 * d * (np.linalg.norm(np.cross(e2, e3), axis=1) + np.linalg.norm(np.cross(e3, e1), axis=1) + np.linalg.norm(np.cross(e1, e2), axis=1))
+    if d <= 1e-3:
+        assert np.median(gain / linear) > 0.5

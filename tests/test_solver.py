@@ -119,3 +119,96 @@ def test_jacobi_converges():
     reference = one_substep(sim, mode="serial", iterations=256)
     errors = [np.abs(one_substep(sim, mode="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
     assert errors[2] < errors[1] < errors[0], errors
+
+
+ACTIVE_SET_CASES = {
+    "pile_2d": {"frames": 30},
+    "stack_compress_2d": {"layers": 3, "segments": 12, "press_speed": 0.3, "frames": 20},
+    "layers_drop_3d": {"layers": 3, "resolution": 10, "frames": 30},
+}
+
+
+def air_c(model, x):
+    """C of every air element in float64 (x: positions)."""
+    t = model.air.elements
+    if model.dimension == 3:
+        e1, e2, e3 = x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]], x[t[:, 3]] - x[t[:, 0]]
+        return np.einsum("ij,ij->i", np.cross(e1, e2), e3)
+    e1, e2 = x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]]
+    return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+
+@pytest.mark.parametrize("name", sorted(ACTIVE_SET_CASES))
+def test_air_active_set_leaves_out_only_elements_that_stay_satisfied(monkeypatch, name):
+    """The active set's guarantee, checked after every substep: where no particle moved further than its reach,
+    every element left out of the sweeps still has C >= c_min; elements are really left out; and the run ends
+    close to the one that sweeps every element."""
+    from airmesh_warp.active_air import ActiveAir
+
+    checked = {"substeps": 0, "left_out": 0}
+    finish = ActiveAir.finish
+
+    def checking_finish(self, x):
+        reach = self.reach.numpy().copy()
+        finish(self, x)
+        moved = np.linalg.norm(x.numpy() - self.x_ref.numpy(), axis=1)
+        assert bool(self.overflow.numpy()[0]) == bool(np.any(moved > reach))
+        if not self.overflow.numpy()[0]:
+            left_out = self.flags.numpy() == 0
+            c = air_c(self.model, x.numpy().astype(np.float64))[left_out]
+            c_min = self.model.air.c_min.numpy()[left_out].astype(np.float64)
+            assert np.all(c >= c_min - 1e-6 * np.abs(c_min)), f"{np.sum(c < c_min)} elements left out but violated"
+            checked["substeps"] += 1
+            checked["left_out"] += int(left_out.sum())
+
+    monkeypatch.setattr(ActiveAir, "finish", checking_finish)
+    scene = load_scene(name)
+    overrides = {k: v for k, v in ACTIVE_SET_CASES[name].items() if k != "frames"}
+    ends = {}
+    for choice in ("on", "off"):
+        sim = Simulation(scene, scene.resolve({**overrides, "air_active_set": choice}), device="cpu")
+        sim.solver.settings.use_graph = False  # the check runs in Python after every substep
+        frames = [sim.step_frame() for _ in range(ACTIVE_SET_CASES[name]["frames"])]
+        assert all(m.intersections == 0 and m.inverted == 0 for m in frames), name
+        ends[choice] = sim.positions()
+        if choice == "on":
+            summary = sim.solver.active.summary()
+            assert summary["substeps"] == sim.substeps * len(frames)
+            assert summary["active_fraction"] < 0.9
+            assert checked["substeps"] >= summary["substeps"] - summary["overflows"]
+            assert checked["left_out"] > 0
+    p = sim.model.rest_positions
+    size = np.max(p.max(axis=0) - p.min(axis=0))
+    assert np.abs(ends["on"] - ends["off"]).max() < 0.02 * size
+
+
+def test_air_active_set_with_every_element_active_is_the_full_sweep(monkeypatch):
+    """A reach so large that every element is active and no substep overflows: bit-identical to the full sweep."""
+    import airmesh_warp.active_air as active_air
+
+    monkeypatch.setattr(active_air, "FLOOR_FRACTION", 10.0)
+    scene = load_scene("stack_compress_2d")
+    ends = []
+    for choice in ("on", "off"):
+        sim = Simulation(scene, scene.resolve({"layers": 3, "segments": 12, "air_active_set": choice}), device="cpu")
+        for _ in range(5):
+            sim.step_frame()
+        ends.append(sim.positions())
+        if choice == "on":
+            assert sim.solver.active.summary() == {"substeps": 5 * sim.substeps, "overflows": 0, "active_fraction": 1.0}
+    assert np.array_equal(ends[0], ends[1])
+
+
+@pytest.mark.parametrize("mode", ["gs", "jacobi", "serial"])
+def test_air_active_set_runs_every_solver_mode(device, mode):
+    """Every mode's active-set launches (per color for gs on CUDA) keep the run collision-free and close to the
+    full sweep."""
+    scene = load_scene("stack_compress_2d")
+    ends = []
+    for choice in ("on", "off"):
+        sim = Simulation(scene, scene.resolve({"layers": 3, "segments": 12, "press_speed": 0.3, "solver": mode, "air_active_set": choice}),
+                         device=device)
+        frames = [sim.step_frame() for _ in range(12)]
+        assert all(m.intersections == 0 and m.inverted == 0 for m in frames)
+        ends.append(sim.positions())
+    assert np.abs(ends[0] - ends[1]).max() < 1e-2
