@@ -61,8 +61,6 @@ class Param:
         return value
 
 
-ACTIVE_SET_CHOICES = ("auto", "on", "off")  # air_active_set (see active_air.py)
-
 # Shared by every scene; a scene may change a default (e.g. its number of frames).
 SOLVER_PARAMS = (
     Param("frames", 120, "frames", "frames to simulate after frame 0", low=0),
@@ -73,7 +71,6 @@ SOLVER_PARAMS = (
     Param("air_passes", 4, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000),
     Param("air_friction", 0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0),
     Param("contact_mass_ratio", 0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0),
-    Param("air_active_set", "auto", "", "sweep only the air elements that could become violated in a substep (exact where no vertex moves further than the substep's bound, else one repair sweep): auto = on for the CPU, off on CUDA", choices=ACTIVE_SET_CHOICES),
     Param("relaxation", 1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop)", low=0.01, high=2.0),
     Param("gravity", -9.81, "m/s^2", "gravity along y"),
     Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),

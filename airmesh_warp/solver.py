@@ -10,9 +10,6 @@ One substep, as in Mueller's Ten Minute Physics:
     repeat air_passes times:                     # the air constraints alone
         project air elements
     v = (x - x_prev) / dt                        # update_velocities
-
-With the air active set (active_air.py) the air sweeps walk only the elements that could become violated
-in the substep, chosen after the prediction, plus one repair sweep over all where that choice fell short.
     pull velocities together in pressed air      # damp_air_*_contacts (air_friction > 0)
 """
 
@@ -23,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .active_air import ACTIVE_SET_CHOICES, ActiveAir, active_set_enabled
 from .builder import rotation_quaternion
 from .errors import InputError
 from .kernels import constraints as ck
@@ -51,13 +47,10 @@ class SolverSettings:
     air_passes: int = 1
     air_friction: float = 0.0  # velocity pull per substep between the vertices of pressed air elements
     contact_mass_ratio: float = 0.0  # > 0: air constraints see no vertex more than this many times lighter than another
-    air_active_set: str = "auto"  # on | off | auto (on for the CPU): sweep only the air elements that could be violated
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
             raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
-        if self.air_active_set not in ACTIVE_SET_CHOICES:
-            raise InputError(f"air_active_set '{self.air_active_set}' is unknown; choose one of {', '.join(ACTIVE_SET_CHOICES)}")
 
 
 class Solver:
@@ -74,8 +67,6 @@ class Solver:
         self._graphs: dict = {}
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
-        self._no_limit = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.active = ActiveAir(model, settings.mode) if active_set_enabled(settings.air_active_set, dev) else None
         self._uses: dict = {}
         # Capturing costs more than launching (on the CPU, Warp's graph capture records each launch at some
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
@@ -95,8 +86,6 @@ class Solver:
         """
         if self.model.device.is_cuda and self.settings.mode == "gs":
             self.invalidate_graphs()
-            if self.active is not None:
-                self.active.regions_changed()
 
     # -- kinematics ------------------------------------------------------------------------------
 
@@ -120,17 +109,15 @@ class Solver:
 
     # -- constraint projection -------------------------------------------------------------------
 
-    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x, limited: bool = False) -> None:
-        """Launches one constraint kernel in the current mode (see kernels/constraints.py) over all its
-        constraints; ``limited``: the kernel takes limit arguments (the air kernels)."""
+    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x) -> None:
+        """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
         dev = self.model.device
         outs = [x, self._delta, self._count]
-        limit = [self._no_limit, -1] if limited else []
         def head_args(offset, serial, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
             order = cs.natural if serial else cs.order
-            return [order, offset, serial, acc, *limit, cs.elements_wp, *data]
+            return [order, offset, serial, acc, cs.elements_wp, *data]
 
         tail = [lambdas] if lambdas is not None else []
         mode = self.settings.mode
@@ -147,22 +134,6 @@ class Solver:
             wp.launch(kernel, dim=cs.count, inputs=head_args(0, 0, 1) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
         else:
             wp.launch(kernel, dim=1, inputs=head_args(0, cs.count, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
-
-    def _project_air(self, x, repair: bool = False) -> None:
-        """One sweep of the air constraints: over all of them, or over the active set (``repair``: over all
-        of them where the active set fell short this substep, else none), then the Jacobi update."""
-        m = self.model
-        data = [m.air.c_min, self.settings.contact_mass_ratio]
-        if self.active is None:
-            self._project(self._air_kernel, m.air, data, None, x, limited=True)
-        else:
-            acc = 1 if self.settings.mode == "jacobi" else 0
-            for order, limit, slot, offset, dim, serial in self.active.launches(repair):
-                wp.launch(
-                    self._air_kernel, dim=dim, inputs=[order, offset, serial, acc, limit, slot, m.air.elements_wp, *data, m.inv_mass],
-                    outputs=[x, self._delta, self._count], device=m.device,
-                )
-        self._apply_jacobi(x)
 
     def _apply_jacobi(self, x) -> None:
         if self.settings.mode == "jacobi":
@@ -182,7 +153,8 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project_air(x)
+        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x)
+        self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -202,17 +174,13 @@ class Solver:
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
-        if self.active is not None:
-            self.active.select(state.x)
         for _ in range(s.iterations):
             self._iterate(state.x, dt)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project_air(state.x)
-        if self.active is not None:
-            self.active.finish(state.x)
-            self._project_air(state.x, repair=True)
+            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x)
+            self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0:
             damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
@@ -226,9 +194,6 @@ class Solver:
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
         """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""
         dev = self.model.device
-        if self.active is not None and self.active.mode != self.settings.mode:  # the mode was switched (benchmarks do)
-            self.active = ActiveAir(self.model, self.settings.mode)
-            self.invalidate_graphs()
         key = (id(state.x), dt, substeps, first)
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):

@@ -64,29 +64,23 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
             "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
             "first_bad_frame": first_bad,  # the check stops there: intersections and order count that frame and before
-            "air_active_set": values["air_active_set"],
-            "active": sim.solver.active.summary() if sim.solver.active is not None else None,
         })
         r = rows[-1]
         print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
               f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}, "
-              f"first bad frame {first_bad}, active set {r['active']}", flush=True)
+              f"first bad frame {first_bad}", flush=True)
     return rows
 
 
 def parse_variants(text: str) -> list[dict]:
-    """'gs,jacobi:4x4,gs:8x4:off' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4},
-    {"solver": "gs", "substeps": 8, "iterations": 4, "air_active_set": "off"}] (the third field: air_active_set)"""
+    """'gs,jacobi:4x4' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4}]"""
     out = []
     for item in text.split(","):
-        solver, _, rest = item.partition(":")
-        steps, _, active = rest.partition(":")
+        solver, _, steps = item.partition(":")
         v = {"solver": solver}
         if steps:
             sub, it = steps.split("x")
             v.update(substeps=int(sub), iterations=int(it))
-        if active:
-            v["air_active_set"] = active
         out.append(v)
     return out
 

@@ -8,9 +8,6 @@ Every kernel serves the three solver modes with one code path:
   ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas``.
 - ``serial``: launched with ``dim = 1`` and ``serial_count = n``: one thread walks every constraint in
   turn, the accuracy reference.
-
-The air kernels also take ``limit`` / ``limit_slot``: with ``limit_slot >= 0`` they walk only the first
-``limit[limit_slot]`` entries of ``order[offset:]`` (the air active set, airmesh_warp/active_air.py).
 """
 
 import warp as wp
@@ -33,18 +30,6 @@ def move_particle(
         wp.atomic_add(count, i, 1)
     else:
         x[i] = x[i] + d
-
-
-@wp.func
-def sweep_length(tid: int, serial_count: int, limit: wp.array(dtype=wp.int32), limit_slot: int):
-    """How many constraints thread tid walks: serial_count (dim = 1) or 1 (a thread per constraint), cut to
-    limit[limit_slot] when limit_slot >= 0."""
-    if limit_slot < 0:
-        return wp.max(serial_count, 1)
-    m = limit[limit_slot]
-    if serial_count > 0:
-        return wp.min(serial_count, m)
-    return wp.where(tid < m, 1, 0)
 
 
 @wp.func
@@ -105,8 +90,6 @@ def solve_air_triangles(
     offset: int,
     serial_count: int,
     accumulate: int,
-    limit: wp.array(dtype=wp.int32),
-    limit_slot: int,
     tris: wp.array(dtype=wp.vec3i),
     c_min: wp.array(dtype=wp.float32),
     mass_ratio: float,
@@ -118,7 +101,7 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
-    n = sweep_length(tid, serial_count, limit, limit_slot)
+    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[offset + tid + k]
         t = tris[e]

@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity, sweep_length
+from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -112,8 +112,6 @@ def solve_air_tets(
     offset: int,
     serial_count: int,
     accumulate: int,
-    limit: wp.array(dtype=wp.int32),
-    limit_slot: int,
     tets: wp.array(dtype=wp.vec4i),
     c_min: wp.array(dtype=wp.float32),
     mass_ratio: float,
@@ -125,7 +123,7 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
-    n = sweep_length(tid, serial_count, limit, limit_slot)
+    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[offset + tid + k]
         t = tets[e]

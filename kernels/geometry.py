@@ -83,32 +83,3 @@ def tet_quality(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3):
         return 0.0
     l_rms = wp.sqrt(s / 6.0)
     return TET_QUALITY_SCALE * volume / (l_rms * l_rms * l_rms)
-
-
-@wp.func
-def air_triangle_reach_bound(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, d: float):
-    """How much C = (p2-p1)x(p3-p1) can change when each vertex moves by at most d.
-
-    With e1 = p2-p1, e2 = p3-p1 and changes |a|, |b| <= 2d of them, C(e1+a, e2+b) - C = a x e2 + e1 x b + a x b,
-    so |dC| <= 2d(|e1| + |e2|) + 4d^2 (lengths in the xy plane).
-    """
-    e1 = p2 - p1
-    e2 = p3 - p1
-    l1 = wp.sqrt(e1[0] * e1[0] + e1[1] * e1[1])
-    l2 = wp.sqrt(e2[0] * e2[0] + e2[1] * e2[1])
-    return 2.0 * d * (l1 + l2) + 4.0 * d * d
-
-
-@wp.func
-def air_tet_reach_bound(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3, d: float):
-    """How much C = det[p2-p1, p3-p1, p4-p1] can change when each vertex moves by at most d.
-
-    det is linear in each edge e_k = p_{k+1}-p1, whose change a_k has |a_k| <= 2d: expanding, the terms with
-    one a_k are bounded by 2d |e_i x e_j|, those with two by 4d^2 |e_k| (Hadamard), the last by 8d^3.
-    """
-    e1 = p2 - p1
-    e2 = p3 - p1
-    e3 = p4 - p1
-    faces = wp.length(wp.cross(e2, e3)) + wp.length(wp.cross(e3, e1)) + wp.length(wp.cross(e1, e2))
-    edges = wp.length(e1) + wp.length(e2) + wp.length(e3)
-    return 2.0 * d * faces + 4.0 * d * d * edges + 8.0 * d * d * d

@@ -240,3 +240,22 @@ def test_trajectory_error_against_reference(tmp_path):
     by_solver = {(r["min_area_fraction"], r["solver"]): r["trajectory_error"] for r in rows}
     assert by_solver[(1e-3, "gs")] == 0.0 and by_solver[(1e-2, "gs")] == 0.0
     assert by_solver[(1e-3, "jacobi")] > 0.0
+
+
+def test_points_differing_in_a_solver_setting_never_share_a_batch():
+    """The merged solver applies one SolverSettings to every replica: each of its fields is part of the batch key."""
+    from dataclasses import fields
+
+    from airmesh_warp.simulation import solver_settings
+    from airmesh_warp.solver import SolverSettings
+
+    scene = BUILTIN["pile_2d"]
+    base = scene.resolve({})
+    changed = {"solver": "jacobi", "iterations": 5, "relaxation": 1.2, "gravity": -5.0, "damping": 0.1, "air_passes": 2,
+               "air_friction": 0.3, "contact_mass_ratio": 10.0}
+    settings_fields = {f.name for f in fields(SolverSettings)} - {"use_graph"}
+    assert settings_fields == {"mode" if k == "solver" else k for k in changed}, "a new solver setting needs a row here"
+    for key, value in changed.items():
+        other = {**base, key: value}
+        assert solver_settings(other) != solver_settings(base), key
+        assert batch_key(other) != batch_key(base), f"{key} is not in the batch key"
