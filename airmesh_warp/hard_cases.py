@@ -661,8 +661,9 @@ def case_3d_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> l
 # Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured;
 # docs/LIMITS.md has the settings where they pass. The tests run them as non-strict xfails.
 KNOWN_FAILURES: dict[str, str] = {
-    "total_compression": "the gaps stall near 4e-4 of rest: the strips thin instead (any min_area_fraction); 40 substeps "
-                         "reach 1.004e-4, 64 reach 9.99e-5 but the shapes then take over 900 frames to recover",
+    "total_compression": "the gaps stall near 4e-4 of rest at 8 x 4: the strips thin instead (any min_area_fraction); "
+                         "more substeps alone fall short (40: 1.004e-4) or leave the strips wobbling (56, 64); "
+                         "32 substeps x 8 iterations pass",
     "impact_shot_100": "0.21 m per substep (2 box sizes): the bullet and the target leave through the wall; 16 substeps pass",
     "impact_pile_100": "1.7 m per frame: bodies leave through the floor; more substeps needed",
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
@@ -682,6 +683,7 @@ KNOWN_FAILURES: dict[str, str] = {
 # The setting at which each known failure passes what it must hold (at "quick" size, measured; the tests
 # run each). Failures not listed here have no passing setting yet (docs/LIMITS.md says what was tried).
 PASSING_SETTINGS: dict[str, dict] = {
+    "total_compression": {"substeps": 32, "iterations": 8},
     "impact_shot_100": {"substeps": 16},
     "mass_ratio_1000_heavy_top": {"contact_mass_ratio": 10.0},
     "3d_impact_50": {"substeps": 16},
