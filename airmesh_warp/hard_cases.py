@@ -665,9 +665,11 @@ KNOWN_FAILURES: dict[str, str] = {
                          "more substeps alone fall short (40: 1.004e-4) or leave the strips wobbling (56, 64); "
                          "32 substeps x 8 iterations pass",
     "impact_shot_100": "0.21 m per substep (2 box sizes): the bullet and the target leave through the wall; 16 substeps pass",
-    "impact_pile_100": "1.7 m per frame: bodies leave through the floor; more substeps needed",
-    "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
-    "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s",
+    "impact_pile_100": "1.7 m per frame: bodies leave through the floor; 16 substeps pass here, 32 at full size",
+    "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s; without the extra "
+                            "air passes no setting measured repairs them (up to 16 x 4)",
+    "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s; 2 substeps x 4 "
+                            "iterations pass (here and at full size)",
     "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through; "
                                  "contact_mass_ratio 10 passes",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
@@ -685,6 +687,8 @@ KNOWN_FAILURES: dict[str, str] = {
 PASSING_SETTINGS: dict[str, dict] = {
     "total_compression": {"substeps": 32, "iterations": 8},
     "impact_shot_100": {"substeps": 16},
+    "impact_pile_100": {"substeps": 32},
+    "large_steps_passes_4": {"substeps": 2, "iterations": 4},
     "mass_ratio_1000_heavy_top": {"contact_mass_ratio": 10.0},
     "3d_impact_50": {"substeps": 16},
     "3d_impact_100": {"substeps": 32},
