@@ -336,11 +336,17 @@ BODY_GRID = SceneDef(
 SCALING_TARGETS = {"cpu": (1_000, 10_000, 100_000), "cpu_quick": (1_000, 10_000), "cuda": (1_000, 10_000, 100_000, 1_000_000), "cuda_quick": (1_000, 10_000, 100_000)}
 # serial is the reference the GPU solvers are measured against (issue #5: gs and jacobi on CUDA >= 100x it)
 SCALING_SOLVERS = {"cpu": ("gs", "serial"), "cuda": ("gs", "jacobi")}
+# 3D: sheets of layers_drop_3d at about 10k, 100k and 1M air tets (layers, resolution), falling apart (no contact yet)
+SHEETS_3D = "layers_drop_3d"
+SHEET_GRIDS = {10_000: (4, 22), 100_000: (10, 42), 1_000_000: (25, 83)}  # 6 (resolution-1)^2 layers tets
+SCALING_TARGETS_3D = {"cpu": (10_000, 100_000, 1_000_000), "cpu_quick": (10_000,), "cuda": (10_000, 100_000, 1_000_000),
+                      "cuda_quick": (10_000, 100_000)}
 AIR_TRIANGLES_PER_BODY = 21.5  # measured on the grid above (3/4 blobs of 24 segments): 22.5 at 100 bodies, 21.1 at 4000
 
 # Bytes each projection reads and writes (float32 = int32 = 4 B, vec3 = 12 B), counting an element's own data
 # and every particle it touches once per projection, i.e. as if no cache shared particles between elements:
 AIR_BYTES = 4 + 12 + 4 + 3 * 4 + 3 * 12  # order id, triangle, c_min, 3 inverse masses, 3 positions read
+AIR_TET_BYTES = 4 + 16 + 4 + 4 * 4 + 4 * 12  # the same for an air tetrahedron
 # (an air triangle writes only while violated, which few are: the writes are not counted)
 DISTANCE_BYTES = 4 + 8 + 4 + 4 + 2 * 4 + 2 * 4 + 2 * 12 * 2  # order, pair, rest, compliance, masses, lambda r+w, 2 positions r+w
 AREA_BYTES = 4 + 12 + 4 + 4 + 3 * 4 + 2 * 4 + 3 * 12 * 2  # order, triangle, rest, compliance, masses, lambda r+w, 3 positions r+w
@@ -362,7 +368,8 @@ def bytes_per_substep(model, iterations: int, air_passes: int) -> int:
     d = model.distances.count if model.distances is not None else 0
     a = model.areas.count if model.areas is not None else 0
     t = model.air.count
-    return iterations * (d * DISTANCE_BYTES + a * AREA_BYTES + t * AIR_BYTES) + air_passes * t * AIR_BYTES + model.num_particles * PARTICLE_BYTES
+    air = AIR_TET_BYTES if model.dimension == 3 else AIR_BYTES
+    return iterations * (d * DISTANCE_BYTES + a * AREA_BYTES + t * air) + air_passes * t * air + model.num_particles * PARTICLE_BYTES
 
 
 def copy_bandwidth(device: str, megabytes: int = 256) -> float:
@@ -428,17 +435,34 @@ def time_substeps(sim: Simulation, substeps: int, use_graph: bool, min_seconds: 
 
 
 def _run_scaling(device: str, quick: bool) -> list[dict]:
-    dev = wp.get_device(device)
-    kind = "cuda" if dev.is_cuda else "cpu"
+    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
     targets = SCALING_TARGETS[kind + ("_quick" if quick else "")]
+    scenes = []
+    for target in targets:
+        bodies = max(1, round(target / AIR_TRIANGLES_PER_BODY))
+        scenes.append((BODY_GRID, {"bodies": bodies}))
+    return _scaling_rows(device, scenes)
+
+
+def _run_scaling_3d(device: str, quick: bool) -> list[dict]:
+    from .scenes import BUILTIN
+
+    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
+    targets = SCALING_TARGETS_3D[kind + ("_quick" if quick else "")]
+    scene = BUILTIN[SHEETS_3D]
+    return _scaling_rows(device, [(scene, {"layers": SHEET_GRIDS[t][0], "resolution": SHEET_GRIDS[t][1], "check_intersections": False}) for t in targets])
+
+
+def _scaling_rows(device: str, scenes: list) -> list[dict]:
+    """One row per (scene, overrides) and solver of SCALING_SOLVERS, each scene built once."""
+    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
     measured_bw = copy_bandwidth(device)
     nominal = nominal_bandwidth(device)
     _log(f"scaling: copy bandwidth {measured_bw / 1e9:.1f} GB/s" + (f", nominal {nominal / 1e12:.2f} TB/s" if nominal else ""))
     rows = []
-    for target in targets:
-        bodies = max(1, round(target / AIR_TRIANGLES_PER_BODY))
+    for scene, overrides in scenes:
         t0 = time.perf_counter()
-        sim = Simulation(BODY_GRID, BODY_GRID.resolve({"bodies": bodies}), device=device)
+        sim = Simulation(scene, scene.resolve(overrides), device=device)
         build_s = time.perf_counter() - t0
         for solver in SCALING_SOLVERS[kind]:
             sim.solver.settings.mode = solver
@@ -454,7 +478,10 @@ def _scaling_row(sim: Simulation, build_s: float, measured_bw: float, nominal: f
     nbytes = bytes_per_substep(m, v["iterations"], v["air_passes"])
     achieved = nbytes / (ms * 1e-3)
     row = {
-        "bodies": v["bodies"],
+        "scene": sim.scene.name,
+        "bodies": v.get("bodies"),
+        "layers": v.get("layers"),
+        "resolution": v.get("resolution"),
         "air_elements": m.air.count,
         "particles": m.num_particles,
         "distances": m.distances.count if m.distances is not None else 0,
@@ -477,21 +504,28 @@ def _scaling_row(sim: Simulation, build_s: float, measured_bw: float, nominal: f
         "nominal_GBps": nominal / 1e9 if nominal else None,
         "share_of_nominal": achieved / nominal if nominal else None,
     }
-    _log(f"  {m.air.count} air triangles, {solver}: {ms:.3f} ms/substep, {row['ns_per_air_element']:.1f} ns per air element, "
+    _log(f"  {m.air.count} air {'tets' if m.dimension == 3 else 'triangles'}, {solver}: {ms:.3f} ms/substep, {row['ns_per_air_element']:.1f} ns per air element, "
          f"{row['achieved_GBps']:.2f} GB/s (build {build_s:.1f} s)")
     return row
 
 
-def _scaling_settings(quick: bool) -> dict:
+def _scaling_settings(quick: bool, dimension: int = 2) -> dict:
+    if dimension == 3:
+        from .scenes import BUILTIN
+
+        scene, targets = BUILTIN[SHEETS_3D], SCALING_TARGETS_3D
+    else:
+        scene, targets = BODY_GRID, SCALING_TARGETS
     return {
-        "scene": BODY_GRID.name,
-        "scene_parameters": {k: p.default for k, p in BODY_GRID.parameters().items() if k not in ("frames",)},
-        "targets": {k: list(v) for k, v in SCALING_TARGETS.items()},
+        "scene": scene.name,
+        "scene_parameters": {k: p.default for k, p in scene.parameters().items() if k not in ("frames",)},
+        "sheet_grids": {str(k): list(v) for k, v in SHEET_GRIDS.items()} if dimension == 3 else None,
+        "targets": {k: list(v) for k, v in targets.items()},
         "solvers": {k: list(v) for k, v in SCALING_SOLVERS.items()},
         "timing": "mean wall time of whole frames of `substeps` substeps stepped by Solver.advance (graph captured), "
         "divided by substeps; remeshing and metrics off",
         "bytes_model": {
-            "air_projection": AIR_BYTES, "distance_projection": DISTANCE_BYTES, "area_projection": AREA_BYTES,
+            "air_projection": AIR_TET_BYTES if dimension == 3 else AIR_BYTES, "distance_projection": DISTANCE_BYTES, "area_projection": AREA_BYTES,
             "per_particle": PARTICLE_BYTES,
             "formula": "iterations*(D*distance + A*area + T*air) + air_passes*T*air + N*per_particle",
             "note": "each element's data and every particle it touches counted once per projection (no cache reuse)",
@@ -648,6 +682,12 @@ SUITES = {
         _run_scaling,
         ("air_elements", "particles", "distances", "areas", "air_colors", "solver", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
         _scaling_settings, None, _plot_scaling,
+    ),
+    "scaling_3d": Suite(
+        "scaling_3d", "ms per substep against air tetrahedra (10k to 1M): falling sheets, cost per element, bytes per second",
+        _run_scaling_3d,
+        ("air_elements", "layers", "resolution", "particles", "distances", "air_colors", "solver", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
+        lambda quick: _scaling_settings(quick, dimension=3), None, None,
     ),
     "launch_overhead": Suite(
         "launch_overhead", "share of a frame spent launching kernels: captured graph against plain launches",

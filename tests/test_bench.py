@@ -57,7 +57,7 @@ def test_tiny_suite_writes_json_and_csv_with_every_field(tmp_path, capsys):
 def test_bench_list_names_the_suites(capsys):
     assert main(["bench", "--list"]) == 0
     names = [line.split("\t")[0] for line in capsys.readouterr().out.splitlines()]
-    for name in ("tiny", "pareto", "scaling", "launch_overhead"):
+    for name in ("tiny", "pareto", "scaling", "scaling_3d", "launch_overhead"):
         assert name in names
     assert set(load_suites()) == set(names)
 
@@ -173,6 +173,19 @@ def test_body_grid_scene_builds_without_overlap():
     sim = Simulation(BODY_GRID, BODY_GRID.resolve({"bodies": 12}), device="cpu")
     assert sim.model.air.count > 12 * 4
     assert sim.count_intersections() == 0
+
+
+def test_scaling_3d_rows_count_tets_and_their_bytes():
+    from airmesh_warp.bench_suites import AIR_TET_BYTES, SHEET_GRIDS, SUITES
+
+    rows = SUITES["scaling_3d"].run("cpu", True)
+    assert [r["solver"] for r in rows] == ["gs", "serial"]
+    layers, resolution = SHEET_GRIDS[10_000]
+    for r in rows:
+        assert (r["layers"], r["resolution"]) == (layers, resolution)
+        assert r["air_elements"] == 6 * (resolution - 1) ** 2 * layers  # a layered grid's tets
+        air_bytes = (r["iterations"] + r["air_passes"]) * r["air_elements"] * AIR_TET_BYTES
+        assert r["bytes_per_substep"] > air_bytes and r["ms_per_substep"] > 0.0
 
 
 def test_count_launches_counts_and_restores():
