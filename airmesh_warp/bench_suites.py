@@ -86,6 +86,7 @@ def _row(scene_name, s, frames, rec: RunRecord, traj: dict, device, is_reference
         "relaxation": float(s.get("relaxation", 1.0)),
         "substeps": int(s["substeps"]),
         "iterations": int(s["iterations"]),
+        "air_passes": int(sim.values["air_passes"]),
         "frames": frames,
         "run_device": device,
         "reference": is_reference,
@@ -100,9 +101,9 @@ def _row(scene_name, s, frames, rec: RunRecord, traj: dict, device, is_reference
         "final_error": traj["final_error"],
         "constraint_error": summary["constraint_error"],
     }
-    for key in ("edge_max", "edge_rms", "area_max", "area_rms", "air_max", "air_rms", "inverted", "intersections", "status"):
+    for key in ("edge_max", "edge_rms", "area_max", "area_rms", "air_max", "air_rms", "inverted", "intersections", "order_violations", "status"):
         row[key] = summary[key]
-    row["robust"] = summary["status"] == "ok" and row["inverted"] == 0 and row["intersections"] == 0
+    row["robust"] = summary["status"] == "ok" and row["inverted"] == 0 and row["intersections"] == 0 and row["order_violations"] == 0
     return row
 
 
@@ -133,12 +134,12 @@ def _grid(solvers=SOLVERS, substeps=SUBSTEPS, iterations=ITERATIONS) -> list[dic
 
 
 def _setting_key(r: dict) -> tuple:
-    return (r["solver"], r["relaxation"], r["substeps"], r["iterations"])
+    return (r["solver"], r["relaxation"], r["substeps"], r["iterations"], r.get("air_passes"))
 
 
 def _setting_name(key: tuple) -> str:
-    solver, w, s, k = key
-    return f"{solver}{f' w={w:g}' if solver == 'jacobi' else ''} {s}x{k}"
+    solver, w, s, k, passes = key
+    return f"{solver}{f' w={w:g}' if solver == 'jacobi' else ''} {s}x{k}{'' if passes is None else f'+{passes}'}"
 
 
 def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
@@ -207,6 +208,13 @@ ACCURACY_COLUMNS = (
 )
 
 
+ACCURACY_COLUMNS_3D = (
+    "scene", "solver", "relaxation", "substeps", "iterations", "air_passes", "ms_per_frame", "trajectory_error", "final_error",
+    "constraint_error", "edge_rms", "air_max", "inverted", "intersections", "order_violations", "status",
+    "front_trajectory", "front_constraint",
+)
+
+
 def _run_tiny(device: str, quick: bool) -> list[dict]:
     settings = [
         {"solver": "gs", "relaxation": 1.0, "substeps": 2, "iterations": 2},
@@ -221,6 +229,39 @@ TINY = {"scene": {"bodies": 3, "width": 0.8}, "frames": 4, "reference": {"solver
 
 def _tiny_settings(quick: bool) -> dict:
     return {"scene": "pile_2d", "scene_overrides": TINY["scene"], "frames": TINY["frames"], "reference": TINY["reference"], "reference_device": REFERENCE_DEVICE}
+
+
+# 3D: the scenes at the small sizes of the tests; the grid adds the extra air passes (0, 4, or 12 as in the
+# squeeze and moving-body scenes), which the Dancer-size drop showed to be half of a 3D frame's cost.
+SCENES_3D = {
+    "layers_drop_3d": {"layers": 3, "resolution": 10},
+    "layers_squeeze_3d": {"layers": 3, "resolution": 8},
+    "cloth_on_moving_body_3d": {"around": 12, "along": 6, "cap_rings": 3},
+}
+SOLVERS_3D = (("gs", 1.0), ("jacobi", 1.5), ("serial", 1.0))
+SUBSTEPS_3D = (4, 8, 16)
+ITERATIONS_3D = (2, 4, 8)
+AIR_PASSES_3D = (0, 4, 12)
+PARETO_3D_FRAMES = {False: 90, True: 20}
+
+
+def _run_pareto_3d(device: str, quick: bool) -> list[dict]:
+    rows = []
+    frames = PARETO_3D_FRAMES[quick]
+    for name, overrides in SCENES_3D.items():
+        grid = [{**g, "air_passes": p} for g in _grid(SOLVERS_3D, SUBSTEPS_3D, ITERATIONS_3D) for p in AIR_PASSES_3D]
+        _log(f"pareto_3d: {name} {overrides}, {frames} frames, {len(grid)} settings, reference {REFERENCE} on {REFERENCE_DEVICE}")
+        rows += accuracy_rows(name, grid, frames, device, scene_overrides=overrides)
+    return rows
+
+
+def _pareto_3d_settings(quick: bool) -> dict:
+    return {
+        "scenes": SCENES_3D, "frames": PARETO_3D_FRAMES[quick], "reference": REFERENCE, "reference_device": REFERENCE_DEVICE,
+        "solvers": [{"solver": s, "relaxation": w} for s, w in SOLVERS_3D], "substeps": list(SUBSTEPS_3D),
+        "iterations": list(ITERATIONS_3D), "air_passes": list(AIR_PASSES_3D),
+        "robust": "no inverted tet, no intersecting triangle pair (exact check) and no vertex out of layer order in any frame",
+    }
 
 
 def _run_pareto(device: str, quick: bool) -> list[dict]:
@@ -676,6 +717,11 @@ SUITES = {
     "pareto": Suite(
         "pareto", "each 2D scene, solver x substeps x iterations: ms per frame against trajectory and constraint error",
         _run_pareto, ACCURACY_COLUMNS, _pareto_settings, suggest_defaults, _plot_pareto,
+    ),
+    "pareto_3d": Suite(
+        "pareto_3d", "each 3D scene (small), solver x substeps x iterations x air passes: ms per frame against error",
+        _run_pareto_3d, ACCURACY_COLUMNS_3D, _pareto_3d_settings, suggest_defaults,
+        lambda rows, out_dir: _plot_pareto(rows, out_dir, "pareto_3d"),
     ),
     "scaling": Suite(
         "scaling", "ms per substep against air triangles (1k to 1M on CUDA), cost per element, bytes per second",

@@ -4,7 +4,8 @@
   frames, divided by the scene's size (the container's diagonal);
 - constraint error: relative violation of the hard object constraints (zero-compliance edge lengths and
   triangle areas) and of the air constraints, max and RMS, at the end of each frame;
-- robustness: inverted air elements (signed area <= 0) and intersections by the independent segment check.
+- robustness: inverted air elements (signed area or volume <= 0), intersections by the independent check
+  (segments in 2D, triangles in 3D) and, in 3D, vertices out of layer order.
 
 The simulation itself runs in float32 (Warp kernels), so errors below about 1e-6 of the scene's size are
 at the level of rounding.
@@ -24,7 +25,11 @@ from .errors import SimulationError
 
 
 def scene_size(model) -> float:
-    """The container's diagonal [m] at rest: the length errors are divided by."""
+    """The container's diagonal [m] at rest (2D), or the diagonal of the whole scene's box at rest (3D, which
+    has no container): the length errors are divided by."""
+    if model.dimension == 3:
+        p = model.rest_positions
+        return float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
     for c in model.colliders:
         if c.is_container:
             p = model.rest_positions[c.indices][:, :2]
@@ -86,15 +91,25 @@ def relative_area_errors(x: np.ndarray, tris: np.ndarray, rest_area: np.ndarray)
     return np.abs(0.5 * signed_double_areas(x, tris) - rest_area) / np.abs(rest_area)
 
 
-def air_violations(x: np.ndarray, tris: np.ndarray, rest_c: np.ndarray, c_min: np.ndarray) -> np.ndarray:
-    """max(0, c_min - C) / C_rest per air triangle: how far each is below its minimum, relative to rest."""
-    c = signed_double_areas(x, tris)
-    return np.maximum(c_min - c, 0.0) / rest_c
+def signed_six_volumes(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """C = det[p2 - p1, p3 - p1, p4 - p1] per tetrahedron: six times the signed volume (the 3D air constraint)."""
+    a = x[tets[:, 0]]
+    return np.einsum("ij,ij->i", np.cross(x[tets[:, 1]] - a, x[tets[:, 2]] - a), x[tets[:, 3]] - a)
 
 
-def inverted_count(x: np.ndarray, tris: np.ndarray) -> int:
-    """Air triangles with non-positive signed area, in float64 (independent of the float32 device metric)."""
-    return int(np.count_nonzero(signed_double_areas(x, tris) <= 0.0))
+def air_values(x: np.ndarray, elements: np.ndarray) -> np.ndarray:
+    """The air constraint's C per element: triangles (k, 3) or tetrahedra (k, 4)."""
+    return signed_six_volumes(x, elements) if elements.shape[1] == 4 else signed_double_areas(x, elements)
+
+
+def air_violations(x: np.ndarray, elements: np.ndarray, rest_c: np.ndarray, c_min: np.ndarray) -> np.ndarray:
+    """max(0, c_min - C) / C_rest per air element: how far each is below its minimum, relative to rest."""
+    return np.maximum(c_min - air_values(x, elements), 0.0) / rest_c
+
+
+def inverted_count(x: np.ndarray, elements: np.ndarray) -> int:
+    """Air elements with non-positive C, in float64 (independent of the float32 device metric)."""
+    return int(np.count_nonzero(air_values(x, elements) <= 0.0))
 
 
 @dataclass
@@ -150,6 +165,7 @@ class RunRecord:
     remesh_ms: list[float] = field(default_factory=list)
     flips: list[int] = field(default_factory=list)
     intersections: list[int] = field(default_factory=list)
+    order_violations: list[int] = field(default_factory=list)  # 3D layer checks (-1 when not run)
     device_inverted: list[int] = field(default_factory=list)
     status: str = "ok"
     scale: float = 1.0
@@ -172,6 +188,7 @@ class RunRecord:
         out["constraint_error"] = max(out["edge_max"], out["area_max"], out["air_max"])
         out["inverted"] = max(max(e["inverted"] for e in self.frame_errors), max(self.device_inverted, default=0))
         out["intersections"] = int(sum(max(i, 0) for i in self.intersections))
+        out["order_violations"] = int(sum(max(i, 0) for i in self.order_violations))
         steps = self.step_ms[1:] or self.step_ms  # the first frame pays for warm-up (allocations, first launches)
         out["ms_per_frame"] = float(np.mean(steps)) if steps else float("nan")
         out["ms_per_frame_median"] = float(np.median(steps)) if steps else float("nan")
@@ -194,6 +211,7 @@ def measure_run(sim, frames: int) -> RunRecord:
         rec.positions.append(x)
         rec.frame_errors.append(frame_constraint_errors(x, model, hard))
         rec.intersections.append(m.intersections)
+        rec.order_violations.append(m.order_violations)
         rec.device_inverted.append(m.inverted)
 
     take(sim.history[-1])

@@ -144,6 +144,28 @@ def _row(scene, solver, s, k, ms, err, robust=True):
     }
 
 
+def test_constraint_errors_of_known_deformations_in_3d():
+    """The 3D air constraint C = det[p2-p1, p3-p1, p4-p1] against hand values, and a 3D run's record."""
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    tets = np.array([[0, 1, 2, 3]])  # positive orientation, C = 1 (six times the volume 1/6)
+    assert em.air_values(x, tets) == pytest.approx([1.0])
+    squashed = x.copy()
+    squashed[3, 2] = 0.05  # C = 0.05 against c_min = 0.1 of rest C = 1: violation 0.05
+    assert em.air_violations(squashed, tets, np.array([1.0]), np.array([0.1])) == pytest.approx([0.05])
+    flipped = x.copy()
+    flipped[3, 2] = -0.2
+    assert em.inverted_count(flipped, tets) == 1 and em.inverted_count(x, tets) == 0
+
+    scene = BUILTIN["layers_drop_3d"]
+    sim = Simulation(scene, scene.resolve({"layers": 2, "resolution": 5, "substeps": 2, "iterations": 2}), device="cpu")
+    rec = em.measure_run(sim, 2)
+    p = sim.model.rest_positions
+    assert rec.scale == pytest.approx(np.linalg.norm(np.ptp(p, axis=0)))  # no container in 3D: the scene's box
+    assert em.compare(rec, rec) == {"trajectory_error": 0.0, "final_error": 0.0}
+    s = rec.summary()
+    assert s["inverted"] == 0 and s["intersections"] == 0 and s["order_violations"] == 0 and len(rec.order_violations) == 3
+
+
 def test_pareto_front_needs_robustness_and_no_dominating_setting():
     rows = [
         _row("a", "gs", 2, 1, 1.0, 0.10),
