@@ -166,6 +166,24 @@ def test_constraint_errors_of_known_deformations_in_3d():
     assert s["inverted"] == 0 and s["intersections"] == 0 and s["order_violations"] == 0 and len(rec.order_violations) == 3
 
 
+def test_pareto_3d_rows_carry_air_passes_and_layer_order(monkeypatch):
+    """The 3D suite on a tiny grid: a row per setting and air-pass count plus the reference, with the 3D
+    robustness fields, and settings named with their air passes in the suggestion lines."""
+    import airmesh_warp.bench_suites as bs
+
+    monkeypatch.setattr(bs, "SCENES_3D", {"layers_drop_3d": {"layers": 2, "resolution": 5}})
+    monkeypatch.setattr(bs, "SOLVERS_3D", (("gs", 1.0),))
+    monkeypatch.setattr(bs, "SUBSTEPS_3D", (2,))
+    monkeypatch.setattr(bs, "ITERATIONS_3D", (2,))
+    monkeypatch.setattr(bs, "AIR_PASSES_3D", (0, 4))
+    monkeypatch.setattr(bs, "PARETO_3D_FRAMES", {True: 2, False: 2})
+    rows = bs.SUITES["pareto_3d"].run("cpu", True)
+    assert [(r["reference"], r["air_passes"]) for r in rows] == [(True, 4), (False, 0), (False, 4)]
+    for r in rows:
+        assert r["order_violations"] == 0 and r["intersections"] == 0 and r["robust"] is True
+    assert any("gs 2x2+0" in line for line in suggest_defaults(rows))
+
+
 def test_pareto_front_needs_robustness_and_no_dominating_setting():
     rows = [
         _row("a", "gs", 2, 1, 1.0, 0.10),
