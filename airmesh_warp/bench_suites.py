@@ -478,20 +478,14 @@ def time_substeps(sim: Simulation, substeps: int, use_graph: bool, min_seconds: 
 def _run_scaling(device: str, quick: bool) -> list[dict]:
     kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
     targets = SCALING_TARGETS[kind + ("_quick" if quick else "")]
-    scenes = []
-    for target in targets:
-        bodies = max(1, round(target / AIR_TRIANGLES_PER_BODY))
-        scenes.append((BODY_GRID, {"bodies": bodies}))
-    return _scaling_rows(device, scenes)
+    return _scaling_rows(device, [(BODY_GRID, {"bodies": max(1, round(t / AIR_TRIANGLES_PER_BODY))}) for t in targets])
 
 
 def _run_scaling_3d(device: str, quick: bool) -> list[dict]:
-    from .scenes import BUILTIN
-
     kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
     targets = SCALING_TARGETS_3D[kind + ("_quick" if quick else "")]
-    scene = BUILTIN[SHEETS_3D]
-    return _scaling_rows(device, [(scene, {"layers": SHEET_GRIDS[t][0], "resolution": SHEET_GRIDS[t][1], "check_intersections": False}) for t in targets])
+    grids = [{"layers": SHEET_GRIDS[t][0], "resolution": SHEET_GRIDS[t][1], "check_intersections": False} for t in targets]
+    return _scaling_rows(device, [(_scene(SHEETS_3D), g) for g in grids])
 
 
 def _scaling_rows(device: str, scenes: list) -> list[dict]:
@@ -552,9 +546,7 @@ def _scaling_row(sim: Simulation, build_s: float, measured_bw: float, nominal: f
 
 def _scaling_settings(quick: bool, dimension: int = 2) -> dict:
     if dimension == 3:
-        from .scenes import BUILTIN
-
-        scene, targets = BUILTIN[SHEETS_3D], SCALING_TARGETS_3D
+        scene, targets = _scene(SHEETS_3D), SCALING_TARGETS_3D
     else:
         scene, targets = BODY_GRID, SCALING_TARGETS
     return {
