@@ -674,7 +674,7 @@ KNOWN_FAILURES: dict[str, str] = {
                                  "contact_mass_ratio 10 passes",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
                 "friction; 1.2 mm at 0.3, 4.4 at 0.5, 15.8 at 8 iterations): the flat air triangles under a box push "
-                "it sideways a little every projection (0.8 passes here but drifts 65 mm at full size)",
+                "it sideways a little every projection; collider_friction 0.5 (Coulomb against the floor) passes here and at full size",
     "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
                             "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it",
@@ -693,6 +693,7 @@ PASSING_SETTINGS: dict[str, dict] = {
     "3d_impact_50": {"substeps": 16},
     "3d_impact_100": {"substeps": 32},
     "3d_total_compression": {"min_area_fraction": 1e-4},
+    "long_run": {"collider_friction": 0.5},
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {

@@ -10,7 +10,7 @@ One substep, as in Mueller's Ten Minute Physics:
     repeat air_passes times:                     # the air constraints alone
         project air elements
     v = (x - x_prev) / dt                        # update_velocities
-    pull velocities together in pressed air      # damp_air_*_contacts (air_friction > 0)
+    friction in pressed air                      # damp_air_*_contacts (air_friction or collider_friction > 0)
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ class SolverSettings:
     use_graph: bool = True
     air_passes: int = 1
     air_friction: float = 0.0  # velocity pull per substep between the vertices of pressed air elements
+    collider_friction: float = 0.0  # Coulomb coefficient against kinematic geometry, through pressed air
     contact_mass_ratio: float = 0.0  # > 0: air constraints see no vertex more than this many times lighter than another
 
     def __post_init__(self):
@@ -60,6 +61,9 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
+        self._push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev)  # air corrections' lengths, per substep
+        self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
+        self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = np.full(model.num_particles, -1, dtype=np.int32)  # which object or collider a particle is of
         for k, part in enumerate(list(model.objects) + list(model.colliders)):
             owner[part.start : part.start + part.count] = k
@@ -109,10 +113,10 @@ class Solver:
 
     # -- constraint projection -------------------------------------------------------------------
 
-    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x) -> None:
+    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x, extra_outs: tuple = ()) -> None:
         """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
         dev = self.model.device
-        outs = [x, self._delta, self._count]
+        outs = [x, self._delta, self._count, *extra_outs]
         def head_args(offset, serial, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
@@ -153,7 +157,7 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x)
+        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._push,))
         self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
@@ -174,22 +178,26 @@ class Solver:
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
+        self._push.zero_()
         for _ in range(s.iterations):
             self._iterate(state.x, dt)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x)
+            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._push,))
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
-        if s.air_friction > 0.0:
+        if s.air_friction > 0.0 or s.collider_friction > 0.0:
             damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
             wp.launch(
                 damp, dim=m.air.count,
-                inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, m.inv_mass, self._owner, state.x, state.v],
-                outputs=[self._delta, self._count], device=dev,
+                inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, s.collider_friction / dt, self._push, m.inv_mass,
+                        self._owner, state.x, state.v],
+                outputs=[self._delta, self._count, self._dv_coulomb, self._count_coulomb], device=dev,
             )
             wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)
+            if s.collider_friction > 0.0:
+                wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
         """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""

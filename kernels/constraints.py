@@ -33,6 +33,13 @@ def move_particle(
 
 
 @wp.func
+def record_push(i: int, d: wp.vec3, push: wp.array(dtype=wp.float32)):
+    """Sums how far the air constraints moved particle i this substep (the normal "impulse" that bounds
+    Coulomb friction, pull_velocity)."""
+    wp.atomic_add(push, i, wp.length(d))
+
+
+@wp.func
 def limit_mass_ratio(w: float, w_heaviest: float, ratio: float):
     """Inverse mass w as seen by an air constraint whose heaviest moving vertex has w_heaviest: at most
     ratio times w_heaviest (ratio <= 0: unlimited). A light body under a heavy one then yields only like a
@@ -97,6 +104,7 @@ def solve_air_triangles(
     x: wp.array(dtype=wp.vec3),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
+    push: wp.array(dtype=wp.float32),
 ):
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
@@ -124,11 +132,17 @@ def solve_air_triangles(
         s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
         if s > 0.0:
             if w1 > 0.0:
-                move_particle(i, air_triangle_grad1(p1, p2, p3) * (s * w1), accumulate, x, delta, count)
+                d1 = air_triangle_grad1(p1, p2, p3) * (s * w1)
+                move_particle(i, d1, accumulate, x, delta, count)
+                record_push(i, d1, push)
             if w2 > 0.0:
-                move_particle(j, air_triangle_grad2(p1, p2, p3) * (s * w2), accumulate, x, delta, count)
+                d2 = air_triangle_grad2(p1, p2, p3) * (s * w2)
+                move_particle(j, d2, accumulate, x, delta, count)
+                record_push(j, d2, push)
             if w3 > 0.0:
-                move_particle(l, air_triangle_grad3(p1, p2, p3) * (s * w3), accumulate, x, delta, count)
+                d3 = air_triangle_grad3(p1, p2, p3) * (s * w3)
+                move_particle(l, d3, accumulate, x, delta, count)
+                record_push(l, d3, push)
 
 
 @wp.kernel
@@ -229,11 +243,33 @@ def contact_target(momentum: wp.vec3, mass: float, v_kinematic: wp.vec3, n_kinem
 
 @wp.func
 def pull_velocity(
-    i: int, target: wp.vec3, strength: float, inv_mass: wp.array(dtype=wp.float32), v: wp.array(dtype=wp.vec3),
-    dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+    i: int, target: wp.vec3, normal: wp.vec3, strength: float, mu_inv_dt: float, push: wp.array(dtype=wp.float32),
+    inv_mass: wp.array(dtype=wp.float32), v: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+    dv_coulomb: wp.array(dtype=wp.vec3), count_coulomb: wp.array(dtype=wp.int32),
 ):
+    """Friction on free vertex i of a pressed air element whose vertices should move at ``target``.
+
+    Coulomb part (mu_inv_dt = friction coefficient / dt > 0, elements with a kinematic vertex): the velocity
+    relative to the target, tangential to ``normal`` (the element's gradient of C at i), is removed up to
+    mu * push[i] / dt, push[i] being how far the air pushed i this substep (the friction bound of XPBD,
+    Mueller et al. 2020). It also takes back the sideways push a slightly tilted body gets from the floor's
+    air (docs/LIMITS.md, creep), which the viscous part only damps. Viscous part: what is left is pulled
+    ``strength`` of the way toward the target. Each part is averaged over the elements that contribute to
+    it (apply_jacobi_deltas): averaged together, the many body-body elements of a vertex would dilute the
+    floor's Coulomb part, and a cluster of touching bodies would slide as one."""
     if inv_mass[i] > 0.0:
-        wp.atomic_add(dv, i, (target - v[i]) * strength)
+        rel = target - v[i]
+        c = wp.vec3(0.0)
+        n_len = wp.length(normal)
+        if mu_inv_dt > 0.0 and n_len > 0.0:
+            n = normal / n_len
+            tangential = rel - n * wp.dot(rel, n)
+            t_len = wp.length(tangential)
+            if t_len > 0.0:
+                c = tangential * wp.min(1.0, mu_inv_dt * push[i] / t_len)
+            wp.atomic_add(dv_coulomb, i, c)
+            wp.atomic_add(count_coulomb, i, 1)
+        wp.atomic_add(dv, i, (rel - c) * strength)
         wp.atomic_add(count, i, 1)
 
 
@@ -243,12 +279,16 @@ def damp_air_triangle_contacts(
     c_min: wp.array(dtype=wp.float32),
     contact_factor: float,
     strength: float,
+    mu_inv_dt: float,
+    push: wp.array(dtype=wp.float32),
     inv_mass: wp.array(dtype=wp.float32),
     owner: wp.array(dtype=wp.int32),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dv: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
+    dv_coulomb: wp.array(dtype=wp.vec3),
+    count_coulomb: wp.array(dtype=wp.int32),
 ):
     """Contact friction through the air (2D): where an air triangle is pressed (C < contact_factor * c_min),
     its free vertices' velocities are pulled by ``strength`` toward the triangle's mass-weighted mean velocity
@@ -273,5 +313,10 @@ def damp_air_triangle_contacts(
             momentum += v[t[k]] / w
             mass += 1.0 / w
     target = contact_target(momentum, mass, v_kin, n_kin)
-    for k in range(3):
-        pull_velocity(t[k], target, strength, inv_mass, v, dv, count)
+    mu = wp.where(n_kin > 0.0, mu_inv_dt, 0.0)  # Coulomb friction against kinematic geometry only
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    pull_velocity(t[0], target, air_triangle_grad1(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    pull_velocity(t[1], target, air_triangle_grad2(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    pull_velocity(t[2], target, air_triangle_grad3(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)

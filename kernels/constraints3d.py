@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity
+from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -119,6 +119,7 @@ def solve_air_tets(
     x: wp.array(dtype=wp.vec3),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
+    push: wp.array(dtype=wp.float32),
 ):
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
@@ -150,13 +151,21 @@ def solve_air_tets(
         s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
         if s > 0.0:
             if w1 > 0.0:
-                move_particle(i1, air_tet_grad1(p1, p2, p3, p4) * (s * w1), accumulate, x, delta, count)
+                d1 = air_tet_grad1(p1, p2, p3, p4) * (s * w1)
+                move_particle(i1, d1, accumulate, x, delta, count)
+                record_push(i1, d1, push)
             if w2 > 0.0:
-                move_particle(i2, air_tet_grad2(p1, p2, p3, p4) * (s * w2), accumulate, x, delta, count)
+                d2 = air_tet_grad2(p1, p2, p3, p4) * (s * w2)
+                move_particle(i2, d2, accumulate, x, delta, count)
+                record_push(i2, d2, push)
             if w3 > 0.0:
-                move_particle(i3, air_tet_grad3(p1, p2, p3, p4) * (s * w3), accumulate, x, delta, count)
+                d3 = air_tet_grad3(p1, p2, p3, p4) * (s * w3)
+                move_particle(i3, d3, accumulate, x, delta, count)
+                record_push(i3, d3, push)
             if w4 > 0.0:
-                move_particle(i4, air_tet_grad4(p1, p2, p3, p4) * (s * w4), accumulate, x, delta, count)
+                d4 = air_tet_grad4(p1, p2, p3, p4) * (s * w4)
+                move_particle(i4, d4, accumulate, x, delta, count)
+                record_push(i4, d4, push)
 
 
 @wp.kernel
@@ -184,12 +193,16 @@ def damp_air_contacts(
     c_min: wp.array(dtype=wp.float32),
     contact_factor: float,
     strength: float,
+    mu_inv_dt: float,
+    push: wp.array(dtype=wp.float32),
     inv_mass: wp.array(dtype=wp.float32),
     owner: wp.array(dtype=wp.int32),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dv: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
+    dv_coulomb: wp.array(dtype=wp.vec3),
+    count_coulomb: wp.array(dtype=wp.int32),
 ):
     """Contact friction through the air: where a tet is pressed (C < contact_factor * c_min) its free
     vertices' velocities are pulled by ``strength`` (per substep, in [0, 1]) toward the tet's mass-weighted mean
@@ -215,5 +228,12 @@ def damp_air_contacts(
             momentum += v[t[k]] / w
             mass += 1.0 / w
     target = contact_target(momentum, mass, v_kin, n_kin)
-    for k in range(4):
-        pull_velocity(t[k], target, strength, inv_mass, v, dv, count)
+    mu = wp.where(n_kin > 0.0, mu_inv_dt, 0.0)  # Coulomb friction against kinematic geometry only
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    p4 = x[t[3]]
+    pull_velocity(t[0], target, air_tet_grad1(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    pull_velocity(t[1], target, air_tet_grad2(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    pull_velocity(t[2], target, air_tet_grad3(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    pull_velocity(t[3], target, air_tet_grad4(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)

@@ -24,7 +24,8 @@ def project_triangle(device, p0, w, c_min, mass_ratio=0.0):
     ]
     delta = wp.zeros(3, dtype=wp.vec3, device=device)
     count = wp.zeros(3, dtype=wp.int32, device=device)
-    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count], device=device)
+    push = wp.zeros(3, dtype=wp.float32, device=device)
+    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count, push], device=device)
     return x.numpy().astype(np.float64)
 
 
@@ -119,3 +120,37 @@ def test_jacobi_converges():
     reference = one_substep(sim, mode="serial", iterations=256)
     errors = [np.abs(one_substep(sim, mode="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
     assert errors[2] < errors[1] < errors[0], errors
+
+
+def sliding_box_distance(friction: float, v0: float, frames: int = 20) -> tuple[float, float]:
+    """A 0.2 m box resting on the floor, pushed at v0 [m/s] (no other friction or damping): how far it slides
+    and its speed at the end."""
+    from airmesh_warp.builder import SceneBuilder
+    from airmesh_warp.scene import SceneDef
+
+    def build(p):
+        b = SceneBuilder("sliding_box")
+        b.set_container(0.0, 0.0, 2.0, 0.6, spacing=0.1)
+        b.add_box("box", (0.4, 0.051), (0.2, 0.1), velocity=(v0, 0.0), density=100.0)
+        return b
+
+    scene = SceneDef("sliding_box", 2, "a box sliding on the floor", (), build, {})
+    sim = Simulation(scene, scene.resolve({"collider_friction": friction, "air_friction": 0.0, "damping": 0.0}), device="cpu")
+    x0 = sim.positions()[-4:, 0].mean()
+    for _ in range(frames):
+        assert sim.step_frame().intersections == 0
+    return float(sim.positions()[-4:, 0].mean() - x0), float(sim.state.v.numpy()[-4:, 0].mean())
+
+
+@pytest.mark.parametrize("friction, v0", [(0.5, 0.5), (0.5, 0.7), (0.25, 0.5)])
+def test_collider_friction_stops_a_sliding_box_as_coulomb_friction_does(friction, v0):
+    """Coulomb friction against the floor decelerates at friction * g: the box stops after v0^2 / (2 friction g).
+    (Kept within the first 0.1 m: a box in contact catches on the next floor vertex, see docs/LIMITS.md.)"""
+    distance, v_end = sliding_box_distance(friction, v0)
+    assert distance == pytest.approx(v0 * v0 / (2.0 * friction * 9.81), rel=0.08)
+    assert abs(v_end) < 1e-3
+
+
+def test_without_collider_friction_a_box_keeps_sliding():
+    distance, v_end = sliding_box_distance(0.0, 0.5, frames=10)
+    assert distance == pytest.approx(0.5 * 10 / 60, rel=0.05) and v_end == pytest.approx(0.5, rel=0.02)
