@@ -48,7 +48,7 @@ from .solver import Solver
 # check_intersections) is per replica.
 SHARED_PARAMS = (
     "frames", "fps", "substeps", "iterations", "solver", "air_passes", "relaxation", "gravity", "damping",
-    "air_friction", "collider_friction", "contact_mass_ratio", "remesh_interval", "flip_quality", "flip_hysteresis",
+    "air_friction", "collider_friction", "contact_mass_ratio", "remesh_interval", "remesh_lookahead", "flip_quality", "flip_hysteresis",
 )
 
 
@@ -299,6 +299,7 @@ class BatchSimulation:
         self.substeps = v["substeps"]
         self.dt = 1.0 / v["fps"] / self.substeps
         self.remesh_interval = v["remesh_interval"]
+        self.remesh_lookahead = v["remesh_lookahead"]  # substeps
         self.replicas = [
             Replica(k, scene, vals, m, self, list(b.frame_hooks)) for k, (vals, m, b) in enumerate(zip(values_list, models, builders))
         ]
@@ -441,7 +442,7 @@ class BatchSimulation:
         return np.searchsorted(stops, ids, side="right")
 
     def _remesh_merged(self) -> tuple[np.ndarray, float]:
-        result = self.remesher.remesh(self.state.x)
+        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt)
         flips = np.zeros(len(self.replicas), np.int64)
         if result.flips == 0:
             return flips, result.milliseconds
@@ -456,7 +457,7 @@ class BatchSimulation:
             return 0, 0.0
         p0, p1 = self.ranges[r].particles
         a0, _ = self.ranges[r].air
-        result = rem.remesh(self.state.x[p0:p1])
+        result = rem.remesh(self.state.x[p0:p1], self.state.v[p0:p1], self.remesh_lookahead * self.dt)
         if result.flips == 0:
             return 0, result.milliseconds
         t0 = time.perf_counter()

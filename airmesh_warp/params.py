@@ -77,6 +77,7 @@ SOLVER_PARAMS = (
     Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),
     Param("min_area_fraction", 1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5),
     Param("remesh_interval", 1, "substeps", "remesh every this many substeps (0 = off)", low=0),
+    Param("remesh_lookahead", 0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0),
     Param("flip_quality", 0.8, "", "edges of air triangles below this quality are flip candidates", low=0.0, high=1.0),
     Param("flip_hysteresis", 0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0),
     Param("quality_floor", 0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0),

@@ -126,6 +126,7 @@ class Remesher:
         self.flip_quality = float(flip_quality)
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
+        self._ahead = None  # lookahead positions, allocated on first use
         self.triangles = np.array(triangles, dtype=np.int32, copy=True, order="C")  # never alias the caller's array
         k = self.triangles.shape[0]
         self.num_triangles = k
@@ -219,12 +220,19 @@ class Remesher:
         d = T1[r, (s1 + 2) % 3].astype(np.int64)
         return a, b, c, d, t0, t1, s0, s1
 
-    def _check64(self, p: np.ndarray, eids: np.ndarray):
-        """float64 legality of flipping eids: (ok mask, gain)."""
+    def _check64(self, p: np.ndarray, eids: np.ndarray, ahead: np.ndarray | None = None):
+        """float64 legality of flipping eids: (ok mask, gain). ``ahead``: the lookahead positions (each
+        quality is the lower of now and ahead, as in kernels.remesh.mark_flip_candidates)."""
         a, b, c, d, *_ = self._quads(eids)
+        ahead = p if ahead is None else ahead
         pa, pb, pc, pd = p[a], p[b], p[c], p[d]
-        before = np.minimum(_quality64(pa, pb, pc), _quality64(pb, pa, pd))
-        after = np.minimum(_quality64(pc, pa, pd), _quality64(pd, pb, pc))
+        xa, xb, xc, xd = ahead[a], ahead[b], ahead[c], ahead[d]
+
+        def q(i, j, k, u, v, w):
+            return np.minimum(_quality64(i, j, k), _quality64(u, v, w))
+
+        before = np.minimum(q(pa, pb, pc, xa, xb, xc), q(pb, pa, pd, xb, xa, xd))
+        after = np.minimum(q(pc, pa, pd, xc, xa, xd), q(pd, pb, pc, xd, xb, xc))
         convex = (
             (_cross64(pa, pb, pc) > 0.0)
             & (_cross64(pb, pa, pd) > 0.0)
@@ -295,12 +303,22 @@ class Remesher:
         self._sync_device()
         return True
 
-    def remesh(self, positions_device: wp.array) -> RemeshResult:
-        """Flips edges until no candidate improves or max_rounds; see the module docstring."""
+    def remesh(self, positions_device: wp.array, velocities_device: wp.array | None = None, lookahead: float = 0.0) -> RemeshResult:
+        """Flips edges until no candidate improves or max_rounds; see the module docstring. With velocities
+        and ``lookahead`` [s] > 0, each quality is the lower of now and lookahead seconds ahead at the current
+        velocities (kernels.remesh.mark_flip_candidates)."""
         start = time.perf_counter()
         self._check_positions(positions_device)
+        ahead_device = positions_device
+        if velocities_device is not None and lookahead > 0.0:
+            if self._ahead is None or self._ahead.shape != positions_device.shape:
+                self._ahead = wp.zeros(positions_device.shape[0], dtype=wp.vec3, device=self.device)
+            ahead_device = self._ahead
+            wp.launch(kr.predict_ahead, dim=positions_device.shape[0], inputs=[positions_device, velocities_device, lookahead],
+                      outputs=[ahead_device], device=self.device)
         k = self.num_triangles
         pos_host = positions_device.numpy()[:, :2].astype(np.float64)
+        ahead_host = None if ahead_device is positions_device else ahead_device.numpy()[:, :2].astype(np.float64)
         ids = np.flatnonzero(self.candidate).astype(np.int32)
         rounds = 0
         pairs = []
@@ -314,6 +332,7 @@ class Remesher:
                 dim=ids.size,
                 inputs=[
                     positions_device,
+                    ahead_device,
                     self.triangles_device,
                     self._ev_dev,
                     self._et_dev,
@@ -327,7 +346,7 @@ class Remesher:
             marked = ids[flags.numpy() != 0].astype(np.int64)
             if marked.size == 0:
                 break
-            ok, gain, newkey = self._check64(pos_host, marked)
+            ok, gain, newkey = self._check64(pos_host, marked, ahead_host)
             marked, gain, newkey = marked[ok], gain[ok], newkey[ok]
             if marked.size == 0:
                 break

@@ -97,6 +97,7 @@ class Simulation:
         self.frame_dt = 1.0 / values["fps"]
         self.dt = self.frame_dt / self.substeps
         self.remesh_interval = values["remesh_interval"]
+        self.remesh_lookahead = values["remesh_lookahead"]  # substeps
         self.quality_floor = values["quality_floor"]
         self.remesher = None
         if self.model.dimension == 3 and (self.remesh_interval > 0 or self.quality_floor > 0.0):
@@ -167,7 +168,7 @@ class Simulation:
 
     def remesh(self) -> tuple[int, float]:
         """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
-        result = self.remesher.remesh(self.state.x)
+        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt)
         if result.flips == 0:
             return 0, result.milliseconds
         t0 = time.perf_counter()

@@ -43,8 +43,22 @@ def min_reduce(values: wp.array(dtype=float), result: wp.array(dtype=float)):
 
 
 @wp.kernel
+def predict_ahead(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), tau: float, ahead: wp.array(dtype=wp.vec3)):
+    """Where each particle will be in tau seconds at its current velocity (the remesher's lookahead)."""
+    i = wp.tid()
+    ahead[i] = x[i] + v[i] * tau
+
+
+@wp.func
+def pair_quality(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, a1: wp.vec3, a2: wp.vec3, a3: wp.vec3):
+    """Quality of a triangle now (p) or at the lookahead positions (a), whichever is lower."""
+    return wp.min(triangle_quality(p1, p2, p3), triangle_quality(a1, a2, a3))
+
+
+@wp.kernel
 def mark_flip_candidates(
     positions: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
     triangles: wp.array(dtype=wp.vec3i),
     edge_vertices: wp.array(dtype=wp.vec2i),
     edge_triangles: wp.array(dtype=wp.vec2i),
@@ -55,10 +69,11 @@ def mark_flip_candidates(
     gains: wp.array(dtype=float),
 ):
     """For edge ``edge_ids[i]``: flags[i] = 1 when min(q(t0), q(t1)) < flip_quality, the quad is strictly
-    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area) and the min
-    quality after the flip exceeds the min before by more than the fraction flip_hysteresis of it;
-    gains[i] = after - before
-    (0 when not flagged)."""
+    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area, now and at the
+    lookahead positions ``ahead``) and the min quality after the flip exceeds the min before by more than
+    the fraction flip_hysteresis of it; gains[i] = after - before (0 when not flagged). Each quality is the
+    lower of now and ahead: a pair about to invert (negative ahead) is flipped into one that will not, even
+    where that one is a sliver too (``ahead`` = positions: no lookahead)."""
     i = wp.tid()
     e = edge_ids[i]
     flags[i] = 0
@@ -83,15 +98,17 @@ def mark_flip_candidates(
     pb = positions[b]
     pc = positions[c]
     pd = positions[d]
-    q0 = triangle_quality(pa, pb, pc)
-    q1 = triangle_quality(pb, pa, pd)
-    before = wp.min(q0, q1)
+    if triangle_quality(pa, pb, pc) <= 0.0 or triangle_quality(pb, pa, pd) <= 0.0:
+        return
+    xa = ahead[a]
+    xb = ahead[b]
+    xc = ahead[c]
+    xd = ahead[d]
+    before = wp.min(pair_quality(pa, pb, pc, xa, xb, xc), pair_quality(pb, pa, pd, xb, xa, xd))
     if before >= flip_quality:
         return
-    n0 = triangle_quality(pc, pa, pd)
-    n1 = triangle_quality(pd, pb, pc)
-    after = wp.min(n0, n1)
-    if q0 <= 0.0 or q1 <= 0.0 or after <= 0.0:
+    after = wp.min(pair_quality(pc, pa, pd, xc, xa, xd), pair_quality(pd, pb, pc, xd, xb, xc))
+    if after <= 0.0:
         return
     if after > before * (1.0 + flip_hysteresis):
         flags[i] = 1

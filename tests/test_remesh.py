@@ -121,7 +121,7 @@ def test_kernel_flags_match_reference(device):
     wp.launch(
         kr.mark_flip_candidates,
         dim=ids.size,
-        inputs=[to_device(p, device), r.triangles_device, r._ev_dev, r._et_dev, ids_dev, fq, hy],
+        inputs=[to_device(p, device), to_device(p, device), r.triangles_device, r._ev_dev, r._et_dev, ids_dev, fq, hy],
         outputs=[flags, gains],
         device=device,
     )

@@ -122,9 +122,9 @@ def test_jacobi_converges():
     assert errors[2] < errors[1] < errors[0], errors
 
 
-def sliding_box_distance(friction: float, v0: float, frames: int = 20) -> tuple[float, float]:
-    """A 0.2 m box resting on the floor, pushed at v0 [m/s] (no other friction or damping): how far it slides
-    and its speed at the end."""
+def sliding_box_distance(friction: float, v0: float, frames: int = 20, **settings) -> tuple[float, float]:
+    """A 0.2 m box resting on the floor (wall vertices every 0.1 m), pushed at v0 [m/s] (no other friction
+    or damping): how far it slides and its speed at the end."""
     from airmesh_warp.builder import SceneBuilder
     from airmesh_warp.scene import SceneDef
 
@@ -135,7 +135,7 @@ def sliding_box_distance(friction: float, v0: float, frames: int = 20) -> tuple[
         return b
 
     scene = SceneDef("sliding_box", 2, "a box sliding on the floor", (), build, {})
-    sim = Simulation(scene, scene.resolve({"collider_friction": friction, "air_friction": 0.0, "damping": 0.0}), device="cpu")
+    sim = Simulation(scene, scene.resolve({"collider_friction": friction, "air_friction": 0.0, "damping": 0.0, **settings}), device="cpu")
     x0 = sim.positions()[-4:, 0].mean()
     for _ in range(frames):
         assert sim.step_frame().intersections == 0
@@ -154,3 +154,12 @@ def test_collider_friction_stops_a_sliding_box_as_coulomb_friction_does(friction
 def test_without_collider_friction_a_box_keeps_sliding():
     distance, v_end = sliding_box_distance(0.0, 0.5, frames=10)
     assert distance == pytest.approx(0.5 * 10 / 60, rel=0.05) and v_end == pytest.approx(0.5, rel=0.02)
+
+
+def test_remesh_lookahead_lets_a_box_slide_past_wall_vertices():
+    """Without lookahead the box catches on the next floor vertex (docs/LIMITS.md, sliding contact); flipping
+    by the quality one substep ahead carries the vertex under the box."""
+    caught, v_caught = sliding_box_distance(0.0, 1.0, frames=24)
+    assert caught < 0.11 and abs(v_caught) < 0.1
+    slid, v_slid = sliding_box_distance(0.0, 1.0, frames=24, remesh_lookahead=1.0)
+    assert slid == pytest.approx(24 / 60, rel=0.02) and v_slid == pytest.approx(1.0, rel=0.01)
