@@ -221,30 +221,31 @@ class Remesher:
         return a, b, c, d, t0, t1, s0, s1
 
     def _check64(self, p: np.ndarray, eids: np.ndarray, ahead: np.ndarray | None = None):
-        """float64 legality of flipping eids: (ok mask, gain). ``ahead``: the lookahead positions (each
-        quality is the lower of now and ahead, as in kernels.remesh.mark_flip_candidates)."""
+        """float64 legality of flipping eids: (ok mask, gain). ``ahead``: the lookahead positions (the rule of
+        kernels.remesh.mark_flip_candidates: positive ahead, and pairs about to invert flip regardless)."""
         a, b, c, d, *_ = self._quads(eids)
         ahead = p if ahead is None else ahead
         pa, pb, pc, pd = p[a], p[b], p[c], p[d]
         xa, xb, xc, xd = ahead[a], ahead[b], ahead[c], ahead[d]
-
-        def q(i, j, k, u, v, w):
-            return np.minimum(_quality64(i, j, k), _quality64(u, v, w))
-
-        before = np.minimum(q(pa, pb, pc, xa, xb, xc), q(pb, pa, pd, xb, xa, xd))
-        after = np.minimum(q(pc, pa, pd, xc, xa, xd), q(pd, pb, pc, xd, xb, xc))
+        before = np.minimum(_quality64(pa, pb, pc), _quality64(pb, pa, pd))
+        after = np.minimum(_quality64(pc, pa, pd), _quality64(pd, pb, pc))
+        before_ahead = np.minimum(_quality64(xa, xb, xc), _quality64(xb, xa, xd))
+        after_ahead = np.minimum(_quality64(xc, xa, xd), _quality64(xd, xb, xc))
+        inverting = before_ahead <= 0.0
         convex = (
             (_cross64(pa, pb, pc) > 0.0)
             & (_cross64(pb, pa, pd) > 0.0)
             & (_cross64(pc, pa, pd) > 0.0)
             & (_cross64(pd, pb, pc) > 0.0)
         )
-        ok = convex & (after > 0.0) & (after > before * (1.0 + self.flip_hysteresis)) & (c != d)
+        better = inverting | (after > before * (1.0 + self.flip_hysteresis))
+        ok = convex & (after > 0.0) & (after_ahead > 0.0) & better & (c != d)
+        gain = np.where(inverting, after_ahead - before_ahead, after - before)
         # The new edge c-d must not exist already (only possible in a folded mesh).
         base = self._key_base
         newkey = np.minimum(c, d) * base + np.maximum(c, d)
         exists = np.fromiter((key in self._edge_index for key in newkey.tolist()), bool, newkey.size)
-        return ok & ~exists, after - before, newkey
+        return ok & ~exists, gain, newkey
 
     def _apply(self, eids: np.ndarray):
         """Flips the non-conflicting legal edges eids (no shared triangles) in place."""

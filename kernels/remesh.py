@@ -49,12 +49,6 @@ def predict_ahead(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), tau: f
     ahead[i] = x[i] + v[i] * tau
 
 
-@wp.func
-def pair_quality(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, a1: wp.vec3, a2: wp.vec3, a3: wp.vec3):
-    """Quality of a triangle now (p) or at the lookahead positions (a), whichever is lower."""
-    return wp.min(triangle_quality(p1, p2, p3), triangle_quality(a1, a2, a3))
-
-
 @wp.kernel
 def mark_flip_candidates(
     positions: wp.array(dtype=wp.vec3),
@@ -69,11 +63,12 @@ def mark_flip_candidates(
     gains: wp.array(dtype=float),
 ):
     """For edge ``edge_ids[i]``: flags[i] = 1 when min(q(t0), q(t1)) < flip_quality, the quad is strictly
-    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area, now and at the
-    lookahead positions ``ahead``) and the min quality after the flip exceeds the min before by more than
-    the fraction flip_hysteresis of it; gains[i] = after - before (0 when not flagged). Each quality is the
-    lower of now and ahead: a pair about to invert (negative ahead) is flipped into one that will not, even
-    where that one is a sliver too (``ahead`` = positions: no lookahead)."""
+    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area) and the min
+    quality after the flip exceeds the min before by more than the fraction flip_hysteresis of it;
+    gains[i] = after - before (0 when not flagged). With lookahead positions ``ahead`` (= positions for
+    none): the new pair must also be positive ahead, and a pair that would invert by then (min quality
+    <= 0 ahead) is flipped whenever the new pair will not, even into slivers (the gain is then taken
+    ahead): that is what lets a contact slide past a vertex."""
     i = wp.tid()
     e = edge_ids[i]
     flags[i] = 0
@@ -104,11 +99,17 @@ def mark_flip_candidates(
     xb = ahead[b]
     xc = ahead[c]
     xd = ahead[d]
-    before = wp.min(pair_quality(pa, pb, pc, xa, xb, xc), pair_quality(pb, pa, pd, xb, xa, xd))
-    if before >= flip_quality:
+    after = wp.min(triangle_quality(pc, pa, pd), triangle_quality(pd, pb, pc))
+    after_ahead = wp.min(triangle_quality(xc, xa, xd), triangle_quality(xd, xb, xc))
+    if after <= 0.0 or after_ahead <= 0.0:
         return
-    after = wp.min(pair_quality(pc, pa, pd, xc, xa, xd), pair_quality(pd, pb, pc, xd, xb, xc))
-    if after <= 0.0:
+    before_ahead = wp.min(triangle_quality(xa, xb, xc), triangle_quality(xb, xa, xd))
+    if before_ahead <= 0.0:  # about to invert
+        flags[i] = 1
+        gains[i] = after_ahead - before_ahead
+        return
+    before = wp.min(triangle_quality(pa, pb, pc), triangle_quality(pb, pa, pd))
+    if before >= flip_quality:
         return
     if after > before * (1.0 + flip_hysteresis):
         flags[i] = 1
