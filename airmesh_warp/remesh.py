@@ -306,8 +306,8 @@ class Remesher:
 
     def remesh(self, positions_device: wp.array, velocities_device: wp.array | None = None, lookahead: float = 0.0) -> RemeshResult:
         """Flips edges until no candidate improves or max_rounds; see the module docstring. With velocities
-        and ``lookahead`` [s] > 0, each quality is the lower of now and lookahead seconds ahead at the current
-        velocities (kernels.remesh.mark_flip_candidates)."""
+        and ``lookahead`` [s] > 0, flips also look that far ahead at the current velocities: pairs about to
+        invert are flipped, and no flip may invert by then (kernels.remesh.mark_flip_candidates)."""
         start = time.perf_counter()
         self._check_positions(positions_device)
         ahead_device = positions_device

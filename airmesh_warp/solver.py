@@ -61,7 +61,10 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
-        self._push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev)  # air corrections' lengths, per substep
+        # how far the air pushed each particle this substep, for collider friction; the air kernels get the
+        # empty array instead while it is off, and then record nothing
+        self._push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev)
+        self._no_push = wp.zeros(0, dtype=wp.float32, device=dev)
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = np.full(model.num_particles, -1, dtype=np.int32)  # which object or collider a particle is of
@@ -139,6 +142,9 @@ class Solver:
         else:
             wp.launch(kernel, dim=1, inputs=head_args(0, cs.count, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
 
+    def _air_push(self) -> wp.array:
+        return self._push if self.settings.collider_friction > 0.0 else self._no_push
+
     def _apply_jacobi(self, x) -> None:
         if self.settings.mode == "jacobi":
             wp.launch(
@@ -157,7 +163,7 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._push,))
+        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._air_push(),))
         self._apply_jacobi(x)
 
     # -- stepping --------------------------------------------------------------------------------
@@ -178,13 +184,14 @@ class Solver:
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
-        self._push.zero_()
+        if s.collider_friction > 0.0:
+            self._push.zero_()
         for _ in range(s.iterations):
             self._iterate(state.x, dt)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
-            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._push,))
+            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:

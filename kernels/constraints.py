@@ -35,8 +35,9 @@ def move_particle(
 @wp.func
 def record_push(i: int, d: wp.vec3, push: wp.array(dtype=wp.float32)):
     """Sums how far the air constraints moved particle i this substep (the normal "impulse" that bounds
-    Coulomb friction, pull_velocity)."""
-    wp.atomic_add(push, i, wp.length(d))
+    Coulomb friction, pull_velocity); an empty ``push`` records nothing (no collider friction)."""
+    if push.shape[0] > 0:
+        wp.atomic_add(push, i, wp.length(d))
 
 
 @wp.func
