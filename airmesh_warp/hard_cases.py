@@ -299,6 +299,21 @@ def case_mass_ratio(device, size="quick") -> list[dict]:
     return rows
 
 
+def strip_heights_at(sim: Simulation, x_probe: float) -> np.ndarray:
+    """Bottom and top surface heights of every strip (bottom row = its first count/2 particles, left to right;
+    top row the rest, right to left) at x = x_probe, strip by strip: increasing while the strips keep their
+    order in that column. Interpolated at one x, so strips that slide along each other still compare the
+    same column (a fixed particle of each would not)."""
+    x = sim.positions()
+    out = []
+    for ob in sim.model.objects:
+        p = x[ob.start : ob.start + ob.count]
+        m = ob.count // 2
+        bottom, top = p[:m], p[m:][::-1]
+        out += [np.interp(x_probe, bottom[:, 0], bottom[:, 1]), np.interp(x_probe, top[:, 0], top[:, 1])]
+    return np.array(out)
+
+
 def case_many_layers(device, size="quick") -> list[dict]:
     """Free strips (50 at full size) dropped on each other under gravity, then pressed by a piston.
 
@@ -307,13 +322,7 @@ def case_many_layers(device, size="quick") -> list[dict]:
     layers = 12 if size == "quick" else 50
     frames = 150
     sim, row, _ = simulate("layers_2d", {"layers": layers}, device, frames, f"many_layers_{layers}")
-    x = sim.positions()
-    mids = []
-    for ob in sim.model.objects:
-        m = ob.count // 2
-        i = m // 2  # middle of the bottom row; its top partner is count - 1 - i
-        mids += [x[ob.start + i, 1], x[ob.start + ob.count - 1 - i, 1]]
-    ordered = bool(np.all(np.diff(mids) > 0))
+    ordered = bool(np.all(np.diff(strip_heights_at(sim, 0.5 * sim.values["width"])) > 0))
     ok = ordered and row["intersections"] == 0
     return [_finish(row, ok, f"order kept {ordered}, final inverted {row['final_inverted']}")]
 

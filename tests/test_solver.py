@@ -158,7 +158,7 @@ def test_without_collider_friction_a_box_keeps_sliding():
 
 def test_remesh_lookahead_lets_a_box_slide_past_wall_vertices():
     """Without lookahead the box catches on the next floor vertex (docs/LIMITS.md, sliding contact); flipping
-    by the quality one substep ahead carries the vertex under the box."""
+    pairs about to invert one substep ahead carries the vertex under the box."""
     caught, v_caught = sliding_box_distance(0.0, 1.0, frames=24)
     assert caught < 0.11 and abs(v_caught) < 0.1
     slid, v_slid = sliding_box_distance(0.0, 1.0, frames=24, remesh_lookahead=1.0)
