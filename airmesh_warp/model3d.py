@@ -13,13 +13,9 @@ import numpy as np
 import warp as wp
 
 from .builder import LayerCheck, SceneBuilder
+from .error_metrics import signed_six_volumes
 from .errors import InputError
 from .tetrahedralize import check_conforming, layered_tets, nonpositive_tets
-
-
-def _tet_c(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    a, b, c, d = (x[tets[:, k]] for k in range(4))
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
 
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
@@ -85,7 +81,7 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     if builder.spin_drivers:
         raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
     tets = air_tets(builder, x)
-    rest_c = _tet_c(x, tets.astype(np.int64))
+    rest_c = signed_six_volumes(x, tets.astype(np.int64))
     if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
 
