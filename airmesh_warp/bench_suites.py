@@ -475,22 +475,24 @@ def time_substeps(sim: Simulation, substeps: int, use_graph: bool, min_seconds: 
     return (time.perf_counter() - t0) * 1e3 / (reps * substeps), reps
 
 
+def _device_kind(device: str) -> str:
+    return "cuda" if wp.get_device(device).is_cuda else "cpu"
+
+
 def _run_scaling(device: str, quick: bool) -> list[dict]:
-    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
-    targets = SCALING_TARGETS[kind + ("_quick" if quick else "")]
+    targets = SCALING_TARGETS[_device_kind(device) + ("_quick" if quick else "")]
     return _scaling_rows(device, [(BODY_GRID, {"bodies": max(1, round(t / AIR_TRIANGLES_PER_BODY))}) for t in targets])
 
 
 def _run_scaling_3d(device: str, quick: bool) -> list[dict]:
-    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
-    targets = SCALING_TARGETS_3D[kind + ("_quick" if quick else "")]
+    targets = SCALING_TARGETS_3D[_device_kind(device) + ("_quick" if quick else "")]
     grids = [{"layers": SHEET_GRIDS[t][0], "resolution": SHEET_GRIDS[t][1], "check_intersections": False} for t in targets]
     return _scaling_rows(device, [(_scene(SHEETS_3D), g) for g in grids])
 
 
 def _scaling_rows(device: str, scenes: list) -> list[dict]:
     """One row per (scene, overrides) and solver of SCALING_SOLVERS, each scene built once."""
-    kind = "cuda" if wp.get_device(device).is_cuda else "cpu"
+    kind = _device_kind(device)
     measured_bw = copy_bandwidth(device)
     nominal = nominal_bandwidth(device)
     _log(f"scaling: copy bandwidth {measured_bw / 1e9:.1f} GB/s" + (f", nominal {nominal / 1e12:.2f} TB/s" if nominal else ""))

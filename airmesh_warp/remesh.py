@@ -224,13 +224,15 @@ class Remesher:
         """float64 legality of flipping eids: (ok mask, gain). ``ahead``: the lookahead positions (the rule of
         kernels.remesh.mark_flip_candidates: positive ahead, and pairs about to invert flip regardless)."""
         a, b, c, d, *_ = self._quads(eids)
-        ahead = p if ahead is None else ahead
         pa, pb, pc, pd = p[a], p[b], p[c], p[d]
-        xa, xb, xc, xd = ahead[a], ahead[b], ahead[c], ahead[d]
         before = np.minimum(_quality64(pa, pb, pc), _quality64(pb, pa, pd))
         after = np.minimum(_quality64(pc, pa, pd), _quality64(pd, pb, pc))
-        before_ahead = np.minimum(_quality64(xa, xb, xc), _quality64(xb, xa, xd))
-        after_ahead = np.minimum(_quality64(xc, xa, xd), _quality64(xd, xb, xc))
+        if ahead is None:
+            before_ahead, after_ahead = before, after
+        else:
+            xa, xb, xc, xd = ahead[a], ahead[b], ahead[c], ahead[d]
+            before_ahead = np.minimum(_quality64(xa, xb, xc), _quality64(xb, xa, xd))
+            after_ahead = np.minimum(_quality64(xc, xa, xd), _quality64(xd, xb, xc))
         inverting = before_ahead <= 0.0
         convex = (
             (_cross64(pa, pb, pc) > 0.0)

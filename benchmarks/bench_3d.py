@@ -102,7 +102,9 @@ def main() -> None:
     preset = CATWALK if args.catwalk else DANCER if args.dancer else {}
     names = list(preset) or args.scenes.split(",")
     variants = parse_variants(args.variants)
-    extra = dict(item.split("=", 1) for item in args.set)
+    from airmesh_warp.params import parse_set_options
+
+    extra = parse_set_options(args.set)
     rows = [r for n in names for r in bench(n, {**preset.get(n, {}), **extra}, variants, args.frames, args.device, not args.no_check)]
     head = f"{'scene':26} {'solver':14} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
     print(head)
