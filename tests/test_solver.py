@@ -126,15 +126,15 @@ def sliding_box_distance(friction: float, v0: float, frames: int = 20, **setting
     """A 0.2 m box resting on the floor (wall vertices every 0.1 m), pushed at v0 [m/s] (no other friction
     or damping): how far it slides and its speed at the end."""
     from airmesh_warp.builder import SceneBuilder
-    from airmesh_warp.scene import SceneDef
+    from airmesh_warp.hard_cases import scene_of
 
-    def build(p):
+    def build():
         b = SceneBuilder("sliding_box")
         b.set_container(0.0, 0.0, 2.0, 0.6, spacing=0.1)
         b.add_box("box", (0.4, 0.051), (0.2, 0.1), velocity=(v0, 0.0), density=100.0)
         return b
 
-    scene = SceneDef("sliding_box", 2, "a box sliding on the floor", (), build, {})
+    scene = scene_of(build, name="sliding_box")
     sim = Simulation(scene, scene.resolve({"collider_friction": friction, "air_friction": 0.0, "damping": 0.0, **settings}), device="cpu")
     x0 = sim.positions()[-4:, 0].mean()
     for _ in range(frames):
