@@ -570,7 +570,7 @@ def _scaling_settings(quick: bool, dimension: int = 2) -> dict:
     }
 
 
-def _plot_scaling(rows: list[dict], out_dir: str) -> list[str]:
+def _plot_scaling(rows: list[dict], out_dir: str, name: str = "scaling", elements: str = "air triangles") -> list[str]:
     import matplotlib.pyplot as plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.8))
@@ -579,17 +579,17 @@ def _plot_scaling(rows: list[dict], out_dir: str) -> list[str]:
         n = [r["air_elements"] for r in mine]
         a.loglog(n, [r["ms_per_substep"] for r in mine], "o-", label=solver)
         b.semilogx(n, [r["achieved_GBps"] for r in mine], "o-", label=f"{solver} achieved")
-    a.set_xlabel("air triangles")
+    a.set_xlabel(elements)
     a.set_ylabel("ms per substep")
     a.legend()
     b.axhline(rows[0]["copy_GBps"], ls="--", c="k", label="copy")
     if rows[0].get("nominal_GBps"):
         b.axhline(rows[0]["nominal_GBps"], ls=":", c="r", label="nominal")
-    b.set_xlabel("air triangles")
+    b.set_xlabel(elements)
     b.set_ylabel("GB/s")
     b.legend()
     fig.tight_layout()
-    path = f"{out_dir}/scaling.png"
+    path = f"{out_dir}/{name}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
@@ -727,7 +727,8 @@ SUITES = {
         "scaling_3d", "ms per substep against air tetrahedra (10k to 1M): falling sheets, cost per element, bytes per second",
         _run_scaling_3d,
         ("air_elements", "layers", "resolution", "particles", "distances", "air_colors", "solver", "build_s", "ms_per_substep", "ns_per_air_element", "ns_per_projection", "achieved_GBps", "copy_GBps", "share_of_copy", "nominal_GBps", "share_of_nominal"),
-        lambda quick: _scaling_settings(quick, dimension=3), None, None,
+        lambda quick: _scaling_settings(quick, dimension=3), None,
+        lambda rows, out_dir: _plot_scaling(rows, out_dir, "scaling_3d", "air tetrahedra"),
     ),
     "launch_overhead": Suite(
         "launch_overhead", "share of a frame spent launching kernels: captured graph against plain launches",
