@@ -483,9 +483,9 @@ class BatchSimulation:
             colors[a0:a1] = _recolor(local, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
         air.colors = colors
         order, offsets = color_groups(colors, int(colors.max()) + 1)
-        air.order = wp.array(order.astype(np.int32), dtype=wp.int32, device=self.device)
+        air.order.assign(wp.array(order.astype(np.int32), dtype=wp.int32, device="cpu"))  # in place: graphs keep it
         air.offsets = [int(o) for o in offsets]
-        self.solver.invalidate_graphs()
+        self.solver.topology_changed()
 
 
 def _recolor(elements: np.ndarray, colors: np.ndarray, changed: np.ndarray, num_particles: int) -> np.ndarray:

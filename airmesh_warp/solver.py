@@ -22,32 +22,37 @@ import warp as wp
 
 from .builder import rotation_quaternion
 from .errors import InputError
+from .incidence import Incidence
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
 from .kernels import integrate as ik
+from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Model, State
+from .params import SOLVER_PARAMS
 
 SOLVER_MODES = ("gs", "jacobi", "serial")
+_DEFAULT = {p.name: p.default for p in SOLVER_PARAMS}
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
 
 
 @dataclass
 class SolverSettings:
-    """mode: gs | jacobi | serial; relaxation: Jacobi over-relaxation factor; gravity [m/s^2] along y;
-    damping [1/s]; use_graph: capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU graph
-    on the CPU, which cuts the per-launch overhead from microseconds to a fraction of one)."""
+    """The solver's settings; each default (and its unit and meaning) is the parameter of the same name in
+    ``params.SOLVER_PARAMS`` (``mode`` is the parameter ``solver``), so the Python API runs the solver that
+    ``airmesh run`` runs. use_graph: capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU
+    graph on the CPU, which cuts the per-launch overhead from microseconds to a fraction of one)."""
 
-    mode: str = "gs"
-    iterations: int = 4
-    relaxation: float = 1.0
-    gravity: float = -9.81
-    damping: float = 0.0
+    mode: str = _DEFAULT["solver"]
+    iterations: int = _DEFAULT["iterations"]
+    relaxation: float = _DEFAULT["relaxation"]
+    gravity: float = _DEFAULT["gravity"]
+    damping: float = _DEFAULT["damping"]
     use_graph: bool = True
-    air_passes: int = 1
-    air_friction: float = 0.0  # velocity pull per substep between the vertices of pressed air elements
-    collider_friction: float = 0.0  # Coulomb coefficient against kinematic geometry, through pressed air
-    contact_mass_ratio: float = 0.0  # > 0: air constraints see no vertex more than this many times lighter than another
+    air_passes: int = _DEFAULT["air_passes"]
+    air_friction: float = _DEFAULT["air_friction"]
+    collider_friction: float = _DEFAULT["collider_friction"]
+    contact_mass_ratio: float = _DEFAULT["contact_mass_ratio"]
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -72,6 +77,12 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
+        # see _project). Tests set this on the CPU to check the per-color launches against the single one.
+        self.per_color_launches = dev.is_cuda
+        self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev) for cs in self._constraint_sets()}
+        # the air elements of each particle, for the per-particle friction gather (no atomics)
+        self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self._uses: dict = {}
@@ -79,6 +90,15 @@ class Solver:
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
         # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
         self.capture_after = 2 if model.device.is_cuda else 24
+
+    def _constraint_sets(self) -> list[ConstraintSet]:
+        m = self.model
+        return [cs for cs in (m.distances, m.areas, m.air) if cs is not None]
+
+    @property
+    def recaptures(self) -> int:
+        """How often remeshing outgrew a color's launch capacity (each forced a new graph capture)."""
+        return sum(r.grown for r in self._ranges.values())
 
     def invalidate_graphs(self) -> None:
         """Forgets every captured graph (their launches no longer match the model)."""
@@ -88,10 +108,13 @@ class Solver:
     def topology_changed(self) -> None:
         """Called after remeshing rewrote the air elements and their coloring, in place.
 
-        Only the per-color launches of ``gs`` on CUDA depend on the coloring's sizes; every other launch
-        reads the rewritten arrays through the same pointers, so its captured graph stays valid.
+        Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
+        ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
+        color outgrew its capacity.
         """
-        if self.model.device.is_cuda and self.settings.mode == "gs":
+        air = self.model.air
+        self.air_incidence.update(air.elements)
+        if not self._ranges[id(air)].update(air.offsets):
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -119,28 +142,29 @@ class Solver:
     def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x, extra_outs: tuple = ()) -> None:
         """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
         dev = self.model.device
+        r = self._ranges[id(cs)]
         outs = [x, self._delta, self._count, *extra_outs]
-        def head_args(offset, serial, acc):
+        tail = [self.model.inv_mass] + ([lambdas] if lambdas is not None else [])
+
+        def launch(dim, ranges, color, serial, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
             order = cs.natural if serial else cs.order
-            return [order, offset, serial, acc, cs.elements_wp, *data]
+            inputs = [order, ranges, color, serial, acc, cs.elements_wp, *data, *tail]
+            wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
 
-        tail = [lambdas] if lambdas is not None else []
         mode = self.settings.mode
-        if mode == "gs" and not dev.is_cuda:
+        if mode == "gs" and not self.per_color_launches:
             # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
             # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
-            wp.launch(kernel, dim=cs.count, inputs=head_args(0, 0, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+            launch(cs.count, r.whole, 0, 0, 0)
         elif mode == "gs":
-            for c in range(cs.num_colors):
-                n = cs.offsets[c + 1] - cs.offsets[c]
-                if n > 0:
-                    wp.launch(kernel, dim=n, inputs=head_args(cs.offsets[c], 0, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+            for c, capacity in enumerate(r.capacity):
+                launch(capacity, r.ranges, c, 0, 0)
         elif mode == "jacobi":
-            wp.launch(kernel, dim=cs.count, inputs=head_args(0, 0, 1) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+            launch(cs.count, r.whole, 0, 0, 1)
         else:
-            wp.launch(kernel, dim=1, inputs=head_args(0, cs.count, 0) + [self.model.inv_mass] + tail, outputs=outs, device=dev)
+            launch(1, r.whole, 0, cs.count, 0)
 
     def _air_push(self) -> wp.array:
         return self._push if self.settings.collider_friction > 0.0 else self._no_push
@@ -196,9 +220,10 @@ class Solver:
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
+            inc = self.air_incidence
             wp.launch(
-                damp, dim=m.air.count,
-                inputs=[m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, s.collider_friction / dt, self._push, m.inv_mass,
+                damp, dim=m.num_particles,
+                inputs=[inc.start, inc.codes, m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, s.collider_friction / dt, self._push, m.inv_mass,
                         self._owner, state.x, state.v],
                 outputs=[self._delta, self._count, self._dv_coulomb, self._count_coulomb], device=dev,
             )

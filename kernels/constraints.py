@@ -2,8 +2,10 @@
 
 Every kernel serves the three solver modes with one code path:
 
-- ``gs``: launched once per color with ``dim`` = the color's size; ``order[offset + tid]`` names the
-  constraint, corrections are written straight into ``x`` (no two constraints of a color share a particle).
+- ``gs``: launched once per color; color ``c`` is ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the
+  device, so a launch sized for a color's capacity stays valid in a captured graph when remeshing changes the
+  color's count (threads past it return). Corrections are written straight into ``x`` (no two constraints of
+  a color share a particle). On the CPU one launch walks the whole colored order (``ranges = [0, k]``).
 - ``jacobi``: launched over all constraints with ``accumulate = 1``; corrections are summed into
   ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas``.
 - ``serial``: launched with ``dim = 1`` and ``serial_count = n``: one thread walks every constraint in
@@ -33,11 +35,15 @@ def move_particle(
 
 
 @wp.func
-def record_push(i: int, d: wp.vec3, push: wp.array(dtype=wp.float32)):
+def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.float32)):
     """Sums how far the air constraints moved particle i this substep (the normal "impulse" that bounds
-    Coulomb friction, pull_velocity); an empty ``push`` records nothing (no collider friction)."""
+    Coulomb friction, friction_parts); an empty ``push`` records nothing (no collider friction). Within a
+    Gauss-Seidel color no other thread touches i, so only Jacobi needs (and pays for) the atomic."""
     if push.shape[0] > 0:
-        wp.atomic_add(push, i, wp.length(d))
+        if accumulate != 0:
+            wp.atomic_add(push, i, wp.length(d))
+        else:
+            push[i] = push[i] + wp.length(d)
 
 
 @wp.func
@@ -95,7 +101,8 @@ def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: floa
 @wp.kernel
 def solve_air_triangles(
     order: wp.array(dtype=wp.int32),
-    offset: int,
+    ranges: wp.array(dtype=wp.int32),
+    color: int,
     serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
@@ -110,9 +117,12 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
+    start = ranges[color]
+    if tid >= ranges[color + 1] - start:
+        return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
-        e = order[offset + tid + k]
+        e = order[start + tid + k]
         t = tris[e]
         i = t[0]
         j = t[1]
@@ -135,21 +145,22 @@ def solve_air_triangles(
             if w1 > 0.0:
                 d1 = air_triangle_grad1(p1, p2, p3) * (s * w1)
                 move_particle(i, d1, accumulate, x, delta, count)
-                record_push(i, d1, push)
+                record_push(i, d1, accumulate, push)
             if w2 > 0.0:
                 d2 = air_triangle_grad2(p1, p2, p3) * (s * w2)
                 move_particle(j, d2, accumulate, x, delta, count)
-                record_push(j, d2, push)
+                record_push(j, d2, accumulate, push)
             if w3 > 0.0:
                 d3 = air_triangle_grad3(p1, p2, p3) * (s * w3)
                 move_particle(l, d3, accumulate, x, delta, count)
-                record_push(l, d3, push)
+                record_push(l, d3, accumulate, push)
 
 
 @wp.kernel
 def solve_distances(
     order: wp.array(dtype=wp.int32),
-    offset: int,
+    ranges: wp.array(dtype=wp.int32),
+    color: int,
     serial_count: int,
     accumulate: int,
     pairs: wp.array(dtype=wp.vec2i),
@@ -164,9 +175,12 @@ def solve_distances(
 ):
     """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     tid = wp.tid()
+    start = ranges[color]
+    if tid >= ranges[color + 1] - start:
+        return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
-        e = order[offset + tid + k]
+        e = order[start + tid + k]
         i = pairs[e][0]
         j = pairs[e][1]
         w1 = inv_mass[i]
@@ -188,7 +202,8 @@ def solve_distances(
 @wp.kernel
 def solve_triangle_areas(
     order: wp.array(dtype=wp.int32),
-    offset: int,
+    ranges: wp.array(dtype=wp.int32),
+    color: int,
     serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
@@ -203,9 +218,12 @@ def solve_triangle_areas(
 ):
     """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
     tid = wp.tid()
+    start = ranges[color]
+    if tid >= ranges[color + 1] - start:
+        return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
-        e = order[offset + tid + k]
+        e = order[start + tid + k]
         t = tris[e]
         i = t[0]
         j = t[1]
@@ -243,39 +261,40 @@ def contact_target(momentum: wp.vec3, mass: float, v_kinematic: wp.vec3, n_kinem
 
 
 @wp.func
-def pull_velocity(
-    i: int, target: wp.vec3, normal: wp.vec3, strength: float, mu_inv_dt: float, push: wp.array(dtype=wp.float32),
-    inv_mass: wp.array(dtype=wp.float32), v: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
-    dv_coulomb: wp.array(dtype=wp.vec3), count_coulomb: wp.array(dtype=wp.int32),
-):
-    """Friction on free vertex i of a pressed air element whose vertices should move at ``target``.
+def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, push_i: float):
+    """Friction on a free vertex of a pressed air element whose vertices should move at a target velocity,
+    ``rel`` = target - v. Coulomb part (mu_inv_dt = friction coefficient / dt > 0, elements with a kinematic
+    vertex): the velocity relative to the target, tangential to ``normal`` (the element's gradient of C at
+    the vertex), is removed up to mu * push / dt, push being how far the air pushed the vertex this substep
+    (the friction bound of XPBD, Mueller et al. 2020). It also takes back the sideways push a slightly tilted
+    body gets from the floor's air (docs/LIMITS.md, creep), which the viscous part only damps. The viscous
+    part, (rel - coulomb) * strength, pulls what is left toward the target. Each part is averaged over the
+    elements that contribute to it (apply_jacobi_deltas): averaged together, the many body-body elements of
+    a vertex would dilute the floor's Coulomb part, and a cluster of touching bodies would slide as one."""
+    c = wp.vec3(0.0)
+    n_len = wp.length(normal)
+    if n_len > 0.0:
+        n = normal / n_len
+        tangential = rel - n * wp.dot(rel, n)
+        t_len = wp.length(tangential)
+        if t_len > 0.0:
+            c = tangential * wp.min(1.0, mu_inv_dt * push_i / t_len)
+    return c
 
-    Coulomb part (mu_inv_dt = friction coefficient / dt > 0, elements with a kinematic vertex): the velocity
-    relative to the target, tangential to ``normal`` (the element's gradient of C at i), is removed up to
-    mu * push[i] / dt, push[i] being how far the air pushed i this substep (the friction bound of XPBD,
-    Mueller et al. 2020). It also takes back the sideways push a slightly tilted body gets from the floor's
-    air (docs/LIMITS.md, creep), which the viscous part only damps. Viscous part: what is left is pulled
-    ``strength`` of the way toward the target. Each part is averaged over the elements that contribute to
-    it (apply_jacobi_deltas): averaged together, the many body-body elements of a vertex would dilute the
-    floor's Coulomb part, and a cluster of touching bodies would slide as one."""
-    if inv_mass[i] > 0.0:
-        rel = target - v[i]
-        c = wp.vec3(0.0)
-        n_len = wp.length(normal)
-        if mu_inv_dt > 0.0 and n_len > 0.0:
-            n = normal / n_len
-            tangential = rel - n * wp.dot(rel, n)
-            t_len = wp.length(tangential)
-            if t_len > 0.0:
-                c = tangential * wp.min(1.0, mu_inv_dt * push[i] / t_len)
-            wp.atomic_add(dv_coulomb, i, c)
-            wp.atomic_add(count_coulomb, i, 1)
-        wp.atomic_add(dv, i, (rel - c) * strength)
-        wp.atomic_add(count, i, 1)
+
+@wp.func
+def air_triangle_grad(slot: int, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3):
+    if slot == 0:
+        return air_triangle_grad1(p1, p2, p3)
+    if slot == 1:
+        return air_triangle_grad2(p1, p2, p3)
+    return air_triangle_grad3(p1, p2, p3)
 
 
 @wp.kernel
 def damp_air_triangle_contacts(
+    air_start: wp.array(dtype=wp.int32),
+    air_incidence: wp.array(dtype=wp.int32),
     tris: wp.array(dtype=wp.vec3i),
     c_min: wp.array(dtype=wp.float32),
     contact_factor: float,
@@ -291,33 +310,53 @@ def damp_air_triangle_contacts(
     dv_coulomb: wp.array(dtype=wp.vec3),
     count_coulomb: wp.array(dtype=wp.int32),
 ):
-    """Contact friction through the air (2D): where an air triangle is pressed (C < contact_factor * c_min),
-    its free vertices' velocities are pulled by ``strength`` toward the triangle's mass-weighted mean velocity
-    (that of its kinematic vertices where it has some). Accumulated into dv / count, applied by apply_jacobi_deltas on v.
-    Without it nothing resists sliding: a box resting on flat air triangles creeps sideways for ever."""
-    e = wp.tid()
-    t = tris[e]
-    if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]]:
-        return  # flat air along one object's own boundary (a straight strand, a subdivided side) is no contact
-    if air_triangle_c(x[t[0]], x[t[1]], x[t[2]]) >= contact_factor * c_min[e]:
-        return
-    momentum = wp.vec3(0.0)
-    mass = float(0.0)
-    v_kin = wp.vec3(0.0)
-    n_kin = float(0.0)
-    for k in range(3):
-        w = inv_mass[t[k]]
-        if w == 0.0:
-            v_kin += v[t[k]]
-            n_kin += 1.0
-        else:
-            momentum += v[t[k]] / w
-            mass += 1.0 / w
-    target = contact_target(momentum, mass, v_kin, n_kin)
-    mu = wp.where(n_kin > 0.0, mu_inv_dt, 0.0)  # Coulomb friction against kinematic geometry only
-    p1 = x[t[0]]
-    p2 = x[t[1]]
-    p3 = x[t[2]]
-    pull_velocity(t[0], target, air_triangle_grad1(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
-    pull_velocity(t[1], target, air_triangle_grad2(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
-    pull_velocity(t[2], target, air_triangle_grad3(p1, p2, p3), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    """Contact friction through the air (2D), one thread per particle: where an air triangle of particle i is
+    pressed (C < contact_factor * c_min), i's velocity is pulled by ``strength`` toward the triangle's
+    mass-weighted mean velocity (that of its kinematic vertices where it has some), with coulomb_part.
+    The particle gathers its triangles' pulls (``air_start``/``air_incidence``: its incident triangles as
+    e * 4 + slot, ids ascending), so no atomics: the sums are the same on every run and device, and on the
+    CPU the same as a scatter in element order. Applied by apply_jacobi_deltas on v. Without it nothing
+    resists sliding: a box resting on flat air triangles creeps sideways for ever."""
+    i = wp.tid()
+    acc = wp.vec3(0.0)
+    n = int(0)
+    acc_c = wp.vec3(0.0)
+    n_c = int(0)
+    if inv_mass[i] > 0.0:
+        for j in range(air_start[i], air_start[i + 1]):
+            code = air_incidence[j]
+            e = code // 4
+            t = tris[e]
+            if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]]:
+                continue  # flat air along one object's own boundary (a straight strand, a subdivided side) is no contact
+            p1 = x[t[0]]
+            p2 = x[t[1]]
+            p3 = x[t[2]]
+            if air_triangle_c(p1, p2, p3) >= contact_factor * c_min[e]:
+                continue
+            momentum = wp.vec3(0.0)
+            mass = float(0.0)
+            v_kin = wp.vec3(0.0)
+            n_kin = float(0.0)
+            for k in range(3):
+                w = inv_mass[t[k]]
+                if w == 0.0:
+                    v_kin += v[t[k]]
+                    n_kin += 1.0
+                else:
+                    momentum += v[t[k]] / w
+                    mass += 1.0 / w
+            rel = contact_target(momentum, mass, v_kin, n_kin) - v[i]
+            c = wp.vec3(0.0)
+            if n_kin > 0.0 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+                normal = air_triangle_grad(code - 4 * e, p1, p2, p3)
+                if wp.length(normal) > 0.0:
+                    c = coulomb_part(rel, normal, mu_inv_dt, push[i])
+                    acc_c += c
+                    n_c += 1
+            acc += (rel - c) * strength
+            n += 1
+    dv[i] = acc
+    count[i] = n
+    dv_coulomb[i] = acc_c
+    count_coulomb[i] = n_c

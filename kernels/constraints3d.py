@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import contact_target, heaviest, limit_mass_ratio, move_particle, pull_velocity, record_push
+from .constraints import contact_target, coulomb_part, heaviest, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -109,7 +109,8 @@ def air_tet_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3, w1: float, 
 @wp.kernel
 def solve_air_tets(
     order: wp.array(dtype=wp.int32),
-    offset: int,
+    ranges: wp.array(dtype=wp.int32),
+    color: int,
     serial_count: int,
     accumulate: int,
     tets: wp.array(dtype=wp.vec4i),
@@ -124,9 +125,12 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
+    start = ranges[color]
+    if tid >= ranges[color + 1] - start:
+        return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
-        e = order[offset + tid + k]
+        e = order[start + tid + k]
         t = tets[e]
         i1 = t[0]
         i2 = t[1]
@@ -153,19 +157,19 @@ def solve_air_tets(
             if w1 > 0.0:
                 d1 = air_tet_grad1(p1, p2, p3, p4) * (s * w1)
                 move_particle(i1, d1, accumulate, x, delta, count)
-                record_push(i1, d1, push)
+                record_push(i1, d1, accumulate, push)
             if w2 > 0.0:
                 d2 = air_tet_grad2(p1, p2, p3, p4) * (s * w2)
                 move_particle(i2, d2, accumulate, x, delta, count)
-                record_push(i2, d2, push)
+                record_push(i2, d2, accumulate, push)
             if w3 > 0.0:
                 d3 = air_tet_grad3(p1, p2, p3, p4) * (s * w3)
                 move_particle(i3, d3, accumulate, x, delta, count)
-                record_push(i3, d3, push)
+                record_push(i3, d3, accumulate, push)
             if w4 > 0.0:
                 d4 = air_tet_grad4(p1, p2, p3, p4) * (s * w4)
                 move_particle(i4, d4, accumulate, x, delta, count)
-                record_push(i4, d4, push)
+                record_push(i4, d4, accumulate, push)
 
 
 @wp.kernel
@@ -187,8 +191,21 @@ def air_tet_c_and_gradients(
     grads[4 * k + 3] = air_tet_grad4(p1, p2, p3, p4)
 
 
+@wp.func
+def air_tet_grad(slot: int, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3):
+    if slot == 0:
+        return air_tet_grad1(p1, p2, p3, p4)
+    if slot == 1:
+        return air_tet_grad2(p1, p2, p3, p4)
+    if slot == 2:
+        return air_tet_grad3(p1, p2, p3, p4)
+    return air_tet_grad4(p1, p2, p3, p4)
+
+
 @wp.kernel
 def damp_air_contacts(
+    air_start: wp.array(dtype=wp.int32),
+    air_incidence: wp.array(dtype=wp.int32),
     tets: wp.array(dtype=wp.vec4i),
     c_min: wp.array(dtype=wp.float32),
     contact_factor: float,
@@ -204,36 +221,52 @@ def damp_air_contacts(
     dv_coulomb: wp.array(dtype=wp.vec3),
     count_coulomb: wp.array(dtype=wp.int32),
 ):
-    """Contact friction through the air: where a tet is pressed (C < contact_factor * c_min) its free
-    vertices' velocities are pulled by ``strength`` (per substep, in [0, 1]) toward the tet's mass-weighted mean
-    velocity (that of its kinematic vertices where it has some). Accumulated into dv / count (Jacobi), applied by
-    integrate.apply_jacobi_deltas on v. Without it, layers slide on each other without resistance (a
-    sheared prism keeps its volume), and a sheet draped on a sphere slides off."""
-    e = wp.tid()
-    t = tets[e]
-    if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]] and owner[t[2]] == owner[t[3]]:
-        return  # air within one object's own surface is no contact
-    if air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]]) >= contact_factor * c_min[e]:
-        return
-    momentum = wp.vec3(0.0)
-    mass = float(0.0)
-    v_kin = wp.vec3(0.0)
-    n_kin = float(0.0)
-    for k in range(4):
-        w = inv_mass[t[k]]
-        if w == 0.0:
-            v_kin += v[t[k]]
-            n_kin += 1.0
-        else:
-            momentum += v[t[k]] / w
-            mass += 1.0 / w
-    target = contact_target(momentum, mass, v_kin, n_kin)
-    mu = wp.where(n_kin > 0.0, mu_inv_dt, 0.0)  # Coulomb friction against kinematic geometry only
-    p1 = x[t[0]]
-    p2 = x[t[1]]
-    p3 = x[t[2]]
-    p4 = x[t[3]]
-    pull_velocity(t[0], target, air_tet_grad1(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
-    pull_velocity(t[1], target, air_tet_grad2(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
-    pull_velocity(t[2], target, air_tet_grad3(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
-    pull_velocity(t[3], target, air_tet_grad4(p1, p2, p3, p4), strength, mu, push, inv_mass, v, dv, count, dv_coulomb, count_coulomb)
+    """Contact friction through the air (3D), one thread per particle gathering its tets as in
+    constraints.damp_air_triangle_contacts: where a tet is pressed (C < contact_factor * c_min), i's
+    velocity is pulled by ``strength`` toward the tet's mass-weighted mean velocity (that of its kinematic
+    vertices where it has some). Without it, layers slide on each other without resistance (a sheared
+    prism keeps its volume), and a sheet draped on a sphere slides off."""
+    i = wp.tid()
+    acc = wp.vec3(0.0)
+    n = int(0)
+    acc_c = wp.vec3(0.0)
+    n_c = int(0)
+    if inv_mass[i] > 0.0:
+        for j in range(air_start[i], air_start[i + 1]):
+            code = air_incidence[j]
+            e = code // 4
+            t = tets[e]
+            if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]] and owner[t[2]] == owner[t[3]]:
+                continue  # air within one object's own surface is no contact
+            p1 = x[t[0]]
+            p2 = x[t[1]]
+            p3 = x[t[2]]
+            p4 = x[t[3]]
+            if air_tet_c(p1, p2, p3, p4) >= contact_factor * c_min[e]:
+                continue
+            momentum = wp.vec3(0.0)
+            mass = float(0.0)
+            v_kin = wp.vec3(0.0)
+            n_kin = float(0.0)
+            for k in range(4):
+                w = inv_mass[t[k]]
+                if w == 0.0:
+                    v_kin += v[t[k]]
+                    n_kin += 1.0
+                else:
+                    momentum += v[t[k]] / w
+                    mass += 1.0 / w
+            rel = contact_target(momentum, mass, v_kin, n_kin) - v[i]
+            c = wp.vec3(0.0)
+            if n_kin > 0.0 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+                normal = air_tet_grad(code - 4 * e, p1, p2, p3, p4)
+                if wp.length(normal) > 0.0:
+                    c = coulomb_part(rel, normal, mu_inv_dt, push[i])
+                    acc_c += c
+                    n_c += 1
+            acc += (rel - c) * strength
+            n += 1
+    dv[i] = acc
+    count[i] = n
+    dv_coulomb[i] = acc_c
+    count_coulomb[i] = n_c

@@ -1,0 +1,43 @@
+"""Which constraints each particle takes part in, as compressed rows (CSR) on the device.
+
+Kernels that run one thread per particle and gather from its constraints (the contact friction, the
+particle-colored solver) read them instead of scattering with atomics: their sums are then the same on
+every run and device. Row i is ``codes[start[i]:start[i+1]]``, each code ``e * 4 + slot``: constraint e,
+particle i at position ``slot`` of it, constraint ids ascending within a row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+def incidence_rows(elements: np.ndarray, num_particles: int) -> tuple[np.ndarray, np.ndarray]:
+    """(start (n+1,) int32, codes (m,) int32) of the (k, a) particle ids ``elements`` (entries < 0 ignored)."""
+    elements = np.asarray(elements, dtype=np.int64).reshape(len(elements), -1)
+    k, a = elements.shape
+    flat = elements.ravel()
+    index = np.arange(flat.size, dtype=np.int64)
+    codes = (index // a) * 4 + index % a
+    keep = flat >= 0
+    flat, codes = flat[keep], codes[keep]
+    order = np.argsort(flat, kind="stable")  # stable: constraint ids stay ascending within a particle's row
+    start = np.zeros(num_particles + 1, np.int32)
+    np.cumsum(np.bincount(flat, minlength=num_particles), out=start[1:])
+    return start, codes[order].astype(np.int32)
+
+
+class Incidence:
+    """incidence_rows on the device; ``update`` rewrites them in place (same sizes after edge flips), so
+    captured graphs keep pointing at them."""
+
+    def __init__(self, elements: np.ndarray, num_particles: int, device):
+        self.num_particles = num_particles
+        start, codes = incidence_rows(elements, num_particles)
+        self.start = wp.array(start, dtype=wp.int32, device=device)
+        self.codes = wp.array(codes, dtype=wp.int32, device=device)
+
+    def update(self, elements: np.ndarray) -> None:
+        start, codes = incidence_rows(elements, self.num_particles)
+        self.start.assign(wp.array(start, dtype=wp.int32, device="cpu"))
+        self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
