@@ -14,7 +14,9 @@ import warp as wp
 
 def incidence_rows(elements: np.ndarray, num_particles: int) -> tuple[np.ndarray, np.ndarray]:
     """(start (n+1,) int32, codes (m,) int32) of the (k, a) particle ids ``elements`` (entries < 0 ignored)."""
-    elements = np.asarray(elements, dtype=np.int64).reshape(len(elements), -1)
+    elements = np.asarray(elements, dtype=np.int64)
+    if elements.ndim == 1:
+        elements = elements.reshape(-1, 1)
     k, a = elements.shape
     flat = elements.ravel()
     index = np.arange(flat.size, dtype=np.int64)
@@ -41,3 +43,30 @@ class Incidence:
         start, codes = incidence_rows(elements, self.num_particles)
         self.start.assign(wp.array(start, dtype=wp.int32, device="cpu"))
         self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
+
+
+def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Colors the moving particles so that no two of one color share a constraint (of any of ``rows``, each
+    an incidence_rows pair): the particle-colored solver's batches. Returns ``(order, offsets)`` as
+    coloring.color_groups does, over the moving particles only (fixed ones are never written)."""
+    from .coloring import color_constraints, color_groups
+
+    n = len(moving)
+    ids = np.flatnonzero(moving)
+    degree = np.zeros(n, np.int64)
+    for start, _ in rows:
+        degree += np.diff(start)
+    width = max(int(degree[ids].max()) if ids.size else 0, 1)
+    table = np.full((n, width), -1, np.int64)  # row i: global ids of i's constraints
+    fill = np.zeros(n, np.int64)
+    base = 0
+    for start, codes in rows:
+        count = np.diff(start)
+        owner = np.repeat(np.arange(n), count)
+        slot = fill[owner] + (np.arange(codes.size) - np.repeat(start[:-1], count))
+        table[owner, slot] = base + codes // 4
+        fill += count
+        base += int(codes.max()) // 4 + 1 if codes.size else 0
+    colors, num_colors = color_constraints(table[ids], max(base, 1), balance_ratio=None)
+    order, offsets = color_groups(colors, num_colors)
+    return ids[order].astype(np.int32), offsets

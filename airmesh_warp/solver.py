@@ -22,7 +22,7 @@ import warp as wp
 
 from .builder import rotation_quaternion
 from .errors import InputError
-from .incidence import Incidence
+from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
 from .kernels import integrate as ik
@@ -30,7 +30,7 @@ from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Model, State
 from .params import SOLVER_PARAMS
 
-SOLVER_MODES = ("gs", "jacobi", "serial")
+SOLVER_MODES = ("gs", "jacobi", "serial", "vgs")
 _DEFAULT = {p.name: p.default for p in SOLVER_PARAMS}
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
@@ -83,6 +83,7 @@ class Solver:
         self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev) for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
         self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
+        self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self._uses: dict = {}
@@ -100,6 +101,29 @@ class Solver:
         """How often remeshing outgrew a color's launch capacity (each forced a new graph capture)."""
         return sum(r.grown for r in self._ranges.values())
 
+    @property
+    def particle_colors(self) -> int | None:
+        return self._particles.num_colors if self._particles is not None else None
+
+    def launches_per_substep(self) -> int:
+        """Kernel launches one substep issues (what a captured graph replays), from the launch layout."""
+        m, s = self.model, self.settings
+        fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
+        if s.air_friction > 0.0 or s.collider_friction > 0.0:
+            fixed += 2 + (s.collider_friction > 0.0)
+        if self._particles is not None:
+            per_sweep = self._particles.ranges.launches if self.per_color_launches else 1
+            return fixed + (s.iterations + s.air_passes) * per_sweep
+        def sweep(cs):
+            if s.mode == "gs" and self.per_color_launches:
+                return self._ranges[id(cs)].launches
+            return 1 + (s.mode == "jacobi")  # jacobi applies its deltas after each kind
+        kinds = [cs for cs in (m.distances, m.areas) if cs is not None]
+        objects = sum(sweep(cs) for cs in kinds)
+        if s.mode == "jacobi" and kinds:
+            objects -= len(kinds) - 1  # the object kinds share one apply (_iterate)
+        return fixed + s.iterations * (objects + sweep(m.air)) + s.air_passes * sweep(m.air)
+
     def invalidate_graphs(self) -> None:
         """Forgets every captured graph (their launches no longer match the model)."""
         self._graphs.clear()
@@ -114,7 +138,10 @@ class Solver:
         """
         air = self.model.air
         self.air_incidence.update(air.elements)
-        if not self._ranges[id(air)].update(air.offsets):
+        fits = self._ranges[id(air)].update(air.offsets)
+        if self._particles is not None:
+            fits = self._particles.recolor() and fits
+        if not fits:
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -176,7 +203,21 @@ class Solver:
                 outputs=[x], device=self.model.device,
             )
 
+    def _sweep_particles(self, x, dt: float, air_only: int) -> None:
+        ps, m = self._particles, self.model
+        inputs = ps.inputs(1.0 / (dt * dt), air_only, self.settings.contact_mass_ratio, self.settings.relaxation)
+        kernel = ck3.solve_particles_tets if m.dimension == 3 else ck.solve_particles_triangles
+        outs = [x, self._air_push()]
+        if self.per_color_launches:
+            for c, capacity in enumerate(ps.ranges.capacity):
+                wp.launch(kernel, dim=capacity, inputs=[ps.order, ps.ranges.ranges, c, *inputs], outputs=outs, device=m.device)
+        else:  # the CPU: one launch over the colored order, as gs
+            wp.launch(kernel, dim=ps.count, inputs=[ps.order, ps.ranges.whole, 0, *inputs], outputs=outs, device=m.device)
+
     def _iterate(self, x, dt: float) -> None:
+        if self._particles is not None:
+            self._sweep_particles(x, dt, 0)
+            return
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
@@ -208,6 +249,8 @@ class Solver:
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
+        if self._particles is not None:
+            self._particles.zero_lambdas()
         if s.collider_friction > 0.0:
             self._push.zero_()
         for _ in range(s.iterations):
@@ -215,6 +258,9 @@ class Solver:
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
+            if self._particles is not None:
+                self._sweep_particles(state.x, dt, 1)
+                continue
             self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
@@ -248,3 +294,55 @@ class Solver:
             for k in range(substeps):
                 self.substep(state, dt, first + k)
         state.time += dt * substeps
+
+
+class ParticleSweep:
+    """What the particle-colored solver (``vgs``) reads: each particle's constraints (incidence rows, one
+    XPBD multiplier per row entry) and the coloring of the moving particles (kernels/constraints.py)."""
+
+    def __init__(self, model: Model, air: Incidence):
+        dev, n = model.device, model.num_particles
+        self.model, self.air = model, air
+        empty_i, empty_f = wp.zeros(0, dtype=wp.int32, device=dev), wp.zeros(0, dtype=wp.float32, device=dev)
+        self.sets = []
+        for cs, vec in ((model.distances, wp.vec2i), (model.areas, wp.vec3i)):
+            if cs is None:
+                rows = Incidence(np.zeros((0, 1), np.int32), n, dev)
+                self.sets.append((rows, wp.zeros(0, dtype=vec, device=dev), empty_f, empty_f, empty_f))
+            else:
+                rows = Incidence(cs.elements, n, dev)
+                lambdas = wp.zeros(rows.codes.shape[0], dtype=wp.float32, device=dev)
+                self.sets.append((rows, cs.elements_wp, cs.rest, cs.compliance, lambdas))
+        self._moving = model.inv_mass_np > 0.0
+        order, offsets = self._coloring()
+        self.count = len(order)
+        self.order = wp.array(order, dtype=wp.int32, device=dev)
+        self.ranges = ColorRanges(offsets, self.count, dev)
+
+    def _coloring(self):
+        rows = [(r.start.numpy(), r.codes.numpy()) for r, *_ in self.sets] + [(self.air.start.numpy(), self.air.codes.numpy())]
+        return color_particles(rows, self._moving)
+
+    @property
+    def num_colors(self) -> int:
+        return int(np.count_nonzero(np.diff(self.ranges.ranges.numpy())))
+
+    def recolor(self) -> bool:
+        """After remeshing (the air's rows changed): the particles colored anew, in place. False when the
+        launch capacity had to grow."""
+        order, offsets = self._coloring()
+        self.order.assign(wp.array(order, dtype=wp.int32, device="cpu"))
+        return self.ranges.update(offsets)
+
+    def zero_lambdas(self) -> None:
+        for *_, lambdas in self.sets:
+            if lambdas.shape[0]:
+                lambdas.zero_()
+
+    def inputs(self, inv_dt_sq: float, air_only: int, mass_ratio: float, air_scale: float) -> list:
+        (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
+        air = self.model.air
+        head = [air_only, d.start, d.codes, pairs, d_rest, d_comp, d_lam]
+        if self.model.dimension == 2:
+            head += [a.start, a.codes, soft, s_rest, s_comp, s_lam]
+        return head + [inv_dt_sq, self.air.start, self.air.codes, air.elements_wp, air.c_min, mass_ratio, air_scale, self.model.inv_mass]

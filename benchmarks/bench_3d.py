@@ -58,7 +58,8 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         rows.append({
             "scene": name, "overrides": overrides, "device": str(sim.device), "frames": frames, "solver": values["solver"],
             "particles": sim.model.num_particles, "sheet_triangles": sheets, "air_tets": sim.model.air.count,
-            "air_colors": sim.model.air.num_colors, "substeps": values["substeps"], "iterations": values["iterations"],
+            "air_colors": sim.model.air.num_colors, "launches_per_frame": sim.solver.launches_per_substep() * values["substeps"],
+            "particle_colors": sim.solver.particle_colors, "substeps": values["substeps"], "iterations": values["iterations"],
             "air_passes": values["air_passes"], "build_s": round(build_s, 3),
             "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
@@ -67,6 +68,7 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         })
         r = rows[-1]
         print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
+              f"({r['launches_per_frame']} launches) "
               f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}, "
               f"first bad frame {first_bad}", flush=True)
     return rows

@@ -360,3 +360,129 @@ def damp_air_triangle_contacts(
     count[i] = n
     dv_coulomb[i] = acc_c
     count_coulomb[i] = n_c
+
+
+# -- the particle-colored solver (``vgs``) -----------------------------------------------------------
+#
+# One thread per particle of a color (no two particles of a color share a constraint): it walks every
+# constraint it takes part in, in turn (incidence.py's rows), and moves only itself, by its share of the
+# constraint's mass-weighted correction (the other particles take theirs in their own colors). So one launch
+# per particle color serves every kind of constraint, no thread writes another's particle, and there are no
+# atomics. XPBD multipliers are kept per (constraint, particle): each particle's displacement is then
+# w_i grad_i lambda_i, and at convergence both particles of a constraint agree on C + alpha lambda = 0.
+
+
+@wp.func
+def distance_share(
+    p: wp.vec3, w: float, j: int, code: int, pairs: wp.array(dtype=wp.vec2i), rest: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3),
+):
+    """p moved by its share of distance constraint code // 4 (particle at slot code % 4), lambdas[j] updated."""
+    e = code // 4
+    other = pairs[e][1 - (code - 4 * e)]
+    d = p - x[other]
+    length = wp.length(d)
+    alpha = compliance[e] * inv_dt_sq
+    denom = w + inv_mass[other] + alpha
+    if length > 1.0e-12 and denom > 0.0:
+        dlambda = (rest[e] - length - alpha * lambdas[j]) / denom
+        lambdas[j] = lambdas[j] + dlambda
+        return p + d * (w * dlambda / length)
+    return p
+
+
+@wp.func
+def corner(slot: int, k: int, p: wp.vec3, q: wp.vec3):
+    """Position k of a constraint seen by the particle at ``slot``: its own (p) or the stored one (q)."""
+    return wp.where(slot == k, p, q)
+
+
+@wp.kernel
+def solve_particles_triangles(
+    order: wp.array(dtype=wp.int32),
+    ranges: wp.array(dtype=wp.int32),
+    color: int,
+    air_only: int,
+    d_start: wp.array(dtype=wp.int32),
+    d_codes: wp.array(dtype=wp.int32),
+    pairs: wp.array(dtype=wp.vec2i),
+    d_rest: wp.array(dtype=wp.float32),
+    d_compliance: wp.array(dtype=wp.float32),
+    d_lambdas: wp.array(dtype=wp.float32),
+    s_start: wp.array(dtype=wp.int32),
+    s_codes: wp.array(dtype=wp.int32),
+    soft: wp.array(dtype=wp.vec3i),
+    s_rest: wp.array(dtype=wp.float32),
+    s_compliance: wp.array(dtype=wp.float32),
+    s_lambdas: wp.array(dtype=wp.float32),
+    inv_dt_sq: float,
+    a_start: wp.array(dtype=wp.int32),
+    a_codes: wp.array(dtype=wp.int32),
+    tris: wp.array(dtype=wp.vec3i),
+    c_min: wp.array(dtype=wp.float32),
+    mass_ratio: float,
+    air_scale: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    push: wp.array(dtype=wp.float32),
+):
+    """2D, particle-colored: distances, soft-body areas (unless ``air_only``), then air triangles, each
+    particle's share; ``air_scale`` over-relaxes the air shares (each is a fraction of the correction)."""
+    tid = wp.tid()
+    start = ranges[color]
+    if tid >= ranges[color + 1] - start:
+        return
+    i = order[start + tid]
+    w = inv_mass[i]
+    p = x[i]
+    if air_only == 0:
+        for j in range(d_start[i], d_start[i + 1]):
+            p = distance_share(p, w, j, d_codes[j], pairs, d_rest, d_compliance, inv_dt_sq, inv_mass, d_lambdas, x)
+        for j in range(s_start[i], s_start[i + 1]):
+            code = s_codes[j]
+            e = code // 4
+            slot = code - 4 * e
+            t = soft[e]
+            p1 = corner(slot, 0, p, x[t[0]])
+            p2 = corner(slot, 1, p, x[t[1]])
+            p3 = corner(slot, 2, p, x[t[2]])
+            g1 = air_triangle_grad1(p1, p2, p3) * 0.5
+            g2 = air_triangle_grad2(p1, p2, p3) * 0.5
+            g3 = air_triangle_grad3(p1, p2, p3) * 0.5
+            alpha = s_compliance[e] * inv_dt_sq
+            denom = inv_mass[t[0]] * wp.dot(g1, g1) + inv_mass[t[1]] * wp.dot(g2, g2) + inv_mass[t[2]] * wp.dot(g3, g3) + alpha
+            if denom > 0.0:
+                c = 0.5 * air_triangle_c(p1, p2, p3) - s_rest[e]
+                dlambda = (-c - alpha * s_lambdas[j]) / denom
+                s_lambdas[j] = s_lambdas[j] + dlambda
+                p = p + air_triangle_grad(slot, p1, p2, p3) * (0.5 * w * dlambda)
+    pushed = float(0.0)
+    for j in range(a_start[i], a_start[i + 1]):
+        code = a_codes[j]
+        e = code // 4
+        slot = code - 4 * e
+        t = tris[e]
+        p1 = corner(slot, 0, p, x[t[0]])
+        p2 = corner(slot, 1, p, x[t[1]])
+        p3 = corner(slot, 2, p, x[t[2]])
+        if air_triangle_c(p1, p2, p3) >= c_min[e]:
+            continue
+        w1 = inv_mass[t[0]]
+        w2 = inv_mass[t[1]]
+        w3 = inv_mass[t[2]]
+        wi = w
+        if mass_ratio > 0.0:
+            h = heaviest(w1, w2, w3, 0.0)
+            w1 = limit_mass_ratio(w1, h, mass_ratio)
+            w2 = limit_mass_ratio(w2, h, mass_ratio)
+            w3 = limit_mass_ratio(w3, h, mass_ratio)
+            wi = limit_mass_ratio(w, h, mass_ratio)
+        s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
+        if s > 0.0:
+            d = air_triangle_grad(slot, p1, p2, p3) * (s * wi * air_scale)
+            p = p + d
+            pushed += wp.length(d)
+    x[i] = p
+    if push.shape[0] > 0:
+        push[i] = push[i] + pushed

@@ -181,3 +181,44 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
     assert flips > 0, "the scene must remesh for this test to mean anything"
     np.testing.assert_array_equal(runs[0], runs[1])
     assert sim.solver.recaptures == 0
+
+
+def test_particle_colored_gs_converges():
+    """vgs (each particle takes its share of every constraint it is in, particles colored) approaches the
+    converged solution of the substep too, slower than gs (docs/LIMITS.md)."""
+    sim = squeezed_state()
+    reference = one_substep(sim, mode="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, mode="vgs", iterations=k, relaxation=1.0) - reference).max() for k in (1, 16, 256)]
+    assert errors[2] < errors[1] < errors[0], errors
+
+
+def test_particle_coloring_separates_particles_that_share_a_constraint():
+    sim = squeezed_state()
+    solver = Solver(sim.model, SolverSettings(mode="vgs"))
+    ps = solver._particles
+    order, offsets = ps.order.numpy(), ps.ranges.ranges.numpy()
+    color = np.full(sim.model.num_particles, -1)
+    for c in range(len(offsets) - 1):
+        color[order[offsets[c]:offsets[c + 1]]] = c
+    assert (color[sim.model.inv_mass_np > 0] >= 0).all() and (color[sim.model.inv_mass_np == 0] == -1).all()
+    for cs in (sim.model.distances, sim.model.areas, sim.model.air):
+        if cs is None:
+            continue
+        for el in cs.elements:
+            c = color[el[color[el] >= 0]]
+            assert len(set(c.tolist())) == len(c), el
+
+
+@pytest.mark.parametrize("mode", ["gs", "vgs"])
+def test_gauss_seidel_is_bit_identical_run_to_run(device, mode):
+    """No float atomics in the Gauss-Seidel passes or the friction gather: two runs agree bit for bit,
+    on CUDA too (collider friction on, so the air's push is recorded)."""
+    scene = load_scene("pile_2d")
+    values = scene.resolve({"bodies": 4, "solver": mode, "collider_friction": 0.5, "check_intersections": False})
+    runs = []
+    for _ in range(2):
+        sim = Simulation(scene, values, device=device)
+        for _ in range(6):
+            sim.step_frame()
+        runs.append(sim.positions())
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
+# unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
+# ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
+#   BUDGET=seconds  STEPS="pytest scenes check catwalk vgs"  CW_FRAMES=frames
+set -u
+cd "$(dirname "$0")/.."
+site=$HOME/site base=$HOME/base
+NEW="env PYTHONSAFEPATH=1 PYTHONPATH=$site"
+OLD="env PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
+if [[ -d .baseline && ! -d $base ]]; then
+  python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$base" ./.baseline >/dev/null 2>&1 || echo "baseline not installed"
+fi
+mkdir -p "$OUT/r"
+end=$((SECONDS + ${BUDGET:-560}))
+step() {
+  local name=$1 cap=$2; shift 2
+  local left=$((end - SECONDS)); ((left < 10)) && { echo "== $name skipped (no time left)"; return; }
+  local t=$((cap < left ? cap : left)) t0=$SECONDS
+  timeout "$t" "$@" >"$OUT/r/$name.log" 2>&1
+  echo "== $name rc=$? $((SECONDS - t0)) s"; grep -v '^Module\|^   \|^Warp' "$OUT/r/$name.log" | tail -n "${TAILN:-12}"
+}
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/r/gpu.txt"
+F=${CW_FRAMES:-10}
+CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
+for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
+  pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py ;;
+  scenes)
+    S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
+    step scenes_new 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/scenes_new.json"
+    step scenes_old 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/scenes_old.json" ;;
+  catwalk)
+    step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"
+    step catwalk_old ${CAP_CW:-100} $OLD python3 .baseline/benchmarks/bench_3d.py $CW --variants gs:8x4 --out "$OUT/r/catwalk_old.json" ;;
+  vgs) step catwalk_vgs ${CAP_CW:-120} $NEW python3 benchmarks/bench_3d.py $CW --set relaxation=2.0 --variants vgs:8x4,vgs:16x8 --out "$OUT/r/catwalk_vgs.json" ;;
+  check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
+esac; done
+tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
+echo done
