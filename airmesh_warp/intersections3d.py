@@ -35,6 +35,7 @@ from .predicates3d import O3D_BOUND, orient3d_np
 from .predicates3d import _TINY as _TINY3
 
 __all__ = [
+    "TriangleIntersectionChecker",
     "find_triangle_intersections",
     "count_triangle_intersections",
     "layer_order_violations",
@@ -42,7 +43,7 @@ __all__ = [
 ]
 
 
-def _prepare(points, triangles, owner):
+def _prepare(points, triangles, owner, check_ids: bool = True):
     p = np.ascontiguousarray(np.asarray(points, dtype=np.float64))
     if p.ndim != 2 or p.shape[1] != 3:
         raise InputError(f"points must have shape (n, 3), got {p.shape}")
@@ -53,7 +54,7 @@ def _prepare(points, triangles, owner):
         t = np.zeros((0, 3), dtype=np.int32)
     if t.ndim != 2 or t.shape[1] != 3 or not np.issubdtype(t.dtype, np.integer):
         raise InputError(f"triangles must be an integer array of shape (f, 3), got {t.shape}")
-    if len(t) and (t.min() < 0 or t.max() >= len(p)):
+    if len(t) and (t.min() < 0 or (check_ids and t.max() >= len(p))):
         raise InputError("triangles reference vertex ids outside the points array")
     t = np.ascontiguousarray(t, dtype=np.int32)
     if owner is None:
@@ -449,15 +450,107 @@ def _decide_block(pT: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
     return hit
 
 
-def find_triangle_intersections(points, triangles, owner=None, device=None, include_same_owner: bool = True):
+class TriangleIntersectionChecker:
+    """:func:`find_triangle_intersections` for fixed triangles and owners, called with new positions.
+
+    Keeps the triangles, owners, boxes, BVH and pair buffer on ``device`` between calls (the BVH is
+    refitted, not rebuilt, unless ``refit=False``). The device kernel drops the candidate pairs
+    that a float64 separating-axis filter with a certified error bound proves apart
+    (``kernels/intersect3d.certainly_apart``); only the others reach the host's exact narrow phase.
+    So the result is the same as the reference path's (``prefilter=False``) on every input.
+    Positions: an (n, 3) array (float32 or float64, host), or a device ``wp.array`` of ``wp.vec3``
+    (the solver's state: then the broad phase and filter need no host copy).
+    """
+
+    def __init__(self, triangles, owner=None, device=None, include_same_owner: bool = True, refit: bool = True):
+        _, self.t, self.o = _prepare(np.zeros((0, 3)), triangles, owner, check_ids=False)
+        self.device = wp.get_device(device)
+        self.same = 1 if include_same_owner else 0
+        self.refit = refit
+        f, d = len(self.t), self.device
+        self.tris = wp.array(self.t, dtype=wp.int32, device=d)
+        self.own = wp.array(self.o, dtype=wp.int32, device=d)
+        self.lowers = wp.empty(f, dtype=wp.vec3, device=d)
+        self.uppers = wp.empty(f, dtype=wp.vec3, device=d)
+        self.count = wp.zeros(2, dtype=wp.int32, device=d)  # [pairs, non-finite flag]
+        self.x64 = None
+        self.bvh = None
+        self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
+        self.last_undecided = 0  # pairs the filter left to the host in the last call
+
+    def _upload(self, points):
+        """Device float64 positions and float32 boxes; returns the host float64 points or a thunk."""
+        d = self.device
+        if isinstance(points, wp.array) and points.dtype == wp.vec3:
+            x = points if points.device == d else points.to(d)
+            if self.x64 is None or len(self.x64) != len(x):
+                self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
+            self.count.zero_()
+            wp.launch(_k.convert_float32, dim=len(x), inputs=[x, self.x64, self.count], device=d)
+            if len(self.t) and (self.t.max() >= len(x)):
+                raise InputError("triangles reference vertex ids outside the points array")
+            if int(self.count.numpy()[1]):
+                raise InputError("points contain non-finite coordinates")
+            wp.launch(_k.boxes_from_float32, dim=len(self.t), inputs=[x, self.tris, self.lowers, self.uppers], device=d)
+            return lambda: x.numpy().astype(np.float64)
+        p, _, _ = _prepare(points, self.t, self.o)
+        lo32, hi32 = _boxes(p, self.t)
+        self.lowers.assign(lo32)
+        self.uppers.assign(hi32)
+        if self.x64 is None or len(self.x64) != len(p):
+            self.x64 = wp.empty(len(p), dtype=wp.vec3d, device=d)
+        self.x64.assign(p)
+        return lambda: p
+
+    def find(self, points) -> np.ndarray:
+        """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted (as the function)."""
+        f, d = len(self.t), self.device
+        host_points = self._upload(points)
+        if f < 2:
+            return np.zeros((0, 2), dtype=np.int64)
+        if self.bvh is None or not self.refit:
+            self.bvh = wp.Bvh(self.lowers, self.uppers)
+        else:
+            self.bvh.refit()
+        for _ in range(3):
+            self.count.zero_()
+            capacity = self.pairs.shape[0]
+            inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, capacity]
+            wp.launch(_k.collect_undecided_pairs, dim=f, inputs=inputs + [self.count, self.pairs], device=d)
+            total = int(self.count.numpy()[0])
+            if total < 0:
+                raise InputError("too many undecided triangle pairs (int32 counter overflow)")
+            if total <= capacity:
+                break
+            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=d)
+        else:  # pragma: no cover - the count is exact after the first overflow
+            raise RuntimeError("undecided pair buffer kept overflowing")
+        self.last_undecided = total
+        if total == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        cand = self.pairs[:total].numpy().astype(np.int64)
+        pairs = cand[_decide_pairs(host_points(), self.t, cand[:, 0], cand[:, 1])]
+        return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+    def count_intersections(self, points) -> int:
+        return int(len(self.find(points)))
+
+
+def find_triangle_intersections(
+    points, triangles, owner=None, device=None, include_same_owner: bool = True, prefilter: bool = True
+):
     """(k, 2) int64 array of intersecting triangle pairs ``(i, j)``, ``i < j``, that share no vertex.
 
     Exact for the given coordinates (float32 or float64, converted exactly to float64): closed
     triangles, so touching counts as intersecting. ``owner`` (f,) labels each triangle with its
     object; with ``include_same_owner=False`` only pairs of different owners are reported (default:
     all pairs, self-intersections included). ``device``: a Warp device for the broad phase (default:
-    Warp's default device).
+    Warp's default device). ``prefilter`` (default): the device drops certainly-apart pairs
+    (:class:`TriangleIntersectionChecker`); ``False``: the reference path, every box-overlapping
+    pair decided on the host. Both give the same result.
     """
+    if prefilter:
+        return TriangleIntersectionChecker(triangles, owner, device, include_same_owner).find(points)
     p, t, o = _prepare(points, triangles, owner)
     f = len(t)
     if f < 2:
@@ -469,9 +562,11 @@ def find_triangle_intersections(points, triangles, owner=None, device=None, incl
     return pairs[order]
 
 
-def count_triangle_intersections(points, triangles, owner=None, device=None, include_same_owner: bool = True) -> int:
+def count_triangle_intersections(
+    points, triangles, owner=None, device=None, include_same_owner: bool = True, prefilter: bool = True
+) -> int:
     """Number of pairs reported by :func:`find_triangle_intersections`."""
-    return int(len(find_triangle_intersections(points, triangles, owner, device, include_same_owner)))
+    return int(len(find_triangle_intersections(points, triangles, owner, device, include_same_owner, prefilter)))
 
 
 def layer_order_violations(points, layer_vertex_ids, probe_ids=None) -> np.ndarray:
