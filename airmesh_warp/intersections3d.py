@@ -463,6 +463,7 @@ class TriangleIntersectionChecker:
     """
 
     def __init__(self, triangles, owner=None, device=None, include_same_owner: bool = True, refit: bool = True):
+        self.triangles = triangles  # as given (callers may compare it to decide on a rebuild)
         _, self.t, self.o = _prepare(np.zeros((0, 3)), triangles, owner, check_ids=False)
         self.device = wp.get_device(device)
         self.same = 1 if include_same_owner else 0

@@ -212,11 +212,15 @@ class Simulation:
     def count_intersections(self, positions: np.ndarray | None = None) -> int:
         """Intersecting boundary-segment pairs by the exact check that ignores the air mesh."""
         m = self.model
-        p = self.positions() if positions is None else positions
         if m.dimension == 3:
-            from .intersections3d import count_triangle_intersections
+            from .intersections3d import TriangleIntersectionChecker
 
-            return count_triangle_intersections(p, m.check_triangles, m.check_triangle_owner, device=self.device)
+            # built once (device buffers, BVH refitted per call); the solver's device positions by default
+            checker = getattr(self, "_checker", None)
+            if checker is None or checker.triangles is not m.check_triangles:
+                checker = self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
+            return checker.count_intersections(self.state.x if positions is None else positions)
+        p = self.positions() if positions is None else positions
         return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
 
     def count_order_violations(self, positions: np.ndarray | None = None) -> int:

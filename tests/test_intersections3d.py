@@ -2,8 +2,12 @@ from itertools import combinations
 
 import numpy as np
 import pytest
+import warp as wp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from airmesh_warp import intersections3d as i3d
+from airmesh_warp.errors import InputError
 from airmesh_warp.intersections3d import (
     count_triangle_intersections,
     find_triangle_intersections,
@@ -345,3 +349,180 @@ def test_candidate_buffer_overflow_retry_and_float32():
     ref = [[i, j] for i in range(f) for j in range(i + 1, f) if exact_ref(P[T[i]].astype(float), P[T[j]].astype(float))]
     assert got.tolist() == ref and len(ref) > 100
     assert find_triangle_intersections(P.astype(np.float64), T, device=DEV).tolist() == ref
+
+
+# ----------------------------------------------------------------------------------------------
+# the device prefilter (certainly-apart pairs dropped in the BVH query) against the reference path
+# ----------------------------------------------------------------------------------------------
+
+
+def _same_as_reference(P, T, owner=None, device=DEV, include_same_owner=True):
+    """Every path gives the reference's pairs; returns them."""
+    ref = find_triangle_intersections(P, T, owner, device=device, include_same_owner=include_same_owner, prefilter=False)
+    got = find_triangle_intersections(P, T, owner, device=device, include_same_owner=include_same_owner)
+    assert got.tolist() == ref.tolist()
+    chk = i3d.TriangleIntersectionChecker(T, owner, device=device, include_same_owner=include_same_owner)
+    assert chk.find(P).tolist() == ref.tolist()
+    assert chk.find(P).tolist() == ref.tolist()  # a second call (refitted BVH, reused buffers)
+    if np.asarray(P).dtype == np.float32:  # the solver's case: positions already on the device
+        x = wp.array(P, dtype=wp.vec3, device=device)
+        assert chk.find(x).tolist() == ref.tolist()
+    return ref
+
+
+def _pair_soup(X, spacing=8.0):
+    """(n, 2, 3, 3) pairs -> points and triangles, each pair far from the others along x."""
+    n = len(X)
+    X = X + (spacing * np.arange(n))[:, None, None, None] * np.array([1.0, 0.0, 0.0])
+    return X.reshape(-1, 3), np.arange(6 * n).reshape(2 * n, 3)
+
+
+def test_prefilter_matches_reference_random(device):
+    rng = np.random.default_rng(21)
+    f = 150
+    P = (rng.random((f, 1, 3)) + 0.2 * rng.standard_normal((f, 3, 3))).reshape(-1, 3)
+    T = np.arange(3 * f).reshape(f, 3)
+    owner = rng.integers(0, 3, f)
+    assert len(_same_as_reference(P, T, owner, device)) > 50
+    _same_as_reference(P, T, owner, device, include_same_owner=False)
+    _same_as_reference(P.astype(np.float32), T, owner, device)
+
+
+def test_prefilter_matches_exact_reference_on_adversarial_pairs(device):
+    X = _gen_pairs(np.random.default_rng(7), 600)
+    P, T = _pair_soup(X)
+    Y = P.reshape(X.shape)  # shifted (rounded): the reference decides these coordinates
+    ref = {(2 * k, 2 * k + 1) for k in range(len(X)) if exact_ref(Y[k, 0], Y[k, 1])}
+    assert {tuple(r) for r in _same_as_reference(P, T, device=device).tolist()} == ref
+    _same_as_reference(P.astype(np.float32), T, device=device)
+
+
+def test_prefilter_ulp_gaps_large_and_tiny_coordinates(device):
+    """Parallel and crossing pairs k ulps off touching (k = 0 touches), axis-aligned and rotated, at
+    scales from 1e-300 to beyond the filter's coordinate range (2**200, where the host decides)."""
+    base = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 2.0]])
+    parallel = base + [0.2, 0.0, 0.2]
+    crossing = np.array([[0.3, 0.0, 0.3], [1.0, 0.0, 0.3], [0.3, 1.0, 0.5]])  # two vertices on base's plane
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]])
+    hits = 0
+    for scale in (1e-300, 1e-30, 1.0, 1e6, 1e30, 2.0**199, 2.0**201):
+        X = []
+        for k in (-2, -1, 0, 1, 3):
+            for B in (parallel, crossing):
+                low = B[:, 1] == 0.0
+                Bs = B * scale
+                Bs[low, 1] = k * np.spacing(scale)  # the low vertices k ulps (of the scale) off A's plane
+                for R in (np.eye(3), rot):
+                    X.append(np.stack([base * scale, Bs]) @ R.T)
+        X = np.array(X)
+        P, T = _pair_soup(X, spacing=8.0 * scale)
+        Y = P.reshape(X.shape)
+        got = {tuple(r) for r in _same_as_reference(P, T, device=device).tolist()}
+        assert got == {(2 * q, 2 * q + 1) for q in range(len(X)) if exact_ref(Y[q, 0], Y[q, 1])}, scale
+        hits += len(got)
+    assert hits > 20
+
+
+def test_prefilter_shared_positions_across_owners_and_degenerate(device):
+    """Two sheets with the same vertex positions but different ids (every neighbour pair touches),
+    a sheet with collapsed (zero-area) triangles, and an exactly coplanar float32 stack."""
+    pts, tris = grid_sheet(5, 0.1)
+    P = np.concatenate([pts, pts])
+    T = np.concatenate([tris, tris + len(pts)])
+    owner = np.repeat([0, 1], len(tris))
+    assert len(_same_as_reference(P, T, owner, device)) > 0
+    D = pts.copy()
+    D[6] = D[7]  # two vertices on one position: zero-area triangles
+    D[12] = 0.5 * (D[11] + D[13])  # a collinear triangle
+    _same_as_reference(D, tris, device=device)
+    S = np.concatenate([pts + [0.0, 1e-7 * k, 0.0] for k in range(3)]).astype(np.float32)
+    TS = np.concatenate([tris + len(pts) * k for k in range(3)])
+    assert len(_same_as_reference(S, TS, np.repeat(np.arange(3), len(tris)), device)) == 0
+
+
+def test_filter_decides_a_clean_stack_on_the_device(device):
+    """Stacked float32 sheets 1e-4 apart, wavy: every candidate pair is certified apart, none reaches the host."""
+    n, L = 10, 4
+    pts, tris = grid_sheet(n, 0.02)
+    P = np.concatenate([pts + [0.0, 1e-4 * k, 0.0] for k in range(L)])
+    P[:, 1] += 0.01 * np.sin(P[:, 0] * 20) * np.cos(P[:, 2] * 15)
+    T = np.concatenate([tris + n * n * k for k in range(L)])
+    chk = i3d.TriangleIntersectionChecker(T, np.repeat(np.arange(L), len(tris)), device=device)
+    x = wp.array(P.astype(np.float32), dtype=wp.vec3, device=device)
+    assert chk.count_intersections(x) == 0 and chk.last_undecided == 0
+    assert i3d._candidate_pairs(P, T, np.zeros(len(T), np.int32), wp.get_device(device), True).shape[0] > 1000
+
+
+def test_checker_reuse_overflow_and_inputs(device):
+    rng = np.random.default_rng(4)
+    f = 50
+    T = np.arange(3 * f).reshape(f, 3)
+    chk = i3d.TriangleIntersectionChecker(T, device=device)
+    for spread in (3.0, 0.05, 1.0):  # few, then ~all pairs undecided: the buffer grows
+        P = (rng.random((f, 1, 3)) + spread * rng.random((f, 3, 3))).reshape(-1, 3).astype(np.float32)
+        ref = find_triangle_intersections(P, T, device=device, prefilter=False)
+        assert chk.find(P).tolist() == ref.tolist()
+        assert chk.find(wp.array(P, dtype=wp.vec3, device=device)).tolist() == ref.tolist()
+    assert i3d.TriangleIntersectionChecker(T, device=device, refit=False).find(P).tolist() == ref.tolist()
+    bad = P.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(InputError):
+        chk.find(bad)
+    with pytest.raises(InputError):
+        chk.find(wp.array(bad, dtype=wp.vec3, device=device))
+    with pytest.raises(InputError):
+        chk.find(P[:-1])
+    with pytest.raises(InputError):
+        chk.find(wp.array(P[:-1], dtype=wp.vec3, device=device))
+    assert i3d.TriangleIntersectionChecker(T[:1], device=device).find(P).shape == (0, 2)
+
+
+_coord = st.integers(-4, 4).map(lambda k: k / 4.0)
+_jitter = st.sampled_from([0.0, 0.0, 1e-7, -1e-7, 1e-16, 2.0**-30])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.tuples(st.lists(_coord, min_size=18, max_size=18), _jitter, st.integers(0, 17)), min_size=1, max_size=24),
+    st.sampled_from([1.0, 1e-20, 1e20]),
+)
+def test_hypothesis_prefilter_equals_reference(pairs, scale):
+    """Pairs on a coarse lattice (shared positions, coplanar, collinear, degenerate), one coordinate
+    nudged by a tiny amount: the prefiltered path always equals the reference."""
+    X = []
+    for coords, jitter, which in pairs:
+        x = np.array(coords, dtype=np.float64)
+        x[which] += jitter
+        X.append(x.reshape(2, 3, 3))
+    P, T = _pair_soup(np.array(X) * scale, spacing=8.0 * scale)
+    ref = find_triangle_intersections(P, T, device=DEV, prefilter=False)
+    assert find_triangle_intersections(P, T, device=DEV).tolist() == ref.tolist()
+
+
+def _edge_touching_pairs(rng, n):
+    """B touches A exactly at B0, the midpoint of A's edge A1A2 (exact in float64), while A0 has full
+    53-bit coordinates, so that the differences B0 - A0 round: without its error bound the filter
+    would call some of these apart."""
+    X = []
+    for _ in range(n):
+        B0 = np.floor((0.5 + 0.5 * rng.random(3)) * 2.0**52) / 2.0**52
+        h = rng.integers(1, 2**20, 3) * 2.0**-30
+        A = np.stack([-rng.random(3), B0 - h, B0 + h])
+        nrm = np.cross(A[1] - A[0], A[2] - A[0])
+        out = np.cross(nrm, A[2] - A[1])  # in A's plane, away from A0 (or towards it)
+        if out @ (A[0] - B0) > 0:
+            out = -out
+        nrm, out = _unit(nrm), _unit(out)
+        B = np.stack([B0, B0 + 0.3 * nrm + 0.2 * out + 0.1 * (A[2] - A[1]), B0 + 0.2 * nrm + 0.3 * out])
+        X.append(np.stack([A, B]))
+    return np.array(X)
+
+
+def test_prefilter_exact_touching_with_rounded_differences(device):
+    X = _edge_touching_pairs(np.random.default_rng(8), 240)
+    assert all(exact_ref(x[0], x[1]) for x in X[:20])
+    T = np.arange(6 * 30).reshape(-1, 3)
+    for q in range(0, len(X), 30):  # 30 pairs in place per call (no shift: the coordinates stay exact)
+        got = {tuple(r) for r in _same_as_reference(X[q : q + 30].reshape(-1, 3), T, device=device).tolist()}
+        assert all((2 * r, 2 * r + 1) in got for r in range(30))
