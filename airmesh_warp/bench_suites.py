@@ -184,7 +184,8 @@ def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
     if not accurate:
         lines.append(f"no setting keeps the trajectory error within {tolerance:g}x the best on every scene")
         return lines
-    key = min(accurate, key=lambda k: cost(accurate[k]))
+    # ties (equal cost) go to the smaller error, then to the setting's name: never to the order of the rows
+    key = min(accurate, key=lambda k: (cost(accurate[k]), err_ratio(accurate[k]), _setting_name(k)))
     v = accurate[key]
     on_fronts = sum(1 for s in scenes if v[s]["front_trajectory"])
     lines.append(
@@ -193,7 +194,7 @@ def suggest_defaults(rows: list[dict], tolerance: float = 2.0) -> list[str]:
         f"{tolerance:g}x the grid's best on each (worst ratio {err_ratio(v):.2f}); on the trajectory front in "
         f"{on_fronts} of {len(scenes)} scenes"
     )
-    cheapest = min(robust_everywhere, key=lambda k: cost(robust_everywhere[k]))
+    cheapest = min(robust_everywhere, key=lambda k: (cost(robust_everywhere[k]), err_ratio(robust_everywhere[k]), _setting_name(k)))
     lines.append(
         f"cheapest robust everywhere: {_setting_name(cheapest)} (mean {cost(robust_everywhere[cheapest]):.2f}x the fastest, "
         f"error up to {err_ratio(robust_everywhere[cheapest]):.1f}x the best)"

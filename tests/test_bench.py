@@ -4,6 +4,7 @@ No test here asserts a timing."""
 
 import csv
 import json
+import re
 import sys
 
 import numpy as np
@@ -181,7 +182,10 @@ def test_pareto_3d_rows_carry_air_passes_and_layer_order(monkeypatch):
     assert [(r["reference"], r["air_passes"]) for r in rows] == [(True, 4), (False, 0), (False, 4)]
     for r in rows:
         assert r["order_violations"] == 0 and r["intersections"] == 0 and r["robust"] is True
-    assert any("gs 2x2+0" in line for line in suggest_defaults(rows))
+    # Both settings have the same error here, so which one is suggested depends on which measured faster:
+    # check only that the suggestion names a setting with its air passes, never which one.
+    suggested = [line for line in suggest_defaults(rows) if line.startswith("suggested default: ")]
+    assert len(suggested) == 1 and re.match(r"suggested default: gs 2x2\+[04]: ", suggested[0]), suggested
 
 
 def test_pareto_front_needs_robustness_and_no_dominating_setting():
@@ -198,6 +202,20 @@ def test_pareto_front_needs_robustness_and_no_dominating_setting():
     mark_fronts(other)
     lines = suggest_defaults(rows + other)
     assert any(line.startswith("suggested default: gs 4x1") for line in lines), lines
+
+
+def test_suggestion_ties_break_by_error_then_name_not_by_row_order():
+    """Equal cost: the smaller error wins; equal cost and error: the setting's name, whatever the row order."""
+    tied = [_row("a", "gs", 4, 1, 1.0, 0.1), _row("a", "gs", 2, 2, 1.0, 0.1), _row("a", "gs", 8, 1, 1.0, 0.05)]
+    for order in (tied, tied[::-1], [tied[1], tied[2], tied[0]]):
+        rows = [dict(r) for r in order]
+        mark_fronts(rows)
+        assert any(line.startswith("suggested default: gs 8x1") for line in suggest_defaults(rows))
+    same = [_row("a", "gs", 4, 1, 1.0, 0.1), _row("a", "gs", 2, 2, 1.0, 0.1)]
+    for order in (same, same[::-1]):
+        rows = [dict(r) for r in order]
+        mark_fronts(rows)
+        assert any(line.startswith("suggested default: gs 2x2") for line in suggest_defaults(rows))
 
 
 def test_format_table_is_a_pipe_table():
