@@ -138,10 +138,10 @@ def _cmd_run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING  # Warp's start-up banner would otherwise land in the summary on stdout
     args = _parser().parse_args(argv)
+    from .quiet import init_warp_quietly
+
+    init_warp_quietly()  # no banner on stdout, no "no CUDA driver" warning on stderr: bad input gets one line
     try:
         return args.handler(args)
     except InputError as exc:

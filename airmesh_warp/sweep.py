@@ -314,10 +314,9 @@ def load_sweep(ref: str) -> SweepSpec:
 
 
 def _prepare_warp() -> None:
-    import warp as wp
+    from .quiet import init_warp_quietly
 
-    wp.config.log_level = wp.LOG_WARNING  # no start-up banner from worker processes
-    wp.init()
+    init_warp_quietly()  # no start-up banner or no-GPU warning from worker processes
 
 
 def _frame_metrics_row(history, check_intersections: bool) -> dict[str, Any]:
