@@ -286,7 +286,7 @@ class BatchSimulation:
         self.scene = scene
         self.values = values_list[0]
         if built is None:
-            builders = [scene.build(v) for v in values_list]
+            builders = [scene.builder(v) for v in values_list]
             models = [b.finalize("cpu", min_area_fraction=v["min_area_fraction"]) for b, v in zip(builders, values_list)]
         else:
             builders, models = [b for b, _ in built], [m for _, m in built]

@@ -6,6 +6,8 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -13,6 +15,38 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError
+
+# The most particles a scene may have unless the caller allows more (the `max_particles` parameter): a
+# bad size or spacing would otherwise make a scene build for minutes and take gigabytes. Counts are
+# estimated before any geometry is generated. 2M particles take about a minute to tessellate on 2 cores.
+DEFAULT_MAX_PARTICLES = 2_000_000
+# The largest coordinate [m] a particle may have: positions are float32 on the device, and beyond this a
+# scene's size is a typo, not a simulation.
+MAX_COORDINATE = 1e6
+_MAX_PARTICLES: contextvars.ContextVar[int] = contextvars.ContextVar("airmesh_max_particles", default=DEFAULT_MAX_PARTICLES)
+
+
+@contextlib.contextmanager
+def particle_limit(limit: int):
+    """Builders made (and geometry generated) inside refuse scenes of more than ``limit`` particles."""
+    token = _MAX_PARTICLES.set(int(limit))
+    try:
+        yield
+    finally:
+        _MAX_PARTICLES.reset(token)
+
+
+def check_particle_count(count: float, what: str, already: int = 0, limit: int | None = None) -> None:
+    """InputError when ``what`` would bring a scene of ``already`` particles above the limit (or when
+    ``count`` is not a finite number: an overflowing size)."""
+    limit = _MAX_PARTICLES.get() if limit is None else limit
+    count = float(count)
+    if not math.isfinite(count) or already + count > limit:
+        total = already + count
+        shown = f"{total:,.0f}" if math.isfinite(total) and total < 1e15 else f"{total:.3g}"
+        need = f"would bring the scene to {shown} particles" if already else f"would need {shown} particles"
+        raise InputError(f"{what} {need}, more than max_particles = {limit:,} (a larger size or spacing, or --set max_particles=N)")
+
 
 # A scripted motion maps time [s] to (translation [m], rotation) applied to the collider's rest points
 # about its pivot. The rotation is an angle about +z [rad] (the 2D form) or, for 3D colliders, a unit
@@ -117,20 +151,36 @@ def _loop_segments(start: int, count: int) -> np.ndarray:
     return np.stack([start + i, start + (i + 1) % count], axis=1)
 
 
-def _subdivide(points: np.ndarray, spacing: float | None, closed: bool) -> np.ndarray:
+def _check_coordinates(points: np.ndarray, what: str) -> None:
+    if not np.all(np.isfinite(points)):
+        raise InputError(f"{what}: a position is not finite")
+    if points.size and float(np.max(np.abs(points))) > MAX_COORDINATE:
+        raise InputError(f"{what}: a coordinate of {float(np.max(np.abs(points))):.3g} m is beyond the +-{MAX_COORDINATE:g} m a scene may span")
+
+
+def _subdivide(points: np.ndarray, spacing: float | None, closed: bool, what: str = "a collider", already: int = 0, limit: int | None = None) -> np.ndarray:
     """Inserts points along each edge so that no piece is longer than ``spacing``.
 
     Long collider edges make fans of sliver air triangles that invert at the slightest tilt of what
     they press on; vertices at the spacing of the objects keep the air elements between them regular.
+    The number of points is checked against the particle limit before any is made.
     """
     if not spacing:
         return points
-    out = []
+    spacing = float(spacing)
+    if not (math.isfinite(spacing) and spacing > 0.0):
+        raise InputError(f"{what}: spacing {spacing:g} m is not a positive number")
+    _check_coordinates(points, what)
     n = len(points)
-    for k in range(n if closed else n - 1):
+    edges = n if closed else n - 1
+    lengths = np.linalg.norm(points[np.arange(1, edges + 1) % n] - points[:edges], axis=1)
+    pieces = np.maximum(1.0, np.ceil(lengths / spacing - 1e-9))
+    check_particle_count(float(pieces.sum()) + (0 if closed else 1), f"{what} at spacing {spacing:g} m", already, limit)
+    out = []
+    for k in range(edges):
         a, b = points[k], points[(k + 1) % n]
-        pieces = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing - 1e-9)))
-        out.extend(a + (b - a) * s / pieces for s in range(pieces))
+        count = int(pieces[k])
+        out.extend(a + (b - a) * s / count for s in range(count))
     if not closed:
         out.append(points[-1])
     return np.array(out)
@@ -152,6 +202,7 @@ class SceneBuilder:
     def __init__(self, name: str = "scene", dimension: int = 2):
         self.name = name
         self.dimension = dimension
+        self.max_particles = _MAX_PARTICLES.get()  # see particle_limit
         self._points: list[np.ndarray] = []
         self._velocities: list[np.ndarray] = []
         self._inv_mass: list[np.ndarray] = []
@@ -183,8 +234,8 @@ class SceneBuilder:
         if d != self.dimension:
             raise InputError(f"scene '{self.name}': a {d}D object was added to a {self.dimension}D scene")
         masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (len(points),))
-        if not np.all(np.isfinite(points)):
-            raise InputError(f"scene '{self.name}': a particle position is not finite")
+        _check_coordinates(points, f"scene '{self.name}'")
+        self._reserve(len(points), f"scene '{self.name}'")
         start = self._count
         padded = np.zeros((len(points), 3))
         padded[:, :d] = points
@@ -197,6 +248,10 @@ class SceneBuilder:
             self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
         self._count += len(points)
         return start
+
+    def _reserve(self, count: float, what: str) -> None:
+        """InputError unless ``count`` more particles keep this scene within its particle limit."""
+        check_particle_count(count, what, self._count, self.max_particles)
 
     def _check_name(self, name: str) -> None:
         if name in self._names:
@@ -233,6 +288,7 @@ class SceneBuilder:
         """A rigid convex polygon (counter-clockwise): distance constraints between all corner pairs."""
         self._check_name(name)
         points = np.asarray(points, dtype=np.float64)
+        _check_coordinates(points, f"object '{name}'")
         n = len(points)
         area = _polygon_area(points)
         if n < 3 or area <= 0.0:
@@ -253,6 +309,7 @@ class SceneBuilder:
         self._check_name(name)
         if radius <= 0.0 or segments < 3:
             raise InputError(f"object '{name}': a blob needs radius > 0 and segments >= 3")
+        self._reserve(segments + 1, f"object '{name}' ({segments} segments)")
         angles = 2.0 * np.pi * np.arange(segments) / segments
         ring = np.stack([np.cos(angles), np.sin(angles)], axis=1) * radius + np.asarray(center, dtype=np.float64)
         points = np.vstack([ring, np.asarray(center, dtype=np.float64)[None, :]])
@@ -280,6 +337,7 @@ class SceneBuilder:
         self._check_name(name)
         if not (x1 > x0 and thickness > 0.0 and segments >= 1):
             raise InputError(f"object '{name}': a strip needs x1 > x0, thickness > 0 and segments >= 1")
+        self._reserve(2 * (segments + 1), f"object '{name}' ({segments} segments)")
         xs = np.linspace(x0, x1, segments + 1)
         bottom = np.stack([xs, np.full_like(xs, y - thickness / 2)], axis=1)
         top = np.stack([xs[::-1], np.full_like(xs, y + thickness / 2)], axis=1)
@@ -348,7 +406,7 @@ class SceneBuilder:
         points = np.asarray(points, dtype=np.float64)
         if pivot is None:
             pivot = tuple(points.mean(axis=0)) + (0.0,)
-        points = _subdivide(points, spacing, closed)
+        points = _subdivide(points, spacing, closed, f"collider '{name}'", self._count, self.max_particles)
         n = len(points)
         if closed and (n < 3 or _polygon_area(points) <= 0.0):
             raise InputError(f"collider '{name}': a closed collider needs 3+ points counter-clockwise")
@@ -372,7 +430,8 @@ class SceneBuilder:
         if not (x1 > x0 and y1 > y0):
             raise InputError(f"scene '{self.name}': the container needs x1 > x0 and y1 > y0")
         self._check_name(name)
-        loop = _subdivide(np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], dtype=np.float64), spacing, True)
+        corners = np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], dtype=np.float64)
+        loop = _subdivide(corners, spacing, True, f"scene '{self.name}': the container's walls", self._count, self.max_particles)
         start = self._add_particles(loop, 0.0)
         col = ColliderInfo(name, start, len(loop), _loop_segments(start, len(loop)), True, is_container=True)
         # The container is an inside-out boundary: USD shows it as its wall polyline.
@@ -566,6 +625,7 @@ def grid_triangles(nu: int, nv: int, wrap_v: bool = False) -> np.ndarray:
     counts are even (a tube alternates them like a checkerboard). One diagonal everywhere makes a sheet
     anisotropic, and a sheet draped on a sphere then creeps off to one side.
     """
+    check_particle_count(float(nu) * float(nv), f"a {nu} x {nv} grid")
     cells_v = nv if wrap_v else nv - 1
     i, j = np.meshgrid(np.arange(nu - 1), np.arange(cells_v), indexing="ij")
     i, j = i.ravel(), j.ravel()
@@ -621,6 +681,7 @@ def _unit_cube_surface(segments, spacing=None):
     nx, ny, nz = (int(k) for k in segments)
     if min(nx, ny, nz) < 1:
         raise InputError(f"a box needs at least one cell per axis, got {segments}")
+    check_particle_count(2.0 * ((nx + 1) * (ny + 1) + (nx + 1) * (nz + 1) + (ny + 1) * (nz + 1)), f"a surface of {nx} x {ny} x {nz} cells")
     f = spacing or (lambda u: u)
     pts, tris = [], []
     for axis, (nu, nv) in ((0, (ny, nz)), (1, (nx, nz)), (2, (nx, ny))):
@@ -661,6 +722,7 @@ def capsule_surface(center, radius: float, half_length: float, around: int = 16,
     rings per hemisphere (the last one a pole vertex). Vertex order: -x pole, rings from -x to +x, +x pole."""
     if radius <= 0.0 or half_length < 0.0 or around < 3 or along < 1 or cap_rings < 1:
         raise InputError("a capsule needs radius > 0, half_length >= 0, around >= 3, along >= 1, cap_rings >= 1")
+    check_particle_count(float(around) * (along + 2 * cap_rings), f"a capsule of {around} x {along + 2 * cap_rings} vertices")
     rings = []  # (x, ring radius)
     for m in range(cap_rings - 1, 0, -1):
         phi = 0.5 * np.pi * m / cap_rings

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+from .builder import DEFAULT_MAX_PARTICLES
 from .errors import InputError
 
 
@@ -82,6 +83,7 @@ SOLVER_PARAMS = (
     Param("flip_hysteresis", 0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0),
     Param("quality_floor", 0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0),
     Param("check_intersections", True, "", "run the independent segment intersection check every frame"),
+    Param("max_particles", DEFAULT_MAX_PARTICLES, "", "refuse to build a scene of more particles than this (counted before building: a typo in a size or spacing would otherwise build for minutes and take gigabytes)", low=1),
 )
 
 

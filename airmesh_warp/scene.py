@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .builder import SceneBuilder
+from .builder import DEFAULT_MAX_PARTICLES, SceneBuilder, particle_limit
+from .errors import InputError
 from .params import SOLVER_PARAMS, Param, param_table, resolve
 
 
@@ -25,6 +26,15 @@ class SceneDef:
         """Every parameter of this scene, its own first, then the solver's with this scene's defaults."""
         shared = [p.with_default(p.parse(self.solver_defaults[p.name])) if p.name in self.solver_defaults else p for p in SOLVER_PARAMS]
         return param_table(list(self.params) + shared)
+
+    def builder(self, values: dict[str, Any]) -> SceneBuilder:
+        """``build(values)`` within the particle limit ``values["max_particles"]``: a scene that would be
+        larger is refused (InputError naming what is too large) before its geometry is generated."""
+        try:
+            with particle_limit(values.get("max_particles", DEFAULT_MAX_PARTICLES)):
+                return self.build(values)
+        except (OverflowError, MemoryError) as exc:
+            raise InputError(f"scene '{self.name}': its parameters make a scene too large to build ({type(exc).__name__}: {exc})") from None
 
     def resolve(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         return resolve(self.parameters(), overrides or {}, self.name)

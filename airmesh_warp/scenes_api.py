@@ -22,11 +22,13 @@ A scene file::
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Any
 
 from .builder import SceneBuilder
 from .errors import InputError
+from .params import SOLVER_PARAMS, param_table
 from .scene import SceneDef
 
 _BODY_ARGS = {
@@ -37,6 +39,47 @@ _BODY_ARGS = {
     "collider": ({"name", "points"}, {"closed"}),
 }
 _TOP_KEYS = {"name", "summary", "dimension", "container", "parameters"} | set(_BODY_ARGS)
+_CONTAINER_KEYS = {"bounds", "spacing"}
+
+# What each body key holds: "number", "int" (a whole number), "bool", "str", "vec2" (two numbers),
+# "vec4" (four numbers), "points" (a list of [x, y]) or "ints" (a list of whole numbers).
+_KEY_TYPES = {
+    "name": "str", "center": "vec2", "size": "vec2", "angle": "number", "velocity": "vec2", "density": "number",
+    "radius": "number", "segments": "int", "compliance": "number", "area_compliance": "number",
+    "x0": "number", "x1": "number", "y": "number", "thickness": "number", "pin_ends": "bool",
+    "points": "points", "pinned": "ints", "closed": "bool", "bounds": "vec4", "spacing": "number",
+}
+_TYPE_WORDS = {
+    "number": "a number", "int": "a whole number", "bool": "true or false", "str": "a string",
+    "vec2": "a list of two numbers", "vec4": "a list of four numbers [x0, y0, x1, y1]",
+    "points": "a list of [x, y] points", "ints": "a list of whole numbers",
+}
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v) -> bool:
+    return _is_number(v) and float(v).is_integer()
+
+
+def _check_type(where: str, key: str, value) -> None:
+    """InputError naming ``where`` and ``key`` unless ``value`` is what that key holds."""
+    kind = _KEY_TYPES.get(key)
+    ok = {
+        None: lambda v: True,
+        "number": _is_number,
+        "int": _is_int,
+        "bool": lambda v: isinstance(v, bool),
+        "str": lambda v: isinstance(v, str),
+        "vec2": lambda v: isinstance(v, list) and len(v) == 2 and all(map(_is_number, v)),
+        "vec4": lambda v: isinstance(v, list) and len(v) == 4 and all(map(_is_number, v)),
+        "points": lambda v: isinstance(v, list) and all(isinstance(p, list) and len(p) == 2 and all(map(_is_number, p)) for p in v),
+        "ints": lambda v: isinstance(v, list) and all(map(_is_int, v)),
+    }[kind](value)
+    if not ok:
+        raise InputError(f"{where} '{key}': {value!r} is not {_TYPE_WORDS[kind]}")
 
 
 def list_scenes() -> list[SceneDef]:
@@ -78,11 +121,20 @@ def load_scene_file(path: str) -> SceneDef:
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise InputError(f"scene file '{path}': unknown key '{unknown[0]}'")
-    if int(data.get("dimension", 2)) != 2:
-        raise InputError(f"scene file '{path}': only 2D scene files are supported")
+    dimension = data.get("dimension", 2)
+    if not _is_int(dimension) or dimension not in (2, 3):
+        raise InputError(f"scene file '{path}': 'dimension': {dimension!r} is not 2 or 3")
+    if dimension != 2:
+        raise InputError(f"scene file '{path}': 'dimension': only 2D scene files are supported")
+    for key in ("name", "summary"):
+        if key in data:
+            _check_type(f"scene file '{path}':", key, data[key])
     name = str(data.get("name", os.path.splitext(os.path.basename(path))[0]))
     for kind, (required, optional) in _BODY_ARGS.items():
-        for k, body in enumerate(data.get(kind, [])):
+        bodies = data.get(kind, [])
+        if not isinstance(bodies, list):
+            raise InputError(f"scene file '{path}': '{kind}' must be a list of tables ([[{kind}]])")
+        for k, body in enumerate(bodies):
             if not isinstance(body, dict):
                 raise InputError(f"scene file '{path}': {kind} #{k + 1} is not a table")
             missing = sorted(required - set(body))
@@ -91,9 +143,27 @@ def load_scene_file(path: str) -> SceneDef:
                 raise InputError(f"scene file '{path}': {kind} #{k + 1} lacks '{missing[0]}'")
             if extra:
                 raise InputError(f"scene file '{path}': {kind} #{k + 1} has unknown key '{extra[0]}'")
+            for key, value in body.items():
+                _check_type(f"scene file '{path}': {kind} #{k + 1}", key, value)
     container = data.get("container")
     if not isinstance(container, dict) or "bounds" not in container:
         raise InputError(f"scene file '{path}': it needs [container] with bounds = [x0, y0, x1, y1]")
+    extra = sorted(set(container) - _CONTAINER_KEYS)
+    if extra:
+        raise InputError(f"scene file '{path}': container has unknown key '{extra[0]}'")
+    for key, value in container.items():
+        _check_type(f"scene file '{path}': container", key, value)
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        raise InputError(f"scene file '{path}': 'parameters' must be a table ([parameters])")
+    shared = param_table(SOLVER_PARAMS)
+    for key, value in parameters.items():
+        if key not in shared:
+            raise InputError(f"scene file '{path}': parameters has unknown key '{key}' (it sets solver parameters: see 'airmesh scenes {path}')")
+        try:
+            shared[key].parse(value)
+        except InputError as exc:
+            raise InputError(f"scene file '{path}': parameters.{key}: {exc}") from None
 
     def build(values) -> SceneBuilder:
         b = SceneBuilder(name)
@@ -110,11 +180,11 @@ def load_scene_file(path: str) -> SceneDef:
                 b.add_collider(**body)
             x0, y0, x1, y1 = (float(v) for v in container["bounds"])
             b.set_container(x0, y0, x1, y1, spacing=container.get("spacing"))
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
+        except InputError as exc:
+            raise InputError(f"scene file '{path}': {exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"scene file '{path}': a bad value: {exc}") from None
         return b
 
     return SceneDef(name=name, dimension=2, summary=str(data.get("summary", f"scene file {path}")), params=(), build=build,
-                    solver_defaults=dict(data.get("parameters", {})))
+                    solver_defaults=dict(parameters))

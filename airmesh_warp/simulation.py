@@ -86,7 +86,7 @@ class Simulation:
         solver settings, since building is the slow part); it is used as it is, so it must not be remeshed."""
         self.scene = scene
         self.values = values
-        builder = scene.build(values)
+        builder = scene.builder(values)
         self.frame_hooks = list(builder.frame_hooks)
         self.model: Model = model or builder.finalize(device, min_area_fraction=values["min_area_fraction"])
         self.device = self.model.device

@@ -454,7 +454,7 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
     t0 = time.perf_counter()
     for k, (p, v) in enumerate(zip(points, values_list)):
         try:
-            b = scene.build(v)
+            b = scene.builder(v)
             built.append((b, b.finalize("cpu", min_area_fraction=v["min_area_fraction"])))
             keep.append(k)
         except InputError as exc:

@@ -83,8 +83,8 @@ SHEETS = SceneDef(
     params=(
         Param("layers", 2, "", "number of sheets", low=2, high=64),
         Param("resolution", 9, "", "vertices along each side of a sheet", low=3, high=1024),
-        Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01),
-        Param("gap", 0.02, "m", "rest gap between consecutive sheets", low=1e-5),
+        Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01, high=1000.0),
+        Param("gap", 0.02, "m", "rest gap between consecutive sheets", low=1e-5, high=1000.0),
         Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
         Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
         Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),

@@ -11,10 +11,10 @@ from airmesh_warp.scene import SceneDef
 PARAMS = (
     Param("bodies", 8, "", "number of loose bodies", low=0, high=10000),
     Param("spin", 2.0, "rad/s", "angular velocity of the blade"),
-    Param("container", 1.6, "m", "side of the square container", low=0.1),
-    Param("blade_length", 0.9, "m", "length of the blade", low=1e-3),
-    Param("blade_width", 0.06, "m", "width of the blade", low=1e-4),
-    Param("size", 0.14, "m", "typical body size", low=1e-3),
+    Param("container", 1.6, "m", "side of the square container", low=0.1, high=1000.0),
+    Param("blade_length", 0.9, "m", "length of the blade", low=1e-3, high=1000.0),
+    Param("blade_width", 0.06, "m", "width of the blade", low=1e-4, high=1000.0),
+    Param("size", 0.14, "m", "typical body size", low=1e-3, high=1000.0),
     Param("density", 100.0, "kg/m^2", "body density", low=1e-6),
     Param("seed", 2, "", "random seed", low=0),
 )

@@ -52,3 +52,91 @@ def test_quiet_init_drops_the_no_cuda_driver_line_and_passes_on_the_rest(monkeyp
     init_warp_quietly()
     out, err = capfd.readouterr()
     assert out == "" and err == "something else\n"
+
+
+# -- 1: sizes are bounded, and a scene's particle count is checked before its geometry is made -------
+
+
+@pytest.mark.parametrize("setting,key", [("width=1e300", "width"), ("size=1e300", "size"), ("width=1e20", "width")])
+def test_huge_sizes_are_one_error_line_naming_the_parameter(tmp_path, capsys, setting, key):
+    out = tmp_path / "a.usdc"
+    code, stdout, err = run_cli(capsys, "run", "pile_2d", "--frames", "2", "--quiet", "--set", setting, "--out", str(out))
+    assert code == 2 and stdout == "" and f"parameter '{key}'" in one_error_line(err)
+    assert not out.exists()
+
+
+def test_every_length_parameter_of_the_builtin_scenes_is_bounded():
+    from airmesh_warp.scenes import BUILTIN
+
+    for scene in BUILTIN.values():
+        for p in scene.params:
+            if p.unit == "m":
+                assert p.high is not None and p.high <= 1e3, (scene.name, p.name)
+
+
+def test_too_many_particles_are_refused_before_the_geometry_is_made(tmp_path, capsys):
+    """70 million wall particles would take minutes and gigabytes: the count is estimated first."""
+    path = tmp_path / "fine.toml"
+    path.write_text('[container]\nbounds = [0.0, 0.0, 2.0, 1.5]\nspacing = 0.0000001\n'
+                    '[[box]]\nname = "a"\ncenter = [1.0, 0.5]\nsize = [0.2, 0.2]\n')
+    out = tmp_path / "a.usdc"
+    code, _, err = run_cli(capsys, "run", str(path), "--frames", "1", "--out", str(out))
+    line = one_error_line(err)
+    assert code == 2 and "max_particles" in line and "spacing 1e-07" in line and "70,000,004 particles" in line
+    assert not out.exists()
+
+
+def test_the_particle_limit_is_a_parameter(tmp_path, capsys):
+    out = tmp_path / "a.usdc"
+    code, _, err = run_cli(capsys, "run", "pile_2d", "--frames", "1", "--set", "bodies=2", "--set", "max_particles=20", "--out", str(out))
+    assert code == 2 and "max_particles = 20" in one_error_line(err) and not out.exists()
+    code, _, err = run_cli(capsys, "run", "pile_2d", "--frames", "1", "--quiet", "--set", "bodies=2", "--set", "max_particles=200", "--out", str(out))
+    assert code == 0 and out.exists()
+
+
+def test_builder_checks_counts_and_coordinates_before_generating():
+    from airmesh_warp.builder import SceneBuilder, grid_triangles, particle_limit
+
+    with particle_limit(1000):
+        b = SceneBuilder("s")
+        with pytest.raises(InputError, match="max_particles = 1,000"):
+            b.set_container(0.0, 0.0, 1.0, 1.0, spacing=1e-12)
+        with pytest.raises(InputError, match="max_particles"):
+            b.add_blob("b", (0.5, 0.5), 0.1, segments=10**9)
+        with pytest.raises(InputError, match="max_particles"):
+            grid_triangles(10**6, 10**6)
+    b = SceneBuilder("s")
+    with pytest.raises(InputError, match="beyond"):
+        b.set_container(0.0, 0.0, 1e300, 1.0, spacing=0.1)
+    with pytest.raises(InputError, match="beyond"):
+        b.add_box("x", (1e200, 0.0), (1.0, 1.0))
+
+
+# -- 3, 4: scene files name the key at fault -----------------------------------------------------------
+
+SCENE_FILE = """{top}
+[container]
+bounds = [0.0, 0.0, 2.0, 1.5]
+spacing = 0.1
+[[blob]]
+name = "ball"
+center = [1.0, 0.6]
+radius = {radius}
+[parameters]
+frames = 2
+{extra}
+"""
+
+
+@pytest.mark.parametrize("top,radius,extra,says", [
+    ('dimension = "abc"', "0.2", "", "'dimension': 'abc' is not 2 or 3"),
+    ("", '"big"', "", "blob #1 'radius': 'big' is not a number"),
+    ("", "0.2", "bogus = 3", "parameters has unknown key 'bogus'"),
+    ("", "0.2", 'substeps = "many"', "parameters.substeps"),
+])
+def test_scene_file_errors_name_the_key(tmp_path, capsys, top, radius, extra, says):
+    path = tmp_path / "s.toml"
+    path.write_text(SCENE_FILE.format(top=top, radius=radius, extra=extra))
+    out = tmp_path / "a.usdc"
+    code, _, err = run_cli(capsys, "run", str(path), "--frames", "1", "--out", str(out))
+    assert code == 2 and says in one_error_line(err) and not out.exists()
