@@ -92,7 +92,57 @@ def _resolve_device(name: str | None):
         raise InputError(f"--device '{name}' is not available here (devices: {', '.join(str(d) for d in wp.get_devices())})") from None
 
 
+class _Interrupt:
+    """Ctrl-C during ``airmesh run``: the SIGINT handler records it and raises KeyboardInterrupt (once);
+    the run also asks ``hit`` after every frame and before its stage replaces the output, so that an
+    interrupt swallowed by some ``__del__`` (Warp's arrays print "Exception ignored ... KeyboardInterrupt")
+    still stops the run. Such swallowed interrupts are not printed."""
+
+    def __init__(self):
+        self.hit = False
+        self._old_handler = None
+        self._old_hook = None
+
+    def __enter__(self):
+        import signal
+
+        def handler(signum, frame):
+            first = not self.hit
+            self.hit = True
+            if first:
+                raise KeyboardInterrupt
+
+        def hook(unraisable):
+            if self.hit and isinstance(unraisable.exc_value, KeyboardInterrupt):
+                return
+            self._old_hook(unraisable)
+
+        try:
+            self._old_handler = signal.signal(signal.SIGINT, handler)
+        except ValueError:  # not the main thread: leave signals alone
+            self._old_handler = None
+        self._old_hook = sys.unraisablehook
+        sys.unraisablehook = hook
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old_handler is not None:
+            signal.signal(signal.SIGINT, self._old_handler)
+        sys.unraisablehook = self._old_hook
+        return False
+
+    def __call__(self) -> bool:
+        return self.hit
+
+
 def _cmd_run(args) -> int:
+    with _Interrupt() as interrupt:
+        return _run(args, interrupt)
+
+
+def _run(args, interrupt) -> int:
     from .params import parse_set_options
     from .runner import record_run
     from .scenes_api import load_scene
@@ -123,8 +173,10 @@ def _cmd_run(args) -> int:
             preview.offer(s, m)
         progress.update(m.frame)
 
-    summary = record_run(sim, out, write_air=not args.no_air, on_frame=on_frame)
-    progress.close()
+    try:
+        summary = record_run(sim, out, write_air=not args.no_air, on_frame=on_frame, interrupted=interrupt)
+    finally:
+        progress.close()
     summary.wall_s = time.perf_counter() - t0
     if preview is not None:
         preview.save(sim)
@@ -141,12 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .quiet import init_warp_quietly
 
-    init_warp_quietly()  # no banner on stdout, no "no CUDA driver" warning on stderr: bad input gets one line
     try:
+        init_warp_quietly()  # no banner on stdout, no "no CUDA driver" warning on stderr: bad input gets one line
         return args.handler(args)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C: a stage is written to a temporary and renamed into place only when complete
+        kept = "; the output file is as it was" if args.command == "run" else ""
+        print(f"error: interrupted (Ctrl-C){kept}", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # `airmesh scenes | head`: the reader left; not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

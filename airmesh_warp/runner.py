@@ -27,11 +27,15 @@ def record_run(
     frames: int | None = None,
     write_air: bool = True,
     on_frame: Callable[[Simulation, FrameMetrics], None] | None = None,
+    interrupted: Callable[[], bool] | None = None,
 ) -> RunSummary:
     """Steps ``frames`` frames (default: the scene's) and writes the stage ``out`` atomically.
 
     A run that goes non-finite keeps the stage valid up to the last good frame and returns a summary
-    with ``status = "non-finite"`` and ``failed_frame``; any other error leaves no file behind.
+    with ``status = "non-finite"`` and ``failed_frame``; any other error leaves no file behind (and an
+    existing ``out`` as it was). ``interrupted()``, when given, is asked after every frame and once more
+    before the stage replaces ``out``: True raises KeyboardInterrupt there (the CLI's Ctrl-C, which an
+    ``__del__`` somewhere inside Warp or numpy may have swallowed).
     """
     from . import __version__
 
@@ -54,6 +58,11 @@ def record_run(
         )
         if on_frame is not None:
             on_frame(sim, m)
+        check_interrupt()
+
+    def check_interrupt() -> None:
+        if interrupted is not None and interrupted():
+            raise KeyboardInterrupt
 
     status, failed = "ok", None
     try:
@@ -65,7 +74,7 @@ def record_run(
     except BaseException:
         writer.discard()
         raise
-    writer.save()
+    writer.save(before_replace=check_interrupt)
     summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
     summary.failed_frame = None if failed is None else failed.frame
     summary.error = None if failed is None else str(failed)

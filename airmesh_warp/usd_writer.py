@@ -20,6 +20,8 @@ it into place with ``os.replace``. A crash never leaves a half-written file at t
 from __future__ import annotations
 
 import os
+import re
+import sys
 import tempfile
 from dataclasses import dataclass
 from typing import Any
@@ -29,7 +31,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from airmesh_warp.errors import InputError
 
-__all__ = ["PrimSpec", "StageWriter", "check_writable", "SUPPORTED_EXTENSIONS"]
+__all__ = ["PrimSpec", "StageWriter", "check_writable", "remove_stale_temporaries", "SUPPORTED_EXTENSIONS"]
 
 SUPPORTED_EXTENSIONS = (".usda", ".usdc", ".usd")
 KINDS = ("solid", "sheet", "strand", "collider")
@@ -106,6 +108,115 @@ def check_writable(path) -> None:
         raise InputError(f"cannot write {path!r}: directory {probe_dir!r} is not writable ({exc.strerror})") from None
     os.close(fd)
     os.unlink(probe)
+
+
+_STALE = re.compile(r"\.tmp-(?:(\d+)-)?[A-Za-z0-9_]+$")
+
+
+def remove_stale_temporaries(path) -> list[str]:
+    """Removes the hidden temporaries (``.<stem>.tmp-<pid>-*<ext>``) that a writer of ``path`` killed in
+    the middle of a save left beside it: those of a process that no longer runs (on this machine), and
+    those of the older unnamed form. Returns the removed paths."""
+    full = os.path.abspath(os.fspath(path))
+    directory, base = os.path.split(full)
+    ext = os.path.splitext(base)[1]
+    prefix = f".{base[: len(base) - len(ext)]}.tmp-"
+    removed = []
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return removed
+    for name in names:
+        if not (name.startswith(prefix) and name.endswith(ext)):
+            continue
+        m = _STALE.search(name[: len(name) - len(ext)] if ext else name)
+        if m is None:
+            continue
+        pid = m.group(1)
+        if pid is not None and _running(int(pid)):
+            continue  # another writer of the same path, still at work
+        try:
+            os.unlink(os.path.join(directory, name))
+            removed.append(os.path.join(directory, name))
+        except OSError:
+            pass
+    return removed
+
+
+def _running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return pid < 2**22  # exists but is not ours (or an impossible id: not running)
+    return True
+
+
+def _export(layer, tmp: str) -> bool:
+    return layer.Export(tmp)
+
+
+def _export_quietly(layer, tmp: str, shown: str) -> None:
+    """``layer.Export(tmp)``; InputError with one line when it fails. USD reports a failing write (a full
+    disk) with thousands of diagnostic lines on stderr before it raises: those are held back and only
+    passed on when the export succeeded."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        saved = None
+    capture = None
+    if saved is not None:
+        try:
+            capture = tempfile.TemporaryFile()
+            os.dup2(capture.fileno(), 2)
+        except OSError:
+            capture = None
+    failure = None
+    try:
+        try:
+            if not _export(layer, tmp):
+                failure = "USD's Export returned false"
+        except Exception as exc:  # pxr.Tf.ErrorException, among others
+            failure = str(exc).strip()
+    finally:
+        held = b""
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if capture is not None:
+            try:
+                capture.seek(0)
+                held = capture.read(1 << 16)
+            except OSError:
+                pass
+            capture.close()
+    if failure is None:
+        if held.strip():
+            sys.stderr.write(held.decode("utf-8", "replace"))
+        return
+    reason = _first_reason(failure or held.decode("utf-8", "replace"))
+    try:
+        st = os.statvfs(os.path.dirname(os.path.abspath(tmp)))
+        if st.f_bavail * st.f_frsize < (1 << 20):
+            reason = "no space left on the device"
+    except OSError:
+        pass
+    raise InputError(f"cannot write {shown!r}: {reason}")
+
+
+def _first_reason(text: str) -> str:
+    """One short line out of USD's multi-line error text."""
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith("Traceback"):
+            continue
+        m = re.search(r" : '(.*)'$", line) or re.search(r" -- (.*)$", line)  # Tf's "Error in 'F' at line N in file X : 'why'"
+        return (m.group(1) if m else line)[:200]
+    return "USD could not write the file"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -410,10 +521,14 @@ class StageWriter:
 
     # -- output ------------------------------------------------------------------------------
 
-    def save(self) -> None:
+    def save(self, before_replace=None) -> None:
         """Write the stage atomically (temp file in the target directory, then ``os.replace``).
 
-        May be called more than once (each call writes everything added so far).
+        May be called more than once (each call writes everything added so far). A write that fails
+        (a full disk, a vanished directory) raises InputError and leaves neither the target nor a
+        temporary behind; temporaries that a killed writer left beside the target are removed first.
+        ``before_replace()``, when given, runs after the temporary is complete and before it replaces the
+        target: what it raises (an interrupt) leaves the old target in place.
         """
         if self._closed:
             raise RuntimeError("StageWriter was discarded")
@@ -425,17 +540,24 @@ class StageWriter:
             raise InputError(f"cannot create directory {directory!r} for {self.path!r} ({exc.strerror})") from None
         base = os.path.basename(full)
         stem = base[: -len(self._ext)]
-        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.tmp-", suffix=self._ext, dir=directory)
+        remove_stale_temporaries(full)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.tmp-{os.getpid()}-", suffix=self._ext, dir=directory)
+        except OSError as exc:
+            raise InputError(f"cannot write {self.path!r} ({exc.strerror})") from None
         os.close(fd)
         try:
             self.stage.SetEndTimeCode(self._last_frame if self._last_frame is not None else 0)
-            ok = self.stage.GetRootLayer().Export(tmp)
-            if not ok:
-                raise InputError(f"USD could not write {self.path!r}")
+            _export_quietly(self.stage.GetRootLayer(), tmp, self.path)
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result is an ordinary file
-            os.replace(tmp, full)
+            if before_replace is not None:
+                before_replace()
+            try:
+                os.replace(tmp, full)
+            except OSError as exc:
+                raise InputError(f"cannot write {self.path!r} ({exc.strerror or exc})") from None
             self._saved = True
         except BaseException:
             try:

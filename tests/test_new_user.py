@@ -140,3 +140,97 @@ def test_scene_file_errors_name_the_key(tmp_path, capsys, top, radius, extra, sa
     out = tmp_path / "a.usdc"
     code, _, err = run_cli(capsys, "run", str(path), "--frames", "1", "--out", str(out))
     assert code == 2 and says in one_error_line(err) and not out.exists()
+
+
+# -- 2, 8: saving: a failing write is one line and leaves nothing; stale temporaries are cleaned -------
+
+
+def _hidden(directory):
+    return sorted(n for n in os.listdir(directory) if n.startswith("."))
+
+
+def test_a_failing_export_is_one_error_line_exit_2_and_leaves_nothing(tmp_path, capfd, monkeypatch):
+    """A full disk: USD prints thousands of diagnostic lines, then Export raises Tf.ErrorException."""
+    from pxr import Tf
+
+    import airmesh_warp.usd_writer as uw
+
+    def full_disk(layer, tmp):
+        with open(tmp, "wb") as f:
+            f.write(b"PXR-USDC partial")
+        for _ in range(2000):
+            os.write(2, b"Warning: in WriteToAsset at line 1 of crateFile.cpp -- Failed write: No space left on device\n")
+        raise Tf.ErrorException("\n\tError in 'SdfLayer::Export' at line 1 in file layer.cpp : 'Failed to export layer: No space left on device'")
+
+    monkeypatch.setattr(uw, "_export", full_disk)
+    out = tmp_path / "a.usdc"
+    code = main(["run", "pile_2d", "--frames", "1", "--quiet", "--set", "bodies=2", "--out", str(out)])
+    stdout, err = capfd.readouterr()
+    line = one_error_line(err)
+    assert code == 2 and stdout == "" and "No space left on device" in line and str(out) in line
+    assert os.listdir(tmp_path) == []
+
+
+def test_stale_temporaries_of_dead_writers_are_removed_on_the_next_save(tmp_path, capsys):
+    out = tmp_path / "a.usdc"
+    with open("/proc/sys/kernel/pid_max") as f:
+        dead = int(f.read()) + 1  # no process can have it
+    stale = [f".a.tmp-{dead}-x1y2z3.usdc", ".a.tmp-k9_abc12.usdc"]  # a killed writer's, and the older unnamed form
+    alive = f".a.tmp-{os.getpid()}-live01.usdc"  # a writer of the same path still at work (this process)
+    other = ".b.tmp-k9_abc12.usdc"  # another output's
+    for name in stale + [alive, other]:
+        (tmp_path / name).write_bytes(b"x" * 10)
+    code, _, _ = run_cli(capsys, "run", "pile_2d", "--frames", "1", "--quiet", "--set", "bodies=2", "--out", str(out))
+    assert code == 0 and out.exists()
+    assert _hidden(tmp_path) == sorted([alive, other])
+
+
+# -- 7: Ctrl-C during `airmesh run` ------------------------------------------------------------------
+
+# Runs the CLI with Simulation.step_frame patched to deliver SIGINT to itself at frame 3: "plain" from
+# the step itself, "swallowed" from inside a __del__ (as from Warp's array.__del__), where Python prints
+# "Exception ignored ... KeyboardInterrupt" and goes on.
+_CTRL_C = """
+import os, signal, sys
+from airmesh_warp import simulation
+from airmesh_warp.cli import main
+
+orig = simulation.Simulation.step_frame
+mode = sys.argv[1]
+
+
+class Deleted:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10000):  # the handler runs here, inside __del__, and its exception is swallowed
+            pass
+
+
+def step(self):
+    m = orig(self)
+    if self.frame == 3:
+        if mode == "plain":
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10000):
+                pass
+        else:
+            Deleted()
+    return m
+
+
+simulation.Simulation.step_frame = step
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("mode", ["plain", "swallowed"])
+def test_ctrl_c_stops_the_run_with_130_one_line_and_keeps_the_old_file(tmp_path, mode):
+    out = tmp_path / "a.usdc"
+    out.write_bytes(b"the old stage")
+    r = subprocess.run(
+        [sys.executable, "-c", _CTRL_C, mode, "run", "pile_2d", "--set", "bodies=2", "--frames", "8", "--out", str(out)],
+        capture_output=True, text=True, cwd=str(tmp_path),
+    )
+    assert r.returncode == 130, (r.returncode, r.stderr)
+    assert "interrupted" in one_error_line(r.stderr) and r.stdout == ""
+    assert out.read_bytes() == b"the old stage" and _hidden(tmp_path) == []

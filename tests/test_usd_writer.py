@@ -250,7 +250,7 @@ def test_save_failure_leaves_no_temp(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(InputError, match="disk full"):  # bad output path: exit 2 in the CLI, one line
         w.save()
     assert os.listdir(tmp_path) == []
 
