@@ -425,6 +425,8 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
         sim = Simulation(scene, values, device=device)
     except InputError as exc:
         return _finish_row(row, [], values, "input-error", str(exc), None, time.perf_counter() - t0, 1)
+    except Exception as exc:  # a scene that fails to build in an unforeseen way: this point fails, the sweep goes on
+        return _finish_row(row, [], values, "input-error", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0, 1)
     row["device"] = str(sim.device)
     rec = _Recorder(sim, _usd_path(item, point), item.get("write_air", True), "reference" in point)
     status, error = "ok", None
@@ -457,10 +459,16 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
             b = scene.builder(v)
             built.append((b, b.finalize("cpu", min_area_fraction=v["min_area_fraction"])))
             keep.append(k)
-        except InputError as exc:
-            rows[k] = _finish_row(_base_row(p, str(device)), [], v, "input-error", str(exc), None, 0.0, 1)
+        except Exception as exc:  # this point fails to build: recorded, the others go on
+            error = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
+            rows[k] = _finish_row(_base_row(p, str(device)), [], v, "input-error", error, None, 0.0, 1)
     if keep:
-        batch = BatchSimulation(scene, [values_list[k] for k in keep], device=device, built=built)
+        try:
+            batch = BatchSimulation(scene, [values_list[k] for k in keep], device=device, built=built)
+        except Exception:  # the replicas cannot be merged: run each on its own, so that each records its fate
+            for k in keep:
+                rows[k] = _run_single(item, scene, points[k], values_list[k])
+            return rows
         recs = [
             _Recorder(rep, _usd_path(item, points[k]), item.get("write_air", True), "reference" in points[k])
             for rep, k in zip(batch.replicas, keep)
@@ -540,12 +548,39 @@ def _execute_local(items, on_rows) -> None:
         on_rows(item, run_item(item))
 
 
-def _execute_processes(items, jobs: int, on_rows) -> None:
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+PARENT_POLL_S = 0.5  # how often a worker process checks that the sweep process is still there
 
-    # spawn, not fork: a forked child would inherit Warp's (and CUDA's) state from the parent
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+
+def _watch_parent(parent_pid: int) -> None:
+    """Worker-process initializer: the worker ends as soon as the process that started it is gone (a
+    ``kill -9`` or ``kill -TERM`` of ``airmesh sweep`` runs no cleanup, and the workers would otherwise
+    go on, orphaned, until their work was done). A daemon thread polls the parent's id: it changes when
+    the parent dies and the worker is re-parented."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="airmesh-parent-watch", daemon=True).start()
+
+
+def process_pool(jobs: int):
+    """The pool of ``--jobs`` worker processes: spawned (a forked child would inherit Warp's and CUDA's
+    state from the parent), each ending when this process ends."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(
+        max_workers=jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_watch_parent, initargs=(os.getpid(),)
+    )
+
+
+def _execute_processes(items, jobs: int, on_rows) -> None:
+    from concurrent.futures import as_completed
+
+    with process_pool(jobs) as pool:
         futures = {pool.submit(run_item, item): item for item in items}
         for fut in as_completed(futures):
             on_rows(futures[fut], fut.result())

@@ -234,3 +234,87 @@ def test_ctrl_c_stops_the_run_with_130_one_line_and_keeps_the_old_file(tmp_path,
     assert r.returncode == 130, (r.returncode, r.stderr)
     assert "interrupted" in one_error_line(r.stderr) and r.stdout == ""
     assert out.read_bytes() == b"the old stage" and _hidden(tmp_path) == []
+
+
+# -- 5: a sweep point that fails to build is recorded, and the sweep goes on --------------------------
+
+
+def _sweep_file(tmp_path, axes: str) -> str:
+    path = tmp_path / "s.toml"
+    path.write_text(f'scene = "pile_2d"\nframes = 1\n[set]\nbodies = 2\n[axes]\n{axes}\n')
+    return str(path)
+
+
+@pytest.mark.parametrize("batch", [1, 16])
+def test_a_point_that_fails_to_build_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch, batch):
+    from airmesh_warp.scenes import BUILTIN
+    from airmesh_warp.sweep import load_sweep, run_sweep
+
+    scene = BUILTIN["pile_2d"]
+    build = scene.build
+
+    def fragile(values):  # an unforeseen failure (not an InputError) at one size
+        if values["size"] == 0.3:
+            raise ZeroDivisionError("float division by zero")
+        return build(values)
+
+    monkeypatch.setattr(scene, "build", fragile)
+    spec = load_sweep(_sweep_file(tmp_path, "size = [0.2, 0.3, 0.25]\nmax_particles = [1000, 20]"))
+    result = run_sweep(spec, str(tmp_path / "out"), device="cpu", batch=batch)
+    status = {(r["size"], r["max_particles"]): r["status"] for r in result.rows}
+    assert status == {
+        (0.2, 1000): "ok", (0.25, 1000): "ok",
+        (0.3, 1000): "input-error", (0.3, 20): "input-error", (0.2, 20): "input-error", (0.25, 20): "input-error",
+    }
+    errors = {(r["size"], r["max_particles"]): r["error"] for r in result.rows}
+    assert "ZeroDivisionError" in errors[(0.3, 1000)] and "max_particles" in errors[(0.2, 20)]
+    with open(tmp_path / "out" / "results.jsonl") as f:
+        assert len(f.read().splitlines()) == 6
+
+
+def test_a_sweep_value_out_of_range_is_refused_before_anything_runs(tmp_path):
+    """size = 1e300 is beyond the parameter's bound: the whole file is checked first (exit 2, nothing written)."""
+    r = cli("sweep", _sweep_file(tmp_path, "size = [0.2, 1e300]"), "--out", str(tmp_path / "out"), cwd=str(tmp_path))
+    assert r.returncode == 2 and "axes.size" in one_error_line(r.stderr) and "maximum" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+# -- 6: worker processes end when the sweep process does -----------------------------------------------
+
+_ORPHANS = """
+import os, signal, sys, time
+from airmesh_warp.sweep import process_pool
+
+pool = process_pool(2)
+for f in [pool.submit(time.sleep, 0) for _ in range(4)]:
+    f.result()  # both workers are up, their parent watch started
+print(" ".join(str(p) for p in pool._processes), flush=True)
+pool.submit(time.sleep, 600)
+pool.submit(time.sleep, 600)
+os.kill(os.getpid(), getattr(signal, sys.argv[1]))
+"""
+
+
+def _gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")  # a zombie nobody reaped has ended
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
+def test_sweep_workers_end_when_the_parent_is_killed(sig):
+    import time
+
+    r = subprocess.run([sys.executable, "-c", _ORPHANS, sig], capture_output=True, text=True, timeout=300)
+    pids = [int(p) for p in r.stdout.split()]
+    assert len(pids) == 2, (r.stdout, r.stderr)
+    deadline = time.monotonic() + 120  # only an upper bound: they end within about PARENT_POLL_S
+    while not all(_gone(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = [p for p in pids if not _gone(p)]
+    for p in alive:
+        os.kill(p, 9)
+    assert not alive, "workers outlived their parent"
