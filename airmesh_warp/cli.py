@@ -22,7 +22,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     p = _Parser(prog="airmesh", description="Air meshes for robust collision handling, in NVIDIA Warp.")
+    p.add_argument("--version", action="version", version=f"airmesh {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("scenes", help="list the built-in scenes, or one scene's parameters")
     s.add_argument("name", nargs="?")

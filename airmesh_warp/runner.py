@@ -64,6 +64,7 @@ def record_run(
         if interrupted is not None and interrupted():
             raise KeyboardInterrupt
 
+    first = len(sim.history) - 1  # frames stepped before this call: the stage starts at this frame
     status, failed = "ok", None
     try:
         record(sim.history[-1])
@@ -75,7 +76,12 @@ def record_run(
         writer.discard()
         raise
     writer.save(before_replace=check_interrupt)
-    summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    history = sim.history
+    try:  # the summary covers the frames this call recorded, not those stepped before it
+        sim.history = history[first:]
+        summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    finally:
+        sim.history = history
     summary.failed_frame = None if failed is None else failed.frame
     summary.error = None if failed is None else str(failed)
     return summary

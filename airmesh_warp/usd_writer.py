@@ -493,6 +493,8 @@ class StageWriter:
                         )
                     self._air_quality.Set(Vt.FloatArray.FromNumpy(q), t)
 
+        if first:
+            self.stage.SetStartTimeCode(frame)  # a run recorded from a later frame starts there
         self._first_frame_written = True
         self._last_frame = frame
         self.stage.SetEndTimeCode(frame)

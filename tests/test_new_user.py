@@ -318,3 +318,29 @@ def test_sweep_workers_end_when_the_parent_is_killed(sig):
     for p in alive:
         os.kill(p, 9)
     assert not alive, "workers outlived their parent"
+
+
+# -- 11: record_run after frames already stepped -------------------------------------------------------
+
+
+def test_record_run_after_stepping_summarises_and_starts_at_the_recorded_frames(tmp_path):
+    from pxr import Usd
+
+    from airmesh_warp import Simulation, load_scene, record_run
+
+    scene = load_scene("pile_2d")
+    sim = Simulation(scene, scene.resolve({"bodies": 2, "substeps": 2}), device="cpu")
+    for _ in range(3):
+        sim.step_frame()
+    summary = record_run(sim, str(tmp_path / "a.usda"), frames=2)
+    assert summary.frames == 2 and summary.line().startswith("frames=2 ")
+    stage = Usd.Stage.Open(str(tmp_path / "a.usda"))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (3.0, 5.0)
+
+
+def test_version(capsys):
+    from airmesh_warp import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"airmesh {__version__}"
