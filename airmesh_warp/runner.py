@@ -27,11 +27,15 @@ def record_run(
     frames: int | None = None,
     write_air: bool = True,
     on_frame: Callable[[Simulation, FrameMetrics], None] | None = None,
+    interrupted: Callable[[], bool] | None = None,
 ) -> RunSummary:
     """Steps ``frames`` frames (default: the scene's) and writes the stage ``out`` atomically.
 
     A run that goes non-finite keeps the stage valid up to the last good frame and returns a summary
-    with ``status = "non-finite"`` and ``failed_frame``; any other error leaves no file behind.
+    with ``status = "non-finite"`` and ``failed_frame``; any other error leaves no file behind (and an
+    existing ``out`` as it was). ``interrupted()``, when given, is asked after every frame and once more
+    before the stage replaces ``out``: True raises KeyboardInterrupt there (the CLI's Ctrl-C, which an
+    ``__del__`` somewhere inside Warp or numpy may have swallowed).
     """
     from . import __version__
 
@@ -54,7 +58,13 @@ def record_run(
         )
         if on_frame is not None:
             on_frame(sim, m)
+        check_interrupt()
 
+    def check_interrupt() -> None:
+        if interrupted is not None and interrupted():
+            raise KeyboardInterrupt
+
+    first = len(sim.history) - 1  # frames stepped before this call: the stage starts at this frame
     status, failed = "ok", None
     try:
         record(sim.history[-1])
@@ -65,8 +75,13 @@ def record_run(
     except BaseException:
         writer.discard()
         raise
-    writer.save()
-    summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    writer.save(before_replace=check_interrupt)
+    history = sim.history
+    try:  # the summary covers the frames this call recorded, not those stepped before it
+        sim.history = history[first:]
+        summary = sim.summary(time.perf_counter() - t0, out=out, status=status)
+    finally:
+        sim.history = history
     summary.failed_frame = None if failed is None else failed.frame
     summary.error = None if failed is None else str(failed)
     return summary
