@@ -7,10 +7,14 @@
   intersecting and any gap, however small, does not.
 
   Broad phase (device): a ``wp.Bvh`` over float32 boxes that contain the triangles (rounded
-  outwards), queried per triangle with ``wp.bvh_query_aabb`` (closed box test); the kernel emits
-  every overlapping pair, no geometric decision (``kernels/intersect3d.py``). Narrow phase (host,
-  vectorized numpy, float64): signs from ``predicates3d.orient3d_np`` (floating-point filter with a
-  proven error bound, exact integer fallback on undecided rows):
+  outwards), queried per triangle with ``wp.bvh_query_aabb`` (closed box test). Fused into that
+  query, a float64 separating-axis filter with a certified error bound drops the pairs that are
+  certainly apart (``kernels/intersect3d.certainly_apart``), so on a clean frame almost nothing
+  reaches the host; :class:`TriangleIntersectionChecker` keeps the buffers and BVH on the device
+  between frames and takes the solver's device positions. ``prefilter=False`` is the reference
+  path: every box-overlapping pair goes to the host. Narrow phase (host, vectorized numpy,
+  float64), on the pairs left: signs from ``predicates3d.orient3d_np`` (floating-point filter with
+  a proven error bound, exact integer fallback on undecided rows):
 
   1. B's vertices against A's plane, then A's against B's: all strictly on one side -> apart;
   2. otherwise the Guigue-Devillers interval test on the planes' common line, from two more
@@ -469,6 +473,7 @@ class TriangleIntersectionChecker:
         self.same = 1 if include_same_owner else 0
         self.refit = refit
         f, d = len(self.t), self.device
+        self.max_id = int(self.t.max(initial=-1))
         self.tris = wp.array(self.t, dtype=wp.int32, device=d)
         self.own = wp.array(self.o, dtype=wp.int32, device=d)
         self.lowers = wp.empty(f, dtype=wp.vec3, device=d)
@@ -488,7 +493,7 @@ class TriangleIntersectionChecker:
                 self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
             self.count.zero_()
             wp.launch(_k.convert_float32, dim=len(x), inputs=[x, self.x64, self.count], device=d)
-            if len(self.t) and (self.t.max() >= len(x)):
+            if self.max_id >= len(x):
                 raise InputError("triangles reference vertex ids outside the points array")
             if int(self.count.numpy()[1]):
                 raise InputError("points contain non-finite coordinates")

@@ -62,7 +62,7 @@ def _separates(n: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec
     i.e. <= 4.01 u m with m = fl(sum |n_k||d_k|); underflow adds at most a few 2**-1075 (sums that
     underflow are exact). Two projections and the rounding of the final difference and bound stay
     below 16 u max(m) + 2**-999 (a factor 2 of slack). No overflow: |coordinates| <= 2**200 makes
-    |n| <= 2**605 (an in-plane axis) and |s|, m < 2**808; NaN compares false, so it never separates.
+    |d| <= 2**202, |n| < 2**609 (an in-plane axis) and |s|, m < 2**812, so no NaN either.
     """
     sa1, ma1 = _proj(n, a1)
     sa2, ma2 = _proj(n, a2)
