@@ -485,7 +485,7 @@ class TriangleIntersectionChecker:
         self.last_undecided = 0  # pairs the filter left to the host in the last call
 
     def _upload(self, points):
-        """Device float64 positions and float32 boxes; returns the host float64 points or a thunk."""
+        """Fills the device float64 positions and float32 boxes; returns a thunk giving the host float64 points."""
         d = self.device
         if isinstance(points, wp.array) and points.dtype == wp.vec3:
             x = points if points.device == d else points.to(d)
@@ -499,6 +499,8 @@ class TriangleIntersectionChecker:
                 raise InputError("points contain non-finite coordinates")
             wp.launch(_k.boxes_from_float32, dim=len(self.t), inputs=[x, self.tris, self.lowers, self.uppers], device=d)
             return lambda: x.numpy().astype(np.float64)
+        if isinstance(points, wp.array):  # another dtype (vec3d, (n, 3) floats): via the host
+            points = points.numpy()
         p, _, _ = _prepare(points, self.t, self.o)
         lo32, hi32 = _boxes(p, self.t)
         self.lowers.assign(lo32)

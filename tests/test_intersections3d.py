@@ -465,6 +465,7 @@ def test_checker_reuse_overflow_and_inputs(device):
         assert chk.find(P).tolist() == ref.tolist()
         assert chk.find(wp.array(P, dtype=wp.vec3, device=device)).tolist() == ref.tolist()
     assert i3d.TriangleIntersectionChecker(T, device=device, refit=False).find(P).tolist() == ref.tolist()
+    assert chk.find(wp.array(P.astype(np.float64), dtype=wp.vec3d, device=device)).tolist() == ref.tolist()
     bad = P.copy()
     bad[5, 1] = np.nan
     with pytest.raises(InputError):
