@@ -7,10 +7,14 @@
   intersecting and any gap, however small, does not.
 
   Broad phase (device): a ``wp.Bvh`` over float32 boxes that contain the triangles (rounded
-  outwards), queried per triangle with ``wp.bvh_query_aabb`` (closed box test); the kernel emits
-  every overlapping pair, no geometric decision (``kernels/intersect3d.py``). Narrow phase (host,
-  vectorized numpy, float64): signs from ``predicates3d.orient3d_np`` (floating-point filter with a
-  proven error bound, exact integer fallback on undecided rows):
+  outwards), queried per triangle with ``wp.bvh_query_aabb`` (closed box test). Fused into that
+  query, a float64 separating-axis filter with a certified error bound drops the pairs that are
+  certainly apart (``kernels/intersect3d.certainly_apart``), so on a clean frame almost nothing
+  reaches the host; :class:`TriangleIntersectionChecker` keeps the buffers and BVH on the device
+  between frames and takes the solver's device positions. ``prefilter=False`` is the reference
+  path: every box-overlapping pair goes to the host. Narrow phase (host, vectorized numpy,
+  float64), on the pairs left: signs from ``predicates3d.orient3d_np`` (floating-point filter with
+  a proven error bound, exact integer fallback on undecided rows):
 
   1. B's vertices against A's plane, then A's against B's: all strictly on one side -> apart;
   2. otherwise the Guigue-Devillers interval test on the planes' common line, from two more
@@ -469,6 +473,7 @@ class TriangleIntersectionChecker:
         self.same = 1 if include_same_owner else 0
         self.refit = refit
         f, d = len(self.t), self.device
+        self.max_id = int(self.t.max(initial=-1))
         self.tris = wp.array(self.t, dtype=wp.int32, device=d)
         self.own = wp.array(self.o, dtype=wp.int32, device=d)
         self.lowers = wp.empty(f, dtype=wp.vec3, device=d)
@@ -480,7 +485,7 @@ class TriangleIntersectionChecker:
         self.last_undecided = 0  # pairs the filter left to the host in the last call
 
     def _upload(self, points):
-        """Device float64 positions and float32 boxes; returns the host float64 points or a thunk."""
+        """Fills the device float64 positions and float32 boxes; returns a thunk giving the host float64 points."""
         d = self.device
         if isinstance(points, wp.array) and points.dtype == wp.vec3:
             x = points if points.device == d else points.to(d)
@@ -488,12 +493,14 @@ class TriangleIntersectionChecker:
                 self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
             self.count.zero_()
             wp.launch(_k.convert_float32, dim=len(x), inputs=[x, self.x64, self.count], device=d)
-            if len(self.t) and (self.t.max() >= len(x)):
+            if self.max_id >= len(x):
                 raise InputError("triangles reference vertex ids outside the points array")
             if int(self.count.numpy()[1]):
                 raise InputError("points contain non-finite coordinates")
             wp.launch(_k.boxes_from_float32, dim=len(self.t), inputs=[x, self.tris, self.lowers, self.uppers], device=d)
             return lambda: x.numpy().astype(np.float64)
+        if isinstance(points, wp.array):  # another dtype (vec3d, (n, 3) floats): via the host
+            points = points.numpy()
         p, _, _ = _prepare(points, self.t, self.o)
         lo32, hi32 = _boxes(p, self.t)
         self.lowers.assign(lo32)
