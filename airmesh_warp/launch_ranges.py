@@ -25,8 +25,11 @@ class ColorRanges:
     """The launch layout of one constraint set: ``whole`` = [0, count] (one launch over the colored order,
     Jacobi, the serial reference) and ``ranges`` (the color offsets, padded to the capacity's colors)."""
 
-    def __init__(self, offsets, count: int, device):
+    def __init__(self, offsets, count: int, device, recolored: bool = True):
+        """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
+        spare colors. Otherwise each color launches at exactly its size (every spare is an empty launch)."""
         self.device = device
+        self.recolored = recolored
         self.count = int(count)
         self.whole = wp.array(np.array([0, self.count], np.int32), dtype=wp.int32, device=device)
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
@@ -34,8 +37,11 @@ class ColorRanges:
 
     def _allocate(self, offsets) -> None:
         counts = np.diff(np.asarray(offsets, np.int64))
-        cap = np.ceil(counts * SLACK / PAD).astype(np.int64) * PAD + PAD
-        self.capacity = [int(c) for c in cap] + [PAD] * (SPARE_COLORS + 2 * self.grown)
+        if not self.recolored:
+            self.capacity = [int(c) for c in counts]
+        else:
+            cap = np.ceil(counts * SLACK / PAD).astype(np.int64) * PAD + PAD
+            self.capacity = [int(c) for c in cap] + [PAD] * (SPARE_COLORS + 2 * self.grown)
         self.ranges = wp.zeros(len(self.capacity) + 1, dtype=wp.int32, device=self.device)
         self._write(offsets)
 

@@ -80,7 +80,9 @@ class Solver:
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
-        self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev) for cs in self._constraint_sets()}
+        # only the air is recolored while stepping (2D remeshing; 3D has no remesher)
+        self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev, recolored=cs is model.air and model.dimension == 2)
+                        for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
         self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
@@ -317,7 +319,7 @@ class ParticleSweep:
         order, offsets = self._coloring()
         self.count = len(order)
         self.order = wp.array(order, dtype=wp.int32, device=dev)
-        self.ranges = ColorRanges(offsets, self.count, dev)
+        self.ranges = ColorRanges(offsets, self.count, dev, recolored=model.dimension == 2)
 
     def _coloring(self):
         rows = [(r.start.numpy(), r.codes.numpy()) for r, *_ in self.sets] + [(self.air.start.numpy(), self.air.codes.numpy())]
