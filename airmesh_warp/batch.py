@@ -442,7 +442,7 @@ class BatchSimulation:
         return np.searchsorted(stops, ids, side="right")
 
     def _remesh_merged(self) -> tuple[np.ndarray, float]:
-        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt)
+        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt, measure_quality=False)
         flips = np.zeros(len(self.replicas), np.int64)
         if result.flips == 0:
             return flips, result.milliseconds
@@ -457,7 +457,7 @@ class BatchSimulation:
             return 0, 0.0
         p0, p1 = self.ranges[r].particles
         a0, _ = self.ranges[r].air
-        result = rem.remesh(self.state.x[p0:p1], self.state.v[p0:p1], self.remesh_lookahead * self.dt)
+        result = rem.remesh(self.state.x[p0:p1], self.state.v[p0:p1], self.remesh_lookahead * self.dt, measure_quality=False)
         if result.flips == 0:
             return 0, result.milliseconds
         t0 = time.perf_counter()

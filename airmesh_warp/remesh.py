@@ -35,7 +35,7 @@ class RemeshResult:
     changed_triangles: np.ndarray  # (m,) int64 sorted ids of triangles whose vertices changed
     rounds: int  # candidate-marking passes run (the last finds nothing unless max_rounds stopped it)
     milliseconds: float  # wall time of the remesh call
-    min_quality: float  # min triangle quality after remeshing (inf for an empty mesh)
+    min_quality: float  # min triangle quality after remeshing (inf for an empty mesh; nan when not measured)
     flip_pairs: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.int64))  # (flips, 2) t0, t1 per flip, in order
 
 
@@ -156,6 +156,13 @@ class Remesher:
         self._ev_dev = wp.array(ev, dtype=wp.vec2i, device=self.device)
         self._et_dev = wp.array(et, dtype=wp.vec2i, device=self.device)
         self._quality_dev = wp.zeros(k, dtype=float, device=self.device)
+        # Buffers reused by every remesh call (it runs each substep): on a GPU each allocation, upload and
+        # read-back costs far more than the marking kernel itself.
+        candidates = np.flatnonzero(self.candidate).astype(np.int32)
+        self._candidates_dev = wp.array(candidates, dtype=wp.int32, device=self.device)
+        self._ids_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
+        self._flags_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
+        self._gains_dev = wp.zeros(max(candidates.size, 1), dtype=float, device=self.device)
 
     # ------------------------------------------------------------------ queries
     def edge_id(self, u: int, v: int) -> int:
@@ -306,10 +313,13 @@ class Remesher:
         self._sync_device()
         return True
 
-    def remesh(self, positions_device: wp.array, velocities_device: wp.array | None = None, lookahead: float = 0.0) -> RemeshResult:
+    def remesh(self, positions_device: wp.array, velocities_device: wp.array | None = None, lookahead: float = 0.0,
+               measure_quality: bool = True) -> RemeshResult:
         """Flips edges until no candidate improves or max_rounds; see the module docstring. With velocities
         and ``lookahead`` [s] > 0, flips also look that far ahead at the current velocities: pairs about to
-        invert are flipped, and no flip may invert by then (kernels.remesh.mark_flip_candidates)."""
+        invert are flipped, and no flip may invert by then (kernels.remesh.mark_flip_candidates).
+        measure_quality=False skips the minimum quality afterwards (one read-back less; the simulation measures
+        it once a frame)."""
         start = time.perf_counter()
         self._check_positions(positions_device)
         ahead_device = positions_device
@@ -320,16 +330,17 @@ class Remesher:
             wp.launch(kr.predict_ahead, dim=positions_device.shape[0], inputs=[positions_device, velocities_device, lookahead],
                       outputs=[ahead_device], device=self.device)
         k = self.num_triangles
-        pos_host = positions_device.numpy()[:, :2].astype(np.float64)
-        ahead_host = None if ahead_device is positions_device else ahead_device.numpy()[:, :2].astype(np.float64)
+        pos_host = ahead_host = None  # copied to the host only once a candidate is marked
         ids = np.flatnonzero(self.candidate).astype(np.int32)
+        ids_dev = self._candidates_dev
         rounds = 0
         pairs = []
         while rounds < self.max_rounds and ids.size:
             rounds += 1
-            ids_dev = wp.array(ids, dtype=wp.int32, device=self.device)
-            flags = wp.empty(ids.size, dtype=wp.int32, device=self.device)
-            gains = wp.empty(ids.size, dtype=float, device=self.device)
+            if rounds > 1:
+                ids_dev = self._ids_dev[: ids.size]
+                ids_dev.assign(wp.array(ids, dtype=wp.int32, device="cpu"))
+            flags, gains = self._flags_dev[: ids.size], self._gains_dev[: ids.size]
             wp.launch(
                 kr.mark_flip_candidates,
                 dim=ids.size,
@@ -349,6 +360,9 @@ class Remesher:
             marked = ids[flags.numpy() != 0].astype(np.int64)
             if marked.size == 0:
                 break
+            if pos_host is None:
+                pos_host = positions_device.numpy()[:, :2].astype(np.float64)
+                ahead_host = None if ahead_device is positions_device else ahead_device.numpy()[:, :2].astype(np.float64)
             ok, gain, newkey = self._check64(pos_host, marked, ahead_host)
             marked, gain, newkey = marked[ok], gain[ok], newkey[ok]
             if marked.size == 0:
@@ -365,7 +379,7 @@ class Remesher:
         changed_mask = np.zeros(k, bool)
         changed_mask[flip_pairs.ravel()] = True
         changed_triangles = np.flatnonzero(changed_mask)
-        min_q = self.min_quality(positions_device) if k else float("inf")
+        min_q = (self.min_quality(positions_device) if k else float("inf")) if measure_quality else float("nan")
         return RemeshResult(
             flips=int(flip_pairs.shape[0]),
             changed_triangles=changed_triangles,

@@ -168,7 +168,7 @@ class Simulation:
 
     def remesh(self) -> tuple[int, float]:
         """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
-        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt)
+        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt, measure_quality=False)
         if result.flips == 0:
             return 0, result.milliseconds
         t0 = time.perf_counter()

@@ -143,7 +143,7 @@ class Solver:
         fits = self._ranges[id(air)].update(air.offsets)
         if self._particles is not None:
             fits = self._particles.recolor() and fits
-        if not fits:
+        if not fits and self.per_color_launches:  # one launch over the whole order has no capacity to outgrow
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------

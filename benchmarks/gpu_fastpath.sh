@@ -33,6 +33,8 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"
     step catwalk_old ${CAP_CW:-100} $OLD python3 .baseline/benchmarks/bench_3d.py $CW --variants gs:8x4 --out "$OUT/r/catwalk_old.json" ;;
   vgs) step catwalk_vgs ${CAP_CW:-120} $NEW python3 benchmarks/bench_3d.py $CW --set relaxation=2.0 --variants vgs:8x4,vgs:16x8 --out "$OUT/r/catwalk_vgs.json" ;;
+  robust) step catwalk_120 ${CAP_ROBUST:-200} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames 120 --set air_passes=8 --variants ${ROBUST_VARIANTS:-jacobi:16x8,gs:8x4} --out "$OUT/r/catwalk_120.json" ;;
+  check3d) step check3d 90 $NEW python3 benchmarks/bench_check3d.py --catwalk --device cuda:0 --out "$OUT/r/bench_check3d.json" ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
