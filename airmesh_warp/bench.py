@@ -75,7 +75,10 @@ def load_suites() -> dict[str, Suite]:
 
 
 def git_commit() -> str:
-    """HEAD of the repository this package lives in, with "-dirty" when it has uncommitted changes."""
+    """HEAD of the repository this package lives in, with "-dirty" when it has uncommitted changes; on a
+    machine without the repository (a GPU machine gets a copy of the tree), the AIRMESH_COMMIT variable."""
+    if os.environ.get("AIRMESH_COMMIT"):
+        return os.environ["AIRMESH_COMMIT"]
     here = os.path.dirname(os.path.abspath(__file__))
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)

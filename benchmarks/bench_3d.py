@@ -24,6 +24,8 @@ import time
 import numpy as np
 import warp as wp
 
+from airmesh_warp.bench import git_commit
+
 CATWALK = {"layers_drop_3d": {"layers": 28, "resolution": 44}}
 DANCER = {"layers_drop_3d": {"layers": 13, "resolution": 45}}  # the paper's CPU example: ~47k cloth triangles, ~165k tets
 
@@ -117,7 +119,8 @@ def main() -> None:
               f"{r['max_inverted']:4d} {str(r['intersections']):>6} {str(r['order_violations']):>6}")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
-              "warp": wp.config.version, "catwalk": args.catwalk, "dancer": args.dancer, "rows": rows}
+              "warp": wp.config.version, "commit": git_commit(),
+              "device_name": wp.get_device(args.device).name, "catwalk": args.catwalk, "dancer": args.dancer, "rows": rows}
     if os.path.exists(args.out):
         with open(args.out) as f:
             old = json.load(f)

@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
@@ -26,11 +25,9 @@ import warp as wp
 
 
 def _commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True).stdout.strip()
-    except OSError:
-        return "?"
+    from airmesh_warp.bench import git_commit
+
+    return git_commit()
 
 
 def _timed(fn, sync_device):

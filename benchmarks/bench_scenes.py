@@ -11,7 +11,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
@@ -23,10 +22,9 @@ from airmesh_warp import Simulation, list_scenes  # noqa: E402
 
 
 def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except Exception:
-        return "unknown"
+    from airmesh_warp.bench import git_commit
+
+    return git_commit()
 
 
 def main():

@@ -5,6 +5,8 @@
 #   BUDGET=seconds  STEPS="pytest scenes check catwalk vgs"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
+# the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
+[[ -f .gpu/COMMIT ]] && export AIRMESH_COMMIT=$(cat .gpu/COMMIT)
 site=$HOME/site base=$HOME/base
 NEW="env PYTHONSAFEPATH=1 PYTHONPATH=$site"
 OLD="env PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
