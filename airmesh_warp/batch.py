@@ -48,7 +48,7 @@ from .solver import Solver
 # check_intersections) is per replica.
 SHARED_PARAMS = (
     "frames", "fps", "substeps", "iterations", "solver", "air_passes", "relaxation", "gravity", "damping",
-    "air_friction", "collider_friction", "contact_mass_ratio", "remesh_interval", "remesh_lookahead", "flip_quality", "flip_hysteresis",
+    "air_friction", "collider_friction", "contact_mass_ratio", "deterministic", "remesh_interval", "remesh_lookahead", "flip_quality", "flip_hysteresis",
 )
 
 

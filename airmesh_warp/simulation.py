@@ -67,6 +67,7 @@ def solver_settings(values: dict[str, Any]) -> SolverSettings:
         mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
         gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
         air_friction=values["air_friction"], collider_friction=values["collider_friction"], contact_mass_ratio=values["contact_mass_ratio"],
+        deterministic=values["deterministic"],
     )
 
 

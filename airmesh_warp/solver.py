@@ -53,10 +53,13 @@ class SolverSettings:
     air_friction: float = _DEFAULT["air_friction"]
     collider_friction: float = _DEFAULT["collider_friction"]
     contact_mass_ratio: float = _DEFAULT["contact_mass_ratio"]
+    deterministic: bool = _DEFAULT["deterministic"]
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
             raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
+        if self.deterministic and self.mode == "jacobi" and self.collider_friction > 0.0:
+            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
 
 
 class Solver:
@@ -85,6 +88,13 @@ class Solver:
                         for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
         self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
+        # deterministic jacobi: each constraint stores its corrections per (constraint, slot); particles gather them
+        self._stored = {}
+        if settings.mode == "jacobi" and settings.deterministic:
+            for cs in self._constraint_sets():
+                rows = self.air_incidence if cs is model.air else Incidence(cs.elements, model.num_particles, dev)
+                n = 4 * cs.count
+                self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
@@ -119,7 +129,7 @@ class Solver:
         def sweep(cs):
             if s.mode == "gs" and self.per_color_launches:
                 return self._ranges[id(cs)].launches
-            return 1 + (s.mode == "jacobi")  # jacobi applies its deltas after each kind
+            return 1 + (s.mode == "jacobi") + bool(self._stored)  # jacobi applies its deltas after each kind (and gathers them)
         kinds = [cs for cs in (m.distances, m.areas) if cs is not None]
         objects = sum(sweep(cs) for cs in kinds)
         if s.mode == "jacobi" and kinds:
@@ -190,6 +200,12 @@ class Solver:
         elif mode == "gs":
             for c, capacity in enumerate(r.capacity):
                 launch(capacity, r.ranges, c, 0, 0)
+        elif mode == "jacobi" and id(cs) in self._stored:
+            rows, stored, stored_count = self._stored[id(cs)]
+            outs[1:3] = [stored, stored_count]
+            launch(cs.count, r.whole, 0, 0, 2)
+            wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
+                      outputs=[self._delta, self._count], device=dev)
         elif mode == "jacobi":
             launch(cs.count, r.whole, 0, 0, 1)
         else:

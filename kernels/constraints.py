@@ -25,11 +25,18 @@ from .geometry import (
 
 @wp.func
 def move_particle(
-    i: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32)
+    i: int, e: int, slot: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
 ):
-    if accumulate != 0:
+    """Particle i (at ``slot`` of constraint e) moves by d: at once (gs, serial), summed atomically per particle
+    (jacobi, accumulate = 1), or stored per (constraint, slot) at e * 4 + slot for a per-particle gather in a
+    fixed order (deterministic jacobi, accumulate = 2: integrate.gather_corrections)."""
+    if accumulate == 1:
         wp.atomic_add(delta, i, d)
         wp.atomic_add(count, i, 1)
+    elif accumulate == 2:
+        delta[e * 4 + slot] = d
+        count[e * 4 + slot] = 1
     else:
         x[i] = x[i] + d
 
@@ -37,11 +44,13 @@ def move_particle(
 @wp.func
 def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.float32)):
     """Sums how far the air constraints moved particle i this substep (the normal "impulse" that bounds
-    Coulomb friction, friction_parts); an empty ``push`` records nothing (no collider friction). Within a
+    Coulomb friction, coulomb_part); an empty ``push`` records nothing (no collider friction). Within a
     Gauss-Seidel color no other thread touches i, so only Jacobi needs (and pays for) the atomic."""
     if push.shape[0] > 0:
-        if accumulate != 0:
+        if accumulate == 1:
             wp.atomic_add(push, i, wp.length(d))
+        elif accumulate == 2:
+            return  # deterministic jacobi records no push: SolverSettings refuses it with collider friction
         else:
             push[i] = push[i] + wp.length(d)
 
@@ -144,15 +153,15 @@ def solve_air_triangles(
         if s > 0.0:
             if w1 > 0.0:
                 d1 = air_triangle_grad1(p1, p2, p3) * (s * w1)
-                move_particle(i, d1, accumulate, x, delta, count)
+                move_particle(i, e, 0, d1, accumulate, x, delta, count)
                 record_push(i, d1, accumulate, push)
             if w2 > 0.0:
                 d2 = air_triangle_grad2(p1, p2, p3) * (s * w2)
-                move_particle(j, d2, accumulate, x, delta, count)
+                move_particle(j, e, 1, d2, accumulate, x, delta, count)
                 record_push(j, d2, accumulate, push)
             if w3 > 0.0:
                 d3 = air_triangle_grad3(p1, p2, p3) * (s * w3)
-                move_particle(l, d3, accumulate, x, delta, count)
+                move_particle(l, e, 2, d3, accumulate, x, delta, count)
                 record_push(l, d3, accumulate, push)
 
 
@@ -194,9 +203,9 @@ def solve_distances(
             dlambda = (rest[e] - length - alpha * lambdas[e]) / denom
             lambdas[e] = lambdas[e] + dlambda
             if w1 > 0.0:
-                move_particle(i, nrm * (w1 * dlambda), accumulate, x, delta, count)
+                move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, x, delta, count)
             if w2 > 0.0:
-                move_particle(j, nrm * (-w2 * dlambda), accumulate, x, delta, count)
+                move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, x, delta, count)
 
 
 @wp.kernel
@@ -244,11 +253,11 @@ def solve_triangle_areas(
             dlambda = (-c - alpha * lambdas[e]) / denom
             lambdas[e] = lambdas[e] + dlambda
             if w1 > 0.0:
-                move_particle(i, g1 * (w1 * dlambda), accumulate, x, delta, count)
+                move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, x, delta, count)
             if w2 > 0.0:
-                move_particle(j, g2 * (w2 * dlambda), accumulate, x, delta, count)
+                move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, x, delta, count)
             if w3 > 0.0:
-                move_particle(l, g3 * (w3 * dlambda), accumulate, x, delta, count)
+                move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, x, delta, count)
 
 
 @wp.func

@@ -156,19 +156,19 @@ def solve_air_tets(
         if s > 0.0:
             if w1 > 0.0:
                 d1 = air_tet_grad1(p1, p2, p3, p4) * (s * w1)
-                move_particle(i1, d1, accumulate, x, delta, count)
+                move_particle(i1, e, 0, d1, accumulate, x, delta, count)
                 record_push(i1, d1, accumulate, push)
             if w2 > 0.0:
                 d2 = air_tet_grad2(p1, p2, p3, p4) * (s * w2)
-                move_particle(i2, d2, accumulate, x, delta, count)
+                move_particle(i2, e, 1, d2, accumulate, x, delta, count)
                 record_push(i2, d2, accumulate, push)
             if w3 > 0.0:
                 d3 = air_tet_grad3(p1, p2, p3, p4) * (s * w3)
-                move_particle(i3, d3, accumulate, x, delta, count)
+                move_particle(i3, e, 2, d3, accumulate, x, delta, count)
                 record_push(i3, d3, accumulate, push)
             if w4 > 0.0:
                 d4 = air_tet_grad4(p1, p2, p3, p4) * (s * w4)
-                move_particle(i4, d4, accumulate, x, delta, count)
+                move_particle(i4, e, 3, d4, accumulate, x, delta, count)
                 record_push(i4, d4, accumulate, push)
 
 

@@ -94,3 +94,25 @@ def apply_jacobi_deltas(
         x[i] = x[i] + delta[i] * (relaxation / float(n))
         delta[i] = wp.vec3(0.0)
         count[i] = 0
+
+
+@wp.kernel
+def gather_corrections(
+    start: wp.array(dtype=wp.int32),
+    codes: wp.array(dtype=wp.int32),
+    stored: wp.array(dtype=wp.vec3),
+    stored_count: wp.array(dtype=wp.int32),
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
+    accumulate = 2) in its incidence rows' order (constraint ids ascending), then clears them. The sums are
+    the same on every run and device, and on the CPU the same as the atomic scatter's."""
+    i = wp.tid()
+    for j in range(start[i], start[i + 1]):
+        code = codes[j]
+        if stored_count[code] != 0:
+            delta[i] = delta[i] + stored[code]
+            count[i] = count[i] + 1
+            stored[code] = wp.vec3(0.0)
+            stored_count[code] = 0
