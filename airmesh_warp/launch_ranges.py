@@ -22,8 +22,8 @@ SPARE_COLORS = 4
 
 
 class ColorRanges:
-    """The launch layout of one constraint set: ``whole`` = [0, count] (one launch over the colored order,
-    Jacobi, the serial reference) and ``ranges`` (the color offsets, padded to the capacity's colors)."""
+    """The launch layout of one constraint set: ``whole`` = [0, count] (one launch over the colored order, for
+    the particle sweep) and ``ranges`` (the color offsets on the device, padded to the capacity's colors)."""
 
     def __init__(self, offsets, count: int, device, recolored: bool = True):
         """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
@@ -45,7 +45,15 @@ class ColorRanges:
         self.ranges = wp.zeros(len(self.capacity) + 1, dtype=wp.int32, device=self.device)
         self._write(offsets)
 
+    def bounds(self, color: int) -> tuple[int, int]:
+        """(first, stop) launch arguments of a color: its host offsets where the set is never recolored (no
+        device read in the kernel), else (-1, 0): the kernel reads ``ranges``."""
+        if self.recolored:
+            return -1, 0
+        return self._offsets[color], self._offsets[color + 1]
+
     def _write(self, offsets) -> None:
+        self._offsets = [int(o) for o in offsets] + [self.count] * (len(self.capacity) + 1 - len(offsets))
         host = np.full(len(self.capacity) + 1, self.count, np.int32)  # colors not used now are empty
         host[: len(offsets)] = offsets
         self.ranges.assign(wp.array(host, dtype=wp.int32, device="cpu"))

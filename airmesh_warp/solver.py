@@ -185,31 +185,32 @@ class Solver:
         outs = [x, self._delta, self._count, *extra_outs]
         tail = [self.model.inv_mass] + ([lambdas] if lambdas is not None else [])
 
-        def launch(dim, ranges, color, serial, acc):
+        def launch(dim, color, serial, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
             order = cs.natural if serial else cs.order
-            inputs = [order, ranges, color, serial, acc, cs.elements_wp, *data, *tail]
+            first, stop = (0, cs.count) if color is None else r.bounds(color)
+            inputs = [order, r.ranges, max(color or 0, 0), first, stop, serial, acc, cs.elements_wp, *data, *tail]
             wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
 
         mode = self.settings.mode
         if mode == "gs" and not self.per_color_launches:
             # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
             # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
-            launch(cs.count, r.whole, 0, 0, 0)
+            launch(cs.count, None, 0, 0)
         elif mode == "gs":
             for c, capacity in enumerate(r.capacity):
-                launch(capacity, r.ranges, c, 0, 0)
+                launch(capacity, c, 0, 0)
         elif mode == "jacobi" and id(cs) in self._stored:
             rows, stored, stored_count = self._stored[id(cs)]
             outs[1:3] = [stored, stored_count]
-            launch(cs.count, r.whole, 0, 0, 2)
+            launch(cs.count, None, 0, 2)
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
                       outputs=[self._delta, self._count], device=dev)
         elif mode == "jacobi":
-            launch(cs.count, r.whole, 0, 0, 1)
+            launch(cs.count, None, 0, 1)
         else:
-            launch(1, r.whole, 0, cs.count, 0)
+            launch(1, None, cs.count, 0)
 
     def _air_push(self) -> wp.array:
         return self._push if self.settings.collider_friction > 0.0 else self._no_push

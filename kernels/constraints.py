@@ -2,9 +2,9 @@
 
 Every kernel serves the three solver modes with one code path:
 
-- ``gs``: launched once per color; color ``c`` is ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the
-  device, so a launch sized for a color's capacity stays valid in a captured graph when remeshing changes the
-  color's count (threads past it return). Corrections are written straight into ``x`` (no two constraints of
+- ``gs``: launched once per color; color ``c`` is ``order[first:stop]``, or with ``first < 0``
+  ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the device, so that a launch sized for a color's capacity
+  stays valid in a captured graph when remeshing changes the color's count (threads past it return). Corrections are written straight into ``x`` (no two constraints of
   a color share a particle). On the CPU one launch walks the whole colored order (``ranges = [0, k]``).
 - ``jacobi``: launched over all constraints with ``accumulate = 1``; corrections are summed into
   ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas``.
@@ -112,6 +112,8 @@ def solve_air_triangles(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
     color: int,
+    first: int,
+    stop: int,
     serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
@@ -126,8 +128,12 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
+    start = first
+    end = stop
+    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
+        start = ranges[color]
+        end = ranges[color + 1]
+    if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
@@ -170,6 +176,8 @@ def solve_distances(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
     color: int,
+    first: int,
+    stop: int,
     serial_count: int,
     accumulate: int,
     pairs: wp.array(dtype=wp.vec2i),
@@ -184,8 +192,12 @@ def solve_distances(
 ):
     """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
+    start = first
+    end = stop
+    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
+        start = ranges[color]
+        end = ranges[color + 1]
+    if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):
@@ -213,6 +225,8 @@ def solve_triangle_areas(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
     color: int,
+    first: int,
+    stop: int,
     serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
@@ -227,8 +241,12 @@ def solve_triangle_areas(
 ):
     """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
     tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
+    start = first
+    end = stop
+    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
+        start = ranges[color]
+        end = ranges[color + 1]
+    if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):

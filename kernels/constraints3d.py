@@ -111,6 +111,8 @@ def solve_air_tets(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
     color: int,
+    first: int,
+    stop: int,
     serial_count: int,
     accumulate: int,
     tets: wp.array(dtype=wp.vec4i),
@@ -125,8 +127,12 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
+    start = first
+    end = stop
+    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
+        start = ranges[color]
+        end = ranges[color + 1]
+    if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
     for k in range(n):

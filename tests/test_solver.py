@@ -17,7 +17,7 @@ def c2d(p, t):
 def project_triangle(device, p0, w, c_min, mass_ratio=0.0):
     x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
     args = [
-        wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 0, 0,
+        wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 0, 1, 0, 0,
         wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
         wp.array([c_min], dtype=wp.float32, device=device), mass_ratio,
         wp.array(np.array(w, np.float32), device=device),
@@ -165,12 +165,14 @@ def test_remesh_lookahead_lets_a_box_slide_past_wall_vertices():
     assert slid == pytest.approx(24 / 60, rel=0.02) and v_slid == pytest.approx(1.0, rel=0.01)
 
 
-def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshing():
-    """The GPU's gs layout (one launch per color at a fixed capacity, color ranges read on the device) does
-    the same arithmetic as the CPU's single launch over the colored order, also after remeshing recolored
-    the air; the captured graph survives the recoloring (no capacity grew)."""
-    scene = load_scene("mixer_2d")
-    values = scene.resolve({"frames": 12})
+@pytest.mark.parametrize("name, overrides", [("mixer_2d", {}), ("layers_drop_3d", {"layers": 3, "resolution": 8})])
+def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshing(name, overrides):
+    """The GPU's gs layout (one launch per color: at a fixed capacity with the range read on the device for the
+    remeshed 2D air, at the host's offsets for sets never recolored) does the same arithmetic as the CPU's
+    single launch over the colored order, also after remeshing recolored the air; the captured graph survives
+    the recoloring (no capacity grew)."""
+    scene = load_scene(name)
+    values = scene.resolve({**overrides, "frames": 12, "check_intersections": False})
     runs = []
     for per_color in (False, True):
         sim = Simulation(scene, values, device="cpu")
@@ -178,7 +180,7 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
         sim.solver.capture_after = 1
         flips = sum(sim.step_frame().flips for _ in range(12))
         runs.append(sim.positions())
-    assert flips > 0, "the scene must remesh for this test to mean anything"
+    assert flips > 0 or sim.model.dimension == 3, "the 2D scene must remesh for this test to mean anything"
     np.testing.assert_array_equal(runs[0], runs[1])
     assert sim.solver.recaptures == 0
 
