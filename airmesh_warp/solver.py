@@ -10,7 +10,7 @@ One substep, as in Mueller's Ten Minute Physics:
     repeat air_passes times:                     # the air constraints alone
         project air elements
     v = (x - x_prev) / dt                        # update_velocities
-    friction in pressed air                      # damp_air_*_contacts (air_friction or collider_friction > 0)
+    friction in pressed air                      # friction.damp_air_contacts (air_friction or collider_friction > 0)
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from .errors import InputError
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
+from .kernels import friction as fk
 from .kernels import integrate as ik
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Model, State
@@ -284,10 +285,9 @@ class Solver:
             self._apply_jacobi(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
-            damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
             inc = self.air_incidence
             wp.launch(
-                damp, dim=m.num_particles,
+                fk.damp_air_contacts, dim=m.num_particles,
                 inputs=[inc.start, inc.codes, m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, s.collider_friction / dt, self._push, m.inv_mass,
                         self._owner, state.x, state.v],
                 outputs=[self._delta, self._count, self._dv_coulomb, self._count_coulomb], device=dev,

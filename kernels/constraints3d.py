@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import contact_target, corner, coulomb_part, distance_share, heaviest, limit_mass_ratio, move_particle, record_push
+from .constraints import corner, distance_share, heaviest, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -206,76 +206,6 @@ def air_tet_grad(slot: int, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3):
     if slot == 2:
         return air_tet_grad3(p1, p2, p3, p4)
     return air_tet_grad4(p1, p2, p3, p4)
-
-
-@wp.kernel
-def damp_air_contacts(
-    air_start: wp.array(dtype=wp.int32),
-    air_incidence: wp.array(dtype=wp.int32),
-    tets: wp.array(dtype=wp.vec4i),
-    c_min: wp.array(dtype=wp.float32),
-    contact_factor: float,
-    strength: float,
-    mu_inv_dt: float,
-    push: wp.array(dtype=wp.float32),
-    inv_mass: wp.array(dtype=wp.float32),
-    owner: wp.array(dtype=wp.int32),
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    dv: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-    dv_coulomb: wp.array(dtype=wp.vec3),
-    count_coulomb: wp.array(dtype=wp.int32),
-):
-    """Contact friction through the air (3D), one thread per particle gathering its tets as in
-    constraints.damp_air_triangle_contacts: where a tet is pressed (C < contact_factor * c_min), i's
-    velocity is pulled by ``strength`` toward the tet's mass-weighted mean velocity (that of its kinematic
-    vertices where it has some). Without it, layers slide on each other without resistance (a sheared
-    prism keeps its volume), and a sheet draped on a sphere slides off."""
-    i = wp.tid()
-    acc = wp.vec3(0.0)
-    n = int(0)
-    acc_c = wp.vec3(0.0)
-    n_c = int(0)
-    if inv_mass[i] > 0.0:
-        for j in range(air_start[i], air_start[i + 1]):
-            code = air_incidence[j]
-            e = code // 4
-            t = tets[e]
-            if owner[t[0]] == owner[t[1]] and owner[t[1]] == owner[t[2]] and owner[t[2]] == owner[t[3]]:
-                continue  # air within one object's own surface is no contact
-            p1 = x[t[0]]
-            p2 = x[t[1]]
-            p3 = x[t[2]]
-            p4 = x[t[3]]
-            if air_tet_c(p1, p2, p3, p4) >= contact_factor * c_min[e]:
-                continue
-            momentum = wp.vec3(0.0)
-            mass = float(0.0)
-            v_kin = wp.vec3(0.0)
-            n_kin = float(0.0)
-            for k in range(4):
-                w = inv_mass[t[k]]
-                if w == 0.0:
-                    v_kin += v[t[k]]
-                    n_kin += 1.0
-                else:
-                    momentum += v[t[k]] / w
-                    mass += 1.0 / w
-            rel = contact_target(momentum, mass, v_kin, n_kin) - v[i]
-            c = wp.vec3(0.0)
-            if n_kin > 0.0 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
-                normal = air_tet_grad(code - 4 * e, p1, p2, p3, p4)
-                if wp.length(normal) > 0.0:
-                    c = coulomb_part(rel, normal, mu_inv_dt, push[i])
-                    acc_c += c
-                    n_c += 1
-            acc += (rel - c) * strength
-            n += 1
-    dv[i] = acc
-    count[i] = n
-    dv_coulomb[i] = acc_c
-    count_coulomb[i] = n_c
 
 
 @wp.kernel

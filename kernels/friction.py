@@ -1,0 +1,105 @@
+"""Contact friction through the air, one kernel for air triangles (2D) and tets (3D).
+
+Where an air element of particle i is pressed (C < contact_factor * c_min), i's velocity is pulled by
+``strength`` toward the element's mass-weighted mean velocity (that of its kinematic vertices where it has
+some), less the Coulomb part against kinematic geometry (constraints.coulomb_part). Without it nothing
+resists sliding: a box resting on flat air triangles creeps sideways for ever, layers slide on each other
+(a sheared prism keeps its volume), and a sheet draped on a sphere slides off.
+
+One thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
+codes e * 4 + slot, ids ascending), so there are no atomics: the sums are the same on every run and device,
+and on the CPU the same as a scatter in element order. Applied by integrate.apply_jacobi_deltas on v.
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .constraints import air_triangle_grad, contact_target, coulomb_part
+from .constraints3d import air_tet_grad
+from .geometry import air_tet_c, air_triangle_c
+
+
+@wp.func
+def element_c(t: wp.vec3i, x: wp.array(dtype=wp.vec3)):
+    return air_triangle_c(x[t[0]], x[t[1]], x[t[2]])
+
+
+@wp.func
+def element_c(t: wp.vec4i, x: wp.array(dtype=wp.vec3)):
+    return air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]])
+
+
+@wp.func
+def element_grad(t: wp.vec3i, slot: int, x: wp.array(dtype=wp.vec3)):
+    return air_triangle_grad(slot, x[t[0]], x[t[1]], x[t[2]])
+
+
+@wp.func
+def element_grad(t: wp.vec4i, slot: int, x: wp.array(dtype=wp.vec3)):
+    return air_tet_grad(slot, x[t[0]], x[t[1]], x[t[2]], x[t[3]])
+
+
+@wp.kernel
+def damp_air_contacts(
+    air_start: wp.array(dtype=wp.int32),
+    air_incidence: wp.array(dtype=wp.int32),
+    elements: wp.array(dtype=Any),
+    c_min: wp.array(dtype=wp.float32),
+    contact_factor: float,
+    strength: float,
+    mu_inv_dt: float,
+    push: wp.array(dtype=wp.float32),
+    inv_mass: wp.array(dtype=wp.float32),
+    owner: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    dv: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+    dv_coulomb: wp.array(dtype=wp.vec3),
+    count_coulomb: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    acc = wp.vec3(0.0)
+    n = int(0)
+    acc_c = wp.vec3(0.0)
+    n_c = int(0)
+    if inv_mass[i] > 0.0:
+        for j in range(air_start[i], air_start[i + 1]):
+            code = air_incidence[j]
+            e = code // 4
+            t = elements[e]
+            one_owner = int(1)
+            for k in range(1, wp.static(len(t))):
+                if owner[t[k]] != owner[t[0]]:
+                    one_owner = 0
+            if one_owner == 1:
+                continue  # air along one object's own boundary or surface is no contact
+            if element_c(t, x) >= contact_factor * c_min[e]:
+                continue
+            momentum = wp.vec3(0.0)
+            mass = float(0.0)
+            v_kin = wp.vec3(0.0)
+            n_kin = float(0.0)
+            for k in range(wp.static(len(t))):
+                w = inv_mass[t[k]]
+                if w == 0.0:
+                    v_kin += v[t[k]]
+                    n_kin += 1.0
+                else:
+                    momentum += v[t[k]] / w
+                    mass += 1.0 / w
+            rel = contact_target(momentum, mass, v_kin, n_kin) - v[i]
+            c = wp.vec3(0.0)
+            if n_kin > 0.0 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+                normal = element_grad(t, code - 4 * e, x)
+                if wp.length(normal) > 0.0:
+                    c = coulomb_part(rel, normal, mu_inv_dt, push[i])
+                    acc_c += c
+                    n_c += 1
+            acc += (rel - c) * strength
+            n += 1
+    dv[i] = acc
+    count[i] = n
+    dv_coulomb[i] = acc_c
+    count_coulomb[i] = n_c
