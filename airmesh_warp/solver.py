@@ -27,6 +27,7 @@ from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
 from .kernels import friction as fk
 from .kernels import integrate as ik
+from .kernels import particles as pk
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Model, State
 from .params import SOLVER_PARAMS
@@ -226,7 +227,7 @@ class Solver:
     def _sweep_particles(self, x, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
         inputs = ps.inputs(1.0 / (dt * dt), air_only, self.settings.contact_mass_ratio, self.settings.relaxation)
-        kernel = ck3.solve_particles_tets if m.dimension == 3 else ck.solve_particles_triangles
+        kernel = pk.solve_particles
         outs = [x, self._air_push()]
         if self.per_color_launches:
             for c, capacity in enumerate(ps.ranges.capacity):
@@ -361,7 +362,5 @@ class ParticleSweep:
     def inputs(self, inv_dt_sq: float, air_only: int, mass_ratio: float, air_scale: float) -> list:
         (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
         air = self.model.air
-        head = [air_only, d.start, d.codes, pairs, d_rest, d_comp, d_lam]
-        if self.model.dimension == 2:
-            head += [a.start, a.codes, soft, s_rest, s_comp, s_lam]
+        head = [air_only, d.start, d.codes, pairs, d_rest, d_comp, d_lam, a.start, a.codes, soft, s_rest, s_comp, s_lam]
         return head + [inv_dt_sq, self.air.start, self.air.codes, air.elements_wp, air.c_min, mass_ratio, air_scale, self.model.inv_mass]

@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import corner, distance_share, heaviest, limit_mass_ratio, move_particle, record_push
+from .constraints import heaviest, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -206,72 +206,3 @@ def air_tet_grad(slot: int, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3):
     if slot == 2:
         return air_tet_grad3(p1, p2, p3, p4)
     return air_tet_grad4(p1, p2, p3, p4)
-
-
-@wp.kernel
-def solve_particles_tets(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    color: int,
-    air_only: int,
-    d_start: wp.array(dtype=wp.int32),
-    d_codes: wp.array(dtype=wp.int32),
-    pairs: wp.array(dtype=wp.vec2i),
-    d_rest: wp.array(dtype=wp.float32),
-    d_compliance: wp.array(dtype=wp.float32),
-    d_lambdas: wp.array(dtype=wp.float32),
-    inv_dt_sq: float,
-    a_start: wp.array(dtype=wp.int32),
-    a_codes: wp.array(dtype=wp.int32),
-    tets: wp.array(dtype=wp.vec4i),
-    c_min: wp.array(dtype=wp.float32),
-    mass_ratio: float,
-    air_scale: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    push: wp.array(dtype=wp.float32),
-):
-    """3D, particle-colored (constraints.solve_particles_triangles): distances unless ``air_only``, then
-    the air tets, each particle's share."""
-    tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
-        return
-    i = order[start + tid]
-    w = inv_mass[i]
-    p = x[i]
-    if air_only == 0:
-        for j in range(d_start[i], d_start[i + 1]):
-            p = distance_share(p, w, j, d_codes[j], pairs, d_rest, d_compliance, inv_dt_sq, inv_mass, d_lambdas, x)
-    pushed = float(0.0)
-    for j in range(a_start[i], a_start[i + 1]):
-        code = a_codes[j]
-        e = code // 4
-        slot = code - 4 * e
-        t = tets[e]
-        p1 = corner(slot, 0, p, x[t[0]])
-        p2 = corner(slot, 1, p, x[t[1]])
-        p3 = corner(slot, 2, p, x[t[2]])
-        p4 = corner(slot, 3, p, x[t[3]])
-        if det3(p2 - p1, p3 - p1, p4 - p1) >= c_min[e]:
-            continue
-        w1 = inv_mass[t[0]]
-        w2 = inv_mass[t[1]]
-        w3 = inv_mass[t[2]]
-        w4 = inv_mass[t[3]]
-        wi = w
-        if mass_ratio > 0.0:
-            h = heaviest(w1, w2, w3, w4)
-            w1 = limit_mass_ratio(w1, h, mass_ratio)
-            w2 = limit_mass_ratio(w2, h, mass_ratio)
-            w3 = limit_mass_ratio(w3, h, mass_ratio)
-            w4 = limit_mass_ratio(w4, h, mass_ratio)
-            wi = limit_mass_ratio(w, h, mass_ratio)
-        s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
-        if s > 0.0:
-            d = air_tet_grad(slot, p1, p2, p3, p4) * (s * wi * air_scale)
-            p = p + d
-            pushed += wp.length(d)
-    x[i] = p
-    if push.shape[0] > 0:
-        push[i] = push[i] + pushed
