@@ -24,6 +24,15 @@ from .geometry import (
 
 
 @wp.func
+def color_range(ranges: wp.array(dtype=wp.int32), color: int, first: int, stop: int):
+    """The constraints [start, end) of a launch: (first, stop) from the host, or with first < 0 color c's
+    range on the device (a set recolored while stepping; one dependent load more)."""
+    if first < 0:
+        return ranges[color], ranges[color + 1]
+    return first, stop
+
+
+@wp.func
 def move_particle(
     i: int, e: int, slot: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
@@ -128,11 +137,7 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
-    start = first
-    end = stop
-    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
-        start = ranges[color]
-        end = ranges[color + 1]
+    start, end = color_range(ranges, color, first, stop)
     if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
@@ -192,11 +197,7 @@ def solve_distances(
 ):
     """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     tid = wp.tid()
-    start = first
-    end = stop
-    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
-        start = ranges[color]
-        end = ranges[color + 1]
+    start, end = color_range(ranges, color, first, stop)
     if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
@@ -241,11 +242,7 @@ def solve_triangle_areas(
 ):
     """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
     tid = wp.tid()
-    start = first
-    end = stop
-    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
-        start = ranges[color]
-        end = ranges[color + 1]
+    start, end = color_range(ranges, color, first, stop)
     if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)

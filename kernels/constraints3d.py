@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import heaviest, limit_mass_ratio, move_particle, record_push
+from .constraints import color_range, heaviest, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -127,11 +127,7 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
-    start = first
-    end = stop
-    if first < 0:  # the range lives on the device (a set recolored while stepping): one dependent load more
-        start = ranges[color]
-        end = ranges[color + 1]
+    start, end = color_range(ranges, color, first, stop)
     if tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
     n = wp.max(serial_count, 1)
