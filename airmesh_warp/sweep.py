@@ -857,13 +857,14 @@ def summary_table(spec: SweepSpec, rows: list[dict], limit: int = 40) -> list[st
     return lines
 
 
-def plot_metric(spec: SweepSpec, rows: list[dict], metric: str, axis: str, out_dir: str) -> str:
-    """``metric`` against ``axis``, one line per combination of the other axes (mean over repeats)."""
-    import matplotlib
+def _value_order(v):
+    """Sort key: numbers by value first, then anything else by its text (4 < 8 < 12 < "abc")."""
+    return (0, v, "") if _is_number(v) else (1, 0, str(v))
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def plot_series(spec: SweepSpec, rows: list[dict], metric: str, axis: str) -> list[tuple[str | None, list, list[float]]]:
+    """The lines of :func:`plot_metric`, in legend order: ``(label, xs, mean ys)`` per combination of
+    the other axes, combinations and xs sorted by value (numbers numerically)."""
     others = [a for a in spec.axes if a != axis]
     series: dict[tuple, dict[Any, list[float]]] = {}
     for r in rows:
@@ -871,18 +872,33 @@ def plot_metric(spec: SweepSpec, rows: list[dict], metric: str, axis: str, out_d
         if r.get("status") != "ok" or not _is_number(y):
             continue
         series.setdefault(tuple(r.get(a) for a in others), {}).setdefault(r.get(axis), []).append(float(y))
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for key, pts in sorted(series.items(), key=lambda kv: str(kv[0])):
-        xs = sorted(pts, key=lambda v: (not _is_number(v), v if _is_number(v) else str(v)))
+    lines = []
+    for key in sorted(series, key=lambda k: tuple(map(_value_order, k))):
+        pts = series[key]
+        xs = sorted(pts, key=_value_order)
         label = ", ".join(f"{a}={_fmt(v)}" for a, v in zip(others, key)) or None
-        ax.plot([str(x) if not _is_number(x) else x for x in xs], [sum(pts[x]) / len(pts[x]) for x in xs], marker="o", label=label)
+        lines.append((label, xs, [sum(pts[x]) / len(pts[x]) for x in xs]))
+    return lines
+
+
+def plot_metric(spec: SweepSpec, rows: list[dict], metric: str, axis: str, out_dir: str) -> str:
+    """``metric`` against ``axis``, one line per combination of the other axes (mean over repeats)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = plot_series(spec, rows, metric, axis)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, xs, ys in series:
+        ax.plot([str(x) if not _is_number(x) else x for x in xs], ys, marker="o", label=label)
     xs_all = [r.get(axis) for r in rows if _is_number(r.get(axis))]
     if xs_all and min(xs_all) > 0 and max(xs_all) / min(xs_all) >= 100:
         ax.set_xscale("log")
     ax.set_xlabel(axis)
     ax.set_ylabel(metric)
     ax.set_title(f"{spec.name}: {metric} vs {axis}")
-    if any(k for k in series):
+    if any(label for label, _, _ in series):
         ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
     path = os.path.join(out_dir, f"plot_{metric}_vs_{axis}.png")

@@ -259,3 +259,18 @@ def test_points_differing_in_a_solver_setting_never_share_a_batch():
         other = {**base, key: value}
         assert solver_settings(other) != solver_settings(base), key
         assert batch_key(other) != batch_key(base), f"{key} is not in the batch key"
+
+
+def test_plot_legend_sorts_numbers_numerically():
+    from types import SimpleNamespace
+
+    from airmesh_warp.sweep import plot_series
+
+    spec = SimpleNamespace(axes={"size": [0.1, 0.2], "segments": [12, 4, 8]})
+    rows = [
+        {"status": "ok", "size": size, "segments": seg, "m": float(seg) + size}
+        for seg in (12, 4, 8) for size in (0.2, 0.1)
+    ]
+    lines = plot_series(spec, rows, "m", "size")
+    assert [label for label, _, _ in lines] == ["segments=4", "segments=8", "segments=12"]
+    assert all(xs == [0.1, 0.2] for _, xs, _ in lines)
