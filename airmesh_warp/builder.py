@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError
+from .triangulate import triangulate_air
 
 # The most particles a scene may have unless the caller allows more (the `max_particles` parameter): a
 # bad size or spacing would otherwise make a scene build for minutes and take gigabytes. Counts are
@@ -191,6 +192,14 @@ def _polygon_area(points: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+def _polygon_triangles(points: np.ndarray, name: str) -> np.ndarray:
+    """Local triangles of a simple counter-clockwise polygon, none of zero area (a fan over the
+    collinear points of a subdivided edge would have some): its constrained Delaunay triangulation."""
+    n = len(points)
+    loop = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
+    return triangulate_air(points, loop, np.zeros(n, np.int64), [name], [0], container_owner=0).triangles
+
+
 def _rotation(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
@@ -293,7 +302,7 @@ class SceneBuilder:
         area = _polygon_area(points)
         if n < 3 or area <= 0.0:
             raise InputError(f"object '{name}': a polygon needs 3+ corners counter-clockwise with positive area")
-        faces = np.array([[0, k, k + 1] for k in range(1, n - 1)], dtype=np.int32)
+        faces = _polygon_triangles(points, name)
         start = self._add_particles(points, density * area / n, velocity)
         for i in range(n):
             for j in range(i + 1, n):
@@ -413,7 +422,7 @@ class SceneBuilder:
         start = self._add_particles(points, 0.0)
         if closed:
             boundary = _loop_segments(start, n)
-            faces = np.array([[0, k, k + 1] for k in range(1, n - 1)], dtype=np.int32)
+            faces = _polygon_triangles(points, name)
             curve = None
         else:
             boundary = np.stack([start + np.arange(n - 1), start + np.arange(1, n)], axis=1)
@@ -434,8 +443,8 @@ class SceneBuilder:
         loop = _subdivide(corners, spacing, True, f"scene '{self.name}': the container's walls", self._count, self.max_particles)
         start = self._add_particles(loop, 0.0)
         col = ColliderInfo(name, start, len(loop), _loop_segments(start, len(loop)), True, is_container=True)
-        # The container is an inside-out boundary: USD shows it as its wall polyline.
-        col.curve = np.append(np.arange(len(loop)), 0)
+        # The container is an inside-out boundary: USD shows it as its closed wall polyline.
+        col.curve = np.arange(len(loop))
         self.colliders.append(col)
         return col
 

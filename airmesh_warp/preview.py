@@ -61,7 +61,8 @@ class Filmstrip:
                 if c.faces is not None:
                     ax.add_collection(PolyCollection(p[c.start + c.faces], facecolors="0.35", edgecolors="none"))
                 if c.curve is not None:
-                    ax.plot(p[c.start + c.curve, 0], p[c.start + c.curve, 1], color="0.2", lw=1.0)
+                    line = np.append(c.curve, c.curve[0]) if c.closed else c.curve
+                    ax.plot(p[c.start + line, 0], p[c.start + line, 1], color="0.2", lw=1.0)
             ax.set_xlim(lo[0] - pad, hi[0] + pad)
             ax.set_ylim(lo[1] - pad, hi[1] + pad)
             ax.set_aspect("equal")

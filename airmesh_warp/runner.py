@@ -14,7 +14,10 @@ def prims_of(sim: Simulation) -> tuple[list[PrimSpec], list[PrimSpec]]:
     """The USD prims of a simulation's objects and colliders."""
     objects = [PrimSpec(o.name, o.kind, o.indices, o.faces, None if o.curve is None else [o.curve]) for o in sim.model.objects]
     colliders = [
-        PrimSpec(c.name, "collider", c.indices, c.faces, None if c.curve is None else [c.curve], animated=c.motion is not None)
+        PrimSpec(
+            c.name, "collider", c.indices, c.faces, None if c.curve is None else [c.curve],
+            animated=c.motion is not None, closed=c.closed,
+        )
         for c in sim.model.colliders
     ]
     return objects, colliders

@@ -53,8 +53,10 @@ class PrimSpec:
 
     ``indices`` are global particle indices (solver order) of this prim's vertices in prim-local
     order; ``faces`` are triangles and ``curves`` polylines in LOCAL indices. A prim with faces is
-    a Mesh, otherwise one with curves is a linear BasisCurves. ``animated=False``: the points are
-    written once, from the first frame added, as a static (not time-sampled) value.
+    a Mesh, otherwise one with curves is a linear BasisCurves. ``closed=True``: the curves are closed
+    loops (a container's walls), written with ``wrap = "periodic"``, each point once (a repeated
+    first index at the end is dropped). ``animated=False``: the points are written once, from the
+    first frame added, as a static (not time-sampled) value.
     """
 
     name: str
@@ -63,6 +65,7 @@ class PrimSpec:
     faces: np.ndarray | None = None
     curves: list[np.ndarray] | None = None
     animated: bool = True
+    closed: bool = False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -405,14 +408,18 @@ class StageWriter:
             curve = False
         elif spec.curves is not None and len(spec.curves):
             curves = [np.asarray(c, dtype=np.int64).reshape(-1) for c in spec.curves]
+            if spec.closed:
+                curves = [c[:-1] if len(c) > 1 and c[0] == c[-1] else c for c in curves]
+            least = 3 if spec.closed else 2
             for c in curves:
-                if len(c) < 2 or c.min() < 0 or c.max() >= len(idx):
-                    raise ValueError(f"prim {spec.name!r}: bad curve (needs >= 2 valid local indices)")
+                if len(c) < least or c.min() < 0 or c.max() >= len(idx):
+                    raise ValueError(f"prim {spec.name!r}: bad curve (needs >= {least} valid local indices)")
             # BasisCurves vertices are consecutive per curve: remap through a per-curve order.
             order = np.concatenate(curves)
             idx = idx[order]
             geom = UsdGeom.BasisCurves.Define(st, path)
             geom.CreateTypeAttr(UsdGeom.Tokens.linear)
+            geom.CreateWrapAttr(UsdGeom.Tokens.periodic if spec.closed else UsdGeom.Tokens.nonperiodic)
             geom.CreateCurveVertexCountsAttr(Vt.IntArray([len(c) for c in curves]))
             curve = True
         else:

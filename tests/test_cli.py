@@ -178,3 +178,24 @@ def test_preview_filmstrip(tmp_path, capsys):
     pixels = mpl_image.imread(str(png))
     assert pixels.shape[1] > 2 * pixels.shape[0], "several frames side by side"
     assert pixels[..., :3].std() > 0.05, "the image shows something"
+
+
+def test_container_is_periodic_and_piston_has_no_zero_area_face(tmp_path, capsys):
+    out_path = tmp_path / "stack.usda"
+    code, _, _ = run_cli(capsys, "run", "stack_compress_2d", "--set", "layers=2", "--set", "segments=8",
+                         "--frames", "1", "--out", str(out_path))
+    assert code == 0
+    stage = Usd.Stage.Open(str(out_path))
+    wall = UsdGeom.BasisCurves(stage.GetPrimAtPath("/World/Colliders/container"))
+    assert wall.GetWrapAttr().Get() == UsdGeom.Tokens.periodic
+    p = np.array(wall.GetPointsAttr().Get(0))
+    assert list(wall.GetCurveVertexCountsAttr().Get()) == [len(p)]
+    assert len(np.unique(p, axis=0)) == len(p), "no point repeated"
+    piston = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Colliders/piston"))
+    x = np.array(piston.GetPointsAttr().Get(0), dtype=np.float64)
+    tri = x[np.array(piston.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    areas = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    assert areas.min() > 1e-6 * (hi - lo)[0] * (hi - lo)[1], "every face has area, counter-clockwise"
+    assert areas.sum() == pytest.approx((hi - lo)[0] * (hi - lo)[1], rel=1e-5), "the faces cover the piston"

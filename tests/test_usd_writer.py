@@ -334,3 +334,22 @@ def test_unwritable_directory_reported_even_as_root(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="not writable"):
         check_writable(tmp_path / "out.usdc")
     assert os.listdir(tmp_path) == []
+
+
+def test_closed_outline_is_a_periodic_curve_without_a_repeated_point(tmp_path):
+    path = tmp_path / "out.usda"
+    loop = PrimSpec("container", "collider", np.array([0, 1, 2, 3]), None, [np.array([0, 1, 2, 3, 0])],
+                    animated=False, closed=True)
+    strand = PrimSpec("rope", "strand", np.array([4, 5]), None, [np.array([0, 1])])
+    w = StageWriter(path, fps=24, scene_name="s", dimension=2, parameters={}, objects=[strand],
+                    colliders=[loop], write_air=False, version="x")
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.2, 0.5, 0], [0.8, 0.5, 0]], float)
+    w.add_frame(0, pts, inverted_count=0, min_quality=1.0, flips=0)
+    w.save()
+    stage = Usd.Stage.Open(str(path))
+    wall = UsdGeom.BasisCurves(stage.GetPrimAtPath("/World/Colliders/container"))
+    assert wall.GetWrapAttr().Get() == UsdGeom.Tokens.periodic
+    assert list(wall.GetCurveVertexCountsAttr().Get()) == [4]
+    np.testing.assert_array_equal(np.array(wall.GetPointsAttr().Get()), pts[:4].astype(np.float32))
+    rope = UsdGeom.BasisCurves(stage.GetPrimAtPath("/World/Objects/rope"))
+    assert rope.GetWrapAttr().Get() == UsdGeom.Tokens.nonperiodic
