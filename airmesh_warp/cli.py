@@ -1,4 +1,4 @@
-"""The ``airmesh`` command line (see CONTRACT.md): ``scenes``, ``scenes NAME``, ``run SCENE``."""
+"""The ``airmesh`` command line (see docs/CONTRACT.md): ``scenes``, ``scenes NAME``, ``run SCENE``."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """USD stage writer: one stage per run, built in memory and written atomically on ``save``.
 
-Layout (see CONTRACT.md, "USD stage")::
+Layout (see docs/CONTRACT.md, "USD stage")::
 
     /World                 Xform   int airmesh:invertedCount, float airmesh:minQuality,
                                    int airmesh:flips (time-sampled per frame)
@@ -11,6 +11,9 @@ Layout (see CONTRACT.md, "USD stage")::
     /World/Air             Mesh (2D) | TetMesh (3D)      points = every particle, topology at
                                                         time 0 and at every changed frame,
                                                         uniform primvar airmesh:quality
+    /World/AirSurface      Mesh (3D only)                the TetMesh's surface faces, same points
+    /World/Looks/<name>    Material (UsdPreviewSurface)  one per object, "colliders", "air";
+                                                        bound to every prim above
 
 The stage lives in an in-memory layer until :meth:`StageWriter.save`, which exports it to a
 temporary file next to the target (same extension, so USD picks the same file format) and renames
@@ -19,6 +22,7 @@ it into place with ``os.replace``. A crash never leaves a half-written file at t
 
 from __future__ import annotations
 
+import colorsys
 import os
 import re
 import sys
@@ -27,24 +31,26 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 
 from airmesh_warp.errors import InputError
 
-__all__ = ["PrimSpec", "StageWriter", "check_writable", "remove_stale_temporaries", "SUPPORTED_EXTENSIONS"]
+__all__ = ["PrimSpec", "StageWriter", "check_writable", "object_color", "remove_stale_temporaries", "SUPPORTED_EXTENSIONS"]
 
 SUPPORTED_EXTENSIONS = (".usda", ".usdc", ".usd")
 KINDS = ("solid", "sheet", "strand", "collider")
 
-# Display colours (linear RGB) per kind; the air is a light, semi-transparent blue.
-_COLORS = {
-    "solid": (0.80, 0.42, 0.18),
-    "sheet": (0.25, 0.55, 0.85),
-    "strand": (0.15, 0.60, 0.25),
-    "collider": (0.45, 0.45, 0.48),
-    "air": (0.70, 0.85, 1.00),
-}
+# Colours (linear RGB): objects by index (object_color), colliders a neutral grey, the air a light,
+# semi-transparent blue.
+_COLLIDER_COLOR = (0.45, 0.45, 0.48)
+_AIR_COLOR = (0.70, 0.85, 1.00)
 _AIR_OPACITY = 0.25
+
+
+def object_color(k: int) -> tuple[float, float, float]:
+    """The colour of object ``k`` (its index in the scene): hues a golden ratio of a turn apart, so
+    neighbours in the list (stacked layers) differ strongly and no two objects get the same colour."""
+    return colorsys.hsv_to_rgb((0.05 + 0.618033988749895 * k) % 1.0, 0.7, 0.85)
 
 
 @dataclass
@@ -355,17 +361,23 @@ class StageWriter:
         self._a_minq = wp.CreateAttribute("airmesh:minQuality", Sdf.ValueTypeNames.Float, custom=True)
         self._a_flips = wp.CreateAttribute("airmesh:flips", Sdf.ValueTypeNames.Int, custom=True)
 
+        UsdGeom.Scope.Define(st, "/World/Looks")
+        looks: set[str] = {"colliders", "air"}  # material names taken
+
         self._prims: list[tuple[PrimSpec, Any, np.ndarray, float]] = []
         taken_o: set[str] = set()
         taken_c: set[str] = set()
-        for spec in objects:
+        for k, spec in enumerate(objects):
             if spec.kind not in ("solid", "sheet", "strand"):
                 raise ValueError(f"object {spec.name!r} has kind {spec.kind!r}")
-            self._define(spec, "/World/Objects", taken_o)
+            geom = self._define(spec, "/World/Objects", taken_o)
+            color = object_color(k)
+            self._paint(geom, self._material(_identifier(geom.GetPrim().GetName(), looks), color), color)
+        collider_look = self._material("colliders", _COLLIDER_COLOR) if colliders else None
         for spec in colliders:
             if spec.kind != "collider":
                 raise ValueError(f"collider {spec.name!r} has kind {spec.kind!r}")
-            self._define(spec, "/World/Colliders", taken_c)
+            self._paint(self._define(spec, "/World/Colliders", taken_c), collider_look, _COLLIDER_COLOR)
 
         self._air = None
         if self.write_air:
@@ -380,10 +392,21 @@ class StageWriter:
                 self._air_indices = air.CreateTetVertexIndicesAttr()
                 self._air_surface = air.CreateSurfaceFaceVertexIndicesAttr()
             air.GetPrim().CreateAttribute("airmesh:kind", Sdf.ValueTypeNames.Token, custom=True).Set("air")
-            air.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*_COLORS["air"])]))
-            air.CreateDisplayOpacityAttr(Vt.FloatArray([_AIR_OPACITY]))
+            air_look = self._material("air", _AIR_COLOR, _AIR_OPACITY)
+            self._paint(air, air_look, _AIR_COLOR, _AIR_OPACITY)
             self._air_points = air.CreatePointsAttr()
             self._air_extent = air.CreateExtentAttr()
+            self._surface = None
+            if self.dimension == 3:
+                # The TetMesh's boundary faces as a plain Mesh, for tools that cannot read a TetMesh.
+                surface = UsdGeom.Mesh.Define(st, "/World/AirSurface")
+                surface.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+                surface.CreateDoubleSidedAttr(True)
+                self._paint(surface, air_look, _AIR_COLOR, _AIR_OPACITY)
+                self._surface = (
+                    surface.CreateFaceVertexCountsAttr(), surface.CreateFaceVertexIndicesAttr(),
+                    surface.CreatePointsAttr(), surface.CreateExtentAttr(),
+                )
             self._air_quality = UsdGeom.PrimvarsAPI(air).CreatePrimvar(
                 "airmesh:quality", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.uniform
             )
@@ -426,11 +449,32 @@ class StageWriter:
             raise ValueError(f"prim {spec.name!r} has neither faces nor curves")
         prim = geom.GetPrim()
         prim.CreateAttribute("airmesh:kind", Sdf.ValueTypeNames.Token, custom=True).Set(spec.kind)
-        geom.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*_COLORS[spec.kind])]))
         pts_attr = geom.CreatePointsAttr()
         ext_attr = geom.CreateExtentAttr()
         self.prim_paths.append(str(path))
         self._prims.append((spec, geom, idx, curve, pts_attr, ext_attr))
+        return geom
+
+    def _material(self, name: str, color, opacity: float = 1.0) -> UsdShade.Material:
+        """``/World/Looks/<name>``: a UsdPreviewSurface of diffuse ``color`` and ``opacity``."""
+        path = Sdf.Path("/World/Looks").AppendChild(name)
+        material = UsdShade.Material.Define(self.stage, path)
+        shader = UsdShade.Shader.Define(self.stage, path.AppendChild("PreviewSurface"))
+        shader.CreateIdAttr("UsdPreviewSurface")
+        shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*color))
+        shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.6)
+        shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(opacity))
+        material.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+        return material
+
+    @staticmethod
+    def _paint(geom, material: UsdShade.Material, color, opacity: float | None = None) -> None:
+        """Binds ``material`` to ``geom``; the same colour (and opacity) as displayColor for viewers
+        that show no materials."""
+        UsdShade.MaterialBindingAPI.Apply(geom.GetPrim()).Bind(material)
+        geom.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+        if opacity is not None:
+            geom.CreateDisplayOpacityAttr(Vt.FloatArray([opacity]))
 
     # -- frames ------------------------------------------------------------------------------
 
@@ -488,6 +532,9 @@ class StageWriter:
             if self._air is not None:
                 self._air_points.Set(Vt.Vec3fArray.FromNumpy(pos32), t)
                 self._air_extent.Set(_extent(pos32), t)
+                if self._surface is not None:
+                    self._surface[2].Set(Vt.Vec3fArray.FromNumpy(pos32), t)
+                    self._surface[3].Set(_extent(pos32), t)
                 if air_elements is not None:
                     self._set_air_topology(np.asarray(air_elements), t, len(pos32))
                 elif first:
@@ -523,6 +570,9 @@ class StageWriter:
             self._air_indices.Set(Vt.Vec4iArray.FromNumpy(elems), t)
             surf = _tet_surface(elems).astype(np.int32)
             self._air_surface.Set(Vt.Vec3iArray.FromNumpy(surf), t)
+            counts, indices = self._surface[:2]
+            counts.Set(Vt.IntArray.FromNumpy(np.full(len(surf), 3, np.int32)), t)
+            indices.Set(Vt.IntArray.FromNumpy(surf.reshape(-1)), t)
 
     @property
     def last_frame(self) -> int | None:

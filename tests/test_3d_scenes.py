@@ -51,6 +51,10 @@ def test_usd_layout_of_a_3d_run(tmp_path):
     tets = UsdGeom.TetMesh(air).GetTetVertexIndicesAttr().Get(0)
     assert len(tets) == 2 * 16 * 2 * 3  # 2 gaps, 4 x 4 cells of 2 triangles, 3 tets per prism
     assert len(UsdGeom.TetMesh(air).GetPointsAttr().GetTimeSamples()) == 4
+    surface = UsdGeom.Mesh(stage.GetPrimAtPath("/World/AirSurface"))  # for tools without TetMesh
+    faces = np.array(surface.GetFaceVertexIndicesAttr().Get(0)).reshape(-1, 3)
+    ref = UsdGeom.TetMesh.ComputeSurfaceFaces(UsdGeom.TetMesh(air), 0)
+    assert len(faces) and sorted(map(tuple, np.sort(faces, axis=1))) == sorted(tuple(sorted(f)) for f in ref)
     sheet = stage.GetPrimAtPath("/World/Objects/sheet_0")
     assert sheet.GetTypeName() == "Mesh" and sheet.GetAttribute("airmesh:kind").Get() == "sheet"
     assert len(UsdGeom.Mesh(sheet).GetPointsAttr().GetTimeSamples()) == 4

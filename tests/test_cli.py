@@ -1,4 +1,4 @@
-"""The command line and the USD stage, as CONTRACT.md fixes them."""
+"""The command line and the USD stage, as docs/CONTRACT.md fixes them."""
 
 import json
 import subprocess
@@ -18,6 +18,17 @@ def run_cli(capsys, *argv):
     code = main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def bound_surface(prim):
+    """The UsdPreviewSurface shader of the material bound to ``prim``."""
+    from pxr import UsdShade
+
+    material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+    assert material, f"{prim.GetPath()} has no bound material"
+    shader = material.ComputeSurfaceSource()[0]
+    assert shader.GetIdAttr().Get() == "UsdPreviewSurface"
+    return shader
 
 
 def error_lines(err):
@@ -69,6 +80,10 @@ def test_run_writes_the_contract_stage(tmp_path, capsys):
     air = stage.GetPrimAtPath("/World/Air")
     assert air.GetTypeName() == "Mesh"
     assert air.GetAttribute("primvars:airmesh:quality").IsValid()
+    # every prim a bound UsdPreviewSurface: each object its own colour, the air transparent
+    looks = {p.GetName(): bound_surface(p) for p in [*objects, *stage.GetPrimAtPath("/World/Colliders").GetChildren(), air]}
+    assert len({tuple(looks[p.GetName()].GetInput("diffuseColor").Get()) for p in objects}) == 3
+    assert looks["Air"].GetInput("opacity").Get() < 1
 
     # the points at time f are the simulated state at frame f
     scene = load_scene("pile_2d")

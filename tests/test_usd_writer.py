@@ -1,4 +1,4 @@
-"""The USD stage writer follows CONTRACT.md's "USD stage" section."""
+"""The USD stage writer follows docs/CONTRACT.md's "USD stage" section."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom
+from pxr import Sdf, Usd, UsdGeom, UsdShade
 
 from airmesh_warp.errors import InputError
 from airmesh_warp.usd_writer import PrimSpec, StageWriter, check_writable
@@ -353,3 +353,55 @@ def test_closed_outline_is_a_periodic_curve_without_a_repeated_point(tmp_path):
     np.testing.assert_array_equal(np.array(wall.GetPointsAttr().Get()), pts[:4].astype(np.float32))
     rope = UsdGeom.BasisCurves(stage.GetPrimAtPath("/World/Objects/rope"))
     assert rope.GetWrapAttr().Get() == UsdGeom.Tokens.nonperiodic
+
+
+def _surface_input(prim, name):
+    """The value of input ``name`` of the UsdPreviewSurface bound to ``prim``."""
+    material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+    assert material, f"{prim.GetPath()} has no bound material"
+    shader = material.ComputeSurfaceSource()[0]
+    assert shader.GetIdAttr().Get() == "UsdPreviewSurface"
+    return shader.GetInput(name).Get()
+
+
+def test_materials_distinct_per_object_transparent_air_neutral_colliders(tmp_path):
+    path = tmp_path / "out.usda"
+    _write(path)
+    stage = Usd.Stage.Open(str(path))
+    objects = stage.GetPrimAtPath("/World/Objects").GetChildren()
+    colors = [tuple(_surface_input(p, "diffuseColor")) for p in objects]
+    assert len(colors) == 3 and len(set(colors)) == 3, "every object its own colour"
+    for p, c in zip(objects, colors):  # displayColor agrees, for viewers without materials
+        assert tuple(UsdGeom.Gprim(p).GetDisplayColorAttr().Get()[0]) == pytest.approx(c)
+    for p in stage.GetPrimAtPath("/World/Colliders").GetChildren():
+        r, g, b = _surface_input(p, "diffuseColor")
+        assert max(r, g, b) - min(r, g, b) < 0.1, "colliders are neutral grey"
+        assert (r, g, b) not in colors
+    air = stage.GetPrimAtPath("/World/Air")
+    assert _surface_input(air, "opacity") < 1
+    assert all(_surface_input(p, "opacity") == 1 for p in objects)
+
+
+def test_3d_air_surface_mesh_matches_the_tetmesh_surface(tmp_path):
+    path = tmp_path / "out.usda"
+    tets0 = np.array([[0, 1, 2, 3], [1, 2, 3, 4]])
+    tets1 = np.array([[0, 1, 2, 4], [0, 2, 3, 4]])
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], float)
+    w = StageWriter(path, fps=24, scene_name="s", dimension=3, parameters={}, objects=[],
+                    colliders=[], write_air=True, version="x")
+    w.add_frame(0, pts, inverted_count=0, min_quality=1.0, flips=0, air_elements=tets0)
+    w.add_frame(1, pts + 0.1, inverted_count=0, min_quality=1.0, flips=0, air_elements=tets1)
+    w.save()
+    stage = Usd.Stage.Open(str(path))
+    tm = UsdGeom.TetMesh(stage.GetPrimAtPath("/World/Air"))
+    surface = stage.GetPrimAtPath("/World/AirSurface")
+    assert surface.GetTypeName() == "Mesh"
+    mesh = UsdGeom.Mesh(surface)
+    for f in (0, 1):
+        faces = np.array(mesh.GetFaceVertexIndicesAttr().Get(f)).reshape(-1, 3)
+        assert set(mesh.GetFaceVertexCountsAttr().Get(f)) == {3}
+        assert [tuple(x) for x in faces] == [tuple(x) for x in tm.GetSurfaceFaceVertexIndicesAttr().Get(f)]
+        ref = UsdGeom.TetMesh.ComputeSurfaceFaces(tm, f)
+        assert sorted(tuple(sorted(x)) for x in faces) == sorted(tuple(sorted(x)) for x in ref)
+        np.testing.assert_array_equal(np.array(mesh.GetPointsAttr().Get(f)), np.array(tm.GetPointsAttr().Get(f)))
+    assert _surface_input(surface, "opacity") < 1
