@@ -344,3 +344,25 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"airmesh {__version__}"
+
+
+# -- 14: the outside contract is in the repository ----------------------------------------------------
+
+
+def test_the_contract_is_in_docs_and_every_citation_points_there():
+    import re
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    contract = os.path.join(root, "docs/CONTRACT.md")
+    text = open(contract, encoding="utf-8").read()
+    for must in ("wrap = \"periodic\"", "/World/AirSurface", "/World/Looks", "UsdPreviewSurface", "| 130 |",
+                 "airmesh:invertedCount", "airmesh:parameters", "airmesh:kind"):
+        assert must in text, must
+    assert "](docs/CONTRACT.md)" in open(os.path.join(root, "README.md"), encoding="utf-8").read()
+    for folder in ("airmesh_warp", "tests", "scenes", "kernels"):
+        for dirpath, _, files in os.walk(os.path.join(root, folder)):
+            for name in files:
+                if name.endswith(".py"):
+                    source = open(os.path.join(dirpath, name), encoding="utf-8").read()
+                    bare = re.findall(r"(?<!docs/)CONTRACT\.md", source)
+                    assert not bare, f"{name} cites the contract without its folder, docs/"
