@@ -159,8 +159,10 @@ class SceneBuilder:
         self.objects: list[ObjectInfo] = []
         self._names: set[str] = set()  # of objects and colliders: a set keeps 100k-body scenes linear
         self.colliders: list[ColliderInfo] = []
-        self.distances: list[tuple[int, int, float]] = []  # (i, j, compliance); rest from positions
-        self.areas: list[tuple[int, int, int, float]] = []  # (i, j, k, compliance); rest from positions
+        # Blocks of constraints, one per add_*: (global ids (k, 2) or (k, 3), compliances (k,)), rest from
+        # positions; arrays rather than tuples per constraint keep 100k-constraint scenes fast to build.
+        self.distances: list[tuple[np.ndarray, np.ndarray]] = []
+        self.areas: list[tuple[np.ndarray, np.ndarray]] = []
         self.spin_drivers: list[SpinDriver] = []
         # Called with the Simulation after every frame: scripted parts that react to the state (a piston
         # that presses until the gaps are closed) read it here and plan their next frame.
@@ -197,6 +199,22 @@ class SceneBuilder:
             self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
         self._count += len(points)
         return start
+
+    def _add_distances(self, start: int, pairs, compliance) -> None:
+        """Distance constraints between local ids ``pairs`` (k, 2) of the object at ``start``."""
+        pairs = start + np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self.distances.append((pairs, np.broadcast_to(np.asarray(compliance, dtype=np.float64), (len(pairs),))))
+
+    def _add_areas(self, start: int, faces, compliance) -> None:
+        faces = start + np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        self.areas.append((faces, np.broadcast_to(np.asarray(compliance, dtype=np.float64), (len(faces),))))
+
+    def constraint_arrays(self, which: str):
+        """All ``"distances"`` or ``"areas"`` in the order added: global ids (k, 2 or 3) int64, compliances (k,)."""
+        blocks, cols = (self.distances, 2) if which == "distances" else (self.areas, 3)
+        if not blocks:
+            return np.zeros((0, cols), np.int64), np.zeros(0)
+        return np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
 
     def _check_name(self, name: str) -> None:
         if name in self._names:
@@ -239,9 +257,7 @@ class SceneBuilder:
             raise InputError(f"object '{name}': a polygon needs 3+ corners counter-clockwise with positive area")
         faces = np.array([[0, k, k + 1] for k in range(1, n - 1)], dtype=np.int32)
         start = self._add_particles(points, density * area / n, velocity)
-        for i in range(n):
-            for j in range(i + 1, n):
-                self.distances.append((start + i, start + j, 0.0))
+        self._add_distances(start, np.stack(np.triu_indices(n, 1), axis=1), 0.0)  # every pair i < j
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
         return obj
@@ -259,12 +275,11 @@ class SceneBuilder:
         c = segments
         faces = np.array([[k, (k + 1) % segments, c] for k in range(segments)], dtype=np.int32)
         start = self._add_particles(points, self._lumped_masses(points, faces, density), velocity)
-        for k in range(segments):
-            self.distances.append((start + k, start + (k + 1) % segments, compliance))
-            self.distances.append((start + k, start + c, compliance))
-            self.distances.append((start + k, start + (k + 2) % segments, compliance))
-        for f in faces:
-            self.areas.append((start + f[0], start + f[1], start + f[2], area_compliance))
+        k = np.arange(segments)
+        # per ring particle: ring edge, spoke, skip-one edge
+        pairs = np.stack([k, (k + 1) % segments, k, np.full(segments, c), k, (k + 2) % segments], axis=1)
+        self._add_distances(start, pairs, compliance)
+        self._add_areas(start, faces, area_compliance)
         obj = ObjectInfo(name, "solid", start, segments + 1, faces, _loop_segments(start, segments))
         self.objects.append(obj)
         return obj
@@ -300,17 +315,11 @@ class SceneBuilder:
             for k in (0, m - 1, top_of(0), top_of(m - 1)):
                 masses[k] = 0.0
         start = self._add_particles(points, masses)
-        edges = set()
-        for f in faces:
-            for u, v in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
-                edges.add((min(u, v), max(u, v)))
-        for i in range(segments - 1):  # bending: skip-one edges along both rows
-            edges.add((i, i + 2))
-            edges.add((min(top_of(i), top_of(i + 2)), max(top_of(i), top_of(i + 2))))
-        for u, v in sorted(edges):
-            self.distances.append((start + u, start + v, compliance))
-        for f in faces:
-            self.areas.append((start + f[0], start + f[1], start + f[2], area_compliance))
+        i = np.arange(segments - 1)
+        bending = np.concatenate([np.stack([i, i + 2], 1), np.stack([top_of(i + 2), top_of(i)], 1)])  # skip-one, both rows
+        edges = np.concatenate([np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), bending])
+        self._add_distances(start, np.unique(edges, axis=0), compliance)  # unique rows come sorted
+        self._add_areas(start, faces, area_compliance)
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
         return obj
@@ -329,10 +338,8 @@ class SceneBuilder:
         masses[1:] += density * seg / 2
         masses[list(pinned)] = 0.0
         start = self._add_particles(points, masses, velocity)
-        for i in range(n - 1):
-            self.distances.append((start + i, start + i + 1, compliance))
-        for i in range(n - 2):
-            self.distances.append((start + i, start + i + 2, compliance))
+        i = np.arange(n)
+        self._add_distances(start, np.concatenate([np.stack([i[:-1], i[1:]], 1), np.stack([i[:-2], i[2:]], 1)]), compliance)
         boundary = np.stack([start + np.arange(n - 1), start + np.arange(1, n)], axis=1)
         obj = ObjectInfo(name, "strand", start, n, None, boundary, curve=np.arange(n))
         self.objects.append(obj)
@@ -448,14 +455,11 @@ class SceneBuilder:
         start = self._add_particles(points, masses, velocity)
         free = masses > 0.0
         edges, opposite = _edges_and_bending_pairs(tris)
-        for u, v in edges:
-            if free[u] or free[v]:
-                self.distances.append((start + u, start + v, float(stretch_compliance)))
-        taken = {tuple(e) for e in edges.tolist()}
-        for u, v in opposite:
-            if (u, v) not in taken and (free[u] or free[v]):
-                taken.add((u, v))
-                self.distances.append((start + u, start + v, float(bend_compliance)))
+        self._add_distances(start, edges[free[edges].any(axis=1)], float(stretch_compliance))
+        # a bending pair that is also an edge (a vertex of valence 3) is left to the edge
+        n = len(points)
+        opposite = opposite[~np.isin(opposite[:, 0] * n + opposite[:, 1], edges[:, 0] * n + edges[:, 1])]
+        self._add_distances(start, opposite[free[opposite].any(axis=1)], float(bend_compliance))
         obj = ObjectInfo(name, "sheet", start, len(points), tris.astype(np.int32), np.zeros((0, 2), np.int64))
         self.objects.append(obj)
         return obj

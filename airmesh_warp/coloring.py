@@ -58,40 +58,37 @@ def _sorted_unique(x: np.ndarray):
     return x[start], start, sizes
 
 
-def _group_pairs(sizes: np.ndarray, starts: np.ndarray):
-    """For groups [starts[g], starts[g]+sizes[g]) of a sorted array: all index pairs (i < j) within a group."""
-    if sizes.size == 0:
-        return np.empty(0, np.int64), np.empty(0, np.int64)
-    # Each position i in a group of size v at local index l pairs with the v-1-l positions after it.
-    pos = np.repeat(starts, sizes) + (np.arange(int(sizes.sum()), dtype=np.int64) - np.repeat(np.cumsum(sizes) - sizes, sizes))
-    local = pos - np.repeat(starts, sizes)
-    reps = np.repeat(sizes, sizes) - 1 - local
-    total = int(reps.sum())
-    src = np.repeat(pos, reps)
-    step = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(reps) - reps, reps)
-    return src, src + 1 + step
-
-
 def constraint_graph_edges(elements, num_particles: int, max_valence: int = DEFAULT_MAX_VALENCE):
-    """Edges (m, 2) int32 (i < j, unique) of the constraint adjacency graph, and the ids of particles
+    """Edges (m, 2) int32 (i < j, unique, sorted) of the constraint adjacency graph, and the ids of particles
     whose valence exceeds ``max_valence`` (their cliques are left out)."""
     elements = _check_elements(elements, num_particles)
-    k = elements.shape[0]
     part, cid = _incidences(elements)
     if part.size == 0:
         return np.empty((0, 2), np.int32), np.empty(0, np.int64)
     uniq, starts, sizes = _sorted_unique(part)
-    small = (sizes > 1) & (sizes <= max_valence)
     high = uniq[sizes > max_valence]
-    i, j = _group_pairs(sizes[small], starts[small])
-    ci, cj = cid[i], cid[j]
-    lo, hi = np.minimum(ci, cj), np.maximum(ci, cj)
-    keep = lo != hi
-    key = np.sort(lo[keep] * k + hi[keep])
-    key, _, _ = _sorted_unique(key)  # two triangles sharing an edge meet at two particles
-    edges = np.empty((key.size, 2), np.int32)
-    edges[:, 0] = key // k
-    edges[:, 1] = key % k
+    # The clique of each particle pairs every incidence with the ``after`` ones behind it in its run: pairs
+    # (i, i + d) for all i with after[i] >= d, one pass per distance d (at most max_valence), so that no
+    # index arrays of the pairs' size are built. Within a run the constraint ids ascend (stable sort).
+    size_of = np.repeat(sizes, sizes)
+    after = size_of - 1 - (np.arange(part.size) - np.repeat(starts, sizes))
+    after[size_of > max_valence] = 0
+    keys = np.empty(int(after.sum()), np.int64)
+    filled = 0
+    for d in range(1, int(after.max()) + 1):
+        i = np.flatnonzero(after >= d)
+        keys[filled : filled + len(i)] = (cid[i] << 32) | cid[i + d]
+        filled += len(i)
+    keys = np.sort(keys)
+    keep = np.ones(keys.size, bool)
+    keep[1:] = keys[1:] != keys[:-1]  # two tets sharing a face meet at three particles
+    keys = keys[keep]
+    edges = np.empty((keys.size, 2), np.int32)
+    edges[:, 0] = keys >> 32
+    edges[:, 1] = keys & 0xFFFFFFFF
+    loops = edges[:, 0] == edges[:, 1]  # a particle listed twice in one constraint
+    if loops.any():
+        edges = edges[~loops]
     return edges, high
 
 

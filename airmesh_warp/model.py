@@ -192,14 +192,14 @@ def _signed_double_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 def distance_set(builder: SceneBuilder, x: np.ndarray, device) -> ConstraintSet | None:
     """The builder's XPBD distance constraints, rest lengths from the positions x, colored."""
-    if not builder.distances:
+    pairs, compliance = builder.constraint_arrays("distances")
+    if len(pairs) == 0:
         return None
-    d = np.array(builder.distances)
-    pairs = d[:, :2].astype(np.int32)
+    pairs = pairs.astype(np.int32)
     rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
     if np.any(rest <= 0.0):
         raise InputError(f"scene '{builder.name}': a distance constraint has zero rest length")
-    return _constraint_set(pairs, rest, d[:, 2], len(x), device, with_lambdas=True)
+    return _constraint_set(pairs, rest, compliance, len(x), device, with_lambdas=True)
 
 
 def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet | None:
@@ -288,13 +288,13 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     model.owner_names = owner_names
     model.thin_owners = thin_owners
     model.constrained_edges = segments
-    if builder.areas:
-        a = np.array(builder.areas)
-        tris = a[:, :3].astype(np.int32)
+    tris, compliance = builder.constraint_arrays("areas")
+    if len(tris):
+        tris = tris.astype(np.int32)
         rest = 0.5 * _signed_double_area(x, tris)
         if np.any(rest <= 0.0):
             raise InputError(f"scene '{builder.name}': an object triangle has zero or negative area")
-        model.areas = _constraint_set(tris, rest, a[:, 3], n, device, with_lambdas=True)
+        model.areas = _constraint_set(tris, rest, compliance, n, device, with_lambdas=True)
 
     if builder.spin_drivers:
         by_name = {o.name: o for o in builder.objects}

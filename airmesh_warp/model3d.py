@@ -40,22 +40,27 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
             f"(first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
         )
     key = np.sort(tets, axis=1)
-    if len(np.unique(key, axis=0)) != len(tets):
+    key = key[np.lexsort(key.T[::-1])]
+    if len(key) > 1 and np.any((key[1:] == key[:-1]).all(axis=1)):
         raise InputError(f"scene '{builder.name}': the air region has the same tetrahedron twice")
     # Conformity: a surface triangle spanned by air vertices but not an air face would cut through air tets,
-    # so that a collision across it would go unseen.
+    # so that a collision across it would go unseen. All owners are checked at once (one sort of the faces).
     in_air = np.zeros(len(x), dtype=bool)
     in_air[tets.ravel()] = True
-    for owner in list(builder.objects) + list(builder.colliders):
-        if owner.faces is None:
-            continue
+    owners = [o for o in list(builder.objects) + list(builder.colliders) if o.faces is not None]
+    claimed, owner_of = [], []
+    for k, owner in enumerate(owners):
         tris = owner.start + owner.faces.astype(np.int64)
-        claimed = tris[in_air[tris].all(axis=1)]
+        claimed.append(tris[in_air[tris].all(axis=1)])
+        owner_of.append(np.full(len(claimed[-1]), k))
+    if claimed:
+        claimed, owner_of = np.concatenate(claimed), np.concatenate(owner_of)
         missing = check_conforming(tets, claimed)
         if len(missing):
+            k = owner_of[missing[0]]
             raise InputError(
-                f"scene '{builder.name}': the air mesh does not conform to '{owner.name}': {len(missing)} of its "
-                f"triangles are not air faces (first {claimed[missing[0]].tolist()})"
+                f"scene '{builder.name}': the air mesh does not conform to '{owners[k].name}': "
+                f"{int(np.sum(owner_of[missing] == k))} of its triangles are not air faces (first {claimed[missing[0]].tolist()})"
             )
     return tets.astype(np.int32)
 

@@ -395,9 +395,12 @@ def check_conforming(tets, triangles) -> np.ndarray:
     t = _as_ids(tets, 4, "tets")
     if len(tri) == 0:
         return np.zeros(0, dtype=np.int64)
-    fk = np.unique(face_keys(tet_faces(t))) if len(t) else np.zeros(0, dtype=np.int64)
+    if len(t) == 0:
+        return np.arange(len(tri))
+    fk = np.sort(face_keys(tet_faces(t)))  # sorted search: np.unique / np.isin hash and were 20x slower
     tk = face_keys(tri)
-    return np.nonzero(~np.isin(tk, fk))[0]
+    pos = np.minimum(np.searchsorted(fk, tk), len(fk) - 1)
+    return np.nonzero(fk[pos] != tk)[0]
 
 
 def _skey(f):
