@@ -549,16 +549,18 @@ def _triangle_areas(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 def _edges_and_bending_pairs(tris: np.ndarray):
     """Unique edges (e, 2) and, for each edge shared by exactly two triangles, the pair of vertices
-    opposite it (sorted pairs)."""
+    opposite it (sorted pairs); both in lexicographic order."""
+    n = int(tris.max()) + 1
     corners = [(0, 1, 2), (1, 2, 0), (2, 0, 1)]
     half = np.concatenate([np.stack([tris[:, a], tris[:, b], tris[:, c]], axis=1) for a, b, c in corners])
-    key = np.sort(half[:, :2], axis=1)
-    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    # pairs as one integer key i * n + j (i < j): 1D unique is much faster than unique rows
+    key = np.min(half[:, :2], axis=1) * n + np.max(half[:, :2], axis=1)
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     interior = np.nonzero(counts[inv] == 2)[0]
     order = interior[np.argsort(inv[interior], kind="stable")]
     opp = half[order, 2].reshape(-1, 2)
-    return uniq, np.unique(np.sort(opp, axis=1), axis=0)
+    opp = np.unique(np.min(opp, axis=1) * n + np.max(opp, axis=1))
+    return np.stack(np.divmod(uniq, n), axis=1), np.stack(np.divmod(opp, n), axis=1)
 
 
 def grid_triangles(nu: int, nv: int, wrap_v: bool = False) -> np.ndarray:

@@ -22,23 +22,23 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
     """The positively oriented air tets (k, 4) of a 3D builder, checked to conform to its surfaces."""
     parts = []
     for layers, tris in builder.air_layers:
-        try:
+        try:  # positive by construction (exact orientation, flat or twisted prisms raise)
             parts.append(layered_tets(layers, tris, x).astype(np.int64))
         except InputError as exc:
             raise InputError(f"scene '{builder.name}': the layered air mesh cannot be built: {exc}") from None
     for tets in builder.air_tets:
         if tets.size and (tets.min() < 0 or tets.max() >= len(x)):
             raise InputError(f"scene '{builder.name}': an air tet references a particle outside 0..{len(x) - 1}")
+        bad = nonpositive_tets(x, tets)
+        if len(bad):
+            raise InputError(
+                f"scene '{builder.name}': {len(bad)} of {len(tets)} explicit air tetrahedra are flat or inverted at the "
+                f"start (first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
+            )
         parts.append(tets)
     if not parts:
         raise InputError(f"scene '{builder.name}': a 3D scene needs an air region (add_air_layers or add_air_tets)")
     tets = np.concatenate(parts)
-    bad = nonpositive_tets(x, tets)
-    if len(bad):
-        raise InputError(
-            f"scene '{builder.name}': {len(bad)} of {len(tets)} air tetrahedra are flat or inverted at the start "
-            f"(first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
-        )
     key = np.sort(tets, axis=1)
     key = key[np.lexsort(key.T[::-1])]
     if len(key) > 1 and np.any((key[1:] == key[:-1]).all(axis=1)):
