@@ -11,6 +11,8 @@ are padding (a constraint with fewer than ``a`` particles) and are ignored.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import warp as wp
 
@@ -38,15 +40,24 @@ def _check_elements(elements, num_particles) -> np.ndarray:
     return elements
 
 
-def _incidences(elements: np.ndarray):
-    """(particle, constraint) incidence pairs sorted by particle, padding dropped."""
+def _incidences(elements: np.ndarray, with_rank: bool = False):
+    """(particle, constraint) incidence pairs sorted by particle (ties by constraint), padding dropped;
+    ``with_rank`` also gives each kept incidence's sorted position and constraint, in (constraint, slot) order."""
     k, a = elements.shape
     flat = elements.ravel()
-    cid = np.repeat(np.arange(k, dtype=np.int64), a)
-    keep = flat >= 0
-    flat, cid = flat[keep], cid[keep]
-    order = np.argsort(flat, kind="stable")
-    return flat[order], cid[order]
+    pos = np.flatnonzero(flat >= 0)
+    # One distinct key per incidence, particle first: a plain (SIMD) sort of it is the stable sort by particle.
+    bits = max(1, int(flat.size).bit_length())
+    key = (flat[pos] << bits) | pos
+    key.sort()
+    at = key & ((1 << bits) - 1)  # flat position, in sorted order
+    part, cid = key >> bits, at // a
+    if not with_rank:
+        return part, cid
+    kept = at if pos.size == flat.size else np.searchsorted(pos, at)  # index among the kept incidences
+    rank = np.empty_like(kept)
+    rank[kept] = np.arange(kept.size)
+    return part, cid, rank, pos // a
 
 
 def _sorted_unique(x: np.ndarray):
@@ -58,38 +69,56 @@ def _sorted_unique(x: np.ndarray):
     return x[start], start, sizes
 
 
+# Constraints per block of constraint_graph_edges: a block's pair keys (~45 per tet) stay a few tens of MB,
+# which malloc reuses; one array for all of them cost more in page faults than in sorting.
+EDGE_BLOCK = 1 << 16
+
+
 def constraint_graph_edges(elements, num_particles: int, max_valence: int = DEFAULT_MAX_VALENCE):
     """Edges (m, 2) int32 (i < j, unique, sorted) of the constraint adjacency graph, and the ids of particles
     whose valence exceeds ``max_valence`` (their cliques are left out)."""
     elements = _check_elements(elements, num_particles)
-    part, cid = _incidences(elements)
+    k = elements.shape[0]
+    part, cid, rank, owner = _incidences(elements, with_rank=True)
     if part.size == 0:
         return np.empty((0, 2), np.int32), np.empty(0, np.int64)
     uniq, starts, sizes = _sorted_unique(part)
     high = uniq[sizes > max_valence]
-    # The clique of each particle pairs every incidence with the ``after`` ones behind it in its run: pairs
-    # (i, i + d) for all i with after[i] >= d, one pass per distance d (at most max_valence), so that no
-    # index arrays of the pairs' size are built. Within a run the constraint ids ascend (stable sort).
+    # The clique of a particle pairs each of its incidences with the ``after`` ones behind it in its run, and
+    # the constraint ids ascend along a run (the incidence sort is stable): pair (i, i + d) is the edge
+    # (cid[i], cid[i + d]). Blocks of constraints, in order, give the edges sorted by their first id.
     size_of = np.repeat(sizes, sizes)
     after = size_of - 1 - (np.arange(part.size) - np.repeat(starts, sizes))
     after[size_of > max_valence] = 0
-    keys = np.empty(int(after.sum()), np.int64)
+    repeated = bool(np.any((part[1:] == part[:-1]) & (cid[1:] == cid[:-1])))  # a particle twice in a constraint
+    edges = np.empty((int(after.sum()), 2), np.int32)  # an upper bound: untouched pages cost nothing
+    # Edge (lo, hi) as int64 hi << 32 | lo is the int32 pair (lo, hi) in little-endian memory: one write per block.
+    out = edges.view(np.int64).reshape(-1) if sys.byteorder == "little" else None
+    bounds = np.searchsorted(owner, np.arange(0, k + EDGE_BLOCK, EDGE_BLOCK))
     filled = 0
-    for d in range(1, int(after.max()) + 1):
-        i = np.flatnonzero(after >= d)
-        keys[filled : filled + len(i)] = (cid[i] << 32) | cid[i + d]
-        filled += len(i)
-    keys = np.sort(keys)
-    keep = np.ones(keys.size, bool)
-    keep[1:] = keys[1:] != keys[:-1]  # two tets sharing a face meet at three particles
-    keys = keys[keep]
-    edges = np.empty((keys.size, 2), np.int32)
-    edges[:, 0] = keys >> 32
-    edges[:, 1] = keys & 0xFFFFFFFF
-    loops = edges[:, 0] == edges[:, 1]  # a particle listed twice in one constraint
-    if loops.any():
-        edges = edges[~loops]
-    return edges, high
+    for b0, b1 in zip(bounds[:-1], bounds[1:]):
+        i = rank[b0:b1]  # sorted positions of this block's incidences
+        keys = []
+        for d in range(1, int(after[i].max(initial=0)) + 1):
+            i = i[after[i] >= d]
+            keys.append((cid[i] << 32) | cid[i + d])
+        if not keys:
+            continue
+        keys = np.concatenate(keys)
+        keys.sort()
+        keep = np.empty(keys.size, bool)
+        keep[0] = True
+        np.not_equal(keys[1:], keys[:-1], out=keep[1:])  # two tets sharing a face meet at three particles
+        if repeated:
+            keep &= (keys >> 32) != (keys & 0xFFFFFFFF)
+        keys = keys[keep]
+        if out is not None:
+            out[filled : filled + keys.size] = (keys << 32) | (keys >> 32)
+        else:
+            edges[filled : filled + keys.size, 0] = keys >> 32
+            edges[filled : filled + keys.size, 1] = keys & 0xFFFFFFFF
+        filled += keys.size
+    return edges[:filled], high
 
 
 def color_constraints(
@@ -116,7 +145,7 @@ def color_constraints(
     else:
         if algorithm is None:
             algorithm = wp.utils.GraphColoringAlgorithm.MCS
-        edges_wp = wp.array(edges, dtype=wp.int32, device="cpu")
+        edges_wp = wp.array(edges, dtype=wp.int32, device="cpu", copy=False)  # no copy of ~10^7 edges
         colors_wp = wp.zeros(k, dtype=wp.int32, device="cpu")
         n = wp.utils.graph_coloring_assign(edges_wp, colors_wp, algorithm)
         if balance_ratio is not None and n > 1 and k <= BALANCE_LIMIT:
