@@ -39,9 +39,11 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
     if not parts:
         raise InputError(f"scene '{builder.name}': a 3D scene needs an air region (add_air_layers or add_air_tets)")
     tets = np.concatenate(parts)
-    key = np.sort(tets, axis=1)
-    key = key[np.lexsort(key.T[::-1])]
-    if len(key) > 1 and np.any((key[1:] == key[:-1]).all(axis=1)):
+    srt = np.sort(tets, axis=1)
+    hi, lo = (srt[:, 0] << 32) | srt[:, 1], (srt[:, 2] << 32) | srt[:, 3]  # ids < 2**31: two keys per tet
+    order = np.lexsort((lo, hi))
+    hi, lo = hi[order], lo[order]
+    if np.any((hi[1:] == hi[:-1]) & (lo[1:] == lo[:-1])):
         raise InputError(f"scene '{builder.name}': the air region has the same tetrahedron twice")
     # Conformity: a surface triangle spanned by air vertices but not an air face would cut through air tets,
     # so that a collision across it would go unseen. All owners are checked at once (one sort of the faces).

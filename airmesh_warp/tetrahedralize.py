@@ -63,12 +63,19 @@ def _as_ids(a, cols: int, name: str) -> np.ndarray:
     return a.astype(np.int64)
 
 
+def _packed_keys(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """face_keys of the triples (a[i], b[i], c[i]): sorted by min / max, not a row sort (10x faster)."""
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    if lo.size and (lo.min() < 0 or hi.max() >= 1 << 21):
+        raise InputError("vertex ids must lie in [0, 2**21) for face keys")
+    return (lo << 42) | ((a + b + c - lo - hi) << 21) | hi
+
+
 def face_keys(faces: np.ndarray) -> np.ndarray:
     """One int64 key per unordered vertex triple (sorted ids packed in 21 bits each)."""
-    f = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
-    if f.size and (f.min() < 0 or f.max() >= 1 << 21):
-        raise InputError("vertex ids must lie in [0, 2**21) for face keys")
-    return (f[:, 0] << 42) | (f[:, 1] << 21) | f[:, 2]
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return _packed_keys(f[:, 0], f[:, 1], f[:, 2])
 
 
 def tet_faces(tets) -> np.ndarray:
@@ -83,13 +90,27 @@ def _parity3(f: np.ndarray) -> np.ndarray:
     return ((a > b).astype(np.int64) + (a > c) + (b > c)) & 1
 
 
+# Tets per orient3d_np call: its dozens of temporaries stay small enough for malloc to reuse (a single call
+# on 10^6 tets spent most of its time faulting in fresh pages).
+ORIENT_CHUNK = 1 << 16
+
+
+def _tet_orientations(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Exact orientation signs (int8) of tets ``t`` (m, 4) over points ``p``, in chunks."""
+    out = np.empty(len(t), np.int8)
+    for s in range(0, len(t), ORIENT_CHUNK):
+        c = t[s : s + ORIENT_CHUNK]
+        out[s : s + len(c)] = orient3d_np(p[c[:, 0]], p[c[:, 1]], p[c[:, 2]], p[c[:, 3]])
+    return out
+
+
 def nonpositive_tets(points, tets) -> np.ndarray:
     """Ids of tets whose exact orientation is not positive."""
     p = _as_points(points)
     t = _as_ids(tets, 4, "tets")
     if len(t) == 0:
         return np.zeros(0, dtype=np.int64)
-    s = orient3d_np(p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]])
+    s = _tet_orientations(p, t)
     return np.nonzero(s <= 0)[0]
 
 
@@ -104,7 +125,7 @@ def orient_tets(points, tets) -> np.ndarray:
         return t.astype(np.int32)
     if t.min() < 0 or t.max() >= len(p):
         raise InputError("tets reference vertex ids outside the points array")
-    s = orient3d_np(p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]])
+    s = _tet_orientations(p, t)
     zero = np.nonzero(s == 0)[0]
     if len(zero):
         raise InputError(
@@ -190,7 +211,7 @@ def layered_tets(layer_vertex_ids, triangles, points=None) -> np.ndarray:
     if allids.max() >= len(p):
         raise InputError("layer vertex ids outside the points array")
     flat = tets.reshape(-1, 4)
-    s = orient3d_np(p[flat[:, 0]], p[flat[:, 1]], p[flat[:, 2]], p[flat[:, 3]]).reshape(-1, 3).astype(np.int64)
+    s = _tet_orientations(p, flat).reshape(-1, 3)
     bad = np.nonzero(~((s == s[:, :1]).all(axis=1)) | (s[:, 0] == 0))[0]
     if len(bad):
         f = len(tri)
@@ -397,7 +418,9 @@ def check_conforming(tets, triangles) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     if len(t) == 0:
         return np.arange(len(tri))
-    fk = np.sort(face_keys(tet_faces(t)))  # sorted search: np.unique / np.isin hash and were 20x slower
+    # every tet face's key (no (4t, 3) face array), then a sorted search: np.unique / np.isin were 20x slower
+    fk = np.concatenate([_packed_keys(t[:, i], t[:, j], t[:, k]) for i, j, k in _FACES])
+    fk.sort()
     tk = face_keys(tri)
     pos = np.minimum(np.searchsorted(fk, tk), len(fk) - 1)
     return np.nonzero(fk[pos] != tk)[0]
