@@ -171,6 +171,7 @@ class SceneBuilder:
         self.air_layers: list[tuple[list[np.ndarray], np.ndarray]] = []
         self.air_tets: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
+        self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
 
     # -- particles -------------------------------------------------------------------------------
 
@@ -454,11 +455,15 @@ class SceneBuilder:
         masses[pinned] = 0.0
         start = self._add_particles(points, masses, velocity)
         free = masses > 0.0
-        edges, opposite = _edges_and_bending_pairs(tris)
+        key = tris.tobytes()
+        if self._sheet_topology[0] != key:  # stacked sheets share one triangulation: computed once
+            edges, opposite = _edges_and_bending_pairs(tris)
+            # a bending pair that is also an edge (a vertex of valence 3) is left to the edge
+            n = len(points)
+            opposite = opposite[~np.isin(opposite[:, 0] * n + opposite[:, 1], edges[:, 0] * n + edges[:, 1])]
+            self._sheet_topology = (key, edges, opposite)
+        _, edges, opposite = self._sheet_topology
         self._add_distances(start, edges[free[edges].any(axis=1)], float(stretch_compliance))
-        # a bending pair that is also an edge (a vertex of valence 3) is left to the edge
-        n = len(points)
-        opposite = opposite[~np.isin(opposite[:, 0] * n + opposite[:, 1], edges[:, 0] * n + edges[:, 1])]
         self._add_distances(start, opposite[free[opposite].any(axis=1)], float(bend_compliance))
         obj = ObjectInfo(name, "sheet", start, len(points), tris.astype(np.int32), np.zeros((0, 2), np.int64))
         self.objects.append(obj)

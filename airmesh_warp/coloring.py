@@ -98,13 +98,18 @@ def constraint_graph_edges(elements, num_particles: int, max_valence: int = DEFA
     filled = 0
     for b0, b1 in zip(bounds[:-1], bounds[1:]):
         i = rank[b0:b1]  # sorted positions of this block's incidences
-        keys = []
-        for d in range(1, int(after[i].max(initial=0)) + 1):
-            i = i[after[i] >= d]
-            keys.append((cid[i] << 32) | cid[i + d])
-        if not keys:
+        ai = after[i]
+        if ai.sum() == 0:
             continue
-        keys = np.concatenate(keys)
+        i = i[np.argsort(-ai, kind="stable")]  # most partners first: those with after >= d are a prefix
+        count = np.bincount(ai)[::-1].cumsum()[::-1]  # count[d]: incidences with after >= d
+        keys = np.empty(int(ai.sum()), np.int64)
+        lo = cid[i] << 32
+        at = 0
+        for d in range(1, len(count)):
+            m = count[d]
+            np.bitwise_or(lo[:m], cid[i[:m] + d], out=keys[at : at + m])
+            at += m
         keys.sort()
         keep = np.empty(keys.size, bool)
         keep[0] = True

@@ -8,7 +8,8 @@ Sizes: ``small`` (layers_drop_3d and pile_2d at their defaults), ``dancer`` and 
 settings), ``scaling_3d_1m`` (``airmesh bench scaling_3d``'s 1M-tet sheets) and ``scaling_2d_1m`` (``airmesh
 bench scaling``'s grid of bodies at 1M air triangles). ``scene_s`` is the scene script, ``finalize_s`` the
 model (the part ``Simulation`` adds is the solver set-up, ``sim_s``: a Simulation given that model, which
-runs the scene script again). Prints a table and adds a run (machine, commit, date) to
+runs the scene script again). Each case is built ``--repeat`` times; the table shows the fastest build and the
+first. Prints a table and adds a run (machine, commit, date) to
 benchmarks/results/bench_build.json, replacing an earlier run of the same commit, label and device.
 """
 
@@ -47,26 +48,34 @@ def cases(size: str) -> list[tuple[str, object, dict]]:
     raise SystemExit(f"unknown size '{size}' (one of {', '.join(SIZES)})")
 
 
-def bench(label: str, scene, overrides: dict, device: str) -> dict:
+def bench(label: str, scene, overrides: dict, device: str, repeat: int) -> dict:
+    """Times of the fastest of ``repeat`` builds (the first one also pays for the process's first touch of
+    its memory, which on a fresh VM can be a second or more: ``first_build_s``)."""
     from airmesh_warp.simulation import Simulation
 
     values = scene.resolve({**overrides, "check_intersections": False})
-    t0 = time.perf_counter()
-    builder = scene.build(values)
-    t1 = time.perf_counter()
-    model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
-    t2 = time.perf_counter()
-    Simulation(scene, values, device=device, model=model)
-    t3 = time.perf_counter()
+    runs = []
+    for _ in range(repeat):
+        model = None  # let the previous model go first
+        t0 = time.perf_counter()
+        builder = scene.build(values)
+        t1 = time.perf_counter()
+        model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+        t2 = time.perf_counter()
+        Simulation(scene, values, device=device, model=model)
+        t3 = time.perf_counter()
+        runs.append((t1 - t0, t2 - t1, t3 - t2))
+    scene_s, finalize_s, sim_s = min(runs, key=lambda r: r[0] + r[1])
     dist = model.distances
     row = {
         "case": label, "scene": scene.name, "overrides": overrides, "device": str(model.device),
         "particles": model.num_particles, "air_elements": model.air.count, "air_colors": model.air.num_colors,
         "distances": dist.count if dist is not None else 0, "distance_colors": dist.num_colors if dist is not None else 0,
-        "scene_s": round(t1 - t0, 3), "finalize_s": round(t2 - t1, 3), "build_s": round(t2 - t0, 3), "sim_s": round(t3 - t2, 3),
+        "scene_s": round(scene_s, 3), "finalize_s": round(finalize_s, 3), "build_s": round(scene_s + finalize_s, 3),
+        "sim_s": round(sim_s, 3), "repeat": repeat, "first_build_s": round(runs[0][0] + runs[0][1], 3),
     }
-    print(f"  {label}: build {row['build_s']:.2f} s (scene {row['scene_s']:.2f}, finalize {row['finalize_s']:.2f}), "
-          f"Simulation {row['sim_s']:.2f} s", flush=True)
+    print(f"  {label}: build {row['build_s']:.2f} s (scene {row['scene_s']:.2f}, finalize {row['finalize_s']:.2f}; "
+          f"first of {repeat}: {row['first_build_s']:.2f}), Simulation {row['sim_s']:.2f} s", flush=True)
     return row
 
 
@@ -84,6 +93,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", default="small,dancer,catwalk", help=f"comma separated, or 'all': {', '.join(SIZES)}")
+    ap.add_argument("--repeat", type=int, default=3, help="builds per case; the table shows the fastest")
     ap.add_argument("--label", default="", help="a name for this run in the JSON (e.g. before / after)")
     ap.add_argument("--commit", default=None, help="the commit measured, when not this checkout's (default: git rev-parse)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "bench_build.json"))
@@ -94,11 +104,11 @@ def main() -> None:
     rows = []
     for size in sizes:
         for label, scene, overrides in cases(size):
-            rows.append({"size": size, **bench(label, scene, overrides, args.device)})
-    print(f"{'case':28} {'particles':>9} {'air':>9} {'colors':>6} {'distances':>9} {'scene s':>8} {'finalize s':>10} {'build s':>8} {'sim s':>6}")
+            rows.append({"size": size, **bench(label, scene, overrides, args.device, args.repeat)})
+    print(f"{'case':28} {'particles':>9} {'air':>9} {'colors':>6} {'distances':>9} {'scene s':>8} {'finalize s':>10} {'build s':>8} {'first s':>8} {'sim s':>6}")
     for r in rows:
         print(f"{r['case']:28} {r['particles']:9d} {r['air_elements']:9d} {r['air_colors']:6d} {r['distances']:9d} "
-              f"{r['scene_s']:8.2f} {r['finalize_s']:10.2f} {r['build_s']:8.2f} {r['sim_s']:6.2f}")
+              f"{r['scene_s']:8.2f} {r['finalize_s']:10.2f} {r['build_s']:8.2f} {r['first_build_s']:8.2f} {r['sim_s']:6.2f}")
     run = {
         "label": args.label, "commit": args.commit or git_commit(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "device": rows[0]["device"] if rows else args.device,
