@@ -22,40 +22,47 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
     """The positively oriented air tets (k, 4) of a 3D builder, checked to conform to its surfaces."""
     parts = []
     for layers, tris in builder.air_layers:
-        try:
+        try:  # positive by construction (exact orientation, flat or twisted prisms raise)
             parts.append(layered_tets(layers, tris, x).astype(np.int64))
         except InputError as exc:
             raise InputError(f"scene '{builder.name}': the layered air mesh cannot be built: {exc}") from None
     for tets in builder.air_tets:
         if tets.size and (tets.min() < 0 or tets.max() >= len(x)):
             raise InputError(f"scene '{builder.name}': an air tet references a particle outside 0..{len(x) - 1}")
+        bad = nonpositive_tets(x, tets)
+        if len(bad):
+            raise InputError(
+                f"scene '{builder.name}': {len(bad)} of {len(tets)} explicit air tetrahedra are flat or inverted at the "
+                f"start (first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
+            )
         parts.append(tets)
     if not parts:
         raise InputError(f"scene '{builder.name}': a 3D scene needs an air region (add_air_layers or add_air_tets)")
     tets = np.concatenate(parts)
-    bad = nonpositive_tets(x, tets)
-    if len(bad):
-        raise InputError(
-            f"scene '{builder.name}': {len(bad)} of {len(tets)} air tetrahedra are flat or inverted at the start "
-            f"(first {tets[bad[0]].tolist()}): objects overlap or the air region is wrong"
-        )
-    key = np.sort(tets, axis=1)
-    if len(np.unique(key, axis=0)) != len(tets):
+    srt = np.sort(tets, axis=1)
+    hi, lo = (srt[:, 0] << 32) | srt[:, 1], (srt[:, 2] << 32) | srt[:, 3]  # ids < 2**31: two keys per tet
+    order = np.lexsort((lo, hi))
+    hi, lo = hi[order], lo[order]
+    if np.any((hi[1:] == hi[:-1]) & (lo[1:] == lo[:-1])):
         raise InputError(f"scene '{builder.name}': the air region has the same tetrahedron twice")
     # Conformity: a surface triangle spanned by air vertices but not an air face would cut through air tets,
-    # so that a collision across it would go unseen.
+    # so that a collision across it would go unseen. All owners are checked at once (one sort of the faces).
     in_air = np.zeros(len(x), dtype=bool)
     in_air[tets.ravel()] = True
-    for owner in list(builder.objects) + list(builder.colliders):
-        if owner.faces is None:
-            continue
+    owners = [o for o in list(builder.objects) + list(builder.colliders) if o.faces is not None]
+    claimed, owner_of = [], []
+    for k, owner in enumerate(owners):
         tris = owner.start + owner.faces.astype(np.int64)
-        claimed = tris[in_air[tris].all(axis=1)]
+        claimed.append(tris[in_air[tris].all(axis=1)])
+        owner_of.append(np.full(len(claimed[-1]), k))
+    if claimed:
+        claimed, owner_of = np.concatenate(claimed), np.concatenate(owner_of)
         missing = check_conforming(tets, claimed)
         if len(missing):
+            k = owner_of[missing[0]]
             raise InputError(
-                f"scene '{builder.name}': the air mesh does not conform to '{owner.name}': {len(missing)} of its "
-                f"triangles are not air faces (first {claimed[missing[0]].tolist()})"
+                f"scene '{builder.name}': the air mesh does not conform to '{owners[k].name}': "
+                f"{int(np.sum(owner_of[missing] == k))} of its triangles are not air faces (first {claimed[missing[0]].tolist()})"
             )
     return tets.astype(np.int32)
 

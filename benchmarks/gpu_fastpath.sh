@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest scenes check catwalk vgs"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d sweep check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -34,6 +34,15 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
   catwalk)
     step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"
     step catwalk_old ${CAP_CW:-100} $OLD python3 .baseline/benchmarks/bench_3d.py $CW --variants gs:8x4 --out "$OUT/r/catwalk_old.json" ;;
+  fast)  # speed only (no check), new against old in one call, twice
+    for r in 1 2; do
+      step cw_old_$r 90 $OLD python3 .baseline/benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_old_$r.json"
+      step cw_new_$r 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_new_$r.json"
+    done
+    step cw_det 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --set deterministic=true --variants jacobi:16x8 --out "$OUT/r/cw_det.json" ;;
+  sweep)
+    step sweep_new 90 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/sweep_new.json"
+    step sweep_old 90 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/sweep_old.json" ;;
   vgs) step catwalk_vgs ${CAP_CW:-120} $NEW python3 benchmarks/bench_3d.py $CW --set relaxation=2.0 --variants vgs:8x4,vgs:16x8 --out "$OUT/r/catwalk_vgs.json" ;;
   robust) step catwalk_120 ${CAP_ROBUST:-200} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames 120 --set air_passes=8 --variants ${ROBUST_VARIANTS:-jacobi:16x8,gs:8x4} --out "$OUT/r/catwalk_120.json" ;;
   check3d) step check3d 90 $NEW python3 benchmarks/bench_check3d.py --catwalk --device cuda:0 --out "$OUT/r/bench_check3d.json" ;;
