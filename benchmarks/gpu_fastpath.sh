@@ -40,6 +40,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step cw_new_$r 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_new_$r.json"
     done
     step cw_det 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --set deterministic=true --variants jacobi:16x8 --out "$OUT/r/cw_det.json" ;;
+  ogc) step ogc50 ${CAP_OGC:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --scenes layers_drop_3d --set layers=50 --set resolution=70 --frames ${OGC_FRAMES:-20} --variants ${OGC_VARIANTS:-gs:8x8,jacobi:16x8} --out "$OUT/r/ogc50.json" ;;
   sweep)
     step sweep_new 90 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/sweep_new.json"
     step sweep_old 90 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/sweep_old.json" ;;
