@@ -49,6 +49,7 @@ from .solver import Solver
 SHARED_PARAMS = (
     "frames", "fps", "substeps", "iterations", "solver", "air_passes", "relaxation", "gravity", "damping",
     "air_friction", "collider_friction", "contact_mass_ratio", "remesh_interval", "remesh_lookahead", "flip_quality", "flip_hysteresis",
+    "adaptive_substeps", "max_substeps", "object_min_area",
 )
 
 
@@ -324,7 +325,7 @@ class BatchSimulation:
         R = len(self.replicas)
         self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
-        self._im = wp.zeros(2 * R, dtype=wp.int32, device=self.device)
+        self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
         self.bad_particle = [int(mk.NO_PARTICLE)] * R
         first = self.measure(list(range(R)))
         for r in self.replicas:
@@ -340,7 +341,7 @@ class BatchSimulation:
         m, dev, x, v = self.model, self.device, self.state.x, self.state.v
         for r in which:
             rg = self.ranges[r]
-            fm, im = self._fm[3 * r : 3 * r + 3], self._im[2 * r : 2 * r + 2]
+            fm, im = self._fm[3 * r : 3 * r + 3], self._im[3 * r : 3 * r + 3]
             a0, a1 = rg.air
             p0, p1 = rg.particles
             wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device=dev)
@@ -356,8 +357,8 @@ class BatchSimulation:
         fm, im = self._fm.numpy(), self._im.numpy()
         out = {}
         for r in which:
-            out[r] = FrameMetrics(self.frame, int(im[2 * r]), float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1, 0, 0.0, 0.0)
-            self.bad_particle[r] = int(im[2 * r + 1])
+            out[r] = FrameMetrics(self.frame, int(im[3 * r]), float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1, 0, 0.0, 0.0)
+            self.bad_particle[r] = int(im[3 * r + 1])
         return out
 
     # -- stepping ---------------------------------------------------------------------------------------

@@ -623,7 +623,7 @@ def launch_cost_us(device: str, n: int = 2000) -> float:
     from .kernels import metrics as mk
 
     fm = wp.zeros(3, dtype=wp.float32, device=device)
-    im = wp.zeros(2, dtype=wp.int32, device=device)
+    im = wp.zeros(3, dtype=wp.int32, device=device)
     wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device=device)
     wp.synchronize_device(device)
     t0 = time.perf_counter()

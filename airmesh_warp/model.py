@@ -149,6 +149,19 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
     cs.offsets = [int(o) for o in offsets]
 
 
+def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_fraction: np.ndarray, colors: np.ndarray,
+                offsets: list[int]) -> None:
+    """Puts back an earlier state of the air constraints (host copies taken before remeshing), in place."""
+    air.elements = elements
+    air.elements_wp.assign(wp.array(elements, dtype=wp.vec3i, device="cpu"))
+    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    set_air_minimum(air, min_fraction, rest)
+    air.colors = colors
+    order, _ = color_groups(colors, len(offsets) - 1)
+    air.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
+    air.offsets = list(offsets)
+
+
 def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarray | None = None) -> None:
     """c_min = min_fraction * rest per air element (rest: host values, default the device copy)."""
     rest = air.rest.numpy() if rest is None else rest

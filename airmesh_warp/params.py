@@ -66,7 +66,9 @@ class Param:
 SOLVER_PARAMS = (
     Param("frames", 120, "frames", "frames to simulate after frame 0", low=0),
     Param("fps", 60.0, "1/s", "frames per second of the animation", low=1e-3),
-    Param("substeps", 8, "", "PBD substeps per frame", low=1, high=10000),
+    Param("substeps", 8, "", "PBD substeps per frame (with adaptive_substeps: the fewest a frame takes)", low=1, high=10000),
+    Param("adaptive_substeps", True, "", "choose each frame's substeps from the motion (particle and collider speeds against the air elements' heights and the objects' sizes, between substeps and max_substeps) and redo a frame that ends with new inverted air elements at twice the substeps, up to max_substeps"),
+    Param("max_substeps", 64, "", "adaptive_substeps: the most substeps a frame may take", low=1, high=10000),
     Param("iterations", 4, "", "solver iterations per substep", low=1, high=10000),
     Param("solver", "gs", "", "gs (graph-colored Gauss-Seidel), jacobi, serial (reference), or vgs (particle-colored Gauss-Seidel: one launch per particle color for every kind of constraint; its air shares are over-relaxed by relaxation)", choices=("gs", "jacobi", "serial", "vgs")),
     Param("air_passes", 4, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000),
@@ -76,6 +78,7 @@ SOLVER_PARAMS = (
     Param("relaxation", 1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0),
     Param("gravity", -9.81, "m/s^2", "gravity along y"),
     Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),
+    Param("object_min_area", 0.1, "", "2D: object triangles are kept above this fraction of their rest area by a unilateral constraint like the air's, projected with it (so a crushed body flattens instead of folding through itself; 0 = off)", low=0.0, high=0.9),
     Param("min_area_fraction", 1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5),
     Param("remesh_interval", 1, "substeps", "remesh every this many substeps (0 = off)", low=0),
     Param("remesh_lookahead", 0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0),

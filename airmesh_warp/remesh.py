@@ -123,6 +123,7 @@ class Remesher:
         if max_rounds < 1:
             raise InputError(f"max_rounds must be >= 1, got {max_rounds}")
         self.device = wp.get_device(device)
+        self._constrained_edges = constrained_edges
         self.flip_quality = float(flip_quality)
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
@@ -163,6 +164,12 @@ class Remesher:
         self._ids_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
         self._flags_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
         self._gains_dev = wp.zeros(max(candidates.size, 1), dtype=float, device=self.device)
+
+    def set_triangles(self, triangles: np.ndarray) -> None:
+        """Resets the topology to ``triangles`` over the same vertices and constrained edges (an earlier state
+        of this remesher: undoes flips). Triangle ids are those of ``triangles``; edge ids may change."""
+        fresh = Remesher(triangles, self._constrained_edges, self.device, self.flip_quality, self.flip_hysteresis, self.max_rounds)
+        self.__dict__.update(fresh.__dict__)
 
     # ------------------------------------------------------------------ queries
     def edge_id(self, u: int, v: int) -> int:

@@ -54,7 +54,7 @@ def record_run(
         sim.topology_changed = False
         writer.add_frame(
             m.frame, sim.positions(), inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
-            air_elements=air, air_quality=sim.air_quality.numpy(),
+            air_elements=air, air_quality=sim.air_quality.numpy(), substeps=m.substeps, retries=m.retries,
         )
         if on_frame is not None:
             on_frame(sim, m)

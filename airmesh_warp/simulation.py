@@ -13,7 +13,7 @@ from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
-from .model import Model, apply_air_flips, recolor
+from .model import Model, apply_air_flips, recolor, restore_air
 from .scene import SceneDef
 from .solver import Solver, SolverSettings
 
@@ -30,6 +30,9 @@ class FrameMetrics:
     remesh_ms: float
     step_ms: float
     order_violations: int = -1  # 3D: vertices out of layer order (-1 when not run)
+    substeps: int = 0  # substeps the frame took (its last attempt)
+    retries: int = 0  # how often the frame was redone with twice the substeps (adaptive_substeps)
+    unresolved: bool = False  # it ended with more inverted air elements than it began with, at max_substeps
 
 
 @dataclass
@@ -50,15 +53,51 @@ class RunSummary:
     order_violations: int = 0  # 3D: summed over frames
     failed_frame: int | None = None
     error: str | None = None
+    substeps_mean: float = 0.0  # substeps per frame, over the frames
+    substeps_max: int = 0
+    retries: int = 0  # frames redone, summed over the frames (each retry doubles that frame's substeps)
+    unresolved_frames: int = 0  # frames that still ended with new inverted air elements at max_substeps
 
     def line(self) -> str:
         return (
             f"frames={self.frames} wall_s={self.wall_s:.3f} ms_per_frame={self.ms_per_frame:.3f} "
-            f"max_inverted={self.max_inverted} intersections={self.intersections} out={self.out}"
+            f"max_inverted={self.max_inverted} intersections={self.intersections} substeps={self.substeps_mean:.1f} "
+            f"(max {self.substeps_max}) retries={self.retries} unresolved={self.unresolved_frames} out={self.out}"
         )
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+# The substep bound (adaptive_substeps): in one substep, the relative speed of an air element's vertices may
+# carry them at most this fraction of the larger of the element's smallest height and its objects' size.
+SUBSTEP_TRAVEL = 0.5
+# A frame that had to be redone lends its final substeps to the next frames as their minimum, halved after
+# every this many frames in a row that needed no redo (a held press would otherwise redo every frame).
+CARRY_FRAMES = 8
+# the size of a collider's particles in that bound: no limit from it (the objects' own sizes count)
+NO_SIZE = 1.0e30
+
+
+def particle_sizes(model: Model) -> np.ndarray:
+    """Per particle, the size of its object for the substep bound: a 2D solid's 2 * area / perimeter (its
+    half-thickness: a box's half side, a strip's thickness), a 3D closed solid's 3 * volume / area, 0 for
+    strands and sheets (only the air between them counts), NO_SIZE for colliders."""
+    x = model.rest_positions
+    size = np.full(model.num_particles, NO_SIZE, np.float32)
+    for o in model.objects:
+        s = 0.0
+        if o.kind == "solid" and model.dimension == 2 and len(o.boundary):
+            a, b = x[o.boundary[:, 0], :2], x[o.boundary[:, 1], :2]
+            area = 0.5 * abs(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+            s = 2.0 * area / max(np.linalg.norm(b - a, axis=1).sum(), 1e-30)
+        elif o.kind == "solid" and o.faces is not None and len(o.faces):
+            f = x[o.start + np.asarray(o.faces)]
+            cross = np.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0])
+            volume = abs(np.einsum("ij,ij->i", f[:, 0], cross).sum()) / 6.0
+            s = 3.0 * volume / max(0.5 * np.linalg.norm(cross, axis=1).sum(), 1e-30)
+        size[o.start : o.start + o.count] = s
+    return size
 
 
 def solver_settings(values: dict[str, Any]) -> SolverSettings:
@@ -67,6 +106,7 @@ def solver_settings(values: dict[str, Any]) -> SolverSettings:
         mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
         gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
         air_friction=values["air_friction"], collider_friction=values["collider_friction"], contact_mass_ratio=values["contact_mass_ratio"],
+        object_min_area=values["object_min_area"],
     )
 
 
@@ -93,9 +133,11 @@ class Simulation:
         self.solver = Solver(self.model, solver_settings(values))
         self.state = self.model.state()
         self.frame = 0
-        self.substeps = values["substeps"]
+        self.substeps = values["substeps"]  # the fewest a frame takes (its count while adaptive_substeps is off)
+        self.adaptive = bool(values["adaptive_substeps"])
+        self.max_substeps = max(values["max_substeps"], self.substeps)
         self.frame_dt = 1.0 / values["fps"]
-        self.dt = self.frame_dt / self.substeps
+        self.dt = self.frame_dt / self.substeps  # the last frame's substep
         self.remesh_interval = values["remesh_interval"]
         self.remesh_lookahead = values["remesh_lookahead"]  # substeps
         self.quality_floor = values["quality_floor"]
@@ -113,7 +155,13 @@ class Simulation:
         n_air = self.model.air.count
         self.air_quality = wp.zeros(n_air, dtype=wp.float32, device=self.device)
         self._fm = wp.zeros(3, dtype=wp.float32, device=self.device)
-        self._im = wp.zeros(2, dtype=wp.int32, device=self.device)
+        self._im = wp.zeros(3, dtype=wp.int32, device=self.device)
+        if self.adaptive:
+            self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
+            self._bound_v = wp.zeros(self.model.num_particles, dtype=wp.vec3, device=self.device)
+            self._bound = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self._start_air = None  # the air before this frame's first flip (to redo the frame)
+        self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
         self.check_intersections = bool(values["check_intersections"])
         self.topology_changed = True  # frame 0 writes the topology
         self.history: list[FrameMetrics] = [self.measure(flips=0, remesh_ms=0.0, step_ms=0.0)]
@@ -129,32 +177,40 @@ class Simulation:
         return self.state.x.numpy().copy()
 
     def step_frame(self) -> FrameMetrics:
-        """Advances one frame (substeps, remeshing as configured), measures it and returns its metrics.
+        """Advances one frame, measures it and returns its metrics.
 
-        Raises SimulationError when the state went non-finite (the state is then not recorded).
+        With ``adaptive_substeps`` the frame takes the substeps its motion needs (``required_substeps``), and
+        a frame that ends with more inverted air elements than it began with (exact signs) is redone from its
+        start at twice the substeps, up to ``max_substeps``; one still inverted there is kept and marked
+        ``unresolved``. Raises SimulationError when the state went non-finite (the state is then not recorded).
         """
         t0 = time.perf_counter()
-        flips, remesh_ms = 0, 0.0
-        self.solver.set_kinematics(self.state.time, self.dt, self.substeps)
-        chunk = self.remesh_interval if self.remesher is not None and self.remesh_interval > 0 else self.substeps
-        done = 0
-        while done < self.substeps:
-            n = min(chunk, self.substeps - done)
-            self.solver.advance(self.state, self.dt, n, first=done)
-            done += n
-            if self.remesher is not None and self.remesh_interval > 0:
-                f, ms = self.remesh()
-                flips += f
-                remesh_ms += ms
-        m = self.measure(flips, remesh_ms, 0.0)
-        if self.remesher is not None and self.quality_floor > 0.0 and m.min_quality < self.quality_floor:
-            f, ms = self.remesh()
-            if f:
-                flips += f
-                remesh_ms += ms
-                m = self.measure(flips, remesh_ms, 0.0)
+        n = self.substeps
+        start = None
+        if self.adaptive:
+            n = max(self.required_substeps(), min(self._carry, self.max_substeps))
+            start = (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, self.history[-1].inverted)
+            self._start_air = None
+        retries = 0
+        while True:
+            m = self._advance_frame(n)
+            if start is None or m.inverted <= start[3] or self._bad_particle != int(mk.NO_PARTICLE):
+                break
+            if n >= self.max_substeps:
+                m.unresolved = True
+                break
+            self._restore(start)
+            n, retries = min(2 * n, self.max_substeps), retries + 1
+        self._start_air = None
+        if retries:
+            self._carry, self._calm = n, 0
+        elif self._carry:
+            self._calm += 1
+            if self._calm >= CARRY_FRAMES:
+                self._carry, self._calm = self._carry // 2, 0
         wp.synchronize_device(self.device)
         m.step_ms = (time.perf_counter() - t0) * 1e3
+        m.substeps, m.retries = n, retries
         self.frame += 1
         m.frame = self.frame
         self._check_finite()
@@ -166,6 +222,57 @@ class Simulation:
             hook(self)
         return m
 
+    def required_substeps(self) -> int:
+        """The substeps the coming frame needs, between ``substeps`` and ``max_substeps``: the largest over the
+        air elements of frame_dt * (relative speed of its vertices) / (SUBSTEP_TRAVEL * max(its smallest
+        height, its objects' size)), scripted colliders at their mean speed over the frame (one kernel, an
+        atomic max, one int read back)."""
+        m = self.model
+        v = self.solver.frame_velocities(self.state, self.frame_dt, self._bound_v)
+        self._bound.zero_()
+        kernel = mk3.required_substeps_tets if m.dimension == 3 else mk.required_substeps_triangles
+        wp.launch(kernel, dim=m.air.count, inputs=[m.air.elements_wp, self.state.x, v, self._sizes, self.frame_dt, SUBSTEP_TRAVEL],
+                  outputs=[self._bound], device=self.device)
+        return int(min(max(int(self._bound.numpy()[0]), self.substeps), self.max_substeps))
+
+    def _advance_frame(self, n: int) -> FrameMetrics:
+        """n substeps (remeshing as configured), then the frame's metrics (step_ms, frame not set)."""
+        self.dt = self.frame_dt / n
+        flips, remesh_ms = 0, 0.0
+        self.solver.set_kinematics(self.state.time, self.dt, n)
+        chunk = self.remesh_interval if self.remesher is not None and self.remesh_interval > 0 else n
+        done = 0
+        while done < n:
+            k = min(chunk, n - done)
+            self.solver.advance(self.state, self.dt, k, first=done)
+            done += k
+            if self.remesher is not None and self.remesh_interval > 0:
+                f, ms = self.remesh()
+                flips += f
+                remesh_ms += ms
+        m = self.measure(flips, remesh_ms, 0.0)
+        if self.remesher is not None and self.quality_floor > 0.0 and m.min_quality < self.quality_floor:
+            f, ms = self.remesh()
+            if f:
+                flips += f
+                remesh_ms += ms
+                m = self.measure(flips, remesh_ms, 0.0)
+        return m
+
+    def _restore(self, start) -> None:
+        """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped."""
+        x, v, t, _ = start
+        self.state.x.assign(x)
+        self.state.v.assign(v)
+        self.state.time = t
+        if self._start_air is not None:
+            elements = self._start_air[0]
+            restore_air(self.model.air, *self._start_air)
+            self.remesher.set_triangles(elements)
+            self.solver.topology_changed()
+            self.topology_changed = True
+            self._start_air = None
+
     def remesh(self) -> tuple[int, float]:
         """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
         result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt, measure_quality=False)
@@ -173,6 +280,8 @@ class Simulation:
             return 0, result.milliseconds
         t0 = time.perf_counter()
         air = self.model.air
+        if self.adaptive and self._start_air is None:  # the frame's first flip: keep what a redo puts back
+            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
         tris = self.remesher.triangles.astype(np.int32)
         apply_air_flips(air, tris, result.flip_pairs, result.changed_triangles, self.state.x.numpy())
         recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
@@ -195,7 +304,24 @@ class Simulation:
         wp.launch(mk.find_non_finite, dim=m.num_particles, inputs=[self.state.x, self.state.v], outputs=[self._im], device=dev)
         fm, im = self._fm.numpy(), self._im.numpy()
         self._bad_particle = int(im[1])
-        return FrameMetrics(self.frame, int(im[0]), float(fm[0]), float(fm[1]), float(fm[2]), -1, flips, remesh_ms, step_ms)
+        inverted = self.exact_inverted() if im[2] > 0 and self._bad_particle == int(mk.NO_PARTICLE) else int(im[0])
+        return FrameMetrics(self.frame, inverted, float(fm[0]), float(fm[1]), float(fm[2]), -1, flips, remesh_ms, step_ms)
+
+    def exact_inverted(self) -> int:
+        """Air elements whose exact signed area / volume is <= 0 (predicates.py / predicates3d.py: a float64
+        filter, exact arithmetic where it cannot decide) at the current float32 positions. ``measure`` calls it
+        only when its float32 filter left an element undecided (kernels/metrics.py SIGN_FILTER)."""
+        p = self.positions().astype(np.float64)
+        e = self.model.air.elements
+        if self.model.dimension == 3:
+            from .predicates3d import orient3d_np
+
+            signs = orient3d_np(p[e[:, 0]], p[e[:, 1]], p[e[:, 2]], p[e[:, 3]])
+        else:
+            from .predicates import orient2d_many
+
+            signs = orient2d_many(p[e[:, 0], :2], p[e[:, 1], :2], p[e[:, 2], :2])
+        return int(np.count_nonzero(signs <= 0))
 
     def _check_finite(self) -> None:
         if self._bad_particle != int(mk.NO_PARTICLE):
@@ -262,4 +388,8 @@ class Simulation:
             out=out,
             status=status,
             order_violations=sum(max(m.order_violations, 0) for m in self.history),
+            substeps_mean=float(np.mean([m.substeps for m in h])) if h else 0.0,
+            substeps_max=max(m.substeps for m in h) if h else 0,
+            retries=sum(m.retries for m in self.history),
+            unresolved_frames=sum(m.unresolved for m in self.history),
         )

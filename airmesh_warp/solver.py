@@ -53,6 +53,7 @@ class SolverSettings:
     air_friction: float = _DEFAULT["air_friction"]
     collider_friction: float = _DEFAULT["collider_friction"]
     contact_mass_ratio: float = _DEFAULT["contact_mass_ratio"]
+    object_min_area: float = _DEFAULT["object_min_area"]
 
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
@@ -88,6 +89,12 @@ class Solver:
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
+        # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
+        # with the air (the XPBD area constraint alone lets a crushed body fold through itself)
+        self._object_min = None
+        if model.areas is not None and settings.object_min_area > 0.0:
+            c_min = 2.0 * settings.object_min_area * model.areas.rest.numpy()
+            self._object_min = wp.array(c_min.astype(np.float32), dtype=wp.float32, device=dev)
         self._uses: dict = {}
         # Capturing costs more than launching (on the CPU, Warp's graph capture records each launch at some
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
@@ -113,13 +120,15 @@ class Solver:
         fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             fixed += 2 + (s.collider_friction > 0.0)
+        def sweep(cs):
+            if s.mode in ("gs", "vgs") and self.per_color_launches:
+                return self._ranges[id(cs)].launches
+            return 1 + (s.mode == "jacobi")  # jacobi applies its deltas after each kind
+        if self._object_min is not None:
+            fixed += (s.iterations + s.air_passes) * sweep(m.areas)
         if self._particles is not None:
             per_sweep = self._particles.ranges.launches if self.per_color_launches else 1
             return fixed + (s.iterations + s.air_passes) * per_sweep
-        def sweep(cs):
-            if s.mode == "gs" and self.per_color_launches:
-                return self._ranges[id(cs)].launches
-            return 1 + (s.mode == "jacobi")  # jacobi applies its deltas after each kind
         kinds = [cs for cs in (m.distances, m.areas) if cs is not None]
         objects = sum(sweep(cs) for cs in kinds)
         if s.mode == "jacobi" and kinds:
@@ -148,23 +157,43 @@ class Solver:
 
     # -- kinematics ------------------------------------------------------------------------------
 
-    def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:
-        """Uploads the scripted transforms of the next ``substeps`` substeps starting at time t0 [s]."""
+    def _transforms(self, times) -> np.ndarray:
+        """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s]."""
         kin = self.model.kinematics
-        if kin is None:
-            return
-        host = np.zeros((substeps, len(kin.colliders), 7), dtype=np.float32)
-        for s in range(substeps):
-            t = t0 + (s + 1) * dt
+        host = np.zeros((len(times), len(kin.colliders), 7), dtype=np.float32)
+        for s, t in enumerate(times):
             for b, col in enumerate(kin.colliders):
                 (dx, dy, dz), rotation = col.motion(t)
                 host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
                 host[s, b, 3:] = rotation_quaternion(rotation)
-        if kin.xforms is None or kin.xforms.shape[0] != substeps:
+        return host
+
+    def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:
+        """Uploads the scripted transforms of the next ``substeps`` substeps starting at time t0 [s]. The
+        device array only grows (its rows past ``substeps`` are unused), so that frames of fewer substeps keep
+        the captured graphs."""
+        kin = self.model.kinematics
+        if kin is None:
+            return
+        host = self._transforms([t0 + (s + 1) * dt for s in range(substeps)])
+        if kin.xforms is None or kin.xforms.shape[0] < substeps:
             kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
+            rows = kin.xforms.shape[0]
+            host = np.concatenate([host, np.zeros((rows - substeps, *host.shape[1:]), np.float32)]) if rows > substeps else host
             kin.xforms.assign(wp.array(host, dtype=wp.transform, device="cpu"))
+
+    def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
+        """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
+        of length frame_dt [s] instead of their last one (what the substep bound reads)."""
+        wp.copy(out, state.v)
+        kin = self.model.kinematics
+        if kin is not None:
+            end = wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device=self.model.device)
+            wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
+                      inputs=[kin.particle, kin.local, kin.body, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
+        return out
 
     # -- constraint projection -------------------------------------------------------------------
 
@@ -183,6 +212,8 @@ class Solver:
             wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
 
         mode = self.settings.mode
+        if mode == "vgs":  # a launch of vgs outside its particle sweep (_object_minimum): colored as gs
+            mode = "gs"
         if mode == "gs" and not self.per_color_launches:
             # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
             # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
@@ -194,6 +225,12 @@ class Solver:
             launch(cs.count, r.whole, 0, 0, 1)
         else:
             launch(1, r.whole, 0, cs.count, 0)
+
+    def _object_minimum(self, x) -> None:
+        """The object triangles' unilateral minimum area (after the air, with it)."""
+        if self._object_min is not None:
+            self._project(self._air_kernel, self.model.areas, [self._object_min, 0.0], None, x, (self._no_push,))
+            self._apply_jacobi(x)
 
     def _air_push(self) -> wp.array:
         return self._push if self.settings.collider_friction > 0.0 else self._no_push
@@ -219,6 +256,7 @@ class Solver:
     def _iterate(self, x, dt: float) -> None:
         if self._particles is not None:
             self._sweep_particles(x, dt, 0)
+            self._object_minimum(x)
             return
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
@@ -232,6 +270,7 @@ class Solver:
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
         self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._air_push(),))
         self._apply_jacobi(x)
+        self._object_minimum(x)
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -262,9 +301,10 @@ class Solver:
         for _ in range(s.air_passes):
             if self._particles is not None:
                 self._sweep_particles(state.x, dt, 1)
-                continue
-            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
-            self._apply_jacobi(state.x)
+            else:
+                self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
+                self._apply_jacobi(state.x)
+            self._object_minimum(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts

@@ -354,7 +354,7 @@ class _Recorder:
             sim.topology_changed = False
             self.writer.add_frame(
                 m.frame, sim.positions(), inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
-                air_elements=air, air_quality=sim.air_quality.numpy(),
+                air_elements=air, air_quality=sim.air_quality.numpy(), substeps=m.substeps, retries=m.retries,
             )
         if self.positions is not None:
             self.positions.append(sim.positions().astype("float64"))

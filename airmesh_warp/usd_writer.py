@@ -3,7 +3,8 @@
 Layout (see CONTRACT.md, "USD stage")::
 
     /World                 Xform   int airmesh:invertedCount, float airmesh:minQuality,
-                                   int airmesh:flips (time-sampled per frame)
+                                   int airmesh:flips, int airmesh:substeps (the substeps the
+                                   frame took), int airmesh:retries (time-sampled per frame)
     /World/Objects         Xform
     /World/Objects/<name>  Mesh | BasisCurves (linear)   token airmesh:kind
     /World/Colliders       Xform
@@ -351,6 +352,8 @@ class StageWriter:
         self._a_inverted = wp.CreateAttribute("airmesh:invertedCount", Sdf.ValueTypeNames.Int, custom=True)
         self._a_minq = wp.CreateAttribute("airmesh:minQuality", Sdf.ValueTypeNames.Float, custom=True)
         self._a_flips = wp.CreateAttribute("airmesh:flips", Sdf.ValueTypeNames.Int, custom=True)
+        self._a_substeps = wp.CreateAttribute("airmesh:substeps", Sdf.ValueTypeNames.Int, custom=True)
+        self._a_retries = wp.CreateAttribute("airmesh:retries", Sdf.ValueTypeNames.Int, custom=True)
 
         self._prims: list[tuple[PrimSpec, Any, np.ndarray, float]] = []
         taken_o: set[str] = set()
@@ -437,6 +440,8 @@ class StageWriter:
         flips: int,
         air_elements: np.ndarray | None = None,
         air_quality: np.ndarray | None = None,
+        substeps: int | None = None,
+        retries: int = 0,
     ) -> None:
         """Record frame ``frame`` (time code = frame). Frames must increase.
 
@@ -444,6 +449,7 @@ class StageWriter:
         (2D) or (k, 4) tets (3D), required on the first frame when air is written, and given
         whenever the topology may have changed (it is written only if it differs from the last
         written topology). ``air_quality``: (k,) per air element, time-sampled when given.
+        ``substeps``: the substeps the frame took (written when given), ``retries``: how often it was redone.
         """
         if self._closed:
             raise RuntimeError("StageWriter was saved-and-discarded or discarded")
@@ -461,6 +467,9 @@ class StageWriter:
             self._a_inverted.Set(int(inverted_count), t)
             self._a_minq.Set(float(min_quality), t)
             self._a_flips.Set(int(flips), t)
+            if substeps is not None:
+                self._a_substeps.Set(int(substeps), t)
+                self._a_retries.Set(int(retries), t)
 
             if first:
                 # Curve width: a small fraction of the whole scene's size, the same for all.

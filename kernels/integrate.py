@@ -94,3 +94,20 @@ def apply_jacobi_deltas(
         x[i] = x[i] + delta[i] * (relaxation / float(n))
         delta[i] = wp.vec3(0.0)
         count[i] = 0
+
+
+@wp.kernel
+def kinematic_frame_velocities(
+    particle: wp.array(dtype=wp.int32),
+    local: wp.array(dtype=wp.vec3),
+    body: wp.array(dtype=wp.int32),
+    xform_end: wp.array(dtype=wp.transform),
+    x: wp.array(dtype=wp.vec3),
+    inv_frame_dt: float,
+    v: wp.array(dtype=wp.vec3),
+):
+    """Each scripted particle's mean velocity over the coming frame: from where it is to where its body's
+    transform puts it at the frame's end (for the substep bound)."""
+    k = wp.tid()
+    p = particle[k]
+    v[p] = (wp.transform_point(xform_end[body[k]], local[k]) - x[p]) * inv_frame_dt

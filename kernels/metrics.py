@@ -5,8 +5,15 @@ import warp as wp
 from .geometry import air_triangle_c, triangle_quality
 
 # Layout of the float metrics array: [min_quality, max_air_violation, max_distance_violation]
-# and of the int one: [inverted_count, first_non_finite_particle]
+# and of the int one: [inverted_count, first_non_finite_particle, uncertain_count]
 NO_PARTICLE = wp.constant(2147483647)
+# The float filter of the exact sign check: an element whose C (float32) exceeds this fraction of the product
+# of its edge lengths (Hadamard's bound on |C|) is positive for certain. The rounding of C in float32 is a few
+# units of 2^-24 of that product (Shewchuk's orient bound, FMA contraction included); the rest (uncertain,
+# counted in im[2]) the host decides exactly (Simulation.exact_inverted).
+SIGN_FILTER = wp.constant(1.0e-5)
+# below this product of edge lengths float32 products may underflow: always uncertain
+SIGN_FILTER_TINY = wp.constant(1.0e-30)
 
 
 @wp.kernel
@@ -16,19 +23,23 @@ def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
     fm[2] = 0.0
     im[0] = 0
     im[1] = NO_PARTICLE
+    im[2] = 0
 
 
 @wp.func
 def record_air_element(
-    e: int, c: float, q: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
+    e: int, c: float, q: float, scale: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
     quality: wp.array(dtype=wp.float32), fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32),
 ):
-    """Adds air element e (constraint value c, quality q) to the frame's metrics: its quality, the minimum
-    quality, the inverted count (c <= 0) and the largest violation below c_min relative to rest."""
+    """Adds air element e (constraint value c, quality q, product of edge lengths ``scale``) to the frame's
+    metrics: its quality, the minimum quality, the inverted count (c <= 0 in float32), the count of elements
+    whose sign float32 cannot decide (SIGN_FILTER) and the largest violation below c_min relative to rest."""
     quality[e] = q
     wp.atomic_min(fm, 0, q)
     if c <= 0.0:
         wp.atomic_add(im, 0, 1)
+    if c <= SIGN_FILTER * scale or scale < SIGN_FILTER_TINY or not wp.isfinite(c):
+        wp.atomic_add(im, 2, 1)
     violation = (c_min[e] - c) / rest_c[e]
     if violation > 0.0:
         wp.atomic_max(fm, 1, violation)
@@ -52,7 +63,43 @@ def measure_air_triangles(
     p3 = x[t[2]]
     c = air_triangle_c(p1, p2, p3)
     q = triangle_quality(p1, p2, p3)
-    record_air_element(e, c, q, rest_c, c_min, quality, fm, im)
+    record_air_element(e, c, q, wp.length(p2 - p1) * wp.length(p3 - p1), rest_c, c_min, quality, fm, im)
+
+
+@wp.func
+def substeps_for(frame_dt: float, speed: float, height: float, size: float, travel: float):
+    """Substeps that keep a relative speed [m/s] from travelling more than ``travel`` times the larger of the
+    element's height and its objects' size in one substep."""
+    room = travel * wp.max(height, size)
+    if room <= 0.0 or not wp.isfinite(speed):
+        return 0
+    return int(wp.min(wp.ceil(frame_dt * speed / room), 1.0e6))
+
+
+@wp.kernel
+def required_substeps_triangles(
+    tris: wp.array(dtype=wp.vec3i),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    size: wp.array(dtype=wp.float32),
+    frame_dt: float,
+    travel: float,
+    out: wp.array(dtype=wp.int32),
+):
+    """out[0] = max over air triangles of the substeps its vertices' relative speed needs against its
+    smallest altitude (2A / longest edge) or its objects' size, whichever is larger (substeps_for)."""
+    e = wp.tid()
+    t = tris[e]
+    i = t[0]
+    j = t[1]
+    l = t[2]
+    longest = wp.max(wp.max(wp.length(x[j] - x[i]), wp.length(x[l] - x[j])), wp.length(x[i] - x[l]))
+    height = float(0.0)
+    if longest > 0.0:
+        height = wp.max(air_triangle_c(x[i], x[j], x[l]), 0.0) / longest
+    speed = wp.max(wp.max(wp.length(v[j] - v[i]), wp.length(v[l] - v[j])), wp.length(v[i] - v[l]))
+    s = wp.min(wp.min(size[i], size[j]), size[l])
+    wp.atomic_max(out, 0, substeps_for(frame_dt, speed, height, s, travel))
 
 
 @wp.kernel

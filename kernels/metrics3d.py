@@ -4,7 +4,7 @@ and the nested-layer order check."""
 import warp as wp
 
 from .geometry import air_tet_c, tet_quality
-from .metrics import record_air_element
+from .metrics import record_air_element, substeps_for
 
 
 @wp.kernel
@@ -27,7 +27,40 @@ def measure_air_tets(
     p4 = x[t[3]]
     c = air_tet_c(p1, p2, p3, p4)
     q = tet_quality(p1, p2, p3, p4)
-    record_air_element(e, c, q, rest_c, c_min, quality, fm, im)
+    scale = wp.length(p2 - p1) * wp.length(p3 - p1) * wp.length(p4 - p1)
+    record_air_element(e, c, q, scale, rest_c, c_min, quality, fm, im)
+
+
+@wp.kernel
+def required_substeps_tets(
+    tets: wp.array(dtype=wp.vec4i),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    size: wp.array(dtype=wp.float32),
+    frame_dt: float,
+    travel: float,
+    out: wp.array(dtype=wp.int32),
+):
+    """The 3D required_substeps_triangles: a tet's smallest height is 6V / (2 * its largest face area)."""
+    e = wp.tid()
+    t = tets[e]
+    a = x[t[0]]
+    b = x[t[1]]
+    c = x[t[2]]
+    d = x[t[3]]
+    face = wp.max(wp.max(wp.length(wp.cross(b - a, c - a)), wp.length(wp.cross(b - a, d - a))),
+                  wp.max(wp.length(wp.cross(c - a, d - a)), wp.length(wp.cross(c - b, d - b))))
+    height = float(0.0)
+    if face > 0.0:
+        height = wp.max(air_tet_c(a, b, c, d), 0.0) / face
+    va = v[t[0]]
+    vb = v[t[1]]
+    vc = v[t[2]]
+    vd = v[t[3]]
+    speed = wp.max(wp.max(wp.max(wp.length(vb - va), wp.length(vc - va)), wp.max(wp.length(vd - va), wp.length(vc - vb))),
+                   wp.max(wp.length(vd - vb), wp.length(vd - vc)))
+    s = wp.min(wp.min(size[t[0]], size[t[1]]), wp.min(size[t[2]], size[t[3]]))
+    wp.atomic_max(out, 0, substeps_for(frame_dt, speed, height, s, travel))
 
 
 @wp.kernel

@@ -249,7 +249,7 @@ def test_scaling_3d_rows_count_tets_and_their_bytes():
 def test_count_launches_counts_and_restores():
     launch = wp.launch
     fm = wp.zeros(3, dtype=wp.float32, device="cpu")
-    im = wp.zeros(2, dtype=wp.int32, device="cpu")
+    im = wp.zeros(3, dtype=wp.int32, device="cpu")
     from airmesh_warp.kernels import metrics as mk
 
     with count_launches() as counter:
