@@ -15,7 +15,7 @@ from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, restore_air
 from .scene import SceneDef
-from .solver import Solver, SolverSettings
+from .solver import AIR_CONTACT_FACTOR, Solver, SolverSettings
 
 
 @dataclass
@@ -69,9 +69,10 @@ class RunSummary:
         return asdict(self)
 
 
-# The substep bound (adaptive_substeps): in one substep, the relative speed of an air element's vertices may
-# carry them at most this fraction of the larger of the element's smallest height and its objects' size.
-SUBSTEP_TRAVEL = 0.5
+# The substep bound (adaptive_substeps, kernels/metrics.py substeps_for): in one substep an air element may
+# close by at most this fraction of the largest of its height now, its height at rest and its objects' size,
+# and its vertices' relative speed may carry them at most this fraction of their objects' size.
+SUBSTEP_TRAVEL = 1.0
 # A frame that had to be redone lends its final substeps to the next frames as their minimum, halved after
 # every this many frames in a row that needed no redo (a held press would otherwise redo every frame).
 CARRY_FRAMES = 8
@@ -224,14 +225,16 @@ class Simulation:
 
     def required_substeps(self) -> int:
         """The substeps the coming frame needs, between ``substeps`` and ``max_substeps``: the largest over the
-        air elements of frame_dt * (relative speed of its vertices) / (SUBSTEP_TRAVEL * max(its smallest
-        height, its objects' size)), scripted colliders at their mean speed over the frame (one kernel, an
-        atomic max, one int read back)."""
+        air elements of kernels/metrics.py ``substeps_for`` (how fast the element closes against the larger of
+        its height and its objects' size, unless it is pressed; its vertices' relative speed against its
+        objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic max, one
+        int read back)."""
         m = self.model
         v = self.solver.frame_velocities(self.state, self.frame_dt, self._bound_v)
         self._bound.zero_()
         kernel = mk3.required_substeps_tets if m.dimension == 3 else mk.required_substeps_triangles
-        wp.launch(kernel, dim=m.air.count, inputs=[m.air.elements_wp, self.state.x, v, self._sizes, self.frame_dt, SUBSTEP_TRAVEL],
+        inputs = [m.air.elements_wp, m.air.rest, m.air.c_min, AIR_CONTACT_FACTOR, self.state.x, v, self._sizes, self.frame_dt, SUBSTEP_TRAVEL]
+        wp.launch(kernel, dim=m.air.count, inputs=inputs,
                   outputs=[self._bound], device=self.device)
         return int(min(max(int(self._bound.numpy()[0]), self.substeps), self.max_substeps))
 

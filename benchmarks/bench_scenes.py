@@ -63,12 +63,15 @@ def main():
                 remesh_ms_per_frame=round(float(np.mean([m.remesh_ms for m in sim.history[1:]])), 3),
                 check_ms=round(float(np.mean(check_ms)), 3), flips=int(sum(m.flips for m in sim.history)),
                 max_inverted=int(max(m.inverted for m in sim.history)), intersections=int(intersections),
+                substeps_mean=round(float(np.mean([m.substeps for m in sim.history[1:]])), 2),
+                retries=int(sum(m.retries for m in sim.history)),
             )
         )
         r = rows[-1]
         print(f"{r['scene']:<26} n={r['particles']:>6} air={r['air_elements']:>7} ms/frame={r['ms_per_frame']:>8.3f} "
               f"(median {r['ms_per_frame_median']:.3f}, remesh {r['remesh_ms_per_frame']:.3f}) check={r['check_ms']:.3f} ms "
-              f"flips={r['flips']} inverted={r['max_inverted']} intersections={r['intersections']}", flush=True)
+              f"flips={r['flips']} inverted={r['max_inverted']} intersections={r['intersections']} "
+              f"substeps={r['substeps_mean']} retries={r['retries']}", flush=True)
     meta = dict(device=str(device), device_name=getattr(device, "name", str(device)), warp=wp.config.version, commit=commit(),
                 date=time.strftime("%Y-%m-%d"), host=platform.node(), cpu_count=os.cpu_count())
     out = args.out or os.path.join("benchmarks", "results", f"scenes_{str(device).replace(':', '')}.json")

@@ -2,7 +2,7 @@
 
 import warp as wp
 
-from .geometry import air_triangle_c, triangle_quality
+from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3, triangle_quality
 
 # Layout of the float metrics array: [min_quality, max_air_violation, max_distance_violation]
 # and of the int one: [inverted_count, first_non_finite_particle, uncertain_count]
@@ -67,18 +67,32 @@ def measure_air_triangles(
 
 
 @wp.func
-def substeps_for(frame_dt: float, speed: float, height: float, size: float, travel: float):
-    """Substeps that keep a relative speed [m/s] from travelling more than ``travel`` times the larger of the
-    element's height and its objects' size in one substep."""
-    room = travel * wp.max(height, size)
-    if room <= 0.0 or not wp.isfinite(speed):
+def substeps_for(frame_dt: float, c: float, rest_c: float, c_rate: float, pressed: float, face: float, speed: float, size: float,
+                 travel: float):
+    """Substeps that keep an air element (constraint value c, rest value rest_c, rate of change c_rate, largest
+    face ``face``: c / face is its smallest height) from closing by more than ``travel`` times the largest of
+    its height, its height at rest and its objects' ``size`` in one substep, and its vertices' relative
+    ``speed`` from carrying one more than ``travel`` times that size (size > 0). Pressed elements (c below
+    ``pressed``: contacts the constraints hold every substep) count only by the second. (Against the current
+    height alone, a gap about to close would ask for ever more substeps in the frame before the contact.)"""
+    n = float(0.0)
+    if c > pressed and c_rate < 0.0:
+        room = travel * wp.max(wp.max(c, rest_c), face * size)
+        if room > 0.0:
+            n = frame_dt * (-c_rate) / room
+    if size > 0.0:
+        n = wp.max(n, frame_dt * speed / (travel * size))
+    if not wp.isfinite(n):
         return 0
-    return int(wp.min(wp.ceil(frame_dt * speed / room), 1.0e6))
+    return int(wp.ceil(wp.min(n, 1.0e6)))
 
 
 @wp.kernel
 def required_substeps_triangles(
     tris: wp.array(dtype=wp.vec3i),
+    rest_c: wp.array(dtype=wp.float32),
+    c_min: wp.array(dtype=wp.float32),
+    pressed: float,
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     size: wp.array(dtype=wp.float32),
@@ -86,21 +100,22 @@ def required_substeps_triangles(
     travel: float,
     out: wp.array(dtype=wp.int32),
 ):
-    """out[0] = max over air triangles of the substeps its vertices' relative speed needs against its
-    smallest altitude (2A / longest edge) or its objects' size, whichever is larger (substeps_for)."""
+    """out[0] = max over air triangles of substeps_for: C = 2A, its rate sum grad_i . v_i, the longest edge
+    as the face (so that C / face is the smallest altitude)."""
     e = wp.tid()
     t = tris[e]
-    i = t[0]
-    j = t[1]
-    l = t[2]
-    longest = wp.max(wp.max(wp.length(x[j] - x[i]), wp.length(x[l] - x[j])), wp.length(x[i] - x[l]))
-    height = float(0.0)
-    if longest > 0.0:
-        height = wp.max(air_triangle_c(x[i], x[j], x[l]), 0.0) / longest
-    speed = wp.max(wp.max(wp.length(v[j] - v[i]), wp.length(v[l] - v[j])), wp.length(v[i] - v[l]))
-    s = wp.min(wp.min(size[i], size[j]), size[l])
-    wp.atomic_max(out, 0, substeps_for(frame_dt, speed, height, s, travel))
-
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    v1 = v[t[0]]
+    v2 = v[t[1]]
+    v3 = v[t[2]]
+    c = air_triangle_c(p1, p2, p3)
+    rate = wp.dot(air_triangle_grad1(p1, p2, p3), v1) + wp.dot(air_triangle_grad2(p1, p2, p3), v2) + wp.dot(air_triangle_grad3(p1, p2, p3), v3)
+    face = wp.max(wp.max(wp.length(p2 - p1), wp.length(p3 - p2)), wp.length(p1 - p3))
+    speed = wp.max(wp.max(wp.length(v2 - v1), wp.length(v3 - v2)), wp.length(v1 - v3))
+    s = wp.min(wp.min(size[t[0]], size[t[1]]), size[t[2]])
+    wp.atomic_max(out, 0, substeps_for(frame_dt, c, rest_c[e], rate, pressed * c_min[e], face, speed, s, travel))
 
 @wp.kernel
 def measure_distances(

@@ -34,6 +34,9 @@ def measure_air_tets(
 @wp.kernel
 def required_substeps_tets(
     tets: wp.array(dtype=wp.vec4i),
+    rest_c: wp.array(dtype=wp.float32),
+    c_min: wp.array(dtype=wp.float32),
+    pressed: float,
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     size: wp.array(dtype=wp.float32),
@@ -41,26 +44,27 @@ def required_substeps_tets(
     travel: float,
     out: wp.array(dtype=wp.int32),
 ):
-    """The 3D required_substeps_triangles: a tet's smallest height is 6V / (2 * its largest face area)."""
+    """The 3D required_substeps_triangles: C = 6V, its rate sum grad_i . v_i, the largest |face cross
+    product| (twice the largest face area) as the face, so that C / face is the smallest height."""
     e = wp.tid()
     t = tets[e]
     a = x[t[0]]
     b = x[t[1]]
     c = x[t[2]]
     d = x[t[3]]
-    face = wp.max(wp.max(wp.length(wp.cross(b - a, c - a)), wp.length(wp.cross(b - a, d - a))),
-                  wp.max(wp.length(wp.cross(c - a, d - a)), wp.length(wp.cross(c - b, d - b))))
-    height = float(0.0)
-    if face > 0.0:
-        height = wp.max(air_tet_c(a, b, c, d), 0.0) / face
     va = v[t[0]]
     vb = v[t[1]]
     vc = v[t[2]]
     vd = v[t[3]]
+    gb = wp.cross(c - a, d - a)
+    gc = wp.cross(d - a, b - a)
+    gd = wp.cross(b - a, c - a)
+    rate = wp.dot(gb, vb - va) + wp.dot(gc, vc - va) + wp.dot(gd, vd - va)
+    face = wp.max(wp.max(wp.length(gb), wp.length(gc)), wp.max(wp.length(gd), wp.length(wp.cross(c - b, d - b))))
     speed = wp.max(wp.max(wp.max(wp.length(vb - va), wp.length(vc - va)), wp.max(wp.length(vd - va), wp.length(vc - vb))),
                    wp.max(wp.length(vd - vb), wp.length(vd - vc)))
     s = wp.min(wp.min(size[t[0]], size[t[1]]), wp.min(size[t[2]], size[t[3]]))
-    wp.atomic_max(out, 0, substeps_for(frame_dt, speed, height, s, travel))
+    wp.atomic_max(out, 0, substeps_for(frame_dt, air_tet_c(a, b, c, d), rest_c[e], rate, pressed * c_min[e], face, speed, s, travel))
 
 
 @wp.kernel
