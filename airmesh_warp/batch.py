@@ -40,7 +40,7 @@ from .intersections import count_segment_intersections
 from .kernels import metrics as mk
 from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips
 from .scene import SceneDef
-from .simulation import FrameMetrics, solver_settings
+from .simulation import FrameMetrics, particle_sizes, solver_settings, substep_bound
 from .solver import Solver
 
 # Parameters the merged solver applies to every replica alike: points that differ in one of these can
@@ -298,7 +298,14 @@ class BatchSimulation:
         self.state = self.model.state()
         self.frame = 0
         self.substeps = v["substeps"]
-        self.dt = 1.0 / v["fps"] / self.substeps
+        self.frame_dt = 1.0 / v["fps"]
+        self.dt = self.frame_dt / self.substeps
+        # adaptive_substeps: one count for every replica, the largest any needs (no frame is redone in a batch)
+        self.adaptive = bool(v["adaptive_substeps"])
+        if self.adaptive:
+            self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
+            self._bound_v = wp.zeros(self.model.num_particles, dtype=wp.vec3, device=self.device)
+            self._bound = wp.zeros(1, dtype=wp.int32, device=self.device)
         self.remesh_interval = v["remesh_interval"]
         self.remesh_lookahead = v["remesh_lookahead"]  # substeps
         self.replicas = [
@@ -369,11 +376,16 @@ class BatchSimulation:
         R = len(self.replicas)
         flips = np.zeros(R, np.int64)
         remesh_ms = 0.0
-        self.solver.set_kinematics(self.state.time, self.dt, self.substeps)
-        chunk = self.remesh_interval if self.remesher is not None else self.substeps
+        n = self.substeps
+        if self.adaptive:
+            n = substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound,
+                              self.substeps, max(self.values["max_substeps"], self.substeps))
+        self.dt = self.frame_dt / n
+        self.solver.set_kinematics(self.state.time, self.dt, n)
+        chunk = self.remesh_interval if self.remesher is not None else n
         done = 0
-        while done < self.substeps:
-            k = min(chunk, self.substeps - done)
+        while done < n:
+            k = min(chunk, n - done)
             self.solver.advance(self.state, self.dt, k, first=done)
             done += k
             if self.remesher is not None:
@@ -403,7 +415,7 @@ class BatchSimulation:
         out: list[FrameMetrics | None] = [None] * R
         for r in live:
             rep, m = self.replicas[r], metrics[r]
-            m.frame, m.flips, m.remesh_ms, m.step_ms = self.frame, int(flips[r]), remesh_ms / R, step_ms
+            m.frame, m.flips, m.remesh_ms, m.step_ms, m.substeps = self.frame, int(flips[r]), remesh_ms / R, step_ms, n
             if self.bad_particle[r] != int(mk.NO_PARTICLE):
                 i = self.bad_particle[r]
                 rep.error = SimulationError(

@@ -101,6 +101,21 @@ def particle_sizes(model: Model) -> np.ndarray:
     return size
 
 
+def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, low: int, high: int) -> int:
+    """The substeps the coming frame needs, between low and high: the largest over the air elements of
+    kernels/metrics.py ``substeps_for`` (how fast the element closes against the largest of its height, its
+    height at rest and its objects' size, unless it is pressed; its vertices' relative speed against its
+    objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic max, one int
+    read back). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch."""
+    v = solver.frame_velocities(state, frame_dt, bound_v)
+    bound.zero_()
+    kernel = mk3.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
+    air = model.air
+    inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
+    wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
+    return int(min(max(int(bound.numpy()[0]), low), high))
+
+
 def solver_settings(values: dict[str, Any]) -> SolverSettings:
     """The solver's settings from resolved parameters."""
     return SolverSettings(
@@ -224,19 +239,9 @@ class Simulation:
         return m
 
     def required_substeps(self) -> int:
-        """The substeps the coming frame needs, between ``substeps`` and ``max_substeps``: the largest over the
-        air elements of kernels/metrics.py ``substeps_for`` (how fast the element closes against the larger of
-        its height and its objects' size, unless it is pressed; its vertices' relative speed against its
-        objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic max, one
-        int read back)."""
-        m = self.model
-        v = self.solver.frame_velocities(self.state, self.frame_dt, self._bound_v)
-        self._bound.zero_()
-        kernel = mk3.required_substeps_tets if m.dimension == 3 else mk.required_substeps_triangles
-        inputs = [m.air.elements_wp, m.air.rest, m.air.c_min, AIR_CONTACT_FACTOR, self.state.x, v, self._sizes, self.frame_dt, SUBSTEP_TRAVEL]
-        wp.launch(kernel, dim=m.air.count, inputs=inputs,
-                  outputs=[self._bound], device=self.device)
-        return int(min(max(int(self._bound.numpy()[0]), self.substeps), self.max_substeps))
+        """The substeps the coming frame needs (``substep_bound``), between ``substeps`` and ``max_substeps``."""
+        return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound,
+                             self.substeps, self.max_substeps)
 
     def _advance_frame(self, n: int) -> FrameMetrics:
         """n substeps (remeshing as configured), then the frame's metrics (step_ms, frame not set)."""

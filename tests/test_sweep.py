@@ -252,7 +252,7 @@ def test_points_differing_in_a_solver_setting_never_share_a_batch():
     scene = BUILTIN["pile_2d"]
     base = scene.resolve({})
     changed = {"solver": "jacobi", "iterations": 5, "relaxation": 1.2, "gravity": -5.0, "damping": 0.1, "air_passes": 2,
-               "air_friction": 0.3, "collider_friction": 0.25, "contact_mass_ratio": 10.0}
+               "air_friction": 0.3, "collider_friction": 0.25, "contact_mass_ratio": 10.0, "object_min_area": 0.2}
     settings_fields = {f.name for f in fields(SolverSettings)} - {"use_graph"}
     assert settings_fields == {"mode" if k == "solver" else k for k in changed}, "a new solver setting needs a row here"
     for key, value in changed.items():
