@@ -123,6 +123,10 @@ def simulate(
         "final_intersections": sim.history[-1].intersections,
         # 3D: vertices out of layer order, summed over frames (0 in 2D)
         "order_violations": sum(max(m.order_violations, 0) for m in sim.history),
+        # adaptive_substeps: substeps per frame (mean), frames redone, frames still inverted at max_substeps
+        "substeps_mean": float(np.mean([m.substeps for m in h])),
+        "retries": sum(m.retries for m in sim.history),
+        "unresolved": sum(m.unresolved for m in sim.history),
     }
     if error:
         row["error"] = error
@@ -667,40 +671,33 @@ def case_3d_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> l
     return rows
 
 
-# Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured;
+# Rows (at "quick" size) that fail what they must hold at the current defaults, with what we measured
+# (issue 12: the fast impacts and 2 x 4 large steps pass at the adaptive defaults and left this list);
 # docs/LIMITS.md has the settings where they pass. The tests run them as non-strict xfails.
 KNOWN_FAILURES: dict[str, str] = {
     "total_compression": "the gaps stall near 4e-4 of rest at 8 x 4: the strips thin instead (any min_area_fraction); "
                          "more substeps alone fall short (40: 1.004e-4) or leave the strips wobbling (56, 64); "
                          "32 substeps x 8 iterations pass",
-    "impact_shot_100": "0.21 m per substep (2 box sizes): the bullet and the target leave through the wall; 16 substeps pass",
-    "impact_pile_100": "1.7 m per frame: bodies leave through the floor; 16 substeps pass here, 32 at full size",
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s; without the extra "
                             "air passes no setting measured repairs them (up to 16 x 4)",
-    "large_steps_passes_4": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s; 2 substeps x 4 "
-                            "iterations pass (here and at full size)",
-    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them (distance error 0.3) and push through; "
-                                 "contact_mass_ratio 10 passes",
+    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones crush them and push through; at the adaptive defaults "
+                                 "(issue 12: 18 substeps a frame on average, 5 frames redone) nothing intersects, but the "
+                                 "order is lost (distance error 0.14, 1.45 m/s at the end); contact_mass_ratio 10 passes",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
                 "friction; 1.2 mm at 0.3, 4.4 at 0.5, 15.8 at 8 iterations): the flat air triangles under a box push "
                 "it sideways a little every projection; collider_friction 0.5 (Coulomb against the floor) passes here and at full size",
     "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
-                            "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it",
-    "3d_impact_50": "5.2 gaps (0.10 m) per substep: the sheets tunnel into the sphere and through each other; passes at 16 substeps",
-    "3d_impact_100": "10.4 gaps (0.21 m) per substep: the sheets tunnel into the sphere and through each other; passes at 32 substeps or 24 x 16 iterations",
+                            "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it; "
+                            "at the adaptive defaults (issue 12) 3 inverted tets, no intersection, 7 frames still inverted "
+                            "at max_substeps",
 }
 
 # The setting at which each known failure passes what it must hold (at "quick" size, measured; the tests
 # run each). Failures not listed here have no passing setting yet (docs/LIMITS.md says what was tried).
 PASSING_SETTINGS: dict[str, dict] = {
     "total_compression": {"substeps": 32, "iterations": 8},
-    "impact_shot_100": {"substeps": 16},
-    "impact_pile_100": {"substeps": 32},
-    "large_steps_passes_4": {"substeps": 2, "iterations": 4},
     "mass_ratio_1000_heavy_top": {"contact_mass_ratio": 10.0},
-    "3d_impact_50": {"substeps": 16},
-    "3d_impact_100": {"substeps": 32},
     "3d_total_compression": {"min_area_fraction": 1e-4},
     "long_run": {"collider_friction": 0.5},
 }
@@ -779,7 +776,7 @@ SUITES: dict[str, Suite] = {
 
 def format_rows(rows: list[dict]) -> str:
     """A plain text table of the common columns plus ok and detail."""
-    cols = list(COLUMNS) + ["ok", "detail"]
+    cols = list(COLUMNS) + ["substeps_mean", "retries", "unresolved", "ok", "detail"]
 
     def fmt(v):
         if isinstance(v, float):

@@ -81,10 +81,13 @@ LONE_STRAND = [(1, "strand", 0.4, 0.6241210047278164, 0.0, 3.7660285614184117, 3
 FOUND = {
     # A 6 cm strand of 3 points, tilted 36 degrees, dropped 0.1 m onto the floor: at frame 12 its lower
     # end is 0.17 mm below the floor for one frame (1 inverted air triangle, 1 intersection), repaired
-    # the frame after. Shrunk from a 4-body scene (two boxes, two strands, all at rest).
-    "lone_strand_defaults": (LONE_STRAND, {}, 30, "fails"),
-    "lone_strand_serial": (LONE_STRAND, {"solver": "serial"}, 30, "fails"),
-    "lone_strand_jacobi": (LONE_STRAND, {"solver": "jacobi"}, 30, "fails"),
+    # the frame after. Shrunk from a 4-body scene (two boxes, two strands, all at rest). Since issue 12
+    # (adaptive_substeps: that frame is redone at more substeps) it passes at the defaults; it still fails
+    # at the fixed 8 substeps.
+    "lone_strand_defaults": (LONE_STRAND, {}, 30, "passes"),
+    "lone_strand_serial": (LONE_STRAND, {"solver": "serial"}, 30, "passes"),
+    "lone_strand_jacobi": (LONE_STRAND, {"solver": "jacobi"}, 30, "passes"),
+    "lone_strand_fixed_substeps": (LONE_STRAND, {"adaptive_substeps": False}, 30, "fails"),
     # ... and the settings at which the same scene passes
     "lone_strand_16_substeps": (LONE_STRAND, {"substeps": 16}, 60, "passes"),
     "lone_strand_8_iterations": (LONE_STRAND, {"iterations": 8}, 60, "passes"),
