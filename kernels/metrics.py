@@ -2,11 +2,18 @@
 
 import warp as wp
 
-from .geometry import air_triangle_c, triangle_quality
+from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3, triangle_quality
 
 # Layout of the float metrics array: [min_quality, max_air_violation, max_distance_violation]
-# and of the int one: [inverted_count, first_non_finite_particle]
+# and of the int one: [inverted_count, first_non_finite_particle, uncertain_count]
 NO_PARTICLE = wp.constant(2147483647)
+# The float filter of the exact sign check: an element whose C (float32) exceeds this fraction of the product
+# of its edge lengths (Hadamard's bound on |C|) is positive for certain. The rounding of C in float32 is a few
+# units of 2^-24 of that product (Shewchuk's orient bound, FMA contraction included); the rest (uncertain,
+# counted in im[2]) the host decides exactly (Simulation.exact_inverted).
+SIGN_FILTER = wp.constant(1.0e-5)
+# below this product of edge lengths float32 products may underflow: always uncertain
+SIGN_FILTER_TINY = wp.constant(1.0e-30)
 
 
 @wp.kernel
@@ -16,19 +23,23 @@ def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
     fm[2] = 0.0
     im[0] = 0
     im[1] = NO_PARTICLE
+    im[2] = 0
 
 
 @wp.func
 def record_air_element(
-    e: int, c: float, q: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
+    e: int, c: float, q: float, scale: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
     quality: wp.array(dtype=wp.float32), fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32),
 ):
-    """Adds air element e (constraint value c, quality q) to the frame's metrics: its quality, the minimum
-    quality, the inverted count (c <= 0) and the largest violation below c_min relative to rest."""
+    """Adds air element e (constraint value c, quality q, product of edge lengths ``scale``) to the frame's
+    metrics: its quality, the minimum quality, the inverted count (c <= 0 in float32), the count of elements
+    whose sign float32 cannot decide (SIGN_FILTER) and the largest violation below c_min relative to rest."""
     quality[e] = q
     wp.atomic_min(fm, 0, q)
     if c <= 0.0:
         wp.atomic_add(im, 0, 1)
+    if c <= SIGN_FILTER * scale or scale < SIGN_FILTER_TINY or not wp.isfinite(c):
+        wp.atomic_add(im, 2, 1)
     violation = (c_min[e] - c) / rest_c[e]
     if violation > 0.0:
         wp.atomic_max(fm, 1, violation)
@@ -52,8 +63,59 @@ def measure_air_triangles(
     p3 = x[t[2]]
     c = air_triangle_c(p1, p2, p3)
     q = triangle_quality(p1, p2, p3)
-    record_air_element(e, c, q, rest_c, c_min, quality, fm, im)
+    record_air_element(e, c, q, wp.length(p2 - p1) * wp.length(p3 - p1), rest_c, c_min, quality, fm, im)
 
+
+@wp.func
+def substeps_for(frame_dt: float, c: float, rest_c: float, c_rate: float, pressed: float, face: float, speed: float, size: float,
+                 travel: float):
+    """Substeps that keep an air element (constraint value c, rest value rest_c, rate of change c_rate, largest
+    face ``face``: c / face is its smallest height) from closing by more than ``travel`` times the largest of
+    its height, its height at rest and its objects' ``size`` in one substep, and its vertices' relative
+    ``speed`` from carrying one more than ``travel`` times that size (size > 0). Pressed elements (c below
+    ``pressed``: contacts the constraints hold every substep) count only by the second. (Against the current
+    height alone, a gap about to close would ask for ever more substeps in the frame before the contact.)"""
+    n = float(0.0)
+    if c > pressed and c_rate < 0.0:
+        room = travel * wp.max(wp.max(c, rest_c), face * size)
+        if room > 0.0:
+            n = frame_dt * (-c_rate) / room
+    if size > 0.0:
+        n = wp.max(n, frame_dt * speed / (travel * size))
+    if not wp.isfinite(n):
+        return 0
+    return int(wp.ceil(wp.min(n, 1.0e6)))
+
+
+@wp.kernel
+def required_substeps_triangles(
+    tris: wp.array(dtype=wp.vec3i),
+    rest_c: wp.array(dtype=wp.float32),
+    c_min: wp.array(dtype=wp.float32),
+    pressed: float,
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    size: wp.array(dtype=wp.float32),
+    frame_dt: float,
+    travel: float,
+    out: wp.array(dtype=wp.int32),
+):
+    """out[0] = max over air triangles of substeps_for: C = 2A, its rate sum grad_i . v_i, the longest edge
+    as the face (so that C / face is the smallest altitude)."""
+    e = wp.tid()
+    t = tris[e]
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    v1 = v[t[0]]
+    v2 = v[t[1]]
+    v3 = v[t[2]]
+    c = air_triangle_c(p1, p2, p3)
+    rate = wp.dot(air_triangle_grad1(p1, p2, p3), v1) + wp.dot(air_triangle_grad2(p1, p2, p3), v2) + wp.dot(air_triangle_grad3(p1, p2, p3), v3)
+    face = wp.max(wp.max(wp.length(p2 - p1), wp.length(p3 - p2)), wp.length(p1 - p3))
+    speed = wp.max(wp.max(wp.length(v2 - v1), wp.length(v3 - v2)), wp.length(v1 - v3))
+    s = wp.min(wp.min(size[t[0]], size[t[1]]), size[t[2]])
+    wp.atomic_max(out, 0, substeps_for(frame_dt, c, rest_c[e], rate, pressed * c_min[e], face, speed, s, travel))
 
 @wp.kernel
 def measure_distances(
