@@ -35,7 +35,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"
     step catwalk_old ${CAP_CW:-100} $OLD python3 .baseline/benchmarks/bench_3d.py $CW --variants gs:8x4 --out "$OUT/r/catwalk_old.json" ;;
   fast)  # speed only (no check), new against old in one call, twice
-    for r in 1 2; do
+    for r in $(seq ${FAST_REPS:-2}); do
       step cw_old_$r 90 $OLD python3 .baseline/benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_old_$r.json"
       step cw_new_$r 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_new_$r.json"
     done
