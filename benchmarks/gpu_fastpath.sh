@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 [[ -f .gpu/COMMIT ]] && export AIRMESH_COMMIT=$(cat .gpu/COMMIT)
 site=$HOME/site base=$HOME/base
 NEW="env PYTHONSAFEPATH=1 PYTHONPATH=$site"
-OLD="env PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
+OLD="env AIRMESH_COMMIT=6f170c6 PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
 if [[ -d .baseline && ! -d $base ]]; then
   python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$base" ./.baseline >/dev/null 2>&1 || echo "baseline not installed"
 fi
