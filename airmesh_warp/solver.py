@@ -91,6 +91,8 @@ class Solver:
                         for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
         self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
+        self._contact_target = wp.zeros(model.air.count, dtype=wp.vec3, device=dev)  # per air element (friction)
+        self._contact = wp.zeros(model.air.count, dtype=wp.int32, device=dev)
         # deterministic jacobi: each constraint stores its corrections per (constraint, slot); particles gather them
         self._stored = {}
         if settings.mode == "jacobi" and settings.deterministic:
@@ -131,7 +133,7 @@ class Solver:
         m, s = self.model, self.settings
         fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
-            fixed += 2 + (s.collider_friction > 0.0)
+            fixed += 3 + (s.collider_friction > 0.0)
         def sweep(cs):
             if s.mode in ("gs", "vgs") and self.per_color_launches:
                 return self._ranges[id(cs)].launches
@@ -326,11 +328,16 @@ class Solver:
             self._object_minimum(state.x)
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
-            inc = self.air_incidence
+            inc, air = self.air_incidence, m.air
+            wp.launch(
+                fk.air_contact_targets, dim=air.count,
+                inputs=[air.elements_wp, air.c_min, AIR_CONTACT_FACTOR, m.inv_mass, self._owner, state.x, state.v],
+                outputs=[self._contact_target, self._contact], device=dev,
+            )
             wp.launch(
                 fk.damp_air_contacts, dim=m.num_particles,
-                inputs=[inc.start, inc.codes, m.air.elements_wp, m.air.c_min, AIR_CONTACT_FACTOR, s.air_friction, s.collider_friction / dt, self._push, m.inv_mass,
-                        self._owner, state.x, state.v],
+                inputs=[inc.start, inc.codes, air.elements_wp, self._contact_target, self._contact, s.air_friction, s.collider_friction / dt,
+                        self._push, m.inv_mass, state.x, state.v],
                 outputs=[self._delta, self._count, self._dv_coulomb, self._count_coulomb], device=dev,
             )
             wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)

@@ -6,7 +6,8 @@ some), less the Coulomb part against kinematic geometry (constraints.coulomb_par
 resists sliding: a box resting on flat air triangles creeps sideways for ever, layers slide on each other
 (a sheared prism keeps its volume), and a sheet draped on a sphere slides off.
 
-One thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
+One thread per element decides once whether it is a pressed contact and its target (air_contact_targets);
+then one thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
 codes e * 4 + slot, ids ascending), so there are no atomics: the sums are the same on every run and device,
 and on the CPU the same as a scatter in element order. Applied by integrate.apply_jacobi_deltas on v.
 """
@@ -41,17 +42,58 @@ def element_grad(t: wp.vec4i, slot: int, x: wp.array(dtype=wp.vec3)):
 
 
 @wp.kernel
+def air_contact_targets(
+    elements: wp.array(dtype=Any),
+    c_min: wp.array(dtype=wp.float32),
+    contact_factor: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    owner: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    target: wp.array(dtype=wp.vec3),
+    contact: wp.array(dtype=wp.int32),
+):
+    """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes; 2: yes, with a kinematic
+    vertex, so Coulomb friction applies), and the velocity its free vertices are pulled toward. The gather
+    then reads one flag per incidence instead of deciding each element again for each of its vertices."""
+    e = wp.tid()
+    t = elements[e]
+    contact[e] = 0
+    one_owner = int(1)
+    for k in range(1, wp.static(len(t))):
+        if owner[t[k]] != owner[t[0]]:
+            one_owner = 0
+    if one_owner == 1:
+        return  # air along one object's own boundary or surface is no contact
+    if element_c(t, x) >= contact_factor * c_min[e]:
+        return
+    momentum = wp.vec3(0.0)
+    mass = float(0.0)
+    v_kin = wp.vec3(0.0)
+    n_kin = float(0.0)
+    for k in range(wp.static(len(t))):
+        w = inv_mass[t[k]]
+        if w == 0.0:
+            v_kin += v[t[k]]
+            n_kin += 1.0
+        else:
+            momentum += v[t[k]] / w
+            mass += 1.0 / w
+    target[e] = contact_target(momentum, mass, v_kin, n_kin)
+    contact[e] = wp.where(n_kin > 0.0, 2, 1)
+
+
+@wp.kernel
 def damp_air_contacts(
     air_start: wp.array(dtype=wp.int32),
     air_incidence: wp.array(dtype=wp.int32),
     elements: wp.array(dtype=Any),
-    c_min: wp.array(dtype=wp.float32),
-    contact_factor: float,
+    target: wp.array(dtype=wp.vec3),
+    contact: wp.array(dtype=wp.int32),
     strength: float,
     mu_inv_dt: float,
     push: wp.array(dtype=wp.float32),
     inv_mass: wp.array(dtype=wp.float32),
-    owner: wp.array(dtype=wp.int32),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     dv: wp.array(dtype=wp.vec3),
@@ -68,31 +110,13 @@ def damp_air_contacts(
         for j in range(air_start[i], air_start[i + 1]):
             code = air_incidence[j]
             e = code // 4
-            t = elements[e]
-            one_owner = int(1)
-            for k in range(1, wp.static(len(t))):
-                if owner[t[k]] != owner[t[0]]:
-                    one_owner = 0
-            if one_owner == 1:
-                continue  # air along one object's own boundary or surface is no contact
-            if element_c(t, x) >= contact_factor * c_min[e]:
+            kind = contact[e]
+            if kind == 0:
                 continue
-            momentum = wp.vec3(0.0)
-            mass = float(0.0)
-            v_kin = wp.vec3(0.0)
-            n_kin = float(0.0)
-            for k in range(wp.static(len(t))):
-                w = inv_mass[t[k]]
-                if w == 0.0:
-                    v_kin += v[t[k]]
-                    n_kin += 1.0
-                else:
-                    momentum += v[t[k]] / w
-                    mass += 1.0 / w
-            rel = contact_target(momentum, mass, v_kin, n_kin) - v[i]
+            rel = target[e] - v[i]
             c = wp.vec3(0.0)
-            if n_kin > 0.0 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
-                normal = element_grad(t, code - 4 * e, x)
+            if kind == 2 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+                normal = element_grad(elements[e], code - 4 * e, x)
                 if wp.length(normal) > 0.0:
                     c = coulomb_part(rel, normal, mu_inv_dt, push[i])
                     acc_c += c
