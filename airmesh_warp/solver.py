@@ -90,7 +90,8 @@ class Solver:
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
-        # with the air (the XPBD area constraint alone lets a crushed body fold through itself)
+        # once a substep after the air passes (the XPBD area constraint alone lets a crushed body fold through
+        # itself; projected after every iteration and air pass it cost 15 % of the stack scene's frame)
         self._object_min = None
         if model.areas is not None and settings.object_min_area > 0.0:
             c_min = 2.0 * settings.object_min_area * model.areas.rest.numpy()
@@ -125,7 +126,7 @@ class Solver:
                 return self._ranges[id(cs)].launches
             return 1 + (s.mode == "jacobi")  # jacobi applies its deltas after each kind
         if self._object_min is not None:
-            fixed += (s.iterations + s.air_passes) * sweep(m.areas)
+            fixed += sweep(m.areas)
         if self._particles is not None:
             per_sweep = self._particles.ranges.launches if self.per_color_launches else 1
             return fixed + (s.iterations + s.air_passes) * per_sweep
@@ -190,7 +191,10 @@ class Solver:
         wp.copy(out, state.v)
         kin = self.model.kinematics
         if kin is not None:
-            end = wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device=self.model.device)
+            host = wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu")
+            end = self._frame_end = host if self.model.device.is_cpu else getattr(self, "_frame_end", None) or wp.empty_like(host, device=self.model.device)
+            if end is not host:
+                end.assign(host)
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
                       inputs=[kin.particle, kin.local, kin.body, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
@@ -227,7 +231,7 @@ class Solver:
             launch(1, r.whole, 0, cs.count, 0)
 
     def _object_minimum(self, x) -> None:
-        """The object triangles' unilateral minimum area (after the air, with it)."""
+        """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
         if self._object_min is not None:
             self._project(self._air_kernel, self.model.areas, [self._object_min, 0.0], None, x, (self._no_push,))
             self._apply_jacobi(x)
@@ -256,7 +260,6 @@ class Solver:
     def _iterate(self, x, dt: float) -> None:
         if self._particles is not None:
             self._sweep_particles(x, dt, 0)
-            self._object_minimum(x)
             return
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
@@ -270,7 +273,6 @@ class Solver:
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
         self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._air_push(),))
         self._apply_jacobi(x)
-        self._object_minimum(x)
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -304,7 +306,7 @@ class Solver:
             else:
                 self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
                 self._apply_jacobi(state.x)
-            self._object_minimum(state.x)
+        self._object_minimum(state.x)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             damp = ck3.damp_air_contacts if m.dimension == 3 else ck.damp_air_triangle_contacts
