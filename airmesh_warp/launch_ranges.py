@@ -47,9 +47,9 @@ class ColorRanges:
 
     def bounds(self, color: int) -> tuple[int, int]:
         """(first, stop) launch arguments of a color: its host offsets where the set is never recolored (no
-        device read in the kernel), else (-1, 0): the kernel reads ``ranges``."""
+        device read in the kernel), else (-(color + 1), 0): the kernel reads the color's range in ``ranges``."""
         if self.recolored:
-            return -1, 0
+            return -(color + 1), 0
         return self._offsets[color], self._offsets[color + 1]
 
     def _write(self, offsets) -> None:

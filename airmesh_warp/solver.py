@@ -222,12 +222,12 @@ class Solver:
         outs = [x, self._delta, self._count, *extra_outs]
         tail = [self.model.inv_mass] + ([lambdas] if lambdas is not None else [])
 
-        def launch(dim, color, serial, acc):
+        def launch(dim, color, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
-            order = cs.natural if serial else cs.order
+            order = cs.natural if acc == ck.SERIAL else cs.order
             first, stop = (0, cs.count) if color is None else r.bounds(color)
-            inputs = [order, r.ranges, max(color or 0, 0), first, stop, serial, acc, cs.elements_wp, *data, *tail]
+            inputs = [order, r.ranges, first, stop, acc, cs.elements_wp, *data, *tail]
             wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
 
         mode = self.settings.mode
@@ -236,20 +236,20 @@ class Solver:
         if mode == "gs" and not self.per_color_launches:
             # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
             # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
-            launch(cs.count, None, 0, 0)
+            launch(cs.count, None, ck.GS)
         elif mode == "gs":
             for c, capacity in enumerate(r.capacity):
-                launch(capacity, c, 0, 0)
+                launch(capacity, c, ck.GS)
         elif mode == "jacobi" and id(cs) in self._stored:
             rows, stored, stored_count = self._stored[id(cs)]
             outs[1:3] = [stored, stored_count]
-            launch(cs.count, None, 0, 2)
+            launch(cs.count, None, ck.STORED)
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
                       outputs=[self._delta, self._count], device=dev)
         elif mode == "jacobi":
-            launch(cs.count, None, 0, 1)
+            launch(cs.count, None, ck.ATOMIC)
         else:
-            launch(1, None, cs.count, 0)
+            launch(1, None, ck.SERIAL)
 
     def _object_minimum(self, x) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""

@@ -2,13 +2,15 @@
 
 Every kernel serves the three solver modes with one code path:
 
-- ``gs``: launched once per color; color ``c`` is ``order[first:stop]``, or with ``first < 0``
-  ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the device, so that a launch sized for a color's capacity
-  stays valid in a captured graph when remeshing changes the color's count (threads past it return). Corrections are written straight into ``x`` (no two constraints of
+- ``gs`` (``accumulate = GS``): launched once per color; a color is ``order[first:stop]``, or with
+  ``first = -(c + 1)`` ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the device, so that a launch sized for
+  a color's capacity stays valid in a captured graph when remeshing changes the color's count (threads past it
+  return). Corrections are written straight into ``x`` (no two constraints of
   a color share a particle). On the CPU one launch walks the whole colored order (``ranges = [0, k]``).
-- ``jacobi``: launched over all constraints with ``accumulate = 1``; corrections are summed into
-  ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas``.
-- ``serial``: launched with ``dim = 1`` and ``serial_count = n``: one thread walks every constraint in
+- ``jacobi``: launched over all constraints with ``accumulate = ATOMIC``; corrections are summed into
+  ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas`` (``STORED``: per constraint and slot,
+  gathered per particle in a fixed order).
+- ``serial``: launched with ``dim = 1`` and ``accumulate = SERIAL``: one thread walks every constraint in
   turn, the accuracy reference.
 """
 
@@ -23,12 +25,19 @@ from .geometry import (
 )
 
 
+# accumulate: how a kernel applies its corrections (see move_particle); SERIAL also walks the range in one thread
+GS = wp.constant(0)
+ATOMIC = wp.constant(1)
+STORED = wp.constant(2)
+SERIAL = wp.constant(3)
+
+
 @wp.func
-def color_range(ranges: wp.array(dtype=wp.int32), color: int, first: int, stop: int):
-    """The constraints [start, end) of a launch: (first, stop) from the host, or with first < 0 color c's
-    range on the device (a set recolored while stepping; one dependent load more)."""
+def color_range(ranges: wp.array(dtype=wp.int32), first: int, stop: int):
+    """The constraints [start, end) of a launch: (first, stop) from the host, or with first = -(c + 1) color
+    c's range on the device (a set recolored while stepping; one dependent load more)."""
     if first < 0:
-        return ranges[color], ranges[color + 1]
+        return ranges[-first - 1], ranges[-first]
     return first, stop
 
 
@@ -40,10 +49,10 @@ def move_particle(
     """Particle i (at ``slot`` of constraint e) moves by d: at once (gs, serial), summed atomically per particle
     (jacobi, accumulate = 1), or stored per (constraint, slot) at e * 4 + slot for a per-particle gather in a
     fixed order (deterministic jacobi, accumulate = 2: integrate.gather_corrections)."""
-    if accumulate == 1:
+    if accumulate == ATOMIC:
         wp.atomic_add(delta, i, d)
         wp.atomic_add(count, i, 1)
-    elif accumulate == 2:
+    elif accumulate == STORED:
         delta[e * 4 + slot] = d
         count[e * 4 + slot] = 1
     else:
@@ -56,9 +65,9 @@ def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.flo
     Coulomb friction, coulomb_part); an empty ``push`` records nothing (no collider friction). Within a
     Gauss-Seidel color no other thread touches i, so only Jacobi needs (and pays for) the atomic."""
     if push.shape[0] > 0:
-        if accumulate == 1:
+        if accumulate == ATOMIC:
             wp.atomic_add(push, i, wp.length(d))
-        elif accumulate == 2:
+        elif accumulate == STORED:
             return  # deterministic jacobi records no push: SolverSettings refuses it with collider friction
         else:
             push[i] = push[i] + wp.length(d)
@@ -120,10 +129,8 @@ def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: floa
 def solve_air_triangles(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
-    color: int,
     first: int,
     stop: int,
-    serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
     c_min: wp.array(dtype=wp.float32),
@@ -137,10 +144,12 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
-    start, end = color_range(ranges, color, first, stop)
-    if tid >= end - start:
+    start, end = color_range(ranges, first, stop)
+    n = int(1)
+    if accumulate == SERIAL:
+        n = end - start  # one thread walks them all, in order
+    elif tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
-    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[start + tid + k]
         t = tris[e]
@@ -180,10 +189,8 @@ def solve_air_triangles(
 def solve_distances(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
-    color: int,
     first: int,
     stop: int,
-    serial_count: int,
     accumulate: int,
     pairs: wp.array(dtype=wp.vec2i),
     rest: wp.array(dtype=wp.float32),
@@ -197,10 +204,12 @@ def solve_distances(
 ):
     """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     tid = wp.tid()
-    start, end = color_range(ranges, color, first, stop)
-    if tid >= end - start:
+    start, end = color_range(ranges, first, stop)
+    n = int(1)
+    if accumulate == SERIAL:
+        n = end - start  # one thread walks them all, in order
+    elif tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
-    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[start + tid + k]
         i = pairs[e][0]
@@ -225,10 +234,8 @@ def solve_distances(
 def solve_triangle_areas(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
-    color: int,
     first: int,
     stop: int,
-    serial_count: int,
     accumulate: int,
     tris: wp.array(dtype=wp.vec3i),
     rest_area: wp.array(dtype=wp.float32),
@@ -242,10 +249,12 @@ def solve_triangle_areas(
 ):
     """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
     tid = wp.tid()
-    start, end = color_range(ranges, color, first, stop)
-    if tid >= end - start:
+    start, end = color_range(ranges, first, stop)
+    n = int(1)
+    if accumulate == SERIAL:
+        n = end - start  # one thread walks them all, in order
+    elif tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
-    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[start + tid + k]
         t = tris[e]

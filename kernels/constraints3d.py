@@ -1,13 +1,13 @@
 """Constraint projections of the 3D solver: the air tetrahedra (paper sec. 4, eq. 2).
 
 Same calling convention as ``kernels/constraints.py`` (``gs`` per color or one CPU launch over the
-colored order, ``jacobi`` with ``accumulate = 1``, ``serial`` with ``dim = 1``). Cloth stretch and
+colored order, ``jacobi`` with ``accumulate = ATOMIC`` or ``STORED``, ``serial`` with ``dim = 1``). Cloth stretch and
 bending are distance constraints and use ``constraints.solve_distances``.
 """
 
 import warp as wp
 
-from .constraints import color_range, heaviest, limit_mass_ratio, move_particle, record_push
+from .constraints import SERIAL, color_range, heaviest, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -110,10 +110,8 @@ def air_tet_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3, w1: float, 
 def solve_air_tets(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
-    color: int,
     first: int,
     stop: int,
-    serial_count: int,
     accumulate: int,
     tets: wp.array(dtype=wp.vec4i),
     c_min: wp.array(dtype=wp.float32),
@@ -127,10 +125,12 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
-    start, end = color_range(ranges, color, first, stop)
-    if tid >= end - start:
+    start, end = color_range(ranges, first, stop)
+    n = int(1)
+    if accumulate == SERIAL:
+        n = end - start  # one thread walks them all, in order
+    elif tid >= end - start:
         return  # a launch sized for the color's capacity: past its current count
-    n = wp.max(serial_count, 1)
     for k in range(n):
         e = order[start + tid + k]
         t = tets[e]

@@ -42,7 +42,7 @@ def project_once(device, p, w, c_min):
     count = wp.zeros(4, dtype=wp.int32, device=device)
     wp.launch(
         ck3.solve_air_tets, dim=1,
-        inputs=[wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 0, 1, 0, 0, wp.array([[0, 1, 2, 3]], dtype=wp.vec4i, device=device),
+        inputs=[wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, 0, wp.array([[0, 1, 2, 3]], dtype=wp.vec4i, device=device),
                 wp.array([c_min], dtype=wp.float32, device=device), 0.0, wp.array(w.astype(np.float32), device=device)],
         outputs=[x, zeros, count, wp.zeros(4, dtype=wp.float32, device=device)], device=device,
     )

@@ -17,7 +17,7 @@ def c2d(p, t):
 def project_triangle(device, p0, w, c_min, mass_ratio=0.0):
     x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
     args = [
-        wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 0, 1, 0, 0,
+        wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, 0,
         wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
         wp.array([c_min], dtype=wp.float32, device=device), mass_ratio,
         wp.array(np.array(w, np.float32), device=device),
