@@ -42,6 +42,18 @@ def color_range(ranges: wp.array(dtype=wp.int32), first: int, stop: int):
 
 
 @wp.func
+def launch_span(tid: int, ranges: wp.array(dtype=wp.int32), first: int, stop: int, accumulate: int):
+    """(start, n): thread tid projects constraints order[start + tid + k], k < n. SERIAL: thread 0 walks the
+    whole range in order; otherwise one each, none past the range (a launch sized for a color's capacity)."""
+    start, end = color_range(ranges, first, stop)
+    if accumulate == SERIAL:
+        return start, end - start
+    if tid >= end - start:
+        return start, 0
+    return start, 1
+
+
+@wp.func
 def move_particle(
     i: int, e: int, slot: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
@@ -144,12 +156,7 @@ def solve_air_triangles(
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
     tid = wp.tid()
-    start, end = color_range(ranges, first, stop)
-    n = int(1)
-    if accumulate == SERIAL:
-        n = end - start  # one thread walks them all, in order
-    elif tid >= end - start:
-        return  # a launch sized for the color's capacity: past its current count
+    start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
         t = tris[e]
@@ -204,12 +211,7 @@ def solve_distances(
 ):
     """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     tid = wp.tid()
-    start, end = color_range(ranges, first, stop)
-    n = int(1)
-    if accumulate == SERIAL:
-        n = end - start  # one thread walks them all, in order
-    elif tid >= end - start:
-        return  # a launch sized for the color's capacity: past its current count
+    start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
         i = pairs[e][0]
@@ -249,12 +251,7 @@ def solve_triangle_areas(
 ):
     """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
     tid = wp.tid()
-    start, end = color_range(ranges, first, stop)
-    n = int(1)
-    if accumulate == SERIAL:
-        n = end - start  # one thread walks them all, in order
-    elif tid >= end - start:
-        return  # a launch sized for the color's capacity: past its current count
+    start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
         t = tris[e]

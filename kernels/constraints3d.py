@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import SERIAL, color_range, heaviest, limit_mass_ratio, move_particle, record_push
+from .constraints import heaviest, launch_span, limit_mass_ratio, move_particle, record_push
 from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
@@ -125,12 +125,7 @@ def solve_air_tets(
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
     tid = wp.tid()
-    start, end = color_range(ranges, first, stop)
-    n = int(1)
-    if accumulate == SERIAL:
-        n = end - start  # one thread walks them all, in order
-    elif tid >= end - start:
-        return  # a launch sized for the color's capacity: past its current count
+    start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
         t = tets[e]
