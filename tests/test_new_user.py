@@ -24,6 +24,8 @@ def one_error_line(err: str) -> str:
 
 
 def cli(*argv, **kw):
+    # from "/" unless told: in the repository root the source tree would shadow the installed package
+    kw.setdefault("cwd", "/")
     return subprocess.run([sys.executable, "-m", "airmesh_warp", *argv], capture_output=True, text=True, **kw)
 
 
@@ -308,7 +310,7 @@ def _gone(pid: int) -> bool:
 def test_sweep_workers_end_when_the_parent_is_killed(sig):
     import time
 
-    r = subprocess.run([sys.executable, "-c", _ORPHANS, sig], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", _ORPHANS, sig], capture_output=True, text=True, timeout=300, cwd="/")
     pids = [int(p) for p in r.stdout.split()]
     assert len(pids) == 2, (r.stdout, r.stderr)
     deadline = time.monotonic() + 120  # only an upper bound: they end within about PARENT_POLL_S
