@@ -75,7 +75,6 @@ def _prepare(points, triangles, owner, check_ids: bool = True):
 # ----------------------------------------------------------------------------------------------
 
 # Candidate buffer size of the last call (rows), so that steady per-frame calls launch once.
-_capacity_hint = {"rows": 0}
 
 
 def _boxes(p: np.ndarray, t: np.ndarray):
@@ -85,41 +84,6 @@ def _boxes(p: np.ndarray, t: np.ndarray):
         lo32 = np.nextafter(v.min(axis=1).astype(np.float32), np.float32(-np.inf))
         hi32 = np.nextafter(v.max(axis=1).astype(np.float32), np.float32(np.inf))
     return lo32, hi32
-
-
-def _candidate_pairs(p, t, o, device, include_same_owner: bool) -> np.ndarray:
-    """(m, 2) int64 candidates ``(i, j)``, ``i < j``: overlapping boxes, no shared vertex, owner filter."""
-    f = len(t)
-    lo32, hi32 = _boxes(p, t)
-    lowers = wp.array(lo32, dtype=wp.vec3, device=device)
-    uppers = wp.array(hi32, dtype=wp.vec3, device=device)
-    bvh = wp.Bvh(lowers, uppers)
-    tris = wp.array(t, dtype=wp.int32, device=device)
-    own = wp.array(o, dtype=wp.int32, device=device)
-    same = 1 if include_same_owner else 0
-    capacity = max(1024, 4 * f, _capacity_hint["rows"])
-    count = wp.zeros(1, dtype=wp.int32, device=device)
-    for _ in range(3):
-        count.zero_()
-        pairs = wp.empty((capacity, 2), dtype=wp.int32, device=device)
-        wp.launch(
-            _k.collect_candidate_pairs,
-            dim=f,
-            inputs=[bvh.id, lowers, uppers, tris, own, same, capacity, count, pairs],
-            device=device,
-        )
-        total = int(count.numpy()[0])
-        if total < 0:
-            raise InputError("too many candidate triangle pairs (int32 counter overflow)")
-        if total <= capacity:
-            break
-        capacity = total + total // 4 + 1024  # overflow: rerun once with room for all of them
-    else:  # pragma: no cover - the count is exact after the first overflow
-        raise RuntimeError("candidate pair buffer kept overflowing")
-    _capacity_hint["rows"] = min(max(1024, total + total // 4), 1 << 28)
-    if total == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    return pairs[:total].numpy().astype(np.int64)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -461,13 +425,16 @@ class TriangleIntersectionChecker:
     refitted, not rebuilt, unless ``refit=False``). The device kernel drops the candidate pairs
     that a float64 separating-axis filter with a certified error bound proves apart
     (``kernels/intersect3d.certainly_apart``); only the others reach the host's exact narrow phase.
-    So the result is the same as the reference path's (``prefilter=False``) on every input.
+    So the result is the same as the reference path's (``prefilter=False``: every box-overlapping pair
+    goes to the host) on every input.
     Positions: an (n, 3) array (float32 or float64, host), or a device ``wp.array`` of ``wp.vec3``
     (the solver's state: then the broad phase and filter need no host copy).
     """
 
-    def __init__(self, triangles, owner=None, device=None, include_same_owner: bool = True, refit: bool = True):
+    def __init__(self, triangles, owner=None, device=None, include_same_owner: bool = True, refit: bool = True,
+                 prefilter: bool = True):
         self.triangles = triangles  # as given (callers may compare it to decide on a rebuild)
+        self.prefilter = 1 if prefilter else 0
         _, self.t, self.o = _prepare(np.zeros((0, 3)), triangles, owner, check_ids=False)
         self.device = wp.get_device(device)
         self.same = 1 if include_same_owner else 0
@@ -482,7 +449,7 @@ class TriangleIntersectionChecker:
         self.x64 = None
         self.bvh = None
         self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
-        self.last_undecided = 0  # pairs the filter left to the host in the last call
+        self.last_undecided = 0  # pairs the filter left to the host in the last call (without it: all candidates)
 
     def _upload(self, points):
         """Fills the device float64 positions and float32 boxes; returns a thunk giving the host float64 points."""
@@ -523,7 +490,7 @@ class TriangleIntersectionChecker:
         for _ in range(3):
             self.count.zero_()
             capacity = self.pairs.shape[0]
-            inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, capacity]
+            inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, self.prefilter, capacity]
             wp.launch(_k.collect_undecided_pairs, dim=f, inputs=inputs + [self.count, self.pairs], device=d)
             total = int(self.count.numpy()[0])
             if total < 0:
@@ -557,17 +524,7 @@ def find_triangle_intersections(
     (:class:`TriangleIntersectionChecker`); ``False``: the reference path, every box-overlapping
     pair decided on the host. Both give the same result.
     """
-    if prefilter:
-        return TriangleIntersectionChecker(triangles, owner, device, include_same_owner).find(points)
-    p, t, o = _prepare(points, triangles, owner)
-    f = len(t)
-    if f < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    device = wp.get_device(device)
-    cand = _candidate_pairs(p, t, o, device, include_same_owner)
-    pairs = cand[_decide_pairs(p, t, cand[:, 0], cand[:, 1])]
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    return pairs[order]
+    return TriangleIntersectionChecker(triangles, owner, device, include_same_owner, prefilter=prefilter).find(points)
 
 
 def count_triangle_intersections(

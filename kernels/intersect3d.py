@@ -1,13 +1,11 @@
 """Broad phase and certified "apart" filter of the independent triangle-triangle intersection check.
 
-:func:`collect_candidate_pairs` queries a ``wp.Bvh`` over the triangles' (outward-padded, float32)
-boxes with each triangle's own box and emits EVERY pair ``(i, j)``, ``i < j``, whose boxes overlap
-(closed test), that shares no vertex and passes the owner filter (the reference path).
-
-:func:`collect_undecided_pairs` is the same query with a float64 filter fused in: a pair is dropped
-only when a separating axis is CERTIFIED (:func:`certainly_apart`), so every dropped pair is one
-the exact narrow phase (``airmesh_warp.intersections3d``, host) would also call apart; the rest are
-emitted for it. Both write ``pairs[k]`` for ``k = atomic_add(count, 0, 1)`` while ``k < capacity``;
+:func:`collect_undecided_pairs` queries a ``wp.Bvh`` over the triangles' (outward-padded, float32)
+boxes with each triangle's own box: of the pairs ``(i, j)``, ``i < j``, whose boxes overlap (closed
+test), that share no vertex and pass the owner filter, it emits every one with ``prefilter = 0`` (the
+reference path), and with ``prefilter = 1`` those a float64 filter cannot prove apart: a pair is dropped
+only when a separating axis is CERTIFIED (:func:`certainly_apart`), so every dropped pair is one the
+exact narrow phase (``airmesh_warp.intersections3d``, host) would also call apart. It writes ``pairs[k]`` for ``k = atomic_add(count, 0, 1)`` while ``k < capacity``;
 ``count[0]`` ends as the total, so the caller reruns with a larger buffer when it exceeds the
 capacity (the order of the rows is arbitrary on CUDA; the caller sorts).
 """
@@ -123,35 +121,6 @@ def certainly_apart(A0: wp.vec3d, A1: wp.vec3d, A2: wp.vec3d, B0: wp.vec3d, B1: 
 
 
 @wp.kernel
-def collect_candidate_pairs(
-    bvh: wp.uint64,
-    lowers: wp.array[wp.vec3],
-    uppers: wp.array[wp.vec3],
-    tris: wp.array2d[wp.int32],
-    owner: wp.array[wp.int32],
-    same_owner: int,
-    capacity: int,
-    count: wp.array[wp.int32],
-    pairs: wp.array2d[wp.int32],
-):
-    i = wp.tid()
-    a0 = tris[i, 0]
-    a1 = tris[i, 1]
-    a2 = tris[i, 2]
-    oi = owner[i]
-    query = wp.bvh_query_aabb(bvh, lowers[i], uppers[i])
-    j = int(0)
-    while wp.bvh_query_next(query, j):
-        if j > i:
-            if same_owner != 0 or owner[j] != oi:
-                if not _shares_vertex(a0, a1, a2, tris[j, 0], tris[j, 1], tris[j, 2]):
-                    k = wp.atomic_add(count, 0, 1)
-                    if k < capacity:
-                        pairs[k, 0] = i
-                        pairs[k, 1] = j
-
-
-@wp.kernel
 def collect_undecided_pairs(
     bvh: wp.uint64,
     lowers: wp.array[wp.vec3],
@@ -160,6 +129,7 @@ def collect_undecided_pairs(
     owner: wp.array[wp.int32],
     x: wp.array[wp.vec3d],
     same_owner: int,
+    prefilter: int,
     capacity: int,
     count: wp.array[wp.int32],
     pairs: wp.array2d[wp.int32],
@@ -181,7 +151,7 @@ def collect_undecided_pairs(
                 b1 = tris[j, 1]
                 b2 = tris[j, 2]
                 if not _shares_vertex(a0, a1, a2, b0, b1, b2):
-                    if not certainly_apart(A0, A1, A2, x[b0], x[b1], x[b2]):
+                    if prefilter == 0 or not certainly_apart(A0, A1, A2, x[b0], x[b1], x[b2]):
                         k = wp.atomic_add(count, 0, 1)
                         if k < capacity:
                             pairs[k, 0] = i

@@ -344,8 +344,7 @@ def test_candidate_buffer_overflow_retry_and_float32():
     f = 60  # all in one unit box: ~all pairs are candidates, far more than the first buffer
     P = rng.random((3 * f, 3)).astype(np.float32)
     T = np.arange(3 * f).reshape(f, 3)
-    i3d._capacity_hint["rows"] = 0
-    got = find_triangle_intersections(P, T, device=DEV)
+    got = find_triangle_intersections(P, T, device=DEV)  # a fresh buffer of 1024 rows: it overflows and retries
     ref = [[i, j] for i in range(f) for j in range(i + 1, f) if exact_ref(P[T[i]].astype(float), P[T[j]].astype(float))]
     assert got.tolist() == ref and len(ref) > 100
     assert find_triangle_intersections(P.astype(np.float64), T, device=DEV).tolist() == ref
@@ -451,7 +450,8 @@ def test_filter_decides_a_clean_stack_on_the_device(device):
     chk = i3d.TriangleIntersectionChecker(T, np.repeat(np.arange(L), len(tris)), device=device)
     x = wp.array(P.astype(np.float32), dtype=wp.vec3, device=device)
     assert chk.count_intersections(x) == 0 and chk.last_undecided == 0
-    assert i3d._candidate_pairs(P, T, np.zeros(len(T), np.int32), wp.get_device(device), True).shape[0] > 1000
+    reference = i3d.TriangleIntersectionChecker(T, device=device, prefilter=False)
+    assert reference.count_intersections(P) == 0 and reference.last_undecided > 1000  # the candidates it decided
 
 
 def test_checker_reuse_overflow_and_inputs(device):
