@@ -40,20 +40,28 @@ def _check_elements(elements, num_particles) -> np.ndarray:
     return elements
 
 
-def _incidences(elements: np.ndarray, with_rank: bool = False):
-    """(particle, constraint) incidence pairs sorted by particle (ties by constraint), padding dropped;
-    ``with_rank`` also gives each kept incidence's sorted position and constraint, in (constraint, slot) order."""
-    k, a = elements.shape
+def sorted_incidences(elements: np.ndarray):
+    """The (k, a) int64 ``elements``' incidences sorted by particle (ties by position): (particle, flat
+    position e * a + slot), padding (< 0) dropped. Also incidence.py's rows."""
     flat = elements.ravel()
     pos = np.flatnonzero(flat >= 0)
     # One distinct key per incidence, particle first: a plain (SIMD) sort of it is the stable sort by particle.
     bits = max(1, int(flat.size).bit_length())
     key = (flat[pos] << bits) | pos
     key.sort()
-    at = key & ((1 << bits) - 1)  # flat position, in sorted order
-    part, cid = key >> bits, at // a
+    return key >> bits, key & ((1 << bits) - 1)
+
+
+def _incidences(elements: np.ndarray, with_rank: bool = False):
+    """(particle, constraint) incidence pairs sorted by particle (ties by constraint), padding dropped;
+    ``with_rank`` also gives each kept incidence's sorted position and constraint, in (constraint, slot) order."""
+    a = elements.shape[1]
+    part, at = sorted_incidences(elements)
+    cid = at // a
     if not with_rank:
         return part, cid
+    flat = elements.ravel()
+    pos = np.flatnonzero(flat >= 0)
     kept = at if pos.size == flat.size else np.searchsorted(pos, at)  # index among the kept incidences
     rank = np.empty_like(kept)
     rank[kept] = np.arange(kept.size)

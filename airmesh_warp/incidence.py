@@ -11,36 +11,33 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .coloring import color_constraints, color_groups, sorted_incidences
+
 
 def incidence_rows(elements: np.ndarray, num_particles: int) -> tuple[np.ndarray, np.ndarray]:
     """(start (n+1,) int32, codes (m,) int32) of the (k, a) particle ids ``elements`` (entries < 0 ignored)."""
     elements = np.asarray(elements, dtype=np.int64)
     if elements.ndim == 1:
         elements = elements.reshape(-1, 1)
-    k, a = elements.shape
-    flat = elements.ravel()
-    index = np.arange(flat.size, dtype=np.int64)
-    codes = (index // a) * 4 + index % a
-    keep = flat >= 0
-    flat, codes = flat[keep], codes[keep]
-    order = np.argsort(flat, kind="stable")  # stable: constraint ids stay ascending within a particle's row
+    part, at = sorted_incidences(elements)
+    a = elements.shape[1]
     start = np.zeros(num_particles + 1, np.int32)
-    np.cumsum(np.bincount(flat, minlength=num_particles), out=start[1:])
-    return start, codes[order].astype(np.int32)
+    np.cumsum(np.bincount(part, minlength=num_particles), out=start[1:])
+    return start, ((at // a) * 4 + at % a).astype(np.int32)
 
 
 class Incidence:
-    """incidence_rows on the device; ``update`` rewrites them in place (same sizes after edge flips), so
-    captured graphs keep pointing at them."""
+    """incidence_rows on the device (``start``, ``codes``) and on the host (``host``); ``update`` rewrites
+    them in place (same sizes after edge flips), so captured graphs keep pointing at them."""
 
     def __init__(self, elements: np.ndarray, num_particles: int, device):
         self.num_particles = num_particles
-        start, codes = incidence_rows(elements, num_particles)
-        self.start = wp.array(start, dtype=wp.int32, device=device)
-        self.codes = wp.array(codes, dtype=wp.int32, device=device)
+        self.host = incidence_rows(elements, num_particles)
+        self.start = wp.array(self.host[0], dtype=wp.int32, device=device)
+        self.codes = wp.array(self.host[1], dtype=wp.int32, device=device)
 
     def update(self, elements: np.ndarray) -> None:
-        start, codes = incidence_rows(elements, self.num_particles)
+        self.host = start, codes = incidence_rows(elements, self.num_particles)
         self.start.assign(wp.array(start, dtype=wp.int32, device="cpu"))
         self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
 
@@ -49,8 +46,6 @@ def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarra
     """Colors the moving particles so that no two of one color share a constraint (of any of ``rows``, each
     an incidence_rows pair): the particle-colored solver's batches. Returns ``(order, offsets)`` as
     coloring.color_groups does, over the moving particles only (fixed ones are never written)."""
-    from .coloring import color_constraints, color_groups
-
     n = len(moving)
     ids = np.flatnonzero(moving)
     degree = np.zeros(n, np.int64)

@@ -22,8 +22,9 @@ SPARE_COLORS = 4
 
 
 class ColorRanges:
-    """The launch layout of one constraint set: ``whole`` = [0, count] (one launch over the colored order, for
-    the particle sweep) and ``ranges`` (the color offsets on the device, padded to the capacity's colors)."""
+    """The launch layout of one colored set (constraints, or the particles of ``vgs``): ``capacity`` (each
+    color's launch size), ``ranges`` (the color offsets on the device, padded to the capacity's colors) and
+    ``bounds`` (a color's launch arguments)."""
 
     def __init__(self, offsets, count: int, device, recolored: bool = True):
         """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
@@ -31,7 +32,6 @@ class ColorRanges:
         self.device = device
         self.recolored = recolored
         self.count = int(count)
-        self.whole = wp.array(np.array([0, self.count], np.int32), dtype=wp.int32, device=device)
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
         self._allocate(offsets)
 

@@ -32,8 +32,8 @@ from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Model, State
 from .params import SOLVER_PARAMS
 
-SOLVER_MODES = ("gs", "jacobi", "serial", "vgs")
 _DEFAULT = {p.name: p.default for p in SOLVER_PARAMS}
+SOLVER_MODES = next(p.choices for p in SOLVER_PARAMS if p.name == "solver")
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
 
@@ -83,6 +83,9 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        # the scripted colliders' transforms at the coming frame's end (frame_velocities)
+        kin = model.kinematics
+        self._frame_end = wp.zeros(len(kin.colliders), dtype=wp.transform, device=dev) if kin is not None else None
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
@@ -195,9 +198,7 @@ class Solver:
             kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            rows = kin.xforms.shape[0]
-            host = np.concatenate([host, np.zeros((rows - substeps, *host.shape[1:]), np.float32)]) if rows > substeps else host
-            kin.xforms.assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            kin.xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -205,10 +206,8 @@ class Solver:
         wp.copy(out, state.v)
         kin = self.model.kinematics
         if kin is not None:
-            host = wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu")
-            end = self._frame_end = host if self.model.device.is_cpu else getattr(self, "_frame_end", None) or wp.empty_like(host, device=self.model.device)
-            if end is not host:
-                end.assign(host)
+            end = self._frame_end
+            end.assign(wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu"))
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
                       inputs=[kin.particle, kin.local, kin.body, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
@@ -272,11 +271,12 @@ class Solver:
         inputs = ps.inputs(1.0 / (dt * dt), air_only, self.settings.contact_mass_ratio, self.settings.relaxation)
         kernel = pk.solve_particles
         outs = [x, self._air_push()]
+        r = ps.ranges
         if self.per_color_launches:
-            for c, capacity in enumerate(ps.ranges.capacity):
-                wp.launch(kernel, dim=capacity, inputs=[ps.order, ps.ranges.ranges, c, *inputs], outputs=outs, device=m.device)
+            for c, capacity in enumerate(r.capacity):
+                wp.launch(kernel, dim=capacity, inputs=[ps.order, r.ranges, *r.bounds(c), *inputs], outputs=outs, device=m.device)
         else:  # the CPU: one launch over the colored order, as gs
-            wp.launch(kernel, dim=ps.count, inputs=[ps.order, ps.ranges.whole, 0, *inputs], outputs=outs, device=m.device)
+            wp.launch(kernel, dim=ps.count, inputs=[ps.order, r.ranges, 0, ps.count, *inputs], outputs=outs, device=m.device)
 
     def _iterate(self, x, dt: float) -> None:
         if self._particles is not None:
@@ -367,12 +367,12 @@ class Solver:
 
 class ParticleSweep:
     """What the particle-colored solver (``vgs``) reads: each particle's constraints (incidence rows, one
-    XPBD multiplier per row entry) and the coloring of the moving particles (kernels/constraints.py)."""
+    XPBD multiplier per row entry) and the coloring of the moving particles (kernels/particles.py)."""
 
     def __init__(self, model: Model, air: Incidence):
         dev, n = model.device, model.num_particles
         self.model, self.air = model, air
-        empty_i, empty_f = wp.zeros(0, dtype=wp.int32, device=dev), wp.zeros(0, dtype=wp.float32, device=dev)
+        empty_f = wp.zeros(0, dtype=wp.float32, device=dev)
         self.sets = []
         for cs, vec in ((model.distances, wp.vec2i), (model.areas, wp.vec3i)):
             if cs is None:
@@ -389,8 +389,7 @@ class ParticleSweep:
         self.ranges = ColorRanges(offsets, self.count, dev, recolored=model.dimension == 2)
 
     def _coloring(self):
-        rows = [(r.start.numpy(), r.codes.numpy()) for r, *_ in self.sets] + [(self.air.start.numpy(), self.air.codes.numpy())]
-        return color_particles(rows, self._moving)
+        return color_particles([r.host for r, *_ in self.sets] + [self.air.host], self._moving)
 
     @property
     def num_colors(self) -> int:

@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import air_triangle_grad, air_triangle_step, heaviest, limit_mass_ratio
+from .constraints import GS, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3
 
@@ -67,7 +67,8 @@ def air_share(t: wp.vec4i, slot: int, p: wp.vec3, w: float, c_min: float, mass_r
 def solve_particles(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
-    color: int,
+    first: int,
+    stop: int,
     air_only: int,
     d_start: wp.array(dtype=wp.int32),
     d_codes: wp.array(dtype=wp.int32),
@@ -95,9 +96,9 @@ def solve_particles(
     """Distances and soft-body areas (unless ``air_only``), then the air elements, each particle's share;
     ``air_scale`` over-relaxes the air shares (each is a fraction of the correction)."""
     tid = wp.tid()
-    start = ranges[color]
-    if tid >= ranges[color + 1] - start:
-        return
+    start, n = launch_span(tid, ranges, first, stop, GS)
+    if n == 0:
+        return  # past the color's count (a launch sized for its capacity)
     i = order[start + tid]
     w = inv_mass[i]
     p = x[i]
