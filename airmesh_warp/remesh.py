@@ -159,7 +159,7 @@ class Remesher:
         self._quality_dev = wp.zeros(k, dtype=float, device=self.device)
         # Buffers reused by every remesh call (it runs each substep): on a GPU each allocation, upload and
         # read-back costs far more than the marking kernel itself.
-        candidates = np.flatnonzero(self.candidate).astype(np.int32)
+        self._candidates = candidates = np.flatnonzero(self.candidate).astype(np.int32)  # fixed: flips keep edge ids
         self._candidates_dev = wp.array(candidates, dtype=wp.int32, device=self.device)
         self._ids_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
         self._flags_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
@@ -338,8 +338,7 @@ class Remesher:
                       outputs=[ahead_device], device=self.device)
         k = self.num_triangles
         pos_host = ahead_host = None  # copied to the host only once a candidate is marked
-        ids = np.flatnonzero(self.candidate).astype(np.int32)
-        ids_dev = self._candidates_dev
+        ids, ids_dev = self._candidates, self._candidates_dev
         rounds = 0
         pairs = []
         while rounds < self.max_rounds and ids.size:

@@ -11,9 +11,12 @@ import warp as wp
 
 from .errors import InputError, SimulationError
 from .intersections import count_segment_intersections
+from .intersections3d import TriangleIntersectionChecker
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, restore_air
+from .predicates import orient2d_many
+from .predicates3d import orient3d_np
 from .scene import SceneDef
 from .solver import AIR_CONTACT_FACTOR, Solver, SolverSettings
 
@@ -180,6 +183,7 @@ class Simulation:
         self._start_air = None  # the air before this frame's first flip (to redo the frame)
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
         self.check_intersections = bool(values["check_intersections"])
+        self._checker = None  # the 3D TriangleIntersectionChecker, built at the first check
         self.topology_changed = True  # frame 0 writes the topology
         self.history: list[FrameMetrics] = [self.measure(flips=0, remesh_ms=0.0, step_ms=0.0)]
         if self.check_intersections:
@@ -323,12 +327,8 @@ class Simulation:
         p = self.positions().astype(np.float64)
         e = self.model.air.elements
         if self.model.dimension == 3:
-            from .predicates3d import orient3d_np
-
             signs = orient3d_np(p[e[:, 0]], p[e[:, 1]], p[e[:, 2]], p[e[:, 3]])
         else:
-            from .predicates import orient2d_many
-
             signs = orient2d_many(p[e[:, 0], :2], p[e[:, 1], :2], p[e[:, 2], :2])
         return int(np.count_nonzero(signs <= 0))
 
@@ -348,13 +348,10 @@ class Simulation:
         """Intersecting boundary-segment pairs by the exact check that ignores the air mesh."""
         m = self.model
         if m.dimension == 3:
-            from .intersections3d import TriangleIntersectionChecker
-
             # built once (device buffers, BVH refitted per call); the solver's device positions by default
-            checker = getattr(self, "_checker", None)
-            if checker is None or checker.triangles is not m.check_triangles:
-                checker = self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
-            return checker.count_intersections(self.state.x if positions is None else positions)
+            if self._checker is None or self._checker.triangles is not m.check_triangles:
+                self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
+            return self._checker.count_intersections(self.state.x if positions is None else positions)
         p = self.positions() if positions is None else positions
         return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
 
