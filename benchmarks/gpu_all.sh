@@ -10,13 +10,8 @@ set -u
 cd "$(dirname "$0")/.."
 export PYTHONSAFEPATH=1 PYTHONPATH=$HOME/site:$PWD/.gpu/pylib
 end=$((SECONDS + ${BUDGET:-585}))
-step() {
-  local name=$1 cap=$2; shift 2
-  local left=$((end - SECONDS)); ((left < 10)) && { echo "== $name skipped (no time left)"; return; }
-  local t=$((cap < left ? cap : left)) t0=$SECONDS
-  timeout "$t" "$@" >"$OUT/$name.log" 2>&1
-  echo "== $name rc=$? $((SECONDS - t0)) s"; grep -v '^Module\|^   \|^Warp' "$OUT/$name.log" | tail -n "${TAILN:-14}"
-}
+LOGDIR=$OUT
+. benchmarks/gpu_step.sh
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv | tee "$OUT/gpu.txt"
 for s in ${STEPS:-pytest check scaling scaling_3d catwalk launch scenes b3d sweep}; do case $s in
   pytest) step pytest_cuda ${CAP_PYTEST:-60} python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_remesh.py tests/test_3d_constraint.py ;;

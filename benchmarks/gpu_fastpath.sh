@@ -15,13 +15,8 @@ if [[ -d .baseline && ! -d $base ]]; then
 fi
 mkdir -p "$OUT/r"
 end=$((SECONDS + ${BUDGET:-560}))
-step() {
-  local name=$1 cap=$2; shift 2
-  local left=$((end - SECONDS)); ((left < 10)) && { echo "== $name skipped (no time left)"; return; }
-  local t=$((cap < left ? cap : left)) t0=$SECONDS
-  timeout "$t" "$@" >"$OUT/r/$name.log" 2>&1
-  echo "== $name rc=$? $((SECONDS - t0)) s"; grep -v '^Module\|^   \|^Warp' "$OUT/r/$name.log" | tail -n "${TAILN:-12}"
-}
+LOGDIR=$OUT/r
+. benchmarks/gpu_step.sh
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/r/gpu.txt"
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
