@@ -180,6 +180,7 @@ class Simulation:
             self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
             self._bound_v = wp.zeros(self.model.num_particles, dtype=wp.vec3, device=self.device)
             self._bound = wp.zeros(1, dtype=wp.int32, device=self.device)
+            self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         self._start_air = None  # the air before this frame's first flip (to redo the frame)
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
         self.check_intersections = bool(values["check_intersections"])
@@ -210,7 +211,10 @@ class Simulation:
         start = None
         if self.adaptive:
             n = max(self.required_substeps(), min(self._carry, self.max_substeps))
-            start = (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, self.history[-1].inverted)
+            saved_x, saved_v = self._saved
+            wp.copy(saved_x, self.state.x)
+            wp.copy(saved_v, self.state.v)
+            start = (saved_x, saved_v, self.state.time, self.history[-1].inverted)
             self._start_air = None
         retries = 0
         while True:
