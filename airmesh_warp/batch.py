@@ -36,7 +36,7 @@ import warp as wp
 from .builder import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError, SimulationError
-from .intersections import count_segment_intersections
+from .geometry.intersections import count_segment_intersections
 from .kernels import metrics as mk
 from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips
 from .scene import SceneDef

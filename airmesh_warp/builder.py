@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError
-from .triangulate import triangulate_air
+from .geometry.triangulate import triangulate_air
 
 # The most particles a scene may have unless the caller allows more (the `max_particles` parameter): a
 # bad size or spacing would otherwise make a scene build for minutes and take gigabytes. Counts are
@@ -127,7 +127,7 @@ class LayerCheck:
     """3D: layers that must keep their order (global vertex ids per layer, innermost/lowest first).
 
     ``kind = "stack"``: sheets with one grid, layer k above layer k-1 in y at every vertex (vertical
-    probes, :func:`airmesh_warp.intersections3d.layer_order_violations`); for flat stacks.
+    probes, :func:`airmesh_warp.geometry.intersections3d.layer_order_violations`); for flat stacks.
     ``kind = "sheets"``: open sheets with the same local ``triangles`` that may slide along each other
     (draped cloth): every vertex of layer k stays on the side of layer k-1's surface where it started.
     ``kind = "nested"``: closed surfaces with the same local ``triangles``, every vertex of layer k-1
@@ -579,7 +579,7 @@ class SceneBuilder:
     def add_air_layers(self, layers, triangles) -> None:
         """Air between consecutive layers (lists of global vertex ids, one per layer, same local order)
         that share the local ``triangles``: one prism per triangle and gap, three tets each
-        (:func:`airmesh_warp.tetrahedralize.layered_tets`)."""
+        (:func:`airmesh_warp.geometry.tetrahedralize.layered_tets`)."""
         self._require_3d("add_air_layers")
         self.air_layers.append(([np.asarray(ids, dtype=np.int64) for ids in layers], np.asarray(triangles, dtype=np.int64)))
 

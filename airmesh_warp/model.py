@@ -11,7 +11,7 @@ import warp as wp
 from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
-from .triangulate import triangulate_air
+from .geometry.triangulate import triangulate_air
 
 
 @dataclass

@@ -15,7 +15,7 @@ import warp as wp
 from .builder import LayerCheck, SceneBuilder
 from .error_metrics import signed_six_volumes
 from .errors import InputError
-from .tetrahedralize import check_conforming, layered_tets, nonpositive_tets
+from .geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
 
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
@@ -124,7 +124,7 @@ def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None)
 
 def layer_order_violations_3d(model, x: np.ndarray) -> int:
     """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place)."""
-    from .intersections3d import layer_order_violations
+    from .geometry.intersections3d import layer_order_violations
     from .kernels import metrics3d as mk3
 
     dev = model.device

@@ -10,13 +10,13 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError, SimulationError
-from .intersections import count_segment_intersections
-from .intersections3d import TriangleIntersectionChecker
+from .geometry.intersections import count_segment_intersections
+from .geometry.intersections3d import TriangleIntersectionChecker
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, restore_air
-from .predicates import orient2d_many
-from .predicates3d import orient3d_np
+from .geometry.predicates import orient2d_many
+from .geometry.predicates3d import orient3d_np
 from .scene import SceneDef
 from .solver import AIR_CONTACT_FACTOR, Solver, SolverSettings
 

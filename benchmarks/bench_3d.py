@@ -24,7 +24,7 @@ import time
 import numpy as np
 import warp as wp
 
-from airmesh_warp.bench import git_commit
+from airmesh_warp.tools.bench import git_commit
 
 CATWALK = {"layers_drop_3d": {"layers": 28, "resolution": 44}}
 DANCER = {"layers_drop_3d": {"layers": 13, "resolution": 45}}  # the paper's CPU example: ~47k cloth triangles, ~165k tets

@@ -30,7 +30,7 @@ SIZES = ("small", "dancer", "catwalk", "scaling_3d_1m", "scaling_2d_1m")
 
 def cases(size: str) -> list[tuple[str, object, dict]]:
     """(label, SceneDef, overrides) of one size."""
-    from airmesh_warp import bench_suites as bs
+    from airmesh_warp.tools import bench_suites as bs
     from airmesh_warp.scenes import BUILTIN
 
     drop = BUILTIN["layers_drop_3d"]

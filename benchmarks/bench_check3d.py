@@ -25,7 +25,7 @@ import warp as wp
 
 
 def _commit() -> str:
-    from airmesh_warp.bench import git_commit
+    from airmesh_warp.tools.bench import git_commit
 
     return git_commit()
 
@@ -50,7 +50,7 @@ def main() -> None:
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    from airmesh_warp.intersections3d import TriangleIntersectionChecker, find_triangle_intersections
+    from airmesh_warp.geometry.intersections3d import TriangleIntersectionChecker, find_triangle_intersections
     from airmesh_warp.scenes import BUILTIN
     from airmesh_warp.simulation import Simulation
 

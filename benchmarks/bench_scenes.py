@@ -22,7 +22,7 @@ from airmesh_warp import Simulation, list_scenes  # noqa: E402
 
 
 def commit() -> str:
-    from airmesh_warp.bench import git_commit
+    from airmesh_warp.tools.bench import git_commit
 
     return git_commit()
 

@@ -46,7 +46,7 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
-    from airmesh_warp.sweep import load_sweep, run_sweep
+    from airmesh_warp.tools.sweep import load_sweep, run_sweep
 
     tmp = tempfile.mkdtemp(prefix="bench_sweep_")
     try:

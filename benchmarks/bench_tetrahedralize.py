@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airmesh_warp.tetrahedralize import check_conforming, delaunay_tets, layered_tets, mesh_report
+from airmesh_warp.geometry.tetrahedralize import check_conforming, delaunay_tets, layered_tets, mesh_report
 
 
 def grid_stack(n, layers, h, gap):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airmesh_warp.triangulate import triangulate_air
+from airmesh_warp.geometry.triangulate import triangulate_air
 
 
 class SceneBuilder:

@@ -5,7 +5,7 @@ boxes with each triangle's own box: of the pairs ``(i, j)``, ``i < j``, whose bo
 test), that share no vertex and pass the owner filter, it emits every one with ``prefilter = 0`` (the
 reference path), and with ``prefilter = 1`` those a float64 filter cannot prove apart: a pair is dropped
 only when a separating axis is CERTIFIED (:func:`certainly_apart`), so every dropped pair is one the
-exact narrow phase (``airmesh_warp.intersections3d``, host) would also call apart. It writes ``pairs[k]`` for ``k = atomic_add(count, 0, 1)`` while ``k < capacity``;
+exact narrow phase (``airmesh_warp.geometry.intersections3d``, host) would also call apart. It writes ``pairs[k]`` for ``k = atomic_add(count, 0, 1)`` while ``k < capacity``;
 ``count[0]`` ends as the total, so the caller reruns with a larger buffer when it exceeds the
 capacity (the order of the rows is arbitrary on CUDA; the caller sorts).
 """

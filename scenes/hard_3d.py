@@ -1,4 +1,4 @@
-"""3D scenes for the hard-case catalogue (``airmesh_warp.hard_cases``) where the built-in ones don't fit.
+"""3D scenes for the hard-case catalogue (``airmesh_warp.tools.hard_cases``) where the built-in ones don't fit.
 
 Each is a :class:`SceneDef` like the built-in scenes; none is registered in ``scenes/__init__.py``
 (``SCENES`` below lists them for whoever wants to).

@@ -38,7 +38,7 @@ def test_scene_keeps_layers_apart(name):
 def test_usd_layout_of_a_3d_run(tmp_path):
     from pxr import Usd, UsdGeom
 
-    from airmesh_warp.cli import main
+    from airmesh_warp.tools.cli import main
 
     out = tmp_path / "drop.usda"
     code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "3", "--out", str(out), "--quiet",
@@ -62,7 +62,7 @@ def test_usd_layout_of_a_3d_run(tmp_path):
 
 
 def test_preview_3d(tmp_path):
-    from airmesh_warp.cli import main
+    from airmesh_warp.tools.cli import main
 
     png = tmp_path / "p.png"
     code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "2", "--out", str(tmp_path / "a.usdc"), "--quiet",

@@ -12,9 +12,9 @@ import pytest
 import warp as wp
 
 from airmesh_warp import error_metrics as em
-from airmesh_warp.bench import CSV_META_KEYS, format_table, load_suites
-from airmesh_warp.bench_suites import ACCURACY_COLUMNS, BODY_GRID, count_launches, mark_fronts, suggest_defaults
-from airmesh_warp.cli import main
+from airmesh_warp.tools.bench import CSV_META_KEYS, format_table, load_suites
+from airmesh_warp.tools.bench_suites import ACCURACY_COLUMNS, BODY_GRID, count_launches, mark_fronts, suggest_defaults
+from airmesh_warp.tools.cli import main
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
 
@@ -170,7 +170,7 @@ def test_constraint_errors_of_known_deformations_in_3d():
 def test_pareto_3d_rows_carry_air_passes_and_layer_order(monkeypatch):
     """The 3D suite on a tiny grid: a row per setting and air-pass count plus the reference, with the 3D
     robustness fields, and settings named with their air passes in the suggestion lines."""
-    import airmesh_warp.bench_suites as bs
+    import airmesh_warp.tools.bench_suites as bs
 
     monkeypatch.setattr(bs, "SCENES_3D", {"layers_drop_3d": {"layers": 2, "resolution": 5}})
     monkeypatch.setattr(bs, "SOLVERS_3D", (("gs", 1.0),))
@@ -234,7 +234,7 @@ def test_body_grid_scene_builds_without_overlap():
 
 
 def test_scaling_3d_rows_count_tets_and_their_bytes():
-    from airmesh_warp.bench_suites import AIR_TET_BYTES, SHEET_GRIDS, SUITES
+    from airmesh_warp.tools.bench_suites import AIR_TET_BYTES, SHEET_GRIDS, SUITES
 
     rows = SUITES["scaling_3d"].run("cpu", True)
     assert [r["solver"] for r in rows] == ["gs", "serial"]

@@ -9,7 +9,7 @@ import pytest
 from pxr import Usd, UsdGeom
 
 from airmesh_warp import Simulation, load_scene
-from airmesh_warp.cli import main
+from airmesh_warp.tools.cli import main
 
 SMALL = ["--set", "bodies=3", "--frames", "4", "--substeps", "4"]
 

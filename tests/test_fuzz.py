@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from airmesh_warp.builder import SceneBuilder
-from airmesh_warp.hard_cases import scene_of, simulate
+from airmesh_warp.tools.hard_cases import scene_of, simulate
 from airmesh_warp.scenes.hard_2d import add_body
 
 CONTAINER = 1.0

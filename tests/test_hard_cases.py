@@ -12,7 +12,7 @@ import functools
 import numpy as np
 import pytest
 
-from airmesh_warp import hard_cases as hc
+from airmesh_warp.tools import hard_cases as hc
 from airmesh_warp.errors import InputError
 
 ROWS = {
@@ -125,7 +125,7 @@ def test_degenerate_refusals_are_input_errors():
 
 
 def _run_cli(tmp_path, capsys, *extra):
-    from airmesh_warp.cli import main
+    from airmesh_warp.tools.cli import main
 
     out = tmp_path / "nonfinite.usda"
     code = main(["run", "pile_2d", "--device", "cpu", "--frames", "5", "--quiet", "--set", "bodies=2",

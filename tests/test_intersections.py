@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from airmesh_warp.intersections import count_segment_intersections, find_segment_intersections
+from airmesh_warp.geometry.intersections import count_segment_intersections, find_segment_intersections
 
 
 # ----------------------------------------------------------------------------------------------

@@ -6,15 +6,15 @@ import warp as wp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from airmesh_warp import intersections3d as i3d
+from airmesh_warp.geometry import intersections3d as i3d
 from airmesh_warp.errors import InputError
-from airmesh_warp.intersections3d import (
+from airmesh_warp.geometry.intersections3d import (
     count_triangle_intersections,
     find_triangle_intersections,
     layer_order_ok,
     layer_order_violations,
 )
-from airmesh_warp.predicates3d import orient3d
+from airmesh_warp.geometry.predicates3d import orient3d
 
 DEV = "cpu"
 

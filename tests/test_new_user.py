@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from airmesh_warp.cli import main
+from airmesh_warp.tools.cli import main
 from airmesh_warp.errors import InputError
 
 
@@ -195,7 +195,7 @@ def test_stale_temporaries_of_dead_writers_are_removed_on_the_next_save(tmp_path
 _CTRL_C = """
 import os, signal, sys
 from airmesh_warp import simulation
-from airmesh_warp.cli import main
+from airmesh_warp.tools.cli import main
 
 orig = simulation.Simulation.step_frame
 mode = sys.argv[1]
@@ -250,7 +250,7 @@ def _sweep_file(tmp_path, axes: str) -> str:
 @pytest.mark.parametrize("batch", [1, 16])
 def test_a_point_that_fails_to_build_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch, batch):
     from airmesh_warp.scenes import BUILTIN
-    from airmesh_warp.sweep import load_sweep, run_sweep
+    from airmesh_warp.tools.sweep import load_sweep, run_sweep
 
     scene = BUILTIN["pile_2d"]
     build = scene.build
@@ -285,7 +285,7 @@ def test_a_sweep_value_out_of_range_is_refused_before_anything_runs(tmp_path):
 
 _ORPHANS = """
 import os, signal, sys, time
-from airmesh_warp.sweep import process_pool
+from airmesh_warp.tools.sweep import process_pool
 
 pool = process_pool(2)
 for f in [pool.submit(time.sleep, 0) for _ in range(4)]:

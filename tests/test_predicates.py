@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from airmesh_warp.predicates import (
+from airmesh_warp.geometry.predicates import (
     incircle,
     incircle_exact,
     incircle_many,

@@ -126,7 +126,7 @@ def sliding_box_distance(friction: float, v0: float, frames: int = 20, **setting
     """A 0.2 m box resting on the floor (wall vertices every 0.1 m), pushed at v0 [m/s] (no other friction
     or damping): how far it slides and its speed at the end."""
     from airmesh_warp.builder import SceneBuilder
-    from airmesh_warp.hard_cases import scene_of
+    from airmesh_warp.tools.hard_cases import scene_of
 
     def build():
         b = SceneBuilder("sliding_box")

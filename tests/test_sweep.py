@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from airmesh_warp.batch import BatchSimulation, batch_key
-from airmesh_warp.cli import main
+from airmesh_warp.tools.cli import main
 from airmesh_warp.errors import InputError
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
-from airmesh_warp.sweep import METRICS, axis_values, load_sweep, run_sweep
+from airmesh_warp.tools.sweep import METRICS, axis_values, load_sweep, run_sweep
 
 SMALL = 'scene = "stack_compress_2d"\nframes = {frames}\nset = {{ layers = 2, segments = 8 }}\n'
 
@@ -264,7 +264,7 @@ def test_points_differing_in_a_solver_setting_never_share_a_batch():
 def test_plot_legend_sorts_numbers_numerically():
     from types import SimpleNamespace
 
-    from airmesh_warp.sweep import plot_series
+    from airmesh_warp.tools.sweep import plot_series
 
     spec = SimpleNamespace(axes={"size": [0.1, 0.2], "segments": [12, 4, 8]})
     rows = [

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from airmesh_warp.errors import InputError
-from airmesh_warp.predicates3d import (
+from airmesh_warp.geometry.predicates3d import (
     insphere,
     insphere_exact,
     insphere_np,
@@ -11,7 +11,7 @@ from airmesh_warp.predicates3d import (
     orient3d_exact,
     orient3d_np,
 )
-from airmesh_warp.tetrahedralize import (
+from airmesh_warp.geometry.tetrahedralize import (
     air_region_tets,
     boundary_faces,
     check_conforming,

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from airmesh_warp.errors import InputError
-from airmesh_warp.predicates import incircle_many, orient2d, orient2d_many
-from airmesh_warp.triangulate import TriangulationError, triangulate_air
+from airmesh_warp.geometry.predicates import incircle_many, orient2d, orient2d_many
+from airmesh_warp.geometry.triangulate import TriangulationError, triangulate_air
 
 _spec = importlib.util.spec_from_file_location(
     "bench_triangulate", Path(__file__).resolve().parents[1] / "benchmarks" / "bench_triangulate.py"

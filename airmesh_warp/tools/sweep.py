@@ -39,7 +39,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .errors import InputError, SimulationError
+from ..errors import InputError, SimulationError
 
 # Metrics every run gives (from the per-frame FrameMetrics, as RunSummary reduces them).
 METRICS = ("max_inverted", "intersections", "flips", "min_quality", "max_air_violation", "max_distance_error")
@@ -89,7 +89,7 @@ class SweepSpec:
 
 def builtin_sweeps() -> dict[str, str]:
     """Built-in sweep files by name: ``scenes/sweep_<name>.toml`` answers to ``<name>`` and ``sweep_<name>``."""
-    from . import scenes
+    from .. import scenes
 
     folder = os.path.dirname(scenes.__file__)
     out = {}
@@ -195,7 +195,7 @@ def _point_id(scene_name: str, values: dict, repeat: int) -> str:
 
 def trajectory_available() -> bool:
     try:
-        from . import error_metrics  # noqa: F401  (written by another part of the project; optional)
+        from .. import error_metrics  # noqa: F401  (written by another part of the project; optional)
     except ImportError:
         return False
     return True
@@ -204,7 +204,7 @@ def trajectory_available() -> bool:
 def load_sweep(ref: str) -> SweepSpec:
     """Reads and checks a sweep file (path or built-in name) and expands its points; InputError names
     the key at fault. Nothing runs."""
-    from .scenes_api import load_scene
+    from ..scenes_api import load_scene
 
     path = find_sweep_file(ref)
     data = _read_toml(path)
@@ -314,7 +314,7 @@ def load_sweep(ref: str) -> SweepSpec:
 
 
 def _prepare_warp() -> None:
-    from .quiet import init_warp_quietly
+    from ..quiet import init_warp_quietly
 
     init_warp_quietly()  # no start-up banner or no-GPU warning from worker processes
 
@@ -337,9 +337,9 @@ class _Recorder:
     def __init__(self, sim, path: str | None, write_air: bool, keep_positions: bool):
         self.sim, self.writer, self.positions = sim, None, [] if keep_positions else None
         if path is not None:
-            from . import __version__
-            from .runner import prims_of
-            from .usd_writer import StageWriter
+            from .. import __version__
+            from ..runner import prims_of
+            from ..usd_writer import StageWriter
 
             objects, colliders = prims_of(sim)
             v = sim.values
@@ -369,8 +369,8 @@ _REFERENCE_CACHE: dict[str, Any] = {}
 
 def _reference_record(scene, values: dict):
     """error_metrics.RunRecord of the reference run with ``values`` (cached per process: points often share one)."""
-    from . import error_metrics
-    from .simulation import Simulation
+    from .. import error_metrics
+    from ..simulation import Simulation
 
     key = json.dumps(values, sort_keys=True, default=str)
     if key not in _REFERENCE_CACHE:
@@ -387,7 +387,7 @@ _REFERENCE_DEVICE: list = [None]
 def _trajectory_error(scene, point: dict, positions: list | None, status: str):
     if positions is None or status != "ok":
         return None
-    from . import error_metrics
+    from .. import error_metrics
 
     ref_values = scene.resolve({**point["overrides"], **point["reference"]})
     ref = _reference_record(scene, ref_values)
@@ -416,7 +416,7 @@ def _usd_path(item: dict, point: dict) -> str | None:
 
 
 def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
-    from .simulation import Simulation
+    from ..simulation import Simulation
 
     device = item["device"]
     row = _base_row(point, str(device))
@@ -448,7 +448,7 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
 
 
 def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -> list[dict]:
-    from .batch import BatchSimulation
+    from ..batch import BatchSimulation
 
     device = item["device"]
     rows: list[dict | None] = [None] * len(points)
@@ -496,7 +496,7 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
 def run_item(item: dict) -> list[dict]:
     """Runs one work item (a list of points of one scene: one batch, or one point) and returns its rows.
     Top-level and plain-data in and out, so that worker processes and Dask workers can run it."""
-    from .scenes_api import load_scene
+    from ..scenes_api import load_scene
 
     _prepare_warp()
     _REFERENCE_DEVICE[0] = item["device"]
@@ -513,7 +513,7 @@ def run_item(item: dict) -> list[dict]:
 def plan_items(spec: SweepSpec, points: list[Point], batch: int, workers: int, device, usd_dir, write_air) -> list[dict]:
     """Work items: points that agree on the solver's scalars (batch.batch_key) in batches of up to ``batch``,
     split further so that ``workers`` workers all get some; each other point alone."""
-    from .batch import batch_key
+    from ..batch import batch_key
 
     groups: dict[tuple, list[Point]] = {}
     for p in points:

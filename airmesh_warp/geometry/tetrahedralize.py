@@ -5,7 +5,7 @@ Conventions
 * ``tets`` are ``(t, 4)`` int32 vertex ids into ``points`` ``(n, 3)`` float64.
 * A tet ``(p1, p2, p3, p4)`` is *positive* when ``det[p2-p1, p3-p1, p4-p1] > 0`` (the air
   constraint ``air_tet_c`` of ``kernels/geometry.py``), decided exactly by
-  :func:`airmesh_warp.predicates3d.orient3d`.
+  :func:`airmesh_warp.geometry.predicates3d.orient3d`.
 * The outward faces of a positive tet ``(a, b, c, d)`` are ``(b, c, d), (a, d, c), (a, b, d), (a, c, b)``
   (face ``i`` is opposite vertex ``i``), see :func:`tet_faces`.
 * A mesh *conforms* to a set of object (cloth/collider) triangles when each of them is a face of
@@ -18,7 +18,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .predicates3d import insphere, orient3d, orient3d_np
 
 __all__ = [

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .predicates import (
     CCW_ERRBOUND,
     ICC_ERRBOUND,

@@ -19,11 +19,11 @@ import numpy as np
 import warp as wp
 
 from .bench import Suite
-from .builder import SceneBuilder
-from .error_metrics import RunRecord, compare, measure_run
-from .params import Param
-from .scene import SceneDef
-from .simulation import Simulation
+from ..builder import SceneBuilder
+from ..error_metrics import RunRecord, compare, measure_run
+from ..params import Param
+from ..scene import SceneDef
+from ..simulation import Simulation
 
 SCENES_2D = ("stack_compress_2d", "pile_2d", "box_rotate_2d", "mixer_2d")
 # The reference: one constraint at a time in id order, many substeps and iterations. Always on the CPU: the
@@ -42,7 +42,7 @@ def _log(text: str) -> None:
 
 
 def _scene(name: str) -> SceneDef:
-    from .scenes import BUILTIN
+    from ..scenes import BUILTIN
 
     return BUILTIN[name]
 
@@ -620,7 +620,7 @@ class count_launches:
 
 def launch_cost_us(device: str, n: int = 2000) -> float:
     """Wall time [us] of one launch of a one-thread kernel (metrics reset), launches queued back to back."""
-    from .kernels import metrics as mk
+    from ..kernels import metrics as mk
 
     fm = wp.zeros(3, dtype=wp.float32, device=device)
     im = wp.zeros(3, dtype=wp.int32, device=device)

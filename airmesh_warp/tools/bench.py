@@ -22,9 +22,9 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from .errors import InputError
+from ..errors import InputError
 
-SUITE_MODULES = ("airmesh_warp.bench_suites", "airmesh_warp.hard_cases")
+SUITE_MODULES = ("airmesh_warp.tools.bench_suites", "airmesh_warp.tools.hard_cases")
 DEFAULT_OUT = os.path.join("benchmarks", "results")
 
 
@@ -114,7 +114,7 @@ def device_info(device) -> dict[str, Any]:
 def run_metadata(suite: Suite, device, quick: bool, command: str | None = None) -> dict[str, Any]:
     import warp as wp
 
-    from . import __version__
+    from .. import __version__
 
     meta = {"suite": suite.name, "description": suite.description}
     meta.update(device_info(device))

@@ -3,7 +3,7 @@
 Each case is a function ``case(device, size) -> list[dict]`` (``size``: ``"quick"`` for the tests and
 ``bench --quick``, ``"full"`` for the real thing) returning one row per variant with the common
 columns of :data:`COLUMNS` plus ``ok`` (what must hold, held) and ``detail`` (what was measured).
-``SUITES["hard"]`` runs every case; ``airmesh_warp.bench`` imports :data:`SUITES`.
+``SUITES["hard"]`` runs every case; ``airmesh_warp.tools.bench`` imports :data:`SUITES`.
 
 What "must hold" means per case is written in its docstring; the numbers we measured are in
 docs/LIMITS.md.
@@ -19,9 +19,9 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
-from .errors import InputError, SimulationError
-from .scene import SceneDef
-from .simulation import Simulation
+from ..errors import InputError, SimulationError
+from ..scene import SceneDef
+from ..simulation import Simulation
 
 COLUMNS = ("case", "device", "frames", "max_inverted", "intersections", "max_speed", "energy_drift", "finite", "ms_per_frame")
 
@@ -39,9 +39,9 @@ except Exception:  # noqa: BLE001 - bench.py absent or importing us back
 
 
 def _scene(name: str) -> SceneDef:
-    from .scenes import BUILTIN
-    from .scenes.hard_2d import SCENES
-    from .scenes.hard_3d import SCENES as SCENES_3D
+    from ..scenes import BUILTIN
+    from ..scenes.hard_2d import SCENES
+    from ..scenes.hard_3d import SCENES as SCENES_3D
 
     return BUILTIN[name] if name in BUILTIN else SCENES[name] if name in SCENES else SCENES_3D[name]
 
@@ -421,7 +421,7 @@ def case_long_run(device, size="quick") -> list[dict]:
 
 def degenerate_scenes() -> dict[str, tuple[Callable[[], Any], str | None]]:
     """Degenerate inputs: name -> (builds a SceneBuilder, expected InputError fragment or None if handled)."""
-    from .builder import SceneBuilder
+    from ..builder import SceneBuilder
 
     def base(name):
         b = SceneBuilder(name)
@@ -738,7 +738,7 @@ def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2
 def settings_sweep(device, case: str, grid: list[dict], size="quick") -> list[dict]:
     """Runs one catalogue case at each setting of ``grid`` (solver overrides applied to every scene it
     builds), for docs/LIMITS.md: which substeps / iterations make a failing case pass."""
-    import airmesh_warp.hard_cases as me
+    import airmesh_warp.tools.hard_cases as me
 
     rows = []
     original = me.simulate
@@ -790,7 +790,7 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m airmesh_warp.hard_cases [full] [case ...]
+if __name__ == "__main__":  # python -m airmesh_warp.tools.hard_cases [full] [case ...]
     import sys
 
     wp.config.log_level = wp.LOG_WARNING

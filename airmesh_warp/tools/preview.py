@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 
 class Filmstrip:

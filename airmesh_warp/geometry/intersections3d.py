@@ -32,8 +32,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .errors import InputError
-from .kernels import intersect3d as _k
+from ..errors import InputError
+from ..kernels import intersect3d as _k
 from .predicates import CCW_ERRBOUND, SAFE_MAX, SAFE_MIN, exact_integer_coordinates, orient2d_many
 from .predicates3d import O3D_BOUND, orient3d_np
 from .predicates3d import _TINY as _TINY3

@@ -9,7 +9,7 @@ import os
 import sys
 import time
 
-from .errors import InputError
+from ..errors import InputError
 
 
 _COMMAND_MODULES: tuple[str, ...] = ("bench", "sweep")
@@ -22,7 +22,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
 
     p = _Parser(prog="airmesh", description="Air meshes for robust collision handling, in NVIDIA Warp.")
     p.add_argument("--version", action="version", version=f"airmesh {__version__}")
@@ -47,12 +47,12 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(handler=_cmd_run)
     # Further commands live in their own modules, each with add_parser(subparsers) that sets its handler.
     for name in _COMMAND_MODULES:
-        importlib.import_module(f"airmesh_warp.{name}").add_parser(sub)
+        importlib.import_module(f"airmesh_warp.tools.{name}").add_parser(sub)
     return p
 
 
 def _cmd_scenes(name: str | None) -> int:
-    from .scenes_api import load_scene, list_scenes
+    from ..scenes_api import load_scene, list_scenes
 
     if name is None:
         for scene in list_scenes():
@@ -146,11 +146,11 @@ def _cmd_run(args) -> int:
 
 
 def _run(args, interrupt) -> int:
-    from .params import parse_set_options
-    from .runner import record_run
-    from .scenes_api import load_scene
-    from .simulation import Simulation
-    from .usd_writer import check_writable
+    from ..params import parse_set_options
+    from ..runner import record_run
+    from ..scenes_api import load_scene
+    from ..simulation import Simulation
+    from ..usd_writer import check_writable
 
     scene = load_scene(args.scene)
     overrides = parse_set_options(args.set)
@@ -194,7 +194,7 @@ def _run(args, interrupt) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from .quiet import init_warp_quietly
+    from ..quiet import init_warp_quietly
 
     try:
         init_warp_quietly()  # no banner on stdout, no "no CUDA driver" warning on stderr: bad input gets one line

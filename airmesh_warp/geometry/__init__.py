@@ -1,0 +1,1 @@
+"""Geometry core: exact predicates, intersection checks, triangulation and tetrahedralization."""
