@@ -15,8 +15,7 @@ from .geometry.intersections3d import TriangleIntersectionChecker
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, restore_air
-from .geometry.predicates import orient2d_many
-from .geometry.predicates3d import orient3d_np
+from .geometry.predicates import orient2d_many, orient3d_np
 from .scene import SceneDef
 from .solver import AIR_CONTACT_FACTOR, Solver, SolverSettings
 
@@ -325,7 +324,7 @@ class Simulation:
         return FrameMetrics(self.frame, inverted, float(fm[0]), float(fm[1]), float(fm[2]), -1, flips, remesh_ms, step_ms)
 
     def exact_inverted(self) -> int:
-        """Air elements whose exact signed area / volume is <= 0 (predicates.py / predicates3d.py: a float64
+        """Air elements whose exact signed area / volume is <= 0 (geometry/predicates.py: a float64
         filter, exact arithmetic where it cannot decide) at the current float32 positions. ``measure`` calls it
         only when its float32 filter left an element undecided (kernels/metrics.py SIGN_FILTER)."""
         p = self.positions().astype(np.float64)

@@ -14,7 +14,7 @@ from airmesh_warp.geometry.intersections3d import (
     layer_order_ok,
     layer_order_violations,
 )
-from airmesh_warp.geometry.predicates3d import orient3d
+from airmesh_warp.geometry.predicates import orient3d
 
 DEV = "cpu"
 

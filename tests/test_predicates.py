@@ -11,9 +11,16 @@ from airmesh_warp.geometry.predicates import (
     incircle,
     incircle_exact,
     incircle_many,
+    indexed_predicates_2d,
+    indexed_predicates_3d,
+    insphere,
+    insphere_np,
     orient2d,
+    orient2d_cm,
     orient2d_exact,
     orient2d_many,
+    orient3d,
+    orient3d_np,
 )
 
 
@@ -160,3 +167,73 @@ def test_many_shapes(shape):
     z = np.zeros(shape)
     assert orient2d_many(z, z, z).shape == (shape[0],)
     assert incircle_many(z, z, z, z).shape == (shape[0],)
+
+
+def ref_orient3d(a, b, c, d):
+    a, b, c, d = ([Fraction(float(x)) for x in p] for p in (a, b, c, d))
+    u, v, w = ([p[k] - a[k] for k in range(3)] for p in (b, c, d))
+    return _sign(u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0]) + u[2] * (v[0] * w[1] - v[1] * w[0]))
+
+
+def ref_insphere(a, b, c, d, e):
+    rows = []
+    for p in (a, b, c, d):
+        r = [Fraction(float(p[k])) - Fraction(float(e[k])) for k in range(3)]
+        rows.append(r + [r[0] * r[0] + r[1] * r[1] + r[2] * r[2]])
+
+    def det(m):
+        if len(m) == 1:
+            return m[0][0]
+        return sum((-1) ** j * m[0][j] * det([row[:j] + row[j + 1 :] for row in m[1:]]) for j in range(len(m)))
+
+    return -_sign(det(rows))  # +1 inside for a positively oriented a, b, c, d
+
+
+def _cases_3d(rng, scale):
+    """Random tetrahedra and five-point sets, half of them nearly flat / co-spherical, at one scale."""
+    pts = rng.uniform(-1, 1, (60, 5, 3))
+    flat = pts[30:]
+    flat[:, 3] = flat[:, 0] + 0.3 * (flat[:, 1] - flat[:, 0]) + 0.7 * (flat[:, 2] - flat[:, 0])  # coplanar-ish d
+    sphere = rng.normal(size=(30, 5, 3))
+    flat[:, :, :] = np.where(rng.uniform(size=(30, 1, 1)) < 0.5, flat, sphere / np.linalg.norm(sphere, axis=2, keepdims=True))
+    return pts * scale
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-160, 1e-300, 1e120, 1e300])
+def test_3d_predicates_against_fractions_at_every_scale(scale):
+    """orient3d / insphere in every form (scalar, rows, indexed) equal the Fraction reference, also where
+    the filter must step aside (tiny or huge coordinates) and on near-degenerate inputs."""
+    cases = _cases_3d(np.random.default_rng(7), scale)
+    ref_o = [ref_orient3d(*c[:4]) for c in cases]
+    ref_i = [ref_insphere(*c) for c in cases]
+    assert [orient3d(*c[:4]) for c in cases] == ref_o
+    assert [insphere(*c) for c in cases] == ref_i
+    assert orient3d_np(*(cases[:, k] for k in range(4))).tolist() == ref_o
+    assert insphere_np(*(cases[:, k] for k in range(5))).tolist() == ref_i
+    o3, isp = indexed_predicates_3d([tuple(p) for p in cases.reshape(-1, 3).tolist()])
+    assert [o3(*range(5 * i, 5 * i + 4)) for i in range(len(cases))] == ref_o
+    assert [isp(*range(5 * i, 5 * i + 5)) for i in range(len(cases))] == ref_i
+
+
+def test_exact_degenerate_3d():
+    cube = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 1.0)]
+    assert orient3d(*cube[:4]) == 1 and orient3d(cube[0], cube[2], cube[1], cube[3]) == -1
+    assert orient3d((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0), (5.0, 7.0, 0.0)) == 0
+    assert insphere(*cube) == 0  # all five on the unit cube's circumsphere
+    assert insphere(*cube[:4], (0.25, 0.25, 0.25)) == 1
+    with pytest.raises(ValueError):
+        orient3d((0.0, 0.0, float("nan")), *cube[1:4])
+
+
+def test_2d_forms_agree():
+    """orient2d / incircle scalar, rows, coordinate-major and indexed give the same exact signs."""
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([_near_collinear(rng, 100)[:, :, :], rng.uniform(-1, 1, (100, 3, 2))])
+    ref = [ref_orient(*c) for c in pts]
+    assert orient2d_cm(*(pts[:, k].T for k in range(3))).tolist() == ref
+    flat = pts.reshape(-1, 2)
+    orient, incircle = indexed_predicates_2d(flat[:, 0].tolist(), flat[:, 1].tolist())
+    assert [orient(3 * i, 3 * i + 1, 3 * i + 2) for i in range(len(pts))] == ref
+    quads = _near_cocircular(rng, 100).reshape(-1, 2)
+    orient, incircle = indexed_predicates_2d(quads[:, 0].tolist(), quads[:, 1].tolist())
+    assert [incircle(*range(4 * i, 4 * i + 4)) for i in range(100)] == [ref_incircle(*q) for q in quads.reshape(-1, 4, 2)]

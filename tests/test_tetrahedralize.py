@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from airmesh_warp.errors import InputError
-from airmesh_warp.geometry.predicates3d import (
+from airmesh_warp.geometry.predicates import (
     insphere,
     insphere_exact,
     insphere_np,

@@ -11,14 +11,8 @@ of the orientation determinant ``(qx - px)(ry - py) - (qy - py)(rx - px)``::
     o(c,d,a) * o(c,d,b) <= 0  and  o(a,b,c) * o(a,b,d) <= 0
     and, when all four signs are zero (collinear or degenerate), the bounding boxes overlap.
 
-Only the signs need to be exact. Each determinant is evaluated in float64 and its sign accepted
-when ``|det| > A * (|left| + |right|) + TINY`` with ``A = (3 + 16 eps) eps`` (``eps = 2**-53``),
-Shewchuk's proven bound for this exact expression ("Adaptive Precision Floating-Point Arithmetic
-and Fast Robust Geometric Predicates", 1997, ``ccwerrboundA``). That bound assumes no underflow;
-the absolute term ``TINY = 1e-300`` (far above the ~1e-323 absolute error subnormal rounding can
-add) covers it. Overflow gives inf/NaN, which fails the comparison and is therefore undecided.
-Undecided signs are recomputed exactly with Python integers: every float64 is ``k * 2**-1074``
-for an integer ``k``, so scaling by ``2**1074`` is exact. Input coordinates (float32 or float64)
+Only the signs need to be exact: they come from ``predicates.orient2d_many`` (a float filter with a
+proven error bound, exact integers where it cannot decide). Input coordinates (float32 or float64)
 are converted to float64, which is exact.
 
 Broad phase
@@ -37,12 +31,11 @@ from typing import Iterable
 
 import numpy as np
 
+from .predicates import orient2d_many
+
 __all__ = ["find_segment_intersections", "count_segment_intersections"]
 
-_EPS = 2.0**-53
-_ERRBOUND_A = (3.0 + 16.0 * _EPS) * _EPS
-_TINY = 1e-300
-_SCALE_BITS = 1074  # every finite float64 is an integer multiple of 2**-1074
+_TINY = 1e-300  # absolute padding of the broad phase's interpolated boxes
 
 # Broad-phase limits: cap on the number of grid entries relative to the number of segments, and
 # cap on cells per axis so that cell ids fit comfortably in int64.
@@ -205,53 +198,14 @@ def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
     return i[keep], j[keep]
 
 
-# --------------------------------------------------------------------------------------------
-# Exact orientation
-# --------------------------------------------------------------------------------------------
-
-
-def _exact_int(v: float) -> int:
-    num, den = float(v).as_integer_ratio()
-    return num << (_SCALE_BITS - (den.bit_length() - 1))
-
-
-def _orient_filtered(p, q, r):
-    """Sign of orient(p, q, r) per row: (+1, 0, -1) where certain, and an 'undecided' mask."""
-    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
-        left = (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1])
-        right = (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
-        det = left - right
-        bound = _ERRBOUND_A * (np.abs(left) + np.abs(right)) + _TINY
-        pos = det > bound
-        neg = -det > bound
-    sign = pos.astype(np.int8) - neg.astype(np.int8)
-    return sign, ~(pos | neg)
-
-
-def _orient_exact(p, q, r) -> int:
-    px, py = _exact_int(p[0]), _exact_int(p[1])
-    qx, qy = _exact_int(q[0]), _exact_int(q[1])
-    rx, ry = _exact_int(r[0]), _exact_int(r[1])
-    det = (qx - px) * (ry - py) - (qy - py) * (rx - px)
-    return (det > 0) - (det < 0)
-
-
-def _orient(p, q, r):
-    sign, undecided = _orient_filtered(p, q, r)
-    idx = np.flatnonzero(undecided)
-    for k in idx.tolist():
-        sign[k] = _orient_exact(p[k], q[k], r[k])
-    return sign
-
-
 def _segments_intersect(a, b, c, d) -> np.ndarray:
     """Exact closed-segment intersection test, row-wise on (k, 2) float64 arrays."""
     if len(a) == 0:
         return np.zeros(0, bool)
-    s1 = _orient(c, d, a).astype(np.int16)
-    s2 = _orient(c, d, b).astype(np.int16)
-    s3 = _orient(a, b, c).astype(np.int16)
-    s4 = _orient(a, b, d).astype(np.int16)
+    s1 = orient2d_many(c, d, a).astype(np.int16)
+    s2 = orient2d_many(c, d, b).astype(np.int16)
+    s3 = orient2d_many(a, b, c).astype(np.int16)
+    s4 = orient2d_many(a, b, d).astype(np.int16)
     straddle = (s1 * s2 <= 0) & (s3 * s4 <= 0)
     collinear = (s1 == 0) & (s2 == 0) & (s3 == 0) & (s4 == 0)
     box = np.all(

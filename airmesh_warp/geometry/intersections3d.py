@@ -13,16 +13,17 @@
   reaches the host; :class:`TriangleIntersectionChecker` keeps the buffers and BVH on the device
   between frames and takes the solver's device positions. ``prefilter=False`` is the reference
   path: every box-overlapping pair goes to the host. Narrow phase (host, vectorized numpy,
-  float64), on the pairs left: signs from ``predicates3d.orient3d_np`` (floating-point filter with
+  float64), on the pairs left: signs from ``predicates.orient3d_cm`` (floating-point filter with
   a proven error bound, exact integer fallback on undecided rows):
 
   1. B's vertices against A's plane, then A's against B's: all strictly on one side -> apart;
   2. otherwise the Guigue-Devillers interval test on the planes' common line, from two more
      orientation signs (see ``_interval_test`` for the derivation of the sign conditions);
-  3. coplanar pairs: exact 2D test (``predicates.orient2d_many``) after dropping a coordinate
+  3. coplanar pairs: exact 2D test (``predicates.orient2d_cm``) after dropping a coordinate
      axis along which the normal's component is exactly non-zero (edge-edge crossings, collinear
      overlaps, containment);
-  4. pairs with a degenerate (zero-area) triangle: scalar exact test in Python integers.
+  4. pairs with a degenerate (zero-area) triangle: scalar exact test in Python integers
+     (``predicates.orient3d_int`` / ``orient2d_int``).
 * :func:`layer_order_ok`: on vertical probes through a stack of sheets, layer k stays above layer
   k-1 in y (the up axis is +Y).
 """
@@ -34,9 +35,7 @@ import warp as wp
 
 from ..errors import InputError
 from ..kernels import intersect3d as _k
-from .predicates import CCW_ERRBOUND, SAFE_MAX, SAFE_MIN, exact_integer_coordinates, orient2d_many
-from .predicates3d import O3D_BOUND, orient3d_np
-from .predicates3d import _TINY as _TINY3
+from .predicates import coordinates_safe, exact_integer_coordinates, orient2d_cm, orient2d_int, orient3d_cm, orient3d_int
 
 __all__ = [
     "TriangleIntersectionChecker",
@@ -99,93 +98,9 @@ _NEXT = np.array([1, 2, 0], dtype=np.int64)
 # rows. A batch of triangles is X[c, v, r] (coordinate c, vertex v, pair r); points are P[c, ...].
 
 
-def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
-    """The points of ``x`` (coordinate-major, broadcast to ``shape``) at ``idx``, as (u, dim) rows."""
-    return np.broadcast_to(x, x.shape[:1] + shape)[(slice(None),) + idx].T
-
-
-def _orient3d_soa(a, b, c, d) -> np.ndarray:
-    """Exact ``orient3d(a, b, c, d)`` over broadcast coordinate-major point arrays (3, ...) -> int8.
-
-    The floating-point stage is ``predicates3d.orient3d_np``'s, term for term (the same
-    differences, products and order of operations, so its proven bound ``O3D_BOUND * permanent``
-    applies, with the same guards); entries it cannot decide go to ``orient3d_np`` itself, which
-    ends in its exact integer fallback. Broadcasting shares the terms of ``a, b, c`` between points.
-    """
-    with np.errstate(all="ignore"):
-        bx, by, bz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        cx, cy, cz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        dx, dy, dz = d[0] - a[0], d[1] - a[1], d[2] - a[2]
-        p1 = cx * dy
-        p2 = dx * cy
-        p3 = dx * by
-        p4 = bx * dy
-        p5 = bx * cy
-        p6 = cx * by
-        det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
-        perm = (np.abs(p1) + np.abs(p2)) * np.abs(bz) + (np.abs(p3) + np.abs(p4)) * np.abs(cz)
-        perm = perm + (np.abs(p5) + np.abs(p6)) * np.abs(dz)
-        decided = (np.abs(det) > O3D_BOUND * perm) & (perm > _TINY3) & (perm < 1e280)
-        out = np.sign(det).astype(np.int8)
-    out *= decided
-    zero = perm == 0.0
-    if zero.any():
-        # exactly zero when every product has an exactly-zero factor and no difference underflows
-        for v in (bx, by, bz, cx, cy, cz, dx, dy, dz):
-            av = np.abs(v)
-            zero &= (av == 0.0) | ((av > 1e-140) & (av < 1e140))
-        decided |= zero
-    if not decided.all():
-        idx = np.nonzero(~decided)
-        shape = out.shape
-        out[idx] = orient3d_np(*(_rows_of(x, shape, idx) for x in (a, b, c, d)))
-    return out
-
-
-def _orient2d_soa(a, b, c, safe_inputs: bool = False) -> np.ndarray:
-    """Exact ``orient2d(a, b, c)`` over broadcast coordinate-major 2D point arrays (2, ...) -> int8.
-
-    Shewchuk's filter on ``(b - a) x (c - a)``: two products of once-rounded input differences, so
-    the bound ``predicates.CCW_ERRBOUND * (|left| + |right|)`` holds; it is trusted only when every
-    non-zero difference lies in ``[SAFE_MIN, SAFE_MAX]`` (as in ``orient2d_many``, which decides the
-    remaining entries, exactly if need be). ``safe_inputs``: the caller has checked that this holds
-    for all differences of the inputs (``_inputs_safe``).
-    """
-    with np.errstate(all="ignore"):
-        ux, uy = b[0] - a[0], b[1] - a[1]
-        vx, vy = c[0] - a[0], c[1] - a[1]
-        left = ux * vy
-        right = uy * vx
-        det = left - right
-        bound = CCW_ERRBOUND * (np.abs(left) + np.abs(right))
-        decided = np.abs(det) > bound
-        out = np.sign(det).astype(np.int8)
-    out *= decided
-    decided |= bound == 0.0  # both products exactly zero: the determinant is exactly zero
-    if not safe_inputs:
-        for v in (ux, uy, vx, vy):
-            av = np.abs(v)
-            decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
-    if not decided.all():
-        idx = np.nonzero(~decided)
-        shape = out.shape
-        out[idx] = orient2d_many(*(_rows_of(x, shape, idx) for x in (a, b, c)))
-    return out
-
-
-def _inputs_safe(p: np.ndarray) -> bool:
-    """True when every non-zero difference of two coordinates of ``p`` lies in [SAFE_MIN, SAFE_MAX].
-
-    Sufficient: all |x| <= SAFE_MAX / 2 and every non-zero |x| >= 2**-98; such an x is a multiple of
-    2**-150 (its ulp is at least that), so distinct coordinates differ by at least 2**-150 > SAFE_MIN.
-    """
-    ax = np.abs(p)
-    return bool(ax.max(initial=0.0) <= 0.5 * SAFE_MAX and ((ax == 0.0) | (ax >= 2.0**-98)).all())
-
-
-def _sides(T: np.ndarray, Q: np.ndarray) -> np.ndarray:
+def _sides(T: np.ndarray, Q: np.ndarray, safe: bool) -> np.ndarray:
     """(3, n) int8: ``orient3d(T0, T1, T2, Q_j)`` for triangle batches T, Q (3, 3, n)."""
-    return _orient3d_soa(T[:, 0, None], T[:, 1, None], T[:, 2, None], Q)
+    return orient3d_cm(T[:, 0, None], T[:, 1, None], T[:, 2, None], Q, safe)
 
 
 def _project(X: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -206,16 +121,16 @@ def _coplanar_axis(A: np.ndarray, B: np.ndarray, safe: bool):
         nrm = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
         axis = np.nan_to_num(np.abs(nrm)).argmax(axis=0)
     A2 = _project(A, axis)
-    sa = _orient2d_soa(A2[:, 0], A2[:, 1], A2[:, 2], safe)
+    sa = orient2d_cm(A2[:, 0], A2[:, 1], A2[:, 2], safe)
     redo = np.flatnonzero(sa == 0)
     if len(redo):
         X = A[:, :, redo][_PROJ]  # (3 axes, 2, 3, u)
-        o = _orient2d_soa(X[:, :, 0].swapaxes(0, 1), X[:, :, 1].swapaxes(0, 1), X[:, :, 2].swapaxes(0, 1))
+        o = orient2d_cm(X[:, :, 0].swapaxes(0, 1), X[:, :, 1].swapaxes(0, 1), X[:, :, 2].swapaxes(0, 1))
         nz = o != 0  # (3 axes, u)
         axis[redo] = nz.argmax(axis=0)
         sa[redo] = o[axis[redo], np.arange(len(redo))]
     B2 = _project(B, axis)
-    sb = _orient2d_soa(B2[:, 0], B2[:, 1], B2[:, 2], safe)
+    sb = orient2d_cm(B2[:, 0], B2[:, 1], B2[:, 2], safe)
     return axis, sa, sb
 
 
@@ -234,7 +149,7 @@ def _apex(s: np.ndarray):
     return apex, sgn
 
 
-def _interval_test(A, B, sa, sb) -> np.ndarray:
+def _interval_test(A, B, sa, sb, safe: bool) -> np.ndarray:
     """Non-coplanar, non-degenerate pairs whose triangles both reach the other's plane.
 
     ``sa[k, r] = orient3d(B0, B1, B2, A_k)`` and ``sb[k, r] = orient3d(A0, A1, A2, B_k)``. Each
@@ -263,7 +178,7 @@ def _interval_test(A, B, sa, sb) -> np.ndarray:
     A_ = np.take_along_axis(A, oa.T[None], axis=1)
     B_ = np.take_along_axis(B, ob.T[None], axis=1)
     # rows: (A0, A1, B0, B1) and (A0, A2, B0, B2)
-    o = _orient3d_soa(A_[:, 0, None], A_[:, 1:3], B_[:, 0, None], B_[:, 1:3])  # (2, n)
+    o = orient3d_cm(A_[:, 0, None], A_[:, 1:3], B_[:, 0, None], B_[:, 1:3], safe)  # (2, n)
     return (o[0] <= 0) & (o[1] >= 0)
 
 
@@ -283,10 +198,10 @@ def _coplanar_test(A, B, axis, sa, sb, safe: bool = False) -> np.ndarray:
     B2 = _project(B, axis)
     hit = np.zeros(n, dtype=bool)
     # o[i, j, r] = orient2d(A_i, A_i+1, B_j): B_j strictly outside edge i iff o * sa < 0
-    o = _orient2d_soa(A2[:, :, None], A2[:, _NEXT, None], B2[:, None], safe)
+    o = orient2d_cm(A2[:, :, None], A2[:, _NEXT, None], B2[:, None], safe)
     live = np.flatnonzero(~((o * sa) < 0).all(axis=1).any(axis=0))
     A2, B2 = A2[:, :, live], B2[:, :, live]
-    o = _orient2d_soa(B2[:, :, None], B2[:, _NEXT, None], A2[:, None], safe)
+    o = orient2d_cm(B2[:, :, None], B2[:, _NEXT, None], A2[:, None], safe)
     hit[live] = ~((o * sb[live]) < 0).all(axis=1).any(axis=0)
     return hit
 
@@ -294,24 +209,9 @@ def _coplanar_test(A, B, axis, sa, sb, safe: bool = False) -> np.ndarray:
 # --- scalar exact path (pairs with a degenerate triangle), Python integers -------------------
 
 
-def _sgn(x: int) -> int:
-    return (x > 0) - (x < 0)
-
-
-def _o3(a, b, c, d) -> int:
-    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-    wx, wy, wz = d[0] - a[0], d[1] - a[1], d[2] - a[2]
-    return _sgn(ux * (vy * wz - vz * wy) - uy * (vx * wz - vz * wx) + uz * (vx * wy - vy * wx))
-
-
-def _o2(a, b, c) -> int:
-    return _sgn((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-
-
 def _seg_seg_2d(p, q, r, s) -> bool:
     """Closed segments (possibly points) in 2D."""
-    d1, d2, d3, d4 = _o2(p, q, r), _o2(p, q, s), _o2(r, s, p), _o2(r, s, q)
+    d1, d2, d3, d4 = orient2d_int(p, q, r), orient2d_int(p, q, s), orient2d_int(r, s, p), orient2d_int(r, s, q)
     if d1 == 0 and d2 == 0 and d3 == 0 and d4 == 0:  # collinear (or points): box overlap
         return all(min(p[k], q[k]) <= max(r[k], s[k]) and min(r[k], s[k]) <= max(p[k], q[k]) for k in (0, 1))
     return d1 * d2 <= 0 and d3 * d4 <= 0
@@ -325,7 +225,7 @@ def _proj(p, k):
 def _seg_seg_3d(p, q, r, s) -> bool:
     """Closed segments (possibly points) in 3D: coplanar and meeting in all three axis projections
     (one of them is injective on the points' affine hull, and none loses a true intersection)."""
-    if _o3(p, q, r, s) != 0:
+    if orient3d_int(p, q, r, s) != 0:
         return False
     return all(_seg_seg_2d(_proj(p, k), _proj(q, k), _proj(r, k), _proj(s, k)) for k in range(3))
 
@@ -339,20 +239,19 @@ def _seg_tri(p, q, tri) -> bool:
     edges = ((a, b), (b, c), (c, a))
     if nrm == (0, 0, 0):  # degenerate: the triangle is the union of its edges
         return any(_seg_seg_3d(p, q, e0, e1) for e0, e1 in edges)
-    sp = _sgn(sum(nrm[k] * (p[k] - a[k]) for k in range(3)))
-    sq = _sgn(sum(nrm[k] * (q[k] - a[k]) for k in range(3)))
+    sp, sq = orient3d_int(a, b, c, p), orient3d_int(a, b, c, q)  # the sides of nrm . (x - a)
     if sp * sq > 0:
         return False
     if sp == 0 and sq == 0:  # in the plane: 2D along an axis with a non-zero normal component
         k = next(k for k in range(3) if nrm[k] != 0)
         P, Q = _proj(p, k), _proj(q, k)
         t2 = [_proj(x, k) for x in (a, b, c)]
-        o = [_o2(t2[e], t2[(e + 1) % 3], P) for e in range(3)]
+        o = [orient2d_int(t2[e], t2[(e + 1) % 3], P) for e in range(3)]
         if not (max(o) > 0 and min(o) < 0):
             return True
         return any(_seg_seg_2d(P, Q, t2[e], t2[(e + 1) % 3]) for e in range(3))
     # the segment's line crosses the plane once, inside the segment: is that point in the triangle?
-    w = (_o3(p, q, a, b), _o3(p, q, b, c), _o3(p, q, c, a))
+    w = (orient3d_int(p, q, a, b), orient3d_int(p, q, b, c), orient3d_int(p, q, c, a))
     return not (max(w) > 0 and min(w) < 0)
 
 
@@ -384,7 +283,7 @@ def _decide_pairs(p: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray) 
     if m == 0:
         return hit
     pT = np.ascontiguousarray(p.T)
-    safe = _inputs_safe(p)
+    safe = coordinates_safe(p)
     for s in range(0, m, _BLOCK):
         hit[s : s + _BLOCK] = _decide_block(pT, t, ia[s : s + _BLOCK], ib[s : s + _BLOCK], safe)
     return hit
@@ -395,16 +294,16 @@ def _decide_block(pT: np.ndarray, t: np.ndarray, ia: np.ndarray, ib: np.ndarray,
     hit = np.zeros(m, dtype=bool)
     A = pT[:, t[ia].T]  # (3 coords, 3 vertices, m)
     B = pT[:, t[ib].T]
-    sb = _sides(A, B)  # B's vertices against A's plane
+    sb = _sides(A, B, safe)  # B's vertices against A's plane
     live = ~((sb > 0).all(axis=0) | (sb < 0).all(axis=0))
     zb = (sb == 0).all(axis=0)  # coplanar, or A degenerate
     rest = np.flatnonzero(live & ~zb)
     Ar, Br = A[:, :, rest], B[:, :, rest]
-    sa = _sides(Br, Ar)  # A's vertices against B's plane
+    sa = _sides(Br, Ar, safe)  # A's vertices against B's plane
     live_a = ~((sa > 0).all(axis=0) | (sa < 0).all(axis=0))
     za = (sa == 0).all(axis=0)  # here: B degenerate (A is not, and A in B's plane would give zb)
     g = np.flatnonzero(live_a & ~za)
-    hit[rest[g]] = _interval_test(Ar[:, :, g], Br[:, :, g], sa[:, g], sb[:, rest[g]])
+    hit[rest[g]] = _interval_test(Ar[:, :, g], Br[:, :, g], sa[:, g], sb[:, rest[g]], safe)
     scalar = [rest[live_a & za]]
     cop = np.flatnonzero(live & zb)
     if len(cop):

@@ -1,17 +1,26 @@
-"""Exact geometric predicates for float64 points: orientation and in-circle.
+"""Exact geometric predicates for float64 points: orient2d, incircle, orient3d, insphere.
 
-Each predicate first evaluates its determinant in floating point and compares it with a proven
-error bound (Shewchuk 1997, "Adaptive precision floating-point arithmetic and fast robust geometric
-predicates", bounds ``ccwerrboundA`` and ``iccerrboundA``). Only when the bound cannot decide the
-sign is the determinant recomputed exactly with Python integers (every float64 is a dyadic rational,
-so scaling all coordinates by their common power-of-two denominator gives integers and leaves the
-sign unchanged).
+The one module of exact predicates: every triangulation, tetrahedralization and intersection check
+takes its signs from here.
 
-Shewchuk's bounds assume that no operation underflows or overflows. We make that assumption true
-instead of hoping for it: the filter is trusted only when every non-zero coordinate difference lies in
-``[2**-200, 2**200]``. Then every product and sum the filter forms is a normal float (products of up
-to four such differences stay within ``[2**-904, 2**805]``), and any other input goes straight to the
-exact path.
+Each predicate evaluates its determinant once in floating point and compares it with a proven error
+bound (Shewchuk 1997, "Adaptive precision floating-point arithmetic and fast robust geometric
+predicates": ``ccwerrboundA``, ``iccerrboundA``, ``o3derrboundA``, ``isperrboundA``, the 3D ones
+doubled). Only when the bound cannot decide the sign is the determinant recomputed exactly, with the
+same formula in Python integers (every float64 is a dyadic rational, so scaling all coordinates by
+their common power-of-two denominator gives integers and leaves the sign unchanged).
+
+Shewchuk's bounds assume that no operation underflows or overflows. One strategy makes that true for
+all four predicates: the filter is trusted only when every non-zero coordinate difference lies in
+``[SAFE_MIN, SAFE_MAX] = [2**-100, 2**100]``. Then every non-zero product, difference and sum the
+filters form (degree 5 at most, with two levels of cancellation) is a normal float in
+``[2**-660, 2**510]``; any other input goes straight to the exact path. Callers that check a whole
+point set once (:func:`coordinates_safe`) skip the per-call range test.
+
+Forms: scalar (``orient2d(a, b, c)``), rows of ``(k, dim)`` arrays (``orient2d_many``, ``incircle_many``,
+``orient3d_np``, ``insphere_np``), coordinate-major broadcast arrays (``orient2d_cm``, ``orient3d_cm``,
+for the intersection checks) and vertex indices into coordinate lists (:func:`indexed_predicates_2d`,
+for the triangulation's hot loops). All give the same exact signs.
 """
 
 from __future__ import annotations
@@ -19,29 +28,145 @@ from __future__ import annotations
 import numpy as np
 
 _EPS = 2.0**-53  # unit roundoff of float64 (half an ulp of 1.0)
-#: Shewchuk's static error bound for orient2d, relative to |l| + |r|.
+#: Shewchuk's static error bounds, relative to the determinant's permanent.
 CCW_ERRBOUND = (3.0 + 16.0 * _EPS) * _EPS
-#: Shewchuk's static error bound for incircle, relative to the permanent.
 ICC_ERRBOUND = (10.0 + 96.0 * _EPS) * _EPS
+O3D_ERRBOUND = 2.0 * (7.0 + 56.0 * _EPS) * _EPS
+ISP_ERRBOUND = 2.0 * (16.0 + 224.0 * _EPS) * _EPS
 #: Coordinate differences outside [SAFE_MIN, SAFE_MAX] (other than 0) bypass the filter.
-SAFE_MIN = 2.0**-200
-SAFE_MAX = 2.0**200
+SAFE_MIN = 2.0**-100
+SAFE_MAX = 2.0**100
 
 __all__ = [
     "CCW_ERRBOUND",
     "ICC_ERRBOUND",
+    "O3D_ERRBOUND",
+    "ISP_ERRBOUND",
     "SAFE_MIN",
     "SAFE_MAX",
     "orient2d",
     "incircle",
+    "orient3d",
+    "insphere",
     "orient2d_many",
     "incircle_many",
+    "orient3d_np",
+    "insphere_np",
+    "orient2d_cm",
+    "orient3d_cm",
     "orient2d_exact",
     "incircle_exact",
+    "orient3d_exact",
+    "insphere_exact",
     "orient2d_int",
-    "incircle_int",
+    "orient3d_int",
+    "indexed_predicates_2d",
+    "indexed_predicates_3d",
+    "coordinates_safe",
     "exact_integer_coordinates",
 ]
+
+
+# ----------------------------------------------------------------------------------------------
+# The determinants, each written once: from the points, the determinant, its permanent and the
+# coordinate differences it used (for the range test). They run on Python floats, numpy
+# coordinate-major arrays and Python integers alike (the exact path).
+# ----------------------------------------------------------------------------------------------
+
+
+def _orient2d_terms(a, b, c):
+    """(a - c) x (b - c): positive for counter-clockwise a, b, c."""
+    acx, acy, bcx, bcy = a[0] - c[0], a[1] - c[1], b[0] - c[0], b[1] - c[1]
+    left = acx * bcy
+    right = acy * bcx
+    return left - right, abs(left) + abs(right), (acx, acy, bcx, bcy)
+
+
+def _incircle_terms(a, b, c, d):
+    """Shewchuk's incircle: positive for d inside the circle of counter-clockwise a, b, c."""
+    adx, ady, bdx, bdy, cdx, cdy = a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1], c[0] - d[0], c[1] - d[1]
+    bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
+    cdxady, adxcdy = cdx * ady, adx * cdy
+    adxbdy, bdxady = adx * bdy, bdx * ady
+    alift = adx * adx + ady * ady
+    blift = bdx * bdx + bdy * bdy
+    clift = cdx * cdx + cdy * cdy
+    det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
+    permanent = (
+        (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
+    )
+    return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
+
+
+def _orient3d_terms(a, b, c, d):
+    """det[b - a, c - a, d - a] (Shewchuk's form with (pa, pb, pc, pd) = (b, c, d, a))."""
+    ax, ay, az = a[0], a[1], a[2]
+    bx, by, bz = b[0] - ax, b[1] - ay, b[2] - az
+    cx, cy, cz = c[0] - ax, c[1] - ay, c[2] - az
+    dx, dy, dz = d[0] - ax, d[1] - ay, d[2] - az
+    p1 = cx * dy
+    p2 = dx * cy
+    p3 = dx * by
+    p4 = bx * dy
+    p5 = bx * cy
+    p6 = cx * by
+    det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
+    permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
+    return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
+
+
+def _insphere_terms(a, b, c, d, e):
+    """Shewchuk's insphere; its sign is minus insphere's (see :func:`insphere`)."""
+    ex, ey, ez = e[0], e[1], e[2]
+    aex, aey, aez = a[0] - ex, a[1] - ey, a[2] - ez
+    bex, bey, bez = b[0] - ex, b[1] - ey, b[2] - ez
+    cex, cey, cez = c[0] - ex, c[1] - ey, c[2] - ez
+    dex, dey, dez = d[0] - ex, d[1] - ey, d[2] - ez
+    aexbey, bexaey = aex * bey, bex * aey
+    bexcey, cexbey = bex * cey, cex * bey
+    cexdey, dexcey = cex * dey, dex * cey
+    dexaey, aexdey = dex * aey, aex * dey
+    aexcey, cexaey = aex * cey, cex * aey
+    bexdey, dexbey = bex * dey, dex * bey
+    ab = aexbey - bexaey
+    bc = bexcey - cexbey
+    cd = cexdey - dexcey
+    da = dexaey - aexdey
+    ac = aexcey - cexaey
+    bd = bexdey - dexbey
+    abc = aez * bc - bez * ac + cez * ab
+    bcd = bez * cd - cez * bd + dez * bc
+    cda = cez * da + dez * ac + aez * cd
+    dab = dez * ab + aez * bd + bez * da
+    alift = aex * aex + aey * aey + aez * aez
+    blift = bex * bex + bey * bey + bez * bez
+    clift = cex * cex + cey * cey + cez * cez
+    dlift = dex * dex + dey * dey + dez * dez
+    det = (dlift * abc - clift * dab) + (blift * cda - alift * bcd)
+    aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
+    ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
+    cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)
+    ac_p, bd_p = abs(aexcey) + abs(cexaey), abs(bexdey) + abs(dexbey)
+    permanent = (
+        (cd_p * bezp + bd_p * cezp + bc_p * dezp) * alift
+        + (da_p * cezp + ac_p * dezp + cd_p * aezp) * blift
+        + (ab_p * dezp + bd_p * aezp + da_p * bezp) * clift
+        + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
+    )
+    return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+
+
+class _Predicate:
+    """A determinant's terms, its error bound, its dimension and the sign that maps it to the predicate."""
+
+    def __init__(self, terms, errbound: float, dim: int, sign: int):
+        self.terms, self.errbound, self.dim, self.sign = terms, errbound, dim, sign
+
+
+_ORIENT2D = _Predicate(_orient2d_terms, CCW_ERRBOUND, 2, 1)
+_INCIRCLE = _Predicate(_incircle_terms, ICC_ERRBOUND, 2, 1)
+_ORIENT3D = _Predicate(_orient3d_terms, O3D_ERRBOUND, 3, 1)
+_INSPHERE = _Predicate(_insphere_terms, ISP_ERRBOUND, 3, -1)
 
 
 def _sign(v) -> int:
@@ -51,52 +176,41 @@ def _sign(v) -> int:
 def exact_integer_coordinates(values) -> list[int]:
     """Scales float64 values by one common power of two so that all become integers, exactly.
 
-    Args:
-        values: iterable of finite floats.
-
-    Returns:
-        Python ints ``k_i`` with ``values[i] == k_i / D`` for one ``D = 2**e > 0`` shared by all.
+    Returns Python ints ``k_i`` with ``values[i] == k_i / D`` for one ``D = 2**e > 0`` shared by all.
+    Raises ``ValueError`` on a non-finite value.
     """
-    ratios = [float(v).as_integer_ratio() for v in values]
+    try:
+        ratios = [float(v).as_integer_ratio() for v in values]
+    except OverflowError as e:
+        raise ValueError("exact predicate: non-finite coordinate") from e
     if not ratios:
         return []
-    # Denominators are powers of two, so the largest is a multiple of all of them.
-    den = max(d for _, d in ratios)
+    den = max(d for _, d in ratios)  # denominators are powers of two: the largest is a multiple of all
     return [num * (den // d) for num, d in ratios]
 
 
-def orient2d_int(ax: int, ay: int, bx: int, by: int, cx: int, cy: int) -> int:
-    """Exact sign of the orientation determinant for integer (or Fraction) coordinates."""
-    return _sign((ax - cx) * (by - cy) - (ay - cy) * (bx - cx))
+def _integer_sign(pred: _Predicate, pts) -> int:
+    """The sign of the determinant for integer (or Fraction) coordinates, computed exactly."""
+    return pred.sign * _sign(pred.terms(*pts)[0])
 
 
-def incircle_int(ax, ay, bx, by, cx, cy, dx, dy) -> int:
-    """Exact sign of the in-circle determinant for integer (or Fraction) coordinates."""
-    adx, ady = ax - dx, ay - dy
-    bdx, bdy = bx - dx, by - dy
-    cdx, cdy = cx - dx, cy - dy
-    det = (
-        (adx * adx + ady * ady) * (bdx * cdy - cdx * bdy)
-        + (bdx * bdx + bdy * bdy) * (cdx * ady - adx * cdy)
-        + (cdx * cdx + cdy * cdy) * (adx * bdy - bdx * ady)
-    )
-    return _sign(det)
+def _exact(pred: _Predicate, pts) -> int:
+    """The exact sign for float coordinates: the same determinant in integers."""
+    flat = exact_integer_coordinates([float(x) for p in pts for x in p[: pred.dim]])
+    return _integer_sign(pred, [flat[i : i + pred.dim] for i in range(0, len(flat), pred.dim)])
 
 
-def orient2d_exact(a, b, c) -> int:
-    """Exact orientation sign without any filter (reference and fallback)."""
-    k = exact_integer_coordinates((a[0], a[1], b[0], b[1], c[0], c[1]))
-    return orient2d_int(*k)
+def orient2d_int(a, b, c) -> int:
+    """:func:`orient2d` for integer coordinates (as :func:`exact_integer_coordinates` gives)."""
+    return _integer_sign(_ORIENT2D, (a, b, c))
 
 
-def incircle_exact(a, b, c, d) -> int:
-    """Exact in-circle sign without any filter (reference and fallback)."""
-    k = exact_integer_coordinates((a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1]))
-    return incircle_int(*k)
+def orient3d_int(a, b, c, d) -> int:
+    """:func:`orient3d` for integer coordinates (as :func:`exact_integer_coordinates` gives)."""
+    return _integer_sign(_ORIENT3D, (a, b, c, d))
 
 
-def _safe(*diffs: float) -> bool:
-    """True when no non-zero difference can make the filter underflow or overflow."""
+def _in_range(diffs) -> bool:
     for v in diffs:
         v = abs(v)
         if v != 0.0 and not (SAFE_MIN <= v <= SAFE_MAX):
@@ -104,129 +218,231 @@ def _safe(*diffs: float) -> bool:
     return True
 
 
+def _decided(det, errbound):
+    """The determinant's sign where the filter proves it, else None."""
+    if det > errbound:
+        return 1
+    if -det > errbound:
+        return -1
+    if errbound == 0.0:
+        return 0  # every product exactly zero (no underflow is possible in the safe range)
+    return None
+
+
+def _scalar(pred: _Predicate, pts) -> int:
+    pts = [tuple(map(float, p[: pred.dim])) for p in pts]
+    det, permanent, diffs = pred.terms(*pts)
+    s = _decided(det, pred.errbound * permanent) if _in_range(diffs) else None
+    return _exact(pred, pts) if s is None else pred.sign * s
+
+
 def orient2d(a, b, c) -> int:
-    """Exact orientation of three float64 points.
-
-    Args:
-        a, b, c: points ``(x, y)``.
-
-    Returns:
-        +1 if ``a, b, c`` are counter-clockwise, -1 if clockwise, 0 if collinear (exactly).
-    """
-    ax, ay, bx, by, cx, cy = float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c[0]), float(c[1])
-    acx, bcx, acy, bcy = ax - cx, bx - cx, ay - cy, by - cy
-    if _safe(acx, bcx, acy, bcy):
-        left = acx * bcy
-        right = acy * bcx
-        det = left - right
-        errbound = CCW_ERRBOUND * (abs(left) + abs(right))
-        if det > errbound:
-            return 1
-        if -det > errbound:
-            return -1
-        if errbound == 0.0:
-            return 0  # both products exactly zero (no underflow is possible here)
-    return orient2d_exact((ax, ay), (bx, by), (cx, cy))
+    """+1 if ``a, b, c`` (points ``(x, y)``) are counter-clockwise, -1 if clockwise, 0 if collinear (exactly)."""
+    return _scalar(_ORIENT2D, (a, b, c))
 
 
 def incircle(a, b, c, d) -> int:
-    """Exact in-circle test of four float64 points.
-
-    Args:
-        a, b, c: points of the circle; d: the query point.
-
-    Returns:
-        The exact sign of the in-circle determinant: for counter-clockwise ``a, b, c`` it is +1 when
-        ``d`` lies strictly inside their circle, -1 strictly outside, 0 on it. (Clockwise ``a, b, c``
-        flip the sign.)
-    """
-    ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
-    cx, cy, dx, dy = float(c[0]), float(c[1]), float(d[0]), float(d[1])
-    adx, ady, bdx, bdy, cdx, cdy = ax - dx, ay - dy, bx - dx, by - dy, cx - dx, cy - dy
-    if _safe(adx, ady, bdx, bdy, cdx, cdy):
-        bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
-        cdxady, adxcdy = cdx * ady, adx * cdy
-        adxbdy, bdxady = adx * bdy, bdx * ady
-        alift = adx * adx + ady * ady
-        blift = bdx * bdx + bdy * bdy
-        clift = cdx * cdx + cdy * cdy
-        det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
-        permanent = (
-            (abs(bdxcdy) + abs(cdxbdy)) * alift
-            + (abs(cdxady) + abs(adxcdy)) * blift
-            + (abs(adxbdy) + abs(bdxady)) * clift
-        )
-        errbound = ICC_ERRBOUND * permanent
-        if det > errbound:
-            return 1
-        if -det > errbound:
-            return -1
-        if errbound == 0.0:
-            return 0  # every term is exactly zero
-    return incircle_exact((ax, ay), (bx, by), (cx, cy), (dx, dy))
+    """The exact sign of the in-circle determinant: for counter-clockwise ``a, b, c`` +1 when ``d`` lies
+    strictly inside their circle, -1 strictly outside, 0 on it (clockwise ``a, b, c`` flip the sign)."""
+    return _scalar(_INCIRCLE, (a, b, c, d))
 
 
-def _as_points(p) -> np.ndarray:
-    """(k, 2) float64 view/copy of an array of points (float32 converts exactly)."""
-    arr = np.asarray(p, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"expected an array of shape (k, 2), got {arr.shape}")
-    return arr
+def orient3d(a, b, c, d) -> int:
+    """Sign (+1, 0, -1) of det[b-a, c-a, d-a]: the air constraint ``air_tet_c`` of ``kernels/geometry.py``,
+    so +1 is a positively oriented (valid) air tetrahedron."""
+    return _scalar(_ORIENT3D, (a, b, c, d))
 
 
-def _safe_rows(*diffs: np.ndarray) -> np.ndarray:
-    ok = np.ones(diffs[0].shape, dtype=bool)
-    for v in diffs:
-        a = np.abs(v)
-        ok &= (a == 0.0) | ((a >= SAFE_MIN) & (a <= SAFE_MAX))
-    return ok
+def insphere(a, b, c, d, e) -> int:
+    """+1 if ``e`` lies strictly inside the sphere through ``a, b, c, d`` (for orient3d(a, b, c, d) > 0;
+    the sign flips with the orientation), 0 when the five points are co-spherical (or, for a flat
+    ``a, b, c, d``, when ``e`` lies on their common plane or circle)."""
+    return _scalar(_INSPHERE, (a, b, c, d, e))
+
+
+def orient2d_exact(a, b, c) -> int:
+    """:func:`orient2d` without the filter (reference)."""
+    return _exact(_ORIENT2D, (a, b, c))
+
+
+def incircle_exact(a, b, c, d) -> int:
+    """:func:`incircle` without the filter (reference)."""
+    return _exact(_INCIRCLE, (a, b, c, d))
+
+
+def orient3d_exact(a, b, c, d) -> int:
+    """:func:`orient3d` without the filter (reference)."""
+    return _exact(_ORIENT3D, (a, b, c, d))
+
+
+def insphere_exact(a, b, c, d, e) -> int:
+    """:func:`insphere` without the filter (reference)."""
+    return _exact(_INSPHERE, (a, b, c, d, e))
+
+
+# ----------------------------------------------------------------------------------------------
+# Vectorized: coordinate-major broadcast arrays (dim, ...), and rows of (k, dim) arrays
+# ----------------------------------------------------------------------------------------------
+
+
+def coordinates_safe(points) -> bool:
+    """True when every non-zero difference of two coordinates on one axis of ``points`` (n, dim) lies
+    in [SAFE_MIN, SAFE_MAX] (with margin for the rounding of the differences), so that predicates on
+    these points may skip the per-call range test."""
+    p = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+    for axis in range(p.shape[1]):
+        u = np.unique(p[:, axis])
+        if not np.isfinite(u).all():
+            return False
+        if len(u) > 1 and (float(np.min(np.diff(u))) < 2.0 * SAFE_MIN or float(u[-1] - u[0]) > 0.5 * SAFE_MAX):
+            return False
+    return True
+
+
+def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
+    """The points of ``x`` (coordinate-major, broadcast to ``shape``) at ``idx``, as (u, dim) rows."""
+    return np.broadcast_to(x, x.shape[:1] + shape)[(slice(None),) + idx].T
+
+
+def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
+    """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves."""
+    with np.errstate(all="ignore"):
+        det, permanent, diffs = pred.terms(*pts)
+        errbound = pred.errbound * permanent
+        decided = (np.abs(det) > errbound) | (errbound == 0.0)
+        out = np.sign(det).astype(np.int8)
+    if pred.sign < 0:
+        out = -out
+    if not safe:
+        for v in diffs:
+            av = np.abs(v)
+            decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
+    if not decided.all():
+        idx = np.nonzero(~decided)
+        shape = out.shape
+        rows = [_rows_of(np.asarray(p), shape, idx).tolist() for p in pts]
+        out[idx] = [_exact(pred, row) for row in zip(*rows)]
+    return out
+
+
+def orient2d_cm(a, b, c, safe: bool = False) -> np.ndarray:
+    """:func:`orient2d` over broadcast coordinate-major arrays (2, ...) -> int8. ``safe``: the caller has
+    checked the points with :func:`coordinates_safe`."""
+    return _vectorized(_ORIENT2D, (a, b, c), safe)
+
+
+def orient3d_cm(a, b, c, d, safe: bool = False) -> np.ndarray:
+    """:func:`orient3d` over broadcast coordinate-major arrays (3, ...) -> int8 (``safe`` as :func:`orient2d_cm`)."""
+    return _vectorized(_ORIENT3D, (a, b, c, d), safe)
+
+
+def _rows(pred: _Predicate, arrays) -> np.ndarray:
+    """Row-wise signs of (k, dim) arrays (float32 converts exactly)."""
+    cols = []
+    for x in arrays:
+        x = np.asarray(x, dtype=np.float64)
+        if pred.dim == 3:
+            x = x.reshape(-1, 3)
+        if x.ndim != 2 or x.shape[1] != pred.dim:
+            raise ValueError(f"expected an array of shape (k, {pred.dim}), got {x.shape}")
+        cols.append(x.T)
+    return _vectorized(pred, cols, False).reshape(-1)
 
 
 def orient2d_many(pa, pb, pc) -> np.ndarray:
-    """Vectorized :func:`orient2d` over rows of ``(k, 2)`` arrays; returns an int8 array of signs."""
-    pa, pb, pc = _as_points(pa), _as_points(pb), _as_points(pc)
-    acx, acy = pa[:, 0] - pc[:, 0], pa[:, 1] - pc[:, 1]
-    bcx, bcy = pb[:, 0] - pc[:, 0], pb[:, 1] - pc[:, 1]
-    with np.errstate(all="ignore"):
-        left = acx * bcy
-        right = acy * bcx
-        det = left - right
-        errbound = CCW_ERRBOUND * (np.abs(left) + np.abs(right))
-        out = np.zeros(len(pa), dtype=np.int8)
-        out[det > errbound] = 1
-        out[-det > errbound] = -1
-    safe = _safe_rows(acx, acy, bcx, bcy)
-    decided = safe & ((det > errbound) | (-det > errbound) | (errbound == 0.0))
-    for i in np.flatnonzero(~decided):
-        out[i] = orient2d_exact(pa[i], pb[i], pc[i])
-    return out
+    """:func:`orient2d` over rows of ``(k, 2)`` arrays; int8 signs."""
+    return _rows(_ORIENT2D, (pa, pb, pc))
 
 
 def incircle_many(pa, pb, pc, pd) -> np.ndarray:
-    """Vectorized :func:`incircle` over rows of ``(k, 2)`` arrays; returns an int8 array of signs."""
-    pa, pb, pc, pd = _as_points(pa), _as_points(pb), _as_points(pc), _as_points(pd)
-    adx, ady = pa[:, 0] - pd[:, 0], pa[:, 1] - pd[:, 1]
-    bdx, bdy = pb[:, 0] - pd[:, 0], pb[:, 1] - pd[:, 1]
-    cdx, cdy = pc[:, 0] - pd[:, 0], pc[:, 1] - pd[:, 1]
-    with np.errstate(all="ignore"):
-        bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
-        cdxady, adxcdy = cdx * ady, adx * cdy
-        adxbdy, bdxady = adx * bdy, bdx * ady
-        alift = adx * adx + ady * ady
-        blift = bdx * bdx + bdy * bdy
-        clift = cdx * cdx + cdy * cdy
-        det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
-        permanent = (
-            (np.abs(bdxcdy) + np.abs(cdxbdy)) * alift
-            + (np.abs(cdxady) + np.abs(adxcdy)) * blift
-            + (np.abs(adxbdy) + np.abs(bdxady)) * clift
-        )
-        errbound = ICC_ERRBOUND * permanent
-        out = np.zeros(len(pa), dtype=np.int8)
-        out[det > errbound] = 1
-        out[-det > errbound] = -1
-    safe = _safe_rows(adx, ady, bdx, bdy, cdx, cdy)
-    decided = safe & ((det > errbound) | (-det > errbound) | (errbound == 0.0))
-    for i in np.flatnonzero(~decided):
-        out[i] = incircle_exact(pa[i], pb[i], pc[i], pd[i])
-    return out
+    """:func:`incircle` over rows of ``(k, 2)`` arrays; int8 signs."""
+    return _rows(_INCIRCLE, (pa, pb, pc, pd))
+
+
+def orient3d_np(a, b, c, d) -> np.ndarray:
+    """:func:`orient3d` over rows of ``(m, 3)`` arrays; int8 signs."""
+    return _rows(_ORIENT3D, (a, b, c, d))
+
+
+def insphere_np(a, b, c, d, e) -> np.ndarray:
+    """:func:`insphere` over rows of ``(m, 3)`` arrays; int8 signs."""
+    return _rows(_INSPHERE, (a, b, c, d, e))
+
+
+# ----------------------------------------------------------------------------------------------
+# On vertex indices, for the triangulation's hot loops
+# ----------------------------------------------------------------------------------------------
+
+
+class _IntegerCoordinates:
+    """Exact integer coordinates of a whole point set, computed at the first exact fallback."""
+
+    def __init__(self, coords, dim: int):
+        self.coords, self.dim, self.ints = coords, dim, None
+
+    def sign(self, pred: _Predicate, ids) -> int:
+        if self.ints is None:
+            flat = exact_integer_coordinates([x for axis in self.coords for x in axis])
+            n = len(self.coords[0])
+            self.ints = list(zip(*(flat[k * n : (k + 1) * n] for k in range(self.dim))))
+        return _integer_sign(pred, [self.ints[i] for i in ids])
+
+
+def indexed_predicates_2d(X: list, Y: list):
+    """Filtered ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on indices into the coordinate lists.
+
+    The whole point set is range-checked once (:func:`coordinates_safe`); if it fails, every call is
+    exact. ``orient`` inlines :func:`orient2d`'s terms because a function call per predicate would
+    dominate the triangulation's loops.
+    """
+    filter_ok = coordinates_safe(np.stack([np.asarray(X), np.asarray(Y)], axis=1))
+    ccw_bound = CCW_ERRBOUND if filter_ok else float("inf")
+    icc_bound = ICC_ERRBOUND if filter_ok else float("inf")
+    exact = _IntegerCoordinates((X, Y), 2).sign
+    P = list(zip(X, Y))
+
+    def orient(a: int, b: int, c: int) -> int:
+        cx, cy = X[c], Y[c]
+        left = (X[a] - cx) * (Y[b] - cy)
+        right = (Y[a] - cy) * (X[b] - cx)
+        det = left - right
+        eb = ccw_bound * (abs(left) + abs(right))  # NaN in exact-only mode: no shortcut fires
+        if det > eb:
+            return 1
+        if -det > eb:
+            return -1
+        if eb == 0.0:
+            return 0
+        return exact(_ORIENT2D, (a, b, c))
+
+    def incircle(a: int, b: int, c: int, d: int) -> int:
+        det, permanent, _ = _incircle_terms(P[a], P[b], P[c], P[d])
+        s = _decided(det, icc_bound * permanent)
+        return exact(_INCIRCLE, (a, b, c, d)) if s is None else s
+
+    return orient, incircle
+
+
+def indexed_predicates_3d(P: list):
+    """``orient3d`` and ``insphere`` on indices into ``P`` (a list of (x, y, z) float tuples), the whole
+    point set range-checked once (:func:`coordinates_safe`)."""
+    checked = coordinates_safe(np.asarray(P, dtype=np.float64).reshape(-1, 3))
+    exact = _IntegerCoordinates(tuple(zip(*P)) if P else ((), (), ()), 3).sign
+
+    def orient3d(a: int, b: int, c: int, d: int) -> int:
+        if checked:
+            det, permanent, _ = _orient3d_terms(P[a], P[b], P[c], P[d])
+            s = _decided(det, O3D_ERRBOUND * permanent)
+            if s is not None:
+                return s
+        return exact(_ORIENT3D, (a, b, c, d))
+
+    def insphere(a: int, b: int, c: int, d: int, e: int) -> int:
+        if checked:
+            det, permanent, _ = _insphere_terms(P[a], P[b], P[c], P[d], P[e])
+            s = _decided(det, ISP_ERRBOUND * permanent)
+            if s is not None:
+                return -s
+        return exact(_INSPHERE, (a, b, c, d, e))
+
+    return orient3d, insphere

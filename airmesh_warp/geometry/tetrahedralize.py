@@ -5,7 +5,7 @@ Conventions
 * ``tets`` are ``(t, 4)`` int32 vertex ids into ``points`` ``(n, 3)`` float64.
 * A tet ``(p1, p2, p3, p4)`` is *positive* when ``det[p2-p1, p3-p1, p4-p1] > 0`` (the air
   constraint ``air_tet_c`` of ``kernels/geometry.py``), decided exactly by
-  :func:`airmesh_warp.geometry.predicates3d.orient3d`.
+  :func:`airmesh_warp.geometry.predicates.orient3d`.
 * The outward faces of a positive tet ``(a, b, c, d)`` are ``(b, c, d), (a, d, c), (a, b, d), (a, c, b)``
   (face ``i`` is opposite vertex ``i``), see :func:`tet_faces`.
 * A mesh *conforms* to a set of object (cloth/collider) triangles when each of them is a face of
@@ -19,7 +19,7 @@ from collections import defaultdict
 import numpy as np
 
 from ..errors import InputError
-from .predicates3d import insphere, orient3d, orient3d_np
+from .predicates import indexed_predicates_3d, orient3d_np
 
 __all__ = [
     "orient_tets",
@@ -285,7 +285,8 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
     k = 4096.0 * size
     sup = center + k * np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
     P = [tuple(r) for r in p.tolist()] + [tuple(r) for r in sup.tolist()]
-    s0 = orient3d(P[n], P[n + 1], P[n + 2], P[n + 3])
+    orient3d, insphere = indexed_predicates_3d(P)
+    s0 = orient3d(n, n + 1, n + 2, n + 3)
     first = [n, n + 1, n + 2, n + 3] if s0 > 0 else [n, n + 1, n + 3, n + 2]
     T = [first]  # tet vertices
     N = [[-1, -1, -1, -1]]  # neighbour opposite vertex i
@@ -297,7 +298,7 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
     walk_steps = 0
     cavity_total = 0
     for stamp, vid in enumerate(_morton_order(p).tolist(), start=1):
-        q = P[vid]
+        q = vid
         # --- locate: visibility walk with exact orient3d
         t = last
         rot = 0
@@ -308,13 +309,13 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
                 i = (j + rot) & 3
                 a, b, c, d = tv
                 if i == 0:
-                    s = orient3d(q, P[b], P[c], P[d])
+                    s = orient3d(q, b, c, d)
                 elif i == 1:
-                    s = orient3d(P[a], q, P[c], P[d])
+                    s = orient3d(a, q, c, d)
                 elif i == 2:
-                    s = orient3d(P[a], P[b], q, P[d])
+                    s = orient3d(a, b, q, d)
                 else:
-                    s = orient3d(P[a], P[b], P[c], q)
+                    s = orient3d(a, b, c, q)
                 if s < 0:
                     t = N[t][i]
                     moved = True
@@ -342,7 +343,7 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
                     continue
                 if seen[nb] != stamp:
                     a, b, cc, d = T[nb]
-                    if insphere(P[a], P[b], P[cc], P[d], q) > 0:
+                    if insphere(a, b, cc, d, q) > 0:
                         mark[nb] = stamp
                         cavity.append(nb)
                         stack.append(nb)
@@ -434,7 +435,7 @@ class _FlipMesh:
     """Mutable tet mesh with face and vertex incidence, for local flips."""
 
     def __init__(self, points: np.ndarray, tets: np.ndarray, protected: set):
-        self.P = [tuple(r) for r in points.tolist()]
+        self.orient, _ = indexed_predicates_3d([tuple(r) for r in points.tolist()])
         self.T: list = []
         self.alive: list = []
         self.face = defaultdict(set)  # sorted face -> tets
@@ -474,9 +475,6 @@ class _FlipMesh:
     def has_edge(self, u, v) -> bool:
         return bool(self.edge_tets(u, v))
 
-    def orient(self, a, b, c, d) -> int:
-        P = self.P
-        return orient3d(P[a], P[b], P[c], P[d])
 
     def replace(self, old: list, new_sets: list) -> bool:
         """Replaces tets ``old`` by tets with vertex sets ``new_sets`` if that is a valid flip.

@@ -28,16 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .predicates import (
-    CCW_ERRBOUND,
-    ICC_ERRBOUND,
-    SAFE_MAX,
-    SAFE_MIN,
-    exact_integer_coordinates,
-    incircle_int,
-    orient2d_int,
-    orient2d_many,
-)
+from .predicates import indexed_predicates_2d, orient2d_many
 
 __all__ = ["TriangulationError", "AirTriangulation", "triangulate_air", "hilbert_order"]
 
@@ -242,84 +233,14 @@ class _Mesh:
         sup = [(x0 - 4 * m, y0 - 4 * m), (x0 + 12 * m, y0 - 4 * m), (x0 - 4 * m, y0 + 12 * m)]
         self.X = pts[:, 0].tolist() + [p[0] for p in sup]
         self.Y = pts[:, 1].tolist() + [p[1] for p in sup]
-        self._ix = None  # exact integer coordinates, built on the first exact fallback
-        self._iy = None
-        self.filter_ok = self._filter_is_safe()
         self.V = [n, n + 1, n + 2]
         self.TW = [-1, -1, -1]
         self.C: list[int] = []  # constrained segment index per half-edge, -1 if none
         self.vedge: list[int] = []  # one outgoing half-edge per vertex
 
-    def _filter_is_safe(self) -> bool:
-        """Whether every non-zero coordinate difference lies in the filter's safe range."""
-        for coords in (self.X, self.Y):
-            u = np.unique(np.asarray(coords))
-            if len(u) > 1 and (float(np.min(np.diff(u))) < 2.0 * SAFE_MIN or float(u[-1] - u[0]) > 0.5 * SAFE_MAX):
-                return False
-        return True
-
-    # -- exact predicates -------------------------------------------------------------------
-
-    def _ints(self):
-        if self._ix is None:
-            k = exact_integer_coordinates(self.X + self.Y)
-            self._ix, self._iy = k[: len(self.X)], k[len(self.X) :]
-        return self._ix, self._iy
-
-    def orient_exact(self, a: int, b: int, c: int) -> int:
-        ix, iy = self._ints()
-        return orient2d_int(ix[a], iy[a], ix[b], iy[b], ix[c], iy[c])
-
-    def incircle_exact(self, a: int, b: int, c: int, d: int) -> int:
-        ix, iy = self._ints()
-        return incircle_int(ix[a], iy[a], ix[b], iy[b], ix[c], iy[c], ix[d], iy[d])
-
     def make_predicates(self):
-        """Returns filtered ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` closures on indices.
-
-        They are closures over local lists because attribute look-ups dominate in the hot loops.
-        """
-        X, Y = self.X, self.Y
-        ccw_bound = CCW_ERRBOUND if self.filter_ok else float("inf")
-        icc_bound = ICC_ERRBOUND if self.filter_ok else float("inf")
-        orient_exact, incircle_exact = self.orient_exact, self.incircle_exact
-
-        def orient(a: int, b: int, c: int) -> int:
-            cx, cy = X[c], Y[c]
-            left = (X[a] - cx) * (Y[b] - cy)
-            right = (Y[a] - cy) * (X[b] - cx)
-            det = left - right
-            eb = ccw_bound * (abs(left) + abs(right))  # NaN in exact-only mode: no shortcut fires
-            if det > eb:
-                return 1
-            if -det > eb:
-                return -1
-            if eb == 0.0:
-                return 0
-            return orient_exact(a, b, c)
-
-        def incircle(a: int, b: int, c: int, d: int) -> int:
-            dx, dy = X[d], Y[d]
-            adx, ady = X[a] - dx, Y[a] - dy
-            bdx, bdy = X[b] - dx, Y[b] - dy
-            cdx, cdy = X[c] - dx, Y[c] - dy
-            bc1, bc2 = bdx * cdy, cdx * bdy
-            ca1, ca2 = cdx * ady, adx * cdy
-            ab1, ab2 = adx * bdy, bdx * ady
-            al = adx * adx + ady * ady
-            bl = bdx * bdx + bdy * bdy
-            cl = cdx * cdx + cdy * cdy
-            det = al * (bc1 - bc2) + bl * (ca1 - ca2) + cl * (ab1 - ab2)
-            eb = icc_bound * ((abs(bc1) + abs(bc2)) * al + (abs(ca1) + abs(ca2)) * bl + (abs(ab1) + abs(ab2)) * cl)
-            if det > eb:
-                return 1
-            if -det > eb:
-                return -1
-            if eb == 0.0:
-                return 0
-            return incircle_exact(a, b, c, d)
-
-        return orient, incircle
+        """Filtered exact ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on vertex indices."""
+        return indexed_predicates_2d(self.X, self.Y)
 
     # -- point insertion ----------------------------------------------------------------------
 
