@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SimulationError
+from .geometry.measures import air_values, signed_double_areas
 
 
 # -- the scene's scale ----------------------------------------------------------------------------
@@ -78,28 +79,11 @@ def relative_edge_errors(x: np.ndarray, pairs: np.ndarray, rest: np.ndarray) -> 
     return np.abs(length - rest) / rest
 
 
-def signed_double_areas(x: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """C = (p2 - p1) x (p3 - p1) per triangle: twice the signed area (the 2D air constraint's value)."""
-    a, b, c = x[tris[:, 0]], x[tris[:, 1]], x[tris[:, 2]]
-    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-
-
 def relative_area_errors(x: np.ndarray, tris: np.ndarray, rest_area: np.ndarray) -> np.ndarray:
     """|A - A_rest| / A_rest per object triangle (rest_area: the signed area at rest)."""
     if len(tris) == 0:
         return np.zeros(0)
     return np.abs(0.5 * signed_double_areas(x, tris) - rest_area) / np.abs(rest_area)
-
-
-def signed_six_volumes(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """C = det[p2 - p1, p3 - p1, p4 - p1] per tetrahedron: six times the signed volume (the 3D air constraint)."""
-    a = x[tets[:, 0]]
-    return np.einsum("ij,ij->i", np.cross(x[tets[:, 1]] - a, x[tets[:, 2]] - a), x[tets[:, 3]] - a)
-
-
-def air_values(x: np.ndarray, elements: np.ndarray) -> np.ndarray:
-    """The air constraint's C per element: triangles (k, 3) or tetrahedra (k, 4)."""
-    return signed_six_volumes(x, elements) if elements.shape[1] == 4 else signed_double_areas(x, elements)
 
 
 def air_violations(x: np.ndarray, elements: np.ndarray, rest_c: np.ndarray, c_min: np.ndarray) -> np.ndarray:

@@ -13,8 +13,8 @@ import numpy as np
 import warp as wp
 
 from .builder import LayerCheck, SceneBuilder
-from .error_metrics import signed_six_volumes
 from .errors import InputError
+from .geometry.measures import signed_six_volumes
 from .geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
 
 

@@ -3,8 +3,8 @@
     airmesh bench --list
     airmesh bench SUITE [--device D] [--out DIR] [--plot] [--quick]
 
-Suites live in the modules of ``SUITE_MODULES``; each has ``SUITES: dict[str, Suite]``. A module that is
-not installed is skipped. Every result file carries the device, Warp version, git commit, date and the
+Suites live in bench_suites.py and hard_cases.py, each with ``SUITES: dict[str, Suite]`` (suite.py). Every
+result file carries the device, Warp version, git commit, date and the
 suite's settings, so that a number can be traced to what produced it. Benchmarks never assert timings.
 """
 
@@ -12,63 +12,28 @@ from __future__ import annotations
 
 import csv
 import datetime
-import importlib
 import json
 import math
 import os
 import platform
 import subprocess
 import sys
-from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
+import warp as wp
+
+from .. import __version__
 from ..errors import InputError
+from . import bench_suites, hard_cases
+from .common import resolve_device, write_atomic
+from .suite import Suite
 
-SUITE_MODULES = ("airmesh_warp.tools.bench_suites", "airmesh_warp.tools.hard_cases")
 DEFAULT_OUT = os.path.join("benchmarks", "results")
 
 
-@dataclass
-class Suite:
-    """One benchmark.
-
-    Args:
-        name: what ``airmesh bench NAME`` calls it.
-        description: one line for ``--list``.
-        run: ``run(device, quick) -> rows``; ``device`` is a Warp device name ("cpu", "cuda:0"), ``quick`` asks
-            for a shorter version; each row is a flat dict of numbers, strings, bools or None.
-        columns: the columns of the printed table (default: every key of the rows).
-        settings: ``settings(quick) -> dict``: everything the suite fixed (scenes, frames, grids), for the files.
-        report: ``report(rows) -> lines`` printed after the table (conclusions, such as suggested defaults).
-        plot: ``plot(rows, out_dir) -> paths`` of the PNG charts it wrote (matplotlib is imported by the caller).
-    """
-
-    name: str
-    description: str
-    run: Callable[[str, bool], list[dict]]
-    columns: tuple[str, ...] = ()
-    settings: Callable[[bool], dict] | None = None
-    report: Callable[[list[dict]], list[str]] | None = None
-    plot: Callable[[list[dict], str], list[str]] | None = None
-
-
 def load_suites() -> dict[str, Suite]:
-    """Every suite of every installed module of SUITE_MODULES, by name (the first module wins a clash)."""
-    suites: dict[str, Suite] = {}
-    for module_name in SUITE_MODULES:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name == module_name:  # not written (yet)
-                continue
-            print(f"warning: skipping the suites of {module_name}: {exc}", file=sys.stderr)
-            continue
-        except Exception as exc:  # a broken suite module must not take the others down with it
-            print(f"warning: skipping the suites of {module_name}: {type(exc).__name__}: {exc}", file=sys.stderr)
-            continue
-        for name, suite in getattr(module, "SUITES", {}).items():
-            suites.setdefault(name, suite)
-    return suites
+    """Every suite, by name."""
+    return {**bench_suites.SUITES, **hard_cases.SUITES}
 
 
 # -- what produced the numbers --------------------------------------------------------------------
@@ -103,8 +68,6 @@ def _cpu_name() -> str:
 
 def device_info(device) -> dict[str, Any]:
     """Names the device: Warp's alias and name, and for the CPU its model and core count."""
-    import warp as wp
-
     d = wp.get_device(device)
     if d.is_cuda:  # the GPU's name, e.g. "NVIDIA H100 80GB HBM3"
         return {"device": d.alias, "device_name": d.name, "cuda_arch": getattr(d, "arch", None)}
@@ -112,10 +75,6 @@ def device_info(device) -> dict[str, Any]:
 
 
 def run_metadata(suite: Suite, device, quick: bool, command: str | None = None) -> dict[str, Any]:
-    import warp as wp
-
-    from .. import __version__
-
     meta = {"suite": suite.name, "description": suite.description}
     meta.update(device_info(device))
     meta.update(
@@ -166,7 +125,7 @@ def write_results(out_dir: str, suite: Suite, meta: dict, rows: list[dict], repo
     doc["report"] = list(report or [])
     doc["columns"] = _columns(rows)
     doc["rows"] = clean_rows
-    _write_atomic(json_path, json.dumps(doc, indent=1, default=str) + "\n")
+    write_atomic(json_path, json.dumps(doc, indent=1, default=str) + "\n")
     cols = list(CSV_META_KEYS) + [c for c in _columns(rows) if c not in CSV_META_KEYS]
     tmp = csv_path + ".tmp"
     with open(tmp, "w", newline="") as f:
@@ -179,14 +138,6 @@ def write_results(out_dir: str, suite: Suite, meta: dict, rows: list[dict], repo
     os.chmod(tmp, 0o644)
     os.replace(tmp, csv_path)
     return json_path, csv_path
-
-
-def _write_atomic(path: str, text: str) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def _fmt(v) -> str:
@@ -249,9 +200,7 @@ def cmd_bench(args) -> int:
             import matplotlib  # noqa: F401
         except ImportError:
             raise InputError("--plot needs matplotlib, which is not installed (pip install matplotlib)") from None
-    from .cli import _resolve_device
-
-    device = _resolve_device(args.device)
+    device = resolve_device(args.device)
     command = f"airmesh bench {suite.name} --device {device.alias}" + (" --quick" if args.quick else "")
     meta = run_metadata(suite, device, args.quick, command)
     print(f"suite {suite.name} on {meta['device']} ({meta['device_name']}), warp {meta['warp_version']}, commit {meta['git_commit']}", file=sys.stderr)

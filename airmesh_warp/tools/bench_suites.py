@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .bench import Suite
 from ..builder import SceneBuilder
 from ..error_metrics import RunRecord, compare, measure_run
 from ..params import Param
 from ..scene import SceneDef
 from ..simulation import Simulation
+from .suite import Suite
 
 SCENES_2D = ("stack_compress_2d", "pile_2d", "box_rotate_2d", "mixer_2d")
 # The reference: one constraint at a time in id order, many substeps and iterations. Always on the CPU: the

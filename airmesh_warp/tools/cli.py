@@ -3,16 +3,26 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import os
+import signal
 import sys
 import time
 
+from .. import __version__
 from ..errors import InputError
+from ..params import parse_set_options
+from ..quiet import init_warp_quietly
+from ..runner import record_run
+from ..scenes_api import list_scenes, load_scene
+from ..simulation import Simulation
+from ..usd_writer import check_writable
+from . import bench, sweep
+from .common import Progress, resolve_device
+from .preview import Filmstrip
 
 
-_COMMAND_MODULES: tuple[str, ...] = ("bench", "sweep")
+_COMMAND_MODULES = (bench, sweep)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,8 +32,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .. import __version__
-
     p = _Parser(prog="airmesh", description="Air meshes for robust collision handling, in NVIDIA Warp.")
     p.add_argument("--version", action="version", version=f"airmesh {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -46,14 +54,12 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(handler=lambda args: _cmd_scenes(args.name))
     r.set_defaults(handler=_cmd_run)
     # Further commands live in their own modules, each with add_parser(subparsers) that sets its handler.
-    for name in _COMMAND_MODULES:
-        importlib.import_module(f"airmesh_warp.tools.{name}").add_parser(sub)
+    for module in _COMMAND_MODULES:
+        module.add_parser(sub)
     return p
 
 
 def _cmd_scenes(name: str | None) -> int:
-    from ..scenes_api import load_scene, list_scenes
-
     if name is None:
         for scene in list_scenes():
             print(f"{scene.name}\t{scene.dimension}d\t{scene.summary}")
@@ -63,36 +69,6 @@ def _cmd_scenes(name: str | None) -> int:
     for p in scene.parameters().values():
         print(f"  {p.name}\t{p.default}\t{p.unit or '-'}\t{p.meaning}")
     return 0
-
-
-class _Progress:
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled, self.t0 = total, enabled and sys.stderr.isatty(), time.perf_counter()
-
-    def update(self, frame: int) -> None:
-        if not self.enabled or self.total == 0:
-            return
-        done = frame / self.total
-        bar = "#" * int(30 * done)
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / done - elapsed if done > 0 else 0.0
-        sys.stderr.write(f"\r[{bar:<30}] {frame}/{self.total} frames, {eta:5.1f} s left ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
-def _resolve_device(name: str | None):
-    import warp as wp
-
-    if name is None:
-        return wp.get_device()
-    try:
-        return wp.get_device(name)
-    except Exception:
-        raise InputError(f"--device '{name}' is not available here (devices: {', '.join(str(d) for d in wp.get_devices())})") from None
 
 
 class _Interrupt:
@@ -107,8 +83,6 @@ class _Interrupt:
         self._old_hook = None
 
     def __enter__(self):
-        import signal
-
         def handler(signum, frame):
             first = not self.hit
             self.hit = True
@@ -129,8 +103,6 @@ class _Interrupt:
         return self
 
     def __exit__(self, *exc):
-        import signal
-
         if self._old_handler is not None:
             signal.signal(signal.SIGINT, self._old_handler)
         sys.unraisablehook = self._old_hook
@@ -146,12 +118,6 @@ def _cmd_run(args) -> int:
 
 
 def _run(args, interrupt) -> int:
-    from ..params import parse_set_options
-    from ..runner import record_run
-    from ..scenes_api import load_scene
-    from ..simulation import Simulation
-    from ..usd_writer import check_writable
-
     scene = load_scene(args.scene)
     overrides = parse_set_options(args.set)
     for key in ("frames", "fps", "substeps", "iterations", "solver"):
@@ -162,14 +128,12 @@ def _run(args, interrupt) -> int:
     check_writable(out)  # before the (possibly long) build, so that a bad path fails at once
     preview = None
     if args.preview:
-        from .preview import Filmstrip
-
         preview = Filmstrip(args.preview, values["frames"])
-    device = _resolve_device(args.device)
+    device = resolve_device(args.device)
 
     t0 = time.perf_counter()
     sim = Simulation(scene, values, device=device)
-    progress = _Progress(values["frames"], not args.quiet)
+    progress = Progress(values["frames"], "frames", not args.quiet)
 
     def on_frame(s: Simulation, m) -> None:
         if preview is not None:
@@ -194,8 +158,6 @@ def _run(args, interrupt) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from ..quiet import init_warp_quietly
-
     try:
         init_warp_quietly()  # no banner on stdout, no "no CUDA driver" warning on stderr: bad input gets one line
         return args.handler(args)

@@ -11,149 +11,32 @@ docs/LIMITS.md.
 
 from __future__ import annotations
 
-
+import sys
 import time
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 import warp as wp
 
-from ..errors import InputError, SimulationError
-from ..scene import SceneDef
+from ..builder import SceneBuilder
+from ..errors import InputError
 from ..simulation import Simulation
-
-COLUMNS = ("case", "device", "frames", "max_inverted", "intersections", "max_speed", "energy_drift", "finite", "ms_per_frame")
-
-try:  # the bench module (another helper's) may define Suite; keep one definition when it does
-    from .bench import Suite  # type: ignore  # noqa: F401
-except Exception:  # noqa: BLE001 - bench.py absent or importing us back
-
-    @dataclass
-    class Suite:
-        """A named group of bench cases: ``run(device, quick) -> list[dict]`` (one row per case)."""
-
-        name: str
-        description: str
-        run: Callable[[str, bool], list[dict]]
-
-
-def _scene(name: str) -> SceneDef:
-    from ..scenes import BUILTIN
-    from ..scenes.hard_2d import SCENES
-    from ..scenes.hard_3d import SCENES as SCENES_3D
-
-    return BUILTIN[name] if name in BUILTIN else SCENES[name] if name in SCENES else SCENES_3D[name]
-
-
-# -- running and measuring ---------------------------------------------------------------------------
-
-
-class Tracker:
-    """Per-frame measurements of a run beyond FrameMetrics: speed, energy, finiteness.
-
-    Energy is kinetic plus gravitational, E = sum_i m_i (|v_i|^2 / 2 - g y_i), over dynamic particles;
-    ``energy_drift`` is (E_end - E_0) relative to the largest |E| seen (negative: dissipated).
-    """
-
-    def __init__(self, sim: Simulation):
-        w = sim.model.inv_mass_np
-        self.dynamic = w > 0.0
-        self.mass = np.where(self.dynamic, 1.0 / np.where(self.dynamic, w, 1.0), 0.0)
-        self.gravity = float(sim.values["gravity"])
-        self.energy: list[float] = []
-        self.speed: list[float] = []
-        self.record(sim)
-
-    def record(self, sim: Simulation) -> None:
-        x = sim.positions().astype(np.float64)
-        v = sim.state.v.numpy().astype(np.float64)
-        speed2 = np.sum(v * v, axis=1)
-        self.speed.append(float(np.sqrt(speed2[self.dynamic].max())) if self.dynamic.any() else 0.0)
-        self.energy.append(float(np.sum(self.mass * (0.5 * speed2 - self.gravity * x[:, 1]))))
-
-    @property
-    def energy_drift(self) -> float:
-        e = np.array(self.energy)
-        scale = max(float(np.max(np.abs(e - e[0]))), abs(e[0]), 1e-30)
-        return float((e[-1] - e[0]) / scale)
-
-
-def simulate(
-    scene: str | SceneDef,
-    overrides: dict[str, Any],
-    device,
-    frames: int,
-    case: str,
-    setup: Callable[[Simulation], None] | None = None,
-    on_frame: Callable[[Simulation], None] | None = None,
-) -> tuple[Simulation | None, dict, Tracker | None]:
-    """Runs a scene for ``frames`` frames and returns (simulation, row, tracker).
-
-    ``setup(sim)`` runs once before the first frame, ``on_frame(sim)`` after each. A SimulationError
-    stops the run: the row says ``finite = False`` and names the error; an InputError is re-raised.
-    """
-    scene_def = _scene(scene) if isinstance(scene, str) else scene
-    values = scene_def.resolve({"frames": frames, **overrides})
-    sim = Simulation(scene_def, values, device=device)
-    if setup is not None:
-        setup(sim)
-    tracker = Tracker(sim)
-    error = None
-    try:
-        for _ in range(frames):
-            sim.step_frame()
-            tracker.record(sim)
-            if on_frame is not None:
-                on_frame(sim)
-    except SimulationError as exc:
-        error = str(exc)
-    h = sim.history[1:] or sim.history
-    row = {
-        "case": case,
-        "device": str(sim.device),
-        "frames": len(sim.history) - 1,
-        "max_inverted": max(m.inverted for m in sim.history),
-        "intersections": sum(max(m.intersections, 0) for m in sim.history),
-        "max_speed": max(tracker.speed),
-        "energy_drift": tracker.energy_drift,
-        "finite": error is None,
-        "ms_per_frame": float(np.mean([m.step_ms for m in h])),
-        "final_inverted": sim.history[-1].inverted,
-        "final_intersections": sim.history[-1].intersections,
-        # 3D: vertices out of layer order, summed over frames (0 in 2D)
-        "order_violations": sum(max(m.order_violations, 0) for m in sim.history),
-        # adaptive_substeps: substeps per frame (mean), frames redone, frames still inverted at max_substeps
-        "substeps_mean": float(np.mean([m.substeps for m in h])),
-        "retries": sum(m.retries for m in sim.history),
-        "unresolved": sum(m.unresolved for m in sim.history),
-    }
-    if error:
-        row["error"] = error
-    return sim, row, tracker
-
-
-def _frames_of(sim: Simulation, key: str) -> np.ndarray:
-    return np.array([getattr(m, key) for m in sim.history])
-
-
-def longest_run(flags) -> int:
-    """Length of the longest run of consecutive true values."""
-    best = cur = 0
-    for f in flags:
-        cur = cur + 1 if f else 0
-        best = max(best, cur)
-    return best
-
-
-def _finish(row: dict, ok: bool, detail: str) -> dict:
-    row["ok"] = bool(ok and row["finite"])
-    row["detail"] = detail
-    return row
-
-
-def _object(sim: Simulation, name: str):
-    return next(o for o in sim.model.objects if o.name == name)
+from .hard_cases3d import case_3d_entangled, case_3d_fast_impact, case_3d_many_layers, case_3d_total_compression
+from .hard_runs import (  # noqa: F401  (COLUMNS, format_rows, scene_of, simulate: the catalogue's public names)
+    COLUMNS,
+    finish,
+    frames_of,
+    object_named,
+    scene_named,
+    drag_through,
+    format_rows,
+    longest_run,
+    release,
+    scene_of,
+    settings_applied,
+    simulate,
+)
+from .suite import Suite
 
 
 # -- the cases ---------------------------------------------------------------------------------------
@@ -172,7 +55,7 @@ def case_total_compression(device, size="quick") -> list[dict]:
     hold = 1000 if size == "full" else 40
     fps = 60.0
     o = {"compress_ratio": 1e-4, "min_area_fraction": 1e-5, "hold_time": hold / fps, "layers": 6}
-    scene = _scene("squeeze_2d")
+    scene = scene_named("squeeze_2d")
     values = scene.resolve(o)
     # wait + press + hold + release + settle, in frames
     rest_gaps = (values["layers"] + 1) * values["gap"]
@@ -206,7 +89,7 @@ def case_total_compression(device, size="quick") -> list[dict]:
     row["min_gap_ratio"] = ratio
     reached = ratio <= o["compress_ratio"] * 1.0001
     ok = reached and row["intersections"] == 0 and not any(order_bad) and recovered and row["final_inverted"] == 0
-    return [_finish(row, ok, f"min gaps {ratio:.4e} of rest (target {o['compress_ratio']:g}, stalled "
+    return [finish(row, ok, f"min gaps {ratio:.4e} of rest (target {o['compress_ratio']:g}, stalled "
                              f"{getattr(piston, 'stalled', False)}), phase {piston.phase}, order flips {sum(order_bad)}, "
                              f"shape error at the end {err / values['gap']:.3f} gap (within 5 % from frame "
                              f"{recovered_at[0] if recovered_at else 'never'})")]
@@ -225,7 +108,7 @@ def _shot(device, speed, overrides, frames, case):
         if sim.values["target"]:
             # Squares of side s whose centres are less than s apart in height cannot pass each other
             # without overlapping: an order flip between two frames at such heights is a tunnel.
-            b, t = x[_object(sim, "bullet").indices].mean(axis=0), x[_object(sim, "target").indices].mean(axis=0)
+            b, t = x[object_named(sim, "bullet").indices].mean(axis=0), x[object_named(sim, "target").indices].mean(axis=0)
             close = abs(b[1] - t[1]) < sim.values["size"]
             ahead = bool(b[0] > t[0])
             if close and seen.get("close") and ahead != seen.get("ahead", False):
@@ -234,9 +117,9 @@ def _shot(device, speed, overrides, frames, case):
 
     sim, row, _ = simulate("shot_2d", overrides, device, frames, case, None, on_frame)
     ok = not seen["passed"] and not seen["outside"] and row["intersections"] == 0
-    persist = longest_run(_frames_of(sim, "inverted") > 0)
+    persist = longest_run(frames_of(sim, "inverted") > 0)
     row["inverted_run"] = persist
-    return _finish(row, ok, f"speed {speed:g} m/s, passed through {seen['passed']}, left the container {seen['outside']}, "
+    return finish(row, ok, f"speed {speed:g} m/s, passed through {seen['passed']}, left the container {seen['outside']}, "
                             f"inverted frames in a row {persist}, final inverted {row['final_inverted']}")
 
 
@@ -256,7 +139,7 @@ def case_fast_impact(device, size="quick") -> list[dict]:
         sim, row, _ = simulate("pile_2d", {"drop_speed": speed, "bodies": bodies}, device, 30 if size == "quick" else 120, f"impact_pile_{speed:g}")
         x = sim.positions()
         inside = bool(np.all((x[:, 1] >= 0.0) & (x[:, 0] >= 0.0) & (x[:, 0] <= sim.values["width"])))
-        rows.append(_finish(row, inside and row["intersections"] == 0,
+        rows.append(finish(row, inside and row["intersections"] == 0,
                             f"drop {speed} m/s, {bodies} bodies, all inside {inside}, final inverted {row['final_inverted']}"))
     return rows
 
@@ -274,11 +157,11 @@ def case_large_steps(device, size="quick") -> list[dict]:
     for passes in (0, 4):
         o = {"bodies": bodies, "fps": 30.0, "substeps": 1, "iterations": 1, "air_passes": passes}
         sim, row, _ = simulate("pile_2d", o, device, frames, f"large_steps_passes_{passes}")
-        persist = longest_run(_frames_of(sim, "inverted") > 0)
+        persist = longest_run(frames_of(sim, "inverted") > 0)
         row["inverted_run"] = persist
         ok = persist <= 5 and row["final_inverted"] == 0
-        rows.append(_finish(row, ok, f"air_passes {passes}: longest run of frames with inversions {persist}, "
-                                     f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}"))
+        rows.append(finish(row, ok, f"air_passes {passes}: longest run of frames with inversions {persist}, "
+                                     f"frames with intersections {int(np.sum(frames_of(sim, 'intersections') > 0))}"))
     return rows
 
 
@@ -294,11 +177,11 @@ def case_mass_ratio(device, size="quick") -> list[dict]:
         o = {"heavy_on_top": heavy_on_top, "boxes": boxes, "ratio": 1000.0}
         sim, row, tr = simulate("mass_stack_2d", o, device, frames, f"mass_ratio_1000_{'heavy_top' if heavy_on_top else 'light_top'}")
         x = sim.positions()
-        cy = [x[_object(sim, f"box_{k}").indices, 1].mean() for k in range(boxes)]
+        cy = [x[object_named(sim, f"box_{k}").indices, 1].mean() for k in range(boxes)]
         ordered = bool(np.all(np.diff(cy) > 0))
         # The column may topple in its 3-box-wide container, so the order by height is reported, not required.
         ok = row["intersections"] == 0 and row["final_inverted"] == 0 and tr.speed[-1] < 0.05
-        rows.append(_finish(row, ok, f"order kept {ordered}, end speed {tr.speed[-1]:.3g} m/s, "
+        rows.append(finish(row, ok, f"order kept {ordered}, end speed {tr.speed[-1]:.3g} m/s, "
                                      f"distance error {sim.history[-1].max_distance_error:.2e}"))
     return rows
 
@@ -328,7 +211,7 @@ def case_many_layers(device, size="quick") -> list[dict]:
     sim, row, _ = simulate("layers_2d", {"layers": layers}, device, frames, f"many_layers_{layers}")
     ordered = bool(np.all(np.diff(strip_heights_at(sim, 0.5 * sim.values["width"])) > 0))
     ok = ordered and row["intersections"] == 0
-    return [_finish(row, ok, f"order kept {ordered}, final inverted {row['final_inverted']}")]
+    return [finish(row, ok, f"order kept {ordered}, final inverted {row['final_inverted']}")]
 
 
 def case_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list[dict]:
@@ -347,29 +230,20 @@ def case_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list
         state = {}
 
         def setup(sim, hold=hold):
-            s0 = _object(sim, "strand_0")
+            s0 = object_named(sim, "strand_0")
             n = s0.count
             dragged = s0.start + np.arange(n // 3, n - n // 3)
-            x = sim.positions()
-            sep = sim.values["separation"]
-            x[dragged, 1] += depth * sep
-            sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
             state["dragged"] = dragged
-            state["w"] = sim.model.inv_mass.numpy().copy()
-            if hold > 0:
-                w = state["w"].copy()
-                w[dragged] = 0.0
-                sim.model.inv_mass.assign(wp.array(w, dtype=wp.float32, device="cpu"))
+            state["w"] = drag_through(sim, dragged, depth * sim.values["separation"], hold)
             state["frames_after_release"] = None
             state["inverted_at_start"] = sim.measure(0, 0.0, 0.0).inverted
 
         def on_frame(sim, hold=hold):
-            if sim.frame == hold and hold > 0:
-                sim.model.inv_mass.assign(wp.array(state["w"], dtype=wp.float32, device="cpu"))
+            release(sim, hold, state["w"])
             if sim.frame < hold:
                 return
             x = sim.positions()
-            s0, s1 = _object(sim, "strand_0"), _object(sim, "strand_1")
+            s0, s1 = object_named(sim, "strand_0"), object_named(sim, "strand_1")
             below = bool(np.all(x[s0.indices, 1] < x[s1.indices, 1]))
             m = sim.history[-1]
             good = below and m.inverted == 0 and m.intersections == 0
@@ -380,7 +254,7 @@ def case_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list
 
         sim, row, _ = simulate("strands_2d", {}, device, frames, f"entangled_hold_{hold}", setup, on_frame)
         rec = state["frames_after_release"]
-        rows.append(_finish(row, rec is not None,
+        rows.append(finish(row, rec is not None,
                             f"inverted after the crossing {state['inverted_at_start']}, recovered "
                             f"{'never' if rec is None else f'{rec} frames'} after the release"))
         row["recovery_frames"] = rec
@@ -394,7 +268,7 @@ def case_long_run(device, size="quick") -> list[dict]:
     was when settling ended (no drift, no creeping), and the state stays finite with no inversions.
     """
     substeps_total = 100_000 if size == "full" else 3_000
-    values = _scene("pile_2d").resolve({})
+    values = scene_named("pile_2d").resolve({})
     frames = substeps_total // values["substeps"]
     settle = frames // 5
     bodies = 20 if size == "full" else 6
@@ -415,14 +289,12 @@ def case_long_run(device, size="quick") -> list[dict]:
     drift_half = float(np.abs(mark["x_half"][dyn, :2] - mark["x"][dyn, :2]).max())
     ok = drift < 1e-3 and row["intersections"] == 0 and row["max_inverted"] == 0
     row["substeps"] = frames * values["substeps"]
-    return [_finish(row, ok, f"{frames * values['substeps']} substeps, drift after settling {drift * 1e3:.3f} mm "
+    return [finish(row, ok, f"{frames * values['substeps']} substeps, drift after settling {drift * 1e3:.3f} mm "
                              f"(first half {drift_half * 1e3:.3f} mm), end speed {tr.speed[-1]:.2e} m/s")]
 
 
 def degenerate_scenes() -> dict[str, tuple[Callable[[], Any], str | None]]:
     """Degenerate inputs: name -> (builds a SceneBuilder, expected InputError fragment or None if handled)."""
-    from ..builder import SceneBuilder
-
     def base(name):
         b = SceneBuilder(name)
         b.set_container(0.0, 0.0, 1.0, 1.0, spacing=0.1)
@@ -500,11 +372,6 @@ def degenerate_scenes() -> dict[str, tuple[Callable[[], Any], str | None]]:
     }
 
 
-def scene_of(builder_fn: Callable, solver_defaults: dict | None = None, name: str | None = None) -> SceneDef:
-    """Wraps a function returning a SceneBuilder as a SceneDef without parameters of its own."""
-    return SceneDef(name or builder_fn.__name__, 2, "ad-hoc scene", (), lambda p: builder_fn(), solver_defaults or {})
-
-
 def case_degenerate(device, size="quick") -> list[dict]:
     """Degenerate geometry: refused with a clear InputError, or handled (runs with no intersection and
     no inversion). Must hold: each input gets the expected outcome."""
@@ -516,158 +383,10 @@ def case_degenerate(device, size="quick") -> list[dict]:
             row = {k: None for k in COLUMNS}
             row.update(case=f"degenerate_{name}", device=str(device), frames=0, finite=True)
             ok = expect is not None and expect.lower() in str(exc).lower()
-            rows.append(_finish(row, ok, f"refused: {exc}"))
+            rows.append(finish(row, ok, f"refused: {exc}"))
             continue
         ok = expect is None and row["intersections"] == 0 and row["final_inverted"] == 0
-        rows.append(_finish(row, ok, "handled" if expect is None else f"ran, but '{expect}' refusal was expected"))
-    return rows
-
-
-# -- the 3D cases ------------------------------------------------------------------------------------
-#
-# The independent check in 3D is the exact triangle-triangle test run by Simulation every frame
-# (FrameMetrics.intersections), with the inverted air tets (.inverted) and the vertices out of layer
-# order by the scene's layer checks (.order_violations). Quick sizes are small resolutions (8 or 9
-# vertices a side) so that each case runs in seconds on the CPU.
-
-
-def _frames_clean(sim: Simulation) -> np.ndarray:
-    """Per frame (0 included): no inverted air tet, no intersecting triangle pair, layers in order."""
-    return np.array([m.inverted == 0 and m.intersections == 0 and m.order_violations == 0 for m in sim.history])
-
-
-def case_3d_total_compression(device, size="quick") -> list[dict]:
-    """layers_squeeze_3d: pinned sheets pressed by a plate until the gaps under it total 1e-4 of their
-    rest height (min_area_fraction 1e-5, below it), held, released.
-
-    Must hold: the gaps reach the target, and in every frame zero intersections by the exact triangle
-    check, zero inverted air tets and zero vertices out of layer order.
-    """
-    o = {"compress_ratio": 1e-4, "min_area_fraction": 1e-5}
-    o.update({"layers": 3, "resolution": 8} if size == "quick" else {"layers": 5, "resolution": 16})
-    values = _scene("layers_squeeze_3d").resolve(o)
-    rest_gaps = (values["layers"] + 1) * values["gap"]
-    frames = int(values["fps"] * (values["wait_time"] + rest_gaps / values["press_speed"] + values["hold_time"]
-                                  + rest_gaps / values["release_speed"])) + 60 + 30
-    sim, row, _ = simulate("layers_squeeze_3d", o, device, frames, "3d_total_compression")
-    plate = sim.frame_hooks[0]
-    report = plate.report()
-    ratio = float(report["min_gaps_ratio"])
-    row["min_gap_ratio"] = ratio
-    reached = ratio <= o["compress_ratio"] * 1.0001
-    clean = _frames_clean(sim)
-    ok = reached and bool(clean.all())
-    bad = np.nonzero(~clean)[0]
-    return [_finish(row, ok, f"{values['layers']} sheets at resolution {values['resolution']}: min gaps {ratio:.4e} of rest "
-                             f"(target {o['compress_ratio']:g}), phase {report['phase']}, recovered {report['recovered']:.2f}, frames with inversions/"
-                             f"intersections/order violations {len(bad)}" + (f" ({bad[0]} to {bad[-1]})" if len(bad) else "")
-                             + f", max order violations {max(m.order_violations for m in sim.history)}")]
-
-
-def case_3d_fast_impact(device, size="quick") -> list[dict]:
-    """layers_drop_3d with every sheet thrown down at 10, 50 and 100 m/s onto the sphere (``impact_drop_3d``).
-    At 100 m/s and 8 substeps at 60 fps a sheet moves 0.21 m per substep: ten gaps (0.02 m).
-
-    Must hold: no tunneling: no sheet vertex ever inside the sphere (closer than 0.9 of its radius to
-    its centre, at any frame's end), no vertex out of layer order (a sheet through another), and zero
-    intersections by the exact triangle check.
-    """
-    rows = []
-    o = {"layers": 3, "resolution": 8} if size == "quick" else {"layers": 5, "resolution": 16}
-    frames = 30 if size == "quick" else 120
-    for speed in (10.0, 50.0, 100.0):
-        seen = {"inside": 0}
-
-        def on_frame(sim):
-            x = sim.positions()
-            sheets = np.concatenate([ob.indices for ob in sim.model.objects])
-            d = np.linalg.norm(x[sheets], axis=1)  # the sphere is centred at the origin
-            seen["inside"] = max(seen["inside"], int(np.sum(d < 0.9 * sim.values["radius"])))
-
-        sim, row, _ = simulate("impact_drop_3d", {**o, "drop_speed": speed}, device, frames, f"3d_impact_{speed:g}", None, on_frame)
-        row["inside_sphere"] = seen["inside"]
-        ok = seen["inside"] == 0 and row["order_violations"] == 0 and row["intersections"] == 0
-        persist = longest_run(_frames_of(sim, "inverted") > 0)
-        rows.append(_finish(row, ok, f"drop {speed:g} m/s ({speed / (sim.values['fps'] * sim.values['substeps']) / sim.values['gap']:.1f} "
-                                     f"gaps per substep), {o['layers']} sheets at resolution {o['resolution']}: at most "
-                                     f"{seen['inside']} vertices inside the sphere, order violations {row['order_violations']}, "
-                                     f"inverted frames in a row {persist}, final inverted {row['final_inverted']}"))
-    return rows
-
-
-def case_3d_many_layers(device, size="quick") -> list[dict]:
-    """layers_drop_3d with 20 sheets (50 at full size) dropped onto the sphere.
-
-    Must hold: zero intersections by the exact triangle check and zero vertices out of layer order in
-    every frame, no inverted air tet at the end, finite.
-    """
-    layers = 20 if size == "quick" else 50
-    o = {"layers": layers, "resolution": 8 if size == "quick" else 12}
-    frames = 60 if size == "quick" else 120
-    sim, row, tr = simulate("layers_drop_3d", o, device, frames, f"3d_many_layers_{layers}")
-    ok = row["intersections"] == 0 and row["order_violations"] == 0 and row["final_inverted"] == 0
-    return [_finish(row, ok, f"{layers} sheets at resolution {o['resolution']}: order violations {row['order_violations']}, "
-                             f"frames with intersections {int(np.sum(_frames_of(sim, 'intersections') > 0))}, "
-                             f"final inverted {row['final_inverted']}, end speed {tr.speed[-1]:.2g} m/s")]
-
-
-def case_3d_entangled(device, size="quick", hold_frames=(0, 10), depth=2.0) -> list[dict]:
-    """Two sheets pinned at their borders (``sheets_3d``); between two frames the middle third (in both
-    directions) of the lower one is moved through the upper one, to ``depth`` gaps above its rest height,
-    as if dragged through while ignoring the air. Held kinematically (inverse mass 0) for ``hold``
-    frames, then let go.
-
-    The air tets between the two sheets are then inverted over the dragged part; restoring them should
-    pull the sheet back to its side. Must hold: within the run, the order is back (no vertex out of
-    layer order), with no inverted air tet and no intersection, and it stays so. ``detail`` gives the
-    frames the recovery took after the release.
-    """
-    rows = []
-    frames = 90 if size == "quick" else 240
-    o = {"resolution": 9} if size == "quick" else {"resolution": 24}
-    for hold in hold_frames:
-        state = {}
-
-        def setup(sim, hold=hold):
-            s0 = _object(sim, "sheet_0")
-            res = sim.values["resolution"]
-            i, j = np.divmod(np.arange(s0.count), res)
-            mid = lambda k: (k >= res // 3) & (k < res - res // 3)  # noqa: E731
-            dragged = s0.start + np.nonzero(mid(i) & mid(j))[0]
-            x = sim.positions()
-            x[dragged, 1] += depth * sim.values["gap"]
-            sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
-            state["dragged"] = dragged
-            state["w"] = sim.model.inv_mass.numpy().copy()
-            if hold > 0:
-                w = state["w"].copy()
-                w[dragged] = 0.0
-                sim.model.inv_mass.assign(wp.array(w, dtype=wp.float32, device="cpu"))
-            start = sim.measure(0, 0.0, 0.0)
-            state["inverted_at_start"] = start.inverted
-            state["intersections_at_start"] = sim.count_intersections()
-            state["order_at_start"] = sim.count_order_violations()
-
-        def on_frame(sim, hold=hold):
-            if sim.frame == hold and hold > 0:
-                sim.model.inv_mass.assign(wp.array(state["w"], dtype=wp.float32, device="cpu"))
-
-        sim, row, _ = simulate("sheets_3d", o, device, frames, f"3d_entangled_hold_{hold}", setup, on_frame)
-        clean = _frames_clean(sim)[hold + 1:]  # frames after the release (frame hold + 1 on)
-        rec = None
-        if len(clean) and clean[-1]:
-            last_bad = np.nonzero(~clean)[0]
-            rec = int(last_bad[-1] + 2) if len(last_bad) else 1
-        row["recovery_frames"] = rec
-        every = _frames_clean(sim)[1:]
-        bad = np.nonzero(~every)[0]
-        since = None if not every[-1] else (int(bad[-1]) + 2 if len(bad) else 1)  # frame from which on all is clean
-        rows.append(_finish(row, rec is not None,
-                            f"{len(state['dragged'])} vertices dragged {depth:g} gaps up: inverted tets "
-                            f"{state['inverted_at_start']}, intersecting pairs {state['intersections_at_start']}, vertices "
-                            f"out of order {state['order_at_start']} after the crossing; clean from frame "
-                            f"{'never' if since is None else since}, "
-                            f"{'never' if rec is None else f'{rec} frames'} after the release"))
+        rows.append(finish(row, ok, "handled" if expect is None else f"ran, but '{expect}' refusal was expected"))
     return rows
 
 
@@ -738,21 +457,12 @@ def impact_sweep(device, speeds=(10.0, 25.0, 50.0, 100.0, 200.0), substeps=(1, 2
 def settings_sweep(device, case: str, grid: list[dict], size="quick") -> list[dict]:
     """Runs one catalogue case at each setting of ``grid`` (solver overrides applied to every scene it
     builds), for docs/LIMITS.md: which substeps / iterations make a failing case pass."""
-    import airmesh_warp.tools.hard_cases as me
-
     rows = []
-    original = me.simulate
     for overrides in grid:
-        def patched(scene, o, *args, _extra=overrides, **kw):
-            return original(scene, {**o, **_extra}, *args, **kw)
-
-        me.simulate = patched
-        try:
+        with settings_applied(overrides):
             for row in CASES[case](device, size):
                 row["settings"] = " ".join(f"{k}={v}" for k, v in overrides.items())
                 rows.append(row)
-        finally:
-            me.simulate = original
     return rows
 
 
@@ -774,25 +484,7 @@ SUITES: dict[str, Suite] = {
 }
 
 
-def format_rows(rows: list[dict]) -> str:
-    """A plain text table of the common columns plus ok and detail."""
-    cols = list(COLUMNS) + ["substeps_mean", "retries", "unresolved", "ok", "detail"]
-
-    def fmt(v):
-        if isinstance(v, float):
-            return f"{v:.3g}"
-        return "-" if v is None else str(v)
-
-    table = [[fmt(r.get(c)) for c in cols] for r in rows]
-    widths = [max(len(c), *(len(t[i]) for t in table)) if table else len(c) for i, c in enumerate(cols)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(cols, widths))]
-    lines += ["  ".join(v.ljust(w) for v, w in zip(t, widths)) for t in table]
-    return "\n".join(lines)
-
-
 if __name__ == "__main__":  # python -m airmesh_warp.tools.hard_cases [full] [case ...]
-    import sys
-
     wp.config.log_level = wp.LOG_WARNING
     args = sys.argv[1:]
     size = "full" if args and args[0] == "full" else "quick"

@@ -1,0 +1,72 @@
+"""What the tools share: the device a ``--device`` names, a progress bar, TOML files, atomic writes."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import warp as wp
+
+from ..errors import InputError
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+
+def resolve_device(name: str | None):
+    """The Warp device of a ``--device`` option (None: Warp's default); InputError naming the devices here."""
+    if name is None:
+        return wp.get_device()
+    try:
+        return wp.get_device(name)
+    except Exception:
+        raise InputError(f"--device '{name}' is not available here (devices: {', '.join(str(d) for d in wp.get_devices())})") from None
+
+
+class Progress:
+    """``done`` of ``total`` units (frames, points), with the time left, on stderr (a terminal only)."""
+
+    def __init__(self, total: int, unit: str, enabled: bool):
+        self.total, self.unit, self.enabled, self.t0 = total, unit, enabled and sys.stderr.isatty(), time.perf_counter()
+        self.done = self.failed = 0
+
+    def update(self, done: int, failed: int = 0) -> None:
+        """Sets the counts so far."""
+        self.done, self.failed = done, failed
+        if not self.enabled or self.total == 0:
+            return
+        frac = done / self.total
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        fail = f", {failed} failed" if failed else ""
+        sys.stderr.write(f"\r[{bar:<30}] {done}/{self.total} {self.unit}{fail}, {eta:6.1f} s left ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def read_toml(path: str, what: str) -> dict:
+    """The parsed TOML file; InputError naming ``what`` (e.g. "sweep file") when it cannot be parsed."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"{what} '{path}' cannot be parsed: {exc}") from None
+
+
+def write_atomic(path: str, text: str, sync: bool = False) -> None:
+    """Writes ``text`` to a temporary beside ``path`` and renames it into place (mode 0644); ``sync``: fsync first."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(text)
+        if sync:
+            f.flush()
+            os.fsync(f.fileno())
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
