@@ -138,6 +138,7 @@ class LayerCheck:
     kind: str
     layers: list[np.ndarray]
     triangles: np.ndarray | None = None
+    sides: list[np.ndarray] | None = None  # "sheets": the side of layer k-1 each vertex of layer k starts on (model3d)
 
 
 @dataclass

@@ -135,7 +135,7 @@ def layer_order_violations_3d(model, x: np.ndarray) -> int:
         elif check.kind == "sheets":
             # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
             # layer pair, as the layers start apart.
-            if getattr(check, "sides", None) is None:
+            if check.sides is None:
                 check.sides = []
                 for k in range(1, len(check.layers)):
                     off = _sheet_sides(model, check, model.rest_positions, k)

@@ -42,6 +42,13 @@ from airmesh_warp.kernels import remesh as kr
 from airmesh_warp.remesh import Remesher, _quality64, validate_triangulation
 
 
+@wp.kernel
+def min_reduce(values: wp.array(dtype=float), result: wp.array(dtype=float)):
+    """result[0] = min(result[0], values[i]) (the atomic reduction measured against numpy's min)."""
+    i = wp.tid()
+    wp.atomic_min(result, 0, values[i])
+
+
 def grid_mesh(n, rng, jitter=0.2):
     idx = np.arange((n + 1) * (n + 1)).reshape(n + 1, n + 1)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
@@ -134,7 +141,7 @@ def bench_sizes(device, sizes, reps, distortion="shear"):
         def min_atomic():
             wp.launch(kr.compute_triangle_quality, dim=len(tris), inputs=[pos, r.triangles_device], outputs=[qd], device=device)
             mn.fill_(1e30)
-            wp.launch(kr.min_reduce, dim=len(tris), inputs=[qd], outputs=[mn], device=device)
+            wp.launch(min_reduce, dim=len(tris), inputs=[qd], outputs=[mn], device=device)
             return float(mn.numpy()[0])
 
         def min_numpy():

@@ -8,7 +8,6 @@ bending are distance constraints and use ``constraints.solve_distances``.
 import warp as wp
 
 from .constraints import heaviest, launch_span, limit_mass_ratio, move_particle, record_push
-from .geometry import air_tet_c
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
 CUBIC_NEWTON_STEPS = wp.constant(6)
@@ -167,25 +166,6 @@ def solve_air_tets(
                 d4 = air_tet_grad4(p1, p2, p3, p4) * (s * w4)
                 move_particle(i4, e, 3, d4, accumulate, x, delta, count)
                 record_push(i4, d4, accumulate, push)
-
-
-@wp.kernel
-def air_tet_c_and_gradients(
-    p: wp.array(dtype=wp.vec3),
-    c: wp.array(dtype=wp.float32),
-    grads: wp.array(dtype=wp.vec3),
-):
-    """Test helper: C and its four gradients for the tets p[4k:4k+4]."""
-    k = wp.tid()
-    p1 = p[4 * k]
-    p2 = p[4 * k + 1]
-    p3 = p[4 * k + 2]
-    p4 = p[4 * k + 3]
-    c[k] = air_tet_c(p1, p2, p3, p4)
-    grads[4 * k] = air_tet_grad1(p1, p2, p3, p4)
-    grads[4 * k + 1] = air_tet_grad2(p1, p2, p3, p4)
-    grads[4 * k + 2] = air_tet_grad3(p1, p2, p3, p4)
-    grads[4 * k + 3] = air_tet_grad4(p1, p2, p3, p4)
 
 
 @wp.func

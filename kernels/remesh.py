@@ -36,13 +36,6 @@ def compute_triangle_quality(
 
 
 @wp.kernel
-def min_reduce(values: wp.array(dtype=float), result: wp.array(dtype=float)):
-    """result[0] = min(result[0], values[i]); initialise result[0] to a large value first."""
-    i = wp.tid()
-    wp.atomic_min(result, 0, values[i])
-
-
-@wp.kernel
 def predict_ahead(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), tau: float, ahead: wp.array(dtype=wp.vec3)):
     """Where each particle will be in tau seconds at its current velocity (the remesher's lookahead)."""
     i = wp.tid()

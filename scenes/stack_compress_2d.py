@@ -108,7 +108,6 @@ def build(p) -> SceneBuilder:
     b.add_collider("piston", corners, motion=piston.motion, spacing=(w - 2 * clearance) / segs)
     b.set_container(0.0, 0.0, w, start + height + 0.05 * w, spacing=0.1 * w)
     b.frame_hooks.append(piston)
-    b.piston = piston
     return b
 
 

@@ -5,6 +5,28 @@ import pytest
 import warp as wp
 
 from airmesh_warp.kernels import constraints3d as ck3
+from airmesh_warp.kernels.constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4
+from airmesh_warp.kernels.geometry import air_tet_c
+
+
+
+@wp.kernel
+def air_tet_c_and_gradients(
+    p: wp.array(dtype=wp.vec3),
+    c: wp.array(dtype=wp.float32),
+    grads: wp.array(dtype=wp.vec3),
+):
+    """C and its four gradients for the tets p[4k:4k+4]."""
+    k = wp.tid()
+    p1 = p[4 * k]
+    p2 = p[4 * k + 1]
+    p3 = p[4 * k + 2]
+    p4 = p[4 * k + 3]
+    c[k] = air_tet_c(p1, p2, p3, p4)
+    grads[4 * k] = air_tet_grad1(p1, p2, p3, p4)
+    grads[4 * k + 1] = air_tet_grad2(p1, p2, p3, p4)
+    grads[4 * k + 2] = air_tet_grad3(p1, p2, p3, p4)
+    grads[4 * k + 3] = air_tet_grad4(p1, p2, p3, p4)
 
 
 def c_np(p):
@@ -27,7 +49,7 @@ def test_air_tet_c_and_gradients_match_float64(device):
     tets = rng.normal(size=(64, 4, 3))
     c = wp.zeros(64, dtype=wp.float32, device=device)
     g = wp.zeros(256, dtype=wp.vec3, device=device)
-    wp.launch(ck3.air_tet_c_and_gradients, dim=64, inputs=[wp.array(tets.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=device)],
+    wp.launch(air_tet_c_and_gradients, dim=64, inputs=[wp.array(tets.reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=device)],
               outputs=[c, g], device=device)
     c, g = c.numpy(), g.numpy().reshape(64, 4, 3)
     for k in range(64):

@@ -145,9 +145,6 @@ def test_quality_kernel_matches_host():
     r = Remesher(tris, None, device=DEVICE)
     q = r.quality(to_device(p)).numpy()
     np.testing.assert_allclose(q, qualities(p, tris), atol=1e-6)
-    res = wp.array([1e30], dtype=float, device=DEVICE)
-    wp.launch(kr.min_reduce, dim=q.size, inputs=[r.quality(to_device(p))], outputs=[res], device=DEVICE)
-    assert res.numpy()[0] == pytest.approx(q.min())
 
 
 def test_never_flips_into_degenerate():

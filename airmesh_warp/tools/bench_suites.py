@@ -333,23 +333,9 @@ GRID_PARAMS = (
 )
 
 
-class _ManyBodiesBuilder(SceneBuilder):
-    """SceneBuilder whose duplicate-name check is a set look-up: the base class compares each new name with
-    every earlier one, which is quadratic and takes minutes at 10^5 bodies."""
-
-    def __init__(self, name: str):
-        super().__init__(name)
-        self._names: set[str] = set()
-
-    def _check_name(self, name: str) -> None:
-        if name in self._names:
-            super()._check_name(name)  # raises the base class's error
-        self._names.add(name)
-
-
 def build_body_grid(p) -> SceneBuilder:
     """Many small boxes and blobs on a square grid in one big container: the air mesh grows with the bodies."""
-    b = _ManyBodiesBuilder("bench_grid_2d")
+    b = SceneBuilder("bench_grid_2d")
     rng = np.random.default_rng(p["seed"])
     n, s = p["bodies"], p["size"]
     cols = max(1, math.ceil(math.sqrt(n)))
