@@ -170,7 +170,7 @@ def test_constraint_errors_of_known_deformations_in_3d():
 def test_pareto_3d_rows_carry_air_passes_and_layer_order(monkeypatch):
     """The 3D suite on a tiny grid: a row per setting and air-pass count plus the reference, with the 3D
     robustness fields, and settings named with their air passes in the suggestion lines."""
-    import airmesh_warp.tools.bench_suites as bs
+    import airmesh_warp.tools.bench_accuracy as bs
 
     monkeypatch.setattr(bs, "SCENES_3D", {"layers_drop_3d": {"layers": 2, "resolution": 5}})
     monkeypatch.setattr(bs, "SOLVERS_3D", (("gs", 1.0),))

@@ -70,3 +70,8 @@ def write_atomic(path: str, text: str, sync: bool = False) -> None:
             os.fsync(f.fileno())
     os.chmod(tmp, 0o644)
     os.replace(tmp, path)
+
+
+def log(text: str) -> None:
+    """A progress line of a benchmark on stderr (its table goes to stdout)."""
+    print(text, file=sys.stderr, flush=True)
