@@ -5,7 +5,7 @@ segment as a constraint, restricted to the region inside the container and outsi
 
 Algorithm (all decisions use exact predicates, so degenerate inputs such as grids are handled):
 
-1. Validate the input (finite coordinates, no coincident vertices, no zero-length or duplicate
+1. Validate the input (``triangulate_input.py``: finite coordinates, no coincident vertices, no zero-length or duplicate
    segments, no vertex shared by two owners, closed owners form closed loops).
 2. Incremental Delaunay triangulation inside a large enclosing triangle, inserting points in
    Hilbert-curve order and locating each by a visibility walk from the last triangle; Lawson flips
@@ -27,14 +27,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
 from .predicates import indexed_predicates_2d, orient2d_many
+from .triangulate_input import (
+    TriangulationError,
+    check_vertices_and_segments,
+    format_point,
+    infer_container,
+    OwnerNames,
+    validated_arrays,
+)
 
 __all__ = ["TriangulationError", "AirTriangulation", "triangulate_air", "hilbert_order"]
-
-
-class TriangulationError(InputError):
-    """The scene geometry cannot be triangulated (overlap, touching, degenerate or open loops)."""
 
 
 @dataclass
@@ -62,110 +65,6 @@ class AirTriangulation:
         e1 = p[:, 1] - p[:, 0]
         e2 = p[:, 2] - p[:, 0]
         return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-
-
-# ----------------------------------------------------------------------------------------------
-# Input validation
-# ----------------------------------------------------------------------------------------------
-
-
-def _fmt(p) -> str:
-    return f"({p[0]:.6g}, {p[1]:.6g})"
-
-
-class _Names:
-    """Owner-id to quoted-name formatting for error messages."""
-
-    def __init__(self, owner_names):
-        self.names = list(owner_names)
-
-    def __call__(self, owner: int) -> str:
-        if 0 <= owner < len(self.names):
-            return f"'{self.names[owner]}'"
-        return f"#{owner}"
-
-    def pair(self, o1: int, o2: int) -> str:
-        a, b = sorted((int(o1), int(o2)))
-        return f"objects {self(a)} and {self(b)}"
-
-
-def _validate_arrays(points, segments, segment_owner, owner_names):
-    pts = np.asarray(points)
-    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
-        raise TriangulationError(f"points must have shape (n >= 3, 2), got {pts.shape}")
-    pts = pts.astype(np.float64)  # exact for float32 and ints of reasonable size
-    if not np.all(np.isfinite(pts)):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])
-        raise TriangulationError(f"vertex {bad} has a non-finite coordinate")
-    segs = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
-    owner = np.asarray(segment_owner, dtype=np.int64).reshape(-1)
-    if owner.shape[0] != segs.shape[0]:
-        raise TriangulationError(f"segment_owner has {owner.shape[0]} entries for {segs.shape[0]} segments")
-    if segs.size and (segs.min() < 0 or segs.max() >= len(pts)):
-        raise TriangulationError(f"a segment refers to a vertex outside 0..{len(pts) - 1}")
-    if owner.size and (owner.min() < 0 or owner.max() >= len(owner_names)):
-        raise TriangulationError("a segment owner has no entry in owner_names")
-    return pts, segs, owner
-
-
-def _check_vertices_and_segments(pts, segs, owner, names: _Names, closed: set[int]) -> np.ndarray:
-    """Checks the combinatorial input; returns the owner of each vertex (-1 if in no segment)."""
-    n = len(pts)
-    # Zero-length segments.
-    same = np.flatnonzero(segs[:, 0] == segs[:, 1])
-    if same.size:
-        s = int(same[0])
-        raise TriangulationError(f"object {names(owner[s])} has a zero-length segment at vertex {segs[s, 0]}")
-
-    # Vertex owners: a vertex used by segments of two owners means the objects touch.
-    vowner = np.full(n, -1, dtype=np.int64)
-    ends = segs.reshape(-1)
-    end_owner = np.repeat(owner, 2)
-    order = np.lexsort((end_owner, ends))
-    e_sorted, o_sorted = ends[order], end_owner[order]
-    clash = np.flatnonzero((e_sorted[1:] == e_sorted[:-1]) & (o_sorted[1:] != o_sorted[:-1]))
-    if clash.size:
-        i = clash[0]
-        v = int(e_sorted[i])
-        raise TriangulationError(
-            f"{names.pair(o_sorted[i], o_sorted[i + 1])} overlap or touch at {_fmt(pts[v])} (shared vertex {v})"
-        )
-    vowner[ends] = end_owner
-
-    # Coincident vertices (exact comparison after sorting).
-    order = np.lexsort((pts[:, 1], pts[:, 0]))
-    sp = pts[order]
-    dup = np.flatnonzero(np.all(sp[1:] == sp[:-1], axis=1))
-    if dup.size:
-        i, j = int(order[dup[0]]), int(order[dup[0] + 1])
-        i, j = min(i, j), max(i, j)
-        oi, oj = vowner[i], vowner[j]
-        where = f"at {_fmt(pts[i])} (vertices {i} and {j})"
-        if oi >= 0 and oj >= 0 and oi != oj:
-            raise TriangulationError(f"{names.pair(oi, oj)} overlap or touch {where}")
-        who = f"object {names(oi if oi >= 0 else oj)}" if max(oi, oj) >= 0 else "the scene"
-        raise TriangulationError(f"{who} has coincident vertices {where}")
-
-    # Duplicate segments (same owner; different owners were caught as a shared vertex).
-    key = np.sort(segs, axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
-    ks = key[order]
-    dup = np.flatnonzero(np.all(ks[1:] == ks[:-1], axis=1))
-    if dup.size:
-        s = int(order[dup[0]])
-        raise TriangulationError(
-            f"object {names(owner[s])} has a duplicate segment between vertices {key[s, 0]} and {key[s, 1]}"
-        )
-
-    # Closed owners must form closed loops: every vertex of theirs has exactly two segments.
-    is_closed = np.isin(owner, np.fromiter(closed, dtype=np.int64, count=len(closed)))
-    deg = np.bincount(segs[is_closed].reshape(-1), minlength=n)
-    bad = np.flatnonzero((deg != 0) & (deg != 2))
-    if bad.size:
-        v = int(bad[0])
-        what = "is not a closed loop" if deg[v] == 1 else "touches itself"
-        raise TriangulationError(f"the boundary of object {names(vowner[v])} {what} at vertex {v} {_fmt(pts[v])}")
-    return vowner
 
 
 def hilbert_order(pts: np.ndarray, bits: int = 16) -> np.ndarray:
@@ -347,28 +246,28 @@ class _Mesh:
 
     # -- segment insertion --------------------------------------------------------------------
 
-    def insert_segments(self, segs: np.ndarray, owner: np.ndarray, vowner: np.ndarray, names: _Names) -> None:
+    def insert_segments(self, segs: np.ndarray, owner: np.ndarray, vowner: np.ndarray, names: OwnerNames) -> None:
         """Inserts every segment as a constrained edge (raising TriangulationError on conflicts)."""
         orient, incircle = self.make_predicates()
         for s in range(len(segs)):
             self._insert_segment(s, int(segs[s, 0]), int(segs[s, 1]), owner, vowner, names, orient, incircle)
 
-    def _conflict_vertex(self, s: int, v: int, owner, vowner, names: _Names, a: int, b: int):
+    def _conflict_vertex(self, s: int, v: int, owner, vowner, names: OwnerNames, a: int, b: int):
         pt = (self.X[v], self.Y[v])
         if v >= self.n:  # cannot happen: the enclosing triangle is outside every segment
             raise RuntimeError("internal error: a segment passes through the enclosing triangle")
         if vowner[v] >= 0 and vowner[v] != owner[s]:
-            return TriangulationError(f"{names.pair(owner[s], vowner[v])} overlap or touch at {_fmt(pt)}")
+            return TriangulationError(f"{names.pair(owner[s], vowner[v])} overlap or touch at {format_point(pt)}")
         if vowner[v] < 0:
             return TriangulationError(
-                f"the segment {a}-{b} of object {names(owner[s])} passes exactly through vertex {v} at {_fmt(pt)}"
+                f"the segment {a}-{b} of object {names(owner[s])} passes exactly through vertex {v} at {format_point(pt)}"
             )
         return TriangulationError(
-            f"object {names(owner[s])} intersects itself: its segment {a}-{b} passes through its vertex {v} at {_fmt(pt)}"
+            f"object {names(owner[s])} intersects itself: its segment {a}-{b} passes through its vertex {v} at {format_point(pt)}"
         )
 
-    def _conflict_segment(self, s: int, s2: int, owner, names: _Names, a: int, b: int):
-        near = _fmt(((self.X[a] + self.X[b]) / 2, (self.Y[a] + self.Y[b]) / 2))
+    def _conflict_segment(self, s: int, s2: int, owner, names: OwnerNames, a: int, b: int):
+        near = format_point(((self.X[a] + self.X[b]) / 2, (self.Y[a] + self.Y[b]) / 2))
         if owner[s] != owner[s2]:
             return TriangulationError(f"{names.pair(owner[s], owner[s2])} overlap or touch near {near}")
         return TriangulationError(f"object {names(owner[s])} intersects itself near {near}")
@@ -507,7 +406,7 @@ class _Mesh:
         return comp
 
 
-def _classify(mesh: _Mesh, segs, owner, vowner, closed: set[int], container: int, names: _Names) -> np.ndarray:
+def _classify(mesh: _Mesh, segs, owner, vowner, closed: set[int], container: int, names: OwnerNames) -> np.ndarray:
     """Returns a boolean air mask over the mesh triangles, raising on misplaced objects."""
     seg_is_closed = [int(o) in closed for o in owner]
     comp = np.asarray(mesh.components(seg_is_closed), dtype=np.int64)
@@ -575,24 +474,6 @@ def _check_thin_and_loose(mesh, segs, owner, vowner, seg_is_closed, tri_depth, b
         raise TriangulationError(f"{what} lies inside object {host_name}")
 
 
-def _infer_container(pts, segs, owner, closed: set[int]) -> int:
-    """The closed owner with the largest bounding box (the container must enclose everything).
-
-    The box is measured by width + height, which cannot overflow and is largest for an enclosing box.
-    """
-    best, best_area = -1, -1.0
-    for o in sorted(closed):
-        vs = segs[owner == o].reshape(-1)
-        if vs.size == 0:
-            continue
-        p = pts[vs]
-        ext = p.max(axis=0) - p.min(axis=0)
-        area = float(ext[0]) + float(ext[1])
-        if area > best_area:
-            best, best_area = o, area
-    return best
-
-
 def triangulate_air(
     points,
     segments,
@@ -621,13 +502,13 @@ def triangulate_air(
             overlap or touch, self-intersecting or open loops, a segment through a vertex, or an object
             outside the container.
     """
-    names = _Names(owner_names)
-    pts, segs, owner = _validate_arrays(points, segments, segment_owner, owner_names)
+    names = OwnerNames(owner_names)
+    pts, segs, owner = validated_arrays(points, segments, segment_owner, owner_names)
     closed = {int(o) for o in closed_owners}
-    container = _infer_container(pts, segs, owner, closed) if container_owner is None else int(container_owner)
+    container = infer_container(pts, segs, owner, closed) if container_owner is None else int(container_owner)
     if container < 0 or container not in closed or not np.any(owner == container):
         raise TriangulationError("the scene has no closed container boundary")
-    vowner = _check_vertices_and_segments(pts, segs, owner, names, closed)
+    vowner = check_vertices_and_segments(pts, segs, owner, names, closed)
 
     mesh = _Mesh(pts)
     mesh.insert_points(hilbert_order(pts).tolist())
