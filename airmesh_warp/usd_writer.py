@@ -16,29 +16,26 @@ Layout (see docs/CONTRACT.md, "USD stage")::
     /World/Looks/<name>    Material (UsdPreviewSurface)  one per object, "colliders", "air";
                                                         bound to every prim above
 
-The stage lives in an in-memory layer until :meth:`StageWriter.save`, which exports it to a
-temporary file next to the target (same extension, so USD picks the same file format) and renames
-it into place with ``os.replace``. A crash never leaves a half-written file at the target path.
+The stage lives in an in-memory layer until :meth:`StageWriter.save`, which exports it atomically
+(``usd_files.save_layer``: a temporary file next to the target, renamed into place). A crash never
+leaves a half-written file at the target path.
 """
 
 from __future__ import annotations
 
 import colorsys
 import os
-import re
-import sys
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, Vt
 
-from airmesh_warp.errors import InputError
+from .errors import InputError
+from .usd_files import SUPPORTED_EXTENSIONS, check_writable, extension_of, remove_stale_temporaries, save_layer
 
 __all__ = ["PrimSpec", "StageWriter", "check_writable", "object_color", "remove_stale_temporaries", "SUPPORTED_EXTENSIONS"]
 
-SUPPORTED_EXTENSIONS = (".usda", ".usdc", ".usd")
 KINDS = ("solid", "sheet", "strand", "collider")
 
 # Colours (linear RGB): objects by index (object_color), colliders a neutral grey, the air a light,
@@ -73,160 +70,6 @@ class PrimSpec:
     curves: list[np.ndarray] | None = None
     animated: bool = True
     closed: bool = False
-
-
-# ----------------------------------------------------------------------------------------------
-# Paths
-# ----------------------------------------------------------------------------------------------
-
-
-def _extension(path: str) -> str:
-    ext = os.path.splitext(str(path))[1].lower()
-    if ext not in SUPPORTED_EXTENSIONS:
-        raise InputError(
-            f"output path {str(path)!r} has extension {ext or '(none)'!r}; "
-            f"expected one of {', '.join(SUPPORTED_EXTENSIONS)}"
-        )
-    return ext
-
-
-def check_writable(path) -> None:
-    """Raise ``InputError`` unless a stage can be written at ``path``. Leaves nothing behind.
-
-    The extension must be ``.usda``, ``.usdc`` or ``.usd``; ``path`` must not be a directory; its
-    directory must exist and be writable, or not exist yet below a writable existing directory
-    (``save`` creates it). Writability is probed by creating and removing a temporary file, which
-    is reliable where ``os.access`` is not (root, read-only mounts).
-    """
-    path = os.fspath(path)
-    _extension(path)
-    full = os.path.abspath(path)
-    if os.path.isdir(full):
-        raise InputError(f"output path {path!r} is a directory")
-    parent = os.path.dirname(full)
-    probe_dir = parent
-    while not os.path.exists(probe_dir):
-        up = os.path.dirname(probe_dir)
-        if up == probe_dir:
-            break
-        probe_dir = up
-    if not os.path.isdir(probe_dir):
-        raise InputError(f"cannot write {path!r}: {probe_dir!r} is not a directory")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".airmesh-probe-", dir=probe_dir)
-    except OSError as exc:
-        raise InputError(f"cannot write {path!r}: directory {probe_dir!r} is not writable ({exc.strerror})") from None
-    os.close(fd)
-    os.unlink(probe)
-
-
-_STALE = re.compile(r"\.tmp-(?:(\d+)-)?[A-Za-z0-9_]+$")
-
-
-def remove_stale_temporaries(path) -> list[str]:
-    """Removes the hidden temporaries (``.<stem>.tmp-<pid>-*<ext>``) that a writer of ``path`` killed in
-    the middle of a save left beside it: those of a process that no longer runs (on this machine), and
-    those of the older unnamed form. Returns the removed paths."""
-    full = os.path.abspath(os.fspath(path))
-    directory, base = os.path.split(full)
-    ext = os.path.splitext(base)[1]
-    prefix = f".{base[: len(base) - len(ext)]}.tmp-"
-    removed = []
-    try:
-        names = os.listdir(directory)
-    except OSError:
-        return removed
-    for name in names:
-        if not (name.startswith(prefix) and name.endswith(ext)):
-            continue
-        m = _STALE.search(name[: len(name) - len(ext)] if ext else name)
-        if m is None:
-            continue
-        pid = m.group(1)
-        if pid is not None and _running(int(pid)):
-            continue  # another writer of the same path, still at work
-        try:
-            os.unlink(os.path.join(directory, name))
-            removed.append(os.path.join(directory, name))
-        except OSError:
-            pass
-    return removed
-
-
-def _running(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError, OSError):
-        return pid < 2**22  # exists but is not ours (or an impossible id: not running)
-    return True
-
-
-def _export(layer, tmp: str) -> bool:
-    return layer.Export(tmp)
-
-
-def _export_quietly(layer, tmp: str, shown: str) -> None:
-    """``layer.Export(tmp)``; InputError with one line when it fails. USD reports a failing write (a full
-    disk) with thousands of diagnostic lines on stderr before it raises: those are held back and only
-    passed on when the export succeeded."""
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):
-        saved = None
-    capture = None
-    if saved is not None:
-        try:
-            capture = tempfile.TemporaryFile()
-            os.dup2(capture.fileno(), 2)
-        except OSError:
-            capture = None
-    failure = None
-    try:
-        try:
-            if not _export(layer, tmp):
-                failure = "USD's Export returned false"
-        except Exception as exc:  # pxr.Tf.ErrorException, among others
-            failure = str(exc).strip()
-    finally:
-        held = b""
-        if saved is not None:
-            os.dup2(saved, 2)
-            os.close(saved)
-        if capture is not None:
-            try:
-                capture.seek(0)
-                held = capture.read(1 << 16)
-            except OSError:
-                pass
-            capture.close()
-    if failure is None:
-        if held.strip():
-            sys.stderr.write(held.decode("utf-8", "replace"))
-        return
-    reason = _first_reason(failure or held.decode("utf-8", "replace"))
-    try:
-        st = os.statvfs(os.path.dirname(os.path.abspath(tmp)))
-        if st.f_bavail * st.f_frsize < (1 << 20):
-            reason = "no space left on the device"
-    except OSError:
-        pass
-    raise InputError(f"cannot write {shown!r}: {reason}")
-
-
-def _first_reason(text: str) -> str:
-    """One short line out of USD's multi-line error text."""
-    for line in text.splitlines():
-        line = line.strip()
-        if not line or line.startswith("Traceback"):
-            continue
-        m = re.search(r" : '(.*)'$", line) or re.search(r" -- (.*)$", line)  # Tf's "Error in 'F' at line N in file X : 'why'"
-        return (m.group(1) if m else line)[:200]
-    return "USD could not write the file"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -321,7 +164,7 @@ class StageWriter:
         version: str,
     ):
         self.path = os.fspath(path)
-        self._ext = _extension(self.path)
+        self._ext = extension_of(self.path)
         check_writable(self.path)
         if dimension not in (2, 3):
             raise ValueError(f"dimension must be 2 or 3, got {dimension!r}")
@@ -600,39 +443,9 @@ class StageWriter:
         """
         if self._closed:
             raise RuntimeError("StageWriter was discarded")
-        full = os.path.abspath(self.path)
-        directory = os.path.dirname(full)
-        try:
-            os.makedirs(directory, exist_ok=True)
-        except OSError as exc:
-            raise InputError(f"cannot create directory {directory!r} for {self.path!r} ({exc.strerror})") from None
-        base = os.path.basename(full)
-        stem = base[: -len(self._ext)]
-        remove_stale_temporaries(full)
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.tmp-{os.getpid()}-", suffix=self._ext, dir=directory)
-        except OSError as exc:
-            raise InputError(f"cannot write {self.path!r} ({exc.strerror})") from None
-        os.close(fd)
-        try:
-            self.stage.SetEndTimeCode(self._last_frame if self._last_frame is not None else 0)
-            _export_quietly(self.stage.GetRootLayer(), tmp, self.path)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result is an ordinary file
-            if before_replace is not None:
-                before_replace()
-            try:
-                os.replace(tmp, full)
-            except OSError as exc:
-                raise InputError(f"cannot write {self.path!r} ({exc.strerror or exc})") from None
-            self._saved = True
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        self.stage.SetEndTimeCode(self._last_frame if self._last_frame is not None else 0)
+        save_layer(self.stage.GetRootLayer(), self.path, before_replace)
+        self._saved = True
 
     def discard(self) -> None:
         """Drop everything and leave no file behind (a file this writer saved is removed)."""

@@ -155,7 +155,7 @@ def test_a_failing_export_is_one_error_line_exit_2_and_leaves_nothing(tmp_path, 
     """A full disk: USD prints thousands of diagnostic lines, then Export raises Tf.ErrorException."""
     from pxr import Tf
 
-    import airmesh_warp.usd_writer as uw
+    import airmesh_warp.usd_files as uw
 
     def full_disk(layer, tmp):
         with open(tmp, "wb") as f:
@@ -285,7 +285,7 @@ def test_a_sweep_value_out_of_range_is_refused_before_anything_runs(tmp_path):
 
 _ORPHANS = """
 import os, signal, sys, time
-from airmesh_warp.tools.sweep import process_pool
+from airmesh_warp.tools.sweep_run import process_pool
 
 pool = process_pool(2)
 for f in [pool.submit(time.sleep, 0) for _ in range(4)]:
