@@ -1,16 +1,8 @@
-"""Air tetrahedral meshes in 3D: layered (prism) construction, Delaunay, conforming recovery, region.
+"""Air tetrahedral meshes in 3D: the layered (prism) construction and conforming recovery by flips.
 
-Conventions
------------
-* ``tets`` are ``(t, 4)`` int32 vertex ids into ``points`` ``(n, 3)`` float64.
-* A tet ``(p1, p2, p3, p4)`` is *positive* when ``det[p2-p1, p3-p1, p4-p1] > 0`` (the air
-  constraint ``air_tet_c`` of ``kernels/geometry.py``), decided exactly by
-  :func:`airmesh_warp.geometry.predicates.orient3d`.
-* The outward faces of a positive tet ``(a, b, c, d)`` are ``(b, c, d), (a, d, c), (a, b, d), (a, c, b)``
-  (face ``i`` is opposite vertex ``i``), see :func:`tet_faces`.
-* A mesh *conforms* to a set of object (cloth/collider) triangles when each of them is a face of
-  some tet (as an unordered vertex triple), see :func:`check_conforming`.
-"""
+The conventions (positive tets, outward faces, conforming) are those of ``tets.py``; the Delaunay
+tetrahedralization is ``delaunay3d.py``, the air region and the mesh report ``tet_regions.py``. Every
+public name of the four stays importable from here."""
 
 from __future__ import annotations
 
@@ -19,7 +11,20 @@ from collections import defaultdict
 import numpy as np
 
 from ..errors import InputError
-from .predicates import indexed_predicates_3d, orient3d_np
+from .delaunay3d import delaunay_tets
+from .predicates import indexed_predicates_3d
+from .tet_regions import air_region_tets, boundary_faces, mesh_report
+from .tets import (
+    _FACES,
+    _as_ids,
+    _as_points,
+    _packed_keys,
+    _tet_orientations,
+    face_keys,
+    nonpositive_tets,
+    orient_tets,
+    tet_faces,
+)
 
 __all__ = [
     "orient_tets",
@@ -35,105 +40,6 @@ __all__ = [
     "mesh_report",
     "nonpositive_tets",
 ]
-
-# Outward faces of a positive tet: face i is opposite vertex i.
-_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
-
-
-# ----------------------------------------------------------------------------------------------
-# small helpers
-# ----------------------------------------------------------------------------------------------
-
-
-def _as_points(points) -> np.ndarray:
-    p = np.ascontiguousarray(np.asarray(points, dtype=np.float64))
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise InputError(f"points must have shape (n, 3), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise InputError("points contain non-finite coordinates")
-    return p
-
-
-def _as_ids(a, cols: int, name: str) -> np.ndarray:
-    a = np.asarray(a)
-    if a.size == 0:
-        return np.zeros((0, cols), dtype=np.int64)
-    if a.ndim != 2 or a.shape[1] != cols or not np.issubdtype(a.dtype, np.integer):
-        raise InputError(f"{name} must be an integer array of shape (m, {cols}), got {a.shape} {a.dtype}")
-    return a.astype(np.int64)
-
-
-def _packed_keys(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """face_keys of the triples (a[i], b[i], c[i]): sorted by min / max, not a row sort (10x faster)."""
-    lo = np.minimum(np.minimum(a, b), c)
-    hi = np.maximum(np.maximum(a, b), c)
-    if lo.size and (lo.min() < 0 or hi.max() >= 1 << 21):
-        raise InputError("vertex ids must lie in [0, 2**21) for face keys")
-    return (lo << 42) | ((a + b + c - lo - hi) << 21) | hi
-
-
-def face_keys(faces: np.ndarray) -> np.ndarray:
-    """One int64 key per unordered vertex triple (sorted ids packed in 21 bits each)."""
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    return _packed_keys(f[:, 0], f[:, 1], f[:, 2])
-
-
-def tet_faces(tets) -> np.ndarray:
-    """The (4t, 3) outward faces of positive tets; row 4*k + i is the face of tet k opposite vertex i."""
-    t = np.asarray(tets, dtype=np.int64).reshape(-1, 4)
-    return t[:, _FACES].reshape(-1, 3)
-
-
-def _parity3(f: np.ndarray) -> np.ndarray:
-    """Parity (0 even, 1 odd) of the permutation that sorts each row of a (m, 3) array."""
-    a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    return ((a > b).astype(np.int64) + (a > c) + (b > c)) & 1
-
-
-# Tets per orient3d_np call: its dozens of temporaries stay small enough for malloc to reuse (a single call
-# on 10^6 tets spent most of its time faulting in fresh pages).
-ORIENT_CHUNK = 1 << 16
-
-
-def _tet_orientations(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Exact orientation signs (int8) of tets ``t`` (m, 4) over points ``p``, in chunks."""
-    out = np.empty(len(t), np.int8)
-    for s in range(0, len(t), ORIENT_CHUNK):
-        c = t[s : s + ORIENT_CHUNK]
-        out[s : s + len(c)] = orient3d_np(p[c[:, 0]], p[c[:, 1]], p[c[:, 2]], p[c[:, 3]])
-    return out
-
-
-def nonpositive_tets(points, tets) -> np.ndarray:
-    """Ids of tets whose exact orientation is not positive."""
-    p = _as_points(points)
-    t = _as_ids(tets, 4, "tets")
-    if len(t) == 0:
-        return np.zeros(0, dtype=np.int64)
-    s = _tet_orientations(p, t)
-    return np.nonzero(s <= 0)[0]
-
-
-def orient_tets(points, tets) -> np.ndarray:
-    """Returns the tets with any negatively oriented one flipped (columns 2, 3 swapped).
-
-    Raises InputError if a tet has zero volume (exact orient3d == 0) or repeated vertices.
-    """
-    p = _as_points(points)
-    t = _as_ids(tets, 4, "tets").copy()
-    if len(t) == 0:
-        return t.astype(np.int32)
-    if t.min() < 0 or t.max() >= len(p):
-        raise InputError("tets reference vertex ids outside the points array")
-    s = _tet_orientations(p, t)
-    zero = np.nonzero(s == 0)[0]
-    if len(zero):
-        raise InputError(
-            f"{len(zero)} of {len(t)} air tetrahedra have zero volume: first ones {t[zero[:5]].tolist()}"
-        )
-    neg = s < 0
-    t[neg, 2], t[neg, 3] = t[neg, 3].copy(), t[neg, 2].copy()
-    return t.astype(np.int32)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -231,179 +137,6 @@ def shell_tets(inner_ids, outer_ids, triangles, points=None) -> np.ndarray:
     The same operation as :func:`layered_tets` with two layers.
     """
     return layered_tets([inner_ids, outer_ids], triangles, points)
-
-
-# ----------------------------------------------------------------------------------------------
-# 2. Delaunay (Bowyer-Watson, exact predicates)
-# ----------------------------------------------------------------------------------------------
-
-
-def _morton_order(p: np.ndarray) -> np.ndarray:
-    lo = p.min(axis=0)
-    ext = float((p.max(axis=0) - lo).max()) or 1.0
-    q = np.clip(((p - lo) / ext * 1023.0).astype(np.int64), 0, 1023)
-
-    def spread(x):
-        x = (x | (x << 16)) & 0x030000FF
-        x = (x | (x << 8)) & 0x0300F00F
-        x = (x | (x << 4)) & 0x030C30C3
-        x = (x | (x << 2)) & 0x09249249
-        return x
-
-    code = spread(q[:, 0]) | (spread(q[:, 1]) << 1) | (spread(q[:, 2]) << 2)
-    return np.lexsort((np.arange(len(p)), code))
-
-
-def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
-    """Delaunay tetrahedralization of ``points`` (n, 3) float64 by incremental Bowyer-Watson.
-
-    * Exact predicates: point location walks with exact orient3d; the cavity is the connected set
-      of tets whose circumsphere *strictly* contains the new point (exact insphere > 0). Exact ties
-      (co-spherical points, e.g. regular grids) leave a tet out of the cavity, which keeps the
-      cavity star-shaped: each new tet (point + cavity boundary face) then has strictly positive
-      volume, so no zero-volume sliver is ever created. The output is re-checked with exact
-      orient3d (a failure there raises RuntimeError: a bug, never returned).
-    * Deterministic: points are inserted in Morton order (ties by index), with no randomness.
-    * A finite enclosing tetrahedron (4096 times the point set's size) is used and removed at the
-      end, so very flat hull tets whose circumsphere reaches it may be missing: the union of the
-      output tets can be slightly smaller than the convex hull near hull faces.
-    * Duplicate points or all-coplanar input raise InputError.
-
-    ``stats`` (optional dict) receives counters: inserted points, walk steps, cavity tets.
-    """
-    p = _as_points(points)
-    n = len(p)
-    if n < 4:
-        raise InputError(f"delaunay_tets needs at least 4 points, got {n}")
-    uniq, inv, counts = np.unique(p, axis=0, return_inverse=True, return_counts=True)
-    if len(uniq) != n:
-        dup = np.nonzero(counts[inv.reshape(-1)] > 1)[0][:4]
-        raise InputError(f"{n - len(uniq)} duplicate points in the Delaunay input: first ids {dup.tolist()}")
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    center = 0.5 * (lo + hi)
-    size = float(np.linalg.norm(hi - lo)) or 1.0
-    k = 4096.0 * size
-    sup = center + k * np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
-    P = [tuple(r) for r in p.tolist()] + [tuple(r) for r in sup.tolist()]
-    orient3d, insphere = indexed_predicates_3d(P)
-    s0 = orient3d(n, n + 1, n + 2, n + 3)
-    first = [n, n + 1, n + 2, n + 3] if s0 > 0 else [n, n + 1, n + 3, n + 2]
-    T = [first]  # tet vertices
-    N = [[-1, -1, -1, -1]]  # neighbour opposite vertex i
-    alive = [True]
-    free: list[int] = []
-    mark = [0]  # cavity stamp
-    seen = [0]  # "checked, outside cavity" stamp
-    last = 0
-    walk_steps = 0
-    cavity_total = 0
-    for stamp, vid in enumerate(_morton_order(p).tolist(), start=1):
-        q = vid
-        # --- locate: visibility walk with exact orient3d
-        t = last
-        rot = 0
-        while True:
-            tv = T[t]
-            moved = False
-            for j in range(4):
-                i = (j + rot) & 3
-                a, b, c, d = tv
-                if i == 0:
-                    s = orient3d(q, b, c, d)
-                elif i == 1:
-                    s = orient3d(a, q, c, d)
-                elif i == 2:
-                    s = orient3d(a, b, q, d)
-                else:
-                    s = orient3d(a, b, c, q)
-                if s < 0:
-                    t = N[t][i]
-                    moved = True
-                    break
-            rot = (rot + 1) & 3
-            walk_steps += 1
-            if not moved:
-                break
-            if walk_steps > 1000 * (n + 10):
-                raise RuntimeError("delaunay_tets: point location did not terminate")
-        # --- cavity: tets whose circumsphere strictly contains q
-        cavity = [t]
-        mark[t] = stamp
-        stack = [t]
-        boundary = []  # (cavity tet, face index, outside neighbour)
-        while stack:
-            c = stack.pop()
-            nc = N[c]
-            for i in range(4):
-                nb = nc[i]
-                if nb < 0:
-                    boundary.append((c, i, -1))
-                    continue
-                if mark[nb] == stamp:
-                    continue
-                if seen[nb] != stamp:
-                    a, b, cc, d = T[nb]
-                    if insphere(a, b, cc, d, q) > 0:
-                        mark[nb] = stamp
-                        cavity.append(nb)
-                        stack.append(nb)
-                        continue
-                    seen[nb] = stamp
-                boundary.append((c, i, nb))
-        cavity_total += len(cavity)
-        # --- retriangulate: q joined to every cavity boundary face
-        newinfo = [(T[c], i, nb, c) for (c, i, nb) in boundary]
-        for c in cavity:
-            alive[c] = False
-        edge_map = {}
-        for tv, i, nb, c in newinfo:
-            verts = list(tv)
-            verts[i] = vid
-            if free:
-                nt = free.pop()
-                T[nt] = verts
-                N[nt] = [-1, -1, -1, -1]
-                alive[nt] = True
-            else:
-                nt = len(T)
-                T.append(verts)
-                N.append([-1, -1, -1, -1])
-                alive.append(True)
-                mark.append(0)
-                seen.append(0)
-            N[nt][i] = nb
-            if nb >= 0:
-                nn = N[nb]
-                nn[nn.index(c)] = nt
-            for j in range(4):
-                if j == i:
-                    continue
-                # face opposite j contains q and the two vertices other than i, j
-                u, w = [verts[m] for m in range(4) if m != i and m != j]
-                key = (u, w) if u < w else (w, u)
-                other = edge_map.pop(key, None)
-                if other is None:
-                    edge_map[key] = (nt, j)
-                else:
-                    ot, oj = other
-                    N[nt][j] = ot
-                    N[ot][oj] = nt
-            last = nt
-        # cavity slots are reused only from the next insertion on: outside neighbours still point
-        # at them until every boundary face has been relinked
-        free.extend(cavity)
-        if edge_map:
-            raise RuntimeError("delaunay_tets: cavity boundary is not a closed surface")
-    out = [tv for tv, al in zip(T, alive) if al and max(tv) < n]
-    if stats is not None:
-        stats.update(points=n, walk_steps=walk_steps, cavity_tets=cavity_total, exact_rechecked=len(out))
-    if not out:
-        raise InputError("delaunay_tets: all points are coplanar (no tetrahedron has volume)")
-    tets = np.asarray(out, dtype=np.int64)
-    bad = nonpositive_tets(p, tets)
-    if len(bad):
-        raise RuntimeError(f"delaunay_tets produced {len(bad)} non-positive tets (bug): {tets[bad[:5]].tolist()}")
-    return tets.astype(np.int32)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -703,76 +436,3 @@ def conform(points, tets, required_triangles, budget: int = 64, passes: int = 4)
     if len(bad):
         raise RuntimeError("conform produced non-positive tets (bug)")
     return out.astype(np.int32)
-
-
-# ----------------------------------------------------------------------------------------------
-# 3. region
-# ----------------------------------------------------------------------------------------------
-
-
-def air_region_tets(tets, n_particles: int, min_particle_vertices: int = 1, keep=None) -> np.ndarray:
-    """Keeps only the tets where a collision can happen.
-
-    Rule: vertex ids ``< n_particles`` are simulated particles (cloth, collider), ids ``>=
-    n_particles`` are auxiliary region vertices (bounding-box or margin-shell corners, which do not
-    move). A tet is kept iff it has at least ``min_particle_vertices`` particle vertices (default 1:
-    drops tets spanned by corners only, which constrain nothing; 2 would also drop tets that only
-    keep a single particle inside the box). ``keep`` (optional bool mask over tets) is and-ed in.
-    Returns the kept tets, in their input order, as int32.
-    """
-    t = _as_ids(tets, 4, "tets")
-    if not 0 <= min_particle_vertices <= 4:
-        raise InputError(f"min_particle_vertices must be in 0..4, got {min_particle_vertices}")
-    npart = (t < int(n_particles)).sum(axis=1)
-    mask = npart >= min_particle_vertices
-    if keep is not None:
-        keep = np.asarray(keep, dtype=bool)
-        if keep.shape != (len(t),):
-            raise InputError("keep must be a bool mask with one entry per tet")
-        mask &= keep
-    return t[mask].astype(np.int32)
-
-
-# ----------------------------------------------------------------------------------------------
-# 4. validation
-# ----------------------------------------------------------------------------------------------
-
-
-def boundary_faces(tets) -> np.ndarray:
-    """Outward faces (m, 3) that belong to exactly one tet (tets assumed positive)."""
-    f = tet_faces(tets)
-    if len(f) == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    k = face_keys(f)
-    _, inv, cnt = np.unique(k, return_inverse=True, return_counts=True)
-    return f[cnt[inv.reshape(-1)] == 1]
-
-
-def mesh_report(points, tets) -> dict:
-    """Validation of a tet mesh: a dict with
-
-    * ``nonpositive``: ids of tets with exact orient3d <= 0,
-    * ``overshared``: face keys shared by more than two tets,
-    * ``same_orientation``: face keys of interior faces whose two tets induce the same orientation
-      (they must induce opposite ones: the tets lie on both sides),
-    * ``boundary_faces``: (m, 3) outward boundary faces,
-    * ``ok``: all of the first three empty.
-    """
-    t = _as_ids(tets, 4, "tets")
-    nonpos = nonpositive_tets(points, t)
-    f = tet_faces(t)
-    k = face_keys(f)
-    par = _parity3(f)
-    uk, inv, cnt = np.unique(k, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    over = uk[cnt > 2]
-    par_sum = np.bincount(inv, weights=par, minlength=len(uk))
-    same = uk[(cnt == 2) & (par_sum != 1)]
-    bnd = f[cnt[inv] == 1]
-    return {
-        "nonpositive": nonpos,
-        "overshared": over,
-        "same_orientation": same,
-        "boundary_faces": bnd,
-        "ok": len(nonpos) == 0 and len(over) == 0 and len(same) == 0,
-    }
