@@ -145,7 +145,7 @@ def color_constraints(
 
     Returns ``(colors (k,) int32, num_colors)``. ``balance_ratio`` is the target largest/smallest color
     group ratio handed to ``wp.utils.graph_coloring_balance`` (``None`` skips balancing; so do sets above
-    ``BALANCE_LIMIT``, where its cost grows with the square of their size: 4.5 s for 255k constraints).
+    ``BALANCE_LIMIT``, where its cost grows with the square of their size: BENCHMARKS.md, Build time).
     ``algorithm`` is a ``wp.utils.GraphColoringAlgorithm`` (default MCS).
     """
     elements = _check_elements(elements, num_particles)

@@ -152,7 +152,7 @@ def check_conforming(tets, triangles) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     if len(t) == 0:
         return np.arange(len(tri))
-    # every tet face's key (no (4t, 3) face array), then a sorted search: np.unique / np.isin were 20x slower
+    # every tet face's key (no (4t, 3) face array), then a sorted search (np.unique / np.isin were far slower: BENCHMARKS.md, Build time)
     fk = np.concatenate([_packed_keys(t[:, i], t[:, j], t[:, k]) for i, j, k in _FACES])
     fk.sort()
     tk = face_keys(tri)

@@ -43,7 +43,7 @@ def _as_ids(a, cols: int, name: str) -> np.ndarray:
 
 
 def _packed_keys(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """face_keys of the triples (a[i], b[i], c[i]): sorted by min / max, not a row sort (10x faster)."""
+    """face_keys of the triples (a[i], b[i], c[i]): sorted by min / max, not a row sort (faster: BENCHMARKS.md, Build time)."""
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
     if lo.size and (lo.min() < 0 or hi.max() >= 1 << 21):
