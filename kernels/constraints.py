@@ -86,6 +86,19 @@ def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.flo
 
 
 @wp.func
+def push_air_corner(
+    i: int, e: int, slot: int, w: float, grad: wp.vec3, s: float, accumulate: int, x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32),
+):
+    """An air element's corner ``slot`` (particle i, inverse mass w) moves along its gradient by the step s,
+    and the move is recorded as its push (record_push); a corner that cannot move (w = 0) stays."""
+    if w > 0.0:
+        d = grad * (s * w)
+        move_particle(i, e, slot, d, accumulate, x, delta, count)
+        record_push(i, d, accumulate, push)
+
+
+@wp.func
 def limit_mass_ratio(w: float, w_heaviest: float, ratio: float):
     """Inverse mass w as seen by an air constraint whose heaviest moving vertex has w_heaviest: at most
     ratio times w_heaviest (ratio <= 0: unlimited). A light body under a heavy one then yields only like a
@@ -178,18 +191,9 @@ def solve_air_triangles(
             w3 = limit_mass_ratio(w3, h, mass_ratio)
         s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
         if s > 0.0:
-            if w1 > 0.0:
-                d1 = air_triangle_grad1(p1, p2, p3) * (s * w1)
-                move_particle(i, e, 0, d1, accumulate, x, delta, count)
-                record_push(i, d1, accumulate, push)
-            if w2 > 0.0:
-                d2 = air_triangle_grad2(p1, p2, p3) * (s * w2)
-                move_particle(j, e, 1, d2, accumulate, x, delta, count)
-                record_push(j, d2, accumulate, push)
-            if w3 > 0.0:
-                d3 = air_triangle_grad3(p1, p2, p3) * (s * w3)
-                move_particle(l, e, 2, d3, accumulate, x, delta, count)
-                record_push(l, d3, accumulate, push)
+            push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, x, delta, count, push)
+            push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, x, delta, count, push)
+            push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, x, delta, count, push)
 
 
 @wp.kernel

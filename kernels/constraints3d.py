@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import heaviest, launch_span, limit_mass_ratio, move_particle, record_push
+from .constraints import heaviest, launch_span, limit_mass_ratio, push_air_corner
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
 CUBIC_NEWTON_STEPS = wp.constant(6)
@@ -150,22 +150,10 @@ def solve_air_tets(
             w4 = limit_mass_ratio(w4, h, mass_ratio)
         s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
         if s > 0.0:
-            if w1 > 0.0:
-                d1 = air_tet_grad1(p1, p2, p3, p4) * (s * w1)
-                move_particle(i1, e, 0, d1, accumulate, x, delta, count)
-                record_push(i1, d1, accumulate, push)
-            if w2 > 0.0:
-                d2 = air_tet_grad2(p1, p2, p3, p4) * (s * w2)
-                move_particle(i2, e, 1, d2, accumulate, x, delta, count)
-                record_push(i2, d2, accumulate, push)
-            if w3 > 0.0:
-                d3 = air_tet_grad3(p1, p2, p3, p4) * (s * w3)
-                move_particle(i3, e, 2, d3, accumulate, x, delta, count)
-                record_push(i3, d3, accumulate, push)
-            if w4 > 0.0:
-                d4 = air_tet_grad4(p1, p2, p3, p4) * (s * w4)
-                move_particle(i4, e, 3, d4, accumulate, x, delta, count)
-                record_push(i4, d4, accumulate, push)
+            push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
+            push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
+            push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
+            push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
 
 
 @wp.func

@@ -2,6 +2,8 @@
 
 import math
 
+from airmesh_warp.params import Param
+
 
 def smoothstep(u: float) -> float:
     """0 at u <= 0, 1 at u >= 1, with zero slope at both ends (no velocity jumps for kinematic parts)."""
@@ -20,3 +22,13 @@ def press_hold_release(t: float, wait: float, press: float, hold: float, release
 
 def rotation(angle: float):
     return math.cos(angle), math.sin(angle)
+
+
+def sheet_params(stretch_compliance: float, what: str = "sheet") -> tuple[Param, ...]:
+    """The parameters of a cloth-like sheet's material: density, stretch and bending compliance (XPBD)."""
+    owner = f"the {what}'s" if what == "cloth" else f"the {what}s'"
+    return (
+        Param("density", 0.2, "kg/m^2", f"{what} density", low=1e-6),
+        Param("stretch_compliance", stretch_compliance, "m/N", f"XPBD compliance of {owner} edges", low=0.0),
+        Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    )

@@ -16,7 +16,8 @@ import numpy as np
 from airmesh_warp.builder import SceneBuilder, axis_angle_quaternion, capsule_surface, quaternion_product
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
-from airmesh_warp.scenes._common import smoothstep
+
+from ._common import sheet_params, smoothstep
 
 PARAMS = (
     Param("layers", 3, "", "number of cloth layers", low=1, high=32),
@@ -26,9 +27,7 @@ PARAMS = (
     Param("along", 12, "", "cells along the cylinder", low=1, high=1024),
     Param("cap_rings", 6, "", "rings per hemispherical cap", low=2, high=256),
     Param("gap", 0.015, "m", "rest gap between the body and the first layer, and between layers", low=1e-5, high=1000.0),
-    Param("density", 0.2, "kg/m^2", "cloth density", low=1e-6),
-    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the cloth's edges", low=0.0),
-    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    *sheet_params(1e-6, "cloth"),
     Param("sway", 0.08, "m", "amplitude of the body's sideways motion", low=0.0, high=1000.0),
     Param("turn", 25.0, "deg", "amplitude of the body's turn about z (half of it about y)", low=0.0, high=90.0),
     Param("period", 1.5, "s", "period of the motion", low=0.05),

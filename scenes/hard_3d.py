@@ -17,6 +17,8 @@ from airmesh_warp.builder import SceneBuilder, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import sheet_params
+
 from . import layers_drop_3d
 
 # -- fast impact -----------------------------------------------------------------------------------
@@ -85,9 +87,7 @@ SHEETS = SceneDef(
         Param("resolution", 9, "", "vertices along each side of a sheet", low=3, high=1024),
         Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01, high=1000.0),
         Param("gap", 0.02, "m", "rest gap between consecutive sheets", low=1e-5, high=1000.0),
-        Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
-        Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
-        Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+        *sheet_params(1e-5),
     ),
     build=_build_sheets,
     solver_defaults={"frames": 90, "gravity": 0.0, "damping": 2.0, "substeps": 8, "iterations": 8, "air_friction": 0.0,

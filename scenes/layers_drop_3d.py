@@ -15,15 +15,15 @@ from airmesh_warp.builder import SceneBuilder, match_vertices, radial_order, ren
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import sheet_params
+
 PARAMS = (
     Param("layers", 5, "", "number of sheets", low=1, high=64),
     Param("resolution", 32, "", "vertices along each side of a sheet (and of each face of the sphere)", low=3, high=1024),
     Param("radius", 0.5, "m", "sphere radius", low=1e-3, high=1000.0),
     Param("coverage", 0.85, "", "sheet half-diagonal as a fraction of the arc from the sphere's top to its top face's corner", low=0.1, high=1.0),
     Param("gap", 0.02, "m", "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5, high=1000.0),
-    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
-    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
-    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    *sheet_params(1e-6),
 )
 
 

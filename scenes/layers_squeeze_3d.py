@@ -19,6 +19,8 @@ from airmesh_warp.builder import SceneBuilder, box_surface, grid_triangles, matc
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import sheet_params
+
 PARAMS = (
     Param("layers", 5, "", "number of sheets", low=1, high=64),
     Param("resolution", 32, "", "vertices along each side of a sheet", low=4, high=1024),
@@ -28,9 +30,7 @@ PARAMS = (
     Param("plate_fraction", 0.4, "", "side of the plate as a fraction of the sheets' side", low=0.05, high=0.9),
     Param("plate_round", 0.1, "m", "width of the band along the plate's lower edges where its lower face curves up "
           "(a parabola rising half the band at an edge, 45 degrees there, the whole band at a corner); 0: a sharp box edge", low=0.0, high=1000.0),
-    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
-    Param("stretch_compliance", 1e-5, "m/N", "XPBD compliance of the sheets' edges", low=0.0),
-    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    *sheet_params(1e-5),
     Param("wait_time", 0.05, "s", "time before the plate starts", low=0.0),
     Param("press_speed", 0.05, "m/s", "top speed of the plate going down", low=1e-4),
     Param("hold_time", 0.3, "s", "time the plate holds at full press", low=0.0),

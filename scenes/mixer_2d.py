@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.errors import InputError
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
@@ -38,8 +39,6 @@ def build(p) -> SceneBuilder:
         if math.hypot(x - cx, y - cy) > half_l + 0.75 * cell
     ]
     if len(centers) < p["bodies"]:
-        from airmesh_warp.errors import InputError
-
         raise InputError(f"mixer_2d: only {len(centers)} bodies fit outside the blade's reach, {p['bodies']} asked")
     for k, (x, y) in enumerate(centers[: p["bodies"]]):
         scale = rng.uniform(0.6, 1.0)

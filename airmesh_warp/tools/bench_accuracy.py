@@ -11,7 +11,7 @@ from ..error_metrics import RunRecord, compare, measure_run
 from ..scene import SceneDef
 from ..scenes import BUILTIN
 from ..simulation import Simulation
-from .common import log
+from .common import log, save_figure
 from .suite import Suite
 
 SCENES_2D = ("stack_compress_2d", "pile_2d", "box_rotate_2d", "mixer_2d")
@@ -291,11 +291,7 @@ def _plot_pareto(rows: list[dict], out_dir: str, name: str = "pareto") -> list[s
             ax.set_xlabel("ms per frame")
             ax.set_ylabel(label)
         axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
-        path = f"{out_dir}/{name}_{key}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, f"{out_dir}/{name}_{key}.png"))
     return paths
 
 

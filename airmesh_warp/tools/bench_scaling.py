@@ -18,7 +18,7 @@ from ..scene import SceneDef
 from ..scenes import BUILTIN
 from ..simulation import Simulation
 from .bench_accuracy import SCENES_2D
-from .common import log
+from .common import log, save_figure
 from .suite import Suite
 
 GRID_PARAMS = (
@@ -272,11 +272,7 @@ def _plot_scaling(rows: list[dict], out_dir: str, name: str = "scaling", element
     b.set_xlabel(elements)
     b.set_ylabel("GB/s")
     b.legend()
-    fig.tight_layout()
-    path = f"{out_dir}/{name}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, f"{out_dir}/{name}.png")]
 
 
 # -- launch overhead ------------------------------------------------------------------------------
@@ -380,11 +376,7 @@ def _plot_launch(rows: list[dict], out_dir: str) -> list[str]:
     ax.set_xticklabels(labels, fontsize=7)
     ax.set_ylabel("ms per frame")
     ax.legend()
-    fig.tight_layout()
-    path = f"{out_dir}/launch_overhead.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, f"{out_dir}/launch_overhead.png")]
 
 
 SUITES = {

@@ -75,3 +75,15 @@ def write_atomic(path: str, text: str, sync: bool = False) -> None:
 def log(text: str) -> None:
     """A progress line of a benchmark on stderr (its table goes to stdout)."""
     print(text, file=sys.stderr, flush=True)
+
+
+def save_figure(fig, path: str, dpi: int = 110) -> str:
+    """Lays out a matplotlib figure, writes it to ``path`` (a temporary renamed into place) and closes it."""
+    import matplotlib.pyplot as plt  # optional (the viz extra): only the tools that draw need it
+
+    fig.tight_layout()
+    tmp = f"{path}.tmp{os.getpid()}.png"
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

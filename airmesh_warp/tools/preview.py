@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from ..errors import InputError
+from .common import save_figure
 
 
 class Filmstrip:
@@ -70,11 +71,7 @@ class Filmstrip:
             ax.set_yticks([])
             ax.set_title(f"frame {frame}  min q {q.min():.2f}", fontsize=9)
         fig.suptitle(f"{model.name}: air colored by quality (yellow = 1)", fontsize=10)
-        fig.tight_layout()
-        tmp = self.path + ".tmp.png"
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        os.replace(tmp, self.path)
+        save_figure(fig, self.path, dpi=110)
 
     def _save_3d(self, sim) -> None:
         """3D: the sheets shaded by their normals' tilt (light from above), the colliders grey and
@@ -110,8 +107,4 @@ class Filmstrip:
             ax.set_axis_off()
             ax.set_title(f"frame {frame}  min q {q.min():.3f}", fontsize=9)
         fig.suptitle(f"{model.name}: sheets shaded, colliders grey", fontsize=10)
-        fig.tight_layout()
-        tmp = self.path + ".tmp.png"
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, self.path)
+        save_figure(fig, self.path, dpi=100)

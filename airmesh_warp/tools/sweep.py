@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InputError
-from .common import Progress, resolve_device, write_atomic
+from .common import Progress, resolve_device, save_figure, write_atomic
 from .sweep_run import _execute_dask, _execute_local, _execute_processes, dask_client, plan_items, run_item
 from .sweep_spec import (
     DEFAULT_BATCH,
@@ -321,11 +321,7 @@ def plot_metric(spec: SweepSpec, rows: list[dict], metric: str, axis: str, out_d
     if any(label for label, _, _ in series):
         ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
-    path = os.path.join(out_dir, f"plot_{metric}_vs_{axis}.png")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, os.path.join(out_dir, f"plot_{metric}_vs_{axis}.png"), dpi=120)
 
 
 def _parse_plots(spec: SweepSpec, items: list[str]) -> list[tuple[str, str]]:
