@@ -14,8 +14,10 @@ import warp as wp
 
 from .builder import LayerCheck, SceneBuilder
 from .errors import InputError
+from .geometry.intersections3d import layer_order_violations
 from .geometry.measures import signed_six_volumes
 from .geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
+from .kernels import metrics3d as mk3
 
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
@@ -110,8 +112,6 @@ def _surface_mesh(x: np.ndarray, ids: np.ndarray, triangles: np.ndarray, device,
 def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None):
     """Side (+1/-1) of each vertex of layer k relative to the surface of layer k-1, and the count of those
     that differ from ``expected``."""
-    from .kernels import metrics3d as mk3
-
     dev = model.device
     mesh = _surface_mesh(x, check.layers[k - 1], check.triangles, dev, winding=False)
     ids = wp.array(check.layers[k].astype(np.int32), dtype=wp.int32, device=dev)
@@ -124,9 +124,6 @@ def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None)
 
 def layer_order_violations_3d(model, x: np.ndarray) -> int:
     """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place)."""
-    from .geometry.intersections3d import layer_order_violations
-    from .kernels import metrics3d as mk3
-
     dev = model.device
     total = 0
     for check in model.layer_checks:

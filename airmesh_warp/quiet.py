@@ -12,14 +12,14 @@ import os
 import sys
 import tempfile
 
+import warp as wp
+
 # Lines of Warp's start-up that say only "no GPU here": dropped.
 _NOISE = ("Could not find or load the NVIDIA CUDA driver",)
 
 
 def init_warp_quietly() -> None:
     """``wp.init()`` with the banner and module-load lines off and without the no-CUDA-driver warning."""
-    import warp as wp
-
     wp.config.log_level = wp.LOG_WARNING  # the start-up banner and module-load lines would land on stdout
     try:
         sys.stderr.flush()

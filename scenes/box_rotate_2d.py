@@ -5,6 +5,7 @@ remeshing it turns freely.
 """
 
 from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.errors import InputError
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
@@ -21,8 +22,6 @@ def build(p) -> SceneBuilder:
     b = SceneBuilder("box_rotate_2d")
     c = p["container"]
     if p["box_size"] * 0.7072 >= c / 2:
-        from airmesh_warp.errors import InputError
-
         raise InputError("box_rotate_2d: the box does not fit the container when turned (box_size too large)")
     b.add_box("box", (c / 2, c / 2), (p["box_size"], p["box_size"]), density=p["density"])
     b.add_spin_driver("box", p["spin"], p["drive_strength"])

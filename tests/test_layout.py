@@ -53,3 +53,50 @@ def test_the_scan_sees_every_form_of_import():
         "airmesh_warp.tools.sweep",
     ]
     assert "airmesh_warp.geometry.measures" in names
+
+
+def _module_name(path: Path) -> str:
+    return _package_of(path) if path.name == "__init__.py" else f"{_package_of(path)}.{path.stem}"
+
+
+def import_cycles() -> list[list[str]]:
+    """The package's import cycles (every import, inside functions too): strongly connected components."""
+    files = [*(ROOT / "airmesh_warp").rglob("*.py"), *(ROOT / "kernels").glob("*.py"), *(ROOT / "scenes").glob("*.py")]
+    modules = {_module_name(p): p for p in files}
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for n in imported_modules(path.read_text(encoding="utf-8"), _package_of(path)):
+            while n and n not in modules:
+                n = n.rpartition(".")[0]
+            if n and n not in (name, "airmesh_warp"):  # the package's own __init__ (its version, its API) is no cycle
+                deps.add(n)
+        graph[name] = deps
+    index, low, stack, cycles = {}, {}, [], []
+
+    def visit(v):  # Tarjan's algorithm
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_cycle_through_the_geometry_kernels_scenes_or_tools():
+    # builder / model / model3d still import each other inside functions (issue 15, item 5: splitting builder.py)
+    touched = [c for c in import_cycles() if any(m.split(".")[1] in ("geometry", "kernels", "scenes", "tools") for m in c)]
+    assert touched == []
