@@ -11,7 +11,7 @@ of the orientation determinant ``(qx - px)(ry - py) - (qy - py)(rx - px)``::
     o(c,d,a) * o(c,d,b) <= 0  and  o(a,b,c) * o(a,b,d) <= 0
     and, when all four signs are zero (collinear or degenerate), the bounding boxes overlap.
 
-Only the signs need to be exact: they come from ``predicates.orient2d_many`` (a float filter with a
+Only the signs need to be exact: they come from ``predicates.orient2d_cm`` (a float filter with a
 proven error bound, exact integers where it cannot decide). Input coordinates (float32 or float64)
 are converted to float64, which is exact.
 
@@ -31,7 +31,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .predicates import orient2d_many
+from .predicates import coordinates_safe, orient2d_cm
 
 __all__ = ["find_segment_intersections", "count_segment_intersections"]
 
@@ -198,14 +198,16 @@ def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
     return i[keep], j[keep]
 
 
-def _segments_intersect(a, b, c, d) -> np.ndarray:
-    """Exact closed-segment intersection test, row-wise on (k, 2) float64 arrays."""
+def _segments_intersect(a, b, c, d, safe: bool) -> np.ndarray:
+    """Exact closed-segment intersection test, row-wise on (k, 2) float64 arrays; ``safe``: the points
+    passed ``predicates.coordinates_safe``."""
     if len(a) == 0:
         return np.zeros(0, bool)
-    s1 = orient2d_many(c, d, a).astype(np.int16)
-    s2 = orient2d_many(c, d, b).astype(np.int16)
-    s3 = orient2d_many(a, b, c).astype(np.int16)
-    s4 = orient2d_many(a, b, d).astype(np.int16)
+    A, B, C, D = a.T, b.T, c.T, d.T  # coordinate-major
+    s1 = orient2d_cm(C, D, A, safe).astype(np.int16)
+    s2 = orient2d_cm(C, D, B, safe).astype(np.int16)
+    s3 = orient2d_cm(A, B, C, safe).astype(np.int16)
+    s4 = orient2d_cm(A, B, D, safe).astype(np.int16)
     straddle = (s1 * s2 <= 0) & (s3 * s4 <= 0)
     collinear = (s1 == 0) & (s2 == 0) & (s3 == 0) & (s4 == 0)
     box = np.all(
@@ -263,7 +265,7 @@ def find_segment_intersections(
         (np.minimum(a, b) <= np.maximum(c, d)) & (np.minimum(c, d) <= np.maximum(a, b)), axis=1
     )
     i, j, a, b, c, d = i[box], j[box], a[box], b[box], c[box], d[box]
-    hit = _segments_intersect(a, b, c, d)
+    hit = _segments_intersect(a, b, c, d, coordinates_safe(xy))
     return np.stack((i[hit], j[hit]), axis=1).astype(np.int64).reshape(-1, 2)
 
 

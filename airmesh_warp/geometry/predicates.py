@@ -287,13 +287,20 @@ def insphere_exact(a, b, c, d, e) -> int:
 
 def coordinates_safe(points) -> bool:
     """True when every non-zero difference of two coordinates on one axis of ``points`` (n, dim) lies
-    in [SAFE_MIN, SAFE_MAX] (with margin for the rounding of the differences), so that predicates on
-    these points may skip the per-call range test."""
+    in [SAFE_MIN, SAFE_MAX], so that predicates on these points may skip the per-call range test.
+
+    Two sufficient tests: every |x| <= SAFE_MAX / 2 with every non-zero |x| >= 2**-48 (such an x is a
+    multiple of 2**-100, so distinct coordinates differ by at least SAFE_MIN: linear, the common case),
+    else the sorted coordinates per axis (their smallest gap at least 2 SAFE_MIN, their span at most SAFE_MAX / 2).
+    """
     p = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+    a = np.abs(p)
+    if not np.isfinite(a).all():
+        return False
+    if a.max(initial=0.0) <= 0.5 * SAFE_MAX and ((a == 0.0) | (a >= 2.0**-48)).all():
+        return True
     for axis in range(p.shape[1]):
         u = np.unique(p[:, axis])
-        if not np.isfinite(u).all():
-            return False
         if len(u) > 1 and (float(np.min(np.diff(u))) < 2.0 * SAFE_MIN or float(u[-1] - u[0]) > 0.5 * SAFE_MAX):
             return False
     return True
