@@ -68,23 +68,30 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------------------------
-# The determinants, each written once: from the points, the determinant, its permanent and the
-# coordinate differences it used (for the range test). They run on Python floats, numpy
-# coordinate-major arrays and Python integers alike (the exact path).
+# The determinants, each written once: the coordinate differences they take (which the range test
+# checks), and from those the determinant and its permanent. They run on Python floats, numpy
+# coordinate-major arrays and Python integers alike (the exact path, ``exact=True``: the
+# determinant only).
 # ----------------------------------------------------------------------------------------------
 
 
-def _orient2d_terms(a, b, c):
+def _orient2d_differences(a, b, c):
+    return a[0] - c[0], a[1] - c[1], b[0] - c[0], b[1] - c[1]
+
+
+def _orient2d_det(acx, acy, bcx, bcy, exact: bool = False):
     """(a - c) x (b - c): positive for counter-clockwise a, b, c."""
-    acx, acy, bcx, bcy = a[0] - c[0], a[1] - c[1], b[0] - c[0], b[1] - c[1]
     left = acx * bcy
     right = acy * bcx
-    return left - right, abs(left) + abs(right), (acx, acy, bcx, bcy)
+    return left - right, abs(left) + abs(right)
 
 
-def _incircle_terms(a, b, c, d):
+def _incircle_differences(a, b, c, d):
+    return a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1], c[0] - d[0], c[1] - d[1]
+
+
+def _incircle_det(adx, ady, bdx, bdy, cdx, cdy, exact: bool = False):
     """Shewchuk's incircle: positive for d inside the circle of counter-clockwise a, b, c."""
-    adx, ady, bdx, bdy, cdx, cdy = a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1], c[0] - d[0], c[1] - d[1]
     bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
     cdxady, adxcdy = cdx * ady, adx * cdy
     adxbdy, bdxady = adx * bdy, bdx * ady
@@ -92,18 +99,21 @@ def _incircle_terms(a, b, c, d):
     blift = bdx * bdx + bdy * bdy
     clift = cdx * cdx + cdy * cdy
     det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
+    if exact:
+        return det, None
     permanent = (
         (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
     )
-    return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
+    return det, permanent
 
 
-def _orient3d_terms(a, b, c, d):
-    """det[b - a, c - a, d - a] (Shewchuk's form with (pa, pb, pc, pd) = (b, c, d, a))."""
+def _orient3d_differences(a, b, c, d):
     ax, ay, az = a[0], a[1], a[2]
-    bx, by, bz = b[0] - ax, b[1] - ay, b[2] - az
-    cx, cy, cz = c[0] - ax, c[1] - ay, c[2] - az
-    dx, dy, dz = d[0] - ax, d[1] - ay, d[2] - az
+    return b[0] - ax, b[1] - ay, b[2] - az, c[0] - ax, c[1] - ay, c[2] - az, d[0] - ax, d[1] - ay, d[2] - az
+
+
+def _orient3d_det(bx, by, bz, cx, cy, cz, dx, dy, dz, exact: bool = False):
+    """det[b - a, c - a, d - a] (Shewchuk's form with (pa, pb, pc, pd) = (b, c, d, a))."""
     p1 = cx * dy
     p2 = dx * cy
     p3 = dx * by
@@ -111,17 +121,22 @@ def _orient3d_terms(a, b, c, d):
     p5 = bx * cy
     p6 = cx * by
     det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
+    if exact:
+        return det, None
     permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
-    return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
+    return det, permanent
 
 
-def _insphere_terms(a, b, c, d, e):
-    """Shewchuk's insphere; its sign is minus insphere's (see :func:`insphere`)."""
+def _insphere_differences(a, b, c, d, e):
     ex, ey, ez = e[0], e[1], e[2]
-    aex, aey, aez = a[0] - ex, a[1] - ey, a[2] - ez
-    bex, bey, bez = b[0] - ex, b[1] - ey, b[2] - ez
-    cex, cey, cez = c[0] - ex, c[1] - ey, c[2] - ez
-    dex, dey, dez = d[0] - ex, d[1] - ey, d[2] - ez
+    return (
+        a[0] - ex, a[1] - ey, a[2] - ez, b[0] - ex, b[1] - ey, b[2] - ez,
+        c[0] - ex, c[1] - ey, c[2] - ez, d[0] - ex, d[1] - ey, d[2] - ez,
+    )
+
+
+def _insphere_det(aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez, exact: bool = False):
+    """Shewchuk's insphere; its sign is minus insphere's (see :func:`insphere`)."""
     aexbey, bexaey = aex * bey, bex * aey
     bexcey, cexbey = bex * cey, cex * bey
     cexdey, dexcey = cex * dey, dex * cey
@@ -143,6 +158,8 @@ def _insphere_terms(a, b, c, d, e):
     clift = cex * cex + cey * cey + cez * cez
     dlift = dex * dex + dey * dey + dez * dez
     det = (dlift * abc - clift * dab) + (blift * cda - alift * bcd)
+    if exact:
+        return det, None
     aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
     ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
     cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)
@@ -153,20 +170,21 @@ def _insphere_terms(a, b, c, d, e):
         + (ab_p * dezp + bd_p * aezp + da_p * bezp) * clift
         + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
     )
-    return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+    return det, permanent
 
 
 class _Predicate:
-    """A determinant's terms, its error bound, its dimension and the sign that maps it to the predicate."""
+    """A determinant: its differences and terms, its error bound, its dimension and the sign that maps it
+    to the predicate."""
 
-    def __init__(self, terms, errbound: float, dim: int, sign: int):
-        self.terms, self.errbound, self.dim, self.sign = terms, errbound, dim, sign
+    def __init__(self, differences, det, errbound: float, dim: int, sign: int):
+        self.differences, self.det, self.errbound, self.dim, self.sign = differences, det, errbound, dim, sign
 
 
-_ORIENT2D = _Predicate(_orient2d_terms, CCW_ERRBOUND, 2, 1)
-_INCIRCLE = _Predicate(_incircle_terms, ICC_ERRBOUND, 2, 1)
-_ORIENT3D = _Predicate(_orient3d_terms, O3D_ERRBOUND, 3, 1)
-_INSPHERE = _Predicate(_insphere_terms, ISP_ERRBOUND, 3, -1)
+_ORIENT2D = _Predicate(_orient2d_differences, _orient2d_det, CCW_ERRBOUND, 2, 1)
+_INCIRCLE = _Predicate(_incircle_differences, _incircle_det, ICC_ERRBOUND, 2, 1)
+_ORIENT3D = _Predicate(_orient3d_differences, _orient3d_det, O3D_ERRBOUND, 3, 1)
+_INSPHERE = _Predicate(_insphere_differences, _insphere_det, ISP_ERRBOUND, 3, -1)
 
 
 def _sign(v) -> int:
@@ -191,7 +209,7 @@ def exact_integer_coordinates(values) -> list[int]:
 
 def _integer_sign(pred: _Predicate, pts) -> int:
     """The sign of the determinant for integer (or Fraction) coordinates, computed exactly."""
-    return pred.sign * _sign(pred.terms(*pts)[0])
+    return pred.sign * _sign(pred.det(*pred.differences(*pts), exact=True)[0])
 
 
 def _exact(pred: _Predicate, pts) -> int:
@@ -218,6 +236,12 @@ def _in_range(diffs) -> bool:
     return True
 
 
+def _bounded(pred: _Predicate, diffs):
+    """The determinant in floating point and its error bound."""
+    det, permanent = pred.det(*diffs)
+    return det, pred.errbound * permanent
+
+
 def _decided(det, errbound):
     """The determinant's sign where the filter proves it, else None."""
     if det > errbound:
@@ -231,8 +255,8 @@ def _decided(det, errbound):
 
 def _scalar(pred: _Predicate, pts) -> int:
     pts = [tuple(map(float, p[: pred.dim])) for p in pts]
-    det, permanent, diffs = pred.terms(*pts)
-    s = _decided(det, pred.errbound * permanent) if _in_range(diffs) else None
+    diffs = pred.differences(*pts)
+    s = _decided(*_bounded(pred, diffs)) if _in_range(diffs) else None
     return _exact(pred, pts) if s is None else pred.sign * s
 
 
@@ -314,8 +338,8 @@ def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
 def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
     """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves."""
     with np.errstate(all="ignore"):
-        det, permanent, diffs = pred.terms(*pts)
-        errbound = pred.errbound * permanent
+        diffs = pred.differences(*pts)
+        det, errbound = _bounded(pred, diffs)
         decided = (np.abs(det) > errbound) | (errbound == 0.0)
         out = np.sign(det).astype(np.int8)
     if pred.sign < 0:
@@ -406,7 +430,6 @@ def indexed_predicates_2d(X: list, Y: list):
     ccw_bound = CCW_ERRBOUND if filter_ok else float("inf")
     icc_bound = ICC_ERRBOUND if filter_ok else float("inf")
     exact = _IntegerCoordinates((X, Y), 2).sign
-    P = list(zip(X, Y))
 
     def orient(a: int, b: int, c: int) -> int:
         cx, cy = X[c], Y[c]
@@ -423,9 +446,16 @@ def indexed_predicates_2d(X: list, Y: list):
         return exact(_ORIENT2D, (a, b, c))
 
     def incircle(a: int, b: int, c: int, d: int) -> int:
-        det, permanent, _ = _incircle_terms(P[a], P[b], P[c], P[d])
-        s = _decided(det, icc_bound * permanent)
-        return exact(_INCIRCLE, (a, b, c, d)) if s is None else s
+        dx, dy = X[d], Y[d]
+        det, permanent = _incircle_det(X[a] - dx, Y[a] - dy, X[b] - dx, Y[b] - dy, X[c] - dx, Y[c] - dy)
+        eb = icc_bound * permanent
+        if det > eb:
+            return 1
+        if -det > eb:
+            return -1
+        if eb == 0.0:
+            return 0
+        return exact(_INCIRCLE, (a, b, c, d))
 
     return orient, incircle
 
@@ -438,16 +468,14 @@ def indexed_predicates_3d(P: list):
 
     def orient3d(a: int, b: int, c: int, d: int) -> int:
         if checked:
-            det, permanent, _ = _orient3d_terms(P[a], P[b], P[c], P[d])
-            s = _decided(det, O3D_ERRBOUND * permanent)
+            s = _decided(*_bounded(_ORIENT3D, _orient3d_differences(P[a], P[b], P[c], P[d])))
             if s is not None:
                 return s
         return exact(_ORIENT3D, (a, b, c, d))
 
     def insphere(a: int, b: int, c: int, d: int, e: int) -> int:
         if checked:
-            det, permanent, _ = _insphere_terms(P[a], P[b], P[c], P[d], P[e])
-            s = _decided(det, ISP_ERRBOUND * permanent)
+            s = _decided(*_bounded(_INSPHERE, _insphere_differences(P[a], P[b], P[c], P[d], P[e])))
             if s is not None:
                 return -s
         return exact(_INSPHERE, (a, b, c, d, e))
