@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d sweep check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -42,6 +42,13 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
   vgs) step catwalk_vgs ${CAP_CW:-120} $NEW python3 benchmarks/bench_3d.py $CW --set relaxation=2.0 --variants vgs:8x4,vgs:16x8 --out "$OUT/r/catwalk_vgs.json" ;;
   robust) step catwalk_120 ${CAP_ROBUST:-200} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames 120 --set air_passes=8 --variants ${ROBUST_VARIANTS:-jacobi:16x8,gs:8x4} --out "$OUT/r/catwalk_120.json" ;;
   check3d) step check3d 90 $NEW python3 benchmarks/bench_check3d.py --catwalk --device cuda:0 --out "$OUT/r/bench_check3d.json" ;;
+  regress)  # the 3D regression against 6f170c6: adaptive off, with the air friction pass (default) and without
+    for af in 0.1 0; do
+      step rg_old_$af 100 $OLD python3 .baseline/benchmarks/bench_3d.py $CW --no-check --set air_friction=$af --variants gs:8x4 --out "$OUT/r/rg_old_$af.json"
+      step rg_new_$af 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --set adaptive_substeps=false --set air_friction=$af --variants gs:8x4 --out "$OUT/r/rg_new_$af.json"
+    done ;;
+  scaling) step scaling_3d ${CAP_SCALING:-200} $NEW python3 -m airmesh_warp bench scaling_3d --device cuda:0 --out "$OUT/r" ;;
+  sweep256) step sweep256 ${CAP_SWEEP:-200} $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points 256 --jobs 0 --out "$OUT/r/sweep256.json" ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
