@@ -12,6 +12,7 @@ import numpy as np
 import warp as wp
 
 from .coloring import color_constraints, color_groups, sorted_incidences
+from .transfer import upload
 
 
 def incidence_rows(elements: np.ndarray, num_particles: int) -> tuple[np.ndarray, np.ndarray]:
@@ -38,8 +39,8 @@ class Incidence:
 
     def update(self, elements: np.ndarray) -> None:
         self.host = start, codes = incidence_rows(elements, self.num_particles)
-        self.start.assign(wp.array(start, dtype=wp.int32, device="cpu"))
-        self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
+        upload(self.start, start)
+        upload(self.codes, codes)
 
 
 def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .transfer import upload
+
 # Capacity = count * SLACK + PAD (rounded up to a multiple of PAD): recoloring after a few flips moves a
 # handful of constraints between colors, far less than this.
 SLACK = 1.25
@@ -56,7 +58,7 @@ class ColorRanges:
         self._offsets = [int(o) for o in offsets] + [self.count] * (len(self.capacity) + 1 - len(offsets))
         host = np.full(len(self.capacity) + 1, self.count, np.int32)  # colors not used now are empty
         host[: len(offsets)] = offsets
-        self.ranges.assign(wp.array(host, dtype=wp.int32, device="cpu"))
+        upload(self.ranges, host)
 
     def update(self, offsets) -> bool:
         """Writes the new color offsets in place. Returns False when a capacity had to grow: launches

@@ -12,6 +12,7 @@ from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .geometry.triangulate import triangulate_air
+from .transfer import upload
 
 
 @dataclass
@@ -147,7 +148,7 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
     cs.colors = np.asarray(colors)
     order, offsets = color_groups(colors, num_colors)
     # in place: launches captured in a graph keep pointing at the same array
-    cs.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
+    upload(cs.order, order)
     cs.offsets = [int(o) for o in offsets]
 
 
@@ -155,12 +156,12 @@ def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_
                 offsets: list[int]) -> None:
     """Puts back an earlier state of the air constraints (host copies taken before remeshing), in place."""
     air.elements = elements
-    air.elements_wp.assign(wp.array(elements, dtype=wp.vec3i, device="cpu"))
-    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    upload(air.elements_wp, elements)
+    upload(air.rest, rest)
     set_air_minimum(air, min_fraction, rest)
     air.colors = colors
     order, _ = color_groups(colors, len(offsets) - 1)
-    air.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
+    upload(air.order, order)
     air.offsets = list(offsets)
 
 
@@ -172,7 +173,7 @@ def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarr
     if air.c_min is None:
         air.c_min = wp.array(c_min, dtype=wp.float32, device=air.rest.device)
     else:
-        air.c_min.assign(wp.array(c_min, dtype=wp.float32, device="cpu"))
+        upload(air.c_min, c_min)
 
 
 def apply_air_flips(air: ConstraintSet, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray, x: np.ndarray) -> None:
@@ -195,8 +196,8 @@ def apply_air_flips(air: ConstraintSet, triangles: np.ndarray, flip_pairs: np.nd
             cap = np.where(fraction[changed] > 0.0, 0.5 * now / fraction[changed], np.inf)
         rest[changed] = np.minimum(rest[changed], cap)
     air.elements = tris
-    air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
-    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    upload(air.elements_wp, tris)
+    upload(air.rest, rest)
     set_air_minimum(air, fraction, rest)
 
 

@@ -16,6 +16,7 @@ import warp as wp
 
 from .errors import InputError
 from .kernels import remesh as kr
+from .transfer import upload
 
 # Defaults chosen with the parameter sweep of benchmarks/bench_remesh.py: a pair is flipped once its
 # min quality drops below 0.8 and the flip raises it by more than 5 % of itself. Up to 0.8 the threshold
@@ -294,9 +295,9 @@ class Remesher:
         return t0, t1
 
     def _sync_device(self):
-        self.triangles_device.assign(wp.array(self.triangles, dtype=wp.vec3i, device="cpu"))
-        self._ev_dev.assign(wp.array(self.edge_vertices, dtype=wp.vec2i, device="cpu"))
-        self._et_dev.assign(wp.array(self.edge_triangles, dtype=wp.vec2i, device="cpu"))
+        upload(self.triangles_device, self.triangles)
+        upload(self._ev_dev, self.edge_vertices)
+        upload(self._et_dev, self.edge_triangles)
 
     def flip_edge(self, u: int, v: int, points2d: np.ndarray) -> bool:
         """Flips edge u-v when legal (interior, unconstrained, strictly convex quad in float64);
@@ -345,7 +346,7 @@ class Remesher:
             rounds += 1
             if rounds > 1:
                 ids_dev = self._ids_dev[: ids.size]
-                ids_dev.assign(wp.array(ids, dtype=wp.int32, device="cpu"))
+                upload(ids_dev, ids)
             flags, gains = self._flags_dev[: ids.size], self._gains_dev[: ids.size]
             wp.launch(
                 kr.mark_flip_candidates,

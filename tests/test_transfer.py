@@ -1,0 +1,19 @@
+import numpy as np
+import warp as wp
+
+from airmesh_warp.transfer import upload
+
+
+def test_upload_writes_in_place_with_the_destinations_dtype(device):
+    """upload rewrites the array itself (what captured graphs point at), casting as numpy does."""
+    dst = wp.zeros(4, dtype=wp.vec3i, device=device)
+    ptr = dst.ptr
+    for k in range(3):  # again and again through the same staging buffer on a GPU
+        host = np.arange(12, dtype=np.int64).reshape(4, 3) * (k + 1)
+        upload(dst, host)
+        np.testing.assert_array_equal(dst.numpy(), host)
+    assert dst.ptr == ptr
+    rest = wp.zeros(3, dtype=wp.float32, device=device)
+    values = np.array([0.1, 1.0 / 3.0, 2.5e-8])
+    upload(rest, values)
+    np.testing.assert_array_equal(rest.numpy(), values.astype(np.float32))
