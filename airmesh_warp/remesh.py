@@ -165,6 +165,8 @@ class Remesher:
         self._ids_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
         self._flags_dev = wp.zeros(max(candidates.size, 1), dtype=wp.int32, device=self.device)
         self._gains_dev = wp.zeros(max(candidates.size, 1), dtype=float, device=self.device)
+        self._ids_host = np.zeros(max(candidates.size, 1), np.int32)
+        self._launches = {}  # recorded launches (_launch)
 
     def set_triangles(self, triangles: np.ndarray) -> None:
         """Resets the topology to ``triangles`` over the same vertices and constrained edges (an earlier state
@@ -335,8 +337,7 @@ class Remesher:
             if self._ahead is None or self._ahead.shape != positions_device.shape:
                 self._ahead = wp.zeros(positions_device.shape[0], dtype=wp.vec3, device=self.device)
             ahead_device = self._ahead
-            wp.launch(kr.predict_ahead, dim=positions_device.shape[0], inputs=[positions_device, velocities_device, lookahead],
-                      outputs=[ahead_device], device=self.device)
+            self._launch(kr.predict_ahead, positions_device.shape[0], [positions_device, velocities_device, lookahead], [ahead_device])
         k = self.num_triangles
         pos_host = ahead_host = None  # copied to the host only once a candidate is marked
         ids, ids_dev = self._candidates, self._candidates_dev
@@ -344,27 +345,13 @@ class Remesher:
         pairs = []
         while rounds < self.max_rounds and ids.size:
             rounds += 1
-            if rounds > 1:
-                ids_dev = self._ids_dev[: ids.size]
-                upload(ids_dev, ids)
-            flags, gains = self._flags_dev[: ids.size], self._gains_dev[: ids.size]
-            wp.launch(
-                kr.mark_flip_candidates,
-                dim=ids.size,
-                inputs=[
-                    positions_device,
-                    ahead_device,
-                    self.triangles_device,
-                    self._ev_dev,
-                    self._et_dev,
-                    ids_dev,
-                    self.flip_quality,
-                    self.flip_hysteresis,
-                ],
-                outputs=[flags, gains],
-                device=self.device,
-            )
-            marked = ids[flags.numpy() != 0].astype(np.int64)
+            if rounds > 1:  # whole buffers, launched over the first ids.size: the recorded launch stays valid
+                self._ids_host[: ids.size] = ids
+                upload(self._ids_dev, self._ids_host)
+                ids_dev = self._ids_dev
+            inputs = [positions_device, ahead_device, self.triangles_device, self._ev_dev, self._et_dev, ids_dev, self.flip_quality, self.flip_hysteresis]
+            self._launch(kr.mark_flip_candidates, ids.size, inputs, [self._flags_dev, self._gains_dev])
+            marked = ids[self._flags_dev.numpy()[: ids.size] != 0].astype(np.int64)
             if marked.size == 0:
                 break
             if pos_host is None:
@@ -395,6 +382,16 @@ class Remesher:
             min_quality=min_q,
             flip_pairs=flip_pairs,
         )
+
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list) -> None:
+        """wp.launch with its arguments packed once per (kernel, arguments) and reused: a remesh launches the
+        same kernels on the same arrays every substep, and packing them costs more than running them here."""
+        key = (kernel, *inputs, *outputs)  # arrays by identity, numbers by value
+        cmd = self._launches.get(key)
+        if cmd is None:
+            cmd = self._launches[key] = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+        cmd.set_dim(dim)
+        cmd.launch()
 
     def _select(self, eids: np.ndarray, gain: np.ndarray, newkey: np.ndarray) -> np.ndarray:
         """Greedy maximal set of flips sharing no triangle, by gain descending then edge id ascending.
