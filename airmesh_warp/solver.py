@@ -61,8 +61,6 @@ class SolverSettings:
     def __post_init__(self):
         if self.mode not in SOLVER_MODES:
             raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
-        if self.deterministic and self.mode == "jacobi" and self.collider_friction > 0.0:
-            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
 
 
 class Solver:
@@ -243,8 +241,9 @@ class Solver:
             rows, stored, stored_count = self._stored[id(cs)]
             outs[1:3] = [stored, stored_count]
             launch(cs.count, None, ck.STORED)
+            push = self._air_push() if cs is self.model.air else self._no_push
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
-                      outputs=[self._delta, self._count], device=dev)
+                      outputs=[self._delta, self._count, push], device=dev)
         elif mode == "jacobi":
             launch(cs.count, None, ck.ATOMIC)
         else:

@@ -80,7 +80,7 @@ def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.flo
         if accumulate == ATOMIC:
             wp.atomic_add(push, i, wp.length(d))
         elif accumulate == STORED:
-            return  # deterministic jacobi records no push: SolverSettings refuses it with collider friction
+            return  # deterministic jacobi: integrate.gather_corrections sums the stored corrections' lengths
         else:
             push[i] = push[i] + wp.length(d)
 

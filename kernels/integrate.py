@@ -104,16 +104,20 @@ def gather_corrections(
     stored_count: wp.array(dtype=wp.int32),
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
+    push: wp.array(dtype=wp.float32),
 ):
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
-    accumulate = 2) in its incidence rows' order (constraint ids ascending), then clears them. The sums are
-    the same on every run and device, and on the CPU the same as the atomic scatter's."""
+    accumulate = 2) in its incidence rows' order (constraint ids ascending), then clears them; a non-empty
+    ``push`` (the air, with collider friction) also sums their lengths (record_push). The sums are the same on
+    every run and device, and on the CPU the same as the atomic scatter's."""
     i = wp.tid()
     for j in range(start[i], start[i + 1]):
         code = codes[j]
         if stored_count[code] != 0:
             delta[i] = delta[i] + stored[code]
             count[i] = count[i] + 1
+            if push.shape[0] > 0:
+                push[i] = push[i] + wp.length(stored[code])
             stored[code] = wp.vec3(0.0)
             stored_count[code] = 0
 

@@ -226,13 +226,16 @@ def test_gauss_seidel_is_bit_identical_run_to_run(device, mode):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-def test_deterministic_jacobi_gathers_the_same_sums(device):
-    """deterministic jacobi (corrections stored per constraint and slot, gathered per particle in id order):
-    on the CPU bit-identical to the atomic scatter, whose CPU order it reproduces; on CUDA two runs agree."""
+@pytest.mark.parametrize("collider_friction", [0.0, 0.5])
+def test_deterministic_jacobi_gathers_the_same_sums(device, collider_friction):
+    """deterministic jacobi (corrections stored per constraint and slot, gathered per particle in id order,
+    the air's push for collider friction too): on the CPU bit-identical to the atomic scatter, whose CPU
+    order it reproduces; on CUDA two runs agree."""
     scene = load_scene("stack_compress_2d")
     runs = {}
     for det in ([False, True] if device == "cpu" else [True, True]):
-        values = scene.resolve({"layers": 3, "solver": "jacobi", "deterministic": det, "check_intersections": False})
+        values = scene.resolve({"layers": 3, "solver": "jacobi", "deterministic": det, "collider_friction": collider_friction,
+                                "check_intersections": False})
         sim = Simulation(scene, values, device=device)
         for _ in range(8):
             sim.step_frame()
@@ -240,10 +243,3 @@ def test_deterministic_jacobi_gathers_the_same_sums(device):
     first, *rest = [p for ps in runs.values() for p in ps]
     for other in rest:
         np.testing.assert_array_equal(first, other)
-
-
-def test_deterministic_jacobi_refuses_collider_friction():
-    from airmesh_warp.errors import InputError
-
-    with pytest.raises(InputError, match="collider_friction"):
-        SolverSettings(mode="jacobi", deterministic=True, collider_friction=0.5)
