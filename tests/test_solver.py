@@ -231,13 +231,13 @@ def test_deterministic_jacobi_gathers_the_same_sums(device, collider_friction):
     """deterministic jacobi (corrections stored per constraint and slot, gathered per particle in id order,
     the air's push for collider friction too): on the CPU bit-identical to the atomic scatter, whose CPU
     order it reproduces; on CUDA two runs agree."""
-    scene = load_scene("stack_compress_2d")
+    scene = load_scene("pile_2d")  # bodies land on the floor and slide: collider friction acts (measured)
     runs = {}
     for det in ([False, True] if device == "cpu" else [True, True]):
-        values = scene.resolve({"layers": 3, "solver": "jacobi", "deterministic": det, "collider_friction": collider_friction,
+        values = scene.resolve({"bodies": 4, "solver": "jacobi", "deterministic": det, "collider_friction": collider_friction,
                                 "check_intersections": False})
         sim = Simulation(scene, values, device=device)
-        for _ in range(8):
+        for _ in range(30):
             sim.step_frame()
         runs.setdefault(det, []).append(sim.positions())
     first, *rest = [p for ps in runs.values() for p in ps]
