@@ -9,14 +9,16 @@ __version__ = "0.1.0"
 
 from .builder import SceneBuilder
 from .errors import InputError, SimulationError
-from .model import Model, State
+from .model import Control, Model, State
 from .runner import record_run
 from .scene import SceneDef
 from .scenes_api import list_scenes, load_scene
 from .simulation import FrameMetrics, RunSummary, Simulation
-from .solver import Solver, SolverSettings
+from .params import SolverSettings
+from .solver import Solver
 
 __all__ = [
+    "Control",
     "FrameMetrics",
     "InputError",
     "Model",

@@ -50,7 +50,6 @@ class KinematicSet:
     local: wp.array
     body: wp.array
     colliders: list[ColliderInfo]
-    xforms: wp.array | None = None  # (substeps, bodies), filled per frame by the solver
 
 
 @dataclass
@@ -60,6 +59,21 @@ class DriverSet:
     omega: wp.array
     strength: wp.array
     drivers: list[SpinDriver]
+
+
+@dataclass(frozen=True)
+class ReplicaRange:
+    """Where one replica lives in a model: [start, stop) of each kind of element."""
+
+    particles: tuple[int, int]
+    air: tuple[int, int]
+    distances: tuple[int, int]
+    areas: tuple[int, int]
+    owners: tuple[int, int]  # objects then colliders
+
+
+def _count(cs: "ConstraintSet | None") -> int:
+    return 0 if cs is None else cs.count
 
 
 @dataclass
@@ -93,6 +107,26 @@ class Model:
     check_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
     check_triangle_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     layer_checks: list = field(default_factory=list)
+    # a batch (replicas.merge_models): each replica's own host model (local ids) and where it lives here;
+    # empty for a model of one run
+    replica_models: list["Model"] = field(default_factory=list)
+    replica_ranges: list["ReplicaRange"] = field(default_factory=list)
+
+    @property
+    def num_replicas(self) -> int:
+        return max(1, len(self.replica_ranges))
+
+    def replicas(self) -> list[tuple["Model", "ReplicaRange"]]:
+        """(own model, range) of each replica; a model of one run is its own single replica."""
+        if self.replica_ranges:
+            return list(zip(self.replica_models, self.replica_ranges))
+        whole = ReplicaRange((0, self.num_particles), (0, self.air.count), (0, _count(self.distances)), (0, _count(self.areas)),
+                             (0, len(self.objects) + len(self.colliders)))
+        return [(self, whole)]
+
+    def control(self) -> "Control":
+        """Fresh inputs of a step (the scripted colliders' transforms, written by Solver.set_kinematics)."""
+        return Control()
 
     def state(self) -> "State":
         """A fresh state at the builder's initial positions and velocities."""
@@ -111,6 +145,13 @@ class State:
     v: wp.array
     x_prev: wp.array
     time: float = 0.0
+
+
+@dataclass
+class Control:
+    """The inputs of a step, not state: per substep, the scripted colliders' transforms (substeps, bodies)."""
+
+    kinematic_xforms: wp.array | None = None
 
 
 def _constraint_set(elements, rest, compliance, num_particles, device, with_lambdas, coloring=None) -> ConstraintSet:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from .builder import DEFAULT_MAX_PARTICLES
@@ -62,33 +62,96 @@ class Param:
         return value
 
 
-# Shared by every scene; a scene may change a default (e.g. its number of frames).
-SOLVER_PARAMS = (
-    Param("frames", 120, "frames", "frames to simulate after frame 0", low=0),
-    Param("fps", 60.0, "1/s", "frames per second of the animation", low=1e-3),
-    Param("substeps", 8, "", "PBD substeps per frame (with adaptive_substeps: the fewest a frame takes)", low=1, high=10000),
-    Param("adaptive_substeps", True, "", "choose each frame's substeps from the motion (particle and collider speeds against the air elements' heights and the objects' sizes, between substeps and max_substeps) and redo a frame that ends with new inverted air elements at twice the substeps, up to max_substeps"),
-    Param("max_substeps", 64, "", "adaptive_substeps: the most substeps a frame may take", low=1, high=10000),
-    Param("iterations", 4, "", "solver iterations per substep", low=1, high=10000),
-    Param("solver", "gs", "", "gs (graph-colored Gauss-Seidel), jacobi, serial (reference), or vgs (particle-colored Gauss-Seidel: one launch per particle color for every kind of constraint; its air shares are over-relaxed by relaxation)", choices=("gs", "jacobi", "serial", "vgs")),
-    Param("air_passes", 4, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000),
-    Param("air_friction", 0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0),
-    Param("collider_friction", 0.0, "", "Coulomb friction coefficient between objects and kinematic geometry (walls, colliders) in pressed air: their tangential relative velocity is removed up to this times the air's push, per substep (0 = off)", low=0.0),
-    Param("contact_mass_ratio", 0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0),
-    Param("deterministic", False, "", "jacobi: gather each particle's corrections in a fixed order instead of atomic sums, so that CUDA runs are bit-identical (gs and vgs always are)"),
-    Param("relaxation", 1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0),
-    Param("gravity", -9.81, "m/s^2", "gravity along y"),
-    Param("damping", 0.5, "1/s", "velocity damping rate", low=0.0),
-    Param("object_min_area", 0.1, "", "2D: object triangles are kept above this fraction of their rest area by a unilateral constraint like the air's, projected with it (so a crushed body flattens instead of folding through itself; 0 = off)", low=0.0, high=0.9),
-    Param("min_area_fraction", 1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5),
-    Param("remesh_interval", 1, "substeps", "remesh every this many substeps (0 = off)", low=0),
-    Param("remesh_lookahead", 0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0),
-    Param("flip_quality", 0.8, "", "edges of air triangles below this quality are flip candidates", low=0.0, high=1.0),
-    Param("flip_hysteresis", 0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0),
-    Param("quality_floor", 0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0),
-    Param("check_intersections", True, "", "run the independent segment intersection check every frame"),
-    Param("max_particles", DEFAULT_MAX_PARTICLES, "", "refuse to build a scene of more particles than this (counted before building: a typo in a size or spacing would otherwise build for minutes and take gigabytes)", low=1),
-)
+SHARED = "shared"  # the merged solver of a batch applies it to every replica alike: part of the batch key
+PER_REPLICA = "per_replica"  # each replica of a batch has its own
+
+
+def setting(default, unit: str, meaning: str, *, low=None, high=None, choices=None, batch: str = SHARED, parameter: bool = True):
+    """A field of SolverSettings: its default, unit, meaning and bounds, declared once. ``parameter``: a
+    named parameter (CLI ``--set``, scene files, sweeps, the USD's parameter dictionary); False for a
+    switch of the Python API only."""
+    meta = {"unit": unit, "meaning": meaning, "low": low, "high": high, "choices": choices, "batch": batch, "parameter": parameter}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Every solver and run setting, each declared once here: the CLI's parameter table, scene resolution,
+    the sweep file checks, the batch key and the Python API's defaults are derived from these fields, so
+    ``SolverSettings()`` runs what ``airmesh run`` runs. Values are checked like a ``--set`` of them."""
+
+    frames: int = setting(120, "frames", "frames to simulate after frame 0", low=0)
+    fps: float = setting(60.0, "1/s", "frames per second of the animation", low=1e-3)
+    substeps: int = setting(8, "", "PBD substeps per frame (with adaptive_substeps: the fewest a frame takes)", low=1, high=10000)
+    adaptive_substeps: bool = setting(True, "", "choose each frame's substeps from the motion (particle and collider speeds against the air elements' heights and the objects' sizes, between substeps and max_substeps) and redo a frame that ends with new inverted air elements at twice the substeps, up to max_substeps")
+    max_substeps: int = setting(64, "", "adaptive_substeps: the most substeps a frame may take", low=1, high=10000)
+    iterations: int = setting(4, "", "solver iterations per substep", low=1, high=10000)
+    solver: str = setting("gs", "", "gs (graph-colored Gauss-Seidel), jacobi, serial (reference), or vgs (particle-colored Gauss-Seidel: one launch per particle color for every kind of constraint; its air shares are over-relaxed by relaxation)", choices=("gs", "jacobi", "serial", "vgs"))
+    air_passes: int = setting(4, "", "extra sweeps of the air constraints alone at the end of each substep", low=0, high=1000)
+    air_friction: float = setting(0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0)
+    collider_friction: float = setting(0.0, "", "Coulomb friction coefficient between objects and kinematic geometry (walls, colliders) in pressed air: their tangential relative velocity is removed up to this times the air's push, per substep (0 = off)", low=0.0)
+    contact_mass_ratio: float = setting(0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0)
+    deterministic: bool = setting(False, "", "jacobi: gather each particle's corrections in a fixed order instead of atomic sums, so that CUDA runs are bit-identical (gs and vgs always are)")
+    relaxation: float = setting(1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0)
+    gravity: float = setting(-9.81, "m/s^2", "gravity along y")
+    damping: float = setting(0.5, "1/s", "velocity damping rate", low=0.0)
+    object_min_area: float = setting(0.1, "", "2D: object triangles are kept above this fraction of their rest area by a unilateral constraint like the air's, projected with it (so a crushed body flattens instead of folding through itself; 0 = off)", low=0.0, high=0.9)
+    min_area_fraction: float = setting(1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5, batch=PER_REPLICA)
+    remesh_interval: int = setting(1, "substeps", "remesh every this many substeps (0 = off)", low=0)
+    remesh_lookahead: float = setting(0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0)
+    # Chosen with the sweep of benchmarks/bench_remesh.py. Up to 0.8 the threshold itself prevents
+    # flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter. The hysteresis is
+    # relative: an absolute one blocks the small but needed gains of sliver pairs between resting bodies.
+    flip_quality: float = setting(0.8, "", "edges of air triangles below this quality are flip candidates", low=0.0, high=1.0)
+    flip_hysteresis: float = setting(0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0)
+    quality_floor: float = setting(0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0, batch=PER_REPLICA)
+    check_intersections: bool = setting(True, "", "run the independent exact intersection check (and the 3D layer-order check) on the frames measure_every selects", batch=PER_REPLICA)
+    measure_every: int = setting(1, "frames", "check frames 0, N, 2N, ... and the last one with the exact intersection check (1: every frame, the default; larger values trade that guarantee for speed, and the summary names the frames checked)", low=1)
+    max_particles: int = setting(DEFAULT_MAX_PARTICLES, "", "refuse to build a scene of more particles than this (counted before building: a typo in a size or spacing would otherwise build for minutes and take gigabytes)", low=1, batch=PER_REPLICA)
+    # capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU graph on the CPU, which cuts the
+    # per-launch overhead from microseconds to a fraction of one)
+    use_graph: bool = setting(True, "", "capture the substep loop as a graph", parameter=False)
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.metadata["parameter"]:
+                object.__setattr__(self, f.name, _PARAM_OF_FIELD[f.name].parse(getattr(self, f.name)))
+        if self.deterministic and self.solver == "jacobi" and self.collider_friction > 0.0:
+            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
+
+    @property
+    def mode(self) -> str:
+        """The solver: gs, jacobi, serial or vgs (the parameter ``solver``)."""
+        return self.solver
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any], **switches) -> "SolverSettings":
+        """The settings among resolved parameters (a scene's own parameters are ignored)."""
+        return cls(**{name: values[name] for name in PARAMETER_NAMES if name in values}, **switches)
+
+    def batch_key(self) -> tuple:
+        """Runs with equal keys (of one scene) can run as replicas of one batch."""
+        return tuple((name, getattr(self, name)) for name in BATCH_KEY)
+
+
+def _param(f) -> Param:
+    m = f.metadata
+    return Param(f.name, f.default, m["unit"], m["meaning"], low=m["low"], high=m["high"], choices=m["choices"])
+
+
+_SETTING_FIELDS = [f for f in fields(SolverSettings) if f.metadata["parameter"]]
+# The named solver parameters shared by every scene (a scene may change a default, e.g. its frames).
+SOLVER_PARAMS = tuple(_param(f) for f in _SETTING_FIELDS)
+_PARAM_OF_FIELD = {p.name: p for p in SOLVER_PARAMS}
+PARAMETER_NAMES = tuple(p.name for p in SOLVER_PARAMS)
+# Settings the merged solver of a batch applies to every replica: runs differing in one never share a batch.
+BATCH_KEY = tuple(f.name for f in _SETTING_FIELDS if f.metadata["batch"] == SHARED)
+SOLVER_MODES = _PARAM_OF_FIELD["solver"].choices
+
+
+def batch_key(values: dict[str, Any]) -> tuple:
+    """Resolved parameters with equal keys (of one scene) can run as replicas of one batch."""
+    return tuple((k, values[k]) for k in BATCH_KEY)
 
 
 def param_table(params) -> dict[str, Param]:

@@ -16,14 +16,11 @@ import warp as wp
 
 from .errors import InputError
 from .kernels import remesh as kr
+from .params import SolverSettings
 
-# Defaults chosen with the parameter sweep of benchmarks/bench_remesh.py: a pair is flipped once its
-# min quality drops below 0.8 and the flip raises it by more than 5 % of itself. Up to 0.8 the threshold
-# itself prevents flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter.
-# The hysteresis is relative: an absolute one (we measured 0.01) blocks the small but needed gains of
-# sliver pairs (q ~ 1e-3 between bodies resting on a floor), which then invert at the slightest tilt.
-DEFAULT_FLIP_QUALITY = 0.8
-DEFAULT_FLIP_HYSTERESIS = 0.05
+# the flip thresholds of ``airmesh run`` (declared, with why, in params.SolverSettings)
+DEFAULT_FLIP_QUALITY = SolverSettings.flip_quality
+DEFAULT_FLIP_HYSTERESIS = SolverSettings.flip_hysteresis
 DEFAULT_MAX_ROUNDS = 16
 
 _QUALITY_SCALE = 4.0 * np.sqrt(3.0)

@@ -43,11 +43,10 @@ def record_run(
     from . import __version__
 
     check_writable(out)
-    values = sim.values
-    frames = values["frames"] if frames is None else frames
+    frames = sim.settings.frames if frames is None else frames
     objects, colliders = prims_of(sim)
     writer = StageWriter(
-        out, fps=values["fps"], scene_name=sim.scene.name, dimension=sim.scene.dimension, parameters=values,
+        out, fps=sim.settings.fps, scene_name=sim.scene.name, dimension=sim.scene.dimension, parameters=sim.values,
         objects=objects, colliders=colliders, write_air=write_air, version=__version__,
     )
     t0 = time.perf_counter()

@@ -1,228 +1,206 @@
-"""A scene run end to end: build, tessellate, then per frame solve, remesh, measure, record."""
+"""A scene run end to end: build, tessellate, then per frame solve, remesh, measure, record.
+
+One loop for one run and for a batch: a batch is a model of several replicas (replicas.py), stepped by
+the same ``step_frame``; each replica is measured, checked and recorded on its own.
+"""
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
 from typing import Any, Callable
 
 import numpy as np
 import warp as wp
 
+from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError, SimulationError
-from .geometry.intersections import count_segment_intersections
-from .geometry.intersections3d import TriangleIntersectionChecker
+from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
-from .model import Model, apply_air_flips, recolor, restore_air
-from .geometry.predicates import orient2d_many
-from .geometry.predicates3d import orient3d_np
+from .model import INCREMENTAL_RECOLOR_LIMIT, Model, apply_air_flips, recolor, restore_air
+from .params import SolverSettings
+from .readback import Readback
+from .remesh import Remesher
+from .replicas import Replica, merge_models
 from .scene import SceneDef
-from .solver import AIR_CONTACT_FACTOR, Solver, SolverSettings
+from .solver import Solver
+from .substeps import CARRY_FRAMES, particle_sizes, substep_bound
 
-
-@dataclass
-class FrameMetrics:
-    frame: int
-    inverted: int  # air elements with signed area <= 0 at the end of the frame
-    min_quality: float
-    max_air_violation: float  # largest (c_min - C) / C_rest
-    max_distance_error: float  # largest relative edge-length error of object constraints
-    intersections: int  # by the independent segment check (-1 when not run)
-    flips: int
-    remesh_ms: float
-    step_ms: float
-    order_violations: int = -1  # 3D: vertices out of layer order (-1 when not run)
-    substeps: int = 0  # substeps the frame took (its last attempt)
-    retries: int = 0  # how often the frame was redone with twice the substeps (adaptive_substeps)
-    unresolved: bool = False  # it ended with more inverted air elements than it began with, at max_substeps
-
-
-@dataclass
-class RunSummary:
-    scene: str
-    device: str
-    solver: str
-    frames: int
-    wall_s: float
-    ms_per_frame: float
-    max_inverted: int
-    intersections: int
-    flips: int
-    min_quality: float
-    remesh_ms_per_frame: float
-    out: str | None = None
-    status: str = "ok"
-    order_violations: int = 0  # 3D: summed over frames
-    failed_frame: int | None = None
-    error: str | None = None
-    substeps_mean: float = 0.0  # substeps per frame, over the frames
-    substeps_max: int = 0
-    retries: int = 0  # frames redone, summed over the frames (each retry doubles that frame's substeps)
-    unresolved_frames: int = 0  # frames that still ended with new inverted air elements at max_substeps
-
-    def line(self) -> str:
-        return (
-            f"frames={self.frames} wall_s={self.wall_s:.3f} ms_per_frame={self.ms_per_frame:.3f} "
-            f"max_inverted={self.max_inverted} intersections={self.intersections} substeps={self.substeps_mean:.1f} "
-            f"(max {self.substeps_max}) retries={self.retries} unresolved={self.unresolved_frames} out={self.out}"
-        )
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-# The substep bound (adaptive_substeps, kernels/metrics.py substeps_for): in one substep an air element may
-# close by at most this fraction of the largest of its height now, its height at rest and its objects' size,
-# and its vertices' relative speed may carry them at most this fraction of their objects' size.
-SUBSTEP_TRAVEL = 1.0
-# A frame that had to be redone lends its final substeps to the next frames as their minimum, halved after
-# every this many frames in a row that needed no redo (a held press would otherwise redo every frame).
-CARRY_FRAMES = 8
-# the size of a collider's particles in that bound: no limit from it (the objects' own sizes count)
-NO_SIZE = 1.0e30
-
-
-def particle_sizes(model: Model) -> np.ndarray:
-    """Per particle, the size of its object for the substep bound: a 2D solid's 2 * area / perimeter (its
-    half-thickness: a box's half side, a strip's thickness), a 3D closed solid's 3 * volume / area, 0 for
-    strands and sheets (only the air between them counts), NO_SIZE for colliders."""
-    x = model.rest_positions
-    size = np.full(model.num_particles, NO_SIZE, np.float32)
-    for o in model.objects:
-        s = 0.0
-        if o.kind == "solid" and model.dimension == 2 and len(o.boundary):
-            a, b = x[o.boundary[:, 0], :2], x[o.boundary[:, 1], :2]
-            area = 0.5 * abs(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
-            s = 2.0 * area / max(np.linalg.norm(b - a, axis=1).sum(), 1e-30)
-        elif o.kind == "solid" and o.faces is not None and len(o.faces):
-            f = x[o.start + np.asarray(o.faces)]
-            cross = np.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0])
-            volume = abs(np.einsum("ij,ij->i", f[:, 0], cross).sum()) / 6.0
-            s = 3.0 * volume / max(0.5 * np.linalg.norm(cross, axis=1).sum(), 1e-30)
-        size[o.start : o.start + o.count] = s
-    return size
-
-
-def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, low: int, high: int) -> int:
-    """The substeps the coming frame needs, between low and high: the largest over the air elements of
-    kernels/metrics.py ``substeps_for`` (how fast the element closes against the largest of its height, its
-    height at rest and its objects' size, unless it is pressed; its vertices' relative speed against its
-    objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic max, one int
-    read back). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch."""
-    v = solver.frame_velocities(state, frame_dt, bound_v)
-    bound.zero_()
-    kernel = mk3.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
-    air = model.air
-    inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
-    wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
-    return int(min(max(int(bound.numpy()[0]), low), high))
-
-
-def solver_settings(values: dict[str, Any]) -> SolverSettings:
-    """The solver's settings from resolved parameters."""
-    return SolverSettings(
-        mode=values["solver"], iterations=values["iterations"], relaxation=values["relaxation"],
-        gravity=values["gravity"], damping=values["damping"], air_passes=values["air_passes"],
-        air_friction=values["air_friction"], collider_friction=values["collider_friction"], contact_mass_ratio=values["contact_mass_ratio"],
-        deterministic=values["deterministic"],
-        object_min_area=values["object_min_area"],
-    )
+__all__ = ["FrameMetrics", "RunSummary", "Simulation"]
 
 
 class Simulation:
-    """Builds ``scene`` with ``values`` (resolved parameters) on ``device`` and steps it frame by frame.
+    """Builds ``scene`` with ``values`` (resolved parameters; default: the scene's defaults, which are
+    ``airmesh run``'s) on ``device`` and steps it frame by frame.
 
-    Example::
+    ``values`` may also be a list of resolved parameters that agree on ``params.BATCH_KEY``: a batch, whose
+    replicas are built one by one on the host, merged into one model (replicas.py) and stepped together;
+    ``sim.replicas[r]`` is replica r seen as a run of its own. Example::
 
-        sim = Simulation(BUILTIN["pile_2d"], BUILTIN["pile_2d"].resolve({"bodies": 5}), device="cpu")
+        sim = Simulation(load_scene("pile_2d"), device="cpu")
         for _ in range(10):
             sim.step_frame()
         print(sim.positions()[:3], sim.history[-1])
     """
 
-    def __init__(self, scene: SceneDef, values: dict[str, Any], device=None, model: Model | None = None):
+    def __init__(self, scene: SceneDef, values: dict[str, Any] | list[dict[str, Any]] | None = None, device=None,
+                 model: Model | None = None, built: list | None = None):
         """``model``: one built before from the same scene and scene parameters (benchmarks reuse one across
-        solver settings, since building is the slow part); it is used as it is, so it must not be remeshed."""
+        solver settings, since building is the slow part); it is used as it is, so it must not be remeshed.
+        ``built``: a batch's (builder, host model) pairs when the caller built them already (to tell the
+        points that fail to build from the others)."""
+        values_list = [scene.resolve({})] if values is None else [values] if isinstance(values, dict) else list(values)
+        if not values_list:
+            raise InputError("a batch needs at least one replica")
+        settings = [SolverSettings.from_values(v) for v in values_list]
+        if len({s.batch_key() for s in settings}) > 1:
+            raise InputError("the replicas of a batch must agree on " + ", ".join(name for name, _ in settings[0].batch_key()))
         self.scene = scene
-        self.values = values
-        builder = scene.builder(values)
-        self.frame_hooks = list(builder.frame_hooks)
-        self.model: Model = model or builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+        self.values, self.settings = values_list[0], settings[0]
+        s = self.settings
+        if built is not None:
+            builders, models = [b for b, _ in built], [m for _, m in built]
+        else:
+            builders = [scene.builder(v) for v in values_list]
+            models = None
+        if len(values_list) == 1:
+            self.model: Model = model or (models[0] if models else builders[0].finalize(device, min_area_fraction=s.min_area_fraction))
+        else:
+            if models is None:
+                models = [b.finalize("cpu", min_area_fraction=v.min_area_fraction) for b, v in zip(builders, settings)]
+            self.model = merge_models(models, device)
         self.device = self.model.device
-        self.solver = Solver(self.model, solver_settings(values))
+        R = self.model.num_replicas
+        self.replicas = [
+            Replica(self, r, v, st, own, span, list(b.frame_hooks))
+            for r, (v, st, (own, span), b) in enumerate(zip(values_list, settings, self.model.replicas(), builders))
+        ]
+        self.solver = Solver(self.model, s)
         self.state = self.model.state()
+        self.control = self.model.control()  # the scripted colliders' targets per substep: the step's input
         self.frame = 0
-        self.substeps = values["substeps"]  # the fewest a frame takes (its count while adaptive_substeps is off)
-        self.adaptive = bool(values["adaptive_substeps"])
-        self.max_substeps = max(values["max_substeps"], self.substeps)
-        self.frame_dt = 1.0 / values["fps"]
-        self.dt = self.frame_dt / self.substeps  # the last frame's substep
-        self.remesh_interval = values["remesh_interval"]
-        self.remesh_lookahead = values["remesh_lookahead"]  # substeps
-        self.quality_floor = values["quality_floor"]
-        self.remesher = None
-        if self.model.dimension == 3 and (self.remesh_interval > 0 or self.quality_floor > 0.0):
+        self.frame_dt = 1.0 / s.fps
+        self.max_substeps = max(s.max_substeps, s.substeps)
+        self.dt = self.frame_dt / s.substeps  # the last frame's substep
+        remeshed = [st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings]
+        if self.model.dimension == 3 and any(remeshed):
             # The paper limits 3D air meshes to small relative motion; there is no 3D remesher here.
             raise InputError(f"scene '{scene.name}': 3D scenes have no remesher; set remesh_interval=0 and quality_floor=0")
-        if self.remesh_interval > 0 or self.quality_floor > 0.0:
-            from .remesh import Remesher
-
-            self.remesher = Remesher(
-                self.model.air.elements, self.model.constrained_edges, self.device,
-                flip_quality=values["flip_quality"], flip_hysteresis=values["flip_hysteresis"],
-            )
-        n_air = self.model.air.count
-        self.air_quality = wp.zeros(n_air, dtype=wp.float32, device=self.device)
-        self._fm = wp.zeros(3, dtype=wp.float32, device=self.device)
-        self._im = wp.zeros(3, dtype=wp.int32, device=self.device)
-        if self.adaptive:
+        # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
+        # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
+        self.remesher = None
+        self._own_remeshers: dict[int, Remesher] = {}
+        flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
+        if s.remesh_interval > 0 or (R == 1 and remeshed[0]):
+            self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)
+        elif R > 1:
+            for rep in self.replicas:
+                if rep.settings.quality_floor > 0.0:
+                    self._own_remeshers[rep.index] = Remesher(rep.model.air.elements, rep.model.constrained_edges, self.device, **flip)
+        self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
+        self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
+        self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
+        self._readback = Readback([self._fm, self._im], self.device)
+        self._bad = [int(mk.NO_PARTICLE)] * R
+        if s.adaptive_substeps:
             self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
             self._bound_v = wp.zeros(self.model.num_particles, dtype=wp.vec3, device=self.device)
             self._bound = wp.zeros(1, dtype=wp.int32, device=self.device)
             self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         self._start_air = None  # the air before this frame's first flip (to redo the frame)
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
-        self.check_intersections = bool(values["check_intersections"])
-        self._checker = None  # the 3D TriangleIntersectionChecker, built at the first check
-        self.topology_changed = True  # frame 0 writes the topology
-        self.history: list[FrameMetrics] = [self.measure(flips=0, remesh_ms=0.0, step_ms=0.0)]
-        if self.check_intersections:
-            self.history[0].intersections = self.count_intersections()
-            self.history[0].order_violations = self.count_order_violations()
+        first = self.measure([r.index for r in self.replicas], np.zeros(R, np.int64), 0.0)
+        for rep in self.replicas:
+            m = first[rep.index]
+            m.step_ms = 0.0
+            if rep.settings.check_intersections:
+                m.intersections = rep.count_intersections()
+                m.order_violations = rep.count_order_violations()
+            rep.history.append(m)
 
-    # -- stepping --------------------------------------------------------------------------------
+    # -- one run's view (a batch: replica 0's) -------------------------------------------------------
+
+    @property
+    def history(self) -> list[FrameMetrics]:
+        return self.replicas[0].history
+
+    @history.setter
+    def history(self, frames: list[FrameMetrics]) -> None:
+        self.replicas[0].history = frames
+
+    @property
+    def topology_changed(self) -> bool:
+        return self.replicas[0].topology_changed
+
+    @topology_changed.setter
+    def topology_changed(self, changed: bool) -> None:
+        self.replicas[0].topology_changed = changed
+
+    @property
+    def frame_hooks(self) -> list:
+        return self.replicas[0].frame_hooks
+
+    @property
+    def substeps(self) -> int:
+        return self.settings.substeps
 
     def positions(self) -> np.ndarray:
         """(n, 3) particle positions [m] in solver order: a host copy (on the CPU ``numpy()`` is a view that
         the next step would overwrite)."""
         return self.state.x.numpy().copy()
 
-    def step_frame(self) -> FrameMetrics:
-        """Advances one frame, measures it and returns its metrics.
+    def count_intersections(self, positions=None) -> int:
+        return self.replicas[0].count_intersections(positions)
 
-        With ``adaptive_substeps`` the frame takes the substeps its motion needs (``required_substeps``), and
-        a frame that ends with more inverted air elements than it began with (exact signs) is redone from its
-        start at twice the substeps, up to ``max_substeps``; one still inverted there is kept and marked
-        ``unresolved``. Raises SimulationError when the state went non-finite (the state is then not recorded).
+    def count_order_violations(self, positions: np.ndarray | None = None) -> int:
+        return self.replicas[0].count_order_violations(positions)
+
+    def exact_inverted(self) -> int:
+        return self.replicas[0].exact_inverted()
+
+    def owner_of_particle(self, i: int) -> str:
+        return self.replicas[0].owner_of_particle(i)
+
+    def checks_frame(self, frame: int) -> bool:
+        """Whether the exact intersection check runs on ``frame`` (measure_every: 0, N, 2N, ... and the last)."""
+        every = self.settings.measure_every
+        return frame % every == 0 or frame == self.settings.frames
+
+    # -- stepping --------------------------------------------------------------------------------
+
+    def step_frame(self) -> FrameMetrics | list[FrameMetrics | None]:
+        """Advances one frame, measures it and returns its metrics (a batch: each replica's, None for those
+        that failed).
+
+        With ``adaptive_substeps`` the frame takes the substeps its motion needs (``required_substeps``: a
+        batch the most any replica needs), and a frame that ends with more inverted air elements than it began
+        with (exact signs) is redone from its start at twice the substeps, up to ``max_substeps`` (a batch is
+        redone as a whole when any replica's frame must be); one still inverted there is kept and marked
+        ``unresolved``. Raises SimulationError when the state went non-finite (the state is then not
+        recorded); in a batch that replica gets its ``error`` set and the others go on.
         """
         t0 = time.perf_counter()
-        n = self.substeps
+        live = [rep.index for rep in self.replicas if rep.alive]
+        n = self.settings.substeps
         start = None
-        if self.adaptive:
+        if self.settings.adaptive_substeps:
             n = max(self.required_substeps(), min(self._carry, self.max_substeps))
             saved_x, saved_v = self._saved
             wp.copy(saved_x, self.state.x)
             wp.copy(saved_v, self.state.v)
-            start = (saved_x, saved_v, self.state.time, self.history[-1].inverted)
+            start = (saved_x, saved_v, self.state.time, {r: self.replicas[r].history[-1].inverted for r in live})
             self._start_air = None
         retries = 0
         while True:
-            m = self._advance_frame(n)
-            if start is None or m.inverted <= start[3] or self._bad_particle != int(mk.NO_PARTICLE):
+            metrics = self._advance_frame(n, live)
+            if start is None:
+                break
+            worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
+            if not worse:
                 break
             if n >= self.max_substeps:
-                m.unresolved = True
+                for r in worse:
+                    metrics[r].unresolved = True
                 break
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
@@ -234,47 +212,70 @@ class Simulation:
             if self._calm >= CARRY_FRAMES:
                 self._carry, self._calm = self._carry // 2, 0
         wp.synchronize_device(self.device)
-        m.step_ms = (time.perf_counter() - t0) * 1e3
-        m.substeps, m.retries = n, retries
+        step_ms = (time.perf_counter() - t0) * 1e3
         self.frame += 1
-        m.frame = self.frame
-        self._check_finite()
-        if self.check_intersections:
-            m.intersections = self.count_intersections()
-            m.order_violations = self.count_order_violations()
-        self.history.append(m)
-        for hook in self.frame_hooks:
-            hook(self)
-        return m
+        single = len(self.replicas) == 1
+        out: list[FrameMetrics | None] = [None] * len(self.replicas)
+        for r in live:
+            rep, m = self.replicas[r], metrics[r]
+            m.step_ms, m.substeps, m.retries, m.frame = step_ms, n, retries, self.frame
+            if self._bad[r] != int(mk.NO_PARTICLE):
+                i = self._bad[r]
+                error = SimulationError(f"the state became non-finite at frame {self.frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", self.frame)
+                if single:
+                    raise error
+                rep.error = error
+                continue
+            if rep.settings.check_intersections and self.checks_frame(self.frame):
+                m.intersections = rep.count_intersections()
+                m.order_violations = rep.count_order_violations()
+            rep.history.append(m)
+            out[r] = m
+        for r in live:
+            rep = self.replicas[r]
+            if rep.alive:
+                for hook in rep.frame_hooks:
+                    hook(self if single else rep)
+        return out[0] if single else out
 
     def required_substeps(self) -> int:
         """The substeps the coming frame needs (``substep_bound``), between ``substeps`` and ``max_substeps``."""
         return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound,
-                             self.substeps, self.max_substeps)
+                             self.settings.substeps, self.max_substeps)
 
-    def _advance_frame(self, n: int) -> FrameMetrics:
-        """n substeps (remeshing as configured), then the frame's metrics (step_ms, frame not set)."""
+    def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
+        """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
         self.dt = self.frame_dt / n
-        flips, remesh_ms = 0, 0.0
-        self.solver.set_kinematics(self.state.time, self.dt, n)
-        chunk = self.remesh_interval if self.remesher is not None and self.remesh_interval > 0 else n
+        interval = self.settings.remesh_interval
+        flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
+        self.solver.set_kinematics(self.state.time, self.dt, n, self.control)
+        chunk = interval if self.remesher is not None and interval > 0 else n
         done = 0
         while done < n:
             k = min(chunk, n - done)
-            self.solver.advance(self.state, self.dt, k, first=done)
+            self.solver.advance(self.state, self.dt, k, first=done, control=self.control)
             done += k
-            if self.remesher is not None and self.remesh_interval > 0:
-                f, ms = self.remesh()
+            if self.remesher is not None and interval > 0:
+                f, ms = self._remesh_whole()
                 flips += f
                 remesh_ms += ms
-        m = self.measure(flips, remesh_ms, 0.0)
-        if self.remesher is not None and self.quality_floor > 0.0 and m.min_quality < self.quality_floor:
-            f, ms = self.remesh()
-            if f:
+        metrics = self.measure(live, flips, remesh_ms)
+        low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
+        if low:
+            if self.remesher is not None:
+                f, ms = self._remesh_whole()
+            else:
+                f, ms = np.zeros(len(self.replicas), np.int64), 0.0
+                for r in low:
+                    fr, msr = self._remesh_own(r)
+                    f[r] += fr
+                    ms += msr
+            again = [r for r in live if f[r] > 0]
+            if again:
                 flips += f
                 remesh_ms += ms
-                m = self.measure(flips, remesh_ms, 0.0)
-        return m
+                metrics.update(self.measure(again, flips, remesh_ms))
+        return metrics
 
     def _restore(self, start) -> None:
         """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped."""
@@ -283,123 +284,167 @@ class Simulation:
         self.state.v.assign(v)
         self.state.time = t
         if self._start_air is not None:
-            elements = self._start_air[0]
             restore_air(self.model.air, *self._start_air)
-            self.remesher.set_triangles(elements)
-            self.solver.topology_changed()
-            self.topology_changed = True
+            self._air_rewritten(self.model.air.elements)
+            for r, rem in self._own_remeshers.items():
+                rem.set_triangles(self.replicas[r].model.air.elements)
+            if self.remesher is not None:
+                self.remesher.set_triangles(self.model.air.elements)
             self._start_air = None
+
+    # -- remeshing -------------------------------------------------------------------------------
 
     def remesh(self) -> tuple[int, float]:
         """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
-        result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt, measure_quality=False)
+        flips, ms = self._remesh_whole()
+        return int(flips.sum()), ms
+
+    def _replica_of_air(self, ids: np.ndarray) -> np.ndarray:
+        stops = np.array([rep.span.air[1] for rep in self.replicas])
+        return np.searchsorted(stops, ids, side="right")
+
+    def _remesh_whole(self) -> tuple[np.ndarray, float]:
+        lookahead = self.settings.remesh_lookahead * self.dt
+        result = self.remesher.remesh(self.state.x, self.state.v, lookahead, measure_quality=False)
+        flips = np.zeros(len(self.replicas), np.int64)
+        if result.flips == 0:
+            return flips, result.milliseconds
+        t0 = time.perf_counter()
+        np.add.at(flips, self._replica_of_air(result.flip_pairs[:, 0]), 1)
+        self._apply_flips(self.remesher.triangles, result.flip_pairs, result.changed_triangles)
+        return flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def _remesh_own(self, r: int) -> tuple[int, float]:
+        rem = self._own_remeshers.get(r)
+        if rem is None:
+            return 0, 0.0
+        span = self.replicas[r].span
+        (p0, p1), (a0, _) = span.particles, span.air
+        result = rem.remesh(self.state.x[p0:p1], self.state.v[p0:p1], self.settings.remesh_lookahead * self.dt, measure_quality=False)
         if result.flips == 0:
             return 0, result.milliseconds
         t0 = time.perf_counter()
-        air = self.model.air
-        if self.adaptive and self._start_air is None:  # the frame's first flip: keep what a redo puts back
-            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
-        tris = self.remesher.triangles.astype(np.int32)
-        apply_air_flips(air, tris, result.flip_pairs, result.changed_triangles, self.state.x.numpy())
-        recolor(air, self.model.num_particles, self.device, changed=result.changed_triangles)
-        self.solver.topology_changed()
-        self.topology_changed = True
+        tris = self.model.air.elements.copy()
+        tris[a0 : a0 + len(rem.triangles)] = rem.triangles + p0
+        self._apply_flips(tris, result.flip_pairs + a0, result.changed_triangles + a0)
         return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def _apply_flips(self, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray) -> None:
+        """Rewrites the air constraints after flips and recolors them (a batch: each replica on its own)."""
+        air = self.model.air
+        if self.settings.adaptive_substeps and self._start_air is None:  # the frame's first flip: what a redo puts back
+            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+        apply_air_flips(air, triangles.astype(np.int32), flip_pairs, changed, self.state.x.numpy())
+        if len(self.replicas) == 1:
+            recolor(air, self.model.num_particles, self.device, changed=changed)
+        else:
+            owner = self._replica_of_air(changed)
+            colors = air.colors.copy()
+            for r in np.unique(owner):
+                (a0, a1), (p0, p1) = self.replicas[r].span.air, self.replicas[r].span.particles
+                colors[a0:a1] = _recolor(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
+            air.colors = colors
+            order, offsets = color_groups(colors, int(colors.max()) + 1)
+            air.order.assign(wp.array(order.astype(np.int32), dtype=wp.int32, device="cpu"))  # in place: graphs keep it
+            air.offsets = [int(o) for o in offsets]
+        self._air_rewritten(air.elements, self._replica_of_air(changed))
+
+    def _air_rewritten(self, elements: np.ndarray, which=None) -> None:
+        """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
+        self.solver.topology_changed()
+        for r in (range(len(self.replicas)) if which is None else np.unique(which)):
+            rep = self.replicas[r]
+            if len(self.replicas) > 1:
+                (a0, a1), p0 = rep.span.air, rep.span.particles[0]
+                rep.model.air.elements = elements[a0:a1] - p0
+            rep.topology_changed = True
 
     # -- measuring -------------------------------------------------------------------------------
 
-    def measure(self, flips: int, remesh_ms: float, step_ms: float) -> FrameMetrics:
-        m, dev = self.model, self.device
-        wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[self._fm, self._im], device=dev)
-        wp.launch(
-            mk3.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=m.air.count,
-            inputs=[m.air.elements_wp, m.air.rest, m.air.c_min, self.state.x],
-            outputs=[self.air_quality, self._fm, self._im], device=dev,
-        )
-        if m.distances is not None:
-            wp.launch(mk.measure_distances, dim=m.distances.count, inputs=[m.distances.elements_wp, m.distances.rest, self.state.x], outputs=[self._fm], device=dev)
-        wp.launch(mk.find_non_finite, dim=m.num_particles, inputs=[self.state.x, self.state.v], outputs=[self._im], device=dev)
-        fm, im = self._fm.numpy(), self._im.numpy()
-        self._bad_particle = int(im[1])
-        inverted = self.exact_inverted() if im[2] > 0 and self._bad_particle == int(mk.NO_PARTICLE) else int(im[0])
-        return FrameMetrics(self.frame, inverted, float(fm[0]), float(fm[1]), float(fm[2]), -1, flips, remesh_ms, step_ms)
-
-    def exact_inverted(self) -> int:
-        """Air elements whose exact signed area / volume is <= 0 (predicates.py / predicates3d.py: a float64
-        filter, exact arithmetic where it cannot decide) at the current float32 positions. ``measure`` calls it
-        only when its float32 filter left an element undecided (kernels/metrics.py SIGN_FILTER)."""
-        p = self.positions().astype(np.float64)
-        e = self.model.air.elements
-        if self.model.dimension == 3:
-            signs = orient3d_np(p[e[:, 0]], p[e[:, 1]], p[e[:, 2]], p[e[:, 3]])
-        else:
-            signs = orient2d_many(p[e[:, 0], :2], p[e[:, 1], :2], p[e[:, 2], :2])
-        return int(np.count_nonzero(signs <= 0))
-
-    def _check_finite(self) -> None:
-        if self._bad_particle != int(mk.NO_PARTICLE):
-            i = self._bad_particle
-            owner = self.owner_of_particle(i)
-            raise SimulationError(f"the state became non-finite at frame {self.frame} (first bad particle {i}, of '{owner}')", self.frame)
-
-    def owner_of_particle(self, i: int) -> str:
-        for o in list(self.model.objects) + list(self.model.colliders):
-            if o.start <= i < o.start + o.count:
-                return o.name
-        return "?"
-
-    def count_intersections(self, positions: np.ndarray | None = None) -> int:
-        """Intersecting boundary-segment pairs by the exact check that ignores the air mesh."""
-        m = self.model
-        if m.dimension == 3:
-            # built once (device buffers, BVH refitted per call); the solver's device positions by default
-            if self._checker is None or self._checker.triangles is not m.check_triangles:
-                self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
-            return self._checker.count_intersections(self.state.x if positions is None else positions)
-        p = self.positions() if positions is None else positions
-        return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
-
-    def count_order_violations(self, positions: np.ndarray | None = None) -> int:
-        """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
-        if self.model.dimension != 3 or not self.model.layer_checks:
-            return 0
-        from .model3d import layer_order_violations_3d
-
-        return layer_order_violations_3d(self.model, self.positions() if positions is None else positions)
+    def measure(self, which: list[int], flips: np.ndarray, remesh_ms: float) -> dict[int, FrameMetrics]:
+        """Metrics of replicas ``which`` now (the kernels of kernels/metrics.py over each replica's part of the
+        arrays, read back through pinned buffers); ``self._bad[r]``: replica r's first non-finite particle."""
+        m, dev, x, v = self.model, self.device, self.state.x, self.state.v
+        single = len(self.replicas) == 1
+        self._readback.before_write()
+        for r in which:
+            span = self.replicas[r].span
+            (a0, a1), (p0, p1), (d0, d1) = span.air, span.particles, span.distances
+            part = (lambda a, lo, hi: a) if single else (lambda a, lo, hi: a[lo:hi])
+            fm, im = part(self._fm, 3 * r, 3 * r + 3), part(self._im, 3 * r, 3 * r + 3)
+            wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device=dev)
+            wp.launch(
+                mk3.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=a1 - a0,
+                inputs=[part(m.air.elements_wp, a0, a1), part(m.air.rest, a0, a1), part(m.air.c_min, a0, a1), x],
+                outputs=[part(self.air_quality, a0, a1), fm, im], device=dev,
+            )
+            if d1 > d0:
+                wp.launch(mk.measure_distances, dim=d1 - d0, inputs=[part(m.distances.elements_wp, d0, d1), part(m.distances.rest, d0, d1), x],
+                          outputs=[fm], device=dev)
+            wp.launch(mk.find_non_finite, dim=p1 - p0, inputs=[part(x, p0, p1), part(v, p0, p1)], outputs=[im], device=dev)
+        self._readback.start()
+        fm, im = self._readback.result()
+        out = {}
+        for r in which:
+            self._bad[r] = bad = int(im[3 * r + 1])
+            undecided = im[3 * r + 2] > 0 and bad == int(mk.NO_PARTICLE)
+            inverted = self.replicas[r].exact_inverted() if undecided else int(im[3 * r])
+            out[r] = FrameMetrics(self.frame, inverted, float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1,
+                                  int(flips[r]), remesh_ms / len(self.replicas), 0.0)
+        return out
 
     # -- the whole run ---------------------------------------------------------------------------
 
-    def run(self, frames: int, on_frame: Callable[["Simulation", FrameMetrics], None] | None = None) -> RunSummary:
-        """Steps ``frames`` frames, calling ``on_frame`` after each (and once for frame 0)."""
+    def run(self, frames: int, on_frame: Callable[[Any, FrameMetrics], None] | None = None) -> RunSummary:
+        """Steps ``frames`` frames (a batch: until every replica failed), calling ``on_frame(run, metrics)``
+        after each frame of each live replica (and once for frame 0); returns replica 0's summary."""
         t0 = time.perf_counter()
         if on_frame:
-            on_frame(self, self.history[0])
+            for rep in self.replicas:
+                on_frame(self if len(self.replicas) == 1 else rep, rep.history[0])
         for _ in range(frames):
-            m = self.step_frame()
+            if not any(rep.alive for rep in self.replicas):
+                break
+            out = self.step_frame()
             if on_frame:
-                on_frame(self, m)
+                for rep, m in zip(self.replicas, [out] if len(self.replicas) == 1 else out):
+                    if m is not None:
+                        on_frame(self if len(self.replicas) == 1 else rep, m)
         return self.summary(time.perf_counter() - t0)
 
-    def summary(self, wall_s: float, out: str | None = None, status: str = "ok") -> RunSummary:
-        h = self.history[1:] or self.history
+    def summary(self, wall_s: float, out: str | None = None, status: str = "ok", replica: int = 0) -> RunSummary:
+        rep = self.replicas[replica]
+        history = rep.history
+        h = history[1:] or history
         steps = [m.step_ms for m in h]
         return RunSummary(
             scene=self.scene.name,
             device=str(self.device),
-            solver=self.values["solver"],
-            frames=len(self.history) - 1,
+            solver=rep.settings.solver,
+            frames=len(history) - 1,
             wall_s=wall_s,
             ms_per_frame=float(np.mean(steps)) if steps else 0.0,
-            max_inverted=max(m.inverted for m in self.history),
-            intersections=sum(max(m.intersections, 0) for m in self.history),
-            flips=sum(m.flips for m in self.history),
-            min_quality=min(m.min_quality for m in self.history),
+            max_inverted=max(m.inverted for m in history),
+            intersections=sum(max(m.intersections, 0) for m in history),
+            flips=sum(m.flips for m in history),
+            min_quality=min(m.min_quality for m in history),
             remesh_ms_per_frame=float(np.mean([m.remesh_ms for m in h])) if h else 0.0,
             out=out,
             status=status,
-            order_violations=sum(max(m.order_violations, 0) for m in self.history),
+            order_violations=sum(max(m.order_violations, 0) for m in history),
             substeps_mean=float(np.mean([m.substeps for m in h])) if h else 0.0,
             substeps_max=max(m.substeps for m in h) if h else 0,
-            retries=sum(m.retries for m in self.history),
-            unresolved_frames=sum(m.unresolved for m in self.history),
+            retries=sum(m.retries for m in history),
+            unresolved_frames=sum(m.unresolved for m in history),
+            measure_every=rep.settings.measure_every,
+            frames_checked=sum(m.intersections >= 0 for m in history),
         )
+
+
+def _recolor(elements: np.ndarray, colors: np.ndarray, changed: np.ndarray, num_particles: int) -> np.ndarray:
+    """model.recolor's choice for one replica's air: incremental while few changed, else a full coloring."""
+    if len(changed) <= INCREMENTAL_RECOLOR_LIMIT * len(elements):
+        new, _ = recolor_changed(elements, colors, changed, num_particles)
+    else:
+        new, _ = color_constraints(elements, num_particles, balance_ratio=None)
+    return np.asarray(new, dtype=np.int32)

@@ -15,13 +15,10 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import warp as wp
 
 from .builder import rotation_quaternion
-from .errors import InputError
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -29,46 +26,18 @@ from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
 from .launch_ranges import ColorRanges
-from .model import ConstraintSet, Model, State
-from .params import SOLVER_PARAMS
+from .model import ConstraintSet, Control, Model, State
+from .params import SolverSettings
 
-_DEFAULT = {p.name: p.default for p in SOLVER_PARAMS}
-SOLVER_MODES = next(p.choices for p in SOLVER_PARAMS if p.name == "solver")
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
 
 
-@dataclass
-class SolverSettings:
-    """The solver's settings; each default (and its unit and meaning) is the parameter of the same name in
-    ``params.SOLVER_PARAMS`` (``mode`` is the parameter ``solver``), so the Python API runs the solver that
-    ``airmesh run`` runs. use_graph: capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU
-    graph on the CPU, which cuts the per-launch overhead from microseconds to a fraction of one)."""
-
-    mode: str = _DEFAULT["solver"]
-    iterations: int = _DEFAULT["iterations"]
-    relaxation: float = _DEFAULT["relaxation"]
-    gravity: float = _DEFAULT["gravity"]
-    damping: float = _DEFAULT["damping"]
-    use_graph: bool = True
-    air_passes: int = _DEFAULT["air_passes"]
-    air_friction: float = _DEFAULT["air_friction"]
-    collider_friction: float = _DEFAULT["collider_friction"]
-    contact_mass_ratio: float = _DEFAULT["contact_mass_ratio"]
-    deterministic: bool = _DEFAULT["deterministic"]
-    object_min_area: float = _DEFAULT["object_min_area"]
-
-    def __post_init__(self):
-        if self.mode not in SOLVER_MODES:
-            raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
-        if self.deterministic and self.mode == "jacobi" and self.collider_friction > 0.0:
-            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
-
-
 class Solver:
-    def __init__(self, model: Model, settings: SolverSettings):
+    def __init__(self, model: Model, settings: SolverSettings | None = None):
+        """``settings``: default SolverSettings(), the defaults of ``airmesh run``."""
         self.model = model
-        self.settings = settings
+        self.settings = settings = SolverSettings() if settings is None else settings
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
@@ -83,6 +52,7 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
         self._frame_end = wp.zeros(len(kin.colliders), dtype=wp.transform, device=dev) if kin is not None else None
@@ -186,19 +156,20 @@ class Solver:
                 host[s, b, 3:] = rotation_quaternion(rotation)
         return host
 
-    def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:
-        """Uploads the scripted transforms of the next ``substeps`` substeps starting at time t0 [s]. The
-        device array only grows (its rows past ``substeps`` are unused), so that frames of fewer substeps keep
-        the captured graphs."""
+    def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
+        """Writes the scripted transforms of the next ``substeps`` substeps starting at time t0 [s] into
+        ``control`` (default: the solver's own). Its device array only grows (rows past ``substeps`` are
+        unused), so that frames of fewer substeps keep the captured graphs."""
         kin = self.model.kinematics
         if kin is None:
             return
+        control = self.control if control is None else control
         host = self._transforms([t0 + (s + 1) * dt for s in range(substeps)])
-        if kin.xforms is None or kin.xforms.shape[0] < substeps:
-            kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
+        if control.kinematic_xforms is None or control.kinematic_xforms.shape[0] < substeps:
+            control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            kin.xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            control.kinematic_xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -297,9 +268,11 @@ class Solver:
 
     # -- stepping --------------------------------------------------------------------------------
 
-    def substep(self, state: State, dt: float, k: int = 0) -> None:
-        """Advances one substep of length dt [s]; ``k`` indexes the uploaded kinematic transforms."""
+    def substep(self, state: State, dt: float, k: int = 0, control: Control | None = None) -> None:
+        """Advances one substep of length dt [s]; ``k`` indexes the kinematic transforms of ``control``
+        (default: the solver's own, see set_kinematics)."""
         m, s, dev = self.model, self.settings, self.model.device
+        control = self.control if control is None else control
         if m.drivers is not None:
             d = m.drivers
             wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[d.start, d.count, d.omega, d.strength], outputs=[state.x, state.v], device=dev)
@@ -309,7 +282,7 @@ class Solver:
         )
         if m.kinematics is not None:
             kin = m.kinematics
-            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, k], outputs=[state.x], device=dev)
+            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, control.kinematic_xforms, k], outputs=[state.x], device=dev)
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
@@ -346,22 +319,23 @@ class Solver:
             if s.collider_friction > 0.0:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
-    def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
-        """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""
+    def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None) -> None:
+        """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph."""
         dev = self.model.device
-        key = (id(state.x), dt, substeps, first)
+        control = self.control if control is None else control
+        key = (id(state.x), id(control), dt, substeps, first)
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=dev) as capture:
                     for k in range(substeps):
-                        self.substep(state, dt, first + k)
+                        self.substep(state, dt, first + k, control)
                 graph = self._graphs[key] = capture.graph
             wp.capture_launch(graph)
         else:
             for k in range(substeps):
-                self.substep(state, dt, first + k)
+                self.substep(state, dt, first + k, control)
         state.time += dt * substeps
 
 

@@ -40,12 +40,12 @@ def main():
     for scene in list_scenes():
         if wanted and scene.name not in wanted:
             continue
-        values = scene.resolve({"frames": args.frames} if args.frames else {})
+        # the check is timed here, outside the step (check_ms)
+        values = scene.resolve({"check_intersections": False, **({"frames": args.frames} if args.frames else {})})
         t0 = time.perf_counter()
         sim = Simulation(scene, values, device=device)
         build_s = time.perf_counter() - t0
         check_ms = []
-        sim.check_intersections = False
         intersections = 0
         for _ in range(values["frames"]):
             m = sim.step_frame()

@@ -21,7 +21,7 @@
 Everything is checked before anything runs. Results go to ``DIR/results.jsonl`` and ``DIR/results.csv``,
 one row per point, each row appended and synced whole; a re-run of the same command skips the points
 already there (a kill at any moment loses at most the points in flight). Points that agree on the
-solver's scalars run as replicas of one batched model (``airmesh_warp.batch``); the rest run one after
+solver's scalars run as replicas of one batched model (``airmesh_warp.replicas``); the rest run one after
 another, in ``--jobs`` worker processes, or on a Dask cluster.
 """
 
@@ -448,7 +448,7 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
 
 
 def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -> list[dict]:
-    from ..batch import BatchSimulation
+    from ..simulation import Simulation
 
     device = item["device"]
     rows: list[dict | None] = [None] * len(points)
@@ -462,9 +462,11 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
         except Exception as exc:  # this point fails to build: recorded, the others go on
             error = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
             rows[k] = _finish_row(_base_row(p, str(device)), [], v, "input-error", error, None, 0.0, 1)
-    if keep:
+    if len(keep) == 1:  # one point left: a run of its own
+        rows[keep[0]] = _run_single(item, scene, points[keep[0]], values_list[keep[0]])
+    elif keep:
         try:
-            batch = BatchSimulation(scene, [values_list[k] for k in keep], device=device, built=built)
+            batch = Simulation(scene, [values_list[k] for k in keep], device=device, built=built)
         except Exception:  # the replicas cannot be merged: run each on its own, so that each records its fate
             for k in keep:
                 rows[k] = _run_single(item, scene, points[k], values_list[k])
@@ -505,7 +507,7 @@ def run_item(item: dict) -> list[dict]:
     values_list = [scene.resolve(p["overrides"]) for p in points]
     if item.get("usd_dir"):
         os.makedirs(item["usd_dir"], exist_ok=True)
-    if len(points) == 1 or scene.dimension != 2:
+    if len(points) == 1:
         return [_run_single(item, scene, p, v) for p, v in zip(points, values_list)]
     return _run_batch(item, scene, points, values_list)
 
@@ -513,11 +515,11 @@ def run_item(item: dict) -> list[dict]:
 def plan_items(spec: SweepSpec, points: list[Point], batch: int, workers: int, device, usd_dir, write_air) -> list[dict]:
     """Work items: points that agree on the solver's scalars (batch.batch_key) in batches of up to ``batch``,
     split further so that ``workers`` workers all get some; each other point alone."""
-    from ..batch import batch_key
+    from ..params import batch_key
 
     groups: dict[tuple, list[Point]] = {}
     for p in points:
-        key = batch_key(p.values) if batch > 1 and spec.scene.dimension == 2 else ("point", p.index)
+        key = batch_key(p.values) if batch > 1 else ("point", p.index)
         groups.setdefault(key, []).append(p)
     items = []
     total = len(points)

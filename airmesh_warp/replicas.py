@@ -1,0 +1,323 @@
+"""Replicas: finalized models side by side in one Model, so that one launch advances them all.
+
+A batch is a property of the model: ``merge_models`` puts the replicas' host models (each finalized on
+its own, so each keeps its own air mesh and colorings) into one device Model, with particle ids offset,
+and records in ``Model.replica_ranges`` where each one lives and in ``Model.replica_models`` each one's
+own (local) view. How each Model field merges is declared once, in ``MERGE_RULES``.
+
+The replicas share no particle, so each one's arithmetic is the one of a run of its own:
+
+- every constraint keeps the color it had in its own model (the union of the replicas' colorings is a
+  valid coloring of the merged set), and ``color_groups`` sorts by color and then by id, so within a
+  replica the Gauss-Seidel sweep visits its constraints in its own order;
+- remeshing picks flips greedily by gain, then edge id, among flips that share no triangle: on disjoint
+  replicas that is the union of each replica's own choice; a replica's changed triangles are recolored
+  from its own coloring, exactly as its own run would.
+
+So on the CPU (threads run in index order) a replica of a batch reproduces its separate run bit for bit,
+unless ``adaptive_substeps`` made them differ (a batch takes the largest substep count any replica needs,
+and redoes a frame for all when any replica's frame must be redone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import warp as wp
+
+from .builder import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
+from .coloring import color_groups
+from .errors import InputError
+from .geometry.intersections import count_segment_intersections
+from .geometry.intersections3d import TriangleIntersectionChecker
+from .geometry.predicates import orient2d_many
+from .geometry.predicates3d import orient3d_np
+from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange
+from .model3d import layer_order_violations_3d
+
+
+def _starts(counts: list[int]) -> list[int]:
+    return [int(s) for s in np.concatenate([[0], np.cumsum(counts)])[:-1]]
+
+
+def _spans(counts: list[int]) -> list[tuple[int, int]]:
+    return [(s, s + int(c)) for s, c in zip(_starts(counts), counts)]
+
+
+def _set_count(cs: ConstraintSet | None) -> int:
+    return 0 if cs is None else cs.count
+
+
+def _merge_set(sets: list[ConstraintSet | None], offsets: list[int], device) -> ConstraintSet | None:
+    """One ConstraintSet of the replicas' sets (None where a replica has none), particle ids offset, each
+    constraint keeping its replica's color (and, for unilateral ones, its c_min)."""
+    present = [(cs, off) for cs, off in zip(sets, offsets) if cs is not None and cs.count > 0]
+    if not present:
+        return None
+    elements = np.vstack([cs.elements + off for cs, off in present]).astype(np.int32)
+    colors = np.concatenate([cs.colors for cs, _ in present]).astype(np.int32)
+    order, group_offsets = color_groups(colors, int(colors.max()) + 1)
+    vec = {2: wp.vec2i, 3: wp.vec3i, 4: wp.vec4i}[elements.shape[1]]
+
+    def joined(name):
+        return np.concatenate([getattr(cs, name).numpy() for cs, _ in present]).astype(np.float32)
+
+    first = present[0][0]
+    merged = ConstraintSet(
+        elements=elements,
+        elements_wp=wp.array(elements, dtype=vec, device=device),
+        rest=wp.array(joined("rest"), dtype=wp.float32, device=device),
+        compliance=None if first.compliance is None else wp.array(joined("compliance"), dtype=wp.float32, device=device),
+        lambdas=None if first.lambdas is None else wp.zeros(len(elements), dtype=wp.float32, device=device),
+        order=wp.array(order.astype(np.int32), dtype=wp.int32, device=device),
+        offsets=[int(o) for o in group_offsets],
+        natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
+        colors=colors,
+    )
+    if first.c_min is not None:
+        merged.min_fraction = np.concatenate([cs.min_fraction for cs, _ in present])
+        merged.c_min = wp.array(joined("c_min"), dtype=wp.float32, device=device)
+    return merged
+
+
+def _prefixed(r: int, name: str) -> str:
+    return f"r{r}/{name}"
+
+
+def _objects(models, p_off, device):
+    return [ObjectInfo(_prefixed(r, o.name), o.kind, o.start + off, o.count, o.faces, o.boundary + off, o.curve)
+            for r, (m, off) in enumerate(zip(models, p_off)) for o in m.objects]
+
+
+def _offset_collider(c: ColliderInfo, off: int, name: str) -> ColliderInfo:
+    return replace(c, name=name, start=c.start + off, boundary=c.boundary + off)
+
+
+def _colliders(models, p_off, device):
+    return [_offset_collider(c, off, _prefixed(r, c.name)) for r, (m, off) in enumerate(zip(models, p_off)) for c in m.colliders]
+
+
+def _kinematics(models, p_off, device):
+    """One body per moving collider, numbered across the replicas; each keeps its own motion."""
+    kin = [(m.kinematics, off) for m, off in zip(models, p_off) if m.kinematics is not None]
+    if not kin:
+        return None
+    particle, local, body, moving = [], [], [], []
+    for k, off in kin:
+        particle.append(k.particle.numpy() + off)
+        local.append(k.local.numpy())
+        body.append(k.body.numpy() + len(moving))
+        moving += [_offset_collider(c, off, c.name) for c in k.colliders]
+    return KinematicSet(
+        particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
+        local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
+        body=wp.array(np.concatenate(body).astype(np.int32), device=device),
+        colliders=moving,
+    )
+
+
+def _drivers(models, p_off, device):
+    drv = [(r, m.drivers, off) for r, (m, off) in enumerate(zip(models, p_off)) if m.drivers is not None]
+    if not drv:
+        return None
+
+    def joined(name, shift=False):
+        return np.concatenate([getattr(d, name).numpy() + (off if shift else 0) for _, d, off in drv])
+
+    return DriverSet(
+        start=wp.array(joined("start", shift=True).astype(np.int32), device=device),
+        count=wp.array(joined("count").astype(np.int32), device=device),
+        omega=wp.array(joined("omega").astype(np.float32), device=device),
+        strength=wp.array(joined("strength").astype(np.float32), device=device),
+        drivers=[SpinDriver(_prefixed(r, s.object_name), s.omega, s.strength) for r, d, _ in drv for s in d.drivers],
+    )
+
+
+def _owners(m: Model) -> int:
+    return len(m.objects) + len(m.colliders)
+
+
+def _particle_ids(name):
+    return lambda models, p_off, device: np.concatenate([getattr(m, name) + off for m, off in zip(models, p_off)])
+
+
+def _owner_ids(name):
+    def merge(models, p_off, device):
+        o_off = _starts([_owners(m) for m in models])
+        return np.concatenate([np.asarray(getattr(m, name)) + oo for m, oo in zip(models, o_off)]).astype(np.int64)
+    return merge
+
+
+def _stacked(name):
+    return lambda models, p_off, device: np.concatenate([getattr(m, name) for m in models])
+
+
+def _layer_checks(models, p_off, device):
+    return [LayerCheck(_prefixed(r, c.name), c.kind, [ids + off for ids in c.layers], c.triangles)
+            for r, (m, off) in enumerate(zip(models, p_off)) for c in m.layer_checks]
+
+
+def _inv_mass(models, p_off, device):
+    return wp.array(np.concatenate([m.inv_mass_np for m in models]).astype(np.float32), dtype=wp.float32, device=device)
+
+
+def _ranges(models, p_off, device):
+    counts = {
+        "particles": [m.num_particles for m in models],
+        "air": [m.air.count for m in models],
+        "distances": [_set_count(m.distances) for m in models],
+        "areas": [_set_count(m.areas) for m in models],
+        "owners": [_owners(m) for m in models],
+    }
+    spans = {k: _spans(v) for k, v in counts.items()}
+    return [ReplicaRange(**{k: spans[k][r] for k in spans}) for r in range(len(models))]
+
+
+# How each Model field of a batch comes from its replicas' fields: (models, particle offsets, device) -> value.
+MERGE_RULES = {
+    "name": lambda models, p_off, device: models[0].name,
+    "dimension": lambda models, p_off, device: models[0].dimension,
+    "device": lambda models, p_off, device: device,
+    "num_particles": lambda models, p_off, device: sum(m.num_particles for m in models),
+    "rest_positions": _stacked("rest_positions"),
+    "initial_velocities": _stacked("initial_velocities"),
+    "inv_mass_np": _stacked("inv_mass_np"),
+    "inv_mass": _inv_mass,
+    "objects": _objects,
+    "colliders": _colliders,
+    "air": lambda models, p_off, device: _merge_set([m.air for m in models], p_off, device),
+    "distances": lambda models, p_off, device: _merge_set([m.distances for m in models], p_off, device),
+    "areas": lambda models, p_off, device: _merge_set([m.areas for m in models], p_off, device),
+    "kinematics": _kinematics,
+    "drivers": _drivers,
+    "check_segments": _particle_ids("check_segments"),
+    "check_owner": _owner_ids("check_owner"),
+    "owner_names": lambda models, p_off, device: [_prefixed(r, n) for r, m in enumerate(models) for n in m.owner_names],
+    "thin_owners": lambda models, p_off, device: [int(k) for k in _owner_ids("thin_owners")(models, p_off, device)],
+    "constrained_edges": _particle_ids("constrained_edges"),
+    "check_triangles": _particle_ids("check_triangles"),
+    "check_triangle_owner": _owner_ids("check_triangle_owner"),
+    "layer_checks": _layer_checks,
+    "replica_models": lambda models, p_off, device: list(models),
+    "replica_ranges": _ranges,
+}
+
+
+def merge_models(models: list[Model], device=None) -> Model:
+    """One device Model holding ``models`` (finalized on the host, e.g. device "cpu") side by side.
+
+    Objects and colliders are renamed ``r<k>/<name>``; ``replica_models`` keeps each replica's local view
+    (its own ids and names, for its USD stage and its intersection check).
+    """
+    if not models:
+        raise InputError("a batch needs at least one replica")
+    if len({m.dimension for m in models}) > 1:
+        raise InputError("the replicas of a batch must all be 2D or all 3D")
+    device = wp.get_device(device)
+    p_off = _starts([m.num_particles for m in models])
+    return Model(**{f.name: MERGE_RULES[f.name](models, p_off, device) for f in fields(Model)})
+
+
+class _ReplicaState:
+    """What a frame hook reads of a replica's state: the shared time and its slices of x and v."""
+
+    def __init__(self, state, span: tuple[int, int]):
+        self._state, self._span = state, span
+
+    @property
+    def time(self) -> float:
+        return self._state.time
+
+    @property
+    def x(self) -> wp.array:
+        return self._state.x[self._span[0] : self._span[1]]
+
+    @property
+    def v(self) -> wp.array:
+        return self._state.v[self._span[0] : self._span[1]]
+
+
+class Replica:
+    """One run of a Simulation (all of it, or one replica of a batch) seen as a run of its own: its values,
+    settings, own model (local particle ids; ``model.air.elements`` follows the remeshing), history and
+    positions, which is what frame hooks of a batch, the USD writer and the sweep read."""
+
+    def __init__(self, sim, index: int, values: dict, settings, model: Model, span: ReplicaRange, frame_hooks: list):
+        self.sim, self.index, self.values, self.settings = sim, index, values, settings
+        self.scene = sim.scene
+        self.model, self.span = model, span
+        self.frame_hooks = frame_hooks
+        self.history: list = []
+        self.error = None  # the SimulationError of a replica that went non-finite (the others go on)
+        self.topology_changed = True  # its air topology changed since the writer last wrote it
+        self._checker = None  # the 3D TriangleIntersectionChecker, built at the first check
+
+    @property
+    def alive(self) -> bool:
+        return self.error is None
+
+    @property
+    def frame(self) -> int:
+        return self.sim.frame
+
+    @property
+    def device(self):
+        return self.sim.device
+
+    @property
+    def _single(self) -> bool:
+        return self.sim.model.num_replicas == 1
+
+    @property
+    def state(self):
+        return self.sim.state if self._single else _ReplicaState(self.sim.state, self.span.particles)
+
+    def _slice(self, array: wp.array, span: tuple[int, int]) -> wp.array:
+        return array if self._single else array[span[0] : span[1]]
+
+    @property
+    def air_quality(self) -> wp.array:
+        return self._slice(self.sim.air_quality, self.span.air)
+
+    def positions(self) -> np.ndarray:
+        """(n, 3) positions [m] of this replica's particles: a host copy."""
+        p0, p1 = self.span.particles
+        return self.sim.state.x.numpy()[p0:p1].copy()
+
+    def device_positions(self) -> wp.array:
+        return self._slice(self.sim.state.x, self.span.particles)
+
+    def exact_inverted(self) -> int:
+        """Air elements whose exact signed area / volume is <= 0 (predicates.py / predicates3d.py: a float64
+        filter, exact arithmetic where it cannot decide) at the current float32 positions."""
+        p = self.positions().astype(np.float64)
+        e = self.model.air.elements
+        if self.model.dimension == 3:
+            signs = orient3d_np(p[e[:, 0]], p[e[:, 1]], p[e[:, 2]], p[e[:, 3]])
+        else:
+            signs = orient2d_many(p[e[:, 0], :2], p[e[:, 1], :2], p[e[:, 2], :2])
+        return int(np.count_nonzero(signs <= 0))
+
+    def count_intersections(self, positions=None) -> int:
+        """Intersecting boundary-segment (2D) or triangle (3D) pairs by the exact check that ignores the air."""
+        m = self.model
+        if m.dimension == 3:
+            # built once (device buffers, BVH refitted per call); the solver's device positions by default
+            if self._checker is None or self._checker.triangles is not m.check_triangles:
+                self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
+            return self._checker.count_intersections(self.device_positions() if positions is None else positions)
+        p = self.positions() if positions is None else positions
+        return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
+
+    def count_order_violations(self, positions: np.ndarray | None = None) -> int:
+        """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
+        if self.model.dimension != 3 or not self.model.layer_checks:
+            return 0
+        return layer_order_violations_3d(self.model, self.positions() if positions is None else positions)
+
+    def owner_of_particle(self, i: int) -> str:
+        for o in list(self.model.objects) + list(self.model.colliders):
+            if o.start <= i < o.start + o.count:
+                return o.name
+        return "?"

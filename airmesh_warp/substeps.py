@@ -1,0 +1,58 @@
+"""The adaptive substep bound (adaptive_substeps): how many substeps the coming frame needs."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .kernels import metrics as mk
+from .kernels import metrics3d as mk3
+from .model import Model
+from .solver import AIR_CONTACT_FACTOR, Solver
+
+
+# The substep bound (adaptive_substeps, kernels/metrics.py substeps_for): in one substep an air element may
+# close by at most this fraction of the largest of its height now, its height at rest and its objects' size,
+# and its vertices' relative speed may carry them at most this fraction of their objects' size.
+SUBSTEP_TRAVEL = 1.0
+# A frame that had to be redone lends its final substeps to the next frames as their minimum, halved after
+# every this many frames in a row that needed no redo (a held press would otherwise redo every frame).
+CARRY_FRAMES = 8
+# the size of a collider's particles in that bound: no limit from it (the objects' own sizes count)
+NO_SIZE = 1.0e30
+
+
+def particle_sizes(model: Model) -> np.ndarray:
+    """Per particle, the size of its object for the substep bound: a 2D solid's 2 * area / perimeter (its
+    half-thickness: a box's half side, a strip's thickness), a 3D closed solid's 3 * volume / area, 0 for
+    strands and sheets (only the air between them counts), NO_SIZE for colliders."""
+    x = model.rest_positions
+    size = np.full(model.num_particles, NO_SIZE, np.float32)
+    for o in model.objects:
+        s = 0.0
+        if o.kind == "solid" and model.dimension == 2 and len(o.boundary):
+            a, b = x[o.boundary[:, 0], :2], x[o.boundary[:, 1], :2]
+            area = 0.5 * abs(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+            s = 2.0 * area / max(np.linalg.norm(b - a, axis=1).sum(), 1e-30)
+        elif o.kind == "solid" and o.faces is not None and len(o.faces):
+            f = x[o.start + np.asarray(o.faces)]
+            cross = np.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0])
+            volume = abs(np.einsum("ij,ij->i", f[:, 0], cross).sum()) / 6.0
+            s = 3.0 * volume / max(0.5 * np.linalg.norm(cross, axis=1).sum(), 1e-30)
+        size[o.start : o.start + o.count] = s
+    return size
+
+
+def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, low: int, high: int) -> int:
+    """The substeps the coming frame needs, between low and high: the largest over the air elements of
+    kernels/metrics.py ``substeps_for`` (how fast the element closes against the largest of its height, its
+    height at rest and its objects' size, unless it is pressed; its vertices' relative speed against its
+    objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic max, one int
+    read back). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch."""
+    v = solver.frame_velocities(state, frame_dt, bound_v)
+    bound.zero_()
+    kernel = mk3.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
+    air = model.air
+    inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
+    wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
+    return int(min(max(int(bound.numpy()[0]), low), high))
