@@ -74,7 +74,7 @@ def setting(default, unit: str, meaning: str, *, low=None, high=None, choices=No
     return field(default=default, metadata=meta)
 
 
-@dataclass(frozen=True)
+@dataclass
 class SolverSettings:
     """Every solver and run setting, each declared once here: the CLI's parameter table, scene resolution,
     the sweep file checks, the batch key and the Python API's defaults are derived from these fields, so
@@ -115,7 +115,7 @@ class SolverSettings:
     def __post_init__(self):
         for f in fields(self):
             if f.metadata["parameter"]:
-                object.__setattr__(self, f.name, _PARAM_OF_FIELD[f.name].parse(getattr(self, f.name)))
+                setattr(self, f.name, _PARAM_OF_FIELD[f.name].parse(getattr(self, f.name)))
         if self.deterministic and self.solver == "jacobi" and self.collider_friction > 0.0:
             raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
 

@@ -109,7 +109,7 @@ class Simulation:
             self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         self._start_air = None  # the air before this frame's first flip (to redo the frame)
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
-        first = self.measure([r.index for r in self.replicas], np.zeros(R, np.int64), 0.0)
+        first = self._measure([r.index for r in self.replicas], np.zeros(R, np.int64), 0.0)
         for rep in self.replicas:
             m = first[rep.index]
             m.step_ms = 0.0
@@ -142,7 +142,13 @@ class Simulation:
 
     @property
     def substeps(self) -> int:
+        """The fewest substeps a frame takes (all of them while adaptive_substeps is off); may be changed between frames."""
         return self.settings.substeps
+
+    @substeps.setter
+    def substeps(self, n: int) -> None:
+        self.settings.substeps = n
+        self.max_substeps = max(self.settings.max_substeps, n)
 
     def positions(self) -> np.ndarray:
         """(n, 3) particle positions [m] in solver order: a host copy (on the CPU ``numpy()`` is a view that
@@ -259,7 +265,7 @@ class Simulation:
                 f, ms = self._remesh_whole()
                 flips += f
                 remesh_ms += ms
-        metrics = self.measure(live, flips, remesh_ms)
+        metrics = self._measure(live, flips, remesh_ms)
         low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
         if low:
             if self.remesher is not None:
@@ -274,7 +280,7 @@ class Simulation:
             if again:
                 flips += f
                 remesh_ms += ms
-                metrics.update(self.measure(again, flips, remesh_ms))
+                metrics.update(self._measure(again, flips, remesh_ms))
         return metrics
 
     def _restore(self, start) -> None:
@@ -361,7 +367,13 @@ class Simulation:
 
     # -- measuring -------------------------------------------------------------------------------
 
-    def measure(self, which: list[int], flips: np.ndarray, remesh_ms: float) -> dict[int, FrameMetrics]:
+    def measure(self, flips: int = 0, remesh_ms: float = 0.0, step_ms: float = 0.0) -> FrameMetrics:
+        """The metrics of the current state (a batch: replica 0's), without stepping."""
+        m = self._measure([0], np.array([flips]), remesh_ms)[0]
+        m.step_ms = step_ms
+        return m
+
+    def _measure(self, which: list[int], flips: np.ndarray, remesh_ms: float) -> dict[int, FrameMetrics]:
         """Metrics of replicas ``which`` now (the kernels of kernels/metrics.py over each replica's part of the
         arrays, read back through pinned buffers); ``self._bad[r]``: replica r's first non-finite particle."""
         m, dev, x, v = self.model, self.device, self.state.x, self.state.v

@@ -117,10 +117,12 @@ def test_quaternion_motion_moves_a_collider_rigidly():
     b.add_air_layers([top, sheet.indices], tris)
     model = b.finalize("cpu")
     solver = Solver(model, SolverSettings())
-    solver.set_kinematics(0.0, 0.5, 1)  # the transform at t = 0.5 s
+    control = model.control()
+    solver.set_kinematics(0.0, 0.5, 1, control)  # the transform at t = 0.5 s
     kin = model.kinematics
     x = model.state().x
-    wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, 0], outputs=[x], device="cpu")
+    inputs = [kin.particle, kin.local, kin.body, control.kinematic_xforms, 0]
+    wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=inputs, outputs=[x], device="cpu")
     c, s = np.cos(0.5), np.sin(0.5)
     rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     np.testing.assert_allclose(x.numpy()[box.indices], rest @ rot.T + [0.0, 0.05, 0.0], atol=1e-6)

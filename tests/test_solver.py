@@ -107,8 +107,8 @@ def test_gs_agrees_with_serial_as_iterations_grow():
     sim = squeezed_state()
     diffs = []
     for k in (1, 4, 64):
-        gs = one_substep(sim, mode="gs", iterations=k)
-        serial = one_substep(sim, mode="serial", iterations=k)
+        gs = one_substep(sim, solver="gs", iterations=k)
+        serial = one_substep(sim, solver="serial", iterations=k)
         diffs.append(np.abs(gs - serial).max())
     assert diffs[0] > 0.0, "colored and id order really are different sweeps"
     assert diffs[2] < diffs[0] and diffs[2] < 1e-4, diffs
@@ -117,8 +117,8 @@ def test_gs_agrees_with_serial_as_iterations_grow():
 def test_jacobi_converges():
     """Jacobi approaches the converged solution of the substep (serial with many iterations)."""
     sim = squeezed_state()
-    reference = one_substep(sim, mode="serial", iterations=256)
-    errors = [np.abs(one_substep(sim, mode="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
+    reference = one_substep(sim, solver="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, solver="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
     assert errors[2] < errors[1] < errors[0], errors
 
 
@@ -189,14 +189,14 @@ def test_particle_colored_gs_converges():
     """vgs (each particle takes its share of every constraint it is in, particles colored) approaches the
     converged solution of the substep too, slower than gs (docs/LIMITS.md)."""
     sim = squeezed_state()
-    reference = one_substep(sim, mode="serial", iterations=256)
-    errors = [np.abs(one_substep(sim, mode="vgs", iterations=k, relaxation=1.0) - reference).max() for k in (1, 16, 256)]
+    reference = one_substep(sim, solver="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, solver="vgs", iterations=k, relaxation=1.0) - reference).max() for k in (1, 16, 256)]
     assert errors[2] < errors[1] < errors[0], errors
 
 
 def test_particle_coloring_separates_particles_that_share_a_constraint():
     sim = squeezed_state()
-    solver = Solver(sim.model, SolverSettings(mode="vgs"))
+    solver = Solver(sim.model, SolverSettings(solver="vgs"))
     ps = solver._particles
     order, offsets = ps.order.numpy(), ps.ranges.ranges.numpy()
     color = np.full(sim.model.num_particles, -1)
@@ -246,4 +246,4 @@ def test_deterministic_jacobi_refuses_collider_friction():
     from airmesh_warp.errors import InputError
 
     with pytest.raises(InputError, match="collider_friction"):
-        SolverSettings(mode="jacobi", deterministic=True, collider_friction=0.5)
+        SolverSettings(solver="jacobi", deterministic=True, collider_friction=0.5)

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from airmesh_warp.batch import BatchSimulation, batch_key
+from airmesh_warp.params import BATCH_KEY, SolverSettings, batch_key
 from airmesh_warp.tools.cli import main
 from airmesh_warp.errors import InputError
 from airmesh_warp.scenes import BUILTIN
@@ -108,7 +108,7 @@ def test_batched_replicas_match_separate_runs(scene_name, extra):
         points[1]["compliance"] = 1e-4
     values = [scene.resolve(p) for p in points]
     assert len({batch_key(v) for v in values}) == 1
-    batch = BatchSimulation(scene, values, device="cpu")
+    batch = Simulation(scene, values, device="cpu")
     batch.run(frames)
     for rep, v in zip(batch.replicas, values):
         sim = Simulation(scene, v, device="cpu")
@@ -243,22 +243,37 @@ def test_trajectory_error_against_reference(tmp_path):
 
 
 def test_points_differing_in_a_solver_setting_never_share_a_batch():
-    """The merged solver applies one SolverSettings to every replica: each of its fields is part of the batch key."""
-    from dataclasses import fields
-
-    from airmesh_warp.simulation import solver_settings
-    from airmesh_warp.solver import SolverSettings
-
+    """The merged solver applies one SolverSettings to every replica: each shared setting is in the batch key."""
     scene = BUILTIN["pile_2d"]
     base = scene.resolve({})
     changed = {"solver": "jacobi", "iterations": 5, "relaxation": 1.2, "gravity": -5.0, "damping": 0.1, "air_passes": 2,
-               "air_friction": 0.3, "collider_friction": 0.25, "contact_mass_ratio": 10.0, "deterministic": True, "object_min_area": 0.2}
-    settings_fields = {f.name for f in fields(SolverSettings)} - {"use_graph"}
-    assert settings_fields == {"mode" if k == "solver" else k for k in changed}, "a new solver setting needs a row here"
+               "air_friction": 0.3, "collider_friction": 0.25, "contact_mass_ratio": 10.0, "deterministic": True, "object_min_area": 0.2,
+               "frames": 7, "fps": 30.0, "substeps": 3, "adaptive_substeps": False, "max_substeps": 9, "remesh_interval": 2,
+               "remesh_lookahead": 1.0, "flip_quality": 0.7, "flip_hysteresis": 0.1, "measure_every": 3}
+    assert set(BATCH_KEY) == set(changed), "a new shared setting needs a row here"
     for key, value in changed.items():
         other = {**base, key: value}
-        assert solver_settings(other) != solver_settings(base), key
+        assert SolverSettings.from_values(other) != SolverSettings.from_values(base), key
         assert batch_key(other) != batch_key(base), f"{key} is not in the batch key"
+    # per replica: a batch may mix them
+    for key, value in {"min_area_fraction": 0.01, "quality_floor": 0.0, "check_intersections": False, "max_particles": 10**5}.items():
+        assert batch_key({**base, key: value}) == batch_key(base), key
+
+
+def test_3d_batch_of_two_replicas_matches_two_single_runs():
+    """3D scenes batch too: each replica of a layers_drop_3d batch does its own run's arithmetic on the CPU."""
+    scene = BUILTIN["layers_drop_3d"]
+    values = [scene.resolve({"layers": 2, "resolution": 6, "frames": 6, "min_area_fraction": f}) for f in (1e-3, 1e-2)]
+    batch = Simulation(scene, values, device="cpu")
+    batch.run(6)
+    assert batch.model.num_replicas == 2 and batch.model.air.elements.shape[1] == 4
+    for rep, v in zip(batch.replicas, values):
+        sim = Simulation(scene, v, device="cpu")
+        sim.run(6)
+        assert np.array_equal(rep.positions(), sim.positions())
+        key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.intersections, m.order_violations, m.substeps)
+        assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
+        assert all(m.intersections == 0 for m in rep.history)
 
 
 def test_plot_legend_sorts_numbers_numerically():

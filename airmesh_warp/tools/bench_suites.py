@@ -503,7 +503,7 @@ def _scaling_rows(device: str, scenes: list) -> list[dict]:
         sim = Simulation(scene, scene.resolve(overrides), device=device)
         build_s = time.perf_counter() - t0
         for solver in SCALING_SOLVERS[kind]:
-            sim.solver.settings.mode = solver
+            sim.solver.settings.solver = solver
             rows.append(_scaling_row(sim, build_s, measured_bw, nominal))
         del sim
     return rows
