@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from .builder import DEFAULT_MAX_PARTICLES
+from .limits import DEFAULT_MAX_PARTICLES
 from .errors import InputError
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .builder import DEFAULT_MAX_PARTICLES, SceneBuilder, particle_limit
+from .builder import SceneBuilder
+from .limits import DEFAULT_MAX_PARTICLES, particle_limit
 from .errors import InputError
 from .params import SOLVER_PARAMS, Param, param_table, resolve
 

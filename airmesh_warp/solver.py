@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .builder import rotation_quaternion
+from .motion import rotation_quaternion
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3

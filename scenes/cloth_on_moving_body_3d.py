@@ -13,7 +13,9 @@ import math
 
 import numpy as np
 
-from airmesh_warp.builder import SceneBuilder, axis_angle_quaternion, capsule_surface, quaternion_product
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.motion import axis_angle_quaternion, quaternion_product
+from airmesh_warp.shapes import capsule_surface
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 from airmesh_warp.scenes._common import smoothstep

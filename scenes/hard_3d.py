@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from airmesh_warp.builder import SceneBuilder, square_sheet
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.shapes import square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from airmesh_warp.builder import SceneBuilder, match_vertices, radial_order, renumber, sphere_surface, square_sheet
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.shapes import match_vertices, radial_order, renumber, sphere_surface, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 

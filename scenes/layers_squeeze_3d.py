@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from airmesh_warp.builder import SceneBuilder, box_surface, grid_triangles, match_vertices, radial_order, renumber, square_sheet
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.shapes import box_surface, grid_triangles, match_vertices, radial_order, renumber, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from airmesh_warp.builder import SceneBuilder, grid_triangles, square_sheet
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.shapes import grid_triangles, square_sheet
 from airmesh_warp.errors import InputError
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
@@ -103,7 +104,8 @@ def test_3d_scene_rejects_remeshing():
 
 
 def test_quaternion_motion_moves_a_collider_rigidly():
-    from airmesh_warp.builder import axis_angle_quaternion, match_vertices
+    from airmesh_warp.motion import axis_angle_quaternion
+    from airmesh_warp.shapes import match_vertices
     from airmesh_warp.kernels import integrate as ik
     from airmesh_warp.solver import Solver, SolverSettings
 

@@ -97,7 +97,9 @@ def test_the_particle_limit_is_a_parameter(tmp_path, capsys):
 
 
 def test_builder_checks_counts_and_coordinates_before_generating():
-    from airmesh_warp.builder import SceneBuilder, grid_triangles, particle_limit
+    from airmesh_warp.builder import SceneBuilder
+    from airmesh_warp.limits import particle_limit
+    from airmesh_warp.shapes import grid_triangles
 
     with particle_limit(1000):
         b = SceneBuilder("s")
