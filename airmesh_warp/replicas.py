@@ -288,10 +288,10 @@ class Replica:
     def device_positions(self) -> wp.array:
         return self._slice(self.sim.state.x, self.span.particles)
 
-    def exact_inverted(self) -> int:
+    def exact_inverted(self, positions: np.ndarray | None = None) -> int:
         """Air elements whose exact signed area / volume is <= 0 (predicates.py / predicates3d.py: a float64
-        filter, exact arithmetic where it cannot decide) at the current float32 positions."""
-        p = self.positions().astype(np.float64)
+        filter, exact arithmetic where it cannot decide) at the current float32 positions (or ``positions``)."""
+        p = (self.positions() if positions is None else positions).astype(np.float64)
         e = self.model.air.elements
         if self.model.dimension == 3:
             signs = orient3d_np(p[e[:, 0]], p[e[:, 1]], p[e[:, 2]], p[e[:, 3]])

@@ -101,6 +101,8 @@ class Simulation:
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
         self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
         self._readback = Readback([self._fm, self._im], self.device)
+        self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
+        self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         self._bad = [int(mk.NO_PARTICLE)] * R
         if s.adaptive_substeps:
             self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
@@ -185,8 +187,52 @@ class Simulation:
         ``unresolved``. Raises SimulationError when the state went non-finite (the state is then not
         recorded); in a batch that replica gets its ``error`` set and the others go on.
         """
+        self.flush()
+        finished = self._step(defer=False)
+        out = [None] * len(self.replicas)
+        for rep, m in finished:
+            out[rep.index] = m
+        return out[0] if len(self.replicas) == 1 else out
+
+    def flush(self) -> list[tuple[Replica, FrameMetrics]]:
+        """Reads back the frame whose metrics are still in flight (see ``run``) and records it; returns the
+        (replica, metrics) it recorded."""
+        if self._pending is None:
+            return []
+        live, flips, remesh_ms, n, t0, frame = self._pending
+        self._pending = None
+        metrics = self._read_measure(live, flips, remesh_ms, frame, positions=self._readback_x.result()[0])
+        return self._record(metrics, live, n, 0, (time.perf_counter() - t0) * 1e3, frame)
+
+    def _defers(self, frame: int) -> bool:
+        """Whether ``frame``'s metrics may be read a frame late: on CUDA, when nothing decides on them at once
+        (adaptive substeps, a quality floor, remeshing, frame hooks) and the exact check skips the frame."""
+        if not self.device.is_cuda or self.settings.adaptive_substeps or self.remesher is not None or self._own_remeshers:
+            return False
+        return not any(rep.frame_hooks or rep.settings.quality_floor > 0.0 or (rep.settings.check_intersections and self.checks_frame(frame))
+                       for rep in self.replicas if rep.alive)
+
+    def _step(self, defer: bool) -> list[tuple[Replica, FrameMetrics]]:
+        """One frame; ``defer``: leave its metrics in flight where ``_defers`` allows (read by the next call or
+        ``flush``). Returns the (replica, metrics) recorded by this call, in frame order."""
         t0 = time.perf_counter()
         live = [rep.index for rep in self.replicas if rep.alive]
+        if defer and self._defers(self.frame + 1):
+            n = self.settings.substeps
+            flips, remesh_ms = self._substeps(n)
+            finished = self.flush()  # the frame before: its copies finished while this one was being issued
+            if self._readback_x is None:
+                self._x_copy = wp.empty_like(self.state.x)
+                self._readback_x = Readback([self._x_copy], self.device)
+            self._readback.before_write()
+            self._launch_measure(live)
+            self._readback_x.before_write()
+            wp.copy(self._x_copy, self.state.x)
+            self._readback.start()
+            self._readback_x.start()
+            self.frame += 1
+            self._pending = (live, flips, remesh_ms, n, t0, self.frame)
+            return finished
         n = self.settings.substeps
         start = None
         if self.settings.adaptive_substeps:
@@ -218,39 +264,41 @@ class Simulation:
             if self._calm >= CARRY_FRAMES:
                 self._carry, self._calm = self._carry // 2, 0
         wp.synchronize_device(self.device)
-        step_ms = (time.perf_counter() - t0) * 1e3
         self.frame += 1
+        return self._record(metrics, live, n, retries, (time.perf_counter() - t0) * 1e3, self.frame)
+
+    def _record(self, metrics: dict[int, FrameMetrics], live: list[int], n: int, retries: int, step_ms: float, frame: int) -> list:
+        """Completes and records frame ``frame`` of replicas ``live``: non-finite replicas fail (a run of one
+        raises SimulationError), the exact checks run on the frames measure_every selects, frame hooks run."""
         single = len(self.replicas) == 1
-        out: list[FrameMetrics | None] = [None] * len(self.replicas)
+        finished = []
         for r in live:
             rep, m = self.replicas[r], metrics[r]
-            m.step_ms, m.substeps, m.retries, m.frame = step_ms, n, retries, self.frame
+            m.step_ms, m.substeps, m.retries, m.frame = step_ms, n, retries, frame
             if self._bad[r] != int(mk.NO_PARTICLE):
                 i = self._bad[r]
-                error = SimulationError(f"the state became non-finite at frame {self.frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", self.frame)
+                error = SimulationError(f"the state became non-finite at frame {frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", frame)
                 if single:
                     raise error
                 rep.error = error
                 continue
-            if rep.settings.check_intersections and self.checks_frame(self.frame):
+            if rep.settings.check_intersections and self.checks_frame(frame):
                 m.intersections = rep.count_intersections()
                 m.order_violations = rep.count_order_violations()
             rep.history.append(m)
-            out[r] = m
-        for r in live:
-            rep = self.replicas[r]
-            if rep.alive:
-                for hook in rep.frame_hooks:
-                    hook(self if single else rep)
-        return out[0] if single else out
+            finished.append((rep, m))
+        for rep, _ in finished:
+            for hook in rep.frame_hooks:
+                hook(self if single else rep)
+        return finished
 
     def required_substeps(self) -> int:
         """The substeps the coming frame needs (``substep_bound``), between ``substeps`` and ``max_substeps``."""
         return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound,
                              self.settings.substeps, self.max_substeps)
 
-    def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
-        """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
+    def _substeps(self, n: int) -> tuple[np.ndarray, float]:
+        """n substeps, remeshing every remesh_interval of them; the flips per replica and the remesh time [ms]."""
         self.dt = self.frame_dt / n
         interval = self.settings.remesh_interval
         flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
@@ -265,6 +313,11 @@ class Simulation:
                 f, ms = self._remesh_whole()
                 flips += f
                 remesh_ms += ms
+        return flips, remesh_ms
+
+    def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
+        """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
+        flips, remesh_ms = self._substeps(n)
         metrics = self._measure(live, flips, remesh_ms)
         low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
         if low:
@@ -374,8 +427,13 @@ class Simulation:
         return m
 
     def _measure(self, which: list[int], flips: np.ndarray, remesh_ms: float) -> dict[int, FrameMetrics]:
-        """Metrics of replicas ``which`` now (the kernels of kernels/metrics.py over each replica's part of the
-        arrays, read back through pinned buffers); ``self._bad[r]``: replica r's first non-finite particle."""
+        """Metrics of replicas ``which`` now; ``self._bad[r]``: replica r's first non-finite particle."""
+        self._launch_measure(which)
+        self._readback.start()
+        return self._read_measure(which, flips, remesh_ms, self.frame)
+
+    def _launch_measure(self, which: list[int]) -> None:
+        """The kernels of kernels/metrics.py over each replica's part of the arrays, into _fm / _im."""
         m, dev, x, v = self.model, self.device, self.state.x, self.state.v
         single = len(self.replicas) == 1
         self._readback.before_write()
@@ -394,14 +452,19 @@ class Simulation:
                 wp.launch(mk.measure_distances, dim=d1 - d0, inputs=[part(m.distances.elements_wp, d0, d1), part(m.distances.rest, d0, d1), x],
                           outputs=[fm], device=dev)
             wp.launch(mk.find_non_finite, dim=p1 - p0, inputs=[part(x, p0, p1), part(v, p0, p1)], outputs=[im], device=dev)
-        self._readback.start()
+
+    def _read_measure(self, which: list[int], flips: np.ndarray, remesh_ms: float, frame: int, positions=None) -> dict[int, FrameMetrics]:
+        """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host
+        positions when they are no longer the state's, for the exact sign of undecided elements)."""
         fm, im = self._readback.result()
         out = {}
         for r in which:
             self._bad[r] = bad = int(im[3 * r + 1])
             undecided = im[3 * r + 2] > 0 and bad == int(mk.NO_PARTICLE)
-            inverted = self.replicas[r].exact_inverted() if undecided else int(im[3 * r])
-            out[r] = FrameMetrics(self.frame, inverted, float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1,
+            span = self.replicas[r].span.particles
+            own = None if positions is None else positions[span[0] : span[1]]
+            inverted = self.replicas[r].exact_inverted(own) if undecided else int(im[3 * r])
+            out[r] = FrameMetrics(frame, inverted, float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1,
                                   int(flips[r]), remesh_ms / len(self.replicas), 0.0)
         return out
 
@@ -409,19 +472,23 @@ class Simulation:
 
     def run(self, frames: int, on_frame: Callable[[Any, FrameMetrics], None] | None = None) -> RunSummary:
         """Steps ``frames`` frames (a batch: until every replica failed), calling ``on_frame(run, metrics)``
-        after each frame of each live replica (and once for frame 0); returns replica 0's summary."""
+        for each frame of each live replica once its metrics are read (and once for frame 0); returns replica
+        0's summary. On CUDA a frame's metrics may be read a frame late (``_defers``), so that the device
+        never waits for the host; ``on_frame`` then runs after the next frame was issued."""
         t0 = time.perf_counter()
-        if on_frame:
-            for rep in self.replicas:
-                on_frame(self if len(self.replicas) == 1 else rep, rep.history[0])
+        single = len(self.replicas) == 1
+
+        def deliver(finished) -> None:
+            if on_frame:
+                for rep, m in finished:
+                    on_frame(self if single else rep, m)
+
+        deliver([(rep, rep.history[0]) for rep in self.replicas])
         for _ in range(frames):
             if not any(rep.alive for rep in self.replicas):
                 break
-            out = self.step_frame()
-            if on_frame:
-                for rep, m in zip(self.replicas, [out] if len(self.replicas) == 1 else out):
-                    if m is not None:
-                        on_frame(self if len(self.replicas) == 1 else rep, m)
+            deliver(self._step(defer=True))
+        deliver(self.flush())
         return self.summary(time.perf_counter() - t0)
 
     def summary(self, wall_s: float, out: str | None = None, status: str = "ok", replica: int = 0) -> RunSummary:

@@ -1,4 +1,4 @@
-"""The 3D scenes end to end on the CPU at small size: no triangle intersection by the independent check
+"""The 3D scenes end to end at small size on every available device (CPU, CUDA where present): no triangle intersection by the independent check
 in any frame, no inverted air tet at any frame end, layers in order; the USD layout; non-conforming air."""
 
 import numpy as np
@@ -19,10 +19,10 @@ SMALL = {
 
 
 @pytest.mark.parametrize("name", sorted(SMALL))
-def test_scene_keeps_layers_apart(name):
+def test_scene_keeps_layers_apart(name, device):
     scene = BUILTIN[name]
     assert scene.dimension == 3
-    sim = Simulation(scene, scene.resolve(SMALL[name]), device="cpu")
+    sim = Simulation(scene, scene.resolve(SMALL[name]), device=device)
     assert sim.model.air.elements.shape[1] == 4
     frames = [sim.step_frame() for _ in range(SMALL[name]["frames"])]
     assert [m.inverted for m in sim.history] == [0] * len(sim.history)

@@ -1,4 +1,4 @@
-"""Each built-in 2D scene on the CPU, long enough to reach its hard part.
+"""Each built-in 2D scene on every available device (CPU, CUDA where present: the ``device`` fixture), long enough to reach its hard part.
 
 Every frame: zero intersections by the independent exact segment check (no use of the air mesh) and
 zero inverted air triangles at the end of the frame. Plus what each scene is about: layer order and
@@ -11,10 +11,10 @@ import numpy as np
 from airmesh_warp import Simulation, load_scene
 
 
-def run(name, frames=None, **overrides):
+def run(name, device, frames=None, **overrides):
     scene = load_scene(name)
     values = scene.resolve(overrides)
-    sim = Simulation(scene, values, device="cpu")
+    sim = Simulation(scene, values, device=device)
     frames = values["frames"] if frames is None else frames
     states = [sim.positions()]
     for _ in range(frames):
@@ -35,8 +35,8 @@ def box_turn(states, start):
     return float(np.unwrap(np.arctan2(edge[:, 1], edge[:, 0]))[-1] - np.arctan2(edge[0, 1], edge[0, 0]))
 
 
-def test_stack_compress_keeps_order_and_springs_back():
-    sim, states = run("stack_compress_2d", frames=200, layers=3, segments=12, press_speed=0.3, hold_time=0.1, release_speed=0.4)
+def test_stack_compress_keeps_order_and_springs_back(device):
+    sim, states = run("stack_compress_2d", device, frames=200, layers=3, segments=12, press_speed=0.3, hold_time=0.1, release_speed=0.4)
     assert_clean(sim)
     piston = sim.frame_hooks[0]
     assert piston.phase == "done", "the piston pressed, held and withdrew"
@@ -53,8 +53,8 @@ def test_stack_compress_keeps_order_and_springs_back():
         assert abs(end[b, 1] - rest[b, 1]) < 0.2 * gap
 
 
-def test_pile_comes_to_rest_without_intersections():
-    sim, states = run("pile_2d", frames=150, bodies=6, drop_speed=3.0)
+def test_pile_comes_to_rest_without_intersections(device):
+    sim, states = run("pile_2d", device, frames=150, bodies=6, drop_speed=3.0)
     assert_clean(sim)
     dynamic = sim.model.inv_mass_np > 0
     speed = np.linalg.norm(sim.state.v.numpy()[dynamic], axis=1)
@@ -62,18 +62,18 @@ def test_pile_comes_to_rest_without_intersections():
     assert states[-1][dynamic, 1].max() < states[0][dynamic, 1].min() + 0.5, "the bodies fell and piled"
 
 
-def test_box_rotate_locks_without_remeshing_and_turns_with_it():
-    sim, states = run("box_rotate_2d", frames=300)
+def test_box_rotate_locks_without_remeshing_and_turns_with_it(device):
+    sim, states = run("box_rotate_2d", device, frames=300)
     assert_clean(sim)
     start = sim.model.objects[0].start
     assert box_turn(states, start) > 2 * 2 * np.pi, "at least two full turns with remeshing"
-    locked, states_locked = run("box_rotate_2d", frames=300, remesh_interval=0, quality_floor=0.0)
+    locked, states_locked = run("box_rotate_2d", device, frames=300, remesh_interval=0, quality_floor=0.0)
     assert box_turn(states_locked, start) < 0.5 * np.pi, "without remeshing the air mesh locks the box"
     assert sum(m.flips for m in sim.history) > 0 and sum(m.flips for m in locked.history) == 0
 
 
-def test_mixer_stirs_without_intersections():
-    sim, states = run("mixer_2d")
+def test_mixer_stirs_without_intersections(device):
+    sim, states = run("mixer_2d", device)
     assert_clean(sim)
     dynamic = sim.model.inv_mass_np > 0
     moved = np.linalg.norm(states[-1][dynamic, :2] - states[0][dynamic, :2], axis=1)
