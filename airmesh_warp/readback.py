@@ -35,9 +35,8 @@ class Readback:
         if not self.device.is_cuda:
             return
         self.stream.wait_stream(wp.get_stream(self.device))
-        with wp.ScopedStream(self.stream, sync_enter=False, sync_exit=False):
-            for host, array in zip(self.host, self.arrays):
-                wp.copy(host, array)
+        for host, array in zip(self.host, self.arrays):
+            wp.copy(host, array, stream=self.stream)  # into pinned memory: asynchronous to the host
         self.stream.record_event(self.copied)
 
     def result(self) -> list[np.ndarray]:
