@@ -219,6 +219,12 @@ def merge_models(models: list[Model], device=None) -> Model:
     return Model(**{f.name: MERGE_RULES[f.name](models, p_off, device) for f in fields(Model)})
 
 
+def finalize_batch(builders: list, min_area_fractions: list[float], device=None) -> Model:
+    """The batch of ``builders``' scenes: each finalized on the host (its own air mesh and colorings), then
+    merged into one Model on ``device``."""
+    return merge_models([b.finalize("cpu", min_area_fraction=f) for b, f in zip(builders, min_area_fractions)], device)
+
+
 class _ReplicaState:
     """What a frame hook reads of a replica's state: the shared time and its slices of x and v."""
 

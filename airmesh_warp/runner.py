@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from .errors import SimulationError
+from .errors import InputError, SimulationError
 from .simulation import FrameMetrics, RunSummary, Simulation
 from .usd_writer import PrimSpec, StageWriter, check_writable
 
@@ -42,6 +42,8 @@ def record_run(
     """
     from . import __version__
 
+    if sim.model.num_replicas > 1:
+        raise InputError("record_run records one run; a batch's replicas are recorded one by one (as airmesh sweep --usd does)")
     check_writable(out)
     frames = sim.settings.frames if frames is None else frames
     objects, colliders = prims_of(sim)

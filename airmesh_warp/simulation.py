@@ -21,7 +21,7 @@ from .model import INCREMENTAL_RECOLOR_LIMIT, Model, apply_air_flips, recolor, r
 from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
-from .replicas import Replica, merge_models
+from .replicas import Replica, finalize_batch, merge_models
 from .scene import SceneDef
 from .solver import Solver
 from .substeps import CARRY_FRAMES, particle_sizes, substep_bound
@@ -65,9 +65,9 @@ class Simulation:
             models = None
         if len(values_list) == 1:
             self.model: Model = model or (models[0] if models else builders[0].finalize(device, min_area_fraction=s.min_area_fraction))
+        elif models is None:
+            self.model = finalize_batch(builders, [v.min_area_fraction for v in settings], device)
         else:
-            if models is None:
-                models = [b.finalize("cpu", min_area_fraction=v.min_area_fraction) for b, v in zip(builders, settings)]
             self.model = merge_models(models, device)
         self.device = self.model.device
         R = self.model.num_replicas
