@@ -25,6 +25,7 @@ from .replicas import Replica, finalize_batch, merge_models
 from .scene import SceneDef
 from .solver import Solver
 from .substeps import CARRY_FRAMES, particle_sizes, substep_bound
+from .transfer import upload
 
 __all__ = ["FrameMetrics", "RunSummary", "Simulation"]
 
@@ -404,7 +405,7 @@ class Simulation:
                 colors[a0:a1] = _recolor(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
             air.colors = colors
             order, offsets = color_groups(colors, int(colors.max()) + 1)
-            air.order.assign(wp.array(order.astype(np.int32), dtype=wp.int32, device="cpu"))  # in place: graphs keep it
+            upload(air.order, order)  # in place: graphs keep it
             air.offsets = [int(o) for o in offsets]
         self._air_rewritten(air.elements, self._replica_of_air(changed))
 
