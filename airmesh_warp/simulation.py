@@ -225,7 +225,6 @@ class Simulation:
             if self._readback_x is None:
                 self._x_copy = wp.empty_like(self.state.x)
                 self._readback_x = Readback([self._x_copy], self.device)
-            self._readback.before_write()
             self._launch_measure(live)
             self._readback_x.before_write()
             wp.copy(self._x_copy, self.state.x)
@@ -423,6 +422,7 @@ class Simulation:
 
     def measure(self, flips: int = 0, remesh_ms: float = 0.0, step_ms: float = 0.0) -> FrameMetrics:
         """The metrics of the current state (a batch: replica 0's), without stepping."""
+        self.flush()
         m = self._measure([0], np.array([flips]), remesh_ms)[0]
         m.step_ms = step_ms
         return m
@@ -434,7 +434,8 @@ class Simulation:
         return self._read_measure(which, flips, remesh_ms, self.frame)
 
     def _launch_measure(self, which: list[int]) -> None:
-        """The kernels of kernels/metrics.py over each replica's part of the arrays, into _fm / _im."""
+        """The kernels of kernels/metrics.py over each replica's part of the arrays, into _fm / _im (once the
+        copies of the frame before have read them)."""
         m, dev, x, v = self.model, self.device, self.state.x, self.state.v
         single = len(self.replicas) == 1
         self._readback.before_write()

@@ -128,6 +128,16 @@ def test_batch_and_one_at_a_time_give_the_same_rows(tmp_path):
     assert metric_view(a.rows) == metric_view(b.rows)
 
 
+def test_3d_points_batch_and_give_the_rows_of_single_runs(tmp_path):
+    path = tmp_path / "drop.toml"
+    path.write_text('scene = "layers_drop_3d"\nframes = 4\nset = { layers = 2, resolution = 5 }\n[axes]\nmin_area_fraction = [1e-3, 1e-2]\n')
+    a = run_sweep(load_sweep(str(path)), str(tmp_path / "a"), device="cpu", batch=2)
+    b = run_sweep(load_sweep(str(path)), str(tmp_path / "b"), device="cpu", batch=1)
+    assert {r["batch"] for r in a.rows} == {2} and {r["batch"] for r in b.rows} == {1}
+    assert metric_view(a.rows) == metric_view(b.rows)
+    assert all(r["status"] == "ok" for r in a.rows)
+
+
 # -- failures and resuming --------------------------------------------------------------------------
 
 
