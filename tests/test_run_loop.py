@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 from pxr import Usd, UsdGeom
 
-from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
+from airmesh_warp import Simulation, SolverSettings, load_scene
 from airmesh_warp.errors import InputError
 from airmesh_warp.model import Model
 from airmesh_warp.params import SOLVER_PARAMS
@@ -31,14 +31,16 @@ def test_python_api_defaults_run_what_airmesh_run_runs(tmp_path, capsys):
     assert np.array_equal(written, sim.positions())
 
 
-def test_each_setting_is_declared_once():
+def test_each_setting_is_declared_once(tmp_path):
     """The CLI's parameter table, the solver's defaults and the checks all come from SolverSettings' fields."""
+    path = tmp_path / "plain.toml"  # a scene file that sets no solver parameter: the CLI resolves the bare defaults
+    path.write_text('[container]\nbounds = [0.0, 0.0, 1.0, 1.0]\n[[box]]\nname = "b"\ncenter = [0.5, 0.5]\nsize = [0.2, 0.2]\n')
+    assert SolverSettings.from_values(load_scene(str(path)).resolve({})) == SolverSettings()
     declared = [f for f in fields(SolverSettings) if f.metadata["parameter"]]
     assert [p.name for p in SOLVER_PARAMS] == [f.name for f in declared]
     for p, f in zip(SOLVER_PARAMS, declared):
         assert (p.default, p.unit, p.meaning, p.low, p.high, p.choices) == (
             f.default, f.metadata["unit"], f.metadata["meaning"], f.metadata["low"], f.metadata["high"], f.metadata["choices"])
-    assert Solver.__init__.__defaults__ == (None,)  # Solver(model) takes SolverSettings(), the CLI's defaults
     with pytest.raises(InputError, match="iterations"):
         SolverSettings(iterations=0)  # checked like --set iterations=0
     with pytest.raises(InputError, match="solver"):
