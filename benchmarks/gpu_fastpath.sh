@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -49,6 +49,12 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     done ;;
   scaling) step scaling_3d ${CAP_SCALING:-200} $NEW python3 -m airmesh_warp bench scaling_3d --device cuda:0 --out "$OUT/r" ;;
   sweep256) step sweep256 ${CAP_SWEEP:-200} $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points 256 --jobs 0 --out "$OUT/r/sweep256.json" ;;
+  pytestall) step pytest_all ${CAP_PYTEST:-240} $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/ ;;
+  catwalk_def)  # the defaults (gs 8x8+4, exact check every frame), and the same with issue 12's earlier friction and mass-ratio defaults
+    step catwalk_def ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --variants gs --out "$OUT/r/catwalk_def.json"
+    step catwalk_def0 ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set collider_friction=0 --set contact_mass_ratio=0 --variants gs --out "$OUT/r/catwalk_def0.json" ;;
+  remesh3d) step remesh3d 150 $NEW python3 benchmarks/bench_remesh3d.py --device cuda:0 --out "$OUT/r/remesh3d.json" ;;
+  garments) step garments 200 $NEW python3 benchmarks/bench_garments.py --device cuda:0 --sizes default --frames 60; cp benchmarks/results/garments*.json "$OUT/r/" 2>/dev/null ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
