@@ -91,6 +91,7 @@ class SolverSettings:
     air_friction: float = setting(0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0)
     collider_friction: float = setting(0.0, "", "Coulomb friction coefficient between objects and kinematic geometry (walls, colliders) in pressed air: their tangential relative velocity is removed up to this times the air's push, per substep (0 = off)", low=0.0)
     contact_mass_ratio: float = setting(0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0)
+    air_prisms: bool = setting(True, "", "gs on GPUs, layered 3D air: project the air a prism (its three tets) at a time, prisms colored (about half the launches of one tet at a time; kernels/prisms.py); the CPU's single ordered launch is unaffected")
     deterministic: bool = setting(False, "", "jacobi: gather each particle's corrections in a fixed order instead of atomic sums, so that CUDA runs are bit-identical (gs and vgs always are)")
     relaxation: float = setting(1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0)
     gravity: float = setting(-9.81, "m/s^2", "gravity along y")
