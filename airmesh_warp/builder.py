@@ -16,8 +16,8 @@ from .errors import InputError
 from .geometry.triangulate import triangulate_air
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
 from .motion import Motion
-from .shapes import (_check_triangles, _edges_and_bending_pairs, _triangle_areas, box_surface, capsule_surface, grid_triangles,
-                     sphere_surface)
+from .shapes import box_surface, capsule_surface, check_triangles, edges_and_bending_pairs, sphere_surface, triangle_areas
+
 
 @dataclass
 class ObjectInfo:
@@ -440,8 +440,8 @@ class SceneBuilder:
         self._require_3d("add_sheet")
         self._check_name(name)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        tris = _check_triangles(name, triangles, len(points))
-        areas = _triangle_areas(points, tris)
+        tris = check_triangles(name, triangles, len(points))
+        areas = triangle_areas(points, tris)
         if np.any(areas <= 0.0):
             raise InputError(f"sheet '{name}': triangle {int(np.argmin(areas))} has zero area")
         if not density > 0.0:
@@ -459,7 +459,7 @@ class SceneBuilder:
         free = masses > 0.0
         key = tris.tobytes()
         if self._sheet_topology[0] != key:  # stacked sheets share one triangulation: computed once
-            edges, opposite = _edges_and_bending_pairs(tris)
+            edges, opposite = edges_and_bending_pairs(tris)
             # a bending pair that is also an edge (a vertex of valence 3) is left to the edge
             n = len(points)
             opposite = opposite[~np.isin(opposite[:, 0] * n + opposite[:, 1], edges[:, 0] * n + edges[:, 1])]
@@ -478,7 +478,7 @@ class SceneBuilder:
         self._require_3d("add_surface_collider")
         self._check_name(name)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        tris = _check_triangles(name, triangles, len(points))
+        tris = check_triangles(name, triangles, len(points))
         edges = np.sort(tris[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
         _, counts = np.unique(edges, axis=0, return_counts=True)
         if np.any(counts != 2):

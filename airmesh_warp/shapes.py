@@ -8,7 +8,7 @@ import numpy as np
 from .errors import InputError
 from .limits import check_particle_count
 
-def _check_triangles(name, triangles, n) -> np.ndarray:
+def check_triangles(name, triangles, n) -> np.ndarray:
     tris = np.asarray(triangles)
     if tris.ndim != 2 or tris.shape[1] != 3 or len(tris) == 0 or not np.issubdtype(tris.dtype, np.integer):
         raise InputError(f"'{name}': triangles must be a non-empty integer array of shape (f, 3)")
@@ -18,12 +18,12 @@ def _check_triangles(name, triangles, n) -> np.ndarray:
     return tris
 
 
-def _triangle_areas(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
+def triangle_areas(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     a, b, c = points[tris[:, 0]], points[tris[:, 1]], points[tris[:, 2]]
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
-def _edges_and_bending_pairs(tris: np.ndarray):
+def edges_and_bending_pairs(tris: np.ndarray):
     """Unique edges (e, 2) and, for each edge shared by exactly two triangles, the pair of vertices
     opposite it (sorted pairs); both in lexicographic order."""
     n = int(tris.max()) + 1

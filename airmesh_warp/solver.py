@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .motion import rotation_quaternion
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -27,6 +26,7 @@ from .kernels import integrate as ik
 from .kernels import particles as pk
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
+from .motion import rotation_quaternion
 from .params import SolverSettings
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
