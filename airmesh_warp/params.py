@@ -116,8 +116,6 @@ class SolverSettings:
         for f in fields(self):
             if f.metadata["parameter"]:
                 setattr(self, f.name, _PARAM_OF_FIELD[f.name].parse(getattr(self, f.name)))
-        if self.deterministic and self.solver == "jacobi" and self.collider_friction > 0.0:
-            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
 
     @property
     def mode(self) -> str:

@@ -214,8 +214,9 @@ class Solver:
             rows, stored, stored_count = self._stored[id(cs)]
             outs[1:3] = [stored, stored_count]
             launch(cs.count, None, ck.STORED)
+            push = self._air_push() if cs is self.model.air else self._no_push
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
-                      outputs=[self._delta, self._count], device=dev)
+                      outputs=[self._delta, self._count, push], device=dev)
         elif mode == "jacobi":
             launch(cs.count, None, ck.ATOMIC)
         else:
