@@ -104,6 +104,9 @@ class Simulation:
         self._readback = Readback([self._fm, self._im], self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
+        # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
+        # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
+        self.read_late = self.device.is_cuda
         self._bad = [int(mk.NO_PARTICLE)] * R
         if s.adaptive_substeps:
             self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
@@ -206,9 +209,10 @@ class Simulation:
         return self._record(metrics, live, n, 0, (time.perf_counter() - t0) * 1e3, frame)
 
     def _defers(self, frame: int) -> bool:
-        """Whether ``frame``'s metrics may be read a frame late: on CUDA, when nothing decides on them at once
-        (adaptive substeps, a quality floor, remeshing, frame hooks) and the exact check skips the frame."""
-        if not self.device.is_cuda or self.settings.adaptive_substeps or self.remesher is not None or self._own_remeshers:
+        """Whether ``frame``'s metrics may be read a frame late: with ``read_late`` (CUDA), when nothing decides
+        on them at once (adaptive substeps, a quality floor, remeshing, frame hooks) and the exact check skips
+        the frame."""
+        if not self.read_late or self.settings.adaptive_substeps or self.remesher is not None or self._own_remeshers:
             return False
         return not any(rep.frame_hooks or rep.settings.quality_floor > 0.0 or (rep.settings.check_intersections and self.checks_frame(frame))
                        for rep in self.replicas if rep.alive)
@@ -217,11 +221,11 @@ class Simulation:
         """One frame; ``defer``: leave its metrics in flight where ``_defers`` allows (read by the next call or
         ``flush``). Returns the (replica, metrics) recorded by this call, in frame order."""
         t0 = time.perf_counter()
-        live = [rep.index for rep in self.replicas if rep.alive]
         if defer and self._defers(self.frame + 1):
             n = self.settings.substeps
             flips, remesh_ms = self._substeps(n)
             finished = self.flush()  # the frame before: its copies finished while this one was being issued
+            live = [rep.index for rep in self.replicas if rep.alive]
             if self._readback_x is None:
                 self._x_copy = wp.empty_like(self.state.x)
                 self._readback_x = Readback([self._x_copy], self.device)
@@ -233,6 +237,8 @@ class Simulation:
             self.frame += 1
             self._pending = (live, flips, remesh_ms, n, t0, self.frame)
             return finished
+        finished = self.flush()  # a frame in flight is recorded first: this one reuses its buffers and its history
+        live = [rep.index for rep in self.replicas if rep.alive]
         n = self.settings.substeps
         start = None
         if self.settings.adaptive_substeps:
@@ -265,7 +271,7 @@ class Simulation:
                 self._carry, self._calm = self._carry // 2, 0
         wp.synchronize_device(self.device)
         self.frame += 1
-        return self._record(metrics, live, n, retries, (time.perf_counter() - t0) * 1e3, self.frame)
+        return finished + self._record(metrics, live, n, retries, (time.perf_counter() - t0) * 1e3, self.frame)
 
     def _record(self, metrics: dict[int, FrameMetrics], live: list[int], n: int, retries: int, step_ms: float, frame: int) -> list:
         """Completes and records frame ``frame`` of replicas ``live``: non-finite replicas fail (a run of one
