@@ -480,9 +480,9 @@ class Simulation:
 
     def run(self, frames: int, on_frame: Callable[[Any, FrameMetrics], None] | None = None) -> RunSummary:
         """Steps ``frames`` frames (a batch: until every replica failed), calling ``on_frame(run, metrics)``
-        for each frame of each live replica once its metrics are read (and once for frame 0); returns replica
-        0's summary. On CUDA a frame's metrics may be read a frame late (``_defers``), so that the device
-        never waits for the host; ``on_frame`` then runs after the next frame was issued."""
+        after each frame of each live replica (and once for frame 0); returns replica 0's summary. Without
+        ``on_frame`` (which may read the state of its frame) a frame's metrics may be read a frame late
+        (``read_late``, CUDA: see ``_defers``), so that the device does not wait for the host."""
         t0 = time.perf_counter()
         single = len(self.replicas) == 1
 
@@ -495,7 +495,7 @@ class Simulation:
         for _ in range(frames):
             if not any(rep.alive for rep in self.replicas):
                 break
-            deliver(self._step(defer=True))
+            deliver(self._step(defer=on_frame is None))
         deliver(self.flush())
         return self.summary(time.perf_counter() - t0)
 

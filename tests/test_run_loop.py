@@ -96,7 +96,7 @@ def test_readback_reads_the_values_at_start(device):
 
 
 def test_metrics_read_a_frame_late_equal_those_read_at_once(device):
-    """run() leaves a frame's metrics in flight while the next frame is issued (on CUDA by default; here on
+    """run() without on_frame leaves a frame's metrics in flight while the next frame is issued (on CUDA by default; here on
     every device, read_late set) where nothing decides on them at once: 3D, fixed substeps, the exact check on
     every 4th frame. They, the checks and the positions equal step_frame's, read at once."""
     scene = load_scene("layers_drop_3d")
@@ -105,14 +105,12 @@ def test_metrics_read_a_frame_late_equal_those_read_at_once(device):
     late = Simulation(scene, values, device=device)
     late.read_late = True
     assert late._defers(1) and not late._defers(4) and not late._defers(9)
-    seen = []
-    late.run(9, on_frame=lambda run, m: seen.append(m.frame))
+    late.run(9)
     now = Simulation(scene, values, device=device)
     for _ in range(9):
         now.step_frame()
     key = lambda m: (m.frame, m.inverted, m.min_quality, m.max_air_violation, m.max_distance_error, m.intersections,
                      m.order_violations, m.substeps)
     assert [key(m) for m in late.history] == [key(m) for m in now.history]
-    assert seen == list(range(10))  # every frame once, in order, a frame late or not
     assert [m.frame for m in late.history if m.intersections >= 0] == [0, 4, 8, 9]
     assert np.array_equal(late.positions(), now.positions())
