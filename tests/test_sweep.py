@@ -270,20 +270,24 @@ def test_points_differing_in_a_solver_setting_never_share_a_batch():
         assert batch_key({**base, key: value}) == batch_key(base), key
 
 
-def test_3d_batch_of_two_replicas_matches_two_single_runs():
-    """3D scenes batch too: each replica of a layers_drop_3d batch does its own run's arithmetic on the CPU."""
+def test_3d_batch_of_two_replicas_matches_two_single_runs(device):
+    """3D scenes batch too: each replica of a layers_drop_3d batch does its own run's arithmetic (bit for bit
+    on the CPU; on CUDA to float32 rounding, colors launched over both replicas at once)."""
     scene = BUILTIN["layers_drop_3d"]
     values = [scene.resolve({"layers": 2, "resolution": 6, "frames": 6, "min_area_fraction": f}) for f in (1e-3, 1e-2)]
-    batch = Simulation(scene, values, device="cpu")
+    batch = Simulation(scene, values, device=device)
     batch.run(6)
     assert batch.model.num_replicas == 2 and batch.model.air.elements.shape[1] == 4
     for rep, v in zip(batch.replicas, values):
-        sim = Simulation(scene, v, device="cpu")
+        sim = Simulation(scene, v, device=device)
         sim.run(6)
+        assert all(m.intersections == 0 and m.inverted == 0 for m in rep.history)
+        if device != "cpu":
+            np.testing.assert_allclose(rep.positions(), sim.positions(), rtol=0, atol=1e-5)
+            continue
         assert np.array_equal(rep.positions(), sim.positions())
         key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.intersections, m.order_violations, m.substeps)
         assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
-        assert all(m.intersections == 0 for m in rep.history)
 
 
 def test_plot_legend_sorts_numbers_numerically():
