@@ -48,13 +48,6 @@ class RunSummary:
     measure_every: int = 1  # the exact intersection check ran on frames 0, N, 2N, ... and the last (1: every frame)
     frames_checked: int = 0  # frames the exact intersection check ran on
 
-    @property
-    def checked(self) -> str:
-        """Which frames the exact intersection check ran on, in words."""
-        if self.measure_every == 1:
-            return "every frame"
-        return f"frames 0, {self.measure_every}, {2 * self.measure_every}, ... and the last ({self.frames_checked} of {self.frames + 1})"
-
     def line(self) -> str:
         return (
             f"frames={self.frames} wall_s={self.wall_s:.3f} ms_per_frame={self.ms_per_frame:.3f} "
