@@ -114,3 +114,15 @@ def test_metrics_read_a_frame_late_equal_those_read_at_once(device):
     assert [key(m) for m in late.history] == [key(m) for m in now.history]
     assert [m.frame for m in late.history if m.intersections >= 0] == [0, 4, 8, 9]
     assert np.array_equal(late.positions(), now.positions())
+
+
+def test_cli_summary_names_the_frames_checked(tmp_path, capsys):
+    import json
+
+    argv = ["run", "box_rotate_2d", "--device", "cpu", "--frames", "5", "--quiet", "--out", str(tmp_path / "a.usda")]
+    assert main(argv + ["--set", "measure_every=2", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["measure_every"], summary["frames_checked"]) == (2, 4)  # frames 0, 2, 4, 5
+    assert main(argv) == 0
+    line = capsys.readouterr().out
+    assert "checked=" not in line  # the default checks every frame and the line is as before
