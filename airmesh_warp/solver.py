@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .motion import rotation_quaternion
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -29,6 +28,7 @@ from .kernels import prisms as kp
 from .launch_ranges import ColorRanges
 from .prisms import AirPrisms, air_prisms
 from .model import ConstraintSet, Control, Model, State
+from .motion import rotation_quaternion
 from .params import SolverSettings
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
