@@ -12,6 +12,7 @@ from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .geometry.triangulate import triangulate_air
+from .transfer import upload
 
 
 @dataclass
@@ -50,7 +51,6 @@ class KinematicSet:
     local: wp.array
     body: wp.array
     colliders: list[ColliderInfo]
-    xforms: wp.array | None = None  # (substeps, bodies), filled per frame by the solver
 
 
 @dataclass
@@ -60,6 +60,21 @@ class DriverSet:
     omega: wp.array
     strength: wp.array
     drivers: list[SpinDriver]
+
+
+@dataclass(frozen=True)
+class ReplicaRange:
+    """Where one replica lives in a model: [start, stop) of each kind of element."""
+
+    particles: tuple[int, int]
+    air: tuple[int, int]
+    distances: tuple[int, int]
+    areas: tuple[int, int]
+    owners: tuple[int, int]  # objects then colliders
+
+
+def _count(cs: "ConstraintSet | None") -> int:
+    return 0 if cs is None else cs.count
 
 
 @dataclass
@@ -93,6 +108,26 @@ class Model:
     check_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
     check_triangle_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     layer_checks: list = field(default_factory=list)
+    # a batch (replicas.merge_models): each replica's own host model (local ids) and where it lives here;
+    # empty for a model of one run
+    replica_models: list["Model"] = field(default_factory=list)
+    replica_ranges: list["ReplicaRange"] = field(default_factory=list)
+
+    @property
+    def num_replicas(self) -> int:
+        return max(1, len(self.replica_ranges))
+
+    def replicas(self) -> list[tuple["Model", "ReplicaRange"]]:
+        """(own model, range) of each replica; a model of one run is its own single replica."""
+        if self.replica_ranges:
+            return list(zip(self.replica_models, self.replica_ranges))
+        whole = ReplicaRange((0, self.num_particles), (0, self.air.count), (0, _count(self.distances)), (0, _count(self.areas)),
+                             (0, len(self.objects) + len(self.colliders)))
+        return [(self, whole)]
+
+    def control(self) -> "Control":
+        """Fresh inputs of a step (the scripted colliders' transforms, written by Solver.set_kinematics)."""
+        return Control()
 
     def state(self) -> "State":
         """A fresh state at the builder's initial positions and velocities."""
@@ -111,6 +146,13 @@ class State:
     v: wp.array
     x_prev: wp.array
     time: float = 0.0
+
+
+@dataclass
+class Control:
+    """The inputs of a step, not state: per substep, the scripted colliders' transforms (substeps, bodies)."""
+
+    kinematic_xforms: wp.array | None = None
 
 
 def _constraint_set(elements, rest, compliance, num_particles, device, with_lambdas, coloring=None) -> ConstraintSet:
@@ -147,7 +189,7 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
     cs.colors = np.asarray(colors)
     order, offsets = color_groups(colors, num_colors)
     # in place: launches captured in a graph keep pointing at the same array
-    cs.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
+    upload(cs.order, order)
     cs.offsets = [int(o) for o in offsets]
 
 
@@ -155,12 +197,12 @@ def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_
                 offsets: list[int]) -> None:
     """Puts back an earlier state of the air constraints (host copies taken before remeshing), in place."""
     air.elements = elements
-    air.elements_wp.assign(wp.array(elements, dtype=wp.vec3i, device="cpu"))
-    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    upload(air.elements_wp, elements)
+    upload(air.rest, rest)
     set_air_minimum(air, min_fraction, rest)
     air.colors = colors
     order, _ = color_groups(colors, len(offsets) - 1)
-    air.order.assign(wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device="cpu"))
+    upload(air.order, order)
     air.offsets = list(offsets)
 
 
@@ -172,7 +214,7 @@ def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarr
     if air.c_min is None:
         air.c_min = wp.array(c_min, dtype=wp.float32, device=air.rest.device)
     else:
-        air.c_min.assign(wp.array(c_min, dtype=wp.float32, device="cpu"))
+        upload(air.c_min, c_min)
 
 
 def apply_air_flips(air: ConstraintSet, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray, x: np.ndarray) -> None:
@@ -195,8 +237,8 @@ def apply_air_flips(air: ConstraintSet, triangles: np.ndarray, flip_pairs: np.nd
             cap = np.where(fraction[changed] > 0.0, 0.5 * now / fraction[changed], np.inf)
         rest[changed] = np.minimum(rest[changed], cap)
     air.elements = tris
-    air.elements_wp.assign(wp.array(tris, dtype=wp.vec3i, device="cpu"))
-    air.rest.assign(wp.array(rest.astype(np.float32), device="cpu"))
+    upload(air.elements_wp, tris)
+    upload(air.rest, rest)
     set_air_minimum(air, fraction, rest)
 
 

@@ -15,60 +15,31 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import warp as wp
 
-from .builder import rotation_quaternion
-from .errors import InputError
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
+from .kernels import prisms as kp
 from .launch_ranges import ColorRanges
-from .model import ConstraintSet, Model, State
-from .params import SOLVER_PARAMS
+from .prisms import AirPrisms, air_prisms
+from .model import ConstraintSet, Control, Model, State
+from .motion import rotation_quaternion
+from .params import SolverSettings
 
-_DEFAULT = {p.name: p.default for p in SOLVER_PARAMS}
-SOLVER_MODES = next(p.choices for p in SOLVER_PARAMS if p.name == "solver")
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
 
 
-@dataclass
-class SolverSettings:
-    """The solver's settings; each default (and its unit and meaning) is the parameter of the same name in
-    ``params.SOLVER_PARAMS`` (``mode`` is the parameter ``solver``), so the Python API runs the solver that
-    ``airmesh run`` runs. use_graph: capture the substep loop as a graph (CUDA graph on GPUs; Warp's CPU
-    graph on the CPU, which cuts the per-launch overhead from microseconds to a fraction of one)."""
-
-    mode: str = _DEFAULT["solver"]
-    iterations: int = _DEFAULT["iterations"]
-    relaxation: float = _DEFAULT["relaxation"]
-    gravity: float = _DEFAULT["gravity"]
-    damping: float = _DEFAULT["damping"]
-    use_graph: bool = True
-    air_passes: int = _DEFAULT["air_passes"]
-    air_friction: float = _DEFAULT["air_friction"]
-    collider_friction: float = _DEFAULT["collider_friction"]
-    contact_mass_ratio: float = _DEFAULT["contact_mass_ratio"]
-    deterministic: bool = _DEFAULT["deterministic"]
-    object_min_area: float = _DEFAULT["object_min_area"]
-
-    def __post_init__(self):
-        if self.mode not in SOLVER_MODES:
-            raise InputError(f"solver '{self.mode}' is unknown; choose one of {', '.join(SOLVER_MODES)}")
-        if self.deterministic and self.mode == "jacobi" and self.collider_friction > 0.0:
-            raise InputError("deterministic jacobi does not record the air's push that collider_friction needs; use gs, or deterministic=false")
-
-
 class Solver:
-    def __init__(self, model: Model, settings: SolverSettings):
+    def __init__(self, model: Model, settings: SolverSettings | None = None):
+        """``settings``: default SolverSettings(), the defaults of ``airmesh run``."""
         self.model = model
-        self.settings = settings
+        self.settings = settings = SolverSettings() if settings is None else settings
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
@@ -83,6 +54,7 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
         self._frame_end = wp.zeros(len(kin.colliders), dtype=wp.transform, device=dev) if kin is not None else None
@@ -106,6 +78,11 @@ class Solver:
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
+        # gs on GPUs in 3D: the layered air a prism at a time (prisms.py), built at the first per-color sweep and
+        # dropped for good once remeshing rewrites the tets
+        self._prisms: AirPrisms | None = None
+        self._prisms_allowed = model.dimension == 3 and settings.mode == "gs" and settings.air_prisms
+        self._air_prisms()  # now, not first inside a graph capture
         # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
         # once a substep after the air passes (the XPBD area constraint alone lets a crushed body fold through
         # itself; projected after every iteration and air pass it cost 15 % of the stack scene's frame)
@@ -139,6 +116,8 @@ class Solver:
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             fixed += 3 + (s.collider_friction > 0.0)
         def sweep(cs):
+            if cs is m.air and self._air_prisms() is not None:
+                return self._prisms.num_colors
             if s.mode in ("gs", "vgs") and self.per_color_launches:
                 return self._ranges[id(cs)].launches
             return 1 + (s.mode == "jacobi") + bool(self._stored)  # jacobi applies its deltas after each kind (and gathers them)
@@ -170,6 +149,9 @@ class Solver:
         fits = self._ranges[id(air)].update(air.offsets)
         if self._particles is not None:
             fits = self._particles.recolor() and fits
+        if self._prisms_allowed:  # the tets were rewritten: the prisms no longer hold, sweep tets from now on
+            self._prisms_allowed, self._prisms = False, None
+            fits = False
         if not fits and self.per_color_launches:  # one launch over the whole order has no capacity to outgrow
             self.invalidate_graphs()
 
@@ -186,19 +168,20 @@ class Solver:
                 host[s, b, 3:] = rotation_quaternion(rotation)
         return host
 
-    def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:
-        """Uploads the scripted transforms of the next ``substeps`` substeps starting at time t0 [s]. The
-        device array only grows (its rows past ``substeps`` are unused), so that frames of fewer substeps keep
-        the captured graphs."""
+    def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
+        """Writes the scripted transforms of the next ``substeps`` substeps starting at time t0 [s] into
+        ``control`` (default: the solver's own). Its device array only grows (rows past ``substeps`` are
+        unused), so that frames of fewer substeps keep the captured graphs."""
         kin = self.model.kinematics
         if kin is None:
             return
+        control = self.control if control is None else control
         host = self._transforms([t0 + (s + 1) * dt for s in range(substeps)])
-        if kin.xforms is None or kin.xforms.shape[0] < substeps:
-            kin.xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
+        if control.kinematic_xforms is None or control.kinematic_xforms.shape[0] < substeps:
+            control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            kin.xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            control.kinematic_xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -243,12 +226,36 @@ class Solver:
             rows, stored, stored_count = self._stored[id(cs)]
             outs[1:3] = [stored, stored_count]
             launch(cs.count, None, ck.STORED)
+            push = self._air_push() if cs is self.model.air else self._no_push
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
-                      outputs=[self._delta, self._count], device=dev)
+                      outputs=[self._delta, self._count, push], device=dev)
         elif mode == "jacobi":
             launch(cs.count, None, ck.ATOMIC)
         else:
             launch(1, None, ck.SERIAL)
+
+    def _air_prisms(self) -> AirPrisms | None:
+        """The prism sweep's layout where it applies (gs launched per color, layered 3D air), else None."""
+        if not (self._prisms_allowed and self.per_color_launches):
+            return None
+        if self._prisms is None:
+            m = self.model
+            self._prisms = air_prisms(m.air.elements, m.inv_mass_np, m.device)
+        return self._prisms
+
+    def _project_air(self, x) -> None:
+        """One sweep of the air constraints: a prism at a time where that applies, else a tet (triangle) at a time."""
+        m, s = self.model, self.settings
+        pr = self._air_prisms()
+        if pr is None:
+            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, x, (self._air_push(),))
+            self._apply_jacobi(x)
+            return
+        for c in range(pr.num_colors):
+            first, stop = pr.offsets[c], pr.offsets[c + 1]
+            wp.launch(kp.solve_air_prisms, dim=stop - first,
+                      inputs=[pr.order, first, stop, pr.vertices, pr.tets, pr.local, m.air.c_min, s.contact_mass_ratio, m.inv_mass],
+                      outputs=[x, self._air_push()], device=m.device)
 
     def _object_minimum(self, x) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
@@ -292,14 +299,15 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project(self._air_kernel, m.air, [m.air.c_min, self.settings.contact_mass_ratio], None, x, (self._air_push(),))
-        self._apply_jacobi(x)
+        self._project_air(x)
 
     # -- stepping --------------------------------------------------------------------------------
 
-    def substep(self, state: State, dt: float, k: int = 0) -> None:
-        """Advances one substep of length dt [s]; ``k`` indexes the uploaded kinematic transforms."""
+    def substep(self, state: State, dt: float, k: int = 0, control: Control | None = None) -> None:
+        """Advances one substep of length dt [s]; ``k`` indexes the kinematic transforms of ``control``
+        (default: the solver's own, see set_kinematics)."""
         m, s, dev = self.model, self.settings, self.model.device
+        control = self.control if control is None else control
         if m.drivers is not None:
             d = m.drivers
             wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[d.start, d.count, d.omega, d.strength], outputs=[state.x, state.v], device=dev)
@@ -309,7 +317,7 @@ class Solver:
         )
         if m.kinematics is not None:
             kin = m.kinematics
-            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, k], outputs=[state.x], device=dev)
+            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, control.kinematic_xforms, k], outputs=[state.x], device=dev)
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
@@ -325,8 +333,7 @@ class Solver:
             if self._particles is not None:
                 self._sweep_particles(state.x, dt, 1)
             else:
-                self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, state.x, (self._air_push(),))
-                self._apply_jacobi(state.x)
+                self._project_air(state.x)
         self._object_minimum(state.x)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
@@ -346,22 +353,24 @@ class Solver:
             if s.collider_friction > 0.0:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
-    def advance(self, state: State, dt: float, substeps: int, first: int = 0) -> None:
-        """Runs substeps first..first+substeps-1 of the uploaded transforms, as one captured graph."""
+    def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None) -> None:
+        """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph."""
         dev = self.model.device
-        key = (id(state.x), dt, substeps, first)
+        control = self.control if control is None else control
+        self._air_prisms()  # built outside any capture (tests switch per_color_launches on after __init__)
+        key = (id(state.x), id(control), dt, substeps, first)
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=dev) as capture:
                     for k in range(substeps):
-                        self.substep(state, dt, first + k)
+                        self.substep(state, dt, first + k, control)
                 graph = self._graphs[key] = capture.graph
             wp.capture_launch(graph)
         else:
             for k in range(substeps):
-                self.substep(state, dt, first + k)
+                self.substep(state, dt, first + k, control)
         state.time += dt * substeps
 
 

@@ -107,8 +107,8 @@ def test_gs_agrees_with_serial_as_iterations_grow():
     sim = squeezed_state()
     diffs = []
     for k in (1, 4, 64):
-        gs = one_substep(sim, mode="gs", iterations=k)
-        serial = one_substep(sim, mode="serial", iterations=k)
+        gs = one_substep(sim, solver="gs", iterations=k)
+        serial = one_substep(sim, solver="serial", iterations=k)
         diffs.append(np.abs(gs - serial).max())
     assert diffs[0] > 0.0, "colored and id order really are different sweeps"
     assert diffs[2] < diffs[0] and diffs[2] < 1e-4, diffs
@@ -117,8 +117,8 @@ def test_gs_agrees_with_serial_as_iterations_grow():
 def test_jacobi_converges():
     """Jacobi approaches the converged solution of the substep (serial with many iterations)."""
     sim = squeezed_state()
-    reference = one_substep(sim, mode="serial", iterations=256)
-    errors = [np.abs(one_substep(sim, mode="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
+    reference = one_substep(sim, solver="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, solver="jacobi", iterations=k, relaxation=1.0) - reference).max() for k in (1, 8, 64)]
     assert errors[2] < errors[1] < errors[0], errors
 
 
@@ -172,7 +172,8 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
     single launch over the colored order, also after remeshing recolored the air; the captured graph survives
     the recoloring (no capacity grew)."""
     scene = load_scene(name)
-    values = scene.resolve({**overrides, "frames": 12, "check_intersections": False})
+    # one tet at a time: the prism sweep (tests/test_prisms.py) projects in another order
+    values = scene.resolve({**overrides, "frames": 12, "check_intersections": False, "air_prisms": False})
     runs = []
     for per_color in (False, True):
         sim = Simulation(scene, values, device="cpu")
@@ -189,14 +190,14 @@ def test_particle_colored_gs_converges():
     """vgs (each particle takes its share of every constraint it is in, particles colored) approaches the
     converged solution of the substep too, slower than gs (docs/LIMITS.md)."""
     sim = squeezed_state()
-    reference = one_substep(sim, mode="serial", iterations=256)
-    errors = [np.abs(one_substep(sim, mode="vgs", iterations=k, relaxation=1.0) - reference).max() for k in (1, 16, 256)]
+    reference = one_substep(sim, solver="serial", iterations=256)
+    errors = [np.abs(one_substep(sim, solver="vgs", iterations=k, relaxation=1.0) - reference).max() for k in (1, 16, 256)]
     assert errors[2] < errors[1] < errors[0], errors
 
 
 def test_particle_coloring_separates_particles_that_share_a_constraint():
     sim = squeezed_state()
-    solver = Solver(sim.model, SolverSettings(mode="vgs"))
+    solver = Solver(sim.model, SolverSettings(solver="vgs"))
     ps = solver._particles
     order, offsets = ps.order.numpy(), ps.ranges.ranges.numpy()
     color = np.full(sim.model.num_particles, -1)
@@ -228,7 +229,7 @@ def test_gauss_seidel_is_bit_identical_run_to_run(device, mode):
 
 def test_deterministic_jacobi_gathers_the_same_sums(device):
     """deterministic jacobi (corrections stored per constraint and slot, gathered per particle in id order):
-    on the CPU bit-identical to the atomic scatter, whose CPU order it reproduces; on CUDA two runs agree."""
+    on the CPU bit-identical to the atomic scatter here; on CUDA two runs agree."""
     scene = load_scene("stack_compress_2d")
     runs = {}
     for det in ([False, True] if device == "cpu" else [True, True]):
@@ -242,8 +243,23 @@ def test_deterministic_jacobi_gathers_the_same_sums(device):
         np.testing.assert_array_equal(first, other)
 
 
-def test_deterministic_jacobi_refuses_collider_friction():
-    from airmesh_warp.errors import InputError
+def test_deterministic_jacobi_records_the_push_for_collider_friction(device):
+    """With collider friction the gather also sums the air's push: deterministic jacobi then follows the atomic
+    scatter (up to the order of the sums), and not the run without the push; on CUDA two runs agree."""
+    scene = load_scene("pile_2d")  # the bodies land and slide on the floor: collider friction acts
 
-    with pytest.raises(InputError, match="collider_friction"):
-        SolverSettings(mode="jacobi", deterministic=True, collider_friction=0.5)
+    def run(det, friction):
+        values = scene.resolve({"bodies": 4, "solver": "jacobi", "deterministic": det, "collider_friction": friction,
+                                "check_intersections": False})
+        sim = Simulation(scene, values, device=device)
+        for _ in range(30):
+            sim.step_frame()
+        return sim.positions()
+
+    gathered = run(True, 0.5)
+    if device != "cpu":
+        np.testing.assert_array_equal(gathered, run(True, 0.5))
+        return
+    scattered, frictionless = run(False, 0.5), run(True, 0.0)
+    assert np.abs(gathered - scattered).max() < 1e-3  # measured 8.8e-6 (sums in another order)
+    assert np.abs(gathered - frictionless).max() > 1e-2  # measured 2.4e-2

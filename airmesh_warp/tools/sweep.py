@@ -21,7 +21,7 @@
 Everything is checked before anything runs. Results go to ``DIR/results.jsonl`` and ``DIR/results.csv``,
 one row per point, each row appended and synced whole; a re-run of the same command skips the points
 already there (a kill at any moment loses at most the points in flight). Points that agree on the
-solver's scalars run as replicas of one batched model (``airmesh_warp.batch``); the rest run one after
+solver's scalars run as replicas of one batched model (``airmesh_warp.replicas``); the rest run one after
 another, in ``--jobs`` worker processes, or on a Dask cluster.
 """
 

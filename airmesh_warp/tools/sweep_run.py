@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from .. import __version__, error_metrics
-from ..batch import BatchSimulation, batch_key
 from ..errors import InputError, SimulationError
+from ..params import batch_key
 from ..quiet import init_warp_quietly
 from ..runner import prims_of
 from ..scenes_api import load_scene
@@ -160,9 +160,11 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
         except Exception as exc:  # this point fails to build: recorded, the others go on
             error = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
             rows[k] = _finish_row(_base_row(p, str(device)), [], v, "input-error", error, None, 0.0, 1)
-    if keep:
+    if len(keep) == 1:  # one point left: a run of its own
+        rows[keep[0]] = _run_single(item, scene, points[keep[0]], values_list[keep[0]])
+    elif keep:
         try:
-            batch = BatchSimulation(scene, [values_list[k] for k in keep], device=device, built=built)
+            batch = Simulation(scene, [values_list[k] for k in keep], device=device, built=built)
         except Exception:  # the replicas cannot be merged: run each on its own, so that each records its fate
             for k in keep:
                 rows[k] = _run_single(item, scene, points[k], values_list[k])
@@ -201,17 +203,17 @@ def run_item(item: dict) -> list[dict]:
     values_list = [scene.resolve(p["overrides"]) for p in points]
     if item.get("usd_dir"):
         os.makedirs(item["usd_dir"], exist_ok=True)
-    if len(points) == 1 or scene.dimension != 2:
+    if len(points) == 1:
         return [_run_single(item, scene, p, v) for p, v in zip(points, values_list)]
     return _run_batch(item, scene, points, values_list)
 
 
 def plan_items(spec: SweepSpec, points: list[Point], batch: int, workers: int, device, usd_dir, write_air) -> list[dict]:
-    """Work items: points that agree on the solver's scalars (batch.batch_key) in batches of up to ``batch``,
+    """Work items: points that agree on the solver's scalars (params.batch_key) in batches of up to ``batch``,
     split further so that ``workers`` workers all get some; each other point alone."""
     groups: dict[tuple, list[Point]] = {}
     for p in points:
-        key = batch_key(p.values) if batch > 1 and spec.scene.dimension == 2 else ("point", p.index)
+        key = batch_key(p.values) if batch > 1 else ("point", p.index)
         groups.setdefault(key, []).append(p)
     items = []
     total = len(points)
