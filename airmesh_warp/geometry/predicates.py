@@ -416,15 +416,15 @@ class _IntegerCoordinates:
             flat = exact_integer_coordinates([x for axis in self.coords for x in axis])
             n = len(self.coords[0])
             self.ints = list(zip(*(flat[k * n : (k + 1) * n] for k in range(self.dim))))
-        return _integer_sign(pred, [self.ints[i] for i in ids])
+        ints = self.ints
+        return pred.sign * _sign(pred.det(*pred.differences(*[ints[i] for i in ids]), exact=True)[0])
 
 
 def indexed_predicates_2d(X: list, Y: list):
     """Filtered ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on indices into the coordinate lists.
 
     The whole point set is range-checked once (:func:`coordinates_safe`); if it fails, every call is
-    exact. ``orient`` inlines :func:`orient2d`'s terms because a function call per predicate would
-    dominate the triangulation's loops.
+    exact. ``incircle``, the triangulation's most frequent call, decides inline (one function call less).
     """
     filter_ok = coordinates_safe(np.stack([np.asarray(X), np.asarray(Y)], axis=1))
     ccw_bound = CCW_ERRBOUND if filter_ok else float("inf")
@@ -433,17 +433,9 @@ def indexed_predicates_2d(X: list, Y: list):
 
     def orient(a: int, b: int, c: int) -> int:
         cx, cy = X[c], Y[c]
-        left = (X[a] - cx) * (Y[b] - cy)
-        right = (Y[a] - cy) * (X[b] - cx)
-        det = left - right
-        eb = ccw_bound * (abs(left) + abs(right))  # NaN in exact-only mode: no shortcut fires
-        if det > eb:
-            return 1
-        if -det > eb:
-            return -1
-        if eb == 0.0:
-            return 0
-        return exact(_ORIENT2D, (a, b, c))
+        det, permanent = _orient2d_det(X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
+        s = _decided(det, ccw_bound * permanent)  # NaN bound in exact-only mode: undecided
+        return exact(_ORIENT2D, (a, b, c)) if s is None else s
 
     def incircle(a: int, b: int, c: int, d: int) -> int:
         dx, dy = X[d], Y[d]
