@@ -4,7 +4,8 @@ Delaunay tetrahedralization, both intersection checks, and a few frames of a 2D 
 Runs on the tree it imports, so the same script measures an older checkout too (then the 3D predicates
 come from its ``predicates3d.py``): ``PYTHONPATH=/path/to/old/tree python benchmarks/bench_geometry_core.py
 --out old.json`` against ``python benchmarks/bench_geometry_core.py``; alternate the two runs a few times on
-a shared machine and compare the fastest of each. Prints a table (fastest of ``--repeat`` calls) and writes
+a shared machine and compare the fastest of each (the process CPU time is the steadier). Prints a table
+(fastest of ``--repeat`` calls, wall and process CPU time) and writes
 JSON (default ``benchmarks/results/geometry_core.json``). Measures, asserts nothing.
 """
 
@@ -37,13 +38,14 @@ bench_triangulate = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench_triangulate)
 
 
-def fastest(fn, repeat: int) -> float:
-    best = float("inf")
+def fastest(fn, repeat: int) -> tuple[float, float]:
+    """The fastest of ``repeat`` calls: wall seconds, and process CPU seconds (steadier on a shared machine)."""
+    wall = cpu = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return wall, cpu
 
 
 def cases(rng):
@@ -89,11 +91,11 @@ def main():
     args = ap.parse_args()
     wp.config.quiet = True
     rows = []
-    print(f"{'case':>20} {'size':>14} {'ms':>9}")
+    print(f"{'case':>20} {'size':>14} {'wall ms':>9} {'cpu ms':>9}")
     for name, size, fn in cases(np.random.default_rng(0)):
-        ms = fastest(fn, args.repeat) * 1e3
-        rows.append({"case": name, "size": size, "ms": round(ms, 2)})
-        print(f"{name:>20} {size:>14} {ms:9.1f}", flush=True)
+        wall, cpu = fastest(fn, args.repeat)
+        rows.append({"case": name, "size": size, "ms": round(wall * 1e3, 2), "cpu_ms": round(cpu * 1e3, 2)})
+        print(f"{name:>20} {size:>14} {wall * 1e3:9.1f} {cpu * 1e3:9.1f}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"python": platform.python_version(), "machine": platform.machine(), "warp": wp.config.version,

@@ -460,14 +460,16 @@ def indexed_predicates_3d(P: list):
 
     def orient3d(a: int, b: int, c: int, d: int) -> int:
         if checked:
-            s = _decided(*_bounded(_ORIENT3D, _orient3d_differences(P[a], P[b], P[c], P[d])))
+            det, permanent = _orient3d_det(*_orient3d_differences(P[a], P[b], P[c], P[d]))
+            s = _decided(det, O3D_ERRBOUND * permanent)
             if s is not None:
                 return s
         return exact(_ORIENT3D, (a, b, c, d))
 
     def insphere(a: int, b: int, c: int, d: int, e: int) -> int:
         if checked:
-            s = _decided(*_bounded(_INSPHERE, _insphere_differences(P[a], P[b], P[c], P[d], P[e])))
+            det, permanent = _insphere_det(*_insphere_differences(P[a], P[b], P[c], P[d], P[e]))
+            s = _decided(det, ISP_ERRBOUND * permanent)
             if s is not None:
                 return -s
         return exact(_INSPHERE, (a, b, c, d, e))
