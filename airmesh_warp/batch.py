@@ -38,7 +38,7 @@ from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError, SimulationError
 from .geometry.intersections import count_segment_intersections
 from .kernels import metrics as mk
-from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips
+from .model import INCREMENTAL_RECOLOR_LIMIT, ConstraintSet, DriverSet, KinematicSet, Model, apply_air_flips, kinematic_bodies
 from .scene import SceneDef
 from .simulation import FrameMetrics, particle_sizes, solver_settings, substep_bound
 from .solver import Solver
@@ -116,6 +116,7 @@ def _offset_object(o: ObjectInfo, off: int, prefix: str) -> ObjectInfo:
 def _offset_collider(c: ColliderInfo, off: int, prefix: str) -> ColliderInfo:
     return ColliderInfo(
         f"{prefix}{c.name}", c.start + off, c.count, c.boundary + off, c.closed, c.faces, c.curve, c.motion, c.pivot, c.is_container,
+        c.animation,
     )
 
 
@@ -169,7 +170,7 @@ def merge_models(models: list[Model], device=None) -> tuple[Model, list[ReplicaR
         for k, off in kin:
             particle.append(k.particle.numpy() + off)
             local.append(k.local.numpy())
-            body.append(k.body.numpy() + len(moving))
+            body.append(k.body.numpy() + kinematic_bodies(moving))
             moving += [_offset_collider(c, off, "") for c in k.colliders]
         merged.kinematics = KinematicSet(
             particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),

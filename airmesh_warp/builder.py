@@ -116,6 +116,8 @@ class ColliderInfo:
     motion: Motion | None = None
     pivot: tuple[float, float, float] = (0.0, 0.0, 0.0)
     is_container: bool = False
+    # 3D: a deforming collider (a baked, skinned body): animation(t) -> its (count, 3) positions at time t [s]
+    animation: Callable[[float], np.ndarray] | None = None
 
     @property
     def indices(self) -> np.ndarray:
@@ -230,6 +232,7 @@ class SceneBuilder:
         # 3D only (see the 3D section below): the air region and the layer-order checks.
         self.air_layers: list[tuple[list[np.ndarray], np.ndarray]] = []
         self.air_tets: list[np.ndarray] = []
+        self.air_cut_faces: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
 
@@ -537,10 +540,13 @@ class SceneBuilder:
         self.objects.append(obj)
         return obj
 
-    def add_surface_collider(self, name, points, triangles, motion: Motion | None = None, pivot=None) -> ColliderInfo:
+    def add_surface_collider(self, name, points, triangles, motion: Motion | None = None, pivot=None, animation=None) -> ColliderInfo:
         """A kinematic closed triangle surface (outward winding): its vertices are particles of the air
         mesh with inverse mass 0, moved by ``motion(t) -> ((dx, dy, dz), rotation)`` about ``pivot``
-        (default: the centroid of its vertices); see :data:`Motion`."""
+        (default: the centroid of its vertices); see :data:`Motion`. Or, for a deforming body,
+        ``animation(t)`` gives all its (count, 3) positions at time t [s] (vertex by vertex)."""
+        if motion is not None and animation is not None:
+            raise InputError(f"collider '{name}': a scripted motion or an animation, not both")
         self._require_3d("add_surface_collider")
         self._check_name(name)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -553,7 +559,7 @@ class SceneBuilder:
             pivot = points.mean(axis=0)
         start = self._add_particles(points, 0.0)
         col = ColliderInfo(name, start, len(points), np.zeros((0, 2), np.int64), True, tris.astype(np.int32), None, motion,
-                           tuple(float(c) for c in pivot))
+                           tuple(float(c) for c in pivot), animation=animation)
         self.colliders.append(col)
         return col
 
@@ -583,11 +589,15 @@ class SceneBuilder:
         self._require_3d("add_air_layers")
         self.air_layers.append(([np.asarray(ids, dtype=np.int64) for ids in layers], np.asarray(triangles, dtype=np.int64)))
 
-    def add_air_tets(self, tets) -> None:
+    def add_air_tets(self, tets, cut_faces=None) -> None:
         """Explicit air tetrahedra (k, 4) of global ids; ``finalize`` rejects them (InputError) unless every
-        sheet or collider triangle whose corners are all air vertices is a face of the air mesh."""
+        sheet or collider triangle whose corners are all air vertices is a face of the air mesh, except
+        ``cut_faces`` (m, 3): triangles shown to be faces of a complete conforming mesh that these tets are
+        a part of (:mod:`airmesh_warp.geometry.conforming_air`), so that no air tet crosses them."""
         self._require_3d("add_air_tets")
         self.air_tets.append(np.asarray(tets, dtype=np.int64).reshape(-1, 4))
+        if cut_faces is not None:
+            self.air_cut_faces.append(np.asarray(cut_faces, dtype=np.int64).reshape(-1, 3))
 
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
         """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""

@@ -52,6 +52,16 @@ class KinematicSet:
     colliders: list[ColliderInfo]
     xforms: wp.array | None = None  # (substeps, bodies), filled per frame by the solver
 
+    @property
+    def num_bodies(self) -> int:
+        return kinematic_bodies(self.colliders)
+
+
+def kinematic_bodies(colliders) -> int:
+    """Transforms the scripted colliders need: one per rigid motion, one per vertex of an animated one
+    (its vertices are bodies of their own, at the origin, moved by the translation alone)."""
+    return sum(c.count if c.animation is not None else 1 for c in colliders)
+
 
 @dataclass
 class DriverSet:
@@ -219,15 +229,22 @@ def distance_set(builder: SceneBuilder, x: np.ndarray, device, coloring=None) ->
 
 def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet | None:
     """The scripted colliders' particles with their positions about each collider's pivot."""
-    moving = [c for c in builder.colliders if c.motion is not None]
+    moving = [c for c in builder.colliders if c.motion is not None or c.animation is not None]
     if not moving:
         return None
     particle, local, body = [], [], []
-    for b, c in enumerate(moving):
+    b = 0
+    for c in moving:
         idx = c.indices
         particle.append(idx)
-        local.append(x[idx] - np.asarray(c.pivot))
-        body.append(np.full(len(idx), b))
+        if c.animation is not None:
+            local.append(np.zeros((len(idx), 3)))
+            body.append(b + np.arange(len(idx)))
+            b += len(idx)
+        else:
+            local.append(x[idx] - np.asarray(c.pivot))
+            body.append(np.full(len(idx), b))
+            b += 1
     return KinematicSet(
         particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
         local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),

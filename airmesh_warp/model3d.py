@@ -15,7 +15,7 @@ import warp as wp
 from .builder import LayerCheck, SceneBuilder
 from .error_metrics import signed_six_volumes
 from .errors import InputError
-from .geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
+from .geometry.tetrahedralize import check_conforming, face_keys, layered_tets, nonpositive_tets
 
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
@@ -57,6 +57,9 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
         owner_of.append(np.full(len(claimed[-1]), k))
     if claimed:
         claimed, owner_of = np.concatenate(claimed), np.concatenate(owner_of)
+        if builder.air_cut_faces:
+            crossed = ~np.isin(face_keys(claimed), face_keys(np.concatenate(builder.air_cut_faces)))
+            claimed, owner_of = claimed[crossed], owner_of[crossed]
         missing = check_conforming(tets, claimed)
         if len(missing):
             k = owner_of[missing[0]]

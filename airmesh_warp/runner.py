@@ -16,7 +16,7 @@ def prims_of(sim: Simulation) -> tuple[list[PrimSpec], list[PrimSpec]]:
     colliders = [
         PrimSpec(
             c.name, "collider", c.indices, c.faces, None if c.curve is None else [c.curve],
-            animated=c.motion is not None, closed=c.closed,
+            animated=c.motion is not None or c.animation is not None, closed=c.closed,
         )
         for c in sim.model.colliders
     ]

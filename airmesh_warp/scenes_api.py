@@ -17,6 +17,8 @@ A scene file::
     [[strand]]                         # points; optional: pinned, density, compliance
     [[collider]]                       # points; optional: closed (fixed geometry)
     [parameters]                       # defaults of solver parameters, e.g. frames = 60
+
+A file with ``dimension = 3`` describes garments from mesh files around a body instead (garments.py).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from typing import Any
 
 from .builder import SceneBuilder
 from .errors import InputError
+from .garments import load_scene_file_3d
 from .params import SOLVER_PARAMS, param_table
 from .scene import SceneDef
 
@@ -124,8 +127,8 @@ def load_scene_file(path: str) -> SceneDef:
     dimension = data.get("dimension", 2)
     if not _is_int(dimension) or dimension not in (2, 3):
         raise InputError(f"scene file '{path}': 'dimension': {dimension!r} is not 2 or 3")
-    if dimension != 2:
-        raise InputError(f"scene file '{path}': 'dimension': only 2D scene files are supported")
+    if dimension == 3:  # garments around a body, from mesh files (garments.py)
+        return load_scene_file_3d(path, data)
     for key in ("name", "summary"):
         if key in data:
             _check_type(f"scene file '{path}':", key, data[key])

@@ -85,7 +85,7 @@ class Solver:
         self._graphs: dict = {}
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
-        self._frame_end = wp.zeros(len(kin.colliders), dtype=wp.transform, device=dev) if kin is not None else None
+        self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
@@ -178,12 +178,19 @@ class Solver:
     def _transforms(self, times) -> np.ndarray:
         """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s]."""
         kin = self.model.kinematics
-        host = np.zeros((len(times), len(kin.colliders), 7), dtype=np.float32)
+        host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
         for s, t in enumerate(times):
-            for b, col in enumerate(kin.colliders):
+            b = 0
+            for col in kin.colliders:
+                if col.animation is not None:  # one body per vertex, at its animated position, unrotated
+                    host[s, b : b + col.count, :3] = col.animation(t)
+                    host[s, b : b + col.count, 6] = 1.0
+                    b += col.count
+                    continue
                 (dx, dy, dz), rotation = col.motion(t)
                 host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
                 host[s, b, 3:] = rotation_quaternion(rotation)
+                b += 1
         return host
 
     def set_kinematics(self, t0: float, dt: float, substeps: int) -> None:

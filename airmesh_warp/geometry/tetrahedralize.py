@@ -27,6 +27,7 @@ __all__ = [
     "shell_tets",
     "delaunay_tets",
     "conform",
+    "conform_partially",
     "check_conforming",
     "air_region_tets",
     "tet_faces",
@@ -543,35 +544,43 @@ class _FlipMesh:
         w = [v for v in self.T[ts[1]] if v not in face][0]
         return self.replace(ts, [(u, w, x, y), (u, w, y, z), (u, w, z, x)])
 
+    def _ring(self, ts, u, v):
+        """The vertices around edge uv in cyclic order (consecutive ones share a tet), or None when the
+        edge is on the mesh boundary (its link is not a closed cycle)."""
+        adj = defaultdict(list)
+        for k in ts:
+            a, b = [x for x in self.T[k] if x != u and x != v]
+            adj[a].append(b)
+            adj[b].append(a)
+        if len(adj) != len(ts) or any(len(n) != 2 for n in adj.values()):
+            return None
+        start = min(adj)
+        ring, prev = [start], None
+        while len(ring) < len(ts):
+            nxt = [x for x in adj[ring[-1]] if x != prev]
+            prev = ring[-1]
+            ring.append(min(nxt) if len(ring) == 1 else nxt[0])
+        return ring if ring[-1] in adj[start] else None
+
     def flip_edge(self, u, v, want=None) -> bool:
-        """3-2 flip (ring of 3) or 4-4 flip (ring of 4; new edge ``want`` preferred) of edge uv."""
+        """Edge removal: the n tets around edge uv become 2(n-2) tets, a fan triangulation of its ring
+        joined to u and to v (n = 3: the 3-2 flip, n = 4: the 4-4 flip). Every fan apex is tried, one
+        whose fan holds edge ``want`` first; the first valid one is applied."""
         ts = list(self.edge_tets(u, v))
-        ring = sorted({x for k in ts for x in self.T[k] if x != u and x != v})
-        if len(ts) == 3 and len(ring) == 3:
-            x, y, z = ring
-            return self.replace(ts, [(x, y, z, u), (x, y, z, v)])
-        if len(ts) == 4 and len(ring) == 4:
-            # cyclic order of the ring: consecutive ring vertices share a tet
-            adj = defaultdict(set)
-            for k in ts:
-                a, b = [x for x in self.T[k] if x != u and x != v]
-                adj[a].add(b)
-                adj[b].add(a)
-            r0 = ring[0]
-            if len(adj[r0]) != 2:
-                return False
-            r1 = min(adj[r0])
-            r3 = max(adj[r0])
-            (r2,) = adj[r1] - {r0} if len(adj[r1] - {r0}) == 1 else (None,)
-            if r2 is None:
-                return False
-            options = [(r0, r2, r1, r3), (r1, r3, r0, r2)]
-            if want is not None:
-                options.sort(key=lambda o: _skey(o[:2]) != _skey(want))
-            for e0, e1, o0, o1 in options:
-                new = [(e0, e1, o0, u), (e0, e1, o0, v), (e0, e1, o1, u), (e0, e1, o1, v)]
-                if self.replace(ts, new):
-                    return True
+        if len(ts) < 3 or len(ts) > 8:
+            return False
+        ring = self._ring(ts, u, v)
+        if ring is None:
+            return False
+        n = len(ring)
+        options = list(range(n)) if n > 3 else [0]
+        if want is not None:
+            w = set(want)
+            options.sort(key=lambda a: not (ring[a] in w and any(ring[(a + j) % n] in w for j in range(2, n - 1))))
+        for a in options:
+            fan = [(ring[a], ring[(a + j) % n], ring[(a + j + 1) % n]) for j in range(1, n - 1)]
+            if self.replace(ts, [t + (x,) for t in fan for x in (u, v)]):
+                return True
         return False
 
     def recover_edge(self, p, q, budget: int) -> bool:
@@ -665,23 +674,15 @@ class _FlipMesh:
         return np.asarray([tv for tv, al in zip(self.T, self.alive) if al], dtype=np.int64).reshape(-1, 4)
 
 
-def conform(points, tets, required_triangles, budget: int = 64, passes: int = 4) -> np.ndarray:
-    """Makes ``tets`` conform to ``required_triangles`` (f, 3) by local flips, or raises InputError.
-
-    Missing triangles are recovered one by one: first their missing edges, walking from one
-    endpoint and applying 2-3 flips to the face the segment crosses (or a 3-2 / 4-4 flip when it
-    crosses an edge, as on co-circular grid quads), then the face itself by 3-2 flips (or 2-3 flips
-    that reduce the ring) of edges that pierce the triangle. A flip is applied only if valid in
-    exact arithmetic and if it destroys no required triangle already present. The result is
-    re-checked; a mesh that still misses a required triangle is never returned: InputError
-    ``"N of M object triangles could not be recovered as air-mesh faces: first ones [...]"``.
-    """
+def conform_partially(points, tets, required_triangles, budget: int = 64, passes: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """The flips of :func:`conform` without its error: (positive tets, ids of the required triangles that
+    are still not faces), for callers that name what failed in their own terms."""
     p = _as_points(points)
     t = _as_ids(tets, 4, "tets")
     tri = _as_ids(required_triangles, 3, "required_triangles")
     missing = check_conforming(t, tri)
     if len(missing) == 0:
-        return t.astype(np.int32)
+        return t.astype(np.int32), missing
     protected = {_skey(f) for f in tri.tolist()}
     mesh = _FlipMesh(p, t, protected)
     todo = missing.tolist()
@@ -695,16 +696,30 @@ def conform(points, tets, required_triangles, budget: int = 64, passes: int = 4)
             break
         todo = left  # a later recovery can unblock an earlier one: retry while progressing
     out = mesh.tets()
-    still = check_conforming(out, tri)
+    if len(nonpositive_tets(p, out)):
+        raise RuntimeError("conform produced non-positive tets (bug)")
+    return out.astype(np.int32), check_conforming(out, tri)
+
+
+def conform(points, tets, required_triangles, budget: int = 64, passes: int = 4) -> np.ndarray:
+    """Makes ``tets`` conform to ``required_triangles`` (f, 3) by local flips, or raises InputError.
+
+    Missing triangles are recovered one by one: first their missing edges, walking from one
+    endpoint and applying 2-3 flips to the face the segment crosses (or edge removal when it
+    crosses an edge, as on co-circular grid quads), then the face itself by edge removal (or 2-3 flips
+    that reduce the ring) of edges that pierce the triangle. A flip is applied only if valid in
+    exact arithmetic and if it destroys no required triangle already present. The result is
+    re-checked; a mesh that still misses a required triangle is never returned: InputError
+    ``"N of M object triangles could not be recovered as air-mesh faces: first ones [...]"``.
+    """
+    tri = _as_ids(required_triangles, 3, "required_triangles")
+    out, still = conform_partially(points, tets, tri, budget, passes)
     if len(still):
         raise InputError(
             f"{len(still)} of {len(tri)} object triangles could not be recovered as air-mesh faces: "
             f"first ones {tri[still[:5]].tolist()}"
         )
-    bad = nonpositive_tets(p, out)
-    if len(bad):
-        raise RuntimeError("conform produced non-positive tets (bug)")
-    return out.astype(np.int32)
+    return out
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,235 @@
+"""3D scenes of the user's own garments around a body: the 3D scene file, and the builder step it shares
+with the built-in ``garment_on_body_3d``.
+
+A 3D scene file (TOML or JSON; paths relative to the file)::
+
+    name = "jacket_on_body"
+    dimension = 3
+    [[cloth]]                    # in order, innermost first (only for reading; the air does not need it)
+    name = "shirt"
+    mesh = "shirt.obj"           # .obj, .ply, or a USD file with prim = "/Path"
+    density = 0.2                # kg/m^2; optional: stretch_compliance, bend_compliance, pinned, velocity
+    [[collider]]
+    name = "body"
+    mesh = "body.usda"           # a closed Mesh; time-sampled points: a baked animation (interpolated)
+    prim = "/Body"
+    motion = { sway = [0.05, 0, 0], turn = 10.0, period = 1.5, ramp = 0.3 }   # optional, static meshes only
+    [air]
+    margin = 0.05                # m: air only within this distance of the cloth
+    [parameters]                 # defaults of solver parameters
+    frames = 120
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .builder import SceneBuilder, axis_angle_quaternion
+from .errors import InputError
+from .geometry.conforming_air import Surface, conforming_air
+from .mesh_checks import check_apart, check_surface
+from .mesh_io import MeshData, interpolator, read_mesh
+from .params import SOLVER_PARAMS, param_table
+from .scene import SceneDef
+
+# The solver defaults of garment scenes: no 3D remesher; the 3D built-ins' damping, iterations and air
+# minimum (cloth_on_moving_body_3d, layers_drop_3d).
+GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 12, "damping": 1.0,
+                           "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.05}
+
+_CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
+_COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})
+_MOTION_KEYS = {"sway", "turn", "period", "ramp"}
+_TOP_KEYS = {"name", "summary", "dimension", "cloth", "collider", "air", "parameters"}
+
+
+@dataclass
+class Garment:
+    """A cloth read from a file: its mesh and material."""
+
+    name: str
+    mesh: MeshData
+    density: float = 0.2
+    stretch_compliance: float = 1e-6
+    bend_compliance: float = 1e-2
+    pinned: tuple = ()
+    velocity: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class Body:
+    """A kinematic collider: time-sampled (``mesh.samples``), an ``animation`` (t -> (n, 3) positions), a
+    scripted ``motion``, or fixed."""
+
+    name: str
+    mesh: MeshData
+    motion: object = None
+    animation: object = None
+
+
+class SwayMotion:
+    """A collider's scripted motion: sways by ``sway`` [m] and turns by ``turn`` [deg] about +Y, sinusoidally
+    over ``period`` [s], faded in over ``ramp`` [s] (no velocity jump at the start)."""
+
+    def __init__(self, sway=(0.0, 0.0, 0.0), turn=0.0, period=1.5, ramp=0.3):
+        self.sway, self.turn, self.period, self.ramp = np.asarray(sway, float), math.radians(turn), float(period), float(ramp)
+
+    def __call__(self, t: float):
+        u = min(max(t / self.ramp, 0.0), 1.0) if self.ramp > 0.0 else 1.0
+        a = u * u * (3.0 - 2.0 * u) * math.sin(2.0 * math.pi * t / self.period)
+        return tuple(self.sway * a), axis_angle_quaternion((0.0, 1.0, 0.0), self.turn * a)
+
+
+def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float) -> SceneBuilder:
+    """A 3D builder of ``garments`` (sheets) around ``bodies`` (kinematic colliders), each surface checked
+    (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m]."""
+    b = SceneBuilder(name, dimension=3)
+    parts, surfaces = [], []
+    for g in garments:
+        what = f"cloth '{g.name}'"
+        check_surface(what, g.mesh.source, g.mesh.points, g.mesh.triangles)
+        pinned = np.asarray(list(g.pinned), dtype=np.int64)
+        if len(pinned) and (pinned.min() < 0 or pinned.max() >= len(g.mesh.points)):
+            raise InputError(f"{what}: pinned vertex {int(pinned[(pinned < 0) | (pinned >= len(g.mesh.points))][0])} is not a vertex of {g.mesh.source} (0..{len(g.mesh.points) - 1})")
+        o = b.add_sheet(g.name, g.mesh.points, g.mesh.triangles, g.density, g.stretch_compliance, g.bend_compliance,
+                        pinned=pinned, velocity=g.velocity)
+        parts.append((what, g.mesh.source, o.start, g.mesh.triangles))
+        surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True))
+    for body in bodies:
+        what = f"collider '{body.name}'"
+        check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles, closed=True)
+        anim = body.animation
+        if body.mesh.samples is not None:
+            if body.motion is not None:
+                raise InputError(f"{what}: {body.mesh.source} is animated (time-sampled points): it takes no scripted motion")
+            anim = interpolator(body.mesh.times, body.mesh.samples)
+        c = b.add_surface_collider(body.name, body.mesh.points, body.mesh.triangles, motion=body.motion, animation=anim)
+        parts.append((what, body.mesh.source, c.start, body.mesh.triangles))
+        surfaces.append(Surface(what, c.start, c.count, c.start + body.mesh.triangles, False))
+    if not garments:
+        raise InputError(f"scene '{name}': a garment scene needs at least one [[cloth]]")
+    points = b.arrays()[0]
+    check_apart(parts, points)
+    air = conforming_air(points, surfaces, margin)
+    b.add_air_tets(air.tets, cut_faces=air.cut_faces)
+    return b
+
+
+# -- the scene file ------------------------------------------------------------------------------
+
+
+def _number(where: str, value, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where}: {value!r} is not a number")
+    if (positive and value <= 0) or (nonnegative and value < 0):
+        raise InputError(f"{where}: {value!r} must be {'positive' if positive else 'at least 0'}")
+    return float(value)
+
+
+def _vec3(where: str, value) -> tuple:
+    if not isinstance(value, list) or len(value) != 3:
+        raise InputError(f"{where}: {value!r} is not a list of three numbers")
+    return tuple(_number(where, v) for v in value)
+
+
+def _tables(path: str, data: dict, kind: str, keys) -> list[dict]:
+    tables = data.get(kind, [])
+    if not isinstance(tables, list):
+        raise InputError(f"scene file '{path}': '{kind}' must be a list of tables ([[{kind}]])")
+    required, optional = keys
+    for k, t in enumerate(tables):
+        if not isinstance(t, dict):
+            raise InputError(f"scene file '{path}': {kind} #{k + 1} is not a table")
+        missing, extra = sorted(required - set(t)), sorted(set(t) - required - optional)
+        if missing:
+            raise InputError(f"scene file '{path}': {kind} #{k + 1} lacks '{missing[0]}'")
+        if extra:
+            raise InputError(f"scene file '{path}': {kind} #{k + 1} has unknown key '{extra[0]}'")
+        for key in ("name", "mesh", "prim"):
+            if key in t and not isinstance(t[key], str):
+                raise InputError(f"scene file '{path}': {kind} #{k + 1} '{key}': {t[key]!r} is not a string")
+    return tables
+
+
+def _mesh_of(path: str, kind: str, t: dict) -> MeshData:
+    mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), t["mesh"])
+    return read_mesh(mesh_path, t.get("prim"), f"scene file '{path}': {kind} '{t['name']}'")
+
+
+def _garment(path: str, t: dict) -> Garment:
+    where = f"scene file '{path}': cloth '{t['name']}'"
+    g = Garment(t["name"], _mesh_of(path, "cloth", t))
+    g.density = _number(f"{where} 'density'", t.get("density", g.density), positive=True)
+    g.stretch_compliance = _number(f"{where} 'stretch_compliance'", t.get("stretch_compliance", g.stretch_compliance), nonnegative=True)
+    g.bend_compliance = _number(f"{where} 'bend_compliance'", t.get("bend_compliance", g.bend_compliance), nonnegative=True)
+    pinned = t.get("pinned", [])
+    if not isinstance(pinned, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in pinned):
+        raise InputError(f"{where} 'pinned': {pinned!r} is not a list of vertex ids")
+    g.pinned = tuple(pinned)
+    if "velocity" in t:
+        g.velocity = _vec3(f"{where} 'velocity'", t["velocity"])
+    return g
+
+
+def _body(path: str, t: dict) -> Body:
+    where = f"scene file '{path}': collider '{t['name']}' 'motion'"
+    motion = None
+    if "motion" in t:
+        m = t["motion"]
+        if not isinstance(m, dict):
+            raise InputError(f"{where}: must be a table (sway, turn, period, ramp)")
+        extra = sorted(set(m) - _MOTION_KEYS)
+        if extra:
+            raise InputError(f"{where}: unknown key '{extra[0]}'")
+        motion = SwayMotion(_vec3(f"{where}.sway", m.get("sway", [0.0, 0.0, 0.0])), _number(f"{where}.turn", m.get("turn", 0.0)),
+                            _number(f"{where}.period", m.get("period", 1.5), positive=True),
+                            _number(f"{where}.ramp", m.get("ramp", 0.3), nonnegative=True))
+    return Body(t["name"], _mesh_of(path, "collider", t), motion)
+
+
+def load_scene_file_3d(path: str, data: dict) -> SceneDef:
+    """The SceneDef of a parsed 3D scene file; its meshes are read and checked here, once."""
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise InputError(f"scene file '{path}': unknown key '{unknown[0]}' (a 3D scene file has cloth, collider, air, parameters)")
+    for key in ("name", "summary"):
+        if key in data and not isinstance(data[key], str):
+            raise InputError(f"scene file '{path}': '{key}': {data[key]!r} is not a string")
+    name = data.get("name", os.path.splitext(os.path.basename(path))[0])
+    cloths = _tables(path, data, "cloth", _CLOTH_KEYS)
+    colliders = _tables(path, data, "collider", _COLLIDER_KEYS)
+    if not cloths:
+        raise InputError(f"scene file '{path}': a 3D scene file needs at least one [[cloth]]")
+    air = data.get("air", {})
+    if not isinstance(air, dict) or sorted(set(air) - {"margin"}):
+        raise InputError(f"scene file '{path}': [air] takes only 'margin' (m)")
+    margin = _number(f"scene file '{path}': air.margin", air.get("margin", 0.05), positive=True)
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        raise InputError(f"scene file '{path}': 'parameters' must be a table ([parameters])")
+    shared = param_table(SOLVER_PARAMS)
+    for key, value in parameters.items():
+        if key not in shared:
+            raise InputError(f"scene file '{path}': parameters has unknown key '{key}' (it sets solver parameters: see 'airmesh scenes {path}')")
+        try:
+            shared[key].parse(value)
+        except InputError as exc:
+            raise InputError(f"scene file '{path}': parameters.{key}: {exc}") from None
+    garments = [_garment(path, t) for t in cloths]
+    bodies = [_body(path, t) for t in colliders]
+    names = [t["name"] for t in cloths + colliders]
+    if len(set(names)) != len(names):
+        raise InputError(f"scene file '{path}': two objects are named '{next(n for n in names if names.count(n) > 1)}'")
+
+    def build(values) -> SceneBuilder:
+        try:
+            return build_garments(name, garments, bodies, margin)
+        except InputError as exc:
+            raise InputError(f"scene file '{path}': {exc}") from None
+
+    return SceneDef(name=name, dimension=3, summary=str(data.get("summary", f"scene file {path}")), params=(), build=build,
+                    solver_defaults={**GARMENT_SOLVER_DEFAULTS, **parameters})

@@ -1,0 +1,237 @@
+"""A conforming air mesh between arbitrary surfaces (cloth with their own triangulations, a body), within a
+margin of the cloth.
+
+1. Delaunay tetrahedralization (:func:`.tetrahedralize.delaunay_tets`, exact predicates) of the first
+   surface's vertices (colliders first, then the cloth in their order) plus the 8 corners of a box around
+   everything (so that no surface triangle lies on the hull, where the Delaunay of an enclosing
+   tetrahedron may lose flat tets); its triangles recovered as faces by flips
+   (:func:`.tetrahedralize.conform_partially`: 2-3 flips and edge removal, exact).
+2. Each further surface: its vertices inserted without crossing the surfaces already there
+   (:class:`_InsertionMesh`), then its triangles recovered by flips. Recovering all surfaces of one
+   Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
+   one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
+   particles. A triangle that flips cannot recover is an InputError naming its surface and triangle.
+3. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
+   nothing, and a deforming body would invert them itself), caps (tets whose four vertices are one
+   surface's and lie within two edges of each other: flat tets on a surface that its own bending would
+   invert), and tets that reach farther than ``margin`` from the cloth (measured at the corners, edge
+   midpoints and centroid).
+
+Cut-away air next to a surface leaves some surface triangles without an air tet on one side or both; they
+were faces of the conforming mesh, so no kept tet crosses them, and they are returned as ``cut_faces``
+for the model's conformity check (model3d.air_tets), which would otherwise take them for crossed ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ..errors import InputError
+from ..kernels import distance3d as _kd
+from .predicates3d import insphere
+from .tetrahedralize import _FACES, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys, tet_faces
+
+_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+@dataclass
+class Surface:
+    """One surface of the scene: ``what`` names it in messages ("cloth 'shirt'"), ``triangles`` (f, 3) are
+    global vertex ids ``start .. start + count - 1``, ``free``: a simulated cloth (else kinematic)."""
+
+    what: str
+    start: int
+    count: int
+    triangles: np.ndarray
+    free: bool
+
+
+@dataclass
+class ConformingAir:
+    tets: np.ndarray  # (k, 4) int64, positive
+    cut_faces: np.ndarray  # (m, 3) surface triangles that are faces of the complete mesh but of no kept tet
+    complete_tets: int  # tets of the complete mesh, before the cut
+
+
+class _InsertionMesh(_FlipMesh):
+    """A tet mesh into which points are inserted without crossing protected faces (constrained
+    Bowyer-Watson): a new point's cavity grows from the tets that contain it through unprotected faces into
+    tets whose circumsphere holds it, then shrinks until every new tet is positive. A new edge therefore never
+    crosses a surface already recovered: adding surfaces one at a time keeps edges from spanning two gaps,
+    the configuration that flips cannot repair."""
+
+    def _neighbour(self, k: int, face) -> int:
+        for j in self.face.get(_skey(face), ()):
+            if j != k:
+                return j
+        return -1
+
+    def _faces_of(self, k: int):
+        tv = self.T[k]
+        return [(tv[a], tv[b], tv[c]) for a, b, c in _FACES.tolist()]
+
+    def _locate(self, q: int, start: int) -> list[int]:
+        """The tets whose closure holds point q (walk by exact orientations)."""
+        k = start
+        for _ in range(4 * len(self.T) + 16):
+            moved = False
+            for a, b, c in self._faces_of(k):
+                if self.orient(a, c, b, q) < 0:  # beyond outward face (a, b, c)
+                    nb = self._neighbour(k, (a, b, c))
+                    if nb >= 0:
+                        k, moved = nb, True
+                        break
+            if not moved:
+                break
+        if any(self.orient(a, c, b, q) < 0 for a, b, c in self._faces_of(k)):
+            raise RuntimeError("a surface vertex lies outside the air mesh's box (bug)")
+        # q on a face or an edge of k: every tet around it holds it too (they share a vertex of k)
+        near = set().union(*(self.vert[v] for v in self.T[k]))
+        return [j for j in near if all(self.orient(a, c, b, q) >= 0 for a, b, c in self._faces_of(j))]
+
+    def insert(self, q: int, start: int) -> int:
+        seed = self._locate(q, start)
+        cavity, stack = set(seed), list(seed)
+        P = self.P
+        while stack:
+            k = stack.pop()
+            for f in self._faces_of(k):
+                nb = self._neighbour(k, f)
+                if nb < 0 or nb in cavity or _skey(f) in self.protected:
+                    continue
+                a, b, c, d = self.T[nb]
+                if insphere(P[a], P[b], P[c], P[d], P[q]) > 0:
+                    cavity.add(nb)
+                    stack.append(nb)
+        while True:  # shrink to a star around q: every boundary face must see q on its inner side
+            faces = {}
+            for k in cavity:
+                for f in self._faces_of(k):
+                    key = _skey(f)
+                    faces[key] = None if key in faces else (k, f)
+            boundary = [v for v in faces.values() if v is not None]
+            inner = {x for k in cavity for x in self.T[k]} - {x for _, f in boundary for x in f}
+            bad = [k for k, (a, b, c) in boundary if self.orient(a, c, b, q) <= 0 and k not in seed]
+            if inner:
+                bad += [k for k in cavity if k not in seed and inner & set(self.T[k])]
+            if not bad:
+                break
+            cavity -= set(bad)
+        for k in cavity:
+            self.remove(k)
+        last = -1
+        for _, (a, b, c) in boundary:
+            last = self.add((a, c, b, q))
+        return last
+
+
+def _surfaces_by_insertion(points: np.ndarray, surfaces: list, first_tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Surfaces recovered one at a time: the first from ``first_tets`` (a Delaunay mesh of the box and its
+    vertices), each next one's vertices inserted (constrained) and its triangles recovered by flips. Returns
+    (tets, ids of the required triangles that are still missing)."""
+    required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
+    tets, still = conform_partially(points, first_tets, surfaces[0].triangles)
+    done = len(surfaces[0].triangles)
+    for s in surfaces[1:]:
+        if len(still):
+            break
+        mesh = _InsertionMesh(points, tets, {_skey(f) for f in required[:done].tolist()})
+        last = 0
+        for q in range(s.start, s.start + s.count):
+            last = mesh.insert(q, last)
+        done += len(s.triangles)
+        tets, still = conform_partially(points, mesh.tets(), required[:done])
+    if len(still) == 0:
+        still = check_conforming(tets, required)
+    return tets.astype(np.int64), still
+
+
+def _box_corners(points: np.ndarray, pad: float) -> np.ndarray:
+    lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _distances(points: np.ndarray, surfaces: list[Surface], queries: np.ndarray, cap: float) -> np.ndarray:
+    """Distance from each query point to the nearest cloth triangle (at most ``cap``), on the CPU."""
+    tris = np.concatenate([s.triangles for s in surfaces if s.free])
+    used, local = np.unique(tris, return_inverse=True)
+    mesh = wp.Mesh(points=wp.array(points[used].astype(np.float32), dtype=wp.vec3, device="cpu"),
+                   indices=wp.array(local.astype(np.int32).ravel(), dtype=wp.int32, device="cpu"))
+    q = wp.array(queries.astype(np.float32), dtype=wp.vec3, device="cpu")
+    out = wp.empty(len(queries), dtype=float, device="cpu")
+    wp.launch(_kd.distance_to_mesh, dim=len(queries), inputs=[mesh.id, q, float(cap), out], device="cpu")
+    return out.numpy().astype(np.float64)
+
+
+def _caps(tets: np.ndarray, surfaces: list[Surface], owner: np.ndarray) -> np.ndarray:
+    """True for tets whose four vertices belong to one surface and are pairwise within two of its edges."""
+    one = (owner[tets] == owner[tets[:, :1]]).all(axis=1) & (owner[tets[:, 0]] >= 0)
+    out = np.zeros(len(tets), bool)
+    if not one.any():
+        return out
+    n = len(owner)
+    ring = [set() for _ in range(n)]
+    for s in surfaces:
+        for a, b in s.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).tolist():
+            ring[a].add(b)
+            ring[b].add(a)
+    ring2 = [r.union(*(ring[v] for v in r)) for r in ring]
+    for k in np.nonzero(one)[0].tolist():
+        t = tets[k].tolist()
+        out[k] = all(t[j] in ring2[t[i]] for i, j in _EDGES.tolist())
+    return out
+
+
+def conforming_air(points, surfaces: list[Surface], margin: float) -> ConformingAir:
+    """Air tets (global ids into ``points`` (n, 3)) between ``surfaces`` within ``margin`` [m] of the cloth
+    (see the module's docstring); InputError naming the surface and triangle where it cannot conform."""
+    p = np.asarray(points, dtype=np.float64)
+    n = len(p)
+    if not any(s.free for s in surfaces):
+        raise InputError("the air mesh needs at least one cloth")
+    if not (np.isfinite(margin) and margin > 0.0):
+        raise InputError(f"air margin must be a positive length, got {margin!r}")
+    extent = float(np.ptp(p, axis=0).max())
+    allp = np.vstack([p, _box_corners(p, max(margin, 0.1 * extent))])
+    order = sorted(range(len(surfaces)), key=lambda k: surfaces[k].free)  # colliders first, then cloth in order
+    first = surfaces[order[0]]
+    ids = np.concatenate([np.arange(first.start, first.start + first.count), n + np.arange(8)])
+    tets = ids[delaunay_tets(allp[ids]).astype(np.int64)]
+    required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
+    tri_owner = np.concatenate([np.full(len(s.triangles), k) for k, s in enumerate(surfaces)])
+    tets, _ = _surfaces_by_insertion(allp, [surfaces[k] for k in order], tets)
+    still = check_conforming(tets, required)
+    if len(still):
+        k = int(still[0])
+        s = surfaces[int(tri_owner[k])]
+        local = k - int(np.nonzero(tri_owner == tri_owner[k])[0][0])
+        others = sorted({surfaces[int(o)].what for o in tri_owner[still]})
+        raise InputError(
+            f"the air mesh cannot conform to {s.what}: its triangle {local} {(required[k] - s.start).tolist()} is not a face "
+            f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): the surfaces are too "
+            "close for their element sizes there (docs/LIMITS.md): move them apart or refine the meshes"
+        )
+    total = len(tets)
+    owner = np.full(n, -1, np.int64)
+    free = np.zeros(n + 8, bool)
+    for k, s in enumerate(surfaces):
+        owner[s.start : s.start + s.count] = k
+        free[s.start : s.start + s.count] = s.free
+    keep = (tets < n).all(axis=1)
+    tets = tets[keep]
+    tets = tets[free[tets].any(axis=1)]
+    tets = tets[~_caps(tets, surfaces, owner)]
+    if len(tets) == 0:
+        raise InputError("no air tetrahedron joins two surfaces or two parts of one: the air mesh is empty")
+    corners = p[tets]
+    queries = np.concatenate([corners, 0.5 * (corners[:, _EDGES[:, 0]] + corners[:, _EDGES[:, 1]]), corners.mean(axis=1, keepdims=True)], axis=1)
+    reach = _distances(p, surfaces, queries.reshape(-1, 3), 2.0 * margin).reshape(len(tets), -1).max(axis=1)
+    tets = tets[reach <= margin]
+    if len(tets) == 0:
+        raise InputError(f"no air tetrahedron lies within the margin {margin:g} m of the cloth: a larger margin")
+    kept = face_keys(tet_faces(tets))
+    cut = required[~np.isin(face_keys(required), kept)]
+    return ConformingAir(tets, cut, total)

@@ -1,0 +1,163 @@
+"""Triangle meshes from the user's files: OBJ and PLY (through meshio), USD Mesh prims (through pxr).
+
+Every reader returns a :class:`MeshData` in the simulator's frame: metres, +Y up. OBJ and PLY carry no
+units: they are read as metres, +Y up (what Blender's OBJ exporter writes by default). A USD stage is
+converted from its own ``metersPerUnit`` and ``upAxis`` (a Z-up stage, Blender's default, is turned
+by -90 degrees about X: (x, y, z) -> (x, z, -y)) and the prim's world transform at the first sample is
+applied. Vertex ids are kept as in the file (pinned vertex ids refer to them); quads and larger convex
+polygons are split into triangle fans from their first corner.
+
+A USD prim whose ``points`` are time-sampled (a baked, skinned animation) gives ``times`` [s, the first
+sample at 0] and ``samples`` (T, n, 3); :func:`interpolator` turns them into positions at any time.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+MESH_SUFFIXES = (".obj", ".ply")
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+@dataclass
+class MeshData:
+    points: np.ndarray  # (n, 3) float64 [m], +Y up: the rest (first) positions
+    triangles: np.ndarray  # (f, 3) int64
+    source: str  # "file" or "file:/Prim", for messages
+    times: np.ndarray | None = None  # (T,) [s], increasing, times[0] = 0: time-sampled points
+    samples: np.ndarray | None = None  # (T, n, 3) [m], +Y up
+
+
+def _fan(polygons: list[np.ndarray]) -> np.ndarray:
+    """Triangles of (m, k) polygon blocks, each polygon a fan from its first corner."""
+    tris = [np.stack([p[:, 0], p[:, j], p[:, j + 1]], axis=1) for p in polygons for j in range(1, p.shape[1] - 1)]
+    return np.concatenate(tris).astype(np.int64) if tris else np.zeros((0, 3), np.int64)
+
+
+def _read_meshio(path: str, what: str) -> MeshData:
+    import meshio
+
+    try:
+        mesh = meshio.read(path)
+    except Exception as exc:  # meshio raises ReadError, ValueError, IndexError... on a file that is not a mesh
+        raise InputError(f"{what}: '{path}' is not a readable mesh ({type(exc).__name__}: {exc})") from None
+    polygons = []
+    for block in mesh.cells:
+        data = np.asarray(block.data)
+        if block.type in ("triangle", "quad") or (block.type.startswith("polygon") and data.ndim == 2):
+            polygons.append(data.astype(np.int64))
+        elif block.type in ("vertex", "line"):
+            continue
+        else:
+            raise InputError(f"{what}: '{path}' has {block.type} cells; a cloth or collider must be a surface of polygons")
+    points = np.asarray(mesh.points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"{what}: '{path}' does not have 3D vertices")
+    tris = _fan(polygons)
+    if len(tris) == 0:
+        raise InputError(f"{what}: '{path}' has no triangles or polygons")
+    return MeshData(points, tris, path)
+
+
+def _stage_frame(stage):
+    """(scale to metres, 3x3 matrix to +Y up) of a stage."""
+    from pxr import UsdGeom
+
+    scale = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z:
+        to_y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    else:
+        to_y = np.eye(3)
+    return scale, to_y
+
+
+def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
+    from pxr import Sdf, Usd, UsdGeom
+
+    if not prim_path:
+        raise InputError(f"{what}: '{path}' is a USD file: give the Mesh prim as prim = \"/Path\"")
+    try:
+        stage = Usd.Stage.Open(path)
+    except Exception as exc:  # pxr raises Tf.ErrorException
+        raise InputError(f"{what}: '{path}' cannot be opened as USD ({str(exc).strip().splitlines()[-1][:200]})") from None
+    if not Sdf.Path.IsValidPathString(prim_path) or not Sdf.Path(prim_path).IsAbsolutePath():
+        raise InputError(f"{what}: prim '{prim_path}' is not an absolute USD path")
+    prim = stage.GetPrimAtPath(prim_path)
+    where = f"'{path}' prim '{prim_path}'"
+    if not prim.IsValid():
+        raise InputError(f"{what}: {where} does not exist")
+    if not prim.IsA(UsdGeom.Mesh):
+        raise InputError(f"{what}: {where} is a {prim.GetTypeName() or 'typeless prim'}, not a Mesh")
+    mesh = UsdGeom.Mesh(prim)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
+    if len(counts) == 0 or counts.min() < 3 or counts.sum() != len(indices):
+        raise InputError(f"{what}: {where} has no valid faces (faceVertexCounts / faceVertexIndices)")
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    polygons = [indices[starts[counts == k][:, None] + np.arange(k)[None, :]] for k in np.unique(counts)]
+    tris = _fan(polygons)
+    attr = mesh.GetPointsAttr()
+    codes = sorted(attr.GetTimeSamples())
+    scale, to_y = _stage_frame(stage)
+    cache = UsdGeom.XformCache(codes[0] if codes else Usd.TimeCode.Default())
+    xf = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)  # row vectors: p' = p @ M
+
+    def world(points) -> np.ndarray:
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        p = p @ xf[:3, :3] + xf[3, :3]
+        return (p * scale) @ to_y.T
+
+    if len(codes) > 1:
+        samples = np.stack([world(attr.Get(c)) for c in codes])
+        if len({s.shape for s in samples}) != 1:
+            raise InputError(f"{what}: {where}: the number of points changes between time samples")
+        tcps = stage.GetTimeCodesPerSecond() or 24.0
+        times = (np.asarray(codes, dtype=np.float64) - codes[0]) / tcps
+        return MeshData(samples[0], tris, f"{path}:{prim_path}", times, samples)
+    points = attr.Get(codes[0]) if codes else attr.Get()
+    if points is None or len(points) == 0:
+        raise InputError(f"{what}: {where} has no points")
+    return MeshData(world(points), tris, f"{path}:{prim_path}")
+
+
+def read_mesh(path: str, prim: str | None = None, what: str = "mesh") -> MeshData:
+    """The triangle mesh in ``path`` (OBJ, PLY, or a USD Mesh prim ``prim``); InputError naming ``what``
+    (for example "cloth 'shirt'") and the file when it is missing or not a mesh."""
+    if not os.path.isfile(path):
+        raise InputError(f"{what}: mesh file '{path}' does not exist")
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix in USD_SUFFIXES:
+        data = _read_usd(path, prim, what)
+    elif suffix in MESH_SUFFIXES:
+        if prim:
+            raise InputError(f"{what}: 'prim' is for USD files, '{path}' is {suffix[1:].upper()}")
+        data = _read_meshio(path, what)
+    else:
+        raise InputError(f"{what}: '{path}' is not a mesh file (.obj, .ply, .usd, .usda or .usdc)")
+    if not np.all(np.isfinite(data.points)) or (data.samples is not None and not np.all(np.isfinite(data.samples))):
+        raise InputError(f"{what}: {data.source} has a non-finite vertex position")
+    if data.triangles.min() < 0 or data.triangles.max() >= len(data.points):
+        raise InputError(f"{what}: {data.source}: a face references a vertex outside 0..{len(data.points) - 1}")
+    return data
+
+
+class interpolator:
+    """Positions (n, 3) at time t [s] from time samples, linear in between, held before and after."""
+
+    def __init__(self, times: np.ndarray, samples: np.ndarray):
+        self.times = np.asarray(times, dtype=np.float64)
+        self.samples = np.asarray(samples, dtype=np.float64)
+
+    def __call__(self, t: float) -> np.ndarray:
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        if k < 0:
+            return self.samples[0]
+        if k >= len(self.times) - 1:
+            return self.samples[-1]
+        u = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+        return (1.0 - u) * self.samples[k] + u * self.samples[k + 1]
