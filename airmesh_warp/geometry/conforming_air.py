@@ -166,23 +166,62 @@ def _distances(points: np.ndarray, surfaces: list[Surface], queries: np.ndarray,
     return out.numpy().astype(np.float64)
 
 
-def _caps(tets: np.ndarray, surfaces: list[Surface], owner: np.ndarray) -> np.ndarray:
-    """True for tets whose four vertices belong to one surface and are pairwise within two of its edges."""
-    one = (owner[tets] == owner[tets[:, :1]]).all(axis=1) & (owner[tets[:, 0]] >= 0)
-    out = np.zeros(len(tets), bool)
-    if not one.any():
-        return out
-    n = len(owner)
+def _two_rings(surfaces: list[Surface], n: int) -> list[set]:
     ring = [set() for _ in range(n)]
     for s in surfaces:
         for a, b in s.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).tolist():
             ring[a].add(b)
             ring[b].add(a)
-    ring2 = [r.union(*(ring[v] for v in r)) for r in ring]
+    return [r.union(*(ring[v] for v in r)) for r in ring]
+
+
+def _caps(tets: np.ndarray, surfaces: list[Surface], owner: np.ndarray, rings=None) -> np.ndarray:
+    """True for tets whose four vertices belong to one surface and are pairwise within two of its edges."""
+    one = (owner[tets] == owner[tets[:, :1]]).all(axis=1) & (owner[tets[:, 0]] >= 0)
+    out = np.zeros(len(tets), bool)
+    if not one.any():
+        return out
+    ring2 = rings if rings is not None else _two_rings(surfaces, len(owner))
     for k in np.nonzero(one)[0].tolist():
         t = tets[k].tolist()
         out[k] = all(t[j] in ring2[t[i]] for i, j in _EDGES.tolist())
     return out
+
+
+def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
+    """Replaces caps (see _caps) by 2-3 flips with the tet across one of their free faces where that tet
+    reaches another surface: the three new tets join the cap's surface triangles to the other surface.
+
+    A cap is cut away (its own surface's bending or the body's deformation would invert it), and the hole it
+    leaves is no air: when the body bends at the elbow, its surface under a hole moves out past the hole's
+    other faces, and a sleeve vertex reaches it without inverting any tet (measured: 8 intersecting pairs
+    with the arm at frame 41 of garment_on_body_3d before this step)."""
+    mesh = _FlipMesh(points, tets, {_skey(f) for f in required.tolist()})
+    rings = _two_rings(surfaces, len(owner))
+    for _ in range(3):
+        alive = [k for k, a in enumerate(mesh.alive) if a]
+        t = np.asarray([mesh.T[k] for k in alive], dtype=np.int64)
+        caps = [alive[i] for i in np.nonzero(_caps(t, surfaces, owner, rings))[0].tolist()]
+        flipped = 0
+        for k in caps:
+            if not mesh.alive[k]:
+                continue
+            tv = mesh.T[k]
+            reach = {x for j in set().union(*(mesh.vert[v] for v in tv)) for x in mesh.T[j]}
+            if not any(owner[x] >= 0 and owner[x] != owner[tv[0]] for x in reach):
+                continue  # no other surface around: nothing to join the cap to
+            # a flat cap on two triangles (a, b, c), (b, c, d) goes by removing its edge a-d (the new tets join
+            # b-c to the vertices around a-d); a cap on one triangle by a 2-3 flip with the tet across a face
+            done = any(mesh.flip_edge(tv[i], tv[j]) for i, j in _EDGES.tolist())
+            if not done:
+                for a, b, c in _FACES.tolist():
+                    if mesh.flip23((tv[a], tv[b], tv[c])):
+                        done = True
+                        break
+            flipped += done
+        if not flipped:
+            break
+    return mesh.tets()
 
 
 def conforming_air(points, surfaces: list[Surface], margin: float) -> ConformingAir:
@@ -214,14 +253,14 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
             f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): the surfaces are too "
             "close for their element sizes there (docs/LIMITS.md): move them apart or refine the meshes"
         )
-    total = len(tets)
-    owner = np.full(n, -1, np.int64)
+    owner = np.full(n + 8, -1, np.int64)
     free = np.zeros(n + 8, bool)
     for k, s in enumerate(surfaces):
         owner[s.start : s.start + s.count] = k
         free[s.start : s.start + s.count] = s.free
-    keep = (tets < n).all(axis=1)
-    tets = tets[keep]
+    tets = _flip_caps_away(allp, tets, required, surfaces, owner)
+    total = len(tets)
+    tets = tets[(tets < n).all(axis=1)]
     tets = tets[free[tets].any(axis=1)]
     tets = tets[~_caps(tets, surfaces, owner)]
     if len(tets) == 0:
