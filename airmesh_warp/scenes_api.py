@@ -121,14 +121,14 @@ def _read(path: str) -> dict[str, Any]:
 
 def load_scene_file(path: str) -> SceneDef:
     data = _read(path)
+    if data.get("dimension") == 3:  # garments around a body, from mesh files (garments.py)
+        return load_scene_file_3d(path, data)
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise InputError(f"scene file '{path}': unknown key '{unknown[0]}'")
     dimension = data.get("dimension", 2)
     if not _is_int(dimension) or dimension not in (2, 3):
         raise InputError(f"scene file '{path}': 'dimension': {dimension!r} is not 2 or 3")
-    if dimension == 3:  # garments around a body, from mesh files (garments.py)
-        return load_scene_file_3d(path, data)
     for key in ("name", "summary"):
         if key in data:
             _check_type(f"scene file '{path}':", key, data[key])

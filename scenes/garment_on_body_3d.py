@@ -140,9 +140,10 @@ SCENE = SceneDef(
 )
 
 
-def write_example_files(directory: str, p=None, fps: float = 60.0) -> list[str]:
-    """The scene as files in ``directory``: the sleeves as OBJ, the arm as a USD Mesh with time-sampled
-    points (every frame of the default run), and ``garment_on_body_3d.toml`` loading them."""
+def write_example_files(directory: str, p=None, fps: float = 30.0) -> list[str]:
+    """The scene as files in ``directory``: the sleeves as OBJ, the arm as ``arm.usdc``, a USD Mesh with
+    points time-sampled at ``fps`` over the default run (the simulator interpolates them to its substeps),
+    and ``garment_on_body_3d.toml`` loading them."""
     import meshio
     from pxr import Gf, Usd, UsdGeom, Vt
 
@@ -154,11 +155,11 @@ def write_example_files(directory: str, p=None, fps: float = 60.0) -> list[str]:
         path = os.path.join(directory, f"{g.name}.obj")
         meshio.write_points_cells(path, g.mesh.points, [("triangle", g.mesh.triangles)])
         written.append(path)
-    path = os.path.join(directory, "arm.usda")
+    path = os.path.join(directory, "arm.usdc")
     stage = Usd.Stage.CreateNew(path)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    frames = int(p["frames"])
+    frames = int(math.ceil(p["frames"] / p["fps"] * fps))
     stage.SetTimeCodesPerSecond(fps)
     stage.SetFramesPerSecond(fps)
     stage.SetStartTimeCode(0)
@@ -185,8 +186,8 @@ def write_example_files(directory: str, p=None, fps: float = 60.0) -> list[str]:
                 f"stretch_compliance = {g.stretch_compliance!r}\nbend_compliance = {g.bend_compliance!r}\n\n"
                 for g in garments
             )
-            + '[[collider]]\nname = "arm"\nmesh = "arm.usda"\nprim = "/Arm"\n\n'
-            f'[air]\nmargin = {p["margin"]!r}\n\n[parameters]\nframes = {frames}\n'
+            + '[[collider]]\nname = "arm"\nmesh = "arm.usdc"\nprim = "/Arm"\n\n'
+            f'[air]\nmargin = {p["margin"]!r}\n\n[parameters]\nframes = {p["frames"]}\n'
         )
     written.append(path)
     return written

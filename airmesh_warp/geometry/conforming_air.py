@@ -196,8 +196,9 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
     leaves is no air: when the body bends at the elbow, its surface under a hole moves out past the hole's
     other faces, and a sleeve vertex reaches it without inverting any tet (measured: 8 intersecting pairs
     with the arm at frame 41 of garment_on_body_3d before this step)."""
-    mesh = _FlipMesh(points, tets, {_skey(f) for f in required.tolist()})
+    mesh = _InsertionMesh(points, tets, {_skey(f) for f in required.tolist()})
     rings = _two_rings(surfaces, len(owner))
+    edges = {_skey(e) for e in required[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).tolist()}
     for _ in range(3):
         alive = [k for k, a in enumerate(mesh.alive) if a]
         t = np.asarray([mesh.T[k] for k in alive], dtype=np.int64)
@@ -207,12 +208,12 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
             if not mesh.alive[k]:
                 continue
             tv = mesh.T[k]
-            reach = {x for j in set().union(*(mesh.vert[v] for v in tv)) for x in mesh.T[j]}
-            if not any(owner[x] >= 0 and owner[x] != owner[tv[0]] for x in reach):
-                continue  # no other surface around: nothing to join the cap to
+            across = [x for f in mesh._faces_of(k) for j in mesh.face.get(_skey(f), ()) if j != k for x in mesh.T[j]]
+            if not any(owner[x] >= 0 and owner[x] != owner[tv[0]] for x in across):
+                continue  # no other surface next to it (inside a body, say): nothing to join the cap to
             # a flat cap on two triangles (a, b, c), (b, c, d) goes by removing its edge a-d (the new tets join
             # b-c to the vertices around a-d); a cap on one triangle by a 2-3 flip with the tet across a face
-            done = any(mesh.flip_edge(tv[i], tv[j]) for i, j in _EDGES.tolist())
+            done = any(mesh.flip_edge(tv[i], tv[j]) for i, j in _EDGES.tolist() if _skey((tv[i], tv[j])) not in edges)
             if not done:
                 for a, b, c in _FACES.tolist():
                     if mesh.flip23((tv[a], tv[b], tv[c])):
