@@ -1,0 +1,262 @@
+"""Garments from the user's files (issue 13): mesh input, the 3D scene file, its bad input, the conforming
+air mesh and the garment_on_body_3d scene at a small size."""
+
+import numpy as np
+import meshio
+import pytest
+from pxr import Gf, Usd, UsdGeom, Vt
+
+from airmesh_warp import Simulation, load_scene
+from airmesh_warp.errors import InputError
+from airmesh_warp.geometry.conforming_air import Surface, conforming_air
+from airmesh_warp.geometry.intersections3d import count_triangle_intersections
+from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, mesh_report, tet_faces
+from airmesh_warp.mesh_io import interpolator, read_mesh
+from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes, write_example_files
+from airmesh_warp.tools.cli import main
+
+SMALL = {"around": 10, "along": 6, "inner_around": 12, "inner_rings": 8, "outer_around": 10, "outer_rings": 7, "frames": 40,
+         "period": 0.6, "ramp": 0.1}
+
+
+@pytest.fixture(scope="module")
+def small():
+    return SCENE.resolve(SMALL)
+
+
+@pytest.fixture
+def files(tmp_path, small):
+    """The small scene as files (OBJ sleeves, USD arm, TOML), to be spoiled one way or another."""
+    write_example_files(str(tmp_path), small)
+    return tmp_path
+
+
+def run(*argv):
+    return main(["run", *argv, "--quiet", "--device", "cpu"])
+
+
+def one_error(capsys):
+    err = capsys.readouterr().err
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), err
+    return lines[0]
+
+
+# -- mesh input -----------------------------------------------------------------------------------
+
+
+def test_obj_and_ply_keep_vertex_ids_and_split_quads(tmp_path):
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]], float)
+    cells = [("quad", np.array([[0, 1, 2, 3]])), ("triangle", np.array([[1, 4, 2]]))]
+    for ext in ("obj", "ply"):
+        path = str(tmp_path / f"m.{ext}")
+        meshio.write_points_cells(path, pts, cells)
+        m = read_mesh(path)
+        assert np.allclose(m.points, pts) and m.samples is None
+        assert sorted(map(tuple, np.sort(m.triangles, axis=1))) == [(0, 1, 2), (0, 2, 3), (1, 2, 4)]
+
+
+def _usd_mesh(path, points_by_time, tris, up="Y", meters=1.0, tcps=24.0, prim="/Body"):
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, up)
+    UsdGeom.SetStageMetersPerUnit(stage, meters)
+    stage.SetTimeCodesPerSecond(tcps)
+    mesh = UsdGeom.Mesh.Define(stage, prim)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(tris)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray(np.asarray(tris).ravel().tolist()))
+    attr = mesh.CreatePointsAttr()
+    for code, pts in points_by_time.items():
+        value = Vt.Vec3fArray([Gf.Vec3f(*map(float, p)) for p in pts])
+        attr.Set(value, Usd.TimeCode.Default() if code is None else Usd.TimeCode(code))
+    stage.GetRootLayer().Save()
+
+
+def test_usd_time_samples_units_and_up_axis(tmp_path):
+    tri = np.array([[0, 1, 2]])
+    p0 = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1]], float)  # Z-up, centimetres
+    path = tmp_path / "b.usda"
+    _usd_mesh(path, {10: p0, 22: p0 + [0, 0, 12]}, tri, up="Z", meters=0.01, tcps=24.0)
+    m = read_mesh(str(path), "/Body")
+    assert np.allclose(m.times, [0.0, 0.5])  # first sample at t = 0, 12 codes at 24 codes/s
+    # (x, y, z) in Z-up -> (x, z, -y) in Y-up, times 0.01 m
+    assert np.allclose(m.points, [[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0]])
+    assert np.allclose(m.samples[1] - m.samples[0], [0, 0.12, 0])
+    at = interpolator(m.times, m.samples)
+    assert np.allclose(at(0.25), m.samples[0] + [0, 0.06, 0]) and np.allclose(at(9.0), m.samples[1])
+
+
+def test_animated_collider_follows_its_samples_to_substeps(files, small):
+    scene = load_scene(str(files / "garment_on_body_3d.toml"))
+    sim = Simulation(scene, scene.resolve({"frames": 3, "adaptive_substeps": False}), device="cpu")
+    arm = read_mesh(str(files / "arm.usdc"), "/Arm")
+    at = interpolator(arm.times, arm.samples)
+    for _ in range(3):
+        sim.step_frame()
+    c = sim.model.colliders[0]
+    x = sim.positions()[c.start : c.start + c.count]
+    assert np.abs(x - at(3.0 / small["fps"])).max() < 1e-6  # 3 frames of 60 fps: between the 30 fps samples
+
+
+# -- bad input ------------------------------------------------------------------------------------
+
+
+def _rewrite_obj(path, points=None, tris=None):
+    m = read_mesh(str(path))
+    meshio.write_points_cells(str(path), m.points if points is None else points, [("triangle", m.triangles if tris is None else tris)])
+
+
+def test_missing_file_prim_and_not_a_mesh(files, capsys):
+    toml = files / "garment_on_body_3d.toml"
+    text = toml.read_text()
+    out = files / "out.usdc"
+    toml.write_text(text.replace("inner_sleeve.obj", "shirt.obj"))
+    assert run(str(toml), "--out", str(out)) == 2
+    assert "cloth 'inner_sleeve'" in (e := one_error(capsys)) and "shirt.obj' does not exist" in e
+    toml.write_text(text.replace('prim = "/Arm"', 'prim = "/Body"'))
+    assert run(str(toml), "--out", str(out)) == 2
+    assert "collider 'arm'" in (e := one_error(capsys)) and "prim '/Body' does not exist" in e
+    (files / "inner_sleeve.obj").write_text("this is not a mesh\n")
+    toml.write_text(text)
+    assert run(str(toml), "--out", str(out)) == 2
+    assert "cloth 'inner_sleeve'" in one_error(capsys)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("spoil, words", [
+    ("degenerate", ["triangle 0", "zero area"]),
+    ("nonmanifold", ["non-manifold"]),
+    ("flipped", ["not consistently oriented"]),
+    ("self_intersecting", ["intersect", "self-intersecting"]),
+    ("unused_vertex", ["belongs to no triangle"]),
+])
+def test_bad_surfaces_are_refused_by_name(files, spoil, words):
+    path = files / "outer_sleeve.obj"
+    m = read_mesh(str(path))
+    pts, tris = m.points.copy(), m.triangles.copy()
+    if spoil == "degenerate":
+        pts[tris[0, 2]] = 0.5 * (pts[tris[0, 0]] + pts[tris[0, 1]])
+    elif spoil == "nonmanifold":
+        a, b = tris[0, 0], tris[0, 2]  # an edge inside the sleeve: now in three triangles
+        pts = np.vstack([pts, pts[a] + [0.0, 0.0, 0.3]])
+        tris = np.vstack([tris, [a, b, len(pts) - 1]])
+    elif spoil == "flipped":
+        tris[5] = tris[5, [0, 2, 1]]
+    elif spoil == "self_intersecting":
+        far = np.argmax(pts[:, 0])  # the vertex farthest along the sleeve, pushed through its far side
+        pts[far] = pts[far] * [1.0, -1.3, -1.3]
+    elif spoil == "unused_vertex":
+        pts = np.vstack([pts, [9.0, 9.0, 9.0]])
+    _rewrite_obj(path, pts, tris)
+    scene = load_scene(str(files / "garment_on_body_3d.toml"))
+    with pytest.raises(InputError) as exc:
+        scene.builder(scene.resolve())
+    msg = str(exc.value)
+    assert "cloth 'outer_sleeve'" in msg and "outer_sleeve.obj" in msg and all(w in msg for w in words), msg
+
+
+def test_garments_that_start_intersecting(files, capsys):
+    path = files / "outer_sleeve.obj"
+    m = read_mesh(str(path))
+    _rewrite_obj(path, m.points * [1.0, 0.75, 1.0])  # flattened through the inner sleeve
+    out = files / "out.usdc"
+    assert run(str(files / "garment_on_body_3d.toml"), "--out", str(out)) == 2
+    e = one_error(capsys)
+    assert "cloth 'inner_sleeve'" in e and "cloth 'outer_sleeve'" in e and "at the start" in e and not out.exists()
+    _rewrite_obj(path, m.points)
+    inner = read_mesh(str(files / "inner_sleeve.obj"))
+    _rewrite_obj(files / "inner_sleeve.obj", inner.points * [1.0, 0.5, 1.0])  # flattened through the arm
+    assert run(str(files / "garment_on_body_3d.toml"), "--out", str(out)) == 2
+    e = one_error(capsys)
+    assert "cloth 'inner_sleeve'" in e and "collider 'arm'" in e and "arm.usdc" in e
+
+
+def test_scene_file_keys_are_checked(files):
+    toml = files / "garment_on_body_3d.toml"
+    text = toml.read_text()
+    for bad, word in (("density = 0.2", "density = -1.0"), ("[air]", "[airs]"), ('prim = "/Arm"', 'prim = "/Arm"\nmotion = { sway = [0.1, 0, 0] }')):
+        toml.write_text(text.replace(bad, word, 1))
+        with pytest.raises(InputError):
+            scene = load_scene(str(toml))
+            scene.builder(scene.resolve())
+
+
+# -- the conforming air mesh ----------------------------------------------------------------------
+
+
+def _surfaces(p):
+    arm, arm_tris, sleeves = garment_meshes(p)
+    parts = [(arm, arm_tris, False)] + [(pts, tris, True) for _, pts, tris in sleeves]
+    points, surfaces, start = [], [], 0
+    for k, (pts, tris, free) in enumerate(parts):
+        surfaces.append(Surface(f"s{k}", start, len(pts), tris + start, free))
+        points.append(pts)
+        start += len(pts)
+    return np.vstack(points), surfaces
+
+
+@pytest.mark.parametrize("overrides", [
+    {"seed": 2}, {"seed": 3, "jitter": 0.3},                               # jittered differently
+    {"inner_around": 17, "outer_rings": 9}, {"around": 13, "outer_around": 8},  # other triangulations
+    {"gap": 0.006, "outer_gap": 0.008},                                    # a third of the arm's edge length
+])
+def test_conforming_air_is_valid_and_within_the_margin(small, overrides):
+    p = {**small, **overrides}
+    points, surfaces = _surfaces(p)
+    air = conforming_air(points, surfaces, p["margin"])
+    tets = air.tets
+    assert tets.max() < len(points)  # the air's vertices are the particles: no Steiner vertex
+    assert mesh_report(points, tets)["ok"]  # positive, no face shared by three tets, consistently oriented
+    required = np.concatenate([s.triangles for s in surfaces])
+    missing = check_conforming(tets, required)
+    # every surface triangle is an air face, or one the margin cut left without air (shown a face before)
+    assert np.isin(face_keys(required[missing]), face_keys(air.cut_faces)).all()
+    assert not np.isin(face_keys(air.cut_faces), face_keys(tet_faces(tets))).any()
+    free = np.zeros(len(points), bool)
+    for s in surfaces:
+        free[s.start : s.start + s.count] = s.free
+    assert free[tets].any(axis=1).all()  # no tet of kinematic vertices only
+    sleeves = np.concatenate([s.triangles for s in surfaces if s.free])
+    centroid_gap = np.array([np.min(np.linalg.norm(points[sleeves].mean(axis=1) - c, axis=1)) for c in points[tets].mean(axis=1)])
+    assert centroid_gap.max() < p["margin"] + 0.05  # the cut is at the margin (to within a triangle's size)
+
+
+def test_surfaces_too_close_are_an_error_naming_them(small):
+    p = {**small, "gap": 0.0005, "outer_gap": 0.0005}
+    points, surfaces = _surfaces(p)
+    with pytest.raises(InputError, match=r"cannot conform to s\d: its triangle \d+"):
+        conforming_air(points, surfaces, p["margin"])
+
+
+# -- the scene ------------------------------------------------------------------------------------
+
+
+def test_example_files_match_the_generator():
+    import os
+
+    import airmesh_warp.scenes as scenes
+
+    data = os.path.join(os.path.dirname(scenes.__file__), "data")
+    p = SCENE.resolve()
+    arm, arm_tris, sleeves = garment_meshes(p)
+    for name, pts, tris in sleeves:
+        m = read_mesh(os.path.join(data, f"{name}.obj"))
+        assert np.allclose(m.points, pts) and np.array_equal(m.triangles, tris)
+    m = read_mesh(os.path.join(data, "arm.usdc"), "/Arm")
+    assert np.allclose(m.points, arm, atol=1e-7) and np.array_equal(m.triangles, arm_tris)
+    assert m.times[-1] >= p["frames"] / p["fps"]
+
+
+@pytest.mark.parametrize("source", ["builtin", "file"])
+def test_garment_on_body_small_is_clean_every_frame(files, small, source):
+    scene = SCENE if source == "builtin" else load_scene(str(files / "garment_on_body_3d.toml"))
+    values = small if source == "builtin" else scene.resolve({"frames": small["frames"]})
+    sim = Simulation(scene, values, device="cpu")
+    m = sim.model
+    start = sim.positions()
+    for _ in range(values["frames"]):
+        metrics = sim.step_frame()
+        assert metrics.inverted == 0 and metrics.intersections == 0, metrics
+    x = sim.positions()
+    c = m.colliders[0]
+    assert np.abs(x[c.start : c.start + c.count] - start[c.start : c.start + c.count]).max() > 0.02  # the arm moved
+    assert count_triangle_intersections(x, m.check_triangles, device="cpu") == 0  # self-intersections as well
