@@ -3,12 +3,13 @@
 Every reader returns a :class:`MeshData` in the simulator's frame: metres, +Y up. OBJ and PLY carry no
 units: they are read as metres, +Y up (what Blender's OBJ exporter writes by default). A USD stage is
 converted from its own ``metersPerUnit`` and ``upAxis`` (a Z-up stage, Blender's default, is turned
-by -90 degrees about X: (x, y, z) -> (x, z, -y)) and the prim's world transform at the first sample is
-applied. Vertex ids are kept as in the file (pinned vertex ids refer to them); quads and larger convex
+by -90 degrees about X: (x, y, z) -> (x, z, -y)), and the prim's world transform (its own and its
+ancestors' xformOps) is applied. Vertex ids are kept as in the file (pinned vertex ids refer to them); quads and larger convex
 polygons are split into triangle fans from their first corner.
 
-A USD prim whose ``points`` are time-sampled (a baked, skinned animation) gives ``times`` [s, the first
-sample at 0] and ``samples`` (T, n, 3); :func:`interpolator` turns them into positions at any time.
+A USD prim whose ``points`` are time-sampled (a baked, skinned animation), or whose transform or an
+ancestor's is (an animated object), gives ``times`` [s, the first sample at 0] and ``samples`` (T, n, 3) at
+the union of those time codes; :func:`interpolator` turns them into positions at any time.
 """
 
 from __future__ import annotations
@@ -102,27 +103,38 @@ def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
     polygons = [indices[starts[counts == k][:, None] + np.arange(k)[None, :]] for k in np.unique(counts)]
     tris = _fan(polygons)
     attr = mesh.GetPointsAttr()
-    codes = sorted(attr.GetTimeSamples())
+    # Time-sampled points (a deformation: skinning, modifiers) and time-sampled transforms of the prim or
+    # its ancestors (an object's own animation) both move the body: sampled at the union of their times.
+    xform_codes = set()
+    for p in _self_and_ancestors(prim):
+        if p.IsA(UsdGeom.Xformable):
+            xform_codes.update(UsdGeom.Xformable(p).GetTimeSamples())
+    codes = sorted(set(attr.GetTimeSamples()) | xform_codes)
     scale, to_y = _stage_frame(stage)
-    cache = UsdGeom.XformCache(codes[0] if codes else Usd.TimeCode.Default())
-    xf = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)  # row vectors: p' = p @ M
 
-    def world(points) -> np.ndarray:
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        p = p @ xf[:3, :3] + xf[3, :3]
+    def world(code) -> np.ndarray:
+        t = Usd.TimeCode(code) if code is not None else Usd.TimeCode.Default()
+        points = attr.Get(t)  # held before the first and after the last sample, linear in between
+        if points is None or len(points) == 0:
+            raise InputError(f"{what}: {where} has no points")
+        xf = np.asarray(UsdGeom.XformCache(t).GetLocalToWorldTransform(prim), dtype=np.float64)  # row vectors
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) @ xf[:3, :3] + xf[3, :3]
         return (p * scale) @ to_y.T
 
     if len(codes) > 1:
-        samples = np.stack([world(attr.Get(c)) for c in codes])
+        samples = [world(c) for c in codes]
         if len({s.shape for s in samples}) != 1:
             raise InputError(f"{what}: {where}: the number of points changes between time samples")
         tcps = stage.GetTimeCodesPerSecond() or 24.0
         times = (np.asarray(codes, dtype=np.float64) - codes[0]) / tcps
-        return MeshData(samples[0], tris, f"{path}:{prim_path}", times, samples)
-    points = attr.Get(codes[0]) if codes else attr.Get()
-    if points is None or len(points) == 0:
-        raise InputError(f"{what}: {where} has no points")
-    return MeshData(world(points), tris, f"{path}:{prim_path}")
+        return MeshData(samples[0], tris, f"{path}:{prim_path}", times, np.stack(samples))
+    return MeshData(world(codes[0] if codes else None), tris, f"{path}:{prim_path}")
+
+
+def _self_and_ancestors(prim):
+    while prim and prim.GetPath() != prim.GetPath().absoluteRootPath:
+        yield prim
+        prim = prim.GetParent()
 
 
 def read_mesh(path: str, prim: str | None = None, what: str = "mesh") -> MeshData:

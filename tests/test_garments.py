@@ -260,3 +260,45 @@ def test_garment_on_body_small_is_clean_every_frame(files, small, source):
     c = m.colliders[0]
     assert np.abs(x[c.start : c.start + c.count] - start[c.start : c.start + c.count]).max() > 0.02  # the arm moved
     assert count_triangle_intersections(x, m.check_triangles, device="cpu") == 0  # self-intersections as well
+
+
+# -- Blender round trip (what pxr can check without Blender) --------------------------------------
+
+
+def test_blender_style_input_animated_object_under_an_xform(tmp_path):
+    """Blender's USD export: Z-up, an Xform per object holding its animated transform, the Mesh below it."""
+    stage = Usd.Stage.CreateNew(str(tmp_path / "blender.usda"))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetTimeCodesPerSecond(24.0)
+    xf = UsdGeom.Xform.Define(stage, "/root/Body")
+    op = xf.AddTranslateOp()
+    op.Set(Gf.Vec3d(0, 0, 0), Usd.TimeCode(1))
+    op.Set(Gf.Vec3d(0, 0, 2.4), Usd.TimeCode(25))  # up 2.4 m (Z) over one second
+    mesh = UsdGeom.Mesh.Define(stage, "/root/Body/Body")
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3]))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2]))
+    mesh.CreatePointsAttr(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(1, 0, 0), Gf.Vec3f(0, 1, 0)]))
+    stage.GetRootLayer().Save()
+    m = read_mesh(str(tmp_path / "blender.usda"), "/root/Body/Body")
+    assert np.allclose(m.times, [0.0, 1.0])
+    assert np.allclose(m.points, [[0, 0, 0], [1, 0, 0], [0, 0, -1]])  # Y-up: Blender's +Y is our -Z
+    at = interpolator(m.times, m.samples)
+    assert np.allclose(at(0.5) - m.points, [0, 1.2, 0])  # Blender's +Z is our +Y
+
+
+def test_output_stage_opens_as_blender_expects(files, small, tmp_path):
+    """What Blender's USD importer reads: Mesh prims with time-sampled points under typed parents, an up
+    axis and metres, a frame range and rate; the garments animated, the arm too (it is kinematic)."""
+    out = tmp_path / "garments.usdc"
+    assert run(str(files / "garment_on_body_3d.toml"), "--frames", "3", "--out", str(out)) == 0
+    stage = Usd.Stage.Open(str(out))
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond()) == (0.0, 3.0, small["fps"])
+    for path in ("/World/Objects/inner_sleeve", "/World/Objects/outer_sleeve", "/World/Colliders/arm"):
+        prim = stage.GetPrimAtPath(path)
+        assert prim.IsA(UsdGeom.Mesh) and all(p.GetTypeName() for p in (prim.GetParent(), prim.GetParent().GetParent()))
+        points = UsdGeom.Mesh(prim).GetPointsAttr()
+        assert points.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0]
+        assert not np.allclose(np.asarray(points.Get(0)), np.asarray(points.Get(3)))
+    assert stage.GetPrimAtPath("/World/AirSurface").IsA(UsdGeom.Mesh)
