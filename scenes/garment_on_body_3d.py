@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from airmesh_warp.builder import capsule_surface, grid_triangles
+from airmesh_warp.builder import capsule_surface, check_particle_count, grid_triangles
 from airmesh_warp.garments import GARMENT_SOLVER_DEFAULTS, Body, Garment, build_garments
 from airmesh_warp.mesh_io import MeshData
 from airmesh_warp.params import Param
@@ -52,6 +52,7 @@ PARAMS = (
 def sleeve_grid(radius: float, x0: float, x1: float, around: int, rings: int, staggered: bool):
     """An open tube along x: ``rings`` rings of ``around`` vertices; ``staggered`` turns every other ring by
     half a step (near-equilateral triangles) instead of stacking them (right triangles of a grid)."""
+    check_particle_count(float(rings) * float(around), f"a sleeve of {rings} x {around} vertices")
     i, j = np.divmod(np.arange(rings * around), around)
     phase = 0.5 * (i % 2) if staggered else 0.0
     angle = 2.0 * np.pi * (j + phase) / around
