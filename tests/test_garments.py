@@ -302,3 +302,28 @@ def test_output_stage_opens_as_blender_expects(files, small, tmp_path):
         assert points.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0]
         assert not np.allclose(np.asarray(points.Get(0)), np.asarray(points.Get(3)))
     assert stage.GetPrimAtPath("/World/AirSurface").IsA(UsdGeom.Mesh)
+
+
+def test_static_collider_with_a_scripted_motion_and_pinned_cloth(files, small, capsys):
+    """A static OBJ body takes a scripted motion; pinned vertex ids are the file's and stay put."""
+    arm, arm_tris, _ = garment_meshes(small)
+    meshio.write_points_cells(str(files / "arm.obj"), arm, [("triangle", arm_tris)])
+    toml = files / "garment_on_body_3d.toml"
+    text = toml.read_text().replace('mesh = "arm.usdc"\nprim = "/Arm"', 'mesh = "arm.obj"\nmotion = { sway = [0.0, 0.005, 0.0], period = 0.5, ramp = 0.0 }')
+    toml.write_text(text.replace('mesh = "inner_sleeve.obj"', 'mesh = "inner_sleeve.obj"\npinned = [0, 5]', 1))
+    assert main(["scenes", str(toml)]) == 0 and "min_area_fraction" in capsys.readouterr().out
+    scene = load_scene(str(toml))
+    sim = Simulation(scene, scene.resolve({"frames": 3}), device="cpu")
+    inner = sim.model.objects[0]
+    assert inner.name == "inner_sleeve" and (sim.model.inv_mass_np[inner.start + np.array([0, 5])] == 0.0).all()
+    for _ in range(3):
+        assert sim.step_frame().intersections == 0
+    x = sim.positions()
+    c = sim.model.colliders[0]
+    assert np.allclose(x[inner.start + np.array([0, 5])], sim.model.rest_positions[inner.start + np.array([0, 5])], atol=1e-6)
+    moved = x[c.start : c.start + c.count] - sim.model.rest_positions[c.start : c.start + c.count]
+    assert np.allclose(moved[:, 1], 0.005 * np.sin(2 * np.pi * 3 / 60 / 0.5), atol=1e-6) and np.abs(moved[:, [0, 2]]).max() < 1e-6
+    toml.write_text(text.replace('mesh = "inner_sleeve.obj"', 'mesh = "inner_sleeve.obj"\npinned = [100000]', 1))
+    with pytest.raises(InputError, match="pinned vertex 100000"):
+        scene = load_scene(str(toml))
+        scene.builder(scene.resolve())

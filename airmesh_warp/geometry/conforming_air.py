@@ -86,8 +86,11 @@ class _InsertionMesh(_FlipMesh):
                         break
             if not moved:
                 break
-        if any(self.orient(a, c, b, q) < 0 for a, b, c in self._faces_of(k)):
+        signs = [self.orient(a, c, b, q) for a, b, c in self._faces_of(k)]
+        if min(signs) < 0:
             raise RuntimeError("a surface vertex lies outside the air mesh's box (bug)")
+        if min(signs) > 0:
+            return [k]
         # q on a face or an edge of k: every tet around it holds it too (they share a vertex of k)
         near = set().union(*(self.vert[v] for v in self.T[k]))
         return [j for j in near if all(self.orient(a, c, b, q) >= 0 for a, b, c in self._faces_of(j))]
