@@ -327,3 +327,17 @@ def test_static_collider_with_a_scripted_motion_and_pinned_cloth(files, small, c
     with pytest.raises(InputError, match="pinned vertex 100000"):
         scene = load_scene(str(toml))
         scene.builder(scene.resolve())
+
+
+def test_margin_distances_against_the_exact_distance_to_a_square():
+    """The margin's distance kernel (kernels/distance3d.py) against the float64 distance to a unit square."""
+    from airmesh_warp.geometry.conforming_air import _distances
+
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], float)
+    square = Surface("square", 0, 4, np.array([[0, 1, 2], [0, 2, 3]]), True)
+    q = np.random.default_rng(0).uniform(-0.5, 1.5, (200, 3))
+    outside = np.maximum(np.maximum(-q[:, [0, 2]], q[:, [0, 2]] - 1.0), 0.0)
+    exact = np.sqrt(q[:, 1] ** 2 + (outside**2).sum(axis=1))
+    got = _distances(pts, [square], q, cap=10.0)
+    assert np.abs(got - exact).max() < 1e-6
+    assert np.allclose(_distances(pts, [square], q, cap=0.25), np.minimum(exact, 0.25), atol=1e-6)
