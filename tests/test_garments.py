@@ -341,3 +341,4 @@ def test_margin_distances_against_the_exact_distance_to_a_square():
     got = _distances(pts, [square], q, cap=10.0)
     assert np.abs(got - exact).max() < 1e-6
     assert np.allclose(_distances(pts, [square], q, cap=0.25), np.minimum(exact, 0.25), atol=1e-6)
+
