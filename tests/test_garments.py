@@ -128,6 +128,7 @@ def test_missing_file_prim_and_not_a_mesh(files, capsys):
     ("flipped", ["not consistently oriented"]),
     ("self_intersecting", ["intersect", "self-intersecting"]),
     ("unused_vertex", ["belongs to no triangle"]),
+    ("nan", ["non-finite vertex position"]),
 ])
 def test_bad_surfaces_are_refused_by_name(files, spoil, words):
     path = files / "outer_sleeve.obj"
@@ -146,9 +147,11 @@ def test_bad_surfaces_are_refused_by_name(files, spoil, words):
         pts[far] = pts[far] * [1.0, -1.3, -1.3]
     elif spoil == "unused_vertex":
         pts = np.vstack([pts, [9.0, 9.0, 9.0]])
+    elif spoil == "nan":
+        pts[3, 1] = np.nan
     _rewrite_obj(path, pts, tris)
-    scene = load_scene(str(files / "garment_on_body_3d.toml"))
     with pytest.raises(InputError) as exc:
+        scene = load_scene(str(files / "garment_on_body_3d.toml"))
         scene.builder(scene.resolve())
     msg = str(exc.value)
     assert "cloth 'outer_sleeve'" in msg and "outer_sleeve.obj" in msg and all(w in msg for w in words), msg
@@ -342,3 +345,21 @@ def test_margin_distances_against_the_exact_distance_to_a_square():
     assert np.abs(got - exact).max() < 1e-6
     assert np.allclose(_distances(pts, [square], q, cap=0.25), np.minimum(exact, 0.25), atol=1e-6)
 
+
+
+def test_usd_cloth_and_an_open_collider(files, small):
+    """A cloth from a USD prim (read at its first sample); a collider with a hole is refused by name."""
+    m = read_mesh(str(files / "inner_sleeve.obj"))
+    _usd_mesh(files / "inner.usda", {None: m.points}, m.triangles, prim="/Garments/Inner")
+    toml = files / "garment_on_body_3d.toml"
+    text = toml.read_text()
+    toml.write_text(text.replace('mesh = "inner_sleeve.obj"', 'mesh = "inner.usda"\nprim = "/Garments/Inner"', 1))
+    scene = load_scene(str(toml))
+    b = scene.builder(scene.resolve())
+    assert np.allclose(b.points_of(b.objects[0]), m.points, atol=1e-7)  # float32 in USD
+    arm, arm_tris, _ = garment_meshes(small)
+    meshio.write_points_cells(str(files / "arm.obj"), arm, [("triangle", arm_tris[1:])])
+    toml.write_text(text.replace('mesh = "arm.usdc"\nprim = "/Arm"', 'mesh = "arm.obj"'))
+    with pytest.raises(InputError, match=r"collider 'arm' \(.*arm.obj\): the surface is not closed"):
+        scene = load_scene(str(toml))
+        scene.builder(scene.resolve())
