@@ -246,7 +246,10 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
     tri_owner = np.concatenate([np.full(len(s.triangles), k) for k, s in enumerate(surfaces)])
     tets, _ = _surfaces_by_insertion(allp, [surfaces[k] for k in order], tets)
+    inserted = np.zeros(n + 8, bool)
+    inserted[tets.ravel()] = True
     still = check_conforming(tets, required)
+    still = still[inserted[required[still]].all(axis=1)]  # a surface that failed stops the insertion of the next
     if len(still):
         k = int(still[0])
         s = surfaces[int(tri_owner[k])]
@@ -254,8 +257,9 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         others = sorted({surfaces[int(o)].what for o in tri_owner[still]})
         raise InputError(
             f"the air mesh cannot conform to {s.what}: its triangle {local} {(required[k] - s.start).tolist()} is not a face "
-            f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): the surfaces are too "
-            "close for their element sizes there (docs/LIMITS.md): move them apart or refine the meshes"
+            f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): surfaces too close "
+            "for their element sizes there, or exactly co-circular quads (docs/LIMITS.md): move them apart, refine the "
+            "meshes, or jitter the vertices slightly"
         )
     owner = np.full(n + 8, -1, np.int64)
     free = np.zeros(n + 8, bool)
