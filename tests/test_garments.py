@@ -363,3 +363,28 @@ def test_usd_cloth_and_an_open_collider(files, small):
     with pytest.raises(InputError, match=r"collider 'arm' \(.*arm.obj\): the surface is not closed"):
         scene = load_scene(str(toml))
         scene.builder(scene.resolve())
+
+
+def test_degenerate_cylinder_quads_are_an_error_naming_the_arm(small):
+    """Without jitter the arm's cylinder quads are exactly planar and co-circular: the flips cannot recover
+    some of them, and the error names the arm (the surface that failed), not the sleeves after it."""
+    with pytest.raises(InputError, match=r"cannot conform to collider 'arm': its triangle \d+ .* co-circular"):
+        SCENE.builder(SCENE.resolve({"jitter": 0.0}))
+
+
+def test_flat_grid_sheets_over_a_sphere_conform():
+    """Square grids (all quads co-planar and co-circular) of two resolutions over a cube sphere build."""
+    from airmesh_warp.builder import sphere_surface, square_sheet
+
+    body, body_tris = sphere_surface((0, 0, 0), 0.3, 6)
+    a, a_tris = square_sheet((0, 0.33, 0), 0.5, 8)
+    b, b_tris = square_sheet((0, 0.36, 0), 0.5, 11)
+    points = np.vstack([body, a, b])
+    n0, n1 = len(body), len(body) + len(a)
+    surfaces = [Surface("body", 0, n0, body_tris, False), Surface("a", n0, len(a), a_tris + n0, True),
+                Surface("b", n1, len(b), b_tris + n1, True)]
+    air = conforming_air(points, surfaces, 0.08)
+    assert mesh_report(points, air.tets)["ok"]
+    sheets = np.vstack([a_tris + n0, b_tris + n1])
+    missing = sheets[check_conforming(air.tets, sheets)]
+    assert np.isin(face_keys(missing), face_keys(air.cut_faces)).all()

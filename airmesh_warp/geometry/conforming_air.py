@@ -32,7 +32,7 @@ import warp as wp
 from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .predicates3d import insphere
-from .tetrahedralize import _FACES, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys, tet_faces
+from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys, tet_faces
 
 _EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 
@@ -71,7 +71,7 @@ class _InsertionMesh(_FlipMesh):
 
     def _faces_of(self, k: int):
         tv = self.T[k]
-        return [(tv[a], tv[b], tv[c]) for a, b, c in _FACES.tolist()]
+        return [(tv[a], tv[b], tv[c]) for a, b, c in _FACE_LIST]
 
     def _locate(self, q: int, start: int) -> list[int]:
         """The tets whose closure holds point q (walk by exact orientations)."""
@@ -218,7 +218,7 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
             # b-c to the vertices around a-d); a cap on one triangle by a 2-3 flip with the tet across a face
             done = any(mesh.flip_edge(tv[i], tv[j]) for i, j in _EDGES.tolist() if _skey((tv[i], tv[j])) not in edges)
             if not done:
-                for a, b, c in _FACES.tolist():
+                for a, b, c in _FACE_LIST:
                     if mesh.flip23((tv[a], tv[b], tv[c])):
                         done = True
                         break

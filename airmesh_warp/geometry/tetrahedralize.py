@@ -39,6 +39,7 @@ __all__ = [
 
 # Outward faces of a positive tet: face i is opposite vertex i.
 _FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
+_FACE_LIST = _FACES.tolist()  # for the host-side loops of _FlipMesh
 
 
 # ----------------------------------------------------------------------------------------------
@@ -448,7 +449,7 @@ class _FlipMesh:
         k = len(self.T)
         self.T.append(tv)
         self.alive.append(True)
-        for f in _FACES.tolist():
+        for f in _FACE_LIST:
             self.face[_skey([tv[f[0]], tv[f[1]], tv[f[2]]])].add(k)
         for v in tv:
             self.vert[v].add(k)
@@ -457,7 +458,7 @@ class _FlipMesh:
     def remove(self, k: int):
         tv = self.T[k]
         self.alive[k] = False
-        for f in _FACES.tolist():
+        for f in _FACE_LIST:
             key = _skey([tv[f[0]], tv[f[1]], tv[f[2]]])
             s = self.face[key]
             s.discard(k)
@@ -491,7 +492,7 @@ class _FlipMesh:
         count = defaultdict(int)
         for k in old:
             tv = self.T[k]
-            for f in _FACES.tolist():
+            for f in _FACE_LIST:
                 tri = (tv[f[0]], tv[f[1]], tv[f[2]])
                 key = _skey(tri)
                 count[key] += 1
@@ -501,7 +502,7 @@ class _FlipMesh:
         new_count = defaultdict(int)
         for s in new_sets:
             s = list(s)
-            for f in _FACES.tolist():
+            for f in _FACE_LIST:
                 new_count[_skey([s[f[0]], s[f[1]], s[f[2]]])] += 1
         new_bnd = {k for k, c in new_count.items() if c == 1}
         new_interior = {k for k, c in new_count.items() if c == 2}
@@ -516,7 +517,7 @@ class _FlipMesh:
         for s in new_sets:
             s = list(s)
             done = False
-            for f in _FACES.tolist():
+            for f in _FACE_LIST:
                 key = _skey([s[f[0]], s[f[1]], s[f[2]]])
                 if key in bnd:
                     a, b, c = bnd[key]
