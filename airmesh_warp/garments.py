@@ -32,7 +32,7 @@ from .builder import SceneBuilder, axis_angle_quaternion
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
 from .mesh_checks import check_apart, check_surface
-from .mesh_io import MeshData, interpolator, read_mesh
+from .mesh_io import Interpolator, MeshData, read_mesh
 from .params import SOLVER_PARAMS, param_table
 from .scene import SceneDef
 
@@ -106,7 +106,7 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         if body.mesh.samples is not None:
             if body.motion is not None:
                 raise InputError(f"{what}: {body.mesh.source} is animated (time-sampled points): it takes no scripted motion")
-            anim = interpolator(body.mesh.times, body.mesh.samples)
+            anim = Interpolator(body.mesh.times, body.mesh.samples)
         c = b.add_surface_collider(body.name, body.mesh.points, body.mesh.triangles, motion=body.motion, animation=anim)
         parts.append((what, body.mesh.source, c.start, body.mesh.triangles))
         surfaces.append(Surface(what, c.start, c.count, c.start + body.mesh.triangles, False))

@@ -9,7 +9,7 @@ polygons are split into triangle fans from their first corner.
 
 A USD prim whose ``points`` are time-sampled (a baked, skinned animation), or whose transform or an
 ancestor's is (an animated object), gives ``times`` [s, the first sample at 0] and ``samples`` (T, n, 3) at
-the union of those time codes; :func:`interpolator` turns them into positions at any time.
+the union of those time codes; :class:`Interpolator` turns them into positions at any time.
 """
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+import meshio
 import numpy as np
+from pxr import Sdf, Usd, UsdGeom
 
 from .errors import InputError
 
@@ -41,8 +43,6 @@ def _fan(polygons: list[np.ndarray]) -> np.ndarray:
 
 
 def _read_meshio(path: str, what: str) -> MeshData:
-    import meshio
-
     try:
         mesh = meshio.read(path)
     except Exception as exc:  # meshio raises ReadError, ValueError, IndexError... on a file that is not a mesh
@@ -67,8 +67,6 @@ def _read_meshio(path: str, what: str) -> MeshData:
 
 def _stage_frame(stage):
     """(scale to metres, 3x3 matrix to +Y up) of a stage."""
-    from pxr import UsdGeom
-
     scale = float(UsdGeom.GetStageMetersPerUnit(stage))
     if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z:
         to_y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -78,8 +76,6 @@ def _stage_frame(stage):
 
 
 def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
-    from pxr import Sdf, Usd, UsdGeom
-
     if not prim_path:
         raise InputError(f"{what}: '{path}' is a USD file: give the Mesh prim as prim = \"/Path\"")
     try:
@@ -158,7 +154,7 @@ def read_mesh(path: str, prim: str | None = None, what: str = "mesh") -> MeshDat
     return data
 
 
-class interpolator:
+class Interpolator:
     """Positions (n, 3) at time t [s] from time samples, linear in between, held before and after."""
 
     def __init__(self, times: np.ndarray, samples: np.ndarray):

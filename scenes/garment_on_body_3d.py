@@ -15,7 +15,9 @@ from __future__ import annotations
 import math
 import os
 
+import meshio
 import numpy as np
+from pxr import Gf, Usd, UsdGeom, Vt
 
 from airmesh_warp.builder import capsule_surface, check_particle_count, grid_triangles
 from airmesh_warp.garments import GARMENT_SOLVER_DEFAULTS, Body, Garment, build_garments
@@ -145,9 +147,6 @@ def write_example_files(directory: str, p=None, fps: float = 30.0) -> list[str]:
     """The scene as files in ``directory``: the sleeves as OBJ, the arm as ``arm.usdc``, a USD Mesh with
     points time-sampled at ``fps`` over the default run (the simulator interpolates them to its substeps),
     and ``garment_on_body_3d.toml`` loading them."""
-    import meshio
-    from pxr import Gf, Usd, UsdGeom, Vt
-
     p = p or SCENE.resolve()
     arm, arm_tris, garments = _garments(p)
     os.makedirs(directory, exist_ok=True)

@@ -11,7 +11,7 @@ from airmesh_warp.errors import InputError
 from airmesh_warp.geometry.conforming_air import Surface, conforming_air
 from airmesh_warp.geometry.intersections3d import count_triangle_intersections
 from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, mesh_report, tet_faces
-from airmesh_warp.mesh_io import interpolator, read_mesh
+from airmesh_warp.mesh_io import Interpolator, read_mesh
 from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes, write_example_files
 from airmesh_warp.tools.cli import main
 
@@ -81,7 +81,7 @@ def test_usd_time_samples_units_and_up_axis(tmp_path):
     # (x, y, z) in Z-up -> (x, z, -y) in Y-up, times 0.01 m
     assert np.allclose(m.points, [[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0]])
     assert np.allclose(m.samples[1] - m.samples[0], [0, 0.12, 0])
-    at = interpolator(m.times, m.samples)
+    at = Interpolator(m.times, m.samples)
     assert np.allclose(at(0.25), m.samples[0] + [0, 0.06, 0]) and np.allclose(at(9.0), m.samples[1])
 
 
@@ -89,7 +89,7 @@ def test_animated_collider_follows_its_samples_to_substeps(files, small):
     scene = load_scene(str(files / "garment_on_body_3d.toml"))
     sim = Simulation(scene, scene.resolve({"frames": 3, "adaptive_substeps": False}), device="cpu")
     arm = read_mesh(str(files / "arm.usdc"), "/Arm")
-    at = interpolator(arm.times, arm.samples)
+    at = Interpolator(arm.times, arm.samples)
     for _ in range(3):
         sim.step_frame()
     c = sim.model.colliders[0]
@@ -286,7 +286,7 @@ def test_blender_style_input_animated_object_under_an_xform(tmp_path):
     m = read_mesh(str(tmp_path / "blender.usda"), "/root/Body/Body")
     assert np.allclose(m.times, [0.0, 1.0])
     assert np.allclose(m.points, [[0, 0, 0], [1, 0, 0], [0, 0, -1]])  # Y-up: Blender's +Y is our -Z
-    at = interpolator(m.times, m.samples)
+    at = Interpolator(m.times, m.samples)
     assert np.allclose(at(0.5) - m.points, [0, 1.2, 0])  # Blender's +Z is our +Y
 
 
