@@ -11,11 +11,12 @@ margin of the cloth.
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
    one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
    particles. A triangle that flips cannot recover is an InputError naming its surface and triangle.
-3. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
-   nothing, and a deforming body would invert them itself), caps (tets whose four vertices are one
-   surface's and lie within two edges of each other: flat tets on a surface that its own bending would
-   invert), and tets that reach farther than ``margin`` from the cloth (measured at the corners, edge
-   midpoints and centroid).
+3. Caps (tets whose four vertices are one surface's and lie within two edges of each other: flat tets on
+   a surface that its own bending, or the body's deformation, would invert) are flipped into tets that join
+   them to a neighbouring surface where flips allow (:func:`_flip_caps_away`).
+4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
+   nothing, and a deforming body would invert them itself), the caps left, and tets that reach farther than
+   ``margin`` from the cloth (measured at the corners, edge midpoints and centroid).
 
 Cut-away air next to a surface leaves some surface triangles without an air tet on one side or both; they
 were faces of the conforming mesh, so no kept tet crosses them, and they are returned as ``cut_faces``
