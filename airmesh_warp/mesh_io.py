@@ -8,7 +8,8 @@ ancestors' xformOps) is applied. Vertex ids are kept as in the file (pinned vert
 polygons are split into triangle fans from their first corner.
 
 A USD prim whose ``points`` are time-sampled (a baked, skinned animation), or whose transform or an
-ancestor's is (an animated object), gives ``times`` [s, the first sample at 0] and ``samples`` (T, n, 3) at
+ancestor's is (an animated object), or that is skinned with UsdSkel (baked here, frame by frame over the
+stage's time range), gives ``times`` [s, the first sample at 0] and ``samples`` (T, n, 3) at
 the union of those time codes; :class:`Interpolator` turns them into positions at any time.
 """
 
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import meshio
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel
 
 from .errors import InputError
 
@@ -90,6 +91,8 @@ def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
         raise InputError(f"{what}: {where} does not exist")
     if not prim.IsA(UsdGeom.Mesh):
         raise InputError(f"{what}: {where} is a {prim.GetTypeName() or 'typeless prim'}, not a Mesh")
+    if prim.HasAPI(UsdSkel.BindingAPI):
+        _bake_skinning(stage, prim, what, where)
     mesh = UsdGeom.Mesh(prim)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
     indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
@@ -125,6 +128,19 @@ def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
         times = (np.asarray(codes, dtype=np.float64) - codes[0]) / tcps
         return MeshData(samples[0], tris, f"{path}:{prim_path}", times, np.stack(samples))
     return MeshData(world(codes[0] if codes else None), tris, f"{path}:{prim_path}")
+
+
+def _bake_skinning(stage, prim, what: str, where: str) -> None:
+    """A mesh skinned with UsdSkel (Blender's export with *Armatures*): its skinning baked into time-sampled
+    points over the stage's time range, in the stage's session layer (in memory; the file is not changed)."""
+    root = next((p for p in _self_and_ancestors(prim) if p.IsA(UsdSkel.Root)), None)
+    if root is None:
+        raise InputError(f"{what}: {where} is bound to a skeleton but lies under no SkelRoot")
+    if not stage.HasAuthoredTimeCodeRange():
+        raise InputError(f"{what}: {where} is skinned (UsdSkel): the stage needs startTimeCode and endTimeCode to bake it")
+    stage.SetEditTarget(stage.GetSessionLayer())
+    if not UsdSkel.BakeSkinning(UsdSkel.Root(root), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
+        raise InputError(f"{what}: {where}: its UsdSkel skinning could not be baked")
 
 
 def _self_and_ancestors(prim):

@@ -388,3 +388,44 @@ def test_flat_grid_sheets_over_a_sphere_conform():
     sheets = np.vstack([a_tris + n0, b_tris + n1])
     missing = sheets[check_conforming(air.tets, sheets)]
     assert np.isin(face_keys(missing), face_keys(air.cut_faces)).all()
+
+
+def test_usdskel_skinned_body_is_baked(tmp_path):
+    """Blender's USD export with Armatures writes UsdSkel: a rest-pose Mesh bound to an animated skeleton.
+    Its skinning is baked to time-sampled points (in memory; the file stays as it was)."""
+    from pxr import UsdSkel
+
+    path = str(tmp_path / "skel.usda")
+    stage = Usd.Stage.CreateNew(path)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)  # unauthored, USD's default is centimetres (0.01)
+    stage.SetTimeCodesPerSecond(24.0)
+    stage.SetStartTimeCode(1)
+    stage.SetEndTimeCode(25)
+    UsdSkel.Root.Define(stage, "/Root")
+    skel = UsdSkel.Skeleton.Define(stage, "/Root/Skel")
+    skel.CreateJointsAttr(Vt.TokenArray(["j0"]))
+    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1)]))
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1)]))
+    anim = UsdSkel.Animation.Define(stage, "/Root/Skel/Anim")
+    anim.CreateJointsAttr(Vt.TokenArray(["j0"]))
+    translations = anim.CreateTranslationsAttr()
+    translations.Set(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0)]), 1)
+    translations.Set(Vt.Vec3fArray([Gf.Vec3f(0, 2.4, 0)]), 25)
+    anim.CreateRotationsAttr().Set(Vt.QuatfArray([Gf.Quatf(1, 0, 0, 0)]))
+    anim.CreateScalesAttr().Set(Vt.Vec3hArray([Gf.Vec3h(1, 1, 1)]))
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    mesh = UsdGeom.Mesh.Define(stage, "/Root/Body")
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3]))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2]))
+    mesh.CreatePointsAttr(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(1, 0, 0), Gf.Vec3f(0, 0, 1)]))
+    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+    binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray([0, 0, 0]))
+    binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray([1.0, 1.0, 1.0]))
+    binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1))
+    stage.GetRootLayer().Save()
+    before = open(path).read()
+    m = read_mesh(path, "/Root/Body")
+    assert len(m.times) == 25 and np.isclose(m.times[-1], 1.0)
+    assert np.allclose(Interpolator(m.times, m.samples)(0.5) - m.points, [0.0, 1.2, 0.0], atol=1e-6)
+    assert open(path).read() == before
