@@ -38,8 +38,8 @@ PARAMS = (
     Param("gap", 0.012, "m", "rest gap between the arm and the inner sleeve", low=1e-4, high=1000.0),
     Param("outer_gap", 0.015, "m", "rest gap between the sleeves", low=1e-4, high=1000.0),
     Param("margin", 0.04, "m", "air only within this distance of the sleeves", low=1e-4, high=1000.0),
-    Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (a "
-          "procedural tube's exactly co-circular quads are a degenerate input for the air mesh: docs/LIMITS.md)", low=0.0, high=0.3),
+    Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
+          "the tubes' quads exactly planar and co-circular; it builds, but runs less cleanly: docs/LIMITS.md)", low=0.0, high=0.3),
     Param("seed", 1, "", "random seed of the jitter", low=0),
     Param("density", 0.2, "kg/m^2", "cloth density (both sleeves)", low=1e-6),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sleeves' edges", low=0.0),

@@ -223,13 +223,6 @@ def test_conforming_air_is_valid_and_within_the_margin(small, overrides):
     assert centroid_gap.max() < p["margin"] + 0.05  # the cut is at the margin (to within a triangle's size)
 
 
-def test_surfaces_too_close_are_an_error_naming_them(small):
-    p = {**small, "gap": 0.0005, "outer_gap": 0.0005}
-    points, surfaces = _surfaces(p)
-    with pytest.raises(InputError, match=r"cannot conform to s\d: its triangle \d+"):
-        conforming_air(points, surfaces, p["margin"])
-
-
 # -- the scene ------------------------------------------------------------------------------------
 
 
@@ -365,11 +358,24 @@ def test_usd_cloth_and_an_open_collider(files, small):
         scene.builder(scene.resolve())
 
 
-def test_degenerate_cylinder_quads_are_an_error_naming_the_arm(small):
-    """Without jitter the arm's cylinder quads are exactly planar and co-circular: the flips cannot recover
-    some of them, and the error names the arm (the surface that failed), not the sleeves after it."""
-    with pytest.raises(InputError, match=r"cannot conform to collider 'arm': its triangle \d+ .* co-circular"):
-        SCENE.builder(SCENE.resolve({"jitter": 0.0}))
+def test_degenerate_cylinder_quads_conform(small):
+    """Without jitter the cylinders' quads are exactly planar and co-circular (a Delaunay mesh full of ties,
+    where the greedy flips left 16 of the arm's triangles): the lookahead recovers them."""
+    p = {**small, "jitter": 0.0}
+    points, surfaces = _surfaces(p)
+    air = conforming_air(points, surfaces, p["margin"])
+    assert mesh_report(points, air.tets)["ok"]
+    required = np.concatenate([s.triangles for s in surfaces])
+    assert np.isin(face_keys(required[check_conforming(air.tets, required)]), face_keys(air.cut_faces)).all()
+
+
+def test_the_error_names_the_surface_that_failed(small):
+    """Surfaces closer than the flips can handle: the error names the inner sleeve (whose triangles failed),
+    not the outer one inserted after it."""
+    p = {**small, "gap": 0.0005, "outer_gap": 0.01}
+    points, surfaces = _surfaces(p)
+    with pytest.raises(InputError, match=r"cannot conform to s1: its triangle \d+ \[\d+, \d+, \d+\] .*\(\d+ triangles of s1\)"):
+        conforming_air(points, surfaces, p["margin"])
 
 
 def test_flat_grid_sheets_over_a_sphere_conform():

@@ -132,12 +132,72 @@ class _InsertionMesh(_FlipMesh):
         return last
 
 
+class _RecoveryMesh(_InsertionMesh):
+    """The flips of :class:`_FlipMesh` with a journal, so that a trial sequence can be undone: a face the
+    greedy recovery (``recover_face``) cannot restore is tried again after each single flip near it, every
+    failed trial rolled back (a 2-3 flip or an edge removal that first makes room)."""
+
+    journal: list | None = None
+
+    def replace(self, old, new_sets) -> bool:
+        before, first = [self.T[k] for k in old], len(self.T)
+        ok = super().replace(old, new_sets)
+        if ok and self.journal is not None:
+            self.journal.append((before, range(first, len(self.T))))
+        return ok
+
+    def _rollback(self, mark: int) -> None:
+        while len(self.journal) > mark:
+            before, added = self.journal.pop()
+            for k in added:
+                self.remove(k)
+            for tv in before:
+                self.add(tv)
+
+    def recover_with_lookahead(self, a: int, b: int, c: int, budget: int = 16) -> bool:
+        near = set().union(*(self.vert[v] for v in (a, b, c)))
+        faces = {_skey((self.T[k][i], self.T[k][j], self.T[k][l])) for k in near for i, j, l in _FACE_LIST}
+        edges = {_skey((self.T[k][i], self.T[k][j])) for k in near for i, j in _EDGES.tolist()}
+        trials = [("face", f) for f in sorted(faces - self.protected)] + [("edge", e) for e in sorted(edges)]
+        self.journal = []
+        try:
+            for kind, key in trials:
+                if kind == "face" and key not in self.face:
+                    continue
+                if kind == "edge" and not self.has_edge(*key):
+                    continue
+                if (self.flip23(key) if kind == "face" else self.flip_edge(*key)) and self.recover_face(a, b, c, budget):
+                    return True
+                self._rollback(0)
+            return False
+        finally:
+            self.journal = None
+
+
+# The lookahead tries some hundred flips per face: beyond this many missing faces the surfaces are too
+# close everywhere, and the error comes at once instead of after minutes.
+LOOKAHEAD_LIMIT = 64
+
+
+def _recover_rest(points: np.ndarray, tets: np.ndarray, required: np.ndarray, missing: np.ndarray):
+    """(tets, still missing) after the lookahead recovery of ``missing`` (ids into ``required``)."""
+    if len(missing) > LOOKAHEAD_LIMIT:
+        return tets, missing
+    mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()})
+    for k in missing.tolist():
+        mesh.recover_with_lookahead(*required[k].tolist())
+    out = mesh.tets()
+    return out, check_conforming(out, required)
+
+
 def _surfaces_by_insertion(points: np.ndarray, surfaces: list, first_tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Surfaces recovered one at a time: the first from ``first_tets`` (a Delaunay mesh of the box and its
     vertices), each next one's vertices inserted (constrained) and its triangles recovered by flips. Returns
     (tets, ids of the required triangles that are still missing)."""
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
     tets, still = conform_partially(points, first_tets, surfaces[0].triangles)
+    if len(still):
+        tets, still = _recover_rest(points, tets, surfaces[0].triangles, still)
     done = len(surfaces[0].triangles)
     for s in surfaces[1:]:
         if len(still):
@@ -148,6 +208,8 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, first_tets: np.nd
             last = mesh.insert(q, last)
         done += len(s.triangles)
         tets, still = conform_partially(points, mesh.tets(), required[:done])
+        if len(still):
+            tets, still = _recover_rest(points, tets, required[:done], still)
     if len(still) == 0:
         still = check_conforming(tets, required)
     return tets.astype(np.int64), still
