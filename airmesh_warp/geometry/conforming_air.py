@@ -320,9 +320,8 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         others = sorted({surfaces[int(o)].what for o in tri_owner[still]})
         raise InputError(
             f"the air mesh cannot conform to {s.what}: its triangle {local} {(required[k] - s.start).tolist()} is not a face "
-            f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): surfaces too close "
-            "for their element sizes there, or exactly co-circular quads (docs/LIMITS.md): move them apart, refine the "
-            "meshes, or jitter the vertices slightly"
+            f"of the air mesh after flips ({len(still)} triangles of {', '.join(others)}): the surfaces are "
+            "too close for their element sizes there (docs/LIMITS.md): move them apart or refine the meshes"
         )
     owner = np.full(n + 8, -1, np.int64)
     free = np.zeros(n + 8, bool)
