@@ -200,7 +200,11 @@ def _surfaces(p):
 @pytest.mark.parametrize("overrides", [
     {"seed": 2}, {"seed": 3, "jitter": 0.3},                               # jittered differently
     {"inner_around": 17, "outer_rings": 9}, {"around": 13, "outer_around": 8},  # other triangulations
-    {"gap": 0.006, "outer_gap": 0.008},                                    # a third of the arm's edge length
+    {"gap": 0.006, "outer_gap": 0.008},                                    # a sixth of the arm's edge length
+    # the default size with 3 mm gaps: the insertion's cavity reached both sides of the inner sleeve, and
+    # destroyed its triangles, until it stopped at protected faces between two cavity tets
+    {"around": 20, "along": 16, "inner_around": 24, "inner_rings": 18, "outer_around": 18, "outer_rings": 15,
+     "gap": 0.003, "outer_gap": 0.003},
 ])
 def test_conforming_air_is_valid_and_within_the_margin(small, overrides):
     p = {**small, **overrides}
@@ -370,8 +374,8 @@ def test_degenerate_cylinder_quads_conform(small):
 
 
 def test_the_error_names_the_surface_that_failed(small):
-    """Surfaces closer than the flips can handle: the error names the inner sleeve (whose triangles failed),
-    not the outer one inserted after it."""
+    """A sleeve through the arm (the scenes' start check refuses it first; the air mesh alone must fail too):
+    the error names the inner sleeve, whose triangles failed, not the outer one inserted after it."""
     p = {**small, "gap": 0.0005, "outer_gap": 0.01}
     points, surfaces = _surfaces(p)
     with pytest.raises(InputError, match=r"cannot conform to s1: its triangle \d+ \[\d+, \d+, \d+\] .*\(\d+ triangles of s1\)"):

@@ -112,14 +112,16 @@ class _InsertionMesh(_FlipMesh):
                     cavity.add(nb)
                     stack.append(nb)
         while True:  # shrink to a star around q: every boundary face must see q on its inner side
-            faces = {}
+            faces, bad = {}, []
             for k in cavity:
                 for f in self._faces_of(k):
                     key = _skey(f)
+                    if key in faces and key in self.protected:  # two cavity tets on either side of a surface
+                        bad.append(k if k not in seed else faces[key][0])
                     faces[key] = None if key in faces else (k, f)
             boundary = [v for v in faces.values() if v is not None]
             inner = {x for k in cavity for x in self.T[k]} - {x for _, f in boundary for x in f}
-            bad = [k for k, (a, b, c) in boundary if self.orient(a, c, b, q) <= 0 and k not in seed]
+            bad += [k for k, (a, b, c) in boundary if self.orient(a, c, b, q) <= 0 and k not in seed]
             if inner:
                 bad += [k for k in cavity if k not in seed and inner & set(self.T[k])]
             if not bad:
