@@ -28,11 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .builder import SceneBuilder, axis_angle_quaternion
+from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
 from .mesh_checks import check_apart, check_surface
 from .mesh_io import Interpolator, MeshData, read_mesh
+from .motion import axis_angle_quaternion
 from .params import SOLVER_PARAMS, param_table
 from .scene import SceneDef
 

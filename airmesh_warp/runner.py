@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from .errors import SimulationError
+from .errors import InputError, SimulationError
 from .simulation import FrameMetrics, RunSummary, Simulation
 from .usd_writer import PrimSpec, StageWriter, check_writable
 
@@ -42,12 +42,13 @@ def record_run(
     """
     from . import __version__
 
+    if sim.model.num_replicas > 1:
+        raise InputError("record_run records one run; a batch's replicas are recorded one by one (as airmesh sweep --usd does)")
     check_writable(out)
-    values = sim.values
-    frames = values["frames"] if frames is None else frames
+    frames = sim.settings.frames if frames is None else frames
     objects, colliders = prims_of(sim)
     writer = StageWriter(
-        out, fps=values["fps"], scene_name=sim.scene.name, dimension=sim.scene.dimension, parameters=values,
+        out, fps=sim.settings.fps, scene_name=sim.scene.name, dimension=sim.scene.dimension, parameters=sim.values,
         objects=objects, colliders=colliders, write_air=write_air, version=__version__,
     )
     t0 = time.perf_counter()

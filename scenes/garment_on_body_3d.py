@@ -19,12 +19,13 @@ import meshio
 import numpy as np
 from pxr import Gf, Usd, UsdGeom, Vt
 
-from airmesh_warp.builder import capsule_surface, check_particle_count, grid_triangles
 from airmesh_warp.garments import GARMENT_SOLVER_DEFAULTS, Body, Garment, build_garments
+from airmesh_warp.limits import check_particle_count
 from airmesh_warp.mesh_io import MeshData
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 from airmesh_warp.scenes._common import smoothstep
+from airmesh_warp.shapes import capsule_surface, grid_triangles
 
 PARAMS = (
     Param("radius", 0.06, "m", "arm radius", low=1e-3, high=1000.0),

@@ -384,7 +384,7 @@ def test_the_error_names_the_surface_that_failed(small):
 
 def test_flat_grid_sheets_over_a_sphere_conform():
     """Square grids (all quads co-planar and co-circular) of two resolutions over a cube sphere build."""
-    from airmesh_warp.builder import sphere_surface, square_sheet
+    from airmesh_warp.shapes import sphere_surface, square_sheet
 
     body, body_tris = sphere_surface((0, 0, 0), 0.3, 6)
     a, a_tris = square_sheet((0, 0.33, 0), 0.5, 8)
@@ -439,3 +439,18 @@ def test_usdskel_skinned_body_is_baked(tmp_path):
     assert len(m.times) == 25 and np.isclose(m.times[-1], 1.0)
     assert np.allclose(Interpolator(m.times, m.samples)(0.5) - m.points, [0.0, 1.2, 0.0], atol=1e-6)
     assert open(path).read() == before
+
+
+def test_batched_replicas_keep_their_own_arm_animation():
+    """A batch (replicas.py) numbers the animated arm's per-vertex bodies after the other replica's."""
+    from airmesh_warp.scenes.garment_on_body_3d import ArmAnimation
+
+    values = [SCENE.resolve({**SMALL, "bend": bend, "frames": 2, "adaptive_substeps": False}) for bend in (10.0, 40.0)]
+    batch = Simulation(SCENE, values, device="cpu")
+    batch.run(2)
+    x = batch.state.x.numpy()
+    arms = [c for c in batch.model.colliders if c.name.endswith("arm")]
+    assert len(arms) == 2
+    for v, c in zip(values, arms):
+        rest = batch.model.rest_positions[c.start : c.start + c.count]
+        assert np.abs(x[c.start : c.start + c.count] - ArmAnimation(rest, v)(2.0 / v["fps"])).max() < 1e-6
