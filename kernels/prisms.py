@@ -39,12 +39,11 @@ def solve_air_prisms(
     pr = order[first + tid]
     v = prism_vertices[pr]
     p = mat63()
-    w = vec6()
     pushed = vec6()
+    moved = vec6()  # 1 where a tet moved the vertex: only those are written back
     for k in range(6):
         if v[k] >= 0:
             p[k] = x[v[k]]
-            w[k] = inv_mass[v[k]]
     tets = prism_tets[pr]
     for j in range(3):
         e = tets[j]
@@ -57,10 +56,10 @@ def solve_air_prisms(
         p4 = wp.vec3(p[l[3]])
         if det3(p2 - p1, p3 - p1, p4 - p1) >= c_min[e]:
             continue
-        w1 = w[l[0]]
-        w2 = w[l[1]]
-        w3 = w[l[2]]
-        w4 = w[l[3]]
+        w1 = inv_mass[v[l[0]]]  # loaded only for a tet to project, as solve_air_tets does
+        w2 = inv_mass[v[l[1]]]
+        w3 = inv_mass[v[l[2]]]
+        w4 = inv_mass[v[l[3]]]
         if mass_ratio > 0.0:
             h = heaviest(w1, w2, w3, w4)
             w1 = limit_mass_ratio(w1, h, mass_ratio)
@@ -77,17 +76,21 @@ def solve_air_prisms(
             if w1 > 0.0:
                 p[l[0]] = p1 + d1
                 pushed[l[0]] = pushed[l[0]] + wp.length(d1)
+                moved[l[0]] = 1.0
             if w2 > 0.0:
                 p[l[1]] = p2 + d2
                 pushed[l[1]] = pushed[l[1]] + wp.length(d2)
+                moved[l[1]] = 1.0
             if w3 > 0.0:
                 p[l[2]] = p3 + d3
                 pushed[l[2]] = pushed[l[2]] + wp.length(d3)
+                moved[l[2]] = 1.0
             if w4 > 0.0:
                 p[l[3]] = p4 + d4
                 pushed[l[3]] = pushed[l[3]] + wp.length(d4)
+                moved[l[3]] = 1.0
     for k in range(6):
-        if v[k] >= 0 and w[k] > 0.0:
+        if moved[k] > 0.0:
             x[v[k]] = wp.vec3(p[k])
             if push.shape[0] > 0:
                 push[v[k]] = push[v[k]] + pushed[k]
