@@ -18,7 +18,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-import meshio
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel
 
@@ -44,6 +43,12 @@ def _fan(polygons: list[np.ndarray]) -> np.ndarray:
 
 
 def _read_meshio(path: str, what: str) -> MeshData:
+    # Imported here: only OBJ and PLY input needs it, and the GPU machines install the project without its
+    # dependencies (shared/gpu/stage.sh), where everything else, the built-in garment scene included, runs.
+    try:
+        import meshio
+    except ImportError:
+        raise InputError(f"{what}: reading '{path}' needs meshio (pip install meshio)") from None
     try:
         mesh = meshio.read(path)
     except Exception as exc:  # meshio raises ReadError, ValueError, IndexError... on a file that is not a mesh

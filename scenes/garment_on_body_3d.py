@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 import os
 
-import meshio
 import numpy as np
 from pxr import Gf, Usd, UsdGeom, Vt
 
@@ -148,6 +147,8 @@ def write_example_files(directory: str, p=None, fps: float = 30.0) -> list[str]:
     """The scene as files in ``directory``: the sleeves as OBJ, the arm as ``arm.usdc``, a USD Mesh with
     points time-sampled at ``fps`` over the default run (the simulator interpolates them to its substeps),
     and ``garment_on_body_3d.toml`` loading them."""
+    import meshio  # only here (see mesh_io._read_meshio)
+
     p = p or SCENE.resolve()
     arm, arm_tris, garments = _garments(p)
     os.makedirs(directory, exist_ok=True)

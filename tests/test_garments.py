@@ -2,8 +2,9 @@
 air mesh and the garment_on_body_3d scene at a small size."""
 
 import numpy as np
-import meshio
 import pytest
+
+meshio = pytest.importorskip("meshio")  # a dependency, but not staged on the GPU machines (shared/gpu)
 from pxr import Gf, Usd, UsdGeom, Vt
 
 from airmesh_warp import Simulation, load_scene
