@@ -101,7 +101,7 @@ def check_surface(what: str, source: str, points: np.ndarray, tris: np.ndarray, 
     dup = np.nonzero(pcount[inv_p.reshape(-1)] > 1)[0]
     if len(dup):
         raise InputError(f"{where}: vertices {int(dup[0])} and {int(dup[1])} are at the same point")
-    pairs = find_triangle_intersections(points, tris, device="cpu")
+    pairs = find_triangle_intersections(points, tris)  # Warp's default device (the GPU machines' Warp has no CPU)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])
         raise InputError(f"{where}: triangles {i} and {j} intersect (self-intersecting surface; {len(pairs)} such pairs)")
@@ -115,7 +115,7 @@ def check_apart(parts: list[tuple[str, str, int, np.ndarray]], points: np.ndarra
     tris = np.concatenate([start + t for _, _, start, t in parts])
     owner = np.concatenate([np.full(len(t), k) for k, (_, _, _, t) in enumerate(parts)])
     first = np.concatenate([[0], np.cumsum([len(t) for _, _, _, t in parts])])
-    pairs = find_triangle_intersections(points, tris, owner, device="cpu", include_same_owner=False)
+    pairs = find_triangle_intersections(points, tris, owner, include_same_owner=False)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])
         a, b = int(owner[i]), int(owner[j])

@@ -224,14 +224,16 @@ def _box_corners(points: np.ndarray, pad: float) -> np.ndarray:
 
 
 def _distances(points: np.ndarray, surfaces: list[Surface], queries: np.ndarray, cap: float) -> np.ndarray:
-    """Distance from each query point to the nearest cloth triangle (at most ``cap``), on the CPU."""
+    """Distance from each query point to the nearest cloth triangle (at most ``cap``), on Warp's default
+    device (the scene is built before any device is chosen; the GPU machines' Warp has no CPU compiler)."""
     tris = np.concatenate([s.triangles for s in surfaces if s.free])
     used, local = np.unique(tris, return_inverse=True)
-    mesh = wp.Mesh(points=wp.array(points[used].astype(np.float32), dtype=wp.vec3, device="cpu"),
-                   indices=wp.array(local.astype(np.int32).ravel(), dtype=wp.int32, device="cpu"))
-    q = wp.array(queries.astype(np.float32), dtype=wp.vec3, device="cpu")
-    out = wp.empty(len(queries), dtype=float, device="cpu")
-    wp.launch(_kd.distance_to_mesh, dim=len(queries), inputs=[mesh.id, q, float(cap), out], device="cpu")
+    device = wp.get_device()
+    mesh = wp.Mesh(points=wp.array(points[used].astype(np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(local.astype(np.int32).ravel(), dtype=wp.int32, device=device))
+    q = wp.array(queries.astype(np.float32), dtype=wp.vec3, device=device)
+    out = wp.empty(len(queries), dtype=float, device=device)
+    wp.launch(_kd.distance_to_mesh, dim=len(queries), inputs=[mesh.id, q, float(cap)], outputs=[out], device=device)
     return out.numpy().astype(np.float64)
 
 
