@@ -1,0 +1,262 @@
+"""Warp kernels of the 3D air-mesh remesher: 2-3 and 3-2 flip candidates of air tetrahedra.
+
+Tets are positively oriented: ``air_tet_c(t[0], t[1], t[2], t[3]) > 0``. The quality is the paper's
+``tet_quality`` (eq. 4, scale invariant, 1 for the regular tet, < 0 inverted), the measure the metrics report.
+
+2-3 flip of the face shared by tets t0 and t1: with (a, b, c) the face oriented so that the apex d of t0 lies
+on its positive side (``oriented_face``) and e the apex of t1, the three new tets are (a, b, e, d),
+(b, c, e, d), (c, a, e, d); all three are positive exactly when the segment d-e crosses the face's interior.
+3-2 flip of an edge (u, w) in exactly three tets whose other vertices form a closed ring x, y, z: the two new
+tets are (x, y, z, u) and (y, x, z, w) when u lies on the positive side of (x, y, z) (``ring_orientation``),
+else u and w swap. ``airmesh_warp.remesh3d`` builds the same tets on the host, re-checks them exactly and
+applies them.
+"""
+
+import warp as wp
+
+from .geometry import tet_quality
+
+
+@wp.func
+def slot_of(t: wp.vec4i, v: int):
+    """Index i with t[i] == v, or -1."""
+    for i in range(4):
+        if t[i] == v:
+            return i
+    return -1
+
+
+@wp.func
+def apex_slot(t: wp.vec4i, other: wp.vec4i):
+    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one)."""
+    found = int(-1)
+    for i in range(4):
+        if slot_of(other, t[i]) < 0:
+            if found >= 0:
+                return -1
+            found = i
+    return found
+
+
+@wp.func
+def oriented_face(t: wp.vec4i, i: int):
+    """The face of t opposite slot i, ordered so that (face, t[i]) is an even permutation of t: the apex
+    t[i] lies on the face's positive side when t is positive."""
+    if i == 3:
+        return wp.vec3i(t[0], t[1], t[2])
+    if i == 2:
+        return wp.vec3i(t[0], t[3], t[1])
+    if i == 1:
+        return wp.vec3i(t[0], t[2], t[3])
+    return wp.vec3i(t[1], t[3], t[2])
+
+
+@wp.func
+def is_even(t: wp.vec4i, p0: int, p1: int, p2: int, p3: int):
+    """Whether (p0, p1, p2, p3), a reordering of t's vertices, is an even permutation of t."""
+    s0 = slot_of(t, p0)
+    s1 = slot_of(t, p1)
+    s2 = slot_of(t, p2)
+    s3 = slot_of(t, p3)
+    inv = int(0)
+    if s0 > s1:
+        inv += 1
+    if s0 > s2:
+        inv += 1
+    if s0 > s3:
+        inv += 1
+    if s1 > s2:
+        inv += 1
+    if s1 > s3:
+        inv += 1
+    if s2 > s3:
+        inv += 1
+    return inv % 2 == 0
+
+
+@wp.func
+def quality_of(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
+    return tet_quality(x[a], x[b], x[c], x[d])
+
+
+@wp.func
+def flip_decision(before: float, after: float, before_ahead: float, after_ahead: float, flip_quality: float, flip_hysteresis: float):
+    """The gain of a flip (> 0: flip), the rule of the 2D remesher (kernels/remesh.py): the new tets must be
+    positive now and ahead; tets about to invert flip whatever the gain now; otherwise the old minimum must be
+    below flip_quality and the new one above it by more than the fraction flip_hysteresis."""
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    if before_ahead <= 0.0:
+        return after_ahead - before_ahead
+    if before >= flip_quality:
+        return 0.0
+    if after > before * (1.0 + flip_hysteresis):
+        return after - before
+    return 0.0
+
+
+@wp.kernel
+def mark_face_flips(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    tets: wp.array(dtype=wp.vec4i),
+    face_tets: wp.array(dtype=wp.vec2i),
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+):
+    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision)."""
+    i = wp.tid()
+    gains[i] = 0.0
+    pair = face_tets[i]
+    t0 = tets[pair[0]]
+    t1 = tets[pair[1]]
+    i0 = apex_slot(t0, t1)
+    i1 = apex_slot(t1, t0)
+    if i0 < 0 or i1 < 0:
+        return
+    f = oriented_face(t0, i0)
+    d = t0[i0]
+    e = t1[i1]
+    q0 = quality_of(x, t0[0], t0[1], t0[2], t0[3])
+    q1 = quality_of(x, t1[0], t1[1], t1[2], t1[3])
+    if q0 <= 0.0 or q1 <= 0.0:
+        return
+    before = wp.min(q0, q1)
+    before_ahead = wp.min(quality_of(ahead, t0[0], t0[1], t0[2], t0[3]), quality_of(ahead, t1[0], t1[1], t1[2], t1[3]))
+    after = wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+    after_ahead = wp.min(
+        wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
+    )
+    gains[i] = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+
+
+@wp.func
+def other_two(t: wp.vec4i, u: int, w: int):
+    """The two vertices of t other than u and w, in t's order."""
+    r = wp.vec2i(-1, -1)
+    k = int(0)
+    for i in range(4):
+        if t[i] != u and t[i] != w:
+            if k == 0:
+                r = wp.vec2i(t[i], r[1])
+            else:
+                r = wp.vec2i(r[0], t[i])
+            k += 1
+    return r
+
+
+@wp.kernel
+def eval_tet_quality(p: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+    """Test helper: tet_quality of the tets p[4k:4k+4]."""
+    k = wp.tid()
+    out[k] = tet_quality(p[4 * k], p[4 * k + 1], p[4 * k + 2], p[4 * k + 3])
+
+
+
+# the most tets around an edge that an edge removal takes (a ring of this many vertices)
+MAX_RING = 6
+vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
+
+
+@wp.func
+def fan_quality(x: wp.array(dtype=wp.vec3), ring: vec6i, n: int, c: int, top: int, bottom: int):
+    """Minimum quality of the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j,
+    r_c+j+1), j = 1..n-2, of the ring: the tets an edge removal onto the fan from ring vertex c makes."""
+    q = float(1.0e30)
+    a = ring[c]
+    for j in range(1, n - 1):
+        b = ring[(c + j) % n]
+        m = ring[(c + j + 1) % n]
+        q = wp.min(q, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
+    return q
+
+
+@wp.kernel
+def mark_edge_removals(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    tets: wp.array(dtype=wp.vec4i),
+    edges: wp.array(dtype=wp.vec2i),
+    edge_tets: wp.array2d(dtype=wp.int32),
+    n: int,
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+    choice: wp.array(dtype=wp.int32),
+):
+    """Edge removal: edge (u, w) in exactly n tets (3 <= n <= MAX_RING) whose other vertices form a closed
+    ring r0..r(n-1) (r0, r1 from the first tet, then around) is replaced by the 2(n-2) tets over a fan
+    triangulation of the ring (from the ring vertex ``choice``, the best of the n fans; n = 3 is the 3-2
+    flip, n = 4 the 4-4 flip). The tets over a ring triangle (a, b, m) are (a, b, m, top), (b, a, m, bottom),
+    top being the end of the edge on the triangles' positive side.
+
+    Why more than 3-2: between sheets of one grid, the prisms' quad sides stay planar under any in-plane
+    slide, so a 2-3 flip of two tets sharing a quad diagonal always makes a flat tet; what such a slide needs
+    is the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers)."""
+    i = wp.tid()
+    gains[i] = 0.0
+    choice[i] = 0
+    u = edges[i][0]
+    w = edges[i][1]
+    pa = vec6i()
+    pb = vec6i()
+    for j in range(n):
+        r = other_two(tets[edge_tets[i, j]], u, w)
+        pa[j] = r[0]
+        pb[j] = r[1]
+    ring = vec6i()
+    ring[0] = pa[0]
+    ring[1] = pb[0]
+    used = int(1)
+    for step in range(2, n):
+        prev = ring[step - 1]
+        found = int(-1)
+        for j in range(1, n):
+            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
+                if found >= 0:
+                    return  # a vertex in three of the pairs: not a ring
+                found = j
+        if found < 0:
+            return
+        used = used | (1 << found)
+        if pa[found] == prev:
+            ring[step] = pb[found]
+        else:
+            ring[step] = pa[found]
+    last = int(-1)
+    for j in range(1, n):
+        if (used & (1 << j)) == 0:
+            last = j
+    if last < 0:
+        return
+    if not ((pa[last] == ring[n - 1] and pb[last] == ring[0]) or (pb[last] == ring[n - 1] and pa[last] == ring[0])):
+        return
+    for j in range(n):
+        for k in range(j + 1, n):
+            if ring[j] == ring[k]:
+                return
+    top = u
+    bottom = w
+    if not is_even(tets[edge_tets[i, 0]], ring[0], ring[1], w, u):
+        top = w
+        bottom = u
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    for j in range(n):
+        t = tets[edge_tets[i, j]]
+        before = wp.min(before, quality_of(x, t[0], t[1], t[2], t[3]))
+        before_ahead = wp.min(before_ahead, quality_of(ahead, t[0], t[1], t[2], t[3]))
+    if before <= 0.0:
+        return
+    best = float(0.0)
+    fans = n
+    if n == 3:
+        fans = 1  # one triangle: every fan is the same
+    for c in range(fans):
+        g = flip_decision(before, fan_quality(x, ring, n, c, top, bottom), before_ahead,
+                          fan_quality(ahead, ring, n, c, top, bottom), flip_quality, flip_hysteresis)
+        if g > best:
+            best = g
+            choice[i] = c
+    gains[i] = best
