@@ -589,6 +589,15 @@ class SceneBuilder:
         self._require_3d("add_air_tets")
         self.air_tets.append(np.asarray(tets, dtype=np.int64).reshape(-1, 4))
 
+    def add_links(self, pairs, compliance: float) -> None:
+        """XPBD distance constraints between particles of different objects or colliders, (m, 2) global ids,
+        rest lengths from the positions at the start, ``compliance`` [m/N]: a sheet held by a scripted
+        handle (layers_slide_3d)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if len(pairs) and (pairs.min() < 0 or pairs.max() >= self.num_particles):
+            raise InputError(f"scene '{self.name}': a link references a particle outside 0..{self.num_particles - 1}")
+        self._add_distances(0, pairs, float(compliance))
+
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
         """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""
         self._require_3d("add_layer_check")

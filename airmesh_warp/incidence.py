@@ -37,9 +37,13 @@ class Incidence:
         self.codes = wp.array(self.host[1], dtype=wp.int32, device=device)
 
     def update(self, elements: np.ndarray) -> None:
+        """In place; a fresh ``codes`` array where the number of incidences changed (3D flips)."""
         self.host = start, codes = incidence_rows(elements, self.num_particles)
         self.start.assign(wp.array(start, dtype=wp.int32, device="cpu"))
-        self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
+        if codes.shape[0] != self.codes.shape[0]:
+            self.codes = wp.array(codes, dtype=wp.int32, device=self.codes.device)
+        else:
+            self.codes.assign(wp.array(codes, dtype=wp.int32, device="cpu"))
 
 
 def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

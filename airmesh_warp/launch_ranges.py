@@ -58,9 +58,11 @@ class ColorRanges:
         host[: len(offsets)] = offsets
         self.ranges.assign(wp.array(host, dtype=wp.int32, device="cpu"))
 
-    def update(self, offsets) -> bool:
-        """Writes the new color offsets in place. Returns False when a capacity had to grow: launches
-        captured before then are stale."""
+    def update(self, offsets, count: int | None = None) -> bool:
+        """Writes the new color offsets in place (``count``: the set's new size, where 3D flips changed it).
+        Returns False when a capacity had to grow: launches captured before then are stale."""
+        if count is not None:
+            self.count = int(count)
         counts = np.diff(np.asarray(offsets, np.int64))
         fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
         if fits:

@@ -65,6 +65,15 @@ def _edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
     return np.minimum(u, w) * base + np.maximum(u, w)
 
 
+def _member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
+    both arrays every call, which was most of a pass's host time)."""
+    if len(sorted_keys) == 0:
+        return np.zeros(len(keys), bool)
+    pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return sorted_keys[pos] == keys
+
+
 def _parity_even(t: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Per row: whether p (m, 4), a reordering of t (m, 4), is an even permutation of it."""
     s = np.argmax(t[:, None, :] == p[:, :, None], axis=2)
@@ -122,7 +131,7 @@ class TetRemesher:
         self._face_keys = sk
         same = np.flatnonzero(sk[1:] == sk[:-1])
         pair_keys = sk[same]
-        keep = ~np.isin(pair_keys, self._protected_faces, assume_unique=False)
+        keep = ~_member(self._protected_faces, pair_keys)
         self.face_pairs = np.stack([owner[order[same]], owner[order[same + 1]]], axis=1)[keep]
 
         u, w = t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel()
@@ -144,20 +153,16 @@ class TetRemesher:
     def _edges_of_degree(self, sk, order, eowner, start, size, degree):
         """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree)."""
         first = start[size == degree]
-        first = first[~np.isin(sk[first], self._protected_edges)]
+        first = first[~_member(self._protected_edges, sk[first])]
         key = sk[first]
         edges = np.stack([key // self._base, key % self._base], axis=1)
         return edges, np.stack([eowner[order[first + j]] for j in range(degree)], axis=1).reshape(-1, degree)
 
     def _has_face(self, keys: np.ndarray) -> np.ndarray:
-        s = self._face_keys
-        pos = np.minimum(np.searchsorted(s, keys), max(len(s) - 1, 0))
-        return (s[pos] == keys) if len(s) else np.zeros(len(keys), bool)
+        return _member(self._face_keys, keys)
 
     def _has_edge(self, keys: np.ndarray) -> np.ndarray:
-        s = self._edge_keys_sorted
-        pos = np.minimum(np.searchsorted(s, keys), max(len(s) - 1, 0))
-        return (s[pos] == keys) if len(s) else np.zeros(len(keys), bool)
+        return _member(self._edge_keys_sorted, keys)
 
     # ------------------------------------------------------------------ the new tets of marked flips
     def _new23(self, ids: np.ndarray):

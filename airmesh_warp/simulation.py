@@ -9,12 +9,13 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
-from .errors import InputError, SimulationError
+from .errors import SimulationError
 from .geometry.intersections import count_segment_intersections
 from .geometry.intersections3d import TriangleIntersectionChecker
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, restore_air
+from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
 from .geometry.predicates import orient2d_many
 from .geometry.predicates3d import orient3d_np
 from .scene import SceneDef
@@ -163,9 +164,11 @@ class Simulation:
         self.quality_floor = values["quality_floor"]
         self.remesher = None
         if self.model.dimension == 3 and (self.remesh_interval > 0 or self.quality_floor > 0.0):
-            # The paper limits 3D air meshes to small relative motion; there is no 3D remesher here.
-            raise InputError(f"scene '{scene.name}': 3D scenes have no remesher; set remesh_interval=0 and quality_floor=0")
-        if self.remesh_interval > 0 or self.quality_floor > 0.0:
+            # flips of air tets; the cloth and collider triangles stay air faces
+            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device,
+                                        flip_quality=values["flip_quality"], flip_hysteresis=values["flip_hysteresis"])
+            self.solver.air_recolored()
+        elif self.remesh_interval > 0 or self.quality_floor > 0.0:
             from .remesh import Remesher
 
             self.remesher = Remesher(
@@ -284,14 +287,22 @@ class Simulation:
         self.state.time = t
         if self._start_air is not None:
             elements = self._start_air[0]
-            restore_air(self.model.air, *self._start_air)
-            self.remesher.set_triangles(elements)
+            if self.model.dimension == 3:
+                elements, rest, fraction, colors, _ = self._start_air
+                set_air_tets(self.model.air, elements, rest, fraction, colors)
+                self.remesher.set_tets(elements)
+            else:
+                restore_air(self.model.air, *self._start_air)
+                self.remesher.set_triangles(elements)
             self.solver.topology_changed()
             self.topology_changed = True
             self._start_air = None
 
     def remesh(self) -> tuple[int, float]:
-        """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
+        """Flips air edges (3D: faces and edges of air tets) where quality dropped; rewrites the air
+        constraints and their coloring."""
+        if self.model.dimension == 3:
+            return self._remesh_tets()
         result = self.remesher.remesh(self.state.x, self.state.v, self.remesh_lookahead * self.dt, measure_quality=False)
         if result.flips == 0:
             return 0, result.milliseconds
@@ -306,10 +317,25 @@ class Simulation:
         self.topology_changed = True
         return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
 
+    def _remesh_tets(self) -> tuple[int, float]:
+        air = self.model.air
+        result = self.remesher.remesh(self.state.x, air.rest.numpy(), air.min_fraction, self.state.v, self.remesh_lookahead * self.dt)
+        if result.flips == 0:
+            return 0, result.milliseconds
+        t0 = time.perf_counter()
+        if self.adaptive and self._start_air is None:  # the frame's first flip: keep what a redo puts back
+            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+        apply_tet_remesh(air, result, self.model.num_particles)
+        self.solver.topology_changed()
+        self.topology_changed = True
+        return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
+
     # -- measuring -------------------------------------------------------------------------------
 
     def measure(self, flips: int, remesh_ms: float, step_ms: float) -> FrameMetrics:
         m, dev = self.model, self.device
+        if self.air_quality.shape[0] != m.air.count:  # 3D flips change the number of air tets
+            self.air_quality = wp.zeros(m.air.count, dtype=wp.float32, device=dev)
         wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[self._fm, self._im], device=dev)
         wp.launch(
             mk3.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=m.air.count,

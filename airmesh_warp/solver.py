@@ -158,19 +158,34 @@ class Solver:
         self._graphs.clear()
         self._uses.clear()
 
+    def air_recolored(self) -> None:
+        """The air will be recolored while stepping (3D flips): its colors launch with slack, as in 2D."""
+        air = self.model.air
+        self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
+        self.invalidate_graphs()
+
     def topology_changed(self) -> None:
         """Called after remeshing rewrote the air elements and their coloring, in place.
 
         Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
         ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
-        color outgrew its capacity.
+        color outgrew its capacity, or (3D flips) the number of air tets changed: the air's arrays are then
+        new ones, and so are the per-element buffers here.
         """
         air = self.model.air
+        resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
-        fits = self._ranges[id(air)].update(air.offsets)
+        fits = self._ranges[id(air)].update(air.offsets, air.count)
+        if resized:
+            dev = self.model.device
+            self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)
+            self._contact = wp.zeros(air.count, dtype=wp.int32, device=dev)
+            if id(air) in self._stored:
+                self._stored[id(air)] = (self.air_incidence, wp.zeros(4 * air.count, dtype=wp.vec3, device=dev),
+                                         wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
-        if not fits and self.per_color_launches:  # one launch over the whole order has no capacity to outgrow
+        if resized or (not fits and self.per_color_launches):  # one launch over the whole order has no capacity to outgrow
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------

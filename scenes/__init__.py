@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from . import box_rotate_2d, mixer_2d, pile_2d, stack_compress_2d
-from . import cloth_on_moving_body_3d, layers_drop_3d, layers_squeeze_3d
+from . import cloth_on_moving_body_3d, layers_drop_3d, layers_slide_3d, layers_squeeze_3d
 
 BUILTIN = {
     m.SCENE.name: m.SCENE
-    for m in (stack_compress_2d, pile_2d, box_rotate_2d, mixer_2d, layers_drop_3d, layers_squeeze_3d, cloth_on_moving_body_3d)
+    for m in (stack_compress_2d, pile_2d, box_rotate_2d, mixer_2d, layers_drop_3d, layers_squeeze_3d, cloth_on_moving_body_3d, layers_slide_3d)
 }
 DEFAULT_SCENE = "pile_2d"

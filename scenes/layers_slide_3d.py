@@ -1,0 +1,95 @@
+"""Two cloth sheets in contact, the top one pulled past the bottom one by several element sizes: with 3D
+remeshing (flips of the air tets between them) it slides; without, the air between them locks it.
+
+The bottom sheet is pinned at every vertex and shaped as a gentle wave along x (amplitude ``wave``), so that
+the top sheet, lying on it under gravity, must rise and fall as it slides: a tet that joined a top vertex to
+the bottom vertices under it at the start would have to invert once that vertex has moved half a wavelength
+on. The top sheet's leading edge (its row at the largest x) is held by stiff links to a kinematic bar just
+beyond it, which moves ``slide`` along x over ``slide_time`` (smoothstep) and stays there. The bar is no part
+of the air mesh (nothing can reach it: the links hold the sheet a cell away from it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from airmesh_warp.builder import SceneBuilder, box_surface, match_vertices, square_sheet
+from airmesh_warp.params import Param
+from airmesh_warp.scene import SceneDef
+
+from ._common import smoothstep
+
+PARAMS = (
+    Param("resolution", 16, "", "vertices along each side of a sheet", low=4, high=512),
+    Param("width", 0.5, "m", "side of the sheets", low=0.01, high=1000.0),
+    Param("gap", 0.01, "m", "rest gap between the sheets", low=1e-5, high=1000.0),
+    Param("wave", 0.01, "m", "amplitude of the bottom sheet's wave along x (0: flat)", low=0.0, high=1000.0),
+    Param("wavelength", 0.25, "m", "wavelength of that wave", low=1e-3, high=1000.0),
+    Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x", low=0.0, high=1000.0),
+    Param("slide_time", 1.0, "s", "time the pull takes (smoothstep: no jerk at either end)", low=1e-3),
+    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
+    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges and of the links to the bar", low=0.0),
+    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+)
+
+
+class Pull:
+    """The bar's scripted motion: ``slide`` along x over ``slide_time``, smoothstep."""
+
+    def __init__(self, slide: float, duration: float):
+        self.slide, self.duration = slide, duration
+
+    def offset(self, t: float) -> float:
+        return self.slide * smoothstep(t / self.duration)
+
+    def __call__(self, t: float):
+        return (self.offset(t), 0.0, 0.0), 0.0
+
+
+def build(p) -> SceneBuilder:
+    b = SceneBuilder("layers_slide_3d", dimension=3)
+    res, w, g = p["resolution"], p["width"], p["gap"]
+    flat, tris = square_sheet((0.0, 0.0, 0.0), w, res)
+    cell = w / (res - 1)
+    wave = p["wave"] * np.sin(2.0 * np.pi * flat[:, 0] / p["wavelength"])
+    bottom_pts = flat + np.stack([np.zeros(len(flat)), wave, np.zeros(len(flat))], 1)
+    bottom = b.add_sheet("bottom", bottom_pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"],
+                         pinned=np.arange(len(flat)))
+    top = b.add_sheet("top", bottom_pts + np.array([0.0, g, 0.0]), tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
+    # the cover: a fixed box whose lower face is the sheets' grid, 2 gaps above the bottom sheet, wavy as it
+    cover_pts, cover_tris = box_surface((0.0, 2.0 * g + 0.5 * cell, 0.0), (w, cell, w), (res - 1, 1, res - 1))
+    face = match_vertices(cover_pts, flat + np.array([0.0, 2.0 * g, 0.0]), 1e-6 * w)
+    cover_pts[:, 1] += p["wave"] * np.sin(2.0 * np.pi * cover_pts[:, 0] / p["wavelength"])
+    cover = b.add_surface_collider("cover", cover_pts, cover_tris)
+    b.add_air_layers([bottom.indices, top.indices, cover.start + face], tris)
+
+    # the bar: a thin box one cell beyond the leading edge (x = w/2), its -x face's vertex rows along z
+    lead = np.flatnonzero(np.isclose(flat[:, 0], 0.5 * w))  # square_sheet: vertex (i, j) at x_i, z_j
+    y_lead = float(g + bottom_pts[lead[0], 1])
+    size = (0.5 * cell, 0.5 * cell, w)
+    center = (0.5 * w + 2.0 * cell + 0.5 * size[0], y_lead, 0.0)
+    bar_pts, bar_tris = box_surface(center, size, (1, 1, res - 1))
+    pull = Pull(p["slide"], p["slide_time"])
+    bar = b.add_surface_collider("bar", bar_pts, bar_tris, motion=pull, pivot=center)
+    near = bar_pts[:, 0] < center[0] - 0.25 * size[0]  # the -x face
+    links = []
+    for v in lead:
+        target = np.array([0.5 * w + 2.0 * cell, y_lead, flat[v, 2]])
+        d = np.linalg.norm(bar_pts - target, axis=1) + np.where(near, 0.0, np.inf)
+        links.append((top.start + v, bar.start + int(np.argmin(d))))
+    b.add_links(links, p["stretch_compliance"])
+    b.pull = pull
+    b.lead = top.start + lead
+    b.top = top
+    return b
+
+
+SCENE = SceneDef(
+    name="layers_slide_3d",
+    dimension=3,
+    summary="a cloth sheet pulled across a pinned, wavy one by several element sizes: it slides because the air tets between them flip",
+    params=PARAMS,
+    build=build,
+    solver_defaults={"frames": 90, "substeps": 8, "iterations": 8, "damping": 1.0, "air_friction": 0.0,
+                     "min_area_fraction": 0.05, "remesh_interval": 1, "quality_floor": 0.02, "flip_quality": 0.3},
+)
