@@ -27,6 +27,10 @@ PARAMS = (
     Param("wavelength", 0.25, "m", "wavelength of that wave", low=1e-3, high=1000.0),
     Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x", low=0.0, high=1000.0),
     Param("slide_time", 1.0, "s", "time the pull takes (smoothstep: no jerk at either end)", low=1e-3),
+    Param("jitter", 0.15, "", "each sheet's vertices are moved in their plane by up to this fraction of a cell, independently "
+          "(sheets of one grid that are exact translates have parallel edges everywhere: flat configurations that no 2-3 or "
+          "3-2 flip can leave; real garments are not like that)", low=0.0, high=0.3),
+    Param("seed", 1, "", "random seed of the jitter", low=0),
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges and of the links to the bar", low=0.0),
     Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
@@ -51,15 +55,26 @@ def build(p) -> SceneBuilder:
     res, w, g = p["resolution"], p["width"], p["gap"]
     flat, tris = square_sheet((0.0, 0.0, 0.0), w, res)
     cell = w / (res - 1)
-    wave = p["wave"] * np.sin(2.0 * np.pi * flat[:, 0] / p["wavelength"])
-    bottom_pts = flat + np.stack([np.zeros(len(flat)), wave, np.zeros(len(flat))], 1)
+    rng = np.random.default_rng(p["seed"])
+    inner = (np.abs(flat[:, 0]) < 0.5 * w - 1e-9 * w) & (np.abs(flat[:, 2]) < 0.5 * w - 1e-9 * w)
+
+    def wavy(y: float):
+        """The grid at height y on the wave, its inner vertices jittered in x and z."""
+        pts = flat.copy()
+        pts[np.ix_(inner, [0, 2])] += rng.uniform(-1.0, 1.0, (int(inner.sum()), 2)) * p["jitter"] * cell
+        pts[:, 1] = y + p["wave"] * np.sin(2.0 * np.pi * pts[:, 0] / p["wavelength"])
+        return pts
+
+    bottom_pts = wavy(0.0)
     bottom = b.add_sheet("bottom", bottom_pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"],
                          pinned=np.arange(len(flat)))
-    top = b.add_sheet("top", bottom_pts + np.array([0.0, g, 0.0]), tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
+    top = b.add_sheet("top", wavy(g), tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
     # the cover: a fixed box whose lower face is the sheets' grid, 2 gaps above the bottom sheet, wavy as it
     cover_pts, cover_tris = box_surface((0.0, 2.0 * g + 0.5 * cell, 0.0), (w, cell, w), (res - 1, 1, res - 1))
     face = match_vertices(cover_pts, flat + np.array([0.0, 2.0 * g, 0.0]), 1e-6 * w)
-    cover_pts[:, 1] += p["wave"] * np.sin(2.0 * np.pi * cover_pts[:, 0] / p["wavelength"])
+    cover_pts[face] = wavy(2.0 * g)
+    cover_pts[:, 1] += np.where(np.isin(np.arange(len(cover_pts)), face), 0.0,
+                                p["wave"] * np.sin(2.0 * np.pi * cover_pts[:, 0] / p["wavelength"]))
     cover = b.add_surface_collider("cover", cover_pts, cover_tris)
     b.add_air_layers([bottom.indices, top.indices, cover.start + face], tris)
 
