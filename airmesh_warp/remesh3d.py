@@ -31,8 +31,12 @@ from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 
 DEFAULT_MAX_ROUNDS = 16
-# edge removals of edges in this many tets (3: the 3-2 flip; 4: the 4-4 flip; kernels.remesh3d.MAX_RING at most)
+# edge removals of edges in this many tets: inside the air (a closed ring; 3: the 3-2 flip, 4: the 4-4 flip)
+# and on its boundary (an open ring; 2: the boundary 2-2 flip); the rings have kernels.remesh3d.MAX_RING
+# vertices at most
 RING_SIZES = (3, 4, 5, 6)
+OPEN_RING_SIZES = (2, 3, 4, 5)
+BOUNDARY_FLATNESS = 0.01  # kernels.remesh3d.BOUNDARY_FLATNESS
 
 # tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
 _ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
@@ -44,6 +48,7 @@ class TetRemeshResult:
     flips23: int
     flips32: int
     removals: int  # edge removals of edges in 4 to 6 tets (4-4 flips and larger rings)
+    boundary: int  # edge removals on the air region's boundary (open rings)
     tets: np.ndarray  # (k', 4) int32, the air tets after the pass
     source: np.ndarray  # (k',) int64: each tet's id before the pass, -1 for a tet a flip made
     rest: np.ndarray  # (k',) rest value C_rest of each tet (carried, or shared out by the flips)
@@ -53,7 +58,7 @@ class TetRemeshResult:
 
     @property
     def flips(self) -> int:
-        return self.flips23 + self.flips32 + self.removals
+        return self.flips23 + self.flips32 + self.removals + self.boundary
 
     @property
     def changed(self) -> np.ndarray:
@@ -142,7 +147,7 @@ class TetRemesher:
         self._edge_keys_sorted = sk
         start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
         size = np.diff(np.append(start, len(sk)))
-        self.removals = {n: self._edges_of_degree(sk, order, eowner, start, size, n) for n in RING_SIZES}
+        self.removals = {n: self._edges_of_degree(sk, order, eowner, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
         dev = self.device
         self._tets_dev = wp.array(t.astype(np.int32), dtype=wp.vec4i, device=dev)
         self._pairs_dev = wp.array(self.face_pairs.astype(np.int32), dtype=wp.vec2i, device=dev)
@@ -177,11 +182,15 @@ class TetRemesher:
         new = np.stack([np.stack([f[:, a], f[:, b], e, d], 1) for a, b in ((0, 1), (1, 2), (2, 0))], axis=1)
         return old, new, _edge_keys(d, e, self._base)
 
-    def _new_removal(self, n: int, ids: np.ndarray, choice: np.ndarray):
-        """(old (m, n), new (m, 2(n-2), 4), key, ok) of the edge removals of removals[n][ids] onto the fans
-        ``choice`` (kernels.remesh3d.mark_edge_removals, the same ring walk). ``ok``: the ring is closed and
-        the fan's new edges (its diagonals; for n = 3 its face) are not in the mesh yet; ``key``: the first
-        new diagonal (n = 3: the new face), to keep two flips of a batch from making the same."""
+    def _new_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray, open_ring: bool = False):
+        """(old (m, n), new (m, 2(s-2), 4), key, ok) of the edge removals of removals[n][ids] onto the fans
+        ``choice`` (kernels.remesh3d.mark_edge_removals / mark_boundary_removals, the same ring walk), s the
+        ring's size (n closed, n + 1 open). ``ok``: the ring is closed (open), the fan's new edges (its
+        diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and an open one is
+        flat enough at ``p`` (BOUNDARY_FLATNESS); ``key``: a new edge or face of it, to keep two flips of a
+        batch from making the same."""
+        if open_ring:
+            return self._new_open_removal(n, ids, choice, p)
         edges, edge_tets = self.removals[n]
         old = edge_tets[ids]
         u, w = edges[ids, 0], edges[ids, 1]
@@ -224,6 +233,53 @@ class TetRemesher:
             key = diagonals[0]
         return old, new, key, ok
 
+    def _new_open_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray):
+        edges, edge_tets = self.removals[n]
+        old = edge_tets[ids]
+        u, w = edges[ids, 0], edges[ids, 1]
+        m = len(ids)
+        r = np.arange(m)
+        size = n + 1
+        pairs = np.stack([self.tets[old[:, j]][(self.tets[old[:, j]] != u[:, None]) & (self.tets[old[:, j]] != w[:, None])]
+                          .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
+        flat = pairs.reshape(m, 2 * n)
+        seen = (flat[:, :, None] == flat[:, None, :]).sum(2)  # occurrences of each entry
+        ok = (seen == 1).sum(1) == 2  # exactly two ends
+        r0 = flat[r, np.argmax(seen == 1, axis=1)]  # the first end in edge_tets order, as on the device
+        ring = np.zeros((m, size), np.int64)
+        ring[:, 0] = r0
+        used = np.zeros((m, n), bool)
+        first = np.zeros(m, np.int64)
+        for step in range(1, size):
+            prev = ring[:, step - 1]
+            has = (pairs == prev[:, None, None]).any(2) & ~used
+            ok &= has.sum(1) == 1
+            nxt = np.argmax(has, axis=1)
+            if step == 1:
+                first = nxt
+            used[r, nxt] = True
+            pr = pairs[r, nxt]
+            ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
+        srt = np.sort(ring, 1)
+        ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
+        first_tets = self.tets[old[r, first]]
+        even = _parity_even(first_tets, np.stack([ring[:, 0], ring[:, 1], w, u], 1))
+        top, bottom = np.where(even, u, w), np.where(even, w, u)
+        old_c = np.abs(_six_volumes(p, self.tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
+        bulge = _six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
+        ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
+        fan = ring[r[:, None], (choice[:, None] + np.arange(size)) % size]
+        new = []
+        for j in range(1, size - 1):
+            a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
+            new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
+        new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
+        chord = _edge_keys(ring[:, 0], ring[:, n], self._base)
+        ok &= ~self._has_edge(chord)
+        for j in range(2, size - 1):
+            ok &= ~self._has_edge(_edge_keys(fan[:, 0], fan[:, j], self._base))
+        return old, new, chord, ok
+
     # ------------------------------------------------------------------ one pass
     def _mark(self, kernel, x, ahead, dim, topology, name):
         """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
@@ -232,7 +288,7 @@ class TetRemesher:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = (wp.zeros(size, dtype=float, device=self.device),
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
-        outs = [bufs[0]] + ([bufs[1]] if kernel is kr3.mark_edge_removals else [])
+        outs = [bufs[0]] + ([bufs[1]] if kernel is not kr3.mark_face_flips else [])
         if dim:
             wp.launch(kernel, dim=dim, inputs=[x, ahead, self._tets_dev, *topology, self.flip_quality, self.flip_hysteresis],
                       outputs=outs, device=self.device)
@@ -257,7 +313,7 @@ class TetRemesher:
             ahead = self._ahead
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[ahead], device=self.device)
         p = p_ahead = None
-        counts = {"23": 0, **{n: 0 for n in RING_SIZES}}
+        counts = {"23": 0, **{n: 0 for n in RING_SIZES}, **{-n: 0 for n in OPEN_RING_SIZES}}
         rounds = 0
         while rounds < self.max_rounds:
             rounds += 1
@@ -266,6 +322,9 @@ class TetRemesher:
             for n in RING_SIZES:
                 edges_dev, tets_dev = self._removals_dev[n]
                 marks[n] = self._mark(kr3.mark_edge_removals, x, ahead, edges_dev.shape[0], [edges_dev, tets_dev, n], n)
+            for n in OPEN_RING_SIZES:
+                edges_dev, tets_dev = self._removals_dev[n]
+                marks[-n] = self._mark(kr3.mark_boundary_removals, x, ahead, edges_dev.shape[0], [edges_dev, tets_dev, n], -n)
             marked = {kind: np.flatnonzero(g > 0.0) for kind, (g, _) in marks.items()}
             if not any(m.size for m in marked.values()):
                 break
@@ -278,7 +337,7 @@ class TetRemesher:
                     old, new, key = self._new23(m)
                     ok = ~self._has_edge(key)
                 else:
-                    old, new, key, ok = self._new_removal(kind, m, marks[kind][1][m])
+                    old, new, key, ok = self._new_removal(abs(kind), m, marks[kind][1][m], p, open_ring=kind < 0)
                 ok &= self._positive(p, p_ahead, new)
                 kinds[kind] = (old[ok], new[ok], marks[kind][0][m][ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
@@ -289,7 +348,8 @@ class TetRemesher:
             for kind, c in chosen.items():
                 counts[kind] += len(c)
             self._build()
-        return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]), self.tets.astype(np.int32),
+        return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
+                               sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
     def _positive(self, p, p_ahead, new):

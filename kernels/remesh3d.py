@@ -260,3 +260,110 @@ def mark_edge_removals(
             best = g
             choice[i] = c
     gains[i] = best
+
+
+# A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
+# new boundary faces: only where that tet is this flat against the tets removed (|C| at most this fraction
+# of theirs), so that the air region keeps its shape (a side wall of the layers stays where it is).
+BOUNDARY_FLATNESS = wp.constant(0.01)
+
+
+@wp.kernel
+def mark_boundary_removals(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    tets: wp.array(dtype=wp.vec4i),
+    edges: wp.array(dtype=wp.vec2i),
+    edge_tets: wp.array2d(dtype=wp.int32),
+    n: int,
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+    choice: wp.array(dtype=wp.int32),
+):
+    """Edge removal on the air region's boundary: edge (u, w) in n tets (2 <= n < MAX_RING) whose other
+    vertices form an open chain r0..rn (r0 the first end met in edge_tets order) is replaced by the 2(n-1)
+    tets over a fan triangulation of the polygon r0..rn (closed by the chord rn-r0), as mark_edge_removals
+    does for closed rings; n = 2 is the boundary 2-2 flip. Only where the boundary stays where it is
+    (BOUNDARY_FLATNESS): the side walls of sliding layers, whose triangles invert in their plane otherwise."""
+    i = wp.tid()
+    gains[i] = 0.0
+    choice[i] = 0
+    u = edges[i][0]
+    w = edges[i][1]
+    pa = vec6i()
+    pb = vec6i()
+    for j in range(n):
+        r = other_two(tets[edge_tets[i, j]], u, w)
+        pa[j] = r[0]
+        pb[j] = r[1]
+    # an end: a vertex in one pair only
+    r0 = int(-1)
+    for j in range(n):
+        for side in range(2):
+            v = pa[j]
+            if side == 1:
+                v = pb[j]
+            seen = int(0)
+            for k in range(n):
+                if pa[k] == v or pb[k] == v:
+                    seen += 1
+            if seen == 1 and r0 < 0:
+                r0 = v
+    if r0 < 0:
+        return
+    ring = vec6i()
+    ring[0] = r0
+    used = int(0)
+    first = int(-1)
+    for step in range(1, n + 1):
+        prev = ring[step - 1]
+        found = int(-1)
+        for j in range(n):
+            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
+                if found >= 0:
+                    return
+                found = j
+        if found < 0:
+            return
+        if step == 1:
+            first = found
+        used = used | (1 << found)
+        if pa[found] == prev:
+            ring[step] = pb[found]
+        else:
+            ring[step] = pa[found]
+    m = n + 1
+    for j in range(m):
+        for k in range(j + 1, m):
+            if ring[j] == ring[k]:
+                return
+    top = u
+    bottom = w
+    if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
+        top = w
+        bottom = u
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    volume = float(0.0)
+    for j in range(n):
+        t = tets[edge_tets[i, j]]
+        before = wp.min(before, quality_of(x, t[0], t[1], t[2], t[3]))
+        before_ahead = wp.min(before_ahead, quality_of(ahead, t[0], t[1], t[2], t[3]))
+        volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
+    if before <= 0.0:
+        return
+    bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
+    if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
+        return
+    best = float(0.0)
+    fans = m
+    if m == 3:
+        fans = 1
+    for c in range(fans):
+        g = flip_decision(before, fan_quality(x, ring, m, c, top, bottom), before_ahead,
+                          fan_quality(ahead, ring, m, c, top, bottom), flip_quality, flip_hysteresis)
+        if g > best:
+            best = g
+            choice[i] = c
+    gains[i] = best
