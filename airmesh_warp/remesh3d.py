@@ -116,6 +116,7 @@ class TetRemesher:
         self._protected_edges = np.unique(_edge_keys(pe[:, 0], pe[:, 1], self._base))
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
+        self._quality = self._quality_ahead = None
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -281,6 +282,16 @@ class TetRemesher:
         return old, new, chord, ok
 
     # ------------------------------------------------------------------ one pass
+    def _qualities(self, x, ahead) -> None:
+        """Every tet's quality now (and ahead), read by the marking kernels."""
+        k = len(self.tets)
+        if self._quality is None or self._quality.shape[0] < k:
+            self._quality = wp.zeros(int(k * 1.25) + 16, dtype=float, device=self.device)
+            self._quality_ahead = wp.zeros_like(self._quality)
+        wp.launch(kr3.tet_qualities, dim=k, inputs=[x, self._tets_dev], outputs=[self._quality], device=self.device)
+        if ahead is not x:
+            wp.launch(kr3.tet_qualities, dim=k, inputs=[ahead, self._tets_dev], outputs=[self._quality_ahead], device=self.device)
+
     def _mark(self, kernel, x, ahead, dim, topology, name):
         """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
         bufs = self._buffers.get(name)
@@ -290,7 +301,9 @@ class TetRemesher:
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
         outs = [bufs[0]] + ([bufs[1]] if kernel is not kr3.mark_face_flips else [])
         if dim:
-            wp.launch(kernel, dim=dim, inputs=[x, ahead, self._tets_dev, *topology, self.flip_quality, self.flip_hysteresis],
+            looking = int(ahead is not x)
+            inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
+            wp.launch(kernel, dim=dim, inputs=[*inputs, *topology, self.flip_quality, self.flip_hysteresis],
                       outputs=outs, device=self.device)
             return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32)
@@ -317,6 +330,7 @@ class TetRemesher:
         rounds = 0
         while rounds < self.max_rounds:
             rounds += 1
+            self._qualities(x, ahead)
             g23, _ = self._mark(kr3.mark_face_flips, x, ahead, len(self.face_pairs), [self._pairs_dev], "23")
             marks = {"23": (g23, None)}
             for n in RING_SIZES:
@@ -333,6 +347,8 @@ class TetRemesher:
                 p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
             kinds = {}
             for kind, m in marked.items():
+                if m.size == 0:
+                    continue
                 if kind == "23":
                     old, new, key = self._new23(m)
                     ok = ~self._has_edge(key)

@@ -96,19 +96,43 @@ def flip_decision(before: float, after: float, before_ahead: float, after_ahead:
 
 
 @wp.kernel
+def tet_qualities(x: wp.array(dtype=wp.vec3), tets: wp.array(dtype=wp.vec4i), quality: wp.array(dtype=float)):
+    """quality[t] = tet_quality of tet t (once per round: every candidate reads its old tets' here)."""
+    t = wp.tid()
+    v = tets[t]
+    quality[t] = quality_of(x, v[0], v[1], v[2], v[3])
+
+
+@wp.func
+def worth_trying(before: float, before_ahead: float, flip_quality: float):
+    """Whether flip_decision can give a gain for old tets of minimum quality ``before`` (``before_ahead``
+    ahead): all positive now, and below flip_quality or about to invert."""
+    return before > 0.0 and (before < flip_quality or before_ahead <= 0.0)
+
+
+@wp.kernel
 def mark_face_flips(
     x: wp.array(dtype=wp.vec3),
     ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
     tets: wp.array(dtype=wp.vec4i),
     face_tets: wp.array(dtype=wp.vec2i),
     flip_quality: float,
     flip_hysteresis: float,
     gains: wp.array(dtype=float),
 ):
-    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision)."""
+    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision).
+    ``quality`` / ``quality_ahead``: tet_qualities now and at the lookahead positions ``ahead`` (looking = 1;
+    0: no lookahead, ``ahead`` is ``x``)."""
     i = wp.tid()
     gains[i] = 0.0
     pair = face_tets[i]
+    before = wp.min(quality[pair[0]], quality[pair[1]])
+    before_ahead = wp.min(quality_ahead[pair[0]], quality_ahead[pair[1]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
     t0 = tets[pair[0]]
     t1 = tets[pair[1]]
     i0 = apex_slot(t0, t1)
@@ -118,16 +142,12 @@ def mark_face_flips(
     f = oriented_face(t0, i0)
     d = t0[i0]
     e = t1[i1]
-    q0 = quality_of(x, t0[0], t0[1], t0[2], t0[3])
-    q1 = quality_of(x, t1[0], t1[1], t1[2], t1[3])
-    if q0 <= 0.0 or q1 <= 0.0:
-        return
-    before = wp.min(q0, q1)
-    before_ahead = wp.min(quality_of(ahead, t0[0], t0[1], t0[2], t0[3]), quality_of(ahead, t1[0], t1[1], t1[2], t1[3]))
     after = wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
-    after_ahead = wp.min(
-        wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
-    )
+    after_ahead = after
+    if looking != 0:
+        after_ahead = wp.min(
+            wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
+        )
     gains[i] = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
 
 
@@ -176,6 +196,9 @@ def fan_quality(x: wp.array(dtype=wp.vec3), ring: vec6i, n: int, c: int, top: in
 def mark_edge_removals(
     x: wp.array(dtype=wp.vec3),
     ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
     tets: wp.array(dtype=wp.vec4i),
     edges: wp.array(dtype=wp.vec2i),
     edge_tets: wp.array2d(dtype=wp.int32),
@@ -199,6 +222,13 @@ def mark_edge_removals(
     choice[i] = 0
     u = edges[i][0]
     w = edges[i][1]
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    for j in range(n):
+        before = wp.min(before, quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
     pa = vec6i()
     pb = vec6i()
     for j in range(n):
@@ -241,21 +271,16 @@ def mark_edge_removals(
     if not is_even(tets[edge_tets[i, 0]], ring[0], ring[1], w, u):
         top = w
         bottom = u
-    before = float(1.0e30)
-    before_ahead = float(1.0e30)
-    for j in range(n):
-        t = tets[edge_tets[i, j]]
-        before = wp.min(before, quality_of(x, t[0], t[1], t[2], t[3]))
-        before_ahead = wp.min(before_ahead, quality_of(ahead, t[0], t[1], t[2], t[3]))
-    if before <= 0.0:
-        return
     best = float(0.0)
     fans = n
     if n == 3:
         fans = 1  # one triangle: every fan is the same
     for c in range(fans):
-        g = flip_decision(before, fan_quality(x, ring, n, c, top, bottom), before_ahead,
-                          fan_quality(ahead, ring, n, c, top, bottom), flip_quality, flip_hysteresis)
+        after = fan_quality(x, ring, n, c, top, bottom)
+        after_ahead = after
+        if looking != 0:
+            after_ahead = fan_quality(ahead, ring, n, c, top, bottom)
+        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
         if g > best:
             best = g
             choice[i] = c
@@ -272,6 +297,9 @@ BOUNDARY_FLATNESS = wp.constant(0.01)
 def mark_boundary_removals(
     x: wp.array(dtype=wp.vec3),
     ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
     tets: wp.array(dtype=wp.vec4i),
     edges: wp.array(dtype=wp.vec2i),
     edge_tets: wp.array2d(dtype=wp.int32),
@@ -291,6 +319,13 @@ def mark_boundary_removals(
     choice[i] = 0
     u = edges[i][0]
     w = edges[i][1]
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    for j in range(n):
+        before = wp.min(before, quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
     pa = vec6i()
     pb = vec6i()
     for j in range(n):
@@ -343,16 +378,10 @@ def mark_boundary_removals(
     if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
         top = w
         bottom = u
-    before = float(1.0e30)
-    before_ahead = float(1.0e30)
     volume = float(0.0)
     for j in range(n):
         t = tets[edge_tets[i, j]]
-        before = wp.min(before, quality_of(x, t[0], t[1], t[2], t[3]))
-        before_ahead = wp.min(before_ahead, quality_of(ahead, t[0], t[1], t[2], t[3]))
         volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
-    if before <= 0.0:
-        return
     bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
     if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
         return
@@ -361,8 +390,11 @@ def mark_boundary_removals(
     if m == 3:
         fans = 1
     for c in range(fans):
-        g = flip_decision(before, fan_quality(x, ring, m, c, top, bottom), before_ahead,
-                          fan_quality(ahead, ring, m, c, top, bottom), flip_quality, flip_hysteresis)
+        after = fan_quality(x, ring, m, c, top, bottom)
+        after_ahead = after
+        if looking != 0:
+            after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
+        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
         if g > best:
             best = g
             choice[i] = c
