@@ -152,9 +152,19 @@ class TetRemesher:
         dev = self.device
         self._tets_dev = wp.array(t.astype(np.int32), dtype=wp.vec4i, device=dev)
         self._pairs_dev = wp.array(self.face_pairs.astype(np.int32), dtype=wp.vec2i, device=dev)
-        self._removals_dev = {n: (wp.array(e.astype(np.int32), dtype=wp.vec2i, device=dev),
-                                  wp.array(t.astype(np.int32), dtype=wp.int32, device=dev))
-                              for n, (e, t) in self.removals.items()}
+        # every candidate edge of 2 to MAX_RING tets in one launch: its tets padded with -1, its degree
+        ring_edges = [e for e, _ in self.removals.values()]
+        self.ring_edges = np.concatenate(ring_edges) if ring_edges else np.zeros((0, 2), np.int64)
+        self.ring_degree = np.concatenate([np.full(len(e), n, np.int64) for n, (e, _) in self.removals.items()])
+        self.ring_index = np.concatenate([np.arange(len(e)) for e, _ in self.removals.values()])
+        padded = np.full((len(self.ring_edges), kr3.MAX_RING), -1, np.int64)
+        at = 0
+        for n, (e, t) in self.removals.items():
+            padded[at : at + len(e), :n] = t
+            at += len(e)
+        self._ring_dev = (wp.array(self.ring_edges.astype(np.int32), dtype=wp.vec2i, device=dev),
+                          wp.array(padded.astype(np.int32), dtype=wp.int32, device=dev),
+                          wp.array(self.ring_degree.astype(np.int32), dtype=wp.int32, device=dev))
 
     def _edges_of_degree(self, sk, order, eowner, start, size, degree):
         """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree)."""
@@ -298,15 +308,16 @@ class TetRemesher:
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = (wp.zeros(size, dtype=float, device=self.device),
+                                          wp.zeros(size, dtype=wp.int32, device=self.device),
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
-        outs = [bufs[0]] + ([bufs[1]] if kernel is not kr3.mark_face_flips else [])
+        outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
         if dim:
             looking = int(ahead is not x)
             inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
             wp.launch(kernel, dim=dim, inputs=[*inputs, *topology, self.flip_quality, self.flip_hysteresis],
                       outputs=outs, device=self.device)
-            return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim]
-        return np.zeros(0, np.float32), np.zeros(0, np.int32)
+            return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
+        return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
                lookahead: float = 0.0) -> TetRemeshResult:
@@ -331,15 +342,14 @@ class TetRemesher:
         while rounds < self.max_rounds:
             rounds += 1
             self._qualities(x, ahead)
-            g23, _ = self._mark(kr3.mark_face_flips, x, ahead, len(self.face_pairs), [self._pairs_dev], "23")
-            marks = {"23": (g23, None)}
+            g23 = self._mark(kr3.mark_face_flips, x, ahead, len(self.face_pairs), [self._pairs_dev], "23")[0]
+            gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(self.ring_edges), list(self._ring_dev), "rings")
+            marked = {"23": np.flatnonzero(g23 > 0.0)}
+            hit = np.flatnonzero(gr > 0.0)
             for n in RING_SIZES:
-                edges_dev, tets_dev = self._removals_dev[n]
-                marks[n] = self._mark(kr3.mark_edge_removals, x, ahead, edges_dev.shape[0], [edges_dev, tets_dev, n], n)
+                marked[n] = hit[(self.ring_degree[hit] == n) & (opened[hit] == 0)]
             for n in OPEN_RING_SIZES:
-                edges_dev, tets_dev = self._removals_dev[n]
-                marks[-n] = self._mark(kr3.mark_boundary_removals, x, ahead, edges_dev.shape[0], [edges_dev, tets_dev, n], -n)
-            marked = {kind: np.flatnonzero(g > 0.0) for kind, (g, _) in marks.items()}
+                marked[-n] = hit[(self.ring_degree[hit] == n) & (opened[hit] != 0)]
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
@@ -352,10 +362,12 @@ class TetRemesher:
                 if kind == "23":
                     old, new, key = self._new23(m)
                     ok = ~self._has_edge(key)
+                    gain = g23[m]
                 else:
-                    old, new, key, ok = self._new_removal(abs(kind), m, marks[kind][1][m], p, open_ring=kind < 0)
+                    old, new, key, ok = self._new_removal(abs(kind), self.ring_index[m], cr[m], p, open_ring=kind < 0)
+                    gain = gr[m]
                 ok &= self._positive(p, p_ahead, new)
-                kinds[kind] = (old[ok], new[ok], marks[kind][0][m][ok], key[ok])
+                kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
                 break

@@ -176,6 +176,7 @@ def eval_tet_quality(p: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
 
 # the most tets around an edge that an edge removal takes (a ring of this many vertices)
 MAX_RING = 6
+RING_CAPACITY = wp.constant(MAX_RING)
 vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
 
 
@@ -192,50 +193,21 @@ def fan_quality(x: wp.array(dtype=wp.vec3), ring: vec6i, n: int, c: int, top: in
     return q
 
 
-@wp.kernel
-def mark_edge_removals(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
-    edges: wp.array(dtype=wp.vec2i),
-    edge_tets: wp.array2d(dtype=wp.int32),
-    n: int,
-    flip_quality: float,
-    flip_hysteresis: float,
-    gains: wp.array(dtype=float),
-    choice: wp.array(dtype=wp.int32),
-):
-    """Edge removal: edge (u, w) in exactly n tets (3 <= n <= MAX_RING) whose other vertices form a closed
-    ring r0..r(n-1) (r0, r1 from the first tet, then around) is replaced by the 2(n-2) tets over a fan
-    triangulation of the ring (from the ring vertex ``choice``, the best of the n fans; n = 3 is the 3-2
-    flip, n = 4 the 4-4 flip). The tets over a ring triangle (a, b, m) are (a, b, m, top), (b, a, m, bottom),
-    top being the end of the edge on the triangles' positive side.
+# A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
+# new boundary faces: only where that tet is this flat against the tets removed (|C| at most this fraction
+# of theirs), so that the air region keeps its shape (a side wall of the layers stays where it is).
+BOUNDARY_FLATNESS = wp.constant(0.01)
 
-    Why more than 3-2: between sheets of one grid, the prisms' quad sides stay planar under any in-plane
-    slide, so a 2-3 flip of two tets sharing a quad diagonal always makes a flat tet; what such a slide needs
-    is the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers)."""
-    i = wp.tid()
-    gains[i] = 0.0
-    choice[i] = 0
-    u = edges[i][0]
-    w = edges[i][1]
-    before = float(1.0e30)
-    before_ahead = float(1.0e30)
-    for j in range(n):
-        before = wp.min(before, quality[edge_tets[i, j]])
-        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
-    if not worth_trying(before, before_ahead, flip_quality):
-        return
-    pa = vec6i()
-    pb = vec6i()
-    for j in range(n):
-        r = other_two(tets[edge_tets[i, j]], u, w)
-        pa[j] = r[0]
-        pb[j] = r[1]
+
+@wp.func
+def closed_ring(pa: vec6i, pb: vec6i, n: int):
+    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
+    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
     ring = vec6i()
+    bad = vec6i()
+    bad[0] = -1
+    if n < 3:
+        return bad
     ring[0] = pa[0]
     ring[1] = pb[0]
     used = int(1)
@@ -245,10 +217,10 @@ def mark_edge_removals(
         for j in range(1, n):
             if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
                 if found >= 0:
-                    return  # a vertex in three of the pairs: not a ring
+                    return bad  # a vertex in three of the pairs: not a ring
                 found = j
         if found < 0:
-            return
+            return bad
         used = used | (1 << found)
         if pa[found] == prev:
             ring[step] = pb[found]
@@ -259,80 +231,25 @@ def mark_edge_removals(
         if (used & (1 << j)) == 0:
             last = j
     if last < 0:
-        return
+        return bad
     if not ((pa[last] == ring[n - 1] and pb[last] == ring[0]) or (pb[last] == ring[n - 1] and pa[last] == ring[0])):
-        return
+        return bad
     for j in range(n):
         for k in range(j + 1, n):
             if ring[j] == ring[k]:
-                return
-    top = u
-    bottom = w
-    if not is_even(tets[edge_tets[i, 0]], ring[0], ring[1], w, u):
-        top = w
-        bottom = u
-    best = float(0.0)
-    fans = n
-    if n == 3:
-        fans = 1  # one triangle: every fan is the same
-    for c in range(fans):
-        after = fan_quality(x, ring, n, c, top, bottom)
-        after_ahead = after
-        if looking != 0:
-            after_ahead = fan_quality(ahead, ring, n, c, top, bottom)
-        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
-        if g > best:
-            best = g
-            choice[i] = c
-    gains[i] = best
+                return bad
+    return ring
 
 
-# A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
-# new boundary faces: only where that tet is this flat against the tets removed (|C| at most this fraction
-# of theirs), so that the air region keeps its shape (a side wall of the layers stays where it is).
-BOUNDARY_FLATNESS = wp.constant(0.01)
-
-
-@wp.kernel
-def mark_boundary_removals(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
-    edges: wp.array(dtype=wp.vec2i),
-    edge_tets: wp.array2d(dtype=wp.int32),
-    n: int,
-    flip_quality: float,
-    flip_hysteresis: float,
-    gains: wp.array(dtype=float),
-    choice: wp.array(dtype=wp.int32),
-):
-    """Edge removal on the air region's boundary: edge (u, w) in n tets (2 <= n < MAX_RING) whose other
-    vertices form an open chain r0..rn (r0 the first end met in edge_tets order) is replaced by the 2(n-1)
-    tets over a fan triangulation of the polygon r0..rn (closed by the chord rn-r0), as mark_edge_removals
-    does for closed rings; n = 2 is the boundary 2-2 flip. Only where the boundary stays where it is
-    (BOUNDARY_FLATNESS): the side walls of sliding layers, whose triangles invert in their plane otherwise."""
-    i = wp.tid()
-    gains[i] = 0.0
-    choice[i] = 0
-    u = edges[i][0]
-    w = edges[i][1]
-    before = float(1.0e30)
-    before_ahead = float(1.0e30)
-    for j in range(n):
-        before = wp.min(before, quality[edge_tets[i, j]])
-        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
-    if not worth_trying(before, before_ahead, flip_quality):
-        return
-    pa = vec6i()
-    pb = vec6i()
-    for j in range(n):
-        r = other_two(tets[edge_tets[i, j]], u, w)
-        pa[j] = r[0]
-        pb[j] = r[1]
-    # an end: a vertex in one pair only
+@wp.func
+def open_ring(pa: vec6i, pb: vec6i, n: int):
+    """The open chain r0..rn of the pairs (r0: the first vertex, in pair order, that is in one pair only),
+    or r0 = -1 where the pairs are no chain of n + 1 distinct vertices."""
+    ring = vec6i()
+    bad = vec6i()
+    bad[0] = -1
+    if n < 2 or n + 1 > RING_CAPACITY:
+        return bad
     r0 = int(-1)
     for j in range(n):
         for side in range(2):
@@ -346,49 +263,111 @@ def mark_boundary_removals(
             if seen == 1 and r0 < 0:
                 r0 = v
     if r0 < 0:
-        return
-    ring = vec6i()
+        return bad
     ring[0] = r0
     used = int(0)
-    first = int(-1)
     for step in range(1, n + 1):
         prev = ring[step - 1]
         found = int(-1)
         for j in range(n):
             if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
                 if found >= 0:
-                    return
+                    return bad
                 found = j
         if found < 0:
-            return
-        if step == 1:
-            first = found
+            return bad
         used = used | (1 << found)
         if pa[found] == prev:
             ring[step] = pb[found]
         else:
             ring[step] = pa[found]
-    m = n + 1
-    for j in range(m):
-        for k in range(j + 1, m):
+    for j in range(n + 1):
+        for k in range(j + 1, n + 1):
             if ring[j] == ring[k]:
-                return
+                return bad
+    return ring
+
+
+@wp.kernel
+def mark_edge_removals(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
+    tets: wp.array(dtype=wp.vec4i),
+    edges: wp.array(dtype=wp.vec2i),
+    edge_tets: wp.array2d(dtype=wp.int32),
+    degree: wp.array(dtype=wp.int32),
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+    choice: wp.array(dtype=wp.int32),
+    is_open: wp.array(dtype=wp.int32),
+):
+    """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
+
+    Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
+    are replaced by the 2(n-2) tets over a fan triangulation of the ring, from the ring vertex choice[i]
+    (the best of the n fans; n = 3 is the 3-2 flip, n = 4 the 4-4 flip). On the air's boundary (an open
+    chain r0..rn, is_open[i] = 1, 2 <= n < MAX_RING): the 2(n-1) tets over a fan of the polygon r0..rn,
+    closed by the chord rn-r0 (n = 2: the boundary 2-2 flip), only where the boundary stays where it is
+    (BOUNDARY_FLATNESS). The tets over a ring triangle (a, b, m) are (a, b, m, top), (b, a, m, bottom), top
+    being the end of the edge on the triangles' positive side.
+
+    Why more than 3-2: between sheets of one grid, the prisms' quad sides stay planar under an in-plane
+    slide, so a 2-3 flip of two tets sharing a quad diagonal makes a flat tet; what such a slide needs is
+    the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers). The side
+    walls of sliding layers invert in their own plane unless their triangles flip: the open rings."""
+    i = wp.tid()
+    gains[i] = 0.0
+    choice[i] = 0
+    is_open[i] = 0
+    n = degree[i]
+    u = edges[i][0]
+    w = edges[i][1]
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    for j in range(n):
+        before = wp.min(before, quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
+    pa = vec6i()
+    pb = vec6i()
+    for j in range(n):
+        r = other_two(tets[edge_tets[i, j]], u, w)
+        pa[j] = r[0]
+        pb[j] = r[1]
+    ring = closed_ring(pa, pb, n)
+    m = n
+    if ring[0] < 0:
+        ring = open_ring(pa, pb, n)
+        m = n + 1
+        if ring[0] < 0:
+            return
+        is_open[i] = 1
+        volume = float(0.0)
+        for j in range(n):
+            t = tets[edge_tets[i, j]]
+            volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
+        bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
+        if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
+            return
+    # the tet holding the ring's first side (r0, r1) orients the ring
+    first = int(0)
+    for j in range(n):
+        if (pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1]):
+            first = j
     top = u
     bottom = w
     if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
         top = w
         bottom = u
-    volume = float(0.0)
-    for j in range(n):
-        t = tets[edge_tets[i, j]]
-        volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
-    bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
-    if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
-        return
     best = float(0.0)
     fans = m
     if m == 3:
-        fans = 1
+        fans = 1  # one triangle: every fan is the same
     for c in range(fans):
         after = fan_quality(x, ring, m, c, top, bottom)
         after_ahead = after
