@@ -96,10 +96,15 @@ def test_non_conforming_air_is_rejected():
         b.finalize("cpu")
 
 
-def test_3d_scene_rejects_remeshing():
+def test_3d_remeshing_is_a_setting():
+    """Off by default in the 3D scenes that do not need it (docs/LIMITS.md: its cost), on where asked."""
+    from airmesh_warp.remesh3d import TetRemesher
+
     scene = BUILTIN["layers_drop_3d"]
-    with pytest.raises(InputError, match="remesh"):
-        Simulation(scene, scene.resolve({"layers": 1, "resolution": 4, "remesh_interval": 2}), device="cpu")
+    assert Simulation(scene, scene.resolve({"layers": 1, "resolution": 4}), device="cpu").remesher is None
+    sim = Simulation(scene, scene.resolve({"layers": 1, "resolution": 4, "remesh_interval": 2}), device="cpu")
+    assert isinstance(sim.remesher, TetRemesher)
+    assert BUILTIN["layers_slide_3d"].resolve()["remesh_interval"] == 1
 
 
 def test_quaternion_motion_moves_a_collider_rigidly():

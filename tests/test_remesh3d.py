@@ -1,0 +1,114 @@
+"""3D remeshing (remesh3d.py, kernels/remesh3d.py): the tet quality against float64, flips that keep the air
+mesh valid and conforming while one sheet slides past another, and layers_slide_3d with and without flips."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, nonpositive_tets, tet_faces
+from airmesh_warp.kernels import remesh3d as kr3
+from airmesh_warp.model3d import air_tets
+from airmesh_warp.remesh3d import TetRemesher, _six_volumes
+from airmesh_warp.scenes import BUILTIN
+from airmesh_warp.simulation import Simulation
+
+
+def quality64(p):
+    """The paper's eq. 4 in float64: 6 sqrt(2) V / l_rms^3 for (n, 4, 3) corners."""
+    a, b, c, d = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    v = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+    s = sum(((x - y) ** 2).sum(1) for x, y in ((b, a), (c, a), (d, a), (c, b), (d, b), (d, c)))
+    return 6.0 * np.sqrt(2.0) * v / (s / 6.0) ** 1.5
+
+
+def test_tet_quality_matches_float64_and_ignores_scale(device):
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-1.0, 1.0, (64, 4, 3))
+    p[0] = [[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0], [0.5, np.sqrt(3) / 6, np.sqrt(2.0 / 3.0)]]  # regular: 1
+    out = []
+    for scale in (1.0, 1e-3, 1e3):
+        q = wp.zeros(len(p), dtype=float, device=device)
+        pts = wp.array((scale * p).reshape(-1, 3).astype(np.float32), dtype=wp.vec3, device=device)
+        wp.launch(kr3.eval_tet_quality, dim=len(p), inputs=[pts, q], device=device)
+        out.append(q.numpy())
+    ref = quality64(p)
+    assert abs(ref[0] - 1.0) < 1e-12
+    for q in out:
+        np.testing.assert_allclose(q, ref, rtol=2e-4, atol=2e-5)
+
+
+def slide_case(resolution=6):
+    """layers_slide_3d's air mesh with its top sheet moved along the wave by hand: (points, tets, the sheet and
+    cover triangles that are air faces, top sheet ids, scene values)."""
+    scene = BUILTIN["layers_slide_3d"]
+    values = scene.resolve({"resolution": resolution})
+    b = scene.builder(values)
+    x = b.arrays()[0]
+    tets = air_tets(b, x).astype(np.int64)
+    in_air = np.zeros(len(x), bool)
+    in_air[tets.ravel()] = True
+    tris = np.vstack([o.start + o.faces for o in list(b.objects) + list(b.colliders)])
+    return x, tets, tris[in_air[tris].all(1)], b.top.indices, values
+
+
+def moved(x, top, values, shift):
+    p = x.copy()
+    p[top, 0] += shift
+    p[top, 1] = values["gap"] + values["wave"] * np.sin(2.0 * np.pi * p[top, 0] / values["wavelength"])
+    return p
+
+
+def test_flips_keep_a_sliding_layer_valid_and_conforming():
+    x, tets, surface, top, values = slide_case()
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    rest = _six_volumes(x, tets)
+    fraction = np.full(len(tets), 0.05)
+    flips = 0
+    steps = 60
+    for s in range(1, steps + 1):
+        p = moved(x, top, values, 0.1 * s / steps)  # 1 cell in all
+        r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, fraction)
+        rest, fraction, flips = r.rest, r.fraction, flips + r.flips
+        t = remesher.tets
+        assert len(nonpositive_tets(p, t)) == 0, f"step {s}"
+        assert len(check_conforming(t, surface)) == 0, f"step {s}"
+        _, uses = np.unique(face_keys(tet_faces(t)), return_counts=True)
+        assert uses.max() <= 2
+        assert np.array_equal(r.tets, t) and len(r.rest) == len(t) and np.all(r.rest > 0.0)
+    assert flips > 50
+    np.testing.assert_allclose(rest.sum(), _six_volumes(x, tets).sum(), rtol=1e-9)  # flips share rest out
+    # the same slide without flips inverts tets
+    assert len(nonpositive_tets(moved(x, top, values, 0.1), tets)) > 0
+
+
+def test_remesh_with_nothing_to_do_changes_nothing():
+    x, tets, surface, _, _ = slide_case()
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.0)  # below every quality: no candidate
+    r = remesher.remesh(wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu"), np.ones(len(tets)), np.full(len(tets), 0.1))
+    assert r.flips == 0 and r.rounds == 1
+    assert np.array_equal(r.tets, tets) and np.array_equal(r.source, np.arange(len(tets)))
+
+
+SLIDE = {"resolution": 6, "frames": 60}
+
+
+@pytest.mark.parametrize("flips", [True, False])
+def test_layers_slide_with_flips_and_lock_without(flips):
+    scene = BUILTIN["layers_slide_3d"]
+    over = dict(SLIDE) if flips else {**SLIDE, "remesh_interval": 0, "quality_floor": 0.0}
+    sim = Simulation(scene, scene.resolve(over), device="cpu")
+    top = sim.model.objects[1]
+    x0 = sim.positions()[top.start : top.start + top.count, 0]
+    for _ in range(SLIDE["frames"]):
+        sim.step_frame()
+    shift = float(np.mean(sim.positions()[top.start : top.start + top.count, 0] - x0))
+    inverted = max(m.inverted for m in sim.history)
+    pairs = sum(m.intersections for m in sim.history)
+    if flips:
+        assert inverted == 0 and pairs == 0
+        assert sum(m.flips for m in sim.history) > 0
+        assert shift > 0.09  # the pull is 0.1 m
+    else:
+        # measured at this size: the air locks the sheet and inverts
+        assert inverted > 0 and pairs > 0
+        assert shift < 0.085
