@@ -112,3 +112,23 @@ def test_layers_slide_with_flips_and_lock_without(flips):
         # measured at this size: the air locks the sheet and inverts
         assert inverted > 0 and pairs > 0
         assert shift < 0.085
+
+
+def test_a_redone_frame_puts_the_tets_back():
+    """adaptive_substeps redoes a frame from its start: the air tets of before its flips come back, with their
+    count, rest values and colors, and the solver runs on them."""
+    scene = BUILTIN["layers_slide_3d"]
+    sim = Simulation(scene, scene.resolve({"resolution": 6}), device="cpu")
+    air = sim.model.air
+    saved = (air.elements.copy(), air.rest.numpy().copy(), air.min_fraction.copy(), air.colors.copy(), list(air.offsets))
+    start = (wp.clone(sim.state.x), wp.clone(sim.state.v), sim.state.time, 0)
+    for _ in range(40):
+        sim.step_frame()
+    assert sum(m.flips for m in sim.history) > 0 and not np.array_equal(air.elements, saved[0])
+    sim._start_air = saved
+    sim._restore(start)
+    assert np.array_equal(air.elements, saved[0]) and air.count == len(saved[0])
+    np.testing.assert_array_equal(air.rest.numpy(), saved[1].astype(np.float32))
+    assert np.array_equal(sim.remesher.tets, saved[0])
+    m = sim.step_frame()
+    assert m.inverted == 0 and m.intersections == 0
