@@ -1,8 +1,9 @@
 """2-3 / 3-2 flip remeshing of the 3D air mesh (host side), after the design of the 2D ``remesh.py``.
 
-The device marks candidates (``kernels.remesh3d``: every interior air face for a 2-3 flip, every edge in
-exactly three tets for a 3-2 flip) where the flip raises the minimum quality of the tets involved by more than
-the fraction ``flip_hysteresis``. The host rebuilds each marked flip's new tets, keeps those whose every new
+The device marks candidates (``kernels.remesh3d``: every interior air face for a 2-3 flip, every edge in 2 to
+6 tets for its removal: the 3-2 and 4-4 flips, rings of 5 and 6, open rings on the air's boundary) where the
+flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
+a tet about to invert). The host rebuilds each marked flip's new tets, keeps those whose every new
 tet is positive by the exact ``orient3d`` (``geometry/predicates3d.py``) and that create no face or edge the
 mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round.
 
@@ -36,7 +37,7 @@ DEFAULT_MAX_ROUNDS = 16
 # vertices at most
 RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
-BOUNDARY_FLATNESS = 0.01  # kernels.remesh3d.BOUNDARY_FLATNESS
+BOUNDARY_FLATNESS = float(kr3.BOUNDARY_FLATNESS)
 
 # tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
 _ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
@@ -126,8 +127,8 @@ class TetRemesher:
 
     # ------------------------------------------------------------------ adjacency
     def _build(self) -> None:
-        """Candidates of the current tets: interior unprotected faces (tet pairs) and unprotected edges in
-        exactly three tets; the sorted face and edge keys, to refuse flips that would duplicate one."""
+        """Candidates of the current tets: interior unprotected faces (tet pairs) and unprotected edges in 2
+        to MAX_RING tets; the sorted face and edge keys, to refuse flips that would duplicate one."""
         t = self.tets
         k = len(t)
         fk = np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)])
@@ -195,7 +196,7 @@ class TetRemesher:
 
     def _new_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray, open_ring: bool = False):
         """(old (m, n), new (m, 2(s-2), 4), key, ok) of the edge removals of removals[n][ids] onto the fans
-        ``choice`` (kernels.remesh3d.mark_edge_removals / mark_boundary_removals, the same ring walk), s the
+        ``choice`` (kernels.remesh3d.mark_edge_removals, the same ring walk), s the
         ring's size (n closed, n + 1 open). ``ok``: the ring is closed (open), the fan's new edges (its
         diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and an open one is
         flat enough at ``p`` (BOUNDARY_FLATNESS); ``key``: a new edge or face of it, to keep two flips of a

@@ -1,4 +1,4 @@
-"""Warp kernels of the 3D air-mesh remesher: 2-3 and 3-2 flip candidates of air tetrahedra.
+"""Warp kernels of the 3D air-mesh remesher: 2-3 flips and edge removals of air tetrahedra.
 
 Tets are positively oriented: ``air_tet_c(t[0], t[1], t[2], t[3]) > 0``. The quality is the paper's
 ``tet_quality`` (eq. 4, scale invariant, 1 for the regular tet, < 0 inverted), the measure the metrics report.
@@ -6,10 +6,9 @@ Tets are positively oriented: ``air_tet_c(t[0], t[1], t[2], t[3]) > 0``. The qua
 2-3 flip of the face shared by tets t0 and t1: with (a, b, c) the face oriented so that the apex d of t0 lies
 on its positive side (``oriented_face``) and e the apex of t1, the three new tets are (a, b, e, d),
 (b, c, e, d), (c, a, e, d); all three are positive exactly when the segment d-e crosses the face's interior.
-3-2 flip of an edge (u, w) in exactly three tets whose other vertices form a closed ring x, y, z: the two new
-tets are (x, y, z, u) and (y, x, z, w) when u lies on the positive side of (x, y, z) (``ring_orientation``),
-else u and w swap. ``airmesh_warp.remesh3d`` builds the same tets on the host, re-checks them exactly and
-applies them.
+Edge removal (``mark_edge_removals``; the 3-2 flip is its ring of 3): the tets around an edge replaced by
+those over a fan triangulation of its ring. ``airmesh_warp.remesh3d`` builds the same tets on the host,
+re-checks them exactly and applies them.
 """
 
 import warp as wp

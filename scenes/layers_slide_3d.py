@@ -27,9 +27,9 @@ PARAMS = (
     Param("wavelength", 0.25, "m", "wavelength of that wave", low=1e-3, high=1000.0),
     Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x", low=0.0, high=1000.0),
     Param("slide_time", 1.0, "s", "time the pull takes (smoothstep: no jerk at either end)", low=1e-3),
-    Param("jitter", 0.5, "", "each sheet's inner vertices are moved in their plane by up to this fraction of the gap, independently "
-          "(sheets of one grid that are exact translates have parallel edges everywhere: flat configurations that no 2-3 or "
-          "3-2 flip can leave; real garments are not like that)", low=0.0, high=0.7),
+    Param("jitter", 0.5, "", "each sheet's inner vertices are moved in their plane by up to this fraction of the gap, independently, "
+          "as in garments of different cuts (exact translates of one grid have parallel edges everywhere, which only edge "
+          "removals can flip; they slide clean too)", low=0.0, high=0.7),
     Param("seed", 1, "", "random seed of the jitter", low=0),
     Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
     Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges and of the links to the bar", low=0.0),
