@@ -30,6 +30,7 @@ from .geometry.predicates3d import orient3d_np
 from .geometry.tetrahedralize import face_keys
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .transfer import upload
 
 DEFAULT_MAX_ROUNDS = 16
 # edge removals of edges in this many tets: inside the air (a closed ring; 3: the 3-2 flip, 4: the 4-4 flip)
@@ -503,7 +504,7 @@ def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, 
         if resized:
             setattr(air, name, wp.array(values, dtype=dtype, device=dev))
         else:
-            getattr(air, name).assign(wp.array(values, dtype=dtype, device="cpu"))
+            upload(getattr(air, name), values)
     if resized:
         air.natural = wp.array(np.arange(k, dtype=np.int32), device=dev)
     air.elements = tets
