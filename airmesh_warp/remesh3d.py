@@ -119,6 +119,8 @@ class TetRemesher:
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
+        self._kept: dict = {}  # device buffers of the candidates (_kept_array)
+        self._launches: dict = {}  # recorded launches (_launch)
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -151,9 +153,8 @@ class TetRemesher:
         start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
         size = np.diff(np.append(start, len(sk)))
         self.removals = {n: self._edges_of_degree(sk, order, eowner, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
-        dev = self.device
-        self._tets_dev = wp.array(t.astype(np.int32), dtype=wp.vec4i, device=dev)
-        self._pairs_dev = wp.array(self.face_pairs.astype(np.int32), dtype=wp.vec2i, device=dev)
+        self._tets_dev = self._kept_array("tets", t, wp.vec4i)
+        self._pairs_dev = self._kept_array("pairs", self.face_pairs, wp.vec2i)
         # every candidate edge of 2 to MAX_RING tets in one launch: its tets padded with -1, its degree
         ring_edges = [e for e, _ in self.removals.values()]
         self.ring_edges = np.concatenate(ring_edges) if ring_edges else np.zeros((0, 2), np.int64)
@@ -164,9 +165,26 @@ class TetRemesher:
         for n, (e, t) in self.removals.items():
             padded[at : at + len(e), :n] = t
             at += len(e)
-        self._ring_dev = (wp.array(self.ring_edges.astype(np.int32), dtype=wp.vec2i, device=dev),
-                          wp.array(padded.astype(np.int32), dtype=wp.int32, device=dev),
-                          wp.array(self.ring_degree.astype(np.int32), dtype=wp.int32, device=dev))
+        self._ring_dev = (self._kept_array("ring_edges", self.ring_edges, wp.vec2i),
+                          self._kept_array("ring_tets", padded, wp.int32),
+                          self._kept_array("ring_degree", self.ring_degree, wp.int32))
+
+    def _kept_array(self, name: str, host: np.ndarray, dtype) -> wp.array:
+        """``host`` (n, ...) written into the first n rows of a device buffer kept across rounds (grown by a
+        quarter when too small; rows past n are stale, the kernels launch over n): the same arrays every
+        round, so the recorded launches stay valid and no Warp array is built per round (~50 us each here)."""
+        n = len(host)
+        buf = self._kept.get(name)
+        if buf is None or buf.shape[0] < n:
+            size = max(int(n * 1.25), 16)
+            shape = size if wp.types.type_is_vector(dtype) or host.ndim == 1 else (size, *host.shape[1:])
+            buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
+        if n:
+            if self.device.is_cpu:
+                buf.numpy()[:n] = host
+            else:
+                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
+        return buf
 
     def _edges_of_degree(self, sk, order, eowner, start, size, degree):
         """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree)."""
@@ -294,15 +312,27 @@ class TetRemesher:
         return old, new, chord, ok
 
     # ------------------------------------------------------------------ one pass
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list) -> None:
+        """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
+        kernels on the same arrays every round and substep."""
+        key = (kernel, *inputs, *outputs)  # arrays by identity, numbers by value
+        cmd = self._launches.get(key)
+        if cmd is None:
+            if len(self._launches) > 64:  # a caller passing fresh position arrays each call: keep the cache small
+                self._launches.clear()
+            cmd = self._launches[key] = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+        cmd.set_dim(dim)
+        cmd.launch()
+
     def _qualities(self, x, ahead) -> None:
         """Every tet's quality now (and ahead), read by the marking kernels."""
         k = len(self.tets)
         if self._quality is None or self._quality.shape[0] < k:
             self._quality = wp.zeros(int(k * 1.25) + 16, dtype=float, device=self.device)
             self._quality_ahead = wp.zeros_like(self._quality)
-        wp.launch(kr3.tet_qualities, dim=k, inputs=[x, self._tets_dev], outputs=[self._quality], device=self.device)
+        self._launch(kr3.tet_qualities, k, [x, self._tets_dev], [self._quality])
         if ahead is not x:
-            wp.launch(kr3.tet_qualities, dim=k, inputs=[ahead, self._tets_dev], outputs=[self._quality_ahead], device=self.device)
+            self._launch(kr3.tet_qualities, k, [ahead, self._tets_dev], [self._quality_ahead])
 
     def _mark(self, kernel, x, ahead, dim, topology, name):
         """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
@@ -316,8 +346,7 @@ class TetRemesher:
         if dim:
             looking = int(ahead is not x)
             inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
-            wp.launch(kernel, dim=dim, inputs=[*inputs, *topology, self.flip_quality, self.flip_hysteresis],
-                      outputs=outs, device=self.device)
+            self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs)
             return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
 
