@@ -136,7 +136,7 @@ class TetRemesher:
         k = len(t)
         fk = np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)])
         owner = np.tile(np.arange(k, dtype=np.int64), 4)
-        order = np.argsort(fk, kind="stable")
+        order = np.argsort(fk)  # quicksort: 3x the stable sort here; ties (the two tets of a face) in any order
         sk = fk[order]
         self._face_keys = sk
         same = np.flatnonzero(sk[1:] == sk[:-1])
@@ -147,7 +147,7 @@ class TetRemesher:
         u, w = t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel()
         ek = _edge_keys(u, w, self._base)
         eowner = np.repeat(np.arange(k, dtype=np.int64), 6)
-        order = np.argsort(ek, kind="stable")
+        order = np.argsort(ek)
         sk = ek[order]
         self._edge_keys_sorted = sk
         start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
