@@ -89,7 +89,7 @@ class Solver:
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
-        # only the air is recolored while stepping (2D remeshing; 3D has no remesher)
+        # only the air is recolored while stepping (2D remeshing; 3D flips call air_recolored first)
         self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev, recolored=cs is model.air and model.dimension == 2)
                         for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
