@@ -1,12 +1,14 @@
-"""Two cloth sheets in contact, the top one pulled past the bottom one by several element sizes: with 3D
-remeshing (flips of the air tets between them) it slides; without, the air between them locks it.
+"""A cloth sheet pulled along a wavy channel by several element sizes: with 3D remeshing (flips of the air
+tets) it slides; without, the air locks it, tets invert and the sheets pass through each other.
 
-The bottom sheet is pinned at every vertex and shaped as a gentle wave along x (amplitude ``wave``), so that
-the top sheet, lying on it under gravity, must rise and fall as it slides: a tet that joined a top vertex to
-the bottom vertices under it at the start would have to invert once that vertex has moved half a wavelength
-on. The top sheet's leading edge (its row at the largest x) is held by stiff links to a kinematic bar just
-beyond it, which moves ``slide`` along x over ``slide_time`` (smoothstep) and stays there. The bar is no part
-of the air mesh (nothing can reach it: the links hold the sheet a cell away from it).
+The channel: a bottom sheet pinned at every vertex and a fixed cover (a box whose lower face is the sheets'
+grid) two gaps above it, both waving along x (amplitude ``wave``); the top sheet lies between them, one gap
+above the bottom one, the air layered from the bottom sheet through the top sheet to the cover. Moving along
+the wave, a top vertex must rise and fall, so that a tet joining it to the bottom or cover vertices it started
+next to has to invert once it has moved on by part of a wavelength. The top sheet's leading edge (its row at the
+largest x) is held by stiff links to a kinematic bar two cells beyond it, which moves ``slide`` along x over
+``slide_time`` (smoothstep) and stays. The bar is no part of the air mesh (nothing can reach it: the links
+hold the sheet away from it). The sheets' inner vertices are jittered in their planes (``jitter``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ PARAMS = (
     Param("gap", 0.01, "m", "rest gap between the sheets", low=1e-5, high=1000.0),
     Param("wave", 0.01, "m", "amplitude of the bottom sheet's wave along x (0: flat)", low=0.0, high=1000.0),
     Param("wavelength", 0.25, "m", "wavelength of that wave", low=1e-3, high=1000.0),
-    Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x", low=0.0, high=1000.0),
+    Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x (0.1: 3 cells at resolution 16)", low=0.0, high=1000.0),
     Param("slide_time", 1.0, "s", "time the pull takes (smoothstep: no jerk at either end)", low=1e-3),
     Param("jitter", 0.5, "", "each sheet's inner vertices are moved in their plane by up to this fraction of the gap, independently, "
           "as in garments of different cuts (exact translates of one grid have parallel edges everywhere, which only edge "
@@ -102,7 +104,7 @@ def build(p) -> SceneBuilder:
 SCENE = SceneDef(
     name="layers_slide_3d",
     dimension=3,
-    summary="a cloth sheet pulled across a pinned, wavy one by several element sizes: it slides because the air tets between them flip",
+    summary="a cloth sheet pulled along a wavy channel (a pinned sheet, a fixed cover) by 2-3 cells: it slides because the air tets flip",
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 90, "substeps": 8, "iterations": 8, "damping": 1.0, "air_friction": 0.0,
