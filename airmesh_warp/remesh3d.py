@@ -129,30 +129,35 @@ class TetRemesher:
         self._build()
 
     # ------------------------------------------------------------------ adjacency
-    def _build(self) -> None:
+    def _build(self, changed: np.ndarray | None = None) -> None:
         """Candidates of the current tets: interior unprotected faces (tet pairs) and unprotected edges in 2
-        to MAX_RING tets; the sorted face and edge keys, to refuse flips that would duplicate one."""
+        to MAX_RING tets; the sorted face and edge keys, to refuse flips that would duplicate one.
+        ``changed``: the ids whose tets a round rewrote (the others kept their ids): their keys replace the
+        stale ones in the kept sorted arrays, which then sort as one long run and a short tail (timsort: a
+        merge, not a sort of the whole mesh)."""
         t = self.tets
         k = len(t)
-        fk = np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)])
-        owner = np.tile(np.arange(k, dtype=np.int64), 4)
-        order = np.argsort(fk)  # quicksort: 3x the stable sort here; ties (the two tets of a face) in any order
-        sk = fk[order]
-        self._face_keys = sk
-        same = np.flatnonzero(sk[1:] == sk[:-1])
-        pair_keys = sk[same]
-        keep = ~_member(self._protected_faces, pair_keys)
-        self.face_pairs = np.stack([owner[order[same]], owner[order[same + 1]]], axis=1)[keep]
+        if changed is None:
+            ids = np.arange(k, dtype=np.int64)
+            fk, fo = self._face_keys_of(ids)
+            order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
+            fk, fo = fk[order], fo[order]
+            ek, eo = self._edge_keys_of(ids)
+            order = np.argsort(ek)
+            ek, eo = ek[order], eo[order]
+        else:
+            fk, fo = self._merged(self._face_keys, self._face_owner, changed, k, self._face_keys_of)
+            ek, eo = self._merged(self._edge_keys_sorted, self._edge_owner, changed, k, self._edge_keys_of)
+        self._face_keys, self._face_owner = fk, fo
+        same = np.flatnonzero(fk[1:] == fk[:-1])
+        keep = ~_member(self._protected_faces, fk[same])
+        self.face_pairs = np.stack([fo[same], fo[same + 1]], axis=1)[keep]
 
-        u, w = t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel()
-        ek = _edge_keys(u, w, self._base)
-        eowner = np.repeat(np.arange(k, dtype=np.int64), 6)
-        order = np.argsort(ek)
-        sk = ek[order]
-        self._edge_keys_sorted = sk
+        self._edge_keys_sorted, self._edge_owner = ek, eo
+        sk = ek
         start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
         size = np.diff(np.append(start, len(sk)))
-        self.removals = {n: self._edges_of_degree(sk, order, eowner, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
+        self.removals = {n: self._edges_of_degree(sk, eo, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
         self._tets_dev = self._kept_array("tets", t, wp.vec4i)
         self._pairs_dev = self._kept_array("pairs", self.face_pairs, wp.vec2i)
         # every candidate edge of 2 to MAX_RING tets in one launch: its tets padded with -1, its degree
@@ -186,13 +191,39 @@ class TetRemesher:
                 buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
         return buf
 
-    def _edges_of_degree(self, sk, order, eowner, start, size, degree):
-        """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree)."""
+    def _edges_of_degree(self, sk, owner, start, size, degree):
+        """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree), from the sorted
+        edge keys ``sk`` and their tets ``owner``."""
         first = start[size == degree]
         first = first[~_member(self._protected_edges, sk[first])]
         key = sk[first]
         edges = np.stack([key // self._base, key % self._base], axis=1)
-        return edges, np.stack([eowner[order[first + j]] for j in range(degree)], axis=1).reshape(-1, degree)
+        return edges, np.stack([owner[first + j] for j in range(degree)], axis=1).reshape(-1, degree)
+
+    def _face_keys_of(self, ids: np.ndarray):
+        """The keys of the four faces of tets ``ids`` and their owners."""
+        t = self.tets[ids]
+        return (np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)]) if len(ids) else np.zeros(0, np.int64),
+                np.tile(ids, 4))
+
+    def _edge_keys_of(self, ids: np.ndarray):
+        """The keys of the six edges of tets ``ids`` and their owners."""
+        t = self.tets[ids]
+        return _edge_keys(t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel(), self._base), np.repeat(ids, 6)
+
+    @staticmethod
+    def _merged(keys, owner, changed, k, keys_of):
+        """The sorted (keys, owner) with the entries of tets ``changed`` and of ids >= k (dropped) replaced by
+        the current keys of ``changed``."""
+        stale = np.zeros(max(int(owner.max()) + 1 if len(owner) else 0, k) + 1, bool)
+        stale[changed] = True
+        stale[k:] = True
+        keep = ~stale[owner]
+        new_keys, new_owner = keys_of(changed)
+        keys = np.concatenate([keys[keep], new_keys])
+        owner = np.concatenate([owner[keep], new_owner])
+        order = np.argsort(keys, kind="stable")  # a sorted run and a short tail: a merge
+        return keys[order], owner[order]
 
     def _has_face(self, keys: np.ndarray) -> np.ndarray:
         return _member(self._face_keys, keys)
@@ -403,10 +434,10 @@ class TetRemesher:
             if not any(c.size for c in chosen.values()):
                 break
             groups = [(kinds[kind][0][c], kinds[kind][1][c]) for kind, c in chosen.items()]
-            source, rest, fraction = self._apply(p, groups, source, rest, fraction)
+            source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            self._build()
+            self._build(changed)
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
@@ -468,7 +499,7 @@ class TetRemesher:
 
     def _apply(self, p, groups, source, rest, fraction):
         """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
-        module docstring; returns the carried source ids, rest values and fractions."""
+        module docstring; returns the carried source ids, rest values and fractions, and the ids rewritten."""
         groups = [(o, n) for o, n in groups if len(o)]
         old_ids = np.concatenate([o.ravel() for o, _ in groups])
         new_tets = np.concatenate([n.reshape(-1, 4) for _, n in groups])
@@ -499,14 +530,14 @@ class TetRemesher:
         rst = np.concatenate([rest, np.zeros(grow)])
         frc = np.concatenate([fraction, np.zeros(grow)])
         tets[slots], src[slots], rst[slots], frc[slots] = new_tets, -1, new_rest, new_frac
+        holes = spare[spare < k_new]
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
-            holes = spare[spare < k_new]
             movers = np.setdiff1d(np.arange(k_new, k), spare)
             tets[holes], src[holes], rst[holes], frc[holes] = tets[movers], src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
-        return src[:k_new], rst[:k_new], frc[:k_new]
+        return src[:k_new], rst[:k_new], frc[:k_new], np.concatenate([slots, holes])
 
 
 def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
