@@ -76,6 +76,12 @@ def test_flips_keep_a_sliding_layer_valid_and_conforming():
         assert uses.max() <= 2
         assert np.array_equal(r.tets, t) and len(r.rest) == len(t) and np.all(r.rest > 0.0)
     assert flips > 50
+    # the adjacency kept up round by round is the one built from scratch
+    fresh = TetRemesher(remesher.tets, surface, "cpu")
+    assert {tuple(sorted(p)) for p in remesher.face_pairs.tolist()} == {tuple(sorted(p)) for p in fresh.face_pairs.tolist()}
+    for n in fresh.removals:
+        mine = {(tuple(e), tuple(sorted(t))) for e, t in zip(remesher.removals[n][0].tolist(), remesher.removals[n][1].tolist())}
+        assert mine == {(tuple(e), tuple(sorted(t))) for e, t in zip(fresh.removals[n][0].tolist(), fresh.removals[n][1].tolist())}
     np.testing.assert_allclose(rest.sum(), _six_volumes(x, tets).sum(), rtol=1e-9)  # flips share rest out
     # the same slide without flips inverts tets
     assert len(nonpositive_tets(moved(x, top, values, 0.1), tets)) > 0
