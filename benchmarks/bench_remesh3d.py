@@ -2,7 +2,7 @@
 
 The mesh: two sheets of one grid a gap apart, layered into prisms (three tets each), the top sheet slid
 along x by ``--shift`` cells in ``--steps`` equal steps with one pass per step (the remesher's state
-carried, as in a run); reported per size: the mean ms of the passes that flipped, of those that found
+carried, as in a run); reported per size: the median ms of the passes that flipped, of those that found
 nothing (the common case in a run: one marking pass and its read-back), flips per pass, and that the mesh
 stayed valid (every tet positive by the exact orient3d, every sheet triangle an air face).
 
@@ -69,7 +69,7 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
     final = rem.tets
     valid = len(nonpositive_tets(p, final)) == 0 and len(check_conforming(final, prot)) == 0
     return {"air_tets": int(len(tets)), "air_tets_after": int(len(final)), "passes": 2 * steps,
-            "ms_per_pass_flipping": float(np.mean(flipped_ms)) if flipped_ms else None,
+            "ms_per_pass_flipping": float(np.median(flipped_ms)) if flipped_ms else None,
             "ms_per_pass_idle": float(np.median(idle_ms)), "flips_per_flipping_pass": float(np.mean([f for f in flips if f] or [0])),
             "flips_total": int(sum(flips)), "valid": bool(valid)}
 
