@@ -21,7 +21,7 @@ import time
 import numpy as np
 import warp as wp
 
-from airmesh_warp.builder import square_sheet
+from airmesh_warp.shapes import square_sheet
 from airmesh_warp.geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
 from airmesh_warp.remesh3d import TetRemesher
 

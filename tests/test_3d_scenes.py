@@ -1,11 +1,12 @@
-"""The 3D scenes end to end on the CPU at small size: no triangle intersection by the independent check
+"""The 3D scenes end to end at small size on every available device (CPU, CUDA where present): no triangle intersection by the independent check
 in any frame, no inverted air tet at any frame end, layers in order; the USD layout; non-conforming air."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from airmesh_warp.builder import SceneBuilder, grid_triangles, square_sheet
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.shapes import grid_triangles, square_sheet
 from airmesh_warp.errors import InputError
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
@@ -18,10 +19,10 @@ SMALL = {
 
 
 @pytest.mark.parametrize("name", sorted(SMALL))
-def test_scene_keeps_layers_apart(name):
+def test_scene_keeps_layers_apart(name, device):
     scene = BUILTIN[name]
     assert scene.dimension == 3
-    sim = Simulation(scene, scene.resolve(SMALL[name]), device="cpu")
+    sim = Simulation(scene, scene.resolve(SMALL[name]), device=device)
     assert sim.model.air.elements.shape[1] == 4
     frames = [sim.step_frame() for _ in range(SMALL[name]["frames"])]
     assert [m.inverted for m in sim.history] == [0] * len(sim.history)
@@ -108,7 +109,8 @@ def test_3d_remeshing_is_a_setting():
 
 
 def test_quaternion_motion_moves_a_collider_rigidly():
-    from airmesh_warp.builder import axis_angle_quaternion, match_vertices
+    from airmesh_warp.motion import axis_angle_quaternion
+    from airmesh_warp.shapes import match_vertices
     from airmesh_warp.kernels import integrate as ik
     from airmesh_warp.solver import Solver, SolverSettings
 
@@ -122,10 +124,12 @@ def test_quaternion_motion_moves_a_collider_rigidly():
     b.add_air_layers([top, sheet.indices], tris)
     model = b.finalize("cpu")
     solver = Solver(model, SolverSettings())
-    solver.set_kinematics(0.0, 0.5, 1)  # the transform at t = 0.5 s
+    control = model.control()
+    solver.set_kinematics(0.0, 0.5, 1, control)  # the transform at t = 0.5 s
     kin = model.kinematics
     x = model.state().x
-    wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, kin.xforms, 0], outputs=[x], device="cpu")
+    inputs = [kin.particle, kin.local, kin.body, control.kinematic_xforms, 0]
+    wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=inputs, outputs=[x], device="cpu")
     c, s = np.cos(0.5), np.sin(0.5)
     rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     np.testing.assert_allclose(x.numpy()[box.indices], rest @ rot.T + [0.0, 0.05, 0.0], atol=1e-6)
