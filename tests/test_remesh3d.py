@@ -138,3 +138,12 @@ def test_a_redone_frame_puts_the_tets_back():
     assert np.array_equal(sim.remesher.tets, saved[0])
     m = sim.step_frame()
     assert m.inverted == 0 and m.intersections == 0
+
+
+def test_a_batch_refuses_3d_remeshing():
+    from airmesh_warp.errors import InputError
+
+    scene = BUILTIN["layers_slide_3d"]
+    values = scene.resolve({"resolution": 4})
+    with pytest.raises(InputError, match="one replica at a time"):
+        Simulation(scene, [values, dict(values)], device="cpu")
