@@ -58,16 +58,16 @@ def moved(x, top, values, shift):
     return p
 
 
-def test_flips_keep_a_sliding_layer_valid_and_conforming():
+def test_flips_keep_a_sliding_layer_valid_and_conforming(device):
     x, tets, surface, top, values = slide_case()
-    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    remesher = TetRemesher(tets, surface, device, flip_quality=0.3)
     rest = _six_volumes(x, tets)
     fraction = np.full(len(tets), 0.05)
     flips = 0
     steps = 60
     for s in range(1, steps + 1):
         p = moved(x, top, values, 0.1 * s / steps)  # 1 cell in all
-        r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, fraction)
+        r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device=device), rest, fraction)
         rest, fraction, flips = r.rest, r.fraction, flips + r.flips
         t = remesher.tets
         assert len(nonpositive_tets(p, t)) == 0, f"step {s}"
