@@ -114,6 +114,12 @@ def test_layers_slide_with_flips_and_lock_without(flips):
         assert inverted == 0 and pairs == 0
         assert sum(m.flips for m in sim.history) > 0
         assert shift > 0.09  # the pull is 0.1 m
+        tets = sim.model.air.elements
+        assert len(nonpositive_tets(sim.positions(), tets)) == 0
+        in_air = np.zeros(sim.model.num_particles, bool)
+        in_air[tets.ravel()] = True
+        claimed = sim.model.check_triangles[in_air[sim.model.check_triangles].all(1)]
+        assert len(claimed) > 0 and len(check_conforming(tets, claimed)) == 0  # still conforming after the flips
     else:
         # measured at this size: the air locks the sheet and inverts
         assert inverted > 0 and pairs > 0
