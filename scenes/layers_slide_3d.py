@@ -109,5 +109,8 @@ SCENE = SceneDef(
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 90, "substeps": 8, "iterations": 8, "damping": 1.0, "air_friction": 0.0,
-                     "min_area_fraction": 0.05, "remesh_interval": 1, "quality_floor": 0.02, "flip_quality": 0.3},
+                     "min_area_fraction": 0.05, "remesh_interval": 1, "quality_floor": 0.02,
+                     # the layered tets are about 0.1-0.3 at rest: flip those that fell below (0.3: the same runs
+                     # clean, 11 % slower at resolution 16)
+                     "flip_quality": 0.1},
 )
