@@ -153,3 +153,20 @@ def test_a_batch_refuses_3d_remeshing():
     values = scene.resolve({"resolution": 4})
     with pytest.raises(InputError, match="one replica at a time"):
         Simulation(scene, [values, dict(values)], device="cpu")
+
+
+def test_lookahead_flips_the_tets_about_to_invert():
+    """remesh_lookahead: with flip_quality 0 nothing is worth a flip now, only the tets that would invert at
+    the current velocities within the lookahead; their flips leave fewer of them inverted then."""
+    x, tets, surface, top, values = slide_case()
+    ahead = moved(x, top, values, 0.05)
+    tau = 0.01
+    v = wp.array(((ahead - x) / tau).astype(np.float32), dtype=wp.vec3, device="cpu")
+    xs = wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")
+    rest, fraction = _six_volumes(x, tets), np.full(len(tets), 0.05)
+    assert TetRemesher(tets, surface, "cpu", flip_quality=0.0).remesh(xs, rest, fraction).flips == 0
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.0)
+    r = remesher.remesh(xs, rest, fraction, v, tau)
+    assert r.flips > 0
+    assert len(nonpositive_tets(x, remesher.tets)) == 0  # valid now
+    assert len(nonpositive_tets(ahead, remesher.tets)) < len(nonpositive_tets(ahead, tets))
