@@ -7,6 +7,7 @@ the same ``step_frame``; each replica is measured, checked and recorded on its o
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, Callable
 
 import numpy as np
@@ -21,6 +22,7 @@ from .model import INCREMENTAL_RECOLOR_LIMIT, Model, apply_air_flips, recolor, r
 from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
+from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
 from .replicas import Replica, finalize_batch, merge_models
 from .scene import SceneDef
 from .solver import Solver
@@ -84,15 +86,18 @@ class Simulation:
         self.max_substeps = max(s.max_substeps, s.substeps)
         self.dt = self.frame_dt / s.substeps  # the last frame's substep
         remeshed = [st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings]
-        if self.model.dimension == 3 and any(remeshed):
-            # The paper limits 3D air meshes to small relative motion; there is no 3D remesher here.
-            raise InputError(f"scene '{scene.name}': 3D scenes have no remesher; set remesh_interval=0 and quality_floor=0")
+        if self.model.dimension == 3 and any(remeshed) and R > 1:
+            raise InputError(f"scene '{scene.name}': 3D remeshing runs one replica at a time, not in a batch of {R}")
         # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
         # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
         self.remesher = None
         self._own_remeshers: dict[int, Remesher] = {}
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
-        if s.remesh_interval > 0 or (R == 1 and remeshed[0]):
+        if self.model.dimension == 3 and remeshed[0]:
+            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
+            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
+            self.solver.air_recolored()
+        elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
             self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)
         elif R > 1:
             for rep in self.replicas:
@@ -348,6 +353,12 @@ class Simulation:
         self.state.x.assign(x)
         self.state.v.assign(v)
         self.state.time = t
+        if self._start_air is not None and self.model.dimension == 3:
+            elements, rest, fraction, colors, _ = self._start_air
+            set_air_tets(self.model.air, elements, rest, fraction, colors)
+            self.remesher.set_tets(elements)
+            self._air_rewritten(elements)
+            self._start_air = None
         if self._start_air is not None:
             restore_air(self.model.air, *self._start_air)
             self._air_rewritten(self.model.air.elements)
@@ -370,6 +381,8 @@ class Simulation:
 
     def _remesh_whole(self) -> tuple[np.ndarray, float]:
         lookahead = self.settings.remesh_lookahead * self.dt
+        if self.model.dimension == 3:
+            return self._remesh_tets(lookahead)
         result = self.remesher.remesh(self.state.x, self.state.v, lookahead, measure_quality=False)
         flips = np.zeros(len(self.replicas), np.int64)
         if result.flips == 0:
@@ -378,6 +391,19 @@ class Simulation:
         np.add.at(flips, self._replica_of_air(result.flip_pairs[:, 0]), 1)
         self._apply_flips(self.remesher.triangles, result.flip_pairs, result.changed_triangles)
         return flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def _remesh_tets(self, lookahead: float) -> tuple[np.ndarray, float]:
+        """3D flips (one run: 3D remeshing refuses a batch); the air set, its coloring and the solver follow."""
+        air = self.model.air
+        result = self.remesher.remesh(self.state.x, air.rest.numpy(), air.min_fraction, self.state.v, lookahead)
+        if result.flips == 0:
+            return np.zeros(1, np.int64), result.milliseconds
+        t0 = time.perf_counter()
+        if self.settings.adaptive_substeps and self._start_air is None:  # the frame's first flip: what a redo puts back
+            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+        apply_tet_remesh(air, result, self.model.num_particles)
+        self._air_rewritten(air.elements)
+        return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
 
     def _remesh_own(self, r: int) -> tuple[int, float]:
         rem = self._own_remeshers.get(r)
@@ -417,6 +443,9 @@ class Simulation:
     def _air_rewritten(self, elements: np.ndarray, which=None) -> None:
         """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
         self.solver.topology_changed()
+        if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets (one run)
+            self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
+            self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
         for r in (range(len(self.replicas)) if which is None else np.unique(which)):
             rep = self.replicas[r]
             if len(self.replicas) > 1:
