@@ -91,7 +91,7 @@ class SolverSettings:
     air_friction: float = setting(0.1, "", "contact friction: in air elements pressed below twice their minimum, free vertices' velocities are pulled this fraction per substep toward the element's mean", low=0.0, high=1.0)
     collider_friction: float = setting(0.0, "", "Coulomb friction coefficient between objects and kinematic geometry (walls, colliders) in pressed air: their tangential relative velocity is removed up to this times the air's push, per substep (0 = off)", low=0.0)
     contact_mass_ratio: float = setting(0.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (supports 1:1000 stacks; contacts then do not conserve momentum exactly)", low=0.0)
-    air_prisms: bool = setting(True, "", "gs on GPUs, layered 3D air: project the air a prism (its three tets) at a time, prisms colored (about half the launches of one tet at a time; kernels/prisms.py); the CPU's single ordered launch is unaffected")
+    air_prisms: bool = setting(False, "", "experimental, gs on GPUs with layered 3D air: project the air a prism (its three tets) at a time, prisms colored (18 colors against 35 at the Cat Walk size, but each launch costs twice as much: slower on an H100, docs/LIMITS.md); the CPU's single ordered launch is unaffected")
     deterministic: bool = setting(False, "", "jacobi: gather each particle's corrections in a fixed order instead of atomic sums, so that CUDA runs are bit-identical (gs and vgs always are)")
     relaxation: float = setting(1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0)
     gravity: float = setting(-9.81, "m/s^2", "gravity along y")
@@ -103,8 +103,8 @@ class SolverSettings:
     # Chosen with the sweep of benchmarks/bench_remesh.py. Up to 0.8 the threshold itself prevents
     # flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter. The hysteresis is
     # relative: an absolute one blocks the small but needed gains of sliver pairs between resting bodies.
-    flip_quality: float = setting(0.8, "", "edges of air triangles below this quality are flip candidates", low=0.0, high=1.0)
-    flip_hysteresis: float = setting(0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0)
+    flip_quality: float = setting(0.8, "", "air elements below this quality are flip candidates (2D: the edges of triangles; 3D: the faces and edges of tets, the paper's eq. 4 quality)", low=0.0, high=1.0)
+    flip_hysteresis: float = setting(0.05, "", "a flip must raise the minimum quality of the elements it replaces by more than this fraction of it", low=0.0, high=10.0)
     quality_floor: float = setting(0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0, batch=PER_REPLICA)
     check_intersections: bool = setting(True, "", "run the independent exact intersection check (and the 3D layer-order check) on the frames measure_every selects", batch=PER_REPLICA)
     measure_every: int = setting(1, "frames", "check frames 0, N, 2N, ... and the last one with the exact intersection check (1: every frame, the default; larger values trade that guarantee for speed, and the summary names the frames checked)", low=1)

@@ -57,11 +57,11 @@ class Solver:
         self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
-        self._frame_end = wp.zeros(len(kin.colliders), dtype=wp.transform, device=dev) if kin is not None else None
+        self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
-        # only the air is recolored while stepping (2D remeshing; 3D has no remesher)
+        # only the air is recolored while stepping (2D remeshing; 3D flips call air_recolored first)
         self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev, recolored=cs is model.air and model.dimension == 2)
                         for cs in self._constraint_sets()}
         # the air elements of each particle, for the per-particle friction gather (no atomics)
@@ -137,22 +137,37 @@ class Solver:
         self._graphs.clear()
         self._uses.clear()
 
+    def air_recolored(self) -> None:
+        """The air will be recolored while stepping (3D flips): its colors launch with slack, as in 2D."""
+        air = self.model.air
+        self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
+        self.invalidate_graphs()
+
     def topology_changed(self) -> None:
         """Called after remeshing rewrote the air elements and their coloring, in place.
 
         Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
         ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
-        color outgrew its capacity.
+        color outgrew its capacity, or (3D flips) the number of air tets changed: the air's arrays are then
+        new ones, and so are the per-element buffers here.
         """
         air = self.model.air
+        resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
-        fits = self._ranges[id(air)].update(air.offsets)
+        fits = self._ranges[id(air)].update(air.offsets, air.count)
+        if resized:
+            dev = self.model.device
+            self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)
+            self._contact = wp.zeros(air.count, dtype=wp.int32, device=dev)
+            if id(air) in self._stored:
+                self._stored[id(air)] = (self.air_incidence, wp.zeros(4 * air.count, dtype=wp.vec3, device=dev),
+                                         wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
         if self._prisms_allowed:  # the tets were rewritten: the prisms no longer hold, sweep tets from now on
             self._prisms_allowed, self._prisms = False, None
             fits = False
-        if not fits and self.per_color_launches:  # one launch over the whole order has no capacity to outgrow
+        if resized or (not fits and self.per_color_launches):  # one launch over the whole order has no capacity to outgrow
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -160,12 +175,19 @@ class Solver:
     def _transforms(self, times) -> np.ndarray:
         """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s]."""
         kin = self.model.kinematics
-        host = np.zeros((len(times), len(kin.colliders), 7), dtype=np.float32)
+        host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
         for s, t in enumerate(times):
-            for b, col in enumerate(kin.colliders):
+            b = 0
+            for col in kin.colliders:
+                if col.animation is not None:  # one body per vertex, at its animated position, unrotated
+                    host[s, b : b + col.count, :3] = col.animation(t)
+                    host[s, b : b + col.count, 6] = 1.0
+                    b += col.count
+                    continue
                 (dx, dy, dz), rotation = col.motion(t)
                 host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
                 host[s, b, 3:] = rotation_quaternion(rotation)
+                b += 1
         return host
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:

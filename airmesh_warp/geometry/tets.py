@@ -22,6 +22,7 @@ from .predicates import orient3d_np
 
 # Outward faces of a positive tet: face i is opposite vertex i.
 _FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
+_FACE_LIST = _FACES.tolist()  # for the host-side loops of tetrahedralize._FlipMesh
 
 
 def _as_points(points) -> np.ndarray:
