@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from . import __version__
 from .errors import InputError, SimulationError
 from .simulation import FrameMetrics, RunSummary, Simulation
 from .usd_writer import PrimSpec, StageWriter, check_writable
@@ -40,8 +41,6 @@ def record_run(
     before the stage replaces ``out``: True raises KeyboardInterrupt there (the CLI's Ctrl-C, which an
     ``__del__`` somewhere inside Warp or numpy may have swallowed).
     """
-    from . import __version__
-
     if sim.model.num_replicas > 1:
         raise InputError("record_run records one run; a batch's replicas are recorded one by one (as airmesh sweep --usd does)")
     check_writable(out)
