@@ -124,6 +124,19 @@ def heaviest(w1: float, w2: float, w3: float, w4: float):
 
 
 @wp.func
+def limit_mass_ratios(w1: float, w2: float, w3: float, w4: float, mass_ratio: float):
+    """The four inverse masses of an air element as its constraint sees them: limit_mass_ratio against its
+    heaviest moving vertex when mass_ratio > 0, else as they are (pass 0 for an unused slot)."""
+    if mass_ratio > 0.0:
+        h = heaviest(w1, w2, w3, w4)
+        return (
+            limit_mass_ratio(w1, h, mass_ratio), limit_mass_ratio(w2, h, mass_ratio), limit_mass_ratio(w3, h, mass_ratio),
+            limit_mass_ratio(w4, h, mass_ratio),
+        )
+    return w1, w2, w3, w4
+
+
+@wp.func
 def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: float, w3: float, c_min: float):
     """Step length s along the mass-weighted gradient that lifts C back to exactly c_min.
 
@@ -184,11 +197,7 @@ def solve_air_triangles(
         w1 = inv_mass[i]
         w2 = inv_mass[j]
         w3 = inv_mass[l]
-        if mass_ratio > 0.0:
-            h = heaviest(w1, w2, w3, 0.0)
-            w1 = limit_mass_ratio(w1, h, mass_ratio)
-            w2 = limit_mass_ratio(w2, h, mass_ratio)
-            w3 = limit_mass_ratio(w3, h, mass_ratio)
+        w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, mass_ratio)
         s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
         if s > 0.0:
             push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, x, delta, count, push)

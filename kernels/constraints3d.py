@@ -7,7 +7,7 @@ bending are distance constraints and use ``constraints.solve_distances``.
 
 import warp as wp
 
-from .constraints import heaviest, launch_span, limit_mass_ratio, push_air_corner
+from .constraints import launch_span, limit_mass_ratios, push_air_corner
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
 CUBIC_NEWTON_STEPS = wp.constant(6)
@@ -142,12 +142,7 @@ def solve_air_tets(
         w2 = inv_mass[i2]
         w3 = inv_mass[i3]
         w4 = inv_mass[i4]
-        if mass_ratio > 0.0:
-            h = heaviest(w1, w2, w3, w4)
-            w1 = limit_mass_ratio(w1, h, mass_ratio)
-            w2 = limit_mass_ratio(w2, h, mass_ratio)
-            w3 = limit_mass_ratio(w3, h, mass_ratio)
-            w4 = limit_mass_ratio(w4, h, mass_ratio)
+        w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, mass_ratio)
         s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
         if s > 0.0:
             push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, x, delta, count, push)

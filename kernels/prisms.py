@@ -10,7 +10,7 @@ projection is constraints3d.solve_air_tets' (the same mass-ratio limit, step and
 
 import warp as wp
 
-from .constraints import heaviest, limit_mass_ratio
+from .constraints import limit_mass_ratios
 from .constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
 
 vec6i = wp.types.vector(length=6, dtype=wp.int32)
@@ -60,12 +60,7 @@ def solve_air_prisms(
         w2 = inv_mass[v[l[1]]]
         w3 = inv_mass[v[l[2]]]
         w4 = inv_mass[v[l[3]]]
-        if mass_ratio > 0.0:
-            h = heaviest(w1, w2, w3, w4)
-            w1 = limit_mass_ratio(w1, h, mass_ratio)
-            w2 = limit_mass_ratio(w2, h, mass_ratio)
-            w3 = limit_mass_ratio(w3, h, mass_ratio)
-            w4 = limit_mass_ratio(w4, h, mass_ratio)
+        w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, mass_ratio)
         s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
         if s > 0.0:
             # gradients at the positions before this tet's move, as solve_air_tets takes them
