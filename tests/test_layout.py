@@ -100,3 +100,10 @@ def test_no_import_cycle_through_the_geometry_kernels_scenes_or_tools():
     # builder / model / model3d still import each other inside functions (issue 15, item 5: splitting builder.py)
     touched = [c for c in import_cycles() if any(m.split(".")[1] in ("geometry", "kernels", "scenes", "tools") for m in c)]
     assert touched == []
+
+
+def test_no_module_over_600_lines():
+    files = [*(ROOT / "airmesh_warp").rglob("*.py"), *(ROOT / "kernels").glob("*.py"), *(ROOT / "scenes").glob("*.py")]
+    sizes = {str(p.relative_to(ROOT)): len(p.read_text(encoding="utf-8").splitlines()) for p in files}
+    assert len(sizes) > 40
+    assert {k: n for k, n in sizes.items() if n > 600} == {}
