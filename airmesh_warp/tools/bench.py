@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import datetime
+import io
 import json
 import math
 import os
@@ -127,16 +128,14 @@ def write_results(out_dir: str, suite: Suite, meta: dict, rows: list[dict], repo
     doc["rows"] = clean_rows
     write_atomic(json_path, json.dumps(doc, indent=1, default=str) + "\n")
     cols = list(CSV_META_KEYS) + [c for c in _columns(rows) if c not in CSV_META_KEYS]
-    tmp = csv_path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        for r in clean_rows:
-            full = {k: meta.get(k) for k in CSV_META_KEYS}
-            full.update(r)
-            w.writerow({k: "" if full.get(k) is None else full.get(k) for k in cols})
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, csv_path)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols)
+    w.writeheader()
+    for r in clean_rows:
+        full = {k: meta.get(k) for k in CSV_META_KEYS}
+        full.update(r)
+        w.writerow({k: "" if full.get(k) is None else full.get(k) for k in cols})
+    write_atomic(csv_path, buf.getvalue())
     return json_path, csv_path
 
 
