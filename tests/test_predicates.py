@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from airmesh_warp.geometry.predicates import (
+    coordinates_safe,
     incircle,
     incircle_exact,
     incircle_many,
@@ -237,3 +238,11 @@ def test_2d_forms_agree():
     quads = _near_cocircular(rng, 100).reshape(-1, 2)
     orient, incircle = indexed_predicates_2d(quads[:, 0].tolist(), quads[:, 1].tolist())
     assert [incircle(*range(4 * i, 4 * i + 4)) for i in range(100)] == [ref_incircle(*q) for q in quads.reshape(-1, 4, 2)]
+
+
+def test_coordinates_safe_edges():
+    assert coordinates_safe(np.zeros((0, 3))) and coordinates_safe(np.zeros((4, 2)))
+    assert coordinates_safe([(0.0, 1.0), (6e-17, 2.0)])  # tiny but not too close: the sorted-gap test
+    assert not coordinates_safe([(0.0, 0.0), (1e-300, 0.0)])  # a difference below SAFE_MIN
+    assert not coordinates_safe([(0.0, 0.0), (2.0**101, 0.0)])  # a difference above SAFE_MAX
+    assert not coordinates_safe([(0.0, float("nan"))])

@@ -317,7 +317,8 @@ def coordinates_safe(points) -> bool:
     multiple of 2**-100, so distinct coordinates differ by at least SAFE_MIN: linear, the common case),
     else the sorted coordinates per axis (their smallest gap at least 2 SAFE_MIN, their span at most SAFE_MAX / 2).
     """
-    p = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+    p = np.asarray(points, dtype=np.float64)
+    p = p if p.ndim == 2 else p.reshape(len(p), -1)
     a = np.abs(p)
     if not np.isfinite(a).all():
         return False
