@@ -24,11 +24,10 @@ def rotation(angle: float):
     return math.cos(angle), math.sin(angle)
 
 
-def sheet_params(stretch_compliance: float, what: str = "sheet") -> tuple[Param, ...]:
+def sheet_params(stretch_compliance: float, density_meaning: str = "sheet density", edges: str = "the sheets' edges") -> tuple[Param, ...]:
     """The parameters of a cloth-like sheet's material: density, stretch and bending compliance (XPBD)."""
-    owner = f"the {what}'s" if what == "cloth" else f"the {what}s'"
     return (
-        Param("density", 0.2, "kg/m^2", f"{what} density", low=1e-6),
-        Param("stretch_compliance", stretch_compliance, "m/N", f"XPBD compliance of {owner} edges", low=0.0),
+        Param("density", 0.2, "kg/m^2", density_meaning, low=1e-6),
+        Param("stretch_compliance", stretch_compliance, "m/N", f"XPBD compliance of {edges}", low=0.0),
         Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
     )

@@ -29,7 +29,7 @@ PARAMS = (
     Param("along", 12, "", "cells along the cylinder", low=1, high=1024),
     Param("cap_rings", 6, "", "rings per hemispherical cap", low=2, high=256),
     Param("gap", 0.015, "m", "rest gap between the body and the first layer, and between layers", low=1e-5, high=1000.0),
-    *sheet_params(1e-6, "cloth"),
+    *sheet_params(1e-6, "cloth density", "the cloth's edges"),
     Param("sway", 0.08, "m", "amplitude of the body's sideways motion", low=0.0, high=1000.0),
     Param("turn", 25.0, "deg", "amplitude of the body's turn about z (half of it about y)", low=0.0, high=90.0),
     Param("period", 1.5, "s", "period of the motion", low=0.05),

@@ -23,7 +23,7 @@ from airmesh_warp.limits import check_particle_count
 from airmesh_warp.mesh_io import MeshData
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
-from airmesh_warp.scenes._common import smoothstep
+from airmesh_warp.scenes._common import sheet_params, smoothstep
 from airmesh_warp.shapes import capsule_surface, grid_triangles
 
 PARAMS = (
@@ -41,9 +41,7 @@ PARAMS = (
     Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
           "the tubes' quads exactly planar and co-circular; it builds, but runs less cleanly: docs/LIMITS.md)", low=0.0, high=0.3),
     Param("seed", 1, "", "random seed of the jitter", low=0),
-    Param("density", 0.2, "kg/m^2", "cloth density (both sleeves)", low=1e-6),
-    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sleeves' edges", low=0.0),
-    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    *sheet_params(1e-6, "cloth density (both sleeves)", "the sleeves' edges"),
     Param("bend", 35.0, "deg", "largest elbow angle", low=0.0, high=60.0),
     Param("sway", 0.03, "m", "amplitude of the arm's sway in y and z", low=0.0, high=1000.0),
     Param("period", 2.0, "s", "period of the motion", low=0.05),

@@ -20,7 +20,7 @@ from airmesh_warp.shapes import box_surface, match_vertices, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import smoothstep
+from ._common import sheet_params, smoothstep
 
 PARAMS = (
     Param("resolution", 16, "", "vertices along each side of a sheet", low=4, high=512),
@@ -34,9 +34,7 @@ PARAMS = (
           "as in garments of different cuts (exact translates of one grid have parallel edges everywhere, which only edge "
           "removals can flip; they slide clean too)", low=0.0, high=0.7),
     Param("seed", 1, "", "random seed of the jitter", low=0),
-    Param("density", 0.2, "kg/m^2", "sheet density", low=1e-6),
-    Param("stretch_compliance", 1e-6, "m/N", "XPBD compliance of the sheets' edges and of the links to the bar", low=0.0),
-    Param("bend_compliance", 1e-2, "m/N", "XPBD compliance of the distances across interior edges (bending)", low=0.0),
+    *sheet_params(1e-6, edges="the sheets' edges and of the links to the bar"),
 )
 
 
