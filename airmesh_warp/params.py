@@ -103,8 +103,8 @@ class SolverSettings:
     # Chosen with the sweep of benchmarks/bench_remesh.py. Up to 0.8 the threshold itself prevents
     # flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter. The hysteresis is
     # relative: an absolute one blocks the small but needed gains of sliver pairs between resting bodies.
-    flip_quality: float = setting(0.8, "", "edges of air triangles below this quality are flip candidates", low=0.0, high=1.0)
-    flip_hysteresis: float = setting(0.05, "", "a flip must raise the pair's minimum quality by more than this fraction of it", low=0.0, high=10.0)
+    flip_quality: float = setting(0.8, "", "air elements below this quality are flip candidates (2D: the edges of triangles; 3D: the faces and edges of tets, the paper's eq. 4 quality)", low=0.0, high=1.0)
+    flip_hysteresis: float = setting(0.05, "", "a flip must raise the minimum quality of the elements it replaces by more than this fraction of it", low=0.0, high=10.0)
     quality_floor: float = setting(0.02, "", "remesh at once when the minimum air quality falls below this (0 = never)", low=0.0, high=1.0, batch=PER_REPLICA)
     check_intersections: bool = setting(True, "", "run the independent exact intersection check (and the 3D layer-order check) on the frames measure_every selects", batch=PER_REPLICA)
     measure_every: int = setting(1, "frames", "check frames 0, N, 2N, ... and the last one with the exact intersection check (1: every frame, the default; larger values trade that guarantee for speed, and the summary names the frames checked)", low=1)

@@ -33,7 +33,7 @@ from .geometry.intersections import count_segment_intersections
 from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many
 from .geometry.predicates3d import orient3d_np
-from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange
+from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
 from .model3d import layer_order_violations_3d
 
 
@@ -99,7 +99,7 @@ def _colliders(models, p_off, device):
 
 
 def _kinematics(models, p_off, device):
-    """One body per moving collider, numbered across the replicas; each keeps its own motion."""
+    """The moving colliders' bodies, numbered across the replicas; each keeps its own motion or animation."""
     kin = [(m.kinematics, off) for m, off in zip(models, p_off) if m.kinematics is not None]
     if not kin:
         return None
@@ -107,7 +107,7 @@ def _kinematics(models, p_off, device):
     for k, off in kin:
         particle.append(k.particle.numpy() + off)
         local.append(k.local.numpy())
-        body.append(k.body.numpy() + len(moving))
+        body.append(k.body.numpy() + kinematic_bodies(moving))  # an animated collider has a body per vertex
         moving += [_offset_collider(c, off, c.name) for c in k.colliders]
     return KinematicSet(
         particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),

@@ -1,0 +1,379 @@
+"""Warp kernels of the 3D air-mesh remesher: 2-3 flips and edge removals of air tetrahedra.
+
+Tets are positively oriented: ``air_tet_c(t[0], t[1], t[2], t[3]) > 0``. The quality is the paper's
+``tet_quality`` (eq. 4, scale invariant, 1 for the regular tet, < 0 inverted), the measure the metrics report.
+
+2-3 flip of the face shared by tets t0 and t1: with (a, b, c) the face oriented so that the apex d of t0 lies
+on its positive side (``oriented_face``) and e the apex of t1, the three new tets are (a, b, e, d),
+(b, c, e, d), (c, a, e, d); all three are positive exactly when the segment d-e crosses the face's interior.
+Edge removal (``mark_edge_removals``; the 3-2 flip is its ring of 3): the tets around an edge replaced by
+those over a fan triangulation of its ring. ``airmesh_warp.remesh3d`` builds the same tets on the host,
+re-checks them exactly and applies them.
+"""
+
+import warp as wp
+
+from .geometry import tet_quality
+
+
+@wp.func
+def slot_of(t: wp.vec4i, v: int):
+    """Index i with t[i] == v, or -1."""
+    for i in range(4):
+        if t[i] == v:
+            return i
+    return -1
+
+
+@wp.func
+def apex_slot(t: wp.vec4i, other: wp.vec4i):
+    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one)."""
+    found = int(-1)
+    for i in range(4):
+        if slot_of(other, t[i]) < 0:
+            if found >= 0:
+                return -1
+            found = i
+    return found
+
+
+@wp.func
+def oriented_face(t: wp.vec4i, i: int):
+    """The face of t opposite slot i, ordered so that (face, t[i]) is an even permutation of t: the apex
+    t[i] lies on the face's positive side when t is positive."""
+    if i == 3:
+        return wp.vec3i(t[0], t[1], t[2])
+    if i == 2:
+        return wp.vec3i(t[0], t[3], t[1])
+    if i == 1:
+        return wp.vec3i(t[0], t[2], t[3])
+    return wp.vec3i(t[1], t[3], t[2])
+
+
+@wp.func
+def is_even(t: wp.vec4i, p0: int, p1: int, p2: int, p3: int):
+    """Whether (p0, p1, p2, p3), a reordering of t's vertices, is an even permutation of t."""
+    s0 = slot_of(t, p0)
+    s1 = slot_of(t, p1)
+    s2 = slot_of(t, p2)
+    s3 = slot_of(t, p3)
+    inv = int(0)
+    if s0 > s1:
+        inv += 1
+    if s0 > s2:
+        inv += 1
+    if s0 > s3:
+        inv += 1
+    if s1 > s2:
+        inv += 1
+    if s1 > s3:
+        inv += 1
+    if s2 > s3:
+        inv += 1
+    return inv % 2 == 0
+
+
+@wp.func
+def quality_of(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
+    return tet_quality(x[a], x[b], x[c], x[d])
+
+
+@wp.func
+def flip_decision(before: float, after: float, before_ahead: float, after_ahead: float, flip_quality: float, flip_hysteresis: float):
+    """The gain of a flip (> 0: flip), the rule of the 2D remesher (kernels/remesh.py): the new tets must be
+    positive now and ahead; tets about to invert flip whatever the gain now; otherwise the old minimum must be
+    below flip_quality and the new one above it by more than the fraction flip_hysteresis."""
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    if before_ahead <= 0.0:
+        return after_ahead - before_ahead
+    if before >= flip_quality:
+        return 0.0
+    if after > before * (1.0 + flip_hysteresis):
+        return after - before
+    return 0.0
+
+
+@wp.kernel
+def tet_qualities(x: wp.array(dtype=wp.vec3), tets: wp.array(dtype=wp.vec4i), quality: wp.array(dtype=float)):
+    """quality[t] = tet_quality of tet t (once per round: every candidate reads its old tets' here)."""
+    t = wp.tid()
+    v = tets[t]
+    quality[t] = quality_of(x, v[0], v[1], v[2], v[3])
+
+
+@wp.func
+def worth_trying(before: float, before_ahead: float, flip_quality: float):
+    """Whether flip_decision can give a gain for old tets of minimum quality ``before`` (``before_ahead``
+    ahead): all positive now, and below flip_quality or about to invert."""
+    return before > 0.0 and (before < flip_quality or before_ahead <= 0.0)
+
+
+@wp.kernel
+def mark_face_flips(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
+    tets: wp.array(dtype=wp.vec4i),
+    face_tets: wp.array(dtype=wp.vec2i),
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+):
+    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision).
+    ``quality`` / ``quality_ahead``: tet_qualities now and at the lookahead positions ``ahead`` (looking = 1;
+    0: no lookahead, ``ahead`` is ``x``)."""
+    i = wp.tid()
+    gains[i] = 0.0
+    pair = face_tets[i]
+    before = wp.min(quality[pair[0]], quality[pair[1]])
+    before_ahead = wp.min(quality_ahead[pair[0]], quality_ahead[pair[1]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
+    t0 = tets[pair[0]]
+    t1 = tets[pair[1]]
+    i0 = apex_slot(t0, t1)
+    i1 = apex_slot(t1, t0)
+    if i0 < 0 or i1 < 0:
+        return
+    f = oriented_face(t0, i0)
+    d = t0[i0]
+    e = t1[i1]
+    after = wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+    after_ahead = after
+    if looking != 0:
+        after_ahead = wp.min(
+            wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
+        )
+    gains[i] = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+
+
+@wp.func
+def other_two(t: wp.vec4i, u: int, w: int):
+    """The two vertices of t other than u and w, in t's order."""
+    r = wp.vec2i(-1, -1)
+    k = int(0)
+    for i in range(4):
+        if t[i] != u and t[i] != w:
+            if k == 0:
+                r = wp.vec2i(t[i], r[1])
+            else:
+                r = wp.vec2i(r[0], t[i])
+            k += 1
+    return r
+
+
+@wp.kernel
+def eval_tet_quality(p: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+    """Test helper: tet_quality of the tets p[4k:4k+4]."""
+    k = wp.tid()
+    out[k] = tet_quality(p[4 * k], p[4 * k + 1], p[4 * k + 2], p[4 * k + 3])
+
+
+
+# the most tets around an edge that an edge removal takes (a ring of this many vertices)
+MAX_RING = 6
+RING_CAPACITY = wp.constant(MAX_RING)
+vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
+
+
+@wp.func
+def fan_quality(x: wp.array(dtype=wp.vec3), ring: vec6i, n: int, c: int, top: int, bottom: int):
+    """Minimum quality of the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j,
+    r_c+j+1), j = 1..n-2, of the ring: the tets an edge removal onto the fan from ring vertex c makes."""
+    q = float(1.0e30)
+    a = ring[c]
+    for j in range(1, n - 1):
+        b = ring[(c + j) % n]
+        m = ring[(c + j + 1) % n]
+        q = wp.min(q, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
+    return q
+
+
+# A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
+# new boundary faces: only where that tet is this flat against the tets removed (|C| at most this fraction
+# of theirs), so that the air region keeps its shape (a side wall of the layers stays where it is).
+BOUNDARY_FLATNESS = wp.constant(0.01)
+
+
+@wp.func
+def closed_ring(pa: vec6i, pb: vec6i, n: int):
+    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
+    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
+    ring = vec6i()
+    bad = vec6i()
+    bad[0] = -1
+    if n < 3:
+        return bad
+    ring[0] = pa[0]
+    ring[1] = pb[0]
+    used = int(1)
+    for step in range(2, n):
+        prev = ring[step - 1]
+        found = int(-1)
+        for j in range(1, n):
+            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
+                if found >= 0:
+                    return bad  # a vertex in three of the pairs: not a ring
+                found = j
+        if found < 0:
+            return bad
+        used = used | (1 << found)
+        if pa[found] == prev:
+            ring[step] = pb[found]
+        else:
+            ring[step] = pa[found]
+    last = int(-1)
+    for j in range(1, n):
+        if (used & (1 << j)) == 0:
+            last = j
+    if last < 0:
+        return bad
+    if not ((pa[last] == ring[n - 1] and pb[last] == ring[0]) or (pb[last] == ring[n - 1] and pa[last] == ring[0])):
+        return bad
+    for j in range(n):
+        for k in range(j + 1, n):
+            if ring[j] == ring[k]:
+                return bad
+    return ring
+
+
+@wp.func
+def open_ring(pa: vec6i, pb: vec6i, n: int):
+    """The open chain r0..rn of the pairs (r0: the first vertex, in pair order, that is in one pair only),
+    or r0 = -1 where the pairs are no chain of n + 1 distinct vertices."""
+    ring = vec6i()
+    bad = vec6i()
+    bad[0] = -1
+    if n < 2 or n + 1 > RING_CAPACITY:
+        return bad
+    r0 = int(-1)
+    for j in range(n):
+        for side in range(2):
+            v = pa[j]
+            if side == 1:
+                v = pb[j]
+            seen = int(0)
+            for k in range(n):
+                if pa[k] == v or pb[k] == v:
+                    seen += 1
+            if seen == 1 and r0 < 0:
+                r0 = v
+    if r0 < 0:
+        return bad
+    ring[0] = r0
+    used = int(0)
+    for step in range(1, n + 1):
+        prev = ring[step - 1]
+        found = int(-1)
+        for j in range(n):
+            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
+                if found >= 0:
+                    return bad
+                found = j
+        if found < 0:
+            return bad
+        used = used | (1 << found)
+        if pa[found] == prev:
+            ring[step] = pb[found]
+        else:
+            ring[step] = pa[found]
+    for j in range(n + 1):
+        for k in range(j + 1, n + 1):
+            if ring[j] == ring[k]:
+                return bad
+    return ring
+
+
+@wp.kernel
+def mark_edge_removals(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
+    looking: int,
+    quality: wp.array(dtype=float),
+    quality_ahead: wp.array(dtype=float),
+    tets: wp.array(dtype=wp.vec4i),
+    edges: wp.array(dtype=wp.vec2i),
+    edge_tets: wp.array2d(dtype=wp.int32),
+    degree: wp.array(dtype=wp.int32),
+    flip_quality: float,
+    flip_hysteresis: float,
+    gains: wp.array(dtype=float),
+    choice: wp.array(dtype=wp.int32),
+    is_open: wp.array(dtype=wp.int32),
+):
+    """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
+
+    Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
+    are replaced by the 2(n-2) tets over a fan triangulation of the ring, from the ring vertex choice[i]
+    (the best of the n fans; n = 3 is the 3-2 flip, n = 4 the 4-4 flip). On the air's boundary (an open
+    chain r0..rn, is_open[i] = 1, 2 <= n < MAX_RING): the 2(n-1) tets over a fan of the polygon r0..rn,
+    closed by the chord rn-r0 (n = 2: the boundary 2-2 flip), only where the boundary stays where it is
+    (BOUNDARY_FLATNESS). The tets over a ring triangle (a, b, m) are (a, b, m, top), (b, a, m, bottom), top
+    being the end of the edge on the triangles' positive side.
+
+    Why more than 3-2: between sheets of one grid, the prisms' quad sides stay planar under an in-plane
+    slide, so a 2-3 flip of two tets sharing a quad diagonal makes a flat tet; what such a slide needs is
+    the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers). The side
+    walls of sliding layers invert in their own plane unless their triangles flip: the open rings."""
+    i = wp.tid()
+    gains[i] = 0.0
+    choice[i] = 0
+    is_open[i] = 0
+    n = degree[i]
+    u = edges[i][0]
+    w = edges[i][1]
+    before = float(1.0e30)
+    before_ahead = float(1.0e30)
+    for j in range(n):
+        before = wp.min(before, quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, flip_quality):
+        return
+    pa = vec6i()
+    pb = vec6i()
+    for j in range(n):
+        r = other_two(tets[edge_tets[i, j]], u, w)
+        pa[j] = r[0]
+        pb[j] = r[1]
+    ring = closed_ring(pa, pb, n)
+    m = n
+    if ring[0] < 0:
+        ring = open_ring(pa, pb, n)
+        m = n + 1
+        if ring[0] < 0:
+            return
+        is_open[i] = 1
+        volume = float(0.0)
+        for j in range(n):
+            t = tets[edge_tets[i, j]]
+            volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
+        bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
+        if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
+            return
+    # the tet holding the ring's first side (r0, r1) orients the ring
+    first = int(0)
+    for j in range(n):
+        if (pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1]):
+            first = j
+    top = u
+    bottom = w
+    if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
+        top = w
+        bottom = u
+    best = float(0.0)
+    fans = m
+    if m == 3:
+        fans = 1  # one triangle: every fan is the same
+    for c in range(fans):
+        after = fan_quality(x, ring, m, c, top, bottom)
+        after_ahead = after
+        if looking != 0:
+            after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
+        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+        if g > best:
+            best = g
+            choice[i] = c
+    gains[i] = best
