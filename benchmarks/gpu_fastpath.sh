@@ -54,9 +54,9 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step cw_tets ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set air_prisms=false --variants gs --out "$OUT/r/cw_tets.json" ;;
   pytest5) step pytest5 ${CAP_PYTEST:-150} $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_solver.py tests/test_3d_scenes.py tests/test_prisms.py tests/test_transfer.py tests/test_run_loop.py tests/test_scenes_2d.py ;;
   pytestall) step pytest_all ${CAP_PYTEST:-240} $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/ ;;
-  catwalk_def)  # the defaults (gs 8x8+4, exact check every frame) with issue 12's friction and mass-ratio defaults, and without
-    step catwalk_def ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set collider_friction=0.5 --set contact_mass_ratio=10 --variants gs --out "$OUT/r/catwalk_def.json"
-    step catwalk_def0 ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set collider_friction=0 --set contact_mass_ratio=0 --variants gs --out "$OUT/r/catwalk_def0.json" ;;
+  catwalk_def)  # the defaults (gs 8x8+4, exact check every frame): contact_mass_ratio 10 (issue 12's default), and exact masses
+    step catwalk_def ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --variants gs --out "$OUT/r/catwalk_def.json"
+    step catwalk_def0 ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set contact_mass_ratio=0 --variants gs --out "$OUT/r/catwalk_def0.json" ;;
   remesh3d) step remesh3d 150 $NEW python3 benchmarks/bench_remesh3d.py --device cuda:0 --out "$OUT/r/remesh3d.json" ;;
   garments) step garments 200 $NEW python3 benchmarks/bench_garments.py --device cuda:0 --sizes default --frames 60; cp benchmarks/results/garments*.json "$OUT/r/" 2>/dev/null ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;

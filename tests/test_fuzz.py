@@ -83,13 +83,13 @@ FOUND = {
     # end is 0.17 mm below the floor for one frame (1 inverted air triangle, 1 intersection), repaired
     # the frame after. Shrunk from a 4-body scene (two boxes, two strands, all at rest). Since issue 12
     # (adaptive_substeps: that frame is redone at more substeps) it passes at the defaults; it still fails
-    # at the fixed 8 substeps without collider friction.
+    # at the fixed 8 substeps (without collider friction).
     "lone_strand_defaults": (LONE_STRAND, {}, 30, "passes"),
     "lone_strand_serial": (LONE_STRAND, {"solver": "serial"}, 30, "passes"),
     "lone_strand_jacobi": (LONE_STRAND, {"solver": "jacobi"}, 30, "passes"),
-    # with collider friction (the default since session 5) it passes at the fixed 8 substeps too
-    "lone_strand_fixed_substeps": (LONE_STRAND, {"adaptive_substeps": False}, 30, "passes"),
-    "lone_strand_fixed_substeps_no_friction": (LONE_STRAND, {"adaptive_substeps": False, "collider_friction": 0.0}, 30, "fails"),
+    "lone_strand_fixed_substeps": (LONE_STRAND, {"adaptive_substeps": False}, 30, "fails"),
+    # with collider friction it passes at the fixed 8 substeps too
+    "lone_strand_fixed_substeps_friction": (LONE_STRAND, {"adaptive_substeps": False, "collider_friction": 0.5}, 30, "passes"),
     # ... and the settings at which the same scene passes
     "lone_strand_16_substeps": (LONE_STRAND, {"substeps": 16}, 60, "passes"),
     "lone_strand_8_iterations": (LONE_STRAND, {"iterations": 8}, 60, "passes"),

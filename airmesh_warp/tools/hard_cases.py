@@ -397,9 +397,12 @@ KNOWN_FAILURES: dict[str, str] = {
     "total_compression": "the gaps stall near 4e-4 of rest at 8 x 4: the strips thin instead (any min_area_fraction); "
                          "more substeps alone fall short (40: 1.004e-4) or leave the strips wobbling (56, 64); "
                          "32 substeps x 8 iterations pass",
-    "mass_ratio_1000_heavy_top": "heavy boxes on 1000x lighter ones: at the defaults (contact_mass_ratio 10, collider_friction 0.5) "
-                                 "nothing intersects and the order is kept, but the stack still moves at 0.07 m/s after 90 frames "
-                                 "(the rest bound is 0.05); without the collider friction it comes to rest (0.005 m/s)",
+    "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s without the extra "
+                            "air passes, also at the adaptive defaults (up to max_substeps); collider_friction 0.5 passes "
+                            "at this size (not at full size: 4 inverted, 1,322 pairs)",
+    "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
+                "friction; 1.2 mm at 0.3, 4.4 at 0.5, 15.8 at 8 iterations): the flat air triangles under a box push "
+                "it sideways a little every projection; collider_friction 0.5 (Coulomb against the floor) passes here and at full size",
     "3d_total_compression": "the target is reached (9.1e-5 of rest) but with min_area_fraction 1e-5 air tets invert and "
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
                             "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it; "
@@ -411,7 +414,8 @@ KNOWN_FAILURES: dict[str, str] = {
 # run each). Failures not listed here have no passing setting yet (docs/LIMITS.md says what was tried).
 PASSING_SETTINGS: dict[str, dict] = {
     "total_compression": {"substeps": 32, "iterations": 8},
-    "mass_ratio_1000_heavy_top": {"collider_friction": 0.0},
+    "large_steps_passes_0": {"collider_friction": 0.5},
+    "long_run": {"collider_friction": 0.5},
     "3d_total_compression": {"min_area_fraction": 1e-4},
 }
 
