@@ -24,9 +24,7 @@ from .kernels import constraints3d as ck3
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
-from .kernels import prisms as kp
 from .launch_ranges import ColorRanges
-from .prisms import AirPrisms, air_prisms
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
 from .params import SolverSettings
@@ -78,11 +76,6 @@ class Solver:
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
-        # gs on GPUs in 3D: the layered air a prism at a time (prisms.py), built at the first per-color sweep and
-        # dropped for good once remeshing rewrites the tets
-        self._prisms: AirPrisms | None = None
-        self._prisms_allowed = model.dimension == 3 and settings.mode == "gs" and settings.air_prisms
-        self._air_prisms()  # now, not first inside a graph capture
         # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
         # once a substep after the air passes (the XPBD area constraint alone lets a crushed body fold through
         # itself; projected after every iteration and air pass it cost 15 % of the stack scene's frame)
@@ -116,8 +109,6 @@ class Solver:
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             fixed += 3 + (s.collider_friction > 0.0)
         def sweep(cs):
-            if cs is m.air and self._air_prisms() is not None:
-                return self._prisms.num_colors
             if s.mode in ("gs", "vgs") and self.per_color_launches:
                 return self._ranges[id(cs)].launches
             return 1 + (s.mode == "jacobi") + bool(self._stored)  # jacobi applies its deltas after each kind (and gathers them)
@@ -164,9 +155,6 @@ class Solver:
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
-        if self._prisms_allowed:  # the tets were rewritten: the prisms no longer hold, sweep tets from now on
-            self._prisms_allowed, self._prisms = False, None
-            fits = False
         if resized or (not fits and self.per_color_launches):  # one launch over the whole order has no capacity to outgrow
             self.invalidate_graphs()
 
@@ -256,28 +244,11 @@ class Solver:
         else:
             launch(1, None, ck.SERIAL)
 
-    def _air_prisms(self) -> AirPrisms | None:
-        """The prism sweep's layout where it applies (gs launched per color, layered 3D air), else None."""
-        if not (self._prisms_allowed and self.per_color_launches):
-            return None
-        if self._prisms is None:
-            m = self.model
-            self._prisms = air_prisms(m.air.elements, m.inv_mass_np, m.device)
-        return self._prisms
-
     def _project_air(self, x) -> None:
-        """One sweep of the air constraints: a prism at a time where that applies, else a tet (triangle) at a time."""
+        """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
         m, s = self.model, self.settings
-        pr = self._air_prisms()
-        if pr is None:
-            self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, x, (self._air_push(),))
-            self._apply_jacobi(x)
-            return
-        for c in range(pr.num_colors):
-            first, stop = pr.offsets[c], pr.offsets[c + 1]
-            wp.launch(kp.solve_air_prisms, dim=stop - first,
-                      inputs=[pr.order, first, stop, pr.vertices, pr.tets, pr.local, m.air.c_min, s.contact_mass_ratio, m.inv_mass],
-                      outputs=[x, self._air_push()], device=m.device)
+        self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, x, (self._air_push(),))
+        self._apply_jacobi(x)
 
     def _object_minimum(self, x) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
@@ -379,7 +350,6 @@ class Solver:
         """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph."""
         dev = self.model.device
         control = self.control if control is None else control
-        self._air_prisms()  # built outside any capture (tests switch per_color_launches on after __init__)
         key = (id(state.x), id(control), dt, substeps, first)
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
