@@ -34,7 +34,7 @@ from .geometry.conforming_air import Surface, conforming_air
 from .mesh_checks import check_apart, check_surface
 from .mesh_io import Interpolator, MeshData, read_mesh
 from .motion import axis_angle_quaternion
-from .params import SOLVER_PARAMS, param_table
+from .params import scene_file_parameters
 from .scene import SceneDef
 
 # The solver defaults of garment scenes: no 3D remesher; the 3D built-ins' damping, iterations and air
@@ -209,17 +209,7 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
     if not isinstance(air, dict) or sorted(set(air) - {"margin"}):
         raise InputError(f"scene file '{path}': [air] takes only 'margin' (m)")
     margin = _number(f"scene file '{path}': air.margin", air.get("margin", 0.05), positive=True)
-    parameters = data.get("parameters", {})
-    if not isinstance(parameters, dict):
-        raise InputError(f"scene file '{path}': 'parameters' must be a table ([parameters])")
-    shared = param_table(SOLVER_PARAMS)
-    for key, value in parameters.items():
-        if key not in shared:
-            raise InputError(f"scene file '{path}': parameters has unknown key '{key}' (it sets solver parameters: see 'airmesh scenes {path}')")
-        try:
-            shared[key].parse(value)
-        except InputError as exc:
-            raise InputError(f"scene file '{path}': parameters.{key}: {exc}") from None
+    parameters = scene_file_parameters(path, data)
     garments = [_garment(path, t) for t in cloths]
     bodies = [_body(path, t) for t in colliders]
     names = [t["name"] for t in cloths + colliders]

@@ -170,6 +170,22 @@ def resolve(params: dict[str, Param], overrides: dict[str, Any], where: str) -> 
     return values
 
 
+def scene_file_parameters(path: str, data: dict) -> dict:
+    """A scene file's [parameters] table, each value checked like a --set of it (2D and 3D scene files)."""
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        raise InputError(f"scene file '{path}': 'parameters' must be a table ([parameters])")
+    shared = param_table(SOLVER_PARAMS)
+    for key, value in parameters.items():
+        if key not in shared:
+            raise InputError(f"scene file '{path}': parameters has unknown key '{key}' (it sets solver parameters: see 'airmesh scenes {path}')")
+        try:
+            shared[key].parse(value)
+        except InputError as exc:
+            raise InputError(f"scene file '{path}': parameters.{key}: {exc}") from None
+    return parameters
+
+
 def parse_set_options(items: list[str]) -> dict[str, str]:
     """Splits repeated ``--set KEY=VALUE`` options."""
     out = {}

@@ -31,7 +31,7 @@ from typing import Any
 from .builder import SceneBuilder
 from .errors import InputError
 from .garments import load_scene_file_3d
-from .params import SOLVER_PARAMS, param_table
+from .params import scene_file_parameters
 from .scene import SceneDef
 
 _BODY_ARGS = {
@@ -156,17 +156,7 @@ def load_scene_file(path: str) -> SceneDef:
         raise InputError(f"scene file '{path}': container has unknown key '{extra[0]}'")
     for key, value in container.items():
         _check_type(f"scene file '{path}': container", key, value)
-    parameters = data.get("parameters", {})
-    if not isinstance(parameters, dict):
-        raise InputError(f"scene file '{path}': 'parameters' must be a table ([parameters])")
-    shared = param_table(SOLVER_PARAMS)
-    for key, value in parameters.items():
-        if key not in shared:
-            raise InputError(f"scene file '{path}': parameters has unknown key '{key}' (it sets solver parameters: see 'airmesh scenes {path}')")
-        try:
-            shared[key].parse(value)
-        except InputError as exc:
-            raise InputError(f"scene file '{path}': parameters.{key}: {exc}") from None
+    parameters = scene_file_parameters(path, data)
 
     def build(values) -> SceneBuilder:
         b = SceneBuilder(name)
