@@ -7,7 +7,6 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -15,73 +14,11 @@ import numpy as np
 from .errors import InputError
 from .geometry.triangulate import triangulate_air
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
+from .model import build_model
+from .model3d import build_model3d
 from .motion import Motion
+from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .shapes import box_surface, capsule_surface, check_triangles, edges_and_bending_pairs, sphere_surface, triangle_areas
-
-
-@dataclass
-class ObjectInfo:
-    """One simulated object: particles ``start:start+count`` of the solver, in local order."""
-
-    name: str
-    kind: str  # "solid" | "strand" | "sheet"
-    start: int
-    count: int
-    faces: np.ndarray | None  # (f, 3) local triangles (solids and sheets)
-    boundary: np.ndarray  # (b, 2) global segments: a solid's boundary loop, a strand's segments
-    curve: np.ndarray | None = None  # local polyline of a strand
-
-    @property
-    def indices(self) -> np.ndarray:
-        return np.arange(self.start, self.start + self.count)
-
-
-@dataclass
-class ColliderInfo:
-    """Fixed or scripted geometry: kinematic particles that belong to the air mesh."""
-
-    name: str
-    start: int
-    count: int
-    boundary: np.ndarray  # (b, 2) global segments
-    closed: bool  # a closed loop bounds a solid region (no air inside); the container is closed too
-    faces: np.ndarray | None = None  # local triangles of a closed collider, for USD
-    curve: np.ndarray | None = None  # local polyline of an open collider
-    motion: Motion | None = None
-    pivot: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    is_container: bool = False
-    # 3D: a deforming collider (a baked, skinned body): animation(t) -> its (count, 3) positions at time t [s]
-    animation: Callable[[float], np.ndarray] | None = None
-
-    @property
-    def indices(self) -> np.ndarray:
-        return np.arange(self.start, self.start + self.count)
-
-
-@dataclass
-class LayerCheck:
-    """3D: layers that must keep their order (global vertex ids per layer, innermost/lowest first).
-
-    ``kind = "stack"``: sheets with one grid, layer k above layer k-1 in y at every vertex (vertical
-    probes, :func:`airmesh_warp.geometry.intersections3d.layer_order_violations`); for flat stacks.
-    ``kind = "sheets"``: open sheets with the same local ``triangles`` that may slide along each other
-    (draped cloth): every vertex of layer k stays on the side of layer k-1's surface where it started.
-    ``kind = "nested"``: closed surfaces with the same local ``triangles``, every vertex of layer k-1
-    inside the surface of layer k.
-    """
-
-    name: str
-    kind: str
-    layers: list[np.ndarray]
-    triangles: np.ndarray | None = None
-    sides: list[np.ndarray] | None = None  # "sheets": the side of layer k-1 each vertex of layer k starts on (model3d)
-
-
-@dataclass
-class SpinDriver:
-    object_name: str
-    omega: float  # [rad/s]
-    strength: float  # fraction of the velocity error removed per substep, in (0, 1]
 
 
 def _loop_segments(start: int, count: int) -> np.ndarray:
@@ -410,9 +347,8 @@ class SceneBuilder:
 
     def finalize(self, device=None, min_area_fraction: float = 1e-3):
         """Tessellates the air, colors the constraints and returns the device :class:`Model`."""
-        from .model import build_model
-
-        return build_model(self, device, min_area_fraction=min_area_fraction)
+        build = build_model3d if self.dimension == 3 else build_model
+        return build(self, device, min_area_fraction=min_area_fraction)
 
     # =============================================================================================
     # 3D: sheets (cloth), closed surface colliders and the air region. Used with dimension=3 only;

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
-from .builder import ColliderInfo, ObjectInfo, SceneBuilder, SpinDriver
+from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .geometry.triangulate import triangulate_air
 from .transfer import upload
+
+if TYPE_CHECKING:  # annotations only: the builder imports this module
+    from .builder import SceneBuilder
 
 
 @dataclass
@@ -327,10 +332,7 @@ def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_
 
 
 def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
-    if builder.dimension == 3:
-        from .model3d import build_model3d
-
-        return build_model3d(builder, device, min_area_fraction)
+    """The 2D Model of a builder (SceneBuilder.finalize; model3d.build_model3d for 3D)."""
     device = wp.get_device(device)
     x, v, inv_mass = builder.arrays()
     n = len(x)

@@ -9,15 +9,21 @@ must be a face of some air tet, else InputError.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import warp as wp
 
-from .builder import LayerCheck, SceneBuilder
 from .errors import InputError
 from .geometry.intersections3d import layer_order_violations
 from .geometry.measures import signed_six_volumes
 from .geometry.tetrahedralize import check_conforming, face_keys, layered_tets, nonpositive_tets
 from .kernels import metrics3d as mk3
+from .model import assemble_model
+from .parts import LayerCheck
+
+if TYPE_CHECKING:  # annotations only: the builder imports this module
+    from .builder import SceneBuilder
 
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
@@ -86,8 +92,6 @@ def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
 
 def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3):
     """Tetrahedralizes the air of a 3D builder and returns the device Model (see model.build_model)."""
-    from .model import assemble_model
-
     device = wp.get_device(device)
     x = builder.arrays()[0]
     if builder.spin_drivers:

@@ -26,7 +26,7 @@ from dataclasses import fields, replace
 import numpy as np
 import warp as wp
 
-from .builder import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
+from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
 from .geometry.intersections import count_segment_intersections

@@ -33,6 +33,7 @@ from .errors import InputError
 from .garments import load_scene_file_3d
 from .params import scene_file_parameters
 from .scene import SceneDef
+from .scenes import BUILTIN
 
 _BODY_ARGS = {
     "box": ({"name", "center", "size"}, {"angle", "velocity", "density"}),
@@ -86,15 +87,11 @@ def _check_type(where: str, key: str, value) -> None:
 
 
 def list_scenes() -> list[SceneDef]:
-    from .scenes import BUILTIN
-
     return list(BUILTIN.values())
 
 
 def load_scene(name_or_path: str) -> SceneDef:
     """A built-in scene by name, or a scene file by path; InputError names what is wrong."""
-    from .scenes import BUILTIN
-
     if name_or_path in BUILTIN:
         return BUILTIN[name_or_path]
     if os.path.splitext(name_or_path)[1].lower() in (".toml", ".json"):

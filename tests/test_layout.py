@@ -18,10 +18,16 @@ def _package_of(path: Path) -> str:
 
 def imported_modules(source: str, package: str) -> list[str]:
     """Absolute names of every module that ``source`` (a module of ``package``) imports, anywhere in the
-    file, relative imports resolved; ``from X import y`` counts as X and X.y."""
+    file but under ``if TYPE_CHECKING``, relative imports resolved; ``from X import y`` counts as X and X.y."""
     names = []
     package = package.split(".")
-    for node in ast.walk(ast.parse(source)):
+    tree = ast.parse(source)
+    # imports for annotations only (``if TYPE_CHECKING:``) never run, so they make no cycle
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If) and getattr(block.test, "id", "") == "TYPE_CHECKING"
+                   for stmt in block.body for n in ast.walk(stmt)}
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.Import):
             names += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -96,10 +102,8 @@ def import_cycles() -> list[list[str]]:
     return cycles
 
 
-def test_no_import_cycle_through_the_geometry_kernels_scenes_or_tools():
-    # builder / model / model3d still import each other inside functions (issue 15, item 5: splitting builder.py)
-    touched = [c for c in import_cycles() if any(m.split(".")[1] in ("geometry", "kernels", "scenes", "tools") for m in c)]
-    assert touched == []
+def test_no_import_cycle():
+    assert import_cycles() == []
 
 
 def test_no_module_over_600_lines():
