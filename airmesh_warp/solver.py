@@ -33,6 +33,18 @@ from .params import SolverSettings
 AIR_CONTACT_FACTOR = 2.0
 
 
+def effective_mass_ratio(contact_mass_ratio: float, inv_mass: np.ndarray) -> float:
+    """The contact_mass_ratio the air kernels get: 0 (their limit skipped) where it cannot bind, because no two
+    moving particles' masses are that far apart (kinematic particles count as none); the limit would leave
+    every inverse mass as it is, so the result is the same bit for bit, without its cost (a 3D CPU frame of
+    equal masses: 5 %)."""
+    moving = inv_mass[inv_mass > 0.0]
+    if contact_mass_ratio <= 0.0 or moving.size == 0:
+        return 0.0
+    # margin: the kernel compares w against w_heaviest * ratio in float32
+    return contact_mass_ratio if float(moving.max()) > 0.999 * contact_mass_ratio * float(moving.min()) else 0.0
+
+
 class Solver:
     def __init__(self, model: Model, settings: SolverSettings | None = None):
         """``settings``: default SolverSettings(), the defaults of ``airmesh run``."""
@@ -76,6 +88,7 @@ class Solver:
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
+        self.mass_ratio = effective_mass_ratio(settings.contact_mass_ratio, model.inv_mass_np)
         # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
         # once a substep after the air passes (the XPBD area constraint alone lets a crushed body fold through
         # itself; projected after every iteration and air pass it cost 15 % of the stack scene's frame)
@@ -247,7 +260,7 @@ class Solver:
     def _project_air(self, x) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
         m, s = self.model, self.settings
-        self._project(self._air_kernel, m.air, [m.air.c_min, s.contact_mass_ratio], None, x, (self._air_push(),))
+        self._project(self._air_kernel, m.air, [m.air.c_min, self.mass_ratio], None, x, (self._air_push(),))
         self._apply_jacobi(x)
 
     def _object_minimum(self, x) -> None:
@@ -268,7 +281,7 @@ class Solver:
 
     def _sweep_particles(self, x, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
-        inputs = ps.inputs(1.0 / (dt * dt), air_only, self.settings.contact_mass_ratio, self.settings.relaxation)
+        inputs = ps.inputs(1.0 / (dt * dt), air_only, self.mass_ratio, self.settings.relaxation)
         kernel = pk.solve_particles
         outs = [x, self._air_push()]
         r = ps.ranges

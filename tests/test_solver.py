@@ -262,3 +262,15 @@ def test_deterministic_jacobi_records_the_push_for_collider_friction(device):
     scattered, frictionless = run(False, 0.5), run(True, 0.0)
     assert np.abs(gathered - scattered).max() < 1e-3  # measured 8.8e-6 (sums in another order)
     assert np.abs(gathered - frictionless).max() > 1e-2  # measured 2.4e-2
+
+
+def test_the_mass_ratio_limit_is_skipped_only_where_it_cannot_bind():
+    """contact_mass_ratio reaches the kernels only where two moving masses are further apart than it (else
+    the limit leaves every weight as it is): equal masses pass 0, a 1:1000 stack passes the ratio; kinematic
+    particles (inverse mass 0) count as none."""
+    from airmesh_warp.solver import effective_mass_ratio
+
+    assert effective_mass_ratio(10.0, np.array([0.0, 2.0, 2.0, 3.0])) == 0.0
+    assert effective_mass_ratio(10.0, np.array([0.0, 1.0, 1000.0])) == 10.0
+    assert effective_mass_ratio(10.0, np.array([1.0, 10.0])) == 10.0  # at the ratio: the float32 test may bind
+    assert effective_mass_ratio(0.0, np.array([1.0, 1000.0])) == 0.0
