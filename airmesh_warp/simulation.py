@@ -358,15 +358,14 @@ class Simulation:
             set_air_tets(self.model.air, elements, rest, fraction, colors)
             self.remesher.set_tets(elements)
             self._air_rewritten(elements)
-            self._start_air = None
-        if self._start_air is not None:
+        elif self._start_air is not None:
             restore_air(self.model.air, *self._start_air)
             self._air_rewritten(self.model.air.elements)
             for r, rem in self._own_remeshers.items():
                 rem.set_triangles(self.replicas[r].model.air.elements)
             if self.remesher is not None:
                 self.remesher.set_triangles(self.model.air.elements)
-            self._start_air = None
+        self._start_air = None
 
     # -- remeshing -------------------------------------------------------------------------------
 
@@ -399,11 +398,16 @@ class Simulation:
         if result.flips == 0:
             return np.zeros(1, np.int64), result.milliseconds
         t0 = time.perf_counter()
-        if self.settings.adaptive_substeps and self._start_air is None:  # the frame's first flip: what a redo puts back
-            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+        self._keep_start_air()
         apply_tet_remesh(air, result, self.model.num_particles)
         self._air_rewritten(air.elements)
         return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def _keep_start_air(self) -> None:
+        """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""
+        air = self.model.air
+        if self.settings.adaptive_substeps and self._start_air is None:
+            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
 
     def _remesh_own(self, r: int) -> tuple[int, float]:
         rem = self._own_remeshers.get(r)
@@ -423,8 +427,7 @@ class Simulation:
     def _apply_flips(self, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray) -> None:
         """Rewrites the air constraints after flips and recolors them (a batch: each replica on its own)."""
         air = self.model.air
-        if self.settings.adaptive_substeps and self._start_air is None:  # the frame's first flip: what a redo puts back
-            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+        self._keep_start_air()
         apply_air_flips(air, triangles.astype(np.int32), flip_pairs, changed, self.state.x.numpy())
         if len(self.replicas) == 1:
             recolor(air, self.model.num_particles, self.device, changed=changed)
