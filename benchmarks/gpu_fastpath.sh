@@ -49,7 +49,6 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     done ;;
   scaling) step scaling_3d ${CAP_SCALING:-200} $NEW python3 -m airmesh_warp bench scaling_3d --device cuda:0 --out "$OUT/r" ;;
   sweep256) step sweep256 ${CAP_SWEEP:-200} $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points 256 --jobs 0 --out "$OUT/r/sweep256.json" ;;
-  pytest5) step pytest5 ${CAP_PYTEST:-150} $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_solver.py tests/test_3d_scenes.py tests/test_transfer.py tests/test_run_loop.py tests/test_scenes_2d.py ;;
   pytestall) step pytest_all ${CAP_PYTEST:-240} $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/ ;;
   catwalk_def)  # the defaults (gs 8x8+4, exact check every frame): contact_mass_ratio 10 (issue 12's default), and exact masses
     step catwalk_def ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --variants gs --out "$OUT/r/catwalk_def.json"
