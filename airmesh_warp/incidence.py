@@ -3,7 +3,9 @@
 Kernels that run one thread per particle and gather from its constraints (the contact friction, the
 particle-colored solver) read them instead of scattering with atomics: their sums are then the same on
 every run and device. Row i is ``codes[start[i]:start[i+1]]``, each code ``e * 4 + slot``: constraint e,
-particle i at position ``slot`` of it, constraint ids ascending within a row.
+particle i at position ``slot`` of it, constraint ids ascending within a row. Rows built with ``room``
+end in that many free slots (code -1) each, for the device flips of 2D air (device_flips.py), which rewrite
+rows in place.
 """
 
 from __future__ import annotations
@@ -15,31 +17,42 @@ from .coloring import color_constraints, color_groups, sorted_incidences
 from .transfer import upload
 
 
-def incidence_rows(elements: np.ndarray, num_particles: int) -> tuple[np.ndarray, np.ndarray]:
-    """(start (n+1,) int32, codes (m,) int32) of the (k, a) particle ids ``elements`` (entries < 0 ignored)."""
+def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(start (n+1,) int32, codes (m,) int32) of the (k, a) particle ids ``elements`` (entries < 0 ignored);
+    ``room``: free slots (-1) at the end of every row of a particle that has a constraint."""
     elements = np.asarray(elements, dtype=np.int64)
     if elements.ndim == 1:
         elements = elements.reshape(-1, 1)
     part, at = sorted_incidences(elements)
     a = elements.shape[1]
+    degree = np.bincount(part, minlength=num_particles)
+    codes = ((at // a) * 4 + at % a).astype(np.int32)
     start = np.zeros(num_particles + 1, np.int32)
-    np.cumsum(np.bincount(part, minlength=num_particles), out=start[1:])
-    return start, ((at // a) * 4 + at % a).astype(np.int32)
+    if room == 0:
+        np.cumsum(degree, out=start[1:])
+        return start, codes
+    width = degree + np.where(degree > 0, room, 0)
+    np.cumsum(width, out=start[1:])
+    padded = np.full(int(start[-1]), -1, np.int32)
+    first = np.cumsum(degree) - degree
+    padded[np.repeat(start[:-1].astype(np.int64), degree) + np.arange(part.size) - np.repeat(first, degree)] = codes
+    return start, padded
 
 
 class Incidence:
     """incidence_rows on the device (``start``, ``codes``) and on the host (``host``); ``update`` rewrites
     them in place (same sizes after edge flips), so captured graphs keep pointing at them."""
 
-    def __init__(self, elements: np.ndarray, num_particles: int, device):
+    def __init__(self, elements: np.ndarray, num_particles: int, device, room: int = 0):
         self.num_particles = num_particles
-        self.host = incidence_rows(elements, num_particles)
+        self.room = room
+        self.host = incidence_rows(elements, num_particles, room)
         self.start = wp.array(self.host[0], dtype=wp.int32, device=device)
         self.codes = wp.array(self.host[1], dtype=wp.int32, device=device)
 
     def update(self, elements: np.ndarray) -> None:
         """In place; a fresh ``codes`` array where the number of incidences changed (3D flips)."""
-        self.host = start, codes = incidence_rows(elements, self.num_particles)
+        self.host = start, codes = incidence_rows(elements, self.num_particles, self.room)
         upload(self.start, start)
         if codes.shape[0] != self.codes.shape[0]:
             self.codes = wp.array(codes, dtype=wp.int32, device=self.codes.device)

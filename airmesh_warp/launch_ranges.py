@@ -5,6 +5,11 @@ recoloring (each remesh) would change the launches and force a new graph capture
 boundaries live in a device array that the kernels read (``kernels/constraints.py``), and each color
 launches at a fixed capacity with some slack: threads past the color's current count return at once.
 Only when a color outgrows its capacity (or a color is added) must the graph be captured again.
+
+``ranges`` holds each color's ``(start, end)`` pair. A ``slotted`` layout (the device flips of 2D air,
+device_flips.py) gives each color its own block of ``capacity`` slots in ``slots``: a kernel that recolors a
+constraint empties its old slot (-1, which the constraint kernels skip) and appends it to its new color's
+block by raising that color's end; ``pos`` is each constraint's slot, ``limits`` each block's end.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import warp as wp
 
 from .transfer import upload
 
-# Capacity = count * SLACK + PAD (rounded up to a multiple of PAD): recoloring after a few flips moves a
+# Capacity = count * SLACK * (1 + times grown) + PAD (rounded up to a multiple of PAD): recoloring after a few flips moves a
 # handful of constraints between colors, far less than this.
 SLACK = 1.25
 PAD = 64
@@ -28,24 +33,31 @@ class ColorRanges:
     color's launch size), ``ranges`` (the color offsets on the device, padded to the capacity's colors) and
     ``bounds`` (a color's launch arguments)."""
 
-    def __init__(self, offsets, count: int, device, recolored: bool = True):
+    def __init__(self, offsets, count: int, device, recolored: bool = True, order=None):
         """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
-        spare colors. Otherwise each color launches at exactly its size (every spare is an empty launch)."""
+        spare colors. Otherwise each color launches at exactly its size (every spare is an empty launch).
+        order (the set's color-sorted ids, host): lay the colors out in slots (implies recolored)."""
         self.device = device
-        self.recolored = recolored
+        self.slotted = order is not None
+        self.recolored = recolored or self.slotted
         self.count = int(count)
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
-        self._allocate(offsets)
+        self._allocate(offsets, order)
 
-    def _allocate(self, offsets) -> None:
+    def _allocate(self, offsets, order=None) -> None:
         counts = np.diff(np.asarray(offsets, np.int64))
         if not self.recolored:
             self.capacity = [int(c) for c in counts]
         else:
-            cap = np.ceil(counts * SLACK / PAD).astype(np.int64) * PAD + PAD
+            cap = np.ceil(counts * SLACK * (1 + self.grown) / PAD).astype(np.int64) * PAD + PAD
             self.capacity = [int(c) for c in cap] + [PAD] * (SPARE_COLORS + 2 * self.grown)
-        self.ranges = wp.zeros(len(self.capacity) + 1, dtype=wp.int32, device=self.device)
-        self._write(offsets)
+        self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
+        if self.slotted:
+            self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)
+            self.slots = wp.zeros(int(self.base[-1]), dtype=wp.int32, device=self.device)
+            self.pos = wp.zeros(max(self.count, 1), dtype=wp.int32, device=self.device)
+            self.limits = wp.array(self.base[1:].astype(np.int32), dtype=wp.int32, device=self.device)
+        self._write(offsets, order)
 
     def bounds(self, color: int) -> tuple[int, int]:
         """(first, stop) launch arguments of a color: its host offsets where the set is never recolored (no
@@ -54,25 +66,48 @@ class ColorRanges:
             return -(color + 1), 0
         return self._offsets[color], self._offsets[color + 1]
 
-    def _write(self, offsets) -> None:
+    def _write(self, offsets, order=None) -> None:
         self._offsets = [int(o) for o in offsets] + [self.count] * (len(self.capacity) + 1 - len(offsets))
-        host = np.full(len(self.capacity) + 1, self.count, np.int32)  # colors not used now are empty
-        host[: len(offsets)] = offsets
-        upload(self.ranges, host)
+        bounds = np.asarray(self._offsets, np.int64)
+        if self.slotted:
+            # color c: slots base[c] .. base[c] + its count, the rest of its block empty
+            counts = np.diff(bounds)
+            first = np.repeat(self.base[:-1] - bounds[:-1], counts) + np.arange(self.count)
+            slots = np.full(int(self.base[-1]), -1, np.int32)
+            slots[first] = order
+            pos = np.zeros(max(self.count, 1), np.int32)
+            pos[np.asarray(order, np.int64)] = first
+            upload(self.slots, slots)
+            upload(self.pos, pos)
+            pairs = np.stack([self.base[:-1], self.base[:-1] + counts], axis=1)
+        else:
+            pairs = np.stack([bounds[:-1], bounds[1:]], axis=1)
+        upload(self.ranges, pairs.astype(np.int32).ravel())
 
-    def update(self, offsets, count: int | None = None) -> bool:
-        """Writes the new color offsets in place (``count``: the set's new size, where 3D flips changed it).
-        Returns False when a capacity had to grow: launches captured before then are stale."""
+    @property
+    def launch_count(self) -> int:
+        """The size of one launch over the whole layout (the CPU's single ordered launch)."""
+        return int(self.base[-1]) if self.slotted else self.count
+
+    def update(self, offsets, count: int | None = None, order=None) -> bool:
+        """Writes the new color offsets in place (``count``: the set's new size, where 3D flips changed it;
+        ``order``: the color-sorted ids, for a slotted layout). Returns False when a capacity had to grow:
+        launches captured before then are stale."""
         if count is not None:
             self.count = int(count)
         counts = np.diff(np.asarray(offsets, np.int64))
         fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
         if fits:
-            self._write(offsets)
+            self._write(offsets, order)
             return True
         self.grown += 1
-        self._allocate(offsets)
+        self._allocate(offsets, order)
         return False
+
+    def grow(self, offsets, order=None) -> None:
+        """More room in every color (a slotted block filled up between two layouts); captured launches are stale."""
+        self.grown += 1
+        self._allocate(offsets, order)
 
     @property
     def launches(self) -> int:

@@ -197,15 +197,24 @@ INCREMENTAL_RECOLOR_LIMIT = 0.3
 def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray | None = None) -> None:
     """Rebuilds the coloring of a constraint set from its host elements (after remeshing): only the
     ``changed`` constraints where few changed, all of them otherwise."""
-    if changed is not None and cs.colors is not None and len(changed) <= INCREMENTAL_RECOLOR_LIMIT * cs.count:
-        colors, num_colors = recolor_changed(cs.elements, cs.colors, changed, num_particles)
+    if changed is not None and cs.colors is not None:
+        colors = recolored(cs.elements, cs.colors, changed, num_particles)
     else:
-        colors, num_colors = color_constraints(cs.elements, num_particles, balance_ratio=None)
-    cs.colors = np.asarray(colors)
-    order, offsets = color_groups(colors, num_colors)
+        colors = np.asarray(color_constraints(cs.elements, num_particles, balance_ratio=None)[0], dtype=np.int32)
+    cs.colors = colors
+    order, offsets = color_groups(colors, int(colors.max()) + 1 if len(colors) else 0)
     # in place: launches captured in a graph keep pointing at the same array
     upload(cs.order, order)
     cs.offsets = [int(o) for o in offsets]
+
+
+def recolored(elements: np.ndarray, colors: np.ndarray, changed: np.ndarray, num_particles: int) -> np.ndarray:
+    """New colors after the constraints ``changed`` changed: incremental while few changed, else a full coloring."""
+    if len(changed) <= INCREMENTAL_RECOLOR_LIMIT * len(elements):
+        new, _ = recolor_changed(elements, colors, changed, num_particles)
+    else:
+        new, _ = color_constraints(elements, num_particles, balance_ratio=None)
+    return np.asarray(new, dtype=np.int32)
 
 
 def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_fraction: np.ndarray, colors: np.ndarray,

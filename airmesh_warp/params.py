@@ -98,6 +98,7 @@ class SolverSettings:
     object_min_area: float = setting(0.1, "", "2D: object triangles are kept above this fraction of their rest area by a unilateral constraint like the air's, projected with it (so a crushed body flattens instead of folding through itself; 0 = off)", low=0.0, high=0.9)
     min_area_fraction: float = setting(1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5, batch=PER_REPLICA)
     remesh_interval: int = setting(1, "substeps", "remesh every this many substeps (0 = off)", low=0)
+    remesh_on: str = setting("auto", "", "where 2D edge flips run: device (kernels inside the captured substep loop, read back once a frame; gs only), host (candidates read back every substep, flipped in numpy), or auto: device on CUDA, host on the CPU (the two choose flips differently: docs/LIMITS.md)", choices=("auto", "host", "device"))
     remesh_lookahead: float = setting(0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0)
     # Chosen with the sweep of benchmarks/bench_remesh.py. Up to 0.8 the threshold itself prevents
     # flip-flopping (a fresh flip lands well above it); at 1.0 edges oscillate under jitter. The hysteresis is

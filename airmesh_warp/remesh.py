@@ -171,6 +171,22 @@ class Remesher:
         fresh = Remesher(triangles, self._constrained_edges, self.device, self.flip_quality, self.flip_hysteresis, self.max_rounds)
         self.__dict__.update(fresh.__dict__)
 
+    def adopt(self, triangles: np.ndarray, edge_vertices: np.ndarray, edge_triangles: np.ndarray, tri_edges: np.ndarray) -> None:
+        """Takes over a topology that flips on the device reached from this one (device_flips.py: the same edge
+        ids, each flip rewriting its edge in place); the device mirrors are refreshed too."""
+        changed = np.flatnonzero((edge_vertices != self.edge_vertices).any(axis=1))
+        base = self._key_base
+        old, new = self.edge_vertices[changed].astype(np.int64), edge_vertices[changed].astype(np.int64)
+        for lo, hi in zip(old.min(axis=1).tolist(), old.max(axis=1).tolist()):
+            del self._edge_index[lo * base + hi]
+        for e, lo, hi in zip(changed.tolist(), new.min(axis=1).tolist(), new.max(axis=1).tolist()):
+            self._edge_index[lo * base + hi] = e
+        self.triangles = np.array(triangles, dtype=np.int32, copy=True)
+        self.edge_vertices = np.array(edge_vertices, dtype=np.int32, copy=True)
+        self.edge_triangles = np.array(edge_triangles, dtype=np.int32, copy=True)
+        self.tri_edges = np.array(tri_edges, dtype=np.int64, copy=True)
+        self._sync_device()
+
     # ------------------------------------------------------------------ queries
     def edge_id(self, u: int, v: int) -> int:
         """Id of the edge u-v, or -1."""

@@ -13,12 +13,13 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
-from .coloring import color_constraints, color_groups, recolor_changed
+from .coloring import color_groups
+from .device_flips import DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
 from .kernels import metrics3d as mk3
-from .model import INCREMENTAL_RECOLOR_LIMIT, Model, apply_air_flips, recolor, restore_air
+from .model import Model, apply_air_flips, recolor, recolored, restore_air
 from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
@@ -103,6 +104,9 @@ class Simulation:
             for rep in self.replicas:
                 if rep.settings.quality_floor > 0.0:
                     self._own_remeshers[rep.index] = Remesher(rep.model.air.elements, rep.model.constrained_edges, self.device, **flip)
+        self.device_flips = DeviceFlips.wanted(self.settings, self.model, self.remesher, self.solver, scene.name,
+                                               self._replica_of_air(np.arange(self.model.air.count)), R)
+        self._overflowed = False  # the device flips filled a color block this frame: it is run again
         self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
         self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
@@ -113,11 +117,12 @@ class Simulation:
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
         self.read_late = self.device.is_cuda
         self._bad = [int(mk.NO_PARTICLE)] * R
+        if s.adaptive_substeps or self.device_flips is not None:
+            self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         if s.adaptive_substeps:
             self._sizes = wp.array(particle_sizes(self.model), dtype=wp.float32, device=self.device)
             self._bound_v = wp.zeros(self.model.num_particles, dtype=wp.vec3, device=self.device)
             self._bound = wp.zeros(1, dtype=wp.int32, device=self.device)
-            self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         self._start_air = None  # the air before this frame's first flip (to redo the frame)
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
         first = self._measure([r.index for r in self.replicas], np.zeros(R, np.int64), 0.0)
@@ -246,17 +251,27 @@ class Simulation:
         live = [rep.index for rep in self.replicas if rep.alive]
         n = self.settings.substeps
         start = None
-        if self.settings.adaptive_substeps:
-            n = max(self.required_substeps(), min(self._carry, self.max_substeps))
+        adaptive = self.settings.adaptive_substeps
+        if adaptive or self.device_flips is not None:
+            if adaptive:
+                n = max(self.required_substeps(), min(self._carry, self.max_substeps))
             saved_x, saved_v = self._saved
             wp.copy(saved_x, self.state.x)
             wp.copy(saved_v, self.state.v)
             start = (saved_x, saved_v, self.state.time, {r: self.replicas[r].history[-1].inverted for r in live})
             self._start_air = None
+            if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
+                air = self.model.air
+                self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
         retries = 0
         while True:
             metrics = self._advance_frame(n, live)
-            if start is None:
+            if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
+                self._overflowed = False
+                self._restore(start)
+                self.solver.grow_air_layout()
+                continue
+            if not adaptive:
                 break
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
             if not worse:
@@ -314,6 +329,8 @@ class Simulation:
         interval = self.settings.remesh_interval
         flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
         self.solver.set_kinematics(self.state.time, self.dt, n, self.control)
+        if self.device_flips is not None:
+            return self._substeps_flipping_on_device(n, interval)
         chunk = interval if self.remesher is not None and interval > 0 else n
         done = 0
         while done < n:
@@ -325,6 +342,18 @@ class Simulation:
                 flips += f
                 remesh_ms += ms
         return flips, remesh_ms
+
+    def _substeps_flipping_on_device(self, n: int, interval: int) -> tuple[np.ndarray, float]:
+        """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips
+        are read back once (the remesh time is part of the step's)."""
+        s, flips = self.settings, self.device_flips
+        lookahead = s.remesh_lookahead * self.dt
+        remesh = lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)  # noqa: E731
+        self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval)
+        done, self._overflowed = flips.pull()
+        if done.sum():
+            self._air_rewritten(self.model.air.elements, np.flatnonzero(done))
+        return done, 0.0
 
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
         """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
@@ -348,7 +377,8 @@ class Simulation:
         return metrics
 
     def _restore(self, start) -> None:
-        """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped."""
+        """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped
+        (with device flips the frame's start air stays kept: any redo may flip again)."""
         x, v, t, _ = start
         self.state.x.assign(x)
         self.state.v.assign(v)
@@ -365,7 +395,10 @@ class Simulation:
                 rem.set_triangles(self.replicas[r].model.air.elements)
             if self.remesher is not None:
                 self.remesher.set_triangles(self.model.air.elements)
-        self._start_air = None
+            if self.device_flips is not None:
+                self.device_flips.reset()
+        if self.device_flips is None:
+            self._start_air = None
 
     # -- remeshing -------------------------------------------------------------------------------
 
@@ -436,12 +469,14 @@ class Simulation:
             colors = air.colors.copy()
             for r in np.unique(owner):
                 (a0, a1), (p0, p1) = self.replicas[r].span.air, self.replicas[r].span.particles
-                colors[a0:a1] = _recolor(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
+                colors[a0:a1] = recolored(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
             air.colors = colors
             order, offsets = color_groups(colors, int(colors.max()) + 1)
             upload(air.order, order)  # in place: graphs keep it
             air.offsets = [int(o) for o in offsets]
         self._air_rewritten(air.elements, self._replica_of_air(changed))
+        if self.device_flips is not None:
+            self.device_flips.reset()
 
     def _air_rewritten(self, elements: np.ndarray, which=None) -> None:
         """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
@@ -559,11 +594,3 @@ class Simulation:
             frames_checked=sum(m.intersections >= 0 for m in history),
         )
 
-
-def _recolor(elements: np.ndarray, colors: np.ndarray, changed: np.ndarray, num_particles: int) -> np.ndarray:
-    """model.recolor's choice for one replica's air: incremental while few changed, else a full coloring."""
-    if len(changed) <= INCREMENTAL_RECOLOR_LIMIT * len(elements):
-        new, _ = recolor_changed(elements, colors, changed, num_particles)
-    else:
-        new, _ = color_constraints(elements, num_particles, balance_ratio=None)
-    return np.asarray(new, dtype=np.int32)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .coloring import color_groups
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -147,6 +148,23 @@ class Solver:
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
         self.invalidate_graphs()
 
+    def slot_air(self, room: int) -> ColorRanges:
+        """The 2D air's colors in a slotted layout and its incidence rows with ``room`` free slots each, for
+        the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout."""
+        air, dev = self.model.air, self.model.device
+        order, _ = color_groups(air.colors, len(air.offsets) - 1)
+        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=order)
+        self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
+        self.invalidate_graphs()
+        return r
+
+    def grow_air_layout(self) -> None:
+        """More room in the slotted air colors (a block filled up mid-frame)."""
+        air = self.model.air
+        order, _ = color_groups(air.colors, len(air.offsets) - 1)
+        self._ranges[id(air)].grow(air.offsets, order)
+        self.invalidate_graphs()
+
     def topology_changed(self) -> None:
         """Called after remeshing rewrote the air elements and their coloring, in place.
 
@@ -158,7 +176,9 @@ class Solver:
         air = self.model.air
         resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
-        fits = self._ranges[id(air)].update(air.offsets, air.count)
+        r = self._ranges[id(air)]
+        order = color_groups(air.colors, len(air.offsets) - 1)[0] if r.slotted else None
+        fits = r.update(air.offsets, air.count, order)
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)
@@ -168,7 +188,7 @@ class Solver:
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
-        if resized or (not fits and self.per_color_launches):  # one launch over the whole order has no capacity to outgrow
+        if resized or (not fits and (self.per_color_launches or r.slotted)):  # one launch over the whole order has no capacity to outgrow (unless slotted)
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -230,8 +250,9 @@ class Solver:
         def launch(dim, color, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
-            order = cs.natural if acc == ck.SERIAL else cs.order
-            first, stop = (0, cs.count) if color is None else r.bounds(color)
+            slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
+            order = cs.natural if acc == ck.SERIAL else r.slots if slotted else cs.order
+            first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
             inputs = [order, r.ranges, first, stop, acc, cs.elements_wp, *data, *tail]
             wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
 
@@ -241,7 +262,7 @@ class Solver:
         if mode == "gs" and not self.per_color_launches:
             # Warp's CPU backend runs a launch's threads one after another in index order, so one launch over
             # the color-sorted order does exactly the arithmetic of one launch per color, at one launch's cost.
-            launch(cs.count, None, ck.GS)
+            launch(r.launch_count, None, ck.GS)
         elif mode == "gs":
             for c, capacity in enumerate(r.capacity):
                 launch(capacity, c, ck.GS)
@@ -359,23 +380,30 @@ class Solver:
             if s.collider_friction > 0.0:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
-    def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None) -> None:
-        """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph."""
+    def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None,
+                after=None, every: int = 0) -> None:
+        """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph; ``after``
+        (launches only, e.g. the device flips) runs after every ``every`` of them, inside the graph."""
         dev = self.model.device
         control = self.control if control is None else control
-        key = (id(state.x), id(control), dt, substeps, first)
+        key = (id(state.x), id(control), dt, substeps, first, every if after is not None else 0)
+
+        def run():
+            for k in range(substeps):
+                self.substep(state, dt, first + k, control)
+                if after is not None and (k + 1) % every == 0:
+                    after()
+
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)
             if graph is None:
                 with wp.ScopedCapture(device=dev) as capture:
-                    for k in range(substeps):
-                        self.substep(state, dt, first + k, control)
+                    run()
                 graph = self._graphs[key] = capture.graph
             wp.capture_launch(graph)
         else:
-            for k in range(substeps):
-                self.substep(state, dt, first + k, control)
+            run()
         state.time += dt * substeps
 
 
@@ -407,7 +435,8 @@ class ParticleSweep:
 
     @property
     def num_colors(self) -> int:
-        return int(np.count_nonzero(np.diff(self.ranges.ranges.numpy())))
+        pairs = self.ranges.ranges.numpy().reshape(-1, 2)
+        return int(np.count_nonzero(pairs[:, 1] > pairs[:, 0]))
 
     def recolor(self) -> bool:
         """After remeshing (the air's rows changed): the particles colored anew, in place. False when the

@@ -3,9 +3,9 @@
 Every kernel serves the three solver modes with one code path:
 
 - ``gs`` (``accumulate = GS``): launched once per color; a color is ``order[first:stop]``, or with
-  ``first = -(c + 1)`` ``order[ranges[c]:ranges[c+1]]`` with ``ranges`` on the device, so that a launch sized for
+  ``first = -(c + 1)`` ``order[ranges[2c]:ranges[2c+1]]`` with ``ranges`` on the device, so that a launch sized for
   a color's capacity stays valid in a captured graph when remeshing changes the color's count (threads past it
-  return). Corrections are written straight into ``x`` (no two constraints of
+  return). An order entry < 0 is an empty slot (the device flips of 2D air, launch_ranges.py) and is skipped. Corrections are written straight into ``x`` (no two constraints of
   a color share a particle). On the CPU one launch walks the whole colored order (``ranges = [0, k]``).
 - ``jacobi``: launched over all constraints with ``accumulate = ATOMIC``; corrections are summed into
   ``delta`` / ``count`` and applied afterwards by ``apply_jacobi_deltas`` (``STORED``: per constraint and slot,
@@ -35,9 +35,10 @@ SERIAL = wp.constant(3)
 @wp.func
 def color_range(ranges: wp.array(dtype=wp.int32), first: int, stop: int):
     """The constraints [start, end) of a launch: (first, stop) from the host, or with first = -(c + 1) color
-    c's range on the device (a set recolored while stepping; one dependent load more)."""
+    c's range on the device, (ranges[2c], ranges[2c + 1]) (a set recolored while stepping; one dependent load more)."""
     if first < 0:
-        return ranges[-first - 1], ranges[-first]
+        c = -first - 1
+        return ranges[2 * c], ranges[2 * c + 1]
     return first, stop
 
 
@@ -185,6 +186,8 @@ def solve_air_triangles(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
+        if e < 0:
+            continue  # an empty slot
         t = tris[e]
         i = t[0]
         j = t[1]
@@ -227,6 +230,8 @@ def solve_distances(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
+        if e < 0:
+            continue  # an empty slot
         i = pairs[e][0]
         j = pairs[e][1]
         w1 = inv_mass[i]
@@ -267,6 +272,8 @@ def solve_triangle_areas(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
+        if e < 0:
+            continue  # an empty slot
         t = tris[e]
         i = t[0]
         j = t[1]

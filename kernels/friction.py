@@ -109,6 +109,8 @@ def damp_air_contacts(
     if inv_mass[i] > 0.0:
         for j in range(air_start[i], air_start[i + 1]):
             code = air_incidence[j]
+            if code < 0:
+                continue  # a free slot of a row (rows with room for device flips, incidence.py)
             e = code // 4
             kind = contact[e]
             if kind == 0:

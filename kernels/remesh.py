@@ -42,6 +42,33 @@ def predict_ahead(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), tau: f
     ahead[i] = x[i] + v[i] * tau
 
 
+@wp.func
+def flip_gain(pa: wp.vec3, pb: wp.vec3, pc: wp.vec3, pd: wp.vec3, xa: wp.vec3, xb: wp.vec3, xc: wp.vec3, xd: wp.vec3,
+              flip_quality: float, flip_hysteresis: float):
+    """The gain of flipping a-b into c-d (t0 = (a, b, c), t1 = (b, a, d)), or 0 when it is not flipped: the min
+    quality of the pair must be below flip_quality, the quad strictly convex (all four triangles (a,b,c),
+    (b,a,d), (c,a,d), (d,b,c) of positive area) and the min quality after the flip must exceed the min before
+    by more than the fraction flip_hysteresis of it; the gain is after - before. With lookahead positions x
+    (= the positions for none): the new pair must also be positive ahead, and a pair that would invert by then
+    (min quality <= 0 ahead) is flipped whenever the new pair will not, even into slivers (the gain is then
+    taken ahead): that is what lets a contact slide past a vertex."""
+    if triangle_quality(pa, pb, pc) <= 0.0 or triangle_quality(pb, pa, pd) <= 0.0:
+        return 0.0
+    after = wp.min(triangle_quality(pc, pa, pd), triangle_quality(pd, pb, pc))
+    after_ahead = wp.min(triangle_quality(xc, xa, xd), triangle_quality(xd, xb, xc))
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    before_ahead = wp.min(triangle_quality(xa, xb, xc), triangle_quality(xb, xa, xd))
+    if before_ahead <= 0.0:  # about to invert
+        return after_ahead - before_ahead
+    before = wp.min(triangle_quality(pa, pb, pc), triangle_quality(pb, pa, pd))
+    if before >= flip_quality:
+        return 0.0
+    if after > before * (1.0 + flip_hysteresis):
+        return after - before
+    return 0.0
+
+
 @wp.kernel
 def mark_flip_candidates(
     positions: wp.array(dtype=wp.vec3),
@@ -55,13 +82,8 @@ def mark_flip_candidates(
     flags: wp.array(dtype=wp.int32),
     gains: wp.array(dtype=float),
 ):
-    """For edge ``edge_ids[i]``: flags[i] = 1 when min(q(t0), q(t1)) < flip_quality, the quad is strictly
-    convex (all four triangles (a,b,c), (b,a,d), (c,a,d), (d,b,c) have positive area) and the min
-    quality after the flip exceeds the min before by more than the fraction flip_hysteresis of it;
-    gains[i] = after - before (0 when not flagged). With lookahead positions ``ahead`` (= positions for
-    none): the new pair must also be positive ahead, and a pair that would invert by then (min quality
-    <= 0 ahead) is flipped whenever the new pair will not, even into slivers (the gain is then taken
-    ahead): that is what lets a contact slide past a vertex."""
+    """For edge ``edge_ids[i]``: flags[i] = 1 when flipping it gains (flip_gain), gains[i] the gain (0 when not
+    flagged)."""
     i = wp.tid()
     e = edge_ids[i]
     flags[i] = 0
@@ -82,28 +104,8 @@ def mark_flip_candidates(
     d = tri1[(s1 + 2) % 3]
     if c == d:
         return
-    pa = positions[a]
-    pb = positions[b]
-    pc = positions[c]
-    pd = positions[d]
-    if triangle_quality(pa, pb, pc) <= 0.0 or triangle_quality(pb, pa, pd) <= 0.0:
-        return
-    xa = ahead[a]
-    xb = ahead[b]
-    xc = ahead[c]
-    xd = ahead[d]
-    after = wp.min(triangle_quality(pc, pa, pd), triangle_quality(pd, pb, pc))
-    after_ahead = wp.min(triangle_quality(xc, xa, xd), triangle_quality(xd, xb, xc))
-    if after <= 0.0 or after_ahead <= 0.0:
-        return
-    before_ahead = wp.min(triangle_quality(xa, xb, xc), triangle_quality(xb, xa, xd))
-    if before_ahead <= 0.0:  # about to invert
+    gain = flip_gain(positions[a], positions[b], positions[c], positions[d], ahead[a], ahead[b], ahead[c], ahead[d],
+                     flip_quality, flip_hysteresis)
+    if gain > 0.0:
         flags[i] = 1
-        gains[i] = after_ahead - before_ahead
-        return
-    before = wp.min(triangle_quality(pa, pb, pc), triangle_quality(pb, pa, pd))
-    if before >= flip_quality:
-        return
-    if after > before * (1.0 + flip_hysteresis):
-        flags[i] = 1
-        gains[i] = after - before
+        gains[i] = gain

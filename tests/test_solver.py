@@ -198,10 +198,10 @@ def test_particle_coloring_separates_particles_that_share_a_constraint():
     sim = squeezed_state()
     solver = Solver(sim.model, SolverSettings(solver="vgs"))
     ps = solver._particles
-    order, offsets = ps.order.numpy(), ps.ranges.ranges.numpy()
+    order, pairs = ps.order.numpy(), ps.ranges.ranges.numpy().reshape(-1, 2)
     color = np.full(sim.model.num_particles, -1)
-    for c in range(len(offsets) - 1):
-        color[order[offsets[c]:offsets[c + 1]]] = c
+    for c, (first, end) in enumerate(pairs):
+        color[order[first:end]] = c
     assert (color[sim.model.inv_mass_np > 0] >= 0).all() and (color[sim.model.inv_mass_np == 0] == -1).all()
     for cs in (sim.model.distances, sim.model.areas, sim.model.air):
         if cs is None:

@@ -1,0 +1,133 @@
+"""2D edge flips on the device, every substep, with no read-back (kernels/flips.py).
+
+The host remesher (remesh.py) reads the candidates back every substep, which on a GPU is a synchronizing
+round trip per substep and most of a small 2D scene's frame. Here the flips are marked, chosen and applied
+by kernels, inside the captured substep loop: each flip recolors its two triangles (the smallest color no
+triangle around them has), moves them to their colors' blocks of the slotted launch layout
+(launch_ranges.py) and rewrites its vertices' incidence rows in place (incidence.py, rows with room). Once
+a frame ``pull`` brings the topology back to the host (Remesher, the air's host copies), where the colors are
+laid out afresh and the rows rebuilt with room. A color block that filled up mid-frame (``overflowed``) means
+the frame must run again: its layout then has more room.
+
+The flips follow the host remesher's rule (flip_gain, then its float64 re-check) but are chosen
+differently: a round flips the best candidates that share no vertex (the host: no triangle, greedily, until
+nothing improves), ``DEVICE_ROUNDS`` rounds a remesh. Trajectories therefore differ from the host path's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .coloring import color_groups
+from .errors import InputError
+from .kernels import flips as kf
+from .kernels import remesh as kr
+from .launch_ranges import SPARE_COLORS
+from .remesh import Remesher
+from .transfer import upload
+
+DEVICE_ROUNDS = 2  # flip rounds per remesh (the host path's last round mostly finds nothing: 1.1-1.8 a call)
+ROW_ROOM = 4  # free slots per incidence row: triangles a vertex may gain between two frames' re-layouts
+
+
+class DeviceFlips:
+    """The flips of ``remesher``'s mesh (the air of ``model``) on the device, in the layout of ``solver``."""
+
+    def __init__(self, remesher, model, solver, replica_of_air: np.ndarray, num_replicas: int):
+        self.remesher, self.model, self.solver = remesher, model, solver
+        self.device = dev = model.device
+        air = model.air
+        self.ranges = solver.slot_air(ROW_ROOM)
+        self.rows = solver.air_incidence
+        n = model.num_particles
+        rem = remesher
+        self.candidates = wp.array(rem._candidates, dtype=wp.int32, device=dev)
+        self.edge_vertices = wp.zeros(rem.edge_vertices.shape, dtype=wp.int32, device=dev)
+        self.edge_triangles = wp.zeros(rem.edge_triangles.shape, dtype=wp.int32, device=dev)
+        self.tri_edges = wp.zeros(rem.tri_edges.shape, dtype=wp.int32, device=dev)
+        self.colors = wp.zeros(air.count, dtype=wp.int32, device=dev)
+        self.fraction = wp.zeros(air.count, dtype=wp.float64, device=dev)
+        self.replica_of = wp.array(replica_of_air.astype(np.int32), dtype=wp.int32, device=dev)
+        self.keys = wp.zeros(max(rem._candidates.size, 1), dtype=wp.int64, device=dev)
+        self.claims = wp.zeros(n, dtype=wp.int64, device=dev)
+        self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.flips = wp.zeros(num_replicas, dtype=wp.int32, device=dev)
+        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rounds = DEVICE_ROUNDS
+        self.reset()
+
+    @classmethod
+    def wanted(cls, settings, model, remesher, solver, scene_name: str, replica_of_air: np.ndarray, num_replicas: int):
+        """The flips on the device where ``remesh_on`` asks for them (auto: on CUDA) and they apply (2D, remeshing
+        at an interval, ``gs``, at most 64 launch colors: a flip's forbidden colors are one 64-bit mask), else None.
+        remesh_on=device where they do not apply is an InputError."""
+        s = settings
+        wanted = s.remesh_on == "device" or (s.remesh_on == "auto" and model.device.is_cuda)
+        if not wanted or model.dimension != 2 or not isinstance(remesher, Remesher) or s.remesh_interval == 0:
+            return None
+        colors = len(model.air.offsets) - 1 + SPARE_COLORS
+        if s.mode != "gs" or colors > kf.MAX_COLORS:
+            if s.remesh_on == "device":
+                why = f"solver {s.mode}" if s.mode != "gs" else f"{colors} air colors"
+                raise InputError(f"scene '{scene_name}': remesh_on=device needs solver gs and at most {kf.MAX_COLORS} air colors, not {why}")
+            return None
+        return cls(remesher, model, solver, replica_of_air, num_replicas)
+
+    def reset(self) -> None:
+        """Uploads the host topology (after host flips, a restore, or a pull), in place."""
+        rem, air = self.remesher, self.model.air
+        upload(self.edge_vertices, rem.edge_vertices.astype(np.int32))
+        upload(self.edge_triangles, rem.edge_triangles.astype(np.int32))
+        upload(self.tri_edges, rem.tri_edges.astype(np.int32))
+        upload(self.colors, np.asarray(air.colors, np.int32))
+        upload(self.fraction, np.asarray(air.min_fraction, np.float64))
+        self.rest = air.rest.numpy()  # the host copy a frame's start keeps (set_air_minimum's values)
+
+    def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
+        """One remesh: DEVICE_ROUNDS rounds of marking, claiming and flipping (fixed launches: capturable)."""
+        if self.candidates.shape[0] == 0:
+            return
+        dev, air, rows, r = self.device, self.model.air, self.rows, self.ranges
+        ahead = x
+        if lookahead > 0.0:
+            wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=dev)
+            ahead = self.ahead
+        k = self.candidates.shape[0]
+        for _ in range(self.rounds):
+            self.claims.zero_()
+            wp.launch(kf.mark_flips, dim=k, device=dev,
+                      inputs=[self.candidates, self.edge_vertices, self.edge_triangles, air.elements_wp, x, ahead, rows.start,
+                              rows.codes, flip_quality, flip_hysteresis],
+                      outputs=[self.keys, self.claims])
+            wp.launch(kf.apply_flips, dim=k, device=dev,
+                      inputs=[self.candidates, self.keys, self.claims, x, r.launches, self.replica_of],
+                      outputs=[self.edge_vertices, self.edge_triangles, self.tri_edges, air.elements_wp, rows.start, rows.codes,
+                               self.colors, r.slots, r.pos, r.ranges, r.limits, air.rest, self.fraction, air.c_min,
+                               self.flips, self.overflow])
+
+    def launches(self, lookahead: float) -> int:
+        return (lookahead > 0.0) + 3 * self.rounds if self.candidates.shape[0] else 0
+
+    def pull(self) -> tuple[np.ndarray, bool]:
+        """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
+        copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
+        lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed)."""
+        flips = self.flips.numpy().astype(np.int64)
+        overflowed = bool(self.overflow.numpy()[0])
+        if overflowed:
+            self.overflow.zero_()
+        if flips.sum() == 0:
+            return flips, overflowed
+        self.flips.zero_()
+        air = self.model.air
+        tris = air.elements_wp.numpy().astype(np.int32)
+        self.remesher.adopt(tris, self.edge_vertices.numpy(), self.edge_triangles.numpy(), self.tri_edges.numpy().astype(np.int64))
+        air.elements = tris
+        air.colors = self.colors.numpy()
+        air.min_fraction = self.fraction.numpy()
+        self.rest = air.rest.numpy()
+        order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
+        upload(air.order, order)
+        air.offsets = [int(o) for o in offsets]
+        return flips, overflowed
