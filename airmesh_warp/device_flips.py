@@ -82,7 +82,7 @@ class DeviceFlips:
         upload(self.tri_edges, rem.tri_edges.astype(np.int32))
         upload(self.colors, np.asarray(air.colors, np.int32))
         upload(self.fraction, np.asarray(air.min_fraction, np.float64))
-        self.rest = air.rest.numpy()  # the host copy a frame's start keeps (set_air_minimum's values)
+        self.rest = air.rest.numpy().copy()  # the host copy a frame's start keeps (on the CPU .numpy() is the array itself)
 
     def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
         """One remesh: DEVICE_ROUNDS rounds of marking, claiming and flipping (fixed launches: capturable)."""
@@ -124,9 +124,9 @@ class DeviceFlips:
         tris = air.elements_wp.numpy().astype(np.int32)
         self.remesher.adopt(tris, self.edge_vertices.numpy(), self.edge_triangles.numpy(), self.tri_edges.numpy().astype(np.int64))
         air.elements = tris
-        air.colors = self.colors.numpy()
-        air.min_fraction = self.fraction.numpy()
-        self.rest = air.rest.numpy()
+        air.colors = self.colors.numpy().copy()  # copies: on the CPU .numpy() is the device array itself
+        air.min_fraction = self.fraction.numpy().copy()
+        self.rest = air.rest.numpy().copy()
         order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
         upload(air.order, order)
         air.offsets = [int(o) for o in offsets]

@@ -19,7 +19,7 @@ import warp as wp
 
 from .transfer import upload
 
-# Capacity = count * SLACK * (1 + times grown) + PAD (rounded up to a multiple of PAD): recoloring after a few flips moves a
+# Capacity = (count * SLACK + PAD) * 2^(times grown) (rounded up to a multiple of PAD): recoloring after a few flips moves a
 # handful of constraints between colors, far less than this.
 SLACK = 1.25
 PAD = 64
@@ -49,8 +49,9 @@ class ColorRanges:
         if not self.recolored:
             self.capacity = [int(c) for c in counts]
         else:
-            cap = np.ceil(counts * SLACK * (1 + self.grown) / PAD).astype(np.int64) * PAD + PAD
-            self.capacity = [int(c) for c in cap] + [PAD] * (SPARE_COLORS + 2 * self.grown)
+            room = 2**self.grown  # each growth doubles the room: a frame rerun until it fits ends
+            cap = np.ceil(counts * SLACK * room / PAD).astype(np.int64) * PAD + PAD * room
+            self.capacity = [int(c) for c in cap] + [PAD * room] * (SPARE_COLORS + 2 * self.grown)
         self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         if self.slotted:
             self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)

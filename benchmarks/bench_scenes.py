@@ -19,6 +19,7 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 from airmesh_warp import Simulation, list_scenes  # noqa: E402
+from airmesh_warp.params import parse_set_options  # noqa: E402
 
 
 def commit() -> str:
@@ -33,7 +34,9 @@ def main():
     ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--scenes", default=None)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a scene or solver parameter for every scene")
     args = ap.parse_args()
+    extra = parse_set_options(args.set)
     device = wp.get_device(args.device)
     wanted = args.scenes.split(",") if args.scenes else None
     rows = []
@@ -41,7 +44,7 @@ def main():
         if wanted and scene.name not in wanted:
             continue
         # the check is timed here, outside the step (check_ms)
-        values = scene.resolve({"check_intersections": False, **({"frames": args.frames} if args.frames else {})})
+        values = scene.resolve({**extra, "check_intersections": False, **({"frames": args.frames} if args.frames else {})})
         t0 = time.perf_counter()
         sim = Simulation(scene, values, device=device)
         build_s = time.perf_counter() - t0
@@ -63,6 +66,7 @@ def main():
                 max_inverted=int(max(m.inverted for m in sim.history)), intersections=int(intersections),
                 substeps_mean=round(float(np.mean([m.substeps for m in sim.history[1:]])), 2),
                 retries=int(sum(m.retries for m in sim.history)),
+                settings=extra, flips_on_device=sim.device_flips is not None,
             )
         )
         r = rows[-1]

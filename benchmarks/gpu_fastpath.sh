@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -26,6 +26,12 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
     step scenes_new 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/scenes_new.json"
     step scenes_old 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/scenes_old.json" ;;
+  flips)  # the 2D scenes with the flips on the device (remesh_on=auto on CUDA) against the host remesher, alternated
+    S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
+    for r in 1 2; do
+      step flips_host_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --set remesh_on=host --out "$OUT/r/flips_host_$r.json"
+      step flips_device_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/flips_device_$r.json"
+    done ;;
   catwalk)
     step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"
     step catwalk_old ${CAP_CW:-100} $OLD python3 .baseline/benchmarks/bench_3d.py $CW --variants gs:8x4 --out "$OUT/r/catwalk_old.json" ;;
