@@ -126,6 +126,7 @@ class Remesher:
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
         self._ahead = None  # lookahead positions, allocated on first use
+        self._stale = False  # the device mirrors lag the host topology (adopt)
         self.triangles = np.array(triangles, dtype=np.int32, copy=True, order="C")  # never alias the caller's array
         k = self.triangles.shape[0]
         self.num_triangles = k
@@ -173,7 +174,7 @@ class Remesher:
 
     def adopt(self, triangles: np.ndarray, edge_vertices: np.ndarray, edge_triangles: np.ndarray, tri_edges: np.ndarray) -> None:
         """Takes over a topology that flips on the device reached from this one (device_flips.py: the same edge
-        ids, each flip rewriting its edge in place); the device mirrors are refreshed too."""
+        ids, each flip rewriting its edge in place); the device mirrors follow when the host next remeshes."""
         changed = np.flatnonzero((edge_vertices != self.edge_vertices).any(axis=1))
         base = self._key_base
         old, new = self.edge_vertices[changed].astype(np.int64), edge_vertices[changed].astype(np.int64)
@@ -185,7 +186,7 @@ class Remesher:
         self.edge_vertices = np.array(edge_vertices, dtype=np.int32, copy=True)
         self.edge_triangles = np.array(edge_triangles, dtype=np.int32, copy=True)
         self.tri_edges = np.array(tri_edges, dtype=np.int64, copy=True)
-        self._sync_device()
+        self._stale = True
 
     # ------------------------------------------------------------------ queries
     def edge_id(self, u: int, v: int) -> int:
@@ -234,6 +235,8 @@ class Remesher:
             raise InputError(
                 f"positions hold {positions_device.shape[0]} particles, triangles reference {int(self.triangles.max())}"
             )
+        if self._stale:  # every device use of the topology starts here
+            self._sync_device()
 
     def _quads(self, eids: np.ndarray):
         """(a, b, c, d, t0, t1, s0, s1) of interior edges eids."""
@@ -310,6 +313,7 @@ class Remesher:
         return t0, t1
 
     def _sync_device(self):
+        self._stale = False
         upload(self.triangles_device, self.triangles)
         upload(self._ev_dev, self.edge_vertices)
         upload(self._et_dev, self.edge_triangles)

@@ -5,7 +5,7 @@
 
 (The GPU machines' staged Warp has no CPU compiler, so the CPU half is run here and carried there.)
 
-For each scene and solver (gs, jacobi) it runs the same frames on the CPU and twice on the GPU, and once
+For each scene and solver (gs, jacobi; in 2D gs also with the device flips, remesh_on=device) it runs the same frames on the CPU and twice on the GPU, and once
 more on the GPU with graphs off. Reported per row: max |cpu - gpu| over all particles, whether two GPU
 runs are bit-identical, whether the graph and no-graph GPU runs are, the max inverted air elements, the
 intersections at the last frame (the independent check) and the flips. Prints a table, writes JSON.
@@ -60,12 +60,14 @@ def main() -> None:
             reference = {k: f[k] for k in f.files}
         cpu_metrics = json.loads(str(reference.pop("metrics")))
     rows, written, written_metrics = [], {}, {}
-    print(f"{'scene':26} {'solver':7} {'max|cpu-gpu|':>12} {'gpu=gpu':>8} {'graph=no':>8} {'cpu ms':>8} {'gpu ms':>8} {'inv':>4} {'isect':>5} {'flips':>6}", flush=True)
+    print(f"{'scene':26} {'solver':16} {'max|cpu-gpu|':>12} {'gpu=gpu':>8} {'graph=no':>8} {'cpu ms':>8} {'gpu ms':>8} {'inv':>4} {'isect':>5} {'flips':>6}", flush=True)
     for scene in list_scenes():
         overrides = SMALL_3D.get(scene.name, {})
         frames = args.frames_3d if scene.dimension == 3 else args.frames
-        for solver in ("gs", "jacobi"):
-            o = {**overrides, "solver": solver}
+        # 2D gs twice: the host remesher (the CPU's default) and the device flips (CUDA's), each against the CPU run of the same
+        variants = [("gs", {"remesh_on": "host"})] + ([("gs_device_flips", {"remesh_on": "device"})] if scene.dimension == 2 else []) + [("jacobi", {})]
+        for solver, extra in variants:
+            o = {**overrides, **extra, "solver": solver.split("_")[0]}
             key = f"{scene.name}/{solver}"
             if key in reference and cpu_metrics[key]["frames"] == frames:
                 cpu, cpu_m = reference[key], cpu_metrics[key]
@@ -86,7 +88,7 @@ def main() -> None:
                 "cpu": cpu_m, "gpu": gpu_m,
             }
             rows.append(row)
-            print(f"{scene.name:26} {solver:7} {row['max_abs_cpu_gpu']:12.3e} {str(row['gpu_runs_identical']):>8} "
+            print(f"{scene.name:26} {solver:16} {row['max_abs_cpu_gpu']:12.3e} {str(row['gpu_runs_identical']):>8} "
                   f"{str(row['graph_equals_no_graph']):>8} {cpu_m['ms_per_frame']:8.2f} {gpu_m['ms_per_frame']:8.2f} "
                   f"{gpu_m['max_inverted']:4d} {gpu_m['intersections']:5d} {gpu_m['flips']:6d}", flush=True)
     if args.write_cpu_reference:

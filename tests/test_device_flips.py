@@ -123,3 +123,17 @@ def test_auto_flips_on_the_host_on_the_cpu_and_on_the_device_on_cuda(device):
     scene = load_scene("box_rotate_2d")
     sim = Simulation(scene, scene.resolve({}), device=device)
     assert (sim.device_flips is not None) == wp.get_device(device).is_cuda
+
+
+def test_device_flips_in_a_captured_graph_equal_plain_launches():
+    scene = load_scene("mixer_2d")
+    out = []
+    for graph in (True, False):
+        sim = Simulation(scene, scene.resolve({"remesh_on": "device", "frames": 12}), device="cpu")
+        sim.solver.settings.use_graph = graph
+        sim.solver.capture_after = 1  # the CPU captures from the first frame
+        sim.run(12)
+        out.append((sim.positions(), sim.model.air.elements.copy(), sum(m.flips for m in sim.history)))
+    assert out[0][2] > 0
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
