@@ -30,6 +30,8 @@ from .geometry.predicates import orient3d_np
 from .geometry.tetrahedralize import face_keys
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .remesh3d_adjacency import TetAdjacency, edge_keys
+from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import upload
 
 DEFAULT_MAX_ROUNDS = 16
@@ -38,11 +40,7 @@ DEFAULT_MAX_ROUNDS = 16
 # vertices at most
 RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
-BOUNDARY_FLATNESS = float(kr3.BOUNDARY_FLATNESS)
-
-# tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
-_ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
-_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+_six_volumes = six_volumes  # the name the tests use
 
 
 @dataclass
@@ -68,34 +66,6 @@ class TetRemeshResult:
         return np.flatnonzero(self.source < 0)
 
 
-def _edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
-    return np.minimum(u, w) * base + np.maximum(u, w)
-
-
-def _member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
-    both arrays every call, which was most of a pass's host time)."""
-    if len(sorted_keys) == 0:
-        return np.zeros(len(keys), bool)
-    pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
-    return sorted_keys[pos] == keys
-
-
-def _parity_even(t: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Per row: whether p (m, 4), a reordering of t (m, 4), is an even permutation of it."""
-    s = np.argmax(t[:, None, :] == p[:, :, None], axis=2)
-    inv = np.zeros(len(t), np.int64)
-    for i in range(4):
-        for j in range(i + 1, 4):
-            inv += s[:, i] > s[:, j]
-    return inv % 2 == 0
-
-
-def _six_volumes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    a, b, c, d = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]]
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-
-
 class TetRemesher:
     """Flip remesher of a positively oriented air tet mesh whose ``protected`` triangles (cloth and collider
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
@@ -112,10 +82,10 @@ class TetRemesher:
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
-        self._protected_faces = np.unique(face_keys(prot)) if len(prot) else np.zeros(0, np.int64)
-        self._base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
+        protected_faces = np.unique(face_keys(prot)) if len(prot) else np.zeros(0, np.int64)
+        base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
         pe = prot[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        self._protected_edges = np.unique(_edge_keys(pe[:, 0], pe[:, 1], self._base))
+        self.adjacency = TetAdjacency(protected_faces, np.unique(edge_keys(pe[:, 0], pe[:, 1], base)), base, kr3.MAX_RING)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
@@ -126,53 +96,19 @@ class TetRemesher:
     def set_tets(self, tets: np.ndarray) -> None:
         """Resets the topology (an earlier state of this remesher: undoes flips)."""
         self.tets = np.array(tets, dtype=np.int64, copy=True).reshape(-1, 4)
-        self._build()
+        self.adjacency.rebuild(self.tets)
+        self._device_stale = True  # the device's tets and candidate lists are not self.tets' yet
 
-    # ------------------------------------------------------------------ adjacency
-    def _build(self, changed: np.ndarray | None = None) -> None:
-        """Candidates of the current tets: interior unprotected faces (tet pairs) and unprotected edges in 2
-        to MAX_RING tets; the sorted face and edge keys, to refuse flips that would duplicate one.
-        ``changed``: the ids whose tets a round rewrote (the others kept their ids): their keys replace the
-        stale ones in the kept sorted arrays, which then sort as one long run and a short tail (timsort: a
-        merge, not a sort of the whole mesh)."""
-        t = self.tets
-        k = len(t)
-        if changed is None:
-            ids = np.arange(k, dtype=np.int64)
-            fk, fo = self._face_keys_of(ids)
-            order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
-            fk, fo = fk[order], fo[order]
-            ek, eo = self._edge_keys_of(ids)
-            order = np.argsort(ek)
-            ek, eo = ek[order], eo[order]
-        else:
-            fk, fo = self._merged(self._face_keys, self._face_owner, changed, k, self._face_keys_of)
-            ek, eo = self._merged(self._edge_keys_sorted, self._edge_owner, changed, k, self._edge_keys_of)
-        self._face_keys, self._face_owner = fk, fo
-        same = np.flatnonzero(fk[1:] == fk[:-1])
-        keep = ~_member(self._protected_faces, fk[same])
-        self.face_pairs = np.stack([fo[same], fo[same + 1]], axis=1)[keep]
+    @property
+    def face_pairs(self) -> np.ndarray:
+        """The 2-3 flip candidates: (m, 2) the tets of each interior unprotected face."""
+        return self.adjacency.pairs
 
-        self._edge_keys_sorted, self._edge_owner = ek, eo
-        sk = ek
-        start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
-        size = np.diff(np.append(start, len(sk)))
-        self.removals = {n: self._edges_of_degree(sk, eo, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
-        self._tets_dev = self._kept_array("tets", t, wp.vec4i)
-        self._pairs_dev = self._kept_array("pairs", self.face_pairs, wp.vec2i)
-        # every candidate edge of 2 to MAX_RING tets in one launch: its tets padded with -1, its degree
-        ring_edges = [e for e, _ in self.removals.values()]
-        self.ring_edges = np.concatenate(ring_edges) if ring_edges else np.zeros((0, 2), np.int64)
-        self.ring_degree = np.concatenate([np.full(len(e), n, np.int64) for n, (e, _) in self.removals.items()])
-        self.ring_index = np.concatenate([np.arange(len(e)) for e, _ in self.removals.values()])
-        padded = np.full((len(self.ring_edges), kr3.MAX_RING), -1, np.int64)
-        at = 0
-        for n, (e, t) in self.removals.items():
-            padded[at : at + len(e), :n] = t
-            at += len(e)
-        self._ring_dev = (self._kept_array("ring_edges", self.ring_edges, wp.vec2i),
-                          self._kept_array("ring_tets", padded, wp.int32),
-                          self._kept_array("ring_degree", self.ring_degree, wp.int32))
+    @property
+    def removals(self) -> dict:
+        """The edge removal candidates by degree n: (edges (m, 2), their tets (m, n))."""
+        a = self.adjacency
+        return {n: (a.ring_edges[a.ring_degree == n], a.ring_tets[a.ring_degree == n, :n]) for n in range(2, kr3.MAX_RING + 1)}
 
     def _kept_array(self, name: str, host: np.ndarray, dtype) -> wp.array:
         """``host`` (n, ...) written into the first n rows of a device buffer kept across rounds (grown by a
@@ -191,158 +127,12 @@ class TetRemesher:
                 buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
         return buf
 
-    def _edges_of_degree(self, sk, owner, start, size, degree):
-        """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree), from the sorted
-        edge keys ``sk`` and their tets ``owner``."""
-        first = start[size == degree]
-        first = first[~_member(self._protected_edges, sk[first])]
-        key = sk[first]
-        edges = np.stack([key // self._base, key % self._base], axis=1)
-        return edges, np.stack([owner[first + j] for j in range(degree)], axis=1).reshape(-1, degree)
+    def _upload_candidates(self, prefix: str, pairs, ring_edges, ring_tets, ring_degree):
+        self._pairs_dev = self._kept_array(prefix + "pairs", pairs, wp.vec2i)
+        self._ring_dev = (self._kept_array(prefix + "ring_edges", ring_edges, wp.vec2i),
+                          self._kept_array(prefix + "ring_tets", ring_tets, wp.int32),
+                          self._kept_array(prefix + "ring_degree", ring_degree, wp.int32))
 
-    def _face_keys_of(self, ids: np.ndarray):
-        """The keys of the four faces of tets ``ids`` and their owners."""
-        t = self.tets[ids]
-        return (np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)]) if len(ids) else np.zeros(0, np.int64),
-                np.tile(ids, 4))
-
-    def _edge_keys_of(self, ids: np.ndarray):
-        """The keys of the six edges of tets ``ids`` and their owners."""
-        t = self.tets[ids]
-        return _edge_keys(t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel(), self._base), np.repeat(ids, 6)
-
-    @staticmethod
-    def _merged(keys, owner, changed, k, keys_of):
-        """The sorted (keys, owner) with the entries of tets ``changed`` and of ids >= k (dropped) replaced by
-        the current keys of ``changed``."""
-        stale = np.zeros(max(int(owner.max()) + 1 if len(owner) else 0, k) + 1, bool)
-        stale[changed] = True
-        stale[k:] = True
-        keep = ~stale[owner]
-        new_keys, new_owner = keys_of(changed)
-        keys = np.concatenate([keys[keep], new_keys])
-        owner = np.concatenate([owner[keep], new_owner])
-        order = np.argsort(keys, kind="stable")  # a sorted run and a short tail: a merge
-        return keys[order], owner[order]
-
-    def _has_face(self, keys: np.ndarray) -> np.ndarray:
-        return _member(self._face_keys, keys)
-
-    def _has_edge(self, keys: np.ndarray) -> np.ndarray:
-        return _member(self._edge_keys_sorted, keys)
-
-    # ------------------------------------------------------------------ the new tets of marked flips
-    def _new23(self, ids: np.ndarray):
-        """(old (m, 2), new (m, 3, 4), new edge keys) of the 2-3 flips of face_pairs[ids]."""
-        old = self.face_pairs[ids]
-        t0, t1 = self.tets[old[:, 0]], self.tets[old[:, 1]]
-        r = np.arange(len(ids))
-        i0 = np.argmin((t0[:, :, None] == t1[:, None, :]).any(2), axis=1)
-        i1 = np.argmin((t1[:, :, None] == t0[:, None, :]).any(2), axis=1)
-        f = t0[r[:, None], _ORIENTED_FACE[i0]]
-        d, e = t0[r, i0], t1[r, i1]
-        new = np.stack([np.stack([f[:, a], f[:, b], e, d], 1) for a, b in ((0, 1), (1, 2), (2, 0))], axis=1)
-        return old, new, _edge_keys(d, e, self._base)
-
-    def _new_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray, open_ring: bool = False):
-        """(old (m, n), new (m, 2(s-2), 4), key, ok) of the edge removals of removals[n][ids] onto the fans
-        ``choice`` (kernels.remesh3d.mark_edge_removals, the same ring walk), s the
-        ring's size (n closed, n + 1 open). ``ok``: the ring is closed (open), the fan's new edges (its
-        diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and an open one is
-        flat enough at ``p`` (BOUNDARY_FLATNESS); ``key``: a new edge or face of it, to keep two flips of a
-        batch from making the same."""
-        if open_ring:
-            return self._new_open_removal(n, ids, choice, p)
-        edges, edge_tets = self.removals[n]
-        old = edge_tets[ids]
-        u, w = edges[ids, 0], edges[ids, 1]
-        m = len(ids)
-        r = np.arange(m)
-        pairs = np.stack([self.tets[old[:, j]][(self.tets[old[:, j]] != u[:, None]) & (self.tets[old[:, j]] != w[:, None])]
-                          .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
-        ring = np.zeros((m, n), np.int64)
-        ring[:, 0], ring[:, 1] = pairs[:, 0, 0], pairs[:, 0, 1]
-        used = np.zeros((m, n), bool)
-        used[:, 0] = True
-        ok = np.ones(m, bool)
-        for step in range(2, n):
-            prev = ring[:, step - 1]
-            has = (pairs == prev[:, None, None]).any(2) & ~used
-            ok &= has.sum(1) == 1
-            nxt = np.argmax(has, axis=1)
-            used[r, nxt] = True
-            pr = pairs[r, nxt]
-            ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-        last = pairs[r, np.argmin(used, axis=1)]
-        ok &= (used.sum(1) == n - 1) & (np.sort(last, 1) == np.sort(ring[:, [0, n - 1]], 1)).all(1)
-        srt = np.sort(ring, 1)
-        ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-        even = _parity_even(self.tets[old[:, 0]], np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-        top, bottom = np.where(even, u, w), np.where(even, w, u)
-        fan = ring[r[:, None], (choice[:, None] + np.arange(n)) % n]  # the ring from the fan's apex
-        new = []
-        for j in range(1, n - 1):
-            a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-            new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-        new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (n - 2), 4), np.int64)
-        if n == 3:
-            key = face_keys(fan)
-            ok &= ~self._has_face(key)
-        else:
-            diagonals = [_edge_keys(fan[:, 0], fan[:, j], self._base) for j in range(2, n - 1)]
-            for d in diagonals:
-                ok &= ~self._has_edge(d)
-            key = diagonals[0]
-        return old, new, key, ok
-
-    def _new_open_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray):
-        edges, edge_tets = self.removals[n]
-        old = edge_tets[ids]
-        u, w = edges[ids, 0], edges[ids, 1]
-        m = len(ids)
-        r = np.arange(m)
-        size = n + 1
-        pairs = np.stack([self.tets[old[:, j]][(self.tets[old[:, j]] != u[:, None]) & (self.tets[old[:, j]] != w[:, None])]
-                          .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
-        flat = pairs.reshape(m, 2 * n)
-        seen = (flat[:, :, None] == flat[:, None, :]).sum(2)  # occurrences of each entry
-        ok = (seen == 1).sum(1) == 2  # exactly two ends
-        r0 = flat[r, np.argmax(seen == 1, axis=1)]  # the first end in edge_tets order, as on the device
-        ring = np.zeros((m, size), np.int64)
-        ring[:, 0] = r0
-        used = np.zeros((m, n), bool)
-        first = np.zeros(m, np.int64)
-        for step in range(1, size):
-            prev = ring[:, step - 1]
-            has = (pairs == prev[:, None, None]).any(2) & ~used
-            ok &= has.sum(1) == 1
-            nxt = np.argmax(has, axis=1)
-            if step == 1:
-                first = nxt
-            used[r, nxt] = True
-            pr = pairs[r, nxt]
-            ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-        srt = np.sort(ring, 1)
-        ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-        first_tets = self.tets[old[r, first]]
-        even = _parity_even(first_tets, np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-        top, bottom = np.where(even, u, w), np.where(even, w, u)
-        old_c = np.abs(_six_volumes(p, self.tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
-        bulge = _six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
-        ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
-        fan = ring[r[:, None], (choice[:, None] + np.arange(size)) % size]
-        new = []
-        for j in range(1, size - 1):
-            a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-            new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-        new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
-        chord = _edge_keys(ring[:, 0], ring[:, n], self._base)
-        ok &= ~self._has_edge(chord)
-        for j in range(2, size - 1):
-            ok &= ~self._has_edge(_edge_keys(fan[:, 0], fan[:, j], self._base))
-        return old, new, chord, ok
-
-    # ------------------------------------------------------------------ one pass
     def _launch(self, kernel, dim: int, inputs: list, outputs: list) -> None:
         """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
         kernels on the same arrays every round and substep."""
@@ -380,6 +170,56 @@ class TetRemesher:
             self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs)
             return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
+    def _mark_all(self, x, ahead) -> None:
+        """The gains of every candidate (a pass's first round: the positions are new)."""
+        a = self.adjacency
+        if self._device_stale:
+            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
+            self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
+            self._device_stale = False
+        self._qualities(x, ahead)
+        self._g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()
+        self._gr, self._cr, self._open = (b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+
+    def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
+        """The gains of the candidates a round added (the adjacency appends them after the kept ones), after
+        the qualities of the tets ``changed``: the others' gains are those of the round before."""
+        a = self.adjacency
+        k = len(self.tets)
+        buf = self._kept.get("tets")
+        if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
+            buf.numpy()[changed] = self.tets[changed]
+            sub = self._kept_array("changed_tets", self.tets[changed], wp.vec4i)
+            for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
+                out = self._kept.get("changed_quality")
+                if out is None or out.shape[0] < len(changed):
+                    out = self._kept["changed_quality"] = wp.zeros(max(int(len(changed) * 1.25), 16), dtype=float, device=self.device)
+                self._launch(kr3.tet_qualities, len(changed), [at, sub], [out])
+                q.numpy()[changed] = out.numpy()[: len(changed)]
+        else:
+            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
+            self._qualities(x, ahead)
+        at23, atr = len(self._g23), len(self._gr)
+        self._upload_candidates("new_", a.pairs[at23:], a.ring_edges[atr:], a.ring_tets[atr:], a.ring_degree[atr:])
+        g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs) - at23, [self._pairs_dev], "new_23")[0]
+        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges) - atr, list(self._ring_dev), "new_rings")
+        self._g23 = np.concatenate([self._g23, g23])
+        self._gr, self._cr, self._open = np.concatenate([self._gr, gr]), np.concatenate([self._cr, cr]), np.concatenate([self._open, opened])
+        self._device_stale = True  # the full candidate lists are not on the device
+
+    def _marked(self) -> dict:
+        """The marked candidates by flip kind, each in key order (ties of gain go to the smaller key)."""
+        a = self.adjacency
+        hit = np.flatnonzero(self._g23 > 0.0)
+        marked = {"23": hit[np.lexsort((a.pair_rank[hit], a.pair_keys[hit]))]}
+        hit = np.flatnonzero(self._gr > 0.0)
+        hit = hit[np.argsort(a.ring_keys[hit])]
+        degree, opened = a.ring_degree[hit], self._open[hit]
+        for n in RING_SIZES:
+            marked[n] = hit[(degree == n) & (opened == 0)]
+        for n in OPEN_RING_SIZES:
+            marked[-n] = hit[(degree == n) & (opened != 0)]
+        return marked
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
                lookahead: float = 0.0) -> TetRemeshResult:
@@ -399,19 +239,17 @@ class TetRemesher:
             ahead = self._ahead
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[ahead], device=self.device)
         p = p_ahead = None
+        a = self.adjacency
         counts = {"23": 0, **{n: 0 for n in RING_SIZES}, **{-n: 0 for n in OPEN_RING_SIZES}}
         rounds = 0
+        changed = None
         while rounds < self.max_rounds:
             rounds += 1
-            self._qualities(x, ahead)
-            g23 = self._mark(kr3.mark_face_flips, x, ahead, len(self.face_pairs), [self._pairs_dev], "23")[0]
-            gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(self.ring_edges), list(self._ring_dev), "rings")
-            marked = {"23": np.flatnonzero(g23 > 0.0)}
-            hit = np.flatnonzero(gr > 0.0)
-            for n in RING_SIZES:
-                marked[n] = hit[(self.ring_degree[hit] == n) & (opened[hit] == 0)]
-            for n in OPEN_RING_SIZES:
-                marked[-n] = hit[(self.ring_degree[hit] == n) & (opened[hit] != 0)]
+            if changed is None:
+                self._mark_all(x, ahead)
+            else:
+                self._mark_new(x, ahead, changed)
+            marked = self._marked()
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
@@ -422,12 +260,15 @@ class TetRemesher:
                 if m.size == 0:
                     continue
                 if kind == "23":
-                    old, new, key = self._new23(m)
-                    ok = ~self._has_edge(key)
-                    gain = g23[m]
+                    old = a.pairs[m]
+                    new, key = new23(self.tets, old, a.base)
+                    ok = ~a.has_edge(key)
+                    gain = self._g23[m]
                 else:
-                    old, new, key, ok = self._new_removal(abs(kind), self.ring_index[m], cr[m], p, open_ring=kind < 0)
-                    gain = gr[m]
+                    n = abs(kind)
+                    old = a.ring_tets[m, :n]
+                    new, key, ok = new_removal(self.tets, a, n, old, a.ring_edges[m], self._cr[m], p, open_ring=kind < 0)
+                    gain = self._gr[m]
                 ok &= self._positive(p, p_ahead, new)
                 kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
@@ -437,7 +278,13 @@ class TetRemesher:
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            self._build(changed)
+            kept = a.update(self.tets, changed)
+            self._device_stale = True
+            if kept is None:
+                changed = None  # new candidate lists: the next round marks them all
+            else:
+                self._g23 = self._g23[kept[0]]
+                self._gr, self._cr, self._open = self._gr[kept[1]], self._cr[kept[1]], self._open[kept[1]]
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
@@ -506,7 +353,7 @@ class TetRemesher:
         # rest: each flip's total, shared in proportion to the new tets' volumes now (float64), then capped
         shares, fracs = [], []
         for o, n in groups:
-            c = np.maximum(_six_volumes(p, n.reshape(-1, 4)).reshape(n.shape[0], n.shape[1]), 0.0)
+            c = np.maximum(six_volumes(p, n.reshape(-1, 4)).reshape(n.shape[0], n.shape[1]), 0.0)
             total = rest[o].sum(1)
             csum = c.sum(1, keepdims=True)
             w = np.where(csum > 0.0, c / np.where(csum > 0.0, csum, 1.0), 1.0 / n.shape[1])
