@@ -27,7 +27,6 @@ import warp as wp
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
 from .geometry.predicates import orient3d_np
-from .geometry.tetrahedralize import face_keys
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, edge_keys
@@ -82,15 +81,14 @@ class TetRemesher:
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
-        protected_faces = np.unique(face_keys(prot)) if len(prot) else np.zeros(0, np.int64)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
-        pe = prot[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        self.adjacency = TetAdjacency(protected_faces, np.unique(edge_keys(pe[:, 0], pe[:, 1], base)), base, kr3.MAX_RING)
+        self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
         self._kept: dict = {}  # device buffers of the candidates (_kept_array)
         self._launches: dict = {}  # recorded launches (_launch)
+        self._views: dict = {}  # host views of the kept buffers (_host)
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -122,10 +120,20 @@ class TetRemesher:
             buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
         if n:
             if self.device.is_cpu:
-                buf.numpy()[:n] = host
+                self._host(buf)[:n] = host
             else:
                 buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
         return buf
+
+    def _host(self, buf: wp.array) -> np.ndarray:
+        """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
+        (wp.array.numpy() costs some 10 us a call here)."""
+        if not self.device.is_cpu:
+            return buf.numpy()
+        view = self._views.get(id(buf))
+        if view is None or view[0] is not buf:
+            view = self._views[id(buf)] = (buf, buf.numpy())
+        return view[1]
 
     def _upload_candidates(self, prefix: str, pairs, ring_edges, ring_tets, ring_degree):
         self._pairs_dev = self._kept_array(prefix + "pairs", pairs, wp.vec2i)
@@ -168,7 +176,7 @@ class TetRemesher:
             looking = int(ahead is not x)
             inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
             self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs)
-            return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
+            return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
     def _mark_all(self, x, ahead) -> None:
         """The gains of every candidate (a pass's first round: the positions are new)."""
@@ -188,14 +196,14 @@ class TetRemesher:
         k = len(self.tets)
         buf = self._kept.get("tets")
         if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
-            buf.numpy()[changed] = self.tets[changed]
+            self._host(buf)[changed] = self.tets[changed]
             sub = self._kept_array("changed_tets", self.tets[changed], wp.vec4i)
             for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
                 out = self._kept.get("changed_quality")
                 if out is None or out.shape[0] < len(changed):
                     out = self._kept["changed_quality"] = wp.zeros(max(int(len(changed) * 1.25), 16), dtype=float, device=self.device)
                 self._launch(kr3.tet_qualities, len(changed), [at, sub], [out])
-                q.numpy()[changed] = out.numpy()[: len(changed)]
+                self._host(q)[changed] = self._host(out)[: len(changed)]
         else:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._qualities(x, ahead)

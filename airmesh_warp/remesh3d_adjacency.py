@@ -37,10 +37,16 @@ def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return sorted_keys[pos] == keys
 
 
-def face_entries(tets: np.ndarray, ids: np.ndarray):
-    """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
-    faces = tets[ids][:, ORIENTED_FACE].transpose(1, 0, 2)  # (4, m, 3)
-    return face_keys(faces.reshape(-1, 3)), np.tile(ids, 4)
+def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
+    """One key per unordered vertex triple (m, 3): its sorted ids (lo, mid, hi) as (lo * base + mid) * base + hi,
+    which orders the triples as geometry.tetrahedralize.face_keys does (that packing where base**3 is too big:
+    21 bits an id), in fewer bits, so that a key and a position fit in one int64 (_merge)."""
+    if base ** 3 >= 1 << 62:
+        return face_keys(faces)
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    return (lo * base + (a + b + c - lo - hi)) * base + hi
 
 
 def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
@@ -86,9 +92,16 @@ def stable_argsort(keys: np.ndarray, bound: int) -> np.ndarray:
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
-    gives)."""
+    gives). Keys lie in [0, bound): where key * entries fits in int64, one sort of key * entries + position
+    (a quarter of the stable sort's time here)."""
     keep = ~stale[owner]
     keys, owner = keys[keep], owner[keep]
+    total = len(keys) + len(new_keys)
+    if bound * total < 1 << 62:
+        both = np.concatenate([keys, new_keys]) * total + np.arange(total)
+        both.sort()
+        at = both % total
+        return both // total, np.concatenate([owner, new_owner])[at]
     order = stable_argsort(new_keys, bound)
     new_keys, new_owner = new_keys[order], new_owner[order]
     at = np.searchsorted(keys, new_keys, side="right") + np.arange(len(new_keys))
@@ -103,15 +116,25 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
 class TetAdjacency:
     """The sorted face and edge keys of a tet mesh and its flip candidates (module docstring)."""
 
-    def __init__(self, protected_faces: np.ndarray, protected_edges: np.ndarray, base: int, max_ring: int):
-        self.protected_faces = protected_faces  # sorted keys
-        self.protected_edges = protected_edges
+    def __init__(self, protected: np.ndarray, base: int, max_ring: int):
+        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id."""
         self.base = base
         self.max_ring = max_ring
+        self.protected_faces = sorted_unique(self.face_keys_of(protected))
+        pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        self.protected_edges = sorted_unique(edge_keys(pe[:, 0], pe[:, 1], base))
+
+    def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
+        return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
+
+    def face_entries(self, tets: np.ndarray, ids: np.ndarray):
+        """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
+        faces = tets[ids][:, ORIENTED_FACE].transpose(1, 0, 2)  # (4, m, 3)
+        return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
 
     def rebuild(self, tets: np.ndarray) -> None:
         ids = np.arange(len(tets), dtype=np.int64)
-        fk, fo = face_entries(tets, ids)
+        fk, fo = self.face_entries(tets, ids)
         order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
         self.face_keys, self.face_owner = fk[order], fo[order]
         ek, eo = edge_entries(tets, ids, self.base)
@@ -132,8 +155,8 @@ class TetAdjacency:
         stale = np.zeros(n + 1, bool)  # stale[n] stays False: ring_tets' padding -1 reads it
         stale[changed] = True
         stale[k:n] = True
-        fk, fo = face_entries(tets, changed)
-        self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, 1 << 63)
+        fk, fo = self.face_entries(tets, changed)
+        self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, self.base ** 3)
         ek, eo = edge_entries(tets, changed, self.base)
         self.edge_keys, self.edge_owner = _merge(self.edge_keys, self.edge_owner, stale, ek, eo, self.base * self.base)
         self.count = k

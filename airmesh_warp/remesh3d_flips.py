@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry.tetrahedralize import face_keys
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import ORIENTED_FACE, edge_keys
 
@@ -24,6 +23,12 @@ def parity_even(t: np.ndarray, p: np.ndarray) -> np.ndarray:
         for j in range(i + 1, 4):
             inv += s[:, i] > s[:, j]
     return inv % 2 == 0
+
+
+def _other_two(tets: np.ndarray, old: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(m, n, 2): the two vertices other than u, w of each tet old (m, n), in the tet's order."""
+    t = tets[old]
+    return t[(t != u[:, None, None]) & (t != w[:, None, None])].reshape(len(old), old.shape[1], 2)
 
 
 def six_volumes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -60,8 +65,7 @@ def new_removal(tets: np.ndarray, adj, n: int, old: np.ndarray, edges: np.ndarra
     u, w = edges[:, 0], edges[:, 1]
     m = len(old)
     r = np.arange(m)
-    pairs = np.stack([tets[old[:, j]][(tets[old[:, j]] != u[:, None]) & (tets[old[:, j]] != w[:, None])]
-                      .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
+    pairs = _other_two(tets, old, u, w)
     ring = np.zeros((m, n), np.int64)
     ring[:, 0], ring[:, 1] = pairs[:, 0, 0], pairs[:, 0, 1]
     used = np.zeros((m, n), bool)
@@ -88,7 +92,7 @@ def new_removal(tets: np.ndarray, adj, n: int, old: np.ndarray, edges: np.ndarra
         new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
     new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (n - 2), 4), np.int64)
     if n == 3:
-        key = face_keys(fan)
+        key = adj.face_keys_of(fan)
         ok &= ~adj.has_face(key)
     else:
         diagonals = [edge_keys(fan[:, 0], fan[:, j], adj.base) for j in range(2, n - 1)]
@@ -103,8 +107,7 @@ def _new_open_removal(tets, adj, n, old, edges, choice, p):
     m = len(old)
     r = np.arange(m)
     size = n + 1
-    pairs = np.stack([tets[old[:, j]][(tets[old[:, j]] != u[:, None]) & (tets[old[:, j]] != w[:, None])]
-                      .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
+    pairs = _other_two(tets, old, u, w)
     flat = pairs.reshape(m, 2 * n)
     seen = (flat[:, :, None] == flat[:, None, :]).sum(2)  # occurrences of each entry
     ok = (seen == 1).sum(1) == 2  # exactly two ends
