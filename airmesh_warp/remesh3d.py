@@ -26,7 +26,7 @@ import warp as wp
 
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
-from .geometry.predicates import orient3d_np
+from .geometry.predicates import coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, edge_keys
@@ -141,15 +141,23 @@ class TetRemesher:
                           self._kept_array(prefix + "ring_tets", ring_tets, wp.int32),
                           self._kept_array(prefix + "ring_degree", ring_degree, wp.int32))
 
-    def _launch(self, kernel, dim: int, inputs: list, outputs: list) -> None:
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list, moving: int = 1) -> None:
         """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
-        kernels on the same arrays every round and substep."""
-        key = (kernel, *inputs, *outputs)  # arrays by identity, numbers by value
-        cmd = self._launches.get(key)
-        if cmd is None:
-            if len(self._launches) > 64:  # a caller passing fresh position arrays each call: keep the cache small
+        kernels on the same arrays every round and substep. The first ``moving`` inputs (the positions, which a
+        caller may pass as fresh arrays each pass) are no part of the key: they are set anew where they changed
+        (packing a launch costs some 150 us here, setting an argument 10)."""
+        key = (kernel, *inputs[moving:], *outputs)  # arrays by identity, numbers by value
+        entry = self._launches.get(key)
+        if entry is None:
+            if len(self._launches) > 64:  # a caller passing fresh arrays each call: keep the cache small
                 self._launches.clear()
-            cmd = self._launches[key] = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            entry = self._launches[key] = (cmd, list(inputs[:moving]))
+        cmd, held = entry
+        for i in range(moving):
+            if held[i] is not inputs[i]:
+                cmd.set_param_at_index(i, inputs[i])
+                held[i] = inputs[i]
         cmd.set_dim(dim)
         cmd.launch()
 
@@ -175,7 +183,7 @@ class TetRemesher:
         if dim:
             looking = int(ahead is not x)
             inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
-            self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs)
+            self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs, moving=2)
             return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
     def _mark_all(self, x, ahead) -> None:
@@ -263,6 +271,8 @@ class TetRemesher:
             if p is None:
                 p = x.numpy().astype(np.float64)
                 p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
+                # coordinate-major copies, and whether the predicates may skip their range test on them
+                frames = [(np.ascontiguousarray(q.T), coordinates_safe(q)) for q in ((p,) if p_ahead is p else (p, p_ahead))]
             kinds = {}
             for kind, m in marked.items():
                 if m.size == 0:
@@ -277,7 +287,7 @@ class TetRemesher:
                     old = a.ring_tets[m, :n]
                     new, key, ok = new_removal(self.tets, a, n, old, a.ring_edges[m], self._cr[m], p, open_ring=kind < 0)
                     gain = self._gr[m]
-                ok &= self._positive(p, p_ahead, new)
+                ok &= self._positive(frames, new)
                 kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
@@ -297,14 +307,15 @@ class TetRemesher:
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _positive(self, p, p_ahead, new):
-        """Whether every new tet of each flip is positive by the exact orient3d (now, and ahead)."""
+    def _positive(self, frames, new):
+        """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
+        ahead: coordinate-major points and their coordinates_safe)."""
         if len(new) == 0:
             return np.zeros(0, bool)
         t = new.reshape(-1, 4)
-        s = orient3d_np(p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]]) > 0
-        if p_ahead is not p:
-            s &= orient3d_np(p_ahead[t[:, 0]], p_ahead[t[:, 1]], p_ahead[t[:, 2]], p_ahead[t[:, 3]]) > 0
+        s = np.ones(len(t), bool)
+        for points, safe in frames:
+            s &= orient3d_cm(points[:, t[:, 0]], points[:, t[:, 1]], points[:, t[:, 2]], points[:, t[:, 3]], safe=safe) > 0
         return s.reshape(new.shape[0], new.shape[1]).all(1)
 
     def _select(self, kinds):

@@ -92,16 +92,21 @@ def stable_argsort(keys: np.ndarray, bound: int) -> np.ndarray:
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
-    gives). Keys lie in [0, bound): where key * entries fits in int64, one sort of key * entries + position
-    (a quarter of the stable sort's time here)."""
+    gives). Keys lie in [0, bound); owners in [0, len(stale)). Where they fit, one sort of (key, position,
+    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here)."""
+    total = len(keys) + len(new_keys)
+    at_bits = max(total, 1).bit_length()
+    owner_bits = max(len(stale), 1).bit_length()
+    if bound << (at_bits + owner_bits) < 1 << 62:
+        # (key, position, owner) in one int64: one sort, no gather
+        both = (((np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)) << owner_bits) | np.concatenate([owner, new_owner])
+        gone = np.flatnonzero(stale[owner])
+        both[gone] = 1 << 62
+        both.sort()
+        both = both[: total - len(gone)]
+        return both >> (at_bits + owner_bits), both & ((1 << owner_bits) - 1)
     keep = ~stale[owner]
     keys, owner = keys[keep], owner[keep]
-    total = len(keys) + len(new_keys)
-    if bound * total < 1 << 62:
-        both = np.concatenate([keys, new_keys]) * total + np.arange(total)
-        both.sort()
-        at = both % total
-        return both // total, np.concatenate([owner, new_owner])[at]
     order = stable_argsort(new_keys, bound)
     new_keys, new_owner = new_keys[order], new_owner[order]
     at = np.searchsorted(keys, new_keys, side="right") + np.arange(len(new_keys))
