@@ -5,7 +5,9 @@ The device marks candidates (``kernels.remesh3d``: every interior air face for a
 flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
 a tet about to invert). The host rebuilds each marked flip's new tets, keeps those whose every new
 tet is positive by the exact ``orient3d`` (``geometry/predicates3d.py``) and that create no face or edge the
-mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round.
+mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round. The face and edge
+adjacency is kept up by edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates
+around the tets the round before rewrote, the others keep their marks (the positions stay within a pass).
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
@@ -29,7 +31,7 @@ from .errors import InputError
 from .geometry.predicates import coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
-from .remesh3d_adjacency import TetAdjacency, edge_keys
+from .remesh3d_adjacency import TetAdjacency
 from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import upload
 
@@ -186,6 +188,7 @@ class TetRemesher:
             self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs, moving=2)
             return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
+
     def _mark_all(self, x, ahead) -> None:
         """The gains of every candidate (a pass's first round: the positions are new)."""
         a = self.adjacency
@@ -198,8 +201,8 @@ class TetRemesher:
         self._gr, self._cr, self._open = (b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
 
     def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
-        """The gains of the candidates a round added (the adjacency appends them after the kept ones), after
-        the qualities of the tets ``changed``: the others' gains are those of the round before."""
+        """The gains of the candidates a round added (adjacency.pair_edit, ring_edit), after the qualities of
+        the tets ``changed``: the others' gains are those of the round before."""
         a = self.adjacency
         k = len(self.tets)
         buf = self._kept.get("tets")
@@ -215,22 +218,19 @@ class TetRemesher:
         else:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._qualities(x, ahead)
-        at23, atr = len(self._g23), len(self._gr)
-        self._upload_candidates("new_", a.pairs[at23:], a.ring_edges[atr:], a.ring_tets[atr:], a.ring_degree[atr:])
-        g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs) - at23, [self._pairs_dev], "new_23")[0]
-        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges) - atr, list(self._ring_dev), "new_rings")
-        self._g23 = np.concatenate([self._g23, g23])
-        self._gr, self._cr, self._open = np.concatenate([self._gr, gr]), np.concatenate([self._cr, cr]), np.concatenate([self._open, opened])
+        new23, newr = a.pair_edit.placed, a.ring_edit.placed
+        self._upload_candidates("new_", a.pairs[new23], a.ring_edges[newr], a.ring_tets[newr], a.ring_degree[newr])
+        self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
+        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")
+        self._gr[newr], self._cr[newr], self._open[newr] = gr, cr, opened
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
-        """The marked candidates by flip kind, each in key order (ties of gain go to the smaller key)."""
-        a = self.adjacency
-        hit = np.flatnonzero(self._g23 > 0.0)
-        marked = {"23": hit[np.lexsort((a.pair_rank[hit], a.pair_keys[hit]))]}
+        """The marked candidates by flip kind, each in key order (the lists' order: ties of gain go to the
+        smaller key)."""
+        marked = {"23": np.flatnonzero(self._g23 > 0.0)}
         hit = np.flatnonzero(self._gr > 0.0)
-        hit = hit[np.argsort(a.ring_keys[hit])]
-        degree, opened = a.ring_degree[hit], self._open[hit]
+        degree, opened = self.adjacency.ring_degree[hit], self._open[hit]
         for n in RING_SIZES:
             marked[n] = hit[(degree == n) & (opened == 0)]
         for n in OPEN_RING_SIZES:
@@ -293,16 +293,19 @@ class TetRemesher:
             if not any(c.size for c in chosen.values()):
                 break
             groups = [(kinds[kind][0][c], kinds[kind][1][c]) for kind, c in chosen.items()]
+            previous = self.tets
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            kept = a.update(self.tets, changed)
+            kept = a.update(self.tets, previous, changed)
             self._device_stale = True
             if kept is None:
                 changed = None  # new candidate lists: the next round marks them all
-            else:
-                self._g23 = self._g23[kept[0]]
-                self._gr, self._cr, self._open = self._gr[kept[1]], self._cr[kept[1]], self._open[kept[1]]
+            else:  # the marks of the kept candidates, where the new ones go (_mark_new fills them in)
+                pair_edit, ring_edit = kept
+                self._g23, = pair_edit.apply([self._g23], [np.zeros(len(pair_edit.before), np.float32)])
+                blank = np.zeros(len(ring_edit.before), np.int32)
+                self._gr, self._cr, self._open = ring_edit.apply([self._gr, self._cr, self._open], [blank.astype(np.float32), blank, blank])
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)

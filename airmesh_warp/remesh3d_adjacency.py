@@ -4,13 +4,13 @@ Sorted keys: every tet's four faces and six edges as int64 keys, each with the t
 sorted by key. Within one key the owners keep the order they came in (the first build's, then each round's
 rewritten tets after the others, in the order of ``face_entries`` / ``edge_entries``): that order fixes which
 of a face's two tets comes first and where an edge's ring starts, and so the exact tets a flip makes. A round
-deletes the entries of the tets it rewrote and merges in their new ones (a search of the few new keys in the
-kept ones), rather than sorting the whole mesh again.
+deletes the entries of the tets it rewrote and puts their new ones in (``Edit``: the untouched runs copied as
+slices), or, where it rewrote much of the mesh, sorts (key, place, owner) packed in one int64 (``_merge``).
 
-Candidates, in no particular order (the remesher orders the marked ones by key): the interior faces that are
-not protected (``pairs``: the face's two tets in key order) and the unprotected edges in 2 to ``max_ring``
-tets (``ring_*``). A round drops the candidates that touch a rewritten tet and appends those around the
-rewritten tets, so that only those need marking again.
+Candidates, sorted by key (the order the remesher breaks ties of gain in): the interior faces that are not
+protected (``pairs``: the face's two tets in key order) and the unprotected edges in 2 to ``max_ring`` tets
+(``ring_*``). A round replaces the candidates of every face and edge that a rewritten tet had or has, so that
+only those need marking again; the others, their tets untouched, keep their marks.
 """
 
 from __future__ import annotations
@@ -118,8 +118,88 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     return out_keys, out_owner
 
 
+def _in(sorted_keys: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """The positions (sorted) of the entries of ``sorted_keys`` equal to one of the sorted ``query``."""
+    lo = np.searchsorted(sorted_keys, query, side="left")
+    size = np.searchsorted(sorted_keys, query, side="right") - lo
+    if len(size) == 0 or size.max() <= 1:
+        return lo[size == 1]
+    return np.repeat(lo, size) + np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
+
+
+def _positions(keys, owner, query_keys, query_owner) -> np.ndarray:
+    """Where each (key, owner) of the queries is in the sorted (keys, owner): a search of the key, then a walk
+    along its run to the owner (runs are short: the tets around an edge)."""
+    pos = np.searchsorted(keys, query_keys, side="left")
+    found = np.empty(len(pos), np.int64)
+    todo = np.arange(len(pos))
+    last = len(keys) - 1
+    while len(todo):
+        at = np.minimum(pos[todo], last)
+        in_run = (pos[todo] <= last) & (keys[at] == query_keys[todo])
+        hit = in_run & (owner[at] == query_owner[todo])
+        if not in_run.all():
+            raise RuntimeError("3D remesher: an entry to delete is not in the adjacency")
+        found[todo[hit]] = at[hit]
+        todo = todo[~hit]
+        pos[todo] += 1
+    return found
+
+
+class Edit:
+    """An edit of arrays of n rows: the rows ``deleted`` (sorted positions) go, and new rows go in before the
+    rows ``before`` (sorted positions in the same numbering; equal ones in order, n: at the end)."""
+
+    def __init__(self, n: int, deleted: np.ndarray, before: np.ndarray):
+        self.n, self.deleted, self.before = n, np.sort(deleted), before
+        # where each new row lands: the rows kept before it, and the new rows before it
+        self.placed = before - np.searchsorted(self.deleted, before) + np.arange(len(before))
+
+    def apply(self, arrays: list, new: list) -> list:
+        """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
+        untouched runs copied as slices; many: one gather for all arrays."""
+        d, b = self.deleted, self.before
+        if 16 * (len(d) + len(b)) < self.n:
+            # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
+            cut = np.unique(np.concatenate([[0, self.n], d, d + 1, b]))
+            at = np.minimum(np.searchsorted(d, cut), max(len(d) - 1, 0))
+            gone = d[at] == cut if len(d) else np.zeros(len(cut), bool)
+            lo, hi = np.searchsorted(b, cut, side="left"), np.searchsorted(b, cut, side="right")
+            pieces = []
+            for i in range(len(cut)):
+                if hi[i] > lo[i]:
+                    pieces.append((1, lo[i], hi[i]))
+                if i + 1 < len(cut) and not gone[i]:
+                    pieces.append((0, cut[i], cut[i + 1]))
+            return [np.concatenate([(x if src == 0 else y)[lo:hi] for src, lo, hi in pieces]) if pieces else x[:0]
+                    for x, y in zip(arrays, new)]
+        keep = np.ones(self.n, bool)
+        keep[d] = False
+        total = self.n - len(d) + len(b)
+        src = np.empty(total, np.int64)
+        rest = np.ones(total, bool)
+        rest[self.placed] = False
+        src[rest] = np.flatnonzero(keep)
+        src[self.placed] = self.n + np.arange(len(b))
+        return [np.concatenate([x, y])[src] for x, y in zip(arrays, new)]
+
+
+def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
+    """The sorted (keys, owner) without the entries (old_keys, old_owner), with (new_keys, new_owner) inserted
+    after the entries of equal key and in their own order: what _merge gives, in time about the entries
+    changed plus one copy of the arrays."""
+    order = stable_argsort(new_keys, bound)
+    new_keys, new_owner = new_keys[order], new_owner[order]
+    edit = Edit(len(keys), _positions(keys, owner, old_keys, old_owner), np.searchsorted(keys, new_keys, side="right"))
+    return edit.apply([keys, owner], [new_keys, new_owner])
+
+
 class TetAdjacency:
     """The sorted face and edge keys of a tet mesh and its flip candidates (module docstring)."""
+
+    # a round that rewrote more than this fraction of the tets lists the candidates anew (at 3k tets the edits
+    # cost more than that beyond about an eighth; the flips made are the same either way)
+    rebuild_fraction = 0.125
 
     def __init__(self, protected: np.ndarray, base: int, max_ring: int):
         """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id."""
@@ -149,48 +229,46 @@ class TetAdjacency:
         self._all_candidates()
 
     def _all_candidates(self) -> None:
+        """Every candidate, in key order (pairs of a folded face by their place in its run)."""
         self.pairs, self.pair_keys, self.pair_rank = self._pairs_of(*_runs(self.face_keys))
         self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(self.edge_keys))
 
-    def update(self, tets: np.ndarray, changed: np.ndarray):
-        """After a round that rewrote the tets ``changed`` (ids >= len(tets) dropped, the others kept): the
-        keys and candidates of ``tets``. Returns (kept pairs mask, kept rings mask) over the candidates before:
-        the kept ones stay first, in order, then the new ones; None where the candidates were listed anew."""
-        k, n = len(tets), max(self.count, len(tets))
-        stale = np.zeros(n + 1, bool)  # stale[n] stays False: ring_tets' padding -1 reads it
-        stale[changed] = True
-        stale[k:n] = True
+    def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
+        """After a round that rewrote ``previous`` into ``tets``: the tets ``changed`` are new, ids past
+        len(tets) are gone, every other tet kept its id. Where most of the mesh changed, the candidates are
+        listed anew (returns None); else the candidates whose face or edge a rewritten tet had or has are
+        replaced, and this returns the edits of the pair and ring lists (Edit: the new candidates, at
+        Edit.placed in the lists now, need marking)."""
+        k, k_old = len(tets), len(previous)
+        gone = np.concatenate([changed[changed < k_old], np.arange(k, k_old)])  # ids whose entries go
         fk, fo = self.face_entries(tets, changed)
-        self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, self.base ** 3)
         ek, eo = edge_entries(tets, changed, self.base)
-        self.edge_keys, self.edge_owner = _merge(self.edge_keys, self.edge_owner, stale, ek, eo, self.base * self.base)
         self.count = k
-        if 2 * len(changed) > k:  # most of the mesh rewritten: the candidates anew are cheaper than the edits
+        if len(changed) > self.rebuild_fraction * k:
+            stale = np.zeros(max(k, k_old), bool)
+            stale[gone] = True
+            self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, self.base ** 3)
+            self.edge_keys, self.edge_owner = _merge(self.edge_keys, self.edge_owner, stale, ek, eo, self.base * self.base)
             self._all_candidates()
             return None
+        old_fk, old_fo = self.face_entries(previous, gone)
+        old_ek, old_eo = edge_entries(previous, gone, self.base)
+        self.face_keys, self.face_owner = _splice(self.face_keys, self.face_owner, old_fk, old_fo, fk, fo, self.base ** 3)
+        self.edge_keys, self.edge_owner = _splice(self.edge_keys, self.edge_owner, old_ek, old_eo, ek, eo, self.base * self.base)
 
-        faces = sorted_unique(fk)
+        faces = sorted_unique(np.concatenate([old_fk, fk]))
         start = np.searchsorted(self.face_keys, faces, side="left")
-        size = np.searchsorted(self.face_keys, faces, side="right") - start
-        pairs, keys, rank = self._pairs_of(start, size)
-        keep_pairs = ~stale[self.pairs].any(1)
-        if len(size) and size.max() > 2:  # a folded mesh: a kept pair may share its face with a new tet
-            keep_pairs &= ~member(faces, self.pair_keys)
-        self.pairs = np.concatenate([self.pairs[keep_pairs], pairs])
-        self.pair_keys = np.concatenate([self.pair_keys[keep_pairs], keys])
-        self.pair_rank = np.concatenate([self.pair_rank[keep_pairs], rank])
+        pairs, keys, rank = self._pairs_of(start, np.searchsorted(self.face_keys, faces, side="right") - start)
+        self.pair_edit = Edit(len(self.pair_keys), _in(self.pair_keys, faces), np.searchsorted(self.pair_keys, keys))
+        self.pairs, self.pair_keys, self.pair_rank = self.pair_edit.apply([self.pairs, self.pair_keys, self.pair_rank], [pairs, keys, rank])
 
-        edges = sorted_unique(ek)
+        edges = sorted_unique(np.concatenate([old_ek, ek]))
         start = np.searchsorted(self.edge_keys, edges, side="left")
         ring = self._rings_of(start, np.searchsorted(self.edge_keys, edges, side="right") - start)
-        keep_rings = ~stale[self.ring_tets].any(1)
-        kept = np.flatnonzero(keep_rings)  # a kept edge that a new tet has too (only in a folded mesh) is redone
-        keep_rings[kept[member(edges, self.ring_keys[kept])]] = False
-        self.ring_edges = np.concatenate([self.ring_edges[keep_rings], ring[0]])
-        self.ring_keys = np.concatenate([self.ring_keys[keep_rings], ring[1]])
-        self.ring_degree = np.concatenate([self.ring_degree[keep_rings], ring[2]])
-        self.ring_tets = np.concatenate([self.ring_tets[keep_rings], ring[3]])
-        return keep_pairs, keep_rings
+        self.ring_edit = Edit(len(self.ring_keys), _in(self.ring_keys, edges), np.searchsorted(self.ring_keys, ring[1]))
+        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self.ring_edit.apply(
+            [self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets], list(ring))
+        return self.pair_edit, self.ring_edit
 
     def _pairs_of(self, start, size):
         """The candidate pairs of the face runs (start, size): consecutive owners of a run (a run of more than

@@ -9,6 +9,7 @@ from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, no
 from airmesh_warp.kernels import remesh3d as kr3
 from airmesh_warp.model3d import air_tets
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
+from airmesh_warp.remesh3d_adjacency import Edit
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
 
@@ -85,6 +86,45 @@ def test_flips_keep_a_sliding_layer_valid_and_conforming(device):
     np.testing.assert_allclose(rest.sum(), _six_volumes(x, tets).sum(), rtol=1e-9)  # flips share rest out
     # the same slide without flips inverts tets
     assert len(nonpositive_tets(moved(x, top, values, 0.1), tets)) > 0
+
+
+def test_adjacency_edits_make_the_flips_a_rebuild_makes():
+    """Rounds that edit the adjacency and mark only the new candidates flip exactly as rounds that list and
+    mark every candidate anew (remesh3d_adjacency.TetAdjacency.rebuild_fraction 0)."""
+    x, tets, surface, top, values = slide_case()
+    runs = []
+    for fraction in (0.0, np.inf):
+        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+        remesher.adjacency.rebuild_fraction = fraction
+        rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
+        for s in range(1, 31):
+            p = moved(x, top, values, 0.1 * s / 30)
+            r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
+            rest, frac = r.rest, r.fraction
+            out.append((r.tets, r.rest, r.rounds))
+        runs.append((out, hasattr(remesher.adjacency, "pair_edit")))
+    (rebuilt, edited_there), (edited, edited_here) = runs
+    assert edited_here and not edited_there
+    assert sum(rounds > 1 for _, _, rounds in edited) > 0  # the edits were used
+    for (t0, r0, n0), (t1, r1, n1) in zip(rebuilt, edited):
+        assert np.array_equal(t0, t1) and np.array_equal(r0, r1) and n0 == n1
+
+
+def test_an_edit_deletes_and_inserts_as_numpy_does():
+    """Edit.apply (slices for a few changes, one gather for many) against np.delete + np.insert."""
+    rng = np.random.default_rng(1)
+    for trial in range(200):
+        n = int(rng.integers(0, 300))
+        deleted = rng.choice(n, int(rng.integers(0, min(n, 40) + 1)), replace=False) if n else np.zeros(0, np.int64)
+        before = np.sort(rng.integers(0, n + 1, int(rng.integers(0, 40))))
+        old, new = rng.integers(0, 1000, (n, 3)), rng.integers(0, 1000, (len(before), 3))
+        edit = Edit(n, deleted, before)
+        got = edit.apply([old], [new])[0]
+        keep = np.ones(n, bool)
+        keep[deleted] = False
+        want = np.insert(old[keep], before - np.searchsorted(np.sort(deleted), before), new, axis=0)
+        assert np.array_equal(got, want), trial
+        assert np.array_equal(got[edit.placed], new)
 
 
 def test_remesh_with_nothing_to_do_changes_nothing():
