@@ -105,6 +105,13 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
         both.sort()
         both = both[: total - len(gone)]
         return both >> (at_bits + owner_bits), both & ((1 << owner_bits) - 1)
+    if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
+        both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
+        gone = np.flatnonzero(stale[owner])
+        both[gone] = 1 << 62
+        both.sort()
+        both = both[: total - len(gone)]
+        return both >> at_bits, np.concatenate([owner, new_owner])[both & ((1 << at_bits) - 1)]
     keep = ~stale[owner]
     keys, owner = keys[keep], owner[keep]
     order = stable_argsort(new_keys, bound)
