@@ -237,7 +237,8 @@ class TetAdjacency:
 
     def _all_candidates(self) -> None:
         """Every candidate, in key order (pairs of a folded face by their place in its run)."""
-        self.pairs, self.pair_keys, self.pair_rank = self._pairs_of(*_runs(self.face_keys))
+        fk = self.face_keys
+        self.pairs, self.pair_keys = self._pairs_at(np.flatnonzero(fk[1:] == fk[:-1]))
         self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(self.edge_keys))
 
     def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
@@ -265,9 +266,9 @@ class TetAdjacency:
 
         faces = sorted_unique(np.concatenate([old_fk, fk]))
         start = np.searchsorted(self.face_keys, faces, side="left")
-        pairs, keys, rank = self._pairs_of(start, np.searchsorted(self.face_keys, faces, side="right") - start)
+        pairs, keys = self._pairs_of(start, np.searchsorted(self.face_keys, faces, side="right") - start)
         self.pair_edit = Edit(len(self.pair_keys), _in(self.pair_keys, faces), np.searchsorted(self.pair_keys, keys))
-        self.pairs, self.pair_keys, self.pair_rank = self.pair_edit.apply([self.pairs, self.pair_keys, self.pair_rank], [pairs, keys, rank])
+        self.pairs, self.pair_keys = self.pair_edit.apply([self.pairs, self.pair_keys], [pairs, keys])
 
         edges = sorted_unique(np.concatenate([old_ek, ek]))
         start = np.searchsorted(self.edge_keys, edges, side="left")
@@ -278,21 +279,20 @@ class TetAdjacency:
         return self.pair_edit, self.ring_edit
 
     def _pairs_of(self, start, size):
-        """The candidate pairs of the face runs (start, size): consecutive owners of a run (a run of more than
-        two only in a folded mesh), unless the face is protected; their keys and place in the run."""
+        """The candidate pairs of the face runs (start, size): each two consecutive owners of a run (a run of
+        more than two only in a folded mesh), unless the face is protected; their keys."""
         many = size >= 2
         start, size = start[many], size[many]
         if np.all(size == 2):
-            at, rank = start, np.zeros(len(start), np.int64)
-        else:
-            count = size - 1
-            first = np.repeat(np.cumsum(count) - count, count)
-            rank = np.arange(int(count.sum())) - first
-            at = np.repeat(start, count) + rank
+            return self._pairs_at(start)
+        count = size - 1
+        return self._pairs_at(np.repeat(start, count) + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count))
+
+    def _pairs_at(self, at):
+        """The pairs (face_owner[at], face_owner[at + 1]) whose face is not protected, and their keys."""
         key = self.face_keys[at]
-        keep = ~member(self.protected_faces, key)
-        at, key, rank = at[keep], key[keep], rank[keep]
-        return np.stack([self.face_owner[at], self.face_owner[at + 1]], axis=1), key, rank
+        at = at[~member(self.protected_faces, key)]
+        return np.stack([self.face_owner[at], self.face_owner[at + 1]], axis=1), self.face_keys[at]
 
     def _rings_of(self, start, size):
         """The candidate edges of the edge runs (start, size): in 2 to max_ring tets and not protected; their
