@@ -166,7 +166,7 @@ class Edit:
         """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
         untouched runs copied as slices; many: one gather for all arrays."""
         d, b = self.deleted, self.before
-        if 16 * (len(d) + len(b)) < self.n:
+        if 800 * (len(d) + len(b)) < self.n:  # a piece costs a python step (~1 us), a gathered row some ns
             # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
             cut = np.unique(np.concatenate([[0, self.n], d, d + 1, b]))
             at = np.minimum(np.searchsorted(d, cut), max(len(d) - 1, 0))

@@ -114,9 +114,9 @@ def test_an_edit_deletes_and_inserts_as_numpy_does():
     """Edit.apply (slices for a few changes, one gather for many) against np.delete + np.insert."""
     rng = np.random.default_rng(1)
     for trial in range(200):
-        n = int(rng.integers(0, 300))
-        deleted = rng.choice(n, int(rng.integers(0, min(n, 40) + 1)), replace=False) if n else np.zeros(0, np.int64)
-        before = np.sort(rng.integers(0, n + 1, int(rng.integers(0, 40))))
+        n = int(rng.integers(0, 300)) if trial % 2 else int(rng.integers(40000, 60000))  # one gather / slices
+        deleted = rng.choice(n, int(rng.integers(0, min(n, 20) + 1)), replace=False) if n else np.zeros(0, np.int64)
+        before = np.sort(rng.integers(0, n + 1, int(rng.integers(0, 20))))
         old, new = rng.integers(0, 1000, (n, 3)), rng.integers(0, 1000, (len(before), 3))
         edit = Edit(n, deleted, before)
         got = edit.apply([old], [new])[0]
