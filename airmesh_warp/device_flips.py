@@ -23,7 +23,7 @@ from .coloring import color_groups
 from .errors import InputError
 from .kernels import flips as kf
 from .kernels import remesh as kr
-from .launch_ranges import SPARE_COLORS
+from .launch_ranges import SLOTTED_SPARE_COLORS
 from .remesh import Remesher
 from .transfer import upload
 
@@ -52,8 +52,7 @@ class DeviceFlips:
         self.keys = wp.zeros(max(rem._candidates.size, 1), dtype=wp.int64, device=dev)
         self.claims = wp.zeros(n, dtype=wp.int64, device=dev)
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.flips = wp.zeros(num_replicas, dtype=wp.int32, device=dev)
-        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
         self.rounds = DEVICE_ROUNDS
         self.reset()
 
@@ -66,7 +65,7 @@ class DeviceFlips:
         wanted = s.remesh_on == "device" or (s.remesh_on == "auto" and model.device.is_cuda)
         if not wanted or model.dimension != 2 or not isinstance(remesher, Remesher) or s.remesh_interval == 0:
             return None
-        colors = len(model.air.offsets) - 1 + SPARE_COLORS
+        colors = len(model.air.offsets) - 1 + SLOTTED_SPARE_COLORS
         if s.mode != "gs" or colors > kf.MAX_COLORS:
             if s.remesh_on == "device":
                 why = f"solver {s.mode}" if s.mode != "gs" else f"{colors} air colors"
@@ -104,7 +103,7 @@ class DeviceFlips:
                       inputs=[self.candidates, self.keys, self.claims, x, r.launches, self.replica_of],
                       outputs=[self.edge_vertices, self.edge_triangles, self.tri_edges, air.elements_wp, rows.start, rows.codes,
                                self.colors, r.slots, r.pos, r.ranges, r.limits, air.rest, self.fraction, air.c_min,
-                               self.flips, self.overflow])
+                               self.counts])
 
     def launches(self, lookahead: float) -> int:
         return (lookahead > 0.0) + 3 * self.rounds if self.candidates.shape[0] else 0
@@ -113,13 +112,13 @@ class DeviceFlips:
         """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
         copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
         lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed)."""
-        flips = self.flips.numpy().astype(np.int64)
-        overflowed = bool(self.overflow.numpy()[0])
-        if overflowed:
-            self.overflow.zero_()
+        counts = self.counts.numpy().astype(np.int64)
+        flips, overflowed = counts[1:], bool(counts[0])
+        if not counts.any():
+            return flips, overflowed
+        self.counts.zero_()
         if flips.sum() == 0:
             return flips, overflowed
-        self.flips.zero_()
         air = self.model.air
         tris = air.elements_wp.numpy().astype(np.int32)
         self.remesher.adopt(tris, self.edge_vertices.numpy(), self.edge_triangles.numpy(), self.tri_edges.numpy().astype(np.int64))

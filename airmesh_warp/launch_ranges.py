@@ -26,6 +26,9 @@ PAD = 64
 # Incremental recoloring after flips adds a color now and then (mixer_2d: 14 -> 17 in 12 frames); each spare
 # color is one more (empty) launch per sweep.
 SPARE_COLORS = 4
+# The device flips (a slotted layout) need fewer: a flip takes a new color only where every color is taken
+# around it, and the host's layout once a frame turns a used spare into a color and adds spares again.
+SLOTTED_SPARE_COLORS = 2
 
 
 class ColorRanges:
@@ -51,7 +54,8 @@ class ColorRanges:
         else:
             room = 2**self.grown  # each growth doubles the room: a frame rerun until it fits ends
             cap = np.ceil(counts * SLACK * room / PAD).astype(np.int64) * PAD + PAD * room
-            self.capacity = [int(c) for c in cap] + [PAD * room] * (SPARE_COLORS + 2 * self.grown)
+            spares = SLOTTED_SPARE_COLORS if self.slotted else SPARE_COLORS
+            self.capacity = [int(c) for c in cap] + [PAD * room] * (spares + 2 * self.grown)
         self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         if self.slotted:
             self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)

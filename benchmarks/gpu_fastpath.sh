@@ -21,7 +21,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
 for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
-  pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py ;;
+  pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py tests/test_device_flips.py ;;
   scenes)
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
     step scenes_new 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/scenes_new.json"
@@ -29,8 +29,8 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
   flips)  # the 2D scenes with the flips on the device (remesh_on=auto on CUDA) against the host remesher, alternated
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
     for r in 1 2; do
-      step flips_host_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --set remesh_on=host --out "$OUT/r/flips_host_$r.json"
-      step flips_device_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --scenes $S --out "$OUT/r/flips_device_$r.json"
+      step flips_host_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames ${FLIP_FRAMES:-60} --scenes $S --set remesh_on=host --out "$OUT/r/flips_host_$r.json"
+      step flips_device_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames ${FLIP_FRAMES:-60} --scenes $S --out "$OUT/r/flips_device_$r.json"
     done ;;
   catwalk)
     step catwalk_new ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py $CW --variants gs:8x4,jacobi:16x8 --out "$OUT/r/catwalk_new.json"

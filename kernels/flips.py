@@ -239,11 +239,11 @@ def apply_flips(
     rest: wp.array(dtype=wp.float32),
     fraction: wp.array(dtype=wp.float64),
     c_min: wp.array(dtype=wp.float32),
-    flips: wp.array(dtype=wp.int32),
-    overflow: wp.array(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
 ):
     """Flips the candidates that won their four vertices: t0 = (a, b, c), t1 = (b, a, d) become (c, a, d) and
-    (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas."""
+    (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas. counts[0] is set
+    when a color block overflowed, counts[1 + r] counts replica r's flips (one read-back for both)."""
     i = wp.tid()
     key = keys[i]
     if key == wp.int64(0):
@@ -294,8 +294,8 @@ def apply_flips(
     rewrite_row(row_codes, row_start[b], row_start[b + 1], t0, t1, t1 * 4 + 1, -1)
     rewrite_row(row_codes, row_start[c], row_start[c + 1], t0, t1, t0 * 4, t1 * 4 + 2)
     rewrite_row(row_codes, row_start[d], row_start[d + 1], t0, t1, t0 * 4 + 2, t1 * 4)
-    place(t0, color0, colors, slots, pos, ranges, limits, overflow)
-    place(t1, color1, colors, slots, pos, ranges, limits, overflow)
+    place(t0, color0, colors, slots, pos, ranges, limits, counts)
+    place(t1, color1, colors, slots, pos, ranges, limits, counts)
     r = 0.5 * (rest[t0] + rest[t1])
     f = wp.float64(0.5) * (fraction[t0] + fraction[t1])
     fraction[t0] = f
@@ -306,4 +306,4 @@ def apply_flips(
     rest[t1] = r1
     c_min[t0] = wp.float32(f * wp.float64(r0))
     c_min[t1] = wp.float32(f * wp.float64(r1))
-    wp.atomic_add(flips, replica_of[t0], 1)
+    wp.atomic_add(counts, 1 + replica_of[t0], 1)

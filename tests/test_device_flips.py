@@ -80,7 +80,7 @@ def test_device_flips_keep_topology_colors_and_rows_consistent_mid_frame():
         for k in range(s.substeps):
             sim.solver.advance(sim.state, sim.dt, 1, first=k, control=sim.control)
             sim.device_flips.launch(sim.state.x, sim.state.v, 0.0, s.flip_quality, s.flip_hysteresis)
-        done += int(sim.device_flips.flips.numpy().sum())
+        done += int(sim.device_flips.counts.numpy()[1:].sum())
         _check_device_state(sim)
         flips, overflowed = sim.device_flips.pull()
         assert not overflowed
