@@ -137,3 +137,13 @@ def test_device_flips_in_a_captured_graph_equal_plain_launches():
     assert out[0][2] > 0
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])
+
+
+def test_the_host_remesher_below_the_quality_floor_and_the_device_flips_share_one_topology():
+    """A floor above every quality makes the host remesh after each frame too; the device flips then go on from
+    the host's topology (reset) and the next frames stay consistent and clean."""
+    scene = load_scene("pile_2d")
+    sim = Simulation(scene, scene.resolve({"remesh_on": "device", "quality_floor": 1.0, "frames": 6}), device="cpu")
+    summary = sim.run(6)
+    assert summary.max_inverted == 0 and summary.intersections == 0 and summary.flips > 0
+    _check_device_state(sim)
