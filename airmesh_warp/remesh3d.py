@@ -42,6 +42,7 @@ DEFAULT_MAX_ROUNDS = 16
 RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
 _six_volumes = six_volumes  # the name the tests use
+_NO_RANK = np.iinfo(np.int64).max
 
 
 @dataclass
@@ -336,20 +337,21 @@ class TetRemesher:
                 slots[at : at + n, : old.shape[1]] = old
             at += n
         gain = np.concatenate([kind[2] for kind in kinds]).astype(np.float64)
-        order = np.lexsort((np.arange(m), -gain))
+        order = np.argsort(-gain, kind="stable")  # ties: by kind, then position
         rank = np.empty(m, np.int64)
         rank[order] = np.arange(m)
         alive = np.ones(m, bool)
         # two flips making the same new edge or face (possible only in a folded mesh): the best ranked wins
         at = 0
         for kind, n in zip(kinds, sizes):
-            keys, r = kind[3], rank[at : at + n]
-            ko = np.lexsort((r, keys))
-            if n > 1:
+            keys = kind[3]
+            same = np.sort(keys)
+            if n > 1 and (same[1:] == same[:-1]).any():
+                ko = np.lexsort((rank[at : at + n], keys))
                 alive[at + ko[1:]] &= keys[ko[1:]] != keys[ko[:-1]]
             at += n
         chosen = np.zeros(m, bool)
-        big = np.iinfo(np.int64).max
+        big = _NO_RANK
         best = np.full(k + 1, big, np.int64)
         used = np.zeros(k + 1, bool)
         while alive.any():
@@ -363,8 +365,8 @@ class TetRemesher:
             used[slots[win].ravel()] = True
             used[k] = False
             alive &= ~used[slots].any(1)
-        bounds = np.cumsum([0] + sizes)
-        return [np.flatnonzero(chosen[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        bounds = np.cumsum(sizes).tolist()
+        return [np.flatnonzero(chosen[hi - n : hi]) for n, hi in zip(sizes, bounds)]
 
     def _apply(self, p, groups, source, rest, fraction):
         """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
