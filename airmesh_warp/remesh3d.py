@@ -135,6 +135,8 @@ class TetRemesher:
             return buf.numpy()
         view = self._views.get(id(buf))
         if view is None or view[0] is not buf:
+            if len(self._views) > 64:  # buffers replaced as they grew: let the old ones go
+                self._views.clear()
             view = self._views[id(buf)] = (buf, buf.numpy())
         return view[1]
 
