@@ -25,6 +25,10 @@ def _morton_order(p: np.ndarray) -> np.ndarray:
     return np.lexsort((np.arange(len(p)), code))
 
 
+# _OTHER_TWO[i][j]: the two slots of a tet other than i and j, in increasing order
+_OTHER_TWO = [[tuple(m for m in range(4) if m not in (i, j)) if i != j else () for j in range(4)] for i in range(4)]
+
+
 def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
     """Delaunay tetrahedralization of ``points`` (n, 3) float64 by incremental Bowyer-Watson.
 
@@ -73,12 +77,15 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
         # --- locate: visibility walk with exact orient3d
         t = last
         rot = 0
+        prev = -2  # the tet the walk came from: q is strictly on this side of the face shared with it
         while True:
-            tv = T[t]
+            a, b, c, d = T[t]
+            around = N[t]
             moved = False
             for j in range(4):
                 i = (j + rot) & 3
-                a, b, c, d = tv
+                if around[i] == prev:
+                    continue
                 if i == 0:
                     s = orient3d(q, b, c, d)
                 elif i == 1:
@@ -88,7 +95,7 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
                 else:
                     s = orient3d(a, b, c, q)
                 if s < 0:
-                    t = N[t][i]
+                    prev, t = t, around[i]
                     moved = True
                     break
             rot = (rot + 1) & 3
@@ -150,7 +157,8 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
                 if j == i:
                     continue
                 # face opposite j contains q and the two vertices other than i, j
-                u, w = [verts[m] for m in range(4) if m != i and m != j]
+                m, k = _OTHER_TWO[i][j]
+                u, w = verts[m], verts[k]
                 key = (u, w) if u < w else (w, u)
                 other = edge_map.pop(key, None)
                 if other is None:

@@ -25,6 +25,8 @@ for the triangulation's hot loops). All give the same exact signs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _EPS = 2.0**-53  # unit roundoff of float64 (half an ulp of 1.0)
@@ -68,123 +70,164 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------------------------
-# The determinants, each written once: the coordinate differences they take (which the range test
-# checks), and from those the determinant and its permanent. They run on Python floats, numpy
-# coordinate-major arrays and Python integers alike (the exact path, ``exact=True``: the
-# determinant only).
+# The determinants, each written once, as a factory of a function on point indices: ``X[a]``, ``Y[a]``
+# (``Z[a]``) are point a's coordinates. The same closure serves every form: Python floats in lists
+# (the triangulation's hot loops, which need the formula inline in one call), tuples of numpy
+# coordinate-major arrays indexed 0..k-1 (the vectorized forms) and Python integers (the exact path).
+# ``errbound`` selects what it returns:
+#   a float: the filtered sign, ``fallback(*ids)`` where the filter cannot decide (inf: always);
+#   0: the exact sign (integer or Fraction coordinates; the permanent is not formed);
+#   None: ``(det, permanent, differences)`` for the vectorized filter and the range test.
 # ----------------------------------------------------------------------------------------------
 
 
-def _orient2d_differences(a, b, c):
-    return a[0] - c[0], a[1] - c[1], b[0] - c[0], b[1] - c[1]
-
-
-def _orient2d_det(acx, acy, bcx, bcy, exact: bool = False):
+def _orient2d_on(X, Y, errbound, fallback):
     """(a - c) x (b - c): positive for counter-clockwise a, b, c."""
-    left = acx * bcy
-    right = acy * bcx
-    return left - right, abs(left) + abs(right)
+    exact, bounded = errbound == 0, errbound is None
+
+    def orient2d(a, b, c):
+        cx, cy = X[c], Y[c]
+        left = (X[a] - cx) * (Y[b] - cy)  # the differences unnamed: faster in the hot loops (BENCHMARKS.md)
+        right = (Y[a] - cy) * (X[b] - cx)
+        det = left - right
+        if exact:
+            return (det > 0) - (det < 0)
+        permanent = abs(left) + abs(right)
+        if bounded:
+            return det, permanent, (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
+        if det > (eb := errbound * permanent) or -det > eb:
+            return 1 if det > 0.0 else -1
+        return 0 if eb == 0.0 else fallback(a, b, c)
+
+    return orient2d
 
 
-def _incircle_differences(a, b, c, d):
-    return a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1], c[0] - d[0], c[1] - d[1]
-
-
-def _incircle_det(adx, ady, bdx, bdy, cdx, cdy, exact: bool = False):
+def _incircle_on(X, Y, errbound, fallback):
     """Shewchuk's incircle: positive for d inside the circle of counter-clockwise a, b, c."""
-    bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
-    cdxady, adxcdy = cdx * ady, adx * cdy
-    adxbdy, bdxady = adx * bdy, bdx * ady
-    alift = adx * adx + ady * ady
-    blift = bdx * bdx + bdy * bdy
-    clift = cdx * cdx + cdy * cdy
-    det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
-    if exact:
-        return det, None
-    permanent = (
-        (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
-    )
-    return det, permanent
+    exact, bounded = errbound == 0, errbound is None
+
+    def incircle(a, b, c, d):
+        dx, dy = X[d], Y[d]
+        adx, ady = X[a] - dx, Y[a] - dy
+        bdx, bdy = X[b] - dx, Y[b] - dy
+        cdx, cdy = X[c] - dx, Y[c] - dy
+        bdxcdy, cdxbdy = bdx * cdy, cdx * bdy
+        cdxady, adxcdy = cdx * ady, adx * cdy
+        adxbdy, bdxady = adx * bdy, bdx * ady
+        alift = adx * adx + ady * ady
+        blift = bdx * bdx + bdy * bdy
+        clift = cdx * cdx + cdy * cdy
+        det = alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady)
+        if exact:
+            return (det > 0) - (det < 0)
+        permanent = (
+            (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
+        )
+        if bounded:
+            return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
+        if det > (eb := errbound * permanent) or -det > eb:
+            return 1 if det > 0.0 else -1
+        return 0 if eb == 0.0 else fallback(a, b, c, d)
+
+    return incircle
 
 
-def _orient3d_differences(a, b, c, d):
-    ax, ay, az = a[0], a[1], a[2]
-    return b[0] - ax, b[1] - ay, b[2] - az, c[0] - ax, c[1] - ay, c[2] - az, d[0] - ax, d[1] - ay, d[2] - az
+def _insphere_on(X, Y, Z, errbound, fallback):
+    """Minus Shewchuk's insphere determinant: positive for e inside the sphere of positive a, b, c, d
+    (the negation is exact: each sum and difference swaps its operands)."""
+    exact, bounded = errbound == 0, errbound is None
+
+    def insphere(a, b, c, d, e):
+        ex, ey, ez = X[e], Y[e], Z[e]
+        aex, aey, aez = X[a] - ex, Y[a] - ey, Z[a] - ez
+        bex, bey, bez = X[b] - ex, Y[b] - ey, Z[b] - ez
+        cex, cey, cez = X[c] - ex, Y[c] - ey, Z[c] - ez
+        dex, dey, dez = X[d] - ex, Y[d] - ey, Z[d] - ez
+        aexbey, bexaey = aex * bey, bex * aey
+        bexcey, cexbey = bex * cey, cex * bey
+        cexdey, dexcey = cex * dey, dex * cey
+        dexaey, aexdey = dex * aey, aex * dey
+        aexcey, cexaey = aex * cey, cex * aey
+        bexdey, dexbey = bex * dey, dex * bey
+        ab = aexbey - bexaey
+        bc = bexcey - cexbey
+        cd = cexdey - dexcey
+        da = dexaey - aexdey
+        ac = aexcey - cexaey
+        bd = bexdey - dexbey
+        abc = aez * bc - bez * ac + cez * ab
+        bcd = bez * cd - cez * bd + dez * bc
+        cda = cez * da + dez * ac + aez * cd
+        dab = dez * ab + aez * bd + bez * da
+        alift = aex * aex + aey * aey + aez * aez
+        blift = bex * bex + bey * bey + bez * bez
+        clift = cex * cex + cey * cey + cez * cez
+        dlift = dex * dex + dey * dey + dez * dez
+        det = (clift * dab - dlift * abc) + (alift * bcd - blift * cda)
+        if exact:
+            return (det > 0) - (det < 0)
+        aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
+        ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
+        cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)
+        ac_p, bd_p = abs(aexcey) + abs(cexaey), abs(bexdey) + abs(dexbey)
+        permanent = (
+            (cd_p * bezp + bd_p * cezp + bc_p * dezp) * alift
+            + (da_p * cezp + ac_p * dezp + cd_p * aezp) * blift
+            + (ab_p * dezp + bd_p * aezp + da_p * bezp) * clift
+            + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
+        )
+        if bounded:
+            return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+        if det > (eb := errbound * permanent) or -det > eb:
+            return 1 if det > 0.0 else -1
+        return 0 if eb == 0.0 else fallback(a, b, c, d, e)
+
+    return insphere
 
 
-def _orient3d_det(bx, by, bz, cx, cy, cz, dx, dy, dz, exact: bool = False):
+def _orient3d_on(X, Y, Z, errbound, fallback):
     """det[b - a, c - a, d - a] (Shewchuk's form with (pa, pb, pc, pd) = (b, c, d, a))."""
-    p1 = cx * dy
-    p2 = dx * cy
-    p3 = dx * by
-    p4 = bx * dy
-    p5 = bx * cy
-    p6 = cx * by
-    det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
-    if exact:
-        return det, None
-    permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
-    return det, permanent
+    exact, bounded = errbound == 0, errbound is None
 
+    def orient3d(a, b, c, d):
+        ax, ay, az = X[a], Y[a], Z[a]
+        bx, by, bz = X[b] - ax, Y[b] - ay, Z[b] - az
+        cx, cy, cz = X[c] - ax, Y[c] - ay, Z[c] - az
+        dx, dy, dz = X[d] - ax, Y[d] - ay, Z[d] - az
+        p1 = cx * dy
+        p2 = dx * cy
+        p3 = dx * by
+        p4 = bx * dy
+        p5 = bx * cy
+        p6 = cx * by
+        det = bz * (p1 - p2) + cz * (p3 - p4) + dz * (p5 - p6)
+        if exact:
+            return (det > 0) - (det < 0)
+        permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
+        if bounded:
+            return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
+        if det > (eb := errbound * permanent) or -det > eb:
+            return 1 if det > 0.0 else -1
+        return 0 if eb == 0.0 else fallback(a, b, c, d)
 
-def _insphere_differences(a, b, c, d, e):
-    ex, ey, ez = e[0], e[1], e[2]
-    return (
-        a[0] - ex, a[1] - ey, a[2] - ez, b[0] - ex, b[1] - ey, b[2] - ez,
-        c[0] - ex, c[1] - ey, c[2] - ez, d[0] - ex, d[1] - ey, d[2] - ez,
-    )
-
-
-def _insphere_det(aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez, exact: bool = False):
-    """Shewchuk's insphere; its sign is minus insphere's (see :func:`insphere`)."""
-    aexbey, bexaey = aex * bey, bex * aey
-    bexcey, cexbey = bex * cey, cex * bey
-    cexdey, dexcey = cex * dey, dex * cey
-    dexaey, aexdey = dex * aey, aex * dey
-    aexcey, cexaey = aex * cey, cex * aey
-    bexdey, dexbey = bex * dey, dex * bey
-    ab = aexbey - bexaey
-    bc = bexcey - cexbey
-    cd = cexdey - dexcey
-    da = dexaey - aexdey
-    ac = aexcey - cexaey
-    bd = bexdey - dexbey
-    abc = aez * bc - bez * ac + cez * ab
-    bcd = bez * cd - cez * bd + dez * bc
-    cda = cez * da + dez * ac + aez * cd
-    dab = dez * ab + aez * bd + bez * da
-    alift = aex * aex + aey * aey + aez * aez
-    blift = bex * bex + bey * bey + bez * bez
-    clift = cex * cex + cey * cey + cez * cez
-    dlift = dex * dex + dey * dey + dez * dez
-    det = (dlift * abc - clift * dab) + (blift * cda - alift * bcd)
-    if exact:
-        return det, None
-    aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
-    ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
-    cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)
-    ac_p, bd_p = abs(aexcey) + abs(cexaey), abs(bexdey) + abs(dexbey)
-    permanent = (
-        (cd_p * bezp + bd_p * cezp + bc_p * dezp) * alift
-        + (da_p * cezp + ac_p * dezp + cd_p * aezp) * blift
-        + (ab_p * dezp + bd_p * aezp + da_p * bezp) * clift
-        + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
-    )
-    return det, permanent
+    return orient3d
 
 
 class _Predicate:
-    """A determinant: its differences and terms, its error bound, its dimension and the sign that maps it
-    to the predicate."""
+    """A determinant: its factory on indices (above), its error bound and its dimension."""
 
-    def __init__(self, differences, det, errbound: float, dim: int, sign: int):
-        self.differences, self.det, self.errbound, self.dim, self.sign = differences, det, errbound, dim, sign
+    def __init__(self, on, errbound: float, dim: int):
+        self.on, self.errbound, self.dim = on, errbound, dim
+
+    def on_points(self, pts, errbound):
+        """The determinant's function on ``pts`` (each indexable by axis), called with ids 0..len(pts)-1."""
+        return self.on(*(tuple(p[k] for p in pts) for k in range(self.dim)), errbound, None)(*range(len(pts)))
 
 
-_ORIENT2D = _Predicate(_orient2d_differences, _orient2d_det, CCW_ERRBOUND, 2, 1)
-_INCIRCLE = _Predicate(_incircle_differences, _incircle_det, ICC_ERRBOUND, 2, 1)
-_ORIENT3D = _Predicate(_orient3d_differences, _orient3d_det, O3D_ERRBOUND, 3, 1)
-_INSPHERE = _Predicate(_insphere_differences, _insphere_det, ISP_ERRBOUND, 3, -1)
+_ORIENT2D = _Predicate(_orient2d_on, CCW_ERRBOUND, 2)
+_INCIRCLE = _Predicate(_incircle_on, ICC_ERRBOUND, 2)
+_ORIENT3D = _Predicate(_orient3d_on, O3D_ERRBOUND, 3)
+_INSPHERE = _Predicate(_insphere_on, ISP_ERRBOUND, 3)
 
 
 def _sign(v) -> int:
@@ -209,7 +252,7 @@ def exact_integer_coordinates(values) -> list[int]:
 
 def _integer_sign(pred: _Predicate, pts) -> int:
     """The sign of the determinant for integer (or Fraction) coordinates, computed exactly."""
-    return pred.sign * _sign(pred.det(*pred.differences(*pts), exact=True)[0])
+    return pred.on_points(pts, 0)
 
 
 def _exact(pred: _Predicate, pts) -> int:
@@ -236,28 +279,13 @@ def _in_range(diffs) -> bool:
     return True
 
 
-def _bounded(pred: _Predicate, diffs):
-    """The determinant in floating point and its error bound."""
-    det, permanent = pred.det(*diffs)
-    return det, pred.errbound * permanent
-
-
-def _decided(det, errbound):
-    """The determinant's sign where the filter proves it, else None."""
-    if det > errbound:
-        return 1
-    if -det > errbound:
-        return -1
-    if errbound == 0.0:
-        return 0  # every product exactly zero (no underflow is possible in the safe range)
-    return None
-
-
 def _scalar(pred: _Predicate, pts) -> int:
     pts = [tuple(map(float, p[: pred.dim])) for p in pts]
-    diffs = pred.differences(*pts)
-    s = _decided(*_bounded(pred, diffs)) if _in_range(diffs) else None
-    return _exact(pred, pts) if s is None else pred.sign * s
+    det, permanent, diffs = pred.on_points(pts, None)
+    errbound = pred.errbound * permanent
+    if _in_range(diffs) and (abs(det) > errbound or errbound == 0.0):
+        return _sign(det)  # errbound 0: every product exactly zero (no underflow in the safe range)
+    return _exact(pred, pts)
 
 
 def orient2d(a, b, c) -> int:
@@ -339,12 +367,10 @@ def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
 def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
     """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves."""
     with np.errstate(all="ignore"):
-        diffs = pred.differences(*pts)
-        det, errbound = _bounded(pred, diffs)
+        det, permanent, diffs = pred.on_points(pts, None)
+        errbound = pred.errbound * permanent
         decided = (np.abs(det) > errbound) | (errbound == 0.0)
         out = np.sign(det).astype(np.int8)
-    if pred.sign < 0:
-        out = -out
     if not safe:
         for v in diffs:
             av = np.abs(v)
@@ -368,17 +394,29 @@ def orient3d_cm(a, b, c, d, safe: bool = False) -> np.ndarray:
     return _vectorized(_ORIENT3D, (a, b, c, d), safe)
 
 
+# Rows per evaluation of the vectorized filter: its few dozen temporaries then stay in the cache
+# (BENCHMARKS.md: one pass over 200k rows is several times slower).
+_ROW_CHUNK = 4096
+
+
 def _rows(pred: _Predicate, arrays) -> np.ndarray:
     """Row-wise signs of (k, dim) arrays (float32 converts exactly)."""
-    cols = []
+    rows = []
     for x in arrays:
         x = np.asarray(x, dtype=np.float64)
         if pred.dim == 3:
             x = x.reshape(-1, 3)
         if x.ndim != 2 or x.shape[1] != pred.dim:
             raise ValueError(f"expected an array of shape (k, {pred.dim}), got {x.shape}")
-        cols.append(x.T)
-    return _vectorized(pred, cols, False).reshape(-1)
+        rows.append(x)
+    k = max(len(x) for x in rows)
+    if k <= _ROW_CHUNK:
+        return _vectorized(pred, [x.T for x in rows], False).reshape(-1)
+    rows = [np.broadcast_to(x, (k, pred.dim)) for x in rows]
+    out = np.empty(k, dtype=np.int8)
+    for s in range(0, k, _ROW_CHUNK):
+        out[s : s + _ROW_CHUNK] = _vectorized(pred, [x[s : s + _ROW_CHUNK].T for x in rows], False)
+    return out
 
 
 def orient2d_many(pa, pb, pc) -> np.ndarray:
@@ -407,72 +445,48 @@ def insphere_np(a, b, c, d, e) -> np.ndarray:
 
 
 class _IntegerCoordinates:
-    """Exact integer coordinates of a whole point set, computed at the first exact fallback."""
+    """Exact integer coordinates of a whole point set (coordinate lists per axis), computed at the first
+    exact fallback of any of its predicates."""
 
-    def __init__(self, coords, dim: int):
-        self.coords, self.dim, self.ints = coords, dim, None
+    def __init__(self, coords):
+        self.coords, self.ints = coords, None
 
-    def sign(self, pred: _Predicate, ids) -> int:
-        if self.ints is None:
-            flat = exact_integer_coordinates([x for axis in self.coords for x in axis])
-            n = len(self.coords[0])
-            self.ints = list(zip(*(flat[k * n : (k + 1) * n] for k in range(self.dim))))
-        ints = self.ints
-        return pred.sign * _sign(pred.det(*pred.differences(*[ints[i] for i in ids]), exact=True)[0])
+    def fallback(self, pred: _Predicate):
+        """``pred``'s exact sign on vertex indices."""
+        signs = None
+
+        def exact(*ids) -> int:
+            nonlocal signs
+            if signs is None:
+                if self.ints is None:
+                    flat = exact_integer_coordinates([x for axis in self.coords for x in axis])
+                    n = len(self.coords[0])
+                    self.ints = [flat[k * n : (k + 1) * n] for k in range(len(self.coords))]
+                signs = pred.on(*self.ints, 0, None)
+            return signs(*ids)
+
+        return exact
+
+
+def _indexed(preds, coords, filter_ok: bool):
+    """The filtered predicates on vertex indices into ``coords`` (one list per axis): the formula inline,
+    one call per predicate; every call exact where the point set failed the range check."""
+    ints = _IntegerCoordinates(coords)
+    return tuple(p.on(*coords, p.errbound if filter_ok else math.inf, ints.fallback(p)) for p in preds)
 
 
 def indexed_predicates_2d(X: list, Y: list):
     """Filtered ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on indices into the coordinate lists.
 
     The whole point set is range-checked once (:func:`coordinates_safe`); if it fails, every call is
-    exact. ``incircle``, the triangulation's most frequent call, decides inline (one function call less).
+    exact.
     """
     filter_ok = coordinates_safe(np.stack([np.asarray(X), np.asarray(Y)], axis=1))
-    ccw_bound = CCW_ERRBOUND if filter_ok else float("inf")
-    icc_bound = ICC_ERRBOUND if filter_ok else float("inf")
-    exact = _IntegerCoordinates((X, Y), 2).sign
-
-    def orient(a: int, b: int, c: int) -> int:
-        cx, cy = X[c], Y[c]
-        det, permanent = _orient2d_det(X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
-        s = _decided(det, ccw_bound * permanent)  # NaN bound in exact-only mode: undecided
-        return exact(_ORIENT2D, (a, b, c)) if s is None else s
-
-    def incircle(a: int, b: int, c: int, d: int) -> int:
-        dx, dy = X[d], Y[d]
-        det, permanent = _incircle_det(X[a] - dx, Y[a] - dy, X[b] - dx, Y[b] - dy, X[c] - dx, Y[c] - dy)
-        eb = icc_bound * permanent
-        if det > eb:
-            return 1
-        if -det > eb:
-            return -1
-        if eb == 0.0:
-            return 0
-        return exact(_INCIRCLE, (a, b, c, d))
-
-    return orient, incircle
+    return _indexed((_ORIENT2D, _INCIRCLE), (X, Y), filter_ok)
 
 
-def indexed_predicates_3d(P: list):
-    """``orient3d`` and ``insphere`` on indices into ``P`` (a list of (x, y, z) float tuples), the whole
-    point set range-checked once (:func:`coordinates_safe`)."""
-    checked = coordinates_safe(np.asarray(P, dtype=np.float64).reshape(-1, 3))
-    exact = _IntegerCoordinates(tuple(zip(*P)) if P else ((), (), ()), 3).sign
-
-    def orient3d(a: int, b: int, c: int, d: int) -> int:
-        if checked:
-            det, permanent = _orient3d_det(*_orient3d_differences(P[a], P[b], P[c], P[d]))
-            s = _decided(det, O3D_ERRBOUND * permanent)
-            if s is not None:
-                return s
-        return exact(_ORIENT3D, (a, b, c, d))
-
-    def insphere(a: int, b: int, c: int, d: int, e: int) -> int:
-        if checked:
-            det, permanent = _insphere_det(*_insphere_differences(P[a], P[b], P[c], P[d], P[e]))
-            s = _decided(det, ISP_ERRBOUND * permanent)
-            if s is not None:
-                return -s
-        return exact(_INSPHERE, (a, b, c, d, e))
-
-    return orient3d, insphere
+def indexed_predicates_3d(P):
+    """``orient3d(a, b, c, d)`` and ``insphere(a, b, c, d, e)`` on indices into ``P`` ((n, 3): a list of
+    (x, y, z) float tuples or an array), the whole point set range-checked once (:func:`coordinates_safe`)."""
+    p = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    return _indexed((_ORIENT3D, _INSPHERE), tuple(p[:, k].tolist() for k in range(3)), coordinates_safe(p))

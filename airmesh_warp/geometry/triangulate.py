@@ -155,14 +155,12 @@ class _Mesh:
             After:  (q, p, a) in e's triangle slots and (p, q, b) in the twin's slots.
             """
             tw = TW[e]
-            r = e % 3
-            base = e - r
-            en = base + (r + 1) % 3
-            ep = base + (r + 2) % 3
+            r = e % 3  # the next and previous half-edges of a triangle's slots 3t, 3t + 1, 3t + 2
+            en = e + 1 if r < 2 else e - 2
+            ep = e - 1 if r else e + 2
             r = tw % 3
-            base = tw - r
-            tn = base + (r + 1) % 3
-            tp = base + (r + 2) % 3
+            tn = tw + 1 if r < 2 else tw - 2
+            tp = tw - 1 if r else tw + 2
             a, b, p, q = V[e], V[en], V[ep], V[tp]
             V[e], V[en], V[ep] = q, p, a
             V[tw], V[tn], V[tp] = p, q, b
@@ -181,40 +179,40 @@ class _Mesh:
                 TW[x_en] = tp
             return ep, tn
 
-        def legalize(stack: list[int]) -> None:
-            """Lawson flips; each stacked half-edge has the new point as its triangle's apex."""
+        def legalize(stack: list[int], p: int) -> None:
+            """Lawson flips; each stacked half-edge has the new point p as its triangle's apex."""
             while stack:
                 e = stack.pop()
                 tw = TW[e]
                 if tw < 0:
                     continue
-                r = e % 3
-                base = e - r
-                a = V[e]
-                b = V[base + (r + 1) % 3]
-                p = V[base + (r + 2) % 3]
-                r = tw % 3
-                q = V[tw - r + (r + 2) % 3]
-                if incircle(a, b, p, q) > 0:
+                b = V[e + 1 if e % 3 < 2 else e - 2]
+                q = V[tw - 1 if tw % 3 else tw + 2]
+                if incircle(V[e], b, p, q) > 0:
                     stack.extend(flip(e))
 
         t = 0
         for p in order:
-            # Visibility walk; it terminates on Delaunay triangulations (Edelsbrunner 1990).
+            # Visibility walk; it terminates on Delaunay triangulations (Edelsbrunner 1990). The edge it
+            # came in by has p strictly on this side (o = 1) and is not tested again.
+            came = -1
             while True:
                 e0 = 3 * t
                 a, b, c = V[e0], V[e0 + 1], V[e0 + 2]
-                o0 = orient(a, b, p)
+                o0 = 1 if came == e0 else orient(a, b, p)
                 if o0 < 0:
-                    t = TW[e0] // 3
+                    came = TW[e0]
+                    t = came // 3
                     continue
-                o1 = orient(b, c, p)
+                o1 = 1 if came == e0 + 1 else orient(b, c, p)
                 if o1 < 0:
-                    t = TW[e0 + 1] // 3
+                    came = TW[e0 + 1]
+                    t = came // 3
                     continue
-                o2 = orient(c, a, p)
+                o2 = 1 if came == e0 + 2 else orient(c, a, p)
                 if o2 < 0:
-                    t = TW[e0 + 2] // 3
+                    came = TW[e0 + 2]
+                    t = came // 3
                     continue
                 break
             # Split t into (a, b, p), (b, c, p), (c, a, p); the old edges keep their first slots.
@@ -236,7 +234,7 @@ class _Mesh:
             if on_edge >= 0:
                 stack.remove(on_edge)
                 stack.extend(flip(on_edge))
-            legalize(stack)
+            legalize(stack, p)
             t = e0 // 3
 
         self.C = [-1] * len(V)
