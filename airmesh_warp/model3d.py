@@ -125,7 +125,7 @@ def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None)
     xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
     count = wp.zeros(1, dtype=wp.int32, device=dev)
     exp = np.ones(len(check.layers[k]), np.float32) if expected is None else expected
-    wp.launch(mk3.count_points_off_side, dim=len(exp), inputs=[mesh.id, xs, ids, wp.array(exp, device=dev), 1.0e6], outputs=[count], device=dev)
+    wp.launch(mk3.count_points_off_side, dim=len(exp), inputs=[mesh.id, xs, ids, wp.array(exp, device=dev), 0, 1.0e6], outputs=[count], device=dev)
     return int(count.numpy()[0])
 
 
@@ -155,6 +155,7 @@ def layer_order_violations_3d(model, x: np.ndarray) -> int:
             for k in range(1, len(check.layers)):
                 mesh = _surface_mesh(x, check.layers[k], check.triangles, dev, winding=True)
                 ids = wp.array(check.layers[k - 1].astype(np.int32), dtype=wp.int32, device=dev)
-                wp.launch(mk3.count_points_not_inside, dim=len(ids), inputs=[mesh.id, xs, ids, 1.0e6], outputs=[count], device=dev)
+                inside = wp.full(len(ids), -1.0, dtype=wp.float32, device=dev)
+                wp.launch(mk3.count_points_off_side, dim=len(ids), inputs=[mesh.id, xs, ids, inside, 1, 1.0e6], outputs=[count], device=dev)
             total += int(count.numpy()[0])
     return total

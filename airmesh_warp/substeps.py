@@ -6,7 +6,6 @@ import numpy as np
 import warp as wp
 
 from .kernels import metrics as mk
-from .kernels import metrics3d as mk3
 from .model import Model
 from .solver import AIR_CONTACT_FACTOR, Solver
 
@@ -51,8 +50,7 @@ def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, b
     read back). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch."""
     v = solver.frame_velocities(state, frame_dt, bound_v)
     bound.zero_()
-    kernel = mk3.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
     air = model.air
     inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
-    wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
+    wp.launch(mk.required_substeps, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
     return int(min(max(int(bound.numpy()[0]), low), high))

@@ -1,8 +1,11 @@
-"""Per-frame metrics, computed on the device so that one small read-back serves a frame."""
+"""Per-frame metrics, computed on the device so that one small read-back serves a frame: one generic kernel
+for air triangles (2D) and air tets (3D), each element kind with its own ``air_measures`` / ``closing``."""
+
+from typing import Any
 
 import warp as wp
 
-from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3, triangle_quality
+from .geometry import air_tet_c, air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3, tet_quality, triangle_quality
 
 # Layout of the float metrics array: [min_quality, max_air_violation, max_distance_violation]
 # and of the int one: [inverted_count, first_non_finite_particle, uncertain_count]
@@ -10,7 +13,8 @@ NO_PARTICLE = wp.constant(2147483647)
 # The float filter of the exact sign check: an element whose C (float32) exceeds this fraction of the product
 # of its edge lengths (Hadamard's bound on |C|) is positive for certain. The rounding of C in float32 is a few
 # units of 2^-24 of that product (Shewchuk's orient bound, FMA contraction included); the rest (uncertain,
-# counted in im[2]) the host decides exactly (Simulation.exact_inverted).
+# counted in im[2]) the host decides exactly (Simulation.exact_inverted). A tet's scale: the product of its three
+# edge lengths from p1.
 SIGN_FILTER = wp.constant(1.0e-5)
 # below this product of edge lengths float32 products may underflow: always uncertain
 SIGN_FILTER_TINY = wp.constant(1.0e-30)
@@ -27,13 +31,35 @@ def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
 
 
 @wp.func
-def record_air_element(
-    e: int, c: float, q: float, scale: float, rest_c: wp.array(dtype=wp.float32), c_min: wp.array(dtype=wp.float32),
-    quality: wp.array(dtype=wp.float32), fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32),
+def air_measures(t: wp.vec3i, x: wp.array(dtype=wp.vec3)):
+    """An air triangle's C = 2A, its quality and the product of its edge lengths from p1 (the sign filter's
+    scale: Hadamard's bound on |C|)."""
+    p1, p2, p3 = x[t[0]], x[t[1]], x[t[2]]
+    return air_triangle_c(p1, p2, p3), triangle_quality(p1, p2, p3), wp.length(p2 - p1) * wp.length(p3 - p1)
+
+
+@wp.func
+def air_measures(t: wp.vec4i, x: wp.array(dtype=wp.vec3)):
+    """An air tet's C = 6V, its quality (paper eq. 4) and the product of its edge lengths from p1."""
+    a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
+    return air_tet_c(a, b, c, d), tet_quality(a, b, c, d), wp.length(b - a) * wp.length(c - a) * wp.length(d - a)
+
+
+@wp.kernel
+def measure_air(
+    elements: wp.array(dtype=Any),
+    rest_c: wp.array(dtype=wp.float32),
+    c_min: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    quality: wp.array(dtype=wp.float32),
+    fm: wp.array(dtype=wp.float32),
+    im: wp.array(dtype=wp.int32),
 ):
-    """Adds air element e (constraint value c, quality q, product of edge lengths ``scale``) to the frame's
-    metrics: its quality, the minimum quality, the inverted count (c <= 0 in float32), the count of elements
-    whose sign float32 cannot decide (SIGN_FILTER) and the largest violation below c_min relative to rest."""
+    """Per air element (triangles or tets): its quality; the minimum quality, the inverted count (C <= 0 in
+    float32), the count of elements whose sign float32 cannot decide (SIGN_FILTER) and the largest violation
+    below c_min relative to rest."""
+    e = wp.tid()
+    c, q, scale = air_measures(elements[e], x)
     quality[e] = q
     wp.atomic_min(fm, 0, q)
     if c <= 0.0:
@@ -45,25 +71,8 @@ def record_air_element(
         wp.atomic_max(fm, 1, violation)
 
 
-@wp.kernel
-def measure_air_triangles(
-    tris: wp.array(dtype=wp.vec3i),
-    rest_c: wp.array(dtype=wp.float32),
-    c_min: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    quality: wp.array(dtype=wp.float32),
-    fm: wp.array(dtype=wp.float32),
-    im: wp.array(dtype=wp.int32),
-):
-    """Inverted count (C <= 0), minimum quality and the largest violation below c_min relative to rest."""
-    e = wp.tid()
-    t = tris[e]
-    p1 = x[t[0]]
-    p2 = x[t[1]]
-    p3 = x[t[2]]
-    c = air_triangle_c(p1, p2, p3)
-    q = triangle_quality(p1, p2, p3)
-    record_air_element(e, c, q, wp.length(p2 - p1) * wp.length(p3 - p1), rest_c, c_min, quality, fm, im)
+# simulation.py picks the kernel by dimension: one generic kernel under both names
+measure_air_triangles = measure_air_tets = measure_air
 
 
 @wp.func
@@ -87,9 +96,40 @@ def substeps_for(frame_dt: float, c: float, rest_c: float, c_rate: float, presse
     return int(wp.ceil(wp.min(n, 1.0e6)))
 
 
+@wp.func
+def closing(t: wp.vec3i, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), size: wp.array(dtype=wp.float32)):
+    """What substeps_for reads of an air triangle: C = 2A, its rate sum grad_i . v_i, the longest edge as the
+    face (so that C / face is the smallest altitude), the largest relative speed of two corners, the smallest
+    size of their objects."""
+    p1, p2, p3 = x[t[0]], x[t[1]], x[t[2]]
+    v1, v2, v3 = v[t[0]], v[t[1]], v[t[2]]
+    rate = wp.dot(air_triangle_grad1(p1, p2, p3), v1) + wp.dot(air_triangle_grad2(p1, p2, p3), v2) + wp.dot(air_triangle_grad3(p1, p2, p3), v3)
+    face = wp.max(wp.max(wp.length(p2 - p1), wp.length(p3 - p2)), wp.length(p1 - p3))
+    speed = wp.max(wp.max(wp.length(v2 - v1), wp.length(v3 - v2)), wp.length(v1 - v3))
+    s = wp.min(wp.min(size[t[0]], size[t[1]]), size[t[2]])
+    return air_triangle_c(p1, p2, p3), rate, face, speed, s
+
+
+@wp.func
+def closing(t: wp.vec4i, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), size: wp.array(dtype=wp.float32)):
+    """The same for an air tet: C = 6V, its rate, the largest |face cross product| (twice the largest face
+    area) as the face, so that C / face is the smallest height."""
+    a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
+    va, vb, vc, vd = v[t[0]], v[t[1]], v[t[2]], v[t[3]]
+    gb = wp.cross(c - a, d - a)
+    gc = wp.cross(d - a, b - a)
+    gd = wp.cross(b - a, c - a)
+    rate = wp.dot(gb, vb - va) + wp.dot(gc, vc - va) + wp.dot(gd, vd - va)
+    face = wp.max(wp.max(wp.length(gb), wp.length(gc)), wp.max(wp.length(gd), wp.length(wp.cross(c - b, d - b))))
+    speed = wp.max(wp.max(wp.max(wp.length(vb - va), wp.length(vc - va)), wp.max(wp.length(vd - va), wp.length(vc - vb))),
+                   wp.max(wp.length(vd - vb), wp.length(vd - vc)))
+    s = wp.min(wp.min(size[t[0]], size[t[1]]), wp.min(size[t[2]], size[t[3]]))
+    return air_tet_c(a, b, c, d), rate, face, speed, s
+
+
 @wp.kernel
-def required_substeps_triangles(
-    tris: wp.array(dtype=wp.vec3i),
+def required_substeps(
+    elements: wp.array(dtype=Any),
     rest_c: wp.array(dtype=wp.float32),
     c_min: wp.array(dtype=wp.float32),
     pressed: float,
@@ -100,22 +140,11 @@ def required_substeps_triangles(
     travel: float,
     out: wp.array(dtype=wp.int32),
 ):
-    """out[0] = max over air triangles of substeps_for: C = 2A, its rate sum grad_i . v_i, the longest edge
-    as the face (so that C / face is the smallest altitude)."""
+    """out[0] = max over the air elements (triangles or tets) of substeps_for."""
     e = wp.tid()
-    t = tris[e]
-    p1 = x[t[0]]
-    p2 = x[t[1]]
-    p3 = x[t[2]]
-    v1 = v[t[0]]
-    v2 = v[t[1]]
-    v3 = v[t[2]]
-    c = air_triangle_c(p1, p2, p3)
-    rate = wp.dot(air_triangle_grad1(p1, p2, p3), v1) + wp.dot(air_triangle_grad2(p1, p2, p3), v2) + wp.dot(air_triangle_grad3(p1, p2, p3), v3)
-    face = wp.max(wp.max(wp.length(p2 - p1), wp.length(p3 - p2)), wp.length(p1 - p3))
-    speed = wp.max(wp.max(wp.length(v2 - v1), wp.length(v3 - v2)), wp.length(v1 - v3))
-    s = wp.min(wp.min(size[t[0]], size[t[1]]), size[t[2]])
+    c, rate, face, speed, s = closing(elements[e], x, v, size)
     wp.atomic_max(out, 0, substeps_for(frame_dt, c, rest_c[e], rate, pressed * c_min[e], face, speed, s, travel))
+
 
 @wp.kernel
 def measure_distances(

@@ -199,32 +199,55 @@ BOUNDARY_FLATNESS = wp.constant(0.01)
 
 
 @wp.func
-def closed_ring(pa: vec6i, pb: vec6i, n: int):
-    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
-    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
-    ring = vec6i()
-    bad = vec6i()
-    bad[0] = -1
-    if n < 3:
-        return bad
-    ring[0] = pa[0]
-    ring[1] = pb[0]
-    used = int(1)
-    for step in range(2, n):
+def extend_chain(pa: vec6i, pb: vec6i, n: int, start: vec6i, used: int, first: int, last: int):
+    """The chain start[0..first-1] extended to ring[last] through the pairs (pa[j], pb[j]), j < n, not in
+    ``used`` (bit j: pair j taken), each step through the one pair left that holds the previous vertex; and
+    the pairs used then. r0 = -1 where a step finds none or more than one (a vertex in three pairs)."""
+    ring = start
+    for step in range(first, last + 1):
         prev = ring[step - 1]
         found = int(-1)
-        for j in range(1, n):
+        for j in range(n):
             if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
                 if found >= 0:
-                    return bad  # a vertex in three of the pairs: not a ring
+                    ring[0] = -1
+                    return ring, used
                 found = j
         if found < 0:
-            return bad
+            ring[0] = -1
+            return ring, used
         used = used | (1 << found)
         if pa[found] == prev:
             ring[step] = pb[found]
         else:
             ring[step] = pa[found]
+    return ring, used
+
+
+@wp.func
+def distinct(ring: vec6i, m: int):
+    """Whether ring[0..m-1] are m distinct vertices."""
+    for j in range(m):
+        for k in range(j + 1, m):
+            if ring[j] == ring[k]:
+                return False
+    return True
+
+
+@wp.func
+def closed_ring(pa: vec6i, pb: vec6i, n: int):
+    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
+    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
+    bad = vec6i()
+    bad[0] = -1
+    if n < 3:
+        return bad
+    start = vec6i()
+    start[0] = pa[0]
+    start[1] = pb[0]
+    ring, used = extend_chain(pa, pb, n, start, 1, 2, n - 1)
+    if ring[0] < 0:
+        return bad
     last = int(-1)
     for j in range(1, n):
         if (used & (1 << j)) == 0:
@@ -233,10 +256,8 @@ def closed_ring(pa: vec6i, pb: vec6i, n: int):
         return bad
     if not ((pa[last] == ring[n - 1] and pb[last] == ring[0]) or (pb[last] == ring[n - 1] and pa[last] == ring[0])):
         return bad
-    for j in range(n):
-        for k in range(j + 1, n):
-            if ring[j] == ring[k]:
-                return bad
+    if not distinct(ring, n):
+        return bad
     return ring
 
 
@@ -244,7 +265,6 @@ def closed_ring(pa: vec6i, pb: vec6i, n: int):
 def open_ring(pa: vec6i, pb: vec6i, n: int):
     """The open chain r0..rn of the pairs (r0: the first vertex, in pair order, that is in one pair only),
     or r0 = -1 where the pairs are no chain of n + 1 distinct vertices."""
-    ring = vec6i()
     bad = vec6i()
     bad[0] = -1
     if n < 2 or n + 1 > RING_CAPACITY:
@@ -263,27 +283,11 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
                 r0 = v
     if r0 < 0:
         return bad
-    ring[0] = r0
-    used = int(0)
-    for step in range(1, n + 1):
-        prev = ring[step - 1]
-        found = int(-1)
-        for j in range(n):
-            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
-                if found >= 0:
-                    return bad
-                found = j
-        if found < 0:
-            return bad
-        used = used | (1 << found)
-        if pa[found] == prev:
-            ring[step] = pb[found]
-        else:
-            ring[step] = pa[found]
-    for j in range(n + 1):
-        for k in range(j + 1, n + 1):
-            if ring[j] == ring[k]:
-                return bad
+    start = vec6i()
+    start[0] = r0
+    ring, used = extend_chain(pa, pb, n, start, 0, 1, n)
+    if ring[0] < 0 or not distinct(ring, n + 1):
+        return bad
     return ring
 
 
