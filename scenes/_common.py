@@ -24,6 +24,39 @@ def rotation(angle: float):
     return math.cos(angle), math.sin(angle)
 
 
+# The bound on every length parameter of the built-in scenes [m] (README: Sizes).
+MAX_LENGTH = 1000.0
+
+
+def length(name: str, default: float, meaning: str, low: float) -> Param:
+    """A length parameter [m], at least ``low`` and at most MAX_LENGTH."""
+    return Param(name, default, "m", meaning, low=low, high=MAX_LENGTH)
+
+
+def compress_ratio(tool: str) -> Param:
+    """How far a press goes (``tool``: piston, plate): until the gaps under it total this fraction of their rest height."""
+    return Param("compress_ratio", 0.01, "", f"the gaps under the {tool} total at most this fraction of their rest height", low=0.0, high=1.0)
+
+
+def press_params(tool: str, wait: float, press_speed: float, hold: float, release_speed: float,
+                 press_speed_is: str = "speed") -> tuple[Param, ...]:
+    """The timing of a scripted press (``tool``: piston, plate): wait, go down, hold at full press, go back up."""
+    return (
+        Param("wait_time", wait, "s", f"time before the {tool} starts", low=0.0),
+        Param("press_speed", press_speed, "m/s", f"{press_speed_is} of the {tool} going down", low=1e-4),
+        Param("hold_time", hold, "s", f"time the {tool} holds at full press", low=0.0),
+        Param("release_speed", release_speed, "m/s", f"speed of the {tool} going back up", low=1e-4),
+    )
+
+
+def motion_params(period: float, ramp: float) -> tuple[Param, ...]:
+    """The period of a body's scripted motion and the time over which it fades in."""
+    return (
+        Param("period", period, "s", "period of the motion", low=0.05),
+        Param("ramp", ramp, "s", "the motion fades in over this time", low=0.0),
+    )
+
+
 def sheet_params(stretch_compliance: float, density_meaning: str = "sheet density", edges: str = "the sheets' edges") -> tuple[Param, ...]:
     """The parameters of a cloth-like sheet's material: density, stretch and bending compliance (XPBD)."""
     return (

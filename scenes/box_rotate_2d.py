@@ -9,10 +9,12 @@ from airmesh_warp.errors import InputError
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import length
+
 PARAMS = (
     Param("spin", 3.0, "rad/s", "driven angular velocity of the box"),
-    Param("box_size", 0.5, "m", "side of the box", low=1e-3, high=1000.0),
-    Param("container", 1.0, "m", "side of the square container", low=1e-3, high=1000.0),
+    length("box_size", 0.5, "side of the box", low=1e-3),
+    length("container", 1.0, "side of the square container", low=1e-3),
     Param("drive_strength", 0.3, "", "fraction of the spin error the driver removes per substep", low=0.0, high=1.0),
     Param("density", 100.0, "kg/m^2", "box density", low=1e-6),
 )

@@ -19,21 +19,20 @@ from airmesh_warp.shapes import capsule_surface
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import sheet_params, smoothstep
+from ._common import length, motion_params, sheet_params, smoothstep
 
 PARAMS = (
     Param("layers", 3, "", "number of cloth layers", low=1, high=32),
-    Param("radius", 0.1, "m", "capsule radius", low=1e-3, high=1000.0),
-    Param("half_length", 0.15, "m", "half length of the capsule's cylinder", low=0.0, high=1000.0),
+    length("radius", 0.1, "capsule radius", low=1e-3),
+    length("half_length", 0.15, "half length of the capsule's cylinder", low=0.0),
     Param("around", 24, "", "vertices around the capsule", low=6, high=1024),
     Param("along", 12, "", "cells along the cylinder", low=1, high=1024),
     Param("cap_rings", 6, "", "rings per hemispherical cap", low=2, high=256),
-    Param("gap", 0.015, "m", "rest gap between the body and the first layer, and between layers", low=1e-5, high=1000.0),
+    length("gap", 0.015, "rest gap between the body and the first layer, and between layers", low=1e-5),
     *sheet_params(1e-6, "cloth density", "the cloth's edges"),
-    Param("sway", 0.08, "m", "amplitude of the body's sideways motion", low=0.0, high=1000.0),
+    length("sway", 0.08, "amplitude of the body's sideways motion", low=0.0),
     Param("turn", 25.0, "deg", "amplitude of the body's turn about z (half of it about y)", low=0.0, high=90.0),
-    Param("period", 1.5, "s", "period of the motion", low=0.05),
-    Param("ramp", 0.3, "s", "the motion fades in over this time", low=0.0),
+    *motion_params(period=1.5, ramp=0.3),
 )
 
 

@@ -23,29 +23,28 @@ from airmesh_warp.limits import check_particle_count
 from airmesh_warp.mesh_io import MeshData
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
-from airmesh_warp.scenes._common import sheet_params, smoothstep
+from airmesh_warp.scenes._common import length, motion_params, sheet_params, smoothstep
 from airmesh_warp.shapes import capsule_surface, grid_triangles
 
 PARAMS = (
-    Param("radius", 0.06, "m", "arm radius", low=1e-3, high=1000.0),
-    Param("half_length", 0.2, "m", "half length of the arm's cylinder (the elbow is at its middle)", low=0.01, high=1000.0),
+    length("radius", 0.06, "arm radius", low=1e-3),
+    length("half_length", 0.2, "half length of the arm's cylinder (the elbow is at its middle)", low=0.01),
     Param("around", 20, "", "arm vertices around", low=6, high=512),
     Param("along", 16, "", "arm cells along the cylinder", low=2, high=1024),
     Param("inner_around", 24, "", "inner sleeve vertices around", low=6, high=512),
     Param("inner_rings", 18, "", "inner sleeve rings", low=2, high=1024),
     Param("outer_around", 18, "", "outer sleeve vertices around (staggered rings)", low=6, high=512),
     Param("outer_rings", 15, "", "outer sleeve rings", low=2, high=1024),
-    Param("gap", 0.012, "m", "rest gap between the arm and the inner sleeve", low=1e-4, high=1000.0),
-    Param("outer_gap", 0.015, "m", "rest gap between the sleeves", low=1e-4, high=1000.0),
-    Param("margin", 0.04, "m", "air only within this distance of the sleeves", low=1e-4, high=1000.0),
+    length("gap", 0.012, "rest gap between the arm and the inner sleeve", low=1e-4),
+    length("outer_gap", 0.015, "rest gap between the sleeves", low=1e-4),
+    length("margin", 0.04, "air only within this distance of the sleeves", low=1e-4),
     Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
           "the tubes' quads exactly planar and co-circular; it builds, but runs less cleanly: docs/LIMITS.md)", low=0.0, high=0.3),
     Param("seed", 1, "", "random seed of the jitter", low=0),
     *sheet_params(1e-6, "cloth density (both sleeves)", "the sleeves' edges"),
     Param("bend", 35.0, "deg", "largest elbow angle", low=0.0, high=60.0),
-    Param("sway", 0.03, "m", "amplitude of the arm's sway in y and z", low=0.0, high=1000.0),
-    Param("period", 2.0, "s", "period of the motion", low=0.05),
-    Param("ramp", 0.4, "s", "the motion fades in over this time", low=0.0),
+    length("sway", 0.03, "amplitude of the arm's sway in y and z", low=0.0),
+    *motion_params(period=2.0, ramp=0.4),
 )
 
 

@@ -23,7 +23,7 @@ from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
 from . import stack_compress_2d
-from ._common import press_hold_release
+from ._common import length, press_hold_release
 
 # -- total compression -----------------------------------------------------------------------------
 
@@ -95,11 +95,11 @@ SHOT = SceneDef(
     params=(
         Param("speed", 50.0, "m/s", "initial speed of the bullet box towards +x"),
         Param("target", True, "", "put a second box in front of the wall"),
-        Param("width", 1.0, "m", "inner width of the container", low=0.05, high=1000.0),
-        Param("height", 0.4, "m", "inner height of the container", low=0.05, high=1000.0),
-        Param("size", 0.1, "m", "side of the boxes", low=1e-3, high=1000.0),
-        Param("gap", 0.02, "m", "gap between the target box and the wall", low=1e-4, high=1000.0),
-        Param("wall_spacing", 0.05, "m", "wall vertex spacing", low=1e-3, high=1000.0),
+        length("width", 1.0, "inner width of the container", low=0.05),
+        length("height", 0.4, "inner height of the container", low=0.05),
+        length("size", 0.1, "side of the boxes", low=1e-3),
+        length("gap", 0.02, "gap between the target box and the wall", low=1e-4),
+        length("wall_spacing", 0.05, "wall vertex spacing", low=1e-3),
         Param("density", 100.0, "kg/m^2", "box density", low=1e-6),
     ),
     build=_build_shot,
@@ -130,8 +130,8 @@ MASS_STACK = SceneDef(
         Param("boxes", 6, "", "number of boxes", low=1, high=1000),
         Param("ratio", 1000.0, "", "density ratio heavy : light", low=1e-6),
         Param("heavy_on_top", True, "", "heavy boxes above light ones (else below)"),
-        Param("size", 0.1, "m", "side of the boxes", low=1e-3, high=1000.0),
-        Param("gap", 0.01, "m", "initial gap between boxes", low=1e-5, high=1000.0),
+        length("size", 0.1, "side of the boxes", low=1e-3),
+        length("gap", 0.01, "initial gap between boxes", low=1e-5),
         Param("density", 10.0, "kg/m^2", "density of the light boxes", low=1e-9),
     ),
     build=_build_mass_stack,
@@ -181,9 +181,9 @@ LAYERS = SceneDef(
     params=(
         Param("layers", 50, "", "number of strips", low=1, high=1000),
         Param("segments", 16, "", "segments along each strip", low=2, high=4096),
-        Param("width", 1.0, "m", "inner width of the container", low=0.01, high=1000.0),
-        Param("thickness", 0.004, "m", "strip thickness", low=1e-5, high=1000.0),
-        Param("gap", 0.006, "m", "initial gap between strips", low=1e-5, high=1000.0),
+        length("width", 1.0, "inner width of the container", low=0.01),
+        length("thickness", 0.004, "strip thickness", low=1e-5),
+        length("gap", 0.006, "initial gap between strips", low=1e-5),
         Param("compliance", 1e-5, "m/N", "XPBD compliance of the strips' edges", low=0.0),
         Param("density", 50.0, "kg/m^2", "strip density", low=1e-6),
         Param("press_to", 0.1, "", "the piston stops this fraction of the settled stack height above it", low=0.0),
@@ -215,8 +215,8 @@ STRANDS = SceneDef(
     summary="two strands pinned at their ends, one above the other (for the untangling case)",
     params=(
         Param("points", 21, "", "points per strand", low=3, high=10000),
-        Param("width", 1.0, "m", "side of the square container", low=0.01, high=1000.0),
-        Param("separation", 0.1, "m", "vertical distance between the strands", low=1e-4, high=1000.0),
+        length("width", 1.0, "side of the square container", low=0.01),
+        length("separation", 0.1, "vertical distance between the strands", low=1e-4),
         Param("compliance", 1e-6, "m/N", "XPBD compliance of the strands", low=0.0),
         Param("density", 1.0, "kg/m", "strand density per length", low=1e-9),
     ),
@@ -286,8 +286,8 @@ RANDOM = SceneDef(
     params=(
         Param("bodies", 8, "", "number of bodies", low=0, high=100000),
         Param("seed", 0, "", "random seed", low=0),
-        Param("container", 1.0, "m", "side of the square container", low=0.05, high=1000.0),
-        Param("size", 0.15, "m", "largest body size", low=1e-3, high=1000.0),
+        length("container", 1.0, "side of the square container", low=0.05),
+        length("size", 0.15, "largest body size", low=1e-3),
         Param("max_speed", 3.0, "m/s", "largest initial speed", low=0.0),
     ),
     build=_build_random,

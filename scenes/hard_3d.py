@@ -18,7 +18,7 @@ from airmesh_warp.shapes import square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import sheet_params
+from ._common import length, sheet_params
 
 from . import layers_drop_3d
 
@@ -86,8 +86,8 @@ SHEETS = SceneDef(
     params=(
         Param("layers", 2, "", "number of sheets", low=2, high=64),
         Param("resolution", 9, "", "vertices along each side of a sheet", low=3, high=1024),
-        Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01, high=1000.0),
-        Param("gap", 0.02, "m", "rest gap between consecutive sheets", low=1e-5, high=1000.0),
+        length("width", 0.6, "side of the sheets (their borders are pinned)", low=0.01),
+        length("gap", 0.02, "rest gap between consecutive sheets", low=1e-5),
         *sheet_params(1e-5),
     ),
     build=_build_sheets,

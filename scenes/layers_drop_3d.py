@@ -16,14 +16,14 @@ from airmesh_warp.shapes import match_vertices, radial_order, renumber, sphere_s
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import sheet_params
+from ._common import length, sheet_params
 
 PARAMS = (
     Param("layers", 5, "", "number of sheets", low=1, high=64),
     Param("resolution", 32, "", "vertices along each side of a sheet (and of each face of the sphere)", low=3, high=1024),
-    Param("radius", 0.5, "m", "sphere radius", low=1e-3, high=1000.0),
+    length("radius", 0.5, "sphere radius", low=1e-3),
     Param("coverage", 0.85, "", "sheet half-diagonal as a fraction of the arc from the sphere's top to its top face's corner", low=0.1, high=1.0),
-    Param("gap", 0.02, "m", "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5, high=1000.0),
+    length("gap", 0.02, "rest gap between sheets, and between the sphere's top and the lowest sheet", low=1e-5),
     *sheet_params(1e-6),
 )
 

@@ -20,15 +20,15 @@ from airmesh_warp.shapes import box_surface, match_vertices, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import sheet_params, smoothstep
+from ._common import length, sheet_params, smoothstep
 
 PARAMS = (
     Param("resolution", 16, "", "vertices along each side of a sheet", low=4, high=512),
-    Param("width", 0.5, "m", "side of the sheets", low=0.01, high=1000.0),
-    Param("gap", 0.01, "m", "rest gap between the sheets", low=1e-5, high=1000.0),
-    Param("wave", 0.01, "m", "amplitude of the bottom sheet's wave along x (0: flat)", low=0.0, high=1000.0),
-    Param("wavelength", 0.25, "m", "wavelength of that wave", low=1e-3, high=1000.0),
-    Param("slide", 0.1, "m", "how far the bar pulls the top sheet's leading edge along x (0.1: 3 cells at resolution 16)", low=0.0, high=1000.0),
+    length("width", 0.5, "side of the sheets", low=0.01),
+    length("gap", 0.01, "rest gap between the sheets", low=1e-5),
+    length("wave", 0.01, "amplitude of the bottom sheet's wave along x (0: flat)", low=0.0),
+    length("wavelength", 0.25, "wavelength of that wave", low=1e-3),
+    length("slide", 0.1, "how far the bar pulls the top sheet's leading edge along x (0.1: 3 cells at resolution 16)", low=0.0),
     Param("slide_time", 1.0, "s", "time the pull takes (smoothstep: no jerk at either end)", low=1e-3),
     Param("jitter", 0.5, "", "each sheet's inner vertices are moved in their plane by up to this fraction of the gap, independently, "
           "as in garments of different cuts (exact translates of one grid have parallel edges everywhere, which only edge "

@@ -20,22 +20,19 @@ from airmesh_warp.shapes import box_surface, grid_triangles, match_vertices, rad
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import sheet_params
+from ._common import compress_ratio, length, press_params, sheet_params
 
 PARAMS = (
     Param("layers", 5, "", "number of sheets", low=1, high=64),
     Param("resolution", 32, "", "vertices along each side of a sheet", low=4, high=1024),
-    Param("compress_ratio", 0.01, "", "the gaps under the plate total at most this fraction of their rest height", low=0.0, high=1.0),
-    Param("width", 0.6, "m", "side of the sheets (their borders are pinned)", low=0.01, high=1000.0),
-    Param("gap", 0.005, "m", "rest gap between sheets, below the first and above the last", low=1e-5, high=1000.0),
+    compress_ratio("plate"),
+    length("width", 0.6, "side of the sheets (their borders are pinned)", low=0.01),
+    length("gap", 0.005, "rest gap between sheets, below the first and above the last", low=1e-5),
     Param("plate_fraction", 0.4, "", "side of the plate as a fraction of the sheets' side", low=0.05, high=0.9),
-    Param("plate_round", 0.1, "m", "width of the band along the plate's lower edges where its lower face curves up "
-          "(a parabola rising half the band at an edge, 45 degrees there, the whole band at a corner); 0: a sharp box edge", low=0.0, high=1000.0),
+    length("plate_round", 0.1, "width of the band along the plate's lower edges where its lower face curves up "
+          "(a parabola rising half the band at an edge, 45 degrees there, the whole band at a corner); 0: a sharp box edge", low=0.0),
     *sheet_params(1e-5),
-    Param("wait_time", 0.05, "s", "time before the plate starts", low=0.0),
-    Param("press_speed", 0.05, "m/s", "top speed of the plate going down", low=1e-4),
-    Param("hold_time", 0.3, "s", "time the plate holds at full press", low=0.0),
-    Param("release_speed", 0.2, "m/s", "speed of the plate going back up", low=1e-4),
+    *press_params("plate", wait=0.05, press_speed=0.05, hold=0.3, release_speed=0.2, press_speed_is="top speed"),
 )
 
 

@@ -9,13 +9,15 @@ from airmesh_warp.errors import InputError
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import length
+
 PARAMS = (
     Param("bodies", 8, "", "number of loose bodies", low=0, high=10000),
     Param("spin", 2.0, "rad/s", "angular velocity of the blade"),
-    Param("container", 1.6, "m", "side of the square container", low=0.1, high=1000.0),
-    Param("blade_length", 0.9, "m", "length of the blade", low=1e-3, high=1000.0),
-    Param("blade_width", 0.06, "m", "width of the blade", low=1e-4, high=1000.0),
-    Param("size", 0.14, "m", "typical body size", low=1e-3, high=1000.0),
+    length("container", 1.6, "side of the square container", low=0.1),
+    length("blade_length", 0.9, "length of the blade", low=1e-3),
+    length("blade_width", 0.06, "width of the blade", low=1e-4),
+    length("size", 0.14, "typical body size", low=1e-3),
     Param("density", 100.0, "kg/m^2", "body density", low=1e-6),
     Param("seed", 2, "", "random seed", low=0),
 )

@@ -6,11 +6,13 @@ from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import length
+
 PARAMS = (
     Param("bodies", 20, "", "number of bodies", low=1, high=100000),
     Param("drop_speed", 0.0, "m/s", "extra downward speed at the start", low=0.0),
-    Param("width", 2.0, "m", "inner width of the container", low=0.1, high=1000.0),
-    Param("size", 0.2, "m", "typical body size", low=1e-3, high=1000.0),
+    length("width", 2.0, "inner width of the container", low=0.1),
+    length("size", 0.2, "typical body size", low=1e-3),
     Param("blob_fraction", 0.5, "", "fraction of the bodies that are soft blobs", low=0.0, high=1.0),
     Param("blob_compliance", 1e-4, "m/N", "XPBD compliance of the blobs", low=0.0),
     Param("density", 100.0, "kg/m^2", "body density", low=1e-6),

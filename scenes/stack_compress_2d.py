@@ -13,21 +13,20 @@ from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from ._common import compress_ratio, length, press_params
+
 PARAMS = (
     Param("layers", 6, "", "number of strips", low=1, high=200),
-    Param("compress_ratio", 0.01, "", "the gaps under the piston total at most this fraction of their rest height", low=0.0, high=1.0),
+    compress_ratio("piston"),
     Param("segments", 24, "", "segments along each strip", low=2, high=4096),
-    Param("width", 1.0, "m", "inner width of the container", low=0.01, high=1000.0),
-    Param("thickness", 0.01, "m", "strip thickness", low=1e-5, high=1000.0),
-    Param("gap", 0.015, "m", "rest gap between strips (and below the first, above the last)", low=1e-5, high=1000.0),
-    Param("piston_width", 0.4, "m", "width of the piston", low=1e-3, high=1000.0),
+    length("width", 1.0, "inner width of the container", low=0.01),
+    length("thickness", 0.01, "strip thickness", low=1e-5),
+    length("gap", 0.015, "rest gap between strips (and below the first, above the last)", low=1e-5),
+    length("piston_width", 0.4, "width of the piston", low=1e-3),
     Param("compliance", 2e-5, "m/N", "XPBD compliance of the strips' edges", low=0.0),
     Param("area_compliance", 0.0, "m^2/N", "XPBD compliance of the strips' areas (0: incompressible)", low=0.0),
     Param("density", 50.0, "kg/m^2", "strip density", low=1e-6),
-    Param("wait_time", 0.1, "s", "time before the piston starts", low=0.0),
-    Param("press_speed", 0.15, "m/s", "speed of the piston going down", low=1e-4),
-    Param("hold_time", 0.5, "s", "time the piston holds at full press", low=0.0),
-    Param("release_speed", 0.3, "m/s", "speed of the piston going back up", low=1e-4),
+    *press_params("piston", wait=0.1, press_speed=0.15, hold=0.5, release_speed=0.3),
 )
 
 

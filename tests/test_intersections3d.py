@@ -15,19 +15,9 @@ from airmesh_warp.geometry.intersections3d import (
     layer_order_violations,
 )
 from airmesh_warp.geometry.predicates import orient3d
+from grids import grid_sheet
 
 DEV = "cpu"
-
-
-def grid_sheet(n, h=1.0):
-    x, z = np.meshgrid(np.arange(n) * h, np.arange(n) * h, indexing="ij")
-    pts = np.stack([x.ravel(), np.zeros(n * n), z.ravel()], 1)
-    tris = []
-    for i in range(n - 1):
-        for j in range(n - 1):
-            a = i * n + j
-            tris += [[a, a + n, a + 1], [a + 1, a + n, a + n + 1]]
-    return pts, np.array(tris)
 
 
 def test_crossing_pair():

@@ -22,19 +22,7 @@ from airmesh_warp.geometry.tetrahedralize import (
     orient_tets,
     shell_tets,
 )
-
-
-def grid_sheet(n, h=1.0):
-    x, z = np.meshgrid(np.arange(n) * h, np.arange(n) * h, indexing="ij")
-    pts = np.stack([x.ravel(), np.zeros(n * n), z.ravel()], 1)
-    tris = []
-    for i in range(n - 1):
-        for j in range(n - 1):
-            a = i * n + j
-            b, c = a + 1, a + n
-            d = c + 1
-            tris += [[a, c, b], [b, c, d]]
-    return pts, np.array(tris)
+from grids import grid_sheet
 
 
 def stack(n, layers, gap):
@@ -184,24 +172,19 @@ def test_delaunay_rejects_bad_input():
 # ----------------------------------------------------------------------------- conform
 
 
-def test_conform_recovers_face_by_3_2_flip():
-    # u, v close to the triangle on opposite sides: Delaunay takes the 3 tets around edge uv
-    P = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, 0.1], [0.5, 0.5, -0.1]], float)
+@pytest.mark.parametrize("apexes, tri, tets_before, tets_after", [
+    # u, v close to the triangle on opposite sides: Delaunay takes the 3 tets around edge uv, a 3-2 flip the face
+    ([[0.5, 0.5, 0.1], [0.5, 0.5, -0.1]], [0, 1, 2], 3, 2),
+    # required triangle (3, 4, 0): its edge 3-4 crosses face (0, 1, 2), a 2-3 flip makes the edge
+    ([[0.5, 0.5, 1.5], [0.5, 0.5, -1.5]], [3, 4, 0], 2, 3),
+], ids=["face_by_3_2_flip", "edge_by_2_3_flip"])
+def test_conform_recovers_by_one_flip(apexes, tri, tets_before, tets_after):
+    P = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], *apexes], float)
     T = delaunay_tets(P)
-    tri = np.array([[0, 1, 2]])
-    assert len(T) == 3 and len(check_conforming(T, tri)) == 1
+    tri = np.array([tri])
+    assert len(T) == tets_before and len(check_conforming(T, tri)) == 1
     T2 = conform(P, T, tri)
-    assert len(T2) == 2 and len(check_conforming(T2, tri)) == 0 and mesh_report(P, T2)["ok"]
-
-
-def test_conform_recovers_edge_by_2_3_flip():
-    # required triangle (3, 4, 0): its edge 3-4 crosses face (0, 1, 2)
-    P = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, 1.5], [0.5, 0.5, -1.5]], float)
-    T = delaunay_tets(P)
-    tri = np.array([[3, 4, 0]])
-    assert len(T) == 2 and len(check_conforming(T, tri)) == 1
-    T2 = conform(P, T, tri)
-    assert len(check_conforming(T2, tri)) == 0 and mesh_report(P, T2)["ok"]
+    assert len(T2) == tets_after and len(check_conforming(T2, tri)) == 0 and mesh_report(P, T2)["ok"]
 
 
 def test_conform_never_returns_nonconforming():

@@ -310,14 +310,51 @@ def _container() -> SceneBuilder:
     return sb
 
 
-def test_error_coincident_vertices():
+# What each case adds to a 10 x 10 container (loops and polylines by name, or bare points), and fragments
+# of the one error message it must give.
+ERROR_CASES = {
+    "coincident_corner": ([("loop", box_loop(1, 1, 3, 3), "box_3"), ("loop", box_loop(3, 3, 5, 5), "blob_1")],
+                          ("'blob_1'", "'box_3'", "overlap or touch")),
+    "coincident_points": ([("points", [(5, 5), (5, 5)])], ("coincident",)),
+    # vertex (3, 2) lies on box_3's right side
+    "vertex_on_segment": ([("loop", box_loop(1, 1, 3, 3), "box_3"), ("loop", [(3, 2), (5, 1), (5, 3)], "blob_1")],
+                          ("objects 'box_3' and 'blob_1' overlap or touch",)),
+    "crossing_solids": ([("loop", box_loop(1, 1, 4, 4), "box_3"), ("loop", box_loop(3, 3, 6, 6), "blob_1")],
+                        ("'blob_1'", "'box_3'", "overlap or touch")),
+    "strand_through_solid": ([("loop", box_loop(1, 1, 4, 4), "box_3"), ("polyline", [(0.5, 2), (5, 2.5)], "strand_2")],
+                             ("'box_3'", "'strand_2'", "overlap or touch")),
+    # a loose vertex exactly on the strand
+    "segment_through_vertex": ([("points", [(5, 5)]), ("polyline", [(2, 2), (8, 8)], "strand")], ("passes exactly through vertex",)),
+    "bowtie_loop": ([("loop", [(2, 2), (6, 6), (6, 2), (2, 6)], "bowtie")], ("'bowtie'", "intersects itself")),
+    # segment 6->4 runs back over 2->6
+    "folded_loop": ([("loop", [(2, 2), (6, 2), (4, 2), (4, 4)], "folded")], ("'folded'", "intersects itself")),
+    "solid_outside": ([("loop", box_loop(12, 12, 14, 14), "far_box")], ("'far_box'", "not inside the container 'container'")),
+    "strand_outside": ([("polyline", [(11, 1), (12, 2)], "lost_strand")], ("'lost_strand'", "not inside the container")),
+    "point_outside": ([("points", [(-1.0, 5.0)])], ("vertex 4", "not inside the container")),
+    "solid_inside_solid": ([("loop", box_loop(1, 1, 6, 6), "big"), ("loop", box_loop(2, 2, 3, 3), "small")], ("'big'", "'small'", "overlap")),
+    "strand_inside_solid": ([("loop", box_loop(1, 1, 6, 6), "big"), ("polyline", [(2, 2), (3, 3)], "hair")], ("'hair'", "inside object 'big'")),
+    "point_inside_solid": ([("loop", box_loop(1, 1, 6, 6), "big"), ("points", [(2.5, 2.5)])], ("inside object 'big'",)),
+    # two boxes on a grid sharing a side's interior points exactly (touching, not crossing)
+    "touching_on_grid": ([("loop", box_loop(1, 1, 3, 3), "left"), ("loop", [(3, 1.5), (5, 1.5), (5, 2.5), (3, 2.5)], "right")],
+                         ("'left'", "'right'", "touch")),
+}
+
+
+@pytest.mark.parametrize("parts, fragments", list(ERROR_CASES.values()), ids=list(ERROR_CASES))
+def test_error_names_what_is_wrong(parts, fragments):
     sb = _container()
-    sb.add_loop(box_loop(1, 1, 3, 3), "box_3")
-    sb.add_loop(box_loop(3, 3, 5, 5), "blob_1")  # corner (3, 3) coincides
-    _fails(sb, "'blob_1'", "'box_3'", "overlap or touch")
+    for kind, *args in parts:
+        if kind == "points":
+            sb.points.extend(args[0])
+        else:
+            getattr(sb, f"add_{kind}")(*args)
+    _fails(sb, *fragments)
+
+
+def test_collinear_run_folded_back_is_no_self_intersection():
     sb = _container()
-    sb.points.extend([(5, 5), (5, 5)])
-    _fails(sb, "coincident")
+    sb.add_loop([(2, 2), (4, 2), (6, 2), (4, 4)], "flat")
+    triangulate_air(*sb.args())
 
 
 def test_error_zero_length_and_duplicate_segment():
@@ -331,43 +368,6 @@ def test_error_zero_length_and_duplicate_segment():
     sb.segments.append((5, 4))
     sb.owner.append(1)
     _fails(sb, "duplicate segment", "'rod'")
-
-
-def test_error_vertex_touching_segment():
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 3, 3), "box_3")
-    sb.add_loop([(3, 2), (5, 1), (5, 3)], "blob_1")  # vertex (3, 2) lies on box_3's right side
-    _fails(sb, "objects 'box_3' and 'blob_1' overlap or touch")
-
-
-def test_error_crossing_objects():
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 4, 4), "box_3")
-    sb.add_loop(box_loop(3, 3, 6, 6), "blob_1")
-    _fails(sb, "'blob_1'", "'box_3'", "overlap or touch")
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 4, 4), "box_3")
-    sb.add_polyline([(0.5, 2), (5, 2.5)], "strand_2")  # a strand through a solid
-    _fails(sb, "'box_3'", "'strand_2'", "overlap or touch")
-
-
-def test_error_segment_through_vertex():
-    sb = _container()
-    sb.points.append((5, 5))  # a loose vertex exactly on the strand
-    sb.add_polyline([(2, 2), (8, 8)], "strand")
-    _fails(sb, "passes exactly through vertex")
-
-
-def test_error_self_intersecting_loop():
-    sb = _container()
-    sb.add_loop([(2, 2), (6, 6), (6, 2), (2, 6)], "bowtie")
-    _fails(sb, "'bowtie'", "intersects itself")
-    sb = _container()
-    sb.add_loop([(2, 2), (4, 2), (6, 2), (4, 4)], "flat")  # collinear run folded back: ok
-    triangulate_air(*sb.args())
-    sb = _container()
-    sb.add_loop([(2, 2), (6, 2), (4, 2), (4, 4)], "folded")  # segment 6->4 runs back over 2->6
-    _fails(sb, "'folded'", "intersects itself")
 
 
 def test_error_open_loop_and_self_touching():
@@ -387,45 +387,10 @@ def test_error_open_loop_and_self_touching():
     _fails(sb, "'eight'", "touches itself")
 
 
-def test_error_outside_container():
-    sb = _container()
-    sb.add_loop(box_loop(12, 12, 14, 14), "far_box")
-    _fails(sb, "'far_box'", "not inside the container 'container'")
-    sb = _container()
-    sb.add_polyline([(11, 1), (12, 2)], "lost_strand")
-    _fails(sb, "'lost_strand'", "not inside the container")
-    sb = _container()
-    sb.points.append((-1.0, 5.0))
-    _fails(sb, "vertex 4", "not inside the container")
-
-
-def test_error_object_inside_another():
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 6, 6), "big")
-    sb.add_loop(box_loop(2, 2, 3, 3), "small")
-    _fails(sb, "'big'", "'small'", "overlap")
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 6, 6), "big")
-    sb.add_polyline([(2, 2), (3, 3)], "hair")
-    _fails(sb, "'hair'", "inside object 'big'")
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 6, 6), "big")
-    sb.points.append((2.5, 2.5))
-    _fails(sb, "inside object 'big'")
-
-
 def test_error_no_container():
     sb = SceneBuilder()
     sb.add_polyline([(0, 0), (1, 0), (1, 1)], "strand")
     _fails(sb, "no closed container")
-
-
-def test_grid_error_message_for_touching_grid_objects():
-    # Two boxes on a grid sharing a side's interior points exactly (touching, not crossing).
-    sb = _container()
-    sb.add_loop(box_loop(1, 1, 3, 3), "left")
-    sb.add_loop([(3, 1.5), (5, 1.5), (5, 2.5), (3, 2.5)], "right")
-    _fails(sb, "'left'", "'right'", "touch")
 
 
 def test_orientation_sanity_of_helpers():
