@@ -121,6 +121,7 @@ class TetRemesher:
         self._quality = self._quality_ahead = None
         self._kept: dict = {}  # device buffers of the candidates (_kept_array)
         self._launches: dict = {}  # recorded launches (_launch)
+        self._rounds: dict = {}  # FlipRound per positions and buffers (_round)
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -365,6 +366,22 @@ class TetRemesher:
         if ahead is not x:
             self._launch(kr3.tet_qualities, k, [ahead, self._tets_dev], [self._quality_ahead])
 
+    def _round(self, x, ahead):
+        """The kernels' FlipRound for these positions and the current buffers, one object per combination (so
+        that _launch's recorded launches are found again)."""
+        looking = int(ahead is not x)
+        quality_ahead = self._quality_ahead if looking else self._quality
+        key = (x, ahead, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis)
+        r = self._rounds.get(key)
+        if r is None:
+            if len(self._rounds) > 16:  # fresh position arrays each call: keep the cache small
+                self._rounds.clear()
+            r = self._rounds[key] = kr3.FlipRound()
+            r.x, r.ahead, r.looking, r.tets = x, ahead, looking, self._tets_dev
+            r.quality, r.quality_ahead = self._quality, quality_ahead
+            r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
+        return r
+
     def _mark(self, kernel, x, ahead, dim, topology, name):
         """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
         bufs = self._buffers.get(name)
@@ -375,9 +392,7 @@ class TetRemesher:
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
         outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
         if dim:
-            looking = int(ahead is not x)
-            inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
-            self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs)
+            self._launch(kernel, dim, [self._round(x, ahead), *topology], outs)
             return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
 

@@ -53,24 +53,13 @@ def oriented_face(t: wp.vec4i, i: int):
 @wp.func
 def is_even(t: wp.vec4i, p0: int, p1: int, p2: int, p3: int):
     """Whether (p0, p1, p2, p3), a reordering of t's vertices, is an even permutation of t."""
-    s0 = slot_of(t, p0)
-    s1 = slot_of(t, p1)
-    s2 = slot_of(t, p2)
-    s3 = slot_of(t, p3)
-    inv = int(0)
-    if s0 > s1:
-        inv += 1
-    if s0 > s2:
-        inv += 1
-    if s0 > s3:
-        inv += 1
-    if s1 > s2:
-        inv += 1
-    if s1 > s3:
-        inv += 1
-    if s2 > s3:
-        inv += 1
-    return inv % 2 == 0
+    slots = wp.vec4i(slot_of(t, p0), slot_of(t, p1), slot_of(t, p2), slot_of(t, p3))
+    inversions = int(0)
+    for a in range(4):
+        for b in range(a + 1, 4):
+            if slots[a] > slots[b]:
+                inversions += 1
+    return inversions % 2 == 0
 
 
 @wp.func
@@ -109,31 +98,40 @@ def worth_trying(before: float, before_ahead: float, flip_quality: float):
     return before > 0.0 and (before < flip_quality or before_ahead <= 0.0)
 
 
+@wp.struct
+class FlipRound:
+    """What every flip candidate of a round reads: the positions now and at the lookahead (``looking`` = 1;
+    0: no lookahead, ``ahead`` is ``x``), the tets, their tet_qualities now and ahead, the flip rule's
+    settings (flip_decision)."""
+
+    x: wp.array(dtype=wp.vec3)
+    ahead: wp.array(dtype=wp.vec3)
+    looking: int
+    quality: wp.array(dtype=float)
+    quality_ahead: wp.array(dtype=float)
+    tets: wp.array(dtype=wp.vec4i)
+    flip_quality: float
+    flip_hysteresis: float
+
+
+@wp.func
+def face_flip_quality(x: wp.array(dtype=wp.vec3), f: wp.vec3i, e: int, d: int):
+    """Minimum quality of the three tets a 2-3 flip of face f (apexes d, e) makes."""
+    return wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+
+
 @wp.kernel
-def mark_face_flips(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
-    face_tets: wp.array(dtype=wp.vec2i),
-    flip_quality: float,
-    flip_hysteresis: float,
-    gains: wp.array(dtype=float),
-):
-    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision).
-    ``quality`` / ``quality_ahead``: tet_qualities now and at the lookahead positions ``ahead`` (looking = 1;
-    0: no lookahead, ``ahead`` is ``x``)."""
+def mark_face_flips(r: FlipRound, face_tets: wp.array(dtype=wp.vec2i), gains: wp.array(dtype=float)):
+    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision)."""
     i = wp.tid()
     gains[i] = 0.0
     pair = face_tets[i]
-    before = wp.min(quality[pair[0]], quality[pair[1]])
-    before_ahead = wp.min(quality_ahead[pair[0]], quality_ahead[pair[1]])
-    if not worth_trying(before, before_ahead, flip_quality):
+    before = wp.min(r.quality[pair[0]], r.quality[pair[1]])
+    before_ahead = wp.min(r.quality_ahead[pair[0]], r.quality_ahead[pair[1]])
+    if not worth_trying(before, before_ahead, r.flip_quality):
         return
-    t0 = tets[pair[0]]
-    t1 = tets[pair[1]]
+    t0 = r.tets[pair[0]]
+    t1 = r.tets[pair[1]]
     i0 = apex_slot(t0, t1)
     i1 = apex_slot(t1, t0)
     if i0 < 0 or i1 < 0:
@@ -141,13 +139,11 @@ def mark_face_flips(
     f = oriented_face(t0, i0)
     d = t0[i0]
     e = t1[i1]
-    after = wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+    after = face_flip_quality(r.x, f, e, d)
     after_ahead = after
-    if looking != 0:
-        after_ahead = wp.min(
-            wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
-        )
-    gains[i] = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+    if r.looking != 0:
+        after_ahead = face_flip_quality(r.ahead, f, e, d)
+    gains[i] = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
 @wp.func
@@ -293,17 +289,10 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
 
 @wp.kernel
 def mark_edge_removals(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
+    r: FlipRound,
     edges: wp.array(dtype=wp.vec2i),
     edge_tets: wp.array2d(dtype=wp.int32),
     degree: wp.array(dtype=wp.int32),
-    flip_quality: float,
-    flip_hysteresis: float,
     gains: wp.array(dtype=float),
     choice: wp.array(dtype=wp.int32),
     is_open: wp.array(dtype=wp.int32),
@@ -332,16 +321,16 @@ def mark_edge_removals(
     before = float(1.0e30)
     before_ahead = float(1.0e30)
     for j in range(n):
-        before = wp.min(before, quality[edge_tets[i, j]])
-        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
-    if not worth_trying(before, before_ahead, flip_quality):
+        before = wp.min(before, r.quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, r.quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, r.flip_quality):
         return
     pa = vec6i()
     pb = vec6i()
     for j in range(n):
-        r = other_two(tets[edge_tets[i, j]], u, w)
-        pa[j] = r[0]
-        pb[j] = r[1]
+        others = other_two(r.tets[edge_tets[i, j]], u, w)
+        pa[j] = others[0]
+        pb[j] = others[1]
     ring = closed_ring(pa, pb, n)
     m = n
     if ring[0] < 0:
@@ -352,9 +341,9 @@ def mark_edge_removals(
         is_open[i] = 1
         volume = float(0.0)
         for j in range(n):
-            t = tets[edge_tets[i, j]]
-            volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
-        bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
+            t = r.tets[edge_tets[i, j]]
+            volume += wp.abs(wp.dot(wp.cross(r.x[t[1]] - r.x[t[0]], r.x[t[2]] - r.x[t[0]]), r.x[t[3]] - r.x[t[0]]))
+        bulge = wp.dot(wp.cross(r.x[w] - r.x[u], r.x[ring[0]] - r.x[u]), r.x[ring[n]] - r.x[u])
         if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
             return
     # the tet holding the ring's first side (r0, r1) orients the ring
@@ -364,7 +353,7 @@ def mark_edge_removals(
             first = j
     top = u
     bottom = w
-    if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
+    if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
         top = w
         bottom = u
     best = float(0.0)
@@ -372,11 +361,11 @@ def mark_edge_removals(
     if m == 3:
         fans = 1  # one triangle: every fan is the same
     for c in range(fans):
-        after = fan_quality(x, ring, m, c, top, bottom)
+        after = fan_quality(r.x, ring, m, c, top, bottom)
         after_ahead = after
-        if looking != 0:
-            after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
-        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+        if r.looking != 0:
+            after_ahead = fan_quality(r.ahead, ring, m, c, top, bottom)
+        g = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
         if g > best:
             best = g
             choice[i] = c
