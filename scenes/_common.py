@@ -33,6 +33,11 @@ def length(name: str, default: float, meaning: str, low: float) -> Param:
     return Param(name, default, "m", meaning, low=low, high=MAX_LENGTH)
 
 
+def layer_count(default: int, what: str, low: int = 1, high: int = 64) -> Param:
+    """The number of layers (``what``: strips, sheets) of a layered scene."""
+    return Param("layers", default, "", f"number of {what}", low=low, high=high)
+
+
 def compress_ratio(tool: str) -> Param:
     """How far a press goes (``tool``: piston, plate): until the gaps under it total this fraction of their rest height."""
     return Param("compress_ratio", 0.01, "", f"the gaps under the {tool} total at most this fraction of their rest height", low=0.0, high=1.0)

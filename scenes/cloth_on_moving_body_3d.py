@@ -19,10 +19,10 @@ from airmesh_warp.shapes import capsule_surface
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import length, motion_params, sheet_params, smoothstep
+from ._common import layer_count, length, motion_params, sheet_params, smoothstep
 
 PARAMS = (
-    Param("layers", 3, "", "number of cloth layers", low=1, high=32),
+    layer_count(3, "cloth layers", high=32),
     length("radius", 0.1, "capsule radius", low=1e-3),
     length("half_length", 0.15, "half length of the capsule's cylinder", low=0.0),
     Param("around", 24, "", "vertices around the capsule", low=6, high=1024),

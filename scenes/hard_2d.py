@@ -23,7 +23,7 @@ from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
 from . import stack_compress_2d
-from ._common import length, press_hold_release
+from ._common import layer_count, length, press_hold_release
 
 # -- total compression -----------------------------------------------------------------------------
 
@@ -179,7 +179,7 @@ LAYERS = SceneDef(
     dimension=2,
     summary="many free strips dropped on each other under gravity, then pressed by a piston",
     params=(
-        Param("layers", 50, "", "number of strips", low=1, high=1000),
+        layer_count(50, "strips", high=1000),
         Param("segments", 16, "", "segments along each strip", low=2, high=4096),
         length("width", 1.0, "inner width of the container", low=0.01),
         length("thickness", 0.004, "strip thickness", low=1e-5),

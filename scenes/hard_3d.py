@@ -18,7 +18,7 @@ from airmesh_warp.shapes import square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import length, sheet_params
+from ._common import layer_count, length, sheet_params
 
 from . import layers_drop_3d
 
@@ -84,7 +84,7 @@ SHEETS = SceneDef(
     dimension=3,
     summary="square sheets pinned at their borders, one a gap above the other (for the untangling case)",
     params=(
-        Param("layers", 2, "", "number of sheets", low=2, high=64),
+        layer_count(2, "sheets", low=2),
         Param("resolution", 9, "", "vertices along each side of a sheet", low=3, high=1024),
         length("width", 0.6, "side of the sheets (their borders are pinned)", low=0.01),
         length("gap", 0.02, "rest gap between consecutive sheets", low=1e-5),

@@ -16,10 +16,10 @@ from airmesh_warp.shapes import match_vertices, radial_order, renumber, sphere_s
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import length, sheet_params
+from ._common import layer_count, length, sheet_params
 
 PARAMS = (
-    Param("layers", 5, "", "number of sheets", low=1, high=64),
+    layer_count(5, "sheets"),
     Param("resolution", 32, "", "vertices along each side of a sheet (and of each face of the sphere)", low=3, high=1024),
     length("radius", 0.5, "sphere radius", low=1e-3),
     Param("coverage", 0.85, "", "sheet half-diagonal as a fraction of the arc from the sphere's top to its top face's corner", low=0.1, high=1.0),

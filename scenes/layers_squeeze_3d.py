@@ -20,10 +20,10 @@ from airmesh_warp.shapes import box_surface, grid_triangles, match_vertices, rad
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import compress_ratio, length, press_params, sheet_params
+from ._common import compress_ratio, layer_count, length, press_params, sheet_params
 
 PARAMS = (
-    Param("layers", 5, "", "number of sheets", low=1, high=64),
+    layer_count(5, "sheets"),
     Param("resolution", 32, "", "vertices along each side of a sheet", low=4, high=1024),
     compress_ratio("plate"),
     length("width", 0.6, "side of the sheets (their borders are pinned)", low=0.01),

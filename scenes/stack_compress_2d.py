@@ -13,10 +13,10 @@ from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
-from ._common import compress_ratio, length, press_params
+from ._common import compress_ratio, layer_count, length, press_params
 
 PARAMS = (
-    Param("layers", 6, "", "number of strips", low=1, high=200),
+    layer_count(6, "strips", high=200),
     compress_ratio("piston"),
     Param("segments", 24, "", "segments along each strip", low=2, high=4096),
     length("width", 1.0, "inner width of the container", low=0.01),
