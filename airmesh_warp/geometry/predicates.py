@@ -77,7 +77,8 @@ __all__ = [
 # ``errbound`` selects what it returns:
 #   a float: the filtered sign, ``fallback(*ids)`` where the filter cannot decide (inf: always);
 #   0: the exact sign (integer or Fraction coordinates; the permanent is not formed);
-#   None: ``(det, permanent, differences)`` for the vectorized filter and the range test.
+#   None: ``(det, permanent, differences)`` for the vectorized filter; ``differences()`` gives the coordinate
+#   differences the range test checks (formed only where it runs).
 # ----------------------------------------------------------------------------------------------
 
 
@@ -94,7 +95,7 @@ def _orient2d_on(X, Y, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = abs(left) + abs(right)
         if bounded:
-            return det, permanent, (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
+            return det, permanent, lambda: (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c)
@@ -124,7 +125,7 @@ def _incircle_on(X, Y, errbound, fallback):
             (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
         )
         if bounded:
-            return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
+            return det, permanent, lambda: (adx, ady, bdx, bdy, cdx, cdy)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -177,7 +178,7 @@ def _insphere_on(X, Y, Z, errbound, fallback):
             + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
         )
         if bounded:
-            return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+            return det, permanent, lambda: (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d, e)
@@ -205,7 +206,7 @@ def _orient3d_on(X, Y, Z, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
         if bounded:
-            return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
+            return det, permanent, lambda: (bx, by, bz, cx, cy, cz, dx, dy, dz)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -283,7 +284,7 @@ def _scalar(pred: _Predicate, pts) -> int:
     pts = [tuple(map(float, p[: pred.dim])) for p in pts]
     det, permanent, diffs = pred.on_points(pts, None)
     errbound = pred.errbound * permanent
-    if _in_range(diffs) and (abs(det) > errbound or errbound == 0.0):
+    if _in_range(diffs()) and (abs(det) > errbound or errbound == 0.0):
         return _sign(det)  # errbound 0: every product exactly zero (no underflow in the safe range)
     return _exact(pred, pts)
 
@@ -364,21 +365,32 @@ def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
     return np.broadcast_to(x, x.shape[:1] + shape)[(slice(None),) + idx].T
 
 
+# Entries per evaluation of the vectorized filter: its few dozen temporaries then stay in the cache
+# (BENCHMARKS.md: one pass over 200k rows is several times slower).
+_CHUNK = 4096
+
+
 def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
-    """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves."""
+    """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves;
+    in chunks of _CHUNK along the last axis."""
+    pts = [np.asarray(p) for p in pts]
+    shape = np.broadcast_shapes(*(p.shape[1:] for p in pts))
+    if shape and shape[-1] > _CHUNK:
+        n = shape[-1]
+        chunks = [[p[..., s : s + _CHUNK] if p.ndim > 1 and p.shape[-1] == n else p for p in pts] for s in range(0, n, _CHUNK)]
+        return np.concatenate([_vectorized(pred, chunk, safe) for chunk in chunks], axis=-1)
     with np.errstate(all="ignore"):
         det, permanent, diffs = pred.on_points(pts, None)
         errbound = pred.errbound * permanent
         decided = (np.abs(det) > errbound) | (errbound == 0.0)
         out = np.sign(det).astype(np.int8)
     if not safe:
-        for v in diffs:
+        for v in diffs():
             av = np.abs(v)
             decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
     if not decided.all():
         idx = np.nonzero(~decided)
-        shape = out.shape
-        rows = [_rows_of(np.asarray(p), shape, idx).tolist() for p in pts]
+        rows = [_rows_of(p, out.shape, idx).tolist() for p in pts]
         out[idx] = [_exact(pred, row) for row in zip(*rows)]
     return out
 
@@ -394,29 +406,17 @@ def orient3d_cm(a, b, c, d, safe: bool = False) -> np.ndarray:
     return _vectorized(_ORIENT3D, (a, b, c, d), safe)
 
 
-# Rows per evaluation of the vectorized filter: its few dozen temporaries then stay in the cache
-# (BENCHMARKS.md: one pass over 200k rows is several times slower).
-_ROW_CHUNK = 4096
-
-
 def _rows(pred: _Predicate, arrays) -> np.ndarray:
     """Row-wise signs of (k, dim) arrays (float32 converts exactly)."""
-    rows = []
+    cols = []
     for x in arrays:
         x = np.asarray(x, dtype=np.float64)
         if pred.dim == 3:
             x = x.reshape(-1, 3)
         if x.ndim != 2 or x.shape[1] != pred.dim:
             raise ValueError(f"expected an array of shape (k, {pred.dim}), got {x.shape}")
-        rows.append(x)
-    k = max(len(x) for x in rows)
-    if k <= _ROW_CHUNK:
-        return _vectorized(pred, [x.T for x in rows], False).reshape(-1)
-    rows = [np.broadcast_to(x, (k, pred.dim)) for x in rows]
-    out = np.empty(k, dtype=np.int8)
-    for s in range(0, k, _ROW_CHUNK):
-        out[s : s + _ROW_CHUNK] = _vectorized(pred, [x[s : s + _ROW_CHUNK].T for x in rows], False)
-    return out
+        cols.append(x.T)
+    return _vectorized(pred, cols, False).reshape(-1)
 
 
 def orient2d_many(pa, pb, pc) -> np.ndarray:
