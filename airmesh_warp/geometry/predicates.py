@@ -26,6 +26,7 @@ for the triangulation's hot loops). All give the same exact signs.
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 
@@ -77,8 +78,9 @@ __all__ = [
 # ``errbound`` selects what it returns:
 #   a float: the filtered sign, ``fallback(*ids)`` where the filter cannot decide (inf: always);
 #   0: the exact sign (integer or Fraction coordinates; the permanent is not formed);
-#   None: ``(det, permanent, differences)`` for the vectorized filter; ``differences()`` gives the coordinate
-#   differences the range test checks (formed only where it runs).
+#   None: ``(det, permanent, differences)`` for the vectorized filter and the range test.
+# No lambda or inner function in these closures: it would turn their locals into cells (slower in the hot
+# loops, BENCHMARKS.md).
 # ----------------------------------------------------------------------------------------------
 
 
@@ -95,7 +97,7 @@ def _orient2d_on(X, Y, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = abs(left) + abs(right)
         if bounded:
-            return det, permanent, lambda: (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
+            return det, permanent, (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c)
@@ -125,7 +127,7 @@ def _incircle_on(X, Y, errbound, fallback):
             (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
         )
         if bounded:
-            return det, permanent, lambda: (adx, ady, bdx, bdy, cdx, cdy)
+            return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -178,7 +180,7 @@ def _insphere_on(X, Y, Z, errbound, fallback):
             + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
         )
         if bounded:
-            return det, permanent, lambda: (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+            return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d, e)
@@ -206,7 +208,7 @@ def _orient3d_on(X, Y, Z, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
         if bounded:
-            return det, permanent, lambda: (bx, by, bz, cx, cy, cz, dx, dy, dz)
+            return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -214,15 +216,25 @@ def _orient3d_on(X, Y, Z, errbound, fallback):
     return orient3d
 
 
+def _separate_copy(factory):
+    """``factory`` with its own copies of its code objects: the same bytecode, specialized apart. CPython
+    (3.11+) specializes a code object to the types it runs on; the exact (integer) and vectorized (numpy)
+    calls would undo the float specialization that the hot loops' calls get (BENCHMARKS.md)."""
+    code = factory.__code__
+    consts = tuple(c.replace() if isinstance(c, types.CodeType) else c for c in code.co_consts)
+    return types.FunctionType(code.replace(co_consts=consts), factory.__globals__, factory.__name__)
+
+
 class _Predicate:
-    """A determinant: its factory on indices (above), its error bound and its dimension."""
+    """A determinant: its factory on indices (above), its error bound and its dimension. ``on`` serves the
+    float filter on indices (the hot loops), ``on_other`` the vectorized, scalar and exact calls."""
 
     def __init__(self, on, errbound: float, dim: int):
-        self.on, self.errbound, self.dim = on, errbound, dim
+        self.on, self.on_other, self.errbound, self.dim = on, _separate_copy(on), errbound, dim
 
     def on_points(self, pts, errbound):
         """The determinant's function on ``pts`` (each indexable by axis), called with ids 0..len(pts)-1."""
-        return self.on(*(tuple(p[k] for p in pts) for k in range(self.dim)), errbound, None)(*range(len(pts)))
+        return self.on_other(*(tuple(p[k] for p in pts) for k in range(self.dim)), errbound, None)(*range(len(pts)))
 
 
 _ORIENT2D = _Predicate(_orient2d_on, CCW_ERRBOUND, 2)
@@ -284,7 +296,7 @@ def _scalar(pred: _Predicate, pts) -> int:
     pts = [tuple(map(float, p[: pred.dim])) for p in pts]
     det, permanent, diffs = pred.on_points(pts, None)
     errbound = pred.errbound * permanent
-    if _in_range(diffs()) and (abs(det) > errbound or errbound == 0.0):
+    if _in_range(diffs) and (abs(det) > errbound or errbound == 0.0):
         return _sign(det)  # errbound 0: every product exactly zero (no underflow in the safe range)
     return _exact(pred, pts)
 
@@ -385,7 +397,7 @@ def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
         decided = (np.abs(det) > errbound) | (errbound == 0.0)
         out = np.sign(det).astype(np.int8)
     if not safe:
-        for v in diffs():
+        for v in diffs:
             av = np.abs(v)
             decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
     if not decided.all():
@@ -462,7 +474,7 @@ class _IntegerCoordinates:
                     flat = exact_integer_coordinates([x for axis in self.coords for x in axis])
                     n = len(self.coords[0])
                     self.ints = [flat[k * n : (k + 1) * n] for k in range(len(self.coords))]
-                signs = pred.on(*self.ints, 0, None)
+                signs = pred.on_other(*self.ints, 0, None)
             return signs(*ids)
 
         return exact
