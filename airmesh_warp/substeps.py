@@ -52,5 +52,6 @@ def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, b
     bound.zero_()
     air = model.air
     inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
-    wp.launch(mk.required_substeps, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
+    kernel = mk.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
+    wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
     return int(min(max(int(bound.numpy()[0]), low), high))

@@ -71,8 +71,6 @@ def measure_air(
         wp.atomic_max(fm, 1, violation)
 
 
-# simulation.py picks the kernel by dimension: one generic kernel under both names
-measure_air_triangles = measure_air_tets = measure_air
 
 
 @wp.func
@@ -168,3 +166,11 @@ def find_non_finite(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), im: 
     s = p[0] + p[1] + p[2] + u[0] + u[1] + u[2]
     if not wp.isfinite(s):
         wp.atomic_min(im, 1, i)
+
+
+# One concrete overload per element kind, picked by dimension (simulation.py, substeps.py): a launch of the
+# generic kernel would resolve its overload from the arguments on every call.
+measure_air_triangles = wp.overload(measure_air, {"elements": wp.array(dtype=wp.vec3i)})
+measure_air_tets = wp.overload(measure_air, {"elements": wp.array(dtype=wp.vec4i)})
+required_substeps_triangles = wp.overload(required_substeps, {"elements": wp.array(dtype=wp.vec3i)})
+required_substeps_tets = wp.overload(required_substeps, {"elements": wp.array(dtype=wp.vec4i)})

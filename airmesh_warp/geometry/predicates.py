@@ -78,7 +78,7 @@ __all__ = [
 # ``errbound`` selects what it returns:
 #   a float: the filtered sign, ``fallback(*ids)`` where the filter cannot decide (inf: always);
 #   0: the exact sign (integer or Fraction coordinates; the permanent is not formed);
-#   None: ``(det, permanent, differences)`` for the vectorized filter and the range test.
+#   None: ``(det, permanent)`` for the vectorized and scalar filters.
 # No lambda or inner function in these closures: it would turn their locals into cells (slower in the hot
 # loops, BENCHMARKS.md).
 # ----------------------------------------------------------------------------------------------
@@ -97,7 +97,7 @@ def _orient2d_on(X, Y, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = abs(left) + abs(right)
         if bounded:
-            return det, permanent, (X[a] - cx, Y[a] - cy, X[b] - cx, Y[b] - cy)
+            return det, permanent
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c)
@@ -127,7 +127,7 @@ def _incircle_on(X, Y, errbound, fallback):
             (abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift + (abs(adxbdy) + abs(bdxady)) * clift
         )
         if bounded:
-            return det, permanent, (adx, ady, bdx, bdy, cdx, cdy)
+            return det, permanent
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -180,7 +180,7 @@ def _insphere_on(X, Y, Z, errbound, fallback):
             + (bc_p * aezp + ac_p * bezp + ab_p * cezp) * dlift
         )
         if bounded:
-            return det, permanent, (aex, aey, aez, bex, bey, bez, cex, cey, cez, dex, dey, dez)
+            return det, permanent
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d, e)
@@ -208,7 +208,7 @@ def _orient3d_on(X, Y, Z, errbound, fallback):
             return (det > 0) - (det < 0)
         permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
         if bounded:
-            return det, permanent, (bx, by, bz, cx, cy, cz, dx, dy, dz)
+            return det, permanent
         if det > (eb := errbound * permanent) or -det > eb:
             return 1 if det > 0.0 else -1
         return 0 if eb == 0.0 else fallback(a, b, c, d)
@@ -226,21 +226,27 @@ def _separate_copy(factory):
 
 
 class _Predicate:
-    """A determinant: its factory on indices (above), its error bound and its dimension. ``on`` serves the
-    float filter on indices (the hot loops), ``on_other`` the vectorized, scalar and exact calls."""
+    """A determinant: its factory on indices (above), its error bound, its dimension and the point whose
+    coordinates it subtracts from the others'. ``on`` serves the float filter on indices (the hot loops),
+    ``on_other`` the vectorized, scalar and exact calls."""
 
-    def __init__(self, on, errbound: float, dim: int):
-        self.on, self.on_other, self.errbound, self.dim = on, _separate_copy(on), errbound, dim
+    def __init__(self, on, errbound: float, dim: int, base: int):
+        self.on, self.on_other, self.errbound, self.dim, self.base = on, _separate_copy(on), errbound, dim, base
+
+    def differences(self, pts):
+        """The coordinate differences the determinant takes (what the range test checks)."""
+        ref = pts[self.base]
+        return [p[k] - ref[k] for i, p in enumerate(pts) if i != self.base for k in range(self.dim)]
 
     def on_points(self, pts, errbound):
         """The determinant's function on ``pts`` (each indexable by axis), called with ids 0..len(pts)-1."""
         return self.on_other(*(tuple(p[k] for p in pts) for k in range(self.dim)), errbound, None)(*range(len(pts)))
 
 
-_ORIENT2D = _Predicate(_orient2d_on, CCW_ERRBOUND, 2)
-_INCIRCLE = _Predicate(_incircle_on, ICC_ERRBOUND, 2)
-_ORIENT3D = _Predicate(_orient3d_on, O3D_ERRBOUND, 3)
-_INSPHERE = _Predicate(_insphere_on, ISP_ERRBOUND, 3)
+_ORIENT2D = _Predicate(_orient2d_on, CCW_ERRBOUND, 2, base=2)  # a - c, b - c
+_INCIRCLE = _Predicate(_incircle_on, ICC_ERRBOUND, 2, base=3)  # a - d, b - d, c - d
+_ORIENT3D = _Predicate(_orient3d_on, O3D_ERRBOUND, 3, base=0)  # b - a, c - a, d - a
+_INSPHERE = _Predicate(_insphere_on, ISP_ERRBOUND, 3, base=4)  # a - e, b - e, c - e, d - e
 
 
 def _sign(v) -> int:
@@ -294,9 +300,9 @@ def _in_range(diffs) -> bool:
 
 def _scalar(pred: _Predicate, pts) -> int:
     pts = [tuple(map(float, p[: pred.dim])) for p in pts]
-    det, permanent, diffs = pred.on_points(pts, None)
+    det, permanent = pred.on_points(pts, None)
     errbound = pred.errbound * permanent
-    if _in_range(diffs) and (abs(det) > errbound or errbound == 0.0):
+    if _in_range(pred.differences(pts)) and (abs(det) > errbound or errbound == 0.0):
         return _sign(det)  # errbound 0: every product exactly zero (no underflow in the safe range)
     return _exact(pred, pts)
 
@@ -386,18 +392,17 @@ def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
     """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves;
     in chunks of _CHUNK along the last axis."""
     pts = [np.asarray(p) for p in pts]
-    shape = np.broadcast_shapes(*(p.shape[1:] for p in pts))
-    if shape and shape[-1] > _CHUNK:
-        n = shape[-1]
+    n = max(p.shape[-1] if p.ndim > 1 else 1 for p in pts)
+    if n > _CHUNK:
         chunks = [[p[..., s : s + _CHUNK] if p.ndim > 1 and p.shape[-1] == n else p for p in pts] for s in range(0, n, _CHUNK)]
         return np.concatenate([_vectorized(pred, chunk, safe) for chunk in chunks], axis=-1)
     with np.errstate(all="ignore"):
-        det, permanent, diffs = pred.on_points(pts, None)
+        det, permanent = pred.on_points(pts, None)
         errbound = pred.errbound * permanent
         decided = (np.abs(det) > errbound) | (errbound == 0.0)
         out = np.sign(det).astype(np.int8)
     if not safe:
-        for v in diffs:
+        for v in pred.differences(pts):
             av = np.abs(v)
             decided &= (av == 0.0) | ((av >= SAFE_MIN) & (av <= SAFE_MAX))
     if not decided.all():
