@@ -246,3 +246,19 @@ def test_coordinates_safe_edges():
     assert not coordinates_safe([(0.0, 0.0), (1e-300, 0.0)])  # a difference below SAFE_MIN
     assert not coordinates_safe([(0.0, 0.0), (2.0**101, 0.0)])  # a difference above SAFE_MAX
     assert not coordinates_safe([(0.0, float("nan"))])
+
+
+def test_long_inputs_evaluated_in_chunks_give_the_same_signs():
+    """Past _CHUNKED entries the vectorized filter runs in chunks: the same signs as slices evaluated whole,
+    near-degenerate rows (exact fallbacks) and broadcast arguments included."""
+    from airmesh_warp.geometry import predicates as P
+
+    rng = np.random.default_rng(5)
+    n = P._CHUNKED + 3 * P._CHUNK + 17
+    a, b, c, d = (rng.uniform(-1.0, 1.0, (n, 3)) for _ in range(4))
+    d[::97] = a[::97] + 0.5 * (b[::97] - a[::97]) + 0.25 * (c[::97] - a[::97])  # coplanar up to rounding
+    whole = np.concatenate([orient3d_np(a[s : s + 5000], b[s : s + 5000], c[s : s + 5000], d[s : s + 5000]) for s in range(0, n, 5000)])
+    np.testing.assert_array_equal(orient3d_np(a, b, c, d), whole)
+    origin = np.zeros((2, 1))
+    sliced = np.concatenate([orient2d_cm(origin, a[s : s + 5000, :2].T, b[s : s + 5000, :2].T) for s in range(0, n, 5000)])
+    np.testing.assert_array_equal(orient2d_cm(origin, a[:, :2].T, b[:, :2].T), sliced)

@@ -383,17 +383,19 @@ def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
     return np.broadcast_to(x, x.shape[:1] + shape)[(slice(None),) + idx].T
 
 
-# Entries per evaluation of the vectorized filter: its few dozen temporaries then stay in the cache
-# (BENCHMARKS.md: one pass over 200k rows is several times slower).
+# Entries per evaluation of the vectorized filter over more than _CHUNKED of them: its few dozen temporaries
+# then stay in the cache (BENCHMARKS.md: one pass over 200k rows is several times slower; below some 30k
+# entries chunks gain nothing).
 _CHUNK = 4096
+_CHUNKED = 8 * _CHUNK
 
 
 def _vectorized(pred: _Predicate, pts, safe: bool) -> np.ndarray:
     """Signs (int8) over broadcast coordinate-major point arrays, exact on the entries the filter leaves;
-    in chunks of _CHUNK along the last axis."""
+    in chunks of _CHUNK along the last axis where it is longer than _CHUNKED."""
     pts = [np.asarray(p) for p in pts]
     n = max(p.shape[-1] if p.ndim > 1 else 1 for p in pts)
-    if n > _CHUNK:
+    if n > _CHUNKED:
         chunks = [[p[..., s : s + _CHUNK] if p.ndim > 1 and p.shape[-1] == n else p for p in pts] for s in range(0, n, _CHUNK)]
         return np.concatenate([_vectorized(pred, chunk, safe) for chunk in chunks], axis=-1)
     with np.errstate(all="ignore"):
