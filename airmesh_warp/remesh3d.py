@@ -5,7 +5,9 @@ The device marks candidates (``kernels.remesh3d``: every interior air face for a
 flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
 a tet about to invert). The host rebuilds each marked flip's new tets, keeps those whose every new
 tet is positive by the exact ``orient3d`` (``geometry/predicates3d.py``) and that create no face or edge the
-mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round.
+mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round. The face and edge
+adjacency is kept up by edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates
+around the tets the round before rewrote, the others keep their marks (the positions stay within a pass).
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
@@ -26,10 +28,11 @@ import warp as wp
 
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
-from .geometry.predicates import orient3d_np
-from .geometry.tetrahedralize import face_keys
+from .geometry.predicates import coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .remesh3d_adjacency import TetAdjacency
+from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import upload
 
 DEFAULT_MAX_ROUNDS = 16
@@ -38,11 +41,8 @@ DEFAULT_MAX_ROUNDS = 16
 # vertices at most
 RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
-BOUNDARY_FLATNESS = float(kr3.BOUNDARY_FLATNESS)
-
-# tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
-_ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
-_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+_six_volumes = six_volumes  # the name the tests use
+_NO_RANK = np.iinfo(np.int64).max
 
 
 @dataclass
@@ -68,34 +68,6 @@ class TetRemeshResult:
         return np.flatnonzero(self.source < 0)
 
 
-def _edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
-    return np.minimum(u, w) * base + np.maximum(u, w)
-
-
-def _member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
-    both arrays every call, which was most of a pass's host time)."""
-    if len(sorted_keys) == 0:
-        return np.zeros(len(keys), bool)
-    pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
-    return sorted_keys[pos] == keys
-
-
-def _parity_even(t: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Per row: whether p (m, 4), a reordering of t (m, 4), is an even permutation of it."""
-    s = np.argmax(t[:, None, :] == p[:, :, None], axis=2)
-    inv = np.zeros(len(t), np.int64)
-    for i in range(4):
-        for j in range(i + 1, 4):
-            inv += s[:, i] > s[:, j]
-    return inv % 2 == 0
-
-
-def _six_volumes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    a, b, c, d = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]]
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-
-
 class TetRemesher:
     """Flip remesher of a positively oriented air tet mesh whose ``protected`` triangles (cloth and collider
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
@@ -112,68 +84,33 @@ class TetRemesher:
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
-        self._protected_faces = np.unique(face_keys(prot)) if len(prot) else np.zeros(0, np.int64)
-        self._base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
-        pe = prot[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        self._protected_edges = np.unique(_edge_keys(pe[:, 0], pe[:, 1], self._base))
+        base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
+        self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
         self._kept: dict = {}  # device buffers of the candidates (_kept_array)
         self._launches: dict = {}  # recorded launches (_launch)
-        self._rounds: dict = {}  # FlipRound per positions and buffers (_round)
+        self._views: dict = {}  # host views of the kept buffers (_host)
+        self._rounds: dict = {}  # FlipRound per buffers and settings (_round)
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
         """Resets the topology (an earlier state of this remesher: undoes flips)."""
         self.tets = np.array(tets, dtype=np.int64, copy=True).reshape(-1, 4)
-        self._build()
+        self.adjacency.rebuild(self.tets)
+        self._device_stale = True  # the device's tets and candidate lists are not self.tets' yet
 
-    # ------------------------------------------------------------------ adjacency
-    def _build(self, changed: np.ndarray | None = None) -> None:
-        """Candidates of the current tets: interior unprotected faces (tet pairs) and unprotected edges in 2
-        to MAX_RING tets; the sorted face and edge keys, to refuse flips that would duplicate one.
-        ``changed``: the ids whose tets a round rewrote (the others kept their ids): their keys replace the
-        stale ones in the kept sorted arrays, which then sort as one long run and a short tail (timsort: a
-        merge, not a sort of the whole mesh)."""
-        t = self.tets
-        k = len(t)
-        if changed is None:
-            ids = np.arange(k, dtype=np.int64)
-            fk, fo = self._face_keys_of(ids)
-            order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
-            fk, fo = fk[order], fo[order]
-            ek, eo = self._edge_keys_of(ids)
-            order = np.argsort(ek)
-            ek, eo = ek[order], eo[order]
-        else:
-            fk, fo = self._merged(self._face_keys, self._face_owner, changed, k, self._face_keys_of)
-            ek, eo = self._merged(self._edge_keys_sorted, self._edge_owner, changed, k, self._edge_keys_of)
-        self._face_keys, self._face_owner = fk, fo
-        same = np.flatnonzero(fk[1:] == fk[:-1])
-        keep = ~_member(self._protected_faces, fk[same])
-        self.face_pairs = np.stack([fo[same], fo[same + 1]], axis=1)[keep]
+    @property
+    def face_pairs(self) -> np.ndarray:
+        """The 2-3 flip candidates: (m, 2) the tets of each interior unprotected face."""
+        return self.adjacency.pairs
 
-        self._edge_keys_sorted, self._edge_owner = ek, eo
-        sk = ek
-        start = np.flatnonzero(np.concatenate(([True], sk[1:] != sk[:-1]))) if len(sk) else np.zeros(0, np.int64)
-        size = np.diff(np.append(start, len(sk)))
-        self.removals = {n: self._edges_of_degree(sk, eo, start, size, n) for n in range(2, kr3.MAX_RING + 1)}
-        self._tets_dev = self._kept_array("tets", t, wp.vec4i)
-        self._pairs_dev = self._kept_array("pairs", self.face_pairs, wp.vec2i)
-        # every candidate edge of 2 to MAX_RING tets in one launch: its tets padded with -1, its degree
-        ring_edges = [e for e, _ in self.removals.values()]
-        self.ring_edges = np.concatenate(ring_edges) if ring_edges else np.zeros((0, 2), np.int64)
-        self.ring_degree = np.concatenate([np.full(len(e), n, np.int64) for n, (e, _) in self.removals.items()])
-        self.ring_index = np.concatenate([np.arange(len(e)) for e, _ in self.removals.values()])
-        padded = np.full((len(self.ring_edges), kr3.MAX_RING), -1, np.int64)
-        at = 0
-        for n, (e, t) in self.removals.items():
-            padded[at : at + len(e), :n] = t
-            at += len(e)
-        self._ring_dev = (self._kept_array("ring_edges", self.ring_edges, wp.vec2i),
-                          self._kept_array("ring_tets", padded, wp.int32),
-                          self._kept_array("ring_degree", self.ring_degree, wp.int32))
+    @property
+    def removals(self) -> dict:
+        """The edge removal candidates by degree n: (edges (m, 2), their tets (m, n))."""
+        a = self.adjacency
+        return {n: (a.ring_edges[a.ring_degree == n], a.ring_tets[a.ring_degree == n, :n]) for n in range(2, kr3.MAX_RING + 1)}
 
     def _kept_array(self, name: str, host: np.ndarray, dtype) -> wp.array:
         """``host`` (n, ...) written into the first n rows of a device buffer kept across rounds (grown by a
@@ -187,172 +124,46 @@ class TetRemesher:
             buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
         if n:
             if self.device.is_cpu:
-                buf.numpy()[:n] = host
+                self._host(buf)[:n] = host
             else:
                 buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
         return buf
 
-    def _edges_of_degree(self, sk, owner, start, size, degree):
-        """Unprotected edges (m, 2) in exactly ``degree`` tets, and those tets (m, degree), from the sorted
-        edge keys ``sk`` and their tets ``owner``."""
-        first = start[size == degree]
-        first = first[~_member(self._protected_edges, sk[first])]
-        key = sk[first]
-        edges = np.stack([key // self._base, key % self._base], axis=1)
-        return edges, np.stack([owner[first + j] for j in range(degree)], axis=1).reshape(-1, degree)
+    def _host(self, buf: wp.array) -> np.ndarray:
+        """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
+        (wp.array.numpy() costs some 10 us a call here)."""
+        if not self.device.is_cpu:
+            return buf.numpy()
+        view = self._views.get(id(buf))
+        if view is None or view[0] is not buf:
+            if len(self._views) > 64:  # buffers replaced as they grew: let the old ones go
+                self._views.clear()
+            view = self._views[id(buf)] = (buf, buf.numpy())
+        return view[1]
 
-    def _face_keys_of(self, ids: np.ndarray):
-        """The keys of the four faces of tets ``ids`` and their owners."""
-        t = self.tets[ids]
-        return (np.concatenate([face_keys(t[:, _ORIENTED_FACE[i]]) for i in range(4)]) if len(ids) else np.zeros(0, np.int64),
-                np.tile(ids, 4))
+    def _upload_candidates(self, prefix: str, pairs, ring_edges, ring_tets, ring_degree):
+        self._pairs_dev = self._kept_array(prefix + "pairs", pairs, wp.vec2i)
+        self._ring_dev = (self._kept_array(prefix + "ring_edges", ring_edges, wp.vec2i),
+                          self._kept_array(prefix + "ring_tets", ring_tets, wp.int32),
+                          self._kept_array(prefix + "ring_degree", ring_degree, wp.int32))
 
-    def _edge_keys_of(self, ids: np.ndarray):
-        """The keys of the six edges of tets ``ids`` and their owners."""
-        t = self.tets[ids]
-        return _edge_keys(t[:, _EDGES[:, 0]].ravel(), t[:, _EDGES[:, 1]].ravel(), self._base), np.repeat(ids, 6)
-
-    @staticmethod
-    def _merged(keys, owner, changed, k, keys_of):
-        """The sorted (keys, owner) with the entries of tets ``changed`` and of ids >= k (dropped) replaced by
-        the current keys of ``changed``."""
-        stale = np.zeros(max(int(owner.max()) + 1 if len(owner) else 0, k) + 1, bool)
-        stale[changed] = True
-        stale[k:] = True
-        keep = ~stale[owner]
-        new_keys, new_owner = keys_of(changed)
-        keys = np.concatenate([keys[keep], new_keys])
-        owner = np.concatenate([owner[keep], new_owner])
-        order = np.argsort(keys, kind="stable")  # a sorted run and a short tail: a merge
-        return keys[order], owner[order]
-
-    def _has_face(self, keys: np.ndarray) -> np.ndarray:
-        return _member(self._face_keys, keys)
-
-    def _has_edge(self, keys: np.ndarray) -> np.ndarray:
-        return _member(self._edge_keys_sorted, keys)
-
-    # ------------------------------------------------------------------ the new tets of marked flips
-    def _new23(self, ids: np.ndarray):
-        """(old (m, 2), new (m, 3, 4), new edge keys) of the 2-3 flips of face_pairs[ids]."""
-        old = self.face_pairs[ids]
-        t0, t1 = self.tets[old[:, 0]], self.tets[old[:, 1]]
-        r = np.arange(len(ids))
-        i0 = np.argmin((t0[:, :, None] == t1[:, None, :]).any(2), axis=1)
-        i1 = np.argmin((t1[:, :, None] == t0[:, None, :]).any(2), axis=1)
-        f = t0[r[:, None], _ORIENTED_FACE[i0]]
-        d, e = t0[r, i0], t1[r, i1]
-        new = np.stack([np.stack([f[:, a], f[:, b], e, d], 1) for a, b in ((0, 1), (1, 2), (2, 0))], axis=1)
-        return old, new, _edge_keys(d, e, self._base)
-
-    def _new_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray, open_ring: bool = False):
-        """(old (m, n), new (m, 2(s-2), 4), key, ok) of the edge removals of removals[n][ids] onto the fans
-        ``choice`` (kernels.remesh3d.mark_edge_removals, the same ring walk), s the
-        ring's size (n closed, n + 1 open). ``ok``: the ring is closed (open), the fan's new edges (its
-        diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and an open one is
-        flat enough at ``p`` (BOUNDARY_FLATNESS); ``key``: a new edge or face of it, to keep two flips of a
-        batch from making the same."""
-        if open_ring:
-            return self._new_open_removal(n, ids, choice, p)
-        edges, edge_tets = self.removals[n]
-        old = edge_tets[ids]
-        u, w = edges[ids, 0], edges[ids, 1]
-        m = len(ids)
-        r = np.arange(m)
-        pairs = np.stack([self.tets[old[:, j]][(self.tets[old[:, j]] != u[:, None]) & (self.tets[old[:, j]] != w[:, None])]
-                          .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
-        ring = np.zeros((m, n), np.int64)
-        ring[:, 0], ring[:, 1] = pairs[:, 0, 0], pairs[:, 0, 1]
-        used = np.zeros((m, n), bool)
-        used[:, 0] = True
-        ok = np.ones(m, bool)
-        for step in range(2, n):
-            prev = ring[:, step - 1]
-            has = (pairs == prev[:, None, None]).any(2) & ~used
-            ok &= has.sum(1) == 1
-            nxt = np.argmax(has, axis=1)
-            used[r, nxt] = True
-            pr = pairs[r, nxt]
-            ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-        last = pairs[r, np.argmin(used, axis=1)]
-        ok &= (used.sum(1) == n - 1) & (np.sort(last, 1) == np.sort(ring[:, [0, n - 1]], 1)).all(1)
-        srt = np.sort(ring, 1)
-        ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-        even = _parity_even(self.tets[old[:, 0]], np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-        top, bottom = np.where(even, u, w), np.where(even, w, u)
-        fan = ring[r[:, None], (choice[:, None] + np.arange(n)) % n]  # the ring from the fan's apex
-        new = []
-        for j in range(1, n - 1):
-            a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-            new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-        new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (n - 2), 4), np.int64)
-        if n == 3:
-            key = face_keys(fan)
-            ok &= ~self._has_face(key)
-        else:
-            diagonals = [_edge_keys(fan[:, 0], fan[:, j], self._base) for j in range(2, n - 1)]
-            for d in diagonals:
-                ok &= ~self._has_edge(d)
-            key = diagonals[0]
-        return old, new, key, ok
-
-    def _new_open_removal(self, n: int, ids: np.ndarray, choice: np.ndarray, p: np.ndarray):
-        edges, edge_tets = self.removals[n]
-        old = edge_tets[ids]
-        u, w = edges[ids, 0], edges[ids, 1]
-        m = len(ids)
-        r = np.arange(m)
-        size = n + 1
-        pairs = np.stack([self.tets[old[:, j]][(self.tets[old[:, j]] != u[:, None]) & (self.tets[old[:, j]] != w[:, None])]
-                          .reshape(-1, 2) for j in range(n)], axis=1) if m else np.zeros((0, n, 2), np.int64)
-        flat = pairs.reshape(m, 2 * n)
-        seen = (flat[:, :, None] == flat[:, None, :]).sum(2)  # occurrences of each entry
-        ok = (seen == 1).sum(1) == 2  # exactly two ends
-        r0 = flat[r, np.argmax(seen == 1, axis=1)]  # the first end in edge_tets order, as on the device
-        ring = np.zeros((m, size), np.int64)
-        ring[:, 0] = r0
-        used = np.zeros((m, n), bool)
-        first = np.zeros(m, np.int64)
-        for step in range(1, size):
-            prev = ring[:, step - 1]
-            has = (pairs == prev[:, None, None]).any(2) & ~used
-            ok &= has.sum(1) == 1
-            nxt = np.argmax(has, axis=1)
-            if step == 1:
-                first = nxt
-            used[r, nxt] = True
-            pr = pairs[r, nxt]
-            ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-        srt = np.sort(ring, 1)
-        ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-        first_tets = self.tets[old[r, first]]
-        even = _parity_even(first_tets, np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-        top, bottom = np.where(even, u, w), np.where(even, w, u)
-        old_c = np.abs(_six_volumes(p, self.tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
-        bulge = _six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
-        ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
-        fan = ring[r[:, None], (choice[:, None] + np.arange(size)) % size]
-        new = []
-        for j in range(1, size - 1):
-            a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-            new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-        new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
-        chord = _edge_keys(ring[:, 0], ring[:, n], self._base)
-        ok &= ~self._has_edge(chord)
-        for j in range(2, size - 1):
-            ok &= ~self._has_edge(_edge_keys(fan[:, 0], fan[:, j], self._base))
-        return old, new, chord, ok
-
-    # ------------------------------------------------------------------ one pass
-    def _launch(self, kernel, dim: int, inputs: list, outputs: list) -> None:
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list, moving: int = 1) -> None:
         """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
-        kernels on the same arrays every round and substep."""
-        key = (kernel, *inputs, *outputs)  # arrays by identity, numbers by value
-        cmd = self._launches.get(key)
-        if cmd is None:
-            if len(self._launches) > 64:  # a caller passing fresh position arrays each call: keep the cache small
+        kernels on the same arrays every round and substep. The first ``moving`` inputs (the positions, which a
+        caller may pass as fresh arrays each pass) are no part of the key: they are set anew where they changed
+        (packing a launch costs some 150 us here, setting an argument 10)."""
+        key = (kernel, *inputs[moving:], *outputs)  # arrays by identity, numbers by value
+        entry = self._launches.get(key)
+        if entry is None:
+            if len(self._launches) > 64:  # a caller passing fresh arrays each call: keep the cache small
                 self._launches.clear()
-            cmd = self._launches[key] = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            entry = self._launches[key] = (cmd, list(inputs[:moving]))
+        cmd, held = entry
+        for i in range(moving):
+            if held[i] is not inputs[i]:
+                cmd.set_param_at_index(i, inputs[i])
+                held[i] = inputs[i]
         cmd.set_dim(dim)
         cmd.launch()
 
@@ -367,17 +178,17 @@ class TetRemesher:
             self._launch(kr3.tet_qualities, k, [ahead, self._tets_dev], [self._quality_ahead])
 
     def _round(self, x, ahead):
-        """The kernels' FlipRound for these positions and the current buffers, one object per combination (so
-        that _launch's recorded launches are found again)."""
+        """The marking kernels' FlipRound for the current buffers and settings, one object per combination (so
+        that _launch's recorded launches are found again; the positions are its moving arguments)."""
         looking = int(ahead is not x)
         quality_ahead = self._quality_ahead if looking else self._quality
-        key = (x, ahead, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis)
+        key = (looking, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis)
         r = self._rounds.get(key)
         if r is None:
-            if len(self._rounds) > 16:  # fresh position arrays each call: keep the cache small
+            if len(self._rounds) > 16:  # fresh buffers: keep the cache small
                 self._rounds.clear()
             r = self._rounds[key] = kr3.FlipRound()
-            r.x, r.ahead, r.looking, r.tets = x, ahead, looking, self._tets_dev
+            r.looking, r.tets = looking, self._tets_dev
             r.quality, r.quality_ahead = self._quality, quality_ahead
             r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
         return r
@@ -392,9 +203,57 @@ class TetRemesher:
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
         outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
         if dim:
-            self._launch(kernel, dim, [self._round(x, ahead), *topology], outs)
-            return bufs[0].numpy()[:dim], bufs[1].numpy()[:dim], bufs[2].numpy()[:dim]
+            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outs, moving=2)
+            return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
+
+    def _mark_all(self, x, ahead) -> None:
+        """The gains of every candidate (a pass's first round: the positions are new)."""
+        a = self.adjacency
+        if self._device_stale:
+            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
+            self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
+            self._device_stale = False
+        self._qualities(x, ahead)
+        self._g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()
+        self._gr, self._cr, self._open = (b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+
+    def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
+        """The gains of the candidates a round added (adjacency.pair_edit, ring_edit), after the qualities of
+        the tets ``changed``: the others' gains are those of the round before."""
+        a = self.adjacency
+        k = len(self.tets)
+        buf = self._kept.get("tets")
+        if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
+            self._host(buf)[changed] = self.tets[changed]
+            sub = self._kept_array("changed_tets", self.tets[changed], wp.vec4i)
+            for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
+                out = self._kept.get("changed_quality")
+                if out is None or out.shape[0] < len(changed):
+                    out = self._kept["changed_quality"] = wp.zeros(max(int(len(changed) * 1.25), 16), dtype=float, device=self.device)
+                self._launch(kr3.tet_qualities, len(changed), [at, sub], [out])
+                self._host(q)[changed] = self._host(out)[: len(changed)]
+        else:
+            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
+            self._qualities(x, ahead)
+        new23, newr = a.pair_edit.placed, a.ring_edit.placed
+        self._upload_candidates("new_", a.pairs[new23], a.ring_edges[newr], a.ring_tets[newr], a.ring_degree[newr])
+        self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
+        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")
+        self._gr[newr], self._cr[newr], self._open[newr] = gr, cr, opened
+        self._device_stale = True  # the full candidate lists are not on the device
+
+    def _marked(self) -> dict:
+        """The marked candidates by flip kind, each in key order (the lists' order: ties of gain go to the
+        smaller key)."""
+        marked = {"23": np.flatnonzero(self._g23 > 0.0)}
+        hit = np.flatnonzero(self._gr > 0.0)
+        degree, opened = self.adjacency.ring_degree[hit], self._open[hit]
+        for n in RING_SIZES:
+            marked[n] = hit[(degree == n) & (opened == 0)]
+        for n in OPEN_RING_SIZES:
+            marked[-n] = hit[(degree == n) & (opened != 0)]
+        return marked
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
                lookahead: float = 0.0) -> TetRemeshResult:
@@ -414,57 +273,70 @@ class TetRemesher:
             ahead = self._ahead
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[ahead], device=self.device)
         p = p_ahead = None
+        a = self.adjacency
         counts = {"23": 0, **{n: 0 for n in RING_SIZES}, **{-n: 0 for n in OPEN_RING_SIZES}}
         rounds = 0
+        changed = None
         while rounds < self.max_rounds:
             rounds += 1
-            self._qualities(x, ahead)
-            g23 = self._mark(kr3.mark_face_flips, x, ahead, len(self.face_pairs), [self._pairs_dev], "23")[0]
-            gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(self.ring_edges), list(self._ring_dev), "rings")
-            marked = {"23": np.flatnonzero(g23 > 0.0)}
-            hit = np.flatnonzero(gr > 0.0)
-            for n in RING_SIZES:
-                marked[n] = hit[(self.ring_degree[hit] == n) & (opened[hit] == 0)]
-            for n in OPEN_RING_SIZES:
-                marked[-n] = hit[(self.ring_degree[hit] == n) & (opened[hit] != 0)]
+            if changed is None:
+                self._mark_all(x, ahead)
+            else:
+                self._mark_new(x, ahead, changed)
+            marked = self._marked()
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
                 p = x.numpy().astype(np.float64)
                 p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
+                # coordinate-major copies, and whether the predicates may skip their range test on them
+                frames = [(np.ascontiguousarray(q.T), coordinates_safe(q)) for q in ((p,) if p_ahead is p else (p, p_ahead))]
             kinds = {}
             for kind, m in marked.items():
                 if m.size == 0:
                     continue
                 if kind == "23":
-                    old, new, key = self._new23(m)
-                    ok = ~self._has_edge(key)
-                    gain = g23[m]
+                    old = a.pairs[m]
+                    new, key = new23(self.tets, old, a.base)
+                    ok = ~a.has_edge(key)
+                    gain = self._g23[m]
                 else:
-                    old, new, key, ok = self._new_removal(abs(kind), self.ring_index[m], cr[m], p, open_ring=kind < 0)
-                    gain = gr[m]
-                ok &= self._positive(p, p_ahead, new)
+                    n = abs(kind)
+                    old = a.ring_tets[m, :n]
+                    new, key, ok = new_removal(self.tets, a, n, old, a.ring_edges[m], self._cr[m], p, open_ring=kind < 0)
+                    gain = self._gr[m]
+                ok &= self._positive(frames, new)
                 kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
                 break
             groups = [(kinds[kind][0][c], kinds[kind][1][c]) for kind, c in chosen.items()]
+            previous = self.tets
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            self._build(changed)
+            kept = a.update(self.tets, previous, changed)
+            self._device_stale = True
+            if kept is None:
+                changed = None  # new candidate lists: the next round marks them all
+            else:  # the marks of the kept candidates, where the new ones go (_mark_new fills them in)
+                pair_edit, ring_edit = kept
+                self._g23, = pair_edit.apply([self._g23], [np.zeros(len(pair_edit.before), np.float32)])
+                blank = np.zeros(len(ring_edit.before), np.int32)
+                self._gr, self._cr, self._open = ring_edit.apply([self._gr, self._cr, self._open], [blank.astype(np.float32), blank, blank])
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _positive(self, p, p_ahead, new):
-        """Whether every new tet of each flip is positive by the exact orient3d (now, and ahead)."""
+    def _positive(self, frames, new):
+        """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
+        ahead: coordinate-major points and their coordinates_safe)."""
         if len(new) == 0:
             return np.zeros(0, bool)
         t = new.reshape(-1, 4)
-        s = orient3d_np(p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], p[t[:, 3]]) > 0
-        if p_ahead is not p:
-            s &= orient3d_np(p_ahead[t[:, 0]], p_ahead[t[:, 1]], p_ahead[t[:, 2]], p_ahead[t[:, 3]]) > 0
+        s = np.ones(len(t), bool)
+        for points, safe in frames:
+            s &= orient3d_cm(points[:, t[:, 0]], points[:, t[:, 1]], points[:, t[:, 2]], points[:, t[:, 3]], safe=safe) > 0
         return s.reshape(new.shape[0], new.shape[1]).all(1)
 
     def _select(self, kinds):
@@ -482,20 +354,21 @@ class TetRemesher:
                 slots[at : at + n, : old.shape[1]] = old
             at += n
         gain = np.concatenate([kind[2] for kind in kinds]).astype(np.float64)
-        order = np.lexsort((np.arange(m), -gain))
+        order = np.argsort(-gain, kind="stable")  # ties: by kind, then position
         rank = np.empty(m, np.int64)
         rank[order] = np.arange(m)
         alive = np.ones(m, bool)
         # two flips making the same new edge or face (possible only in a folded mesh): the best ranked wins
         at = 0
         for kind, n in zip(kinds, sizes):
-            keys, r = kind[3], rank[at : at + n]
-            ko = np.lexsort((r, keys))
-            if n > 1:
+            keys = kind[3]
+            same = np.sort(keys)
+            if n > 1 and (same[1:] == same[:-1]).any():
+                ko = np.lexsort((rank[at : at + n], keys))
                 alive[at + ko[1:]] &= keys[ko[1:]] != keys[ko[:-1]]
             at += n
         chosen = np.zeros(m, bool)
-        big = np.iinfo(np.int64).max
+        big = _NO_RANK
         best = np.full(k + 1, big, np.int64)
         used = np.zeros(k + 1, bool)
         while alive.any():
@@ -509,8 +382,8 @@ class TetRemesher:
             used[slots[win].ravel()] = True
             used[k] = False
             alive &= ~used[slots].any(1)
-        bounds = np.cumsum([0] + sizes)
-        return [np.flatnonzero(chosen[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        bounds = np.cumsum(sizes).tolist()
+        return [np.flatnonzero(chosen[hi - n : hi]) for n, hi in zip(sizes, bounds)]
 
     def _apply(self, p, groups, source, rest, fraction):
         """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
@@ -521,7 +394,7 @@ class TetRemesher:
         # rest: each flip's total, shared in proportion to the new tets' volumes now (float64), then capped
         shares, fracs = [], []
         for o, n in groups:
-            c = np.maximum(_six_volumes(p, n.reshape(-1, 4)).reshape(n.shape[0], n.shape[1]), 0.0)
+            c = np.maximum(six_volumes(p, n.reshape(-1, 4)).reshape(n.shape[0], n.shape[1]), 0.0)
             total = rest[o].sum(1)
             csum = c.sum(1, keepdims=True)
             w = np.where(csum > 0.0, c / np.where(csum > 0.0, csum, 1.0), 1.0 / n.shape[1])

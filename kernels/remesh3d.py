@@ -100,12 +100,10 @@ def worth_trying(before: float, before_ahead: float, flip_quality: float):
 
 @wp.struct
 class FlipRound:
-    """What every flip candidate of a round reads: the positions now and at the lookahead (``looking`` = 1;
-    0: no lookahead, ``ahead`` is ``x``), the tets, their tet_qualities now and ahead, the flip rule's
+    """What every flip candidate of a round reads besides the positions now and at the lookahead (``looking``
+    = 1; 0: no lookahead, ``ahead`` is ``x``): the tets, their tet_qualities now and ahead, the flip rule's
     settings (flip_decision)."""
 
-    x: wp.array(dtype=wp.vec3)
-    ahead: wp.array(dtype=wp.vec3)
     looking: int
     quality: wp.array(dtype=float)
     quality_ahead: wp.array(dtype=float)
@@ -121,7 +119,8 @@ def face_flip_quality(x: wp.array(dtype=wp.vec3), f: wp.vec3i, e: int, d: int):
 
 
 @wp.kernel
-def mark_face_flips(r: FlipRound, face_tets: wp.array(dtype=wp.vec2i), gains: wp.array(dtype=float)):
+def mark_face_flips(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, face_tets: wp.array(dtype=wp.vec2i),
+                    gains: wp.array(dtype=float)):
     """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision)."""
     i = wp.tid()
     gains[i] = 0.0
@@ -139,10 +138,10 @@ def mark_face_flips(r: FlipRound, face_tets: wp.array(dtype=wp.vec2i), gains: wp
     f = oriented_face(t0, i0)
     d = t0[i0]
     e = t1[i1]
-    after = face_flip_quality(r.x, f, e, d)
+    after = face_flip_quality(x, f, e, d)
     after_ahead = after
     if r.looking != 0:
-        after_ahead = face_flip_quality(r.ahead, f, e, d)
+        after_ahead = face_flip_quality(ahead, f, e, d)
     gains[i] = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
@@ -289,6 +288,8 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
 
 @wp.kernel
 def mark_edge_removals(
+    x: wp.array(dtype=wp.vec3),
+    ahead: wp.array(dtype=wp.vec3),
     r: FlipRound,
     edges: wp.array(dtype=wp.vec2i),
     edge_tets: wp.array2d(dtype=wp.int32),
@@ -342,8 +343,8 @@ def mark_edge_removals(
         volume = float(0.0)
         for j in range(n):
             t = r.tets[edge_tets[i, j]]
-            volume += wp.abs(wp.dot(wp.cross(r.x[t[1]] - r.x[t[0]], r.x[t[2]] - r.x[t[0]]), r.x[t[3]] - r.x[t[0]]))
-        bulge = wp.dot(wp.cross(r.x[w] - r.x[u], r.x[ring[0]] - r.x[u]), r.x[ring[n]] - r.x[u])
+            volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
+        bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
         if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
             return
     # the tet holding the ring's first side (r0, r1) orients the ring
@@ -361,10 +362,10 @@ def mark_edge_removals(
     if m == 3:
         fans = 1  # one triangle: every fan is the same
     for c in range(fans):
-        after = fan_quality(r.x, ring, m, c, top, bottom)
+        after = fan_quality(x, ring, m, c, top, bottom)
         after_ahead = after
         if r.looking != 0:
-            after_ahead = fan_quality(r.ahead, ring, m, c, top, bottom)
+            after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
         g = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
         if g > best:
             best = g

@@ -76,7 +76,8 @@ __all__ = [
 # (the triangulation's hot loops, which need the formula inline in one call), tuples of numpy
 # coordinate-major arrays indexed 0..k-1 (the vectorized forms) and Python integers (the exact path).
 # ``errbound`` selects what it returns:
-#   a float: the filtered sign, ``fallback(*ids)`` where the filter cannot decide (inf: always);
+#   a float: the filtered sign (+-1 where |det| > the bound, 0 where the bound is 0: every product exactly
+#   zero), ``fallback(*ids)`` where the filter cannot decide (inf: always);
 #   0: the exact sign (integer or Fraction coordinates; the permanent is not formed);
 #   None: ``(det, permanent)`` for the vectorized and scalar filters.
 # No lambda or inner function in these closures: it would turn their locals into cells (slower in the hot
@@ -98,9 +99,8 @@ def _orient2d_on(X, Y, errbound, fallback):
         permanent = abs(left) + abs(right)
         if bounded:
             return det, permanent
-        if det > (eb := errbound * permanent) or -det > eb:
-            return 1 if det > 0.0 else -1
-        return 0 if eb == 0.0 else fallback(a, b, c)
+        eb = errbound * permanent
+        return (1 if det > 0.0 else -1) if det > eb or -det > eb else 0 if eb == 0.0 else fallback(a, b, c)
 
     return orient2d
 
@@ -128,9 +128,8 @@ def _incircle_on(X, Y, errbound, fallback):
         )
         if bounded:
             return det, permanent
-        if det > (eb := errbound * permanent) or -det > eb:
-            return 1 if det > 0.0 else -1
-        return 0 if eb == 0.0 else fallback(a, b, c, d)
+        eb = errbound * permanent
+        return (1 if det > 0.0 else -1) if det > eb or -det > eb else 0 if eb == 0.0 else fallback(a, b, c, d)
 
     return incircle
 
@@ -181,9 +180,8 @@ def _insphere_on(X, Y, Z, errbound, fallback):
         )
         if bounded:
             return det, permanent
-        if det > (eb := errbound * permanent) or -det > eb:
-            return 1 if det > 0.0 else -1
-        return 0 if eb == 0.0 else fallback(a, b, c, d, e)
+        eb = errbound * permanent
+        return (1 if det > 0.0 else -1) if det > eb or -det > eb else 0 if eb == 0.0 else fallback(a, b, c, d, e)
 
     return insphere
 
@@ -209,9 +207,8 @@ def _orient3d_on(X, Y, Z, errbound, fallback):
         permanent = (abs(p1) + abs(p2)) * abs(bz) + (abs(p3) + abs(p4)) * abs(cz) + (abs(p5) + abs(p6)) * abs(dz)
         if bounded:
             return det, permanent
-        if det > (eb := errbound * permanent) or -det > eb:
-            return 1 if det > 0.0 else -1
-        return 0 if eb == 0.0 else fallback(a, b, c, d)
+        eb = errbound * permanent
+        return (1 if det > 0.0 else -1) if det > eb or -det > eb else 0 if eb == 0.0 else fallback(a, b, c, d)
 
     return orient3d
 

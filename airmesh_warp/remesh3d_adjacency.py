@@ -1,0 +1,314 @@
+"""Face and edge adjacency of the 3D air mesh for the flip remesher (``remesh3d.py``), kept up round by round.
+
+Sorted keys: every tet's four faces and six edges as int64 keys, each with the tet that has it (its owner),
+sorted by key. Within one key the owners keep the order they came in (the first build's, then each round's
+rewritten tets after the others, in the order of ``face_entries`` / ``edge_entries``): that order fixes which
+of a face's two tets comes first and where an edge's ring starts, and so the exact tets a flip makes. A round
+deletes the entries of the tets it rewrote and puts their new ones in (``Edit``: the untouched runs copied as
+slices), or, where it rewrote much of the mesh, sorts (key, place, owner) packed in one int64 (``_merge``).
+
+Candidates, sorted by key (the order the remesher breaks ties of gain in): the interior faces that are not
+protected (``pairs``: the face's two tets in key order) and the unprotected edges in 2 to ``max_ring`` tets
+(``ring_*``). A round replaces the candidates of every face and edge that a rewritten tet had or has, so that
+only those need marking again; the others, their tets untouched, keep their marks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry.tetrahedralize import face_keys
+
+# tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
+ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
+EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
+    return np.minimum(u, w) * base + np.maximum(u, w)
+
+
+def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
+    both arrays every call)."""
+    if len(sorted_keys) == 0:
+        return np.zeros(len(keys), bool)
+    pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return sorted_keys[pos] == keys
+
+
+def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
+    """One key per unordered vertex triple (m, 3): its sorted ids (lo, mid, hi) as (lo * base + mid) * base + hi,
+    which orders the triples as geometry.tetrahedralize.face_keys does (that packing where base**3 is too big:
+    21 bits an id), in fewer bits, so that a key and a position fit in one int64 (_merge)."""
+    if base ** 3 >= 1 << 62:
+        return face_keys(faces)
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    return (lo * base + (a + b + c - lo - hi)) * base + hi
+
+
+def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
+    """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
+    t = tets[ids]
+    return edge_keys(t[:, EDGES[:, 0]].ravel(), t[:, EDGES[:, 1]].ravel(), base), np.repeat(ids, 6)
+
+
+def _runs(keys: np.ndarray):
+    """Start and length of every run of equal keys in the sorted ``keys``."""
+    if len(keys) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    start = np.flatnonzero(np.concatenate(([True], keys[1:] != keys[:-1])))
+    return start, np.diff(np.append(start, len(keys)))
+
+
+def sorted_unique(keys: np.ndarray) -> np.ndarray:
+    """np.unique without its hash table (numpy 2: ten times a sort here)."""
+    keys = np.sort(keys)
+    return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
+
+
+def stable_argsort(keys: np.ndarray, bound: int) -> np.ndarray:
+    """np.argsort(keys, kind="stable") for keys in [0, bound), faster (the stable sort is 4x a quicksort
+    here): a sort of key * n + index where that fits in int64, else a quicksort with the pairs of equal keys
+    put back in order (a run of three equal keys takes the stable sort)."""
+    n = len(keys)
+    if n < 2:
+        return np.arange(n)
+    if bound * n < 1 << 62:
+        return np.sort(keys * n + np.arange(n)) % n
+    order = np.argsort(keys)
+    same = keys[order[1:]] == keys[order[:-1]]
+    if not same.any():
+        return order
+    if (same[1:] & same[:-1]).any():
+        return np.argsort(keys, kind="stable")
+    i = np.flatnonzero(same & (order[1:] < order[:-1]))
+    order[i], order[i + 1] = order[i + 1], order[i].copy()
+    return order
+
+
+def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
+    """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
+    after the kept entries of equal key and in their own order (what a stable sort of the concatenation
+    gives). Keys lie in [0, bound); owners in [0, len(stale)). Where they fit, one sort of (key, position,
+    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here)."""
+    total = len(keys) + len(new_keys)
+    at_bits = max(total, 1).bit_length()
+    owner_bits = max(len(stale), 1).bit_length()
+    if bound << (at_bits + owner_bits) < 1 << 62:
+        # (key, position, owner) in one int64: one sort, no gather
+        both = (((np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)) << owner_bits) | np.concatenate([owner, new_owner])
+        gone = np.flatnonzero(stale[owner])
+        both[gone] = 1 << 62
+        both.sort()
+        both = both[: total - len(gone)]
+        return both >> (at_bits + owner_bits), both & ((1 << owner_bits) - 1)
+    if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
+        both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
+        gone = np.flatnonzero(stale[owner])
+        both[gone] = 1 << 62
+        both.sort()
+        both = both[: total - len(gone)]
+        return both >> at_bits, np.concatenate([owner, new_owner])[both & ((1 << at_bits) - 1)]
+    keep = ~stale[owner]
+    keys, owner = keys[keep], owner[keep]
+    order = stable_argsort(new_keys, bound)
+    new_keys, new_owner = new_keys[order], new_owner[order]
+    at = np.searchsorted(keys, new_keys, side="right") + np.arange(len(new_keys))
+    old_at = np.ones(len(keys) + len(new_keys), bool)
+    old_at[at] = False
+    out_keys, out_owner = np.empty(len(old_at), np.int64), np.empty(len(old_at), np.int64)
+    out_keys[at], out_owner[at] = new_keys, new_owner
+    out_keys[old_at], out_owner[old_at] = keys, owner
+    return out_keys, out_owner
+
+
+def _in(sorted_keys: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """The positions (sorted) of the entries of ``sorted_keys`` equal to one of the sorted ``query``."""
+    lo = np.searchsorted(sorted_keys, query, side="left")
+    size = np.searchsorted(sorted_keys, query, side="right") - lo
+    if len(size) == 0 or size.max() <= 1:
+        return lo[size == 1]
+    return np.repeat(lo, size) + np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
+
+
+def _positions(keys, owner, query_keys, query_owner) -> np.ndarray:
+    """Where each (key, owner) of the queries is in the sorted (keys, owner): a search of the key, then a walk
+    along its run to the owner (runs are short: the tets around an edge)."""
+    pos = np.searchsorted(keys, query_keys, side="left")
+    found = np.empty(len(pos), np.int64)
+    todo = np.arange(len(pos))
+    last = len(keys) - 1
+    while len(todo):
+        at = np.minimum(pos[todo], last)
+        in_run = (pos[todo] <= last) & (keys[at] == query_keys[todo])
+        hit = in_run & (owner[at] == query_owner[todo])
+        if not in_run.all():
+            raise RuntimeError("3D remesher: an entry to delete is not in the adjacency")
+        found[todo[hit]] = at[hit]
+        todo = todo[~hit]
+        pos[todo] += 1
+    return found
+
+
+class Edit:
+    """An edit of arrays of n rows: the rows ``deleted`` (sorted positions) go, and new rows go in before the
+    rows ``before`` (sorted positions in the same numbering; equal ones in order, n: at the end)."""
+
+    def __init__(self, n: int, deleted: np.ndarray, before: np.ndarray):
+        self.n, self.deleted, self.before = n, np.sort(deleted), before
+        # where each new row lands: the rows kept before it, and the new rows before it
+        self.placed = before - np.searchsorted(self.deleted, before) + np.arange(len(before))
+
+    def apply(self, arrays: list, new: list) -> list:
+        """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
+        untouched runs copied as slices; many: one gather for all arrays."""
+        d, b = self.deleted, self.before
+        if 800 * (len(d) + len(b)) < self.n:  # a piece costs a python step (~1 us), a gathered row some ns
+            # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
+            cut = np.unique(np.concatenate([[0, self.n], d, d + 1, b]))
+            at = np.minimum(np.searchsorted(d, cut), max(len(d) - 1, 0))
+            gone = d[at] == cut if len(d) else np.zeros(len(cut), bool)
+            lo, hi = np.searchsorted(b, cut, side="left"), np.searchsorted(b, cut, side="right")
+            pieces = []
+            for i in range(len(cut)):
+                if hi[i] > lo[i]:
+                    pieces.append((1, lo[i], hi[i]))
+                if i + 1 < len(cut) and not gone[i]:
+                    pieces.append((0, cut[i], cut[i + 1]))
+            return [np.concatenate([(x if src == 0 else y)[lo:hi] for src, lo, hi in pieces]) if pieces else x[:0]
+                    for x, y in zip(arrays, new)]
+        keep = np.ones(self.n, bool)
+        keep[d] = False
+        total = self.n - len(d) + len(b)
+        src = np.empty(total, np.int64)
+        rest = np.ones(total, bool)
+        rest[self.placed] = False
+        src[rest] = np.flatnonzero(keep)
+        src[self.placed] = self.n + np.arange(len(b))
+        return [np.concatenate([x, y])[src] for x, y in zip(arrays, new)]
+
+
+def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
+    """The sorted (keys, owner) without the entries (old_keys, old_owner), with (new_keys, new_owner) inserted
+    after the entries of equal key and in their own order: what _merge gives, in time about the entries
+    changed plus one copy of the arrays."""
+    order = stable_argsort(new_keys, bound)
+    new_keys, new_owner = new_keys[order], new_owner[order]
+    edit = Edit(len(keys), _positions(keys, owner, old_keys, old_owner), np.searchsorted(keys, new_keys, side="right"))
+    return edit.apply([keys, owner], [new_keys, new_owner])
+
+
+class TetAdjacency:
+    """The sorted face and edge keys of a tet mesh and its flip candidates (module docstring)."""
+
+    # a round that rewrote more than this fraction of the tets lists the candidates anew (at 3k tets the edits
+    # cost more than that beyond about an eighth; the flips made are the same either way)
+    rebuild_fraction = 0.125
+
+    def __init__(self, protected: np.ndarray, base: int, max_ring: int):
+        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id."""
+        self.base = base
+        self.max_ring = max_ring
+        self.protected_faces = sorted_unique(self.face_keys_of(protected))
+        pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        self.protected_edges = sorted_unique(edge_keys(pe[:, 0], pe[:, 1], base))
+
+    def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
+        return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
+
+    def face_entries(self, tets: np.ndarray, ids: np.ndarray):
+        """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
+        faces = tets[ids][:, ORIENTED_FACE].transpose(1, 0, 2)  # (4, m, 3)
+        return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
+
+    def rebuild(self, tets: np.ndarray) -> None:
+        ids = np.arange(len(tets), dtype=np.int64)
+        fk, fo = self.face_entries(tets, ids)
+        order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
+        self.face_keys, self.face_owner = fk[order], fo[order]
+        ek, eo = edge_entries(tets, ids, self.base)
+        order = np.argsort(ek)
+        self.edge_keys, self.edge_owner = ek[order], eo[order]
+        self.count = len(tets)
+        self._all_candidates()
+
+    def _all_candidates(self) -> None:
+        """Every candidate, in key order (pairs of a folded face by their place in its run)."""
+        fk = self.face_keys
+        self.pairs, self.pair_keys = self._pairs_at(np.flatnonzero(fk[1:] == fk[:-1]))
+        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(self.edge_keys))
+
+    def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
+        """After a round that rewrote ``previous`` into ``tets``: the tets ``changed`` are new, ids past
+        len(tets) are gone, every other tet kept its id. Where most of the mesh changed, the candidates are
+        listed anew (returns None); else the candidates whose face or edge a rewritten tet had or has are
+        replaced, and this returns the edits of the pair and ring lists (Edit: the new candidates, at
+        Edit.placed in the lists now, need marking)."""
+        k, k_old = len(tets), len(previous)
+        gone = np.concatenate([changed[changed < k_old], np.arange(k, k_old)])  # ids whose entries go
+        fk, fo = self.face_entries(tets, changed)
+        ek, eo = edge_entries(tets, changed, self.base)
+        self.count = k
+        if len(changed) > self.rebuild_fraction * k:
+            stale = np.zeros(max(k, k_old), bool)
+            stale[gone] = True
+            self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, self.base ** 3)
+            self.edge_keys, self.edge_owner = _merge(self.edge_keys, self.edge_owner, stale, ek, eo, self.base * self.base)
+            self._all_candidates()
+            return None
+        old_fk, old_fo = self.face_entries(previous, gone)
+        old_ek, old_eo = edge_entries(previous, gone, self.base)
+        self.face_keys, self.face_owner = _splice(self.face_keys, self.face_owner, old_fk, old_fo, fk, fo, self.base ** 3)
+        self.edge_keys, self.edge_owner = _splice(self.edge_keys, self.edge_owner, old_ek, old_eo, ek, eo, self.base * self.base)
+
+        faces = sorted_unique(np.concatenate([old_fk, fk]))
+        start = np.searchsorted(self.face_keys, faces, side="left")
+        pairs, keys = self._pairs_of(start, np.searchsorted(self.face_keys, faces, side="right") - start)
+        self.pair_edit = Edit(len(self.pair_keys), _in(self.pair_keys, faces), np.searchsorted(self.pair_keys, keys))
+        self.pairs, self.pair_keys = self.pair_edit.apply([self.pairs, self.pair_keys], [pairs, keys])
+
+        edges = sorted_unique(np.concatenate([old_ek, ek]))
+        start = np.searchsorted(self.edge_keys, edges, side="left")
+        ring = self._rings_of(start, np.searchsorted(self.edge_keys, edges, side="right") - start)
+        self.ring_edit = Edit(len(self.ring_keys), _in(self.ring_keys, edges), np.searchsorted(self.ring_keys, ring[1]))
+        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self.ring_edit.apply(
+            [self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets], list(ring))
+        return self.pair_edit, self.ring_edit
+
+    def _pairs_of(self, start, size):
+        """The candidate pairs of the face runs (start, size): each two consecutive owners of a run (a run of
+        more than two only in a folded mesh), unless the face is protected; their keys."""
+        many = size >= 2
+        start, size = start[many], size[many]
+        if np.all(size == 2):
+            return self._pairs_at(start)
+        count = size - 1
+        return self._pairs_at(np.repeat(start, count) + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count))
+
+    def _pairs_at(self, at):
+        """The pairs (face_owner[at], face_owner[at + 1]) whose face is not protected, and their keys."""
+        key = self.face_keys[at]
+        at = at[~member(self.protected_faces, key)]
+        return np.stack([self.face_owner[at], self.face_owner[at + 1]], axis=1), self.face_keys[at]
+
+    def _rings_of(self, start, size):
+        """The candidate edges of the edge runs (start, size): in 2 to max_ring tets and not protected; their
+        ends, keys, degrees and tets (padded with -1)."""
+        sel = (size >= 2) & (size <= self.max_ring)
+        start, size = start[sel], size[sel]
+        key = self.edge_keys[start]
+        keep = ~member(self.protected_edges, key)
+        start, size, key = start[keep], size[keep], key[keep]
+        slot = np.arange(self.max_ring)
+        at = np.minimum(start[:, None] + slot, max(len(self.edge_owner) - 1, 0))
+        tets = np.where(slot < size[:, None], self.edge_owner[at], -1) if len(start) else np.zeros((0, self.max_ring), np.int64)
+        return np.stack([key // self.base, key % self.base], axis=1), key, size, tets
+
+    def has_face(self, keys: np.ndarray) -> np.ndarray:
+        return member(self.face_keys, keys)
+
+    def has_edge(self, keys: np.ndarray) -> np.ndarray:
+        return member(self.edge_keys, keys)
