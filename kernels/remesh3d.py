@@ -287,17 +287,9 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
 
 
 @wp.kernel
-def mark_edge_removals(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    r: FlipRound,
-    edges: wp.array(dtype=wp.vec2i),
-    edge_tets: wp.array2d(dtype=wp.int32),
-    degree: wp.array(dtype=wp.int32),
-    gains: wp.array(dtype=float),
-    choice: wp.array(dtype=wp.int32),
-    is_open: wp.array(dtype=wp.int32),
-):
+def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, edges: wp.array(dtype=wp.vec2i),
+                       edge_tets: wp.array2d(dtype=wp.int32), degree: wp.array(dtype=wp.int32), gains: wp.array(dtype=float),
+                       choice: wp.array(dtype=wp.int32), is_open: wp.array(dtype=wp.int32)):
     """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
 
     Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
