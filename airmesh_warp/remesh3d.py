@@ -92,6 +92,7 @@ class TetRemesher:
         self._kept: dict = {}  # device buffers of the candidates (_kept_array)
         self._launches: dict = {}  # recorded launches (_launch)
         self._views: dict = {}  # host views of the kept buffers (_host)
+        self._rounds: dict = {}  # FlipRound per buffers and settings (_round)
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -176,6 +177,22 @@ class TetRemesher:
         if ahead is not x:
             self._launch(kr3.tet_qualities, k, [ahead, self._tets_dev], [self._quality_ahead])
 
+    def _round(self, x, ahead):
+        """The marking kernels' FlipRound for the current buffers and settings, one object per combination (so
+        that _launch's recorded launches are found again; the positions are its moving arguments)."""
+        looking = int(ahead is not x)
+        quality_ahead = self._quality_ahead if looking else self._quality
+        key = (looking, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis)
+        r = self._rounds.get(key)
+        if r is None:
+            if len(self._rounds) > 16:  # fresh buffers: keep the cache small
+                self._rounds.clear()
+            r = self._rounds[key] = kr3.FlipRound()
+            r.looking, r.tets = looking, self._tets_dev
+            r.quality, r.quality_ahead = self._quality, quality_ahead
+            r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
+        return r
+
     def _mark(self, kernel, x, ahead, dim, topology, name):
         """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
         bufs = self._buffers.get(name)
@@ -186,9 +203,7 @@ class TetRemesher:
                                           wp.zeros(size, dtype=wp.int32, device=self.device))
         outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
         if dim:
-            looking = int(ahead is not x)
-            inputs = [x, ahead, looking, self._quality, self._quality_ahead if looking else self._quality, self._tets_dev]
-            self._launch(kernel, dim, [*inputs, *topology, self.flip_quality, self.flip_hysteresis], outs, moving=2)
+            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outs, moving=2)
             return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
         return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
 

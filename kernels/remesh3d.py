@@ -53,24 +53,13 @@ def oriented_face(t: wp.vec4i, i: int):
 @wp.func
 def is_even(t: wp.vec4i, p0: int, p1: int, p2: int, p3: int):
     """Whether (p0, p1, p2, p3), a reordering of t's vertices, is an even permutation of t."""
-    s0 = slot_of(t, p0)
-    s1 = slot_of(t, p1)
-    s2 = slot_of(t, p2)
-    s3 = slot_of(t, p3)
-    inv = int(0)
-    if s0 > s1:
-        inv += 1
-    if s0 > s2:
-        inv += 1
-    if s0 > s3:
-        inv += 1
-    if s1 > s2:
-        inv += 1
-    if s1 > s3:
-        inv += 1
-    if s2 > s3:
-        inv += 1
-    return inv % 2 == 0
+    slots = wp.vec4i(slot_of(t, p0), slot_of(t, p1), slot_of(t, p2), slot_of(t, p3))
+    inversions = int(0)
+    for a in range(4):
+        for b in range(a + 1, 4):
+            if slots[a] > slots[b]:
+                inversions += 1
+    return inversions % 2 == 0
 
 
 @wp.func
@@ -109,31 +98,39 @@ def worth_trying(before: float, before_ahead: float, flip_quality: float):
     return before > 0.0 and (before < flip_quality or before_ahead <= 0.0)
 
 
+@wp.struct
+class FlipRound:
+    """What every flip candidate of a round reads besides the positions now and at the lookahead (``looking``
+    = 1; 0: no lookahead, ``ahead`` is ``x``): the tets, their tet_qualities now and ahead, the flip rule's
+    settings (flip_decision)."""
+
+    looking: int
+    quality: wp.array(dtype=float)
+    quality_ahead: wp.array(dtype=float)
+    tets: wp.array(dtype=wp.vec4i)
+    flip_quality: float
+    flip_hysteresis: float
+
+
+@wp.func
+def face_flip_quality(x: wp.array(dtype=wp.vec3), f: wp.vec3i, e: int, d: int):
+    """Minimum quality of the three tets a 2-3 flip of face f (apexes d, e) makes."""
+    return wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+
+
 @wp.kernel
-def mark_face_flips(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
-    face_tets: wp.array(dtype=wp.vec2i),
-    flip_quality: float,
-    flip_hysteresis: float,
-    gains: wp.array(dtype=float),
-):
-    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision).
-    ``quality`` / ``quality_ahead``: tet_qualities now and at the lookahead positions ``ahead`` (looking = 1;
-    0: no lookahead, ``ahead`` is ``x``)."""
+def mark_face_flips(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, face_tets: wp.array(dtype=wp.vec2i),
+                    gains: wp.array(dtype=float)):
+    """gains[i] > 0 where the 2-3 flip of the face shared by face_tets[i] is worth it (flip_decision)."""
     i = wp.tid()
     gains[i] = 0.0
     pair = face_tets[i]
-    before = wp.min(quality[pair[0]], quality[pair[1]])
-    before_ahead = wp.min(quality_ahead[pair[0]], quality_ahead[pair[1]])
-    if not worth_trying(before, before_ahead, flip_quality):
+    before = wp.min(r.quality[pair[0]], r.quality[pair[1]])
+    before_ahead = wp.min(r.quality_ahead[pair[0]], r.quality_ahead[pair[1]])
+    if not worth_trying(before, before_ahead, r.flip_quality):
         return
-    t0 = tets[pair[0]]
-    t1 = tets[pair[1]]
+    t0 = r.tets[pair[0]]
+    t1 = r.tets[pair[1]]
     i0 = apex_slot(t0, t1)
     i1 = apex_slot(t1, t0)
     if i0 < 0 or i1 < 0:
@@ -141,13 +138,11 @@ def mark_face_flips(
     f = oriented_face(t0, i0)
     d = t0[i0]
     e = t1[i1]
-    after = wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+    after = face_flip_quality(x, f, e, d)
     after_ahead = after
-    if looking != 0:
-        after_ahead = wp.min(
-            wp.min(quality_of(ahead, f[0], f[1], e, d), quality_of(ahead, f[1], f[2], e, d)), quality_of(ahead, f[2], f[0], e, d)
-        )
-    gains[i] = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+    if r.looking != 0:
+        after_ahead = face_flip_quality(ahead, f, e, d)
+    gains[i] = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
 @wp.func
@@ -199,32 +194,55 @@ BOUNDARY_FLATNESS = wp.constant(0.01)
 
 
 @wp.func
-def closed_ring(pa: vec6i, pb: vec6i, n: int):
-    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
-    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
-    ring = vec6i()
-    bad = vec6i()
-    bad[0] = -1
-    if n < 3:
-        return bad
-    ring[0] = pa[0]
-    ring[1] = pb[0]
-    used = int(1)
-    for step in range(2, n):
+def extend_chain(pa: vec6i, pb: vec6i, n: int, start: vec6i, used: int, first: int, last: int):
+    """The chain start[0..first-1] extended to ring[last] through the pairs (pa[j], pb[j]), j < n, not in
+    ``used`` (bit j: pair j taken), each step through the one pair left that holds the previous vertex; and
+    the pairs used then. r0 = -1 where a step finds none or more than one (a vertex in three pairs)."""
+    ring = start
+    for step in range(first, last + 1):
         prev = ring[step - 1]
         found = int(-1)
-        for j in range(1, n):
+        for j in range(n):
             if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
                 if found >= 0:
-                    return bad  # a vertex in three of the pairs: not a ring
+                    ring[0] = -1
+                    return ring, used
                 found = j
         if found < 0:
-            return bad
+            ring[0] = -1
+            return ring, used
         used = used | (1 << found)
         if pa[found] == prev:
             ring[step] = pb[found]
         else:
             ring[step] = pa[found]
+    return ring, used
+
+
+@wp.func
+def distinct(ring: vec6i, m: int):
+    """Whether ring[0..m-1] are m distinct vertices."""
+    for j in range(m):
+        for k in range(j + 1, m):
+            if ring[j] == ring[k]:
+                return False
+    return True
+
+
+@wp.func
+def closed_ring(pa: vec6i, pb: vec6i, n: int):
+    """The ring r0..r(n-1) of the pairs (pa[j], pb[j]), j < n (r0, r1 the first pair, then around), or a
+    ring with r0 = -1 where the pairs are no closed ring of n distinct vertices."""
+    bad = vec6i()
+    bad[0] = -1
+    if n < 3:
+        return bad
+    start = vec6i()
+    start[0] = pa[0]
+    start[1] = pb[0]
+    ring, used = extend_chain(pa, pb, n, start, 1, 2, n - 1)
+    if ring[0] < 0:
+        return bad
     last = int(-1)
     for j in range(1, n):
         if (used & (1 << j)) == 0:
@@ -233,10 +251,8 @@ def closed_ring(pa: vec6i, pb: vec6i, n: int):
         return bad
     if not ((pa[last] == ring[n - 1] and pb[last] == ring[0]) or (pb[last] == ring[n - 1] and pa[last] == ring[0])):
         return bad
-    for j in range(n):
-        for k in range(j + 1, n):
-            if ring[j] == ring[k]:
-                return bad
+    if not distinct(ring, n):
+        return bad
     return ring
 
 
@@ -244,7 +260,6 @@ def closed_ring(pa: vec6i, pb: vec6i, n: int):
 def open_ring(pa: vec6i, pb: vec6i, n: int):
     """The open chain r0..rn of the pairs (r0: the first vertex, in pair order, that is in one pair only),
     or r0 = -1 where the pairs are no chain of n + 1 distinct vertices."""
-    ring = vec6i()
     bad = vec6i()
     bad[0] = -1
     if n < 2 or n + 1 > RING_CAPACITY:
@@ -263,47 +278,18 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
                 r0 = v
     if r0 < 0:
         return bad
-    ring[0] = r0
-    used = int(0)
-    for step in range(1, n + 1):
-        prev = ring[step - 1]
-        found = int(-1)
-        for j in range(n):
-            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
-                if found >= 0:
-                    return bad
-                found = j
-        if found < 0:
-            return bad
-        used = used | (1 << found)
-        if pa[found] == prev:
-            ring[step] = pb[found]
-        else:
-            ring[step] = pa[found]
-    for j in range(n + 1):
-        for k in range(j + 1, n + 1):
-            if ring[j] == ring[k]:
-                return bad
+    start = vec6i()
+    start[0] = r0
+    ring, used = extend_chain(pa, pb, n, start, 0, 1, n)
+    if ring[0] < 0 or not distinct(ring, n + 1):
+        return bad
     return ring
 
 
 @wp.kernel
-def mark_edge_removals(
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    looking: int,
-    quality: wp.array(dtype=float),
-    quality_ahead: wp.array(dtype=float),
-    tets: wp.array(dtype=wp.vec4i),
-    edges: wp.array(dtype=wp.vec2i),
-    edge_tets: wp.array2d(dtype=wp.int32),
-    degree: wp.array(dtype=wp.int32),
-    flip_quality: float,
-    flip_hysteresis: float,
-    gains: wp.array(dtype=float),
-    choice: wp.array(dtype=wp.int32),
-    is_open: wp.array(dtype=wp.int32),
-):
+def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, edges: wp.array(dtype=wp.vec2i),
+                       edge_tets: wp.array2d(dtype=wp.int32), degree: wp.array(dtype=wp.int32), gains: wp.array(dtype=float),
+                       choice: wp.array(dtype=wp.int32), is_open: wp.array(dtype=wp.int32)):
     """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
 
     Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
@@ -328,16 +314,16 @@ def mark_edge_removals(
     before = float(1.0e30)
     before_ahead = float(1.0e30)
     for j in range(n):
-        before = wp.min(before, quality[edge_tets[i, j]])
-        before_ahead = wp.min(before_ahead, quality_ahead[edge_tets[i, j]])
-    if not worth_trying(before, before_ahead, flip_quality):
+        before = wp.min(before, r.quality[edge_tets[i, j]])
+        before_ahead = wp.min(before_ahead, r.quality_ahead[edge_tets[i, j]])
+    if not worth_trying(before, before_ahead, r.flip_quality):
         return
     pa = vec6i()
     pb = vec6i()
     for j in range(n):
-        r = other_two(tets[edge_tets[i, j]], u, w)
-        pa[j] = r[0]
-        pb[j] = r[1]
+        others = other_two(r.tets[edge_tets[i, j]], u, w)
+        pa[j] = others[0]
+        pb[j] = others[1]
     ring = closed_ring(pa, pb, n)
     m = n
     if ring[0] < 0:
@@ -348,7 +334,7 @@ def mark_edge_removals(
         is_open[i] = 1
         volume = float(0.0)
         for j in range(n):
-            t = tets[edge_tets[i, j]]
+            t = r.tets[edge_tets[i, j]]
             volume += wp.abs(wp.dot(wp.cross(x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]), x[t[3]] - x[t[0]]))
         bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
         if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
@@ -360,7 +346,7 @@ def mark_edge_removals(
             first = j
     top = u
     bottom = w
-    if not is_even(tets[edge_tets[i, first]], ring[0], ring[1], w, u):
+    if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
         top = w
         bottom = u
     best = float(0.0)
@@ -370,9 +356,9 @@ def mark_edge_removals(
     for c in range(fans):
         after = fan_quality(x, ring, m, c, top, bottom)
         after_ahead = after
-        if looking != 0:
+        if r.looking != 0:
             after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
-        g = flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
+        g = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
         if g > best:
             best = g
             choice[i] = c
