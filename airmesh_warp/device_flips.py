@@ -92,18 +92,20 @@ class DeviceFlips:
         if lookahead > 0.0:
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=dev)
             ahead = self.ahead
+        mesh = kf.FlipMesh()
+        mesh.edge_vertices, mesh.edge_triangles, mesh.tri_edges = self.edge_vertices, self.edge_triangles, self.tri_edges
+        mesh.tris, mesh.row_start, mesh.row_codes = air.elements_wp, rows.start, rows.codes
+        colors = kf.FlipColors()
+        colors.colors, colors.slots, colors.pos, colors.ranges, colors.limits = self.colors, r.slots, r.pos, r.ranges, r.limits
+        colors.count = r.launches
+        values = kf.FlipAir()
+        values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
         k = self.candidates.shape[0]
         for _ in range(self.rounds):
             self.claims.zero_()
-            wp.launch(kf.mark_flips, dim=k, device=dev,
-                      inputs=[self.candidates, self.edge_vertices, self.edge_triangles, air.elements_wp, x, ahead, rows.start,
-                              rows.codes, flip_quality, flip_hysteresis],
-                      outputs=[self.keys, self.claims])
-            wp.launch(kf.apply_flips, dim=k, device=dev,
-                      inputs=[self.candidates, self.keys, self.claims, x, r.launches, self.replica_of],
-                      outputs=[self.edge_vertices, self.edge_triangles, self.tri_edges, air.elements_wp, rows.start, rows.codes,
-                               self.colors, r.slots, r.pos, r.ranges, r.limits, air.rest, self.fraction, air.c_min,
-                               self.counts])
+            wp.launch(kf.mark_flips, dim=k, inputs=[self.candidates, mesh, x, ahead, flip_quality, flip_hysteresis],
+                      outputs=[self.keys, self.claims], device=dev)
+            wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, colors, values], device=dev)
 
     def launches(self, lookahead: float) -> int:
         return (lookahead > 0.0) + 3 * self.rounds if self.candidates.shape[0] else 0

@@ -23,6 +23,42 @@ KEY_SHIFT = wp.constant(wp.int64(2147483648))
 MAX_COLORS = 64  # a flip's forbidden colors are one 64-bit mask
 
 
+@wp.struct
+class FlipMesh:
+    """The topology a round reads and its flips rewrite: edges, triangles, incidence rows."""
+
+    edge_vertices: wp.array2d(dtype=wp.int32)
+    edge_triangles: wp.array2d(dtype=wp.int32)
+    tri_edges: wp.array2d(dtype=wp.int32)
+    tris: wp.array(dtype=wp.vec3i)
+    row_start: wp.array(dtype=wp.int32)
+    row_codes: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class FlipColors:
+    """The air's colors and their slotted launch layout (launch_ranges.py); ``count`` colors usable."""
+
+    colors: wp.array(dtype=wp.int32)
+    slots: wp.array(dtype=wp.int32)
+    pos: wp.array(dtype=wp.int32)
+    ranges: wp.array(dtype=wp.int32)
+    limits: wp.array(dtype=wp.int32)
+    count: int
+
+
+@wp.struct
+class FlipAir:
+    """The air constraints' per-triangle values a flip rewrites, and the round's counters (counts[0]: a color
+    block overflowed; counts[1 + r]: replica r's flips, replica_of[t] being triangle t's replica)."""
+
+    rest: wp.array(dtype=wp.float32)
+    fraction: wp.array(dtype=wp.float64)
+    c_min: wp.array(dtype=wp.float32)
+    replica_of: wp.array(dtype=wp.int32)
+    counts: wp.array(dtype=wp.int32)
+
+
 @wp.func
 def cross64(a: wp.vec2d, b: wp.vec2d, c: wp.vec2d):
     """(b - a) x (c - a): twice the signed area of a, b, c in float64."""
@@ -64,36 +100,35 @@ def flip_gain64(pa: wp.vec2d, pb: wp.vec2d, pc: wp.vec2d, pd: wp.vec2d, xa: wp.v
 
 
 @wp.func
-def row_has_room(codes: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32), i: int):
-    end = start[i + 1]
-    return end > start[i] and codes[end - 1] < 0
+def row_has_room(m: FlipMesh, i: int):
+    end = m.row_start[i + 1]
+    return end > m.row_start[i] and m.row_codes[end - 1] < 0
 
 
 @wp.func
-def joined(codes: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32), tris: wp.array(dtype=wp.vec3i), c: int, d: int):
+def joined(m: FlipMesh, c: int, d: int):
     """Whether some triangle of c's row holds d (then the edge c-d exists: only in a folded mesh)."""
-    for j in range(start[c], start[c + 1]):
-        code = codes[j]
+    for j in range(m.row_start[c], m.row_start[c + 1]):
+        code = m.row_codes[j]
         if code < 0:
             break
-        t = tris[code // 4]
+        t = m.tris[code // 4]
         if t[0] == d or t[1] == d or t[2] == d:
             return True
     return False
 
 
 @wp.func
-def quad(e: int, edge_vertices: wp.array2d(dtype=wp.int32), edge_triangles: wp.array2d(dtype=wp.int32),
-         tris: wp.array(dtype=wp.vec3i)):
+def quad(e: int, m: FlipMesh):
     """(a, b, c, d, s0, s1) of interior edge e (s0, s1: a's slot in t0, b's in t1); s0 = -1 when e is not flippable."""
-    a = edge_vertices[e, 0]
-    b = edge_vertices[e, 1]
-    t0 = edge_triangles[e, 0]
-    t1 = edge_triangles[e, 1]
+    a = m.edge_vertices[e, 0]
+    b = m.edge_vertices[e, 1]
+    t0 = m.edge_triangles[e, 0]
+    t1 = m.edge_triangles[e, 1]
     if t0 < 0 or t1 < 0:
         return a, b, -1, -1, -1, -1
-    tri0 = tris[t0]
-    tri1 = tris[t1]
+    tri0 = m.tris[t0]
+    tri1 = m.tris[t1]
     s0 = half_edge_slot(tri0, a, b)
     s1 = half_edge_slot(tri1, b, a)
     if s0 < 0 or s1 < 0:
@@ -102,25 +137,13 @@ def quad(e: int, edge_vertices: wp.array2d(dtype=wp.int32), edge_triangles: wp.a
 
 
 @wp.kernel
-def mark_flips(
-    candidates: wp.array(dtype=wp.int32),
-    edge_vertices: wp.array2d(dtype=wp.int32),
-    edge_triangles: wp.array2d(dtype=wp.int32),
-    tris: wp.array(dtype=wp.vec3i),
-    x: wp.array(dtype=wp.vec3),
-    ahead: wp.array(dtype=wp.vec3),
-    row_start: wp.array(dtype=wp.int32),
-    row_codes: wp.array(dtype=wp.int32),
-    flip_quality: float,
-    flip_hysteresis: float,
-    keys: wp.array(dtype=wp.int64),
-    claims: wp.array(dtype=wp.int64),
-):
+def mark_flips(candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3),
+               flip_quality: float, flip_hysteresis: float, keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64)):
     """keys[i] = the priority of flipping candidates[i] (0: not flipped this round), claimed at its 4 vertices."""
     i = wp.tid()
     e = candidates[i]
     keys[i] = wp.int64(0)
-    a, b, c, d, s0, s1 = quad(e, edge_vertices, edge_triangles, tris)
+    a, b, c, d, s0, s1 = quad(e, m)
     if s0 < 0 or c == d:
         return
     if flip_gain(x[a], x[b], x[c], x[d], ahead[a], ahead[b], ahead[c], ahead[d], flip_quality, flip_hysteresis) <= 0.0:
@@ -130,9 +153,9 @@ def mark_flips(
     if gain <= wp.float64(0.0):
         return
     # c and d each gain a triangle: their rows need room (rebuilt with room once a frame)
-    if not row_has_room(row_codes, row_start, c) or not row_has_room(row_codes, row_start, d):
+    if not row_has_room(m, c) or not row_has_room(m, d):
         return
-    if joined(row_codes, row_start, tris, c, d):
+    if joined(m, c, d):
         return
     units = wp.min(gain * GAIN_UNITS, wp.float64(2147483647.0))
     key = wp.int64(units) * KEY_SHIFT + (KEY_SHIFT - wp.int64(e))
@@ -144,18 +167,19 @@ def mark_flips(
 
 
 @wp.func
-def forbidden_colors(v: int, t0: int, t1: int, colors: wp.array(dtype=wp.int32), row_start: wp.array(dtype=wp.int32),
-                     row_codes: wp.array(dtype=wp.int32), mask: wp.uint64):
-    """mask | the colors of v's triangles other than t0 and t1."""
-    m = mask
-    for j in range(row_start[v], row_start[v + 1]):
-        code = row_codes[j]
-        if code < 0:
-            break
-        t = code // 4
-        if t != t0 and t != t1:
-            m = m | (wp.uint64(1) << wp.uint64(colors[t]))
-    return m
+def forbidden_colors(vertices: wp.vec3i, t0: int, t1: int, m: FlipMesh, colors: wp.array(dtype=wp.int32)):
+    """The colors of the three vertices' triangles other than t0 and t1, as a bit mask."""
+    mask = wp.uint64(0)
+    for k in range(3):
+        v = vertices[k]
+        for j in range(m.row_start[v], m.row_start[v + 1]):
+            code = m.row_codes[j]
+            if code < 0:
+                break
+            t = code // 4
+            if t != t0 and t != t1:
+                mask = mask | (wp.uint64(1) << wp.uint64(colors[t]))
+    return mask
 
 
 @wp.func
@@ -194,17 +218,16 @@ def rewrite_row(codes: wp.array(dtype=wp.int32), lo: int, hi: int, t0: int, t1: 
 
 
 @wp.func
-def place(t: int, color: int, colors: wp.array(dtype=wp.int32), slots: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32),
-          ranges: wp.array(dtype=wp.int32), limits: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32)):
+def place(t: int, color: int, k: FlipColors, counts: wp.array(dtype=wp.int32)):
     """Moves triangle t to the end of its new color's block (its old slot left empty)."""
-    slots[pos[t]] = -1
-    s = wp.atomic_add(ranges, 2 * color + 1, 1)
-    if s >= limits[color]:
-        overflow[0] = 1  # the block is full: the frame is run again after a new layout (device_flips.py)
+    k.slots[k.pos[t]] = -1
+    s = wp.atomic_add(k.ranges, 2 * color + 1, 1)
+    if s >= k.limits[color]:
+        counts[0] = 1  # the block is full: the frame is run again after a new layout (device_flips.py)
         return
-    slots[s] = t
-    pos[t] = s
-    colors[t] = color
+    k.slots[s] = t
+    k.pos[t] = s
+    k.colors[t] = color
 
 
 @wp.func
@@ -218,92 +241,65 @@ def minimum_area(t: wp.vec3i, x: wp.array(dtype=wp.vec3), rest: float, fraction:
 
 
 @wp.kernel
-def apply_flips(
-    candidates: wp.array(dtype=wp.int32),
-    keys: wp.array(dtype=wp.int64),
-    claims: wp.array(dtype=wp.int64),
-    x: wp.array(dtype=wp.vec3),
-    num_colors: int,
-    replica_of: wp.array(dtype=wp.int32),
-    edge_vertices: wp.array2d(dtype=wp.int32),
-    edge_triangles: wp.array2d(dtype=wp.int32),
-    tri_edges: wp.array2d(dtype=wp.int32),
-    tris: wp.array(dtype=wp.vec3i),
-    row_start: wp.array(dtype=wp.int32),
-    row_codes: wp.array(dtype=wp.int32),
-    colors: wp.array(dtype=wp.int32),
-    slots: wp.array(dtype=wp.int32),
-    pos: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    limits: wp.array(dtype=wp.int32),
-    rest: wp.array(dtype=wp.float32),
-    fraction: wp.array(dtype=wp.float64),
-    c_min: wp.array(dtype=wp.float32),
-    counts: wp.array(dtype=wp.int32),
-):
+def apply_flips(candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64),
+                x: wp.array(dtype=wp.vec3), m: FlipMesh, k: FlipColors, air: FlipAir):
     """Flips the candidates that won their four vertices: t0 = (a, b, c), t1 = (b, a, d) become (c, a, d) and
-    (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas. counts[0] is set
-    when a color block overflowed, counts[1 + r] counts replica r's flips (one read-back for both)."""
+    (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas."""
     i = wp.tid()
     key = keys[i]
     if key == wp.int64(0):
         return
     e = candidates[i]
-    a, b, c, d, s0, s1 = quad(e, edge_vertices, edge_triangles, tris)
+    a, b, c, d, s0, s1 = quad(e, m)
     if claims[a] != key or claims[b] != key or claims[c] != key or claims[d] != key:
         return
-    t0 = edge_triangles[e, 0]
-    t1 = edge_triangles[e, 1]
+    t0 = m.edge_triangles[e, 0]
+    t1 = m.edge_triangles[e, 1]
     # the smallest colors no triangle around the new ones has (they share c and d, so differ too)
-    m0 = forbidden_colors(c, t0, t1, colors, row_start, row_codes, wp.uint64(0))
-    m0 = forbidden_colors(a, t0, t1, colors, row_start, row_codes, m0)
-    m0 = forbidden_colors(d, t0, t1, colors, row_start, row_codes, m0)
-    color0 = first_free(m0, num_colors)
-    m1 = forbidden_colors(d, t0, t1, colors, row_start, row_codes, wp.uint64(0))
-    m1 = forbidden_colors(b, t0, t1, colors, row_start, row_codes, m1)
-    m1 = forbidden_colors(c, t0, t1, colors, row_start, row_codes, m1)
+    color0 = first_free(forbidden_colors(wp.vec3i(c, a, d), t0, t1, m, k.colors), k.count)
+    m1 = forbidden_colors(wp.vec3i(d, b, c), t0, t1, m, k.colors)
     if color0 >= 0:
         m1 = m1 | (wp.uint64(1) << wp.uint64(color0))
-    color1 = first_free(m1, num_colors)
+    color1 = first_free(m1, k.count)
     if color0 < 0 or color1 < 0:
         return  # every color taken around them: left for the frame's end, where the host may add colors
-    e_bc = tri_edges[t0, (s0 + 1) % 3]
-    e_ca = tri_edges[t0, (s0 + 2) % 3]
-    e_ad = tri_edges[t1, (s1 + 1) % 3]
-    e_db = tri_edges[t1, (s1 + 2) % 3]
-    tris[t0] = wp.vec3i(c, a, d)
-    tris[t1] = wp.vec3i(d, b, c)
-    tri_edges[t0, 0] = e_ca
-    tri_edges[t0, 1] = e_ad
-    tri_edges[t0, 2] = e
-    tri_edges[t1, 0] = e_db
-    tri_edges[t1, 1] = e_bc
-    tri_edges[t1, 2] = e
+    e_bc = m.tri_edges[t0, (s0 + 1) % 3]
+    e_ca = m.tri_edges[t0, (s0 + 2) % 3]
+    e_ad = m.tri_edges[t1, (s1 + 1) % 3]
+    e_db = m.tri_edges[t1, (s1 + 2) % 3]
+    m.tris[t0] = wp.vec3i(c, a, d)
+    m.tris[t1] = wp.vec3i(d, b, c)
+    m.tri_edges[t0, 0] = e_ca
+    m.tri_edges[t0, 1] = e_ad
+    m.tri_edges[t0, 2] = e
+    m.tri_edges[t1, 0] = e_db
+    m.tri_edges[t1, 1] = e_bc
+    m.tri_edges[t1, 2] = e
     # edge a-d moves from t1 to t0, edge b-c from t0 to t1
-    if edge_triangles[e_ad, 1] == t1:
-        edge_triangles[e_ad, 1] = t0
+    if m.edge_triangles[e_ad, 1] == t1:
+        m.edge_triangles[e_ad, 1] = t0
     else:
-        edge_triangles[e_ad, 0] = t0
-    if edge_triangles[e_bc, 1] == t0:
-        edge_triangles[e_bc, 1] = t1
+        m.edge_triangles[e_ad, 0] = t0
+    if m.edge_triangles[e_bc, 1] == t0:
+        m.edge_triangles[e_bc, 1] = t1
     else:
-        edge_triangles[e_bc, 0] = t1
-    edge_vertices[e, 0] = d
-    edge_vertices[e, 1] = c
-    rewrite_row(row_codes, row_start[a], row_start[a + 1], t0, t1, t0 * 4 + 1, -1)
-    rewrite_row(row_codes, row_start[b], row_start[b + 1], t0, t1, t1 * 4 + 1, -1)
-    rewrite_row(row_codes, row_start[c], row_start[c + 1], t0, t1, t0 * 4, t1 * 4 + 2)
-    rewrite_row(row_codes, row_start[d], row_start[d + 1], t0, t1, t0 * 4 + 2, t1 * 4)
-    place(t0, color0, colors, slots, pos, ranges, limits, counts)
-    place(t1, color1, colors, slots, pos, ranges, limits, counts)
-    r = 0.5 * (rest[t0] + rest[t1])
-    f = wp.float64(0.5) * (fraction[t0] + fraction[t1])
-    fraction[t0] = f
-    fraction[t1] = f
-    r0 = minimum_area(tris[t0], x, r, f)
-    r1 = minimum_area(tris[t1], x, r, f)
-    rest[t0] = r0
-    rest[t1] = r1
-    c_min[t0] = wp.float32(f * wp.float64(r0))
-    c_min[t1] = wp.float32(f * wp.float64(r1))
-    wp.atomic_add(counts, 1 + replica_of[t0], 1)
+        m.edge_triangles[e_bc, 0] = t1
+    m.edge_vertices[e, 0] = d
+    m.edge_vertices[e, 1] = c
+    rewrite_row(m.row_codes, m.row_start[a], m.row_start[a + 1], t0, t1, t0 * 4 + 1, -1)
+    rewrite_row(m.row_codes, m.row_start[b], m.row_start[b + 1], t0, t1, t1 * 4 + 1, -1)
+    rewrite_row(m.row_codes, m.row_start[c], m.row_start[c + 1], t0, t1, t0 * 4, t1 * 4 + 2)
+    rewrite_row(m.row_codes, m.row_start[d], m.row_start[d + 1], t0, t1, t0 * 4 + 2, t1 * 4)
+    place(t0, color0, k, air.counts)
+    place(t1, color1, k, air.counts)
+    r = 0.5 * (air.rest[t0] + air.rest[t1])
+    f = wp.float64(0.5) * (air.fraction[t0] + air.fraction[t1])
+    air.fraction[t0] = f
+    air.fraction[t1] = f
+    r0 = minimum_area(m.tris[t0], x, r, f)
+    r1 = minimum_area(m.tris[t1], x, r, f)
+    air.rest[t0] = r0
+    air.rest[t1] = r1
+    air.c_min[t0] = wp.float32(f * wp.float64(r0))
+    air.c_min[t1] = wp.float32(f * wp.float64(r1))
+    wp.atomic_add(air.counts, 1 + air.replica_of[t0], 1)

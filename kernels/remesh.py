@@ -43,6 +43,23 @@ def predict_ahead(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), tau: f
 
 
 @wp.func
+def flip_decision(before: float, after: float, before_ahead: float, after_ahead: float, flip_quality: float, flip_hysteresis: float):
+    """The gain of a flip (> 0: flip) from the minimum quality of the old and the new elements, now and ahead, in
+    2D and 3D: the new elements must be positive now and ahead; old ones about to invert flip whatever the gain
+    now; otherwise the old minimum must be below flip_quality and the new one above it by more than the
+    fraction flip_hysteresis."""
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    if before_ahead <= 0.0:
+        return after_ahead - before_ahead
+    if before >= flip_quality:
+        return 0.0
+    if after > before * (1.0 + flip_hysteresis):
+        return after - before
+    return 0.0
+
+
+@wp.func
 def flip_gain(pa: wp.vec3, pb: wp.vec3, pc: wp.vec3, pd: wp.vec3, xa: wp.vec3, xb: wp.vec3, xc: wp.vec3, xd: wp.vec3,
               flip_quality: float, flip_hysteresis: float):
     """The gain of flipping a-b into c-d (t0 = (a, b, c), t1 = (b, a, d)), or 0 when it is not flipped: the min
@@ -52,21 +69,13 @@ def flip_gain(pa: wp.vec3, pb: wp.vec3, pc: wp.vec3, pd: wp.vec3, xa: wp.vec3, x
     (= the positions for none): the new pair must also be positive ahead, and a pair that would invert by then
     (min quality <= 0 ahead) is flipped whenever the new pair will not, even into slivers (the gain is then
     taken ahead): that is what lets a contact slide past a vertex."""
-    if triangle_quality(pa, pb, pc) <= 0.0 or triangle_quality(pb, pa, pd) <= 0.0:
+    before = wp.min(triangle_quality(pa, pb, pc), triangle_quality(pb, pa, pd))
+    if before <= 0.0:
         return 0.0
     after = wp.min(triangle_quality(pc, pa, pd), triangle_quality(pd, pb, pc))
-    after_ahead = wp.min(triangle_quality(xc, xa, xd), triangle_quality(xd, xb, xc))
-    if after <= 0.0 or after_ahead <= 0.0:
-        return 0.0
     before_ahead = wp.min(triangle_quality(xa, xb, xc), triangle_quality(xb, xa, xd))
-    if before_ahead <= 0.0:  # about to invert
-        return after_ahead - before_ahead
-    before = wp.min(triangle_quality(pa, pb, pc), triangle_quality(pb, pa, pd))
-    if before >= flip_quality:
-        return 0.0
-    if after > before * (1.0 + flip_hysteresis):
-        return after - before
-    return 0.0
+    after_ahead = wp.min(triangle_quality(xc, xa, xd), triangle_quality(xd, xb, xc))
+    return flip_decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis)
 
 
 @wp.kernel

@@ -14,6 +14,7 @@ re-checks them exactly and applies them.
 import warp as wp
 
 from .geometry import tet_quality
+from .remesh import flip_decision
 
 
 @wp.func
@@ -65,22 +66,6 @@ def is_even(t: wp.vec4i, p0: int, p1: int, p2: int, p3: int):
 @wp.func
 def quality_of(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
     return tet_quality(x[a], x[b], x[c], x[d])
-
-
-@wp.func
-def flip_decision(before: float, after: float, before_ahead: float, after_ahead: float, flip_quality: float, flip_hysteresis: float):
-    """The gain of a flip (> 0: flip), the rule of the 2D remesher (kernels/remesh.py): the new tets must be
-    positive now and ahead; tets about to invert flip whatever the gain now; otherwise the old minimum must be
-    below flip_quality and the new one above it by more than the fraction flip_hysteresis."""
-    if after <= 0.0 or after_ahead <= 0.0:
-        return 0.0
-    if before_ahead <= 0.0:
-        return after_ahead - before_ahead
-    if before >= flip_quality:
-        return 0.0
-    if after > before * (1.0 + flip_hysteresis):
-        return after - before
-    return 0.0
 
 
 @wp.kernel
