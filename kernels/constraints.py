@@ -55,6 +55,13 @@ def launch_span(tid: int, ranges: wp.array(dtype=wp.int32), first: int, stop: in
 
 
 @wp.func
+def triangle_at(tris: wp.array(dtype=wp.vec3i), e: int, x: wp.array(dtype=wp.vec3)):
+    """Triangle e's particles and positions."""
+    t = tris[e]
+    return t[0], t[1], t[2], x[t[0]], x[t[1]], x[t[2]]
+
+
+@wp.func
 def move_particle(
     i: int, e: int, slot: int, d: wp.vec3, accumulate: int, x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
@@ -188,13 +195,7 @@ def solve_air_triangles(
         e = order[start + tid + k]
         if e < 0:
             continue  # an empty slot
-        t = tris[e]
-        i = t[0]
-        j = t[1]
-        l = t[2]
-        p1 = x[i]
-        p2 = x[j]
-        p3 = x[l]
+        i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
         if air_triangle_c(p1, p2, p3) >= c_min[e]:
             continue  # most air triangles are satisfied: skip their masses' loads
         w1 = inv_mass[i]
@@ -274,13 +275,7 @@ def solve_triangle_areas(
         e = order[start + tid + k]
         if e < 0:
             continue  # an empty slot
-        t = tris[e]
-        i = t[0]
-        j = t[1]
-        l = t[2]
-        p1 = x[i]
-        p2 = x[j]
-        p3 = x[l]
+        i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
         w1 = inv_mass[i]
         w2 = inv_mass[j]
         w3 = inv_mass[l]
