@@ -21,26 +21,31 @@ from airmesh_warp.tools.bench import git_commit  # noqa: E402
 SCENES = ("stack_compress_2d", "pile_2d", "box_rotate_2d", "mixer_2d")
 
 
-def per_frame_ms(scene, where: str) -> float:
+def per_frame_ms(scene, where: str) -> tuple[float, dict]:
+    """ms per frame, and the run's flips, max inverted and intersecting pairs (the exact check every frame)."""
     sim = Simulation(scene, scene.resolve({"remesh_on": where}), device="cpu")
     for _ in range(10):
         sim.step_frame()
     start = time.process_time()
     for _ in range(40):
         sim.step_frame()
-    return (time.process_time() - start) / 40 * 1e3
+    ms = (time.process_time() - start) / 40 * 1e3
+    h = sim.history
+    return ms, dict(flips=sum(m.flips for m in h), max_inverted=max(m.inverted for m in h), intersections=sum(max(m.intersections, 0) for m in h))
 
 
 def main() -> None:
     rows = []
     for name in SCENES:
         scene = load_scene(name)
-        times = {"host": [], "device": []}
+        times, runs = {"host": [], "device": []}, {}
         for _ in range(3):
             for where in times:
-                times[where].append(per_frame_ms(scene, where))
+                ms, runs[where] = per_frame_ms(scene, where)
+                times[where].append(ms)
         host, device = float(np.median(times["host"])), float(np.median(times["device"]))
-        rows.append(dict(scene=name, device="cpu", host_ms=round(host, 2), device_ms=round(device, 2), ratio=round(device / host, 2)))
+        rows.append(dict(scene=name, device="cpu", frames=50, host_ms=round(host, 2), device_ms=round(device, 2), ratio=round(device / host, 2),
+                         host_run=runs["host"], device_run=runs["device"]))
         print(rows[-1], flush=True)
     out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "device_flips_cpu.json")
     with open(out, "w") as f:
