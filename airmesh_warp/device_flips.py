@@ -95,9 +95,8 @@ class DeviceFlips:
         mesh = kf.FlipMesh()
         mesh.edge_vertices, mesh.edge_triangles, mesh.tri_edges = self.edge_vertices, self.edge_triangles, self.tri_edges
         mesh.tris, mesh.row_start, mesh.row_codes = air.elements_wp, rows.start, rows.codes
-        colors = kf.FlipColors()
-        colors.colors, colors.slots, colors.pos, colors.ranges, colors.limits = self.colors, r.slots, r.pos, r.ranges, r.limits
-        colors.count = r.launches
+        mesh.colors, mesh.slots, mesh.pos, mesh.ranges, mesh.limits = self.colors, r.slots, r.pos, r.ranges, r.limits
+        mesh.num_colors = r.launches
         values = kf.FlipAir()
         values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
         k = self.candidates.shape[0]
@@ -105,7 +104,7 @@ class DeviceFlips:
             self.claims.zero_()
             wp.launch(kf.mark_flips, dim=k, inputs=[self.candidates, mesh, x, ahead, flip_quality, flip_hysteresis],
                       outputs=[self.keys, self.claims], device=dev)
-            wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, colors, values], device=dev)
+            wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
 
     def launches(self, lookahead: float) -> int:
         return (lookahead > 0.0) + 3 * self.rounds if self.candidates.shape[0] else 0

@@ -74,14 +74,19 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
             "flips_total": int(sum(flips)), "valid": bool(valid)}
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[3000, 30000, 300000])
+def add_case_arguments(ap, sizes: list[int], out: str) -> None:
+    """The slide's arguments (also compare_remesh3d.py's)."""
+    ap.add_argument("--sizes", type=int, nargs="+", default=sizes)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--shift", type=float, default=2.0, help="cells the top sheet slides over the run")
     ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--out", default=os.path.join(HERE, "results", out))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_case_arguments(ap, [3000, 30000, 300000], "remesh3d.json")
     ap.add_argument("--flip-quality", type=float, default=0.3)
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "remesh3d.json"))
     a = ap.parse_args()
     wp.config.quiet = True
     wp.init()

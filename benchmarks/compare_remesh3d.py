@@ -62,12 +62,8 @@ def topology(module, size: int, steps: int, shift: float, device) -> list:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", required=True, help="the commit to compare with (its remesh3d.py)")
-    ap.add_argument("--sizes", type=int, nargs="+", default=[3000, 30000])
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--steps", type=int, default=10)
-    ap.add_argument("--shift", type=float, default=2.0)
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "compare_remesh3d.json"))
+    bench.add_case_arguments(ap, [3000, 30000], "compare_remesh3d.json")
     a = ap.parse_args()
     wp.config.quiet = True
     wp.init()

@@ -25,7 +25,8 @@ MAX_COLORS = 64  # a flip's forbidden colors are one 64-bit mask
 
 @wp.struct
 class FlipMesh:
-    """The topology a round reads and its flips rewrite: edges, triangles, incidence rows."""
+    """What a round reads and its flips rewrite: edges, triangles, incidence rows, and the triangles' colors in
+    their slotted launch layout (launch_ranges.py: slots, pos, ranges, limits), ``num_colors`` of them usable."""
 
     edge_vertices: wp.array2d(dtype=wp.int32)
     edge_triangles: wp.array2d(dtype=wp.int32)
@@ -33,18 +34,12 @@ class FlipMesh:
     tris: wp.array(dtype=wp.vec3i)
     row_start: wp.array(dtype=wp.int32)
     row_codes: wp.array(dtype=wp.int32)
-
-
-@wp.struct
-class FlipColors:
-    """The air's colors and their slotted launch layout (launch_ranges.py); ``count`` colors usable."""
-
     colors: wp.array(dtype=wp.int32)
     slots: wp.array(dtype=wp.int32)
     pos: wp.array(dtype=wp.int32)
     ranges: wp.array(dtype=wp.int32)
     limits: wp.array(dtype=wp.int32)
-    count: int
+    num_colors: int
 
 
 @wp.struct
@@ -167,7 +162,7 @@ def mark_flips(candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.array(dt
 
 
 @wp.func
-def forbidden_colors(vertices: wp.vec3i, t0: int, t1: int, m: FlipMesh, colors: wp.array(dtype=wp.int32)):
+def forbidden_colors(vertices: wp.vec3i, t0: int, t1: int, m: FlipMesh):
     """The colors of the three vertices' triangles other than t0 and t1, as a bit mask."""
     mask = wp.uint64(0)
     for k in range(3):
@@ -178,7 +173,7 @@ def forbidden_colors(vertices: wp.vec3i, t0: int, t1: int, m: FlipMesh, colors: 
                 break
             t = code // 4
             if t != t0 and t != t1:
-                mask = mask | (wp.uint64(1) << wp.uint64(colors[t]))
+                mask = mask | (wp.uint64(1) << wp.uint64(m.colors[t]))
     return mask
 
 
@@ -218,16 +213,16 @@ def rewrite_row(codes: wp.array(dtype=wp.int32), lo: int, hi: int, t0: int, t1: 
 
 
 @wp.func
-def place(t: int, color: int, k: FlipColors, counts: wp.array(dtype=wp.int32)):
+def place(t: int, color: int, m: FlipMesh, counts: wp.array(dtype=wp.int32)):
     """Moves triangle t to the end of its new color's block (its old slot left empty)."""
-    k.slots[k.pos[t]] = -1
-    s = wp.atomic_add(k.ranges, 2 * color + 1, 1)
-    if s >= k.limits[color]:
+    m.slots[m.pos[t]] = -1
+    s = wp.atomic_add(m.ranges, 2 * color + 1, 1)
+    if s >= m.limits[color]:
         counts[0] = 1  # the block is full: the frame is run again after a new layout (device_flips.py)
         return
-    k.slots[s] = t
-    k.pos[t] = s
-    k.colors[t] = color
+    m.slots[s] = t
+    m.pos[t] = s
+    m.colors[t] = color
 
 
 @wp.func
@@ -242,7 +237,7 @@ def minimum_area(t: wp.vec3i, x: wp.array(dtype=wp.vec3), rest: float, fraction:
 
 @wp.kernel
 def apply_flips(candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64),
-                x: wp.array(dtype=wp.vec3), m: FlipMesh, k: FlipColors, air: FlipAir):
+                x: wp.array(dtype=wp.vec3), m: FlipMesh, air: FlipAir):
     """Flips the candidates that won their four vertices: t0 = (a, b, c), t1 = (b, a, d) become (c, a, d) and
     (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas."""
     i = wp.tid()
@@ -256,11 +251,11 @@ def apply_flips(candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.in
     t0 = m.edge_triangles[e, 0]
     t1 = m.edge_triangles[e, 1]
     # the smallest colors no triangle around the new ones has (they share c and d, so differ too)
-    color0 = first_free(forbidden_colors(wp.vec3i(c, a, d), t0, t1, m, k.colors), k.count)
-    m1 = forbidden_colors(wp.vec3i(d, b, c), t0, t1, m, k.colors)
+    color0 = first_free(forbidden_colors(wp.vec3i(c, a, d), t0, t1, m), m.num_colors)
+    m1 = forbidden_colors(wp.vec3i(d, b, c), t0, t1, m)
     if color0 >= 0:
         m1 = m1 | (wp.uint64(1) << wp.uint64(color0))
-    color1 = first_free(m1, k.count)
+    color1 = first_free(m1, m.num_colors)
     if color0 < 0 or color1 < 0:
         return  # every color taken around them: left for the frame's end, where the host may add colors
     e_bc = m.tri_edges[t0, (s0 + 1) % 3]
@@ -290,8 +285,8 @@ def apply_flips(candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.in
     rewrite_row(m.row_codes, m.row_start[b], m.row_start[b + 1], t0, t1, t1 * 4 + 1, -1)
     rewrite_row(m.row_codes, m.row_start[c], m.row_start[c + 1], t0, t1, t0 * 4, t1 * 4 + 2)
     rewrite_row(m.row_codes, m.row_start[d], m.row_start[d + 1], t0, t1, t0 * 4 + 2, t1 * 4)
-    place(t0, color0, k, air.counts)
-    place(t1, color1, k, air.counts)
+    place(t0, color0, m, air.counts)
+    place(t1, color1, m, air.counts)
     r = 0.5 * (air.rest[t0] + air.rest[t1])
     f = wp.float64(0.5) * (air.fraction[t0] + air.fraction[t1])
     air.fraction[t0] = f
