@@ -383,7 +383,7 @@ class Solver:
     def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None,
                 after=None, every: int = 0) -> None:
         """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph; ``after``
-        (launches only, e.g. the device flips) runs after every ``every`` of them, inside the graph."""
+        (launches only, e.g. the device flips) runs after every ``every`` of them and after the last, inside the graph."""
         dev = self.model.device
         control = self.control if control is None else control
         key = (id(state.x), id(control), dt, substeps, first, every if after is not None else 0)
@@ -391,7 +391,7 @@ class Solver:
         def run():
             for k in range(substeps):
                 self.substep(state, dt, first + k, control)
-                if after is not None and (k + 1) % every == 0:
+                if after is not None and ((k + 1) % every == 0 or k == substeps - 1):  # as the host's chunks: the last one too
                     after()
 
         uses = self._uses[key] = self._uses.get(key, 0) + 1
