@@ -24,7 +24,6 @@ from .errors import InputError
 from .kernels import flips as kf
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
-from .remesh import Remesher
 from .transfer import upload
 
 DEVICE_ROUNDS = 2  # flip rounds per remesh (the host path's last round mostly finds nothing: 1.1-1.8 a call)
@@ -35,7 +34,7 @@ class DeviceFlips:
     """The flips of ``remesher``'s mesh (the air of ``model``) on the device, in the layout of ``solver``."""
 
     def __init__(self, remesher, model, solver, replica_of_air: np.ndarray, num_replicas: int):
-        self.remesher, self.model, self.solver = remesher, model, solver
+        self.remesher, self.model = remesher, model
         self.device = dev = model.device
         air = model.air
         self.ranges = solver.slot_air(ROW_ROOM)
@@ -53,7 +52,6 @@ class DeviceFlips:
         self.claims = wp.zeros(n, dtype=wp.int64, device=dev)
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
-        self.rounds = DEVICE_ROUNDS
         self.reset()
 
     @classmethod
@@ -63,7 +61,7 @@ class DeviceFlips:
         remesh_on=device where they do not apply is an InputError."""
         s = settings
         wanted = s.remesh_on == "device" or (s.remesh_on == "auto" and model.device.is_cuda)
-        if not wanted or model.dimension != 2 or not isinstance(remesher, Remesher) or s.remesh_interval == 0:
+        if not wanted or model.dimension != 2 or remesher is None or s.remesh_interval == 0:
             return None
         colors = len(model.air.offsets) - 1 + SLOTTED_SPARE_COLORS
         if s.mode != "gs" or colors > kf.MAX_COLORS:
@@ -100,14 +98,11 @@ class DeviceFlips:
         values = kf.FlipAir()
         values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
         k = self.candidates.shape[0]
-        for _ in range(self.rounds):
+        for _ in range(DEVICE_ROUNDS):
             self.claims.zero_()
             wp.launch(kf.mark_flips, dim=k, inputs=[self.candidates, mesh, x, ahead, flip_quality, flip_hysteresis],
                       outputs=[self.keys, self.claims], device=dev)
             wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
-
-    def launches(self, lookahead: float) -> int:
-        return (lookahead > 0.0) + 3 * self.rounds if self.candidates.shape[0] else 0
 
     def pull(self) -> tuple[np.ndarray, bool]:
         """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
@@ -115,9 +110,8 @@ class DeviceFlips:
         lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed)."""
         counts = self.counts.numpy().astype(np.int64)
         flips, overflowed = counts[1:], bool(counts[0])
-        if not counts.any():
-            return flips, overflowed
-        self.counts.zero_()
+        if counts.any():
+            self.counts.zero_()
         if flips.sum() == 0:
             return flips, overflowed
         air = self.model.air

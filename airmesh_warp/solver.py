@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .coloring import color_groups
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -152,8 +151,7 @@ class Solver:
         """The 2D air's colors in a slotted layout and its incidence rows with ``room`` free slots each, for
         the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout."""
         air, dev = self.model.air, self.model.device
-        order, _ = color_groups(air.colors, len(air.offsets) - 1)
-        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=order)
+        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order.numpy())
         self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
         self.invalidate_graphs()
         return r
@@ -161,8 +159,7 @@ class Solver:
     def grow_air_layout(self) -> None:
         """More room in the slotted air colors (a block filled up mid-frame)."""
         air = self.model.air
-        order, _ = color_groups(air.colors, len(air.offsets) - 1)
-        self._ranges[id(air)].grow(air.offsets, order)
+        self._ranges[id(air)].grow(air.offsets, air.order.numpy())
         self.invalidate_graphs()
 
     def topology_changed(self) -> None:
@@ -177,8 +174,8 @@ class Solver:
         resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
         r = self._ranges[id(air)]
-        order = color_groups(air.colors, len(air.offsets) - 1)[0] if r.slotted else None
-        fits = r.update(air.offsets, air.count, order)
+        # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order
+        fits = r.update(air.offsets, air.count, air.order.numpy() if r.slotted else None)
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)

@@ -65,9 +65,12 @@ def main() -> None:
         overrides = SMALL_3D.get(scene.name, {})
         frames = args.frames_3d if scene.dimension == 3 else args.frames
         # 2D gs twice: the host remesher (the CPU's default) and the device flips (CUDA's), each against the CPU run of the same
-        variants = [("gs", {"remesh_on": "host"})] + ([("gs_device_flips", {"remesh_on": "device"})] if scene.dimension == 2 else []) + [("jacobi", {})]
-        for solver, extra in variants:
-            o = {**overrides, **extra, "solver": solver.split("_")[0]}
+        variants = [("gs", {"solver": "gs", "remesh_on": "host"})]
+        if scene.dimension == 2:
+            variants.append(("gs_device_flips", {"solver": "gs", "remesh_on": "device"}))
+        variants.append(("jacobi", {"solver": "jacobi"}))
+        for solver, extra in variants:  # solver: the row's label
+            o = {**overrides, **extra}
             key = f"{scene.name}/{solver}"
             if key in reference and cpu_metrics[key]["frames"] == frames:
                 cpu, cpu_m = reference[key], cpu_metrics[key]
