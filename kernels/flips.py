@@ -186,8 +186,19 @@ def first_free(mask: wp.uint64, num_colors: int):
 
 
 @wp.func
+def row_insert(codes: wp.array(dtype=wp.int32), lo: int, w: int, new: int):
+    """Inserts code ``new`` into the ascending row codes[lo:w] (one free slot at w); returns the row's new end."""
+    j = w
+    while j > lo and codes[j - 1] > new:
+        codes[j] = codes[j - 1]
+        j -= 1
+    codes[j] = new
+    return w + 1
+
+
+@wp.func
 def rewrite_row(codes: wp.array(dtype=wp.int32), lo: int, hi: int, t0: int, t1: int, new0: int, new1: int):
-    """Row codes[lo:hi] without t0's and t1's entries, with new0 and new1 (>= 0) inserted, ascending."""
+    """Row codes[lo:hi] without t0's and t1's entries, with new0 and (when >= 0) new1 inserted, ascending."""
     w = lo
     for j in range(lo, hi):
         code = codes[j]
@@ -199,17 +210,9 @@ def rewrite_row(codes: wp.array(dtype=wp.int32), lo: int, hi: int, t0: int, t1: 
             w += 1
     for j in range(w, hi):
         codes[j] = -1
-    for k in range(2):
-        new = new0
-        if k == 1:
-            new = new1
-        if new >= 0:
-            j = w
-            while j > lo and codes[j - 1] > new:
-                codes[j] = codes[j - 1]
-                j -= 1
-            codes[j] = new
-            w += 1
+    w = row_insert(codes, lo, w, new0)
+    if new1 >= 0:
+        w = row_insert(codes, lo, w, new1)
 
 
 @wp.func
