@@ -18,7 +18,6 @@ from .device_flips import DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
-from .kernels import metrics3d as mk3
 from .model import Model, apply_air_flips, recolor, recolored, restore_air
 from .params import SolverSettings
 from .readback import Readback
@@ -519,7 +518,7 @@ class Simulation:
             fm, im = part(self._fm, 3 * r, 3 * r + 3), part(self._im, 3 * r, 3 * r + 3)
             wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device=dev)
             wp.launch(
-                mk3.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=a1 - a0,
+                mk.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=a1 - a0,
                 inputs=[part(m.air.elements_wp, a0, a1), part(m.air.rest, a0, a1), part(m.air.c_min, a0, a1), x],
                 outputs=[part(self.air_quality, a0, a1), fm, im], device=dev,
             )

@@ -3,8 +3,6 @@ surface. (The 3D air metrics are kernels/metrics.py's, generic over triangles an
 
 import warp as wp
 
-from .metrics import measure_air_tets  # noqa: F401  (simulation.py reads it here)
-
 
 @wp.func
 def side_of(mesh: wp.uint64, p: wp.vec3, max_dist: float, closed: int):
