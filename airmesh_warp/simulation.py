@@ -344,15 +344,17 @@ class Simulation:
 
     def _substeps_flipping_on_device(self, n: int, interval: int) -> tuple[np.ndarray, float]:
         """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips
-        are read back once (the remesh time is part of the step's)."""
+        are read back once. The remesh time returned is that read-back and the host's new layout: the flip
+        kernels run inside the step's graph and count in the step's time."""
         s, flips = self.settings, self.device_flips
         lookahead = s.remesh_lookahead * self.dt
         remesh = lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)  # noqa: E731
         self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval)
+        t0 = time.perf_counter()
         done, self._overflowed = flips.pull()
         if done.sum():
             self._air_rewritten(self.model.air.elements, np.flatnonzero(done))
-        return done, 0.0
+        return done, (time.perf_counter() - t0) * 1e3
 
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
         """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
