@@ -116,7 +116,8 @@ class Solver:
         return self._particles.num_colors if self._particles is not None else None
 
     def launches_per_substep(self) -> int:
-        """Kernel launches one substep issues (what a captured graph replays), from the launch layout."""
+        """Kernel launches the solver issues a substep (what a captured graph replays), from the launch layout;
+        2D flips on the device (device_flips.py) add 3 a round, 2 rounds a remesh."""
         m, s = self.model, self.settings
         fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
