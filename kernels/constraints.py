@@ -171,6 +171,27 @@ def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: floa
     return 2.0 * r / (s_lin + wp.sqrt(disc))
 
 
+@wp.func
+def project_air_triangle(
+    e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32), mass_ratio: float,
+    inv_mass: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32),
+):
+    """Air triangle e's unilateral constraint (solve_air_triangles), projected once."""
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
+    if air_triangle_c(p1, p2, p3) >= c_min[e]:
+        return  # most air triangles are satisfied: skip their masses' loads
+    w1 = inv_mass[i]
+    w2 = inv_mass[j]
+    w3 = inv_mass[l]
+    w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, mass_ratio)
+    s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
+    if s > 0.0:
+        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, x, delta, count, push)
+        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, x, delta, count, push)
+        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, x, delta, count, push)
+
+
 @wp.kernel
 def solve_air_triangles(
     order: wp.array(dtype=wp.int32),
@@ -193,20 +214,34 @@ def solve_air_triangles(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
-        if e < 0:
-            continue  # an empty slot
-        i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
-        if air_triangle_c(p1, p2, p3) >= c_min[e]:
-            continue  # most air triangles are satisfied: skip their masses' loads
-        w1 = inv_mass[i]
-        w2 = inv_mass[j]
-        w3 = inv_mass[l]
-        w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, mass_ratio)
-        s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
-        if s > 0.0:
-            push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, x, delta, count, push)
-            push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, x, delta, count, push)
-            push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, x, delta, count, push)
+        if e >= 0:  # else an empty slot
+            project_air_triangle(e, accumulate, tris, c_min, mass_ratio, inv_mass, x, delta, count, push)
+
+
+@wp.func
+def project_distance(
+    e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), rest: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Distance constraint e (solve_distances), projected once."""
+    i = pairs[e][0]
+    j = pairs[e][1]
+    w1 = inv_mass[i]
+    w2 = inv_mass[j]
+    d = x[i] - x[j]
+    length = wp.length(d)
+    alpha = compliance[e] * inv_dt_sq
+    denom = w1 + w2 + alpha
+    if length > 1.0e-12 and denom > 0.0:
+        nrm = d / length
+        dlambda = (rest[e] - length - alpha * lambdas[e]) / denom
+        lambdas[e] = lambdas[e] + dlambda
+        if w1 > 0.0:
+            move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, x, delta, count)
+        if w2 > 0.0:
+            move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, x, delta, count)
 
 
 @wp.kernel
@@ -231,24 +266,37 @@ def solve_distances(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
-        if e < 0:
-            continue  # an empty slot
-        i = pairs[e][0]
-        j = pairs[e][1]
-        w1 = inv_mass[i]
-        w2 = inv_mass[j]
-        d = x[i] - x[j]
-        length = wp.length(d)
-        alpha = compliance[e] * inv_dt_sq
-        denom = w1 + w2 + alpha
-        if length > 1.0e-12 and denom > 0.0:
-            nrm = d / length
-            dlambda = (rest[e] - length - alpha * lambdas[e]) / denom
-            lambdas[e] = lambdas[e] + dlambda
-            if w1 > 0.0:
-                move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, x, delta, count)
-            if w2 > 0.0:
-                move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, x, delta, count)
+        if e >= 0:  # else an empty slot
+            project_distance(e, accumulate, pairs, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
+
+
+@wp.func
+def project_triangle_area(
+    e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), rest_area: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """Area constraint e (solve_triangle_areas), projected once."""
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
+    w1 = inv_mass[i]
+    w2 = inv_mass[j]
+    w3 = inv_mass[l]
+    g1 = air_triangle_grad1(p1, p2, p3) * 0.5
+    g2 = air_triangle_grad2(p1, p2, p3) * 0.5
+    g3 = air_triangle_grad3(p1, p2, p3) * 0.5
+    alpha = compliance[e] * inv_dt_sq
+    denom = w1 * wp.dot(g1, g1) + w2 * wp.dot(g2, g2) + w3 * wp.dot(g3, g3) + alpha
+    if denom > 0.0:
+        c = 0.5 * air_triangle_c(p1, p2, p3) - rest_area[e]
+        dlambda = (-c - alpha * lambdas[e]) / denom
+        lambdas[e] = lambdas[e] + dlambda
+        if w1 > 0.0:
+            move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, x, delta, count)
+        if w2 > 0.0:
+            move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, x, delta, count)
+        if w3 > 0.0:
+            move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, x, delta, count)
 
 
 @wp.kernel
@@ -273,27 +321,8 @@ def solve_triangle_areas(
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
-        if e < 0:
-            continue  # an empty slot
-        i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
-        w1 = inv_mass[i]
-        w2 = inv_mass[j]
-        w3 = inv_mass[l]
-        g1 = air_triangle_grad1(p1, p2, p3) * 0.5
-        g2 = air_triangle_grad2(p1, p2, p3) * 0.5
-        g3 = air_triangle_grad3(p1, p2, p3) * 0.5
-        alpha = compliance[e] * inv_dt_sq
-        denom = w1 * wp.dot(g1, g1) + w2 * wp.dot(g2, g2) + w3 * wp.dot(g3, g3) + alpha
-        if denom > 0.0:
-            c = 0.5 * air_triangle_c(p1, p2, p3) - rest_area[e]
-            dlambda = (-c - alpha * lambdas[e]) / denom
-            lambdas[e] = lambdas[e] + dlambda
-            if w1 > 0.0:
-                move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, x, delta, count)
-            if w2 > 0.0:
-                move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, x, delta, count)
-            if w3 > 0.0:
-                move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, x, delta, count)
+        if e >= 0:  # else an empty slot
+            project_triangle_area(e, accumulate, tris, rest_area, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
 
 
 @wp.func

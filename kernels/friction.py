@@ -56,7 +56,16 @@ def air_contact_targets(
     """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes; 2: yes, with a kinematic
     vertex, so Coulomb friction applies), and the velocity its free vertices are pulled toward. The gather
     then reads one flag per incidence instead of deciding each element again for each of its vertices."""
-    e = wp.tid()
+    mark_contact(wp.tid(), elements, c_min, contact_factor, inv_mass, owner, x, v, target, contact)
+
+
+@wp.func
+def mark_contact(
+    e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), contact_factor: float,
+    inv_mass: wp.array(dtype=wp.float32), owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3), contact: wp.array(dtype=wp.int32),
+):
+    """Element e of air_contact_targets."""
     t = elements[e]
     contact[e] = 0
     one_owner = int(1)
@@ -101,7 +110,19 @@ def damp_air_contacts(
     dv_coulomb: wp.array(dtype=wp.vec3),
     count_coulomb: wp.array(dtype=wp.int32),
 ):
-    i = wp.tid()
+    damp_particle(wp.tid(), air_start, air_incidence, elements, target, contact, strength, mu_inv_dt, push, inv_mass, x, v,
+                  dv, count, dv_coulomb, count_coulomb)
+
+
+@wp.func
+def damp_particle(
+    i: int, air_start: wp.array(dtype=wp.int32), air_incidence: wp.array(dtype=wp.int32), elements: wp.array(dtype=Any),
+    target: wp.array(dtype=wp.vec3), contact: wp.array(dtype=wp.int32), strength: float, mu_inv_dt: float,
+    push: wp.array(dtype=wp.float32), inv_mass: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+    dv_coulomb: wp.array(dtype=wp.vec3), count_coulomb: wp.array(dtype=wp.int32),
+):
+    """Particle i of damp_air_contacts: its pulls toward its pressed air elements' targets."""
     acc = wp.vec3(0.0)
     n = int(0)
     acc_c = wp.vec3(0.0)

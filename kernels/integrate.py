@@ -17,7 +17,15 @@ def drive_spin(
     The driver acts on velocities only, so the air constraints still decide where particles may go:
     a locked air mesh stops the body however hard it is driven.
     """
-    b = wp.tid()
+    drive_body(wp.tid(), body_start, body_count, omega, strength, x, v)
+
+
+@wp.func
+def drive_body(
+    b: int, body_start: wp.array(dtype=wp.int32), body_count: wp.array(dtype=wp.int32), omega: wp.array(dtype=wp.float32),
+    strength: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+):
+    """Body b of drive_spin."""
     start = body_start[b]
     n = body_count[b]
     c = wp.vec3(0.0)
@@ -46,7 +54,15 @@ def predict_positions(
     x_prev: wp.array(dtype=wp.vec3),
 ):
     """x_prev = x; v += g dt (damped); x += v dt. Kinematic particles (w = 0) keep v."""
-    i = wp.tid()
+    predict_particle(wp.tid(), inv_mass, gravity, damping, dt, x, v, x_prev)
+
+
+@wp.func
+def predict_particle(
+    i: int, inv_mass: wp.array(dtype=wp.float32), gravity: wp.vec3, damping: float, dt: float, x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3),
+):
+    """Particle i of predict_positions."""
     x_prev[i] = x[i]
     if inv_mass[i] > 0.0:
         vi = (v[i] + gravity * dt) * wp.max(0.0, 1.0 - damping * dt)
@@ -64,7 +80,15 @@ def apply_kinematics(
     x: wp.array(dtype=wp.vec3),
 ):
     """Places each scripted particle at its body's transform for this substep."""
-    k = wp.tid()
+    place_kinematic(wp.tid(), particle, local, body, xforms, substep, x)
+
+
+@wp.func
+def place_kinematic(
+    k: int, particle: wp.array(dtype=wp.int32), local: wp.array(dtype=wp.vec3), body: wp.array(dtype=wp.int32),
+    xforms: wp.array2d(dtype=wp.transform), substep: int, x: wp.array(dtype=wp.vec3),
+):
+    """Scripted particle k of apply_kinematics."""
     x[particle[k]] = wp.transform_point(xforms[substep, body[k]], local[k])
 
 
@@ -76,7 +100,11 @@ def update_velocities(
     v: wp.array(dtype=wp.vec3),
 ):
     """v = (x - x_prev) / dt: the PBD velocity update."""
-    i = wp.tid()
+    update_velocity(wp.tid(), x, x_prev, inv_dt, v)
+
+
+@wp.func
+def update_velocity(i: int, x: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3), inv_dt: float, v: wp.array(dtype=wp.vec3)):
     v[i] = (x[i] - x_prev[i]) * inv_dt
 
 
@@ -88,7 +116,12 @@ def apply_jacobi_deltas(
     x: wp.array(dtype=wp.vec3),
 ):
     """Jacobi: x += relaxation * (sum of corrections) / (number of constraints that moved x); then clear."""
-    i = wp.tid()
+    apply_delta(wp.tid(), delta, count, relaxation, x)
+
+
+@wp.func
+def apply_delta(i: int, delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), relaxation: float, x: wp.array(dtype=wp.vec3)):
+    """Particle i of apply_jacobi_deltas."""
     n = count[i]
     if n > 0:
         x[i] = x[i] + delta[i] * (relaxation / float(n))
