@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from . import block_solver
+from .block_solver import BlockSubsteps
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
 from .kernels import constraints3d as ck3
@@ -97,6 +99,8 @@ class Solver:
             c_min = 2.0 * settings.object_min_area * model.areas.rest.numpy()
             self._object_min = wp.array(c_min.astype(np.float32), dtype=wp.float32, device=dev)
         self._uses: dict = {}
+        # small 2D gs scenes: whole substeps as one block launch (block_solver.py) instead of a launch per color
+        self.block = BlockSubsteps(self, AIR_CONTACT_FACTOR) if block_solver.wanted(settings, model) else None
         # Capturing costs more than launching (on the CPU, Warp's graph capture records each launch at some
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
         # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
@@ -119,6 +123,8 @@ class Solver:
         """Kernel launches the solver issues a substep (what a captured graph replays), from the launch layout;
         2D flips on the device (device_flips.py) add 3 a round, 2 rounds a remesh."""
         m, s = self.model, self.settings
+        if self.block is not None:
+            return 1  # one block launch runs a chunk of substeps (all of a frame's between two device flips)
         fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             fixed += 3 + (s.collider_friction > 0.0)
@@ -387,6 +393,13 @@ class Solver:
         key = (id(state.x), id(control), dt, substeps, first, every if after is not None else 0)
 
         def run():
+            if self.block is not None:
+                chunk = every if after is not None else substeps
+                for k in range(0, substeps, chunk):
+                    self.block.launch(state, dt, first + k, min(chunk, substeps - k), control)
+                    if after is not None:
+                        after()
+                return
             for k in range(substeps):
                 self.substep(state, dt, first + k, control)
                 if after is not None and ((k + 1) % every == 0 or k == substeps - 1):  # as the host's chunks: the last one too

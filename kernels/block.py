@@ -1,0 +1,209 @@
+"""Whole substeps of the 2D ``gs`` solver in one thread block: one launch where the colored solver issues
+one per color (kernels/constraints.py), for scenes small enough that a block covers a color.
+
+A small 2D scene's colors hold tens to hundreds of constraints, so on a GPU each per-color launch is a few
+microseconds of launch latency around well under one of work, and a substep is a hundred or more launches.
+Here the block's threads stride over a color's constraints and then meet at a block barrier
+(``block_sync``) before the next color, so the colors stay ordered as the launches order them, and every
+constraint runs the same @wp.func as in its own kernel. The result is the per-color launches' arithmetic:
+within a color no two constraints share a particle, so the threads' order inside a color does not matter.
+
+On the CPU (``block_dim`` 1 unless ``wp.config.enable_cpu_blocks``) the one thread walks the colors in
+order, exactly the single ordered launch of the CPU path.
+"""
+
+import warp as wp
+
+from . import constraints as ck
+from . import friction as fk
+from . import integrate as ik
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_sync():
+    """A barrier of the thread block (``__syncthreads`` on CUDA; the CPU's cooperative fibers): every
+    thread's writes before it are seen by every thread of the block after it."""
+    ...
+
+
+@wp.struct
+class Layout:
+    """A colored set's launch layout (launch_ranges.py): color c is ``order[ranges[2c]:ranges[2c + 1]]``,
+    an entry < 0 an empty slot."""
+
+    order: wp.array(dtype=wp.int32)
+    ranges: wp.array(dtype=wp.int32)
+    colors: int
+
+
+@wp.struct
+class Particles:
+    x: wp.array(dtype=wp.vec3)
+    v: wp.array(dtype=wp.vec3)
+    x_prev: wp.array(dtype=wp.vec3)
+    inv_mass: wp.array(dtype=wp.float32)
+    push: wp.array(dtype=wp.float32)  # empty without collider friction
+    no_push: wp.array(dtype=wp.float32)  # empty: what the object triangles' minimum records
+    delta: wp.array(dtype=wp.vec3)
+    count: wp.array(dtype=wp.int32)
+    dv_coulomb: wp.array(dtype=wp.vec3)
+    count_coulomb: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class Distances:
+    layout: Layout
+    pairs: wp.array(dtype=wp.vec2i)
+    rest: wp.array(dtype=wp.float32)
+    compliance: wp.array(dtype=wp.float32)
+    lambdas: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class Areas:
+    layout: Layout
+    tris: wp.array(dtype=wp.vec3i)
+    rest: wp.array(dtype=wp.float32)
+    compliance: wp.array(dtype=wp.float32)
+    lambdas: wp.array(dtype=wp.float32)
+    c_min: wp.array(dtype=wp.float32)  # the unilateral minimum (object_min_area); empty when off
+
+
+@wp.struct
+class Air:
+    layout: Layout
+    tris: wp.array(dtype=wp.vec3i)
+    c_min: wp.array(dtype=wp.float32)
+    mass_ratio: float
+
+
+@wp.struct
+class Kinematics:
+    particle: wp.array(dtype=wp.int32)  # empty without scripted colliders
+    local: wp.array(dtype=wp.vec3)
+    body: wp.array(dtype=wp.int32)
+    xforms: wp.array2d(dtype=wp.transform)
+
+
+@wp.struct
+class Drivers:
+    start: wp.array(dtype=wp.int32)  # empty without spin drivers
+    count: wp.array(dtype=wp.int32)
+    omega: wp.array(dtype=wp.float32)
+    strength: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class Friction:
+    on: int
+    owner: wp.array(dtype=wp.int32)
+    start: wp.array(dtype=wp.int32)  # the air's incidence rows (incidence.py)
+    codes: wp.array(dtype=wp.int32)
+    target: wp.array(dtype=wp.vec3)
+    contact: wp.array(dtype=wp.int32)
+    factor: float
+    strength: float
+    mu_inv_dt: float
+
+
+@wp.struct
+class Step:
+    gravity: wp.vec3
+    damping: float
+    dt: float
+    inv_dt: float  # 1 / dt and 1 / dt^2 from the host (in double, as the per-color launches get them)
+    inv_dt_sq: float
+    iterations: int
+    air_passes: int
+
+
+@wp.func
+def sweep_distances(lane: int, stride: int, d: Distances, inv_dt_sq: float, p: Particles):
+    for c in range(d.layout.colors):
+        for k in range(d.layout.ranges[2 * c] + lane, d.layout.ranges[2 * c + 1], stride):
+            e = d.layout.order[k]
+            if e >= 0:
+                ck.project_distance(e, ck.GS, d.pairs, d.rest, d.compliance, inv_dt_sq, p.inv_mass, d.lambdas, p.x, p.delta, p.count)
+        block_sync()
+
+
+@wp.func
+def sweep_areas(lane: int, stride: int, a: Areas, inv_dt_sq: float, p: Particles):
+    for c in range(a.layout.colors):
+        for k in range(a.layout.ranges[2 * c] + lane, a.layout.ranges[2 * c + 1], stride):
+            e = a.layout.order[k]
+            if e >= 0:
+                ck.project_triangle_area(e, ck.GS, a.tris, a.rest, a.compliance, inv_dt_sq, p.inv_mass, a.lambdas, p.x, p.delta, p.count)
+        block_sync()
+
+
+@wp.func
+def sweep_unilateral(
+    lane: int, stride: int, layout: Layout, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32), mass_ratio: float,
+    push: wp.array(dtype=wp.float32), p: Particles,
+):
+    """The air's constraint over a colored set of triangles: the air itself, or the object triangles' minimum."""
+    for c in range(layout.colors):
+        for k in range(layout.ranges[2 * c] + lane, layout.ranges[2 * c + 1], stride):
+            e = layout.order[k]
+            if e >= 0:
+                ck.project_air_triangle(e, ck.GS, tris, c_min, mass_ratio, p.inv_mass, p.x, p.delta, p.count, push)
+        block_sync()
+
+
+@wp.func
+def friction_pass(lane: int, stride: int, f: Friction, air: Air, p: Particles):
+    """The substep's contact friction (solver.py: air_contact_targets, damp_air_contacts, apply_jacobi_deltas)."""
+    n = p.x.shape[0]
+    for e in range(lane, air.tris.shape[0], stride):
+        fk.mark_contact(e, air.tris, air.c_min, f.factor, p.inv_mass, f.owner, p.x, p.v, f.target, f.contact)
+    block_sync()
+    for i in range(lane, n, stride):
+        fk.damp_particle(i, f.start, f.codes, air.tris, f.target, f.contact, f.strength, f.mu_inv_dt, p.push, p.inv_mass, p.x, p.v,
+                         p.delta, p.count, p.dv_coulomb, p.count_coulomb)
+    block_sync()
+    for i in range(lane, n, stride):
+        ik.apply_delta(i, p.delta, p.count, 1.0, p.v)
+        if f.mu_inv_dt > 0.0:
+            ik.apply_delta(i, p.dv_coulomb, p.count_coulomb, 1.0, p.v)
+    block_sync()
+
+
+@wp.kernel
+def solve_substeps(
+    p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, s: Step, first: int, substeps: int
+):
+    """Substeps first .. first + substeps - 1 (kinematic transforms ``kin.xforms[first + k]``) of solver.py's
+    Solver.substep, in one block."""
+    _block, lane = wp.tid()
+    stride = wp.block_dim()
+    n = p.x.shape[0]
+    for k in range(substeps):
+        for b in range(lane, drv.start.shape[0], stride):
+            ik.drive_body(b, drv.start, drv.count, drv.omega, drv.strength, p.x, p.v)
+        block_sync()
+        for i in range(lane, n, stride):
+            ik.predict_particle(i, p.inv_mass, s.gravity, s.damping, s.dt, p.x, p.v, p.x_prev)
+        block_sync()
+        for j in range(lane, kin.particle.shape[0], stride):
+            ik.place_kinematic(j, kin.particle, kin.local, kin.body, kin.xforms, first + k, p.x)
+        for e in range(lane, d.lambdas.shape[0], stride):
+            d.lambdas[e] = 0.0
+        for e in range(lane, a.lambdas.shape[0], stride):
+            a.lambdas[e] = 0.0
+        for i in range(lane, p.push.shape[0], stride):
+            p.push[i] = 0.0
+        block_sync()
+        for _it in range(s.iterations):
+            sweep_distances(lane, stride, d, s.inv_dt_sq, p)
+            sweep_areas(lane, stride, a, s.inv_dt_sq, p)
+            sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
+        for _pass in range(s.air_passes):
+            sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
+        if a.c_min.shape[0] > 0:
+            sweep_unilateral(lane, stride, a.layout, a.tris, a.c_min, 0.0, p.no_push, p)
+        for i in range(lane, n, stride):
+            ik.update_velocity(i, p.x, p.x_prev, s.inv_dt, p.v)
+        block_sync()
+        if f.on != 0:
+            friction_pass(lane, stride, f, air, p)
