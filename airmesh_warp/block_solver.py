@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .errors import InputError
 from .kernels import block as kb
 
 MAX_BLOCK = 1024  # CUDA's most threads a block
@@ -31,8 +32,14 @@ def block_dim_for(largest_color: int, device) -> int:
 
 
 def wanted(settings, model) -> bool:
-    """Whether the solver runs its substeps as block launches (``gs_launch``)."""
-    if settings.gs_launch == "colors" or settings.mode != "gs" or model.dimension != 2:
+    """Whether the solver runs its substeps as block launches (``gs_launch``); gs_launch=block where the block
+    does not apply (3D, a solver other than gs) is an InputError."""
+    if settings.gs_launch == "colors":
+        return False
+    if settings.mode != "gs" or model.dimension != 2:
+        if settings.gs_launch == "block":
+            why = f"solver {settings.mode}" if settings.mode != "gs" else "a 3D scene"
+            raise InputError(f"gs_launch=block needs solver gs and a 2D scene, not {why}")
         return False
     if settings.gs_launch == "block":
         return True

@@ -19,13 +19,13 @@ import tempfile
 import time
 
 
-def make_spec(folder: str, points: int, frames: int, layers: int, segments: int) -> str:
+def make_spec(folder: str, points: int, frames: int, layers: int, segments: int, gs_launch: str) -> str:
     half = max(1, points // 2)
     path = os.path.join(folder, "bench.toml")
     with open(path, "w") as f:
         f.write(
             f'scene = "stack_compress_2d"\nframes = {frames}\ncombine = "grid"\n'
-            f"[set]\nlayers = {layers}\nsegments = {segments}\n"
+            f'[set]\nlayers = {layers}\nsegments = {segments}\ngs_launch = "{gs_launch}"\n'
             f"[axes]\nmin_area_fraction = {{ start = 1e-4, stop = 1e-2, num = {half}, log = true }}\n"
             f"compliance = [{', '.join(['2e-5', '1e-4'][: max(1, points // half)])}]\n"
         )
@@ -40,6 +40,7 @@ def main() -> None:
     ap.add_argument("--layers", type=int, default=3)
     ap.add_argument("--segments", type=int, default=12)
     ap.add_argument("--jobs", type=int, default=2, help="worker processes for the process rows (0: skip them)")
+    ap.add_argument("--gs-launch", default="auto", help="gs_launch of every point (auto, colors, block)")
     ap.add_argument("--out", default=None, help="result JSON (default benchmarks/results/sweep_<device>.json)")
     args = ap.parse_args()
 
@@ -50,7 +51,7 @@ def main() -> None:
 
     tmp = tempfile.mkdtemp(prefix="bench_sweep_")
     try:
-        spec = load_sweep(make_spec(tmp, args.points, args.frames, args.layers, args.segments))
+        spec = load_sweep(make_spec(tmp, args.points, args.frames, args.layers, args.segments, args.gs_launch))
         n = len(spec.points)
         run_sweep(spec, os.path.join(tmp, "warm"), device=args.device, batch=n)  # compile every kernel once
         run_sweep(spec, os.path.join(tmp, "warm1"), device=args.device, batch=1)
@@ -71,7 +72,7 @@ def main() -> None:
 
     base = rows[0]["points_per_s"]
     print(f"sweep throughput on {args.device} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores): "
-          f"{n} points of stack_compress_2d, layers={args.layers}, segments={args.segments}, {args.frames} frames")
+          f"{n} points of stack_compress_2d, layers={args.layers}, segments={args.segments}, {args.frames} frames, gs_launch={args.gs_launch}")
     print(f"{'mode':<28}{'wall_s':>9}{'points/s':>10}{'speedup':>9}{'ms/frame/pt':>13}")
     for r in rows:
         r["speedup"] = r["points_per_s"] / base

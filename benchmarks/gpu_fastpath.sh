@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest block flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -61,6 +61,18 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step catwalk_def0 ${CAP_CW:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-30} --set contact_mass_ratio=0 --variants gs --out "$OUT/r/catwalk_def0.json" ;;
   remesh3d) step remesh3d 150 $NEW python3 benchmarks/bench_remesh3d.py --device cuda:0 --out "$OUT/r/remesh3d.json" ;;
   garments) step garments 200 $NEW python3 benchmarks/bench_garments.py --device cuda:0 --sizes default --frames 60; cp benchmarks/results/garments*.json "$OUT/r/" 2>/dev/null ;;
+  block)  # the 2D gs substeps as one block launch against a launch per color (gs_launch), alternated, on the same card
+    S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
+    step block_pytest 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_block_solver.py tests/test_device_flips.py
+    for r in 1 2; do
+      for m in colors block; do
+        step scenes_${m}_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames ${BLOCK_FRAMES:-60} --scenes $S --set gs_launch=$m --out "$OUT/r/scenes_${m}_$r.json"
+      done
+    done
+    step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json"
+    for m in colors block; do
+      step sweep_$m 100 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --gs-launch $m --out "$OUT/r/sweep_$m.json"
+    done ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
