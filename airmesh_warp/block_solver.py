@@ -62,6 +62,8 @@ class BlockSubsteps:
         e_i, e_f, e_v = (wp.zeros(0, dtype=t, device=dev) for t in (wp.int32, wp.float32, wp.vec3))
         self._empty = {"i": e_i, "f": e_f, "v": e_v, "pairs": wp.zeros(0, dtype=wp.vec2i, device=dev),
                        "tris": wp.zeros(0, dtype=wp.vec3i, device=dev), "xforms": wp.zeros((0, 0), dtype=wp.transform, device=dev)}
+        self._no_flips = kb.Flips()
+        self._no_flips.on = 0
 
     def _layout(self, cs) -> kb.Layout:
         r = self.solver._ranges[id(cs)]
@@ -76,8 +78,9 @@ class BlockSubsteps:
         layout.order, layout.ranges, layout.colors = self._empty["i"], self._empty["i"], 0
         return layout
 
-    def launch(self, state, dt: float, first: int, substeps: int, control) -> None:
-        """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms."""
+    def launch(self, state, dt: float, first: int, substeps: int, control, flips: kb.Flips | None = None) -> None:
+        """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms; ``flips``: the device flips
+        inside the launch (DeviceFlips.block_flips)."""
         sv, m, s, e = self.solver, self.solver.model, self.solver.settings, self._empty
         p = kb.Particles()
         p.x, p.v, p.x_prev, p.inv_mass = state.x, state.v, state.x_prev, m.inv_mass
@@ -127,5 +130,7 @@ class BlockSubsteps:
         st.inv_dt, st.inv_dt_sq = 1.0 / dt, 1.0 / (dt * dt)
         st.iterations, st.air_passes = s.iterations, s.air_passes
 
-        wp.launch_tiled(kb.solve_substeps, dim=[1], inputs=[p, d, a, air, kin, drv, f, st, first, substeps],
+        if flips is None:
+            flips = self._no_flips
+        wp.launch_tiled(kb.solve_substeps, dim=[1], inputs=[p, d, a, air, kin, drv, f, flips, st, first, substeps],
                         block_dim=self.block_dim, device=self.device)

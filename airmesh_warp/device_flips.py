@@ -21,6 +21,7 @@ import warp as wp
 
 from .coloring import color_groups
 from .errors import InputError
+from .kernels import block as kb
 from .kernels import flips as kf
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
@@ -81,15 +82,9 @@ class DeviceFlips:
         upload(self.fraction, np.asarray(air.min_fraction, np.float64))
         self.rest = air.rest.numpy().copy()  # the host copy a frame's start keeps (on the CPU .numpy() is the array itself)
 
-    def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
-        """One remesh: DEVICE_ROUNDS rounds of marking, claiming and flipping (fixed launches: capturable)."""
-        if self.candidates.shape[0] == 0:
-            return
-        dev, air, rows, r = self.device, self.model.air, self.rows, self.ranges
-        ahead = x
-        if lookahead > 0.0:
-            wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=dev)
-            ahead = self.ahead
+    def _structs(self):
+        """The kernels' view of the mesh (kf.FlipMesh) and of the air values a flip rewrites (kf.FlipAir)."""
+        air, rows, r = self.model.air, self.rows, self.ranges
         mesh = kf.FlipMesh()
         mesh.edge_vertices, mesh.edge_triangles, mesh.tri_edges = self.edge_vertices, self.edge_triangles, self.tri_edges
         mesh.tris, mesh.row_start, mesh.row_codes = air.elements_wp, rows.start, rows.codes
@@ -97,12 +92,33 @@ class DeviceFlips:
         mesh.num_colors = r.launches
         values = kf.FlipAir()
         values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
+        return mesh, values
+
+    def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
+        """One remesh: DEVICE_ROUNDS rounds of marking, claiming and flipping (fixed launches: capturable)."""
+        if self.candidates.shape[0] == 0:
+            return
+        dev = self.device
+        ahead = x
+        if lookahead > 0.0:
+            wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=dev)
+            ahead = self.ahead
+        mesh, values = self._structs()
         k = self.candidates.shape[0]
         for _ in range(DEVICE_ROUNDS):
             self.claims.zero_()
             wp.launch(kf.mark_flips, dim=k, inputs=[self.candidates, mesh, x, ahead, flip_quality, flip_hysteresis],
                       outputs=[self.keys, self.claims], device=dev)
             wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
+
+    def block_flips(self, every: int, lookahead: float, flip_quality: float, flip_hysteresis: float) -> kb.Flips:
+        """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py)."""
+        fl = kb.Flips()
+        fl.on, fl.every, fl.rounds = 1, every, DEVICE_ROUNDS
+        fl.candidates, fl.keys, fl.claims, fl.ahead = self.candidates, self.keys, self.claims, self.ahead
+        fl.lookahead, fl.quality, fl.hysteresis = lookahead, flip_quality, flip_hysteresis
+        fl.mesh, fl.air = self._structs()
+        return fl
 
     def pull(self) -> tuple[np.ndarray, bool]:
         """The frame's flips per replica and whether a color block overflowed; where it flipped, the host

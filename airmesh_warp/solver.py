@@ -385,18 +385,20 @@ class Solver:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None,
-                after=None, every: int = 0) -> None:
+                after=None, every: int = 0, block_flips=None) -> None:
         """Runs substeps first..first+substeps-1 of ``control``'s transforms, as one captured graph; ``after``
-        (launches only, e.g. the device flips) runs after every ``every`` of them and after the last, inside the graph."""
+        (launches only, e.g. the device flips) runs after every ``every`` of them and after the last, inside the
+        graph. ``block_flips`` (DeviceFlips.block_flips, with ``self.block``): the device flips inside the block
+        launch instead, which then runs all the substeps."""
         dev = self.model.device
         control = self.control if control is None else control
-        key = (id(state.x), id(control), dt, substeps, first, every if after is not None else 0)
+        key = (id(state.x), id(control), dt, substeps, first, every if after is not None else 0, block_flips is not None)
 
         def run():
             if self.block is not None:
                 chunk = every if after is not None else substeps
                 for k in range(0, substeps, chunk):
-                    self.block.launch(state, dt, first + k, min(chunk, substeps - k), control)
+                    self.block.launch(state, dt, first + k, min(chunk, substeps - k), control, block_flips)
                     if after is not None:
                         after()
                 return

@@ -15,6 +15,7 @@ order, exactly the single ordered launch of the CPU path.
 import warp as wp
 
 from . import constraints as ck
+from . import flips as kf
 from . import friction as fk
 from . import integrate as ik
 
@@ -117,6 +118,48 @@ class Step:
     air_passes: int
 
 
+@wp.struct
+class Flips:
+    """The device flips (device_flips.py, kernels/flips.py) after every ``every`` substeps and after the last,
+    ``rounds`` rounds each; ``on`` 0: none."""
+
+    on: int
+    every: int
+    rounds: int
+    candidates: wp.array(dtype=wp.int32)
+    keys: wp.array(dtype=wp.int64)
+    claims: wp.array(dtype=wp.int64)
+    ahead: wp.array(dtype=wp.vec3)  # where the particles will be (lookahead > 0), else unused
+    lookahead: float
+    quality: float
+    hysteresis: float
+    mesh: kf.FlipMesh
+    air: kf.FlipAir
+
+
+@wp.func
+def flip_pass(lane: int, stride: int, fl: Flips, p: Particles):
+    """One remesh: device_flips.DeviceFlips.launch's rounds of claims zeroed, mark_flips, apply_flips."""
+    n = p.x.shape[0]
+    k = fl.candidates.shape[0]
+    if fl.lookahead > 0.0:
+        for i in range(lane, n, stride):
+            fl.ahead[i] = p.x[i] + p.v[i] * fl.lookahead
+    for _round in range(fl.rounds):
+        for i in range(lane, n, stride):
+            fl.claims[i] = wp.int64(0)
+        block_sync()
+        for i in range(lane, k, stride):
+            if fl.lookahead > 0.0:
+                kf.mark_flip(i, fl.candidates, fl.mesh, p.x, fl.ahead, fl.quality, fl.hysteresis, fl.keys, fl.claims)
+            else:
+                kf.mark_flip(i, fl.candidates, fl.mesh, p.x, p.x, fl.quality, fl.hysteresis, fl.keys, fl.claims)
+        block_sync()
+        for i in range(lane, k, stride):
+            kf.apply_flip(i, fl.candidates, fl.keys, fl.claims, p.x, fl.mesh, fl.air)
+        block_sync()
+
+
 @wp.func
 def sweep_distances(lane: int, stride: int, d: Distances, inv_dt_sq: float, p: Particles):
     for c in range(d.layout.colors):
@@ -171,10 +214,11 @@ def friction_pass(lane: int, stride: int, f: Friction, air: Air, p: Particles):
 
 @wp.kernel
 def solve_substeps(
-    p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, s: Step, first: int, substeps: int
+    p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, fl: Flips, s: Step, first: int,
+    substeps: int,
 ):
     """Substeps first .. first + substeps - 1 (kinematic transforms ``kin.xforms[first + k]``) of solver.py's
-    Solver.substep, in one block."""
+    Solver.substep, with the device flips where ``fl.on``, in one block."""
     _block, lane = wp.tid()
     stride = wp.block_dim()
     n = p.x.shape[0]
@@ -207,3 +251,5 @@ def solve_substeps(
         block_sync()
         if f.on != 0:
             friction_pass(lane, stride, f, air, p)
+        if fl.on != 0 and ((k + 1) % fl.every == 0 or k == substeps - 1):  # as Solver.advance's chunks: the last one too
+            flip_pass(lane, stride, fl, p)

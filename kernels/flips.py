@@ -135,7 +135,13 @@ def quad(e: int, m: FlipMesh):
 def mark_flips(candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3),
                flip_quality: float, flip_hysteresis: float, keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64)):
     """keys[i] = the priority of flipping candidates[i] (0: not flipped this round), claimed at its 4 vertices."""
-    i = wp.tid()
+    mark_flip(wp.tid(), candidates, m, x, ahead, flip_quality, flip_hysteresis, keys, claims)
+
+
+@wp.func
+def mark_flip(i: int, candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3),
+              flip_quality: float, flip_hysteresis: float, keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64)):
+    """Candidate i of mark_flips."""
     e = candidates[i]
     keys[i] = wp.int64(0)
     a, b, c, d, s0, s1 = quad(e, m)
@@ -243,7 +249,13 @@ def apply_flips(candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.in
                 x: wp.array(dtype=wp.vec3), m: FlipMesh, air: FlipAir):
     """Flips the candidates that won their four vertices: t0 = (a, b, c), t1 = (b, a, d) become (c, a, d) and
     (d, b, c), as remesh.Remesher._apply; then their colors, rows, rest values and minimum areas."""
-    i = wp.tid()
+    apply_flip(wp.tid(), candidates, keys, claims, x, m, air)
+
+
+@wp.func
+def apply_flip(i: int, candidates: wp.array(dtype=wp.int32), keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64),
+               x: wp.array(dtype=wp.vec3), m: FlipMesh, air: FlipAir):
+    """Candidate i of apply_flips."""
     key = keys[i]
     if key == wp.int64(0):
         return
