@@ -12,6 +12,8 @@ On the CPU (``block_dim`` 1 unless ``wp.config.enable_cpu_blocks``) the one thre
 order, exactly the single ordered launch of the CPU path.
 """
 
+from typing import Any
+
 import warp as wp
 
 from . import constraints as ck
@@ -161,22 +163,16 @@ def flip_pass(lane: int, stride: int, fl: Flips, p: Particles):
 
 
 @wp.func
-def sweep_distances(lane: int, stride: int, d: Distances, inv_dt_sq: float, p: Particles):
-    for c in range(d.layout.colors):
-        for k in range(d.layout.ranges[2 * c] + lane, d.layout.ranges[2 * c + 1], stride):
-            e = d.layout.order[k]
+def sweep_xpbd(
+    lane: int, stride: int, layout: Layout, elements: wp.array(dtype=Any), rest: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32), lambdas: wp.array(dtype=wp.float32), inv_dt_sq: float, p: Particles,
+):
+    """The distances or the object triangles' areas (constraints.project_xpbd), color by color."""
+    for c in range(layout.colors):
+        for k in range(layout.ranges[2 * c] + lane, layout.ranges[2 * c + 1], stride):
+            e = layout.order[k]
             if e >= 0:
-                ck.project_distance(e, ck.GS, d.pairs, d.rest, d.compliance, inv_dt_sq, p.inv_mass, d.lambdas, p.x, p.delta, p.count)
-        block_sync()
-
-
-@wp.func
-def sweep_areas(lane: int, stride: int, a: Areas, inv_dt_sq: float, p: Particles):
-    for c in range(a.layout.colors):
-        for k in range(a.layout.ranges[2 * c] + lane, a.layout.ranges[2 * c + 1], stride):
-            e = a.layout.order[k]
-            if e >= 0:
-                ck.project_triangle_area(e, ck.GS, a.tris, a.rest, a.compliance, inv_dt_sq, p.inv_mass, a.lambdas, p.x, p.delta, p.count)
+                ck.project_xpbd(e, ck.GS, elements, rest, compliance, inv_dt_sq, p.inv_mass, lambdas, p.x, p.delta, p.count)
         block_sync()
 
 
@@ -239,8 +235,8 @@ def solve_substeps(
             p.push[i] = 0.0
         block_sync()
         for _it in range(s.iterations):
-            sweep_distances(lane, stride, d, s.inv_dt_sq, p)
-            sweep_areas(lane, stride, a, s.inv_dt_sq, p)
+            sweep_xpbd(lane, stride, d.layout, d.pairs, d.rest, d.compliance, d.lambdas, s.inv_dt_sq, p)
+            sweep_xpbd(lane, stride, a.layout, a.tris, a.rest, a.compliance, a.lambdas, s.inv_dt_sq, p)
             sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
         for _pass in range(s.air_passes):
             sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)

@@ -219,15 +219,15 @@ def solve_air_triangles(
 
 
 @wp.func
-def project_distance(
-    e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), rest: wp.array(dtype=wp.float32),
+def project_xpbd(
+    e: int, accumulate: int, elements: wp.array(dtype=wp.vec2i), rest: wp.array(dtype=wp.float32),
     compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
     lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """Distance constraint e (solve_distances), projected once."""
-    i = pairs[e][0]
-    j = pairs[e][1]
+    """XPBD edge distance e: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
+    i = elements[e][0]
+    j = elements[e][1]
     w1 = inv_mass[i]
     w2 = inv_mass[j]
     d = x[i] - x[j]
@@ -244,41 +244,15 @@ def project_distance(
             move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, x, delta, count)
 
 
-@wp.kernel
-def solve_distances(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
-    accumulate: int,
-    pairs: wp.array(dtype=wp.vec2i),
-    rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32),
-    inv_dt_sq: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    lambdas: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-):
-    """XPBD edge distance: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
-    tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, accumulate)
-    for k in range(n):
-        e = order[start + tid + k]
-        if e >= 0:  # else an empty slot
-            project_distance(e, accumulate, pairs, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
-
-
 @wp.func
-def project_triangle_area(
-    e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), rest_area: wp.array(dtype=wp.float32),
+def project_xpbd(
+    e: int, accumulate: int, elements: wp.array(dtype=wp.vec3i), rest: wp.array(dtype=wp.float32),
     compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
     lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """Area constraint e (solve_triangle_areas), projected once."""
-    i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
+    """XPBD signed triangle area e of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
+    i, j, l, p1, p2, p3 = triangle_at(elements, e, x)
     w1 = inv_mass[i]
     w2 = inv_mass[j]
     w3 = inv_mass[l]
@@ -288,7 +262,7 @@ def project_triangle_area(
     alpha = compliance[e] * inv_dt_sq
     denom = w1 * wp.dot(g1, g1) + w2 * wp.dot(g2, g2) + w3 * wp.dot(g3, g3) + alpha
     if denom > 0.0:
-        c = 0.5 * air_triangle_c(p1, p2, p3) - rest_area[e]
+        c = 0.5 * air_triangle_c(p1, p2, p3) - rest[e]
         dlambda = (-c - alpha * lambdas[e]) / denom
         lambdas[e] = lambdas[e] + dlambda
         if w1 > 0.0:
@@ -300,14 +274,14 @@ def project_triangle_area(
 
 
 @wp.kernel
-def solve_triangle_areas(
+def solve_distances(
     order: wp.array(dtype=wp.int32),
     ranges: wp.array(dtype=wp.int32),
     first: int,
     stop: int,
     accumulate: int,
-    tris: wp.array(dtype=wp.vec3i),
-    rest_area: wp.array(dtype=wp.float32),
+    elements: wp.array(dtype=wp.vec2i),
+    rest: wp.array(dtype=wp.float32),
     compliance: wp.array(dtype=wp.float32),
     inv_dt_sq: float,
     inv_mass: wp.array(dtype=wp.float32),
@@ -316,13 +290,40 @@ def solve_triangle_areas(
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
 ):
-    """XPBD signed triangle area of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
+    """XPBD distances (project_xpbd of wp.vec2i pairs). A concrete kernel per kind rather than one generic one
+    (elements of Any): with the generic one, replaying Warp 1.19's CPU graph of stack_compress_2d crashed."""
     tid = wp.tid()
     start, n = launch_span(tid, ranges, first, stop, accumulate)
     for k in range(n):
         e = order[start + tid + k]
         if e >= 0:  # else an empty slot
-            project_triangle_area(e, accumulate, tris, rest_area, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
+            project_xpbd(e, accumulate, elements, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
+
+
+@wp.kernel
+def solve_triangle_areas(
+    order: wp.array(dtype=wp.int32),
+    ranges: wp.array(dtype=wp.int32),
+    first: int,
+    stop: int,
+    accumulate: int,
+    elements: wp.array(dtype=wp.vec3i),
+    rest: wp.array(dtype=wp.float32),
+    compliance: wp.array(dtype=wp.float32),
+    inv_dt_sq: float,
+    inv_mass: wp.array(dtype=wp.float32),
+    lambdas: wp.array(dtype=wp.float32),
+    x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+):
+    """XPBD signed areas of 2D object triangles (project_xpbd of wp.vec3i triangles)."""
+    tid = wp.tid()
+    start, n = launch_span(tid, ranges, first, stop, accumulate)
+    for k in range(n):
+        e = order[start + tid + k]
+        if e >= 0:  # else an empty slot
+            project_xpbd(e, accumulate, elements, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
 
 
 @wp.func
@@ -363,3 +364,4 @@ def air_triangle_grad(slot: int, p1: wp.vec3, p2: wp.vec3, p3: wp.vec3):
     if slot == 1:
         return air_triangle_grad2(p1, p2, p3)
     return air_triangle_grad3(p1, p2, p3)
+
