@@ -51,6 +51,13 @@ def largest_color(model) -> int:
     return max(int(np.diff(np.asarray(cs.offsets)).max(initial=0)) for cs in sets)
 
 
+def fill(struct, **fields):
+    """``struct`` with ``fields`` set."""
+    for name, value in fields.items():
+        setattr(struct, name, value)
+    return struct
+
+
 class BlockSubsteps:
     """Launches kernels/block.py's solve_substeps for ``solver`` (its buffers, layouts and settings)."""
 
@@ -59,78 +66,37 @@ class BlockSubsteps:
         m, dev = solver.model, solver.model.device
         self.device = dev
         self.block_dim = block_dim_for(largest_color(m), dev)
-        e_i, e_f, e_v = (wp.zeros(0, dtype=t, device=dev) for t in (wp.int32, wp.float32, wp.vec3))
-        self._empty = {"i": e_i, "f": e_f, "v": e_v, "pairs": wp.zeros(0, dtype=wp.vec2i, device=dev),
-                       "tris": wp.zeros(0, dtype=wp.vec3i, device=dev), "xforms": wp.zeros((0, 0), dtype=wp.transform, device=dev)}
-        self._no_flips = kb.Flips()
-        self._no_flips.on = 0
 
     def _layout(self, cs) -> kb.Layout:
         r = self.solver._ranges[id(cs)]
-        layout = kb.Layout()
-        layout.order = r.slots if r.slotted else cs.order
-        layout.ranges = r.ranges
-        layout.colors = len(r.capacity)
-        return layout
-
-    def _empty_layout(self) -> kb.Layout:
-        layout = kb.Layout()
-        layout.order, layout.ranges, layout.colors = self._empty["i"], self._empty["i"], 0
-        return layout
+        return fill(kb.Layout(), order=r.slots if r.slotted else cs.order, ranges=r.ranges, colors=len(r.capacity))
 
     def launch(self, state, dt: float, first: int, substeps: int, control, flips: kb.Flips | None = None) -> None:
         """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms; ``flips``: the device flips
-        inside the launch (DeviceFlips.block_flips)."""
-        sv, m, s, e = self.solver, self.solver.model, self.solver.settings, self._empty
-        p = kb.Particles()
-        p.x, p.v, p.x_prev, p.inv_mass = state.x, state.v, state.x_prev, m.inv_mass
-        p.push, p.no_push = sv._air_push(), sv._no_push
-        p.delta, p.count, p.dv_coulomb, p.count_coulomb = sv._delta, sv._count, sv._dv_coulomb, sv._count_coulomb
-
-        d = kb.Distances()
+        inside the launch (DeviceFlips.block_flips). A part the scene lacks stays an empty struct (arrays of shape 0)."""
+        sv, m, s = self.solver, self.solver.model, self.solver.settings
+        p = fill(kb.Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=m.inv_mass, push=sv._air_push(), no_push=sv._no_push,
+                 delta=sv._delta, count=sv._count, dv_coulomb=sv._dv_coulomb, count_coulomb=sv._count_coulomb)
+        d, a, kin, drv = kb.Distances(), kb.Areas(), kb.Kinematics(), kb.Drivers()
         if m.distances is not None:
             cs = m.distances
-            d.layout, d.pairs, d.rest, d.compliance, d.lambdas = self._layout(cs), cs.elements_wp, cs.rest, cs.compliance, cs.lambdas
-        else:
-            d.layout, d.pairs, d.rest, d.compliance, d.lambdas = self._empty_layout(), e["pairs"], e["f"], e["f"], e["f"]
-
-        a = kb.Areas()
+            fill(d, layout=self._layout(cs), pairs=cs.elements_wp, rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas)
         if m.areas is not None:
             cs = m.areas
-            a.layout, a.tris, a.rest, a.compliance, a.lambdas = self._layout(cs), cs.elements_wp, cs.rest, cs.compliance, cs.lambdas
-            a.c_min = sv._object_min if sv._object_min is not None else e["f"]
-        else:
-            a.layout, a.tris, a.rest, a.compliance, a.lambdas, a.c_min = self._empty_layout(), e["tris"], e["f"], e["f"], e["f"], e["f"]
-
-        air = kb.Air()
-        air.layout, air.tris, air.c_min, air.mass_ratio = self._layout(m.air), m.air.elements_wp, m.air.c_min, sv.mass_ratio
-
-        kin = kb.Kinematics()
+            fill(a, layout=self._layout(cs), tris=cs.elements_wp, rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas)
+            if sv._object_min is not None:
+                a.c_min = sv._object_min
+        air = fill(kb.Air(), layout=self._layout(m.air), tris=m.air.elements_wp, c_min=m.air.c_min, mass_ratio=sv.mass_ratio)
         if m.kinematics is not None:
             k = m.kinematics
-            kin.particle, kin.local, kin.body, kin.xforms = k.particle, k.local, k.body, control.kinematic_xforms
-        else:
-            kin.particle, kin.local, kin.body, kin.xforms = e["i"], e["v"], e["i"], e["xforms"]
-
-        drv = kb.Drivers()
+            fill(kin, particle=k.particle, local=k.local, body=k.body, xforms=control.kinematic_xforms)
         if m.drivers is not None:
             dr = m.drivers
-            drv.start, drv.count, drv.omega, drv.strength = dr.start, dr.count, dr.omega, dr.strength
-        else:
-            drv.start, drv.count, drv.omega, drv.strength = e["i"], e["i"], e["f"], e["f"]
-
-        f = kb.Friction()
-        f.on = int(s.air_friction > 0.0 or s.collider_friction > 0.0)
-        f.owner, f.start, f.codes = sv._owner, sv.air_incidence.start, sv.air_incidence.codes
-        f.target, f.contact = sv._contact_target, sv._contact
-        f.factor, f.strength, f.mu_inv_dt = self.contact_factor, s.air_friction, s.collider_friction / dt
-
-        st = kb.Step()
-        st.gravity, st.damping, st.dt = wp.vec3(0.0, s.gravity, 0.0), s.damping, dt
-        st.inv_dt, st.inv_dt_sq = 1.0 / dt, 1.0 / (dt * dt)
-        st.iterations, st.air_passes = s.iterations, s.air_passes
-
-        if flips is None:
-            flips = self._no_flips
-        wp.launch_tiled(kb.solve_substeps, dim=[1], inputs=[p, d, a, air, kin, drv, f, flips, st, first, substeps],
+            fill(drv, start=dr.start, count=dr.count, omega=dr.omega, strength=dr.strength)
+        f = fill(kb.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=sv._owner, start=sv.air_incidence.start,
+                 codes=sv.air_incidence.codes, target=sv._contact_target, contact=sv._contact, factor=self.contact_factor,
+                 strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
+        st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt, inv_dt_sq=1.0 / (dt * dt),
+                  iterations=s.iterations, air_passes=s.air_passes)
+        wp.launch_tiled(kb.solve_substeps, dim=[1], inputs=[p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],
                         block_dim=self.block_dim, device=self.device)
