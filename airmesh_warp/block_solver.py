@@ -59,17 +59,59 @@ def fill(struct, **fields):
 
 
 class BlockSubsteps:
-    """Launches kernels/block.py's solve_substeps for ``solver`` (its buffers, layouts and settings)."""
+    """Launches kernels/block.py's solve_substeps for ``solver`` (its buffers, layouts and settings): one block per
+    replica of a batch, each on its replica's particles and constraints."""
 
     def __init__(self, solver, contact_factor: float):
         self.solver, self.contact_factor = solver, contact_factor
         m, dev = solver.model, solver.model.device
         self.device = dev
         self.block_dim = block_dim_for(largest_color(m), dev)
+        self.replicas = m.num_replicas
+        reps = m.replicas()
+        self._spans_of = {id(cs): [rng_of(r) for _, r in reps] for cs, rng_of in
+                          ((m.distances, lambda r: r.distances), (m.areas, lambda r: r.areas), (m.air, lambda r: r.air)) if cs is not None}
+        kinematic = [0 if own.kinematics is None else own.kinematics.particle.shape[0] for own, _ in reps]
+        drivers = [0 if own.drivers is None else len(own.drivers.drivers) for own, _ in reps]
+        starts = lambda spans: wp.array(np.array([lo for lo, _ in spans] + [spans[-1][1]], np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+        counted = lambda counts: wp.array(np.concatenate(([0], np.cumsum(counts))).astype(np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+        self.spans = fill(kb.Spans(), particles=starts([r.particles for _, r in reps]), kinematic=counted(kinematic), drivers=counted(drivers),
+                          distances=starts([r.distances for _, r in reps]), areas=starts([r.areas for _, r in reps]), air=starts([r.air for _, r in reps]))
+        self._replica_ranges: dict = {}
 
     def _layout(self, cs) -> kb.Layout:
         r = self.solver._ranges[id(cs)]
-        return fill(kb.Layout(), order=r.slots if r.slotted else cs.order, ranges=r.ranges, colors=len(r.capacity))
+        layout = fill(kb.Layout(), order=r.slots if r.slotted else cs.order, ranges=r.ranges, colors=r.launches, groups=r.groups)
+        if self.replicas > 1 and r.groups == 1:
+            assert not r.slotted, "a batch's device flips lay their slots out per replica for the block solver"
+            layout.ranges, layout.groups = self._per_replica(cs, r), self.replicas
+        return layout
+
+    def _per_replica(self, cs, r) -> wp.array:
+        """Each color's part of each replica in cs.order, pairs color * replicas + replica: a color lists its
+        ids ascending, and a replica's ids are contiguous."""
+        if id(cs) not in self._replica_ranges:
+            order, offsets = cs.order.numpy()[: cs.count], list(cs.offsets)
+            lo = np.array([a for a, _ in self._spans_of[id(cs)]])
+            hi = np.array([b for _, b in self._spans_of[id(cs)]])
+            pairs = np.full((r.launches, self.replicas, 2), cs.count, np.int32)
+            for c in range(len(offsets) - 1):
+                ids = order[offsets[c] : offsets[c + 1]]
+                pairs[c, :, 0] = offsets[c] + np.searchsorted(ids, lo)
+                pairs[c, :, 1] = offsets[c] + np.searchsorted(ids, hi)
+            self._replica_ranges[id(cs)] = wp.array(pairs.ravel(), dtype=wp.int32, device=self.device)
+        return self._replica_ranges[id(cs)]
+
+    def topology_changed(self) -> None:
+        """The air was recolored on the host: its per-replica ranges are computed again (in place, so that
+        captured launches stay valid, unless its colors outgrew the layout)."""
+        air = self.solver.model.air
+        old = self._replica_ranges.pop(id(air), None)
+        if old is not None:
+            new = self._per_replica(air, self.solver._ranges[id(air)])
+            if new.shape == old.shape:
+                wp.copy(old, new)
+                self._replica_ranges[id(air)] = old
 
     def launch(self, state, dt: float, first: int, substeps: int, control, flips: kb.Flips | None = None) -> None:
         """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms; ``flips``: the device flips
@@ -98,5 +140,5 @@ class BlockSubsteps:
                  strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
         st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt, inv_dt_sq=1.0 / (dt * dt),
                   iterations=s.iterations, air_passes=s.air_passes)
-        wp.launch_tiled(kb.solve_substeps, dim=[1], inputs=[p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],
+        wp.launch_tiled(kb.solve_substeps, dim=[self.replicas], inputs=[self.spans, p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],
                         block_dim=self.block_dim, device=self.device)

@@ -38,11 +38,18 @@ class DeviceFlips:
         self.remesher, self.model = remesher, model
         self.device = dev = model.device
         air = model.air
-        self.ranges = solver.slot_air(ROW_ROOM)
+        # the block solver runs a batch's replicas in blocks of their own: slots per color and replica
+        grouped = solver.block is not None and num_replicas > 1
+        self.ranges = solver.slot_air(ROW_ROOM, replica_of_air if grouped else None)
         self.rows = solver.air_incidence
         n = model.num_particles
         rem = remesher
         self.candidates = wp.array(rem._candidates, dtype=wp.int32, device=dev)
+        # each replica's candidates, contiguous (edges are numbered by their vertices, replicas' ids are contiguous)
+        of_edge = replica_of_air[rem.edge_triangles[rem._candidates, 0]] if rem._candidates.size else np.zeros(0, np.int64)
+        assert np.all(np.diff(of_edge) >= 0)
+        spans = np.searchsorted(of_edge, np.arange(num_replicas + 1)).astype(np.int32)
+        self.candidate_spans = wp.array(spans, dtype=wp.int32, device=dev)
         self.edge_vertices = wp.zeros(rem.edge_vertices.shape, dtype=wp.int32, device=dev)
         self.edge_triangles = wp.zeros(rem.edge_triangles.shape, dtype=wp.int32, device=dev)
         self.tri_edges = wp.zeros(rem.tri_edges.shape, dtype=wp.int32, device=dev)
@@ -89,7 +96,7 @@ class DeviceFlips:
         mesh.edge_vertices, mesh.edge_triangles, mesh.tri_edges = self.edge_vertices, self.edge_triangles, self.tri_edges
         mesh.tris, mesh.row_start, mesh.row_codes = air.elements_wp, rows.start, rows.codes
         mesh.colors, mesh.slots, mesh.pos, mesh.ranges, mesh.limits = self.colors, r.slots, r.pos, r.ranges, r.limits
-        mesh.num_colors = r.launches
+        mesh.num_colors, mesh.groups = r.launches, r.groups
         values = kf.FlipAir()
         values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
         return mesh, values
@@ -115,7 +122,7 @@ class DeviceFlips:
         """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py)."""
         fl = kb.Flips()
         fl.on, fl.every, fl.rounds = 1, every, DEVICE_ROUNDS
-        fl.candidates, fl.keys, fl.claims, fl.ahead = self.candidates, self.keys, self.claims, self.ahead
+        fl.candidates, fl.spans, fl.keys, fl.claims, fl.ahead = self.candidates, self.candidate_spans, self.keys, self.claims, self.ahead
         fl.lookahead, fl.quality, fl.hysteresis = lookahead, flip_quality, flip_hysteresis
         fl.mesh, fl.air = self._structs()
         return fl

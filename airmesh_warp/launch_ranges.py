@@ -36,26 +36,38 @@ class ColorRanges:
     color's launch size), ``ranges`` (the color offsets on the device, padded to the capacity's colors) and
     ``bounds`` (a color's launch arguments)."""
 
-    def __init__(self, offsets, count: int, device, recolored: bool = True, order=None):
+    def __init__(self, offsets, count: int, device, recolored: bool = True, order=None, group_of=None):
         """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
         spare colors. Otherwise each color launches at exactly its size (every spare is an empty launch).
-        order (the set's color-sorted ids, host): lay the colors out in slots (implies recolored)."""
+        order (the set's color-sorted ids, host): lay the colors out in slots (implies recolored).
+        group_of (slotted only: each constraint's group, the replicas of a batch): every color gets a block of
+        slots per group, block ``color * groups + group`` (a thread block per replica, block_solver.py)."""
         self.device = device
         self.slotted = order is not None
         self.recolored = recolored or self.slotted
         self.count = int(count)
+        self.group_of = None if group_of is None else np.asarray(group_of, np.int64)
+        self.groups = 1 if group_of is None else int(self.group_of.max(initial=0)) + 1
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
         self._allocate(offsets, order)
 
-    def _allocate(self, offsets, order=None) -> None:
+    def _unit_counts(self, offsets, order) -> np.ndarray:
+        """Constraints per color, or with groups per (color, group) block, color-major."""
         counts = np.diff(np.asarray(offsets, np.int64))
+        if self.groups == 1:
+            return counts
+        unit = np.repeat(np.arange(counts.size), counts) * self.groups + self.group_of[np.asarray(order, np.int64)]
+        return np.bincount(unit, minlength=counts.size * self.groups)
+
+    def _allocate(self, offsets, order=None) -> None:
+        counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))
         if not self.recolored:
             self.capacity = [int(c) for c in counts]
         else:
             room = 2**self.grown  # each growth doubles the room: a frame rerun until it fits ends
             cap = np.ceil(counts * SLACK * room / PAD).astype(np.int64) * PAD + PAD * room
             spares = SLOTTED_SPARE_COLORS if self.slotted else SPARE_COLORS
-            self.capacity = [int(c) for c in cap] + [PAD * room] * (spares + 2 * self.grown)
+            self.capacity = [int(c) for c in cap] + [PAD * room] * ((spares + 2 * self.grown) * self.groups)
         self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         if self.slotted:
             self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)
@@ -75,9 +87,13 @@ class ColorRanges:
         self._offsets = [int(o) for o in offsets] + [self.count] * (len(self.capacity) + 1 - len(offsets))
         bounds = np.asarray(self._offsets, np.int64)
         if self.slotted:
-            # color c: slots base[c] .. base[c] + its count, the rest of its block empty
-            counts = np.diff(bounds)
-            first = np.repeat(self.base[:-1] - bounds[:-1], counts) + np.arange(self.count)
+            # block u (a color, or a color's group): slots base[u] .. base[u] + its count, the rest of it empty;
+            # the color-sorted order lists a color's groups one after another (ids ascending, groups id-contiguous)
+            counts = np.zeros(len(self.capacity), np.int64)
+            used = self._unit_counts(offsets, order)
+            counts[: used.size] = used
+            starts = np.concatenate(([0], np.cumsum(counts)))[:-1]
+            first = np.repeat(self.base[:-1] - starts, counts) + np.arange(self.count)
             slots = np.full(int(self.base[-1]), -1, np.int32)
             slots[first] = order
             pos = np.zeros(max(self.count, 1), np.int32)
@@ -100,7 +116,7 @@ class ColorRanges:
         launches captured before then are stale."""
         if count is not None:
             self.count = int(count)
-        counts = np.diff(np.asarray(offsets, np.int64))
+        counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))
         fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
         if fits:
             self._write(offsets, order)
@@ -116,4 +132,5 @@ class ColorRanges:
 
     @property
     def launches(self) -> int:
-        return len(self.capacity)
+        """The colors (launches per sweep); with groups, ``capacity`` has a block per color and group."""
+        return len(self.capacity) // self.groups

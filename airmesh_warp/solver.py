@@ -154,11 +154,12 @@ class Solver:
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
         self.invalidate_graphs()
 
-    def slot_air(self, room: int) -> ColorRanges:
+    def slot_air(self, room: int, replica_of=None) -> ColorRanges:
         """The 2D air's colors in a slotted layout and its incidence rows with ``room`` free slots each, for
-        the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout."""
+        the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout.
+        ``replica_of`` (each air triangle's replica): slots per color and replica (launch_ranges.py)."""
         air, dev = self.model.air, self.model.device
-        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order.numpy())
+        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order.numpy(), group_of=replica_of)
         self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
         self.invalidate_graphs()
         return r
@@ -192,6 +193,8 @@ class Solver:
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
+        if self.block is not None:
+            self.block.topology_changed()
         if resized or (not fits and (self.per_color_launches or r.slotted)):  # one launch over the whole order has no capacity to outgrow (unless slotted)
             self.invalidate_graphs()
 

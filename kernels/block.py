@@ -37,6 +37,28 @@ class Layout:
     order: wp.array(dtype=wp.int32)
     ranges: wp.array(dtype=wp.int32)
     colors: int
+    groups: int  # > 1: (start, end) pairs per color and replica, pair color * groups + replica
+
+
+@wp.func
+def color_span(layout: Layout, c: int, b: int):
+    """Color c's part of block b's replica: order[start:end]."""
+    u = c
+    if layout.groups > 1:
+        u = c * layout.groups + b
+    return layout.ranges[2 * u], layout.ranges[2 * u + 1]
+
+
+@wp.struct
+class Spans:
+    """Where each block's replica lives: block b has [start[b], start[b + 1]) of each kind (one block: all)."""
+
+    particles: wp.array(dtype=wp.int32)
+    kinematic: wp.array(dtype=wp.int32)  # scripted particles (Kinematics' entries)
+    drivers: wp.array(dtype=wp.int32)
+    distances: wp.array(dtype=wp.int32)
+    areas: wp.array(dtype=wp.int32)
+    air: wp.array(dtype=wp.int32)
 
 
 @wp.struct
@@ -129,6 +151,7 @@ class Flips:
     every: int
     rounds: int
     candidates: wp.array(dtype=wp.int32)
+    spans: wp.array(dtype=wp.int32)  # block b's replica's candidates: [spans[b], spans[b + 1])
     keys: wp.array(dtype=wp.int64)
     claims: wp.array(dtype=wp.int64)
     ahead: wp.array(dtype=wp.vec3)  # where the particles will be (lookahead > 0), else unused
@@ -140,36 +163,37 @@ class Flips:
 
 
 @wp.func
-def flip_pass(lane: int, stride: int, fl: Flips, p: Particles):
+def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles):
     """One remesh: device_flips.DeviceFlips.launch's rounds of claims zeroed, mark_flips, apply_flips."""
-    n = p.x.shape[0]
-    k = fl.candidates.shape[0]
+    p0, p1 = sp.particles[b], sp.particles[b + 1]
+    k0, k1 = fl.spans[b], fl.spans[b + 1]
     if fl.lookahead > 0.0:
-        for i in range(lane, n, stride):
+        for i in range(p0 + lane, p1, stride):
             fl.ahead[i] = p.x[i] + p.v[i] * fl.lookahead
     for _round in range(fl.rounds):
-        for i in range(lane, n, stride):
+        for i in range(p0 + lane, p1, stride):
             fl.claims[i] = wp.int64(0)
         block_sync()
-        for i in range(lane, k, stride):
+        for i in range(k0 + lane, k1, stride):
             if fl.lookahead > 0.0:
                 kf.mark_flip(i, fl.candidates, fl.mesh, p.x, fl.ahead, fl.quality, fl.hysteresis, fl.keys, fl.claims)
             else:
                 kf.mark_flip(i, fl.candidates, fl.mesh, p.x, p.x, fl.quality, fl.hysteresis, fl.keys, fl.claims)
         block_sync()
-        for i in range(lane, k, stride):
+        for i in range(k0 + lane, k1, stride):
             kf.apply_flip(i, fl.candidates, fl.keys, fl.claims, p.x, fl.mesh, fl.air)
         block_sync()
 
 
 @wp.func
 def sweep_xpbd(
-    lane: int, stride: int, layout: Layout, elements: wp.array(dtype=Any), rest: wp.array(dtype=wp.float32),
+    b: int, lane: int, stride: int, layout: Layout, elements: wp.array(dtype=Any), rest: wp.array(dtype=wp.float32),
     compliance: wp.array(dtype=wp.float32), lambdas: wp.array(dtype=wp.float32), inv_dt_sq: float, p: Particles,
 ):
     """The distances or the object triangles' areas (constraints.project_xpbd), color by color."""
     for c in range(layout.colors):
-        for k in range(layout.ranges[2 * c] + lane, layout.ranges[2 * c + 1], stride):
+        start, end = color_span(layout, c, b)
+        for k in range(start + lane, end, stride):
             e = layout.order[k]
             if e >= 0:
                 ck.project_xpbd(e, ck.GS, elements, rest, compliance, inv_dt_sq, p.inv_mass, lambdas, p.x, p.delta, p.count)
@@ -178,12 +202,13 @@ def sweep_xpbd(
 
 @wp.func
 def sweep_unilateral(
-    lane: int, stride: int, layout: Layout, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32), mass_ratio: float,
-    push: wp.array(dtype=wp.float32), p: Particles,
+    b: int, lane: int, stride: int, layout: Layout, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32),
+    mass_ratio: float, push: wp.array(dtype=wp.float32), p: Particles,
 ):
     """The air's constraint over a colored set of triangles: the air itself, or the object triangles' minimum."""
     for c in range(layout.colors):
-        for k in range(layout.ranges[2 * c] + lane, layout.ranges[2 * c + 1], stride):
+        start, end = color_span(layout, c, b)
+        for k in range(start + lane, end, stride):
             e = layout.order[k]
             if e >= 0:
                 ck.project_air_triangle(e, ck.GS, tris, c_min, mass_ratio, p.inv_mass, p.x, p.delta, p.count, push)
@@ -191,17 +216,17 @@ def sweep_unilateral(
 
 
 @wp.func
-def friction_pass(lane: int, stride: int, f: Friction, air: Air, p: Particles):
+def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: Friction, air: Air, p: Particles):
     """The substep's contact friction (solver.py: air_contact_targets, damp_air_contacts, apply_jacobi_deltas)."""
-    n = p.x.shape[0]
-    for e in range(lane, air.tris.shape[0], stride):
+    p0, p1 = sp.particles[b], sp.particles[b + 1]
+    for e in range(sp.air[b] + lane, sp.air[b + 1], stride):
         fk.mark_contact(e, air.tris, air.c_min, f.factor, p.inv_mass, f.owner, p.x, p.v, f.target, f.contact)
     block_sync()
-    for i in range(lane, n, stride):
+    for i in range(p0 + lane, p1, stride):
         fk.damp_particle(i, f.start, f.codes, air.tris, f.target, f.contact, f.strength, f.mu_inv_dt, p.push, p.inv_mass, p.x, p.v,
                          p.delta, p.count, p.dv_coulomb, p.count_coulomb)
     block_sync()
-    for i in range(lane, n, stride):
+    for i in range(p0 + lane, p1, stride):
         ik.apply_delta(i, p.delta, p.count, 1.0, p.v)
         if f.mu_inv_dt > 0.0:
             ik.apply_delta(i, p.dv_coulomb, p.count_coulomb, 1.0, p.v)
@@ -210,42 +235,44 @@ def friction_pass(lane: int, stride: int, f: Friction, air: Air, p: Particles):
 
 @wp.kernel
 def solve_substeps(
-    p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, fl: Flips, s: Step, first: int,
-    substeps: int,
+    sp: Spans, p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, fl: Flips, s: Step,
+    first: int, substeps: int,
 ):
     """Substeps first .. first + substeps - 1 (kinematic transforms ``kin.xforms[first + k]``) of solver.py's
-    Solver.substep, with the device flips where ``fl.on``, in one block."""
-    _block, lane = wp.tid()
+    Solver.substep, with the device flips where ``fl.on``: block b runs replica b (``sp``) of a batch."""
+    b, lane = wp.tid()
     stride = wp.block_dim()
-    n = p.x.shape[0]
+    p0, p1 = sp.particles[b], sp.particles[b + 1]
+    has_push = p.push.shape[0] > 0
     for k in range(substeps):
-        for b in range(lane, drv.start.shape[0], stride):
-            ik.drive_body(b, drv.start, drv.count, drv.omega, drv.strength, p.x, p.v)
+        for j in range(sp.drivers[b] + lane, sp.drivers[b + 1], stride):
+            ik.drive_body(j, drv.start, drv.count, drv.omega, drv.strength, p.x, p.v)
         block_sync()
-        for i in range(lane, n, stride):
+        for i in range(p0 + lane, p1, stride):
             ik.predict_particle(i, p.inv_mass, s.gravity, s.damping, s.dt, p.x, p.v, p.x_prev)
         block_sync()
-        for j in range(lane, kin.particle.shape[0], stride):
+        for j in range(sp.kinematic[b] + lane, sp.kinematic[b + 1], stride):
             ik.place_kinematic(j, kin.particle, kin.local, kin.body, kin.xforms, first + k, p.x)
-        for e in range(lane, d.lambdas.shape[0], stride):
+        for e in range(sp.distances[b] + lane, sp.distances[b + 1], stride):
             d.lambdas[e] = 0.0
-        for e in range(lane, a.lambdas.shape[0], stride):
+        for e in range(sp.areas[b] + lane, sp.areas[b + 1], stride):
             a.lambdas[e] = 0.0
-        for i in range(lane, p.push.shape[0], stride):
-            p.push[i] = 0.0
+        if has_push:
+            for i in range(p0 + lane, p1, stride):
+                p.push[i] = 0.0
         block_sync()
         for _it in range(s.iterations):
-            sweep_xpbd(lane, stride, d.layout, d.pairs, d.rest, d.compliance, d.lambdas, s.inv_dt_sq, p)
-            sweep_xpbd(lane, stride, a.layout, a.tris, a.rest, a.compliance, a.lambdas, s.inv_dt_sq, p)
-            sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
+            sweep_xpbd(b, lane, stride, d.layout, d.pairs, d.rest, d.compliance, d.lambdas, s.inv_dt_sq, p)
+            sweep_xpbd(b, lane, stride, a.layout, a.tris, a.rest, a.compliance, a.lambdas, s.inv_dt_sq, p)
+            sweep_unilateral(b, lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
         for _pass in range(s.air_passes):
-            sweep_unilateral(lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
+            sweep_unilateral(b, lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
         if a.c_min.shape[0] > 0:
-            sweep_unilateral(lane, stride, a.layout, a.tris, a.c_min, 0.0, p.no_push, p)
-        for i in range(lane, n, stride):
+            sweep_unilateral(b, lane, stride, a.layout, a.tris, a.c_min, 0.0, p.no_push, p)
+        for i in range(p0 + lane, p1, stride):
             ik.update_velocity(i, p.x, p.x_prev, s.inv_dt, p.v)
         block_sync()
         if f.on != 0:
-            friction_pass(lane, stride, f, air, p)
+            friction_pass(b, lane, stride, sp, f, air, p)
         if fl.on != 0 and ((k + 1) % fl.every == 0 or k == substeps - 1):  # as Solver.advance's chunks: the last one too
-            flip_pass(lane, stride, fl, p)
+            flip_pass(b, lane, stride, sp, fl, p)

@@ -40,6 +40,7 @@ class FlipMesh:
     ranges: wp.array(dtype=wp.int32)
     limits: wp.array(dtype=wp.int32)
     num_colors: int
+    groups: int  # slot blocks per color: 1, or a batch's replicas (block color * groups + replica)
 
 
 @wp.struct
@@ -222,12 +223,15 @@ def rewrite_row(codes: wp.array(dtype=wp.int32), lo: int, hi: int, t0: int, t1: 
 
 
 @wp.func
-def place(t: int, color: int, m: FlipMesh, counts: wp.array(dtype=wp.int32)):
-    """Moves triangle t to the end of its new color's block (its old slot left empty)."""
+def place(t: int, color: int, m: FlipMesh, air: FlipAir):
+    """Moves triangle t to the end of its new color's block (its replica's, with groups; its old slot left empty)."""
     m.slots[m.pos[t]] = -1
-    s = wp.atomic_add(m.ranges, 2 * color + 1, 1)
-    if s >= m.limits[color]:
-        counts[0] = 1  # the block is full: the frame is run again after a new layout (device_flips.py)
+    block = color
+    if m.groups > 1:
+        block = color * m.groups + air.replica_of[t]
+    s = wp.atomic_add(m.ranges, 2 * block + 1, 1)
+    if s >= m.limits[block]:
+        air.counts[0] = 1  # the block is full: the frame is run again after a new layout (device_flips.py)
         return
     m.slots[s] = t
     m.pos[t] = s
@@ -300,8 +304,8 @@ def apply_flip(i: int, candidates: wp.array(dtype=wp.int32), keys: wp.array(dtyp
     rewrite_row(m.row_codes, m.row_start[b], m.row_start[b + 1], t0, t1, t1 * 4 + 1, -1)
     rewrite_row(m.row_codes, m.row_start[c], m.row_start[c + 1], t0, t1, t0 * 4, t1 * 4 + 2)
     rewrite_row(m.row_codes, m.row_start[d], m.row_start[d + 1], t0, t1, t0 * 4 + 2, t1 * 4)
-    place(t0, color0, m, air.counts)
-    place(t1, color1, m, air.counts)
+    place(t0, color0, m, air)
+    place(t1, color1, m, air)
     r = 0.5 * (air.rest[t0] + air.rest[t1])
     f = wp.float64(0.5) * (air.fraction[t0] + air.fraction[t1])
     air.fraction[t0] = f

@@ -83,3 +83,36 @@ def test_block_on_cuda():
     np.testing.assert_array_equal(a.positions(), b.positions())
     assert np.abs(a.positions() - c.positions()).max() < 1e-3
     assert max(m.inverted for m in a.history) == 0 and a.count_intersections() == 0
+
+
+def _batch(name, fractions, gs_launch, frames=4, threads=None, **overrides):
+    scene = load_scene(name)
+    values = [scene.resolve({**overrides, "gs_launch": gs_launch, "frames": frames, "min_area_fraction": f, "adaptive_substeps": False,
+                             "check_intersections": False}) for f in fractions]
+    sim = Simulation(scene, values, device="cpu")
+    if threads is not None:
+        sim.solver.block.block_dim = threads
+    for _ in range(frames):
+        sim.step_frame()
+    return sim
+
+
+@pytest.mark.parametrize("remesh_on", ["device", "host"])
+def test_a_batch_runs_a_block_per_replica(remesh_on):
+    """A batch: one block per replica, each over its replica's part of every color (device flips: slots per color
+    and replica; host flips: each color's per-replica ranges, recomputed after a recoloring). The per-color result,
+    bit for bit, with one thread and with 16 cooperative ones per block, and flips in every replica."""
+    fractions = (1e-3, 2e-3, 5e-3)
+    colors = _batch("mixer_2d", fractions, "colors", remesh_on=remesh_on)
+    block = _batch("mixer_2d", fractions, "block", remesh_on=remesh_on)
+    assert block.solver.block.replicas == 3
+    assert (block.device_flips.ranges.groups == 3) if remesh_on == "device" else block.device_flips is None
+    assert all(sum(m.flips for m in rep.history) > 0 for rep in block.replicas)
+    np.testing.assert_array_equal(block.positions(), colors.positions())
+    before = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    try:
+        threaded = _batch("mixer_2d", fractions, "block", threads=16, remesh_on=remesh_on)
+    finally:
+        wp.config.enable_cpu_blocks = before
+    np.testing.assert_array_equal(threaded.positions(), colors.positions())
