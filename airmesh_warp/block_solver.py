@@ -2,8 +2,9 @@
 color, per iteration, per substep, the block runs a whole chunk of substeps.
 
 Which scenes: 2D ``gs``, whose largest color a block of at most ``MAX_BLOCK`` threads covers in a few
-strides (``gs_launch`` = auto picks it on CUDA up to ``AUTO_MAX_CONSTRAINTS`` air elements; on the CPU the
-block is one thread, which walks the colors in order, the CPU path's arithmetic exactly).
+strides (``gs_launch`` = auto picks it on CUDA up to ``AUTO_MAX_COLOR`` constraints in a color; on the CPU
+the block is one thread, which walks the colors in order, the CPU path's arithmetic exactly). A batch runs
+a block per replica, each over its replica's part of every color.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from .errors import InputError
 from .kernels import block as kb
 
 MAX_BLOCK = 1024  # CUDA's most threads a block
-# Past this many constraints in one color, a block takes more strides per color than a launch per color costs
-# (benchmarks/bench_block.py); auto then keeps the per-color launches.
+# Past this many constraints in one color auto keeps the per-color launches: a block strides 4 times over a
+# color of 4096 (benchmarks/bench_block.py measures where the two cross).
 AUTO_MAX_COLOR = 4096
 
 
@@ -47,6 +48,9 @@ def wanted(settings, model) -> bool:
 
 
 def largest_color(model) -> int:
+    """The most constraints of one color a block strides over: of the model, or of a batch's replica."""
+    if model.replica_models:
+        return max(largest_color(own) for own in model.replica_models)
     sets = [cs for cs in (model.distances, model.areas, model.air) if cs is not None]
     return max(int(np.diff(np.asarray(cs.offsets)).max(initial=0)) for cs in sets)
 
