@@ -63,16 +63,16 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
   garments) step garments 200 $NEW python3 benchmarks/bench_garments.py --device cuda:0 --sizes default --frames 60; cp benchmarks/results/garments*.json "$OUT/r/" 2>/dev/null ;;
   block)  # the 2D gs substeps as one block launch against a launch per color (gs_launch), alternated, on the same card
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
-    step block_pytest 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_block_solver.py tests/test_device_flips.py
     for r in 1 2; do
       for m in colors block; do
         step scenes_${m}_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames ${BLOCK_FRAMES:-60} --scenes $S --set gs_launch=$m --out "$OUT/r/scenes_${m}_$r.json"
       done
     done
-    step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json"
+    step block_pytest 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_block_solver.py tests/test_device_flips.py
     for m in colors block; do
       step sweep_$m 100 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --gs-launch $m --out "$OUT/r/sweep_$m.json"
-    done ;;
+    done
+    step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json" ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"
