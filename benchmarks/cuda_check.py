@@ -5,7 +5,8 @@
 
 (The GPU machines' staged Warp has no CPU compiler, so the CPU half is run here and carried there.)
 
-For each scene and solver (gs, jacobi; in 2D gs also with the device flips, remesh_on=device) it runs the same frames on the CPU and twice on the GPU, and once
+For each scene and solver (gs, jacobi; in 2D gs also with the device flips, remesh_on=device, in the block launch
+that CUDA picks and with gs_launch=colors) it runs the same frames on the CPU and twice on the GPU, and once
 more on the GPU with graphs off. Reported per row: max |cpu - gpu| over all particles, whether two GPU
 runs are bit-identical, whether the graph and no-graph GPU runs are, the max inverted air elements, the
 intersections at the last frame (the independent check) and the flips. Prints a table, writes JSON.
@@ -68,10 +69,15 @@ def main() -> None:
         variants = [("gs", {"solver": "gs", "remesh_on": "host"})]
         if scene.dimension == 2:
             variants.append(("gs_device_flips", {"solver": "gs", "remesh_on": "device"}))
+            # CUDA's default 2D launch is the block (gs_launch=auto); the per-color launches against the same CPU
+            # run (on the CPU the two are bit-identical: tests/test_block_solver.py)
+            variants.append(("gs_device_flips/colors", {"solver": "gs", "remesh_on": "device", "gs_launch": "colors"}))
         variants.append(("jacobi", {"solver": "jacobi"}))
         for solver, extra in variants:  # solver: the row's label
             o = {**overrides, **extra}
-            key = f"{scene.name}/{solver}"
+            if args.write_cpu_reference and "/" in solver:
+                continue  # its CPU run is the row before the slash
+            key = f"{scene.name}/{solver.split('/')[0]}"
             if key in reference and cpu_metrics[key]["frames"] == frames:
                 cpu, cpu_m = reference[key], cpu_metrics[key]
             else:
