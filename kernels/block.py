@@ -21,6 +21,9 @@ from . import flips as kf
 from . import friction as fk
 from . import integrate as ik
 
+# no adjoint: nothing differentiates through the solver, and the fused kernel's backward would double its compile
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func_native("WP_TILE_SYNC();")
 def block_sync():
