@@ -13,7 +13,9 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
+from .kernel_args import fill, xpbd_params
 from .kernels import block as kb
+from .kernels import constraints as ck
 
 MAX_BLOCK = 1024  # CUDA's most threads a block
 # Past this many constraints in one color auto keeps the per-color launches: a block strides 4 times over a
@@ -55,13 +57,6 @@ def largest_color(model) -> int:
     return max(int(np.diff(np.asarray(cs.offsets)).max(initial=0)) for cs in sets)
 
 
-def fill(struct, **fields):
-    """``struct`` with ``fields`` set."""
-    for name, value in fields.items():
-        setattr(struct, name, value)
-    return struct
-
-
 class BlockSubsteps:
     """Launches kernels/block.py's solve_substeps for ``solver`` (its buffers, layouts and settings): one block per
     replica of a batch, each on its replica's particles and constraints."""
@@ -83,9 +78,9 @@ class BlockSubsteps:
                           distances=starts([r.distances for _, r in reps]), areas=starts([r.areas for _, r in reps]), air=starts([r.air for _, r in reps]))
         self._replica_ranges: dict = {}
 
-    def _layout(self, cs) -> kb.Layout:
+    def _layout(self, cs) -> ck.Layout:
         r = self.solver._ranges[id(cs)]
-        layout = fill(kb.Layout(), order=r.slots if r.slotted else cs.order, ranges=r.ranges, colors=r.launches, groups=r.groups)
+        layout = fill(ck.Layout(), order=r.slots if r.slotted else cs.order, ranges=r.ranges, colors=r.launches, groups=r.groups)
         if self.replicas > 1 and r.groups == 1:
             assert not r.slotted, "a batch's device flips lay their slots out per replica for the block solver"
             layout.ranges, layout.groups = self._per_replica(cs, r), self.replicas
@@ -126,13 +121,14 @@ class BlockSubsteps:
         d, a, kin, drv = kb.Distances(), kb.Areas(), kb.Kinematics(), kb.Drivers()
         if m.distances is not None:
             cs = m.distances
-            fill(d, layout=self._layout(cs), pairs=cs.elements_wp, rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas)
+            fill(d, layout=self._layout(cs), pairs=cs.elements_wp, xpbd=xpbd_params(cs, 1.0 / (dt * dt)))
         if m.areas is not None:
             cs = m.areas
-            fill(a, layout=self._layout(cs), tris=cs.elements_wp, rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas)
+            fill(a, layout=self._layout(cs), tris=cs.elements_wp, xpbd=xpbd_params(cs, 1.0 / (dt * dt)))
             if sv._object_min is not None:
-                a.c_min = sv._object_min
-        air = fill(kb.Air(), layout=self._layout(m.air), tris=m.air.elements_wp, c_min=m.air.c_min, mass_ratio=sv.mass_ratio)
+                a.minimum = fill(ck.Unilateral(), c_min=sv._object_min, mass_ratio=0.0)
+        unilateral = fill(ck.Unilateral(), c_min=m.air.c_min, mass_ratio=sv.mass_ratio)
+        air = fill(kb.Air(), layout=self._layout(m.air), tris=m.air.elements_wp, unilateral=unilateral)
         if m.kinematics is not None:
             k = m.kinematics
             fill(kin, particle=k.particle, local=k.local, body=k.body, xforms=control.kinematic_xforms)
@@ -142,7 +138,7 @@ class BlockSubsteps:
         f = fill(kb.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=sv._owner, start=sv.air_incidence.start,
                  codes=sv.air_incidence.codes, target=sv._contact_target, contact=sv._contact, factor=self.contact_factor,
                  strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
-        st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt, inv_dt_sq=1.0 / (dt * dt),
+        st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt,
                   iterations=s.iterations, air_passes=s.air_passes)
         wp.launch_tiled(kb.solve_substeps, dim=[self.replicas], inputs=[self.spans, p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],
                         block_dim=self.block_dim, device=self.device)

@@ -22,10 +22,10 @@ from . import block_solver
 from .block_solver import BlockSubsteps
 from .incidence import Incidence, color_particles
 from .kernels import constraints as ck
-from .kernels import constraints3d as ck3
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
+from .kernel_args import fill, launch_of, rows_of, xpbd_params
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
@@ -89,7 +89,7 @@ class Solver:
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
-        self._air_kernel = ck3.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
+        self._air_kernel = ck.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self.mass_ratio = effective_mass_ratio(settings.contact_mass_ratio, model.inv_mass_np)
         # 2D object triangles: the air's unilateral constraint C = 2A >= object_min_area * 2 A_rest, projected
         # once a substep after the air passes (the XPBD area constraint alone lets a crushed body fold through
@@ -247,12 +247,13 @@ class Solver:
 
     # -- constraint projection -------------------------------------------------------------------
 
-    def _project(self, kernel, cs: ConstraintSet, data: list, lambdas, x, extra_outs: tuple = ()) -> None:
-        """Launches one constraint kernel in the current mode (see kernels/constraints.py)."""
+    def _project(self, kernel, cs: ConstraintSet, params, x, push=None) -> None:
+        """Launches one constraint kernel in the current mode (see kernels/constraints.py): ``params`` are the
+        set's ck.Xpbd or ck.Unilateral, ``push`` where the air records its pushes (None: nowhere)."""
         dev = self.model.device
         r = self._ranges[id(cs)]
-        outs = [x, self._delta, self._count, *extra_outs]
-        tail = [self.model.inv_mass] + ([lambdas] if lambdas is not None else [])
+        moves = fill(ck.Moves(), inv_mass=self.model.inv_mass, x=x, delta=self._delta, count=self._count,
+                     push=self._no_push if push is None else push)
 
         def launch(dim, color, acc):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
@@ -260,8 +261,7 @@ class Solver:
             slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
             order = cs.natural if acc == ck.SERIAL else r.slots if slotted else cs.order
             first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
-            inputs = [order, r.ranges, first, stop, acc, cs.elements_wp, *data, *tail]
-            wp.launch(kernel, dim=dim, inputs=inputs, outputs=outs, device=dev)
+            wp.launch(kernel, dim=dim, inputs=[launch_of(order, r.ranges, first, stop, acc), cs.elements_wp, params, moves], device=dev)
 
         mode = self.settings.mode
         if mode == "vgs":  # a launch of vgs outside its particle sweep (_object_minimum): colored as gs
@@ -275,7 +275,7 @@ class Solver:
                 launch(capacity, c, ck.GS)
         elif mode == "jacobi" and id(cs) in self._stored:
             rows, stored, stored_count = self._stored[id(cs)]
-            outs[1:3] = [stored, stored_count]
+            moves.delta, moves.count = stored, stored_count
             launch(cs.count, None, ck.STORED)
             push = self._air_push() if cs is self.model.air else self._no_push
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
@@ -287,14 +287,14 @@ class Solver:
 
     def _project_air(self, x) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
-        m, s = self.model, self.settings
-        self._project(self._air_kernel, m.air, [m.air.c_min, self.mass_ratio], None, x, (self._air_push(),))
+        air = fill(ck.Unilateral(), c_min=self.model.air.c_min, mass_ratio=self.mass_ratio)
+        self._project(self._air_kernel, self.model.air, air, x, self._air_push())
         self._apply_jacobi(x)
 
     def _object_minimum(self, x) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
         if self._object_min is not None:
-            self._project(self._air_kernel, self.model.areas, [self._object_min, 0.0], None, x, (self._no_push,))
+            self._project(self._air_kernel, self.model.areas, fill(ck.Unilateral(), c_min=self._object_min, mass_ratio=0.0), x)
             self._apply_jacobi(x)
 
     def _air_push(self) -> wp.array:
@@ -310,14 +310,12 @@ class Solver:
     def _sweep_particles(self, x, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
         inputs = ps.inputs(1.0 / (dt * dt), air_only, self.mass_ratio, self.settings.relaxation)
-        kernel = pk.solve_particles
-        outs = [x, self._air_push()]
+        moves = fill(ck.Moves(), inv_mass=m.inv_mass, x=x, delta=self._delta, count=self._count, push=self._air_push())
         r = ps.ranges
-        if self.per_color_launches:
-            for c, capacity in enumerate(r.capacity):
-                wp.launch(kernel, dim=capacity, inputs=[ps.order, r.ranges, *r.bounds(c), *inputs], outputs=outs, device=m.device)
-        else:  # the CPU: one launch over the colored order, as gs
-            wp.launch(kernel, dim=ps.count, inputs=[ps.order, r.ranges, 0, ps.count, *inputs], outputs=outs, device=m.device)
+        bounds = [r.bounds(c) for c in range(len(r.capacity))] if self.per_color_launches else [(0, ps.count)]
+        dims = r.capacity if self.per_color_launches else [ps.count]  # the CPU: one launch over the colored order, as gs
+        for dim, (first, stop) in zip(dims, bounds):
+            wp.launch(pk.solve_particles, dim=dim, inputs=[launch_of(ps.order, r.ranges, first, stop, ck.GS), *inputs, moves], device=m.device)
 
     def _iterate(self, x, dt: float) -> None:
         if self._particles is not None:
@@ -327,10 +325,10 @@ class Solver:
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
             d = m.distances
-            self._project(ck.solve_distances, d, [d.rest, d.compliance, inv_dt_sq], d.lambdas, x)
+            self._project(ck.solve_distances, d, xpbd_params(d, inv_dt_sq), x)
         if m.areas is not None:
             a = m.areas
-            self._project(ck.solve_triangle_areas, a, [a.rest, a.compliance, inv_dt_sq], a.lambdas, x)
+            self._project(ck.solve_triangle_areas, a, xpbd_params(a, inv_dt_sq), x)
         self._apply_jacobi(x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
         self._project_air(x)
@@ -467,7 +465,10 @@ class ParticleSweep:
                 lambdas.zero_()
 
     def inputs(self, inv_dt_sq: float, air_only: int, mass_ratio: float, air_scale: float) -> list:
+        """solve_particles' inputs after its launch and before its moves."""
         (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
         air = self.model.air
-        head = [air_only, d.start, d.codes, pairs, d_rest, d_comp, d_lam, a.start, a.codes, soft, s_rest, s_comp, s_lam]
-        return head + [inv_dt_sq, self.air.start, self.air.codes, air.elements_wp, air.c_min, mass_ratio, air_scale, self.model.inv_mass]
+        distances = fill(ck.Xpbd(), rest=d_rest, compliance=d_comp, lambdas=d_lam, inv_dt_sq=inv_dt_sq)
+        areas = fill(ck.Xpbd(), rest=s_rest, compliance=s_comp, lambdas=s_lam, inv_dt_sq=inv_dt_sq)
+        unilateral = fill(ck.Unilateral(), c_min=air.c_min, mass_ratio=mass_ratio)
+        return [air_only, rows_of(d), pairs, distances, rows_of(a), soft, areas, rows_of(self.air), air.elements_wp, unilateral, air_scale]

@@ -32,19 +32,8 @@ def block_sync():
     ...
 
 
-@wp.struct
-class Layout:
-    """A colored set's launch layout (launch_ranges.py): color c is ``order[ranges[2c]:ranges[2c + 1]]``,
-    an entry < 0 an empty slot."""
-
-    order: wp.array(dtype=wp.int32)
-    ranges: wp.array(dtype=wp.int32)
-    colors: int
-    groups: int  # > 1: (start, end) pairs per color and replica, pair color * groups + replica
-
-
 @wp.func
-def color_span(layout: Layout, c: int, b: int):
+def color_span(layout: ck.Layout, c: int, b: int):
     """Color c's part of block b's replica: order[start:end]."""
     u = c
     if layout.groups > 1:
@@ -80,29 +69,24 @@ class Particles:
 
 @wp.struct
 class Distances:
-    layout: Layout
+    layout: ck.Layout
     pairs: wp.array(dtype=wp.vec2i)
-    rest: wp.array(dtype=wp.float32)
-    compliance: wp.array(dtype=wp.float32)
-    lambdas: wp.array(dtype=wp.float32)
+    xpbd: ck.Xpbd
 
 
 @wp.struct
 class Areas:
-    layout: Layout
+    layout: ck.Layout
     tris: wp.array(dtype=wp.vec3i)
-    rest: wp.array(dtype=wp.float32)
-    compliance: wp.array(dtype=wp.float32)
-    lambdas: wp.array(dtype=wp.float32)
-    c_min: wp.array(dtype=wp.float32)  # the unilateral minimum (object_min_area); empty when off
+    xpbd: ck.Xpbd
+    minimum: ck.Unilateral  # the unilateral minimum (object_min_area); c_min empty when off
 
 
 @wp.struct
 class Air:
-    layout: Layout
+    layout: ck.Layout
     tris: wp.array(dtype=wp.vec3i)
-    c_min: wp.array(dtype=wp.float32)
-    mass_ratio: float
+    unilateral: ck.Unilateral
 
 
 @wp.struct
@@ -139,8 +123,7 @@ class Step:
     gravity: wp.vec3
     damping: float
     dt: float
-    inv_dt: float  # 1 / dt and 1 / dt^2 from the host (in double, as the per-color launches get them)
-    inv_dt_sq: float
+    inv_dt: float  # 1 / dt from the host (in double, as the per-color launches get it; 1 / dt^2: ck.Xpbd)
     iterations: int
     air_passes: int
 
@@ -189,32 +172,28 @@ def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles
 
 
 @wp.func
-def sweep_xpbd(
-    b: int, lane: int, stride: int, layout: Layout, elements: wp.array(dtype=Any), rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32), lambdas: wp.array(dtype=wp.float32), inv_dt_sq: float, p: Particles,
-):
-    """The distances or the object triangles' areas (constraints.project_xpbd), color by color."""
-    for c in range(layout.colors):
-        start, end = color_span(layout, c, b)
-        for k in range(start + lane, end, stride):
-            e = layout.order[k]
-            if e >= 0:
-                ck.project_xpbd(e, ck.GS, elements, rest, compliance, inv_dt_sq, p.inv_mass, lambdas, p.x, p.delta, p.count)
-        block_sync()
+def moves_of(p: Particles, push: wp.array(dtype=wp.float32)):
+    """The block's particles as the constraint projections move them (ck.Moves), the air's pushes recorded in
+    ``push``."""
+    m = ck.Moves()
+    m.inv_mass = p.inv_mass
+    m.x = p.x
+    m.delta = p.delta
+    m.count = p.count
+    m.push = push
+    return m
 
 
 @wp.func
-def sweep_unilateral(
-    b: int, lane: int, stride: int, layout: Layout, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32),
-    mass_ratio: float, push: wp.array(dtype=wp.float32), p: Particles,
-):
-    """The air's constraint over a colored set of triangles: the air itself, or the object triangles' minimum."""
+def sweep(b: int, lane: int, stride: int, layout: ck.Layout, elements: wp.array(dtype=Any), params: Any, m: ck.Moves):
+    """A colored set's constraints (ck.project of their kind and parameters), color by color: the distances,
+    the object triangles' areas, the air, or the object triangles' minimum."""
     for c in range(layout.colors):
         start, end = color_span(layout, c, b)
         for k in range(start + lane, end, stride):
             e = layout.order[k]
             if e >= 0:
-                ck.project_air_triangle(e, ck.GS, tris, c_min, mass_ratio, p.inv_mass, p.x, p.delta, p.count, push)
+                ck.project(e, ck.GS, elements, params, m)
         block_sync()
 
 
@@ -223,7 +202,7 @@ def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: Friction, air: A
     """The substep's contact friction (solver.py: air_contact_targets, damp_air_contacts, apply_jacobi_deltas)."""
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     for e in range(sp.air[b] + lane, sp.air[b + 1], stride):
-        fk.mark_contact(e, air.tris, air.c_min, f.factor, p.inv_mass, f.owner, p.x, p.v, f.target, f.contact)
+        fk.mark_contact(e, air.tris, air.unilateral.c_min, f.factor, p.inv_mass, f.owner, p.x, p.v, f.target, f.contact)
     block_sync()
     for i in range(p0 + lane, p1, stride):
         fk.damp_particle(i, f.start, f.codes, air.tris, f.target, f.contact, f.strength, f.mu_inv_dt, p.push, p.inv_mass, p.x, p.v,
@@ -247,6 +226,7 @@ def solve_substeps(
     stride = wp.block_dim()
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     has_push = p.push.shape[0] > 0
+    moves = moves_of(p, p.push)
     for k in range(substeps):
         for j in range(sp.drivers[b] + lane, sp.drivers[b + 1], stride):
             ik.drive_body(j, drv.start, drv.count, drv.omega, drv.strength, p.x, p.v)
@@ -257,21 +237,21 @@ def solve_substeps(
         for j in range(sp.kinematic[b] + lane, sp.kinematic[b + 1], stride):
             ik.place_kinematic(j, kin.particle, kin.local, kin.body, kin.xforms, first + k, p.x)
         for e in range(sp.distances[b] + lane, sp.distances[b + 1], stride):
-            d.lambdas[e] = 0.0
+            d.xpbd.lambdas[e] = 0.0
         for e in range(sp.areas[b] + lane, sp.areas[b + 1], stride):
-            a.lambdas[e] = 0.0
+            a.xpbd.lambdas[e] = 0.0
         if has_push:
             for i in range(p0 + lane, p1, stride):
                 p.push[i] = 0.0
         block_sync()
         for _it in range(s.iterations):
-            sweep_xpbd(b, lane, stride, d.layout, d.pairs, d.rest, d.compliance, d.lambdas, s.inv_dt_sq, p)
-            sweep_xpbd(b, lane, stride, a.layout, a.tris, a.rest, a.compliance, a.lambdas, s.inv_dt_sq, p)
-            sweep_unilateral(b, lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
+            sweep(b, lane, stride, d.layout, d.pairs, d.xpbd, moves)
+            sweep(b, lane, stride, a.layout, a.tris, a.xpbd, moves)
+            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, moves)
         for _pass in range(s.air_passes):
-            sweep_unilateral(b, lane, stride, air.layout, air.tris, air.c_min, air.mass_ratio, p.push, p)
-        if a.c_min.shape[0] > 0:
-            sweep_unilateral(b, lane, stride, a.layout, a.tris, a.c_min, 0.0, p.no_push, p)
+            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, moves)
+        if a.minimum.c_min.shape[0] > 0:
+            sweep(b, lane, stride, a.layout, a.tris, a.minimum, moves_of(p, p.no_push))
         for i in range(p0 + lane, p1, stride):
             ik.update_velocity(i, p.x, p.x_prev, s.inv_dt, p.v)
         block_sync()

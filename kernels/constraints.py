@@ -1,4 +1,7 @@
-"""Constraint projections of the 2D solver, one kernel per kind of element.
+"""Constraint projections of the solver, one kernel per kind of element: air triangles (2D), air tets (3D,
+constraints3d.py's math), distances and 2D object triangles' areas. A kernel takes its launch (``Launch``),
+its elements, their parameters (``Unilateral`` or ``Xpbd``) and the particles it moves (``Moves``); each
+constraint is projected by the ``project`` of its kind (project_launch).
 
 Every kernel serves the three solver modes with one code path:
 
@@ -14,8 +17,11 @@ Every kernel serves the three solver modes with one code path:
   turn, the accuracy reference.
 """
 
+from typing import Any
+
 import warp as wp
 
+from .constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
 from .geometry import (
     air_triangle_c,
     air_triangle_grad1,
@@ -42,12 +48,74 @@ def color_range(ranges: wp.array(dtype=wp.int32), first: int, stop: int):
     return first, stop
 
 
+@wp.struct
+class Layout:
+    """A colored set's launch layout (launch_ranges.py): color c is ``order[ranges[2c]:ranges[2c + 1]]``,
+    an entry < 0 an empty slot."""
+
+    order: wp.array(dtype=wp.int32)
+    ranges: wp.array(dtype=wp.int32)
+    colors: int
+    groups: int  # > 1: (start, end) pairs per color and replica, pair color * groups + replica (kernels/block.py)
+
+
+@wp.struct
+class Launch:
+    """One launch of a constraint kernel over ``layout``'s order: the part (first, stop) of color_range, and how
+    its corrections apply (``accumulate``: GS, ATOMIC, STORED or SERIAL)."""
+
+    layout: Layout
+    first: int
+    stop: int
+    accumulate: int
+
+
+@wp.struct
+class Moves:
+    """The particles a projection reads and moves: inverse masses, positions ``x``, the Jacobi sums ``delta`` /
+    ``count`` (move_particle) and the air's pushes (record_push; empty: none recorded)."""
+
+    inv_mass: wp.array(dtype=wp.float32)
+    x: wp.array(dtype=wp.vec3)
+    delta: wp.array(dtype=wp.vec3)
+    count: wp.array(dtype=wp.int32)
+    push: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class Rows:
+    """Incidence rows (incidence.py): particle i's constraints are ``codes[start[i]:start[i + 1]]``, each code
+    e * 4 + slot (constraint e, the particle's slot in it)."""
+
+    start: wp.array(dtype=wp.int32)
+    codes: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class Xpbd:
+    """An XPBD set's rest values, compliances alpha and multipliers (per constraint, or per incidence in vgs),
+    with inv_dt_sq = 1 / dt^2 (alpha~ = alpha / dt^2)."""
+
+    rest: wp.array(dtype=wp.float32)
+    compliance: wp.array(dtype=wp.float32)
+    lambdas: wp.array(dtype=wp.float32)
+    inv_dt_sq: float
+
+
+@wp.struct
+class Unilateral:
+    """The air's constraint C >= c_min per element; ``mass_ratio`` as in limit_mass_ratio (0: unlimited)."""
+
+    c_min: wp.array(dtype=wp.float32)
+    mass_ratio: float
+
+
 @wp.func
-def launch_span(tid: int, ranges: wp.array(dtype=wp.int32), first: int, stop: int, accumulate: int):
+def launch_span(tid: int, launch: Launch):
     """(start, n): thread tid projects constraints order[start + tid + k], k < n. SERIAL: thread 0 walks the
     whole range in order; otherwise one each, none past the range (a launch sized for a color's capacity)."""
-    start, end = color_range(ranges, first, stop)
-    if accumulate == SERIAL:
+    start, end = color_range(launch.layout.ranges, launch.first, launch.stop)
+    if launch.accumulate == SERIAL:
         return start, end - start
     if tid >= end - start:
         return start, 0
@@ -172,158 +240,133 @@ def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: floa
 
 
 @wp.func
-def project_air_triangle(
-    e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), c_min: wp.array(dtype=wp.float32), mass_ratio: float,
-    inv_mass: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32),
-):
+def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), air: Unilateral, m: Moves):
     """Air triangle e's unilateral constraint (solve_air_triangles), projected once."""
-    i, j, l, p1, p2, p3 = triangle_at(tris, e, x)
-    if air_triangle_c(p1, p2, p3) >= c_min[e]:
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, m.x)
+    if air_triangle_c(p1, p2, p3) >= air.c_min[e]:
         return  # most air triangles are satisfied: skip their masses' loads
-    w1 = inv_mass[i]
-    w2 = inv_mass[j]
-    w3 = inv_mass[l]
-    w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, mass_ratio)
-    s = air_triangle_step(p1, p2, p3, w1, w2, w3, c_min[e])
+    w1 = m.inv_mass[i]
+    w2 = m.inv_mass[j]
+    w3 = m.inv_mass[l]
+    w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, air.mass_ratio)
+    s = air_triangle_step(p1, p2, p3, w1, w2, w3, air.c_min[e])
     if s > 0.0:
-        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, x, delta, count, push)
-        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, x, delta, count, push)
-        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, x, delta, count, push)
-
-
-@wp.kernel
-def solve_air_triangles(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
-    accumulate: int,
-    tris: wp.array(dtype=wp.vec3i),
-    c_min: wp.array(dtype=wp.float32),
-    mass_ratio: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-    push: wp.array(dtype=wp.float32),
-):
-    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
-    mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
-    tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, accumulate)
-    for k in range(n):
-        e = order[start + tid + k]
-        if e >= 0:  # else an empty slot
-            project_air_triangle(e, accumulate, tris, c_min, mass_ratio, inv_mass, x, delta, count, push)
+        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
 
 
 @wp.func
-def project_xpbd(
-    e: int, accumulate: int, elements: wp.array(dtype=wp.vec2i), rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
-    lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-):
+def project(e: int, accumulate: int, tets: wp.array(dtype=wp.vec4i), air: Unilateral, m: Moves):
+    """Air tet e's unilateral constraint (solve_air_tets), projected once."""
+    t = tets[e]
+    i1 = t[0]
+    i2 = t[1]
+    i3 = t[2]
+    i4 = t[3]
+    p1 = m.x[i1]
+    p2 = m.x[i2]
+    p3 = m.x[i3]
+    p4 = m.x[i4]
+    if det3(p2 - p1, p3 - p1, p4 - p1) >= air.c_min[e]:
+        return  # most air tets are satisfied: skip their masses' loads
+    w1 = m.inv_mass[i1]
+    w2 = m.inv_mass[i2]
+    w3 = m.inv_mass[i3]
+    w4 = m.inv_mass[i4]
+    w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, air.mass_ratio)
+    s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, air.c_min[e])
+    if s > 0.0:
+        push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
+
+
+@wp.func
+def project(e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, m: Moves):
     """XPBD edge distance e: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
-    i = elements[e][0]
-    j = elements[e][1]
-    w1 = inv_mass[i]
-    w2 = inv_mass[j]
-    d = x[i] - x[j]
+    i = pairs[e][0]
+    j = pairs[e][1]
+    w1 = m.inv_mass[i]
+    w2 = m.inv_mass[j]
+    d = m.x[i] - m.x[j]
     length = wp.length(d)
-    alpha = compliance[e] * inv_dt_sq
+    alpha = xpbd.compliance[e] * xpbd.inv_dt_sq
     denom = w1 + w2 + alpha
     if length > 1.0e-12 and denom > 0.0:
         nrm = d / length
-        dlambda = (rest[e] - length - alpha * lambdas[e]) / denom
-        lambdas[e] = lambdas[e] + dlambda
+        dlambda = (xpbd.rest[e] - length - alpha * xpbd.lambdas[e]) / denom
+        xpbd.lambdas[e] = xpbd.lambdas[e] + dlambda
         if w1 > 0.0:
-            move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, x, delta, count)
+            move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, m.x, m.delta, m.count)
         if w2 > 0.0:
-            move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, x, delta, count)
+            move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, m.x, m.delta, m.count)
 
 
 @wp.func
-def project_xpbd(
-    e: int, accumulate: int, elements: wp.array(dtype=wp.vec3i), rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32), inv_dt_sq: float, inv_mass: wp.array(dtype=wp.float32),
-    lambdas: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-):
+def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, m: Moves):
     """XPBD signed triangle area e of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
-    i, j, l, p1, p2, p3 = triangle_at(elements, e, x)
-    w1 = inv_mass[i]
-    w2 = inv_mass[j]
-    w3 = inv_mass[l]
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, m.x)
+    w1 = m.inv_mass[i]
+    w2 = m.inv_mass[j]
+    w3 = m.inv_mass[l]
     g1 = air_triangle_grad1(p1, p2, p3) * 0.5
     g2 = air_triangle_grad2(p1, p2, p3) * 0.5
     g3 = air_triangle_grad3(p1, p2, p3) * 0.5
-    alpha = compliance[e] * inv_dt_sq
+    alpha = xpbd.compliance[e] * xpbd.inv_dt_sq
     denom = w1 * wp.dot(g1, g1) + w2 * wp.dot(g2, g2) + w3 * wp.dot(g3, g3) + alpha
     if denom > 0.0:
-        c = 0.5 * air_triangle_c(p1, p2, p3) - rest[e]
-        dlambda = (-c - alpha * lambdas[e]) / denom
-        lambdas[e] = lambdas[e] + dlambda
+        c = 0.5 * air_triangle_c(p1, p2, p3) - xpbd.rest[e]
+        dlambda = (-c - alpha * xpbd.lambdas[e]) / denom
+        xpbd.lambdas[e] = xpbd.lambdas[e] + dlambda
         if w1 > 0.0:
-            move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, x, delta, count)
+            move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, m.x, m.delta, m.count)
         if w2 > 0.0:
-            move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, x, delta, count)
+            move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, m.x, m.delta, m.count)
         if w3 > 0.0:
-            move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, x, delta, count)
+            move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, m.x, m.delta, m.count)
+
+
+@wp.func
+def project_launch(tid: int, launch: Launch, elements: wp.array(dtype=Any), params: Any, m: Moves):
+    """Thread tid's constraints of a launch (launch_span), each projected once by the ``project`` of its element
+    kind and parameters; an order entry < 0 is an empty slot."""
+    start, n = launch_span(tid, launch)
+    for k in range(n):
+        e = launch.layout.order[start + tid + k]
+        if e >= 0:
+            project(e, launch.accumulate, elements, params, m)
+
+
+# One concrete kernel per kind rather than one generic kernel (elements of Any): with the generic one,
+# replaying Warp 1.19's CPU graph of stack_compress_2d crashed.
 
 
 @wp.kernel
-def solve_distances(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
-    accumulate: int,
-    elements: wp.array(dtype=wp.vec2i),
-    rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32),
-    inv_dt_sq: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    lambdas: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-):
-    """XPBD distances (project_xpbd of wp.vec2i pairs). A concrete kernel per kind rather than one generic one
-    (elements of Any): with the generic one, replaying Warp 1.19's CPU graph of stack_compress_2d crashed."""
-    tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, accumulate)
-    for k in range(n):
-        e = order[start + tid + k]
-        if e >= 0:  # else an empty slot
-            project_xpbd(e, accumulate, elements, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
+def solve_air_triangles(launch: Launch, tris: wp.array(dtype=wp.vec3i), air: Unilateral, m: Moves):
+    """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
+    mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
+    project_launch(wp.tid(), launch, tris, air, m)
 
 
 @wp.kernel
-def solve_triangle_areas(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
-    accumulate: int,
-    elements: wp.array(dtype=wp.vec3i),
-    rest: wp.array(dtype=wp.float32),
-    compliance: wp.array(dtype=wp.float32),
-    inv_dt_sq: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    lambdas: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-):
-    """XPBD signed areas of 2D object triangles (project_xpbd of wp.vec3i triangles)."""
-    tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, accumulate)
-    for k in range(n):
-        e = order[start + tid + k]
-        if e >= 0:  # else an empty slot
-            project_xpbd(e, accumulate, elements, rest, compliance, inv_dt_sq, inv_mass, lambdas, x, delta, count)
+def solve_air_tets(launch: Launch, tets: wp.array(dtype=wp.vec4i), air: Unilateral, m: Moves):
+    """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
+    in solve_air_triangles)."""
+    project_launch(wp.tid(), launch, tets, air, m)
+
+
+@wp.kernel
+def solve_distances(launch: Launch, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, m: Moves):
+    """XPBD distances: 2D soft-body edges, cloth stretch and bending."""
+    project_launch(wp.tid(), launch, pairs, xpbd, m)
+
+
+@wp.kernel
+def solve_triangle_areas(launch: Launch, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, m: Moves):
+    """XPBD signed areas of 2D object triangles."""
+    project_launch(wp.tid(), launch, tris, xpbd, m)
 
 
 @wp.func

@@ -1,13 +1,9 @@
-"""Constraint projections of the 3D solver: the air tetrahedra (paper sec. 4, eq. 2).
-
-Same calling convention as ``kernels/constraints.py`` (``gs`` per color or one CPU launch over the
-colored order, ``jacobi`` with ``accumulate = ATOMIC`` or ``STORED``, ``serial`` with ``dim = 1``). Cloth stretch and
-bending are distance constraints and use ``constraints.solve_distances``.
+"""The air tetrahedron's constraint of the 3D solver (paper sec. 4, eq. 2): its gradients and the step that
+restores it. Projected by ``constraints.solve_air_tets`` (the calling convention of all constraint kernels);
+cloth stretch and bending are distance constraints and use ``constraints.solve_distances``.
 """
 
 import warp as wp
-
-from .constraints import launch_span, limit_mass_ratios, push_air_corner
 
 # Newton steps of the cubic solve along the correction direction (float32 converges in a few).
 CUBIC_NEWTON_STEPS = wp.constant(6)
@@ -103,52 +99,6 @@ def air_tet_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, p4: wp.vec3, w1: float, 
         s = s_new
     # finish on the side where C >= c_min
     return hi
-
-
-@wp.kernel
-def solve_air_tets(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
-    accumulate: int,
-    tets: wp.array(dtype=wp.vec4i),
-    c_min: wp.array(dtype=wp.float32),
-    mass_ratio: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-    push: wp.array(dtype=wp.float32),
-):
-    """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
-    in solve_air_triangles)."""
-    tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, accumulate)
-    for k in range(n):
-        e = order[start + tid + k]
-        t = tets[e]
-        i1 = t[0]
-        i2 = t[1]
-        i3 = t[2]
-        i4 = t[3]
-        p1 = x[i1]
-        p2 = x[i2]
-        p3 = x[i3]
-        p4 = x[i4]
-        if det3(p2 - p1, p3 - p1, p4 - p1) >= c_min[e]:
-            continue  # most air tets are satisfied: skip their masses' loads
-        w1 = inv_mass[i1]
-        w2 = inv_mass[i2]
-        w3 = inv_mass[i3]
-        w4 = inv_mass[i4]
-        w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, mass_ratio)
-        s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
-        if s > 0.0:
-            push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
-            push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
-            push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
-            push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, x, delta, count, push)
 
 
 @wp.func

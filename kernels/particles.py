@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import GS, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
+from .constraints import Launch, Moves, Rows, Unilateral, Xpbd, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3
 
@@ -65,77 +65,65 @@ def air_share(t: wp.vec4i, slot: int, p: wp.vec3, w: float, c_min: float, mass_r
 
 @wp.kernel
 def solve_particles(
-    order: wp.array(dtype=wp.int32),
-    ranges: wp.array(dtype=wp.int32),
-    first: int,
-    stop: int,
+    launch: Launch,
     air_only: int,
-    d_start: wp.array(dtype=wp.int32),
-    d_codes: wp.array(dtype=wp.int32),
+    d_rows: Rows,
     pairs: wp.array(dtype=wp.vec2i),
-    d_rest: wp.array(dtype=wp.float32),
-    d_compliance: wp.array(dtype=wp.float32),
-    d_lambdas: wp.array(dtype=wp.float32),
-    s_start: wp.array(dtype=wp.int32),
-    s_codes: wp.array(dtype=wp.int32),
+    distances: Xpbd,
+    s_rows: Rows,
     soft: wp.array(dtype=wp.vec3i),
-    s_rest: wp.array(dtype=wp.float32),
-    s_compliance: wp.array(dtype=wp.float32),
-    s_lambdas: wp.array(dtype=wp.float32),
-    inv_dt_sq: float,
-    a_start: wp.array(dtype=wp.int32),
-    a_codes: wp.array(dtype=wp.int32),
+    areas: Xpbd,
+    a_rows: Rows,
     air: wp.array(dtype=Any),
-    c_min: wp.array(dtype=wp.float32),
-    mass_ratio: float,
+    unilateral: Unilateral,
     air_scale: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    push: wp.array(dtype=wp.float32),
+    m: Moves,
 ):
     """Distances and soft-body areas (unless ``air_only``), then the air elements, each particle's share;
     ``air_scale`` over-relaxes the air shares (each is a fraction of the correction)."""
     tid = wp.tid()
-    start, n = launch_span(tid, ranges, first, stop, GS)
+    start, n = launch_span(tid, launch)
     if n == 0:
         return  # past the color's count (a launch sized for its capacity)
-    i = order[start + tid]
+    i = launch.layout.order[start + tid]
+    inv_mass = m.inv_mass
     w = inv_mass[i]
-    p = x[i]
+    p = m.x[i]
     if air_only == 0:
-        for j in range(d_start[i], d_start[i + 1]):
-            e = d_codes[j] // 4
-            other = pairs[e][1 - (d_codes[j] - 4 * e)]
-            d = p - x[other]
+        for j in range(d_rows.start[i], d_rows.start[i + 1]):
+            e = d_rows.codes[j] // 4
+            other = pairs[e][1 - (d_rows.codes[j] - 4 * e)]
+            d = p - m.x[other]
             length = wp.length(d)
-            alpha = d_compliance[e] * inv_dt_sq
+            alpha = distances.compliance[e] * distances.inv_dt_sq
             denom = w + inv_mass[other] + alpha
             if length > 1.0e-12 and denom > 0.0:
-                dlambda = (d_rest[e] - length - alpha * d_lambdas[j]) / denom
-                d_lambdas[j] = d_lambdas[j] + dlambda
+                dlambda = (distances.rest[e] - length - alpha * distances.lambdas[j]) / denom
+                distances.lambdas[j] = distances.lambdas[j] + dlambda
                 p = p + d * (w * dlambda / length)
-        for j in range(s_start[i], s_start[i + 1]):
-            e = s_codes[j] // 4
-            slot = s_codes[j] - 4 * e
+        for j in range(s_rows.start[i], s_rows.start[i + 1]):
+            e = s_rows.codes[j] // 4
+            slot = s_rows.codes[j] - 4 * e
             t = soft[e]
-            p1 = corner(slot, 0, p, x[t[0]])
-            p2 = corner(slot, 1, p, x[t[1]])
-            p3 = corner(slot, 2, p, x[t[2]])
+            p1 = corner(slot, 0, p, m.x[t[0]])
+            p2 = corner(slot, 1, p, m.x[t[1]])
+            p3 = corner(slot, 2, p, m.x[t[2]])
             g1 = air_triangle_grad1(p1, p2, p3) * 0.5
             g2 = air_triangle_grad2(p1, p2, p3) * 0.5
             g3 = air_triangle_grad3(p1, p2, p3) * 0.5
-            alpha = s_compliance[e] * inv_dt_sq
+            alpha = areas.compliance[e] * areas.inv_dt_sq
             denom = inv_mass[t[0]] * wp.dot(g1, g1) + inv_mass[t[1]] * wp.dot(g2, g2) + inv_mass[t[2]] * wp.dot(g3, g3) + alpha
             if denom > 0.0:
-                dlambda = (s_rest[e] - 0.5 * air_triangle_c(p1, p2, p3) - alpha * s_lambdas[j]) / denom
-                s_lambdas[j] = s_lambdas[j] + dlambda
+                dlambda = (areas.rest[e] - 0.5 * air_triangle_c(p1, p2, p3) - alpha * areas.lambdas[j]) / denom
+                areas.lambdas[j] = areas.lambdas[j] + dlambda
                 p = p + air_triangle_grad(slot, p1, p2, p3) * (0.5 * w * dlambda)
     pushed = float(0.0)
-    for j in range(a_start[i], a_start[i + 1]):
-        e = a_codes[j] // 4
-        d = air_share(air[e], a_codes[j] - 4 * e, p, w, c_min[e], mass_ratio, inv_mass, x) * air_scale
+    for j in range(a_rows.start[i], a_rows.start[i + 1]):
+        e = a_rows.codes[j] // 4
+        slot = a_rows.codes[j] - 4 * e
+        d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, m.x) * air_scale
         p = p + d
         pushed += wp.length(d)
-    x[i] = p
-    if push.shape[0] > 0:
-        push[i] = push[i] + pushed
+    m.x[i] = p
+    if m.push.shape[0] > 0:
+        m.push[i] = m.push[i] + pushed

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from airmesh_warp.kernels import constraints3d as ck3
 from airmesh_warp.kernels.constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4
 from airmesh_warp.kernels.geometry import air_tet_c
+from projection import project_air_once
 
 
 
@@ -58,19 +58,6 @@ def test_air_tet_c_and_gradients_match_float64(device):
         np.testing.assert_allclose(g[k].sum(axis=0), 0.0, atol=1e-5)  # translation invariance
 
 
-def project_once(device, p, w, c_min):
-    x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
-    zeros = wp.zeros(4, dtype=wp.vec3, device=device)
-    count = wp.zeros(4, dtype=wp.int32, device=device)
-    wp.launch(
-        ck3.solve_air_tets, dim=1,
-        inputs=[wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, 0, wp.array([[0, 1, 2, 3]], dtype=wp.vec4i, device=device),
-                wp.array([c_min], dtype=wp.float32, device=device), 0.0, wp.array(w.astype(np.float32), device=device)],
-        outputs=[x, zeros, count, wp.zeros(4, dtype=wp.float32, device=device)], device=device,
-    )
-    return x.numpy().astype(np.float64)
-
-
 @pytest.mark.parametrize("seed", range(5))
 def test_inverted_tet_restored_by_one_projection(device, seed):
     rng = np.random.default_rng(seed)
@@ -81,7 +68,7 @@ def test_inverted_tet_restored_by_one_projection(device, seed):
     assert c_np(p) < 0.0
     w = rng.uniform(0.5, 2.0, size=4)
     c_min = 0.1 * rest
-    q = project_once(device, p, w, c_min)
+    q = project_air_once(device, p, w, c_min)
     assert c_np(q) >= c_min * (1.0 - 1e-3)
     assert c_np(q) <= c_min * 1.01  # lifted to c_min, not beyond
     # mass-weighted corrections sum to zero: the projection keeps the momentum
@@ -91,9 +78,9 @@ def test_inverted_tet_restored_by_one_projection(device, seed):
 def test_kinematic_vertices_stay_and_satisfied_tet_untouched(device):
     p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.2, 0.2, -0.5]])
     w = np.array([0.0, 0.0, 0.0, 1.0])
-    q = project_once(device, p, w, 0.05)
+    q = project_air_once(device, p, w, 0.05)
     np.testing.assert_array_equal(q[:3], p[:3])
     assert c_np(q) >= 0.05 * (1 - 1e-3)
     p_ok = p.copy()
     p_ok[3, 2] = 0.5
-    np.testing.assert_allclose(project_once(device, p_ok, np.ones(4), 0.05), p_ok, atol=1e-7)
+    np.testing.assert_allclose(project_air_once(device, p_ok, np.ones(4), 0.05), p_ok, atol=1e-7)

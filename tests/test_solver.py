@@ -6,27 +6,12 @@ import warp as wp
 
 from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
 from airmesh_warp.coloring import validate_coloring
-from airmesh_warp.kernels import constraints as ck
+from projection import project_air_once
 
 
 def c2d(p, t):
     a, b, c = p[t[0]], p[t[1]], p[t[2]]
     return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-
-
-def project_triangle(device, p0, w, c_min, mass_ratio=0.0):
-    x = wp.array(p0.astype(np.float32), dtype=wp.vec3, device=device)
-    args = [
-        wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, 0,
-        wp.array(np.array([[0, 1, 2]], np.int32), dtype=wp.vec3i, device=device),
-        wp.array([c_min], dtype=wp.float32, device=device), mass_ratio,
-        wp.array(np.array(w, np.float32), device=device),
-    ]
-    delta = wp.zeros(3, dtype=wp.vec3, device=device)
-    count = wp.zeros(3, dtype=wp.int32, device=device)
-    push = wp.zeros(3, dtype=wp.float32, device=device)
-    wp.launch(ck.solve_air_triangles, dim=1, inputs=args, outputs=[x, delta, count, push], device=device)
-    return x.numpy().astype(np.float64)
 
 
 @pytest.mark.parametrize("w", [(1.0, 1.0, 1.0), (0.5, 2.0, 1.0), (0.0, 0.0, 3.0)])
@@ -35,7 +20,7 @@ def test_one_projection_restores_an_inverted_triangle_and_conserves_momentum(dev
     rest = 0.8
     c_min = 0.01 * rest
     assert c2d(p0, [0, 1, 2]) < 0
-    p1 = project_triangle(device, p0, w, c_min)
+    p1 = project_air_once(device, p0, w, c_min)
     assert c2d(p1, [0, 1, 2]) == pytest.approx(c_min, rel=1e-3)
     moving = np.array(w) > 0
     masses = 1.0 / np.array(w)[moving]
@@ -51,7 +36,7 @@ def test_contact_mass_ratio_limits_how_much_the_light_vertex_moves():
     p0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, -0.2, 0.0]])
     w = (1e-3, 1e-3, 1.0)
     for ratio, expected in ((0.0, 1000.0), (10.0, 10.0)):
-        p1 = project_triangle("cpu", p0, w, 0.01, mass_ratio=ratio)
+        p1 = project_air_once("cpu", p0, w, 0.01, mass_ratio=ratio)
         assert c2d(p1, [0, 1, 2]) == pytest.approx(0.01, rel=1e-3)
         # each vertex moves s * w_i * |grad_i C|, with |grad_3 C| = |p2 - p1| and |grad_1 C| = |p3 - p2|
         light = np.linalg.norm(p1[2] - p0[2]) / np.linalg.norm(p0[1] - p0[0])
