@@ -13,9 +13,10 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
-from .kernel_args import fill, xpbd_params
+from .kernel_args import drivers_of, fill, friction_of, kinematics_of, particles_of, xpbd_params
 from .kernels import block as kb
 from .kernels import constraints as ck
+from .kernels import integrate as ik
 
 MAX_BLOCK = 1024  # CUDA's most threads a block
 # Past this many constraints in one color auto keeps the per-color launches: a block strides 4 times over a
@@ -116,9 +117,8 @@ class BlockSubsteps:
         """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms; ``flips``: the device flips
         inside the launch (DeviceFlips.block_flips). A part the scene lacks stays an empty struct (arrays of shape 0)."""
         sv, m, s = self.solver, self.solver.model, self.solver.settings
-        p = fill(kb.Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=m.inv_mass, push=sv._air_push(), no_push=sv._no_push,
-                 delta=sv._delta, count=sv._count, dv_coulomb=sv._dv_coulomb, count_coulomb=sv._count_coulomb)
-        d, a, kin, drv = kb.Distances(), kb.Areas(), kb.Kinematics(), kb.Drivers()
+        p = particles_of(sv, state)
+        d, a, kin, drv = kb.Distances(), kb.Areas(), ik.Kinematics(), ik.Drivers()
         if m.distances is not None:
             cs = m.distances
             fill(d, layout=self._layout(cs), pairs=cs.elements_wp, xpbd=xpbd_params(cs, 1.0 / (dt * dt)))
@@ -130,14 +130,10 @@ class BlockSubsteps:
         unilateral = fill(ck.Unilateral(), c_min=m.air.c_min, mass_ratio=sv.mass_ratio)
         air = fill(kb.Air(), layout=self._layout(m.air), tris=m.air.elements_wp, unilateral=unilateral)
         if m.kinematics is not None:
-            k = m.kinematics
-            fill(kin, particle=k.particle, local=k.local, body=k.body, xforms=control.kinematic_xforms)
+            kin = kinematics_of(m.kinematics, control.kinematic_xforms)
         if m.drivers is not None:
-            dr = m.drivers
-            fill(drv, start=dr.start, count=dr.count, omega=dr.omega, strength=dr.strength)
-        f = fill(kb.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=sv._owner, start=sv.air_incidence.start,
-                 codes=sv.air_incidence.codes, target=sv._contact_target, contact=sv._contact, factor=self.contact_factor,
-                 strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
+            drv = drivers_of(m.drivers)
+        f = friction_of(sv, self.contact_factor, dt)
         st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt,
                   iterations=s.iterations, air_passes=s.air_passes)
         wp.launch_tiled(kb.solve_substeps, dim=[self.replicas], inputs=[self.spans, p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],

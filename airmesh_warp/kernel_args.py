@@ -1,8 +1,10 @@
-"""The structs that kernels take (kernels/constraints.py, kernels/block.py), filled on the host."""
+"""The structs that kernels take (kernels/constraints.py, integrate.py, block.py), filled on the host."""
 
 from __future__ import annotations
 
 from .kernels import constraints as ck
+from .kernels import friction as fk
+from .kernels import integrate as ik
 
 
 def fill(struct, **fields):
@@ -25,3 +27,29 @@ def rows_of(incidence) -> ck.Rows:
 def launch_of(order, ranges, first: int, stop: int, accumulate: int) -> ck.Launch:
     """One launch of a constraint kernel over ``order`` (see ck.Launch)."""
     return fill(ck.Launch(), layout=fill(ck.Layout(), order=order, ranges=ranges), first=first, stop=stop, accumulate=accumulate)
+
+
+def kinematics_of(kinematics, xforms) -> ik.Kinematics:
+    """A model's scripted particles (model.kinematics) with the per-substep body transforms ``xforms``."""
+    return fill(ik.Kinematics(), particle=kinematics.particle, local=kinematics.local, body=kinematics.body, xforms=xforms)
+
+
+def drivers_of(drivers) -> ik.Drivers:
+    """A model's spin drivers (model.drivers) as kernels read them."""
+    return fill(ik.Drivers(), start=drivers.start, count=drivers.count, omega=drivers.omega, strength=drivers.strength)
+
+
+def particles_of(solver, state) -> ik.Particles:
+    """``state``'s particles with ``solver``'s per-particle buffers (solver.py), the air's pushes recorded where
+    collider friction reads them."""
+    return fill(ik.Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=solver.model.inv_mass, push=solver._air_push(),
+                no_push=solver._no_push, delta=solver._delta, count=solver._count, dv_coulomb=solver._dv_coulomb,
+                count_coulomb=solver._count_coulomb)
+
+
+def friction_of(solver, contact_factor: float, dt: float) -> fk.Friction:
+    """``solver``'s contact friction settings and buffers for a substep of length dt."""
+    s = solver.settings
+    return fill(fk.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=solver._owner,
+                rows=rows_of(solver.air_incidence), target=solver._contact_target, contact=solver._contact, factor=contact_factor,
+                strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)

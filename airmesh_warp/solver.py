@@ -25,7 +25,7 @@ from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
-from .kernel_args import fill, launch_of, rows_of, xpbd_params
+from .kernel_args import drivers_of, fill, friction_of, kinematics_of, launch_of, particles_of, rows_of, xpbd_params
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
@@ -242,7 +242,7 @@ class Solver:
             end = self._frame_end
             end.assign(wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu"))
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
-                      inputs=[kin.particle, kin.local, kin.body, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
+                      inputs=[kinematics_of(kin, None), end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
 
     # -- constraint projection -------------------------------------------------------------------
@@ -342,14 +342,12 @@ class Solver:
         control = self.control if control is None else control
         if m.drivers is not None:
             d = m.drivers
-            wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[d.start, d.count, d.omega, d.strength], outputs=[state.x, state.v], device=dev)
-        wp.launch(
-            ik.predict_positions, dim=m.num_particles, inputs=[m.inv_mass, wp.vec3(0.0, s.gravity, 0.0), s.damping, dt],
-            outputs=[state.x, state.v, state.x_prev], device=dev,
-        )
+            wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[drivers_of(d)], outputs=[state.x, state.v], device=dev)
+        p = particles_of(self, state)
+        wp.launch(ik.predict_positions, dim=m.num_particles, inputs=[p, wp.vec3(0.0, s.gravity, 0.0), s.damping, dt], device=dev)
         if m.kinematics is not None:
             kin = m.kinematics
-            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kin.particle, kin.local, kin.body, control.kinematic_xforms, k], outputs=[state.x], device=dev)
+            wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kinematics_of(kin, control.kinematic_xforms), k], outputs=[state.x], device=dev)
         for cs in (m.distances, m.areas):
             if cs is not None:
                 cs.lambdas.zero_()
@@ -367,20 +365,11 @@ class Solver:
             else:
                 self._project_air(state.x)
         self._object_minimum(state.x)  # once a substep, last: it only acts on a triangle about to fold
-        wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[state.x, state.x_prev, 1.0 / dt], outputs=[state.v], device=dev)
+        wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
-            inc, air = self.air_incidence, m.air
-            wp.launch(
-                fk.air_contact_targets, dim=air.count,
-                inputs=[air.elements_wp, air.c_min, AIR_CONTACT_FACTOR, m.inv_mass, self._owner, state.x, state.v],
-                outputs=[self._contact_target, self._contact], device=dev,
-            )
-            wp.launch(
-                fk.damp_air_contacts, dim=m.num_particles,
-                inputs=[inc.start, inc.codes, air.elements_wp, self._contact_target, self._contact, s.air_friction, s.collider_friction / dt,
-                        self._push, m.inv_mass, state.x, state.v],
-                outputs=[self._delta, self._count, self._dv_coulomb, self._count_coulomb], device=dev,
-            )
+            f, air = friction_of(self, AIR_CONTACT_FACTOR, dt), m.air
+            wp.launch(fk.air_contact_targets, dim=air.count, inputs=[air.elements_wp, air.c_min, f, p], device=dev)
+            wp.launch(fk.damp_air_contacts, dim=m.num_particles, inputs=[air.elements_wp, f, p], device=dev)
             wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)
             if s.collider_friction > 0.0:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)

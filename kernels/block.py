@@ -54,20 +54,6 @@ class Spans:
 
 
 @wp.struct
-class Particles:
-    x: wp.array(dtype=wp.vec3)
-    v: wp.array(dtype=wp.vec3)
-    x_prev: wp.array(dtype=wp.vec3)
-    inv_mass: wp.array(dtype=wp.float32)
-    push: wp.array(dtype=wp.float32)  # empty without collider friction
-    no_push: wp.array(dtype=wp.float32)  # empty: what the object triangles' minimum records
-    delta: wp.array(dtype=wp.vec3)
-    count: wp.array(dtype=wp.int32)
-    dv_coulomb: wp.array(dtype=wp.vec3)
-    count_coulomb: wp.array(dtype=wp.int32)
-
-
-@wp.struct
 class Distances:
     layout: ck.Layout
     pairs: wp.array(dtype=wp.vec2i)
@@ -87,35 +73,6 @@ class Air:
     layout: ck.Layout
     tris: wp.array(dtype=wp.vec3i)
     unilateral: ck.Unilateral
-
-
-@wp.struct
-class Kinematics:
-    particle: wp.array(dtype=wp.int32)  # empty without scripted colliders
-    local: wp.array(dtype=wp.vec3)
-    body: wp.array(dtype=wp.int32)
-    xforms: wp.array2d(dtype=wp.transform)
-
-
-@wp.struct
-class Drivers:
-    start: wp.array(dtype=wp.int32)  # empty without spin drivers
-    count: wp.array(dtype=wp.int32)
-    omega: wp.array(dtype=wp.float32)
-    strength: wp.array(dtype=wp.float32)
-
-
-@wp.struct
-class Friction:
-    on: int
-    owner: wp.array(dtype=wp.int32)
-    start: wp.array(dtype=wp.int32)  # the air's incidence rows (incidence.py)
-    codes: wp.array(dtype=wp.int32)
-    target: wp.array(dtype=wp.vec3)
-    contact: wp.array(dtype=wp.int32)
-    factor: float
-    strength: float
-    mu_inv_dt: float
 
 
 @wp.struct
@@ -149,7 +106,7 @@ class Flips:
 
 
 @wp.func
-def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles):
+def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: ik.Particles):
     """One remesh: device_flips.DeviceFlips.launch's rounds of claims zeroed, mark_flips, apply_flips."""
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     k0, k1 = fl.spans[b], fl.spans[b + 1]
@@ -172,7 +129,7 @@ def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles
 
 
 @wp.func
-def moves_of(p: Particles, push: wp.array(dtype=wp.float32)):
+def moves_of(p: ik.Particles, push: wp.array(dtype=wp.float32)):
     """The block's particles as the constraint projections move them (ck.Moves), the air's pushes recorded in
     ``push``."""
     m = ck.Moves()
@@ -198,15 +155,14 @@ def sweep(b: int, lane: int, stride: int, layout: ck.Layout, elements: wp.array(
 
 
 @wp.func
-def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: Friction, air: Air, p: Particles):
+def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: fk.Friction, air: Air, p: ik.Particles):
     """The substep's contact friction (solver.py: air_contact_targets, damp_air_contacts, apply_jacobi_deltas)."""
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     for e in range(sp.air[b] + lane, sp.air[b + 1], stride):
-        fk.mark_contact(e, air.tris, air.unilateral.c_min, f.factor, p.inv_mass, f.owner, p.x, p.v, f.target, f.contact)
+        fk.mark_contact(e, air.tris, air.unilateral.c_min, f, p)
     block_sync()
     for i in range(p0 + lane, p1, stride):
-        fk.damp_particle(i, f.start, f.codes, air.tris, f.target, f.contact, f.strength, f.mu_inv_dt, p.push, p.inv_mass, p.x, p.v,
-                         p.delta, p.count, p.dv_coulomb, p.count_coulomb)
+        fk.damp_particle(i, air.tris, f, p)
     block_sync()
     for i in range(p0 + lane, p1, stride):
         ik.apply_delta(i, p.delta, p.count, 1.0, p.v)
@@ -217,7 +173,7 @@ def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: Friction, air: A
 
 @wp.kernel
 def solve_substeps(
-    sp: Spans, p: Particles, d: Distances, a: Areas, air: Air, kin: Kinematics, drv: Drivers, f: Friction, fl: Flips, s: Step,
+    sp: Spans, p: ik.Particles, d: Distances, a: Areas, air: Air, kin: ik.Kinematics, drv: ik.Drivers, f: fk.Friction, fl: Flips, s: Step,
     first: int, substeps: int,
 ):
     """Substeps first .. first + substeps - 1 (kinematic transforms ``kin.xforms[first + k]``) of solver.py's
@@ -229,13 +185,13 @@ def solve_substeps(
     moves = moves_of(p, p.push)
     for k in range(substeps):
         for j in range(sp.drivers[b] + lane, sp.drivers[b + 1], stride):
-            ik.drive_body(j, drv.start, drv.count, drv.omega, drv.strength, p.x, p.v)
+            ik.drive_body(j, drv, p.x, p.v)
         block_sync()
         for i in range(p0 + lane, p1, stride):
-            ik.predict_particle(i, p.inv_mass, s.gravity, s.damping, s.dt, p.x, p.v, p.x_prev)
+            ik.predict_particle(i, p, s.gravity, s.damping, s.dt)
         block_sync()
         for j in range(sp.kinematic[b] + lane, sp.kinematic[b + 1], stride):
-            ik.place_kinematic(j, kin.particle, kin.local, kin.body, kin.xforms, first + k, p.x)
+            ik.place_kinematic(j, kin, first + k, p.x)
         for e in range(sp.distances[b] + lane, sp.distances[b + 1], stride):
             d.xpbd.lambdas[e] = 0.0
         for e in range(sp.areas[b] + lane, sp.areas[b + 1], stride):
@@ -253,7 +209,7 @@ def solve_substeps(
         if a.minimum.c_min.shape[0] > 0:
             sweep(b, lane, stride, a.layout, a.tris, a.minimum, moves_of(p, p.no_push))
         for i in range(p0 + lane, p1, stride):
-            ik.update_velocity(i, p.x, p.x_prev, s.inv_dt, p.v)
+            ik.update_velocity(i, p, s.inv_dt)
         block_sync()
         if f.on != 0:
             friction_pass(b, lane, stride, sp, f, air, p)

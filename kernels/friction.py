@@ -16,6 +16,8 @@ from typing import Any
 
 import warp as wp
 
+from . import constraints as ck
+from . import integrate as ik
 from .constraints import air_triangle_grad, contact_target, coulomb_part
 from .constraints3d import air_tet_grad
 from .geometry import air_tet_c, air_triangle_c
@@ -41,112 +43,94 @@ def element_grad(t: wp.vec4i, slot: int, x: wp.array(dtype=wp.vec3)):
     return air_tet_grad(slot, x[t[0]], x[t[1]], x[t[2]], x[t[3]])
 
 
+@wp.struct
+class Friction:
+    """The contact friction's inputs and per-element results: ``rows`` the air's incidence rows (incidence.py),
+    ``owner`` each particle's object or collider, per air element its ``target`` velocity and ``contact`` kind
+    (mark_contact); ``factor`` the pressed threshold (C < factor * c_min), ``strength`` the viscous pull,
+    ``mu_inv_dt`` the Coulomb coefficient over dt. ``on``: friction at all (kernels/block.py)."""
+
+    on: int
+    owner: wp.array(dtype=wp.int32)
+    rows: ck.Rows
+    target: wp.array(dtype=wp.vec3)
+    contact: wp.array(dtype=wp.int32)
+    factor: float
+    strength: float
+    mu_inv_dt: float
+
+
 @wp.kernel
-def air_contact_targets(
-    elements: wp.array(dtype=Any),
-    c_min: wp.array(dtype=wp.float32),
-    contact_factor: float,
-    inv_mass: wp.array(dtype=wp.float32),
-    owner: wp.array(dtype=wp.int32),
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    target: wp.array(dtype=wp.vec3),
-    contact: wp.array(dtype=wp.int32),
-):
+def air_contact_targets(elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: ik.Particles):
     """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes; 2: yes, with a kinematic
     vertex, so Coulomb friction applies), and the velocity its free vertices are pulled toward. The gather
     then reads one flag per incidence instead of deciding each element again for each of its vertices."""
-    mark_contact(wp.tid(), elements, c_min, contact_factor, inv_mass, owner, x, v, target, contact)
+    mark_contact(wp.tid(), elements, c_min, f, p)
 
 
 @wp.func
-def mark_contact(
-    e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), contact_factor: float,
-    inv_mass: wp.array(dtype=wp.float32), owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3), target: wp.array(dtype=wp.vec3), contact: wp.array(dtype=wp.int32),
-):
+def mark_contact(e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: ik.Particles):
     """Element e of air_contact_targets."""
     t = elements[e]
-    contact[e] = 0
+    f.contact[e] = 0
     one_owner = int(1)
     for k in range(1, wp.static(len(t))):
-        if owner[t[k]] != owner[t[0]]:
+        if f.owner[t[k]] != f.owner[t[0]]:
             one_owner = 0
     if one_owner == 1:
         return  # air along one object's own boundary or surface is no contact
-    if element_c(t, x) >= contact_factor * c_min[e]:
+    if element_c(t, p.x) >= f.factor * c_min[e]:
         return
     momentum = wp.vec3(0.0)
     mass = float(0.0)
     v_kin = wp.vec3(0.0)
     n_kin = float(0.0)
     for k in range(wp.static(len(t))):
-        w = inv_mass[t[k]]
+        w = p.inv_mass[t[k]]
         if w == 0.0:
-            v_kin += v[t[k]]
+            v_kin += p.v[t[k]]
             n_kin += 1.0
         else:
-            momentum += v[t[k]] / w
+            momentum += p.v[t[k]] / w
             mass += 1.0 / w
-    target[e] = contact_target(momentum, mass, v_kin, n_kin)
-    contact[e] = wp.where(n_kin > 0.0, 2, 1)
+    f.target[e] = contact_target(momentum, mass, v_kin, n_kin)
+    f.contact[e] = wp.where(n_kin > 0.0, 2, 1)
 
 
 @wp.kernel
-def damp_air_contacts(
-    air_start: wp.array(dtype=wp.int32),
-    air_incidence: wp.array(dtype=wp.int32),
-    elements: wp.array(dtype=Any),
-    target: wp.array(dtype=wp.vec3),
-    contact: wp.array(dtype=wp.int32),
-    strength: float,
-    mu_inv_dt: float,
-    push: wp.array(dtype=wp.float32),
-    inv_mass: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    dv: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-    dv_coulomb: wp.array(dtype=wp.vec3),
-    count_coulomb: wp.array(dtype=wp.int32),
-):
-    damp_particle(wp.tid(), air_start, air_incidence, elements, target, contact, strength, mu_inv_dt, push, inv_mass, x, v,
-                  dv, count, dv_coulomb, count_coulomb)
+def damp_air_contacts(elements: wp.array(dtype=Any), f: Friction, p: ik.Particles):
+    """Per particle: its pulls toward its pressed air elements' targets, into p.delta / p.count (viscous) and
+    p.dv_coulomb / p.count_coulomb (Coulomb), applied by integrate.apply_jacobi_deltas on v."""
+    damp_particle(wp.tid(), elements, f, p)
 
 
 @wp.func
-def damp_particle(
-    i: int, air_start: wp.array(dtype=wp.int32), air_incidence: wp.array(dtype=wp.int32), elements: wp.array(dtype=Any),
-    target: wp.array(dtype=wp.vec3), contact: wp.array(dtype=wp.int32), strength: float, mu_inv_dt: float,
-    push: wp.array(dtype=wp.float32), inv_mass: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3), dv: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
-    dv_coulomb: wp.array(dtype=wp.vec3), count_coulomb: wp.array(dtype=wp.int32),
-):
+def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: ik.Particles):
     """Particle i of damp_air_contacts: its pulls toward its pressed air elements' targets."""
     acc = wp.vec3(0.0)
     n = int(0)
     acc_c = wp.vec3(0.0)
     n_c = int(0)
-    if inv_mass[i] > 0.0:
-        for j in range(air_start[i], air_start[i + 1]):
-            code = air_incidence[j]
+    if p.inv_mass[i] > 0.0:
+        for j in range(f.rows.start[i], f.rows.start[i + 1]):
+            code = f.rows.codes[j]
             if code < 0:
                 continue  # a free slot of a row (rows with room for device flips, incidence.py)
             e = code // 4
-            kind = contact[e]
+            kind = f.contact[e]
             if kind == 0:
                 continue
-            rel = target[e] - v[i]
+            rel = f.target[e] - p.v[i]
             c = wp.vec3(0.0)
-            if kind == 2 and mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
-                normal = element_grad(elements[e], code - 4 * e, x)
+            if kind == 2 and f.mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+                normal = element_grad(elements[e], code - 4 * e, p.x)
                 if wp.length(normal) > 0.0:
-                    c = coulomb_part(rel, normal, mu_inv_dt, push[i])
+                    c = coulomb_part(rel, normal, f.mu_inv_dt, p.push[i])
                     acc_c += c
                     n_c += 1
-            acc += (rel - c) * strength
+            acc += (rel - c) * f.strength
             n += 1
-    dv[i] = acc
-    count[i] = n
-    dv_coulomb[i] = acc_c
-    count_coulomb[i] = n_c
+    p.delta[i] = acc
+    p.count[i] = n
+    p.dv_coulomb[i] = acc_c
+    p.count_coulomb[i] = n_c

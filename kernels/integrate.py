@@ -3,31 +3,59 @@
 import warp as wp
 
 
+@wp.struct
+class Particles:
+    """The particles' state and the solver's per-particle buffers."""
+
+    x: wp.array(dtype=wp.vec3)
+    v: wp.array(dtype=wp.vec3)
+    x_prev: wp.array(dtype=wp.vec3)
+    inv_mass: wp.array(dtype=wp.float32)
+    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without collider friction
+    no_push: wp.array(dtype=wp.float32)  # empty: what the object triangles' minimum records
+    delta: wp.array(dtype=wp.vec3)  # Jacobi sums (constraints.move_particle), and the friction's pulls
+    count: wp.array(dtype=wp.int32)
+    dv_coulomb: wp.array(dtype=wp.vec3)  # the friction's Coulomb parts (friction.damp_particle)
+    count_coulomb: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class Drivers:
+    """The spin drivers: driver b spins particles [start[b], start[b] + count[b]) at omega[b] [rad/s], pulling
+    their velocities by the fraction strength[b] a substep."""
+
+    start: wp.array(dtype=wp.int32)  # empty without spin drivers
+    count: wp.array(dtype=wp.int32)
+    omega: wp.array(dtype=wp.float32)
+    strength: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class Kinematics:
+    """The scripted particles: entry k places particle[k] at its body's (body[k]) transform of local[k]; xforms[s, b]
+    is body b's transform at substep s."""
+
+    particle: wp.array(dtype=wp.int32)  # empty without scripted colliders
+    local: wp.array(dtype=wp.vec3)
+    body: wp.array(dtype=wp.int32)
+    xforms: wp.array2d(dtype=wp.transform)
+
+
 @wp.kernel
-def drive_spin(
-    body_start: wp.array(dtype=wp.int32),
-    body_count: wp.array(dtype=wp.int32),
-    omega: wp.array(dtype=wp.float32),
-    strength: wp.array(dtype=wp.float32),
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-):
+def drive_spin(drv: Drivers, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
     """Scripted driver: pulls a body's velocities toward a rigid spin about its centroid [rad/s].
 
     The driver acts on velocities only, so the air constraints still decide where particles may go:
     a locked air mesh stops the body however hard it is driven.
     """
-    drive_body(wp.tid(), body_start, body_count, omega, strength, x, v)
+    drive_body(wp.tid(), drv, x, v)
 
 
 @wp.func
-def drive_body(
-    b: int, body_start: wp.array(dtype=wp.int32), body_count: wp.array(dtype=wp.int32), omega: wp.array(dtype=wp.float32),
-    strength: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-):
+def drive_body(b: int, drv: Drivers, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
     """Body b of drive_spin."""
-    start = body_start[b]
-    n = body_count[b]
+    start = drv.start[b]
+    n = drv.count[b]
     c = wp.vec3(0.0)
     vc = wp.vec3(0.0)
     for k in range(n):
@@ -35,8 +63,8 @@ def drive_body(
         vc += v[start + k]
     c = c / float(n)
     vc = vc / float(n)
-    w = omega[b]
-    s = strength[b]
+    w = drv.omega[b]
+    s = drv.strength[b]
     for k in range(n):
         r = x[start + k] - c
         target = vc + wp.vec3(-w * r[1], w * r[0], 0.0)
@@ -44,68 +72,42 @@ def drive_body(
 
 
 @wp.kernel
-def predict_positions(
-    inv_mass: wp.array(dtype=wp.float32),
-    gravity: wp.vec3,
-    damping: float,
-    dt: float,
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    x_prev: wp.array(dtype=wp.vec3),
-):
+def predict_positions(p: Particles, gravity: wp.vec3, damping: float, dt: float):
     """x_prev = x; v += g dt (damped); x += v dt. Kinematic particles (w = 0) keep v."""
-    predict_particle(wp.tid(), inv_mass, gravity, damping, dt, x, v, x_prev)
+    predict_particle(wp.tid(), p, gravity, damping, dt)
 
 
 @wp.func
-def predict_particle(
-    i: int, inv_mass: wp.array(dtype=wp.float32), gravity: wp.vec3, damping: float, dt: float, x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3),
-):
+def predict_particle(i: int, p: Particles, gravity: wp.vec3, damping: float, dt: float):
     """Particle i of predict_positions."""
-    x_prev[i] = x[i]
-    if inv_mass[i] > 0.0:
-        vi = (v[i] + gravity * dt) * wp.max(0.0, 1.0 - damping * dt)
-        v[i] = vi
-        x[i] = x[i] + vi * dt
+    p.x_prev[i] = p.x[i]
+    if p.inv_mass[i] > 0.0:
+        vi = (p.v[i] + gravity * dt) * wp.max(0.0, 1.0 - damping * dt)
+        p.v[i] = vi
+        p.x[i] = p.x[i] + vi * dt
 
 
 @wp.kernel
-def apply_kinematics(
-    particle: wp.array(dtype=wp.int32),
-    local: wp.array(dtype=wp.vec3),
-    body: wp.array(dtype=wp.int32),
-    xforms: wp.array2d(dtype=wp.transform),
-    substep: int,
-    x: wp.array(dtype=wp.vec3),
-):
+def apply_kinematics(kin: Kinematics, substep: int, x: wp.array(dtype=wp.vec3)):
     """Places each scripted particle at its body's transform for this substep."""
-    place_kinematic(wp.tid(), particle, local, body, xforms, substep, x)
+    place_kinematic(wp.tid(), kin, substep, x)
 
 
 @wp.func
-def place_kinematic(
-    k: int, particle: wp.array(dtype=wp.int32), local: wp.array(dtype=wp.vec3), body: wp.array(dtype=wp.int32),
-    xforms: wp.array2d(dtype=wp.transform), substep: int, x: wp.array(dtype=wp.vec3),
-):
+def place_kinematic(k: int, kin: Kinematics, substep: int, x: wp.array(dtype=wp.vec3)):
     """Scripted particle k of apply_kinematics."""
-    x[particle[k]] = wp.transform_point(xforms[substep, body[k]], local[k])
+    x[kin.particle[k]] = wp.transform_point(kin.xforms[substep, kin.body[k]], kin.local[k])
 
 
 @wp.kernel
-def update_velocities(
-    x: wp.array(dtype=wp.vec3),
-    x_prev: wp.array(dtype=wp.vec3),
-    inv_dt: float,
-    v: wp.array(dtype=wp.vec3),
-):
+def update_velocities(p: Particles, inv_dt: float):
     """v = (x - x_prev) / dt: the PBD velocity update."""
-    update_velocity(wp.tid(), x, x_prev, inv_dt, v)
+    update_velocity(wp.tid(), p, inv_dt)
 
 
 @wp.func
-def update_velocity(i: int, x: wp.array(dtype=wp.vec3), x_prev: wp.array(dtype=wp.vec3), inv_dt: float, v: wp.array(dtype=wp.vec3)):
-    v[i] = (x[i] - x_prev[i]) * inv_dt
+def update_velocity(i: int, p: Particles, inv_dt: float):
+    p.v[i] = (p.x[i] - p.x_prev[i]) * inv_dt
 
 
 @wp.kernel
@@ -157,16 +159,10 @@ def gather_corrections(
 
 @wp.kernel
 def kinematic_frame_velocities(
-    particle: wp.array(dtype=wp.int32),
-    local: wp.array(dtype=wp.vec3),
-    body: wp.array(dtype=wp.int32),
-    xform_end: wp.array(dtype=wp.transform),
-    x: wp.array(dtype=wp.vec3),
-    inv_frame_dt: float,
-    v: wp.array(dtype=wp.vec3),
+    kin: Kinematics, xform_end: wp.array(dtype=wp.transform), x: wp.array(dtype=wp.vec3), inv_frame_dt: float, v: wp.array(dtype=wp.vec3),
 ):
     """Each scripted particle's mean velocity over the coming frame: from where it is to where its body's
-    transform puts it at the frame's end (for the substep bound)."""
+    transform at the frame's end (``xform_end``; kin.xforms is not read) puts it (for the substep bound)."""
     k = wp.tid()
-    p = particle[k]
-    v[p] = (wp.transform_point(xform_end[body[k]], local[k]) - x[p]) * inv_frame_dt
+    p = kin.particle[k]
+    v[p] = (wp.transform_point(xform_end[kin.body[k]], kin.local[k]) - x[p]) * inv_frame_dt

@@ -8,6 +8,7 @@ import warp as wp
 from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.shapes import grid_triangles, square_sheet
 from airmesh_warp.errors import InputError
+from airmesh_warp.kernel_args import kinematics_of
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
 
@@ -128,7 +129,7 @@ def test_quaternion_motion_moves_a_collider_rigidly():
     solver.set_kinematics(0.0, 0.5, 1, control)  # the transform at t = 0.5 s
     kin = model.kinematics
     x = model.state().x
-    inputs = [kin.particle, kin.local, kin.body, control.kinematic_xforms, 0]
+    inputs = [kinematics_of(kin, control.kinematic_xforms), 0]
     wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=inputs, outputs=[x], device="cpu")
     c, s = np.cos(0.5), np.sin(0.5)
     rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
