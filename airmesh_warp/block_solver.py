@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
-from .kernel_args import drivers_of, fill, friction_of, kinematics_of, particles_of, xpbd_params
+from .kernel_args import drivers_of, fill, friction_of, kinematics_of, particles_of, unilateral_of, xpbd_params
 from .kernels import block as kb
 from .kernels import constraints as ck
 from .kernels import integrate as ik
@@ -126,8 +126,8 @@ class BlockSubsteps:
             cs = m.areas
             fill(a, layout=self._layout(cs), tris=cs.elements_wp, xpbd=xpbd_params(cs, 1.0 / (dt * dt)))
             if sv._object_min is not None:
-                a.minimum = fill(ck.Unilateral(), c_min=sv._object_min, mass_ratio=0.0)
-        unilateral = fill(ck.Unilateral(), c_min=m.air.c_min, mass_ratio=sv.mass_ratio)
+                a.minimum = unilateral_of(sv._object_min, 0.0, sv._no_push)
+        unilateral = unilateral_of(m.air.c_min, sv.mass_ratio, sv._air_push())
         air = fill(kb.Air(), layout=self._layout(m.air), tris=m.air.elements_wp, unilateral=unilateral)
         if m.kinematics is not None:
             kin = kinematics_of(m.kinematics, control.kinematic_xforms)

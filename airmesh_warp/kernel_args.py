@@ -5,6 +5,7 @@ from __future__ import annotations
 from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
+from .kernels.particle_state import Particles, Rows
 
 
 def fill(struct, **fields):
@@ -19,9 +20,9 @@ def xpbd_params(cs, inv_dt_sq: float) -> ck.Xpbd:
     return fill(ck.Xpbd(), rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas, inv_dt_sq=inv_dt_sq)
 
 
-def rows_of(incidence) -> ck.Rows:
+def rows_of(incidence) -> Rows:
     """An Incidence's rows (incidence.py) as kernels read them."""
-    return fill(ck.Rows(), start=incidence.start, codes=incidence.codes)
+    return fill(Rows(), start=incidence.start, codes=incidence.codes)
 
 
 def launch_of(order, ranges, first: int, stop: int, accumulate: int) -> ck.Launch:
@@ -39,12 +40,22 @@ def drivers_of(drivers) -> ik.Drivers:
     return fill(ik.Drivers(), start=drivers.start, count=drivers.count, omega=drivers.omega, strength=drivers.strength)
 
 
-def particles_of(solver, state) -> ik.Particles:
+def particles_of(solver, state) -> Particles:
     """``state``'s particles with ``solver``'s per-particle buffers (solver.py), the air's pushes recorded where
     collider friction reads them."""
-    return fill(ik.Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=solver.model.inv_mass, push=solver._air_push(),
-                no_push=solver._no_push, delta=solver._delta, count=solver._count, dv_coulomb=solver._dv_coulomb,
-                count_coulomb=solver._count_coulomb)
+    return fill(Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=solver.model.inv_mass, push=solver._air_push(),
+                delta=solver._delta, count=solver._count, dv_coulomb=solver._dv_coulomb, count_coulomb=solver._count_coulomb)
+
+
+def particles_with(p: Particles, **changes) -> Particles:
+    """A copy of ``p`` with ``changes`` (e.g. other Jacobi buffers)."""
+    return fill(Particles(), **{**{name: getattr(p, name) for name in Particles.vars}, **changes})
+
+
+def unilateral_of(c_min, mass_ratio: float, push) -> ck.Unilateral:
+    """The air's constraint (or the object triangles' minimum) as its kernels read it; ``push`` empty: no
+    pushes recorded."""
+    return fill(ck.Unilateral(), c_min=c_min, mass_ratio=mass_ratio, push=push)
 
 
 def friction_of(solver, contact_factor: float, dt: float) -> fk.Friction:

@@ -25,7 +25,7 @@ from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
-from .kernel_args import drivers_of, fill, friction_of, kinematics_of, launch_of, particles_of, rows_of, xpbd_params
+from .kernel_args import drivers_of, fill, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_params
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
@@ -247,21 +247,19 @@ class Solver:
 
     # -- constraint projection -------------------------------------------------------------------
 
-    def _project(self, kernel, cs: ConstraintSet, params, x, push=None) -> None:
-        """Launches one constraint kernel in the current mode (see kernels/constraints.py): ``params`` are the
-        set's ck.Xpbd or ck.Unilateral, ``push`` where the air records its pushes (None: nowhere)."""
+    def _project(self, kernel, cs: ConstraintSet, params, p) -> None:
+        """Launches one constraint kernel in the current mode (see kernels/constraints.py) on the particles ``p``:
+        ``params`` are the set's ck.Xpbd or ck.Unilateral."""
         dev = self.model.device
         r = self._ranges[id(cs)]
-        moves = fill(ck.Moves(), inv_mass=self.model.inv_mass, x=x, delta=self._delta, count=self._count,
-                     push=self._no_push if push is None else push)
 
-        def launch(dim, color, acc):
+        def launch(dim, color, acc, p=p):
             # Colored order for gs; the serial reference walks constraints in id order, which differs from
             # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
             slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
             order = cs.natural if acc == ck.SERIAL else r.slots if slotted else cs.order
             first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
-            wp.launch(kernel, dim=dim, inputs=[launch_of(order, r.ranges, first, stop, acc), cs.elements_wp, params, moves], device=dev)
+            wp.launch(kernel, dim=dim, inputs=[launch_of(order, r.ranges, first, stop, acc), cs.elements_wp, params, p], device=dev)
 
         mode = self.settings.mode
         if mode == "vgs":  # a launch of vgs outside its particle sweep (_object_minimum): colored as gs
@@ -275,27 +273,26 @@ class Solver:
                 launch(capacity, c, ck.GS)
         elif mode == "jacobi" and id(cs) in self._stored:
             rows, stored, stored_count = self._stored[id(cs)]
-            moves.delta, moves.count = stored, stored_count
-            launch(cs.count, None, ck.STORED)
+            launch(cs.count, None, ck.STORED, particles_with(p, delta=stored, count=stored_count))
             push = self._air_push() if cs is self.model.air else self._no_push
-            wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows.start, rows.codes, stored, stored_count],
-                      outputs=[self._delta, self._count, push], device=dev)
+            wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows_of(rows), stored, stored_count, particles_with(p, push=push)],
+                      device=dev)
         elif mode == "jacobi":
             launch(cs.count, None, ck.ATOMIC)
         else:
             launch(1, None, ck.SERIAL)
 
-    def _project_air(self, x) -> None:
+    def _project_air(self, p) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
-        air = fill(ck.Unilateral(), c_min=self.model.air.c_min, mass_ratio=self.mass_ratio)
-        self._project(self._air_kernel, self.model.air, air, x, self._air_push())
-        self._apply_jacobi(x)
+        air = unilateral_of(self.model.air.c_min, self.mass_ratio, self._air_push())
+        self._project(self._air_kernel, self.model.air, air, p)
+        self._apply_jacobi(p.x)
 
-    def _object_minimum(self, x) -> None:
+    def _object_minimum(self, p) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
         if self._object_min is not None:
-            self._project(self._air_kernel, self.model.areas, fill(ck.Unilateral(), c_min=self._object_min, mass_ratio=0.0), x)
-            self._apply_jacobi(x)
+            self._project(self._air_kernel, self.model.areas, unilateral_of(self._object_min, 0.0, self._no_push), p)
+            self._apply_jacobi(p.x)
 
     def _air_push(self) -> wp.array:
         return self._push if self.settings.collider_friction > 0.0 else self._no_push
@@ -307,31 +304,30 @@ class Solver:
                 outputs=[x], device=self.model.device,
             )
 
-    def _sweep_particles(self, x, dt: float, air_only: int) -> None:
+    def _sweep_particles(self, p, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
-        inputs = ps.inputs(1.0 / (dt * dt), air_only, self.mass_ratio, self.settings.relaxation)
-        moves = fill(ck.Moves(), inv_mass=m.inv_mass, x=x, delta=self._delta, count=self._count, push=self._air_push())
+        inputs = ps.inputs(1.0 / (dt * dt), air_only, unilateral_of(m.air.c_min, self.mass_ratio, self._air_push()), self.settings.relaxation)
         r = ps.ranges
         bounds = [r.bounds(c) for c in range(len(r.capacity))] if self.per_color_launches else [(0, ps.count)]
         dims = r.capacity if self.per_color_launches else [ps.count]  # the CPU: one launch over the colored order, as gs
         for dim, (first, stop) in zip(dims, bounds):
-            wp.launch(pk.solve_particles, dim=dim, inputs=[launch_of(ps.order, r.ranges, first, stop, ck.GS), *inputs, moves], device=m.device)
+            wp.launch(pk.solve_particles, dim=dim, inputs=[launch_of(ps.order, r.ranges, first, stop, ck.GS), *inputs, p], device=m.device)
 
-    def _iterate(self, x, dt: float) -> None:
+    def _iterate(self, p, dt: float) -> None:
         if self._particles is not None:
-            self._sweep_particles(x, dt, 0)
+            self._sweep_particles(p, dt, 0)
             return
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
             d = m.distances
-            self._project(ck.solve_distances, d, xpbd_params(d, inv_dt_sq), x)
+            self._project(ck.solve_distances, d, xpbd_params(d, inv_dt_sq), p)
         if m.areas is not None:
             a = m.areas
-            self._project(ck.solve_triangle_areas, a, xpbd_params(a, inv_dt_sq), x)
-        self._apply_jacobi(x)
+            self._project(ck.solve_triangle_areas, a, xpbd_params(a, inv_dt_sq), p)
+        self._apply_jacobi(p.x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project_air(x)
+        self._project_air(p)
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -356,15 +352,15 @@ class Solver:
         if s.collider_friction > 0.0:
             self._push.zero_()
         for _ in range(s.iterations):
-            self._iterate(state.x, dt)
+            self._iterate(p, dt)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for _ in range(s.air_passes):
             if self._particles is not None:
-                self._sweep_particles(state.x, dt, 1)
+                self._sweep_particles(p, dt, 1)
             else:
-                self._project_air(state.x)
-        self._object_minimum(state.x)  # once a substep, last: it only acts on a triangle about to fold
+                self._project_air(p)
+        self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             f, air = friction_of(self, AIR_CONTACT_FACTOR, dt), m.air
@@ -453,11 +449,10 @@ class ParticleSweep:
             if lambdas.shape[0]:
                 lambdas.zero_()
 
-    def inputs(self, inv_dt_sq: float, air_only: int, mass_ratio: float, air_scale: float) -> list:
+    def inputs(self, inv_dt_sq: float, air_only: int, unilateral, air_scale: float) -> list:
         """solve_particles' inputs after its launch and before its moves."""
         (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
         air = self.model.air
         distances = fill(ck.Xpbd(), rest=d_rest, compliance=d_comp, lambdas=d_lam, inv_dt_sq=inv_dt_sq)
         areas = fill(ck.Xpbd(), rest=s_rest, compliance=s_comp, lambdas=s_lam, inv_dt_sq=inv_dt_sq)
-        unilateral = fill(ck.Unilateral(), c_min=air.c_min, mass_ratio=mass_ratio)
         return [air_only, rows_of(d), pairs, distances, rows_of(a), soft, areas, rows_of(self.air), air.elements_wp, unilateral, air_scale]

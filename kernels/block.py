@@ -20,6 +20,7 @@ from . import constraints as ck
 from . import flips as kf
 from . import friction as fk
 from . import integrate as ik
+from .particle_state import Particles
 
 # no adjoint: nothing differentiates through the solver, and the fused kernel's backward would double its compile
 wp.set_module_options({"enable_backward": False})
@@ -106,7 +107,7 @@ class Flips:
 
 
 @wp.func
-def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: ik.Particles):
+def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles):
     """One remesh: device_flips.DeviceFlips.launch's rounds of claims zeroed, mark_flips, apply_flips."""
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     k0, k1 = fl.spans[b], fl.spans[b + 1]
@@ -129,20 +130,7 @@ def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: ik.Partic
 
 
 @wp.func
-def moves_of(p: ik.Particles, push: wp.array(dtype=wp.float32)):
-    """The block's particles as the constraint projections move them (ck.Moves), the air's pushes recorded in
-    ``push``."""
-    m = ck.Moves()
-    m.inv_mass = p.inv_mass
-    m.x = p.x
-    m.delta = p.delta
-    m.count = p.count
-    m.push = push
-    return m
-
-
-@wp.func
-def sweep(b: int, lane: int, stride: int, layout: ck.Layout, elements: wp.array(dtype=Any), params: Any, m: ck.Moves):
+def sweep(b: int, lane: int, stride: int, layout: ck.Layout, elements: wp.array(dtype=Any), params: Any, p: Particles):
     """A colored set's constraints (ck.project of their kind and parameters), color by color: the distances,
     the object triangles' areas, the air, or the object triangles' minimum."""
     for c in range(layout.colors):
@@ -150,12 +138,12 @@ def sweep(b: int, lane: int, stride: int, layout: ck.Layout, elements: wp.array(
         for k in range(start + lane, end, stride):
             e = layout.order[k]
             if e >= 0:
-                ck.project(e, ck.GS, elements, params, m)
+                ck.project(e, ck.GS, elements, params, p)
         block_sync()
 
 
 @wp.func
-def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: fk.Friction, air: Air, p: ik.Particles):
+def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: fk.Friction, air: Air, p: Particles):
     """The substep's contact friction (solver.py: air_contact_targets, damp_air_contacts, apply_jacobi_deltas)."""
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     for e in range(sp.air[b] + lane, sp.air[b + 1], stride):
@@ -173,7 +161,7 @@ def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: fk.Friction, air
 
 @wp.kernel
 def solve_substeps(
-    sp: Spans, p: ik.Particles, d: Distances, a: Areas, air: Air, kin: ik.Kinematics, drv: ik.Drivers, f: fk.Friction, fl: Flips, s: Step,
+    sp: Spans, p: Particles, d: Distances, a: Areas, air: Air, kin: ik.Kinematics, drv: ik.Drivers, f: fk.Friction, fl: Flips, s: Step,
     first: int, substeps: int,
 ):
     """Substeps first .. first + substeps - 1 (kinematic transforms ``kin.xforms[first + k]``) of solver.py's
@@ -182,7 +170,6 @@ def solve_substeps(
     stride = wp.block_dim()
     p0, p1 = sp.particles[b], sp.particles[b + 1]
     has_push = p.push.shape[0] > 0
-    moves = moves_of(p, p.push)
     for k in range(substeps):
         for j in range(sp.drivers[b] + lane, sp.drivers[b + 1], stride):
             ik.drive_body(j, drv, p.x, p.v)
@@ -201,13 +188,13 @@ def solve_substeps(
                 p.push[i] = 0.0
         block_sync()
         for _it in range(s.iterations):
-            sweep(b, lane, stride, d.layout, d.pairs, d.xpbd, moves)
-            sweep(b, lane, stride, a.layout, a.tris, a.xpbd, moves)
-            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, moves)
+            sweep(b, lane, stride, d.layout, d.pairs, d.xpbd, p)
+            sweep(b, lane, stride, a.layout, a.tris, a.xpbd, p)
+            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, p)
         for _pass in range(s.air_passes):
-            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, moves)
+            sweep(b, lane, stride, air.layout, air.tris, air.unilateral, p)
         if a.minimum.c_min.shape[0] > 0:
-            sweep(b, lane, stride, a.layout, a.tris, a.minimum, moves_of(p, p.no_push))
+            sweep(b, lane, stride, a.layout, a.tris, a.minimum, p)
         for i in range(p0 + lane, p1, stride):
             ik.update_velocity(i, p, s.inv_dt)
         block_sync()

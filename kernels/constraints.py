@@ -1,6 +1,7 @@
 """Constraint projections of the solver, one kernel per kind of element: air triangles (2D), air tets (3D,
 constraints3d.py's math), distances and 2D object triangles' areas. A kernel takes its launch (``Launch``),
-its elements, their parameters (``Unilateral`` or ``Xpbd``) and the particles it moves (``Moves``); each
+its elements, their parameters (``Unilateral`` or ``Xpbd``) and the particles it moves (``Particles``: reads
+``x``, ``inv_mass``, writes ``x`` or the Jacobi sums ``delta`` / ``count``); each
 constraint is projected by the ``project`` of its kind (project_launch).
 
 Every kernel serves the three solver modes with one code path:
@@ -29,6 +30,7 @@ from .geometry import (
     air_triangle_grad3,
     cross_2d,
 )
+from .particle_state import Particles
 
 
 # accumulate: how a kernel applies its corrections (see move_particle); SERIAL also walks the range in one thread
@@ -71,27 +73,6 @@ class Launch:
 
 
 @wp.struct
-class Moves:
-    """The particles a projection reads and moves: inverse masses, positions ``x``, the Jacobi sums ``delta`` /
-    ``count`` (move_particle) and the air's pushes (record_push; empty: none recorded)."""
-
-    inv_mass: wp.array(dtype=wp.float32)
-    x: wp.array(dtype=wp.vec3)
-    delta: wp.array(dtype=wp.vec3)
-    count: wp.array(dtype=wp.int32)
-    push: wp.array(dtype=wp.float32)
-
-
-@wp.struct
-class Rows:
-    """Incidence rows (incidence.py): particle i's constraints are ``codes[start[i]:start[i + 1]]``, each code
-    e * 4 + slot (constraint e, the particle's slot in it)."""
-
-    start: wp.array(dtype=wp.int32)
-    codes: wp.array(dtype=wp.int32)
-
-
-@wp.struct
 class Xpbd:
     """An XPBD set's rest values, compliances alpha and multipliers (per constraint, or per incidence in vgs),
     with inv_dt_sq = 1 / dt^2 (alpha~ = alpha / dt^2)."""
@@ -104,10 +85,12 @@ class Xpbd:
 
 @wp.struct
 class Unilateral:
-    """The air's constraint C >= c_min per element; ``mass_ratio`` as in limit_mass_ratio (0: unlimited)."""
+    """The air's constraint C >= c_min per element; ``mass_ratio`` as in limit_mass_ratio (0: unlimited);
+    ``push`` where it records how far it moved each particle (record_push; empty: nowhere)."""
 
     c_min: wp.array(dtype=wp.float32)
     mass_ratio: float
+    push: wp.array(dtype=wp.float32)
 
 
 @wp.func
@@ -240,57 +223,57 @@ def air_triangle_step(p1: wp.vec3, p2: wp.vec3, p3: wp.vec3, w1: float, w2: floa
 
 
 @wp.func
-def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), air: Unilateral, m: Moves):
+def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), air: Unilateral, p: Particles):
     """Air triangle e's unilateral constraint (solve_air_triangles), projected once."""
-    i, j, l, p1, p2, p3 = triangle_at(tris, e, m.x)
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, p.x)
     if air_triangle_c(p1, p2, p3) >= air.c_min[e]:
         return  # most air triangles are satisfied: skip their masses' loads
-    w1 = m.inv_mass[i]
-    w2 = m.inv_mass[j]
-    w3 = m.inv_mass[l]
+    w1 = p.inv_mass[i]
+    w2 = p.inv_mass[j]
+    w3 = p.inv_mass[l]
     w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, air.mass_ratio)
     s = air_triangle_step(p1, p2, p3, w1, w2, w3, air.c_min[e])
     if s > 0.0:
-        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
-        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
-        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
 
 
 @wp.func
-def project(e: int, accumulate: int, tets: wp.array(dtype=wp.vec4i), air: Unilateral, m: Moves):
+def project(e: int, accumulate: int, tets: wp.array(dtype=wp.vec4i), air: Unilateral, p: Particles):
     """Air tet e's unilateral constraint (solve_air_tets), projected once."""
     t = tets[e]
     i1 = t[0]
     i2 = t[1]
     i3 = t[2]
     i4 = t[3]
-    p1 = m.x[i1]
-    p2 = m.x[i2]
-    p3 = m.x[i3]
-    p4 = m.x[i4]
+    p1 = p.x[i1]
+    p2 = p.x[i2]
+    p3 = p.x[i3]
+    p4 = p.x[i4]
     if det3(p2 - p1, p3 - p1, p4 - p1) >= air.c_min[e]:
         return  # most air tets are satisfied: skip their masses' loads
-    w1 = m.inv_mass[i1]
-    w2 = m.inv_mass[i2]
-    w3 = m.inv_mass[i3]
-    w4 = m.inv_mass[i4]
+    w1 = p.inv_mass[i1]
+    w2 = p.inv_mass[i2]
+    w3 = p.inv_mass[i3]
+    w4 = p.inv_mass[i4]
     w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, air.mass_ratio)
     s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, air.c_min[e])
     if s > 0.0:
-        push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
-        push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
-        push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
-        push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, m.x, m.delta, m.count, m.push)
+        push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
 
 
 @wp.func
-def project(e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, m: Moves):
+def project(e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, p: Particles):
     """XPBD edge distance e: C = |p1-p2| - rest, compliance alpha [m/N], alpha~ = alpha/dt^2."""
     i = pairs[e][0]
     j = pairs[e][1]
-    w1 = m.inv_mass[i]
-    w2 = m.inv_mass[j]
-    d = m.x[i] - m.x[j]
+    w1 = p.inv_mass[i]
+    w2 = p.inv_mass[j]
+    d = p.x[i] - p.x[j]
     length = wp.length(d)
     alpha = xpbd.compliance[e] * xpbd.inv_dt_sq
     denom = w1 + w2 + alpha
@@ -299,18 +282,18 @@ def project(e: int, accumulate: int, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd
         dlambda = (xpbd.rest[e] - length - alpha * xpbd.lambdas[e]) / denom
         xpbd.lambdas[e] = xpbd.lambdas[e] + dlambda
         if w1 > 0.0:
-            move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, m.x, m.delta, m.count)
+            move_particle(i, e, 0, nrm * (w1 * dlambda), accumulate, p.x, p.delta, p.count)
         if w2 > 0.0:
-            move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, m.x, m.delta, m.count)
+            move_particle(j, e, 1, nrm * (-w2 * dlambda), accumulate, p.x, p.delta, p.count)
 
 
 @wp.func
-def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, m: Moves):
+def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, p: Particles):
     """XPBD signed triangle area e of 2D soft bodies: C = A - A_rest, A = (p2-p1)x(p3-p1)/2."""
-    i, j, l, p1, p2, p3 = triangle_at(tris, e, m.x)
-    w1 = m.inv_mass[i]
-    w2 = m.inv_mass[j]
-    w3 = m.inv_mass[l]
+    i, j, l, p1, p2, p3 = triangle_at(tris, e, p.x)
+    w1 = p.inv_mass[i]
+    w2 = p.inv_mass[j]
+    w3 = p.inv_mass[l]
     g1 = air_triangle_grad1(p1, p2, p3) * 0.5
     g2 = air_triangle_grad2(p1, p2, p3) * 0.5
     g3 = air_triangle_grad3(p1, p2, p3) * 0.5
@@ -321,22 +304,22 @@ def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd,
         dlambda = (-c - alpha * xpbd.lambdas[e]) / denom
         xpbd.lambdas[e] = xpbd.lambdas[e] + dlambda
         if w1 > 0.0:
-            move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, m.x, m.delta, m.count)
+            move_particle(i, e, 0, g1 * (w1 * dlambda), accumulate, p.x, p.delta, p.count)
         if w2 > 0.0:
-            move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, m.x, m.delta, m.count)
+            move_particle(j, e, 1, g2 * (w2 * dlambda), accumulate, p.x, p.delta, p.count)
         if w3 > 0.0:
-            move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, m.x, m.delta, m.count)
+            move_particle(l, e, 2, g3 * (w3 * dlambda), accumulate, p.x, p.delta, p.count)
 
 
 @wp.func
-def project_launch(tid: int, launch: Launch, elements: wp.array(dtype=Any), params: Any, m: Moves):
+def project_launch(tid: int, launch: Launch, elements: wp.array(dtype=Any), params: Any, p: Particles):
     """Thread tid's constraints of a launch (launch_span), each projected once by the ``project`` of its element
     kind and parameters; an order entry < 0 is an empty slot."""
     start, n = launch_span(tid, launch)
     for k in range(n):
         e = launch.layout.order[start + tid + k]
         if e >= 0:
-            project(e, launch.accumulate, elements, params, m)
+            project(e, launch.accumulate, elements, params, p)
 
 
 # One concrete kernel per kind rather than one generic kernel (elements of Any): with the generic one,
@@ -344,29 +327,29 @@ def project_launch(tid: int, launch: Launch, elements: wp.array(dtype=Any), para
 
 
 @wp.kernel
-def solve_air_triangles(launch: Launch, tris: wp.array(dtype=wp.vec3i), air: Unilateral, m: Moves):
+def solve_air_triangles(launch: Launch, tris: wp.array(dtype=wp.vec3i), air: Unilateral, p: Particles):
     """Unilateral air constraint (paper sec. 4): C = (p2-p1)x(p3-p1) >= c_min (a fraction of C at rest);
     mass_ratio > 0 limits how much lighter one vertex may look than another (limit_mass_ratio)."""
-    project_launch(wp.tid(), launch, tris, air, m)
+    project_launch(wp.tid(), launch, tris, air, p)
 
 
 @wp.kernel
-def solve_air_tets(launch: Launch, tets: wp.array(dtype=wp.vec4i), air: Unilateral, m: Moves):
+def solve_air_tets(launch: Launch, tets: wp.array(dtype=wp.vec4i), air: Unilateral, p: Particles):
     """Unilateral air constraint in 3D (paper eq. 2): C = det[p2-p1, p3-p1, p4-p1] >= c_min (mass_ratio as
     in solve_air_triangles)."""
-    project_launch(wp.tid(), launch, tets, air, m)
+    project_launch(wp.tid(), launch, tets, air, p)
 
 
 @wp.kernel
-def solve_distances(launch: Launch, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, m: Moves):
+def solve_distances(launch: Launch, pairs: wp.array(dtype=wp.vec2i), xpbd: Xpbd, p: Particles):
     """XPBD distances: 2D soft-body edges, cloth stretch and bending."""
-    project_launch(wp.tid(), launch, pairs, xpbd, m)
+    project_launch(wp.tid(), launch, pairs, xpbd, p)
 
 
 @wp.kernel
-def solve_triangle_areas(launch: Launch, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, m: Moves):
+def solve_triangle_areas(launch: Launch, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd, p: Particles):
     """XPBD signed areas of 2D object triangles."""
-    project_launch(wp.tid(), launch, tris, xpbd, m)
+    project_launch(wp.tid(), launch, tris, xpbd, p)
 
 
 @wp.func

@@ -16,11 +16,10 @@ from typing import Any
 
 import warp as wp
 
-from . import constraints as ck
-from . import integrate as ik
 from .constraints import air_triangle_grad, contact_target, coulomb_part
 from .constraints3d import air_tet_grad
 from .geometry import air_tet_c, air_triangle_c
+from .particle_state import Particles, Rows
 
 
 @wp.func
@@ -52,7 +51,7 @@ class Friction:
 
     on: int
     owner: wp.array(dtype=wp.int32)
-    rows: ck.Rows
+    rows: Rows
     target: wp.array(dtype=wp.vec3)
     contact: wp.array(dtype=wp.int32)
     factor: float
@@ -61,7 +60,7 @@ class Friction:
 
 
 @wp.kernel
-def air_contact_targets(elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: ik.Particles):
+def air_contact_targets(elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: Particles):
     """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes; 2: yes, with a kinematic
     vertex, so Coulomb friction applies), and the velocity its free vertices are pulled toward. The gather
     then reads one flag per incidence instead of deciding each element again for each of its vertices."""
@@ -69,7 +68,7 @@ def air_contact_targets(elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.
 
 
 @wp.func
-def mark_contact(e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: ik.Particles):
+def mark_contact(e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: Particles):
     """Element e of air_contact_targets."""
     t = elements[e]
     f.contact[e] = 0
@@ -98,14 +97,14 @@ def mark_contact(e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp
 
 
 @wp.kernel
-def damp_air_contacts(elements: wp.array(dtype=Any), f: Friction, p: ik.Particles):
+def damp_air_contacts(elements: wp.array(dtype=Any), f: Friction, p: Particles):
     """Per particle: its pulls toward its pressed air elements' targets, into p.delta / p.count (viscous) and
     p.dv_coulomb / p.count_coulomb (Coulomb), applied by integrate.apply_jacobi_deltas on v."""
     damp_particle(wp.tid(), elements, f, p)
 
 
 @wp.func
-def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: ik.Particles):
+def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particles):
     """Particle i of damp_air_contacts: its pulls toward its pressed air elements' targets."""
     acc = wp.vec3(0.0)
     n = int(0)

@@ -2,21 +2,7 @@
 
 import warp as wp
 
-
-@wp.struct
-class Particles:
-    """The particles' state and the solver's per-particle buffers."""
-
-    x: wp.array(dtype=wp.vec3)
-    v: wp.array(dtype=wp.vec3)
-    x_prev: wp.array(dtype=wp.vec3)
-    inv_mass: wp.array(dtype=wp.float32)
-    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without collider friction
-    no_push: wp.array(dtype=wp.float32)  # empty: what the object triangles' minimum records
-    delta: wp.array(dtype=wp.vec3)  # Jacobi sums (constraints.move_particle), and the friction's pulls
-    count: wp.array(dtype=wp.int32)
-    dv_coulomb: wp.array(dtype=wp.vec3)  # the friction's Coulomb parts (friction.damp_particle)
-    count_coulomb: wp.array(dtype=wp.int32)
+from .particle_state import Particles, Rows
 
 
 @wp.struct
@@ -132,27 +118,19 @@ def apply_delta(i: int, delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp
 
 
 @wp.kernel
-def gather_corrections(
-    start: wp.array(dtype=wp.int32),
-    codes: wp.array(dtype=wp.int32),
-    stored: wp.array(dtype=wp.vec3),
-    stored_count: wp.array(dtype=wp.int32),
-    delta: wp.array(dtype=wp.vec3),
-    count: wp.array(dtype=wp.int32),
-    push: wp.array(dtype=wp.float32),
-):
+def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count: wp.array(dtype=wp.int32), p: Particles):
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
-    accumulate = 2) in its incidence rows' order (constraint ids ascending), then clears them; a non-empty
-    ``push`` (the air, with collider friction) also sums their lengths (record_push). The sums are the same on
-    every run and device, and on the CPU the same as the atomic scatter's."""
+    accumulate = 2) in its incidence rows' order (constraint ids ascending) to p.delta / p.count, then clears
+    them; a non-empty ``p.push`` (the air, with collider friction) also sums their lengths (record_push). The
+    sums are the same on every run and device, and on the CPU the same as the atomic scatter's."""
     i = wp.tid()
-    for j in range(start[i], start[i + 1]):
-        code = codes[j]
+    for j in range(rows.start[i], rows.start[i + 1]):
+        code = rows.codes[j]
         if stored_count[code] != 0:
-            delta[i] = delta[i] + stored[code]
-            count[i] = count[i] + 1
-            if push.shape[0] > 0:
-                push[i] = push[i] + wp.length(stored[code])
+            p.delta[i] = p.delta[i] + stored[code]
+            p.count[i] = p.count[i] + 1
+            if p.push.shape[0] > 0:
+                p.push[i] = p.push[i] + wp.length(stored[code])
             stored[code] = wp.vec3(0.0)
             stored_count[code] = 0
 

@@ -13,9 +13,10 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import Launch, Moves, Rows, Unilateral, Xpbd, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
+from .constraints import Launch, Unilateral, Xpbd, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3
+from .particle_state import Particles, Rows
 
 
 @wp.func
@@ -77,7 +78,7 @@ def solve_particles(
     air: wp.array(dtype=Any),
     unilateral: Unilateral,
     air_scale: float,
-    m: Moves,
+    particles: Particles,
 ):
     """Distances and soft-body areas (unless ``air_only``), then the air elements, each particle's share;
     ``air_scale`` over-relaxes the air shares (each is a fraction of the correction)."""
@@ -86,14 +87,14 @@ def solve_particles(
     if n == 0:
         return  # past the color's count (a launch sized for its capacity)
     i = launch.layout.order[start + tid]
-    inv_mass = m.inv_mass
+    inv_mass = particles.inv_mass
     w = inv_mass[i]
-    p = m.x[i]
+    p = particles.x[i]
     if air_only == 0:
         for j in range(d_rows.start[i], d_rows.start[i + 1]):
             e = d_rows.codes[j] // 4
             other = pairs[e][1 - (d_rows.codes[j] - 4 * e)]
-            d = p - m.x[other]
+            d = p - particles.x[other]
             length = wp.length(d)
             alpha = distances.compliance[e] * distances.inv_dt_sq
             denom = w + inv_mass[other] + alpha
@@ -105,9 +106,9 @@ def solve_particles(
             e = s_rows.codes[j] // 4
             slot = s_rows.codes[j] - 4 * e
             t = soft[e]
-            p1 = corner(slot, 0, p, m.x[t[0]])
-            p2 = corner(slot, 1, p, m.x[t[1]])
-            p3 = corner(slot, 2, p, m.x[t[2]])
+            p1 = corner(slot, 0, p, particles.x[t[0]])
+            p2 = corner(slot, 1, p, particles.x[t[1]])
+            p3 = corner(slot, 2, p, particles.x[t[2]])
             g1 = air_triangle_grad1(p1, p2, p3) * 0.5
             g2 = air_triangle_grad2(p1, p2, p3) * 0.5
             g3 = air_triangle_grad3(p1, p2, p3) * 0.5
@@ -121,9 +122,9 @@ def solve_particles(
     for j in range(a_rows.start[i], a_rows.start[i + 1]):
         e = a_rows.codes[j] // 4
         slot = a_rows.codes[j] - 4 * e
-        d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, m.x) * air_scale
+        d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, particles.x) * air_scale
         p = p + d
         pushed += wp.length(d)
-    m.x[i] = p
-    if m.push.shape[0] > 0:
-        m.push[i] = m.push[i] + pushed
+    particles.x[i] = p
+    if unilateral.push.shape[0] > 0:
+        unilateral.push[i] = unilateral.push[i] + pushed

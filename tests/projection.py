@@ -4,8 +4,9 @@
 import numpy as np
 import warp as wp
 
-from airmesh_warp.kernel_args import fill, launch_of
+from airmesh_warp.kernel_args import fill, launch_of, unilateral_of
 from airmesh_warp.kernels import constraints as ck
+from airmesh_warp.kernels.particle_state import Particles
 
 
 def project_air_once(device, p, w, c_min, mass_ratio=0.0):
@@ -15,8 +16,8 @@ def project_air_once(device, p, w, c_min, mass_ratio=0.0):
     x = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=device)
     launch = launch_of(wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, ck.GS)
     elements = wp.array([list(range(n))], dtype=dtype, device=device)
-    air = fill(ck.Unilateral(), c_min=wp.array([c_min], dtype=wp.float32, device=device), mass_ratio=mass_ratio)
-    moves = fill(ck.Moves(), inv_mass=wp.array(np.asarray(w, np.float32), device=device), x=x, delta=wp.zeros(n, dtype=wp.vec3, device=device),
-                 count=wp.zeros(n, dtype=wp.int32, device=device), push=wp.zeros(n, dtype=wp.float32, device=device))
-    wp.launch(kernel, dim=1, inputs=[launch, elements, air, moves], device=device)
+    air = unilateral_of(wp.array([c_min], dtype=wp.float32, device=device), mass_ratio, wp.zeros(n, dtype=wp.float32, device=device))
+    particles = fill(Particles(), inv_mass=wp.array(np.asarray(w, np.float32), device=device), x=x, delta=wp.zeros(n, dtype=wp.vec3, device=device),
+                     count=wp.zeros(n, dtype=wp.int32, device=device))
+    wp.launch(kernel, dim=1, inputs=[launch, elements, air, particles], device=device)
     return x.numpy().astype(np.float64)

@@ -1,0 +1,29 @@
+"""What the kernel modules share of the particles: their state with the solver's per-particle buffers, and
+incidence rows (which constraints each particle is in)."""
+
+import warp as wp
+
+
+@wp.struct
+class Particles:
+    """The particles' state and the solver's per-particle buffers."""
+
+    x: wp.array(dtype=wp.vec3)
+    v: wp.array(dtype=wp.vec3)
+    x_prev: wp.array(dtype=wp.vec3)
+    inv_mass: wp.array(dtype=wp.float32)
+    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without collider friction
+    delta: wp.array(dtype=wp.vec3)  # Jacobi sums (constraints.move_particle), and the friction's pulls
+    count: wp.array(dtype=wp.int32)
+    dv_coulomb: wp.array(dtype=wp.vec3)  # the friction's Coulomb parts (friction.damp_particle)
+    count_coulomb: wp.array(dtype=wp.int32)
+
+
+
+@wp.struct
+class Rows:
+    """Incidence rows (incidence.py): particle i's constraints are ``codes[start[i]:start[i + 1]]``, each code
+    e * 4 + slot (constraint e, the particle's slot in it)."""
+
+    start: wp.array(dtype=wp.int32)
+    codes: wp.array(dtype=wp.int32)
