@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warp as wp
+
 from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
@@ -15,9 +17,14 @@ def fill(struct, **fields):
     return struct
 
 
+def xpbd_of(rest, compliance, lambdas, inv_dt_sq: float) -> ck.Xpbd:
+    """XPBD parameters as kernels read them (see ck.Xpbd)."""
+    return fill(ck.Xpbd(), rest=rest, compliance=compliance, lambdas=lambdas, inv_dt_sq=inv_dt_sq)
+
+
 def xpbd_params(cs, inv_dt_sq: float) -> ck.Xpbd:
     """An XPBD constraint set's parameters as its kernels read them."""
-    return fill(ck.Xpbd(), rest=cs.rest, compliance=cs.compliance, lambdas=cs.lambdas, inv_dt_sq=inv_dt_sq)
+    return xpbd_of(cs.rest, cs.compliance, cs.lambdas, inv_dt_sq)
 
 
 def rows_of(incidence) -> Rows:
@@ -64,3 +71,22 @@ def friction_of(solver, contact_factor: float, dt: float) -> fk.Friction:
     return fill(fk.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=solver._owner,
                 rows=rows_of(solver.air_incidence), target=solver._contact_target, contact=solver._contact, factor=contact_factor,
                 strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
+
+
+class StructMemo:
+    """Structs built once per distinct fields: ``memo(make, *fields)`` is ``make(*fields)``, the same instance
+    while the fields are (arrays by identity: the memo keeps them alive, so no id is reused while cached).
+    A launch then costs no struct filling on the host. The cached structs are read, never changed."""
+
+    def __init__(self, limit: int = 512):
+        self._cache: dict = {}
+        self.limit = limit
+
+    def __call__(self, make, *fields):
+        key = (make, *(id(f) if isinstance(f, wp.array) else f for f in fields))
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) >= self.limit:
+                self._cache.clear()  # topologies come and go (remeshing): start afresh rather than grow
+            hit = self._cache[key] = (fields, make(*fields))
+        return hit[1]

@@ -25,7 +25,9 @@ from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
-from .kernel_args import drivers_of, fill, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_params
+from .kernel_args import (
+    StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
+)
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
@@ -66,6 +68,7 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        self._structs = StructMemo()  # the launches' struct arguments, filled once
         self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
@@ -259,7 +262,7 @@ class Solver:
             slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
             order = cs.natural if acc == ck.SERIAL else r.slots if slotted else cs.order
             first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
-            wp.launch(kernel, dim=dim, inputs=[launch_of(order, r.ranges, first, stop, acc), cs.elements_wp, params, p], device=dev)
+            wp.launch(kernel, dim=dim, inputs=[self._structs(launch_of, order, r.ranges, first, stop, acc), cs.elements_wp, params, p], device=dev)
 
         mode = self.settings.mode
         if mode == "vgs":  # a launch of vgs outside its particle sweep (_object_minimum): colored as gs
@@ -284,14 +287,14 @@ class Solver:
 
     def _project_air(self, p) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
-        air = unilateral_of(self.model.air.c_min, self.mass_ratio, self._air_push())
+        air = self._structs(unilateral_of, self.model.air.c_min, self.mass_ratio, self._air_push())
         self._project(self._air_kernel, self.model.air, air, p)
         self._apply_jacobi(p.x)
 
     def _object_minimum(self, p) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
         if self._object_min is not None:
-            self._project(self._air_kernel, self.model.areas, unilateral_of(self._object_min, 0.0, self._no_push), p)
+            self._project(self._air_kernel, self.model.areas, self._structs(unilateral_of, self._object_min, 0.0, self._no_push), p)
             self._apply_jacobi(p.x)
 
     def _air_push(self) -> wp.array:
@@ -306,12 +309,13 @@ class Solver:
 
     def _sweep_particles(self, p, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
-        inputs = ps.inputs(1.0 / (dt * dt), air_only, unilateral_of(m.air.c_min, self.mass_ratio, self._air_push()), self.settings.relaxation)
+        unilateral = self._structs(unilateral_of, m.air.c_min, self.mass_ratio, self._air_push())
+        inputs = ps.inputs(1.0 / (dt * dt), air_only, unilateral, self.settings.relaxation)
         r = ps.ranges
         bounds = [r.bounds(c) for c in range(len(r.capacity))] if self.per_color_launches else [(0, ps.count)]
         dims = r.capacity if self.per_color_launches else [ps.count]  # the CPU: one launch over the colored order, as gs
         for dim, (first, stop) in zip(dims, bounds):
-            wp.launch(pk.solve_particles, dim=dim, inputs=[launch_of(ps.order, r.ranges, first, stop, ck.GS), *inputs, p], device=m.device)
+            wp.launch(pk.solve_particles, dim=dim, inputs=[self._structs(launch_of, ps.order, r.ranges, first, stop, ck.GS), *inputs, p], device=m.device)
 
     def _iterate(self, p, dt: float) -> None:
         if self._particles is not None:
@@ -321,10 +325,10 @@ class Solver:
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
             d = m.distances
-            self._project(ck.solve_distances, d, xpbd_params(d, inv_dt_sq), p)
+            self._project(ck.solve_distances, d, self._structs(xpbd_of, d.rest, d.compliance, d.lambdas, inv_dt_sq), p)
         if m.areas is not None:
             a = m.areas
-            self._project(ck.solve_triangle_areas, a, xpbd_params(a, inv_dt_sq), p)
+            self._project(ck.solve_triangle_areas, a, self._structs(xpbd_of, a.rest, a.compliance, a.lambdas, inv_dt_sq), p)
         self._apply_jacobi(p.x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
         self._project_air(p)
@@ -453,6 +457,5 @@ class ParticleSweep:
         """solve_particles' inputs after its launch and before its moves."""
         (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
         air = self.model.air
-        distances = fill(ck.Xpbd(), rest=d_rest, compliance=d_comp, lambdas=d_lam, inv_dt_sq=inv_dt_sq)
-        areas = fill(ck.Xpbd(), rest=s_rest, compliance=s_comp, lambdas=s_lam, inv_dt_sq=inv_dt_sq)
+        distances, areas = xpbd_of(d_rest, d_comp, d_lam, inv_dt_sq), xpbd_of(s_rest, s_comp, s_lam, inv_dt_sq)
         return [air_only, rows_of(d), pairs, distances, rows_of(a), soft, areas, rows_of(self.air), air.elements_wp, unilateral, air_scale]
