@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import warp as wp
 
 from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
 from airmesh_warp.coloring import validate_coloring
