@@ -21,13 +21,13 @@ import warp as wp
 from . import block_solver
 from .block_solver import BlockSubsteps
 from .incidence import Incidence, color_particles
+from .kernel_args import (
+    StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
+)
 from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
-from .kernel_args import (
-    StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
-)
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion

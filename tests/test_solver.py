@@ -2,9 +2,12 @@
 
 import numpy as np
 import pytest
+import warp as wp
 
 from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
 from airmesh_warp.coloring import validate_coloring
+from airmesh_warp.kernel_args import StructMemo, launch_of
+from airmesh_warp.kernels import constraints as ck
 from projection import project_air_once
 
 
@@ -258,3 +261,17 @@ def test_the_mass_ratio_limit_is_skipped_only_where_it_cannot_bind():
     assert effective_mass_ratio(10.0, np.array([0.0, 1.0, 1000.0])) == 10.0
     assert effective_mass_ratio(10.0, np.array([1.0, 10.0])) == 10.0  # at the ratio: the float32 test may bind
     assert effective_mass_ratio(0.0, np.array([1.0, 1000.0])) == 0.0
+
+
+def test_struct_memo_fills_a_launch_once_while_its_fields_stay_the_same():
+    """The solver's launches reuse their struct arguments (kernel_args.StructMemo): the same instance for the
+    same arrays and values, a new one when an array is replaced or a value changes, and the memo is bounded."""
+    memo = StructMemo(limit=3)
+    order, ranges = (wp.zeros(4, dtype=wp.int32, device="cpu") for _ in range(2))
+    first = memo(launch_of, order, ranges, 0, 4, ck.GS)
+    assert memo(launch_of, order, ranges, 0, 4, ck.GS) is first
+    assert first.first == 0 and first.stop == 4 and first.layout.order.ptr == order.ptr
+    assert memo(launch_of, order, ranges, 0, 3, ck.GS) is not first
+    assert memo(launch_of, wp.zeros(4, dtype=wp.int32, device="cpu"), ranges, 0, 4, ck.GS) is not first
+    memo(launch_of, order, ranges, 1, 4, ck.GS)  # a fourth distinct launch: the memo starts afresh
+    assert memo(launch_of, order, ranges, 0, 4, ck.GS) is not first
