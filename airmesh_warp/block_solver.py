@@ -15,7 +15,7 @@ import warp as wp
 from .errors import InputError
 from .kernels import block as kb
 
-MAX_BLOCK = 1024  # CUDA's most threads a block
+MAX_BLOCK = 256  # 1024 threads of the fused kernel ask for more registers than an SM has (CUDA error 701 on an H200)
 # Past this many constraints in one color auto keeps the per-color launches: a block strides 4 times over a
 # color of 4096 (benchmarks/bench_block.py measures where the two cross).
 AUTO_MAX_COLOR = 4096
