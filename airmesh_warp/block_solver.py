@@ -16,9 +16,9 @@ from .errors import InputError
 from .kernels import block as kb
 
 MAX_BLOCK = 256  # 1024 threads of the fused kernel ask for more registers than an SM has (CUDA error 701 on an H200)
-# Past this many constraints in one color auto keeps the per-color launches: a block strides 4 times over a
-# color of 4096 (benchmarks/bench_block.py measures where the two cross).
-AUTO_MAX_COLOR = 4096
+# Past this many constraints in one color auto keeps the per-color launches (4 strides of 256 threads): on an
+# H200 the block won at 611 and lost at 2,418 (benchmarks/bench_block.py, BENCHMARKS.md).
+AUTO_MAX_COLOR = 1024
 
 
 def block_dim_for(largest_color: int, device) -> int:
