@@ -29,7 +29,7 @@ import warp as wp
 from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
-from .geometry.intersections import count_segment_intersections
+from .geometry.intersections import count_segment_intersections, count_segment_intersections_by_group
 from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
@@ -326,3 +326,29 @@ class Replica:
             if o.start <= i < o.start + o.count:
                 return o.name
         return "?"
+
+
+def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
+    """The exact check's count for each of ``reps`` (replicas of ``sim``). A 2D batch is checked in one pass over
+    the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
+    by replica, since the predicates are exact, at one pass's cost instead of one per replica)."""
+    model = sim.model
+    if model.dimension == 3 or len(reps) < 2:
+        return {rep.index: rep.count_intersections() for rep in reps}
+    seg = np.asarray(model.check_segments, np.int64).reshape(-1, 2)
+    stops = np.array([rep.span.particles[1] for rep in sim.replicas])
+    group = np.searchsorted(stops, seg[:, 0], side="right")
+    wanted = np.isin(group, [rep.index for rep in reps])
+    counts = count_segment_intersections_by_group(sim.state.x.numpy(), seg[wanted], np.asarray(model.check_owner)[wanted],
+                                                  group[wanted], len(sim.replicas), model.thin_owners)
+    return {rep.index: int(counts[rep.index]) for rep in reps}
+
+
+def record_checks(sim, reps: list[Replica], metrics: dict) -> None:
+    """The exact checks of those of ``reps`` that check, into ``metrics[rep.index]`` (intersecting pairs, and the
+    3D layer-order violations)."""
+    reps = [rep for rep in reps if rep.settings.check_intersections]
+    for rep in reps:
+        metrics[rep.index].order_violations = rep.count_order_violations()
+    for index, count in intersections_of(sim, reps).items():
+        metrics[index].intersections = count

@@ -23,7 +23,7 @@ from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
 from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
-from .replicas import Replica, finalize_batch, merge_models
+from .replicas import Replica, finalize_batch, merge_models, record_checks
 from .scene import SceneDef
 from .solver import Solver
 from .substeps import CARRY_FRAMES, particle_sizes, substep_bound
@@ -126,12 +126,9 @@ class Simulation:
         self._carry, self._calm = 0, 0  # substeps lent by the last redone frame (CARRY_FRAMES)
         first = self._measure([r.index for r in self.replicas], np.zeros(R, np.int64), 0.0)
         for rep in self.replicas:
-            m = first[rep.index]
-            m.step_ms = 0.0
-            if rep.settings.check_intersections:
-                m.intersections = rep.count_intersections()
-                m.order_violations = rep.count_order_violations()
-            rep.history.append(m)
+            first[rep.index].step_ms = 0.0
+            rep.history.append(first[rep.index])
+        record_checks(self, self.replicas, first)
 
     # -- one run's view (a batch: replica 0's) -------------------------------------------------------
 
@@ -307,11 +304,10 @@ class Simulation:
                     raise error
                 rep.error = error
                 continue
-            if rep.settings.check_intersections and self.checks_frame(frame):
-                m.intersections = rep.count_intersections()
-                m.order_violations = rep.count_order_violations()
             rep.history.append(m)
             finished.append((rep, m))
+        if self.checks_frame(frame):
+            record_checks(self, [rep for rep, _ in finished], metrics)
         for rep, _ in finished:
             for hook in rep.frame_hooks:
                 hook(self if single else rep)

@@ -11,7 +11,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from airmesh_warp.geometry.intersections import count_segment_intersections, find_segment_intersections
+from airmesh_warp.geometry.intersections import (
+    count_segment_intersections,
+    count_segment_intersections_by_group,
+    find_segment_intersections,
+)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -283,3 +287,26 @@ def test_random_boxes_performance_smoke():
     sub = np.flatnonzero(np.isin(own, [0, 1, 20, 21]))
     ref = brute_force(pts2, segs[sub].tolist(), own[sub].tolist(), [])
     assert got.tolist() == sub[ref].tolist()
+
+
+def test_groups_checked_together_count_as_checked_alone():
+    """A batch's replicas overlap in space: checked in one pass with a group per segment, each group's count is
+    its count checked alone (no pair across groups), strands' own crossings included."""
+    rng = np.random.default_rng(5)
+    points, segments, owners, groups, alone = [], [], [], [], []
+    for g in range(4):
+        p = rng.uniform(0.0, 1.0, size=(40, 2))
+        s = np.stack([np.arange(0, 40, 2), np.arange(1, 40, 2)], axis=1)
+        o = np.arange(20) % 5  # five owners of four segments each; owner 0 a strand
+        alone.append(count_segment_intersections(p, s, o, thin_owners=[0]))
+        base, obase = 40 * g, 5 * g
+        points.append(p)
+        segments.append(s + base)
+        owners.append(o + obase)
+        groups.append(np.full(20, g))
+    thin = [5 * g for g in range(4)]
+    counts = count_segment_intersections_by_group(np.vstack(points), np.vstack(segments), np.concatenate(owners),
+                                                  np.concatenate(groups), 4, thin)
+    assert counts.tolist() == alone and sum(alone) > 0
+    together = count_segment_intersections(np.vstack(points), np.vstack(segments), np.concatenate(owners), thin)
+    assert together > sum(alone)  # without groups the overlapping replicas would cross each other

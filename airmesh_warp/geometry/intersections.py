@@ -33,7 +33,7 @@ import numpy as np
 
 from .predicates import coordinates_safe, orient2d_cm
 
-__all__ = ["find_segment_intersections", "count_segment_intersections"]
+__all__ = ["find_segment_intersections", "count_segment_intersections", "count_segment_intersections_by_group"]
 
 _TINY = 1e-300  # absolute padding of the broad phase's interpolated boxes
 
@@ -98,8 +98,9 @@ def _pairs_within_groups(sorted_vals: np.ndarray, keys_sorted: np.ndarray):
     return sorted_vals[first], sorted_vals[second]
 
 
-def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
-    """Conservative candidate pairs ``(i, j)``, ``i != j``, possibly repeated, in any order."""
+def _candidate_pairs(xy: np.ndarray, seg: np.ndarray, group: np.ndarray | None = None):
+    """Conservative candidate pairs ``(i, j)``, ``i != j``, possibly repeated, in any order; with ``group``
+    (per segment), only pairs of one group (each group gets grid cells of its own)."""
     m = len(seg)
     maxabs = float(np.max(np.abs(xy), initial=0.0))
     if maxabs > 0.0:
@@ -184,6 +185,8 @@ def _candidate_pairs(xy: np.ndarray, seg: np.ndarray):
         segs.append(box_seg[ent])
     cell = np.concatenate(cells)
     ent_seg = np.concatenate(segs)
+    if group is not None and cell.size:
+        cell = cell + group[ent_seg] * (int(cell.max()) + 1)
     n_ent = len(cell)
     if n_ent and int(cell.max()) < (1 << 62) // max(n_ent, m):
         packed = cell * m + ent_seg  # sorting packed keys is faster than argsort
@@ -222,7 +225,7 @@ def _segments_intersect(a, b, c, d, safe: bool) -> np.ndarray:
 
 
 def find_segment_intersections(
-    points, segments, segment_owner, thin_owners: Iterable[int] = ()
+    points, segments, segment_owner, thin_owners: Iterable[int] = (), segment_group=None
 ) -> np.ndarray:
     """Pairs of intersecting segments, as a (k, 2) int64 array of segment indices with i < j.
 
@@ -230,13 +233,17 @@ def find_segment_intersections(
     endpoint, T-junction, collinear overlap) and either their owners differ, or they belong to the
     same thin owner (a strand) and share no vertex index. Segments of the same non-thin owner are
     never tested against each other. Rows are sorted. Raises ``ValueError`` on non-finite
-    coordinates or malformed input. Only x and y of ``points`` are used.
+    coordinates or malformed input. Only x and y of ``points`` are used. ``segment_group`` (one
+    integer per segment, e.g. the replicas of a batch, which overlap in space): only pairs within a group.
     """
     xy, seg, own = _as_inputs(points, segments, segment_owner)
     m = len(seg)
     if m < 2:
         return np.empty((0, 2), np.int64)
-    i, j = _candidate_pairs(xy, seg)
+    group = None if segment_group is None else np.asarray(segment_group, np.int64).reshape(-1)
+    if group is not None and group.shape[0] != m:
+        raise ValueError(f"segment_group has {group.shape[0]} entries but there are {m} segments")
+    i, j = _candidate_pairs(xy, seg, group)
     # Owner rules before deduplication (most repeated candidates are same-owner neighbours).
     thin = np.fromiter((int(t) for t in thin_owners), dtype=np.int64)
     oi = own[i]
@@ -272,3 +279,11 @@ def find_segment_intersections(
 def count_segment_intersections(points, segments, segment_owner, thin_owners=()) -> int:
     """Number of pairs :func:`find_segment_intersections` reports."""
     return int(len(find_segment_intersections(points, segments, segment_owner, thin_owners)))
+
+
+def count_segment_intersections_by_group(points, segments, segment_owner, segment_group, groups: int, thin_owners=()) -> np.ndarray:
+    """(groups,) the pairs :func:`find_segment_intersections` reports within each group, in one pass: a
+    batch's replicas checked together (each as if checked alone: the predicates are exact)."""
+    pairs = find_segment_intersections(points, segments, segment_owner, thin_owners, segment_group)
+    group = np.asarray(segment_group, np.int64).reshape(-1)
+    return np.bincount(group[pairs[:, 0]], minlength=groups) if len(pairs) else np.zeros(groups, np.int64)
