@@ -25,6 +25,7 @@ from .kernels import block as kb
 from .kernels import flips as kf
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
+from .readback import Readback
 from .transfer import upload
 
 DEVICE_ROUNDS = 2  # flip rounds per remesh (the host path's last round mostly finds nothing: 1.1-1.8 a call)
@@ -60,6 +61,7 @@ class DeviceFlips:
         self.claims = wp.zeros(n, dtype=wp.int64, device=dev)
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
+        self._readback = None  # pull's read of the frame's topology
         self.reset()
 
     @classmethod
@@ -131,19 +133,25 @@ class DeviceFlips:
         """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
         copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
         lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed)."""
-        counts = self.counts.numpy().astype(np.int64)
+        air = self.model.air
+        if self._readback is None:  # one synchronizing read a frame, not one per array (the arrays never move)
+            self._readback = Readback([self.counts, air.elements_wp, self.edge_vertices, self.edge_triangles, self.tri_edges,
+                                       self.colors, self.fraction, air.rest], self.device)
+        self._readback.start()
+        counts, tris, ev, et, te, colors, fraction, rest = self._readback.result()
+        counts = counts.astype(np.int64)
         flips, overflowed = counts[1:], bool(counts[0])
         if counts.any():
             self.counts.zero_()
         if flips.sum() == 0:
             return flips, overflowed
-        air = self.model.air
-        tris = air.elements_wp.numpy().astype(np.int32)
-        self.remesher.adopt(tris, self.edge_vertices.numpy(), self.edge_triangles.numpy(), self.tri_edges.numpy().astype(np.int64))
+        # copies: the pinned buffers are reused, and on the CPU they are the device arrays themselves
+        tris = tris.astype(np.int32)
+        self.remesher.adopt(tris, ev, et, te)
         air.elements = tris
-        air.colors = self.colors.numpy().copy()  # copies: on the CPU .numpy() is the device array itself
-        air.min_fraction = self.fraction.numpy().copy()
-        self.rest = air.rest.numpy().copy()
+        air.colors = colors.copy()
+        air.min_fraction = fraction.copy()
+        self.rest = rest.copy()
         order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
         upload(air.order, order)
         air.offsets = [int(o) for o in offsets]
