@@ -28,6 +28,11 @@ import math
 import os
 from typing import Any
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 from .builder import SceneBuilder
 from .errors import InputError
 from .garments import load_scene_file_3d
@@ -106,10 +111,6 @@ def _read(path: str) -> dict[str, Any]:
         if path.lower().endswith(".json"):
             with open(path, encoding="utf-8") as f:
                 return json.load(f)
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10
-            import tomli as tomllib
         with open(path, "rb") as f:
             return tomllib.load(f)
     except (ValueError, UnicodeDecodeError) as exc:
