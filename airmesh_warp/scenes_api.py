@@ -104,15 +104,23 @@ def load_scene(name_or_path: str) -> SceneDef:
     raise InputError(f"unknown scene '{name_or_path}' (built-in: {', '.join(BUILTIN)}; or a .toml/.json scene file)")
 
 
+def read_toml(path: str, what: str) -> dict:
+    """The parsed TOML file; InputError naming ``what`` (e.g. "sweep file") when it cannot be parsed."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"{what} '{path}' cannot be parsed: {exc}") from None
+
+
 def _read(path: str) -> dict[str, Any]:
     if not os.path.isfile(path):
         raise InputError(f"scene file '{path}' does not exist")
+    if not path.lower().endswith(".json"):
+        return read_toml(path, "scene file")
     try:
-        if path.lower().endswith(".json"):
-            with open(path, encoding="utf-8") as f:
-                return json.load(f)
-        with open(path, "rb") as f:
-            return tomllib.load(f)
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
     except (ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"scene file '{path}' cannot be parsed: {exc}") from None
 

@@ -1,4 +1,4 @@
-"""What the tools share: the device a ``--device`` names, a progress bar, TOML files, atomic writes."""
+"""What the tools share: the device a ``--device`` names, a progress bar, atomic writes."""
 
 from __future__ import annotations
 
@@ -9,11 +9,6 @@ import time
 import warp as wp
 
 from ..errors import InputError
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 
 def resolve_device(name: str | None):
@@ -49,15 +44,6 @@ class Progress:
     def close(self) -> None:
         if self.enabled:
             sys.stderr.write("\n")
-
-
-def read_toml(path: str, what: str) -> dict:
-    """The parsed TOML file; InputError naming ``what`` (e.g. "sweep file") when it cannot be parsed."""
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InputError(f"{what} '{path}' cannot be parsed: {exc}") from None
 
 
 def write_atomic(path: str, text: str, sync: bool = False) -> None:

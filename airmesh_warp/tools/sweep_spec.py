@@ -12,8 +12,7 @@ from typing import Any
 
 from .. import scenes
 from ..errors import InputError
-from ..scenes_api import load_scene
-from .common import read_toml
+from ..scenes_api import load_scene, read_toml
 
 # Metrics every run gives (from the per-frame FrameMetrics, as RunSummary reduces them).
 METRICS = ("max_inverted", "intersections", "flips", "min_quality", "max_air_violation", "max_distance_error")
