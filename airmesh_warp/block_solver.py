@@ -2,8 +2,8 @@
 color, per iteration, per substep, the block runs a whole chunk of substeps.
 
 Which scenes: 2D ``gs``, whose largest color a block of at most ``MAX_BLOCK`` threads covers in a few
-strides (``gs_launch`` = auto picks it on CUDA up to ``AUTO_MAX_COLOR`` constraints in a color; on the CPU
-the block is one thread, which walks the colors in order, the CPU path's arithmetic exactly). A batch runs
+strides (``gs_launch`` = auto picks it on CUDA up to ``AUTO_MAX_COLOR`` constraints in a color, and always on
+the CPU, where the block is one thread, which walks the colors in order: the per-color arithmetic exactly). A batch runs
 a block per replica, each over its replica's part of every color.
 """
 
@@ -47,7 +47,9 @@ def wanted(settings, model) -> bool:
         return False
     if settings.gs_launch == "block":
         return True
-    return model.device.is_cuda and largest_color(model) <= AUTO_MAX_COLOR
+    # on the CPU the block is one thread walking the colored order, the per-color path's arithmetic at one launch
+    # a chunk of substeps (faster on every 2D scene there, BENCHMARKS.md), whatever the size
+    return model.device.is_cpu or largest_color(model) <= AUTO_MAX_COLOR
 
 
 def largest_color(model) -> int:

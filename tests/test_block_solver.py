@@ -59,10 +59,10 @@ def test_block_barriers_order_the_colors(name, overrides):
 
 
 def test_auto_and_refusals():
-    """auto: the block on CUDA only (on the CPU the per-color path is the same single walk); gs_launch=block
-    with jacobi or in 3D is an error, not ignored."""
+    """auto: the block for 2D gs (on CUDA up to a size); gs_launch=block with jacobi or in 3D is an error, not ignored."""
     model2d = Simulation(load_scene("box_rotate_2d"), device="cpu").model
-    assert not wanted(SolverSettings(gs_launch="auto"), model2d)
+    assert wanted(SolverSettings(gs_launch="auto"), model2d)
+    assert not wanted(SolverSettings(gs_launch="colors"), model2d)
     assert wanted(SolverSettings(gs_launch="block"), model2d)
     assert not wanted(SolverSettings(gs_launch="auto", solver="jacobi"), model2d)
     with pytest.raises(InputError, match="gs_launch=block needs solver gs"):

@@ -159,7 +159,7 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
     single launch over the colored order, also after remeshing recolored the air; the captured graph survives
     the recoloring (no capacity grew)."""
     scene = load_scene(name)
-    values = scene.resolve({**overrides, "frames": 12, "check_intersections": False})
+    values = scene.resolve({**overrides, "frames": 12, "check_intersections": False, "gs_launch": "colors"})
     runs = []
     for per_color in (False, True):
         sim = Simulation(scene, values, device="cpu")
