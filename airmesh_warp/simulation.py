@@ -18,6 +18,7 @@ from .device_flips import DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
+from .measure import FrameMeasure
 from .model import Model, apply_air_flips, recolor, recolored, restore_air
 from .params import SolverSettings
 from .readback import Readback
@@ -110,6 +111,7 @@ class Simulation:
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
         self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
         self._readback = Readback([self._fm, self._im], self.device)
+        self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
@@ -506,26 +508,10 @@ class Simulation:
         return self._read_measure(which, flips, remesh_ms, self.frame)
 
     def _launch_measure(self, which: list[int]) -> None:
-        """The kernels of kernels/metrics.py over each replica's part of the arrays, into _fm / _im (once the
+        """The kernels of kernels/metrics.py over every replica (``which`` are read), into _fm / _im (once the
         copies of the frame before have read them)."""
-        m, dev, x, v = self.model, self.device, self.state.x, self.state.v
-        single = len(self.replicas) == 1
         self._readback.before_write()
-        for r in which:
-            span = self.replicas[r].span
-            (a0, a1), (p0, p1), (d0, d1) = span.air, span.particles, span.distances
-            part = (lambda a, lo, hi: a) if single else (lambda a, lo, hi: a[lo:hi])
-            fm, im = part(self._fm, 3 * r, 3 * r + 3), part(self._im, 3 * r, 3 * r + 3)
-            wp.launch(mk.reset_metrics, dim=1, inputs=[], outputs=[fm, im], device=dev)
-            wp.launch(
-                mk.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=a1 - a0,
-                inputs=[part(m.air.elements_wp, a0, a1), part(m.air.rest, a0, a1), part(m.air.c_min, a0, a1), x],
-                outputs=[part(self.air_quality, a0, a1), fm, im], device=dev,
-            )
-            if d1 > d0:
-                wp.launch(mk.measure_distances, dim=d1 - d0, inputs=[part(m.distances.elements_wp, d0, d1), part(m.distances.rest, d0, d1), x],
-                          outputs=[fm], device=dev)
-            wp.launch(mk.find_non_finite, dim=p1 - p0, inputs=[part(x, p0, p1), part(v, p0, p1)], outputs=[im], device=dev)
+        self._measure_kernels.launch(self.state.x, self.state.v, self.air_quality, self._fm, self._im)
 
     def _read_measure(self, which: list[int], flips: np.ndarray, remesh_ms: float, frame: int, positions=None) -> dict[int, FrameMetrics]:
         """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host

@@ -22,12 +22,23 @@ SIGN_FILTER_TINY = wp.constant(1.0e-30)
 
 @wp.kernel
 def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
-    fm[0] = 1.0e30
-    fm[1] = 0.0
-    fm[2] = 0.0
-    im[0] = 0
-    im[1] = NO_PARTICLE
-    im[2] = 0
+    """Replica r's (thread r's) slots fm[3r:3r+3], im[3r:3r+3]."""
+    r = 3 * wp.tid()
+    fm[r] = 1.0e30
+    fm[r + 1] = 0.0
+    fm[r + 2] = 0.0
+    im[r] = 0
+    im[r + 1] = NO_PARTICLE
+    im[r + 2] = 0
+
+
+@wp.func
+def slot(replica: wp.array(dtype=wp.int32), k: int):
+    """Where element or particle k's replica keeps its metrics in fm / im: 3 * replica[k]; 0 for a single run
+    (``replica`` empty)."""
+    if replica.shape[0] == 0:
+        return 0
+    return 3 * replica[k]
 
 
 @wp.func
@@ -51,24 +62,26 @@ def measure_air(
     rest_c: wp.array(dtype=wp.float32),
     c_min: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
+    replica: wp.array(dtype=wp.int32),
     quality: wp.array(dtype=wp.float32),
     fm: wp.array(dtype=wp.float32),
     im: wp.array(dtype=wp.int32),
 ):
     """Per air element (triangles or tets): its quality; the minimum quality, the inverted count (C <= 0 in
     float32), the count of elements whose sign float32 cannot decide (SIGN_FILTER) and the largest violation
-    below c_min relative to rest."""
+    below c_min relative to rest, each in its replica's slots (``slot``)."""
     e = wp.tid()
+    r = slot(replica, e)
     c, q, scale = air_measures(elements[e], x)
     quality[e] = q
-    wp.atomic_min(fm, 0, q)
+    wp.atomic_min(fm, r, q)
     if c <= 0.0:
-        wp.atomic_add(im, 0, 1)
+        wp.atomic_add(im, r, 1)
     if c <= SIGN_FILTER * scale or scale < SIGN_FILTER_TINY or not wp.isfinite(c):
-        wp.atomic_add(im, 2, 1)
+        wp.atomic_add(im, r + 2, 1)
     violation = (c_min[e] - c) / rest_c[e]
     if violation > 0.0:
-        wp.atomic_max(fm, 1, violation)
+        wp.atomic_max(fm, r + 1, violation)
 
 
 
@@ -149,23 +162,31 @@ def measure_distances(
     pairs: wp.array(dtype=wp.vec2i),
     rest: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
+    replica: wp.array(dtype=wp.int32),
     fm: wp.array(dtype=wp.float32),
 ):
-    """Largest relative edge-length error |l - l_rest| / l_rest."""
+    """Largest relative edge-length error |l - l_rest| / l_rest (per replica, ``slot``)."""
     e = wp.tid()
     length = wp.length(x[pairs[e][0]] - x[pairs[e][1]])
-    wp.atomic_max(fm, 2, wp.abs(length - rest[e]) / rest[e])
+    wp.atomic_max(fm, slot(replica, e) + 2, wp.abs(length - rest[e]) / rest[e])
 
 
 @wp.kernel
-def find_non_finite(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), im: wp.array(dtype=wp.int32)):
-    """Records the lowest index of a particle whose position or velocity is not finite."""
+def find_non_finite(
+    x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), replica: wp.array(dtype=wp.int32), first: wp.array(dtype=wp.int32),
+    im: wp.array(dtype=wp.int32),
+):
+    """Records the lowest index of a particle whose position or velocity is not finite, counted from its replica's
+    first particle ``first[replica[i]]`` (a single run: ``replica`` and ``first`` empty)."""
     i = wp.tid()
     p = x[i]
     u = v[i]
     s = p[0] + p[1] + p[2] + u[0] + u[1] + u[2]
     if not wp.isfinite(s):
-        wp.atomic_min(im, 1, i)
+        if replica.shape[0] == 0:
+            wp.atomic_min(im, 1, i)
+        else:
+            wp.atomic_min(im, 3 * replica[i] + 1, i - first[replica[i]])
 
 
 # One concrete overload per element kind, picked by dimension (simulation.py, substeps.py): a launch of the
