@@ -1,0 +1,49 @@
+"""The frame's metric kernels (kernels/metrics.py) over a model: four launches whatever the number of replicas.
+
+Each air element, distance and particle writes into its replica's slots of the metric arrays (3 floats and 3
+ints a replica), so a batch of 64 is measured by the same four launches as one run, where it used to take
+four per replica (on the CPU, 32 ms of a 64-replica frame's 93 went into those launches and their slices).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .kernels import metrics as mk
+
+
+class FrameMeasure:
+    def __init__(self, model, device):
+        self.model, self.device = model, device
+        reps = model.replicas()
+        self.replicas = len(reps)
+        self._air_replica = None
+        empty = wp.zeros(0, dtype=wp.int32, device=device)
+        if self.replicas == 1:  # the kernels' single-run form (empty replica arrays)
+            self.particle_replica = self.distance_replica = self.first = self._air_replica = empty
+            return
+        self.particle_replica = self._replica_of([r.particles for _, r in reps])
+        self.distance_replica = self._replica_of([r.distances for _, r in reps]) if model.distances is not None else empty
+        self.first = wp.array(np.array([r.particles[0] for _, r in reps], np.int32), dtype=wp.int32, device=device)
+
+    def _replica_of(self, spans) -> wp.array:
+        counts = [hi - lo for lo, hi in spans]
+        return wp.array(np.repeat(np.arange(len(spans), dtype=np.int32), counts), dtype=wp.int32, device=self.device)
+
+    def air_replica(self) -> wp.array:
+        """Each air element's replica (recomputed when 3D flips changed the air's size)."""
+        if self.replicas > 1 and (self._air_replica is None or self._air_replica.shape[0] != self.model.air.count):
+            self._air_replica = self._replica_of([r.air for _, r in self.model.replicas()])
+        return self._air_replica
+
+    def launch(self, x: wp.array, v: wp.array, quality: wp.array, fm: wp.array, im: wp.array) -> None:
+        """Every replica's metrics into fm / im (replica r at 3r), the air's quality into ``quality``."""
+        m, dev = self.model, self.device
+        wp.launch(mk.reset_metrics, dim=self.replicas, inputs=[], outputs=[fm, im], device=dev)
+        wp.launch(mk.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=m.air.count,
+                  inputs=[m.air.elements_wp, m.air.rest, m.air.c_min, x, self.air_replica()], outputs=[quality, fm, im], device=dev)
+        if m.distances is not None:
+            wp.launch(mk.measure_distances, dim=m.distances.count, inputs=[m.distances.elements_wp, m.distances.rest, x, self.distance_replica],
+                      outputs=[fm], device=dev)
+        wp.launch(mk.find_non_finite, dim=m.num_particles, inputs=[x, v, self.particle_replica, self.first], outputs=[im], device=dev)
