@@ -48,7 +48,7 @@ def wanted(settings, model) -> bool:
     if settings.gs_launch == "block":
         return True
     # on the CPU the block is one thread walking the colored order, the per-color path's arithmetic at one launch
-    # a chunk of substeps (faster on every 2D scene there, BENCHMARKS.md), whatever the size
+    # a chunk of substeps (a lower mean ms/frame on every 2D scene there, BENCHMARKS.md), whatever the size
     return model.device.is_cpu or largest_color(model) <= AUTO_MAX_COLOR
 
 
