@@ -198,7 +198,10 @@ class Solver:
             fits = self._particles.recolor() and fits
         if self.block is not None:
             self.block.topology_changed()
-        if resized or (not fits and (self.per_color_launches or r.slotted)):  # one launch over the whole order has no capacity to outgrow (unless slotted)
+        # a grown layout has new arrays: stale in the captured launches that read them (per-color launches, a slotted
+        # layout, the block); the CPU's one launch over the whole order reads no capacity
+        reads_layout = self.per_color_launches or r.slotted or self.block is not None
+        if resized or (not fits and reads_layout):
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------

@@ -116,3 +116,16 @@ def test_a_batch_runs_a_block_per_replica(remesh_on):
     finally:
         wp.config.enable_cpu_blocks = before
     np.testing.assert_array_equal(threaded.positions(), colors.positions())
+
+
+def test_a_grown_layout_forgets_the_block_graphs(monkeypatch):
+    """The block reads the air's color ranges: when a recoloring outgrows the layout (new arrays), the captured
+    graphs must go, on the CPU too, where the per-color path's one ordered launch reads no capacity."""
+    sim = _final("mixer_2d", {}, "block", frames=3)
+    sim.solver.capture_after = 1
+    sim.step_frame()
+    assert sim.solver._graphs
+    r = sim.solver._ranges[id(sim.model.air)]
+    monkeypatch.setattr(r, "update", lambda *args, **kwargs: False)
+    sim.solver.topology_changed()
+    assert not sim.solver._graphs
