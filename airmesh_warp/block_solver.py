@@ -80,6 +80,7 @@ class BlockSubsteps:
         self.spans = fill(kb.Spans(), particles=starts([r.particles for _, r in reps]), kinematic=counted(kinematic), drivers=counted(drivers),
                           distances=starts([r.distances for _, r in reps]), areas=starts([r.areas for _, r in reps]), air=starts([r.air for _, r in reps]))
         self._replica_ranges: dict = {}
+        self._args: dict = {}  # the launches' struct arguments by (state, transforms, dt, flips)
 
     def _layout(self, cs) -> ck.Layout:
         r = self.solver._ranges[id(cs)]
@@ -115,9 +116,24 @@ class BlockSubsteps:
                 wp.copy(old, new)
                 self._replica_ranges[id(air)] = old
 
+    def forget(self) -> None:
+        """Drops the launches' struct arguments (Solver.invalidate_graphs: some array they hold was replaced)."""
+        self._args.clear()
+
     def launch(self, state, dt: float, first: int, substeps: int, control, flips: kb.Flips | None = None) -> None:
         """Substeps first .. first + substeps - 1 of ``control``'s kinematic transforms; ``flips``: the device flips
-        inside the launch (DeviceFlips.block_flips). A part the scene lacks stays an empty struct (arrays of shape 0)."""
+        inside the launch (DeviceFlips.block_flips)."""
+        key = (id(state), id(control.kinematic_xforms), dt, id(flips))
+        args = self._args.get(key)
+        if args is None:
+            if len(self._args) >= 64:
+                self._args.clear()
+            args = self._args[key] = (state, control.kinematic_xforms, flips, self._structs(state, dt, control, flips))
+        wp.launch_tiled(kb.solve_substeps, dim=[self.replicas], inputs=[*args[3], first, substeps], block_dim=self.block_dim, device=self.device)
+
+    def _structs(self, state, dt: float, control, flips) -> list:
+        """The kernel's struct arguments (a part the scene lacks stays an empty struct: arrays of shape 0); they
+        hold arrays by pointer, so they stay valid until one of those is replaced (``forget``)."""
         sv, m, s = self.solver, self.solver.model, self.solver.settings
         p = particles_of(sv, state)
         d, a, kin, drv = kb.Distances(), kb.Areas(), ik.Kinematics(), ik.Drivers()
@@ -138,5 +154,4 @@ class BlockSubsteps:
         f = friction_of(sv, self.contact_factor, dt)
         st = fill(kb.Step(), gravity=wp.vec3(0.0, s.gravity, 0.0), damping=s.damping, dt=dt, inv_dt=1.0 / dt,
                   iterations=s.iterations, air_passes=s.air_passes)
-        wp.launch_tiled(kb.solve_substeps, dim=[self.replicas], inputs=[self.spans, p, d, a, air, kin, drv, f, flips or kb.Flips(), st, first, substeps],
-                        block_dim=self.block_dim, device=self.device)
+        return [self.spans, p, d, a, air, kin, drv, f, flips or kb.Flips(), st]

@@ -62,6 +62,7 @@ class DeviceFlips:
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
         self._readback = None  # pull's read of the frame's topology
+        self._block_flips = None  # (key, the block's Flips struct)
         self.reset()
 
     @classmethod
@@ -120,14 +121,20 @@ class DeviceFlips:
                       outputs=[self.keys, self.claims], device=dev)
             wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
 
-    def block_flips(self, every: int, lookahead: float, flip_quality: float, flip_hysteresis: float) -> kb.Flips:
-        """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py)."""
-        fl = kb.Flips()
-        fl.on, fl.every, fl.rounds = 1, every, DEVICE_ROUNDS
-        fl.candidates, fl.spans, fl.keys, fl.claims, fl.ahead = self.candidates, self.candidate_spans, self.keys, self.claims, self.ahead
-        fl.lookahead, fl.quality, fl.hysteresis = lookahead, flip_quality, flip_hysteresis
-        fl.mesh, fl.air = self._structs()
-        return fl
+    def block_flips(self, x: wp.array, every: int, lookahead: float, flip_quality: float, flip_hysteresis: float) -> kb.Flips:
+        """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py); the quality ahead
+        is read from ``x`` itself without lookahead. Built once while its arrays stay the same (a grown layout
+        has new slots)."""
+        key = (id(x), every, lookahead, flip_quality, flip_hysteresis, id(self.ranges.slots))
+        if self._block_flips is None or self._block_flips[0] != key:
+            fl = kb.Flips()
+            fl.on, fl.every, fl.rounds = 1, every, DEVICE_ROUNDS
+            fl.candidates, fl.spans, fl.keys, fl.claims = self.candidates, self.candidate_spans, self.keys, self.claims
+            fl.ahead = self.ahead if lookahead > 0.0 else x
+            fl.lookahead, fl.quality, fl.hysteresis = lookahead, flip_quality, flip_hysteresis
+            fl.mesh, fl.air = self._structs()
+            self._block_flips = (key, fl)
+        return self._block_flips[1]
 
     def pull(self) -> tuple[np.ndarray, bool]:
         """The frame's flips per replica and whether a color block overflowed; where it flipped, the host

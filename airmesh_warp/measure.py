@@ -1,8 +1,8 @@
 """The frame's metric kernels (kernels/metrics.py) over a model: four launches whatever the number of replicas.
 
 Each air element, distance and particle writes into its replica's slots of the metric arrays (3 floats and 3
-ints a replica), so a batch of 64 is measured by the same four launches as one run, where it used to take
-four per replica (on the CPU, 32 ms of a 64-replica frame's 93 went into those launches and their slices).
+ints a replica), so a batch is measured by the same four launches as one run, not four per replica over host
+slices (what that cost: BENCHMARKS.md).
 """
 
 from __future__ import annotations

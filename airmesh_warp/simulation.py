@@ -347,7 +347,7 @@ class Simulation:
         s, flips = self.settings, self.device_flips
         lookahead = s.remesh_lookahead * self.dt
         # with the block solver, the flips run inside its launch: one launch a frame
-        fused = flips.block_flips(interval, lookahead, s.flip_quality, s.flip_hysteresis) if self.solver.block is not None else None
+        fused = flips.block_flips(self.state.x, interval, lookahead, s.flip_quality, s.flip_hysteresis) if self.solver.block is not None else None
         remesh = None if fused is not None else lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)
         self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval, block_flips=fused)
         t0 = time.perf_counter()

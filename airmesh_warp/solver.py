@@ -68,6 +68,7 @@ class Solver:
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
+        self.block = None  # block_solver.BlockSubsteps, set last
         self._structs = StructMemo()  # the launches' struct arguments, filled once
         self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
@@ -147,9 +148,11 @@ class Solver:
         return fixed + s.iterations * (objects + sweep(m.air)) + s.air_passes * sweep(m.air)
 
     def invalidate_graphs(self) -> None:
-        """Forgets every captured graph (their launches no longer match the model)."""
+        """Forgets every captured graph (their launches no longer match the model), and the block's struct arguments."""
         self._graphs.clear()
         self._uses.clear()
+        if self.block is not None:
+            self.block.forget()
 
     def air_recolored(self) -> None:
         """The air will be recolored while stepping (3D flips): its colors launch with slack, as in 2D."""

@@ -98,7 +98,7 @@ class Flips:
     spans: wp.array(dtype=wp.int32)  # block b's replica's candidates: [spans[b], spans[b + 1])
     keys: wp.array(dtype=wp.int64)
     claims: wp.array(dtype=wp.int64)
-    ahead: wp.array(dtype=wp.vec3)  # where the particles will be (lookahead > 0), else unused
+    ahead: wp.array(dtype=wp.vec3)  # where the particles will be (lookahead > 0), else the positions themselves
     lookahead: float
     quality: float
     hysteresis: float
@@ -119,10 +119,7 @@ def flip_pass(b: int, lane: int, stride: int, sp: Spans, fl: Flips, p: Particles
             fl.claims[i] = wp.int64(0)
         block_sync()
         for i in range(k0 + lane, k1, stride):
-            if fl.lookahead > 0.0:
-                kf.mark_flip(i, fl.candidates, fl.mesh, p.x, fl.ahead, fl.quality, fl.hysteresis, fl.keys, fl.claims)
-            else:
-                kf.mark_flip(i, fl.candidates, fl.mesh, p.x, p.x, fl.quality, fl.hysteresis, fl.keys, fl.claims)
+            kf.mark_flip(i, fl.candidates, fl.mesh, p.x, fl.ahead, fl.quality, fl.hysteresis, fl.keys, fl.claims)
         block_sync()
         for i in range(k0 + lane, k1, stride):
             kf.apply_flip(i, fl.candidates, fl.keys, fl.claims, p.x, fl.mesh, fl.air)
