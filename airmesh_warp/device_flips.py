@@ -21,6 +21,7 @@ import warp as wp
 
 from .coloring import color_groups
 from .errors import InputError
+from .kernel_args import fill
 from .kernels import block as kb
 from .kernels import flips as kf
 from .kernels import remesh as kr
@@ -95,13 +96,10 @@ class DeviceFlips:
     def _structs(self):
         """The kernels' view of the mesh (kf.FlipMesh) and of the air values a flip rewrites (kf.FlipAir)."""
         air, rows, r = self.model.air, self.rows, self.ranges
-        mesh = kf.FlipMesh()
-        mesh.edge_vertices, mesh.edge_triangles, mesh.tri_edges = self.edge_vertices, self.edge_triangles, self.tri_edges
-        mesh.tris, mesh.row_start, mesh.row_codes = air.elements_wp, rows.start, rows.codes
-        mesh.colors, mesh.slots, mesh.pos, mesh.ranges, mesh.limits = self.colors, r.slots, r.pos, r.ranges, r.limits
-        mesh.num_colors, mesh.groups = r.launches, r.groups
-        values = kf.FlipAir()
-        values.rest, values.fraction, values.c_min, values.replica_of, values.counts = air.rest, self.fraction, air.c_min, self.replica_of, self.counts
+        mesh = fill(kf.FlipMesh(), edge_vertices=self.edge_vertices, edge_triangles=self.edge_triangles, tri_edges=self.tri_edges,
+                    tris=air.elements_wp, row_start=rows.start, row_codes=rows.codes, colors=self.colors, slots=r.slots, pos=r.pos,
+                    ranges=r.ranges, limits=r.limits, num_colors=r.launches, groups=r.groups)
+        values = fill(kf.FlipAir(), rest=air.rest, fraction=self.fraction, c_min=air.c_min, replica_of=self.replica_of, counts=self.counts)
         return mesh, values
 
     def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
@@ -127,12 +125,10 @@ class DeviceFlips:
         has new slots)."""
         key = (id(x), every, lookahead, flip_quality, flip_hysteresis, id(self.ranges.slots))
         if self._block_flips is None or self._block_flips[0] != key:
-            fl = kb.Flips()
-            fl.on, fl.every, fl.rounds = 1, every, DEVICE_ROUNDS
-            fl.candidates, fl.spans, fl.keys, fl.claims = self.candidates, self.candidate_spans, self.keys, self.claims
-            fl.ahead = self.ahead if lookahead > 0.0 else x
-            fl.lookahead, fl.quality, fl.hysteresis = lookahead, flip_quality, flip_hysteresis
-            fl.mesh, fl.air = self._structs()
+            mesh, values = self._structs()
+            fl = fill(kb.Flips(), on=1, every=every, rounds=DEVICE_ROUNDS, candidates=self.candidates, spans=self.candidate_spans,
+                      keys=self.keys, claims=self.claims, ahead=self.ahead if lookahead > 0.0 else x, lookahead=lookahead,
+                      quality=flip_quality, hysteresis=flip_hysteresis, mesh=mesh, air=values)
             self._block_flips = (key, fl)
         return self._block_flips[1]
 
