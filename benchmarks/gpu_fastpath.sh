@@ -2,7 +2,7 @@
 # Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
 # unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest block flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -73,6 +73,10 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step sweep_$m 100 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --gs-launch $m --out "$OUT/r/sweep_$m.json"
     done
     step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json" ;;
+  profile)  # where a 2D frame's time goes on the card: cProfile of the host, then the device's activity a frame
+    for sc in ${PROFILE_SCENES:-box_rotate_2d stack_compress_2d pile_2d mixer_2d}; do
+      step profile_$sc 60 $NEW python3 benchmarks/profile_frame.py $sc --device cuda:0 --frames 60 --top 30 --activity
+    done ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"

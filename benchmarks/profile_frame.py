@@ -1,11 +1,18 @@
 """Where a frame's host time goes: cProfile of one scene's frames at its defaults (after two warm-up frames).
 
     python benchmarks/profile_frame.py SCENE [--device cuda:0] [--frames 60] [--top 30] [--set KEY=VALUE]
+                                       [--activity]
+
+``--activity`` (CUDA) times the same frames again with Warp's activity timing instead (no profiler): the
+device time of each kernel, graph and copy a frame against the frame's wall time, which tells a launch- or
+host-bound frame (device busy a small part of the wall time) from a device-bound one.
 """
 
 import argparse
 import cProfile
 import pstats
+import time
+from collections import defaultdict
 
 import warp as wp
 
@@ -23,6 +30,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--activity", action="store_true", help="also the device time of each activity a frame (CUDA)")
     args = ap.parse_args()
     scene = load_scene(args.scene)
     sim = Simulation(scene, scene.resolve(parse_set_options(args.set)), device=args.device)
@@ -35,6 +43,29 @@ def main() -> None:
     wp.synchronize()
     profile.disable()
     pstats.Stats(profile).sort_stats("tottime").print_stats(args.top)
+    if args.activity and wp.get_device(sim.device).is_cuda:
+        print_activity(sim, args.frames)
+
+
+def print_activity(sim, frames: int) -> None:
+    """Device time a frame per activity (kernel, graph, copy) against the frames' wall time."""
+    wp.synchronize()
+    wp.timing_begin()
+    t0 = time.perf_counter()
+    for _ in range(frames):
+        sim.step_frame()
+    wp.synchronize()
+    wall = (time.perf_counter() - t0) * 1e3 / frames
+    results = wp.timing_end()
+    busy, calls = defaultdict(float), defaultdict(int)
+    for r in results:
+        busy[r.name] += r.elapsed
+        calls[r.name] += 1
+    total = sum(busy.values()) / frames
+    print(f"wall {wall:.3f} ms/frame (under activity timing); device activity {total:.3f} ms/frame ({100 * total / wall:.0f} %)")
+    print(f"{'activity':60s} {'calls/frame':>11s} {'ms/frame':>9s}")
+    for name in sorted(busy, key=busy.get, reverse=True)[:25]:
+        print(f"{name[:60]:60s} {calls[name] / frames:11.1f} {busy[name] / frames:9.4f}")
 
 
 if __name__ == "__main__":
