@@ -29,7 +29,8 @@ import warp as wp
 from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
-from .geometry.intersections import count_segment_intersections, count_segment_intersections_by_group
+from .geometry.intersections import count_segment_intersections
+from .geometry.segment_checker import SegmentIntersectionChecker
 from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
@@ -312,8 +313,9 @@ class Replica:
             if self._checker is None or self._checker.triangles is not m.check_triangles:
                 self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
             return self._checker.count_intersections(self.device_positions() if positions is None else positions)
-        p = self.positions() if positions is None else positions
-        return count_segment_intersections(p, m.check_segments, m.check_owner, m.thin_owners)
+        if positions is None:  # the state's own positions: broad phase and filter on the device
+            return int(segment_checker(self.sim).count_by_group(self.sim.state.x, [self.index])[self.index])
+        return count_segment_intersections(positions, m.check_segments, m.check_owner, m.thin_owners)
 
     def count_order_violations(self, positions: np.ndarray | None = None) -> int:
         """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
@@ -328,19 +330,25 @@ class Replica:
         return "?"
 
 
+def segment_checker(sim) -> SegmentIntersectionChecker:
+    """The 2D exact check of ``sim``'s merged model, built at its first use: every replica's boundary segments,
+    grouped by replica (pairs only within one), with its broad phase and certified filter on the device."""
+    if getattr(sim, "_segment_checker", None) is None:
+        model = sim.model
+        seg = np.asarray(model.check_segments, np.int64).reshape(-1, 2)
+        stops = np.array([rep.span.particles[1] for rep in sim.replicas])
+        group = np.searchsorted(stops, seg[:, 0], side="right")
+        sim._segment_checker = SegmentIntersectionChecker(seg, model.check_owner, model.thin_owners, group, len(sim.replicas), sim.device)
+    return sim._segment_checker
+
+
 def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
     """The exact check's count for each of ``reps`` (replicas of ``sim``). A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
     by replica, since the predicates are exact, at one pass's cost instead of one per replica)."""
-    model = sim.model
-    if model.dimension == 3 or len(reps) < 2:
+    if sim.model.dimension == 3 or not reps:
         return {rep.index: rep.count_intersections() for rep in reps}
-    seg = np.asarray(model.check_segments, np.int64).reshape(-1, 2)
-    stops = np.array([rep.span.particles[1] for rep in sim.replicas])
-    group = np.searchsorted(stops, seg[:, 0], side="right")
-    wanted = np.isin(group, [rep.index for rep in reps])
-    counts = count_segment_intersections_by_group(sim.state.x.numpy(), seg[wanted], np.asarray(model.check_owner)[wanted],
-                                                  group[wanted], len(sim.replicas), model.thin_owners)
+    counts = segment_checker(sim).count_by_group(sim.state.x, [rep.index for rep in reps])
     return {rep.index: int(counts[rep.index]) for rep in reps}
 
 

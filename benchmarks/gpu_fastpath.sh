@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
-# Issue 11's GPU figures of the fast path in one device call, each against the commit before it (6f170c6,
-# unpacked in .baseline/ by `git archive 6f170c6 | tar -x -C .baseline`, carried) on the same card, after
+# Issue 11's GPU figures of the fast path in one device call, each against an earlier commit (BASE_COMMIT,
+# default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
+# same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest vsbase block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
 [[ -f .gpu/COMMIT ]] && export AIRMESH_COMMIT=$(cat .gpu/COMMIT)
 site=$HOME/site base=$HOME/base
 NEW="env PYTHONSAFEPATH=1 PYTHONPATH=$site"
-OLD="env AIRMESH_COMMIT=6f170c6 PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
+OLD="env AIRMESH_COMMIT=${BASE_COMMIT:-6f170c6} PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
 if [[ -d .baseline && ! -d $base ]]; then
   python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$base" ./.baseline >/dev/null 2>&1 || echo "baseline not installed"
 fi
@@ -73,6 +74,16 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step sweep_$m 100 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --gs-launch $m --out "$OUT/r/sweep_$m.json"
     done
     step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json" ;;
+  vsbase)  # this commit against BASE_COMMIT on the same card: the 2D scenes at their defaults and the sweep, alternated
+    S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
+    for r in 1 2; do
+      step vb_scenes_old_$r 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_old_$r.json"
+      step vb_scenes_new_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_new_$r.json"
+    done
+    for r in 1 2; do
+      step vb_sweep_old_$r 120 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_old_$r.json"
+      step vb_sweep_new_$r 120 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_new_$r.json"
+    done ;;
   profile)  # where a 2D frame's time goes on the card: cProfile of the host, then the device's activity a frame
     for sc in ${PROFILE_SCENES:-box_rotate_2d stack_compress_2d pile_2d mixer_2d}; do
       step profile_$sc 60 $NEW python3 benchmarks/profile_frame.py $sc --device cuda:0 --frames 60 --top 30 --activity

@@ -1,0 +1,98 @@
+"""The exact 2D segment check with its broad phase and a certified filter on the device.
+
+:class:`SegmentIntersectionChecker` gives the same pairs as ``intersections.find_segment_intersections``
+for fixed segments, owners and groups, called with new positions: the device (``kernels/intersect2d.py``)
+queries a refitted ``wp.Bvh`` of the segments' boxes and drops the pairs a float64 separating-axis filter
+with a certified error bound proves apart; only the others (pairs that touch or nearly do) come back to the
+host, whose exact predicates decide them. With the solver's device positions nothing but those few pairs
+crosses to the host.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..kernels import intersect2d as k2
+from .intersections import _segments_intersect
+from .predicates import coordinates_safe
+
+
+class SegmentIntersectionChecker:
+    """``segments`` (m, 2) vertex ids, ``owner`` (m,), ``thin_owners`` (owners whose own segments are tested
+    against each other where they share no vertex: strands), ``group`` (m,) in 0..groups-1 (the replicas of a
+    batch: pairs only within a group; default one group). ``prefilter=False``: every box-overlapping pair goes
+    to the host (the reference path of the tests)."""
+
+    def __init__(self, segments, owner, thin_owners=(), group=None, groups: int = 1, device=None, prefilter: bool = True):
+        seg = np.asarray(segments, np.int64).reshape(-1, 2)
+        own = np.asarray(owner, np.int64).reshape(-1)
+        self.segments = seg
+        self.groups = int(groups)
+        self.group = np.zeros(len(seg), np.int64) if group is None else np.asarray(group, np.int64).reshape(-1)
+        self.device = wp.get_device(device)
+        self.prefilter = 1 if prefilter else 0
+        d = self.device
+        thin = np.zeros(int(own.max(initial=-1)) + 1, np.int32)
+        thin[[t for t in thin_owners if 0 <= t < len(thin)]] = 1
+        self._seg = wp.array(seg.astype(np.int32), dtype=wp.int32, device=d)
+        self._owner = wp.array(own.astype(np.int32), dtype=wp.int32, device=d)
+        self._thin = wp.array(np.append(thin, 0), dtype=wp.int32, device=d)
+        self._group = wp.array(self.group.astype(np.int32), dtype=wp.int32, device=d)
+        self._wanted = wp.ones(self.groups, dtype=wp.int32, device=d)
+        self._wanted_now = np.ones(self.groups, bool)
+        self.lowers = wp.empty(len(seg), dtype=wp.vec3, device=d)
+        self.uppers = wp.empty(len(seg), dtype=wp.vec3, device=d)
+        self.count = wp.zeros(2, dtype=wp.int32, device=d)  # [pairs, non-finite flag]
+        self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
+        self.bvh = None
+        self.last_undecided = 0  # pairs the filter left to the host in the last call
+
+    def find(self, points: wp.array, wanted=None) -> np.ndarray:
+        """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted, among the segments of the
+        ``wanted`` groups (default all). ``points``: a device ``wp.array`` of ``wp.vec3`` (float32).
+        Raises ValueError where a wanted segment has a coordinate that is not finite."""
+        d, m = self.device, len(self.segments)
+        if m < 2:
+            return np.zeros((0, 2), np.int64)
+        x = points if points.device == d else points.to(d)
+        want = np.ones(self.groups, bool) if wanted is None else np.isin(np.arange(self.groups), list(wanted))
+        if not np.array_equal(want, self._wanted_now):
+            self._wanted.assign(want.astype(np.int32))
+            self._wanted_now = want
+        self.count.zero_()
+        wp.launch(k2.segment_boxes, dim=m, inputs=[x, self._seg, self._group, self._wanted, self.lowers, self.uppers, self.count], device=d)
+        if self.bvh is None:
+            self.bvh = wp.Bvh(self.lowers, self.uppers)
+        else:
+            self.bvh.refit()
+        for _ in range(3):
+            capacity = self.pairs.shape[0]
+            inputs = [self.bvh.id, self.lowers, self.uppers, self._seg, self._owner, self._thin, x, self.prefilter, capacity]
+            wp.launch(k2.collect_undecided_segment_pairs, dim=m, inputs=inputs + [self.count, self.pairs], device=d)
+            total, bad = (int(v) for v in self.count.numpy())
+            if bad:
+                raise ValueError("points contain a non-finite coordinate")
+            if total <= capacity:
+                break
+            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=d)
+            self.count.zero_()
+        else:  # pragma: no cover - the count is exact after the first overflow
+            raise RuntimeError("undecided pair buffer kept overflowing")
+        self.last_undecided = total
+        if total == 0:
+            return np.zeros((0, 2), np.int64)
+        cand = self.pairs[:total].numpy().astype(np.int64)
+        xy = x.numpy()[:, :2].astype(np.float64)  # float32 -> float64: exact
+        s, t = self.segments[cand[:, 0]], self.segments[cand[:, 1]]
+        a, b, c, e = xy[s[:, 0]], xy[s[:, 1]], xy[t[:, 0]], xy[t[:, 1]]
+        box = np.all((np.minimum(a, b) <= np.maximum(c, e)) & (np.minimum(c, e) <= np.maximum(a, b)), axis=1)
+        hit = np.zeros(len(cand), bool)
+        hit[box] = _segments_intersect(a[box], b[box], c[box], e[box], coordinates_safe(np.concatenate((a, b, c, e))))
+        pairs = cand[hit]
+        return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+    def count_by_group(self, points: wp.array, wanted=None) -> np.ndarray:
+        """(groups,) the intersecting pairs within each group (0 for the groups not wanted)."""
+        pairs = self.find(points, wanted)
+        return np.bincount(self.group[pairs[:, 0]], minlength=self.groups) if len(pairs) else np.zeros(self.groups, np.int64)
