@@ -22,6 +22,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
 for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
+  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py ;;
   pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py tests/test_device_flips.py ;;
   scenes)
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
@@ -80,7 +81,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step vb_scenes_old_$r 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_old_$r.json"
       step vb_scenes_new_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_new_$r.json"
     done
-    for r in 1 2; do
+    for r in $(seq ${VB_SWEEP_REPS:-1}); do
       step vb_sweep_old_$r 120 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_old_$r.json"
       step vb_sweep_new_$r 120 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_new_$r.json"
     done ;;
