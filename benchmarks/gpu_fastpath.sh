@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest vsbase block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest pytest_new check2d vsbase block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -85,6 +85,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step vb_sweep_old_$r 120 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_old_$r.json"
       step vb_sweep_new_$r 120 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_new_$r.json"
     done ;;
+  check2d) step check2d 90 $NEW python3 benchmarks/bench_check2d.py --device cuda:0 --out "$OUT/r/check2d.json" ;;
   profile)  # where a 2D frame's time goes on the card: cProfile of the host, then the device's activity a frame
     for sc in ${PROFILE_SCENES:-box_rotate_2d stack_compress_2d pile_2d mixer_2d}; do
       step profile_$sc 60 $NEW python3 benchmarks/profile_frame.py $sc --device cuda:0 --frames 60 --top 30 --activity
