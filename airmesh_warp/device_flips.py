@@ -63,6 +63,7 @@ class DeviceFlips:
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
         self._readback = None  # pull's read of the frame's topology
+        self._pulling = False  # start_pull enqueued copies that pull has not read yet
         self._block_flips = None  # (key, the block's Flips struct)
         self.reset()
 
@@ -132,15 +133,25 @@ class DeviceFlips:
             self._block_flips = (key, fl)
         return self._block_flips[1]
 
-    def pull(self) -> tuple[np.ndarray, bool]:
-        """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
-        copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
-        lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed)."""
+    def start_pull(self) -> None:
+        """Enqueues the copies ``pull`` reads, after the work issued so far; returns at once (the caller may
+        issue more work, which then runs while ``pull`` waits)."""
         air = self.model.air
         if self._readback is None:  # one synchronizing read a frame, not one per array (the arrays never move)
             self._readback = Readback([self.counts, air.elements_wp, self.edge_vertices, self.edge_triangles, self.tri_edges,
                                        self.colors, self.fraction, air.rest], self.device)
         self._readback.start()
+        self._pulling = True
+
+    def pull(self) -> tuple[np.ndarray, bool]:
+        """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
+        copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
+        lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed). Reads what
+        ``start_pull`` enqueued (started here if it was not)."""
+        air = self.model.air
+        if not self._pulling:
+            self.start_pull()
+        self._pulling = False
         counts, tris, ev, et, te, colors, fraction, rest = self._readback.result()
         counts = counts.astype(np.int64)
         flips, overflowed = counts[1:], bool(counts[0])

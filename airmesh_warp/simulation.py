@@ -320,14 +320,16 @@ class Simulation:
         return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound,
                              self.settings.substeps, self.max_substeps)
 
-    def _substeps(self, n: int) -> tuple[np.ndarray, float]:
-        """n substeps, remeshing every remesh_interval of them; the flips per replica and the remesh time [ms]."""
+    def _substeps(self, n: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
+        """n substeps, remeshing every remesh_interval of them; the flips per replica and the remesh time [ms].
+        ``measure``: with the device flips, the metric kernels of those replicas issued too (read them with
+        ``_read_measure``); otherwise ignored."""
         self.dt = self.frame_dt / n
         interval = self.settings.remesh_interval
         flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
         self.solver.set_kinematics(self.state.time, self.dt, n, self.control)
         if self.device_flips is not None:
-            return self._substeps_flipping_on_device(n, interval)
+            return self._substeps_flipping_on_device(n, interval, measure)
         chunk = interval if self.remesher is not None and interval > 0 else n
         done = 0
         while done < n:
@@ -340,16 +342,22 @@ class Simulation:
                 remesh_ms += ms
         return flips, remesh_ms
 
-    def _substeps_flipping_on_device(self, n: int, interval: int) -> tuple[np.ndarray, float]:
+    def _substeps_flipping_on_device(self, n: int, interval: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
         """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips
-        are read back once. The remesh time returned is that read-back and the host's new layout: the flip
-        kernels run inside the step's graph and count in the step's time."""
+        are read back once (``measure``: the metric kernels of those replicas are issued before that read, so
+        that they run while the host waits for it and takes the flips in). The remesh time returned is that
+        read-back and the host's new layout: the flip kernels run inside the step's graph and count in the
+        step's time."""
         s, flips = self.settings, self.device_flips
         lookahead = s.remesh_lookahead * self.dt
         # with the block solver, the flips run inside its launch: one launch a frame
         fused = flips.block_flips(self.state.x, interval, lookahead, s.flip_quality, s.flip_hysteresis) if self.solver.block is not None else None
         remesh = None if fused is not None else lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)
         self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval, block_flips=fused)
+        flips.start_pull()
+        if measure is not None:  # they read the device's topology, not the host's copies the pull rewrites
+            self._launch_measure(measure)
+            self._readback.start()
         t0 = time.perf_counter()
         done, self._overflowed = flips.pull()
         if done.sum():
@@ -358,8 +366,11 @@ class Simulation:
 
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
         """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
-        flips, remesh_ms = self._substeps(n)
-        metrics = self._measure(live, flips, remesh_ms)
+        flips, remesh_ms = self._substeps(n, measure=live)
+        if self.device_flips is not None:  # measured already, while the flips were read back
+            metrics = self._read_measure(live, flips, remesh_ms, self.frame)
+        else:
+            metrics = self._measure(live, flips, remesh_ms)
         low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
         if low:
             if self.remesher is not None:
