@@ -7,33 +7,31 @@ the same ``step_frame``; each replica is measured, checked and recorded on its o
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Any, Callable
 
 import numpy as np
 import warp as wp
 
-from .coloring import color_groups
 from .device_flips import DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
 from .measure import FrameMeasure
-from .model import Model, apply_air_flips, recolor, recolored, restore_air
+from .model import Model
 from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
-from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
-from .replicas import Replica, finalize_batch, merge_models, record_checks
+from .remesh3d import TetRemesher
+from .run_remesh import AirRemeshing
+from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
 from .solver import Solver
 from .substeps import CARRY_FRAMES, particle_sizes, substep_bound
-from .transfer import upload
 
 __all__ = ["FrameMetrics", "RunSummary", "Simulation"]
 
 
-class Simulation:
+class Simulation(AirRemeshing):
     """Builds ``scene`` with ``values`` (resolved parameters; default: the scene's defaults, which are
     ``airmesh run``'s) on ``device`` and steps it frame by frame.
 
@@ -113,6 +111,7 @@ class Simulation:
         self._readback = Readback([self._fm, self._im], self.device)
         self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
+        self._check_started = False  # _start_check issued the coming frame's check on the current state
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
@@ -358,6 +357,7 @@ class Simulation:
         if measure is not None:  # they read the device's topology, not the host's copies the pull rewrites
             self._launch_measure(measure)
             self._readback.start()
+            self._start_check(measure)
         t0 = time.perf_counter()
         done, self._overflowed = flips.pull()
         if done.sum():
@@ -388,121 +388,6 @@ class Simulation:
                 metrics.update(self._measure(again, flips, remesh_ms))
         return metrics
 
-    def _restore(self, start) -> None:
-        """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped
-        (with device flips the frame's start air stays kept: any redo may flip again)."""
-        x, v, t, _ = start
-        self.state.x.assign(x)
-        self.state.v.assign(v)
-        self.state.time = t
-        if self._start_air is not None and self.model.dimension == 3:
-            elements, rest, fraction, colors, _ = self._start_air
-            set_air_tets(self.model.air, elements, rest, fraction, colors)
-            self.remesher.set_tets(elements)
-            self._air_rewritten(elements)
-        elif self._start_air is not None:
-            restore_air(self.model.air, *self._start_air)
-            self._air_rewritten(self.model.air.elements)
-            for r, rem in self._own_remeshers.items():
-                rem.set_triangles(self.replicas[r].model.air.elements)
-            if self.remesher is not None:
-                self.remesher.set_triangles(self.model.air.elements)
-            if self.device_flips is not None:
-                self.device_flips.reset()
-        if self.device_flips is None:
-            self._start_air = None
-
-    # -- remeshing -------------------------------------------------------------------------------
-
-    def remesh(self) -> tuple[int, float]:
-        """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
-        flips, ms = self._remesh_whole()
-        return int(flips.sum()), ms
-
-    def _replica_of_air(self, ids: np.ndarray) -> np.ndarray:
-        stops = np.array([rep.span.air[1] for rep in self.replicas])
-        return np.searchsorted(stops, ids, side="right")
-
-    def _remesh_whole(self) -> tuple[np.ndarray, float]:
-        lookahead = self.settings.remesh_lookahead * self.dt
-        if self.model.dimension == 3:
-            return self._remesh_tets(lookahead)
-        result = self.remesher.remesh(self.state.x, self.state.v, lookahead, measure_quality=False)
-        flips = np.zeros(len(self.replicas), np.int64)
-        if result.flips == 0:
-            return flips, result.milliseconds
-        t0 = time.perf_counter()
-        np.add.at(flips, self._replica_of_air(result.flip_pairs[:, 0]), 1)
-        self._apply_flips(self.remesher.triangles, result.flip_pairs, result.changed_triangles)
-        return flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
-
-    def _remesh_tets(self, lookahead: float) -> tuple[np.ndarray, float]:
-        """3D flips (one run: 3D remeshing refuses a batch); the air set, its coloring and the solver follow."""
-        air = self.model.air
-        result = self.remesher.remesh(self.state.x, air.rest.numpy(), air.min_fraction, self.state.v, lookahead)
-        if result.flips == 0:
-            return np.zeros(1, np.int64), result.milliseconds
-        t0 = time.perf_counter()
-        self._keep_start_air()
-        apply_tet_remesh(air, result, self.model.num_particles)
-        self._air_rewritten(air.elements)
-        return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
-
-    def _keep_start_air(self) -> None:
-        """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""
-        air = self.model.air
-        if self.settings.adaptive_substeps and self._start_air is None:
-            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
-
-    def _remesh_own(self, r: int) -> tuple[int, float]:
-        rem = self._own_remeshers.get(r)
-        if rem is None:
-            return 0, 0.0
-        span = self.replicas[r].span
-        (p0, p1), (a0, _) = span.particles, span.air
-        result = rem.remesh(self.state.x[p0:p1], self.state.v[p0:p1], self.settings.remesh_lookahead * self.dt, measure_quality=False)
-        if result.flips == 0:
-            return 0, result.milliseconds
-        t0 = time.perf_counter()
-        tris = self.model.air.elements.copy()
-        tris[a0 : a0 + len(rem.triangles)] = rem.triangles + p0
-        self._apply_flips(tris, result.flip_pairs + a0, result.changed_triangles + a0)
-        return result.flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
-
-    def _apply_flips(self, triangles: np.ndarray, flip_pairs: np.ndarray, changed: np.ndarray) -> None:
-        """Rewrites the air constraints after flips and recolors them (a batch: each replica on its own)."""
-        air = self.model.air
-        self._keep_start_air()
-        apply_air_flips(air, triangles.astype(np.int32), flip_pairs, changed, self.state.x.numpy())
-        if len(self.replicas) == 1:
-            recolor(air, self.model.num_particles, self.device, changed=changed)
-        else:
-            owner = self._replica_of_air(changed)
-            colors = air.colors.copy()
-            for r in np.unique(owner):
-                (a0, a1), (p0, p1) = self.replicas[r].span.air, self.replicas[r].span.particles
-                colors[a0:a1] = recolored(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
-            air.colors = colors
-            order, offsets = color_groups(colors, int(colors.max()) + 1)
-            upload(air.order, order)  # in place: graphs keep it
-            air.offsets = [int(o) for o in offsets]
-        self._air_rewritten(air.elements, self._replica_of_air(changed))
-        if self.device_flips is not None:
-            self.device_flips.reset()
-
-    def _air_rewritten(self, elements: np.ndarray, which=None) -> None:
-        """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
-        self.solver.topology_changed()
-        if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets (one run)
-            self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
-            self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
-        for r in (range(len(self.replicas)) if which is None else np.unique(which)):
-            rep = self.replicas[r]
-            if len(self.replicas) > 1:
-                (a0, a1), p0 = rep.span.air, rep.span.particles[0]
-                rep.model.air.elements = elements[a0:a1] - p0
-            rep.topology_changed = True
-
     # -- measuring -------------------------------------------------------------------------------
 
     def measure(self, flips: int = 0, remesh_ms: float = 0.0, step_ms: float = 0.0) -> FrameMetrics:
@@ -523,6 +408,14 @@ class Simulation:
         copies of the frame before have read them)."""
         self._readback.before_write()
         self._measure_kernels.launch(self.state.x, self.state.v, self.air_quality, self._fm, self._im)
+
+    def _start_check(self, which: list[int]) -> None:
+        """Issues the coming frame's 2D exact check on the device (read by record_checks, unless a redo of the
+        frame restores the state first) for those of ``which`` that check."""
+        reps = [r for r in which if self.replicas[r].settings.check_intersections]
+        if self.model.dimension == 2 and reps and self.checks_frame(self.frame + 1):
+            segment_checker(self).start(self.state.x, reps)
+            self._check_started = True
 
     def _read_measure(self, which: list[int], flips: np.ndarray, remesh_ms: float, frame: int, positions=None) -> dict[int, FrameMetrics]:
         """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host

@@ -87,7 +87,7 @@ def segment_boxes(
     flags: wp.array[wp.int32],
 ):
     """Per segment: its box (exact: min and max of float32 coordinates), at z = its group; a segment of a
-    group not wanted, or with a coordinate that is not finite (then ``flags[1] = 1``), parks its box."""
+    group not wanted, or with a coordinate that is not finite (then ``flags[1 + group] = 1``), parks its box."""
     s = wp.tid()
     g = group[s]
     p = x[segments[s, 0]]
@@ -97,7 +97,7 @@ def segment_boxes(
         uppers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
         return
     if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(q[0]) and wp.isfinite(q[1])):
-        flags[1] = 1
+        flags[1 + g] = 1
         lowers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
         uppers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
         return

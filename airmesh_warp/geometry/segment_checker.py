@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import intersect2d as k2
+from ..readback import Readback
 from .intersections import _segments_intersect
 from .predicates import coordinates_safe
 
@@ -43,8 +44,10 @@ class SegmentIntersectionChecker:
         self._wanted_now = np.ones(self.groups, bool)
         self.lowers = wp.empty(len(seg), dtype=wp.vec3, device=d)
         self.uppers = wp.empty(len(seg), dtype=wp.vec3, device=d)
-        self.count = wp.zeros(2, dtype=wp.int32, device=d)  # [pairs, non-finite flag]
+        self.count = wp.zeros(1 + self.groups, dtype=wp.int32, device=d)  # [pairs, then a non-finite flag per group]
         self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
+        self._read = Readback([self.count], d)
+        self._started = None  # (positions, wanted groups) of a query start() issued and finish() has not read
         self.bvh = None
         self.last_undecided = 0  # pairs the filter left to the host in the last call
 
@@ -52,37 +55,63 @@ class SegmentIntersectionChecker:
         """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted, among the segments of the
         ``wanted`` groups (default all). ``points``: a device ``wp.array`` of ``wp.vec3`` (float32).
         Raises ValueError where a wanted segment has a coordinate that is not finite."""
+        self.start(points, wanted)
+        return self.finish(wanted)
+
+    def start(self, points: wp.array, wanted=None) -> None:
+        """Issues the device part of ``find`` and the read of its count; returns at once (``finish`` reads it,
+        for these groups or fewer, provided ``points`` did not change in between)."""
         d, m = self.device, len(self.segments)
-        if m < 2:
-            return np.zeros((0, 2), np.int64)
         x = points if points.device == d else points.to(d)
-        want = np.ones(self.groups, bool) if wanted is None else np.isin(np.arange(self.groups), list(wanted))
+        self._started = (x, self._wanted_mask(wanted))
+        if m < 2:
+            return
+        want = self._started[1]
         if not np.array_equal(want, self._wanted_now):
             self._wanted.assign(want.astype(np.int32))
             self._wanted_now = want
+        self._read.before_write()
         self.count.zero_()
         wp.launch(k2.segment_boxes, dim=m, inputs=[x, self._seg, self._group, self._wanted, self.lowers, self.uppers, self.count], device=d)
         if self.bvh is None:
             self.bvh = wp.Bvh(self.lowers, self.uppers)
         else:
             self.bvh.refit()
-        for _ in range(3):
-            capacity = self.pairs.shape[0]
-            inputs = [self.bvh.id, self.lowers, self.uppers, self._seg, self._owner, self._thin, x, self.prefilter, capacity]
-            wp.launch(k2.collect_undecided_segment_pairs, dim=m, inputs=inputs + [self.count, self.pairs], device=d)
-            total, bad = (int(v) for v in self.count.numpy())
-            if bad:
-                raise ValueError("points contain a non-finite coordinate")
-            if total <= capacity:
-                break
-            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=d)
+        self._collect(x)
+        self._read.start()
+
+    def _wanted_mask(self, wanted) -> np.ndarray:
+        return np.ones(self.groups, bool) if wanted is None else np.isin(np.arange(self.groups), list(wanted))
+
+    def _collect(self, x: wp.array) -> None:
+        inputs = [self.bvh.id, self.lowers, self.uppers, self._seg, self._owner, self._thin, x, self.prefilter, self.pairs.shape[0]]
+        wp.launch(k2.collect_undecided_segment_pairs, dim=len(self.segments), inputs=inputs + [self.count, self.pairs], device=self.device)
+
+    def finish(self, wanted=None) -> np.ndarray:
+        """The pairs of the query ``start`` issued, among the ``wanted`` groups (a subset of the started ones:
+        a replica that failed since is left out, whatever its positions hold)."""
+        if self._started is None:
+            raise RuntimeError("SegmentIntersectionChecker.finish without start")
+        (x, started), self._started = self._started, None
+        want = self._wanted_mask(wanted)
+        if (want & ~started).any():
+            raise ValueError("finish asks for groups that start did not check")
+        if len(self.segments) < 2:
+            return np.zeros((0, 2), np.int64)
+        count = self._read.result()[0]
+        if count[1:][want].any():
+            raise ValueError("points contain a non-finite coordinate")
+        total = int(count[0])
+        if total > self.pairs.shape[0]:  # the buffer was too small: again with room for all (exact the second time)
+            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=self.device)
             self.count.zero_()
-        else:  # pragma: no cover - the count is exact after the first overflow
-            raise RuntimeError("undecided pair buffer kept overflowing")
+            self._collect(x)
+            total = int(self.count.numpy()[0])
         self.last_undecided = total
         if total == 0:
             return np.zeros((0, 2), np.int64)
         cand = self.pairs[:total].numpy().astype(np.int64)
+        cand = cand[want[self.group[cand[:, 0]]]]
         xy = x.numpy()[:, :2].astype(np.float64)  # float32 -> float64: exact
         s, t = self.segments[cand[:, 0]], self.segments[cand[:, 1]]
         a, b, c, e = xy[s[:, 0]], xy[s[:, 1]], xy[t[:, 0]], xy[t[:, 1]]
@@ -92,7 +121,8 @@ class SegmentIntersectionChecker:
         pairs = cand[hit]
         return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
-    def count_by_group(self, points: wp.array, wanted=None) -> np.ndarray:
-        """(groups,) the intersecting pairs within each group (0 for the groups not wanted)."""
-        pairs = self.find(points, wanted)
+    def count_by_group(self, points: wp.array | None, wanted=None) -> np.ndarray:
+        """(groups,) the intersecting pairs within each group (0 for the groups not wanted); ``points`` None:
+        those of the query ``start`` issued."""
+        pairs = self.find(points, wanted) if points is not None else self.finish(wanted)
         return np.bincount(self.group[pairs[:, 0]], minlength=self.groups) if len(pairs) else np.zeros(self.groups, np.int64)
