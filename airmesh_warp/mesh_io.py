@@ -15,6 +15,7 @@ the union of those time codes; :class:`Interpolator` turns them into positions a
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass
 
@@ -50,7 +51,7 @@ def _read_meshio(path: str, what: str) -> MeshData:
     except ImportError:
         raise InputError(f"{what}: reading '{path}' needs meshio (pip install meshio)") from None
     try:
-        mesh = meshio.read(path)
+        mesh = meshio.read(_obj_without_corner_data(path), "obj") if path.lower().endswith(".obj") else meshio.read(path)
     except Exception as exc:  # meshio raises ReadError, ValueError, IndexError... on a file that is not a mesh
         raise InputError(f"{what}: '{path}' is not a readable mesh ({type(exc).__name__}: {exc})") from None
     polygons = []
@@ -69,6 +70,13 @@ def _read_meshio(path: str, what: str) -> MeshData:
     if len(tris) == 0:
         raise InputError(f"{what}: '{path}' has no triangles or polygons")
     return MeshData(points, tris, path)
+
+
+def _obj_without_corner_data(path: str) -> io.StringIO:
+    """The OBJ file without its normals and texture coordinates (``vn``, ``vt``), which the simulator does not
+    use: Blender writes them per face corner, meshio takes them as one per vertex and refuses the file."""
+    with open(path, encoding="utf-8", errors="replace") as f:
+        return io.StringIO("".join(line for line in f if not line.lstrip().startswith(("vn ", "vt ", "vn\t", "vt\t"))))
 
 
 def _stage_frame(stage):
@@ -138,6 +146,9 @@ def _read_usd(path: str, prim_path: str | None, what: str) -> MeshData:
 def _bake_skinning(stage, prim, what: str, where: str) -> None:
     """A mesh skinned with UsdSkel (Blender's export with *Armatures*): its skinning baked into time-sampled
     points over the stage's time range, in the stage's session layer (in memory; the file is not changed)."""
+    if not UsdSkel.BindingAPI(prim).GetInheritedSkeleton():
+        raise InputError(f"{what}: {where} has skinning weights (UsdSkel) but no skeleton, so its animation is not in the "
+                         "file: export the armature with it (Blender: select both) or bake the points (Blender: untick Armatures)")
     root = next((p for p in _self_and_ancestors(prim) if p.IsA(UsdSkel.Root)), None)
     if root is None:
         raise InputError(f"{what}: {where} is bound to a skeleton but lies under no SkelRoot")

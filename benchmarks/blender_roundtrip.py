@@ -1,0 +1,362 @@
+"""A Blender round trip, actually run: Blender makes and animates a skinned arm, exports it with its own USD
+exporter, airmesh simulates two sleeves on it, and Blender imports the result and checks it.
+
+Run it with the Python of a virtual environment that has Blender's module (``bpy``, headless; not a
+dependency of this project)::
+
+    python3 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.2.0
+    /tmp/bpyenv/bin/python benchmarks/blender_roundtrip.py [--frames 48] [--project-python .venv/bin/python]
+    /tmp/bpyenv/bin/python benchmarks/blender_roundtrip.py --write-data    # also refresh scenes/data/blender_arm_*
+
+In Blender: an arm (a capsule of quads, triangle fans at the poles) with an armature of two bones and vertex
+groups blended over the elbow, the forearm bending by keyframes and the armature object swaying; the
+project's sleeves (scenes/data/*.obj) imported and exported again with Blender's OBJ exporter. The body is
+exported twice with ``bpy.ops.wm.usd_export``, as the README tells users to: with *Armatures* (UsdSkel,
+Blender 4.2's default) and without (baked points), and once the wrong way (the mesh selected without its
+armature). The project's own reader (run in the project's environment, ``--read``) must give Blender's
+evaluated vertex positions at every frame from both good exports and refuse the wrong one; ``airmesh run`` of
+a scene file with the UsdSkel body must end clean (exact intersection check, inverted tets); the result,
+imported with ``bpy.ops.wm.usd_import``, must hold the garments and the body as meshes whose evaluated vertices
+move over the frames and equal the result stage's points (Y-up there, Z-up in Blender), and the body's equal
+Blender's own animation. Prints one line per check; writes benchmarks/results/blender_roundtrip.json; exit
+status 1 if any check fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DATA = os.path.join(ROOT, "scenes", "data")
+SLEEVES = ("inner_sleeve", "outer_sleeve")
+FPS = 24
+RADIUS, HALF_LENGTH, AROUND, ALONG, CAP_RINGS = 0.06, 0.2, 20, 16, 4  # garment_on_body_3d's arm
+JITTER = 0.00024  # m: radial, at random (a perfectly round cylinder of quads fails to conform: docs/LIMITS.md)
+BEND_DEG, SWAY = 35.0, 0.03
+TOLERANCE = 1e-5  # m: float32 points through two file formats
+ARM_PRIM = "/root/Rig/Arm/ArmMesh"  # Blender 4.2: /<Root Prim>/<object>/.../<mesh data>
+
+
+def z_up(points_y_up: np.ndarray) -> np.ndarray:
+    """The simulator's +Y-up frame to Blender's +Z-up: (x, y, z) -> (x, -z, y)."""
+    return np.stack([points_y_up[..., 0], -points_y_up[..., 2], points_y_up[..., 1]], axis=-1)
+
+
+# -- in Blender -----------------------------------------------------------------------------------
+
+
+def capsule_polygons():
+    """An arm along +x: rings of quads, triangle fans at the two poles, faces wound outward; every vertex moved
+    by up to JITTER along its normal (away from the arm's axis), as garment_on_body_3d's arm."""
+    rings = []  # (x, radius) of each ring, from -x to +x
+    for k in range(CAP_RINGS, 0, -1):
+        phi = 0.5 * math.pi * k / CAP_RINGS
+        rings.append((-HALF_LENGTH - RADIUS * math.sin(phi), RADIUS * math.cos(phi)))
+    rings = rings[1:]  # k = CAP_RINGS is the pole itself
+    rings += [(-HALF_LENGTH + 2.0 * HALF_LENGTH * i / ALONG, RADIUS) for i in range(ALONG + 1)]
+    rings += [(-x, rad) for x, rad in reversed(rings[: CAP_RINGS - 1])]
+    verts = [(x, rad * math.cos(2 * math.pi * j / AROUND), rad * math.sin(2 * math.pi * j / AROUND))
+             for x, rad in rings for j in range(AROUND)]
+    south, north = len(verts), len(verts) + 1
+    verts += [(-HALF_LENGTH - RADIUS, 0.0, 0.0), (HALF_LENGTH + RADIUS, 0.0, 0.0)]
+    pts = np.array(verts)
+    radial = pts - np.stack([np.clip(pts[:, 0], -HALF_LENGTH, HALF_LENGTH), 0 * pts[:, 1], 0 * pts[:, 2]], 1)
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    verts = (pts + JITTER * np.random.default_rng(1).uniform(-1.0, 1.0, (len(pts), 1)) * radial).tolist()
+    faces = []
+    for i in range(len(rings) - 1):
+        a, b = i * AROUND, (i + 1) * AROUND
+        faces += [(a + j, a + (j + 1) % AROUND, b + (j + 1) % AROUND, b + j) for j in range(AROUND)]
+    last = (len(rings) - 1) * AROUND
+    faces += [(south, (j + 1) % AROUND, j) for j in range(AROUND)]
+    faces += [(north, last + j, last + (j + 1) % AROUND) for j in range(AROUND)]
+    return verts, faces
+
+
+def smoothstep(u: float) -> float:
+    u = min(max(u, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def build_rig(bpy, frames: int):
+    """The arm mesh, its armature (upper arm, forearm), vertex groups, keyframes; the scene at FPS, frames
+    1 .. frames + 1 (Blender's first frame is 1)."""
+    scene = bpy.context.scene
+    scene.render.fps, scene.frame_start, scene.frame_end = FPS, 1, frames + 1
+    verts, faces = capsule_polygons()
+    mesh = bpy.data.meshes.new("ArmMesh")
+    mesh.from_pydata(verts, [], faces)
+    mesh.update()
+    arm = bpy.data.objects.new("Arm", mesh)
+    rig = bpy.data.objects.new("Rig", bpy.data.armatures.new("RigData"))
+    for obj in (rig, arm):
+        scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    bones = rig.data.edit_bones
+    upper = bones.new("upper")
+    upper.head, upper.tail = (-HALF_LENGTH - RADIUS, 0, 0), (0, 0, 0)
+    fore = bones.new("fore")
+    fore.head, fore.tail, fore.parent, fore.use_connect = (0, 0, 0), (HALF_LENGTH + RADIUS, 0, 0), upper, True
+    bpy.ops.object.mode_set(mode="OBJECT")
+    arm.parent = rig
+    arm.modifiers.new("Armature", "ARMATURE").object = rig
+    groups = {name: arm.vertex_groups.new(name=name) for name in ("upper", "fore")}
+    for v in mesh.vertices:  # the forearm's weight blends over one radius either side of the elbow
+        w = smoothstep((v.co.x + RADIUS) / (2.0 * RADIUS))
+        groups["fore"].add([v.index], w, "REPLACE")
+        groups["upper"].add([v.index], 1.0 - w, "REPLACE")
+    forearm = rig.pose.bones["fore"]
+    forearm.rotation_mode = "XYZ"
+    # two bends over the run, the rig swaying up and down; the bone's local x is world -y: +angle bends up
+    period = frames / 2
+    for k in range(5):
+        frame = 1 + round(k * period / 2)
+        bent = k % 2 == 1
+        forearm.rotation_euler = (math.radians(BEND_DEG) if bent else 0.0, 0.0, 0.0)
+        forearm.keyframe_insert("rotation_euler", frame=frame)
+        rig.location = (0.0, 0.0, SWAY * (1 if k == 1 else -1 if k == 3 else 0))
+        rig.keyframe_insert("location", frame=frame)
+    return arm, rig
+
+
+def evaluated_points(bpy, obj, frames) -> np.ndarray:
+    """(len(frames), n, 3) world positions of obj's evaluated mesh [Blender units, Z-up] at each frame."""
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(f)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        m = np.array(ev.matrix_world)
+        co = np.empty(len(ev.data.vertices) * 3)
+        ev.data.vertices.foreach_get("co", co)
+        co = co.reshape(-1, 3)
+        out.append(co @ m[:3, :3].T + m[:3, 3])
+    return np.stack(out)
+
+
+def select_only(bpy, objects):
+    for obj in bpy.context.scene.objects:
+        obj.select_set(obj in objects)
+
+
+def export_blender_files(bpy, arm, rig, out: str) -> dict:
+    """Blender's USD exports of the body (UsdSkel, baked points, the mesh without its armature) and its OBJ
+    exports of the sleeves; {name: path}."""
+    files = {}
+    for name, armatures, objects in (("skel", True, (arm, rig)), ("points", False, (arm, rig)), ("mesh_only", True, (arm,))):
+        select_only(bpy, objects)
+        files[name] = os.path.join(out, f"blender_arm_{name}.usdc")
+        # the README's options: Selection Only, Animation, Armatures, everything else at Blender's defaults
+        bpy.ops.wm.usd_export(filepath=files[name], selected_objects_only=True, export_animation=True,
+                              export_armatures=armatures, export_materials=False)
+    for sleeve in SLEEVES:
+        bpy.ops.wm.obj_import(filepath=os.path.join(DATA, f"{sleeve}.obj"))  # default axes: Y up, -Z forward
+        obj = bpy.context.selected_objects[0]
+        obj.name = sleeve
+        select_only(bpy, (obj,))
+        files[sleeve] = os.path.join(out, f"{sleeve}.obj")
+        bpy.ops.wm.obj_export(filepath=files[sleeve], export_selected_objects=True, apply_modifiers=True,
+                              export_materials=False)
+    return files
+
+
+def imported_meshes(bpy, result: str, names) -> dict:
+    """The result stage imported into an empty Blender scene: {name: mesh object}."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.render.fps = FPS
+    bpy.ops.wm.usd_import(filepath=result)
+    by_name = {obj.name: obj for obj in bpy.context.scene.objects}
+    return {name: by_name.get(name) for name in names}
+
+
+# -- in the project's environment (--read) ---------------------------------------------------------
+
+
+def read_for_blender(spec: str, out: str) -> None:
+    """Each 'path' or 'path:prim' of spec (comma-separated) read with airmesh_warp.mesh_io, into one .npz:
+    points, times, samples, triangles of each, or its error message."""
+    from airmesh_warp.errors import InputError
+    from airmesh_warp.mesh_io import read_mesh
+
+    arrays = {}
+    for k, item in enumerate(spec.split(",")):
+        path, _, prim = item.partition(":")
+        try:
+            m = read_mesh(path, prim or None, f"file {k}")
+        except InputError as exc:
+            arrays[f"{k}_error"] = np.array(str(exc))
+            continue
+        arrays[f"{k}_points"], arrays[f"{k}_triangles"] = m.points, m.triangles
+        if m.samples is not None:
+            arrays[f"{k}_times"], arrays[f"{k}_samples"] = m.times, m.samples
+    np.savez(out, **arrays)
+
+
+def read_in_project(python: str, items: list[str], tmp: str) -> list[dict]:
+    path = os.path.join(tmp, f"read_{len(os.listdir(tmp))}.npz")
+    subprocess.run([python, os.path.abspath(__file__), "--read", ",".join(items), "--read-out", path], check=True)
+    with np.load(path) as z:
+        return [{key.split("_", 1)[1]: z[key] for key in z.files if key.split("_", 1)[0] == str(k)} for k in range(len(items))]
+
+
+# -- the round trip ----------------------------------------------------------------------------------
+
+
+class Checks:
+    def __init__(self):
+        self.rows = []
+
+    def __call__(self, name: str, ok: bool, detail: str = "") -> bool:
+        self.rows.append({"check": name, "ok": bool(ok), "detail": detail})
+        print(f"{'ok  ' if ok else 'FAIL'} {name}{': ' + detail if detail else ''}", flush=True)
+        return bool(ok)
+
+
+def scene_toml(body: str, sleeves: dict, frames: int) -> str:
+    cloth = "".join(f'[[cloth]]\nname = "{s}"\nmesh = "{sleeves[s]}"\ndensity = 0.2\n\n' for s in SLEEVES)
+    return (f'name = "sleeves_on_blender_arm"\nsummary = "two sleeves on an arm rigged and animated in Blender"\n'
+            f'dimension = 3\n\n{cloth}[[collider]]\nname = "arm"\nmesh = "{body}"\nprim = "{ARM_PRIM}"\n\n'
+            f"[air]\nmargin = 0.04\n\n[parameters]\nframes = {frames}\nfps = {FPS}\n")
+
+
+def round_trip(args, check: Checks, tmp: str) -> dict:
+    import bpy
+
+    report = {"blender": bpy.app.version_string, "frames": args.frames, "fps": FPS}
+    check("bpy imports, usd_export and usd_import exist", hasattr(bpy.ops.wm, "usd_export") and hasattr(bpy.ops.wm, "usd_import"),
+          f"Blender {bpy.app.version_string}, headless ({'background' if bpy.app.background else 'ui'})")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm, rig = build_rig(bpy, args.frames)
+    blender_frames = list(range(1, args.frames + 2))
+    animation = evaluated_points(bpy, arm, blender_frames)  # Blender's own deformed arm, Z-up
+    moved = float(np.abs(animation - animation[0]).max())
+    check("the rig deforms the arm in Blender", moved > 0.05, f"largest vertex travel {moved:.3f} m over {args.frames} frames")
+    files = export_blender_files(bpy, arm, rig, tmp)
+    report["files_kb"] = {k: round(os.path.getsize(v) / 1024, 1) for k, v in files.items()}
+
+    skel, points, mesh_only, *sleeves = read_in_project(
+        args.project_python, [f"{files['skel']}:{ARM_PRIM}", f"{files['points']}:{ARM_PRIM}", f"{files['mesh_only']}:{ARM_PRIM}"]
+        + [files[s] for s in SLEEVES] + [os.path.join(DATA, f"{s}.obj") for s in SLEEVES], tmp)
+    expected = animation  # Z-up; the reader gives Y-up
+    for name, got in (("UsdSkel (Armatures on)", skel), ("baked points (Armatures off)", points)):
+        if not check(f"{name}: read by mesh_io", "error" not in got and "samples" in got, str(got.get("error", ""))):
+            continue
+        err = float(np.abs(z_up(got["samples"]) - expected).max()) if got["samples"].shape == expected.shape else float("inf")
+        times_ok = np.allclose(got["times"], np.arange(len(blender_frames)) / FPS)
+        check(f"{name}: every frame equals Blender's evaluated arm", err < TOLERANCE and times_ok,
+              f"{len(got['times'])} samples, max |error| {err:.2e} m, times {'' if times_ok else 'NOT '}(f - 1) / {FPS} s")
+        report[f"read_error_{name.split()[0]}"] = err
+    n_quads = sum(1 for p in arm.data.polygons if len(p.vertices) == 4)
+    n_tris = len(arm.data.polygons) - n_quads
+    check("quads of Blender's export split into triangles", "triangles" in skel and len(skel["triangles"]) == 2 * n_quads + n_tris,
+          f"{n_quads} quads + {n_tris} triangles -> {len(skel.get('triangles', []))} triangles")
+    check("the mesh exported without its armature is refused, naming the fix", "error" in mesh_only and "armature" in str(mesh_only.get("error")),
+          str(mesh_only.get("error", "read without an error"))[-160:])
+    for s, exported, original in zip(SLEEVES, sleeves[:2], sleeves[2:]):
+        same = exported["points"].shape == original["points"].shape and np.array_equal(exported["triangles"], original["triangles"])
+        err = float(np.abs(exported["points"] - original["points"]).max()) if same else float("inf")
+        check(f"{s}: Blender's OBJ export keeps vertices, order and axes", same and err < TOLERANCE, f"max |error| {err:.2e} m")
+
+    scene_path = os.path.join(tmp, "sleeves_on_blender_arm.toml")
+    with open(scene_path, "w", encoding="utf-8") as f:
+        f.write(scene_toml(os.path.basename(files["skel"]), {s: os.path.basename(files[s]) for s in SLEEVES}, args.frames))
+    result = os.path.join(tmp, "result.usdc")
+    t = time.perf_counter()
+    run = subprocess.run([args.project_python, "-m", "airmesh_warp", "run", scene_path, "--device", "cpu", "--out", result,
+                          "--json", "--quiet"], capture_output=True, text=True)
+    summary = json.loads(run.stdout) if run.returncode == 0 and run.stdout.strip() else {}
+    report["run"] = {"rc": run.returncode, "wall_s": round(time.perf_counter() - t, 1), **{k: summary.get(k) for k in (
+        "frames", "max_inverted", "intersections", "ms_per_frame", "substeps_mean", "retries", "unresolved_frames")}}
+    if not check("airmesh run on Blender's UsdSkel body", run.returncode == 0, f"exit {run.returncode} {run.stderr.strip()[-300:]}"):
+        return report
+    check("the run is clean: no intersecting pair (exact check), no inverted tet", summary["intersections"] == 0 and summary["max_inverted"] == 0,
+          f"intersections={summary['intersections']} max_inverted={summary['max_inverted']} frames={summary['frames']}")
+
+    names = (*SLEEVES, "arm")
+    stage = dict(zip(names, read_in_project(args.project_python, [f"{result}:/World/Objects/{s}" for s in SLEEVES]
+                                              + [f"{result}:/World/Colliders/arm"], tmp)))
+    imported = imported_meshes(bpy, result, names)
+    scene = bpy.context.scene
+    check("Blender's importer sets the frame range", (scene.frame_start, scene.frame_end) == (0, args.frames),
+          f"frames {scene.frame_start} .. {scene.frame_end} at {scene.render.fps} fps")
+    probe = sorted({0, args.frames // 4, args.frames // 2, args.frames})
+    for name in names:
+        obj, want = imported[name], stage[name]
+        if not check(f"{name}: imported as a mesh", obj is not None and obj.type == "MESH", f"{obj.type if obj else 'missing'}"):
+            continue
+        got = evaluated_points(bpy, obj, probe)
+        want = z_up(want["samples"][probe]) if "samples" in want else None
+        err = float(np.abs(got - want).max()) if want is not None and got.shape == want.shape else float("inf")
+        travel = float(np.abs(got - got[0]).max())
+        check(f"{name}: evaluated at frames {probe} equals the stage's points", err < TOLERANCE, f"max |error| {err:.2e} m")
+        check(f"{name}: its vertices move over the frames", travel > 0.01, f"largest travel {travel:.3f} m")
+        if name == "arm":
+            err = float(np.abs(got - animation[probe]).max())
+            check("arm: the simulated collider is Blender's animation, frame for frame", err < TOLERANCE,
+                  f"max |error| {err:.2e} m against the rig in Blender (frame f + 1)")
+    return report
+
+
+def write_data(tmp: str, frames_kept: int) -> None:
+    """scenes/data/blender_arm_skel.usdc (the whole animation) and blender_arm_points.usdc (its first
+    frames_kept + 1 frames only: the baked points are large), as Blender exported them."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm, rig = build_rig(bpy, 48)
+    select_only(bpy, (arm, rig))
+    bpy.ops.wm.usd_export(filepath=os.path.join(DATA, "blender_arm_skel.usdc"), selected_objects_only=True,
+                          export_animation=True, export_armatures=True, export_materials=False)
+    bpy.context.scene.frame_end = 1 + frames_kept
+    bpy.ops.wm.usd_export(filepath=os.path.join(DATA, "blender_arm_points.usdc"), selected_objects_only=True,
+                          export_animation=True, export_armatures=False, export_materials=False)
+    print("wrote", ", ".join(f"{n} ({os.path.getsize(os.path.join(DATA, n)) / 1024:.0f} KB)" for n in ("blender_arm_skel.usdc", "blender_arm_points.usdc")))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=48, help=f"frames of the animation and the run, at {FPS} fps")
+    ap.add_argument("--project-python", default=os.path.join(ROOT, ".venv", "bin", "python"),
+                    help="a Python with airmesh_warp installed (runs the reader and `airmesh run`)")
+    ap.add_argument("--keep", help="keep the exported and simulated files in this folder")
+    ap.add_argument("--write-data", action="store_true", help="also write scenes/data/blender_arm_{skel,points}.usdc")
+    ap.add_argument("--json", default=os.path.join(ROOT, "benchmarks", "results", "blender_roundtrip.json"))
+    ap.add_argument("--read", help=argparse.SUPPRESS)  # internal: the project-side reader
+    ap.add_argument("--read-out", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.read:
+        read_for_blender(args.read, args.read_out)
+        return 0
+    check = Checks()
+    tmp = tempfile.mkdtemp(prefix="blender_roundtrip_")
+    try:
+        report = round_trip(args, check, tmp)
+        if args.write_data:
+            write_data(tmp, frames_kept=8)
+        if args.keep:
+            shutil.copytree(tmp, args.keep, dirs_exist_ok=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    failed = [r for r in check.rows if not r["ok"]]
+    report["checks"] = check.rows
+    report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    report["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    os.makedirs(os.path.dirname(args.json), exist_ok=True)
+    with open(args.json, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    print(f"{len(check.rows) - len(failed)}/{len(check.rows)} checks passed; Blender {report['blender']}; run: {report.get('run')}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
