@@ -153,12 +153,14 @@ def export_blender_files(bpy, arm, rig, out: str) -> dict:
     """Blender's USD exports of the body (UsdSkel, baked points, the mesh without its armature) and its OBJ
     exports of the sleeves; {name: path}."""
     files = {}
-    for name, armatures, objects in (("skel", True, (arm, rig)), ("points", False, (arm, rig)), ("mesh_only", True, (arm,))):
+    for name, armatures, objects, y_up in (("skel", True, (arm, rig), False), ("points", False, (arm, rig), False),
+                                           ("skel_y_up", True, (arm, rig), True), ("mesh_only", True, (arm,), False)):
         select_only(bpy, objects)
         files[name] = os.path.join(out, f"blender_arm_{name}.usdc")
-        # the README's options: Selection Only, Animation, Armatures, everything else at Blender's defaults
+        # the README's options: Selection Only, Animation, Armatures (on or off), Convert Orientation (off or
+        # on, Y up), everything else at Blender's defaults
         bpy.ops.wm.usd_export(filepath=files[name], selected_objects_only=True, export_animation=True,
-                              export_armatures=armatures, export_materials=False)
+                              export_armatures=armatures, convert_orientation=y_up, export_materials=False)
     for sleeve in SLEEVES:
         bpy.ops.wm.obj_import(filepath=os.path.join(DATA, f"{sleeve}.obj"))  # default axes: Y up, -Z forward
         obj = bpy.context.selected_objects[0]
@@ -226,7 +228,7 @@ def scene_toml(body: str, sleeves: dict, frames: int) -> str:
     cloth = "".join(f'[[cloth]]\nname = "{s}"\nmesh = "{sleeves[s]}"\ndensity = 0.2\n\n' for s in SLEEVES)
     return (f'name = "sleeves_on_blender_arm"\nsummary = "two sleeves on an arm rigged and animated in Blender"\n'
             f'dimension = 3\n\n{cloth}[[collider]]\nname = "arm"\nmesh = "{body}"\nprim = "{ARM_PRIM}"\n\n'
-            f"[air]\nmargin = 0.04\n\n[parameters]\nframes = {frames}\nfps = {FPS}\n")
+            f"[air]\nmargin = 0.04\n\n[parameters]\nframes = {frames}\nfps = {FPS}\ncollider_friction = 0.5\nmax_substeps = 128\n")
 
 
 def round_trip(args, check: Checks, tmp: str) -> dict:
@@ -244,18 +246,19 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     files = export_blender_files(bpy, arm, rig, tmp)
     report["files_kb"] = {k: round(os.path.getsize(v) / 1024, 1) for k, v in files.items()}
 
-    skel, points, mesh_only, *sleeves = read_in_project(
-        args.project_python, [f"{files['skel']}:{ARM_PRIM}", f"{files['points']}:{ARM_PRIM}", f"{files['mesh_only']}:{ARM_PRIM}"]
+    skel, points, skel_y_up, mesh_only, *sleeves = read_in_project(
+        args.project_python, [f"{files[k]}:{ARM_PRIM}" for k in ("skel", "points", "skel_y_up", "mesh_only")]
         + [files[s] for s in SLEEVES] + [os.path.join(DATA, f"{s}.obj") for s in SLEEVES], tmp)
     expected = animation  # Z-up; the reader gives Y-up
-    for name, got in (("UsdSkel (Armatures on)", skel), ("baked points (Armatures off)", points)):
+    for name, got in (("UsdSkel (Armatures on)", skel), ("baked points (Armatures off)", points),
+                      ("UsdSkel, Convert Orientation Y up", skel_y_up)):
         if not check(f"{name}: read by mesh_io", "error" not in got and "samples" in got, str(got.get("error", ""))):
             continue
         err = float(np.abs(z_up(got["samples"]) - expected).max()) if got["samples"].shape == expected.shape else float("inf")
         times_ok = np.allclose(got["times"], np.arange(len(blender_frames)) / FPS)
         check(f"{name}: every frame equals Blender's evaluated arm", err < TOLERANCE and times_ok,
               f"{len(got['times'])} samples, max |error| {err:.2e} m, times {'' if times_ok else 'NOT '}(f - 1) / {FPS} s")
-        report[f"read_error_{name.split()[0]}"] = err
+        report.setdefault("read_error_m", {})[name] = err
     n_quads = sum(1 for p in arm.data.polygons if len(p.vertices) == 4)
     n_tris = len(arm.data.polygons) - n_quads
     check("quads of Blender's export split into triangles", "triangles" in skel and len(skel["triangles"]) == 2 * n_quads + n_tris,
@@ -307,9 +310,9 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     return report
 
 
-def write_data(tmp: str, frames_kept: int) -> None:
-    """scenes/data/blender_arm_skel.usdc (the whole animation) and blender_arm_points.usdc (its first
-    frames_kept + 1 frames only: the baked points are large), as Blender exported them."""
+def write_data(frames_kept: int) -> None:
+    """scenes/data/blender_arm_skel.usdc (the whole animation, 48 frames) and blender_arm_points.usdc (its
+    first frames_kept + 1 frames, without normals: the baked points are large), as Blender exported them."""
     import bpy
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -319,7 +322,7 @@ def write_data(tmp: str, frames_kept: int) -> None:
                           export_animation=True, export_armatures=True, export_materials=False)
     bpy.context.scene.frame_end = 1 + frames_kept
     bpy.ops.wm.usd_export(filepath=os.path.join(DATA, "blender_arm_points.usdc"), selected_objects_only=True,
-                          export_animation=True, export_armatures=False, export_materials=False)
+                          export_animation=True, export_armatures=False, export_materials=False, export_normals=False)
     print("wrote", ", ".join(f"{n} ({os.path.getsize(os.path.join(DATA, n)) / 1024:.0f} KB)" for n in ("blender_arm_skel.usdc", "blender_arm_points.usdc")))
 
 
@@ -342,7 +345,7 @@ def main(argv=None) -> int:
     try:
         report = round_trip(args, check, tmp)
         if args.write_data:
-            write_data(tmp, frames_kept=8)
+            write_data(frames_kept=8)
         if args.keep:
             shutil.copytree(tmp, args.keep, dirs_exist_ok=True)
     finally:
