@@ -6,7 +6,7 @@ dependency of this project)::
 
     python3 -m venv /tmp/bpyenv && /tmp/bpyenv/bin/pip install bpy==4.2.0
     /tmp/bpyenv/bin/python benchmarks/blender_roundtrip.py [--frames 48] [--project-python .venv/bin/python]
-    /tmp/bpyenv/bin/python benchmarks/blender_roundtrip.py --write-data    # also refresh scenes/data/blender_arm_*
+    /tmp/bpyenv/bin/python benchmarks/blender_roundtrip.py --write-data    # also rewrite the kept Blender files (write_data)
 
 In Blender: an arm (a capsule of quads, triangle fans at the poles) with an armature of two bones and vertex
 groups blended over the elbow, the forearm bending by keyframes and the armature object swaying; the
@@ -224,11 +224,12 @@ class Checks:
         return bool(ok)
 
 
-def scene_toml(body: str, sleeves: dict, frames: int) -> str:
-    cloth = "".join(f'[[cloth]]\nname = "{s}"\nmesh = "{sleeves[s]}"\ndensity = 0.2\n\n' for s in SLEEVES)
-    return (f'name = "sleeves_on_blender_arm"\nsummary = "two sleeves on an arm rigged and animated in Blender"\n'
-            f'dimension = 3\n\n{cloth}[[collider]]\nname = "arm"\nmesh = "{body}"\nprim = "{ARM_PRIM}"\n\n'
-            f"[air]\nmargin = 0.04\n\n[parameters]\nframes = {frames}\nfps = {FPS}\ncollider_friction = 0.5\nmax_substeps = 128\n")
+def scene_toml(frames: int) -> str:
+    """scenes/data/sleeves_on_blender_arm.toml with ``frames``: its files have the names of the round trip's."""
+    with open(os.path.join(DATA, "sleeves_on_blender_arm.toml"), encoding="utf-8") as f:
+        text = f.read()
+    assert "frames = 48\n" in text and f'prim = "{ARM_PRIM}"' in text
+    return text.replace("frames = 48\n", f"frames = {frames}\n")
 
 
 def round_trip(args, check: Checks, tmp: str) -> dict:
@@ -272,7 +273,7 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
 
     scene_path = os.path.join(tmp, "sleeves_on_blender_arm.toml")
     with open(scene_path, "w", encoding="utf-8") as f:
-        f.write(scene_toml(os.path.basename(files["skel"]), {s: os.path.basename(files[s]) for s in SLEEVES}, args.frames))
+        f.write(scene_toml(args.frames))
     result = os.path.join(tmp, "result.usdc")
     t = time.perf_counter()
     run = subprocess.run([args.project_python, "-m", "airmesh_warp", "run", scene_path, "--device", "cpu", "--out", result,
@@ -311,19 +312,32 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
 
 
 def write_data(frames_kept: int) -> None:
-    """scenes/data/blender_arm_skel.usdc (the whole animation, 48 frames) and blender_arm_points.usdc (its
-    first frames_kept + 1 frames, without normals: the baked points are large), as Blender exported them."""
+    """Blender's files that the project keeps: scenes/data/blender_arm_skel.usdc (the whole animation, 48
+    frames; sleeves_on_blender_arm.toml loads it) and, for tests/test_blender_files.py, tests/data/:
+    blender_arm_points.usdc (its first frames_kept + 1 frames as baked points, without normals: they are
+    large), blender_arm_mesh_only.usdc (the arm exported without its armature) and blender_cube.obj
+    (Blender's default cube through its OBJ exporter: normals and texture coordinates per face corner)."""
     import bpy
 
+    tests_data = os.path.join(ROOT, "tests", "data")
+    os.makedirs(tests_data, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm, rig = build_rig(bpy, 48)
-    select_only(bpy, (arm, rig))
-    bpy.ops.wm.usd_export(filepath=os.path.join(DATA, "blender_arm_skel.usdc"), selected_objects_only=True,
-                          export_animation=True, export_armatures=True, export_materials=False)
-    bpy.context.scene.frame_end = 1 + frames_kept
-    bpy.ops.wm.usd_export(filepath=os.path.join(DATA, "blender_arm_points.usdc"), selected_objects_only=True,
-                          export_animation=True, export_armatures=False, export_materials=False, export_normals=False)
-    print("wrote", ", ".join(f"{n} ({os.path.getsize(os.path.join(DATA, n)) / 1024:.0f} KB)" for n in ("blender_arm_skel.usdc", "blender_arm_points.usdc")))
+    written = []
+    for path, objects, frames, armatures, normals in (
+            (os.path.join(DATA, "blender_arm_skel.usdc"), (arm, rig), 48, True, True),
+            (os.path.join(tests_data, "blender_arm_points.usdc"), (arm, rig), frames_kept, False, False),
+            (os.path.join(tests_data, "blender_arm_mesh_only.usdc"), (arm,), frames_kept, True, False)):
+        bpy.context.scene.frame_end = 1 + frames
+        select_only(bpy, objects)
+        bpy.ops.wm.usd_export(filepath=path, selected_objects_only=True, export_animation=True, export_armatures=armatures,
+                              export_normals=normals, export_materials=False)
+        written.append(path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add(size=1.0)
+    written.append(os.path.join(tests_data, "blender_cube.obj"))
+    bpy.ops.wm.obj_export(filepath=written[-1], export_selected_objects=True, export_materials=False)
+    print("wrote", ", ".join(f"{os.path.relpath(p, ROOT)} ({os.path.getsize(p) / 1024:.0f} KB)" for p in written))
 
 
 def main(argv=None) -> int:
@@ -332,7 +346,7 @@ def main(argv=None) -> int:
     ap.add_argument("--project-python", default=os.path.join(ROOT, ".venv", "bin", "python"),
                     help="a Python with airmesh_warp installed (runs the reader and `airmesh run`)")
     ap.add_argument("--keep", help="keep the exported and simulated files in this folder")
-    ap.add_argument("--write-data", action="store_true", help="also write scenes/data/blender_arm_{skel,points}.usdc")
+    ap.add_argument("--write-data", action="store_true", help="also rewrite the Blender files kept in scenes/data and tests/data")
     ap.add_argument("--json", default=os.path.join(ROOT, "benchmarks", "results", "blender_roundtrip.json"))
     ap.add_argument("--read", help=argparse.SUPPRESS)  # internal: the project-side reader
     ap.add_argument("--read-out", help=argparse.SUPPRESS)
