@@ -172,6 +172,21 @@ def export_blender_files(bpy, arm, rig, out: str) -> dict:
     return files
 
 
+def preserve_volume_difference(bpy, arm, rig, animation, python: str, tmp: str) -> float:
+    """Largest distance [m] between Blender's arm with the Armature modifier's Preserve Volume (dual
+    quaternion skinning) and its UsdSkel export baked here; the modifier is set back after."""
+    modifier = arm.modifiers["Armature"]
+    modifier.use_deform_preserve_volume = True
+    frames = list(range(1, len(animation) + 1))
+    dual_quaternion = evaluated_points(bpy, arm, frames)
+    path = os.path.join(tmp, "blender_arm_preserve_volume.usdc")
+    select_only(bpy, (arm, rig))
+    bpy.ops.wm.usd_export(filepath=path, selected_objects_only=True, export_animation=True, export_materials=False)
+    modifier.use_deform_preserve_volume = False
+    (baked,) = read_in_project(python, [f"{path}:{ARM_PRIM}"], tmp)
+    return float(np.abs(z_up(baked["samples"]) - dual_quaternion).max())
+
+
 def imported_meshes(bpy, result: str, names) -> dict:
     """The result stage imported into an empty Blender scene: {name: mesh object}."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -244,6 +259,9 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     animation = evaluated_points(bpy, arm, blender_frames)  # Blender's own deformed arm, Z-up
     moved = float(np.abs(animation - animation[0]).max())
     check("the rig deforms the arm in Blender", moved > 0.05, f"largest vertex travel {moved:.3f} m over {args.frames} frames")
+    report["preserve_volume_m"] = preserve_volume_difference(bpy, arm, rig, animation, args.project_python, tmp)
+    print(f"info Preserve Volume (dual quaternions) on: UsdSkel baked differs from Blender by up to "
+          f"{report['preserve_volume_m']:.4f} m (UsdSkel skins linearly; untick Armatures to export such a rig)")
     files = export_blender_files(bpy, arm, rig, tmp)
     report["files_kb"] = {k: round(os.path.getsize(v) / 1024, 1) for k, v in files.items()}
 
@@ -298,6 +316,8 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
         obj, want = imported[name], stage[name]
         if not check(f"{name}: imported as a mesh", obj is not None and obj.type == "MESH", f"{obj.type if obj else 'missing'}"):
             continue
+        check(f"{name}: imported with its material", obj.active_material is not None,
+              obj.active_material.name if obj.active_material else "none")
         got = evaluated_points(bpy, obj, probe)
         want = z_up(want["samples"][probe]) if "samples" in want else None
         err = float(np.abs(got - want).max()) if want is not None and got.shape == want.shape else float("inf")
@@ -308,7 +328,27 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
             err = float(np.abs(got - animation[probe]).max())
             check("arm: the simulated collider is Blender's animation, frame for frame", err < TOLERANCE,
                   f"max |error| {err:.2e} m against the rig in Blender (frame f + 1)")
+    frame_rate_of_import(args, check, scene_path, tmp)
     return report
+
+
+def frame_rate_of_import(args, check: Checks, scene_path: str, tmp: str) -> None:
+    """A stage at 60 fps imported into Blender's 24 fps scene: what frame f shows, and the scene's rate."""
+    import bpy
+
+    result = os.path.join(tmp, "result_60fps.usdc")
+    frames = 6
+    run = subprocess.run([args.project_python, "-m", "airmesh_warp", "run", scene_path, "--device", "cpu", "--fps", "60",
+                          "--frames", str(frames), "--out", result, "--quiet"], capture_output=True, text=True)
+    if not check("airmesh run --fps 60", run.returncode == 0, run.stderr.strip()[-200:]):
+        return
+    (arm,) = read_in_project(args.project_python, [f"{result}:/World/Colliders/arm"], tmp)
+    obj = imported_meshes(bpy, result, ("arm",))["arm"]
+    got = evaluated_points(bpy, obj, range(frames + 1))
+    err = float(np.abs(got - z_up(arm["samples"])).max())
+    fps = bpy.context.scene.render.fps
+    check("a 60 fps stage in a 24 fps Blender scene: frame f shows time code f, the scene stays at 24 fps",
+          err < TOLERANCE and fps == FPS, f"max |error| {err:.2e} m, scene at {fps} fps after the import")
 
 
 def write_data(frames_kept: int) -> None:
