@@ -153,14 +153,16 @@ def export_blender_files(bpy, arm, rig, out: str) -> dict:
     """Blender's USD exports of the body (UsdSkel, baked points, the mesh without its armature) and its OBJ
     exports of the sleeves; {name: path}."""
     files = {}
-    for name, armatures, objects, y_up in (("skel", True, (arm, rig), False), ("points", False, (arm, rig), False),
-                                           ("skel_y_up", True, (arm, rig), True), ("mesh_only", True, (arm,), False)):
+    # the README's options: Selection Only, Animation, and each variant's own; everything else at Blender's defaults
+    for name, objects, options in (("skel", (arm, rig), {}), ("points", (arm, rig), {"export_armatures": False}),
+                                   ("skel_y_up", (arm, rig), {"convert_orientation": True}),  # Y up, -Z forward
+                                   ("skel_triangulated", (arm, rig), {"triangulate_meshes": True}),
+                                   ("points_viewport", (arm, rig), {"export_armatures": False, "evaluation_mode": "VIEWPORT"}),
+                                   ("mesh_only", (arm,), {})):
         select_only(bpy, objects)
         files[name] = os.path.join(out, f"blender_arm_{name}.usdc")
-        # the README's options: Selection Only, Animation, Armatures (on or off), Convert Orientation (off or
-        # on, Y up), everything else at Blender's defaults
         bpy.ops.wm.usd_export(filepath=files[name], selected_objects_only=True, export_animation=True,
-                              export_armatures=armatures, convert_orientation=y_up, export_materials=False)
+                              export_materials=False, **options)
     for sleeve in SLEEVES:
         bpy.ops.wm.obj_import(filepath=os.path.join(DATA, f"{sleeve}.obj"))  # default axes: Y up, -Z forward
         obj = bpy.context.selected_objects[0]
@@ -265,12 +267,13 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     files = export_blender_files(bpy, arm, rig, tmp)
     report["files_kb"] = {k: round(os.path.getsize(v) / 1024, 1) for k, v in files.items()}
 
-    skel, points, skel_y_up, mesh_only, *sleeves = read_in_project(
-        args.project_python, [f"{files[k]}:{ARM_PRIM}" for k in ("skel", "points", "skel_y_up", "mesh_only")]
-        + [files[s] for s in SLEEVES] + [os.path.join(DATA, f"{s}.obj") for s in SLEEVES], tmp)
+    variants = ("skel", "points", "skel_y_up", "skel_triangulated", "points_viewport", "mesh_only")
+    *read, mesh_only = read_in_project(args.project_python, [f"{files[k]}:{ARM_PRIM}" for k in variants], tmp)
+    sleeves = read_in_project(args.project_python, [files[s] for s in SLEEVES] + [os.path.join(DATA, f"{s}.obj") for s in SLEEVES], tmp)
+    skel = read[0]
     expected = animation  # Z-up; the reader gives Y-up
-    for name, got in (("UsdSkel (Armatures on)", skel), ("baked points (Armatures off)", points),
-                      ("UsdSkel, Convert Orientation Y up", skel_y_up)):
+    for name, got in zip(("UsdSkel (Armatures on)", "baked points (Armatures off)", "UsdSkel, Convert Orientation (Y up)",
+                          "UsdSkel, Triangulate Meshes", "baked points, Use Settings for Viewport"), read):
         if not check(f"{name}: read by mesh_io", "error" not in got and "samples" in got, str(got.get("error", ""))):
             continue
         err = float(np.abs(z_up(got["samples"]) - expected).max()) if got["samples"].shape == expected.shape else float("inf")
@@ -282,6 +285,7 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     n_tris = len(arm.data.polygons) - n_quads
     check("quads of Blender's export split into triangles", "triangles" in skel and len(skel["triangles"]) == 2 * n_quads + n_tris,
           f"{n_quads} quads + {n_tris} triangles -> {len(skel.get('triangles', []))} triangles")
+    check("Blender's Triangulate Meshes: as many triangles", "triangles" in read[3] and len(read[3]["triangles"]) == 2 * n_quads + n_tris)
     check("the mesh exported without its armature is refused, naming the fix", "error" in mesh_only and "armature" in str(mesh_only.get("error")),
           str(mesh_only.get("error", "read without an error"))[-160:])
     for s, exported, original in zip(SLEEVES, sleeves[:2], sleeves[2:]):
