@@ -11,15 +11,16 @@ dependency of this project)::
 In Blender: an arm (a capsule of quads, triangle fans at the poles) with an armature of two bones and vertex
 groups blended over the elbow, the forearm bending by keyframes and the armature object swaying; the
 project's sleeves (scenes/data/*.obj) imported and exported again with Blender's OBJ exporter. The body is
-exported twice with ``bpy.ops.wm.usd_export``, as the README tells users to: with *Armatures* (UsdSkel,
-Blender 4.2's default) and without (baked points), and once the wrong way (the mesh selected without its
-armature). The project's own reader (run in the project's environment, ``--read``) must give Blender's
-evaluated vertex positions at every frame from both good exports and refuse the wrong one; ``airmesh run`` of
-a scene file with the UsdSkel body must end clean (exact intersection check, inverted tets); the result,
-imported with ``bpy.ops.wm.usd_import``, must hold the garments and the body as meshes whose evaluated vertices
-move over the frames and equal the result stage's points (Y-up there, Z-up in Blender), and the body's equal
-Blender's own animation. Prints one line per check; writes benchmarks/results/blender_roundtrip.json; exit
-status 1 if any check fails.
+exported with ``bpy.ops.wm.usd_export`` as the README tells users to, with each option it names: Armatures
+on (UsdSkel, Blender 4.2's default) and off (baked points), Convert Orientation, Triangulate Meshes, Use
+Settings for Viewport; and once the wrong way (the mesh selected without its armature). The project's own
+reader (run in the project's environment, ``--read``) must give Blender's evaluated vertex positions at every
+frame from each good export and refuse the wrong one; ``airmesh run`` of scenes/data/sleeves_on_blender_arm.toml
+on the UsdSkel export must end clean (exact intersection check, inverted tets); the result, imported with
+``bpy.ops.wm.usd_import``, must hold the garments and the body as meshes with materials whose evaluated
+vertices move over the frames and equal the result stage's points (Y-up there, Z-up in Blender), and the
+body's must equal Blender's own animation. Prints one line per check; writes
+benchmarks/results/blender_roundtrip.json; exit status 1 if any check fails.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ RADIUS, HALF_LENGTH, AROUND, ALONG, CAP_RINGS = 0.06, 0.2, 20, 16, 4  # garment_
 JITTER = 0.00024  # m: radial, at random (a perfectly round cylinder of quads fails to conform: docs/LIMITS.md)
 BEND_DEG, SWAY = 35.0, 0.03
 TOLERANCE = 1e-5  # m: float32 points through two file formats
-ARM_PRIM = "/root/Rig/Arm/ArmMesh"  # Blender 4.2: /<Root Prim>/<object>/.../<mesh data>
+ARM_PRIM = "/root/Rig/Arm/ArmMesh"  # Blender 4.2: /<Root Prim>/<armature object>/<mesh object>/<mesh data>
 
 
 def z_up(points_y_up: np.ndarray) -> np.ndarray:
