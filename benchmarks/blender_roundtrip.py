@@ -13,7 +13,8 @@ groups blended over the elbow, the forearm bending by keyframes and the armature
 project's sleeves (scenes/data/*.obj) imported and exported again with Blender's OBJ exporter. The body is
 exported with ``bpy.ops.wm.usd_export`` as the README tells users to, with each option it names: Armatures
 on (UsdSkel, Blender 4.2's default) and off (baked points), Convert Orientation, Triangulate Meshes, Use
-Settings for Viewport; and once the wrong way (the mesh selected without its armature). The project's own
+Settings for Viewport; and once the wrong way (the mesh selected without its armature); then with Preserve
+Volume, a shape key and a Displace modifier, to measure what each export leaves out. The project's own
 reader (run in the project's environment, ``--read``) must give Blender's evaluated vertex positions at every
 frame from each good export and refuse the wrong one; ``airmesh run`` of scenes/data/sleeves_on_blender_arm.toml
 on the UsdSkel export must end clean (exact intersection check, inverted tets); the result, imported with
@@ -190,6 +191,48 @@ def preserve_volume_difference(bpy, arm, rig, animation, python: str, tmp: str) 
     return float(np.abs(z_up(baked["samples"]) - dual_quaternion).max())
 
 
+def other_deformers(bpy, arm, rig, animation, python: str, tmp: str, check) -> dict:
+    """A shape key (the upper arm bulging) keyed over the first frames, then a Displace modifier after the
+    Armature: which exports carry them. Returns the largest distances [m] of the exports that do not."""
+    basis = arm.shape_key_add(name="Basis")
+    bulge = arm.shape_key_add(name="bulge")
+    for v, rest in zip(bulge.data, basis.data):
+        if -HALF_LENGTH < rest.co.x < -RADIUS:
+            v.co = (rest.co.x, 1.15 * rest.co.y, 1.15 * rest.co.z)
+    frames = len(animation) - 1
+    for frame, value in ((1, 0.0), (1 + frames // 4, 1.0)):
+        bulge.value = value
+        bulge.keyframe_insert("value", frame=frame)
+    variants = {"shape key, Armatures on": {}, "shape key, Armatures and Shape Keys off": {"export_armatures": False, "export_shapekeys": False},
+                "shape key, Armatures off, Shape Keys on": {"export_armatures": False},
+                "Displace modifier, Armatures on": {}, "Displace modifier, Armatures and Shape Keys off": {"export_armatures": False, "export_shapekeys": False}}
+    select_only(bpy, (arm, rig))
+    errors, wanted = {}, {}
+    for name, options in variants.items():
+        if name.startswith("Displace") and "Displace" not in arm.modifiers:  # the arm inflating by 3 mm
+            displace = arm.modifiers.new("Displace", "DISPLACE")
+            displace.direction, displace.mid_level = "NORMAL", 0.0
+            for frame, strength in ((1, 0.0), (1 + frames // 2, 0.003)):
+                displace.strength = strength
+                displace.keyframe_insert("strength", frame=frame)
+        wanted[name] = evaluated_points(bpy, arm, range(1, frames + 2))
+        path = os.path.join(tmp, f"blender_arm_{len(errors)}.usdc")
+        bpy.ops.wm.usd_export(filepath=path, selected_objects_only=True, export_animation=True, export_materials=False, **options)
+        (got,) = read_in_project(python, [f"{path}:{ARM_PRIM}"], tmp)
+        errors[name] = float(np.abs(z_up(got["samples"]) - wanted[name]).max()) if "samples" in got else float("inf")
+    arm.modifiers.remove(arm.modifiers["Displace"])
+    arm.shape_key_clear()
+    for name in ("shape key, Armatures on", "shape key, Armatures and Shape Keys off", "Displace modifier, Armatures and Shape Keys off"):
+        check(f"{name}: read equals Blender's evaluated arm", errors[name] < TOLERANCE, f"max |error| {errors[name]:.2e} m")
+    lost = {name: errors[name] for name in ("shape key, Armatures off, Shape Keys on", "Displace modifier, Armatures on")}
+    moved = {"shape key, Armatures off, Shape Keys on": float(np.abs(wanted["shape key, Armatures on"] - animation).max()),
+             "Displace modifier, Armatures on": float(np.abs(wanted["Displace modifier, Armatures on"] - wanted["shape key, Armatures on"]).max())}
+    for name, err in lost.items():  # Blender's export leaves the armature's motion, or the modifier, out of the file
+        what = "the shape key moves the arm" if name.startswith("shape") else "the modifier moves it"
+        print(f"info {name}: Blender's file is up to {err:.4f} m off its evaluated arm ({what} up to {moved[name]:.4f} m)")
+    return lost
+
+
 def imported_meshes(bpy, result: str, names) -> dict:
     """The result stage imported into an empty Blender scene: {name: mesh object}."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -264,7 +307,7 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
     check("the rig deforms the arm in Blender", moved > 0.05, f"largest vertex travel {moved:.3f} m over {args.frames} frames")
     report["preserve_volume_m"] = preserve_volume_difference(bpy, arm, rig, animation, args.project_python, tmp)
     print(f"info Preserve Volume (dual quaternions) on: UsdSkel baked differs from Blender by up to "
-          f"{report['preserve_volume_m']:.4f} m (UsdSkel skins linearly; untick Armatures to export such a rig)")
+          f"{report['preserve_volume_m']:.4f} m (UsdSkel skins linearly: untick Armatures and Shape Keys to export such a rig)")
     files = export_blender_files(bpy, arm, rig, tmp)
     report["files_kb"] = {k: round(os.path.getsize(v) / 1024, 1) for k, v in files.items()}
 
@@ -293,6 +336,8 @@ def round_trip(args, check: Checks, tmp: str) -> dict:
         same = exported["points"].shape == original["points"].shape and np.array_equal(exported["triangles"], original["triangles"])
         err = float(np.abs(exported["points"] - original["points"]).max()) if same else float("inf")
         check(f"{s}: Blender's OBJ export keeps vertices, order and axes", same and err < TOLERANCE, f"max |error| {err:.2e} m")
+
+    report["lost_in_export_m"] = other_deformers(bpy, arm, rig, animation, args.project_python, tmp, check)
 
     scene_path = os.path.join(tmp, "sleeves_on_blender_arm.toml")
     with open(scene_path, "w", encoding="utf-8") as f:
