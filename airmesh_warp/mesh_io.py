@@ -148,7 +148,7 @@ def _bake_skinning(stage, prim, what: str, where: str) -> None:
     points over the stage's time range, in the stage's session layer (in memory; the file is not changed)."""
     if not UsdSkel.BindingAPI(prim).GetInheritedSkeleton():
         raise InputError(f"{what}: {where} has skinning weights (UsdSkel) but no skeleton, so its animation is not in the "
-                         "file: export the armature with it (Blender: select both) or bake the points (Blender: untick Armatures)")
+                         "file: export the armature with it (Blender: select both) or bake the points (Blender: untick Armatures and Shape Keys)")
     root = next((p for p in _self_and_ancestors(prim) if p.IsA(UsdSkel.Root)), None)
     if root is None:
         raise InputError(f"{what}: {where} is bound to a skeleton but lies under no SkelRoot")
