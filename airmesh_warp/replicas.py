@@ -287,9 +287,11 @@ class Replica:
         return self._slice(self.sim.air_quality, self.span.air)
 
     def positions(self) -> np.ndarray:
-        """(n, 3) positions [m] of this replica's particles: a host copy."""
+        """(n, 3) positions [m] of this replica's particles: a host copy (in a batch's frame hooks, of the
+        frame's end: the positions before any hook of that frame ran)."""
         p0, p1 = self.span.particles
-        return self.sim.state.x.numpy()[p0:p1].copy()
+        x = self.sim._hook_positions
+        return (self.sim.state.x.numpy() if x is None else x)[p0:p1].copy()
 
     def device_positions(self) -> wp.array:
         return self._slice(self.sim.state.x, self.span.particles)

@@ -112,6 +112,7 @@ class Simulation(AirRemeshing):
         self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
         self._check_started = False  # _start_check issued the coming frame's check on the current state
+        self._hook_positions = None  # while a batch's frame hooks run: the frame's end positions on the host
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
@@ -309,9 +310,16 @@ class Simulation(AirRemeshing):
             finished.append((rep, m))
         if self.checks_frame(frame):
             record_checks(self, [rep for rep, _ in finished], metrics)
-        for rep, _ in finished:
-            for hook in rep.frame_hooks:
-                hook(self if single else rep)
+        hooked = [rep for rep, _ in finished if rep.frame_hooks]
+        # a batch's hooks read their replicas' positions from one host copy of the frame's end, not one
+        # synchronizing copy of the whole state each
+        self._hook_positions = self.state.x.numpy() if len(hooked) > 1 else None
+        try:
+            for rep in hooked:
+                for hook in rep.frame_hooks:
+                    hook(self if single else rep)
+        finally:
+            self._hook_positions = None
         return finished
 
     def required_substeps(self) -> int:

@@ -81,7 +81,11 @@ class SegmentIntersectionChecker:
         self._read.start()
 
     def _wanted_mask(self, wanted) -> np.ndarray:
-        return np.ones(self.groups, bool) if wanted is None else np.isin(np.arange(self.groups), list(wanted))
+        if wanted is None:
+            return np.ones(self.groups, bool)
+        mask = np.zeros(self.groups, bool)
+        mask[list(wanted)] = True
+        return mask
 
     def _collect(self, x: wp.array) -> None:
         inputs = [self.bvh.id, self.lowers, self.uppers, self._seg, self._owner, self._thin, x, self.prefilter, self.pairs.shape[0]]
