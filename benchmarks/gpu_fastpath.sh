@@ -77,7 +77,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json" ;;
   vsbase)  # this commit against BASE_COMMIT on the same card: the 2D scenes at their defaults and the sweep, alternated
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
-    for r in 1 2; do
+    for r in $(seq ${VB_REPS:-2}); do
       step vb_scenes_old_$r 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_old_$r.json"
       step vb_scenes_new_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_new_$r.json"
     done
