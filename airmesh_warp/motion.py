@@ -17,7 +17,7 @@ Motion = Callable[[float], tuple[tuple[float, float, float], "float | tuple[floa
 
 def rotation_quaternion(rotation) -> tuple[float, float, float, float]:
     """The (x, y, z, w) quaternion of a Motion's rotation: an angle about +z [rad] or a quaternion."""
-    if isinstance(rotation, (int, float, np.floating, np.integer)):
+    if type(rotation) is float or isinstance(rotation, (int, float, np.floating, np.integer)):
         return (0.0, 0.0, math.sin(rotation / 2), math.cos(rotation / 2))
     q = tuple(float(c) for c in rotation)
     if len(q) != 4:

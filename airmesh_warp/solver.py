@@ -215,16 +215,23 @@ class Solver:
         host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
         for s, t in enumerate(times):
             b = 0
+            rows, first = [], 0  # the scripted bodies since the last animated one, written at once (a batch has many)
             for col in kin.colliders:
                 if col.animation is not None:  # one body per vertex, at its animated position, unrotated
+                    if rows:
+                        host[s, first : first + len(rows)] = rows
+                        rows = []
                     host[s, b : b + col.count, :3] = col.animation(t)
                     host[s, b : b + col.count, 6] = 1.0
                     b += col.count
+                    first = b
                     continue
                 (dx, dy, dz), rotation = col.motion(t)
-                host[s, b, :3] = (col.pivot[0] + dx, col.pivot[1] + dy, col.pivot[2] + dz)
-                host[s, b, 3:] = rotation_quaternion(rotation)
+                px, py, pz = col.pivot
+                rows.append((px + dx, py + dy, pz + dz) + rotation_quaternion(rotation))
                 b += 1
+            if rows:
+                host[s, first : first + len(rows)] = rows
         return host
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
