@@ -76,7 +76,7 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
 
 def add_case_arguments(ap, sizes: list[int], out: str) -> None:
     """The slide's arguments (also compare_remesh3d.py's)."""
-    ap.add_argument("--sizes", type=int, nargs="+", default=sizes)
+    ap.add_argument("--sizes", type=int, nargs="*", default=sizes)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--shift", type=float, default=2.0, help="cells the top sheet slides over the run")
     ap.add_argument("--steps", type=int, default=10)

@@ -1,10 +1,14 @@
-"""bench_remesh3d.py's cases with the 3D remesher of another commit and of the working tree, alternated in one
-process (so that both see the same load on a shared machine), and whether both made the same flips.
+"""bench_remesh3d.py's cases (and optionally a 3D scene's frames) with the 3D remesher of another commit and of
+the working tree, alternated in one process (so that both see the same load on a shared machine), and whether
+both made the same flips.
 
-The other commit's ``airmesh_warp/remesh3d.py`` is loaded on top of the working tree's package (its
-relative imports resolve there), so REF must be a commit whose remesh3d.py runs against today's modules.
+The other commit's remesher modules (``airmesh_warp/remesh3d.py``, ``remesh3d_adjacency.py``,
+``remesh3d_flips.py``, ``kernels/remesh3d.py``; those it lacks are the tree's) are loaded beside the working
+tree's package under names of their own (their imports of each other rewritten), so REF must be a commit whose
+modules run against today's others.
 
-    python benchmarks/compare_remesh3d.py --ref abdb11b [--sizes 3000 30000] [--repeats 2]
+    python benchmarks/compare_remesh3d.py --ref 834a23f [--sizes 3000 30000] [--repeats 3]
+    python benchmarks/compare_remesh3d.py --ref 834a23f --sizes --scene layers_slide_3d --frames 20
 """
 
 from __future__ import annotations
@@ -23,20 +27,46 @@ import warp as wp
 
 import bench_remesh3d as bench
 from airmesh_warp import remesh3d as current
+from airmesh_warp import simulation
+from airmesh_warp.scenes import BUILTIN
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+# (path in the repository, the module's name in the package, its name when loaded from REF), in import order
+REF_MODULES = [("kernels/remesh3d.py", "airmesh_warp.kernels.remesh3d", "airmesh_warp.kernels._remesh3d_ref"),
+               ("airmesh_warp/remesh3d_adjacency.py", "airmesh_warp.remesh3d_adjacency", "airmesh_warp._remesh3d_adjacency_ref"),
+               ("airmesh_warp/remesh3d_flips.py", "airmesh_warp.remesh3d_flips", "airmesh_warp._remesh3d_flips_ref"),
+               ("airmesh_warp/remesh3d.py", "airmesh_warp.remesh3d", "airmesh_warp._remesh3d_ref")]
+
+
+def _import_text(module: str, name: str) -> tuple[str, str]:
+    """(old, new): the import text by which the package's modules load ``module``, pointed at ``name``."""
+    parent, leaf = module.rsplit(".", 1)
+    new_leaf = name.rsplit(".", 1)[1]
+    if parent == "airmesh_warp":
+        return f"from .{leaf} import", f"from .{new_leaf} import"
+    return f"from .kernels import {leaf} as", f"from .kernels import {new_leaf} as"
 
 
 def module_at(ref: str):
-    """airmesh_warp/remesh3d.py at commit ``ref``, imported as a module of the package."""
-    text = subprocess.check_output(["git", "show", f"{ref}:airmesh_warp/remesh3d.py"], cwd=HERE, text=True)
-    path = os.path.join(tempfile.mkdtemp(), "remesh3d_ref.py")
-    with open(path, "w") as f:
-        f.write(text)
-    spec = importlib.util.spec_from_file_location("airmesh_warp._remesh3d_ref", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    """The remesher modules at commit ``ref`` (REF_MODULES), imported beside the tree's; the remesh3d one."""
+    tmp = tempfile.mkdtemp()
+    renames: list[tuple[str, str]] = []
+    module = None
+    for path, name, ref_name in REF_MODULES:
+        try:
+            text = subprocess.check_output(["git", "show", f"{ref}:{path}"], cwd=HERE, text=True, stderr=subprocess.DEVNULL)
+        except subprocess.CalledProcessError:
+            continue  # not at REF: its modules import the tree's
+        for old, new in renames:
+            text = text.replace(old, new)
+        file = os.path.join(tmp, ref_name.replace(".", "_") + ".py")
+        with open(file, "w") as f:
+            f.write(text)
+        spec = importlib.util.spec_from_file_location(ref_name, file)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        renames.append(_import_text(name, ref_name))
     return module
 
 
@@ -59,10 +89,29 @@ def topology(module, size: int, steps: int, shift: float, device) -> list:
     return out
 
 
+def scene_run(module, scene: str, frames: int, device) -> dict:
+    """``scene`` at its defaults for ``frames`` frames with ``module``'s remesher: ms of remeshing and of the
+    whole step a frame, the checks, and the end state (to compare)."""
+    simulation.TetRemesher = module.TetRemesher
+    try:
+        sim = simulation.Simulation(BUILTIN[scene], device=device)
+        sim.run(frames)
+    finally:
+        simulation.TetRemesher = current.TetRemesher
+    h = sim.history[1:]
+    air = sim.model.air
+    return {"remesh_ms_per_frame": float(np.mean([m.remesh_ms for m in h])), "step_ms_per_frame": float(np.mean([m.step_ms for m in h])),
+            "flips": int(sum(m.flips for m in h)), "max_inverted": int(max(m.inverted for m in h)),
+            "intersections": int(sum(m.intersections for m in h)), "min_quality": float(min(m.min_quality for m in h)),
+            "state": (sim.positions(), air.elements.copy(), air.colors.copy())}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ref", required=True, help="the commit to compare with (its remesh3d.py)")
+    ap.add_argument("--ref", required=True, help="the commit to compare with (its remesher modules)")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--scene", help="also a 3D scene at its defaults (for example layers_slide_3d)")
+    ap.add_argument("--frames", type=int, default=20, help="--scene: frames to run")
     bench.add_case_arguments(ap, [3000, 30000], "compare_remesh3d.json")
     a = ap.parse_args()
     wp.config.quiet = True
@@ -70,7 +119,8 @@ def main():
     dev = wp.get_device(a.device)
     ref = module_at(a.ref)
     rows = []
-    print(f"{'air tets':>9} {'run':>4} {'ref flipping':>13} {'new flipping':>13} {'ratio':>6} {'ref idle':>9} {'new idle':>9} {'same flips':>11}")
+    if a.sizes:
+        print(f"{'air tets':>9} {'run':>4} {'ref flipping':>13} {'new flipping':>13} {'ratio':>6} {'ref idle':>9} {'new idle':>9} {'same flips':>11}")
     for size in a.sizes:
         ta, tb = topology(ref, size, a.steps, a.shift, dev), topology(current, size, a.steps, a.shift, dev)
         same = all(np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1]) for x, y in zip(ta, tb))
@@ -84,11 +134,27 @@ def main():
             rows.append(row)
             print(f"{row['ref']['air_tets']:>9} {rep:>4} {f0:>13.2f} {f1:>13.2f} {f0 / f1:>6.2f} {row['ref']['ms_per_pass_idle']:>9.2f} "
                   f"{row['new']['ms_per_pass_idle']:>9.2f} {str(same):>11}", flush=True)
+    scenes = []
+    if a.scene:
+        print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "
+              f"{'flips ref/new':>14} {'inverted':>9} {'intersections':>14} {'same end':>9}")
+        for rep in range(a.repeats):
+            row = {"scene": a.scene, "frames": a.frames, "run": rep}
+            for name, module in (("ref", ref), ("new", current)):
+                row[name] = scene_run(module, a.scene, a.frames, dev)
+            sa, sb = row["ref"].pop("state"), row["new"].pop("state")
+            row["same_end"] = all(np.array_equal(u, v) for u, v in zip(sa, sb))
+            scenes.append(row)
+            o, n = row["ref"], row["new"]
+            print(f"{'':>{len(a.scene) + 14}} {rep:>4} {o['remesh_ms_per_frame']:>20.2f} {n['remesh_ms_per_frame']:>8.2f} "
+                  f"{o['remesh_ms_per_frame'] / n['remesh_ms_per_frame']:>6.2f} {o['step_ms_per_frame']:>18.2f} {n['step_ms_per_frame']:>8.2f} "
+                  f"{o['flips']:>6}/{n['flips']:<7} {o['max_inverted']:>4}/{n['max_inverted']:<4} {o['intersections']:>7}/{n['intersections']:<6} "
+                  f"{str(row['same_end']):>9}", flush=True)
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "ref": a.ref, "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "scenes": scenes}, f, indent=1)
     print(f"wrote {a.out}")
 
 
