@@ -43,6 +43,8 @@ RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
 _six_volumes = six_volumes  # the name the tests use
 _NO_RANK = np.iinfo(np.int64).max
+# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
+_MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
 
 
 @dataclass
@@ -194,18 +196,15 @@ class TetRemesher:
         return r
 
     def _mark(self, kernel, x, ahead, dim, topology, name):
-        """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
+        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS)."""
+        dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
-            bufs = self._buffers[name] = (wp.zeros(size, dtype=float, device=self.device),
-                                          wp.zeros(size, dtype=wp.int32, device=self.device),
-                                          wp.zeros(size, dtype=wp.int32, device=self.device))
-        outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
+            bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
         if dim:
-            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outs, moving=2)
-            return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
-        return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
+            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
+        return [self._host(b)[:dim] for b in bufs]
 
     def _mark_all(self, x, ahead) -> None:
         """The gains of every candidate (a pass's first round: the positions are new)."""
@@ -216,7 +215,7 @@ class TetRemesher:
             self._device_stale = False
         self._qualities(x, ahead)
         self._g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()
-        self._gr, self._cr, self._open = (b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+        self._ring_marks = [b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings")]
 
     def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
         """The gains of the candidates a round added (adjacency.pair_edit, ring_edit), after the qualities of
@@ -239,16 +238,17 @@ class TetRemesher:
         new23, newr = a.pair_edit.placed, a.ring_edit.placed
         self._upload_candidates("new_", a.pairs[new23], a.ring_edges[newr], a.ring_tets[newr], a.ring_degree[newr])
         self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
-        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")
-        self._gr[newr], self._cr[newr], self._open[newr] = gr, cr, opened
+        for kept, fresh in zip(self._ring_marks, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")):
+            kept[newr] = fresh
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
         """The marked candidates by flip kind, each in key order (the lists' order: ties of gain go to the
         smaller key)."""
         marked = {"23": np.flatnonzero(self._g23 > 0.0)}
-        hit = np.flatnonzero(self._gr > 0.0)
-        degree, opened = self.adjacency.ring_degree[hit], self._open[hit]
+        gains, _, is_open = self._ring_marks[:3]
+        hit = np.flatnonzero(gains > 0.0)
+        degree, opened = self.adjacency.ring_degree[hit], is_open[hit]
         for n in RING_SIZES:
             marked[n] = hit[(degree == n) & (opened == 0)]
         for n in OPEN_RING_SIZES:
@@ -303,8 +303,8 @@ class TetRemesher:
                 else:
                     n = abs(kind)
                     old = a.ring_tets[m, :n]
-                    new, key, ok = new_removal(self.tets, a, n, old, a.ring_edges[m], self._cr[m], p, open_ring=kind < 0)
-                    gain = self._gr[m]
+                    gain, choice, _, ring, top = (b[m] for b in self._ring_marks)
+                    new, key, ok = new_removal(a, n, old, a.ring_edges[m], ring, choice, top, self.tets, p, open_ring=kind < 0)
                 ok &= self._positive(frames, new)
                 kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
@@ -322,8 +322,7 @@ class TetRemesher:
             else:  # the marks of the kept candidates, where the new ones go (_mark_new fills them in)
                 pair_edit, ring_edit = kept
                 self._g23, = pair_edit.apply([self._g23], [np.zeros(len(pair_edit.before), np.float32)])
-                blank = np.zeros(len(ring_edit.before), np.int32)
-                self._gr, self._cr, self._open = ring_edit.apply([self._gr, self._cr, self._open], [blank.astype(np.float32), blank, blank])
+                self._ring_marks = ring_edit.apply(self._ring_marks, [np.zeros((len(ring_edit.before), *b.shape[1:]), b.dtype) for b in self._ring_marks])
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)

@@ -1,8 +1,8 @@
 """The new tets of marked 3D flips, built on the host from the current tets (``remesh3d.py``).
 
-The kernels (``kernels.remesh3d``) mark a flip and pick its fan; these functions rebuild the same tets by the
-same ring walk, and say which flips cannot be made (their ring is not one, or a new edge or face is in the
-mesh already).
+The kernels (``kernels.remesh3d``) mark a flip, walk its ring and pick its fan; these functions build the new
+tets from them and say which flips cannot be made (a new edge or face is in the mesh already, or an open ring
+is not flat enough by the float64 test).
 """
 
 from __future__ import annotations
@@ -13,22 +13,6 @@ from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import ORIENTED_FACE, edge_keys
 
 BOUNDARY_FLATNESS = float(kr3.BOUNDARY_FLATNESS)
-
-
-def parity_even(t: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Per row: whether p (m, 4), a reordering of t (m, 4), is an even permutation of it."""
-    s = np.argmax(t[:, None, :] == p[:, :, None], axis=2)
-    inv = np.zeros(len(t), np.int64)
-    for i in range(4):
-        for j in range(i + 1, 4):
-            inv += s[:, i] > s[:, j]
-    return inv % 2 == 0
-
-
-def _other_two(tets: np.ndarray, old: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """(m, n, 2): the two vertices other than u, w of each tet old (m, n), in the tet's order."""
-    t = tets[old]
-    return t[(t != u[:, None, None]) & (t != w[:, None, None])].reshape(len(old), old.shape[1], 2)
 
 
 def six_volumes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -51,97 +35,37 @@ def new23(tets: np.ndarray, old: np.ndarray, base: int):
     return new, edge_keys(d, e, base)
 
 
-def new_removal(tets: np.ndarray, adj, n: int, old: np.ndarray, edges: np.ndarray, choice: np.ndarray, p: np.ndarray,
-                open_ring: bool = False):
+def new_removal(adj, n: int, old: np.ndarray, edges: np.ndarray, ring: np.ndarray, choice: np.ndarray, top: np.ndarray,
+                tets: np.ndarray, p: np.ndarray, open_ring: bool = False):
     """(new (m, 2(s-2), 4), key, ok) of the removals of the edges ``edges`` (m, 2) in the n tets ``old`` (m, n)
-    (in the adjacency's order) onto the fans
-    ``choice`` (kernels.remesh3d.mark_edge_removals, the same ring walk), s the
-    ring's size (n closed, n + 1 open). ``ok``: the ring is closed (open), the fan's new edges (its
-    diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and an open one is
-    flat enough at ``p`` (BOUNDARY_FLATNESS); ``key``: a new edge or face of it, to keep two flips of a
-    batch from making the same."""
-    if open_ring:
-        return _new_open_removal(tets, adj, n, old, edges, choice, p)
+    onto the fans ``choice`` of their rings ``ring`` (m, >= s) with tops ``top``, as
+    kernels.remesh3d.mark_edge_removals found them (s the ring's size: n closed, n + 1 open). ``ok``: the
+    fan's new edges (its diagonals; closed n = 3: its face; open: also the chord) are not in the mesh yet, and
+    an open one is flat enough at ``p`` (BOUNDARY_FLATNESS, in float64); ``key``: a new edge or face of it, to
+    keep two flips of a batch from making the same."""
     u, w = edges[:, 0], edges[:, 1]
     m = len(old)
-    r = np.arange(m)
-    pairs = _other_two(tets, old, u, w)
-    ring = np.zeros((m, n), np.int64)
-    ring[:, 0], ring[:, 1] = pairs[:, 0, 0], pairs[:, 0, 1]
-    used = np.zeros((m, n), bool)
-    used[:, 0] = True
+    size = n + 1 if open_ring else n
+    ring = ring[:, :size].astype(np.int64)
+    top = top.astype(np.int64)
+    bottom = u + w - top
     ok = np.ones(m, bool)
-    for step in range(2, n):
-        prev = ring[:, step - 1]
-        has = (pairs == prev[:, None, None]).any(2) & ~used
-        ok &= has.sum(1) == 1
-        nxt = np.argmax(has, axis=1)
-        used[r, nxt] = True
-        pr = pairs[r, nxt]
-        ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-    last = pairs[r, np.argmin(used, axis=1)]
-    ok &= (used.sum(1) == n - 1) & (np.sort(last, 1) == np.sort(ring[:, [0, n - 1]], 1)).all(1)
-    srt = np.sort(ring, 1)
-    ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-    even = parity_even(tets[old[:, 0]], np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-    top, bottom = np.where(even, u, w), np.where(even, w, u)
-    fan = ring[r[:, None], (choice[:, None] + np.arange(n)) % n]  # the ring from the fan's apex
-    new = []
-    for j in range(1, n - 1):
-        a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-        new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-    new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (n - 2), 4), np.int64)
-    if n == 3:
+    fan = np.take_along_axis(ring, (choice[:, None] + np.arange(size)) % size, axis=1)  # the ring from the fan's apex
+    new = [np.stack(t, 1) for j in range(1, size - 1) for t in ((fan[:, 0], fan[:, j], fan[:, j + 1], top),
+                                                              (fan[:, j], fan[:, 0], fan[:, j + 1], bottom))]
+    new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
+    diagonals = [edge_keys(fan[:, 0], fan[:, j], adj.base) for j in range(2, size - 1)]
+    for d in diagonals:
+        ok &= ~adj.has_edge(d)
+    if open_ring:
+        old_c = np.abs(six_volumes(p, tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
+        bulge = six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
+        ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
+        key = edge_keys(ring[:, 0], ring[:, n], adj.base)  # the chord
+        ok &= ~adj.has_edge(key)
+    elif n == 3:
         key = adj.face_keys_of(fan)
         ok &= ~adj.has_face(key)
     else:
-        diagonals = [edge_keys(fan[:, 0], fan[:, j], adj.base) for j in range(2, n - 1)]
-        for d in diagonals:
-            ok &= ~adj.has_edge(d)
         key = diagonals[0]
     return new, key, ok
-
-
-def _new_open_removal(tets, adj, n, old, edges, choice, p):
-    u, w = edges[:, 0], edges[:, 1]
-    m = len(old)
-    r = np.arange(m)
-    size = n + 1
-    pairs = _other_two(tets, old, u, w)
-    flat = pairs.reshape(m, 2 * n)
-    seen = (flat[:, :, None] == flat[:, None, :]).sum(2)  # occurrences of each entry
-    ok = (seen == 1).sum(1) == 2  # exactly two ends
-    r0 = flat[r, np.argmax(seen == 1, axis=1)]  # the first end in edge_tets order, as on the device
-    ring = np.zeros((m, size), np.int64)
-    ring[:, 0] = r0
-    used = np.zeros((m, n), bool)
-    first = np.zeros(m, np.int64)
-    for step in range(1, size):
-        prev = ring[:, step - 1]
-        has = (pairs == prev[:, None, None]).any(2) & ~used
-        ok &= has.sum(1) == 1
-        nxt = np.argmax(has, axis=1)
-        if step == 1:
-            first = nxt
-        used[r, nxt] = True
-        pr = pairs[r, nxt]
-        ring[:, step] = np.where(pr[:, 0] == prev, pr[:, 1], pr[:, 0])
-    srt = np.sort(ring, 1)
-    ok &= (srt[:, 1:] != srt[:, :-1]).all(1)
-    first_tets = tets[old[r, first]]
-    even = parity_even(first_tets, np.stack([ring[:, 0], ring[:, 1], w, u], 1))
-    top, bottom = np.where(even, u, w), np.where(even, w, u)
-    old_c = np.abs(six_volumes(p, tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
-    bulge = six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
-    ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
-    fan = ring[r[:, None], (choice[:, None] + np.arange(size)) % size]
-    new = []
-    for j in range(1, size - 1):
-        a, b, c = fan[:, 0], fan[:, j], fan[:, j + 1]
-        new += [np.stack([a, b, c, top], 1), np.stack([b, a, c, bottom], 1)]
-    new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
-    chord = edge_keys(ring[:, 0], ring[:, n], adj.base)
-    ok &= ~adj.has_edge(chord)
-    for j in range(2, size - 1):
-        ok &= ~adj.has_edge(edge_keys(fan[:, 0], fan[:, j], adj.base))
-    return new, chord, ok

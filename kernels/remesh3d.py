@@ -98,9 +98,23 @@ class FlipRound:
 
 
 @wp.func
-def face_flip_quality(x: wp.array(dtype=wp.vec3), f: wp.vec3i, e: int, d: int):
-    """Minimum quality of the three tets a 2-3 flip of face f (apexes d, e) makes."""
-    return wp.min(wp.min(quality_of(x, f[0], f[1], e, d), quality_of(x, f[1], f[2], e, d)), quality_of(x, f[2], f[0], e, d))
+def face_flip_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, f: wp.vec3i, e: int, d: int,
+                   before: float, before_ahead: float):
+    """flip_decision of the 2-3 flip of face f (apexes d, e): the minimum quality of its three tets (now and
+    ahead) against the old minimum. Stops at the first tet after which the gain is 0: flip_decision never rises
+    as the minimum falls, so the result is that of all three."""
+    after = float(1.0e30)
+    after_ahead = float(1.0e30)
+    for j in range(3):
+        a = f[j]
+        b = f[(j + 1) % 3]
+        after = wp.min(after, quality_of(x, a, b, e, d))
+        after_ahead = after
+        if r.looking != 0:
+            after_ahead = wp.min(after_ahead, quality_of(ahead, a, b, e, d))
+        if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= 0.0:
+            return 0.0
+    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
 @wp.kernel
@@ -120,14 +134,7 @@ def mark_face_flips(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), 
     i1 = apex_slot(t1, t0)
     if i0 < 0 or i1 < 0:
         return
-    f = oriented_face(t0, i0)
-    d = t0[i0]
-    e = t1[i1]
-    after = face_flip_quality(x, f, e, d)
-    after_ahead = after
-    if r.looking != 0:
-        after_ahead = face_flip_quality(ahead, f, e, d)
-    gains[i] = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
+    gains[i] = face_flip_gain(x, ahead, r, oriented_face(t0, i0), t1[i1], t0[i0], before, before_ahead)
 
 
 @wp.func
@@ -160,16 +167,25 @@ vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
 
 
 @wp.func
-def fan_quality(x: wp.array(dtype=wp.vec3), ring: vec6i, n: int, c: int, top: int, bottom: int):
-    """Minimum quality of the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j,
-    r_c+j+1), j = 1..n-2, of the ring: the tets an edge removal onto the fan from ring vertex c makes."""
-    q = float(1.0e30)
+def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, ring: vec6i, n: int, c: int, top: int,
+             bottom: int, before: float, before_ahead: float, best: float):
+    """flip_decision of an edge removal onto the fan from ring vertex c: the minimum quality (now and ahead) of
+    the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j, r_c+j+1), j = 1..n-2,
+    against the old minimum. Stops (0) as soon as the gain cannot exceed ``best``: flip_decision never rises
+    as the minimum falls, so a fan cut short could not have won."""
+    after = float(1.0e30)
+    after_ahead = float(1.0e30)
     a = ring[c]
     for j in range(1, n - 1):
         b = ring[(c + j) % n]
         m = ring[(c + j + 1) % n]
-        q = wp.min(q, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
-    return q
+        after = wp.min(after, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
+        after_ahead = after
+        if r.looking != 0:
+            after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
+        if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
+            return 0.0
+    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
 # A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
@@ -274,7 +290,8 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
 @wp.kernel
 def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, edges: wp.array(dtype=wp.vec2i),
                        edge_tets: wp.array2d(dtype=wp.int32), degree: wp.array(dtype=wp.int32), gains: wp.array(dtype=float),
-                       choice: wp.array(dtype=wp.int32), is_open: wp.array(dtype=wp.int32)):
+                       choice: wp.array(dtype=wp.int32), is_open: wp.array(dtype=wp.int32), rings: wp.array(dtype=vec6i),
+                       tops: wp.array(dtype=wp.int32)):
     """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
 
     Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
@@ -288,7 +305,10 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     Why more than 3-2: between sheets of one grid, the prisms' quad sides stay planar under an in-plane
     slide, so a 2-3 flip of two tets sharing a quad diagonal makes a flat tet; what such a slide needs is
     the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers). The side
-    walls of sliding layers invert in their own plane unless their triangles flip: the open rings."""
+    walls of sliding layers invert in their own plane unless their triangles flip: the open rings.
+
+    Where marked, rings[i] holds the ring (or chain) and tops[i] its top, from which the host builds the new
+    tets (remesh3d_flips.new_removal)."""
     i = wp.tid()
     gains[i] = 0.0
     choice[i] = 0
@@ -334,16 +354,14 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
         top = w
         bottom = u
+    rings[i] = ring
+    tops[i] = top
     best = float(0.0)
     fans = m
     if m == 3:
         fans = 1  # one triangle: every fan is the same
     for c in range(fans):
-        after = fan_quality(x, ring, m, c, top, bottom)
-        after_ahead = after
-        if r.looking != 0:
-            after_ahead = fan_quality(ahead, ring, m, c, top, bottom)
-        g = flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
+        g = fan_gain(x, ahead, r, ring, m, c, top, bottom, before, before_ahead, best)
         if g > best:
             best = g
             choice[i] = c
