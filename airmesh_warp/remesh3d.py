@@ -224,8 +224,9 @@ class TetRemesher:
         k = len(self.tets)
         buf = self._kept.get("tets")
         if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
-            self._host(buf)[changed] = self.tets[changed]
-            sub = self._kept_array("changed_tets", self.tets[changed], wp.vec4i)
+            rewritten = np.take(self.tets, changed, axis=0)
+            self._host(buf)[changed] = rewritten
+            sub = self._kept_array("changed_tets", rewritten, wp.vec4i)
             for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
                 out = self._kept.get("changed_quality")
                 if out is None or out.shape[0] < len(changed):
@@ -236,7 +237,7 @@ class TetRemesher:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._qualities(x, ahead)
         new23, newr = a.pair_edit.placed, a.ring_edit.placed
-        self._upload_candidates("new_", a.pairs[new23], a.ring_edges[newr], a.ring_tets[newr], a.ring_degree[newr])
+        self._upload_candidates("new_", *(np.take(c, at, axis=0) for c, at in ((a.pairs, new23), (a.ring_edges, newr), (a.ring_tets, newr), (a.ring_degree, newr))))
         self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
         for kept, fresh in zip(self._ring_marks, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")):
             kept[newr] = fresh
@@ -296,21 +297,22 @@ class TetRemesher:
                 if m.size == 0:
                     continue
                 if kind == "23":
-                    old = a.pairs[m]
+                    old = np.take(a.pairs, m, axis=0)
                     new, key = new23(self.tets, old, a.base)
                     ok = ~a.has_edge(key)
                     gain = self._g23[m]
                 else:
                     n = abs(kind)
-                    old = a.ring_tets[m, :n]
-                    gain, choice, _, ring, top = (b[m] for b in self._ring_marks)
-                    new, key, ok = new_removal(a, n, old, a.ring_edges[m], ring, choice, top, self.tets, p, open_ring=kind < 0)
+                    old = np.take(a.ring_tets, m, axis=0)[:, :n]
+                    gain, choice, _, ring, top = (np.take(b, m, axis=0) for b in self._ring_marks)
+                    new, key, ok = new_removal(a, n, old, np.take(a.ring_edges, m, axis=0), ring, choice, top, self.tets, p, open_ring=kind < 0)
                 ok &= self._positive(frames, new)
-                kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
+                ok = np.flatnonzero(ok)
+                kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
                 break
-            groups = [(kinds[kind][0][c], kinds[kind][1][c]) for kind, c in chosen.items()]
+            groups = [(np.take(kinds[kind][0], c, axis=0), np.take(kinds[kind][1], c, axis=0)) for kind, c in chosen.items()]
             previous = self.tets
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
@@ -335,7 +337,7 @@ class TetRemesher:
         t = new.reshape(-1, 4)
         s = np.ones(len(t), bool)
         for points, safe in frames:
-            s &= orient3d_cm(points[:, t[:, 0]], points[:, t[:, 1]], points[:, t[:, 2]], points[:, t[:, 3]], safe=safe) > 0
+            s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
         return s.reshape(new.shape[0], new.shape[1]).all(1)
 
     def _select(self, kinds):

@@ -51,8 +51,8 @@ def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
 
 def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
     """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
-    t = tets[ids]
-    return edge_keys(t[:, EDGES[:, 0]].ravel(), t[:, EDGES[:, 1]].ravel(), base), np.repeat(ids, 6)
+    t = np.take(tets, ids, axis=0)  # np.take: rows of a 2D array several times faster than t[ids] here
+    return edge_keys(np.take(t, EDGES[:, 0], axis=1).ravel(), np.take(t, EDGES[:, 1], axis=1).ravel(), base), np.repeat(ids, 6)
 
 
 def _runs(keys: np.ndarray):
@@ -161,10 +161,12 @@ class Edit:
         self.n, self.deleted, self.before = n, np.sort(deleted), before
         # where each new row lands: the rows kept before it, and the new rows before it
         self.placed = before - np.searchsorted(self.deleted, before) + np.arange(len(before))
+        self._source = None  # each row's row in the arrays and their new rows, concatenated
 
     def apply(self, arrays: list, new: list) -> list:
         """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
-        untouched runs copied as slices; many: one gather for all arrays."""
+        untouched runs copied as slices; many: one gather for all arrays (its rows found once per edit: an
+        edit is applied to several lists)."""
         d, b = self.deleted, self.before
         if 800 * (len(d) + len(b)) < self.n:  # a piece costs a python step (~1 us), a gathered row some ns
             # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
@@ -180,15 +182,16 @@ class Edit:
                     pieces.append((0, cut[i], cut[i + 1]))
             return [np.concatenate([(x if src == 0 else y)[lo:hi] for src, lo, hi in pieces]) if pieces else x[:0]
                     for x, y in zip(arrays, new)]
-        keep = np.ones(self.n, bool)
-        keep[d] = False
-        total = self.n - len(d) + len(b)
-        src = np.empty(total, np.int64)
-        rest = np.ones(total, bool)
-        rest[self.placed] = False
-        src[rest] = np.flatnonzero(keep)
-        src[self.placed] = self.n + np.arange(len(b))
-        return [np.concatenate([x, y])[src] for x, y in zip(arrays, new)]
+        if self._source is None:
+            keep = np.ones(self.n, bool)
+            keep[d] = False
+            old_rows = np.ones(self.n - len(d) + len(b), bool)
+            old_rows[self.placed] = False
+            self._source = np.empty(len(old_rows), np.int64)
+            self._source[old_rows] = np.flatnonzero(keep)
+            self._source[self.placed] = self.n + np.arange(len(b))
+        # np.take: a fancy index of 2D rows costs 3-4x as much here
+        return [np.take(np.concatenate([x, y]), self._source, axis=0) for x, y in zip(arrays, new)]
 
 
 def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
@@ -221,7 +224,7 @@ class TetAdjacency:
 
     def face_entries(self, tets: np.ndarray, ids: np.ndarray):
         """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
-        faces = tets[ids][:, ORIENTED_FACE].transpose(1, 0, 2)  # (4, m, 3)
+        faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
         return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
 
     def rebuild(self, tets: np.ndarray) -> None:

@@ -17,15 +17,15 @@ BOUNDARY_FLATNESS = float(kr3.BOUNDARY_FLATNESS)
 
 def six_volumes(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Six times the signed volume of each tet t (m, 4) at positions p (float64: the same sums as np.cross)."""
-    a = p[t[:, 0]]
-    b, c, d = (p[t[:, i]] - a for i in (1, 2, 3))
+    a = np.take(p, t[:, 0], axis=0)  # np.take: rows several times faster than p[t[:, 0]] here
+    b, c, d = (np.take(p, t[:, i], axis=0) - a for i in (1, 2, 3))
     cross = np.stack([b[:, 1] * c[:, 2] - b[:, 2] * c[:, 1], b[:, 2] * c[:, 0] - b[:, 0] * c[:, 2], b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0]], 1)
     return np.einsum("ij,ij->i", cross, d)
 
 
 def new23(tets: np.ndarray, old: np.ndarray, base: int):
     """(new (m, 3, 4), new edge keys) of the 2-3 flips of the faces shared by the tet pairs ``old`` (m, 2)."""
-    t0, t1 = tets[old[:, 0]], tets[old[:, 1]]
+    t0, t1 = np.take(tets, old[:, 0], axis=0), np.take(tets, old[:, 1], axis=0)
     r = np.arange(len(old))
     i0 = np.argmin((t0[:, :, None] == t1[:, None, :]).any(2), axis=1)
     i1 = np.argmin((t1[:, :, None] == t0[:, None, :]).any(2), axis=1)
@@ -58,7 +58,7 @@ def new_removal(adj, n: int, old: np.ndarray, edges: np.ndarray, ring: np.ndarra
     for d in diagonals:
         ok &= ~adj.has_edge(d)
     if open_ring:
-        old_c = np.abs(six_volumes(p, tets[old].reshape(-1, 4))).reshape(m, n).sum(1)
+        old_c = np.abs(six_volumes(p, np.take(tets, old, axis=0).reshape(-1, 4))).reshape(m, n).sum(1)
         bulge = six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
         ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
         key = edge_keys(ring[:, 0], ring[:, n], adj.base)  # the chord
