@@ -43,8 +43,21 @@ RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
 _six_volumes = six_volumes  # the name the tests use
 _NO_RANK = np.iinfo(np.int64).max
+# the edge removal kinds (closed: n, open: -n) and their codes 2 degree + open (_marked)
+_KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
+_KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
 # the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
+
+
+def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
+    """a[at] = rows for a C-contiguous a: whole rows put as single items (a fancy row assignment costs 3-4x
+    as much in numpy 2.4 at these sizes)."""
+    if a.ndim == 1:
+        a[at] = rows
+        return
+    row = np.dtype((np.void, a.strides[0]))
+    np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
 
 
 @dataclass
@@ -225,7 +238,7 @@ class TetRemesher:
         buf = self._kept.get("tets")
         if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
             rewritten = np.take(self.tets, changed, axis=0)
-            self._host(buf)[changed] = rewritten
+            put_rows(self._host(buf), changed, rewritten)
             sub = self._kept_array("changed_tets", rewritten, wp.vec4i)
             for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
                 out = self._kept.get("changed_quality")
@@ -240,7 +253,7 @@ class TetRemesher:
         self._upload_candidates("new_", *(np.take(c, at, axis=0) for c, at in ((a.pairs, new23), (a.ring_edges, newr), (a.ring_tets, newr), (a.ring_degree, newr))))
         self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
         for kept, fresh in zip(self._ring_marks, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")):
-            kept[newr] = fresh
+            put_rows(kept, newr, fresh)
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
@@ -249,11 +262,13 @@ class TetRemesher:
         marked = {"23": np.flatnonzero(self._g23 > 0.0)}
         gains, _, is_open = self._ring_marks[:3]
         hit = np.flatnonzero(gains > 0.0)
-        degree, opened = self.adjacency.ring_degree[hit], is_open[hit]
-        for n in RING_SIZES:
-            marked[n] = hit[(degree == n) & (opened == 0)]
-        for n in OPEN_RING_SIZES:
-            marked[-n] = hit[(degree == n) & (opened != 0)]
+        # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
+        kind = self.adjacency.ring_degree[hit] * 2 + (is_open[hit] != 0)
+        order = np.argsort(kind, kind="stable")
+        kind = kind[order]
+        lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")
+        for name, a, b in zip(_KIND_NAMES, lo.tolist(), hi.tolist()):
+            marked[name] = hit[order[a:b]]
         return marked
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
@@ -418,13 +433,15 @@ class TetRemesher:
         src = np.concatenate([source, np.full(grow, -1, np.int64)])
         rst = np.concatenate([rest, np.zeros(grow)])
         frc = np.concatenate([fraction, np.zeros(grow)])
-        tets[slots], src[slots], rst[slots], frc[slots] = new_tets, -1, new_rest, new_frac
+        put_rows(tets, slots, new_tets)
+        src[slots], rst[slots], frc[slots] = -1, new_rest, new_frac
         holes = spare[spare < k_new]
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
             movers = np.setdiff1d(np.arange(k_new, k), spare)
-            tets[holes], src[holes], rst[holes], frc[holes] = tets[movers], src[movers], rst[movers], frc[movers]
+            put_rows(tets, holes, np.take(tets, movers, axis=0))
+            src[holes], rst[holes], frc[holes] = src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
         return src[:k_new], rst[:k_new], frc[:k_new], np.concatenate([slots, holes])
 
