@@ -3,11 +3,12 @@
 The device marks candidates (``kernels.remesh3d``: every interior air face for a 2-3 flip, every edge in 2 to
 6 tets for its removal: the 3-2 and 4-4 flips, rings of 5 and 6, open rings on the air's boundary) where the
 flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
-a tet about to invert). The host rebuilds each marked flip's new tets, keeps those whose every new
-tet is positive by the exact ``orient3d`` (``geometry/predicates3d.py``) and that create no face or edge the
-mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round. The face and edge
-adjacency is kept up by edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates
-around the tets the round before rewrote, the others keep their marks (the positions stay within a pass).
+a tet about to invert), and write the ring each edge removal walked. The host builds each marked flip's new
+tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the exact ``orient3d``
+(``geometry/predicates3d.py``) and that create no face or edge the mesh has already, picks a set sharing no
+tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
+edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
+before rewrote, the others keep their marks (the positions stay within a pass).
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
