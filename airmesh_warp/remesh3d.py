@@ -5,7 +5,7 @@ The device marks candidates (``kernels.remesh3d``: every interior air face for a
 flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
 a tet about to invert), and write the ring each edge removal walked. The host builds each marked flip's new
 tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the exact ``orient3d``
-(``geometry/predicates3d.py``) and that create no face or edge the mesh has already, picks a set sharing no
+(``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
 tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
 edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
 before rewrote, the others keep their marks (the positions stay within a pass).
