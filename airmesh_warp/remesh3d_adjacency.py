@@ -43,7 +43,11 @@ def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
     21 bits an id), in fewer bits, so that a key and a position fit in one int64 (_merge)."""
     if base ** 3 >= 1 << 62:
         return face_keys(faces)
-    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    return _pack3(faces[:, 0], faces[:, 1], faces[:, 2], base)
+
+
+def _pack3(a: np.ndarray, b: np.ndarray, c: np.ndarray, base: int) -> np.ndarray:
+    """packed_face_keys of the triples (a, b, c)."""
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
     return (lo * base + (a + b + c - lo - hi)) * base + hi
@@ -51,8 +55,8 @@ def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
 
 def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
     """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
-    t = np.take(tets, ids, axis=0)  # np.take: rows of a 2D array several times faster than t[ids] here
-    return edge_keys(np.take(t, EDGES[:, 0], axis=1).ravel(), np.take(t, EDGES[:, 1], axis=1).ravel(), base), np.repeat(ids, 6)
+    t = np.take(tets, ids, axis=0).T.copy()  # the tets' columns, contiguous (np.take: rows faster than tets[ids])
+    return np.stack([edge_keys(t[i], t[j], base) for i, j in EDGES], axis=1).ravel(), np.repeat(ids, 6)
 
 
 def _runs(keys: np.ndarray):
@@ -224,8 +228,13 @@ class TetAdjacency:
 
     def face_entries(self, tets: np.ndarray, ids: np.ndarray):
         """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
-        faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
-        return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
+        if self.base ** 3 >= 1 << 62:
+            faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
+            return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
+        # the tets' columns, contiguous: the face opposite slot i is that of the three other columns
+        t = np.take(tets, ids, axis=0).T.copy()
+        keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
+        return np.concatenate(keys), np.tile(ids, 4)
 
     def rebuild(self, tets: np.ndarray) -> None:
         ids = np.arange(len(tets), dtype=np.int64)
