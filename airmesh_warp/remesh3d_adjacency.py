@@ -30,9 +30,15 @@ def edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
 
 def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
-    both arrays every call)."""
+    both arrays every call); many unsorted keys are searched in sorted order (2x faster: the searches then
+    walk the array in order)."""
     if len(sorted_keys) == 0:
         return np.zeros(len(keys), bool)
+    if len(keys) > 256 and not (keys[1:] >= keys[:-1]).all():
+        order = np.argsort(keys)
+        found = np.empty(len(keys), bool)
+        found[order] = member(sorted_keys, keys[order])
+        return found
     pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     return sorted_keys[pos] == keys
 

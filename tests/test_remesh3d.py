@@ -210,3 +210,38 @@ def test_lookahead_flips_the_tets_about_to_invert():
     assert r.flips > 0
     assert len(nonpositive_tets(x, remesher.tets)) == 0  # valid now
     assert len(nonpositive_tets(ahead, remesher.tets)) < len(nonpositive_tets(ahead, tets))
+
+
+def test_marked_rings_and_gains_match_a_float64_search():
+    """mark_edge_removals against numpy: each ring it walked has the candidate's tets as (u, w, r_j, r_j+1)
+    and its top on the positive side of (r0, r1); its gain is the best of every fan evaluated in float64 (the
+    kernel stops fans early), and its fan one of the best."""
+    x, tets, surface, top, values = slide_case()
+    p = moved(x, top, values, 0.04)
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    xs = wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu")
+    remesher._mark_all(xs, xs)
+    a = remesher.adjacency
+    gains, choice, is_open, rings, tops = remesher._ring_marks
+    fq, fh = remesher.flip_quality, remesher.flip_hysteresis
+    checked = marked = 0
+    for i in np.flatnonzero(rings.any(1)):  # the candidates the kernel walked (fresh buffers: the rest are 0)
+        n, (u, w) = int(a.ring_degree[i]), a.ring_edges[i]
+        s = n + 1 if is_open[i] else n
+        ring, top_, bottom = rings[i, :s], tops[i], u + w - tops[i]
+        sides = [(ring[j], ring[(j + 1) % s]) for j in range(n)]
+        assert {frozenset((u, w, *side)) for side in sides} == {frozenset(tets[t]) for t in a.ring_tets[i, :n]}
+        assert _six_volumes(p, np.array([[ring[0], ring[1], bottom, top_]]))[0] > 0
+        before = quality64(p[tets[a.ring_tets[i, :n]]]).min()
+        fan_gains = []
+        for c in range(1 if s == 3 else s):
+            fan = [ring[(c + j) % s] for j in range(s)]
+            new = [t for j in range(1, s - 1) for t in ((fan[0], fan[j], fan[j + 1], top_), (fan[j], fan[0], fan[j + 1], bottom))]
+            after = quality64(p[np.array(new)]).min()
+            fan_gains.append(after - before if after > 0 and before < fq and after > before * (1 + fh) else 0.0)
+        np.testing.assert_allclose(gains[i], max(fan_gains), atol=2e-5)
+        if gains[i] > 0:
+            marked += 1
+            assert fan_gains[choice[i]] >= max(fan_gains) - 2e-5
+        checked += 1
+    assert checked > 50 and marked > 10
