@@ -45,7 +45,7 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
     rest = np.einsum("ij,ij->i", np.cross(pts[tets[:, 1]] - pts[tets[:, 0]], pts[tets[:, 2]] - pts[tets[:, 0]]),
                      pts[tets[:, 3]] - pts[tets[:, 0]])
     fraction = np.full(len(tets), 0.05)
-    flipped_ms, idle_ms, flips = [], [], []
+    flipped_ms, flipped_cpu_ms, idle_ms, flips = [], [], [], []
     p = pts.copy()
     x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
     rem.remesh(x, rest, fraction)  # warm-up: kernels loaded
@@ -55,11 +55,13 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
         p[n:, 2] += 0.4 * shift * cell * s / steps
         x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
         wp.synchronize_device(device)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = rem.remesh(x, rest, fraction)
-        ms = (time.perf_counter() - t0) * 1e3
+        ms, cpu_ms = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
         rest, fraction = r.rest, r.fraction
         (flipped_ms if r.flips else idle_ms).append(ms)
+        if r.flips:
+            flipped_cpu_ms.append(cpu_ms)
         flips.append(r.flips)
         # one more pass at the same positions finds nothing: the cost of a pass with no flip
         t0 = time.perf_counter()
@@ -70,6 +72,8 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
     valid = len(nonpositive_tets(p, final)) == 0 and len(check_conforming(final, prot)) == 0
     return {"air_tets": int(len(tets)), "air_tets_after": int(len(final)), "passes": 2 * steps,
             "ms_per_pass_flipping": float(np.median(flipped_ms)) if flipped_ms else None,
+            # this process's CPU time (on a shared machine less disturbed by the others than the wall clock)
+            "cpu_ms_per_pass_flipping": float(np.median(flipped_cpu_ms)) if flipped_cpu_ms else None,
             "ms_per_pass_idle": float(np.median(idle_ms)), "flips_per_flipping_pass": float(np.mean([f for f in flips if f] or [0])),
             "flips_total": int(sum(flips)), "valid": bool(valid)}
 

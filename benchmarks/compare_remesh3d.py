@@ -106,6 +106,12 @@ def scene_run(module, scene: str, frames: int, device) -> dict:
             "state": (sim.positions(), air.elements.copy(), air.colors.copy())}
 
 
+def _alternated(ref, rep: int):
+    """(name, module) of REF and the tree, the first one taking turns (a load that drifts favours neither)."""
+    both = (("ref", ref), ("new", current))
+    return both if rep % 2 == 0 else both[::-1]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", required=True, help="the commit to compare with (its remesher modules)")
@@ -120,19 +126,22 @@ def main():
     ref = module_at(a.ref)
     rows = []
     if a.sizes:
-        print(f"{'air tets':>9} {'run':>4} {'ref flipping':>13} {'new flipping':>13} {'ratio':>6} {'ref idle':>9} {'new idle':>9} {'same flips':>11}")
+        print(f"{'air tets':>9} {'run':>4} {'ref flipping':>13} {'new flipping':>13} {'ratio':>6} {'ref cpu':>8} {'new cpu':>8} {'ratio':>6} "
+              f"{'ref idle':>9} {'new idle':>9} {'same flips':>11}")
     for size in a.sizes:
         ta, tb = topology(ref, size, a.steps, a.shift, dev), topology(current, size, a.steps, a.shift, dev)
         same = all(np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1]) for x, y in zip(ta, tb))
         for rep in range(a.repeats):
             row = {"air_tets": size, "run": rep, "same_flips": bool(same)}
-            for name, module in (("ref", ref), ("new", current)):
+            for name, module in _alternated(ref, rep):
                 bench.TetRemesher = module.TetRemesher
                 r = bench.run(size, dev, a.shift, a.steps, 0.3)
                 row[name] = r
             f0, f1 = row["ref"]["ms_per_pass_flipping"], row["new"]["ms_per_pass_flipping"]
+            c0, c1 = row["ref"]["cpu_ms_per_pass_flipping"], row["new"]["cpu_ms_per_pass_flipping"]
             rows.append(row)
-            print(f"{row['ref']['air_tets']:>9} {rep:>4} {f0:>13.2f} {f1:>13.2f} {f0 / f1:>6.2f} {row['ref']['ms_per_pass_idle']:>9.2f} "
+            print(f"{row['ref']['air_tets']:>9} {rep:>4} {f0:>13.2f} {f1:>13.2f} {f0 / f1:>6.2f} {c0:>8.2f} {c1:>8.2f} {c0 / c1:>6.2f} "
+                  f"{row['ref']['ms_per_pass_idle']:>9.2f} "
                   f"{row['new']['ms_per_pass_idle']:>9.2f} {str(same):>11}", flush=True)
     scenes = []
     if a.scene:
@@ -140,7 +149,7 @@ def main():
               f"{'flips ref/new':>14} {'inverted':>9} {'intersections':>14} {'same end':>9}")
         for rep in range(a.repeats):
             row = {"scene": a.scene, "frames": a.frames, "run": rep}
-            for name, module in (("ref", ref), ("new", current)):
+            for name, module in _alternated(ref, rep):
                 row[name] = scene_run(module, a.scene, a.frames, dev)
             sa, sb = row["ref"].pop("state"), row["new"].pop("state")
             row["same_end"] = all(np.array_equal(u, v) for u, v in zip(sa, sb))
