@@ -89,6 +89,42 @@ def topology(module, size: int, steps: int, shift: float, device) -> list:
     return out
 
 
+def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> dict:
+    """The bench's slide with both remeshers side by side: each pass run by one then the other (the first
+    taking turns) on the same positions, so that a load that comes and goes weighs on both alike. Per
+    flipping pass: both times and their ratio; medians over the passes of every repeat, and whether the two
+    made the same tets every pass."""
+    pts, tets, prot, n, cell = bench.slab(size)
+    times = {"ref": [], "new": []}
+    same = True
+    for rep in range(repeats):
+        rems = {name: m.TetRemesher(tets, prot, device, flip_quality=0.3) for name, m in (("ref", ref), ("new", current))}
+        state = {name: (current.six_volumes(pts, tets), np.full(len(tets), 0.05)) for name in rems}
+        turn = 0
+        for s in range(steps + 1):
+            p = pts.copy()
+            p[n:, 0] += shift * cell * s / steps
+            p[n:, 2] += 0.4 * shift * cell * s / steps
+            x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+            for _ in range(2):
+                out = {}
+                for name in (("ref", "new") if turn % 2 == 0 else ("new", "ref")):
+                    wp.synchronize_device(device)
+                    t0 = time.perf_counter()
+                    r = rems[name].remesh(x, *state[name])
+                    out[name] = (r, (time.perf_counter() - t0) * 1e3)
+                    state[name] = (r.rest, r.fraction)
+                turn += 1
+                same &= bool(np.array_equal(out["ref"][0].tets, out["new"][0].tets) and np.array_equal(out["ref"][0].rest, out["new"][0].rest))
+                if s > 0 and out["new"][0].flips:  # step 0: the warm-up pass
+                    for name in times:
+                        times[name].append(out[name][1])
+    ratio = np.array(times["ref"]) / np.array(times["new"])
+    return {"air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
+            "new_ms": float(np.median(times["new"])), "ratio_median": float(np.median(ratio)),
+            "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same)}
+
+
 def scene_run(module, scene: str, frames: int, device) -> dict:
     """``scene`` at its defaults for ``frames`` frames with ``module``'s remesher: ms of remeshing and of the
     whole step a frame, the checks, and the end state (to compare)."""
@@ -143,6 +179,16 @@ def main():
             print(f"{row['ref']['air_tets']:>9} {rep:>4} {f0:>13.2f} {f1:>13.2f} {f0 / f1:>6.2f} {c0:>8.2f} {c1:>8.2f} {c0 / c1:>6.2f} "
                   f"{row['ref']['ms_per_pass_idle']:>9.2f} "
                   f"{row['new']['ms_per_pass_idle']:>9.2f} {str(same):>11}", flush=True)
+    steps = []
+    if a.sizes:
+        print(f"side by side, pass by pass ({a.repeats} runs): {'air tets':>9} {'passes':>7} {'ref ms':>8} {'new ms':>8} "
+              f"{'ratio (median, quartiles)':>26} {'same flips':>11}")
+    for size in a.sizes:
+        row = lockstep(ref, size, a.steps, a.shift, dev, a.repeats)
+        steps.append(row)
+        q0, q1 = row["ratio_quartiles"]
+        print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} {row['air_tets']:>9} {row['flipping_passes']:>7} "
+              f"{row['ref_ms']:>8.2f} {row['new_ms']:>8.2f} {row['ratio_median']:>8.2f} ({q0:.2f}-{q1:.2f}){'':>5} {str(row['same_flips']):>11}", flush=True)
     scenes = []
     if a.scene:
         print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "
@@ -163,7 +209,7 @@ def main():
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "ref": a.ref, "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "scenes": scenes}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "side_by_side": steps, "scenes": scenes}, f, indent=1)
     print(f"wrote {a.out}")
 
 
