@@ -234,10 +234,10 @@ class TetAdjacency:
 
     def face_entries(self, tets: np.ndarray, ids: np.ndarray):
         """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
-        if self.base ** 3 >= 1 << 62:
+        if len(ids) < 500 or self.base ** 3 >= 1 << 62:  # few: fewer numpy calls
             faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
             return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
-        # the tets' columns, contiguous: the face opposite slot i is that of the three other columns
+        # many: the tets' columns, contiguous (the face opposite slot i is that of the three other columns)
         t = np.take(tets, ids, axis=0).T.copy()
         keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
         return np.concatenate(keys), np.tile(ids, 4)
