@@ -32,7 +32,7 @@ from .errors import InputError
 from .geometry.predicates import coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
-from .remesh3d_adjacency import TetAdjacency
+from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import upload
 
@@ -49,16 +49,6 @@ _KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
 _KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
 # the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
-
-
-def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
-    """a[at] = rows for a C-contiguous a: whole rows put as single items (a fancy row assignment costs 3-4x
-    as much in numpy 2.4 at these sizes)."""
-    if a.ndim == 1:
-        a[at] = rows
-        return
-    row = np.dtype((np.void, a.strides[0]))
-    np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
 
 
 @dataclass

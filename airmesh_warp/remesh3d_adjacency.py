@@ -204,6 +204,16 @@ class Edit:
         return [np.take(np.concatenate([x, y]), self._source, axis=0) for x, y in zip(arrays, new)]
 
 
+def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
+    """a[at] = rows for a C-contiguous a: whole rows put as single items with np.put (a fancy row assignment
+    costs 3-4x as much in numpy 2.4 at these sizes)."""
+    if a.ndim == 1:
+        a[at] = rows
+        return
+    row = np.dtype((np.void, a.strides[0]))
+    np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
+
+
 def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
     """The sorted (keys, owner) without the entries (old_keys, old_owner), with (new_keys, new_owner) inserted
     after the entries of equal key and in their own order: what _merge gives, in time about the entries

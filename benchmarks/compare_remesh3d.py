@@ -125,6 +125,46 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
             "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same)}
 
 
+def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
+    """``scene`` at its defaults run once, every remesh pass made by both remeshers one after the other (the
+    first taking turns) on the same input, the branch's result used: ms of the passes that flipped, per
+    remesher, and whether both made the same tets every pass."""
+    log = {"ref": [], "new": [], "same": True, "turn": 0}
+
+    class Twin:
+        def __init__(self, *args, **kwargs):
+            self.both = {"ref": ref.TetRemesher(*args, **kwargs), "new": current.TetRemesher(*args, **kwargs)}
+
+        def set_tets(self, tets):
+            for r in self.both.values():
+                r.set_tets(tets)
+
+        def remesh(self, *args, **kwargs):
+            out = {}
+            for name in ("ref", "new") if log["turn"] % 2 == 0 else ("new", "ref"):
+                t0 = time.perf_counter()
+                out[name] = self.both[name].remesh(*args, **kwargs)
+                out[name + "_ms"] = (time.perf_counter() - t0) * 1e3
+            log["turn"] += 1
+            log["same"] &= bool(np.array_equal(out["ref"].tets, out["new"].tets) and np.array_equal(out["ref"].rest, out["new"].rest))
+            if out["new"].flips:
+                log["ref"].append(out["ref_ms"])
+                log["new"].append(out["new_ms"])
+            return out["new"]
+
+    simulation.TetRemesher = Twin
+    try:
+        sim = simulation.Simulation(BUILTIN[scene], device=device)
+        sim.run(frames)
+    finally:
+        simulation.TetRemesher = current.TetRemesher
+    ratio = np.array(log["ref"]) / np.array(log["new"])
+    return {"scene": scene, "frames": frames, "flipping_passes": len(ratio), "ref_ms_sum": float(np.sum(log["ref"])),
+            "new_ms_sum": float(np.sum(log["new"])), "ratio_of_sums": float(np.sum(log["ref"]) / np.sum(log["new"])),
+            "ratio_median": float(np.median(ratio)), "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])],
+            "same_flips": bool(log["same"])}
+
+
 def scene_run(module, scene: str, frames: int, device) -> dict:
     """``scene`` at its defaults for ``frames`` frames with ``module``'s remesher: ms of remeshing and of the
     whole step a frame, the checks, and the end state (to compare)."""
@@ -205,11 +245,19 @@ def main():
                   f"{o['remesh_ms_per_frame'] / n['remesh_ms_per_frame']:>6.2f} {o['step_ms_per_frame']:>18.2f} {n['step_ms_per_frame']:>8.2f} "
                   f"{o['flips']:>6}/{n['flips']:<7} {o['max_inverted']:>4}/{n['max_inverted']:<4} {o['intersections']:>7}/{n['intersections']:<6} "
                   f"{str(row['same_end']):>9}", flush=True)
+    twins = []
+    if a.scene:
+        row = scene_side_by_side(ref, a.scene, a.frames, dev)
+        twins.append(row)
+        q0, q1 = row["ratio_quartiles"]
+        print(f"{a.scene}, side by side, pass by pass: {row['flipping_passes']} flipping passes, ref {row['ref_ms_sum']:.1f} ms, "
+              f"new {row['new_ms_sum']:.1f} ms ({row['ratio_of_sums']:.2f}x; per pass median {row['ratio_median']:.2f}, "
+              f"quartiles {q0:.2f}-{q1:.2f}), same flips {row['same_flips']}", flush=True)
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "ref": a.ref, "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "side_by_side": steps, "scenes": scenes}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "side_by_side": steps, "scenes": scenes, "scene_side_by_side": twins}, f, indent=1)
     print(f"wrote {a.out}")
 
 
