@@ -96,6 +96,7 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
     made the same tets every pass."""
     pts, tets, prot, n, cell = bench.slab(size)
     times = {"ref": [], "new": []}
+    idle = {"ref": [], "new": []}
     same = True
     for rep in range(repeats):
         rems = {name: m.TetRemesher(tets, prot, device, flip_quality=0.3) for name, m in (("ref", ref), ("new", current))}
@@ -116,13 +117,14 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
                     state[name] = (r.rest, r.fraction)
                 turn += 1
                 same &= bool(np.array_equal(out["ref"][0].tets, out["new"][0].tets) and np.array_equal(out["ref"][0].rest, out["new"][0].rest))
-                if s > 0 and out["new"][0].flips:  # step 0: the warm-up pass
+                if s > 0:  # step 0: the warm-up pass
                     for name in times:
-                        times[name].append(out[name][1])
+                        (times if out["new"][0].flips else idle)[name].append(out[name][1])
     ratio = np.array(times["ref"]) / np.array(times["new"])
     return {"air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
             "new_ms": float(np.median(times["new"])), "ratio_median": float(np.median(ratio)),
-            "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same)}
+            "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same),
+            "idle_passes": len(idle["new"]), "ref_idle_ms": float(np.median(idle["ref"])), "new_idle_ms": float(np.median(idle["new"]))}
 
 
 def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
@@ -222,13 +224,14 @@ def main():
     steps = []
     if a.sizes:
         print(f"side by side, pass by pass ({a.repeats} runs): {'air tets':>9} {'passes':>7} {'ref ms':>8} {'new ms':>8} "
-              f"{'ratio (median, quartiles)':>26} {'same flips':>11}")
+              f"{'ratio (median, quartiles)':>26} {'same flips':>11} {'idle ref':>9} {'idle new':>9}")
     for size in a.sizes:
         row = lockstep(ref, size, a.steps, a.shift, dev, a.repeats)
         steps.append(row)
         q0, q1 = row["ratio_quartiles"]
         print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} {row['air_tets']:>9} {row['flipping_passes']:>7} "
-              f"{row['ref_ms']:>8.2f} {row['new_ms']:>8.2f} {row['ratio_median']:>8.2f} ({q0:.2f}-{q1:.2f}){'':>5} {str(row['same_flips']):>11}", flush=True)
+              f"{row['ref_ms']:>8.2f} {row['new_ms']:>8.2f} {row['ratio_median']:>8.2f} ({q0:.2f}-{q1:.2f}){'':>5} {str(row['same_flips']):>11} "
+              f"{row['ref_idle_ms']:>9.2f} {row['new_idle_ms']:>9.2f}", flush=True)
     scenes = []
     if a.scene:
         print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "
