@@ -1,0 +1,147 @@
+"""Where a 3D remesh pass's time goes, phase by phase: the CPU time of each part of TetRemesher.remesh in the
+bench's slide (bench_remesh3d.py, the passes that flip) and, with ``--scene``, in a scene's run.
+
+Each phase is timed by wrapping its method (process CPU time, about a microsecond a call): marking all
+candidates, marking the new ones, the adjacency update, building the new tets, the exact check, the
+selection, applying the flips; "other" is the rest of the pass. For a scene, also the simulation's part of
+remeshing (apply_tet_remesh: the air set and its colors; the solver's rewiring).
+
+    python benchmarks/profile_remesh3d.py [--sizes 3000 30000] [--scene layers_slide_3d --frames 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import time
+from collections import defaultdict
+
+import numpy as np
+import warp as wp
+
+import bench_remesh3d as bench
+from airmesh_warp import remesh3d, run_remesh, simulation
+from airmesh_warp.remesh3d_adjacency import TetAdjacency
+from airmesh_warp.scenes import BUILTIN
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PHASES = [("mark all", remesh3d.TetRemesher, "_mark_all"), ("mark new", remesh3d.TetRemesher, "_mark_new"),
+          ("adjacency", TetAdjacency, "update"), ("build 2-3", remesh3d, "new23"), ("build removals", remesh3d, "new_removal"),
+          ("exact check", remesh3d.TetRemesher, "_positive"), ("select", remesh3d.TetRemesher, "_select"),
+          ("apply", remesh3d.TetRemesher, "_apply"), ("marked lists", remesh3d.TetRemesher, "_marked")]
+SIMULATION = [("apply_tet_remesh", run_remesh, "apply_tet_remesh"), ("solver rewiring", simulation.Simulation, "_air_rewritten")]
+
+
+class Phases:
+    """CPU ms per phase, summed while ``on`` (the wrapped methods of PHASES and SIMULATION)."""
+
+    def __init__(self, phases):
+        self.ms = defaultdict(float)
+        self.on = False
+        for name, owner, attr in phases:
+            setattr(owner, attr, self._timed(name, getattr(owner, attr)))
+
+    def _timed(self, name, f):
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                if self.on:
+                    self.ms[name] += (time.process_time() - t0) * 1e3
+        return timed
+
+
+def slide(phases: Phases, size: int, steps: int, shift: float, device) -> dict:
+    """The phases of the slide's passes that flip: their mean per pass (chains of many small rounds included), the
+    rounds, the pass's total."""
+    pts, tets, prot, n, cell = bench.slab(size)
+    rem = remesh3d.TetRemesher(tets, prot, device, flip_quality=0.3)
+    rest, fraction = remesh3d.six_volumes(pts, tets), np.full(len(tets), 0.05)
+    totals, rounds, passes = defaultdict(float), [], 0
+    for s in range(steps + 1):
+        p = pts.copy()
+        p[n:, 0] += shift * cell * s / steps
+        p[n:, 2] += 0.4 * shift * cell * s / steps
+        x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+        for _ in range(2):
+            phases.ms.clear()
+            phases.on = s > 0  # step 0: the warm-up pass
+            t0 = time.process_time()
+            r = rem.remesh(x, rest, fraction)
+            total = (time.process_time() - t0) * 1e3
+            phases.on = False
+            rest, fraction = r.rest, r.fraction
+            if s > 0 and r.flips:
+                passes += 1
+                rounds.append(r.rounds)
+                totals["pass"] += total
+                for name, ms in phases.ms.items():
+                    totals[name] += ms
+    per_pass = {name: ms / passes for name, ms in totals.items()}
+    per_pass["other"] = per_pass["pass"] - sum(v for k, v in per_pass.items() if k != "pass")
+    return {"air_tets": int(len(tets)), "flipping_passes": passes, "rounds_mean": float(np.mean(rounds)), "ms_per_pass": per_pass}
+
+
+def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
+    """The phases of a scene's remeshing at its defaults, per frame (after two warm-up frames)."""
+    sim = simulation.Simulation(BUILTIN[scene], device=device)
+    sim.run(2)
+    phases.ms.clear()
+    wrapped = sim.remesher.remesh
+    total = [0.0]
+
+    def timed(*args, **kwargs):
+        t0 = time.process_time()
+        try:
+            return wrapped(*args, **kwargs)
+        finally:
+            total[0] += (time.process_time() - t0) * 1e3
+    sim.remesher.remesh = timed
+    phases.on = True
+    sim.run(frames)
+    phases.on = False
+    per_frame = {name: ms / frames for name, ms in phases.ms.items()}
+    per_frame["pass"] = total[0] / frames
+    inside = [name for name, _, _ in PHASES]
+    per_frame["other"] = per_frame["pass"] - sum(per_frame.get(k, 0.0) for k in inside)
+    h = sim.history[-frames:]
+    return {"scene": scene, "frames": frames, "remesh_ms_per_frame": float(np.mean([m.remesh_ms for m in h])),
+            "cpu_ms_per_frame": per_frame}
+
+
+def show(title: str, ms: dict) -> None:
+    print(title)
+    for name in [n for n, _, _ in PHASES + SIMULATION] + ["other", "pass"]:
+        if name in ms:
+            print(f"  {name:>18} {ms[name]:8.2f}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    bench.add_case_arguments(ap, [3000, 30000], "remesh3d_phases.json")
+    ap.add_argument("--scene", help="also a 3D scene at its defaults (for example layers_slide_3d)")
+    ap.add_argument("--frames", type=int, default=20)
+    a = ap.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    dev = wp.get_device(a.device)
+    phases = Phases(PHASES + SIMULATION)
+    rows = [slide(phases, size, a.steps, a.shift, dev) for size in a.sizes]
+    for r in rows:
+        show(f"{r['air_tets']} air tets: CPU ms a flipping pass, mean ({r['flipping_passes']} passes, {r['rounds_mean']:.1f} rounds each)", r["ms_per_pass"])
+    scenes = [scene_run(phases, a.scene, a.frames, dev)] if a.scene else []
+    for r in scenes:
+        show(f"{r['scene']} ({r['frames']} frames): CPU ms a frame (remesh_ms a frame: {r['remesh_ms_per_frame']:.1f})", r["cpu_ms_per_frame"])
+    commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out, "w") as f:
+        json.dump({"device": str(dev), "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+                   "load_average": os.getloadavg(), "settings": vars(a), "slide": rows, "scenes": scenes}, f, indent=1)
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
