@@ -3,11 +3,12 @@
 The device marks candidates (``kernels.remesh3d``: every interior air face for a 2-3 flip, every edge in 2 to
 6 tets for its removal: the 3-2 and 4-4 flips, rings of 5 and 6, open rings on the air's boundary) where the
 flip raises the minimum quality of the tets involved by more than the fraction ``flip_hysteresis`` (or saves
-a tet about to invert). The host rebuilds each marked flip's new tets, keeps those whose every new
-tet is positive by the exact ``orient3d`` (``geometry/predicates3d.py``) and that create no face or edge the
-mesh has already, picks a set sharing no tet (greedy by gain) and rewrites the tets, round after round. The face and edge
-adjacency is kept up by edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates
-around the tets the round before rewrote, the others keep their marks (the positions stay within a pass).
+a tet about to invert), and write the ring each edge removal walked. The host builds each marked flip's new
+tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the exact ``orient3d``
+(``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
+tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
+edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
+before rewrote, the others keep their marks (the positions stay within a pass).
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
@@ -31,7 +32,7 @@ from .errors import InputError
 from .geometry.predicates import coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
-from .remesh3d_adjacency import TetAdjacency
+from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import upload
 
@@ -43,6 +44,11 @@ RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
 _six_volumes = six_volumes  # the name the tests use
 _NO_RANK = np.iinfo(np.int64).max
+# the edge removal kinds (closed: n, open: -n) and their codes 2 degree + open (_marked)
+_KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
+_KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
+# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
+_MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
 
 
 @dataclass
@@ -194,18 +200,15 @@ class TetRemesher:
         return r
 
     def _mark(self, kernel, x, ahead, dim, topology, name):
-        """Launches a marking kernel over ``dim`` candidates; the host copies of its outputs."""
+        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS)."""
+        dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
-            bufs = self._buffers[name] = (wp.zeros(size, dtype=float, device=self.device),
-                                          wp.zeros(size, dtype=wp.int32, device=self.device),
-                                          wp.zeros(size, dtype=wp.int32, device=self.device))
-        outs = [bufs[0]] + (list(bufs[1:]) if kernel is not kr3.mark_face_flips else [])
+            bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
         if dim:
-            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outs, moving=2)
-            return self._host(bufs[0])[:dim], self._host(bufs[1])[:dim], self._host(bufs[2])[:dim]
-        return np.zeros(0, np.float32), np.zeros(0, np.int32), np.zeros(0, np.int32)
+            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
+        return [self._host(b)[:dim] for b in bufs]
 
     def _mark_all(self, x, ahead) -> None:
         """The gains of every candidate (a pass's first round: the positions are new)."""
@@ -216,7 +219,7 @@ class TetRemesher:
             self._device_stale = False
         self._qualities(x, ahead)
         self._g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()
-        self._gr, self._cr, self._open = (b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+        self._ring_marks = [b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings")]
 
     def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
         """The gains of the candidates a round added (adjacency.pair_edit, ring_edit), after the qualities of
@@ -225,8 +228,9 @@ class TetRemesher:
         k = len(self.tets)
         buf = self._kept.get("tets")
         if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
-            self._host(buf)[changed] = self.tets[changed]
-            sub = self._kept_array("changed_tets", self.tets[changed], wp.vec4i)
+            rewritten = np.take(self.tets, changed, axis=0)
+            put_rows(self._host(buf), changed, rewritten)
+            sub = self._kept_array("changed_tets", rewritten, wp.vec4i)
             for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
                 out = self._kept.get("changed_quality")
                 if out is None or out.shape[0] < len(changed):
@@ -237,22 +241,25 @@ class TetRemesher:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._qualities(x, ahead)
         new23, newr = a.pair_edit.placed, a.ring_edit.placed
-        self._upload_candidates("new_", a.pairs[new23], a.ring_edges[newr], a.ring_tets[newr], a.ring_degree[newr])
+        self._upload_candidates("new_", *(np.take(c, at, axis=0) for c, at in ((a.pairs, new23), (a.ring_edges, newr), (a.ring_tets, newr), (a.ring_degree, newr))))
         self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
-        gr, cr, opened = self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")
-        self._gr[newr], self._cr[newr], self._open[newr] = gr, cr, opened
+        for kept, fresh in zip(self._ring_marks, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")):
+            put_rows(kept, newr, fresh)
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
         """The marked candidates by flip kind, each in key order (the lists' order: ties of gain go to the
         smaller key)."""
         marked = {"23": np.flatnonzero(self._g23 > 0.0)}
-        hit = np.flatnonzero(self._gr > 0.0)
-        degree, opened = self.adjacency.ring_degree[hit], self._open[hit]
-        for n in RING_SIZES:
-            marked[n] = hit[(degree == n) & (opened == 0)]
-        for n in OPEN_RING_SIZES:
-            marked[-n] = hit[(degree == n) & (opened != 0)]
+        gains, _, is_open = self._ring_marks[:3]
+        hit = np.flatnonzero(gains > 0.0)
+        # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
+        kind = self.adjacency.ring_degree[hit] * 2 + (is_open[hit] != 0)
+        order = np.argsort(kind, kind="stable")
+        kind = kind[order]
+        lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")
+        for name, a, b in zip(_KIND_NAMES, lo.tolist(), hi.tolist()):
+            marked[name] = hit[order[a:b]]
         return marked
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
@@ -296,21 +303,22 @@ class TetRemesher:
                 if m.size == 0:
                     continue
                 if kind == "23":
-                    old = a.pairs[m]
+                    old = np.take(a.pairs, m, axis=0)
                     new, key = new23(self.tets, old, a.base)
                     ok = ~a.has_edge(key)
                     gain = self._g23[m]
                 else:
                     n = abs(kind)
-                    old = a.ring_tets[m, :n]
-                    new, key, ok = new_removal(self.tets, a, n, old, a.ring_edges[m], self._cr[m], p, open_ring=kind < 0)
-                    gain = self._gr[m]
+                    old = np.take(a.ring_tets, m, axis=0)[:, :n]
+                    gain, choice, _, ring, top = (np.take(b, m, axis=0) for b in self._ring_marks)
+                    new, key, ok = new_removal(a, n, old, np.take(a.ring_edges, m, axis=0), ring, choice, top, self.tets, p, open_ring=kind < 0)
                 ok &= self._positive(frames, new)
-                kinds[kind] = (old[ok], new[ok], gain[ok], key[ok])
+                ok = np.flatnonzero(ok)
+                kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
                 break
-            groups = [(kinds[kind][0][c], kinds[kind][1][c]) for kind, c in chosen.items()]
+            groups = [(np.take(kinds[kind][0], c, axis=0), np.take(kinds[kind][1], c, axis=0)) for kind, c in chosen.items()]
             previous = self.tets
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
@@ -322,8 +330,7 @@ class TetRemesher:
             else:  # the marks of the kept candidates, where the new ones go (_mark_new fills them in)
                 pair_edit, ring_edit = kept
                 self._g23, = pair_edit.apply([self._g23], [np.zeros(len(pair_edit.before), np.float32)])
-                blank = np.zeros(len(ring_edit.before), np.int32)
-                self._gr, self._cr, self._open = ring_edit.apply([self._gr, self._cr, self._open], [blank.astype(np.float32), blank, blank])
+                self._ring_marks = ring_edit.apply(self._ring_marks, [np.zeros((len(ring_edit.before), *b.shape[1:]), b.dtype) for b in self._ring_marks])
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
@@ -336,7 +343,7 @@ class TetRemesher:
         t = new.reshape(-1, 4)
         s = np.ones(len(t), bool)
         for points, safe in frames:
-            s &= orient3d_cm(points[:, t[:, 0]], points[:, t[:, 1]], points[:, t[:, 2]], points[:, t[:, 3]], safe=safe) > 0
+            s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
         return s.reshape(new.shape[0], new.shape[1]).all(1)
 
     def _select(self, kinds):
@@ -417,13 +424,15 @@ class TetRemesher:
         src = np.concatenate([source, np.full(grow, -1, np.int64)])
         rst = np.concatenate([rest, np.zeros(grow)])
         frc = np.concatenate([fraction, np.zeros(grow)])
-        tets[slots], src[slots], rst[slots], frc[slots] = new_tets, -1, new_rest, new_frac
+        put_rows(tets, slots, new_tets)
+        src[slots], rst[slots], frc[slots] = -1, new_rest, new_frac
         holes = spare[spare < k_new]
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
             movers = np.setdiff1d(np.arange(k_new, k), spare)
-            tets[holes], src[holes], rst[holes], frc[holes] = tets[movers], src[movers], rst[movers], frc[movers]
+            put_rows(tets, holes, np.take(tets, movers, axis=0))
+            src[holes], rst[holes], frc[holes] = src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
         return src[:k_new], rst[:k_new], frc[:k_new], np.concatenate([slots, holes])
 

@@ -30,9 +30,15 @@ def edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
 
 def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
-    both arrays every call)."""
+    both arrays every call); many unsorted keys are searched in sorted order (2x faster: the searches then
+    walk the array in order)."""
     if len(sorted_keys) == 0:
         return np.zeros(len(keys), bool)
+    if len(keys) > 256 and not (keys[1:] >= keys[:-1]).all():
+        order = np.argsort(keys)
+        found = np.empty(len(keys), bool)
+        found[order] = member(sorted_keys, keys[order])
+        return found
     pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     return sorted_keys[pos] == keys
 
@@ -43,7 +49,11 @@ def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
     21 bits an id), in fewer bits, so that a key and a position fit in one int64 (_merge)."""
     if base ** 3 >= 1 << 62:
         return face_keys(faces)
-    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    return _pack3(faces[:, 0], faces[:, 1], faces[:, 2], base)
+
+
+def _pack3(a: np.ndarray, b: np.ndarray, c: np.ndarray, base: int) -> np.ndarray:
+    """packed_face_keys of the triples (a, b, c)."""
     lo = np.minimum(np.minimum(a, b), c)
     hi = np.maximum(np.maximum(a, b), c)
     return (lo * base + (a + b + c - lo - hi)) * base + hi
@@ -51,8 +61,8 @@ def packed_face_keys(faces: np.ndarray, base: int) -> np.ndarray:
 
 def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
     """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
-    t = tets[ids]
-    return edge_keys(t[:, EDGES[:, 0]].ravel(), t[:, EDGES[:, 1]].ravel(), base), np.repeat(ids, 6)
+    t = np.take(tets, ids, axis=0).T.copy()  # the tets' columns, contiguous (np.take: rows faster than tets[ids])
+    return np.stack([edge_keys(t[i], t[j], base) for i, j in EDGES], axis=1).ravel(), np.repeat(ids, 6)
 
 
 def _runs(keys: np.ndarray):
@@ -161,10 +171,12 @@ class Edit:
         self.n, self.deleted, self.before = n, np.sort(deleted), before
         # where each new row lands: the rows kept before it, and the new rows before it
         self.placed = before - np.searchsorted(self.deleted, before) + np.arange(len(before))
+        self._source = None  # each row's row in the arrays and their new rows, concatenated
 
     def apply(self, arrays: list, new: list) -> list:
         """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
-        untouched runs copied as slices; many: one gather for all arrays."""
+        untouched runs copied as slices; many: one gather for all arrays (its rows found once per edit: an
+        edit is applied to several lists)."""
         d, b = self.deleted, self.before
         if 800 * (len(d) + len(b)) < self.n:  # a piece costs a python step (~1 us), a gathered row some ns
             # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
@@ -180,15 +192,26 @@ class Edit:
                     pieces.append((0, cut[i], cut[i + 1]))
             return [np.concatenate([(x if src == 0 else y)[lo:hi] for src, lo, hi in pieces]) if pieces else x[:0]
                     for x, y in zip(arrays, new)]
-        keep = np.ones(self.n, bool)
-        keep[d] = False
-        total = self.n - len(d) + len(b)
-        src = np.empty(total, np.int64)
-        rest = np.ones(total, bool)
-        rest[self.placed] = False
-        src[rest] = np.flatnonzero(keep)
-        src[self.placed] = self.n + np.arange(len(b))
-        return [np.concatenate([x, y])[src] for x, y in zip(arrays, new)]
+        if self._source is None:
+            keep = np.ones(self.n, bool)
+            keep[d] = False
+            old_rows = np.ones(self.n - len(d) + len(b), bool)
+            old_rows[self.placed] = False
+            self._source = np.empty(len(old_rows), np.int64)
+            self._source[old_rows] = np.flatnonzero(keep)
+            self._source[self.placed] = self.n + np.arange(len(b))
+        # np.take: a fancy index of 2D rows costs 3-4x as much here
+        return [np.take(np.concatenate([x, y]), self._source, axis=0) for x, y in zip(arrays, new)]
+
+
+def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
+    """a[at] = rows for a C-contiguous a: whole rows put as single items with np.put (a fancy row assignment
+    costs 3-4x as much in numpy 2.4 at these sizes)."""
+    if a.ndim == 1:
+        a[at] = rows
+        return
+    row = np.dtype((np.void, a.strides[0]))
+    np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
 
 
 def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
@@ -221,8 +244,13 @@ class TetAdjacency:
 
     def face_entries(self, tets: np.ndarray, ids: np.ndarray):
         """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
-        faces = tets[ids][:, ORIENTED_FACE].transpose(1, 0, 2)  # (4, m, 3)
-        return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
+        if len(ids) < 500 or self.base ** 3 >= 1 << 62:  # few: fewer numpy calls
+            faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
+            return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
+        # many: the tets' columns, contiguous (the face opposite slot i is that of the three other columns)
+        t = np.take(tets, ids, axis=0).T.copy()
+        keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
+        return np.concatenate(keys), np.tile(ids, 4)
 
     def rebuild(self, tets: np.ndarray) -> None:
         ids = np.arange(len(tets), dtype=np.int64)
