@@ -26,6 +26,7 @@ from airmesh_warp import Simulation  # noqa: E402
 from airmesh_warp.geometry.intersections import find_segment_intersections  # noqa: E402
 from airmesh_warp.replicas import segment_checker  # noqa: E402
 from airmesh_warp.scenes_api import load_scene  # noqa: E402
+from airmesh_warp.tools.bench import git_commit  # noqa: E402
 
 SCENES = ("stack_compress_2d", "pile_2d", "box_rotate_2d", "mixer_2d")
 
@@ -77,7 +78,7 @@ def main() -> None:
               f"  ({row['host_ms'] / max(row['device_ms'], 1e-9):.1f}x)  pairs {row['pairs']}  undecided {row['undecided']}")
     out = args.out or os.path.join(os.path.dirname(__file__), "results", f"check2d_{args.device.replace(':', '')}.json")
     with open(out, "w") as f:
-        json.dump(dict(commit=os.environ.get("AIRMESH_COMMIT", ""), host=platform.node(), rows=rows), f, indent=1)
+        json.dump(dict(commit=git_commit(), host=platform.node(), rows=rows), f, indent=1)
     print("wrote", out)
 
 

@@ -47,6 +47,7 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    from airmesh_warp.tools.bench import git_commit
     from airmesh_warp.tools.sweep import load_sweep, run_sweep
 
     tmp = tempfile.mkdtemp(prefix="bench_sweep_")
@@ -80,7 +81,7 @@ def main() -> None:
     out = args.out or os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", f"sweep_{args.device.replace(':', '')}.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as f:
-        json.dump({"device": args.device, "cpu_count": os.cpu_count(), "warp": wp.__version__, "settings": vars(args), "rows": rows}, f, indent=1)
+        json.dump({"device": args.device, "commit": git_commit(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "settings": vars(args), "rows": rows}, f, indent=1)
     print(f"wrote {out}")
 
 
