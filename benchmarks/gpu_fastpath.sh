@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest pytest_new check2d vsbase block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest pytest_new check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -75,13 +75,13 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step sweep_$m 100 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --gs-launch $m --out "$OUT/r/sweep_$m.json"
     done
     step block_sizes ${CAP_SIZES:-150} $NEW python3 benchmarks/bench_block.py --device cuda:0 --frames 30 --reps 1 --bodies ${BLOCK_BODIES:-20,80,320,1280} --out "$OUT/r/block_sizes.json" ;;
-  vsbase)  # this commit against BASE_COMMIT on the same card: the 2D scenes at their defaults and the sweep, alternated
+  vsbase|vb_scenes|vb_sweep)  # this commit against BASE_COMMIT on the same card: the 2D scenes at their defaults and the sweep, alternated
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
-    for r in $(seq ${VB_REPS:-2}); do
+    [[ $s == vb_sweep ]] || for r in $(seq ${VB_REPS:-2}); do
       step vb_scenes_old_$r 80 $OLD python3 .baseline/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_old_$r.json"
       step vb_scenes_new_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/vb_scenes_new_$r.json"
     done
-    for r in $(seq ${VB_SWEEP_REPS:-1}); do
+    [[ $s == vb_scenes ]] || for r in $(seq ${VB_SWEEP_REPS:-1}); do
       step vb_sweep_old_$r 120 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_old_$r.json"
       step vb_sweep_new_$r 120 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_new_$r.json"
     done ;;
