@@ -4,8 +4,10 @@ Sorted keys: every tet's four faces and six edges as int64 keys, each with the t
 sorted by key. Within one key the owners keep the order they came in (the first build's, then each round's
 rewritten tets after the others, in the order of ``face_entries`` / ``edge_entries``): that order fixes which
 of a face's two tets comes first and where an edge's ring starts, and so the exact tets a flip makes. A round
-deletes the entries of the tets it rewrote and puts their new ones in (``Edit``: the untouched runs copied as
-slices), or, where it rewrote much of the mesh, sorts (key, place, owner) packed in one int64 (``_merge``).
+deletes the entries of the tets it rewrote and puts their new ones in (``remesh3d_entries.SortedEntries``: a
+sorted base with its deleted entries marked, and a small sorted delta of the entries put in since, so that a
+round does not copy the others), or, where it rewrote much of the mesh, sorts (key, place, owner) packed in
+one int64 (``_merge``).
 
 Candidates, sorted by key (the order the remesher breaks ties of gain in): the interior faces that are not
 protected (``pairs``: the face's two tets in key order) and the unprotected edges in 2 to ``max_ring`` tets
@@ -18,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry.tetrahedralize import face_keys
+from .remesh3d_entries import SortedEntries, stable_argsort
 
 # tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
 ORIENTED_FACE = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]])
@@ -79,26 +82,6 @@ def sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
 
 
-def stable_argsort(keys: np.ndarray, bound: int) -> np.ndarray:
-    """np.argsort(keys, kind="stable") for keys in [0, bound), faster (the stable sort is 4x a quicksort
-    here): a sort of key * n + index where that fits in int64, else a quicksort with the pairs of equal keys
-    put back in order (a run of three equal keys takes the stable sort)."""
-    n = len(keys)
-    if n < 2:
-        return np.arange(n)
-    if bound * n < 1 << 62:
-        return np.sort(keys * n + np.arange(n)) % n
-    order = np.argsort(keys)
-    same = keys[order[1:]] == keys[order[:-1]]
-    if not same.any():
-        return order
-    if (same[1:] & same[:-1]).any():
-        return np.argsort(keys, kind="stable")
-    i = np.flatnonzero(same & (order[1:] < order[:-1]))
-    order[i], order[i + 1] = order[i + 1], order[i].copy()
-    return order
-
-
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
@@ -142,25 +125,6 @@ def _in(sorted_keys: np.ndarray, query: np.ndarray) -> np.ndarray:
     if len(size) == 0 or size.max() <= 1:
         return lo[size == 1]
     return np.repeat(lo, size) + np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
-
-
-def _positions(keys, owner, query_keys, query_owner) -> np.ndarray:
-    """Where each (key, owner) of the queries is in the sorted (keys, owner): a search of the key, then a walk
-    along its run to the owner (runs are short: the tets around an edge)."""
-    pos = np.searchsorted(keys, query_keys, side="left")
-    found = np.empty(len(pos), np.int64)
-    todo = np.arange(len(pos))
-    last = len(keys) - 1
-    while len(todo):
-        at = np.minimum(pos[todo], last)
-        in_run = (pos[todo] <= last) & (keys[at] == query_keys[todo])
-        hit = in_run & (owner[at] == query_owner[todo])
-        if not in_run.all():
-            raise RuntimeError("3D remesher: an entry to delete is not in the adjacency")
-        found[todo[hit]] = at[hit]
-        todo = todo[~hit]
-        pos[todo] += 1
-    return found
 
 
 class Edit:
@@ -214,16 +178,6 @@ def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
     np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
 
 
-def _splice(keys, owner, old_keys, old_owner, new_keys, new_owner, bound: int):
-    """The sorted (keys, owner) without the entries (old_keys, old_owner), with (new_keys, new_owner) inserted
-    after the entries of equal key and in their own order: what _merge gives, in time about the entries
-    changed plus one copy of the arrays."""
-    order = stable_argsort(new_keys, bound)
-    new_keys, new_owner = new_keys[order], new_owner[order]
-    edit = Edit(len(keys), _positions(keys, owner, old_keys, old_owner), np.searchsorted(keys, new_keys, side="right"))
-    return edit.apply([keys, owner], [new_keys, new_owner])
-
-
 class TetAdjacency:
     """The sorted face and edge keys of a tet mesh and its flip candidates (module docstring)."""
 
@@ -256,18 +210,19 @@ class TetAdjacency:
         ids = np.arange(len(tets), dtype=np.int64)
         fk, fo = self.face_entries(tets, ids)
         order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
-        self.face_keys, self.face_owner = fk[order], fo[order]
+        self.faces = SortedEntries(fk[order], fo[order], self.base ** 3)
         ek, eo = edge_entries(tets, ids, self.base)
         order = np.argsort(ek)
-        self.edge_keys, self.edge_owner = ek[order], eo[order]
+        self.edges = SortedEntries(ek[order], eo[order], self.base * self.base)
         self.count = len(tets)
         self._all_candidates()
 
     def _all_candidates(self) -> None:
         """Every candidate, in key order (pairs of a folded face by their place in its run)."""
-        fk = self.face_keys
-        self.pairs, self.pair_keys = self._pairs_at(np.flatnonzero(fk[1:] == fk[:-1]))
-        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(self.edge_keys))
+        fk, fo = self.faces.arrays()
+        self.pairs, self.pair_keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
+        ek, eo = self.edges.arrays()
+        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(ek), ek, eo)
 
     def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
         """After a round that rewrote ``previous`` into ``tets``: the tets ``changed`` are new, ids past
@@ -283,60 +238,58 @@ class TetAdjacency:
         if len(changed) > self.rebuild_fraction * k:
             stale = np.zeros(max(k, k_old), bool)
             stale[gone] = True
-            self.face_keys, self.face_owner = _merge(self.face_keys, self.face_owner, stale, fk, fo, self.base ** 3)
-            self.edge_keys, self.edge_owner = _merge(self.edge_keys, self.edge_owner, stale, ek, eo, self.base * self.base)
+            self.faces = SortedEntries(*_merge(*self.faces.arrays(), stale, fk, fo, self.base ** 3), self.base ** 3)
+            self.edges = SortedEntries(*_merge(*self.edges.arrays(), stale, ek, eo, self.base * self.base), self.base * self.base)
             self._all_candidates()
             return None
         old_fk, old_fo = self.face_entries(previous, gone)
         old_ek, old_eo = edge_entries(previous, gone, self.base)
-        self.face_keys, self.face_owner = _splice(self.face_keys, self.face_owner, old_fk, old_fo, fk, fo, self.base ** 3)
-        self.edge_keys, self.edge_owner = _splice(self.edge_keys, self.edge_owner, old_ek, old_eo, ek, eo, self.base * self.base)
+        self.faces.edit(old_fk, old_fo, fk, fo)
+        self.edges.edit(old_ek, old_eo, ek, eo)
 
         faces = sorted_unique(np.concatenate([old_fk, fk]))
-        start = np.searchsorted(self.face_keys, faces, side="left")
-        pairs, keys = self._pairs_of(start, np.searchsorted(self.face_keys, faces, side="right") - start)
+        pairs, keys = self._pairs_of(*self.faces.runs(faces))
         self.pair_edit = Edit(len(self.pair_keys), _in(self.pair_keys, faces), np.searchsorted(self.pair_keys, keys))
         self.pairs, self.pair_keys = self.pair_edit.apply([self.pairs, self.pair_keys], [pairs, keys])
 
         edges = sorted_unique(np.concatenate([old_ek, ek]))
-        start = np.searchsorted(self.edge_keys, edges, side="left")
-        ring = self._rings_of(start, np.searchsorted(self.edge_keys, edges, side="right") - start)
+        ring = self._rings_of(*self.edges.runs(edges))
         self.ring_edit = Edit(len(self.ring_keys), _in(self.ring_keys, edges), np.searchsorted(self.ring_keys, ring[1]))
         self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self.ring_edit.apply(
             [self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets], list(ring))
         return self.pair_edit, self.ring_edit
 
-    def _pairs_of(self, start, size):
-        """The candidate pairs of the face runs (start, size): each two consecutive owners of a run (a run of
-        more than two only in a folded mesh), unless the face is protected; their keys."""
+    def _pairs_of(self, start, size, keys, owner):
+        """The candidate pairs of the face runs (start, size) of the sorted (keys, owner): each two consecutive
+        owners of a run (a run of more than two only in a folded mesh), unless the face is protected; their keys."""
         many = size >= 2
         start, size = start[many], size[many]
         if np.all(size == 2):
-            return self._pairs_at(start)
+            return self._pairs_at(keys, owner, start)
         count = size - 1
-        return self._pairs_at(np.repeat(start, count) + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count))
+        return self._pairs_at(keys, owner, np.repeat(start, count) + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count))
 
-    def _pairs_at(self, at):
-        """The pairs (face_owner[at], face_owner[at + 1]) whose face is not protected, and their keys."""
-        key = self.face_keys[at]
+    def _pairs_at(self, keys, owner, at):
+        """The pairs (owner[at], owner[at + 1]) whose face keys[at] is not protected, and their keys."""
+        key = keys[at]
         at = at[~member(self.protected_faces, key)]
-        return np.stack([self.face_owner[at], self.face_owner[at + 1]], axis=1), self.face_keys[at]
+        return np.stack([owner[at], owner[at + 1]], axis=1), keys[at]
 
-    def _rings_of(self, start, size):
-        """The candidate edges of the edge runs (start, size): in 2 to max_ring tets and not protected; their
-        ends, keys, degrees and tets (padded with -1)."""
+    def _rings_of(self, start, size, keys, owner):
+        """The candidate edges of the edge runs (start, size) of the sorted (keys, owner): in 2 to max_ring tets
+        and not protected; their ends, keys, degrees and tets (padded with -1)."""
         sel = (size >= 2) & (size <= self.max_ring)
         start, size = start[sel], size[sel]
-        key = self.edge_keys[start]
+        key = keys[start]
         keep = ~member(self.protected_edges, key)
         start, size, key = start[keep], size[keep], key[keep]
         slot = np.arange(self.max_ring)
-        at = np.minimum(start[:, None] + slot, max(len(self.edge_owner) - 1, 0))
-        tets = np.where(slot < size[:, None], self.edge_owner[at], -1) if len(start) else np.zeros((0, self.max_ring), np.int64)
+        at = np.minimum(start[:, None] + slot, max(len(owner) - 1, 0))
+        tets = np.where(slot < size[:, None], owner[at], -1) if len(start) else np.zeros((0, self.max_ring), np.int64)
         return np.stack([key // self.base, key % self.base], axis=1), key, size, tets
 
     def has_face(self, keys: np.ndarray) -> np.ndarray:
-        return member(self.face_keys, keys)
+        return self.faces.has(keys)
 
     def has_edge(self, keys: np.ndarray) -> np.ndarray:
-        return member(self.edge_keys, keys)
+        return self.edges.has(keys)

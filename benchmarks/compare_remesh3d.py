@@ -123,6 +123,8 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
     ratio = np.array(times["ref"]) / np.array(times["new"])
     return {"air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
             "new_ms": float(np.median(times["new"])), "ratio_median": float(np.median(ratio)),
+            "ref_ms_mean": float(np.mean(times["ref"])), "new_ms_mean": float(np.mean(times["new"])),
+            "ratio_of_sums": float(np.sum(times["ref"]) / np.sum(times["new"])),
             "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same),
             "idle_passes": len(idle["new"]), "ref_idle_ms": float(np.median(idle["ref"])), "new_idle_ms": float(np.median(idle["new"]))}
 
@@ -224,14 +226,14 @@ def main():
     steps = []
     if a.sizes:
         print(f"side by side, pass by pass ({a.repeats} runs): {'air tets':>9} {'passes':>7} {'ref ms':>8} {'new ms':>8} "
-              f"{'ratio (median, quartiles)':>26} {'same flips':>11} {'idle ref':>9} {'idle new':>9}")
+              f"{'ratio (median, quartiles)':>26} {'same flips':>11} {'idle ref':>9} {'idle new':>9} {'mean ref':>9} {'mean new':>9} {'ratio of sums':>13}")
     for size in a.sizes:
         row = lockstep(ref, size, a.steps, a.shift, dev, a.repeats)
         steps.append(row)
         q0, q1 = row["ratio_quartiles"]
         print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} {row['air_tets']:>9} {row['flipping_passes']:>7} "
               f"{row['ref_ms']:>8.2f} {row['new_ms']:>8.2f} {row['ratio_median']:>8.2f} ({q0:.2f}-{q1:.2f}){'':>5} {str(row['same_flips']):>11} "
-              f"{row['ref_idle_ms']:>9.2f} {row['new_idle_ms']:>9.2f}", flush=True)
+              f"{row['ref_idle_ms']:>9.2f} {row['new_idle_ms']:>9.2f} {row['ref_ms_mean']:>9.2f} {row['new_ms_mean']:>9.2f} {row['ratio_of_sums']:>13.2f}", flush=True)
     scenes = []
     if a.scene:
         print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "
