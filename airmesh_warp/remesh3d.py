@@ -218,12 +218,13 @@ class TetRemesher:
             self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
             self._device_stale = False
         self._qualities(x, ahead)
-        self._g23 = self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()
-        self._ring_marks = [b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings")]
+        a.pair_list.set_marks([self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()])
+        a.ring_list.set_marks([b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings")])
 
-    def _mark_new(self, x, ahead, changed: np.ndarray) -> None:
-        """The gains of the candidates a round added (adjacency.pair_edit, ring_edit), after the qualities of
-        the tets ``changed``: the others' gains are those of the round before."""
+    def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
+        """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
+        ring lists), after the qualities of the tets ``changed``: the others' gains are those of the round
+        before."""
         a = self.adjacency
         k = len(self.tets)
         buf = self._kept.get("tets")
@@ -240,21 +241,20 @@ class TetRemesher:
         else:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._qualities(x, ahead)
-        new23, newr = a.pair_edit.placed, a.ring_edit.placed
-        self._upload_candidates("new_", *(np.take(c, at, axis=0) for c, at in ((a.pairs, new23), (a.ring_edges, newr), (a.ring_tets, newr), (a.ring_degree, newr))))
-        self._g23[new23] = self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23")[0]
-        for kept, fresh in zip(self._ring_marks, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings")):
-            put_rows(kept, newr, fresh)
+        pl, rl = a.pair_list, a.ring_list
+        self._upload_candidates("new_", pl.take(0, new23), rl.take(0, newr), rl.take(2, newr), rl.take(1, newr))
+        pl.put_marks(new23, self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23"))
+        rl.put_marks(newr, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings"))
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
-        """The marked candidates by flip kind, each in key order (the lists' order: ties of gain go to the
-        smaller key)."""
-        marked = {"23": np.flatnonzero(self._g23 > 0.0)}
-        gains, _, is_open = self._ring_marks[:3]
-        hit = np.flatnonzero(gains > 0.0)
+        """The marked candidates by flip kind (rows of the pair or ring list), each in key order (ties of gain
+        go to the smaller key)."""
+        rl = self.adjacency.ring_list
+        marked = {"23": self.adjacency.pair_list.marked()}
+        hit = rl.marked()
         # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
-        kind = self.adjacency.ring_degree[hit] * 2 + (is_open[hit] != 0)
+        kind = rl.take(1, hit) * 2 + (rl.take_mark(2, hit) != 0)
         order = np.argsort(kind, kind="stable")
         kind = kind[order]
         lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")
@@ -289,7 +289,7 @@ class TetRemesher:
             if changed is None:
                 self._mark_all(x, ahead)
             else:
-                self._mark_new(x, ahead, changed)
+                self._mark_new(x, ahead, changed, *kept)
             marked = self._marked()
             if not any(m.size for m in marked.values()):
                 break
@@ -303,15 +303,16 @@ class TetRemesher:
                 if m.size == 0:
                     continue
                 if kind == "23":
-                    old = np.take(a.pairs, m, axis=0)
+                    old = a.pair_list.take(0, m)
                     new, key = new23(self.tets, old, a.base)
                     ok = ~a.has_edge(key)
-                    gain = self._g23[m]
+                    gain = a.pair_list.take_mark(0, m)
                 else:
                     n = abs(kind)
-                    old = np.take(a.ring_tets, m, axis=0)[:, :n]
-                    gain, choice, _, ring, top = (np.take(b, m, axis=0) for b in self._ring_marks)
-                    new, key, ok = new_removal(a, n, old, np.take(a.ring_edges, m, axis=0), ring, choice, top, self.tets, p, open_ring=kind < 0)
+                    rl = a.ring_list
+                    old = rl.take(2, m)[:, :n]
+                    gain, choice, _, ring, top = (rl.take_mark(j, m) for j in range(5))
+                    new, key, ok = new_removal(a, n, old, rl.take(0, m), ring, choice, top, self.tets, p, open_ring=kind < 0)
                 ok &= self._positive(frames, new)
                 ok = np.flatnonzero(ok)
                 kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
@@ -323,14 +324,10 @@ class TetRemesher:
             source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            kept = a.update(self.tets, previous, changed)
+            kept = a.update(self.tets, previous, changed)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
             if kept is None:
                 changed = None  # new candidate lists: the next round marks them all
-            else:  # the marks of the kept candidates, where the new ones go (_mark_new fills them in)
-                pair_edit, ring_edit = kept
-                self._g23, = pair_edit.apply([self._g23], [np.zeros(len(pair_edit.before), np.float32)])
-                self._ring_marks = ring_edit.apply(self._ring_marks, [np.zeros((len(ring_edit.before), *b.shape[1:]), b.dtype) for b in self._ring_marks])
         return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)

@@ -11,8 +11,9 @@ one int64 (``_merge``).
 
 Candidates, sorted by key (the order the remesher breaks ties of gain in): the interior faces that are not
 protected (``pairs``: the face's two tets in key order) and the unprotected edges in 2 to ``max_ring`` tets
-(``ring_*``). A round replaces the candidates of every face and edge that a rewritten tet had or has, so that
-only those need marking again; the others, their tets untouched, keep their marks.
+(``ring_*``), each a ``remesh3d_candidates.Candidates`` (a base and a delta, with the marks). A round replaces
+the candidates of every face and edge that a rewritten tet had or has, so that only those need marking again;
+the others, their tets untouched, keep their marks.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry.tetrahedralize import face_keys
+from .remesh3d_candidates import Candidates
 from .remesh3d_entries import SortedEntries, stable_argsort
 
 # tet slots: the face opposite slot i, ordered so that (face, t[i]) is an even permutation (kernels.remesh3d)
@@ -118,56 +120,6 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     return out_keys, out_owner
 
 
-def _in(sorted_keys: np.ndarray, query: np.ndarray) -> np.ndarray:
-    """The positions (sorted) of the entries of ``sorted_keys`` equal to one of the sorted ``query``."""
-    lo = np.searchsorted(sorted_keys, query, side="left")
-    size = np.searchsorted(sorted_keys, query, side="right") - lo
-    if len(size) == 0 or size.max() <= 1:
-        return lo[size == 1]
-    return np.repeat(lo, size) + np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size)
-
-
-class Edit:
-    """An edit of arrays of n rows: the rows ``deleted`` (sorted positions) go, and new rows go in before the
-    rows ``before`` (sorted positions in the same numbering; equal ones in order, n: at the end)."""
-
-    def __init__(self, n: int, deleted: np.ndarray, before: np.ndarray):
-        self.n, self.deleted, self.before = n, np.sort(deleted), before
-        # where each new row lands: the rows kept before it, and the new rows before it
-        self.placed = before - np.searchsorted(self.deleted, before) + np.arange(len(before))
-        self._source = None  # each row's row in the arrays and their new rows, concatenated
-
-    def apply(self, arrays: list, new: list) -> list:
-        """Each of ``arrays`` edited, the matching array of ``new`` as the new rows. Few changes: the
-        untouched runs copied as slices; many: one gather for all arrays (its rows found once per edit: an
-        edit is applied to several lists)."""
-        d, b = self.deleted, self.before
-        if 800 * (len(d) + len(b)) < self.n:  # a piece costs a python step (~1 us), a gathered row some ns
-            # the cuts: every deleted row alone, the runs of kept rows between; new rows go in at their cut
-            cut = np.unique(np.concatenate([[0, self.n], d, d + 1, b]))
-            at = np.minimum(np.searchsorted(d, cut), max(len(d) - 1, 0))
-            gone = d[at] == cut if len(d) else np.zeros(len(cut), bool)
-            lo, hi = np.searchsorted(b, cut, side="left"), np.searchsorted(b, cut, side="right")
-            pieces = []
-            for i in range(len(cut)):
-                if hi[i] > lo[i]:
-                    pieces.append((1, lo[i], hi[i]))
-                if i + 1 < len(cut) and not gone[i]:
-                    pieces.append((0, cut[i], cut[i + 1]))
-            return [np.concatenate([(x if src == 0 else y)[lo:hi] for src, lo, hi in pieces]) if pieces else x[:0]
-                    for x, y in zip(arrays, new)]
-        if self._source is None:
-            keep = np.ones(self.n, bool)
-            keep[d] = False
-            old_rows = np.ones(self.n - len(d) + len(b), bool)
-            old_rows[self.placed] = False
-            self._source = np.empty(len(old_rows), np.int64)
-            self._source[old_rows] = np.flatnonzero(keep)
-            self._source[self.placed] = self.n + np.arange(len(b))
-        # np.take: a fancy index of 2D rows costs 3-4x as much here
-        return [np.take(np.concatenate([x, y]), self._source, axis=0) for x, y in zip(arrays, new)]
-
-
 def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
     """a[at] = rows for a C-contiguous a: whole rows put as single items with np.put (a fancy row assignment
     costs 3-4x as much in numpy 2.4 at these sizes)."""
@@ -192,6 +144,7 @@ class TetAdjacency:
         self.protected_faces = sorted_unique(self.face_keys_of(protected))
         pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
         self.protected_edges = sorted_unique(edge_keys(pe[:, 0], pe[:, 1], base))
+        self.edits = 0  # rounds that edited the lists (rather than listing them anew)
 
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
@@ -220,16 +173,26 @@ class TetAdjacency:
     def _all_candidates(self) -> None:
         """Every candidate, in key order (pairs of a folded face by their place in its run)."""
         fk, fo = self.faces.arrays()
-        self.pairs, self.pair_keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
+        pairs, keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
+        self.pair_list = Candidates(keys, [pairs], self.base ** 3)
         ek, eo = self.edges.arrays()
-        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self._rings_of(*_runs(ek), ek, eo)
+        ring_edges, keys, degree, tets = self._rings_of(*_runs(ek), ek, eo)
+        self.ring_list = Candidates(keys, [ring_edges, degree, tets], self.base * self.base)
+
+    # the candidate lists as whole arrays (their deltas merged in)
+    pairs = property(lambda self: self.pair_list.arrays()[1][0])
+    pair_keys = property(lambda self: self.pair_list.arrays()[0])
+    ring_edges = property(lambda self: self.ring_list.arrays()[1][0])
+    ring_degree = property(lambda self: self.ring_list.arrays()[1][1])
+    ring_tets = property(lambda self: self.ring_list.arrays()[1][2])
+    ring_keys = property(lambda self: self.ring_list.arrays()[0])
 
     def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
         """After a round that rewrote ``previous`` into ``tets``: the tets ``changed`` are new, ids past
         len(tets) are gone, every other tet kept its id. Where most of the mesh changed, the candidates are
         listed anew (returns None); else the candidates whose face or edge a rewritten tet had or has are
-        replaced, and this returns the edits of the pair and ring lists (Edit: the new candidates, at
-        Edit.placed in the lists now, need marking)."""
+        replaced, and this returns the rows of the new candidates in the pair and ring lists (they need
+        marking)."""
         k, k_old = len(tets), len(previous)
         gone = np.concatenate([changed[changed < k_old], np.arange(k, k_old)])  # ids whose entries go
         fk, fo = self.face_entries(tets, changed)
@@ -249,15 +212,12 @@ class TetAdjacency:
 
         faces = sorted_unique(np.concatenate([old_fk, fk]))
         pairs, keys = self._pairs_of(*self.faces.runs(faces))
-        self.pair_edit = Edit(len(self.pair_keys), _in(self.pair_keys, faces), np.searchsorted(self.pair_keys, keys))
-        self.pairs, self.pair_keys = self.pair_edit.apply([self.pairs, self.pair_keys], [pairs, keys])
-
+        new_pairs = self.pair_list.replace(faces, keys, [pairs])
         edges = sorted_unique(np.concatenate([old_ek, ek]))
-        ring = self._rings_of(*self.edges.runs(edges))
-        self.ring_edit = Edit(len(self.ring_keys), _in(self.ring_keys, edges), np.searchsorted(self.ring_keys, ring[1]))
-        self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets = self.ring_edit.apply(
-            [self.ring_edges, self.ring_keys, self.ring_degree, self.ring_tets], list(ring))
-        return self.pair_edit, self.ring_edit
+        ring_edges, keys, degree, ring_tets = self._rings_of(*self.edges.runs(edges))
+        new_rings = self.ring_list.replace(edges, keys, [ring_edges, degree, ring_tets])
+        self.edits += 1
+        return new_pairs, new_rings
 
     def _pairs_of(self, start, size, keys, owner):
         """The candidate pairs of the face runs (start, size) of the sorted (keys, owner): each two consecutive

@@ -9,7 +9,8 @@ from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, no
 from airmesh_warp.kernels import remesh3d as kr3
 from airmesh_warp.model3d import air_tets
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
-from airmesh_warp.remesh3d_adjacency import Edit
+from airmesh_warp.remesh3d_candidates import Candidates
+from airmesh_warp.remesh3d_entries import SortedEntries
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
 
@@ -102,7 +103,7 @@ def test_adjacency_edits_make_the_flips_a_rebuild_makes():
             r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
             rest, frac = r.rest, r.fraction
             out.append((r.tets, r.rest, r.rounds))
-        runs.append((out, hasattr(remesher.adjacency, "pair_edit")))
+        runs.append((out, remesher.adjacency.edits > 0))
     (rebuilt, edited_there), (edited, edited_here) = runs
     assert edited_here and not edited_there
     assert sum(rounds > 1 for _, _, rounds in edited) > 0  # the edits were used
@@ -110,21 +111,70 @@ def test_adjacency_edits_make_the_flips_a_rebuild_makes():
         assert np.array_equal(t0, t1) and np.array_equal(r0, r1) and n0 == n1
 
 
-def test_an_edit_deletes_and_inserts_as_numpy_does():
-    """Edit.apply (slices for a few changes, one gather for many) against np.delete + np.insert."""
-    rng = np.random.default_rng(1)
-    for trial in range(200):
-        n = int(rng.integers(0, 300)) if trial % 2 else int(rng.integers(40000, 60000))  # one gather / slices
-        deleted = rng.choice(n, int(rng.integers(0, min(n, 20) + 1)), replace=False) if n else np.zeros(0, np.int64)
-        before = np.sort(rng.integers(0, n + 1, int(rng.integers(0, 20))))
-        old, new = rng.integers(0, 1000, (n, 3)), rng.integers(0, 1000, (len(before), 3))
-        edit = Edit(n, deleted, before)
-        got = edit.apply([old], [new])[0]
-        keep = np.ones(n, bool)
-        keep[deleted] = False
-        want = np.insert(old[keep], before - np.searchsorted(np.sort(deleted), before), new, axis=0)
-        assert np.array_equal(got, want), trial
-        assert np.array_equal(got[edit.placed], new)
+def test_sorted_entries_after_random_edits_are_a_fresh_stable_sort():
+    """SortedEntries (a base, its deleted entries marked, and a delta) after random sequences of deletions and
+    insertions, merges included: its runs, lookups and merged arrays are those of one list kept by the rule
+    (new entries after the kept ones of their key, in the order given)."""
+    rng = np.random.default_rng(2)
+    for trial in range(40):
+        bound = int(rng.integers(5, 60))
+        keys = np.sort(rng.integers(0, bound, int(rng.integers(0, 80))))
+        entries = SortedEntries(keys, np.arange(len(keys)), bound)
+        entries.merge_fraction = [1.0 / 16.0, 0.5, np.inf][trial % 3]
+        ref = list(zip(keys.tolist(), range(len(keys))))  # the reference: one list, edited by the rule
+        owner = len(keys)
+        for _ in range(int(rng.integers(1, 12))):
+            gone = [ref[i] for i in rng.choice(len(ref), min(len(ref), int(rng.integers(0, 6))), replace=False)] if ref else []
+            new = [(int(k), owner + j) for j, k in enumerate(rng.integers(0, bound, int(rng.integers(0, 6))))]
+            owner += len(new)
+            entries.edit(*(np.array([e[i] for e in gone], np.int64) for i in (0, 1)), *(np.array([e[i] for e in new], np.int64) for i in (0, 1)))
+            ref = [e for e in ref if e not in gone]
+            for e in new:  # after the last entry of its key
+                at = max([i + 1 for i, r in enumerate(ref) if r[0] <= e[0]], default=0)
+                ref.insert(at, e)
+            query = np.arange(bound, dtype=np.int64)
+            start, size, k, o = entries.runs(query)
+            for q in range(bound):
+                assert o[start[q] : start[q] + size[q]].tolist() == [r[1] for r in ref if r[0] == q], trial
+                assert (k[start[q] : start[q] + size[q]] == q).all()
+            probe = rng.integers(0, bound + 3, 300)  # unsorted and past 256: the sorted search path
+            assert np.array_equal(entries.has(probe), np.isin(probe, [r[0] for r in ref])), trial
+            assert len(entries) == len(ref)
+        merged = entries.arrays()
+        assert merged[0].tolist() == [r[0] for r in ref] and merged[1].tolist() == [r[1] for r in ref]
+
+
+def test_candidate_lists_after_random_replacements_are_a_fresh_list():
+    """Candidates (a base and a delta, marks carried) after random replacements of keys' rows: its rows, marks
+    and marked rows (in key order) are those of a list rebuilt from scratch."""
+    rng = np.random.default_rng(4)
+    for trial in range(40):
+        bound = 50
+        keys = np.sort(rng.choice(bound, int(rng.integers(0, 30)), replace=False))
+        ref = {int(k): (int(k) * 10, float(rng.uniform(-1, 1))) for k in keys}  # key: (payload, mark)
+        lst = Candidates(keys, [keys * 10], bound)
+        lst.merge_fraction = [1.0 / 16.0, 0.5, np.inf][trial % 3]
+        lst.set_marks([np.array([ref[k][1] for k in keys.tolist()], np.float32)])
+        for step in range(int(rng.integers(1, 10))):
+            gone = np.unique(rng.integers(0, bound, int(rng.integers(0, 6))))
+            new = np.setdiff1d(np.unique(rng.integers(0, bound, int(rng.integers(0, 6)))), np.setdiff1d(list(ref), gone))
+            new = new[np.isin(new, gone)] if step % 2 else new  # the remesher's case (new keys among those touched) and any
+            for k in gone.tolist():
+                ref.pop(k, None)
+            rows = lst.replace(np.union1d(gone, new), new, [new * 10 + step])
+            marks = rng.uniform(-1, 1, len(new)).astype(np.float32)
+            lst.put_marks(rows, [marks])
+            for k, m, r in zip(new.tolist(), marks.tolist(), rows.tolist()):
+                ref[k] = (k * 10 + step, m)
+                assert lst.take(0, np.array([r]))[0] == k * 10 + step
+            want = sorted(ref)
+            assert len(lst) == len(want)
+            hit = lst.marked()
+            assert [int(lst.take(0, hit[i : i + 1])[0]) // 10 for i in range(len(hit))] == [k for k in want if ref[k][1] > 0], trial
+            np.testing.assert_array_equal(lst.take_mark(0, hit), np.array([ref[k][1] for k in want if ref[k][1] > 0], np.float32))
+        k, (payload,), (mark,) = lst.arrays()
+        assert k.tolist() == sorted(ref) and payload.tolist() == [ref[x][0] for x in sorted(ref)]
+        np.testing.assert_array_equal(mark, np.array([ref[x][1] for x in sorted(ref)], np.float32))
 
 
 def test_remesh_with_nothing_to_do_changes_nothing():
@@ -222,7 +272,7 @@ def test_marked_rings_and_gains_match_a_float64_search():
     xs = wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu")
     remesher._mark_all(xs, xs)
     a = remesher.adjacency
-    gains, choice, is_open, rings, tops = remesher._ring_marks
+    gains, choice, is_open, rings, tops = a.ring_list.arrays()[2]
     fq, fh = remesher.flip_quality, remesher.flip_hysteresis
     checked = marked = 0
     for i in np.flatnonzero(rings.any(1)):  # the candidates the kernel walked (fresh buffers: the rest are 0)
