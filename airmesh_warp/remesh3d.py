@@ -218,8 +218,8 @@ class TetRemesher:
             self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
             self._device_stale = False
         self._qualities(x, ahead)
-        a.pair_list.set_marks([self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23")[0].copy()])
-        a.ring_list.set_marks([b.copy() for b in self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings")])
+        a.pair_list.set_marks(self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23"))  # copied there
+        a.ring_list.set_marks(self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and

@@ -1,38 +1,43 @@
 """The 3D remesher's candidate lists (``remesh3d_adjacency.py``: the faces for 2-3 flips, the edges for their
-removal) and their marks, kept as a base plus a small delta as ``remesh3d_entries.SortedEntries`` keeps the
-sorted entries: a round replaces the candidates of the faces and edges it touched without copying the others.
+removal) and their marks, kept so that a round replaces the candidates of the faces and edges it touched
+without copying the others (as ``remesh3d_entries.SortedEntries`` keeps the sorted entries).
 
-A list is sorted by key, one candidate a key (a folded face's several pairs share one, and are replaced
-together). Its rows: the base's live rows (``alive``: not replaced since the base was built), then the
-delta's, numbered 0..len(base)-1 and len(base) on (an index into both). The marks (the marking kernels'
-outputs) are columns like the others, zero for a row put in until the remesher marks it.
+A list's rows: a base sorted by key (one candidate a key; a folded face's several pairs share one and are
+replaced together), then the rows put in since, in the order they came, in spare room at the end of the same
+arrays, so that a row is one index into one array. A replaced row stays where it is,
+marked dead (``alive``). The marks (the marking kernels' outputs) are columns like the others, zero for a row
+put in until the remesher marks it. The rows are compacted into a sorted base again when the dead and new rows
+outgrow a fraction of the base, or when the whole list is wanted (a full marking).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .remesh3d_entries import stable_argsort
 
-
-def gather(base: np.ndarray, delta: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """The rows ``at`` of base and delta numbered one after the other (np.take: rows, several times faster than
-    a fancy index here)."""
-    n = len(base)
-    if len(delta) == 0 or len(at) == 0 or at.max() < n:
-        return np.take(base, at, axis=0)
-    out = np.empty((len(at), *base.shape[1:]), base.dtype)
-    in_delta = at >= n
-    out[~in_delta] = np.take(base, at[~in_delta], axis=0)
-    out[in_delta] = np.take(delta, at[in_delta] - n, axis=0)
+def _grown(a: np.ndarray, n: int, size: int) -> np.ndarray:
+    """``a``'s first n rows in an array of ``size`` rows (the rest zero)."""
+    out = np.zeros((size, *a.shape[1:]), a.dtype)
+    out[:n] = a[:n]
     return out
 
 
-class Candidates:
-    """A sorted candidate list with payload ``columns`` and marks, edited as a base plus a delta (module
-    docstring)."""
+def _taken(a: np.ndarray, rows: np.ndarray, size: int) -> np.ndarray:
+    """a's ``rows`` in an array of ``size`` rows (the rest unset: rows past those in use are never read)."""
+    out = np.empty((size, *a.shape[1:]), a.dtype)
+    np.take(a, rows, axis=0, out=out[: len(rows)])
+    return out
 
-    # the delta and the base's replaced rows together may reach this fraction of the base before a merge
+
+def _room(n: int) -> int:
+    """The rows an array of n rows in use gets (room for the new rows of the rounds before a compaction)."""
+    return n + n // 8 + 16
+
+
+class Candidates:
+    """A candidate list with payload ``columns`` and marks, edited in place (module docstring)."""
+
+    # the dead and new rows together may reach this fraction of the base before the rows are compacted
     merge_fraction = 1.0 / 16.0
 
     def __init__(self, keys: np.ndarray, columns: list, bound: int):
@@ -40,102 +45,90 @@ class Candidates:
         self._reset(keys, list(columns), [])
 
     def _reset(self, keys, columns, marks) -> None:
-        self.base_keys, self.base, self.base_marks = keys, columns, marks
-        self.alive = None  # None: every base row is live
+        self.keys, self.columns, self.marks = keys, columns, marks
+        self.n = self.sorted = len(keys)  # rows in use; the first ``sorted`` of them sorted by key
+        self.alive = None  # None: every row is live
         self.dead = 0
-        self.delta_keys = keys[:0]
-        self.delta = [c[:0] for c in columns]
-        self.delta_marks = [m[:0] for m in marks]
 
     def __len__(self) -> int:
-        return len(self.base_keys) - self.dead + len(self.delta_keys)
+        return self.n - self.dead
 
     def set_marks(self, marks: list) -> None:
-        """The marks of every row (after merge: the base alone)."""
-        self.merge()
-        self.base_marks = marks
-        self.delta_marks = [m[:0] for m in marks]
+        """The marks of every row (after compaction: the rows in key order)."""
+        self.compact(with_marks=False)
+        self.marks = [_grown(m, self.n, len(self.keys)) for m in marks]
 
     def arrays(self):
-        """(keys, columns, marks) of every live row, in key order (merges the delta into the base)."""
-        self.merge()
-        return self.base_keys, self.base, self.base_marks
+        """(keys, columns, marks) of every live row, in key order (compacts the rows)."""
+        self.compact()
+        return self.keys[: self.n], [c[: self.n] for c in self.columns], [m[: self.n] for m in self.marks]
 
-    def merge(self) -> np.ndarray:
-        """The delta merged into the base; returns where each delta row went."""
-        at = np.zeros(0, np.int64)
-        if self.dead == 0 and len(self.delta_keys) == 0:
-            return at
-        keep = self.alive
-        keys = self.base_keys if keep is None else self.base_keys[keep]
-        at = np.searchsorted(keys, self.delta_keys, side="right") + np.arange(len(self.delta_keys))
-        from_base = np.ones(len(keys) + len(at), bool)
-        from_base[at] = False
-
-        def merged(b, d):
-            out = np.empty((len(from_base), *b.shape[1:]), b.dtype)
-            out[from_base] = b if keep is None else b[keep]
-            out[at] = d
-            return out
-        self._reset(merged(self.base_keys, self.delta_keys), [merged(b, d) for b, d in zip(self.base, self.delta)],
-                    [merged(b, d) for b, d in zip(self.base_marks, self.delta_marks)])
-        return at
+    def compact(self, with_marks: bool = True) -> np.ndarray:
+        """The live rows in key order as a new base; returns where each row went (-1: dead)."""
+        n = self.n
+        if self.dead == 0 and self.sorted == n:
+            return np.arange(n)
+        rows = np.arange(n) if self.alive is None else np.flatnonzero(self.alive[:n])
+        if self.sorted < n:  # the new rows' keys are in no particular order: a stable sort (the base's first)
+            rows = rows[np.argsort(self.keys[rows], kind="stable")]
+        where = np.full(n, -1, np.int64)
+        where[rows] = np.arange(len(rows))
+        size = _room(len(rows))
+        marks = [_taken(m, rows, size) for m in self.marks] if with_marks else []
+        self._reset(_taken(self.keys, rows, size), [_taken(c, rows, size) for c in self.columns], marks)
+        self.n = self.sorted = len(rows)
+        return where
 
     def replace(self, gone: np.ndarray, keys: np.ndarray, columns: list) -> np.ndarray:
         """Every row whose key is in the sorted unique ``gone`` goes; the rows (keys, columns) come in, marks 0.
         Returns the rows they are now."""
-        lo = np.searchsorted(self.base_keys, gone, side="left")
-        size = np.searchsorted(self.base_keys, gone, side="right") - lo
+        n, base = self.n, self.sorted
+        lo = np.searchsorted(self.keys[:base], gone, side="left")
+        size = np.searchsorted(self.keys[:base], gone, side="right") - lo
         at = np.repeat(lo - (np.cumsum(size) - size), size) + np.arange(int(size.sum()))
-        if len(at):
-            if self.alive is None:
-                self.alive = np.ones(len(self.base_keys), bool)
-            at = at[self.alive[at]]
-            self.alive[at] = False
-            self.dead += len(at)
-        if len(self.delta_keys):
-            pos = np.minimum(np.searchsorted(gone, self.delta_keys), max(len(gone) - 1, 0))
-            kept = gone[pos] != self.delta_keys if len(gone) else np.ones(len(self.delta_keys), bool)
-        else:
-            kept = np.zeros(0, bool)
-        both = np.concatenate([self.delta_keys[kept], keys])
-        order = stable_argsort(both, self.bound)
-        n_kept = int(kept.sum())
-        self.delta_keys = both[order]
-        self.delta = [np.take(np.concatenate([d[kept], c]), order, axis=0) for d, c in zip(self.delta, columns)]
-        self.delta_marks = [np.take(np.concatenate([m[kept], np.zeros((len(keys), *m.shape[1:]), m.dtype)]), order, axis=0)
-                            for m in self.delta_marks]
-        rank = np.empty(len(order), np.int64)
-        rank[order] = np.arange(len(order))
-        new = rank[n_kept:]  # the delta rows of the new candidates
-        if len(self.delta_keys) + self.dead > self.merge_fraction * len(self.base_keys):
-            return self.merge()[new]
-        return len(self.base_keys) + new
+        if n > base:  # the new rows of earlier rounds
+            later = self.keys[base:n]
+            pos = np.minimum(np.searchsorted(gone, later), max(len(gone) - 1, 0))
+            at = np.concatenate([at, base + np.flatnonzero(gone[pos] == later)]) if len(gone) else at
+        if self.alive is None:
+            self.alive = np.ones(len(self.keys), bool)
+        at = at[self.alive[at]]
+        self.alive[at] = False
+        self.dead += len(at)
+        m = len(keys)
+        if n + m > len(self.keys):  # room for the new rows
+            size = _room(n + m)
+            self.keys, self.alive = _grown(self.keys, n, size), _grown(self.alive, n, size)
+            self.columns = [_grown(c, n, size) for c in self.columns]
+            self.marks = [_grown(c, n, size) for c in self.marks]
+        self.keys[n : n + m] = keys
+        self.alive[n : n + m] = True
+        for c, new in zip(self.columns, columns):
+            c[n : n + m] = new
+        for c in self.marks:
+            c[n : n + m] = 0
+        self.n = n + m
+        if self.n - base + self.dead > self.merge_fraction * base:
+            return self.compact()[n : n + m]
+        return np.arange(n, n + m)
 
     def take(self, column: int, at: np.ndarray) -> np.ndarray:
-        return gather(self.base[column], self.delta[column], at)
+        return np.take(self.columns[column], at, axis=0)
 
     def take_mark(self, column: int, at: np.ndarray) -> np.ndarray:
-        return gather(self.base_marks[column], self.delta_marks[column], at)
+        return np.take(self.marks[column], at, axis=0)
 
     def put_marks(self, at: np.ndarray, values: list) -> None:
-        """The marks of the rows ``at`` (new rows: in the delta, or in the base after a merge)."""
-        n = len(self.base_keys)
-        in_delta = at >= n
-        for b, d, v in zip(self.base_marks, self.delta_marks, values):
-            b[at[~in_delta]] = v[~in_delta]
-            d[at[in_delta] - n] = v[in_delta]
+        for c, v in zip(self.marks, values):
+            c[at] = v
 
     def marked(self, column: int = 0) -> np.ndarray:
         """The live rows whose mark ``column`` (a gain) is positive, in key order."""
-        base = np.flatnonzero(self.base_marks[column] > 0.0)
+        n = self.n
+        hit = self.marks[column][:n] > 0.0
         if self.alive is not None:
-            base = base[self.alive[base]]
-        delta = np.flatnonzero(self.delta_marks[column] > 0.0)
-        if len(delta) == 0:
-            return base
-        rows = np.concatenate([base, len(self.base_keys) + delta])
-        if len(base) == 0:
-            return rows
-        keys = np.concatenate([self.base_keys[base], self.delta_keys[delta]])
-        return rows[np.argsort(keys, kind="stable")]
+            hit &= self.alive[:n]
+        rows = np.flatnonzero(hit)
+        if self.sorted < n and len(rows) and rows[-1] >= self.sorted:
+            rows = rows[np.argsort(self.keys[rows], kind="stable")]
+        return rows
