@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .remesh3d_entries import insert_sorted, stable_argsort
+
 
 def _grown(a: np.ndarray, n: int, size: int) -> np.ndarray:
     """``a``'s first n rows in an array of ``size`` rows (the rest zero)."""
@@ -38,7 +40,7 @@ class Candidates:
     """A candidate list with payload ``columns`` and marks, edited in place (module docstring)."""
 
     # the dead and new rows together may reach this fraction of the base before the rows are compacted
-    merge_fraction = 1.0 / 16.0
+    merge_fraction = 0.5
 
     def __init__(self, keys: np.ndarray, columns: list, bound: int):
         self.bound = bound
@@ -68,9 +70,12 @@ class Candidates:
         n = self.n
         if self.dead == 0 and self.sorted == n:
             return np.arange(n)
-        rows = np.arange(n) if self.alive is None else np.flatnonzero(self.alive[:n])
-        if self.sorted < n:  # the new rows' keys are in no particular order: a stable sort (the base's first)
-            rows = rows[np.argsort(self.keys[rows], kind="stable")]
+        live = np.ones(n, bool) if self.alive is None else self.alive[:n]
+        rows = np.flatnonzero(live[: self.sorted])
+        if self.sorted < n:  # the new rows' keys are in no particular order: sorted (stably), then put in
+            later = self.sorted + np.flatnonzero(live[self.sorted :])
+            later = later[stable_argsort(self.keys[later], self.bound)]
+            keys, rows, _ = insert_sorted(self.keys[rows], [rows], self.keys[later], [later])
         where = np.full(n, -1, np.int64)
         where[rows] = np.arange(len(rows))
         size = _room(len(rows))

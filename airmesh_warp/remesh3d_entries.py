@@ -62,11 +62,32 @@ def find(keys, owner, alive, query_keys, query_owner) -> np.ndarray:
     return found
 
 
+def insert_sorted(keys, columns, new_keys, new_columns):
+    """The sorted ``keys`` (with their ``columns``) and the sorted ``new_keys`` (with theirs) as one sorted
+    list, each new row after the rows of its key: (keys, *columns, where each new row went)."""
+    at = np.searchsorted(keys, new_keys, side="right") + np.arange(len(new_keys))
+    old = np.ones(len(keys) + len(new_keys), bool)
+    old[at] = False
+    out = []
+    for a, b in zip([keys, *columns], [new_keys, *new_columns]):
+        c = np.empty((len(old), *a.shape[1:]), a.dtype)
+        c[old], c[at] = a, b
+        out.append(c)
+    return (*out, at)
+
+
+def merged(keys, owner, new_keys, new_owner, bound: int):
+    """The sorted (keys, owner) with the entries (new_keys, new_owner) put in, each after the entries of its key
+    and in the order given."""
+    order = stable_argsort(new_keys, bound)
+    return insert_sorted(keys, [owner], new_keys[order], [new_owner[order]])[:2]
+
+
 class SortedEntries:
     """Sorted (key, owner) entries with keys in [0, ``bound``), edited in place of a copy (module docstring)."""
 
     # the delta and the base's deleted entries together may reach this fraction of the base before a merge
-    merge_fraction = 1.0 / 16.0
+    merge_fraction = 0.125
 
     def __init__(self, keys: np.ndarray, owner: np.ndarray, bound: int):
         """``keys`` sorted; within one key, ``owner`` in the order the entries count as."""
@@ -94,14 +115,7 @@ class SortedEntries:
         keys, owner = self.base_keys, self.base_owner
         if self.alive is not None:
             keys, owner = keys[self.alive], owner[self.alive]
-        dk, do = self.delta_keys, self.delta_owner
-        at = np.searchsorted(keys, dk, side="right") + np.arange(len(dk))
-        from_base = np.ones(len(keys) + len(dk), bool)
-        from_base[at] = False
-        out_keys, out_owner = np.empty(len(from_base), np.int64), np.empty(len(from_base), np.int64)
-        out_keys[at], out_owner[at] = dk, do
-        out_keys[from_base], out_owner[from_base] = keys, owner
-        self._reset(out_keys, out_owner)
+        self._reset(*insert_sorted(keys, [owner], self.delta_keys, [self.delta_owner])[:2])
 
     def edit(self, old_keys, old_owner, new_keys, new_owner) -> None:
         """Deletes the entries (old_keys, old_owner), every one of them live, and inserts (new_keys, new_owner),
@@ -122,9 +136,7 @@ class SortedEntries:
             dk, do = self.delta_keys[kept], self.delta_owner[kept]
         else:
             dk, do = self.delta_keys, self.delta_owner
-        both = np.concatenate([dk, new_keys])
-        order = stable_argsort(both, self.bound)  # the kept delta entries first within a key, then the new
-        self.delta_keys, self.delta_owner = both[order], np.concatenate([do, new_owner])[order]
+        self.delta_keys, self.delta_owner = merged(dk, do, new_keys, new_owner, self.bound)
         if len(self.delta_keys) + self.dead > self.merge_fraction * len(self.base_keys):
             self.merge()
 
