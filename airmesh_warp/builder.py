@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError
-from .geometry.triangulate import triangulate_air
+from .geometry.triangulate import air_triangles
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
 from .model import build_model
 from .model3d import build_model3d
@@ -71,7 +71,7 @@ def _polygon_triangles(points: np.ndarray, name: str) -> np.ndarray:
     collinear points of a subdivided edge would have some): its constrained Delaunay triangulation."""
     n = len(points)
     loop = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
-    return triangulate_air(points, loop, np.zeros(n, np.int64), [name], [0], container_owner=0).triangles
+    return air_triangles(points, loop, np.zeros(n, np.int64), [name], [0], container_owner=0)
 
 
 def _rotation(angle: float) -> np.ndarray:

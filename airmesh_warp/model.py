@@ -13,7 +13,7 @@ import warp as wp
 from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
-from .geometry.triangulate import triangulate_air
+from .geometry.triangulate import air_triangles
 from .transfer import upload
 
 if TYPE_CHECKING:  # annotations only: the builder imports this module
@@ -367,9 +367,7 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     local = np.full(n, -1, dtype=np.int64)
     local[used] = np.arange(len(used))
     container_owner = len(builder.objects) + next(k for k, c in enumerate(builder.colliders) if c.is_container)
-    air_tris = used[
-        triangulate_air(x[used, :2], local[segments], segment_owner, owner_names, closed_owners, container_owner=container_owner).triangles
-    ]
+    air_tris = used[air_triangles(x[used, :2], local[segments], segment_owner, owner_names, closed_owners, container_owner=container_owner)]
     rest_c = _signed_double_area(x, air_tris)
     if len(air_tris) == 0 or np.any(rest_c <= 0.0):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")

@@ -424,3 +424,22 @@ def test_exact_only_mode_for_extreme_scales(exponent):
     args[0] = args[0] * 2.0**exponent
     res = triangulate_air(*args)
     np.testing.assert_array_equal(res.triangles, ref.triangles)
+
+
+def test_air_triangles_remembers_a_geometry_and_returns_copies():
+    """The builders' memo (a sweep builds one geometry per point): the same triangles as triangulate_air,
+    a fresh copy each call, and new inputs triangulated anew."""
+    from airmesh_warp.geometry import triangulate as tri
+
+    pts = np.array([[0, 0], [4, 0], [4, 4], [0, 4], [1, 1], [2, 1], [2, 2], [1, 2]], np.float64)
+    segs = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4]])
+    owner = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    ref = tri.triangulate_air(pts, segs, owner, ["box", "body"], [0, 1], container_owner=0).triangles
+    first = tri.air_triangles(pts, segs, owner, ["box", "body"], [0, 1], container_owner=0)
+    first[:] = -1
+    again = tri.air_triangles(pts, segs, owner, ["other", "names"], [0, 1], container_owner=0)
+    assert np.array_equal(again, ref)
+    moved = pts.copy()
+    moved[4:] += 0.5
+    assert np.array_equal(tri.air_triangles(moved, segs, owner, ["box", "body"], [0, 1], container_owner=0),
+                          tri.triangulate_air(moved, segs, owner, ["box", "body"], [0, 1], container_owner=0).triangles)

@@ -23,6 +23,8 @@ runs from ``V[e]`` to ``V[next(e)]``, and ``TW[e]`` is its twin (-1 on the enclo
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -537,3 +539,31 @@ def _extract(mesh: _Mesh, pts: np.ndarray, air: np.ndarray) -> AirTriangulation:
     if np.any(o <= 0):
         raise RuntimeError(f"internal error: {int(np.sum(o <= 0))} air triangles are not counter-clockwise")
     return result
+
+
+# air_triangles' memo: a sweep builds the same geometry for every point that differs only in numbers
+_MEMO: OrderedDict = OrderedDict()
+_MEMO_SIZE = 16
+
+
+def air_triangles(points, segments, segment_owner, owner_names, closed_owners, container_owner: int | None = None) -> np.ndarray:
+    """``triangulate_air(...).triangles``, remembered for the last few inputs (the same points, segments,
+    owners and container give the same triangles; the names only word the errors, which are not remembered).
+    Returns a copy."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    segs = np.ascontiguousarray(segments, dtype=np.int64)
+    own = np.ascontiguousarray(segment_owner, dtype=np.int64)
+    h = hashlib.sha1()
+    for a in (pts, segs, own, np.array(sorted(int(o) for o in closed_owners), np.int64)):
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    key = (h.hexdigest(), container_owner)
+    hit = _MEMO.get(key)
+    if hit is None:
+        hit = triangulate_air(pts, segs, own, owner_names, closed_owners, container_owner).triangles
+        _MEMO[key] = hit
+        if len(_MEMO) > _MEMO_SIZE:
+            _MEMO.popitem(last=False)
+    else:
+        _MEMO.move_to_end(key)
+    return hit.copy()
