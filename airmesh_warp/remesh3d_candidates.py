@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .remesh3d_entries import insert_sorted, stable_argsort
+from .remesh3d_entries import insert_sorted
 
 
 def _grown(a: np.ndarray, n: int, size: int) -> np.ndarray:
@@ -65,16 +65,17 @@ class Candidates:
         self.compact()
         return self.keys[: self.n], [c[: self.n] for c in self.columns], [m[: self.n] for m in self.marks]
 
-    def compact(self, with_marks: bool = True) -> np.ndarray:
-        """The live rows in key order as a new base; returns where each row went (-1: dead)."""
+    def compact(self, with_marks: bool = True):
+        """The live rows in key order as a new base; returns where each row went (-1: dead), None where the rows
+        were so already."""
         n = self.n
         if self.dead == 0 and self.sorted == n:
-            return np.arange(n)
+            return None
         live = np.ones(n, bool) if self.alive is None else self.alive[:n]
         rows = np.flatnonzero(live[: self.sorted])
         if self.sorted < n:  # the new rows' keys are in no particular order: sorted (stably), then put in
             later = self.sorted + np.flatnonzero(live[self.sorted :])
-            later = later[stable_argsort(self.keys[later], self.bound)]
+            later = later[np.argsort(self.keys[later], kind="stable")]  # timsort: one sorted run a round
             keys, rows, _ = insert_sorted(self.keys[rows], [rows], self.keys[later], [later])
         where = np.full(n, -1, np.int64)
         where[rows] = np.arange(len(rows))
@@ -113,9 +114,8 @@ class Candidates:
         for c in self.marks:
             c[n : n + m] = 0
         self.n = n + m
-        if self.n - base + self.dead > self.merge_fraction * base:
-            return self.compact()[n : n + m]
-        return np.arange(n, n + m)
+        where = self.compact() if self.n - base + self.dead > self.merge_fraction * base else None
+        return np.arange(n, n + m) if where is None else where[n : n + m]
 
     def take(self, column: int, at: np.ndarray) -> np.ndarray:
         return np.take(self.columns[column], at, axis=0)
