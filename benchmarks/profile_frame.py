@@ -1,18 +1,21 @@
 """Where a frame's host time goes: cProfile of one scene's frames at its defaults (after two warm-up frames).
 
     python benchmarks/profile_frame.py SCENE [--device cuda:0] [--frames 60] [--top 30] [--set KEY=VALUE]
-                                       [--activity]
+                                       [--activity] [--reads]
 
 ``--activity`` (CUDA) times the same frames again with Warp's activity timing instead (no profiler): the
 device time of each kernel, graph and copy a frame against the frame's wall time, which tells a launch- or
-host-bound frame (device busy a small part of the wall time) from a device-bound one.
+host-bound frame (device busy a small part of the wall time) from a device-bound one. ``--reads`` counts, a
+frame, the host's reads of device arrays by call site (``wp.array.numpy`` and ``Readback.result``): each is a
+wait for the device on CUDA (on the CPU they cost nothing, but they are where a CUDA frame would wait).
 """
 
 import argparse
 import cProfile
 import pstats
 import time
-from collections import defaultdict
+import traceback
+from collections import Counter, defaultdict
 
 import warp as wp
 
@@ -31,6 +34,7 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--activity", action="store_true", help="also the device time of each activity a frame (CUDA)")
+    ap.add_argument("--reads", action="store_true", help="also the host's reads of device arrays a frame, by call site")
     args = ap.parse_args()
     scene = load_scene(args.scene)
     sim = Simulation(scene, scene.resolve(parse_set_options(args.set)), device=args.device)
@@ -45,6 +49,35 @@ def main() -> None:
     pstats.Stats(profile).sort_stats("tottime").print_stats(args.top)
     if args.activity and wp.get_device(sim.device).is_cuda:
         print_activity(sim, args.frames)
+    if args.reads:
+        print_reads(sim, args.frames)
+
+
+def print_reads(sim, frames: int) -> None:
+    """The host's reads of device arrays a frame (numpy() of a wp.array, Readback.result), by call site."""
+    from airmesh_warp import readback
+
+    sites = Counter()
+
+    def counted(original):
+        def read(*args, **kwargs):
+            caller = traceback.extract_stack(limit=2)[0]
+            where = caller.filename.rsplit("/", 1)[-1]
+            if where != "readback.py":  # Readback.result's own reads are of pinned host buffers on CUDA
+                sites[f"{original.__qualname__} in {caller.name} ({where}:{caller.lineno})"] += 1
+            return original(*args, **kwargs)
+        return read
+
+    numpy, result = wp.array.numpy, readback.Readback.result
+    wp.array.numpy, readback.Readback.result = counted(numpy), counted(result)
+    try:
+        for _ in range(frames):
+            sim.step_frame()
+    finally:
+        wp.array.numpy, readback.Readback.result = numpy, result
+    print(f"host reads of device arrays a frame ({frames} frames): {sum(sites.values()) / frames:.1f}")
+    for site, n in sites.most_common(20):
+        print(f"{n / frames:8.2f}  {site}")
 
 
 def print_activity(sim, frames: int) -> None:
