@@ -22,7 +22,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
 for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
-  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py ;;
+  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py tests/test_transfer.py ;;
   pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py tests/test_device_flips.py ;;
   scenes)
     S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d

@@ -17,3 +17,19 @@ def test_upload_writes_in_place_with_the_destinations_dtype(device):
     values = np.array([0.1, 1.0 / 3.0, 2.5e-8])
     upload(rest, values)
     np.testing.assert_array_equal(rest.numpy(), values.astype(np.float32))
+
+
+@wp.kernel
+def _take_first(src: wp.array[wp.int32], k: int, out: wp.array[wp.int32]):
+    out[k] = src[0]
+
+
+def test_uploads_in_stream_order_keep_each_value(device):
+    """Each upload is read by the launch after it, though the host rewrites the staging array for the next one
+    before the device got there (on a GPU the copies are queued, not waited for)."""
+    dst = wp.zeros(1, dtype=wp.int32, device=device)
+    out = wp.zeros(32, dtype=wp.int32, device=device)
+    for k in range(32):
+        upload(dst, np.array([k + 100]))
+        wp.launch(_take_first, dim=1, inputs=[dst, k, out], device=device)
+    np.testing.assert_array_equal(out.numpy(), np.arange(32) + 100)
