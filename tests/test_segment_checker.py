@@ -113,3 +113,9 @@ def test_cuda_same_pairs_as_the_host():
         pts, segs, owner, thin = _scene(rng, 200, mode, scale)
         got, _ = _find(pts, segs, owner, thin, device="cuda:0")
         assert got.tolist() == find_segment_intersections(pts, segs, owner, thin).tolist()
+
+
+def test_vertex_ids_past_the_points_raise():
+    checker = SegmentIntersectionChecker(np.array([[0, 1], [2, 5]]), np.array([0, 1]), device="cpu")
+    with pytest.raises(ValueError, match="out of range"):
+        checker.find(checker_positions(np.zeros((4, 2), np.float32)))

@@ -29,6 +29,7 @@ class SegmentIntersectionChecker:
         seg = np.asarray(segments, np.int64).reshape(-1, 2)
         own = np.asarray(owner, np.int64).reshape(-1)
         self.segments = seg
+        self._max_id = int(seg.max(initial=-1))
         self.groups = int(groups)
         self.group = np.zeros(len(seg), np.int64) if group is None else np.asarray(group, np.int64).reshape(-1)
         self.device = wp.get_device(device)
@@ -63,6 +64,8 @@ class SegmentIntersectionChecker:
         for these groups or fewer, provided ``points`` did not change in between)."""
         d, m = self.device, len(self.segments)
         x = points if points.device == d else points.to(d)
+        if self._max_id >= x.shape[0]:
+            raise ValueError(f"segment vertex index out of range [0, {x.shape[0]})")
         self._started = (x, self._wanted_mask(wanted))
         if m < 2:
             return
