@@ -309,6 +309,10 @@ def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet 
     )
 
 
+# the number of air and distance constraints from which the two colorings run side by side
+PARALLEL_COLORING = 50_000
+
+
 def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float) -> Model:
     """What 2D and 3D models share: particles, the air constraints with their minimum, object distances and
     the scripted colliders (the dimension's own parts are added by build_model / build_model3d)."""
@@ -317,10 +321,15 @@ def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_
     # The two big colorings run side by side (Warp's coloring and numpy's sorts release the GIL): 0.2-0.4 s
     # less at the Cat Walk and 10^6-tet sizes on 2 cores. Each coloring is the same as when run alone.
     pairs = builder.constraint_arrays("distances")[0]
-    with ThreadPoolExecutor(1) as pool:
-        pending = pool.submit(color_constraints, pairs, n) if len(pairs) else None
-        air_coloring = color_constraints(np.asarray(air_elements, dtype=np.int32), n)
-        distance_coloring = pending.result() if pending else None
+    air32 = np.asarray(air_elements, dtype=np.int32)
+    if len(pairs) + len(air32) < PARALLEL_COLORING:  # a thread costs more than it saves (a sweep's small scenes)
+        air_coloring = color_constraints(air32, n)
+        distance_coloring = color_constraints(pairs, n) if len(pairs) else None
+    else:
+        with ThreadPoolExecutor(1) as pool:
+            pending = pool.submit(color_constraints, pairs, n) if len(pairs) else None
+            air_coloring = color_constraints(air32, n)
+            distance_coloring = pending.result() if pending else None
     model = Model(
         name=builder.name,
         dimension=builder.dimension,

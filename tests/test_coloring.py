@@ -158,3 +158,18 @@ def test_incremental_property(n, k, a, seed, frac):
     assert validate_coloring(el2, c2)
     unchanged = np.setdiff1d(np.arange(k), changed)
     assert np.array_equal(c2[unchanged], colors[unchanged])
+
+
+def test_colorings_remembered_are_copies_and_follow_the_elements():
+    """color_constraints remembers recent sets (a sweep colors the same ones again): the same colors, a
+    fresh copy each call, and other elements colored anew."""
+    from airmesh_warp.coloring import color_constraints
+
+    elements = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]], np.int32)
+    first, n = color_constraints(elements, 4)
+    kept = first.copy()
+    first[:] = 99
+    again, n2 = color_constraints(elements, 4)
+    assert np.array_equal(again, kept) and n2 == n
+    other, _ = color_constraints(elements[:3], 4)
+    assert len(other) == 3 and other[0] != other[1] and other[1] != other[2]
