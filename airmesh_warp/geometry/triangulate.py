@@ -544,6 +544,7 @@ def _extract(mesh: _Mesh, pts: np.ndarray, air: np.ndarray) -> AirTriangulation:
 # air_triangles' memo: a sweep builds the same geometry for every point that differs only in numbers
 _MEMO: OrderedDict = OrderedDict()
 _MEMO_SIZE = 16
+_MEMO_MAX_TRIANGLES = 200_000  # larger ones are not kept (a sweep's scenes are small)
 
 
 def air_triangles(points, segments, segment_owner, owner_names, closed_owners, container_owner: int | None = None) -> np.ndarray:
@@ -561,9 +562,10 @@ def air_triangles(points, segments, segment_owner, owner_names, closed_owners, c
     hit = _MEMO.get(key)
     if hit is None:
         hit = triangulate_air(pts, segs, own, owner_names, closed_owners, container_owner).triangles
-        _MEMO[key] = hit
-        if len(_MEMO) > _MEMO_SIZE:
-            _MEMO.popitem(last=False)
+        if len(hit) <= _MEMO_MAX_TRIANGLES:
+            _MEMO[key] = hit
+            if len(_MEMO) > _MEMO_SIZE:
+                _MEMO.popitem(last=False)
     else:
         _MEMO.move_to_end(key)
     return hit.copy()
