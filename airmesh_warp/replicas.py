@@ -348,9 +348,9 @@ def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
     """The exact check's count for each of ``reps`` (replicas of ``sim``). A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
     by replica, since the predicates are exact, at one pass's cost instead of one per replica)."""
+    started, sim._check_started = getattr(sim, "_check_started", False), False  # issued with the frame's metrics
     if sim.model.dimension == 3 or not reps:
         return {rep.index: rep.count_intersections() for rep in reps}
-    started, sim._check_started = getattr(sim, "_check_started", False), False  # issued with the frame's metrics
     counts = segment_checker(sim).count_by_group(None if started else sim.state.x, [rep.index for rep in reps])
     return {rep.index: int(counts[rep.index]) for rep in reps}
 
