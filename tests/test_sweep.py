@@ -304,3 +304,13 @@ def test_plot_legend_sorts_numbers_numerically():
     lines = plot_series(spec, rows, "m", "size")
     assert [label for label, _, _ in lines] == ["segments=4", "segments=8", "segments=12"]
     assert all(xs == [0.1, 0.2] for _, xs, _ in lines)
+
+
+def test_a_batch_with_device_flips_checks_the_others_when_one_goes_non_finite(tmp_path):
+    """With the device flips the 2D check is issued with the frame's metrics, before anyone knows a replica
+    went non-finite: that replica fails alone and the others are checked and recorded as when run alone."""
+    body = 'combine = "zip"\n[axes]\npress_speed = [0.15, 1e30, 0.3]\nremesh_on = ["device", "device", "device"]\n'
+    batch = run_sweep(load_sweep(write_spec(tmp_path, body, frames=10)), str(tmp_path / "b"), device="cpu")
+    alone = run_sweep(load_sweep(write_spec(tmp_path, body, frames=10, name="a.toml")), str(tmp_path / "a"), device="cpu", batch=1)
+    assert [r["status"] for r in batch.rows] == ["ok", "non-finite", "ok"]
+    assert metric_view(batch.rows) == metric_view(alone.rows)
