@@ -39,6 +39,15 @@ def slab(tets_wanted: int):
     return pts, tets, np.vstack([tris, tris + n]), n, cell
 
 
+def slid(pts: np.ndarray, n: int, cell: float, shift: float, s: int, steps: int) -> np.ndarray:
+    """The slab's positions at step ``s`` of ``steps``: the top sheet moved ``shift`` cells along x (and 0.4 of
+    that along z) by the end."""
+    p = pts.copy()
+    p[n:, 0] += shift * cell * s / steps
+    p[n:, 2] += 0.4 * shift * cell * s / steps
+    return p
+
+
 def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dict:
     pts, tets, prot, n, cell = slab(size)
     rem = TetRemesher(tets, prot, device, flip_quality=flip_quality)
@@ -50,9 +59,7 @@ def run(size: int, device, shift: float, steps: int, flip_quality: float) -> dic
     x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
     rem.remesh(x, rest, fraction)  # warm-up: kernels loaded
     for s in range(1, steps + 1):
-        p = pts.copy()
-        p[n:, 0] += shift * cell * s / steps
-        p[n:, 2] += 0.4 * shift * cell * s / steps
+        p = slid(pts, n, cell, shift, s, steps)
         x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
         wp.synchronize_device(device)
         t0, c0 = time.perf_counter(), time.process_time()

@@ -78,10 +78,7 @@ def topology(module, size: int, steps: int, shift: float, device) -> list:
     fraction = np.full(len(tets), 0.05)
     out = []
     for s in range(steps + 1):
-        p = pts.copy()
-        p[n:, 0] += shift * cell * s / steps
-        p[n:, 2] += 0.4 * shift * cell * s / steps
-        x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+        x = wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device)
         for _ in range(2):
             r = rem.remesh(x, rest, fraction)
             rest, fraction = r.rest, r.fraction
@@ -103,10 +100,7 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
         state = {name: (current.six_volumes(pts, tets), np.full(len(tets), 0.05)) for name in rems}
         turn = 0
         for s in range(steps + 1):
-            p = pts.copy()
-            p[n:, 0] += shift * cell * s / steps
-            p[n:, 2] += 0.4 * shift * cell * s / steps
-            x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+            x = wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device)
             for _ in range(2):
                 out = {}
                 for name in (("ref", "new") if turn % 2 == 0 else ("new", "ref")):

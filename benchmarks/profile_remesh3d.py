@@ -62,10 +62,7 @@ def slide(phases: Phases, size: int, steps: int, shift: float, device) -> dict:
     rest, fraction = remesh3d.six_volumes(pts, tets), np.full(len(tets), 0.05)
     totals, rounds, passes = defaultdict(float), [], 0
     for s in range(steps + 1):
-        p = pts.copy()
-        p[n:, 0] += shift * cell * s / steps
-        p[n:, 2] += 0.4 * shift * cell * s / steps
-        x = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+        x = wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device)
         for _ in range(2):
             phases.ms.clear()
             phases.on = s > 0  # step 0: the warm-up pass
