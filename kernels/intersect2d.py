@@ -13,7 +13,7 @@ exceeds the capacity (the order of the rows is arbitrary on CUDA; the caller sor
 
 import warp as wp
 
-from .intersect3d import COORD_MAX, SEP_ABS, SEP_REL
+from .intersect3d import COORD_MAX, SEP_ABS, SEP_REL, emit_pair
 
 # As in intersect3d.py: the error bound is the one for separately rounded operations.
 wp.set_module_options({"fuse_fp": False})
@@ -92,12 +92,10 @@ def segment_boxes(
     g = group[s]
     p = x[segments[s, 0]]
     q = x[segments[s, 1]]
-    if wanted[g] == 0:
-        lowers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
-        uppers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
-        return
-    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(q[0]) and wp.isfinite(q[1])):
-        flags[1 + g] = 1
+    finite = wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(q[0]) and wp.isfinite(q[1])
+    if wanted[g] == 0 or not finite:
+        if wanted[g] != 0:
+            flags[1 + g] = 1
         lowers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
         uppers[s] = wp.vec3(0.0, 0.0, PARKED_Z)
         return
@@ -148,7 +146,4 @@ def collect_undecided_segment_pairs(
                 keep = not (a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1)
             if keep:
                 if prefilter == 0 or not segments_certainly_apart(A0, A1, _point(x, b0), _point(x, b1)):
-                    k = wp.atomic_add(count, 0, 1)
-                    if k < capacity:
-                        pairs[k, 0] = i
-                        pairs[k, 1] = j
+                    emit_pair(count, pairs, capacity, i, j)

@@ -120,6 +120,15 @@ def certainly_apart(A0: wp.vec3d, A1: wp.vec3d, A2: wp.vec3d, B0: wp.vec3d, B1: 
     return False
 
 
+@wp.func
+def emit_pair(count: wp.array[wp.int32], pairs: wp.array2d[wp.int32], capacity: int, i: int, j: int):
+    """Appends the pair (i, j) at ``atomic_add(count, 0, 1)`` while it fits; ``count[0]`` ends as the total."""
+    k = wp.atomic_add(count, 0, 1)
+    if k < capacity:
+        pairs[k, 0] = i
+        pairs[k, 1] = j
+
+
 @wp.kernel
 def collect_undecided_pairs(
     bvh: wp.uint64,
@@ -152,10 +161,7 @@ def collect_undecided_pairs(
                 b2 = tris[j, 2]
                 if not _shares_vertex(a0, a1, a2, b0, b1, b2):
                     if prefilter == 0 or not certainly_apart(A0, A1, A2, x[b0], x[b1], x[b2]):
-                        k = wp.atomic_add(count, 0, 1)
-                        if k < capacity:
-                            pairs[k, 0] = i
-                            pairs[k, 1] = j
+                        emit_pair(count, pairs, capacity, i, j)
 
 
 @wp.kernel
