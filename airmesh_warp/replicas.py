@@ -335,7 +335,7 @@ class Replica:
 def segment_checker(sim) -> SegmentIntersectionChecker:
     """The 2D exact check of ``sim``'s merged model, built at its first use: every replica's boundary segments,
     grouped by replica (pairs only within one), with its broad phase and certified filter on the device."""
-    if getattr(sim, "_segment_checker", None) is None:
+    if sim._segment_checker is None:
         model = sim.model
         seg = np.asarray(model.check_segments, np.int64).reshape(-1, 2)
         stops = np.array([rep.span.particles[1] for rep in sim.replicas])
@@ -348,10 +348,10 @@ def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
     """The exact check's count for each of ``reps`` (replicas of ``sim``). A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
     by replica, since the predicates are exact, at one pass's cost instead of one per replica)."""
-    started, sim._check_started = getattr(sim, "_check_started", False), False  # issued with the frame's metrics
     if sim.model.dimension == 3 or not reps:
         return {rep.index: rep.count_intersections() for rep in reps}
-    counts = segment_checker(sim).count_by_group(None if started else sim.state.x, [rep.index for rep in reps])
+    checker = segment_checker(sim)  # a query Simulation issued with the frame's metrics is read, not issued again
+    counts = checker.count_by_group(None if checker.pending else sim.state.x, [rep.index for rep in reps])
     return {rep.index: int(counts[rep.index]) for rep in reps}
 
 

@@ -111,7 +111,8 @@ class AirRemeshing:
         """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped
         (with device flips the frame's start air stays kept: any redo may flip again)."""
         x, v, t, _ = start
-        self._check_started = False
+        if self._segment_checker is not None:  # a check issued for the frame being undone
+            self._segment_checker.cancel()
         self.state.x.assign(x)
         self.state.v.assign(v)
         self.state.time = t

@@ -111,7 +111,7 @@ class Simulation(AirRemeshing):
         self._readback = Readback([self._fm, self._im], self.device)
         self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
-        self._check_started = False  # _start_check issued the coming frame's check on the current state
+        self._segment_checker = None  # the 2D exact check on the device (replicas.segment_checker), built at its first use
         self._hook_positions = None  # while a batch's frame hooks run: the frame's end positions on the host
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
@@ -423,7 +423,6 @@ class Simulation(AirRemeshing):
         reps = [r for r in which if self.replicas[r].settings.check_intersections]
         if self.model.dimension == 2 and reps and self.checks_frame(self.frame + 1):
             segment_checker(self).start(self.state.x, reps)
-            self._check_started = True
 
     def _read_measure(self, which: list[int], flips: np.ndarray, remesh_ms: float, frame: int, positions=None) -> dict[int, FrameMetrics]:
         """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host

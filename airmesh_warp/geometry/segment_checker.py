@@ -83,6 +83,15 @@ class SegmentIntersectionChecker:
         self._collect(x)
         self._read.start()
 
+    @property
+    def pending(self) -> bool:
+        """Whether ``start`` issued a query that ``finish`` has not read."""
+        return self._started is not None
+
+    def cancel(self) -> None:
+        """Forgets the query ``start`` issued (its positions are no longer the ones to check)."""
+        self._started = None
+
     def _wanted_mask(self, wanted) -> np.ndarray:
         if wanted is None:
             return np.ones(self.groups, bool)
