@@ -11,13 +11,12 @@ are padding (a constraint with fewer than ``a`` particles) and are ignored.
 
 from __future__ import annotations
 
-import hashlib
 import sys
-from collections import OrderedDict
 
 import numpy as np
 import warp as wp
 
+from .array_memo import ArrayMemo
 from .errors import InputError
 
 # A particle used by more constraints than this contributes no clique to the edge list handed to Warp
@@ -154,27 +153,20 @@ def color_constraints(
     k = elements.shape[0]
     if k == 0:
         return np.empty(0, np.int32), 0
-    key = None
-    if k <= MEMO_MAX_CONSTRAINTS:  # a sweep's points that differ only in numbers color the same sets
-        h = hashlib.sha1(np.ascontiguousarray(elements).tobytes())
-        key = (h.hexdigest(), elements.shape, num_particles, balance_ratio, max_valence, algorithm)
-        hit = _MEMO.get(key)
-        if hit is not None:
-            _MEMO.move_to_end(key)
-            return hit[0].copy(), hit[1]
-    colors, n = _color(elements, num_particles, balance_ratio, max_valence, algorithm)
-    if key is not None:
-        _MEMO[key] = (colors.copy(), n)
-        if len(_MEMO) > MEMO_SIZE:
-            _MEMO.popitem(last=False)
-    return colors, n
+    def color():
+        return _color(elements, num_particles, balance_ratio, max_valence, algorithm)
+
+    if k > MEMO_MAX_CONSTRAINTS:
+        return color()
+    # a sweep's points that differ only in numbers color the same sets
+    colors, n = _MEMO.get((elements,), (num_particles, balance_ratio, max_valence, algorithm), color)
+    return colors.copy(), n
 
 
-# color_constraints remembers the colorings of the last MEMO_SIZE sets of at most MEMO_MAX_CONSTRAINTS (the
-# coloring is deterministic: the same elements give the same colors)
-MEMO_SIZE = 32
+# color_constraints remembers the colorings of the last 32 sets of at most MEMO_MAX_CONSTRAINTS (the coloring is
+# deterministic: the same elements give the same colors)
 MEMO_MAX_CONSTRAINTS = 200_000
-_MEMO: OrderedDict = OrderedDict()
+_MEMO = ArrayMemo(32)
 
 
 def _color(elements: np.ndarray, num_particles: int, balance_ratio, max_valence: int, algorithm) -> tuple[np.ndarray, int]:

@@ -23,12 +23,11 @@ runs from ``V[e]`` to ``V[next(e)]``, and ``TW[e]`` is its twin (-1 on the enclo
 
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..array_memo import ArrayMemo
 from .predicates import indexed_predicates_2d, orient2d_many
 from .triangulate_input import (
     TriangulationError,
@@ -541,10 +540,9 @@ def _extract(mesh: _Mesh, pts: np.ndarray, air: np.ndarray) -> AirTriangulation:
     return result
 
 
-# air_triangles' memo: a sweep builds the same geometry for every point that differs only in numbers
-_MEMO: OrderedDict = OrderedDict()
-_MEMO_SIZE = 16
-_MEMO_MAX_TRIANGLES = 200_000  # larger ones are not kept (a sweep's scenes are small)
+# air_triangles' memo: the triangulations of up to 200k triangles of the last 16 geometries
+_MEMO = ArrayMemo(16)
+_MEMO_MAX_TRIANGLES = 200_000
 
 
 def air_triangles(points, segments, segment_owner, owner_names, closed_owners, container_owner: int | None = None) -> np.ndarray:
@@ -554,18 +552,8 @@ def air_triangles(points, segments, segment_owner, owner_names, closed_owners, c
     pts = np.ascontiguousarray(points, dtype=np.float64)
     segs = np.ascontiguousarray(segments, dtype=np.int64)
     own = np.ascontiguousarray(segment_owner, dtype=np.int64)
-    h = hashlib.sha1()
-    for a in (pts, segs, own, np.array(sorted(int(o) for o in closed_owners), np.int64)):
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    key = (h.hexdigest(), container_owner)
-    hit = _MEMO.get(key)
-    if hit is None:
-        hit = triangulate_air(pts, segs, own, owner_names, closed_owners, container_owner).triangles
-        if len(hit) <= _MEMO_MAX_TRIANGLES:
-            _MEMO[key] = hit
-            if len(_MEMO) > _MEMO_SIZE:
-                _MEMO.popitem(last=False)
-    else:
-        _MEMO.move_to_end(key)
-    return hit.copy()
+    closed = tuple(sorted(int(o) for o in closed_owners))
+    triangles = _MEMO.get((pts, segs, own), (closed, container_owner),
+                          lambda: triangulate_air(pts, segs, own, owner_names, closed_owners, container_owner).triangles,
+                          keep=lambda t: len(t) <= _MEMO_MAX_TRIANGLES)
+    return triangles.copy()
