@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 
 from airmesh_warp.geometry.intersections import (
     count_segment_intersections,
-    count_segment_intersections_by_group,
     find_segment_intersections,
 )
 
@@ -305,8 +304,9 @@ def test_groups_checked_together_count_as_checked_alone():
         owners.append(o + obase)
         groups.append(np.full(20, g))
     thin = [5 * g for g in range(4)]
-    counts = count_segment_intersections_by_group(np.vstack(points), np.vstack(segments), np.concatenate(owners),
-                                                  np.concatenate(groups), 4, thin)
+    group = np.concatenate(groups)
+    pairs = find_segment_intersections(np.vstack(points), np.vstack(segments), np.concatenate(owners), thin, group)
+    counts = np.bincount(group[pairs[:, 0]], minlength=4)
     assert counts.tolist() == alone and sum(alone) > 0
     together = count_segment_intersections(np.vstack(points), np.vstack(segments), np.concatenate(owners), thin)
     assert together > sum(alone)  # without groups the overlapping replicas would cross each other

@@ -33,7 +33,7 @@ import numpy as np
 
 from .predicates import coordinates_safe, orient2d_cm
 
-__all__ = ["find_segment_intersections", "count_segment_intersections", "count_segment_intersections_by_group"]
+__all__ = ["find_segment_intersections", "count_segment_intersections"]
 
 _TINY = 1e-300  # absolute padding of the broad phase's interpolated boxes
 
@@ -280,10 +280,3 @@ def count_segment_intersections(points, segments, segment_owner, thin_owners=())
     """Number of pairs :func:`find_segment_intersections` reports."""
     return int(len(find_segment_intersections(points, segments, segment_owner, thin_owners)))
 
-
-def count_segment_intersections_by_group(points, segments, segment_owner, segment_group, groups: int, thin_owners=()) -> np.ndarray:
-    """(groups,) the pairs :func:`find_segment_intersections` reports within each group, in one pass: a
-    batch's replicas checked together (each as if checked alone: the predicates are exact)."""
-    pairs = find_segment_intersections(points, segments, segment_owner, thin_owners, segment_group)
-    group = np.asarray(segment_group, np.int64).reshape(-1)
-    return np.bincount(group[pairs[:, 0]], minlength=groups) if len(pairs) else np.zeros(groups, np.int64)
