@@ -283,7 +283,7 @@ class TetRemesher:
         a = self.adjacency
         counts = {"23": 0, **{n: 0 for n in RING_SIZES}, **{-n: 0 for n in OPEN_RING_SIZES}}
         rounds = 0
-        changed = None
+        changed, kept = None, None  # kept: the candidate rows the last round added (set with changed)
         while rounds < self.max_rounds:
             rounds += 1
             if changed is None:
