@@ -47,8 +47,10 @@ _NO_RANK = np.iinfo(np.int64).max
 # the edge removal kinds (closed: n, open: -n) and their codes 2 degree + open (_marked)
 _KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
 _KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
-# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
+# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, walked, rings, tops; the
+# last three also inputs: each candidate's walk, kept with it)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
+_WALK = 2  # the first of mark_edge_removals' outputs that are also inputs
 
 
 @dataclass
@@ -128,12 +130,17 @@ class TetRemesher:
             size = max(int(n * 1.25), 16)
             shape = size if wp.types.type_is_vector(dtype) or host.ndim == 1 else (size, *host.shape[1:])
             buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
+        self._write(buf, host)
+        return buf
+
+    def _write(self, buf: wp.array, host: np.ndarray) -> None:
+        """The first len(host) rows of the int32 buffer ``buf`` set to ``host``."""
+        n = len(host)
         if n:
             if self.device.is_cpu:
                 self._host(buf)[:n] = host
             else:
-                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
-        return buf
+                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=buf.dtype, device="cpu"))
 
     def _host(self, buf: wp.array) -> np.ndarray:
         """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
@@ -199,13 +206,20 @@ class TetRemesher:
             r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
         return r
 
-    def _mark(self, kernel, x, ahead, dim, topology, name):
-        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS)."""
+    def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
+        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS). The ring
+        kernel's ``walks``: the candidates' walks so far (their marks from _WALK on; None: none walked)."""
         dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
+        if kernel is kr3.mark_edge_removals and dim:
+            if walks is None:
+                self._write(bufs[_WALK], np.full(dim, kr3.RING_UNWALKED, np.int32))
+            else:
+                for buf, walk in zip(bufs[_WALK:], walks):
+                    self._write(buf, walk[:dim])
         if dim:
             self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
         return [self._host(b)[:dim] for b in bufs]
@@ -219,7 +233,9 @@ class TetRemesher:
             self._device_stale = False
         self._qualities(x, ahead)
         a.pair_list.set_marks(self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23"))  # copied there
-        a.ring_list.set_marks(self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+        rl, dim = a.ring_list, len(a.ring_edges)
+        walks = rl.marks[_WALK:] if rl.marks else None  # in the rows' order on the device (compacted there)
+        rl.set_marks(self._mark(kr3.mark_edge_removals, x, ahead, dim, list(self._ring_dev), "rings", walks))
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
@@ -254,7 +270,7 @@ class TetRemesher:
         marked = {"23": self.adjacency.pair_list.marked()}
         hit = rl.marked()
         # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
-        kind = rl.take(1, hit) * 2 + (rl.take_mark(2, hit) != 0)
+        kind = rl.take(1, hit) * 2 + (rl.take_mark(_WALK, hit) == kr3.RING_OPEN)
         order = np.argsort(kind, kind="stable")
         kind = kind[order]
         lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")

@@ -287,17 +287,55 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
     return ring
 
 
+# What a candidate's walk (mark_edge_removals: its ring, top and kind) found, kept with the candidate between
+# markings: the walk reads the candidate's tets only, which stay as they are while the candidate lives (a round
+# replaces every candidate whose edge a rewritten tet had or has), so a candidate is walked once, not at every
+# marking. RING_UNWALKED: not walked yet (a new candidate).
+RING_UNWALKED = wp.constant(0)
+RING_CLOSED = wp.constant(1)
+RING_OPEN = wp.constant(2)
+RING_NONE = wp.constant(3)  # the tets form no ring: never a removal
+
+
+@wp.func
+def walk_ring(r: FlipRound, u: int, w: int, edge_tets: wp.array2d(dtype=wp.int32), i: int, n: int):
+    """The ring (or open chain) around edge (u, w) of the n tets edge_tets[i, :n], its top, and its kind
+    (RING_CLOSED, RING_OPEN or RING_NONE), as mark_edge_removals describes them."""
+    pa = vec6i()
+    pb = vec6i()
+    for j in range(n):
+        others = other_two(r.tets[edge_tets[i, j]], u, w)
+        pa[j] = others[0]
+        pb[j] = others[1]
+    kind = int(RING_CLOSED)
+    ring = closed_ring(pa, pb, n)
+    if ring[0] < 0:
+        kind = int(RING_OPEN)
+        ring = open_ring(pa, pb, n)
+        if ring[0] < 0:
+            return ring, int(0), RING_NONE
+    # the tet holding the ring's first side (r0, r1) orients the ring
+    first = int(0)
+    for j in range(n):
+        if (pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1]):
+            first = j
+    top = u
+    if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
+        top = w
+    return ring, top, kind
+
+
 @wp.kernel
 def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, edges: wp.array(dtype=wp.vec2i),
                        edge_tets: wp.array2d(dtype=wp.int32), degree: wp.array(dtype=wp.int32), gains: wp.array(dtype=float),
-                       choice: wp.array(dtype=wp.int32), is_open: wp.array(dtype=wp.int32), rings: wp.array(dtype=vec6i),
+                       choice: wp.array(dtype=wp.int32), walked: wp.array(dtype=wp.int32), rings: wp.array(dtype=vec6i),
                        tops: wp.array(dtype=wp.int32)):
     """Edge removal of edge (u, w) in n = degree[i] tets (edge_tets[i, :n]), gains[i] > 0 where worth it.
 
     Inside the air (a closed ring r0..r(n-1) of the tets' other vertices, 3 <= n <= MAX_RING): the n tets
     are replaced by the 2(n-2) tets over a fan triangulation of the ring, from the ring vertex choice[i]
     (the best of the n fans; n = 3 is the 3-2 flip, n = 4 the 4-4 flip). On the air's boundary (an open
-    chain r0..rn, is_open[i] = 1, 2 <= n < MAX_RING): the 2(n-1) tets over a fan of the polygon r0..rn,
+    chain r0..rn, walked[i] = RING_OPEN, 2 <= n < MAX_RING): the 2(n-1) tets over a fan of the polygon r0..rn,
     closed by the chord rn-r0 (n = 2: the boundary 2-2 flip), only where the boundary stays where it is
     (BOUNDARY_FLATNESS). The tets over a ring triangle (a, b, m) are (a, b, m, top), (b, a, m, bottom), top
     being the end of the edge on the triangles' positive side.
@@ -307,12 +345,12 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     the diagonal's removal, and those diagonals lie in 4 to 6 tets (measured on sheared layers). The side
     walls of sliding layers invert in their own plane unless their triangles flip: the open rings.
 
-    Where marked, rings[i] holds the ring (or chain) and tops[i] its top, from which the host builds the new
-    tets (remesh3d_flips.new_removal)."""
+    walked[i], rings[i], tops[i]: the candidate's walk (RING_UNWALKED: none yet; the kernel walks a candidate
+    worth trying that has none and keeps what it found there), from which the host builds the new tets
+    (remesh3d_flips.new_removal)."""
     i = wp.tid()
     gains[i] = 0.0
     choice[i] = 0
-    is_open[i] = 0
     n = degree[i]
     u = edges[i][0]
     w = edges[i][1]
@@ -323,20 +361,21 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
         before_ahead = wp.min(before_ahead, r.quality_ahead[edge_tets[i, j]])
     if not worth_trying(before, before_ahead, r.flip_quality):
         return
-    pa = vec6i()
-    pb = vec6i()
-    for j in range(n):
-        others = other_two(r.tets[edge_tets[i, j]], u, w)
-        pa[j] = others[0]
-        pb[j] = others[1]
-    ring = closed_ring(pa, pb, n)
+    kind = walked[i]
+    if kind == RING_UNWALKED:
+        ring, top, kind = walk_ring(r, u, w, edge_tets, i, n)
+        walked[i] = kind
+        if kind != RING_NONE:
+            rings[i] = ring
+            tops[i] = top
+    if kind == RING_NONE:
+        return
+    ring = rings[i]
+    top = tops[i]
+    bottom = u + w - top
     m = n
-    if ring[0] < 0:
-        ring = open_ring(pa, pb, n)
+    if kind == RING_OPEN:
         m = n + 1
-        if ring[0] < 0:
-            return
-        is_open[i] = 1
         volume = float(0.0)
         for j in range(n):
             t = r.tets[edge_tets[i, j]]
@@ -344,18 +383,6 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
         bulge = wp.dot(wp.cross(x[w] - x[u], x[ring[0]] - x[u]), x[ring[n]] - x[u])
         if wp.abs(bulge) > BOUNDARY_FLATNESS * volume:
             return
-    # the tet holding the ring's first side (r0, r1) orients the ring
-    first = int(0)
-    for j in range(n):
-        if (pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1]):
-            first = j
-    top = u
-    bottom = w
-    if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
-        top = w
-        bottom = u
-    rings[i] = ring
-    tops[i] = top
     best = float(0.0)
     fans = m
     if m == 3:

@@ -272,12 +272,12 @@ def test_marked_rings_and_gains_match_a_float64_search():
     xs = wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu")
     remesher._mark_all(xs, xs)
     a = remesher.adjacency
-    gains, choice, is_open, rings, tops = a.ring_list.arrays()[2]
+    gains, choice, walked, rings, tops = a.ring_list.arrays()[2]
     fq, fh = remesher.flip_quality, remesher.flip_hysteresis
     checked = marked = 0
     for i in np.flatnonzero(rings.any(1)):  # the candidates the kernel walked (fresh buffers: the rest are 0)
         n, (u, w) = int(a.ring_degree[i]), a.ring_edges[i]
-        s = n + 1 if is_open[i] else n
+        s = n + 1 if walked[i] == kr3.RING_OPEN else n
         ring, top_, bottom = rings[i, :s], tops[i], u + w - tops[i]
         sides = [(ring[j], ring[(j + 1) % s]) for j in range(n)]
         assert {frozenset((u, w, *side)) for side in sides} == {frozenset(tets[t]) for t in a.ring_tets[i, :n]}
