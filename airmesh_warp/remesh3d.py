@@ -314,7 +314,7 @@ class TetRemesher:
                 p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
                 # coordinate-major copies, and whether the predicates may skip their range test on them
                 frames = [(np.ascontiguousarray(q.T), coordinates_safe(q)) for q in ((p,) if p_ahead is p else (p, p_ahead))]
-            kinds = {}
+            built = {}
             for kind, m in marked.items():
                 if m.size == 0:
                     continue
@@ -329,8 +329,10 @@ class TetRemesher:
                     old = rl.take(2, m)[:, :n]
                     gain, choice, _, ring, top = (rl.take_mark(j, m) for j in range(5))
                     new, key, ok = new_removal(a, n, old, rl.take(0, m), ring, choice, top, self.tets, p, open_ring=kind < 0)
-                ok &= self._positive(frames, new)
-                ok = np.flatnonzero(ok)
+                built[kind] = (old, new, gain, key, ok)
+            kinds = {}
+            for (kind, (old, new, gain, key, ok)), positive in zip(built.items(), self._positive(frames, [b[1] for b in built.values()])):
+                ok = np.flatnonzero(ok & positive)
                 kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
@@ -348,16 +350,19 @@ class TetRemesher:
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _positive(self, frames, new):
-        """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
-        ahead: coordinate-major points and their coordinates_safe)."""
-        if len(new) == 0:
-            return np.zeros(0, bool)
-        t = new.reshape(-1, 4)
+    def _positive(self, frames, news: list) -> list:
+        """Per array of flips' new tets in ``news`` (m, w, 4): whether every new tet of each flip is positive by
+        the exact orient3d at each of ``frames`` (now, and ahead: coordinate-major points and their
+        coordinates_safe). One evaluation for all of them (a few dozen numpy calls, whatever the count)."""
+        if not news:
+            return []
+        t = np.concatenate([new.reshape(-1, 4) for new in news])
         s = np.ones(len(t), bool)
-        for points, safe in frames:
-            s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
-        return s.reshape(new.shape[0], new.shape[1]).all(1)
+        if len(t):
+            for points, safe in frames:
+                s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
+        bounds = np.cumsum([new.shape[0] * new.shape[1] for new in news])[:-1]
+        return [part.reshape(new.shape[0], new.shape[1]).all(1) for part, new in zip(np.split(s, bounds), news)]
 
     def _select(self, kinds):
         """Greedy set of flips sharing no tet and creating no edge or face twice, by gain descending (ties: by

@@ -93,13 +93,19 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     at_bits = max(total, 1).bit_length()
     owner_bits = max(len(stale), 1).bit_length()
     if bound << (at_bits + owner_bits) < 1 << 62:
-        # (key, position, owner) in one int64: one sort, no gather
-        both = (((np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)) << owner_bits) | np.concatenate([owner, new_owner])
-        gone = np.flatnonzero(stale[owner])
-        both[gone] = 1 << 62
+        # (key, position, owner) in one int64: one sort, no gather; packed in place (no concatenated copies)
+        n, shift = len(keys), at_bits + owner_bits
+        both = np.empty(total, np.int64)
+        np.left_shift(keys, shift, out=both[:n])
+        np.left_shift(new_keys, shift, out=both[n:])
+        both |= np.arange(0, total << owner_bits, 1 << owner_bits)
+        both[:n] |= owner
+        both[n:] |= new_owner
+        gone = stale[owner]  # the old entries of stale owners, sorted last and cut
+        both[:n][gone] = 1 << 62
         both.sort()
-        both = both[: total - len(gone)]
-        return both >> (at_bits + owner_bits), both & ((1 << owner_bits) - 1)
+        both = both[: total - np.count_nonzero(gone)]
+        return both >> shift, both & ((1 << owner_bits) - 1)
     if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
         both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
         gone = np.flatnonzero(stale[owner])
@@ -244,9 +250,12 @@ class TetAdjacency:
         keep = ~member(self.protected_edges, key)
         start, size, key = start[keep], size[keep], key[keep]
         slot = np.arange(self.max_ring)
-        at = np.minimum(start[:, None] + slot, max(len(owner) - 1, 0))
-        tets = np.where(slot < size[:, None], owner[at], -1) if len(start) else np.zeros((0, self.max_ring), np.int64)
-        return np.stack([key // self.base, key % self.base], axis=1), key, size, tets
+        tets = np.take(owner, start[:, None] + slot, mode="clip") if len(start) else np.zeros((0, self.max_ring), np.int64)
+        tets[slot >= size[:, None]] = -1
+        ends = np.empty((len(key), 2), np.int64)
+        np.floor_divide(key, self.base, out=ends[:, 0])
+        np.subtract(key, ends[:, 0] * self.base, out=ends[:, 1])
+        return ends, key, size, tets
 
     def has_face(self, keys: np.ndarray) -> np.ndarray:
         return self.faces.has(keys)

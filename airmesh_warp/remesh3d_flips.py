@@ -7,6 +7,8 @@ is not flat enough by the float64 test).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .kernels import remesh3d as kr3
@@ -48,24 +50,34 @@ def new_removal(adj, n: int, old: np.ndarray, edges: np.ndarray, ring: np.ndarra
     size = n + 1 if open_ring else n
     ring = ring[:, :size].astype(np.int64)
     top = top.astype(np.int64)
-    bottom = u + w - top
-    ok = np.ones(m, bool)
     fan = np.take_along_axis(ring, (choice[:, None] + np.arange(size)) % size, axis=1)  # the ring from the fan's apex
-    new = [np.stack(t, 1) for j in range(1, size - 1) for t in ((fan[:, 0], fan[:, j], fan[:, j + 1], top),
-                                                              (fan[:, j], fan[:, 0], fan[:, j + 1], bottom))]
-    new = np.stack(new, axis=1) if m else np.zeros((0, 2 * (size - 2), 4), np.int64)
-    diagonals = [edge_keys(fan[:, 0], fan[:, j], adj.base) for j in range(2, size - 1)]
-    for d in diagonals:
-        ok &= ~adj.has_edge(d)
+    # the fan, its top and its bottom side by side: the new tets are columns of it (_fan_columns)
+    new = np.take(np.concatenate([fan, top[:, None], (u + w - top)[:, None]], axis=1), _fan_columns(size), axis=1)
+    # every new edge a flip makes (its diagonals, an open ring's chord) looked up at once
+    diagonals = edge_keys(fan[:, :1], fan[:, 2 : size - 1], adj.base)
+    lookups = [diagonals.ravel()]
+    if open_ring:
+        chord = edge_keys(ring[:, 0], ring[:, n], adj.base)
+        lookups.append(chord)
+    there = adj.has_edge(np.concatenate(lookups))
+    ok = ~there[: diagonals.size].reshape(m, size - 3).any(1)
     if open_ring:
         old_c = np.abs(six_volumes(p, np.take(tets, old, axis=0).reshape(-1, 4))).reshape(m, n).sum(1)
         bulge = six_volumes(p, np.stack([u, w, ring[:, 0], ring[:, n]], 1))
         ok &= np.abs(bulge) <= BOUNDARY_FLATNESS * old_c
-        key = edge_keys(ring[:, 0], ring[:, n], adj.base)  # the chord
-        ok &= ~adj.has_edge(key)
+        key = chord
+        ok &= ~there[diagonals.size :]
     elif n == 3:
         key = adj.face_keys_of(fan)
         ok &= ~adj.has_face(key)
     else:
-        key = diagonals[0]
+        key = diagonals[:, 0]
     return new, key, ok
+
+
+@functools.cache
+def _fan_columns(size: int) -> np.ndarray:
+    """(2 (size - 2), 4) columns of [fan (size), top, bottom]: the tets (f0, fj, fj+1, top), (fj, f0, fj+1,
+    bottom) of the fan triangles j = 1 .. size - 2."""
+    top, bottom = size, size + 1
+    return np.array([t for j in range(1, size - 1) for t in ((0, j, j + 1, top), (j, 0, j + 1, bottom))], np.int64).reshape(-1, 4)

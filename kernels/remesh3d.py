@@ -176,15 +176,16 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
     after = float(1.0e30)
     after_ahead = float(1.0e30)
     a = ring[c]
-    for j in range(1, n - 1):
-        b = ring[(c + j) % n]
-        m = ring[(c + j + 1) % n]
-        after = wp.min(after, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
-        after_ahead = after
-        if r.looking != 0:
-            after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
-        if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
-            return 0.0
+    for j in range(1, RING_CAPACITY - 1):
+        if j < n - 1:
+            b = ring[(c + j) % n]
+            m = ring[(c + j + 1) % n]
+            after = wp.min(after, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
+            after_ahead = after
+            if r.looking != 0:
+                after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
+            if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
+                return 0.0
     return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
 
 
@@ -194,38 +195,44 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
 BOUNDARY_FLATNESS = wp.constant(0.01)
 
 
+# The walk's loops run to RING_CAPACITY with a guard rather than to the ring's size: loops of a constant count are
+# unrolled, their vector indices constant (the walk took some 130 ns a candidate with loops to n on this CPU).
+
+
 @wp.func
 def extend_chain(pa: vec6i, pb: vec6i, n: int, start: vec6i, used: int, first: int, last: int):
-    """The chain start[0..first-1] extended to ring[last] through the pairs (pa[j], pb[j]), j < n, not in
-    ``used`` (bit j: pair j taken), each step through the one pair left that holds the previous vertex; and
-    the pairs used then. r0 = -1 where a step finds none or more than one (a vertex in three pairs)."""
+    """The chain start[0..first-1] extended to ring[last] (last < RING_CAPACITY) through the pairs (pa[j],
+    pb[j]), j < n, not in ``used`` (bit j: pair j taken), each step through the one pair left that holds the
+    previous vertex; and the pairs used then. r0 = -1 where a step finds none or more than one (a vertex in
+    three pairs)."""
     ring = start
-    for step in range(first, last + 1):
-        prev = ring[step - 1]
-        found = int(-1)
-        for j in range(n):
-            if (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
-                if found >= 0:
-                    ring[0] = -1
-                    return ring, used
-                found = j
-        if found < 0:
-            ring[0] = -1
-            return ring, used
-        used = used | (1 << found)
-        if pa[found] == prev:
-            ring[step] = pb[found]
-        else:
-            ring[step] = pa[found]
+    for step in range(1, RING_CAPACITY):
+        if step >= first and step <= last:
+            prev = ring[step - 1]
+            found = int(-1)
+            for j in range(RING_CAPACITY):
+                if j < n and (used & (1 << j)) == 0 and (pa[j] == prev or pb[j] == prev):
+                    if found >= 0:
+                        ring[0] = -1
+                        return ring, used
+                    found = j
+            if found < 0:
+                ring[0] = -1
+                return ring, used
+            used = used | (1 << found)
+            if pa[found] == prev:
+                ring[step] = pb[found]
+            else:
+                ring[step] = pa[found]
     return ring, used
 
 
 @wp.func
 def distinct(ring: vec6i, m: int):
     """Whether ring[0..m-1] are m distinct vertices."""
-    for j in range(m):
-        for k in range(j + 1, m):
-            if ring[j] == ring[k]:
+    for j in range(RING_CAPACITY):
+        for k in range(RING_CAPACITY):
+            if j < k and k < m and ring[j] == ring[k]:
                 return False
     return True
 
@@ -245,8 +252,8 @@ def closed_ring(pa: vec6i, pb: vec6i, n: int):
     if ring[0] < 0:
         return bad
     last = int(-1)
-    for j in range(1, n):
-        if (used & (1 << j)) == 0:
+    for j in range(1, RING_CAPACITY):
+        if j < n and (used & (1 << j)) == 0:
             last = j
     if last < 0:
         return bad
@@ -266,16 +273,16 @@ def open_ring(pa: vec6i, pb: vec6i, n: int):
     if n < 2 or n + 1 > RING_CAPACITY:
         return bad
     r0 = int(-1)
-    for j in range(n):
+    for j in range(RING_CAPACITY):
         for side in range(2):
             v = pa[j]
             if side == 1:
                 v = pb[j]
             seen = int(0)
-            for k in range(n):
-                if pa[k] == v or pb[k] == v:
+            for k in range(RING_CAPACITY):
+                if k < n and (pa[k] == v or pb[k] == v):
                     seen += 1
-            if seen == 1 and r0 < 0:
+            if j < n and seen == 1 and r0 < 0:
                 r0 = v
     if r0 < 0:
         return bad
@@ -303,10 +310,11 @@ def walk_ring(r: FlipRound, u: int, w: int, edge_tets: wp.array2d(dtype=wp.int32
     (RING_CLOSED, RING_OPEN or RING_NONE), as mark_edge_removals describes them."""
     pa = vec6i()
     pb = vec6i()
-    for j in range(n):
-        others = other_two(r.tets[edge_tets[i, j]], u, w)
-        pa[j] = others[0]
-        pb[j] = others[1]
+    for j in range(RING_CAPACITY):
+        if j < n:
+            others = other_two(r.tets[edge_tets[i, j]], u, w)
+            pa[j] = others[0]
+            pb[j] = others[1]
     kind = int(RING_CLOSED)
     ring = closed_ring(pa, pb, n)
     if ring[0] < 0:
@@ -316,8 +324,8 @@ def walk_ring(r: FlipRound, u: int, w: int, edge_tets: wp.array2d(dtype=wp.int32
             return ring, int(0), RING_NONE
     # the tet holding the ring's first side (r0, r1) orients the ring
     first = int(0)
-    for j in range(n):
-        if (pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1]):
+    for j in range(RING_CAPACITY):
+        if j < n and ((pa[j] == ring[0] and pb[j] == ring[1]) or (pb[j] == ring[0] and pa[j] == ring[1])):
             first = j
     top = u
     if not is_even(r.tets[edge_tets[i, first]], ring[0], ring[1], w, u):
@@ -356,9 +364,10 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     w = edges[i][1]
     before = float(1.0e30)
     before_ahead = float(1.0e30)
-    for j in range(n):
-        before = wp.min(before, r.quality[edge_tets[i, j]])
-        before_ahead = wp.min(before_ahead, r.quality_ahead[edge_tets[i, j]])
+    for j in range(RING_CAPACITY):
+        if j < n:
+            before = wp.min(before, r.quality[edge_tets[i, j]])
+            before_ahead = wp.min(before_ahead, r.quality_ahead[edge_tets[i, j]])
     if not worth_trying(before, before_ahead, r.flip_quality):
         return
     kind = walked[i]
