@@ -225,17 +225,21 @@ class TetRemesher:
         return [self._host(b)[:dim] for b in bufs]
 
     def _mark_all(self, x, ahead) -> None:
-        """The gains of every candidate (a pass's first round: the positions are new)."""
+        """The gains of every candidate (a pass's first round: the positions are new). The lists' live rows are
+        marked where they are, compacted or not (the marked rows are put in key order when picked, _marked)."""
         a = self.adjacency
+        pl, rl = a.pair_list, a.ring_list
         if self._device_stale:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
-            self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
+            self._live = (pl.live_rows(), rl.live_rows())  # the rows the device lists hold (None: the first n)
+            pr, rr = self._live
+            self._upload_candidates("", pl.rows(0, pr), rl.rows(0, rr), rl.rows(2, rr), rl.rows(1, rr))
             self._device_stale = False
+        pr, rr = self._live
         self._qualities(x, ahead)
-        a.pair_list.set_marks(self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23"))  # copied there
-        rl, dim = a.ring_list, len(a.ring_edges)
-        walks = rl.marks[_WALK:] if rl.marks else None  # in the rows' order on the device (compacted there)
-        rl.set_marks(self._mark(kr3.mark_edge_removals, x, ahead, dim, list(self._ring_dev), "rings", walks))
+        pl.put_marks(pr, self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"))
+        walks = [rl.rows_of_mark(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
+        rl.put_marks(rr, self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and

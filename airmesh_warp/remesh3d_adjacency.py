@@ -66,7 +66,11 @@ def _pack3(a: np.ndarray, b: np.ndarray, c: np.ndarray, base: int) -> np.ndarray
 
 def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
     """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
-    t = np.take(tets, ids, axis=0).T.copy()  # the tets' columns, contiguous (np.take: rows faster than tets[ids])
+    if len(ids) < 500:  # few: the six edges' ends gathered at once (fewer numpy calls: 4x faster at 8 tets)
+        t = np.take(tets, ids, axis=0)
+        a, b = np.take(t, EDGES[:, 0], axis=1), np.take(t, EDGES[:, 1], axis=1)
+        return (np.minimum(a, b) * base + np.maximum(a, b)).ravel(), np.repeat(ids, 6)
+    t = np.take(tets, ids, axis=0).T.copy()  # many: the tets' columns, contiguous (np.take: rows faster than tets[ids])
     return np.stack([edge_keys(t[i], t[j], base) for i, j in EDGES], axis=1).ravel(), np.repeat(ids, 6)
 
 

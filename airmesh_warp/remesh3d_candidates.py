@@ -123,9 +123,33 @@ class Candidates:
     def take_mark(self, column: int, at: np.ndarray) -> np.ndarray:
         return np.take(self.marks[column], at, axis=0)
 
-    def put_marks(self, at: np.ndarray, values: list) -> None:
+    def live_rows(self):
+        """The live rows in row order; None where they are the first n (no row dead)."""
+        if self.dead == 0:
+            return None
+        return np.flatnonzero(self.alive[: self.n])
+
+    def count(self, rows) -> int:
+        """How many ``rows`` (live_rows: None for the first n)."""
+        return self.n if rows is None else len(rows)
+
+    def rows(self, column: int, rows) -> np.ndarray:
+        """Column ``column`` at ``rows`` (live_rows; None: a view of the first n)."""
+        return self.columns[column][: self.n] if rows is None else self.take(column, rows)
+
+    def rows_of_mark(self, column: int, rows) -> np.ndarray:
+        return self.marks[column][: self.n] if rows is None else self.take_mark(column, rows)
+
+    def put_marks(self, at, values: list) -> None:
+        """The marks of the rows ``at`` (None: the first n, as live_rows gives them); a list without marks yet
+        gets them (zero elsewhere) in the values' types."""
+        if not self.marks:
+            self.marks = [np.zeros((len(self.keys), *v.shape[1:]), v.dtype) for v in values]
         for c, v in zip(self.marks, values):
-            c[at] = v
+            if at is None:
+                c[: self.n] = v
+            else:
+                c[at] = v
 
     def marked(self, column: int = 0) -> np.ndarray:
         """The live rows whose mark ``column`` (a gain) is positive, in key order."""
