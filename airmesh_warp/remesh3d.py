@@ -208,15 +208,21 @@ class TetRemesher:
 
     def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
         """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS). The ring
-        kernel's ``walks``: the candidates' walks so far (their marks from _WALK on; None: none walked)."""
+        kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to put in, None where none
+        is walked, () where the buffers hold them already (the same candidates as at the last launch)."""
         dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
+            if walks == ():
+                raise RuntimeError("3D remesher: the walks kept on the device are gone")
         if kernel is kr3.mark_edge_removals and dim:
-            if walks is None:
-                self._write(bufs[_WALK], np.full(dim, kr3.RING_UNWALKED, np.int32))
+            if walks is None:  # RING_UNWALKED
+                if self.device.is_cpu:
+                    self._host(bufs[_WALK])[:dim] = 0
+                else:
+                    bufs[_WALK][:dim].zero_()
             else:
                 for buf, walk in zip(bufs[_WALK:], walks):
                     self._write(buf, walk[:dim])
@@ -229,16 +235,17 @@ class TetRemesher:
         marked where they are, compacted or not (the marked rows are put in key order when picked, _marked)."""
         a = self.adjacency
         pl, rl = a.pair_list, a.ring_list
+        walks = ()  # the ring kernel's buffers hold the walks of the candidates on the device
         if self._device_stale:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._live = (pl.live_rows(), rl.live_rows())  # the rows the device lists hold (None: the first n)
             pr, rr = self._live
             self._upload_candidates("", pl.rows(0, pr), rl.rows(0, rr), rl.rows(2, rr), rl.rows(1, rr))
+            walks = [rl.rows_of_mark(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
             self._device_stale = False
         pr, rr = self._live
         self._qualities(x, ahead)
         pl.put_marks(pr, self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"))
-        walks = [rl.rows_of_mark(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
         rl.put_marks(rr, self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
@@ -273,6 +280,9 @@ class TetRemesher:
         rl = self.adjacency.ring_list
         marked = {"23": self.adjacency.pair_list.marked()}
         hit = rl.marked()
+        if hit.size == 0:  # the common case in a pass's last round: no kind to sort out
+            marked.update((name, hit) for name in _KIND_NAMES)
+            return marked
         # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
         kind = rl.take(1, hit) * 2 + (rl.take_mark(_WALK, hit) == kr3.RING_OPEN)
         order = np.argsort(kind, kind="stable")
