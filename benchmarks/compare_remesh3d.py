@@ -95,6 +95,7 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
     made the same tets every pass."""
     pts, tets, prot, n, cell = bench.slab(size)
     times = {"ref": [], "new": []}
+    cpu = {"ref": [], "new": []}  # this process's CPU time (less disturbed by the other sessions' load)
     idle = {"ref": [], "new": []}
     same = True
     for rep in range(repeats):
@@ -107,21 +108,26 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
                 out = {}
                 for name in (("ref", "new") if turn % 2 == 0 else ("new", "ref")):
                     wp.synchronize_device(device)
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     r = rems[name].remesh(x, *state[name])
-                    out[name] = (r, (time.perf_counter() - t0) * 1e3)
+                    out[name] = (r, (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3)
                     state[name] = (r.rest, r.fraction)
                 turn += 1
                 same &= bool(np.array_equal(out["ref"][0].tets, out["new"][0].tets) and np.array_equal(out["ref"][0].rest, out["new"][0].rest))
                 if s > 0:  # step 0: the warm-up pass
                     for name in times:
                         (times if out["new"][0].flips else idle)[name].append(out[name][1])
+                        if out["new"][0].flips:
+                            cpu[name].append(out[name][2])
     ratio = np.array(times["ref"]) / np.array(times["new"])
+    cpu_ratio = np.array(cpu["ref"]) / np.array(cpu["new"])
     return {"air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
             "new_ms": float(np.median(times["new"])), "ratio_median": float(np.median(ratio)),
             "ref_ms_mean": float(np.mean(times["ref"])), "new_ms_mean": float(np.mean(times["new"])),
             "ratio_of_sums": float(np.sum(times["ref"]) / np.sum(times["new"])),
             "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])], "same_flips": bool(same),
+            "ref_cpu_ms": float(np.median(cpu["ref"])), "new_cpu_ms": float(np.median(cpu["new"])),
+            "cpu_ratio_median": float(np.median(cpu_ratio)), "cpu_ratio_of_sums": float(np.sum(cpu["ref"]) / np.sum(cpu["new"])),
             "idle_passes": len(idle["new"]), "ref_idle_ms": float(np.median(idle["ref"])), "new_idle_ms": float(np.median(idle["new"]))}
 
 
@@ -129,7 +135,7 @@ def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
     """``scene`` at its defaults run once, every remesh pass made by both remeshers one after the other (the
     first taking turns) on the same input, the branch's result used: ms of the passes that flipped, per
     remesher, and whether both made the same tets every pass."""
-    log = {"ref": [], "new": [], "same": True, "turn": 0}
+    log = {"ref": [], "new": [], "ref_cpu": [], "new_cpu": [], "same": True, "turn": 0}
 
     class Twin:
         def __init__(self, *args, **kwargs):
@@ -142,14 +148,16 @@ def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
         def remesh(self, *args, **kwargs):
             out = {}
             for name in ("ref", "new") if log["turn"] % 2 == 0 else ("new", "ref"):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 out[name] = self.both[name].remesh(*args, **kwargs)
                 out[name + "_ms"] = (time.perf_counter() - t0) * 1e3
+                out[name + "_cpu"] = (time.process_time() - c0) * 1e3
             log["turn"] += 1
             log["same"] &= bool(np.array_equal(out["ref"].tets, out["new"].tets) and np.array_equal(out["ref"].rest, out["new"].rest))
             if out["new"].flips:
-                log["ref"].append(out["ref_ms"])
-                log["new"].append(out["new_ms"])
+                for name in ("ref", "new"):
+                    log[name].append(out[name + "_ms"])
+                    log[name + "_cpu"].append(out[name + "_cpu"])
             return out["new"]
 
     simulation.TetRemesher = Twin
@@ -162,7 +170,9 @@ def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
     return {"scene": scene, "frames": frames, "flipping_passes": len(ratio), "ref_ms_sum": float(np.sum(log["ref"])),
             "new_ms_sum": float(np.sum(log["new"])), "ratio_of_sums": float(np.sum(log["ref"]) / np.sum(log["new"])),
             "ratio_median": float(np.median(ratio)), "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])],
-            "same_flips": bool(log["same"])}
+            "ref_cpu_ms_sum": float(np.sum(log["ref_cpu"])), "new_cpu_ms_sum": float(np.sum(log["new_cpu"])),
+            "cpu_ratio_of_sums": float(np.sum(log["ref_cpu"]) / np.sum(log["new_cpu"])),
+            "cpu_ratio_median": float(np.median(np.array(log["ref_cpu"]) / np.array(log["new_cpu"]))), "same_flips": bool(log["same"])}
 
 
 def scene_run(module, scene: str, frames: int, device) -> dict:
@@ -230,6 +240,8 @@ def main():
         print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} {row['air_tets']:>9} {row['flipping_passes']:>7} "
               f"{row['ref_ms']:>8.2f} {row['new_ms']:>8.2f} {row['ratio_median']:>8.2f} ({q0:.2f}-{q1:.2f}){'':>5} {str(row['same_flips']):>11} "
               f"{row['ref_idle_ms']:>9.2f} {row['new_idle_ms']:>9.2f} {row['ref_ms_mean']:>9.2f} {row['new_ms_mean']:>9.2f} {row['ratio_of_sums']:>13.2f}", flush=True)
+        print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} CPU time: ref {row['ref_cpu_ms']:.2f} ms, new {row['new_cpu_ms']:.2f} "
+              f"(median ratio {row['cpu_ratio_median']:.2f}, ratio of sums {row['cpu_ratio_of_sums']:.2f})", flush=True)
     scenes = []
     if a.scene:
         print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "
@@ -253,7 +265,8 @@ def main():
         q0, q1 = row["ratio_quartiles"]
         print(f"{a.scene}, side by side, pass by pass: {row['flipping_passes']} flipping passes, ref {row['ref_ms_sum']:.1f} ms, "
               f"new {row['new_ms_sum']:.1f} ms ({row['ratio_of_sums']:.2f}x; per pass median {row['ratio_median']:.2f}, "
-              f"quartiles {q0:.2f}-{q1:.2f}), same flips {row['same_flips']}", flush=True)
+              f"quartiles {q0:.2f}-{q1:.2f}), same flips {row['same_flips']}; CPU time ref {row['ref_cpu_ms_sum']:.1f} ms, new {row['new_cpu_ms_sum']:.1f} "
+              f"({row['cpu_ratio_of_sums']:.2f}x, per pass median {row['cpu_ratio_median']:.2f})", flush=True)
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
