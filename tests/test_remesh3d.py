@@ -111,6 +111,40 @@ def test_adjacency_edits_make_the_flips_a_rebuild_makes():
         assert np.array_equal(t0, t1) and np.array_equal(r0, r1) and n0 == n1
 
 
+def test_kept_ring_walks_are_the_walks_of_the_tets_now():
+    """A ring candidate keeps its walk (ring, top, kind) between markings and rounds: after rounds that edit the
+    lists, a marking with the kept walks gives what one that walks every candidate again gives."""
+    x, tets, surface, top, values = slide_case()
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    remesher.adjacency.rebuild_fraction = np.inf  # every round edits the lists: their candidates live on
+    rest, frac = _six_volumes(x, tets), np.full(len(tets), 0.05)
+    for s in range(1, 21):
+        p = moved(x, top, values, 0.1 * s / 30)
+        r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
+        rest, frac = r.rest, r.fraction
+    assert remesher.adjacency.edits > 0
+    xs = wp.array(moved(x, top, values, 0.1 * 25 / 30).astype(np.float32), dtype=wp.vec3, device="cpu")  # some to flip
+    rl = remesher.adjacency.ring_list
+    live = rl.live_rows()
+    live = np.arange(rl.n) if live is None else live
+    kept_walks = np.count_nonzero(rl.marks[2][live] != kr3.RING_UNWALKED)
+    remesher._mark_all(xs, xs)
+    kept = [np.take(m, live, axis=0) for m in rl.marks]
+    for m in rl.marks[2:]:
+        m[:] = 0  # every walk forgotten (RING_UNWALKED)
+    remesher._device_stale = True
+    remesher._mark_all(xs, xs)
+    again = [np.take(m, live, axis=0) for m in rl.marks]
+    assert kept_walks > 50 and np.count_nonzero(again[0] > 0) > 0
+    np.testing.assert_array_equal(kept[0], again[0])  # gains
+    np.testing.assert_array_equal(kept[1], again[1])  # fans chosen
+    walked = again[2] != kr3.RING_UNWALKED
+    np.testing.assert_array_equal(kept[2][walked], again[2][walked])
+    ring = walked & (again[2] != kr3.RING_NONE)
+    np.testing.assert_array_equal(kept[3][ring], again[3][ring])
+    np.testing.assert_array_equal(kept[4][ring], again[4][ring])
+
+
 def test_sorted_entries_after_random_edits_are_a_fresh_stable_sort():
     """SortedEntries (a base, its deleted entries marked, and a delta) after random sequences of deletions and
     insertions, merges included: its runs, lookups and merged arrays are those of one list kept by the rule
