@@ -8,7 +8,8 @@ tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the
 (``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
 tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
 edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
-before rewrote, the others keep their marks (the positions stay within a pass).
+before rewrote, the others keep their marks (the positions stay within a pass). An edge candidate keeps the ring
+the kernel walked for it as long as it lives (its tets stay as they are), so a marking walks only new ones.
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
@@ -240,8 +241,8 @@ class TetRemesher:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
             self._live = (pl.live_rows(), rl.live_rows())  # the rows the device lists hold (None: the first n)
             pr, rr = self._live
-            self._upload_candidates("", pl.rows(0, pr), rl.rows(0, rr), rl.rows(2, rr), rl.rows(1, rr))
-            walks = [rl.rows_of_mark(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
+            self._upload_candidates("", pl.column_at(0, pr), rl.column_at(0, rr), rl.column_at(2, rr), rl.column_at(1, rr))
+            walks = [rl.mark_at(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
             self._device_stale = False
         pr, rr = self._live
         self._qualities(x, ahead)

@@ -7,7 +7,8 @@ replaced together), then the rows put in since, in the order they came, in spare
 arrays, so that a row is one index into one array. A replaced row stays where it is,
 marked dead (``alive``). The marks (the marking kernels' outputs) are columns like the others, zero for a row
 put in until the remesher marks it. The rows are compacted into a sorted base again when the dead and new rows
-outgrow a fraction of the base, or when the whole list is wanted (a full marking).
+outgrow a fraction of the base, or when the whole list is wanted in key order (``arrays``); a full marking marks
+the live rows where they are (``live_rows``, ``put_marks``).
 """
 
 from __future__ import annotations
@@ -133,11 +134,12 @@ class Candidates:
         """How many ``rows`` (live_rows: None for the first n)."""
         return self.n if rows is None else len(rows)
 
-    def rows(self, column: int, rows) -> np.ndarray:
+    def column_at(self, column: int, rows) -> np.ndarray:
         """Column ``column`` at ``rows`` (live_rows; None: a view of the first n)."""
         return self.columns[column][: self.n] if rows is None else self.take(column, rows)
 
-    def rows_of_mark(self, column: int, rows) -> np.ndarray:
+    def mark_at(self, column: int, rows) -> np.ndarray:
+        """Mark ``column`` at ``rows`` (as column_at)."""
         return self.marks[column][: self.n] if rows is None else self.take_mark(column, rows)
 
     def put_marks(self, at, values: list) -> None:

@@ -80,4 +80,6 @@ def _fan_columns(size: int) -> np.ndarray:
     """(2 (size - 2), 4) columns of [fan (size), top, bottom]: the tets (f0, fj, fj+1, top), (fj, f0, fj+1,
     bottom) of the fan triangles j = 1 .. size - 2."""
     top, bottom = size, size + 1
-    return np.array([t for j in range(1, size - 1) for t in ((0, j, j + 1, top), (j, 0, j + 1, bottom))], np.int64).reshape(-1, 4)
+    columns = np.array([t for j in range(1, size - 1) for t in ((0, j, j + 1, top), (j, 0, j + 1, bottom))], np.int64).reshape(-1, 4)
+    columns.setflags(write=False)  # shared by every call
+    return columns
