@@ -353,11 +353,10 @@ class TetRemesher:
             if not any(c.size for c in chosen.values()):
                 break
             groups = [(np.take(kinds[kind][0], c, axis=0), np.take(kinds[kind][1], c, axis=0)) for kind, c in chosen.items()]
-            previous = self.tets
-            source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
+            source, rest, fraction, changed, gone = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            kept = a.update(self.tets, previous, changed)  # the rows of the new candidates (_mark_new marks them)
+            kept = a.update(self.tets, changed, *gone)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
             if kept is None:
                 changed = None  # new candidate lists: the next round marks them all
@@ -427,7 +426,10 @@ class TetRemesher:
 
     def _apply(self, p, groups, source, rest, fraction):
         """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
-        module docstring; returns the carried source ids, rest values and fractions, and the ids rewritten."""
+        module docstring (in place where the count does not grow: no copy of every tet a round); returns the
+        carried source ids, rest values and fractions (``source``, ``rest``, ``fraction`` are the pass's own
+        and may be written), the ids rewritten, and (the ids whose tets went, those tets, the count before)
+        for the adjacency (TetAdjacency.update)."""
         groups = [(o, n) for o, n in groups if len(o)]
         old_ids = np.concatenate([o.ravel() for o, _ in groups])
         new_tets = np.concatenate([n.reshape(-1, 4) for _, n in groups])
@@ -452,14 +454,20 @@ class TetRemesher:
         slots = free[:n_new] if n_new <= len(free) else np.concatenate([free, np.arange(k, k + n_new - len(free))])
         spare = free[n_new:]
         k_new = k + n_new - len(free)
+        holes = spare[spare < k_new]
+        changed = np.concatenate([slots, holes])
+        gone = np.concatenate([changed[changed < k], np.arange(k_new, k)])  # ids whose tets go
+        gone_tets = np.take(self.tets, gone, axis=0)
         grow = max(k_new - k, 0)
-        tets = np.concatenate([self.tets, np.zeros((grow, 4), np.int64)])
-        src = np.concatenate([source, np.full(grow, -1, np.int64)])
-        rst = np.concatenate([rest, np.zeros(grow)])
-        frc = np.concatenate([fraction, np.zeros(grow)])
+        if grow:
+            tets = np.concatenate([self.tets, np.zeros((grow, 4), np.int64)])
+            src = np.concatenate([source, np.full(grow, -1, np.int64)])
+            rst = np.concatenate([rest, np.zeros(grow)])
+            frc = np.concatenate([fraction, np.zeros(grow)])
+        else:
+            tets, src, rst, frc = self.tets, source, rest, fraction
         put_rows(tets, slots, new_tets)
         src[slots], rst[slots], frc[slots] = -1, new_rest, new_frac
-        holes = spare[spare < k_new]
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
@@ -467,7 +475,7 @@ class TetRemesher:
             put_rows(tets, holes, np.take(tets, movers, axis=0))
             src[holes], rst[holes], frc[holes] = src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
-        return src[:k_new], rst[:k_new], frc[:k_new], np.concatenate([slots, holes])
+        return src[:k_new], rst[:k_new], frc[:k_new], changed, (gone, gone_tets, k)
 
 
 def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:

@@ -64,13 +64,14 @@ def _pack3(a: np.ndarray, b: np.ndarray, c: np.ndarray, base: int) -> np.ndarray
     return (lo * base + (a + b + c - lo - hi)) * base + hi
 
 
-def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int):
-    """The keys of the six edges of tets ``ids`` (tet by tet) and their owners."""
+def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int, rows: np.ndarray | None = None):
+    """The keys of the six edges of tets ``ids`` (tet by tet; ``rows``: those tets, where they are no longer
+    in ``tets``) and their owners."""
+    t = np.take(tets, ids, axis=0) if rows is None else rows
     if len(ids) < 500:  # few: the six edges' ends gathered at once (fewer numpy calls: 4x faster at 8 tets)
-        t = np.take(tets, ids, axis=0)
         a, b = np.take(t, EDGES[:, 0], axis=1), np.take(t, EDGES[:, 1], axis=1)
         return (np.minimum(a, b) * base + np.maximum(a, b)).ravel(), np.repeat(ids, 6)
-    t = np.take(tets, ids, axis=0).T.copy()  # many: the tets' columns, contiguous (np.take: rows faster than tets[ids])
+    t = t.T.copy()  # many: the tets' columns, contiguous (np.take: rows faster than tets[ids])
     return np.stack([edge_keys(t[i], t[j], base) for i, j in EDGES], axis=1).ravel(), np.repeat(ids, 6)
 
 
@@ -159,13 +160,15 @@ class TetAdjacency:
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
 
-    def face_entries(self, tets: np.ndarray, ids: np.ndarray):
-        """The keys of the four faces of tets ``ids`` (face slot by face slot) and their owners."""
+    def face_entries(self, tets: np.ndarray, ids: np.ndarray, rows: np.ndarray | None = None):
+        """The keys of the four faces of tets ``ids`` (face slot by face slot; ``rows`` as edge_entries) and
+        their owners."""
+        t = np.take(tets, ids, axis=0) if rows is None else rows
         if len(ids) < 500 or self.base ** 3 >= 1 << 62:  # few: fewer numpy calls
-            faces = np.take(np.take(tets, ids, axis=0), ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
+            faces = np.take(t, ORIENTED_FACE, axis=1).transpose(1, 0, 2)  # (4, m, 3)
             return self.face_keys_of(faces.reshape(-1, 3)), np.tile(ids, 4)
         # many: the tets' columns, contiguous (the face opposite slot i is that of the three other columns)
-        t = np.take(tets, ids, axis=0).T.copy()
+        t = t.T.copy()
         keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
         return np.concatenate(keys), np.tile(ids, 4)
 
@@ -197,14 +200,13 @@ class TetAdjacency:
     ring_tets = property(lambda self: self.ring_list.arrays()[1][2])
     ring_keys = property(lambda self: self.ring_list.arrays()[0])
 
-    def update(self, tets: np.ndarray, previous: np.ndarray, changed: np.ndarray):
-        """After a round that rewrote ``previous`` into ``tets``: the tets ``changed`` are new, ids past
-        len(tets) are gone, every other tet kept its id. Where most of the mesh changed, the candidates are
-        listed anew (returns None); else the candidates whose face or edge a rewritten tet had or has are
-        replaced, and this returns the rows of the new candidates in the pair and ring lists (they need
-        marking)."""
-        k, k_old = len(tets), len(previous)
-        gone = np.concatenate([changed[changed < k_old], np.arange(k, k_old)])  # ids whose entries go
+    def update(self, tets: np.ndarray, changed: np.ndarray, gone: np.ndarray, gone_tets: np.ndarray, k_old: int):
+        """After a round that rewrote the k_old tets before it into ``tets``: the tets ``changed`` are new,
+        ``gone`` the ids whose tets ``gone_tets`` went (the rewritten ones and those past len(tets)), every other
+        tet kept its id. Where most of the mesh changed, the candidates are listed anew (returns None); else the
+        candidates whose face or edge a rewritten tet had or has are replaced, and this returns the rows of the
+        new candidates in the pair and ring lists (they need marking)."""
+        k = len(tets)
         fk, fo = self.face_entries(tets, changed)
         ek, eo = edge_entries(tets, changed, self.base)
         self.count = k
@@ -215,8 +217,8 @@ class TetAdjacency:
             self.edges = SortedEntries(*_merge(*self.edges.arrays(), stale, ek, eo, self.base * self.base), self.base * self.base)
             self._all_candidates()
             return None
-        old_fk, old_fo = self.face_entries(previous, gone)
-        old_ek, old_eo = edge_entries(previous, gone, self.base)
+        old_fk, old_fo = self.face_entries(None, gone, gone_tets)
+        old_ek, old_eo = edge_entries(None, gone, self.base, gone_tets)
         self.faces.edit(old_fk, old_fo, fk, fo)
         self.edges.edit(old_ek, old_eo, ek, eo)
 

@@ -52,6 +52,9 @@ class Candidates:
         self.n = self.sorted = len(keys)  # rows in use; the first ``sorted`` of them sorted by key
         self.alive = None  # None: every row is live
         self.dead = 0
+        # the rows (ascending) whose gain was positive when marked, those below _hits_upto (None: not known):
+        # so that a round's marked() need not scan every row
+        self._hits, self._hits_upto = None, 0
 
     def __len__(self) -> int:
         return self.n - self.dead
@@ -60,6 +63,7 @@ class Candidates:
         """The marks of every row (after compaction: the rows in key order)."""
         self.compact(with_marks=False)
         self.marks = [_grown(m, self.n, len(self.keys)) for m in marks]
+        self._hits = None
 
     def arrays(self):
         """(keys, columns, marks) of every live row, in key order (compacts the rows)."""
@@ -152,14 +156,23 @@ class Candidates:
                 c[: self.n] = v
             else:
                 c[at] = v
+        if at is None or len(at) == len(self) or self._hits is None or (len(at) and at.min() < self._hits_upto):
+            self._hits = None  # a full marking, or rows marked before: found again when asked
+        elif len(at):  # rows put in since the hits were found (ascending: replace appends them)
+            self._hits = np.concatenate([self._hits, at[values[0] > 0.0]])
+            self._hits_upto = int(at.max()) + 1
 
     def marked(self, column: int = 0) -> np.ndarray:
         """The live rows whose mark ``column`` (a gain) is positive, in key order."""
         n = self.n
-        hit = self.marks[column][:n] > 0.0
+        if column != 0:
+            rows = np.flatnonzero(self.marks[column][:n] > 0.0)
+        else:
+            if self._hits is None:
+                self._hits, self._hits_upto = np.flatnonzero(self.marks[0][:n] > 0.0), n
+            rows = self._hits
         if self.alive is not None:
-            hit &= self.alive[:n]
-        rows = np.flatnonzero(hit)
+            rows = rows[self.alive[rows]]
         if self.sorted < n and len(rows) and rows[-1] >= self.sorted:
             rows = rows[np.argsort(self.keys[rows], kind="stable")]
         return rows
