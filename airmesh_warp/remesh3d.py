@@ -30,7 +30,7 @@ import warp as wp
 
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
-from .geometry.predicates import coordinates_safe, orient3d_cm
+from .geometry.predicates import float32_coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, put_rows
@@ -325,10 +325,13 @@ class TetRemesher:
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
-                p = x.numpy().astype(np.float64)
-                p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
+                x32 = x.numpy()
+                ahead32 = x32 if ahead is x else ahead.numpy()
+                p = x32.astype(np.float64)
+                p_ahead = p if ahead is x else ahead32.astype(np.float64)
                 # coordinate-major copies, and whether the predicates may skip their range test on them
-                frames = [(np.ascontiguousarray(q.T), coordinates_safe(q)) for q in ((p,) if p_ahead is p else (p, p_ahead))]
+                frames = [(np.ascontiguousarray(q.T), float32_coordinates_safe(q32))
+                          for q, q32 in (((p, x32),) if p_ahead is p else ((p, x32), (p_ahead, ahead32)))]
             built = {}
             for kind, m in marked.items():
                 if m.size == 0:

@@ -8,7 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from airmesh_warp.geometry.predicates import (
+    SAFE_MAX,
+    SAFE_MIN,
     coordinates_safe,
+    float32_coordinates_safe,
     incircle,
     incircle_exact,
     incircle_many,
@@ -246,6 +249,29 @@ def test_coordinates_safe_edges():
     assert not coordinates_safe([(0.0, 0.0), (1e-300, 0.0)])  # a difference below SAFE_MIN
     assert not coordinates_safe([(0.0, 0.0), (2.0**101, 0.0)])  # a difference above SAFE_MAX
     assert not coordinates_safe([(0.0, float("nan"))])
+
+
+def test_float32_coordinates_safe_only_where_every_difference_is_in_range():
+    """float32_coordinates_safe's shortcut (every non-zero |x| >= 2**-77) holds only where every non-zero
+    difference of two coordinates on an axis lies in [SAFE_MIN, SAFE_MAX] (checked pair by pair, exactly)."""
+    rng = np.random.default_rng(3)
+    cases = [np.zeros((0, 3), np.float32), np.zeros((3, 3), np.float32)]
+    for scale in (1.0, 1e-17, 2.0**-76, 2.0**-80, 1e-38, 1e30):
+        p = (rng.random((12, 3)) * scale).astype(np.float32)
+        p[0, 0] = 0.0
+        cases += [p, -p]
+    p = rng.random((12, 3)).astype(np.float32)
+    p[1, 1] = np.float32(4e-17)  # the layered slab's tiny coordinates: the shortcut takes them
+    cases.append(p)
+    for p in cases:
+        d = np.abs(p.astype(np.float64)[:, None, :] - p.astype(np.float64)[None, :, :])
+        in_range = bool(((d == 0.0) | ((d >= SAFE_MIN) & (d <= SAFE_MAX))).all())
+        safe = float32_coordinates_safe(p)
+        assert safe >= coordinates_safe(p.astype(np.float64))  # never stricter than the general test
+        assert in_range or not safe  # never wrong
+    assert float32_coordinates_safe(cases[-1])
+    with pytest.raises(ValueError):
+        float32_coordinates_safe(np.zeros((2, 3)))
 
 
 def test_long_inputs_evaluated_in_chunks_give_the_same_signs():

@@ -66,6 +66,7 @@ __all__ = [
     "indexed_predicates_2d",
     "indexed_predicates_3d",
     "coordinates_safe",
+    "float32_coordinates_safe",
     "exact_integer_coordinates",
 ]
 
@@ -373,6 +374,19 @@ def coordinates_safe(points) -> bool:
         if len(u) > 1 and (float(np.min(np.diff(u))) < 2.0 * SAFE_MIN or float(u[-1] - u[0]) > 0.5 * SAFE_MAX):
             return False
     return True
+
+
+def float32_coordinates_safe(points: np.ndarray) -> bool:
+    """:func:`coordinates_safe` of float32 points (n, dim), by one sufficient test without sorting: every |x| <=
+    SAFE_MAX / 2 with every non-zero |x| >= 2**-77 (a float32 that large is a multiple of 2**-100 = SAFE_MIN, so
+    distinct coordinates differ by at least that), else the general test."""
+    p = np.asarray(points)
+    if p.dtype != np.float32:
+        raise ValueError(f"expected float32 points, got {p.dtype}")
+    a = np.abs(p)
+    if np.isfinite(a).all() and a.max(initial=0.0) <= 0.5 * SAFE_MAX and ((a == 0.0) | (a >= 2.0**-77)).all():
+        return True
+    return coordinates_safe(p)
 
 
 def _rows_of(x: np.ndarray, shape, idx) -> np.ndarray:
