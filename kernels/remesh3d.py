@@ -180,7 +180,12 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
         if j < n - 1:
             b = ring[(c + j) % n]
             m = ring[(c + j + 1) % n]
-            after = wp.min(after, wp.min(quality_of(x, a, b, m, top), quality_of(x, b, a, m, bottom)))
+            q = quality_of(x, a, b, m, top)
+            # the first tet alone may already rule the fan out: the minima only fall from here (now and ahead)
+            upper = wp.min(after, q)
+            if flip_decision(before, upper, before_ahead, upper, r.flip_quality, r.flip_hysteresis) <= best:
+                return 0.0
+            after = wp.min(after, wp.min(q, quality_of(x, b, a, m, bottom)))
             after_ahead = after
             if r.looking != 0:
                 after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
