@@ -109,9 +109,10 @@ def face_flip_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r
         a = f[j]
         b = f[(j + 1) % 3]
         after = wp.min(after, quality_of(x, a, b, e, d))
-        after_ahead = after
         if r.looking != 0:
             after_ahead = wp.min(after_ahead, quality_of(ahead, a, b, e, d))
+        else:
+            after_ahead = after
         if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= 0.0:
             return 0.0
     return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
@@ -183,12 +184,16 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
             q = quality_of(x, a, b, m, top)
             # the first tet alone may already rule the fan out: the minima only fall from here (now and ahead)
             upper = wp.min(after, q)
-            if flip_decision(before, upper, before_ahead, upper, r.flip_quality, r.flip_hysteresis) <= best:
+            upper_ahead = upper
+            if r.looking != 0:
+                upper_ahead = after_ahead
+            if flip_decision(before, upper, before_ahead, upper_ahead, r.flip_quality, r.flip_hysteresis) <= best:
                 return 0.0
             after = wp.min(after, wp.min(q, quality_of(x, b, a, m, bottom)))
-            after_ahead = after
             if r.looking != 0:
                 after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
+            else:
+                after_ahead = after
             if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
                 return 0.0
     return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)

@@ -329,3 +329,44 @@ def test_marked_rings_and_gains_match_a_float64_search():
             assert fan_gains[choice[i]] >= max(fan_gains) - 2e-5
         checked += 1
     assert checked > 50 and marked > 10
+
+
+def _decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis):
+    """kernels.remesh.flip_decision in float64."""
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    if before_ahead <= 0.0:
+        return after_ahead - before_ahead
+    if before >= flip_quality:
+        return 0.0
+    return after - before if after > before * (1.0 + flip_hysteresis) else 0.0
+
+
+def test_lookahead_gains_take_every_new_tet_ahead():
+    """With lookahead, an edge removal of tets about to invert gains the minimum quality of all its new tets ahead
+    (against the old ones' ahead), as a float64 search over every fan finds it: not only the last fan triangle's."""
+    x, tets, surface, top, values = slide_case()
+    now, later = moved(x, top, values, 0.0), moved(x, top, values, 0.1)  # a cell ahead: tets about to invert
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    xs, ahead = (wp.array(q.astype(np.float32), dtype=wp.vec3, device="cpu") for q in (now, later))
+    remesher._mark_all(xs, ahead)
+    a = remesher.adjacency
+    gains, choice, walked, rings, tops = a.ring_list.arrays()[2]
+    fq, fh = remesher.flip_quality, remesher.flip_hysteresis
+    checked = 0
+    for i in np.flatnonzero((walked != kr3.RING_UNWALKED) & (walked != kr3.RING_NONE)):
+        n, (u, w) = int(a.ring_degree[i]), a.ring_edges[i]
+        old = tets[a.ring_tets[i, :n]]
+        before, before_ahead = quality64(now[old]).min(), quality64(later[old]).min()
+        if before_ahead > 0.0 or before <= 0.0:
+            continue  # not about to invert
+        s = n + 1 if walked[i] == kr3.RING_OPEN else n
+        ring, top_, bottom = rings[i, :s], tops[i], u + w - tops[i]
+        fan_gains = []
+        for c in range(1 if s == 3 else s):
+            fan = [ring[(c + j) % s] for j in range(s)]
+            new = np.array([t for j in range(1, s - 1) for t in ((fan[0], fan[j], fan[j + 1], top_), (fan[j], fan[0], fan[j + 1], bottom))])
+            fan_gains.append(_decision(before, quality64(now[new]).min(), before_ahead, quality64(later[new]).min(), fq, fh))
+        np.testing.assert_allclose(gains[i], max(fan_gains), atol=2e-5)
+        checked += gains[i] > 0
+    assert checked > 5
