@@ -24,6 +24,7 @@ from .errors import InputError
 from .kernel_args import fill
 from .kernels import block as kb
 from .kernels import flips as kf
+from .kernels import floor_flips as ff
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
 from .readback import Readback
@@ -31,6 +32,9 @@ from .transfer import upload
 
 DEVICE_ROUNDS = 2  # flip rounds per remesh (the host path's last round mostly finds nothing: 1.1-1.8 a call)
 ROW_ROOM = 4  # free slots per incidence row: triangles a vertex may gain between two frames' re-layouts
+# flip rounds at a frame's end in the replicas below their quality floor (below_floor); flips they leave undone
+# send the frame to the host remesher, which more rounds did not make rarer (BENCHMARKS.md)
+FLOOR_ROUNDS = 2
 
 
 class DeviceFlips:
@@ -62,9 +66,13 @@ class DeviceFlips:
         self.claims = wp.zeros(n, dtype=wp.int64, device=dev)
         self.ahead = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.counts = wp.zeros(1 + num_replicas, dtype=wp.int32, device=dev)  # overflowed, then flips per replica
+        self.gate = wp.zeros(num_replicas, dtype=wp.float32, device=dev)  # below_floor: each replica's minimum quality
+        self.flippable = wp.zeros(num_replicas, dtype=wp.int32, device=dev)  # below_floor: flips the host could still do
+        self.flippable_below_floor = np.zeros(num_replicas, np.int64)  # the last pull's copy of ``flippable``
         self._readback = None  # pull's read of the frame's topology
         self._pulling = False  # start_pull enqueued copies that pull has not read yet
         self._block_flips = None  # (key, the block's Flips struct)
+        self._floor_launches = None  # (key, below_floor's recorded launches)
         self.reset()
 
     @classmethod
@@ -103,15 +111,18 @@ class DeviceFlips:
         values = fill(kf.FlipAir(), rest=air.rest, fraction=self.fraction, c_min=air.c_min, replica_of=self.replica_of, counts=self.counts)
         return mesh, values
 
+    def _ahead_of(self, x: wp.array, v: wp.array, lookahead: float) -> wp.array:
+        if lookahead <= 0.0:
+            return x
+        wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=self.device)
+        return self.ahead
+
     def launch(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float) -> None:
         """One remesh: DEVICE_ROUNDS rounds of marking, claiming and flipping (fixed launches: capturable)."""
         if self.candidates.shape[0] == 0:
             return
         dev = self.device
-        ahead = x
-        if lookahead > 0.0:
-            wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[self.ahead], device=dev)
-            ahead = self.ahead
+        ahead = self._ahead_of(x, v, lookahead)
         mesh, values = self._structs()
         k = self.candidates.shape[0]
         for _ in range(DEVICE_ROUNDS):
@@ -119,6 +130,41 @@ class DeviceFlips:
             wp.launch(kf.mark_flips, dim=k, inputs=[self.candidates, mesh, x, ahead, flip_quality, flip_hysteresis],
                       outputs=[self.keys, self.claims], device=dev)
             wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
+
+    def below_floor(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float,
+                    floors: wp.array) -> None:
+        """The quality floor at a frame's end, decided on the device (kernels/floor_flips.py): in the replicas
+        whose minimum air quality is below ``floors[r]``, FLOOR_ROUNDS more rounds of the same flips, then a count
+        of the flips the host remesher's rule would still make there (``flippable_below_floor`` after ``pull``:
+        only where it is > 0 and the quality stayed low can the host remesher do more). Fixed launches, no read."""
+        if self.candidates.shape[0] == 0:
+            return
+        ahead = self._ahead_of(x, v, lookahead)
+        key = (id(x), id(ahead), flip_quality, flip_hysteresis, id(floors), id(self.ranges.slots), id(self.rows.codes))
+        if self._floor_launches is None or self._floor_launches[0] != key:  # packing the arguments costs more than the kernels
+            self._floor_launches = (key, self._record_floor(x, ahead, flip_quality, flip_hysteresis, floors))
+        gate, rounds, count = self._floor_launches[1]
+        for cmd in gate:
+            cmd.launch()
+        for cmd in rounds:
+            cmd.launch()
+        count.launch()
+
+    def _record_floor(self, x, ahead, flip_quality, flip_hysteresis, floors):
+        """below_floor's launches, recorded: (the gate's two, FLOOR_ROUNDS rounds of three, the count)."""
+        dev, air, k = self.device, self.model.air, self.candidates.shape[0]
+        mesh, values = self._structs()
+
+        def record(kernel, dim, inputs, outputs):
+            return wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=dev, record_cmd=True)
+
+        gate = [record(ff.reset_gate, self.gate.shape[0], [], [self.gate]),
+                record(ff.floor_gate, air.count, [air.elements_wp, x, self.replica_of], [self.gate])]
+        gated = [self.candidates, mesh, values, x, ahead, flip_quality, flip_hysteresis, self.gate, floors]
+        round_ = [record(ff.clear_claims, self.claims.shape[0], [], [self.claims]),
+                  record(ff.mark_flips_below_floor, k, gated, [self.keys, self.claims]),
+                  record(kf.apply_flips, k, [self.candidates, self.keys, self.claims, x, mesh, values], [])]
+        return gate, round_ * FLOOR_ROUNDS, record(ff.count_flippable_below_floor, k, gated, [self.flippable])
 
     def block_flips(self, x: wp.array, every: int, lookahead: float, flip_quality: float, flip_hysteresis: float) -> kb.Flips:
         """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py); the quality ahead
@@ -138,13 +184,13 @@ class DeviceFlips:
         issue more work, which then runs while ``pull`` waits)."""
         air = self.model.air
         if self._readback is None:  # one synchronizing read a frame, not one per array (the arrays never move)
-            self._readback = Readback([self.counts, air.elements_wp, self.edge_vertices, self.edge_triangles, self.tri_edges,
-                                       self.colors, self.fraction, air.rest], self.device)
+            self._readback = Readback([self.counts, self.flippable, air.elements_wp, self.edge_vertices, self.edge_triangles,
+                                       self.tri_edges, self.colors, self.fraction, air.rest], self.device)
         self._readback.start()
         self._pulling = True
 
     def pull(self) -> tuple[np.ndarray, bool]:
-        """The frame's flips per replica and whether a color block overflowed; where it flipped, the host
+        """The frame's flips per replica (below_floor's included) and whether a color block overflowed; where it flipped, the host
         copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
         lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed). Reads what
         ``start_pull`` enqueued (started here if it was not)."""
@@ -152,11 +198,14 @@ class DeviceFlips:
         if not self._pulling:
             self.start_pull()
         self._pulling = False
-        counts, tris, ev, et, te, colors, fraction, rest = self._readback.result()
+        counts, flippable, tris, ev, et, te, colors, fraction, rest = self._readback.result()
         counts = counts.astype(np.int64)
         flips, overflowed = counts[1:], bool(counts[0])
         if counts.any():
             self.counts.zero_()
+        self.flippable_below_floor = flippable.astype(np.int64)
+        if self.flippable_below_floor.any():
+            self.flippable.zero_()
         if flips.sum() == 0:
             return flips, overflowed
         # copies: the pinned buffers are reused, and on the CPU they are the device arrays themselves

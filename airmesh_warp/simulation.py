@@ -105,6 +105,8 @@ class Simulation(AirRemeshing):
         self.device_flips = DeviceFlips.wanted(self.settings, self.model, self.remesher, self.solver, scene.name,
                                                self._replica_of_air(np.arange(self.model.air.count)), R)
         self._overflowed = False  # the device flips filled a color block this frame: it is run again
+        self._floors_wp = None  # (floors, their device array): _floors
+        self.floor_remeshes_on_host = 0  # frames whose quality floor called a host remesher (benchmarks, tests)
         self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
         self._im = wp.zeros(3 * R, dtype=wp.int32, device=self.device)
@@ -361,6 +363,9 @@ class Simulation(AirRemeshing):
         fused = flips.block_flips(self.state.x, interval, lookahead, s.flip_quality, s.flip_hysteresis) if self.solver.block is not None else None
         remesh = None if fused is not None else lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)
         self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval, block_flips=fused)
+        floors = self._floors()
+        if floors is not None:
+            flips.below_floor(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis, floors)
         flips.start_pull()
         if measure is not None:  # they read the device's topology, not the host's copies the pull rewrites
             self._launch_measure(measure)
@@ -372,15 +377,30 @@ class Simulation(AirRemeshing):
             self._air_rewritten(self.model.air.elements, np.flatnonzero(done))
         return done, (time.perf_counter() - t0) * 1e3
 
+    def _floors(self) -> wp.array | None:
+        """The replicas' quality floors on the device (uploaded again only when one changed), or None without any."""
+        floors = tuple(rep.settings.quality_floor for rep in self.replicas)
+        if not any(f > 0.0 for f in floors):
+            return None
+        if self._floors_wp is None or self._floors_wp[0] != floors:
+            self._floors_wp = (floors, wp.array(np.array(floors, np.float32), dtype=wp.float32, device=self.device))
+        return self._floors_wp[1]
+
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
-        """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set)."""
+        """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set).
+        Below a replica's quality floor the host remesher flips, unless the device flips handled it: then only
+        where the device's floor rounds left flips that the host's rule allows (DeviceFlips.below_floor)."""
         flips, remesh_ms = self._substeps(n, measure=live)
         if self.device_flips is not None:  # measured already, while the flips were read back
             metrics = self._read_measure(live, flips, remesh_ms, self.frame)
         else:
             metrics = self._measure(live, flips, remesh_ms)
         low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
+        if self.device_flips is not None:
+            left = self.device_flips.flippable_below_floor
+            low = [] if self._overflowed else [r for r in low if left[r] > 0]  # an overflowed frame is run again
         if low:
+            self.floor_remeshes_on_host += 1
             if self.remesher is not None:
                 f, ms = self._remesh_whole()
             else:

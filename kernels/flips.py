@@ -132,6 +132,24 @@ def quad(e: int, m: FlipMesh):
     return a, b, tri0[(s0 + 2) % 3], tri1[(s1 + 2) % 3], s0, s1
 
 
+@wp.func
+def legal_gain(e: int, m: FlipMesh, x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), flip_quality: float,
+               flip_hysteresis: float):
+    """(gain, c, d) of flipping interior edge e into c-d by the host remesher's rule (the float32 mark, the float64
+    re-check, no edge c-d yet); gain <= 0 where it is not flipped. Whether the rows have room is not asked."""
+    a, b, c, d, s0, s1 = quad(e, m)
+    none = wp.float64(-1.0)
+    if s0 < 0 or c == d:
+        return none, c, d
+    if flip_gain(x[a], x[b], x[c], x[d], ahead[a], ahead[b], ahead[c], ahead[d], flip_quality, flip_hysteresis) <= 0.0:
+        return none, c, d
+    gain = flip_gain64(xy64(x[a]), xy64(x[b]), xy64(x[c]), xy64(x[d]), xy64(ahead[a]), xy64(ahead[b]), xy64(ahead[c]),
+                       xy64(ahead[d]), flip_hysteresis)
+    if gain <= wp.float64(0.0) or joined(m, c, d):
+        return none, c, d
+    return gain, c, d
+
+
 @wp.kernel
 def mark_flips(candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3),
                flip_quality: float, flip_hysteresis: float, keys: wp.array(dtype=wp.int64), claims: wp.array(dtype=wp.int64)):
@@ -145,20 +163,14 @@ def mark_flip(i: int, candidates: wp.array(dtype=wp.int32), m: FlipMesh, x: wp.a
     """Candidate i of mark_flips."""
     e = candidates[i]
     keys[i] = wp.int64(0)
-    a, b, c, d, s0, s1 = quad(e, m)
-    if s0 < 0 or c == d:
-        return
-    if flip_gain(x[a], x[b], x[c], x[d], ahead[a], ahead[b], ahead[c], ahead[d], flip_quality, flip_hysteresis) <= 0.0:
-        return
-    gain = flip_gain64(xy64(x[a]), xy64(x[b]), xy64(x[c]), xy64(x[d]), xy64(ahead[a]), xy64(ahead[b]), xy64(ahead[c]),
-                       xy64(ahead[d]), flip_hysteresis)
+    gain, c, d = legal_gain(e, m, x, ahead, flip_quality, flip_hysteresis)
     if gain <= wp.float64(0.0):
         return
     # c and d each gain a triangle: their rows need room (rebuilt with room once a frame)
     if not row_has_room(m, c) or not row_has_room(m, d):
         return
-    if joined(m, c, d):
-        return
+    a = m.edge_vertices[e, 0]
+    b = m.edge_vertices[e, 1]
     units = wp.min(gain * GAIN_UNITS, wp.float64(2147483647.0))
     key = wp.int64(units) * KEY_SHIFT + (KEY_SHIFT - wp.int64(e))
     keys[i] = key
