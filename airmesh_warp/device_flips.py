@@ -32,9 +32,11 @@ from .transfer import upload
 
 DEVICE_ROUNDS = 2  # flip rounds per remesh (the host path's last round mostly finds nothing: 1.1-1.8 a call)
 ROW_ROOM = 4  # free slots per incidence row: triangles a vertex may gain between two frames' re-layouts
-# flip rounds at a frame's end in the replicas below their quality floor (below_floor); flips they leave undone
-# send the frame to the host remesher, which more rounds did not make rarer (BENCHMARKS.md)
+# flip rounds at a frame's end in the replicas below their quality floor (below_floor), and how often they run
+# again on the frame's new layout while they leave flips undone (Simulation._floor_on_device), before the host
+# remesher does the rest
 FLOOR_ROUNDS = 2
+FLOOR_RETRIES = 2
 
 
 class DeviceFlips:

@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
-from .device_flips import DeviceFlips
+from .device_flips import FLOOR_RETRIES, DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
@@ -363,16 +363,25 @@ class Simulation(AirRemeshing):
         fused = flips.block_flips(self.state.x, interval, lookahead, s.flip_quality, s.flip_hysteresis) if self.solver.block is not None else None
         remesh = None if fused is not None else lambda: flips.launch(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis)
         self.solver.advance(self.state, self.dt, n, control=self.control, after=remesh, every=interval, block_flips=fused)
+        return self._pull_flips(measure, check=True)
+
+    def _pull_flips(self, measure: list[int] | None, check: bool) -> tuple[np.ndarray, float]:
+        """The quality floor's rounds on the device (where a replica has a floor), then the flips read back once
+        (``measure``: the metric kernels of those replicas, and with ``check`` the frame's 2D check, issued before
+        that read); the flips per replica and the read-back's and the new layout's time [ms]."""
+        s, flips = self.settings, self.device_flips
         floors = self._floors()
         if floors is not None:
-            flips.below_floor(self.state.x, self.state.v, lookahead, s.flip_quality, s.flip_hysteresis, floors)
+            flips.below_floor(self.state.x, self.state.v, s.remesh_lookahead * self.dt, s.flip_quality, s.flip_hysteresis, floors)
         flips.start_pull()
         if measure is not None:  # they read the device's topology, not the host's copies the pull rewrites
             self._launch_measure(measure)
             self._readback.start()
-            self._start_check(measure)
+            if check:
+                self._start_check(measure)
         t0 = time.perf_counter()
-        done, self._overflowed = flips.pull()
+        done, overflowed = flips.pull()
+        self._overflowed |= overflowed
         if done.sum():
             self._air_rewritten(self.model.air.elements, np.flatnonzero(done))
         return done, (time.perf_counter() - t0) * 1e3
@@ -386,19 +395,20 @@ class Simulation(AirRemeshing):
             self._floors_wp = (floors, wp.array(np.array(floors, np.float32), dtype=wp.float32, device=self.device))
         return self._floors_wp[1]
 
+    def _below_floor(self, live: list[int], metrics: dict[int, FrameMetrics]) -> list[int]:
+        return [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
+
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
         """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set).
-        Below a replica's quality floor the host remesher flips, unless the device flips handled it: then only
-        where the device's floor rounds left flips that the host's rule allows (DeviceFlips.below_floor)."""
+        Below a replica's quality floor the host remesher flips; with the device flips only what their floor
+        rounds could not (``_floor_on_device``)."""
         flips, remesh_ms = self._substeps(n, measure=live)
         if self.device_flips is not None:  # measured already, while the flips were read back
             metrics = self._read_measure(live, flips, remesh_ms, self.frame)
+            flips, remesh_ms, low = self._floor_on_device(live, metrics, flips, remesh_ms)
         else:
             metrics = self._measure(live, flips, remesh_ms)
-        low = [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
-        if self.device_flips is not None:
-            left = self.device_flips.flippable_below_floor
-            low = [] if self._overflowed else [r for r in low if left[r] > 0]  # an overflowed frame is run again
+            low = self._below_floor(live, metrics)
         if low:
             self.floor_remeshes_on_host += 1
             if self.remesher is not None:
@@ -415,6 +425,26 @@ class Simulation(AirRemeshing):
                 remesh_ms += ms
                 metrics.update(self._measure(again, flips, remesh_ms))
         return metrics
+
+    def _floor_on_device(self, live: list[int], metrics: dict[int, FrameMetrics], flips: np.ndarray, remesh_ms: float):
+        """The replicas below their floor where the device flips' floor rounds (DeviceFlips.below_floor, run before
+        the frame's read-back) left flips that the host remesher's rule allows. Those rounds may find a vertex's
+        incidence row full (ROW_ROOM flips a frame) or a cascade longer than FLOOR_ROUNDS: they run again on the
+        frame's new layout, up to FLOOR_RETRIES times while they flip, each one more read-back; what is left then
+        (a flip that needs a color beyond the launch layout's) goes to the host remesher. Returns (flips,
+        remesh_ms, the replicas for the host); ``metrics`` is updated in place."""
+        done = None
+        for retry in range(FLOOR_RETRIES + 1):
+            left = self.device_flips.flippable_below_floor
+            low = [r for r in self._below_floor(live, metrics) if left[r] > 0]
+            if self._overflowed:  # the frame is run again
+                return flips, remesh_ms, []
+            if not low or retry == FLOOR_RETRIES or (done is not None and not done[low].any()):
+                return flips, remesh_ms, low
+            done, ms = self._pull_flips(live, check=False)
+            flips, remesh_ms = flips + done, remesh_ms + ms
+            metrics.update(self._read_measure(live, flips, remesh_ms, self.frame))
+        return flips, remesh_ms, low
 
     # -- measuring -------------------------------------------------------------------------------
 

@@ -4,8 +4,8 @@ neither waits for the quality nor flips.
 
 ``floor_gate`` writes each replica's minimum air quality (the frame metrics' float32 quality) into ``gate``;
 ``mark_flips_below_floor`` is ``mark_flips`` where gate[r] < floors[r]; ``count_flippable_below_floor`` counts, in
-those replicas, the flips of pairs below the floor that the host remesher's rule still allows (rows with room or
-not), which tells the host whether its remesher could raise the minimum where the device rounds did not.
+those replicas, the flips that the host remesher's rule still allows (rows with room or not), which tells the host
+whether its remesher could do more than the device rounds did.
 """
 
 import warp as wp
@@ -63,16 +63,12 @@ def count_flippable_below_floor(candidates: wp.array(dtype=wp.int32), m: FlipMes
                                 ahead: wp.array(dtype=wp.vec3), flip_quality: float, flip_hysteresis: float,
                                 gate: wp.array(dtype=wp.float32), floors: wp.array(dtype=wp.float32),
                                 flippable: wp.array(dtype=wp.int32)):
-    """flippable[r] += the candidates of replica r (below its floor) that the host remesher would still flip and
-    whose pair is below the floor itself (the flips that could raise the replica's minimum)."""
+    """flippable[r] += the candidates of replica r (below its floor) that the host remesher would still flip (the
+    host flips every legal candidate once the floor calls it, not only the pairs below the floor)."""
     e = candidates[wp.tid()]
     r = below_floor(e, m, air, gate, floors)
     if r < 0:
         return
     gain, c, d = legal_gain(e, m, x, ahead, flip_quality, flip_hysteresis)
-    if gain <= wp.float64(0.0):
-        return
-    a = m.edge_vertices[e, 0]
-    b = m.edge_vertices[e, 1]
-    if wp.min(triangle_quality(x[a], x[b], x[c]), triangle_quality(x[b], x[a], x[d])) < floors[r]:
+    if gain > wp.float64(0.0):
         wp.atomic_add(flippable, r, 1)

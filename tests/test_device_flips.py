@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from airmesh_warp import Simulation
+from airmesh_warp import Simulation, device_flips
 from airmesh_warp.errors import InputError
 from airmesh_warp.incidence import incidence_rows
 from airmesh_warp.kernels import flips as kf
@@ -139,11 +139,99 @@ def test_device_flips_in_a_captured_graph_equal_plain_launches():
     np.testing.assert_array_equal(out[0][1], out[1][1])
 
 
-def test_the_host_remesher_below_the_quality_floor_and_the_device_flips_share_one_topology():
-    """A floor above every quality makes the host remesh after each frame too; the device flips then go on from
-    the host's topology (reset) and the next frames stay consistent and clean."""
+def test_the_host_remesher_below_the_quality_floor_and_the_device_flips_share_one_topology(monkeypatch):
+    """A floor above every quality, and the device's count of flips left below it forced up, make the host remesh
+    after each frame too; the device flips then go on from the host's topology (reset) and the next frames stay
+    consistent and clean."""
+    pull = device_flips.DeviceFlips.pull
+
+    def pull_leaving_flips(self):
+        out = pull(self)
+        self.flippable_below_floor[:] = 1
+        return out
+
+    monkeypatch.setattr(device_flips.DeviceFlips, "pull", pull_leaving_flips)
     scene = load_scene("pile_2d")
     sim = Simulation(scene, scene.resolve({"remesh_on": "device", "quality_floor": 1.0, "frames": 6}), device="cpu")
     summary = sim.run(6)
+    assert sim.floor_remeshes_on_host > 0
     assert summary.max_inverted == 0 and summary.intersections == 0 and summary.flips > 0
+    _check_device_state(sim)
+
+
+# pile_2d's air quality falls from 0.088 to 0.075 in its first 8 frames: a floor of 0.085 is crossed at frame 3
+FLOOR = 0.085
+
+
+def _floor_only(monkeypatch, device, frames=9, floors=(FLOOR,)):
+    """pile_2d with the substeps' device flips off (0 rounds), so that only the quality floor flips; the host
+    remesher must not be called."""
+    monkeypatch.setattr(device_flips, "DEVICE_ROUNDS", 0)
+
+    def no_host_remesher(self, *args):
+        raise AssertionError("the host remesher was called below the quality floor")
+
+    monkeypatch.setattr(Simulation, "_remesh_whole", no_host_remesher)
+    monkeypatch.setattr(Simulation, "_remesh_own", no_host_remesher)
+    scene = load_scene("pile_2d")
+    values = [scene.resolve({"remesh_on": "device", "quality_floor": f, "frames": frames}) for f in floors]
+    return Simulation(scene, values if len(values) > 1 else values[0], device=device)
+
+
+def test_the_quality_floor_flips_on_the_device_and_raises_the_quality(monkeypatch, device):
+    sim = _floor_only(monkeypatch, device)
+    raised = 0
+    for _ in range(sim.settings.frames):
+        m = sim.step_frame()
+        before = float(sim.device_flips.gate.numpy()[0])  # the minimum quality before the frame's last floor rounds
+        assert m.min_quality >= before  # flips only raise a pair's minimum
+        raised += before < FLOOR and m.min_quality > before
+        assert m.inverted == 0 and m.intersections == 0
+    assert sim.floor_remeshes_on_host == 0
+    assert sum(m.flips for m in sim.history) > 0, "below the floor, the device flipped"
+    assert raised > 0, "and raised the minimum quality"
+    assert len(sim.history) == sim.settings.frames + 1 and all(m.intersections == 0 for m in sim.history)
+    if device == "cpu":  # reads the device arrays as they are
+        _check_device_state(sim)
+
+
+def test_flips_the_floor_rounds_leave_are_made_on_the_device_after_the_frames_new_layout(monkeypatch):
+    """One floor round a frame leaves part of a cascade of flips: the rounds run again after the frame's read-back
+    (Simulation._floor_on_device) and make them, still without the host remesher."""
+    monkeypatch.setattr(device_flips, "FLOOR_ROUNDS", 1)
+    sim = _floor_only(monkeypatch, "cpu")
+    pull, again = Simulation._pull_flips, []
+
+    def pull_recorded(self, measure, check):
+        done, ms = pull(self, measure, check)
+        if not check:  # a retry: the frame's first read-back issues the check
+            again.append(int(done.sum()))
+        return done, ms
+
+    monkeypatch.setattr(Simulation, "_pull_flips", pull_recorded)
+    summary = sim.run(sim.settings.frames)
+    assert sum(again) > 0 and sim.floor_remeshes_on_host == 0
+    assert summary.max_inverted == 0 and summary.intersections == 0 and summary.frames_checked == sim.settings.frames + 1
+    _check_device_state(sim)
+
+
+def test_the_floor_rounds_flip_only_the_replicas_below_their_floor(monkeypatch):
+    """A batch: replica 0 with the floor, replica 1 without; only replica 0 flips (the substeps flip nothing)."""
+    sim = _floor_only(monkeypatch, "cpu", frames=6, floors=(FLOOR, 0.0))
+    sim.run(6)
+    flips = [sum(m.flips for m in rep.history) for rep in sim.replicas]
+    assert flips[0] > 0 and flips[1] == 0
+    assert all(m.inverted == 0 and m.intersections == 0 for rep in sim.replicas for m in rep.history)
+
+
+def test_flips_the_floor_rounds_leave_undone_go_to_the_host_remesher(monkeypatch):
+    """No floor rounds and no substep flips: the count of what the host's rule still flips below the floor sends
+    the frames to the host remesher, which flips them."""
+    monkeypatch.setattr(device_flips, "DEVICE_ROUNDS", 0)
+    monkeypatch.setattr(device_flips, "FLOOR_ROUNDS", 0)
+    scene = load_scene("pile_2d")
+    sim = Simulation(scene, scene.resolve({"remesh_on": "device", "quality_floor": FLOOR, "frames": 6}), device="cpu")
+    summary = sim.run(6)
+    assert sim.floor_remeshes_on_host > 0 and summary.flips > 0
+    assert summary.max_inverted == 0 and summary.intersections == 0
     _check_device_state(sim)
