@@ -74,7 +74,7 @@ class DeviceFlips:
         self._readback = None  # pull's read of the frame's topology
         self._pulling = False  # start_pull enqueued copies that pull has not read yet
         self._block_flips = None  # (key, the block's Flips struct)
-        self._floor_launches = None  # (key, below_floor's recorded launches)
+        self._floor_launches = None  # (key, below_floor's recorded launches, their captured graph or None)
         self.reset()
 
     @classmethod
@@ -134,26 +134,33 @@ class DeviceFlips:
             wp.launch(kf.apply_flips, dim=k, inputs=[self.candidates, self.keys, self.claims, x, mesh, values], device=dev)
 
     def below_floor(self, x: wp.array, v: wp.array, lookahead: float, flip_quality: float, flip_hysteresis: float,
-                    floors: wp.array) -> None:
+                    floors: wp.array, graph: bool = False) -> None:
         """The quality floor at a frame's end, decided on the device (kernels/floor_flips.py): in the replicas
         whose minimum air quality is below ``floors[r]``, FLOOR_ROUNDS more rounds of the same flips, then a count
         of the flips the host remesher's rule would still make there (``flippable_below_floor`` after ``pull``:
-        only where it is > 0 and the quality stayed low can the host remesher do more). Fixed launches, no read."""
+        only where it is > 0 and the quality stayed low can the host remesher do more). Fixed launches, no read;
+        with ``graph``, replayed as one captured graph (captured again only when an array they read is new)."""
         if self.candidates.shape[0] == 0:
             return
         ahead = self._ahead_of(x, v, lookahead)
         key = (id(x), id(ahead), flip_quality, flip_hysteresis, id(floors), id(self.ranges.slots), id(self.rows.codes))
         if self._floor_launches is None or self._floor_launches[0] != key:  # packing the arguments costs more than the kernels
-            self._floor_launches = (key, self._record_floor(x, ahead, flip_quality, flip_hysteresis, floors))
-        gate, rounds, count = self._floor_launches[1]
-        for cmd in gate:
-            cmd.launch()
-        for cmd in rounds:
-            cmd.launch()
-        count.launch()
+            self._floor_launches = (key, self._record_floor(x, ahead, flip_quality, flip_hysteresis, floors), None)
+        _, launches, captured = self._floor_launches
+        if not graph:
+            for cmd in launches:
+                cmd.launch()
+            return
+        if captured is None:
+            with wp.ScopedCapture(device=self.device) as capture:
+                for cmd in launches:
+                    cmd.launch()
+            captured = capture.graph
+            self._floor_launches = (key, launches, captured)
+        wp.capture_launch(captured)
 
-    def _record_floor(self, x, ahead, flip_quality, flip_hysteresis, floors):
-        """below_floor's launches, recorded: (the gate's two, FLOOR_ROUNDS rounds of three, the count)."""
+    def _record_floor(self, x, ahead, flip_quality, flip_hysteresis, floors) -> list:
+        """below_floor's launches, recorded: the gate's two, FLOOR_ROUNDS rounds of three, the count."""
         dev, air, k = self.device, self.model.air, self.candidates.shape[0]
         mesh, values = self._structs()
 
@@ -166,7 +173,7 @@ class DeviceFlips:
         round_ = [record(ff.clear_claims, self.claims.shape[0], [], [self.claims]),
                   record(ff.mark_flips_below_floor, k, gated, [self.keys, self.claims]),
                   record(kf.apply_flips, k, [self.candidates, self.keys, self.claims, x, mesh, values], [])]
-        return gate, round_ * FLOOR_ROUNDS, record(ff.count_flippable_below_floor, k, gated, [self.flippable])
+        return gate + round_ * FLOOR_ROUNDS + [record(ff.count_flippable_below_floor, k, gated, [self.flippable])]
 
     def block_flips(self, x: wp.array, every: int, lookahead: float, flip_quality: float, flip_hysteresis: float) -> kb.Flips:
         """The same remesh, every ``every`` substeps, inside the block launch (block_solver.py); the quality ahead

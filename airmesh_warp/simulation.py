@@ -372,7 +372,8 @@ class Simulation(AirRemeshing):
         s, flips = self.settings, self.device_flips
         floors = self._floors()
         if floors is not None:
-            flips.below_floor(self.state.x, self.state.v, s.remesh_lookahead * self.dt, s.flip_quality, s.flip_hysteresis, floors)
+            flips.below_floor(self.state.x, self.state.v, s.remesh_lookahead * self.dt, s.flip_quality, s.flip_hysteresis, floors,
+                              graph=self.solver.settings.use_graph)
         flips.start_pull()
         if measure is not None:  # they read the device's topology, not the host's copies the pull rewrites
             self._launch_measure(measure)

@@ -191,8 +191,7 @@ def test_the_quality_floor_flips_on_the_device_and_raises_the_quality(monkeypatc
     assert sum(m.flips for m in sim.history) > 0, "below the floor, the device flipped"
     assert raised > 0, "and raised the minimum quality"
     assert len(sim.history) == sim.settings.frames + 1 and all(m.intersections == 0 for m in sim.history)
-    if device == "cpu":  # reads the device arrays as they are
-        _check_device_state(sim)
+    _check_device_state(sim)
 
 
 def test_flips_the_floor_rounds_leave_are_made_on_the_device_after_the_frames_new_layout(monkeypatch):
