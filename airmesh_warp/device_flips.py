@@ -12,6 +12,11 @@ the frame must run again: its layout then has more room.
 The flips follow the host remesher's rule (flip_gain, then its float64 re-check) but are chosen
 differently: a round flips the best candidates that share no vertex (the host: no triangle, greedily, until
 nothing improves), ``DEVICE_ROUNDS`` rounds a remesh. Trajectories therefore differ from the host path's.
+
+The quality floor stays on the device too (``below_floor``, kernels/floor_flips.py): at the frame's end, the
+replicas whose minimum quality is below their ``quality_floor`` get more rounds, decided by the device, and a
+count of the flips the host's rule would still make there comes back with the frame's ``pull``; only where it
+is not 0 does the simulation flip again (Simulation._floor_on_device).
 """
 
 from __future__ import annotations
