@@ -194,11 +194,11 @@ def test_the_quality_floor_flips_on_the_device_and_raises_the_quality(monkeypatc
     _check_device_state(sim)
 
 
-def test_flips_the_floor_rounds_leave_are_made_on_the_device_after_the_frames_new_layout(monkeypatch):
+def test_flips_the_floor_rounds_leave_are_made_on_the_device_after_the_frames_new_layout(monkeypatch, device):
     """One floor round a frame leaves part of a cascade of flips: the rounds run again after the frame's read-back
     (Simulation._floor_on_device) and make them, still without the host remesher."""
     monkeypatch.setattr(device_flips, "FLOOR_ROUNDS", 1)
-    sim = _floor_only(monkeypatch, "cpu")
+    sim = _floor_only(monkeypatch, device)
     pull, again = Simulation._pull_flips, []
 
     def pull_recorded(self, measure, check):
