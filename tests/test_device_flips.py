@@ -159,11 +159,11 @@ def test_the_host_remesher_below_the_quality_floor_and_the_device_flips_share_on
     _check_device_state(sim)
 
 
-# pile_2d's air quality falls from 0.088 to 0.075 in its first 8 frames: a floor of 0.085 is crossed at frame 3
+# pile_2d's air quality falls from 0.088 to 0.075 in its first 8 frames (0.003 at frame 12): a floor of 0.085 is crossed at frame 3
 FLOOR = 0.085
 
 
-def _floor_only(monkeypatch, device, frames=9, floors=(FLOOR,)):
+def _floor_only(monkeypatch, device, frames=12, floors=(FLOOR,)):
     """pile_2d with the substeps' device flips off (0 rounds), so that only the quality floor flips; the host
     remesher must not be called."""
     monkeypatch.setattr(device_flips, "DEVICE_ROUNDS", 0)
