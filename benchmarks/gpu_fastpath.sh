@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest pytest_new check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest pytest_new variant check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -11,6 +11,10 @@ cd "$(dirname "$0")/.."
 site=$HOME/site base=$HOME/base
 NEW="env PYTHONSAFEPATH=1 PYTHONPATH=$site"
 OLD="env AIRMESH_COMMIT=${BASE_COMMIT:-6f170c6} PYTHONSAFEPATH=1 PYTHONPATH=$base:$site"
+VAR="env AIRMESH_COMMIT=${VARIANT_COMMIT:-variant} PYTHONSAFEPATH=1 PYTHONPATH=$HOME/variant:$site"
+if [[ -d .variant && ! -d $HOME/variant ]]; then  # a candidate change (git archive of its branch), measured against this tree
+  python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$HOME/variant" ./.variant >/dev/null 2>&1 || echo "variant not installed"
+fi
 if [[ -d .baseline && ! -d $base ]]; then
   python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target "$base" ./.baseline >/dev/null 2>&1 || echo "baseline not installed"
 fi
@@ -84,6 +88,13 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     [[ $s == vb_scenes ]] || for r in $(seq ${VB_SWEEP_REPS:-1}); do
       step vb_sweep_old_$r 120 $OLD python3 .baseline/benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_old_$r.json"
       step vb_sweep_new_$r 120 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/vb_sweep_new_$r.json"
+    done ;;
+  variant)  # .variant (VARIANT_COMMIT) against this tree on the same card: its CUDA tests, then the 2D scenes alternated
+    step variant_pytest 90 $VAR python3 -m pytest -q -p no:cacheprovider -k cuda .variant/tests/test_transfer.py .variant/tests/test_device_flips.py .variant/tests/test_block_solver.py
+    S=stack_compress_2d,pile_2d,box_rotate_2d,mixer_2d
+    for r in $(seq ${VAR_REPS:-2}); do
+      step var_scenes_this_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/var_scenes_this_$r.json"
+      step var_scenes_variant_$r 80 $VAR python3 .variant/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/var_scenes_variant_$r.json"
     done ;;
   check2d) step check2d 90 $NEW python3 benchmarks/bench_check2d.py --device cuda:0 --out "$OUT/r/check2d.json" ;;
   profile)  # where a 2D frame's time goes on the card: cProfile of the host, then the device's activity a frame
