@@ -146,15 +146,17 @@ class ResultStore:
     def _csv_row(self, row: dict) -> dict:
         return {k: ("" if row.get(k) is None else row.get(k)) for k in self.spec.columns}
 
-    def append(self, row: dict) -> None:
-        row = {k: _json_safe(v) for k, v in row.items()}
-        self._jf.write(json.dumps(row, default=str) + "\n")
-        self._jf.flush()
-        os.fsync(self._jf.fileno())
-        self._cw.writerow(self._csv_row(row))
-        self._cf.flush()
-        os.fsync(self._cf.fileno())
-        self.rows[row["id"]] = row
+    def append(self, rows: list[dict]) -> None:
+        """Writes a work item's rows, then syncs each file once (a sync per row cost a fifth of a batched CPU
+        sweep's wall time: BENCHMARKS.md)."""
+        rows = [{k: _json_safe(v) for k, v in row.items()} for row in rows]
+        for row in rows:
+            self._jf.write(json.dumps(row, default=str) + "\n")
+            self._cw.writerow(self._csv_row(row))
+        for f in (self._jf, self._cf):
+            f.flush()
+            os.fsync(f.fileno())
+        self.rows.update((row["id"], row) for row in rows)
 
     def close(self) -> None:
         for f in (self._jf, self._cf):
@@ -225,8 +227,7 @@ def run_sweep(
 
     def on_rows(item, rows) -> None:
         nonlocal ran
-        for row in rows:
-            store.append(row)
+        store.append(rows)
         nonlocal failed
         ran += len(rows)
         failed += sum(1 for r in rows if r.get("status") != "ok")
