@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest pytest_new variant check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="pytest pytest_new variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
@@ -96,6 +96,9 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step var_scenes_this_$r 80 $NEW python3 benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/var_scenes_this_$r.json"
       step var_scenes_variant_$r 80 $VAR python3 .variant/benchmarks/bench_scenes.py --device cuda:0 --frames 60 --scenes $S --out "$OUT/r/var_scenes_variant_$r.json"
     done ;;
+  floor)  # the quality floor's host work with the device flips (bench_floor.py: its counts, and the 2D hard cases), this tree against BASE_COMMIT (the script runs on either)
+    step floor_old 150 $OLD python3 benchmarks/bench_floor.py --device cuda:0 --hard --label old --out "$OUT/r/floor_old.json"
+    step floor_new 150 $NEW python3 benchmarks/bench_floor.py --device cuda:0 --hard --label new --out "$OUT/r/floor_new.json" ;;
   check2d) step check2d 90 $NEW python3 benchmarks/bench_check2d.py --device cuda:0 --out "$OUT/r/check2d.json" ;;
   profile)  # where a 2D frame's time goes on the card: cProfile of the host, then the device's activity a frame
     for sc in ${PROFILE_SCENES:-box_rotate_2d stack_compress_2d pile_2d mixer_2d}; do
