@@ -436,12 +436,12 @@ class Simulation(AirRemeshing):
         remesh_ms, the replicas for the host); ``metrics`` is updated in place."""
         done = None
         for retry in range(FLOOR_RETRIES + 1):
-            left = self.device_flips.flippable_below_floor
-            low = [r for r in self._below_floor(live, metrics) if left[r] > 0]
             if self._overflowed:  # the frame is run again
                 return flips, remesh_ms, []
+            left = self.device_flips.flippable_below_floor
+            low = [r for r in self._below_floor(live, metrics) if left[r] > 0]
             if not low or retry == FLOOR_RETRIES or (done is not None and not done[low].any()):
-                return flips, remesh_ms, low
+                break
             done, ms = self._pull_flips(live, check=False)
             flips, remesh_ms = flips + done, remesh_ms + ms
             metrics.update(self._read_measure(live, flips, remesh_ms, self.frame))
