@@ -9,6 +9,7 @@ from airmesh_warp import Simulation, device_flips
 from airmesh_warp.errors import InputError
 from airmesh_warp.incidence import incidence_rows
 from airmesh_warp.kernels import flips as kf
+from airmesh_warp.kernels import remesh as kr
 from airmesh_warp.remesh import Remesher, validate_triangulation
 from airmesh_warp.scenes_api import load_scene
 
@@ -212,6 +213,29 @@ def test_flips_the_floor_rounds_leave_are_made_on_the_device_after_the_frames_ne
     assert sum(again) > 0 and sim.floor_remeshes_on_host == 0
     assert summary.max_inverted == 0 and summary.intersections == 0 and summary.frames_checked == sim.settings.frames + 1
     _check_device_state(sim)
+
+
+def test_the_floor_count_is_what_the_host_remesher_would_flip(monkeypatch):
+    """count_flippable_below_floor against the host remesher's own rule (its float32 mark, then its float64
+    re-check and the edge index) on a jittered pile: the same number of legal flips."""
+    monkeypatch.setattr(device_flips, "FLOOR_ROUNDS", 0)  # the count alone
+    scene = load_scene("pile_2d")
+    sim = Simulation(scene, scene.resolve({"remesh_on": "device", "quality_floor": 1.0}), device="cpu")
+    s, rem = sim.settings, sim.remesher
+    x = sim.positions()
+    x[:, :2] += np.random.default_rng(5).normal(scale=0.01, size=(x.shape[0], 2)).astype(np.float32)
+    sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
+    sim.device_flips.below_floor(sim.state.x, sim.state.v, 0.0, s.flip_quality, s.flip_hysteresis, sim._floors())
+    count = int(sim.device_flips.flippable.numpy()[0])
+    ids = rem._candidates
+    flags = wp.zeros(ids.size, dtype=wp.int32, device="cpu")
+    gains = wp.zeros(ids.size, dtype=float, device="cpu")
+    wp.launch(kr.mark_flip_candidates, dim=ids.size, inputs=[sim.state.x, sim.state.x, rem.triangles_device, rem._ev_dev, rem._et_dev,
+              rem._candidates_dev, s.flip_quality, s.flip_hysteresis], outputs=[flags, gains], device="cpu")
+    marked = ids[flags.numpy() != 0].astype(np.int64)
+    ok, _, _ = rem._check64(x[:, :2].astype(np.float64), marked)
+    assert ok.sum() > 10
+    assert count == int(ok.sum())
 
 
 def test_the_floor_rounds_flip_only_the_replicas_below_their_floor(monkeypatch):
