@@ -20,6 +20,7 @@ import warp as wp
 
 from . import block_solver
 from .block_solver import BlockSubsteps
+from .coloring import color_groups
 from .incidence import Incidence, color_particles
 from .kernel_args import (
     StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
@@ -188,8 +189,9 @@ class Solver:
         resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
         r = self._ranges[id(air)]
-        # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order
-        fits = r.update(air.offsets, air.count, air.order.numpy() if r.slotted else None)
+        # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order:
+        # color_groups of the host's colors, computed again here (a read of air.order is a wait on CUDA)
+        fits = r.update(air.offsets, air.count, color_groups(air.colors, len(air.offsets) - 1)[0] if r.slotted else None)
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)

@@ -6,6 +6,7 @@ import pytest
 import warp as wp
 
 from airmesh_warp import Simulation, device_flips
+from airmesh_warp.coloring import color_groups
 from airmesh_warp.errors import InputError
 from airmesh_warp.incidence import incidence_rows
 from airmesh_warp.kernels import flips as kf
@@ -88,6 +89,8 @@ def test_device_flips_keep_topology_colors_and_rows_consistent_mid_frame():
         if flips.sum():
             sim._air_rewritten(sim.model.air.elements, np.flatnonzero(flips))
         _check_device_state(sim)  # and after the frame's new layout
+        # the layout is made from the host's colors (Solver.topology_changed): the order the device holds
+        np.testing.assert_array_equal(color_groups(sim.model.air.colors, len(sim.model.air.offsets) - 1)[0], sim.model.air.order.numpy())
     assert done > 0, "the pile flips in its first frames"
 
 
