@@ -204,10 +204,10 @@ class DeviceFlips:
         self._pulling = True
 
     def pull(self) -> tuple[np.ndarray, bool]:
-        """The frame's flips per replica (below_floor's included) and whether a color block overflowed; where it flipped, the host
-        copies follow the device (Remesher, air elements, colors, rest and minimum fractions). The caller then
-        lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed). Reads what
-        ``start_pull`` enqueued (started here if it was not)."""
+        """The frame's flips per replica (below_floor's included) and whether a color block overflowed; where it
+        flipped, the host copies follow the device (Remesher, air elements, colors, rest and minimum fractions).
+        The caller then lays the colors and rows out afresh (Simulation._air_rewritten -> Solver.topology_changed).
+        Reads what ``start_pull`` enqueued (started here if it was not), below_floor's count included."""
         air = self.model.air
         if not self._pulling:
             self.start_pull()
