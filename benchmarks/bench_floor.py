@@ -1,6 +1,7 @@
 """The quality floor's host work on the device-flips path: per 2D scene at its defaults with remesh_on=device (as
 CUDA runs), the frames that end below quality_floor, the frames whose floor called the host remesher (and how
-many of those flipped), the floor's device rounds run again after a read-back, and the host's reads of device arrays and uploads a frame (each a wait on CUDA).
+many of those flipped), the floor's device rounds run again after a read-back, and the host's reads of device
+arrays and uploads a frame (each a wait on CUDA).
 
     python benchmarks/bench_floor.py [--device cpu] [--scenes a,b] [--hard] [--label L] [--out benchmarks/results/floor_<L>.json]
 
@@ -125,8 +126,8 @@ def main() -> None:
     args = ap.parse_args()
     device = wp.get_device(args.device)
     rows = [counted_run(name, device) for name in args.scenes.split(",") if name]
-    keys = ["scene", "frames", "frames_below_floor", "host_remesher_frames", "host_remesher_frames_flipping", "device_floor_retries", "reads_per_frame",
-            "uploads_per_frame", "flips", "max_inverted", "intersections", "frames_checked"]
+    keys = ["scene", "frames", "frames_below_floor", "host_remesher_frames", "host_remesher_frames_flipping", "device_floor_retries",
+            "reads_per_frame", "uploads_per_frame", "flips", "max_inverted", "intersections", "frames_checked"]
     print(" ".join(f"{k:>14}" if k != "scene" else f"{k:<18}" for k in keys))
     for r in rows:
         print(" ".join(f"{r[k]:>14}" if k != "scene" else f"{r[k]:<18}" for k in keys), flush=True)
