@@ -68,7 +68,7 @@ def edge_entries(tets: np.ndarray, ids: np.ndarray, base: int, rows: np.ndarray 
     """The keys of the six edges of tets ``ids`` (tet by tet; ``rows``: those tets, where they are no longer
     in ``tets``) and their owners."""
     t = np.take(tets, ids, axis=0) if rows is None else rows
-    if len(ids) < 500:  # few: the six edges' ends gathered at once (fewer numpy calls: 4x faster at 8 tets)
+    if len(ids) < 500:  # few: the six edges' ends gathered at once (fewer numpy calls)
         a, b = np.take(t, EDGES[:, 0], axis=1), np.take(t, EDGES[:, 1], axis=1)
         return (np.minimum(a, b) * base + np.maximum(a, b)).ravel(), np.repeat(ids, 6)
     t = t.T.copy()  # many: the tets' columns, contiguous (np.take: rows faster than tets[ids])

@@ -205,8 +205,8 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
 BOUNDARY_FLATNESS = wp.constant(0.01)
 
 
-# The walk's loops run to RING_CAPACITY with a guard rather than to the ring's size: loops of a constant count are
-# unrolled, their vector indices constant (the walk took some 130 ns a candidate with loops to n on this CPU).
+# The walk's loops run to RING_CAPACITY with a guard rather than to the ring's size: Warp unrolls loops of a
+# constant count, their vector indices then constant (BENCHMARKS.md, session 9).
 
 
 @wp.func
