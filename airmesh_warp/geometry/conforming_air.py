@@ -33,7 +33,9 @@ import warp as wp
 
 from ..errors import InputError
 from ..kernels import distance3d as _kd
-from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys, tet_faces
+from .measures import tet_qualities
+from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys,
+                             nonpositive_tets, tet_faces)
 
 _EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 
@@ -144,13 +146,16 @@ class _RecoveryMesh(_InsertionMesh):
         before, first = [self.T[k] for k in old], len(self.T)
         ok = super().replace(old, new_sets)
         if ok and self.journal is not None:
-            self.journal.append((before, range(first, len(self.T))))
+            self.journal.append((before, self.T[first:]))
         return ok
 
     def _rollback(self, mark: int) -> None:
+        # tets by their vertices, not their ids: a later flip may have removed a tet that its undo re-added
+        # under a new id
         while len(self.journal) > mark:
             before, added = self.journal.pop()
-            for k in added:
+            for tv in added:
+                (k,) = set.intersection(*(self.vert[v] for v in tv))
                 self.remove(k)
             for tv in before:
                 self.add(tv)
@@ -174,43 +179,75 @@ class _RecoveryMesh(_InsertionMesh):
         finally:
             self.journal = None
 
+    def improve(self, k: int, quality, allowed) -> bool:
+        """Applies the first flip of tet k (a 2-3 flip of a face, a removal of an edge) that raises the
+        minimum ``quality`` (tet tuples -> array) of the tets it replaces and makes only ``allowed`` tets."""
+        tv = self.T[k]
+        self.journal = []
+        try:
+            trials = [(self.face.get(_skey(f), ()), None, f) for f in self._faces_of(k)]
+            for i, j in _EDGES.tolist():
+                ts, removals = self.edge_removals(tv[i], tv[j])
+                trials += [(ts, sets, None) for sets in removals]
+            for ts, sets, face in trials:
+                if not all(self.alive[j] for j in ts):
+                    continue
+                if not (self.flip23(face) if sets is None else self.replace(list(ts), sets)):
+                    continue
+                before, added = self.journal[-1]
+                if all(allowed(t) for t in added) and quality(added).min() > quality(before).min():
+                    return True
+                self._rollback(0)
+            return False
+        finally:
+            self.journal = None
+
+
+# Air tets of a lower quality (paper eq. 4) are slivers that flips replace where they can: where surfaces'
+# vertices are (nearly) coplanar, such as a ring of the arm and one of a sleeve in the same plane, the
+# Delaunay mesh joins them by near-flat tets that the first motion inverts. Those left below FLAT_QUALITY
+# (flat but for rounding: a height of 1e-4 edges) are cut.
+SLIVER_QUALITY = 0.01
+FLAT_QUALITY = 1e-4
 
 # The lookahead tries some hundred flips per face: beyond this many missing faces the surfaces are too
 # close everywhere, and the error comes at once instead of after minutes.
 LOOKAHEAD_LIMIT = 64
 
 
-def _recover_rest(points: np.ndarray, tets: np.ndarray, required: np.ndarray, missing: np.ndarray):
+def _recover_rest(points: np.ndarray, tets: np.ndarray, required: np.ndarray, missing: np.ndarray, tie_break: bool):
     """(tets, still missing) after the lookahead recovery of ``missing`` (ids into ``required``)."""
     if len(missing) > LOOKAHEAD_LIMIT:
         return tets, missing
-    mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()})
+    mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()}, tie_break)
     for k in missing.tolist():
         mesh.recover_with_lookahead(*required[k].tolist())
     out = mesh.tets()
     return out, check_conforming(out, required)
 
 
-def _surfaces_by_insertion(points: np.ndarray, surfaces: list, first_tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Surfaces recovered one at a time: the first from ``first_tets`` (a Delaunay mesh of the box and its
-    vertices), each next one's vertices inserted (constrained) and its triangles recovered by flips. Returns
-    (tets, ids of the required triangles that are still missing)."""
+def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, tie_break: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Surfaces recovered one at a time: the first from a Delaunay mesh of ``points[ids]`` (its vertices and
+    the box's), each next one's vertices inserted (constrained) and its triangles recovered by flips. Returns
+    (tets, ids of the required triangles that are still missing). ``tie_break``: every sign with exact ties
+    broken by one symbolic perturbation of the points (predicates.indexed_predicates_3d), so tets may be flat."""
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
-    tets, still = conform_partially(points, first_tets, surfaces[0].triangles)
+    first_tets = ids[delaunay_tets(points[ids], tie_break=tie_break).astype(np.int64)]
+    tets, still = conform_partially(points, first_tets, surfaces[0].triangles, tie_break=tie_break)
     if len(still):
-        tets, still = _recover_rest(points, tets, surfaces[0].triangles, still)
+        tets, still = _recover_rest(points, tets, surfaces[0].triangles, still, tie_break)
     done = len(surfaces[0].triangles)
     for s in surfaces[1:]:
         if len(still):
             break
-        mesh = _InsertionMesh(points, tets, {_skey(f) for f in required[:done].tolist()})
+        mesh = _InsertionMesh(points, tets, {_skey(f) for f in required[:done].tolist()}, tie_break)
         last = 0
         for q in range(s.start, s.start + s.count):
             last = mesh.insert(q, last)
         done += len(s.triangles)
-        tets, still = conform_partially(points, mesh.tets(), required[:done])
+        tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)
         if len(still):
-            tets, still = _recover_rest(points, tets, required[:done], still)
+            tets, still = _recover_rest(points, tets, required[:done], still, tie_break)
     if len(still) == 0:
         still = check_conforming(tets, required)
     return tets.astype(np.int64), still
@@ -294,6 +331,30 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
     return mesh.tets()
 
 
+def _flip_slivers(points, tets, required, free, n: int) -> np.ndarray:
+    """Flips away the air's slivers (below SLIVER_QUALITY) where a flip of one raises the minimum quality of
+    the tets it replaces and keeps every new tet air (a cloth vertex, no box corner); exact signs."""
+    q = tet_qualities(points, tets)
+    if q.min() >= SLIVER_QUALITY:
+        return tets
+    mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()})
+
+    def quality(ts) -> np.ndarray:
+        return tet_qualities(points, np.asarray(ts, dtype=np.int64))
+
+    def allowed(tv) -> bool:
+        return max(tv) < n and any(free[v] for v in tv)
+
+    for _ in range(4):
+        alive = [k for k, a in enumerate(mesh.alive) if a and allowed(mesh.T[k])]
+        q = quality([mesh.T[k] for k in alive])
+        slivers = [alive[i] for i in np.argsort(q, kind="stable") if q[i] < SLIVER_QUALITY]
+        flipped = sum(mesh.alive[k] and mesh.improve(k, quality, allowed) for k in slivers)
+        if not flipped:
+            break
+    return mesh.tets()
+
+
 def conforming_air(points, surfaces: list[Surface], margin: float) -> ConformingAir:
     """Air tets (global ids into ``points`` (n, 3)) between ``surfaces`` within ``margin`` [m] of the cloth
     (see the module's docstring); InputError naming the surface and triangle where it cannot conform."""
@@ -308,14 +369,19 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
     order = sorted(range(len(surfaces)), key=lambda k: surfaces[k].free)  # colliders first, then cloth in order
     first = surfaces[order[0]]
     ids = np.concatenate([np.arange(first.start, first.start + first.count), n + np.arange(8)])
-    tets = ids[delaunay_tets(allp[ids]).astype(np.int64)]
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
     tri_owner = np.concatenate([np.full(len(s.triangles), k) for k, s in enumerate(surfaces)])
-    tets, _ = _surfaces_by_insertion(allp, [surfaces[k] for k in order], tets)
-    inserted = np.zeros(n + 8, bool)
-    inserted[tets.ravel()] = True
-    still = check_conforming(tets, required)
-    still = still[inserted[required[still]].all(axis=1)]  # a surface that failed stops the insertion of the next
+    for tie_break in (False, True):
+        # exact signs first (ties go by insertion order); where their ties leave triangles unrecovered (exactly
+        # co-circular quads split against the Delaunay mesh's diagonals: docs/LIMITS.md) once more with the
+        # ties broken symbolically, where flips see no degenerate configuration
+        tets, _ = _surfaces_by_insertion(allp, [surfaces[k] for k in order], ids, tie_break)
+        inserted = np.zeros(n + 8, bool)
+        inserted[tets.ravel()] = True
+        still = check_conforming(tets, required)
+        still = still[inserted[required[still]].all(axis=1)]  # a surface that failed stops the insertion of the next
+        if len(still) == 0:
+            break
     if len(still):
         k = int(still[0])
         s = surfaces[int(tri_owner[k])]
@@ -332,6 +398,7 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         owner[s.start : s.start + s.count] = k
         free[s.start : s.start + s.count] = s.free
     tets = _flip_caps_away(allp, tets, required, surfaces, owner)
+    tets = _flip_slivers(allp, tets, required, free, n)
     total = len(tets)
     tets = tets[(tets < n).all(axis=1)]
     tets = tets[free[tets].any(axis=1)]
@@ -342,6 +409,10 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
     queries = np.concatenate([corners, 0.5 * (corners[:, _EDGES[:, 0]] + corners[:, _EDGES[:, 1]]), corners.mean(axis=1, keepdims=True)], axis=1)
     reach = _distances(p, surfaces, queries.reshape(-1, 3), 2.0 * margin).reshape(len(tets), -1).max(axis=1)
     tets = tets[reach <= margin]
+    # a sliver that no flip replaced, flat or nearly (on the points, or on their float32 values, the
+    # simulator's): it covers next to no volume, where keeping it would invert it at the first motion
+    flat = np.union1d(nonpositive_tets(p.astype(np.float32), tets), np.nonzero(tet_qualities(p, tets) < FLAT_QUALITY)[0])
+    tets = np.delete(tets, flat, axis=0)
     if len(tets) == 0:
         raise InputError(f"no air tetrahedron lies within the margin {margin:g} m of the cloth: a larger margin")
     kept = face_keys(tet_faces(tets))

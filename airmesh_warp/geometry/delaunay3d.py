@@ -29,7 +29,7 @@ def _morton_order(p: np.ndarray) -> np.ndarray:
 _OTHER_TWO = [[tuple(m for m in range(4) if m not in (i, j)) if i != j else () for j in range(4)] for i in range(4)]
 
 
-def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
+def delaunay_tets(points, stats: dict | None = None, tie_break: bool = False) -> np.ndarray:
     """Delaunay tetrahedralization of ``points`` (n, 3) float64 by incremental Bowyer-Watson.
 
     * Exact predicates: point location walks with exact orient3d; the cavity is the connected set
@@ -43,6 +43,10 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
       end, so very flat hull tets whose circumsphere reaches it may be missing: the union of the
       output tets can be slightly smaller than the convex hull near hull faces.
     * Duplicate points or all-coplanar input raise InputError.
+
+    * ``tie_break``: exact ties are broken by a symbolic perturbation of the points instead
+      (``indexed_predicates_3d``): the Delaunay mesh of the perturbed points, every tet positive by its
+      signs, which may be flat on the real points (four coplanar ones); the caller checks those.
 
     ``stats`` (optional dict) receives counters: inserted points, walk steps, cavity tets.
     """
@@ -60,7 +64,7 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
     k = 4096.0 * size
     sup = center + k * np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
     P = [tuple(r) for r in p.tolist()] + [tuple(r) for r in sup.tolist()]
-    orient3d, insphere = indexed_predicates_3d(P)
+    orient3d, insphere = indexed_predicates_3d(P, tie_break)
     s0 = orient3d(n, n + 1, n + 2, n + 3)
     first = [n, n + 1, n + 2, n + 3] if s0 > 0 else [n, n + 1, n + 3, n + 2]
     T = [first]  # tet vertices
@@ -179,7 +183,7 @@ def delaunay_tets(points, stats: dict | None = None) -> np.ndarray:
     if not out:
         raise InputError("delaunay_tets: all points are coplanar (no tetrahedron has volume)")
     tets = np.asarray(out, dtype=np.int64)
-    bad = nonpositive_tets(p, tets)
+    bad = [k for k, tv in enumerate(out) if orient3d(*tv) <= 0] if tie_break else nonpositive_tets(p, tets)
     if len(bad):
         raise RuntimeError(f"delaunay_tets produced {len(bad)} non-positive tets (bug): {tets[bad[:5]].tolist()}")
     return tets.astype(np.int32)

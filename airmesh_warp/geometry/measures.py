@@ -21,3 +21,14 @@ def signed_six_volumes(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
 def air_values(x: np.ndarray, elements: np.ndarray) -> np.ndarray:
     """The air constraint's C per element: triangles (k, 3) or tetrahedra (k, 4)."""
     return signed_six_volumes(x, elements) if elements.shape[1] == 4 else signed_double_areas(x, elements)
+
+
+def tet_qualities(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """kernels/geometry.py's ``tet_quality`` (paper eq. 4: 12/sqrt(2) V / l_rms^3, 1 for the regular tet, < 0
+    inverted) per tetrahedron, in float64."""
+    p = [x[tets[:, k]] for k in range(4)]
+    squares = sum(((p[j] - p[i]) ** 2).sum(axis=1) for i in range(4) for j in range(i + 1, 4))
+    l_rms = np.sqrt(squares / 6.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (12.0 / np.sqrt(2.0)) * signed_six_volumes(x, tets) / 6.0 / l_rms**3
+    return np.where(squares > 0.0, q, 0.0)

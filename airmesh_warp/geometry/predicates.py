@@ -65,6 +65,7 @@ __all__ = [
     "orient3d_int",
     "indexed_predicates_2d",
     "indexed_predicates_3d",
+    "tie_break_directions",
     "coordinates_safe",
     "exact_integer_coordinates",
 ]
@@ -484,11 +485,50 @@ class _IntegerCoordinates:
         return exact
 
 
-def _indexed(preds, coords, filter_ok: bool):
+def _indexed(preds, coords, filter_ok: bool, ints=None):
     """The filtered predicates on vertex indices into ``coords`` (one list per axis): the formula inline,
     one call per predicate; every call exact where the point set failed the range check."""
-    ints = _IntegerCoordinates(coords)
+    ints = ints or _IntegerCoordinates(coords)
     return tuple(p.on(*coords, p.errbound if filter_ok else math.inf, ints.fallback(p)) for p in preds)
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    x = x + np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def tie_break_directions(points) -> np.ndarray:
+    """(n, 3) int64 in [-2**31, 2**31): each point's direction of the symbolic perturbation, a hash of its
+    coordinates' bits, so that a point gets the same one in every subset and order of a point set."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3) + 0.0  # -0.0 as 0.0
+    bits = np.ascontiguousarray(p).view(np.uint64)
+    with np.errstate(over="ignore"):
+        h = _splitmix64(bits[:, 0] ^ _splitmix64(bits[:, 1] ^ _splitmix64(bits[:, 2])))
+        out = [(_splitmix64(h + np.uint64(k)) >> np.uint64(32)).astype(np.int64) - 2**31 for k in range(3)]
+    return np.stack(out, axis=1)
+
+
+class _TieBreak:
+    """The sign of a determinant whose exact value is 0, on the points moved by ``eps * direction`` for an
+    infinitesimal eps (simulation of simplicity): the points' integer coordinates times 2**shift plus the
+    direction, with 2**shift above the sum of all the polynomial's other coefficients (so the first non-zero
+    one in powers of eps decides). A non-zero exact sign is never changed; orient3d and insphere see one
+    perturbed point set, so the signs stay consistent (a Delaunay mesh of it is one), and only exact
+    ties are broken."""
+
+    def __init__(self, ints: _IntegerCoordinates, directions: np.ndarray):
+        self.ints, self.d = ints, [directions[:, k].tolist() for k in range(3)]
+
+    def sign(self, pred: _Predicate, degree: int, ids) -> int:
+        if self.ints.ints is None:
+            self.ints.fallback(pred)(*ids)  # computes the integer coordinates
+        X, d = self.ints.ints, self.d
+        big = max(abs(X[k][i]) for i in ids for k in range(3)).bit_length()
+        shift = degree * (max(big, 32) + 2) + 24  # |coefficients| <= 2**(degree * (bits + 1) + 18)
+        pts = [tuple((X[k][i] << shift) + d[k][i] for k in range(3)) for i in ids]
+        return pred.on_points(pts, 0)
 
 
 def indexed_predicates_2d(X: list, Y: list):
@@ -501,8 +541,25 @@ def indexed_predicates_2d(X: list, Y: list):
     return _indexed((_ORIENT2D, _INCIRCLE), (X, Y), filter_ok)
 
 
-def indexed_predicates_3d(P):
+def indexed_predicates_3d(P, tie_break: bool = False):
     """``orient3d(a, b, c, d)`` and ``insphere(a, b, c, d, e)`` on indices into ``P`` ((n, 3): a list of
-    (x, y, z) float tuples or an array), the whole point set range-checked once (:func:`coordinates_safe`)."""
+    (x, y, z) float tuples or an array), the whole point set range-checked once (:func:`coordinates_safe`).
+
+    ``tie_break``: exact zeros (coplanar, co-spherical points) are replaced by the signs of an infinitesimal
+    perturbation of the points (:class:`_TieBreak`, :func:`tie_break_directions`); non-zero signs are the
+    exact ones. A tet positive by these signs may then be flat on the real points: callers check."""
     p = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-    return _indexed((_ORIENT3D, _INSPHERE), tuple(p[:, k].tolist() for k in range(3)), coordinates_safe(p))
+    coords = tuple(p[:, k].tolist() for k in range(3))
+    ints = _IntegerCoordinates(coords)
+    orient, insphere = _indexed((_ORIENT3D, _INSPHERE), coords, coordinates_safe(p), ints)
+    if not tie_break:
+        return orient, insphere
+    ties = _TieBreak(ints, tie_break_directions(p))
+
+    def orient_tie_broken(a, b, c, d):
+        return orient(a, b, c, d) or ties.sign(_ORIENT3D, 3, (a, b, c, d))
+
+    def insphere_tie_broken(a, b, c, d, e):
+        return insphere(a, b, c, d, e) or ties.sign(_INSPHERE, 5, (a, b, c, d, e))
+
+    return orient_tie_broken, insphere_tie_broken

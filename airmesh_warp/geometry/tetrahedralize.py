@@ -169,9 +169,9 @@ def _skey(f):
 class _FlipMesh:
     """Mutable tet mesh with face and vertex incidence, for local flips."""
 
-    def __init__(self, points: np.ndarray, tets: np.ndarray, protected: set):
+    def __init__(self, points: np.ndarray, tets: np.ndarray, protected: set, tie_break: bool = False):
         self.P = [tuple(r) for r in points.tolist()]
-        self.orient, self.insphere = indexed_predicates_3d(self.P)  # exact, on vertex ids
+        self.orient, self.insphere = indexed_predicates_3d(self.P, tie_break)  # exact, on vertex ids
         self.T: list = []
         self.alive: list = []
         self.face = defaultdict(set)  # sorted face -> tets
@@ -295,26 +295,28 @@ class _FlipMesh:
             ring.append(min(nxt) if len(ring) == 1 else nxt[0])
         return ring if ring[-1] in adj[start] else None
 
-    def flip_edge(self, u, v, want=None) -> bool:
-        """Edge removal: the n tets around edge uv become 2(n-2) tets, a fan triangulation of its ring
-        joined to u and to v (n = 3: the 3-2 flip, n = 4: the 4-4 flip). Every fan apex is tried, one
-        whose fan holds edge ``want`` first; the first valid one is applied."""
+    def edge_removals(self, u, v, want=None) -> tuple[list, list]:
+        """(the tets around edge uv, the tet sets of each of its removals): the n tets become 2(n-2) tets,
+        a fan triangulation of its ring joined to u and to v (n = 3: the 3-2 flip, n = 4: the 4-4 flip), one
+        per fan apex, those whose fan holds edge ``want`` first; none for a boundary edge or n > 8."""
         ts = list(self.edge_tets(u, v))
         if len(ts) < 3 or len(ts) > 8:
-            return False
+            return ts, []
         ring = self._ring(ts, u, v)
         if ring is None:
-            return False
+            return ts, []
         n = len(ring)
         options = list(range(n)) if n > 3 else [0]
         if want is not None:
             w = set(want)
             options.sort(key=lambda a: not (ring[a] in w and any(ring[(a + j) % n] in w for j in range(2, n - 1))))
-        for a in options:
-            fan = [(ring[a], ring[(a + j) % n], ring[(a + j + 1) % n]) for j in range(1, n - 1)]
-            if self.replace(ts, [t + (x,) for t in fan for x in (u, v)]):
-                return True
-        return False
+        fans = ([(ring[a], ring[(a + j) % n], ring[(a + j + 1) % n]) for j in range(1, n - 1)] for a in options)
+        return ts, [[t + (x,) for t in fan for x in (u, v)] for fan in fans]
+
+    def flip_edge(self, u, v, want=None) -> bool:
+        """Edge removal (:meth:`edge_removals`): the first valid one is applied."""
+        ts, removals = self.edge_removals(u, v, want)
+        return any(self.replace(ts, sets) for sets in removals)
 
     def recover_edge(self, p, q, budget: int) -> bool:
         for _ in range(budget):
@@ -407,9 +409,12 @@ class _FlipMesh:
         return np.asarray([tv for tv, al in zip(self.T, self.alive) if al], dtype=np.int64).reshape(-1, 4)
 
 
-def conform_partially(points, tets, required_triangles, budget: int = 64, passes: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def conform_partially(points, tets, required_triangles, budget: int = 64, passes: int = 4,
+                      tie_break: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The flips of :func:`conform` without its error: (positive tets, ids of the required triangles that
-    are still not faces), for callers that name what failed in their own terms."""
+    are still not faces), for callers that name what failed in their own terms. ``tie_break``: the flips
+    take the signs of ``indexed_predicates_3d(tie_break=True)``; tets positive by them may be flat on the
+    real points (the caller checks)."""
     p = _as_points(points)
     t = _as_ids(tets, 4, "tets")
     tri = _as_ids(required_triangles, 3, "required_triangles")
@@ -417,7 +422,7 @@ def conform_partially(points, tets, required_triangles, budget: int = 64, passes
     if len(missing) == 0:
         return t.astype(np.int32), missing
     protected = {_skey(f) for f in tri.tolist()}
-    mesh = _FlipMesh(p, t, protected)
+    mesh = _FlipMesh(p, t, protected, tie_break)
     todo = missing.tolist()
     for _ in range(passes):
         left = []
@@ -429,7 +434,7 @@ def conform_partially(points, tets, required_triangles, budget: int = 64, passes
             break
         todo = left  # a later recovery can unblock an earlier one: retry while progressing
     out = mesh.tets()
-    if len(nonpositive_tets(p, out)):
+    if any(mesh.orient(*tv) <= 0 for tv in out.tolist()) if tie_break else len(nonpositive_tets(p, out)):
         raise RuntimeError("conform produced non-positive tets (bug)")
     return out.astype(np.int32), check_conforming(out, tri)
 
