@@ -1,6 +1,8 @@
 """Garments from the user's files (issue 13): mesh input, the 3D scene file, its bad input, the conforming
 air mesh and the garment_on_body_3d scene at a small size."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -9,15 +11,22 @@ from pxr import Gf, Usd, UsdGeom, Vt
 
 from airmesh_warp import Simulation, load_scene
 from airmesh_warp.errors import InputError
-from airmesh_warp.geometry.conforming_air import Surface, conforming_air
+from airmesh_warp.garments import Body, build_garments
+from airmesh_warp.geometry.conforming_air import FLAT_QUALITY, Surface, _RecoveryMesh, conforming_air
 from airmesh_warp.geometry.intersections3d import count_triangle_intersections
-from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, mesh_report, tet_faces
-from airmesh_warp.mesh_io import Interpolator, read_mesh
+from airmesh_warp.geometry.measures import tet_qualities
+from airmesh_warp.geometry.tetrahedralize import check_conforming, delaunay_tets, face_keys, mesh_report, nonpositive_tets, tet_faces
+from airmesh_warp.mesh_io import Interpolator, MeshData, read_mesh
+from airmesh_warp.scene import SceneDef
+from airmesh_warp.scenes import garment_on_body_3d as gob
 from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes, write_example_files
 from airmesh_warp.tools.cli import main
 
+# margin 0.045, not the default 0.04: at this size the arm's cap ring beyond the sleeves' ends lies 0.046 m from the
+# cloth, so at 0.04 it has no air, and the fast bend brings the outer sleeve's end onto it at frame 7-8 in 3 of
+# jitter seeds 1-4 (docs/LIMITS.md); at 0.045 all four, and the unjittered arms of both splits, run clean
 SMALL = {"around": 10, "along": 6, "inner_around": 12, "inner_rings": 8, "outer_around": 10, "outer_rings": 7, "frames": 40,
-         "period": 0.6, "ramp": 0.1}
+         "period": 0.6, "ramp": 0.1, "margin": 0.045}
 
 
 @pytest.fixture(scope="module")
@@ -187,8 +196,25 @@ def test_scene_file_keys_are_checked(files):
 # -- the conforming air mesh ----------------------------------------------------------------------
 
 
-def _surfaces(p):
+def one_way_split(arm: np.ndarray, around: int) -> np.ndarray:
+    """capsule_surface's triangles with every quad between two rings split from its first corner, all one way
+    (as Blender's quads arrive, split by read_mesh), where capsule_surface alternates the diagonals."""
+    rings = (len(arm) - 2) // around
+    j = np.arange(around)
+    quads = [np.stack([a + j, a + (j + 1) % around, a + around + (j + 1) % around, a + around + j], 1)
+             for a in 1 + around * np.arange(rings - 1)]
+    q = np.concatenate(quads)
+    last, top = len(arm) - 1, 1 + (rings - 1) * around
+    tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], np.stack([0 * j, 1 + (j + 1) % around, 1 + j], 1),
+                           np.stack([last + 0 * j, top + j, top + (j + 1) % around], 1)])
+    outward = np.einsum("ij,ij->i", np.cross(arm[tris[:, 1]] - arm[tris[:, 0]], arm[tris[:, 2]] - arm[tris[:, 0]]), arm[tris].mean(axis=1))
+    return np.where(outward[:, None] > 0, tris, tris[:, [0, 2, 1]]).astype(np.int64)
+
+
+def _surfaces(p, one_way: bool = False):
     arm, arm_tris, sleeves = garment_meshes(p)
+    if one_way:
+        arm_tris = one_way_split(arm, p["around"])
     parts = [(arm, arm_tris, False)] + [(pts, tris, True) for _, pts, tris in sleeves]
     points, surfaces, start = [], [], 0
     for k, (pts, tris, free) in enumerate(parts):
@@ -372,6 +398,52 @@ def test_degenerate_cylinder_quads_conform(small):
     assert mesh_report(points, air.tets)["ok"]
     required = np.concatenate([s.triangles for s in surfaces])
     assert np.isin(face_keys(required[check_conforming(air.tets, required)]), face_keys(air.cut_faces)).all()
+
+
+@pytest.mark.parametrize("size", ["small", "default"])
+def test_round_arm_split_one_way_conforms(small, size):
+    """The arm exactly round (jitter 0) with every quad split the same way, as from Blender: the exact signs'
+    Delaunay mesh has the other diagonal on whole planar strips of quads, which flips cannot change among its
+    ties (24 / 130 triangles failed at the test / default size); with the ties broken symbolically it builds.
+    Every air tet is positive on the points and on their float32 values, none flat, and the air conforms."""
+    p = {**(small if size == "small" else SCENE.resolve()), "jitter": 0.0}
+    points, surfaces = _surfaces(p, one_way=True)
+    air = conforming_air(points, surfaces, p["margin"])
+    assert mesh_report(points, air.tets)["ok"] and len(nonpositive_tets(points.astype(np.float32), air.tets)) == 0
+    assert tet_qualities(points, air.tets).min() > FLAT_QUALITY  # the arm's and the outer sleeve's coplanar end rings
+    required = np.concatenate([s.triangles for s in surfaces])
+    assert np.isin(face_keys(required[check_conforming(air.tets, required)]), face_keys(air.cut_faces)).all()
+
+
+def test_round_arm_split_one_way_runs_clean(small):
+    """The built-in scene with that arm: every frame of the test size's run without an inverted tet or an
+    intersecting pair (exact check), and none at the end, self-intersections included."""
+    def build(p):
+        arm, arm_tris, garments = gob._garments(p)
+        body = Body("arm", MeshData(arm, one_way_split(arm, p["around"]), "one-way arm"), animation=gob.ArmAnimation(arm, p))
+        return build_garments("round_arm", garments, [body], p["margin"])
+
+    scene = SceneDef(name="round_arm", dimension=3, summary="", params=SCENE.params, build=build, solver_defaults=SCENE.solver_defaults)
+    sim = Simulation(scene, scene.resolve({**small, "jitter": 0.0}), device="cpu")
+    for _ in range(small["frames"]):
+        metrics = sim.step_frame()
+        assert metrics.inverted == 0 and metrics.intersections == 0, metrics
+    assert count_triangle_intersections(sim.positions(), sim.model.check_triangles, device="cpu") == 0
+
+
+def test_lookahead_rollback_restores_the_mesh():
+    """Undoing two dependent flips (the second replaces a tet the first made) gives back the mesh: the undo
+    had removed tets by id, and left a copy of the re-added one alive (faces of three tets)."""
+    x = np.random.default_rng(2).random((40, 3))
+    tets = delaunay_tets(x).astype(np.int64)
+    mesh = _RecoveryMesh(x, tets, set())
+    mesh.journal = []
+    assert any(mesh.flip23(f) for k in range(len(tets)) for f in mesh._faces_of(k))
+    faces_made = [f for tv in mesh.journal[-1][1] for f in itertools.combinations(tv, 3)]
+    assert any(mesh.flip23(f) for f in faces_made) and len(mesh.journal) == 2
+    mesh._rollback(0)
+    assert sorted(map(sorted, mesh.tets().tolist())) == sorted(map(sorted, tets.tolist()))
+    assert mesh_report(x, mesh.tets())["ok"]
 
 
 def test_the_error_names_the_surface_that_failed(small):

@@ -262,3 +262,27 @@ def test_long_inputs_evaluated_in_chunks_give_the_same_signs():
     origin = np.zeros((2, 1))
     sliced = np.concatenate([orient2d_cm(origin, a[s : s + 5000, :2].T, b[s : s + 5000, :2].T) for s in range(0, n, 5000)])
     np.testing.assert_array_equal(orient2d_cm(origin, a[:, :2].T, b[:, :2].T), sliced)
+
+
+def test_tie_break_keeps_exact_signs_and_breaks_ties_consistently():
+    """indexed_predicates_3d(tie_break=True): the exact sign where it is not zero, else a non-zero one that
+    behaves as the sign of one perturbed point set (antisymmetric in two points, the same for the same points
+    in another order or another point list)."""
+    rng = np.random.default_rng(11)
+    grid = np.stack(np.meshgrid(*[np.arange(3.0)] * 3, indexing="ij"), -1).reshape(-1, 3) * 0.1  # coplanar, co-spherical
+    P = np.concatenate([grid, rng.uniform(0.0, 0.2, (5, 3))])
+    orient, insphere = indexed_predicates_3d(P)
+    orient_t, insphere_t = indexed_predicates_3d(P, tie_break=True)
+    perm = rng.permutation(len(P))
+    at = np.argsort(perm)  # point i of P is point at[i] of P[perm]
+    orient_q, insphere_q = indexed_predicates_3d(P[perm], tie_break=True)
+    ties = 0
+    for a, b, c, d, e in (rng.choice(len(P), 5, replace=False).tolist() for _ in range(400)):
+        s, t = orient(a, b, c, d), orient_t(a, b, c, d)
+        assert t != 0 and (s == 0 or t == s)
+        assert orient_t(b, a, c, d) == -t and orient_t(b, c, a, d) == t and orient_q(*at[[a, b, c, d]]) == t
+        s5, t5 = insphere(a, b, c, d, e), insphere_t(a, b, c, d, e)
+        assert t5 != 0 and (s5 == 0 or t5 == s5)
+        assert insphere_t(b, a, c, d, e) == -t5 and insphere_q(*at[[a, b, c, d, e]]) == t5
+        ties += (s == 0) + (s5 == 0)
+    assert ties > 50  # the grid's ties were met, and broken

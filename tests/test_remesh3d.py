@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from airmesh_warp.geometry.measures import tet_qualities
 from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, nonpositive_tets, tet_faces
 from airmesh_warp.kernels import remesh3d as kr3
 from airmesh_warp.model3d import air_tets
@@ -35,6 +36,7 @@ def test_tet_quality_matches_float64_and_ignores_scale(device):
         out.append(q.numpy())
     ref = quality64(p)
     assert abs(ref[0] - 1.0) < 1e-12
+    np.testing.assert_allclose(tet_qualities(p.reshape(-1, 3), np.arange(4 * len(p)).reshape(-1, 4)), ref, rtol=1e-12)  # the host's
     for q in out:
         np.testing.assert_allclose(q, ref, rtol=2e-4, atol=2e-5)
 

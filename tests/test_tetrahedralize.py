@@ -162,6 +162,18 @@ def test_delaunay_regular_grid_cospherical():
     assert volume(g, T) == pytest.approx(27.0)  # fills the cube, no slivers, no holes
 
 
+def test_delaunay_tie_broken_grid_fills_the_cube():
+    """With ties broken symbolically, the Delaunay mesh of a regular grid (every cube's 8 corners co-spherical)
+    is that of the perturbed points: no tet negative on the real ones, but some flat, still filling the cube."""
+    g = np.stack(np.meshgrid(*[np.arange(4.0)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    T = delaunay_tets(g, tie_break=True)
+    assert np.array_equal(T, delaunay_tets(g, tie_break=True))
+    six = np.einsum("ij,ij->i", np.cross(g[T[:, 1]] - g[T[:, 0]], g[T[:, 2]] - g[T[:, 0]]), g[T[:, 3]] - g[T[:, 0]])
+    assert six.min() == 0.0 and volume(g, T) == pytest.approx(27.0)
+    rep = mesh_report(g, T)
+    assert len(rep["overshared"]) == 0 and len(rep["same_orientation"]) == 0
+
+
 def test_delaunay_rejects_bad_input():
     with pytest.raises(InputError, match="duplicate"):
         delaunay_tets(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0]], float))
