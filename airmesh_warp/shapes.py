@@ -140,9 +140,12 @@ def sphere_surface(center, radius: float, segments: int = 8):
     return unit * radius + np.asarray(center, dtype=np.float64), tris
 
 
-def capsule_surface(center, radius: float, half_length: float, around: int = 16, along: int = 8, cap_rings: int = 4):
+def capsule_surface(center, radius: float, half_length: float, around: int = 16, along: int = 8, cap_rings: int = 4,
+                    one_way: bool = False):
     """Capsule along x: rings of ``around`` vertices, ``along`` cells on the cylinder, ``cap_rings``
-    rings per hemisphere (the last one a pole vertex). Vertex order: -x pole, rings from -x to +x, +x pole."""
+    rings per hemisphere (the last one a pole vertex). Vertex order: -x pole, rings from -x to +x, +x pole.
+    The quads between rings alternate their diagonals (``grid_triangles``); ``one_way``: every quad split from
+    its first corner instead, all the same way, as a DCC tool's quads arrive (read_mesh splits them so)."""
     if radius <= 0.0 or half_length < 0.0 or around < 3 or along < 1 or cap_rings < 1:
         raise InputError("a capsule needs radius > 0, half_length >= 0, around >= 3, along >= 1, cap_rings >= 1")
     check_particle_count(float(around) * (along + 2 * cap_rings), f"a capsule of {around} x {along + 2 * cap_rings} vertices")
@@ -165,7 +168,12 @@ def capsule_surface(center, radius: float, half_length: float, around: int = 16,
     last = len(points) - 1
     j = np.arange(around)
     fan_lo = np.stack([np.zeros(around, np.int64), 1 + (j + 1) % around, 1 + j], 1)
-    band = grid_triangles(nr, around, wrap_v=True) + 1
+    if one_way:
+        a = (np.arange(nr - 1)[:, None] * around + j).ravel()
+        b, c, d = a - a % around + (a + 1) % around, a - a % around + (a + 1) % around + around, a + around
+        band = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]) + 1
+    else:
+        band = grid_triangles(nr, around, wrap_v=True) + 1
     top = 1 + (nr - 1) * around
     fan_hi = np.stack([np.full(around, last), top + j, top + (j + 1) % around], 1)
     tris = np.concatenate([fan_lo, band, fan_hi]).astype(np.int64)

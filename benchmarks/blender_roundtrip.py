@@ -43,7 +43,7 @@ DATA = os.path.join(ROOT, "scenes", "data")
 SLEEVES = ("inner_sleeve", "outer_sleeve")
 FPS = 24
 RADIUS, HALF_LENGTH, AROUND, ALONG, CAP_RINGS = 0.06, 0.2, 20, 16, 4  # garment_on_body_3d's arm
-JITTER = 0.00024  # m: radial, at random (a perfectly round cylinder of quads fails to conform: docs/LIMITS.md)
+JITTER = 0.00024  # m: radial, at random, the kept files' (--jitter 0: a perfectly round arm, docs/LIMITS.md)
 BEND_DEG, SWAY = 35.0, 0.03
 TOLERANCE = 1e-5  # m: float32 points through two file formats
 ARM_PRIM = "/root/Rig/Arm/ArmMesh"  # Blender 4.2: /<Root Prim>/<armature object>/<mesh object>/<mesh data>
@@ -57,9 +57,9 @@ def z_up(points_y_up: np.ndarray) -> np.ndarray:
 # -- in Blender -----------------------------------------------------------------------------------
 
 
-def capsule_polygons():
+def capsule_polygons(jitter: float):
     """An arm along +x: rings of quads, triangle fans at the two poles, faces wound outward; every vertex moved
-    by up to JITTER along its normal (away from the arm's axis), as garment_on_body_3d's arm."""
+    by up to ``jitter`` [m] along its normal (away from the arm's axis), as garment_on_body_3d's arm."""
     rings = []  # (x, radius) of each ring, from -x to +x
     for k in range(CAP_RINGS, 0, -1):
         phi = 0.5 * math.pi * k / CAP_RINGS
@@ -74,7 +74,7 @@ def capsule_polygons():
     pts = np.array(verts)
     radial = pts - np.stack([np.clip(pts[:, 0], -HALF_LENGTH, HALF_LENGTH), 0 * pts[:, 1], 0 * pts[:, 2]], 1)
     radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-    verts = (pts + JITTER * np.random.default_rng(1).uniform(-1.0, 1.0, (len(pts), 1)) * radial).tolist()
+    verts = (pts + jitter * np.random.default_rng(1).uniform(-1.0, 1.0, (len(pts), 1)) * radial).tolist()
     faces = []
     for i in range(len(rings) - 1):
         a, b = i * AROUND, (i + 1) * AROUND
@@ -90,12 +90,12 @@ def smoothstep(u: float) -> float:
     return u * u * (3.0 - 2.0 * u)
 
 
-def build_rig(bpy, frames: int):
-    """The arm mesh, its armature (upper arm, forearm), vertex groups, keyframes; the scene at FPS, frames
-    1 .. frames + 1 (Blender's first frame is 1)."""
+def build_rig(bpy, frames: int, jitter: float):
+    """The arm mesh (``jitter``: capsule_polygons), its armature (upper arm, forearm), vertex groups, keyframes;
+    the scene at FPS, frames 1 .. frames + 1 (Blender's first frame is 1)."""
     scene = bpy.context.scene
     scene.render.fps, scene.frame_start, scene.frame_end = FPS, 1, frames + 1
-    verts, faces = capsule_polygons()
+    verts, faces = capsule_polygons(jitter)
     mesh = bpy.data.meshes.new("ArmMesh")
     mesh.from_pydata(verts, [], faces)
     mesh.update()
@@ -296,11 +296,11 @@ def scene_toml(frames: int) -> str:
 def round_trip(args, check: Checks, tmp: str) -> dict:
     import bpy
 
-    report = {"blender": bpy.app.version_string, "frames": args.frames, "fps": FPS}
+    report = {"blender": bpy.app.version_string, "frames": args.frames, "fps": FPS, "jitter_m": args.jitter}
     check("bpy imports, usd_export and usd_import exist", hasattr(bpy.ops.wm, "usd_export") and hasattr(bpy.ops.wm, "usd_import"),
           f"Blender {bpy.app.version_string}, headless ({'background' if bpy.app.background else 'ui'})")
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    arm, rig = build_rig(bpy, args.frames)
+    arm, rig = build_rig(bpy, args.frames, args.jitter)
     blender_frames = list(range(1, args.frames + 2))
     animation = evaluated_points(bpy, arm, blender_frames)  # Blender's own deformed arm, Z-up
     moved = float(np.abs(animation - animation[0]).max())
@@ -401,7 +401,7 @@ def frame_rate_of_import(args, check: Checks, scene_path: str, tmp: str) -> None
           err < TOLERANCE and fps == FPS, f"max |error| {err:.2e} m, scene at {fps} fps after the import")
 
 
-def write_data(frames_kept: int) -> None:
+def write_data(frames_kept: int, jitter: float) -> None:
     """Blender's files that the project keeps: scenes/data/blender_arm_skel.usdc (the whole animation, 48
     frames; sleeves_on_blender_arm.toml loads it) and, for tests/test_blender_files.py, tests/data/:
     blender_arm_points.usdc (its first frames_kept + 1 frames as baked points, without normals: they are
@@ -412,7 +412,7 @@ def write_data(frames_kept: int) -> None:
     tests_data = os.path.join(ROOT, "tests", "data")
     os.makedirs(tests_data, exist_ok=True)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    arm, rig = build_rig(bpy, 48)
+    arm, rig = build_rig(bpy, 48, jitter)
     written = []
     for path, objects, frames, armatures, normals in (
             (os.path.join(DATA, "blender_arm_skel.usdc"), (arm, rig), 48, True, True),
@@ -435,6 +435,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=48, help=f"frames of the animation and the run, at {FPS} fps")
     ap.add_argument("--project-python", default=os.path.join(ROOT, ".venv", "bin", "python"),
                     help="a Python with airmesh_warp installed (runs the reader and `airmesh run`)")
+    ap.add_argument("--jitter", type=float, default=JITTER,
+                    help="m: the arm's vertices moved along their normals by up to this, at random (0: exactly round)")
     ap.add_argument("--keep", help="keep the exported and simulated files in this folder")
     ap.add_argument("--write-data", action="store_true", help="also rewrite the Blender files kept in scenes/data and tests/data")
     ap.add_argument("--json", default=os.path.join(ROOT, "benchmarks", "results", "blender_roundtrip.json"))
@@ -449,7 +451,7 @@ def main(argv=None) -> int:
     try:
         report = round_trip(args, check, tmp)
         if args.write_data:
-            write_data(frames_kept=8)
+            write_data(frames_kept=8, jitter=args.jitter)
         if args.keep:
             shutil.copytree(tmp, args.keep, dirs_exist_ok=True)
     finally:

@@ -39,7 +39,7 @@ PARAMS = (
     length("outer_gap", 0.015, "rest gap between the sleeves", low=1e-4),
     length("margin", 0.04, "air only within this distance of the sleeves", low=1e-4),
     Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
-          "the tubes' quads exactly planar and co-circular; it builds, but runs less cleanly: docs/LIMITS.md)", low=0.0, high=0.3),
+          "the tubes' quads exactly planar and co-circular: docs/LIMITS.md)", low=0.0, high=0.3),
     Param("seed", 1, "", "random seed of the jitter", low=0),
     *sheet_params(1e-6, "cloth density (both sleeves)", "the sleeves' edges"),
     Param("bend", 35.0, "deg", "largest elbow angle", low=0.0, high=60.0),

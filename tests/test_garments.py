@@ -20,6 +20,7 @@ from airmesh_warp.mesh_io import Interpolator, MeshData, read_mesh
 from airmesh_warp.scene import SceneDef
 from airmesh_warp.scenes import garment_on_body_3d as gob
 from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes, write_example_files
+from airmesh_warp.shapes import capsule_surface
 from airmesh_warp.tools.cli import main
 
 # margin 0.045, not the default 0.04: at this size the arm's cap ring beyond the sleeves' ends lies 0.046 m from the
@@ -196,25 +197,16 @@ def test_scene_file_keys_are_checked(files):
 # -- the conforming air mesh ----------------------------------------------------------------------
 
 
-def one_way_split(arm: np.ndarray, around: int) -> np.ndarray:
-    """capsule_surface's triangles with every quad between two rings split from its first corner, all one way
-    (as Blender's quads arrive, split by read_mesh), where capsule_surface alternates the diagonals."""
-    rings = (len(arm) - 2) // around
-    j = np.arange(around)
-    quads = [np.stack([a + j, a + (j + 1) % around, a + around + (j + 1) % around, a + around + j], 1)
-             for a in 1 + around * np.arange(rings - 1)]
-    q = np.concatenate(quads)
-    last, top = len(arm) - 1, 1 + (rings - 1) * around
-    tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]], np.stack([0 * j, 1 + (j + 1) % around, 1 + j], 1),
-                           np.stack([last + 0 * j, top + j, top + (j + 1) % around], 1)])
-    outward = np.einsum("ij,ij->i", np.cross(arm[tris[:, 1]] - arm[tris[:, 0]], arm[tris[:, 2]] - arm[tris[:, 0]]), arm[tris].mean(axis=1))
-    return np.where(outward[:, None] > 0, tris, tris[:, [0, 2, 1]]).astype(np.int64)
+def one_way_split(p) -> np.ndarray:
+    """The scene's arm triangles with every quad split from its first corner, all one way (as Blender's quads
+    arrive, split by read_mesh), where the scene's capsule alternates the diagonals."""
+    return capsule_surface((0.0, 0.0, 0.0), p["radius"], p["half_length"], p["around"], p["along"], 4, one_way=True)[1]
 
 
 def _surfaces(p, one_way: bool = False):
     arm, arm_tris, sleeves = garment_meshes(p)
     if one_way:
-        arm_tris = one_way_split(arm, p["around"])
+        arm_tris = one_way_split(p)
     parts = [(arm, arm_tris, False)] + [(pts, tris, True) for _, pts, tris in sleeves]
     points, surfaces, start = [], [], 0
     for k, (pts, tris, free) in enumerate(parts):
@@ -420,7 +412,7 @@ def test_round_arm_split_one_way_runs_clean(small):
     intersecting pair (exact check), and none at the end, self-intersections included."""
     def build(p):
         arm, arm_tris, garments = gob._garments(p)
-        body = Body("arm", MeshData(arm, one_way_split(arm, p["around"]), "one-way arm"), animation=gob.ArmAnimation(arm, p))
+        body = Body("arm", MeshData(arm, one_way_split(p), "one-way arm"), animation=gob.ArmAnimation(arm, p))
         return build_garments("round_arm", garments, [body], p["margin"])
 
     scene = SceneDef(name="round_arm", dimension=3, summary="", params=SCENE.params, build=build, solver_defaults=SCENE.solver_defaults)

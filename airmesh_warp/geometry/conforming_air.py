@@ -11,13 +11,19 @@ margin of the cloth.
    lookahead with undo, :class:`_RecoveryMesh`). Recovering all surfaces of one
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
    one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
-   particles. A triangle that flips cannot recover is an InputError naming its surface and triangle.
+   particles. Where triangles are left, steps 1-2 run again with every exact tie of the predicates broken
+   by one symbolic perturbation of the points (``tie_break``): the exact signs' ties (an exactly round
+   cylinder whose quads are split all one way, against the Delaunay mesh's diagonals on whole planar
+   strips) leave flips only degenerate tets there. A triangle still left is an InputError naming its
+   surface and triangle.
 3. Caps (tets whose four vertices are one surface's and lie within two edges of each other: flat tets on
    a surface that its own bending, or the body's deformation, would invert) are flipped into tets that join
-   them to a neighbouring surface where flips allow (:func:`_flip_caps_away`).
+   them to a neighbouring surface where flips allow (:func:`_flip_caps_away`); slivers of the air (below
+   SLIVER_QUALITY) are flipped where a flip raises the quality (:func:`_flip_slivers`), exact signs.
 4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
-   nothing, and a deforming body would invert them itself), the caps left, and tets that reach farther than
-   ``margin`` from the cloth (measured at the corners, edge midpoints and centroid).
+   nothing, and a deforming body would invert them itself), the caps left, tets that reach farther than
+   ``margin`` from the cloth (measured at the corners, edge midpoints and centroid), and slivers left flat
+   (below FLAT_QUALITY, or not positive on the float32 points: such as the tie-break's flat tets).
 
 Cut-away air next to a surface leaves some surface triangles without an air tet on one side or both; they
 were faces of the conforming mesh, so no kept tet crosses them, and they are returned as ``cut_faces``
@@ -57,6 +63,7 @@ class ConformingAir:
     tets: np.ndarray  # (k, 4) int64, positive
     cut_faces: np.ndarray  # (m, 3) surface triangles that are faces of the complete mesh but of no kept tet
     complete_tets: int  # tets of the complete mesh, before the cut
+    tie_broken: bool = False  # built with the predicates' ties broken (the exact signs' build left triangles)
 
 
 class _InsertionMesh(_FlipMesh):
@@ -417,4 +424,4 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         raise InputError(f"no air tetrahedron lies within the margin {margin:g} m of the cloth: a larger margin")
     kept = face_keys(tet_faces(tets))
     cut = required[~np.isin(face_keys(required), kept)]
-    return ConformingAir(tets, cut, total)
+    return ConformingAir(tets, cut, total, tie_break)
