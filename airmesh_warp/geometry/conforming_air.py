@@ -188,18 +188,16 @@ class _RecoveryMesh(_InsertionMesh):
 
     def improve(self, k: int, quality, allowed) -> bool:
         """Applies the first flip of tet k (a 2-3 flip of a face, a removal of an edge) that raises the
-        minimum ``quality`` (tet tuples -> array) of the tets it replaces and makes only ``allowed`` tets."""
+        minimum ``quality`` (tet tuples -> array) of the tets it replaces and makes only ``allowed`` tets.
+        The trials are vertex tuples: an undone trial re-adds the tets under new ids."""
         tv = self.T[k]
+        trials = [(None, f) for f in self._faces_of(k)]
+        for i, j in _EDGES.tolist():
+            trials += [((tv[i], tv[j]), sets) for sets in self.edge_removals(tv[i], tv[j])[1]]
         self.journal = []
         try:
-            trials = [(self.face.get(_skey(f), ()), None, f) for f in self._faces_of(k)]
-            for i, j in _EDGES.tolist():
-                ts, removals = self.edge_removals(tv[i], tv[j])
-                trials += [(ts, sets, None) for sets in removals]
-            for ts, sets, face in trials:
-                if not all(self.alive[j] for j in ts):
-                    continue
-                if not (self.flip23(face) if sets is None else self.replace(list(ts), sets)):
+            for edge, x in trials:
+                if not (self.flip23(x) if edge is None else self.replace(list(self.edge_tets(*edge)), x)):
                     continue
                 before, added = self.journal[-1]
                 if all(allowed(t) for t in added) and quality(added).min() > quality(before).min():
@@ -338,9 +336,10 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
     return mesh.tets()
 
 
-def _flip_slivers(points, tets, required, free, n: int) -> np.ndarray:
+def _flip_slivers(points, tets, required, free, owner, n: int) -> np.ndarray:
     """Flips away the air's slivers (below SLIVER_QUALITY) where a flip of one raises the minimum quality of
-    the tets it replaces and keeps every new tet air (a cloth vertex, no box corner); exact signs."""
+    the tets it replaces and keeps every new tet air (a cloth vertex, no box corner, two surfaces' vertices:
+    no cap); exact signs."""
     q = tet_qualities(points, tets)
     if q.min() >= SLIVER_QUALITY:
         return tets
@@ -350,7 +349,7 @@ def _flip_slivers(points, tets, required, free, n: int) -> np.ndarray:
         return tet_qualities(points, np.asarray(ts, dtype=np.int64))
 
     def allowed(tv) -> bool:
-        return max(tv) < n and any(free[v] for v in tv)
+        return max(tv) < n and any(free[v] for v in tv) and len({owner[v] for v in tv}) > 1
 
     for _ in range(4):
         alive = [k for k, a in enumerate(mesh.alive) if a and allowed(mesh.T[k])]
@@ -405,7 +404,7 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         owner[s.start : s.start + s.count] = k
         free[s.start : s.start + s.count] = s.free
     tets = _flip_caps_away(allp, tets, required, surfaces, owner)
-    tets = _flip_slivers(allp, tets, required, free, n)
+    tets = _flip_slivers(allp, tets, required, free, owner, n)
     total = len(tets)
     tets = tets[(tets < n).all(axis=1)]
     tets = tets[free[tets].any(axis=1)]
