@@ -340,8 +340,8 @@ def _flip_slivers(points, tets, required, free, owner, n: int) -> np.ndarray:
     """Flips away the air's slivers (below SLIVER_QUALITY) where a flip of one raises the minimum quality of
     the tets it replaces and keeps every new tet air (a cloth vertex, no box corner, two surfaces' vertices:
     no cap); exact signs."""
-    q = tet_qualities(points, tets)
-    if q.min() >= SLIVER_QUALITY:
+    air = (tets < n).all(axis=1) & free[tets].any(axis=1) & (owner[tets] != owner[tets[:, :1]]).any(axis=1)
+    if not (air & (tet_qualities(points, tets) < SLIVER_QUALITY)).any():
         return tets
     mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()})
 
