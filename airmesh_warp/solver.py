@@ -15,6 +15,8 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import warp as wp
 
@@ -74,6 +76,7 @@ class Solver:
         self.control = model.control()  # the kinematic targets used when a call passes none
         # the scripted colliders' transforms at the coming frame's end (frame_velocities)
         kin = model.kinematics
+        self._layout = None  # the scripted colliders' motions and bodies (_kinematic_layout)
         self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
@@ -212,29 +215,45 @@ class Solver:
     # -- kinematics ------------------------------------------------------------------------------
 
     def _transforms(self, times) -> np.ndarray:
-        """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s]."""
+        """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s].
+
+        A batch has a scripted collider per replica and this runs every substep: the rigid bodies' rows are
+        made in one list and written at once, with the per-collider arithmetic of motion.py as it was.
+        """
         kin = self.model.kinematics
         host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
-        for s, t in enumerate(times):
-            b = 0
-            rows, first = [], 0  # the scripted bodies since the last animated one, written at once (a batch has many)
-            for col in kin.colliders:
-                if col.animation is not None:  # one body per vertex, at its animated position, unrotated
-                    if rows:
-                        host[s, first : first + len(rows)] = rows
-                        rows = []
-                    host[s, b : b + col.count, :3] = col.animation(t)
-                    host[s, b : b + col.count, 6] = 1.0
-                    b += col.count
-                    first = b
-                    continue
-                (dx, dy, dz), rotation = col.motion(t)
-                px, py, pz = col.pivot
-                rows.append((px + dx, py + dy, pz + dz) + rotation_quaternion(rotation))
-                b += 1
-            if rows:
-                host[s, first : first + len(rows)] = rows
+        rigid, bodies, animated = self._kinematic_layout()
+        if rigid:
+            rows = []
+            for t in times:
+                for motion, px, py, pz in rigid:
+                    (dx, dy, dz), r = motion(t)
+                    # an angle about +z, as rotation_quaternion writes it (inlined: a call per collider per substep)
+                    q = (0.0, 0.0, math.sin(r / 2), math.cos(r / 2)) if type(r) is float else rotation_quaternion(r)
+                    rows.append((px + dx, py + dy, pz + dz) + q)
+            host[:, bodies] = np.array(rows, dtype=np.float64).reshape(len(times), len(rigid), 7)
+        for animation, b, count in animated:  # one body per vertex, at its animated position, unrotated
+            for s, t in enumerate(times):
+                host[s, b : b + count, :3] = animation(t)
+            host[:, b : b + count, 6] = 1.0
         return host
+
+    def _kinematic_layout(self):
+        """The scripted colliders as (motion, pivot x, y, z) with their body ids, and the animated ones as
+        (animation, first body, bodies): kinematic_bodies' order, computed once."""
+        if self._layout is None:
+            rigid, bodies, animated = [], [], []
+            b = 0
+            for col in self.model.kinematics.colliders:
+                if col.animation is not None:
+                    animated.append((col.animation, b, col.count))
+                    b += col.count
+                else:
+                    rigid.append((col.motion, *col.pivot))
+                    bodies.append(b)
+                    b += 1
+            self._layout = (rigid, np.array(bodies, dtype=np.int64), animated)
+        return self._layout
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
         """Writes the scripted transforms of the next ``substeps`` substeps starting at time t0 [s] into
