@@ -51,14 +51,13 @@ def _subdivide(points: np.ndarray, spacing: float | None, closed: bool, what: st
     lengths = np.linalg.norm(points[np.arange(1, edges + 1) % n] - points[:edges], axis=1)
     pieces = np.maximum(1.0, np.ceil(lengths / spacing - 1e-9))
     check_particle_count(float(pieces.sum()) + (0 if closed else 1), f"{what} at spacing {spacing:g} m", already, limit)
-    out = []
-    for k in range(edges):
-        a, b = points[k], points[(k + 1) % n]
-        count = int(pieces[k])
-        out.extend(a + (b - a) * s / count for s in range(count))
-    if not closed:
-        out.append(points[-1])
-    return np.array(out)
+    # edge k gives a + (b - a) * s / count for s = 0 .. count - 1, all edges at once
+    counts = pieces.astype(np.int64)
+    edge = np.repeat(np.arange(edges), counts)
+    s = np.arange(len(edge)) - np.repeat(np.cumsum(counts) - counts, counts)
+    a, b = points[edge], points[(edge + 1) % n]
+    out = a + (b - a) * s[:, None] / counts[edge][:, None]
+    return out if closed else np.vstack([out, points[-1:]])
 
 
 def _polygon_area(points: np.ndarray) -> float:
@@ -248,11 +247,9 @@ class SceneBuilder:
         def top_of(i):  # top particle above bottom particle i
             return n - 1 - i
 
-        faces = []
-        for i in range(segments):
-            a, b, c, d = i, i + 1, top_of(i + 1), top_of(i)
-            faces += [[a, b, c], [a, c, d]]
-        faces = np.array(faces, dtype=np.int32)
+        i = np.arange(segments)
+        a, b, c, d = i, i + 1, top_of(i + 1), top_of(i)
+        faces = np.stack([a, b, c, a, c, d], axis=1).reshape(-1, 3).astype(np.int32)  # per segment (a, b, c), (a, c, d)
         masses = self._lumped_masses(points, faces, density)
         if pin_ends:
             for k in (0, m - 1, top_of(0), top_of(m - 1)):
@@ -261,7 +258,9 @@ class SceneBuilder:
         i = np.arange(segments - 1)
         bending = np.concatenate([np.stack([i, i + 2], 1), np.stack([top_of(i + 2), top_of(i)], 1)])  # skip-one, both rows
         edges = np.concatenate([np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), bending])
-        self._add_distances(start, np.unique(edges, axis=0), compliance)  # unique rows come sorted
+        # the unique rows, sorted (np.unique(edges, axis=0), which is slower): ids < n, so a * n + b orders them alike
+        key = np.unique(edges[:, 0].astype(np.int64) * n + edges[:, 1])
+        self._add_distances(start, np.stack([key // n, key % n], axis=1), compliance)
         self._add_areas(start, faces, area_compliance)
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
