@@ -146,7 +146,11 @@ class Remesher:
         self.missing_constrained_edges = np.empty((0, 2), np.int64)
         if constrained_edges is not None and len(constrained_edges):
             ce = np.asarray(constrained_edges, dtype=np.int64).reshape(-1, 2)
-            ids = np.array([self.edge_id(int(u), int(v)) for u, v in ce], dtype=np.int64)
+            # edge_id of each, its keys made at once (a batch has thousands of constrained edges)
+            lo, hi = np.minimum(ce[:, 0], ce[:, 1]), np.maximum(ce[:, 0], ce[:, 1])
+            inside = ((lo >= 0) & (hi < self._key_base)).tolist()
+            index = self._edge_index
+            ids = np.array([index.get(key, -1) if ok else -1 for key, ok in zip((lo * self._key_base + hi).tolist(), inside)], dtype=np.int64)
             self.constrained[ids[ids >= 0]] = True
             # Constrained edges that are no air-mesh edge (e.g. an object's interior edges) cannot flip anyway.
             self.missing_constrained_edges = ce[ids < 0]
