@@ -1,5 +1,7 @@
 """The solver's building blocks: one air projection, colorings, and gs / jacobi against serial."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import warp as wp
@@ -8,6 +10,9 @@ from airmesh_warp import Simulation, Solver, SolverSettings, load_scene
 from airmesh_warp.coloring import validate_coloring
 from airmesh_warp.kernel_args import StructMemo, launch_of
 from airmesh_warp.kernels import constraints as ck
+from airmesh_warp.model import kinematic_bodies
+from airmesh_warp.motion import axis_angle_quaternion, rotation_quaternion
+from airmesh_warp.parts import ColliderInfo
 from projection import project_air_once
 
 
@@ -275,3 +280,38 @@ def test_struct_memo_fills_a_launch_once_while_its_fields_stay_the_same():
     assert memo(launch_of, wp.zeros(4, dtype=wp.int32, device="cpu"), ranges, 0, 4, ck.GS) is not first
     memo(launch_of, order, ranges, 1, 4, ck.GS)  # a fourth distinct launch: the memo starts afresh
     assert memo(launch_of, order, ranges, 0, 4, ck.GS) is not first
+
+
+def _transforms_one_by_one(colliders, times) -> np.ndarray:
+    """The scripted transforms written row by row, one call per collider and time (the reference)."""
+    host = np.zeros((len(times), kinematic_bodies(colliders), 7), dtype=np.float32)
+    for s, t in enumerate(times):
+        b = 0
+        for col in colliders:
+            if col.animation is not None:
+                host[s, b : b + col.count, :3] = col.animation(t)
+                host[s, b : b + col.count, 6] = 1.0
+                b += col.count
+            else:
+                (dx, dy, dz), rotation = col.motion(t)
+                px, py, pz = col.pivot
+                host[s, b] = (px + dx, py + dy, pz + dz) + rotation_quaternion(rotation)
+                b += 1
+    return host
+
+
+def test_scripted_transforms_match_one_call_per_collider_bit_for_bit():
+    # rigid motions (angle, quaternion, numpy and int values) around an animated collider of 3 vertices
+    motions = [
+        lambda t: ((0.1 * t, -0.3 * t, 0), 0.7 * t),
+        lambda t: ((np.float32(t), 0.0, 0.0), axis_angle_quaternion((1, 2, 3), t)),
+        lambda t: (np.array([t, 2 * t, 0.5]), np.float64(-t)),
+    ]
+    cols = [ColliderInfo(f"c{k}", 0, 4, np.zeros((0, 2)), True, motion=m, pivot=(0.3 * k, 1.0 / 3, -0.2)) for k, m in enumerate(motions)]
+    cols.insert(2, ColliderInfo("anim", 0, 3, np.zeros((0, 2)), True, animation=lambda t: np.arange(9.0).reshape(3, 3) * t))
+    solver = Solver.__new__(Solver)  # _transforms reads the model's scripted colliders only
+    solver.model = SimpleNamespace(kinematics=SimpleNamespace(colliders=cols, num_bodies=kinematic_bodies(cols)))
+    solver._layout = None
+    times = [0.01 * s + 0.1 for s in range(7)]
+    assert solver._transforms(times).tobytes() == _transforms_one_by_one(cols, times).tobytes()
+    assert solver._transforms(times[:1]).tobytes() == _transforms_one_by_one(cols, times[:1]).tobytes()

@@ -1,0 +1,116 @@
+"""Host time of a batched sweep: ms per point of building and us per point-frame of the rest, old code vs new.
+
+    python benchmarks/bench_sweep_host.py [--points 64] [--frames 30] [--rounds 3] [--code OLD_TREE ...]
+
+Each point is a stack_compress_2d run of bench_sweep.py's spec with ``remesh_on = "device"`` (what a GPU
+batch uses), run on the CPU in one batch. Host time is what the GPU would pay too: the build (scene
+builders and finalize) per point, and per point-frame the batch's wall clock less the build and less the
+time inside Warp's kernel calls (``invoke``, ``capture_launch``). With ``--code``, each listed source tree
+(a checkout of the project, e.g. ``git archive`` of an older commit) and this one are run in turn, in
+alternation, one process each, so that a shared machine's load falls on all of them alike; the table
+gives medians and each tree's ratio to the first. Writes benchmarks/results/sweep_host_cpu.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def measure(points: int, frames: int, rounds: int) -> list[dict]:
+    """Rounds of the batch in this process (the code that ``import airmesh_warp`` finds)."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from warp._src import context
+
+    from airmesh_warp import builder, scene
+    from airmesh_warp.tools.sweep import load_sweep, run_sweep
+    from bench_sweep import make_spec
+
+    spent = {"kernels": 0.0, "build": 0.0}
+
+    def timed(f, what):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[what] += time.perf_counter() - t0
+        return call
+
+    context.invoke = timed(context.invoke, "kernels")  # every wp.launch ends here
+    wp.capture_launch = timed(wp.capture_launch, "kernels")  # the captured substeps
+    scene.SceneDef.builder = timed(scene.SceneDef.builder, "build")
+    builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
+    tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
+    path = make_spec(tmp, points, frames, 3, 12, "auto")
+    with open(path) as f:
+        text = f.read().replace("[set]\n", '[set]\nremesh_on = "device"\n')
+    with open(path, "w") as f:
+        f.write(text)
+    spec = load_sweep(path)
+    run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=points)  # compiles every kernel once
+    rows = []
+    for r in range(rounds):
+        spent.update(kernels=0.0, build=0.0)
+        t0 = time.perf_counter()
+        run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=points)
+        wall = time.perf_counter() - t0
+        rest = wall - spent["kernels"] - spent["build"]
+        rows.append({"wall_s": wall, "points_per_s": points / wall, "kernel_s": spent["kernels"],
+                     "build_ms_per_point": 1e3 * spent["build"] / points, "host_us_per_point_frame": 1e6 * rest / (points * frames)})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=64)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--rounds", type=int, default=3, help="alternations (one process per tree each)")
+    ap.add_argument("--code", nargs="*", default=[], help="other source trees to run in alternation with this one")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--out", default=os.path.join(HERE, "results", "sweep_host_cpu.json"))
+    args = ap.parse_args()
+    if args.child:  # one round of the tree on sys.path, as JSON on stdout
+        print(json.dumps(measure(args.points, args.frames, 1)[0]))
+        return
+    here = os.path.dirname(HERE)
+    trees = [os.path.abspath(t) for t in args.code] + [here]
+    runs: dict[str, list[dict]] = {t: [] for t in trees}
+    for _ in range(args.rounds):
+        for tree in trees:
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree, os.path.join(tree, "benchmarks")]))
+            cmd = [sys.executable, os.path.join(HERE, "bench_sweep_host.py"), "--child", "--points", str(args.points), "--frames", str(args.frames)]
+            out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
+            runs[tree].append(json.loads(out.strip().splitlines()[-1]))
+    keys = ["points_per_s", "build_ms_per_point", "host_us_per_point_frame", "kernel_s"]
+    median = {t: {k: statistics.median(r[k] for r in rows) for k in keys} for t, rows in runs.items()}
+    print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of stack_compress_2d x {args.frames} frames, "
+          f"remesh_on=device, medians of {args.rounds} alternated rounds (ratio: to the first tree)")
+    print(f"{'tree':<34}{'points/s':>10}{'build ms/pt':>13}{'host us/pt-frame':>18}{'kernel s':>10}")
+    first = median[trees[0]]
+    for t in trees:
+        m = median[t]
+        print(f"{t[-34:]:<34}{m['points_per_s']:>10.2f}{m['build_ms_per_point']:>13.3f}{m['host_us_per_point_frame']:>18.1f}{m['kernel_s']:>10.3f}")
+        print(f"{'  ratio':<34}{m['points_per_s'] / first['points_per_s']:>10.2f}{m['build_ms_per_point'] / first['build_ms_per_point']:>13.2f}"
+              f"{m['host_us_per_point_frame'] / first['host_us_per_point_frame']:>18.2f}{m['kernel_s'] / first['kernel_s']:>10.2f}")
+    from airmesh_warp.tools.bench import git_commit
+
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump({"device": "cpu", "commit": git_commit(), "points": args.points, "frames": args.frames, "rounds": args.rounds,
+                   "trees": [{"tree": t, "median": median[t], "rounds": runs[t]} for t in trees]}, f, indent=1)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
