@@ -14,7 +14,7 @@ from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .geometry.triangulate import air_triangles
-from .transfer import upload
+from .transfer import new_array, upload
 
 if TYPE_CHECKING:  # annotations only: the builder imports this module
     from .builder import SceneBuilder
@@ -178,13 +178,13 @@ def _constraint_set(elements, rest, compliance, num_particles, device, with_lamb
     vec = {2: wp.vec2i, 3: wp.vec3i, 4: wp.vec4i}[elements.shape[1]]
     return ConstraintSet(
         elements=elements,
-        elements_wp=wp.array(elements, dtype=vec, device=device),
-        rest=wp.array(np.asarray(rest, dtype=np.float32), dtype=wp.float32, device=device),
-        compliance=None if compliance is None else wp.array(np.asarray(compliance, np.float32), device=device),
+        elements_wp=new_array(elements, vec, device),
+        rest=new_array(np.asarray(rest, dtype=np.float32), wp.float32, device),
+        compliance=None if compliance is None else new_array(np.asarray(compliance, np.float32), wp.float32, device),
         lambdas=wp.zeros(len(elements), dtype=wp.float32, device=device) if with_lambdas else None,
-        order=wp.array(np.asarray(order, dtype=np.int32), dtype=wp.int32, device=device),
+        order=new_array(np.asarray(order, dtype=np.int32), wp.int32, device),
         offsets=[int(o) for o in offsets],
-        natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
+        natural=new_array(np.arange(len(elements), dtype=np.int32), wp.int32, device),
         colors=np.asarray(colors),
     )
 
@@ -236,7 +236,7 @@ def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarr
     air.min_fraction = np.asarray(min_fraction, dtype=np.float64)
     c_min = (air.min_fraction * rest).astype(np.float32)
     if air.c_min is None:
-        air.c_min = wp.array(c_min, dtype=wp.float32, device=air.rest.device)
+        air.c_min = new_array(c_min, wp.float32, air.rest.device)
     else:
         upload(air.c_min, c_min)
 
@@ -302,9 +302,9 @@ def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet 
             body.append(np.full(len(idx), b))
             b += 1
     return KinematicSet(
-        particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
-        local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
-        body=wp.array(np.concatenate(body).astype(np.int32), device=device),
+        particle=new_array(np.concatenate(particle).astype(np.int32), wp.int32, device),
+        local=new_array(np.vstack(local).astype(np.float32), wp.vec3, device),
+        body=new_array(np.concatenate(body).astype(np.int32), wp.int32, device),
         colliders=moving,
     )
 
@@ -338,7 +338,7 @@ def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_
         rest_positions=x,
         initial_velocities=v,
         inv_mass_np=inv_mass,
-        inv_mass=wp.array(inv_mass.astype(np.float32), dtype=wp.float32, device=device),
+        inv_mass=new_array(inv_mass.astype(np.float32), wp.float32, device),
         objects=builder.objects,
         colliders=builder.colliders,
         air=_constraint_set(air_elements, air_rest, None, n, device, with_lambdas=False, coloring=air_coloring),

@@ -4,7 +4,8 @@ Remeshing rewrites a dozen small device arrays after every round of flips, in pl
 graphs keep pointing at them. ``dst.assign(wp.array(host, device="cpu"))`` spends some 50 us building the
 temporary Warp array each time, far more than the copy at these sizes (BENCHMARKS.md, *2D remeshing on the
 host*); ``upload`` writes through the destination's own memory on the CPU, and through one host staging
-array per destination on a GPU.
+array per destination on a GPU. ``new_array`` makes a new array the same way: a batched sweep finalizes
+every point's small arrays on the CPU before merging them.
 """
 
 from __future__ import annotations
@@ -28,3 +29,16 @@ def upload(dst: wp.array, host: np.ndarray) -> None:
         stage = _staging[dst] = wp.empty(dst.shape, dtype=dst.dtype, device="cpu")
     stage.numpy()[...] = host
     wp.copy(dst, stage)
+
+
+def new_array(host: np.ndarray, dtype, device) -> wp.array:
+    """``wp.array(host, dtype=dtype, device=device)``, a copy of the same values; on the CPU an empty array
+    written through its own memory, which skips most of wp.array's checks of the input (a third of the time)."""
+    device = wp.get_device(device)
+    if not device.is_cpu:
+        return wp.array(host, dtype=dtype, device=device)
+    host = np.asarray(host)
+    shape = host.shape[: host.ndim - len(getattr(dtype, "_shape_", ()))]  # a vector dtype takes the last axis
+    out = wp.empty(shape, dtype=dtype, device=device)
+    out.numpy()[...] = host
+    return out

@@ -1,7 +1,7 @@
 import numpy as np
 import warp as wp
 
-from airmesh_warp.transfer import upload
+from airmesh_warp.transfer import new_array, upload
 
 
 def test_upload_writes_in_place_with_the_destinations_dtype(device):
@@ -33,3 +33,18 @@ def test_uploads_in_stream_order_keep_each_value(device):
         upload(dst, np.array([k + 100]))
         wp.launch(_take_first, dim=1, inputs=[dst, k, out], device=device)
     np.testing.assert_array_equal(out.numpy(), np.arange(32) + 100)
+
+
+def test_new_array_holds_what_wp_array_makes(device):
+    """new_array is wp.array(host, dtype, device): the same dtype, shape and bytes, and a copy of host."""
+    rng = np.random.default_rng(0)
+    cases = [(rng.normal(size=7), wp.float32), (rng.integers(-5, 9, size=(6, 3)), wp.vec3i), (rng.normal(size=(5, 3)), wp.vec3),
+             (np.arange(4, dtype=np.int32), wp.int32), (np.zeros((0, 2), np.int32), wp.vec2i)]
+    for host, dtype in cases:
+        made, reference = new_array(host, dtype, device), wp.array(host, dtype=dtype, device=device)
+        assert made.dtype == reference.dtype and made.shape == reference.shape
+        assert made.numpy().tobytes() == reference.numpy().tobytes()
+    host = np.arange(3, dtype=np.float32)
+    made = new_array(host, wp.float32, device)
+    host[0] = 9.0
+    assert made.numpy()[0] == 0.0
