@@ -4,8 +4,10 @@
 
 Each point is a stack_compress_2d run of bench_sweep.py's spec with ``remesh_on = "device"`` (what a GPU
 batch uses), run on the CPU in one batch. Host time is what the GPU would pay too: the build (scene
-builders and finalize) per point, and per point-frame the batch's wall clock less the build and less the
-time inside Warp's kernel calls (``invoke``, ``capture_launch``). With ``--code``, each listed source tree
+builders and finalize) per point, and per point-frame the batch's time less the build and less the time
+inside Warp's kernel calls (``invoke``, ``capture_launch``). These are the main thread's CPU time
+(``time.thread_time``: Warp's CPU kernels run on it), which a shared machine's other jobs disturb far less
+than the wall clock; points/s is wall clock. With ``--code``, each listed source tree
 (a checkout of the project, e.g. ``git archive`` of an older commit) and this one are run in turn, in
 alternation, one process each, so that a shared machine's load falls on all of them alike; the table
 gives medians and each tree's ratio to the first. Writes benchmarks/results/sweep_host_cpu.json.
@@ -40,11 +42,11 @@ def measure(points: int, frames: int, rounds: int) -> list[dict]:
 
     def timed(f, what):
         def call(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             try:
                 return f(*args, **kwargs)
             finally:
-                spent[what] += time.perf_counter() - t0
+                spent[what] += time.thread_time() - t0
         return call
 
     context.invoke = timed(context.invoke, "kernels")  # every wp.launch ends here
@@ -62,11 +64,11 @@ def measure(points: int, frames: int, rounds: int) -> list[dict]:
     rows = []
     for r in range(rounds):
         spent.update(kernels=0.0, build=0.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=points)
-        wall = time.perf_counter() - t0
-        rest = wall - spent["kernels"] - spent["build"]
-        rows.append({"wall_s": wall, "points_per_s": points / wall, "kernel_s": spent["kernels"],
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        rest = cpu - spent["kernels"] - spent["build"]
+        rows.append({"wall_s": wall, "cpu_s": cpu, "points_per_s": points / wall, "kernel_s": spent["kernels"],
                      "build_ms_per_point": 1e3 * spent["build"] / points, "host_us_per_point_frame": 1e6 * rest / (points * frames)})
     return rows
 
