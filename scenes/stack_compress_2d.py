@@ -52,7 +52,9 @@ class Piston:
         return self.y0 + self.speed * (t - self.t0)
 
     def motion(self, t: float):
-        return (0.0, min(0.0, self.offset(t)), 0.0), 0.0
+        # offset(t) clamped to <= 0, as min(0.0, offset) (inlined: a batch calls this per replica per substep)
+        y = self.y0 + self.speed * (t - self.t0)
+        return (0.0, y if y < 0.0 else 0.0, 0.0), 0.0
 
     def gap_total(self, x: np.ndarray) -> float:
         """Air height in the middle column: piston to floor minus the strips' own thicknesses."""

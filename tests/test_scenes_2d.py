@@ -79,3 +79,15 @@ def test_mixer_stirs_without_intersections(device):
     moved = np.linalg.norm(states[-1][dynamic, :2] - states[0][dynamic, :2], axis=1)
     assert np.median(moved) > 0.05, "the blade moved the bodies"
     assert sum(m.flips for m in sim.history) > 0
+
+
+def test_stack_piston_motion_is_its_offset_clamped_at_zero():
+    from airmesh_warp.scenes.stack_compress_2d import Piston
+
+    piston = Piston({"layers": 1, "gap": 0.01}, [], 0.0, 0.1)
+    for y0, speed, t0 in [(0.0, -0.15, 0.1), (-0.02, 0.3, 1.0), (-0.0, 0.0, 0.0), (0.0, 0.3, 0.2)]:
+        piston.y0, piston.speed, piston.t0 = y0, speed, t0
+        for t in np.linspace(0.0, 2.0, 41):
+            (dx, dy, dz), angle = piston.motion(float(t))
+            assert (dx, dz, angle) == (0.0, 0.0, 0.0)
+            assert repr(dy) == repr(min(0.0, piston.offset(float(t))))  # -0.0 and 0.0 apart
