@@ -215,10 +215,11 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     """Recolors the constraints ``changed_ids`` (whose particles changed), keeping every other color.
 
     Each changed constraint gets the smallest color not used by any of its neighbours (a new color
-    when all are taken). The changed constraints are colored in deterministic parallel rounds
-    (Jones-Plassmann: a changed constraint is colored once no uncolored changed neighbour has a
-    higher ``recolor_priority``), which gives the same result as coloring them one by one in priority
-    order; the priority is a hash of the id, so neighbouring ids do not form long chains of rounds.
+    when all are taken; a negative color of an unchanged neighbour counts as none). The changed
+    constraints are colored in deterministic parallel rounds (Jones-Plassmann: a changed constraint is
+    colored once no uncolored changed neighbour has a higher ``recolor_priority``), which gives the same
+    result as coloring them one by one in priority order; the priority is a hash of the id, so
+    neighbouring ids do not form long chains of rounds.
     Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
     """
     elements = _check_elements(elements, num_particles)
@@ -234,60 +235,72 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     changed = np.flatnonzero(is_changed)  # unique, sorted
     if changed.size == 0:
         return colors, (int(colors.max()) + 1 if k else 0)
-
-    # The neighbourhood: constraints touching a particle of a changed constraint.
-    touched = np.zeros(num_particles + 1, bool)  # slot num_particles absorbs padding (-1 -> last)
+    m = changed.size
     ce = elements[changed]
-    touched[ce[ce >= 0]] = True
-    el = np.where(elements >= 0, elements, num_particles)
-    hood = np.nonzero(touched[el].any(axis=1))[0]
 
-    # CSR particle -> constraints of the neighbourhood.
-    part, cid = _incidences(elements[hood])
-    cid = hood[cid]
-    uniq, starts, sizes = _sorted_unique(part)
-    slot = np.full(num_particles, -1, np.int64)
-    slot[uniq] = np.arange(uniq.size)
+    # The changed constraints' particles get rows 0..t-1; padding (-1) reads slot num_particles, row t.
+    touched = np.zeros(num_particles + 1, bool)
+    touched[ce] = True
+    touched[num_particles] = False
+    tp = np.flatnonzero(touched)
+    t = tp.size
+    row_of = np.full(num_particles + 1, t, np.int64)
+    row_of[tp] = np.arange(t)
+    ce_rows = row_of[ce]
 
-    # (changed constraint index in `changed`, neighbour constraint id) pairs.
-    a = elements.shape[1]
-    ci = np.repeat(np.arange(changed.size, dtype=np.int64), a)
-    cp = ce.ravel()
-    keep = cp >= 0
-    ci, cp = ci[keep], cp[keep]
-    g = slot[cp]
-    reps = sizes[g]
-    src = np.repeat(ci, reps)
-    off = np.arange(int(reps.sum()), dtype=np.int64) - np.repeat(np.cumsum(reps) - reps, reps)
-    nbr = cid[np.repeat(starts[g], reps) + off]
-    keep = nbr != changed[src]
-    src, nbr = src[keep], nbr[keep]
+    # The colors that unchanged constraints hold at the touched particles (the one pass over all elements).
+    c_at, s_at = np.nonzero(touched[elements] & ~is_changed[:, None])
+    held = colors[c_at]
+    has_color = held >= 0
+    c_at, s_at, held = c_at[has_color], s_at[has_color], held[has_color]
 
-    colors[changed] = -1
-    nbr_changed = is_changed[nbr]
-    prio = np.zeros(k, np.uint64)
-    prio[changed] = recolor_priority(changed)
-    pending = np.ones(changed.size, bool)
-    src_prio = prio[changed[src]]
-    while pending.any():
-        # Blocked: a pending changed neighbour that comes first.
-        blocking = nbr_changed & (colors[nbr] < 0) & (prio[nbr] < src_prio)
-        blocked = np.zeros(changed.size, bool)
-        blocked[src[blocking]] = True
-        ready = pending & ~blocked
-        rows = np.flatnonzero(ready)
-        rowpos = np.full(changed.size, -1, np.int64)
-        rowpos[rows] = np.arange(rows.size)
-        width = int(colors.max()) + 2
-        used = np.zeros((rows.size, width), bool)
-        m = ready[src] & (colors[nbr] >= 0)
-        used[rowpos[src[m]], colors[nbr[m]]] = True
-        colors[changed[rows]] = np.argmin(used, axis=1).astype(np.int32)
-        pending &= ~ready
-        # Only the pairs of still pending constraints matter from here on.
-        keep = pending[src]
-        src, nbr, nbr_changed, src_prio = src[keep], nbr[keep], nbr_changed[keep], src_prio[keep]
+    # Changed neighbours as (waits, first) index pairs: `waits` takes its color after `first` took its own.
+    i, j = _changed_pairs(ce, ce_rows, t, num_particles)
+    prio = recolor_priority(changed)
+    j_first = prio[j] < prio[i]
+    waits, first = np.concatenate((i[j_first], j[~j_first])), np.concatenate((j[j_first], i[~j_first]))
+
+    # used[r, c]: a neighbour of changed constraint r holds color c. The smallest free color is at most the
+    # number of colors around: those of unchanged neighbours (<= their largest + 1) plus one per changed one.
+    degree = np.bincount(waits, minlength=m) + np.bincount(first, minlength=m)
+    width = (int(held.max()) + 1 if held.size else 0) + int(degree.max()) + 1
+    at_particle = np.zeros((t + 1, width), bool)
+    at_particle[row_of[elements[c_at, s_at]], held] = True
+    used = at_particle[ce_rows].any(axis=1)
+
+    new = np.empty(m, np.int64)
+    pending = np.ones(m, bool)
+    while True:
+        blocked = np.zeros(m, bool)
+        blocked[waits] = True  # every pair left waits for an uncolored `first`
+        ready = np.flatnonzero(pending & ~blocked)
+        new[ready] = np.argmin(used[ready], axis=1)
+        if not waits.size:  # nobody was blocked: all are colored
+            break
+        pending[ready] = False
+        done = ~pending[first]
+        used[waits[done], new[first[done]]] = True
+        waits, first = waits[~done], first[~done]
+    colors[changed] = new
     return colors, int(colors.max()) + 1
+
+
+# Up to this many changed constraints their adjacency is a dense (m, m) matrix; above, a sorted edge list.
+DENSE_CHANGED_LIMIT = 1024
+
+
+def _changed_pairs(ce: np.ndarray, ce_rows: np.ndarray, t: int, num_particles: int):
+    """Index pairs (i, j), i < j, each once, of the changed constraints (rows of ``ce``, their particles'
+    rows ``ce_rows`` < t, padding t) that share a particle."""
+    m = ce.shape[0]
+    if m > DENSE_CHANGED_LIMIT:
+        edges, _ = constraint_graph_edges(ce, num_particles, max_valence=m)
+        return edges[:, 0].astype(np.int64), edges[:, 1].astype(np.int64)
+    member = np.zeros((t + 1, m), bool)
+    member[ce_rows, np.arange(m)[:, None]] = True
+    member[t] = False
+    share = member[ce_rows].any(axis=1)
+    return np.nonzero(np.triu(share, 1))
 
 
 def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
