@@ -215,15 +215,15 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     """Recolors the constraints ``changed_ids`` (whose particles changed), keeping every other color.
 
     Each changed constraint gets the smallest color not used by any of its neighbours (a new color
-    when all are taken; a negative color of an unchanged neighbour counts as none). The changed
-    constraints are colored in deterministic parallel rounds (Jones-Plassmann: a changed constraint is
-    colored once no uncolored changed neighbour has a higher ``recolor_priority``), which gives the same
-    result as coloring them one by one in priority order; the priority is a hash of the id, so
-    neighbouring ids do not form long chains of rounds.
+    when all are taken; a negative color of an unchanged neighbour counts as none). The result is that
+    of deterministic parallel rounds (Jones-Plassmann: a changed constraint is colored once no uncolored
+    changed neighbour has a higher ``recolor_priority``), which equals coloring them one by one in
+    priority order, as done here; the priority is a hash of the id, so that neighbouring ids do not
+    form long chains of rounds.
     Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
     """
     elements = _check_elements(elements, num_particles)
-    k = elements.shape[0]
+    k, a = elements.shape
     colors = np.array(colors, dtype=np.int32, copy=True)
     if colors.shape != (k,):
         raise InputError(f"colors must have shape ({k},), got {colors.shape}")
@@ -235,10 +235,9 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     changed = np.flatnonzero(is_changed)  # unique, sorted
     if changed.size == 0:
         return colors, (int(colors.max()) + 1 if k else 0)
-    m = changed.size
-    ce = elements[changed]
 
-    # The changed constraints' particles get rows 0..t-1; padding (-1) reads slot num_particles, row t.
+    # The changed constraints' particles get rows 0..t-1 (padding, -1, reads slot num_particles: not touched).
+    ce = elements[changed]
     touched = np.zeros(num_particles + 1, bool)
     touched[ce] = True
     touched[num_particles] = False
@@ -246,61 +245,49 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     t = tp.size
     row_of = np.full(num_particles + 1, t, np.int64)
     row_of[tp] = np.arange(t)
-    ce_rows = row_of[ce]
-
-    # The colors that unchanged constraints hold at the touched particles (the one pass over all elements).
-    c_at, s_at = np.nonzero(touched[elements] & ~is_changed[:, None])
-    held = colors[c_at]
-    has_color = held >= 0
-    c_at, s_at, held = c_at[has_color], s_at[has_color], held[has_color]
-
-    # Changed neighbours as (waits, first) index pairs: `waits` takes its color after `first` took its own.
-    i, j = _changed_pairs(ce, ce_rows, t, num_particles)
-    prio = recolor_priority(changed)
-    j_first = prio[j] < prio[i]
-    waits, first = np.concatenate((i[j_first], j[~j_first])), np.concatenate((j[j_first], i[~j_first]))
-
-    # used[r, c]: a neighbour of changed constraint r holds color c. The smallest free color is at most the
-    # number of colors around: those of unchanged neighbours (<= their largest + 1) plus one per changed one.
-    degree = np.bincount(waits, minlength=m) + np.bincount(first, minlength=m)
-    width = (int(held.max()) + 1 if held.size else 0) + int(degree.max()) + 1
-    at_particle = np.zeros((t + 1, width), bool)
-    at_particle[row_of[elements[c_at, s_at]], held] = True
-    used = at_particle[ce_rows].any(axis=1)
-
-    new = np.empty(m, np.int64)
-    pending = np.ones(m, bool)
-    while True:
-        blocked = np.zeros(m, bool)
-        blocked[waits] = True  # every pair left waits for an uncolored `first`
-        ready = np.flatnonzero(pending & ~blocked)
-        new[ready] = np.argmin(used[ready], axis=1)
-        if not waits.size:  # nobody was blocked: all are colored
-            break
-        pending[ready] = False
-        done = ~pending[first]
-        used[waits[done], new[first[done]]] = True
-        waits, first = waits[~done], first[~done]
+    # The colors that unchanged constraints hold at the touched particles: the one pass over all elements.
+    flat = elements.ravel()
+    at = np.flatnonzero(touched[flat])
+    owner = at // a
+    held = colors[owner]
+    keep = (held >= 0) & ~is_changed[owner]
+    held_sets = _color_sets(row_of[flat[at[keep]]], held[keep], t)
+    order = np.argsort(recolor_priority(changed))
+    new = _greedy_in_order(held_sets, row_of[ce].ravel().tolist(), a, order.tolist())
     colors[changed] = new
     return colors, int(colors.max()) + 1
 
 
-# Up to this many changed constraints their adjacency is a dense (m, m) matrix; above, a sorted edge list.
-DENSE_CHANGED_LIMIT = 1024
+def _color_sets(rows: np.ndarray, held: np.ndarray, t: int) -> list:
+    """The colors ``held`` (>= 0) at rows 0..t-1 (pairs rows[i], held[i]) as Python ints, bit c for color c,
+    and one empty set more (row t)."""
+    width = int(held.max()) + 1 if held.size else 1
+    has = np.zeros((t + 1, -(-width // 64) * 64), bool)
+    has[rows, held] = True
+    words = np.packbits(has, axis=1, bitorder="little")
+    if width <= 64:
+        return words.view("<u8").ravel().tolist()
+    return [int.from_bytes(row.tobytes(), "little") for row in words]
 
 
-def _changed_pairs(ce: np.ndarray, ce_rows: np.ndarray, t: int, num_particles: int):
-    """Index pairs (i, j), i < j, each once, of the changed constraints (rows of ``ce``, their particles'
-    rows ``ce_rows`` < t, padding t) that share a particle."""
-    m = ce.shape[0]
-    if m > DENSE_CHANGED_LIMIT:
-        edges, _ = constraint_graph_edges(ce, num_particles, max_valence=m)
-        return edges[:, 0].astype(np.int64), edges[:, 1].astype(np.int64)
-    member = np.zeros((t + 1, m), bool)
-    member[ce_rows, np.arange(m)[:, None]] = True
-    member[t] = False
-    share = member[ce_rows].any(axis=1)
-    return np.nonzero(np.triu(share, 1))
+def _greedy_in_order(held_sets: list, rows: list, a: int, order: list) -> list:
+    """Colors constraints one by one in ``order``: each the smallest color held by no constraint at its
+    particles, ``rows[r * a : r * a + a]`` (indices into ``held_sets``, which is updated; the last one,
+    padding, stays empty). Flat lists of ints: nested lists would keep the garbage collector busy."""
+    pad = len(held_sets) - 1
+    new = [0] * (len(rows) // a)
+    for r in order:
+        particles = rows[r * a : r * a + a]
+        used = 0
+        for p in particles:
+            used |= held_sets[p]
+        c = (~used & (used + 1)).bit_length() - 1  # the lowest zero bit
+        new[r] = c
+        bit = 1 << c
+        for p in particles:
+            held_sets[p] |= bit
+        held_sets[pad] = 0
+    return new
 
 
 def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
