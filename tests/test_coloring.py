@@ -121,21 +121,62 @@ def test_recolor_keeps_unchanged_and_is_valid():
     assert nc2 >= nc - 1 and nc2 == c2.max() + 1
 
 
+def sequential_greedy(elements, colors, changed):
+    """The specification of recolor_changed, one constraint at a time in priority order: the smallest color
+    that no neighbour (a constraint sharing a particle, padding < 0 aside) holds; negative colors are none."""
+    ref = np.array(colors, dtype=np.int32)
+    changed = np.unique(changed)
+    ref[changed] = -1
+    parts = [set(int(p) for p in row if p >= 0) for row in elements]
+    for i in changed[np.argsort(recolor_priority(changed))]:
+        used = {int(ref[j]) for j in range(len(elements)) if j != i and ref[j] >= 0 and parts[i] & parts[j]}
+        c = 0
+        while c in used:
+            c += 1
+        ref[i] = c
+    return ref
+
+
 def test_recolor_matches_sequential_greedy():
     rng = np.random.default_rng(4)
     el = rng.integers(0, 25, size=(80, 3))
     colors, _ = color_constraints(el, 25)
     changed = np.sort(rng.choice(80, 20, replace=False))
     c2, _ = recolor_changed(el, colors, changed, 25)
-    ref = colors.copy()
-    ref[changed] = -1
-    for i in changed[np.argsort(recolor_priority(changed))]:
-        used = {int(ref[j]) for j in range(80) if j != i and ref[j] >= 0 and set(el[i]) & set(el[j])}
-        c = 0
-        while c in used:
-            c += 1
-        ref[i] = c
-    assert np.array_equal(c2, ref)
+    assert np.array_equal(c2, sequential_greedy(el, colors, changed))
+
+
+def random_case(rng, kind):
+    """(elements, colors, changed, num_particles) like a remesh's: a valid coloring of a mesh whose
+    changed constraints were rewritten. kind: triangles, tets (with padding rows), or a batch of two
+    disjoint replicas of one mesh (particles offset), or a fan of more than 64 colors."""
+    if kind == "fan":
+        m = 90
+        el = np.stack([np.zeros(m, int), 1 + np.arange(m), 1 + (np.arange(m) + 1) % m], axis=1)
+        n = m + 1
+    else:
+        n = int(rng.integers(8, 60))
+        el = rng.integers(0, n, size=(int(rng.integers(20, 150)), 4 if kind == "tets" else 3))
+        if kind == "batch":
+            el, n = np.vstack([el, el + n]), 2 * n
+    colors, _ = color_constraints(el, n)
+    changed = rng.choice(len(el), int(rng.integers(1, len(el) // 2 + 2)))  # repeats allowed
+    el = el.copy()
+    el[changed] = rng.integers(0, n, size=(changed.size, el.shape[1]))
+    if kind == "tets":
+        el[rng.random(el.shape) < 0.2] = -1  # padding: constraints of fewer particles (changed ones too)
+    colors[rng.choice(len(el), 3)] = -1  # unchanged constraints without a color hold none
+    return el, colors, changed, n
+
+
+@pytest.mark.parametrize("kind", ["triangles", "tets", "batch", "fan"])
+def test_recolor_matches_sequential_greedy_on_random_cases(kind):
+    rng = np.random.default_rng(["triangles", "tets", "batch", "fan"].index(kind))
+    for _ in range(15):
+        el, colors, changed, n = random_case(rng, kind)
+        c2, nc2 = recolor_changed(el, colors, changed, n)
+        ref = sequential_greedy(el, colors, changed)
+        assert np.array_equal(c2, ref) and c2.dtype == np.int32 and nc2 == ref.max() + 1
 
 
 @settings(max_examples=40, deadline=None)
