@@ -295,11 +295,20 @@ def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
     within a color) and ``offsets`` (num_colors+1,) int32, so color c is ``order[offsets[c]:offsets[c+1]]``.
     ``np.split(order, offsets[1:-1])`` gives the per-color arrays of ``wp.utils.graph_coloring_get_groups``."""
     colors = np.asarray(colors)
-    order = np.argsort(colors, kind="stable").astype(np.int32)
+    order = np.argsort(_narrow(colors), kind="stable").astype(np.int32)
     counts = np.bincount(colors, minlength=num_colors) if colors.size else np.zeros(num_colors, np.int64)
     offsets = np.zeros(num_colors + 1, np.int32)
     np.cumsum(counts, out=offsets[1:])
     return order, offsets
+
+
+def _narrow(colors: np.ndarray) -> np.ndarray:
+    """Colors (>= 0) in the narrowest unsigned type that holds them: numpy's stable sort of 8- and 16-bit
+    integers is a radix sort (and a stable sort's permutation is the same in any type)."""
+    top = int(colors.max()) if colors.size else 0
+    if colors.size and colors.min() >= 0 and top < 1 << 16:
+        return colors.astype(np.uint8 if top < 1 << 8 else np.uint16)
+    return colors
 
 
 def validate_coloring(elements, colors) -> bool:

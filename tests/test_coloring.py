@@ -88,6 +88,15 @@ def test_groups():
         assert np.all(np.diff(g) > 0)
 
 
+@pytest.mark.parametrize("num_colors", [1, 200, 300, 70_000])
+def test_groups_order_is_the_stable_sort(num_colors):
+    """color_groups sorts narrow colors in a narrow type (a radix sort): the order is the stable argsort."""
+    colors = np.random.default_rng(num_colors).integers(0, num_colors, 5000).astype(np.int32)
+    order, offsets = color_groups(colors, num_colors)
+    assert np.array_equal(order, np.argsort(colors, kind="stable")) and order.dtype == np.int32
+    assert np.array_equal(np.diff(offsets), np.bincount(colors, minlength=num_colors))
+
+
 def test_high_valence_fan():
     # 200 triangles around one centre particle: a clique of 200 constraints
     m = 200
