@@ -10,7 +10,8 @@ patched in, alternated (old, new, new, old: the machine may be shared, read the 
 positions of the two must be equal bit for bit. Reported per scene: the remesh part's CPU ms a frame (3D:
 apply_tet_remesh, the air set and its colors; 2D: model.recolor, the colors and their upload), the run's
 wall ms a frame, and recolor_changed's ms per call on the calls the run made, replayed (old and new
-alternated, equal results asserted).
+alternated, equal results asserted). Also recolor_changed on synthetic grids of triangles, 1 % and 30 % of
+them rewritten to random particles (the simulation recolors incrementally up to 30 %).
 
     python benchmarks/bench_recolor.py [--frames 30] [--scenes layers_slide_3d mixer_2d ...] [--reps 5]
 """
@@ -172,11 +173,30 @@ def replay(calls: list, reps: int) -> dict:
     return {v: total[v] / (reps * max(1, len(calls))) * 1e3 for v in total}
 
 
+def grid_triangles(cells: int) -> tuple[np.ndarray, int]:
+    idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]), (cells + 1) ** 2
+
+
+def synthetic(cells: int, fraction: float, reps: int) -> dict:
+    """A grid's coloring after a fraction of its triangles were rewritten to random particles."""
+    tris, n = grid_triangles(cells)
+    colors, _ = coloring.color_constraints(tris, n, balance_ratio=None)
+    rng = np.random.default_rng(cells)
+    changed = rng.choice(len(tris), max(1, int(fraction * len(tris))), replace=False)
+    tris = tris.copy()
+    tris[changed] = rng.integers(0, n, size=(changed.size, 3))
+    ms = replay([(tris, colors, changed, n)], reps)
+    return {"triangles": int(len(tris)), "changed": int(changed.size), "recolor_changed_ms_per_call": ms}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="+", default=SCENES)
     ap.add_argument("--frames", type=int, default=30, help="frames of layers_slide_3d (2D scenes: their defaults)")
     ap.add_argument("--reps", type=int, default=5, help="replays of the recorded calls per version")
+    ap.add_argument("--grids", type=int, nargs="*", default=[100, 300], help="cells a side of the synthetic grids")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "recolor_cpu.json"))
     a = ap.parse_args()
     wp.config.quiet = True
@@ -206,11 +226,16 @@ def main() -> None:
         print(f"{scene:>18} {len(calls):>6} {row['changed_median']:>8.0f} | {ms['old']:>11.3f} {ms['new']:>7.3f} "
               f"{ms['old'] / ms['new']:>6.2f} | {part_ms['old']:>24.3f} {part_ms['new']:>7.3f} "
               f"{part_ms['old'] / part_ms['new']:>6.2f} | {wall_ms['old']:>16.1f} {wall_ms['new']:>7.1f}")
+    grids = [synthetic(cells, fraction, a.reps) for cells in a.grids for fraction in (0.01, 0.3)]
+    for g in grids:
+        ms = g["recolor_changed_ms_per_call"]
+        print(f"grid of {g['triangles']} triangles, {g['changed']} rewritten: recolor_changed ms old {ms['old']:.2f} "
+              f"new {ms['new']:.2f} ratio {ms['old'] / ms['new']:.2f}")
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": "cpu", "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "grids": grids}, f, indent=1)
     print(f"wrote {a.out}")
 
 
