@@ -11,7 +11,8 @@ positions of the two must be equal bit for bit. Reported per scene: the remesh p
 apply_tet_remesh, the air set and its colors; 2D: model.recolor, the colors and their upload), the run's
 wall ms a frame, and recolor_changed's ms per call on the calls the run made, replayed (old and new
 alternated, equal results asserted). Also recolor_changed on synthetic grids of triangles, 1 % and 30 % of
-them rewritten to random particles (the simulation recolors incrementally up to 30 %).
+them rewritten to random particles (the simulation recolors incrementally up to 30 %), and a batched 2D
+sweep with the host remesher (``--sweep`` points in one batch).
 
     python benchmarks/bench_recolor.py [--frames 30] [--scenes layers_slide_3d mixer_2d ...] [--reps 5]
 """
@@ -22,6 +23,7 @@ import argparse
 import json
 import os
 import subprocess
+import tempfile
 import time
 
 import numpy as np
@@ -173,6 +175,51 @@ def replay(calls: list, reps: int) -> dict:
     return {v: total[v] / (reps * max(1, len(calls))) * 1e3 for v in total}
 
 
+def sweep(points: int, reps: int) -> dict:
+    """A batched 2D sweep (bench_sweep.py's: stack_compress_2d, 30 frames, one batch of ``points``, the host
+    remesher): recolor_changed's ms per call and the sweep's wall s, old and new alternated; the result rows
+    (every metric but times) must be equal."""
+    from bench_sweep import make_spec
+    from airmesh_warp.tools.sweep import load_sweep, run_sweep
+
+    tmp = tempfile.mkdtemp()
+    spec = load_sweep(make_spec(tmp, points, 30, 3, 12, "auto"))
+    use("new")
+    run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=points)
+    spent = {"old": [0, 0.0], "new": [0, 0.0]}
+    wall = {"old": [], "new": []}
+    rows = {}
+    for rep in range(reps):
+        for version in ("old", "new") if rep % 2 == 0 else ("new", "old"):
+            use(version)
+            f = VERSIONS[version]["recolor_changed"]
+            for module in USERS["recolor_changed"]:
+                setattr(module, "recolor_changed", timing(f, spent[version]))
+            out = os.path.join(tmp, f"{version}{rep}")
+            t0 = time.perf_counter()
+            run_sweep(spec, out, device="cpu", batch=points)
+            wall[version].append(time.perf_counter() - t0)
+            rows[out] = [{k: v for k, v in json.loads(line).items() if "ms" not in k and "wall" not in k}
+                         for line in open(os.path.join(out, "results.jsonl"))]
+    first = next(iter(rows.values()))
+    assert all(r == first for r in rows.values()), "sweep rows differ"
+    use("new")
+    return {"points": points, "calls_per_sweep": spent["new"][0] // reps, "rows_equal": True,
+            "recolor_changed_ms_per_call": {v: spent[v][1] / spent[v][0] * 1e3 for v in spent},
+            "sweep_wall_s": {v: float(np.median(wall[v])) for v in wall}}
+
+
+def timing(f, spent: list):
+    def timed(*args):
+        t0 = time.perf_counter()
+        try:
+            return f(*args)
+        finally:
+            spent[0] += 1
+            spent[1] += time.perf_counter() - t0
+    return timed
+
+
 def grid_triangles(cells: int) -> tuple[np.ndarray, int]:
     idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
@@ -197,6 +244,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30, help="frames of layers_slide_3d (2D scenes: their defaults)")
     ap.add_argument("--reps", type=int, default=5, help="replays of the recorded calls per version")
     ap.add_argument("--grids", type=int, nargs="*", default=[100, 300], help="cells a side of the synthetic grids")
+    ap.add_argument("--sweep", type=int, default=64, help="points of the batched 2D sweep (0: skip it)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "recolor_cpu.json"))
     a = ap.parse_args()
     wp.config.quiet = True
@@ -231,11 +279,16 @@ def main() -> None:
         ms = g["recolor_changed_ms_per_call"]
         print(f"grid of {g['triangles']} triangles, {g['changed']} rewritten: recolor_changed ms old {ms['old']:.2f} "
               f"new {ms['new']:.2f} ratio {ms['old'] / ms['new']:.2f}")
+    batch = sweep(a.sweep, 3) if a.sweep else None
+    if batch:
+        ms, w = batch["recolor_changed_ms_per_call"], batch["sweep_wall_s"]
+        print(f"sweep x{a.sweep} (host remesher, {batch['calls_per_sweep']} calls a sweep): recolor_changed ms old "
+              f"{ms['old']:.3f} new {ms['new']:.3f} ratio {ms['old'] / ms['new']:.2f}; sweep s old {w['old']:.2f} new {w['new']:.2f}")
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": "cpu", "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "grids": grids}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "rows": rows, "grids": grids, "sweep": batch}, f, indent=1)
     print(f"wrote {a.out}")
 
 
