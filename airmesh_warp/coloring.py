@@ -275,7 +275,7 @@ def _greedy_in_order(held_sets: list, rows: list, a: int, order: list) -> list:
     particles, ``rows[r * a : r * a + a]`` (indices into ``held_sets``, which is updated; the last one,
     padding, stays empty). Flat lists of ints: nested lists would keep the garbage collector busy."""
     pad = len(held_sets) - 1
-    new = [0] * (len(rows) // a)
+    new = [0] * len(order)
     for r in order:
         particles = rows[r * a : r * a + a]
         used = 0
