@@ -126,7 +126,10 @@ def build(p) -> SceneBuilder:
                             pinned=np.nonzero(border[order])[0])
         layers.append(sheet.indices)
     b.add_air_layers(layers, tris)
-    b.add_layer_check("sheets", layers[1:], kind="stack")
+    # each vertex on its side of the sheet below, not above its grid twin: pressed sheets slide along each
+    # other over the plate's rounded band, and a vertex a few nanometres above the sheet below may sit
+    # below its twin (the column test flagged such vertices at resolution 32, docs/LIMITS.md)
+    b.add_layer_check("sheets", layers[1:], kind="sheets", triangles=tris)
 
     # the plate: its lower face is the centred m x m part of the grid, one gap above the top sheet
     m = int(round(p["plate_fraction"] * (res - 1))) + 1

@@ -407,7 +407,8 @@ KNOWN_FAILURES: dict[str, str] = {
                             "sheets touch in frames 24-54 (8 inverted tets, 90 intersecting pairs over the run); at 5e-5: "
                             "1 inverted tet, no intersection; at 1e-4 it passes; 32 substeps or 32 iterations do not fix it; "
                             "at the adaptive defaults (issue 12) 3 inverted tets, no intersection, 7 frames still inverted "
-                            "at max_substeps",
+                            "at max_substeps; 16 or more air passes (the scene has 12) pass at 1e-5; at full size "
+                            "resolution 32 with 64 air passes passes, resolution 16 nothing (docs/LIMITS.md)",
 }
 
 # The setting at which each known failure passes what it must hold (at "quick" size, measured; the tests
@@ -416,7 +417,7 @@ PASSING_SETTINGS: dict[str, dict] = {
     "total_compression": {"substeps": 32, "iterations": 8},
     "large_steps_passes_0": {"collider_friction": 0.5},
     "long_run": {"collider_friction": 0.5},
-    "3d_total_compression": {"min_area_fraction": 1e-4},
+    "3d_total_compression": {"air_passes": 24},
 }
 
 CASES: dict[str, Callable[..., list[dict]]] = {

@@ -35,7 +35,8 @@ def case_3d_total_compression(device, size="quick") -> list[dict]:
     clean = frames_clean(sim)
     ok = reached and bool(clean.all())
     bad = np.nonzero(~clean)[0]
-    return [finish(row, ok, f"{values['layers']} sheets at resolution {values['resolution']}: min gaps {ratio:.4e} of rest "
+    ran = sim.values  # with the settings a sweep applied (settings_applied), which may change the size
+    return [finish(row, ok, f"{ran['layers']} sheets at resolution {ran['resolution']}: min gaps {ratio:.4e} of rest "
                              f"(target {o['compress_ratio']:g}), phase {report['phase']}, recovered {report['recovered']:.2f}, frames with inversions/"
                              f"intersections/order violations {len(bad)}" + (f" ({bad[0]} to {bad[-1]})" if len(bad) else "")
                              + f", max order violations {max(m.order_violations for m in sim.history)}")]
