@@ -134,3 +134,28 @@ def test_quaternion_motion_moves_a_collider_rigidly():
     c, s = np.cos(0.5), np.sin(0.5)
     rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     np.testing.assert_allclose(x.numpy()[box.indices], rest @ rot.T + [0.0, 0.05, 0.0], atol=1e-6)
+
+
+def test_squeeze_order_check_allows_sheets_slid_along_a_slope():
+    """layers_squeeze_3d checks each vertex against the surface of the sheet below (the ``sheets`` kind): pressed
+    sheets on a slope that slid along each other are in order although a vertex may be lower than its grid twin
+    (the column test flagged these); a vertex pushed through the sheet below is still found."""
+    from airmesh_warp.geometry.intersections3d import layer_order_violations
+    from airmesh_warp.model3d import layer_order_violations_3d
+
+    scene = BUILTIN["layers_squeeze_3d"]
+    sim = Simulation(scene, scene.resolve({"layers": 3, "resolution": 8, "frames": 1}), device="cpu")
+    (check,) = sim.model.layer_checks
+    assert check.kind == "sheets"
+    x = sim.model.rest_positions.astype(np.float64).copy()
+    slope, gap, shrink = 0.1, 1e-6, 0.01
+    for k, ids in enumerate(check.layers):
+        if k:  # each sheet a little narrower than the one below: its vertices slid towards the centre
+            x[ids, 0] *= 1.0 - shrink * k
+            x[ids, 2] *= 1.0 - shrink * k
+        x[ids, 1] = 0.01 + k * gap + slope * x[ids, 0]  # flat sheets tilted along x, gap apart vertically
+    assert len(layer_order_violations(x, check.layers)) > 0  # the column test: twins out of order
+    assert layer_order_violations_3d(sim.model, x) == 0
+    top = check.layers[2]
+    x[top[0], 1] -= 10.0 * gap  # through the sheet below
+    assert layer_order_violations_3d(sim.model, x) == 1
