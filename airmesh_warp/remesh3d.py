@@ -8,7 +8,8 @@ tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the
 (``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
 tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
 edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
-before rewrote, the others keep their marks (the positions stay within a pass).
+before rewrote, the others keep their marks (the positions stay within a pass). An edge candidate keeps the ring
+the kernel walked for it as long as it lives (its tets stay as they are), so a marking walks only new ones.
 
 Object surfaces stay in the air mesh: no cloth or collider triangle is ever a flipped face (2-3) and no edge
 of one is ever a removed edge (3-2), so every such triangle stays an air face (``check_conforming``).
@@ -29,7 +30,7 @@ import warp as wp
 
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
-from .geometry.predicates import coordinates_safe, orient3d_cm
+from .geometry.predicates import float32_coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, put_rows
@@ -47,8 +48,10 @@ _NO_RANK = np.iinfo(np.int64).max
 # the edge removal kinds (closed: n, open: -n) and their codes 2 degree + open (_marked)
 _KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
 _KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
-# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, is_open, rings, tops)
+# the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, walked, rings, tops; the
+# last three also inputs: each candidate's walk, kept with it)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
+_WALK = 2  # the first of mark_edge_removals' outputs that are also inputs
 
 
 @dataclass
@@ -128,12 +131,17 @@ class TetRemesher:
             size = max(int(n * 1.25), 16)
             shape = size if wp.types.type_is_vector(dtype) or host.ndim == 1 else (size, *host.shape[1:])
             buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
+        self._write(buf, host)
+        return buf
+
+    def _write(self, buf: wp.array, host: np.ndarray) -> None:
+        """The first len(host) rows of the int32 buffer ``buf`` set to ``host``."""
+        n = len(host)
         if n:
             if self.device.is_cpu:
                 self._host(buf)[:n] = host
             else:
-                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=dtype, device="cpu"))
-        return buf
+                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=buf.dtype, device="cpu"))
 
     def _host(self, buf: wp.array) -> np.ndarray:
         """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
@@ -199,27 +207,47 @@ class TetRemesher:
             r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
         return r
 
-    def _mark(self, kernel, x, ahead, dim, topology, name):
-        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS)."""
+    def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
+        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS). The ring
+        kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to put in, None where none
+        is walked, () where the buffers hold them already (the same candidates as at the last launch)."""
         dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
+            if walks == ():
+                raise RuntimeError("3D remesher: the walks kept on the device are gone")
+        if kernel is kr3.mark_edge_removals and dim:
+            if walks is None:  # RING_UNWALKED
+                if self.device.is_cpu:
+                    self._host(bufs[_WALK])[:dim] = 0
+                else:
+                    bufs[_WALK][:dim].zero_()
+            else:
+                for buf, walk in zip(bufs[_WALK:], walks):
+                    self._write(buf, walk[:dim])
         if dim:
             self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
         return [self._host(b)[:dim] for b in bufs]
 
     def _mark_all(self, x, ahead) -> None:
-        """The gains of every candidate (a pass's first round: the positions are new)."""
+        """The gains of every candidate (a pass's first round: the positions are new). The lists' live rows are
+        marked where they are, compacted or not (the marked rows are put in key order when picked, _marked)."""
         a = self.adjacency
+        pl, rl = a.pair_list, a.ring_list
+        walks = ()  # the ring kernel's buffers hold the walks of the candidates on the device
         if self._device_stale:
             self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
-            self._upload_candidates("", a.pairs, a.ring_edges, a.ring_tets, a.ring_degree)
+            self._live = (pl.live_rows(), rl.live_rows())  # the rows the device lists hold (None: the first n)
+            pr, rr = self._live
+            self._upload_candidates("", pl.column_at(0, pr), rl.column_at(0, rr), rl.column_at(2, rr), rl.column_at(1, rr))
+            walks = [rl.mark_at(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
             self._device_stale = False
+        pr, rr = self._live
         self._qualities(x, ahead)
-        a.pair_list.set_marks(self._mark(kr3.mark_face_flips, x, ahead, len(a.pairs), [self._pairs_dev], "23"))  # copied there
-        a.ring_list.set_marks(self._mark(kr3.mark_edge_removals, x, ahead, len(a.ring_edges), list(self._ring_dev), "rings"))
+        pl.put_marks(pr, self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"))
+        rl.put_marks(rr, self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
@@ -253,8 +281,11 @@ class TetRemesher:
         rl = self.adjacency.ring_list
         marked = {"23": self.adjacency.pair_list.marked()}
         hit = rl.marked()
+        if hit.size == 0:  # the common case in a pass's last round: no kind to sort out
+            marked.update((name, hit) for name in _KIND_NAMES)
+            return marked
         # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
-        kind = rl.take(1, hit) * 2 + (rl.take_mark(2, hit) != 0)
+        kind = rl.take(1, hit) * 2 + (rl.take_mark(_WALK, hit) == kr3.RING_OPEN)
         order = np.argsort(kind, kind="stable")
         kind = kind[order]
         lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")
@@ -294,11 +325,14 @@ class TetRemesher:
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
-                p = x.numpy().astype(np.float64)
-                p_ahead = p if ahead is x else ahead.numpy().astype(np.float64)
+                x32 = x.numpy()
+                ahead32 = x32 if ahead is x else ahead.numpy()
+                p = x32.astype(np.float64)
+                p_ahead = p if ahead is x else ahead32.astype(np.float64)
                 # coordinate-major copies, and whether the predicates may skip their range test on them
-                frames = [(np.ascontiguousarray(q.T), coordinates_safe(q)) for q in ((p,) if p_ahead is p else (p, p_ahead))]
-            kinds = {}
+                frames = [(np.ascontiguousarray(q.T), float32_coordinates_safe(q32))
+                          for q, q32 in (((p, x32),) if p_ahead is p else ((p, x32), (p_ahead, ahead32)))]
+            built = {}
             for kind, m in marked.items():
                 if m.size == 0:
                     continue
@@ -313,18 +347,19 @@ class TetRemesher:
                     old = rl.take(2, m)[:, :n]
                     gain, choice, _, ring, top = (rl.take_mark(j, m) for j in range(5))
                     new, key, ok = new_removal(a, n, old, rl.take(0, m), ring, choice, top, self.tets, p, open_ring=kind < 0)
-                ok &= self._positive(frames, new)
-                ok = np.flatnonzero(ok)
+                built[kind] = (old, new, gain, key, ok)
+            kinds = {}
+            for (kind, (old, new, gain, key, ok)), positive in zip(built.items(), self._positive(frames, [b[1] for b in built.values()])):
+                ok = np.flatnonzero(ok & positive)
                 kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))
             if not any(c.size for c in chosen.values()):
                 break
             groups = [(np.take(kinds[kind][0], c, axis=0), np.take(kinds[kind][1], c, axis=0)) for kind, c in chosen.items()]
-            previous = self.tets
-            source, rest, fraction, changed = self._apply(p, groups, source, rest, fraction)
+            source, rest, fraction, changed, gone = self._apply(p, groups, source, rest, fraction)
             for kind, c in chosen.items():
                 counts[kind] += len(c)
-            kept = a.update(self.tets, previous, changed)  # the rows of the new candidates (_mark_new marks them)
+            kept = a.update(self.tets, changed, *gone)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
             if kept is None:
                 changed = None  # new candidate lists: the next round marks them all
@@ -332,16 +367,19 @@ class TetRemesher:
                                sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _positive(self, frames, new):
-        """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
-        ahead: coordinate-major points and their coordinates_safe)."""
-        if len(new) == 0:
-            return np.zeros(0, bool)
-        t = new.reshape(-1, 4)
+    def _positive(self, frames, news: list) -> list:
+        """Per array of flips' new tets in ``news`` (m, w, 4): whether every new tet of each flip is positive by
+        the exact orient3d at each of ``frames`` (now, and ahead: coordinate-major points and their
+        coordinates_safe). One evaluation for all of them (a few dozen numpy calls, whatever the count)."""
+        if not news:
+            return []
+        t = np.concatenate([new.reshape(-1, 4) for new in news])
         s = np.ones(len(t), bool)
-        for points, safe in frames:
-            s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
-        return s.reshape(new.shape[0], new.shape[1]).all(1)
+        if len(t):
+            for points, safe in frames:
+                s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
+        bounds = np.cumsum([new.shape[0] * new.shape[1] for new in news])[:-1]
+        return [part.reshape(new.shape[0], new.shape[1]).all(1) for part, new in zip(np.split(s, bounds), news)]
 
     def _select(self, kinds):
         """Greedy set of flips sharing no tet and creating no edge or face twice, by gain descending (ties: by
@@ -391,7 +429,10 @@ class TetRemesher:
 
     def _apply(self, p, groups, source, rest, fraction):
         """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
-        module docstring; returns the carried source ids, rest values and fractions, and the ids rewritten."""
+        module docstring (in place where the count does not grow: no copy of every tet a round); returns the
+        carried source ids, rest values and fractions (``source``, ``rest``, ``fraction`` are the pass's own
+        and may be written), the ids rewritten, and (the ids whose tets went, those tets, the count before)
+        for the adjacency (TetAdjacency.update)."""
         groups = [(o, n) for o, n in groups if len(o)]
         old_ids = np.concatenate([o.ravel() for o, _ in groups])
         new_tets = np.concatenate([n.reshape(-1, 4) for _, n in groups])
@@ -416,14 +457,20 @@ class TetRemesher:
         slots = free[:n_new] if n_new <= len(free) else np.concatenate([free, np.arange(k, k + n_new - len(free))])
         spare = free[n_new:]
         k_new = k + n_new - len(free)
+        holes = spare[spare < k_new]
+        changed = np.concatenate([slots, holes])
+        gone = np.concatenate([changed[changed < k], np.arange(k_new, k)])  # ids whose tets go
+        gone_tets = np.take(self.tets, gone, axis=0)
         grow = max(k_new - k, 0)
-        tets = np.concatenate([self.tets, np.zeros((grow, 4), np.int64)])
-        src = np.concatenate([source, np.full(grow, -1, np.int64)])
-        rst = np.concatenate([rest, np.zeros(grow)])
-        frc = np.concatenate([fraction, np.zeros(grow)])
+        if grow:
+            tets = np.concatenate([self.tets, np.zeros((grow, 4), np.int64)])
+            src = np.concatenate([source, np.full(grow, -1, np.int64)])
+            rst = np.concatenate([rest, np.zeros(grow)])
+            frc = np.concatenate([fraction, np.zeros(grow)])
+        else:
+            tets, src, rst, frc = self.tets, source, rest, fraction
         put_rows(tets, slots, new_tets)
         src[slots], rst[slots], frc[slots] = -1, new_rest, new_frac
-        holes = spare[spare < k_new]
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
@@ -431,7 +478,7 @@ class TetRemesher:
             put_rows(tets, holes, np.take(tets, movers, axis=0))
             src[holes], rst[holes], frc[holes] = src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
-        return src[:k_new], rst[:k_new], frc[:k_new], np.concatenate([slots, holes])
+        return src[:k_new], rst[:k_new], frc[:k_new], changed, (gone, gone_tets, k)
 
 
 def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:

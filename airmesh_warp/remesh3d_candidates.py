@@ -7,7 +7,8 @@ replaced together), then the rows put in since, in the order they came, in spare
 arrays, so that a row is one index into one array. A replaced row stays where it is,
 marked dead (``alive``). The marks (the marking kernels' outputs) are columns like the others, zero for a row
 put in until the remesher marks it. The rows are compacted into a sorted base again when the dead and new rows
-outgrow a fraction of the base, or when the whole list is wanted (a full marking).
+outgrow a fraction of the base, or when the whole list is wanted in key order (``arrays``); a full marking marks
+the live rows where they are (``live_rows``, ``put_marks``).
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ class Candidates:
         self.n = self.sorted = len(keys)  # rows in use; the first ``sorted`` of them sorted by key
         self.alive = None  # None: every row is live
         self.dead = 0
+        # the rows (ascending) whose gain was positive when marked, those below _hits_upto (None: not known):
+        # so that a round's marked() need not scan every row
+        self._hits, self._hits_upto = None, 0
 
     def __len__(self) -> int:
         return self.n - self.dead
@@ -59,6 +63,7 @@ class Candidates:
         """The marks of every row (after compaction: the rows in key order)."""
         self.compact(with_marks=False)
         self.marks = [_grown(m, self.n, len(self.keys)) for m in marks]
+        self._hits = None
 
     def arrays(self):
         """(keys, columns, marks) of every live row, in key order (compacts the rows)."""
@@ -123,17 +128,51 @@ class Candidates:
     def take_mark(self, column: int, at: np.ndarray) -> np.ndarray:
         return np.take(self.marks[column], at, axis=0)
 
-    def put_marks(self, at: np.ndarray, values: list) -> None:
+    def live_rows(self):
+        """The live rows in row order; None where they are the first n (no row dead)."""
+        if self.dead == 0:
+            return None
+        return np.flatnonzero(self.alive[: self.n])
+
+    def count(self, rows) -> int:
+        """How many ``rows`` (live_rows: None for the first n)."""
+        return self.n if rows is None else len(rows)
+
+    def column_at(self, column: int, rows) -> np.ndarray:
+        """Column ``column`` at ``rows`` (live_rows; None: a view of the first n)."""
+        return self.columns[column][: self.n] if rows is None else self.take(column, rows)
+
+    def mark_at(self, column: int, rows) -> np.ndarray:
+        """Mark ``column`` at ``rows`` (as column_at)."""
+        return self.marks[column][: self.n] if rows is None else self.take_mark(column, rows)
+
+    def put_marks(self, at, values: list) -> None:
+        """The marks of the rows ``at`` (None: the first n, as live_rows gives them); a list without marks yet
+        gets them (zero elsewhere) in the values' types."""
+        if not self.marks:
+            self.marks = [np.zeros((len(self.keys), *v.shape[1:]), v.dtype) for v in values]
         for c, v in zip(self.marks, values):
-            c[at] = v
+            if at is None:
+                c[: self.n] = v
+            else:
+                c[at] = v
+        if at is None or len(at) == len(self) or self._hits is None or (len(at) and at.min() < self._hits_upto):
+            self._hits = None  # a full marking, or rows marked before: found again when asked
+        elif len(at):  # rows put in since the hits were found (ascending: replace appends them)
+            self._hits = np.concatenate([self._hits, at[values[0] > 0.0]])
+            self._hits_upto = int(at.max()) + 1
 
     def marked(self, column: int = 0) -> np.ndarray:
         """The live rows whose mark ``column`` (a gain) is positive, in key order."""
         n = self.n
-        hit = self.marks[column][:n] > 0.0
+        if column != 0:
+            rows = np.flatnonzero(self.marks[column][:n] > 0.0)
+        else:
+            if self._hits is None:
+                self._hits, self._hits_upto = np.flatnonzero(self.marks[0][:n] > 0.0), n
+            rows = self._hits
         if self.alive is not None:
-            hit &= self.alive[:n]
-        rows = np.flatnonzero(hit)
+            rows = rows[self.alive[rows]]
         if self.sorted < n and len(rows) and rows[-1] >= self.sorted:
             rows = rows[np.argsort(self.keys[rows], kind="stable")]
         return rows

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from airmesh_warp.geometry.measures import tet_qualities
 from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys, nonpositive_tets, tet_faces
 from airmesh_warp.kernels import remesh3d as kr3
 from airmesh_warp.model3d import air_tets
@@ -35,6 +36,7 @@ def test_tet_quality_matches_float64_and_ignores_scale(device):
         out.append(q.numpy())
     ref = quality64(p)
     assert abs(ref[0] - 1.0) < 1e-12
+    np.testing.assert_allclose(tet_qualities(p.reshape(-1, 3), np.arange(4 * len(p)).reshape(-1, 4)), ref, rtol=1e-12)  # the host's
     for q in out:
         np.testing.assert_allclose(q, ref, rtol=2e-4, atol=2e-5)
 
@@ -109,6 +111,40 @@ def test_adjacency_edits_make_the_flips_a_rebuild_makes():
     assert sum(rounds > 1 for _, _, rounds in edited) > 0  # the edits were used
     for (t0, r0, n0), (t1, r1, n1) in zip(rebuilt, edited):
         assert np.array_equal(t0, t1) and np.array_equal(r0, r1) and n0 == n1
+
+
+def test_kept_ring_walks_are_the_walks_of_the_tets_now():
+    """A ring candidate keeps its walk (ring, top, kind) between markings and rounds: after rounds that edit the
+    lists, a marking with the kept walks gives what one that walks every candidate again gives."""
+    x, tets, surface, top, values = slide_case()
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    remesher.adjacency.rebuild_fraction = np.inf  # every round edits the lists: their candidates live on
+    rest, frac = _six_volumes(x, tets), np.full(len(tets), 0.05)
+    for s in range(1, 21):
+        p = moved(x, top, values, 0.1 * s / 30)
+        r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
+        rest, frac = r.rest, r.fraction
+    assert remesher.adjacency.edits > 0
+    xs = wp.array(moved(x, top, values, 0.1 * 25 / 30).astype(np.float32), dtype=wp.vec3, device="cpu")  # some to flip
+    rl = remesher.adjacency.ring_list
+    live = rl.live_rows()
+    live = np.arange(rl.n) if live is None else live
+    kept_walks = np.count_nonzero(rl.marks[2][live] != kr3.RING_UNWALKED)
+    remesher._mark_all(xs, xs)
+    kept = [np.take(m, live, axis=0) for m in rl.marks]
+    for m in rl.marks[2:]:
+        m[:] = 0  # every walk forgotten (RING_UNWALKED)
+    remesher._device_stale = True
+    remesher._mark_all(xs, xs)
+    again = [np.take(m, live, axis=0) for m in rl.marks]
+    assert kept_walks > 50 and np.count_nonzero(again[0] > 0) > 0
+    np.testing.assert_array_equal(kept[0], again[0])  # gains
+    np.testing.assert_array_equal(kept[1], again[1])  # fans chosen
+    walked = again[2] != kr3.RING_UNWALKED
+    np.testing.assert_array_equal(kept[2][walked], again[2][walked])
+    ring = walked & (again[2] != kr3.RING_NONE)
+    np.testing.assert_array_equal(kept[3][ring], again[3][ring])
+    np.testing.assert_array_equal(kept[4][ring], again[4][ring])
 
 
 def test_sorted_entries_after_random_edits_are_a_fresh_stable_sort():
@@ -272,12 +308,12 @@ def test_marked_rings_and_gains_match_a_float64_search():
     xs = wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu")
     remesher._mark_all(xs, xs)
     a = remesher.adjacency
-    gains, choice, is_open, rings, tops = a.ring_list.arrays()[2]
+    gains, choice, walked, rings, tops = a.ring_list.arrays()[2]
     fq, fh = remesher.flip_quality, remesher.flip_hysteresis
     checked = marked = 0
     for i in np.flatnonzero(rings.any(1)):  # the candidates the kernel walked (fresh buffers: the rest are 0)
         n, (u, w) = int(a.ring_degree[i]), a.ring_edges[i]
-        s = n + 1 if is_open[i] else n
+        s = n + 1 if walked[i] == kr3.RING_OPEN else n
         ring, top_, bottom = rings[i, :s], tops[i], u + w - tops[i]
         sides = [(ring[j], ring[(j + 1) % s]) for j in range(n)]
         assert {frozenset((u, w, *side)) for side in sides} == {frozenset(tets[t]) for t in a.ring_tets[i, :n]}
@@ -295,3 +331,44 @@ def test_marked_rings_and_gains_match_a_float64_search():
             assert fan_gains[choice[i]] >= max(fan_gains) - 2e-5
         checked += 1
     assert checked > 50 and marked > 10
+
+
+def _decision(before, after, before_ahead, after_ahead, flip_quality, flip_hysteresis):
+    """kernels.remesh.flip_decision in float64."""
+    if after <= 0.0 or after_ahead <= 0.0:
+        return 0.0
+    if before_ahead <= 0.0:
+        return after_ahead - before_ahead
+    if before >= flip_quality:
+        return 0.0
+    return after - before if after > before * (1.0 + flip_hysteresis) else 0.0
+
+
+def test_lookahead_gains_take_every_new_tet_ahead():
+    """With lookahead, an edge removal of tets about to invert gains the minimum quality of all its new tets ahead
+    (against the old ones' ahead), as a float64 search over every fan finds it: not only the last fan triangle's."""
+    x, tets, surface, top, values = slide_case()
+    now, later = moved(x, top, values, 0.0), moved(x, top, values, 0.1)  # a cell ahead: tets about to invert
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    xs, ahead = (wp.array(q.astype(np.float32), dtype=wp.vec3, device="cpu") for q in (now, later))
+    remesher._mark_all(xs, ahead)
+    a = remesher.adjacency
+    gains, choice, walked, rings, tops = a.ring_list.arrays()[2]
+    fq, fh = remesher.flip_quality, remesher.flip_hysteresis
+    checked = 0
+    for i in np.flatnonzero((walked != kr3.RING_UNWALKED) & (walked != kr3.RING_NONE)):
+        n, (u, w) = int(a.ring_degree[i]), a.ring_edges[i]
+        old = tets[a.ring_tets[i, :n]]
+        before, before_ahead = quality64(now[old]).min(), quality64(later[old]).min()
+        if before_ahead > 0.0 or before <= 0.0:
+            continue  # not about to invert
+        s = n + 1 if walked[i] == kr3.RING_OPEN else n
+        ring, top_, bottom = rings[i, :s], tops[i], u + w - tops[i]
+        fan_gains = []
+        for c in range(1 if s == 3 else s):
+            fan = [ring[(c + j) % s] for j in range(s)]
+            new = np.array([t for j in range(1, s - 1) for t in ((fan[0], fan[j], fan[j + 1], top_), (fan[j], fan[0], fan[j + 1], bottom))])
+            fan_gains.append(_decision(before, quality64(now[new]).min(), before_ahead, quality64(later[new]).min(), fq, fh))
+        np.testing.assert_allclose(gains[i], max(fan_gains), atol=2e-5)
+        checked += gains[i] > 0
+    assert checked > 5
