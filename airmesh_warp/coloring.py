@@ -215,14 +215,15 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     """Recolors the constraints ``changed_ids`` (whose particles changed), keeping every other color.
 
     Each changed constraint gets the smallest color not used by any of its neighbours (a new color
-    when all are taken). The changed constraints are colored in deterministic parallel rounds
-    (Jones-Plassmann: a changed constraint is colored once no uncolored changed neighbour has a
-    higher ``recolor_priority``), which gives the same result as coloring them one by one in priority
-    order; the priority is a hash of the id, so neighbouring ids do not form long chains of rounds.
+    when all are taken; a negative color of an unchanged neighbour counts as none). The result is that
+    of deterministic parallel rounds (Jones-Plassmann: a changed constraint is colored once no uncolored
+    changed neighbour has a higher ``recolor_priority``), which equals coloring them one by one in
+    priority order, as done here; the priority is a hash of the id, so that neighbouring ids do not
+    form long chains of rounds.
     Returns ``(new colors (k,) int32, num_colors)``; the input is not modified.
     """
     elements = _check_elements(elements, num_particles)
-    k = elements.shape[0]
+    k, a = elements.shape
     colors = np.array(colors, dtype=np.int32, copy=True)
     if colors.shape != (k,):
         raise InputError(f"colors must have shape ({k},), got {colors.shape}")
@@ -235,59 +236,58 @@ def recolor_changed(elements, colors, changed_ids, num_particles: int) -> tuple[
     if changed.size == 0:
         return colors, (int(colors.max()) + 1 if k else 0)
 
-    # The neighbourhood: constraints touching a particle of a changed constraint.
-    touched = np.zeros(num_particles + 1, bool)  # slot num_particles absorbs padding (-1 -> last)
+    # The changed constraints' particles get rows 0..t-1 (padding, -1, reads slot num_particles: not touched).
     ce = elements[changed]
-    touched[ce[ce >= 0]] = True
-    el = np.where(elements >= 0, elements, num_particles)
-    hood = np.nonzero(touched[el].any(axis=1))[0]
-
-    # CSR particle -> constraints of the neighbourhood.
-    part, cid = _incidences(elements[hood])
-    cid = hood[cid]
-    uniq, starts, sizes = _sorted_unique(part)
-    slot = np.full(num_particles, -1, np.int64)
-    slot[uniq] = np.arange(uniq.size)
-
-    # (changed constraint index in `changed`, neighbour constraint id) pairs.
-    a = elements.shape[1]
-    ci = np.repeat(np.arange(changed.size, dtype=np.int64), a)
-    cp = ce.ravel()
-    keep = cp >= 0
-    ci, cp = ci[keep], cp[keep]
-    g = slot[cp]
-    reps = sizes[g]
-    src = np.repeat(ci, reps)
-    off = np.arange(int(reps.sum()), dtype=np.int64) - np.repeat(np.cumsum(reps) - reps, reps)
-    nbr = cid[np.repeat(starts[g], reps) + off]
-    keep = nbr != changed[src]
-    src, nbr = src[keep], nbr[keep]
-
-    colors[changed] = -1
-    nbr_changed = is_changed[nbr]
-    prio = np.zeros(k, np.uint64)
-    prio[changed] = recolor_priority(changed)
-    pending = np.ones(changed.size, bool)
-    src_prio = prio[changed[src]]
-    while pending.any():
-        # Blocked: a pending changed neighbour that comes first.
-        blocking = nbr_changed & (colors[nbr] < 0) & (prio[nbr] < src_prio)
-        blocked = np.zeros(changed.size, bool)
-        blocked[src[blocking]] = True
-        ready = pending & ~blocked
-        rows = np.flatnonzero(ready)
-        rowpos = np.full(changed.size, -1, np.int64)
-        rowpos[rows] = np.arange(rows.size)
-        width = int(colors.max()) + 2
-        used = np.zeros((rows.size, width), bool)
-        m = ready[src] & (colors[nbr] >= 0)
-        used[rowpos[src[m]], colors[nbr[m]]] = True
-        colors[changed[rows]] = np.argmin(used, axis=1).astype(np.int32)
-        pending &= ~ready
-        # Only the pairs of still pending constraints matter from here on.
-        keep = pending[src]
-        src, nbr, nbr_changed, src_prio = src[keep], nbr[keep], nbr_changed[keep], src_prio[keep]
+    touched = np.zeros(num_particles + 1, bool)
+    touched[ce] = True
+    touched[num_particles] = False
+    tp = np.flatnonzero(touched)
+    t = tp.size
+    row_of = np.full(num_particles + 1, t, np.int64)
+    row_of[tp] = np.arange(t)
+    # The colors that unchanged constraints hold at the touched particles: the one pass over all elements.
+    flat = elements.ravel()
+    at = np.flatnonzero(touched[flat])
+    owner = at // a
+    held = colors[owner]
+    keep = (held >= 0) & ~is_changed[owner]
+    held_sets = _color_sets(row_of[flat[at[keep]]], held[keep], t)
+    order = np.argsort(recolor_priority(changed))
+    new = _greedy_in_order(held_sets, row_of[ce].ravel().tolist(), a, order.tolist())
+    colors[changed] = new
     return colors, int(colors.max()) + 1
+
+
+def _color_sets(rows: np.ndarray, held: np.ndarray, t: int) -> list:
+    """The colors ``held`` (>= 0) at rows 0..t-1 (pairs rows[i], held[i]) as Python ints, bit c for color c,
+    and one empty set more (row t)."""
+    width = int(held.max()) + 1 if held.size else 1
+    has = np.zeros((t + 1, -(-width // 64) * 64), bool)
+    has[rows, held] = True
+    words = np.packbits(has, axis=1, bitorder="little")
+    if width <= 64:
+        return words.view("<u8").ravel().tolist()
+    return [int.from_bytes(row.tobytes(), "little") for row in words]
+
+
+def _greedy_in_order(held_sets: list, rows: list, a: int, order: list) -> list:
+    """Colors constraints one by one in ``order``: each the smallest color held by no constraint at its
+    particles, ``rows[r * a : r * a + a]`` (indices into ``held_sets``, which is updated; the last one,
+    padding, stays empty). Flat lists of ints: nested lists would keep the garbage collector busy."""
+    pad = len(held_sets) - 1
+    new = [0] * len(order)
+    for r in order:
+        particles = rows[r * a : r * a + a]
+        used = 0
+        for p in particles:
+            used |= held_sets[p]
+        c = (~used & (used + 1)).bit_length() - 1  # the lowest zero bit
+        new[r] = c
+        bit = 1 << c
+        for p in particles:
+            held_sets[p] |= bit
+        held_sets[pad] = 0
+    return new
 
 
 def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
@@ -295,11 +295,20 @@ def color_groups(colors, num_colors: int) -> tuple[np.ndarray, np.ndarray]:
     within a color) and ``offsets`` (num_colors+1,) int32, so color c is ``order[offsets[c]:offsets[c+1]]``.
     ``np.split(order, offsets[1:-1])`` gives the per-color arrays of ``wp.utils.graph_coloring_get_groups``."""
     colors = np.asarray(colors)
-    order = np.argsort(colors, kind="stable").astype(np.int32)
+    order = np.argsort(_narrow(colors), kind="stable").astype(np.int32)
     counts = np.bincount(colors, minlength=num_colors) if colors.size else np.zeros(num_colors, np.int64)
     offsets = np.zeros(num_colors + 1, np.int32)
     np.cumsum(counts, out=offsets[1:])
     return order, offsets
+
+
+def _narrow(colors: np.ndarray) -> np.ndarray:
+    """Colors (>= 0) in the narrowest unsigned type that holds them: numpy's stable sort of 8- and 16-bit
+    integers is a radix sort (and a stable sort's permutation is the same in any type)."""
+    top = int(colors.max()) if colors.size else 0
+    if colors.size and colors.min() >= 0 and top < 1 << 16:
+        return colors.astype(np.uint8 if top < 1 << 8 else np.uint16)
+    return colors
 
 
 def validate_coloring(elements, colors) -> bool:
