@@ -131,9 +131,9 @@ class Remesher:
         k = self.triangles.shape[0]
         self.num_triangles = k
         if k:
-            ev, et, te, keys, n = _edge_structure(self.triangles)
+            ev, et, te, _, n = _edge_structure(self.triangles)
         else:
-            ev, et, te, keys, n = np.empty((0, 2), np.int32), np.empty((0, 2), np.int32), np.empty((0, 3), np.int64), np.empty(0, np.int64), 1
+            ev, et, te, _, n = np.empty((0, 2), np.int32), np.empty((0, 2), np.int32), np.empty((0, 3), np.int64), np.empty(0, np.int64), 1
         self.edge_vertices = ev
         self.edge_triangles = et
         self.tri_edges = te

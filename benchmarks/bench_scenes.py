@@ -51,7 +51,7 @@ def main():
         check_ms = []
         intersections = 0
         for _ in range(values["frames"]):
-            m = sim.step_frame()
+            sim.step_frame()
             t1 = time.perf_counter()
             intersections += sim.count_intersections()
             check_ms.append((time.perf_counter() - t1) * 1e3)

@@ -2,7 +2,6 @@
 that cannot invert. Small 2D scenes on the CPU; no timing assertions."""
 
 import numpy as np
-import pytest
 import warp as wp
 
 from airmesh_warp import Simulation, load_scene
