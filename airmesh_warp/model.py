@@ -313,16 +313,22 @@ def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet 
 PARALLEL_COLORING = 50_000
 
 
-def assemble_model(builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float) -> Model:
+def assemble_model(
+    builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float, air_coloring=None
+) -> Model:
     """What 2D and 3D models share: particles, the air constraints with their minimum, object distances and
-    the scripted colliders (the dimension's own parts are added by build_model / build_model3d)."""
+    the scripted colliders (the dimension's own parts are added by build_model / build_model3d).
+    ``air_coloring``: a Future of ``color_constraints(air_elements, n)`` that the caller started."""
     x, v, inv_mass = builder.arrays()
     n = len(x)
     # The two big colorings run side by side (Warp's coloring and numpy's sorts release the GIL): 0.2-0.4 s
     # less at the Cat Walk and 10^6-tet sizes on 2 cores. Each coloring is the same as when run alone.
     pairs = builder.constraint_arrays("distances")[0]
     air32 = np.asarray(air_elements, dtype=np.int32)
-    if len(pairs) + len(air32) < PARALLEL_COLORING:  # a thread costs more than it saves (a sweep's small scenes)
+    if air_coloring is not None:
+        distance_coloring = color_constraints(pairs, n) if len(pairs) else None
+        air_coloring = air_coloring.result()
+    elif len(pairs) + len(air32) < PARALLEL_COLORING:  # a thread costs more than it saves (a sweep's small scenes)
         air_coloring = color_constraints(air32, n)
         distance_coloring = color_constraints(pairs, n) if len(pairs) else None
     else:

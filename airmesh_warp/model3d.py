@@ -11,15 +11,18 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import warp as wp
 
+from .coloring import color_constraints
 from .errors import InputError
 from .geometry.intersections3d import layer_order_violations
 from .geometry.measures import signed_six_volumes
 from .geometry.tetrahedralize import check_conforming, face_keys, layered_tets, nonpositive_tets
 from .kernels import metrics3d as mk3
-from .model import assemble_model
+from .model import PARALLEL_COLORING, assemble_model
 from .parts import LayerCheck
 
 if TYPE_CHECKING:  # annotations only: the builder imports this module
@@ -28,6 +31,14 @@ if TYPE_CHECKING:  # annotations only: the builder imports this module
 
 def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
     """The positively oriented air tets (k, 4) of a 3D builder, checked to conform to its surfaces."""
+    tets = gathered_air_tets(builder, x)
+    check_air_tets(builder, x, tets)
+    return tets.astype(np.int32)
+
+
+def gathered_air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
+    """The builder's air tets (k, 4) int64, each positively oriented; not yet checked against each other
+    or the surfaces (check_air_tets)."""
     parts = []
     for layers, tris in builder.air_layers:
         try:  # positive by construction (exact orientation, flat or twisted prisms raise)
@@ -46,7 +57,11 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
         parts.append(tets)
     if not parts:
         raise InputError(f"scene '{builder.name}': a 3D scene needs an air region (add_air_layers or add_air_tets)")
-    tets = np.concatenate(parts)
+    return np.concatenate(parts)
+
+
+def check_air_tets(builder: SceneBuilder, x: np.ndarray, tets: np.ndarray):
+    """InputError unless the air tets are distinct and conform to every sheet and collider."""
     srt = np.sort(tets, axis=1)
     hi, lo = (srt[:, 0] << 32) | srt[:, 1], (srt[:, 2] << 32) | srt[:, 3]  # ids < 2**31: two keys per tet
     order = np.lexsort((lo, hi))
@@ -75,7 +90,6 @@ def air_tets(builder: SceneBuilder, x: np.ndarray) -> np.ndarray:
                 f"scene '{builder.name}': the air mesh does not conform to '{owners[k].name}': "
                 f"{int(np.sum(owner_of[missing] == k))} of its triangles are not air faces (first {claimed[missing[0]].tolist()})"
             )
-    return tets.astype(np.int32)
 
 
 def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
@@ -96,12 +110,18 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     x = builder.arrays()[0]
     if builder.spin_drivers:
         raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
-    tets = air_tets(builder, x)
-    rest_c = signed_six_volumes(x, tets.astype(np.int64))
-    if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
-        raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
-
-    model = assemble_model(builder, device, tets, rest_c, min_area_fraction)
+    tets = gathered_air_tets(builder, x)
+    with ThreadPoolExecutor(1) as pool:
+        # A big air set's coloring (the longest part of a build) starts now, while this thread checks the
+        # mesh and colors the distances; on bad input the error waits for it. The colors are the same.
+        early = None
+        if len(tets) + sum(len(block[0]) for block in builder.distances) >= PARALLEL_COLORING:
+            early = pool.submit(color_constraints, tets.astype(np.int32), len(x))
+        check_air_tets(builder, x, tets)
+        rest_c = signed_six_volumes(x, tets)
+        if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
+            raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
+        model = assemble_model(builder, device, tets.astype(np.int32), rest_c, min_area_fraction, air_coloring=early)
     model.check_triangles, model.check_triangle_owner = surface_triangles(model)
     model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
     model.layer_checks = list(builder.layer_checks)
