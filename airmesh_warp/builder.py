@@ -422,7 +422,7 @@ class SceneBuilder:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         tris = check_triangles(name, triangles, len(points))
         edges = np.sort(tris[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        _, counts = np.unique(edges, axis=0, return_counts=True)
+        _, counts = np.unique(edges[:, 0] * len(points) + edges[:, 1], return_counts=True)  # one key per edge (unique rows sort far slower)
         if np.any(counts != 2):
             raise InputError(f"collider '{name}': the surface is not closed ({int(np.sum(counts != 2))} edges not shared by two triangles)")
         if pivot is None:

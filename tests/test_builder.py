@@ -42,3 +42,15 @@ def test_strip_faces_and_edges_match_the_loops(segments):
     edges = np.concatenate([np.sort(strip.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), bending])
     pairs, _ = b.constraint_arrays("distances")
     assert np.array_equal(pairs, np.unique(edges, axis=0))
+
+
+def test_surface_collider_must_be_closed():
+    from airmesh_warp.errors import InputError
+    from airmesh_warp.shapes import box_surface
+
+    points, tris = box_surface((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (2, 2, 2))
+    SceneBuilder("closed", dimension=3).add_surface_collider("box", points, tris)
+    with pytest.raises(InputError, match=r"collider 'box': the surface is not closed \(3 edges not shared by two triangles\)"):
+        SceneBuilder("open", dimension=3).add_surface_collider("box", points, tris[1:])
+    with pytest.raises(InputError, match=r"\(3 edges not shared by two triangles\)"):  # one triangle twice: its edges thrice
+        SceneBuilder("doubled", dimension=3).add_surface_collider("box", points, np.vstack([tris, tris[:1]]))

@@ -107,7 +107,8 @@ def layered_tets(layer_vertex_ids, triangles, points=None) -> np.ndarray:
     if tri.min() < 0 or tri.max() >= nv:
         raise InputError("triangles reference local vertex ids outside the layers")
     allids = np.concatenate(layers)
-    if len(np.unique(allids)) != len(allids):
+    ordered = np.sort(allids)
+    if np.any(ordered[1:] == ordered[:-1]):
         raise InputError("layer vertex ids must be distinct (no vertex shared between or within layers)")
     if np.any(tri[:, 0] == tri[:, 1]) or np.any(tri[:, 1] == tri[:, 2]) or np.any(tri[:, 0] == tri[:, 2]):
         raise InputError("triangles have repeated vertices")
