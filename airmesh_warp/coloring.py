@@ -171,22 +171,20 @@ def color_constraints(
     balance_ratio: float | None = 1.1,
     max_valence: int = DEFAULT_MAX_VALENCE,
     algorithm=None,
-    graph=None,
 ) -> tuple[np.ndarray, int]:
     """Colors ``k`` constraints so that no two of one color share a particle.
 
     Returns ``(colors (k,) int32, num_colors)``. ``balance_ratio`` is the target largest/smallest color
     group ratio handed to ``wp.utils.graph_coloring_balance`` (``None`` skips balancing; so do sets above
     ``BALANCE_LIMIT``, where its cost grows with the square of their size: BENCHMARKS.md, Build time).
-    ``algorithm`` is a ``wp.utils.GraphColoringAlgorithm`` (default MCS). ``graph``: the result of
-    ``constraint_graph_edges(elements, num_particles, max_valence)`` where the caller has made it already.
+    ``algorithm`` is a ``wp.utils.GraphColoringAlgorithm`` (default MCS).
     """
     elements = _check_elements(elements, num_particles)
     k = elements.shape[0]
     if k == 0:
         return np.empty(0, np.int32), 0
     def color():
-        return _color(elements, num_particles, balance_ratio, max_valence, algorithm, graph)
+        return _color(elements, num_particles, balance_ratio, max_valence, algorithm)
 
     if k > MEMO_MAX_CONSTRAINTS:
         return color()
@@ -201,9 +199,9 @@ MEMO_MAX_CONSTRAINTS = 200_000
 _MEMO = ArrayMemo(32)
 
 
-def _color(elements: np.ndarray, num_particles: int, balance_ratio, max_valence: int, algorithm, graph=None) -> tuple[np.ndarray, int]:
+def _color(elements: np.ndarray, num_particles: int, balance_ratio, max_valence: int, algorithm) -> tuple[np.ndarray, int]:
     k = elements.shape[0]
-    edges, high = constraint_graph_edges(elements, num_particles, max_valence) if graph is None else graph
+    edges, high = constraint_graph_edges(elements, num_particles, max_valence)
     if edges.shape[0] == 0:
         colors = np.zeros(k, np.int32)
     else:

@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from .coloring import MEMO_MAX_CONSTRAINTS, color_constraints, constraint_graph_edges
+from .coloring import color_constraints
 from .errors import InputError
 from .geometry.intersections3d import layer_order_violations
 from .geometry.measures import signed_six_volumes
@@ -112,14 +112,11 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
         raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
     tets = gathered_air_tets(builder, x)
     with ThreadPoolExecutor(1) as pool:
-        # A big air set's coloring (the longest part of a build) starts now: its graph on both cores, then
-        # Warp's coloring of it in one thread while this one checks the mesh and colors the distances (on bad
-        # input the error waits for it). The colors are the same.
+        # A big air set's coloring (the longest part of a build) starts now, while this thread checks the
+        # mesh and colors the distances; on bad input the error waits for it. The colors are the same.
         early = None
         if len(tets) + sum(len(block[0]) for block in builder.distances) >= PARALLEL_COLORING:
-            tets32 = tets.astype(np.int32)
-            graph = constraint_graph_edges(tets32, len(x)) if len(tets) > MEMO_MAX_CONSTRAINTS else None  # (not remembered)
-            early = pool.submit(color_constraints, tets32, len(x), graph=graph)
+            early = pool.submit(color_constraints, tets.astype(np.int32), len(x))
         check_air_tets(builder, x, tets)
         rest_c = signed_six_volumes(x, tets)
         if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
