@@ -12,7 +12,6 @@ are padding (a constraint with fewer than ``a`` particles) and are ignored.
 from __future__ import annotations
 
 import sys
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
@@ -102,67 +101,38 @@ def constraint_graph_edges(elements, num_particles: int, max_valence: int = DEFA
     after[size_of > max_valence] = 0
     repeated = bool(np.any((part[1:] == part[:-1]) & (cid[1:] == cid[:-1])))  # a particle twice in a constraint
     edges = np.empty((int(after.sum()), 2), np.int32)  # an upper bound: untouched pages cost nothing
+    # Edge (lo, hi) as int64 hi << 32 | lo is the int32 pair (lo, hi) in little-endian memory: one write per block.
+    out = edges.view(np.int64).reshape(-1) if sys.byteorder == "little" else None
     bounds = np.searchsorted(owner, np.arange(0, k + EDGE_BLOCK, EDGE_BLOCK))
-    blocks = _EdgeBlocks(cid, rank, after, repeated, edges)
-    if len(bounds) - 1 < PARALLEL_EDGE_BLOCKS:
-        return edges[: blocks.fill(bounds, 0)], high
-    # The blocks are independent: the second half goes to another thread, written from an upper bound of
-    # the first half's edges on, then moved down behind them (the same array as one pass makes).
-    mid = (len(bounds) - 1) // 2
-    second_at = int(after[rank[: bounds[mid]]].sum())
-    with ThreadPoolExecutor(1) as pool:
-        pending = pool.submit(blocks.fill, bounds[mid:], second_at)
-        first = blocks.fill(bounds[: mid + 1], 0)
-        second = pending.result()
-    edges[first : first + second] = edges[second_at : second_at + second]
-    return edges[: first + second], high
-
-
-# constraint_graph_edges splits its blocks between two threads from this many blocks on
-PARALLEL_EDGE_BLOCKS = 4
-
-
-class _EdgeBlocks:
-    """The edge writer of constraint_graph_edges: fill(bounds, at) writes the edges of the blocks of
-    constraints between consecutive incidence bounds, in order, into ``edges`` from row ``at`` on."""
-
-    def __init__(self, cid, rank, after, repeated, edges):
-        self.cid, self.rank, self.after, self.repeated, self.edges = cid, rank, after, repeated, edges
-        # Edge (lo, hi) as int64 hi << 32 | lo is the int32 pair (lo, hi) in little-endian memory: one write per block.
-        self.out = edges.view(np.int64).reshape(-1) if sys.byteorder == "little" else None
-
-    def fill(self, bounds, at: int) -> int:
-        """Writes the blocks' edges from row ``at`` on; returns how many."""
-        cid, rank, after, edges, out = self.cid, self.rank, self.after, self.edges, self.out
-        filled = at
-        for b0, b1 in zip(bounds[:-1], bounds[1:]):
-            i = rank[b0:b1]  # sorted positions of this block's incidences
-            ai = after[i]
-            if ai.sum() == 0:
-                continue
-            i = i[np.argsort(-ai, kind="stable")]  # most partners first: those with after >= d are a prefix
-            count = np.bincount(ai)[::-1].cumsum()[::-1]  # count[d]: incidences with after >= d
-            keys = np.empty(int(ai.sum()), np.int64)
-            lo = cid[i] << 32
-            n = 0
-            for d in range(1, len(count)):
-                m = count[d]
-                np.bitwise_or(lo[:m], cid[i[:m] + d], out=keys[n : n + m])
-                n += m
-            keys.sort()
-            keep = np.empty(keys.size, bool)
-            keep[0] = True
-            np.not_equal(keys[1:], keys[:-1], out=keep[1:])  # two tets sharing a face meet at three particles
-            if self.repeated:
-                keep &= (keys >> 32) != (keys & 0xFFFFFFFF)
-            keys = keys[keep]
-            if out is not None:
-                out[filled : filled + keys.size] = (keys << 32) | (keys >> 32)
-            else:
-                edges[filled : filled + keys.size, 0] = keys >> 32
-                edges[filled : filled + keys.size, 1] = keys & 0xFFFFFFFF
-            filled += keys.size
-        return filled - at
+    filled = 0
+    for b0, b1 in zip(bounds[:-1], bounds[1:]):
+        i = rank[b0:b1]  # sorted positions of this block's incidences
+        ai = after[i]
+        if ai.sum() == 0:
+            continue
+        i = i[np.argsort(-ai, kind="stable")]  # most partners first: those with after >= d are a prefix
+        count = np.bincount(ai)[::-1].cumsum()[::-1]  # count[d]: incidences with after >= d
+        keys = np.empty(int(ai.sum()), np.int64)
+        lo = cid[i] << 32
+        at = 0
+        for d in range(1, len(count)):
+            m = count[d]
+            np.bitwise_or(lo[:m], cid[i[:m] + d], out=keys[at : at + m])
+            at += m
+        keys.sort()
+        keep = np.empty(keys.size, bool)
+        keep[0] = True
+        np.not_equal(keys[1:], keys[:-1], out=keep[1:])  # two tets sharing a face meet at three particles
+        if repeated:
+            keep &= (keys >> 32) != (keys & 0xFFFFFFFF)
+        keys = keys[keep]
+        if out is not None:
+            out[filled : filled + keys.size] = (keys << 32) | (keys >> 32)
+        else:
+            edges[filled : filled + keys.size, 0] = keys >> 32
+            edges[filled : filled + keys.size, 1] = keys & 0xFFFFFFFF
+        filled += keys.size
+    return edges[:filled], high
 
 
 def color_constraints(

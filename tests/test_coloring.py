@@ -3,7 +3,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from airmesh_warp import coloring
 from airmesh_warp.coloring import (
     color_balance,
     color_constraints,
@@ -40,21 +39,6 @@ def test_edges_match_brute_force():
     edges, high = constraint_graph_edges(el, 30, max_valence=1000)
     assert high.size == 0
     assert set(map(tuple, edges.tolist())) == brute_edges(el)
-
-
-@pytest.mark.parametrize("block", [1, 3, 7])
-def test_edges_of_blocks_split_between_threads_match_brute_force(monkeypatch, block):
-    # small blocks so that 60 constraints make at least coloring.PARALLEL_EDGE_BLOCKS (two threads)
-    monkeypatch.setattr(coloring, "EDGE_BLOCK", block)
-    rng = np.random.default_rng(block)
-    el = rng.integers(0, 30, size=(60, 3))
-    el[rng.random(el.shape) < 0.1] = -1
-    el[5] = [4, 4, 9]  # a particle twice in one constraint
-    edges, _ = constraint_graph_edges(el, 30, max_valence=1000)
-    assert edges.dtype == np.int32 and edges.flags.c_contiguous
-    assert list(map(tuple, edges.tolist())) == sorted(brute_edges(el))
-    monkeypatch.setattr(coloring, "PARALLEL_EDGE_BLOCKS", 10**9)
-    assert np.array_equal(constraint_graph_edges(el, 30, max_valence=1000)[0], edges)
 
 
 @pytest.mark.parametrize("seed", range(3))
