@@ -98,6 +98,25 @@ def test_non_conforming_air_is_rejected():
         b.finalize("cpu")
 
 
+def test_early_air_coloring_gives_the_same_model_and_errors(monkeypatch):
+    # PARALLEL_COLORING 0: the air coloring starts in a worker before the checks (as at 10^6 tets)
+    serial = two_sheets()
+    serial[0].add_air_layers([serial[1].indices, serial[2].indices], grid_triangles(3, 3))
+    serial = serial[0].finalize("cpu")
+    monkeypatch.setattr("airmesh_warp.model3d.PARALLEL_COLORING", 0)
+    b, low, high = two_sheets()
+    b.add_air_layers([low.indices, high.indices], grid_triangles(3, 3))
+    early = b.finalize("cpu")
+    for a, c in ((serial.air, early.air), (serial.distances, early.distances)):
+        assert np.array_equal(a.elements, c.elements) and np.array_equal(a.colors, c.colors)
+        assert np.array_equal(a.order.numpy(), c.order.numpy()) and a.offsets == c.offsets
+    b, low, high = two_sheets()
+    b.add_air_layers([low.indices, high.indices], grid_triangles(3, 3))
+    b.add_air_layers([low.indices, high.indices], grid_triangles(3, 3))
+    with pytest.raises(InputError, match="the same tetrahedron twice"):  # raised while the worker colors
+        b.finalize("cpu")
+
+
 def test_3d_remeshing_is_a_setting():
     """Off by default in the 3D scenes that do not need it (docs/LIMITS.md: its cost), on where asked."""
     from airmesh_warp.remesh3d import TetRemesher
