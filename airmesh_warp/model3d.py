@@ -111,17 +111,18 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     if builder.spin_drivers:
         raise InputError(f"scene '{builder.name}': spin drivers are 2D only")
     tets = gathered_air_tets(builder, x)
+    tets32 = tets.astype(np.int32)
     with ThreadPoolExecutor(1) as pool:
         # A big air set's coloring (the longest part of a build) starts now, while this thread checks the
         # mesh and colors the distances; on bad input the error waits for it. The colors are the same.
         early = None
         if len(tets) + sum(len(block[0]) for block in builder.distances) >= PARALLEL_COLORING:
-            early = pool.submit(color_constraints, tets.astype(np.int32), len(x))
+            early = pool.submit(color_constraints, tets32, len(x))
         check_air_tets(builder, x, tets)
         rest_c = signed_six_volumes(x, tets)
         if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
             raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
-        model = assemble_model(builder, device, tets.astype(np.int32), rest_c, min_area_fraction, air_coloring=early)
+        model = assemble_model(builder, device, tets32, rest_c, min_area_fraction, air_coloring=early)
     model.check_triangles, model.check_triangle_owner = surface_triangles(model)
     model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
     model.layer_checks = list(builder.layer_checks)
