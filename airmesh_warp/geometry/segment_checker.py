@@ -4,8 +4,8 @@
 for fixed segments, owners and groups, called with new positions: the device (``kernels/intersect2d.py``)
 queries a refitted ``wp.Bvh`` of the segments' boxes and drops the pairs a float64 separating-axis filter
 with a certified error bound proves apart; only the others (pairs that touch or nearly do) come back to the
-host, whose exact predicates decide them. With the solver's device positions nothing but those few pairs
-crosses to the host.
+host, whose exact predicates decide them. With the solver's device positions only the count crosses to the
+host when the filter decides every pair; when some are left, those pairs and the positions (one copy) do.
 """
 
 from __future__ import annotations
