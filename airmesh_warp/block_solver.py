@@ -94,7 +94,7 @@ class BlockSubsteps:
         """Each color's part of each replica in cs.order, pairs color * replicas + replica: a color lists its
         ids ascending, and a replica's ids are contiguous."""
         if id(cs) not in self._replica_ranges:
-            order, offsets = cs.order.numpy()[: cs.count], list(cs.offsets)
+            order, offsets = cs.order_host[: cs.count], list(cs.offsets)
             lo = np.array([a for a, _ in self._spans_of[id(cs)]])
             hi = np.array([b for _, b in self._spans_of[id(cs)]])
             pairs = np.full((r.launches, self.replicas, 2), cs.count, np.int32)

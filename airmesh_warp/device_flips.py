@@ -32,6 +32,7 @@ from .kernels import flips as kf
 from .kernels import floor_flips as ff
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
+from .model import set_order
 from .readback import Readback
 from .transfer import upload
 
@@ -230,6 +231,6 @@ class DeviceFlips:
         air.min_fraction = fraction.copy()
         self.rest = rest.copy()
         order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
-        upload(air.order, order)
+        set_order(air, order)
         air.offsets = [int(o) for o in offsets]
         return flips, overflowed

@@ -38,6 +38,7 @@ class ConstraintSet:
     colors: np.ndarray | None = None  # (k,) color of each constraint, host copy
     c_min: wp.array | None = None  # unilateral constraints: the minimum value of C (air: a fraction of rest)
     min_fraction: np.ndarray | None = None  # unilateral constraints: c_min / rest per element, host copy
+    order_host: np.ndarray | None = None  # ``order``'s host copy (set_order), so that no one reads the device's back
 
     @property
     def count(self) -> int:
@@ -186,7 +187,15 @@ def _constraint_set(elements, rest, compliance, num_particles, device, with_lamb
         offsets=[int(o) for o in offsets],
         natural=new_array(np.arange(len(elements), dtype=np.int32), wp.int32, device),
         colors=np.asarray(colors),
+        order_host=np.asarray(order, dtype=np.int32),
     )
+
+
+def set_order(cs: ConstraintSet, order: np.ndarray) -> None:
+    """The color-sorted ids written into ``cs.order`` in place (launches captured in a graph keep pointing at
+    it), and kept on the host (``cs.order_host``): the solver's layouts read that, not the device's."""
+    cs.order_host = np.asarray(order, dtype=np.int32)
+    upload(cs.order, cs.order_host)
 
 
 # Measured (benchmarks/bench_remesh.py): recoloring only the changed constraints wins while few change;
@@ -203,8 +212,7 @@ def recolor(cs: ConstraintSet, num_particles: int, device, changed: np.ndarray |
         colors = np.asarray(color_constraints(cs.elements, num_particles, balance_ratio=None)[0], dtype=np.int32)
     cs.colors = colors
     order, offsets = color_groups(colors, int(colors.max()) + 1 if len(colors) else 0)
-    # in place: launches captured in a graph keep pointing at the same array
-    upload(cs.order, order)
+    set_order(cs, order)
     cs.offsets = [int(o) for o in offsets]
 
 
@@ -225,8 +233,7 @@ def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_
     upload(air.rest, rest)
     set_air_minimum(air, min_fraction, rest)
     air.colors = colors
-    order, _ = color_groups(colors, len(offsets) - 1)
-    upload(air.order, order)
+    set_order(air, color_groups(colors, len(offsets) - 1)[0])
     air.offsets = list(offsets)
 
 

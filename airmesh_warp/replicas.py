@@ -74,6 +74,7 @@ def _merge_set(sets: list[ConstraintSet | None], offsets: list[int], device) -> 
         offsets=[int(o) for o in group_offsets],
         natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
         colors=colors,
+        order_host=order.astype(np.int32),
     )
     if first.c_min is not None:
         merged.min_fraction = np.concatenate([cs.min_fraction for cs, _ in present])

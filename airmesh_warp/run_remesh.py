@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from .coloring import color_groups
-from .model import apply_air_flips, recolor, recolored, restore_air
+from .model import apply_air_flips, recolor, recolored, restore_air, set_order
 from .remesh3d import apply_tet_remesh, set_air_tets
 from .transfer import upload
 
@@ -88,7 +88,7 @@ class AirRemeshing:
                 colors[a0:a1] = recolored(air.elements[a0:a1] - p0, colors[a0:a1], changed[owner == r] - a0, p1 - p0)
             air.colors = colors
             order, offsets = color_groups(colors, int(colors.max()) + 1)
-            upload(air.order, order)  # in place: graphs keep it
+            set_order(air, order)
             air.offsets = [int(o) for o in offsets]
         self._air_rewritten(air.elements, self._replica_of_air(changed))
         if self.device_flips is not None:

@@ -169,7 +169,7 @@ class Solver:
         the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout.
         ``replica_of`` (each air triangle's replica): slots per color and replica (launch_ranges.py)."""
         air, dev = self.model.air, self.model.device
-        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order.numpy(), group_of=replica_of)
+        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order_host, group_of=replica_of)
         self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
         self.invalidate_graphs()
         return r
@@ -177,7 +177,7 @@ class Solver:
     def grow_air_layout(self) -> None:
         """More room in the slotted air colors (a block filled up mid-frame)."""
         air = self.model.air
-        self._ranges[id(air)].grow(air.offsets, air.order.numpy())
+        self._ranges[id(air)].grow(air.offsets, air.order_host)
         self.invalidate_graphs()
 
     def topology_changed(self) -> None:
@@ -192,9 +192,8 @@ class Solver:
         resized = self._contact.shape[0] != air.count
         self.air_incidence.update(air.elements)
         r = self._ranges[id(air)]
-        # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order:
-        # color_groups of the host's colors, computed again here (a read of air.order is a wait on CUDA)
-        fits = r.update(air.offsets, air.count, color_groups(air.colors, len(air.offsets) - 1)[0] if r.slotted else None)
+        # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
+        fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)
