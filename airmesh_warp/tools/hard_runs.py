@@ -151,6 +151,7 @@ def drag_through(sim: Simulation, dragged: np.ndarray, lift: float, hold: int) -
     x = sim.positions()
     x[dragged, 1] += lift
     sim.state.x.assign(wp.array(x, dtype=wp.vec3, device="cpu"))
+    sim.state_edited()
     inv_mass = sim.model.inv_mass.numpy().copy()
     if hold > 0:
         held = inv_mass.copy()
