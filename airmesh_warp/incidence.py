@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .coloring import color_constraints, color_groups, sorted_incidences
-from .transfer import upload
+from .transfer import Packed
 
 
 def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -40,24 +40,27 @@ def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> t
 
 
 class Incidence:
-    """incidence_rows on the device (``start``, ``codes``) and on the host (``host``); ``update`` rewrites
-    them in place (same sizes after edge flips), so captured graphs keep pointing at them."""
+    """incidence_rows on the device (``start``, ``codes``: views of one buffer, written with one upload) and on
+    the host (``host``); ``update`` rewrites them in place (same sizes after edge flips), so captured graphs
+    keep pointing at them."""
 
     def __init__(self, elements: np.ndarray, num_particles: int, device, room: int = 0):
         self.num_particles = num_particles
         self.room = room
-        self.host = incidence_rows(elements, num_particles, room)
-        self.start = wp.array(self.host[0], dtype=wp.int32, device=device)
-        self.codes = wp.array(self.host[1], dtype=wp.int32, device=device)
+        self.host = start, codes = incidence_rows(elements, num_particles, room)
+        self._packed = Packed({"start": wp.int32, "codes": wp.int32}, {"start": len(start), "codes": len(codes)}, device)
+        self._write()
+
+    def _write(self) -> None:
+        start, codes = self.host
+        self._packed.write({"start": start, "codes": codes})
+        self.start, self.codes = self._packed.views["start"], self._packed.views["codes"]
 
     def update(self, elements: np.ndarray) -> None:
-        """In place; a fresh ``codes`` array where the number of incidences changed (3D flips)."""
-        self.host = start, codes = incidence_rows(elements, self.num_particles, self.room)
-        upload(self.start, start)
-        if codes.shape[0] != self.codes.shape[0]:
-            self.codes = wp.array(codes, dtype=wp.int32, device=self.codes.device)
-        else:
-            upload(self.codes, codes)
+        """In place; a fresh ``codes`` array (a view of the same buffer while it has room) where the number of
+        incidences changed (3D flips)."""
+        self.host = incidence_rows(elements, self.num_particles, self.room)
+        self._write()
 
 
 def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

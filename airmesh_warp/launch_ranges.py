@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .transfer import upload
+from .transfer import Packed, upload
 
 # Capacity = (count * SLACK + PAD) * 2^(times grown) (rounded up to a multiple of PAD): recoloring after a few flips moves a
 # handful of constraints between colors, far less than this.
@@ -68,12 +68,14 @@ class ColorRanges:
             cap = np.ceil(counts * SLACK * room / PAD).astype(np.int64) * PAD + PAD * room
             spares = SLOTTED_SPARE_COLORS if self.slotted else SPARE_COLORS
             self.capacity = [int(c) for c in cap] + [PAD * room] * ((spares + 2 * self.grown) * self.groups)
-        self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         if self.slotted:
             self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)
-            self.slots = wp.zeros(int(self.base[-1]), dtype=wp.int32, device=self.device)
-            self.pos = wp.zeros(max(self.count, 1), dtype=wp.int32, device=self.device)
             self.limits = wp.array(self.base[1:].astype(np.int32), dtype=wp.int32, device=self.device)
+            # slots, pos and ranges are rewritten together: one buffer, one upload (_write)
+            sizes = {"slots": int(self.base[-1]), "pos": max(self.count, 1), "ranges": 2 * len(self.capacity)}
+            self._packed = Packed(dict.fromkeys(sizes, wp.int32), sizes, self.device)
+        else:
+            self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         self._write(offsets, order)
 
     def bounds(self, color: int) -> tuple[int, int]:
@@ -98,12 +100,11 @@ class ColorRanges:
             slots[first] = order
             pos = np.zeros(max(self.count, 1), np.int32)
             pos[np.asarray(order, np.int64)] = first
-            upload(self.slots, slots)
-            upload(self.pos, pos)
             pairs = np.stack([self.base[:-1], self.base[:-1] + counts], axis=1)
+            self._packed.write({"slots": slots, "pos": pos, "ranges": pairs.ravel()})
+            self.slots, self.pos, self.ranges = (self._packed.views[name] for name in ("slots", "pos", "ranges"))
         else:
-            pairs = np.stack([bounds[:-1], bounds[1:]], axis=1)
-        upload(self.ranges, pairs.astype(np.int32).ravel())
+            upload(self.ranges, np.stack([bounds[:-1], bounds[1:]], axis=1).astype(np.int32).ravel())
 
     @property
     def launch_count(self) -> int:

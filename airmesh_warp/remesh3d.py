@@ -35,7 +35,7 @@ from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import new23, new_removal, six_volumes
-from .transfer import upload
+from .transfer import Packed
 
 DEFAULT_MAX_ROUNDS = 16
 # edge removals of edges in this many tets: inside the air (a closed ring; 3: the 3-2 flip, 4: the 4-4 flip)
@@ -490,24 +490,35 @@ def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
     set_air_tets(air, result.tets, result.rest, result.fraction, colors)
 
 
+# the air set's device arrays that 3D flips rewrite together: views of one buffer (pack_air), one upload a pass
+AIR_PARTS = {"elements_wp": wp.vec4i, "rest": wp.float32, "c_min": wp.float32, "order": wp.int32, "natural": wp.int32}
+
+
+def pack_air(air) -> None:
+    """The air set's device arrays moved into one buffer with room for more tets (``air.packed``; their values
+    read back once, here), so that set_air_tets writes them with one upload and the host keeps their values."""
+    air.packed = Packed(AIR_PARTS, dict.fromkeys(AIR_PARTS, int(air.count * 1.25) + 16), air.rest.device)
+    _write_air(air, {"elements_wp": air.elements, "rest": air.rest.numpy(), "c_min": air.c_min.numpy(), "order": air.order_host})
+
+
+def _write_air(air, values: dict) -> None:
+    air.packed.write({**values, "natural": np.arange(len(values["elements_wp"]))})
+    for name in AIR_PARTS:
+        setattr(air, name, air.packed.views[name])
+
+
 def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, colors: np.ndarray) -> None:
-    """Puts tets (with their rest values, minimum fractions and colors) into the air set, in place where the
-    count is unchanged, else in fresh device arrays."""
-    dev = air.rest.device
+    """Puts tets (with their rest values, minimum fractions and colors) into the air set: in place, with one
+    upload, into ``air.packed`` (pack_air, done here at the first call); where the count changed the arrays
+    are new views of that buffer (a new buffer where it outgrew its room)."""
     tets = np.ascontiguousarray(tets, dtype=np.int32)
     k = len(tets)
     order, offsets = color_groups(colors, int(colors.max()) + 1 if k else 0)
     c_min = (np.asarray(fraction, np.float64) * rest).astype(np.float32)
-    host = {"elements_wp": (tets, wp.vec4i), "rest": (np.asarray(rest, np.float32), wp.float32),
-            "c_min": (c_min, wp.float32), "order": (order.astype(np.int32), wp.int32)}
-    resized = k != air.count
-    for name, (values, dtype) in host.items():
-        if resized:
-            setattr(air, name, wp.array(values, dtype=dtype, device=dev))
-        else:
-            upload(getattr(air, name), values)
-    if resized:
-        air.natural = wp.array(np.arange(k, dtype=np.int32), device=dev)
+    if air.packed is None:
+        pack_air(air)
+    air.order_host = order.astype(np.int32)
+    _write_air(air, {"elements_wp": tets, "rest": np.asarray(rest, np.float32), "c_min": c_min, "order": air.order_host})
     air.elements = tets
     air.min_fraction = np.asarray(fraction, np.float64)
     air.colors = np.asarray(colors, np.int32)

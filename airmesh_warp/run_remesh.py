@@ -43,7 +43,7 @@ class AirRemeshing:
     def _remesh_tets(self, lookahead: float) -> tuple[np.ndarray, float]:
         """3D flips (one run: 3D remeshing refuses a batch); the air set, its coloring and the solver follow."""
         air = self.model.air
-        result = self.remesher.remesh(self.state.x, air.rest.numpy(), air.min_fraction, self.state.v, lookahead)
+        result = self.remesher.remesh(self.state.x, air.packed.host("rest"), air.min_fraction, self.state.v, lookahead)
         if result.flips == 0:
             return np.zeros(1, np.int64), result.milliseconds
         t0 = time.perf_counter()
@@ -56,7 +56,8 @@ class AirRemeshing:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""
         air = self.model.air
         if self.settings.adaptive_substeps and self._start_air is None:
-            self._start_air = (air.elements, air.rest.numpy().copy(), air.min_fraction, air.colors, list(air.offsets))
+            rest = air.packed.host("rest") if air.packed is not None else air.rest.numpy()  # 3D: the host's values
+            self._start_air = (air.elements, rest.copy(), air.min_fraction, air.colors, list(air.offsets))
 
     def _remesh_own(self, r: int) -> tuple[int, float]:
         rem = self._own_remeshers.get(r)

@@ -21,7 +21,7 @@ from .model import Model
 from .params import SolverSettings
 from .readback import Readback
 from .remesh import Remesher
-from .remesh3d import TetRemesher
+from .remesh3d import TetRemesher, pack_air
 from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
@@ -95,6 +95,7 @@ class Simulation(AirRemeshing):
         if self.model.dimension == 3 and remeshed[0]:
             # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
             self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
+            pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
             self.solver.air_recolored()
         elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
             self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)

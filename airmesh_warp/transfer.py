@@ -4,7 +4,8 @@ Remeshing rewrites a dozen small device arrays after every round of flips, in pl
 graphs keep pointing at them. ``dst.assign(wp.array(host, device="cpu"))`` spends some 50 us building the
 temporary Warp array each time, far more than the copy at these sizes (BENCHMARKS.md, *2D remeshing on the
 host*); ``upload`` writes through the destination's own memory on the CPU, and through one host staging
-array per destination on a GPU. ``new_array`` makes a new array the same way: a batched sweep finalizes
+array per destination on a GPU. ``Packed`` lays several arrays out in one buffer, so that writing all of
+them is one upload (on a GPU each upload from pageable memory waits for the device). ``new_array`` makes a new array the same way: a batched sweep finalizes
 every point's small arrays on the CPU before merging them.
 """
 
@@ -42,3 +43,68 @@ def new_array(host: np.ndarray, dtype, device) -> wp.array:
     out = wp.empty(shape, dtype=dtype, device=device)
     out.numpy()[...] = host
     return out
+
+
+def _words(dtype) -> int:
+    """4-byte words of one element of ``dtype`` (a 4-byte scalar or a vector of them)."""
+    words, rem = divmod(wp.types.type_size_in_bytes(dtype), 4)
+    assert rem == 0 and wp.types.type_size_in_bytes(getattr(dtype, "_wp_scalar_type_", dtype)) == 4, dtype
+    return words
+
+
+class Packed:
+    """Device arrays of 4-byte scalars or vectors of them, laid out one after another in one int32 buffer
+    with room for ``capacity[name]`` elements each: ``write`` fills them all with one copy, and ``views[name]``
+    is part ``name``'s first ``len(values)`` elements (its count, separate from its capacity). A part that
+    outgrows its capacity reallocates the buffer (by a quarter more): its arrays are then new ones, as they are
+    where a count changed (``generation`` tells which buffer they view)."""
+
+    def __init__(self, dtypes: dict, capacity: dict, device):
+        self.dtypes, self.device = dict(dtypes), wp.get_device(device)
+        self.generation = 0
+        self._allocate({name: int(capacity[name]) for name in self.dtypes})
+
+    def _allocate(self, capacity: dict) -> None:
+        self.capacity, self.offsets, at = capacity, {}, 0
+        for name, dtype in self.dtypes.items():
+            self.offsets[name] = at
+            at += _words(dtype) * capacity[name]
+        self.buffer = wp.zeros(max(at, 1), dtype=wp.int32, device=self.device)
+        # the host side of the one copy: the buffer's own memory on the CPU, else a staging array
+        self._stage = self.buffer if self.device.is_cpu else wp.empty(self.buffer.shape, dtype=wp.int32, device="cpu")
+        self._host = self._stage.numpy()
+        self.views: dict = {}
+        self.generation += 1
+
+    def host(self, name: str) -> np.ndarray:
+        """Part ``name``'s values as last written, on the host (on the CPU the buffer itself): no read back."""
+        dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
+        n = self.views[name].shape[0]
+        values = self._host[at : at + w * n].view(wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)))
+        return values.reshape(n, w) if w > 1 else values
+
+    def _view(self, name: str, count: int) -> wp.array:
+        dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
+        words = self.buffer[at : at + w * count]
+        if w > 1:
+            return words.reshape((count, w)).view(dtype)
+        return words if dtype is wp.int32 else words.view(dtype)
+
+    def write(self, values: dict) -> None:
+        """Every part set to its host values (numpy casts them to the part's dtype), in one copy."""
+        assert values.keys() == self.dtypes.keys()
+        counts = {name: len(v) for name, v in values.items()}
+        if any(counts[name] > self.capacity[name] for name in counts):
+            self._allocate({name: max(self.capacity[name], int(counts[name] * 1.25) + 16) for name in counts})
+        end = 0
+        for name, v in values.items():
+            dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
+            scalar = getattr(dtype, "_wp_scalar_type_", dtype)
+            host = self._host[at : at + w * counts[name]].view(wp.dtype_to_numpy(scalar))
+            host[...] = np.asarray(v).reshape(-1)
+            end = max(end, at + w * counts[name])
+            old = self.views.get(name)
+            if old is None or old.shape[0] != counts[name]:
+                self.views[name] = self._view(name, counts[name])
+        if not self.device.is_cpu and end:
+            wp.copy(self.buffer, self._stage, count=end)  # pageable: read when wp.copy returns, as upload's
