@@ -329,6 +329,7 @@ class Simulation(AirRemeshing):
             self._hook_positions = None
             if hooked:  # a hook may change the state or a collider's motion: the next bound is computed afresh
                 self._next_bound = None
+                self.solver.motion_changed()
         return finished
 
     def required_substeps(self) -> int:
@@ -345,6 +346,7 @@ class Simulation(AirRemeshing):
         """To be called after writing ``state`` (positions, velocities, time) between frames: the coming frame's
         substep bound, which the last frame's metrics brought back, is of the state before the edit."""
         self._next_bound = None
+        self.solver.motion_changed()
 
     def _state_key(self) -> tuple:
         return (self.state.time, id(self.state.x), id(self.state.v))
@@ -356,7 +358,7 @@ class Simulation(AirRemeshing):
         self.dt = self.frame_dt / n
         interval = self.settings.remesh_interval
         flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
-        self.solver.set_kinematics(self.state.time, self.dt, n, self.control)
+        self.solver.set_kinematics(self.state.time, self.dt, n, self.control, frame_end=self._next_frame_end(n, interval))
         if self.device_flips is not None:
             return self._substeps_flipping_on_device(n, interval, measure)
         chunk = interval if self.remesher is not None and interval > 0 else n
@@ -370,6 +372,18 @@ class Simulation(AirRemeshing):
                 flips += f
                 remesh_ms += ms
         return flips, remesh_ms
+
+    def _next_frame_end(self, n: int, interval: int) -> float | None:
+        """Where the substep bound of the frame after this one (of n substeps) looks (its start + frame_dt: the
+        time advance will have summed, chunk by chunk), for its transforms to go up with this frame's; None where
+        it is not launched with the metrics (_launch_measure). frame_velocities checks the time it is given."""
+        if not self.settings.adaptive_substeps or any(rep.frame_hooks for rep in self.replicas):
+            return None
+        chunk = n if self.device_flips is not None or self.remesher is None or interval <= 0 else interval
+        t = self.state.time
+        for done in range(0, n, chunk):
+            t += self.dt * min(chunk, n - done)
+        return t + self.frame_dt
 
     def _substeps_flipping_on_device(self, n: int, interval: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
         """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips

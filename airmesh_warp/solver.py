@@ -35,6 +35,7 @@ from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import rotation_quaternion
 from .params import SolverSettings
+from .transfer import upload
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
@@ -78,6 +79,7 @@ class Solver:
         kin = model.kinematics
         self._layout = None  # the scripted colliders' motions and bodies (_kinematic_layout)
         self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
+        self._frame_end_row = None  # (time, its transforms: a row of a control's kinematic_xforms) set_kinematics wrote
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
@@ -254,20 +256,30 @@ class Solver:
             self._layout = (rigid, np.array(bodies, dtype=np.int64), animated)
         return self._layout
 
-    def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
+    def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None, frame_end: float | None = None) -> None:
         """Writes the scripted transforms of the next ``substeps`` substeps starting at time t0 [s] into
-        ``control`` (default: the solver's own). Its device array only grows (rows past ``substeps`` are
-        unused), so that frames of fewer substeps keep the captured graphs."""
+        ``control`` (default: the solver's own), with one upload. Its device array only grows (rows past
+        ``substeps`` are unused), so that frames of fewer substeps keep the captured graphs. ``frame_end``: also
+        the transforms at that time [s], in the row after them, where frame_velocities finds them (the next
+        frame's substep bound, at the end of this one) instead of uploading them itself."""
         kin = self.model.kinematics
         if kin is None:
             return
         control = self.control if control is None else control
-        host = self._transforms([t0 + (s + 1) * dt for s in range(substeps)])
-        if control.kinematic_xforms is None or control.kinematic_xforms.shape[0] < substeps:
+        times = [t0 + (s + 1) * dt for s in range(substeps)] + ([] if frame_end is None else [frame_end])
+        host = self._transforms(times)
+        if control.kinematic_xforms is None or control.kinematic_xforms.shape[0] < len(times):
             control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            control.kinematic_xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            rows = np.zeros((control.kinematic_xforms.shape[0], *host.shape[1:]), np.float32)
+            rows[: len(times)] = host
+            upload(control.kinematic_xforms, rows)
+        self._frame_end_row = None if frame_end is None else (frame_end, control.kinematic_xforms[substeps])
+
+    def motion_changed(self) -> None:
+        """A scripted collider's motion changed (a frame hook): the frame-end transforms set_kinematics wrote ahead are stale."""
+        self._frame_end_row = None
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -275,8 +287,12 @@ class Solver:
         wp.copy(out, state.v)
         kin = self.model.kinematics
         if kin is not None:
-            end = self._frame_end
-            end.assign(wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu"))
+            t = state.time + frame_dt
+            if self._frame_end_row is not None and self._frame_end_row[0] == t:
+                end = self._frame_end_row[1]  # set_kinematics wrote them with the substeps' transforms
+            else:
+                end = self._frame_end
+                upload(end, self._transforms([t])[0])
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
                       inputs=[kinematics_of(kin, None), end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out

@@ -6,8 +6,9 @@
 ``--activity`` (CUDA) times the same frames again with Warp's activity timing instead (no profiler): the
 device time of each kernel, graph and copy a frame against the frame's wall time, which tells a launch- or
 host-bound frame (device busy a small part of the wall time) from a device-bound one. ``--reads`` counts, a
-frame, the host's reads of device arrays by call site (``wp.array.numpy`` and ``Readback.result``): each is a
-wait for the device on CUDA (on the CPU they cost nothing, but they are where a CUDA frame would wait).
+frame, the host's reads of device arrays by call site (``wp.array.numpy`` and ``Readback.result``) and its
+uploads (``transfer.upload``, ``transfer.Packed.write``): each is a wait for the device on CUDA (on the CPU
+they cost nothing, but they are where a CUDA frame would wait).
 """
 
 import argparse
@@ -16,6 +17,8 @@ import pstats
 import time
 import traceback
 from collections import Counter, defaultdict
+
+import sys
 
 import warp as wp
 
@@ -54,30 +57,45 @@ def main() -> None:
 
 
 def print_reads(sim, frames: int) -> None:
-    """The host's reads of device arrays a frame (numpy() of a wp.array, Readback.result), by call site."""
-    from airmesh_warp import readback
+    """The host's reads of device arrays (numpy() of a wp.array, Readback.result) and uploads (transfer.upload,
+    Packed.write) a frame, by call site."""
+    from airmesh_warp import readback, transfer
 
     sites = Counter()
 
-    def counted(original):
+    def counted(original, kind, skip=()):
         def read(*args, **kwargs):
             caller = traceback.extract_stack(limit=2)[0]
             where = caller.filename.rsplit("/", 1)[-1]
-            if where != "readback.py":  # Readback.result's own reads are of pinned host buffers on CUDA
-                sites[f"{original.__qualname__} in {caller.name} ({where}:{caller.lineno})"] += 1
+            if where not in skip:  # Readback.result's own reads are of pinned host buffers on CUDA; upload's of its staging
+                sites[(kind, f"{original.__qualname__} in {caller.name} ({where}:{caller.lineno})")] += 1
             return original(*args, **kwargs)
         return read
 
-    numpy, result = wp.array.numpy, readback.Readback.result
-    wp.array.numpy, readback.Readback.result = counted(numpy), counted(result)
+    numpy, result, upload = wp.array.numpy, readback.Readback.result, transfer.upload
+    packed = getattr(transfer, "Packed", None)
+    modules = [m for name, m in list(sys.modules.items()) if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
+    wp.array.numpy = counted(numpy, "read", ("readback.py", "transfer.py"))
+    readback.Readback.result = counted(result, "read", ("readback.py",))
+    for m in modules:
+        m.upload = counted(upload, "upload")
+    if packed is not None:
+        write = packed.write
+        packed.write = counted(write, "upload")
     try:
         for _ in range(frames):
             sim.step_frame()
     finally:
         wp.array.numpy, readback.Readback.result = numpy, result
-    print(f"host reads of device arrays a frame ({frames} frames): {sum(sites.values()) / frames:.1f}")
-    for site, n in sites.most_common(20):
-        print(f"{n / frames:8.2f}  {site}")
+        for m in modules:
+            m.upload = upload
+        if packed is not None:
+            packed.write = write
+    for kind, title in (("read", "host reads of device arrays"), ("upload", "uploads")):
+        mine = Counter({site: n for (k, site), n in sites.items() if k == kind})
+        print(f"{title} a frame ({frames} frames): {sum(mine.values()) / frames:.1f}")
+        for site, n in mine.most_common(20):
+            print(f"{n / frames:8.2f}  {site}")
 
 
 def print_activity(sim, frames: int) -> None:

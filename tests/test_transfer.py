@@ -1,7 +1,7 @@
 import numpy as np
 import warp as wp
 
-from airmesh_warp.transfer import new_array, upload
+from airmesh_warp.transfer import Packed, new_array, upload
 
 
 def test_upload_writes_in_place_with_the_destinations_dtype(device):
@@ -48,3 +48,38 @@ def test_new_array_holds_what_wp_array_makes(device):
     made = new_array(host, wp.float32, device)
     host[0] = 9.0
     assert made.numpy()[0] == 0.0
+
+
+def test_packed_parts_are_views_of_one_buffer_written_at_once(device):
+    """Packed: each part holds what was written (cast as numpy casts), views of one buffer; the same arrays
+    while the counts stay, new views where a count changed, a new buffer (generation) where one outgrew its room."""
+    parts = {"tets": wp.vec4i, "rest": wp.float32, "order": wp.int32}
+    packed = Packed(parts, {"tets": 3, "rest": 3, "order": 3}, device)
+    rng = np.random.default_rng(1)
+
+    def values(k):
+        return {"tets": rng.integers(0, 99, size=(k, 4)), "rest": rng.normal(size=k), "order": rng.permutation(k)}
+
+    for k, grows in ((3, False), (3, False), (2, False), (5, True)):
+        before, generation = dict(packed.views), packed.generation
+        v = values(k)
+        packed.write(v)
+        assert (packed.generation != generation) == grows
+        for name, dtype in parts.items():
+            view = packed.views[name]
+            assert view.dtype == dtype and view.shape[0] == k
+            expect = np.asarray(v[name]).astype(wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)))
+            np.testing.assert_array_equal(view.numpy(), expect)
+            np.testing.assert_array_equal(packed.host(name), expect)
+            assert packed.buffer.ptr <= view.ptr < packed.buffer.ptr + 4 * packed.buffer.shape[0]
+            assert (view is before.get(name)) == (name in before and before[name].shape[0] == k and not grows)
+
+
+def test_packed_writes_in_stream_order_keep_each_value(device):
+    """As upload's: each write is read by the launch after it, though the next write rewrites the host side."""
+    packed = Packed({"a": wp.int32}, {"a": 1}, device)
+    out = wp.zeros(32, dtype=wp.int32, device=device)
+    for k in range(32):
+        packed.write({"a": np.array([k + 100])})
+        wp.launch(_take_first, dim=1, inputs=[packed.views["a"], k, out], device=device)
+    np.testing.assert_array_equal(out.numpy(), np.arange(32) + 100)

@@ -1,0 +1,137 @@
+"""The host's waits on the device a frame: reads of device arrays (``wp.array.numpy``, ``Readback.result``) and
+uploads (``transfer.upload``, ``transfer.Packed.write``), counted by call site as benchmarks/bench_floor.py
+counts them (on the CPU they cost nothing; on CUDA each is a wait), so that a removed one cannot creep back."""
+
+import sys
+import traceback
+from collections import Counter
+from contextlib import contextmanager
+
+import numpy as np
+import warp as wp
+
+from airmesh_warp import Simulation, readback, transfer
+from airmesh_warp.scenes_api import load_scene
+from airmesh_warp.substeps import clamped, substep_bound
+
+
+@contextmanager
+def counted_waits():
+    """A Counter of (kind, caller's file, caller's function): kind 'read' or 'upload'."""
+    sites = Counter()
+
+    def counting(kind, original, skip=()):
+        def wrapped(*args, **kwargs):
+            caller = traceback.extract_stack(limit=2)[0]
+            where = caller.filename.rsplit("/", 1)[-1]
+            if where not in skip:  # Readback.result's own reads are of pinned host buffers on CUDA
+                sites[(kind, where, caller.name)] += 1
+            return original(*args, **kwargs)
+        return wrapped
+
+    upload = transfer.upload
+    modules = [m for name, m in sys.modules.items() if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
+    saved = [(wp.array, "numpy", wp.array.numpy), (readback.Readback, "result", readback.Readback.result),
+             (transfer.Packed, "write", transfer.Packed.write)]
+    wp.array.numpy = counting("read", wp.array.numpy, skip=("readback.py", "transfer.py"))
+    readback.Readback.result = counting("read", readback.Readback.result, skip=("readback.py",))
+    transfer.Packed.write = counting("upload", transfer.Packed.write)
+    for m in modules:
+        m.upload = counting("upload", upload)
+    try:
+        yield sites
+    finally:
+        for owner, name, original in saved:
+            setattr(owner, name, original)
+        for m in modules:
+            m.upload = upload
+
+
+def total(sites, kind, where=None, name=None):
+    return sum(n for (k, w, f), n in sites.items() if k == kind and where in (None, w) and name in (None, f))
+
+
+def sim_of(name, **overrides):
+    scene = load_scene(name)
+    return Simulation(scene, scene.resolve(overrides), device="cpu")
+
+
+def test_device_flips_frame_reads_three_times_and_uploads_three_times():
+    """pile_2d with the flips on the device (as CUDA runs it): a frame reads back its flips, its metrics (the
+    substep bound with them) and its exact check, and uploads the new color order, the incidence rows and the
+    slotted layout (one upload each, however many arrays) once a frame that flipped."""
+    sim = sim_of("pile_2d", bodies=6, remesh_on="device", quality_floor=0.0)
+    sim.step_frame()
+    frames = 6
+    with counted_waits() as sites:
+        for _ in range(frames):
+            sim.step_frame()
+    flipped = sum(m.flips > 0 for m in sim.history[-frames:])
+    assert flipped >= 3
+    assert total(sites, "read", "substeps.py") == 0  # the bound came with the metrics
+    assert total(sites, "read") == 3 * frames, sites
+    assert total(sites, "upload") == 3 * flipped, sites
+    assert total(sites, "upload", "launch_ranges.py") == total(sites, "upload", "incidence.py") == flipped
+
+
+def test_3d_flips_read_no_rest_and_upload_three_times_a_pass():
+    """layers_slide_3d: a remesh pass reads the positions (the host's exact checks need them) but not the air's
+    rest values, which the host keeps; a pass that flipped uploads the air (elements, rest, minimum, order: one
+    buffer), the incidence rows and the color ranges, one upload each."""
+    sim = sim_of("layers_slide_3d")
+    sim.step_frame()
+    with counted_waits() as sites:
+        for _ in range(2):
+            sim.step_frame()
+    passes = total(sites, "upload", "remesh3d.py", "_write_air")
+    assert passes > 0
+    assert total(sites, "read", "run_remesh.py") == 0 and total(sites, "read", "substeps.py") == 0, sites
+    assert total(sites, "upload") == 3 * passes + total(sites, "upload", "solver.py"), sites
+    assert total(sites, "upload", "incidence.py") == total(sites, "upload", "launch_ranges.py") == passes
+
+
+def test_the_bound_read_with_the_metrics_is_the_bound_of_the_next_frame():
+    """The bound the last metrics brought back is what a fresh read at the frame's start gives, frame after
+    frame (pile_2d on both remesh paths, with scripted colliders: mixer_2d)."""
+    for name, extra in (("pile_2d", {"bodies": 6}), ("pile_2d", {"bodies": 6, "remesh_on": "device"}), ("mixer_2d", {})):
+        sim = sim_of(name, **extra)
+        for _ in range(4):
+            known = sim._next_bound
+            assert known is not None and known[0] == sim._state_key()
+            sim.solver.motion_changed()  # the frame end's transforms computed again, not those set_kinematics wrote
+            fresh = substep_bound(sim.model, sim.solver, sim.state, sim.frame_dt, sim._sizes, sim._bound_v, sim._bound, 1, 10**6)
+            assert clamped(known[1], 1, 10**6) == fresh
+            sim.step_frame()
+
+
+def test_an_edit_of_the_state_or_a_frame_hook_reads_the_bound_afresh():
+    """state_edited drops the bound the metrics brought (it is of the state before the edit), and so does a frame
+    hook (stack_compress_2d's piston changes its motion): the next frame reads its own."""
+    sim = sim_of("pile_2d", bodies=6, drop_speed=8.0)
+    sim.step_frame()
+    x = sim.positions()
+    x[:, 1] += 0.01
+    sim.state.x.assign(x)
+    sim.state_edited()
+    with counted_waits() as sites:
+        n = sim.required_substeps()
+    assert total(sites, "read", "substeps.py") == 1
+    hooked = sim_of("stack_compress_2d")
+    hooked.step_frame()
+    assert hooked._next_bound is None
+    with counted_waits() as sites:
+        hooked.step_frame()
+    assert total(sites, "read", "substeps.py") == 1
+    assert n >= sim.settings.substeps and np.isfinite(sim.positions()).all()
+
+
+def test_scripted_colliders_upload_once_a_frame():
+    """mixer_2d: the substeps' collider transforms and the frame end's (for the next frame's bound) go up in one
+    upload a frame; frame_velocities uploads nothing of its own."""
+    sim = sim_of("mixer_2d")
+    sim.step_frame()
+    with counted_waits() as sites:
+        for _ in range(3):
+            sim.step_frame()
+    assert total(sites, "upload", "solver.py", "set_kinematics") == 3
+    assert total(sites, "upload", "solver.py") == 3 and total(sites, "read", "substeps.py") == 0, sites
