@@ -84,11 +84,11 @@ class Packed:
         return values.reshape(n, w) if w > 1 else values
 
     def _view(self, name: str, count: int) -> wp.array:
-        dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
-        words = self.buffer[at : at + w * count]
-        if w > 1:
-            return words.reshape((count, w)).view(dtype)
-        return words if dtype is wp.int32 else words.view(dtype)
+        # built from the pointer (a few us; slicing, reshaping and viewing a Warp array take ten times that),
+        # holding the buffer as Warp's own views do
+        view = wp.array(ptr=self.buffer.ptr + 4 * self.offsets[name], dtype=self.dtypes[name], shape=(count,), device=self.device)
+        view._ref = self.buffer
+        return view
 
     def write(self, values: dict) -> None:
         """Every part set to its host values (numpy casts them to the part's dtype), in one copy."""

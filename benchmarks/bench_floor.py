@@ -7,9 +7,10 @@ arrays and uploads a frame (each a wait on CUDA).
 
 ``--hard`` also runs the 2D hard-case catalogue (quick size, airmesh_warp.tools.hard_cases) with remesh_on=device.
 
-Counts, not times (ms/frame: bench_scenes.py --set remesh_on=device). Reads are counted as profile_frame.py
---reads counts them: ``wp.array.numpy`` and ``Readback.result`` calls outside readback.py, the uploads'
-writes into their staging buffers included; uploads are ``transfer.upload`` calls. The host remesher's calls are
+Counts, not times (ms/frame: bench_scenes.py --set remesh_on=device). Reads and uploads are counted as
+profile_frame.py --reads counts them: reads are ``wp.array.numpy`` and ``Readback.result`` calls outside
+readback.py and transfer.py (an upload's write into its staging buffer is no read); uploads are
+``transfer.upload`` and ``transfer.Packed.write`` calls (several arrays in one copy). The host remesher's calls are
 counted at ``Simulation._remesh_whole`` / ``_remesh_own``, which the device-flips path calls only below the floor.
 """
 
@@ -41,7 +42,7 @@ def counted_run(scene_name: str, device) -> dict:
 
     def count(name, original, skip_file=None):
         def wrapped(*args, **kwargs):
-            if skip_file is None or traceback.extract_stack(limit=2)[0].filename.rsplit("/", 1)[-1] != skip_file:
+            if skip_file is None or traceback.extract_stack(limit=2)[0].filename.rsplit("/", 1)[-1] not in skip_file:
                 counts[name] += 1
             return original(*args, **kwargs)
         return wrapped
@@ -65,8 +66,12 @@ def counted_run(scene_name: str, device) -> dict:
             return pull(self, measure, check)
 
         Simulation._pull_flips = pull_counted
-    wp.array.numpy = count("reads", wp.array.numpy, "readback.py")
-    readback.Readback.result = count("reads", readback.Readback.result, "readback.py")
+    packed = getattr(transfer, "Packed", None)  # code before it: no packed uploads
+    if packed is not None:
+        saved.append((packed, "write", packed.write))
+        packed.write = count("uploads", packed.write)
+    wp.array.numpy = count("reads", wp.array.numpy, ("readback.py", "transfer.py"))
+    readback.Readback.result = count("reads", readback.Readback.result, ("readback.py",))
     Simulation._remesh_whole = host_remesh(Simulation._remesh_whole)
     Simulation._remesh_own = host_remesh(Simulation._remesh_own)
     upload, uploads = transfer.upload, []
