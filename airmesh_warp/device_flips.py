@@ -32,7 +32,6 @@ from .kernels import flips as kf
 from .kernels import floor_flips as ff
 from .kernels import remesh as kr
 from .launch_ranges import SLOTTED_SPARE_COLORS
-from .model import set_order
 from .readback import Readback
 from .transfer import upload
 
@@ -231,6 +230,7 @@ class DeviceFlips:
         air.min_fraction = fraction.copy()
         self.rest = rest.copy()
         order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
-        set_order(air, order)
+        # the host's copy only: the slotted layout writes the device's with its slots (Solver.topology_changed, next)
+        air.order_host = order.astype(np.int32)
         air.offsets = [int(o) for o in offsets]
         return flips, overflowed

@@ -9,7 +9,9 @@ Only when a color outgrows its capacity (or a color is added) must the graph be 
 ``ranges`` holds each color's ``(start, end)`` pair. A ``slotted`` layout (the device flips of 2D air,
 device_flips.py) gives each color its own block of ``capacity`` slots in ``slots``: a kernel that recolors a
 constraint empties its old slot (-1, which the constraint kernels skip) and appends it to its new color's
-block by raising that color's end; ``pos`` is each constraint's slot, ``limits`` each block's end.
+block by raising that color's end; ``pos`` is each constraint's slot, ``limits`` each block's end; ``order``
+is the set's color-sorted ids on the device (the set's own ``order`` array is this one: the solver points it
+here), written with the slots in one upload.
 """
 
 from __future__ import annotations
@@ -71,8 +73,8 @@ class ColorRanges:
         if self.slotted:
             self.base = np.concatenate(([0], np.cumsum(self.capacity))).astype(np.int64)
             self.limits = wp.array(self.base[1:].astype(np.int32), dtype=wp.int32, device=self.device)
-            # slots, pos and ranges are rewritten together: one buffer, one upload (_write)
-            sizes = {"slots": int(self.base[-1]), "pos": max(self.count, 1), "ranges": 2 * len(self.capacity)}
+            # slots, pos, ranges and the order are rewritten together: one buffer, one upload (_write)
+            sizes = {"slots": int(self.base[-1]), "pos": max(self.count, 1), "ranges": 2 * len(self.capacity), "order": self.count}
             self._packed = Packed(dict.fromkeys(sizes, wp.int32), sizes, self.device)
         else:
             self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
@@ -101,8 +103,8 @@ class ColorRanges:
             pos = np.zeros(max(self.count, 1), np.int32)
             pos[np.asarray(order, np.int64)] = first
             pairs = np.stack([self.base[:-1], self.base[:-1] + counts], axis=1)
-            self._packed.write({"slots": slots, "pos": pos, "ranges": pairs.ravel()})
-            self.slots, self.pos, self.ranges = (self._packed.views[name] for name in ("slots", "pos", "ranges"))
+            self._packed.write({"slots": slots, "pos": pos, "ranges": pairs.ravel(), "order": order})
+            self.slots, self.pos, self.ranges, self.order = (self._packed.views[name] for name in ("slots", "pos", "ranges", "order"))
         else:
             upload(self.ranges, np.stack([bounds[:-1], bounds[1:]], axis=1).astype(np.int32).ravel())
 

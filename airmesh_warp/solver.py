@@ -172,6 +172,7 @@ class Solver:
         ``replica_of`` (each air triangle's replica): slots per color and replica (launch_ranges.py)."""
         air, dev = self.model.air, self.model.device
         r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order_host, group_of=replica_of)
+        air.order = r.order  # the layout writes the device's order with its slots (one upload)
         self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
         self.invalidate_graphs()
         return r
@@ -179,7 +180,9 @@ class Solver:
     def grow_air_layout(self) -> None:
         """More room in the slotted air colors (a block filled up mid-frame)."""
         air = self.model.air
-        self._ranges[id(air)].grow(air.offsets, air.order_host)
+        r = self._ranges[id(air)]
+        r.grow(air.offsets, air.order_host)
+        air.order = r.order
         self.invalidate_graphs()
 
     def topology_changed(self) -> None:
@@ -196,6 +199,8 @@ class Solver:
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)
+        if r.slotted:  # the device's order: the layout's (a new array where the layout grew)
+            air.order = r.order
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)

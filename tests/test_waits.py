@@ -11,6 +11,7 @@ import numpy as np
 import warp as wp
 
 from airmesh_warp import Simulation, readback, transfer
+from airmesh_warp.coloring import color_groups
 from airmesh_warp.scenes_api import load_scene
 from airmesh_warp.substeps import clamped, substep_bound
 
@@ -56,10 +57,11 @@ def sim_of(name, **overrides):
     return Simulation(scene, scene.resolve(overrides), device="cpu")
 
 
-def test_device_flips_frame_reads_three_times_and_uploads_three_times():
+def test_device_flips_frame_reads_three_times_and_uploads_twice():
     """pile_2d with the flips on the device (as CUDA runs it): a frame reads back its flips, its metrics (the
-    substep bound with them) and its exact check, and uploads the new color order, the incidence rows and the
-    slotted layout (one upload each, however many arrays) once a frame that flipped."""
+    substep bound with them) and its exact check, and a frame that flipped uploads the incidence rows and the
+    slotted layout with the new color order (one upload each, however many arrays); the device's order is the
+    host's."""
     sim = sim_of("pile_2d", bodies=6, remesh_on="device", quality_floor=0.0)
     sim.step_frame()
     frames = 6
@@ -70,8 +72,11 @@ def test_device_flips_frame_reads_three_times_and_uploads_three_times():
     assert flipped >= 3
     assert total(sites, "read", "substeps.py") == 0  # the bound came with the metrics
     assert total(sites, "read") == 3 * frames, sites
-    assert total(sites, "upload") == 3 * flipped, sites
+    assert total(sites, "upload") == 2 * flipped, sites
     assert total(sites, "upload", "launch_ranges.py") == total(sites, "upload", "incidence.py") == flipped
+    air = sim.model.air
+    np.testing.assert_array_equal(air.order.numpy(), air.order_host)
+    np.testing.assert_array_equal(air.order_host, color_groups(air.colors, len(air.offsets) - 1)[0])
 
 
 def test_3d_flips_read_no_rest_and_upload_three_times_a_pass():
