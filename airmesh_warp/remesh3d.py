@@ -33,6 +33,7 @@ from .errors import InputError
 from .geometry.predicates import float32_coordinates_safe, orient3d_cm
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .readback import Readback
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import new23, new_removal, six_volumes
 from .transfer import Packed
@@ -102,6 +103,10 @@ class TetRemesher:
         self._launches: dict = {}  # recorded launches (_launch)
         self._views: dict = {}  # host views of the kept buffers (_host)
         self._rounds: dict = {}  # FlipRound per buffers and settings (_round)
+        # a marking's outputs (and a pass's positions) read back in one copy each, not one wait per buffer;
+        # on the CPU views of the buffers cost less (tests set it there to check the same flips)
+        self.reads_together = self.device.is_cuda
+        self._readbacks: dict = {}  # (arrays, their Readback): _read
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -208,7 +213,8 @@ class TetRemesher:
         return r
 
     def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
-        """Launches a marking kernel over ``dim`` candidates; the host views of its outputs (_MARKS). The ring
+        """Launches a marking kernel over ``dim`` candidates; returns its outputs (_MARKS) and ``dim``, for
+        _results. The ring
         kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to put in, None where none
         is walked, () where the buffers hold them already (the same candidates as at the last launch)."""
         dtypes = _MARKS[kernel.key]
@@ -229,7 +235,29 @@ class TetRemesher:
                     self._write(buf, walk[:dim])
         if dim:
             self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
-        return [self._host(b)[:dim] for b in bufs]
+        return bufs, dim
+
+    def _results(self, *marked) -> list:
+        """The host values of markings' outputs (each ``_mark``'s (buffers, dim)): views of the buffers, or with
+        ``reads_together`` one read-back of all those that marked anything."""
+        if not self.reads_together:
+            return [[self._host(b)[:dim] for b in bufs] for bufs, dim in marked]
+        read = [b for bufs, dim in marked if dim for b in bufs]
+        values = iter(self._read(read) if read else [])
+        empty = lambda b: np.zeros((0, *getattr(b.dtype, "_shape_", ())), wp.dtype_to_numpy(getattr(b.dtype, "_wp_scalar_type_", b.dtype)))  # noqa: E731
+        return [[next(values)[:dim] if dim else empty(b) for b in bufs] for bufs, dim in marked]
+
+    def _read(self, arrays: list) -> list:
+        """The host values of ``arrays`` in one read-back (a Readback kept per list of arrays: its host buffers
+        are rewritten by the next read of the same arrays, as the arrays themselves are by the next launch)."""
+        key = tuple(id(a) for a in arrays)
+        entry = self._readbacks.get(key)
+        if entry is None or any(a is not b for a, b in zip(entry[0], arrays)):
+            if len(self._readbacks) > 16:  # buffers replaced as they grew
+                self._readbacks.clear()
+            entry = self._readbacks[key] = (list(arrays), Readback(list(arrays), self.device))
+        entry[1].start()
+        return entry[1].result()
 
     def _mark_all(self, x, ahead) -> None:
         """The gains of every candidate (a pass's first round: the positions are new). The lists' live rows are
@@ -246,8 +274,10 @@ class TetRemesher:
             self._device_stale = False
         pr, rr = self._live
         self._qualities(x, ahead)
-        pl.put_marks(pr, self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"))
-        rl.put_marks(rr, self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
+        faces, rings = self._results(self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"),
+                                     self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
+        pl.put_marks(pr, faces)
+        rl.put_marks(rr, rings)
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
@@ -271,8 +301,10 @@ class TetRemesher:
             self._qualities(x, ahead)
         pl, rl = a.pair_list, a.ring_list
         self._upload_candidates("new_", pl.take(0, new23), rl.take(0, newr), rl.take(2, newr), rl.take(1, newr))
-        pl.put_marks(new23, self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23"))
-        rl.put_marks(newr, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings"))
+        faces, rings = self._results(self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23"),
+                                     self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings"))
+        pl.put_marks(new23, faces)
+        rl.put_marks(newr, rings)
         self._device_stale = True  # the full candidate lists are not on the device
 
     def _marked(self) -> dict:
@@ -325,8 +357,11 @@ class TetRemesher:
             if not any(m.size for m in marked.values()):
                 break
             if p is None:
-                x32 = x.numpy()
-                ahead32 = x32 if ahead is x else ahead.numpy()
+                if self.reads_together:
+                    x32, ahead32 = self._read([x, ahead])[:2] if ahead is not x else self._read([x]) * 2
+                else:
+                    x32 = x.numpy()
+                    ahead32 = x32 if ahead is x else ahead.numpy()
                 p = x32.astype(np.float64)
                 p_ahead = p if ahead is x else ahead32.astype(np.float64)
                 # coordinate-major copies, and whether the predicates may skip their range test on them

@@ -12,7 +12,6 @@ import warp as wp
 from .coloring import color_groups
 from .model import apply_air_flips, recolor, recolored, restore_air, set_order
 from .remesh3d import apply_tet_remesh, set_air_tets
-from .transfer import upload
 
 
 class AirRemeshing:

@@ -22,7 +22,6 @@ import warp as wp
 
 from . import block_solver
 from .block_solver import BlockSubsteps
-from .coloring import color_groups
 from .incidence import Incidence, color_particles
 from .kernel_args import (
     StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,

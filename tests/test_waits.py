@@ -140,3 +140,21 @@ def test_scripted_colliders_upload_once_a_frame():
             sim.step_frame()
     assert total(sites, "upload", "solver.py", "set_kinematics") == 3
     assert total(sites, "upload", "solver.py") == 3 and total(sites, "read", "substeps.py") == 0, sites
+
+
+def test_3d_marks_read_together_make_the_same_flips():
+    """TetRemesher.reads_together (CUDA's way: a marking's outputs and a pass's positions in one read-back each)
+    on the CPU: the same flips, positions and tets as the views of the buffers, with one read a marking."""
+    runs = []
+    for together in (False, True):
+        sim = sim_of("layers_slide_3d")
+        sim.remesher.reads_together = together
+        with counted_waits() as sites:
+            for _ in range(2):
+                sim.step_frame()
+        runs.append((sim.positions(), sim.model.air.elements.copy(), [m.flips for m in sim.history], sites))
+    (x0, t0, f0, _), (x1, t1, f1, sites) = runs
+    assert sum(f0) > 0 and f0 == f1
+    np.testing.assert_array_equal(x0, x1)
+    np.testing.assert_array_equal(t0, t1)
+    assert total(sites, "read", "remesh3d.py", "_read") > 0 and total(sites, "read", "remesh3d.py", "remesh") == 0, sites
