@@ -8,8 +8,10 @@ put first on PYTHONPATH (its ``kernels/`` and ``scenes/`` linked into its packag
 them). The 2D scenes run with remesh_on=device (what CUDA runs), the 3D ones at their defaults. A run times
 ``--frames`` frames after two warm-up frames (the mean of the frames' step_ms), then counts ``--frames`` more as
 profile_frame.py --reads counts them: reads are ``wp.array.numpy`` (outside readback.py and transfer.py) and
-``Readback.result`` calls, uploads ``transfer.upload`` and ``transfer.Packed.write`` calls. On the CPU they cost
-nothing; each is a wait for the device on CUDA. Not a GPU measurement.
+``Readback.result`` calls, uploads ``transfer.upload`` and ``transfer.Packed.write`` calls, and the scripted
+colliders' ``wp.array.assign`` from host arrays in ``Solver.set_kinematics`` / ``frame_velocities`` (older code
+uploaded them so; upload counters missed them). On the CPU they cost nothing; each is a wait for the device on
+CUDA. ``--device cuda:0`` runs the same on a GPU (ms/frame there; the counts are the same).
 """
 
 import argparse
@@ -29,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SCENES = ["pile_2d", "mixer_2d", "stack_compress_2d", "box_rotate_2d", "layers_slide_3d"]
 
 
-def one(scene_name: str, frames: int) -> dict:
+def one(scene_name: str, frames: int, device: str) -> dict:
     """In the subprocess: the scene's ms/frame, then its reads and uploads a frame."""
     import numpy as np
     import warp as wp
@@ -39,24 +41,27 @@ def one(scene_name: str, frames: int) -> dict:
     from airmesh_warp.scenes_api import load_scene
 
     scene = load_scene(scene_name)
-    sim = Simulation(scene, scene.resolve({} if "3d" in scene_name else {"remesh_on": "device"}), device="cpu")
+    sim = Simulation(scene, scene.resolve({} if "3d" in scene_name else {"remesh_on": "device"}), device=device)
     for _ in range(2):
         sim.step_frame()
+    wp.synchronize()
     cpu0 = time.process_time()
     ms = [sim.step_frame().step_ms for _ in range(frames)]
     cpu_ms = (time.process_time() - cpu0) * 1e3 / frames
     counts = Counter()
 
-    def counted(kind, original, skip=()):
+    def counted(kind, original, skip=(), only=None):
         def wrapped(*args, **kwargs):
-            if traceback.extract_stack(limit=2)[0].filename.rsplit("/", 1)[-1] not in skip:
+            caller = traceback.extract_stack(limit=2)[0]
+            if caller.filename.rsplit("/", 1)[-1] not in skip and (only is None or caller.name in only):
                 counts[kind] += 1
             return original(*args, **kwargs)
         return wrapped
 
     upload = transfer.upload
     modules = [m for name, m in list(sys.modules.items()) if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
-    saved = [(wp.array, "numpy", wp.array.numpy), (readback.Readback, "result", readback.Readback.result)]
+    saved = [(wp.array, "numpy", wp.array.numpy), (readback.Readback, "result", readback.Readback.result), (wp.array, "assign", wp.array.assign)]
+    wp.array.assign = counted("uploads", wp.array.assign, only=("set_kinematics", "frame_velocities"))
     wp.array.numpy = counted("reads", wp.array.numpy, ("readback.py", "transfer.py"))
     readback.Readback.result = counted("reads", readback.Readback.result, ("readback.py",))
     if hasattr(transfer, "Packed"):
@@ -88,11 +93,11 @@ def ref_tree(ref: str) -> str:
     return tmp
 
 
-def run(scene: str, frames: int, tree: str | None) -> dict:
+def run(scene: str, frames: int, tree: str | None, device: str) -> dict:
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = tree + os.pathsep + env.get("PYTHONPATH", "")
-    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", scene, "--frames", str(frames)], env=env,
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", scene, "--frames", str(frames), "--device", device], env=env,
                          cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -104,10 +109,11 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--rounds", type=int, default=3, help="alternations of old and new per scene")
     ap.add_argument("--label", default="run")
+    ap.add_argument("--device", default="cpu")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(one(args.one, args.frames)))
+        print(json.dumps(one(args.one, args.frames, args.device)))
         return
     codes = [("new", None)] + ([("old", ref_tree(args.ref))] if args.ref else [])
     rows = []
@@ -115,10 +121,10 @@ def main() -> None:
         runs = {name: [] for name, _ in codes}
         for _ in range(args.rounds):
             for name, tree in codes:
-                runs[name].append(run(scene, args.frames, tree))
+                runs[name].append(run(scene, args.frames, tree, args.device))
         row = dict(scene=scene)
         for name, got in runs.items():
-            row[name] = dict(ms_per_frame=statistics.median(r["ms_per_frame"] for r in got),
+            row[name] = dict(ms_per_frame=statistics.median(r["ms_per_frame"] for r in got), ms_min=min(r["ms_per_frame"] for r in got),
                              cpu_ms_per_frame=statistics.median(r["cpu_ms_per_frame"] for r in got),
                              reads_per_frame=got[0]["reads_per_frame"], uploads_per_frame=got[0]["uploads_per_frame"],
                              ms_runs=[round(r["ms_per_frame"], 3) for r in got])
@@ -127,13 +133,14 @@ def main() -> None:
         for name, _ in codes:
             r = row[name]
             line += (f" {name}: reads {r['reads_per_frame']:5.2f} uploads {r['uploads_per_frame']:5.2f} "
-                     f"ms {r['ms_per_frame']:7.3f} cpu {r['cpu_ms_per_frame']:7.3f} |")
+                     f"ms {r['ms_per_frame']:7.3f} (min {r['ms_min']:7.3f}) cpu {r['cpu_ms_per_frame']:7.3f} |")
         if args.ref:
-            line += f" new/old ms {row['new']['ms_per_frame'] / row['old']['ms_per_frame']:.3f}"
+            line += (f" new/old ms {row['new']['ms_per_frame'] / row['old']['ms_per_frame']:.3f}"
+                     f" (min {row['new']['ms_min'] / row['old']['ms_min']:.3f})")
         print(line, flush=True)
     from airmesh_warp.tools.bench import git_commit
 
-    meta = dict(ref=args.ref, commit=git_commit(), frames=args.frames, rounds=args.rounds, date=time.strftime("%Y-%m-%d"),
+    meta = dict(ref=args.ref, commit=git_commit(), device=args.device, frames=args.frames, rounds=args.rounds, date=time.strftime("%Y-%m-%d"),
                 host=platform.node(), cpu_count=os.cpu_count(), note="CPU; counts are where a CUDA frame would wait")
     out = os.path.join(HERE, "results", f"waits_{args.label}.json")
     with open(out, "w") as f:
