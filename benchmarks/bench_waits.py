@@ -10,7 +10,10 @@ them). The 2D scenes run with remesh_on=device (what CUDA runs), the 3D ones at 
 profile_frame.py --reads counts them: reads are ``wp.array.numpy`` (outside readback.py and transfer.py) and
 ``Readback.result`` calls, uploads ``transfer.upload`` and ``transfer.Packed.write`` calls, and the scripted
 colliders' ``wp.array.assign`` from host arrays in ``Solver.set_kinematics`` / ``frame_velocities`` (older code
-uploaded them so; upload counters missed them). On the CPU they cost nothing; each is a wait for the device on
+uploaded them so; upload counters missed them). The 3D remesher reads and writes its buffers through views on
+the CPU and per buffer on CUDA; counted as on CUDA: its ``_write`` calls that write rows (an upload each there),
+each output buffer older code's ``_mark`` returned (a read each there), and with ``reads_together`` switched on
+as CUDA has it (its reads are ``Readback.result`` calls). On the CPU they cost nothing; each is a wait for the device on
 CUDA. ``--device cuda:0`` runs the same on a GPU (ms/frame there; the counts are the same).
 """
 
@@ -69,6 +72,24 @@ def one(scene_name: str, frames: int, device: str) -> dict:
         transfer.Packed.write = counted("uploads", transfer.Packed.write)
     for m in modules:
         m.upload = counted("uploads", upload)
+    remesher = type(sim.remesher)
+    if remesher.__name__ == "TetRemesher":
+        if hasattr(sim.remesher, "reads_together"):
+            sim.remesher.reads_together = True  # CUDA's default
+        saved += [(remesher, "_write", remesher._write), (remesher, "_mark", remesher._mark)]
+        write, mark = remesher._write, remesher._mark
+
+        def writes(self, buf, host):
+            counts["uploads"] += int(len(host) > 0)
+            return write(self, buf, host)
+
+        def marks(self, *args, **kwargs):
+            out = mark(self, *args, **kwargs)
+            if isinstance(out, list):  # older code: the host copies of its outputs, each a read on CUDA
+                counts["reads"] += len(out)
+            return out
+
+        remesher._write, remesher._mark = writes, marks
     try:
         for _ in range(frames):
             sim.step_frame()
