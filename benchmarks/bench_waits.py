@@ -1,7 +1,8 @@
 """The host's waits on the device a frame (reads of device arrays, uploads) and the CPU ms/frame, per scene, for
 the working tree and for another commit, alternated (so that both see the same load on a shared machine).
 
-    python benchmarks/bench_waits.py --ref e896d2a [--scenes a,b] [--frames 30] [--rounds 3] [--label L]
+    python benchmarks/bench_waits.py --ref e896d2a [--scenes a,b] [--frames 30] [--rounds 3] [--label L] [--device D]
+    python benchmarks/bench_waits.py --ref-path DIR ...     # the other code as a PYTHONPATH entry (gpu_fastpath.sh)
 
 Each (scene, code) runs in a subprocess: REF's tree comes from ``git archive`` into a temporary directory and is
 put first on PYTHONPATH (its ``kernels/`` and ``scenes/`` linked into its package, as the editable install maps
@@ -126,6 +127,8 @@ def run(scene: str, frames: int, tree: str | None, device: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", help="the commit to compare with (e.g. main's)")
+    ap.add_argument("--ref-path", help="instead of --ref: a directory whose airmesh_warp package is the other code")
+    ap.add_argument("--out", default=None)
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--rounds", type=int, default=3, help="alternations of old and new per scene")
@@ -136,7 +139,8 @@ def main() -> None:
     if args.one:
         print(json.dumps(one(args.one, args.frames, args.device)))
         return
-    codes = [("new", None)] + ([("old", ref_tree(args.ref))] if args.ref else [])
+    other = args.ref_path or (ref_tree(args.ref) if args.ref else None)
+    codes = [("new", None)] + ([("old", other)] if other else [])
     rows = []
     for scene in args.scenes.split(","):
         runs = {name: [] for name, _ in codes}
@@ -155,15 +159,15 @@ def main() -> None:
             r = row[name]
             line += (f" {name}: reads {r['reads_per_frame']:5.2f} uploads {r['uploads_per_frame']:5.2f} "
                      f"ms {r['ms_per_frame']:7.3f} (min {r['ms_min']:7.3f}) cpu {r['cpu_ms_per_frame']:7.3f} |")
-        if args.ref:
+        if other:
             line += (f" new/old ms {row['new']['ms_per_frame'] / row['old']['ms_per_frame']:.3f}"
                      f" (min {row['new']['ms_min'] / row['old']['ms_min']:.3f})")
         print(line, flush=True)
     from airmesh_warp.tools.bench import git_commit
 
-    meta = dict(ref=args.ref, commit=git_commit(), device=args.device, frames=args.frames, rounds=args.rounds, date=time.strftime("%Y-%m-%d"),
+    meta = dict(ref=args.ref or args.ref_path, commit=git_commit(), device=args.device, frames=args.frames, rounds=args.rounds, date=time.strftime("%Y-%m-%d"),
                 host=platform.node(), cpu_count=os.cpu_count(), note="CPU; counts are where a CUDA frame would wait")
-    out = os.path.join(HERE, "results", f"waits_{args.label}.json")
+    out = args.out or os.path.join(HERE, "results", f"waits_{args.label}.json")
     with open(out, "w") as f:
         json.dump(dict(meta=meta, rows=rows), f, indent=1)
     print(f"wrote {out}")

@@ -52,9 +52,9 @@ def total(sites, kind, where=None, name=None):
     return sum(n for (k, w, f), n in sites.items() if k == kind and where in (None, w) and name in (None, f))
 
 
-def sim_of(name, **overrides):
+def sim_of(name, device="cpu", **overrides):
     scene = load_scene(name)
-    return Simulation(scene, scene.resolve(overrides), device="cpu")
+    return Simulation(scene, scene.resolve(overrides), device=device)
 
 
 def test_device_flips_frame_reads_three_times_and_uploads_twice():
@@ -95,11 +95,11 @@ def test_3d_flips_read_no_rest_and_upload_three_times_a_pass():
     assert total(sites, "upload", "incidence.py") == total(sites, "upload", "launch_ranges.py") == passes
 
 
-def test_the_bound_read_with_the_metrics_is_the_bound_of_the_next_frame():
+def test_the_bound_read_with_the_metrics_is_the_bound_of_the_next_frame(device):
     """The bound the last metrics brought back is what a fresh read at the frame's start gives, frame after
     frame (pile_2d on both remesh paths, with scripted colliders: mixer_2d)."""
     for name, extra in (("pile_2d", {"bodies": 6}), ("pile_2d", {"bodies": 6, "remesh_on": "device"}), ("mixer_2d", {})):
-        sim = sim_of(name, **extra)
+        sim = sim_of(name, device, **extra)
         for _ in range(4):
             known = sim._next_bound
             assert known is not None and known[0] == sim._state_key()
