@@ -14,10 +14,11 @@ from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
 from .geometry.triangulate import air_triangles
-from .transfer import Packed, new_array, upload
+from .transfer import new_array, upload
 
 if TYPE_CHECKING:  # annotations only: the builder imports this module
     from .builder import SceneBuilder
+    from .transfer import Packed
 
 
 @dataclass
@@ -39,7 +40,7 @@ class ConstraintSet:
     c_min: wp.array | None = None  # unilateral constraints: the minimum value of C (air: a fraction of rest)
     min_fraction: np.ndarray | None = None  # unilateral constraints: c_min / rest per element, host copy
     order_host: np.ndarray | None = None  # ``order``'s host copy (set_order), so that no one reads the device's back
-    packed: "Packed | None" = None  # 3D air under flips: elements_wp, rest, c_min, order as views of one buffer (remesh3d.pack_air)
+    packed: Packed | None = None  # 3D air under flips: its device arrays as views of one buffer (remesh3d.pack_air)
 
     @property
     def count(self) -> int:

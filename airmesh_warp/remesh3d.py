@@ -213,10 +213,10 @@ class TetRemesher:
         return r
 
     def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
-        """Launches a marking kernel over ``dim`` candidates; returns its outputs (_MARKS) and ``dim``, for
-        _results. The ring
-        kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to put in, None where none
-        is walked, () where the buffers hold them already (the same candidates as at the last launch)."""
+        """Launches a marking kernel over ``dim`` candidates; returns its outputs (_MARKS) and ``dim``, which
+        _results reads. The ring kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to
+        put in, None where none is walked, () where the buffers hold them already (the same candidates as at
+        the last launch)."""
         dtypes = _MARKS[kernel.key]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
@@ -358,7 +358,8 @@ class TetRemesher:
                 break
             if p is None:
                 if self.reads_together:
-                    x32, ahead32 = self._read([x, ahead])[:2] if ahead is not x else self._read([x]) * 2
+                    read = self._read([x] if ahead is x else [x, ahead])
+                    x32, ahead32 = read[0], read[-1]
                 else:
                     x32 = x.numpy()
                     ahead32 = x32 if ahead is x else ahead.numpy()

@@ -5,8 +5,9 @@ graphs keep pointing at them. ``dst.assign(wp.array(host, device="cpu"))`` spend
 temporary Warp array each time, far more than the copy at these sizes (BENCHMARKS.md, *2D remeshing on the
 host*); ``upload`` writes through the destination's own memory on the CPU, and through one host staging
 array per destination on a GPU. ``Packed`` lays several arrays out in one buffer, so that writing all of
-them is one upload (on a GPU each upload from pageable memory waits for the device). ``new_array`` makes a new array the same way: a batched sweep finalizes
-every point's small arrays on the CPU before merging them.
+them is one upload (on a GPU each upload from pageable memory waits for the device). ``new_array`` makes a
+new array the same way as ``upload`` writes one: a batched sweep finalizes every point's small arrays on the
+CPU before merging them.
 """
 
 from __future__ import annotations
