@@ -60,8 +60,11 @@ class Packed:
     outgrows its capacity reallocates the buffer (by a quarter more): its arrays are then new ones, as they are
     where a count changed (``generation`` tells which buffer they view)."""
 
-    def __init__(self, dtypes: dict, capacity: dict, device):
+    def __init__(self, dtypes: dict, capacity: dict, device, staged: bool | None = None):
+        """``staged``: write through a host staging array and one copy (default: off the CPU; tests set it on
+        the CPU, where the buffer's own memory is written otherwise)."""
         self.dtypes, self.device = dict(dtypes), wp.get_device(device)
+        self.staged = not self.device.is_cpu if staged is None else staged
         self.generation = 0
         self._allocate({name: int(capacity[name]) for name in self.dtypes})
 
@@ -71,8 +74,8 @@ class Packed:
             self.offsets[name] = at
             at += _words(dtype) * capacity[name]
         self.buffer = wp.zeros(max(at, 1), dtype=wp.int32, device=self.device)
-        # the host side of the one copy: the buffer's own memory on the CPU, else a staging array
-        self._stage = self.buffer if self.device.is_cpu else wp.empty(self.buffer.shape, dtype=wp.int32, device="cpu")
+        # the host side of the one copy: a staging array, or the buffer's own memory on the CPU
+        self._stage = wp.empty(self.buffer.shape, dtype=wp.int32, device="cpu") if self.staged else self.buffer
         self._host = self._stage.numpy()
         self.views: dict = {}
         self.generation += 1
@@ -107,5 +110,5 @@ class Packed:
             old = self.views.get(name)
             if old is None or old.shape[0] != counts[name]:
                 self.views[name] = self._view(name, counts[name])
-        if not self.device.is_cpu and end:
+        if self.staged and end:
             wp.copy(self.buffer, self._stage, count=end)  # pageable: read when wp.copy returns, as upload's

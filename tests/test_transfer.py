@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import warp as wp
 
 from airmesh_warp.transfer import Packed, new_array, upload
@@ -50,11 +51,13 @@ def test_new_array_holds_what_wp_array_makes(device):
     assert made.numpy()[0] == 0.0
 
 
-def test_packed_parts_are_views_of_one_buffer_written_at_once(device):
+@pytest.mark.parametrize("staged", [None, True])
+def test_packed_parts_are_views_of_one_buffer_written_at_once(device, staged):
     """Packed: each part holds what was written (cast as numpy casts), views of one buffer; the same arrays
-    while the counts stay, new views where a count changed, a new buffer (generation) where one outgrew its room."""
+    while the counts stay, new views where a count changed, a new buffer (generation) where one outgrew its room.
+    ``staged`` on the CPU: the GPU's way, through a host staging array and one copy."""
     parts = {"tets": wp.vec4i, "rest": wp.float32, "order": wp.int32}
-    packed = Packed(parts, {"tets": 3, "rest": 3, "order": 3}, device)
+    packed = Packed(parts, {"tets": 3, "rest": 3, "order": 3}, device, staged=staged)
     rng = np.random.default_rng(1)
 
     def values(k):
@@ -75,9 +78,10 @@ def test_packed_parts_are_views_of_one_buffer_written_at_once(device):
             assert (view is before.get(name)) == (name in before and before[name].shape[0] == k and not grows)
 
 
-def test_packed_writes_in_stream_order_keep_each_value(device):
+@pytest.mark.parametrize("staged", [None, True])
+def test_packed_writes_in_stream_order_keep_each_value(device, staged):
     """As upload's: each write is read by the launch after it, though the next write rewrites the host side."""
-    packed = Packed({"a": wp.int32}, {"a": 1}, device)
+    packed = Packed({"a": wp.int32}, {"a": 1}, device, staged=staged)
     out = wp.zeros(32, dtype=wp.int32, device=device)
     for k in range(32):
         packed.write({"a": np.array([k + 100])})

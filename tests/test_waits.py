@@ -158,3 +158,22 @@ def test_3d_marks_read_together_make_the_same_flips():
     np.testing.assert_array_equal(x0, x1)
     np.testing.assert_array_equal(t0, t1)
     assert total(sites, "read", "remesh3d.py", "_read") > 0 and total(sites, "read", "remesh3d.py", "remesh") == 0, sites
+
+
+def test_staged_packed_writes_give_the_same_runs(monkeypatch):
+    """Every Packed written as on a GPU (a host staging array, one copy) on the CPU: the same flips and
+    positions as writing the buffers in place (pile_2d with the device flips, layers_slide_3d)."""
+    def run(name, frames, **overrides):
+        sim = sim_of(name, **overrides)
+        for _ in range(frames):
+            sim.step_frame()
+        return sim.positions(), [m.flips for m in sim.history]
+
+    cases = [("pile_2d", 5, {"bodies": 6, "remesh_on": "device"}), ("layers_slide_3d", 2, {})]
+    in_place = [run(name, frames, **extra) for name, frames, extra in cases]
+    init = transfer.Packed.__init__
+    monkeypatch.setattr(transfer.Packed, "__init__", lambda self, dtypes, capacity, device, staged=None: init(self, dtypes, capacity, device, True))
+    for (name, frames, extra), (x, flips) in zip(cases, in_place):
+        x_staged, flips_staged = run(name, frames, **extra)
+        assert sum(flips) > 0 and flips_staged == flips
+        np.testing.assert_array_equal(x_staged, x)
