@@ -42,14 +42,18 @@ def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> t
 class Incidence:
     """incidence_rows on the device (``start``, ``codes``: views of one buffer, written with one upload) and on
     the host (``host``); ``update`` rewrites them in place (same sizes after edge flips), so captured graphs
-    keep pointing at them."""
+    keep pointing at them. ``on_layout``: the device rows are written by a slotted launch layout with its slots
+    (launch_ranges.ColorRanges ``rows``, the device flips' layout), after each ``update``; here only the host's."""
 
-    def __init__(self, elements: np.ndarray, num_particles: int, device, room: int = 0):
+    def __init__(self, elements: np.ndarray, num_particles: int, device, room: int = 0, on_layout: bool = False):
         self.num_particles = num_particles
         self.room = room
+        self.on_layout = on_layout
         self.host = start, codes = incidence_rows(elements, num_particles, room)
-        self._packed = Packed({"start": wp.int32, "codes": wp.int32}, {"start": len(start), "codes": len(codes)}, device)
-        self._write()
+        self.start = self.codes = None
+        if not on_layout:
+            self._packed = Packed({"start": wp.int32, "codes": wp.int32}, {"start": len(start), "codes": len(codes)}, device)
+            self._write()
 
     def _write(self) -> None:
         start, codes = self.host
@@ -60,7 +64,8 @@ class Incidence:
         """In place; a fresh ``codes`` array (a view of the same buffer while it has room) where the number of
         incidences changed (3D flips)."""
         self.host = incidence_rows(elements, self.num_particles, self.room)
-        self._write()
+        if not self.on_layout:
+            self._write()
 
 
 def color_particles(rows: list[tuple[np.ndarray, np.ndarray]], moving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

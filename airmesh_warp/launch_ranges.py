@@ -11,7 +11,8 @@ device_flips.py) gives each color its own block of ``capacity`` slots in ``slots
 constraint empties its old slot (-1, which the constraint kernels skip) and appends it to its new color's
 block by raising that color's end; ``pos`` is each constraint's slot, ``limits`` each block's end; ``order``
 is the set's color-sorted ids on the device (the set's own ``order`` array is this one: the solver points it
-here), written with the slots in one upload.
+here), written with the slots in one upload, as are the incidence rows of ``rows`` (the device flips rewrite
+both, and the host lays both out again after them).
 """
 
 from __future__ import annotations
@@ -38,13 +39,15 @@ class ColorRanges:
     color's launch size), ``ranges`` (the color offsets on the device, padded to the capacity's colors) and
     ``bounds`` (a color's launch arguments)."""
 
-    def __init__(self, offsets, count: int, device, recolored: bool = True, order=None, group_of=None):
+    def __init__(self, offsets, count: int, device, recolored: bool = True, order=None, group_of=None, rows=None):
         """recolored: the set is recolored while stepping (2D air under the remesher): launch with slack and
         spare colors. Otherwise each color launches at exactly its size (every spare is an empty launch).
         order (the set's color-sorted ids, host): lay the colors out in slots (implies recolored).
         group_of (slotted only: each constraint's group, the replicas of a batch): every color gets a block of
-        slots per group, block ``color * groups + group`` (a thread block per replica, block_solver.py)."""
+        slots per group, block ``color * groups + group`` (a thread block per replica, block_solver.py).
+        rows (slotted only: an Incidence made with ``on_layout``): its device rows, written with the slots."""
         self.device = device
+        self.rows = rows
         self.slotted = order is not None
         self.recolored = recolored or self.slotted
         self.count = int(count)
@@ -75,6 +78,8 @@ class ColorRanges:
             self.limits = wp.array(self.base[1:].astype(np.int32), dtype=wp.int32, device=self.device)
             # slots, pos, ranges and the order are rewritten together: one buffer, one upload (_write)
             sizes = {"slots": int(self.base[-1]), "pos": max(self.count, 1), "ranges": 2 * len(self.capacity), "order": self.count}
+            if self.rows is not None:
+                sizes.update(rows_start=len(self.rows.host[0]), rows_codes=len(self.rows.host[1]))
             self._packed = Packed(dict.fromkeys(sizes, wp.int32), sizes, self.device)
         else:
             self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
@@ -103,8 +108,13 @@ class ColorRanges:
             pos = np.zeros(max(self.count, 1), np.int32)
             pos[np.asarray(order, np.int64)] = first
             pairs = np.stack([self.base[:-1], self.base[:-1] + counts], axis=1)
-            self._packed.write({"slots": slots, "pos": pos, "ranges": pairs.ravel(), "order": order})
+            values = {"slots": slots, "pos": pos, "ranges": pairs.ravel(), "order": order}
+            if self.rows is not None:
+                values.update(rows_start=self.rows.host[0], rows_codes=self.rows.host[1])
+            self._packed.write(values)
             self.slots, self.pos, self.ranges, self.order = (self._packed.views[name] for name in ("slots", "pos", "ranges", "order"))
+            if self.rows is not None:
+                self.rows.start, self.rows.codes = self._packed.views["rows_start"], self._packed.views["rows_codes"]
         else:
             upload(self.ranges, np.stack([bounds[:-1], bounds[1:]], axis=1).astype(np.int32).ravel())
 
@@ -121,6 +131,8 @@ class ColorRanges:
             self.count = int(count)
         counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))
         fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
+        if self.slotted and self.rows is not None:  # rows of another length (not after 2D flips): a new buffer
+            fits = fits and all(len(h) <= self._packed.capacity[name] for h, name in zip(self.rows.host, ("rows_start", "rows_codes")))
         if fits:
             self._write(offsets, order)
             return True

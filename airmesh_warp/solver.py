@@ -170,9 +170,10 @@ class Solver:
         the device flips (device_flips.py), which recolor and rewrite rows in place; returns the layout.
         ``replica_of`` (each air triangle's replica): slots per color and replica (launch_ranges.py)."""
         air, dev = self.model.air, self.model.device
-        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order_host, group_of=replica_of)
-        air.order = r.order  # the layout writes the device's order with its slots (one upload)
-        self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room)
+        # the layout writes the rows and the device's order with its slots: one upload (topology_changed)
+        self.air_incidence = Incidence(air.elements, self.model.num_particles, dev, room=room, on_layout=True)
+        r = self._ranges[id(air)] = ColorRanges(air.offsets, air.count, dev, order=air.order_host, group_of=replica_of, rows=self.air_incidence)
+        air.order = r.order
         self.invalidate_graphs()
         return r
 
@@ -194,7 +195,7 @@ class Solver:
         """
         air = self.model.air
         resized = self._contact.shape[0] != air.count
-        self.air_incidence.update(air.elements)
+        self.air_incidence.update(air.elements)  # on the device here, or with a slotted layout by its update next
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)

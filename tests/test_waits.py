@@ -57,11 +57,10 @@ def sim_of(name, device="cpu", **overrides):
     return Simulation(scene, scene.resolve(overrides), device=device)
 
 
-def test_device_flips_frame_reads_three_times_and_uploads_twice():
+def test_device_flips_frame_reads_three_times_and_uploads_once():
     """pile_2d with the flips on the device (as CUDA runs it): a frame reads back its flips, its metrics (the
-    substep bound with them) and its exact check, and a frame that flipped uploads the incidence rows and the
-    slotted layout with the new color order (one upload each, however many arrays); the device's order is the
-    host's."""
+    substep bound with them) and its exact check, and a frame that flipped uploads the slotted layout with the
+    new color order and incidence rows in one copy; the device's order and rows are the host's."""
     sim = sim_of("pile_2d", bodies=6, remesh_on="device", quality_floor=0.0)
     sim.step_frame()
     frames = 6
@@ -72,8 +71,10 @@ def test_device_flips_frame_reads_three_times_and_uploads_twice():
     assert flipped >= 3
     assert total(sites, "read", "substeps.py") == 0  # the bound came with the metrics
     assert total(sites, "read") == 3 * frames, sites
-    assert total(sites, "upload") == 2 * flipped, sites
-    assert total(sites, "upload", "launch_ranges.py") == total(sites, "upload", "incidence.py") == flipped
+    assert total(sites, "upload") == total(sites, "upload", "launch_ranges.py") == flipped, sites
+    rows = sim.solver.air_incidence
+    np.testing.assert_array_equal(rows.start.numpy(), rows.host[0])
+    np.testing.assert_array_equal(rows.codes.numpy(), rows.host[1])
     air = sim.model.air
     np.testing.assert_array_equal(air.order.numpy(), air.order_host)
     np.testing.assert_array_equal(air.order_host, color_groups(air.colors, len(air.offsets) - 1)[0])
