@@ -26,7 +26,7 @@ from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
 from .solver import Solver
-from .substeps import CARRY_FRAMES, clamped, launch_substep_bound, particle_sizes, substep_bound
+from .substeps import CARRY_FRAMES, BoundAhead, clamped, frame_end_time, particle_sizes, substep_bound
 
 __all__ = ["FrameMetrics", "RunSummary", "Simulation"]
 
@@ -113,8 +113,7 @@ class Simulation(AirRemeshing):
         # 3 ints a replica, then the coming frame's substep bound (adaptive_substeps: _launch_measure)
         self._im = wp.zeros(3 * R + 1, dtype=wp.int32, device=self.device)
         self._bound_slot = self._im[3 * R :]
-        self._next_bound = None  # (the state it is of, the bound read with the last metrics): required_substeps
-        self._bound_key = None  # the state the last _launch_measure's bound is of (None: none launched)
+        self._ahead = BoundAhead()  # the bound _launch_measure launches and _read_measure reads: required_substeps
         self._readback = Readback([self._fm, self._im], self.device)
         self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
@@ -328,7 +327,7 @@ class Simulation(AirRemeshing):
         finally:
             self._hook_positions = None
             if hooked:  # a hook may change the state or a collider's motion: the next bound is computed afresh
-                self._next_bound = None
+                self._ahead.forget()
                 self.solver.motion_changed()
         return finished
 
@@ -337,19 +336,16 @@ class Simulation(AirRemeshing):
         bound read back with the last frame's metrics where it is of the state as it is now (no read of its own,
         a wait on CUDA), else computed and read now."""
         low, high = self.settings.substeps, self.max_substeps
-        known, self._next_bound = self._next_bound, None
-        if known is not None and known[0] == self._state_key():
-            return clamped(known[1], low, high)
+        known = self._ahead.take(self.state)
+        if known is not None:
+            return clamped(known, low, high)
         return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound, low, high)
 
     def state_edited(self) -> None:
         """To be called after writing ``state`` (positions, velocities, time) between frames: the coming frame's
         substep bound, which the last frame's metrics brought back, is of the state before the edit."""
-        self._next_bound = None
+        self._ahead.forget()
         self.solver.motion_changed()
-
-    def _state_key(self) -> tuple:
-        return (self.state.time, id(self.state.x), id(self.state.v))
 
     def _substeps(self, n: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
         """n substeps, remeshing every remesh_interval of them; the flips per replica and the remesh time [ms].
@@ -380,10 +376,7 @@ class Simulation(AirRemeshing):
         if not self.settings.adaptive_substeps or any(rep.frame_hooks for rep in self.replicas):
             return None
         chunk = n if self.device_flips is not None or self.remesher is None or interval <= 0 else interval
-        t = self.state.time
-        for done in range(0, n, chunk):
-            t += self.dt * min(chunk, n - done)
-        return t + self.frame_dt
+        return frame_end_time(self.state.time, self.dt, n, chunk) + self.frame_dt
 
     def _substeps_flipping_on_device(self, n: int, interval: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
         """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips
@@ -505,10 +498,9 @@ class Simulation(AirRemeshing):
             # the coming frame's substep bound from the state measured, read back with the metrics: the last
             # measure of a frame is of the state the next frame starts from (unless frame hooks, which then
             # compute it afresh, or code between frames change it: state_edited)
-            launch_substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound_slot)
-            self._bound_key = self._state_key()
+            self._ahead.launch(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound_slot)
         else:
-            self._bound_key = None
+            self._ahead.skip()
 
     def _start_check(self, which: list[int]) -> None:
         """Issues the coming frame's 2D exact check on the device (read by record_checks, unless a redo of the
@@ -521,8 +513,7 @@ class Simulation(AirRemeshing):
         """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host
         positions when they are no longer the state's, for the exact sign of undecided elements)."""
         fm, im = self._readback.result()
-        if self._bound_key is not None:
-            self._next_bound = (self._bound_key, int(im[-1]))
+        self._ahead.read(im[-1])
         out = {}
         for r in which:
             self._bad[r] = bad = int(im[3 * r + 1])

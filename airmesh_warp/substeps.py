@@ -64,3 +64,44 @@ def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, b
     """launch_substep_bound, its one int read back, between low and high."""
     launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, bound)
     return clamped(bound.numpy()[0], low, high)
+
+
+class BoundAhead:
+    """The next frame's substep bound, launched with a frame's last metrics and read back with them (no read of
+    its own), with the state it is of: its time and its position and velocity arrays."""
+
+    def __init__(self):
+        self.launched_for = None  # the state of the last launch (None: the last metrics launched none)
+        self.known = None  # (that state, the bound read back)
+
+    @staticmethod
+    def key(state) -> tuple:
+        return (state.time, id(state.x), id(state.v))
+
+    def launch(self, model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, slot) -> None:
+        launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, slot)
+        self.launched_for = self.key(state)
+
+    def skip(self) -> None:
+        self.launched_for = None
+
+    def read(self, bound: int) -> None:
+        """The metrics came back with ``bound`` (what the last launch wrote into its slot)."""
+        if self.launched_for is not None:
+            self.known = (self.launched_for, int(bound))
+
+    def take(self, state) -> int | None:
+        """The unclamped bound where it is of ``state`` as it is now, else None; forgotten either way."""
+        known, self.known = self.known, None
+        return known[1] if known is not None and known[0] == self.key(state) else None
+
+    def forget(self) -> None:
+        self.known = None
+
+
+def frame_end_time(t0: float, dt: float, n: int, chunk: int) -> float:
+    """The time after n substeps of dt from t0 advanced ``chunk`` at a time, summed as Solver.advance sums it."""
+    t = t0
+    for done in range(0, n, chunk):
+        t += dt * min(chunk, n - done)
+    return t

@@ -13,7 +13,7 @@ import warp as wp
 from airmesh_warp import Simulation, readback, transfer
 from airmesh_warp.coloring import color_groups
 from airmesh_warp.scenes_api import load_scene
-from airmesh_warp.substeps import clamped, substep_bound
+from airmesh_warp.substeps import BoundAhead, clamped, substep_bound
 
 
 @contextmanager
@@ -102,8 +102,8 @@ def test_the_bound_read_with_the_metrics_is_the_bound_of_the_next_frame(device):
     for name, extra in (("pile_2d", {"bodies": 6}), ("pile_2d", {"bodies": 6, "remesh_on": "device"}), ("mixer_2d", {})):
         sim = sim_of(name, device, **extra)
         for _ in range(4):
-            known = sim._next_bound
-            assert known is not None and known[0] == sim._state_key()
+            known = sim._ahead.known
+            assert known is not None and known[0] == BoundAhead.key(sim.state)
             sim.solver.motion_changed()  # the frame end's transforms computed again, not those set_kinematics wrote
             fresh = substep_bound(sim.model, sim.solver, sim.state, sim.frame_dt, sim._sizes, sim._bound_v, sim._bound, 1, 10**6)
             assert clamped(known[1], 1, 10**6) == fresh
@@ -124,7 +124,7 @@ def test_an_edit_of_the_state_or_a_frame_hook_reads_the_bound_afresh():
     assert total(sites, "read", "substeps.py") == 1
     hooked = sim_of("stack_compress_2d")
     hooked.step_frame()
-    assert hooked._next_bound is None
+    assert hooked._ahead.known is None
     with counted_waits() as sites:
         hooked.step_frame()
     assert total(sites, "read", "substeps.py") == 1
