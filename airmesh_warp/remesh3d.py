@@ -82,7 +82,9 @@ class TetRemesher:
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
 
     def __init__(self, tets: np.ndarray, protected: np.ndarray, device=None, flip_quality: float = 0.3,
-                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS):
+                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS, moving: np.ndarray | None = None):
+        """``moving`` (optional, a bool per particle): a flip is kept only if each of its new tets has a moving
+        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it)."""
         tets = np.asarray(tets)
         if tets.ndim != 2 or tets.shape[1] != 4 or (tets.size and not np.issubdtype(tets.dtype, np.integer)):
             raise InputError(f"tets must be a (k, 4) integer array, got shape {tets.shape}")
@@ -92,6 +94,7 @@ class TetRemesher:
         self.flip_quality = float(flip_quality)
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
+        self.moving = None if moving is None else np.asarray(moving, dtype=bool)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
         self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING)
@@ -350,6 +353,8 @@ class TetRemesher:
                 built[kind] = (old, new, gain, key, ok)
             kinds = {}
             for (kind, (old, new, gain, key, ok)), positive in zip(built.items(), self._positive(frames, [b[1] for b in built.values()])):
+                if self.moving is not None:
+                    positive = positive & self.moving[new].any(axis=2).all(axis=1)
                 ok = np.flatnonzero(ok & positive)
                 kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
             chosen = dict(zip(kinds, self._select(list(kinds.values()))))

@@ -11,8 +11,13 @@ import warp as wp
 
 from .coloring import color_groups
 from .model import apply_air_flips, recolor, recolored, restore_air
-from .remesh3d import apply_tet_remesh, set_air_tets
+from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
 from .transfer import upload
+
+# rescue_flips: the air tets below this quality (the conforming air's slivers) are the flip candidates. A frame
+# that no substep count resolves is one where the air locks: tets pressed flat in pairs whose volumes cannot both
+# reach their minimum (docs/LIMITS.md, "A rig from Blender"); only those are re-split, the rest stays as built.
+RESCUE_FLIP_QUALITY = 0.01
 
 
 class AirRemeshing:
@@ -51,6 +56,28 @@ class AirRemeshing:
         apply_tet_remesh(air, result, self.model.num_particles)
         self._air_rewritten(air.elements)
         return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def can_rescue(self) -> bool:
+        """Whether a frame unresolved at max_substeps may be run again after rescue flips (``rescue_flips``): 3D
+        runs of one replica that do not remesh already (those flip at their own settings)."""
+        return (self.settings.rescue_flips and self.model.dimension == 3 and len(self.replicas) == 1
+                and self.remesher is None)
+
+    def rescue(self, x: wp.array, v: wp.array) -> int:
+        """3D flips of the air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v`` (a frame's
+        start), each new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns
+        the flips."""
+        air = self.model.air
+        if self._rescuer is None:
+            moving = self.model.inv_mass_np > 0.0
+            self._rescuer = TetRemesher(air.elements, self.model.check_triangles, self.device, flip_quality=RESCUE_FLIP_QUALITY,
+                                        flip_hysteresis=self.settings.flip_hysteresis, moving=moving)
+            self.solver.air_recolored()
+        result = self._rescuer.remesh(x, air.rest.numpy(), air.min_fraction, v, self.settings.remesh_lookahead * self.dt)
+        if result.flips:
+            apply_tet_remesh(air, result, self.model.num_particles)
+            self._air_rewritten(air.elements)
+        return result.flips
 
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""

@@ -90,6 +90,7 @@ class Simulation(AirRemeshing):
         # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
         # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
         self.remesher = None
+        self._rescuer = None  # rescue_flips' remesher (run_remesh.py), made at the first rescue
         self._own_remeshers: dict[int, Remesher] = {}
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
         if self.model.dimension == 3 and remeshed[0]:
@@ -263,7 +264,7 @@ class Simulation(AirRemeshing):
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
                 self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
-        retries = 0
+        retries, rescued = 0, 0
         while True:
             metrics = self._advance_frame(n, live)
             if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
@@ -277,12 +278,20 @@ class Simulation(AirRemeshing):
             if not worse:
                 break
             if n >= self.max_substeps:
+                if not rescued and self.can_rescue():  # once: the locked air re-split at the frame's start, run again
+                    rescued = self.rescue(start[0], start[1])
+                    if rescued:
+                        self._restore(start)
+                        retries += 1
+                        continue
                 for r in worse:
                     metrics[r].unresolved = True
                 break
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
         self._start_air = None
+        for r in live:
+            metrics[r].flips += rescued
         if retries:
             self._carry, self._calm = n, 0
         elif self._carry:

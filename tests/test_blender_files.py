@@ -73,3 +73,35 @@ def test_blender_obj_export_with_normals_and_uvs_per_corner():
     assert m.points.shape == (8, 3) and len(m.triangles) == 12
     assert np.allclose(np.abs(m.points), 0.5)
     check_surface("cube", path, m.points, m.triangles, closed=True)
+
+
+def test_round_arm_from_blender_unlocks_by_rescue_flips(tmp_path):
+    """Blender's arm exactly round (benchmarks/blender_roundtrip.py --jitter 0 --keep: its UsdSkel export, quads split
+    one way, rings co-circular) under the project's sleeves: at frame 34 the air between the sleeves' ends and the
+    arm's last ring locks (two tets on one arm edge pressed flat, their volumes summing below their two minima,
+    docs/LIMITS.md), and one stayed inverted at max_substeps (frames 34-35). rescue_flips runs that frame again
+    after flipping the air's slivers at its start: no inverted tet, no intersecting pair, every new tet with a cloth
+    vertex, the air still conforming."""
+    from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys
+
+    text = open(os.path.join(SCENE_DATA, "sleeves_on_blender_arm.toml"), encoding="utf-8").read()
+    for name in ("inner_sleeve.obj", "outer_sleeve.obj"):
+        text = text.replace(f'"{name}"', repr(os.path.join(SCENE_DATA, name)).replace("'", '"'))
+    text = text.replace('"blender_arm_skel.usdc"', repr(os.path.join(TEST_DATA, "blender_round_arm_skel.usdc")).replace("'", '"'))
+    path = tmp_path / "round_arm.toml"
+    path.write_text(text, encoding="utf-8")
+    scene = load_scene(str(path))
+    frames = 35
+    sim = Simulation(scene, scene.resolve({"frames": frames}), device="cpu")
+    built = sim.model.air.elements.copy()
+    flips = 0
+    for f in range(1, frames + 1):
+        metrics = sim.step_frame()
+        assert metrics.inverted == 0 and metrics.intersections == 0 and not metrics.unresolved, (f, metrics)
+        flips += metrics.flips
+    assert flips > 0  # the lock happened and was flipped away (without the rescue: 1 tet inverted at frames 34-35)
+    tets = sim.model.air.elements.astype(np.int64)
+    assert not (sim.model.inv_mass_np[tets] == 0.0).all(axis=1).any()
+    cut = np.isin(face_keys(sim.model.check_triangles), face_keys(sim.model.check_triangles[check_conforming(built, sim.model.check_triangles)]))
+    assert len(check_conforming(tets, sim.model.check_triangles[~cut])) == 0
+    assert count_triangle_intersections(sim.positions(), sim.model.check_triangles, device="cpu") == 0
