@@ -224,10 +224,14 @@ def test_remesh_with_nothing_to_do_changes_nothing():
 SLIDE = {"resolution": 6, "frames": 60}
 
 
-@pytest.mark.parametrize("flips", [True, False])
+@pytest.mark.parametrize("flips", [True, False, "rescue"])
 def test_layers_slide_with_flips_and_lock_without(flips):
+    """Flips every substep: the sheet slides, clean. No flips at all: the air locks it. Without remeshing but with
+    rescue_flips (the default): the frames that lock beyond max_substeps are run again after flips of their
+    slivers, clean at this size (one frame flips)."""
     scene = BUILTIN["layers_slide_3d"]
-    over = dict(SLIDE) if flips else {**SLIDE, "remesh_interval": 0, "quality_floor": 0.0}
+    off = {**SLIDE, "remesh_interval": 0, "quality_floor": 0.0}
+    over = dict(SLIDE) if flips is True else off if flips == "rescue" else {**off, "rescue_flips": False}
     sim = Simulation(scene, scene.resolve(over), device="cpu")
     top = sim.model.objects[1]
     x0 = sim.positions()[top.start : top.start + top.count, 0]
@@ -246,6 +250,9 @@ def test_layers_slide_with_flips_and_lock_without(flips):
         in_air[tets.ravel()] = True
         claimed = sim.model.check_triangles[in_air[sim.model.check_triangles].all(1)]
         assert len(claimed) > 0 and len(check_conforming(tets, claimed)) == 0  # still conforming after the flips
+    elif flips == "rescue":
+        assert inverted == 0 and pairs == 0 and shift > 0.09
+        assert 0 < sum(m.flips > 0 for m in sim.history) < 5 and not any(m.unresolved for m in sim.history)
     else:
         # measured at this size: the air locks the sheet and inverts
         assert inverted > 0 and pairs > 0
@@ -372,3 +379,20 @@ def test_lookahead_gains_take_every_new_tet_ahead():
         np.testing.assert_allclose(gains[i], max(fan_gains), atol=2e-5)
         checked += gains[i] > 0
     assert checked > 5
+
+
+@pytest.mark.parametrize("moving, flips", [(None, 1), ([False, False, False, True, True], 1), ([False, False, False, False, True], 0)])
+def test_flips_keep_a_moving_vertex_in_every_new_tet(moving, flips):
+    """Three needle tets around the edge d-e that pierces triangle abc: the 3-2 flip makes (a, b, c, d) and (a, b, c, e).
+    With ``moving`` (the simulated particles) a flip whose new tet has only fixed vertices is refused: such a tet
+    constrains nothing, and a deforming body would invert it (rescue_flips of the garment scenes)."""
+    h = np.sqrt(3.0) / 2.0
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0], [0.5, h / 3, -0.8], [0.5, h / 3, 0.8]])
+    tets = np.array([[3, 4, 0, 1], [3, 4, 1, 2], [3, 4, 2, 0]])
+    tets[_six_volumes(x, tets) < 0] = tets[_six_volumes(x, tets) < 0][:, [1, 0, 2, 3]]
+    remesher = TetRemesher(tets, np.zeros((0, 3), np.int64), "cpu", flip_quality=1.0, moving=moving)
+    r = remesher.remesh(wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu"), _six_volumes(x, tets), np.full(3, 0.05))
+    assert r.flips32 == flips and r.flips == flips
+    assert len(nonpositive_tets(x, r.tets)) == 0
+    if moving is not None:
+        assert np.asarray(moving)[r.tets].any(axis=1).all()
