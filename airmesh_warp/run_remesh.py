@@ -63,6 +63,23 @@ class AirRemeshing:
         return (self.settings.rescue_flips and self.model.dimension == 3 and len(self.replicas) == 1
                 and self.remesher is None)
 
+    def frame_end(self, metrics: dict) -> tuple:
+        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``)."""
+        air = self.model.air
+        return (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, metrics,
+                (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy()))
+
+    def back_to(self, end: tuple) -> dict:
+        """Puts a frame_end back (the air as it was before a rescue's flips); returns its metrics."""
+        x, v, t, metrics, (elements, rest, fraction, colors) = end
+        self.state.x.assign(x)
+        self.state.v.assign(v)
+        self.state.time = t
+        set_air_tets(self.model.air, elements, rest, fraction, colors)
+        self._rescuer.set_tets(elements)
+        self._air_rewritten(elements)
+        return metrics
+
     def rescue(self, x: wp.array, v: wp.array) -> int:
         """3D flips of the air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v`` (a frame's
         start), each new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns

@@ -264,7 +264,7 @@ class Simulation(AirRemeshing):
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
                 self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
-        retries, rescued = 0, 0
+        retries, rescued, unrescued = 0, 0, None  # unrescued: the frame's end before a rescue (frame_end)
         while True:
             metrics = self._advance_frame(n, live)
             if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
@@ -275,14 +275,23 @@ class Simulation(AirRemeshing):
             if not adaptive:
                 break
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
+            if rescued:  # the rescue's run of the frame is kept only where it ends finite with fewer inverted tets
+                if self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted:
+                    metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
+                    worse = [0]
+                else:
+                    retries += 1  # a run of the frame that counts (one put back leaves the run as without the rescue)
+                for r in worse:
+                    metrics[r].unresolved = True
+                break
             if not worse:
                 break
             if n >= self.max_substeps:
-                if not rescued and self.can_rescue():  # once: the locked air re-split at the frame's start, run again
+                if self.can_rescue():  # once: the locked air re-split at the frame's start, run again
+                    unrescued = self.frame_end(metrics)
                     rescued = self.rescue(start[0], start[1])
                     if rescued:
                         self._restore(start)
-                        retries += 1
                         continue
                 for r in worse:
                     metrics[r].unresolved = True
