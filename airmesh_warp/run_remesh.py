@@ -64,14 +64,20 @@ class AirRemeshing:
                 and self.remesher is None)
 
     def frame_end(self, metrics: dict) -> tuple:
-        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``)."""
+        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``), and its
+        intersecting pairs (``rescue_pairs``)."""
         air = self.model.air
         return (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, metrics,
-                (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy()))
+                (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy()),
+                self.rescue_pairs())
+
+    def rescue_pairs(self) -> int:
+        """Intersecting pairs now by the exact check (0 where the run does not check): a rescue must not add any."""
+        return self.count_intersections() if self.settings.check_intersections else 0
 
     def back_to(self, end: tuple) -> dict:
         """Puts a frame_end back (the air as it was before a rescue's flips); returns its metrics."""
-        x, v, t, metrics, (elements, rest, fraction, colors) = end
+        x, v, t, metrics, (elements, rest, fraction, colors), _ = end
         self.state.x.assign(x)
         self.state.v.assign(v)
         self.state.time = t

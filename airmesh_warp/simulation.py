@@ -275,8 +275,9 @@ class Simulation(AirRemeshing):
             if not adaptive:
                 break
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
-            if rescued:  # the rescue's run of the frame is kept only where it ends finite with fewer inverted tets
-                if self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted:
+            if rescued:  # the rescue's run of the frame is kept only where it ends finite, with fewer inverted tets, no more pairs
+                if (self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted
+                        or self.rescue_pairs() > unrescued[5]):
                     metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
                     worse = [0]
                 else:
