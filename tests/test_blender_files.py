@@ -2,6 +2,7 @@
 the arm rigged in Blender and exported as UsdSkel is baked to what Blender itself evaluated, the scene on it
 follows Blender's samples and stays clean, and what mesh_io misread of Blender's output before."""
 
+import json
 import os
 
 import numpy as np
@@ -13,6 +14,7 @@ import airmesh_warp.scenes as scenes
 from airmesh_warp import Simulation, load_scene
 from airmesh_warp.errors import InputError
 from airmesh_warp.geometry.intersections3d import count_triangle_intersections
+from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys
 from airmesh_warp.mesh_checks import check_surface
 from airmesh_warp.mesh_io import read_mesh
 
@@ -82,12 +84,10 @@ def test_round_arm_from_blender_unlocks_by_rescue_flips(tmp_path):
     docs/LIMITS.md), and one stayed inverted at max_substeps (frames 34-35). rescue_flips runs that frame again
     after flipping the air's slivers at its start: no inverted tet, no intersecting pair, every new tet with a cloth
     vertex, the air still conforming."""
-    from airmesh_warp.geometry.tetrahedralize import check_conforming, face_keys
-
     text = open(os.path.join(SCENE_DATA, "sleeves_on_blender_arm.toml"), encoding="utf-8").read()
     for name in ("inner_sleeve.obj", "outer_sleeve.obj"):
-        text = text.replace(f'"{name}"', repr(os.path.join(SCENE_DATA, name)).replace("'", '"'))
-    text = text.replace('"blender_arm_skel.usdc"', repr(os.path.join(TEST_DATA, "blender_round_arm_skel.usdc")).replace("'", '"'))
+        text = text.replace(f'"{name}"', json.dumps(os.path.join(SCENE_DATA, name)))  # a TOML string: the same quoting
+    text = text.replace('"blender_arm_skel.usdc"', json.dumps(os.path.join(TEST_DATA, "blender_round_arm_skel.usdc")))
     path = tmp_path / "round_arm.toml"
     path.write_text(text, encoding="utf-8")
     scene = load_scene(str(path))
