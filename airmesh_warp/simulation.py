@@ -275,13 +275,13 @@ class Simulation(AirRemeshing):
             if not adaptive:
                 break
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
-            if rescued:  # the rescue's run of the frame is kept only where it ends finite, with fewer inverted tets, no more pairs
+            # the rescue's run of the frame (not a retry: the same substeps; its flips count in the frame's) is kept only
+            # where it ends finite, with fewer inverted tets and no more intersecting pairs; else the run goes on as without it
+            if rescued:
                 if (self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted
                         or self.rescue_pairs() > unrescued[5]):
                     metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
                     worse = [0]
-                else:
-                    retries += 1  # a run of the frame that counts (one put back leaves the run as without the rescue)
                 for r in worse:
                     metrics[r].unresolved = True
                 break
