@@ -396,3 +396,21 @@ def test_flips_keep_a_moving_vertex_in_every_new_tet(moving, flips):
     assert len(nonpositive_tets(x, r.tets)) == 0
     if moving is not None:
         assert np.asarray(moving)[r.tets].any(axis=1).all()
+
+
+def test_a_rescue_that_does_not_help_is_put_back():
+    """layers_squeeze_3d pressed to 1e-4 of rest (the quick 3d_total_compression): frame 26 stays inverted at
+    max_substeps, and the rescue's flips of the pressed layers' tets end that frame worse, so its run is put back:
+    the positions and the air are bit for bit those of the run without rescue_flips (kept, the rescue left 13
+    inverted tets and 1,006 intersecting pairs over the case against 3 and 0)."""
+    scene = BUILTIN["layers_squeeze_3d"]
+    runs = []
+    for rescue in (True, False):
+        sim = Simulation(scene, scene.resolve({"compress_ratio": 1e-4, "min_area_fraction": 1e-5, "layers": 3, "resolution": 8,
+                                               "rescue_flips": rescue}), device="cpu")
+        for _ in range(27):
+            sim.step_frame()
+        runs.append((sim.positions(), sim.model.air.elements.copy(), [m.unresolved for m in sim.history], sim._rescuer is not None))
+    (x_on, air_on, unresolved_on, tried), (x_off, air_off, unresolved_off, _) = runs
+    assert tried and any(unresolved_on) and unresolved_on == unresolved_off
+    assert np.array_equal(x_on, x_off) and np.array_equal(air_on, air_off)
