@@ -11,7 +11,12 @@ import warp as wp
 
 from .coloring import color_groups
 from .model import apply_air_flips, recolor, recolored, restore_air, set_order
-from .remesh3d import apply_tet_remesh, set_air_tets
+from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
+
+# rescue_flips: the air tets below this quality (the conforming air's slivers) are the flip candidates. A frame
+# that no substep count resolves is one where the air locks: tets pressed flat in pairs whose volumes cannot both
+# reach their minimum (docs/LIMITS.md, "A rig from Blender"); only those are re-split, the rest stays as built.
+RESCUE_FLIP_QUALITY = 0.01
 
 
 class AirRemeshing:
@@ -50,6 +55,52 @@ class AirRemeshing:
         apply_tet_remesh(air, result, self.model.num_particles)
         self._air_rewritten(air.elements)
         return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
+
+    def can_rescue(self) -> bool:
+        """Whether a frame unresolved at max_substeps may be run again after rescue flips (``rescue_flips``): 3D
+        runs of one replica that do not remesh already (those flip at their own settings)."""
+        return (self.settings.rescue_flips and self.model.dimension == 3 and len(self.replicas) == 1
+                and self.remesher is None)
+
+    def frame_end(self, metrics: dict) -> tuple:
+        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``), and its
+        intersecting pairs (``rescue_pairs``)."""
+        air = self.model.air
+        return (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, metrics,
+                (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy()),
+                self.rescue_pairs())
+
+    def rescue_pairs(self) -> int:
+        """Intersecting pairs now by the exact check (0 where the run does not check): a rescue must not add any."""
+        return self.count_intersections() if self.settings.check_intersections else 0
+
+    def back_to(self, end: tuple) -> dict:
+        """Puts a frame_end back (the air as it was before a rescue's flips); returns its metrics."""
+        x, v, t, metrics, (elements, rest, fraction, colors), _ = end
+        self.state.x.assign(x)
+        self.state.v.assign(v)
+        self.state.time = t
+        set_air_tets(self.model.air, elements, rest, fraction, colors)
+        self._rescuer.set_tets(elements)
+        self._air_rewritten(elements)
+        self._ahead.forget()  # the substep bound read with the rescued run's metrics is of its end, not this one
+        return metrics
+
+    def rescue(self, x: wp.array, v: wp.array) -> int:
+        """3D flips of the air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v`` (a frame's
+        start), each new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns
+        the flips."""
+        air = self.model.air
+        if self._rescuer is None:
+            moving = self.model.inv_mass_np > 0.0
+            self._rescuer = TetRemesher(air.elements, self.model.check_triangles, self.device, flip_quality=RESCUE_FLIP_QUALITY,
+                                        flip_hysteresis=self.settings.flip_hysteresis, moving=moving)
+            self.solver.air_recolored()
+        result = self._rescuer.remesh(x, air.rest.numpy(), air.min_fraction, v, self.settings.remesh_lookahead * self.dt)
+        if result.flips:
+            apply_tet_remesh(air, result, self.model.num_particles)
+            self._air_rewritten(air.elements)
+        return result.flips
 
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""

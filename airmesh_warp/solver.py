@@ -89,6 +89,7 @@ class Solver:
         self.air_incidence = Incidence(model.air.elements, model.num_particles, dev)
         self._contact_target = wp.zeros(model.air.count, dtype=wp.vec3, device=dev)  # per air element (friction)
         self._contact = wp.zeros(model.air.count, dtype=wp.int32, device=dev)
+        self._air_arrays = self._air_arrays_now()  # the air's device arrays the launches hold (topology_changed)
         # deterministic jacobi: each constraint stores its corrections per (constraint, slot); particles gather them
         self._stored = {}
         if settings.mode == "jacobi" and settings.deterministic:
@@ -114,6 +115,10 @@ class Solver:
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
         # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
         self.capture_after = 2 if model.device.is_cuda else 24
+
+    def _air_arrays_now(self) -> tuple:
+        air = self.model.air
+        return (air.elements_wp, air.rest, air.c_min, air.natural)
 
     def _constraint_sets(self) -> list[ConstraintSet]:
         m = self.model
@@ -194,7 +199,9 @@ class Solver:
         new ones, and so are the per-element buffers here.
         """
         air = self.model.air
-        resized = self._contact.shape[0] != air.count
+        # new air arrays (3D flips: another count, or the first pass moved them into one buffer, remesh3d.pack_air)
+        resized = self._contact.shape[0] != air.count or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
+        self._air_arrays = self._air_arrays_now()
         self.air_incidence.update(air.elements)  # on the device here, or with a slotted layout by its update next
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
