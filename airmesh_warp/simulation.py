@@ -26,7 +26,7 @@ from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
 from .solver import Solver
-from .substeps import CARRY_FRAMES, BoundAhead, clamped, frame_end_time, particle_sizes, substep_bound
+from .substeps import CARRY_FRAMES, BoundAhead, bound_ahead, clamped, next_frame_end, particle_sizes, substep_bound
 
 __all__ = ["FrameMetrics", "RunSummary", "Simulation"]
 
@@ -373,7 +373,7 @@ class Simulation(AirRemeshing):
         self.dt = self.frame_dt / n
         interval = self.settings.remesh_interval
         flips, remesh_ms = np.zeros(len(self.replicas), np.int64), 0.0
-        self.solver.set_kinematics(self.state.time, self.dt, n, self.control, frame_end=self._next_frame_end(n, interval))
+        self.solver.set_kinematics(self.state.time, self.dt, n, self.control, frame_end=next_frame_end(self, n, interval))
         if self.device_flips is not None:
             return self._substeps_flipping_on_device(n, interval, measure)
         chunk = interval if self.remesher is not None and interval > 0 else n
@@ -387,15 +387,6 @@ class Simulation(AirRemeshing):
                 flips += f
                 remesh_ms += ms
         return flips, remesh_ms
-
-    def _next_frame_end(self, n: int, interval: int) -> float | None:
-        """Where the substep bound of the frame after this one (of n substeps) looks (its start + frame_dt: the
-        time advance will have summed, chunk by chunk), for its transforms to go up with this frame's; None where
-        it is not launched with the metrics (_launch_measure). frame_velocities checks the time it is given."""
-        if not self.settings.adaptive_substeps or any(rep.frame_hooks for rep in self.replicas):
-            return None
-        chunk = n if self.device_flips is not None or self.remesher is None or interval <= 0 else interval
-        return frame_end_time(self.state.time, self.dt, n, chunk) + self.frame_dt
 
     def _substeps_flipping_on_device(self, n: int, interval: int, measure: list[int] | None = None) -> tuple[np.ndarray, float]:
         """n substeps with the device flips every ``interval`` of them, in one graph; then the frame's flips
@@ -513,10 +504,7 @@ class Simulation(AirRemeshing):
         copies of the frame before have read them)."""
         self._readback.before_write()
         self._measure_kernels.launch(self.state.x, self.state.v, self.air_quality, self._fm, self._im)
-        if self.settings.adaptive_substeps and not any(rep.frame_hooks for rep in self.replicas):
-            # the coming frame's substep bound from the state measured, read back with the metrics: the last
-            # measure of a frame is of the state the next frame starts from (unless frame hooks, which then
-            # compute it afresh, or code between frames change it: state_edited)
+        if bound_ahead(self):  # the next frame's substep bound, read back with these metrics (BoundAhead)
             self._ahead.launch(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound_slot)
         else:
             self._ahead.skip()

@@ -66,6 +66,24 @@ def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, b
     return clamped(bound.numpy()[0], low, high)
 
 
+def bound_ahead(sim) -> bool:
+    """Whether a Simulation's metrics launch the next frame's substep bound (BoundAhead): with adaptive_substeps,
+    where no frame hook runs (a hook may change the state or a collider's motion after the frame's last measure,
+    which is otherwise of the state the next frame starts from; code between frames calls state_edited)."""
+    return sim.settings.adaptive_substeps and not any(rep.frame_hooks for rep in sim.replicas)
+
+
+def next_frame_end(sim, n: int, interval: int) -> float | None:
+    """Where the substep bound of the frame after a Simulation's coming one (of n substeps, remeshed every
+    ``interval``) looks: that frame's start (the time Solver.advance will have summed, chunk by chunk) plus
+    frame_dt, for its colliders' transforms to go up with this frame's; None where the metrics launch no bound.
+    frame_velocities checks the time it is given."""
+    if not bound_ahead(sim):
+        return None
+    chunk = n if sim.device_flips is not None or sim.remesher is None or interval <= 0 else interval
+    return frame_end_time(sim.state.time, sim.dt, n, chunk) + sim.frame_dt
+
+
 class BoundAhead:
     """The next frame's substep bound, launched with a frame's last metrics and read back with them (no read of
     its own), with the state it is of: its time and its position and velocity arrays."""
