@@ -30,11 +30,14 @@ import warp as wp
 
 from .coloring import color_groups, recolor_changed
 from .errors import InputError
-from .geometry.predicates import float32_coordinates_safe, orient3d_cm
+from .geometry.predicates import float32_coordinates_safe
+from .kept_buffers import KeptBuffers
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, put_rows
-from .remesh3d_flips import new23, new_removal, six_volumes
+from .remesh3d_flips import six_volumes
+from .remesh3d_round import KINDS, positive, ring_kind_index, select, shares
+from .remesh3d_round import build as build_flips
 from .transfer import upload
 
 DEFAULT_MAX_ROUNDS = 16
@@ -44,10 +47,6 @@ DEFAULT_MAX_ROUNDS = 16
 RING_SIZES = (3, 4, 5, 6)
 OPEN_RING_SIZES = (2, 3, 4, 5)
 _six_volumes = six_volumes  # the name the tests use
-_NO_RANK = np.iinfo(np.int64).max
-# the edge removal kinds (closed: n, open: -n) and their codes 2 degree + open (_marked)
-_KIND_NAMES = list(RING_SIZES) + [-n for n in OPEN_RING_SIZES]
-_KIND_CODES = np.array([2 * n for n in RING_SIZES] + [2 * n + 1 for n in OPEN_RING_SIZES])
 # the outputs of each marking kernel, by kernel key (mark_edge_removals: gains, choice, walked, rings, tops; the
 # last three also inputs: each candidate's walk, kept with it)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
@@ -95,6 +94,9 @@ class TetRemesher:
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
         self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING)
+        # a round's selection and rest shares by Warp CPU kernels where there is a CPU compiler (a CPU device);
+        # elsewhere their numpy path (remesh3d_round)
+        self._round_buffers = KeptBuffers() if self.device.is_cpu else None
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
@@ -275,23 +277,15 @@ class TetRemesher:
         rl.put_marks(newr, self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings"))
         self._device_stale = True  # the full candidate lists are not on the device
 
-    def _marked(self) -> dict:
-        """The marked candidates by flip kind (rows of the pair or ring list), each in key order (ties of gain
-        go to the smaller key)."""
+    def _marked(self):
+        """The marked candidates: rows of the pair list (key order) and of the ring list (by kind in
+        remesh3d_round.KINDS order, each in key order: ties of gain go to the smaller key)."""
         rl = self.adjacency.ring_list
-        marked = {"23": self.adjacency.pair_list.marked()}
-        hit = rl.marked()
-        if hit.size == 0:  # the common case in a pass's last round: no kind to sort out
-            marked.update((name, hit) for name in _KIND_NAMES)
-            return marked
-        # one stable sort by kind (degree, open) rather than a mask per kind: the lists are short
-        kind = rl.take(1, hit) * 2 + (rl.take_mark(_WALK, hit) == kr3.RING_OPEN)
-        order = np.argsort(kind, kind="stable")
-        kind = kind[order]
-        lo, hi = np.searchsorted(kind, _KIND_CODES, side="left"), np.searchsorted(kind, _KIND_CODES, side="right")
-        for name, a, b in zip(_KIND_NAMES, lo.tolist(), hi.tolist()):
-            marked[name] = hit[order[a:b]]
-        return marked
+        pairs, rings = self.adjacency.pair_list.marked(), rl.marked()
+        if rings.size:
+            kind = ring_kind_index(rl.take(1, rings), rl.take_mark(_WALK, rings) == kr3.RING_OPEN)
+            rings = rings[np.argsort(kind, kind="stable")]
+        return pairs, rings
 
     def remesh(self, x: wp.array, rest: np.ndarray, fraction: np.ndarray, v: wp.array | None = None,
                lookahead: float = 0.0) -> TetRemeshResult:
@@ -312,7 +306,7 @@ class TetRemesher:
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[ahead], device=self.device)
         p = p_ahead = None
         a = self.adjacency
-        counts = {"23": 0, **{n: 0 for n in RING_SIZES}, **{-n: 0 for n in OPEN_RING_SIZES}}
+        counts = np.zeros(len(KINDS), np.int64)
         rounds = 0
         changed, kept = None, None  # kept: the candidate rows the last round added (set with changed)
         while rounds < self.max_rounds:
@@ -321,136 +315,41 @@ class TetRemesher:
                 self._mark_all(x, ahead)
             else:
                 self._mark_new(x, ahead, changed, *kept)
-            marked = self._marked()
-            if not any(m.size for m in marked.values()):
+            pairs, rings = self._marked()
+            if pairs.size == 0 and rings.size == 0:
                 break
             if p is None:
                 x32 = x.numpy()
                 ahead32 = x32 if ahead is x else ahead.numpy()
                 p = x32.astype(np.float64)
                 p_ahead = p if ahead is x else ahead32.astype(np.float64)
-                # coordinate-major copies, and whether the predicates may skip their range test on them
-                frames = [(np.ascontiguousarray(q.T), float32_coordinates_safe(q32))
+                # with coordinate-major copies, and whether the predicates may skip their range test on them
+                frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32))
                           for q, q32 in (((p, x32),) if p_ahead is p else ((p, x32), (p_ahead, ahead32)))]
-            built = {}
-            for kind, m in marked.items():
-                if m.size == 0:
-                    continue
-                if kind == "23":
-                    old = a.pair_list.take(0, m)
-                    new, key = new23(self.tets, old, a.base)
-                    ok = ~a.has_edge(key)
-                    gain = a.pair_list.take_mark(0, m)
-                else:
-                    n = abs(kind)
-                    rl = a.ring_list
-                    old = rl.take(2, m)[:, :n]
-                    gain, choice, _, ring, top = (rl.take_mark(j, m) for j in range(5))
-                    new, key, ok = new_removal(a, n, old, rl.take(0, m), ring, choice, top, self.tets, p, open_ring=kind < 0)
-                built[kind] = (old, new, gain, key, ok)
-            kinds = {}
-            for (kind, (old, new, gain, key, ok)), positive in zip(built.items(), self._positive(frames, [b[1] for b in built.values()])):
-                ok = np.flatnonzero(ok & positive)
-                kinds[kind] = tuple(np.take(b, ok, axis=0) for b in (old, new, gain, key))
-            chosen = dict(zip(kinds, self._select(list(kinds.values()))))
-            if not any(c.size for c in chosen.values()):
+            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers)
+            flips = flips.take(np.flatnonzero(flips.ok & positive(frames, flips, self._round_buffers)))
+            chosen = flips.take(select(flips, len(self.tets), self._round_buffers))
+            if len(chosen.gain) == 0:
                 break
-            groups = [(np.take(kinds[kind][0], c, axis=0), np.take(kinds[kind][1], c, axis=0)) for kind, c in chosen.items()]
-            source, rest, fraction, changed, gone = self._apply(p, groups, source, rest, fraction)
-            for kind, c in chosen.items():
-                counts[kind] += len(c)
+            source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction)
+            counts += np.bincount(chosen.kind, minlength=len(KINDS))
             kept = a.update(self.tets, changed, *gone)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
             if kept is None:
                 changed = None  # new candidate lists: the next round marks them all
-        return TetRemeshResult(counts["23"], counts[3], sum(counts[n] for n in RING_SIZES[1:]),
-                               sum(counts[-n] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
+        c = counts.tolist()
+        return TetRemeshResult(c[KINDS.index("23")], c[KINDS.index(3)], sum(c[KINDS.index(n)] for n in RING_SIZES[1:]),
+                               sum(c[KINDS.index(-n)] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _positive(self, frames, news: list) -> list:
-        """Per array of flips' new tets in ``news`` (m, w, 4): whether every new tet of each flip is positive by
-        the exact orient3d at each of ``frames`` (now, and ahead: coordinate-major points and their
-        coordinates_safe). One evaluation for all of them (a few dozen numpy calls, whatever the count)."""
-        if not news:
-            return []
-        t = np.concatenate([new.reshape(-1, 4) for new in news])
-        s = np.ones(len(t), bool)
-        if len(t):
-            for points, safe in frames:
-                s &= orient3d_cm(*(np.take(points, t[:, i], axis=1) for i in range(4)), safe=safe) > 0
-        bounds = np.cumsum([new.shape[0] * new.shape[1] for new in news])[:-1]
-        return [part.reshape(new.shape[0], new.shape[1]).all(1) for part, new in zip(np.split(s, bounds), news)]
-
-    def _select(self, kinds):
-        """Greedy set of flips sharing no tet and creating no edge or face twice, by gain descending (ties: by
-        kind, then position), in parallel rounds as the 2D remesher's ``_select`` (same result as one by one).
-        ``kinds``: per flip kind (old tets (m, w), new tets, gains, new edge or face keys)."""
-        sizes = [len(kind[2]) for kind in kinds]
-        m = sum(sizes)
-        k = len(self.tets)
-        width = max(kind[0].shape[1] for kind in kinds)
-        slots = np.full((m, width), k, np.int64)  # slot k: padding
-        at = 0
-        for (old, _, _, _), n in zip(kinds, sizes):
-            if n:
-                slots[at : at + n, : old.shape[1]] = old
-            at += n
-        gain = np.concatenate([kind[2] for kind in kinds]).astype(np.float64)
-        order = np.argsort(-gain, kind="stable")  # ties: by kind, then position
-        rank = np.empty(m, np.int64)
-        rank[order] = np.arange(m)
-        alive = np.ones(m, bool)
-        # two flips making the same new edge or face (possible only in a folded mesh): the best ranked wins
-        at = 0
-        for kind, n in zip(kinds, sizes):
-            keys = kind[3]
-            same = np.sort(keys)
-            if n > 1 and (same[1:] == same[:-1]).any():
-                ko = np.lexsort((rank[at : at + n], keys))
-                alive[at + ko[1:]] &= keys[ko[1:]] != keys[ko[:-1]]
-            at += n
-        chosen = np.zeros(m, bool)
-        big = _NO_RANK
-        best = np.full(k + 1, big, np.int64)
-        used = np.zeros(k + 1, bool)
-        while alive.any():
-            idx = np.flatnonzero(alive)
-            s = slots[idx]
-            best[s.ravel()] = big
-            np.minimum.at(best, s.ravel(), np.repeat(rank[idx], width))
-            best[k] = big
-            win = idx[((best[s] == rank[idx][:, None]) | (s == k)).all(1)]
-            chosen[win] = True
-            used[slots[win].ravel()] = True
-            used[k] = False
-            alive &= ~used[slots].any(1)
-        bounds = np.cumsum(sizes).tolist()
-        return [np.flatnonzero(chosen[hi - n : hi]) for n, hi in zip(sizes, bounds)]
-
-    def _apply(self, p, groups, source, rest, fraction):
-        """Writes the chosen flips (per kind: old tet ids, new tets) into self.tets by the slot rule of the
-        module docstring (in place where the count does not grow: no copy of every tet a round); returns the
-        carried source ids, rest values and fractions (``source``, ``rest``, ``fraction`` are the pass's own
-        and may be written), the ids rewritten, and (the ids whose tets went, those tets, the count before)
-        for the adjacency (TetAdjacency.update)."""
-        groups = [(o, n) for o, n in groups if len(o)]
-        old_ids = np.concatenate([o.ravel() for o, _ in groups])
-        new_tets = np.concatenate([n.reshape(-1, 4) for _, n in groups])
-        # rest: each flip's total, shared in proportion to the new tets' volumes now (float64), then capped
-        shares, fracs = [], []
-        for o, n in groups:
-            c = np.maximum(six_volumes(p, n.reshape(-1, 4)).reshape(n.shape[0], n.shape[1]), 0.0)
-            total = rest[o].sum(1)
-            csum = c.sum(1, keepdims=True)
-            w = np.where(csum > 0.0, c / np.where(csum > 0.0, csum, 1.0), 1.0 / n.shape[1])
-            share = total[:, None] * w
-            frac = np.repeat(fraction[o].mean(1), n.shape[1]).reshape(share.shape)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cap = np.where(frac > 0.0, 0.5 * c / frac, np.inf)
-            shares.append(np.minimum(share, cap).ravel())
-            fracs.append(frac.ravel())
-        new_rest = np.concatenate(shares)
-        new_frac = np.concatenate(fracs)
+    def _apply(self, p, chosen, source, rest, fraction):
+        """Writes the chosen flips (a remesh3d_round.Flips batch) into self.tets by the slot rule of the module
+        docstring (in place where the count does not grow: no copy of every tet a round); returns the carried
+        source ids, rest values and fractions (``source``, ``rest``, ``fraction`` are the pass's own and may be
+        written), the ids rewritten, and (the ids whose tets went, those tets, the count before) for the
+        adjacency (TetAdjacency.update)."""
+        old_ids = chosen.old[chosen.old >= 0]  # flip by flip, in order
+        new_tets, new_rest, new_frac = shares(p, chosen, rest, fraction, self._round_buffers)
         k = len(self.tets)
         free = np.sort(old_ids)
         n_new = len(new_tets)

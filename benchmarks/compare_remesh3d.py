@@ -3,7 +3,7 @@ the working tree, alternated in one process (so that both see the same load on a
 both made the same flips.
 
 The other commit's remesher modules (``airmesh_warp/remesh3d.py``, ``remesh3d_entries.py``, ``remesh3d_candidates.py``,
-``remesh3d_adjacency.py``, ``remesh3d_flips.py``, ``kernels/remesh3d.py``; those it lacks are the tree's) are loaded beside the working
+``remesh3d_adjacency.py``, ``remesh3d_flips.py``, ``remesh3d_round.py``, ``kernels/remesh3d.py``; those it lacks are the tree's) are loaded beside the working
 tree's package under names of their own (their imports of each other rewritten), so REF must be a commit whose
 modules run against today's others.
 
@@ -37,6 +37,7 @@ REF_MODULES = [("kernels/remesh3d.py", "airmesh_warp.kernels.remesh3d", "airmesh
                ("airmesh_warp/remesh3d_candidates.py", "airmesh_warp.remesh3d_candidates", "airmesh_warp._remesh3d_candidates_ref"),
                ("airmesh_warp/remesh3d_adjacency.py", "airmesh_warp.remesh3d_adjacency", "airmesh_warp._remesh3d_adjacency_ref"),
                ("airmesh_warp/remesh3d_flips.py", "airmesh_warp.remesh3d_flips", "airmesh_warp._remesh3d_flips_ref"),
+               ("airmesh_warp/remesh3d_round.py", "airmesh_warp.remesh3d_round", "airmesh_warp._remesh3d_round_ref"),
                ("airmesh_warp/remesh3d.py", "airmesh_warp.remesh3d", "airmesh_warp._remesh3d_ref")]
 
 

@@ -13,7 +13,7 @@ re-checks them exactly and applies them.
 
 import warp as wp
 
-from .geometry import tet_quality
+from .geometry import air_tet_c, tet_quality
 from .remesh import flip_decision
 
 
@@ -68,6 +68,20 @@ def quality_of(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
     return tet_quality(x[a], x[b], x[c], x[d])
 
 
+@wp.func
+def new_quality(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
+    """quality_of a tet a flip would make, or its volume (<= 0) where it is not positive, which flip_decision takes
+    alike (no flip): the edge lengths and the root are then spared."""
+    p1 = x[a]
+    p2 = x[b]
+    p3 = x[c]
+    p4 = x[d]
+    volume = air_tet_c(p1, p2, p3, p4)
+    if volume <= 0.0:
+        return volume
+    return tet_quality(p1, p2, p3, p4)
+
+
 @wp.kernel
 def tet_qualities(x: wp.array(dtype=wp.vec3), tets: wp.array(dtype=wp.vec4i), quality: wp.array(dtype=float)):
     """quality[t] = tet_quality of tet t (once per round: every candidate reads its old tets' here)."""
@@ -108,9 +122,9 @@ def face_flip_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r
     for j in range(3):
         a = f[j]
         b = f[(j + 1) % 3]
-        after = wp.min(after, quality_of(x, a, b, e, d))
+        after = wp.min(after, new_quality(x, a, b, e, d))
         if r.looking != 0:
-            after_ahead = wp.min(after_ahead, quality_of(ahead, a, b, e, d))
+            after_ahead = wp.min(after_ahead, new_quality(ahead, a, b, e, d))
         else:
             after_ahead = after
         if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= 0.0:
@@ -181,7 +195,7 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
         if j < n - 1:
             b = ring[(c + j) % n]
             m = ring[(c + j + 1) % n]
-            q = quality_of(x, a, b, m, top)
+            q = new_quality(x, a, b, m, top)
             # the first tet alone may already rule the fan out: the minima only fall from here (now and ahead)
             upper = wp.min(after, q)
             upper_ahead = upper
@@ -189,9 +203,9 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
                 upper_ahead = after_ahead
             if flip_decision(before, upper, before_ahead, upper_ahead, r.flip_quality, r.flip_hysteresis) <= best:
                 return 0.0
-            after = wp.min(after, wp.min(q, quality_of(x, b, a, m, bottom)))
+            after = wp.min(after, wp.min(q, new_quality(x, b, a, m, bottom)))
             if r.looking != 0:
-                after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
+                after_ahead = wp.min(after_ahead, wp.min(new_quality(ahead, a, b, m, top), new_quality(ahead, b, a, m, bottom)))
             else:
                 after_ahead = after
             if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:

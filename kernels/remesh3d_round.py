@@ -1,0 +1,240 @@
+"""Warp kernels of a 3D remesher round's host part (``airmesh_warp.remesh3d_round``): the greedy selection of
+flips and their new tets' rest values, one thread for the selection, one a flip for the shares.
+
+The shares are float64 and compiled without floating-point contraction (no FMA), in numpy's order of operations
+(``remesh3d_flips.six_volumes``: numpy's einsum sums a 3-vector's products as (x0 + x2) + x1 here; row sums in
+order up to 7 terms, numpy's pairwise block for 8), so that they are the numpy path's values bit for bit.
+"""
+
+import warp as wp
+
+wp.set_module_options({"fuse_fp": False})
+
+OLD_WIDTH = wp.constant(6)
+NEW_WIDTH = wp.constant(8)
+
+
+@wp.kernel
+def select_greedy(m: int, order: wp.array(dtype=wp.int64), alive: wp.array(dtype=wp.uint8), old: wp.array2d(dtype=wp.int64),
+                  used: wp.array(dtype=wp.uint8), chosen: wp.array(dtype=wp.uint8)):
+    """One thread: the m flips in ``order`` (gain descending), each taken where it is alive and none of its old tets
+    (-1: padding) is taken yet."""
+    for i in range(m):
+        f = int(order[i])
+        if alive[f] != wp.uint8(0):
+            free = True
+            for j in range(OLD_WIDTH):
+                t = old[f, j]
+                if t >= wp.int64(0):
+                    if used[int(t)] != wp.uint8(0):
+                        free = False
+            if free:
+                chosen[f] = wp.uint8(1)
+                for j in range(OLD_WIDTH):
+                    t = old[f, j]
+                    if t >= wp.int64(0):
+                        used[int(t)] = wp.uint8(1)
+
+
+vec8d = wp.types.vector(length=8, dtype=wp.float64)
+vec6l = wp.types.vector(length=6, dtype=wp.int64)
+
+
+@wp.func
+def six_volume64(a: wp.vec3d, pb: wp.vec3d, pc: wp.vec3d, pd: wp.vec3d):
+    """remesh3d_flips.six_volumes of one tet, in its order of operations."""
+    b = pb - a
+    c = pc - a
+    d = pd - a
+    x0 = (b[1] * c[2] - b[2] * c[1]) * d[0]
+    x1 = (b[2] * c[0] - b[0] * c[2]) * d[1]
+    x2 = (b[0] * c[1] - b[1] * c[0]) * d[2]
+    return (x0 + x2) + x1
+
+
+@wp.func
+def in_order_sum(v: vec8d, n: int):
+    """numpy's sum of the first n of v for an array of its own width n (in order; pairwise for 8)."""
+    if n == 8:
+        return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
+    total = v[0]
+    for j in range(1, 7):
+        if j < n:
+            total = total + v[j]
+    return total
+
+
+@wp.kernel
+def flip_shares(p: wp.array(dtype=wp.vec3d), rest: wp.array(dtype=wp.float64), fraction: wp.array(dtype=wp.float64),
+                old: wp.array2d(dtype=wp.int64), old_count: wp.array(dtype=wp.int64), new_rows: wp.array3d(dtype=wp.int64),
+                new_count: wp.array(dtype=wp.int64), first: wp.array(dtype=wp.int64), new_tets: wp.array2d(dtype=wp.int64),
+                share: wp.array(dtype=wp.float64), frac: wp.array(dtype=wp.float64)):
+    """Flip f's new tets at rows first[f] .. of ``new_tets``, with its total rest shared among them in proportion
+    to their volumes now (all alike where none has a positive one), each capped at half its volume over the
+    flip's fraction, the mean of its old tets'."""
+    f = wp.tid()
+    n_old = int(old_count[f])
+    n_new = int(new_count[f])
+    total = wp.float64(0.0)
+    fsum = wp.float64(0.0)
+    for j in range(OLD_WIDTH):
+        if j < n_old:
+            t = int(old[f, j])
+            if j == 0:
+                total = rest[t]
+                fsum = fraction[t]
+            else:
+                total = total + rest[t]
+                fsum = fsum + fraction[t]
+    mean = fsum / wp.float64(n_old)
+    c = vec8d()
+    for j in range(NEW_WIDTH):
+        if j < n_new:
+            v = six_volume64(p[int(new_rows[f, j, 0])], p[int(new_rows[f, j, 1])], p[int(new_rows[f, j, 2])], p[int(new_rows[f, j, 3])])
+            c[j] = wp.max(v, wp.float64(0.0))
+    csum = in_order_sum(c, n_new)
+    row = int(first[f])
+    for j in range(NEW_WIDTH):
+        if j < n_new:
+            w = wp.float64(1.0) / wp.float64(n_new)
+            if csum > wp.float64(0.0):
+                w = c[j] / csum
+            s = total * w
+            if mean > wp.float64(0.0):
+                s = wp.min(s, wp.float64(0.5) * c[j] / mean)
+            for i in range(4):
+                new_tets[row + j, i] = new_rows[f, j, i]
+            share[row + j] = s
+            frac[row + j] = mean
+
+
+BOUNDARY_FLATNESS = wp.constant(wp.float64(0.01))  # kernels.remesh3d.BOUNDARY_FLATNESS, in float64
+
+
+@wp.func
+def edge_key64(a: wp.int64, b: wp.int64, base: wp.int64):
+    return wp.min(a, b) * base + wp.max(a, b)
+
+
+@wp.kernel
+def build_ring_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array2d(dtype=wp.int64), edges: wp.array2d(dtype=wp.int64),
+                     degree: wp.array(dtype=wp.int64), walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32),
+                     rings: wp.array2d(dtype=wp.int32), tops: wp.array(dtype=wp.int32), old: wp.array2d(dtype=wp.int64),
+                     base: wp.int64, open_kind: int, new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
+                     lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
+    """Edge removal f onto the fan from ring vertex choice[f] (remesh3d_flips.new_removal): its new tets, the
+    edges to look up (its diagonals f0-f2 .. f0-f(s-2), -1 past those; an open ring's chord r0-rn in column 3),
+    and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 for a closed one)."""
+    f = wp.tid()
+    n = int(degree[f])
+    is_open = walked[f] == open_kind
+    size = n
+    if is_open:
+        size = n + 1
+    c = int(choice[f])
+    fan = vec6l()
+    for j in range(6):
+        fan[j] = wp.int64(rings[f, (c + j) % size])
+    top = wp.int64(tops[f])
+    bottom = edges[f, 0] + edges[f, 1] - top
+    for j in range(1, 5):
+        if j < size - 1:
+            row = 2 * (j - 1)
+            new_rows[f, row, 0] = fan[0]
+            new_rows[f, row, 1] = fan[j]
+            new_rows[f, row, 2] = fan[j + 1]
+            new_rows[f, row, 3] = top
+            new_rows[f, row + 1, 0] = fan[j]
+            new_rows[f, row + 1, 1] = fan[0]
+            new_rows[f, row + 1, 2] = fan[j + 1]
+            new_rows[f, row + 1, 3] = bottom
+    new_count[f] = wp.int64(2 * (size - 2))
+    for d in range(3):
+        lookups[f, d] = wp.int64(-1)
+        if d < size - 3:
+            lookups[f, d] = edge_key64(fan[0], fan[d + 2], base)
+    lookups[f, 3] = wp.int64(-1)
+    flat[f] = wp.uint8(1)
+    if is_open:
+        r0 = wp.int64(rings[f, 0])
+        rn = wp.int64(rings[f, n])
+        lookups[f, 3] = edge_key64(r0, rn, base)
+        old_c = wp.float64(0.0)
+        for j in range(6):
+            if j < n:
+                t = int(old[f, j])
+                v = wp.abs(six_volume64(p[int(tets[t, 0])], p[int(tets[t, 1])], p[int(tets[t, 2])], p[int(tets[t, 3])]))
+                if j == 0:
+                    old_c = v
+                else:
+                    old_c = old_c + v
+        bulge = six_volume64(p[int(edges[f, 0])], p[int(edges[f, 1])], p[int(r0)], p[int(rn)])
+        if not (wp.abs(bulge) <= BOUNDARY_FLATNESS * old_c):
+            flat[f] = wp.uint8(0)
+
+
+O3D_ERRBOUND = wp.constant(wp.float64(2.0 * (7.0 + 56.0 * 2.0**-53) * 2.0**-53))  # geometry.predicates.O3D_ERRBOUND
+SAFE_MIN = wp.constant(wp.float64(2.0**-100))
+SAFE_MAX = wp.constant(wp.float64(2.0**100))
+FLIP_NOT_POSITIVE = wp.constant(0)
+FLIP_POSITIVE = wp.constant(1)
+FLIP_UNDECIDED = wp.constant(2)  # the filter decides no sign for one of its tets: the host's exact path does
+
+
+@wp.func
+def in_safe_range(v: wp.float64):
+    a = wp.abs(v)
+    return a == wp.float64(0.0) or (a >= SAFE_MIN and a <= SAFE_MAX)
+
+
+@wp.func
+def orient3d_filtered(pa: wp.vec3d, pb: wp.vec3d, pc: wp.vec3d, pd: wp.vec3d, safe: int):
+    """geometry.predicates.orient3d's float filter, in its order of operations: the sign of det[b - a, c - a,
+    d - a] (1, -1, 0), or 2 where the filter cannot decide it (or, not ``safe``, a difference is out of range)."""
+    bx = pb[0] - pa[0]
+    by = pb[1] - pa[1]
+    bz = pb[2] - pa[2]
+    cx = pc[0] - pa[0]
+    cy = pc[1] - pa[1]
+    cz = pc[2] - pa[2]
+    dx = pd[0] - pa[0]
+    dy = pd[1] - pa[1]
+    dz = pd[2] - pa[2]
+    p1 = cx * dy
+    p2 = dx * cy
+    p3 = dx * by
+    p4 = bx * dy
+    p5 = bx * cy
+    p6 = cx * by
+    det = (bz * (p1 - p2) + cz * (p3 - p4)) + dz * (p5 - p6)
+    permanent = ((wp.abs(p1) + wp.abs(p2)) * wp.abs(bz) + (wp.abs(p3) + wp.abs(p4)) * wp.abs(cz)) + (wp.abs(p5) + wp.abs(p6)) * wp.abs(dz)
+    eb = O3D_ERRBOUND * permanent
+    decided = wp.abs(det) > eb or eb == wp.float64(0.0)
+    if safe == 0:
+        decided = decided and in_safe_range(bx) and in_safe_range(by) and in_safe_range(bz) and in_safe_range(cx)
+        decided = decided and in_safe_range(cy) and in_safe_range(cz) and in_safe_range(dx) and in_safe_range(dy) and in_safe_range(dz)
+    if not decided:
+        return 2
+    if det > wp.float64(0.0):
+        return 1
+    if det < wp.float64(0.0):
+        return -1
+    return 0
+
+
+@wp.kernel
+def positive_flips(p: wp.array(dtype=wp.vec3d), new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
+                   safe: int, result: wp.array(dtype=wp.uint8)):
+    """Whether every new tet of flip f is positive at p by the filter (FLIP_POSITIVE), one is not
+    (FLIP_NOT_POSITIVE), or the filter cannot tell for one and decides no other (FLIP_UNDECIDED)."""
+    f = wp.tid()
+    out = FLIP_POSITIVE
+    for j in range(NEW_WIDTH):
+        if j < int(new_count[f]) and out != FLIP_NOT_POSITIVE:
+            s = orient3d_filtered(p[int(new_rows[f, j, 0])], p[int(new_rows[f, j, 1])], p[int(new_rows[f, j, 2])],
+                                  p[int(new_rows[f, j, 3])], safe)
+            if s == 2:
+                out = FLIP_UNDECIDED
+            elif s <= 0:
+                out = FLIP_NOT_POSITIVE
+    result[f] = wp.uint8(out)
