@@ -93,10 +93,10 @@ class TetRemesher:
         self.max_rounds = int(max_rounds)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
-        self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING)
-        # a round's selection and rest shares by Warp CPU kernels where there is a CPU compiler (a CPU device);
-        # elsewhere their numpy path (remesh3d_round)
+        # a round's host work (its flips built, checked, selected and shared out; its tets' keys) by Warp CPU
+        # kernels where there is a CPU compiler (a CPU device); elsewhere its numpy path (remesh3d_round)
         self._round_buffers = KeptBuffers() if self.device.is_cpu else None
+        self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None

@@ -19,8 +19,11 @@ the others, their tets untouched, keep their marks.
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 from .geometry.tetrahedralize import face_keys
+from .kept_buffers import KeptBuffers
+from .kernels import remesh3d_adjacency as ka
 from .remesh3d_candidates import Candidates
 from .remesh3d_entries import SortedEntries, stable_argsort
 
@@ -148,9 +151,12 @@ class TetAdjacency:
     # cost more than that beyond about an eighth; the flips made are the same either way)
     rebuild_fraction = 0.125
 
-    def __init__(self, protected: np.ndarray, base: int, max_ring: int):
-        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id."""
+    def __init__(self, protected: np.ndarray, base: int, max_ring: int, kept: KeptBuffers | None = None):
+        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id;
+        ``kept``: where given (and the packed face keys fit), the keys of a round's tets come from a Warp CPU
+        kernel on its buffers (kernels.remesh3d_adjacency.tet_entry_keys: the same keys)."""
         self.base = base
+        self.kept = kept if base ** 3 < 1 << 62 else None
         self.max_ring = max_ring
         self.protected_faces = sorted_unique(self.face_keys_of(protected))
         pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
@@ -171,6 +177,16 @@ class TetAdjacency:
         t = t.T.copy()
         keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
         return np.concatenate(keys), np.tile(ids, 4)
+
+    def _entries(self, rows: np.ndarray, ids: np.ndarray):
+        """The face and edge entries (face_entries, edge_entries) of the tets ``rows`` (m, 4) with ids ``ids``."""
+        if self.kept is None:
+            return (*self.face_entries(None, ids, rows), *edge_entries(None, ids, self.base, rows))
+        m = len(ids)
+        faces, face_view = self.kept.buffer("face_keys", 4 * m, wp.int64)
+        edges, edge_view = self.kept.buffer("edge_keys", 6 * m, wp.int64)
+        self.kept.run(ka.tet_entry_keys, m, [self.kept.put("entry_rows", rows, wp.int64, (4,)), m, self.base, faces, edges])
+        return face_view[: 4 * m].copy(), np.tile(ids, 4), edge_view[: 6 * m].copy(), np.repeat(ids, 6)
 
     def rebuild(self, tets: np.ndarray) -> None:
         ids = np.arange(len(tets), dtype=np.int64)
@@ -207,8 +223,7 @@ class TetAdjacency:
         candidates whose face or edge a rewritten tet had or has are replaced, and this returns the rows of the
         new candidates in the pair and ring lists (they need marking)."""
         k = len(tets)
-        fk, fo = self.face_entries(tets, changed)
-        ek, eo = edge_entries(tets, changed, self.base)
+        fk, fo, ek, eo = self._entries(np.take(tets, changed, axis=0), changed)
         self.count = k
         if len(changed) > self.rebuild_fraction * k:
             stale = np.zeros(max(k, k_old), bool)
@@ -217,8 +232,7 @@ class TetAdjacency:
             self.edges = SortedEntries(*_merge(*self.edges.arrays(), stale, ek, eo, self.base * self.base), self.base * self.base)
             self._all_candidates()
             return None
-        old_fk, old_fo = self.face_entries(None, gone, gone_tets)
-        old_ek, old_eo = edge_entries(None, gone, self.base, gone_tets)
+        old_fk, old_fo, old_ek, old_eo = self._entries(gone_tets, gone)
         self.faces.edit(old_fk, old_fo, fk, fo)
         self.edges.edit(old_ek, old_eo, ek, eo)
 

@@ -28,13 +28,17 @@ def slot_of(t: wp.vec4i, v: int):
 
 @wp.func
 def apex_slot(t: wp.vec4i, other: wp.vec4i):
-    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one)."""
+    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one). Every slot compared with
+    every vertex (a constant loop, unrolled): no early exits to mispredict."""
+    count = int(0)
     found = int(-1)
     for i in range(4):
-        if slot_of(other, t[i]) < 0:
-            if found >= 0:
-                return -1
+        v = t[i]
+        if v != other[0] and v != other[1] and v != other[2] and v != other[3]:
+            count += 1
             found = i
+    if count != 1:
+        return -1
     return found
 
 
