@@ -28,8 +28,8 @@ from airmesh_warp.scenes import BUILTIN
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PHASES = [("mark all", remesh3d.TetRemesher, "_mark_all"), ("mark new", remesh3d.TetRemesher, "_mark_new"),
-          ("adjacency", TetAdjacency, "update"), ("build 2-3", remesh3d, "new23"), ("build removals", remesh3d, "new_removal"),
-          ("exact check", remesh3d.TetRemesher, "_positive"), ("select", remesh3d.TetRemesher, "_select"),
+          ("adjacency", TetAdjacency, "update"), ("build", remesh3d, "build_flips"),
+          ("exact check", remesh3d, "positive"), ("select", remesh3d, "select"),
           ("apply", remesh3d.TetRemesher, "_apply"), ("marked lists", remesh3d.TetRemesher, "_marked")]
 SIMULATION = [("apply_tet_remesh", run_remesh, "apply_tet_remesh"), ("solver rewiring", simulation.Simulation, "_air_rewritten")]
 

@@ -1,0 +1,117 @@
+"""A 3D remesher round's host work by Warp CPU kernels (remesh3d_round.py, kernels/remesh3d_round.py,
+kernels/remesh3d_adjacency.py) against its numpy path: the same flips, the same exact signs where the float
+filter cannot decide, the same rest values bit for bit, the same selection and the same keys."""
+
+import numpy as np
+import warp as wp
+
+from airmesh_warp.geometry import predicates
+from airmesh_warp.kept_buffers import KeptBuffers
+from airmesh_warp.kernels import remesh3d_round as krr
+from airmesh_warp.remesh3d import TetRemesher, _six_volumes
+from airmesh_warp.remesh3d_adjacency import TetAdjacency, edge_entries
+from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, positive, row_sums, select, shares
+
+from test_remesh3d import moved, slide_case
+
+
+def test_kernel_round_makes_the_numpy_rounds_flips():
+    """The slide remeshed with the round's kernels and with its numpy path (no kept buffers): the same tets and
+    rest values after every pass."""
+    x, tets, surface, top, values = slide_case()
+    runs = []
+    for kernels in (True, False):
+        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+        if not kernels:
+            remesher._round_buffers = remesher.adjacency.kept = None
+        rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
+        for s in range(1, 31):
+            p = moved(x, top, values, 0.1 * s / 30)
+            r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
+            rest, frac = r.rest, r.fraction
+            out.append((r.tets, r.rest, r.flips))
+        runs.append(out)
+    assert sum(f for _, _, f in runs[0]) > 20
+    for (t0, r0, f0), (t1, r1, f1) in zip(*runs):
+        assert f0 == f1 and np.array_equal(t0, t1) and np.array_equal(r0, r1)
+
+
+def _random_flips(rng, m, k, points):
+    """m flips over k tets: random old tets (1 to OLD_WIDTH, distinct within a flip), new tets of random points."""
+    old = np.full((m, OLD_WIDTH), -1, np.int64)
+    old_count = rng.integers(2, OLD_WIDTH + 1, m)
+    for f in range(m):
+        old[f, : old_count[f]] = rng.choice(k, old_count[f], replace=False)
+    new_count = rng.choice([2, 3, 4, 6, 8], m)
+    new = rng.integers(0, points, (m, NEW_WIDTH, 4))
+    kind = rng.integers(0, 9, m)
+    key = rng.integers(0, 12, m)  # few keys: flips of a kind that share one
+    gain = rng.random(m).astype(np.float32)
+    gain[rng.random(m) < 0.2] = 0.5  # ties
+    return Flips(kind, old, old_count, new, new_count, gain, key)
+
+
+def test_kernel_shares_and_selection_are_the_numpy_ones():
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(200, 3)) * np.exp(rng.normal(0.0, 2.0, (200, 1)))
+    flips = _random_flips(rng, 300, 500, 200)
+    rest, fraction = rng.random(500) * np.exp(rng.normal(0.0, 3.0, 500)), rng.random(500) * 0.1
+    fraction[:50] = 0.0
+    kept = KeptBuffers()
+    for a, b in zip(shares(p, flips, rest, fraction), shares(p, flips, rest, fraction, kept)):
+        assert a.dtype == b.dtype and np.array_equal(a, b)  # bit for bit (row sums of 8 included)
+    chosen = select(flips, 500)
+    assert 0 < len(chosen) < 300
+    assert np.array_equal(chosen, select(flips, 500, kept))
+
+
+def test_row_sums_are_numpys_sums_of_each_width():
+    rng = np.random.default_rng(2)
+    widths = rng.integers(1, 9, 2000)
+    rows = rng.random((2000, 8)) * np.exp(rng.normal(0.0, 4.0, (2000, 8)))
+    rows[np.arange(8) >= widths[:, None]] = 0.0
+    sums = row_sums(rows, widths)
+    for w in range(1, 9):
+        at = widths == w
+        assert np.array_equal(sums[at], rows[at, :w].copy().sum(1))
+
+
+def test_filtered_signs_fall_back_to_the_exact_predicate():
+    """Flips whose new tets are nearly flat (the float filter cannot decide) or flat: the kernel's filter leaves
+    them to the exact orient3d, and positive gives its signs."""
+    rng = np.random.default_rng(9)
+    base = rng.normal(size=(40, 3))
+    flat = base.copy()
+    flat[:, 2] = 0.25 * flat[:, 0] - 0.5 * flat[:, 1]  # every point on one plane (not exactly, in floats)
+    points = np.vstack([base, flat])
+    flips = _random_flips(rng, 200, 300, 40)
+    flips.new[:100] += 40  # the first half's new tets on the plane: signs the filter cannot give
+    cm = np.ascontiguousarray(points.T)
+    exact = positive([(points, cm, False)], flips)
+    kept = KeptBuffers()
+    assert np.array_equal(exact, positive([(points, cm, False)], flips, kept))
+    assert (kept.buffer("positive", 200, wp.uint8)[1][:200] == krr.FLIP_UNDECIDED).sum() > 10  # the exact path was taken
+    assert np.array_equal(exact, positive([(points, cm, predicates.coordinates_safe(points))], flips, KeptBuffers()))
+    made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
+    t = flips.new[:100][made[:100]]
+    signs = predicates.orient3d_cm(*(cm[:, t[:, i]] for i in range(4)))
+    assert (signs != 0).any() and (signs == 0).any()  # near the plane, some exactly on it
+    # the filter's bound is the host's
+    assert float(krr.O3D_ERRBOUND) == predicates.O3D_ERRBOUND
+    assert float(krr.SAFE_MIN) == predicates.SAFE_MIN and float(krr.SAFE_MAX) == predicates.SAFE_MAX
+
+
+def test_entry_keys_kernel_gives_the_numpy_entries():
+    rng = np.random.default_rng(4)
+    tets = rng.integers(0, 900, (700, 4))
+    ids = rng.permutation(700)[:600]
+    protected = np.zeros((0, 3), np.int64)
+    with_kernel, without = TetAdjacency(protected, 1000, 6, KeptBuffers()), TetAdjacency(protected, 1000, 6)
+    rows = tets[ids]
+    for few in (ids[:40], ids):  # the numpy path has a branch for few tets
+        a, b = with_kernel._entries(tets[few], few), without._entries(tets[few], few)
+        for u, v in zip(a, b):
+            assert np.array_equal(u, v)
+    fk, _ = without.face_entries(tets, ids)
+    ek, _ = edge_entries(tets, ids, 1000)
+    assert np.array_equal(with_kernel._entries(rows, ids)[0], fk) and np.array_equal(with_kernel._entries(rows, ids)[2], ek)
