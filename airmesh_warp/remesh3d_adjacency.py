@@ -92,11 +92,13 @@ def sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
 
 
-def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
+def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
     gives). Keys lie in [0, bound); owners in [0, len(stale)). Where they fit, one sort of (key, position,
-    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here)."""
+    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here);
+    there ``keys`` need only be in order within each key (SortedEntries.parts) and ``dead`` marks entries to
+    drop as well."""
     total = len(keys) + len(new_keys)
     at_bits = max(total, 1).bit_length()
     owner_bits = max(len(stale), 1).bit_length()
@@ -110,17 +112,21 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
         both[:n] |= owner
         both[n:] |= new_owner
         gone = stale[owner]  # the old entries of stale owners, sorted last and cut
+        if dead is not None:
+            gone |= dead
         both[:n][gone] = 1 << 62
         both.sort()
         both = both[: total - np.count_nonzero(gone)]
         return both >> shift, both & ((1 << owner_bits) - 1)
     if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
         both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
-        gone = np.flatnonzero(stale[owner])
+        gone = np.flatnonzero(stale[owner] if dead is None else stale[owner] | dead)
         both[gone] = 1 << 62
         both.sort()
         both = both[: total - len(gone)]
         return both >> at_bits, np.concatenate([owner, new_owner])[both & ((1 << at_bits) - 1)]
+    if dead is not None:
+        raise ValueError("_merge: entries with dead ones need the packed sort (SortedEntries.arrays for the others)")
     keep = ~stale[owner]
     keys, owner = keys[keep], owner[keep]
     order = stable_argsort(new_keys, bound)
@@ -132,6 +138,16 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     out_keys[at], out_owner[at] = new_keys, new_owner
     out_keys[old_at], out_owner[old_at] = keys, owner
     return out_keys, out_owner
+
+
+def _merge_into(entries: SortedEntries, stale, new_keys, new_owner, bound: int):
+    """_merge of the sorted entries ``entries``: their base and delta as they are where the packed sort takes
+    them (no merge of the delta first), else merged."""
+    total = len(entries.base_keys) + len(entries.delta_keys) + len(new_keys)
+    if bound << max(total, 1).bit_length() < 1 << 62:
+        keys, owner, dead = entries.parts()
+        return _merge(keys, owner, stale, new_keys, new_owner, bound, dead)
+    return _merge(*entries.arrays(), stale, new_keys, new_owner, bound)
 
 
 def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
@@ -228,8 +244,8 @@ class TetAdjacency:
         if len(changed) > self.rebuild_fraction * k:
             stale = np.zeros(max(k, k_old), bool)
             stale[gone] = True
-            self.faces = SortedEntries(*_merge(*self.faces.arrays(), stale, fk, fo, self.base ** 3), self.base ** 3)
-            self.edges = SortedEntries(*_merge(*self.edges.arrays(), stale, ek, eo, self.base * self.base), self.base * self.base)
+            self.faces = SortedEntries(*_merge_into(self.faces, stale, fk, fo, self.base ** 3), self.base ** 3)
+            self.edges = SortedEntries(*_merge_into(self.edges, stale, ek, eo, self.base * self.base), self.base * self.base)
             self._all_candidates()
             return None
         old_fk, old_fo, old_ek, old_eo = self._entries(gone_tets, gone)

@@ -108,6 +108,19 @@ class SortedEntries:
         self.merge()
         return self.base_keys, self.base_owner
 
+    def parts(self):
+        """(keys, owner, dead): the base's entries then the delta's, not merged, and which of them are deleted
+        (None: none). Within one key they come in the sorted list's order (the base's, then the delta's), so
+        that a stable sort of them by key is that list (what a large round's re-sort needs: no merge first)."""
+        dead = None if self.alive is None else ~self.alive
+        if len(self.delta_keys) == 0:
+            return self.base_keys, self.base_owner, dead
+        keys = np.concatenate([self.base_keys, self.delta_keys])
+        owner = np.concatenate([self.base_owner, self.delta_owner])
+        if dead is not None:
+            dead = np.concatenate([dead, np.zeros(len(self.delta_keys), bool)])
+        return keys, owner, dead
+
     def merge(self) -> None:
         """The delta merged into the base: the base's live entries, each delta entry after those of its key."""
         if self.dead == 0 and len(self.delta_keys) == 0:

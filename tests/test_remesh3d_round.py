@@ -115,3 +115,35 @@ def test_entry_keys_kernel_gives_the_numpy_entries():
     fk, _ = without.face_entries(tets, ids)
     ek, _ = edge_entries(tets, ids, 1000)
     assert np.array_equal(with_kernel._entries(rows, ids)[0], fk) and np.array_equal(with_kernel._entries(rows, ids)[2], ek)
+
+
+def test_large_round_sorts_base_and_delta_without_merging_them():
+    """_merge_into of entries with a delta and deleted base entries (SortedEntries.parts): the entries _merge
+    makes of their merged list."""
+    from airmesh_warp.remesh3d_adjacency import _merge, _merge_into
+    from airmesh_warp.remesh3d_entries import SortedEntries
+
+    rng = np.random.default_rng(8)
+    keys = np.sort(rng.integers(0, 400, 3000))
+    owner = rng.integers(0, 900, 3000)
+    entries = SortedEntries(keys, owner, 400)
+    entries.merge_fraction = 1.0  # keep the delta
+    at = rng.choice(3000, 200, replace=False)
+    new_keys, new_owner = rng.integers(0, 400, 150), rng.integers(0, 900, 150)
+    entries.edit(keys[at], owner[at], new_keys, new_owner)
+    assert len(entries.delta_keys) and entries.dead
+    stale = rng.random(900) < 0.3
+    more_keys, more_owner = rng.integers(0, 400, 500), rng.integers(0, 900, 500)
+    expected = _merge(*_copy_merged(entries), stale, more_keys, more_owner, 400)
+    got = _merge_into(entries, stale, more_keys, more_owner, 400)
+    assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
+
+
+def _copy_merged(entries):
+    """The entries' merged (keys, owner), leaving ``entries`` as it is."""
+    from airmesh_warp.remesh3d_entries import SortedEntries
+
+    copy = SortedEntries(entries.base_keys, entries.base_owner, entries.bound)
+    copy.alive, copy.dead = entries.alive, entries.dead
+    copy.delta_keys, copy.delta_owner = entries.delta_keys, entries.delta_owner
+    return copy.arrays()
