@@ -39,14 +39,21 @@ def edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
 def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
     both arrays every call); many unsorted keys are searched in sorted order (2x faster: the searches then
-    walk the array in order)."""
+    walk the array in order), and many increasing keys, no fewer than half the sorted ones, are searched for
+    the sorted keys instead (3x faster here: numpy's searches of sorted needles)."""
     if len(sorted_keys) == 0:
         return np.zeros(len(keys), bool)
-    if len(keys) > 256 and not (keys[1:] >= keys[:-1]).all():
-        order = np.argsort(keys)
-        found = np.empty(len(keys), bool)
-        found[order] = member(sorted_keys, keys[order])
-        return found
+    if len(keys) > 256:
+        if 2 * len(keys) >= len(sorted_keys) and (keys[1:] > keys[:-1]).all():
+            pos = np.minimum(np.searchsorted(keys, sorted_keys), len(keys) - 1)
+            found = np.zeros(len(keys), bool)
+            found[pos[keys[pos] == sorted_keys]] = True
+            return found
+        if not (keys[1:] >= keys[:-1]).all():
+            order = np.argsort(keys)
+            found = np.empty(len(keys), bool)
+            found[order] = member(sorted_keys, keys[order])
+            return found
     pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     return sorted_keys[pos] == keys
 

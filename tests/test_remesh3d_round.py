@@ -147,3 +147,14 @@ def _copy_merged(entries):
     copy.alive, copy.dead = entries.alive, entries.dead
     copy.delta_keys, copy.delta_owner = entries.delta_keys, entries.delta_owner
     return copy.arrays()
+
+
+def test_member_of_increasing_unsorted_and_few_keys_is_isin():
+    from airmesh_warp.remesh3d_adjacency import member
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        protected = np.unique(rng.integers(0, 5000, rng.integers(1, 3000)))
+        for keys in (np.unique(rng.integers(0, 5000, 800)), np.sort(rng.integers(0, 5000, 600)), rng.integers(0, 5000, 600),
+                     rng.integers(0, 5000, 40)):
+            assert np.array_equal(member(protected, keys), np.isin(keys, protected))
