@@ -324,14 +324,16 @@ class TetRemesher:
                 p = x32.astype(np.float64)
                 p_ahead = p if ahead is x else ahead32.astype(np.float64)
                 # with coordinate-major copies, and whether the predicates may skip their range test on them
-                frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32))
-                          for q, q32 in (((p, x32),) if p_ahead is p else ((p, x32), (p_ahead, ahead32)))]
-            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers)
+                # (and in a float64 device buffer, once a pass, for the round's kernels)
+                kept = self._round_buffers
+                frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32), None if kept is None else kept.put(name, q, wp.vec3d))
+                          for q, q32, name in (((p, x32, "p"),) if p_ahead is p else ((p, x32, "p"), (p_ahead, ahead32, "p_ahead")))]
+            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3])
             flips = flips.take(np.flatnonzero(flips.ok & positive(frames, flips, self._round_buffers)))
             chosen = flips.take(select(flips, len(self.tets), self._round_buffers))
             if len(chosen.gain) == 0:
                 break
-            source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction)
+            source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction, frames[0][3])
             counts += np.bincount(chosen.kind, minlength=len(KINDS))
             kept = a.update(self.tets, changed, *gone)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
@@ -342,14 +344,14 @@ class TetRemesher:
                                sum(c[KINDS.index(-n)] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
 
-    def _apply(self, p, chosen, source, rest, fraction):
+    def _apply(self, p, chosen, source, rest, fraction, p_dev=None):
         """Writes the chosen flips (a remesh3d_round.Flips batch) into self.tets by the slot rule of the module
         docstring (in place where the count does not grow: no copy of every tet a round); returns the carried
         source ids, rest values and fractions (``source``, ``rest``, ``fraction`` are the pass's own and may be
         written), the ids rewritten, and (the ids whose tets went, those tets, the count before) for the
         adjacency (TetAdjacency.update)."""
         old_ids = chosen.old[chosen.old >= 0]  # flip by flip, in order
-        new_tets, new_rest, new_frac = shares(p, chosen, rest, fraction, self._round_buffers)
+        new_tets, new_rest, new_frac = shares(p, chosen, rest, fraction, self._round_buffers, p_dev)
         k = len(self.tets)
         free = np.sort(old_ids)
         n_new = len(new_tets)

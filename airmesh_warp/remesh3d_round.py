@@ -84,10 +84,12 @@ class Flips:
                                                           self.gain, self.key)))
 
 
-def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None) -> Flips:
+def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None,
+          p_dev: wp.array | None = None) -> Flips:
     """The flips of the marked rows ``pairs`` of the adjacency's pair list and ``rings`` of its ring list (in
     KINDS order, then key order), as remesh3d_flips.new23 / new_removal build them. ``kept``: where given, the
-    edge removals are built by a kernel on its buffers (kernels.remesh3d_round.build_ring_flips)."""
+    edge removals are built by a kernel on its buffers (kernels.remesh3d_round.build_ring_flips), with the
+    positions ``p`` in ``p_dev`` (float64)."""
     pl, rl = adj.pair_list, adj.ring_list
     m23, m = len(pairs), len(pairs) + len(rings)
     kind = np.zeros(m, np.int64)
@@ -107,7 +109,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
         lookups.append(key[:m23])
     r = slice(m23, m)
     if kept is not None and len(rings):
-        built = _build_rings_by_kernel(adj, tets, p, rings, kept, Flips(kind[r], old[r], old_count[r], new[r], new_count[r], gain[r], key[r]))
+        built = _build_rings_by_kernel(adj, tets, p_dev, rings, kept, Flips(kind[r], old[r], old_count[r], new[r], new_count[r], gain[r], key[r]))
         lookups.append(built[0][built[0] >= 0])
     elif len(rings):
         degree = rl.take(1, rings)
@@ -162,7 +164,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     return flips
 
 
-def _build_rings_by_kernel(adj, tets, p, rings, kept: KeptBuffers, out: Flips):
+def _build_rings_by_kernel(adj, tets, p_dev, rings, kept: KeptBuffers, out: Flips):
     """build's edge removals by kernels.remesh3d_round.build_ring_flips, written into ``out`` (views of the
     batch's rows); returns (their edges to look up (m, 4), -1 where none; whether each is flat enough; the 3-2
     flips among them and their new faces) for _ring_ok."""
@@ -180,11 +182,12 @@ def _build_rings_by_kernel(adj, tets, p, rings, kept: KeptBuffers, out: Flips):
     count, count_view = kept.buffer("ring_new_count", m, wp.int64)
     keys, keys_view = kept.buffer("ring_lookups", m, wp.int64, (4,))
     flat, flat_view = kept.buffer("ring_flat", m, wp.uint8)
-    kept.run(krr.build_ring_flips, m, [kept.put("p", p, wp.vec3d), kept.put("tets", tets, wp.int64, (4,)),
+    old_tets = np.take(tets, np.maximum(out.old, 0), axis=0)  # (m, OLD_WIDTH, 4), for the open rings' flatness
+    kept.run(krr.build_ring_flips, m, [p_dev, kept.put("old_tets", old_tets, wp.int64, (OLD_WIDTH, 4)),
                                        kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", degree, wp.int64),
                                        kept.put("walked", walked, wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
                                        kept.put("rings", ring, wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
-                                       kept.put("ring_old", out.old, wp.int64, (OLD_WIDTH,)), adj.base, int(kr3.RING_OPEN),
+                                       adj.base, int(kr3.RING_OPEN),
                                        new, count, keys, flat])
     out.new[:] = new_view[:m]
     out.new_count[:] = count_view[:m]
@@ -209,7 +212,8 @@ def _ring_ok(adj, there: np.ndarray, look: np.ndarray, flat: np.ndarray, three: 
 
 def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarray:
     """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
-    ahead: points (n, 3), coordinate-major points (3, n), their coordinates_safe). ``kept``: where given, the
+    ahead: points (n, 3), coordinate-major points (3, n), their coordinates_safe, the points as a float64 device
+    array (with ``kept``; else None)). ``kept``: where given, the
     float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip) and
     only the flips it leaves undecided go through the exact predicate here."""
     if kept is not None:
@@ -219,15 +223,15 @@ def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarra
             return out
         result, result_view = kept.buffer("positive", m, wp.uint8)
         new, count = kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64)
-        for points, points_cm, safe in frames:
-            kept.run(krr.positive_flips, m, [kept.put("p", points, wp.vec3d), new, count, int(safe), result])
+        for points, points_cm, safe, points_dev in frames:
+            kept.run(krr.positive_flips, m, [points_dev, new, count, int(safe), result])
             res = result_view[:m]
             out &= res != krr.FLIP_NOT_POSITIVE
             undecided = np.flatnonzero(res == krr.FLIP_UNDECIDED)
             if len(undecided):
                 out[undecided] &= _positive_exact([(points_cm, safe)], flips.take(undecided))
         return out
-    return _positive_exact([(cm, safe) for _, cm, safe in frames], flips)
+    return _positive_exact([(cm, safe) for _, cm, safe, _ in frames], flips)
 
 
 def _positive_exact(frames, flips: Flips) -> np.ndarray:
@@ -288,11 +292,13 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     return np.flatnonzero(chosen)
 
 
-def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, kept: KeptBuffers | None = None):
+def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, kept: KeptBuffers | None = None,
+           p_dev: wp.array | None = None):
     """The new tets of the flips (row by row, in order), each one's rest value and minimum fraction: a flip's
     total rest shared in proportion to its new tets' volumes now (float64), each capped at half its volume
     over the fraction, which is the mean of the old tets' (remesh3d.TetRemesher.remesh). ``kept``: where given,
-    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values)."""
+    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values), with the
+    positions in ``p_dev`` (float64)."""
     if kept is not None:
         m = len(flips.gain)
         first = np.cumsum(flips.new_count)
@@ -301,8 +307,10 @@ def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, 
         new_tets, tets_view = kept.buffer("new_tets", total, wp.int64, (4,))
         share, share_view = kept.buffer("share", total, wp.float64)
         frac, frac_view = kept.buffer("frac", total, wp.float64)
-        kept.run(krr.flip_shares, m, [kept.put("p", p, wp.vec3d), kept.put("rest", rest, wp.float64), kept.put("fraction", fraction, wp.float64),
-                                      kept.put("old", flips.old, wp.int64, (OLD_WIDTH,)), kept.put("old_count", flips.old_count, wp.int64),
+        at = np.maximum(flips.old, 0)  # the old tets' rest and fractions, row by row (padding: read, not used)
+        kept.run(krr.flip_shares, m, [p_dev, kept.put("old_rest", np.take(rest, at), wp.float64, (OLD_WIDTH,)),
+                                      kept.put("old_fraction", np.take(fraction, at), wp.float64, (OLD_WIDTH,)),
+                                      kept.put("old_count", flips.old_count, wp.int64),
                                       kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64),
                                       kept.put("first", first, wp.int64), new_tets, share, frac])
         return tets_view[:total].copy(), share_view[:total].copy(), frac_view[:total].copy()

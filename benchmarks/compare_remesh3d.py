@@ -102,7 +102,7 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
     for rep in range(repeats):
         rems = {name: m.TetRemesher(tets, prot, device, flip_quality=0.3) for name, m in (("ref", ref), ("new", current))}
         state = {name: (current.six_volumes(pts, tets), np.full(len(tets), 0.05)) for name in rems}
-        turn = 0
+        turn = rep  # each pass's first remesher changes from one repeat to the next too
         for s in range(steps + 1):
             x = wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device)
             for _ in range(2):
@@ -122,7 +122,12 @@ def lockstep(ref, size: int, steps: int, shift: float, device, repeats: int) -> 
                             cpu[name].append(out[name][2])
     ratio = np.array(times["ref"]) / np.array(times["new"])
     cpu_ratio = np.array(cpu["ref"]) / np.array(cpu["new"])
-    return {"air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
+
+    def best(values):  # each pass's fastest of the repeats (the passes come in the same order every repeat)
+        return float(np.median(np.min(np.reshape(values, (repeats, -1)), axis=0)))
+    bests = {f"{name}_best_{kind}": best(values[name]) for kind, values in (("ms", times), ("cpu_ms", cpu), ("idle_ms", idle))
+             for name in ("ref", "new")}
+    return {**bests, "air_tets": int(len(tets)), "flipping_passes": len(ratio), "ref_ms": float(np.median(times["ref"])),
             "new_ms": float(np.median(times["new"])), "ratio_median": float(np.median(ratio)),
             "ref_ms_mean": float(np.mean(times["ref"])), "new_ms_mean": float(np.mean(times["new"])),
             "ratio_of_sums": float(np.sum(times["ref"]) / np.sum(times["new"])),
@@ -243,6 +248,9 @@ def main():
               f"{row['ref_idle_ms']:>9.2f} {row['new_idle_ms']:>9.2f} {row['ref_ms_mean']:>9.2f} {row['new_ms_mean']:>9.2f} {row['ratio_of_sums']:>13.2f}", flush=True)
         print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} CPU time: ref {row['ref_cpu_ms']:.2f} ms, new {row['new_cpu_ms']:.2f} "
               f"(median ratio {row['cpu_ratio_median']:.2f}, ratio of sums {row['cpu_ratio_of_sums']:.2f})", flush=True)
+        print(f"{'':>{len('side by side, pass by pass') + len(str(a.repeats)) + 9}} each pass's best of the {a.repeats} runs (median): flipping "
+              f"ref {row['ref_best_ms']:.2f} ms, new {row['new_best_ms']:.2f} (CPU {row['ref_best_cpu_ms']:.2f} / {row['new_best_cpu_ms']:.2f}); "
+              f"nothing to flip ref {row['ref_best_idle_ms']:.2f}, new {row['new_best_idle_ms']:.2f}", flush=True)
     scenes = []
     if a.scene:
         print(f"{a.scene} ({a.frames} frames): {'run':>4} {'ref remesh ms/frame':>20} {'new':>8} {'ratio':>6} {'ref step ms/frame':>18} {'new':>8} "

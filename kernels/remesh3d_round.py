@@ -65,13 +65,13 @@ def in_order_sum(v: vec8d, n: int):
 
 
 @wp.kernel
-def flip_shares(p: wp.array(dtype=wp.vec3d), rest: wp.array(dtype=wp.float64), fraction: wp.array(dtype=wp.float64),
-                old: wp.array2d(dtype=wp.int64), old_count: wp.array(dtype=wp.int64), new_rows: wp.array3d(dtype=wp.int64),
+def flip_shares(p: wp.array(dtype=wp.vec3d), rest: wp.array2d(dtype=wp.float64), fraction: wp.array2d(dtype=wp.float64),
+                old_count: wp.array(dtype=wp.int64), new_rows: wp.array3d(dtype=wp.int64),
                 new_count: wp.array(dtype=wp.int64), first: wp.array(dtype=wp.int64), new_tets: wp.array2d(dtype=wp.int64),
                 share: wp.array(dtype=wp.float64), frac: wp.array(dtype=wp.float64)):
     """Flip f's new tets at rows first[f] .. of ``new_tets``, with its total rest shared among them in proportion
     to their volumes now (all alike where none has a positive one), each capped at half its volume over the
-    flip's fraction, the mean of its old tets'."""
+    flip's fraction, the mean of its old tets' (rest[f, j], fraction[f, j]: its old tet j's)."""
     f = wp.tid()
     n_old = int(old_count[f])
     n_new = int(new_count[f])
@@ -79,13 +79,12 @@ def flip_shares(p: wp.array(dtype=wp.vec3d), rest: wp.array(dtype=wp.float64), f
     fsum = wp.float64(0.0)
     for j in range(OLD_WIDTH):
         if j < n_old:
-            t = int(old[f, j])
             if j == 0:
-                total = rest[t]
-                fsum = fraction[t]
+                total = rest[f, 0]
+                fsum = fraction[f, 0]
             else:
-                total = total + rest[t]
-                fsum = fsum + fraction[t]
+                total = total + rest[f, j]
+                fsum = fsum + fraction[f, j]
     mean = fsum / wp.float64(n_old)
     c = vec8d()
     for j in range(NEW_WIDTH):
@@ -117,14 +116,14 @@ def edge_key64(a: wp.int64, b: wp.int64, base: wp.int64):
 
 
 @wp.kernel
-def build_ring_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array2d(dtype=wp.int64), edges: wp.array2d(dtype=wp.int64),
+def build_ring_flips(p: wp.array(dtype=wp.vec3d), old_tets: wp.array3d(dtype=wp.int64), edges: wp.array2d(dtype=wp.int64),
                      degree: wp.array(dtype=wp.int64), walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32),
-                     rings: wp.array2d(dtype=wp.int32), tops: wp.array(dtype=wp.int32), old: wp.array2d(dtype=wp.int64),
-                     base: wp.int64, open_kind: int, new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
+                     rings: wp.array2d(dtype=wp.int32), tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
                      lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
     """Edge removal f onto the fan from ring vertex choice[f] (remesh3d_flips.new_removal): its new tets, the
     edges to look up (its diagonals f0-f2 .. f0-f(s-2), -1 past those; an open ring's chord r0-rn in column 3),
-    and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 for a closed one)."""
+    and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 for a closed one;
+    old_tets[f, j]: the vertices of its old tet j)."""
     f = wp.tid()
     n = int(degree[f])
     is_open = walked[f] == open_kind
@@ -162,8 +161,8 @@ def build_ring_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array2d(dtype=wp.int6
         old_c = wp.float64(0.0)
         for j in range(6):
             if j < n:
-                t = int(old[f, j])
-                v = wp.abs(six_volume64(p[int(tets[t, 0])], p[int(tets[t, 1])], p[int(tets[t, 2])], p[int(tets[t, 3])]))
+                v = wp.abs(six_volume64(p[int(old_tets[f, j, 0])], p[int(old_tets[f, j, 1])], p[int(old_tets[f, j, 2])],
+                                        p[int(old_tets[f, j, 3])]))
                 if j == 0:
                     old_c = v
                 else:

@@ -58,7 +58,7 @@ def test_kernel_shares_and_selection_are_the_numpy_ones():
     rest, fraction = rng.random(500) * np.exp(rng.normal(0.0, 3.0, 500)), rng.random(500) * 0.1
     fraction[:50] = 0.0
     kept = KeptBuffers()
-    for a, b in zip(shares(p, flips, rest, fraction), shares(p, flips, rest, fraction, kept)):
+    for a, b in zip(shares(p, flips, rest, fraction), shares(p, flips, rest, fraction, kept, kept.put("p", p, wp.vec3d))):
         assert a.dtype == b.dtype and np.array_equal(a, b)  # bit for bit (row sums of 8 included)
     chosen = select(flips, 500)
     assert 0 < len(chosen) < 300
@@ -87,11 +87,12 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     flips = _random_flips(rng, 200, 300, 40)
     flips.new[:100] += 40  # the first half's new tets on the plane: signs the filter cannot give
     cm = np.ascontiguousarray(points.T)
-    exact = positive([(points, cm, False)], flips)
+    exact = positive([(points, cm, False, None)], flips)
     kept = KeptBuffers()
-    assert np.array_equal(exact, positive([(points, cm, False)], flips, kept))
+    dev = kept.put("p", points, wp.vec3d)
+    assert np.array_equal(exact, positive([(points, cm, False, dev)], flips, kept))
     assert (kept.buffer("positive", 200, wp.uint8)[1][:200] == krr.FLIP_UNDECIDED).sum() > 10  # the exact path was taken
-    assert np.array_equal(exact, positive([(points, cm, predicates.coordinates_safe(points))], flips, KeptBuffers()))
+    assert np.array_equal(exact, positive([(points, cm, predicates.coordinates_safe(points), dev)], flips, kept))
     made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
     t = flips.new[:100][made[:100]]
     signs = predicates.orient3d_cm(*(cm[:, t[:, i]] for i in range(4)))
