@@ -87,7 +87,7 @@ class Flips:
 def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None,
           p_dev: wp.array | None = None) -> Flips:
     """The flips of the marked rows ``pairs`` of the adjacency's pair list and ``rings`` of its ring list (in
-    KINDS order, then key order), as remesh3d_flips.new23 / new_removal build them. ``kept``: where given, the
+    KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the
     edge removals are built by a kernel on its buffers (kernels.remesh3d_round.build_ring_flips), with the
     positions ``p`` in ``p_dev`` (float64)."""
     pl, rl = adj.pair_list, adj.ring_list

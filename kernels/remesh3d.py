@@ -383,7 +383,7 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
 
     walked[i], rings[i], tops[i]: the candidate's walk (RING_UNWALKED: none yet; the kernel walks a candidate
     worth trying that has none and keeps what it found there), from which the host builds the new tets
-    (remesh3d_flips.new_removal)."""
+    (remesh3d_round.build)."""
     i = wp.tid()
     gains[i] = 0.0
     choice[i] = 0

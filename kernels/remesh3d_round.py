@@ -120,7 +120,7 @@ def build_ring_flips(p: wp.array(dtype=wp.vec3d), old_tets: wp.array3d(dtype=wp.
                      degree: wp.array(dtype=wp.int64), walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32),
                      rings: wp.array2d(dtype=wp.int32), tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
                      lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
-    """Edge removal f onto the fan from ring vertex choice[f] (remesh3d_flips.new_removal): its new tets, the
+    """Edge removal f onto the fan from ring vertex choice[f] (remesh3d_round.build, its numpy path): its new tets, the
     edges to look up (its diagonals f0-f2 .. f0-f(s-2), -1 past those; an open ring's chord r0-rn in column 3),
     and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 for a closed one;
     old_tets[f, j]: the vertices of its old tet j)."""

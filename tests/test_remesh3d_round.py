@@ -10,6 +10,7 @@ from airmesh_warp.kept_buffers import KeptBuffers
 from airmesh_warp.kernels import remesh3d_round as krr
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
 from airmesh_warp.remesh3d_adjacency import TetAdjacency, edge_entries
+from airmesh_warp.remesh3d_flips import BOUNDARY_FLATNESS
 from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, positive, row_sums, select, shares
 
 from test_remesh3d import moved, slide_case
@@ -97,8 +98,8 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     t = flips.new[:100][made[:100]]
     signs = predicates.orient3d_cm(*(cm[:, t[:, i]] for i in range(4)))
     assert (signs != 0).any() and (signs == 0).any()  # near the plane, some exactly on it
-    # the filter's bound is the host's
-    assert float(krr.O3D_ERRBOUND) == predicates.O3D_ERRBOUND
+    # the filter's bound and the flatness are the host's
+    assert float(krr.O3D_ERRBOUND) == predicates.O3D_ERRBOUND and float(krr.BOUNDARY_FLATNESS) == BOUNDARY_FLATNESS
     assert float(krr.SAFE_MIN) == predicates.SAFE_MIN and float(krr.SAFE_MAX) == predicates.SAFE_MAX
 
 
