@@ -91,6 +91,7 @@ class TetRemesher:
         self.flip_quality = float(flip_quality)
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
+        self.ear_margin = kr3.EAR_MARGIN  # the marking's shortcut through the ring's ears (kernels.remesh3d.fan_gain)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
         # a round's host work (its flips built, checked, selected and shared out; its tets' keys) by Warp CPU
@@ -198,7 +199,7 @@ class TetRemesher:
         that _launch's recorded launches are found again; the positions are its moving arguments)."""
         looking = int(ahead is not x)
         quality_ahead = self._quality_ahead if looking else self._quality
-        key = (looking, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis)
+        key = (looking, self._quality, quality_ahead, self._tets_dev, self.flip_quality, self.flip_hysteresis, self.ear_margin)
         r = self._rounds.get(key)
         if r is None:
             if len(self._rounds) > 16:  # fresh buffers: keep the cache small
@@ -207,6 +208,7 @@ class TetRemesher:
             r.looking, r.tets = looking, self._tets_dev
             r.quality, r.quality_ahead = self._quality, quality_ahead
             r.flip_quality, r.flip_hysteresis = self.flip_quality, self.flip_hysteresis
+            r.ear_margin = self.ear_margin
         return r
 
     def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):

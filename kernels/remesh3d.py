@@ -113,6 +113,7 @@ class FlipRound:
     tets: wp.array(dtype=wp.vec4i)
     flip_quality: float
     flip_hysteresis: float
+    ear_margin: float
 
 
 @wp.func
@@ -185,13 +186,21 @@ RING_CAPACITY = wp.constant(MAX_RING)
 vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
 
 
+# How far below the cut-off a fan's first tet must be for the fan from two vertices on to be ruled out by the
+# same tet, its last (a rotation of its vertices: in float32 their qualities differ by less than 3e-5);
+# FlipRound.ear_margin (a test sets it past any quality to turn the rule off)
+EAR_MARGIN = 1.0e-3
+
+
 @wp.func
 def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, ring: vec6i, n: int, c: int, top: int,
              bottom: int, before: float, before_ahead: float, best: float):
     """flip_decision of an edge removal onto the fan from ring vertex c: the minimum quality (now and ahead) of
     the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j, r_c+j+1), j = 1..n-2,
     against the old minimum. Stops (0) as soon as the gain cannot exceed ``best``: flip_decision never rises
-    as the minimum falls, so a fan cut short could not have won."""
+    as the minimum falls, so a fan cut short could not have won. Also whether its first triangle (an ear of the
+    ring) ruled it out by more than EAR_MARGIN (no lookahead): then so do the same tets, as the last triangle
+    of the fan from c + 2."""
     after = float(1.0e30)
     after_ahead = float(1.0e30)
     a = ring[c]
@@ -206,15 +215,17 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
             if r.looking != 0:
                 upper_ahead = after_ahead
             if flip_decision(before, upper, before_ahead, upper_ahead, r.flip_quality, r.flip_hysteresis) <= best:
-                return 0.0
+                cut = wp.max(before * (1.0 + r.flip_hysteresis), before + best) - r.ear_margin
+                return 0.0, j == 1 and r.looking == 0 and q < cut
             after = wp.min(after, wp.min(q, new_quality(x, b, a, m, bottom)))
             if r.looking != 0:
                 after_ahead = wp.min(after_ahead, wp.min(new_quality(ahead, a, b, m, top), new_quality(ahead, b, a, m, bottom)))
             else:
                 after_ahead = after
             if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
-                return 0.0
-    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
+                cut = wp.max(before * (1.0 + r.flip_hysteresis), before + best) - r.ear_margin
+                return 0.0, j == 1 and r.looking == 0 and after < cut
+    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis), False
 
 
 # A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
@@ -424,9 +435,13 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     fans = m
     if m == 3:
         fans = 1  # one triangle: every fan is the same
+    ruled_out = int(0)  # bit c: the fan from c is ruled out already (an ear of the fan from c - 2)
     for c in range(fans):
-        g = fan_gain(x, ahead, r, ring, m, c, top, bottom, before, before_ahead, best)
-        if g > best:
-            best = g
-            choice[i] = c
+        if (ruled_out & (1 << c)) == 0:
+            g, ear = fan_gain(x, ahead, r, ring, m, c, top, bottom, before, before_ahead, best)
+            if ear:
+                ruled_out = ruled_out | (1 << (c + 2))
+            if g > best:
+                best = g
+                choice[i] = c
     gains[i] = best

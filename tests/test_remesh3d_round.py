@@ -160,3 +160,31 @@ def test_member_of_increasing_unsorted_and_few_keys_is_isin():
         for keys in (np.unique(rng.integers(0, 5000, 800)), np.sort(rng.integers(0, 5000, 600)), rng.integers(0, 5000, 600),
                      rng.integers(0, 5000, 40)):
             assert np.array_equal(member(protected, keys), np.isin(keys, protected))
+
+
+def test_ring_ears_rule_fans_out_as_their_own_tets_do():
+    """The marking's shortcut (a fan whose first triangle, an ear of the ring, rules it out well below the cut-off
+    rules out the fan two vertices on, whose last triangle is that ear) changes no mark: the slide remeshed with
+    it and without (ear_margin past any quality) makes the same flips, and a marking gives the same gains."""
+    x, tets, surface, top, values = slide_case()
+    runs = []
+    for margin in (None, 1.0e30):
+        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+        if margin is not None:
+            remesher.ear_margin = margin
+        rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
+        for s in range(1, 31):
+            p = wp.array(moved(x, top, values, 0.1 * s / 30).astype(np.float32), dtype=wp.vec3, device="cpu")
+            r = remesher.remesh(p, rest, frac)
+            rest, frac = r.rest, r.fraction
+            out.append((r.tets, r.rest))
+        remesher._device_stale = True
+        remesher._mark_all(p, p)
+        rl = remesher.adjacency.ring_list
+        runs.append((out, [np.array(m[: rl.n]) for m in rl.marks]))
+    (with_ears, marks), (without, marks_without) = runs
+    for (t0, r0), (t1, r1) in zip(with_ears, without):
+        assert np.array_equal(t0, t1) and np.array_equal(r0, r1)
+    for a, b in zip(marks, marks_without):
+        assert np.array_equal(a, b)
+    assert (marks[0] > 0).sum() > 0 or len(marks[0]) > 100
