@@ -1,6 +1,8 @@
 """One round of the 3D remesher on the host (``remesh3d.py``), every flip kind at once: the marked flips' new
-tets built, checked, selected and their rest values shared out as one batch of padded rows, so that a round
-costs a few dozen numpy calls whatever the kinds (per kind, as before, it cost some 40 each).
+tets built, checked, selected and their rest values shared out as one batch of padded rows. With a
+``KeptBuffers`` (the CPU device) the steps run as Warp kernels (``kernels.remesh3d_round``: the new tets of the
+edge removals, the exact check's float filter, the greedy selection, the rest shares), else through numpy (a
+GPU machine's Warp has no CPU compiler); both give the same flips and values.
 
 A batch holds the flips in kind order (``KINDS``: the 2-3 flips, then the closed rings of 3 to 6 tets, then
 the open ones of 2 to 5), each kind in key order: the order the remesher breaks ties of gain in and gives the
@@ -14,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 import warp as wp
 
 from .geometry.predicates import orient3d_cm
