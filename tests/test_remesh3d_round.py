@@ -3,6 +3,7 @@ kernels/remesh3d_adjacency.py) against its numpy path: the same flips, the same 
 filter cannot decide, the same rest values bit for bit, the same selection and the same keys."""
 
 import numpy as np
+import pytest
 import warp as wp
 
 from airmesh_warp.geometry import predicates
@@ -16,9 +17,10 @@ from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, positive, r
 from test_remesh3d import moved, slide_case
 
 
-def test_kernel_round_makes_the_numpy_rounds_flips():
+@pytest.mark.parametrize("lookahead", [0.0, 0.5])
+def test_kernel_round_makes_the_numpy_rounds_flips(lookahead):
     """The slide remeshed with the round's kernels and with its numpy path (no kept buffers): the same tets and
-    rest values after every pass."""
+    rest values after every pass (with lookahead: the exact check at the positions ahead too)."""
     x, tets, surface, top, values = slide_case()
     runs = []
     for kernels in (True, False):
@@ -28,7 +30,8 @@ def test_kernel_round_makes_the_numpy_rounds_flips():
         rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
         for s in range(1, 31):
             p = moved(x, top, values, 0.1 * s / 30)
-            r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac)
+            v = wp.array((moved(x, top, values, 0.1 * (s + 1) / 30) - p).astype(np.float32), dtype=wp.vec3, device="cpu")
+            r = remesher.remesh(wp.array(p.astype(np.float32), dtype=wp.vec3, device="cpu"), rest, frac, v, lookahead)
             rest, frac = r.rest, r.fraction
             out.append((r.tets, r.rest, r.flips))
         runs.append(out)
