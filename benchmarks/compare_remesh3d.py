@@ -3,7 +3,8 @@ the working tree, alternated in one process (so that both see the same load on a
 both made the same flips.
 
 The other commit's remesher modules (``airmesh_warp/remesh3d.py``, ``remesh3d_entries.py``, ``remesh3d_candidates.py``,
-``remesh3d_adjacency.py``, ``remesh3d_flips.py``, ``remesh3d_round.py``, ``kernels/remesh3d.py``; those it lacks are the tree's) are loaded beside the working
+``remesh3d_adjacency.py``, ``remesh3d_flips.py``, ``remesh3d_round.py``, ``kernels/remesh3d.py``,
+``kernels/remesh3d_adjacency.py``, ``kernels/remesh3d_round.py``; those it lacks are the tree's) are loaded beside the working
 tree's package under names of their own (their imports of each other rewritten), so REF must be a commit whose
 modules run against today's others.
 
@@ -33,6 +34,8 @@ from airmesh_warp.scenes import BUILTIN
 HERE = os.path.dirname(os.path.abspath(__file__))
 # (path in the repository, the module's name in the package, its name when loaded from REF), in import order
 REF_MODULES = [("kernels/remesh3d.py", "airmesh_warp.kernels.remesh3d", "airmesh_warp.kernels._remesh3d_ref"),
+               ("kernels/remesh3d_adjacency.py", "airmesh_warp.kernels.remesh3d_adjacency", "airmesh_warp.kernels._remesh3d_adjacency_ref"),
+               ("kernels/remesh3d_round.py", "airmesh_warp.kernels.remesh3d_round", "airmesh_warp.kernels._remesh3d_round_ref"),
                ("airmesh_warp/remesh3d_entries.py", "airmesh_warp.remesh3d_entries", "airmesh_warp._remesh3d_entries_ref"),
                ("airmesh_warp/remesh3d_candidates.py", "airmesh_warp.remesh3d_candidates", "airmesh_warp._remesh3d_candidates_ref"),
                ("airmesh_warp/remesh3d_adjacency.py", "airmesh_warp.remesh3d_adjacency", "airmesh_warp._remesh3d_adjacency_ref"),
