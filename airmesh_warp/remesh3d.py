@@ -36,7 +36,7 @@ from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import six_volumes
-from .remesh3d_round import KINDS, positive, ring_kind_index, select, shares
+from .remesh3d_round import KINDS, NEW_WIDTH, positive, ring_kind_index, select, shares
 from .remesh3d_round import build as build_flips
 from .transfer import upload
 
@@ -81,7 +81,9 @@ class TetRemesher:
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
 
     def __init__(self, tets: np.ndarray, protected: np.ndarray, device=None, flip_quality: float = 0.3,
-                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS):
+                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS, moving: np.ndarray | None = None):
+        """``moving`` (optional, a bool per particle): a flip is kept only if each of its new tets has a moving
+        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it)."""
         tets = np.asarray(tets)
         if tets.ndim != 2 or tets.shape[1] != 4 or (tets.size and not np.issubdtype(tets.dtype, np.integer)):
             raise InputError(f"tets must be a (k, 4) integer array, got shape {tets.shape}")
@@ -92,6 +94,7 @@ class TetRemesher:
         self.flip_hysteresis = float(flip_hysteresis)
         self.max_rounds = int(max_rounds)
         self.ear_margin = kr3.EAR_MARGIN  # the marking's shortcut through the ring's ears (kernels.remesh3d.fan_gain)
+        self.moving = None if moving is None else np.asarray(moving, dtype=bool)
         prot = np.asarray(protected, dtype=np.int64).reshape(-1, 3)
         base = int(max(tets.max() if tets.size else 0, prot.max() if prot.size else 0)) + 1
         # a round's host work (its flips built, checked, selected and shared out; its tets' keys) by Warp CPU
@@ -331,7 +334,10 @@ class TetRemesher:
                 frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32), None if kept is None else kept.put(name, q, wp.vec3d))
                           for q, q32, name in (((p, x32, "p"),) if p_ahead is p else ((p, x32, "p"), (p_ahead, ahead32, "p_ahead")))]
             flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3])
-            flips = flips.take(np.flatnonzero(flips.ok & positive(frames, flips, self._round_buffers)))
+            keep = flips.ok & positive(frames, flips, self._round_buffers)
+            if self.moving is not None:
+                keep &= self._with_moving_vertices(flips)
+            flips = flips.take(np.flatnonzero(keep))
             chosen = flips.take(select(flips, len(self.tets), self._round_buffers))
             if len(chosen.gain) == 0:
                 break
@@ -345,6 +351,13 @@ class TetRemesher:
         return TetRemeshResult(c[KINDS.index("23")], c[KINDS.index(3)], sum(c[KINDS.index(n)] for n in RING_SIZES[1:]),
                                sum(c[KINDS.index(-n)] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
+
+    def _with_moving_vertices(self, flips) -> np.ndarray:
+        """Whether each of the flips' new tets has a moving vertex (``moving``)."""
+        made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
+        has = np.ones(made.shape, bool)
+        has[made] = self.moving[flips.new[made]].any(axis=1)
+        return has.all(axis=1)
 
     def _apply(self, p, chosen, source, rest, fraction, p_dev=None):
         """Writes the chosen flips (a remesh3d_round.Flips batch) into self.tets by the slot rule of the module

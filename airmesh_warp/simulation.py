@@ -90,6 +90,7 @@ class Simulation(AirRemeshing):
         # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
         # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
         self.remesher = None
+        self._rescuer = None  # rescue_flips' remesher (run_remesh.py), made at the first rescue
         self._own_remeshers: dict[int, Remesher] = {}
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
         if self.model.dimension == 3 and remeshed[0]:
@@ -263,7 +264,7 @@ class Simulation(AirRemeshing):
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
                 self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
-        retries = 0
+        retries, rescued, unrescued = 0, 0, None  # unrescued: the frame's end before a rescue (frame_end)
         while True:
             metrics = self._advance_frame(n, live)
             if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
@@ -274,15 +275,33 @@ class Simulation(AirRemeshing):
             if not adaptive:
                 break
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
+            # the rescue's run of the frame (not a retry: the same substeps; its flips count in the frame's) is kept only
+            # where it ends finite, with fewer inverted tets and no more intersecting pairs; else the run goes on as without it
+            if rescued:
+                if (self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted
+                        or self.rescue_pairs() > unrescued[5]):
+                    metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
+                    worse = [0]
+                for r in worse:
+                    metrics[r].unresolved = True
+                break
             if not worse:
                 break
             if n >= self.max_substeps:
+                if self.can_rescue():  # once: the locked air re-split at the frame's start, run again
+                    unrescued = self.frame_end(metrics)
+                    rescued = self.rescue(start[0], start[1])
+                    if rescued:
+                        self._restore(start)
+                        continue
                 for r in worse:
                     metrics[r].unresolved = True
                 break
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
         self._start_air = None
+        for r in live:
+            metrics[r].flips += rescued
         if retries:
             self._carry, self._calm = n, 0
         elif self._carry:
