@@ -359,7 +359,7 @@ def record_checks(sim, reps: list[Replica], metrics: dict) -> None:
     """The exact checks of those of ``reps`` that check, into ``metrics[rep.index]`` (intersecting pairs, and the
     3D layer-order violations)."""
     reps = [rep for rep in reps if rep.settings.check_intersections]
-    for rep in reps:
-        metrics[rep.index].order_violations = rep.count_order_violations()
+    for rep in reps:  # 2D: none (count_order_violations' 0, without a call per replica)
+        metrics[rep.index].order_violations = rep.count_order_violations() if sim.model.dimension == 3 else 0
     for index, count in intersections_of(sim, reps).items():
         metrics[index].intersections = count

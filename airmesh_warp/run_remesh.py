@@ -100,12 +100,22 @@ class AirRemeshing:
         if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets (one run)
             self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
             self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
-        for r in (range(len(self.replicas)) if which is None else np.unique(which)):
-            rep = self.replicas[r]
-            if len(self.replicas) > 1:
-                (a0, a1), p0 = rep.span.air, rep.span.particles[0]
-                rep.model.air.elements = elements[a0:a1] - p0
-            rep.topology_changed = True
+        changed = range(len(self.replicas)) if which is None else np.unique(which).tolist()
+        if len(self.replicas) > 1:
+            # every replica's local ids in one pass (each replica's own view: a slice of it)
+            local = elements - self._air_particle_offsets().astype(elements.dtype)[:, None]
+            for r in changed:
+                (a0, a1) = self.replicas[r].span.air
+                self.replicas[r].model.air.elements = local[a0:a1]
+        for r in changed:
+            self.replicas[r].topology_changed = True
+
+    def _air_particle_offsets(self) -> np.ndarray:
+        """Each air element's replica's first particle (a batch's air keeps its size: 2D flips only)."""
+        if self._air_offsets is None:
+            reps = self.replicas
+            self._air_offsets = np.repeat([rep.span.particles[0] for rep in reps], [rep.span.air[1] - rep.span.air[0] for rep in reps])
+        return self._air_offsets
 
     def _restore(self, start) -> None:
         """Back to the frame's start: positions, velocities, time, and the air topology if the frame flipped

@@ -12,6 +12,7 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
+from .batch_hooks import BatchHooks
 from .device_flips import FLOOR_RETRIES, DeviceFlips
 from .errors import InputError, SimulationError
 from .frame_metrics import FrameMetrics, RunSummary
@@ -115,6 +116,8 @@ class Simulation(AirRemeshing):
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
         self._segment_checker = None  # the 2D exact check on the device (replicas.segment_checker), built at its first use
         self._hook_positions = None  # while a batch's frame hooks run: the frame's end positions on the host
+        self._batch_hooks = BatchHooks()
+        self._air_offsets = None  # each air element's replica's first particle (AirRemeshing._air_particle_offsets)
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
@@ -298,10 +301,11 @@ class Simulation(AirRemeshing):
         raises SimulationError), the exact checks run on the frames measure_every selects, frame hooks run."""
         single = len(self.replicas) == 1
         finished = []
+        none = int(mk.NO_PARTICLE)
         for r in live:
             rep, m = self.replicas[r], metrics[r]
             m.step_ms, m.substeps, m.retries, m.frame = step_ms, n, retries, frame
-            if self._bad[r] != int(mk.NO_PARTICLE):
+            if self._bad[r] != none:
                 i = self._bad[r]
                 error = SimulationError(f"the state became non-finite at frame {frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", frame)
                 if single:
@@ -313,13 +317,16 @@ class Simulation(AirRemeshing):
         if self.checks_frame(frame):
             record_checks(self, [rep for rep, _ in finished], metrics)
         hooked = [rep for rep, _ in finished if rep.frame_hooks]
+        if single:
+            for hook in self.frame_hooks if hooked else ():
+                hook(self)
+            return finished
         # a batch's hooks read their replicas' positions from one host copy of the frame's end, not one
-        # synchronizing copy of the whole state each
-        self._hook_positions = self.state.x.numpy() if len(hooked) > 1 else None
+        # synchronizing copy of the whole state each; hooks of one BatchedHook class run for all at once
+        self._hook_positions = self.state.x.numpy() if hooked else None
         try:
-            for rep in hooked:
-                for hook in rep.frame_hooks:
-                    hook(self if single else rep)
+            if hooked:
+                self._batch_hooks.run(hooked, self._hook_positions)
         finally:
             self._hook_positions = None
         return finished
@@ -479,15 +486,17 @@ class Simulation(AirRemeshing):
         """The metrics _launch_measure left, read back through pinned buffers (``positions``: the frame's host
         positions when they are no longer the state's, for the exact sign of undecided elements)."""
         fm, im = self._readback.result()
+        # as Python numbers at once (float32 -> float: exact), not element by element per replica
+        floats, ints, flips = fm.reshape(-1, 3).tolist(), im.reshape(-1, 3).tolist(), np.asarray(flips).tolist()
+        share, none = remesh_ms / len(self.replicas), int(mk.NO_PARTICLE)
         out = {}
         for r in which:
-            self._bad[r] = bad = int(im[3 * r + 1])
-            undecided = im[3 * r + 2] > 0 and bad == int(mk.NO_PARTICLE)
-            span = self.replicas[r].span.particles
-            own = None if positions is None else positions[span[0] : span[1]]
-            inverted = self.replicas[r].exact_inverted(own) if undecided else int(im[3 * r])
-            out[r] = FrameMetrics(frame, inverted, float(fm[3 * r]), float(fm[3 * r + 1]), float(fm[3 * r + 2]), -1,
-                                  int(flips[r]), remesh_ms / len(self.replicas), 0.0)
+            (inverted, bad, undecided), (quality, air_violation, distance_error) = ints[r], floats[r]
+            self._bad[r] = bad
+            if undecided > 0 and bad == none:
+                span = self.replicas[r].span.particles
+                inverted = self.replicas[r].exact_inverted(None if positions is None else positions[span[0] : span[1]])
+            out[r] = FrameMetrics(frame, inverted, quality, air_violation, distance_error, -1, flips[r], share, 0.0)
         return out
 
     # -- the whole run ---------------------------------------------------------------------------

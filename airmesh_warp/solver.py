@@ -15,7 +15,6 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import warp as wp
@@ -33,7 +32,7 @@ from .kernels import integrate as ik
 from .kernels import particles as pk
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
-from .motion import rotation_quaternion
+from .motion import BatchedMotion, batched_transform_rows, transform_rows
 from .params import SolverSettings
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
@@ -217,21 +216,16 @@ class Solver:
     def _transforms(self, times) -> np.ndarray:
         """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s].
 
-        A batch has a scripted collider per replica and this runs every substep: the rigid bodies' rows are
-        made in one list and written at once, with the per-collider arithmetic of motion.py as it was.
+        A batch has a scripted collider per replica and this runs every substep: the motions of one
+        BatchedMotion class (several of them: a batch's replicas) are evaluated at once by that class, the
+        others one call each (motion.transform_rows), the same floats either way.
         """
         kin = self.model.kinematics
         host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
-        rigid, bodies, animated = self._kinematic_layout()
-        if rigid:
-            rows = []
-            for t in times:
-                for motion, px, py, pz in rigid:
-                    (dx, dy, dz), r = motion(t)
-                    # an angle about +z, as rotation_quaternion writes it (inlined: a call per collider per substep)
-                    q = (0.0, 0.0, math.sin(r / 2), math.cos(r / 2)) if type(r) is float else rotation_quaternion(r)
-                    rows.append((px + dx, py + dy, pz + dz) + q)
-            host[:, bodies] = np.array(rows, dtype=np.float64).reshape(len(times), len(rigid), 7)
+        groups, animated = self._kinematic_layout()
+        for cls, motions, pivots, pivot_array, bodies in groups:
+            rows = None if cls is None else batched_transform_rows(cls, motions, pivot_array, times)
+            host[:, bodies] = transform_rows(motions, pivots, times) if rows is None else rows
         for animation, b, count in animated:  # one body per vertex, at its animated position, unrotated
             for s, t in enumerate(times):
                 host[s, b : b + count, :3] = animation(t)
@@ -239,20 +233,25 @@ class Solver:
         return host
 
     def _kinematic_layout(self):
-        """The scripted colliders as (motion, pivot x, y, z) with their body ids, and the animated ones as
-        (animation, first body, bodies): kinematic_bodies' order, computed once."""
+        """The scripted colliders in groups (BatchedMotion class or None, motions, pivots as tuples and as an
+        array, body ids), and the animated ones as (animation, first body, bodies): kinematic_bodies' order,
+        computed once. A class of one motion only (a run of its own) is called as the others."""
         if self._layout is None:
-            rigid, bodies, animated = [], [], []
+            rigid, animated = {}, []
             b = 0
             for col in self.model.kinematics.colliders:
                 if col.animation is not None:
                     animated.append((col.animation, b, col.count))
                     b += col.count
                 else:
-                    rigid.append((col.motion, *col.pivot))
-                    bodies.append(b)
+                    cls = type(col.motion) if isinstance(col.motion, BatchedMotion) else None
+                    rigid.setdefault(cls, []).append((col.motion, col.pivot, b))
                     b += 1
-            self._layout = (rigid, np.array(bodies, dtype=np.int64), animated)
+            for cls in [c for c, members in rigid.items() if c is not None and len(members) == 1]:
+                rigid.setdefault(None, []).extend(rigid.pop(cls))
+            groups = [(cls, [m for m, _, _ in members], [p for _, p, _ in members], np.array([p for _, p, _ in members], dtype=np.float64),
+                       np.array([k for _, _, k in members], dtype=np.int64)) for cls, members in rigid.items()]
+            self._layout = (groups, animated)
         return self._layout
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:

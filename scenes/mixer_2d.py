@@ -6,6 +6,7 @@ import numpy as np
 
 from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.errors import InputError
+from airmesh_warp.motion import Spin
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
@@ -31,7 +32,7 @@ def build(p) -> SceneBuilder:
     half_l, half_w = p["blade_length"] / 2, p["blade_width"] / 2
     blade = [(cx - half_l, cy - half_w), (cx + half_l, cy - half_w), (cx + half_l, cy + half_w), (cx - half_l, cy + half_w)]
     spin = p["spin"]
-    b.add_collider("blade", blade, motion=lambda t: ((0.0, 0.0, 0.0), spin * t), pivot=(cx, cy, 0.0))
+    b.add_collider("blade", blade, motion=Spin(spin), pivot=(cx, cy, 0.0))  # a batch turns all its blades at once
     # Bodies sit on a grid of cells outside the circle the blade sweeps, so nothing overlaps at the start.
     cell = 1.3 * s
     centers = [

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from airmesh_warp.batch_hooks import BatchedHook
 from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.motion import FLOAT32_STAYS, BatchedMotion
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
@@ -30,7 +32,7 @@ PARAMS = (
 )
 
 
-class Piston:
+class Piston(BatchedHook):
     """Presses until the measured gaps close to ``compress_ratio``, holds, withdraws to its start.
 
     Its motion is planned a frame ahead (``motion(t)`` is read for the substeps of the next frame) and
@@ -47,29 +49,53 @@ class Piston:
         self.t0, self.y0, self.speed = 0.0, 0.0, 0.0  # offset(t) = y0 + speed * (t - t0)
         self.hold_until = None
         self.min_gaps = float("inf")
+        self.motion = PistonMotion(self)
 
     def offset(self, t: float) -> float:
         return self.y0 + self.speed * (t - self.t0)
 
-    def motion(self, t: float):
-        # offset(t) clamped to <= 0, as min(0.0, offset) (inlined: a batch calls this per replica per substep)
-        y = self.y0 + self.speed * (t - self.t0)
-        return (0.0, y if y < 0.0 else 0.0, 0.0), 0.0
-
     def gap_total(self, x: np.ndarray) -> float:
         """Air height in the middle column: piston to floor minus the strips' own thicknesses."""
+        return self._gaps(sum(x[top, 1] - x[bottom, 1] for bottom, top in self.layers))
+
+    def _gaps(self, strips) -> float:
         piston = self.rest_bottom + self.offset(self.now)
-        strips = sum(x[top, 1] - x[bottom, 1] for bottom, top in self.layers)
         return piston - self.floor_y - strips
 
     def __call__(self, sim) -> None:
-        self.now = t = sim.state.time
+        self._plan(sim.state.time, lambda: self.gap_total(sim.positions()))
+
+    @classmethod
+    def batched(cls, hooks, reps):
+        """The hooks of a batch's pistons: the strips' thicknesses of all middle columns in one pass (the same
+        float32 sums), then each piston's plan from its own."""
+        if cls.__call__ is not Piston.__call__ or len({len(h.layers) for h in hooks}) != 1 or not hooks[0].layers:
+            return None  # a subclass plans otherwise; strips of different counts
+        offsets = np.array([rep.span.particles[0] for rep in reps])[:, None]
+        bottoms = offsets + np.array([[b for b, _ in h.layers] for h in hooks])
+        tops = offsets + np.array([[t for _, t in h.layers] for h in hooks])
+        clock = reps[0]
+
+        def run(x: np.ndarray) -> None:
+            thickness = x[tops, 1] - x[bottoms, 1]
+            strips = 0 + thickness[:, 0]  # sum() from 0, strip by strip
+            for k in range(1, thickness.shape[1]):
+                strips = strips + thickness[:, k]
+            t = clock.state.time
+            for hook, s in zip(hooks, strips):
+                hook._plan(t, lambda hook=hook, s=s: hook._gaps(s))
+
+        return run
+
+    def _plan(self, t: float, gaps_now) -> None:
+        """The plan after the frame that ended at time t [s]; ``gaps_now()``: the gaps (gap_total) at t."""
+        self.now = t
         y = self.offset(t)
         p = self.p
         if self.phase == "wait" and t >= p["wait_time"]:
             self.phase, self.t0, self.y0, self.speed = "press", t, y, -p["press_speed"]
         elif self.phase == "press":
-            gaps = self.gap_total(sim.positions())
+            gaps = gaps_now()
             self.min_gaps = min(self.min_gaps, gaps)
             target = p["compress_ratio"] * self.rest_gaps
             if gaps <= target:
@@ -82,11 +108,51 @@ class Piston:
                 self.t0, self.y0 = t, y
                 self.speed = -min(p["press_speed"], 0.5 * left * p["fps"])
         elif self.phase == "hold":
-            self.min_gaps = min(self.min_gaps, self.gap_total(sim.positions()))
+            self.min_gaps = min(self.min_gaps, gaps_now())
             if t >= self.hold_until:
                 self.phase, self.t0, self.y0, self.speed = "release", t, y, p["release_speed"]
         elif self.phase == "release" and y >= 0.0:
             self.phase, self.t0, self.y0, self.speed = "done", t, 0.0, 0.0
+
+
+# The plan's types that PistonMotion.placements replays: t0 is a frame's time; y0 and speed become float32
+# once they come from measured gaps (float32 positions; with NumPy >= 2 the arithmetic stays float32).
+_FLOAT = {float, np.float32} if FLOAT32_STAYS else {float}
+
+
+class PistonMotion(BatchedMotion):
+    """The piston's motion: its offset(t) clamped to <= 0, as min(0.0, offset), read from its current plan."""
+
+    def __init__(self, piston):
+        self.piston = piston
+
+    def __call__(self, t: float):
+        p = self.piston  # offset(t), inlined: a run calls this per substep
+        y = p.y0 + p.speed * (t - p.t0)
+        return (0.0, y if y < 0.0 else 0.0, 0.0), 0.0
+
+    @classmethod
+    def placements(cls, motions, pivots, times):
+        pistons = [m.piston for m in motions]
+        t0, y0, speed = [p.t0 for p in pistons], [p.y0 for p in pistons], [p.speed for p in pistons]
+        y0_types, speed_types = set(map(type, y0)), set(map(type, speed))
+        if set(map(type, t0)) != {float} or not (y0_types | speed_types) <= _FLOAT:
+            return None
+        single_speed = np.array([type(v) is np.float32 for v in speed]) if np.float32 in speed_types else np.zeros(len(speed), bool)
+        single = single_speed | (np.array([type(v) is np.float32 for v in y0]) if np.float32 in y0_types else False)
+        t0, y0, speed = (np.array(v, dtype=np.float64) for v in (t0, y0, speed))  # float32 values are exact in float64
+        f32 = np.float32
+        d = times[:, None] - t0  # t - t0: both Python floats
+        y = y0 + speed * d
+        # where the plan holds a float32, the scalar arithmetic is float32 from that operation on
+        product = np.where(single_speed, speed.astype(f32) * d.astype(f32), (speed * d).astype(f32))
+        y_single = y0.astype(f32) + product
+        y = np.where(single, y_single.astype(np.float64), y)
+        pressed = y < 0.0
+        out = np.broadcast_to(pivots + 0.0, (len(times),) + pivots.shape).copy()
+        py = pivots[:, 1]
+        out[..., 1] = np.where(pressed & single, (py.astype(f32) + y_single).astype(np.float64), py + np.where(pressed, y, 0.0))
+        return out, np.zeros(y.shape)
 
 
 def build(p) -> SceneBuilder:
