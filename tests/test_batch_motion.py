@@ -1,0 +1,98 @@
+"""A batch's scripted motions and frame hooks evaluated for all replicas at once equal one call per replica, bit for bit."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from airmesh_warp.batch_hooks import BatchHooks
+from airmesh_warp.model import kinematic_bodies
+from airmesh_warp.motion import Spin
+from airmesh_warp.parts import ColliderInfo
+from airmesh_warp.scenes.stack_compress_2d import Piston, PistonMotion
+from airmesh_warp.solver import Solver
+
+from test_solver import _transforms_one_by_one
+
+STACK = {"layers": 3, "gap": 0.015, "wait_time": 0.05, "press_speed": 0.3, "compress_ratio": 0.2, "hold_time": 0.05,
+         "release_speed": 0.4, "fps": 60.0}
+
+
+def _solver_of(colliders) -> Solver:
+    solver = Solver.__new__(Solver)  # _transforms reads the model's scripted colliders only
+    solver.model = SimpleNamespace(kinematics=SimpleNamespace(colliders=colliders, num_bodies=kinematic_bodies(colliders)))
+    solver._layout = None
+    return solver
+
+
+def _piston(rng, k) -> Piston:
+    """A piston with a plan of the types a run gives it: Python floats, float32 from measured gaps, -0.0."""
+    piston = Piston(STACK, [], 0.0, 0.1)
+    y0, speed = float(rng.uniform(-0.1, 0.01)), float(rng.uniform(-0.3, 0.3))
+    y0 = np.float32(y0) if k % 4 in (1, 3) else y0
+    speed = np.float32(speed) if k % 4 in (2, 3) else speed
+    piston.t0, piston.y0, piston.speed = float(rng.uniform(0.0, 1.0)), y0, speed
+    if k % 9 == 0:
+        piston.y0, piston.speed = -0.0, 0.0
+    return piston
+
+
+def test_batched_motions_equal_one_call_per_collider():
+    rng = np.random.default_rng(3)
+    pistons = [_piston(rng, k) for k in range(40)]
+    spins = [Spin(float(w)) for w in rng.uniform(-6.0, 6.0, 30)] + [Spin(0.0), Spin(-0.0)]
+    motions = [p.motion for p in pistons] + spins
+    rng.shuffle(motions)
+    pivots = [(float(x), float(y), z) for x, y, z in zip(rng.uniform(-1, 1, len(motions)), rng.uniform(-1, 1, len(motions)),
+                                                      rng.choice([0.0, -0.0, 0.25], len(motions)))]
+    cols = [ColliderInfo(f"c{k}", 0, 4, np.zeros((0, 2)), True, motion=m, pivot=p) for k, (m, p) in enumerate(zip(motions, pivots))]
+    cols.insert(5, ColliderInfo("anim", 0, 3, np.zeros((0, 2)), True, animation=lambda t: np.arange(9.0).reshape(3, 3) * t))
+    solver = _solver_of(cols)
+    groups, animated = solver._kinematic_layout()
+    assert {cls for cls, *_ in groups} == {PistonMotion, Spin} and len(animated) == 1
+    times = [float(t) for t in rng.uniform(0.0, 2.0, 11)]
+    for ts in (times, times[:1]):
+        assert solver._transforms(ts).tobytes() == _transforms_one_by_one(cols, ts).tobytes()
+
+
+def test_motions_of_other_types_are_called_one_by_one():
+    # a plan of float64 scalars and an integer spin: placements declines them, the per-collider calls give the rows
+    pistons = [Piston(STACK, [], 0.0, 0.1) for _ in range(3)]
+    pistons[1].y0, pistons[1].speed = np.float64(-0.01), np.float64(0.2)
+    assert PistonMotion.placements([p.motion for p in pistons], np.zeros((3, 3)), np.array([0.1])) is None
+    assert Spin.placements([Spin(2), Spin(1.0)], np.zeros((2, 3)), np.array([0.1])) is None
+    cols = [ColliderInfo(f"c{k}", 0, 4, np.zeros((0, 2)), True, motion=m, pivot=(0.1 * k, 0.5, 0.0))
+            for k, m in enumerate([p.motion for p in pistons] + [Spin(2), Spin(1.0)])]
+    times = [0.1, 0.35, 1.0]
+    assert _solver_of(cols)._transforms(times).tobytes() == _transforms_one_by_one(cols, times).tobytes()
+
+
+def _plan_of(piston) -> tuple:
+    return tuple(repr(getattr(piston, k)) for k in ("phase", "t0", "y0", "speed", "min_gaps", "hold_until"))
+
+
+def test_batched_piston_hooks_equal_one_call_per_replica():
+    """Pistons of four replicas through wait, press, hold and release on random strips, hooked one by one and
+    as a batch: the same plans, float32 values included."""
+    rng = np.random.default_rng(5)
+    count, per = 4, 10  # replicas, particles each
+    layers = [(0, 1), (2, 3), (4, 5)]
+    one = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers, 0.0, 0.1) for k in range(count)]
+    many = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers, 0.0, 0.1) for k in range(count)]
+    state = SimpleNamespace(time=0.0)
+    reps = [SimpleNamespace(index=k, span=SimpleNamespace(particles=(k * per, (k + 1) * per)), state=state, frame_hooks=[h])
+            for k, h in enumerate(many)]
+    assert Piston.batched(many, reps) is not None  # one pass for the four, not the fallback
+    hooks = BatchHooks()
+    phases, float32_plans = set(), 0
+    for frame in range(60):
+        state.time = (frame + 1) / 60.0
+        # the strips thin as the pistons press, so that the gaps reach the target and the pistons hold and release
+        x = rng.uniform(0.0, 0.004 * (1.0 - frame / 80.0), (count * per, 3)).astype(np.float32)
+        x[1::2, 1] += 0.005
+        for k, piston in enumerate(one):
+            piston(SimpleNamespace(state=state, positions=lambda k=k: x[k * per : (k + 1) * per].copy()))
+        hooks.run(reps, x)
+        assert [_plan_of(p) for p in many] == [_plan_of(p) for p in one]
+        phases |= {p.phase for p in one}
+        float32_plans += sum(np.float32 in (type(p.y0), type(p.speed)) for p in one)
+    assert phases == {"wait", "press", "hold", "release", "done"} and float32_plans > 0
