@@ -24,18 +24,19 @@ def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> t
     if elements.ndim == 1:
         elements = elements.reshape(-1, 1)
     part, at = sorted_incidences(elements)
-    a = elements.shape[1]
+    k, a = elements.shape
+    # the code e * 4 + slot of each flat position e * a + slot, by lookup (no division per incidence)
+    codes = (np.arange(k, dtype=np.int32)[:, None] * 4 + np.arange(a, dtype=np.int32)).ravel()[at]
     degree = np.bincount(part, minlength=num_particles)
-    codes = ((at // a) * 4 + at % a).astype(np.int32)
     start = np.zeros(num_particles + 1, np.int32)
     if room == 0:
         np.cumsum(degree, out=start[1:])
         return start, codes
-    width = degree + np.where(degree > 0, room, 0)
-    np.cumsum(width, out=start[1:])
+    used = degree > 0
+    np.cumsum(degree + room * used, out=start[1:])
     padded = np.full(int(start[-1]), -1, np.int32)
-    first = np.cumsum(degree) - degree
-    padded[np.repeat(start[:-1].astype(np.int64), degree) + np.arange(part.size) - np.repeat(first, degree)] = codes
+    # sorted incidence i lands at start[p] + (i - first incidence of p) = i + room * (rows used before p's)
+    padded[np.arange(part.size) + room * (np.cumsum(used) - used)[part]] = codes
     return start, padded
 
 

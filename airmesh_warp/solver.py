@@ -34,6 +34,7 @@ from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import BatchedMotion, batched_transform_rows, transform_rows
 from .params import SolverSettings
+from .transfer import upload, upload_rows
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
@@ -77,6 +78,7 @@ class Solver:
         kin = model.kinematics
         self._layout = None  # the scripted colliders' motions and bodies (_kinematic_layout)
         self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
+        self._frame_kinematics = None  # frame_velocities' struct of the scripted particles
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
@@ -267,7 +269,7 @@ class Solver:
             control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            control.kinematic_xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            upload_rows(control.kinematic_xforms, host, substeps)
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -276,9 +278,11 @@ class Solver:
         kin = self.model.kinematics
         if kin is not None:
             end = self._frame_end
-            end.assign(wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu"))
+            upload(end, self._transforms([state.time + frame_dt])[0])
+            if self._frame_kinematics is None:  # its arrays are the model's: filled once
+                self._frame_kinematics = kinematics_of(kin, None)
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
-                      inputs=[kinematics_of(kin, None), end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
+                      inputs=[self._frame_kinematics, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
 
     # -- constraint projection -------------------------------------------------------------------

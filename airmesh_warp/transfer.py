@@ -20,15 +20,21 @@ _staging: "weakref.WeakKeyDictionary[wp.array, wp.array]" = weakref.WeakKeyDicti
 
 def upload(dst: wp.array, host: np.ndarray) -> None:
     """``dst[...] = host`` in place (the same shape as ``dst.numpy()``; numpy casts the dtype)."""
+    upload_rows(dst, host, dst.shape[0])
+
+
+def upload_rows(dst: wp.array, host: np.ndarray, rows: int) -> None:
+    """``dst[:rows] = host`` in place (``host``: the shape of ``dst.numpy()[:rows]``), e.g. a frame's substeps of
+    an array sized for more; no Warp array is built for the slice or the host data."""
     if dst.device.is_cpu:
-        dst.numpy()[...] = host  # a view of dst's memory
+        dst.numpy()[:rows] = host  # a view of dst's memory
         return
     stage = _staging.get(dst)
     if stage is None:
         # pageable, not pinned: the copy has read it when wp.copy returns, so the next upload may rewrite it
         stage = _staging[dst] = wp.empty(dst.shape, dtype=dst.dtype, device="cpu")
-    stage.numpy()[...] = host
-    wp.copy(dst, stage)
+    stage.numpy()[:rows] = host
+    wp.copy(dst, stage, count=rows * (dst.size // dst.shape[0]) if dst.shape[0] else 0)
 
 
 def new_array(host: np.ndarray, dtype, device) -> wp.array:

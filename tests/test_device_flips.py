@@ -261,3 +261,19 @@ def test_flips_the_floor_rounds_leave_undone_go_to_the_host_remesher(monkeypatch
     assert sim.floor_remeshes_on_host > 0 and summary.flips > 0
     assert summary.max_inverted == 0 and summary.intersections == 0
     _check_device_state(sim)
+
+
+def test_incidence_rows_equal_a_row_by_row_reference():
+    """incidence_rows (a flipping batch's host rows, rebuilt each frame) against rows made particle by particle."""
+    rng = np.random.default_rng(7)
+    for n, k, a, room in [(30, 40, 3, 4), (12, 9, 2, 0), (50, 20, 4, 2), (5, 0, 3, 4), (40, 60, 3, 1)]:
+        elements = rng.integers(0, n, (k, a))
+        elements[rng.random((k, a)) < 0.1] = -1  # padding is left out
+        start, codes = incidence_rows(elements, n, room)
+        ref_start, ref_codes = [0], []
+        for p in range(n):
+            row = [e * 4 + slot for e in range(k) for slot in range(a) if elements[e, slot] == p]
+            ref_codes += row + ([-1] * room if row else [])
+            ref_start.append(len(ref_codes))
+        assert start.dtype == codes.dtype == np.int32
+        assert start.tolist() == ref_start and codes.tolist() == ref_codes
