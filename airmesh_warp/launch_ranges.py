@@ -117,7 +117,8 @@ class ColorRanges:
         if count is not None:
             self.count = int(count)
         counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))
-        fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
+        # at once, not block by block (a batch's slotted layout has a block per color and replica)
+        fits = len(counts) <= len(self.capacity) and bool(np.all(np.asarray(counts) <= np.asarray(self.capacity[: len(counts)])))
         if fits:
             self._write(offsets, order)
             return True

@@ -222,12 +222,11 @@ class Solver:
         BatchedMotion class (several of them: a batch's replicas) are evaluated at once by that class, the
         others one call each (motion.transform_rows), the same floats either way.
         """
-        kin = self.model.kinematics
-        host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
-        groups, animated = self._kinematic_layout()
-        for cls, motions, pivots, pivot_array, bodies in groups:
+        groups, animated, bodies = self._kinematic_layout()
+        host = np.zeros((len(times), bodies, 7), dtype=np.float32)
+        for cls, motions, pivots, pivot_array, ids in groups:
             rows = None if cls is None else batched_transform_rows(cls, motions, pivot_array, times)
-            host[:, bodies] = transform_rows(motions, pivots, times) if rows is None else rows
+            host[:, ids] = transform_rows(motions, pivots, times) if rows is None else rows
         for animation, b, count in animated:  # one body per vertex, at its animated position, unrotated
             for s, t in enumerate(times):
                 host[s, b : b + count, :3] = animation(t)
@@ -236,8 +235,8 @@ class Solver:
 
     def _kinematic_layout(self):
         """The scripted colliders in groups (BatchedMotion class or None, motions, pivots as tuples and as an
-        array, body ids), and the animated ones as (animation, first body, bodies): kinematic_bodies' order,
-        computed once. A class of one motion only (a run of its own) is called as the others."""
+        array, body ids), the animated ones as (animation, first body, bodies), and the number of bodies:
+        kinematic_bodies' order, computed once. A class of one motion only (a run of its own) is called as the others."""
         if self._layout is None:
             rigid, animated = {}, []
             b = 0
@@ -253,7 +252,7 @@ class Solver:
                 rigid.setdefault(None, []).extend(rigid.pop(cls))
             groups = [(cls, [m for m, _, _ in members], [p for _, p, _ in members], np.array([p for _, p, _ in members], dtype=np.float64),
                        np.array([k for _, _, k in members], dtype=np.int64)) for cls, members in rigid.items()]
-            self._layout = (groups, animated)
+            self._layout = (groups, animated, b)
         return self._layout
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:

@@ -1,9 +1,10 @@
 """Host time of a batched sweep: ms per point of building and us per point-frame of the rest, old code vs new.
 
-    python benchmarks/bench_sweep_host.py [--points 64] [--frames 30] [--rounds 3] [--code OLD_TREE ...]
+    python benchmarks/bench_sweep_host.py [--points 64] [--frames 30] [--rounds 3] [--scene mixer_2d] [--code OLD_TREE ...]
 
-Each point is a stack_compress_2d run of bench_sweep.py's spec with ``remesh_on = "device"`` (what a GPU
-batch uses), run on the CPU in one batch. Host time is what the GPU would pay too: the build (scene
+Each point is a stack_compress_2d run of bench_sweep.py's spec (or, with ``--scene mixer_2d``, a mixer_2d run of
+4 bodies, the points differing in the blade's spin) with ``remesh_on = "device"`` (what a GPU batch uses), run on
+the CPU in one batch. Host time is what the GPU would pay too: the build (scene
 builders and finalize) per point, and per point-frame the batch's time less the build and less the time
 inside Warp's kernel calls (``invoke``, ``capture_launch``). These are the main thread's CPU time
 (``time.thread_time``: Warp's CPU kernels run on it), which a shared machine's other jobs disturb far less
@@ -27,7 +28,15 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def measure(points: int, frames: int, rounds: int) -> list[dict]:
+def mixer_spec(folder: str, points: int, frames: int) -> str:
+    """A sweep of mixer_2d's blade speed: scripted motions that differ per point."""
+    path = os.path.join(folder, "mixer.toml")
+    with open(path, "w") as f:
+        f.write(f'scene = "mixer_2d"\nframes = {frames}\n[set]\nbodies = 4\n[axes]\nspin = {{ start = 1.0, stop = 4.0, num = {points} }}\n')
+    return path
+
+
+def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_compress_2d") -> list[dict]:
     """Rounds of the batch in this process (the code that ``import airmesh_warp`` finds)."""
     import warp as wp
 
@@ -54,7 +63,7 @@ def measure(points: int, frames: int, rounds: int) -> list[dict]:
     scene.SceneDef.builder = timed(scene.SceneDef.builder, "build")
     builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
     tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
-    path = make_spec(tmp, points, frames, 3, 12, "auto")
+    path = mixer_spec(tmp, points, frames) if scene_name == "mixer_2d" else make_spec(tmp, points, frames, 3, 12, "auto")
     with open(path) as f:
         text = f.read().replace("[set]\n", '[set]\nremesh_on = "device"\n')
     with open(path, "w") as f:
@@ -78,12 +87,13 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=64)
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--rounds", type=int, default=3, help="alternations (one process per tree each)")
+    ap.add_argument("--scene", default="stack_compress_2d", choices=["stack_compress_2d", "mixer_2d"])
     ap.add_argument("--code", nargs="*", default=[], help="other source trees to run in alternation with this one")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "sweep_host_cpu.json"))
     args = ap.parse_args()
     if args.child:  # one round of the tree on sys.path, as JSON on stdout
-        print(json.dumps(measure(args.points, args.frames, 1)[0]))
+        print(json.dumps(measure(args.points, args.frames, 1, args.scene)[0]))
         return
     here = os.path.dirname(HERE)
     trees = [os.path.abspath(t) for t in args.code] + [here]
@@ -91,12 +101,13 @@ def main() -> None:
     for _ in range(args.rounds):
         for tree in trees:
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree, os.path.join(tree, "benchmarks")]))
-            cmd = [sys.executable, os.path.join(HERE, "bench_sweep_host.py"), "--child", "--points", str(args.points), "--frames", str(args.frames)]
+            cmd = [sys.executable, os.path.join(HERE, "bench_sweep_host.py"), "--child", "--points", str(args.points), "--frames", str(args.frames),
+                   "--scene", args.scene]
             out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
             runs[tree].append(json.loads(out.strip().splitlines()[-1]))
     keys = ["points_per_s", "build_ms_per_point", "host_us_per_point_frame", "kernel_s"]
     median = {t: {k: statistics.median(r[k] for r in rows) for k in keys} for t, rows in runs.items()}
-    print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of stack_compress_2d x {args.frames} frames, "
+    print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of {args.scene} x {args.frames} frames, "
           f"remesh_on=device, medians of {args.rounds} alternated rounds (ratio: to the first tree)")
     print(f"{'tree':<34}{'points/s':>10}{'build ms/pt':>13}{'host us/pt-frame':>18}{'kernel s':>10}")
     first = median[trees[0]]
@@ -109,7 +120,7 @@ def main() -> None:
 
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
-        json.dump({"device": "cpu", "commit": git_commit(), "points": args.points, "frames": args.frames, "rounds": args.rounds,
+        json.dump({"device": "cpu", "commit": git_commit(), "scene": args.scene, "points": args.points, "frames": args.frames, "rounds": args.rounds,
                    "trees": [{"tree": t, "median": median[t], "rounds": runs[t]} for t in trees]}, f, indent=1)
     print(f"wrote {args.out}")
 

@@ -47,7 +47,7 @@ def test_batched_motions_equal_one_call_per_collider():
     cols = [ColliderInfo(f"c{k}", 0, 4, np.zeros((0, 2)), True, motion=m, pivot=p) for k, (m, p) in enumerate(zip(motions, pivots))]
     cols.insert(5, ColliderInfo("anim", 0, 3, np.zeros((0, 2)), True, animation=lambda t: np.arange(9.0).reshape(3, 3) * t))
     solver = _solver_of(cols)
-    groups, animated = solver._kinematic_layout()
+    groups, animated, _ = solver._kinematic_layout()
     assert {cls for cls, *_ in groups} == {PistonMotion, Spin} and len(animated) == 1
     times = [float(t) for t in rng.uniform(0.0, 2.0, 11)]
     for ts in (times, times[:1]):
