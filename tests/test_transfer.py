@@ -1,7 +1,7 @@
 import numpy as np
 import warp as wp
 
-from airmesh_warp.transfer import new_array, upload
+from airmesh_warp.transfer import new_array, upload, upload_rows
 
 
 def test_upload_writes_in_place_with_the_destinations_dtype(device):
@@ -17,6 +17,19 @@ def test_upload_writes_in_place_with_the_destinations_dtype(device):
     values = np.array([0.1, 1.0 / 3.0, 2.5e-8])
     upload(rest, values)
     np.testing.assert_array_equal(rest.numpy(), values.astype(np.float32))
+
+
+def test_upload_rows_writes_the_leading_rows_only(device):
+    """upload_rows fills a frame's substeps of the transforms array (sized for more) and leaves the rest."""
+    mirror = np.full((5, 3, 7), -1.0, np.float32)
+    dst = wp.array(mirror, dtype=wp.transform, device=device)
+    ptr = dst.ptr
+    for rows in (2, 5, 1):
+        host = np.arange(rows * 21, dtype=np.float32).reshape(rows, 3, 7) + 100 * rows
+        upload_rows(dst, host, rows)
+        mirror[:rows] = host
+        np.testing.assert_array_equal(dst.numpy(), mirror)
+    assert dst.ptr == ptr
 
 
 @wp.kernel
