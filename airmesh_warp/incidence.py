@@ -40,6 +40,39 @@ def incidence_rows(elements: np.ndarray, num_particles: int, room: int = 0) -> t
     return start, padded
 
 
+def _concatenated_ranges(first: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """first[0] .. first[0]+sizes[0]-1, first[1] .. : the ranges one after another."""
+    total = int(sizes.sum())
+    return np.arange(total, dtype=np.int64) + np.repeat(first - (np.cumsum(sizes) - sizes), sizes)
+
+
+def rows_in_spans(rows: tuple[np.ndarray, np.ndarray], elements: np.ndarray, spans: np.ndarray, room: int):
+    """incidence_rows(elements, n, room) where only the groups ``spans`` changed since ``rows`` was made:
+    (g, 4) rows (first element, stop, first particle, stop) of groups whose elements use their own particles
+    only (a batch's replicas: flips never join two). Only those groups are sorted again, all in one pass; None
+    where a group's rows would change size (a particle no longer in use, or one more), which only a full
+    rebuild handles."""
+    start, codes = rows
+    spans = np.asarray(spans, np.int64).reshape(-1, 4)
+    e0, e1, p0, p1 = spans.T
+    counts, parts = e1 - e0, p1 - p0
+    first_element, first_particle = np.cumsum(counts) - counts, np.cumsum(parts) - parts
+    sub = np.asarray(elements)[_concatenated_ranges(e0, counts)]
+    # each group's particles numbered from its place in the concatenation (padding < 0 stays < 0)
+    shift = np.repeat(p0 - first_particle, counts).astype(sub.dtype)[:, None]
+    local = sub - shift if sub.size == 0 or sub.min() >= 0 else np.where(sub >= 0, sub - shift, -1)
+    sub_start, sub_codes = incidence_rows(local, int(parts.sum()), room)
+    width = sub_start[first_particle + parts] - sub_start[first_particle]
+    if not np.array_equal(width, start[p1] - start[p0]):
+        return None
+    new_start, new_codes = start.copy(), codes.copy()
+    new_start[_concatenated_ranges(p0, parts)] = sub_start[:-1] + np.repeat(start[p0] - sub_start[first_particle], parts).astype(np.int32)
+    # a group's codes e * 4 + slot name its elements from its place in the concatenation: each moves to e0's
+    moved = np.repeat((4 * (e0 - first_element)).astype(np.int32), width)
+    new_codes[_concatenated_ranges(start[p0].astype(np.int64), width)] = np.where(sub_codes >= 0, sub_codes + moved, -1)
+    return new_start, new_codes
+
+
 class Incidence:
     """incidence_rows on the device (``start``, ``codes``) and on the host (``host``); ``update`` rewrites
     them in place (same sizes after edge flips), so captured graphs keep pointing at them."""
@@ -51,9 +84,14 @@ class Incidence:
         self.start = wp.array(self.host[0], dtype=wp.int32, device=device)
         self.codes = wp.array(self.host[1], dtype=wp.int32, device=device)
 
-    def update(self, elements: np.ndarray) -> None:
-        """In place; a fresh ``codes`` array where the number of incidences changed (3D flips)."""
-        self.host = start, codes = incidence_rows(elements, self.num_particles, self.room)
+    def update(self, elements: np.ndarray, spans=None) -> None:
+        """In place; a fresh ``codes`` array where the number of incidences changed (3D flips). ``spans``: only
+        these groups' elements changed (rows_in_spans; a batch's replicas that flipped), the rest keep their rows."""
+        # a few groups are cheaper to sort again than the whole (a batch where most replicas flipped: the whole)
+        spans = None if spans is None else np.asarray(spans, np.int64).reshape(-1, 4)
+        few = spans is not None and 2 * int(np.sum(spans[:, 3] - spans[:, 2])) <= self.num_particles
+        rows = rows_in_spans(self.host, elements, spans, self.room) if few else None
+        self.host = start, codes = rows if rows is not None else incidence_rows(elements, self.num_particles, self.room)
         upload(self.start, start)
         if codes.shape[0] != self.codes.shape[0]:
             self.codes = wp.array(codes, dtype=wp.int32, device=self.codes.device)

@@ -181,8 +181,9 @@ class Solver:
         self._ranges[id(air)].grow(air.offsets, air.order.numpy())
         self.invalidate_graphs()
 
-    def topology_changed(self) -> None:
-        """Called after remeshing rewrote the air elements and their coloring, in place.
+    def topology_changed(self, spans=None) -> None:
+        """Called after remeshing rewrote the air elements and their coloring, in place (``spans``: where only
+        some replicas' air changed, their (first air element, stop, first particle, stop)).
 
         Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
         ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
@@ -191,7 +192,7 @@ class Solver:
         """
         air = self.model.air
         resized = self._contact.shape[0] != air.count
-        self.air_incidence.update(air.elements)
+        self.air_incidence.update(air.elements, None if resized else spans)
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order:
         # color_groups of the host's colors, computed again here (a read of air.order is a wait on CUDA)

@@ -277,3 +277,28 @@ def test_incidence_rows_equal_a_row_by_row_reference():
             ref_start.append(len(ref_codes))
         assert start.dtype == codes.dtype == np.int32
         assert start.tolist() == ref_start and codes.tolist() == ref_codes
+
+
+def test_rows_rebuilt_in_changed_spans_equal_a_full_rebuild():
+    """A batch's rows after flips in some replicas (rows_in_spans: those sorted again) equal incidence_rows of all."""
+    from airmesh_warp.incidence import rows_in_spans
+
+    rng = np.random.default_rng(11)
+    groups, k, n = 7, 30, 12
+    blocks = [rng.integers(0, n, (k, 3)) + g * n for g in range(groups)]
+    elements = np.concatenate(blocks)
+    for room in (0, 4):
+        before = incidence_rows(elements, groups * n, room)
+        after = elements.copy()
+        changed = [1, 4, 5]
+        for g in changed:  # a flip keeps each particle's use: permute the group's entries among its triangles
+            block = after[g * k : (g + 1) * k]
+            after[g * k : (g + 1) * k] = block.ravel()[rng.permutation(block.size)].reshape(block.shape)
+        spans = [(g * k, (g + 1) * k, g * n, (g + 1) * n) for g in changed]
+        got = rows_in_spans(before, after, spans, room)
+        full = incidence_rows(after, groups * n, room)
+        assert got is not None and all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(got, full))
+    # a group whose particles in use change cannot keep its rows' size: the caller rebuilds them all
+    lost = elements.copy()
+    lost[:k][lost[:k] == lost[0, 0]] = (lost[0, 0] + 1) % n  # particle lost[0, 0] no longer in use
+    assert rows_in_spans(incidence_rows(elements, groups * n, 4), lost, [(0, k, 0, n)], 4) is None
