@@ -15,7 +15,6 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-
 import numpy as np
 import warp as wp
 
