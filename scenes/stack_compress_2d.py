@@ -67,23 +67,30 @@ class Piston(BatchedHook):
 
     @classmethod
     def batched(cls, hooks, reps):
-        """The hooks of a batch's pistons: the strips' thicknesses of all middle columns in one pass (the same
-        float32 sums), then each piston's plan from its own."""
-        if cls.__call__ is not Piston.__call__ or len({len(h.layers) for h in hooks}) != 1 or not hooks[0].layers:
-            return None  # a subclass plans otherwise; strips of different counts
-        offsets = np.array([rep.span.particles[0] for rep in reps])[:, None]
-        bottoms = offsets + np.array([[b for b, _ in h.layers] for h in hooks])
-        tops = offsets + np.array([[t for _, t in h.layers] for h in hooks])
+        """The hooks of a batch's pistons: the strips' thicknesses of all middle columns with as many strips in one
+        pass (the same float32 sums), then each piston's plan from its own."""
+        if cls.__call__ is not Piston.__call__ or not all(h.layers for h in hooks):
+            return None  # a subclass plans otherwise
+        by_count: dict = {}
+        for hook, rep in zip(hooks, reps):
+            by_count.setdefault(len(hook.layers), []).append((hook, rep))
+        groups = []
+        for members in by_count.values():
+            offsets = np.array([rep.span.particles[0] for _, rep in members])[:, None]
+            bottoms = offsets + np.array([[b for b, _ in h.layers] for h, _ in members])
+            tops = offsets + np.array([[t for _, t in h.layers] for h, _ in members])
+            groups.append(([h for h, _ in members], bottoms, tops))
         clock = reps[0]
 
         def run(x: np.ndarray) -> None:
-            thickness = x[tops, 1] - x[bottoms, 1]
-            strips = 0 + thickness[:, 0]  # sum() from 0, strip by strip
-            for k in range(1, thickness.shape[1]):
-                strips = strips + thickness[:, k]
             t = clock.state.time
-            for hook, s in zip(hooks, strips):
-                hook._plan(t, lambda hook=hook, s=s: hook._gaps(s))
+            for group, bottoms, tops in groups:
+                thickness = x[tops, 1] - x[bottoms, 1]
+                strips = 0 + thickness[:, 0]  # sum() from 0, strip by strip
+                for k in range(1, thickness.shape[1]):
+                    strips = strips + thickness[:, k]
+                for hook, s in zip(group, strips):
+                    hook._plan(t, lambda hook=hook, s=s: hook._gaps(s))
 
         return run
 

@@ -71,13 +71,13 @@ def _plan_of(piston) -> tuple:
 
 
 def test_batched_piston_hooks_equal_one_call_per_replica():
-    """Pistons of four replicas through wait, press, hold and release on random strips, hooked one by one and
-    as a batch: the same plans, float32 values included."""
+    """Pistons of four replicas (of 3 and 2 strips) through wait, press, hold and release on random strips, hooked
+    one by one and as a batch: the same plans, float32 values included."""
     rng = np.random.default_rng(5)
     count, per = 4, 10  # replicas, particles each
-    layers = [(0, 1), (2, 3), (4, 5)]
-    one = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers, 0.0, 0.1) for k in range(count)]
-    many = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers, 0.0, 0.1) for k in range(count)]
+    layers = [[(0, 1), (2, 3), (4, 5)], [(0, 1), (2, 3)]]  # replicas of 3 and of 2 strips: two passes
+    one = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers[k % 2], 0.0, 0.1) for k in range(count)]
+    many = [Piston(dict(STACK, press_speed=0.1 * (k + 1)), layers[k % 2], 0.0, 0.1) for k in range(count)]
     state = SimpleNamespace(time=0.0)
     reps = [SimpleNamespace(index=k, span=SimpleNamespace(particles=(k * per, (k + 1) * per)), state=state, frame_hooks=[h])
             for k, h in enumerate(many)]
