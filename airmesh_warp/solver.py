@@ -15,8 +15,6 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import warp as wp
 
@@ -33,8 +31,9 @@ from .kernels import integrate as ik
 from .kernels import particles as pk
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
-from .motion import rotation_quaternion
+from .motion import BatchedMotion, batched_transform_rows, transform_rows
 from .params import SolverSettings
+from .transfer import upload, upload_rows
 
 # friction acts in air elements pressed below this multiple of their minimum area / volume
 AIR_CONTACT_FACTOR = 2.0
@@ -78,6 +77,7 @@ class Solver:
         kin = model.kinematics
         self._layout = None  # the scripted colliders' motions and bodies (_kinematic_layout)
         self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
+        self._frame_kinematics = None  # frame_velocities' struct of the scripted particles
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
@@ -180,8 +180,9 @@ class Solver:
         self._ranges[id(air)].grow(air.offsets, air.order.numpy())
         self.invalidate_graphs()
 
-    def topology_changed(self) -> None:
-        """Called after remeshing rewrote the air elements and their coloring, in place.
+    def topology_changed(self, spans=None) -> None:
+        """Called after remeshing rewrote the air elements and their coloring, in place (``spans``: where only
+        some replicas' air changed, their (first air element, stop, first particle, stop)).
 
         Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
         ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
@@ -190,7 +191,7 @@ class Solver:
         """
         air = self.model.air
         resized = self._contact.shape[0] != air.count
-        self.air_incidence.update(air.elements)
+        self.air_incidence.update(air.elements, None if resized else spans)
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes to air.order:
         # color_groups of the host's colors, computed again here (a read of air.order is a wait on CUDA)
@@ -217,21 +218,15 @@ class Solver:
     def _transforms(self, times) -> np.ndarray:
         """(len(times), bodies, 7) scripted transforms of the moving colliders at times [s].
 
-        A batch has a scripted collider per replica and this runs every substep: the rigid bodies' rows are
-        made in one list and written at once, with the per-collider arithmetic of motion.py as it was.
+        A batch has a scripted collider per replica and this runs every substep: the motions of one
+        BatchedMotion class (several of them: a batch's replicas) are evaluated at once by that class, the
+        others one call each (motion.transform_rows), the same floats either way.
         """
-        kin = self.model.kinematics
-        host = np.zeros((len(times), kin.num_bodies, 7), dtype=np.float32)
-        rigid, bodies, animated = self._kinematic_layout()
-        if rigid:
-            rows = []
-            for t in times:
-                for motion, px, py, pz in rigid:
-                    (dx, dy, dz), r = motion(t)
-                    # an angle about +z, as rotation_quaternion writes it (inlined: a call per collider per substep)
-                    q = (0.0, 0.0, math.sin(r / 2), math.cos(r / 2)) if type(r) is float else rotation_quaternion(r)
-                    rows.append((px + dx, py + dy, pz + dz) + q)
-            host[:, bodies] = np.array(rows, dtype=np.float64).reshape(len(times), len(rigid), 7)
+        groups, animated, bodies = self._kinematic_layout()
+        host = np.zeros((len(times), bodies, 7), dtype=np.float32)
+        for cls, motions, pivots, pivot_array, ids in groups:
+            rows = None if cls is None else batched_transform_rows(cls, motions, pivot_array, times)
+            host[:, ids] = transform_rows(motions, pivots, times) if rows is None else rows
         for animation, b, count in animated:  # one body per vertex, at its animated position, unrotated
             for s, t in enumerate(times):
                 host[s, b : b + count, :3] = animation(t)
@@ -239,20 +234,25 @@ class Solver:
         return host
 
     def _kinematic_layout(self):
-        """The scripted colliders as (motion, pivot x, y, z) with their body ids, and the animated ones as
-        (animation, first body, bodies): kinematic_bodies' order, computed once."""
+        """The scripted colliders in groups (BatchedMotion class or None, motions, pivots as tuples and as an
+        array, body ids), the animated ones as (animation, first body, bodies), and the number of bodies:
+        kinematic_bodies' order, computed once. A class of one motion only (a run of its own) is called as the others."""
         if self._layout is None:
-            rigid, bodies, animated = [], [], []
+            rigid, animated = {}, []
             b = 0
             for col in self.model.kinematics.colliders:
                 if col.animation is not None:
                     animated.append((col.animation, b, col.count))
                     b += col.count
                 else:
-                    rigid.append((col.motion, *col.pivot))
-                    bodies.append(b)
+                    cls = type(col.motion) if isinstance(col.motion, BatchedMotion) else None
+                    rigid.setdefault(cls, []).append((col.motion, col.pivot, b))
                     b += 1
-            self._layout = (rigid, np.array(bodies, dtype=np.int64), animated)
+            for cls in [c for c, members in rigid.items() if c is not None and len(members) == 1]:
+                rigid.setdefault(None, []).extend(rigid.pop(cls))
+            groups = [(cls, [m for m, _, _ in members], [p for _, p, _ in members], np.array([p for _, p, _ in members], dtype=np.float64),
+                       np.array([k for _, _, k in members], dtype=np.int64)) for cls, members in rigid.items()]
+            self._layout = (groups, animated, b)
         return self._layout
 
     def set_kinematics(self, t0: float, dt: float, substeps: int, control: Control | None = None) -> None:
@@ -268,7 +268,7 @@ class Solver:
             control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
         else:
-            control.kinematic_xforms[:substeps].assign(wp.array(host, dtype=wp.transform, device="cpu"))
+            upload_rows(control.kinematic_xforms, host, substeps)
 
     def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
@@ -277,9 +277,11 @@ class Solver:
         kin = self.model.kinematics
         if kin is not None:
             end = self._frame_end
-            end.assign(wp.array(self._transforms([state.time + frame_dt])[0], dtype=wp.transform, device="cpu"))
+            upload(end, self._transforms([state.time + frame_dt])[0])
+            if self._frame_kinematics is None:  # its arrays are the model's: filled once
+                self._frame_kinematics = kinematics_of(kin, None)
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
-                      inputs=[kinematics_of(kin, None), end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
+                      inputs=[self._frame_kinematics, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
 
     # -- constraint projection -------------------------------------------------------------------

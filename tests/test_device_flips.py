@@ -261,3 +261,44 @@ def test_flips_the_floor_rounds_leave_undone_go_to_the_host_remesher(monkeypatch
     assert sim.floor_remeshes_on_host > 0 and summary.flips > 0
     assert summary.max_inverted == 0 and summary.intersections == 0
     _check_device_state(sim)
+
+
+def test_incidence_rows_equal_a_row_by_row_reference():
+    """incidence_rows (a flipping batch's host rows, rebuilt each frame) against rows made particle by particle."""
+    rng = np.random.default_rng(7)
+    for n, k, a, room in [(30, 40, 3, 4), (12, 9, 2, 0), (50, 20, 4, 2), (5, 0, 3, 4), (40, 60, 3, 1)]:
+        elements = rng.integers(0, n, (k, a))
+        elements[rng.random((k, a)) < 0.1] = -1  # padding is left out
+        start, codes = incidence_rows(elements, n, room)
+        ref_start, ref_codes = [0], []
+        for p in range(n):
+            row = [e * 4 + slot for e in range(k) for slot in range(a) if elements[e, slot] == p]
+            ref_codes += row + ([-1] * room if row else [])
+            ref_start.append(len(ref_codes))
+        assert start.dtype == codes.dtype == np.int32
+        assert start.tolist() == ref_start and codes.tolist() == ref_codes
+
+
+def test_rows_rebuilt_in_changed_spans_equal_a_full_rebuild():
+    """A batch's rows after flips in some replicas (rows_in_spans: those sorted again) equal incidence_rows of all."""
+    from airmesh_warp.incidence import rows_in_spans
+
+    rng = np.random.default_rng(11)
+    groups, k, n = 7, 30, 12
+    blocks = [rng.integers(0, n, (k, 3)) + g * n for g in range(groups)]
+    elements = np.concatenate(blocks)
+    for room in (0, 4):
+        before = incidence_rows(elements, groups * n, room)
+        after = elements.copy()
+        changed = [1, 4, 5]
+        for g in changed:  # a flip keeps each particle's use: permute the group's entries among its triangles
+            block = after[g * k : (g + 1) * k]
+            after[g * k : (g + 1) * k] = block.ravel()[rng.permutation(block.size)].reshape(block.shape)
+        spans = [(g * k, (g + 1) * k, g * n, (g + 1) * n) for g in changed]
+        got = rows_in_spans(before, after, spans, room)
+        full = incidence_rows(after, groups * n, room)
+        assert got is not None and all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(got, full))
+    # a group whose particles in use change cannot keep its rows' size: the caller rebuilds them all
+    lost = elements.copy()
+    lost[:k][lost[:k] == lost[0, 0]] = (lost[0, 0] + 1) % n  # particle lost[0, 0] no longer in use
+    assert rows_in_spans(incidence_rows(elements, groups * n, 4), lost, [(0, k, 0, n)], 4) is None
