@@ -130,7 +130,8 @@ class ColorRanges:
         if count is not None:
             self.count = int(count)
         counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))
-        fits = len(counts) <= len(self.capacity) and all(c <= cap for c, cap in zip(counts, self.capacity))
+        # at once, not block by block (a batch's slotted layout has a block per color and replica)
+        fits = len(counts) <= len(self.capacity) and bool(np.all(np.asarray(counts) <= np.asarray(self.capacity[: len(counts)])))
         if self.slotted and self.rows is not None:  # rows of another length (not after 2D flips): a new buffer
             fits = fits and all(len(h) <= self._packed.capacity[name] for h, name in zip(self.rows.host, ("rows_start", "rows_codes")))
         if fits:

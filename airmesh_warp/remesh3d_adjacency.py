@@ -19,8 +19,11 @@ the others, their tets untouched, keep their marks.
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 from .geometry.tetrahedralize import face_keys
+from .kept_buffers import KeptBuffers
+from .kernels import remesh3d_adjacency as ka
 from .remesh3d_candidates import Candidates
 from .remesh3d_entries import SortedEntries, stable_argsort
 
@@ -36,14 +39,21 @@ def edge_keys(u: np.ndarray, w: np.ndarray, base: int) -> np.ndarray:
 def member(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """Whether each of ``keys`` is in the sorted array ``sorted_keys`` (a binary search: np.isin hashes
     both arrays every call); many unsorted keys are searched in sorted order (2x faster: the searches then
-    walk the array in order)."""
+    walk the array in order), and many increasing keys, no fewer than half the sorted ones, are searched for
+    the sorted keys instead (3x faster here: numpy's searches of sorted needles)."""
     if len(sorted_keys) == 0:
         return np.zeros(len(keys), bool)
-    if len(keys) > 256 and not (keys[1:] >= keys[:-1]).all():
-        order = np.argsort(keys)
-        found = np.empty(len(keys), bool)
-        found[order] = member(sorted_keys, keys[order])
-        return found
+    if len(keys) > 256:
+        if 2 * len(keys) >= len(sorted_keys) and (keys[1:] > keys[:-1]).all():
+            pos = np.minimum(np.searchsorted(keys, sorted_keys), len(keys) - 1)
+            found = np.zeros(len(keys), bool)
+            found[pos[keys[pos] == sorted_keys]] = True
+            return found
+        if not (keys[1:] >= keys[:-1]).all():
+            order = np.argsort(keys)
+            found = np.empty(len(keys), bool)
+            found[order] = member(sorted_keys, keys[order])
+            return found
     pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     return sorted_keys[pos] == keys
 
@@ -89,11 +99,13 @@ def sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
 
 
-def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
+def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
     gives). Keys lie in [0, bound); owners in [0, len(stale)). Where they fit, one sort of (key, position,
-    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here)."""
+    owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here);
+    there ``keys`` need only be in order within each key (SortedEntries.parts) and ``dead`` marks entries to
+    drop as well."""
     total = len(keys) + len(new_keys)
     at_bits = max(total, 1).bit_length()
     owner_bits = max(len(stale), 1).bit_length()
@@ -107,17 +119,21 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
         both[:n] |= owner
         both[n:] |= new_owner
         gone = stale[owner]  # the old entries of stale owners, sorted last and cut
+        if dead is not None:
+            gone |= dead
         both[:n][gone] = 1 << 62
         both.sort()
         both = both[: total - np.count_nonzero(gone)]
         return both >> shift, both & ((1 << owner_bits) - 1)
     if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
         both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
-        gone = np.flatnonzero(stale[owner])
+        gone = np.flatnonzero(stale[owner] if dead is None else stale[owner] | dead)
         both[gone] = 1 << 62
         both.sort()
         both = both[: total - len(gone)]
         return both >> at_bits, np.concatenate([owner, new_owner])[both & ((1 << at_bits) - 1)]
+    if dead is not None:
+        raise ValueError("_merge: entries with dead ones need the packed sort (SortedEntries.arrays for the others)")
     keep = ~stale[owner]
     keys, owner = keys[keep], owner[keep]
     order = stable_argsort(new_keys, bound)
@@ -129,6 +145,16 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int):
     out_keys[at], out_owner[at] = new_keys, new_owner
     out_keys[old_at], out_owner[old_at] = keys, owner
     return out_keys, out_owner
+
+
+def _merge_into(entries: SortedEntries, stale, new_keys, new_owner, bound: int):
+    """_merge of the sorted entries ``entries``: their base and delta as they are where the packed sort takes
+    them (no merge of the delta first), else merged."""
+    total = len(entries.base_keys) + len(entries.delta_keys) + len(new_keys)
+    if bound << max(total, 1).bit_length() < 1 << 62:
+        keys, owner, dead = entries.parts()
+        return _merge(keys, owner, stale, new_keys, new_owner, bound, dead)
+    return _merge(*entries.arrays(), stale, new_keys, new_owner, bound)
 
 
 def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
@@ -148,9 +174,12 @@ class TetAdjacency:
     # cost more than that beyond about an eighth; the flips made are the same either way)
     rebuild_fraction = 0.125
 
-    def __init__(self, protected: np.ndarray, base: int, max_ring: int):
-        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id."""
+    def __init__(self, protected: np.ndarray, base: int, max_ring: int, kept: KeptBuffers | None = None):
+        """``protected``: (m, 3) triangles that no flip may remove; ``base``: more than every vertex id;
+        ``kept``: where given (and the packed face keys fit), the keys of a round's tets come from a Warp CPU
+        kernel on its buffers (kernels.remesh3d_adjacency.tet_entry_keys: the same keys)."""
         self.base = base
+        self.kept = kept if base ** 3 < 1 << 62 else None
         self.max_ring = max_ring
         self.protected_faces = sorted_unique(self.face_keys_of(protected))
         pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
@@ -171,6 +200,16 @@ class TetAdjacency:
         t = t.T.copy()
         keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
         return np.concatenate(keys), np.tile(ids, 4)
+
+    def _entries(self, rows: np.ndarray, ids: np.ndarray):
+        """The face and edge entries (face_entries, edge_entries) of the tets ``rows`` (m, 4) with ids ``ids``."""
+        if self.kept is None:
+            return (*self.face_entries(None, ids, rows), *edge_entries(None, ids, self.base, rows))
+        m = len(ids)
+        faces, face_view = self.kept.buffer("face_keys", 4 * m, wp.int64)
+        edges, edge_view = self.kept.buffer("edge_keys", 6 * m, wp.int64)
+        self.kept.run(ka.tet_entry_keys, m, [self.kept.put("entry_rows", rows, wp.int64, (4,)), m, self.base, faces, edges])
+        return face_view[: 4 * m].copy(), np.tile(ids, 4), edge_view[: 6 * m].copy(), np.repeat(ids, 6)
 
     def rebuild(self, tets: np.ndarray) -> None:
         ids = np.arange(len(tets), dtype=np.int64)
@@ -207,18 +246,16 @@ class TetAdjacency:
         candidates whose face or edge a rewritten tet had or has are replaced, and this returns the rows of the
         new candidates in the pair and ring lists (they need marking)."""
         k = len(tets)
-        fk, fo = self.face_entries(tets, changed)
-        ek, eo = edge_entries(tets, changed, self.base)
+        fk, fo, ek, eo = self._entries(np.take(tets, changed, axis=0), changed)
         self.count = k
         if len(changed) > self.rebuild_fraction * k:
             stale = np.zeros(max(k, k_old), bool)
             stale[gone] = True
-            self.faces = SortedEntries(*_merge(*self.faces.arrays(), stale, fk, fo, self.base ** 3), self.base ** 3)
-            self.edges = SortedEntries(*_merge(*self.edges.arrays(), stale, ek, eo, self.base * self.base), self.base * self.base)
+            self.faces = SortedEntries(*_merge_into(self.faces, stale, fk, fo, self.base ** 3), self.base ** 3)
+            self.edges = SortedEntries(*_merge_into(self.edges, stale, ek, eo, self.base * self.base), self.base * self.base)
             self._all_candidates()
             return None
-        old_fk, old_fo = self.face_entries(None, gone, gone_tets)
-        old_ek, old_eo = edge_entries(None, gone, self.base, gone_tets)
+        old_fk, old_fo, old_ek, old_eo = self._entries(gone_tets, gone)
         self.faces.edit(old_fk, old_fo, fk, fo)
         self.edges.edit(old_ek, old_eo, ek, eo)
 

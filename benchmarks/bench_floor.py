@@ -10,7 +10,7 @@ arrays and uploads a frame (each a wait on CUDA).
 Counts, not times (ms/frame: bench_scenes.py --set remesh_on=device). Reads and uploads are counted as
 profile_frame.py --reads counts them: reads are ``wp.array.numpy`` and ``Readback.result`` calls outside
 readback.py and transfer.py (an upload's write into its staging buffer is no read); uploads are
-``transfer.upload`` and ``transfer.Packed.write`` calls (several arrays in one copy). The host remesher's calls are
+``transfer.upload`` / ``upload_rows`` and ``transfer.Packed.write`` calls (several arrays in one copy). The host remesher's calls are
 counted at ``Simulation._remesh_whole`` / ``_remesh_own``, which the device-flips path calls only below the floor.
 """
 
@@ -74,19 +74,19 @@ def counted_run(scene_name: str, device) -> dict:
     readback.Readback.result = count("reads", readback.Readback.result, ("readback.py",))
     Simulation._remesh_whole = host_remesh(Simulation._remesh_whole)
     Simulation._remesh_own = host_remesh(Simulation._remesh_own)
-    upload, uploads = transfer.upload, []
-    for name, module in list(sys.modules.items()):  # every module's binding of transfer.upload
-        if name.startswith("airmesh_warp") and getattr(module, "upload", None) is upload:
-            uploads.append(module)
-            module.upload = count("uploads", upload)
+    functions = {name: getattr(transfer, name) for name in ("upload", "upload_rows") if hasattr(transfer, name)}
+    uploads = [(module, name, f) for mod_name, module in list(sys.modules.items()) if mod_name.startswith("airmesh_warp")
+               for name, f in functions.items() if getattr(module, name, None) is f]  # every module's binding of them
+    for module, name, f in uploads:  # upload's own call of upload_rows is no second upload
+        setattr(module, name, count("uploads", f, ("transfer.py",)))
     try:
         for _ in range(values["frames"]):
             sim.step_frame()
     finally:
         for owner, name, original in saved:
             setattr(owner, name, original)
-        for module in uploads:
-            module.upload = upload
+        for module, name, f in uploads:
+            setattr(module, name, f)
     frames = values["frames"]
     h = sim.history[1:]
     floor = values["quality_floor"]

@@ -9,7 +9,7 @@ put first on PYTHONPATH (its ``kernels/`` and ``scenes/`` linked into its packag
 them). The 2D scenes run with remesh_on=device (what CUDA runs), the 3D ones at their defaults. A run times
 ``--frames`` frames after two warm-up frames (the mean of the frames' step_ms), then counts ``--frames`` more as
 profile_frame.py --reads counts them: reads are ``wp.array.numpy`` (outside readback.py and transfer.py) and
-``Readback.result`` calls, uploads ``transfer.upload`` and ``transfer.Packed.write`` calls, and the scripted
+``Readback.result`` calls, uploads ``transfer.upload`` / ``upload_rows`` and ``transfer.Packed.write`` calls, and the scripted
 colliders' ``wp.array.assign`` from host arrays in ``Solver.set_kinematics`` / ``frame_velocities`` (older code
 uploaded them so; upload counters missed them). The 3D remesher reads and writes its buffers through views on
 the CPU and per buffer on CUDA; counted as on CUDA: its ``_write`` calls that write rows (an upload each there),
@@ -62,8 +62,9 @@ def one(scene_name: str, frames: int, device: str) -> dict:
             return original(*args, **kwargs)
         return wrapped
 
-    upload = transfer.upload
-    modules = [m for name, m in list(sys.modules.items()) if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
+    functions = {name: getattr(transfer, name) for name in ("upload", "upload_rows") if hasattr(transfer, name)}
+    bound = [(m, name, f) for mod_name, m in list(sys.modules.items()) if mod_name.startswith("airmesh_warp")
+             for name, f in functions.items() if getattr(m, name, None) is f]
     saved = [(wp.array, "numpy", wp.array.numpy), (readback.Readback, "result", readback.Readback.result), (wp.array, "assign", wp.array.assign)]
     wp.array.assign = counted("uploads", wp.array.assign, only=("set_kinematics", "frame_velocities"))
     wp.array.numpy = counted("reads", wp.array.numpy, ("readback.py", "transfer.py"))
@@ -71,8 +72,8 @@ def one(scene_name: str, frames: int, device: str) -> dict:
     if hasattr(transfer, "Packed"):
         saved.append((transfer.Packed, "write", transfer.Packed.write))
         transfer.Packed.write = counted("uploads", transfer.Packed.write)
-    for m in modules:
-        m.upload = counted("uploads", upload)
+    for m, name, f in bound:  # upload's own call of upload_rows is no second upload
+        setattr(m, name, counted("uploads", f, ("transfer.py",)))
     remesher = type(sim.remesher)
     if remesher.__name__ == "TetRemesher":
         if hasattr(sim.remesher, "reads_together"):
@@ -97,8 +98,8 @@ def one(scene_name: str, frames: int, device: str) -> dict:
     finally:
         for owner, name, original in saved:
             setattr(owner, name, original)
-        for m in modules:
-            m.upload = upload
+        for m, name, f in bound:
+            setattr(m, name, f)
     return dict(scene=scene_name, ms_per_frame=float(np.mean(ms)), cpu_ms_per_frame=cpu_ms,
                 reads_per_frame=counts["reads"] / frames, uploads_per_frame=counts["uploads"] / frames)
 

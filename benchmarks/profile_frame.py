@@ -7,7 +7,7 @@
 device time of each kernel, graph and copy a frame against the frame's wall time, which tells a launch- or
 host-bound frame (device busy a small part of the wall time) from a device-bound one. ``--reads`` counts, a
 frame, the host's reads of device arrays by call site (``wp.array.numpy`` and ``Readback.result``) and its
-uploads (``transfer.upload``, ``transfer.Packed.write``): each is a wait for the device on CUDA (on the CPU
+uploads (``transfer.upload`` / ``upload_rows``, ``transfer.Packed.write``): each is a wait for the device on CUDA (on the CPU
 they cost nothing, but they are where a CUDA frame would wait).
 """
 
@@ -72,13 +72,15 @@ def print_reads(sim, frames: int) -> None:
             return original(*args, **kwargs)
         return read
 
-    numpy, result, upload = wp.array.numpy, readback.Readback.result, transfer.upload
+    numpy, result = wp.array.numpy, readback.Readback.result
     packed = getattr(transfer, "Packed", None)
-    modules = [m for name, m in list(sys.modules.items()) if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
+    uploads = {name: getattr(transfer, name) for name in ("upload", "upload_rows") if hasattr(transfer, name)}
+    bound = [(m, name, f) for mod_name, m in list(sys.modules.items()) if mod_name.startswith("airmesh_warp")
+             for name, f in uploads.items() if getattr(m, name, None) is f]
     wp.array.numpy = counted(numpy, "read", ("readback.py", "transfer.py"))
     readback.Readback.result = counted(result, "read", ("readback.py",))
-    for m in modules:
-        m.upload = counted(upload, "upload")
+    for m, name, f in bound:  # upload's own call of upload_rows is no second upload
+        setattr(m, name, counted(f, "upload", ("transfer.py",)))
     if packed is not None:
         write = packed.write
         packed.write = counted(write, "upload")
@@ -87,8 +89,8 @@ def print_reads(sim, frames: int) -> None:
             sim.step_frame()
     finally:
         wp.array.numpy, readback.Readback.result = numpy, result
-        for m in modules:
-            m.upload = upload
+        for m, name, f in bound:
+            setattr(m, name, f)
         if packed is not None:
             packed.write = write
     for kind, title in (("read", "host reads of device arrays"), ("upload", "uploads")):

@@ -13,7 +13,7 @@ re-checks them exactly and applies them.
 
 import warp as wp
 
-from .geometry import tet_quality
+from .geometry import air_tet_c, tet_quality
 from .remesh import flip_decision
 
 
@@ -28,13 +28,17 @@ def slot_of(t: wp.vec4i, v: int):
 
 @wp.func
 def apex_slot(t: wp.vec4i, other: wp.vec4i):
-    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one)."""
+    """The slot of ``t`` whose vertex is not in ``other`` (-1 if none or more than one). Every slot compared with
+    every vertex (a constant loop, unrolled): no early exits to mispredict."""
+    count = int(0)
     found = int(-1)
     for i in range(4):
-        if slot_of(other, t[i]) < 0:
-            if found >= 0:
-                return -1
+        v = t[i]
+        if v != other[0] and v != other[1] and v != other[2] and v != other[3]:
+            count += 1
             found = i
+    if count != 1:
+        return -1
     return found
 
 
@@ -68,6 +72,20 @@ def quality_of(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
     return tet_quality(x[a], x[b], x[c], x[d])
 
 
+@wp.func
+def new_quality(x: wp.array(dtype=wp.vec3), a: int, b: int, c: int, d: int):
+    """quality_of a tet a flip would make, or its volume (<= 0) where it is not positive, which flip_decision takes
+    alike (no flip): the edge lengths and the root are then spared."""
+    p1 = x[a]
+    p2 = x[b]
+    p3 = x[c]
+    p4 = x[d]
+    volume = air_tet_c(p1, p2, p3, p4)
+    if volume <= 0.0:
+        return volume
+    return tet_quality(p1, p2, p3, p4)
+
+
 @wp.kernel
 def tet_qualities(x: wp.array(dtype=wp.vec3), tets: wp.array(dtype=wp.vec4i), quality: wp.array(dtype=float)):
     """quality[t] = tet_quality of tet t (once per round: every candidate reads its old tets' here)."""
@@ -95,6 +113,7 @@ class FlipRound:
     tets: wp.array(dtype=wp.vec4i)
     flip_quality: float
     flip_hysteresis: float
+    ear_margin: float
 
 
 @wp.func
@@ -108,9 +127,9 @@ def face_flip_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r
     for j in range(3):
         a = f[j]
         b = f[(j + 1) % 3]
-        after = wp.min(after, quality_of(x, a, b, e, d))
+        after = wp.min(after, new_quality(x, a, b, e, d))
         if r.looking != 0:
-            after_ahead = wp.min(after_ahead, quality_of(ahead, a, b, e, d))
+            after_ahead = wp.min(after_ahead, new_quality(ahead, a, b, e, d))
         else:
             after_ahead = after
         if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= 0.0:
@@ -167,13 +186,21 @@ RING_CAPACITY = wp.constant(MAX_RING)
 vec6i = wp.types.vector(length=MAX_RING, dtype=wp.int32)
 
 
+# How far below the cut-off a fan's first tet must be for the fan from two vertices on to be ruled out by the
+# same tet, its last (a rotation of its vertices: in float32 their qualities differ by less than 3e-5);
+# FlipRound.ear_margin (a test sets it past any quality to turn the rule off)
+EAR_MARGIN = 1.0e-3
+
+
 @wp.func
 def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: FlipRound, ring: vec6i, n: int, c: int, top: int,
              bottom: int, before: float, before_ahead: float, best: float):
     """flip_decision of an edge removal onto the fan from ring vertex c: the minimum quality (now and ahead) of
     the tets (a, b, m, top), (b, a, m, bottom) over the fan triangles (r_c, r_c+j, r_c+j+1), j = 1..n-2,
     against the old minimum. Stops (0) as soon as the gain cannot exceed ``best``: flip_decision never rises
-    as the minimum falls, so a fan cut short could not have won."""
+    as the minimum falls, so a fan cut short could not have won. Also whether its first triangle (an ear of the
+    ring) ruled it out by more than EAR_MARGIN (no lookahead): then so do the same tets, as the last triangle
+    of the fan from c + 2."""
     after = float(1.0e30)
     after_ahead = float(1.0e30)
     a = ring[c]
@@ -181,22 +208,24 @@ def fan_gain(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), r: Flip
         if j < n - 1:
             b = ring[(c + j) % n]
             m = ring[(c + j + 1) % n]
-            q = quality_of(x, a, b, m, top)
+            q = new_quality(x, a, b, m, top)
             # the first tet alone may already rule the fan out: the minima only fall from here (now and ahead)
             upper = wp.min(after, q)
             upper_ahead = upper
             if r.looking != 0:
                 upper_ahead = after_ahead
             if flip_decision(before, upper, before_ahead, upper_ahead, r.flip_quality, r.flip_hysteresis) <= best:
-                return 0.0
-            after = wp.min(after, wp.min(q, quality_of(x, b, a, m, bottom)))
+                cut = wp.max(before * (1.0 + r.flip_hysteresis), before + best) - r.ear_margin
+                return 0.0, j == 1 and r.looking == 0 and q < cut
+            after = wp.min(after, wp.min(q, new_quality(x, b, a, m, bottom)))
             if r.looking != 0:
-                after_ahead = wp.min(after_ahead, wp.min(quality_of(ahead, a, b, m, top), quality_of(ahead, b, a, m, bottom)))
+                after_ahead = wp.min(after_ahead, wp.min(new_quality(ahead, a, b, m, top), new_quality(ahead, b, a, m, bottom)))
             else:
                 after_ahead = after
             if flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis) <= best:
-                return 0.0
-    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis)
+                cut = wp.max(before * (1.0 + r.flip_hysteresis), before + best) - r.ear_margin
+                return 0.0, j == 1 and r.looking == 0 and after < cut
+    return flip_decision(before, after, before_ahead, after_ahead, r.flip_quality, r.flip_hysteresis), False
 
 
 # A boundary edge removal changes the air region's boundary by the tet (u, w, r0, rn) between its old and
@@ -365,7 +394,7 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
 
     walked[i], rings[i], tops[i]: the candidate's walk (RING_UNWALKED: none yet; the kernel walks a candidate
     worth trying that has none and keeps what it found there), from which the host builds the new tets
-    (remesh3d_flips.new_removal)."""
+    (remesh3d_round.build)."""
     i = wp.tid()
     gains[i] = 0.0
     choice[i] = 0
@@ -406,9 +435,13 @@ def mark_edge_removals(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3
     fans = m
     if m == 3:
         fans = 1  # one triangle: every fan is the same
+    ruled_out = int(0)  # bit c: the fan from c is ruled out already (an ear of the fan from c - 2)
     for c in range(fans):
-        g = fan_gain(x, ahead, r, ring, m, c, top, bottom, before, before_ahead, best)
-        if g > best:
-            best = g
-            choice[i] = c
+        if (ruled_out & (1 << c)) == 0:
+            g, ear = fan_gain(x, ahead, r, ring, m, c, top, bottom, before, before_ahead, best)
+            if ear:
+                ruled_out = ruled_out | (1 << (c + 2))
+            if g > best:
+                best = g
+                choice[i] = c
     gains[i] = best

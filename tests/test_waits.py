@@ -1,5 +1,5 @@
 """The host's waits on the device a frame: reads of device arrays (``wp.array.numpy``, ``Readback.result``) and
-uploads (``transfer.upload``, ``transfer.Packed.write``), counted by call site as benchmarks/bench_floor.py
+uploads (``transfer.upload`` / ``upload_rows``, ``transfer.Packed.write``), counted by call site as benchmarks/bench_floor.py
 counts them (on the CPU they cost nothing; on CUDA each is a wait), so that a removed one cannot creep back."""
 
 import sys
@@ -30,22 +30,23 @@ def counted_waits():
             return original(*args, **kwargs)
         return wrapped
 
-    upload = transfer.upload
-    modules = [m for name, m in sys.modules.items() if name.startswith("airmesh_warp") and getattr(m, "upload", None) is upload]
+    uploads = {"upload": transfer.upload, "upload_rows": transfer.upload_rows}  # every module's binding of them
+    bound = [(m, name, f) for mod_name, m in sys.modules.items() if mod_name.startswith("airmesh_warp")
+             for name, f in uploads.items() if getattr(m, name, None) is f]
     saved = [(wp.array, "numpy", wp.array.numpy), (readback.Readback, "result", readback.Readback.result),
              (transfer.Packed, "write", transfer.Packed.write)]
     wp.array.numpy = counting("read", wp.array.numpy, skip=("readback.py", "transfer.py"))
     readback.Readback.result = counting("read", readback.Readback.result, skip=("readback.py",))
     transfer.Packed.write = counting("upload", transfer.Packed.write)
-    for m in modules:
-        m.upload = counting("upload", upload)
+    for m, name, f in bound:  # upload's own call of upload_rows is no second upload
+        setattr(m, name, counting("upload", f, skip=("transfer.py",)))
     try:
         yield sites
     finally:
         for owner, name, original in saved:
             setattr(owner, name, original)
-        for m in modules:
-            m.upload = upload
+        for m, name, f in bound:
+            setattr(m, name, f)
 
 
 def total(sites, kind, where=None, name=None):
