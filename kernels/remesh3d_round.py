@@ -8,6 +8,8 @@ order up to 7 terms, numpy's pairwise block for 8), so that they are the numpy p
 
 import warp as wp
 
+from airmesh_warp.geometry import predicates
+
 wp.set_module_options({"fuse_fp": False})
 
 OLD_WIDTH = wp.constant(6)
@@ -172,7 +174,7 @@ def build_ring_flips(p: wp.array(dtype=wp.vec3d), old_tets: wp.array3d(dtype=wp.
             flat[f] = wp.uint8(0)
 
 
-O3D_ERRBOUND = wp.constant(wp.float64(2.0 * (7.0 + 56.0 * 2.0**-53) * 2.0**-53))  # geometry.predicates.O3D_ERRBOUND
+O3D_ERRBOUND = wp.constant(wp.float64(predicates.O3D_ERRBOUND))
 SAFE_MIN = wp.constant(wp.float64(2.0**-100))
 SAFE_MAX = wp.constant(wp.float64(2.0**100))
 FLIP_NOT_POSITIVE = wp.constant(0)
