@@ -20,7 +20,6 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import time
 
 import warp as wp
@@ -79,17 +78,9 @@ def bench(label: str, scene, overrides: dict, device: str, repeat: int) -> dict:
     return row
 
 
-def git_commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True, text=True).stdout.strip()
-        return out + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main() -> None:
+    from airmesh_warp.tools.bench import git_commit
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", default="small,dancer,catwalk", help=f"comma separated, or 'all': {', '.join(SIZES)}")

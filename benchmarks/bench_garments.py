@@ -16,10 +16,10 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import time
 
 import warp as wp
+from airmesh_warp.tools.bench import git_commit
 
 SIZES = {
     "default": {},
@@ -79,7 +79,7 @@ def main() -> None:
     print("| " + " | ".join(keys) + " |\n|" + " --- |" * len(keys))
     for r in rows:
         print("| " + " | ".join(str(r[k]) for k in keys) + " |")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = git_commit()
     out = {"machine": platform.machine(), "cpus": os.cpu_count(), "device": args.device, "commit": commit,
            "date": datetime.date.today().isoformat(), "rows": rows}
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "garments.json")

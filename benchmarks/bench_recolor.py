@@ -22,13 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import tempfile
 import time
 
 import numpy as np
 import warp as wp
 
+from airmesh_warp.tools.bench import git_commit
 from airmesh_warp import coloring, device_flips, incidence, model, remesh3d, replicas, run_remesh, simulation, solver
 from airmesh_warp.coloring import _check_elements, _incidences, _sorted_unique, recolor_priority
 from airmesh_warp.errors import InputError
@@ -284,7 +284,7 @@ def main() -> None:
         ms, w = batch["recolor_changed_ms_per_call"], batch["sweep_wall_s"]
         print(f"sweep x{a.sweep} (host remesher, {batch['calls_per_sweep']} calls a sweep): recolor_changed ms old "
               f"{ms['old']:.3f} new {ms['new']:.3f} ratio {ms['old'] / ms['new']:.2f}; sweep s old {w['old']:.2f} new {w['new']:.2f}")
-    commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
+    commit = git_commit()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": "cpu", "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -15,12 +15,12 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
 import warp as wp
 
+from airmesh_warp.tools.bench import git_commit
 from airmesh_warp.shapes import square_sheet
 from airmesh_warp.geometry.tetrahedralize import check_conforming, layered_tets, nonpositive_tets
 from airmesh_warp.remesh3d import TetRemesher
@@ -109,10 +109,7 @@ def main():
         rows.append(r)
         fl = "-" if r["ms_per_pass_flipping"] is None else f"{r['ms_per_pass_flipping']:.2f}"
         print(f"{r['air_tets']:>9} {r['air_tets_after']:>9} {fl:>17} {r['ms_per_pass_idle']:>13.2f} {r['flips_per_flipping_pass']:>11.1f} {str(r['valid']):>6}", flush=True)
-    try:
-        commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = "?"
+    commit = git_commit()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "device_name": dev.name, "warp": wp.config.version, "commit": commit,

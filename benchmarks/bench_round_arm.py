@@ -15,10 +15,10 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
+from airmesh_warp.tools.bench import git_commit
 
 SIZES = {  # small: the tests' (tests/test_garments.py SMALL)
     "small": {"around": 10, "along": 6, "inner_around": 12, "inner_rings": 8, "outer_around": 10, "outer_rings": 7, "margin": 0.045},
@@ -73,8 +73,7 @@ def main(argv=None) -> int:
     print(f"{'size':8} {'case':22} {'air_s':>7} {'build':>11} {'air tets':>9} {'min q':>7}")
     for r in rows:
         print(f"{r['size']:8} {r['case']:22} {r['air_s']:7.2f} {'ties broken' if r['tie_broken'] else 'exact':>11} {r['air_tets']:9d} {r['min_quality']:7.3f}")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    commit = git_commit()
     os.makedirs(os.path.dirname(args.json), exist_ok=True)
     with open(args.json, "w", encoding="utf-8") as f:
         json.dump({"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "commit": commit,

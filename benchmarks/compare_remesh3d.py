@@ -27,6 +27,7 @@ import numpy as np
 import warp as wp
 
 import bench_remesh3d as bench
+from airmesh_warp.tools.bench import git_commit
 from airmesh_warp import remesh3d as current
 from airmesh_warp import simulation
 from airmesh_warp.scenes import BUILTIN
@@ -279,7 +280,7 @@ def main():
               f"new {row['new_ms_sum']:.1f} ms ({row['ratio_of_sums']:.2f}x; per pass median {row['ratio_median']:.2f}, "
               f"quartiles {q0:.2f}-{q1:.2f}), same flips {row['same_flips']}; CPU time ref {row['ref_cpu_ms_sum']:.1f} ms, new {row['new_cpu_ms_sum']:.1f} "
               f"({row['cpu_ratio_of_sums']:.2f}x, per pass median {row['cpu_ratio_median']:.2f})", flush=True)
-    commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
+    commit = git_commit()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "ref": a.ref, "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),

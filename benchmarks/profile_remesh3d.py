@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import time
 from collections import defaultdict
 
@@ -22,6 +21,7 @@ import numpy as np
 import warp as wp
 
 import bench_remesh3d as bench
+from airmesh_warp.tools.bench import git_commit
 from airmesh_warp import remesh3d, run_remesh, simulation
 from airmesh_warp.remesh3d_adjacency import TetAdjacency
 from airmesh_warp.scenes import BUILTIN
@@ -132,7 +132,7 @@ def main():
     scenes = [scene_run(phases, a.scene, a.frames, dev)] if a.scene else []
     for r in scenes:
         show(f"{r['scene']} ({r['frames']} frames): CPU ms a frame (remesh_ms a frame: {r['remesh_ms_per_frame']:.1f})", r["cpu_ms_per_frame"])
-    commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True).strip()
+    commit = git_commit()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
