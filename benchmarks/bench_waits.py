@@ -120,9 +120,12 @@ def run(scene: str, frames: int, tree: str | None, device: str) -> dict:
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = tree + os.pathsep + env.get("PYTHONPATH", "")
-    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", scene, "--frames", str(frames), "--device", device], env=env,
-                         cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    done = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", scene, "--frames", str(frames), "--device", device], env=env,
+                          cwd=tempfile.gettempdir(), capture_output=True, text=True)
+    if done.returncode != 0:  # say which code failed and why (the child's output is captured)
+        sys.stderr.write(done.stderr[-4000:])
+        raise SystemExit(f"error: {scene} failed with the {'new' if tree is None else 'old'} code (exit {done.returncode})")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
