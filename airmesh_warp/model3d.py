@@ -137,17 +137,42 @@ def _surface_mesh(x: np.ndarray, ids: np.ndarray, triangles: np.ndarray, device,
     )
 
 
-def _sheet_sides(model, check: LayerCheck, x: np.ndarray, k: int, expected=None):
-    """Side (+1/-1) of each vertex of layer k relative to the surface of layer k-1, and the count of those
-    that differ from ``expected``."""
-    dev = model.device
-    mesh = _surface_mesh(x, check.layers[k - 1], check.triangles, dev, winding=False)
-    ids = wp.array(check.layers[k].astype(np.int32), dtype=wp.int32, device=dev)
-    xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
-    count = wp.zeros(1, dtype=wp.int32, device=dev)
-    exp = np.ones(len(check.layers[k]), np.float32) if expected is None else expected
-    wp.launch(mk3.count_points_off_side, dim=len(exp), inputs=[mesh.id, xs, ids, wp.array(exp, device=dev), 0, 1.0e6], outputs=[count], device=dev)
-    return int(count.numpy()[0])
+class _SheetMeshes:
+    """A "sheets" check's layer surfaces kept on the model's device: each layer's mesh is built once and refitted
+    to the frame's positions, the positions go up once a call and every layer pair's count comes back in one
+    read (a mesh built, every position uploaded and a count read once a layer pair a frame was 27 BVH builds,
+    uploads and waits a frame at the Cat Walk size: BENCHMARKS.md, *The GPU again*)."""
+
+    def __init__(self, check: LayerCheck, device):
+        self.device = device
+        self.ids = [wp.array(ids.astype(np.int32), dtype=wp.int32, device=device) for ids in check.layers]
+        self.indices = wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device)
+        self.meshes: list[wp.Mesh | None] = [None] * len(check.layers)
+        self.counts = wp.zeros(max(len(check.layers) - 1, 1), dtype=wp.int32, device=device)
+
+    def _mesh(self, k: int, xs: wp.array) -> wp.Mesh:
+        ids, mesh = self.ids[k], self.meshes[k]
+        points = mesh.points if mesh is not None else wp.empty(len(ids), dtype=wp.vec3, device=self.device)
+        wp.launch(mk3.gather_points, dim=len(ids), inputs=[xs, ids], outputs=[points], device=self.device)
+        if mesh is None:
+            mesh = self.meshes[k] = wp.Mesh(points=points, indices=self.indices)
+        else:
+            mesh.refit()
+        return mesh
+
+    def off_side(self, x: np.ndarray, expected: list[np.ndarray] | None) -> np.ndarray:
+        """Per layer k >= 1: the vertices of layer k not on the side ``expected[k - 1]`` (None: +1 everywhere)
+        of layer k-1's surface."""
+        dev = self.device
+        xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+        self.counts.zero_()
+        for k in range(1, len(self.ids)):
+            mesh = self._mesh(k - 1, xs)
+            n = len(self.ids[k])
+            exp = np.ones(n, np.float32) if expected is None else expected[k - 1]
+            wp.launch(mk3.count_points_off_side, dim=n, inputs=[mesh.id, xs, self.ids[k], wp.array(exp, device=dev), 0, 1.0e6],
+                      outputs=[self.counts[k - 1 : k]], device=dev)
+        return self.counts.numpy()[: len(self.ids) - 1]
 
 
 def layer_order_violations_3d(model, x: np.ndarray) -> int:
@@ -160,16 +185,17 @@ def layer_order_violations_3d(model, x: np.ndarray) -> int:
         elif check.kind == "sheets":
             # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
             # layer pair, as the layers start apart.
+            meshes = getattr(check, "device_meshes", None)
+            if meshes is None or meshes.device != dev:
+                meshes = check.device_meshes = _SheetMeshes(check, dev)
             if check.sides is None:
                 check.sides = []
-                for k in range(1, len(check.layers)):
-                    off = _sheet_sides(model, check, model.rest_positions, k)
+                for k, off in enumerate(meshes.off_side(model.rest_positions, None).tolist(), start=1):
                     sign = 1.0 if off == 0 else -1.0
                     if off not in (0, len(check.layers[k])):
                         raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
                     check.sides.append(np.full(len(check.layers[k]), sign, np.float32))
-            for k in range(1, len(check.layers)):
-                total += _sheet_sides(model, check, x, k, check.sides[k - 1])
+            total += int(meshes.off_side(x, check.sides).sum())
         else:
             count = wp.zeros(1, dtype=wp.int32, device=dev)
             xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)

@@ -36,3 +36,10 @@ def count_points_off_side(
     if expected[k] != 0.0:
         if side_of(mesh, x[ids[k]], max_dist, closed) * expected[k] <= 0.0:
             wp.atomic_add(count, 0, 1)
+
+
+@wp.kernel
+def gather_points(x: wp.array(dtype=wp.vec3), ids: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3)):
+    """out[k] = x[ids[k]]: a layer's points for its kept surface mesh."""
+    k = wp.tid()
+    out[k] = x[ids[k]]

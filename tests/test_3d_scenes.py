@@ -178,3 +178,27 @@ def test_squeeze_order_check_allows_sheets_slid_along_a_slope():
     top = check.layers[2]
     x[top[0], 1] -= 10.0 * gap  # through the sheet below
     assert layer_order_violations_3d(sim.model, x) == 1
+
+
+def test_sheet_order_check_refits_its_kept_meshes_to_the_same_counts():
+    """The ``sheets`` check keeps each layer's surface mesh on the device and refits it to new positions: over
+    moved sheets with vertices pushed through the sheet below, its counts equal those of meshes built anew."""
+    from airmesh_warp.model3d import _SheetMeshes, layer_order_violations_3d
+
+    scene = BUILTIN["layers_drop_3d"]
+    sim = Simulation(scene, scene.resolve({"layers": 3, "resolution": 6, "frames": 1}), device="cpu")
+    (check,) = sim.model.layer_checks
+    assert layer_order_violations_3d(sim.model, sim.model.rest_positions) == 0
+    kept = check.device_meshes
+    rng = np.random.default_rng(3)
+    counts = []
+    for step in range(4):
+        x = sim.model.rest_positions.astype(np.float64).copy()
+        x[:, 0] += 0.02 * step * np.sin(x[:, 2] * 7.0)  # the sheets move (a refit, not a rebuild)
+        pushed = rng.choice(check.layers[2], size=step + 1, replace=False)
+        x[pushed, 1] -= 1.0  # far through every sheet below
+        got = layer_order_violations_3d(sim.model, x)
+        assert check.device_meshes is kept
+        assert got == int(_SheetMeshes(check, "cpu").off_side(x, check.sides).sum())
+        counts.append(got)
+    assert counts == [1, 2, 3, 4]
