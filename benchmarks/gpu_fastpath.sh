@@ -6,6 +6,8 @@
 #   BUDGET=seconds  STEPS="pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
+# carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
+# machine (session 10's later calls found no .baseline/benchmarks/); the installed $HOME/base stays while the machine is warm
 # the tree travels without .git: `git rev-parse --short HEAD > .gpu/COMMIT` here, carried, names the commit
 [[ -f .gpu/COMMIT ]] && export AIRMESH_COMMIT=$(cat .gpu/COMMIT)
 site=$HOME/site base=$HOME/base
@@ -26,7 +28,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
 for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
-  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py tests/test_transfer.py tests/test_waits.py ;;
+  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k "cuda and not cpu" tests/test_remesh3d.py tests/test_3d_scenes.py tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py tests/test_transfer.py tests/test_waits.py ;;
   waits)  # reads and uploads a frame and ms/frame per scene, this tree against the baseline, alternated
     step waits ${CAP_WAITS:-300} $NEW python3 benchmarks/bench_waits.py --device cuda:0 --ref-path $base --frames 40 --rounds ${WAITS_ROUNDS:-2} --out "$OUT/r/waits.json" ;;
   pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py tests/test_device_flips.py ;;
