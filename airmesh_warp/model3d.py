@@ -129,48 +129,51 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     return model
 
 
-def _surface_mesh(x: np.ndarray, ids: np.ndarray, triangles: np.ndarray, device, winding: bool) -> wp.Mesh:
-    return wp.Mesh(
-        points=wp.array(np.asarray(x[ids], dtype=np.float32), dtype=wp.vec3, device=device),
-        indices=wp.array(triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device),
-        support_winding_number=winding,
-    )
-
-
-class _SheetMeshes:
-    """A "sheets" check's layer surfaces kept on the model's device: each layer's mesh is built once and refitted
-    to the frame's positions, the positions go up once a call and every layer pair's count comes back in one
-    read (a mesh built, every position uploaded and a count read once a layer pair a frame was 27 BVH builds,
-    uploads and waits a frame at the Cat Walk size: BENCHMARKS.md, *The GPU again*)."""
+class _LayerMeshes:
+    """A "sheets" or "nested" check's layer surfaces kept on the model's device: each layer's mesh is built once
+    and refitted to the call's positions (with its winding-number data, for "nested"), the positions go up once a
+    call, the sides each probed vertex must be on stay on the device, and every layer pair's count comes back
+    in one read (a mesh built, every position uploaded and a count read once a layer pair a frame was 27 BVH
+    builds, uploads and waits a frame at the Cat Walk size: BENCHMARKS.md, *The GPU again*)."""
 
     def __init__(self, check: LayerCheck, device):
-        self.device = device
+        self.device, self.nested = device, check.kind == "nested"
         self.ids = [wp.array(ids.astype(np.int32), dtype=wp.int32, device=device) for ids in check.layers]
         self.indices = wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device)
         self.meshes: list[wp.Mesh | None] = [None] * len(check.layers)
         self.counts = wp.zeros(max(len(check.layers) - 1, 1), dtype=wp.int32, device=device)
+        # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": set_expected
+        self.set_expected([np.full(len(self.ids[self.pair(k)[1]]), -1.0 if self.nested else 1.0, np.float32)
+                           for k in range(1, len(self.ids))])
+
+    def pair(self, k: int) -> tuple[int, int]:
+        """(the layer whose surface is probed, the layer whose vertices probe it) of layer pair k >= 1."""
+        return (k, k - 1) if self.nested else (k - 1, k)
+
+    def set_expected(self, sides: list[np.ndarray]) -> None:
+        """Per layer pair k >= 1 (``sides[k - 1]``): the side (+1 / -1) each probing vertex must be on."""
+        self.expected = [wp.array(np.asarray(side, np.float32), dtype=wp.float32, device=self.device) for side in sides]
 
     def _mesh(self, k: int, xs: wp.array) -> wp.Mesh:
         ids, mesh = self.ids[k], self.meshes[k]
         points = mesh.points if mesh is not None else wp.empty(len(ids), dtype=wp.vec3, device=self.device)
         wp.launch(mk3.gather_points, dim=len(ids), inputs=[xs, ids], outputs=[points], device=self.device)
         if mesh is None:
-            mesh = self.meshes[k] = wp.Mesh(points=points, indices=self.indices)
+            mesh = self.meshes[k] = wp.Mesh(points=points, indices=self.indices, support_winding_number=self.nested)
         else:
             mesh.refit()
         return mesh
 
-    def off_side(self, x: np.ndarray, expected: list[np.ndarray] | None) -> np.ndarray:
-        """Per layer k >= 1: the vertices of layer k not on the side ``expected[k - 1]`` (None: +1 everywhere)
-        of layer k-1's surface."""
+    def off_side(self, x: np.ndarray) -> np.ndarray:
+        """Per layer pair k >= 1: the probing vertices not on their expected side of the probed surface."""
         dev = self.device
         xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
         self.counts.zero_()
         for k in range(1, len(self.ids)):
-            mesh = self._mesh(k - 1, xs)
-            n = len(self.ids[k])
-            exp = np.ones(n, np.float32) if expected is None else expected[k - 1]
-            wp.launch(mk3.count_points_off_side, dim=n, inputs=[mesh.id, xs, self.ids[k], wp.array(exp, device=dev), 0, 1.0e6],
+            surface, probing = self.pair(k)
+            mesh = self._mesh(surface, xs)
+            wp.launch(mk3.count_points_off_side, dim=len(self.ids[probing]),
+                      inputs=[mesh.id, xs, self.ids[probing], self.expected[k - 1], int(self.nested), 1.0e6],
                       outputs=[self.counts[k - 1 : k]], device=dev)
         return self.counts.numpy()[: len(self.ids) - 1]
 
@@ -182,27 +185,18 @@ def layer_order_violations_3d(model, x: np.ndarray) -> int:
     for check in model.layer_checks:
         if check.kind == "stack":
             total += len(layer_order_violations(x, check.layers))
-        elif check.kind == "sheets":
+            continue
+        meshes = check.device_meshes
+        if meshes is None or meshes.device != dev:
+            meshes = check.device_meshes = _LayerMeshes(check, dev)
+        if check.kind == "sheets" and check.sides is None:
             # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
             # layer pair, as the layers start apart.
-            meshes = getattr(check, "device_meshes", None)
-            if meshes is None or meshes.device != dev:
-                meshes = check.device_meshes = _SheetMeshes(check, dev)
-            if check.sides is None:
-                check.sides = []
-                for k, off in enumerate(meshes.off_side(model.rest_positions, None).tolist(), start=1):
-                    sign = 1.0 if off == 0 else -1.0
-                    if off not in (0, len(check.layers[k])):
-                        raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
-                    check.sides.append(np.full(len(check.layers[k]), sign, np.float32))
-            total += int(meshes.off_side(x, check.sides).sum())
-        else:
-            count = wp.zeros(1, dtype=wp.int32, device=dev)
-            xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
-            for k in range(1, len(check.layers)):
-                mesh = _surface_mesh(x, check.layers[k], check.triangles, dev, winding=True)
-                ids = wp.array(check.layers[k - 1].astype(np.int32), dtype=wp.int32, device=dev)
-                inside = wp.full(len(ids), -1.0, dtype=wp.float32, device=dev)
-                wp.launch(mk3.count_points_off_side, dim=len(ids), inputs=[mesh.id, xs, ids, inside, 1, 1.0e6], outputs=[count], device=dev)
-            total += int(count.numpy()[0])
+            check.sides = []
+            for k, off in enumerate(meshes.off_side(model.rest_positions).tolist(), start=1):
+                if off not in (0, len(check.layers[k])):
+                    raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
+                check.sides.append(np.full(len(check.layers[k]), 1.0 if off == 0 else -1.0, np.float32))
+            meshes.set_expected(check.sides)
+        total += int(meshes.off_side(x).sum())
     return total

@@ -67,7 +67,7 @@ class LayerCheck:
     layers: list[np.ndarray]
     triangles: np.ndarray | None = None
     sides: list[np.ndarray] | None = None  # "sheets": the side of layer k-1 each vertex of layer k starts on (model3d)
-    device_meshes: object = None  # "sheets": model3d._SheetMeshes, the layers' surfaces kept on the device between checks
+    device_meshes: object = None  # "sheets" / "nested": model3d._LayerMeshes, the surfaces kept on the device
 
 
 @dataclass

@@ -181,9 +181,9 @@ def test_squeeze_order_check_allows_sheets_slid_along_a_slope():
 
 
 def test_sheet_order_check_refits_its_kept_meshes_to_the_same_counts():
-    """The ``sheets`` check keeps each layer's surface mesh on the device and refits it to new positions: over
+    """The ``sheets`` check (as ``nested``) keeps each layer's surface mesh on the device and refits it to new positions: over
     moved sheets with vertices pushed through the sheet below, its counts equal those of meshes built anew."""
-    from airmesh_warp.model3d import _SheetMeshes, layer_order_violations_3d
+    from airmesh_warp.model3d import _LayerMeshes, layer_order_violations_3d
 
     scene = BUILTIN["layers_drop_3d"]
     sim = Simulation(scene, scene.resolve({"layers": 3, "resolution": 6, "frames": 1}), device="cpu")
@@ -199,6 +199,27 @@ def test_sheet_order_check_refits_its_kept_meshes_to_the_same_counts():
         x[pushed, 1] -= 1.0  # far through every sheet below
         got = layer_order_violations_3d(sim.model, x)
         assert check.device_meshes is kept
-        assert got == int(_SheetMeshes(check, "cpu").off_side(x, check.sides).sum())
+        fresh = _LayerMeshes(check, "cpu")
+        fresh.set_expected(check.sides)
+        assert got == int(fresh.off_side(x).sum())
         counts.append(got)
     assert counts == [1, 2, 3, 4]
+
+
+def test_nested_order_check_refits_its_kept_winding_meshes():
+    """The ``nested`` check refits its kept closed surfaces (their winding-number data too): vertices of the inner
+    layer moved out through the outer one are found, and found no more once they are back."""
+    from airmesh_warp.model3d import layer_order_violations_3d
+
+    scene = BUILTIN["cloth_on_moving_body_3d"]
+    sim = Simulation(scene, scene.resolve({**SMALL["cloth_on_moving_body_3d"], "frames": 1}), device="cpu")
+    (check,) = sim.model.layer_checks
+    assert check.kind == "nested"
+    x = sim.model.rest_positions.astype(np.float64).copy()
+    assert layer_order_violations_3d(sim.model, x) == 0
+    kept = check.device_meshes
+    inner = check.layers[0]
+    x[inner[:3]] *= 3.0  # far outside every layer around it
+    assert layer_order_violations_3d(sim.model, x) == 3
+    assert layer_order_violations_3d(sim.model, sim.model.rest_positions) == 0
+    assert check.device_meshes is kept
