@@ -142,9 +142,10 @@ class _LayerMeshes:
         self.indices = wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device)
         self.meshes: list[wp.Mesh | None] = [None] * len(check.layers)
         self.counts = wp.zeros(max(len(check.layers) - 1, 1), dtype=wp.int32, device=device)
-        # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": set_expected
-        self.set_expected([np.full(len(self.ids[self.pair(k)[1]]), -1.0 if self.nested else 1.0, np.float32)
-                           for k in range(1, len(self.ids))])
+        # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": the sides they start on
+        # (+1 until layer_order_violations_3d has found them)
+        default = [np.full(len(self.ids[self.pair(k)[1]]), -1.0 if self.nested else 1.0, np.float32) for k in range(1, len(self.ids))]
+        self.set_expected(check.sides if not self.nested and check.sides is not None else default)
 
     def pair(self, k: int) -> tuple[int, int]:
         """(the layer whose surface is probed, the layer whose vertices probe it) of layer pair k >= 1."""

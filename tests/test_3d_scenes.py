@@ -204,6 +204,9 @@ def test_sheet_order_check_refits_its_kept_meshes_to_the_same_counts():
         assert got == int(fresh.off_side(x).sum())
         counts.append(got)
     assert counts == [1, 2, 3, 4]
+    check.device_meshes = None  # meshes made anew (another device) keep the sides found at the start
+    assert any((side < 0).all() for side in check.sides)  # a sheet that starts on the -1 side
+    assert layer_order_violations_3d(sim.model, sim.model.rest_positions) == 0
 
 
 def test_nested_order_check_refits_its_kept_winding_meshes():
