@@ -50,6 +50,11 @@ def effective_mass_ratio(contact_mass_ratio: float, inv_mass: np.ndarray) -> flo
     return contact_mass_ratio if float(moving.max()) > 0.999 * contact_mass_ratio * float(moving.min()) else 0.0
 
 
+def locality_order(elements: np.ndarray) -> np.ndarray:
+    """Element ids sorted by their lowest particle (stable): neighbouring ids then share particles."""
+    return np.argsort(np.asarray(elements).min(axis=1), kind="stable").astype(np.int32)
+
+
 class Solver:
     def __init__(self, model: Model, settings: SolverSettings | None = None):
         """``settings``: default SolverSettings(), the defaults of ``airmesh run``."""
@@ -81,6 +86,9 @@ class Solver:
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
+        # Jacobi in the color-sorted order instead of locality order (benchmarks/bench_jacobi_order.py compares the two)
+        self.jacobi_color_order = False
+        self._locality: dict = {}  # id(constraint set) -> its locality order (_locality_order)
         # only the air is recolored while stepping (2D remeshing; 3D flips call air_recolored first)
         self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev, recolored=cs is model.air and model.dimension == 2)
                         for cs in self._constraint_sets()}
@@ -216,6 +224,8 @@ class Solver:
             if id(air) in self._stored:
                 self._stored[id(air)] = (self.air_incidence, wp.zeros(4 * air.count, dtype=wp.vec3, device=dev),
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
+        if id(air) in self._locality and not resized:
+            upload(self._locality[id(air)], locality_order(air.elements))
         if self._particles is not None:
             fits = self._particles.recolor() and fits
         if self.block is not None:
@@ -318,10 +328,16 @@ class Solver:
         r = self._ranges[id(cs)]
 
         def launch(dim, color, acc, p=p):
-            # Colored order for gs; the serial reference walks constraints in id order, which differs from
-            # the colored sweep, so that gs is checked against an independent Gauss-Seidel ordering.
+            # Colored order for gs; Jacobi in locality order (_locality_order); the serial reference walks
+            # constraints in id order, which differs from the colored sweep, so that gs is checked against an
+            # independent Gauss-Seidel ordering.
             slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
-            order = cs.natural if acc == ck.SERIAL else r.slots if slotted else cs.order
+            if acc == ck.GS:
+                order = r.slots if slotted else cs.order
+            elif acc == ck.SERIAL:
+                order = cs.natural
+            else:
+                order = cs.order if self.jacobi_color_order else self._locality_order(cs)
             first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
             wp.launch(kernel, dim=dim, inputs=[self._structs(launch_of, order, r.ranges, first, stop, acc), cs.elements_wp, params, p], device=dev)
 
@@ -345,6 +361,17 @@ class Solver:
             launch(cs.count, None, ck.ATOMIC)
         else:
             launch(1, None, ck.SERIAL)
+
+    def _locality_order(self, cs: ConstraintSet) -> wp.array:
+        """The order Jacobi launches ``cs`` in: by each element's lowest particle, so that a warp's threads gather
+        and sum into few cache lines (the Cat Walk's air: 14 lines of 128 bytes a warp against 103 in the
+        color-sorted order, where a color's elements share no particle). Rewritten in place when remeshing keeps
+        the count (topology_changed), so that captured graphs stay valid."""
+        order = self._locality.get(id(cs))
+        if order is None or order.shape[0] != cs.count:
+            order = self._locality[id(cs)] = wp.empty(cs.count, dtype=wp.int32, device=self.model.device)
+            upload(order, locality_order(cs.elements))
+        return order
 
     def _project_air(self, p) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""

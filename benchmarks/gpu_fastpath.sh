@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="order profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
@@ -108,6 +108,11 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     for sc in ${PROFILE_SCENES:-box_rotate_2d stack_compress_2d pile_2d mixer_2d}; do
       step profile_$sc 60 $NEW python3 benchmarks/profile_frame.py $sc --device cuda:0 --frames 60 --top 30 --activity
     done ;;
+  order)  # the sweeps' thread order at the Cat Walk size (bench_sweep_order.py): jacobi by lowest particle / by color, gs colors by id / by lowest particle
+    step sweep_order ${CAP_ORDER:-240} $NEW python3 benchmarks/bench_sweep_order.py --device cuda:0 --catwalk --frames ${ORDER_FRAMES:-120} --out "$OUT/r/sweep_order.json" ;;
+  profile3d)  # where a Cat Walk frame's time goes on the card (jacobi 16x8+8, as session 10's profile)
+    step profile_catwalk ${CAP_PROFILE:-150} $NEW python3 benchmarks/profile_frame.py layers_drop_3d --device cuda:0 --frames 10 --top 25 --activity \
+      --set layers=28 --set resolution=44 --set air_passes=8 --set solver=${PROFILE_SOLVER:-jacobi} --set iterations=16 --set substeps=8 ;;
   check) step cuda_check 100 $NEW python3 benchmarks/cuda_check.py --device cuda:0 --out "$OUT/r/cuda_check.json" ;;
 esac; done
 tar czf "$OUT/fastpath.tgz" -C "$OUT" r && rm -rf "$OUT/r"

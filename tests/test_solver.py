@@ -315,3 +315,32 @@ def test_scripted_transforms_match_one_call_per_collider_bit_for_bit():
     times = [0.01 * s + 0.1 for s in range(7)]
     assert solver._transforms(times).tobytes() == _transforms_one_by_one(cols, times).tobytes()
     assert solver._transforms(times[:1]).tobytes() == _transforms_one_by_one(cols, times[:1]).tobytes()
+
+
+def test_jacobi_walks_its_elements_in_locality_order_through_remeshing():
+    """Jacobi launches each set by its elements' lowest particle (Solver._locality_order), rewritten when the host
+    remesher flips; the order changes only the rounding of the sums against the color-sorted order."""
+    from airmesh_warp.solver import locality_order
+
+    scene = load_scene("stack_compress_2d")
+    values = scene.resolve({"layers": 3, "solver": "jacobi", "check_intersections": False})
+    runs, sims = [], []
+    for color_order in (False, True):
+        sim = Simulation(scene, values, device="cpu")
+        sim.solver.jacobi_color_order = color_order
+        flips = 0
+        for _ in range(12):
+            flips += sim.step_frame().flips
+        runs.append(sim.positions())
+        sims.append(sim)
+    assert flips > 0  # the remesher rewrote the air
+    sim = sims[0]
+    air = sim.model.air
+    kept = sim.solver._locality[id(air)]
+    order = sim.solver._locality_order(air)
+    assert order is kept  # rewritten in place, not made anew
+    order = order.numpy()
+    np.testing.assert_array_equal(order, locality_order(air.elements))
+    lowest = np.asarray(air.elements).min(axis=1)[order]
+    assert np.all(np.diff(lowest) >= 0) and sorted(order.tolist()) == list(range(air.count))
+    assert np.abs(runs[0] - runs[1]).max() < 1e-4
