@@ -3,6 +3,7 @@ each work item is one point or a batch of replicas, and gives one result row per
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import multiprocessing
@@ -10,6 +11,7 @@ import os
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -73,6 +75,19 @@ class _Recorder:
             (self.writer.save if ok_or_valid else self.writer.discard)()
 
 
+@contextmanager
+def _objects_kept_out_of_collections():
+    """The frames run with every object made before them out of Python's cyclic collector (gc.freeze), given
+    back after them (gc.unfreeze). A full collection traverses every tracked object: Warp's kernels and
+    modules and a batch's build are some 200,000 at 256 replicas, one pass of 0.1 s, which the frames'
+    allocations triggered once in a 30-frame batch (its garbage is collected later, outside the frames)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 _REFERENCE_CACHE: dict[str, Any] = {}
 
 
@@ -131,9 +146,10 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
     rec = _Recorder(sim, _usd_path(item, point), item.get("write_air", True), "reference" in point)
     status, error = "ok", None
     try:
-        rec(sim, sim.history[0])
-        for _ in range(values["frames"]):
-            rec(sim, sim.step_frame())
+        with _objects_kept_out_of_collections():
+            rec(sim, sim.history[0])
+            for _ in range(values["frames"]):
+                rec(sim, sim.step_frame())
     except SimulationError as exc:
         status, error = "non-finite", str(exc)
     except Exception as exc:  # a bug in one point must not lose the sweep: record it
@@ -175,7 +191,8 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
         ]
         failure = None
         try:
-            batch.run(values_list[keep[0]]["frames"], on_frame=lambda rep, m: recs[rep.index](rep, m))
+            with _objects_kept_out_of_collections():
+                batch.run(values_list[keep[0]]["frames"], on_frame=lambda rep, m: recs[rep.index](rep, m))
         except Exception as exc:  # a bug: every replica of the batch records it
             failure = f"{type(exc).__name__}: {exc}"
         wall = time.perf_counter() - t0
