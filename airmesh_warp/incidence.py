@@ -46,31 +46,51 @@ def _concatenated_ranges(first: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     return np.arange(total, dtype=np.int64) + np.repeat(first - (np.cumsum(sizes) - sizes), sizes)
 
 
-def rows_in_spans(rows: tuple[np.ndarray, np.ndarray], elements: np.ndarray, spans: np.ndarray, room: int):
-    """incidence_rows(elements, n, room) where only the groups ``spans`` changed since ``rows`` was made:
-    (g, 4) rows (first element, stop, first particle, stop) of groups whose elements use their own particles
-    only (a batch's replicas: flips never join two). Only those groups are sorted again, all in one pass; None
-    where a group's rows would change size (a particle no longer in use, or one more), which only a full
-    rebuild handles."""
+def rows_after_edits(rows: tuple[np.ndarray, np.ndarray], before: np.ndarray, after: np.ndarray, room: int):
+    """incidence_rows(after, n, room) from ``rows`` = incidence_rows(before, n, room), ``before`` and ``after`` of
+    one shape: only the rows of particles in an element that changed are sorted again (a flip's four vertices);
+    every other row is the same codes, moved by the change of its start. None where most elements changed
+    (a full rebuild is cheaper)."""
     start, codes = rows
-    spans = np.asarray(spans, np.int64).reshape(-1, 4)
-    e0, e1, p0, p1 = spans.T
-    counts, parts = e1 - e0, p1 - p0
-    first_element, first_particle = np.cumsum(counts) - counts, np.cumsum(parts) - parts
-    sub = np.asarray(elements)[_concatenated_ranges(e0, counts)]
-    # each group's particles numbered from its place in the concatenation (padding < 0 stays < 0)
-    shift = np.repeat(p0 - first_particle, counts).astype(sub.dtype)[:, None]
-    local = sub - shift if sub.size == 0 or sub.min() >= 0 else np.where(sub >= 0, sub - shift, -1)
-    sub_start, sub_codes = incidence_rows(local, int(parts.sum()), room)
-    width = sub_start[first_particle + parts] - sub_start[first_particle]
-    if not np.array_equal(width, start[p1] - start[p0]):
+    n = start.size - 1
+    after = np.asarray(after)
+    k, a = after.shape
+    changed = np.flatnonzero((np.asarray(before) != after).any(axis=1))
+    if 2 * changed.size > k:
         return None
-    new_start, new_codes = start.copy(), codes.copy()
-    new_start[_concatenated_ranges(p0, parts)] = sub_start[:-1] + np.repeat(start[p0] - sub_start[first_particle], parts).astype(np.int32)
-    # a group's codes e * 4 + slot name its elements from its place in the concatenation: each moves to e0's
-    moved = np.repeat((4 * (e0 - first_element)).astype(np.int32), width)
-    new_codes[_concatenated_ranges(start[p0].astype(np.int64), width)] = np.where(sub_codes >= 0, sub_codes + moved, -1)
-    return new_start, new_codes
+    old_ids = np.asarray(before)[changed].astype(np.int64).ravel()
+    old_ids = old_ids[old_ids >= 0]
+    new_ids = after[changed].astype(np.int64).ravel()
+    used = new_ids >= 0  # the changed elements' incidences now: particle new_ids, code e * 4 + slot
+    new_ids, new_codes = new_ids[used], (changed[:, None] * 4 + np.arange(a)).ravel()[used]
+    width = np.diff(start).astype(np.int64)
+    degree = width - room * (width > 0) + np.bincount(new_ids, minlength=n) - np.bincount(old_ids, minlength=n)
+    touched = np.zeros(n, bool)
+    touched[old_ids] = True
+    touched[new_ids] = True
+    new_start = np.zeros(n + 1, np.int32)
+    np.cumsum(degree + room * (degree > 0), out=new_start[1:])
+    # untouched rows keep their codes (padding included); those whose start moved (between a flip's vertices:
+    # a replica's rows keep their total width) are moved, the others are where the copy put them
+    out = codes.copy() if new_start[-1] == start[-1] else np.full(int(new_start[-1]), -1, np.int32)
+    shift = (new_start[:-1] - start[:-1]).astype(np.int64)
+    moved = ((shift != 0) | (codes.size != out.size)) & ~touched
+    src = _concatenated_ranges(start[:-1][moved].astype(np.int64), width[moved])
+    out[src + np.repeat(shift[moved], width[moved])] = codes[src]
+    # touched rows: their codes of unchanged elements, and the changed elements' incidences, sorted by (particle, code)
+    ids = np.flatnonzero(touched)
+    src = _concatenated_ranges(start[:-1][ids].astype(np.int64), width[ids])
+    part, code = np.repeat(ids, width[ids]), codes[src].astype(np.int64)
+    is_changed = np.zeros(k, bool)
+    is_changed[changed] = True
+    stays = code >= 0
+    stays[stays] = ~is_changed[code[stays] >> 2]
+    key = np.concatenate((part[stays], new_ids)) * (4 * k) + np.concatenate((code[stays], new_codes))
+    key.sort()
+    part, code = key // (4 * k), key % (4 * k)
+    out[_concatenated_ranges(new_start[:-1][ids].astype(np.int64), degree[ids] + room * (degree[ids] > 0))] = -1
+    out[new_start[part] + (np.arange(part.size) - np.searchsorted(part, part))] = code
+    return new_start, out
 
 
 class Incidence:
@@ -84,6 +104,7 @@ class Incidence:
         self.room = room
         self.on_layout = on_layout
         self.host = start, codes = incidence_rows(elements, num_particles, room)
+        self._elements = np.array(elements, copy=True)  # what ``host`` is of (update)
         self.start = self.codes = None
         if not on_layout:
             self._packed = Packed({"start": wp.int32, "codes": wp.int32}, {"start": len(start), "codes": len(codes)}, device)
@@ -94,15 +115,16 @@ class Incidence:
         self._packed.write({"start": start, "codes": codes})
         self.start, self.codes = self._packed.views["start"], self._packed.views["codes"]
 
-    def update(self, elements: np.ndarray, spans=None) -> None:
+    def update(self, elements: np.ndarray) -> None:
         """In place; a fresh ``codes`` array (a view of the same buffer while it has room) where the number of
-        incidences changed (3D flips). ``spans``: only these groups' elements changed (rows_in_spans; a batch's
-        replicas that flipped), the rest keep their rows."""
-        # a few groups are cheaper to sort again than the whole (a batch where most replicas flipped: the whole)
-        spans = None if spans is None else np.asarray(spans, np.int64).reshape(-1, 4)
-        few = spans is not None and 2 * int(np.sum(spans[:, 3] - spans[:, 2])) <= self.num_particles
-        rows = rows_in_spans(self.host, elements, spans, self.room) if few else None
+        incidences changed (3D flips). Where ``elements`` keeps its shape (2D flips), only the rows of the
+        particles of changed elements are sorted again (rows_after_edits)."""
+        elements = np.asarray(elements)
+        rows = None
+        if self._elements.shape == elements.shape:
+            rows = rows_after_edits(self.host, self._elements, elements, self.room)
         self.host = rows if rows is not None else incidence_rows(elements, self.num_particles, self.room)
+        self._elements = elements.copy()  # the caller may rewrite its array in place
         if not self.on_layout:
             self._write()
 

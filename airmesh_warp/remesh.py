@@ -138,9 +138,7 @@ class Remesher:
         self.edge_triangles = et
         self.tri_edges = te
         self._key_base = max(n, 1)
-        lo = np.minimum(ev[:, 0], ev[:, 1]).astype(np.int64)
-        hi = np.maximum(ev[:, 0], ev[:, 1]).astype(np.int64)
-        self._edge_index = dict(zip((lo * self._key_base + hi).tolist(), range(ev.shape[0])))
+        self._edge_index = None  # edge key -> id (_index), made at its first use
 
         self.constrained = np.zeros(ev.shape[0], bool)
         self.missing_constrained_edges = np.empty((0, 2), np.int64)
@@ -149,7 +147,7 @@ class Remesher:
             # edge_id of each, its keys made at once (a batch has thousands of constrained edges)
             lo, hi = np.minimum(ce[:, 0], ce[:, 1]), np.maximum(ce[:, 0], ce[:, 1])
             inside = ((lo >= 0) & (hi < self._key_base)).tolist()
-            index = self._edge_index
+            index = self._index()
             ids = np.array([index.get(key, -1) if ok else -1 for key, ok in zip((lo * self._key_base + hi).tolist(), inside)], dtype=np.int64)
             self.constrained[ids[ids >= 0]] = True
             # Constrained edges that are no air-mesh edge (e.g. an object's interior edges) cannot flip anyway.
@@ -179,13 +177,7 @@ class Remesher:
     def adopt(self, triangles: np.ndarray, edge_vertices: np.ndarray, edge_triangles: np.ndarray, tri_edges: np.ndarray) -> None:
         """Takes over a topology that flips on the device reached from this one (device_flips.py: the same edge
         ids, each flip rewriting its edge in place); the device mirrors follow when the host next remeshes."""
-        changed = np.flatnonzero((edge_vertices != self.edge_vertices).any(axis=1))
-        base = self._key_base
-        old, new = self.edge_vertices[changed].astype(np.int64), edge_vertices[changed].astype(np.int64)
-        for lo, hi in zip(old.min(axis=1).tolist(), old.max(axis=1).tolist()):
-            del self._edge_index[lo * base + hi]
-        for e, lo, hi in zip(changed.tolist(), new.min(axis=1).tolist(), new.max(axis=1).tolist()):
-            self._edge_index[lo * base + hi] = e
+        self._edge_index = None  # made again from the new edges where the host next needs it (a batch flips ~1,000 a frame)
         self.triangles = np.array(triangles, dtype=np.int32, copy=True)
         self.edge_vertices = np.array(edge_vertices, dtype=np.int32, copy=True)
         self.edge_triangles = np.array(edge_triangles, dtype=np.int32, copy=True)
@@ -198,7 +190,16 @@ class Remesher:
         lo, hi = (u, v) if u < v else (v, u)
         if hi >= self._key_base or lo < 0:
             return -1
-        return self._edge_index.get(lo * self._key_base + hi, -1)
+        return self._index().get(lo * self._key_base + hi, -1)
+
+    def _index(self) -> dict[int, int]:
+        """Edge key (lo * key_base + hi) -> edge id, made from ``edge_vertices`` where adopt dropped it."""
+        if self._edge_index is None:
+            ev = self.edge_vertices
+            lo = np.minimum(ev[:, 0], ev[:, 1]).astype(np.int64)
+            hi = np.maximum(ev[:, 0], ev[:, 1]).astype(np.int64)
+            self._edge_index = dict(zip((lo * self._key_base + hi).tolist(), range(ev.shape[0])))
+        return self._edge_index
 
     def quality(self, positions_device: wp.array) -> wp.array:
         """Per-triangle quality on the device (the array is reused by the next call)."""
@@ -283,7 +284,8 @@ class Remesher:
         # The new edge c-d must not exist already (only possible in a folded mesh).
         base = self._key_base
         newkey = np.minimum(c, d) * base + np.maximum(c, d)
-        exists = np.fromiter((key in self._edge_index for key in newkey.tolist()), bool, newkey.size)
+        index = self._index()
+        exists = np.fromiter((key in index for key in newkey.tolist()), bool, newkey.size)
         return ok & ~exists, gain, newkey
 
     def _apply(self, eids: np.ndarray):
@@ -309,7 +311,7 @@ class Remesher:
         base = self._key_base
         old = (np.minimum(a, b) * base + np.maximum(a, b)).tolist()
         new = (np.minimum(c, d) * base + np.maximum(c, d)).tolist()
-        index = self._edge_index
+        index = self._index()
         for ko in old:
             del index[ko]
         for kn, e in zip(new, eids.tolist()):

@@ -148,8 +148,7 @@ class AirRemeshing:
     def _air_rewritten(self, elements: np.ndarray, which=None) -> None:
         """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
         changed = range(len(self.replicas)) if which is None else np.unique(which).tolist()
-        # a batch's rows are sorted again only in the replicas that changed
-        self.solver.topology_changed(None if which is None or len(self.replicas) == 1 else self._replica_spans()[changed])
+        self.solver.topology_changed()  # the incidence rows: sorted again only where elements changed
         if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets (one run)
             self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
             self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
@@ -161,12 +160,6 @@ class AirRemeshing:
                 self.replicas[r].model.air.elements = local[a0:a1]
         for r in changed:
             self.replicas[r].topology_changed = True
-
-    def _replica_spans(self) -> np.ndarray:
-        """(replicas, 4): each replica's first air element, stop, first particle, stop (2D batches keep them)."""
-        if self._spans is None:
-            self._spans = np.array([(*rep.span.air, *rep.span.particles) for rep in self.replicas], np.int64)
-        return self._spans
 
     def _air_particle_offsets(self) -> np.ndarray:
         """Each air element's replica's first particle (a batch's air keeps its size: 2D flips only)."""

@@ -197,9 +197,8 @@ class Solver:
         air.order = r.order
         self.invalidate_graphs()
 
-    def topology_changed(self, spans=None) -> None:
-        """Called after remeshing rewrote the air elements and their coloring, in place (``spans``: where only
-        some replicas' air changed, their (first air element, stop, first particle, stop)).
+    def topology_changed(self) -> None:
+        """Called after remeshing rewrote the air elements and their coloring, in place.
 
         Every launch reads the rewritten arrays through the same pointers, and the per-color launches of
         ``gs`` on CUDA run at a fixed capacity (launch_ranges.py), so captured graphs stay valid unless a
@@ -211,7 +210,7 @@ class Solver:
         resized = self._contact.shape[0] != air.count or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
         self._air_arrays = self._air_arrays_now()
         # on the device here, or with a slotted layout by its update next
-        self.air_incidence.update(air.elements, None if resized else spans)
+        self.air_incidence.update(air.elements)
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)

@@ -279,26 +279,26 @@ def test_incidence_rows_equal_a_row_by_row_reference():
         assert start.tolist() == ref_start and codes.tolist() == ref_codes
 
 
-def test_rows_rebuilt_in_changed_spans_equal_a_full_rebuild():
-    """A batch's rows after flips in some replicas (rows_in_spans: those sorted again) equal incidence_rows of all."""
-    from airmesh_warp.incidence import rows_in_spans
+def test_rows_after_edits_equal_a_full_rebuild():
+    """The rows after some elements changed (rows_after_edits: only their particles' rows sorted again) equal
+    incidence_rows of the new elements: flips (each particle's use moved), padding, particles that lose their
+    last element or gain a first one, and edits in a row."""
+    from airmesh_warp.incidence import rows_after_edits
 
     rng = np.random.default_rng(11)
-    groups, k, n = 7, 30, 12
-    blocks = [rng.integers(0, n, (k, 3)) + g * n for g in range(groups)]
-    elements = np.concatenate(blocks)
-    for room in (0, 4):
-        before = incidence_rows(elements, groups * n, room)
-        after = elements.copy()
-        changed = [1, 4, 5]
-        for g in changed:  # a flip keeps each particle's use: permute the group's entries among its triangles
-            block = after[g * k : (g + 1) * k]
-            after[g * k : (g + 1) * k] = block.ravel()[rng.permutation(block.size)].reshape(block.shape)
-        spans = [(g * k, (g + 1) * k, g * n, (g + 1) * n) for g in changed]
-        got = rows_in_spans(before, after, spans, room)
-        full = incidence_rows(after, groups * n, room)
-        assert got is not None and all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(got, full))
-    # a group whose particles in use change cannot keep its rows' size: the caller rebuilds them all
-    lost = elements.copy()
-    lost[:k][lost[:k] == lost[0, 0]] = (lost[0, 0] + 1) % n  # particle lost[0, 0] no longer in use
-    assert rows_in_spans(incidence_rows(elements, groups * n, 4), lost, [(0, k, 0, n)], 4) is None
+    for n, k, a, room in [(40, 60, 3, 4), (40, 60, 3, 0), (25, 30, 4, 2), (200, 300, 3, 4)]:
+        elements = rng.integers(0, n - 5, (k, a))  # the last 5 particles start unused
+        elements[rng.random((k, a)) < 0.05] = -1
+        rows = incidence_rows(elements, n, room)
+        for _ in range(6):
+            after = elements.copy()
+            edit = rng.choice(k, size=max(1, k // 10), replace=False)
+            after[edit] = rng.integers(0, n, (edit.size, a))
+            after[edit[:1], 0] = -1
+            got = rows_after_edits(rows, elements, after, room)
+            full = incidence_rows(after, n, room)
+            assert got is not None and all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(got, full))
+            elements, rows = after, got
+        same = rows_after_edits(rows, elements, elements, room)  # nothing changed: the same rows
+        assert same is not None and all(np.array_equal(x, y) for x, y in zip(same, rows))
+        assert rows_after_edits(rows, elements, elements[::-1].copy(), room) is None  # most changed: the caller rebuilds
