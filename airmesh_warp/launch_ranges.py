@@ -92,14 +92,15 @@ class ColorRanges:
             return -(color + 1), 0
         return self._offsets[color], self._offsets[color + 1]
 
-    def _write(self, offsets, order=None) -> None:
+    def _write(self, offsets, order=None, used=None) -> None:
+        """``used``: _unit_counts(offsets, order) where the caller has it."""
         self._offsets = [int(o) for o in offsets] + [self.count] * (len(self.capacity) + 1 - len(offsets))
         bounds = np.asarray(self._offsets, np.int64)
         if self.slotted:
             # block u (a color, or a color's group): slots base[u] .. base[u] + its count, the rest of it empty;
             # the color-sorted order lists a color's groups one after another (ids ascending, groups id-contiguous)
             counts = np.zeros(len(self.capacity), np.int64)
-            used = self._unit_counts(offsets, order)
+            used = self._unit_counts(offsets, order) if used is None else used
             counts[: used.size] = used
             starts = np.concatenate(([0], np.cumsum(counts)))[:-1]
             first = np.repeat(self.base[:-1] - starts, counts) + np.arange(self.count)
@@ -135,7 +136,7 @@ class ColorRanges:
         if self.slotted and self.rows is not None:  # rows of another length (not after 2D flips): a new buffer
             fits = fits and all(len(h) <= self._packed.capacity[name] for h, name in zip(self.rows.host, ("rows_start", "rows_codes")))
         if fits:
-            self._write(offsets, order)
+            self._write(offsets, order, counts if self.slotted else None)
             return True
         self.grown += 1
         self._allocate(offsets, order)

@@ -1,6 +1,7 @@
 """Host time of a batched sweep: ms per point of building and us per point-frame of the rest, old code vs new.
 
     python benchmarks/bench_sweep_host.py [--points 64] [--frames 30] [--rounds 3] [--scene mixer_2d] [--code OLD_TREE ...]
+                                          [--profile]
 
 Each point is a stack_compress_2d run of bench_sweep.py's spec (or, with ``--scene mixer_2d``, a mixer_2d run of
 4 bodies, the points differing in the blade's spin) with ``remesh_on = "device"`` (what a GPU batch uses), run on
@@ -12,6 +13,10 @@ than the wall clock; points/s is wall clock. With ``--code``, each listed source
 (a checkout of the project, e.g. ``git archive`` of an older commit) and this one are run in turn, in
 alternation, one process each, so that a shared machine's load falls on all of them alike; the table
 gives medians and each tree's ratio to the first. Writes benchmarks/results/sweep_host_cpu.json.
+
+``--profile`` instead runs the batch ``--rounds`` times in this process and prints, for the frames of the round
+with the least host time, the host ms a frame of the functions in ``PROFILED`` (each with what it calls, less
+the time inside Warp's kernel calls): where a batch's frame spends the host time that a GPU also pays.
 """
 
 from __future__ import annotations
@@ -27,6 +32,17 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
+# --profile: (module of airmesh_warp, its function or Class.method), outer calls before inner ones
+PROFILED = [
+    ("simulation", "Simulation.run"), ("simulation", "Simulation._pull_flips"), ("device_flips", "DeviceFlips.pull"),
+    ("remesh", "Remesher.adopt"), ("run_remesh", "AirRemeshing._air_rewritten"), ("solver", "Solver.topology_changed"),
+    ("incidence", "Incidence.update"), ("launch_ranges", "ColorRanges.update"), ("simulation", "Simulation._start_check"),
+    ("simulation", "Simulation._launch_measure"), ("simulation", "Simulation._read_measure"), ("simulation", "Simulation._record"),
+    ("batch_hooks", "BatchHooks.run"), ("replicas", "record_checks"), ("simulation", "Simulation.required_substeps"),
+    ("solver", "Solver.set_kinematics"), ("solver", "Solver.frame_velocities"), ("solver", "Solver._transforms"),
+    ("solver", "Solver.advance"), ("device_flips", "DeviceFlips.below_floor"), ("simulation", "Simulation._floor_on_device"),
+]
+
 
 def mixer_spec(folder: str, points: int, frames: int) -> str:
     """A sweep of mixer_2d's blade speed: scripted motions that differ per point."""
@@ -34,6 +50,80 @@ def mixer_spec(folder: str, points: int, frames: int) -> str:
     with open(path, "w") as f:
         f.write(f'scene = "mixer_2d"\nframes = {frames}\n[set]\nbodies = 4\n[axes]\nspin = {{ start = 1.0, stop = 4.0, num = {points} }}\n')
     return path
+
+
+def _spec(tmp: str, points: int, frames: int, scene_name: str):
+    from airmesh_warp.tools.sweep import load_sweep
+    from bench_sweep import make_spec
+
+    path = mixer_spec(tmp, points, frames) if scene_name == "mixer_2d" else make_spec(tmp, points, frames, 3, 12, "auto")
+    with open(path) as f:
+        text = f.read().replace("[set]\n", '[set]\nremesh_on = "device"\n')
+    with open(path, "w") as f:
+        f.write(text)
+    return load_sweep(path)
+
+
+def profile(points: int, frames: int, rounds: int, scene_name: str) -> None:
+    """Host ms a frame of PROFILED's functions, kernels excluded (thread CPU time), the round of least host time."""
+    import importlib
+
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from warp._src import context
+
+    from airmesh_warp.tools.sweep import run_sweep
+
+    kernels, spent = [0.0], {}
+
+    def in_kernels(f):
+        def call(*args, **kwargs):
+            t0 = time.thread_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                kernels[0] += time.thread_time() - t0
+        return call
+
+    def host_of(f, name):
+        def call(*args, **kwargs):
+            t0, k0 = time.thread_time(), kernels[0]
+            try:
+                return f(*args, **kwargs)
+            finally:
+                row = spent.setdefault(name, [0.0, 0])
+                row[0] += time.thread_time() - t0 - (kernels[0] - k0)
+                row[1] += 1
+        return call
+
+    context.invoke = in_kernels(context.invoke)
+    wp.capture_launch = in_kernels(wp.capture_launch)
+    for module_name, qualname in PROFILED:
+        module = importlib.import_module(f"airmesh_warp.{module_name}")
+        owner, _, name = qualname.rpartition(".")
+        owner = getattr(module, owner) if owner else module
+        setattr(owner, name, host_of(getattr(owner, name), f"{module_name}.{qualname}"))
+        if owner is not module:
+            continue
+        for other in ("simulation", "run_remesh"):  # a function imported by name
+            if getattr(importlib.import_module(f"airmesh_warp.{other}"), name, None) is not None:
+                setattr(importlib.import_module(f"airmesh_warp.{other}"), name, getattr(owner, name))
+    tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
+    spec = _spec(tmp, points, frames, scene_name)
+    run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=points)
+    best = None
+    for r in range(rounds):
+        spent.clear()
+        run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=points)
+        rows = dict(spent)
+        if best is None or rows["simulation.Simulation.run"][0] < best["simulation.Simulation.run"][0]:
+            best = rows
+    print(f"host ms a frame (kernels excluded) of a batch of {points} x {frames} frames of {scene_name}, remesh_on=device, "
+          f"the least of {rounds} rounds; each function with what it calls")
+    print(f"{'function':<44}{'ms/frame':>10}{'calls':>8}")
+    for name, (t, calls) in sorted(best.items(), key=lambda kv: -kv[1][0]):
+        print(f"{name:<44}{1e3 * t / frames:>10.3f}{calls:>8}")
 
 
 def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_compress_2d") -> list[dict]:
@@ -44,8 +134,7 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     from warp._src import context
 
     from airmesh_warp import builder, scene
-    from airmesh_warp.tools.sweep import load_sweep, run_sweep
-    from bench_sweep import make_spec
+    from airmesh_warp.tools.sweep import run_sweep
 
     spent = {"kernels": 0.0, "build": 0.0}
 
@@ -63,12 +152,7 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     scene.SceneDef.builder = timed(scene.SceneDef.builder, "build")
     builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
     tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
-    path = mixer_spec(tmp, points, frames) if scene_name == "mixer_2d" else make_spec(tmp, points, frames, 3, 12, "auto")
-    with open(path) as f:
-        text = f.read().replace("[set]\n", '[set]\nremesh_on = "device"\n')
-    with open(path, "w") as f:
-        f.write(text)
-    spec = load_sweep(path)
+    spec = _spec(tmp, points, frames, scene_name)
     run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=points)  # compiles every kernel once
     rows = []
     for r in range(rounds):
@@ -89,9 +173,14 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="alternations (one process per tree each)")
     ap.add_argument("--scene", default="stack_compress_2d", choices=["stack_compress_2d", "mixer_2d"])
     ap.add_argument("--code", nargs="*", default=[], help="other source trees to run in alternation with this one")
+    ap.add_argument("--profile", action="store_true", help="host ms a frame by function, this tree only")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "sweep_host_cpu.json"))
     args = ap.parse_args()
+    if args.profile:
+        sys.path.insert(0, HERE)
+        profile(args.points, args.frames, args.rounds, args.scene)
+        return
     if args.child:  # one round of the tree on sys.path, as JSON on stdout
         print(json.dumps(measure(args.points, args.frames, 1, args.scene)[0]))
         return
