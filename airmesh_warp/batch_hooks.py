@@ -9,6 +9,7 @@ replicas are independent (each sees only its own replica), so they may run class
 
 from __future__ import annotations
 
+from itertools import chain
 from typing import Callable
 
 import numpy as np
@@ -35,7 +36,9 @@ class BatchHooks:
         self._key, self._steps = None, []
 
     def run(self, reps: list, positions: np.ndarray) -> None:
-        key = tuple((rep.index, tuple(map(id, rep.frame_hooks))) for rep in reps)
+        # grouped again where the replicas or their hooks (by identity) changed; made by C loops, not one tuple a replica
+        hooks = [rep.frame_hooks for rep in reps]
+        key = (tuple(map(id, reps)), tuple(map(len, hooks)), tuple(map(id, chain.from_iterable(hooks))))
         if key != self._key:
             self._key, self._steps = key, self._group(reps)
         for step in self._steps:

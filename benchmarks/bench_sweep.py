@@ -1,9 +1,11 @@
 """Sweep throughput: points per second one at a time, batched (replicas in one model) and in processes.
 
     python benchmarks/bench_sweep.py [--device cpu|cuda:0] [--points 16] [--frames 30] [--layers 3] [--jobs 2]
+                                     [--set KEY=VALUE ...]
 
 The points are stack_compress_2d runs that differ in per-element numbers only (min_area_fraction and the
-strips' compliance), so that all of them fit one batch. Prints a table and writes
+strips' compliance), so that all of them fit one batch; ``--set`` adds settings to every point (e.g.
+``remesh_on=device``: the flips on the device, what CUDA runs by default, on the CPU). Prints a table and writes
 benchmarks/results/sweep_<device>.json. Timings are wall clock of run_sweep, after a warm-up that
 compiles the kernels; nothing here asserts a timing.
 """
@@ -19,17 +21,28 @@ import tempfile
 import time
 
 
-def make_spec(folder: str, points: int, frames: int, layers: int, segments: int, gs_launch: str) -> str:
+def make_spec(folder: str, points: int, frames: int, layers: int, segments: int, gs_launch: str, extra: list[str] = ()) -> str:
+    """The sweep's TOML file; ``extra``: more ``[set]`` lines (KEY=VALUE, a string value quoted)."""
     half = max(1, points // 2)
     path = os.path.join(folder, "bench.toml")
+    sets = "".join(f'{k.strip()} = {_toml_value(v.strip())}\n' for k, v in (e.split("=", 1) for e in extra))
     with open(path, "w") as f:
         f.write(
             f'scene = "stack_compress_2d"\nframes = {frames}\ncombine = "grid"\n'
-            f'[set]\nlayers = {layers}\nsegments = {segments}\ngs_launch = "{gs_launch}"\n'
+            f'[set]\nlayers = {layers}\nsegments = {segments}\ngs_launch = "{gs_launch}"\n{sets}'
             f"[axes]\nmin_area_fraction = {{ start = 1e-4, stop = 1e-2, num = {half}, log = true }}\n"
             f"compliance = [{', '.join(['2e-5', '1e-4'][: max(1, points // half)])}]\n"
         )
     return path
+
+
+def _toml_value(text: str) -> str:
+    """A number or true/false as it is, anything else as a TOML string."""
+    try:
+        float(text)
+        return text
+    except ValueError:
+        return text if text in ("true", "false") else json.dumps(text)
 
 
 def main() -> None:
@@ -41,6 +54,7 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=12)
     ap.add_argument("--jobs", type=int, default=2, help="worker processes for the process rows (0: skip them)")
     ap.add_argument("--gs-launch", default="auto", help="gs_launch of every point (auto, colors, block)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a setting of every point (repeatable)")
     ap.add_argument("--out", default=None, help="result JSON (default benchmarks/results/sweep_<device>.json)")
     args = ap.parse_args()
 
@@ -52,7 +66,9 @@ def main() -> None:
 
     tmp = tempfile.mkdtemp(prefix="bench_sweep_")
     try:
-        spec = load_sweep(make_spec(tmp, args.points, args.frames, args.layers, args.segments, args.gs_launch))
+        if any("=" not in e for e in args.set):
+            ap.error("--set takes KEY=VALUE")
+        spec = load_sweep(make_spec(tmp, args.points, args.frames, args.layers, args.segments, args.gs_launch, args.set))
         n = len(spec.points)
         run_sweep(spec, os.path.join(tmp, "warm"), device=args.device, batch=n)  # compile every kernel once
         run_sweep(spec, os.path.join(tmp, "warm1"), device=args.device, batch=1)
@@ -73,7 +89,8 @@ def main() -> None:
 
     base = rows[0]["points_per_s"]
     print(f"sweep throughput on {args.device} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores): "
-          f"{n} points of stack_compress_2d, layers={args.layers}, segments={args.segments}, {args.frames} frames, gs_launch={args.gs_launch}")
+          f"{n} points of stack_compress_2d, layers={args.layers}, segments={args.segments}, {args.frames} frames, gs_launch={args.gs_launch}"
+          + "".join(f", {e}" for e in args.set))
     print(f"{'mode':<28}{'wall_s':>9}{'points/s':>10}{'speedup':>9}{'ms/frame/pt':>13}")
     for r in rows:
         r["speedup"] = r["points_per_s"] / base
