@@ -231,6 +231,6 @@ class DeviceFlips:
         self.rest = rest.copy()
         order, offsets = color_groups(air.colors, int(air.colors.max()) + 1)
         # the host's copy only: the slotted layout writes the device's with its slots (Solver.topology_changed, next)
-        air.order_host = order.astype(np.int32)
+        air.order_host = order.astype(np.int32, copy=False)
         air.offsets = [int(o) for o in offsets]
         return flips, overflowed

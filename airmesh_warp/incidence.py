@@ -49,16 +49,17 @@ def _concatenated_ranges(first: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 def rows_after_edits(rows: tuple[np.ndarray, np.ndarray], before: np.ndarray, after: np.ndarray, room: int):
     """incidence_rows(after, n, room) from ``rows`` = incidence_rows(before, n, room), ``before`` and ``after`` of
     one shape: only the rows of particles in an element that changed are sorted again (a flip's four vertices);
-    every other row is the same codes, moved by the change of its start. None where most elements changed
-    (a full rebuild is cheaper)."""
+    every other row is the same codes, moved by the change of its start. Where the rows keep their total size
+    (2D flips in a batch's replicas), ``rows``' codes array is rewritten in place and returned: the old rows are
+    gone. None where most elements changed (a full rebuild is cheaper)."""
     start, codes = rows
     n = start.size - 1
-    after = np.asarray(after)
+    before, after = np.asarray(before), np.asarray(after)
     k, a = after.shape
-    changed = np.flatnonzero((np.asarray(before) != after).any(axis=1))
+    changed = np.unique(np.flatnonzero((before != after).ravel()) // a)  # few: no reduction over every row
     if 2 * changed.size > k:
         return None
-    old_ids = np.asarray(before)[changed].astype(np.int64).ravel()
+    old_ids = before[changed].astype(np.int64).ravel()
     old_ids = old_ids[old_ids >= 0]
     new_ids = after[changed].astype(np.int64).ravel()
     used = new_ids >= 0  # the changed elements' incidences now: particle new_ids, code e * 4 + slot
@@ -70,17 +71,10 @@ def rows_after_edits(rows: tuple[np.ndarray, np.ndarray], before: np.ndarray, af
     touched[new_ids] = True
     new_start = np.zeros(n + 1, np.int32)
     np.cumsum(degree + room * (degree > 0), out=new_start[1:])
-    # untouched rows keep their codes (padding included); those whose start moved (between a flip's vertices:
-    # a replica's rows keep their total width) are moved, the others are where the copy put them
-    out = codes.copy() if new_start[-1] == start[-1] else np.full(int(new_start[-1]), -1, np.int32)
-    shift = (new_start[:-1] - start[:-1]).astype(np.int64)
-    moved = ((shift != 0) | (codes.size != out.size)) & ~touched
-    src = _concatenated_ranges(start[:-1][moved].astype(np.int64), width[moved])
-    out[src + np.repeat(shift[moved], width[moved])] = codes[src]
-    # touched rows: their codes of unchanged elements, and the changed elements' incidences, sorted by (particle, code)
+    # touched rows: their codes of unchanged elements (read before any row moves), and the changed elements'
+    # incidences, sorted by (particle, code)
     ids = np.flatnonzero(touched)
-    src = _concatenated_ranges(start[:-1][ids].astype(np.int64), width[ids])
-    part, code = np.repeat(ids, width[ids]), codes[src].astype(np.int64)
+    part, code = np.repeat(ids, width[ids]), codes[_concatenated_ranges(start[:-1][ids].astype(np.int64), width[ids])].astype(np.int64)
     is_changed = np.zeros(k, bool)
     is_changed[changed] = True
     stays = code >= 0
@@ -88,6 +82,13 @@ def rows_after_edits(rows: tuple[np.ndarray, np.ndarray], before: np.ndarray, af
     key = np.concatenate((part[stays], new_ids)) * (4 * k) + np.concatenate((code[stays], new_codes))
     key.sort()
     part, code = key // (4 * k), key % (4 * k)
+    # untouched rows keep their codes (padding included): those whose start moved (between a flip's vertices, as
+    # a replica's rows keep their total width) move, the others stay where they are
+    out = codes if new_start[-1] == start[-1] else np.full(int(new_start[-1]), -1, np.int32)
+    shift = (new_start[:-1] - start[:-1]).astype(np.int64)
+    moved = ((shift != 0) | (codes is not out)) & ~touched
+    src = _concatenated_ranges(start[:-1][moved].astype(np.int64), width[moved])
+    out[src + np.repeat(shift[moved], width[moved])] = codes[src]  # the right side is gathered before it is written
     out[_concatenated_ranges(new_start[:-1][ids].astype(np.int64), degree[ids] + room * (degree[ids] > 0))] = -1
     out[new_start[part] + (np.arange(part.size) - np.searchsorted(part, part))] = code
     return new_start, out

@@ -53,6 +53,9 @@ class ColorRanges:
         self.count = int(count)
         self.group_of = None if group_of is None else np.asarray(group_of, np.int64)
         self.groups = 1 if group_of is None else int(self.group_of.max(initial=0)) + 1
+        if group_of is not None:  # groups are id-contiguous (a batch's replicas): each group's first id, then the count
+            assert np.all(np.diff(self.group_of) >= 0), "a slotted layout's groups must be id-contiguous"
+            self._group_starts = np.searchsorted(self.group_of, np.arange(self.groups + 1))
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
         self._allocate(offsets, order)
 
@@ -61,8 +64,12 @@ class ColorRanges:
         counts = np.diff(np.asarray(offsets, np.int64))
         if self.groups == 1:
             return counts
-        unit = np.repeat(np.arange(counts.size), counts) * self.groups + self.group_of[np.asarray(order, np.int64)]
-        return np.bincount(unit, minlength=counts.size * self.groups)
+        # a color lists its ids ascending and groups are id-contiguous: its count per group by bisection
+        order, bounds = np.asarray(order), np.asarray(offsets, np.int64)
+        per_group = np.empty((counts.size, self.groups), np.int64)
+        for c in range(counts.size):
+            per_group[c] = np.diff(np.searchsorted(order[bounds[c] : bounds[c + 1]], self._group_starts))
+        return per_group.ravel()
 
     def _allocate(self, offsets, order=None) -> None:
         counts = self._unit_counts(offsets, order) if self.slotted else np.diff(np.asarray(offsets, np.int64))

@@ -154,18 +154,25 @@ class AirRemeshing:
             self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
         if len(self.replicas) > 1:
             # every replica's local ids in one pass (each replica's own view: a slice of it)
-            local = elements - self._air_particle_offsets().astype(elements.dtype)[:, None]
+            local = elements - self._air_particle_offsets().astype(elements.dtype, copy=False)[:, None]
+            views = self._replica_air_views()
             for r in changed:
-                (a0, a1) = self.replicas[r].span.air
-                self.replicas[r].model.air.elements = local[a0:a1]
+                air, a0, a1 = views[r]
+                air.elements = local[a0:a1]
         for r in changed:
             self.replicas[r].topology_changed = True
+
+    def _replica_air_views(self) -> list:
+        """Per replica: its own air set and its span of the batch's air (a batch's air keeps its size: 2D flips only)."""
+        if self._air_views is None:
+            self._air_views = [(rep.model.air, *rep.span.air) for rep in self.replicas]
+        return self._air_views
 
     def _air_particle_offsets(self) -> np.ndarray:
         """Each air element's replica's first particle (a batch's air keeps its size: 2D flips only)."""
         if self._air_offsets is None:
             reps = self.replicas
-            self._air_offsets = np.repeat([rep.span.particles[0] for rep in reps], [rep.span.air[1] - rep.span.air[0] for rep in reps])
+            self._air_offsets = np.repeat([rep.span.particles[0] for rep in reps], [rep.span.air[1] - rep.span.air[0] for rep in reps]).astype(np.int32)
         return self._air_offsets
 
     def _restore(self, start) -> None:

@@ -123,6 +123,7 @@ class Simulation(AirRemeshing):
         self._hook_positions = None  # while a batch's frame hooks run: the frame's end positions on the host
         self._batch_hooks = BatchHooks()
         self._air_offsets = None  # each air element's replica's first particle (AirRemeshing._air_particle_offsets)
+        self._air_views = None  # each replica's air set and span (AirRemeshing._replica_air_views)
         self._pending = None  # a frame whose metrics are still being read back (run on CUDA)
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)

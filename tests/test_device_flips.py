@@ -300,5 +300,23 @@ def test_rows_after_edits_equal_a_full_rebuild():
             assert got is not None and all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(got, full))
             elements, rows = after, got
         same = rows_after_edits(rows, elements, elements, room)  # nothing changed: the same rows
-        assert same is not None and all(np.array_equal(x, y) for x, y in zip(same, rows))
+        assert same is not None and all(np.array_equal(x, y) for x, y in zip(same, incidence_rows(elements, n, room)))
         assert rows_after_edits(rows, elements, elements[::-1].copy(), room) is None  # most changed: the caller rebuilds
+
+
+def test_slotted_layout_per_group_counts_and_slots():
+    """A batch's slotted layout (a block per color and replica): each block holds its color's ids of its group,
+    ascending, counted by bisection (groups id-contiguous) as a count of (color, group) pairs would."""
+    from airmesh_warp.launch_ranges import ColorRanges
+
+    rng = np.random.default_rng(5)
+    group_of = np.repeat(np.arange(6), rng.integers(0, 9, 6))  # id-contiguous groups, some empty
+    for _ in range(3):
+        colors = rng.integers(0, 4, group_of.size)
+        order, offsets = color_groups(colors, 4)
+        r = ColorRanges(offsets, group_of.size, "cpu", order=order, group_of=group_of)
+        unit = colors * r.groups + group_of
+        assert r._unit_counts(offsets, order).tolist() == np.bincount(unit, minlength=4 * r.groups).tolist()
+        slots, ranges = r.slots.numpy(), r.ranges.numpy().reshape(-1, 2)
+        for u in range(4 * r.groups):
+            assert slots[ranges[u, 0] : ranges[u, 1]].tolist() == np.flatnonzero(unit == u).tolist()
