@@ -126,7 +126,7 @@ def profile(points: int, frames: int, rounds: int, scene_name: str) -> None:
         print(f"{name:<44}{1e3 * t / frames:>10.3f}{calls:>8}")
 
 
-def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_compress_2d") -> list[dict]:
+def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_compress_2d", batch: int | None = None) -> list[dict]:
     """Rounds of the batch in this process (the code that ``import airmesh_warp`` finds)."""
     import warp as wp
 
@@ -153,12 +153,13 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
     tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
     spec = _spec(tmp, points, frames, scene_name)
-    run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=points)  # compiles every kernel once
+    batch = batch or points
+    run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=batch)  # compiles every kernel once
     rows = []
     for r in range(rounds):
         spent.update(kernels=0.0, build=0.0)
         t0, c0 = time.perf_counter(), time.thread_time()
-        run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=points)
+        run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=batch)
         wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
         rest = cpu - spent["kernels"] - spent["build"]
         rows.append({"wall_s": wall, "cpu_s": cpu, "points_per_s": points / wall, "kernel_s": spent["kernels"],
@@ -173,6 +174,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="alternations (one process per tree each)")
     ap.add_argument("--scene", default="stack_compress_2d", choices=["stack_compress_2d", "mixer_2d"])
     ap.add_argument("--code", nargs="*", default=[], help="other source trees to run in alternation with this one")
+    ap.add_argument("--batch", type=int, default=None, help="replicas per batch (default: every point in one)")
     ap.add_argument("--profile", action="store_true", help="host ms a frame by function, this tree only")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "sweep_host_cpu.json"))
@@ -182,7 +184,7 @@ def main() -> None:
         profile(args.points, args.frames, args.rounds, args.scene)
         return
     if args.child:  # one round of the tree on sys.path, as JSON on stdout
-        print(json.dumps(measure(args.points, args.frames, 1, args.scene)[0]))
+        print(json.dumps(measure(args.points, args.frames, 1, args.scene, args.batch)[0]))
         return
     here = os.path.dirname(HERE)
     trees = [os.path.abspath(t) for t in args.code] + [here]
@@ -191,12 +193,12 @@ def main() -> None:
         for tree in trees:
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree, os.path.join(tree, "benchmarks")]))
             cmd = [sys.executable, os.path.join(HERE, "bench_sweep_host.py"), "--child", "--points", str(args.points), "--frames", str(args.frames),
-                   "--scene", args.scene]
+                   "--scene", args.scene, "--batch", str(args.batch or args.points)]
             out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
             runs[tree].append(json.loads(out.strip().splitlines()[-1]))
     keys = ["points_per_s", "build_ms_per_point", "host_us_per_point_frame", "kernel_s"]
     median = {t: {k: statistics.median(r[k] for r in rows) for k in keys} for t, rows in runs.items()}
-    print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of {args.scene} x {args.frames} frames, "
+    print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of {args.scene} x {args.frames} frames, batches of {args.batch or args.points}, "
           f"remesh_on=device, medians of {args.rounds} alternated rounds (ratio: to the first tree)")
     print(f"{'tree':<34}{'points/s':>10}{'build ms/pt':>13}{'host us/pt-frame':>18}{'kernel s':>10}")
     first = median[trees[0]]
@@ -209,7 +211,7 @@ def main() -> None:
 
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
-        json.dump({"device": "cpu", "commit": git_commit(), "scene": args.scene, "points": args.points, "frames": args.frames, "rounds": args.rounds,
+        json.dump({"device": "cpu", "commit": git_commit(), "scene": args.scene, "points": args.points, "batch": args.batch or args.points, "frames": args.frames, "rounds": args.rounds,
                    "trees": [{"tree": t, "median": median[t], "rounds": runs[t]} for t in trees]}, f, indent=1)
     print(f"wrote {args.out}")
 

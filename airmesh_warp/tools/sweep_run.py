@@ -76,16 +76,18 @@ class _Recorder:
 
 
 @contextmanager
-def _objects_kept_out_of_collections():
-    """The frames run with every object made before them out of Python's cyclic collector (gc.freeze), given
-    back after them (gc.unfreeze). A full collection traverses every tracked object: Warp's kernels and
-    modules and a batch's build are some 200,000 at 256 replicas, one pass of 0.1 s, which the frames'
-    allocations triggered once in a 30-frame batch (its garbage is collected later, outside the frames)."""
-    gc.freeze()
+def _no_full_collections():
+    """The frames run without Python's full (oldest-generation) collections; the young ones go on. A full
+    collection traverses every tracked object: Warp's kernels and modules and a batch's build are some 200,000
+    at 256 replicas, one pass of 0.1 s, which the frames' allocations triggered once in a 30-frame batch. The
+    collector's own bookkeeping is left as it was (gc.freeze would shrink its count of old objects, and so
+    make full collections more frequent after the frames), and one is due where the frames' objects call for it."""
+    thresholds = gc.get_threshold()
+    gc.set_threshold(thresholds[0], thresholds[1], 1 << 30)
     try:
         yield
     finally:
-        gc.unfreeze()
+        gc.set_threshold(*thresholds)
 
 
 _REFERENCE_CACHE: dict[str, Any] = {}
@@ -146,7 +148,7 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
     rec = _Recorder(sim, _usd_path(item, point), item.get("write_air", True), "reference" in point)
     status, error = "ok", None
     try:
-        with _objects_kept_out_of_collections():
+        with _no_full_collections():
             rec(sim, sim.history[0])
             for _ in range(values["frames"]):
                 rec(sim, sim.step_frame())
@@ -191,7 +193,7 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
         ]
         failure = None
         try:
-            with _objects_kept_out_of_collections():
+            with _no_full_collections():
                 batch.run(values_list[keep[0]]["frames"], on_frame=lambda rep, m: recs[rep.index](rep, m))
         except Exception as exc:  # a bug: every replica of the batch records it
             failure = f"{type(exc).__name__}: {exc}"
