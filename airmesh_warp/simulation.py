@@ -366,7 +366,9 @@ class Simulation(AirRemeshing):
         known = self._ahead.take(self.state)
         if known is not None:
             return clamped(known, low, high)
-        return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound, low, high)
+        # the frame's substeps where the bound asks for no more than its floor (_step): their transforms come with the bound's
+        likely = max(low, min(self._carry, high))
+        return substep_bound(self.model, self.solver, self.state, self.frame_dt, self._sizes, self._bound_v, self._bound, low, high, likely)
 
     def state_edited(self) -> None:
         """To be called after writing ``state`` (positions, velocities, time) between frames: the coming frame's

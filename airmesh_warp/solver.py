@@ -82,6 +82,7 @@ class Solver:
         self._layout = None  # the scripted colliders' motions and bodies (_kinematic_layout)
         self._frame_end = wp.zeros(kin.num_bodies, dtype=wp.transform, device=dev) if kin is not None else None
         self._frame_end_row = None  # (time, its transforms: a row of a control's kinematic_xforms) set_kinematics wrote
+        self._rows_ahead = None  # (times, host transforms) frame_velocities computed for the coming set_kinematics
         self._frame_kinematics = None  # frame_velocities' struct of the scripted particles
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
@@ -288,7 +289,8 @@ class Solver:
             return
         control = self.control if control is None else control
         times = [t0 + (s + 1) * dt for s in range(substeps)] + ([] if frame_end is None else [frame_end])
-        host = self._transforms(times)
+        ahead, self._rows_ahead = self._rows_ahead, None
+        host = ahead[1] if ahead is not None and ahead[0] == times else self._transforms(times)
         if control.kinematic_xforms is None or control.kinematic_xforms.shape[0] < len(times):
             control.kinematic_xforms = wp.array(host, dtype=wp.transform, device=self.model.device)
             self.invalidate_graphs()
@@ -297,12 +299,16 @@ class Solver:
         self._frame_end_row = None if frame_end is None else (frame_end, control.kinematic_xforms[substeps])
 
     def motion_changed(self) -> None:
-        """A scripted collider's motion changed (a frame hook): the frame-end transforms set_kinematics wrote ahead are stale."""
+        """A scripted collider's motion changed (a frame hook): the transforms computed ahead (the frame end's that
+        set_kinematics wrote, the substeps' that frame_velocities made) are stale."""
         self._frame_end_row = None
+        self._rows_ahead = None
 
-    def frame_velocities(self, state: State, frame_dt: float, out: wp.array) -> wp.array:
+    def frame_velocities(self, state: State, frame_dt: float, out: wp.array, substeps_likely: int | None = None) -> wp.array:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
-        of length frame_dt [s] instead of their last one (what the substep bound reads)."""
+        of length frame_dt [s] instead of their last one (what the substep bound reads). ``substeps_likely``: the
+        substeps the coming frame will likely take; their transforms are computed in the same call as the frame
+        end's, for set_kinematics to take where the frame takes that many (one pass over a batch's motions, not two)."""
         wp.copy(out, state.v)
         kin = self.model.kinematics
         if kin is not None:
@@ -311,7 +317,11 @@ class Solver:
                 end = self._frame_end_row[1]  # set_kinematics wrote them with the substeps' transforms
             else:
                 end = self._frame_end
-                upload(end, self._transforms([t])[0])
+                dt = None if substeps_likely is None else frame_dt / substeps_likely  # as the Simulation's substep
+                ahead = [] if dt is None else [state.time + (s + 1) * dt for s in range(substeps_likely)]
+                host = self._transforms(ahead + [t])
+                upload(end, host[-1])
+                self._rows_ahead = (ahead, host[:-1]) if ahead else None
             if self._frame_kinematics is None:  # its arrays are the model's: filled once
                 self._frame_kinematics = kinematics_of(kin, None)
             wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],

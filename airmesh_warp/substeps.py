@@ -42,13 +42,14 @@ def particle_sizes(model: Model) -> np.ndarray:
     return size
 
 
-def launch_substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound) -> None:
+def launch_substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, substeps_likely: int | None = None) -> None:
     """The substeps the coming frame needs, into ``bound[0]``, unclamped and not read back: the largest over
     the air elements of kernels/metrics.py ``substeps_for`` (how fast the element closes against the largest
     of its height, its height at rest and its objects' size, unless it is pressed; its vertices' relative speed
     against its objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic
-    max). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch."""
-    v = solver.frame_velocities(state, frame_dt, bound_v)
+    max). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch;
+    ``substeps_likely``: Solver.frame_velocities'."""
+    v = solver.frame_velocities(state, frame_dt, bound_v, substeps_likely)
     bound.zero_()
     air = model.air
     inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
@@ -60,9 +61,10 @@ def clamped(bound: int, low: int, high: int) -> int:
     return int(min(max(int(bound), low), high))
 
 
-def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, low: int, high: int) -> int:
+def substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, low: int, high: int,
+                  substeps_likely: int | None = None) -> int:
     """launch_substep_bound, its one int read back, between low and high."""
-    launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, bound)
+    launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, bound, substeps_likely)
     return clamped(bound.numpy()[0], low, high)
 
 

@@ -96,3 +96,27 @@ def test_batched_piston_hooks_equal_one_call_per_replica():
         phases |= {p.phase for p in one}
         float32_plans += sum(np.float32 in (type(p.y0), type(p.speed)) for p in one)
     assert phases == {"wait", "press", "hold", "release", "done"} and float32_plans > 0
+
+
+def test_substeps_transforms_made_with_the_frame_end_are_the_ones_set():
+    """frame_velocities makes the likely substeps' transforms with the frame end's (one pass); set_kinematics takes
+    them where the frame takes that many, and they equal its own (a batch of pistons with hooks, adaptive substeps)."""
+    from airmesh_warp import Simulation
+    from airmesh_warp.scenes_api import load_scene
+
+    scene = load_scene("stack_compress_2d")
+    sim = Simulation(scene, [scene.resolve({"layers": 2, "segments": 6, "compliance": c}) for c in (2e-5, 1e-4)], device="cpu")
+    solver, taken = sim.solver, []
+    own = solver._transforms
+
+    def set_kinematics(t0, dt, substeps, control=None, frame_end=None):
+        ahead = solver._rows_ahead
+        times = [t0 + (s + 1) * dt for s in range(substeps)]
+        taken.append(ahead is not None and ahead[0] == times)
+        if ahead is not None and ahead[0] == times:
+            assert np.array_equal(ahead[1], own(times))
+        return type(solver).set_kinematics(solver, t0, dt, substeps, control, frame_end)
+
+    solver.set_kinematics = set_kinematics
+    sim.run(12)
+    assert any(taken)
