@@ -20,6 +20,7 @@ import warp as wp
 
 from . import block_solver
 from .block_solver import BlockSubsteps
+from .colored_copy import ColoredCopy
 from .incidence import Incidence, color_particles
 from .kernel_args import (
     StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
@@ -89,6 +90,8 @@ class Solver:
         # Jacobi in the color-sorted order instead of locality order (benchmarks/bench_jacobi_order.py compares the two)
         self.jacobi_color_order = False
         self._locality: dict = {}  # id(constraint set) -> its locality order (_locality_order)
+        self._colored: dict = {}  # id(constraint set) -> its ColoredCopy (_colored_copy)
+        self.colored_copies = True  # False: launch through the order instead (benchmarks/bench_sweep_order.py)
         # only the air is recolored while stepping (2D remeshing; 3D flips call air_recolored first)
         self._ranges = {id(cs): ColorRanges(cs.offsets, cs.count, dev, recolored=cs is model.air and model.dimension == 2)
                         for cs in self._constraint_sets()}
@@ -175,6 +178,7 @@ class Solver:
         """The air will be recolored while stepping (3D flips): its colors launch with slack, as in 2D."""
         air = self.model.air
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
+        self._colored.pop(id(air), None)
         self.invalidate_graphs()
 
     def slot_air(self, room: int, replica_of=None) -> ColorRanges:
@@ -226,6 +230,9 @@ class Solver:
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if id(air) in self._locality and not resized:
             upload(self._locality[id(air)], locality_order(air.elements))
+        # a set launched from its colored copy changed (not done today: flips recolor the air first): copied anew,
+        # here rather than at a next launch that may be captured
+        recopied = self._colored.pop(id(air), None) is not None and self._colored_copy(air) is not None
         if self._particles is not None:
             fits = self._particles.recolor() and fits
         if self.block is not None:
@@ -233,7 +240,7 @@ class Solver:
         # a grown layout has new arrays: stale in the captured launches that read them (per-color launches, a slotted
         # layout, the block); the CPU's one launch over the whole order reads no capacity
         reads_layout = self.per_color_launches or r.slotted or self.block is not None
-        if resized or (not fits and reads_layout):
+        if resized or recopied or (not fits and reads_layout):
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -326,20 +333,24 @@ class Solver:
         ``params`` are the set's ck.Xpbd or ck.Unilateral."""
         dev = self.model.device
         r = self._ranges[id(cs)]
+        colored = self._colored_copy(cs)
 
         def launch(dim, color, acc, p=p):
             # Colored order for gs; Jacobi in locality order (_locality_order); the serial reference walks
             # constraints in id order, which differs from the colored sweep, so that gs is checked against an
             # independent Gauss-Seidel ordering.
             slotted = r.slotted and acc == ck.GS  # the device flips' layout (slots < 0 are empty)
-            if acc == ck.GS:
+            elements = cs.elements_wp
+            if acc == ck.GS and colored is not None and color is not None:
+                order, elements = colored.order, colored.elements_wp
+            elif acc == ck.GS:
                 order = r.slots if slotted else cs.order
             elif acc == ck.SERIAL:
                 order = cs.natural
             else:
                 order = cs.order if self.jacobi_color_order else self._locality_order(cs)
             first, stop = (0, r.launch_count if slotted else cs.count) if color is None else r.bounds(color)
-            wp.launch(kernel, dim=dim, inputs=[self._structs(launch_of, order, r.ranges, first, stop, acc), cs.elements_wp, params, p], device=dev)
+            wp.launch(kernel, dim=dim, inputs=[self._structs(launch_of, order, r.ranges, first, stop, acc), elements, params, p], device=dev)
 
         mode = self.settings.mode
         if mode == "vgs":  # a launch of vgs outside its particle sweep (_object_minimum): colored as gs
@@ -362,6 +373,23 @@ class Solver:
         else:
             launch(1, None, ck.SERIAL)
 
+    def _colored_copy(self, cs: ConstraintSet) -> ColoredCopy | None:
+        """The set copied in color order where gs launches it per color and it is never recolored (colored_copy.py),
+        else None. Made at the first launch, which is never captured (advance); the air's is dropped when it
+        is to be recolored (air_recolored) and made anew when its topology changes (topology_changed)."""
+        if (not self.colored_copies or self.settings.mode != "gs" or not self.per_color_launches or self.block is not None
+                or cs is self.model.areas or self._ranges[id(cs)].recolored):
+            return None
+        copy = self._colored.get(id(cs))
+        if copy is None:
+            copy = self._colored[id(cs)] = ColoredCopy(cs)
+        return copy
+
+    def _set_params(self, cs: ConstraintSet):
+        """Where a set's per-element parameters are read from: its ColoredCopy or the set itself."""
+        copy = self._colored_copy(cs)
+        return cs if copy is None else copy
+
     def _locality_order(self, cs: ConstraintSet) -> wp.array:
         """The order Jacobi launches ``cs`` in: by each element's lowest particle, so that a warp's threads gather
         and sum into few cache lines (the Cat Walk's air: 14 lines of 128 bytes a warp against 103 in the
@@ -375,7 +403,7 @@ class Solver:
 
     def _project_air(self, p) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
-        air = self._structs(unilateral_of, self.model.air.c_min, self.mass_ratio, self._air_push())
+        air = self._structs(unilateral_of, self._set_params(self.model.air).c_min, self.mass_ratio, self._air_push())
         self._project(self._air_kernel, self.model.air, air, p)
         self._apply_jacobi(p.x)
 
@@ -412,8 +440,8 @@ class Solver:
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
         if m.distances is not None:
-            d = m.distances
-            self._project(ck.solve_distances, d, self._structs(xpbd_of, d.rest, d.compliance, d.lambdas, inv_dt_sq), p)
+            d, src = m.distances, self._set_params(m.distances)
+            self._project(ck.solve_distances, d, self._structs(xpbd_of, src.rest, src.compliance, src.lambdas, inv_dt_sq), p)
         if m.areas is not None:
             a = m.areas
             self._project(ck.solve_triangle_areas, a, self._structs(xpbd_of, a.rest, a.compliance, a.lambdas, inv_dt_sq), p)
@@ -438,7 +466,7 @@ class Solver:
             wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kinematics_of(kin, control.kinematic_xforms), k], outputs=[state.x], device=dev)
         for cs in (m.distances, m.areas):
             if cs is not None:
-                cs.lambdas.zero_()
+                self._set_params(cs).lambdas.zero_()
         if self._particles is not None:
             self._particles.zero_lambdas()
         if s.collider_friction > 0.0:
@@ -485,6 +513,9 @@ class Solver:
                 if after is not None and ((k + 1) % every == 0 or k == substeps - 1):  # as the host's chunks: the last one too
                     after()
 
+        for cs in (self.model.distances, self.model.air):  # their colored copies made here, never inside a capture
+            if cs is not None:
+                self._colored_copy(cs)
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)

@@ -1,6 +1,7 @@
 """The order a sweep's threads take the constraints in: Jacobi by each element's lowest particle (its default,
-``Solver._locality_order``) against the color-sorted order, and gs's colors with their elements by id (the
-default) against by lowest particle, on one scene.
+``Solver._locality_order``) against the color-sorted order; gs's colors with their elements by id (the default)
+against by lowest particle; and gs's per-color launches from copies in color order (colored_copy.py, the default
+on a GPU) against through the order, on one scene.
 
     python benchmarks/bench_sweep_order.py --device cuda:0 --catwalk --frames 120
     python benchmarks/bench_sweep_order.py --frames 20 --set layers=6 --set resolution=16      # a small CPU run
@@ -11,7 +12,7 @@ chunks of frames, so that all see the same machine load, and each frame is timed
 At each one's final state one air sweep and one distance sweep (the launches and their apply) are timed alone,
 ``--sweeps`` times (the positions they move are put back after). Jacobi runs 8 substeps x 16 iterations + 8 air
 passes, gs the scene's defaults. Within a gs color no two elements share a particle, so the order inside a
-color changes no result (the two gs rows' counts must be equal). Prints a table; writes ``--out`` (JSON, the
+color changes no result: each gs row says whether its final positions equal those of "gs colors by id" bit for bit. Prints a table; writes ``--out`` (JSON, the
 device in every row). A scene the remesher changes is refused (the reordered colors would be rewritten).
 """
 
@@ -29,11 +30,13 @@ import warp as wp
 from airmesh_warp.tools.bench import git_commit
 
 CATWALK = {"layers": 28, "resolution": 44}
-VARIANTS = {  # name: (solver overrides, Jacobi in color order, gs colors by lowest particle)
-    "jacobi locality": ({"solver": "jacobi", "substeps": 8, "iterations": 16, "air_passes": 8}, False, False),
-    "jacobi colors": ({"solver": "jacobi", "substeps": 8, "iterations": 16, "air_passes": 8}, True, False),
-    "gs colors by id": ({"solver": "gs"}, False, False),
-    "gs colors by particle": ({"solver": "gs"}, False, True),
+JACOBI = {"solver": "jacobi", "substeps": 8, "iterations": 16, "air_passes": 8}
+VARIANTS = {  # name: (solver overrides, Jacobi in color order, gs colors by lowest particle, gs through the order)
+    "jacobi locality": (JACOBI, False, False, False),
+    "jacobi colors": (JACOBI, True, False, False),
+    "gs colors by id": ({"solver": "gs"}, False, False, False),
+    "gs colors by particle": ({"solver": "gs"}, False, True, False),
+    "gs through order": ({"solver": "gs"}, False, False, True),
 }
 
 
@@ -110,7 +113,7 @@ def main() -> None:
     base = {**(CATWALK if args.catwalk else {}), **parse_set_options(args.set), "check_intersections": False}
     sims, models, build = {}, {}, {}
     for name in names:
-        solver, color_order, by_particle = VARIANTS[name]
+        solver, color_order, by_particle, indirect = VARIANTS[name]
         values = scene.resolve({**base, **solver})
         key = (values["solver"], by_particle)  # jacobi's two share a model; the reordered gs colors have their own
         t0 = time.perf_counter()
@@ -123,6 +126,7 @@ def main() -> None:
                 colors_by_particle(cs)
         models[key] = sim.model
         sim.solver.jacobi_color_order = color_order
+        sim.solver.colored_copies = not indirect
     stats = {n: {"ms": [], "inverted": 0, "intersections": 0, "order_violations": 0, "checks": 0} for n in names}
     for sim in sims.values():
         sim.step_frame()  # compiles, captures
@@ -142,8 +146,10 @@ def main() -> None:
                     st["checks"] += 1
         done += n
     rows = []
+    reference = sims["gs colors by id"].positions() if "gs colors by id" in sims else None
     for name in names:
         st, sim = stats[name], sims[name]
+        same = None if reference is None or sim.settings.mode != "gs" else bool(np.array_equal(sim.positions(), reference))
         s = sim.settings
         rows.append({
             "variant": name, "device": str(sim.device), "scene": args.scene, "overrides": {k: v for k, v in base.items() if k != "check_intersections"},
@@ -152,15 +158,15 @@ def main() -> None:
             "ms_per_frame": round(float(np.mean(st["ms"])), 3), "ms_per_frame_median": round(float(np.median(st["ms"])), 3),
             "ms_last_20_frames": round(float(np.mean(st["ms"][-20:])), 3),
             "air_sweep_ms": round(sweep_ms(sim, "air", args.sweeps), 4), "distance_sweep_ms": round(sweep_ms(sim, "distances", args.sweeps), 4),
-            "max_inverted": st["inverted"], "intersections": st["intersections"], "order_violations": st["order_violations"], "checks": st["checks"],
+            "same_positions_as_gs_by_id": same, "max_inverted": st["inverted"], "intersections": st["intersections"], "order_violations": st["order_violations"], "checks": st["checks"],
         })
-    print(f"{'variant':22} {'setting':10} {'ms/frame':>9} {'median':>8} {'last 20':>8} {'air sweep':>10} {'dist sweep':>11} {'inv':>5} {'pairs':>6} {'order':>6}")
+    print(f"{'variant':22} {'setting':10} {'ms/frame':>9} {'median':>8} {'last 20':>8} {'air sweep':>10} {'dist sweep':>11} {'inv':>5} {'pairs':>6} {'order':>6} {'same':>5}")
     for r in rows:
         setting = f"{r['substeps']}x{r['iterations']}+{r['air_passes']}"
         print(f"{r['variant']:22} {setting:10} {r['ms_per_frame']:9.2f} {r['ms_per_frame_median']:8.2f} {r['ms_last_20_frames']:8.2f} {r['air_sweep_ms']:10.4f} "
-              f"{r['distance_sweep_ms']:11.4f} {r['max_inverted']:5d} {r['intersections']:6d} {r['order_violations']:6d}")
+              f"{r['distance_sweep_ms']:11.4f} {r['max_inverted']:5d} {r['intersections']:6d} {r['order_violations']:6d} {str(r['same_positions_as_gs_by_id']):>5}")
     by = {r["variant"]: r for r in rows}
-    for new, old in (("jacobi locality", "jacobi colors"), ("gs colors by particle", "gs colors by id")):
+    for new, old in (("jacobi locality", "jacobi colors"), ("gs colors by particle", "gs colors by id"), ("gs colors by id", "gs through order")):
         if new in by and old in by:
             a, b = by[new], by[old]
             print(f"{new} / {old}: ms/frame {a['ms_per_frame'] / b['ms_per_frame']:.3f}, air sweep {a['air_sweep_ms'] / b['air_sweep_ms']:.3f}, "

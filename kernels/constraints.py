@@ -314,10 +314,14 @@ def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), xpbd: Xpbd,
 @wp.func
 def project_launch(tid: int, launch: Launch, elements: wp.array(dtype=Any), params: Any, p: Particles):
     """Thread tid's constraints of a launch (launch_span), each projected once by the ``project`` of its element
-    kind and parameters; an order entry < 0 is an empty slot."""
+    kind and parameters; an order entry < 0 is an empty slot. An empty ``order``: the elements and their
+    parameters are in launch order (a gs set never recolored, copied in color order), one dependent load fewer."""
     start, n = launch_span(tid, launch)
+    direct = launch.layout.order.shape[0] == 0  # elements and parameters stored in launch order (Solver._colored_copy)
     for k in range(n):
-        e = launch.layout.order[start + tid + k]
+        e = start + tid + k
+        if not direct:
+            e = launch.layout.order[e]
         if e >= 0:
             project(e, launch.accumulate, elements, params, p)
 

@@ -160,7 +160,7 @@ def test_remesh_lookahead_lets_a_box_slide_past_wall_vertices():
 @pytest.mark.parametrize("name, overrides", [("mixer_2d", {}), ("layers_drop_3d", {"layers": 3, "resolution": 8})])
 def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshing(name, overrides):
     """The GPU's gs layout (one launch per color: at a fixed capacity with the range read on the device for the
-    remeshed 2D air, at the host's offsets for sets never recolored) does the same arithmetic as the CPU's
+    remeshed 2D air, at the host's offsets from copies in color order for sets never recolored) does the same arithmetic as the CPU's
     single launch over the colored order, also after remeshing recolored the air; the captured graph survives
     the recoloring (no capacity grew)."""
     scene = load_scene(name)
@@ -173,6 +173,9 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
         flips = sum(sim.step_frame().flips for _ in range(12))
         runs.append(sim.positions())
     assert flips > 0 or sim.model.dimension == 3, "the 2D scene must remesh for this test to mean anything"
+    # sets never recolored launch from copies in color order (colored_copy.py): the 3D air and the distances
+    copied = {id(sim.model.distances)} | ({id(sim.model.air)} if sim.model.dimension == 3 else set())
+    assert set(sim.solver._colored) == copied
     np.testing.assert_array_equal(runs[0], runs[1])
     assert sim.solver.recaptures == 0
 
