@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="order profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="order airsweep profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
@@ -110,6 +110,8 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     done ;;
   order)  # the sweeps' thread order at the Cat Walk size (bench_sweep_order.py): jacobi by lowest particle / by color, gs colors by id / by lowest particle
     step sweep_order ${CAP_ORDER:-240} $NEW python3 benchmarks/bench_sweep_order.py --device cuda:0 --catwalk --frames ${ORDER_FRAMES:-120} --out "$OUT/r/sweep_order.json" ;;
+  airsweep)  # one Jacobi air sweep at a Cat Walk contact state against kernels leaving out its parts (bench_air_sweep.py)
+    step air_sweep ${CAP_AIRSWEEP:-150} $NEW python3 benchmarks/bench_air_sweep.py --device cuda:0 --catwalk --frames ${AIRSWEEP_FRAMES:-60} --out "$OUT/r/air_sweep.json" ;;
   profile3d)  # where a Cat Walk frame's time goes on the card (jacobi 16x8+8, as session 10's profile)
     step profile_catwalk ${CAP_PROFILE:-150} $NEW python3 benchmarks/profile_frame.py layers_drop_3d --device cuda:0 --frames 10 --top 25 --activity \
       --set layers=28 --set resolution=44 --set air_passes=8 --set solver=${PROFILE_SOLVER:-jacobi} --set iterations=16 --set substeps=8 ;;

@@ -1,0 +1,149 @@
+"""Where one Jacobi sweep of the 3D air goes: the solver's sweep against diagnostic kernels that each leave
+out one part of it, at a contact state of the Cat Walk size.
+
+    python benchmarks/bench_air_sweep.py --device cuda:0 --catwalk --frames 60
+    python benchmarks/bench_air_sweep.py --set layers=6 --set resolution=16 --frames 20      # a small CPU run
+
+The scene runs ``--frames`` frames of jacobi 16x8+8 first (the layers land and press their air), then, at that
+state, each kernel is launched ``--sweeps`` times over all air tets and timed to the device's end (the
+positions put back after the solver's sweep). Kernels:
+
+- ``solver``: the solver's air sweep and its apply (``Solver._project_air``, locality order);
+- ``solver, color order``: the same in the color-sorted order;
+- ``read``: the tets and positions read and each tet's C evaluated, nothing written (the sweep's loads);
+- ``read + step``: also the masses and the step of the violated tets, nothing written;
+- ``scatter vec3``: the violated tets' corrections summed atomically into a vec3 per particle, no count;
+- ``scatter vec3 + count``: what the solver's kernel does (without its apply).
+
+The diagnostic kernels run in locality order. Also prints the share of tets violated at the state. Writes
+``--out`` (JSON, the device in every row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+import warp as wp
+
+from airmesh_warp.kernels.constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
+from airmesh_warp.tools.bench import git_commit
+
+CATWALK = {"layers": 28, "resolution": 44}
+READ, STEP, SCATTER, SCATTER_COUNT = 0, 1, 2, 3
+KERNELS = {"read": READ, "read + step": STEP, "scatter vec3": SCATTER, "scatter vec3 + count": SCATTER_COUNT}
+
+
+@wp.kernel
+def air_sweep_part(order: wp.array(dtype=wp.int32), tets: wp.array(dtype=wp.vec4i), c_min: wp.array(dtype=wp.float32),
+                   x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=wp.float32), part: int,
+                   delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), sink: wp.array(dtype=wp.float32)):
+    e = order[wp.tid()]
+    t = tets[e]
+    p1 = x[t[0]]
+    p2 = x[t[1]]
+    p3 = x[t[2]]
+    p4 = x[t[3]]
+    c = det3(p2 - p1, p3 - p1, p4 - p1)
+    if c >= c_min[e]:
+        return
+    if part == READ:
+        sink[0] = c  # violated tets only: too few to cost; keeps the loads from being optimized away
+        return
+    w1 = inv_mass[t[0]]
+    w2 = inv_mass[t[1]]
+    w3 = inv_mass[t[2]]
+    w4 = inv_mass[t[3]]
+    s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
+    if part == STEP:
+        sink[0] = s
+        return
+    wp.atomic_add(delta, t[0], air_tet_grad1(p1, p2, p3, p4) * (s * w1))
+    wp.atomic_add(delta, t[1], air_tet_grad2(p1, p2, p3, p4) * (s * w2))
+    wp.atomic_add(delta, t[2], air_tet_grad3(p1, p2, p3, p4) * (s * w3))
+    wp.atomic_add(delta, t[3], air_tet_grad4(p1, p2, p3, p4) * (s * w4))
+    if part == SCATTER_COUNT:
+        for k in range(4):
+            wp.atomic_add(count, t[k], 1)
+
+
+def timed_ms(device, fn, sweeps: int) -> float:
+    fn()  # compiled and warm
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    for _ in range(sweeps):
+        fn()
+    wp.synchronize_device(device)
+    return (time.perf_counter() - t0) * 1e3 / sweeps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--catwalk", action="store_true", help="layers_drop_3d at the Cat Walk size (28 sheets of 44 x 44)")
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--sweeps", type=int, default=100)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "air_sweep.json"))
+    args = ap.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    from airmesh_warp.kernel_args import particles_of
+    from airmesh_warp.params import parse_set_options
+    from airmesh_warp.scenes import BUILTIN
+    from airmesh_warp.simulation import Simulation
+
+    scene = BUILTIN["layers_drop_3d"]
+    values = scene.resolve({"solver": "jacobi", "substeps": 8, "iterations": 16, "air_passes": 8, **(CATWALK if args.catwalk else {}),
+                            **parse_set_options(args.set), "check_intersections": False})
+    sim = Simulation(scene, values, device=args.device)
+    for _ in range(args.frames):
+        sim.step_frame()
+    solver, state, air, dev = sim.solver, sim.state, sim.model.air, sim.device
+    x = state.x
+    tets = air.elements.astype(np.int64)
+    p = x.numpy().astype(np.float64)[tets]
+    c = np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))
+    violated = int(np.count_nonzero(c < air.c_min.numpy()))
+    saved = wp.clone(x)
+    parts = particles_of(solver, state)
+    delta = wp.zeros(sim.model.num_particles, dtype=wp.vec3, device=dev)
+    count = wp.zeros(sim.model.num_particles, dtype=wp.int32, device=dev)
+    sink = wp.zeros(1, dtype=wp.float32, device=dev)
+    locality = solver._locality_order(air)
+    rows = []
+
+    def solver_sweep(color_order: bool):
+        def run():
+            solver.jacobi_color_order = color_order
+            solver._project_air(parts)
+            wp.copy(x, saved)  # every sweep from the same state
+        return run
+
+    for name, fn in (("solver", solver_sweep(False)), ("solver, color order", solver_sweep(True))):
+        rows.append({"kernel": name, "ms": timed_ms(dev, fn, args.sweeps)})
+    solver.jacobi_color_order = False
+    copy_ms = timed_ms(dev, lambda: wp.copy(x, saved), args.sweeps)
+    for row in rows:
+        row["ms"] -= copy_ms  # the put-back copy is not the sweep's
+    for name, part in KERNELS.items():
+        def run(part=part):
+            wp.launch(air_sweep_part, dim=air.count, inputs=[locality, air.elements_wp, air.c_min, x, sim.model.inv_mass, part, delta, count, sink], device=dev)
+        rows.append({"kernel": name, "ms": timed_ms(dev, run, args.sweeps)})
+    for row in rows:
+        row.update(device=str(dev), air_tets=air.count, violated=violated, frames=args.frames, ms=round(row["ms"], 4))
+    print(f"{air.count} air tets, {violated} violated ({100.0 * violated / air.count:.1f} %) after {args.frames} frames; put-back copy {copy_ms:.4f} ms")
+    print(f"{'kernel':24} {'ms a sweep':>10}")
+    for row in rows:
+        print(f"{row['kernel']:24} {row['ms']:10.4f}")
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump({"commit": git_commit(), "warp": wp.config.version, "device_name": wp.get_device(args.device).name, "rows": rows}, f, indent=1)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
