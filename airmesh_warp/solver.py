@@ -87,7 +87,7 @@ class Solver:
         # gs launches once per color on GPUs; the CPU runs one launch over the colored order (same arithmetic,
         # see _project). Tests set this on the CPU to check the per-color launches against the single one.
         self.per_color_launches = dev.is_cuda
-        # Jacobi in the color-sorted order instead of locality order (benchmarks/bench_jacobi_order.py compares the two)
+        # Jacobi in the color-sorted order instead of locality order (benchmarks/bench_sweep_order.py compares the two)
         self.jacobi_color_order = False
         self._locality: dict = {}  # id(constraint set) -> its locality order (_locality_order)
         self._colored: dict = {}  # id(constraint set) -> its ColoredCopy (_colored_copy)
