@@ -373,10 +373,18 @@ class Solver:
         else:
             launch(1, None, ck.SERIAL)
 
+    def _prepare_orders(self) -> None:
+        """Makes the launches' colored copies and locality orders that are missing or stale before a loop that may
+        be captured: made inside a capture, their uploads would be recorded from a staging buffer, not done."""
+        for cs in self._constraint_sets():
+            self._colored_copy(cs)
+            if self.settings.mode == "jacobi" and not self.jacobi_color_order:
+                self._locality_order(cs)
+
     def _colored_copy(self, cs: ConstraintSet) -> ColoredCopy | None:
         """The set copied in color order where gs launches it per color and it is never recolored (colored_copy.py),
-        else None. Made at the first launch, which is never captured (advance); the air's is dropped when it
-        is to be recolored (air_recolored) and made anew when its topology changes (topology_changed)."""
+        else None. Made before a loop is run (_prepare_orders); the air's is dropped when it is to be recolored
+        (air_recolored) and made anew when its topology changes (topology_changed)."""
         if (not self.colored_copies or self.settings.mode != "gs" or not self.per_color_launches or self.block is not None
                 or cs is self.model.areas or self._ranges[id(cs)].recolored):
             return None
@@ -513,9 +521,7 @@ class Solver:
                 if after is not None and ((k + 1) % every == 0 or k == substeps - 1):  # as the host's chunks: the last one too
                     after()
 
-        for cs in (self.model.distances, self.model.air):  # their colored copies made here, never inside a capture
-            if cs is not None:
-                self._colored_copy(cs)
+        self._prepare_orders()
         uses = self._uses[key] = self._uses.get(key, 0) + 1
         if self.settings.use_graph and (key in self._graphs or uses >= self.capture_after):
             graph = self._graphs.get(key)

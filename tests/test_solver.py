@@ -347,3 +347,26 @@ def test_jacobi_walks_its_elements_in_locality_order_through_remeshing():
     lowest = np.asarray(air.elements).min(axis=1)[order]
     assert np.all(np.diff(lowest) >= 0) and sorted(order.tolist()) == list(range(air.count))
     assert np.abs(runs[0] - runs[1]).max() < 1e-4
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "gs"])
+def test_launch_orders_are_made_before_the_first_captured_loop(device, solver):
+    """The locality orders (jacobi) and colored copies (gs per color) are made before a loop that is captured at
+    once, not inside the capture, where a CUDA upload would be recorded from a staging buffer instead of done: a
+    loop captured on its first call gives the uncaptured loop's result (on the CPU, where uploads write through,
+    this guards the arithmetic only)."""
+    scene = load_scene("layers_drop_3d")
+    values = scene.resolve({"layers": 2, "resolution": 6, "solver": solver, "check_intersections": False})
+    runs = []
+    for use_graph in (False, True):
+        sim = Simulation(scene, values, device=device)
+        sim.solver.per_color_launches = True
+        sim.solver.settings.use_graph = use_graph
+        sim.solver.capture_after = 1
+        for _ in range(4):
+            sim.step_frame()
+        runs.append(sim.positions())
+    if device == "cpu" or solver == "gs":  # gs has no atomics: bit-identical on CUDA too
+        np.testing.assert_array_equal(runs[0], runs[1])
+    else:
+        np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-4)
