@@ -131,20 +131,30 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
 
 class _LayerMeshes:
     """A "sheets" or "nested" check's layer surfaces kept on the model's device: each layer's mesh is built once
-    and refitted to the call's positions (with its winding-number data, for "nested"), the positions go up once a
-    call, the sides each probed vertex must be on stay on the device, and every layer pair's count comes back
-    in one read (a mesh built, every position uploaded and a count read once a layer pair a frame was 27 BVH
-    builds, uploads and waits a frame at the Cat Walk size: BENCHMARKS.md, *The GPU again*)."""
+    and refitted to the call's positions (with its winding-number data, for "nested"); the positions are the
+    solver's device array or go up once a call; every layer's points are gathered in one launch (the meshes'
+    points are views of one buffer) and every layer pair's probing vertices counted in one launch, with the
+    sides they must be on kept on the device; the counts come back in one read (a mesh built, every position
+    uploaded and a count read once a layer pair a frame was 27 BVH builds, uploads and waits a frame at the Cat
+    Walk size, and then 27 count launches of 2,400 threads each: BENCHMARKS.md, *The GPU again* and *The
+    sweeps' thread order*)."""
 
     def __init__(self, check: LayerCheck, device):
         self.device, self.nested = device, check.kind == "nested"
-        self.ids = [wp.array(ids.astype(np.int32), dtype=wp.int32, device=device) for ids in check.layers]
+        sizes = [len(ids) for ids in check.layers]
+        self.starts = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
+        self.layer_ids = wp.array(np.concatenate(check.layers).astype(np.int32), dtype=wp.int32, device=device)
+        self.points = wp.empty(int(self.starts[-1]), dtype=wp.vec3, device=device)
         self.indices = wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device)
-        self.meshes: list[wp.Mesh | None] = [None] * len(check.layers)
+        self.meshes: list[wp.Mesh] = []
+        pairs = range(1, len(check.layers))
+        probing = [self.pair(k)[1] for k in pairs]
+        self.probe_ids = wp.array(np.concatenate([check.layers[j] for j in probing] or [np.zeros(0)]).astype(np.int32), dtype=wp.int32, device=device)
+        self.probe_pair = wp.array(np.repeat(np.arange(len(probing)), [sizes[j] for j in probing]).astype(np.int32), dtype=wp.int32, device=device)
         self.counts = wp.zeros(max(len(check.layers) - 1, 1), dtype=wp.int32, device=device)
         # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": the sides they start on
         # (+1 until layer_order_violations_3d has found them)
-        default = [np.full(len(self.ids[self.pair(k)[1]]), -1.0 if self.nested else 1.0, np.float32) for k in range(1, len(self.ids))]
+        default = [np.full(sizes[j], -1.0 if self.nested else 1.0, np.float32) for j in probing]
         self.set_expected(check.sides if not self.nested and check.sides is not None else default)
 
     def pair(self, k: int) -> tuple[int, int]:
@@ -153,39 +163,44 @@ class _LayerMeshes:
 
     def set_expected(self, sides: list[np.ndarray]) -> None:
         """Per layer pair k >= 1 (``sides[k - 1]``): the side (+1 / -1) each probing vertex must be on."""
-        self.expected = [wp.array(np.asarray(side, np.float32), dtype=wp.float32, device=self.device) for side in sides]
+        flat = np.concatenate([np.asarray(side, np.float32) for side in sides] or [np.zeros(0, np.float32)])
+        self.expected = wp.array(flat, dtype=wp.float32, device=self.device)
 
-    def _mesh(self, k: int, xs: wp.array) -> wp.Mesh:
-        ids, mesh = self.ids[k], self.meshes[k]
-        points = mesh.points if mesh is not None else wp.empty(len(ids), dtype=wp.vec3, device=self.device)
-        wp.launch(mk3.gather_points, dim=len(ids), inputs=[xs, ids], outputs=[points], device=self.device)
-        if mesh is None:
-            mesh = self.meshes[k] = wp.Mesh(points=points, indices=self.indices, support_winding_number=self.nested)
+    def _refit(self, xs: wp.array) -> None:
+        """Every layer's mesh at positions xs (built at the first call)."""
+        wp.launch(mk3.gather_points, dim=len(self.points), inputs=[xs, self.layer_ids], outputs=[self.points], device=self.device)
+        if not self.meshes:
+            self.meshes = [wp.Mesh(points=self.points[int(a) : int(b)], indices=self.indices, support_winding_number=self.nested)
+                           for a, b in zip(self.starts[:-1], self.starts[1:])]
+            surfaces = [self.pair(k)[0] for k in range(1, len(self.meshes))]
+            self.mesh_ids = wp.array(np.array([self.meshes[j].id for j in surfaces], dtype=np.uint64), dtype=wp.uint64, device=self.device)
         else:
-            mesh.refit()
-        return mesh
+            for mesh in self.meshes:
+                mesh.refit()
 
-    def off_side(self, x: np.ndarray) -> np.ndarray:
-        """Per layer pair k >= 1: the probing vertices not on their expected side of the probed surface."""
+    def off_side(self, x) -> np.ndarray:
+        """Per layer pair k >= 1: the probing vertices not on their expected side of the probed surface. ``x``:
+        host positions, or a wp.array of vec3 on the meshes' device (used as it is)."""
         dev = self.device
-        xs = wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+        on_device = isinstance(x, wp.array) and x.dtype == wp.vec3 and x.device == wp.get_device(dev)
+        xs = x if on_device else wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+        self._refit(xs)
         self.counts.zero_()
-        for k in range(1, len(self.ids)):
-            surface, probing = self.pair(k)
-            mesh = self._mesh(surface, xs)
-            wp.launch(mk3.count_points_off_side, dim=len(self.ids[probing]),
-                      inputs=[mesh.id, xs, self.ids[probing], self.expected[k - 1], int(self.nested), 1.0e6],
-                      outputs=[self.counts[k - 1 : k]], device=dev)
-        return self.counts.numpy()[: len(self.ids) - 1]
+        if len(self.probe_ids):
+            wp.launch(mk3.count_pairs_off_side, dim=len(self.probe_ids),
+                      inputs=[self.mesh_ids, self.probe_pair, xs, self.probe_ids, self.expected, int(self.nested), 1.0e6],
+                      outputs=[self.counts], device=dev)
+        return self.counts.numpy()[: len(self.meshes) - 1]
 
 
-def layer_order_violations_3d(model, x: np.ndarray) -> int:
-    """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place)."""
+def layer_order_violations_3d(model, x) -> int:
+    """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place); ``x``: host
+    positions or the model's device array of them."""
     dev = model.device
     total = 0
     for check in model.layer_checks:
         if check.kind == "stack":
-            total += len(layer_order_violations(x, check.layers))
+            total += len(layer_order_violations(x.numpy() if isinstance(x, wp.array) else x, check.layers))
             continue
         meshes = check.device_meshes
         if meshes is None or meshes.device != dev:

@@ -324,7 +324,9 @@ class Replica:
         """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
         if self.model.dimension != 3 or not self.model.layer_checks:
             return 0
-        return layer_order_violations_3d(self.model, self.positions() if positions is None else positions)
+        if positions is None:  # the state's own positions stay on the device (a batch's hooks keep the frame's end on the host)
+            positions = self.device_positions() if self.sim._hook_positions is None else self.positions()
+        return layer_order_violations_3d(self.model, positions)
 
     def owner_of_particle(self, i: int) -> str:
         for o in list(self.model.objects) + list(self.model.colliders):

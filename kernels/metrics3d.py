@@ -21,8 +21,9 @@ def side_of(mesh: wp.uint64, p: wp.vec3, max_dist: float, closed: int):
 
 
 @wp.kernel
-def count_points_off_side(
-    mesh: wp.uint64,
+def count_pairs_off_side(
+    meshes: wp.array(dtype=wp.uint64),
+    pair: wp.array(dtype=wp.int32),
     x: wp.array(dtype=wp.vec3),
     ids: wp.array(dtype=wp.int32),
     expected: wp.array(dtype=wp.float32),
@@ -30,12 +31,14 @@ def count_points_off_side(
     max_dist: float,
     count: wp.array(dtype=wp.int32),
 ):
-    """Counts the points x[ids[k]] not on the side ``expected[k]`` (side_of: +1 / -1; 0: not checked) of
-    the mesh."""
+    """Counts, for every layer pair at once, the points x[ids[k]] not on the side ``expected[k]`` (side_of: +1 /
+    -1; 0: not checked) of their pair's surface: probe k belongs to pair[k], whose surface is meshes[pair[k]];
+    each pair's count in count[pair[k]]."""
     k = wp.tid()
     if expected[k] != 0.0:
-        if side_of(mesh, x[ids[k]], max_dist, closed) * expected[k] <= 0.0:
-            wp.atomic_add(count, 0, 1)
+        c = pair[k]
+        if side_of(meshes[c], x[ids[k]], max_dist, closed) * expected[k] <= 0.0:
+            wp.atomic_add(count, c, 1)
 
 
 @wp.kernel
