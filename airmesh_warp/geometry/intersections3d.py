@@ -358,11 +358,10 @@ class TriangleIntersectionChecker:
             if self.x64 is None or len(self.x64) != len(x):
                 self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
             self.count.zero_()
+            # flags non-finite coordinates in count[1], read with the pair count (find): one wait instead of two
             wp.launch(_k.convert_float32, dim=len(x), inputs=[x, self.x64, self.count], device=d)
             if self.max_id >= len(x):
                 raise InputError("triangles reference vertex ids outside the points array")
-            if int(self.count.numpy()[1]):
-                raise InputError("points contain non-finite coordinates")
             wp.launch(_k.boxes_from_float32, dim=len(self.t), inputs=[x, self.tris, self.lowers, self.uppers], device=d)
             return lambda: x.numpy().astype(np.float64)
         if isinstance(points, wp.array):  # another dtype (vec3d, (n, 3) floats): via the host
@@ -379,19 +378,26 @@ class TriangleIntersectionChecker:
     def find(self, points) -> np.ndarray:
         """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted (as the function)."""
         f, d = len(self.t), self.device
+        self.count.zero_()
         host_points = self._upload(points)
         if f < 2:
+            if int(self.count.numpy()[1]):
+                raise InputError("points contain non-finite coordinates")
             return np.zeros((0, 2), dtype=np.int64)
         if self.bvh is None or not self.refit:
             self.bvh = wp.Bvh(self.lowers, self.uppers)
         else:
             self.bvh.refit()
-        for _ in range(3):
-            self.count.zero_()
+        for attempt in range(3):
+            if attempt:
+                self.count.zero_()
             capacity = self.pairs.shape[0]
             inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, self.prefilter, capacity]
             wp.launch(_k.collect_undecided_pairs, dim=f, inputs=inputs + [self.count, self.pairs], device=d)
-            total = int(self.count.numpy()[0])
+            counts = self.count.numpy()
+            if int(counts[1]):
+                raise InputError("points contain non-finite coordinates")
+            total = int(counts[0])
             if total < 0:
                 raise InputError("too many undecided triangle pairs (int32 counter overflow)")
             if total <= capacity:
