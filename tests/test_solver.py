@@ -160,7 +160,7 @@ def test_remesh_lookahead_lets_a_box_slide_past_wall_vertices():
 @pytest.mark.parametrize("name, overrides", [("mixer_2d", {}), ("layers_drop_3d", {"layers": 3, "resolution": 8})])
 def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshing(name, overrides):
     """The GPU's gs layout (one launch per color: at a fixed capacity with the range read on the device for the
-    remeshed 2D air, at the host's offsets for sets never recolored) does the same arithmetic as the CPU's
+    remeshed 2D air, at the host's offsets from copies in color order for sets never recolored) does the same arithmetic as the CPU's
     single launch over the colored order, also after remeshing recolored the air; the captured graph survives
     the recoloring (no capacity grew)."""
     scene = load_scene(name)
@@ -173,6 +173,9 @@ def test_per_color_launches_at_capacity_match_one_ordered_launch_through_remeshi
         flips = sum(sim.step_frame().flips for _ in range(12))
         runs.append(sim.positions())
     assert flips > 0 or sim.model.dimension == 3, "the 2D scene must remesh for this test to mean anything"
+    # sets never recolored launch from copies in color order (colored_copy.py): the 3D air and the distances
+    copied = {id(sim.model.distances)} | ({id(sim.model.air)} if sim.model.dimension == 3 else set())
+    assert set(sim.solver._colored) == copied
     np.testing.assert_array_equal(runs[0], runs[1])
     assert sim.solver.recaptures == 0
 
@@ -344,3 +347,26 @@ def test_jacobi_walks_its_elements_in_locality_order_through_remeshing():
     lowest = np.asarray(air.elements).min(axis=1)[order]
     assert np.all(np.diff(lowest) >= 0) and sorted(order.tolist()) == list(range(air.count))
     assert np.abs(runs[0] - runs[1]).max() < 1e-4
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "gs"])
+def test_launch_orders_are_made_before_the_first_captured_loop(device, solver):
+    """The locality orders (jacobi) and colored copies (gs per color) are made before a loop that is captured at
+    once, not inside the capture, where a CUDA upload would be recorded from a staging buffer instead of done: a
+    loop captured on its first call gives the uncaptured loop's result (on the CPU, where uploads write through,
+    this guards the arithmetic only)."""
+    scene = load_scene("layers_drop_3d")
+    values = scene.resolve({"layers": 2, "resolution": 6, "solver": solver, "check_intersections": False})
+    runs = []
+    for use_graph in (False, True):
+        sim = Simulation(scene, values, device=device)
+        sim.solver.per_color_launches = True
+        sim.solver.settings.use_graph = use_graph
+        sim.solver.capture_after = 1
+        for _ in range(4):
+            sim.step_frame()
+        runs.append(sim.positions())
+    if device == "cpu" or solver == "gs":  # gs has no atomics: bit-identical on CUDA too
+        np.testing.assert_array_equal(runs[0], runs[1])
+    else:
+        np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-4)
