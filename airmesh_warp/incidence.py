@@ -122,7 +122,7 @@ class Incidence:
         particles of changed elements are sorted again (rows_after_edits)."""
         elements = np.asarray(elements)
         rows = None
-        if self._elements.shape == elements.shape:
+        if elements.ndim == 2 and self._elements.shape == elements.shape:
             rows = rows_after_edits(self.host, self._elements, elements, self.room)
         self.host = rows if rows is not None else incidence_rows(elements, self.num_particles, self.room)
         self._elements = elements.copy()  # the caller may rewrite its array in place

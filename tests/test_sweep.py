@@ -314,3 +314,29 @@ def test_a_batch_with_device_flips_checks_the_others_when_one_goes_non_finite(tm
     alone = run_sweep(load_sweep(write_spec(tmp_path, body, frames=10, name="a.toml")), str(tmp_path / "a"), device="cpu", batch=1)
     assert [r["status"] for r in batch.rows] == ["ok", "non-finite", "ok"]
     assert metric_view(batch.rows) == metric_view(alone.rows)
+
+
+def test_frames_hold_off_full_collections_and_give_the_thresholds_back():
+    """A sweep's frames run without full collections (the oldest generation's threshold raised), nested or from
+    threads alike; the thresholds are as they were after the last one."""
+    import gc
+    import threading
+
+    from airmesh_warp.tools.sweep_run import _no_full_collections
+
+    before = gc.get_threshold()
+    seen, ready = [], threading.Barrier(2)
+
+    def frames():
+        with _no_full_collections():
+            ready.wait()
+            seen.append(gc.get_threshold()[2])
+            ready.wait()
+
+    threads = [threading.Thread(target=frames) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(t2 > 10**6 for t2 in seen) and len(seen) == 2
+    assert gc.get_threshold() == before

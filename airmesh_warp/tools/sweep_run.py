@@ -75,19 +75,30 @@ class _Recorder:
             (self.writer.save if ok_or_valid else self.writer.discard)()
 
 
+_COLLECTIONS = {"held": 0, "thresholds": None}  # _no_full_collections: how many hold them off, the thresholds before
+_COLLECTIONS_LOCK = threading.Lock()
+
+
 @contextmanager
 def _no_full_collections():
     """The frames run without Python's full (oldest-generation) collections; the young ones go on. A full
     collection traverses every tracked object: Warp's kernels and modules and a batch's build are some 200,000
     at 256 replicas, one pass of 0.1 s, which the frames' allocations triggered once in a 30-frame batch. The
     collector's own bookkeeping is left as it was (gc.freeze would shrink its count of old objects, and so
-    make full collections more frequent after the frames), and one is due where the frames' objects call for it."""
-    thresholds = gc.get_threshold()
-    gc.set_threshold(thresholds[0], thresholds[1], 1 << 30)
+    make full collections more frequent after the frames), and one is due where the frames' objects call for it.
+    Counted, so that points run in threads of one process (Dask) give the thresholds back once, as they were."""
+    with _COLLECTIONS_LOCK:
+        if _COLLECTIONS["held"] == 0:
+            _COLLECTIONS["thresholds"] = gc.get_threshold()
+            gc.set_threshold(*_COLLECTIONS["thresholds"][:2], 1 << 30)
+        _COLLECTIONS["held"] += 1
     try:
         yield
     finally:
-        gc.set_threshold(*thresholds)
+        with _COLLECTIONS_LOCK:
+            _COLLECTIONS["held"] -= 1
+            if _COLLECTIONS["held"] == 0:
+                gc.set_threshold(*_COLLECTIONS["thresholds"])
 
 
 _REFERENCE_CACHE: dict[str, Any] = {}
