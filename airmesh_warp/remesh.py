@@ -146,9 +146,8 @@ class Remesher:
             ce = np.asarray(constrained_edges, dtype=np.int64).reshape(-1, 2)
             # edge_id of each, its keys made at once (a batch has thousands of constrained edges)
             lo, hi = np.minimum(ce[:, 0], ce[:, 1]), np.maximum(ce[:, 0], ce[:, 1])
-            inside = ((lo >= 0) & (hi < self._key_base)).tolist()
-            index = self._index()
-            ids = np.array([index.get(key, -1) if ok else -1 for key, ok in zip((lo * self._key_base + hi).tolist(), inside)], dtype=np.int64)
+            inside = (lo >= 0) & (hi < self._key_base)
+            ids = self._edge_ids(np.where(inside, lo * self._key_base + hi, -1))
             self.constrained[ids[ids >= 0]] = True
             # Constrained edges that are no air-mesh edge (e.g. an object's interior edges) cannot flip anyway.
             self.missing_constrained_edges = ce[ids < 0]
@@ -191,6 +190,18 @@ class Remesher:
         if hi >= self._key_base or lo < 0:
             return -1
         return self._index().get(lo * self._key_base + hi, -1)
+
+    def _edge_ids(self, keys: np.ndarray) -> np.ndarray:
+        """The id of the edge of each key (lo * key_base + hi), -1 where there is none (or the key is -1), at once
+        from the sorted keys of the edges (no dict: with the device flips the host rarely needs one)."""
+        ev = self.edge_vertices
+        edge_keys = np.minimum(ev[:, 0], ev[:, 1]).astype(np.int64) * self._key_base + np.maximum(ev[:, 0], ev[:, 1])
+        by_key = np.argsort(edge_keys, kind="stable")
+        at = np.minimum(np.searchsorted(edge_keys[by_key], keys), max(len(by_key) - 1, 0))
+        if not len(by_key):
+            return np.full(len(keys), -1, np.int64)
+        found = (edge_keys[by_key[at]] == keys) & (keys >= 0)
+        return np.where(found, by_key[at], -1).astype(np.int64)
 
     def _index(self) -> dict[int, int]:
         """Edge key (lo * key_base + hi) -> edge id, made from ``edge_vertices`` where adopt dropped it."""

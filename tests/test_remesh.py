@@ -243,3 +243,23 @@ def test_random_flip_sequences_stay_valid(kind, size, seed, n_flips, n_cons, she
     assert res.min_quality >= qualities(q, old).min() - 1e-6
     assert np.array_equal(r.triangles_device.numpy(), r.triangles)
     assert set(np.flatnonzero(np.any(r.triangles != old, axis=1)).tolist()) <= set(res.changed_triangles.tolist())
+
+
+def test_edge_ids_at_once_equal_the_edge_index():
+    """The constrained edges' ids found at once from the sorted edge keys (_edge_ids) equal the dict's (edge_id),
+    -1 for pairs that are no edge (interior diagonals, vertices out of range), also after device flips (adopt)."""
+    rng = np.random.default_rng(4)
+    tris, _ = grid_mesh(6, rng)
+    pairs = np.concatenate([rng.integers(0, 49, (200, 2)), [[0, 1], [48, 47], [-1, 3], [5, 60]]])
+    rem = Remesher(tris, pairs, DEVICE)
+    for _ in range(2):
+        keys = np.where((pairs.min(1) >= 0) & (pairs.max(1) < rem._key_base), pairs.min(1) * rem._key_base + pairs.max(1), -1)
+        assert rem._edge_ids(keys).tolist() == [rem.edge_id(int(u), int(v)) if min(u, v) >= 0 else -1 for u, v in pairs]
+        flipped = rem.edge_vertices.copy()
+        e = int(np.flatnonzero(rem.candidate)[0])
+        a, b = rem.edge_vertices[e]
+        t0, t1 = rem.edge_triangles[e]
+        c = int(np.setdiff1d(rem.triangles[t0], [a, b])[0])
+        d = int(np.setdiff1d(rem.triangles[t1], [a, b])[0])
+        flipped[e] = (d, c)  # the edge's ids as a device flip leaves them (only the index is read here)
+        rem.adopt(rem.triangles, flipped, rem.edge_triangles, rem.tri_edges)
