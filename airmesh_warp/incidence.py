@@ -77,7 +77,8 @@ class Incidence:
     """incidence_rows on the device (``start``, ``codes``: views of one buffer, written with one upload) and on
     the host (``host``); ``update`` rewrites them in place (same sizes after edge flips), so captured graphs
     keep pointing at them. ``on_layout``: the device rows are written by a slotted launch layout with its slots
-    (launch_ranges.ColorRanges ``rows``, the device flips' layout), after each ``update``; here only the host's."""
+    (launch_ranges.ColorRanges ``rows``, the device flips' layout), after each ``update``; here only the host's.
+    ``share``: they are parts of another buffer, uploaded by its owner."""
 
     def __init__(self, elements: np.ndarray, num_particles: int, device, room: int = 0, on_layout: bool = False):
         self.num_particles = num_particles
@@ -85,14 +86,31 @@ class Incidence:
         self.on_layout = on_layout
         self.host = start, codes = incidence_rows(elements, num_particles, room)
         self.start = self.codes = None
+        self.shared = None  # a Packed of another owner that holds the rows (share)
         if not on_layout:
-            self._packed = Packed({"start": wp.int32, "codes": wp.int32}, {"start": len(start), "codes": len(codes)}, device)
+            self._packed = Packed({"rows_start": wp.int32, "rows_codes": wp.int32}, {"rows_start": len(start), "rows_codes": len(codes)}, device)
             self._write()
+
+    def share(self, packed: Packed) -> None:
+        """The device rows from now on parts ``rows_start`` and ``rows_codes`` of ``packed``, put there by each
+        update for the packed's owner to upload with its other parts (the 3D air's buffer: the rows go up with
+        the tets, Solver.topology_changed)."""
+        assert not self.on_layout
+        self.shared = self._packed = packed
+        self._write()
+
+    def take_views(self) -> None:
+        """``start`` and ``codes`` as the packed's views now (after a write that may have moved the buffer)."""
+        self.start, self.codes = self._packed.views["rows_start"], self._packed.views["rows_codes"]
 
     def _write(self) -> None:
         start, codes = self.host
-        self._packed.write({"start": start, "codes": codes})
-        self.start, self.codes = self._packed.views["start"], self._packed.views["codes"]
+        values = {"rows_start": start, "rows_codes": codes}
+        if self.shared is not None:
+            self.shared.put(values)
+        else:
+            self._packed.write(values)
+        self.take_views()
 
     def update(self, elements: np.ndarray, spans=None) -> None:
         """In place; a fresh ``codes`` array (a view of the same buffer while it has room) where the number of

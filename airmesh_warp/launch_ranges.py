@@ -54,6 +54,7 @@ class ColorRanges:
         self.group_of = None if group_of is None else np.asarray(group_of, np.int64)
         self.groups = 1 if group_of is None else int(self.group_of.max(initial=0)) + 1
         self.grown = 0  # how often a capacity had to grow (each time a graph is captured again)
+        self.shared = None  # a Packed that holds ``ranges`` (share)
         self._allocate(offsets, order)
 
     def _unit_counts(self, offsets, order) -> np.ndarray:
@@ -81,9 +82,20 @@ class ColorRanges:
             if self.rows is not None:
                 sizes.update(rows_start=len(self.rows.host[0]), rows_codes=len(self.rows.host[1]))
             self._packed = Packed(dict.fromkeys(sizes, wp.int32), sizes, self.device)
-        else:
+        elif self.shared is None:
             self.ranges = wp.zeros(2 * len(self.capacity), dtype=wp.int32, device=self.device)
         self._write(offsets, order)
+
+    def share(self, packed: Packed) -> None:
+        """The ranges (not slotted) from now on part ``ranges`` of ``packed``, put there by each write for the
+        packed's owner to upload with its other parts (the 3D air's buffer: Solver.topology_changed)."""
+        assert not self.slotted
+        self.shared = packed
+        self._write(self._offsets)
+
+    def take_views(self) -> None:
+        """``ranges`` as the shared packed's view now (after a write that may have moved the buffer)."""
+        self.ranges = self.shared.views["ranges"]
 
     def bounds(self, color: int) -> tuple[int, int]:
         """(first, stop) launch arguments of a color: its host offsets where the set is never recolored (no
@@ -115,6 +127,9 @@ class ColorRanges:
             self.slots, self.pos, self.ranges, self.order = (self._packed.views[name] for name in ("slots", "pos", "ranges", "order"))
             if self.rows is not None:
                 self.rows.start, self.rows.codes = self._packed.views["rows_start"], self._packed.views["rows_codes"]
+        elif self.shared is not None:
+            self.shared.put({"ranges": np.stack([bounds[:-1], bounds[1:]], axis=1).ravel()})
+            self.take_views()
         else:
             upload(self.ranges, np.stack([bounds[:-1], bounds[1:]], axis=1).astype(np.int32).ravel())
 

@@ -46,6 +46,13 @@ class ConstraintSet:
     def count(self) -> int:
         return len(self.elements)
 
+    def take_views(self) -> None:
+        """The device arrays that are parts of ``packed`` (named as the fields) set to its views now (after a
+        write that may have moved the buffer)."""
+        for name, view in self.packed.views.items():
+            if name in self.__dataclass_fields__:
+                setattr(self, name, view)
+
     @property
     def num_colors(self) -> int:
         return len(self.offsets) - 1

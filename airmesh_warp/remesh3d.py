@@ -52,6 +52,14 @@ _six_volumes = six_volumes  # the name the tests use
 # last three also inputs: each candidate's walk, kept with it)
 _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float, wp.int32, wp.int32, kr3.vec6i, wp.int32)}
 _WALK = 2  # the first of mark_edge_removals' outputs that are also inputs
+# what a full marking reads (every tet, every live candidate and its walk so far: mark_edge_removals' walked,
+# rings, tops, which it writes back), uploaded as one buffer (_upload_all); what a round after it adds (the tets
+# it rewrote, its new candidates), another: one upload a round on CUDA, where each is a wait for the device
+_ALL = {"tets": wp.vec4i, "pairs": wp.vec2i, "ring_edges": wp.vec2i, "ring_tets": wp.int32, "ring_degree": wp.int32,
+        "walked": wp.int32, "rings": kr3.vec6i, "tops": wp.int32}
+_NEW = {"changed": wp.int32, "changed_tets": wp.vec4i, "pairs": wp.vec2i, "ring_edges": wp.vec2i, "ring_tets": wp.int32,
+        "ring_degree": wp.int32}
+_TAILS = {"ring_tets": (kr3.MAX_RING,)}  # a ring candidate's tets: a row of MAX_RING ids
 
 
 @dataclass
@@ -105,7 +113,7 @@ class TetRemesher:
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
-        self._kept: dict = {}  # device buffers of the candidates (_kept_array)
+        self._uploads: dict = {}  # the candidates on the device: Packed buffers by name (_ALL, _NEW; _packed)
         self._launches: dict = {}  # recorded launches (_launch)
         self._views: dict = {}  # host views of the kept buffers (_host)
         self._rounds: dict = {}  # FlipRound per buffers and settings (_round)
@@ -132,27 +140,18 @@ class TetRemesher:
         a = self.adjacency
         return {n: (a.ring_edges[a.ring_degree == n], a.ring_tets[a.ring_degree == n, :n]) for n in range(2, kr3.MAX_RING + 1)}
 
-    def _kept_array(self, name: str, host: np.ndarray, dtype) -> wp.array:
-        """``host`` (n, ...) written into the first n rows of a device buffer kept across rounds (grown by a
-        quarter when too small; rows past n are stale, the kernels launch over n): the same arrays every
-        round, so the recorded launches stay valid and no Warp array is built per round (~50 us each here)."""
-        n = len(host)
-        buf = self._kept.get(name)
-        if buf is None or buf.shape[0] < n:
-            size = max(int(n * 1.25), 16)
-            shape = size if wp.types.type_is_vector(dtype) or host.ndim == 1 else (size, *host.shape[1:])
-            buf = self._kept[name] = wp.zeros(shape, dtype=dtype, device=self.device)
-        self._write(buf, host)
-        return buf
-
-    def _write(self, buf: wp.array, host: np.ndarray) -> None:
-        """The first len(host) rows of the int32 buffer ``buf`` set to ``host``."""
-        n = len(host)
-        if n:
-            if self.device.is_cpu:
-                self._host(buf)[:n] = host
-            else:
-                buf[:n].assign(wp.array(np.ascontiguousarray(host, dtype=np.int32), dtype=buf.dtype, device="cpu"))
+    def _upload(self, name: str, values: dict) -> Packed:
+        """``values`` written into the first rows of the parts of the Packed buffer ``name`` (_ALL or _NEW) with
+        one upload. Its views span each part's room (rows past those written are stale, the kernels launch over
+        the rows in use): the same arrays every round until a part outgrows its room, so the recorded launches
+        stay valid and no Warp array is built per round (~50 us each here)."""
+        packed = self._uploads.get(name)
+        if packed is None:
+            parts = _ALL if name == "all" else _NEW
+            room = {part: max(int(len(values.get(part, ())) * 1.25), 16) for part in parts}
+            packed = self._uploads[name] = Packed(parts, room, self.device, tails=_TAILS, whole=True)
+        packed.write(values)
+        return packed
 
     def _host(self, buf: wp.array) -> np.ndarray:
         """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
@@ -166,11 +165,21 @@ class TetRemesher:
             view = self._views[id(buf)] = (buf, buf.numpy())
         return view[1]
 
-    def _upload_candidates(self, prefix: str, pairs, ring_edges, ring_tets, ring_degree):
-        self._pairs_dev = self._kept_array(prefix + "pairs", pairs, wp.vec2i)
-        self._ring_dev = (self._kept_array(prefix + "ring_edges", ring_edges, wp.vec2i),
-                          self._kept_array(prefix + "ring_tets", ring_tets, wp.int32),
-                          self._kept_array(prefix + "ring_degree", ring_degree, wp.int32))
+    def _upload_all(self) -> None:
+        """The tets and every live candidate with its walk so far (zero where none is walked) in one upload; the
+        rows the device lists hold: ``_live`` (None: the first n)."""
+        pl, rl = self.adjacency.pair_list, self.adjacency.ring_list
+        self._live = pr, rr = pl.live_rows(), rl.live_rows()
+        n = rl.count(rr)
+        values = {"tets": self.tets, "pairs": pl.column_at(0, pr), "ring_edges": rl.column_at(0, rr), "ring_tets": rl.column_at(2, rr),
+                  "ring_degree": rl.column_at(1, rr)}
+        walks = ("walked", "rings", "tops")
+        if rl.marks:
+            values.update({name: rl.mark_at(j, rr) for j, name in enumerate(walks, _WALK)})
+        else:  # RING_UNWALKED
+            values.update(walked=np.zeros(n, np.int32), rings=np.zeros((n, kr3.MAX_RING), np.int32), tops=np.zeros(n, np.int32))
+        self._tets_dev = self._upload("all", values).views["tets"]
+        self._device_stale = False
 
     def _launch(self, kernel, dim: int, inputs: list, outputs: list, moving: int = 1) -> None:
         """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
@@ -221,38 +230,35 @@ class TetRemesher:
 
     def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
         """Launches a marking kernel over ``dim`` candidates; returns its outputs (_MARKS) and ``dim``, which
-        _results reads. The ring kernel's ``walks``: the candidates' walks so far (their marks from _WALK on) to
-        put in, None where none is walked, () where the buffers hold them already (the same candidates as at
-        the last launch)."""
+        _results reads. The ring kernel's ``walks``: the device arrays holding the candidates' walks so far (its
+        outputs from _WALK on, also inputs: parts of the candidates' upload); None: its own, unwalked."""
         dtypes = _MARKS[kernel.key]
+        own = dtypes if walks is None else dtypes[:_WALK]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
-            bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in dtypes]
-            if walks == ():
-                raise RuntimeError("3D remesher: the walks kept on the device are gone")
-        if kernel is kr3.mark_edge_removals and dim:
-            if walks is None:  # RING_UNWALKED
-                if self.device.is_cpu:
-                    self._host(bufs[_WALK])[:dim] = 0
-                else:
-                    bufs[_WALK][:dim].zero_()
+            bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in own]
+        if kernel is kr3.mark_edge_removals and dim and walks is None:  # RING_UNWALKED
+            if self.device.is_cpu:
+                self._host(bufs[_WALK])[:dim] = 0
             else:
-                for buf, walk in zip(bufs[_WALK:], walks):
-                    self._write(buf, walk[:dim])
+                bufs[_WALK][:dim].zero_()
+        outputs = bufs if walks is None else [*bufs, *walks]
         if dim:
-            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], bufs, moving=2)
-        return bufs, dim
+            self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outputs, moving=2)
+        return outputs, dim
 
-    def _results(self, *marked) -> list:
+    def _results(self, *marked, arrays: tuple = ()) -> tuple[list, list | None]:
         """The host values of markings' outputs (each ``_mark``'s (buffers, dim)): views of the buffers, or with
-        ``reads_together`` one read-back of all those that marked anything."""
+        ``reads_together`` one read-back of all those that marked anything and of ``arrays`` (whose values come
+        second; None without ``reads_together``)."""
         if not self.reads_together:
-            return [[self._host(b)[:dim] for b in bufs] for bufs, dim in marked]
-        read = [b for bufs, dim in marked if dim for b in bufs]
-        values = iter(self._read(read) if read else [])
+            return [[self._host(b)[:dim] for b in bufs] for bufs, dim in marked], None
+        read = [b for bufs, dim in marked if dim for b in bufs] + list(arrays)
+        values = self._read(read) if read else []
+        rest = iter(values)
         empty = lambda b: np.zeros((0, *getattr(b.dtype, "_shape_", ())), wp.dtype_to_numpy(getattr(b.dtype, "_wp_scalar_type_", b.dtype)))  # noqa: E731
-        return [[next(values)[:dim] if dim else empty(b) for b in bufs] for bufs, dim in marked]
+        return [[next(rest)[:dim] if dim else empty(b) for b in bufs] for bufs, dim in marked], values[len(values) - len(arrays) :]
 
     def _read(self, arrays: list) -> list:
         """The host values of ``arrays`` in one read-back (a Readback kept per list of arrays: its host buffers
@@ -266,50 +272,47 @@ class TetRemesher:
         entry[1].start()
         return entry[1].result()
 
-    def _mark_all(self, x, ahead) -> None:
+    def _mark_all(self, x, ahead, positions: bool = False):
         """The gains of every candidate (a pass's first round: the positions are new). The lists' live rows are
-        marked where they are, compacted or not (the marked rows are put in key order when picked, _marked)."""
+        marked where they are, compacted or not (the marked rows are put in key order when picked, _marked).
+        ``positions``: with ``reads_together``, the positions (and ahead) come back in the marks' read-back, and
+        are returned ([x] or [x, ahead]; else None)."""
         a = self.adjacency
         pl, rl = a.pair_list, a.ring_list
-        walks = ()  # the ring kernel's buffers hold the walks of the candidates on the device
         if self._device_stale:
-            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
-            self._live = (pl.live_rows(), rl.live_rows())  # the rows the device lists hold (None: the first n)
-            pr, rr = self._live
-            self._upload_candidates("", pl.column_at(0, pr), rl.column_at(0, rr), rl.column_at(2, rr), rl.column_at(1, rr))
-            walks = [rl.mark_at(j, rr) for j in range(_WALK, len(rl.marks))] if rl.marks else None
-            self._device_stale = False
+            self._upload_all()
         pr, rr = self._live
         self._qualities(x, ahead)
-        faces, rings = self._results(self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [self._pairs_dev], "23"),
-                                     self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), list(self._ring_dev), "rings", walks))
+        d = self._uploads["all"].views
+        (faces, rings), read = self._results(
+            self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [d["pairs"]], "23"),
+            self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), [d["ring_edges"], d["ring_tets"], d["ring_degree"]], "rings",
+                       [d["walked"], d["rings"], d["tops"]]),
+            arrays=(() if not positions else (x,) if ahead is x else (x, ahead)))
         pl.put_marks(pr, faces)
         rl.put_marks(rr, rings)
+        return read if positions else None
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
         ring lists), after the qualities of the tets ``changed``: the others' gains are those of the round
         before."""
-        a = self.adjacency
         k = len(self.tets)
-        buf = self._kept.get("tets")
-        if self.device.is_cpu and buf is not None and buf.shape[0] >= k and self._quality.shape[0] >= k:
-            rewritten = np.take(self.tets, changed, axis=0)
-            put_rows(self._host(buf), changed, rewritten)
-            sub = self._kept_array("changed_tets", rewritten, wp.vec4i)
-            for q, at in ((self._quality, x), (self._quality_ahead, ahead)) if ahead is not x else ((self._quality, x),):
-                out = self._kept.get("changed_quality")
-                if out is None or out.shape[0] < len(changed):
-                    out = self._kept["changed_quality"] = wp.zeros(max(int(len(changed) * 1.25), 16), dtype=float, device=self.device)
-                self._launch(kr3.tet_qualities, len(changed), [at, sub], [out])
-                self._host(q)[changed] = self._host(out)[: len(changed)]
-        else:
-            self._tets_dev = self._kept_array("tets", self.tets, wp.vec4i)
+        pl, rl = self.adjacency.pair_list, self.adjacency.ring_list
+        # the rewritten tets and the new candidates in one upload; the tets put in place on the device
+        d = self._upload("new", {"changed": changed, "changed_tets": np.take(self.tets, changed, axis=0), "pairs": pl.take(0, new23),
+                                "ring_edges": rl.take(0, newr), "ring_tets": rl.take(2, newr), "ring_degree": rl.take(1, newr)}).views
+        if self._uploads["all"].capacity["tets"] >= k and self._quality.shape[0] >= k:
+            looking = int(ahead is not x)
+            if len(changed):
+                self._launch(kr3.put_changed_tets, len(changed), [x, ahead, looking, d["changed"], d["changed_tets"]],
+                             [self._tets_dev, self._quality, self._quality_ahead if looking else self._quality], moving=2)
+        else:  # more tets than the device's room: all of them (one upload more), every quality anew
+            self._tets_dev = self._upload("all", {"tets": self.tets}).views["tets"]
             self._qualities(x, ahead)
-        pl, rl = a.pair_list, a.ring_list
-        self._upload_candidates("new_", pl.take(0, new23), rl.take(0, newr), rl.take(2, newr), rl.take(1, newr))
-        faces, rings = self._results(self._mark(kr3.mark_face_flips, x, ahead, len(new23), [self._pairs_dev], "new_23"),
-                                     self._mark(kr3.mark_edge_removals, x, ahead, len(newr), list(self._ring_dev), "new_rings"))
+        (faces, rings), _ = self._results(
+            self._mark(kr3.mark_face_flips, x, ahead, len(new23), [d["pairs"]], "new_23"),
+            self._mark(kr3.mark_edge_removals, x, ahead, len(newr), [d["ring_edges"], d["ring_tets"], d["ring_degree"]], "new_rings"))
         pl.put_marks(new23, faces)
         rl.put_marks(newr, rings)
         self._device_stale = True  # the full candidate lists are not on the device
@@ -348,20 +351,20 @@ class TetRemesher:
         changed, kept = None, None  # kept: the candidate rows the last round added (set with changed)
         while rounds < self.max_rounds:
             rounds += 1
+            positions = None  # with reads_together: read back with the pass's first marks
             if changed is None:
-                self._mark_all(x, ahead)
+                positions = self._mark_all(x, ahead, positions=p is None)
             else:
                 self._mark_new(x, ahead, changed, *kept)
             pairs, rings = self._marked()
             if pairs.size == 0 and rings.size == 0:
                 break
             if p is None:
-                if self.reads_together:
-                    read = self._read([x] if ahead is x else [x, ahead])
-                    x32, ahead32 = read[0], read[-1]
-                else:
-                    x32 = x.numpy()
-                    ahead32 = x32 if ahead is x else ahead.numpy()
+                if positions is not None:
+                    x32, ahead32 = positions[0], positions[-1]
+                else:  # on the CPU views of the arrays
+                    x32 = self._host(x)
+                    ahead32 = x32 if ahead is x else self._host(ahead)
                 p = x32.astype(np.float64)
                 p_ahead = p if ahead is x else ahead32.astype(np.float64)
                 # with coordinate-major copies, and whether the predicates may skip their range test on them
@@ -444,25 +447,31 @@ def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
 
 # the air set's device arrays that 3D flips rewrite together: views of one buffer (pack_air), one upload a pass
 AIR_PARTS = {"elements_wp": wp.vec4i, "rest": wp.float32, "c_min": wp.float32, "order": wp.int32, "natural": wp.int32}
+# the solver's arrays of the same air in the same buffer (its incidence rows and color ranges: Solver.share_air_layout)
+LAYOUT_PARTS = {"rows_start": wp.int32, "rows_codes": wp.int32, "ranges": wp.int32}
 
 
 def pack_air(air) -> None:
-    """The air set's device arrays moved into one buffer with room for more tets (``air.packed``; their values
-    read back once, here), so that set_air_tets writes them with one upload and the host keeps their values."""
-    air.packed = Packed(AIR_PARTS, dict.fromkeys(AIR_PARTS, int(air.count * 1.25) + 16), air.rest.device)
-    _write_air(air, {"elements_wp": air.elements, "rest": air.rest.numpy(), "c_min": air.c_min.numpy(), "order": air.order_host})
+    """The air set's device arrays moved into one buffer with room for more tets and the solver's rows and
+    ranges (``air.packed``; their values read back once, here), so that a pass writes them with one upload
+    (set_air_tets, then Solver.topology_changed) and the host keeps their values."""
+    room = int(air.count * 1.25) + 16
+    air.packed = Packed({**AIR_PARTS, **LAYOUT_PARTS}, {**dict.fromkeys(AIR_PARTS, room), "rows_start": 16, "rows_codes": 4 * room,
+                                                       "ranges": 64}, air.rest.device)
+    _put_air(air, {"elements_wp": air.elements, "rest": air.rest.numpy(), "c_min": air.c_min.numpy(), "order": air.order_host})
+    air.packed.write()
 
 
-def _write_air(air, values: dict) -> None:
-    air.packed.write({**values, "natural": np.arange(len(values["elements_wp"]))})
-    for name in AIR_PARTS:
-        setattr(air, name, air.packed.views[name])
+def _put_air(air, values: dict) -> None:
+    air.packed.put({**values, "natural": np.arange(len(values["elements_wp"]))})
+    air.take_views()
 
 
 def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, colors: np.ndarray) -> None:
-    """Puts tets (with their rest values, minimum fractions and colors) into the air set: in place, with one
-    upload, into ``air.packed`` (pack_air, done here at the first call); where the count changed the arrays
-    are new views of that buffer (a new buffer where it outgrew its room)."""
+    """Puts tets (with their rest values, minimum fractions and colors) into the air set: in place, into
+    ``air.packed`` (pack_air, done here at the first call), which the solver's topology_changed (to be called
+    next) uploads with its rows and ranges (on the CPU the buffer itself is written here); where the count
+    changed the arrays are new views of that buffer (a new buffer where it outgrew its room)."""
     tets = np.ascontiguousarray(tets, dtype=np.int32)
     k = len(tets)
     order, offsets = color_groups(colors, int(colors.max()) + 1 if k else 0)
@@ -470,7 +479,7 @@ def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, 
     if air.packed is None:
         pack_air(air)
     air.order_host = order.astype(np.int32)
-    _write_air(air, {"elements_wp": tets, "rest": np.asarray(rest, np.float32), "c_min": c_min, "order": air.order_host})
+    _put_air(air, {"elements_wp": tets, "rest": np.asarray(rest, np.float32), "c_min": c_min, "order": air.order_host})
     air.elements = tets
     air.min_fraction = np.asarray(fraction, np.float64)
     air.colors = np.asarray(colors, np.int32)

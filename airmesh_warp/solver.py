@@ -175,7 +175,32 @@ class Solver:
         """The air will be recolored while stepping (3D flips): its colors launch with slack, as in 2D."""
         air = self.model.air
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
+        if self._share_air_layout() is not None:
+            self._write_air_layout()
         self.invalidate_graphs()
+
+    def _share_air_layout(self):
+        """3D flips with the air's arrays in one buffer (``air.packed``, remesh3d.pack_air): the air's incidence
+        rows and color ranges moved into it too, so that a pass uploads all three at once (_write_air_layout);
+        returns the buffer (None elsewhere)."""
+        air = self.model.air
+        packed = air.packed if self.model.dimension == 3 else None
+        if packed is not None:
+            r = self._ranges[id(air)]
+            if self.air_incidence.shared is not packed:
+                self.air_incidence.share(packed)
+            if r.shared is not packed:
+                r.share(packed)
+        return packed
+
+    def _write_air_layout(self) -> None:
+        """The air's shared buffer uploaded (what set_air_tets and the rows and ranges put there), its arrays
+        taken again: a part that outgrew its room moved them all."""
+        air = self.model.air
+        air.packed.write()
+        air.take_views()
+        self.air_incidence.take_views()
+        self._ranges[id(air)].take_views()
 
     def slot_air(self, room: int, replica_of=None) -> ColorRanges:
         """The 2D air's colors in a slotted layout and its incidence rows with ``room`` free slots each, for
@@ -209,14 +234,18 @@ class Solver:
         air = self.model.air
         # new air arrays (3D flips: another count, or the first pass moved them into one buffer, remesh3d.pack_air)
         resized = self._contact.shape[0] != air.count or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
-        self._air_arrays = self._air_arrays_now()
-        # on the device here, or with a slotted layout by its update next
+        shared = self._share_air_layout()
+        # on the device here, or with a slotted layout by its update next, or with the 3D air's buffer after both
         self.air_incidence.update(air.elements, None if resized else spans)
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)
         if r.slotted:  # the device's order: the layout's (a new array where the layout grew)
             air.order = r.order
+        if shared is not None:
+            self._write_air_layout()  # the air, its rows and ranges: one upload
+            resized = resized or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
+        self._air_arrays = self._air_arrays_now()
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)

@@ -61,60 +61,97 @@ def _words(dtype) -> int:
 
 class Packed:
     """Device arrays of 4-byte scalars or vectors of them, laid out one after another in one int32 buffer
-    with room for ``capacity[name]`` elements each: ``write`` fills them all with one copy, and ``views[name]``
-    is part ``name``'s first ``len(values)`` elements (its count, separate from its capacity). A part that
-    outgrows its capacity reallocates the buffer (by a quarter more): its arrays are then new ones, as they are
-    where a count changed (``generation`` tells which buffer they view)."""
+    with room for ``capacity[name]`` rows each: ``write`` fills any of them with one copy, and ``views[name]``
+    is part ``name``'s first ``len(values)`` rows (its count, separate from its capacity; with ``whole``, every
+    row of its room: the same arrays from one write to the next, e.g. for recorded launches over the rows in
+    use). A part that outgrows its capacity reallocates the buffer (by a quarter more, the other parts' rows
+    copied over on the device): its arrays are then new ones, as they are where a count changed (``generation``
+    tells which buffer they view)."""
 
-    def __init__(self, dtypes: dict, capacity: dict, device, staged: bool | None = None):
+    def __init__(self, dtypes: dict, capacity: dict, device, staged: bool | None = None, tails: dict | None = None,
+                 whole: bool = False):
         """``staged``: write through a host staging array and one copy (default: off the CPU; tests set it on
-        the CPU, where the buffer's own memory is written otherwise)."""
+        the CPU, where the buffer's own memory is written otherwise). ``tails``: a part's row shape where a row
+        is several elements (a 2D array of rows of ``tails[name]``)."""
         self.dtypes, self.device = dict(dtypes), wp.get_device(device)
+        self.tails = {name: tuple((tails or {}).get(name, ())) for name in self.dtypes}
         self.staged = not self.device.is_cpu if staged is None else staged
+        self.whole = whole
         self.generation = 0
+        self.counts = dict.fromkeys(self.dtypes, 0)
+        self.buffer = None
         self._allocate({name: int(capacity[name]) for name in self.dtypes})
 
+    def _row_words(self, name: str) -> int:
+        return _words(self.dtypes[name]) * int(np.prod(self.tails[name], dtype=np.int64))
+
     def _allocate(self, capacity: dict) -> None:
+        """A buffer with these capacities; the rows in use of the buffer before it copied over (on the device,
+        and on the host side)."""
+        old, old_host, old_offsets = self.buffer, getattr(self, "_host", None), getattr(self, "offsets", None)
         self.capacity, self.offsets, at = capacity, {}, 0
-        for name, dtype in self.dtypes.items():
+        for name in self.dtypes:
             self.offsets[name] = at
-            at += _words(dtype) * capacity[name]
+            at += self._row_words(name) * capacity[name]
         self.buffer = wp.zeros(max(at, 1), dtype=wp.int32, device=self.device)
         # the host side of the one copy: a staging array, or the buffer's own memory on the CPU
         self._stage = wp.empty(self.buffer.shape, dtype=wp.int32, device="cpu") if self.staged else self.buffer
         self._host = self._stage.numpy()
         self.views: dict = {}
         self.generation += 1
+        for name, count in self.counts.items():
+            words, dst = self._row_words(name) * count, self.offsets[name]
+            if old is not None and words:
+                src = old_offsets[name]
+                wp.copy(self.buffer, old, dst, src, words)  # kernels may have written the device's rows
+                if self.staged:
+                    self._host[dst : dst + words] = old_host[src : src + words]
+            if self.whole or (old is not None and words):
+                self.views[name] = self._view(name)
+        self._dirty = None  # the words put since the last copy: (first, stop)
 
     def host(self, name: str) -> np.ndarray:
         """Part ``name``'s values as last written, on the host (on the CPU the buffer itself): no read back."""
-        dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
-        n = self.views[name].shape[0]
-        values = self._host[at : at + w * n].view(wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)))
-        return values.reshape(n, w) if w > 1 else values
+        return self._host_rows(name, self.counts[name])
 
-    def _view(self, name: str, count: int) -> wp.array:
+    def _host_rows(self, name: str, n: int) -> np.ndarray:
+        dtype, at = self.dtypes[name], self.offsets[name]
+        values = self._host[at : at + self._row_words(name) * n].view(wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)))
+        w = _words(dtype)
+        return values.reshape(n, *self.tails[name], w) if w > 1 else values.reshape(n, *self.tails[name])
+
+    def _view(self, name: str) -> wp.array:
         # built from the pointer (a few us; slicing, reshaping and viewing a Warp array take ten times that),
         # holding the buffer as Warp's own views do
-        view = wp.array(ptr=self.buffer.ptr + 4 * self.offsets[name], dtype=self.dtypes[name], shape=(count,), device=self.device)
+        rows = self.capacity[name] if self.whole else self.counts[name]
+        view = wp.array(ptr=self.buffer.ptr + 4 * self.offsets[name], dtype=self.dtypes[name], shape=(rows, *self.tails[name]),
+                        device=self.device)
         view._ref = self.buffer
         return view
 
-    def write(self, values: dict) -> None:
-        """Every part set to its host values (numpy casts them to the part's dtype), in one copy."""
-        assert values.keys() == self.dtypes.keys()
+    def put(self, values: dict) -> None:
+        """Parts set to their host values (numpy casts them to the part's dtype) on the host side, for the next
+        ``write`` to copy (on the CPU, unstaged, the buffer itself is written)."""
         counts = {name: len(v) for name, v in values.items()}
         if any(counts[name] > self.capacity[name] for name in counts):
-            self._allocate({name: max(self.capacity[name], int(counts[name] * 1.25) + 16) for name in counts})
-        end = 0
+            self._allocate({name: max(c, int(counts.get(name, 0) * 1.25) + 16) if counts.get(name, 0) > c else c
+                            for name, c in self.capacity.items()})
         for name, v in values.items():
-            dtype, at, w = self.dtypes[name], self.offsets[name], _words(self.dtypes[name])
-            scalar = getattr(dtype, "_wp_scalar_type_", dtype)
-            host = self._host[at : at + w * counts[name]].view(wp.dtype_to_numpy(scalar))
-            host[...] = np.asarray(v).reshape(-1)
-            end = max(end, at + w * counts[name])
-            old = self.views.get(name)
-            if old is None or old.shape[0] != counts[name]:
-                self.views[name] = self._view(name, counts[name])
-        if self.staged and end:
-            wp.copy(self.buffer, self._stage, count=end)  # pageable: read when wp.copy returns, as upload's
+            count, at = counts[name], self.offsets[name]
+            self._host_rows(name, count)[...] = np.asarray(v).reshape(self._host_rows(name, count).shape)
+            if count:
+                stop = at + self._row_words(name) * count
+                self._dirty = (at, stop) if self._dirty is None else (min(self._dirty[0], at), max(self._dirty[1], stop))
+            changed = self.counts[name] != count
+            self.counts[name] = count
+            if name not in self.views or (changed and not self.whole):
+                self.views[name] = self._view(name)
+
+    def write(self, values: dict | None = None) -> None:
+        """``put(values)``, then everything put since the last write copied to the device in one copy."""
+        if values:
+            self.put(values)
+        if self.staged and self._dirty is not None:
+            first, stop = self._dirty
+            wp.copy(self.buffer, self._stage, first, first, stop - first)  # pageable: read when wp.copy returns, as upload's
+        self._dirty = None

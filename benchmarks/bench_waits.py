@@ -78,12 +78,17 @@ def one(scene_name: str, frames: int, device: str) -> dict:
     if remesher.__name__ == "TetRemesher":
         if hasattr(sim.remesher, "reads_together"):
             sim.remesher.reads_together = True  # CUDA's default
-        saved += [(remesher, "_write", remesher._write), (remesher, "_mark", remesher._mark)]
-        write, mark = remesher._write, remesher._mark
+        saved += [(remesher, "_mark", remesher._mark)]
+        mark = remesher._mark
+        if hasattr(remesher, "_write"):  # older code: each kept buffer written apart (newer: Packed.write)
+            saved.append((remesher, "_write", remesher._write))
+            write = remesher._write
 
-        def writes(self, buf, host):
-            counts["uploads"] += int(len(host) > 0)
-            return write(self, buf, host)
+            def writes(self, buf, host):
+                counts["uploads"] += int(len(host) > 0)
+                return write(self, buf, host)
+
+            remesher._write = writes
 
         def marks(self, *args, **kwargs):
             out = mark(self, *args, **kwargs)
@@ -91,7 +96,7 @@ def one(scene_name: str, frames: int, device: str) -> dict:
                 counts["reads"] += len(out)
             return out
 
-        remesher._write, remesher._mark = writes, marks
+        remesher._mark = marks
     try:
         for _ in range(frames):
             sim.step_frame()

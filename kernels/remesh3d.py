@@ -94,6 +94,21 @@ def tet_qualities(x: wp.array(dtype=wp.vec3), tets: wp.array(dtype=wp.vec4i), qu
     quality[t] = quality_of(x, v[0], v[1], v[2], v[3])
 
 
+@wp.kernel
+def put_changed_tets(x: wp.array(dtype=wp.vec3), ahead: wp.array(dtype=wp.vec3), looking: int, ids: wp.array(dtype=wp.int32),
+                     rows: wp.array(dtype=wp.vec4i), tets: wp.array(dtype=wp.vec4i), quality: wp.array(dtype=float),
+                     quality_ahead: wp.array(dtype=float)):
+    """The tets a round rewrote put in place on the device (tets[ids[i]] = rows[i]) with their tet_qualities now
+    and (``looking``) ahead: the others' stay as the round before."""
+    i = wp.tid()
+    t = ids[i]
+    v = rows[i]
+    tets[t] = v
+    quality[t] = quality_of(x, v[0], v[1], v[2], v[3])
+    if looking != 0:
+        quality_ahead[t] = quality_of(ahead, v[0], v[1], v[2], v[3])
+
+
 @wp.func
 def worth_trying(before: float, before_ahead: float, flip_quality: float):
     """Whether flip_decision can give a gain for old tets of minimum quality ``before`` (``before_ahead``

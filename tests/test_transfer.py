@@ -100,3 +100,31 @@ def test_packed_writes_in_stream_order_keep_each_value(device, staged):
         packed.write({"a": np.array([k + 100])})
         wp.launch(_take_first, dim=1, inputs=[packed.views["a"], k, out], device=device)
     np.testing.assert_array_equal(out.numpy(), np.arange(32) + 100)
+
+
+@wp.kernel
+def _add_one(a: wp.array2d[wp.int32]):
+    i, j = wp.tid()
+    a[i, j] = a[i, j] + 1
+
+
+@pytest.mark.parametrize("staged", [None, True])
+def test_packed_parts_put_apart_whole_views_and_growth_keep_the_devices_rows(device, staged):
+    """Packed with ``whole`` views (every row of a part's room: the same arrays from write to write) and rows of
+    several elements (``tails``): parts put apart go up with the next write, in one copy; a part outgrowing its
+    room moves the buffer and the other parts' rows come along as the device has them (a kernel's writes too)."""
+    packed = Packed({"ids": wp.int32, "rows": wp.int32}, {"ids": 4, "rows": 4}, device, staged=staged, tails={"rows": (3,)}, whole=True)
+    views = dict(packed.views)
+    assert views["ids"].shape == (4,) and views["rows"].shape == (4, 3)
+    rows = np.arange(9).reshape(3, 3)
+    packed.put({"rows": rows})
+    packed.write({"ids": np.array([7, 8])})
+    assert packed.views["ids"] is views["ids"] and packed.views["rows"] is views["rows"]
+    np.testing.assert_array_equal(packed.views["rows"].numpy()[:3], rows)
+    np.testing.assert_array_equal(packed.views["ids"].numpy()[:2], [7, 8])
+    np.testing.assert_array_equal(packed.host("rows"), rows)
+    wp.launch(_add_one, dim=(3, 3), inputs=[packed.views["rows"]], device=device)  # the device's rows now differ from the host's
+    packed.write({"ids": np.arange(10)})  # grows
+    assert packed.generation == 2 and packed.views["rows"] is not views["rows"] and packed.views["ids"].shape == (28,)
+    np.testing.assert_array_equal(packed.views["rows"].numpy()[:3], rows + 1)
+    np.testing.assert_array_equal(packed.views["ids"].numpy()[:10], np.arange(10))

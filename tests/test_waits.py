@@ -12,6 +12,7 @@ import warp as wp
 
 from airmesh_warp import Simulation, readback, transfer
 from airmesh_warp.coloring import color_groups
+from airmesh_warp.remesh3d import TetRemesher
 from airmesh_warp.scenes_api import load_scene
 from airmesh_warp.substeps import BoundAhead, clamped, substep_bound
 
@@ -81,20 +82,57 @@ def test_device_flips_frame_reads_three_times_and_uploads_once():
     np.testing.assert_array_equal(air.order_host, color_groups(air.colors, len(air.offsets) - 1)[0])
 
 
-def test_3d_flips_read_no_rest_and_upload_three_times_a_pass():
+def test_3d_flips_read_no_rest_and_upload_once_a_pass():
     """layers_slide_3d: a remesh pass reads the positions (the host's exact checks need them) but not the air's
-    rest values, which the host keeps; a pass that flipped uploads the air (elements, rest, minimum, order: one
-    buffer), the incidence rows and the color ranges, one upload each."""
+    rest values, which the host keeps; a pass that flipped uploads the air (elements, rest, minimum, order), its
+    incidence rows and color ranges in one buffer, one upload."""
     sim = sim_of("layers_slide_3d")
     sim.step_frame()
     with counted_waits() as sites:
         for _ in range(2):
             sim.step_frame()
-    passes = total(sites, "upload", "remesh3d.py", "_write_air")
+    passes = total(sites, "upload", "solver.py", "_write_air_layout")
     assert passes > 0
     assert total(sites, "read", "run_remesh.py") == 0 and total(sites, "read", "substeps.py") == 0, sites
-    assert total(sites, "upload") == 3 * passes + total(sites, "upload", "solver.py"), sites
-    assert total(sites, "upload", "incidence.py") == total(sites, "upload", "launch_ranges.py") == passes
+    assert total(sites, "upload", "incidence.py") == total(sites, "upload", "launch_ranges.py") == 0, sites
+    assert total(sites, "upload") == passes + total(sites, "upload", "remesh3d.py", "_upload") + total(sites, "upload", "solver.py", "set_kinematics"), sites
+
+
+def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(monkeypatch):
+    """layers_slide_3d with the remesher's reads as on CUDA (reads_together): a round reads its marks in one
+    read-back (a pass's positions come with its first round's), and uploads the candidates it marks in one
+    buffer: every candidate at a pass's first round (none where the pass before flipped nothing: the device has
+    them), the tets it rewrote and its new candidates after; a frame adds one upload a flipping pass (the air),
+    the colliders' transforms, the metrics' and the exact check's reads. The same flips as the views."""
+    passes = []
+    remesh = TetRemesher.remesh
+    monkeypatch.setattr(TetRemesher, "remesh", lambda self, *a, **k: passes.append(remesh(self, *a, **k)) or passes[-1])
+    sim = sim_of("layers_slide_3d")
+    sim.remesher.reads_together = True
+    sim.step_frame()
+    before, frames = len(passes), 3
+    with counted_waits() as sites:
+        for _ in range(frames):
+            sim.step_frame()
+    counted = passes[before:]
+    rounds = sum(r.rounds for r in counted)
+    current = sum(r.flips == 0 for r in passes[before - 1 : -1])  # passes whose device lists were current
+    flipping = sum(r.flips > 0 for r in counted)
+    assert flipping > 3 and rounds > len(counted) and current > 0
+    assert total(sites, "read", "remesh3d.py", "_read") == rounds, sites
+    assert total(sites, "read", "remesh3d.py", "remesh") == 0, sites
+    assert total(sites, "upload", "remesh3d.py", "_upload") == rounds - current, sites
+    assert total(sites, "upload") == rounds - current + flipping + frames, sites
+    outside = {k: n for k, n in sites.items() if k[0] == "read" and k[1] not in ("remesh3d.py", "kept_buffers.py")}  # KeptBuffers: the CPU's own
+    assert sum(outside.values()) == 3 * frames, outside  # the metrics, the exact check's two
+    assert [m.flips for m in sim.history] == [m.flips for m in sim_run("layers_slide_3d", frames + 1).history]
+
+
+def sim_run(name, frames, **overrides):
+    sim = sim_of(name, **overrides)
+    for _ in range(frames):
+        sim.step_frame()
+    return sim
 
 
 def test_the_bound_read_with_the_metrics_is_the_bound_of_the_next_frame(device):
@@ -164,18 +202,28 @@ def test_3d_marks_read_together_make_the_same_flips():
 
 def test_staged_packed_writes_give_the_same_runs(monkeypatch):
     """Every Packed written as on a GPU (a host staging array, one copy) on the CPU: the same flips and
-    positions as writing the buffers in place (pile_2d with the device flips, layers_slide_3d)."""
+    positions as writing the buffers in place (pile_2d with the device flips, layers_slide_3d); the 3D air's
+    device arrays, incidence rows and color ranges (one buffer, one upload a pass) hold the host's values."""
     def run(name, frames, **overrides):
-        sim = sim_of(name, **overrides)
-        for _ in range(frames):
-            sim.step_frame()
-        return sim.positions(), [m.flips for m in sim.history]
+        sim = sim_run(name, frames, **overrides)
+        return sim.positions(), [m.flips for m in sim.history], sim
 
     cases = [("pile_2d", 5, {"bodies": 6, "remesh_on": "device"}), ("layers_slide_3d", 2, {})]
-    in_place = [run(name, frames, **extra) for name, frames, extra in cases]
+    in_place = [run(name, frames, **extra)[:2] for name, frames, extra in cases]
     init = transfer.Packed.__init__
-    monkeypatch.setattr(transfer.Packed, "__init__", lambda self, dtypes, capacity, device, staged=None: init(self, dtypes, capacity, device, True))
+    monkeypatch.setattr(transfer.Packed, "__init__", lambda self, dtypes, capacity, device, staged=None, **kw: init(self, dtypes, capacity, device, True, **kw))
     for (name, frames, extra), (x, flips) in zip(cases, in_place):
-        x_staged, flips_staged = run(name, frames, **extra)
+        x_staged, flips_staged, sim = run(name, frames, **extra)
         assert sum(flips) > 0 and flips_staged == flips
         np.testing.assert_array_equal(x_staged, x)
+    air, solver = sim.model.air, sim.solver
+    assert air.packed.staged and solver.air_incidence.shared is air.packed
+    np.testing.assert_array_equal(air.elements_wp.numpy(), air.elements)
+    np.testing.assert_array_equal(air.rest.numpy(), air.packed.host("rest"))
+    np.testing.assert_array_equal(air.order.numpy(), air.order_host)
+    np.testing.assert_array_equal(air.order_host, color_groups(air.colors, len(air.offsets) - 1)[0])
+    rows = solver.air_incidence
+    np.testing.assert_array_equal(rows.start.numpy(), rows.host[0])
+    np.testing.assert_array_equal(rows.codes.numpy(), rows.host[1])
+    ranges = solver._ranges[id(air)].ranges.numpy().reshape(-1, 2)
+    np.testing.assert_array_equal(ranges[: len(air.offsets) - 1], np.stack([air.offsets[:-1], air.offsets[1:]], axis=1))
