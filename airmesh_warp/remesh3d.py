@@ -113,7 +113,7 @@ class TetRemesher:
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
-        self._uploads: dict = {}  # the candidates on the device: Packed buffers by name (_ALL, _NEW; _packed)
+        self._uploads: dict = {}  # the candidates on the device: Packed buffers "all" (_ALL) and "new" (_NEW): _upload
         self._launches: dict = {}  # recorded launches (_launch)
         self._views: dict = {}  # host views of the kept buffers (_host)
         self._rounds: dict = {}  # FlipRound per buffers and settings (_round)
@@ -447,7 +447,7 @@ def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
 
 # the air set's device arrays that 3D flips rewrite together: views of one buffer (pack_air), one upload a pass
 AIR_PARTS = {"elements_wp": wp.vec4i, "rest": wp.float32, "c_min": wp.float32, "order": wp.int32, "natural": wp.int32}
-# the solver's arrays of the same air in the same buffer (its incidence rows and color ranges: Solver.share_air_layout)
+# the solver's arrays of the same air in the same buffer (its incidence rows and color ranges: Solver._share_air_layout)
 LAYOUT_PARTS = {"rows_start": wp.int32, "rows_codes": wp.int32, "ranges": wp.int32}
 
 
@@ -455,7 +455,7 @@ def pack_air(air) -> None:
     """The air set's device arrays moved into one buffer with room for more tets and the solver's rows and
     ranges (``air.packed``; their values read back once, here), so that a pass writes them with one upload
     (set_air_tets, then Solver.topology_changed) and the host keeps their values."""
-    room = int(air.count * 1.25) + 16
+    room = int(air.count * 1.25) + 16  # rows_start: sized by the solver's first put (Solver._share_air_layout)
     air.packed = Packed({**AIR_PARTS, **LAYOUT_PARTS}, {**dict.fromkeys(AIR_PARTS, room), "rows_start": 16, "rows_codes": 4 * room,
                                                        "ranges": 64}, air.rest.device)
     _put_air(air, {"elements_wp": air.elements, "rest": air.rest.numpy(), "c_min": air.c_min.numpy(), "order": air.order_host})

@@ -75,15 +75,16 @@ class Packed:
         is several elements (a 2D array of rows of ``tails[name]``)."""
         self.dtypes, self.device = dict(dtypes), wp.get_device(device)
         self.tails = {name: tuple((tails or {}).get(name, ())) for name in self.dtypes}
+        # per part: 4-byte words a row, the numpy scalar type, the host shape of a row (known once: put runs often)
+        self._words = {name: _words(d) * int(np.prod(self.tails[name], dtype=np.int64)) for name, d in self.dtypes.items()}
+        self._scalar = {name: wp.dtype_to_numpy(getattr(d, "_wp_scalar_type_", d)) for name, d in self.dtypes.items()}
+        self._row_shape = {name: (*self.tails[name], _words(d)) if _words(d) > 1 else self.tails[name] for name, d in self.dtypes.items()}
         self.staged = not self.device.is_cpu if staged is None else staged
         self.whole = whole
         self.generation = 0
         self.counts = dict.fromkeys(self.dtypes, 0)
         self.buffer = None
         self._allocate({name: int(capacity[name]) for name in self.dtypes})
-
-    def _row_words(self, name: str) -> int:
-        return _words(self.dtypes[name]) * int(np.prod(self.tails[name], dtype=np.int64))
 
     def _allocate(self, capacity: dict) -> None:
         """A buffer with these capacities; the rows in use of the buffer before it copied over (on the device,
@@ -92,7 +93,7 @@ class Packed:
         self.capacity, self.offsets, at = capacity, {}, 0
         for name in self.dtypes:
             self.offsets[name] = at
-            at += self._row_words(name) * capacity[name]
+            at += self._words[name] * capacity[name]
         self.buffer = wp.zeros(max(at, 1), dtype=wp.int32, device=self.device)
         # the host side of the one copy: a staging array, or the buffer's own memory on the CPU
         self._stage = wp.empty(self.buffer.shape, dtype=wp.int32, device="cpu") if self.staged else self.buffer
@@ -100,7 +101,7 @@ class Packed:
         self.views: dict = {}
         self.generation += 1
         for name, count in self.counts.items():
-            words, dst = self._row_words(name) * count, self.offsets[name]
+            words, dst = self._words[name] * count, self.offsets[name]
             if old is not None and words:
                 src = old_offsets[name]
                 wp.copy(self.buffer, old, dst, src, words)  # kernels may have written the device's rows
@@ -115,10 +116,8 @@ class Packed:
         return self._host_rows(name, self.counts[name])
 
     def _host_rows(self, name: str, n: int) -> np.ndarray:
-        dtype, at = self.dtypes[name], self.offsets[name]
-        values = self._host[at : at + self._row_words(name) * n].view(wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)))
-        w = _words(dtype)
-        return values.reshape(n, *self.tails[name], w) if w > 1 else values.reshape(n, *self.tails[name])
+        at = self.offsets[name]
+        return self._host[at : at + self._words[name] * n].view(self._scalar[name]).reshape(n, *self._row_shape[name])
 
     def _view(self, name: str) -> wp.array:
         # built from the pointer (a few us; slicing, reshaping and viewing a Warp array take ten times that),
@@ -138,9 +137,10 @@ class Packed:
                             for name, c in self.capacity.items()})
         for name, v in values.items():
             count, at = counts[name], self.offsets[name]
-            self._host_rows(name, count)[...] = np.asarray(v).reshape(self._host_rows(name, count).shape)
+            host = self._host_rows(name, count)
+            host[...] = np.asarray(v).reshape(host.shape)
             if count:
-                stop = at + self._row_words(name) * count
+                stop = at + self._words[name] * count
                 self._dirty = (at, stop) if self._dirty is None else (min(self._dirty[0], at), max(self._dirty[1], stop))
             changed = self.counts[name] != count
             self.counts[name] = count

@@ -98,16 +98,16 @@ def test_3d_flips_read_no_rest_and_upload_once_a_pass():
     assert total(sites, "upload") == passes + total(sites, "upload", "remesh3d.py", "_upload") + total(sites, "upload", "solver.py", "set_kinematics"), sites
 
 
-def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(monkeypatch):
+def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(device, monkeypatch):
     """layers_slide_3d with the remesher's reads as on CUDA (reads_together): a round reads its marks in one
     read-back (a pass's positions come with its first round's), and uploads the candidates it marks in one
     buffer: every candidate at a pass's first round (none where the pass before flipped nothing: the device has
     them), the tets it rewrote and its new candidates after; a frame adds one upload a flipping pass (the air),
-    the colliders' transforms, the metrics' and the exact check's reads. The same flips as the views."""
+    the colliders' transforms, the metrics' and the exact check's reads. The same flips as a run not counted."""
     passes = []
     remesh = TetRemesher.remesh
     monkeypatch.setattr(TetRemesher, "remesh", lambda self, *a, **k: passes.append(remesh(self, *a, **k)) or passes[-1])
-    sim = sim_of("layers_slide_3d")
+    sim = sim_of("layers_slide_3d", device)
     sim.remesher.reads_together = True
     sim.step_frame()
     before, frames = len(passes), 3
@@ -125,11 +125,11 @@ def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(monkeypatch):
     assert total(sites, "upload") == rounds - current + flipping + frames, sites
     outside = {k: n for k, n in sites.items() if k[0] == "read" and k[1] not in ("remesh3d.py", "kept_buffers.py")}  # KeptBuffers: the CPU's own
     assert sum(outside.values()) == 3 * frames, outside  # the metrics, the exact check's two
-    assert [m.flips for m in sim.history] == [m.flips for m in sim_run("layers_slide_3d", frames + 1).history]
+    assert [m.flips for m in sim.history] == [m.flips for m in sim_run("layers_slide_3d", frames + 1, device).history]
 
 
-def sim_run(name, frames, **overrides):
-    sim = sim_of(name, **overrides)
+def sim_run(name, frames, device="cpu", **overrides):
+    sim = sim_of(name, device, **overrides)
     for _ in range(frames):
         sim.step_frame()
     return sim
