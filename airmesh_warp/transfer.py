@@ -84,11 +84,12 @@ class Packed:
         self.generation = 0
         self.counts = dict.fromkeys(self.dtypes, 0)
         self.buffer = None
+        self._dirty: set = set()  # the parts put since the last copy
         self._allocate({name: int(capacity[name]) for name in self.dtypes})
 
     def _allocate(self, capacity: dict) -> None:
         """A buffer with these capacities; the rows in use of the buffer before it copied over (on the device,
-        and on the host side)."""
+        and on the host side: parts put and not yet copied go up with the next write)."""
         old, old_host, old_offsets = self.buffer, getattr(self, "_host", None), getattr(self, "offsets", None)
         self.capacity, self.offsets, at = capacity, {}, 0
         for name in self.dtypes:
@@ -109,7 +110,6 @@ class Packed:
                     self._host[dst : dst + words] = old_host[src : src + words]
             if self.whole or (old is not None and words):
                 self.views[name] = self._view(name)
-        self._dirty = None  # the words put since the last copy: (first, stop)
 
     def host(self, name: str) -> np.ndarray:
         """Part ``name``'s values as last written, on the host (on the CPU the buffer itself): no read back."""
@@ -139,9 +139,7 @@ class Packed:
             count, at = counts[name], self.offsets[name]
             host = self._host_rows(name, count)
             host[...] = np.asarray(v).reshape(host.shape)
-            if count:
-                stop = at + self._words[name] * count
-                self._dirty = (at, stop) if self._dirty is None else (min(self._dirty[0], at), max(self._dirty[1], stop))
+            self._dirty.add(name)
             changed = self.counts[name] != count
             self.counts[name] = count
             if name not in self.views or (changed and not self.whole):
@@ -151,7 +149,9 @@ class Packed:
         """``put(values)``, then everything put since the last write copied to the device in one copy."""
         if values:
             self.put(values)
-        if self.staged and self._dirty is not None:
-            first, stop = self._dirty
+        put = [name for name in self._dirty if self.counts[name]]
+        if self.staged and put:
+            first = min(self.offsets[name] for name in put)
+            stop = max(self.offsets[name] + self._words[name] * self.counts[name] for name in put)
             wp.copy(self.buffer, self._stage, first, first, stop - first)  # pageable: read when wp.copy returns, as upload's
-        self._dirty = None
+        self._dirty.clear()

@@ -128,3 +128,8 @@ def test_packed_parts_put_apart_whole_views_and_growth_keep_the_devices_rows(dev
     assert packed.generation == 2 and packed.views["rows"] is not views["rows"] and packed.views["ids"].shape == (28,)
     np.testing.assert_array_equal(packed.views["rows"].numpy()[:3], rows + 1)
     np.testing.assert_array_equal(packed.views["ids"].numpy()[:10], np.arange(10))
+    packed.put({"rows": rows * 2})  # put, then moved by another part's growth before the write: still goes up
+    packed.write({"ids": np.arange(40)})
+    assert packed.generation == 3
+    np.testing.assert_array_equal(packed.views["rows"].numpy()[:3], rows * 2)
+    np.testing.assert_array_equal(packed.views["ids"].numpy()[:40], np.arange(40))
