@@ -94,8 +94,10 @@ class Incidence:
     def share(self, packed: Packed) -> None:
         """The device rows from now on parts ``rows_start`` and ``rows_codes`` of ``packed``, put there by each
         update for the packed's owner to upload with its other parts (the 3D air's buffer: the rows go up with
-        the tets, Solver.topology_changed)."""
+        the tets, Solver.topology_changed); nothing where they are there already."""
         assert not self.on_layout
+        if self.shared is packed:
+            return
         self.shared = self._packed = packed
         self._write()
 

@@ -88,8 +88,11 @@ class ColorRanges:
 
     def share(self, packed: Packed) -> None:
         """The ranges (not slotted) from now on part ``ranges`` of ``packed``, put there by each write for the
-        packed's owner to upload with its other parts (the 3D air's buffer: Solver.topology_changed)."""
+        packed's owner to upload with its other parts (the 3D air's buffer: Solver.topology_changed); nothing
+        where they are there already."""
         assert not self.slotted
+        if self.shared is packed:
+            return
         self.shared = packed
         self._write(self._offsets)
 
