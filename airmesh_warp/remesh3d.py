@@ -54,12 +54,18 @@ _MARKS = {kr3.mark_face_flips.key: (float,), kr3.mark_edge_removals.key: (float,
 _WALK = 2  # the first of mark_edge_removals' outputs that are also inputs
 # what a full marking reads (every tet, every live candidate and its walk so far: mark_edge_removals' walked,
 # rings, tops, which it writes back), uploaded as one buffer (_upload_all); what a round after it adds (the tets
-# it rewrote, its new candidates), another: one upload a round on CUDA, where each is a wait for the device
-_ALL = {"tets": wp.vec4i, "pairs": wp.vec2i, "ring_edges": wp.vec2i, "ring_tets": wp.int32, "ring_degree": wp.int32,
-        "walked": wp.int32, "rings": kr3.vec6i, "tops": wp.int32}
-_NEW = {"changed": wp.int32, "changed_tets": wp.vec4i, "pairs": wp.vec2i, "ring_edges": wp.vec2i, "ring_tets": wp.int32,
-        "ring_degree": wp.int32}
+# it rewrote, its new candidates, unwalked), another: one upload a round on CUDA, where each is a wait for the device
+_CANDIDATES = {"pairs": wp.vec2i, "ring_edges": wp.vec2i, "ring_tets": wp.int32, "ring_degree": wp.int32, "walked": wp.int32,
+               "rings": kr3.vec6i, "tops": wp.int32}
+_ALL = {"tets": wp.vec4i, **_CANDIDATES}
+_NEW = {"changed": wp.int32, "changed_tets": wp.vec4i, **_CANDIDATES}
 _TAILS = {"ring_tets": (kr3.MAX_RING,)}  # a ring candidate's tets: a row of MAX_RING ids
+_WALKS = ("walked", "rings", "tops")  # the parts that hold mark_edge_removals' outputs from _WALK on
+
+
+def _unwalked(n: int) -> dict:
+    """The walks of n candidates none walked yet (RING_UNWALKED)."""
+    return {"walked": np.zeros(n, np.int32), "rings": np.zeros((n, kr3.MAX_RING), np.int32), "tops": np.zeros(n, np.int32)}
 
 
 @dataclass
@@ -170,14 +176,12 @@ class TetRemesher:
         rows the device lists hold: ``_live`` (None: the first n)."""
         pl, rl = self.adjacency.pair_list, self.adjacency.ring_list
         self._live = pr, rr = pl.live_rows(), rl.live_rows()
-        n = rl.count(rr)
         values = {"tets": self.tets, "pairs": pl.column_at(0, pr), "ring_edges": rl.column_at(0, rr), "ring_tets": rl.column_at(2, rr),
                   "ring_degree": rl.column_at(1, rr)}
-        walks = ("walked", "rings", "tops")
         if rl.marks:
-            values.update({name: rl.mark_at(j, rr) for j, name in enumerate(walks, _WALK)})
-        else:  # RING_UNWALKED
-            values.update(walked=np.zeros(n, np.int32), rings=np.zeros((n, kr3.MAX_RING), np.int32), tops=np.zeros(n, np.int32))
+            values.update({name: rl.mark_at(j, rr) for j, name in enumerate(_WALKS, _WALK)})
+        else:
+            values.update(_unwalked(rl.count(rr)))
         self._tets_dev = self._upload("all", values).views["tets"]
         self._device_stale = False
 
@@ -228,22 +232,16 @@ class TetRemesher:
             r.ear_margin = self.ear_margin
         return r
 
-    def _mark(self, kernel, x, ahead, dim, topology, name, walks=None):
+    def _mark(self, kernel, x, ahead, dim, topology, name, walks=()):
         """Launches a marking kernel over ``dim`` candidates; returns its outputs (_MARKS) and ``dim``, which
         _results reads. The ring kernel's ``walks``: the device arrays holding the candidates' walks so far (its
-        outputs from _WALK on, also inputs: parts of the candidates' upload); None: its own, unwalked."""
-        dtypes = _MARKS[kernel.key]
-        own = dtypes if walks is None else dtypes[:_WALK]
+        outputs from _WALK on, also inputs: parts of the candidates' upload)."""
+        own = _MARKS[kernel.key][:_WALK]
         bufs = self._buffers.get(name)
         if bufs is None or bufs[0].shape[0] < dim:
             size = max(int(dim * 1.25), 16)
             bufs = self._buffers[name] = [wp.zeros(size, dtype=d, device=self.device) for d in own]
-        if kernel is kr3.mark_edge_removals and dim and walks is None:  # RING_UNWALKED
-            if self.device.is_cpu:
-                self._host(bufs[_WALK])[:dim] = 0
-            else:
-                bufs[_WALK][:dim].zero_()
-        outputs = bufs if walks is None else [*bufs, *walks]
+        outputs = [*bufs, *walks]
         if dim:
             self._launch(kernel, dim, [x, ahead, self._round(x, ahead), *topology], outputs, moving=2)
         return outputs, dim
@@ -287,7 +285,7 @@ class TetRemesher:
         (faces, rings), read = self._results(
             self._mark(kr3.mark_face_flips, x, ahead, pl.count(pr), [d["pairs"]], "23"),
             self._mark(kr3.mark_edge_removals, x, ahead, rl.count(rr), [d["ring_edges"], d["ring_tets"], d["ring_degree"]], "rings",
-                       [d["walked"], d["rings"], d["tops"]]),
+                       [d[name] for name in _WALKS]),
             arrays=(() if not positions else (x,) if ahead is x else (x, ahead)))
         pl.put_marks(pr, faces)
         rl.put_marks(rr, rings)
@@ -301,7 +299,8 @@ class TetRemesher:
         pl, rl = self.adjacency.pair_list, self.adjacency.ring_list
         # the rewritten tets and the new candidates in one upload; the tets put in place on the device
         d = self._upload("new", {"changed": changed, "changed_tets": np.take(self.tets, changed, axis=0), "pairs": pl.take(0, new23),
-                                "ring_edges": rl.take(0, newr), "ring_tets": rl.take(2, newr), "ring_degree": rl.take(1, newr)}).views
+                                "ring_edges": rl.take(0, newr), "ring_tets": rl.take(2, newr), "ring_degree": rl.take(1, newr),
+                                **_unwalked(len(newr))}).views
         if self._uploads["all"].capacity["tets"] >= k and self._quality.shape[0] >= k:
             looking = int(ahead is not x)
             if len(changed):
@@ -312,7 +311,8 @@ class TetRemesher:
             self._qualities(x, ahead)
         (faces, rings), _ = self._results(
             self._mark(kr3.mark_face_flips, x, ahead, len(new23), [d["pairs"]], "new_23"),
-            self._mark(kr3.mark_edge_removals, x, ahead, len(newr), [d["ring_edges"], d["ring_tets"], d["ring_degree"]], "new_rings"))
+            self._mark(kr3.mark_edge_removals, x, ahead, len(newr), [d["ring_edges"], d["ring_tets"], d["ring_degree"]], "new_rings",
+                       [d[name] for name in _WALKS]))
         pl.put_marks(new23, faces)
         rl.put_marks(newr, rings)
         self._device_stale = True  # the full candidate lists are not on the device
