@@ -160,8 +160,8 @@ class TetRemesher:
         return packed
 
     def _host(self, buf: wp.array) -> np.ndarray:
-        """The host view of a kept buffer (on the CPU its memory; a copy elsewhere), built once per buffer
-        (wp.array.numpy() costs some 10 us a call here)."""
+        """The host view of a kept buffer or the positions (on the CPU its memory; a copy elsewhere), built once
+        per array (wp.array.numpy() costs some 10 us a call here)."""
         if not self.device.is_cpu:
             return buf.numpy()
         view = self._views.get(id(buf))
