@@ -53,6 +53,18 @@ class ConstraintSet:
             if name in self.__dataclass_fields__:
                 setattr(self, name, view)
 
+    def write_packed(self, *sharing) -> None:
+        """``packed`` (3D flips: remesh3d.pack_air; nothing without it) uploaded in one copy, with what ``sharing``
+        (the solver's incidence rows and color ranges, moved into it by their ``share`` once) put there; every
+        array taken again (a part that outgrew its room moved them all)."""
+        if self.packed is None:
+            return
+        for part in sharing:
+            part.share(self.packed)
+        self.packed.write()
+        for part in (self, *sharing):
+            part.take_views()
+
     @property
     def num_colors(self) -> int:
         return len(self.offsets) - 1

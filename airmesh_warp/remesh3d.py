@@ -447,7 +447,7 @@ def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
 
 # the air set's device arrays that 3D flips rewrite together: views of one buffer (pack_air), one upload a pass
 AIR_PARTS = {"elements_wp": wp.vec4i, "rest": wp.float32, "c_min": wp.float32, "order": wp.int32, "natural": wp.int32}
-# the solver's arrays of the same air in the same buffer (its incidence rows and color ranges: Solver._share_air_layout)
+# the solver's arrays of the same air in the same buffer (its incidence rows and color ranges: ConstraintSet.write_packed)
 LAYOUT_PARTS = {"rows_start": wp.int32, "rows_codes": wp.int32, "ranges": wp.int32}
 
 
@@ -455,7 +455,7 @@ def pack_air(air) -> None:
     """The air set's device arrays moved into one buffer with room for more tets and the solver's rows and
     ranges (``air.packed``; their values read back once, here), so that a pass writes them with one upload
     (set_air_tets, then Solver.topology_changed) and the host keeps their values."""
-    room = int(air.count * 1.25) + 16  # rows_start: sized by the solver's first put (Solver._share_air_layout)
+    room = int(air.count * 1.25) + 16  # rows_start: sized by the solver's first put (ConstraintSet.write_packed)
     air.packed = Packed({**AIR_PARTS, **LAYOUT_PARTS}, {**dict.fromkeys(AIR_PARTS, room), "rows_start": 16, "rows_codes": 4 * room,
                                                        "ranges": 64}, air.rest.device)
     _put_air(air, {"elements_wp": air.elements, "rest": air.rest.numpy(), "c_min": air.c_min.numpy(), "order": air.order_host})

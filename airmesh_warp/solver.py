@@ -179,24 +179,8 @@ class Solver:
         air = self.model.air
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
         self._colored.pop(id(air), None)
-        self._write_air_layout()
+        air.write_packed(self.air_incidence, self._ranges[id(air)])
         self.invalidate_graphs()
-
-    def _share_air_layout(self):
-        """3D flips, the air's arrays in one buffer (remesh3d.pack_air): its incidence rows and color ranges too."""
-        packed = self.model.air.packed if self.model.dimension == 3 else None
-        for part in (self.air_incidence, self._ranges[id(self.model.air)]) if packed is not None else ():
-            part.share(packed)
-        return packed
-
-    def _write_air_layout(self) -> None:
-        """The air's buffer (if any) uploaded in one copy: what set_air_tets, the rows and ranges put there; every
-        array taken again (a part that outgrew its room moved them all)."""
-        if self._share_air_layout() is None:
-            return
-        self.model.air.packed.write()
-        for part in (self.model.air, self.air_incidence, self._ranges[id(self.model.air)]):
-            part.take_views()
 
     def slot_air(self, room: int, replica_of=None) -> ColorRanges:
         """The 2D air's colors in a slotted layout and its incidence rows with ``room`` free slots each, for
@@ -230,7 +214,6 @@ class Solver:
         air = self.model.air
         # new air arrays (3D flips: another count, or the first pass moved them into one buffer, remesh3d.pack_air)
         resized = self._contact.shape[0] != air.count or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
-        self._share_air_layout()
         # on the device here, or with a slotted layout by its update next, or with the 3D air's buffer after both
         self.air_incidence.update(air.elements, None if resized else spans)
         r = self._ranges[id(air)]
@@ -238,7 +221,7 @@ class Solver:
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)
         if r.slotted:  # the device's order: the layout's (a new array where the layout grew)
             air.order = r.order
-        self._write_air_layout()  # 3D flips: the air, its rows and ranges in one upload
+        air.write_packed(self.air_incidence, r)  # 3D flips: the air, its rows and ranges in one upload
         resized = resized or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
         self._air_arrays = self._air_arrays_now()
         if resized:

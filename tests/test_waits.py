@@ -91,7 +91,7 @@ def test_3d_flips_read_no_rest_and_upload_once_a_pass():
     with counted_waits() as sites:
         for _ in range(2):
             sim.step_frame()
-    passes = total(sites, "upload", "solver.py", "_write_air_layout")
+    passes = total(sites, "upload", "model.py", "write_packed")
     assert passes > 0
     assert total(sites, "read", "run_remesh.py") == 0 and total(sites, "read", "substeps.py") == 0, sites
     assert total(sites, "upload", "incidence.py") == total(sites, "upload", "launch_ranges.py") == 0, sites
