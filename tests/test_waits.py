@@ -124,7 +124,7 @@ def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(device, monkeypat
     assert total(sites, "upload", "remesh3d.py", "_upload") == rounds - current, sites
     assert total(sites, "upload") == rounds - current + flipping + frames, sites
     outside = {k: n for k, n in sites.items() if k[0] == "read" and k[1] not in ("remesh3d.py", "kept_buffers.py")}  # KeptBuffers: the CPU's own
-    assert sum(outside.values()) == 3 * frames, outside  # the metrics, the exact check's two
+    assert sum(outside.values()) == 2 * frames, outside  # the metrics, the exact check
     assert [m.flips for m in sim.history] == [m.flips for m in sim_run("layers_slide_3d", frames + 1, device).history]
 
 
