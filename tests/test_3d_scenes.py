@@ -202,6 +202,8 @@ def test_sheet_order_check_refits_its_kept_meshes_to_the_same_counts():
         fresh = _LayerMeshes(check, "cpu")
         fresh.set_expected(check.sides)
         assert got == int(fresh.off_side(x).sum())
+        # the solver's device positions are used as they are (no host round trip), to the same counts
+        assert layer_order_violations_3d(sim.model, wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")) == got
         counts.append(got)
     assert counts == [1, 2, 3, 4]
     check.device_meshes = None  # meshes made anew (another device) keep the sides found at the start
