@@ -180,6 +180,7 @@ class Solver:
         air = self.model.air
         self._ranges[id(air)] = ColorRanges(air.offsets, air.count, self.model.device, recolored=True)
         self._colored.pop(id(air), None)
+        air.write_packed(self.air_incidence, self._ranges[id(air)])
         self.invalidate_graphs()
 
     def slot_air(self, room: int, replica_of=None) -> ColorRanges:
@@ -213,14 +214,16 @@ class Solver:
         air = self.model.air
         # new air arrays (3D flips: another count, or the first pass moved them into one buffer, remesh3d.pack_air)
         resized = self._contact.shape[0] != air.count or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
-        self._air_arrays = self._air_arrays_now()
-        # on the device here, or with a slotted layout by its update next
+        # on the device here, or with a slotted layout by its update next, or with the 3D air's buffer after both
         self.air_incidence.update(air.elements)
         r = self._ranges[id(air)]
         # a slotted layout is laid out from the color-sorted order that every recoloring writes (its host copy)
         fits = r.update(air.offsets, air.count, air.order_host if r.slotted else None)
         if r.slotted:  # the device's order: the layout's (a new array where the layout grew)
             air.order = r.order
+        air.write_packed(self.air_incidence, r)  # 3D flips: the air, its rows and ranges in one upload
+        resized = resized or any(a is not b for a, b in zip(self._air_arrays, self._air_arrays_now()))
+        self._air_arrays = self._air_arrays_now()
         if resized:
             dev = self.model.device
             self._contact_target = wp.zeros(air.count, dtype=wp.vec3, device=dev)
