@@ -105,11 +105,14 @@ def _kinematics(models, p_off, device):
     if not kin:
         return None
     particle, local, body, moving = [], [], [], []
+    bodies = 0  # kinematic_bodies(moving), kept as the replicas are added (not summed again for each)
     for k, off in kin:
         particle.append(k.particle.numpy() + off)
         local.append(k.local.numpy())
-        body.append(k.body.numpy() + kinematic_bodies(moving))  # an animated collider has a body per vertex
-        moving += [_offset_collider(c, off, c.name) for c in k.colliders]
+        body.append(k.body.numpy() + bodies)  # an animated collider has a body per vertex
+        moved = [_offset_collider(c, off, c.name) for c in k.colliders]
+        moving += moved
+        bodies += kinematic_bodies(moved)
     return KinematicSet(
         particle=wp.array(np.concatenate(particle).astype(np.int32), device=device),
         local=wp.array(np.vstack(local).astype(np.float32), dtype=wp.vec3, device=device),
