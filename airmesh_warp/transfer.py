@@ -136,7 +136,7 @@ class Packed:
             self._allocate({name: max(c, int(counts.get(name, 0) * 1.25) + 16) if counts.get(name, 0) > c else c
                             for name, c in self.capacity.items()})
         for name, v in values.items():
-            count, at = counts[name], self.offsets[name]
+            count = counts[name]
             host = self._host_rows(name, count)
             host[...] = np.asarray(v).reshape(host.shape)
             self._dirty.add(name)

@@ -22,7 +22,6 @@ The diagnostic kernels run in locality order. Also prints the share of tets viol
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -30,7 +29,7 @@ import numpy as np
 import warp as wp
 
 from airmesh_warp.kernels.constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
-from airmesh_warp.tools.bench import git_commit
+from airmesh_warp.tools.bench import write_rows_json
 
 CATWALK = {"layers": 28, "resolution": 44}
 READ, STEP, SCATTER, SCATTER_COUNT = 0, 1, 2, 3
@@ -139,10 +138,7 @@ def main() -> None:
     print(f"{'kernel':24} {'ms a sweep':>10}")
     for row in rows:
         print(f"{row['kernel']:24} {row['ms']:10.4f}")
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"commit": git_commit(), "warp": wp.config.version, "device_name": wp.get_device(args.device).name, "rows": rows}, f, indent=1)
-    print(f"wrote {args.out}")
+    write_rows_json(args.out, args.device, rows)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ device in every row). A scene the remesher changes is refused (the reordered col
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -27,7 +26,7 @@ import time
 import numpy as np
 import warp as wp
 
-from airmesh_warp.tools.bench import git_commit
+from airmesh_warp.tools.bench import write_rows_json
 
 CATWALK = {"layers": 28, "resolution": 44}
 JACOBI = {"solver": "jacobi", "substeps": 8, "iterations": 16, "air_passes": 8}
@@ -171,10 +170,7 @@ def main() -> None:
             a, b = by[new], by[old]
             print(f"{new} / {old}: ms/frame {a['ms_per_frame'] / b['ms_per_frame']:.3f}, air sweep {a['air_sweep_ms'] / b['air_sweep_ms']:.3f}, "
                   f"distance sweep {a['distance_sweep_ms'] / b['distance_sweep_ms']:.3f}")
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"commit": git_commit(), "warp": wp.config.version, "device_name": wp.get_device(args.device).name, "rows": rows}, f, indent=1)
-    print(f"wrote {args.out}")
+    write_rows_json(args.out, args.device, rows)
 
 
 if __name__ == "__main__":

@@ -56,6 +56,14 @@ def git_commit() -> str:
         return "unknown"
 
 
+def write_rows_json(path: str, device, rows: list[dict]) -> None:
+    """A benchmark script's rows as JSON at ``path``, with the commit, Warp's version and the device's name."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump({"commit": git_commit(), "warp": wp.config.version, "device_name": wp.get_device(device).name, "rows": rows}, f, indent=1)
+    print(f"wrote {path}")
+
+
 def _cpu_name() -> str:
     try:
         with open("/proc/cpuinfo") as f:
