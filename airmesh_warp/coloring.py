@@ -177,15 +177,65 @@ def _color(elements: np.ndarray, num_particles: int, balance_ratio, max_valence:
     else:
         if algorithm is None:
             algorithm = wp.utils.GraphColoringAlgorithm.MCS
-        edges_wp = wp.array(edges, dtype=wp.int32, device="cpu", copy=False)  # no copy of ~10^7 edges
-        colors_wp = wp.zeros(k, dtype=wp.int32, device="cpu")
-        n = wp.utils.graph_coloring_assign(edges_wp, colors_wp, algorithm)
+        colors = np.zeros(k, np.int32)
+        n = _assign_in_batches(elements, edges, colors, algorithm)
         if balance_ratio is not None and n > 1 and k <= BALANCE_LIMIT:
-            wp.utils.graph_coloring_balance(edges_wp, colors_wp, n, float(balance_ratio))
-        colors = colors_wp.numpy().astype(np.int32, copy=True)
+            edges_wp = wp.array(edges, dtype=wp.int32, device="cpu", copy=False)  # no copy of ~10^7 edges
+            wp.utils.graph_coloring_balance(edges_wp, wp.array(colors, dtype=wp.int32, device="cpu", copy=False), n, float(balance_ratio))
     if high.size:
         colors = _repair_high_valence(elements, colors, high, num_particles)
     return colors, int(colors.max()) + 1
+
+
+# Constraints per call of Warp's coloring when a set falls apart into independent groups (see _independent_batches).
+ASSIGN_BATCH = 1 << 13
+
+
+def _independent_batches(elements: np.ndarray) -> np.ndarray:
+    """Starts of runs of consecutive constraint ids, of about ASSIGN_BATCH or more each, whose constraints share
+    no particle with those of other runs (and the end, k); [0, k] when the set has no such cut.
+
+    A cut before constraint c needs every particle of the constraints before c below every particle of those
+    from c on: the constraints of different objects (contiguous particle ranges, added one object after the
+    other) are then cut apart; an air set, which joins everything, has no cut."""
+    k = elements.shape[0]
+    if k <= ASSIGN_BATCH:
+        return np.array([0, k])
+    lo = np.where(elements >= 0, elements, np.iinfo(np.int64).max).min(axis=1)
+    hi = elements.max(axis=1)
+    below = np.maximum.accumulate(hi)[:-1]  # the top particle of constraints 0..c-1, for c = 1..k-1
+    above = np.minimum.accumulate(lo[::-1])[::-1][1:]  # the lowest of constraints c..k-1
+    cuts = 1 + np.flatnonzero(below < above)
+    if cuts.size == 0:
+        return np.array([0, k])
+    bucket = cuts // ASSIGN_BATCH
+    cuts = cuts[np.concatenate(([bucket[0] > 0], bucket[1:] != bucket[:-1]))]  # the first cut past each multiple
+    return np.concatenate(([0], cuts, [k]))
+
+
+def _assign_in_batches(elements: np.ndarray, edges: np.ndarray, colors: np.ndarray, algorithm) -> int:
+    """Warp's ``graph_coloring_assign`` of the graph ``edges`` into ``colors`` (k,) int32, in place: one
+    call per independent run of _independent_batches. The same colors as one call: MCS colors each connected
+    component on its own (components in the order of their first node, each from that node; a node gets the
+    smallest color none of its neighbours has), and a run keeps its components, their order and each node's
+    neighbour order (edges are sorted by first node). One call scans all earlier nodes again for each new
+    component: quadratic in a scene of 10^4-10^5 bodies (BENCHMARKS.md, *2D build time*)."""
+    runs = _independent_batches(elements)
+    if len(runs) == 2:
+        edges_wp = wp.array(edges, dtype=wp.int32, device="cpu", copy=False)
+        colors_wp = wp.array(colors, dtype=wp.int32, device="cpu", copy=False)
+        return wp.utils.graph_coloring_assign(edges_wp, colors_wp, algorithm)
+    first = edges[:, 0]
+    cut = np.searchsorted(first, runs)
+    n = 1
+    for (s, e), (a, b) in zip(zip(runs[:-1], runs[1:]), zip(cut[:-1], cut[1:])):
+        if b == a:  # no edges: every node colored 0
+            colors[s:e] = 0
+            continue
+        local = wp.array(edges[a:b] - np.int32(s), dtype=wp.int32, device="cpu")
+        part = wp.array(colors[s:e], dtype=wp.int32, device="cpu", copy=False)
+        n = max(n, wp.utils.graph_coloring_assign(local, part, algorithm))
+    return n
 
 
 def _repair_high_valence(elements, colors, high, num_particles):

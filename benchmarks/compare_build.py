@@ -1,12 +1,15 @@
 """Whether two checkouts build the same model, array by array: positions, velocities, inverse masses, every
-constraint set's elements, rest values, compliances, colors, color order and offsets, ``c_min``, check
-segments / triangles. Dump a model with each checkout's interpreter, then diff the two files.
+constraint set's elements, rest values, compliances, colors, color order and offsets, incidence rows, ``c_min``,
+check segments / triangles. Dump a model with each checkout's interpreter, then diff the two files.
 
     python benchmarks/compare_build.py dump old.npz --scene layers_drop_3d [--size 1m]   (in the old checkout)
     python benchmarks/compare_build.py dump new.npz --scene layers_drop_3d [--size 1m]   (in this one)
+    python benchmarks/compare_build.py dump old.npz --bodies 4651                         (bench_grid_2d, 2D scaling)
     python benchmarks/compare_build.py diff old.npz new.npz                               (exit 1 when they differ)
 
-``--size 1m`` builds layers_drop_3d at the 1M-tet size of bench_build.py (``bench_suites.SHEET_GRIDS``).
+``--size 1m`` builds layers_drop_3d at the 1M-tet size of bench_build.py (``bench_suites.SHEET_GRIDS``);
+``--bodies N`` builds ``airmesh bench scaling``'s body grid (bench_grid_2d) of N bodies (about 21.5 air triangles
+each: 4651 for 100k).
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import sys
 
 import numpy as np
 import warp as wp
+
+from airmesh_warp.incidence import incidence_rows
 
 SKIPPED = ("objects", "colliders", "device", "layer_checks")  # descriptions of the input, not built arrays
 
@@ -44,10 +49,13 @@ def model_arrays(model) -> dict:
     for name in ("check_triangles", "check_triangle_owner"):  # 3D models only
         if hasattr(model, name):
             put(name, getattr(model, name))
+    for name in [k[: -len(".elements")] for k in out if k.endswith(".elements")]:  # the solver's rows of each set
+        start, codes = incidence_rows(out[name + ".elements"], model.num_particles)
+        out[name + ".incidence_start"], out[name + ".incidence_codes"] = start, codes
     return out
 
 
-def dump(path: str, scene: str, size: str | None) -> None:
+def dump(path: str, scene: str, size: str | None, bodies: int | None = None) -> None:
     from airmesh_warp.scenes import BUILTIN
     from airmesh_warp.tools import bench_suites
 
@@ -55,7 +63,9 @@ def dump(path: str, scene: str, size: str | None) -> None:
     if size == "1m":
         layers, resolution = bench_suites.SHEET_GRIDS[1_000_000]
         overrides.update(layers=layers, resolution=resolution)
-    sd = BUILTIN[scene]
+    if bodies is not None:
+        overrides["bodies"] = bodies
+    sd = bench_suites.BODY_GRID if bodies is not None else BUILTIN[scene]
     values = sd.resolve(overrides)
     model = sd.build(values).finalize("cpu", min_area_fraction=values["min_area_fraction"])
     arrays = model_arrays(model)
@@ -81,6 +91,7 @@ def main() -> None:
     d.add_argument("out")
     d.add_argument("--scene", default="layers_drop_3d")
     d.add_argument("--size", choices=["1m"], default=None, help="layers_drop_3d only")
+    d.add_argument("--bodies", type=int, default=None, help="bench_grid_2d (airmesh bench scaling) of this many bodies")
     c = sub.add_parser("diff")
     c.add_argument("a")
     c.add_argument("b")
@@ -90,7 +101,10 @@ def main() -> None:
         if args.size and args.scene != "layers_drop_3d":
             print("error: --size 1m is a size of layers_drop_3d", file=sys.stderr)
             sys.exit(2)
-        dump(args.out, args.scene, args.size)
+        if args.bodies is not None and (args.bodies < 1 or args.size):
+            print("error: --bodies needs a count >= 1 and no --size", file=sys.stderr)
+            sys.exit(2)
+        dump(args.out, args.scene, args.size, args.bodies)
     else:
         sys.exit(diff(args.a, args.b))
 

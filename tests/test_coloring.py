@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
+import warp as wp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from airmesh_warp.coloring import (
+    _assign_in_batches,
+    _independent_batches,
     color_balance,
     color_constraints,
     color_groups,
@@ -223,3 +226,36 @@ def test_colorings_remembered_are_copies_and_follow_the_elements():
     assert np.array_equal(again, kept) and n2 == n
     other, _ = color_constraints(elements[:3], 4)
     assert len(other) == 3 and other[0] != other[1] and other[1] != other[2]
+
+
+def _objects_set(seed: int, arity: int, objects: int = 1500) -> tuple[np.ndarray, int]:
+    """Random constraints inside each of many small objects (contiguous particle ranges, added in order), some
+    rows padded, some particles shared by more than DEFAULT_MAX_VALENCE constraints of one object."""
+    rng = np.random.default_rng(seed)
+    blocks, start = [], 0
+    for o in range(objects):
+        m = int(rng.integers(2, 12))
+        e = start + rng.integers(0, m, (int(rng.integers(0, 15)), arity))
+        if arity > 2 and o % 7 == 0:
+            e[:, 2:] = -1
+        if o == 11:
+            e = np.concatenate([e, np.stack([np.full(70, start), start + 1 + np.arange(70) % (m - 1)] + [np.full(70, -1)] * (arity - 2), 1)])
+        blocks.append(e[e[:, 0] != e[:, 1]])
+        start += m
+    return np.concatenate(blocks), start
+
+
+@pytest.mark.parametrize("seed,arity", [(0, 2), (1, 3)])
+def test_coloring_in_independent_runs_is_one_calls(seed, arity):
+    """Warp's coloring called once per run of whole objects colors as one call over all (MCS colors each
+    connected component alone); a set with no cut (shuffled) takes one call."""
+    elements, n = _objects_set(seed, arity)
+    edges, _ = constraint_graph_edges(elements, n)
+    assert len(_independent_batches(elements)) > 2
+    one = wp.zeros(len(elements), dtype=wp.int32, device="cpu")
+    count = wp.utils.graph_coloring_assign(wp.array(edges, dtype=wp.int32, device="cpu"), one, wp.utils.GraphColoringAlgorithm.MCS)
+    runs = np.zeros(len(elements), np.int32)
+    assert _assign_in_batches(elements, edges, runs, wp.utils.GraphColoringAlgorithm.MCS) == count
+    np.testing.assert_array_equal(runs, one.numpy())
+    shuffled = elements[np.random.default_rng(seed).permutation(len(elements))]
+    assert len(_independent_batches(shuffled)) == 2

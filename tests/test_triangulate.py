@@ -443,3 +443,16 @@ def test_air_triangles_remembers_a_geometry_and_returns_copies():
     moved[4:] += 0.5
     assert np.array_equal(tri.air_triangles(moved, segs, owner, ["box", "body"], [0, 1], container_owner=0),
                           tri.triangulate_air(moved, segs, owner, ["box", "body"], [0, 1], container_owner=0).triangles)
+
+
+def test_hilbert_order_of_few_points_is_the_numpy_one(monkeypatch):
+    """hilbert_order's Python-int loop for a few points (a body's corners) gives the order of its numpy loop."""
+    from airmesh_warp.geometry import triangulate as tri
+
+    rng = np.random.default_rng(5)
+    cases = [rng.random((int(rng.integers(1, tri._SMALL + 1)), 2)) for _ in range(200)]
+    cases += [rng.integers(0, 3, (20, 2)).astype(float), np.ones((4, 2)), rng.random((tri._SMALL, 2)) * 1e-9 + 7.0]
+    small = [tri.hilbert_order(p) for p in cases]
+    monkeypatch.setattr(tri, "_SMALL", 0)
+    for p, order in zip(cases, small):
+        np.testing.assert_array_equal(order, tri.hilbert_order(p))

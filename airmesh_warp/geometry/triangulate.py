@@ -78,6 +78,8 @@ def hilbert_order(pts: np.ndarray, bits: int = 16) -> np.ndarray:
     side = (1 << bits) - 1
     scale = side / extent if extent > 0 else 0.0
     q = np.clip(((pts - lo) * scale).astype(np.int64), 0, side)
+    if len(pts) <= _SMALL:
+        return _hilbert_order_small(q.tolist(), bits)
     x, y = q[:, 0].copy(), q[:, 1].copy()
     d = np.zeros(len(pts), dtype=np.int64)
     s = 1 << (bits - 1)
@@ -93,6 +95,31 @@ def hilbert_order(pts: np.ndarray, bits: int = 16) -> np.ndarray:
         x[swap], y[swap] = y[swap], x[swap].copy()
         s >>= 1
     return np.lexsort((np.arange(len(pts)), d))
+
+
+# Up to this many points, hilbert_order runs on Python ints: a box's or a polygon's few corners (one
+# triangulation per rigid body of a scene) would cost 16 rounds of small numpy calls.
+_SMALL = 32
+
+
+def _hilbert_order_small(q: list, bits: int) -> np.ndarray:
+    """hilbert_order's loop on Python ints for the quantized points ``q`` (the same keys, the same order)."""
+    side = (1 << bits) - 1
+    keys = []
+    for x, y in q:
+        d = 0
+        s = 1 << (bits - 1)
+        while s > 0:
+            rx = 1 if x & s else 0
+            ry = 1 if y & s else 0
+            d += s * s * ((3 * rx) ^ ry)
+            if not ry:
+                if rx:
+                    x, y = side - x, side - y
+                x, y = y, x
+            s >>= 1
+        keys.append(d)
+    return np.array(sorted(range(len(q)), key=keys.__getitem__), dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------------------------
