@@ -342,13 +342,11 @@ PARALLEL_COLORING = 50_000
 
 
 def assemble_model(
-    builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float, air_coloring=None,
-    distance_coloring=None,
+    builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float, air_coloring=None
 ) -> Model:
     """What 2D and 3D models share: particles, the air constraints with their minimum, object distances and
     the scripted colliders (the dimension's own parts are added by build_model / build_model3d).
-    ``air_coloring`` / ``distance_coloring``: a Future of ``color_constraints(air_elements, n)`` / of the
-    distances' that the caller started (one of them)."""
+    ``air_coloring``: a Future of ``color_constraints(air_elements, n)`` that the caller started."""
     x, v, inv_mass = builder.arrays()
     n = len(x)
     # The two big colorings run side by side (Warp's coloring and numpy's sorts release the GIL): 0.2-0.4 s
@@ -358,9 +356,6 @@ def assemble_model(
     if air_coloring is not None:
         distance_coloring = color_constraints(pairs, n) if len(pairs) else None
         air_coloring = air_coloring.result()
-    elif distance_coloring is not None:
-        air_coloring = color_constraints(air32, n)
-        distance_coloring = distance_coloring.result()
     elif len(pairs) + len(air32) < PARALLEL_COLORING:  # a thread costs more than it saves (a sweep's small scenes)
         air_coloring = color_constraints(air32, n)
         distance_coloring = color_constraints(pairs, n) if len(pairs) else None
@@ -415,32 +410,24 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     local = np.full(n, -1, dtype=np.int64)
     local[used] = np.arange(len(used))
     container_owner = len(builder.objects) + next(k for k, c in enumerate(builder.colliders) if c.is_container)
-    pairs = builder.constraint_arrays("distances")[0]
-    tris, compliance = builder.constraint_arrays("areas")
-    tris = tris.astype(np.int32)
-    with ThreadPoolExecutor(1) as pool:
-        # The distances' and areas' colorings need no air: in a big scene they run while this thread
-        # triangulates (Warp's coloring and numpy's sorts release the GIL). The colors are the same.
-        early_distances = early_areas = None
-        if len(pairs) + len(segments) >= PARALLEL_COLORING:
-            early_distances = pool.submit(color_constraints, pairs, n) if len(pairs) else None
-            early_areas = pool.submit(color_constraints, tris, n) if len(tris) else None
-        air_tris = used[air_triangles(x[used, :2], local[segments], segment_owner, owner_names, closed_owners, container_owner=container_owner)]
-        rest_c = _signed_double_area(x, air_tris)
-        if len(air_tris) == 0 or np.any(rest_c <= 0.0):
-            raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")
-        model = assemble_model(builder, device, air_tris, rest_c, min_area_fraction, distance_coloring=early_distances)
-        area_coloring = early_areas.result() if early_areas is not None else None
+    air_tris = used[air_triangles(x[used, :2], local[segments], segment_owner, owner_names, closed_owners, container_owner=container_owner)]
+    rest_c = _signed_double_area(x, air_tris)
+    if len(air_tris) == 0 or np.any(rest_c <= 0.0):
+        raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")
+
+    model = assemble_model(builder, device, air_tris, rest_c, min_area_fraction)
     model.check_segments = segments
     model.check_owner = segment_owner
     model.owner_names = owner_names
     model.thin_owners = thin_owners
     model.constrained_edges = segments
+    tris, compliance = builder.constraint_arrays("areas")
     if len(tris):
+        tris = tris.astype(np.int32)
         rest = 0.5 * _signed_double_area(x, tris)
         if np.any(rest <= 0.0):
             raise InputError(f"scene '{builder.name}': an object triangle has zero or negative area")
-        model.areas = _constraint_set(tris, rest, compliance, n, device, with_lambdas=True, coloring=area_coloring)
+        model.areas = _constraint_set(tris, rest, compliance, n, device, with_lambdas=True)
 
     if builder.spin_drivers:
         by_name = {o.name: o for o in builder.objects}

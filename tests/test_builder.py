@@ -55,20 +55,3 @@ def test_surface_collider_must_be_closed():
     with pytest.raises(InputError, match=r"\(3 edges not shared by two triangles\)"):  # one triangle twice: its edges thrice
         SceneBuilder("doubled", dimension=3).add_surface_collider("box", points, np.vstack([tris, tris[:1]]))
 
-
-def test_colorings_started_before_the_air_give_the_same_model(monkeypatch):
-    """A big 2D scene colors its distances and areas while the air is triangulated (model.PARALLEL_COLORING):
-    the same colors as the small-scene path, which colors them after."""
-    from airmesh_warp import model as model_module
-    from airmesh_warp.scenes import BUILTIN
-
-    scene = BUILTIN["mixer_2d"]
-    values = scene.resolve({})
-    small = scene.build(values).finalize("cpu", min_area_fraction=values["min_area_fraction"])
-    monkeypatch.setattr(model_module, "PARALLEL_COLORING", 0)
-    early = scene.build(values).finalize("cpu", min_area_fraction=values["min_area_fraction"])
-    for name in ("air", "distances", "areas"):
-        a, b = getattr(small, name), getattr(early, name)
-        np.testing.assert_array_equal(a.elements, b.elements)
-        np.testing.assert_array_equal(a.colors, b.colors)
-        np.testing.assert_array_equal(a.order_host, b.order_host)
