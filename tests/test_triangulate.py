@@ -456,3 +456,22 @@ def test_hilbert_order_of_few_points_is_the_numpy_one(monkeypatch):
     monkeypatch.setattr(tri, "_SMALL", 0)
     for p, order in zip(cases, small):
         np.testing.assert_array_equal(order, tri.hilbert_order(p))
+
+
+@pytest.mark.parametrize("scene", ["random", "grid"])
+def test_numpy_region_labels_are_the_flood_fills(scene):
+    """_components labels the regions as _Mesh.components' flood fill does (a region's label: the rank of
+    its lowest triangle), on a mesh with many holes and strands."""
+    from airmesh_warp.geometry import triangulate as tri
+
+    args = bench.random_scene(1500, seed=4) if scene == "random" else bench.grid_scene(200)
+    pts, segs, owner = tri.validated_arrays(*args[:4])
+    closed = {int(o) for o in args[4]}
+    mesh = tri._Mesh(pts)
+    mesh.insert_points(tri.hilbert_order(pts).tolist())
+    mesh.insert_segments(segs, owner, tri.check_vertices_and_segments(pts, segs, owner, tri.OwnerNames(args[3]), closed), tri.OwnerNames(args[3]))
+    seg_closed = np.isin(owner, sorted(closed))
+    flood = np.asarray(mesh.components(seg_closed.tolist()))
+    labels = tri._components(np.asarray(mesh.TW), np.asarray(mesh.C), seg_closed)
+    assert flood.max() >= 10
+    np.testing.assert_array_equal(labels, flood)

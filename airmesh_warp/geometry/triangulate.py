@@ -164,10 +164,21 @@ class _Mesh:
         self.TW = [-1, -1, -1]
         self.C: list[int] = []  # constrained segment index per half-edge, -1 if none
         self.vedge: list[int] = []  # one outgoing half-edge per vertex
+        self._predicates = None
+        self._arrays = None
 
     def make_predicates(self):
-        """Filtered exact ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on vertex indices."""
-        return indexed_predicates_2d(self.X, self.Y)
+        """Filtered exact ``orient(a, b, c)`` and ``incircle(a, b, c, d)`` on vertex indices (made once)."""
+        if self._predicates is None:
+            self._predicates = indexed_predicates_2d(self.X, self.Y)
+        return self._predicates
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """V, TW and C as int64 arrays, converted once: for the classification and the extraction, which
+        read the finished mesh (no edit may follow the first call)."""
+        if self._arrays is None:
+            self._arrays = tuple(np.asarray(a, dtype=np.int64) for a in (self.V, self.TW, self.C))
+        return self._arrays
 
     # -- point insertion ----------------------------------------------------------------------
 
@@ -432,26 +443,69 @@ class _Mesh:
         return comp
 
 
+# From this many triangles on, the regions are labelled with numpy (_components) rather than a flood fill.
+_LABEL_WITH_NUMPY = 512
+
+
+def _components(TW: np.ndarray, C: np.ndarray, seg_closed: np.ndarray) -> np.ndarray:
+    """_Mesh.components with numpy: the same labels (a region's label is the rank of its lowest triangle, as
+    the flood fill numbers them). Each region's triangles are hooked to the lowest one by min-label hooking of
+    roots and pointer jumping (each round halves the edges' spans, so a few tens of rounds)."""
+    ntri = len(TW) // 3
+    cross = TW >= 0
+    wall = C >= 0
+    wall[wall] = seg_closed[C[wall]]
+    he = np.flatnonzero(cross & ~wall)
+    u, v = he // 3, TW[he] // 3
+    keep = u < v
+    u, v = u[keep], v[keep]
+    root = np.arange(ntri)
+    while u.size:
+        ru, rv = root[u], root[v]
+        apart = ru != rv
+        u, v, ru, rv = u[apart], v[apart], ru[apart], rv[apart]
+        if not u.size:
+            break
+        np.minimum.at(root, np.maximum(ru, rv), np.minimum(ru, rv))  # roots point lower only: no cycle
+        while True:
+            up = root[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+    _, label = np.unique(root, return_inverse=True)
+    return label.astype(np.int64)
+
+
+def _grouped(keys: np.ndarray, base: int, groups: int) -> list[list[int]]:
+    """The distinct ``key % base`` of each group ``key // base`` (0..groups-1), ascending, as lists."""
+    keys = np.unique(keys)
+    starts = np.searchsorted(keys // base, np.arange(groups + 1)).tolist()
+    values = (keys % base).tolist()
+    return [values[a:b] for a, b in zip(starts[:-1], starts[1:])]
+
+
 def _classify(mesh: _Mesh, segs, owner, vowner, closed: set[int], container: int, names: OwnerNames) -> np.ndarray:
     """Returns a boolean air mask over the mesh triangles, raising on misplaced objects."""
-    seg_is_closed = [int(o) in closed for o in owner]
-    comp = np.asarray(mesh.components(seg_is_closed), dtype=np.int64)
+    closed_owner = np.zeros(max(closed | {int(owner.max())}) + 1, bool)
+    closed_owner[[o for o in sorted(closed) if o >= 0]] = True
+    seg_closed = closed_owner[owner]
+    seg_is_closed = seg_closed.tolist()
+    V, TW, C = mesh.arrays()
+    if len(V) // 3 >= _LABEL_WITH_NUMPY:
+        comp = _components(TW, C, seg_closed)
+    else:
+        comp = np.asarray(mesh.components(seg_is_closed), dtype=np.int64)
     ncomp = int(comp.max()) + 1
-    V = np.asarray(mesh.V, dtype=np.int64)
-    TW = np.asarray(mesh.TW, dtype=np.int64)
-    C = np.asarray(mesh.C, dtype=np.int64)
     # Region adjacency across closed-owner segments.
     is_wall = C >= 0
-    is_wall[is_wall] = np.asarray(seg_is_closed, dtype=bool)[C[is_wall]]
+    is_wall[is_wall] = seg_closed[C[is_wall]]
     walls = np.flatnonzero(is_wall)
     ca = comp[walls // 3]
     cb = comp[TW[walls] // 3]
     wall_owner = owner[C[walls]]
-    adjacency: list[set[int]] = [set() for _ in range(ncomp)]
-    bounding: list[set[int]] = [set() for _ in range(ncomp)]
-    for x, y, o in zip(ca.tolist(), cb.tolist(), wall_owner.tolist()):
-        adjacency[x].add(y)
-        bounding[x].add(o)
+    num_owners = int(owner.max()) + 1
+    adjacency = _grouped(ca * ncomp + cb, ncomp, ncomp)  # sorted lists of distinct neighbours / owners
+    bounding = _grouped(ca * num_owners + wall_owner, num_owners, ncomp)
     # Nesting depth: breadth-first from the region touching the enclosing triangle. Loops do not
     # cross or touch (checked during insertion), so the BFS distance is the number of loops around.
     outside = int(comp[int(np.flatnonzero(V >= mesh.n)[0]) // 3])
@@ -461,13 +515,13 @@ def _classify(mesh: _Mesh, segs, owner, vowner, closed: set[int], container: int
     while frontier:
         nxt = []
         for x in frontier:
-            for y in sorted(adjacency[x]):
+            for y in adjacency[x]:
                 if depth[y] < 0:
                     depth[y] = depth[x] + 1
                     nxt.append(y)
         frontier = nxt
     for x in range(ncomp):
-        owners = sorted(bounding[x])
+        owners = bounding[x]
         if depth[x] == 0:
             others = [o for o in owners if o != container]
             if others:
@@ -545,9 +599,7 @@ def triangulate_air(
 
 def _extract(mesh: _Mesh, pts: np.ndarray, air: np.ndarray) -> AirTriangulation:
     """Packs the air triangles into arrays and re-checks their orientation exactly."""
-    V = np.asarray(mesh.V, dtype=np.int64).reshape(-1, 3)
-    TW = np.asarray(mesh.TW, dtype=np.int64).reshape(-1, 3)
-    C = np.asarray(mesh.C, dtype=np.int64).reshape(-1, 3)
+    V, TW, C = (a.reshape(-1, 3) for a in mesh.arrays())
     keep = np.flatnonzero(air)
     new_index = np.full(len(V) + 1, -1, dtype=np.int64)  # slot -1 maps a missing twin to -1
     new_index[keep] = np.arange(len(keep))
