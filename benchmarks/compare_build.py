@@ -65,7 +65,10 @@ def dump(path: str, scene: str, size: str | None, bodies: int | None = None) -> 
         overrides.update(layers=layers, resolution=resolution)
     if bodies is not None:
         overrides["bodies"] = bodies
-    sd = bench_suites.BODY_GRID if bodies is not None else BUILTIN[scene]
+    from airmesh_warp.scenes.hard_2d import SCENES as HARD_2D
+    from airmesh_warp.scenes.hard_3d import SCENES as HARD_3D
+
+    sd = bench_suites.BODY_GRID if bodies is not None else {**BUILTIN, **HARD_2D, **HARD_3D}[scene]
     values = sd.resolve(overrides)
     model = sd.build(values).finalize("cpu", min_area_fraction=values["min_area_fraction"])
     arrays = model_arrays(model)
@@ -89,7 +92,7 @@ def main() -> None:
     sub = ap.add_subparsers(dest="command", required=True)
     d = sub.add_parser("dump")
     d.add_argument("out")
-    d.add_argument("--scene", default="layers_drop_3d")
+    d.add_argument("--scene", default="layers_drop_3d", help="a built-in, hard_2d or hard_3d scene")
     d.add_argument("--size", choices=["1m"], default=None, help="layers_drop_3d only")
     d.add_argument("--bodies", type=int, default=None, help="bench_grid_2d (airmesh bench scaling) of this many bodies")
     c = sub.add_parser("diff")
