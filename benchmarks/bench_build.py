@@ -6,10 +6,11 @@
 
 Sizes: ``small`` (layers_drop_3d and pile_2d at their defaults), ``dancer`` and ``catwalk`` (bench_3d's
 settings), ``scaling_3d_1m`` (``airmesh bench scaling_3d``'s 1M-tet sheets) and ``scaling_2d_1m`` (``airmesh
-bench scaling``'s grid of bodies at 1M air triangles). ``scene_s`` is the scene script, ``finalize_s`` the
+bench scaling``'s grid of bodies at 1M air triangles; ``scaling_2d``: the same at 50k, 100k and 200k). ``scene_s`` is the scene script, ``finalize_s`` the
 model (the part ``Simulation`` adds is the solver set-up, ``sim_s``: a Simulation given that model, which
 runs the scene script again). Each case is built ``--repeat`` times; the table shows the fastest build and the
-first. Prints a table and adds a run (machine, commit, date) to
+first. A 2D geometry of up to 200k air triangles built again reuses its triangulation and colorings (array_memo.py):
+time those with ``--repeat 1``. Prints a table and adds a run (machine, commit, date) to
 benchmarks/results/bench_build.json, replacing an earlier run of the same commit, label and device.
 """
 
@@ -24,12 +25,13 @@ import time
 
 import warp as wp
 
-SIZES = ("small", "dancer", "catwalk", "scaling_3d_1m", "scaling_2d_1m")
+SIZES = ("small", "dancer", "catwalk", "scaling_3d_1m", "scaling_2d", "scaling_2d_1m")
 
 
 def cases(size: str) -> list[tuple[str, object, dict]]:
     """(label, SceneDef, overrides) of one size."""
     from airmesh_warp.tools import bench_suites as bs
+    from airmesh_warp.tools.bench_scaling import AIR_TRIANGLES_PER_BODY
     from airmesh_warp.scenes import BUILTIN
 
     drop = BUILTIN["layers_drop_3d"]
@@ -43,7 +45,10 @@ def cases(size: str) -> list[tuple[str, object, dict]]:
         layers, res = bs.SHEET_GRIDS[1_000_000]
         return [("layers_drop_3d 1M tets", drop, {"layers": layers, "resolution": res})]
     if size == "scaling_2d_1m":
-        return [("bench_grid_2d 1M tris", bs.BODY_GRID, {"bodies": round(1_000_000 / bs.AIR_TRIANGLES_PER_BODY)})]
+        return [("bench_grid_2d 1M tris", bs.BODY_GRID, {"bodies": round(1_000_000 / AIR_TRIANGLES_PER_BODY)})]
+    if size == "scaling_2d":
+        return [(f"bench_grid_2d {t // 1000}k tris", bs.BODY_GRID, {"bodies": round(t / AIR_TRIANGLES_PER_BODY)})
+                for t in (50_000, 100_000, 200_000)]
     raise SystemExit(f"unknown size '{size}' (one of {', '.join(SIZES)})")
 
 
