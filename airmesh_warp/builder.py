@@ -6,6 +6,7 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable
 
@@ -71,6 +72,22 @@ def _polygon_triangles(points: np.ndarray, name: str) -> np.ndarray:
     n = len(points)
     loop = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
     return air_triangles(points, loop, np.zeros(n, np.int64), [name], [0], container_owner=0)
+
+
+@functools.lru_cache(maxsize=8)
+def _blob_topology(segments: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A blob's unit ring (segments, 2), fan triangles about its centre (local id ``segments``) and distance
+    pairs (per ring particle: ring edge, spoke, skip-one edge); made once per segment count (a scene of 10^4
+    blobs), read-only: shared by every blob of that count."""
+    angles = 2.0 * np.pi * np.arange(segments) / segments
+    unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    c = segments
+    faces = np.array([[k, (k + 1) % segments, c] for k in range(segments)], dtype=np.int32)
+    k = np.arange(segments)
+    pairs = np.stack([k, (k + 1) % segments, k, np.full(segments, c), k, (k + 2) % segments], axis=1)
+    for a in (unit, faces, pairs):
+        a.flags.writeable = False
+    return unit, faces, pairs
 
 
 def _rotation(angle: float) -> np.ndarray:
@@ -163,12 +180,11 @@ class SceneBuilder:
     @staticmethod
     def _lumped_masses(points: np.ndarray, faces: np.ndarray, density: float) -> np.ndarray:
         """Each triangle's mass split equally among its corners (lumped mass)."""
-        masses = np.zeros(len(points))
         a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
         area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-        for k in range(3):
-            np.add.at(masses, faces[:, k], density * area / 3.0)
-        return masses
+        # the corners' shares added in np.add.at's order (first corners, then second, then third): the same sums
+        share = density * area / 3.0
+        return np.bincount(faces.T.ravel(), weights=np.tile(share, 3), minlength=len(points))
 
     # -- objects ---------------------------------------------------------------------------------
 
@@ -210,15 +226,10 @@ class SceneBuilder:
         if radius <= 0.0 or segments < 3:
             raise InputError(f"object '{name}': a blob needs radius > 0 and segments >= 3")
         self._reserve(segments + 1, f"object '{name}' ({segments} segments)")
-        angles = 2.0 * np.pi * np.arange(segments) / segments
-        ring = np.stack([np.cos(angles), np.sin(angles)], axis=1) * radius + np.asarray(center, dtype=np.float64)
+        unit, faces, pairs = _blob_topology(segments)
+        ring = unit * radius + np.asarray(center, dtype=np.float64)
         points = np.vstack([ring, np.asarray(center, dtype=np.float64)[None, :]])
-        c = segments
-        faces = np.array([[k, (k + 1) % segments, c] for k in range(segments)], dtype=np.int32)
         start = self._add_particles(points, self._lumped_masses(points, faces, density), velocity)
-        k = np.arange(segments)
-        # per ring particle: ring edge, spoke, skip-one edge
-        pairs = np.stack([k, (k + 1) % segments, k, np.full(segments, c), k, (k + 2) % segments], axis=1)
         self._add_distances(start, pairs, compliance)
         self._add_areas(start, faces, area_compliance)
         obj = ObjectInfo(name, "solid", start, segments + 1, faces, _loop_segments(start, segments))
