@@ -463,6 +463,7 @@ def test_numpy_region_labels_are_the_flood_fills(scene):
     """_components labels the regions as _Mesh.components' flood fill does (a region's label: the rank of
     its lowest triangle), on a mesh with many holes and strands."""
     from airmesh_warp.geometry import triangulate as tri
+    from airmesh_warp.geometry import triangulate_regions as regions
 
     args = bench.random_scene(1500, seed=4) if scene == "random" else bench.grid_scene(200)
     pts, segs, owner = tri.validated_arrays(*args[:4])
@@ -472,6 +473,6 @@ def test_numpy_region_labels_are_the_flood_fills(scene):
     mesh.insert_segments(segs, owner, tri.check_vertices_and_segments(pts, segs, owner, tri.OwnerNames(args[3]), closed), tri.OwnerNames(args[3]))
     seg_closed = np.isin(owner, sorted(closed))
     flood = np.asarray(mesh.components(seg_closed.tolist()))
-    labels = tri._components(np.asarray(mesh.TW), np.asarray(mesh.C), seg_closed)
+    labels = regions._components(np.asarray(mesh.TW), np.asarray(mesh.C), seg_closed)
     assert flood.max() >= 10
     np.testing.assert_array_equal(labels, flood)
