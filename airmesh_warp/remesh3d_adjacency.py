@@ -99,6 +99,11 @@ def sorted_unique(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
 
 
+def _on_cpu(a: np.ndarray) -> wp.array:
+    """A Warp CPU array over the memory of the int64 numpy array ``a`` (no copy where it is one already)."""
+    return wp.array(np.ascontiguousarray(a, np.int64), dtype=wp.int64, device="cpu", copy=False)
+
+
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
@@ -185,6 +190,7 @@ class TetAdjacency:
         pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
         self.protected_edges = sorted_unique(edge_keys(pe[:, 0], pe[:, 1], base))
         self.edits = 0  # rounds that edited the lists (rather than listing them anew)
+        self._protected_dev = None  # the protected keys as Warp CPU arrays (_candidates_by_kernels)
 
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
@@ -223,13 +229,35 @@ class TetAdjacency:
         self._all_candidates()
 
     def _all_candidates(self) -> None:
-        """Every candidate, in key order (pairs of a folded face by their place in its run)."""
+        """Every candidate, in key order (pairs of a folded face by their place in its run); with ``kept``, listed
+        by two one-thread CPU kernels (kernels.remesh3d_adjacency: one pass over the entries, not numpy's many)."""
         fk, fo = self.faces.arrays()
-        pairs, keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
-        self.pair_list = Candidates(keys, [pairs], self.base ** 3)
         ek, eo = self.edges.arrays()
-        ring_edges, keys, degree, tets = self._rings_of(*_runs(ek), ek, eo)
-        self.ring_list = Candidates(keys, [ring_edges, degree, tets], self.base * self.base)
+        if self.kept is not None:
+            (pairs, keys), (ring_edges, ring_keys, degree, tets) = self._candidates_by_kernels(fk, fo, ek, eo)
+        else:
+            pairs, keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
+            ring_edges, ring_keys, degree, tets = self._rings_of(*_runs(ek), ek, eo)
+        self.pair_list = Candidates(keys, [pairs], self.base ** 3)
+        self.ring_list = Candidates(ring_keys, [ring_edges, degree, tets], self.base * self.base)
+
+    def _candidates_by_kernels(self, fk, fo, ek, eo):
+        """_all_candidates' lists (pairs, keys) and (ends, keys, degrees, tets) from the kernels face_candidates and
+        ring_candidates, copied out of kept buffers."""
+        kept, n, m, r = self.kept, len(fk), len(ek), self.max_ring
+        if self._protected_dev is None:
+            self._protected_dev = (_on_cpu(self.protected_faces.astype(np.int64)), _on_cpu(self.protected_edges.astype(np.int64)))
+        faces_dev, edges_dev = self._protected_dev
+        pairs, pairs_view = kept.buffer("all_pairs", n, wp.int64, (2,))
+        pair_keys, pair_keys_view = kept.buffer("all_pair_keys", n, wp.int64)
+        rings = [kept.buffer("all_ring_" + name, m // 2 + 1, wp.int64, tail) for name, tail in (("ends", (2,)), ("keys", ()), ("degree", ()), ("tets", (r,)))]
+        counts, counts_view = kept.buffer("all_counts", 2, wp.int32)
+        wp.launch(ka.face_candidates, dim=1, device="cpu",
+                  inputs=[_on_cpu(fk), _on_cpu(fo), n, faces_dev, len(self.protected_faces), pairs, pair_keys, counts[0:1]])
+        wp.launch(ka.ring_candidates, dim=1, device="cpu",
+                  inputs=[_on_cpu(ek), _on_cpu(eo), m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), counts[1:2]])
+        p, q = int(counts_view[0]), int(counts_view[1])
+        return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
 
     # the candidate lists as whole arrays (their deltas merged in)
     pairs = property(lambda self: self.pair_list.arrays()[1][0])
