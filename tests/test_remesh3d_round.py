@@ -122,6 +122,23 @@ def test_entry_keys_kernel_gives_the_numpy_entries():
     assert np.array_equal(with_kernel._entries(rows, ids)[0], fk) and np.array_equal(with_kernel._entries(rows, ids)[2], ek)
 
 
+def test_candidate_kernels_list_the_numpy_candidates():
+    """_all_candidates by the CPU kernels (a KeptBuffers) and by numpy: the same pairs and rings, row for row, in
+    a mesh with folded faces (a face in three tets), edges in more than max_ring tets and protected faces and edges."""
+    rng = np.random.default_rng(5)
+    tets = rng.integers(0, 40, (900, 4))  # few vertices: faces in several tets, edges in many
+    protected = rng.integers(0, 40, (60, 3))
+    lists = []
+    for kept in (KeptBuffers(), None):
+        adjacency = TetAdjacency(protected, 64, 6, kept)
+        adjacency.rebuild(tets)
+        lists.append([*adjacency.pair_list.arrays()[:2], *adjacency.ring_list.arrays()[:2]])
+    (keys, [pairs], ring_keys, rings), (keys0, [pairs0], ring_keys0, rings0) = lists
+    assert len(pairs) and len(ring_keys) and np.array_equal(keys, keys0) and np.array_equal(pairs, pairs0)
+    assert np.array_equal(ring_keys, ring_keys0) and all(np.array_equal(a, b) and a.dtype == b.dtype for a, b in zip(rings, rings0))
+    assert (np.diff(keys) == 0).any() and (rings[1] < 6).any()  # a face with two pairs; rings of fewer tets than max_ring
+
+
 def test_large_round_sorts_base_and_delta_without_merging_them():
     """_merge_into of entries with a delta and deleted base entries (SortedEntries.parts): the entries _merge
     makes of their merged list."""
