@@ -251,12 +251,12 @@ class TetAdjacency:
         pairs, pairs_view = kept.buffer("all_pairs", n, wp.int64, (2,))
         pair_keys, pair_keys_view = kept.buffer("all_pair_keys", n, wp.int64)
         rings = [kept.buffer("all_ring_" + name, m // 2 + 1, wp.int64, tail) for name, tail in (("ends", (2,)), ("keys", ()), ("degree", ()), ("tets", (r,)))]
-        counts, counts_view = kept.buffer("all_counts", 2, wp.int32)
+        (pair_count, pairs_counted), (ring_count, rings_counted) = (kept.buffer(name, 1, wp.int32) for name in ("all_pair_count", "all_ring_count"))
         wp.launch(ka.face_candidates, dim=1, device="cpu",
-                  inputs=[_on_cpu(fk), _on_cpu(fo), n, faces_dev, len(self.protected_faces), pairs, pair_keys, counts[0:1]])
+                  inputs=[_on_cpu(fk), _on_cpu(fo), n, faces_dev, len(self.protected_faces), pairs, pair_keys, pair_count])
         wp.launch(ka.ring_candidates, dim=1, device="cpu",
-                  inputs=[_on_cpu(ek), _on_cpu(eo), m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), counts[1:2]])
-        p, q = int(counts_view[0]), int(counts_view[1])
+                  inputs=[_on_cpu(ek), _on_cpu(eo), m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count])
+        p, q = int(pairs_counted[0]), int(rings_counted[0])
         return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
 
     # the candidate lists as whole arrays (their deltas merged in)
