@@ -233,9 +233,9 @@ class Solver:
                                          wp.zeros(4 * air.count, dtype=wp.int32, device=dev))
         if id(air) in self._locality and not resized:
             upload(self._locality[id(air)], locality_order(air.elements))
-        # a set launched from its colored copy changed (not done today: flips recolor the air first): copied anew,
-        # here rather than at a next launch that may be captured
-        recopied = self._colored.pop(id(air), None) is not None and self._colored_copy(air) is not None
+        # a set launched from its colored copy changed (flips recolor the air first, so not today): the copy is
+        # stale; the next advance copies it anew before any capture (_prepare_orders)
+        stale_copy = self._colored.pop(id(air), None) is not None
         if self._particles is not None:
             fits = self._particles.recolor() and fits
         if self.block is not None:
@@ -243,7 +243,7 @@ class Solver:
         # a grown layout has new arrays: stale in the captured launches that read them (per-color launches, a slotted
         # layout, the block); the CPU's one launch over the whole order reads no capacity
         reads_layout = self.per_color_launches or r.slotted or self.block is not None
-        if resized or recopied or (not fits and reads_layout):
+        if resized or stale_copy or (not fits and reads_layout):
             self.invalidate_graphs()
 
     # -- kinematics ------------------------------------------------------------------------------
@@ -396,7 +396,7 @@ class Solver:
     def _colored_copy(self, cs: ConstraintSet) -> ColoredCopy | None:
         """The set copied in color order where gs launches it per color and it is never recolored (colored_copy.py),
         else None. Made before a loop is run (_prepare_orders); the air's is dropped when it is to be recolored
-        (air_recolored) and made anew when its topology changes (topology_changed)."""
+        (air_recolored) or its topology changes (topology_changed)."""
         if (not self.colored_copies or self.settings.mode != "gs" or not self.per_color_launches or self.block is not None
                 or cs is self.model.areas or self._ranges[id(cs)].recolored):
             return None
