@@ -20,8 +20,8 @@ from .kept_buffers import KeptBuffers
 from .kernels import remesh3d_hash as kh
 from .remesh3d_adjacency import TetAdjacency, edge_entries, edge_keys, packed_face_keys, sorted_unique
 
-FACE_WIDTH = 2  # tets a face slot holds (a manifold mesh; more: the tables are built again with room for more)
-EDGE_WIDTH = 8  # tets an edge slot holds (more: the tables are built again with room for more)
+FACE_WIDTH = 2  # tets a face slot holds (a row of 8 int32; a manifold mesh; more: built again with room for more)
+EDGE_WIDTH = 10  # tets an edge slot holds (a row of 16 int32; more: the tables are built again with room for more)
 
 
 def _room(keys: int) -> int:
@@ -37,38 +37,49 @@ def _tables(face_capacity: int, edge_capacity: int, widths: tuple, max_ring: int
     """Empty tables and candidate rows (kernels.remesh3d_hash.Tables) of the capacities given."""
     t = kh.Tables()
     nf, ne = face_capacity, edge_capacity
-    t.face_keys, t.face_mask = wp.full(nf, -1, dtype=wp.int64, device="cpu"), nf - 1
-    t.edge_keys, t.edge_mask = wp.full(ne, -1, dtype=wp.int64, device="cpu"), ne - 1
-    t.face_rows, t.edge_rows = _zeros(nf, wp.int32, kh.FIRST + widths[0]), _zeros(ne, wp.int32, kh.FIRST + widths[1])
-    t.pair_live, t.pairs, t.pair_gains = _zeros(nf, wp.uint8), _zeros(nf, wp.int32, 2), _zeros(nf, float)
-    t.ring_live, t.ring_ends, t.ring_degree = _zeros(ne, wp.uint8), _zeros(ne, wp.int32, 2), _zeros(ne, wp.int32)
+    t.face_mask, t.edge_mask = nf - 1, ne - 1
+    t.face_rows, t.edge_rows = _slots(nf, widths[0]), _slots(ne, widths[1])
+    t.pair_live, t.pair_keys, t.pairs, t.pair_gains = _zeros(nf, wp.uint8), _zeros(nf, wp.int64), _zeros(nf, wp.int32, 2), _zeros(nf, float)
+    t.ring_live, t.ring_keys, t.ring_ends, t.ring_degree = _zeros(ne, wp.uint8), _zeros(ne, wp.int64), _zeros(ne, wp.int32, 2), _zeros(ne, wp.int32)
     t.ring_tets, t.ring_gains, t.ring_walked = _zeros(ne, wp.int32, max_ring), _zeros(ne, float), _zeros(ne, wp.int32)
-    t.used, t.status = _zeros(2, wp.int32), _zeros(1, wp.int32)
+    t.used, t.rows_used, t.status = _zeros(2, wp.int32), _zeros(2, wp.int32), _zeros(1, wp.int32)
     return t
 
 
-def _entries_of(keys: wp.array, rows: wp.array):
-    """(keys, tets) of a table: every key's tets in order, key by key (slot order)."""
-    k, r = keys.numpy(), rows.numpy()
+def _slots(n: int, width: int) -> wp.array:
+    """n empty slots of ``width`` tets."""
+    rows = np.zeros((n, kh.FIRST + width), np.int32)
+    rows[:, kh.KEY_HI] = -1
+    return wp.array(rows, dtype=wp.int32, device="cpu")
+
+
+def table_keys(rows: np.ndarray) -> np.ndarray:
+    """Each slot's key (-1 or less: empty) from its two halves."""
+    return (rows[:, kh.KEY_HI].astype(np.int64) << 32) | (rows[:, kh.KEY_LO].astype(np.int64) & 0xFFFFFFFF)
+
+
+def _entries_of(rows: wp.array):
+    """(keys, tets) of a table: every key's tets in order, by key."""
+    r = rows.numpy()
+    k = table_keys(r)
     counts = r[:, kh.COUNT]
     held = np.flatnonzero(counts > 0)
+    held = held[np.argsort(k[held])]
     n = counts[held]
     tets = r[held, kh.FIRST :]
     return np.repeat(k[held], n), tets[np.arange(tets.shape[1]) < n[:, None]].astype(np.int64)
 
 
 class SlotCandidates:
-    """A candidate list whose rows are table slots (live or not), with payload ``columns`` and ``marks`` (numpy
-    views of Warp CPU arrays, which the kernels reset): the interface of remesh3d_candidates.Candidates that the
-    remesher and remesh3d_round use. The live rows and those marked with a positive gain are kept as lists (a
-    table has several times more slots than candidates)."""
+    """A candidate list of compact rows (kernels.remesh3d_hash.Tables: a slot's row, live or not), with its keys,
+    payload ``columns`` and ``marks`` (numpy views of Warp CPU arrays, which the kernels reset): the interface of
+    remesh3d_candidates.Candidates that the remesher and remesh3d_round use (a row that is not live has gain 0)."""
 
-    def __init__(self, keys: wp.array, live: wp.array, columns: list, marks: list):
-        self.keys, self.live = keys.numpy(), live.numpy()
+    def __init__(self, keys: wp.array, live: wp.array, rows_used: wp.array, which: int, columns: list, marks: list):
+        self.keys, self.live, self._rows_used, self._which = keys.numpy(), live.numpy(), rows_used.numpy(), which
         self.columns = [c.numpy() for c in columns]
         self.marks = [m if isinstance(m, np.ndarray) else m.numpy() for m in marks]
-        self._live_rows = None  # None: not known (slots made again since)
-        self._hits = np.zeros(0, np.int64)  # rows marked positive (some since made again: their gain is 0)
+        self._live_rows = None  # None: not known (rows made again since)
 
     def changed(self) -> None:
         """Some rows were made again (live or not, gain 0)."""
@@ -79,7 +90,7 @@ class SlotCandidates:
 
     def live_rows(self) -> np.ndarray:
         if self._live_rows is None:
-            self._live_rows = np.flatnonzero(self.live)
+            self._live_rows = np.flatnonzero(self.live[: self._rows_used[self._which]])
         return self._live_rows
 
     def count(self, rows) -> int:
@@ -97,13 +108,10 @@ class SlotCandidates:
         """The marks of the rows ``at`` (every live row, or rows made again since the last marking)."""
         for c, v in zip(self.marks, values):
             c[at] = v
-        hits = at[values[0] > 0.0]
-        self._hits = hits if at is self._live_rows else np.concatenate([self._hits, hits])
 
     def marked(self, column: int = 0) -> np.ndarray:
         """The live rows whose gain (mark 0) is positive, in key order."""
-        rows = self._hits
-        rows = np.unique(rows[self.marks[0][rows] > 0.0]) if len(rows) else rows
+        rows = np.flatnonzero(self.marks[0][: self._rows_used[self._which]] > 0.0)
         return rows[np.argsort(self.keys[rows])] if len(rows) > 1 else rows
 
     def arrays(self):
@@ -169,8 +177,8 @@ class HashedAdjacency:
         r = self.max_ring
         z = lambda n, dtype, *tail: np.zeros((n, *tail), dtype)  # noqa: E731  the marks the remesher keeps
         ne = t.edge_mask + 1
-        self.pair_list = SlotCandidates(t.face_keys, t.pair_live, [t.pairs], [t.pair_gains])
-        self.ring_list = SlotCandidates(t.edge_keys, t.ring_live, [t.ring_ends, t.ring_degree, t.ring_tets],
+        self.pair_list = SlotCandidates(t.pair_keys, t.pair_live, t.rows_used, 0, [t.pairs], [t.pair_gains])
+        self.ring_list = SlotCandidates(t.ring_keys, t.ring_live, t.rows_used, 1, [t.ring_ends, t.ring_degree, t.ring_tets],
                                         [t.ring_gains, z(ne, np.int32), t.ring_walked, z(ne, np.int32, r), z(ne, np.int32)])
         self._status = t.status.numpy()
 
@@ -199,7 +207,7 @@ class HashedAdjacency:
             self.rebuild(tets)
             return None
         if status & kh.CROWDED or len(changed) > self.rebuild_fraction * k:  # built again, each key's tets kept in order
-            self._build(_entries_of(t.face_keys, t.face_rows), _entries_of(t.edge_keys, t.edge_rows), k)
+            self._build(_entries_of(t.face_rows), _entries_of(t.edge_rows), k)
             return None
         self.edits += 1
         self.pair_list.changed()
@@ -207,20 +215,18 @@ class HashedAdjacency:
         return faces_view[: counts_view[0]].copy(), edges_view[: counts_view[1]].copy()
 
     # -- lookups -----------------------------------------------------------------------------------------------
-    def _has(self, keys: wp.array, rows: wp.array, mask: int, query: np.ndarray, name: str) -> np.ndarray:
+    def _has(self, rows: wp.array, mask: int, query: np.ndarray, name: str) -> np.ndarray:
         if len(query) == 0:
             return np.zeros(0, bool)
         found, view = self.kept.buffer(name + "_found", len(query), wp.uint8)
-        self.kept.run(kh.has_keys, len(query), [self.kept.put(name, query, wp.int64), keys, rows, mask, found])
+        self.kept.run(kh.has_keys, len(query), [self.kept.put(name, query, wp.int64), rows, mask, found])
         return view[: len(query)] != 0
 
     def has_face(self, keys: np.ndarray) -> np.ndarray:
-        t = self.tables
-        return self._has(t.face_keys, t.face_rows, t.face_mask, np.asarray(keys, np.int64), "hash_face_query")
+        return self._has(self.tables.face_rows, self.tables.face_mask, np.asarray(keys, np.int64), "hash_face_query")
 
     def has_edge(self, keys: np.ndarray) -> np.ndarray:
-        t = self.tables
-        return self._has(t.edge_keys, t.edge_rows, t.edge_mask, np.asarray(keys, np.int64), "hash_edge_query")
+        return self._has(self.tables.edge_rows, self.tables.edge_mask, np.asarray(keys, np.int64), "hash_edge_query")
 
     # the candidate lists as whole arrays in key order (tests, TetRemesher.face_pairs / removals)
     pairs = property(lambda self: self.pair_list.arrays()[1][0])

@@ -6,9 +6,10 @@ from collections import defaultdict
 import numpy as np
 import warp as wp
 
+from airmesh_warp.kernels import remesh3d_hash as kh
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
 from airmesh_warp.remesh3d_adjacency import EDGES, ORIENTED_FACE
-from airmesh_warp.remesh3d_hash import HashedAdjacency
+from airmesh_warp.remesh3d_hash import HashedAdjacency, table_keys
 
 from test_remesh3d import moved, slide_case
 
@@ -74,9 +75,10 @@ def _check_tables(remesher, surface):
     assert not a.has_edge(np.array([edge_key(f[:2]) for f in other if f[0] < f[1] and tuple(f[:2]) not in edges], np.int64)).any()
     # every key with tets is a face or edge of the mesh, with those tets
     t = a.tables
-    for keys, rows, brute, key_of in ((t.face_keys, t.face_rows, faces, face_key), (t.edge_keys, t.edge_rows, edges, edge_key)):
-        k, r = keys.numpy(), rows.numpy()
-        held = {int(k[s]): set(r[s, 3 : 3 + r[s, 0]].tolist()) for s in np.flatnonzero(r[:, 0] > 0)}
+    for rows, brute, key_of in ((t.face_rows, faces, face_key), (t.edge_rows, edges, edge_key)):
+        r = rows.numpy()
+        k = table_keys(r)
+        held = {int(k[s]): set(r[s, kh.FIRST : kh.FIRST + r[s, kh.COUNT]].tolist()) for s in np.flatnonzero(r[:, kh.COUNT] > 0)}
         assert held == {key_of(f): s for f, s in brute.items()}
 
 
