@@ -38,6 +38,7 @@ from .readback import Readback
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import six_volumes
 from .remesh3d_hash import HashedAdjacency
+from .remesh3d_switching import SwitchingAdjacency
 from .remesh3d_round import KINDS, NEW_WIDTH, positive, ring_kind_index, select, shares
 from .remesh3d_round import build as build_flips
 from .transfer import Packed
@@ -96,17 +97,18 @@ class TetRemesher:
     """Flip remesher of a positively oriented air tet mesh whose ``protected`` triangles (cloth and collider
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
 
-    # the adjacency on hash tables (remesh3d_hash.HashedAdjacency) rather than sorted entries, where the device is
-    # the CPU: the same flips; off by default (BENCHMARKS.md: faster for passes of small rounds, slower for large
-    # rounds and large meshes)
-    hashed_adjacency = False
+    # where the device is the CPU (its kernels need a CPU compiler), the face and edge adjacency: "switching"
+    # (remesh3d_switching: sorted entries during large rounds, hash tables during runs of small ones), "hashed"
+    # (remesh3d_hash alone) or "sorted" (remesh3d_adjacency alone; on other devices always); the same flips
+    default_adjacency = "switching"
+    ADJACENCIES = ("switching", "hashed", "sorted")
 
     def __init__(self, tets: np.ndarray, protected: np.ndarray, device=None, flip_quality: float = 0.3,
                  flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS, moving: np.ndarray | None = None,
-                 hashed: bool | None = None):
+                 adjacency: str | None = None):
         """``moving`` (optional, a bool per particle): a flip is kept only if each of its new tets has a moving
-        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it). ``hashed``:
-        the adjacency on hash tables on the CPU (None: ``hashed_adjacency``)."""
+        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it).
+        ``adjacency``: one of ADJACENCIES (None: ``default_adjacency``)."""
         tets = np.asarray(tets)
         if tets.ndim != 2 or tets.shape[1] != 4 or (tets.size and not np.issubdtype(tets.dtype, np.integer)):
             raise InputError(f"tets must be a (k, 4) integer array, got shape {tets.shape}")
@@ -123,11 +125,15 @@ class TetRemesher:
         # a round's host work (its flips built, checked, selected and shared out; its tets' keys) by Warp CPU
         # kernels where there is a CPU compiler (a CPU device); elsewhere its numpy path (remesh3d_round)
         self._round_buffers = KeptBuffers() if self.device.is_cpu else None
-        hashed = self.hashed_adjacency if hashed is None else hashed
-        if hashed and self._round_buffers is not None and HashedAdjacency.supports(base):
+        adjacency = self.default_adjacency if adjacency is None else adjacency
+        if adjacency not in self.ADJACENCIES:
+            raise InputError(f"adjacency must be one of {', '.join(self.ADJACENCIES)}, got {adjacency!r}")
+        if adjacency == "sorted" or self._round_buffers is None or not HashedAdjacency.supports(base):
+            self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
+        elif adjacency == "hashed":
             self.adjacency = HashedAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
         else:
-            self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
+            self.adjacency = SwitchingAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None

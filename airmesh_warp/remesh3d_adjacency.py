@@ -228,6 +228,16 @@ class TetAdjacency:
         self.count = len(tets)
         self._all_candidates()
 
+    def load(self, faces, edges, k: int, candidates: bool = True) -> None:
+        """The face and edge entries (keys, owners) given as they are (sorted by key, each key's owners in their
+        order: another adjacency's, remesh3d_switching), every candidate listed anew (``candidates``; else the
+        lists are stale until a large round's update lists them)."""
+        self.faces = SortedEntries(*faces, self.base ** 3)
+        self.edges = SortedEntries(*edges, self.base * self.base)
+        self.count = k
+        if candidates:
+            self._all_candidates()
+
     def _all_candidates(self) -> None:
         """Every candidate, in key order (pairs of a folded face by their place in its run); with ``kept``, listed
         by two one-thread CPU kernels (kernels.remesh3d_adjacency: one pass over the entries, not numpy's many)."""

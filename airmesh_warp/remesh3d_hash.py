@@ -158,6 +158,15 @@ class HashedAdjacency:
         order_e = np.argsort(ek)
         self._build((fk[order], fo[order]), (ek[order_e], eo[order_e]), len(tets))
 
+    def entries(self):
+        """(faces, edges): each table's entries (keys, tets), sorted by key, each key's tets in order."""
+        return _entries_of(self.tables.face_rows), _entries_of(self.tables.edge_rows)
+
+    def load(self, faces, edges, k: int) -> None:
+        """The tables of the entries ``faces`` and ``edges`` (keys, tets: sorted by key, each key's tets in their
+        order), every candidate made anew."""
+        self._build(faces, edges, k)
+
     def _build(self, faces, edges, k: int) -> None:
         """The tables of the entries ``faces`` and ``edges`` (keys, tets), each key's tets in the order given;
         every candidate made again."""
@@ -207,7 +216,7 @@ class HashedAdjacency:
             self.rebuild(tets)
             return None
         if status & kh.CROWDED or len(changed) > self.rebuild_fraction * k:  # built again, each key's tets kept in order
-            self._build(_entries_of(t.face_rows), _entries_of(t.edge_rows), k)
+            self._build(*self.entries(), k)
             return None
         self.edits += 1
         self.pair_list.changed()

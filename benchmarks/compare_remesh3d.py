@@ -214,11 +214,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--scene", help="also a 3D scene at its defaults (for example layers_slide_3d)")
     ap.add_argument("--frames", type=int, default=20, help="--scene: frames to run")
-    ap.add_argument("--hashed", action="store_true", help="the tree's remesher with its adjacency on hash tables "
-                    "(TetRemesher.hashed_adjacency; the CPU device)")
+    ap.add_argument("--adjacency", choices=current.TetRemesher.ADJACENCIES, default=current.TetRemesher.default_adjacency,
+                    help="the tree's remesher's adjacency on the CPU (TetRemesher.default_adjacency)")
     bench.add_case_arguments(ap, [3000, 30000], "compare_remesh3d.json")
     a = ap.parse_args()
-    current.TetRemesher.hashed_adjacency = a.hashed
+    current.TetRemesher.default_adjacency = a.adjacency
     wp.config.quiet = True
     wp.init()
     dev = wp.get_device(a.device)

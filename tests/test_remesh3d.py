@@ -97,7 +97,7 @@ def test_adjacency_edits_make_the_flips_a_rebuild_makes():
     x, tets, surface, top, values = slide_case()
     runs = []
     for fraction in (0.0, np.inf):
-        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="sorted")  # the sorted entries' edits
         remesher.adjacency.rebuild_fraction = fraction
         rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
         for s in range(1, 31):
@@ -117,7 +117,7 @@ def test_kept_ring_walks_are_the_walks_of_the_tets_now():
     """A ring candidate keeps its walk (ring, top, kind) between markings and rounds: after rounds that edit the
     lists, a marking with the kept walks gives what one that walks every candidate again gives."""
     x, tets, surface, top, values = slide_case()
-    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="sorted")
     remesher.adjacency.rebuild_fraction = np.inf  # every round edits the lists: their candidates live on
     rest, frac = _six_volumes(x, tets), np.full(len(tets), 0.05)
     for s in range(1, 21):

@@ -1,5 +1,6 @@
 """The 3D remesher's adjacency on hash tables (remesh3d_hash.py, kernels/remesh3d_hash.py) against the sorted
-entries (remesh3d_adjacency.TetAdjacency) and a brute-force adjacency from scratch, after rounds of real flips."""
+entries (remesh3d_adjacency.TetAdjacency) and a brute-force adjacency from scratch, after rounds of real flips;
+the adjacency that moves between them (remesh3d_switching.py) against the sorted entries."""
 
 from collections import defaultdict
 
@@ -10,6 +11,7 @@ from airmesh_warp.kernels import remesh3d_hash as kh
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
 from airmesh_warp.remesh3d_adjacency import EDGES, ORIENTED_FACE
 from airmesh_warp.remesh3d_hash import HashedAdjacency, table_keys
+from airmesh_warp.remesh3d_switching import SwitchingAdjacency
 
 from test_remesh3d import moved, slide_case
 
@@ -47,7 +49,7 @@ def test_hashed_adjacency_flips_and_lists_as_the_sorted_entries():
     """The slide remeshed with either adjacency: the same tets and rest values after every pass, and the same
     candidate lists, each key's tets in the same order (which fixes the flips)."""
     x, tets, surface, top, values = slide_case()
-    hashed, sorted_ = (TetRemesher(tets, surface, "cpu", flip_quality=0.3, hashed=h) for h in (True, False))
+    hashed, sorted_ = (TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency=kind) for kind in ("hashed", "sorted"))
     assert isinstance(hashed.adjacency, HashedAdjacency) and not isinstance(sorted_.adjacency, HashedAdjacency)
     runs = [_slide(r, x, tets, top, values) for r in (hashed, sorted_)]
     assert sum(f for _, _, f in runs[0]) > 20 and hashed.adjacency.edits > 0
@@ -88,10 +90,10 @@ def test_hashed_tables_are_the_adjacency_from_scratch():
     lookups find exactly the faces and edges of the mesh; the same with rows too narrow for an edge's tets at
     first (the tables built again with wider ones)."""
     x, tets, surface, top, values = slide_case()
-    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, hashed=True)
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed")
     _slide(remesher, x, tets, top, values)
     _check_tables(remesher, surface)
-    narrow = TetRemesher(tets, surface, "cpu", flip_quality=0.3, hashed=True)
+    narrow = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed")
     narrow.adjacency.widths = (2, 2)
     narrow.adjacency.rebuild(narrow.tets)
     assert narrow.adjacency.widths[1] > 2
@@ -103,9 +105,27 @@ def test_tables_built_again_keep_each_keys_order():
     """Tables built again from their own entries within a pass (every round: rebuild_fraction 0) make the flips
     that edited tables make: each key's tets keep their order."""
     x, tets, surface, top, values = slide_case()
-    edited = _slide(TetRemesher(tets, surface, "cpu", flip_quality=0.3, hashed=True), x, tets, top, values)
-    rebuilt = TetRemesher(tets, surface, "cpu", flip_quality=0.3, hashed=True)
+    edited = _slide(TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed"), x, tets, top, values)
+    rebuilt = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed")
     rebuilt.adjacency.rebuild_fraction = 0.0
     for (t0, r0, f0), (t1, r1, f1) in zip(edited, _slide(rebuilt, x, tets, top, values)):
         assert f0 == f1 and np.array_equal(t0, t1) and np.array_equal(r0, r1)
     assert rebuilt.adjacency.edits == 0
+
+
+def test_switching_adjacency_moves_both_ways_with_the_same_flips():
+    """The switching adjacency (remesh3d_switching: sorted entries for large rounds, hash tables for runs of
+    small ones), made to move often, makes the sorted entries' flips; its lists at the end are theirs."""
+    x, tets, surface, top, values = slide_case()
+    switching = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+    assert isinstance(switching.adjacency, SwitchingAdjacency)
+    a = switching.adjacency
+    a.small_rounds_to_move = 1
+    a.sorted.rebuild_fraction = 0.02  # more rounds count as large: moves back to the sorted entries
+    sorted_ = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="sorted")
+    runs = [_slide(r, x, tets, top, values) for r in (switching, sorted_)]
+    assert a.moves >= 4 and a.hashed.edits > 0
+    for (t0, r0, f0), (t1, r1, f1) in zip(*runs):
+        assert f0 == f1 and np.array_equal(t0, t1) and np.array_equal(r0, r1)
+    for p, q in zip(_lists(a), _lists(sorted_.adjacency)):
+        assert np.array_equal(p, q)

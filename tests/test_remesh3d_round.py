@@ -24,7 +24,7 @@ def test_kernel_round_makes_the_numpy_rounds_flips(lookahead):
     x, tets, surface, top, values = slide_case()
     runs = []
     for kernels in (True, False):
-        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3)
+        remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency=None if kernels else "sorted")
         if not kernels:
             remesher._round_buffers = remesher.adjacency.kept = None
         rest, frac, out = _six_volumes(x, tets), np.full(len(tets), 0.05), []
@@ -201,7 +201,7 @@ def test_ring_ears_rule_fans_out_as_their_own_tets_do():
         remesher._device_stale = True
         remesher._mark_all(p, p)
         rl = remesher.adjacency.ring_list
-        runs.append((out, [np.array(m[: rl.n]) for m in rl.marks]))
+        runs.append((out, [np.array(m) for m in rl.arrays()[2]]))  # the live rows in key order
     (with_ears, marks), (without, marks_without) = runs
     for (t0, r0), (t1, r1) in zip(with_ears, without):
         assert np.array_equal(t0, t1) and np.array_equal(r0, r1)
