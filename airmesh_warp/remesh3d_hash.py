@@ -43,6 +43,7 @@ def _tables(face_capacity: int, edge_capacity: int, widths: tuple, max_ring: int
     t.ring_live, t.ring_keys, t.ring_ends, t.ring_degree = _zeros(ne, wp.uint8), _zeros(ne, wp.int64), _zeros(ne, wp.int32, 2), _zeros(ne, wp.int32)
     t.ring_tets, t.ring_gains, t.ring_walked = _zeros(ne, wp.int32, max_ring), _zeros(ne, float), _zeros(ne, wp.int32)
     t.used, t.rows_used, t.status = _zeros(2, wp.int32), _zeros(2, wp.int32), _zeros(1, wp.int32)
+    t.spill, t.spilled = _zeros(0, wp.int64, 3), _zeros(1, wp.int32)  # room given by update
     return t
 
 
@@ -58,16 +59,24 @@ def table_keys(rows: np.ndarray) -> np.ndarray:
     return (rows[:, kh.KEY_HI].astype(np.int64) << 32) | (rows[:, kh.KEY_LO].astype(np.int64) & 0xFFFFFFFF)
 
 
-def _entries_of(rows: wp.array):
-    """(keys, tets) of a table: every key's tets in order, by key."""
+def _entries_of(rows: wp.array, spilled: np.ndarray | None = None):
+    """(keys, tets) of a table: every key's tets in order, by key; ``spilled`` (slot, tet) rows: tets that found
+    their slot's row full, after the row's (in their order)."""
     r = rows.numpy()
-    k = table_keys(r)
     counts = r[:, kh.COUNT]
     held = np.flatnonzero(counts > 0)
-    held = held[np.argsort(k[held])]
     n = counts[held]
     tets = r[held, kh.FIRST :]
-    return np.repeat(k[held], n), tets[np.arange(tets.shape[1]) < n[:, None]].astype(np.int64)
+    slot = np.repeat(held, n)
+    tet = tets[np.arange(tets.shape[1]) < n[:, None]].astype(np.int64)
+    place = np.arange(len(slot)) - np.repeat(np.cumsum(n) - n, n)
+    if spilled is not None and len(spilled):
+        slot = np.concatenate([slot, spilled[:, 0]])
+        tet = np.concatenate([tet, spilled[:, 1]])
+        place = np.concatenate([place, r.shape[1] + np.arange(len(spilled))])
+    keys = table_keys(r)[slot]
+    order = np.lexsort((place, keys))
+    return keys[order], tet[order]
 
 
 class SlotCandidates:
@@ -205,15 +214,18 @@ class HashedAdjacency:
         faces_dirty, faces_view = kept.buffer("hash_face_dirty", 4 * touched + 1, wp.int64)
         edges_dirty, edges_view = kept.buffer("hash_edge_dirty", 6 * touched + 1, wp.int64)
         counts, counts_view = kept.buffer("hash_counts", 2, wp.int32)
+        if t.spill.shape[0] < 10 * len(changed):  # room for every tet put in (put_in's spill)
+            t.spill = _zeros(int(12.5 * len(changed)) + 16, wp.int64, 3)
         kept.run(kh.edit_tables, 1, [t, kept.put("hash_old_rows", gone_tets, wp.int64, (4,)), kept.put("hash_old_ids", gone, wp.int64), len(gone),
                                      kept.put("hash_new_rows", np.take(tets, changed, axis=0), wp.int64, (4,)), kept.put("hash_new_ids", changed, wp.int64),
                                      len(changed), self.base, self.round, self.max_ring, faces_dirty, edges_dirty, counts])
         status = int(self._status[0])
         if status & kh.MISSING:
             raise RuntimeError("3D remesher: an entry to delete is not in the adjacency")
-        if status & kh.OVERFLOW:  # a key's tets outgrew its row: built from the tets, with wider rows
+        if status & kh.OVERFLOW:  # a key's tets outgrew its row: built again with wider rows, every key's tets in order
+            spill = t.spill.numpy()[: int(t.spilled.numpy()[0])]
             self.widths = (self.widths[0] * 2, self.widths[1] * 2)
-            self.rebuild(tets)
+            self._build(_entries_of(t.face_rows, spill[spill[:, 0] == 0, 1:]), _entries_of(t.edge_rows, spill[spill[:, 0] == 1, 1:]), k)
             return None
         if status & kh.CROWDED or len(changed) > self.rebuild_fraction * k:  # built again, each key's tets kept in order
             self._build(*self.entries(), k)

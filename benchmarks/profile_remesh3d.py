@@ -6,7 +6,7 @@ candidates, marking the new ones, the adjacency update, building the new tets, t
 selection, applying the flips; "other" is the rest of the pass. For a scene, also the simulation's part of
 remeshing (apply_tet_remesh: the air set and its colors; the solver's rewiring).
 
-    python benchmarks/profile_remesh3d.py [--sizes 3000 30000] [--scene layers_slide_3d --frames 20]
+    python benchmarks/profile_remesh3d.py [--sizes 3000 30000] [--scene layers_slide_3d --frames 20] [--adjacency sorted]
 """
 
 from __future__ import annotations
@@ -24,11 +24,14 @@ import bench_remesh3d as bench
 from airmesh_warp.tools.bench import git_commit
 from airmesh_warp import remesh3d, run_remesh, simulation
 from airmesh_warp.remesh3d_adjacency import TetAdjacency
+from airmesh_warp.remesh3d_hash import HashedAdjacency
+from airmesh_warp.remesh3d_switching import SwitchingAdjacency
 from airmesh_warp.scenes import BUILTIN
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PHASES = [("mark all", remesh3d.TetRemesher, "_mark_all"), ("mark new", remesh3d.TetRemesher, "_mark_new"),
-          ("adjacency", TetAdjacency, "update"), ("build", remesh3d, "build_flips"),
+          ("adjacency", TetAdjacency, "update"), ("adjacency", HashedAdjacency, "update"), ("adjacency", SwitchingAdjacency, "update"),
+          ("build", remesh3d, "build_flips"),
           ("exact check", remesh3d, "positive"), ("select", remesh3d, "select"),
           ("apply", remesh3d.TetRemesher, "_apply"), ("marked lists", remesh3d.TetRemesher, "_marked")]
 SIMULATION = [("apply_tet_remesh", run_remesh, "apply_tet_remesh"), ("solver rewiring", simulation.Simulation, "_air_rewritten")]
@@ -40,16 +43,19 @@ class Phases:
     def __init__(self, phases):
         self.ms = defaultdict(float)
         self.on = False
+        self.depth = defaultdict(int)  # a phase's calls in progress: one wrapped method calling another counts once
         for name, owner, attr in phases:
             setattr(owner, attr, self._timed(name, getattr(owner, attr)))
 
     def _timed(self, name, f):
         def timed(*args, **kwargs):
             t0 = time.process_time()
+            self.depth[name] += 1
             try:
                 return f(*args, **kwargs)
             finally:
-                if self.on:
+                self.depth[name] -= 1
+                if self.on and self.depth[name] == 0:
                     self.ms[name] += (time.process_time() - t0) * 1e3
         return timed
 
@@ -102,7 +108,7 @@ def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
     phases.on = False
     per_frame = {name: ms / frames for name, ms in phases.ms.items()}
     per_frame["pass"] = total[0] / frames
-    inside = [name for name, _, _ in PHASES]
+    inside = list(dict.fromkeys(name for name, _, _ in PHASES))
     per_frame["other"] = per_frame["pass"] - sum(per_frame.get(k, 0.0) for k in inside)
     h = sim.history[-frames:]
     return {"scene": scene, "frames": frames, "remesh_ms_per_frame": float(np.mean([m.remesh_ms for m in h])),
@@ -111,7 +117,7 @@ def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
 
 def show(title: str, ms: dict) -> None:
     print(title)
-    for name in [n for n, _, _ in PHASES + SIMULATION] + ["other", "pass"]:
+    for name in list(dict.fromkeys(n for n, _, _ in PHASES + SIMULATION)) + ["other", "pass"]:
         if name in ms:
             print(f"  {name:>18} {ms[name]:8.2f}")
 
@@ -121,7 +127,10 @@ def main():
     bench.add_case_arguments(ap, [3000, 30000], "remesh3d_phases.json")
     ap.add_argument("--scene", help="also a 3D scene at its defaults (for example layers_slide_3d)")
     ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--adjacency", choices=remesh3d.TetRemesher.ADJACENCIES, default=remesh3d.TetRemesher.default_adjacency,
+                    help="the remesher's adjacency on the CPU (TetRemesher.default_adjacency)")
     a = ap.parse_args()
+    remesh3d.TetRemesher.default_adjacency = a.adjacency
     wp.config.quiet = True
     wp.init()
     dev = wp.get_device(a.device)

@@ -106,12 +106,20 @@ def put_key(rows: wp.array2d(dtype=wp.int32), used: wp.array(dtype=wp.int32), wh
 
 @wp.func
 def put_in(rows: wp.array2d(dtype=wp.int32), used: wp.array(dtype=wp.int32), which: int, mask: wp.int64, key: wp.int64, tet: int,
-           status: wp.array(dtype=wp.int32)):
-    """Tet ``tet`` put in after key's others (the key put in where new); its slot."""
+           status: wp.array(dtype=wp.int32), spill: wp.array2d(dtype=wp.int64), spilled: wp.array(dtype=wp.int32)):
+    """Tet ``tet`` put in after key's others (the key put in where new); its slot. Where the slot's row is full,
+    the tet is listed in ``spill`` (table, slot, tet: the order they came) and status[0] gets OVERFLOW, so that
+    the host builds the tables again with wider rows and every key's tets in order."""
     s = put_key(rows, used, which, mask, key, status)
     n = rows[s, COUNT]
     if FIRST + n >= rows.shape[1]:
         status[0] = status[0] | OVERFLOW
+        i = spilled[0]
+        if i < spill.shape[0]:
+            spill[i, 0] = wp.int64(which)
+            spill[i, 1] = s
+            spill[i, 2] = wp.int64(tet)
+        spilled[0] = i + 1
     else:
         rows[s, FIRST + n] = tet
         rows[s, COUNT] = n + 1
@@ -169,6 +177,8 @@ class Tables:
     used: wp.array(dtype=wp.int32)  # keys in each table
     rows_used: wp.array(dtype=wp.int32)  # candidate rows given out in each list
     status: wp.array(dtype=wp.int32)
+    spill: wp.array2d(dtype=wp.int64)  # tets that found their slot's row full (put_in)
+    spilled: wp.array(dtype=wp.int32)
 
 
 @wp.func
@@ -239,6 +249,7 @@ def edit_tables(t: Tables, old_rows: wp.array2d(dtype=wp.int64), old_ids: wp.arr
     MISSING."""
     counts[0] = 0
     counts[1] = 0
+    t.spilled[0] = 0
     for c in range(n_old):
         t0 = old_rows[c, 0]
         t1 = old_rows[c, 1]
@@ -260,7 +271,8 @@ def edit_tables(t: Tables, old_rows: wp.array2d(dtype=wp.int64), old_ids: wp.arr
     for f in range(4):
         for c in range(n_new):
             s = put_in(t.face_rows, t.used, 0, t.face_mask,
-                       tet_face(new_rows[c, 0], new_rows[c, 1], new_rows[c, 2], new_rows[c, 3], f, base), int(new_ids[c]), t.status)
+                       tet_face(new_rows[c, 0], new_rows[c, 1], new_rows[c, 2], new_rows[c, 3], f, base), int(new_ids[c]), t.status,
+                       t.spill, t.spilled)
             touch(t.face_rows, s, round_id, face_dirty, counts, 0)
     for c in range(n_new):
         t0 = new_rows[c, 0]
@@ -269,7 +281,7 @@ def edit_tables(t: Tables, old_rows: wp.array2d(dtype=wp.int64), old_ids: wp.arr
         t3 = new_rows[c, 3]
         tet = int(new_ids[c])
         for e in range(6):
-            s = put_in(t.edge_rows, t.used, 1, t.edge_mask, tet_edge(t0, t1, t2, t3, e, base), tet, t.status)
+            s = put_in(t.edge_rows, t.used, 1, t.edge_mask, tet_edge(t0, t1, t2, t3, e, base), tet, t.status, t.spill, t.spilled)
             touch(t.edge_rows, s, round_id, edge_dirty, counts, 1)
     listed = int(0)
     for i in range(counts[0]):
@@ -295,9 +307,9 @@ def build_tables(t: Tables, face_keys_in: wp.array(dtype=wp.int64), face_owner: 
     """One thread: the entries (sorted by key) put in, in their order (the sorted entries, or the tables before:
     each key's tets in order), the protected keys marked, every key's candidate made (the rows in key order)."""
     for i in range(n_faces):
-        put_in(t.face_rows, t.used, 0, t.face_mask, face_keys_in[i], int(face_owner[i]), t.status)
+        put_in(t.face_rows, t.used, 0, t.face_mask, face_keys_in[i], int(face_owner[i]), t.status, t.spill, t.spilled)
     for i in range(n_edges):
-        put_in(t.edge_rows, t.used, 1, t.edge_mask, edge_keys_in[i], int(edge_owner[i]), t.status)
+        put_in(t.edge_rows, t.used, 1, t.edge_mask, edge_keys_in[i], int(edge_owner[i]), t.status, t.spill, t.spilled)
     for i in range(n_guarded_faces):
         s = put_key(t.face_rows, t.used, 0, t.face_mask, guarded_faces[i], t.status)
         t.face_rows[s, GUARD] = 1

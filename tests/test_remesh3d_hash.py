@@ -9,7 +9,8 @@ import warp as wp
 
 from airmesh_warp.kernels import remesh3d_hash as kh
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
-from airmesh_warp.remesh3d_adjacency import EDGES, ORIENTED_FACE
+from airmesh_warp.kept_buffers import KeptBuffers
+from airmesh_warp.remesh3d_adjacency import EDGES, ORIENTED_FACE, TetAdjacency
 from airmesh_warp.remesh3d_hash import HashedAdjacency, table_keys
 from airmesh_warp.remesh3d_switching import SwitchingAdjacency
 
@@ -87,18 +88,38 @@ def _check_tables(remesher, surface):
 def test_hashed_tables_are_the_adjacency_from_scratch():
     """After rounds of flips, every face and edge of the tets is in the tables with its tets, no other key has
     tets, the candidates are the unprotected interior faces and the unprotected edges in 2 to 6 tets, and the
-    lookups find exactly the faces and edges of the mesh; the same with rows too narrow for an edge's tets at
-    first (the tables built again with wider ones)."""
+    lookups find exactly the faces and edges of the mesh."""
     x, tets, surface, top, values = slide_case()
     remesher = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed")
     _slide(remesher, x, tets, top, values)
     _check_tables(remesher, surface)
-    narrow = TetRemesher(tets, surface, "cpu", flip_quality=0.3, adjacency="hashed")
-    narrow.adjacency.widths = (2, 2)
-    narrow.adjacency.rebuild(narrow.tets)
-    assert narrow.adjacency.widths[1] > 2
-    assert sum(f for _, _, f in _slide(narrow, x, tets, top, values)) > 20
-    _check_tables(narrow, surface)
+
+
+def test_rows_outgrown_within_a_round_keep_each_keys_order():
+    """A round that puts one tet more into an edge whose row is full (the row as wide as the widest edge at the
+    build): the tets that found the row full spill, the tables are built again with wider rows, and their lists
+    and keys are those of the sorted entries after the same round (each key's tets in order)."""
+    x, tets, surface, top, values = slide_case()
+    base = len(x)
+    a, b = tets[:, EDGES[:, 0]], tets[:, EDGES[:, 1]]
+    keys, degree = np.unique(np.minimum(a, b) * base + np.maximum(a, b), return_counts=True)
+    u, w = divmod(int(keys[degree.argmax()]), base)
+    far = [v for v in range(base) if v not in set(tets[(tets == u).any(1) | (tets == w).any(1)].ravel())][:2]
+    hashed, sorted_ = HashedAdjacency(surface, base, 6, KeptBuffers()), TetAdjacency(surface, base, 6, KeptBuffers())
+    hashed.widths = (2, int(degree.max()))
+    for adjacency in (hashed, sorted_):
+        adjacency.rebuild(tets)
+    assert hashed.widths[1] == degree.max()
+    more = np.vstack([tets, [[u, w, far[0], far[1]]]])
+    none = np.zeros(0, np.int64)
+    assert hashed.update(more, np.array([len(tets)]), none, np.zeros((0, 4), np.int64), len(tets)) is None
+    sorted_.update(more, np.array([len(tets)]), none, np.zeros((0, 4), np.int64), len(tets))
+    assert hashed.widths[1] > degree.max()
+    for p, q in zip(_lists(hashed), _lists(sorted_)):
+        assert np.array_equal(p, q)
+    r = hashed.tables.edge_rows.numpy()
+    slot = np.flatnonzero(table_keys(r) == u * base + w)[0]
+    assert r[slot, kh.COUNT] == degree.max() + 1 and r[slot, kh.FIRST + degree.max()] == len(tets)
 
 
 def test_tables_built_again_keep_each_keys_order():
