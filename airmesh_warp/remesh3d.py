@@ -7,7 +7,8 @@ a tet about to invert), and write the ring each edge removal walked. The host bu
 tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the exact ``orient3d``
 (``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
 tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
-edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
+edits (``remesh3d_adjacency.py``; on the CPU, during runs of small rounds, hash tables edited by a kernel:
+``remesh3d_switching.py``); a round after the first marks only the candidates around the tets the round
 before rewrote, the others keep their marks (the positions stay within a pass). An edge candidate keeps the ring
 the kernel walked for it as long as it lives (its tets stay as they are), so a marking walks only new ones.
 
