@@ -5,10 +5,12 @@ the adjacency that moves between them (remesh3d_switching.py) against the sorted
 from collections import defaultdict
 
 import numpy as np
+import pytest
 import warp as wp
 
 from airmesh_warp.kernels import remesh3d_hash as kh
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
+from airmesh_warp.errors import InputError
 from airmesh_warp.kept_buffers import KeptBuffers
 from airmesh_warp.remesh3d_adjacency import EDGES, ORIENTED_FACE, TetAdjacency
 from airmesh_warp.remesh3d_hash import HashedAdjacency, table_keys
@@ -150,3 +152,9 @@ def test_switching_adjacency_moves_both_ways_with_the_same_flips():
         assert f0 == f1 and np.array_equal(t0, t1) and np.array_equal(r0, r1)
     for p, q in zip(_lists(a), _lists(sorted_.adjacency)):
         assert np.array_equal(p, q)
+
+
+def test_unknown_adjacency_is_an_input_error():
+    x, tets, surface, top, values = slide_case()
+    with pytest.raises(InputError, match="adjacency must be one of"):
+        TetRemesher(tets, surface, "cpu", adjacency="tree")
