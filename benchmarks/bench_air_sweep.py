@@ -13,7 +13,10 @@ positions put back after the solver's sweep). Kernels:
 - ``read``: the tets and positions read and each tet's C evaluated, nothing written (the sweep's loads);
 - ``read + step``: also the masses and the step of the violated tets, nothing written;
 - ``scatter vec3``: the violated tets' corrections summed atomically into a vec3 per particle, no count;
-- ``scatter vec3 + count``: what the solver's kernel does (without its apply).
+- ``scatter vec3 + count``: what the solver's kernel does (without its apply);
+- ``gather + apply``: one thread a particle over its incidence row (no atomics, the same sum on every run):
+  each incident tet's C, and where violated its step, evaluated again per corner, the particle's mean
+  correction applied into a second position buffer (the apply and the zeroing of the sums fused in).
 
 The diagnostic kernels run in locality order. Also prints the share of tets violated at the state. Writes
 ``--out`` (JSON, the device in every row).
@@ -28,7 +31,7 @@ import time
 import numpy as np
 import warp as wp
 
-from airmesh_warp.kernels.constraints3d import air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
+from airmesh_warp.kernels.constraints3d import air_tet_grad, air_tet_grad1, air_tet_grad2, air_tet_grad3, air_tet_grad4, air_tet_step, det3
 from airmesh_warp.tools.bench import write_rows_json
 
 CATWALK = {"layers": 28, "resolution": 44}
@@ -67,6 +70,37 @@ def air_sweep_part(order: wp.array(dtype=wp.int32), tets: wp.array(dtype=wp.vec4
     if part == SCATTER_COUNT:
         for k in range(4):
             wp.atomic_add(count, t[k], 1)
+
+
+@wp.kernel
+def air_gather_apply(start: wp.array(dtype=wp.int32), codes: wp.array(dtype=wp.int32), tets: wp.array(dtype=wp.vec4i),
+                     c_min: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.vec3), inv_mass: wp.array(dtype=wp.float32),
+                     x_out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    d = wp.vec3()
+    n = int(0)
+    for k in range(start[i], start[i + 1]):
+        code = codes[k]
+        e = code // 4
+        slot = code - 4 * e
+        t = tets[e]
+        p1 = x[t[0]]
+        p2 = x[t[1]]
+        p3 = x[t[2]]
+        p4 = x[t[3]]
+        if det3(p2 - p1, p3 - p1, p4 - p1) < c_min[e]:
+            w1 = inv_mass[t[0]]
+            w2 = inv_mass[t[1]]
+            w3 = inv_mass[t[2]]
+            w4 = inv_mass[t[3]]
+            s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, c_min[e])
+            if s > 0.0:
+                d += air_tet_grad(slot, p1, p2, p3, p4) * (s * inv_mass[i])
+                n += 1
+    if n > 0:
+        x_out[i] = x[i] + d / float(n)
+    else:
+        x_out[i] = x[i]
 
 
 def timed_ms(device, fn, sweeps: int) -> float:
@@ -132,9 +166,24 @@ def main() -> None:
         def run(part=part):
             wp.launch(air_sweep_part, dim=air.count, inputs=[locality, air.elements_wp, air.c_min, x, sim.model.inv_mass, part, delta, count, sink], device=dev)
         rows.append({"kernel": name, "ms": timed_ms(dev, run, args.sweeps)})
+    rows_wp = solver.air_incidence
+    x_out = wp.empty_like(x)
+
+    def gather():
+        wp.launch(air_gather_apply, dim=sim.model.num_particles, inputs=[rows_wp.start, rows_wp.codes, air.elements_wp, air.c_min, x,
+                                                                       sim.model.inv_mass, x_out], device=dev)
+    rows.append({"kernel": "gather + apply", "ms": timed_ms(dev, gather, args.sweeps)})
+    # the gather's positions against the scatter's sums applied on the host: the same step, summed in another order
+    delta.zero_()
+    count.zero_()
+    wp.launch(air_sweep_part, dim=air.count, inputs=[locality, air.elements_wp, air.c_min, x, sim.model.inv_mass, SCATTER_COUNT, delta, count, sink], device=dev)
+    n = np.maximum(count.numpy(), 1)[:, None]
+    expected = x.numpy() + delta.numpy() / n
+    gather_error = float(np.abs(x_out.numpy() - expected).max())
     for row in rows:
-        row.update(device=str(dev), air_tets=air.count, violated=violated, frames=args.frames, ms=round(row["ms"], 4))
+        row.update(device=str(dev), air_tets=air.count, violated=violated, frames=args.frames, ms=round(row["ms"], 4), gather_error=gather_error)
     print(f"{air.count} air tets, {violated} violated ({100.0 * violated / air.count:.1f} %) after {args.frames} frames; put-back copy {copy_ms:.4f} ms")
+    print(f"gather + apply against scatter + count applied: max |dx| {gather_error:.3g} m")
     print(f"{'kernel':24} {'ms a sweep':>10}")
     for row in rows:
         print(f"{row['kernel']:24} {row['ms']:10.4f}")
