@@ -103,7 +103,10 @@ def test_3d_remesher_reads_and_uploads_once_a_round_as_on_cuda(device, monkeypat
     read-back (a pass's positions come with its first round's), and uploads the candidates it marks in one
     buffer: every candidate at a pass's first round (none where the pass before flipped nothing: the device has
     them), the tets it rewrote and its new candidates after; a frame adds one upload a flipping pass (the air),
-    the colliders' transforms, the metrics' and the exact check's reads. The same flips as a run not counted."""
+    the colliders' transforms, the metrics' and the exact check's reads. The same flips as a run not counted.
+    The adjacency as on CUDA: the sorted entries (the CPU's hash tables, remesh3d_switching, mark every candidate
+    after a move, so that the pass after finds the device's lists current)."""
+    monkeypatch.setattr(TetRemesher, "default_adjacency", "sorted")
     passes = []
     remesh = TetRemesher.remesh
     monkeypatch.setattr(TetRemesher, "remesh", lambda self, *a, **k: passes.append(remesh(self, *a, **k)) or passes[-1])
