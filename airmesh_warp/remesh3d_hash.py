@@ -1,14 +1,16 @@
 """The 3D remesher's face and edge adjacency on hash tables edited in place by Warp CPU kernels
-(``kernels/remesh3d_hash.py``), in place of the sorted entries of ``remesh3d_adjacency.TetAdjacency`` where the
-device is the CPU (a Warp with a CPU compiler; other devices keep the sorted entries and their numpy path).
+(``kernels/remesh3d_hash.py``): TetAdjacency's interface (``remesh3d_adjacency``), which holds it during runs of
+small rounds on the CPU (``remesh3d_switching``; alone with ``TetRemesher(adjacency="hashed")``). Other devices keep
+the sorted entries: the kernels need a CPU compiler and run as one thread.
 
 Two open-addressing tables, face key -> tets and edge key -> tets, each key's tets in the order the sorted
 entries keep them (the first build's order, then each round's rewritten tets after the others, in the order of
 ``face_entries`` / ``edge_entries``), so that a face's two tets and an edge's ring start where they do there and
 the flips are the same. A round takes its gone tets' faces and edges out and puts the new ones in (one kernel),
-listing every slot it touched; those slots' candidates are made again (live or not, gain and walk reset) and are
-the rows the next round marks, the others keep theirs. A candidate row is a table slot (``SlotCandidates``): the
-rows in key order where the remesher needs them so (ties of gain go to the smaller key).
+and makes the candidates of every slot it touched again (live or not, gain and walk reset): those are the rows the
+next round marks, the others keep theirs. The candidates are compact rows (``SlotCandidates``: a slot's row given
+the first time it is a candidate, kept for its life), put in key order where the remesher needs them so (ties of
+gain go to the smaller key).
 """
 
 from __future__ import annotations
