@@ -29,7 +29,12 @@ def xpbd_params(cs, inv_dt_sq: float) -> ck.Xpbd:
 
 def rows_of(incidence) -> Rows:
     """An Incidence's rows (incidence.py) as kernels read them."""
-    return fill(Rows(), start=incidence.start, codes=incidence.codes)
+    return rows_at(incidence.start, incidence.codes)
+
+
+def rows_at(start, codes) -> Rows:
+    """Incidence rows from their two arrays (for StructMemo, which keys on arrays)."""
+    return fill(Rows(), start=start, codes=codes)
 
 
 def launch_of(order, ranges, first: int, stop: int, accumulate: int) -> ck.Launch:

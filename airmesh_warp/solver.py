@@ -21,10 +21,11 @@ import warp as wp
 from . import block_solver
 from .block_solver import BlockSubsteps
 from .colored_copy import ColoredCopy
-from .incidence import Incidence, color_particles
+from .incidence import Incidence
 from .kernel_args import (
-    StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_of, unilateral_of, xpbd_of,
+    StructMemo, drivers_of, friction_of, kinematics_of, launch_of, particles_of, particles_with, rows_at, rows_of, unilateral_of, xpbd_of,
 )
+from .kernels import air_gather as ag
 from .kernels import constraints as ck
 from .kernels import friction as fk
 from .kernels import integrate as ik
@@ -32,6 +33,7 @@ from .kernels import particles as pk
 from .launch_ranges import ColorRanges
 from .model import ConstraintSet, Control, Model, State
 from .motion import BatchedMotion, batched_transform_rows, transform_rows
+from .particle_sweep import ParticleSweep
 from .params import SolverSettings
 from .transfer import upload, upload_rows
 
@@ -101,10 +103,12 @@ class Solver:
         self._contact_target = wp.zeros(model.air.count, dtype=wp.vec3, device=dev)  # per air element (friction)
         self._contact = wp.zeros(model.air.count, dtype=wp.int32, device=dev)
         self._air_arrays = self._air_arrays_now()  # the air's device arrays the launches hold (topology_changed)
+        # jacobi_gather: the air swept one thread per particle, gathering its corners' corrections (kernels/air_gather.py)
+        self._gathers_air = settings.mode == "jacobi" and settings.jacobi_gather
         # deterministic jacobi: each constraint stores its corrections per (constraint, slot); particles gather them
         self._stored = {}
         if settings.mode == "jacobi" and settings.deterministic:
-            for cs in self._constraint_sets():
+            for cs in [c for c in self._constraint_sets() if not (c is model.air and self._gathers_air)]:
                 rows = self.air_incidence if cs is model.air else Incidence(cs.elements, model.num_particles, dev)
                 n = 4 * cs.count
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
@@ -156,7 +160,7 @@ class Solver:
         def sweep(cs):
             if s.mode in ("gs", "vgs") and self.per_color_launches:
                 return self._ranges[id(cs)].launches
-            return 1 + (s.mode == "jacobi") + bool(self._stored)  # jacobi applies its deltas after each kind (and gathers them)
+            return 1 + (s.mode == "jacobi") + (id(cs) in self._stored)  # jacobi applies its deltas after each kind (and gathers them)
         if self._object_min is not None:
             fixed += sweep(m.areas)
         if self._particles is not None:
@@ -423,8 +427,14 @@ class Solver:
 
     def _project_air(self, p) -> None:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
-        air = self._structs(unilateral_of, self._set_params(self.model.air).c_min, self.mass_ratio, self._air_push())
-        self._project(self._air_kernel, self.model.air, air, p)
+        cs = self.model.air
+        air = self._structs(unilateral_of, self._set_params(cs).c_min, self.mass_ratio, self._air_push())
+        if self._gathers_air:
+            rows = self._structs(rows_at, self.air_incidence.start, self.air_incidence.codes)
+            gather = ag.gather_air_tets if self.model.dimension == 3 else ag.gather_air_triangles
+            wp.launch(gather, dim=self.model.num_particles, inputs=[rows, cs.elements_wp, air, p], device=self.model.device)
+        else:
+            self._project(self._air_kernel, cs, air, p)
         self._apply_jacobi(p.x)
 
     def _object_minimum(self, p) -> None:
@@ -545,54 +555,3 @@ class Solver:
         else:
             run()
         state.time += dt * substeps
-
-
-class ParticleSweep:
-    """What the particle-colored solver (``vgs``) reads: each particle's constraints (incidence rows, one
-    XPBD multiplier per row entry) and the coloring of the moving particles (kernels/particles.py)."""
-
-    def __init__(self, model: Model, air: Incidence):
-        dev, n = model.device, model.num_particles
-        self.model, self.air = model, air
-        empty_f = wp.zeros(0, dtype=wp.float32, device=dev)
-        self.sets = []
-        for cs, vec in ((model.distances, wp.vec2i), (model.areas, wp.vec3i)):
-            if cs is None:
-                rows = Incidence(np.zeros((0, 1), np.int32), n, dev)
-                self.sets.append((rows, wp.zeros(0, dtype=vec, device=dev), empty_f, empty_f, empty_f))
-            else:
-                rows = Incidence(cs.elements, n, dev)
-                lambdas = wp.zeros(rows.codes.shape[0], dtype=wp.float32, device=dev)
-                self.sets.append((rows, cs.elements_wp, cs.rest, cs.compliance, lambdas))
-        self._moving = model.inv_mass_np > 0.0
-        order, offsets = self._coloring()
-        self.count = len(order)
-        self.order = wp.array(order, dtype=wp.int32, device=dev)
-        self.ranges = ColorRanges(offsets, self.count, dev, recolored=model.dimension == 2)
-
-    def _coloring(self):
-        return color_particles([r.host for r, *_ in self.sets] + [self.air.host], self._moving)
-
-    @property
-    def num_colors(self) -> int:
-        pairs = self.ranges.ranges.numpy().reshape(-1, 2)
-        return int(np.count_nonzero(pairs[:, 1] > pairs[:, 0]))
-
-    def recolor(self) -> bool:
-        """After remeshing (the air's rows changed): the particles colored anew, in place. False when the
-        launch capacity had to grow."""
-        order, offsets = self._coloring()
-        self.order.assign(wp.array(order, dtype=wp.int32, device="cpu"))
-        return self.ranges.update(offsets)
-
-    def zero_lambdas(self) -> None:
-        for *_, lambdas in self.sets:
-            if lambdas.shape[0]:
-                lambdas.zero_()
-
-    def inputs(self, inv_dt_sq: float, air_only: int, unilateral, air_scale: float) -> list:
-        """solve_particles' inputs after its launch and before its moves."""
-        (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
-        air = self.model.air
-        distances, areas = xpbd_of(d_rest, d_comp, d_lam, inv_dt_sq), xpbd_of(s_rest, s_comp, s_lam, inv_dt_sq)
-        return [air_only, rows_of(d), pairs, distances, rows_of(a), soft, areas, rows_of(self.air), air.elements_wp, unilateral, air_scale]
