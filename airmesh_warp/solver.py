@@ -103,12 +103,13 @@ class Solver:
         self._contact_target = wp.zeros(model.air.count, dtype=wp.vec3, device=dev)  # per air element (friction)
         self._contact = wp.zeros(model.air.count, dtype=wp.int32, device=dev)
         self._air_arrays = self._air_arrays_now()  # the air's device arrays the launches hold (topology_changed)
-        # jacobi_gather: the air swept one thread per particle, gathering its corners' corrections (kernels/air_gather.py)
-        self._gathers_air = settings.mode == "jacobi" and settings.jacobi_gather
+        # jacobi_gather: the air swept one thread per particle, gathering its corners' corrections (kernels/air_gather.py);
+        # benchmarks/bench_air_sweep.py switches it to time both sweeps at one state
+        self.gathers_air = settings.mode == "jacobi" and settings.jacobi_gather
         # deterministic jacobi: each constraint stores its corrections per (constraint, slot); particles gather them
         self._stored = {}
         if settings.mode == "jacobi" and settings.deterministic:
-            for cs in [c for c in self._constraint_sets() if not (c is model.air and self._gathers_air)]:
+            for cs in [c for c in self._constraint_sets() if not (c is model.air and self.gathers_air)]:
                 rows = self.air_incidence if cs is model.air else Incidence(cs.elements, model.num_particles, dev)
                 n = 4 * cs.count
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
@@ -429,7 +430,7 @@ class Solver:
         """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
         cs = self.model.air
         air = self._structs(unilateral_of, self._set_params(cs).c_min, self.mass_ratio, self._air_push())
-        if self._gathers_air:
+        if self.gathers_air:
             rows = self._structs(rows_at, self.air_incidence.start, self.air_incidence.codes)
             gather = ag.gather_air_tets if self.model.dimension == 3 else ag.gather_air_triangles
             wp.launch(gather, dim=self.model.num_particles, inputs=[rows, cs.elements_wp, air, p], device=self.model.device)

@@ -10,6 +10,8 @@ positions put back after the solver's sweep). Kernels:
 
 - ``solver``: the solver's air sweep and its apply (``Solver._project_air``, locality order);
 - ``solver, color order``: the same in the color-sorted order;
+- ``solver, gather``: the solver's gather form of the sweep (``jacobi_gather``, kernels/air_gather.py: one thread a
+  particle over its incidence row, mass ratios and the friction push as the scatter) and its apply;
 - ``read``: the tets and positions read and each tet's C evaluated, nothing written (the sweep's loads);
 - ``read + step``: also the masses and the step of the violated tets, nothing written;
 - ``scatter vec3``: the violated tets' corrections summed atomically into a vec3 per particle, no count;
@@ -149,16 +151,23 @@ def main() -> None:
     locality = solver._locality_order(air)
     rows = []
 
-    def solver_sweep(color_order: bool):
+    def solver_sweep(color_order: bool, gather: bool = False):
         def run():
-            solver.jacobi_color_order = color_order
+            solver.jacobi_color_order, solver.gathers_air = color_order, gather
             solver._project_air(parts)
             wp.copy(x, saved)  # every sweep from the same state
         return run
 
-    for name, fn in (("solver", solver_sweep(False)), ("solver, color order", solver_sweep(True))):
+    for name, fn in (("solver", solver_sweep(False)), ("solver, color order", solver_sweep(True)), ("solver, gather", solver_sweep(False, True))):
         rows.append({"kernel": name, "ms": timed_ms(dev, fn, args.sweeps)})
-    solver.jacobi_color_order = False
+    # the solver's gather against its scatter, one sweep each from the state (the same corrections, summed in another order)
+    swept = {}
+    for gather in (False, True):
+        solver.jacobi_color_order, solver.gathers_air = False, gather
+        solver._project_air(parts)
+        swept[gather] = x.numpy().copy()
+        wp.copy(x, saved)
+    solver_gather_error = float(np.abs(swept[True] - swept[False]).max())
     copy_ms = timed_ms(dev, lambda: wp.copy(x, saved), args.sweeps)
     for row in rows:
         row["ms"] -= copy_ms  # the put-back copy is not the sweep's
@@ -181,9 +190,11 @@ def main() -> None:
     expected = x.numpy() + delta.numpy() / n
     gather_error = float(np.abs(x_out.numpy() - expected).max())
     for row in rows:
-        row.update(device=str(dev), air_tets=air.count, violated=violated, frames=args.frames, ms=round(row["ms"], 4), gather_error=gather_error)
+        row.update(device=str(dev), air_tets=air.count, violated=violated, frames=args.frames, ms=round(row["ms"], 4), gather_error=gather_error,
+                   solver_gather_error=solver_gather_error)
     print(f"{air.count} air tets, {violated} violated ({100.0 * violated / air.count:.1f} %) after {args.frames} frames; put-back copy {copy_ms:.4f} ms")
     print(f"gather + apply against scatter + count applied: max |dx| {gather_error:.3g} m")
+    print(f"solver, gather against solver (one sweep each): max |dx| {solver_gather_error:.3g} m")
     print(f"{'kernel':24} {'ms a sweep':>10}")
     for row in rows:
         print(f"{row['kernel']:24} {row['ms']:10.4f}")

@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="order airsweep profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="order airsweep gather profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
@@ -110,6 +110,18 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     done ;;
   order)  # the sweeps' thread order at the Cat Walk size (bench_sweep_order.py): jacobi by lowest particle / by color, gs colors by id / by lowest particle
     step sweep_order ${CAP_ORDER:-240} $NEW python3 benchmarks/bench_sweep_order.py --device cuda:0 --catwalk --frames ${ORDER_FRAMES:-120} --out "$OUT/r/sweep_order.json" ;;
+  gather)  # jacobi 16x8+8 at the Cat Walk size, the air swept as a gather (jacobi_gather) against the atomic scatter, and
+    # both with deterministic=true (its stored path against the gather for the air), alternated, with the exact check every frame
+    GF=${GATHER_FRAMES:-30}
+    for r in $(seq ${GATHER_REPS:-1}); do
+      for det in false true; do
+        for g in false true; do
+          step gather_det${det}_g${g}_$r ${CAP_GATHER:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames $GF --set air_passes=8 \
+            --set deterministic=$det --set jacobi_gather=$g --variants jacobi:16x8 --out "$OUT/r/gather_det${det}_g${g}_$r.json"
+        done
+      done
+    done
+    step gather_sweep ${CAP_AIRSWEEP:-150} $NEW python3 benchmarks/bench_air_sweep.py --device cuda:0 --catwalk --frames ${AIRSWEEP_FRAMES:-60} --out "$OUT/r/air_sweep_gather.json" ;;
   airsweep)  # one Jacobi air sweep at a Cat Walk contact state against kernels leaving out its parts (bench_air_sweep.py)
     step air_sweep ${CAP_AIRSWEEP:-150} $NEW python3 benchmarks/bench_air_sweep.py --device cuda:0 --catwalk --frames ${AIRSWEEP_FRAMES:-60} --out "$OUT/r/air_sweep.json" ;;
   profile3d)  # where a Cat Walk frame's time goes on the card (jacobi 16x8+8, as session 10's profile)

@@ -80,13 +80,16 @@ def test_two_gather_runs_are_bit_identical(device):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-@pytest.mark.parametrize("name, small", [("pile_2d", {"bodies": 4, "collider_friction": 0.5}), ("layers_drop_3d", {"layers": 2, "resolution": 6})])
+@pytest.mark.parametrize("name, small", [("pile_2d", {"bodies": 4, "collider_friction": 0.5}),
+                                         ("layers_squeeze_3d", {"layers": 3, "resolution": 6, "remesh_interval": 1})])
 def test_with_deterministic_the_gather_is_the_stored_path_bit_for_bit_on_the_cpu(name, small):
     """deterministic=true's stored corrections and the gather add the same corrections in the same order (the
-    incidence rows'), so on the CPU the air's part is the same bits; the other constraint sets keep the stored path."""
-    stored = _run(name, "cpu", 6, jacobi_gather=False, deterministic=True, **small)
-    gathered = _run(name, "cpu", 6, deterministic=True, **small)
+    incidence rows'), so on the CPU the air's part is the same bits; the other constraint sets keep the stored path.
+    Through remeshing: pile_2d's flips under replayed graphs, layers_squeeze_3d's 3D flips (rows change size)."""
+    stored = _run(name, "cpu", 20, jacobi_gather=False, deterministic=True, **small)
+    gathered = _run(name, "cpu", 20, deterministic=True, **small)
     assert id(gathered.model.air) not in gathered.solver._stored and len(gathered.solver._stored) >= 1
+    assert sum(m.flips for m in gathered.history) > 0
     np.testing.assert_array_equal(stored.positions(), gathered.positions())
 
 
