@@ -93,7 +93,7 @@ class SolverSettings:
     collider_friction: float = setting(0.0, "", "Coulomb friction coefficient between objects and kinematic geometry (walls, colliders) in pressed air: their tangential relative velocity is removed up to this times the air's push, per substep (0 = off; 0.5 stops resting bodies creeping but costs 21 % of the Cat Walk frame on an H100, docs/LIMITS.md)", low=0.0)
     contact_mass_ratio: float = setting(10.0, "", "0 = exact masses in contact; > 0: air constraints treat no vertex as more than this many times lighter than another in the same element (10 by default since issue 12: supports 1:1000 stacks; contacts between masses more than 10x apart then do not conserve momentum exactly)", low=0.0)
     deterministic: bool = setting(False, "", "jacobi: gather each particle's corrections in a fixed order instead of atomic sums, so that CUDA runs are bit-identical (gs and vgs always are)")
-    jacobi_gather: bool = setting(False, "", "jacobi only (an error with another solver): sweep the air one thread per particle, each evaluating its air elements and summing its own corners' corrections in a fixed order (no atomics, bit-identical run to run; a violated element is evaluated once per corner, about 4x the arithmetic, so slower on the CPU); with deterministic=true the air uses this gather and the other constraints keep the stored corrections")
+    jacobi_gather: bool = setting(False, "", "jacobi (the other solvers do not read it, as deterministic): sweep the air one thread per particle, each evaluating its air elements and summing its own corners' corrections in a fixed order (no atomics, bit-identical run to run; a violated element is evaluated once per corner, about 4x the arithmetic, so slower on the CPU); with deterministic=true the air uses this gather and the other constraints keep the stored corrections")
     relaxation: float = setting(1.5, "", "Jacobi over-relaxation factor (1.5: the most robust measured, 2D pareto and the 3D Dancer drop); vgs: over-relaxation of its air shares", low=0.01, high=4.0)
     gravity: float = setting(-9.81, "m/s^2", "gravity along y")
     damping: float = setting(0.5, "1/s", "velocity damping rate", low=0.0)
@@ -120,8 +120,6 @@ class SolverSettings:
         for f in fields(self):
             if f.metadata["parameter"]:
                 setattr(self, f.name, _PARAM_OF_FIELD[f.name].parse(getattr(self, f.name)))
-        if self.jacobi_gather and self.solver != "jacobi":  # it would be ignored: an error, as gs_launch=block with jacobi
-            raise InputError(f"jacobi_gather=true needs solver jacobi, not {self.solver}")
 
     @property
     def mode(self) -> str:

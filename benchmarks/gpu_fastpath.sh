@@ -112,6 +112,7 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
     step sweep_order ${CAP_ORDER:-240} $NEW python3 benchmarks/bench_sweep_order.py --device cuda:0 --catwalk --frames ${ORDER_FRAMES:-120} --out "$OUT/r/sweep_order.json" ;;
   gather)  # jacobi 16x8+8 at the Cat Walk size, the air swept as a gather (jacobi_gather) against the atomic scatter, and
     # both with deterministic=true (its stored path against the gather for the air), alternated, with the exact check every frame
+    step gather_pytest 90 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_jacobi_gather.py  # two CUDA runs bit-identical
     GF=${GATHER_FRAMES:-30}
     for r in $(seq ${GATHER_REPS:-1}); do
       for det in false true; do

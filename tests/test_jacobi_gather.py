@@ -129,13 +129,10 @@ def test_the_setting_reaches_the_solver(monkeypatch):
         assert len(launched) == sim.solver.launches_per_substep()
 
 
-@pytest.mark.parametrize("argv", [["--set", "jacobi_gather=sometimes"], ["--set", "jacobi_gather=true"],  # the default solver is gs
-                                  ["--set", "jacobi_gather=true", "--solver", "vgs"]])
-def test_a_bad_value_or_another_solver_is_an_input_error(tmp_path, capsys, monkeypatch, argv):
-    """One error line naming the setting, exit 2, no file: a value that is no bool, or the gather asked of a
-    solver that would ignore it."""
+def test_a_bad_value_is_an_input_error(tmp_path, capsys, monkeypatch):
+    """One error line naming the setting, exit 2, no file."""
     monkeypatch.chdir(tmp_path)
-    code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "1", "--quiet", *argv])
+    code = main(["run", "layers_drop_3d", "--device", "cpu", "--frames", "1", "--quiet", "--set", "jacobi_gather=sometimes"])
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
     assert code == 2 and len(errors) == 1 and "jacobi_gather" in errors[0]
     assert not list(tmp_path.rglob("*.usd*"))
