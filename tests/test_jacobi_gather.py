@@ -136,3 +136,18 @@ def test_a_bad_value_is_an_input_error(tmp_path, capsys, monkeypatch):
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
     assert code == 2 and len(errors) == 1 and "jacobi_gather" in errors[0]
     assert not list(tmp_path.rglob("*.usd*"))
+
+
+def test_a_batch_with_the_gather_does_each_replicas_own_run():
+    """A batch's replicas share one merged air; each particle's row holds its own replica's elements in the same
+    order as its single run's, so on the CPU each replica is its single run bit for bit."""
+    scene = load_scene("layers_drop_3d")
+    values = [scene.resolve({"layers": 2, "resolution": 6, "frames": 4, "solver": "jacobi", "jacobi_gather": True, "min_area_fraction": f})
+              for f in (1e-3, 1e-2)]
+    batch = Simulation(scene, values, device="cpu")
+    batch.run(4)
+    assert batch.model.num_replicas == 2 and batch.solver.gathers_air
+    for rep, v in zip(batch.replicas, values):
+        single = Simulation(scene, v, device="cpu")
+        single.run(4)
+        np.testing.assert_array_equal(rep.positions(), single.positions())
