@@ -38,12 +38,11 @@ from .params import scene_file_parameters
 from .scene import SceneDef
 
 # The solver defaults of garment scenes: no 3D remesher (flips every substep free the sleeves everywhere and
-# cost 1-4x: docs/LIMITS.md); the 3D built-ins' damping, iterations and air minimum (cloth_on_moving_body_3d,
-# layers_drop_3d); a rescue of a locked frame flips the tets below 0.05 around the inverted ones (0.01 leaves
-# the 60-degree bend's lock at the sleeves' ends).
-GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 12, "damping": 1.0,
-                           "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.05,
-                           "rescue_quality": 0.05}
+# cost 1-4x: docs/LIMITS.md); the 3D built-ins' damping and iterations. Air kept at 10 % of its rest volume with 24
+# air passes (not 5 % and 12): thin gaps (2 mm) and a 60-degree bend then run clean, and as no frame is redone the
+# adaptive substeps stay near 8, so that a frame costs less than before (docs/LIMITS.md, "3D garments").
+GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
+                           "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
 
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})

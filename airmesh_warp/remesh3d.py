@@ -436,13 +436,6 @@ class TetRemesher:
         return src[:k_new], rst[:k_new], frc[:k_new], changed, (gone, gone_tets, k)
 
 
-def open_faces(tets: np.ndarray) -> np.ndarray:
-    """(m, 3) the faces of ``tets`` (k, 4) that only one of them has (the boundary of the region they fill)."""
-    faces = np.sort(np.asarray(tets, np.int64)[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
-    unique, count = np.unique(faces, axis=0, return_counts=True)
-    return unique[count == 1]
-
-
 def apply_tet_remesh(air, result: TetRemeshResult, num_particles: int) -> None:
     """Rewrites the model's air constraint set after a pass (host and device copies): elements, rest, c_min,
     and the coloring, recolored only where tets are new (the others keep their color and particles). Device

@@ -11,13 +11,12 @@ import warp as wp
 
 from .coloring import color_groups
 from .model import apply_air_flips, recolor, recolored, restore_air, set_order
-from .remesh3d import TetRemesher, apply_tet_remesh, open_faces, set_air_tets
+from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
 
-# rescue_flips: the air tets below ``rescue_quality`` (the conforming air's slivers) are the flip candidates. A frame
+# rescue_flips: the air tets below this quality (the conforming air's slivers) are the flip candidates. A frame
 # that no substep count resolves is one where the air locks: tets pressed flat in pairs whose volumes cannot both
 # reach their minimum (docs/LIMITS.md, "A rig from Blender"); only those are re-split, the rest stays as built.
-# Only around the tets that inverted: within this many vertex rings of them.
-RESCUE_RINGS = 2
+RESCUE_FLIP_QUALITY = 0.01
 
 
 class AirRemeshing:
@@ -82,53 +81,26 @@ class AirRemeshing:
         self.state.v.assign(v)
         self.state.time = t
         set_air_tets(self.model.air, elements, rest, fraction, colors)
+        self._rescuer.set_tets(elements)
         self._air_rewritten(elements)
         self._ahead.forget()  # the substep bound read with the rescued run's metrics is of its end, not this one
         return metrics
 
     def rescue(self, x: wp.array, v: wp.array) -> int:
-        """3D flips at positions ``x`` and velocities ``v`` (a frame's start) of the air tets below ``rescue_quality``
-        around those inverted now (the frame's failed end: tets sharing a vertex with one, RESCUE_RINGS deep), each
-        new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns the flips.
-
-        Only there: flips everywhere below the threshold (hundreds, in air pressed thin all over) change the whole
-        frame, which then ends no better (docs/LIMITS.md, "3D garments"). The region's own boundary faces are
-        protected, so that its flips leave the tets outside it as they are."""
+        """3D flips of the air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v`` (a frame's
+        start), each new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns
+        the flips."""
         air = self.model.air
-        region = self._rescue_region()
         if self._rescuer is None:
+            moving = self.model.inv_mass_np > 0.0
+            self._rescuer = TetRemesher(air.elements, self.model.check_triangles, self.device, flip_quality=RESCUE_FLIP_QUALITY,
+                                        flip_hysteresis=self.settings.flip_hysteresis, moving=moving)
             self.solver.air_recolored()
-        tets = air.elements[region]
-        moving = self.model.inv_mass_np > 0.0
-        self._rescuer = TetRemesher(tets, np.concatenate([self.model.check_triangles, open_faces(tets)]), self.device,
-                                    flip_quality=self.settings.rescue_quality, flip_hysteresis=self.settings.flip_hysteresis,
-                                    moving=moving)
-        rest, fraction = air.rest.numpy(), air.min_fraction
-        result = self._rescuer.remesh(x, rest[region], fraction[region], v, self.settings.remesh_lookahead * self.dt)
+        result = self._rescuer.remesh(x, air.rest.numpy(), air.min_fraction, v, self.settings.remesh_lookahead * self.dt)
         if result.flips:
-            outside = np.setdiff1d(np.arange(len(air.elements)), region)
-            source = np.concatenate([outside, np.where(result.source >= 0, region[np.maximum(result.source, 0)], -1)])
-            whole = replace(result, tets=np.concatenate([air.elements[outside], result.tets]).astype(np.int32), source=source,
-                            rest=np.concatenate([rest[outside], result.rest]), fraction=np.concatenate([fraction[outside], result.fraction]))
-            apply_tet_remesh(air, whole, self.model.num_particles)
+            apply_tet_remesh(air, result, self.model.num_particles)
             self._air_rewritten(air.elements)
         return result.flips
-
-    def _rescue_region(self) -> np.ndarray:
-        """Ids of the air tets within RESCUE_RINGS vertex rings of those inverted at the state's positions (all tets
-        where none is)."""
-        tets = self.model.air.elements
-        x = self.state.x.numpy().astype(np.float64)
-        a, b, c, d = (x[tets[:, i]] for i in range(4))
-        inverted = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) <= 0.0
-        if not inverted.any():
-            return np.arange(len(tets))
-        near = np.zeros(self.model.num_particles, bool)
-        inside = inverted
-        for _ in range(RESCUE_RINGS):
-            near[tets[inside].ravel()] = True
-            inside = near[tets].any(axis=1)
-        return np.flatnonzero(inside)
 
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""

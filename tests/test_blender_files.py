@@ -44,7 +44,10 @@ def test_usdskel_export_bakes_to_blenders_own_deformation(blender_points):
 def test_scene_on_blenders_arm_follows_it_and_stays_clean(blender_points):
     scene = load_scene(os.path.join(SCENE_DATA, "sleeves_on_blender_arm.toml"))
     frames = 4
-    sim = Simulation(scene, scene.resolve({"frames": frames}), device="cpu")
+    # the garment defaults before 10 % air and 24 air passes, under which the lock happens (at the present ones
+    # the air does not lock there: no frame needs a rescue)
+    locking = {"air_passes": 12, "min_area_fraction": 0.05}
+    sim = Simulation(scene, scene.resolve({"frames": frames, **locking}), device="cpu")
     arm = sim.model.colliders[0]
     sleeves = sim.model.objects
     assert arm.name == "arm" and [o.name for o in sleeves] == ["inner_sleeve", "outer_sleeve"]
@@ -92,7 +95,10 @@ def test_round_arm_from_blender_unlocks_by_rescue_flips(tmp_path):
     path.write_text(text, encoding="utf-8")
     scene = load_scene(str(path))
     frames = 35
-    sim = Simulation(scene, scene.resolve({"frames": frames}), device="cpu")
+    # the garment defaults before 10 % air and 24 air passes, under which the lock happens (at the present ones
+    # the air does not lock there: no frame needs a rescue)
+    locking = {"air_passes": 12, "min_area_fraction": 0.05}
+    sim = Simulation(scene, scene.resolve({"frames": frames, **locking}), device="cpu")
     built = sim.model.air.elements.copy()
     flips = 0
     for f in range(1, frames + 1):

@@ -281,6 +281,19 @@ def test_garment_on_body_small_is_clean_every_frame(files, small, source):
     assert count_triangle_intersections(x, m.check_triangles, device="cpu") == 0  # self-intersections as well
 
 
+def test_thin_gaps_run_clean_every_frame(small):
+    """Gaps of 4 / 4 mm on the small size's 38 mm edges (as thin as 2 / 2 mm on the default size's 19 mm; 2 and 3 mm
+    do not build at this size: the faceted tubes intersect): at the garment defaults before (air at 5 % of rest, 12
+    air passes, margin 0.045) 2 inverted tets and 188 intersecting pairs in 23 of 40 frames, the inner sleeve's end
+    through the outer one; at the present defaults (10 %, 24 passes, margin 0.06) clean at every frame."""
+    values = SCENE.resolve({**SMALL, "gap": 0.004, "outer_gap": 0.004, "margin": SCENE.resolve()["margin"]})
+    sim = Simulation(SCENE, values, device="cpu")
+    for _ in range(values["frames"]):
+        metrics = sim.step_frame()
+        assert metrics.inverted == 0 and metrics.intersections == 0, metrics
+    assert count_triangle_intersections(sim.positions(), sim.model.check_triangles, device="cpu") == 0
+
+
 # -- Blender round trip (what pxr can check without Blender) --------------------------------------
 
 
