@@ -95,10 +95,8 @@ class Simulation(AirRemeshing):
         self._own_remeshers: dict[int, Remesher] = {}
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
         if self.model.dimension == 3 and remeshed[0]:
-            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces; each new tet keeps a
-            # simulated vertex (one of kinematic vertices alone constrains nothing, and a deforming body inverts it)
-            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device,
-                                        moving=self.model.inv_mass_np > 0.0, **flip)
+            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
+            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
             pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
             self.solver.air_recolored()
         elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
