@@ -7,7 +7,8 @@ a tet about to invert), and write the ring each edge removal walked. The host bu
 tets (``remesh3d_flips.py``), keeps those whose every new tet is positive by the exact ``orient3d``
 (``geometry/predicates.py``) and that create no face or edge the mesh has already, picks a set sharing no
 tet (greedy by gain) and rewrites the tets, round after round. The face and edge adjacency is kept up by
-edits (``remesh3d_adjacency.py``); a round after the first marks only the candidates around the tets the round
+edits (``remesh3d_adjacency.py``; on the CPU, during runs of small rounds, hash tables edited by a kernel:
+``remesh3d_switching.py``); a round after the first marks only the candidates around the tets the round
 before rewrote, the others keep their marks (the positions stay within a pass). An edge candidate keeps the ring
 the kernel walked for it as long as it lives (its tets stay as they are), so a marking walks only new ones.
 
@@ -37,6 +38,8 @@ from .kernels import remesh3d as kr3
 from .readback import Readback
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import six_volumes
+from .remesh3d_hash import HashedAdjacency
+from .remesh3d_switching import SwitchingAdjacency
 from .remesh3d_round import KINDS, NEW_WIDTH, positive, ring_kind_index, select, shares
 from .remesh3d_round import build as build_flips
 from .transfer import Packed
@@ -95,10 +98,18 @@ class TetRemesher:
     """Flip remesher of a positively oriented air tet mesh whose ``protected`` triangles (cloth and collider
     surfaces, (m, 3) particle ids) must stay faces. ``tets`` (k, 4) is the current topology."""
 
+    # where the device is the CPU (its kernels need a CPU compiler), the face and edge adjacency: "switching"
+    # (remesh3d_switching: sorted entries during large rounds, hash tables during runs of small ones), "hashed"
+    # (remesh3d_hash alone) or "sorted" (remesh3d_adjacency alone; on other devices always); the same flips
+    default_adjacency = "switching"
+    ADJACENCIES = ("switching", "hashed", "sorted")
+
     def __init__(self, tets: np.ndarray, protected: np.ndarray, device=None, flip_quality: float = 0.3,
-                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS, moving: np.ndarray | None = None):
+                 flip_hysteresis: float = 0.05, max_rounds: int = DEFAULT_MAX_ROUNDS, moving: np.ndarray | None = None,
+                 adjacency: str | None = None):
         """``moving`` (optional, a bool per particle): a flip is kept only if each of its new tets has a moving
-        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it)."""
+        vertex (a tet of kinematic vertices alone constrains nothing, and a deforming body inverts it).
+        ``adjacency``: one of ADJACENCIES (None: ``default_adjacency``)."""
         tets = np.asarray(tets)
         if tets.ndim != 2 or tets.shape[1] != 4 or (tets.size and not np.issubdtype(tets.dtype, np.integer)):
             raise InputError(f"tets must be a (k, 4) integer array, got shape {tets.shape}")
@@ -115,7 +126,15 @@ class TetRemesher:
         # a round's host work (its flips built, checked, selected and shared out; its tets' keys) by Warp CPU
         # kernels where there is a CPU compiler (a CPU device); elsewhere its numpy path (remesh3d_round)
         self._round_buffers = KeptBuffers() if self.device.is_cpu else None
-        self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
+        adjacency = self.default_adjacency if adjacency is None else adjacency
+        if adjacency not in self.ADJACENCIES:
+            raise InputError(f"adjacency must be one of {', '.join(self.ADJACENCIES)}, got {adjacency!r}")
+        if adjacency == "sorted" or self._round_buffers is None or not HashedAdjacency.supports(base):
+            self.adjacency = TetAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
+        elif adjacency == "hashed":
+            self.adjacency = HashedAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
+        else:
+            self.adjacency = SwitchingAdjacency(prot, base, kr3.MAX_RING, self._round_buffers)
         self._ahead = None
         self._buffers: dict = {}  # per flip kind: gains and choices on the device, grown as needed
         self._quality = self._quality_ahead = None
