@@ -211,9 +211,9 @@ class _RecoveryMesh(_InsertionMesh):
 # Air tets of a lower quality (paper eq. 4) are slivers that flips replace where they can: where surfaces'
 # vertices are (nearly) coplanar, such as a ring of the arm and one of a sleeve in the same plane, the
 # Delaunay mesh joins them by near-flat tets that the first motion inverts. Those left below FLAT_QUALITY
-# (flat but for rounding: a height of 1e-4 edges) are cut. 0.05, not 0.01: at gaps of 2 mm on 20 mm edges the
-# tets that wrap around a sleeve's open end from the body to the next sleeve are 0.02 and invert from the first
-# bends (docs/LIMITS.md); the garment scene's default gaps have none below 0.076.
+# (flat but for rounding: a height of 1e-4 edges) are cut. 0.05, not 0.01: in gaps ten times thinner than the
+# edges, the tets that wrap around a sleeve's open end from the body to the next sleeve are slivers of that
+# order, the first tets to invert (docs/LIMITS.md, "3D garments").
 SLIVER_QUALITY = 0.05
 FLAT_QUALITY = 1e-4
 
