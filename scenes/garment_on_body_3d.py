@@ -37,7 +37,7 @@ PARAMS = (
     Param("outer_rings", 15, "", "outer sleeve rings", low=2, high=1024),
     length("gap", 0.012, "rest gap between the arm and the inner sleeve", low=1e-4),
     length("outer_gap", 0.015, "rest gap between the sleeves", low=1e-4),
-    # 0.06, not 0.04: sleeves that flips free slide onto the arm's caps, which need air (docs/LIMITS.md)
+    # 0.06, not 0.04: the arm's caps beyond the sleeves' ends get air too; at 0.04 some frames are redone (docs/LIMITS.md)
     length("margin", 0.06, "air only within this distance of the sleeves", low=1e-4),
     Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
           "the tubes' quads exactly planar and co-circular: docs/LIMITS.md)", low=0.0, high=0.3),
