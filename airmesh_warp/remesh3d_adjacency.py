@@ -172,7 +172,19 @@ def put_rows(a: np.ndarray, at: np.ndarray, rows: np.ndarray) -> None:
     np.put(a.view(row).reshape(-1), at, np.ascontiguousarray(rows, a.dtype).view(row).reshape(-1))
 
 
-class TetAdjacency:
+class CandidateArrays:
+    """The candidate lists (``pair_list``, ``ring_list``) as whole arrays in key order (tests,
+    TetRemesher.face_pairs / removals): of the sorted entries here and of the hash tables (remesh3d_hash)."""
+
+    pairs = property(lambda self: self.pair_list.arrays()[1][0])
+    pair_keys = property(lambda self: self.pair_list.arrays()[0])
+    ring_edges = property(lambda self: self.ring_list.arrays()[1][0])
+    ring_degree = property(lambda self: self.ring_list.arrays()[1][1])
+    ring_tets = property(lambda self: self.ring_list.arrays()[1][2])
+    ring_keys = property(lambda self: self.ring_list.arrays()[0])
+
+
+class TetAdjacency(CandidateArrays):
     """The sorted face and edge keys of a tet mesh and its flip candidates (module docstring)."""
 
     # a round that rewrote more than this fraction of the tets lists the candidates anew (at 3k tets the edits
@@ -268,14 +280,6 @@ class TetAdjacency:
                   inputs=[_on_cpu(ek), _on_cpu(eo), m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count])
         p, q = int(pairs_counted[0]), int(rings_counted[0])
         return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
-
-    # the candidate lists as whole arrays (their deltas merged in)
-    pairs = property(lambda self: self.pair_list.arrays()[1][0])
-    pair_keys = property(lambda self: self.pair_list.arrays()[0])
-    ring_edges = property(lambda self: self.ring_list.arrays()[1][0])
-    ring_degree = property(lambda self: self.ring_list.arrays()[1][1])
-    ring_tets = property(lambda self: self.ring_list.arrays()[1][2])
-    ring_keys = property(lambda self: self.ring_list.arrays()[0])
 
     def update(self, tets: np.ndarray, changed: np.ndarray, gone: np.ndarray, gone_tets: np.ndarray, k_old: int):
         """After a round that rewrote the k_old tets before it into ``tets``: the tets ``changed`` are new,

@@ -20,7 +20,7 @@ import warp as wp
 
 from .kept_buffers import KeptBuffers
 from .kernels import remesh3d_hash as kh
-from .remesh3d_adjacency import TetAdjacency, edge_entries, edge_keys, packed_face_keys, sorted_unique
+from .remesh3d_adjacency import CandidateArrays, TetAdjacency, edge_entries, edge_keys, packed_face_keys, sorted_unique
 
 FACE_WIDTH = 2  # tets a face slot holds (a row of 8 int32; a manifold mesh; more: built again with room for more)
 EDGE_WIDTH = 10  # tets an edge slot holds (a row of 16 int32; more: the tables are built again with room for more)
@@ -132,7 +132,7 @@ class SlotCandidates:
         return self.keys[rows], [c[rows] for c in self.columns], [m[rows] for m in self.marks]
 
 
-class HashedAdjacency:
+class HashedAdjacency(CandidateArrays):
     """TetAdjacency's interface (rebuild, update, pair_list, ring_list, has_face, has_edge) on hash tables
     (module docstring)."""
 
@@ -250,14 +250,6 @@ class HashedAdjacency:
 
     def has_edge(self, keys: np.ndarray) -> np.ndarray:
         return self._has(self.tables.edge_rows, self.tables.edge_mask, np.asarray(keys, np.int64), "hash_edge_query")
-
-    # the candidate lists as whole arrays in key order (tests, TetRemesher.face_pairs / removals)
-    pairs = property(lambda self: self.pair_list.arrays()[1][0])
-    pair_keys = property(lambda self: self.pair_list.arrays()[0])
-    ring_edges = property(lambda self: self.ring_list.arrays()[1][0])
-    ring_degree = property(lambda self: self.ring_list.arrays()[1][1])
-    ring_tets = property(lambda self: self.ring_list.arrays()[1][2])
-    ring_keys = property(lambda self: self.ring_list.arrays()[0])
 
 
 def _cpu(a: np.ndarray) -> wp.array:
