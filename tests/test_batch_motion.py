@@ -120,3 +120,61 @@ def test_substeps_transforms_made_with_the_frame_end_are_the_ones_set():
     solver.set_kinematics = set_kinematics
     sim.run(12)
     assert any(taken)
+
+
+def test_vectorized_piston_plans_equal_each_pistons_plan():
+    """The plans of 48 pistons of mixed parameters and plan types (float32 and Python floats, -0.0, gaps near the
+    target and the top speed, pistons past their hold), made at once by _PistonPlans, equal _plan's one by one at
+    every frame, types included; a plan holding a float64 scalar makes the batch plan one by one, with the same result."""
+    from airmesh_warp.scenes import stack_compress_2d
+
+    rng = np.random.default_rng(11)
+    count, per = 48, 6
+    layers = [(0, 1), (2, 3), (4, 5)]
+
+    def pistons():
+        rng_k = np.random.default_rng(7)
+        out = []
+        for k in range(count):
+            p = dict(STACK, press_speed=float(rng_k.uniform(0.05, 0.5)), fps=float(rng_k.choice([24.0, 60.0, 100.0])),
+                     compress_ratio=float(rng_k.uniform(0.05, 0.6)), hold_time=float(rng_k.uniform(0.0, 0.1)))
+            piston = Piston(p, layers, 0.0, float(rng_k.uniform(0.05, 0.1)))
+            piston.phase = ("wait", "press", "hold", "release", "done")[k % 5]
+            piston.t0, piston.y0 = float(rng_k.uniform(0.0, 0.05)), [0.0, -0.0, np.float32(-0.004), -0.002][k % 4]
+            piston.speed = [0.0, np.float32(-0.07), -0.1, 0.3][(k // 4) % 4]
+            piston.hold_until = None if piston.phase in ("wait", "press") else float(rng_k.uniform(0.0, 0.3))
+            piston.min_gaps = float("inf") if k % 3 else np.float32(rng_k.uniform(0.0, 0.03))
+            out.append(piston)
+        return out
+
+    one, many = pistons(), pistons()
+    state = SimpleNamespace(time=0.0)
+    reps = [SimpleNamespace(index=k, span=SimpleNamespace(particles=(k * per, (k + 1) * per)), state=state, frame_hooks=[h])
+            for k, h in enumerate(many)]
+    step = Piston.batched(many, reps)
+    at_once = []
+    run = stack_compress_2d._PistonPlans.run
+
+    def recorded(self, t, strips):
+        at_once.append(run(self, t, strips))
+        return at_once[-1]
+
+    stack_compress_2d._PistonPlans.run = recorded
+    try:
+        phases = set()
+        for frame in range(40):
+            state.time = (frame + 1) / 60.0
+            x = rng.uniform(0.0, 0.01 * (1.0 - frame / 50.0), (count * per, 3)).astype(np.float32)
+            x[1::2, 1] += 0.003
+            if frame == 30:  # a plan of another type: every piston of the batch plans on its own
+                one[5].y0 = many[5].y0 = np.float64(one[5].y0)
+            for k, piston in enumerate(one):
+                piston(SimpleNamespace(state=state, positions=lambda k=k: x[k * per : (k + 1) * per].copy()))
+            step(x)
+            assert [_plan_of(p) + (repr(p.now),) for p in many] == [_plan_of(p) + (repr(p.now),) for p in one], frame
+            phases |= {p.phase for p in one}
+    finally:
+        stack_compress_2d._PistonPlans.run = run
+    assert phases == {"wait", "press", "hold", "release", "done"}
+    assert all(at_once[:30]) and not any(at_once[31:])
+    assert sum(type(p.speed) is np.float32 for p in one) > 0
