@@ -22,6 +22,7 @@ the time inside Warp's kernel calls): where a batch's frame spends the host time
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import statistics
@@ -42,6 +43,22 @@ PROFILED = [
     ("solver", "Solver.set_kinematics"), ("solver", "Solver.frame_velocities"), ("solver", "Solver._transforms"),
     ("solver", "Solver.advance"), ("device_flips", "DeviceFlips.below_floor"), ("simulation", "Simulation._floor_on_device"),
 ]
+
+
+class _TreeSubpackages:
+    """airmesh_warp.scenes and .kernels from the ``scenes/`` and ``kernels/`` beside the airmesh_warp that is
+    imported: the editable install maps them to its own checkout (pyproject's package-dir), also where PYTHONPATH
+    puts another tree's airmesh_warp first (``--code``), which would then run this checkout's scenes and kernels."""
+
+    def __init__(self):
+        origin = importlib.util.find_spec("airmesh_warp").origin  # finds it without importing it
+        self.tree = os.path.dirname(os.path.dirname(origin))
+
+    def find_spec(self, name, path=None, target=None):
+        folder = os.path.join(self.tree, name.rpartition(".")[2])
+        if name not in ("airmesh_warp.scenes", "airmesh_warp.kernels") or not os.path.isfile(os.path.join(folder, "__init__.py")):
+            return None
+        return importlib.util.spec_from_file_location(name, os.path.join(folder, "__init__.py"), submodule_search_locations=[folder])
 
 
 def mixer_spec(folder: str, points: int, frames: int) -> str:
@@ -179,6 +196,7 @@ def main() -> None:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "sweep_host_cpu.json"))
     args = ap.parse_args()
+    sys.meta_path.insert(0, _TreeSubpackages())
     if args.profile:
         sys.path.insert(0, HERE)
         profile(args.points, args.frames, args.rounds, args.scene)

@@ -16,6 +16,7 @@ from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
 from ._common import compress_ratio, layer_count, length, press_params
+from ._piston_plans import FLOAT, SINGLE, BatchedPlans, PhaseField, PistonPlans, PlanField
 
 PARAMS = (
     layer_count(6, "strips", high=200),
@@ -36,10 +37,15 @@ class Piston(BatchedHook):
     """Presses until the measured gaps close to ``compress_ratio``, holds, withdraws to its start.
 
     Its motion is planned a frame ahead (``motion(t)`` is read for the substeps of the next frame) and
-    re-planned after each frame from the measured gaps, through the builder's frame hook.
+    re-planned after each frame from the measured gaps, through the builder's frame hook. The plan's values live in
+    a row of ``plans`` (_piston_plans.py): a batch's pistons share one, which its hooks and motions read at once.
     """
 
+    phase = PhaseField()
+    t0, y0, speed, hold_until, min_gaps, now = PlanField(), PlanField(), PlanField(), PlanField(), PlanField(), PlanField()
+
     def __init__(self, p, layers, floor_y, rest_bottom):
+        self.plans, self.row = PistonPlans(1), 0
         self.p = p
         self.layers = layers  # per layer: (bottom particle, top particle) of the middle column
         self.floor_y = floor_y
@@ -68,8 +74,8 @@ class Piston(BatchedHook):
     @classmethod
     def batched(cls, hooks, reps):
         """The hooks of a batch's pistons: the strips' thicknesses of all middle columns with as many strips in one
-        pass (the same float32 sums), then the plans of all (``_plans_at_once``: the same floats as ``_plan``'s), or
-        each piston's own where a plan holds values of other types."""
+        pass (the same float32 sums), then the plans of all (_piston_plans.BatchedPlans: the same floats as
+        ``_plan``'s), or each piston's own where a plan holds values of other types."""
         if cls.__call__ is not Piston.__call__ or cls._plan is not Piston._plan or not all(h.layers for h in hooks):
             return None  # a subclass plans otherwise
         by_count: dict = {}
@@ -81,7 +87,7 @@ class Piston(BatchedHook):
             bottoms = offsets + np.array([[b for b, _ in h.layers] for _, h, _ in members])
             tops = offsets + np.array([[t for _, t in h.layers] for _, h, _ in members])
             groups.append((np.array([k for k, _, _ in members]), bottoms, tops))
-        plans = _PistonPlans(hooks)
+        plans = BatchedPlans(hooks, FLOAT32_STAYS)
         clock = reps[0]
 
         def run(x: np.ndarray) -> None:
@@ -127,96 +133,6 @@ class Piston(BatchedHook):
             self.phase, self.t0, self.y0, self.speed = "done", t, 0.0, 0.0
 
 
-_PHASES = ("wait", "press", "hold", "release", "done")
-_PHASE_CODES = {name: k for k, name in enumerate(_PHASES)}
-_F32 = np.float32
-
-
-class _PistonPlans:
-    """``Piston._plan`` of a batch's pistons at once, in numpy: the same floats, and the same types (a plan's y0 and
-    speed, and min_gaps, are Python floats or np.float32 scalars; each float32 operation of the scalar code is one
-    here, on float32 arrays, and a Python float meeting a float32 is cast to float32 first, as NumPy >= 2 does, in
-    comparisons too). The pistons' parameters and geometry are read once (a run does not change them)."""
-
-    def __init__(self, hooks: list):
-        self.hooks = hooks
-        c = {k: np.array([h.p[k] for h in hooks], np.float64) for k in ("wait_time", "press_speed", "hold_time", "release_speed", "fps")}
-        self.consts = c
-        self.target = np.array([h.p["compress_ratio"] * h.rest_gaps for h in hooks])  # as _plan computes it
-        self.rest_bottom = np.array([h.rest_bottom for h in hooks], np.float64)
-        self.floor_y = np.array([h.floor_y for h in hooks], np.float64)
-        self.usable = FLOAT32_STAYS and all(
-            type(v) is float for h in hooks for v in (h.rest_bottom, h.floor_y, h.rest_gaps, *(h.p[k] for k in
-                                                      ("wait_time", "press_speed", "hold_time", "release_speed", "fps", "compress_ratio"))))
-
-    def run(self, t: float, strips: np.ndarray) -> bool:
-        """The plans after the frame that ended at time t [s], ``strips`` (float32) the middle columns' strip
-        thicknesses; False (nothing done) where a plan holds values of other types: then each plans on its own."""
-        hooks = self.hooks
-        if not self.usable or type(t) is not float:
-            return False
-        phase = [_PHASE_CODES.get(h.phase, -1) for h in hooks]
-        t0, y0, speed = [h.t0 for h in hooks], [h.y0 for h in hooks], [h.speed for h in hooks]
-        min_gaps, hold_until = [h.min_gaps for h in hooks], [h.hold_until for h in hooks]
-        if (-1 in phase or set(map(type, t0)) != {float} or not set(map(type, y0)) | set(map(type, speed)) | set(map(type, min_gaps)) <= {float, _F32}
-                or not set(map(type, hold_until)) <= {float, type(None)}):
-            return False
-        y0_32, speed_32, min_32 = (np.array([type(v) is _F32 for v in values]) for values in (y0, speed, min_gaps))
-        min_gaps = np.array(min_gaps, np.float64)
-        if not np.all(min_32 | (min_gaps == np.inf)):
-            return False  # a Python float other than the start's inf: not a plan of measured gaps
-        phase, t0, y0, speed = np.array(phase), np.array(t0), np.array(y0, np.float64), np.array(speed, np.float64)
-        hold_until = np.array([np.nan if v is None else v for v in hold_until], np.float64)
-        c = self.consts
-
-        # y = offset(t) = y0 + speed * (t - t0): float32 from the first float32 operand on
-        d = t - t0
-        y_32 = y0_32 | speed_32
-        y32 = y0.astype(_F32) + np.where(speed_32, speed.astype(_F32) * d.astype(_F32), (speed * d).astype(_F32))
-        y = np.where(y_32, y32.astype(np.float64), y0 + speed * d)
-        # gaps = rest_bottom + y - floor_y - strips (gap_total at now = t): float32, since the strips are
-        a32 = (self.rest_bottom.astype(_F32) + y32) - self.floor_y.astype(_F32)
-        a = np.where(y_32, a32, ((self.rest_bottom + y) - self.floor_y).astype(_F32))
-        gaps = a - strips
-
-        wait, press, hold, release = (phase == k for k in range(4))
-        measured = press | hold  # min_gaps = min(min_gaps, gaps): the gaps where they are below (as float32s)
-        lower = measured & (gaps < min_gaps)
-        min_gaps, min_32 = np.where(lower, gaps.astype(np.float64), min_gaps), min_32 | lower
-        starts = wait & (t >= c["wait_time"])
-        holds = press & (gaps <= self.target.astype(_F32))
-        presses = press & ~holds
-        releases = hold & (t >= hold_until)
-        dones = release & (y >= 0.0)
-        # pressing on: speed = -min(press_speed, 0.5 * left * fps), left = gaps - 0.5 * target, all float32
-        q = (_F32(0.5) * (gaps - (0.5 * self.target).astype(_F32))) * c["fps"].astype(_F32)
-        slower = q < c["press_speed"].astype(_F32)
-        new = starts | holds | presses | releases | dones
-        new_phase = np.select([starts, holds, releases, dones], [1, 2, 3, 4], phase)
-        t0 = np.where(new, t, t0)
-        y0, y0_32 = np.where(dones, 0.0, np.where(new, y, y0)), np.where(dones, False, np.where(new, y_32, y0_32))
-        speed = np.select([starts, holds, presses, releases, dones], [-c["press_speed"], 0.0, np.where(slower, -q.astype(np.float64), -c["press_speed"]),
-                                                                      c["release_speed"], 0.0], speed)
-        speed_32 = np.where(new, presses & slower, speed_32)
-        hold_until = np.where(holds, t + c["hold_time"], hold_until)
-
-        y0s, speeds, mins = _scalars(y0, y0_32), _scalars(speed, speed_32), _scalars(min_gaps, min_32)
-        phases, t0s, holds_until = new_phase.tolist(), t0.tolist(), [None if v != v else v for v in hold_until.tolist()]
-        for k, hook in enumerate(hooks):
-            hook.now = t
-            hook.phase, hook.t0, hook.y0, hook.speed = _PHASES[phases[k]], t0s[k], y0s[k], speeds[k]
-            hook.min_gaps, hook.hold_until = mins[k], holds_until[k]
-        return True
-
-
-def _scalars(values: np.ndarray, single: np.ndarray) -> list:
-    """Python floats, np.float32 scalars where ``single`` (exact: the float64 values hold float32 ones there)."""
-    out = values.tolist()
-    for k, v in zip(np.flatnonzero(single).tolist(), values[single].astype(_F32)):
-        out[k] = v
-    return out
-
-
 # The plan's types that PistonMotion.placements replays: t0 is a frame's time; y0 and speed become float32
 # once they come from measured gaps (float32 positions; with NumPy >= 2 the arithmetic stays float32).
 _FLOAT = {float, np.float32} if FLOAT32_STAYS else {float}
@@ -235,14 +151,10 @@ class PistonMotion(BatchedMotion):
 
     @classmethod
     def placements(cls, motions, pivots, times):
-        pistons = [m.piston for m in motions]
-        t0, y0, speed = [p.t0 for p in pistons], [p.y0 for p in pistons], [p.speed for p in pistons]
-        y0_types, speed_types = set(map(type, y0)), set(map(type, speed))
-        if set(map(type, t0)) != {float} or not (y0_types | speed_types) <= _FLOAT:
+        plan = _shared_plan(motions) or _listed_plan(motions)
+        if plan is None:
             return None
-        single_speed = np.array([type(v) is np.float32 for v in speed]) if np.float32 in speed_types else np.zeros(len(speed), bool)
-        single = single_speed | (np.array([type(v) is np.float32 for v in y0]) if np.float32 in y0_types else False)
-        t0, y0, speed = (np.array(v, dtype=np.float64) for v in (t0, y0, speed))  # float32 values are exact in float64
+        t0, y0, speed, single_speed, single = plan  # float32 values are exact in float64
         f32 = np.float32
         d = times[:, None] - t0  # t - t0: both Python floats
         y = y0 + speed * d
@@ -255,6 +167,43 @@ class PistonMotion(BatchedMotion):
         py = pivots[:, 1]
         out[..., 1] = np.where(pressed & single, (py.astype(f32) + y_single).astype(np.float64), py + np.where(pressed, y, 0.0))
         return out, np.zeros(y.shape)
+
+
+_SHARED: dict = {}  # _shared_plan's last answer: the motions list, PistonPlans.moves then, the plans and rows
+
+
+def _shared_plan(motions: list):
+    """(t0, y0, speed, speed is float32, y0 or speed is float32) of pistons whose plans are rows of one PistonPlans
+    (a batch's: BatchedPlans), read from its arrays; None where they are not, or hold values of other types."""
+    cached = _SHARED.get("last")
+    if cached is not None and cached[0] is motions and cached[1] == PistonPlans.moves:
+        plans, rows = cached[2], cached[3]
+    else:
+        plans = motions[0].piston.plans
+        if any(m.piston.plans is not plans for m in motions):
+            return None
+        plans, rows = plans, np.array([m.piston.row for m in motions])
+        _SHARED["last"] = (motions, PistonPlans.moves, plans, rows)
+    if any(plans.other[f] for f in ("t0", "y0", "speed")):
+        return None
+    kinds = plans.kinds
+    t0_kind, y0_kind, speed_kind = kinds["t0"][rows], kinds["y0"][rows], kinds["speed"][rows]
+    if (t0_kind != FLOAT).any() or (y0_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any() or (speed_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any():
+        return None
+    single_speed = speed_kind == SINGLE
+    return plans.values["t0"][rows], plans.values["y0"][rows], plans.values["speed"][rows], single_speed, single_speed | (y0_kind == SINGLE)
+
+
+def _listed_plan(motions: list):
+    """_shared_plan's answer from each piston's attributes, one by one."""
+    pistons = [m.piston for m in motions]
+    t0, y0, speed = [p.t0 for p in pistons], [p.y0 for p in pistons], [p.speed for p in pistons]
+    y0_types, speed_types = set(map(type, y0)), set(map(type, speed))
+    if set(map(type, t0)) != {float} or not (y0_types | speed_types) <= _FLOAT:
+        return None
+    single_speed = np.array([type(v) is np.float32 for v in speed]) if np.float32 in speed_types else np.zeros(len(speed), bool)
+    single = single_speed | (np.array([type(v) is np.float32 for v in y0]) if np.float32 in y0_types else False)
+    return tuple(np.array(v, dtype=np.float64) for v in (t0, y0, speed)) + (single_speed, single)
 
 
 def build(p) -> SceneBuilder:

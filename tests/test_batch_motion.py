@@ -8,7 +8,8 @@ from airmesh_warp.batch_hooks import BatchHooks
 from airmesh_warp.model import kinematic_bodies
 from airmesh_warp.motion import Spin
 from airmesh_warp.parts import ColliderInfo
-from airmesh_warp.scenes.stack_compress_2d import Piston, PistonMotion
+from airmesh_warp.scenes._piston_plans import PistonPlans
+from airmesh_warp.scenes.stack_compress_2d import Piston, PistonMotion, _shared_plan
 from airmesh_warp.solver import Solver
 
 from test_solver import _transforms_one_by_one
@@ -52,6 +53,27 @@ def test_batched_motions_equal_one_call_per_collider():
     times = [float(t) for t in rng.uniform(0.0, 2.0, 11)]
     for ts in (times, times[:1]):
         assert solver._transforms(ts).tobytes() == _transforms_one_by_one(cols, ts).tobytes()
+    # as a batch's pistons: their plans rows of one PistonPlans, read from its arrays
+    PistonPlans.joined(pistons[::-1])
+    assert _shared_plan([m for m in motions if isinstance(m, PistonMotion)]) is not None
+    for ts in (times, times[:1]):
+        assert solver._transforms(ts).tobytes() == _transforms_one_by_one(cols, ts).tobytes()
+
+
+def test_a_pistons_plan_keeps_its_values_and_types_in_its_row():
+    piston = Piston(STACK, [], 0.0, 0.1)
+    values = [0.25, -0.0, np.float32(-0.003), float("inf"), None, np.float64(0.5), 2]
+    for field in ("t0", "y0", "speed", "hold_until", "min_gaps", "now"):
+        for v in values:
+            setattr(piston, field, v)
+            assert type(getattr(piston, field)) is type(v) and repr(getattr(piston, field)) == repr(v)
+    for phase in ("wait", "done", "stalled"):
+        piston.phase = phase
+        assert piston.phase == phase
+    fresh = Piston(STACK, [], 0.0, 0.1)
+    assert not hasattr(fresh, "now")  # set by the first plan
+    PistonPlans.joined([fresh, piston])
+    assert (piston.row, piston.phase, piston.y0, piston.speed) == (1, "stalled", 2, 2) and fresh.hold_until is None
 
 
 def test_motions_of_other_types_are_called_one_by_one():
@@ -126,7 +148,7 @@ def test_vectorized_piston_plans_equal_each_pistons_plan():
     """The plans of 48 pistons of mixed parameters and plan types (float32 and Python floats, -0.0, gaps near the
     target and the top speed, pistons past their hold), made at once by _PistonPlans, equal _plan's one by one at
     every frame, types included; a plan holding a float64 scalar makes the batch plan one by one, with the same result."""
-    from airmesh_warp.scenes import stack_compress_2d
+    from airmesh_warp.scenes import _piston_plans
 
     rng = np.random.default_rng(11)
     count, per = 48, 6
@@ -153,13 +175,13 @@ def test_vectorized_piston_plans_equal_each_pistons_plan():
             for k, h in enumerate(many)]
     step = Piston.batched(many, reps)
     at_once = []
-    run = stack_compress_2d._PistonPlans.run
+    run = _piston_plans.BatchedPlans.run
 
     def recorded(self, t, strips):
         at_once.append(run(self, t, strips))
         return at_once[-1]
 
-    stack_compress_2d._PistonPlans.run = recorded
+    _piston_plans.BatchedPlans.run = recorded
     try:
         phases = set()
         for frame in range(40):
@@ -174,7 +196,7 @@ def test_vectorized_piston_plans_equal_each_pistons_plan():
             assert [_plan_of(p) + (repr(p.now),) for p in many] == [_plan_of(p) + (repr(p.now),) for p in one], frame
             phases |= {p.phase for p in one}
     finally:
-        stack_compress_2d._PistonPlans.run = run
+        _piston_plans.BatchedPlans.run = run
     assert phases == {"wait", "press", "hold", "release", "done"}
     assert all(at_once[:30]) and not any(at_once[31:])
     assert sum(type(p.speed) is np.float32 for p in one) > 0
