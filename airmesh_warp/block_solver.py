@@ -57,7 +57,8 @@ def largest_color(model) -> int:
     if model.replica_models:
         return max(largest_color(own) for own in model.replica_models)
     sets = [cs for cs in (model.distances, model.areas, model.air) if cs is not None]
-    return max(int(np.diff(np.asarray(cs.offsets)).max(initial=0)) for cs in sets)
+    # the offsets are a few Python ints a set: compared as they are (np.diff's arrays cost more, once a replica)
+    return max(max([0] + [b - a for a, b in zip(cs.offsets, cs.offsets[1:])]) for cs in sets)
 
 
 class BlockSubsteps:

@@ -21,7 +21,7 @@ and redoes a frame for all when any replica's frame must be redone).
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import fields
 
 import numpy as np
 import warp as wp
@@ -45,6 +45,12 @@ def _spans(counts: list[int]) -> list[tuple[int, int]]:
     return [(s, s + int(c)) for s, c in zip(_starts(counts), counts)]
 
 
+def _host(array: wp.array) -> np.ndarray:
+    """A replica's array as numpy: a view of it on the CPU, where the replicas are built (numpy() gives the same
+    view, at three times the cost: a batch reads thousands)."""
+    return np.asarray(array) if array.device.is_cpu else array.numpy()
+
+
 def _set_count(cs: ConstraintSet | None) -> int:
     return 0 if cs is None else cs.count
 
@@ -61,7 +67,7 @@ def _merge_set(sets: list[ConstraintSet | None], offsets: list[int], device) -> 
     vec = {2: wp.vec2i, 3: wp.vec3i, 4: wp.vec4i}[elements.shape[1]]
 
     def joined(name):
-        return np.concatenate([getattr(cs, name).numpy() for cs, _ in present]).astype(np.float32)
+        return np.concatenate([_host(getattr(cs, name)) for cs, _ in present]).astype(np.float32)
 
     first = present[0][0]
     merged = ConstraintSet(
@@ -92,7 +98,11 @@ def _objects(models, p_off, device):
 
 
 def _offset_collider(c: ColliderInfo, off: int, name: str) -> ColliderInfo:
-    return replace(c, name=name, start=c.start + off, boundary=c.boundary + off)
+    """dataclasses.replace(c, name=name, start=c.start + off, boundary=c.boundary + off), without its checks (a
+    batch offsets thousands)."""
+    moved = object.__new__(ColliderInfo)
+    moved.__dict__.update(c.__dict__, name=name, start=c.start + off, boundary=c.boundary + off)
+    return moved
 
 
 def _colliders(models, p_off, device):
@@ -107,9 +117,9 @@ def _kinematics(models, p_off, device):
     particle, local, body, moving = [], [], [], []
     bodies = 0  # kinematic_bodies(moving), kept as the replicas are added (not summed again for each)
     for k, off in kin:
-        particle.append(k.particle.numpy() + off)
-        local.append(k.local.numpy())
-        body.append(k.body.numpy() + bodies)  # an animated collider has a body per vertex
+        particle.append(_host(k.particle) + off)
+        local.append(_host(k.local))
+        body.append(_host(k.body) + bodies)  # an animated collider has a body per vertex
         moved = [_offset_collider(c, off, c.name) for c in k.colliders]
         moving += moved
         bodies += kinematic_bodies(moved)
@@ -127,7 +137,7 @@ def _drivers(models, p_off, device):
         return None
 
     def joined(name, shift=False):
-        return np.concatenate([getattr(d, name).numpy() + (off if shift else 0) for _, d, off in drv])
+        return np.concatenate([_host(getattr(d, name)) + (off if shift else 0) for _, d, off in drv])
 
     return DriverSet(
         start=wp.array(joined("start", shift=True).astype(np.int32), device=device),

@@ -27,18 +27,26 @@ def particle_sizes(model: Model) -> np.ndarray:
     strands and sheets (only the air between them counts), NO_SIZE for colliders."""
     x = model.rest_positions
     size = np.full(model.num_particles, NO_SIZE, np.float32)
+    loops: dict[int, list] = {}  # 2D solids by the length of their boundary loop: each length in one pass
     for o in model.objects:
         s = 0.0
         if o.kind == "solid" and model.dimension == 2 and len(o.boundary):
-            a, b = x[o.boundary[:, 0], :2], x[o.boundary[:, 1], :2]
-            area = 0.5 * abs(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
-            s = 2.0 * area / max(np.linalg.norm(b - a, axis=1).sum(), 1e-30)
-        elif o.kind == "solid" and o.faces is not None and len(o.faces):
+            loops.setdefault(len(o.boundary), []).append(o)
+            continue
+        if o.kind == "solid" and o.faces is not None and len(o.faces):
             f = x[o.start + np.asarray(o.faces)]
             cross = np.cross(f[:, 1] - f[:, 0], f[:, 2] - f[:, 0])
             volume = abs(np.einsum("ij,ij->i", f[:, 0], cross).sum()) / 6.0
             s = 3.0 * volume / max(0.5 * np.linalg.norm(cross, axis=1).sum(), 1e-30)
         size[o.start : o.start + o.count] = s
+    for objects in loops.values():
+        # a row per solid: the sums along a row are those of its own loop (numpy's pairwise sum of that row)
+        segments = np.stack([o.boundary for o in objects])
+        a, b = x[segments[..., 0], :2], x[segments[..., 1], :2]
+        area = 0.5 * np.abs(np.sum(a[..., 0] * b[..., 1] - b[..., 0] * a[..., 1], axis=1))
+        sizes = 2.0 * area / np.maximum(np.linalg.norm(b - a, axis=2).sum(axis=1), 1e-30)
+        for o, s in zip(objects, sizes):
+            size[o.start : o.start + o.count] = s
     return size
 
 
