@@ -308,7 +308,7 @@ class Simulation(AirRemeshing):
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
         self._start_air = None
-        for r in live:
+        for r in live if rescued else ():
             metrics[r].flips += rescued
         if retries:
             self._carry, self._calm = n, 0
