@@ -7,7 +7,8 @@ Each point is a stack_compress_2d run of bench_sweep.py's spec (or, with ``--sce
 4 bodies, the points differing in the blade's spin) with ``remesh_on = "device"`` (what a GPU batch uses), run on
 the CPU in one batch. Host time is what the GPU would pay too: the build (scene
 builders and finalize) per point, and per point-frame the batch's time less the build and less the time
-inside Warp's kernel calls (``invoke``, ``capture_launch``). These are the main thread's CPU time
+inside Warp's kernel calls (``invoke``, ``capture_launch``), each round after a full collection (the garbage of
+the runs before it, whose collection otherwise lands in some rounds and not others). These are the main thread's CPU time
 (``time.thread_time``: Warp's CPU kernels run on it), which a shared machine's other jobs disturb far less
 than the wall clock; points/s is wall clock. With ``--code``, each listed source tree
 (a checkout of the project, e.g. ``git archive`` of an older commit) and this one are run in turn, in
@@ -22,6 +23,7 @@ the time inside Warp's kernel calls): where a batch's frame spends the host time
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.util
 import json
 import os
@@ -132,6 +134,7 @@ def profile(points: int, frames: int, rounds: int, scene_name: str) -> None:
     best = None
     for r in range(rounds):
         spent.clear()
+        gc.collect()  # as measure does
         run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=points)
         rows = dict(spent)
         if best is None or rows["simulation.Simulation.run"][0] < best["simulation.Simulation.run"][0]:
@@ -174,6 +177,8 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     run_sweep(spec, os.path.join(tmp, "warm"), device="cpu", batch=batch)  # compiles every kernel once
     rows = []
     for r in range(rounds):
+        # the garbage of the runs before collected first: its full collection (0.1-0.3 s) landed in some rounds' set-up
+        gc.collect()
         spent.update(kernels=0.0, build=0.0)
         t0, c0 = time.perf_counter(), time.thread_time()
         run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=batch)

@@ -16,56 +16,66 @@ FIELDS = ("t0", "y0", "speed", "hold_until", "min_gaps", "now")
 F32 = np.float32
 FLOAT, SINGLE, NONE, UNSET = 0, 1, 2, 3  # the kinds of a row's value: Python float, np.float32, None, not set yet
 _PHASE_CODES = {name: k for k, name in enumerate(PHASES)}
+FIELD_INDEX = {name: k for k, name in enumerate(FIELDS)}
+T0, Y0, SPEED, HOLD_UNTIL, MIN_GAPS, NOW = range(len(FIELDS))
 
 
 class PistonPlans:
-    """Rows of piston plans: ``values[field]`` (float64), ``kinds[field]`` (FLOAT, SINGLE, NONE, UNSET), ``phase``
-    (index into PHASES), and ``other[field][row]``: a value of another type, kept as given."""
+    """Rows of piston plans: ``values[FIELD_INDEX[field], row]`` (float64), ``kinds[...]`` (FLOAT, SINGLE, NONE, UNSET),
+    ``phase[row]`` (index into PHASES), and ``other[(field, row)]``: a value of another type, kept as given (None while
+    there is none). Few Python objects (a piston has one of its own until a batch joins it): a batch's build
+    makes one per replica, and each tracked object adds to the collector's work."""
 
+    __slots__ = ("values", "kinds", "phase", "other")
     moves = 0  # how often pistons were moved to other rows (joined): the motions' cached rows are stale then
 
     def __init__(self, rows: int):
-        self.values = {f: np.zeros(rows) for f in FIELDS}
-        self.kinds = {f: np.full(rows, UNSET, np.int8) for f in FIELDS}
+        self.values = np.zeros((len(FIELDS), rows))
+        self.kinds = np.full((len(FIELDS), rows), UNSET, np.int8)
         self.phase = np.zeros(rows, np.int64)
-        self.other: dict[str, dict[int, object]] = {f: {} for f in FIELDS + ("phase",)}
+        self.other: dict | None = None
 
     def get(self, field: str, row: int):
-        other = self.other[field]
-        if other and row in other:
-            return other[row]
-        kind = self.kinds[field][row]
+        other = self.other
+        if other and (field, row) in other:
+            return other[field, row]
+        i = FIELD_INDEX[field]
+        kind = self.kinds[i, row]
         if kind == FLOAT:
-            return float(self.values[field][row])
+            return float(self.values[i, row])
         if kind == SINGLE:
-            return F32(self.values[field][row])
+            return F32(self.values[i, row])
         if kind == NONE:
             return None
         raise AttributeError(field)
 
     def set(self, field: str, row: int, value) -> None:
-        kind = type(value)
+        kind, i = type(value), FIELD_INDEX[field]
         if kind is float or kind is F32 or value is None:
-            self.values[field][row] = 0.0 if value is None else value
-            self.kinds[field][row] = NONE if value is None else SINGLE if kind is F32 else FLOAT
-            self.other[field].pop(row, None)
+            self.values[i, row] = 0.0 if value is None else value
+            self.kinds[i, row] = NONE if value is None else SINGLE if kind is F32 else FLOAT
+            if self.other:
+                self.other.pop((field, row), None)
         else:
-            self.other[field][row] = value
+            self.other = {} if self.other is None else self.other
+            self.other[field, row] = value
 
     def get_phase(self, row: int) -> str:
-        other = self.other["phase"]
-        return other[row] if other and row in other else PHASES[self.phase[row]]
+        other = self.other
+        return other["phase", row] if other and ("phase", row) in other else PHASES[self.phase[row]]
 
     def set_phase(self, row: int, phase: str) -> None:
         if phase in _PHASE_CODES:
             self.phase[row] = _PHASE_CODES[phase]
-            self.other["phase"].pop(row, None)
+            if self.other:
+                self.other.pop(("phase", row), None)
         else:
-            self.other["phase"][row] = phase
+            self.other = {} if self.other is None else self.other
+            self.other["phase", row] = phase
 
-    def plain(self) -> bool:
-        """Whether every row holds only floats, float32s and None (the batched passes' types)."""
-        return not any(self.other.values())
+    def plain(self, fields=FIELDS + ("phase",)) -> bool:
+        """Whether the rows hold only floats, float32s and None in ``fields`` (the batched passes' types)."""
+        return not self.other or not any(f in fields for f, _ in self.other)
 
     @classmethod
     def joined(cls, pistons: list) -> "PistonPlans":
@@ -73,13 +83,11 @@ class PistonPlans:
         plans = cls(len(pistons))
         for k, piston in enumerate(pistons):
             own, row = piston.plans, piston.row
-            for f in FIELDS:
-                plans.values[f][k], plans.kinds[f][k] = own.values[f][row], own.kinds[f][row]
-                if row in own.other[f]:
-                    plans.other[f][k] = own.other[f][row]
-            plans.phase[k] = own.phase[row]
-            if row in own.other["phase"]:
-                plans.other["phase"][k] = own.other["phase"][row]
+            plans.values[:, k], plans.kinds[:, k], plans.phase[k] = own.values[:, row], own.kinds[:, row], own.phase[row]
+            for (f, r), value in (own.other or {}).items():
+                if r == row:
+                    plans.other = {} if plans.other is None else plans.other
+                    plans.other[f, k] = value
             piston.plans, piston.row = plans, k
         PistonPlans.moves += 1
         return plans
@@ -126,14 +134,14 @@ class BatchedPlans:
         p, kinds = self.plans, self.plans.kinds
         if not self.usable or type(t) is not float or not p.plain():
             return False
-        if (kinds["t0"] != FLOAT).any() or (kinds["y0"] > SINGLE).any() or (kinds["speed"] > SINGLE).any():
+        if (kinds[T0] != FLOAT).any() or (kinds[Y0] > SINGLE).any() or (kinds[SPEED] > SINGLE).any():
             return False
-        if (kinds["min_gaps"] > SINGLE).any() or ((kinds["hold_until"] != FLOAT) & (kinds["hold_until"] != NONE)).any():
+        if (kinds[MIN_GAPS] > SINGLE).any() or ((kinds[HOLD_UNTIL] != FLOAT) & (kinds[HOLD_UNTIL] != NONE)).any():
             return False
-        if ((p.phase == 2) & (kinds["hold_until"] != FLOAT)).any():
+        if ((p.phase == 2) & (kinds[HOLD_UNTIL] != FLOAT)).any():
             return False  # holding without a hold's end: _plan's t >= None raises
         # min_gaps: the start's inf, or a measured float32 gap total
-        return bool(np.all((kinds["min_gaps"] == SINGLE) | (p.values["min_gaps"] == np.inf)))
+        return bool(np.all((kinds[MIN_GAPS] == SINGLE) | (p.values[MIN_GAPS] == np.inf)))
 
     def run(self, t: float, strips: np.ndarray) -> bool:
         """The plans after the frame that ended at time t [s], ``strips`` (float32) the middle columns' strip
@@ -142,8 +150,8 @@ class BatchedPlans:
             return False
         p, c = self.plans, self.const
         values, kinds = p.values, p.kinds
-        phase, t0, y0, speed = p.phase, values["t0"], values["y0"], values["speed"]
-        y0_32, speed_32 = kinds["y0"] == SINGLE, kinds["speed"] == SINGLE
+        phase, t0, y0, speed = p.phase, values[T0], values[Y0], values[SPEED]
+        y0_32, speed_32 = kinds[Y0] == SINGLE, kinds[SPEED] == SINGLE
 
         # y = offset(t) = y0 + speed * (t - t0): float32 from the first float32 operand on
         d = t - t0
@@ -155,25 +163,25 @@ class BatchedPlans:
         gaps = np.where(y_32, a32, ((self.rest_bottom + y) - self.floor_y).astype(F32)) - strips
 
         wait, press, hold, release = (phase == k for k in range(4))
-        lower = (press | hold) & (gaps < values["min_gaps"])  # min(min_gaps, gaps): the gaps where below
+        lower = (press | hold) & (gaps < values[MIN_GAPS])  # min(min_gaps, gaps): the gaps where below
         starts = wait & (t >= c["wait_time"])
         holds = press & (gaps <= self.target.astype(F32))
         presses = press & ~holds
-        releases = hold & (t >= values["hold_until"])
+        releases = hold & (t >= values[HOLD_UNTIL])
         dones = release & (y >= 0.0)
         # pressing on: speed = -min(press_speed, 0.5 * left * fps), left = gaps - 0.5 * target, all float32
         q = (F32(0.5) * (gaps - (0.5 * self.target).astype(F32))) * c["fps"].astype(F32)
         slower = presses & (q < c["press_speed"].astype(F32))
         new = starts | holds | presses | releases | dones
 
-        values["min_gaps"][lower], kinds["min_gaps"][lower] = gaps[lower], SINGLE
+        values[MIN_GAPS, lower], kinds[MIN_GAPS, lower] = gaps[lower], SINGLE
         phase[starts], phase[holds], phase[releases], phase[dones] = 1, 2, 3, 4
         t0[new] = t
-        y0[new], kinds["y0"][new] = y[new], np.where(y_32, SINGLE, FLOAT)[new]
-        y0[dones], kinds["y0"][dones] = 0.0, FLOAT
+        y0[new], kinds[Y0, new] = y[new], np.where(y_32, SINGLE, FLOAT)[new]
+        y0[dones], kinds[Y0, dones] = 0.0, FLOAT
         speed[starts], speed[holds], speed[releases], speed[dones] = -c["press_speed"][starts], 0.0, c["release_speed"][releases], 0.0
         speed[presses] = np.where(slower, -q.astype(np.float64), -c["press_speed"])[presses]
-        kinds["speed"][new] = np.where(slower, SINGLE, FLOAT)[new]
-        values["hold_until"][holds], kinds["hold_until"][holds] = t + c["hold_time"][holds], FLOAT
-        values["now"][:], kinds["now"][:] = t, FLOAT
+        kinds[SPEED, new] = np.where(slower, SINGLE, FLOAT)[new]
+        values[HOLD_UNTIL, holds], kinds[HOLD_UNTIL, holds] = t + c["hold_time"][holds], FLOAT
+        values[NOW], kinds[NOW] = t, FLOAT
         return True

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from airmesh_warp.batch_hooks import BatchedHook
 from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.shapes import box_surface, grid_triangles, match_vertices, radial_order, renumber, square_sheet
 from airmesh_warp.params import Param
@@ -36,11 +37,11 @@ PARAMS = (
 )
 
 
-class Plate:
+class Plate(BatchedHook):
     """Presses until the measured gaps under the plate close to ``compress_ratio``, holds, withdraws.
 
     ``motion(t)`` interpolates between the offsets planned at the last two frame ends; the hook
-    (``__call__``, after each frame) measures and plans the next one.
+    (``__call__``, after each frame) measures and plans the next one; a batch's plates plan at once (``batched``).
     """
 
     def __init__(self, p, column, floor_y, bottom_y):
@@ -101,6 +102,100 @@ class Plate:
         elif self.phase == "release":
             step = min(p["release_speed"] * dt, -y)
         self.t0, self.y0, self.t1, self.y1 = t, y, t + dt, y + step
+
+
+    @classmethod
+    def batched(cls, hooks, reps):
+        """The hooks of a batch's plates in numpy passes over the plates of as many sheets: ``__call__``'s float64
+        arithmetic row by row (a row's sums are numpy's of that row), where every plan holds Python floats."""
+        if cls.__call__ is not Plate.__call__:
+            return None
+        by_count: dict = {}
+        for hook, rep in zip(hooks, reps):
+            by_count.setdefault(len(hook.column), []).append((hook, rep))
+        groups = [_PlatePlans([h for h, _ in members], [r for _, r in members]) for members in by_count.values()]
+        clock = reps[0]
+
+        def run(x: np.ndarray) -> None:
+            t = clock.state.time
+            for group in groups:
+                if not group.run(t, x):
+                    for hook, rep in zip(group.hooks, group.reps):
+                        hook(rep)
+
+        return run
+
+
+_PLAN = ("t0", "y0", "t1", "y1", "min_gaps", "min_single_gap", "recovered")
+_PHASES = ("wait", "press", "hold", "release", "done")
+
+
+class _PlatePlans:
+    """Plate.__call__ for plates whose columns have as many sheets: gather, plan in float64 arrays, scatter back.
+    Python's min(a, b) and max(a, b) are written as the comparisons they make (b if b < a else a), so that -0.0
+    and NaN come out as they do."""
+
+    def __init__(self, hooks: list, reps: list):
+        self.hooks, self.reps = hooks, reps
+        self.column = np.array([rep.span.particles[0] for rep in reps])[:, None] + np.array([h.column for h in hooks])
+        keys = ("wait_time", "hold_time", "press_speed", "release_speed", "fps", "gap")
+        self.usable = all(type(v) is float for h in hooks for v in (h.floor_y, h.bottom_y, h.target, *(h.p[k] for k in keys)))
+        c = {k: np.array([h.p[k] for h in hooks], np.float64) for k in keys}
+        c["dt"] = np.array([1.0 / h.p["fps"] for h in hooks])
+        c["floor_y"], c["bottom_y"], c["target"] = (np.array([getattr(h, k) for h in hooks], np.float64) for k in ("floor_y", "bottom_y", "target"))
+        self.c = c
+
+    def run(self, t, x: np.ndarray) -> bool:
+        hooks, c = self.hooks, self.c
+        if not self.usable or type(t) is not float:
+            return False
+        plan = {k: [getattr(h, k) for h in hooks] for k in _PLAN}
+        phases, hold_until = [h.phase for h in hooks], [h.hold_until for h in hooks]
+        if (any(set(map(type, v)) != {float} for v in plan.values()) or not set(phases) <= set(_PHASES)
+                or not set(map(type, hold_until)) <= {float, type(None)}):
+            return False
+        v = {k: np.array(values, np.float64) for k, values in plan.items()}
+        phase = np.array([_PHASES.index(ph) for ph in phases])
+        held = np.array([np.nan if h is None else h for h in hold_until], np.float64)
+        if ((phase == 2) & np.isnan(held)).any() or (v["t1"] == v["t0"]).any():
+            return False  # where __call__ raises: holding without a hold's end (t >= None), offset's division by 0
+        # offset(t): u = min(max((t - t0) / (t1 - t0), 0.0), 1.0), y0 + u * (y1 - y0)
+        u = (t - v["t0"]) / (v["t1"] - v["t0"])
+        u = np.where(0.0 > u, 0.0, u)
+        u = np.where(1.0 < u, 1.0, u)
+        y = v["y0"] + u * (v["y1"] - v["y0"])
+        ys = np.concatenate([c["floor_y"][:, None], x[self.column, 1].astype(np.float64), (c["bottom_y"] + y)[:, None]], axis=1)
+        gaps = ys[:, 1:] - ys[:, :-1]
+        total = gaps.sum(axis=1)
+        measured = (phase == 1) | (phase == 2)
+        v["min_gaps"] = np.where(measured & (total < v["min_gaps"]), total, v["min_gaps"])
+        least = gaps.min(axis=1)
+        v["min_single_gap"] = np.where(measured & (least < v["min_single_gap"]), least, v["min_single_gap"])
+        phase = np.where((phase == 0) & (t >= c["wait_time"]), 1, phase)
+        holds = (phase == 1) & (total <= c["target"])
+        releases = ~holds & (phase == 2) & (t >= held)
+        dones = ~holds & ~releases & (phase == 3) & (y >= 0.0)
+        held = np.where(holds, t + c["hold_time"], held)
+        phase = np.select([holds, releases, dones], [2, 3, 4], phase)
+        heights = np.cumsum(gaps[:, :-1], axis=1)
+        v["recovered"] = np.min(heights / (c["gap"][:, None] * np.arange(1, heights.shape[1] + 1)), axis=1)
+        # press: -min(press_speed * dt, max(0.0, 0.5 * (total - 0.5 * target))); release: min(release_speed * dt, -y)
+        left = 0.5 * (total - 0.5 * c["target"])
+        left = np.where(left > 0.0, left, 0.0)
+        top = c["press_speed"] * c["dt"]
+        press_step = -np.where(left < top, left, top)
+        back = c["release_speed"] * c["dt"]
+        release_step = np.where(-y < back, -y, back)
+        step = np.select([phase == 1, phase == 3], [press_step, release_step], 0.0)
+        v["t0"], v["y0"], v["t1"], v["y1"] = np.full(len(hooks), t), y, t + c["dt"], y + step
+        out = {k: a.tolist() for k, a in v.items()}
+        phases, held = phase.tolist(), held.tolist()
+        for k, hook in enumerate(hooks):
+            hook.now = t
+            for name in _PLAN:
+                setattr(hook, name, out[name][k])
+            hook.phase, hook.hold_until = _PHASES[phases[k]], None if held[k] != held[k] else held[k]
+        return True
 
 
 def build(p) -> SceneBuilder:

@@ -16,7 +16,7 @@ from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
 from ._common import compress_ratio, layer_count, length, press_params
-from ._piston_plans import FLOAT, SINGLE, BatchedPlans, PhaseField, PistonPlans, PlanField
+from ._piston_plans import FLOAT, SINGLE, SPEED, T0, Y0, BatchedPlans, PhaseField, PistonPlans, PlanField
 
 PARAMS = (
     layer_count(6, "strips", high=200),
@@ -184,14 +184,14 @@ def _shared_plan(motions: list):
             return None
         plans, rows = plans, np.array([m.piston.row for m in motions])
         _SHARED["last"] = (motions, PistonPlans.moves, plans, rows)
-    if any(plans.other[f] for f in ("t0", "y0", "speed")):
+    if not plans.plain(("t0", "y0", "speed")):
         return None
-    kinds = plans.kinds
-    t0_kind, y0_kind, speed_kind = kinds["t0"][rows], kinds["y0"][rows], kinds["speed"][rows]
+    kinds, values = plans.kinds, plans.values
+    t0_kind, y0_kind, speed_kind = kinds[T0, rows], kinds[Y0, rows], kinds[SPEED, rows]
     if (t0_kind != FLOAT).any() or (y0_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any() or (speed_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any():
         return None
     single_speed = speed_kind == SINGLE
-    return plans.values["t0"][rows], plans.values["y0"][rows], plans.values["speed"][rows], single_speed, single_speed | (y0_kind == SINGLE)
+    return values[T0, rows], values[Y0, rows], values[SPEED, rows], single_speed, single_speed | (y0_kind == SINGLE)
 
 
 def _listed_plan(motions: list):

@@ -200,3 +200,63 @@ def test_vectorized_piston_plans_equal_each_pistons_plan():
     assert phases == {"wait", "press", "hold", "release", "done"}
     assert all(at_once[:30]) and not any(at_once[31:])
     assert sum(type(p.speed) is np.float32 for p in one) > 0
+
+
+def test_batched_plate_hooks_equal_each_plates_own_call():
+    """layers_squeeze_3d's plates of five replicas (columns of 3 and 2 sheets: two passes) through wait, press, hold,
+    release and done on random sheets, hooked one by one and as a batch: the same plans and reports, float for float;
+    a plan of another type makes that pass call each plate."""
+    from airmesh_warp.scenes import layers_squeeze_3d
+    from airmesh_warp.scenes.layers_squeeze_3d import Plate
+
+    rng = np.random.default_rng(9)
+    count, per = 5, 8
+    params = [dict(wait_time=0.05, hold_time=0.02 * k, press_speed=0.05 + 0.02 * k, release_speed=0.2, fps=60.0, gap=0.005,
+                   compress_ratio=0.3 + 0.1 * k) for k in range(count)]
+
+    def plates():
+        out = []
+        for k, p in enumerate(params):
+            sheets = 3 if k % 2 else 2
+            plate = Plate(p, np.arange(sheets) + 1, 0.0, (sheets + 1) * p["gap"])
+            out.append(plate)
+        return out
+
+    one, many = plates(), plates()
+    state, current = SimpleNamespace(time=0.0), {}
+    reps = [SimpleNamespace(index=k, span=SimpleNamespace(particles=(k * per, (k + 1) * per)), state=state, frame_hooks=[h],
+                            positions=lambda k=k: current["x"][k * per : (k + 1) * per].copy()) for k, h in enumerate(many)]
+    step = Plate.batched(many, reps)
+    assert step is not None
+    fields = ("phase", "t0", "y0", "t1", "y1", "hold_until", "min_gaps", "min_single_gap", "recovered", "now")
+    phases, at_once, run = set(), [], layers_squeeze_3d._PlatePlans.run
+
+    def recorded(self, t, x):
+        at_once.append(run(self, t, x))
+        return at_once[-1]
+
+    layers_squeeze_3d._PlatePlans.run = recorded
+    try:
+        _plates_through_their_phases(one, many, step, state, current, per, count, rng, fields, phases)
+    finally:
+        layers_squeeze_3d._PlatePlans.run = run
+    assert phases == {"wait", "press", "hold", "release", "done"}
+    assert all(at_once[: 2 * 70]) and not all(at_once[2 * 70 :])
+
+
+def _plates_through_their_phases(one, many, step, state, current, per, count, rng, fields, phases):
+    for frame in range(90):
+        state.time = (frame + 1) / 60.0
+        x = np.zeros((count * per, 3), np.float32)
+        for k, plate in enumerate(one):  # the sheets follow the plate down, with noise
+            top = plate.bottom_y + plate.offset(state.time)
+            n = len(plate.column)
+            x[k * per + 1 : k * per + 1 + n, 1] = np.sort(rng.uniform(0.0, max(top, 1e-4), n)).astype(np.float32)
+        current["x"] = x
+        if frame == 70:
+            one[1].y1 = many[1].y1 = np.float64(one[1].y1)  # not a Python float: that pass calls each plate
+        for k, plate in enumerate(one):
+            plate(SimpleNamespace(state=state, positions=lambda k=k: x[k * per : (k + 1) * per].copy()))
+        step(x)
+        assert [[repr(getattr(p, f)) for f in fields] for p in many] == [[repr(getattr(p, f)) for f in fields] for p in one], frame
+        phases |= {p.phase for p in one}
