@@ -16,6 +16,7 @@ from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
 from ._common import compress_ratio, layer_count, length, press_params
+from ._piston_plans import FLOAT, SINGLE, SPEED, T0, Y0, BatchedPlans, PhaseField, PistonPlans, PlanField
 
 PARAMS = (
     layer_count(6, "strips", high=200),
@@ -36,10 +37,15 @@ class Piston(BatchedHook):
     """Presses until the measured gaps close to ``compress_ratio``, holds, withdraws to its start.
 
     Its motion is planned a frame ahead (``motion(t)`` is read for the substeps of the next frame) and
-    re-planned after each frame from the measured gaps, through the builder's frame hook.
+    re-planned after each frame from the measured gaps, through the builder's frame hook. The plan's values live in
+    a row of ``plans`` (_piston_plans.py): a batch's pistons share one, which its hooks and motions read at once.
     """
 
+    phase = PhaseField()
+    t0, y0, speed, hold_until, min_gaps, now = PlanField(), PlanField(), PlanField(), PlanField(), PlanField(), PlanField()
+
     def __init__(self, p, layers, floor_y, rest_bottom):
+        self.plans, self.row = PistonPlans(1), 0
         self.p = p
         self.layers = layers  # per layer: (bottom particle, top particle) of the middle column
         self.floor_y = floor_y
@@ -68,28 +74,33 @@ class Piston(BatchedHook):
     @classmethod
     def batched(cls, hooks, reps):
         """The hooks of a batch's pistons: the strips' thicknesses of all middle columns with as many strips in one
-        pass (the same float32 sums), then each piston's plan from its own."""
-        if cls.__call__ is not Piston.__call__ or not all(h.layers for h in hooks):
+        pass (the same float32 sums), then the plans of all (_piston_plans.BatchedPlans: the same floats as
+        ``_plan``'s), or each piston's own where a plan holds values of other types."""
+        if cls.__call__ is not Piston.__call__ or cls._plan is not Piston._plan or not all(h.layers for h in hooks):
             return None  # a subclass plans otherwise
         by_count: dict = {}
-        for hook, rep in zip(hooks, reps):
-            by_count.setdefault(len(hook.layers), []).append((hook, rep))
+        for k, (hook, rep) in enumerate(zip(hooks, reps)):
+            by_count.setdefault(len(hook.layers), []).append((k, hook, rep))
         groups = []
         for members in by_count.values():
-            offsets = np.array([rep.span.particles[0] for _, rep in members])[:, None]
-            bottoms = offsets + np.array([[b for b, _ in h.layers] for h, _ in members])
-            tops = offsets + np.array([[t for _, t in h.layers] for h, _ in members])
-            groups.append(([h for h, _ in members], bottoms, tops))
+            offsets = np.array([rep.span.particles[0] for _, _, rep in members])[:, None]
+            bottoms = offsets + np.array([[b for b, _ in h.layers] for _, h, _ in members])
+            tops = offsets + np.array([[t for _, t in h.layers] for _, h, _ in members])
+            groups.append((np.array([k for k, _, _ in members]), bottoms, tops))
+        plans = BatchedPlans(hooks, FLOAT32_STAYS)
         clock = reps[0]
 
         def run(x: np.ndarray) -> None:
             t = clock.state.time
-            for group, bottoms, tops in groups:
+            strips = np.empty(len(hooks), np.float32)
+            for ids, bottoms, tops in groups:
                 thickness = x[tops, 1] - x[bottoms, 1]
-                strips = 0 + thickness[:, 0]  # sum() from 0, strip by strip
+                total = 0 + thickness[:, 0]  # sum() from 0, strip by strip
                 for k in range(1, thickness.shape[1]):
-                    strips = strips + thickness[:, k]
-                for hook, s in zip(group, strips):
+                    total = total + thickness[:, k]
+                strips[ids] = total
+            if not plans.run(t, strips):
+                for hook, s in zip(hooks, strips):  # np.float32 each, as the sums above
                     hook._plan(t, lambda hook=hook, s=s: hook._gaps(s))
 
         return run
@@ -140,14 +151,10 @@ class PistonMotion(BatchedMotion):
 
     @classmethod
     def placements(cls, motions, pivots, times):
-        pistons = [m.piston for m in motions]
-        t0, y0, speed = [p.t0 for p in pistons], [p.y0 for p in pistons], [p.speed for p in pistons]
-        y0_types, speed_types = set(map(type, y0)), set(map(type, speed))
-        if set(map(type, t0)) != {float} or not (y0_types | speed_types) <= _FLOAT:
+        plan = _shared_plan(motions) or _listed_plan(motions)
+        if plan is None:
             return None
-        single_speed = np.array([type(v) is np.float32 for v in speed]) if np.float32 in speed_types else np.zeros(len(speed), bool)
-        single = single_speed | (np.array([type(v) is np.float32 for v in y0]) if np.float32 in y0_types else False)
-        t0, y0, speed = (np.array(v, dtype=np.float64) for v in (t0, y0, speed))  # float32 values are exact in float64
+        t0, y0, speed, single_speed, single = plan  # float32 values are exact in float64
         f32 = np.float32
         d = times[:, None] - t0  # t - t0: both Python floats
         y = y0 + speed * d
@@ -160,6 +167,43 @@ class PistonMotion(BatchedMotion):
         py = pivots[:, 1]
         out[..., 1] = np.where(pressed & single, (py.astype(f32) + y_single).astype(np.float64), py + np.where(pressed, y, 0.0))
         return out, np.zeros(y.shape)
+
+
+_SHARED: dict = {}  # _shared_plan's last answer: the motions list, PistonPlans.moves then, the plans and rows
+
+
+def _shared_plan(motions: list):
+    """(t0, y0, speed, speed is float32, y0 or speed is float32) of pistons whose plans are rows of one PistonPlans
+    (a batch's: BatchedPlans), read from its arrays; None where they are not, or hold values of other types."""
+    cached = _SHARED.get("last")
+    if cached is not None and cached[0] is motions and cached[1] == PistonPlans.moves:
+        plans, rows = cached[2], cached[3]
+    else:
+        plans = motions[0].piston.plans
+        if any(m.piston.plans is not plans for m in motions):
+            return None
+        plans, rows = plans, np.array([m.piston.row for m in motions])
+        _SHARED["last"] = (motions, PistonPlans.moves, plans, rows)
+    if not plans.plain(("t0", "y0", "speed")):
+        return None
+    kinds, values = plans.kinds, plans.values
+    t0_kind, y0_kind, speed_kind = kinds[T0, rows], kinds[Y0, rows], kinds[SPEED, rows]
+    if (t0_kind != FLOAT).any() or (y0_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any() or (speed_kind > (SINGLE if FLOAT32_STAYS else FLOAT)).any():
+        return None
+    single_speed = speed_kind == SINGLE
+    return values[T0, rows], values[Y0, rows], values[SPEED, rows], single_speed, single_speed | (y0_kind == SINGLE)
+
+
+def _listed_plan(motions: list):
+    """_shared_plan's answer from each piston's attributes, one by one."""
+    pistons = [m.piston for m in motions]
+    t0, y0, speed = [p.t0 for p in pistons], [p.y0 for p in pistons], [p.speed for p in pistons]
+    y0_types, speed_types = set(map(type, y0)), set(map(type, speed))
+    if set(map(type, t0)) != {float} or not (y0_types | speed_types) <= _FLOAT:
+        return None
+    single_speed = np.array([type(v) is np.float32 for v in speed]) if np.float32 in speed_types else np.zeros(len(speed), bool)
+    single = single_speed | (np.array([type(v) is np.float32 for v in y0]) if np.float32 in y0_types else False)
+    return tuple(np.array(v, dtype=np.float64) for v in (t0, y0, speed)) + (single_speed, single)
 
 
 def build(p) -> SceneBuilder:
