@@ -103,7 +103,6 @@ class Plate(BatchedHook):
             step = min(p["release_speed"] * dt, -y)
         self.t0, self.y0, self.t1, self.y1 = t, y, t + dt, y + step
 
-
     @classmethod
     def batched(cls, hooks, reps):
         """The hooks of a batch's plates in numpy passes over the plates of as many sheets: ``__call__``'s float64
