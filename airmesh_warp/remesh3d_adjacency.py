@@ -229,14 +229,20 @@ class TetAdjacency(CandidateArrays):
         self.kept.run(ka.tet_entry_keys, m, [self.kept.put("entry_rows", rows, wp.int64, (4,)), m, self.base, faces, edges])
         return face_view[: 4 * m].copy(), np.tile(ids, 4), edge_view[: 6 * m].copy(), np.repeat(ids, 6)
 
-    def rebuild(self, tets: np.ndarray) -> None:
+    def sorted_entries(self, tets: np.ndarray):
+        """(faces, edges): every tet's face and edge entries (keys, owners) sorted by key, the order a build
+        fixes each key's tets in (also the hash tables', remesh3d_hash)."""
         ids = np.arange(len(tets), dtype=np.int64)
         fk, fo = self.face_entries(tets, ids)
         order = np.argsort(fk)  # quicksort: 3x the stable sort of random keys; a face's two tets in any order
-        self.faces = SortedEntries(fk[order], fo[order], self.base ** 3)
         ek, eo = edge_entries(tets, ids, self.base)
-        order = np.argsort(ek)
-        self.edges = SortedEntries(ek[order], eo[order], self.base * self.base)
+        order_e = np.argsort(ek)
+        return (fk[order], fo[order]), (ek[order_e], eo[order_e])
+
+    def rebuild(self, tets: np.ndarray) -> None:
+        faces, edges = self.sorted_entries(tets)
+        self.faces = SortedEntries(*faces, self.base ** 3)
+        self.edges = SortedEntries(*edges, self.base * self.base)
         self.count = len(tets)
         self._all_candidates()
 

@@ -20,7 +20,7 @@ import warp as wp
 
 from .kept_buffers import KeptBuffers
 from .kernels import remesh3d_hash as kh
-from .remesh3d_adjacency import CandidateArrays, TetAdjacency, edge_entries, edge_keys, packed_face_keys, sorted_unique
+from .remesh3d_adjacency import CandidateArrays, TetAdjacency, edge_keys, sorted_unique
 
 FACE_WIDTH = 2  # tets a face slot holds (a row of 8 int32; a manifold mesh; more: built again with room for more)
 EDGE_WIDTH = 10  # tets an edge slot holds (a row of 16 int32; more: the tables are built again with room for more)
@@ -156,18 +156,15 @@ class HashedAdjacency(CandidateArrays):
         """Whether the packed face keys of vertex ids below ``base`` fit an int64 (the kernels' keys)."""
         return base ** 3 < 1 << 62
 
-    def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
-        return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
+    # the sorted entries' keys and build order (from ``base``): each key's tets in the same order
+    face_keys_of = TetAdjacency.face_keys_of
+    face_entries = TetAdjacency.face_entries
+    sorted_entries = TetAdjacency.sorted_entries
 
     # -- building ----------------------------------------------------------------------------------------------
     def rebuild(self, tets: np.ndarray) -> None:
         """The tables from scratch, each key's tets in the order of a sort of the entries (TetAdjacency.rebuild)."""
-        ids = np.arange(len(tets), dtype=np.int64)
-        fk, fo = TetAdjacency.face_entries(self, tets, ids)
-        order = np.argsort(fk)
-        ek, eo = edge_entries(tets, ids, self.base)
-        order_e = np.argsort(ek)
-        self._build((fk[order], fo[order]), (ek[order_e], eo[order_e]), len(tets))
+        self._build(*self.sorted_entries(tets), len(tets))
 
     def entries(self):
         """(faces, edges): each table's entries (keys, tets), sorted by key, each key's tets in order."""
