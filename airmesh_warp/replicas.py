@@ -360,22 +360,33 @@ def segment_checker(sim) -> SegmentIntersectionChecker:
     return sim._segment_checker
 
 
-def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
-    """The exact check's count for each of ``reps`` (replicas of ``sim``). A 2D batch is checked in one pass over
+def intersection_counts(sim, which: list[int]) -> list[int]:
+    """The exact check's count for each of replicas ``which`` of ``sim``. A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
     by replica, since the predicates are exact, at one pass's cost instead of one per replica)."""
-    if sim.model.dimension == 3 or not reps:
-        return {rep.index: rep.count_intersections() for rep in reps}
+    if sim.model.dimension == 3 or not len(which):
+        return [sim.replicas[r].count_intersections() for r in which]
     checker = segment_checker(sim)  # a query Simulation issued with the frame's metrics is read, not issued again
-    counts = checker.count_by_group(None if checker.pending else sim.state.x, [rep.index for rep in reps])
-    return {rep.index: int(counts[rep.index]) for rep in reps}
+    counts = checker.count_by_group(None if checker.pending else sim.state.x, which)
+    return counts[np.asarray(which, np.intp)].tolist()
 
 
-def record_checks(sim, reps: list[Replica], metrics: dict) -> None:
-    """The exact checks of those of ``reps`` that check, into ``metrics[rep.index]`` (intersecting pairs, and the
-    3D layer-order violations)."""
-    reps = [rep for rep in reps if rep.settings.check_intersections]
-    for rep in reps:  # 2D: none (count_order_violations' 0, without a call per replica)
-        metrics[rep.index].order_violations = rep.count_order_violations() if sim.model.dimension == 3 else 0
-    for index, count in intersections_of(sim, reps).items():
-        metrics[index].intersections = count
+def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
+    """``intersection_counts`` of ``reps`` by replica index."""
+    which = [rep.index for rep in reps]
+    return dict(zip(which, intersection_counts(sim, which)))
+
+
+def record_checks(sim, which: list[int], metrics: dict) -> None:
+    """The exact checks of those of replicas ``which`` that check, into ``metrics[r]`` (intersecting pairs, and
+    the 3D layer-order violations)."""
+    which = sim._table.checked(which).tolist()
+    checked = list(map(metrics.__getitem__, which))
+    if sim.model.dimension == 3:
+        for r, m in zip(which, checked):
+            m.order_violations = sim.replicas[r].count_order_violations()
+    else:  # none in 2D (count_order_violations' 0, without a call per replica)
+        for m in checked:
+            m.order_violations = 0
+    for m, count in zip(checked, intersection_counts(sim, which)):
+        m.intersections = count

@@ -12,6 +12,7 @@ from typing import Any, Callable
 import numpy as np
 import warp as wp
 
+from .batch_frame import ReplicaTable, column, last_inverted, live_replicas, metrics_of
 from .batch_hooks import BatchHooks
 from .device_flips import FLOOR_RETRIES, DeviceFlips
 from .errors import InputError, SimulationError
@@ -78,6 +79,7 @@ class Simulation(AirRemeshing):
             Replica(self, r, v, st, own, span, list(b.frame_hooks))
             for r, (v, st, (own, span), b) in enumerate(zip(values_list, settings, self.model.replicas(), builders))
         ]
+        self._table = ReplicaTable(self.replicas)  # their settings that a frame reads, as arrays
         self.solver = Solver(self.model, s)
         self.state = self.model.state()
         self.control = self.model.control()  # the scripted colliders' targets per substep: the step's input
@@ -108,7 +110,7 @@ class Simulation(AirRemeshing):
         self.device_flips = DeviceFlips.wanted(self.settings, self.model, self.remesher, self.solver, scene.name,
                                                self._replica_of_air(np.arange(self.model.air.count)), R)
         self._overflowed = False  # the device flips filled a color block this frame: it is run again
-        self._floors_wp = None  # (floors, their device array): _floors
+        self._floors_wp = None  # the replicas' quality floors on the device: _floors
         self.floor_remeshes_on_host = 0  # frames whose quality floor called a host remesher (benchmarks, tests)
         self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
         self._fm = wp.zeros(3 * R, dtype=wp.float32, device=self.device)
@@ -128,7 +130,7 @@ class Simulation(AirRemeshing):
         # run() reads metrics a frame late where it can: on CUDA, where the device then runs on while the host
         # reads; on the CPU there is nothing to overlap (tests set it there to check the same results)
         self.read_late = self.device.is_cuda
-        self._bad = [int(mk.NO_PARTICLE)] * R
+        self._bad = np.full(R, int(mk.NO_PARTICLE), np.int64)
         if s.adaptive_substeps or self.device_flips is not None:
             self._saved = (wp.empty_like(self.state.x), wp.empty_like(self.state.v))  # the frame's start, for a redo
         if s.adaptive_substeps:
@@ -141,7 +143,7 @@ class Simulation(AirRemeshing):
         for rep in self.replicas:
             first[rep.index].step_ms = 0.0
             rep.history.append(first[rep.index])
-        record_checks(self, self.replicas, first)
+        record_checks(self, list(range(R)), first)
 
     # -- one run's view (a batch: replica 0's) -------------------------------------------------------
 
@@ -233,8 +235,10 @@ class Simulation(AirRemeshing):
         the frame."""
         if not self.read_late or self.settings.adaptive_substeps or self.remesher is not None or self._own_remeshers:
             return False
-        return not any(rep.frame_hooks or rep.settings.quality_floor > 0.0 or (rep.settings.check_intersections and self.checks_frame(frame))
-                       for rep in self.replicas if rep.alive)
+        live = np.asarray(live_replicas(self.replicas), np.intp)
+        if (self._table.quality_floor[live] > 0.0).any() or (self.checks_frame(frame) and self._table.checks[live].any()):
+            return False
+        return not any(self.replicas[r].frame_hooks for r in live.tolist())
 
     def _step(self, defer: bool) -> list[tuple[Replica, FrameMetrics]]:
         """One frame; ``defer``: leave its metrics in flight where ``_defers`` allows (read by the next call or
@@ -244,7 +248,7 @@ class Simulation(AirRemeshing):
             n = self.settings.substeps
             flips, remesh_ms = self._substeps(n)
             finished = self.flush()  # the frame before: its copies finished while this one was being issued
-            live = [rep.index for rep in self.replicas if rep.alive]
+            live = live_replicas(self.replicas)
             if self._readback_x is None:
                 self._x_copy = wp.empty_like(self.state.x)
                 self._readback_x = Readback([self._x_copy], self.device)
@@ -257,7 +261,7 @@ class Simulation(AirRemeshing):
             self._pending = (live, flips, remesh_ms, n, t0, self.frame)
             return finished
         finished = self.flush()  # a frame in flight is recorded first: this one reuses its buffers and its history
-        live = [rep.index for rep in self.replicas if rep.alive]
+        live = live_replicas(self.replicas)
         n = self.settings.substeps
         start = None
         adaptive = self.settings.adaptive_substeps
@@ -267,7 +271,7 @@ class Simulation(AirRemeshing):
             saved_x, saved_v = self._saved
             wp.copy(saved_x, self.state.x)
             wp.copy(saved_v, self.state.v)
-            start = (saved_x, saved_v, self.state.time, {r: self.replicas[r].history[-1].inverted for r in live})
+            start = (saved_x, saved_v, self.state.time, last_inverted(self.replicas, live))
             self._start_air = None
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
@@ -282,7 +286,8 @@ class Simulation(AirRemeshing):
                 continue
             if not adaptive:
                 break
-            worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
+            lv = np.asarray(live, np.intp)
+            worse = lv[(column(metrics, live, "inverted", np.int64) > start[3][lv]) & (self._bad[lv] == int(mk.NO_PARTICLE))].tolist()
             # the rescue's run of the frame (not a retry: the same substeps; its flips count in the frame's) is kept only
             # where it ends finite, with fewer inverted tets and no more intersecting pairs; else the run goes on as without it
             if rescued:
@@ -324,22 +329,22 @@ class Simulation(AirRemeshing):
         """Completes and records frame ``frame`` of replicas ``live``: non-finite replicas fail (a run of one
         raises SimulationError), the exact checks run on the frames measure_every selects, frame hooks run."""
         single = len(self.replicas) == 1
-        finished = []
-        none = int(mk.NO_PARTICLE)
-        for r in live:
-            rep, m = self.replicas[r], metrics[r]
+        for m in map(metrics.__getitem__, live):
             m.step_ms, m.substeps, m.retries, m.frame = step_ms, n, retries, frame
-            if self._bad[r] != none:
-                i = self._bad[r]
-                error = SimulationError(f"the state became non-finite at frame {frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", frame)
-                if single:
-                    raise error
-                rep.error = error
-                continue
+        lv = np.asarray(live, np.intp)
+        finite = self._bad[lv] == int(mk.NO_PARTICLE)
+        for r in lv[~finite].tolist():
+            rep, i = self.replicas[r], int(self._bad[r])
+            error = SimulationError(f"the state became non-finite at frame {frame} (first bad particle {i}, of '{rep.owner_of_particle(i)}')", frame)
+            if single:
+                raise error
+            rep.error = error
+        kept = lv[finite].tolist()
+        finished = list(zip(map(self.replicas.__getitem__, kept), map(metrics.__getitem__, kept)))
+        for rep, m in finished:
             rep.history.append(m)
-            finished.append((rep, m))
         if self.checks_frame(frame):
-            record_checks(self, [rep for rep, _ in finished], metrics)
+            record_checks(self, kept, metrics)
         hooked = [rep for rep, _ in finished if rep.frame_hooks]
         if single:
             for hook in self.frame_hooks if hooked else ():
@@ -435,16 +440,12 @@ class Simulation(AirRemeshing):
         return done, (time.perf_counter() - t0) * 1e3
 
     def _floors(self) -> wp.array | None:
-        """The replicas' quality floors on the device (uploaded again only when one changed), or None without any."""
-        floors = tuple(rep.settings.quality_floor for rep in self.replicas)
-        if not any(f > 0.0 for f in floors):
+        """The replicas' quality floors on the device (uploaded once: ReplicaTable), or None without any."""
+        if not self._table.floored:
             return None
-        if self._floors_wp is None or self._floors_wp[0] != floors:
-            self._floors_wp = (floors, wp.array(np.array(floors, np.float32), dtype=wp.float32, device=self.device))
-        return self._floors_wp[1]
-
-    def _below_floor(self, live: list[int], metrics: dict[int, FrameMetrics]) -> list[int]:
-        return [r for r in live if 0.0 < self.replicas[r].settings.quality_floor and metrics[r].min_quality < self.replicas[r].settings.quality_floor]
+        if self._floors_wp is None:
+            self._floors_wp = wp.array(self._table.quality_floor.astype(np.float32), dtype=wp.float32, device=self.device)
+        return self._floors_wp
 
     def _advance_frame(self, n: int, live: list[int]) -> dict[int, FrameMetrics]:
         """n substeps (remeshing as configured), then the metrics of replicas ``live`` (step_ms, frame not set).
@@ -456,7 +457,7 @@ class Simulation(AirRemeshing):
             flips, remesh_ms, low = self._floor_on_device(live, metrics, flips, remesh_ms)
         else:
             metrics = self._measure(live, flips, remesh_ms)
-            low = self._below_floor(live, metrics)
+            low = self._table.below_floor(live, metrics)
         if low:
             self.floor_remeshes_on_host += 1
             if self.remesher is not None:
@@ -486,7 +487,7 @@ class Simulation(AirRemeshing):
             if self._overflowed:  # the frame is run again
                 return flips, remesh_ms, []
             left = self.device_flips.flippable_below_floor
-            low = [r for r in self._below_floor(live, metrics) if left[r] > 0]
+            low = [r for r in self._table.below_floor(live, metrics) if left[r] > 0]
             if not low or retry == FLOOR_RETRIES or (done is not None and not done[low].any()):
                 break
             done, ms = self._pull_flips(live, check=False)
@@ -522,8 +523,8 @@ class Simulation(AirRemeshing):
     def _start_check(self, which: list[int]) -> None:
         """Issues the coming frame's 2D exact check on the device (read by record_checks, unless a redo of the
         frame restores the state first) for those of ``which`` that check."""
-        reps = [r for r in which if self.replicas[r].settings.check_intersections]
-        if self.model.dimension == 2 and reps and self.checks_frame(self.frame + 1):
+        reps = self._table.checked(which)
+        if self.model.dimension == 2 and reps.size and self.checks_frame(self.frame + 1):
             segment_checker(self).start(self.state.x, reps)
 
     def _read_measure(self, which: list[int], flips: np.ndarray, remesh_ms: float, frame: int, positions=None) -> dict[int, FrameMetrics]:
@@ -531,18 +532,15 @@ class Simulation(AirRemeshing):
         positions when they are no longer the state's, for the exact sign of undecided elements)."""
         fm, im = self._readback.result()
         self._ahead.read(im[-1])  # the slot after the replicas' (the next frame's substep bound)
-        # as Python numbers at once (float32 -> float: exact), not element by element per replica
-        floats, ints, flips = fm.reshape(-1, 3).tolist(), im[: fm.size].reshape(-1, 3).tolist(), np.asarray(flips).tolist()
-        share, none = remesh_ms / len(self.replicas), int(mk.NO_PARTICLE)
-        out = {}
-        for r in which:
-            (inverted, bad, undecided), (quality, air_violation, distance_error) = ints[r], floats[r]
-            self._bad[r] = bad
-            if undecided > 0 and bad == none:
-                span = self.replicas[r].span.particles
-                inverted = self.replicas[r].exact_inverted(None if positions is None else positions[span[0] : span[1]])
-            out[r] = FrameMetrics(frame, inverted, quality, air_violation, distance_error, -1, flips[r], share, 0.0)
-        return out
+        w = np.asarray(which, np.intp)
+        ints = im[: fm.size].reshape(-1, 3)[w]  # per replica: inverted, first bad particle, undecided elements
+        self._bad[w] = ints[:, 1]
+        inverted = ints[:, 0].tolist()
+        for k in np.flatnonzero((ints[:, 2] > 0) & (ints[:, 1] == int(mk.NO_PARTICLE))).tolist():  # their exact signs
+            rep = self.replicas[which[k]]
+            p0, p1 = rep.span.particles
+            inverted[k] = rep.exact_inverted(None if positions is None else positions[p0:p1])
+        return metrics_of(frame, which, inverted, fm.reshape(-1, 3)[w], np.asarray(flips)[w], remesh_ms / len(self.replicas))
 
     # -- the whole run ---------------------------------------------------------------------------
 
@@ -559,9 +557,10 @@ class Simulation(AirRemeshing):
                 for rep, m in finished:
                     on_frame(self if single else rep, m)
 
-        deliver([(rep, rep.history[0]) for rep in self.replicas])
+        if on_frame:
+            deliver([(rep, rep.history[0]) for rep in self.replicas])
         for _ in range(frames):
-            if not any(rep.alive for rep in self.replicas):
+            if not live_replicas(self.replicas):
                 break
             deliver(self._step(defer=on_frame is None))
         deliver(self.flush())

@@ -44,6 +44,8 @@ PROFILED = [
     ("batch_hooks", "BatchHooks.run"), ("replicas", "record_checks"), ("simulation", "Simulation.required_substeps"),
     ("solver", "Solver.set_kinematics"), ("solver", "Solver.frame_velocities"), ("solver", "Solver._transforms"),
     ("solver", "Solver.advance"), ("device_flips", "DeviceFlips.below_floor"), ("simulation", "Simulation._floor_on_device"),
+    ("simulation", "Simulation._floors"), ("simulation", "Simulation._below_floor"), ("replicas", "intersections_of"),
+    ("geometry.segment_checker", "SegmentIntersectionChecker.start"), ("geometry.segment_checker", "SegmentIntersectionChecker.count_by_group"),
 ]
 
 

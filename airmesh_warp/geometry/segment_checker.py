@@ -96,7 +96,7 @@ class SegmentIntersectionChecker:
         if wanted is None:
             return np.ones(self.groups, bool)
         mask = np.zeros(self.groups, bool)
-        mask[list(wanted)] = True
+        mask[np.asarray(wanted, np.intp)] = True
         return mask
 
     def _collect(self, x: wp.array) -> None:

@@ -59,6 +59,11 @@ class _Recorder:
                 objects=objects, colliders=colliders, write_air=write_air, version=__version__,
             )
 
+    @property
+    def wants_frames(self) -> bool:
+        """Whether it records anything of a frame (a stage or positions to keep)."""
+        return self.writer is not None or self.positions is not None
+
     def __call__(self, sim, m) -> None:
         if self.writer is not None:
             air = sim.model.air.elements if sim.topology_changed else None
@@ -203,9 +208,11 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
             for rep, k in zip(batch.replicas, keep)
         ]
         failure = None
+        # no call per replica and frame where none records anything (the rows come from the histories)
+        on_frame = (lambda rep, m: recs[rep.index](rep, m)) if any(rec.wants_frames for rec in recs) else None
         try:
             with _no_full_collections():
-                batch.run(values_list[keep[0]]["frames"], on_frame=lambda rep, m: recs[rep.index](rep, m))
+                batch.run(values_list[keep[0]]["frames"], on_frame=on_frame)
         except Exception as exc:  # a bug: every replica of the batch records it
             failure = f"{type(exc).__name__}: {exc}"
         wall = time.perf_counter() - t0
