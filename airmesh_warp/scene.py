@@ -39,3 +39,8 @@ class SceneDef:
 
     def resolve(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         return resolve(self.parameters(), overrides or {}, self.name)
+
+    def resolve_each(self, overrides: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """``resolve`` of each of ``overrides`` (a batch's points), the parameter table made once."""
+        params = self.parameters()
+        return [resolve(params, o or {}, self.name) for o in overrides]

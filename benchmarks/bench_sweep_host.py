@@ -44,7 +44,8 @@ PROFILED = [
     ("batch_hooks", "BatchHooks.run"), ("replicas", "record_checks"), ("simulation", "Simulation.required_substeps"),
     ("solver", "Solver.set_kinematics"), ("solver", "Solver.frame_velocities"), ("solver", "Solver._transforms"),
     ("solver", "Solver.advance"), ("device_flips", "DeviceFlips.below_floor"), ("simulation", "Simulation._floor_on_device"),
-    ("simulation", "Simulation._floors"), ("simulation", "Simulation._below_floor"), ("replicas", "intersections_of"),
+    ("simulation", "Simulation._floors"), ("simulation", "Simulation._below_floor"), ("batch_frame", "ReplicaTable.below_floor"),
+    ("replicas", "intersections_of"), ("replicas", "intersection_counts"),
     ("geometry.segment_checker", "SegmentIntersectionChecker.start"), ("geometry.segment_checker", "SegmentIntersectionChecker.count_by_group"),
 ]
 
@@ -121,9 +122,14 @@ def profile(points: int, frames: int, rounds: int, scene_name: str) -> None:
     context.invoke = in_kernels(context.invoke)
     wp.capture_launch = in_kernels(wp.capture_launch)
     for module_name, qualname in PROFILED:
-        module = importlib.import_module(f"airmesh_warp.{module_name}")
+        try:
+            module = importlib.import_module(f"airmesh_warp.{module_name}")
+        except ImportError:  # a module of another tree
+            continue
         owner, _, name = qualname.rpartition(".")
         owner = getattr(module, owner) if owner else module
+        if not hasattr(owner, name):  # a function of another tree
+            continue
         setattr(owner, name, host_of(getattr(owner, name), f"{module_name}.{qualname}"))
         if owner is not module:
             continue

@@ -237,7 +237,7 @@ def run_item(item: dict) -> list[dict]:
     _REFERENCE_DEVICE[0] = item["device"]
     scene = load_scene(item["scene_ref"])
     points = item["points"]
-    values_list = [scene.resolve(p["overrides"]) for p in points]
+    values_list = scene.resolve_each([p["overrides"] for p in points])
     if item.get("usd_dir"):
         os.makedirs(item["usd_dir"], exist_ok=True)
     if len(points) == 1:
