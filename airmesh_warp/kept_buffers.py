@@ -48,3 +48,38 @@ class KeptBuffers:
                     cmd.set_param_at_index(i, p)
             cmd.set_dim(dim)
         cmd.launch()
+
+
+class RecordedLaunches:
+    """Kernel launches on ``device`` recorded once and replayed while they get the same arguments: the same array
+    objects (held here, so that no other array takes their id), equal numbers and the same dim. A frame's fixed
+    launches (metrics, the 2D check) then cost a replay (a few us of host time) instead of packing their
+    arguments (~12-40 us each). Other arguments (structs, whose fields may change in place) are packed each time."""
+
+    def __init__(self, device):
+        self.device = device
+        self._recorded: dict = {}  # kernel -> (dim, arguments, wp.Launch)
+
+    def launch(self, kernel, dim: int, inputs: list, outputs: list = ()) -> None:
+        if dim <= 0:  # wp.launch would do nothing
+            return
+        params = (*inputs, *outputs)
+        kept = self._recorded.get(kernel)
+        if kept is not None and kept[0] == dim and len(kept[1]) == len(params) and all(map(_same, kept[1], params)):
+            kept[2].launch()
+            return
+        if not all(isinstance(p, (wp.array, bool, int, float)) for p in params):
+            self._recorded.pop(kernel, None)
+            wp.launch(kernel, dim=dim, inputs=list(inputs), outputs=list(outputs), device=self.device)
+            return
+        cmd = wp.launch(kernel, dim=dim, inputs=list(inputs), outputs=list(outputs), device=self.device, record_cmd=True)
+        self._recorded[kernel] = (dim, params, cmd)
+        cmd.launch()
+
+
+def _same(kept, given) -> bool:
+    """The same array object, or a number of the same type and value."""
+    if isinstance(kept, wp.array):
+        return kept is given
+    return type(kept) is type(given) and kept == given
+

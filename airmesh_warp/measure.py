@@ -10,12 +10,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .kept_buffers import RecordedLaunches
 from .kernels import metrics as mk
 
 
 class FrameMeasure:
     def __init__(self, model, device):
         self.model, self.device = model, device
+        self._launches = RecordedLaunches(device)  # the same four launches every frame: replayed
         reps = model.replicas()
         self.replicas = len(reps)
         self._air_replica = None
@@ -39,11 +41,10 @@ class FrameMeasure:
 
     def launch(self, x: wp.array, v: wp.array, quality: wp.array, fm: wp.array, im: wp.array) -> None:
         """Every replica's metrics into fm / im (replica r at 3r), the air's quality into ``quality``."""
-        m, dev = self.model, self.device
-        wp.launch(mk.reset_metrics, dim=self.replicas, inputs=[], outputs=[fm, im], device=dev)
-        wp.launch(mk.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, dim=m.air.count,
-                  inputs=[m.air.elements_wp, m.air.rest, m.air.c_min, x, self.air_replica()], outputs=[quality, fm, im], device=dev)
+        m, run = self.model, self._launches.launch
+        run(mk.reset_metrics, self.replicas, [], [fm, im])
+        run(mk.measure_air_tets if m.dimension == 3 else mk.measure_air_triangles, m.air.count,
+            [m.air.elements_wp, m.air.rest, m.air.c_min, x, self.air_replica()], [quality, fm, im])
         if m.distances is not None:
-            wp.launch(mk.measure_distances, dim=m.distances.count, inputs=[m.distances.elements_wp, m.distances.rest, x, self.distance_replica],
-                      outputs=[fm], device=dev)
-        wp.launch(mk.find_non_finite, dim=m.num_particles, inputs=[x, v, self.particle_replica, self.first], outputs=[im], device=dev)
+            run(mk.measure_distances, m.distances.count, [m.distances.elements_wp, m.distances.rest, x, self.distance_replica], [fm])
+        run(mk.find_non_finite, m.num_particles, [x, v, self.particle_replica, self.first], [im])

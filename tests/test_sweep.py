@@ -94,7 +94,8 @@ def test_builtin_sweep_found_by_name():
 # -- batched replicas -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("scene_name, extra", [("stack_compress_2d", {"layers": 2, "segments": 8}), ("mixer_2d", {})])
+@pytest.mark.parametrize("scene_name, extra", [("stack_compress_2d", {"layers": 2, "segments": 8}), ("mixer_2d", {}),
+                                               ("stack_compress_2d", {"layers": 2, "segments": 8, "remesh_on": "device"})])
 def test_batched_replicas_match_separate_runs(scene_name, extra):
     """On the CPU a replica does exactly its own run's arithmetic: we get bitwise-equal positions and metrics."""
     scene = BUILTIN[scene_name]

@@ -133,3 +133,26 @@ def test_packed_parts_put_apart_whole_views_and_growth_keep_the_devices_rows(dev
     assert packed.generation == 3
     np.testing.assert_array_equal(packed.views["rows"].numpy()[:3], rows * 2)
     np.testing.assert_array_equal(packed.views["ids"].numpy()[:40], np.arange(40))
+
+
+def test_recorded_launches_replay_only_the_same_arguments(device):
+    """A launch replays while its arrays are the same objects and its dim the same; other arrays or another dim
+    record it anew (what each launch writes: that of a plain wp.launch)."""
+    from airmesh_warp.kept_buffers import RecordedLaunches, _same
+    from airmesh_warp.kernels import metrics as mk
+
+    launches = RecordedLaunches(wp.get_device(device))
+    fm, im = wp.zeros(9, dtype=wp.float32, device=device), wp.full(9, 7, dtype=wp.int32, device=device)
+    launches.launch(mk.reset_metrics, 3, [], [fm, im])
+    reset_fm, reset_im = fm.numpy().copy(), im.numpy().copy()
+    assert not np.array_equal(reset_im, np.full(9, 7))
+    fm.zero_()
+    im.fill_(7)
+    launches.launch(mk.reset_metrics, 3, [], [fm, im])  # replayed: the same writes
+    assert np.array_equal(fm.numpy(), reset_fm) and np.array_equal(im.numpy(), reset_im)
+    other_fm, other_im = wp.zeros(9, dtype=wp.float32, device=device), wp.full(9, 7, dtype=wp.int32, device=device)
+    fm.zero_()
+    launches.launch(mk.reset_metrics, 2, [], [other_fm, other_im])  # other arrays, another dim: recorded anew
+    assert np.array_equal(fm.numpy(), np.zeros(9)) and np.array_equal(other_fm.numpy()[:6], reset_fm[:6])
+    assert np.array_equal(other_fm.numpy()[6:], np.zeros(3)) and np.array_equal(other_im.numpy()[6:], np.full(3, 7))
+    assert _same(2, 2) and not _same(2, 2.0) and not _same(True, 1) and not _same(fm, other_fm) and _same(fm, fm)

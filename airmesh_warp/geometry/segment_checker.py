@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..kept_buffers import RecordedLaunches
 from ..kernels import intersect2d as k2
 from ..readback import Readback
 from .intersections import _segments_intersect
@@ -50,6 +51,7 @@ class SegmentIntersectionChecker:
         self._read = Readback([self.count], d)
         self._started = None  # (positions, wanted groups) of a query start() issued and finish() has not read
         self.bvh = None
+        self._launches = RecordedLaunches(d)  # the same two launches every frame: replayed
         self.last_undecided = 0  # pairs the filter left to the host in the last call
 
     def find(self, points: wp.array, wanted=None) -> np.ndarray:
@@ -75,7 +77,7 @@ class SegmentIntersectionChecker:
             self._wanted_now = want
         self._read.before_write()
         self.count.zero_()
-        wp.launch(k2.segment_boxes, dim=m, inputs=[x, self._seg, self._group, self._wanted, self.lowers, self.uppers, self.count], device=d)
+        self._launches.launch(k2.segment_boxes, m, [x, self._seg, self._group, self._wanted, self.lowers, self.uppers, self.count])
         if self.bvh is None:
             self.bvh = wp.Bvh(self.lowers, self.uppers)
         else:
@@ -101,7 +103,7 @@ class SegmentIntersectionChecker:
 
     def _collect(self, x: wp.array) -> None:
         inputs = [self.bvh.id, self.lowers, self.uppers, self._seg, self._owner, self._thin, x, self.prefilter, self.pairs.shape[0]]
-        wp.launch(k2.collect_undecided_segment_pairs, dim=len(self.segments), inputs=inputs + [self.count, self.pairs], device=self.device)
+        self._launches.launch(k2.collect_undecided_segment_pairs, len(self.segments), inputs + [self.count, self.pairs])
 
     def finish(self, wanted=None) -> np.ndarray:
         """The pairs of the query ``start`` issued, among the ``wanted`` groups (a subset of the started ones:
