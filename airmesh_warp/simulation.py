@@ -39,7 +39,8 @@ class Simulation(AirRemeshing):
 
     ``values`` may also be a list of resolved parameters that agree on ``params.BATCH_KEY``: a batch, whose
     replicas are built one by one on the host, merged into one model (replicas.py) and stepped together;
-    ``sim.replicas[r]`` is replica r seen as a run of its own. Example::
+    ``sim.replicas[r]`` is replica r seen as a run of its own. The settings are read when it is made (change
+    ``substeps`` through its property). Example::
 
         sim = Simulation(load_scene("pile_2d"), device="cpu")
         for _ in range(10):
