@@ -4,6 +4,7 @@ of the solver's transforms, one call per collider or (BatchedMotion) all of a ba
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 from typing import Callable
 
 import numpy as np
@@ -82,8 +83,8 @@ class Spin(BatchedMotion):
 
     @classmethod
     def placements(cls, motions, pivots, times):
-        omega = [m.omega for m in motions]
-        if any(type(w) is not float for w in omega):
+        omega = list(map(attrgetter("omega"), motions))
+        if set(map(type, omega)) - {float}:  # Python floats only (a numpy float64 would change the arithmetic)
             return None
         angles = np.multiply.outer(times, np.array(omega))  # t * omega: the same product as omega * t
         return np.broadcast_to(pivots + 0.0, (len(times),) + pivots.shape), angles
@@ -125,6 +126,6 @@ def angle_quaternions(angles: np.ndarray) -> np.ndarray:
         return out
     bits, inverse = np.unique(halves.view(np.int64), return_inverse=True)
     distinct = bits.view(np.float64).tolist()
-    out[..., 2] = np.array([math.sin(h) for h in distinct])[inverse.reshape(halves.shape)]
-    out[..., 3] = np.array([math.cos(h) for h in distinct])[inverse.reshape(halves.shape)]
+    out[..., 2] = np.fromiter(map(math.sin, distinct), np.float64, len(distinct))[inverse.reshape(halves.shape)]
+    out[..., 3] = np.fromiter(map(math.cos, distinct), np.float64, len(distinct))[inverse.reshape(halves.shape)]
     return out

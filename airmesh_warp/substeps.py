@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 import numpy as np
 import warp as wp
 
@@ -80,7 +82,7 @@ def bound_ahead(sim) -> bool:
     """Whether a Simulation's metrics launch the next frame's substep bound (BoundAhead): with adaptive_substeps,
     where no frame hook runs (a hook may change the state or a collider's motion after the frame's last measure,
     which is otherwise of the state the next frame starts from; code between frames calls state_edited)."""
-    return sim.settings.adaptive_substeps and not any(rep.frame_hooks for rep in sim.replicas)
+    return sim.settings.adaptive_substeps and not any(map(attrgetter("frame_hooks"), sim.replicas))
 
 
 def next_frame_end(sim, n: int, interval: int) -> float | None:
