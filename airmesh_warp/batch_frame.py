@@ -48,7 +48,7 @@ def column(metrics: dict, which: list[int], name: str, dtype) -> np.ndarray:
 
 
 def live_replicas(replicas: list) -> list[int]:
-    """The indices of the replicas that have not failed (``Replica.alive``)."""
+    """The indices of the replicas that have not failed (``Replica.alive``, without a property call each)."""
     return [r for r, error in enumerate(map(attrgetter("error"), replicas)) if error is None]
 
 
@@ -60,10 +60,12 @@ def last_inverted(replicas: list, live: list[int]) -> np.ndarray:
     return out
 
 
-def metrics_of(frame: int, which: list[int], inverted: list[int], floats: np.ndarray, flips: np.ndarray, remesh_share: float) -> dict[int, FrameMetrics]:
+def metrics_of(frame: int, which: list[int], inverted: list[int], floats: np.ndarray, flips: np.ndarray,
+               remesh_share: float) -> dict[int, FrameMetrics]:
     """Replica ``which[k]``'s FrameMetrics of ``frame`` (step_ms 0, intersections -1: set when recorded) from its
     inverted count ``inverted[k]``, its row ``floats[k]`` (min quality, air violation, distance error, float32)
     and its flips ``flips[k]``."""
     quality, air, distance = np.asarray(floats).reshape(-1, 3).T.tolist()  # float32 -> Python float: exact
-    made = map(FrameMetrics, repeat(frame), inverted, quality, air, distance, repeat(-1), np.asarray(flips).tolist(), repeat(remesh_share), repeat(0.0))
+    flips = np.asarray(flips).tolist()
+    made = map(FrameMetrics, repeat(frame), inverted, quality, air, distance, repeat(-1), flips, repeat(remesh_share), repeat(0.0))
     return dict(zip(which, made))
