@@ -104,13 +104,21 @@ def _on_cpu(a: np.ndarray) -> wp.array:
     return wp.array(np.ascontiguousarray(a, np.int64), dtype=wp.int64, device="cpu", copy=False)
 
 
-def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
+def _held(out, keys: np.ndarray, owner: np.ndarray):
+    """(keys, owner, kept): Warp arrays of the sorted entries (keys, owner), the kept buffers ``out`` ((wp.array,
+    view) each) where the entries are in them (kept True), else Warp arrays over them."""
+    if out is not None and all(buf.ptr == a.ctypes.data for (buf, _), a in zip(out, (keys, owner))):
+        return out[0][0], out[1][0], True
+    return _on_cpu(keys), _on_cpu(owner), False
+
+
+def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None, out=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
     gives). Keys lie in [0, bound); owners in [0, len(stale)). Where they fit, one sort of (key, position,
     owner) packed in one int64, the stale entries sorted last (a fifth of a stable sort and gathers here);
-    there ``keys`` need only be in order within each key (SortedEntries.parts) and ``dead`` marks entries to
-    drop as well."""
+    there ``keys`` need only be in order within each key (SortedEntries.parts), ``dead`` marks entries to
+    drop as well, and ``out`` (two int64 arrays of room for every entry) takes the result (then views of it)."""
     total = len(keys) + len(new_keys)
     at_bits = max(total, 1).bit_length()
     owner_bits = max(len(stale), 1).bit_length()
@@ -123,13 +131,20 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
         both |= np.arange(0, total << owner_bits, 1 << owner_bits)
         both[:n] |= owner
         both[n:] |= new_owner
-        gone = stale[owner]  # the old entries of stale owners, sorted last and cut
+        # the old entries of stale owners (and dead ones) become 1 << 62: sorted last and cut (the maximum with a
+        # gathered flag, not a masked assignment: 0.8x the time of that and the sort at 3k tets)
+        old = both[:n]
+        np.maximum(old, (stale.astype(np.int64) << 62)[owner], out=old)
         if dead is not None:
-            gone |= dead
-        both[:n][gone] = 1 << 62
+            np.maximum(old, dead.astype(np.int64) << 62, out=old)
         both.sort()
-        both = both[: total - np.count_nonzero(gone)]
-        return both >> shift, both & ((1 << owner_bits) - 1)
+        both = both[: np.searchsorted(both, 1 << 62)]
+        if out is None:
+            return both >> shift, both & ((1 << owner_bits) - 1)
+        keys_out, owner_out = out[0][: len(both)], out[1][: len(both)]
+        np.right_shift(both, shift, out=keys_out)
+        np.bitwise_and(both, (1 << owner_bits) - 1, out=owner_out)
+        return keys_out, owner_out
     if bound << at_bits < 1 << 62:  # (key, position) packed, the owners gathered
         both = (np.concatenate([keys, new_keys]) << at_bits) | np.arange(total)
         gone = np.flatnonzero(stale[owner] if dead is None else stale[owner] | dead)
@@ -152,13 +167,13 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None):
     return out_keys, out_owner
 
 
-def _merge_into(entries: SortedEntries, stale, new_keys, new_owner, bound: int):
+def _merge_into(entries: SortedEntries, stale, new_keys, new_owner, bound: int, out=None):
     """_merge of the sorted entries ``entries``: their base and delta as they are where the packed sort takes
-    them (no merge of the delta first), else merged."""
+    them (no merge of the delta first), else merged (``out``: _merge's)."""
     total = len(entries.base_keys) + len(entries.delta_keys) + len(new_keys)
     if bound << max(total, 1).bit_length() < 1 << 62:
         keys, owner, dead = entries.parts()
-        return _merge(keys, owner, stale, new_keys, new_owner, bound, dead)
+        return _merge(keys, owner, stale, new_keys, new_owner, bound, dead, out)
     return _merge(*entries.arrays(), stale, new_keys, new_owner, bound)
 
 
@@ -256,22 +271,25 @@ class TetAdjacency(CandidateArrays):
         if candidates:
             self._all_candidates()
 
-    def _all_candidates(self) -> None:
+    def _all_candidates(self, face_out=None, edge_out=None) -> None:
         """Every candidate, in key order (pairs of a folded face by their place in its run); with ``kept``, listed
-        by two one-thread CPU kernels (kernels.remesh3d_adjacency: one pass over the entries, not numpy's many)."""
+        by two one-thread CPU kernels (kernels.remesh3d_adjacency: one pass over the entries, not numpy's many).
+        ``face_out``, ``edge_out``: the kept buffers (wp.array, view) that hold the face and edge entries, where
+        they do (update's large round)."""
         fk, fo = self.faces.arrays()
         ek, eo = self.edges.arrays()
         if self.kept is not None:
-            (pairs, keys), (ring_edges, ring_keys, degree, tets) = self._candidates_by_kernels(fk, fo, ek, eo)
+            (pairs, keys), (ring_edges, ring_keys, degree, tets) = self._candidates_by_kernels(fk, fo, ek, eo, face_out, edge_out)
         else:
             pairs, keys = self._pairs_at(fk, fo, np.flatnonzero(fk[1:] == fk[:-1]))
             ring_edges, ring_keys, degree, tets = self._rings_of(*_runs(ek), ek, eo)
         self.pair_list = Candidates(keys, [pairs], self.base ** 3)
         self.ring_list = Candidates(ring_keys, [ring_edges, degree, tets], self.base * self.base)
 
-    def _candidates_by_kernels(self, fk, fo, ek, eo):
+    def _candidates_by_kernels(self, fk, fo, ek, eo, face_out=None, edge_out=None):
         """_all_candidates' lists (pairs, keys) and (ends, keys, degrees, tets) from the kernels face_candidates and
-        ring_candidates, copied out of kept buffers."""
+        ring_candidates, copied out of kept buffers; the entries read where they are (kept buffers ``face_out``,
+        ``edge_out`` where those hold them: recorded launches; else Warp arrays over them)."""
         kept, n, m, r = self.kept, len(fk), len(ek), self.max_ring
         if self._protected_dev is None:
             self._protected_dev = (_on_cpu(self.protected_faces.astype(np.int64)), _on_cpu(self.protected_edges.astype(np.int64)))
@@ -280,10 +298,14 @@ class TetAdjacency(CandidateArrays):
         pair_keys, pair_keys_view = kept.buffer("all_pair_keys", n, wp.int64)
         rings = [kept.buffer("all_ring_" + name, m // 2 + 1, wp.int64, tail) for name, tail in (("ends", (2,)), ("keys", ()), ("degree", ()), ("tets", (r,)))]
         (pair_count, pairs_counted), (ring_count, rings_counted) = (kept.buffer(name, 1, wp.int32) for name in ("all_pair_count", "all_ring_count"))
-        wp.launch(ka.face_candidates, dim=1, device="cpu",
-                  inputs=[_on_cpu(fk), _on_cpu(fo), n, faces_dev, len(self.protected_faces), pairs, pair_keys, pair_count])
-        wp.launch(ka.ring_candidates, dim=1, device="cpu",
-                  inputs=[_on_cpu(ek), _on_cpu(eo), m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count])
+        (face_keys, face_owner, recorded), (edge_keys, edge_owner, edges_recorded) = _held(face_out, fk, fo), _held(edge_out, ek, eo)
+        face_args = [face_keys, face_owner, n, faces_dev, len(self.protected_faces), pairs, pair_keys, pair_count]
+        ring_args = [edge_keys, edge_owner, m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count]
+        for kernel, args, kept_arrays in ((ka.face_candidates, face_args, recorded), (ka.ring_candidates, ring_args, edges_recorded)):
+            if kept_arrays:  # the same arrays every large round: a recorded launch
+                kept.run(kernel, 1, args)
+            else:
+                wp.launch(kernel, dim=1, device="cpu", inputs=args)
         p, q = int(pairs_counted[0]), int(rings_counted[0])
         return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
 
@@ -299,9 +321,17 @@ class TetAdjacency(CandidateArrays):
         if len(changed) > self.rebuild_fraction * k:
             stale = np.zeros(max(k, k_old), bool)
             stale[gone] = True
-            self.faces = SortedEntries(*_merge_into(self.faces, stale, fk, fo, self.base ** 3), self.base ** 3)
-            self.edges = SortedEntries(*_merge_into(self.edges, stale, ek, eo, self.base * self.base), self.base * self.base)
-            self._all_candidates()
+            # with ``kept``, into kept buffers that the listing kernels read as they are (no Warp array made per
+            # round, no copy): the entries' arrays until a later large round writes them again, after reading them
+            merged = []
+            for name, entries, new_keys, new_owner, bound in (("faces", self.faces, fk, fo, self.base ** 3),
+                                                             ("edges", self.edges, ek, eo, self.base * self.base)):
+                room = len(entries) + entries.dead + len(new_keys)
+                out = None if self.kept is None else [self.kept.buffer(f"merged_{name}_{part}", room, wp.int64) for part in ("keys", "owner")]
+                keys, owner = _merge_into(entries, stale, new_keys, new_owner, bound, None if out is None else [view for _, view in out])
+                merged.append((SortedEntries(keys, owner, bound), out))
+            (self.faces, face_out), (self.edges, edge_out) = merged
+            self._all_candidates(face_out, edge_out)
             return None
         old_fk, old_fo, old_ek, old_eo = self._entries(gone_tets, gone)
         self.faces.edit(old_fk, old_fo, fk, fo)
