@@ -112,6 +112,18 @@ def _held(out, keys: np.ndarray, owner: np.ndarray):
     return _on_cpu(keys), _on_cpu(owner), False
 
 
+_PLACES: dict = {}  # owner_bits -> positions << owner_bits, grown as needed (_places)
+
+
+def _places(n: int, owner_bits: int) -> np.ndarray:
+    """np.arange(n) << owner_bits, kept between calls (read only)."""
+    a = _PLACES.get(owner_bits)
+    if a is None or len(a) < n:
+        a = _PLACES[owner_bits] = np.arange(max(n, 16) + n // 4, dtype=np.int64) << owner_bits
+        a.setflags(write=False)
+    return a[:n]
+
+
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None, out=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
@@ -128,7 +140,7 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None, out=N
         both = np.empty(total, np.int64)
         np.left_shift(keys, shift, out=both[:n])
         np.left_shift(new_keys, shift, out=both[n:])
-        both |= np.arange(0, total << owner_bits, 1 << owner_bits)
+        both |= _places(total, owner_bits)
         both[:n] |= owner
         both[n:] |= new_owner
         # the old entries of stale owners (and dead ones) become 1 << 62: sorted last and cut (the maximum with a
@@ -234,15 +246,17 @@ class TetAdjacency(CandidateArrays):
         keys = [_pack3(*(t[j] for j in range(4) if j != i), self.base) for i in range(4)]
         return np.concatenate(keys), np.tile(ids, 4)
 
-    def _entries(self, rows: np.ndarray, ids: np.ndarray):
-        """The face and edge entries (face_entries, edge_entries) of the tets ``rows`` (m, 4) with ids ``ids``."""
+    def _entries(self, rows: np.ndarray, ids: np.ndarray, views: bool = False):
+        """The face and edge entries (face_entries, edge_entries) of the tets ``rows`` (m, 4) with ids ``ids``;
+        ``views``: with ``kept``, the keys as views of its buffers (valid until the next call)."""
         if self.kept is None:
             return (*self.face_entries(None, ids, rows), *edge_entries(None, ids, self.base, rows))
         m = len(ids)
         faces, face_view = self.kept.buffer("face_keys", 4 * m, wp.int64)
         edges, edge_view = self.kept.buffer("edge_keys", 6 * m, wp.int64)
         self.kept.run(ka.tet_entry_keys, m, [self.kept.put("entry_rows", rows, wp.int64, (4,)), m, self.base, faces, edges])
-        return face_view[: 4 * m].copy(), np.tile(ids, 4), edge_view[: 6 * m].copy(), np.repeat(ids, 6)
+        fk, ek = face_view[: 4 * m], edge_view[: 6 * m]
+        return (fk, np.tile(ids, 4), ek, np.repeat(ids, 6)) if views else (fk.copy(), np.tile(ids, 4), ek.copy(), np.repeat(ids, 6))
 
     def sorted_entries(self, tets: np.ndarray):
         """(faces, edges): every tet's face and edge entries (keys, owners) sorted by key, the order a build
@@ -316,9 +330,10 @@ class TetAdjacency(CandidateArrays):
         candidates whose face or edge a rewritten tet had or has are replaced, and this returns the rows of the
         new candidates in the pair and ring lists (they need marking)."""
         k = len(tets)
-        fk, fo, ek, eo = self._entries(np.take(tets, changed, axis=0), changed)
+        large = len(changed) > self.rebuild_fraction * k
+        fk, fo, ek, eo = self._entries(np.take(tets, changed, axis=0), changed, views=large)  # a large round reads them once
         self.count = k
-        if len(changed) > self.rebuild_fraction * k:
+        if large:
             stale = np.zeros(max(k, k_old), bool)
             stale[gone] = True
             # with ``kept``, into kept buffers that the listing kernels read as they are (no Warp array made per
