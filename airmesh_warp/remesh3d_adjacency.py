@@ -124,6 +124,11 @@ def _places(n: int, owner_bits: int) -> np.ndarray:
     return a[:n]
 
 
+def _packs(bound: int, total: int, owners: int) -> bool:
+    """Whether _merge packs (key, position, owner) of ``total`` entries, keys below ``bound``, in one int64."""
+    return bound << (max(total, 1).bit_length() + max(owners, 1).bit_length()) < 1 << 62
+
+
 def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None, out=None):
     """The sorted (keys, owner) without the entries of ``stale`` owners, with (new_keys, new_owner) merged in
     after the kept entries of equal key and in their own order (what a stable sort of the concatenation
@@ -134,7 +139,7 @@ def _merge(keys, owner, stale, new_keys, new_owner, bound: int, dead=None, out=N
     total = len(keys) + len(new_keys)
     at_bits = max(total, 1).bit_length()
     owner_bits = max(len(stale), 1).bit_length()
-    if bound << (at_bits + owner_bits) < 1 << 62:
+    if _packs(bound, total, len(stale)):
         # (key, position, owner) in one int64: one sort, no gather; packed in place (no concatenated copies)
         n, shift = len(keys), at_bits + owner_bits
         both = np.empty(total, np.int64)
@@ -342,7 +347,9 @@ class TetAdjacency(CandidateArrays):
             for name, entries, new_keys, new_owner, bound in (("faces", self.faces, fk, fo, self.base ** 3),
                                                              ("edges", self.edges, ek, eo, self.base * self.base)):
                 room = len(entries) + entries.dead + len(new_keys)
-                out = None if self.kept is None else [self.kept.buffer(f"merged_{name}_{part}", room, wp.int64) for part in ("keys", "owner")]
+                out = None
+                if self.kept is not None and _packs(bound, room, len(stale)):
+                    out = [self.kept.buffer(f"merged_{name}_{part}", room, wp.int64) for part in ("keys", "owner")]
                 keys, owner = _merge_into(entries, stale, new_keys, new_owner, bound, None if out is None else [view for _, view in out])
                 merged.append((SortedEntries(keys, owner, bound), out))
             (self.faces, face_out), (self.edges, edge_out) = merged
