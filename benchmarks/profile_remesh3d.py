@@ -6,7 +6,11 @@ candidates, marking the new ones, the adjacency update, building the new tets, t
 selection, applying the flips; "other" is the rest of the pass. For a scene, also the simulation's part of
 remeshing (apply_tet_remesh: the air set and its colors; the solver's rewiring).
 
+With ``--pass-best R``: the slide run R times, and per flipping pass (the same passes every run) each phase's
+best and the pass's best of the R runs: the figures of one pass at its quietest moments.
+
     python benchmarks/profile_remesh3d.py [--sizes 3000 30000] [--scene layers_slide_3d --frames 20] [--adjacency sorted]
+    python benchmarks/profile_remesh3d.py --sizes 3000 --pass-best 30
 """
 
 from __future__ import annotations
@@ -88,6 +92,31 @@ def slide(phases: Phases, size: int, steps: int, shift: float, device) -> dict:
     return {"air_tets": int(len(tets)), "flipping_passes": passes, "rounds_mean": float(np.mean(rounds)), "ms_per_pass": per_pass}
 
 
+def passes_best(phases: Phases, size: int, steps: int, shift: float, device, runs: int) -> list[dict]:
+    """Per flipping pass of the slide: its flips and rounds, and each phase's and the whole pass's best CPU ms of
+    ``runs`` runs of the slide."""
+    pts, tets, prot, n, cell = bench.slab(size)
+    xs = [wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device) for s in range(steps + 1)]
+    best: dict = {}
+    for _ in range(runs):
+        rem = remesh3d.TetRemesher(tets, prot, device, flip_quality=0.3)
+        rest, fraction = remesh3d.six_volumes(pts, tets), np.full(len(tets), 0.05)
+        for s in range(steps + 1):
+            for k in range(2):
+                phases.ms.clear()
+                phases.on = s > 0
+                t0 = time.process_time()
+                r = rem.remesh(xs[s], rest, fraction)
+                total = (time.process_time() - t0) * 1e3
+                phases.on = False
+                rest, fraction = r.rest, r.fraction
+                if s > 0 and r.flips:
+                    row = best.setdefault((s, k), {"step": s, "pass": k, "flips": r.flips, "rounds": r.rounds, "ms": {}})
+                    for name, ms in [*phases.ms.items(), ("pass", total)]:
+                        row["ms"][name] = min(row["ms"].get(name, np.inf), ms)
+    return [best[key] for key in sorted(best)]
+
+
 def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
     """The phases of a scene's remeshing at its defaults, per frame (after two warm-up frames)."""
     sim = simulation.Simulation(BUILTIN[scene], device=device)
@@ -127,6 +156,8 @@ def main():
     bench.add_case_arguments(ap, [3000, 30000], "remesh3d_phases.json")
     ap.add_argument("--scene", help="also a 3D scene at its defaults (for example layers_slide_3d)")
     ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--pass-best", type=int, default=0, metavar="R",
+                    help="also each flipping pass's best of R runs of the slide, phase by phase")
     ap.add_argument("--adjacency", choices=remesh3d.TetRemesher.ADJACENCIES, default=remesh3d.TetRemesher.default_adjacency,
                     help="the remesher's adjacency on the CPU (TetRemesher.default_adjacency)")
     a = ap.parse_args()
@@ -138,6 +169,13 @@ def main():
     rows = [slide(phases, size, a.steps, a.shift, dev) for size in a.sizes]
     for r in rows:
         show(f"{r['air_tets']} air tets: CPU ms a flipping pass, mean ({r['flipping_passes']} passes, {r['rounds_mean']:.1f} rounds each)", r["ms_per_pass"])
+    best = {size: passes_best(phases, size, a.steps, a.shift, dev, a.pass_best) for size in a.sizes} if a.pass_best else {}
+    names = list(dict.fromkeys(n for n, _, _ in PHASES)) + ["pass"]
+    for size, rows in best.items():
+        print(f"{size} tets, each flipping pass's best of {a.pass_best} runs, CPU ms: " + " ".join(f"{n:>12}" for n in ["step", "flips", "rounds", *names]))
+        for r in rows:
+            print(" " * 40 + " ".join(f"{v:>12}" for v in [r["step"], r["flips"], r["rounds"]]) + " "
+                  + " ".join(f"{r['ms'].get(n, 0.0):12.3f}" for n in names))
     scenes = [scene_run(phases, a.scene, a.frames, dev)] if a.scene else []
     for r in scenes:
         show(f"{r['scene']} ({r['frames']} frames): CPU ms a frame (remesh_ms a frame: {r['remesh_ms_per_frame']:.1f})", r["cpu_ms_per_frame"])
@@ -145,7 +183,8 @@ def main():
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump({"device": str(dev), "commit": commit, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-                   "load_average": os.getloadavg(), "settings": vars(a), "slide": rows, "scenes": scenes}, f, indent=1)
+                   "load_average": os.getloadavg(), "settings": vars(a), "slide": rows, "scenes": scenes,
+                   "passes_best": {str(size): r for size, r in best.items()}}, f, indent=1)
     print(f"wrote {a.out}")
 
 
