@@ -161,6 +161,28 @@ def test_large_round_sorts_base_and_delta_without_merging_them():
     assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
 
 
+def test_packed_merge_is_the_stable_sort_without_stale_and_dead_entries():
+    """_merge's packed sort (its stale and dead entries raised past every key, into ``out`` buffers where given):
+    the stable sort of the kept entries followed by the new ones, by key."""
+    from airmesh_warp.remesh3d_adjacency import _merge
+
+    rng = np.random.default_rng(9)
+    keys = np.sort(rng.integers(0, 400, 3000))
+    owner = rng.integers(0, 900, 3000)
+    dead = rng.random(3000) < 0.1
+    stale = rng.random(900) < 0.3
+    new_keys, new_owner = rng.integers(0, 400, 700), rng.integers(0, 900, 700)
+    kept = ~stale[owner] & ~dead
+    all_keys = np.concatenate([keys[kept], new_keys])
+    order = np.argsort(all_keys, kind="stable")
+    expected = all_keys[order], np.concatenate([owner[kept], new_owner])[order]
+    out = [np.full(3700, -1, np.int64), np.full(3700, -1, np.int64)]
+    for given in (None, out):
+        got = _merge(keys, owner, stale, new_keys, new_owner, 400, dead, given)
+        assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1])
+    assert np.shares_memory(got[0], out[0]) and np.shares_memory(got[1], out[1])
+
+
 def _copy_merged(entries):
     """The entries' merged (keys, owner), leaving ``entries`` as it is."""
     from airmesh_warp.remesh3d_entries import SortedEntries
