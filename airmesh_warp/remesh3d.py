@@ -448,7 +448,9 @@ class TetRemesher:
         if len(spare):
             # the spare slots below k_new take the live tets at k_new and above (the largest spare slots are
             # above every slot a new tet took, so none of those moves)
-            movers = np.setdiff1d(np.arange(k_new, k), spare)
+            moving = np.ones(k - k_new, bool)  # the ids k_new.. not spare, ascending (np.setdiff1d sorts: 4x this)
+            moving[spare[spare >= k_new] - k_new] = False
+            movers = k_new + np.flatnonzero(moving)
             put_rows(tets, holes, np.take(tets, movers, axis=0))
             src[holes], rst[holes], frc[holes] = src[movers], rst[movers], frc[movers]
         self.tets = tets[:k_new]
