@@ -37,6 +37,10 @@ class FrameMeasure:
             self._air_replica = self._replica_of([r.air for _, r in self.model.replicas()])
         return self._air_replica
 
+    def air_moved(self) -> None:
+        """The replicas' spans of the air changed (a 3D batch's flips): each tet's replica is found again."""
+        self._air_replica = None if self.replicas > 1 else self._air_replica
+
     def launch(self, x: wp.array, v: wp.array, quality: wp.array, fm: wp.array, im: wp.array) -> None:
         """Every replica's metrics into fm / im (replica r at 3r), the air's quality into ``quality``."""
         m, dev = self.model, self.device

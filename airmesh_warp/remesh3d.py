@@ -486,15 +486,16 @@ def _put_air(air, values: dict) -> None:
     air.take_views()
 
 
-def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, colors: np.ndarray) -> None:
-    """Puts tets (with their rest values, minimum fractions and colors) into the air set: in place, into
+def set_air_tets(air, tets: np.ndarray, rest: np.ndarray, fraction: np.ndarray, colors: np.ndarray,
+                 c_min: np.ndarray | None = None) -> None:
+    """Puts tets (with their rest values, minimum fractions, colors and c_min: by default fraction * rest) into the air set: in place, into
     ``air.packed`` (pack_air, done here at the first call), which the solver's topology_changed (to be called
     next) uploads with its rows and ranges (on the CPU the buffer itself is written here); where the count
     changed the arrays are new views of that buffer (a new buffer where it outgrew its room)."""
     tets = np.ascontiguousarray(tets, dtype=np.int32)
     k = len(tets)
     order, offsets = color_groups(colors, int(colors.max()) + 1 if k else 0)
-    c_min = (np.asarray(fraction, np.float64) * rest).astype(np.float32)
+    c_min = (np.asarray(fraction, np.float64) * rest).astype(np.float32) if c_min is None else np.asarray(c_min, np.float32)
     if air.packed is None:
         pack_air(air)
     air.order_host = order.astype(np.int32)

@@ -9,9 +9,11 @@ from dataclasses import replace
 import numpy as np
 import warp as wp
 
+from .batch_remesh3d import BatchTetRemeshing
 from .coloring import color_groups
 from .model import apply_air_flips, recolor, recolored, restore_air, set_order
-from .remesh3d import TetRemesher, apply_tet_remesh, set_air_tets
+from .remesh import Remesher
+from .remesh3d import TetRemesher, apply_tet_remesh, pack_air, set_air_tets
 
 # rescue_flips: the air tets below this quality (the conforming air's slivers) are the flip candidates. A frame
 # that no substep count resolves is one where the air locks: tets pressed flat in pairs whose volumes cannot both
@@ -21,6 +23,31 @@ RESCUE_FLIP_QUALITY = 0.01
 
 class AirRemeshing:
     """Simulation's remeshing methods (they use its model, solver, state, replicas and remeshers)."""
+
+    def _make_remeshers(self, remeshed: list[bool]) -> None:
+        """The remeshers of replicas ``remeshed`` (remesh_interval > 0 or a quality floor). Remeshing at an interval
+        runs over the whole mesh in 2D (for a batch: the union of the replicas' own flips); a 2D replica of a batch
+        remeshed only below its quality floor, and every 3D replica of a batch that remeshes, gets a remesher of
+        its own, as its run would (batch_remesh3d.py)."""
+        s, R = self.settings, len(self.replicas)
+        self.remesher = None
+        self._tet_batch = None  # a 3D batch's flips (then also self.remesher)
+        self._rescuer = None  # rescue_flips' remesher, made at the first rescue
+        self._own_remeshers: dict[int, Remesher] = {}
+        flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
+        if self.model.dimension == 3 and any(remeshed):
+            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
+            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip) if R == 1 else None
+            pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
+            if R > 1:
+                self.remesher = self._tet_batch = BatchTetRemeshing(self, remeshed)
+            self.solver.air_recolored()
+        elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
+            self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)
+        elif R > 1 and self.model.dimension == 2:
+            for rep in self.replicas:
+                if rep.settings.quality_floor > 0.0:
+                    self._own_remeshers[rep.index] = Remesher(rep.model.air.elements, rep.model.constrained_edges, self.device, **flip)
 
     def remesh(self) -> tuple[int, float]:
         """Flips air edges where quality dropped; rewrites the air constraints and their coloring."""
@@ -45,7 +72,9 @@ class AirRemeshing:
         return flips, result.milliseconds + (time.perf_counter() - t0) * 1e3
 
     def _remesh_tets(self, lookahead: float) -> tuple[np.ndarray, float]:
-        """3D flips (one run: 3D remeshing refuses a batch); the air set, its coloring and the solver follow."""
+        """3D flips (a batch: each replica's, batch_remesh3d.py); the air set, its coloring and the solver follow."""
+        if self._tet_batch is not None:
+            return self._tet_batch.remesh(range(len(self.replicas)), lookahead)
         air = self.model.air
         result = self.remesher.remesh(self.state.x, air.packed.host("rest"), air.min_fraction, self.state.v, lookahead)
         if result.flips == 0:
@@ -105,7 +134,9 @@ class AirRemeshing:
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""
         air = self.model.air
-        if self.settings.adaptive_substeps and self._start_air is None:
+        if self.settings.adaptive_substeps and self._start_air is None and self._tet_batch is not None:
+            self._start_air = self._tet_batch.snapshot()
+        elif self.settings.adaptive_substeps and self._start_air is None:
             rest = air.packed.host("rest") if air.packed is not None else air.rest.numpy()  # 3D: the host's values
             self._start_air = (air.elements, rest.copy(), air.min_fraction, air.colors, list(air.offsets))
 
@@ -149,10 +180,11 @@ class AirRemeshing:
         """The solver and the replicas' own views follow the rewritten air (``which``: replicas changed; all by default)."""
         changed = range(len(self.replicas)) if which is None else np.unique(which).tolist()
         self.solver.topology_changed()  # the incidence rows: sorted again only where elements changed
-        if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets (one run)
+        if self.air_quality.shape[0] != self.model.air.count:  # 3D flips change the number of air tets
             self.air_quality = wp.zeros(self.model.air.count, dtype=wp.float32, device=self.device)
-            self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
-        if len(self.replicas) > 1:
+            if len(self.replicas) == 1:  # a batch's spans: BatchTetRemeshing
+                self.replicas[0].span = replace(self.replicas[0].span, air=(0, self.model.air.count))
+        if len(self.replicas) > 1 and self.model.dimension == 2:
             # every replica's local ids in one pass (each replica's own view: a slice of it)
             local = elements - self._air_particle_offsets().astype(elements.dtype, copy=False)[:, None]
             views = self._replica_air_views()
@@ -184,7 +216,9 @@ class AirRemeshing:
         self.state.x.assign(x)
         self.state.v.assign(v)
         self.state.time = t
-        if self._start_air is not None and self.model.dimension == 3:
+        if self._start_air is not None and self._tet_batch is not None:
+            self._tet_batch.restore(self._start_air)
+        elif self._start_air is not None and self.model.dimension == 3:
             elements, rest, fraction, colors, _ = self._start_air
             set_air_tets(self.model.air, elements, rest, fraction, colors)
             self.remesher.set_tets(elements)

@@ -21,8 +21,6 @@ from .measure import FrameMeasure
 from .model import Model
 from .params import SolverSettings
 from .readback import Readback
-from .remesh import Remesher
-from .remesh3d import TetRemesher, pack_air
 from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
@@ -85,26 +83,7 @@ class Simulation(AirRemeshing):
         self.frame_dt = 1.0 / s.fps
         self.max_substeps = max(s.max_substeps, s.substeps)
         self.dt = self.frame_dt / s.substeps  # the last frame's substep
-        remeshed = [st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings]
-        if self.model.dimension == 3 and any(remeshed) and R > 1:
-            raise InputError(f"scene '{scene.name}': 3D remeshing runs one replica at a time, not in a batch of {R}")
-        # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
-        # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
-        self.remesher = None
-        self._rescuer = None  # rescue_flips' remesher (run_remesh.py), made at the first rescue
-        self._own_remeshers: dict[int, Remesher] = {}
-        flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
-        if self.model.dimension == 3 and remeshed[0]:
-            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
-            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
-            pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
-            self.solver.air_recolored()
-        elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
-            self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)
-        elif R > 1:
-            for rep in self.replicas:
-                if rep.settings.quality_floor > 0.0:
-                    self._own_remeshers[rep.index] = Remesher(rep.model.air.elements, rep.model.constrained_edges, self.device, **flip)
+        self._make_remeshers([st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings])
         self.device_flips = DeviceFlips.wanted(self.settings, self.model, self.remesher, self.solver, scene.name,
                                                self._replica_of_air(np.arange(self.model.air.count)), R)
         self._overflowed = False  # the device flips filled a color block this frame: it is run again
@@ -459,7 +438,9 @@ class Simulation(AirRemeshing):
             low = self._below_floor(live, metrics)
         if low:
             self.floor_remeshes_on_host += 1
-            if self.remesher is not None:
+            if self._tet_batch is not None:  # those below their floor alone, as their runs
+                f, ms = self._tet_batch.remesh(low, self.settings.remesh_lookahead * self.dt)
+            elif self.remesher is not None:
                 f, ms = self._remesh_whole()
             else:
                 f, ms = np.zeros(len(self.replicas), np.int64), 0.0

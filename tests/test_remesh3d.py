@@ -279,15 +279,6 @@ def test_a_redone_frame_puts_the_tets_back():
     assert m.inverted == 0 and m.intersections == 0
 
 
-def test_a_batch_refuses_3d_remeshing():
-    from airmesh_warp.errors import InputError
-
-    scene = BUILTIN["layers_slide_3d"]
-    values = scene.resolve({"resolution": 4})
-    with pytest.raises(InputError, match="one replica at a time"):
-        Simulation(scene, [values, dict(values)], device="cpu")
-
-
 def test_lookahead_flips_the_tets_about_to_invert():
     """remesh_lookahead: with flip_quality 0 nothing is worth a flip now, only the tets that would invert at
     the current velocities within the lookahead; their flips leave fewer of them inverted then."""
