@@ -67,6 +67,7 @@ class BatchTetRemeshing:
                                    flip_hysteresis=rep.settings.flip_hysteresis)
             for rep, on in zip(sim.replicas, remeshed) if on
         }
+        self.rescuers: dict[int, TetRemesher] = {}  # rescue_flips' remeshers, made at a replica's first rescue
         self._flipped: set[int] = set()  # replicas whose air changed since the last snapshot
         self._slices: dict = {}  # (replica, x or v): (the state's array, its slice)
 
@@ -104,6 +105,32 @@ class BatchTetRemeshing:
         self._flipped.update(done)
         self._put(sorted(done))
         return flips, ms + (time.perf_counter() - t0) * 1e3
+
+    def rescue(self, x, v, which, lookahead: float, quality: float, hysteresis: float) -> dict[int, int]:
+        """rescue_flips (run_remesh.py) of replicas ``which`` at positions ``x`` and velocities ``v`` (the frame's
+        start), each on a remesher of its own, as its run's (tets below ``quality``, each new one with a moving
+        vertex). Not undone by ``restore``: the frame is run again on them. Returns the flips per replica that flipped."""
+        flips = {}
+        for r in which:
+            rep, piece = self.sim.replicas[r], self.pieces[r]
+            rem = self.rescuers.get(r)
+            if rem is None:
+                rem = self.rescuers[r] = TetRemesher(piece.tets, rep.model.check_triangles, self.sim.device, flip_quality=quality,
+                                                     flip_hysteresis=hysteresis, moving=rep.model.inv_mass_np > 0.0)
+            result = rem.remesh(self._slice(x, r), piece.rest, piece.fraction, self._slice(v, r), lookahead)
+            if result.flips:
+                p0, p1 = rep.span.particles
+                self.pieces[r], flips[r] = AirPiece.of_pass(piece, result, p1 - p0), result.flips
+        if flips:
+            self._put(sorted(flips))
+        return flips
+
+    def put_back(self, pieces: list[AirPiece], which: list[int]) -> None:
+        """Replicas ``which``'s air as in ``pieces`` (before their rescue), as a run puts a failed rescue back."""
+        for r in which:
+            self.pieces[r] = pieces[r].restored()
+            self.rescuers[r].set_tets(self.pieces[r].tets)
+        self._put(sorted(which))
 
     def snapshot(self) -> list[AirPiece]:
         """The air now, for a redo of the frame (``restore``)."""

@@ -11,6 +11,7 @@ import warp as wp
 
 from .batch_remesh3d import BatchTetRemeshing
 from .coloring import color_groups
+from .kernels import metrics as mk
 from .model import apply_air_flips, recolor, recolored, restore_air, set_order
 from .remesh import Remesher
 from .remesh3d import TetRemesher, apply_tet_remesh, pack_air, set_air_tets
@@ -34,6 +35,7 @@ class AirRemeshing:
         self._tet_batch = None  # a 3D batch's flips (then also self.remesher)
         self._rescuer = None  # rescue_flips' remesher, made at the first rescue
         self._own_remeshers: dict[int, Remesher] = {}
+        self._remeshed = list(remeshed)
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
         if self.model.dimension == 3 and any(remeshed):
             # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
@@ -85,51 +87,88 @@ class AirRemeshing:
         self._air_rewritten(air.elements)
         return np.array([result.flips], np.int64), result.milliseconds + (time.perf_counter() - t0) * 1e3
 
-    def can_rescue(self) -> bool:
-        """Whether a frame unresolved at max_substeps may be run again after rescue flips (``rescue_flips``): 3D
-        runs of one replica that do not remesh already (those flip at their own settings)."""
-        return (self.settings.rescue_flips and self.model.dimension == 3 and len(self.replicas) == 1
-                and self.remesher is None)
+    def rescuable(self, worse: list[int]) -> list[int]:
+        """Those of replicas ``worse`` (a frame unresolved at max_substeps) whose frame may be run again after rescue
+        flips (``rescue_flips``): 3D replicas that do not remesh already (those flip at their own settings)."""
+        if not (self.settings.rescue_flips and self.model.dimension == 3):
+            return []
+        if len(self.replicas) == 1:
+            return [0] if self.remesher is None else []
+        return [r for r in worse if not self._remeshed[r] and self.replicas[r].alive]
 
-    def frame_end(self, metrics: dict) -> tuple:
-        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``), and its
-        intersecting pairs (``rescue_pairs``)."""
+    def frame_end(self, metrics: dict, which: list[int]) -> tuple:
+        """The state, air and metrics at the end of a frame attempt, to go back to (``back_to``), and the intersecting
+        pairs of replicas ``which`` (``rescue_pairs``)."""
         air = self.model.air
-        return (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, metrics,
-                (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy()),
-                self.rescue_pairs())
+        if len(self.replicas) > 1:
+            kept = list(self._air_pieces().pieces)
+        else:
+            kept = (air.elements.copy(), air.rest.numpy().copy(), np.array(air.min_fraction, copy=True), air.colors.copy())
+        return (wp.clone(self.state.x), wp.clone(self.state.v), self.state.time, metrics, kept,
+                {r: self.rescue_pairs(r) for r in which})
 
-    def rescue_pairs(self) -> int:
-        """Intersecting pairs now by the exact check (0 where the run does not check): a rescue must not add any."""
-        return self.count_intersections() if self.settings.check_intersections else 0
+    def rescue_pairs(self, r: int = 0) -> int:
+        """Replica r's intersecting pairs now by the exact check (0 where it does not check): a rescue must not add any."""
+        rep = self.replicas[r]
+        return rep.count_intersections() if rep.settings.check_intersections else 0
 
-    def back_to(self, end: tuple) -> dict:
-        """Puts a frame_end back (the air as it was before a rescue's flips); returns its metrics."""
-        x, v, t, metrics, (elements, rest, fraction, colors), _ = end
-        self.state.x.assign(x)
-        self.state.v.assign(v)
+    def failed_rescues(self, rescued: dict[int, int], metrics: dict, end: tuple) -> list[int]:
+        """The replicas whose rescued run of the frame is not kept (it went non-finite, has no fewer inverted tets
+        than ``end``, the frame_end before the rescue, or more intersecting pairs): taken out of ``rescued``."""
+        none = int(mk.NO_PARTICLE)
+        failed = [r for r in rescued if self._bad[r] != none or metrics[r].inverted >= end[3][r].inverted or self.rescue_pairs(r) > end[5][r]]
+        for r in failed:
+            del rescued[r]
+            self._bad[r] = none
+        return failed
+
+    def back_to(self, end: tuple, which: list[int], metrics: dict) -> dict:
+        """Puts a frame_end back for replicas ``which`` (the air as it was before the rescue's flips); returns
+        ``metrics`` with theirs from it."""
+        x, v, t, before, kept, _ = end
+        if len(self.replicas) == 1:
+            self.state.x.assign(x)
+            self.state.v.assign(v)
+            elements, rest, fraction, colors = kept
+            set_air_tets(self.model.air, elements, rest, fraction, colors)
+            self._rescuer.set_tets(elements)
+            self._air_rewritten(elements)
+        else:
+            for r in which:
+                p0, p1 = self.replicas[r].span.particles
+                wp.copy(self.state.x, x, dest_offset=p0, src_offset=p0, count=p1 - p0)
+                wp.copy(self.state.v, v, dest_offset=p0, src_offset=p0, count=p1 - p0)
+            self._tet_batch.put_back(kept, which)
         self.state.time = t
-        set_air_tets(self.model.air, elements, rest, fraction, colors)
-        self._rescuer.set_tets(elements)
-        self._air_rewritten(elements)
         self._ahead.forget()  # the substep bound read with the rescued run's metrics is of its end, not this one
-        return metrics
+        return {**metrics, **{r: before[r] for r in which}}
 
-    def rescue(self, x: wp.array, v: wp.array) -> int:
-        """3D flips of the air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v`` (a frame's
-        start), each new tet with a simulated vertex; the air set, its coloring and the solver follow. Returns
-        the flips."""
+    def rescue(self, x: wp.array, v: wp.array, which: list[int]) -> dict[int, int]:
+        """3D flips of replicas ``which``'s air tets below RESCUE_FLIP_QUALITY at positions ``x`` and velocities ``v``
+        (a frame's start), each new tet with a simulated vertex; the air set, its coloring and the solver follow.
+        Returns the flips of each replica that flipped."""
+        lookahead = self.settings.remesh_lookahead * self.dt
+        if len(self.replicas) > 1:
+            return self._air_pieces().rescue(x, v, which, lookahead, RESCUE_FLIP_QUALITY, self.settings.flip_hysteresis)
         air = self.model.air
         if self._rescuer is None:
             moving = self.model.inv_mass_np > 0.0
             self._rescuer = TetRemesher(air.elements, self.model.check_triangles, self.device, flip_quality=RESCUE_FLIP_QUALITY,
                                         flip_hysteresis=self.settings.flip_hysteresis, moving=moving)
             self.solver.air_recolored()
-        result = self._rescuer.remesh(x, air.rest.numpy(), air.min_fraction, v, self.settings.remesh_lookahead * self.dt)
+        result = self._rescuer.remesh(x, air.rest.numpy(), air.min_fraction, v, lookahead)
         if result.flips:
             apply_tet_remesh(air, result, self.model.num_particles)
             self._air_rewritten(air.elements)
-        return result.flips
+        return {0: result.flips} if result.flips else {}
+
+    def _air_pieces(self) -> BatchTetRemeshing:
+        """A 3D batch's air in pieces: made with its remeshers, or (a batch that does not remesh) at its first rescue."""
+        if self._tet_batch is None:
+            pack_air(self.model.air)
+            self._tet_batch = BatchTetRemeshing(self, self._remeshed)
+            self.solver.air_recolored()
+        return self._tet_batch
 
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""

@@ -251,7 +251,7 @@ class Simulation(AirRemeshing):
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
                 self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
-        retries, rescued, unrescued = 0, 0, None  # unrescued: the frame's end before a rescue (frame_end)
+        retries, rescued, unrescued = 0, {}, None  # rescued: flips per replica; unrescued: the frame's end before (frame_end)
         while True:
             metrics = self._advance_frame(n, live)
             if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
@@ -264,20 +264,22 @@ class Simulation(AirRemeshing):
             worse = [r for r in live if metrics[r].inverted > start[3][r] and self._bad[r] == int(mk.NO_PARTICLE)]
             # the rescue's run of the frame (not a retry: the same substeps; its flips count in the frame's) is kept only
             # where it ends finite, with fewer inverted tets and no more intersecting pairs; else the run goes on as without it
+            # (a batch: replica by replica; the others' run of the frame is the same again)
             if rescued:
-                if (self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted
-                        or self.rescue_pairs() > unrescued[5]):
-                    metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
-                    worse = [0]
+                failed = self.failed_rescues(rescued, metrics, unrescued)
+                if failed:
+                    metrics = self.back_to(unrescued, failed, metrics)
+                    worse = sorted({*worse, *failed})
                 for r in worse:
                     metrics[r].unresolved = True
                 break
             if not worse:
                 break
             if n >= self.max_substeps:
-                if self.can_rescue():  # once: the locked air re-split at the frame's start, run again
-                    unrescued = self.frame_end(metrics)
-                    rescued = self.rescue(start[0], start[1])
+                which = self.rescuable(worse)  # once: the locked air re-split at the frame's start, run again
+                if which:
+                    unrescued = self.frame_end(metrics, which)
+                    rescued = self.rescue(start[0], start[1], which)
                     if rescued:
                         self._restore(start)
                         continue
@@ -287,8 +289,8 @@ class Simulation(AirRemeshing):
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
         self._start_air = None
-        for r in live if rescued else ():
-            metrics[r].flips += rescued
+        for r, flips in rescued.items():
+            metrics[r].flips += flips
         if retries:
             self._carry, self._calm = n, 0
         elif self._carry:

@@ -116,3 +116,27 @@ def test_a_3d_remeshing_sweep_batches_and_gives_the_rows_of_single_runs(tmp_path
     view = lambda rows: sorted((r["point"], r["status"], r["flips"], r["max_inverted"], r["intersections"], r["min_quality"]) for r in rows)  # noqa: E731
     assert view(a.rows) == view(b.rows)
     assert all(r["status"] == "ok" for r in a.rows) and any(r["flips"] > 0 for r in a.rows)
+
+
+def test_a_3d_batch_rescues_each_replica_as_its_run():
+    """rescue_flips in a batch (replicas that do not remesh, a frame unresolved at max_substeps): each replica
+    that must is rescued on its own, and a rescue that leaves no fewer inverted tets or more intersecting pairs is
+    put back for that replica alone; the frame's run again is the others' run of the same frame. Here the three
+    rescue at frame 4 and one or two put theirs back at frames 5-8 (replica 0 checks intersections, replica 2 does not:
+    their runs part there), each as its run alone, bit for bit on the CPU."""
+    p = {"resolution": 6, "slide": 0.3, "slide_time": 0.2, "remesh_interval": 0, "quality_floor": 0.0}
+    values = [SCENE.resolve(p), SCENE.resolve({**p, "min_area_fraction": 0.04}), SCENE.resolve({**p, "check_intersections": False})]
+    frames = 8
+    put_back = []
+    batch = Simulation(SCENE, values, device="cpu")
+    back_to = batch.back_to
+    batch.back_to = lambda end, which, metrics: put_back.append(list(which)) or back_to(end, which, metrics)
+    batch.run(frames)
+    assert [0] in put_back and [1] in put_back  # one replica's rescue put back, the others' kept
+    for rep, v in zip(batch.replicas, values):
+        sim = Simulation(SCENE, v, device="cpu")
+        sim.run(frames)
+        assert sum(m.flips for m in sim.history) > 0 and any(m.substeps == 64 for m in sim.history)
+        assert np.array_equal(rep.positions(), sim.positions())
+        assert [key(m) + (m.unresolved, m.retries) for m in rep.history] == [key(m) + (m.unresolved, m.retries) for m in sim.history]
+        assert_same_air(rep, sim)
