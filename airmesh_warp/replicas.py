@@ -12,7 +12,8 @@ The replicas share no particle, so each one's arithmetic is the one of a run of 
   replica the Gauss-Seidel sweep visits its constraints in its own order;
 - remeshing picks flips greedily by gain, then edge id, among flips that share no triangle: on disjoint
   replicas that is the union of each replica's own choice; a replica's changed triangles are recolored
-  from its own coloring, exactly as its own run would.
+  from its own coloring, exactly as its own run would;
+- 3D flips (and rescue flips) run on a remesher per replica, on its own tets (batch_remesh3d.py).
 
 So on the CPU (threads run in index order) a replica of a batch reproduces its separate run bit for bit,
 unless ``adaptive_substeps`` made them differ (a batch takes the largest substep count any replica needs,
