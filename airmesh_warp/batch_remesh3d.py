@@ -10,7 +10,8 @@ visits each replica's tets in its own order. A replica's span of the air moves w
 its tet count.
 
 c_min is kept per replica as its run keeps it: recomputed (from the float64 rest shares) only for a replica whose
-flips rewrote its set, so a replica that did not flip keeps the values its run has.
+flips rewrote its set, so a replica that did not flip keeps the values its run has. rescue_flips (run_remesh.py)
+flip here too, replica by replica, each on a rescue remesher of its own, and are put back replica by replica.
 """
 
 from __future__ import annotations
@@ -50,8 +51,9 @@ class AirPiece:
 
 
 class BatchTetRemeshing:
-    """The 3D flips of a batch (a Simulation of several replicas): ``remeshed[r]``, whether replica r remeshes
-    (remesh_interval > 0 or a quality floor), as its run would."""
+    """The 3D flips of a batch (a Simulation of several replicas) and its air in pieces: ``remeshed[r]``, whether
+    replica r remeshes (remesh_interval > 0 or a quality floor), as its run would. Made with the batch where one
+    remeshes, else at its first rescue."""
 
     def __init__(self, sim, remeshed: list[bool]):
         self.sim = sim
