@@ -140,3 +140,17 @@ def test_a_3d_batch_rescues_each_replica_as_its_run():
         assert np.array_equal(rep.positions(), sim.positions())
         assert [key(m) + (m.unresolved, m.retries) for m in rep.history] == [key(m) + (m.unresolved, m.retries) for m in sim.history]
         assert_same_air(rep, sim)
+
+
+def test_a_3d_batch_remeshes_on_every_device(device):
+    """The same batch on each device (CUDA: the remeshers read their slices of the state back, and the air goes up
+    in one buffer): each replica flips and stays clean by the exact check; on CUDA its run alone is not the bitwise
+    reference (the kernels' float order differs), so only the counts are checked."""
+    values = points(1)[:2]
+    batch = Simulation(SCENE, values, device=device)
+    batch.run(6)
+    for rep in batch.replicas:
+        assert rep.alive and sum(m.flips for m in rep.history) > 0
+        assert all(m.inverted == 0 and m.intersections == 0 for m in rep.history)
+        a0, a1 = rep.span.air
+        assert np.array_equal(batch.model.air.elements[a0:a1] - rep.span.particles[0], rep.model.air.elements)
