@@ -22,8 +22,6 @@ from .measure import FrameMeasure
 from .model import Model
 from .params import SolverSettings
 from .readback import Readback
-from .remesh import Remesher
-from .remesh3d import TetRemesher, pack_air
 from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
@@ -88,26 +86,7 @@ class Simulation(AirRemeshing):
         self.frame_dt = 1.0 / s.fps
         self.max_substeps = max(s.max_substeps, s.substeps)
         self.dt = self.frame_dt / s.substeps  # the last frame's substep
-        remeshed = [st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings]
-        if self.model.dimension == 3 and any(remeshed) and R > 1:
-            raise InputError(f"scene '{scene.name}': 3D remeshing runs one replica at a time, not in a batch of {R}")
-        # Remeshing at an interval runs over the whole mesh (for a batch: the union of the replicas' own flips);
-        # a replica of a batch remeshed only below its quality floor gets a remesher of its own, as its run would.
-        self.remesher = None
-        self._rescuer = None  # rescue_flips' remesher (run_remesh.py), made at the first rescue
-        self._own_remeshers: dict[int, Remesher] = {}
-        flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
-        if self.model.dimension == 3 and remeshed[0]:
-            # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
-            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
-            pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
-            self.solver.air_recolored()
-        elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
-            self.remesher = Remesher(self.model.air.elements, self.model.constrained_edges, self.device, **flip)
-        elif R > 1:
-            for rep in self.replicas:
-                if rep.settings.quality_floor > 0.0:
-                    self._own_remeshers[rep.index] = Remesher(rep.model.air.elements, rep.model.constrained_edges, self.device, **flip)
+        self._make_remeshers([st.remesh_interval > 0 or st.quality_floor > 0.0 for st in settings])
         self.device_flips = DeviceFlips.wanted(self.settings, self.model, self.remesher, self.solver, scene.name,
                                                self._replica_of_air(np.arange(self.model.air.count)), R)
         self._overflowed = False  # the device flips filled a color block this frame: it is run again
@@ -277,7 +256,7 @@ class Simulation(AirRemeshing):
             if self.device_flips is not None:  # any substep may flip: the air as it is now, for a redo
                 air = self.model.air
                 self._start_air = (air.elements, self.device_flips.rest, air.min_fraction, air.colors, list(air.offsets))
-        retries, rescued, unrescued = 0, 0, None  # unrescued: the frame's end before a rescue (frame_end)
+        retries, rescued, unrescued = 0, {}, None  # rescued: flips per replica; unrescued: the frame's end before (frame_end)
         while True:
             metrics = self._advance_frame(n, live)
             if self._overflowed:  # a color block of the device flips filled up: the frame again, with more room
@@ -291,20 +270,22 @@ class Simulation(AirRemeshing):
             worse = lv[(column(metrics, live, "inverted", np.int64) > start[3][lv]) & (self._bad[lv] == int(mk.NO_PARTICLE))].tolist()
             # the rescue's run of the frame (not a retry: the same substeps; its flips count in the frame's) is kept only
             # where it ends finite, with fewer inverted tets and no more intersecting pairs; else the run goes on as without it
+            # (a batch: replica by replica; the others' run of the frame is the same again)
             if rescued:
-                if (self._bad[0] != int(mk.NO_PARTICLE) or metrics[0].inverted >= unrescued[3][0].inverted
-                        or self.rescue_pairs() > unrescued[5]):
-                    metrics, rescued, self._bad[0] = self.back_to(unrescued), 0, int(mk.NO_PARTICLE)
-                    worse = [0]
+                failed = self.failed_rescues(rescued, metrics, unrescued)
+                if failed:
+                    metrics = self.back_to(unrescued, failed, metrics)
+                    worse = sorted({*worse, *failed})
                 for r in worse:
                     metrics[r].unresolved = True
                 break
             if not worse:
                 break
             if n >= self.max_substeps:
-                if self.can_rescue():  # once: the locked air re-split at the frame's start, run again
-                    unrescued = self.frame_end(metrics)
-                    rescued = self.rescue(start[0], start[1])
+                which = self.rescuable(worse)  # once: the locked air re-split at the frame's start, run again
+                if which:
+                    unrescued = self.frame_end(metrics, which)
+                    rescued = self.rescue(start[0], start[1], which)
                     if rescued:
                         self._restore(start)
                         continue
@@ -314,8 +295,8 @@ class Simulation(AirRemeshing):
             self._restore(start)
             n, retries = min(2 * n, self.max_substeps), retries + 1
         self._start_air = None
-        for r in live if rescued else ():
-            metrics[r].flips += rescued
+        for r, flips in rescued.items():
+            metrics[r].flips += flips
         if retries:
             self._carry, self._calm = n, 0
         elif self._carry:
@@ -461,7 +442,9 @@ class Simulation(AirRemeshing):
             low = self._table.below_floor(live, metrics)
         if low:
             self.floor_remeshes_on_host += 1
-            if self.remesher is not None:
+            if self._tet_batch is not None:  # those below their floor alone, as their runs
+                f, ms = self._tet_batch.remesh(low, self.settings.remesh_lookahead * self.dt)
+            elif self.remesher is not None:
                 f, ms = self._remesh_whole()
             else:
                 f, ms = np.zeros(len(self.replicas), np.int64), 0.0
