@@ -31,6 +31,7 @@ import numpy as np
 from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
+from .geometry.outer_air import SHELL_MASS_FRACTION, shell_points
 from .mesh_checks import check_apart, check_surface
 from .mesh_io import Interpolator, MeshData, read_mesh
 from .motion import axis_angle_quaternion
@@ -43,6 +44,10 @@ from .scene import SceneDef
 # adaptive substeps stay near 8, so that a frame costs less than before (docs/LIMITS.md, "3D garments").
 GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
                            "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
+
+# The shell of air outside the outermost garment (geometry/outer_air.py) lies this fraction of the margin off the
+# cloth: at the default margin 0.06 m, 30 mm, about one edge of the outer sleeve (docs/LIMITS.md, "3D garments")
+SHELL_OFFSET = 0.5
 
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})
@@ -117,6 +122,14 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         raise InputError(f"scene '{name}': a garment scene needs at least one [[cloth]]")
     points = b.arrays()[0]
     check_apart(parts, points)
+    shell, source = shell_points(points, surfaces, SHELL_OFFSET * margin)
+    inv_mass = b.arrays()[2]
+    shell, source = shell[inv_mass[source] > 0.0], source[inv_mass[source] > 0.0]  # a pinned vertex carries none
+    if len(shell):
+        masses = SHELL_MASS_FRACTION / inv_mass[source]
+        start = b.add_air_points(shell, masses, source)
+        surfaces.append(Surface("the air's shell", start, len(shell), np.zeros((0, 3), np.int64), True, air_only=True))
+        points = b.arrays()[0]
     air = conforming_air(points, surfaces, margin)
     b.add_air_tets(air.tets, cut_faces=air.cut_faces)
     return b

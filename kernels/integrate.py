@@ -74,6 +74,19 @@ def predict_particle(i: int, p: Particles, gravity: wp.vec3, damping: float, dt:
 
 
 @wp.kernel
+def carry_air_points(ids: wp.array(dtype=wp.int32), carriers: wp.array(dtype=wp.int32), p: Particles):
+    """Air-only particles (the shell outside the outermost garment, geometry/outer_air.py) after predict_positions:
+    each moved by its carrier's predicted displacement (a garment vertex), with its velocity: no weight or inertia
+    of its own, so that it comes along with the garment without drag, and only the air constraints move it
+    relative to it."""
+    k = wp.tid()
+    i = ids[k]
+    j = carriers[k]
+    p.x[i] = p.x_prev[i] + (p.x[j] - p.x_prev[j])
+    p.v[i] = p.v[j]
+
+
+@wp.kernel
 def apply_kinematics(kin: Kinematics, substep: int, x: wp.array(dtype=wp.vec3)):
     """Places each scripted particle at its body's transform for this substep."""
     place_kinematic(wp.tid(), kin, substep, x)
