@@ -517,6 +517,8 @@ class Solver:
                 self._project_air(p)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
+        if self._air_points is not None:
+            wp.launch(ik.carry_air_velocities, dim=self._air_points.shape[0], inputs=[self._air_points, self._air_carriers, p], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             f, air = friction_of(self, AIR_CONTACT_FACTOR, dt), m.air
             wp.launch(fk.air_contact_targets, dim=air.count, inputs=[air.elements_wp, air.c_min, f, p], device=dev)

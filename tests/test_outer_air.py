@@ -14,7 +14,10 @@ from airmesh_warp.geometry.tetrahedralize import mesh_report
 from airmesh_warp.kernel_args import particles_with
 from airmesh_warp.kernels import integrate as ik
 from airmesh_warp.kernels.particle_state import Particles
-from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes
+from airmesh_warp import Simulation, load_scene
+from airmesh_warp.errors import InputError
+from airmesh_warp.geometry.intersections3d import count_triangle_intersections
+from airmesh_warp.scenes.garment_on_body_3d import SCENE, garment_meshes, write_example_files
 
 from test_garments import SMALL
 
@@ -64,18 +67,49 @@ def test_air_with_the_shell_conforms_and_every_tet_has_a_cloth_vertex(small):
     assert with_shell.sum() > 0.2 * len(tets)  # the air now goes on outside the outer sleeve
 
 
-def test_a_shell_point_moves_as_its_carrier_is_predicted_to():
-    x = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [0.5, 0.5, 0.5]], np.float32)
-    x_prev = np.array([[0.0, -0.1, 0.0], [1.0, 2.0, 3.0], [0.25, 0.5, 0.5]], np.float32)
-    v = np.array([[0.0, -6.0, 0.0], [0.0, 0.0, 0.0], [7.0, 8.0, 9.0]], np.float32)
-    device = "cpu"
+def _particles(x, x_prev, v, device="cpu"):
     p = Particles()
-    p.x, p.x_prev, p.v = (wp.array(a, dtype=wp.vec3, device=device) for a in (x, x_prev, v))
-    p.inv_mass = wp.ones(3, dtype=wp.float32, device=device)
-    empty3, empty1, emptyi = wp.zeros(0, dtype=wp.vec3, device=device), wp.zeros(0, dtype=wp.float32, device=device), wp.zeros(0, dtype=wp.int32, device=device)
-    p = particles_with(p, push=empty1, delta=empty3, count=emptyi, dv_coulomb=empty3, count_coulomb=emptyi)
-    ids, carriers = (wp.array(np.array([a], np.int32), dtype=wp.int32, device=device) for a in (2, 0))
-    wp.launch(ik.carry_air_points, dim=1, inputs=[ids, carriers, p], device=device)
-    # point 2 back at its previous position, moved by its carrier's (point 0's) step, with its velocity
-    assert np.allclose(p.x.numpy()[2], [0.25, 0.6, 0.5]) and np.allclose(p.v.numpy()[2], [0.0, -6.0, 0.0])
+    p.x, p.x_prev, p.v = (wp.array(np.asarray(a, np.float32), dtype=wp.vec3, device=device) for a in (x, x_prev, v))
+    p.inv_mass = wp.ones(len(x), dtype=wp.float32, device=device)
+    empty3, empty1, emptyi = (wp.zeros(0, dtype=d, device=device) for d in (wp.vec3, wp.float32, wp.int32))
+    return particles_with(p, push=empty1, delta=empty3, count=emptyi, dv_coulomb=empty3, count_coulomb=emptyi)
+
+
+def test_a_shell_point_moves_as_its_carrier_is_predicted_to_and_takes_its_velocity():
+    x_prev = np.array([[0.0, -0.1, 0.0], [1.0, 2.0, 3.0], [0.25, 0.5, 0.5]])
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [9.0, 9.0, 9.0]])  # point 2's own prediction is overwritten
+    v = np.array([[0.0, -6.0, 0.0], [0.0, 0.0, 0.0], [7.0, 8.0, 9.0]])
+    p = _particles(x, x_prev, v)
+    ids, carriers = (wp.array(np.array([a], np.int32), dtype=wp.int32, device="cpu") for a in (2, 0))
+    wp.launch(ik.carry_air_points, dim=1, inputs=[ids, carriers, p], device="cpu")
+    assert np.allclose(p.x.numpy()[2], [0.25, 0.6, 0.5]) and np.allclose(p.v.numpy()[2], v[0])  # moved by point 0's step
     assert np.allclose(p.x.numpy()[:2], x[:2])  # the others as they were
+    p.v.assign(np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0], [50.0, 0.0, 0.0]], np.float32))  # after the velocity update
+    wp.launch(ik.carry_air_velocities, dim=1, inputs=[ids, carriers, p], device="cpu")
+    assert np.allclose(p.v.numpy()[2], [1.0, 2.0, 3.0])  # the carrier's, not the push's (friction reads it)
+
+
+def test_small_scene_with_outer_air_is_clean_every_frame(small):
+    values = SCENE.resolve({**SMALL, "outer_air": True, "bend": 60.0})
+    sim = Simulation(SCENE, values, device="cpu")
+    m = sim.model
+    outer = m.objects[-1]
+    assert len(m.air_points) > 0 and np.all((m.air_carriers >= outer.start) & (m.air_carriers < outer.start + outer.count))
+    for _ in range(values["frames"]):
+        metrics = sim.step_frame()
+        assert metrics.inverted == 0 and metrics.intersections == 0, metrics
+    x = sim.positions()
+    assert count_triangle_intersections(x, m.check_triangles, device="cpu") == 0
+    # the shell stays outside the outer sleeve, within the margin (no point flung off)
+    assert np.linalg.norm(x[m.air_points] - x[m.air_carriers], axis=1).max() < values["margin"]
+
+
+def test_outer_air_is_off_by_default_and_a_scene_file_key(tmp_path):
+    assert not SCENE.resolve(SMALL)["outer_air"] and len(SCENE.builder(SCENE.resolve(SMALL)).air_points) == 0
+    write_example_files(str(tmp_path), SCENE.resolve({**SMALL, "outer_air": True}))
+    path = tmp_path / "garment_on_body_3d.toml"
+    scene = load_scene(str(path))
+    assert len(scene.builder(scene.resolve()).air_points[0][0]) > 0
+    path.write_text(path.read_text().replace("outer_air = true", 'outer_air = "yes"'))
+    with pytest.raises(InputError, match="air.outer_air"):
+        load_scene(str(path)).builder({})

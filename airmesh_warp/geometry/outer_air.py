@@ -97,8 +97,8 @@ def _spaced(candidates: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def shell_points(points: np.ndarray, surfaces: list, offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """(shell points (k, 3), the cloth vertex (global id) each was offset from) for the surfaces of the conforming
-    air (the cloth innermost first, as a scene file lists them)."""
+    """(shell points (k, 3), the cloth vertex (global id) each was offset from: its carrier) for the surfaces of the
+    conforming air."""
     p = np.asarray(points, dtype=np.float64)
     cloth = [k for k, s in enumerate(surfaces) if s.free and len(s.triangles)]
     candidates, source, owner = [], [], []
