@@ -16,10 +16,11 @@ triangles, ``air_only``) and keeps the tets that have a cloth vertex among their
 How the shell moves: each point is carried by the garment vertex it was offset from
 (kernels/integrate.carry_air_points): every substep it first moves as that vertex is predicted to (gravity,
 inertia: none of its own), then the air constraints move it relative to the garment, as far as a pressed tet
-asks, where a fold or the body pushes it. Nothing pulls it back: the air only keeps a minimum volume. (Points
-moved by the air alone, at rest each substep, dragged the outer sleeve wherever the arm pushed them along,
-and the 2 / 2 mm bend then blew up: docs/LIMITS.md.) Each has its carrier's mass (SHELL_MASS_FRACTION); a tenth
-of it took the pushes alone and blew up as well.
+asks, where a fold or the body pushes it; after the velocity update its velocity is its carrier's again
+(carry_air_velocities), so that the contact friction does not hand a push on to the garment. Nothing pulls it
+back: the air only keeps a minimum volume. Each has its carrier's mass (SHELL_MASS_FRACTION). Off by default
+(build_garments' ``outer_air``): the shell is fragile, see docs/LIMITS.md ("The air outside the outermost
+garment") for the rules tried and where each blew up.
 """
 
 from __future__ import annotations
