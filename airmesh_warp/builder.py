@@ -122,7 +122,6 @@ class SceneBuilder:
         self.air_tets: list[np.ndarray] = []
         self.air_cut_faces: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
-        self.air_points: list[tuple[np.ndarray, np.ndarray]] = []  # add_air_points' particles and their carriers
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
 
     # -- particles -------------------------------------------------------------------------------
@@ -480,18 +479,6 @@ class SceneBuilder:
         self.air_tets.append(np.asarray(tets, dtype=np.int64).reshape(-1, 4))
         if cut_faces is not None:
             self.air_cut_faces.append(np.asarray(cut_faces, dtype=np.int64).reshape(-1, 3))
-
-    def add_air_points(self, points, masses, carriers) -> int:
-        """Particles of the air alone (no object, no constraint but the air's), each carried by the particle
-        ``carriers[k]`` (global ids, of a sheet): it moves as its carrier does, and the air constraints move it
-        relative to it (kernels/integrate.carry_air_points). Returns the first id."""
-        self._require_3d("add_air_points")
-        carriers = np.asarray(carriers, dtype=np.int64).reshape(-1)
-        if len(carriers) != len(points) or (len(carriers) and (carriers.min() < 0 or carriers.max() >= self._count)):
-            raise InputError(f"scene '{self.name}': air points need one carrier each among the particles 0..{self._count - 1}")
-        start = self._add_particles(np.asarray(points, dtype=np.float64).reshape(-1, 3), masses)
-        self.air_points.append((np.arange(start, self._count, dtype=np.int64), carriers))
-        return start
 
     def add_links(self, pairs, compliance: float) -> None:
         """XPBD distance constraints between particles of different objects or colliders, (m, 2) global ids,

@@ -16,7 +16,6 @@ A 3D scene file (TOML or JSON; paths relative to the file)::
     motion = { sway = [0.05, 0, 0], turn = 10.0, period = 1.5, ramp = 0.3 }   # optional, static meshes only
     [air]
     margin = 0.05                # m: air only within this distance of the cloth
-    outer_air = false            # optional: air outside the outermost garment too (geometry/outer_air.py)
     [parameters]                 # defaults of solver parameters
     frames = 120
 """
@@ -32,7 +31,6 @@ import numpy as np
 from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
-from .geometry.outer_air import SHELL_MASS_FRACTION, shell_points
 from .mesh_checks import check_apart, check_surface
 from .mesh_io import Interpolator, MeshData, read_mesh
 from .motion import axis_angle_quaternion
@@ -45,10 +43,6 @@ from .scene import SceneDef
 # adaptive substeps stay near 8, so that a frame costs less than before (docs/LIMITS.md, "3D garments").
 GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
                            "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
-
-# The shell of air outside the outermost garment (outer_air; geometry/outer_air.py) lies this fraction of the margin
-# off the cloth: at garment_on_body_3d's margin 0.06 m, 30 mm, about one edge of its outer sleeve (docs/LIMITS.md)
-SHELL_OFFSET = 0.5
 
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})
@@ -93,10 +87,9 @@ class SwayMotion:
         return tuple(self.sway * a), axis_angle_quaternion((0.0, 1.0, 0.0), self.turn * a)
 
 
-def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float, outer_air: bool = False) -> SceneBuilder:
+def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float) -> SceneBuilder:
     """A 3D builder of ``garments`` (sheets) around ``bodies`` (kinematic colliders), each surface checked
-    (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m];
-    ``outer_air``: also outside the outermost garment, on a shell of air-only particles (geometry/outer_air.py)."""
+    (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m]."""
     b = SceneBuilder(name, dimension=3)
     parts, surfaces = [], []
     for g in garments:
@@ -124,15 +117,6 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         raise InputError(f"scene '{name}': a garment scene needs at least one [[cloth]]")
     points = b.arrays()[0]
     check_apart(parts, points)
-    shell, carriers = shell_points(points, surfaces, SHELL_OFFSET * margin) if outer_air else (np.zeros((0, 3)), np.zeros(0, np.int64))
-    inv_mass = b.arrays()[2]
-    moving = inv_mass[carriers] > 0.0  # a pinned vertex carries none
-    shell, carriers = shell[moving], carriers[moving]
-    if len(shell):
-        masses = SHELL_MASS_FRACTION / inv_mass[carriers]
-        start = b.add_air_points(shell, masses, carriers)
-        surfaces.append(Surface("the air's shell", start, len(shell), np.zeros((0, 3), np.int64), True, air_only=True))
-        points = b.arrays()[0]
     air = conforming_air(points, surfaces, margin)
     b.add_air_tets(air.tets, cut_faces=air.cut_faces)
     return b
@@ -224,12 +208,9 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
     if not cloths:
         raise InputError(f"scene file '{path}': a 3D scene file needs at least one [[cloth]]")
     air = data.get("air", {})
-    if not isinstance(air, dict) or sorted(set(air) - {"margin", "outer_air"}):
-        raise InputError(f"scene file '{path}': [air] takes only 'margin' (m) and 'outer_air' (true or false)")
+    if not isinstance(air, dict) or sorted(set(air) - {"margin"}):
+        raise InputError(f"scene file '{path}': [air] takes only 'margin' (m)")
     margin = _number(f"scene file '{path}': air.margin", air.get("margin", 0.05), positive=True)
-    outer_air = air.get("outer_air", False)
-    if not isinstance(outer_air, bool):
-        raise InputError(f"scene file '{path}': air.outer_air: {outer_air!r} is not true or false")
     parameters = scene_file_parameters(path, data)
     garments = [_garment(path, t) for t in cloths]
     bodies = [_body(path, t) for t in colliders]
@@ -239,7 +220,7 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
 
     def build(values) -> SceneBuilder:
         try:
-            return build_garments(name, garments, bodies, margin, outer_air)
+            return build_garments(name, garments, bodies, margin)
         except InputError as exc:
             raise InputError(f"scene file '{path}': {exc}") from None
 

@@ -145,10 +145,6 @@ class Model:
     check_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
     check_triangle_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     layer_checks: list = field(default_factory=list)
-    # 3D: particles of the air alone (no object: the shell outside the outermost garment) and the garment vertex
-    # that carries each (kernels/integrate.carry_air_points)
-    air_points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    air_carriers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     # a batch (replicas.merge_models): each replica's own host model (local ids) and where it lives here;
     # empty for a model of one run
     replica_models: list["Model"] = field(default_factory=list)

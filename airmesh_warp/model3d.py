@@ -126,8 +126,6 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
     model.check_triangles, model.check_triangle_owner = surface_triangles(model)
     model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
     model.layer_checks = list(builder.layer_checks)
-    if builder.air_points:
-        model.air_points, model.air_carriers = (np.concatenate(ids) for ids in zip(*builder.air_points))
     return model
 
 

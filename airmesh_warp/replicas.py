@@ -213,8 +213,6 @@ MERGE_RULES = {
     "check_triangles": _particle_ids("check_triangles"),
     "check_triangle_owner": _owner_ids("check_triangle_owner"),
     "layer_checks": _layer_checks,
-    "air_points": _particle_ids("air_points"),
-    "air_carriers": _particle_ids("air_carriers"),
     "replica_models": lambda models, p_off, device: list(models),
     "replica_ranges": _ranges,
 }

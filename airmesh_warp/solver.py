@@ -76,8 +76,6 @@ class Solver:
         for k, part in enumerate(list(model.objects) + list(model.colliders)):
             owner[part.start : part.start + part.count] = k
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
-        self._air_points = wp.array(model.air_points.astype(np.int32), dtype=wp.int32, device=dev) if len(model.air_points) else None
-        self._air_carriers = wp.array(model.air_carriers.astype(np.int32), dtype=wp.int32, device=dev) if len(model.air_points) else None
         self._graphs: dict = {}
         self.block = None  # block_solver.BlockSubsteps, set last
         self._structs = StructMemo()  # the launches' struct arguments, filled once
@@ -494,8 +492,6 @@ class Solver:
             wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[drivers_of(d)], outputs=[state.x, state.v], device=dev)
         p = particles_of(self, state)
         wp.launch(ik.predict_positions, dim=m.num_particles, inputs=[p, wp.vec3(0.0, s.gravity, 0.0), s.damping, dt], device=dev)
-        if self._air_points is not None:
-            wp.launch(ik.carry_air_points, dim=self._air_points.shape[0], inputs=[self._air_points, self._air_carriers, p], device=dev)
         if m.kinematics is not None:
             kin = m.kinematics
             wp.launch(ik.apply_kinematics, dim=kin.particle.shape[0], inputs=[kinematics_of(kin, control.kinematic_xforms), k], outputs=[state.x], device=dev)
@@ -517,8 +513,6 @@ class Solver:
                 self._project_air(p)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
-        if self._air_points is not None:
-            wp.launch(ik.carry_air_velocities, dim=self._air_points.shape[0], inputs=[self._air_points, self._air_carriers, p], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:
             f, air = friction_of(self, AIR_CONTACT_FACTOR, dt), m.air
             wp.launch(fk.air_contact_targets, dim=air.count, inputs=[air.elements_wp, air.c_min, f, p], device=dev)

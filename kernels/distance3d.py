@@ -12,13 +12,3 @@ def distance_to_mesh(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_dist:
     if q.result:
         d = wp.length(wp.mesh_eval_position(mesh, q.face, q.u, q.v) - points[i])
     out[i] = d
-
-
-@wp.kernel
-def inside_closed_mesh(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_dist: float, out: wp.array(dtype=wp.int32)):
-    """out[i] = 1 where points[i] lies inside the closed mesh (its winding number above 1/2), else 0."""
-    i = wp.tid()
-    q = wp.mesh_query_point_sign_winding_number(mesh, points[i], max_dist, 2.0, 0.5)
-    out[i] = 0
-    if q.result and q.sign < 0.0:
-        out[i] = 1

@@ -74,28 +74,6 @@ def predict_particle(i: int, p: Particles, gravity: wp.vec3, damping: float, dt:
 
 
 @wp.kernel
-def carry_air_points(ids: wp.array(dtype=wp.int32), carriers: wp.array(dtype=wp.int32), p: Particles):
-    """Air-only particles (the shell outside the outermost garment, geometry/outer_air.py) after predict_positions:
-    each moved by its carrier's (a garment vertex's) predicted displacement, with its velocity: no weight or
-    inertia of its own, so that it comes along with the garment without drag; only the air constraints move it
-    relative to the garment."""
-    k = wp.tid()
-    i = ids[k]
-    j = carriers[k]
-    p.x[i] = p.x_prev[i] + (p.x[j] - p.x_prev[j])
-    p.v[i] = p.v[j]
-
-
-@wp.kernel
-def carry_air_velocities(ids: wp.array(dtype=wp.int32), carriers: wp.array(dtype=wp.int32), p: Particles):
-    """After update_velocities: each air-only particle's velocity is its carrier's, not that of the air's pushes, so
-    that the contact friction (kernels/friction.py), which pulls pressed tets' vertices toward their mean velocity,
-    does not hand a push on to the garment (a push, then a garment pulled after it, then a larger push)."""
-    k = wp.tid()
-    p.v[ids[k]] = p.v[carriers[k]]
-
-
-@wp.kernel
 def apply_kinematics(kin: Kinematics, substep: int, x: wp.array(dtype=wp.vec3)):
     """Places each scripted particle at its body's transform for this substep."""
     place_kinematic(wp.tid(), kin, substep, x)

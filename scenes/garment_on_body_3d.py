@@ -39,8 +39,6 @@ PARAMS = (
     length("outer_gap", 0.015, "rest gap between the sleeves", low=1e-4),
     # 0.06, not 0.04: the arm's caps beyond the sleeves' ends get air too; at 0.04 some frames are redone (docs/LIMITS.md)
     length("margin", 0.06, "air only within this distance of the sleeves", low=1e-4),
-    Param("outer_air", False, "", "air outside the outer sleeve too, within the margin, on a shell of air-only particles "
-          "(geometry/outer_air.py: its folds onto itself; off by default: docs/LIMITS.md)"),
     Param("jitter", 0.02, "", "vertices moved at random along their normals by up to this fraction of the gap (0: "
           "the tubes' quads exactly planar and co-circular: docs/LIMITS.md)", low=0.0, high=0.3),
     Param("seed", 1, "", "random seed of the jitter", low=0),
@@ -130,7 +128,7 @@ def _garments(p):
 def build(p):
     arm, arm_tris, garments = _garments(p)
     body = MeshData(arm, arm_tris, "built-in arm")
-    return build_garments("garment_on_body_3d", garments, [Body("arm", body, animation=ArmAnimation(arm, p))], p["margin"], p["outer_air"])
+    return build_garments("garment_on_body_3d", garments, [Body("arm", body, animation=ArmAnimation(arm, p))], p["margin"])
 
 
 SCENE = SceneDef(
@@ -189,8 +187,7 @@ def write_example_files(directory: str, p=None, fps: float = 30.0) -> list[str]:
                 for g in garments
             )
             + '[[collider]]\nname = "arm"\nmesh = "arm.usdc"\nprim = "/Arm"\n\n'
-            f'[air]\nmargin = {p["margin"]!r}\n' + ("outer_air = true\n" if p["outer_air"] else "")
-            + f'\n[parameters]\nframes = {p["frames"]}\n'
+            f'[air]\nmargin = {p["margin"]!r}\n\n[parameters]\nframes = {p["frames"]}\n'
         )
     written.append(path)
     return written

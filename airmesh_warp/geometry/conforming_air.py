@@ -10,9 +10,8 @@ margin of the cloth.
    (:class:`_InsertionMesh`), then its triangles recovered by flips (a face the greedy flips leave gets a
    lookahead with undo, :class:`_RecoveryMesh`). Recovering all surfaces of one
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
-   one surface at a time, no edge does. The tetrahedralization adds no Steiner vertex: the air's vertices are
-   exactly the particles (the shell of air-only points outside the outermost garment, outer_air.py, are
-   particles too, inserted last). Where triangles are left, steps 1-2 run again with every exact tie of the predicates broken
+   one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
+   particles. Where triangles are left, steps 1-2 run again with every exact tie of the predicates broken
    by one symbolic perturbation of the points (``tie_break``): the exact signs' ties (an exactly round
    cylinder whose quads are split all one way, against the Delaunay mesh's diagonals on whole planar
    strips) leave flips only degenerate tets there. A triangle still left is an InputError naming its
@@ -21,9 +20,8 @@ margin of the cloth.
    a surface that its own bending, or the body's deformation, would invert) are flipped into tets that join
    them to a neighbouring surface where flips allow (:func:`_flip_caps_away`); slivers of the air (below
    SLIVER_QUALITY) are flipped where a flip raises the quality (:func:`_flip_slivers`), exact signs.
-4. The cut, tet by tet: the box corners' tets go; so do tets without a cloth vertex (of kinematic vertices
-   they constrain nothing, and a deforming body would invert them itself; of the air's own points, outer_air.py,
-   they constrain only those), the caps left, tets that reach farther than
+4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
+   nothing, and a deforming body would invert them itself), the caps left, tets that reach farther than
    ``margin`` from the cloth (measured at the corners, edge midpoints and centroid), and slivers left flat
    (below FLAT_QUALITY, or not positive on the float32 points: such as the tie-break's flat tets).
 
@@ -51,14 +49,13 @@ _EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 @dataclass
 class Surface:
     """One surface of the scene: ``what`` names it in messages ("cloth 'shirt'"), ``triangles`` (f, 3) are
-    global vertex ids ``start .. start + count - 1``, ``free``: simulated (a cloth, or the air's own points), else kinematic."""
+    global vertex ids ``start .. start + count - 1``, ``free``: a simulated cloth (else kinematic)."""
 
     what: str
     start: int
     count: int
     triangles: np.ndarray
     free: bool
-    air_only: bool = False  # points of the air alone, no triangles (outer_air.py's shell): inserted last
 
 
 @dataclass
@@ -271,7 +268,7 @@ def _box_corners(points: np.ndarray, pad: float) -> np.ndarray:
 def _distances(points: np.ndarray, surfaces: list[Surface], queries: np.ndarray, cap: float) -> np.ndarray:
     """Distance from each query point to the nearest cloth triangle (at most ``cap``), on Warp's default
     device (the scene is built before any device is chosen; the GPU machines' Warp has no CPU compiler)."""
-    tris = np.concatenate([s.triangles for s in surfaces if s.free and not s.air_only])
+    tris = np.concatenate([s.triangles for s in surfaces if s.free])
     used, local = np.unique(tris, return_inverse=True)
     device = wp.get_device()
     mesh = wp.Mesh(points=wp.array(points[used].astype(np.float32), dtype=wp.vec3, device=device),
@@ -377,7 +374,7 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
         raise InputError(f"air margin must be a positive length, got {margin!r}")
     extent = float(np.ptp(p, axis=0).max())
     allp = np.vstack([p, _box_corners(p, max(margin, 0.1 * extent))])
-    order = sorted(range(len(surfaces)), key=lambda k: (surfaces[k].free, surfaces[k].air_only))  # colliders, cloth, air points
+    order = sorted(range(len(surfaces)), key=lambda k: surfaces[k].free)  # colliders first, then cloth in order
     first = surfaces[order[0]]
     ids = np.concatenate([np.arange(first.start, first.start + first.count), n + np.arange(8)])
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
@@ -404,10 +401,10 @@ def conforming_air(points, surfaces: list[Surface], margin: float) -> Conforming
             "too close for their element sizes there (docs/LIMITS.md): move them apart or refine the meshes"
         )
     owner = np.full(n + 8, -1, np.int64)
-    free = np.zeros(n + 8, bool)  # a cloth vertex (not the air's own points)
+    free = np.zeros(n + 8, bool)
     for k, s in enumerate(surfaces):
         owner[s.start : s.start + s.count] = k
-        free[s.start : s.start + s.count] = s.free and not s.air_only
+        free[s.start : s.start + s.count] = s.free
     tets = _flip_caps_away(allp, tets, required, surfaces, owner)
     tets = _flip_slivers(allp, tets, required, free, owner, n)
     total = len(tets)
