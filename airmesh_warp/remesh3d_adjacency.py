@@ -234,6 +234,7 @@ class TetAdjacency(CandidateArrays):
         pe = protected[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
         self.protected_edges = sorted_unique(edge_keys(pe[:, 0], pe[:, 1], base))
         self.edits = 0  # rounds that edited the lists (rather than listing them anew)
+        self.count = self.owners = 0  # tets now; more than every owner of the entries (update)
         self._protected_dev = None  # the protected keys as Warp CPU arrays (_candidates_by_kernels)
 
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
@@ -277,7 +278,7 @@ class TetAdjacency(CandidateArrays):
         faces, edges = self.sorted_entries(tets)
         self.faces = SortedEntries(*faces, self.base ** 3)
         self.edges = SortedEntries(*edges, self.base * self.base)
-        self.count = len(tets)
+        self.count = self.owners = len(tets)
         self._all_candidates()
 
     def load(self, faces, edges, k: int, candidates: bool = True) -> None:
@@ -286,7 +287,7 @@ class TetAdjacency(CandidateArrays):
         lists are stale until a large round's update lists them)."""
         self.faces = SortedEntries(*faces, self.base ** 3)
         self.edges = SortedEntries(*edges, self.base * self.base)
-        self.count = k
+        self.count = self.owners = k
         if candidates:
             self._all_candidates()
 
@@ -338,8 +339,11 @@ class TetAdjacency(CandidateArrays):
         large = len(changed) > self.rebuild_fraction * k
         fk, fo, ek, eo = self._entries(np.take(tets, changed, axis=0), changed, views=large)  # a large round reads them once
         self.count = k
+        # every owner the entries name, deleted entries' too, is below ``owners``: the most tets since the entries
+        # were built (a small round that shrank the count leaves its deleted entries in the base, which _merge reads)
+        self.owners = max(self.owners, k, k_old)
         if large:
-            stale = np.zeros(max(k, k_old), bool)
+            stale = np.zeros(self.owners, bool)
             stale[gone] = True
             # with ``kept``, into kept buffers that the listing kernels read as they are (no Warp array made per
             # round, no copy): the entries' arrays until a later large round writes them again, after reading them
@@ -353,6 +357,7 @@ class TetAdjacency(CandidateArrays):
                 keys, owner = _merge_into(entries, stale, new_keys, new_owner, bound, None if out is None else [view for _, view in out])
                 merged.append((SortedEntries(keys, owner, bound), out))
             (self.faces, face_out), (self.edges, edge_out) = merged
+            self.owners = k
             self._all_candidates(face_out, edge_out)
             return None
         old_fk, old_fo, old_ek, old_eo = self._entries(gone_tets, gone)
