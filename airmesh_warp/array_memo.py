@@ -26,7 +26,7 @@ class ArrayMemo:
         h = hashlib.sha1()
         for a in arrays:
             a = np.ascontiguousarray(a)
-            h.update(f"{a.shape}{a.dtype}".encode())
+            h.update(f"{a.shape}{a.dtype.str}".encode())  # dtype.str: str(dtype) costs ten times as much
             h.update(a.tobytes())
         key = (h.hexdigest(), extra)
         hit = self._items.get(key)

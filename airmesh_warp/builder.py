@@ -23,15 +23,34 @@ from .shapes import box_surface, capsule_surface, check_triangles, edges_and_ben
 
 
 def _loop_segments(start: int, count: int) -> np.ndarray:
+    return start + _local_loop(count)
+
+
+@functools.lru_cache(maxsize=64)
+def _local_loop(count: int) -> np.ndarray:
+    """The closed loop 0 -> 1 -> ... -> count-1 -> 0 as (count, 2) segments; read-only, made once per count
+    (a sweep builds the same loops for every point)."""
     i = np.arange(count)
-    return np.stack([start + i, start + (i + 1) % count], axis=1)
+    loop = np.stack([i, (i + 1) % count], axis=1)
+    loop.flags.writeable = False
+    return loop
 
 
 def _check_coordinates(points: np.ndarray, what: str) -> None:
-    if not np.all(np.isfinite(points)):
+    if not points.size:
+        return
+    largest = float(np.max(np.abs(points)))  # NaN where any is NaN, inf where any is infinite: one pass for both checks
+    if not math.isfinite(largest):
         raise InputError(f"{what}: a position is not finite")
-    if points.size and float(np.max(np.abs(points))) > MAX_COORDINATE:
-        raise InputError(f"{what}: a coordinate of {float(np.max(np.abs(points))):.3g} m is beyond the +-{MAX_COORDINATE:g} m a scene may span")
+    if largest > MAX_COORDINATE:
+        raise InputError(f"{what}: a coordinate of {largest:.3g} m is beyond the +-{MAX_COORDINATE:g} m a scene may span")
+
+
+def _per_row(value, rows: int) -> np.ndarray:
+    """``value`` (a number or one per row) as (rows,) float64: np.broadcast_to's, without its cost for a number
+    (a sweep adds some twenty blocks a point)."""
+    value = np.asarray(value, dtype=np.float64)
+    return np.full(rows, value) if value.ndim == 0 else np.broadcast_to(value, (rows,))
 
 
 def _subdivide(points: np.ndarray, spacing: float | None, closed: bool, what: str = "a collider", already: int = 0, limit: int | None = None) -> np.ndarray:
@@ -90,6 +109,30 @@ def _blob_topology(segments: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return unit, faces, pairs
 
 
+@functools.lru_cache(maxsize=8)
+def _strip_topology(segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """A strip's local triangles (2 per segment) and distance pairs (its triangles' unique edges and the skip-one
+    bending pairs of both rows, sorted), for add_strip's particle order; made once per segment count (a sweep
+    builds the same strips for every point), read-only."""
+    n = 2 * (segments + 1)
+
+    def top_of(i):  # top particle above bottom particle i
+        return n - 1 - i
+
+    i = np.arange(segments)
+    a, b, c, d = i, i + 1, top_of(i + 1), top_of(i)
+    faces = np.stack([a, b, c, a, c, d], axis=1).reshape(-1, 3).astype(np.int32)  # per segment (a, b, c), (a, c, d)
+    i = np.arange(segments - 1)
+    bending = np.concatenate([np.stack([i, i + 2], 1), np.stack([top_of(i + 2), top_of(i)], 1)])  # skip-one, both rows
+    edges = np.concatenate([np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), bending])
+    # the unique rows, sorted (np.unique(edges, axis=0), which is slower): ids < n, so a * n + b orders them alike
+    key = np.unique(edges[:, 0].astype(np.int64) * n + edges[:, 1])
+    pairs = np.stack([key // n, key % n], axis=1)
+    for arr in (faces, pairs):
+        arr.flags.writeable = False
+    return faces, pairs
+
+
 def _rotation(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
@@ -136,7 +179,7 @@ class SceneBuilder:
         d = points.shape[1]
         if d != self.dimension:
             raise InputError(f"scene '{self.name}': a {d}D object was added to a {self.dimension}D scene")
-        masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (len(points),))
+        masses = _per_row(masses, len(points))
         _check_coordinates(points, f"scene '{self.name}'")
         self._reserve(len(points), f"scene '{self.name}'")
         start = self._count
@@ -159,11 +202,11 @@ class SceneBuilder:
     def _add_distances(self, start: int, pairs, compliance) -> None:
         """Distance constraints between local ids ``pairs`` (k, 2) of the object at ``start``."""
         pairs = start + np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        self.distances.append((pairs, np.broadcast_to(np.asarray(compliance, dtype=np.float64), (len(pairs),))))
+        self.distances.append((pairs, _per_row(compliance, len(pairs))))
 
     def _add_areas(self, start: int, faces, compliance) -> None:
         faces = start + np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-        self.areas.append((faces, np.broadcast_to(np.asarray(compliance, dtype=np.float64), (len(faces),))))
+        self.areas.append((faces, _per_row(compliance, len(faces))))
 
     def constraint_arrays(self, which: str):
         """All ``"distances"`` or ``"areas"`` in the order added: global ids (k, 2 or 3) int64, compliances (k,)."""
@@ -255,23 +298,13 @@ class SceneBuilder:
         m = segments + 1
         n = 2 * m
 
-        def top_of(i):  # top particle above bottom particle i
-            return n - 1 - i
-
-        i = np.arange(segments)
-        a, b, c, d = i, i + 1, top_of(i + 1), top_of(i)
-        faces = np.stack([a, b, c, a, c, d], axis=1).reshape(-1, 3).astype(np.int32)  # per segment (a, b, c), (a, c, d)
+        faces, pairs = _strip_topology(int(segments))
         masses = self._lumped_masses(points, faces, density)
         if pin_ends:
-            for k in (0, m - 1, top_of(0), top_of(m - 1)):
+            for k in (0, m - 1, n - 1, n - m):  # the ends of the bottom row and the top particles above them
                 masses[k] = 0.0
         start = self._add_particles(points, masses)
-        i = np.arange(segments - 1)
-        bending = np.concatenate([np.stack([i, i + 2], 1), np.stack([top_of(i + 2), top_of(i)], 1)])  # skip-one, both rows
-        edges = np.concatenate([np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), bending])
-        # the unique rows, sorted (np.unique(edges, axis=0), which is slower): ids < n, so a * n + b orders them alike
-        key = np.unique(edges[:, 0].astype(np.int64) * n + edges[:, 1])
-        self._add_distances(start, np.stack([key // n, key % n], axis=1), compliance)
+        self._add_distances(start, pairs, compliance)
         self._add_areas(start, faces, area_compliance)
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)

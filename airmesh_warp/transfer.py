@@ -40,15 +40,16 @@ def upload_rows(dst: wp.array, host: np.ndarray, rows: int) -> None:
 
 
 def new_array(host: np.ndarray, dtype, device) -> wp.array:
-    """``wp.array(host, dtype=dtype, device=device)``, a copy of the same values; on the CPU an empty array
-    written through its own memory, which skips most of wp.array's checks of the input (a third of the time)."""
+    """``wp.array(host, dtype=dtype, device=device)``, a copy of the same values; on the CPU a numpy copy that the
+    Warp array views by its pointer and holds (as Warp's own views of numpy do), which skips Warp's allocation and
+    its checks of the input (a third of the time: a batched sweep makes some twenty a point)."""
     device = wp.get_device(device)
     if not device.is_cpu:
         return wp.array(host, dtype=dtype, device=device)
-    host = np.asarray(host)
-    shape = host.shape[: host.ndim - len(getattr(dtype, "_shape_", ()))]  # a vector dtype takes the last axis
-    out = wp.empty(shape, dtype=dtype, device=device)
-    out.numpy()[...] = host
+    copy = np.array(host, dtype=wp.dtype_to_numpy(getattr(dtype, "_wp_scalar_type_", dtype)), order="C")
+    shape = copy.shape[: copy.ndim - len(getattr(dtype, "_shape_", ()))]  # a vector dtype takes the last axis
+    out = wp.array(ptr=copy.ctypes.data, dtype=dtype, shape=shape, device=device)
+    out._ref = copy
     return out
 
 

@@ -44,6 +44,32 @@ def test_strip_faces_and_edges_match_the_loops(segments):
     assert np.array_equal(pairs, np.unique(edges, axis=0))
 
 
+def test_strips_of_one_segment_count_share_their_topology_read_only():
+    """add_strip's topology is made once per segment count (a sweep's points build the same strips): a second
+    strip's distances and areas are the first's offset by its start, its faces the same read-only array, and
+    its particles' masses and pinned ends its own."""
+    b = SceneBuilder("strips")
+    first = b.add_strip("a", 0.1, 0.9, 0.3, 0.01, 6, compliance=1e-5)
+    second = b.add_strip("b", 0.2, 0.7, 0.5, 0.02, 6, density=3.0, compliance=2e-4)
+    assert second.faces is first.faces and not first.faces.flags.writeable
+    (pairs_a, comp_a), (pairs_b, comp_b) = b.distances
+    assert np.array_equal(pairs_b, pairs_a + second.start) and pairs_b.dtype == np.int64
+    assert np.array_equal(b.areas[1][0], b.areas[0][0] + second.start)
+    assert np.all(comp_a == 1e-5) and np.all(comp_b == 2e-4) and comp_b.dtype == np.float64
+    _, _, inv = b.arrays()
+    n = 2 * 7
+    pinned = [second.start + k for k in (0, 6, 7, 13)]
+    assert np.all(inv[pinned] == 0.0) and np.all(np.delete(inv[second.start : second.start + n], [0, 6, 7, 13]) > 0.0)
+
+
+@pytest.mark.parametrize("bad, message", [(np.nan, "not finite"), (np.inf, "not finite"), (-np.inf, "not finite"), (2e6, "beyond")])
+def test_particles_out_of_bounds_or_not_finite_are_refused(bad, message):
+    from airmesh_warp.errors import InputError
+
+    with pytest.raises(InputError, match=message):
+        SceneBuilder("bad").add_collider("c", [(0.0, 0.0), (1.0, 0.0), (bad, 1.0)])
+
+
 def test_surface_collider_must_be_closed():
     from airmesh_warp.errors import InputError
     from airmesh_warp.shapes import box_surface

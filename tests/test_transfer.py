@@ -1,3 +1,5 @@
+import gc
+
 import numpy as np
 import pytest
 import warp as wp
@@ -62,6 +64,11 @@ def test_new_array_holds_what_wp_array_makes(device):
     made = new_array(host, wp.float32, device)
     host[0] = 9.0
     assert made.numpy()[0] == 0.0
+    made = new_array(np.arange(5, dtype=np.int64), wp.int32, device)  # the array holds its memory (on the CPU a numpy copy)
+    gc.collect()
+    copied = wp.zeros(5, dtype=wp.int32, device=device)
+    wp.copy(copied, made)
+    assert made.numpy().tolist() == copied.numpy().tolist() == [0, 1, 2, 3, 4]
 
 
 @pytest.mark.parametrize("staged", [None, True])
