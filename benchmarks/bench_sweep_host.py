@@ -10,7 +10,8 @@ builders and finalize) per point, and per point-frame the batch's time less the 
 inside Warp's kernel calls (``invoke``, ``capture_launch``), each round after a full collection (the garbage of
 the runs before it, whose collection otherwise lands in some rounds and not others). These are the main thread's CPU time
 (``time.thread_time``: Warp's CPU kernels run on it), which a shared machine's other jobs disturb far less
-than the wall clock; points/s is wall clock. With ``--code``, each listed source tree
+than the wall clock; points/s is wall clock; set-up is the batch's ``Simulation.__init__`` (the merge, the solver, the first frame's metrics and
+check; its CPU kernels included: on the CPU they are host time). With ``--code``, each listed source tree
 (a checkout of the project, e.g. ``git archive`` of an older commit) and this one are run in turn, in
 alternation, one process each, so that a shared machine's load falls on all of them alike; the table
 gives medians and each tree's ratio to the first. Writes benchmarks/results/sweep_host_cpu.json.
@@ -161,10 +162,10 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     wp.config.log_level = wp.LOG_WARNING
     from warp._src import context
 
-    from airmesh_warp import builder, scene
+    from airmesh_warp import builder, scene, simulation
     from airmesh_warp.tools.sweep import run_sweep
 
-    spent = {"kernels": 0.0, "build": 0.0}
+    spent = {"kernels": 0.0, "build": 0.0, "setup": 0.0}
 
     def timed(f, what):
         def call(*args, **kwargs):
@@ -179,6 +180,8 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     wp.capture_launch = timed(wp.capture_launch, "kernels")  # the captured substeps
     scene.SceneDef.builder = timed(scene.SceneDef.builder, "build")
     builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
+    # the batch's set-up (the merge, the solver, the first frame's metrics and check), its kernels included
+    simulation.Simulation.__init__ = timed(simulation.Simulation.__init__, "setup")
     tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
     spec = _spec(tmp, points, frames, scene_name)
     batch = batch or points
@@ -187,13 +190,14 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     for r in range(rounds):
         # the garbage of the runs before collected first: its full collection (0.1-0.3 s) landed in some rounds' set-up
         gc.collect()
-        spent.update(kernels=0.0, build=0.0)
+        spent.update(kernels=0.0, build=0.0, setup=0.0)
         t0, c0 = time.perf_counter(), time.thread_time()
         run_sweep(spec, os.path.join(tmp, f"r{r}"), device="cpu", batch=batch)
         wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
         rest = cpu - spent["kernels"] - spent["build"]
         rows.append({"wall_s": wall, "cpu_s": cpu, "points_per_s": points / wall, "kernel_s": spent["kernels"],
-                     "build_ms_per_point": 1e3 * spent["build"] / points, "host_us_per_point_frame": 1e6 * rest / (points * frames)})
+                     "build_ms_per_point": 1e3 * spent["build"] / points, "setup_ms": 1e3 * spent["setup"],
+                     "host_us_per_point_frame": 1e6 * rest / (points * frames)})
     return rows
 
 
@@ -227,17 +231,17 @@ def main() -> None:
                    "--scene", args.scene, "--batch", str(args.batch or args.points)]
             out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
             runs[tree].append(json.loads(out.strip().splitlines()[-1]))
-    keys = ["points_per_s", "build_ms_per_point", "host_us_per_point_frame", "kernel_s"]
+    keys = ["points_per_s", "build_ms_per_point", "setup_ms", "host_us_per_point_frame", "kernel_s"]
     median = {t: {k: statistics.median(r[k] for r in rows) for k in keys} for t, rows in runs.items()}
     print(f"batched sweep host time on the CPU ({os.cpu_count()} cores): {args.points} points of {args.scene} x {args.frames} frames, batches of {args.batch or args.points}, "
           f"remesh_on=device, medians of {args.rounds} alternated rounds (ratio: to the first tree)")
-    print(f"{'tree':<34}{'points/s':>10}{'build ms/pt':>13}{'host us/pt-frame':>18}{'kernel s':>10}")
+    print(f"{'tree':<34}{'points/s':>10}{'build ms/pt':>13}{'set-up ms':>11}{'host us/pt-frame':>18}{'kernel s':>10}")
     first = median[trees[0]]
     for t in trees:
         m = median[t]
-        print(f"{t[-34:]:<34}{m['points_per_s']:>10.2f}{m['build_ms_per_point']:>13.3f}{m['host_us_per_point_frame']:>18.1f}{m['kernel_s']:>10.3f}")
+        print(f"{t[-34:]:<34}{m['points_per_s']:>10.2f}{m['build_ms_per_point']:>13.3f}{m['setup_ms']:>11.1f}{m['host_us_per_point_frame']:>18.1f}{m['kernel_s']:>10.3f}")
         print(f"{'  ratio':<34}{m['points_per_s'] / first['points_per_s']:>10.2f}{m['build_ms_per_point'] / first['build_ms_per_point']:>13.2f}"
-              f"{m['host_us_per_point_frame'] / first['host_us_per_point_frame']:>18.2f}{m['kernel_s'] / first['kernel_s']:>10.2f}")
+              f"{m['setup_ms'] / first['setup_ms']:>11.2f}{m['host_us_per_point_frame'] / first['host_us_per_point_frame']:>18.2f}{m['kernel_s'] / first['kernel_s']:>10.2f}")
     from airmesh_warp.tools.bench import git_commit
 
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
