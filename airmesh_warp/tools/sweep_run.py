@@ -86,10 +86,9 @@ _COLLECTIONS_LOCK = threading.Lock()
 
 @contextmanager
 def _no_full_collections():
-    """The frames (and a batch's build and set-up) run without Python's full (oldest-generation) collections;
-    the young ones go on. A full collection traverses every tracked object: Warp's kernels and modules and a
-    batch's build are some 200,000 at 256 replicas, one pass of 0.1 s, which the frames' allocations triggered
-    once in a 30-frame batch (and a 256-point build's allocations, in some rounds, once more). The
+    """The frames run without Python's full (oldest-generation) collections; the young ones go on. A full
+    collection traverses every tracked object: Warp's kernels and modules and a batch's build are some 200,000
+    at 256 replicas, one pass of 0.1 s, which the frames' allocations triggered once in a 30-frame batch. The
     collector's own bookkeeping is left as it was (gc.freeze would shrink its count of old objects, and so
     make full collections more frequent after the frames), and one is due where the frames' objects call for it.
     Counted, so that points run in threads of one process (Dask) give the thresholds back once, as they were."""
@@ -183,13 +182,6 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
 
 
 def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -> list[dict]:
-    # the build and set-up as the frames: a batch's build allocates enough to trigger a full collection of
-    # everything tracked (0.1-0.2 s at 256 points, most of a millisecond a point where it lands)
-    with _no_full_collections():
-        return _build_and_run_batch(item, scene, points, values_list)
-
-
-def _build_and_run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -> list[dict]:
     device = item["device"]
     rows: list[dict | None] = [None] * len(points)
     built, keep = [], []
