@@ -67,7 +67,7 @@ def test_particles_out_of_bounds_or_not_finite_are_refused(bad, message):
     from airmesh_warp.errors import InputError
 
     with pytest.raises(InputError, match=message):
-        SceneBuilder("bad").add_collider("c", [(0.0, 0.0), (1.0, 0.0), (bad, 1.0)])
+        SceneBuilder("bad").add_strand("s", [(0.0, 0.0), (1.0, 0.0), (bad, 1.0)])
 
 
 def test_surface_collider_must_be_closed():
