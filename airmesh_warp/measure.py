@@ -41,7 +41,8 @@ class FrameMeasure:
 
     def air_moved(self) -> None:
         """The replicas' spans of the air changed (a 3D batch's flips): each tet's replica is found again."""
-        self._air_replica = None if self.replicas > 1 else self._air_replica
+        if self.replicas > 1:  # a single run's air has no replica array
+            self._air_replica = None
 
     def launch(self, x: wp.array, v: wp.array, quality: wp.array, fm: wp.array, im: wp.array) -> None:
         """Every replica's metrics into fm / im (replica r at 3r), the air's quality into ``quality``."""

@@ -39,9 +39,10 @@ class AirRemeshing:
         flip = dict(flip_quality=s.flip_quality, flip_hysteresis=s.flip_hysteresis)
         if self.model.dimension == 3 and any(remeshed):
             # flips of air tets (remesh3d.py); the cloth and collider triangles stay air faces
-            self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip) if R == 1 else None
+            if R == 1:
+                self.remesher = TetRemesher(self.model.air.elements, self.model.check_triangles, self.device, **flip)
             pack_air(self.model.air)  # the arrays flips rewrite, in one buffer: one upload a pass, and host copies
-            if R > 1:
+            if R > 1:  # reads the packed air
                 self.remesher = self._tet_batch = BatchTetRemeshing(self, remeshed)
             self.solver.air_recolored()
         elif s.remesh_interval > 0 or (R == 1 and remeshed[0]):
@@ -172,10 +173,12 @@ class AirRemeshing:
 
     def _keep_start_air(self) -> None:
         """At a frame's first flip: the air as it was, which a redo of the frame puts back (adaptive_substeps)."""
+        if not self.settings.adaptive_substeps or self._start_air is not None:
+            return
         air = self.model.air
-        if self.settings.adaptive_substeps and self._start_air is None and self._tet_batch is not None:
+        if self._tet_batch is not None:
             self._start_air = self._tet_batch.snapshot()
-        elif self.settings.adaptive_substeps and self._start_air is None:
+        else:
             rest = air.packed.host("rest") if air.packed is not None else air.rest.numpy()  # 3D: the host's values
             self._start_air = (air.elements, rest.copy(), air.min_fraction, air.colors, list(air.offsets))
 
