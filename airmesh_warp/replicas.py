@@ -372,12 +372,6 @@ def intersection_counts(sim, which: list[int]) -> list[int]:
     return counts[np.asarray(which, np.intp)].tolist()
 
 
-def intersections_of(sim, reps: list[Replica]) -> dict[int, int]:
-    """``intersection_counts`` of ``reps`` by replica index."""
-    which = [rep.index for rep in reps]
-    return dict(zip(which, intersection_counts(sim, which)))
-
-
 def record_checks(sim, which: list[int], metrics: dict) -> None:
     """The exact checks of those of replicas ``which`` that check, into ``metrics[r]`` (intersecting pairs, and
     the 3D layer-order violations)."""

@@ -12,7 +12,7 @@ from airmesh_warp.errors import InputError
 from airmesh_warp.model import Model
 from airmesh_warp.params import SOLVER_PARAMS
 from airmesh_warp.readback import Readback
-from airmesh_warp.replicas import intersections_of
+from airmesh_warp.replicas import intersection_counts
 from airmesh_warp.replicas import MERGE_RULES
 from airmesh_warp.tools.cli import main
 
@@ -130,7 +130,7 @@ def test_cli_summary_names_the_frames_checked(tmp_path, capsys):
 
 
 def test_a_2d_batch_is_checked_in_one_pass_with_each_replicas_count():
-    """The exact check of a 2D batch runs over all replicas at once (replicas.intersections_of): each replica's
+    """The exact check of a 2D batch runs over all replicas at once (replicas.intersection_counts): each replica's
     count equals its own check, with crossings made in two of three replicas."""
     scene = load_scene("pile_2d")
     values = [scene.resolve({"bodies": 4, "frames": 1, "seed": s}) for s in (1, 2, 3)]
@@ -141,6 +141,6 @@ def test_a_2d_batch_is_checked_in_one_pass_with_each_replicas_count():
         lo, hi = rep.span.particles
         x[lo:hi, :2] += rng.normal(scale=scale, size=(hi - lo, 2))
     batch.state.x.assign(x)
-    counts = intersections_of(batch, batch.replicas)
+    counts = dict(enumerate(intersection_counts(batch, [rep.index for rep in batch.replicas])))
     alone = {rep.index: rep.count_intersections() for rep in batch.replicas}
     assert counts == alone and alone[0] == 0 and alone[1] > 0 and alone[2] > 0
