@@ -54,7 +54,9 @@ class RecordedLaunches:
     """Kernel launches on ``device`` recorded once and replayed while they get the same arguments: the same array
     objects (held here, so that no other array takes their id), equal numbers and the same dim. A frame's fixed
     launches (metrics, the 2D check) then cost a replay (a few us of host time) instead of packing their
-    arguments (~12-40 us each). Other arguments (structs, whose fields may change in place) are packed each time."""
+    arguments (~12-40 us each). Other arguments (structs, whose fields may change in place) are packed each time.
+    Unlike KeptBuffers.run (CPU only, a record per set of arrays, for the remesher's buffers) it keeps one record
+    per kernel on any device, so arrays a frame replaced (the air after flips) are let go with it."""
 
     def __init__(self, device):
         self.device = device
