@@ -33,20 +33,28 @@ class KeptBuffers:
         return arr
 
     def run(self, kernel, dim: int, params: list) -> None:
-        """wp.launch(kernel, dim, params), recorded once per set of arrays; numbers set anew each call."""
+        """wp.launch(kernel, dim, params), recorded once per set of arrays; the numbers and dim set anew only where
+        they changed (each set costs a few us of Warp's packing: a round's launches are most of their cost)."""
         if dim <= 0:
             return
         key = (kernel, *(id(p) for p in params if isinstance(p, wp.array)))
-        cmd = self._launches.get(key)
-        if cmd is None:
+        entry = self._launches.get(key)
+        if entry is None:
             if len(self._launches) > 64:  # buffers replaced as they grew: let the old launches go
                 self._launches.clear()
-            cmd = self._launches[key] = wp.launch(kernel, dim=dim, inputs=params, device=self.device, record_cmd=True)
+            cmd = wp.launch(kernel, dim=dim, inputs=params, device=self.device, record_cmd=True)
+            numbers = [(i, p) for i, p in enumerate(params) if not isinstance(p, wp.array)]
+            entry = self._launches[key] = [cmd, numbers, dim]
         else:
-            for i, p in enumerate(params):
-                if not isinstance(p, wp.array):
+            cmd, numbers, last_dim = entry
+            for j, (i, held) in enumerate(numbers):
+                p = params[i]
+                if type(p) is not type(held) or p != held:
                     cmd.set_param_at_index(i, p)
-            cmd.set_dim(dim)
+                    numbers[j] = (i, p)
+            if dim != last_dim:
+                cmd.set_dim(dim)
+                entry[2] = dim
         cmd.launch()
 
 

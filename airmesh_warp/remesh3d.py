@@ -215,13 +215,15 @@ class TetRemesher:
             if len(self._launches) > 64:  # a caller passing fresh arrays each call: keep the cache small
                 self._launches.clear()
             cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
-            entry = self._launches[key] = (cmd, list(inputs[:moving]))
-        cmd, held = entry
+            entry = self._launches[key] = [cmd, list(inputs[:moving]), dim]
+        cmd, held, last_dim = entry
         for i in range(moving):
             if held[i] is not inputs[i]:
                 cmd.set_param_at_index(i, inputs[i])
                 held[i] = inputs[i]
-        cmd.set_dim(dim)
+        if dim != last_dim:  # set_dim costs a few us of Warp's checks
+            cmd.set_dim(dim)
+            entry[2] = dim
         cmd.launch()
 
     def _qualities(self, x, ahead) -> None:
@@ -395,8 +397,10 @@ class TetRemesher:
             keep = flips.ok & positive(frames, flips, self._round_buffers)
             if self.moving is not None:
                 keep &= self._with_moving_vertices(flips)
-            flips = flips.take(np.flatnonzero(keep))
-            chosen = flips.take(select(flips, len(self.tets), self._round_buffers))
+            if not keep.all():  # (a large round's flips often all pass: no copies of the batch then)
+                flips = flips.take(np.flatnonzero(keep))
+            picked = select(flips, len(self.tets), self._round_buffers)  # ascending rows
+            chosen = flips if len(picked) == len(flips.gain) else flips.take(picked)
             if len(chosen.gain) == 0:
                 break
             source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction, frames[0][3])

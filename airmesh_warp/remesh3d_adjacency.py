@@ -308,7 +308,7 @@ class TetAdjacency(CandidateArrays):
 
     def _candidates_by_kernels(self, fk, fo, ek, eo, face_out=None, edge_out=None):
         """_all_candidates' lists (pairs, keys) and (ends, keys, degrees, tets) from the kernels face_candidates and
-        ring_candidates, copied out of kept buffers; the entries read where they are (kept buffers ``face_out``,
+        ring_candidates, as views of kept buffers; the entries read where they are (kept buffers ``face_out``,
         ``edge_out`` where those hold them: recorded launches; else Warp arrays over them)."""
         kept, n, m, r = self.kept, len(fk), len(ek), self.max_ring
         if self._protected_dev is None:
@@ -327,7 +327,9 @@ class TetAdjacency(CandidateArrays):
             else:
                 wp.launch(kernel, dim=1, device="cpu", inputs=args)
         p, q = int(pairs_counted[0]), int(rings_counted[0])
-        return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
+        # views, not copies: the lists' arrays until the next listing writes these buffers again, which replaces
+        # the lists (a list edited later grows into arrays of its own: Candidates.replace)
+        return (pairs_view[:p], pair_keys_view[:p]), tuple(view[:q] for _, view in rings)
 
     def update(self, tets: np.ndarray, changed: np.ndarray, gone: np.ndarray, gone_tets: np.ndarray, k_old: int):
         """After a round that rewrote the k_old tets before it into ``tets``: the tets ``changed`` are new,

@@ -34,7 +34,8 @@ from airmesh_warp.scenes import BUILTIN
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # (path in the repository, the module's name in the package, its name when loaded from REF), in import order
-REF_MODULES = [("kernels/remesh3d.py", "airmesh_warp.kernels.remesh3d", "airmesh_warp.kernels._remesh3d_ref"),
+REF_MODULES = [("airmesh_warp/kept_buffers.py", "airmesh_warp.kept_buffers", "airmesh_warp._kept_buffers_ref"),
+               ("kernels/remesh3d.py", "airmesh_warp.kernels.remesh3d", "airmesh_warp.kernels._remesh3d_ref"),
                ("kernels/remesh3d_adjacency.py", "airmesh_warp.kernels.remesh3d_adjacency", "airmesh_warp.kernels._remesh3d_adjacency_ref"),
                ("kernels/remesh3d_round.py", "airmesh_warp.kernels.remesh3d_round", "airmesh_warp.kernels._remesh3d_round_ref"),
                ("airmesh_warp/remesh3d_entries.py", "airmesh_warp.remesh3d_entries", "airmesh_warp._remesh3d_entries_ref"),
