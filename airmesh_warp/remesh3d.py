@@ -35,6 +35,7 @@ from .geometry.predicates import float32_coordinates_safe
 from .kept_buffers import KeptBuffers
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .kernels import remesh3d_round as krr
 from .readback import Readback
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import six_volumes
@@ -386,13 +387,8 @@ class TetRemesher:
                 else:  # on the CPU views of the arrays
                     x32 = self._host(x)
                     ahead32 = x32 if ahead is x else self._host(ahead)
-                p = x32.astype(np.float64)
-                p_ahead = p if ahead is x else ahead32.astype(np.float64)
-                # with coordinate-major copies, and whether the predicates may skip their range test on them
-                # (and in a float64 device buffer, once a pass, for the round's kernels)
-                kept = self._round_buffers
-                frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32), None if kept is None else kept.put(name, q, wp.vec3d))
-                          for q, q32, name in (((p, x32, "p"),) if p_ahead is p else ((p, x32, "p"), (p_ahead, ahead32, "p_ahead")))]
+                frames = self._frames(((x, x32, "p"),) if ahead is x else ((x, x32, "p"), (ahead, ahead32, "p_ahead")))
+                p, p_ahead = frames[0][0], frames[-1][0]
             flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3])
             keep = flips.ok & positive(frames, flips, self._round_buffers)
             if self.moving is not None:
@@ -413,6 +409,26 @@ class TetRemesher:
         return TetRemeshResult(c[KINDS.index("23")], c[KINDS.index(3)], sum(c[KINDS.index(n)] for n in RING_SIZES[1:]),
                                sum(c[KINDS.index(-n)] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
+
+    def _frames(self, positions) -> list:
+        """Per (positions, their host values (float32), a buffer name): the points in float64, coordinate-major
+        (None: made where the exact path needs them, remesh3d_round.positive), whether the predicates may skip their
+        range test on them, and (on the CPU) a float64 device buffer of them, once a pass, for the round's kernels
+        (there one launch, kernels.remesh3d_round.points_float64, makes the points and their safety test)."""
+        kept = self._round_buffers
+        frames = []
+        for x, x32, name in positions:
+            if kept is None:
+                q = x32.astype(np.float64)
+                frames.append((q, np.ascontiguousarray(q.T), float32_coordinates_safe(x32), None))
+                continue
+            q_dev, q = kept.buffer(name, len(x32), wp.vec3d)
+            unsafe, unsafe_view = kept.buffer(name + "_unsafe", 1, wp.int32)
+            unsafe_view[0] = 0
+            self._launch(krr.points_float64, len(x32), [x], [q_dev, unsafe])  # x: a moving argument (fresh arrays a pass)
+            safe = bool(unsafe_view[0] == 0) or float32_coordinates_safe(x32)  # that test fails: the general one
+            frames.append((q[: len(x32)], None, safe, q_dev))
+        return frames
 
     def _with_moving_vertices(self, flips) -> np.ndarray:
         """Whether each of the flips' new tets has a moving vertex (``moving``)."""

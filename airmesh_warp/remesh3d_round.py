@@ -213,8 +213,8 @@ def _ring_ok(adj, there: np.ndarray, look: np.ndarray, flat: np.ndarray, three: 
 
 def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarray:
     """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
-    ahead: points (n, 3), coordinate-major points (3, n), their coordinates_safe, the points as a float64 device
-    array (with ``kept``; else None)). ``kept``: where given, the
+    ahead: points (n, 3), coordinate-major points (3, n) (None with ``kept``: made here where the exact path needs them), their
+    coordinates_safe, the points as a float64 device array (with ``kept``; else None)). ``kept``: where given, the
     float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip) and
     only the flips it leaves undecided go through the exact predicate here."""
     if kept is not None:
@@ -230,7 +230,8 @@ def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarra
             out &= res != krr.FLIP_NOT_POSITIVE
             undecided = np.flatnonzero(res == krr.FLIP_UNDECIDED)
             if len(undecided):
-                out[undecided] &= _positive_exact([(points_cm, safe)], flips.take(undecided))
+                cm = np.ascontiguousarray(points.T) if points_cm is None else points_cm
+                out[undecided] &= _positive_exact([(cm, safe)], flips.take(undecided))
         return out
     return _positive_exact([(cm, safe) for _, cm, safe, _ in frames], flips)
 

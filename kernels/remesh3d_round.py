@@ -239,3 +239,23 @@ def positive_flips(p: wp.array(dtype=wp.vec3d), new_rows: wp.array3d(dtype=wp.in
             elif s <= 0:
                 out = FLIP_NOT_POSITIVE
     result[f] = wp.uint8(out)
+
+
+# geometry.predicates.float32_coordinates_safe's sufficient test: every |x| <= SAFE_MAX / 2, every non-zero |x| >= 2**-77
+FLOAT32_SAFE_LARGEST = wp.constant(wp.float64(2.0**99))
+FLOAT32_SAFE_SMALLEST = wp.constant(wp.float64(2.0**-77))
+
+
+@wp.kernel
+def points_float64(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3d), unsafe: wp.array(dtype=wp.int32)):
+    """p = x in float64 (exact), and unsafe[0] = 1 where a coordinate fails float32_coordinates_safe's sufficient
+    test (NaN and inf fail it too; the host then runs the general test): a pass's positions for the round's kernels
+    in one launch instead of numpy's cast, copy and eight passes of that test."""
+    i = wp.tid()
+    v = x[i]
+    q = wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
+    p[i] = q
+    for j in range(3):
+        a = wp.abs(q[j])
+        if not (a <= FLOAT32_SAFE_LARGEST and (a == wp.float64(0.0) or a >= FLOAT32_SAFE_SMALLEST)):
+            unsafe[0] = 1

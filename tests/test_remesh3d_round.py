@@ -95,6 +95,7 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     kept = KeptBuffers()
     dev = kept.put("p", points, wp.vec3d)
     assert np.array_equal(exact, positive([(points, cm, False, dev)], flips, kept))
+    assert np.array_equal(exact, positive([(points, None, False, dev)], flips, kept))  # the coordinate-major copy made there
     assert (kept.buffer("positive", 200, wp.uint8)[1][:200] == krr.FLIP_UNDECIDED).sum() > 10  # the exact path was taken
     assert np.array_equal(exact, positive([(points, cm, predicates.coordinates_safe(points), dev)], flips, kept))
     made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
@@ -104,6 +105,24 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     # the filter's bound and the flatness are the host's
     assert float(krr.O3D_ERRBOUND) == predicates.O3D_ERRBOUND and float(krr.BOUNDARY_FLATNESS) == BOUNDARY_FLATNESS
     assert float(krr.SAFE_MIN) == predicates.SAFE_MIN and float(krr.SAFE_MAX) == predicates.SAFE_MAX
+
+
+def test_points_kernel_is_the_float64_cast_and_the_float32_safety_test():
+    """kernels.remesh3d_round.points_float64 (through TetRemesher._frames): the float64 points numpy's cast gives
+    and float32_coordinates_safe's answer, also where its sufficient test fails (tiny, huge, inf, NaN)."""
+    rng = np.random.default_rng(3)
+    tets = np.array([[0, 1, 2, 3]])
+    remesher = TetRemesher(tets, np.zeros((0, 3), np.int64), "cpu")
+    for odd in (None, 1e-30, 3e-20, 1e30, np.inf, np.nan, 0.0):
+        x32 = rng.normal(size=(50, 3)).astype(np.float32)
+        if odd is not None:
+            x32[7, 1] = odd
+        x = wp.array(x32, dtype=wp.vec3, device="cpu")
+        (q, cm, safe, q_dev), = remesher._frames([(x, x.numpy(), "p")])
+        assert cm is None and np.array_equal(q, x32.astype(np.float64), equal_nan=True)
+        assert np.array_equal(q_dev.numpy()[:50], q, equal_nan=True)
+        assert safe == predicates.float32_coordinates_safe(x32)
+        assert safe == (odd is None or abs(odd) < 1e29)  # 1e-30: safe by the general test (the sufficient one fails)
 
 
 def test_entry_keys_kernel_gives_the_numpy_entries():
