@@ -257,11 +257,11 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     m = len(flips.gain)
     gain = flips.gain.astype(np.float64)
     order = np.argsort(-gain, kind="stable")
-    rank = np.empty(m, np.int64)
-    rank[order] = np.arange(m)
     alive = np.ones(m, bool)
     # two flips of a kind making the same new edge or face (possible only in a folded mesh): the best ranked wins
-    if m > 1:
+    if m > 1 and _same_kind_and_key(flips):
+        rank = np.empty(m, np.int64)
+        rank[order] = np.arange(m)
         ko = np.lexsort((rank, flips.key, flips.kind))
         same = (flips.key[ko[1:]] == flips.key[ko[:-1]]) & (flips.kind[ko[1:]] == flips.kind[ko[:-1]])
         alive[ko[1:][same]] = False
@@ -275,6 +275,8 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
         kept.run(krr.select_greedy, 1, [m, kept.put("order", order, wp.int64), kept.put("alive", alive.view(np.uint8), wp.uint8),
                                          kept.put("old", flips.old, wp.int64, (OLD_WIDTH,)), used, chosen])
         return np.flatnonzero(chosen_view[:m])
+    rank = np.empty(m, np.int64)
+    rank[order] = np.arange(m)
     slots = np.where(flips.old >= 0, flips.old, k)  # slot k: padding
     width = slots.shape[1]
     chosen = np.zeros(m, bool)
@@ -294,13 +296,23 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     return np.flatnonzero(chosen)
 
 
+def _same_kind_and_key(flips: Flips) -> bool:
+    """Whether two of the flips are of one kind and have one key (else select need not rank them by key): one sort
+    of (kind, key) packed in an int64 where the keys fit in 58 bits (a tenth of the lexsort select runs otherwise)."""
+    key = flips.key
+    if key.min() < 0 or key.max() >= 1 << 58:
+        return True
+    packed = np.sort((flips.kind << 58) | key)
+    return bool((packed[1:] == packed[:-1]).any())
+
+
 def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, kept: KeptBuffers | None = None,
            p_dev: wp.array | None = None):
     """The new tets of the flips (row by row, in order), each one's rest value and minimum fraction: a flip's
     total rest shared in proportion to its new tets' volumes now (float64), each capped at half its volume
     over the fraction, which is the mean of the old tets' (remesh3d.TetRemesher.remesh). ``kept``: where given,
-    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values), with the
-    positions in ``p_dev`` (float64)."""
+    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values; returned as
+    views of the buffers, valid until the next call), with the positions in ``p_dev`` (float64)."""
     if kept is not None:
         m = len(flips.gain)
         first = np.cumsum(flips.new_count)
@@ -315,7 +327,7 @@ def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, 
                                       kept.put("old_count", flips.old_count, wp.int64),
                                       kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64),
                                       kept.put("first", first, wp.int64), new_tets, share, frac])
-        return tets_view[:total].copy(), share_view[:total].copy(), frac_view[:total].copy()
+        return tets_view[:total], share_view[:total], frac_view[:total]
     made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
     new_tets = flips.new[made]
     c = np.zeros(made.shape)
