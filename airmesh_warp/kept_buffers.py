@@ -16,6 +16,7 @@ class KeptBuffers:
     def __init__(self):
         self.device = wp.get_device("cpu")
         self._buffers: dict = {}  # name -> (wp.array, its numpy view)
+        self._rows: dict = {}  # name -> the view of its first rows that rows() gave last
         self._launches: dict = {}
 
     def buffer(self, name: str, n: int, dtype, tail: tuple = ()):
@@ -27,10 +28,19 @@ class KeptBuffers:
         return entry
 
     def put(self, name: str, host: np.ndarray, dtype, tail: tuple = ()) -> wp.array:
-        """The buffer ``name`` with ``host`` in its first rows (numpy casts the dtype)."""
+        """The buffer ``name`` with ``host`` in its first rows (numpy casts the dtype); nothing copied where ``host``
+        is the view ``rows`` gave last for ``name`` (those rows already: a kernel's output handed on)."""
         arr, view = self.buffer(name, len(host), dtype, tail)
-        view[: len(host)] = host
+        if host is not self._rows.get(name):
+            view[: len(host)] = host
+            self._rows.pop(name, None)  # that view now shows these rows
         return arr
+
+    def rows(self, name: str, n: int, dtype, tail: tuple = ()):
+        """(wp.array, the view of its first n rows) of the buffer ``name``; put of that view copies nothing."""
+        arr, view = self.buffer(name, n, dtype, tail)
+        rows = self._rows[name] = view[:n]
+        return arr, rows
 
     def run(self, kernel, dim: int, params: list) -> None:
         """wp.launch(kernel, dim, params), recorded once per set of arrays; the numbers and dim set anew only where

@@ -31,6 +31,10 @@ OLD_WIDTH = kr3.MAX_RING
 NEW_WIDTH = 2 * (kr3.MAX_RING - 2)
 _MAX_RING = kr3.MAX_RING
 _NO_RANK = np.iinfo(np.int64).max
+_THREE = KINDS.index(3)
+# the batch's kept buffers on the CPU (_build_by_kernel: kernels.remesh3d_round.build_flips' outputs)
+_BATCH = [("kind", wp.int64, ()), ("old", wp.int64, (OLD_WIDTH,)), ("old_count", wp.int64, ()), ("new", wp.int64, (NEW_WIDTH, 4)),
+          ("new_count", wp.int64, ()), ("key", wp.int64, ()), ("lookups", wp.int64, (4,)), ("flat", wp.uint8, ())]
 
 
 def _fan_columns() -> np.ndarray:
@@ -86,11 +90,13 @@ class Flips:
 
 
 def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None,
-          p_dev: wp.array | None = None) -> Flips:
+          p_dev: wp.array | None = None, tets_dev: wp.array | None = None) -> Flips:
     """The flips of the marked rows ``pairs`` of the adjacency's pair list and ``rings`` of its ring list (in
-    KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the
-    edge removals are built by a kernel on its buffers (kernels.remesh3d_round.build_ring_flips), with the
-    positions ``p`` in ``p_dev`` (float64)."""
+    KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the whole batch is
+    built by one kernel on its buffers (_build_by_kernel), with the positions ``p`` in ``p_dev`` (float64) and
+    ``tets`` in ``tets_dev`` (the marking's)."""
+    if kept is not None:
+        return _build_by_kernel(adj, pairs, rings, kept, p_dev, tets_dev)
     pl, rl = adj.pair_list, adj.ring_list
     m23, m = len(pairs), len(pairs) + len(rings)
     kind = np.zeros(m, np.int64)
@@ -109,10 +115,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
         gain[:m23] = pl.take_mark(0, pairs)
         lookups.append(key[:m23])
     r = slice(m23, m)
-    if kept is not None and len(rings):
-        built = _build_rings_by_kernel(adj, tets, p_dev, rings, kept, Flips(kind[r], old[r], old_count[r], new[r], new_count[r], gain[r], key[r]))
-        lookups.append(built[0][built[0] >= 0])
-    elif len(rings):
+    if len(rings):
         degree = rl.take(1, rings)
         open_ring = rl.take_mark(2, rings) == kr3.RING_OPEN
         kind[r] = ring_kind_index(degree, open_ring)
@@ -140,9 +143,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     ok = np.ones(m, bool)
     if m23:
         ok[:m23] = ~there[:m23]
-    if kept is not None and len(rings):
-        ok[r] = _ring_ok(adj, there[m23:], *built)
-    elif len(rings):
+    if len(rings):
         made[made] = there[m23 : m23 + np.count_nonzero(made)]  # now: the made diagonals in the mesh already
         ok[r] = ~made.any(1)
         key[r] = diagonals[:, 0]
@@ -165,50 +166,36 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     return flips
 
 
-def _build_rings_by_kernel(adj, tets, p_dev, rings, kept: KeptBuffers, out: Flips):
-    """build's edge removals by kernels.remesh3d_round.build_ring_flips, written into ``out`` (views of the
-    batch's rows); returns (their edges to look up (m, 4), -1 where none; whether each is flat enough; the 3-2
-    flips among them and their new faces) for _ring_ok."""
-    rl = adj.ring_list
-    m = len(rings)
-    degree = rl.take(1, rings)
-    walked = rl.take_mark(2, rings)
-    open_ring = walked == kr3.RING_OPEN
-    out.kind[:] = ring_kind_index(degree, open_ring)
-    out.old[:] = rl.take(2, rings)
-    out.old_count[:] = degree
-    out.gain[:] = rl.take_mark(0, rings)
-    ring = rl.take_mark(3, rings)
-    new, new_view = kept.buffer("ring_new", m, wp.int64, (NEW_WIDTH, 4))
-    count, count_view = kept.buffer("ring_new_count", m, wp.int64)
-    keys, keys_view = kept.buffer("ring_lookups", m, wp.int64, (4,))
-    flat, flat_view = kept.buffer("ring_flat", m, wp.uint8)
-    old_tets = np.take(tets, np.maximum(out.old, 0), axis=0)  # (m, OLD_WIDTH, 4), for the open rings' flatness
-    kept.run(krr.build_ring_flips, m, [p_dev, kept.put("old_tets", old_tets, wp.int64, (OLD_WIDTH, 4)),
-                                       kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", degree, wp.int64),
-                                       kept.put("walked", walked, wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
-                                       kept.put("rings", ring, wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
-                                       adj.base, int(kr3.RING_OPEN),
-                                       new, count, keys, flat])
-    out.new[:] = new_view[:m]
-    out.new_count[:] = count_view[:m]
-    look = keys_view[:m]
-    out.key[:] = np.where(open_ring, look[:, 3], look[:, 0])  # a removal's key: its chord (open) or first diagonal
-    three = np.flatnonzero(~open_ring & (degree == 3))  # the 3-2 flips: their key is their new face
-    faces = adj.face_keys_of(ring[three, :3])
-    out.key[three] = faces
-    return look, flat_view[:m] != 0, three, faces
-
-
-def _ring_ok(adj, there: np.ndarray, look: np.ndarray, flat: np.ndarray, three: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Whether each edge removal _build_rings_by_kernel built makes no edge or face the mesh has (``there``:
-    what its lookups found) and, open, is flat enough."""
+def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev) -> Flips:
+    """build's batch by kernels.remesh3d_round.build_flips (one launch for every kind), its arrays views of kept
+    buffers named as positive, select and shares name theirs (KeptBuffers.put then copies nothing): valid until
+    the next round's build. Its new edges and a 3-2 flip's new face looked up here (``ok``)."""
+    pl, rl = adj.pair_list, adj.ring_list
+    m23, m = len(pairs), len(pairs) + len(rings)
+    gain = kept.rows("gain", m, wp.float32)[1]
+    gain[:m23] = pl.take_mark(0, pairs)
+    gain[m23:] = rl.take_mark(0, rings)
+    pack_faces = adj.base ** 3 < 1 << 62
+    out = [kept.rows(name, m, dtype, tail) for name, dtype, tail in _BATCH]
+    kept.run(krr.build_flips, m, [p_dev, tets_dev, m23, kept.put("pair_rows", pl.take(0, pairs), wp.int64, (2,)),
+                                  kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", rl.take(1, rings), wp.int64),
+                                  kept.put("ring_rows", rl.take(2, rings), wp.int64, (OLD_WIDTH,)),
+                                  kept.put("walked", rl.take_mark(2, rings), wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
+                                  kept.put("rings", rl.take_mark(3, rings), wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
+                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), *(buf for buf, _ in out)])
+    kind, old, old_count, new, new_count, key, look, flat = (rows for _, rows in out)
+    made = look >= 0
     hit = np.zeros(look.shape, bool)
-    hit[look >= 0] = there
-    ok = ~hit.any(1) & flat
+    hit[made] = adj.has_edge(look[made])
+    ok = ~hit.any(1) & (flat != 0)
+    three = np.flatnonzero(kind == _THREE)  # the 3-2 flips: their new face must not be in the mesh
     if len(three):
-        ok[three] &= ~adj.has_face(faces)
-    return ok
+        if not pack_faces:
+            key[three] = adj.face_keys_of(rl.take_mark(3, rings[three - m23])[:, :3])
+        ok[three] &= ~adj.has_face(key[three])
+    flips = Flips(kind, old, old_count, new, new_count, gain, key)
+    flips.ok = ok
+    return flips
 
 
 def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarray:

@@ -117,61 +117,132 @@ def edge_key64(a: wp.int64, b: wp.int64, base: wp.int64):
     return wp.min(a, b) * base + wp.max(a, b)
 
 
+@wp.func
+def face_key64(a: wp.int64, b: wp.int64, c: wp.int64, base: wp.int64):
+    """remesh3d_adjacency.packed_face_keys of the triple (where base**3 < 2**62)."""
+    lo = wp.min(wp.min(a, b), c)
+    hi = wp.max(wp.max(a, b), c)
+    return (lo * base + (a + b + c - lo - hi)) * base + hi
+
+
+@wp.func
+def first_not_in(t: wp.vec4i, other: wp.vec4i):
+    """The first slot of t whose vertex ``other`` lacks (0 where it has them all: numpy's argmin of none)."""
+    for i in range(4):
+        if t[i] != other[0] and t[i] != other[1] and t[i] != other[2] and t[i] != other[3]:
+            return i
+    return 0
+
+
 @wp.kernel
-def build_ring_flips(p: wp.array(dtype=wp.vec3d), old_tets: wp.array3d(dtype=wp.int64), edges: wp.array2d(dtype=wp.int64),
-                     degree: wp.array(dtype=wp.int64), walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32),
-                     rings: wp.array2d(dtype=wp.int32), tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
-                     lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
-    """Edge removal f onto the fan from ring vertex choice[f] (remesh3d_round.build, its numpy path): its new tets, the
-    edges to look up (its diagonals f0-f2 .. f0-f(s-2), -1 past those; an open ring's chord r0-rn in column 3),
-    and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 for a closed one;
-    old_tets[f, j]: the vertices of its old tet j)."""
+def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23: int, pairs: wp.array2d(dtype=wp.int64),
+                edges: wp.array2d(dtype=wp.int64), degree: wp.array(dtype=wp.int64), ring_tets: wp.array2d(dtype=wp.int64),
+                walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32), rings: wp.array2d(dtype=wp.int32),
+                tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, pack_faces: int,
+                kind: wp.array(dtype=wp.int64), old: wp.array2d(dtype=wp.int64), old_count: wp.array(dtype=wp.int64),
+                new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64), key: wp.array(dtype=wp.int64),
+                lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
+    """Row f of a round's batch (remesh3d_round.build, its numpy path): below m23 the 2-3 flip of the tets pairs[f]
+    (remesh3d_flips.new23), else the edge removal g = f - m23 onto the fan from ring vertex choice[g]. Its kind
+    (index in remesh3d_round.KINDS), old tets (-1 past old_count), new tets, key, the edges to look up (a 2-3 flip's
+    new edge; a removal's diagonals f0-f2 .. f0-f(s-2), and an open ring's chord r0-rn in column 3; -1 where none)
+    and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 otherwise). A 3-2
+    flip's key is its new face's (packed where ``pack_faces``, else left to the host). ``tets``: the mesh now."""
     f = wp.tid()
-    n = int(degree[f])
-    is_open = walked[f] == open_kind
-    size = n
-    if is_open:
-        size = n + 1
-    c = int(choice[f])
-    fan = vec6l()
-    for j in range(6):
-        fan[j] = wp.int64(rings[f, (c + j) % size])
-    top = wp.int64(tops[f])
-    bottom = edges[f, 0] + edges[f, 1] - top
-    for j in range(1, 5):
-        if j < size - 1:
-            row = 2 * (j - 1)
-            new_rows[f, row, 0] = fan[0]
-            new_rows[f, row, 1] = fan[j]
-            new_rows[f, row, 2] = fan[j + 1]
-            new_rows[f, row, 3] = top
-            new_rows[f, row + 1, 0] = fan[j]
-            new_rows[f, row + 1, 1] = fan[0]
-            new_rows[f, row + 1, 2] = fan[j + 1]
-            new_rows[f, row + 1, 3] = bottom
-    new_count[f] = wp.int64(2 * (size - 2))
-    for d in range(3):
+    for j in range(OLD_WIDTH):
+        old[f, j] = wp.int64(-1)
+    for d in range(4):
         lookups[f, d] = wp.int64(-1)
-        if d < size - 3:
-            lookups[f, d] = edge_key64(fan[0], fan[d + 2], base)
-    lookups[f, 3] = wp.int64(-1)
     flat[f] = wp.uint8(1)
-    if is_open:
-        r0 = wp.int64(rings[f, 0])
-        rn = wp.int64(rings[f, n])
-        lookups[f, 3] = edge_key64(r0, rn, base)
-        old_c = wp.float64(0.0)
+    if f < m23:
+        t0 = tets[int(pairs[f, 0])]
+        t1 = tets[int(pairs[f, 1])]
+        i0 = first_not_in(t0, t1)
+        i1 = first_not_in(t1, t0)
+        # the face opposite slot i0, oriented as remesh3d_adjacency.ORIENTED_FACE
+        a = t0[1]
+        b = t0[3]
+        c = t0[2]
+        if i0 == 1:
+            a = t0[0]
+            b = t0[2]
+            c = t0[3]
+        elif i0 == 2:
+            a = t0[0]
+            b = t0[3]
+            c = t0[1]
+        elif i0 == 3:
+            a = t0[0]
+            b = t0[1]
+            c = t0[2]
+        d0 = wp.int64(t0[i0])
+        e0 = wp.int64(t1[i1])
+        face = wp.vec3l(wp.int64(a), wp.int64(b), wp.int64(c))
+        for j in range(3):
+            new_rows[f, j, 0] = face[j]
+            new_rows[f, j, 1] = face[(j + 1) % 3]
+            new_rows[f, j, 2] = e0
+            new_rows[f, j, 3] = d0
+        kind[f] = wp.int64(0)
+        old[f, 0] = pairs[f, 0]
+        old[f, 1] = pairs[f, 1]
+        old_count[f] = wp.int64(2)
+        new_count[f] = wp.int64(3)
+        key[f] = edge_key64(d0, e0, base)
+        lookups[f, 0] = key[f]
+    else:
+        g = f - m23
+        n = int(degree[g])
+        is_open = walked[g] == open_kind
+        size = n
+        kind[f] = wp.int64(n - 2)
+        if is_open:
+            size = n + 1
+            kind[f] = wp.int64(n + 3)
+        for j in range(OLD_WIDTH):
+            old[f, j] = ring_tets[g, j]
+        old_count[f] = wp.int64(n)
+        cc = int(choice[g])
+        fan = vec6l()
         for j in range(6):
-            if j < n:
-                v = wp.abs(six_volume64(p[int(old_tets[f, j, 0])], p[int(old_tets[f, j, 1])], p[int(old_tets[f, j, 2])],
-                                        p[int(old_tets[f, j, 3])]))
-                if j == 0:
-                    old_c = v
-                else:
-                    old_c = old_c + v
-        bulge = six_volume64(p[int(edges[f, 0])], p[int(edges[f, 1])], p[int(r0)], p[int(rn)])
-        if not (wp.abs(bulge) <= BOUNDARY_FLATNESS * old_c):
-            flat[f] = wp.uint8(0)
+            fan[j] = wp.int64(rings[g, (cc + j) % size])
+        top = wp.int64(tops[g])
+        bottom = edges[g, 0] + edges[g, 1] - top
+        for j in range(1, 5):
+            if j < size - 1:
+                row = 2 * (j - 1)
+                new_rows[f, row, 0] = fan[0]
+                new_rows[f, row, 1] = fan[j]
+                new_rows[f, row, 2] = fan[j + 1]
+                new_rows[f, row, 3] = top
+                new_rows[f, row + 1, 0] = fan[j]
+                new_rows[f, row + 1, 1] = fan[0]
+                new_rows[f, row + 1, 2] = fan[j + 1]
+                new_rows[f, row + 1, 3] = bottom
+        new_count[f] = wp.int64(2 * (size - 2))
+        for d in range(3):
+            if d < size - 3:
+                lookups[f, d] = edge_key64(fan[0], fan[d + 2], base)
+        key[f] = lookups[f, 0]
+        if is_open:
+            r0 = wp.int64(rings[g, 0])
+            rn = wp.int64(rings[g, n])
+            lookups[f, 3] = edge_key64(r0, rn, base)
+            key[f] = lookups[f, 3]
+            old_c = wp.float64(0.0)
+            for j in range(6):
+                if j < n:
+                    t = tets[int(ring_tets[g, j])]
+                    v = wp.abs(six_volume64(p[t[0]], p[t[1]], p[t[2]], p[t[3]]))
+                    if j == 0:
+                        old_c = v
+                    else:
+                        old_c = old_c + v
+            bulge = six_volume64(p[int(edges[g, 0])], p[int(edges[g, 1])], p[int(r0)], p[int(rn)])
+            if not (wp.abs(bulge) <= BOUNDARY_FLATNESS * old_c):
+                flat[f] = wp.uint8(0)
+        elif n == 3 and pack_faces != 0:
+            key[f] = face_key64(wp.int64(rings[g, 0]), wp.int64(rings[g, 1]), wp.int64(rings[g, 2]), base)
 
 
 O3D_ERRBOUND = wp.constant(wp.float64(predicates.O3D_ERRBOUND))
