@@ -358,6 +358,8 @@ class TetAdjacency(CandidateArrays):
                     out = [self.kept.buffer(f"merged_{name}_{part}", room, wp.int64) for part in ("keys", "owner")]
                 keys, owner = _merge_into(entries, stale, new_keys, new_owner, bound, None if out is None else [view for _, view in out])
                 merged.append((SortedEntries(keys, owner, bound), out))
+                if out is not None:
+                    merged[-1][0].keys_dev = out[0][0]  # the keys' Warp array (lookup_arrays)
             (self.faces, face_out), (self.edges, edge_out) = merged
             self.owners = k
             self._all_candidates(face_out, edge_out)
@@ -406,6 +408,15 @@ class TetAdjacency(CandidateArrays):
         np.floor_divide(key, self.base, out=ends[:, 0])
         np.subtract(key, ends[:, 0] * self.base, out=ends[:, 1])
         return ends, key, size, tets
+
+    def lookup_arrays(self):
+        """(edge keys, their count, face keys, their count): Warp arrays of every live edge and face key, sorted,
+        where the entries are one sorted run in kept buffers (after a large round, until a small one edits them),
+        for the round's kernel to search (kernels.remesh3d_round.build_flips); else None (has_edge, has_face)."""
+        e, f = self.edges, self.faces
+        if e.keys_dev is None or f.keys_dev is None or e.alive is not None or f.alive is not None or len(e.delta_keys) or len(f.delta_keys):
+            return None
+        return e.keys_dev, len(e.base_keys), f.keys_dev, len(f.base_keys)
 
     def has_face(self, keys: np.ndarray) -> np.ndarray:
         return self.faces.has(keys)

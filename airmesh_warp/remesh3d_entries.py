@@ -96,6 +96,7 @@ class SortedEntries:
 
     def _reset(self, keys, owner) -> None:
         self.base_keys, self.base_owner = keys, owner
+        self.keys_dev = None  # a Warp array whose first len(base_keys) values are base_keys (set by its maker)
         self.alive = None  # None: every base entry is live
         self.dead = 0
         self.delta_keys, self.delta_owner = keys[:0], owner[:0]

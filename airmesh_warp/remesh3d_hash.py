@@ -242,6 +242,10 @@ class HashedAdjacency(CandidateArrays):
         self.kept.run(kh.has_keys, len(query), [self.kept.put(name, query, wp.int64), rows, mask, found])
         return view[: len(query)] != 0
 
+    def lookup_arrays(self):
+        """None: lookups by has_edge and has_face (TetAdjacency.lookup_arrays)."""
+        return None
+
     def has_face(self, keys: np.ndarray) -> np.ndarray:
         return self._has(self.tables.face_rows, self.tables.face_mask, np.asarray(keys, np.int64), "hash_face_query")
 

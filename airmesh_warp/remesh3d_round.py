@@ -34,7 +34,8 @@ _NO_RANK = np.iinfo(np.int64).max
 _THREE = KINDS.index(3)
 # the batch's kept buffers on the CPU (_build_by_kernel: kernels.remesh3d_round.build_flips' outputs)
 _BATCH = [("kind", wp.int64, ()), ("old", wp.int64, (OLD_WIDTH,)), ("old_count", wp.int64, ()), ("new", wp.int64, (NEW_WIDTH, 4)),
-          ("new_count", wp.int64, ()), ("key", wp.int64, ()), ("lookups", wp.int64, (4,)), ("flat", wp.uint8, ())]
+          ("new_count", wp.int64, ()), ("key", wp.int64, ()), ("lookups", wp.int64, (4,)), ("flat", wp.uint8, ()),
+          ("ok", wp.uint8, ())]
 
 
 def _fan_columns() -> np.ndarray:
@@ -176,14 +177,26 @@ def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev) -> F
     gain[:m23] = pl.take_mark(0, pairs)
     gain[m23:] = rl.take_mark(0, rings)
     pack_faces = adj.base ** 3 < 1 << 62
+    # the mesh's sorted edge and face keys where the kernel may search them (else looked up here)
+    search = adj.lookup_arrays() if pack_faces else None
+    if search is None:
+        nothing = kept.buffer("no_keys", 1, wp.int64)[0]
+        keys = [nothing, 0, nothing, 0]
+    else:
+        keys = list(search)
     out = [kept.rows(name, m, dtype, tail) for name, dtype, tail in _BATCH]
     kept.run(krr.build_flips, m, [p_dev, tets_dev, m23, kept.put("pair_rows", pl.take(0, pairs), wp.int64, (2,)),
                                   kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", rl.take(1, rings), wp.int64),
                                   kept.put("ring_rows", rl.take(2, rings), wp.int64, (OLD_WIDTH,)),
                                   kept.put("walked", rl.take_mark(2, rings), wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
                                   kept.put("rings", rl.take_mark(3, rings), wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
-                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), *(buf for buf, _ in out)])
-    kind, old, old_count, new, new_count, key, look, flat = (rows for _, rows in out)
+                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), int(search is not None), *keys,
+                                  *(buf for buf, _ in out)])
+    kind, old, old_count, new, new_count, key, look, flat, found_ok = (rows for _, rows in out)
+    if search is not None:
+        flips = Flips(kind, old, old_count, new, new_count, gain, key)
+        flips.ok = found_ok != 0
+        return flips
     made = look >= 0
     hit = np.zeros(look.shape, bool)
     hit[made] = adj.has_edge(look[made])

@@ -73,6 +73,9 @@ class SwitchingAdjacency:
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return self.sorted.face_keys_of(faces)
 
+    def lookup_arrays(self):
+        return self.active.lookup_arrays()
+
     def has_face(self, keys: np.ndarray) -> np.ndarray:
         return self.active.has_face(keys)
 

@@ -134,26 +134,44 @@ def first_not_in(t: wp.vec4i, other: wp.vec4i):
     return 0
 
 
+@wp.func
+def in_sorted(keys: wp.array(dtype=wp.int64), n: int, q: wp.int64):
+    """Whether q is among the sorted keys[:n] (a binary search)."""
+    lo = int(0)
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < q:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo < n and keys[lo] == q
+
+
 @wp.kernel
 def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23: int, pairs: wp.array2d(dtype=wp.int64),
                 edges: wp.array2d(dtype=wp.int64), degree: wp.array(dtype=wp.int64), ring_tets: wp.array2d(dtype=wp.int64),
                 walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32), rings: wp.array2d(dtype=wp.int32),
-                tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, pack_faces: int,
+                tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, pack_faces: int, search: int,
+                edge_keys: wp.array(dtype=wp.int64), edge_count: int, face_keys: wp.array(dtype=wp.int64), face_count: int,
                 kind: wp.array(dtype=wp.int64), old: wp.array2d(dtype=wp.int64), old_count: wp.array(dtype=wp.int64),
                 new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64), key: wp.array(dtype=wp.int64),
-                lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8)):
+                lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8), ok: wp.array(dtype=wp.uint8)):
     """Row f of a round's batch (remesh3d_round.build, its numpy path): below m23 the 2-3 flip of the tets pairs[f]
     (remesh3d_flips.new23), else the edge removal g = f - m23 onto the fan from ring vertex choice[g]. Its kind
     (index in remesh3d_round.KINDS), old tets (-1 past old_count), new tets, key, the edges to look up (a 2-3 flip's
     new edge; a removal's diagonals f0-f2 .. f0-f(s-2), and an open ring's chord r0-rn in column 3; -1 where none)
     and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 otherwise). A 3-2
-    flip's key is its new face's (packed where ``pack_faces``, else left to the host). ``tets``: the mesh now."""
+    flip's key is its new face's (packed where ``pack_faces``, else left to the host). ``tets``: the mesh now. With
+    ``search``, also ok[f]: flat enough and none of its new edges (nor a 3-2 flip's face) among the sorted
+    ``edge_keys`` (``face_keys``), the mesh's (else the host looks them up)."""
     f = wp.tid()
     for j in range(OLD_WIDTH):
         old[f, j] = wp.int64(-1)
     for d in range(4):
         lookups[f, d] = wp.int64(-1)
     flat[f] = wp.uint8(1)
+    face_there = False
     if f < m23:
         t0 = tets[int(pairs[f, 0])]
         t1 = tets[int(pairs[f, 1])]
@@ -243,6 +261,17 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
                 flat[f] = wp.uint8(0)
         elif n == 3 and pack_faces != 0:
             key[f] = face_key64(wp.int64(rings[g, 0]), wp.int64(rings[g, 1]), wp.int64(rings[g, 2]), base)
+            if search != 0:
+                face_there = in_sorted(face_keys, face_count, key[f])
+    if search != 0:
+        good = flat[f] != wp.uint8(0) and not face_there
+        for d in range(4):
+            if good and lookups[f, d] >= wp.int64(0):
+                if in_sorted(edge_keys, edge_count, lookups[f, d]):
+                    good = False
+        ok[f] = wp.uint8(0)
+        if good:
+            ok[f] = wp.uint8(1)
 
 
 O3D_ERRBOUND = wp.constant(wp.float64(predicates.O3D_ERRBOUND))

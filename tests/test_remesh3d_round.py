@@ -12,7 +12,9 @@ from airmesh_warp.kernels import remesh3d_round as krr
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
 from airmesh_warp.remesh3d_adjacency import TetAdjacency, edge_entries
 from airmesh_warp.remesh3d_flips import BOUNDARY_FLATNESS
-from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, positive, row_sums, select, shares
+from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, build, positive, row_sums, select, shares
+from airmesh_warp.geometry.tetrahedralize import layered_tets
+from airmesh_warp.shapes import square_sheet
 
 from test_remesh3d import moved, slide_case
 
@@ -123,6 +125,73 @@ def test_points_kernel_is_the_float64_cast_and_the_float32_safety_test():
         assert np.array_equal(q_dev.numpy()[:50], q, equal_nan=True)
         assert safe == predicates.float32_coordinates_safe(x32)
         assert safe == (odd is None or abs(odd) < 1e29)  # 1e-30: safe by the general test (the sufficient one fails)
+
+
+def _batch_case(extra_edge: bool):
+    """Marked flips of every kind that build makes: bench_remesh3d.py's slab (two sheets in prisms) with its top
+    slid a cell and every point jittered (2-3 flips, closed and open rings), and beside it two sets of three needle
+    tets around an edge piercing a triangle (3-2 flips; the second's triangle a face of a tet of its own, so not
+    ok). ``extra_edge``: also a tet on the new edge of the first marked 2-3 flip (not ok then)."""
+    res = 8
+    flat, tris = square_sheet((0.0, 0.0, 0.0), 1.0, res)
+    n, cell = res * res, 1.0 / (res - 1)
+    pts = np.vstack([flat, flat + np.array([0.0, 0.25 * cell, 0.0])])
+    tets = layered_tets([np.arange(n), n + np.arange(n)], tris, pts).astype(np.int64)
+    x = pts.copy()
+    x[n:, 0] += cell
+    x[n:, 2] += 0.4 * cell
+    x += 0.2 * cell * np.random.default_rng(1).normal(size=x.shape) * np.array([1.0, 0.2, 1.0])
+    h = np.sqrt(3.0) / 2.0
+    needle = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0], [0.5, h / 3, -0.8], [0.5, h / 3, 0.8]])
+    parts, k = [tets], len(x)
+    for offset, own_face in ((3.0, False), (6.0, True)):
+        t = k + np.array([[3, 4, 0, 1], [3, 4, 1, 2], [3, 4, 2, 0]] + ([[0, 1, 2, 5]] if own_face else []))
+        x = np.vstack([x, needle + offset] + ([needle[:1] + offset + np.array([0.3, 0.3, 2.0])] if own_face else []))
+        parts.append(t)
+        k = len(x)
+    tets = np.vstack(parts)
+    if extra_edge:
+        d, e = (int(v) for v in _marked_batch(x, tets, np.vstack([tris, tris + n]))[0].new[0, 0, 2:][::-1])
+        x = np.vstack([x, [[9.0, 0.0, 0.0], [9.0, 1.0, 0.0]]])
+        tets = np.vstack([tets, [[d, e, k, k + 1]]])
+    flip = _six_volumes(x, tets) < 0
+    tets[flip] = tets[flip][:, [1, 0, 2, 3]]
+    return x, tets, np.vstack([tris, tris + n])
+
+
+def _marked_batch(x, tets, surface):
+    """build's numpy batch of the marked candidates, and what the kernel path needs."""
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=1.0, adjacency="sorted")
+    x_dev = wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")
+    remesher._mark_all(x_dev, x_dev)
+    pairs, rings = remesher._marked()
+    (p, _, _, p_dev), = remesher._frames([(x_dev, x_dev.numpy(), "p")])
+    return build(remesher.adjacency, remesher.tets, p, pairs, rings), remesher, p, p_dev, pairs, rings
+
+
+@pytest.mark.parametrize("extra_edge", [False, True])
+def test_batch_kernel_builds_and_looks_up_the_numpy_batch(extra_edge):
+    """build_flips (one kernel for the batch, with its own search of the sorted keys and with the host's lookups)
+    against build's numpy path: the same kinds, old and new tets, keys, gains and ok, for every flip kind."""
+    reference, remesher, p, p_dev, pairs, rings = _marked_batch(*_batch_case(extra_edge))
+    kinds = set(reference.kind.tolist())
+    assert {0, 1, 2} <= kinds and len(kinds) >= 4 and reference.ok.any()
+    assert (~reference.ok[reference.kind == 1]).sum() == 1 and (~reference.ok[reference.kind == 0]).sum() == int(extra_edge)
+    adj, kept = remesher.adjacency, remesher._round_buffers
+    assert adj.lookup_arrays() is None  # the entries of a rebuild: looked up on the host
+    batches = [build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev).take(np.arange(len(reference.gain)))]
+    batches[0].ok = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev).ok.copy()
+    adj.edges.keys_dev = wp.array(adj.edges.base_keys, dtype=wp.int64, device="cpu")
+    adj.faces.keys_dev = wp.array(adj.faces.base_keys, dtype=wp.int64, device="cpu")
+    assert adj.lookup_arrays() is not None  # now searched by the kernel
+    searched = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev)
+    batches.append(searched.take(np.arange(len(reference.gain))))
+    batches[1].ok = searched.ok.copy()
+    made = np.arange(NEW_WIDTH) < reference.new_count[:, None]
+    for batch in batches:
+        for name in ("kind", "old", "old_count", "new_count", "gain", "key", "ok"):
+            assert np.array_equal(getattr(batch, name), getattr(reference, name)), name
+        assert np.array_equal(batch.new[made], reference.new[made])
 
 
 def test_entry_keys_kernel_gives_the_numpy_entries():
