@@ -389,7 +389,7 @@ class TetRemesher:
                     ahead32 = x32 if ahead is x else self._host(ahead)
                 frames = self._frames(((x, x32, "p"),) if ahead is x else ((x, x32, "p"), (ahead, ahead32, "p_ahead")))
                 p, p_ahead = frames[0][0], frames[-1][0]
-            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3], self._tets_dev)
+            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3], self._tets_dev, frames[0][2])
             keep = flips.ok & positive(frames, flips, self._round_buffers)
             if self.moving is not None:
                 keep &= self._with_moving_vertices(flips)

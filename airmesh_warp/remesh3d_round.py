@@ -35,7 +35,7 @@ _THREE = KINDS.index(3)
 # the batch's kept buffers on the CPU (_build_by_kernel: kernels.remesh3d_round.build_flips' outputs)
 _BATCH = [("kind", wp.int64, ()), ("old", wp.int64, (OLD_WIDTH,)), ("old_count", wp.int64, ()), ("new", wp.int64, (NEW_WIDTH, 4)),
           ("new_count", wp.int64, ()), ("key", wp.int64, ()), ("lookups", wp.int64, (4,)), ("flat", wp.uint8, ()),
-          ("ok", wp.uint8, ())]
+          ("ok", wp.uint8, ()), ("filtered", wp.uint8, ())]
 
 
 def _fan_columns() -> np.ndarray:
@@ -84,6 +84,7 @@ class Flips:
     gain: np.ndarray  # (m,)
     key: np.ndarray  # (m,) a new edge or face key of the flip (two flips of a kind must not make the same)
     ok: np.ndarray | None = None  # (m,) its new edges and faces are not in the mesh yet (an open ring: flat)
+    filtered: np.ndarray | None = None  # (m,) the float filter's result at the first frame (positive), where built with it
 
     def take(self, rows: np.ndarray) -> "Flips":
         return Flips(*(np.take(a, rows, axis=0) for a in (self.kind, self.old, self.old_count, self.new, self.new_count,
@@ -91,13 +92,14 @@ class Flips:
 
 
 def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None,
-          p_dev: wp.array | None = None, tets_dev: wp.array | None = None) -> Flips:
+          p_dev: wp.array | None = None, tets_dev: wp.array | None = None, safe: bool = False) -> Flips:
     """The flips of the marked rows ``pairs`` of the adjacency's pair list and ``rings`` of its ring list (in
     KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the whole batch is
     built by one kernel on its buffers (_build_by_kernel), with the positions ``p`` in ``p_dev`` (float64) and
-    ``tets`` in ``tets_dev`` (the marking's)."""
+    ``tets`` in ``tets_dev`` (the marking's), which also runs positive's float filter at p_dev (``safe``: its
+    coordinates_safe) as ``filtered``."""
     if kept is not None:
-        return _build_by_kernel(adj, pairs, rings, kept, p_dev, tets_dev)
+        return _build_by_kernel(adj, pairs, rings, kept, p_dev, tets_dev, safe)
     pl, rl = adj.pair_list, adj.ring_list
     m23, m = len(pairs), len(pairs) + len(rings)
     kind = np.zeros(m, np.int64)
@@ -167,7 +169,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     return flips
 
 
-def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev) -> Flips:
+def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev, safe: bool) -> Flips:
     """build's batch by kernels.remesh3d_round.build_flips (one launch for every kind), its arrays views of kept
     buffers named as positive, select and shares name theirs (KeptBuffers.put then copies nothing): valid until
     the next round's build. Its new edges and a 3-2 flip's new face looked up here (``ok``)."""
@@ -190,12 +192,12 @@ def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev) -> F
                                   kept.put("ring_rows", rl.take(2, rings), wp.int64, (OLD_WIDTH,)),
                                   kept.put("walked", rl.take_mark(2, rings), wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
                                   kept.put("rings", rl.take_mark(3, rings), wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
-                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), int(search is not None), *keys,
+                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), int(safe), int(search is not None), *keys,
                                   *(buf for buf, _ in out)])
-    kind, old, old_count, new, new_count, key, look, flat, found_ok = (rows for _, rows in out)
+    kind, old, old_count, new, new_count, key, look, flat, found_ok, filtered = (rows for _, rows in out)
     if search is not None:
         flips = Flips(kind, old, old_count, new, new_count, gain, key)
-        flips.ok = found_ok != 0
+        flips.ok, flips.filtered = found_ok != 0, filtered
         return flips
     made = look >= 0
     hit = np.zeros(look.shape, bool)
@@ -207,7 +209,7 @@ def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev) -> F
             key[three] = adj.face_keys_of(rl.take_mark(3, rings[three - m23])[:, :3])
         ok[three] &= ~adj.has_face(key[three])
     flips = Flips(kind, old, old_count, new, new_count, gain, key)
-    flips.ok = ok
+    flips.ok, flips.filtered = ok, filtered
     return flips
 
 
@@ -215,8 +217,9 @@ def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarra
     """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
     ahead: points (n, 3), coordinate-major points (3, n) (None with ``kept``: made here where the exact path needs them), their
     coordinates_safe, the points as a float64 device array (with ``kept``; else None)). ``kept``: where given, the
-    float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip) and
-    only the flips it leaves undecided go through the exact predicate here."""
+    float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip; at the
+    first frame the batch kernel's ``flips.filtered`` where build made it) and only the flips it leaves undecided
+    go through the exact predicate here."""
     if kept is not None:
         m = len(flips.gain)
         out = np.ones(m, bool)
@@ -224,9 +227,12 @@ def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarra
             return out
         result, result_view = kept.buffer("positive", m, wp.uint8)
         new, count = kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64)
-        for points, points_cm, safe, points_dev in frames:
-            kept.run(krr.positive_flips, m, [points_dev, new, count, int(safe), result])
-            res = result_view[:m]
+        for i, (points, points_cm, safe, points_dev) in enumerate(frames):
+            if i == 0 and flips.filtered is not None:  # the batch kernel's (build)
+                res = flips.filtered
+            else:
+                kept.run(krr.positive_flips, m, [points_dev, new, count, int(safe), result])
+                res = result_view[:m]
             out &= res != krr.FLIP_NOT_POSITIVE
             undecided = np.flatnonzero(res == krr.FLIP_UNDECIDED)
             if len(undecided):

@@ -148,15 +148,110 @@ def in_sorted(keys: wp.array(dtype=wp.int64), n: int, q: wp.int64):
     return lo < n and keys[lo] == q
 
 
+O3D_ERRBOUND = wp.constant(wp.float64(predicates.O3D_ERRBOUND))
+SAFE_MIN = wp.constant(wp.float64(2.0**-100))
+SAFE_MAX = wp.constant(wp.float64(2.0**100))
+FLIP_NOT_POSITIVE = wp.constant(0)
+FLIP_POSITIVE = wp.constant(1)
+FLIP_UNDECIDED = wp.constant(2)  # the filter decides no sign for one of its tets: the host's exact path does
+
+
+@wp.func
+def in_safe_range(v: wp.float64):
+    a = wp.abs(v)
+    return a == wp.float64(0.0) or (a >= SAFE_MIN and a <= SAFE_MAX)
+
+
+@wp.func
+def orient3d_filtered(pa: wp.vec3d, pb: wp.vec3d, pc: wp.vec3d, pd: wp.vec3d, safe: int):
+    """geometry.predicates.orient3d's float filter, in its order of operations: the sign of det[b - a, c - a,
+    d - a] (1, -1, 0), or 2 where the filter cannot decide it (or, not ``safe``, a difference is out of range)."""
+    bx = pb[0] - pa[0]
+    by = pb[1] - pa[1]
+    bz = pb[2] - pa[2]
+    cx = pc[0] - pa[0]
+    cy = pc[1] - pa[1]
+    cz = pc[2] - pa[2]
+    dx = pd[0] - pa[0]
+    dy = pd[1] - pa[1]
+    dz = pd[2] - pa[2]
+    p1 = cx * dy
+    p2 = dx * cy
+    p3 = dx * by
+    p4 = bx * dy
+    p5 = bx * cy
+    p6 = cx * by
+    det = (bz * (p1 - p2) + cz * (p3 - p4)) + dz * (p5 - p6)
+    permanent = ((wp.abs(p1) + wp.abs(p2)) * wp.abs(bz) + (wp.abs(p3) + wp.abs(p4)) * wp.abs(cz)) + (wp.abs(p5) + wp.abs(p6)) * wp.abs(dz)
+    eb = O3D_ERRBOUND * permanent
+    decided = wp.abs(det) > eb or eb == wp.float64(0.0)
+    if safe == 0:
+        decided = decided and in_safe_range(bx) and in_safe_range(by) and in_safe_range(bz) and in_safe_range(cx)
+        decided = decided and in_safe_range(cy) and in_safe_range(cz) and in_safe_range(dx) and in_safe_range(dy) and in_safe_range(dz)
+    if not decided:
+        return 2
+    if det > wp.float64(0.0):
+        return 1
+    if det < wp.float64(0.0):
+        return -1
+    return 0
+
+
+@wp.func
+def filtered_sign(p: wp.array(dtype=wp.vec3d), new_rows: wp.array3d(dtype=wp.int64), f: int, count: int, safe: int):
+    """FLIP_POSITIVE where every new tet of flip f (its first ``count``) is positive at p by the filter,
+    FLIP_NOT_POSITIVE where one is not, FLIP_UNDECIDED where the filter cannot tell for one and decides no other."""
+    out = FLIP_POSITIVE
+    for j in range(NEW_WIDTH):
+        if j < count and out != FLIP_NOT_POSITIVE:
+            s = orient3d_filtered(p[int(new_rows[f, j, 0])], p[int(new_rows[f, j, 1])], p[int(new_rows[f, j, 2])],
+                                  p[int(new_rows[f, j, 3])], safe)
+            if s == 2:
+                out = FLIP_UNDECIDED
+            elif s <= 0:
+                out = FLIP_NOT_POSITIVE
+    return out
+
+
+@wp.kernel
+def positive_flips(p: wp.array(dtype=wp.vec3d), new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
+                   safe: int, result: wp.array(dtype=wp.uint8)):
+    """Whether every new tet of flip f is positive at p by the filter (FLIP_POSITIVE), one is not
+    (FLIP_NOT_POSITIVE), or the filter cannot tell for one and decides no other (FLIP_UNDECIDED)."""
+    f = wp.tid()
+    result[f] = wp.uint8(filtered_sign(p, new_rows, f, int(new_count[f]), safe))
+
+
+# geometry.predicates.float32_coordinates_safe's sufficient test: every |x| <= SAFE_MAX / 2, every non-zero |x| >= 2**-77
+FLOAT32_SAFE_LARGEST = wp.constant(wp.float64(2.0**99))
+FLOAT32_SAFE_SMALLEST = wp.constant(wp.float64(2.0**-77))
+
+
+@wp.kernel
+def points_float64(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3d), unsafe: wp.array(dtype=wp.int32)):
+    """p = x in float64 (exact), and unsafe[0] = 1 where a coordinate fails float32_coordinates_safe's sufficient
+    test (NaN and inf fail it too; the host then runs the general test): a pass's positions for the round's kernels
+    in one launch instead of numpy's cast, copy and eight passes of that test."""
+    i = wp.tid()
+    v = x[i]
+    q = wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
+    p[i] = q
+    for j in range(3):
+        a = wp.abs(q[j])
+        if not (a <= FLOAT32_SAFE_LARGEST and (a == wp.float64(0.0) or a >= FLOAT32_SAFE_SMALLEST)):
+            unsafe[0] = 1
+
+
 @wp.kernel
 def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23: int, pairs: wp.array2d(dtype=wp.int64),
                 edges: wp.array2d(dtype=wp.int64), degree: wp.array(dtype=wp.int64), ring_tets: wp.array2d(dtype=wp.int64),
                 walked: wp.array(dtype=wp.int32), choice: wp.array(dtype=wp.int32), rings: wp.array2d(dtype=wp.int32),
-                tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, pack_faces: int, search: int,
+                tops: wp.array(dtype=wp.int32), base: wp.int64, open_kind: int, pack_faces: int, safe: int, search: int,
                 edge_keys: wp.array(dtype=wp.int64), edge_count: int, face_keys: wp.array(dtype=wp.int64), face_count: int,
                 kind: wp.array(dtype=wp.int64), old: wp.array2d(dtype=wp.int64), old_count: wp.array(dtype=wp.int64),
                 new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64), key: wp.array(dtype=wp.int64),
-                lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8), ok: wp.array(dtype=wp.uint8)):
+                lookups: wp.array2d(dtype=wp.int64), flat: wp.array(dtype=wp.uint8), ok: wp.array(dtype=wp.uint8),
+                filtered: wp.array(dtype=wp.uint8)):
     """Row f of a round's batch (remesh3d_round.build, its numpy path): below m23 the 2-3 flip of the tets pairs[f]
     (remesh3d_flips.new23), else the edge removal g = f - m23 onto the fan from ring vertex choice[g]. Its kind
     (index in remesh3d_round.KINDS), old tets (-1 past old_count), new tets, key, the edges to look up (a 2-3 flip's
@@ -164,7 +259,8 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
     and whether an open ring is flat enough (BOUNDARY_FLATNESS, float64 in numpy's order; 1 otherwise). A 3-2
     flip's key is its new face's (packed where ``pack_faces``, else left to the host). ``tets``: the mesh now. With
     ``search``, also ok[f]: flat enough and none of its new edges (nor a 3-2 flip's face) among the sorted
-    ``edge_keys`` (``face_keys``), the mesh's (else the host looks them up)."""
+    ``edge_keys`` (``face_keys``), the mesh's (else the host looks them up). filtered[f]: positive_flips' result
+    for its new tets at p (``safe``: as there)."""
     f = wp.tid()
     for j in range(OLD_WIDTH):
         old[f, j] = wp.int64(-1)
@@ -263,6 +359,7 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
             key[f] = face_key64(wp.int64(rings[g, 0]), wp.int64(rings[g, 1]), wp.int64(rings[g, 2]), base)
             if search != 0:
                 face_there = in_sorted(face_keys, face_count, key[f])
+    filtered[f] = wp.uint8(filtered_sign(p, new_rows, f, int(new_count[f]), safe))
     if search != 0:
         good = flat[f] != wp.uint8(0) and not face_there
         for d in range(4):
@@ -272,90 +369,3 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
         ok[f] = wp.uint8(0)
         if good:
             ok[f] = wp.uint8(1)
-
-
-O3D_ERRBOUND = wp.constant(wp.float64(predicates.O3D_ERRBOUND))
-SAFE_MIN = wp.constant(wp.float64(2.0**-100))
-SAFE_MAX = wp.constant(wp.float64(2.0**100))
-FLIP_NOT_POSITIVE = wp.constant(0)
-FLIP_POSITIVE = wp.constant(1)
-FLIP_UNDECIDED = wp.constant(2)  # the filter decides no sign for one of its tets: the host's exact path does
-
-
-@wp.func
-def in_safe_range(v: wp.float64):
-    a = wp.abs(v)
-    return a == wp.float64(0.0) or (a >= SAFE_MIN and a <= SAFE_MAX)
-
-
-@wp.func
-def orient3d_filtered(pa: wp.vec3d, pb: wp.vec3d, pc: wp.vec3d, pd: wp.vec3d, safe: int):
-    """geometry.predicates.orient3d's float filter, in its order of operations: the sign of det[b - a, c - a,
-    d - a] (1, -1, 0), or 2 where the filter cannot decide it (or, not ``safe``, a difference is out of range)."""
-    bx = pb[0] - pa[0]
-    by = pb[1] - pa[1]
-    bz = pb[2] - pa[2]
-    cx = pc[0] - pa[0]
-    cy = pc[1] - pa[1]
-    cz = pc[2] - pa[2]
-    dx = pd[0] - pa[0]
-    dy = pd[1] - pa[1]
-    dz = pd[2] - pa[2]
-    p1 = cx * dy
-    p2 = dx * cy
-    p3 = dx * by
-    p4 = bx * dy
-    p5 = bx * cy
-    p6 = cx * by
-    det = (bz * (p1 - p2) + cz * (p3 - p4)) + dz * (p5 - p6)
-    permanent = ((wp.abs(p1) + wp.abs(p2)) * wp.abs(bz) + (wp.abs(p3) + wp.abs(p4)) * wp.abs(cz)) + (wp.abs(p5) + wp.abs(p6)) * wp.abs(dz)
-    eb = O3D_ERRBOUND * permanent
-    decided = wp.abs(det) > eb or eb == wp.float64(0.0)
-    if safe == 0:
-        decided = decided and in_safe_range(bx) and in_safe_range(by) and in_safe_range(bz) and in_safe_range(cx)
-        decided = decided and in_safe_range(cy) and in_safe_range(cz) and in_safe_range(dx) and in_safe_range(dy) and in_safe_range(dz)
-    if not decided:
-        return 2
-    if det > wp.float64(0.0):
-        return 1
-    if det < wp.float64(0.0):
-        return -1
-    return 0
-
-
-@wp.kernel
-def positive_flips(p: wp.array(dtype=wp.vec3d), new_rows: wp.array3d(dtype=wp.int64), new_count: wp.array(dtype=wp.int64),
-                   safe: int, result: wp.array(dtype=wp.uint8)):
-    """Whether every new tet of flip f is positive at p by the filter (FLIP_POSITIVE), one is not
-    (FLIP_NOT_POSITIVE), or the filter cannot tell for one and decides no other (FLIP_UNDECIDED)."""
-    f = wp.tid()
-    out = FLIP_POSITIVE
-    for j in range(NEW_WIDTH):
-        if j < int(new_count[f]) and out != FLIP_NOT_POSITIVE:
-            s = orient3d_filtered(p[int(new_rows[f, j, 0])], p[int(new_rows[f, j, 1])], p[int(new_rows[f, j, 2])],
-                                  p[int(new_rows[f, j, 3])], safe)
-            if s == 2:
-                out = FLIP_UNDECIDED
-            elif s <= 0:
-                out = FLIP_NOT_POSITIVE
-    result[f] = wp.uint8(out)
-
-
-# geometry.predicates.float32_coordinates_safe's sufficient test: every |x| <= SAFE_MAX / 2, every non-zero |x| >= 2**-77
-FLOAT32_SAFE_LARGEST = wp.constant(wp.float64(2.0**99))
-FLOAT32_SAFE_SMALLEST = wp.constant(wp.float64(2.0**-77))
-
-
-@wp.kernel
-def points_float64(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3d), unsafe: wp.array(dtype=wp.int32)):
-    """p = x in float64 (exact), and unsafe[0] = 1 where a coordinate fails float32_coordinates_safe's sufficient
-    test (NaN and inf fail it too; the host then runs the general test): a pass's positions for the round's kernels
-    in one launch instead of numpy's cast, copy and eight passes of that test."""
-    i = wp.tid()
-    v = x[i]
-    q = wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
-    p[i] = q
-    for j in range(3):
-        a = wp.abs(q[j])
-        if not (a <= FLOAT32_SAFE_LARGEST and (a == wp.float64(0.0) or a >= FLOAT32_SAFE_SMALLEST)):
-            unsafe[0] = 1

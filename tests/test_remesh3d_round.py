@@ -165,26 +165,31 @@ def _marked_batch(x, tets, surface):
     x_dev = wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")
     remesher._mark_all(x_dev, x_dev)
     pairs, rings = remesher._marked()
-    (p, _, _, p_dev), = remesher._frames([(x_dev, x_dev.numpy(), "p")])
-    return build(remesher.adjacency, remesher.tets, p, pairs, rings), remesher, p, p_dev, pairs, rings
+    (p, _, safe, p_dev), = remesher._frames([(x_dev, x_dev.numpy(), "p")])
+    return build(remesher.adjacency, remesher.tets, p, pairs, rings), remesher, (p, None, safe, p_dev), pairs, rings
 
 
 @pytest.mark.parametrize("extra_edge", [False, True])
 def test_batch_kernel_builds_and_looks_up_the_numpy_batch(extra_edge):
     """build_flips (one kernel for the batch, with its own search of the sorted keys and with the host's lookups)
     against build's numpy path: the same kinds, old and new tets, keys, gains and ok, for every flip kind."""
-    reference, remesher, p, p_dev, pairs, rings = _marked_batch(*_batch_case(extra_edge))
+    reference, remesher, frame, pairs, rings = _marked_batch(*_batch_case(extra_edge))
+    p, _, safe, p_dev = frame
     kinds = set(reference.kind.tolist())
     assert {0, 1, 2} <= kinds and len(kinds) >= 4 and reference.ok.any()
     assert (~reference.ok[reference.kind == 1]).sum() == 1 and (~reference.ok[reference.kind == 0]).sum() == int(extra_edge)
     adj, kept = remesher.adjacency, remesher._round_buffers
     assert adj.lookup_arrays() is None  # the entries of a rebuild: looked up on the host
-    batches = [build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev).take(np.arange(len(reference.gain)))]
-    batches[0].ok = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev).ok.copy()
+    exact = positive([(p, np.ascontiguousarray(p.T), safe, None)], reference)
+    looked_up = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev, safe)
+    assert np.array_equal(positive([frame], looked_up, kept), exact)  # the batch kernel's filter, then the exact path
+    batches = [looked_up.take(np.arange(len(reference.gain)))]
+    batches[0].ok = looked_up.ok.copy()
     adj.edges.keys_dev = wp.array(adj.edges.base_keys, dtype=wp.int64, device="cpu")
     adj.faces.keys_dev = wp.array(adj.faces.base_keys, dtype=wp.int64, device="cpu")
     assert adj.lookup_arrays() is not None  # now searched by the kernel
-    searched = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev)
+    searched = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev, safe)
+    assert np.array_equal(positive([frame], searched, kept), exact)
     batches.append(searched.take(np.arange(len(reference.gain))))
     batches[1].ok = searched.ok.copy()
     made = np.arange(NEW_WIDTH) < reference.new_count[:, None]
