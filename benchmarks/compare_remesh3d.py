@@ -29,7 +29,7 @@ import warp as wp
 import bench_remesh3d as bench
 from airmesh_warp.tools.bench import git_commit
 from airmesh_warp import remesh3d as current
-from airmesh_warp import simulation
+from airmesh_warp import run_remesh, simulation
 from airmesh_warp.scenes import BUILTIN
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -171,12 +171,12 @@ def scene_side_by_side(ref, scene: str, frames: int, device) -> dict:
                     log[name + "_cpu"].append(out[name + "_cpu"])
             return out["new"]
 
-    simulation.TetRemesher = Twin
+    run_remesh.TetRemesher = Twin  # where the simulation makes its remeshers
     try:
         sim = simulation.Simulation(BUILTIN[scene], device=device)
         sim.run(frames)
     finally:
-        simulation.TetRemesher = current.TetRemesher
+        run_remesh.TetRemesher = current.TetRemesher
     ratio = np.array(log["ref"]) / np.array(log["new"])
     return {"scene": scene, "frames": frames, "flipping_passes": len(ratio), "ref_ms_sum": float(np.sum(log["ref"])),
             "new_ms_sum": float(np.sum(log["new"])), "ratio_of_sums": float(np.sum(log["ref"]) / np.sum(log["new"])),
