@@ -261,16 +261,20 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     by one). ``k``: the tet count; ``kept``: where given, the greedy pass runs as one kernel thread on its
     buffers (kernels.remesh3d_round.select_greedy: the same set)."""
     m = len(flips.gain)
-    gain = flips.gain.astype(np.float64)
-    order = np.argsort(-gain, kind="stable")
+    order = None  # by gain descending (ties: by row), where needed
     alive = np.ones(m, bool)
     # two flips of a kind making the same new edge or face (possible only in a folded mesh): the best ranked wins
     if m > 1 and _same_kind_and_key(flips):
+        order = np.argsort(-flips.gain.astype(np.float64), kind="stable")
         rank = np.empty(m, np.int64)
         rank[order] = np.arange(m)
         ko = np.lexsort((rank, flips.key, flips.kind))
         same = (flips.key[ko[1:]] == flips.key[ko[:-1]]) & (flips.kind[ko[1:]] == flips.kind[ko[:-1]])
         alive[ko[1:][same]] = False
+    if _disjoint(flips.old[alive] if not alive.all() else flips.old, k):
+        return np.flatnonzero(alive)  # no two share a tet: the greedy pass takes every one
+    if order is None:
+        order = np.argsort(-flips.gain.astype(np.float64), kind="stable")
     if kept is not None:
         if m == 0:
             return np.zeros(0, np.int64)
@@ -300,6 +304,12 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
         used[k] = False
         alive &= ~used[slots].any(1)
     return np.flatnonzero(chosen)
+
+
+def _disjoint(old: np.ndarray, k: int) -> bool:
+    """Whether no tet id is in two of the rows ``old`` (-1: padding), ids below k."""
+    ids = old[old >= 0]
+    return len(ids) <= 1 or int(np.bincount(ids, minlength=k).max()) <= 1
 
 
 def _same_kind_and_key(flips: Flips) -> bool:

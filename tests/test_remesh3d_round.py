@@ -69,6 +69,13 @@ def test_kernel_shares_and_selection_are_the_numpy_ones():
     chosen = select(flips, 500)
     assert 0 < len(chosen) < 300
     assert np.array_equal(chosen, select(flips, 500, kept))
+    # flips sharing no tet: every one but those a better flip of its kind and key rules out (select's shortcut)
+    apart = flips.take(np.arange(40))
+    apart.old = np.where(apart.old >= 0, np.arange(40 * OLD_WIDTH).reshape(40, OLD_WIDTH), -1)
+    apart.key = np.arange(40)
+    assert np.array_equal(select(apart, 500), np.arange(40)) and np.array_equal(select(apart, 500, kept), np.arange(40))
+    apart.key[7], apart.kind[7], apart.gain[7] = apart.key[3], apart.kind[3], apart.gain[3] - 0.25
+    assert np.array_equal(select(apart, 500), np.delete(np.arange(40), 7))
 
 
 def test_row_sums_are_numpys_sums_of_each_width():
