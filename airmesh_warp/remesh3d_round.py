@@ -314,7 +314,7 @@ def _disjoint(old: np.ndarray, k: int) -> bool:
 
 def _same_kind_and_key(flips: Flips) -> bool:
     """Whether two of the flips are of one kind and have one key (else select need not rank them by key): one sort
-    of (kind, key) packed in an int64 where the keys fit in 58 bits (a tenth of the lexsort select runs otherwise)."""
+    of (kind, key) packed in an int64 where the keys fit in 58 bits, not the lexsort of (kind, key, rank)."""
     key = flips.key
     if key.min() < 0 or key.max() >= 1 << 58:
         return True
