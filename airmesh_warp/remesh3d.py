@@ -448,6 +448,11 @@ class TetRemesher:
         k = len(self.tets)
         free = np.sort(old_ids)
         n_new = len(new_tets)
+        if n_new == len(free):  # the count stays (4-4 flips, open 2-rings): each new tet takes an old one's slot
+            gone_tets = np.take(self.tets, free, axis=0)
+            put_rows(self.tets, free, new_tets)
+            source[free], rest[free], fraction[free] = -1, new_rest, new_frac
+            return source, rest, fraction, free, (free.copy(), gone_tets, k)
         slots = free[:n_new] if n_new <= len(free) else np.concatenate([free, np.arange(k, k + n_new - len(free))])
         spare = free[n_new:]
         k_new = k + n_new - len(free)
