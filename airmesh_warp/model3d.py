@@ -21,6 +21,7 @@ from .errors import InputError
 from .geometry.intersections3d import layer_order_violations
 from .geometry.measures import signed_six_volumes
 from .geometry.tetrahedralize import check_conforming, face_keys, layered_tets, nonpositive_tets
+from .kept_buffers import RecordedLaunches
 from .kernels import metrics3d as mk3
 from .model import PARALLEL_COLORING, assemble_model
 from .parts import LayerCheck
@@ -137,9 +138,10 @@ class _LayerMeshes:
     sides they must be on kept on the device; the counts come back in one read (a mesh built, every position
     uploaded and a count read once a layer pair a frame was 27 BVH builds, uploads and waits a frame at the Cat
     Walk size, and then 27 count launches of 2,400 threads each: BENCHMARKS.md, *The GPU again* and *The
-    sweeps' thread order*)."""
+    sweeps' thread order*). ``counts``: a device int32 array of one slot a layer pair to count into, e.g. a view
+    of a larger one that checks3d.FrameChecks3D zeroes and reads with the triangle check's counts (``launch``)."""
 
-    def __init__(self, check: LayerCheck, device):
+    def __init__(self, check: LayerCheck, device, counts: wp.array | None = None):
         self.device, self.nested = device, check.kind == "nested"
         sizes = [len(ids) for ids in check.layers]
         self.starts = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
@@ -151,11 +153,17 @@ class _LayerMeshes:
         probing = [self.pair(k)[1] for k in pairs]
         self.probe_ids = wp.array(np.concatenate([check.layers[j] for j in probing] or [np.zeros(0)]).astype(np.int32), dtype=wp.int32, device=device)
         self.probe_pair = wp.array(np.repeat(np.arange(len(probing)), [sizes[j] for j in probing]).astype(np.int32), dtype=wp.int32, device=device)
-        self.counts = wp.zeros(max(len(check.layers) - 1, 1), dtype=wp.int32, device=device)
+        self.counts = wp.zeros(self.slots(check), dtype=wp.int32, device=device) if counts is None else counts
+        self._launches = RecordedLaunches(device)  # the same gather and count every frame: replayed
         # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": the sides they start on
         # (+1 until layer_order_violations_3d has found them)
         default = [np.full(sizes[j], -1.0 if self.nested else 1.0, np.float32) for j in probing]
         self.set_expected(check.sides if not self.nested and check.sides is not None else default)
+
+    @staticmethod
+    def slots(check: LayerCheck) -> int:
+        """The counts a check needs (one a layer pair, at least one)."""
+        return max(len(check.layers) - 1, 1)
 
     def pair(self, k: int) -> tuple[int, int]:
         """(the layer whose surface is probed, the layer whose vertices probe it) of layer pair k >= 1."""
@@ -168,7 +176,7 @@ class _LayerMeshes:
 
     def _refit(self, xs: wp.array) -> None:
         """Every layer's mesh at positions xs (built at the first call)."""
-        wp.launch(mk3.gather_points, dim=len(self.points), inputs=[xs, self.layer_ids], outputs=[self.points], device=self.device)
+        self._launches.launch(mk3.gather_points, len(self.points), [xs, self.layer_ids], [self.points])
         if not self.meshes:
             self.meshes = [wp.Mesh(points=self.points[int(a) : int(b)], indices=self.indices, support_winding_number=self.nested)
                            for a, b in zip(self.starts[:-1], self.starts[1:])]
@@ -181,38 +189,51 @@ class _LayerMeshes:
     def off_side(self, x) -> np.ndarray:
         """Per layer pair k >= 1: the probing vertices not on their expected side of the probed surface. ``x``:
         host positions, or a wp.array of vec3 on the meshes' device (used as it is)."""
+        self.counts.zero_()
+        self.launch(x)
+        return self.counts.numpy()[: len(self.meshes) - 1]
+
+    def launch(self, x) -> None:
+        """Adds to ``counts`` (zeroed by the caller) each layer pair's probing vertices off their side at ``x``."""
         dev = self.device
         on_device = isinstance(x, wp.array) and x.dtype == wp.vec3 and x.device == wp.get_device(dev)
         xs = x if on_device else wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
         self._refit(xs)
-        self.counts.zero_()
         if len(self.probe_ids):
-            wp.launch(mk3.count_pairs_off_side, dim=len(self.probe_ids),
-                      inputs=[self.mesh_ids, self.probe_pair, xs, self.probe_ids, self.expected, int(self.nested), 1.0e6],
-                      outputs=[self.counts], device=dev)
-        return self.counts.numpy()[: len(self.meshes) - 1]
+            self._launches.launch(mk3.count_pairs_off_side, len(self.probe_ids),
+                                  [self.mesh_ids, self.probe_pair, xs, self.probe_ids, self.expected, int(self.nested), 1.0e6],
+                                  [self.counts])
 
 
 def layer_order_violations_3d(model, x) -> int:
     """Vertices out of order over every LayerCheck of the model (0: every layer keeps its place); ``x``: host
     positions or the model's device array of them."""
-    dev = model.device
     total = 0
     for check in model.layer_checks:
         if check.kind == "stack":
             total += len(layer_order_violations(x.numpy() if isinstance(x, wp.array) else x, check.layers))
             continue
-        meshes = check.device_meshes
-        if meshes is None or meshes.device != dev:
-            meshes = check.device_meshes = _LayerMeshes(check, dev)
-        if check.kind == "sheets" and check.sides is None:
-            # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
-            # layer pair, as the layers start apart.
-            check.sides = []
-            for k, off in enumerate(meshes.off_side(model.rest_positions).tolist(), start=1):
-                if off not in (0, len(check.layers[k])):
-                    raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
-                check.sides.append(np.full(len(check.layers[k]), 1.0 if off == 0 else -1.0, np.float32))
-            meshes.set_expected(check.sides)
-        total += int(meshes.off_side(x).sum())
+        total += int(layer_meshes(model, check).off_side(x).sum())
     return total
+
+
+def layer_meshes(model, check: LayerCheck, counts: wp.array | None = None) -> _LayerMeshes:
+    """A "sheets" or "nested" check's kept surfaces on the model's device (``check.device_meshes``), made at the
+    first call (a "sheets" check's sides found then, at the rest positions); ``counts``: the slots they must count
+    into (made anew where they count elsewhere)."""
+    dev = model.device
+    meshes = check.device_meshes
+    if meshes is None or meshes.device != dev:
+        meshes = check.device_meshes = _LayerMeshes(check, dev)
+    if check.kind == "sheets" and check.sides is None:
+        # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
+        # layer pair, as the layers start apart.
+        check.sides = []
+        for k, off in enumerate(meshes.off_side(model.rest_positions).tolist(), start=1):
+            if off not in (0, len(check.layers[k])):
+                raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
+            check.sides.append(np.full(len(check.layers[k]), 1.0 if off == 0 else -1.0, np.float32))
+        meshes.set_expected(check.sides)
+    if counts is not None and meshes.counts is not counts:
+        meshes = check.device_meshes = _LayerMeshes(check, dev, counts)
+    return meshes

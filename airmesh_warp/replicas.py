@@ -30,9 +30,9 @@ import warp as wp
 from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
+from .checks3d import FrameChecks3D
 from .geometry.intersections import count_segment_intersections
 from .geometry.segment_checker import SegmentIntersectionChecker
-from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
 from .model3d import layer_order_violations_3d
@@ -272,7 +272,7 @@ class Replica:
         self.history: list = []
         self.error = None  # the SimulationError of a replica that went non-finite (the others go on)
         self.topology_changed = True  # its air topology changed since the writer last wrote it
-        self._checker = None  # the 3D TriangleIntersectionChecker, built at the first check
+        self._checks3d = None  # the 3D exact checks (checks3d.FrameChecks3D), built at the first check
 
     @property
     def alive(self) -> bool:
@@ -325,14 +325,26 @@ class Replica:
     def count_intersections(self, positions=None) -> int:
         """Intersecting boundary-segment (2D) or triangle (3D) pairs by the exact check that ignores the air."""
         m = self.model
-        if m.dimension == 3:
-            # built once (device buffers, BVH refitted per call); the solver's device positions by default
-            if self._checker is None or self._checker.triangles is not m.check_triangles:
-                self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
-            return self._checker.count_intersections(self.device_positions() if positions is None else positions)
+        if m.dimension == 3:  # the solver's device positions by default
+            return self.checks3d().checker.count_intersections(self.device_positions() if positions is None else positions)
         if positions is None:  # the state's own positions: broad phase and filter on the device
             return int(segment_checker(self.sim).count_by_group(self.sim.state.x, [self.index])[self.index])
         return count_segment_intersections(positions, m.check_segments, m.check_owner, m.thin_owners)
+
+    def checks3d(self) -> FrameChecks3D:
+        """The 3D exact checks, built once (device buffers, BVH and layer meshes refitted per call)."""
+        if self._checks3d is None or self._checks3d.triangles is not self.model.check_triangles:
+            self._checks3d = FrameChecks3D(self.model, self.device)
+        return self._checks3d
+
+    def exact_checks(self) -> tuple[int, int]:
+        """(intersecting pairs, vertices out of layer order) at the state's positions: 3D, issued together and
+        read back at once (FrameChecks3D); 2D, the segment check and no order."""
+        if self.model.dimension != 3:
+            return self.count_intersections(), 0
+        if self.sim._hook_positions is not None:  # a batch's hooks keep the frame's end on the host
+            return self.count_intersections(), self.count_order_violations()
+        return self.checks3d().run(self.device_positions())
 
     def count_order_violations(self, positions: np.ndarray | None = None) -> int:
         """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
@@ -377,11 +389,9 @@ def record_checks(sim, which: list[int], metrics: dict) -> None:
     the 3D layer-order violations)."""
     which = sim._table.checked(which).tolist()
     checked = list(map(metrics.__getitem__, which))
-    if sim.model.dimension == 3:
+    if sim.model.dimension == 3:  # both checks of a replica in one read
         for r, m in zip(which, checked):
-            m.order_violations = sim.replicas[r].count_order_violations()
-    else:  # none in 2D (count_order_violations' 0, without a call per replica)
-        for m in checked:
-            m.order_violations = 0
-    for m, count in zip(checked, intersection_counts(sim, which)):
-        m.intersections = count
+            m.intersections, m.order_violations = sim.replicas[r].exact_checks()
+        return
+    for m, count in zip(checked, intersection_counts(sim, which)):  # no order check in 2D
+        m.intersections, m.order_violations = count, 0

@@ -168,6 +168,10 @@ class Simulation(AirRemeshing):
     def count_order_violations(self, positions: np.ndarray | None = None) -> int:
         return self.replicas[0].count_order_violations(positions)
 
+    def exact_checks(self) -> tuple[int, int]:
+        """(count_intersections(), count_order_violations()) of the state, in 3D issued together and read at once."""
+        return self.replicas[0].exact_checks()
+
     def exact_inverted(self) -> int:
         return self.replicas[0].exact_inverted()
 

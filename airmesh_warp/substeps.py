@@ -7,6 +7,7 @@ from operator import attrgetter
 import numpy as np
 import warp as wp
 
+from .kept_buffers import RecordedLaunches
 from .kernels import metrics as mk
 from .model import Model
 from .solver import AIR_CONTACT_FACTOR, Solver
@@ -52,18 +53,23 @@ def particle_sizes(model: Model) -> np.ndarray:
     return size
 
 
-def launch_substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, substeps_likely: int | None = None) -> None:
+def launch_substep_bound(model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, bound, substeps_likely: int | None = None,
+                         launches: RecordedLaunches | None = None) -> None:
     """The substeps the coming frame needs, into ``bound[0]``, unclamped and not read back: the largest over
     the air elements of kernels/metrics.py ``substeps_for`` (how fast the element closes against the largest
     of its height, its height at rest and its objects' size, unless it is pressed; its vertices' relative speed
     against its objects' size), scripted colliders at their mean speed over the frame (one kernel, an atomic
     max). ``sizes``: particle_sizes on the device; ``bound_v`` (n vec3), ``bound`` (1 int): scratch;
-    ``substeps_likely``: Solver.frame_velocities'."""
+    ``substeps_likely``: Solver.frame_velocities'; ``launches``: replays the launch, and ``bound`` was zeroed (by
+    the metrics' reset_metrics, BoundAhead)."""
     v = solver.frame_velocities(state, frame_dt, bound_v, substeps_likely)
-    bound.zero_()
     air = model.air
     inputs = [air.elements_wp, air.rest, air.c_min, AIR_CONTACT_FACTOR, state.x, v, sizes, frame_dt, SUBSTEP_TRAVEL]
     kernel = mk.required_substeps_tets if model.dimension == 3 else mk.required_substeps_triangles
+    if launches is not None:
+        launches.launch(kernel, air.count, inputs, [bound])
+        return
+    bound.zero_()
     wp.launch(kernel, dim=air.count, inputs=inputs, outputs=[bound], device=model.device)
 
 
@@ -103,13 +109,17 @@ class BoundAhead:
     def __init__(self):
         self.launched_for = None  # the state of the last launch (None: the last metrics launched none)
         self.known = None  # (that state, the bound read back)
+        self._launches = None  # RecordedLaunches on the model's device, made at the first launch
 
     @staticmethod
     def key(state) -> tuple:
         return (state.time, id(state.x), id(state.v))
 
     def launch(self, model: Model, solver: Solver, state, frame_dt: float, sizes, bound_v, slot) -> None:
-        launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, slot)
+        """``slot``: the metrics' int array's last slot, which their reset_metrics zeroed."""
+        if self._launches is None:
+            self._launches = RecordedLaunches(model.device)
+        launch_substep_bound(model, solver, state, frame_dt, sizes, bound_v, slot, launches=self._launches)
         self.launched_for = self.key(state)
 
     def skip(self) -> None:

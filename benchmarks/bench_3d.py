@@ -44,15 +44,17 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         build_s = time.perf_counter() - t0
         model = sim.model
         sim.step_frame()  # compiles, warms up
+        if check:
+            sim.exact_checks()  # the first builds the checks' BVH and layer meshes (kept for the run)
         steps, checks, inverted, hits, order, first_bad = [], [], 0, 0, 0, None
         for _ in range(frames):
             m = sim.step_frame()
             steps.append(m.step_ms)
             inverted = max(inverted, m.inverted)
             if check and first_bad is None:  # a tangled state makes the check slow, and one bad frame decides
-                t1 = time.perf_counter()
-                hits += sim.count_intersections()
-                order += sim.count_order_violations()
+                t1 = time.perf_counter()  # both checks as a checked frame runs them (record_checks): one read of their counts
+                pairs, off = sim.exact_checks()
+                hits, order = hits + pairs, order + off
                 checks.append((time.perf_counter() - t1) * 1e3)
                 if hits or order:
                     first_bad = sim.frame

@@ -8,7 +8,10 @@ dropped on the device), on positions of layers_drop_3d frames, with the simulati
 Columns: ``reference`` = find_triangle_intersections(prefilter=False); ``function`` = the default
 (prefiltered) call, building its buffers and BVH per call; ``checker`` = a cached
 TriangleIntersectionChecker given host positions; ``checker_dev`` = the same given the solver's
-device array (what Simulation.count_intersections does). All four must report the same pairs.
+device array (what Simulation.count_intersections does); ``checks_dev`` = a checked frame's two checks as the
+simulation runs them (checks3d.FrameChecks3D: the triangle pairs and the layer order, one read of their counts),
+against the simulation's ms a frame. All report the same pairs (and ``checks_dev`` the order count of
+Simulation.count_order_violations).
 Prints a table and writes benchmarks/results/bench_check3d.json (one run per device and size).
 """
 
@@ -50,6 +53,7 @@ def main() -> None:
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
+    from airmesh_warp.checks3d import FrameChecks3D
     from airmesh_warp.geometry.intersections3d import TriangleIntersectionChecker, find_triangle_intersections
     from airmesh_warp.scenes import BUILTIN
     from airmesh_warp.simulation import Simulation
@@ -66,6 +70,7 @@ def main() -> None:
     checker_dev = TriangleIntersectionChecker(tris, owner, device=dev)
     find_triangle_intersections(sim.positions(), tris, owner, device=dev, prefilter=False)  # compiles
     checker.find(sim.positions())
+    checks = FrameChecks3D(m, dev)
     rows = []
     for k in range(args.frames + 1):
         steps = []
@@ -76,19 +81,21 @@ def main() -> None:
         fun, t_fun = _timed(lambda: find_triangle_intersections(p, tris, owner, device=dev), dev)
         chk, t_chk = _timed(lambda: checker.find(p), dev)
         chd, t_chd = _timed(lambda: checker_dev.find(sim.state.x), dev)
-        if not all(np.array_equal(ref, x) for x in (fun, chk, chd)):
-            raise SystemExit(f"frame {sim.frame}: the paths disagree ({len(ref)}, {len(fun)}, {len(chk)}, {len(chd)} pairs)")
+        (both, order), t_both = _timed(lambda: checks.run(sim.state.x), dev)
+        if not all(np.array_equal(ref, x) for x in (fun, chk, chd)) or both != len(ref) or order != sim.count_order_violations():
+            raise SystemExit(f"frame {sim.frame}: the paths disagree ({len(ref)}, {len(fun)}, {len(chk)}, {len(chd)}, {both} pairs)")
         if k == 0:
             continue  # the first calls of the cached checkers build their buffers and BVH
         rows.append({"frame": sim.frame, "sim_ms_per_frame": round(float(np.mean(steps)), 2), "reference_ms": round(t_ref, 2),
                      "function_ms": round(t_fun, 2), "checker_ms": round(t_chk, 2), "checker_dev_ms": round(t_chd, 2),
-                     "intersections": int(len(ref)), "undecided_pairs": checker_dev.last_undecided})
+                     "checks_dev_ms": round(t_both, 2), "order_violations": order, "intersections": int(len(ref)), "undecided_pairs": checker_dev.last_undecided})
     print(f"layers_drop_3d {size}: {m.num_particles} particles, {len(tris)} check triangles, device {dev}, build {build_s:.1f} s")
-    cols = ["frame", "sim_ms_per_frame", "reference_ms", "function_ms", "checker_ms", "checker_dev_ms", "intersections", "undecided_pairs"]
+    cols = ["frame", "sim_ms_per_frame", "reference_ms", "function_ms", "checker_ms", "checker_dev_ms", "checks_dev_ms", "intersections",
+            "undecided_pairs", "order_violations"]
     print(" ".join(f"{c:>16}" for c in cols))
     for r in rows:
         print(" ".join(f"{r[c]:>16}" for c in cols))
-    mean = {c: round(float(np.mean([r[c] for r in rows])), 2) for c in cols[1:6]}
+    mean = {c: round(float(np.mean([r[c] for r in rows])), 2) for c in cols[1:7]}
     print("mean", mean)
     result = {"device": str(dev), "device_name": wp.get_device(dev).name, "commit": _commit(), "warp": wp.config.version,
               "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform()}, "size": size,

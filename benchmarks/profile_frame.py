@@ -5,7 +5,8 @@
 
 ``--activity`` (CUDA) times the same frames again with Warp's activity timing instead (no profiler): the
 device time of each kernel, graph and copy a frame against the frame's wall time, which tells a launch- or
-host-bound frame (device busy a small part of the wall time) from a device-bound one. ``--reads`` counts, a
+host-bound frame (device busy a small part of the wall time) from a device-bound one, and the wall time of the
+frame's exact checks (``record_checks``, on the frames the scene checks) against the rest of the frame. ``--reads`` counts, a
 frame, the host's reads of device arrays by call site (``wp.array.numpy`` and ``Readback.result``) and its
 uploads (``transfer.upload`` / ``upload_rows``, ``transfer.Packed.write``): each is a wait for the device on CUDA (on the CPU
 they cost nothing, but they are where a CUDA frame would wait).
@@ -102,12 +103,28 @@ def print_reads(sim, frames: int) -> None:
 
 def print_activity(sim, frames: int) -> None:
     """Device time a frame per activity (kernel, graph, copy) against the frames' wall time."""
+    from airmesh_warp import simulation
+
+    record_checks, checked = simulation.record_checks, [0.0]
+
+    def timed_checks(*args):  # the exact checks of a checked frame (they end reading their counts back)
+        t = time.perf_counter()
+        try:
+            return record_checks(*args)
+        finally:
+            wp.synchronize_device(sim.device)
+            checked[0] += time.perf_counter() - t
+
     wp.synchronize()
     wp.timing_begin()
+    simulation.record_checks = timed_checks
     t0 = time.perf_counter()
-    for _ in range(frames):
-        sim.step_frame()
-    wp.synchronize()
+    try:
+        for _ in range(frames):
+            sim.step_frame()
+        wp.synchronize()
+    finally:
+        simulation.record_checks = record_checks
     wall = (time.perf_counter() - t0) * 1e3 / frames
     results = wp.timing_end()
     busy, calls = defaultdict(float), defaultdict(int)
@@ -116,6 +133,8 @@ def print_activity(sim, frames: int) -> None:
         calls[r.name] += 1
     total = sum(busy.values()) / frames
     print(f"wall {wall:.3f} ms/frame (under activity timing); device activity {total:.3f} ms/frame ({100 * total / wall:.0f} %)")
+    check = checked[0] * 1e3 / frames
+    print(f"exact checks (record_checks) {check:.3f} ms/frame; the rest of the frame {wall - check:.3f} ms/frame")
     print(f"{'activity':60s} {'calls/frame':>11s} {'ms/frame':>9s}")
     for name in sorted(busy, key=busy.get, reverse=True)[:25]:
         print(f"{name[:60]:60s} {calls[name] / frames:11.1f} {busy[name] / frames:9.4f}")

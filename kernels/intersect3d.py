@@ -165,21 +165,26 @@ def collect_undecided_pairs(
 
 
 @wp.kernel
-def boxes_from_float32(x: wp.array[wp.vec3], tris: wp.array2d[wp.int32], lowers: wp.array[wp.vec3], uppers: wp.array[wp.vec3]):
-    """Per triangle: its box, exact (min and max of float32 coordinates need no rounding)."""
+def boxes_and_float64(
+    x: wp.array[wp.vec3],
+    tris: wp.array2d[wp.int32],
+    lowers: wp.array[wp.vec3],
+    uppers: wp.array[wp.vec3],
+    x64: wp.array[wp.vec3d],
+    count: wp.array[wp.int32],
+):
+    """One launch of max(vertices, triangles) threads: thread t converts vertex t to float64 (exact), sets
+    ``count[1] = 1`` when a coordinate is not finite, and writes triangle t's box (exact: the min and max of
+    float32 coordinates need no rounding)."""
     t = wp.tid()
-    p0 = x[tris[t, 0]]
-    p1 = x[tris[t, 1]]
-    p2 = x[tris[t, 2]]
-    lowers[t] = wp.min(p0, wp.min(p1, p2))
-    uppers[t] = wp.max(p0, wp.max(p1, p2))
-
-
-@wp.kernel
-def convert_float32(x: wp.array[wp.vec3], x64: wp.array[wp.vec3d], count: wp.array[wp.int32]):
-    """float32 -> float64 positions (exact); ``count[1] = 1`` when a coordinate is not finite."""
-    v = wp.tid()
-    p = x[v]
-    if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
-        count[1] = 1
-    x64[v] = wp.vec3d(wp.float64(p[0]), wp.float64(p[1]), wp.float64(p[2]))
+    if t < x.shape[0]:
+        p = x[t]
+        if not (wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2])):
+            count[1] = 1
+        x64[t] = wp.vec3d(wp.float64(p[0]), wp.float64(p[1]), wp.float64(p[2]))
+    if t < tris.shape[0]:
+        p0 = x[tris[t, 0]]
+        p1 = x[tris[t, 1]]
+        p2 = x[tris[t, 2]]
+        lowers[t] = wp.min(p0, wp.min(p1, p2))
+        uppers[t] = wp.max(p0, wp.max(p1, p2))

@@ -22,8 +22,11 @@ SIGN_FILTER_TINY = wp.constant(1.0e-30)
 
 @wp.kernel
 def reset_metrics(fm: wp.array(dtype=wp.float32), im: wp.array(dtype=wp.int32)):
-    """Replica r's (thread r's) slots fm[3r:3r+3], im[3r:3r+3]."""
+    """Replica r's (thread r's) slots fm[3r:3r+3], im[3r:3r+3], and the slot after the replicas' where im has one
+    (the next frame's substep bound launched with these metrics: substeps.BoundAhead, no memset of its own)."""
     r = 3 * wp.tid()
+    if r == 0 and im.shape[0] % 3 == 1:
+        im[im.shape[0] - 1] = 0
     fm[r] = 1.0e30
     fm[r + 1] = 0.0
     fm[r + 2] = 0.0

@@ -34,7 +34,9 @@ import numpy as np
 import warp as wp
 
 from ..errors import InputError
+from ..kept_buffers import RecordedLaunches
 from ..kernels import intersect3d as _k
+from ..readback import Readback
 from .predicates import coordinates_safe, exact_integer_coordinates, orient2d_cm, orient2d_int, orient3d_cm, orient3d_int
 
 __all__ = [
@@ -72,9 +74,6 @@ def _prepare(points, triangles, owner, check_ids: bool = True):
 # ----------------------------------------------------------------------------------------------
 # broad phase (device)
 # ----------------------------------------------------------------------------------------------
-
-# Candidate buffer size of the last call (rows), so that steady per-frame calls launch once.
-
 
 def _boxes(p: np.ndarray, t: np.ndarray):
     """float32 boxes that contain the float64 triangles: rounded to nearest, then one ulp outwards."""
@@ -327,11 +326,15 @@ class TriangleIntersectionChecker:
     So the result is the same as the reference path's (``prefilter=False``: every box-overlapping pair
     goes to the host) on every input.
     Positions: an (n, 3) array (float32 or float64, host), or a device ``wp.array`` of ``wp.vec3``
-    (the solver's state: then the broad phase and filter need no host copy).
+    (the solver's state: then the broad phase and filter need no host copy, and a frame issues one memset,
+    two replayed launches, the refit and one read of the counts; the pairs and positions come back only
+    where the filter left pairs undecided).
+    ``count``: a (2,) int32 device array for [pairs, non-finite flag], e.g. a view of a larger array that
+    the caller zeroes and reads with other counts (``start(zeroed=True)``, ``finish(counts)``).
     """
 
     def __init__(self, triangles, owner=None, device=None, include_same_owner: bool = True, refit: bool = True,
-                 prefilter: bool = True):
+                 prefilter: bool = True, count: wp.array | None = None):
         self.triangles = triangles  # as given (callers may compare it to decide on a rebuild)
         self.prefilter = 1 if prefilter else 0
         _, self.t, self.o = _prepare(np.zeros((0, 3)), triangles, owner, check_ids=False)
@@ -344,10 +347,13 @@ class TriangleIntersectionChecker:
         self.own = wp.array(self.o, dtype=wp.int32, device=d)
         self.lowers = wp.empty(f, dtype=wp.vec3, device=d)
         self.uppers = wp.empty(f, dtype=wp.vec3, device=d)
-        self.count = wp.zeros(2, dtype=wp.int32, device=d)  # [pairs, non-finite flag]
+        self.count = wp.zeros(2, dtype=wp.int32, device=d) if count is None else count  # [pairs, non-finite flag]
         self.x64 = None
         self.bvh = None
         self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
+        self._read = Readback([self.count], d)
+        self._launches = RecordedLaunches(d)  # the same launches every frame: replayed
+        self._started = None  # the host points thunk of the query start() issued
         self.last_undecided = 0  # pairs the filter left to the host in the last call (without it: all candidates)
 
     def _upload(self, points):
@@ -355,14 +361,12 @@ class TriangleIntersectionChecker:
         d = self.device
         if isinstance(points, wp.array) and points.dtype == wp.vec3:
             x = points if points.device == d else points.to(d)
-            if self.x64 is None or len(self.x64) != len(x):
-                self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
-            self.count.zero_()
-            # flags non-finite coordinates in count[1], read with the pair count (find): one wait instead of two
-            wp.launch(_k.convert_float32, dim=len(x), inputs=[x, self.x64, self.count], device=d)
             if self.max_id >= len(x):
                 raise InputError("triangles reference vertex ids outside the points array")
-            wp.launch(_k.boxes_from_float32, dim=len(self.t), inputs=[x, self.tris, self.lowers, self.uppers], device=d)
+            if self.x64 is None or len(self.x64) != len(x):
+                self.x64 = wp.empty(len(x), dtype=wp.vec3d, device=d)
+            # flags non-finite coordinates in count[1], read with the pair count: one wait instead of two
+            self._launches.launch(_k.boxes_and_float64, max(len(x), len(self.t)), [x, self.tris, self.lowers, self.uppers, self.x64, self.count])
             return lambda: x.numpy().astype(np.float64)
         if isinstance(points, wp.array):  # another dtype (vec3d, (n, 3) floats): via the host
             points = points.numpy()
@@ -377,34 +381,48 @@ class TriangleIntersectionChecker:
 
     def find(self, points) -> np.ndarray:
         """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted (as the function)."""
-        f, d = len(self.t), self.device
-        self.count.zero_()
-        host_points = self._upload(points)
-        if f < 2:
-            if int(self.count.numpy()[1]):
-                raise InputError("points contain non-finite coordinates")
-            return np.zeros((0, 2), dtype=np.int64)
+        self.start(points)
+        self._read.start()
+        return self.finish()
+
+    def start(self, points, zeroed: bool = False) -> None:
+        """Issues the device part of ``find`` (boxes, BVH refit, the filtered query); returns at once.
+        ``zeroed``: the caller zeroed ``count`` (with other counts it reads with it, see ``finish``)."""
+        if not zeroed:
+            self._read.before_write()
+            self.count.zero_()
+        self._started = self._upload(points)
+        if len(self.t) < 2:
+            return
         if self.bvh is None or not self.refit:
             self.bvh = wp.Bvh(self.lowers, self.uppers)
         else:
             self.bvh.refit()
-        for attempt in range(3):
-            if attempt:
-                self.count.zero_()
-            capacity = self.pairs.shape[0]
-            inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, self.prefilter, capacity]
-            wp.launch(_k.collect_undecided_pairs, dim=f, inputs=inputs + [self.count, self.pairs], device=d)
-            counts = self.count.numpy()
-            if int(counts[1]):
-                raise InputError("points contain non-finite coordinates")
-            total = int(counts[0])
-            if total < 0:
-                raise InputError("too many undecided triangle pairs (int32 counter overflow)")
-            if total <= capacity:
-                break
-            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=d)
-        else:  # pragma: no cover - the count is exact after the first overflow
-            raise RuntimeError("undecided pair buffer kept overflowing")
+        self._collect()
+
+    def _collect(self) -> None:
+        inputs = [self.bvh.id, self.lowers, self.uppers, self.tris, self.own, self.x64, self.same, self.prefilter, self.pairs.shape[0]]
+        self._launches.launch(_k.collect_undecided_pairs, len(self.t), inputs, [self.count, self.pairs])
+
+    def finish(self, counts: np.ndarray | None = None) -> np.ndarray:
+        """The pairs of the query ``start`` issued (as ``find``). ``counts``: ``count``'s values read by the
+        caller after ``start``; None: read here (find's read, started after start)."""
+        if self._started is None:
+            raise RuntimeError("TriangleIntersectionChecker.finish without start")
+        host_points, self._started = self._started, None
+        counts = self._read.result()[0] if counts is None else counts
+        if int(counts[1]):
+            raise InputError("points contain non-finite coordinates")
+        if len(self.t) < 2:
+            return np.zeros((0, 2), dtype=np.int64)
+        total = int(counts[0])
+        if total < 0:
+            raise InputError("too many undecided triangle pairs (int32 counter overflow)")
+        if total > self.pairs.shape[0]:  # the buffer was too small: again with room for all (exact the second time)
+            self.pairs = wp.empty((total + total // 4 + 1024, 2), dtype=wp.int32, device=self.device)
+            self.count.zero_()
+            self._collect()
+            total = int(self.count.numpy()[0])
         self.last_undecided = total
         if total == 0:
             return np.zeros((0, 2), dtype=np.int64)
