@@ -148,7 +148,8 @@ class _LayerMeshes:
         self.layer_ids = wp.array(np.concatenate(check.layers).astype(np.int32), dtype=wp.int32, device=device)
         self.points = wp.empty(int(self.starts[-1]), dtype=wp.vec3, device=device)
         self.indices = wp.array(check.triangles.astype(np.int32).ravel(), dtype=wp.int32, device=device)
-        self.meshes: list[wp.Mesh] = []
+        self.layers = len(check.layers)
+        self.meshes: list[wp.Mesh] | None = None  # one a layer pair: the surface it probes
         pairs = range(1, len(check.layers))
         probing = [self.pair(k)[1] for k in pairs]
         self.probe_ids = wp.array(np.concatenate([check.layers[j] for j in probing] or [np.zeros(0)]).astype(np.int32), dtype=wp.int32, device=device)
@@ -175,13 +176,14 @@ class _LayerMeshes:
         self.expected = wp.array(flat, dtype=wp.float32, device=self.device)
 
     def _refit(self, xs: wp.array) -> None:
-        """Every layer's mesh at positions xs (built at the first call)."""
+        """The probed layers' meshes at positions xs (built at the first call; the layer no pair probes, the top
+        sheet or the innermost closed layer, has none)."""
         self._launches.launch(mk3.gather_points, len(self.points), [xs, self.layer_ids], [self.points])
-        if not self.meshes:
-            self.meshes = [wp.Mesh(points=self.points[int(a) : int(b)], indices=self.indices, support_winding_number=self.nested)
-                           for a, b in zip(self.starts[:-1], self.starts[1:])]
-            surfaces = [self.pair(k)[0] for k in range(1, len(self.meshes))]
-            self.mesh_ids = wp.array(np.array([self.meshes[j].id for j in surfaces], dtype=np.uint64), dtype=wp.uint64, device=self.device)
+        if self.meshes is None:
+            a, b = self.starts[:-1].tolist(), self.starts[1:].tolist()
+            self.meshes = [wp.Mesh(points=self.points[a[j] : b[j]], indices=self.indices, support_winding_number=self.nested)
+                           for j in (self.pair(k)[0] for k in range(1, self.layers))]
+            self.mesh_ids = wp.array(np.array([mesh.id for mesh in self.meshes], dtype=np.uint64), dtype=wp.uint64, device=self.device)
         else:
             for mesh in self.meshes:
                 mesh.refit()
@@ -191,7 +193,7 @@ class _LayerMeshes:
         host positions, or a wp.array of vec3 on the meshes' device (used as it is)."""
         self.counts.zero_()
         self.launch(x)
-        return self.counts.numpy()[: len(self.meshes) - 1]
+        return self.counts.numpy()[: self.layers - 1]
 
     def launch(self, x) -> None:
         """Adds to ``counts`` (zeroed by the caller) each layer pair's probing vertices off their side at ``x``."""
@@ -223,8 +225,8 @@ def layer_meshes(model, check: LayerCheck, counts: wp.array | None = None) -> _L
     into (made anew where they count elsewhere)."""
     dev = model.device
     meshes = check.device_meshes
-    if meshes is None or meshes.device != dev:
-        meshes = check.device_meshes = _LayerMeshes(check, dev)
+    if meshes is None or meshes.device != dev or (counts is not None and meshes.counts is not counts):
+        meshes = check.device_meshes = _LayerMeshes(check, dev, counts)
     if check.kind == "sheets" and check.sides is None:
         # The side each vertex starts on (the sheets' windings need not agree): all +1 or all -1 per
         # layer pair, as the layers start apart.
@@ -234,6 +236,4 @@ def layer_meshes(model, check: LayerCheck, counts: wp.array | None = None) -> _L
                 raise InputError(f"layer check '{check.name}': layer {k} does not start on one side of layer {k - 1}")
             check.sides.append(np.full(len(check.layers[k]), 1.0 if off == 0 else -1.0, np.float32))
         meshes.set_expected(check.sides)
-    if counts is not None and meshes.counts is not counts:
-        meshes = check.device_meshes = _LayerMeshes(check, dev, counts)
     return meshes

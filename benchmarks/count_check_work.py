@@ -5,6 +5,7 @@ an unpacked older tree, as gpu_fastpath.sh's .baseline), alternated in rounds, o
 counts and pairs compared (the script stops when they differ).
 
     python benchmarks/count_check_work.py --ref-path /tmp/old/site [--cases layers_drop_3d,catwalk] [--frames 4] [--rounds 2]
+                                          [--device cuda:0]
 
 Counted by wrapping Warp's Python entry points in the worker process: ``wp.launch`` (packed) and ``Launch.launch``
 (recorded, replayed), the allocators (device or host memory a Warp array takes), ``wp.copy``, uploads (a Warp array
@@ -88,8 +89,8 @@ def instrument(tally: Tally) -> None:
     tally.wrap(wp, "launch", "launch")
     tally.wrap(wp.Launch, "launch", "replay")
     tally.wrap(wp, "copy", "copy")
-    for name in ("synchronize", "synchronize_device", "synchronize_stream", "synchronize_event"):
-        tally.wrap(wp, name, "sync")
+    for name in ("synchronize", "synchronize_device", "synchronize_stream", "synchronize_event"):  # Readback.result's own wait: its read
+        tally.wrap(wp, name, "sync", when=lambda *a, **k: not in_readback[0])
     tally.wrap(wp.array, "zero_", "memset")
     tally.wrap(wp.array, "fill_", "memset")
     tally.wrap(wp.array, "assign", "upload")
@@ -107,7 +108,7 @@ def instrument(tally: Tally) -> None:
     assert replicas.record_checks  # the simulation calls it through its own module's name (wrapped above)
 
 
-def worker(case: str, frames: int, warmup: int) -> dict:
+def worker(case: str, frames: int, warmup: int, device: str) -> dict:
     import warp as wp
 
     wp.config.quiet = True
@@ -134,7 +135,7 @@ def worker(case: str, frames: int, warmup: int) -> dict:
     instrument(tally)
     scene_name, size = CASES[case]
     scene = BUILTIN[scene_name]
-    sim = Simulation(scene, scene.resolve({**size, "check_intersections": True}), device="cpu")
+    sim = Simulation(scene, scene.resolve({**size, "check_intersections": True}), device=device)
     rows = []
     for k in range(warmup + frames):
         tally.counts, tally.ms = {}, Counter()
@@ -150,17 +151,24 @@ def worker(case: str, frames: int, warmup: int) -> dict:
     return {"case": case, "particles": sim.model.num_particles, "check_triangles": len(sim.model.check_triangles), "rows": rows}
 
 
-def run_worker(path: str | None, case: str, frames: int, warmup: int) -> dict:
+def run_worker(path: str | None, case: str, frames: int, warmup: int, device: str) -> dict:
     env = dict(os.environ)
     here = os.path.dirname(os.path.abspath(__file__))
     if path:
         env["PYTHONPATH"] = path + os.pathsep + env.get("PYTHONPATH", "")
         env["PYTHONSAFEPATH"] = "1"
-    cmd = [sys.executable, os.path.join(here, "count_check_work.py"), "--worker", case, "--frames", str(frames), "--warmup", str(warmup)]
+    cmd = [sys.executable, os.path.join(here, "count_check_work.py"), "--worker", case, "--frames", str(frames), "--warmup", str(warmup),
+           "--device", device]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd="/" if path else None)
     if out.returncode:
         raise SystemExit(f"worker {case} ({path or 'this tree'}) failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _commit() -> str:
+    from airmesh_warp.tools.bench import git_commit
+
+    return git_commit()
 
 
 def per_frame(run: dict, section: str) -> dict:
@@ -175,11 +183,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=4, help="checked frames measured (after --warmup)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "count_check_work.json"))
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.worker, args.frames, args.warmup)))
+        print(json.dumps(worker(args.worker, args.frames, args.warmup, args.device)))
         return
     trees = [("new", None)] + ([("old", args.ref_path)] if args.ref_path else [])
     results = []
@@ -187,7 +196,7 @@ def main() -> None:
         runs = {label: [] for label, _ in trees}
         for r in range(args.rounds):
             for label, path in (trees if r % 2 == 0 else trees[::-1]):  # alternated: old first in every other round
-                runs[label].append(run_worker(path, case, args.frames, args.warmup))
+                runs[label].append(run_worker(path, case, args.frames, args.warmup, args.device))
         base = runs[trees[-1][0]][0]
         for label, got in runs.items():
             for run in got:
@@ -213,7 +222,7 @@ def main() -> None:
         results.append(entry)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
-        json.dump({"machine": {"cpu_count": os.cpu_count()}, "ref_path": args.ref_path, "frames": args.frames,
+        json.dump({"machine": {"cpu_count": os.cpu_count()}, "device": args.device, "commit": _commit(), "ref_path": args.ref_path, "frames": args.frames,
                    "rounds": args.rounds, "results": results}, f, indent=1)
     print(f"wrote {args.out}")
 

@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="order airsweep gather profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="order airsweep gather profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check checkcost"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
@@ -58,6 +58,10 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
   vgs) step catwalk_vgs ${CAP_CW:-120} $NEW python3 benchmarks/bench_3d.py $CW --set relaxation=2.0 --variants vgs:8x4,vgs:16x8 --out "$OUT/r/catwalk_vgs.json" ;;
   robust) step catwalk_120 ${CAP_ROBUST:-200} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames 120 --set air_passes=8 --variants ${ROBUST_VARIANTS:-jacobi:16x8,gs:8x4} --out "$OUT/r/catwalk_120.json" ;;
   check3d) step check3d 90 $NEW python3 benchmarks/bench_check3d.py --catwalk --device cuda:0 --out "$OUT/r/bench_check3d.json" ;;
+  checkcost)  # a checked frame's launches, copies, reads, syncs and ms (exact check, metrics) against the baseline, alternated;
+    # the baseline needs replicas.record_checks (BASE_COMMIT=767c201, the tree before session 14's checkcost, or later)
+    step checkcost ${CAP_CHECKCOST:-240} $NEW python3 benchmarks/count_check_work.py --device cuda:0 --ref-path $base \
+      --cases ${CHECKCOST_CASES:-layers_drop_3d,catwalk} --frames 4 --rounds 2 --out "$OUT/r/count_check_work.json" ;;
   regress)  # the 3D regression against 6f170c6: adaptive off, with the air friction pass (default) and without
     for af in 0.1 0; do
       step rg_old_$af 100 $OLD python3 .baseline/benchmarks/bench_3d.py $CW --no-check --set air_friction=$af --variants gs:8x4 --out "$OUT/r/rg_old_$af.json"
