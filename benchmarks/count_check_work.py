@@ -2,7 +2,8 @@
 check (intersecting triangle pairs and layer order: ``record_checks``) and of the per-frame metrics (inverted air,
 quality, non-finite particles: ``Simulation._measure``), with ms a check; this tree against another (``--ref-path``:
 an unpacked older tree, as gpu_fastpath.sh's .baseline), alternated in rounds, on the same frames, and each frame's
-counts and pairs compared (the script stops when they differ).
+counts and pairs compared, also on the frame's positions with some vertices moved through their neighbours (the
+script stops when they differ).
 
     python benchmarks/count_check_work.py --ref-path /tmp/old/site [--cases layers_drop_3d,catwalk] [--frames 4] [--rounds 2]
                                           [--device cuda:0]
@@ -144,11 +145,30 @@ def worker(case: str, frames: int, warmup: int, device: str) -> dict:
         if k < warmup:
             continue
         pairs = found.get("pairs", np.zeros((0, 2), np.int64))
+        tangled = tangled_check(sim, found)
         rows.append({"frame": m.frame, "step_ms": round(m.step_ms, 2), "check_ms": round(tally.ms["check"], 3),
                      "metrics_ms": round(tally.ms["metrics"], 3), "intersections": m.intersections,
                      "order_violations": m.order_violations, "inverted": m.inverted, "pairs": np.asarray(pairs).tolist(),
-                     "counts": {s: dict(c) for s, c in tally.counts.items()}})
+                     "tangled": tangled, "counts": {s: dict(c) for s, c in tally.counts.items()}})
     return {"case": case, "particles": sim.model.num_particles, "check_triangles": len(sim.model.check_triangles), "rows": rows}
+
+
+def tangled_check(sim, found: dict) -> dict:
+    """The frame's checks as a checked frame runs them, on its positions with every 53rd check-triangle vertex
+    moved down by 2 % of the scene's size (pairs and order violations to find); the state is put back after."""
+    from airmesh_warp.error_metrics import scene_size
+
+    x = sim.state.x.numpy().copy()
+    moved = x.copy()
+    moved[np.unique(sim.model.check_triangles)[::53], 1] -= 0.02 * scene_size(sim.model)
+    sim.state.x.assign(moved)
+    try:
+        found.pop("pairs", None)
+        both = getattr(sim, "exact_checks", None)  # a tree before this one: the two checks one after the other
+        pairs, order = both() if both else (sim.count_intersections(), sim.count_order_violations())
+    finally:
+        sim.state.x.assign(x)
+    return {"intersections": int(pairs), "order_violations": int(order), "pairs": np.asarray(found.get("pairs", [])).tolist()}
 
 
 def run_worker(path: str | None, case: str, frames: int, warmup: int, device: str) -> dict:
@@ -201,12 +221,14 @@ def main() -> None:
         for label, got in runs.items():
             for run in got:
                 for a, b in zip(run["rows"], base["rows"]):
-                    same = all(a[k] == b[k] for k in ("frame", "intersections", "order_violations", "inverted", "pairs"))
+                    same = all(a[k] == b[k] for k in ("frame", "intersections", "order_violations", "inverted", "pairs", "tangled"))
                     if not same:
                         raise SystemExit(f"{case}: {label} differs at frame {a['frame']}: {a} against {b}")
         print(f"\n{case}: {base['particles']} particles, {base['check_triangles']} check triangles, {args.frames} frames x "
               f"{args.rounds} rounds; counts and pairs identical "
-              f"(intersections {[r['intersections'] for r in base['rows']]}, order {[r['order_violations'] for r in base['rows']]})")
+              f"(intersections {[r['intersections'] for r in base['rows']]}, order {[r['order_violations'] for r in base['rows']]}; "
+              f"moved positions: intersections {[r['tangled']['intersections'] for r in base['rows']]}, "
+              f"order {[r['tangled']['order_violations'] for r in base['rows']]})")
         print(f"{'tree':5} {'section':8} {'ms':>8} " + " ".join(f"{k:>7}" for k in KINDS))
         entry = {"case": case, "particles": base["particles"], "check_triangles": base["check_triangles"], "trees": {}}
         for label, got in runs.items():
