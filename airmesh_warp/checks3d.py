@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from .geometry.intersections3d import TriangleIntersectionChecker, layer_order_violations
-from .model3d import _LayerMeshes, layer_meshes
+from .model3d import count_slots, layer_meshes
 from .readback import Readback
 
 
@@ -22,7 +22,7 @@ class FrameChecks3D:
     def __init__(self, model, device):
         self.model, self.device = model, wp.get_device(device)
         kept = [c for c in model.layer_checks if c.kind != "stack"]
-        slots = [_LayerMeshes.slots(c) for c in kept]
+        slots = [count_slots(c) for c in kept]
         starts = np.concatenate(([2], 2 + np.cumsum(slots, dtype=np.int64))).tolist()  # Python ints: a view's pointer
         self.counts = wp.zeros(starts[-1], dtype=wp.int32, device=self.device)
         self.meshes = [layer_meshes(model, c, self.counts[a : a + n]) for c, a, n in zip(kept, starts[:-1], slots)]

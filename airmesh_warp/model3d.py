@@ -154,17 +154,12 @@ class _LayerMeshes:
         probing = [self.pair(k)[1] for k in pairs]
         self.probe_ids = wp.array(np.concatenate([check.layers[j] for j in probing] or [np.zeros(0)]).astype(np.int32), dtype=wp.int32, device=device)
         self.probe_pair = wp.array(np.repeat(np.arange(len(probing)), [sizes[j] for j in probing]).astype(np.int32), dtype=wp.int32, device=device)
-        self.counts = wp.zeros(self.slots(check), dtype=wp.int32, device=device) if counts is None else counts
+        self.counts = wp.zeros(count_slots(check), dtype=wp.int32, device=device) if counts is None else counts
         self._launches = RecordedLaunches(device)  # the same gather and count every frame: replayed
         # "nested": every vertex of layer k-1 inside layer k's closed surface; "sheets": the sides they start on
         # (+1 until layer_order_violations_3d has found them)
         default = [np.full(sizes[j], -1.0 if self.nested else 1.0, np.float32) for j in probing]
         self.set_expected(check.sides if not self.nested and check.sides is not None else default)
-
-    @staticmethod
-    def slots(check: LayerCheck) -> int:
-        """The counts a check needs (one a layer pair, at least one)."""
-        return max(len(check.layers) - 1, 1)
 
     def pair(self, k: int) -> tuple[int, int]:
         """(the layer whose surface is probed, the layer whose vertices probe it) of layer pair k >= 1."""
@@ -205,6 +200,11 @@ class _LayerMeshes:
             self._launches.launch(mk3.count_pairs_off_side, len(self.probe_ids),
                                   [self.mesh_ids, self.probe_pair, xs, self.probe_ids, self.expected, int(self.nested), 1.0e6],
                                   [self.counts])
+
+
+def count_slots(check: LayerCheck) -> int:
+    """The counts a "sheets" or "nested" check's layer meshes count into (one a layer pair, at least one)."""
+    return max(len(check.layers) - 1, 1)
 
 
 def layer_order_violations_3d(model, x) -> int:
