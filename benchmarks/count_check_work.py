@@ -31,6 +31,7 @@ import numpy as np
 CASES = {
     "layers_drop_3d": ("layers_drop_3d", {}),
     "catwalk": ("layers_drop_3d", {"layers": 28, "resolution": 44}),
+    "small": ("layers_drop_3d", {"layers": 2, "resolution": 4}),  # where the host work is most of a check
     "cloth_on_moving_body_3d": ("cloth_on_moving_body_3d", {}),
     "garment_on_body_3d": ("garment_on_body_3d", {}),
 }
