@@ -323,24 +323,26 @@ class Solver:
         """``out`` = the particles' velocities, with the scripted particles' mean velocity over the coming frame
         of length frame_dt [s] instead of their last one (what the substep bound reads). ``substeps_likely``: the
         substeps the coming frame will likely take; their transforms are computed in the same call as the frame
-        end's, for set_kinematics to take where the frame takes that many (one pass over a batch's motions, not two)."""
-        wp.copy(out, state.v)
+        end's, for set_kinematics to take where the frame takes that many (one pass over a batch's motions, not two).
+        Without scripted particles: ``state.v`` itself (read only; no copy)."""
         kin = self.model.kinematics
-        if kin is not None:
-            t = state.time + frame_dt
-            if self._frame_end_row is not None and self._frame_end_row[0] == t:
-                end = self._frame_end_row[1]  # set_kinematics wrote them with the substeps' transforms
-            else:
-                end = self._frame_end
-                dt = None if substeps_likely is None else frame_dt / substeps_likely  # as the Simulation's substep
-                ahead = [] if dt is None else [state.time + (s + 1) * dt for s in range(substeps_likely)]
-                host = self._transforms(ahead + [t])
-                upload(end, host[-1])
-                self._rows_ahead = (ahead, host[:-1]) if ahead else None
-            if self._frame_kinematics is None:  # its arrays are the model's: filled once
-                self._frame_kinematics = kinematics_of(kin, None)
-            wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
-                      inputs=[self._frame_kinematics, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
+        if kin is None:
+            return state.v
+        wp.copy(out, state.v)
+        t = state.time + frame_dt
+        if self._frame_end_row is not None and self._frame_end_row[0] == t:
+            end = self._frame_end_row[1]  # set_kinematics wrote them with the substeps' transforms
+        else:
+            end = self._frame_end
+            dt = None if substeps_likely is None else frame_dt / substeps_likely  # as the Simulation's substep
+            ahead = [] if dt is None else [state.time + (s + 1) * dt for s in range(substeps_likely)]
+            host = self._transforms(ahead + [t])
+            upload(end, host[-1])
+            self._rows_ahead = (ahead, host[:-1]) if ahead else None
+        if self._frame_kinematics is None:  # its arrays are the model's: filled once
+            self._frame_kinematics = kinematics_of(kin, None)
+        wp.launch(ik.kinematic_frame_velocities, dim=kin.particle.shape[0],
+                  inputs=[self._frame_kinematics, end, state.x, 1.0 / frame_dt], outputs=[out], device=self.model.device)
         return out
 
     # -- constraint projection -------------------------------------------------------------------
