@@ -273,6 +273,7 @@ class Replica:
         self.error = None  # the SimulationError of a replica that went non-finite (the others go on)
         self.topology_changed = True  # its air topology changed since the writer last wrote it
         self._checks3d = None  # the 3D exact checks (checks3d.FrameChecks3D), built at the first check
+        self._x_view = None  # (the state's positions, the span, this replica's view of them): device_positions
 
     @property
     def alive(self) -> bool:
@@ -309,7 +310,12 @@ class Replica:
         return (self.sim.state.x.numpy() if x is None else x)[p0:p1].copy()
 
     def device_positions(self) -> wp.array:
-        return self._slice(self.sim.state.x, self.span.particles)
+        """The state's positions of this replica's particles (in a batch a view, the same object while the state's
+        array is: the checks' recorded launches replay)."""
+        x, span = self.sim.state.x, self.span.particles
+        if self._x_view is None or self._x_view[0] is not x or self._x_view[1] != span:
+            self._x_view = (x, span, self._slice(x, span))
+        return self._x_view[2]
 
     def exact_inverted(self, positions: np.ndarray | None = None) -> int:
         """Air elements whose exact signed area / volume is <= 0 (geometry/predicates.py: a float64

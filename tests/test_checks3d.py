@@ -89,3 +89,32 @@ def test_a_checked_frame_zeroes_and_reads_its_counts_once(monkeypatch):
     monkeypatch.setattr(wp.array, "zero_", counted_zero)
     assert sim.exact_checks() == (0, 0)
     assert calls == {"read": 1, "other_read": 0, "memset": 1}
+
+
+def test_a_batch_replays_its_replicas_checks(monkeypatch):
+    """Each replica's view of the state's positions is kept, so its checks' launches replay frame after frame."""
+    from airmesh_warp import simulation
+
+    scene = BUILTIN["layers_drop_3d"]
+    values = scene.resolve({"layers": 2, "resolution": 4})
+    sim = Simulation(scene, [values, dict(values)], device="cpu")
+    sim.step_frame()
+    packed, inside = [0], [False]
+    launch, record_checks = wp.launch, simulation.record_checks
+
+    def counted_launch(*args, **kwargs):
+        packed[0] += inside[0]
+        return launch(*args, **kwargs)
+
+    def checks(*args):
+        inside[0] = True
+        try:
+            return record_checks(*args)
+        finally:
+            inside[0] = False
+
+    monkeypatch.setattr(wp, "launch", counted_launch)
+    monkeypatch.setattr(simulation, "record_checks", checks)
+    frames = [sim.step_frame() for _ in range(2)]
+    assert packed[0] == 0
+    assert [[m.intersections, m.order_violations] for f in frames for m in f] == [[0, 0]] * 4
