@@ -30,7 +30,7 @@ import warp as wp
 from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
-from .checks3d import FrameChecks3D
+from .checks3d import BatchChecks3D, FrameChecks3D
 from .geometry.intersections import count_segment_intersections
 from .geometry.segment_checker import SegmentIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
@@ -272,7 +272,6 @@ class Replica:
         self.history: list = []
         self.error = None  # the SimulationError of a replica that went non-finite (the others go on)
         self.topology_changed = True  # its air topology changed since the writer last wrote it
-        self._checks3d = None  # the 3D exact checks (checks3d.FrameChecks3D), built at the first check
         self._x_view = None  # (the state's positions, the span, this replica's view of them): device_positions
 
     @property
@@ -339,9 +338,7 @@ class Replica:
 
     def checks3d(self) -> FrameChecks3D:
         """The 3D exact checks, built once (device buffers, BVH and layer meshes refitted per call)."""
-        if self._checks3d is None or self._checks3d.triangles is not self.model.check_triangles:
-            self._checks3d = FrameChecks3D(self.model, self.device)
-        return self._checks3d
+        return batch_checks3d(self.sim).checks[self.index]
 
     def exact_checks(self) -> tuple[int, int]:
         """(intersecting pairs, vertices out of layer order) at the state's positions: 3D, issued together and
@@ -379,6 +376,14 @@ def segment_checker(sim) -> SegmentIntersectionChecker:
     return sim._segment_checker
 
 
+def batch_checks3d(sim) -> BatchChecks3D:
+    """The 3D exact checks of ``sim``'s replicas (each its own triangles and layer meshes, their counts in one
+    array), built at the first check and again where a replica's check triangles changed."""
+    if sim._checks3d is None or not sim._checks3d.current(sim.replicas):
+        sim._checks3d = BatchChecks3D(sim.replicas, sim.device)
+    return sim._checks3d
+
+
 def intersection_counts(sim, which: list[int]) -> list[int]:
     """The exact check's count for each of replicas ``which`` of ``sim``. A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
@@ -395,9 +400,15 @@ def record_checks(sim, which: list[int], metrics: dict) -> None:
     the 3D layer-order violations)."""
     which = sim._table.checked(which).tolist()
     checked = list(map(metrics.__getitem__, which))
-    if sim.model.dimension == 3:  # both checks of a replica in one read
+    if sim.model.dimension == 3:  # both checks of every replica in one read
+        if not which:
+            return
+        if sim._hook_positions is None:
+            found = batch_checks3d(sim).run({r: sim.replicas[r].device_positions() for r in which})
+        else:  # a batch's hooks keep the frame's end on the host
+            found = {r: sim.replicas[r].exact_checks() for r in which}
         for r, m in zip(which, checked):
-            m.intersections, m.order_violations = sim.replicas[r].exact_checks()
+            m.intersections, m.order_violations = found[r]
         return
     for m, count in zip(checked, intersection_counts(sim, which)):  # no order check in 2D
         m.intersections, m.order_violations = count, 0

@@ -102,6 +102,7 @@ class Simulation(AirRemeshing):
         self._measure_kernels = FrameMeasure(self.model, self.device)
         self._readback_x, self._x_copy = None, None  # a deferred frame's positions, read with its metrics
         self._segment_checker = None  # the 2D exact check on the device (replicas.segment_checker), built at its first use
+        self._checks3d = None  # the 3D exact checks of every replica (replicas.batch_checks3d), built at their first use
         self._hook_positions = None  # while a batch's frame hooks run: the frame's end positions on the host
         self._batch_hooks = BatchHooks()
         self._air_offsets = None  # each air element's replica's first particle (AirRemeshing._air_particle_offsets)

@@ -1,5 +1,6 @@
-"""A checked 3D frame's two exact checks issued together (checks3d.FrameChecks3D): the same pairs and order counts
-as each check alone and as the host reference, through a pair buffer that overflows, and one memset and one read."""
+"""A checked 3D frame's two exact checks issued together (checks3d.FrameChecks3D, a batch's BatchChecks3D): the same
+pairs and order counts as each check alone and as the host reference, through a pair buffer that overflows, and one
+memset and one read a frame (a batch: for all its replicas)."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from airmesh_warp.checks3d import FrameChecks3D
 from airmesh_warp.errors import InputError
 from airmesh_warp.geometry.intersections3d import find_triangle_intersections
 from airmesh_warp.model3d import layer_order_violations_3d
+from airmesh_warp.replicas import batch_checks3d
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.simulation import Simulation
 
@@ -91,20 +93,25 @@ def test_a_checked_frame_zeroes_and_reads_its_counts_once(monkeypatch):
     assert calls == {"read": 1, "other_read": 0, "memset": 1}
 
 
-def test_a_batch_replays_its_replicas_checks(monkeypatch):
-    """Each replica's view of the state's positions is kept, so its checks' launches replay frame after frame."""
+def test_a_batch_checks_its_replicas_with_one_read_and_replayed_launches(monkeypatch):
+    """A checked frame of a batch of two: one read of both replicas' counts, and (each replica's view of the
+    positions kept) their launches replayed frame after frame; the counts are each replica's own."""
     from airmesh_warp import simulation
 
     scene = BUILTIN["layers_drop_3d"]
     values = scene.resolve({"layers": 2, "resolution": 4})
     sim = Simulation(scene, [values, dict(values)], device="cpu")
     sim.step_frame()
-    packed, inside = [0], [False]
-    launch, record_checks = wp.launch, simulation.record_checks
+    calls, inside = {"packed": 0, "read": 0}, [False]
+    launch, result, record_checks = wp.launch, readback.Readback.result, simulation.record_checks
 
     def counted_launch(*args, **kwargs):
-        packed[0] += inside[0]
+        calls["packed"] += inside[0]
         return launch(*args, **kwargs)
+
+    def counted_result(self):
+        calls["read"] += inside[0]
+        return result(self)
 
     def checks(*args):
         inside[0] = True
@@ -114,7 +121,14 @@ def test_a_batch_replays_its_replicas_checks(monkeypatch):
             inside[0] = False
 
     monkeypatch.setattr(wp, "launch", counted_launch)
+    monkeypatch.setattr(readback.Readback, "result", counted_result)
     monkeypatch.setattr(simulation, "record_checks", checks)
     frames = [sim.step_frame() for _ in range(2)]
-    assert packed[0] == 0
+    assert calls == {"packed": 0, "read": 2}
     assert [[m.intersections, m.order_violations] for f in frames for m in f] == [[0, 0]] * 4
+    x = sim.state.x.numpy().copy()  # replica 1's top sheet pushed through the sheet below, replica 0 as it is
+    (check,) = sim.replicas[1].model.layer_checks
+    x[sim.replicas[1].span.particles[0] + check.layers[1], 1] -= 0.2
+    sim.state.x.assign(x)
+    found = batch_checks3d(sim).run({r: rep.device_positions() for r, rep in enumerate(sim.replicas)})
+    assert found[0] == (0, 0) and found[1] == sim.replicas[1].exact_checks() and min(found[1]) > 0
