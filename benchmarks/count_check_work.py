@@ -110,7 +110,7 @@ def instrument(tally: Tally) -> None:
     assert replicas.record_checks  # the simulation calls it through its own module's name (wrapped above)
 
 
-def worker(case: str, frames: int, warmup: int, device: str) -> dict:
+def worker(case: str, frames: int, warmup: int, device: str, repeat: int = 0) -> dict:
     import warp as wp
 
     wp.config.quiet = True
@@ -151,7 +151,15 @@ def worker(case: str, frames: int, warmup: int, device: str) -> dict:
                      "metrics_ms": round(tally.ms["metrics"], 3), "intersections": m.intersections,
                      "order_violations": m.order_violations, "inverted": m.inverted, "pairs": np.asarray(pairs).tolist(),
                      "tangled": tangled, "counts": {s: dict(c) for s, c in tally.counts.items()}})
-    return {"case": case, "particles": sim.model.num_particles, "check_triangles": len(sim.model.check_triangles), "rows": rows}
+    both = getattr(sim, "exact_checks", None) or (lambda: (sim.count_intersections(), sim.count_order_violations()))
+    times = []
+    for _ in range(repeat):  # the last frame's state checked again and again: ms a check without the frames between
+        t0 = time.perf_counter()
+        both()
+        times.append((time.perf_counter() - t0) * 1e3)
+    repeated = {"median": float(np.median(times)), "min": float(np.min(times))} if times else None
+    return {"case": case, "particles": sim.model.num_particles, "check_triangles": len(sim.model.check_triangles), "rows": rows,
+            "repeated_ms": repeated}
 
 
 def tangled_check(sim, found: dict) -> dict:
@@ -172,14 +180,14 @@ def tangled_check(sim, found: dict) -> dict:
     return {"intersections": int(pairs), "order_violations": int(order), "pairs": np.asarray(found.get("pairs", [])).tolist()}
 
 
-def run_worker(path: str | None, case: str, frames: int, warmup: int, device: str) -> dict:
+def run_worker(path: str | None, case: str, frames: int, warmup: int, device: str, repeat: int) -> dict:
     env = dict(os.environ)
     here = os.path.dirname(os.path.abspath(__file__))
     if path:
         env["PYTHONPATH"] = path + os.pathsep + env.get("PYTHONPATH", "")
         env["PYTHONSAFEPATH"] = "1"
     cmd = [sys.executable, os.path.join(here, "count_check_work.py"), "--worker", case, "--frames", str(frames), "--warmup", str(warmup),
-           "--device", device]
+           "--device", device, "--repeat", str(repeat)]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd="/" if path else None)
     if out.returncode:
         raise SystemExit(f"worker {case} ({path or 'this tree'}) failed:\n{out.stderr[-3000:]}")
@@ -205,11 +213,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--repeat", type=int, default=0, help="then the checks this often on the last frame's state (ms a check)")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "count_check_work.json"))
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.worker, args.frames, args.warmup, args.device)))
+        print(json.dumps(worker(args.worker, args.frames, args.warmup, args.device, args.repeat)))
         return
     trees = [("new", None)] + ([("old", args.ref_path)] if args.ref_path else [])
     results = []
@@ -217,7 +226,7 @@ def main() -> None:
         runs = {label: [] for label, _ in trees}
         for r in range(args.rounds):
             for label, path in (trees if r % 2 == 0 else trees[::-1]):  # alternated: old first in every other round
-                runs[label].append(run_worker(path, case, args.frames, args.warmup, args.device))
+                runs[label].append(run_worker(path, case, args.frames, args.warmup, args.device, args.repeat))
         base = runs[trees[-1][0]][0]
         for label, got in runs.items():
             for run in got:
@@ -242,6 +251,10 @@ def main() -> None:
             step = [float(np.median([row["step_ms"] for row in run["rows"]])) for run in got]
             tree["step_ms_by_round"] = step
             print(f"{label:5} {'step':8} {'/'.join(f'{v:.0f}' for v in step):>8}")
+            if args.repeat:
+                again = [run["repeated_ms"]["median"] for run in got]
+                tree["repeated_check_ms_by_round"] = again
+                print(f"{label:5} {'again':8} {'/'.join(f'{v:.3f}' for v in again):>8}  (median of {args.repeat} checks of the last state)")
         results.append(entry)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
