@@ -38,7 +38,7 @@ class FrameChecks3D:
         self.triangles = model.check_triangles
         self.checker = TriangleIntersectionChecker(model.check_triangles, model.check_triangle_owner, device=self.device,
                                                    count=self.counts[0:2])
-        self._read = Readback([self.counts], self.device)
+        self._read = None  # Readback of counts for run (made at its first use: a batch reads its own array instead)
 
     @staticmethod
     def slots(model) -> int:
@@ -47,6 +47,8 @@ class FrameChecks3D:
 
     def run(self, x: wp.array) -> tuple[int, int]:
         """(intersecting triangle pairs, vertices out of layer order) at positions ``x``."""
+        if self._read is None:
+            self._read = Readback([self.counts], self.device)
         self._read.before_write()
         self.counts.zero_()
         self.launch(x)

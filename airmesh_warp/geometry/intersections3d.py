@@ -351,7 +351,7 @@ class TriangleIntersectionChecker:
         self.x64 = None
         self.bvh = None
         self.pairs = wp.empty((1024, 2), dtype=wp.int32, device=d)
-        self._read = Readback([self.count], d)
+        self._read = None  # Readback of count for find (made at its first use: on CUDA a stream and an event)
         self._launches = RecordedLaunches(d)  # the same launches every frame: replayed
         self._started = None  # the host points thunk of the query start() issued
         self.last_undecided = 0  # pairs the filter left to the host in the last call (without it: all candidates)
@@ -382,14 +382,19 @@ class TriangleIntersectionChecker:
     def find(self, points) -> np.ndarray:
         """(k, 2) int64 intersecting pairs ``(i, j)``, ``i < j``, rows sorted (as the function)."""
         self.start(points)
-        self._read.start()
+        self._reader().start()
         return self.finish()
+
+    def _reader(self) -> Readback:
+        if self._read is None:
+            self._read = Readback([self.count], self.device)
+        return self._read
 
     def start(self, points, zeroed: bool = False) -> None:
         """Issues the device part of ``find`` (boxes, BVH refit, the filtered query); returns at once.
         ``zeroed``: the caller zeroed ``count`` (with other counts it reads with it, see ``finish``)."""
         if not zeroed:
-            self._read.before_write()
+            self._reader().before_write()
             self.count.zero_()
         self._started = self._upload(points)
         if len(self.t) < 2:
@@ -410,7 +415,7 @@ class TriangleIntersectionChecker:
         if self._started is None:
             raise RuntimeError("TriangleIntersectionChecker.finish without start")
         host_points, self._started = self._started, None
-        counts = self._read.result()[0] if counts is None else counts
+        counts = self._reader().result()[0] if counts is None else counts
         if int(counts[1]):
             raise InputError("points contain non-finite coordinates")
         if len(self.t) < 2:
