@@ -19,6 +19,7 @@ each is what a CUDA frame issues or waits for. Writes benchmarks/results/count_c
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -194,6 +195,17 @@ def run_worker(path: str | None, case: str, frames: int, warmup: int, device: st
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _digest(pairs: list) -> dict:
+    """A pair list as written into the JSON: its length and a hash (the lists are compared before)."""
+    return {"pairs": len(pairs), "sha1": hashlib.sha1(json.dumps(pairs).encode()).hexdigest()}
+
+
+def _stripped(run: dict) -> dict:
+    rows = [{**row, "pairs": _digest(row["pairs"]), "tangled": {**row["tangled"], "pairs": _digest(row["tangled"]["pairs"])}}
+            for row in run["rows"]]
+    return {**run, "rows": rows}
+
+
 def _commit() -> str:
     from airmesh_warp.tools.bench import git_commit
 
@@ -242,7 +254,7 @@ def main() -> None:
         print(f"{'tree':5} {'section':8} {'ms':>8} " + " ".join(f"{k:>7}" for k in KINDS))
         entry = {"case": case, "particles": base["particles"], "check_triangles": base["check_triangles"], "trees": {}}
         for label, got in runs.items():
-            tree = entry["trees"][label] = {"rounds": got}
+            tree = entry["trees"][label] = {"rounds": [_stripped(run) for run in got]}
             for section, key in (("check", "check_ms"), ("metrics", "metrics_ms")):
                 ms = [float(np.median([row[key] for row in run["rows"]])) for run in got]
                 counts = per_frame(got[0], section)
