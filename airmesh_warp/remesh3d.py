@@ -35,6 +35,7 @@ from .geometry.predicates import float32_coordinates_safe
 from .kept_buffers import KeptBuffers
 from .kernels import remesh as kr
 from .kernels import remesh3d as kr3
+from .kernels import remesh3d_round as krr
 from .readback import Readback
 from .remesh3d_adjacency import TetAdjacency, put_rows
 from .remesh3d_flips import six_volumes
@@ -215,13 +216,15 @@ class TetRemesher:
             if len(self._launches) > 64:  # a caller passing fresh arrays each call: keep the cache small
                 self._launches.clear()
             cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
-            entry = self._launches[key] = (cmd, list(inputs[:moving]))
-        cmd, held = entry
+            entry = self._launches[key] = [cmd, list(inputs[:moving]), dim]
+        cmd, held, last_dim = entry
         for i in range(moving):
             if held[i] is not inputs[i]:
                 cmd.set_param_at_index(i, inputs[i])
                 held[i] = inputs[i]
-        cmd.set_dim(dim)
+        if dim != last_dim:  # set_dim costs a few us of Warp's checks
+            cmd.set_dim(dim)
+            entry[2] = dim
         cmd.launch()
 
     def _qualities(self, x, ahead) -> None:
@@ -384,19 +387,16 @@ class TetRemesher:
                 else:  # on the CPU views of the arrays
                     x32 = self._host(x)
                     ahead32 = x32 if ahead is x else self._host(ahead)
-                p = x32.astype(np.float64)
-                p_ahead = p if ahead is x else ahead32.astype(np.float64)
-                # with coordinate-major copies, and whether the predicates may skip their range test on them
-                # (and in a float64 device buffer, once a pass, for the round's kernels)
-                kept = self._round_buffers
-                frames = [(q, np.ascontiguousarray(q.T), float32_coordinates_safe(q32), None if kept is None else kept.put(name, q, wp.vec3d))
-                          for q, q32, name in (((p, x32, "p"),) if p_ahead is p else ((p, x32, "p"), (p_ahead, ahead32, "p_ahead")))]
-            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3])
+                frames = self._frames(((x, x32, "p"),) if ahead is x else ((x, x32, "p"), (ahead, ahead32, "p_ahead")))
+                p, p_ahead = frames[0][0], frames[-1][0]
+            flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3], self._tets_dev, frames[0][2])
             keep = flips.ok & positive(frames, flips, self._round_buffers)
             if self.moving is not None:
                 keep &= self._with_moving_vertices(flips)
-            flips = flips.take(np.flatnonzero(keep))
-            chosen = flips.take(select(flips, len(self.tets), self._round_buffers))
+            if not keep.all():  # (a large round's flips often all pass: no copies of the batch then)
+                flips = flips.take(np.flatnonzero(keep))
+            picked = select(flips, len(self.tets), self._round_buffers)  # ascending rows
+            chosen = flips if len(picked) == len(flips.gain) else flips.take(picked)
             if len(chosen.gain) == 0:
                 break
             source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction, frames[0][3])
@@ -409,6 +409,26 @@ class TetRemesher:
         return TetRemeshResult(c[KINDS.index("23")], c[KINDS.index(3)], sum(c[KINDS.index(n)] for n in RING_SIZES[1:]),
                                sum(c[KINDS.index(-n)] for n in OPEN_RING_SIZES), self.tets.astype(np.int32),
                                source, rest, fraction, rounds, (time.perf_counter() - t_start) * 1e3)
+
+    def _frames(self, positions) -> list:
+        """Per (positions, their host values (float32), a buffer name): the points in float64, coordinate-major
+        (None: made where the exact path needs them, remesh3d_round.positive), whether the predicates may skip their
+        range test on them, and (on the CPU) a float64 device buffer of them, once a pass, for the round's kernels
+        (there one launch, kernels.remesh3d_round.points_float64, makes the points and their safety test)."""
+        kept = self._round_buffers
+        frames = []
+        for x, x32, name in positions:
+            if kept is None:
+                q = x32.astype(np.float64)
+                frames.append((q, np.ascontiguousarray(q.T), float32_coordinates_safe(x32), None))
+                continue
+            q_dev, q = kept.buffer(name, len(x32), wp.vec3d)
+            unsafe, unsafe_view = kept.buffer(name + "_unsafe", 1, wp.int32)
+            unsafe_view[0] = 0
+            self._launch(krr.points_float64, len(x32), [x], [q_dev, unsafe])  # x: a moving argument (fresh arrays a pass)
+            safe = bool(unsafe_view[0] == 0) or float32_coordinates_safe(x32)  # that test fails: the general one
+            frames.append((q[: len(x32)], None, safe, q_dev))
+        return frames
 
     def _with_moving_vertices(self, flips) -> np.ndarray:
         """Whether each of the flips' new tets has a moving vertex (``moving``)."""
@@ -428,6 +448,11 @@ class TetRemesher:
         k = len(self.tets)
         free = np.sort(old_ids)
         n_new = len(new_tets)
+        if n_new == len(free):  # the count stays (4-4 flips, open 2-rings): each new tet takes an old one's slot
+            gone_tets = np.take(self.tets, free, axis=0)
+            put_rows(self.tets, free, new_tets)
+            source[free], rest[free], fraction[free] = -1, new_rest, new_frac
+            return source, rest, fraction, free, (free.copy(), gone_tets, k)
         slots = free[:n_new] if n_new <= len(free) else np.concatenate([free, np.arange(k, k + n_new - len(free))])
         spare = free[n_new:]
         k_new = k + n_new - len(free)

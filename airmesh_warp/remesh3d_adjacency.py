@@ -308,7 +308,7 @@ class TetAdjacency(CandidateArrays):
 
     def _candidates_by_kernels(self, fk, fo, ek, eo, face_out=None, edge_out=None):
         """_all_candidates' lists (pairs, keys) and (ends, keys, degrees, tets) from the kernels face_candidates and
-        ring_candidates, copied out of kept buffers; the entries read where they are (kept buffers ``face_out``,
+        ring_candidates, as views of kept buffers; the entries read where they are (kept buffers ``face_out``,
         ``edge_out`` where those hold them: recorded launches; else Warp arrays over them)."""
         kept, n, m, r = self.kept, len(fk), len(ek), self.max_ring
         if self._protected_dev is None:
@@ -327,7 +327,9 @@ class TetAdjacency(CandidateArrays):
             else:
                 wp.launch(kernel, dim=1, device="cpu", inputs=args)
         p, q = int(pairs_counted[0]), int(rings_counted[0])
-        return (pairs_view[:p].copy(), pair_keys_view[:p].copy()), tuple(view[:q].copy() for _, view in rings)
+        # views, not copies: the lists' arrays until the next listing writes these buffers again, which replaces
+        # the lists (a list edited later grows into arrays of its own: Candidates.replace)
+        return (pairs_view[:p], pair_keys_view[:p]), tuple(view[:q] for _, view in rings)
 
     def update(self, tets: np.ndarray, changed: np.ndarray, gone: np.ndarray, gone_tets: np.ndarray, k_old: int):
         """After a round that rewrote the k_old tets before it into ``tets``: the tets ``changed`` are new,
@@ -356,6 +358,8 @@ class TetAdjacency(CandidateArrays):
                     out = [self.kept.buffer(f"merged_{name}_{part}", room, wp.int64) for part in ("keys", "owner")]
                 keys, owner = _merge_into(entries, stale, new_keys, new_owner, bound, None if out is None else [view for _, view in out])
                 merged.append((SortedEntries(keys, owner, bound), out))
+                if out is not None:
+                    merged[-1][0].keys_dev = out[0][0]  # the keys' Warp array (lookup_arrays)
             (self.faces, face_out), (self.edges, edge_out) = merged
             self.owners = k
             self._all_candidates(face_out, edge_out)
@@ -404,6 +408,15 @@ class TetAdjacency(CandidateArrays):
         np.floor_divide(key, self.base, out=ends[:, 0])
         np.subtract(key, ends[:, 0] * self.base, out=ends[:, 1])
         return ends, key, size, tets
+
+    def lookup_arrays(self):
+        """(edge keys, their count, face keys, their count): Warp arrays of every live edge and face key, sorted,
+        where the entries are one sorted run in kept buffers (after a large round, until a small one edits them),
+        for the round's kernel to search (kernels.remesh3d_round.build_flips); else None (has_edge, has_face)."""
+        e, f = self.edges, self.faces
+        if e.keys_dev is None or f.keys_dev is None or e.alive is not None or f.alive is not None or len(e.delta_keys) or len(f.delta_keys):
+            return None
+        return e.keys_dev, len(e.base_keys), f.keys_dev, len(f.base_keys)
 
     def has_face(self, keys: np.ndarray) -> np.ndarray:
         return self.faces.has(keys)

@@ -31,6 +31,11 @@ OLD_WIDTH = kr3.MAX_RING
 NEW_WIDTH = 2 * (kr3.MAX_RING - 2)
 _MAX_RING = kr3.MAX_RING
 _NO_RANK = np.iinfo(np.int64).max
+_THREE = KINDS.index(3)
+# the batch's kept buffers on the CPU (_build_by_kernel: kernels.remesh3d_round.build_flips' outputs)
+_BATCH = [("kind", wp.int64, ()), ("old", wp.int64, (OLD_WIDTH,)), ("old_count", wp.int64, ()), ("new", wp.int64, (NEW_WIDTH, 4)),
+          ("new_count", wp.int64, ()), ("key", wp.int64, ()), ("lookups", wp.int64, (4,)), ("flat", wp.uint8, ()),
+          ("ok", wp.uint8, ()), ("filtered", wp.uint8, ())]
 
 
 def _fan_columns() -> np.ndarray:
@@ -79,6 +84,7 @@ class Flips:
     gain: np.ndarray  # (m,)
     key: np.ndarray  # (m,) a new edge or face key of the flip (two flips of a kind must not make the same)
     ok: np.ndarray | None = None  # (m,) its new edges and faces are not in the mesh yet (an open ring: flat)
+    filtered: np.ndarray | None = None  # (m,) the float filter's result at the first frame (positive), where built with it
 
     def take(self, rows: np.ndarray) -> "Flips":
         return Flips(*(np.take(a, rows, axis=0) for a in (self.kind, self.old, self.old_count, self.new, self.new_count,
@@ -86,11 +92,14 @@ class Flips:
 
 
 def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.ndarray, kept: KeptBuffers | None = None,
-          p_dev: wp.array | None = None) -> Flips:
+          p_dev: wp.array | None = None, tets_dev: wp.array | None = None, safe: bool = False) -> Flips:
     """The flips of the marked rows ``pairs`` of the adjacency's pair list and ``rings`` of its ring list (in
-    KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the
-    edge removals are built by a kernel on its buffers (kernels.remesh3d_round.build_ring_flips), with the
-    positions ``p`` in ``p_dev`` (float64)."""
+    KINDS order, then key order), the 2-3 flips by remesh3d_flips.new23. ``kept``: where given, the whole batch is
+    built by one kernel on its buffers (_build_by_kernel), with the positions ``p`` in ``p_dev`` (float64) and
+    ``tets`` in ``tets_dev`` (the marking's), which also runs positive's float filter at p_dev (``safe``: its
+    coordinates_safe) as ``filtered``."""
+    if kept is not None:
+        return _build_by_kernel(adj, pairs, rings, kept, p_dev, tets_dev, safe)
     pl, rl = adj.pair_list, adj.ring_list
     m23, m = len(pairs), len(pairs) + len(rings)
     kind = np.zeros(m, np.int64)
@@ -109,10 +118,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
         gain[:m23] = pl.take_mark(0, pairs)
         lookups.append(key[:m23])
     r = slice(m23, m)
-    if kept is not None and len(rings):
-        built = _build_rings_by_kernel(adj, tets, p_dev, rings, kept, Flips(kind[r], old[r], old_count[r], new[r], new_count[r], gain[r], key[r]))
-        lookups.append(built[0][built[0] >= 0])
-    elif len(rings):
+    if len(rings):
         degree = rl.take(1, rings)
         open_ring = rl.take_mark(2, rings) == kr3.RING_OPEN
         kind[r] = ring_kind_index(degree, open_ring)
@@ -140,9 +146,7 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     ok = np.ones(m, bool)
     if m23:
         ok[:m23] = ~there[:m23]
-    if kept is not None and len(rings):
-        ok[r] = _ring_ok(adj, there[m23:], *built)
-    elif len(rings):
+    if len(rings):
         made[made] = there[m23 : m23 + np.count_nonzero(made)]  # now: the made diagonals in the mesh already
         ok[r] = ~made.any(1)
         key[r] = diagonals[:, 0]
@@ -165,58 +169,57 @@ def build(adj, tets: np.ndarray, p: np.ndarray, pairs: np.ndarray, rings: np.nda
     return flips
 
 
-def _build_rings_by_kernel(adj, tets, p_dev, rings, kept: KeptBuffers, out: Flips):
-    """build's edge removals by kernels.remesh3d_round.build_ring_flips, written into ``out`` (views of the
-    batch's rows); returns (their edges to look up (m, 4), -1 where none; whether each is flat enough; the 3-2
-    flips among them and their new faces) for _ring_ok."""
-    rl = adj.ring_list
-    m = len(rings)
-    degree = rl.take(1, rings)
-    walked = rl.take_mark(2, rings)
-    open_ring = walked == kr3.RING_OPEN
-    out.kind[:] = ring_kind_index(degree, open_ring)
-    out.old[:] = rl.take(2, rings)
-    out.old_count[:] = degree
-    out.gain[:] = rl.take_mark(0, rings)
-    ring = rl.take_mark(3, rings)
-    new, new_view = kept.buffer("ring_new", m, wp.int64, (NEW_WIDTH, 4))
-    count, count_view = kept.buffer("ring_new_count", m, wp.int64)
-    keys, keys_view = kept.buffer("ring_lookups", m, wp.int64, (4,))
-    flat, flat_view = kept.buffer("ring_flat", m, wp.uint8)
-    old_tets = np.take(tets, np.maximum(out.old, 0), axis=0)  # (m, OLD_WIDTH, 4), for the open rings' flatness
-    kept.run(krr.build_ring_flips, m, [p_dev, kept.put("old_tets", old_tets, wp.int64, (OLD_WIDTH, 4)),
-                                       kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", degree, wp.int64),
-                                       kept.put("walked", walked, wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
-                                       kept.put("rings", ring, wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
-                                       adj.base, int(kr3.RING_OPEN),
-                                       new, count, keys, flat])
-    out.new[:] = new_view[:m]
-    out.new_count[:] = count_view[:m]
-    look = keys_view[:m]
-    out.key[:] = np.where(open_ring, look[:, 3], look[:, 0])  # a removal's key: its chord (open) or first diagonal
-    three = np.flatnonzero(~open_ring & (degree == 3))  # the 3-2 flips: their key is their new face
-    faces = adj.face_keys_of(ring[three, :3])
-    out.key[three] = faces
-    return look, flat_view[:m] != 0, three, faces
-
-
-def _ring_ok(adj, there: np.ndarray, look: np.ndarray, flat: np.ndarray, three: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Whether each edge removal _build_rings_by_kernel built makes no edge or face the mesh has (``there``:
-    what its lookups found) and, open, is flat enough."""
+def _build_by_kernel(adj, pairs, rings, kept: KeptBuffers, p_dev, tets_dev, safe: bool) -> Flips:
+    """build's batch by kernels.remesh3d_round.build_flips (one launch for every kind), its arrays views of kept
+    buffers named as positive, select and shares name theirs (KeptBuffers.put then copies nothing): valid until
+    the next round's build. Its new edges and a 3-2 flip's new face looked up here (``ok``)."""
+    pl, rl = adj.pair_list, adj.ring_list
+    m23, m = len(pairs), len(pairs) + len(rings)
+    gain = kept.rows("gain", m, wp.float32)[1]
+    gain[:m23] = pl.take_mark(0, pairs)
+    gain[m23:] = rl.take_mark(0, rings)
+    pack_faces = adj.base ** 3 < 1 << 62
+    # the mesh's sorted edge and face keys where the kernel may search them (else looked up here)
+    search = adj.lookup_arrays() if pack_faces else None
+    if search is None:
+        nothing = kept.buffer("no_keys", 1, wp.int64)[0]
+        keys = [nothing, 0, nothing, 0]
+    else:
+        keys = list(search)
+    out = [kept.rows(name, m, dtype, tail) for name, dtype, tail in _BATCH]
+    kept.run(krr.build_flips, m, [p_dev, tets_dev, m23, kept.put("pair_rows", pl.take(0, pairs), wp.int64, (2,)),
+                                  kept.put("edges", rl.take(0, rings), wp.int64, (2,)), kept.put("degree", rl.take(1, rings), wp.int64),
+                                  kept.put("ring_rows", rl.take(2, rings), wp.int64, (OLD_WIDTH,)),
+                                  kept.put("walked", rl.take_mark(2, rings), wp.int32), kept.put("choice", rl.take_mark(1, rings), wp.int32),
+                                  kept.put("rings", rl.take_mark(3, rings), wp.int32, (_MAX_RING,)), kept.put("tops", rl.take_mark(4, rings), wp.int32),
+                                  adj.base, int(kr3.RING_OPEN), int(pack_faces), int(safe), int(search is not None), *keys,
+                                  *(buf for buf, _ in out)])
+    kind, old, old_count, new, new_count, key, look, flat, found_ok, filtered = (rows for _, rows in out)
+    if search is not None:
+        flips = Flips(kind, old, old_count, new, new_count, gain, key)
+        flips.ok, flips.filtered = found_ok != 0, filtered
+        return flips
+    made = look >= 0
     hit = np.zeros(look.shape, bool)
-    hit[look >= 0] = there
-    ok = ~hit.any(1) & flat
+    hit[made] = adj.has_edge(look[made])
+    ok = ~hit.any(1) & (flat != 0)
+    three = np.flatnonzero(kind == _THREE)  # the 3-2 flips: their new face must not be in the mesh
     if len(three):
-        ok[three] &= ~adj.has_face(faces)
-    return ok
+        if not pack_faces:
+            key[three] = adj.face_keys_of(rl.take_mark(3, rings[three - m23])[:, :3])
+        ok[three] &= ~adj.has_face(key[three])
+    flips = Flips(kind, old, old_count, new, new_count, gain, key)
+    flips.ok, flips.filtered = ok, filtered
+    return flips
 
 
 def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarray:
     """Whether every new tet of each flip is positive by the exact orient3d at each of ``frames`` (now, and
-    ahead: points (n, 3), coordinate-major points (3, n), their coordinates_safe, the points as a float64 device
-    array (with ``kept``; else None)). ``kept``: where given, the
-    float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip) and
-    only the flips it leaves undecided go through the exact predicate here."""
+    ahead: points (n, 3), coordinate-major points (3, n) (None with ``kept``: made here where the exact path needs them), their
+    coordinates_safe, the points as a float64 device array (with ``kept``; else None)). ``kept``: where given, the
+    float filter runs as a kernel on its buffers (kernels.remesh3d_round.positive_flips, one thread a flip; at the
+    first frame the batch kernel's ``flips.filtered`` where build made it) and only the flips it leaves undecided
+    go through the exact predicate here."""
     if kept is not None:
         m = len(flips.gain)
         out = np.ones(m, bool)
@@ -224,13 +227,17 @@ def positive(frames, flips: Flips, kept: KeptBuffers | None = None) -> np.ndarra
             return out
         result, result_view = kept.buffer("positive", m, wp.uint8)
         new, count = kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64)
-        for points, points_cm, safe, points_dev in frames:
-            kept.run(krr.positive_flips, m, [points_dev, new, count, int(safe), result])
-            res = result_view[:m]
+        for i, (points, points_cm, safe, points_dev) in enumerate(frames):
+            if i == 0 and flips.filtered is not None:  # the batch kernel's (build)
+                res = flips.filtered
+            else:
+                kept.run(krr.positive_flips, m, [points_dev, new, count, int(safe), result])
+                res = result_view[:m]
             out &= res != krr.FLIP_NOT_POSITIVE
             undecided = np.flatnonzero(res == krr.FLIP_UNDECIDED)
             if len(undecided):
-                out[undecided] &= _positive_exact([(points_cm, safe)], flips.take(undecided))
+                cm = np.ascontiguousarray(points.T) if points_cm is None else points_cm
+                out[undecided] &= _positive_exact([(cm, safe)], flips.take(undecided))
         return out
     return _positive_exact([(cm, safe) for _, cm, safe, _ in frames], flips)
 
@@ -254,16 +261,20 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     by one). ``k``: the tet count; ``kept``: where given, the greedy pass runs as one kernel thread on its
     buffers (kernels.remesh3d_round.select_greedy: the same set)."""
     m = len(flips.gain)
-    gain = flips.gain.astype(np.float64)
-    order = np.argsort(-gain, kind="stable")
-    rank = np.empty(m, np.int64)
-    rank[order] = np.arange(m)
+    order = None  # by gain descending (ties: by row), where needed
     alive = np.ones(m, bool)
     # two flips of a kind making the same new edge or face (possible only in a folded mesh): the best ranked wins
-    if m > 1:
+    if m > 1 and _same_kind_and_key(flips):
+        order = np.argsort(-flips.gain.astype(np.float64), kind="stable")
+        rank = np.empty(m, np.int64)
+        rank[order] = np.arange(m)
         ko = np.lexsort((rank, flips.key, flips.kind))
         same = (flips.key[ko[1:]] == flips.key[ko[:-1]]) & (flips.kind[ko[1:]] == flips.kind[ko[:-1]])
         alive[ko[1:][same]] = False
+    if _disjoint(flips.old[alive] if not alive.all() else flips.old, k):
+        return np.flatnonzero(alive)  # no two share a tet: the greedy pass takes every one
+    if order is None:
+        order = np.argsort(-flips.gain.astype(np.float64), kind="stable")
     if kept is not None:
         if m == 0:
             return np.zeros(0, np.int64)
@@ -274,6 +285,8 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
         kept.run(krr.select_greedy, 1, [m, kept.put("order", order, wp.int64), kept.put("alive", alive.view(np.uint8), wp.uint8),
                                          kept.put("old", flips.old, wp.int64, (OLD_WIDTH,)), used, chosen])
         return np.flatnonzero(chosen_view[:m])
+    rank = np.empty(m, np.int64)
+    rank[order] = np.arange(m)
     slots = np.where(flips.old >= 0, flips.old, k)  # slot k: padding
     width = slots.shape[1]
     chosen = np.zeros(m, bool)
@@ -293,13 +306,29 @@ def select(flips: Flips, k: int, kept: KeptBuffers | None = None) -> np.ndarray:
     return np.flatnonzero(chosen)
 
 
+def _disjoint(old: np.ndarray, k: int) -> bool:
+    """Whether no tet id is in two of the rows ``old`` (-1: padding), ids below k."""
+    ids = old[old >= 0]
+    return len(ids) <= 1 or int(np.bincount(ids, minlength=k).max()) <= 1
+
+
+def _same_kind_and_key(flips: Flips) -> bool:
+    """Whether two of the flips are of one kind and have one key (else select need not rank them by key): one sort
+    of (kind, key) packed in an int64 where the keys fit in 58 bits, not the lexsort of (kind, key, rank)."""
+    key = flips.key
+    if key.min() < 0 or key.max() >= 1 << 58:
+        return True
+    packed = np.sort((flips.kind << 58) | key)
+    return bool((packed[1:] == packed[:-1]).any())
+
+
 def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, kept: KeptBuffers | None = None,
            p_dev: wp.array | None = None):
     """The new tets of the flips (row by row, in order), each one's rest value and minimum fraction: a flip's
     total rest shared in proportion to its new tets' volumes now (float64), each capped at half its volume
     over the fraction, which is the mean of the old tets' (remesh3d.TetRemesher.remesh). ``kept``: where given,
-    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values), with the
-    positions in ``p_dev`` (float64)."""
+    one kernel thread a flip on its buffers (kernels.remesh3d_round.flip_shares: the same values; returned as
+    views of the buffers, valid until the next call), with the positions in ``p_dev`` (float64)."""
     if kept is not None:
         m = len(flips.gain)
         first = np.cumsum(flips.new_count)
@@ -314,7 +343,7 @@ def shares(p: np.ndarray, flips: Flips, rest: np.ndarray, fraction: np.ndarray, 
                                       kept.put("old_count", flips.old_count, wp.int64),
                                       kept.put("new", flips.new, wp.int64, (NEW_WIDTH, 4)), kept.put("new_count", flips.new_count, wp.int64),
                                       kept.put("first", first, wp.int64), new_tets, share, frac])
-        return tets_view[:total].copy(), share_view[:total].copy(), frac_view[:total].copy()
+        return tets_view[:total], share_view[:total], frac_view[:total]
     made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
     new_tets = flips.new[made]
     c = np.zeros(made.shape)

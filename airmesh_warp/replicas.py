@@ -30,9 +30,9 @@ import warp as wp
 from .parts import ColliderInfo, LayerCheck, ObjectInfo, SpinDriver
 from .coloring import color_groups
 from .errors import InputError
+from .checks3d import BatchChecks3D, FrameChecks3D
 from .geometry.intersections import count_segment_intersections
 from .geometry.segment_checker import SegmentIntersectionChecker
-from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
 from .model3d import layer_order_violations_3d
@@ -272,7 +272,7 @@ class Replica:
         self.history: list = []
         self.error = None  # the SimulationError of a replica that went non-finite (the others go on)
         self.topology_changed = True  # its air topology changed since the writer last wrote it
-        self._checker = None  # the 3D TriangleIntersectionChecker, built at the first check
+        self._x_view = None  # (the state's positions, the span, this replica's view of them): device_positions
 
     @property
     def alive(self) -> bool:
@@ -309,7 +309,12 @@ class Replica:
         return (self.sim.state.x.numpy() if x is None else x)[p0:p1].copy()
 
     def device_positions(self) -> wp.array:
-        return self._slice(self.sim.state.x, self.span.particles)
+        """The state's positions of this replica's particles (in a batch a view, the same object while the state's
+        array is: the checks' recorded launches replay)."""
+        x, span = self.sim.state.x, self.span.particles
+        if self._x_view is None or self._x_view[0] is not x or self._x_view[1] != span:
+            self._x_view = (x, span, self._slice(x, span))
+        return self._x_view[2]
 
     def exact_inverted(self, positions: np.ndarray | None = None) -> int:
         """Air elements whose exact signed area / volume is <= 0 (geometry/predicates.py: a float64
@@ -325,14 +330,24 @@ class Replica:
     def count_intersections(self, positions=None) -> int:
         """Intersecting boundary-segment (2D) or triangle (3D) pairs by the exact check that ignores the air."""
         m = self.model
-        if m.dimension == 3:
-            # built once (device buffers, BVH refitted per call); the solver's device positions by default
-            if self._checker is None or self._checker.triangles is not m.check_triangles:
-                self._checker = TriangleIntersectionChecker(m.check_triangles, m.check_triangle_owner, device=self.device)
-            return self._checker.count_intersections(self.device_positions() if positions is None else positions)
+        if m.dimension == 3:  # the solver's device positions by default
+            return self.checks3d().checker.count_intersections(self.device_positions() if positions is None else positions)
         if positions is None:  # the state's own positions: broad phase and filter on the device
             return int(segment_checker(self.sim).count_by_group(self.sim.state.x, [self.index])[self.index])
         return count_segment_intersections(positions, m.check_segments, m.check_owner, m.thin_owners)
+
+    def checks3d(self) -> FrameChecks3D:
+        """The 3D exact checks, built once (device buffers, BVH and layer meshes refitted per call)."""
+        return batch_checks3d(self.sim).checks[self.index]
+
+    def exact_checks(self) -> tuple[int, int]:
+        """(intersecting pairs, vertices out of layer order) at the state's positions: 3D, issued together and
+        read back at once (FrameChecks3D); 2D, the segment check and no order."""
+        if self.model.dimension != 3:
+            return self.count_intersections(), 0
+        if self.sim._hook_positions is not None:  # a batch's hooks keep the frame's end on the host
+            return self.count_intersections(), self.count_order_violations()
+        return self.checks3d().run(self.device_positions())
 
     def count_order_violations(self, positions: np.ndarray | None = None) -> int:
         """3D: vertices out of layer order over the scene's layer checks (0 in 2D, where there are none)."""
@@ -361,6 +376,14 @@ def segment_checker(sim) -> SegmentIntersectionChecker:
     return sim._segment_checker
 
 
+def batch_checks3d(sim) -> BatchChecks3D:
+    """The 3D exact checks of ``sim``'s replicas (each its own triangles and layer meshes, their counts in one
+    array), built at the first check and again where a replica's check triangles changed."""
+    if sim._checks3d is None or not sim._checks3d.current(sim.replicas):
+        sim._checks3d = BatchChecks3D(sim.replicas, sim.device)
+    return sim._checks3d
+
+
 def intersection_counts(sim, which: list[int]) -> list[int]:
     """The exact check's count for each of replicas ``which`` of ``sim``. A 2D batch is checked in one pass over
     the merged model's boundary segments, grouped by replica (pairs only within one; the same counts as replica
@@ -377,11 +400,15 @@ def record_checks(sim, which: list[int], metrics: dict) -> None:
     the 3D layer-order violations)."""
     which = sim._table.checked(which).tolist()
     checked = list(map(metrics.__getitem__, which))
-    if sim.model.dimension == 3:
+    if sim.model.dimension == 3:  # both checks of every replica in one read
+        if not which:
+            return
+        if sim._hook_positions is None:
+            found = batch_checks3d(sim).run({r: sim.replicas[r].device_positions() for r in which})
+        else:  # a batch's hooks keep the frame's end on the host
+            found = {r: sim.replicas[r].exact_checks() for r in which}
         for r, m in zip(which, checked):
-            m.order_violations = sim.replicas[r].count_order_violations()
-    else:  # none in 2D (count_order_violations' 0, without a call per replica)
-        for m in checked:
-            m.order_violations = 0
-    for m, count in zip(checked, intersection_counts(sim, which)):
-        m.intersections = count
+            m.intersections, m.order_violations = found[r]
+        return
+    for m, count in zip(checked, intersection_counts(sim, which)):  # no order check in 2D
+        m.intersections, m.order_violations = count, 0
