@@ -36,6 +36,7 @@ from .geometry.intersections3d import TriangleIntersectionChecker
 from .geometry.predicates import orient2d_many, orient3d_np
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, ReplicaRange, kinematic_bodies
 from .model3d import layer_order_violations_3d
+from .shared_build import SharedFinalize, share_topology, tiled, tiled_kinematics, tiled_set
 
 
 def _starts(counts: list[int]) -> list[int]:
@@ -219,11 +220,36 @@ MERGE_RULES = {
 }
 
 
+def _tiled_ids(name, step):
+    return lambda models, p_off, device: tiled(getattr(models[0], name), len(models), step(models[0]))
+
+
+def _offset_moving(colliders, off):
+    return [_offset_collider(c, off, c.name) for c in colliders]
+
+
+# MERGE_RULES' forms for replicas that share one topology (shared_build.py: the same arrays in each): the first
+# replica's arrays tiled, the same values as the rules above give.
+TILED_RULES = {
+    "air": lambda models, p_off, device: tiled_set([m.air for m in models], models[0].num_particles, device),
+    "distances": lambda models, p_off, device: tiled_set([m.distances for m in models], models[0].num_particles, device),
+    "areas": lambda models, p_off, device: tiled_set([m.areas for m in models], models[0].num_particles, device),
+    "kinematics": lambda models, p_off, device: tiled_kinematics(models, _offset_moving, device),
+    "check_segments": _tiled_ids("check_segments", lambda m: m.num_particles),
+    "constrained_edges": _tiled_ids("constrained_edges", lambda m: m.num_particles),
+    "check_triangles": _tiled_ids("check_triangles", lambda m: m.num_particles),
+    "check_owner": lambda models, p_off, device: _tiled_ids("check_owner", _owners)(models, p_off, device).astype(np.int64),
+    "check_triangle_owner": lambda models, p_off, device: _tiled_ids("check_triangle_owner", _owners)(models, p_off, device).astype(np.int64),
+    "thin_owners": lambda models, p_off, device: tiled(np.asarray(models[0].thin_owners, np.int64), len(models), _owners(models[0])).tolist(),
+}
+
+
 def merge_models(models: list[Model], device=None) -> Model:
     """One device Model holding ``models`` (finalized on the host, e.g. device "cpu") side by side.
 
     Objects and colliders are renamed ``r<k>/<name>``; ``replica_models`` keeps each replica's local view
-    (its own ids and names, for its USD stage and its intersection check).
+    (its own ids and names, for its USD stage and its intersection check). Replicas of one topology
+    (shared_build.py) are merged by tiling it.
     """
     if not models:
         raise InputError("a batch needs at least one replica")
@@ -231,13 +257,15 @@ def merge_models(models: list[Model], device=None) -> Model:
         raise InputError("the replicas of a batch must all be 2D or all 3D")
     device = wp.get_device(device)
     p_off = _starts([m.num_particles for m in models])
-    return Model(**{f.name: MERGE_RULES[f.name](models, p_off, device) for f in fields(Model)})
+    rules = {**MERGE_RULES, **TILED_RULES} if share_topology(models) else MERGE_RULES
+    return Model(**{f.name: rules[f.name](models, p_off, device) for f in fields(Model)})
 
 
 def finalize_batch(builders: list, min_area_fractions: list[float], device=None) -> Model:
-    """The batch of ``builders``' scenes: each finalized on the host (its own air mesh and colorings), then
-    merged into one Model on ``device``."""
-    return merge_models([b.finalize("cpu", min_area_fraction=f) for b, f in zip(builders, min_area_fractions)], device)
+    """The batch of ``builders``' scenes: each finalized on the host (its own air mesh and colorings; builders of
+    one geometry share one: shared_build.py), then merged into one Model on ``device``."""
+    finalize = SharedFinalize()
+    return merge_models([finalize(b, f) for b, f in zip(builders, min_area_fractions)], device)
 
 
 class _ReplicaState:

@@ -1,0 +1,194 @@
+"""A batch's 2D points of equal geometry finalized once: the others take that model's topology and their own numbers.
+
+A sweep's points often differ in numbers only (compliances, densities, the air minimum, a driver's spin): their
+builders then record the same geometry, and ``finalize`` would triangulate the same air, color the same
+constraints and measure the same rest values for each. Which points share is not guessed from the parameters'
+names: ``geometry_key`` is every input of ``build_model`` that is not a per-element number (positions, the
+constraints' particle ids, the objects' and colliders' names, boundaries, kinds, pivots and whether they move),
+as exact bytes, so a point shares a model only with points whose finalize would compute the same topology.
+What a point keeps of its own is ``NUMBERS``' list, taken from its own builder by array operations (the formulas
+of ``model.assemble_model`` / ``build_model``); its objects, colliders, motions and hooks are its builder's own.
+The shared arrays are the same objects in every replica's model, which lets ``replicas.merge_models`` tile them.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import warp as wp
+
+from .coloring import color_groups
+from .model import ConstraintSet, DriverSet, KinematicSet, Model, kinematic_bodies, set_air_minimum
+from .transfer import new_array
+
+# What differs between points of one geometry key: the Model fields ``with_numbers`` makes from the point's builder.
+NUMBERS = ("initial_velocities", "inv_mass_np", "inv_mass", "objects", "colliders", "air.min_fraction", "air.c_min",
+           "distances.compliance", "distances.lambdas", "areas.compliance", "areas.lambdas", "kinematics.colliders",
+           "drivers.omega", "drivers.strength", "drivers.drivers")
+
+
+def _part_key(part) -> tuple:
+    """What build_model reads of an object or collider besides its numbers (faces and curves are only passed on)."""
+    moving = (getattr(part, "motion", None) is not None, getattr(part, "animation", None) is not None)
+    return (type(part).__name__, part.name, getattr(part, "kind", None), part.start, part.count, getattr(part, "closed", None),
+            getattr(part, "is_container", None), getattr(part, "pivot", None), moving, np.asarray(part.boundary, np.int64).tobytes())
+
+
+def geometry_key(builder, x: np.ndarray) -> tuple | None:
+    """Every input of ``build_model(builder)`` other than per-element numbers, exactly (``x``: builder.arrays()'s
+    positions); None for a 3D builder (build_model3d: not shared)."""
+    if builder.dimension != 2:
+        return None
+    pairs = builder.constraint_arrays("distances")[0]
+    faces = builder.constraint_arrays("areas")[0]
+    return (builder.name, x.shape, x.tobytes(), pairs.shape, pairs.tobytes(), faces.shape, faces.tobytes(),
+            tuple(map(_part_key, builder.objects)), tuple(map(_part_key, builder.colliders)),
+            tuple(d.object_name for d in builder.spin_drivers))
+
+
+def _with_compliance(cs: ConstraintSet | None, compliance: np.ndarray) -> ConstraintSet | None:
+    """The template's set with this point's compliances (and its own multipliers), everything else shared."""
+    if cs is None:
+        return None
+    own = copy.copy(cs)
+    own.compliance = new_array(compliance.astype(np.float32), wp.float32, cs.rest.device)
+    own.lambdas = wp.zeros(cs.count, dtype=wp.float32, device=cs.rest.device)
+    return own
+
+
+def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None) -> Model:
+    """``builder.finalize("cpu", min_area_fraction)`` for a builder of ``template``'s geometry key: the template's
+    topology (the same arrays) with this builder's numbers, parts, motions and drivers (``arrays``: its
+    ``builder.arrays()`` when made already)."""
+    x, v, inv_mass = arrays or builder.arrays()
+    device = template.device
+    model = copy.copy(template)
+    model.rest_positions, model.initial_velocities, model.inv_mass_np = x, v, inv_mass
+    model.inv_mass = new_array(inv_mass.astype(np.float32), wp.float32, device)
+    model.objects, model.colliders = builder.objects, builder.colliders
+    model.air = copy.copy(template.air)
+    model.air.c_min = None  # a new array of its own (set_air_minimum writes into one it has)
+    set_air_minimum(model.air, np.full(template.air.count, float(min_area_fraction)), np.asarray(template.air.rest))
+    model.distances = _with_compliance(template.distances, builder.constraint_arrays("distances")[1])
+    model.areas = _with_compliance(template.areas, builder.constraint_arrays("areas")[1])
+    if template.kinematics is not None:
+        k = template.kinematics
+        moving = [c for c in builder.colliders if c.motion is not None or c.animation is not None]
+        model.kinematics = KinematicSet(particle=k.particle, local=k.local, body=k.body, colliders=moving)
+    if template.drivers is not None:
+        drv = builder.spin_drivers
+        model.drivers = DriverSet(start=template.drivers.start, count=template.drivers.count,
+                                  omega=wp.array(np.array([d.omega for d in drv], np.float32), device=device),
+                                  strength=wp.array(np.array([d.strength for d in drv], np.float32), device=device), drivers=drv)
+    model.replica_models, model.replica_ranges = [], []
+    return model
+
+
+class SharedFinalize:
+    """``finalize("cpu")`` of a batch's builders, one at a time (a point that fails to build fails alone): the first
+    of each geometry key is finalized, the others take its topology (``with_numbers``)."""
+
+    def __init__(self):
+        self._templates: dict[tuple, Model] = {}
+
+    def __call__(self, builder, min_area_fraction: float) -> Model:
+        arrays = builder.arrays()
+        key = geometry_key(builder, arrays[0])
+        template = None if key is None else self._templates.get(key)
+        if template is not None:
+            return with_numbers(template, builder, min_area_fraction, arrays)
+        model = builder.finalize("cpu", min_area_fraction=min_area_fraction)
+        if key is not None:
+            self._templates[key] = model
+        return model
+
+
+# -- the merge of replicas that share one topology (replicas.merge_models) ----------------------------------
+
+_SHARED_SETS = ("air", "distances", "areas")
+_SHARED_ARRAYS = ("check_segments", "check_owner", "constrained_edges", "thin_owners", "check_triangles", "check_triangle_owner")
+
+
+def share_topology(models: list[Model]) -> bool:
+    """Whether ``models`` hold the same topology objects (``with_numbers``' replicas of one template, the template
+    among them): then their merge tiles the first one's."""
+    first = models[0]
+
+    def same(a, b) -> bool:
+        return a is b or (a is None and b is None)
+
+    for m in models[1:]:
+        if m.num_particles != first.num_particles or len(m.objects) + len(m.colliders) != len(first.objects) + len(first.colliders):
+            return False
+        if not all(getattr(m, name) is getattr(first, name) for name in _SHARED_ARRAYS):
+            return False
+        for name in _SHARED_SETS:
+            a, b = getattr(m, name), getattr(first, name)
+            if (a is None) != (b is None) or (a is not None and not (same(a.elements, b.elements) and same(a.colors, b.colors) and same(a.rest, b.rest))):
+                return False
+        a, b = m.kinematics, first.kinematics
+        if (a is None) != (b is None) or (a is not None and not (a.particle is b.particle and a.local is b.local and a.body is b.body)):
+            return False
+    return True
+
+
+def _host(array: wp.array) -> np.ndarray:
+    return np.asarray(array) if array.device.is_cpu else array.numpy()
+
+
+def tiled(ids: np.ndarray, replicas: int, step: int) -> np.ndarray:
+    """``ids`` repeated once per replica, replica r's shifted by r * step (np.concatenate([ids + r * step ...]))."""
+    shift = np.arange(replicas, dtype=np.int64) * step
+    return (np.asarray(ids)[None] + shift.reshape((-1,) + (1,) * np.ndim(ids))).reshape((-1,) + np.shape(ids)[1:])
+
+
+def tiled_set(sets: list[ConstraintSet | None], particles: int, device) -> ConstraintSet | None:
+    """replicas._merge_set of sets that share elements, colors and rest values: the same arrays, the elements and
+    the color order tiled (each color's ids of replica r after those of replica r - 1: color_groups' order) and
+    each replica's own numbers joined."""
+    first = sets[0]
+    if first is None or first.count == 0:
+        return None
+    R, k = len(sets), first.count
+    elements = tiled(first.elements, R, particles).astype(np.int32)
+    colors = np.tile(first.colors, R).astype(np.int32)
+    own_order, own_offsets = color_groups(first.colors, int(first.colors.max()) + 1)
+    order = np.concatenate([tiled(own_order[a:b], R, k) for a, b in zip(own_offsets[:-1], own_offsets[1:])]).astype(np.int32)
+    vec = {2: wp.vec2i, 3: wp.vec3i, 4: wp.vec4i}[elements.shape[1]]
+
+    def joined(name):
+        return np.concatenate([_host(getattr(cs, name)) for cs in sets]).astype(np.float32)
+
+    merged = ConstraintSet(
+        elements=elements,
+        elements_wp=wp.array(elements, dtype=vec, device=device),
+        rest=wp.array(np.tile(_host(first.rest), R).astype(np.float32), dtype=wp.float32, device=device),
+        compliance=None if first.compliance is None else wp.array(joined("compliance"), dtype=wp.float32, device=device),
+        lambdas=None if first.lambdas is None else wp.zeros(len(elements), dtype=wp.float32, device=device),
+        order=wp.array(order, dtype=wp.int32, device=device),
+        offsets=[int(o) * R for o in own_offsets],
+        natural=wp.array(np.arange(len(elements), dtype=np.int32), device=device),
+        colors=colors,
+        order_host=order,
+    )
+    if first.c_min is not None:
+        merged.min_fraction = np.concatenate([cs.min_fraction for cs in sets])
+        merged.c_min = wp.array(joined("c_min"), dtype=wp.float32, device=device)
+    return merged
+
+
+def tiled_kinematics(models: list[Model], offset_colliders, device) -> KinematicSet | None:
+    """replicas._kinematics of replicas that share the kinematic arrays: particles and bodies tiled; each
+    replica's colliders (its own motions) offset by ``offset_colliders(colliders, particle offset)``."""
+    k = models[0].kinematics
+    if k is None:
+        return None
+    R, n = len(models), models[0].num_particles
+    moving = [c for r, m in enumerate(models) for c in offset_colliders(m.kinematics.colliders, r * n)]
+    return KinematicSet(
+        particle=wp.array(tiled(_host(k.particle), R, n).astype(np.int32), device=device),
+        local=wp.array(np.tile(_host(k.local), (R, 1)).astype(np.float32), dtype=wp.vec3, device=device),
+        body=wp.array(tiled(_host(k.body), R, kinematic_bodies(k.colliders)).astype(np.int32), device=device),
+        colliders=moving,
+    )

@@ -1,0 +1,111 @@
+"""A batch's points of one geometry finalized once (shared_build.py): each replica's model equals the model its
+point builds alone, array by array; a point of other geometry gets its own; the tiled merge equals the merge."""
+
+from dataclasses import fields, is_dataclass
+
+import numpy as np
+import pytest
+import warp as wp
+
+from airmesh_warp.replicas import merge_models
+from airmesh_warp.scenes import BUILTIN
+from airmesh_warp.shared_build import SharedFinalize, share_topology
+from airmesh_warp.simulation import Simulation
+
+SKIPPED = ("device", "objects", "colliders", "replica_models")  # the point's own parts (checked apart)
+
+
+def arrays_of(value, name="model", out=None) -> dict:
+    """Every array, number and list of numbers or names of a Model, its sets and parts, by dotted name."""
+    out = {} if out is None else out
+    if isinstance(value, wp.array):
+        out[name] = value.numpy()
+    elif isinstance(value, np.ndarray):
+        out[name] = value
+    elif isinstance(value, (int, float, str)) or (isinstance(value, list) and all(isinstance(e, (int, float, str)) for e in value)):
+        out[name] = np.asarray(value)
+    elif is_dataclass(value):
+        for f in fields(value):
+            if f.name not in SKIPPED:
+                arrays_of(getattr(value, f.name), f"{name}.{f.name}", out)
+    return out
+
+
+def assert_same_model(got, want):
+    a, b = arrays_of(got), arrays_of(want)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name].dtype == b[name].dtype and a[name].shape == b[name].shape, name
+        assert a[name].tobytes() == b[name].tobytes(), name
+    for own, alone in ((got.objects, want.objects), (got.colliders, want.colliders)):
+        assert len(own) == len(alone)
+        for p, q in zip(own, alone):
+            for key, value in arrays_of(q).items():
+                assert arrays_of(p)[key].tobytes() == value.tobytes(), key
+
+
+def _points(scene, overrides):
+    values = [scene.resolve(o) for o in overrides]
+    finalize = SharedFinalize()
+    builders = [scene.builder(v) for v in values]
+    shared = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
+    alone = [scene.builder(v).finalize("cpu", min_area_fraction=v["min_area_fraction"]) for v in values]
+    return builders, shared, alone
+
+
+BASE = {"layers": 2, "segments": 6}
+CASES = {
+    "stack_compress_2d": [BASE, {**BASE, "compliance": 1e-4}, {**BASE, "density": 80.0, "min_area_fraction": 1e-2},
+                          {**BASE, "area_compliance": 1e-6, "press_speed": 0.3}, {**BASE, "gap": 0.02}, {**BASE, "segments": 7}],
+    "mixer_2d": [{"bodies": 3}, {"bodies": 3, "spin": 3.0, "density": 2.0}, {"bodies": 4}],
+    "pile_2d": [{"bodies": 3}, {"bodies": 3, "drop_speed": 2.5}],
+}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_every_replica_equals_its_model_built_alone(name):
+    builders, shared, alone = _points(BUILTIN[name], CASES[name])
+    for got, want in zip(shared, alone):
+        assert_same_model(got, want)
+    for b, m in zip(builders, shared):  # the point's own parts: its motions and hooks
+        assert m.colliders is b.colliders and m.objects is b.objects
+        if m.kinematics is not None:
+            assert all(c.motion is d.motion for c, d in zip(m.kinematics.colliders, [c for c in b.colliders if c.motion is not None]))
+
+
+def test_points_of_other_geometry_do_not_share():
+    _, shared, _ = _points(BUILTIN["stack_compress_2d"], CASES["stack_compress_2d"])
+    first = shared[0].air.elements
+    assert [m.air.elements is first for m in shared] == [True, True, True, True, False, False]
+    assert not share_topology(shared) and share_topology(shared[:4])
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_tiled_merge_equals_the_merge_of_models_built_alone(name):
+    _, shared, alone = _points(BUILTIN[name], CASES[name])
+    same = [k for k, m in enumerate(shared) if m.air.elements is shared[0].air.elements]
+    assert len(same) >= 2 and share_topology([shared[k] for k in same])
+    merged, want = merge_models([shared[k] for k in same], "cpu"), merge_models([alone[k] for k in same], "cpu")
+    assert_same_model(merged, want)
+    if want.kinematics is not None:  # each replica's own motions, offset as the merge offsets them
+        own = [c.motion for k in same for c in shared[k].kinematics.colliders]
+        assert [c.motion for c in merged.kinematics.colliders] == own
+        for c, d in zip(merged.kinematics.colliders, want.kinematics.colliders):
+            assert (c.name, c.start) == (d.name, d.start) and np.array_equal(c.boundary, d.boundary)
+
+
+def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone():
+    """Replicas that share a model (other compliance, density) and one that does not (other gap) step bit for
+    bit as their own runs (the shared path under Simulation's batch)."""
+    scene, frames = BUILTIN["stack_compress_2d"], 12
+    points = [{**BASE, "frames": frames}, {**BASE, "frames": frames, "compliance": 1e-4, "density": 80.0},
+              {**BASE, "frames": frames, "gap": 0.02, "min_area_fraction": 1e-2}]
+    values = [scene.resolve(p) for p in points]
+    batch = Simulation(scene, values, device="cpu")
+    batch.run(frames)
+    for rep, v in zip(batch.replicas, values):
+        sim = Simulation(scene, v, device="cpu")
+        sim.run(frames)
+        assert rep.alive and np.array_equal(rep.positions(), sim.positions())
+        key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.max_distance_error, m.intersections, m.flips)
+        assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
