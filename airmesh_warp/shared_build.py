@@ -18,6 +18,7 @@ import copy
 import numpy as np
 import warp as wp
 
+from .builder import SceneBuilder
 from .coloring import color_groups
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, kinematic_bodies, set_air_minimum
 from .transfer import new_array
@@ -35,11 +36,9 @@ def _part_key(part) -> tuple:
             getattr(part, "is_container", None), getattr(part, "pivot", None), moving, np.asarray(part.boundary, np.int64).tobytes())
 
 
-def geometry_key(builder, x: np.ndarray) -> tuple | None:
-    """Every input of ``build_model(builder)`` other than per-element numbers, exactly (``x``: builder.arrays()'s
-    positions); None for a 3D builder (build_model3d: not shared)."""
-    if builder.dimension != 2:
-        return None
+def geometry_key(builder, x: np.ndarray) -> tuple:
+    """Every input of ``build_model(builder)`` (a 2D builder) other than per-element numbers, exactly (``x``:
+    builder.arrays()'s positions)."""
     pairs = builder.constraint_arrays("distances")[0]
     faces = builder.constraint_arrays("areas")[0]
     return (builder.name, x.shape, x.tobytes(), pairs.shape, pairs.tobytes(), faces.shape, faces.tobytes(),
@@ -93,14 +92,15 @@ class SharedFinalize:
         self._templates: dict[tuple, Model] = {}
 
     def __call__(self, builder, min_area_fraction: float) -> Model:
+        if builder.dimension != 2 or type(builder).finalize is not SceneBuilder.finalize:  # build_model3d, or a finalize of its own
+            return builder.finalize("cpu", min_area_fraction=min_area_fraction)
         arrays = builder.arrays()
         key = geometry_key(builder, arrays[0])
-        template = None if key is None else self._templates.get(key)
+        template = self._templates.get(key)
         if template is not None:
             return with_numbers(template, builder, min_area_fraction, arrays)
         model = builder.finalize("cpu", min_area_fraction=min_area_fraction)
-        if key is not None:
-            self._templates[key] = model
+        self._templates[key] = model
         return model
 
 
@@ -114,6 +114,8 @@ def share_topology(models: list[Model]) -> bool:
     """Whether ``models`` hold the same topology objects (``with_numbers``' replicas of one template, the template
     among them): then their merge tiles the first one's."""
     first = models[0]
+    if len(models) < 2 or first.dimension != 2:
+        return False
 
     def same(a, b) -> bool:
         return a is b or (a is None and b is None)
