@@ -7,7 +7,8 @@ Each point is a stack_compress_2d run of bench_sweep.py's spec (or, with ``--sce
 4 bodies, the points differing in the blade's spin) with ``remesh_on = "device"`` (what a GPU batch uses), run on
 the CPU in one batch. Host time is what the GPU would pay too: the build (scene
 builders and finalize) per point, and per point-frame the batch's time less the build and less the time
-inside Warp's kernel calls (``invoke``, ``capture_launch``), each round after a full collection (the garbage of
+inside Warp's kernel calls (``invoke``, ``capture_launch``); the build counts a batch's shared finalize
+(``shared_build.SharedFinalize``, where the tree has it) too, each round after a full collection (the garbage of
 the runs before it, whose collection otherwise lands in some rounds and not others). These are the main thread's CPU time
 (``time.thread_time``: Warp's CPU kernels run on it), which a shared machine's other jobs disturb far less
 than the wall clock; points/s is wall clock; set-up is the batch's ``Simulation.__init__`` (the merge, the solver, the first frame's metrics and
@@ -166,13 +167,18 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     from airmesh_warp.tools.sweep import run_sweep
 
     spent = {"kernels": 0.0, "build": 0.0, "setup": 0.0}
+    inside = dict.fromkeys(spent, 0)  # calls of a kind under way: a call within one is counted by the outer one
 
     def timed(f, what):
         def call(*args, **kwargs):
+            if inside[what]:
+                return f(*args, **kwargs)
+            inside[what] += 1
             t0 = time.thread_time()
             try:
                 return f(*args, **kwargs)
             finally:
+                inside[what] -= 1
                 spent[what] += time.thread_time() - t0
         return call
 
@@ -180,6 +186,11 @@ def measure(points: int, frames: int, rounds: int, scene_name: str = "stack_comp
     wp.capture_launch = timed(wp.capture_launch, "kernels")  # the captured substeps
     scene.SceneDef.builder = timed(scene.SceneDef.builder, "build")
     builder.SceneBuilder.finalize = timed(builder.SceneBuilder.finalize, "build")
+    try:  # a batch's finalize of points that share a geometry (shared_build.py; not in older trees)
+        from airmesh_warp import shared_build
+        shared_build.SharedFinalize.__call__ = timed(shared_build.SharedFinalize.__call__, "build")
+    except ImportError:
+        pass
     # the batch's set-up (the merge, the solver, the first frame's metrics and check), its kernels included
     simulation.Simulation.__init__ = timed(simulation.Simulation.__init__, "setup")
     tmp = tempfile.mkdtemp(prefix="bench_sweep_host_")
