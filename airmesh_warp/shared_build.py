@@ -23,7 +23,8 @@ from .coloring import color_groups
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, kinematic_bodies, set_air_minimum
 from .transfer import new_array
 
-# What differs between points of one geometry key: the Model fields ``with_numbers`` makes from the point's builder.
+# What a point of a shared geometry has of its own: the Model fields (and fields of its sets) that ``with_numbers``
+# makes from the point's builder; every other one is the template's (tests/test_shared_build.py checks both).
 NUMBERS = ("initial_velocities", "inv_mass_np", "inv_mass", "objects", "colliders", "air.min_fraction", "air.c_min",
            "distances.compliance", "distances.lambdas", "areas.compliance", "areas.lambdas", "kinematics.colliders",
            "drivers.omega", "drivers.strength", "drivers.drivers")
@@ -60,10 +61,10 @@ def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None
     """``builder.finalize("cpu", min_area_fraction)`` for a builder of ``template``'s geometry key: the template's
     topology (the same arrays) with this builder's numbers, parts, motions and drivers (``arrays``: its
     ``builder.arrays()`` when made already)."""
-    x, v, inv_mass = arrays or builder.arrays()
+    _, v, inv_mass = arrays or builder.arrays()
     device = template.device
     model = copy.copy(template)
-    model.rest_positions, model.initial_velocities, model.inv_mass_np = x, v, inv_mass
+    model.initial_velocities, model.inv_mass_np = v, inv_mass  # rest_positions: the template's (x is the same bytes)
     model.inv_mass = new_array(inv_mass.astype(np.float32), wp.float32, device)
     model.objects, model.colliders = builder.objects, builder.colliders
     model.air = copy.copy(template.air)

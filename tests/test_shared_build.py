@@ -9,7 +9,7 @@ import warp as wp
 
 from airmesh_warp.replicas import merge_models
 from airmesh_warp.scenes import BUILTIN
-from airmesh_warp.shared_build import SharedFinalize, share_topology
+from airmesh_warp.shared_build import NUMBERS, SharedFinalize, share_topology
 from airmesh_warp.simulation import Simulation
 
 SKIPPED = ("device", "objects", "colliders", "replica_models")  # the point's own parts (checked apart)
@@ -59,6 +59,7 @@ CASES = {
                           {**BASE, "area_compliance": 1e-6, "press_speed": 0.3}, {**BASE, "gap": 0.02}, {**BASE, "segments": 7}],
     "mixer_2d": [{"bodies": 3}, {"bodies": 3, "spin": 3.0, "density": 2.0}, {"bodies": 4}],
     "pile_2d": [{"bodies": 3}, {"bodies": 3, "drop_speed": 2.5}],
+    "box_rotate_2d": [{}, {"spin": 2.0, "drive_strength": 0.7, "min_area_fraction": 1e-2}],
 }
 
 
@@ -71,6 +72,36 @@ def test_every_replica_equals_its_model_built_alone(name):
         assert m.colliders is b.colliders and m.objects is b.objects
         if m.kinematics is not None:
             assert all(c.motion is d.motion for c, d in zip(m.kinematics.colliders, [c for c in b.colliders if c.motion is not None]))
+
+
+def _leaves(model) -> dict:
+    """Model fields, and the fields of its sets, by dotted name (the objects themselves)."""
+    out = {}
+    for f in fields(model):
+        value = getattr(model, f.name)
+        if is_dataclass(value) and not isinstance(value, type):
+            out.update({f"{f.name}.{g.name}": getattr(value, g.name) for g in fields(value)})
+        else:
+            out[f.name] = value
+    return out
+
+
+def test_a_shared_point_owns_its_numbers_and_shares_the_rest():
+    """NUMBERS is what a replica has of its own; every other field is the template's object."""
+    for name in ("mixer_2d", "box_rotate_2d"):  # a moving collider; a spin driver
+        _, shared, _ = _points(BUILTIN[name], CASES[name])
+        _assert_owns_numbers(_leaves(shared[0]), _leaves(shared[1]))
+    assert shared[1].drivers is not None
+
+
+def _assert_owns_numbers(template, own):
+    for name, value in own.items():
+        if name in ("replica_models", "replica_ranges"):
+            continue
+        if name in NUMBERS:
+            assert value is not template[name], name
+        elif isinstance(value, (np.ndarray, wp.array, list)):
+            assert value is template[name], name
 
 
 def test_points_of_other_geometry_do_not_share():
