@@ -220,8 +220,12 @@ MERGE_RULES = {
 }
 
 
-def _tiled_ids(name, step):
-    return lambda models, p_off, device: tiled(getattr(models[0], name), len(models), step(models[0]))
+def _tiled_ids(name, step, dtype=None):
+    """_particle_ids / _owner_ids of replicas that share ``name``: the first one's ids tiled, ``step(model)`` apart."""
+    def merge(models, p_off, device):
+        ids = tiled(np.asarray(getattr(models[0], name)), len(models), step(models[0]))
+        return ids if dtype is None else ids.astype(dtype)
+    return merge
 
 
 def _offset_moving(colliders, off):
@@ -238,9 +242,9 @@ TILED_RULES = {
     "check_segments": _tiled_ids("check_segments", lambda m: m.num_particles),
     "constrained_edges": _tiled_ids("constrained_edges", lambda m: m.num_particles),
     "check_triangles": _tiled_ids("check_triangles", lambda m: m.num_particles),
-    "check_owner": lambda models, p_off, device: _tiled_ids("check_owner", _owners)(models, p_off, device).astype(np.int64),
-    "check_triangle_owner": lambda models, p_off, device: _tiled_ids("check_triangle_owner", _owners)(models, p_off, device).astype(np.int64),
-    "thin_owners": lambda models, p_off, device: tiled(np.asarray(models[0].thin_owners, np.int64), len(models), _owners(models[0])).tolist(),
+    "check_owner": _tiled_ids("check_owner", _owners, np.int64),
+    "check_triangle_owner": _tiled_ids("check_triangle_owner", _owners, np.int64),
+    "thin_owners": lambda models, p_off, device: _tiled_ids("thin_owners", _owners, np.int64)(models, p_off, device).tolist(),
 }
 
 
