@@ -6,6 +6,8 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import functools
 import math
 from typing import Callable
@@ -166,6 +168,31 @@ class SceneBuilder:
         self.air_cut_faces: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
+        self._blocks: dict[str, tuple[int, int]] = {}  # a strip's distance and area blocks (set_compliance)
+
+    def copy(self) -> "SceneBuilder":
+        """A builder of the same records with lists of its own (the arrays in them shared: none is written in place),
+        so that what a scene's per-point stage (``SceneDef.dress``) adds or replaces leaves this one as it was."""
+        other = copy.copy(self)
+        for name, value in vars(self).items():
+            if isinstance(value, (list, set, dict)):
+                setattr(other, name, value.copy())
+        return other
+
+    def set_compliance(self, name: str, compliance, area_compliance=None) -> None:
+        """Strip ``name``'s edge compliance [m/N] (and area compliance [m^2/N]) set anew: the blocks add_strip
+        made, with the rows it would have made for these numbers."""
+        d, a = self._blocks[name]
+        pairs = self.distances[d][0]
+        self.distances[d] = (pairs, _per_row(compliance, len(pairs)))
+        if area_compliance is not None:
+            faces = self.areas[a][0]
+            self.areas[a] = (faces, _per_row(area_compliance, len(faces)))
+
+    def set_motion(self, name: str, motion: Motion) -> None:
+        """Collider ``name`` moved by ``motion`` (about the pivot it has): a new ColliderInfo in its place."""
+        k = next(k for k, c in enumerate(self.colliders) if c.name == name)
+        self.colliders[k] = dataclasses.replace(self.colliders[k], motion=motion)
 
     # -- particles -------------------------------------------------------------------------------
 
@@ -306,6 +333,7 @@ class SceneBuilder:
         start = self._add_particles(points, masses)
         self._add_distances(start, pairs, compliance)
         self._add_areas(start, faces, area_compliance)
+        self._blocks[name] = (len(self.distances) - 1, len(self.areas) - 1)
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
         return obj

@@ -14,7 +14,12 @@ from .params import SOLVER_PARAMS, Param, param_table, resolve
 @dataclass
 class SceneDef:
     """``build(values)`` receives every resolved parameter (scene and solver) and returns a builder.
-    ``solver_defaults`` changes the default of shared solver parameters for this scene."""
+    ``solver_defaults`` changes the default of shared solver parameters for this scene.
+
+    A scene may also give its build as two stages, ``build(values)`` being ``dress(geometry(values), values)``:
+    ``geometry`` what points of equal geometry share (a batch runs it once for them: shared_build.GeometryMemo
+    keys it on the parameters it reads), ``dress`` what each point adds to a copy of it (its own numbers,
+    motions and hooks)."""
 
     name: str
     dimension: int
@@ -22,18 +27,25 @@ class SceneDef:
     params: tuple[Param, ...]
     build: Callable[[dict[str, Any]], SceneBuilder]
     solver_defaults: dict[str, Any] = field(default_factory=dict)
+    geometry: Callable[[Any], SceneBuilder] | None = None
+    dress: Callable[[SceneBuilder, dict[str, Any]], None] | None = None
 
     def parameters(self) -> dict[str, Param]:
         """Every parameter of this scene, its own first, then the solver's with this scene's defaults."""
         shared = [p.with_default(p.parse(self.solver_defaults[p.name])) if p.name in self.solver_defaults else p for p in SOLVER_PARAMS]
         return param_table(list(self.params) + shared)
 
-    def builder(self, values: dict[str, Any]) -> SceneBuilder:
+    def builder(self, values: dict[str, Any], shared=None) -> SceneBuilder:
         """``build(values)`` within the particle limit ``values["max_particles"]``: a scene that would be
-        larger is refused (InputError naming what is too large) before its geometry is generated."""
+        larger is refused (InputError naming what is too large) before its geometry is generated. ``shared``: a
+        batch's shared_build.GeometryMemo, whose geometry a scene of two stages dresses a copy of."""
         try:
             with particle_limit(values.get("max_particles", DEFAULT_MAX_PARTICLES)):
-                return self.build(values)
+                if shared is None or self.geometry is None:
+                    return self.build(values)
+                b = shared.geometry_of(self, values).copy()
+                self.dress(b, values)
+                return b
         except (OverflowError, MemoryError) as exc:
             raise InputError(f"scene '{self.name}': its parameters make a scene too large to build ({type(exc).__name__}: {exc})") from None
 

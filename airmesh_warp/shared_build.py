@@ -14,6 +14,7 @@ The shared arrays are the same objects in every replica's model, which lets ``re
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 
 import numpy as np
 import warp as wp
@@ -103,6 +104,59 @@ class SharedFinalize:
         model = builder.finalize("cpu", min_area_fraction=min_area_fraction)
         self._templates[key] = model
         return model
+
+
+# -- one geometry stage for a batch's points (SceneDef.geometry) ----------------------------------------------
+
+_ABSENT = object()
+
+
+class ReadValues(Mapping):
+    """A point's values as a scene's geometry stage reads them: the names it reads are kept (iterating reads them
+    all); once the stage returned, a read raises (a part that kept them would read one point's values for all)."""
+
+    def __init__(self, values: dict):
+        self._values, self.read, self.everything, self.closed = values, {}, False, False
+
+    def __getitem__(self, name):
+        if self.closed:
+            raise RuntimeError(f"a scene's geometry stage kept its parameters and read '{name}' later (move that to its dress stage)")
+        self.read[name] = None
+        return self._values[name]
+
+    def __iter__(self):
+        self.everything = True
+        return iter(self._values)
+
+    def __len__(self):
+        self.everything = True
+        return len(self._values)
+
+
+def _same(a, b) -> bool:
+    return type(a) is type(b) and a == b
+
+
+class GeometryMemo:
+    """A batch's geometry stages (SceneDef.geometry), each run once for the points that agree on every parameter it
+    read (and on ``max_particles``, the limit it ran under); the builders are kept as they were made (SceneDef.builder
+    dresses a copy)."""
+
+    def __init__(self):
+        self._entries: list[tuple[tuple, list, SceneBuilder]] = []
+
+    def geometry_of(self, scene, values: dict) -> SceneBuilder:
+        for names, seen, builder in self._entries:
+            if all(_same(values.get(k, _ABSENT), v) for k, v in zip(names, seen)):
+                return builder
+        tracked = ReadValues(values)
+        try:
+            builder = scene.geometry(tracked)
+        finally:
+            tracked.closed = True
+        names = tuple(values) if tracked.everything else (*tracked.read, "max_particles")
+        self._entries.append((names, [values.get(k, _ABSENT) for k in names], builder))
+        return builder
 
 
 # -- the merge of replicas that share one topology (replicas.merge_models) ----------------------------------

@@ -25,6 +25,7 @@ from .readback import Readback
 from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
 from .scene import SceneDef
+from .shared_build import GeometryMemo
 from .solver import Solver
 from .substeps import CARRY_FRAMES, BoundAhead, bound_ahead, clamped, next_frame_end, particle_sizes, substep_bound
 
@@ -64,7 +65,8 @@ class Simulation(AirRemeshing):
         if built is not None:
             builders, models = [b for b, _ in built], [m for _, m in built]
         else:
-            builders = [scene.builder(v) for v in values_list]
+            geometry = GeometryMemo() if len(values_list) > 1 else None  # a batch's points of one geometry built once
+            builders = [scene.builder(v, geometry) for v in values_list]
             models = None
         if len(values_list) == 1:
             self.model: Model = model or (models[0] if models else builders[0].finalize(device, min_area_fraction=s.min_area_fraction))

@@ -206,26 +206,41 @@ def _listed_plan(motions: list):
     return tuple(np.array(v, dtype=np.float64) for v in (t0, y0, speed)) + (single_speed, single)
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The strips, the piston's collider and the container: what points of equal geometry share (build's first
+    stage; no compliance or timing read here, so a batch runs it once for points that differ in those)."""
     b = SceneBuilder("stack_compress_2d")
     w, t, g, n, segs = p["width"], p["thickness"], p["gap"], p["layers"], p["segments"]
     clearance = 0.02 * w
-    middle = []
     for k in range(n):
         y = g + t / 2 + k * (t + g)
-        strip = b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, segs, density=p["density"],
-                            compliance=p["compliance"], area_compliance=p["area_compliance"])
-        i = segs // 2  # bottom row runs left to right, the top row back: top of i is 2*(segs+1)-1-i
-        middle.append((strip.start + i, strip.start + 2 * (segs + 1) - 1 - i))
+        b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, segs, density=p["density"], compliance=0.0, area_compliance=0.0)
     start = n * (t + g) + g  # the piston's lower face starts one gap above the top layer
-    piston = Piston(p, middle, 0.0, start)
     x0 = (w - p["piston_width"]) / 2
     height = 0.1 * w
     corners = [(x0, start), (x0 + p["piston_width"], start), (x0 + p["piston_width"], start + height), (x0, start + height)]
     # the piston's face gets vertices at the strips' spacing, so the air between them stays regular
-    b.add_collider("piston", corners, motion=piston.motion, spacing=(w - 2 * clearance) / segs)
+    b.add_collider("piston", corners, spacing=(w - 2 * clearance) / segs)
     b.set_container(0.0, 0.0, w, start + height + 0.05 * w, spacing=0.1 * w)
+    return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own parts (build's second stage): the strips' compliances, the piston's motion and hook."""
+    t, g, n, segs = p["thickness"], p["gap"], p["layers"], p["segments"]
+    middle = []
+    for strip in b.objects[:n]:
+        b.set_compliance(strip.name, p["compliance"], p["area_compliance"])
+        i = segs // 2  # bottom row runs left to right, the top row back: top of i is 2*(segs+1)-1-i
+        middle.append((strip.start + i, strip.start + 2 * (segs + 1) - 1 - i))
+    piston = Piston(p, middle, 0.0, n * (t + g) + g)
+    b.set_motion("piston", piston.motion)
     b.frame_hooks.append(piston)
+
+
+def build(p) -> SceneBuilder:
+    b = geometry(p)
+    dress(b, p)
     return b
 
 
@@ -236,4 +251,6 @@ SCENE = SceneDef(
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 200, "gravity": 0.0, "damping": 2.0, "substeps": 10, "iterations": 4},
+    geometry=geometry,
+    dress=dress,
 )

@@ -1,5 +1,5 @@
-"""A batch's points of one geometry finalized once (shared_build.py): each replica's model equals the model its
-point builds alone, array by array; a point of other geometry gets its own; the tiled merge equals the merge."""
+"""A batch's points of one geometry built and finalized once (shared_build.py): each replica's model equals the model
+its point builds alone, array by array; a point of other geometry gets its own; the tiled merge equals the merge."""
 
 from dataclasses import fields, is_dataclass
 
@@ -9,7 +9,9 @@ import warp as wp
 
 from airmesh_warp.replicas import merge_models
 from airmesh_warp.scenes import BUILTIN
-from airmesh_warp.shared_build import NUMBERS, SharedFinalize, share_topology
+from airmesh_warp.scene import SceneDef
+from airmesh_warp.scenes.stack_compress_2d import Piston
+from airmesh_warp.shared_build import NUMBERS, GeometryMemo, SharedFinalize, share_topology
 from airmesh_warp.simulation import Simulation
 
 SKIPPED = ("device", "objects", "colliders", "replica_models")  # the point's own parts (checked apart)
@@ -45,9 +47,11 @@ def assert_same_model(got, want):
 
 
 def _points(scene, overrides):
+    """Each point's builder and model the batch's way (one geometry stage and one finalize for the points of a
+    geometry) and built alone."""
     values = [scene.resolve(o) for o in overrides]
-    finalize = SharedFinalize()
-    builders = [scene.builder(v) for v in values]
+    finalize, geometry = SharedFinalize(), GeometryMemo()
+    builders = [scene.builder(v, geometry) for v in values]
     shared = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
     alone = [scene.builder(v).finalize("cpu", min_area_fraction=v["min_area_fraction"]) for v in values]
     return builders, shared, alone
@@ -140,3 +144,48 @@ def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone():
         assert rep.alive and np.array_equal(rep.positions(), sim.positions())
         key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.max_distance_error, m.intersections, m.flips)
         assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
+
+
+def test_a_geometry_stage_runs_once_for_the_points_that_agree_on_what_it_reads():
+    """stack_compress_2d's geometry stage reads no compliance and no timing: points that differ in those (and in
+    solver settings) dress copies of one geometry, each with its own compliances, piston hook and motion; other
+    gap, segments or density build anew; the stage's builder itself stays undressed."""
+    scene = BUILTIN["stack_compress_2d"]
+    values = [scene.resolve(o) for o in CASES["stack_compress_2d"] + [{**BASE, "density": 80.0}]]
+    memo = GeometryMemo()
+    builders = [scene.builder(v, memo) for v in values]
+    assert len(memo._entries) == 4  # BASE (also other compliance, area_compliance, press_speed), density, gap, segments
+    first = memo._entries[0][2]
+    assert not first.frame_hooks and all(c.motion is None for c in first.colliders)
+    assert all(np.all(block[1] == 0.0) for block in first.distances)
+    for b, v in zip(builders, values):
+        (piston,) = b.frame_hooks
+        assert isinstance(piston, Piston) and piston.p is v
+        assert next(c for c in b.colliders if c.name == "piston").motion is piston.motion
+        assert b.distances[0][1][0] == v["compliance"] and b.areas[0][1][0] == v["area_compliance"]
+    assert len({id(b.frame_hooks[0]) for b in builders}) == len(builders)
+
+
+def _two_stage(geometry):
+    return SceneDef(name="two_stages", dimension=2, summary="", params=(), build=lambda v: None, geometry=geometry,
+                    dress=lambda b, v: None)
+
+
+def test_a_geometry_stage_that_keeps_its_values_fails_loudly():
+    """A geometry stage whose parts read the values after it returned would read one point's values for all."""
+    kept = {}
+
+    def geometry(p):
+        kept["p"] = p
+        b = BUILTIN["pile_2d"].build(dict(p.items()))  # reads every value: keyed on all of them
+        return b
+
+    scene = BUILTIN["pile_2d"]
+    shared = _two_stage(geometry)
+    memo = GeometryMemo()
+    a, b = scene.resolve({"bodies": 3}), scene.resolve({"bodies": 3, "min_area_fraction": 1e-2})
+    shared.builder(a, memo)
+    shared.builder(b, memo)
+    assert len(memo._entries) == 2  # iterating the values keys the stage on every one of them
+    with pytest.raises(RuntimeError, match="kept its parameters"):
+        kept["p"]["bodies"]

@@ -22,7 +22,7 @@ from ..params import batch_key
 from ..quiet import init_warp_quietly
 from ..runner import prims_of
 from ..scenes_api import load_scene
-from ..shared_build import SharedFinalize
+from ..shared_build import GeometryMemo, SharedFinalize
 from ..simulation import Simulation
 from ..usd_writer import StageWriter
 from .sweep_spec import TRAJECTORY_METRIC, Point, SweepSpec
@@ -186,11 +186,11 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
     device = item["device"]
     rows: list[dict | None] = [None] * len(points)
     built, keep = [], []
-    finalize = SharedFinalize()  # points of one geometry finalized once (shared_build.py)
+    geometry, finalize = GeometryMemo(), SharedFinalize()  # points of one geometry built and finalized once (shared_build.py)
     t0 = time.perf_counter()
     for k, (p, v) in enumerate(zip(points, values_list)):
         try:
-            b = scene.builder(v)
+            b = scene.builder(v, geometry)
             built.append((b, finalize(b, v["min_area_fraction"])))
             keep.append(k)
         except Exception as exc:  # this point fails to build: recorded, the others go on
