@@ -1,4 +1,4 @@
-"""A batch's 2D points of equal geometry finalized once: the others take that model's topology and their own numbers.
+"""A batch's 2D points of equal geometry built and finalized once: the others take its topology and their own numbers.
 
 A sweep's points often differ in numbers only (compliances, densities, the air minimum, a driver's spin): their
 builders then record the same geometry, and ``finalize`` would triangulate the same air, color the same
@@ -9,6 +9,9 @@ as exact bytes, so a point shares a model only with points whose finalize would 
 What a point keeps of its own is ``NUMBERS``' list, taken from its own builder by array operations (the formulas
 of ``model.assemble_model`` / ``build_model``); its objects, colliders, motions and hooks are its builder's own.
 The shared arrays are the same objects in every replica's model, which lets ``replicas.merge_models`` tile them.
+
+Before that, a scene whose build has two stages (``SceneDef.geometry`` and ``dress``) runs its geometry stage once
+for the points that agree on every parameter it read (``GeometryMemo``); each point dresses a copy of it.
 """
 
 from __future__ import annotations
