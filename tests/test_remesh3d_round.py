@@ -12,7 +12,9 @@ from airmesh_warp.kernels import remesh3d_round as krr
 from airmesh_warp.remesh3d import TetRemesher, _six_volumes
 from airmesh_warp.remesh3d_adjacency import TetAdjacency, edge_entries
 from airmesh_warp.remesh3d_flips import BOUNDARY_FLATNESS
-from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, positive, row_sums, select, shares
+from airmesh_warp.remesh3d_round import NEW_WIDTH, OLD_WIDTH, Flips, build, positive, row_sums, select, shares
+from airmesh_warp.geometry.tetrahedralize import layered_tets
+from airmesh_warp.shapes import square_sheet
 
 from test_remesh3d import moved, slide_case
 
@@ -67,6 +69,13 @@ def test_kernel_shares_and_selection_are_the_numpy_ones():
     chosen = select(flips, 500)
     assert 0 < len(chosen) < 300
     assert np.array_equal(chosen, select(flips, 500, kept))
+    # flips sharing no tet: every one but those a better flip of its kind and key rules out (select's shortcut)
+    apart = flips.take(np.arange(40))
+    apart.old = np.where(apart.old >= 0, np.arange(40 * OLD_WIDTH).reshape(40, OLD_WIDTH), -1)
+    apart.key = np.arange(40)
+    assert np.array_equal(select(apart, 500), np.arange(40)) and np.array_equal(select(apart, 500, kept), np.arange(40))
+    apart.key[7], apart.kind[7], apart.gain[7] = apart.key[3], apart.kind[3], apart.gain[3] - 0.25
+    assert np.array_equal(select(apart, 500), np.delete(np.arange(40), 7))
 
 
 def test_row_sums_are_numpys_sums_of_each_width():
@@ -95,6 +104,7 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     kept = KeptBuffers()
     dev = kept.put("p", points, wp.vec3d)
     assert np.array_equal(exact, positive([(points, cm, False, dev)], flips, kept))
+    assert np.array_equal(exact, positive([(points, None, False, dev)], flips, kept))  # the coordinate-major copy made there
     assert (kept.buffer("positive", 200, wp.uint8)[1][:200] == krr.FLIP_UNDECIDED).sum() > 10  # the exact path was taken
     assert np.array_equal(exact, positive([(points, cm, predicates.coordinates_safe(points), dev)], flips, kept))
     made = np.arange(NEW_WIDTH) < flips.new_count[:, None]
@@ -104,6 +114,96 @@ def test_filtered_signs_fall_back_to_the_exact_predicate():
     # the filter's bound and the flatness are the host's
     assert float(krr.O3D_ERRBOUND) == predicates.O3D_ERRBOUND and float(krr.BOUNDARY_FLATNESS) == BOUNDARY_FLATNESS
     assert float(krr.SAFE_MIN) == predicates.SAFE_MIN and float(krr.SAFE_MAX) == predicates.SAFE_MAX
+
+
+def test_points_kernel_is_the_float64_cast_and_the_float32_safety_test():
+    """kernels.remesh3d_round.points_float64 (through TetRemesher._frames): the float64 points numpy's cast gives
+    and float32_coordinates_safe's answer, also where its sufficient test fails (tiny, huge, inf, NaN)."""
+    rng = np.random.default_rng(3)
+    tets = np.array([[0, 1, 2, 3]])
+    remesher = TetRemesher(tets, np.zeros((0, 3), np.int64), "cpu")
+    for odd in (None, 1e-30, 3e-20, 1e30, np.inf, np.nan, 0.0):
+        x32 = rng.normal(size=(50, 3)).astype(np.float32)
+        if odd is not None:
+            x32[7, 1] = odd
+        x = wp.array(x32, dtype=wp.vec3, device="cpu")
+        (q, cm, safe, q_dev), = remesher._frames([(x, x.numpy(), "p")])
+        assert cm is None and np.array_equal(q, x32.astype(np.float64), equal_nan=True)
+        assert np.array_equal(q_dev.numpy()[:50], q, equal_nan=True)
+        assert safe == predicates.float32_coordinates_safe(x32)
+        assert safe == (odd is None or abs(odd) < 1e29)  # 1e-30: safe by the general test (the sufficient one fails)
+
+
+def _batch_case(extra_edge: bool):
+    """Marked flips of every kind that build makes: bench_remesh3d.py's slab (two sheets in prisms) with its top
+    slid a cell and every point jittered (2-3 flips, closed and open rings), and beside it two sets of three needle
+    tets around an edge piercing a triangle (3-2 flips; the second's triangle a face of a tet of its own, so not
+    ok). ``extra_edge``: also a tet on the new edge of the first marked 2-3 flip (not ok then)."""
+    res = 8
+    flat, tris = square_sheet((0.0, 0.0, 0.0), 1.0, res)
+    n, cell = res * res, 1.0 / (res - 1)
+    pts = np.vstack([flat, flat + np.array([0.0, 0.25 * cell, 0.0])])
+    tets = layered_tets([np.arange(n), n + np.arange(n)], tris, pts).astype(np.int64)
+    x = pts.copy()
+    x[n:, 0] += cell
+    x[n:, 2] += 0.4 * cell
+    x += 0.2 * cell * np.random.default_rng(1).normal(size=x.shape) * np.array([1.0, 0.2, 1.0])
+    h = np.sqrt(3.0) / 2.0
+    needle = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0], [0.5, h / 3, -0.8], [0.5, h / 3, 0.8]])
+    parts, k = [tets], len(x)
+    for offset, own_face in ((3.0, False), (6.0, True)):
+        t = k + np.array([[3, 4, 0, 1], [3, 4, 1, 2], [3, 4, 2, 0]] + ([[0, 1, 2, 5]] if own_face else []))
+        x = np.vstack([x, needle + offset] + ([needle[:1] + offset + np.array([0.3, 0.3, 2.0])] if own_face else []))
+        parts.append(t)
+        k = len(x)
+    tets = np.vstack(parts)
+    if extra_edge:
+        d, e = (int(v) for v in _marked_batch(x, tets, np.vstack([tris, tris + n]))[0].new[0, 0, 2:][::-1])
+        x = np.vstack([x, [[9.0, 0.0, 0.0], [9.0, 1.0, 0.0]]])
+        tets = np.vstack([tets, [[d, e, k, k + 1]]])
+    flip = _six_volumes(x, tets) < 0
+    tets[flip] = tets[flip][:, [1, 0, 2, 3]]
+    return x, tets, np.vstack([tris, tris + n])
+
+
+def _marked_batch(x, tets, surface):
+    """build's numpy batch of the marked candidates, and what the kernel path needs."""
+    remesher = TetRemesher(tets, surface, "cpu", flip_quality=1.0, adjacency="sorted")
+    x_dev = wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")
+    remesher._mark_all(x_dev, x_dev)
+    pairs, rings = remesher._marked()
+    (p, _, safe, p_dev), = remesher._frames([(x_dev, x_dev.numpy(), "p")])
+    return build(remesher.adjacency, remesher.tets, p, pairs, rings), remesher, (p, None, safe, p_dev), pairs, rings
+
+
+@pytest.mark.parametrize("extra_edge", [False, True])
+def test_batch_kernel_builds_and_looks_up_the_numpy_batch(extra_edge):
+    """build_flips (one kernel for the batch, with its own search of the sorted keys and with the host's lookups)
+    against build's numpy path: the same kinds, old and new tets, keys, gains and ok, for every flip kind."""
+    reference, remesher, frame, pairs, rings = _marked_batch(*_batch_case(extra_edge))
+    p, _, safe, p_dev = frame
+    kinds = set(reference.kind.tolist())
+    assert {0, 1, 2} <= kinds and len(kinds) >= 4 and reference.ok.any()
+    assert (~reference.ok[reference.kind == 1]).sum() == 1 and (~reference.ok[reference.kind == 0]).sum() == int(extra_edge)
+    adj, kept = remesher.adjacency, remesher._round_buffers
+    assert adj.lookup_arrays() is None  # the entries of a rebuild: looked up on the host
+    exact = positive([(p, np.ascontiguousarray(p.T), safe, None)], reference)
+    looked_up = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev, safe)
+    assert np.array_equal(positive([frame], looked_up, kept), exact)  # the batch kernel's filter, then the exact path
+    batches = [looked_up.take(np.arange(len(reference.gain)))]
+    batches[0].ok = looked_up.ok.copy()
+    adj.edges.keys_dev = wp.array(adj.edges.base_keys, dtype=wp.int64, device="cpu")
+    adj.faces.keys_dev = wp.array(adj.faces.base_keys, dtype=wp.int64, device="cpu")
+    assert adj.lookup_arrays() is not None  # now searched by the kernel
+    searched = build(adj, remesher.tets, p, pairs, rings, kept, p_dev, remesher._tets_dev, safe)
+    assert np.array_equal(positive([frame], searched, kept), exact)
+    batches.append(searched.take(np.arange(len(reference.gain))))
+    batches[1].ok = searched.ok.copy()
+    made = np.arange(NEW_WIDTH) < reference.new_count[:, None]
+    for batch in batches:
+        for name in ("kind", "old", "old_count", "new_count", "gain", "key", "ok"):
+            assert np.array_equal(getattr(batch, name), getattr(reference, name)), name
+        assert np.array_equal(batch.new[made], reference.new[made])
 
 
 def test_entry_keys_kernel_gives_the_numpy_entries():
