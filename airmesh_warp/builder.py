@@ -6,14 +6,13 @@ constraints and uploads everything into an immutable :class:`~airmesh_warp.model
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import functools
 import math
 from typing import Callable
 
 import numpy as np
 
+from .builder_dress import Dressing, inverse_masses, per_row
 from .errors import InputError
 from .geometry.triangulate import air_triangles
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
@@ -46,13 +45,6 @@ def _check_coordinates(points: np.ndarray, what: str) -> None:
         raise InputError(f"{what}: a position is not finite")
     if largest > MAX_COORDINATE:
         raise InputError(f"{what}: a coordinate of {largest:.3g} m is beyond the +-{MAX_COORDINATE:g} m a scene may span")
-
-
-def _per_row(value, rows: int) -> np.ndarray:
-    """``value`` (a number or one per row) as (rows,) float64: np.broadcast_to's, without its cost for a number
-    (a sweep adds some twenty blocks a point)."""
-    value = np.asarray(value, dtype=np.float64)
-    return np.full(rows, value) if value.ndim == 0 else np.broadcast_to(value, (rows,))
 
 
 def _subdivide(points: np.ndarray, spacing: float | None, closed: bool, what: str = "a collider", already: int = 0, limit: int | None = None) -> np.ndarray:
@@ -140,8 +132,9 @@ def _rotation(angle: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-class SceneBuilder:
-    """Collects a 2D scene. Positions are [m], masses from densities [kg/m^2], compliances [m/N]."""
+class SceneBuilder(Dressing):
+    """Collects a 2D scene. Positions are [m], masses from densities [kg/m^2], compliances [m/N]. Its copy and
+    the setters of a scene's dress stage (set_compliance, set_density, ...): builder_dress.Dressing."""
 
     def __init__(self, name: str = "scene", dimension: int = 2):
         self.name = name
@@ -168,31 +161,8 @@ class SceneBuilder:
         self.air_cut_faces: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
-        self._blocks: dict[str, tuple[int, int]] = {}  # a strip's distance and area blocks (set_compliance)
-
-    def copy(self) -> "SceneBuilder":
-        """A builder of the same records with lists of its own (the arrays in them shared: none is written in place),
-        so that what a scene's per-point stage (``SceneDef.dress``) adds or replaces leaves this one as it was."""
-        other = copy.copy(self)
-        for name, value in vars(self).items():
-            if isinstance(value, (list, set, dict)):
-                setattr(other, name, value.copy())
-        return other
-
-    def set_compliance(self, name: str, compliance, area_compliance=None) -> None:
-        """Strip ``name``'s edge compliance [m/N] (and area compliance [m^2/N]) set anew: the blocks add_strip
-        made, with the rows it would have made for these numbers."""
-        d, a = self._blocks[name]
-        pairs = self.distances[d][0]
-        self.distances[d] = (pairs, _per_row(compliance, len(pairs)))
-        if area_compliance is not None:
-            faces = self.areas[a][0]
-            self.areas[a] = (faces, _per_row(area_compliance, len(faces)))
-
-    def set_motion(self, name: str, motion: Motion) -> None:
-        """Collider ``name`` moved by ``motion`` (about the pivot it has): a new ColliderInfo in its place."""
-        k = next(k for k, c in enumerate(self.colliders) if c.name == name)
-        self.colliders[k] = dataclasses.replace(self.colliders[k], motion=motion)
+        self._blocks: dict[str, tuple[int, int]] = {}  # a strip's or blob's distance and area blocks (set_compliance)
+        self._mass_rules: dict[str, tuple] = {}  # how an object's masses come from its density (set_density)
 
     # -- particles -------------------------------------------------------------------------------
 
@@ -206,7 +176,7 @@ class SceneBuilder:
         d = points.shape[1]
         if d != self.dimension:
             raise InputError(f"scene '{self.name}': a {d}D object was added to a {self.dimension}D scene")
-        masses = _per_row(masses, len(points))
+        masses = per_row(masses, len(points))
         _check_coordinates(points, f"scene '{self.name}'")
         self._reserve(len(points), f"scene '{self.name}'")
         start = self._count
@@ -217,8 +187,7 @@ class SceneBuilder:
         if velocity is not None:
             vel[:, :d] = np.asarray(velocity, dtype=np.float64)
         self._velocities.append(vel)
-        with np.errstate(divide="ignore"):
-            self._inv_mass.append(np.where(masses > 0.0, 1.0 / np.maximum(masses, 1e-300), 0.0))
+        self._inv_mass.append(inverse_masses(masses))
         self._count += len(points)
         return start
 
@@ -229,11 +198,11 @@ class SceneBuilder:
     def _add_distances(self, start: int, pairs, compliance) -> None:
         """Distance constraints between local ids ``pairs`` (k, 2) of the object at ``start``."""
         pairs = start + np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        self.distances.append((pairs, _per_row(compliance, len(pairs))))
+        self.distances.append((pairs, per_row(compliance, len(pairs))))
 
     def _add_areas(self, start: int, faces, compliance) -> None:
         faces = start + np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-        self.areas.append((faces, _per_row(compliance, len(faces))))
+        self.areas.append((faces, per_row(compliance, len(faces))))
 
     def constraint_arrays(self, which: str):
         """All ``"distances"`` or ``"areas"`` in the order added: global ids (k, 2 or 3) int64, compliances (k,)."""
@@ -247,14 +216,18 @@ class SceneBuilder:
             raise InputError(f"scene '{self.name}': two objects are named '{name}'")
         self._names.add(name)
 
-    @staticmethod
-    def _lumped_masses(points: np.ndarray, faces: np.ndarray, density: float) -> np.ndarray:
-        """Each triangle's mass split equally among its corners (lumped mass)."""
+    def _lumped_masses(self, name: str, points: np.ndarray, faces: np.ndarray, density: float, pinned=()) -> np.ndarray:
+        """Each triangle's mass split equally among its corners (lumped mass), ``pinned`` local ids 0; noted
+        as object ``name``'s rule (set_density makes them anew so, its start being the next particle)."""
         a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
         area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
         # the corners' shares added in np.add.at's order (first corners, then second, then third): the same sums
-        share = density * area / 3.0
-        return np.bincount(faces.T.ravel(), weights=np.tile(share, 3), minlength=len(points))
+        corners, corner_areas = faces.T.ravel(), np.tile(area, 3)
+        masses = np.bincount(corners, weights=density * corner_areas / 3.0, minlength=len(points))
+        pinned = np.asarray(pinned, np.int64)
+        masses[pinned] = 0.0
+        self._mass_rules[name] = ("lumped", self._count, len(points), corners, corner_areas, pinned)
+        return masses
 
     # -- objects ---------------------------------------------------------------------------------
 
@@ -283,6 +256,7 @@ class SceneBuilder:
             raise InputError(f"object '{name}': a polygon needs 3+ corners counter-clockwise with positive area")
         faces = _polygon_triangles(points, name)
         start = self._add_particles(points, density * area / n, velocity)
+        self._mass_rules[name] = ("polygon", start, n, area)
         self._add_distances(start, np.stack(np.triu_indices(n, 1), axis=1), 0.0)  # every pair i < j
         obj = ObjectInfo(name, "solid", start, n, faces, _loop_segments(start, n))
         self.objects.append(obj)
@@ -299,9 +273,10 @@ class SceneBuilder:
         unit, faces, pairs = _blob_topology(segments)
         ring = unit * radius + np.asarray(center, dtype=np.float64)
         points = np.vstack([ring, np.asarray(center, dtype=np.float64)[None, :]])
-        start = self._add_particles(points, self._lumped_masses(points, faces, density), velocity)
+        start = self._add_particles(points, self._lumped_masses(name, points, faces, density), velocity)
         self._add_distances(start, pairs, compliance)
         self._add_areas(start, faces, area_compliance)
+        self._blocks[name] = (len(self.distances) - 1, len(self.areas) - 1)
         obj = ObjectInfo(name, "solid", start, segments + 1, faces, _loop_segments(start, segments))
         self.objects.append(obj)
         return obj
@@ -326,10 +301,8 @@ class SceneBuilder:
         n = 2 * m
 
         faces, pairs = _strip_topology(int(segments))
-        masses = self._lumped_masses(points, faces, density)
-        if pin_ends:
-            for k in (0, m - 1, n - 1, n - m):  # the ends of the bottom row and the top particles above them
-                masses[k] = 0.0
+        pinned = (0, m - 1, n - 1, n - m) if pin_ends else ()  # the ends of the bottom row and the top particles above them
+        masses = self._lumped_masses(name, points, faces, density, pinned)
         start = self._add_particles(points, masses)
         self._add_distances(start, pairs, compliance)
         self._add_areas(start, faces, area_compliance)

@@ -20,14 +20,26 @@ PARAMS = (
 )
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The box and the container (build's first stage: no spin, driver strength or density read here)."""
     b = SceneBuilder("box_rotate_2d")
     c = p["container"]
     if p["box_size"] * 0.7072 >= c / 2:
         raise InputError("box_rotate_2d: the box does not fit the container when turned (box_size too large)")
-    b.add_box("box", (c / 2, c / 2), (p["box_size"], p["box_size"]), density=p["density"])
-    b.add_spin_driver("box", p["spin"], p["drive_strength"])
+    b.add_box("box", (c / 2, c / 2), (p["box_size"], p["box_size"]))
     b.set_container(0.0, 0.0, c, c)
+    return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage): the box's density and its spin driver."""
+    b.set_density(p["density"])
+    b.add_spin_driver("box", p["spin"], p["drive_strength"])
+
+
+def build(p) -> SceneBuilder:
+    b = geometry(p)
+    dress(b, p)
     return b
 
 
@@ -38,4 +50,6 @@ SCENE = SceneDef(
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 300, "gravity": 0.0, "damping": 0.0},
+    geometry=geometry,
+    dress=dress,
 )

@@ -24,15 +24,16 @@ PARAMS = (
 )
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The blade (not yet moving), the bodies and the container: what points of equal geometry share (build's first
+    stage; no spin or density read here)."""
     b = SceneBuilder("mixer_2d")
     rng = np.random.default_rng(p["seed"])
     c, s = p["container"], p["size"]
     cx = cy = c / 2
     half_l, half_w = p["blade_length"] / 2, p["blade_width"] / 2
     blade = [(cx - half_l, cy - half_w), (cx + half_l, cy - half_w), (cx + half_l, cy + half_w), (cx - half_l, cy + half_w)]
-    spin = p["spin"]
-    b.add_collider("blade", blade, motion=Spin(spin), pivot=(cx, cy, 0.0))  # a batch turns all its blades at once
+    b.add_collider("blade", blade, pivot=(cx, cy, 0.0))
     # Bodies sit on a grid of cells outside the circle the blade sweeps, so nothing overlaps at the start.
     cell = 1.3 * s
     centers = [
@@ -46,10 +47,22 @@ def build(p) -> SceneBuilder:
     for k, (x, y) in enumerate(centers[: p["bodies"]]):
         scale = rng.uniform(0.6, 1.0)
         if k % 2:
-            b.add_blob(f"blob_{k}", (x, y), 0.4 * s * scale, segments=10, density=p["density"])
+            b.add_blob(f"blob_{k}", (x, y), 0.4 * s * scale, segments=10)
         else:
-            b.add_box(f"box_{k}", (x, y), (0.7 * s * scale, 0.7 * s * scale), angle=rng.uniform(0, math.pi), density=p["density"])
+            b.add_box(f"box_{k}", (x, y), (0.7 * s * scale, 0.7 * s * scale), angle=rng.uniform(0, math.pi))
     b.set_container(0.0, 0.0, c, c, spacing=0.5 * s)  # wall vertices at the bodies' scale keep the air regular
+    return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage): the blade's spin and the bodies' density."""
+    b.set_motion("blade", Spin(p["spin"]))  # a batch turns all its blades at once
+    b.set_density(p["density"])
+
+
+def build(p) -> SceneBuilder:
+    b = geometry(p)
+    dress(b, p)
     return b
 
 
@@ -60,4 +73,6 @@ SCENE = SceneDef(
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 240},
+    geometry=geometry,
+    dress=dress,
 )

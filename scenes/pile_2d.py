@@ -20,14 +20,15 @@ PARAMS = (
 )
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The bodies' shapes and places and the container: what points of equal geometry share (build's first stage;
+    no density, compliance or speed read here, so a batch runs it once for points that differ in those)."""
     b = SceneBuilder("pile_2d")
     rng = np.random.default_rng(p["seed"])
     w, s, n = p["width"], p["size"], p["bodies"]
     cell = 1.6 * s  # one body per cell of a grid, so that nothing overlaps at the start
     cols = max(1, int((w - 0.2 * s) // cell))
     rows = (n + cols - 1) // cols
-    velocity = (0.0, -p["drop_speed"])
     blobs = rng.random(n) < p["blob_fraction"]
     for k in range(n):
         r, c = divmod(k, cols)
@@ -35,12 +36,27 @@ def build(p) -> SceneBuilder:
         cy = 0.6 * s + s + r * cell
         scale = rng.uniform(0.6, 1.0)
         if blobs[k]:
-            b.add_blob(f"blob_{k}", (cx, cy), 0.5 * s * scale, segments=10, velocity=velocity, density=p["density"], compliance=p["blob_compliance"])
+            b.add_blob(f"blob_{k}", (cx, cy), 0.5 * s * scale, segments=10)
         else:
             aspect = rng.uniform(0.6, 1.0)
-            b.add_box(f"box_{k}", (cx, cy), (s * scale, s * scale * aspect), angle=rng.uniform(0, np.pi), velocity=velocity, density=p["density"])
+            b.add_box(f"box_{k}", (cx, cy), (s * scale, s * scale * aspect), angle=rng.uniform(0, np.pi))
     top = 0.6 * s + s + rows * cell + s
     b.set_container(0.0, 0.0, w, top, spacing=0.5 * s)  # wall vertices at the bodies' scale keep the air regular
+    return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage): the bodies' density and drop speed, the blobs' compliance."""
+    b.set_density(p["density"])
+    b.set_velocity((0.0, -p["drop_speed"]))
+    for blob in b.objects:
+        if blob.name.startswith("blob_"):
+            b.set_compliance(blob.name, p["blob_compliance"])
+
+
+def build(p) -> SceneBuilder:
+    b = geometry(p)
+    dress(b, p)
     return b
 
 
@@ -51,4 +67,6 @@ SCENE = SceneDef(
     params=PARAMS,
     build=build,
     solver_defaults={"frames": 180, "damping": 1.0},
+    geometry=geometry,
+    dress=dress,
 )

@@ -208,13 +208,13 @@ def _listed_plan(motions: list):
 
 def geometry(p) -> SceneBuilder:
     """The strips, the piston's collider and the container: what points of equal geometry share (build's first
-    stage; no compliance or timing read here, so a batch runs it once for points that differ in those)."""
+    stage; no density, compliance or timing read here, so a batch runs it once for points that differ in those)."""
     b = SceneBuilder("stack_compress_2d")
     w, t, g, n, segs = p["width"], p["thickness"], p["gap"], p["layers"], p["segments"]
     clearance = 0.02 * w
     for k in range(n):
         y = g + t / 2 + k * (t + g)
-        b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, segs, density=p["density"], compliance=0.0, area_compliance=0.0)
+        b.add_strip(f"layer_{k}", clearance, w - clearance, y, t, segs, compliance=0.0, area_compliance=0.0)
     start = n * (t + g) + g  # the piston's lower face starts one gap above the top layer
     x0 = (w - p["piston_width"]) / 2
     height = 0.1 * w
@@ -226,8 +226,9 @@ def geometry(p) -> SceneBuilder:
 
 
 def dress(b: SceneBuilder, p) -> None:
-    """A point's own parts (build's second stage): the strips' compliances, the piston's motion and hook."""
+    """A point's own parts (build's second stage): the strips' density and compliances, the piston's motion and hook."""
     t, g, n, segs = p["thickness"], p["gap"], p["layers"], p["segments"]
+    b.set_density(p["density"])
     middle = []
     for strip in b.objects[:n]:
         b.set_compliance(strip.name, p["compliance"], p["area_compliance"])

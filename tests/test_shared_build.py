@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from airmesh_warp.builder import SceneBuilder
 from airmesh_warp.replicas import merge_models
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.scene import SceneDef
@@ -61,10 +62,19 @@ BASE = {"layers": 2, "segments": 6}
 CASES = {
     "stack_compress_2d": [BASE, {**BASE, "compliance": 1e-4}, {**BASE, "density": 80.0, "min_area_fraction": 1e-2},
                           {**BASE, "area_compliance": 1e-6, "press_speed": 0.3}, {**BASE, "gap": 0.02}, {**BASE, "segments": 7}],
-    "mixer_2d": [{"bodies": 3}, {"bodies": 3, "spin": 3.0, "density": 2.0}, {"bodies": 4}],
-    "pile_2d": [{"bodies": 3}, {"bodies": 3, "drop_speed": 2.5}],
-    "box_rotate_2d": [{}, {"spin": 2.0, "drive_strength": 0.7, "min_area_fraction": 1e-2}],
+    "mixer_2d": [{"bodies": 3}, {"bodies": 3, "spin": 3.0, "density": 2.0}, {"bodies": 4}, {"bodies": 3, "seed": 5}],
+    "pile_2d": [{"bodies": 3}, {"bodies": 3, "drop_speed": 2.5}, {"bodies": 3, "density": 40.0, "blob_compliance": 1e-3},
+                {"bodies": 3, "seed": 5}, {"bodies": 3, "size": 0.25}],
+    "box_rotate_2d": [{}, {"spin": 2.0, "drive_strength": 0.7, "min_area_fraction": 1e-2}, {"density": 5.0, "spin": -1.0},
+                      {"box_size": 0.3}],
 }
+# Which of CASES' points share a geometry (the same group number): those that differ in a dress parameter only.
+GROUPS = {"stack_compress_2d": [0, 0, 0, 0, 1, 2], "mixer_2d": [0, 0, 1, 2], "pile_2d": [0, 0, 0, 1, 2], "box_rotate_2d": [0, 0, 0, 1]}
+# The parameters each scene's dress stage reads (its geometry stage must read none of them).
+DRESSED = {"stack_compress_2d": {"compliance", "area_compliance", "density", "wait_time", "press_speed", "hold_time", "release_speed",
+                                 "compress_ratio", "fps"},
+           "mixer_2d": {"spin", "density"}, "pile_2d": {"drop_speed", "blob_compliance", "density"},
+           "box_rotate_2d": {"spin", "drive_strength", "density"}}
 
 
 @pytest.mark.parametrize("name", CASES)
@@ -108,11 +118,51 @@ def _assert_owns_numbers(template, own):
             assert value is template[name], name
 
 
-def test_points_of_other_geometry_do_not_share():
-    _, shared, _ = _points(BUILTIN["stack_compress_2d"], CASES["stack_compress_2d"])
-    first = shared[0].air.elements
-    assert [m.air.elements is first for m in shared] == [True, True, True, True, False, False]
-    assert not share_topology(shared) and share_topology(shared[:4])
+@pytest.mark.parametrize("name", CASES)
+def test_points_of_other_geometry_do_not_share(name):
+    """Points that differ in a dress parameter share one geometry stage and one finalize; a point that differs in
+    a geometry parameter gets its own of both."""
+    scene, groups = BUILTIN[name], GROUPS[name]
+    values = [scene.resolve(o) for o in CASES[name]]
+    memo = GeometryMemo()
+    stages = [memo.geometry_of(scene, v) for v in values]
+    assert len(memo._entries) == len(set(groups))
+    assert all((stages[i] is stages[j]) == (groups[i] == groups[j]) for i in range(len(values)) for j in range(len(values)))
+    _, shared, _ = _points(scene, CASES[name])
+    same = lambda i, j: shared[i].air.elements is shared[j].air.elements
+    assert all(same(i, j) == (groups[i] == groups[j]) for i in range(len(values)) for j in range(len(values)))
+    assert not share_topology(shared) and share_topology([m for m, g in zip(shared, groups) if g == 0])
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_a_geometry_stage_reads_no_dress_parameter_and_stays_undressed(name):
+    scene = BUILTIN[name]
+    memo = GeometryMemo()
+    built = scene.builder(scene.resolve(CASES[name][0]), memo)
+    (names, _, stage), = memo._entries
+    assert not set(names) & DRESSED[name]
+    assert not stage.spin_drivers and not stage.frame_hooks and all(c.motion is None for c in stage.colliders)
+    assert built.spin_drivers or built.frame_hooks or any(c.motion is not None for c in built.colliders) or name == "pile_2d"
+
+
+def test_set_density_and_velocity_give_what_add_gives():
+    """A builder's masses and velocities made anew (a dress stage's set_density, set_velocity) are bit for bit those
+    its add_* make for these numbers: polygons, boxes, blobs and pinned strips; a collider's stay 0."""
+    def scene(density, velocity):
+        b = SceneBuilder("numbers")
+        b.add_box("box", (0.3, 0.4), (0.21, 0.13), angle=0.7, velocity=velocity, density=density)
+        b.add_collider("wall", [(0.0, 0.0), (0.1, 0.0), (0.1, 0.1)])
+        b.add_blob("blob", (0.8, 0.5), 0.11, segments=7, velocity=velocity, density=density)
+        b.add_rigid_polygon("tri", [(1.0, 1.0), (1.3, 1.05), (1.1, 1.2)], velocity=velocity, density=density)
+        b.add_strip("strip", 0.0, 1.0, 0.05, 0.01, 5, density=density)
+        return b
+
+    dressed = scene(1.0, (0.0, 0.0))
+    dressed.set_density(37.3)
+    dressed.set_velocity((0.25, -1.5), names={"box", "blob", "tri"})
+    for got, want in zip(dressed.arrays(), scene(37.3, (0.25, -1.5)).arrays()):
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+    assert dressed.arrays()[2][4:7].tolist() == [0.0] * 3  # the wall (after the box's 4 corners)
 
 
 @pytest.mark.parametrize("name", CASES)
@@ -147,14 +197,14 @@ def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone():
 
 
 def test_a_geometry_stage_runs_once_for_the_points_that_agree_on_what_it_reads():
-    """stack_compress_2d's geometry stage reads no compliance and no timing: points that differ in those (and in
-    solver settings) dress copies of one geometry, each with its own compliances, piston hook and motion; other
-    gap, segments or density build anew; the stage's builder itself stays undressed."""
+    """stack_compress_2d's geometry stage reads no density, compliance or timing: points that differ in those (and
+    in solver settings) dress copies of one geometry, each with its own compliances, piston hook and motion; other
+    gap or segments build anew; the stage's builder itself stays undressed."""
     scene = BUILTIN["stack_compress_2d"]
     values = [scene.resolve(o) for o in CASES["stack_compress_2d"] + [{**BASE, "density": 80.0}]]
     memo = GeometryMemo()
     builders = [scene.builder(v, memo) for v in values]
-    assert len(memo._entries) == 4  # BASE (also other compliance, area_compliance, press_speed), density, gap, segments
+    assert len(memo._entries) == 3  # BASE (also other compliance, density, area_compliance, press_speed), gap, segments
     first = memo._entries[0][2]
     assert not first.frame_hooks and all(c.motion is None for c in first.colliders)
     assert all(np.all(block[1] == 0.0) for block in first.distances)
