@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from .builder_dress import Dressing, inverse_masses, per_row
+from .builder_dress import DensityPlan, Dressing, inverse_masses, per_row
 from .errors import InputError
 from .geometry.triangulate import air_triangles
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
@@ -163,6 +163,7 @@ class SceneBuilder(Dressing):
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
         self._blocks: dict[str, tuple[int, int]] = {}  # a strip's or blob's distance and area blocks (set_compliance)
         self._mass_rules: dict[str, tuple] = {}  # how an object's masses come from its density (set_density)
+        self._density_plan = DensityPlan()  # set_density's arrays, shared by this builder's copies
 
     # -- particles -------------------------------------------------------------------------------
 

@@ -31,6 +31,30 @@ def _ranges(starts, counts) -> np.ndarray:
     return np.repeat(np.asarray(starts, np.int64) - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
 
 
+class DensityPlan:
+    """set_density's arrays for a list of mass rules, made once for a geometry and its copies (which share this
+    object: ``Dressing.copy`` copies lists, sets and dicts only); made anew for other rules."""
+
+    def __init__(self):
+        self.rules, self.polygons, self.meshes = [], None, None
+
+    def of(self, rules: list) -> "DensityPlan":
+        if len(rules) == len(self.rules) and all(a is b for a, b in zip(rules, self.rules)):
+            return self
+        polygons = [r[1:] for r in rules if r[0] == "polygon"]
+        meshes = [r[1:] for r in rules if r[0] == "lumped"]
+        self.polygons = self.meshes = None
+        if polygons:
+            starts, counts, areas = map(np.array, zip(*polygons))
+            self.polygons = (_ranges(starts, counts), areas.astype(np.float64), counts, counts)
+        if meshes:
+            starts, counts, corners, corner_areas, pinned = zip(*meshes)
+            self.meshes = (_ranges(starts, counts), np.concatenate([s + c for s, c in zip(starts, corners)]),
+                           np.concatenate(corner_areas), np.concatenate([s + np.asarray(p, np.int64) for s, p in zip(starts, pinned)]))
+        self.rules = list(rules)
+        return self
+
+
 class Dressing:
     """SceneBuilder's copy and setters (its base class: the records they change are the builder's)."""
 
@@ -65,19 +89,16 @@ class Dressing:
         rules = [r for name, r in self._mass_rules.items() if names is None or name in names]
         if not rules:
             return
+        plan = self._density_plan.of(rules)
         inv = np.concatenate(self._inv_mass)
-        polygons = [r[1:] for r in rules if r[0] == "polygon"]
-        if polygons:
-            starts, counts, areas = map(np.array, zip(*polygons))
-            inv[_ranges(starts, counts)] = np.repeat(inverse_masses(density * areas / counts), counts)
-        meshes = [r[1:] for r in rules if r[0] == "lumped"]
-        if meshes:
-            starts, counts, corners, corner_areas, pinned = zip(*meshes)
-            ids = np.concatenate([s + c for s, c in zip(starts, corners)])
+        if plan.polygons is not None:
+            particles, areas, counts, repeats = plan.polygons
+            inv[particles] = np.repeat(inverse_masses(density * areas / counts), repeats)
+        if plan.meshes is not None:
+            particles, corners, corner_areas, pinned = plan.meshes
             # the corners' shares summed in the order add_*'s bincount sums them (each particle in one object)
-            masses = np.bincount(ids, weights=density * np.concatenate(corner_areas) / 3.0, minlength=len(inv))
-            masses[np.concatenate([s + np.asarray(p, np.int64) for s, p in zip(starts, pinned)])] = 0.0
-            particles = _ranges(starts, counts)
+            masses = np.bincount(corners, weights=density * corner_areas / 3.0, minlength=len(inv))
+            masses[pinned] = 0.0
             inv[particles] = inverse_masses(masses[particles])
         self._inv_mass = [inv]
 

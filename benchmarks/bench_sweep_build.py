@@ -88,7 +88,8 @@ def main() -> None:
         for tree in trees:
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree, HERE]))
             cmd = [sys.executable, os.path.join(HERE, "bench_sweep_build.py"), "--child", "--points", str(args.points), "--rounds", str(args.rounds)]
-            runs[tree].append(json.loads(subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout))
+            out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
+            runs[tree].append(json.loads(out.strip().splitlines()[-1]))  # after what Warp prints
     first = trees[0]
     med = {t: {s: {k: statistics.median(r[s][k] for r in runs[t]) for k in ("builder", "finalize")} for s in SWEEPS} for t in trees}
     print(f"build ms a point, {args.points} points, medians of {args.processes} processes (least of {args.rounds} rounds each)")
