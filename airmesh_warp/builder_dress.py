@@ -33,17 +33,19 @@ def _ranges(starts, counts) -> np.ndarray:
 
 class DensityPlan:
     """set_density's arrays for a list of mass rules, made once for a geometry and its copies (which share this
-    object: ``Dressing.copy`` copies lists, sets and dicts only); made anew for other rules."""
+    object: ``Dressing.copy`` copies lists, sets and dicts only); made anew for other rules. Its last result is
+    kept for the next copy of the same blocks and density."""
 
     def __init__(self):
         self.rules, self.polygons, self.meshes = [], None, None
+        self.last = None  # (density, the inverse-mass blocks it was applied to, the result)
 
     def of(self, rules: list) -> "DensityPlan":
         if len(rules) == len(self.rules) and all(a is b for a, b in zip(rules, self.rules)):
             return self
         polygons = [r[1:] for r in rules if r[0] == "polygon"]
         meshes = [r[1:] for r in rules if r[0] == "lumped"]
-        self.polygons = self.meshes = None
+        self.polygons = self.meshes = self.last = None
         if polygons:
             starts, counts, areas = map(np.array, zip(*polygons))
             self.polygons = (_ranges(starts, counts), areas.astype(np.float64), counts, counts)
@@ -90,7 +92,13 @@ class Dressing:
         if not rules:
             return
         plan = self._density_plan.of(rules)
-        inv = np.concatenate(self._inv_mass)
+        again = plan.last
+        if again is not None and again[0] == density and len(again[1]) == len(self._inv_mass) and all(
+                a is b for a, b in zip(again[1], self._inv_mass)):
+            self._inv_mass = [again[2]]  # the same numbers for the same blocks (a sweep over other numbers)
+            return
+        blocks = list(self._inv_mass)
+        inv = np.concatenate(blocks)
         if plan.polygons is not None:
             particles, areas, counts, repeats = plan.polygons
             inv[particles] = np.repeat(inverse_masses(density * areas / counts), repeats)
@@ -100,7 +108,8 @@ class Dressing:
             masses = np.bincount(corners, weights=density * corner_areas / 3.0, minlength=len(inv))
             masses[pinned] = 0.0
             inv[particles] = inverse_masses(masses[particles])
-        self._inv_mass = [inv]
+        self._inv_mass = [inv]  # never written in place (arrays() joins copies), so copies may share it
+        plan.last = (density, blocks, inv)
 
     def set_velocity(self, velocity, names=None) -> None:
         """The initial velocity [m/s] of the objects ``names`` (default: every object) set anew."""

@@ -163,6 +163,12 @@ def test_set_density_and_velocity_give_what_add_gives():
     for got, want in zip(dressed.arrays(), scene(37.3, (0.25, -1.5)).arrays()):
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
     assert dressed.arrays()[2][4:7].tolist() == [0.0] * 3  # the wall (after the box's 4 corners)
+    geometry = scene(1.0, (0.0, 0.0))  # copies of one geometry, the density again (its result kept), another, again
+    for density in (37.3, 37.3, 5.0, 37.3):
+        copy = geometry.copy()
+        copy.set_density(density)
+        assert copy.arrays()[2].tobytes() == scene(density, (0.0, 0.0)).arrays()[2].tobytes()
+    assert geometry.arrays()[2].tobytes() == scene(1.0, (0.0, 0.0)).arrays()[2].tobytes()
 
 
 @pytest.mark.parametrize("name", CASES)
