@@ -185,13 +185,20 @@ def test_tiled_merge_equals_the_merge_of_models_built_alone(name):
             assert (c.name, c.start) == (d.name, d.start) and np.array_equal(c.boundary, d.boundary)
 
 
-def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone():
-    """Replicas that share a model (other compliance, density) and one that does not (other gap) step bit for
-    bit as their own runs (the shared path under Simulation's batch)."""
-    scene, frames = BUILTIN["stack_compress_2d"], 12
-    points = [{**BASE, "frames": frames}, {**BASE, "frames": frames, "compliance": 1e-4, "density": 80.0},
-              {**BASE, "frames": frames, "gap": 0.02, "min_area_fraction": 1e-2}]
-    values = [scene.resolve(p) for p in points]
+BATCHES = {  # per scene: points of one geometry (other dress numbers) and one of another, and the frames run
+    "stack_compress_2d": ([BASE, {**BASE, "compliance": 1e-4, "density": 80.0}, {**BASE, "gap": 0.02, "min_area_fraction": 1e-2}], 12),
+    "pile_2d": ([{"bodies": 3}, {"bodies": 3, "density": 40.0, "drop_speed": 1.0, "blob_compliance": 1e-3}, {"bodies": 3, "seed": 5}], 6),
+    "mixer_2d": ([{"bodies": 2}, {"bodies": 2, "spin": -3.0, "density": 30.0}, {"bodies": 3}], 6),
+    "box_rotate_2d": ([{}, {"spin": 5.0, "drive_strength": 0.6, "density": 20.0}, {"box_size": 0.3}], 6),
+}
+
+
+@pytest.mark.parametrize("name", BATCHES)
+def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone(name):
+    """Replicas that share a geometry stage and a model (other dress numbers) and one that does not (other
+    geometry) step bit for bit as their own runs (the shared path under Simulation's batch)."""
+    scene, (points, frames) = BUILTIN[name], BATCHES[name]
+    values = [scene.resolve({**p, "frames": frames}) for p in points]
     batch = Simulation(scene, values, device="cpu")
     batch.run(frames)
     for rep, v in zip(batch.replicas, values):
