@@ -369,3 +369,41 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
         ok[f] = wp.uint8(0)
         if good:
             ok[f] = wp.uint8(1)
+
+
+@wp.kernel
+def marked_rows(n_pairs: int, pair_gains: wp.array(dtype=float), n_rings: int, ring_gains: wp.array(dtype=float),
+                degree: wp.array(dtype=wp.int32), walked: wp.array(dtype=wp.int32), ring_open: int,
+                kind_start: wp.array(dtype=wp.int32), pairs: wp.array(dtype=wp.int64), rings: wp.array(dtype=wp.int64),
+                count: wp.array(dtype=wp.int32)):
+    """One thread, after a full marking of candidate lists in key order: the rows of positive gain, the pairs' in
+    order and the rings' by kind (remesh3d_round.ring_kind_index of the degree and whether ``walked`` is
+    ``ring_open``; KINDS order), in order within a kind (TetRemesher._marked's stable sort); the counts in count[0],
+    count[1]. ``kind_start``: room for 16 kinds' counts (0 <= kind < 16: degrees 2 to 12)."""
+    m = int(0)
+    for i in range(n_pairs):
+        if pair_gains[i] > 0.0:
+            pairs[m] = wp.int64(i)
+            m += 1
+    count[0] = m
+    for k in range(16):
+        kind_start[k] = 0
+    for i in range(n_rings):
+        if ring_gains[i] > 0.0:
+            k = int(degree[i]) - 2
+            if walked[i] == ring_open:
+                k = int(degree[i]) + 3
+            kind_start[k] = kind_start[k] + 1
+    total = int(0)
+    for k in range(16):
+        c = kind_start[k]
+        kind_start[k] = total
+        total += c
+    for i in range(n_rings):
+        if ring_gains[i] > 0.0:
+            k = int(degree[i]) - 2
+            if walked[i] == ring_open:
+                k = int(degree[i]) + 3
+            rings[kind_start[k]] = wp.int64(i)
+            kind_start[k] = kind_start[k] + 1
+    count[1] = total
