@@ -197,14 +197,6 @@ class TetRemesher:
         rows the device lists hold: ``_live`` (None: the first n)."""
         pl, rl = self.adjacency.pair_list, self.adjacency.ring_list
         self._live = pr, rr = pl.live_rows(), rl.live_rows()
-        packed = self._uploads.get("all")
-        listed = getattr(self.adjacency, "listed_into", None)
-        if listed is not None and listed[0] == (packed, packed.generation) and listed[1] is pl and listed[2] is rl and not rl.marks:
-            # a large round's listing wrote these lists into the upload (_listing_target): only the tets go up
-            packed.written({"pairs": len(pl), **dict.fromkeys(("ring_edges", "ring_tets", "ring_degree", "walked"), len(rl))})
-            self._tets_dev = self._upload("all", {"tets": self.tets}).views["tets"]
-            self._device_stale = False
-            return
         values = {"tets": self.tets, "pairs": pl.column_at(0, pr), "ring_edges": rl.column_at(0, rr), "ring_tets": rl.column_at(2, rr),
                   "ring_degree": rl.column_at(1, rr)}
         if rl.marks:
@@ -213,15 +205,6 @@ class TetRemesher:
             values.update(_unwalked(rl.count(rr)))
         self._tets_dev = self._upload("all", values).views["tets"]
         self._device_stale = False
-
-    def _listing_target(self):
-        """Where a large round's listing kernels write the candidates for the next full marking (the "all" upload's
-        parts, within their room: remesh3d_adjacency.TetAdjacency.listing_upload); None before the first upload."""
-        packed = self._uploads.get("all")
-        if packed is None or packed.staged:
-            return None
-        ring_room = min(packed.capacity[name] for name in ("ring_edges", "ring_tets", "ring_degree", "walked"))
-        return (packed, packed.generation), packed.capacity["pairs"], ring_room, packed.views
 
     def _launch(self, kernel, dim: int, inputs: list, outputs: list, moving: int = 1) -> None:
         """wp.launch with its arguments packed once per (kernel, arguments), as remesh.Remesher does: the same
@@ -438,8 +421,6 @@ class TetRemesher:
                 break
             source, rest, fraction, changed, gone = self._apply(p, chosen, source, rest, fraction, frames[0][3])
             counts += np.bincount(chosen.kind, minlength=len(KINDS))
-            if self._round_buffers is not None:
-                a.listing_upload = self._listing_target()
             kept = a.update(self.tets, changed, *gone)  # the rows of the new candidates (_mark_new marks them)
             self._device_stale = True
             if kept is None:

@@ -112,9 +112,6 @@ def _held(out, keys: np.ndarray, owner: np.ndarray):
     return _on_cpu(keys), _on_cpu(owner), False
 
 
-# the int32 parts the listing kernels write for the next marking's upload (remesh3d._ALL's names), in their order
-_LISTING_PARTS = [("pairs", wp.vec2i, ()), ("ring_edges", wp.vec2i, ()), ("ring_tets", wp.int32, (6,)), ("ring_degree", wp.int32, ()),
-                  ("walked", wp.int32, ())]
 _PLACES: dict = {}  # owner_bits -> positions << owner_bits, grown as needed (_places)
 
 
@@ -239,12 +236,6 @@ class TetAdjacency(CandidateArrays):
         self.edits = 0  # rounds that edited the lists (rather than listing them anew)
         self.count = self.owners = 0  # tets now; more than every owner of the entries (update)
         self._protected_dev = None  # the protected keys as Warp CPU arrays (_candidates_by_kernels)
-        # (token, room for pairs, room for rings, {part: int32 Warp array}): where set (by the remesher, with
-        # ``kept``), the listing kernels also write the candidates there, int32, for the next marking's upload;
-        # ``listed_into``: (token, pair_list, ring_list) of the lists they wrote there in full (else None)
-        self.listing_upload = None
-        self.listed_into = None
-        self._listed_in_full = False
 
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return packed_face_keys(np.asarray(faces, np.int64).reshape(-1, 3), self.base)
@@ -307,7 +298,6 @@ class TetAdjacency(CandidateArrays):
         they do (update's large round)."""
         fk, fo = self.faces.arrays()
         ek, eo = self.edges.arrays()
-        self._listed_in_full = False
         if self.kept is not None:
             (pairs, keys), (ring_edges, ring_keys, degree, tets) = self._candidates_by_kernels(fk, fo, ek, eo, face_out, edge_out)
         else:
@@ -315,7 +305,6 @@ class TetAdjacency(CandidateArrays):
             ring_edges, ring_keys, degree, tets = self._rings_of(*_runs(ek), ek, eo)
         self.pair_list = Candidates(keys, [pairs], self.base ** 3)
         self.ring_list = Candidates(ring_keys, [ring_edges, degree, tets], self.base * self.base)
-        self.listed_into = (self.listing_upload[0], self.pair_list, self.ring_list) if self._listed_in_full else None
 
     def _candidates_by_kernels(self, fk, fo, ek, eo, face_out=None, edge_out=None):
         """_all_candidates' lists (pairs, keys) and (ends, keys, degrees, tets) from the kernels face_candidates and
@@ -330,23 +319,14 @@ class TetAdjacency(CandidateArrays):
         rings = [kept.buffer("all_ring_" + name, m // 2 + 1, wp.int64, tail) for name, tail in (("ends", (2,)), ("keys", ()), ("degree", ()), ("tets", (r,)))]
         (pair_count, pairs_counted), (ring_count, rings_counted) = (kept.buffer(name, 1, wp.int32) for name in ("all_pair_count", "all_ring_count"))
         (face_keys, face_owner, recorded), (edge_keys, edge_owner, edges_recorded) = _held(face_out, fk, fo), _held(edge_out, ek, eo)
-        target = self.listing_upload
-        if target is None:
-            parts = [kept.buffer("no_listing_" + name, 1, dtype, tail)[0] for name, dtype, tail in _LISTING_PARTS]
-            pair_room = ring_room = 0
-        else:
-            pair_room, ring_room = target[1], target[2]
-            parts = [target[3][name] for name, _, _ in _LISTING_PARTS]
-        face_args = [face_keys, face_owner, n, faces_dev, len(self.protected_faces), pairs, pair_keys, pair_count, parts[0], pair_room]
-        ring_args = [edge_keys, edge_owner, m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count,
-                     *parts[1:], ring_room]
+        face_args = [face_keys, face_owner, n, faces_dev, len(self.protected_faces), pairs, pair_keys, pair_count]
+        ring_args = [edge_keys, edge_owner, m, edges_dev, len(self.protected_edges), self.base, r, *(b for b, _ in rings), ring_count]
         for kernel, args, kept_arrays in ((ka.face_candidates, face_args, recorded), (ka.ring_candidates, ring_args, edges_recorded)):
             if kept_arrays:  # the same arrays every large round: a recorded launch
                 kept.run(kernel, 1, args)
             else:
                 wp.launch(kernel, dim=1, device="cpu", inputs=args)
         p, q = int(pairs_counted[0]), int(rings_counted[0])
-        self._listed_in_full = target is not None and p <= pair_room and q <= ring_room
         # views, not copies: the lists' arrays until the next listing writes these buffers again, which replaces
         # the lists (a list edited later grows into arrays of its own: Candidates.replace)
         return (pairs_view[:p], pair_keys_view[:p]), tuple(view[:q] for _, view in rings)

@@ -70,16 +70,6 @@ class SwitchingAdjacency:
     ring_tets = property(lambda self: self.active.ring_tets)
     ring_keys = property(lambda self: self.active.ring_keys)
 
-    @property
-    def listing_upload(self):
-        return self.sorted.listing_upload
-
-    @listing_upload.setter
-    def listing_upload(self, target) -> None:  # the sorted entries' large rounds list the candidates
-        self.sorted.listing_upload = target
-
-    listed_into = property(lambda self: self.sorted.listed_into if self.active is self.sorted else None)
-
     def face_keys_of(self, faces: np.ndarray) -> np.ndarray:
         return self.sorted.face_keys_of(faces)
 

@@ -146,17 +146,6 @@ class Packed:
             if name not in self.views or (changed and not self.whole):
                 self.views[name] = self._view(name)
 
-    def written(self, counts: dict) -> None:
-        """Parts whose first ``counts[name]`` rows a kernel wrote into the buffer itself (on the CPU, unstaged,
-        within their room): their counts set as put would, nothing copied."""
-        if self.staged or any(count > self.capacity[name] for name, count in counts.items()):
-            raise ValueError("Packed.written: only within the room of an unstaged buffer")
-        for name, count in counts.items():
-            changed = self.counts[name] != count
-            self.counts[name] = count
-            if name not in self.views or (changed and not self.whole):
-                self.views[name] = self._view(name)
-
     def write(self, values: dict | None = None) -> None:
         """``put(values)``, then everything put since the last write copied to the device in one copy."""
         if values:

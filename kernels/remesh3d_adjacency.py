@@ -9,7 +9,6 @@ an edge lo * base + hi.
 import warp as wp
 
 
-
 @wp.func
 def face_key(a: wp.int64, b: wp.int64, c: wp.int64, base: wp.int64):
     lo = wp.min(wp.min(a, b), c)
@@ -58,10 +57,10 @@ def skip_below(sorted_keys: wp.array(dtype=wp.int64), count: int, at: int, key: 
 @wp.kernel
 def face_candidates(keys: wp.array(dtype=wp.int64), owner: wp.array(dtype=wp.int64), n: int, guarded: wp.array(dtype=wp.int64),
                     num_guarded: int, pairs: wp.array2d(dtype=wp.int64), pair_keys: wp.array(dtype=wp.int64),
-                    count: wp.array(dtype=wp.int32), pairs32: wp.array(dtype=wp.vec2i), room32: int):
+                    count: wp.array(dtype=wp.int32)):
     """One thread: the candidate pairs of the sorted face entries, in key order (TetAdjacency._all_candidates:
     each two consecutive owners of a key, unless the face is among the sorted ``guarded``, the protected ones);
-    their number in count[0]. The first ``room32`` also in ``pairs32`` (int32: the next marking's upload)."""
+    their number in count[0]."""
     m = int(0)
     g = int(0)
     for i in range(n - 1):
@@ -72,8 +71,6 @@ def face_candidates(keys: wp.array(dtype=wp.int64), owner: wp.array(dtype=wp.int
                 pairs[m, 0] = owner[i]
                 pairs[m, 1] = owner[i + 1]
                 pair_keys[m] = k
-                if m < room32:
-                    pairs32[m] = wp.vec2i(int(owner[i]), int(owner[i + 1]))
                 m += 1
     count[0] = m
 
@@ -82,12 +79,9 @@ def face_candidates(keys: wp.array(dtype=wp.int64), owner: wp.array(dtype=wp.int
 def ring_candidates(keys: wp.array(dtype=wp.int64), owner: wp.array(dtype=wp.int64), n: int, guarded: wp.array(dtype=wp.int64),
                     num_guarded: int, base: wp.int64, max_ring: int, ends: wp.array2d(dtype=wp.int64),
                     ring_keys: wp.array(dtype=wp.int64), degree: wp.array(dtype=wp.int64), tets: wp.array2d(dtype=wp.int64),
-                    count: wp.array(dtype=wp.int32), ends32: wp.array(dtype=wp.vec2i), tets32: wp.array2d(dtype=wp.int32),
-                    degree32: wp.array(dtype=wp.int32), walked32: wp.array(dtype=wp.int32), room32: int):
+                    count: wp.array(dtype=wp.int32)):
     """One thread: the candidate edges of the sorted edge entries, in key order (TetAdjacency._rings_of of every
-    run: in 2 to max_ring tets, not protected; ends, key, degree, tets padded with -1); their number in count[0].
-    The first ``room32`` also as int32 in ``ends32``, ``tets32``, ``degree32``, not walked (the next marking's
-    upload, remesh3d._upload_all)."""
+    run: in 2 to max_ring tets, not protected; ends, key, degree, tets padded with -1); their number in count[0]."""
     m = int(0)
     g = int(0)
     start = int(0)
@@ -110,15 +104,6 @@ def ring_candidates(keys: wp.array(dtype=wp.int64), owner: wp.array(dtype=wp.int
                         tets[m, s] = owner[start + s]
                     else:
                         tets[m, s] = wp.int64(-1)
-                if m < room32:
-                    ends32[m] = wp.vec2i(int(lo), int(k - lo * base))
-                    for s in range(max_ring):
-                        t = -1
-                        if s < size:
-                            t = int(owner[start + s])
-                        tets32[m, s] = t
-                    degree32[m] = size
-                    walked32[m] = 0
                 m += 1
         start = end
     count[0] = m
