@@ -147,7 +147,6 @@ class TetRemesher:
         # on the CPU views of the buffers cost less (tests set it there to check the same flips)
         self.reads_together = self.device.is_cuda
         self._readbacks: dict = {}  # (arrays, their Readback): _read
-        self._marked_now = None  # the marked rows a full marking found (_marked_by_kernel), until _marked takes them
         self.set_tets(tets)
 
     def set_tets(self, tets: np.ndarray) -> None:
@@ -312,23 +311,7 @@ class TetRemesher:
             arrays=(() if not positions else (x,) if ahead is x else (x, ahead)))
         pl.put_marks(pr, faces)
         rl.put_marks(rr, rings)
-        self._marked_now = self._marked_by_kernel(pr, rr)
         return read if positions else None
-
-    def _marked_by_kernel(self, pr, rr):
-        """_marked's rows after a full marking, by one CPU kernel thread (kernels.remesh3d_round.marked_rows, from
-        the marking's outputs as they are) where every row of both lists is live and in key order; else None.
-        Views of kept buffers, valid until the next full marking."""
-        kept, pl, rl = self._round_buffers, self.adjacency.pair_list, self.adjacency.ring_list
-        if kept is None or pr is not None or rr is not None or pl.sorted != pl.n or rl.sorted != rl.n:
-            return None
-        n23, nr, d = pl.n, rl.n, self._uploads["all"].views
-        pairs, pairs_view = kept.buffer("marked_pairs", n23, wp.int64)
-        rings, rings_view = kept.buffer("marked_rings", nr, wp.int64)
-        count, counted = kept.buffer("marked_count", 2, wp.int32)
-        kept.run(krr.marked_rows, 1, [n23, self._buffers["23"][0], nr, self._buffers["rings"][0], d["ring_degree"], d["walked"],
-                                      int(kr3.RING_OPEN), kept.buffer("marked_kinds", 16, wp.int32)[0], pairs, rings, count])
-        return pairs_view[: counted[0]], rings_view[: counted[1]]
 
     def _mark_new(self, x, ahead, changed: np.ndarray, new23: np.ndarray, newr: np.ndarray) -> None:
         """The gains of the candidates a round added (rows ``new23`` and ``newr`` of the adjacency's pair and
@@ -359,9 +342,6 @@ class TetRemesher:
     def _marked(self):
         """The marked candidates: rows of the pair list (key order) and of the ring list (by kind in
         remesh3d_round.KINDS order, each in key order: ties of gain go to the smaller key)."""
-        if self._marked_now is not None:  # a full marking's (_marked_by_kernel)
-            rows, self._marked_now = self._marked_now, None
-            return rows
         rl = self.adjacency.ring_list
         pairs, rings = self.adjacency.pair_list.marked(), rl.marked()
         if rings.size:
