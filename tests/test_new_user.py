@@ -255,14 +255,17 @@ def test_a_point_that_fails_to_build_is_recorded_and_the_sweep_goes_on(tmp_path,
     from airmesh_warp.tools.sweep import load_sweep, run_sweep
 
     scene = BUILTIN["pile_2d"]
-    build = scene.build
 
-    def fragile(values):  # an unforeseen failure (not an InputError) at one size
-        if values["size"] == 0.3:
-            raise ZeroDivisionError("float division by zero")
-        return build(values)
+    def fragile(stage):  # an unforeseen failure (not an InputError) at one size
+        def call(values):
+            if values["size"] == 0.3:
+                raise ZeroDivisionError("float division by zero")
+            return stage(values)
+        return call
 
-    monkeypatch.setattr(scene, "build", fragile)
+    # a run builds by scene.build, a batch by its geometry stage (then the point's dress)
+    monkeypatch.setattr(scene, "build", fragile(scene.build))
+    monkeypatch.setattr(scene, "geometry", fragile(scene.geometry))
     spec = load_sweep(_sweep_file(tmp_path, "size = [0.2, 0.3, 0.25]\nmax_particles = [1000, 20]"))
     result = run_sweep(spec, str(tmp_path / "out"), device="cpu", batch=batch)
     status = {(r["size"], r["max_particles"]): r["status"] for r in result.rows}
