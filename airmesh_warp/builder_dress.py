@@ -85,9 +85,10 @@ class Dressing:
         self.colliders[k] = dataclasses.replace(self.colliders[k], motion=motion)
 
     def set_density(self, density: float, names=None) -> None:
-        """The masses of the objects ``names`` (default: every one whose add_* took a density) made from ``density``
-        [kg/m^2] as that add_* makes them: a polygon's area / corners each, a mesh's triangles' areas / 3 per corner
-        (its pinned particles 0). Only masses change (positions and constraints are the geometry's)."""
+        """The masses of the objects ``names`` (default: every one) made from ``density`` [kg/m^2] as their add_*
+        makes them: a box's or polygon's area / corners each, a blob's or strip's triangles' areas / 3 per corner
+        (its pinned particles 0). Strands and 3D sheets keep their masses (no rule is noted for them). Only masses
+        change (positions and constraints are the geometry's)."""
         rules = [r for name, r in self._mass_rules.items() if names is None or name in names]
         if not rules:
             return
