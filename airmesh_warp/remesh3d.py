@@ -366,7 +366,7 @@ class TetRemesher:
                 self._ahead = wp.zeros(x.shape[0], dtype=wp.vec3, device=self.device)
             ahead = self._ahead
             wp.launch(kr.predict_ahead, dim=x.shape[0], inputs=[x, v, lookahead], outputs=[ahead], device=self.device)
-        p = p_ahead = None
+        p = None
         a = self.adjacency
         counts = np.zeros(len(KINDS), np.int64)
         rounds = 0
@@ -388,7 +388,7 @@ class TetRemesher:
                     x32 = self._host(x)
                     ahead32 = x32 if ahead is x else self._host(ahead)
                 frames = self._frames(((x, x32, "p"),) if ahead is x else ((x, x32, "p"), (ahead, ahead32, "p_ahead")))
-                p, p_ahead = frames[0][0], frames[-1][0]
+                p = frames[0][0]
             flips = build_flips(a, self.tets, p, pairs, rings, self._round_buffers, frames[0][3], self._tets_dev, frames[0][2])
             keep = flips.ok & positive(frames, flips, self._round_buffers)
             if self.moving is not None:
