@@ -25,6 +25,7 @@ class KeptBuffers:
         if entry is None or entry[0].shape[0] < n:
             arr = wp.zeros((max(int(n * 1.25), 16), *tail), dtype=dtype, device=self.device)
             entry = self._buffers[name] = (arr, arr.numpy())
+            self._rows.pop(name, None)  # a view rows() gave shows the old buffer: put copies it into this one
         return entry
 
     def put(self, name: str, host: np.ndarray, dtype, tail: tuple = ()) -> wp.array:

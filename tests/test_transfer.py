@@ -163,3 +163,16 @@ def test_recorded_launches_replay_only_the_same_arguments(device):
     assert np.array_equal(fm.numpy(), np.zeros(9)) and np.array_equal(other_fm.numpy()[:6], reset_fm[:6])
     assert np.array_equal(other_fm.numpy()[6:], np.zeros(3)) and np.array_equal(other_im.numpy()[6:], np.full(3, 7))
     assert _same(2, 2) and not _same(2, 2.0) and not _same(True, 1) and not _same(fm, other_fm) and _same(fm, fm)
+
+
+def test_kept_buffer_rows_handed_on_survive_the_buffer_growing():
+    """put of the view rows() gave copies nothing, unless the buffer was replaced meanwhile: then the rows are
+    copied into the new one (the view shows the old buffer)."""
+    from airmesh_warp.kept_buffers import KeptBuffers
+
+    kept = KeptBuffers()
+    _, rows = kept.rows("a", 4, wp.int32)
+    rows[:] = [1, 2, 3, 4]
+    assert kept.put("a", rows, wp.int32).numpy()[:4].tolist() == [1, 2, 3, 4]
+    kept.buffer("a", 100, wp.int32)
+    assert kept.put("a", rows, wp.int32).numpy()[:4].tolist() == [1, 2, 3, 4]
