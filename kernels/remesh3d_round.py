@@ -9,6 +9,7 @@ order up to 7 terms, numpy's pairwise block for 8), so that they are the numpy p
 import warp as wp
 
 from airmesh_warp.geometry import predicates
+from .remesh3d_adjacency import edge_key, face_key  # the packed keys of the mesh they are looked up in
 
 wp.set_module_options({"fuse_fp": False})
 
@@ -110,19 +111,6 @@ def flip_shares(p: wp.array(dtype=wp.vec3d), rest: wp.array2d(dtype=wp.float64),
 
 
 BOUNDARY_FLATNESS = wp.constant(wp.float64(0.01))  # kernels.remesh3d.BOUNDARY_FLATNESS, in float64
-
-
-@wp.func
-def edge_key64(a: wp.int64, b: wp.int64, base: wp.int64):
-    return wp.min(a, b) * base + wp.max(a, b)
-
-
-@wp.func
-def face_key64(a: wp.int64, b: wp.int64, c: wp.int64, base: wp.int64):
-    """remesh3d_adjacency.packed_face_keys of the triple (where base**3 < 2**62)."""
-    lo = wp.min(wp.min(a, b), c)
-    hi = wp.max(wp.max(a, b), c)
-    return (lo * base + (a + b + c - lo - hi)) * base + hi
 
 
 @wp.func
@@ -302,7 +290,7 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
         old[f, 1] = pairs[f, 1]
         old_count[f] = wp.int64(2)
         new_count[f] = wp.int64(3)
-        key[f] = edge_key64(d0, e0, base)
+        key[f] = edge_key(d0, e0, base)
         lookups[f, 0] = key[f]
     else:
         g = f - m23
@@ -336,12 +324,12 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
         new_count[f] = wp.int64(2 * (size - 2))
         for d in range(3):
             if d < size - 3:
-                lookups[f, d] = edge_key64(fan[0], fan[d + 2], base)
+                lookups[f, d] = edge_key(fan[0], fan[d + 2], base)
         key[f] = lookups[f, 0]
         if is_open:
             r0 = wp.int64(rings[g, 0])
             rn = wp.int64(rings[g, n])
-            lookups[f, 3] = edge_key64(r0, rn, base)
+            lookups[f, 3] = edge_key(r0, rn, base)
             key[f] = lookups[f, 3]
             old_c = wp.float64(0.0)
             for j in range(6):
@@ -356,7 +344,7 @@ def build_flips(p: wp.array(dtype=wp.vec3d), tets: wp.array(dtype=wp.vec4i), m23
             if not (wp.abs(bulge) <= BOUNDARY_FLATNESS * old_c):
                 flat[f] = wp.uint8(0)
         elif n == 3 and pack_faces != 0:
-            key[f] = face_key64(wp.int64(rings[g, 0]), wp.int64(rings[g, 1]), wp.int64(rings[g, 2]), base)
+            key[f] = face_key(wp.int64(rings[g, 0]), wp.int64(rings[g, 1]), wp.int64(rings[g, 2]), base)
             if search != 0:
                 face_there = in_sorted(face_keys, face_count, key[f])
     filtered[f] = wp.uint8(filtered_sign(p, new_rows, f, int(new_count[f]), safe))
