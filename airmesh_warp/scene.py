@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -11,12 +12,20 @@ from .errors import InputError
 from .params import SOLVER_PARAMS, Param, param_table, resolve
 
 
+
+def _two_stages(geometry, dress, values: dict[str, Any]) -> SceneBuilder:
+    """A scene's build of two stages in one call: dress(geometry(values), values)."""
+    b = geometry(values)
+    dress(b, values)
+    return b
+
+
 @dataclass
 class SceneDef:
     """``build(values)`` receives every resolved parameter (scene and solver) and returns a builder.
     ``solver_defaults`` changes the default of shared solver parameters for this scene.
 
-    A scene may also give its build as two stages, ``build(values)`` being ``dress(geometry(values), values)``:
+    A scene may also give its build as two stages (then ``build`` is left out: ``dress(geometry(values), values)``):
     ``geometry`` what points of equal geometry share (a batch runs it once for them: shared_build.GeometryMemo
     keys it on the parameters it reads), ``dress`` what each point adds to a copy of it (its own numbers,
     motions and hooks)."""
@@ -25,10 +34,16 @@ class SceneDef:
     dimension: int
     summary: str
     params: tuple[Param, ...]
-    build: Callable[[dict[str, Any]], SceneBuilder]
+    build: Callable[[dict[str, Any]], SceneBuilder] | None = None  # None: made of geometry and dress
     solver_defaults: dict[str, Any] = field(default_factory=dict)
     geometry: Callable[[Any], SceneBuilder] | None = None
     dress: Callable[[SceneBuilder, dict[str, Any]], None] | None = None
+
+    def __post_init__(self):
+        if self.build is None:
+            if self.geometry is None or self.dress is None:
+                raise ValueError(f"scene '{self.name}' needs build, or geometry and dress")
+            self.build = functools.partial(_two_stages, self.geometry, self.dress)
 
     def parameters(self) -> dict[str, Param]:
         """Every parameter of this scene, its own first, then the solver's with this scene's defaults."""

@@ -37,18 +37,11 @@ def dress(b: SceneBuilder, p) -> None:
     b.add_spin_driver("box", p["spin"], p["drive_strength"])
 
 
-def build(p) -> SceneBuilder:
-    b = geometry(p)
-    dress(b, p)
-    return b
-
-
 SCENE = SceneDef(
     name="box_rotate_2d",
     dimension=2,
     summary="a box turned inside a container: locks without remeshing, turns freely with it",
     params=PARAMS,
-    build=build,
     solver_defaults={"frames": 300, "gravity": 0.0, "damping": 0.0},
     geometry=geometry,
     dress=dress,

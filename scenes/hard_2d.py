@@ -55,7 +55,7 @@ class ApproachingPiston(stack_compress_2d.Piston):
 
 
 def _build_squeeze(p) -> SceneBuilder:
-    b = stack_compress_2d.build(p)
+    b = stack_compress_2d.SCENE.build(p)
     old = next(h for h in b.frame_hooks if isinstance(h, stack_compress_2d.Piston))
     piston = ApproachingPiston(p, old.layers, old.floor_y, old.rest_bottom)
     next(c for c in b.colliders if c.name == "piston").motion = piston.motion

@@ -60,18 +60,11 @@ def dress(b: SceneBuilder, p) -> None:
     b.set_density(p["density"])
 
 
-def build(p) -> SceneBuilder:
-    b = geometry(p)
-    dress(b, p)
-    return b
-
-
 SCENE = SceneDef(
     name="mixer_2d",
     dimension=2,
     summary="a kinematic blade stirring loose bodies in a container",
     params=PARAMS,
-    build=build,
     solver_defaults={"frames": 240},
     geometry=geometry,
     dress=dress,

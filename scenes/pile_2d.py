@@ -54,18 +54,11 @@ def dress(b: SceneBuilder, p) -> None:
             b.set_compliance(blob.name, p["blob_compliance"])
 
 
-def build(p) -> SceneBuilder:
-    b = geometry(p)
-    dress(b, p)
-    return b
-
-
 SCENE = SceneDef(
     name="pile_2d",
     dimension=2,
     summary="boxes and soft blobs dropped into a container pile up and come to rest",
     params=PARAMS,
-    build=build,
     solver_defaults={"frames": 180, "damping": 1.0},
     geometry=geometry,
     dress=dress,

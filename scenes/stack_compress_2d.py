@@ -239,18 +239,11 @@ def dress(b: SceneBuilder, p) -> None:
     b.frame_hooks.append(piston)
 
 
-def build(p) -> SceneBuilder:
-    b = geometry(p)
-    dress(b, p)
-    return b
-
-
 SCENE = SceneDef(
     name="stack_compress_2d",
     dimension=2,
     summary="elastic strips pressed flat by a piston, held, released: order kept, layers spring back",
     params=PARAMS,
-    build=build,
     solver_defaults={"frames": 200, "gravity": 0.0, "damping": 2.0, "substeps": 10, "iterations": 4},
     geometry=geometry,
     dress=dress,
