@@ -28,7 +28,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 F=${CW_FRAMES:-10}
 CW="--device cuda:0 --catwalk --frames $F --set air_passes=8"
 for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
-  pytest_new) step pytest_new 90 $NEW python3 -m pytest -q -p no:cacheprovider -k "cuda and not cpu" tests/test_remesh3d.py tests/test_3d_scenes.py tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py tests/test_transfer.py tests/test_waits.py tests/test_batch_remesh3d.py tests/test_jacobi_gather.py ;;
+  pytest_new) step pytest_new ${CAP_PYTEST_NEW:-150} $NEW python3 -m pytest -q -p no:cacheprovider -k "cuda and not cpu" tests/test_remesh3d.py tests/test_3d_scenes.py tests/test_segment_checker.py tests/test_block_solver.py tests/test_device_flips.py tests/test_transfer.py tests/test_waits.py tests/test_batch_remesh3d.py tests/test_jacobi_gather.py tests/test_checks3d.py tests/test_intersections3d.py ;;
   waits)  # reads and uploads a frame and ms/frame per scene, this tree against the baseline, alternated
     step waits ${CAP_WAITS:-300} $NEW python3 benchmarks/bench_waits.py --device cuda:0 --ref-path $base --frames 40 --rounds ${WAITS_ROUNDS:-2} ${WAITS_SCENES:+--scenes $WAITS_SCENES} --out "$OUT/r/waits.json" ;;
   pytest) step pytest 70 $NEW python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_formulas.py tests/test_solver.py tests/test_3d_constraint.py tests/test_remesh.py tests/test_device_flips.py ;;
