@@ -7,6 +7,8 @@ A record holds, per scene, every frame's inverted, intersecting, order-violation
 substeps and retries, and the final positions (float32 bytes). `compare` prints one line per array
 and exits 1 when any differs, so a refactor that claims "same numerics" can be checked exactly.
 Run `record` once in a checkout of the old commit (for example a `git worktree`) and once here.
+Compare records made on one machine: the same code on another CPU can round differently (Warp compiles its
+CPU kernels for the host, and numpy's vector loops differ by instruction set).
 """
 
 from __future__ import annotations
