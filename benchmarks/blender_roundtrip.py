@@ -285,6 +285,17 @@ class Checks:
         return bool(ok)
 
 
+def write_report(report: dict, check: Checks, path: str) -> list:
+    """``report`` with the check rows, the date and the commit, as JSON to ``path``; the failed rows."""
+    report["checks"] = check.rows
+    report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    report["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    return [r for r in check.rows if not r["ok"]]
+
+
 def scene_toml(frames: int) -> str:
     """scenes/data/sleeves_on_blender_arm.toml with ``frames``: its files have the names of the round trip's."""
     with open(os.path.join(DATA, "sleeves_on_blender_arm.toml"), encoding="utf-8") as f:
@@ -456,13 +467,7 @@ def main(argv=None) -> int:
             shutil.copytree(tmp, args.keep, dirs_exist_ok=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    failed = [r for r in check.rows if not r["ok"]]
-    report["checks"] = check.rows
-    report["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    report["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    os.makedirs(os.path.dirname(args.json), exist_ok=True)
-    with open(args.json, "w", encoding="utf-8") as f:
-        json.dump(report, f, indent=1)
+    failed = write_report(report, check, args.json)
     print(f"{len(check.rows) - len(failed)}/{len(check.rows)} checks passed; Blender {report['blender']}; run: {report.get('run')}")
     return 1 if failed else 0
 
