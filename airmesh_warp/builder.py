@@ -162,6 +162,7 @@ class SceneBuilder(Dressing):
         self.layer_checks: list[LayerCheck] = []
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
         self._blocks: dict[str, tuple[int, int]] = {}  # a strip's or blob's distance and area blocks (set_compliance)
+        self._sheet_blocks: dict[str, tuple[int, int]] = {}  # a sheet's stretch and bend blocks (set_sheet_compliance)
         self._mass_rules: dict[str, tuple] = {}  # how an object's masses come from its density (set_density)
         self._density_plan = DensityPlan()  # set_density's arrays, shared by this builder's copies
 
@@ -434,6 +435,8 @@ class SceneBuilder(Dressing):
         masses = np.zeros(len(points))
         for k in range(3):
             np.add.at(masses, tris[:, k], density * areas / 3.0)
+        # set_density's rule: the corners' shares in np.add.at's order (first corners, then second, then third)
+        self._mass_rules[name] = ("lumped", self._count, len(points), tris.T.ravel(), np.tile(areas, 3), np.asarray(list(pinned), np.int64))
         if np.any(masses <= 0.0):
             raise InputError(f"sheet '{name}': vertex {int(np.argmin(masses))} belongs to no triangle")
         pinned = np.asarray(list(pinned), dtype=np.int64)
@@ -452,6 +455,7 @@ class SceneBuilder(Dressing):
         _, edges, opposite = self._sheet_topology
         self._add_distances(start, edges[free[edges].any(axis=1)], float(stretch_compliance))
         self._add_distances(start, opposite[free[opposite].any(axis=1)], float(bend_compliance))
+        self._sheet_blocks[name] = (len(self.distances) - 2, len(self.distances) - 1)
         obj = ObjectInfo(name, "sheet", start, len(points), tris.astype(np.int32), np.zeros((0, 2), np.int64))
         self.objects.append(obj)
         return obj

@@ -79,6 +79,17 @@ class Dressing:
             faces = self.areas[a][0]
             self.areas[a] = (faces, per_row(area_compliance, len(faces)))
 
+    def set_sheet_compliance(self, name: str, stretch_compliance, bend_compliance) -> None:
+        """Sheet ``name``'s stretch and bend compliances [m/N] set anew: the two blocks its add_sheet made."""
+        for block, compliance in zip(self._sheet_blocks[name], (stretch_compliance, bend_compliance)):
+            pairs = self.distances[block][0]
+            self.distances[block] = (pairs, per_row(float(compliance), len(pairs)))
+
+    def set_animation(self, name: str, animation) -> None:
+        """Collider ``name`` deformed by ``animation(t)`` (its positions at time t): a new ColliderInfo in its place."""
+        k = next(k for k, c in enumerate(self.colliders) if c.name == name)
+        self.colliders[k] = dataclasses.replace(self.colliders[k], animation=animation)
+
     def set_motion(self, name: str, motion) -> None:
         """Collider ``name`` moved by ``motion`` (about the pivot it has): a new ColliderInfo in its place."""
         k = next(k for k, c in enumerate(self.colliders) if c.name == name)
@@ -86,9 +97,9 @@ class Dressing:
 
     def set_density(self, density: float, names=None) -> None:
         """The masses of the objects ``names`` (default: every one) made from ``density`` [kg/m^2] as their add_*
-        makes them: a box's or polygon's area / corners each, a blob's or strip's triangles' areas / 3 per corner
-        (its pinned particles 0). Strands and 3D sheets keep their masses (no rule is noted for them). Only masses
-        change (positions and constraints are the geometry's)."""
+        makes them: a box's or polygon's area / corners each, a blob's, strip's or 3D sheet's triangles' areas / 3 per
+        corner (its pinned particles 0). Strands keep their masses (no rule is noted for them). Only masses change
+        (positions and constraints are the geometry's)."""
         rules = [r for name, r in self._mass_rules.items() if names is None or name in names]
         if not rules:
             return

@@ -218,11 +218,11 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
     if len(set(names)) != len(names):
         raise InputError(f"scene file '{path}': two objects are named '{next(n for n in names if names.count(n) > 1)}'")
 
-    def build(values) -> SceneBuilder:
+    def geometry(values) -> SceneBuilder:  # reads no value: a batch's points (solver settings) share its conforming air
         try:
             return build_garments(name, garments, bodies, margin)
         except InputError as exc:
             raise InputError(f"scene file '{path}': {exc}") from None
 
-    return SceneDef(name=name, dimension=3, summary=str(data.get("summary", f"scene file {path}")), params=(), build=build,
-                    solver_defaults={**GARMENT_SOLVER_DEFAULTS, **parameters})
+    return SceneDef(name=name, dimension=3, summary=str(data.get("summary", f"scene file {path}")), params=(), geometry=geometry,
+                    dress=lambda b, values: None, solver_defaults={**GARMENT_SOLVER_DEFAULTS, **parameters})

@@ -1,13 +1,16 @@
-"""A batch's 2D points of equal geometry built and finalized once: the others take its topology and their own numbers.
+"""A batch's points of equal geometry built and finalized once: the others take its topology and their own numbers.
 
 A sweep's points often differ in numbers only (compliances, densities, the air minimum, a driver's spin): their
 builders then record the same geometry, and ``finalize`` would triangulate the same air, color the same
 constraints and measure the same rest values for each. Which points share is not guessed from the parameters'
 names: ``geometry_key`` is every input of ``build_model`` that is not a per-element number (positions, the
-constraints' particle ids, the objects' and colliders' names, boundaries, kinds, pivots and whether they move),
+constraints' particle ids, the objects' and colliders' names, boundaries, kinds, pivots and whether they move;
+in 3D also their triangles and the air's layers, tets and cut faces, which ``build_model3d`` checks and keeps),
 as exact bytes, so a point shares a model only with points whose finalize would compute the same topology.
+No number of a finalize decides a topology (``min_area_fraction`` only scales c_min, in 2D and 3D).
 What a point keeps of its own is ``NUMBERS``' list, taken from its own builder by array operations (the formulas
-of ``model.assemble_model`` / ``build_model``); its objects, colliders, motions and hooks are its builder's own.
+of ``model.assemble_model`` / ``build_model``); its objects, colliders, motions and hooks are its builder's own,
+and its layer checks copies of its builder's (a check keeps its device meshes and sides: model3d.layer_meshes).
 The shared arrays are the same objects in every replica's model, which lets ``replicas.merge_models`` tile them.
 
 Before that, a scene whose build has two stages (``SceneDef.geometry`` and ``dress``) runs its geometry stage once
@@ -17,6 +20,7 @@ for the points that agree on every parameter it read (``GeometryMemo``); each po
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -31,7 +35,12 @@ from .transfer import new_array
 # makes from the point's builder; every other one is the template's (tests/test_shared_build.py checks both).
 NUMBERS = ("initial_velocities", "inv_mass_np", "inv_mass", "objects", "colliders", "air.min_fraction", "air.c_min",
            "distances.compliance", "distances.lambdas", "areas.compliance", "areas.lambdas", "kinematics.colliders",
-           "drivers.omega", "drivers.strength", "drivers.drivers")
+           "drivers.omega", "drivers.strength", "drivers.drivers", "layer_checks")
+
+
+def _bytes(array) -> tuple:
+    array = np.asarray(array)
+    return array.dtype.str, array.shape, array.tobytes()
 
 
 def _part_key(part) -> tuple:
@@ -41,14 +50,24 @@ def _part_key(part) -> tuple:
             getattr(part, "is_container", None), getattr(part, "pivot", None), moving, np.asarray(part.boundary, np.int64).tobytes())
 
 
+def _part_key3d(part) -> tuple:
+    """What build_model3d reads of an object or collider besides its numbers: its triangles too (the conformity
+    check and the intersection check's triangles)."""
+    return _part_key(part), None if part.faces is None else _bytes(part.faces)
+
+
 def geometry_key(builder, x: np.ndarray) -> tuple:
-    """Every input of ``build_model(builder)`` (a 2D builder) other than per-element numbers, exactly (``x``:
-    builder.arrays()'s positions)."""
+    """Every input of ``build_model(builder)`` (or ``build_model3d``) other than per-element numbers, exactly
+    (``x``: builder.arrays()'s positions)."""
     pairs = builder.constraint_arrays("distances")[0]
     faces = builder.constraint_arrays("areas")[0]
-    return (builder.name, x.shape, x.tobytes(), pairs.shape, pairs.tobytes(), faces.shape, faces.tobytes(),
-            tuple(map(_part_key, builder.objects)), tuple(map(_part_key, builder.colliders)),
-            tuple(d.object_name for d in builder.spin_drivers))
+    key = (builder.name, builder.dimension, x.shape, x.tobytes(), pairs.shape, pairs.tobytes(), faces.shape, faces.tobytes(),
+           tuple(d.object_name for d in builder.spin_drivers))
+    if builder.dimension != 3:
+        return (*key, tuple(map(_part_key, builder.objects)), tuple(map(_part_key, builder.colliders)))
+    air = (tuple((tuple(map(_bytes, layers)), _bytes(tris)) for layers, tris in builder.air_layers),
+           tuple(map(_bytes, builder.air_tets)), tuple(map(_bytes, builder.air_cut_faces)))
+    return (*key, tuple(map(_part_key3d, builder.objects)), tuple(map(_part_key3d, builder.colliders)), air)
 
 
 def _with_compliance(cs: ConstraintSet | None, compliance: np.ndarray) -> ConstraintSet | None:
@@ -63,8 +82,8 @@ def _with_compliance(cs: ConstraintSet | None, compliance: np.ndarray) -> Constr
 
 def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None) -> Model:
     """``builder.finalize("cpu", min_area_fraction)`` for a builder of ``template``'s geometry key: the template's
-    topology (the same arrays) with this builder's numbers, parts, motions and drivers (``arrays``: its
-    ``builder.arrays()`` when made already)."""
+    topology (the same arrays) with this builder's numbers, parts, motions, drivers and layer checks (``arrays``:
+    its ``builder.arrays()`` when made already)."""
     _, v, inv_mass = arrays or builder.arrays()
     device = template.device
     model = copy.copy(template)
@@ -85,6 +104,8 @@ def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None
         model.drivers = DriverSet(start=template.drivers.start, count=template.drivers.count,
                                   omega=wp.array(np.array([d.omega for d in drv], np.float32), device=device),
                                   strength=wp.array(np.array([d.strength for d in drv], np.float32), device=device), drivers=drv)
+    # each its own check: the device meshes and sides a check keeps are found on the replica's model
+    model.layer_checks = [dataclasses.replace(c, device_meshes=None) for c in builder.layer_checks]
     model.replica_models, model.replica_ranges = [], []
     return model
 
@@ -97,7 +118,7 @@ class SharedFinalize:
         self._templates: dict[tuple, Model] = {}
 
     def __call__(self, builder, min_area_fraction: float) -> Model:
-        if builder.dimension != 2 or type(builder).finalize is not SceneBuilder.finalize:  # build_model3d, or a finalize of its own
+        if type(builder).finalize is not SceneBuilder.finalize or builder.spin_drivers and builder.dimension == 3:  # its own, or one that fails
             return builder.finalize("cpu", min_area_fraction=min_area_fraction)
         arrays = builder.arrays()
         key = geometry_key(builder, arrays[0])
@@ -172,7 +193,7 @@ def share_topology(models: list[Model]) -> bool:
     """Whether ``models`` hold the same topology objects (``with_numbers``' replicas of one template, the template
     among them): then their merge tiles the first one's."""
     first = models[0]
-    if len(models) < 2 or first.dimension != 2:
+    if len(models) < 2:
         return False
 
     def same(a, b) -> bool:

@@ -125,10 +125,21 @@ def _garments(p):
     return arm, arm_tris, garments
 
 
-def build(p):
-    arm, arm_tris, garments = _garments(p)
-    body = MeshData(arm, arm_tris, "built-in arm")
-    return build_garments("garment_on_body_3d", garments, [Body("arm", body, animation=ArmAnimation(arm, p))], p["margin"])
+def geometry(p):
+    """The arm, the sleeves and the conforming air between them: what points of equal geometry share (build's first
+    stage, nearly all of its time; no density, compliance or motion read here)."""
+    arm, arm_tris, sleeves = garment_meshes(p)
+    garments = [Garment(name, MeshData(pts, tris, f"built-in {name}")) for name, pts, tris in sleeves]
+    return build_garments("garment_on_body_3d", garments, [Body("arm", MeshData(arm, arm_tris, "built-in arm"))], p["margin"])
+
+
+def dress(b, p) -> None:
+    """A point's own numbers (build's second stage): the sleeves' density and compliances, the arm's animation."""
+    b.set_density(p["density"])
+    for sleeve in b.objects:
+        b.set_sheet_compliance(sleeve.name, p["stretch_compliance"], p["bend_compliance"])
+    arm = next(c for c in b.colliders if c.name == "arm")
+    b.set_animation("arm", ArmAnimation(b.points_of(arm), p))
 
 
 SCENE = SceneDef(
@@ -136,8 +147,9 @@ SCENE = SceneDef(
     dimension=3,
     summary="two sleeves of different triangulations on an arm that bends and sways (general conforming air)",
     params=PARAMS,
-    build=build,
     solver_defaults=dict(GARMENT_SOLVER_DEFAULTS),
+    geometry=geometry,
+    dress=dress,
 )
 
 
