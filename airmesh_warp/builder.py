@@ -163,6 +163,7 @@ class SceneBuilder(Dressing):
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
         self._blocks: dict[str, tuple[int, int]] = {}  # a strip's or blob's distance and area blocks (set_compliance)
         self._sheet_blocks: dict[str, tuple[int, int]] = {}  # a sheet's stretch and bend blocks (set_sheet_compliance)
+        self._link_blocks: list[int] = []  # add_links' blocks (set_link_compliance)
         self._mass_rules: dict[str, tuple] = {}  # how an object's masses come from its density (set_density)
         self._density_plan = DensityPlan()  # set_density's arrays, shared by this builder's copies
 
@@ -527,6 +528,7 @@ class SceneBuilder(Dressing):
         if len(pairs) and (pairs.min() < 0 or pairs.max() >= self.num_particles):
             raise InputError(f"scene '{self.name}': a link references a particle outside 0..{self.num_particles - 1}")
         self._add_distances(0, pairs, float(compliance))
+        self._link_blocks.append(len(self.distances) - 1)
 
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
         """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""

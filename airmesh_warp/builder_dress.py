@@ -79,11 +79,20 @@ class Dressing:
             faces = self.areas[a][0]
             self.areas[a] = (faces, per_row(area_compliance, len(faces)))
 
+    def _set_block(self, block: int, compliance) -> None:
+        pairs = self.distances[block][0]
+        self.distances[block] = (pairs, per_row(float(compliance), len(pairs)))
+
     def set_sheet_compliance(self, name: str, stretch_compliance, bend_compliance) -> None:
         """Sheet ``name``'s stretch and bend compliances [m/N] set anew: the two blocks its add_sheet made."""
-        for block, compliance in zip(self._sheet_blocks[name], (stretch_compliance, bend_compliance)):
-            pairs = self.distances[block][0]
-            self.distances[block] = (pairs, per_row(float(compliance), len(pairs)))
+        stretch, bend = self._sheet_blocks[name]
+        self._set_block(stretch, stretch_compliance)
+        self._set_block(bend, bend_compliance)
+
+    def set_link_compliance(self, compliance) -> None:
+        """The compliance [m/N] of every add_links' link set anew."""
+        for block in self._link_blocks:
+            self._set_block(block, compliance)
 
     def set_animation(self, name: str, animation) -> None:
         """Collider ``name`` deformed by ``animation(t)`` (its positions at time t): a new ColliderInfo in its place."""

@@ -19,6 +19,7 @@ from airmesh_warp.shapes import capsule_surface
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from .layers_drop_3d import dress_sheets
 from ._common import layer_count, length, motion_params, sheet_params, smoothstep
 
 PARAMS = (
@@ -60,19 +61,25 @@ class BodyMotion:
         return (p["sway"] * a, 0.5 * p["sway"] * fade * math.sin(2.0 * phase), 0.0), q
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The body, the layers and their layered air (build's first stage: no density, compliance or motion read here)."""
     b = SceneBuilder("cloth_on_moving_body_3d", dimension=3)
     r, h, g = p["radius"], p["half_length"], p["gap"]
     pts, tris = capsule_surface((0.0, 0.0, 0.0), r, h, p["around"], p["along"], p["cap_rings"])
-    body = b.add_surface_collider("body", pts, tris, motion=BodyMotion(p), pivot=(0.0, 0.0, 0.0))
+    body = b.add_surface_collider("body", pts, tris, pivot=(0.0, 0.0, 0.0))
     layers = [body.indices]
     for k in range(p["layers"]):
-        sheet = b.add_sheet(f"layer_{k}", capsule_offset(pts, h, (k + 1) * g), tris, p["density"],
-                            p["stretch_compliance"], p["bend_compliance"])
+        sheet = b.add_sheet(f"layer_{k}", capsule_offset(pts, h, (k + 1) * g), tris, 1.0, 0.0, 0.0)  # dress sets the numbers
         layers.append(sheet.indices)
     b.add_air_layers(layers, tris)
     b.add_layer_check("layers", layers, kind="nested", triangles=tris)
     return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage): the layers' density and compliances, the body's motion."""
+    dress_sheets(b, p)
+    b.set_motion("body", BodyMotion(p))
 
 
 SCENE = SceneDef(
@@ -80,7 +87,8 @@ SCENE = SceneDef(
     dimension=3,
     summary="closed cloth layers around a swaying, turning capsule: no intersections, no swapped layers",
     params=PARAMS,
-    build=build,
+    geometry=geometry,
+    dress=dress,
     solver_defaults={"air_friction": 0.3, "frames": 120, "substeps": 8, "damping": 1.0, "remesh_interval": 0,
                      "quality_floor": 0.0, "min_area_fraction": 0.05,
                      # the layers landing on the body under gravity at the start left a few tets inverted

@@ -43,7 +43,7 @@ def set_object_velocity(b: SceneBuilder, name: str, velocity) -> None:
 
 
 def _build_impact_drop(p) -> SceneBuilder:
-    b = layers_drop_3d.build(p)
+    b = layers_drop_3d.SCENE.build(p)
     b.name = "impact_drop_3d"
     for obj in b.objects:
         if obj.kind == "sheet":

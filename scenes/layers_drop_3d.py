@@ -28,7 +28,8 @@ PARAMS = (
 )
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The sphere, the sheets and their layered air (build's first stage: no density or compliance read here)."""
     b = SceneBuilder("layers_drop_3d", dimension=3)
     n, r, g, res = p["layers"], p["radius"], p["gap"], p["resolution"]
     # The sheets' (i, j) grid and the sphere's +y face, which has that grid at equal angles from -45 to
@@ -49,11 +50,18 @@ def build(p) -> SceneBuilder:
     size = p["coverage"] * np.sqrt(2.0) * r * np.arccos(1.0 / np.sqrt(3.0))
     for k in range(n):
         pts = (flat[order] * size) + np.array([0.0, r + (k + 1) * g, 0.0])
-        sheet = b.add_sheet(f"sheet_{k}", pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
+        sheet = b.add_sheet(f"sheet_{k}", pts, tris, 1.0, 0.0, 0.0)  # dress sets the numbers
         layers.append(sheet.indices)
     b.add_air_layers(layers, tris)
     b.add_layer_check("sheets", layers[1:], kind="sheets", triangles=tris)
     return b
+
+
+def dress_sheets(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage of the layered scenes): the sheets' density and compliances."""
+    b.set_density(p["density"])
+    for sheet in b.objects:
+        b.set_sheet_compliance(sheet.name, p["stretch_compliance"], p["bend_compliance"])
 
 
 SCENE = SceneDef(
@@ -61,7 +69,8 @@ SCENE = SceneDef(
     dimension=3,
     summary="stacked cloth sheets dropped onto a fixed sphere: they drape, ordered, without intersections",
     params=PARAMS,
-    build=build,
+    geometry=geometry,
+    dress=dress_sheets,
     solver_defaults={"air_friction": 0.5, "frames": 120, "substeps": 8, "damping": 1.0,
                     # with 4 iterations the landing sheets, not yet stretched back, overlapped themselves
                     # in their plane (a few triangle pairs at resolution 8 to 12; the air, between the

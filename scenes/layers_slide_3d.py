@@ -20,6 +20,7 @@ from airmesh_warp.shapes import box_surface, match_vertices, square_sheet
 from airmesh_warp.params import Param
 from airmesh_warp.scene import SceneDef
 
+from .layers_drop_3d import dress_sheets
 from ._common import length, sheet_params, smoothstep
 
 PARAMS = (
@@ -51,7 +52,9 @@ class Pull:
         return (self.offset(t), 0.0, 0.0), 0.0
 
 
-def build(p) -> SceneBuilder:
+def geometry(p) -> SceneBuilder:
+    """The channel, the top sheet, their layered air, the bar and its links (build's first stage: no density,
+    compliance or pull read here)."""
     b = SceneBuilder("layers_slide_3d", dimension=3)
     res, w, g = p["resolution"], p["width"], p["gap"]
     flat, tris = square_sheet((0.0, 0.0, 0.0), w, res)
@@ -67,9 +70,8 @@ def build(p) -> SceneBuilder:
         return pts
 
     bottom_pts = wavy(0.0)
-    bottom = b.add_sheet("bottom", bottom_pts, tris, p["density"], p["stretch_compliance"], p["bend_compliance"],
-                         pinned=np.arange(len(flat)))
-    top = b.add_sheet("top", wavy(g), tris, p["density"], p["stretch_compliance"], p["bend_compliance"])
+    bottom = b.add_sheet("bottom", bottom_pts, tris, 1.0, 0.0, 0.0, pinned=np.arange(len(flat)))  # dress sets the numbers
+    top = b.add_sheet("top", wavy(g), tris, 1.0, 0.0, 0.0)
     # the cover: a fixed box whose lower face is the sheets' grid, 2 gaps above the bottom sheet, wavy as it
     cover_pts, cover_tris = box_surface((0.0, 2.0 * g + 0.5 * cell, 0.0), (w, cell, w), (res - 1, 1, res - 1))
     face = match_vertices(cover_pts, flat + np.array([0.0, 2.0 * g, 0.0]), 1e-6 * w)
@@ -85,19 +87,25 @@ def build(p) -> SceneBuilder:
     size = (0.5 * cell, 0.5 * cell, w)
     center = (0.5 * w + 2.0 * cell + 0.5 * size[0], y_lead, 0.0)
     bar_pts, bar_tris = box_surface(center, size, (1, 1, res - 1))
-    pull = Pull(p["slide"], p["slide_time"])
-    bar = b.add_surface_collider("bar", bar_pts, bar_tris, motion=pull, pivot=center)
+    bar = b.add_surface_collider("bar", bar_pts, bar_tris, motion=Pull(0.0, 1.0), pivot=center)  # moving: dress gives its pull
     near = bar_pts[:, 0] < center[0] - 0.25 * size[0]  # the -x face
     links = []
     for v in lead:
         target = np.array([0.5 * w + 2.0 * cell, y_lead, flat[v, 2]])
         d = np.linalg.norm(bar_pts - target, axis=1) + np.where(near, 0.0, np.inf)
         links.append((top.start + v, bar.start + int(np.argmin(d))))
-    b.add_links(links, p["stretch_compliance"])
-    b.pull = pull
+    b.add_links(links, 0.0)
     b.lead = top.start + lead
     b.top = top
     return b
+
+
+def dress(b: SceneBuilder, p) -> None:
+    """A point's own numbers (build's second stage): the sheets' density and compliances, the links', the pull."""
+    dress_sheets(b, p)
+    b.set_link_compliance(p["stretch_compliance"])
+    b.pull = Pull(p["slide"], p["slide_time"])
+    b.set_motion("bar", b.pull)
 
 
 SCENE = SceneDef(
@@ -105,7 +113,8 @@ SCENE = SceneDef(
     dimension=3,
     summary="a cloth sheet pulled along a wavy channel (a pinned sheet, a fixed cover) by 2-3 cells: it slides because the air tets flip",
     params=PARAMS,
-    build=build,
+    geometry=geometry,
+    dress=dress,
     solver_defaults={"frames": 90, "substeps": 8, "iterations": 8, "damping": 1.0, "air_friction": 0.0,
                      "min_area_fraction": 0.05, "remesh_interval": 1, "quality_floor": 0.02,
                      # the layered tets are about 0.1-0.3 at rest: flip those that fell below (0.3: the same runs
