@@ -62,11 +62,13 @@ class Dressing:
 
     def copy(self):
         """A builder of the same records with lists of its own (the arrays in them shared: none is written in place),
-        so that what a scene's per-point stage (``SceneDef.dress``) adds or replaces leaves this one as it was."""
+        so that what a scene's per-point stage (``SceneDef.dress``) adds or replaces leaves this one as it was; its
+        layer checks its own too (a model's check keeps the device meshes and sides found for it: model3d.layer_meshes)."""
         other = copy.copy(self)
         for name, value in vars(self).items():
             if isinstance(value, (list, set, dict)):
                 setattr(other, name, value.copy())
+        other.layer_checks = [dataclasses.replace(c, device_meshes=None) for c in self.layer_checks]
         return other
 
     def set_compliance(self, name: str, compliance, area_compliance=None) -> None:

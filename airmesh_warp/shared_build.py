@@ -164,10 +164,11 @@ def _same(a, b) -> bool:
 class GeometryMemo:
     """A batch's geometry stages (SceneDef.geometry), each run once for the points that agree on every parameter it
     read (and on ``max_particles``, the limit it ran under); the builders are kept as they were made (SceneDef.builder
-    dresses a copy)."""
+    dresses a copy), the last ``keep`` of them (all: None)."""
 
-    def __init__(self):
+    def __init__(self, keep: int | None = None):
         self._entries: list[tuple[tuple, list, SceneBuilder]] = []
+        self.keep = keep
 
     def geometry_of(self, scene, values: dict) -> SceneBuilder:
         for names, seen, builder in self._entries:
@@ -180,6 +181,8 @@ class GeometryMemo:
             tracked.closed = True
         names = tuple(values) if tracked.everything else (*tracked.read, "max_particles")
         self._entries.append((names, [values.get(k, _ABSENT) for k in names], builder))
+        if self.keep is not None and len(self._entries) > self.keep:
+            del self._entries[0]
         return builder
 
 

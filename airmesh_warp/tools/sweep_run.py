@@ -151,12 +151,30 @@ def _usd_path(item: dict, point: dict) -> str | None:
     return os.path.join(item["usd_dir"], f"point_{point['index']:05d}.usdc")
 
 
+# This process's geometry stages of the sweep it runs items of (shared_build.GeometryMemo): points that differ in
+# a solver scalar (params.batch_key) run in items of their own, yet a scene of two stages builds the geometry of
+# equal scene numbers once a process (the garments' conforming air: seconds a point). The last few are kept.
+_GEOMETRY: dict[tuple, GeometryMemo] = {}
+GEOMETRIES_KEPT = 4
+
+
+def _geometry_memo(item: dict) -> GeometryMemo:
+    """The memo of ``item``'s sweep and scene (one at a time: an item of another sweep starts a new one)."""
+    key = (item.get("sweep"), item["scene_ref"])
+    memo = _GEOMETRY.get(key)
+    if memo is None:
+        _GEOMETRY.clear()
+        memo = _GEOMETRY[key] = GeometryMemo(keep=GEOMETRIES_KEPT)
+    return memo
+
+
 def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
     device = item["device"]
     row = _base_row(point, str(device))
     t0 = time.perf_counter()
     try:
-        sim = Simulation(scene, values, device=device)
+        b = scene.builder(values, _geometry_memo(item))
+        sim = Simulation(scene, values, device=device, built=[(b, b.finalize(device, min_area_fraction=values["min_area_fraction"]))])
     except InputError as exc:
         return _finish_row(row, [], values, "input-error", str(exc), None, time.perf_counter() - t0, 1)
     except Exception as exc:  # a scene that fails to build in an unforeseen way: this point fails, the sweep goes on
@@ -186,7 +204,7 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
     device = item["device"]
     rows: list[dict | None] = [None] * len(points)
     built, keep = [], []
-    geometry, finalize = GeometryMemo(), SharedFinalize()  # points of one geometry built and finalized once (shared_build.py)
+    geometry, finalize = _geometry_memo(item), SharedFinalize()  # points of one geometry built and finalized once (shared_build.py)
     t0 = time.perf_counter()
     for k, (p, v) in enumerate(zip(points, values_list)):
         try:
@@ -256,6 +274,7 @@ def plan_items(spec: SweepSpec, points: list[Point], batch: int, workers: int, d
         groups.setdefault(key, []).append(p)
     items = []
     total = len(points)
+    sweep = f"{os.getpid()}-{time.time_ns()}"  # the items' sweep: a process shares geometry stages within one (_geometry_memo)
     for group in groups.values():
         share = max(1, math.ceil(len(group) * workers / max(total, 1)))  # this group's fair share of workers
         size = max(1, min(batch, math.ceil(len(group) / share)))
@@ -263,6 +282,7 @@ def plan_items(spec: SweepSpec, points: list[Point], batch: int, workers: int, d
             chunk = group[k : k + size]
             items.append({
                 "scene_ref": spec.scene_ref,
+                "sweep": sweep,
                 "device": None if device is None else str(device),
                 "usd_dir": usd_dir,
                 "write_air": write_air,
