@@ -1,6 +1,7 @@
-"""Build ms a point of a batched 2D sweep over one non-geometric parameter, per built-in 2D scene, old code vs new.
+"""Build ms a point of a batched sweep over one non-geometric parameter, per built-in scene, old code vs new.
 
     python benchmarks/bench_sweep_build.py [--points 64] [--rounds 5] [--processes 3] [--code OLD_TREE ...]
+    python benchmarks/bench_sweep_build.py --3d [--rounds 2] [--processes 3] [--code OLD_TREE ...]
 
 A batch's build of each scene's sweep (SWEEPS: 64 points differing in a density, spin or compliance only): the
 points' builders the batch's way (``SceneDef.builder`` with a ``shared_build.GeometryMemo``: a scene of two stages
@@ -10,6 +11,12 @@ of ``--rounds`` in a process. With ``--code``, each listed source tree (e.g. ``g
 and this one run in turn, one process each, ``--processes`` times, so that a shared machine's load falls on all
 alike; the table gives each tree's medians and their ratio to the first tree's. Writes
 benchmarks/results/sweep_build_cpu.json.
+
+``--3d``: the 3D sweeps of SWEEPS3D (each its own number of points), timed as above but in the process's CPU time
+(``time.process_time``: a big 3D finalize colors in a second thread) and with a third part, the batch's set-up
+(``Simulation(scene, values, built=...)``: the merge, the solver, the first frame's checks); and SWEEP_RUNS, whole
+small sweeps (``tools.sweep.run_sweep`` in this process, one round) whose points differ in a solver scalar, so
+that each runs alone: points/s. Writes benchmarks/results/sweep_build3d_cpu.json.
 """
 
 from __future__ import annotations
@@ -35,6 +42,63 @@ SWEEPS = {
     "stack_compress_2d": ("density", 30.0, 80.0, {}),
     "stack_compress_2d compliance": ("compliance", 1e-5, 1e-4, {}),
 }
+
+
+# scene: (the swept parameter, its first and last value, the other values set, points)
+SWEEPS3D = {
+    "garment_on_body_3d": ("density", 0.1, 0.4, {}, 8),
+    "layers_drop_3d": ("density", 0.1, 0.4, {"resolution": 16}, 32),
+    "cloth_on_moving_body_3d": ("min_area_fraction", 0.02, 0.08, {}, 32),
+    "layers_slide_3d": ("stretch_compliance", 1e-6, 1e-5, {"resolution": 8}, 64),
+}
+# whole sweeps of points that run apart (a solver scalar swept): scene, parameter, first, last, points, frames
+SWEEP_RUNS = {"garment_on_body_3d collider_friction": ("collider_friction", 0.0, 0.7, 8, 30)}
+
+
+def measure3d(rounds: int) -> dict:
+    """{sweep: {"builder", "finalize", "setup": ms a point}}, the least of ``rounds`` each (process CPU time), and
+    {run: {"points_per_s"}} of SWEEP_RUNS (wall time, one round), in this process."""
+    import tempfile
+
+    import warp as wp
+
+    wp.config.quiet = True
+    from airmesh_warp.scenes import BUILTIN
+    from airmesh_warp.shared_build import GeometryMemo, SharedFinalize
+    from airmesh_warp.simulation import Simulation
+    from airmesh_warp.tools.sweep import load_sweep, run_sweep
+
+    out = {}
+    for sweep, (name, lo, hi, fixed, points) in SWEEPS3D.items():
+        scene = BUILTIN[sweep.split()[0]]
+        values = [scene.resolve({**fixed, name: lo + (hi - lo) * k / max(points - 1, 1)}) for k in range(points)]
+        best = None
+        for _ in range(rounds + 1):  # the first warms the caches (Warp's, the scenes' lru_caches)
+            gc.collect()
+            gc.disable()
+            try:
+                memo, finalize = GeometryMemo(), SharedFinalize()
+                t0 = time.process_time()
+                builders = [scene.builder(v, memo) for v in values]
+                t1 = time.process_time()
+                models = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
+                t2 = time.process_time()
+                Simulation(scene, values, device="cpu", built=list(zip(builders, models)))
+                t3 = time.process_time()
+            finally:
+                gc.enable()
+            row = (1e3 * (t1 - t0) / points, 1e3 * (t2 - t1) / points, 1e3 * (t3 - t2) / points)
+            best = row if best is None or sum(row) < sum(best) else best
+        out[sweep] = dict(zip(("builder", "finalize", "setup"), best))
+    for run, (name, lo, hi, points, frames) in SWEEP_RUNS.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "sweep.toml")
+            with open(path, "w") as f:
+                f.write(f'scene = "{run.split()[0]}"\nframes = {frames}\n[axes]\n{name} = {{ start = {lo}, stop = {hi}, num = {points} }}\n')
+            t0 = time.perf_counter()
+            run_sweep(load_sweep(path), os.path.join(tmp, "out"), device="cpu")
+            out[run] = {"points_per_s": points / (time.perf_counter() - t0)}
+    return out
 
 
 def measure(points: int, rounds: int) -> dict:
@@ -75,11 +139,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--processes", type=int, default=3)
     ap.add_argument("--code", nargs="*", default=[], help="other source trees to run in alternation with this one")
+    ap.add_argument("--3d", dest="three", action="store_true", help="the 3D sweeps (SWEEPS3D, SWEEP_RUNS)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         sys.meta_path.insert(0, _TreeSubpackages())
-        print(json.dumps(measure(args.points, args.rounds)))
+        print(json.dumps(measure3d(args.rounds) if args.three else measure(args.points, args.rounds)))
         return
     here = os.path.dirname(HERE)
     trees = [os.path.abspath(t) for t in args.code] + [here]
@@ -88,8 +153,11 @@ def main() -> None:
         for tree in trees:
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([tree, HERE]))
             cmd = [sys.executable, os.path.join(HERE, "bench_sweep_build.py"), "--child", "--points", str(args.points), "--rounds", str(args.rounds)]
-            out = subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
+            out = subprocess.run(cmd + ["--3d"] * args.three, env=env, cwd=tree, check=True, capture_output=True, text=True).stdout
             runs[tree].append(json.loads(out.strip().splitlines()[-1]))  # after what Warp prints
+    if args.three:
+        report3d(args, trees, runs)
+        return
     first = trees[0]
     med = {t: {s: {k: statistics.median(r[s][k] for r in runs[t]) for k in ("builder", "finalize")} for s in SWEEPS} for t in trees}
     print(f"build ms a point, {args.points} points, medians of {args.processes} processes (least of {args.rounds} rounds each)")
@@ -104,6 +172,31 @@ def main() -> None:
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "sweep_build_cpu.json"), "w") as f:
         json.dump({"points": args.points, "rounds": args.rounds, "trees": trees, "runs": runs, "medians": med}, f, indent=1)
+
+
+def report3d(args, trees: list[str], runs: dict) -> None:
+    first = trees[0]
+    parts = ("builder", "finalize", "setup")
+    med = {t: {s: {k: statistics.median(r[s][k] for r in runs[t]) for k in r0} for s, r0 in runs[t][0].items()} for t in trees}
+    print(f"3D sweeps: build and set-up ms a point, medians of {args.processes} processes (least of {args.rounds} rounds each)")
+    print("| sweep | points | tree | builder | finalize | setup | all | all / first tree's |")
+    print("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+    for s, (*_, points) in SWEEPS3D.items():
+        base = sum(med[first][s][k] for k in parts)
+        for t in trees:
+            m = med[t][s]
+            total = sum(m[k] for k in parts)
+            print(f"| {s} | {points} | {os.path.basename(t)} | {m['builder']:.1f} | {m['finalize']:.1f} | {m['setup']:.1f} | {total:.1f} | {total / base:.2f} |")
+    print("\nwhole sweeps (points run apart), points/s, medians")
+    print("| sweep | points | frames | tree | points/s | / first tree's |")
+    print("| --- | ---: | ---: | --- | ---: | ---: |")
+    for s, (_, _, _, points, frames) in SWEEP_RUNS.items():
+        for t in trees:
+            v = med[t][s]["points_per_s"]
+            print(f"| {s} | {points} | {frames} | {os.path.basename(t)} | {v:.3f} | {v / med[first][s]['points_per_s']:.2f} |")
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "sweep_build3d_cpu.json"), "w") as f:
+        json.dump({"rounds": args.rounds, "trees": trees, "runs": runs, "medians": med}, f, indent=1)
 
 
 if __name__ == "__main__":
