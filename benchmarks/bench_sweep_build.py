@@ -64,32 +64,17 @@ def measure3d(rounds: int) -> dict:
 
     wp.config.quiet = True
     from airmesh_warp.scenes import BUILTIN
-    from airmesh_warp.shared_build import GeometryMemo, SharedFinalize
     from airmesh_warp.simulation import Simulation
     from airmesh_warp.tools.sweep import load_sweep, run_sweep
+
+    def set_up(scene, values, builders, models):
+        Simulation(scene, values, device="cpu", built=list(zip(builders, models)))
 
     out = {}
     for sweep, (name, lo, hi, fixed, points) in SWEEPS3D.items():
         scene = BUILTIN[sweep.split()[0]]
         values = [scene.resolve({**fixed, name: lo + (hi - lo) * k / max(points - 1, 1)}) for k in range(points)]
-        best = None
-        for _ in range(rounds + 1):  # the first warms the caches (Warp's, the scenes' lru_caches)
-            gc.collect()
-            gc.disable()
-            try:
-                memo, finalize = GeometryMemo(), SharedFinalize()
-                t0 = time.process_time()
-                builders = [scene.builder(v, memo) for v in values]
-                t1 = time.process_time()
-                models = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
-                t2 = time.process_time()
-                Simulation(scene, values, device="cpu", built=list(zip(builders, models)))
-                t3 = time.process_time()
-            finally:
-                gc.enable()
-            row = (1e3 * (t1 - t0) / points, 1e3 * (t2 - t1) / points, 1e3 * (t3 - t2) / points)
-            best = row if best is None or sum(row) < sum(best) else best
-        out[sweep] = dict(zip(("builder", "finalize", "setup"), best))
+        out[sweep] = dict(zip(("builder", "finalize", "setup"), least_build(scene, values, rounds, time.process_time, set_up)))
     for run, (name, lo, hi, points, frames) in SWEEP_RUNS.items():
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "sweep.toml")
@@ -107,30 +92,39 @@ def measure(points: int, rounds: int) -> dict:
 
     wp.config.quiet = True
     from airmesh_warp.scenes import BUILTIN
-    from airmesh_warp.shared_build import GeometryMemo, SharedFinalize
 
     out = {}
     for sweep, (name, lo, hi, fixed) in SWEEPS.items():
         scene = BUILTIN[sweep.split()[0]]
         values = [scene.resolve({**fixed, name: lo + (hi - lo) * k / max(points - 1, 1)}) for k in range(points)]
-        best = None
-        for _ in range(rounds + 1):  # the first warms the caches (Warp's, the scenes' lru_caches)
-            gc.collect()
-            gc.disable()
-            try:
-                memo, finalize = GeometryMemo(), SharedFinalize()
-                t0 = time.thread_time()
-                builders = [scene.builder(v, memo) for v in values]
-                t1 = time.thread_time()
-                for b, v in zip(builders, values):
-                    finalize(b, v["min_area_fraction"])
-                t2 = time.thread_time()
-            finally:
-                gc.enable()
-            row = (1e3 * (t1 - t0) / points, 1e3 * (t2 - t1) / points)
-            best = row if best is None or sum(row) < sum(best) else best
-        out[sweep] = {"builder": best[0], "finalize": best[1]}
+        out[sweep] = dict(zip(("builder", "finalize"), least_build(scene, values, rounds, time.thread_time)))
     return out
+
+
+def least_build(scene, values: list, rounds: int, clock, set_up=None) -> tuple:
+    """ms a point of the points' builders the batch's way, their SharedFinalize and (``set_up(scene, values, builders,
+    models)``, where given) the batch's set-up, by ``clock`` with the collector off: the least of ``rounds`` rounds."""
+    from airmesh_warp.shared_build import GeometryMemo, SharedFinalize
+
+    best = None
+    for _ in range(rounds + 1):  # the first warms the caches (Warp's, the scenes' lru_caches)
+        gc.collect()
+        gc.disable()
+        try:
+            memo, finalize = GeometryMemo(), SharedFinalize()
+            t = [clock()]
+            builders = [scene.builder(v, memo) for v in values]
+            t.append(clock())
+            models = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
+            t.append(clock())
+            if set_up is not None:
+                set_up(scene, values, builders, models)
+                t.append(clock())
+        finally:
+            gc.enable()
+        row = tuple(1e3 * (b - a) / len(values) for a, b in zip(t[:-1], t[1:]))
+        best = row if best is None or sum(row) < sum(best) else best
+    return best
 
 
 def main() -> None:

@@ -198,15 +198,20 @@ def test_a_batch_of_shared_and_own_geometry_runs_as_its_points_alone(name):
     """Replicas that share a geometry stage and a model (other dress numbers) and one that does not (other
     geometry) step bit for bit as their own runs (the shared path under Simulation's batch)."""
     scene, (points, frames) = BUILTIN[name], BATCHES[name]
-    values = [scene.resolve({**p, "frames": frames}) for p in points]
+    assert_batch_runs_as_its_points([scene.resolve({**p, "frames": frames}) for p in points], scene, frames)
+
+
+def assert_batch_runs_as_its_points(values, scene, frames):
+    """The batch of ``values`` (built the batch's way) and each point's run alone step bit for bit alike; the batch."""
     batch = Simulation(scene, values, device="cpu")
     batch.run(frames)
     for rep, v in zip(batch.replicas, values):
         sim = Simulation(scene, v, device="cpu")
         sim.run(frames)
         assert rep.alive and np.array_equal(rep.positions(), sim.positions())
-        key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.max_distance_error, m.intersections, m.flips)
+        key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.max_distance_error, m.intersections, m.order_violations, m.flips)
         assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
+    return batch
 
 
 def test_a_geometry_stage_runs_once_for_the_points_that_agree_on_what_it_reads():

@@ -12,7 +12,7 @@ from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.scenes_api import load_scene
 from airmesh_warp.shared_build import NUMBERS, GeometryMemo, SharedFinalize, share_topology
 from airmesh_warp.simulation import Simulation
-from test_shared_build import _assert_owns_numbers, _leaves, _points, assert_same_model
+from test_shared_build import _assert_owns_numbers, _leaves, _points, assert_batch_runs_as_its_points, assert_same_model
 
 GARMENT = {"around": 6, "along": 3, "inner_around": 8, "inner_rings": 4, "outer_around": 6, "outer_rings": 3, "margin": 0.045,
            "period": 0.6, "ramp": 0.1}  # its smallest conforming air (about 0.3 s)
@@ -114,15 +114,7 @@ def test_a_mixed_3d_batch_runs_as_its_points_alone(name):
     """Replicas that share a geometry (other dress numbers, solver settings that a batch may mix) and one that does
     not step bit for bit as their own runs: positions, checks, flips (layers_slide_3d's 3D remeshing)."""
     scene, frames = BUILTIN[name], BATCHES[name]
-    values = [scene.resolve({**p, "frames": frames, "adaptive_substeps": False}) for p in CASES[name]]
-    batch = Simulation(scene, values, device="cpu")
-    batch.run(frames)
-    for rep, v in zip(batch.replicas, values):
-        sim = Simulation(scene, v, device="cpu")
-        sim.run(frames)
-        assert rep.alive and np.array_equal(rep.positions(), sim.positions())
-        key = lambda m: (m.inverted, m.min_quality, m.max_air_violation, m.intersections, m.order_violations, m.flips)
-        assert [key(m) for m in rep.history] == [key(m) for m in sim.history]
+    batch = assert_batch_runs_as_its_points([scene.resolve({**p, "frames": frames, "adaptive_substeps": False}) for p in CASES[name]], scene, frames)
     assert sum(m.flips for rep in batch.replicas for m in rep.history) > 0 or name != "layers_slide_3d"
 
 
