@@ -4,8 +4,8 @@
     python benchmarks/bits_snapshot.py compare OLD.npz NEW.npz
 
 A record holds, per scene, every frame's inverted, intersecting, order-violation and flip counts,
-substeps and retries, and the final positions (float32 bytes). `compare` prints one line per array
-and exits 1 when any differs, so a refactor that claims "same numerics" can be checked exactly.
+substeps and retries, and the final positions (float32). `compare` says which arrays differ (compare_build.diff)
+and exits 1 when any does, so a refactor that claims "same numerics" can be checked exactly.
 Run `record` once in a checkout of the old commit (for example a `git worktree`) and once here.
 Compare records made on one machine: the same code on another CPU can round differently (Warp compiles its
 CPU kernels for the host, and numpy's vector loops differ by instruction set).
@@ -44,21 +44,6 @@ def record(out: str, extra: dict) -> None:
     np.savez(out, **arrays)
 
 
-def compare(old: str, new: str) -> int:
-    a, b = np.load(old), np.load(new)
-    differ = 0
-    for key in sorted(set(a.files) | set(b.files)):
-        if key not in a.files or key not in b.files:
-            print(f"{key}: only in {'new' if key in b.files else 'old'}")
-            differ += 1
-        elif a[key].shape == b[key].shape and a[key].tobytes() == b[key].tobytes():
-            print(f"{key}: identical")
-        else:
-            print(f"{key}: DIFFERS")
-            differ += 1
-    return 1 if differ else 0
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -70,7 +55,9 @@ def main() -> int:
     c.add_argument("new")
     args = p.parse_args()
     if args.cmd == "compare":
-        return compare(args.old, args.new)
+        from compare_build import diff  # benchmarks/compare_build.py: the same array-by-array diff of two .npz
+
+        return diff(args.old, args.new)
     extra = dict(kv.split("=", 1) for kv in args.set)
     record(args.out, extra)
     return 0
