@@ -114,6 +114,11 @@ class Solver:
                 n = 4 * cs.count
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
+        # chebyshev_rho > 0 (jacobi): the last two accelerated iterates and each sweep's blend weight (_chebyshev_schedule)
+        self._chebyshev = None
+        if settings.mode == "jacobi" and settings.chebyshev_rho > 0.0:
+            n = model.num_particles
+            self._chebyshev = (wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev), self._chebyshev_schedule())
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self.mass_ratio = effective_mass_ratio(settings.contact_mass_ratio, model.inv_mass_np)
@@ -131,6 +136,16 @@ class Solver:
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
         # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
         self.capture_after = 2 if model.device.is_cuda else 24
+
+    def _chebyshev_schedule(self) -> tuple[list, list]:
+        """The blend weights of the iterations and of the air passes (None: a plain pass), from chebyshev_air."""
+        s = self.settings
+        rho, start = s.chebyshev_rho, s.chebyshev_start
+        if s.chebyshev_air == "continue":
+            omegas = ik.chebyshev_omegas(s.iterations + s.air_passes, rho, start)
+            return omegas[: s.iterations], omegas[s.iterations :]
+        passes = ik.chebyshev_omegas(s.air_passes, rho, start) if s.chebyshev_air == "restart" else [None] * s.air_passes
+        return ik.chebyshev_omegas(s.iterations, rho, start), passes
 
     def _air_arrays_now(self) -> tuple:
         air = self.model.air
@@ -171,6 +186,8 @@ class Solver:
         objects = sum(sweep(cs) for cs in kinds)
         if s.mode == "jacobi" and kinds:
             objects -= len(kinds) - 1  # the object kinds share one apply (_iterate)
+        restarts = self._chebyshev is not None and self.settings.chebyshev_air == "restart"
+        fixed += (self._chebyshev is not None) + restarts  # the copies starting its sequences (substep)
         return fixed + s.iterations * (objects + sweep(m.air)) + s.air_passes * sweep(m.air)
 
     def invalidate_graphs(self) -> None:
@@ -428,8 +445,9 @@ class Solver:
             upload(order, locality_order(cs.elements))
         return order
 
-    def _project_air(self, p) -> None:
-        """One sweep of the air constraints (triangles in 2D, tets in 3D)."""
+    def _project_air(self, p, omega: float | None = None) -> None:
+        """One sweep of the air constraints (triangles in 2D, tets in 3D); ``omega``: its Chebyshev blend weight
+        (None: a plain sweep)."""
         cs = self.model.air
         air = self._structs(unilateral_of, self._set_params(cs).c_min, self.mass_ratio, self._air_push())
         if self.gathers_air:
@@ -438,7 +456,7 @@ class Solver:
             wp.launch(gather, dim=self.model.num_particles, inputs=[rows, cs.elements_wp, air, p], device=self.model.device)
         else:
             self._project(self._air_kernel, cs, air, p)
-        self._apply_jacobi(p.x)
+        self._apply_jacobi(p.x, omega)
 
     def _object_minimum(self, p) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
@@ -449,8 +467,12 @@ class Solver:
     def _air_push(self) -> wp.array:
         return self._push if self.settings.collider_friction > 0.0 else self._no_push
 
-    def _apply_jacobi(self, x) -> None:
-        if self.settings.mode == "jacobi":
+    def _apply_jacobi(self, x, omega: float | None = None) -> None:
+        if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
+            last, older, _ = self._chebyshev
+            wp.launch(ik.apply_chebyshev_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation, omega, last, older],
+                      outputs=[x], device=self.model.device)
+        elif self.settings.mode == "jacobi":
             wp.launch(
                 ik.apply_jacobi_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation],
                 outputs=[x], device=self.model.device,
@@ -466,7 +488,7 @@ class Solver:
         for dim, (first, stop) in zip(dims, bounds):
             wp.launch(pk.solve_particles, dim=dim, inputs=[self._structs(launch_of, ps.order, r.ranges, first, stop, ck.GS), *inputs, p], device=m.device)
 
-    def _iterate(self, p, dt: float) -> None:
+    def _iterate(self, p, dt: float, omega: float | None = None) -> None:
         if self._particles is not None:
             self._sweep_particles(p, dt, 0)
             return
@@ -480,7 +502,7 @@ class Solver:
             self._project(ck.solve_triangle_areas, a, self._structs(xpbd_of, a.rest, a.compliance, a.lambdas, inv_dt_sq), p)
         self._apply_jacobi(p.x)
         # Air last, so that each iteration ends with the collision constraints as satisfied as possible.
-        self._project_air(p)
+        self._project_air(p, omega)
 
     # -- stepping --------------------------------------------------------------------------------
 
@@ -504,15 +526,21 @@ class Solver:
             self._particles.zero_lambdas()
         if s.collider_friction > 0.0:
             self._push.zero_()
-        for _ in range(s.iterations):
-            self._iterate(p, dt)
+        iteration_omegas, pass_omegas = [None] * s.iterations, [None] * s.air_passes
+        if self._chebyshev is not None:
+            iteration_omegas, pass_omegas = self._chebyshev[2]
+            wp.copy(self._chebyshev[0], state.x)  # the sequence's q(0)
+        for omega in iteration_omegas:
+            self._iterate(p, dt, omega)
+        if self._chebyshev is not None and s.chebyshev_air == "restart":
+            wp.copy(self._chebyshev[0], state.x)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
-        for _ in range(s.air_passes):
+        for omega in pass_omegas:
             if self._particles is not None:
                 self._sweep_particles(p, dt, 1)
             else:
-                self._project_air(p)
+                self._project_air(p, omega)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
         if s.air_friction > 0.0 or s.collider_friction > 0.0:

@@ -5,6 +5,7 @@ frame with an intersecting pair or a vertex out of layer order (the setting is n
     python benchmarks/bench_3d.py                       # every 3D scene at its defaults, on the CPU
     python benchmarks/bench_3d.py --catwalk --device cuda:0 --variants gs,jacobi,jacobi:4x4
     python benchmarks/bench_3d.py --frames 20 --scenes layers_drop_3d
+    python benchmarks/bench_3d.py --scenes layers_drop_3d --variants jacobi:8x8+4,jacobi:8x8+4:chebyshev_rho=0.95:chebyshev_start=2
 
 --catwalk: the paper's largest 3D example had about 110k cloth triangles and 320k air tets; here
 layers_drop_3d with 28 layers of 44 x 44 (about 104k sheet triangles, 311k tets) stands in for it.
@@ -46,10 +47,11 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         sim.step_frame()  # compiles, warms up
         if check:
             sim.exact_checks()  # the first builds the checks' BVH and layer meshes (kept for the run)
-        steps, checks, inverted, hits, order, first_bad = [], [], 0, 0, 0, None
+        steps, checks, inverted, hits, order, first_bad, substeps_run = [], [], 0, 0, 0, None, []
         for _ in range(frames):
             m = sim.step_frame()
             steps.append(m.step_ms)
+            substeps_run.append(m.substeps * (2.0 - 0.5**m.retries))  # a retry reruns the frame at twice the substeps
             inverted = max(inverted, m.inverted)
             if check and first_bad is None:  # a tangled state makes the check slow, and one bad frame decides
                 t1 = time.perf_counter()  # both checks as a checked frame runs them (record_checks): one read of their counts
@@ -65,28 +67,45 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "air_colors": sim.model.air.num_colors, "launches_per_frame": sim.solver.launches_per_substep() * values["substeps"],
             "particle_colors": sim.solver.particle_colors, "substeps": values["substeps"], "iterations": values["iterations"],
             "air_passes": values["air_passes"], "build_s": round(build_s, 3),
+            "chebyshev": {k: values[k] for k in ("chebyshev_rho", "chebyshev_start", "chebyshev_air")} if values["chebyshev_rho"] > 0.0 else None,
+            # the work a frame pays (its retries included): substeps run, air sweeps and object (distance) sweeps
+            "substeps_run_per_frame": round(float(np.mean(substeps_run)), 2),
+            "air_sweeps_per_frame": round(float(np.mean(substeps_run)) * (values["iterations"] + values["air_passes"]), 1),
+            "object_sweeps_per_frame": round(float(np.mean(substeps_run)) * values["iterations"], 1),
             "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
             "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
             "first_bad_frame": first_bad,  # the check stops there: intersections and order count that frame and before
         })
         r = rows[-1]
-        print(f"  {name} {r['solver']} {r['substeps']}x{r['iterations']}+{r['air_passes']}: {r['ms_per_frame']:.2f} ms/frame "
+        print(f"  {name} {label(r)}: {r['ms_per_frame']:.2f} ms/frame, {r['air_sweeps_per_frame']:g} air sweeps "
               f"({r['launches_per_frame']} launches) "
               f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}, "
               f"first bad frame {first_bad}", flush=True)
     return rows
 
 
+def label(row: dict) -> str:
+    """'jacobi 8x8+4' (with Chebyshev: ' c0.95/2/plain', its rho, start and air passes)"""
+    c = row["chebyshev"]
+    tail = "" if c is None else f" c{c['chebyshev_rho']:g}/{c['chebyshev_start']}/{c['chebyshev_air']}"
+    return f"{row['solver']} {row['substeps']}x{row['iterations']}+{row['air_passes']}{tail}"
+
+
 def parse_variants(text: str) -> list[dict]:
-    """'gs,jacobi:4x4' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4}]"""
+    """'gs,jacobi:4x4' -> [{"solver": "gs"}, {"solver": "jacobi", "substeps": 4, "iterations": 4}]; 'jacobi:8x8+4'
+    also sets air_passes, and further ':KEY=VALUE' parts any parameter ('jacobi:8x8+4:chebyshev_rho=0.9')."""
     out = []
     for item in text.split(","):
-        solver, _, steps = item.partition(":")
+        solver, *parts = item.split(":")
         v = {"solver": solver}
-        if steps:
+        if parts and "=" not in parts[0]:
+            steps, _, passes = parts.pop(0).partition("+")
             sub, it = steps.split("x")
             v.update(substeps=int(sub), iterations=int(it))
+            if passes:
+                v["air_passes"] = int(passes)
+        v.update(part.split("=", 1) for part in parts)
         out.append(v)
     return out
 
@@ -112,12 +131,13 @@ def main() -> None:
 
     extra = parse_set_options(args.set)
     rows = [r for n in names for r in bench(n, {**preset.get(n, {}), **extra}, variants, args.frames, args.device, not args.no_check)]
-    head = f"{'scene':26} {'solver':14} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'inv':>4} {'isect':>6} {'order':>6}"
+    head = (f"{'scene':26} {'setting':32} {'particles':>9} {'triangles':>9} {'tets':>8} {'ms/frame':>9} {'check ms':>9} {'air sw':>7} "
+            f"{'inv':>4} {'isect':>6} {'order':>6}")
     print(head)
     for r in rows:
         chk = "-" if r["check_ms_per_frame"] is None else f"{r['check_ms_per_frame']:.1f}"
-        setting = f"{r['solver']} {r['substeps']}x{r['iterations']}"
-        print(f"{r['scene']:26} {setting:14} {r['particles']:9d} {r['sheet_triangles']:9d} {r['air_tets']:8d} {r['ms_per_frame']:9.1f} {chk:>9} "
+        print(f"{r['scene']:26} {label(r):32} {r['particles']:9d} {r['sheet_triangles']:9d} {r['air_tets']:8d} {r['ms_per_frame']:9.1f} {chk:>9} "
+              f"{r['air_sweeps_per_frame']:7g} "
               f"{r['max_inverted']:4d} {str(r['intersections']):>6} {str(r['order_violations']):>6}")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},

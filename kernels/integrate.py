@@ -118,6 +118,50 @@ def apply_delta(i: int, delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp
 
 
 @wp.kernel
+def apply_chebyshev_deltas(
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+    relaxation: float,
+    omega: float,
+    last: wp.array(dtype=wp.vec3),
+    older: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+):
+    """Jacobi with Chebyshev acceleration, the last apply of a sweep: x += relaxation * (mean correction) as
+    apply_jacobi_deltas, then x = chebyshev_blend(x, older, omega) (omega = 1: x as it is, no rounding); ``older``
+    (the sweep before last's result) <- ``last`` <- x."""
+    i = wp.tid()
+    apply_delta(i, delta, count, relaxation, x)
+    xi = x[i]
+    if omega != 1.0:
+        xi = chebyshev_blend(xi, older[i], omega)
+        x[i] = xi
+    older[i] = last[i]
+    last[i] = xi
+
+
+@wp.func
+def chebyshev_blend(x_new: wp.vec3, x_older: wp.vec3, omega: float):
+    """Wang 2015 eq. 8: q(k+1) = omega (q^(k+1) - q(k-1)) + q(k-1), from the sweep's plain result q^(k+1) and the
+    accelerated iterate two sweeps back."""
+    return x_older + omega * (x_new - x_older)
+
+
+def chebyshev_omegas(sweeps: int, rho: float, start: int) -> list[float]:
+    """The blend weights of a Chebyshev sequence of ``sweeps`` sweeps (Wang 2015 eq. 11): 1 for the first
+    ``start`` (plain), 2 / (2 - rho^2) for the next, then omega(k+1) = 4 / (4 - rho^2 omega(k)); float64."""
+    omegas = []
+    for k in range(sweeps):
+        if k < start:
+            omegas.append(1.0)
+        elif k == start:
+            omegas.append(2.0 / (2.0 - rho * rho))
+        else:
+            omegas.append(4.0 / (4.0 - rho * rho * omegas[-1]))
+    return omegas
+
+
+@wp.kernel
 def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count: wp.array(dtype=wp.int32), p: Particles):
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
     accumulate = 2) in its incidence rows' order (constraint ids ascending) to p.delta / p.count, then clears
