@@ -33,6 +33,7 @@ DANCER = {"layers_drop_3d": {"layers": 13, "resolution": 45}}  # the paper's CPU
 
 def bench(name: str, overrides: dict, variants: list[dict], frames: int, device: str, check: bool) -> list[dict]:
     """One row per solver variant (solver, substeps, iterations overrides) of one scene, built once."""
+    from airmesh_warp.errors import SimulationError
     from airmesh_warp.scenes import BUILTIN
     from airmesh_warp.simulation import Simulation
 
@@ -47,9 +48,13 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
         sim.step_frame()  # compiles, warms up
         if check:
             sim.exact_checks()  # the first builds the checks' BVH and layer meshes (kept for the run)
-        steps, checks, inverted, hits, order, first_bad, substeps_run = [], [], 0, 0, 0, None, []
+        steps, checks, inverted, hits, order, first_bad, substeps_run, diverged = [], [], 0, 0, 0, None, [], None
         for _ in range(frames):
-            m = sim.step_frame()
+            try:
+                m = sim.step_frame()
+            except SimulationError:  # non-finite positions: the row says from which frame, and the next variant runs
+                diverged = first_bad = sim.frame + 1
+                break
             steps.append(m.step_ms)
             substeps_run.append(m.substeps * (2.0 - 0.5**m.retries))  # a retry reruns the frame at twice the substeps
             inverted = max(inverted, m.inverted)
@@ -66,7 +71,7 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "particles": sim.model.num_particles, "sheet_triangles": sheets, "air_tets": sim.model.air.count,
             "air_colors": sim.model.air.num_colors, "launches_per_frame": sim.solver.launches_per_substep() * values["substeps"],
             "particle_colors": sim.solver.particle_colors, "substeps": values["substeps"], "iterations": values["iterations"],
-            "air_passes": values["air_passes"], "build_s": round(build_s, 3),
+            "air_passes": values["air_passes"], "relaxation": values["relaxation"], "build_s": round(build_s, 3),
             "chebyshev": {k: values[k] for k in ("chebyshev_rho", "chebyshev_start", "chebyshev_air")} if values["chebyshev_rho"] > 0.0 else None,
             # the work a frame pays (its retries included): substeps run, air sweeps and object (distance) sweeps
             "substeps_run_per_frame": round(float(np.mean(substeps_run)), 2),
@@ -75,20 +80,25 @@ def bench(name: str, overrides: dict, variants: list[dict], frames: int, device:
             "ms_per_frame": round(float(np.mean(steps)), 3), "ms_per_frame_median": round(float(np.median(steps)), 3),
             "check_ms_per_frame": round(float(np.mean(checks)), 3) if checks else None,
             "max_inverted": inverted, "intersections": hits if check else None, "order_violations": order if check else None,
-            "first_bad_frame": first_bad,  # the check stops there: intersections and order count that frame and before
+            "first_bad_frame": first_bad, "diverged_frame": diverged,  # the check stops there: intersections and order count that frame and before
         })
         r = rows[-1]
+        r["flips"] = sum(m.flips for m in sim.history)
+        if r["flips"] or diverged is not None:  # rescue flips remeshed it, or it is a tangle: the next variant builds its own
+            model = None
         print(f"  {name} {label(r)}: {r['ms_per_frame']:.2f} ms/frame, {r['air_sweeps_per_frame']:g} air sweeps "
               f"({r['launches_per_frame']} launches) "
               f"(median {r['ms_per_frame_median']:.2f}), inverted {inverted}, intersections {r['intersections']}, "
-              f"first bad frame {first_bad}", flush=True)
+              f"first bad frame {first_bad}" + ("" if diverged is None else f", non-finite at frame {diverged}"), flush=True)
     return rows
 
 
 def label(row: dict) -> str:
-    """'jacobi 8x8+4' (with Chebyshev: ' c0.95/2/plain', its rho, start and air passes)"""
+    """'jacobi 8x8+4' (with Chebyshev: ' c0.95/2/plain', its rho, start and air passes; ' r1' another relaxation)"""
     c = row["chebyshev"]
     tail = "" if c is None else f" c{c['chebyshev_rho']:g}/{c['chebyshev_start']}/{c['chebyshev_air']}"
+    if row.get("relaxation", 1.5) != 1.5:
+        tail += f" r{row['relaxation']:g}"
     return f"{row['solver']} {row['substeps']}x{row['iterations']}+{row['air_passes']}{tail}"
 
 

@@ -41,7 +41,8 @@ def test_the_weights_follow_the_recurrence():
 
 def _positions(frames=3, **settings):
     scene = load_scene("layers_drop_3d")
-    values = scene.resolve({"layers": 3, "resolution": 6, "solver": "jacobi", "check_intersections": False, "frames": frames, **settings})
+    values = scene.resolve({"layers": 3, "resolution": 6, "solver": "jacobi", "check_intersections": False, "frames": frames,
+                            **settings})
     sim = Simulation(scene, values, device="cpu")
     sim.run(frames)
     return sim.positions(), sim
@@ -57,3 +58,12 @@ def test_off_and_unit_weights_are_plain_jacobi_bit_for_bit():
     assert np.array_equal(plain, unit)
     accelerated, _ = _positions(chebyshev_rho=0.9, chebyshev_start=1)
     assert not np.array_equal(plain, accelerated)  # the setting reaches the solver
+
+
+def test_a_small_drop_with_the_tried_setting_stays_clean():
+    """jacobi 8x4+8 with chebyshev_rho 0.9, chebyshev_start 2 (clean in every run of session 15, BENCHMARKS.md):
+    no inverted air tet, no intersecting pair and no layer out of order by the exact check, every frame."""
+    _, sim = _positions(frames=30, layers=4, resolution=10, substeps=8, iterations=4, air_passes=8, chebyshev_rho=0.9,
+                        chebyshev_start=2, check_intersections=True)
+    assert len(sim.history) == 31
+    assert [(m.inverted, m.intersections, m.order_violations) for m in sim.history] == [(0, 0, 0)] * 31
