@@ -3,7 +3,7 @@
 # default 6f170c6, unpacked in .baseline/ by `git archive $BASE_COMMIT | tar -x -C .baseline`, carried) on the
 # same card, after
 # ../shared/gpu/stage.sh assembled Warp and usd-core in $HOME/site. Everything lands in $OUT/fastpath.tgz.
-#   BUDGET=seconds  STEPS="order airsweep gather profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check checkcost"  CW_FRAMES=frames
+#   BUDGET=seconds  STEPS="order airsweep gather profile3d pytest pytest_new waits variant floor check2d vsbase vb_scenes vb_sweep block profile flips scenes catwalk fast robust vgs check3d ogc sweep regress scaling sweep256 pytestall catwalk_def remesh3d garments check checkcost chebyshev"  CW_FRAMES=frames
 set -u
 cd "$(dirname "$0")/.."
 # carry .baseline (and .variant) on every call that runs a step using them: a path not carried is removed on the
@@ -51,6 +51,9 @@ for s in ${STEPS:-pytest scenes catwalk vgs check}; do case $s in
       step cw_new_$r 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --variants gs:8x4,jacobi:16x8 --out "$OUT/r/cw_new_$r.json"
     done
     step cw_det 90 $NEW python3 benchmarks/bench_3d.py $CW --no-check --set deterministic=true --variants jacobi:16x8 --out "$OUT/r/cw_det.json" ;;
+  chebyshev)  # session 15: does Chebyshev (rho 0.95, S 2) keep the cheap jacobi 8x8+4 clean over 120 Cat Walk frames, where plain failed (session 4)?
+    step chebyshev ${CAP_CHEBYSHEV:-300} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --catwalk --frames ${CW_FRAMES:-120} \
+      --variants jacobi:8x8+4,jacobi:8x8+4:chebyshev_rho=0.95:chebyshev_start=2,jacobi:16x8+8 --out "$OUT/r/chebyshev.json" ;;
   ogc) step ogc50 ${CAP_OGC:-150} $NEW python3 benchmarks/bench_3d.py --device cuda:0 --scenes layers_drop_3d --set layers=50 --set resolution=70 --frames ${OGC_FRAMES:-20} --variants ${OGC_VARIANTS:-gs:8x8,jacobi:16x8} --out "$OUT/r/ogc50.json" ;;
   sweep)
     step sweep_new 90 $NEW python3 benchmarks/bench_sweep.py --device cuda:0 --points ${SWEEP_POINTS:-64} --jobs 0 --out "$OUT/r/sweep_new.json"
