@@ -75,11 +75,9 @@ def main() -> int:
             failed += status.startswith("error")
             rows.append({"module": name, "status": status, "s": round(time.perf_counter() - t0, 2)})
             print(f"{name:45s} {rows[-1]['s']:6.1f} s  {status[:2000]}", flush=True)
-    try:
-        import subprocess
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    except OSError:
-        commit = ""
+    from airmesh_warp.tools.bench import git_commit
+
+    commit = git_commit()
     with open(args.out, "w") as f:
         json.dump({"warp": wp.__version__, "arch": arch, "commit": commit, "modules": rows}, f, indent=1)
     print(f"{len(rows)} modules, {failed} failed to compile for sm_{'/'.join(map(str, arch))}")
