@@ -313,9 +313,8 @@ def drive_gui(args, check: Checks, tmp: str, npz: str, result: str, shots: list)
         time.sleep(0.3)
         screen.xdotool("mousemove", *IMPORT_ITEM)
         shot("file_import_menu", file_menu)
-        check("File → Import offers Universal Scene Description" if state["usd_importer"] else
-              "File → Import: this build has no USD importer (screenshot file_import_menu.png)", True,
-              f"bpy.app.build_options.usd = {state['usd_in_build']}")
+        # what the menu offers is seen in the screenshot, not tested: recorded beside the build option it follows
+        report["import_menu_has_usd"] = state["usd_importer"]
         screen.keys("Escape", "Escape")
         screen.xdotool("mousemove", *VIEWPORT)
         screen.settled_shot(scratch)
