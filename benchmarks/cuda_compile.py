@@ -40,8 +40,7 @@ def instantiate() -> None:
 
     for name, frames, values in RUNS:
         scene = load_scene(name)
-        known = {k: v for k, v in values.items() if k in scene.resolve({})}
-        sim = Simulation(scene, scene.resolve({**known, "frames": frames}), device="cpu")
+        sim = Simulation(scene, scene.resolve({**values, "frames": frames}), device="cpu")  # a mistyped key raises
         sim.run(frames)
     scene = load_scene("stack_compress_2d")
     batch = Simulation(scene, [scene.resolve({"frames": 2}), scene.resolve({"frames": 2, "density": 2.0})], device="cpu")
