@@ -15,7 +15,10 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+
 import warp as wp
 
 from . import block_solver
@@ -57,6 +60,14 @@ def locality_order(elements: np.ndarray) -> np.ndarray:
     """Element ids sorted by their lowest particle (stable): neighbouring ids then share particles."""
     return np.argsort(np.asarray(elements).min(axis=1), kind="stable").astype(np.int32)
 
+
+
+class Chebyshev(NamedTuple):
+    """chebyshev_rho > 0: the last two accelerated iterates, the weights of a substep's sweeps (None: plain)."""
+    last: wp.array
+    older: wp.array
+    iterations: list
+    passes: list
 
 class Solver:
     def __init__(self, model: Model, settings: SolverSettings | None = None):
@@ -114,11 +125,11 @@ class Solver:
                 n = 4 * cs.count
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
-        # chebyshev_rho > 0 (jacobi): the last two accelerated iterates and each sweep's blend weight (_chebyshev_schedule)
+        # chebyshev_rho > 0 (jacobi): its iterates' buffers and weights (_chebyshev_schedule)
         self._chebyshev = None
         if settings.mode == "jacobi" and settings.chebyshev_rho > 0.0:
             n = model.num_particles
-            self._chebyshev = (wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev), self._chebyshev_schedule())
+            self._chebyshev = Chebyshev(wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev), *self._chebyshev_schedule())
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self.mass_ratio = effective_mass_ratio(settings.contact_mass_ratio, model.inv_mass_np)
@@ -469,8 +480,8 @@ class Solver:
 
     def _apply_jacobi(self, x, omega: float | None = None) -> None:
         if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
-            last, older, _ = self._chebyshev
-            wp.launch(ik.apply_chebyshev_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation, omega, last, older],
+            c = self._chebyshev
+            wp.launch(ik.apply_chebyshev_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation, omega, c.last, c.older],
                       outputs=[x], device=self.model.device)
         elif self.settings.mode == "jacobi":
             wp.launch(
@@ -528,12 +539,12 @@ class Solver:
             self._push.zero_()
         iteration_omegas, pass_omegas = [None] * s.iterations, [None] * s.air_passes
         if self._chebyshev is not None:
-            iteration_omegas, pass_omegas = self._chebyshev[2]
-            wp.copy(self._chebyshev[0], state.x)  # the sequence's q(0)
+            iteration_omegas, pass_omegas = self._chebyshev.iterations, self._chebyshev.passes
+            wp.copy(self._chebyshev.last, state.x)  # the sequence's q(0)
         for omega in iteration_omegas:
             self._iterate(p, dt, omega)
         if self._chebyshev is not None and s.chebyshev_air == "restart":
-            wp.copy(self._chebyshev[0], state.x)
+            wp.copy(self._chebyshev.last, state.x)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for omega in pass_omegas:
