@@ -32,6 +32,7 @@ for the model's conformity check (model3d.air_tets), which would otherwise take 
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,7 +75,11 @@ class _InsertionMesh(_FlipMesh):
     the configuration that flips cannot repair."""
 
     def _neighbour(self, k: int, face) -> int:
-        for j in self.face.get(_skey(face), ()):
+        return self._across(k, _skey(face))
+
+    def _across(self, k: int, key) -> int:
+        """The tet on the other side of tet k's face ``key`` (sorted), -1 on the boundary."""
+        for j in self.face.get(key, ()):
             if j != k:
                 return j
         return -1
@@ -85,52 +90,71 @@ class _InsertionMesh(_FlipMesh):
 
     def _locate(self, q: int, start: int) -> list[int]:
         """The tets whose closure holds point q (walk by exact orientations)."""
+        T, FK, orient = self.T, self.FK, self.orient
         k = start
-        for _ in range(4 * len(self.T) + 16):
+        for _ in range(4 * len(T) + 16):
             moved = False
-            for a, b, c in self._faces_of(k):
-                if self.orient(a, c, b, q) < 0:  # beyond outward face (a, b, c)
-                    nb = self._neighbour(k, (a, b, c))
+            tv = T[k]
+            for (i, j, m), key in zip(_FACE_LIST, FK[k]):
+                if orient(tv[i], tv[m], tv[j], q) < 0:  # beyond outward face (tv[i], tv[j], tv[m])
+                    nb = self._across(k, key)
                     if nb >= 0:
                         k, moved = nb, True
                         break
             if not moved:
                 break
-        signs = [self.orient(a, c, b, q) for a, b, c in self._faces_of(k)]
+        signs = [orient(a, c, b, q) for a, b, c in self._faces_of(k)]
         if min(signs) < 0:
             raise RuntimeError("a surface vertex lies outside the air mesh's box (bug)")
         if min(signs) > 0:
             return [k]
         # q on a face or an edge of k: every tet around it holds it too (they share a vertex of k)
-        near = set().union(*(self.vert[v] for v in self.T[k]))
-        return [j for j in near if all(self.orient(a, c, b, q) >= 0 for a, b, c in self._faces_of(j))]
+        near = set().union(*(self.vert[v] for v in T[k]))
+        return [j for j in near if all(orient(a, c, b, q) >= 0 for a, b, c in self._faces_of(j))]
 
     def insert(self, q: int, start: int) -> int:
+        T, FK, face, protected, insphere, orient = self.T, self.FK, self.face, self.protected, self.insphere, self.orient
         seed = self._locate(q, start)
         cavity, stack = set(seed), list(seed)
+        outside = set()  # tets whose circumsphere was tested and does not hold q: a neighbour of several cavity tets is tested once
         while stack:
             k = stack.pop()
-            for f in self._faces_of(k):
-                nb = self._neighbour(k, f)
-                if nb < 0 or nb in cavity or _skey(f) in self.protected:
+            for key in FK[k]:
+                nb = -1
+                for j in face[key]:  # _across, inlined: the hottest loop of the build
+                    if j != k:
+                        nb = j
+                        break
+                if nb < 0 or nb in cavity or nb in outside or key in protected:
                     continue
-                a, b, c, d = self.T[nb]
-                if self.insphere(a, b, c, d, q) > 0:
+                a, b, c, d = T[nb]
+                if insphere(a, b, c, d, q) > 0:
                     cavity.add(nb)
                     stack.append(nb)
+                else:
+                    outside.add(nb)
+        sees = {}  # boundary face (outward) -> orient(face, q), kept over the shrink's rounds
         while True:  # shrink to a star around q: every boundary face must see q on its inner side
             faces, bad = {}, []
             for k in cavity:
-                for f in self._faces_of(k):
-                    key = _skey(f)
-                    if key in faces and key in self.protected:  # two cavity tets on either side of a surface
-                        bad.append(k if k not in seed else faces[key][0])
-                    faces[key] = None if key in faces else (k, f)
+                tv = T[k]
+                for (i, j, m), key in zip(_FACE_LIST, FK[k]):
+                    if key in faces:
+                        if key in protected:  # two cavity tets on either side of a surface
+                            bad.append(k if k not in seed else faces[key][0])
+                        faces[key] = None
+                    else:
+                        faces[key] = (k, (tv[i], tv[j], tv[m]))
             boundary = [v for v in faces.values() if v is not None]
-            inner = {x for k in cavity for x in self.T[k]} - {x for _, f in boundary for x in f}
-            bad += [k for k, (a, b, c) in boundary if self.orient(a, c, b, q) <= 0 and k not in seed]
+            inner = {x for k in cavity for x in T[k]} - {x for _, f in boundary for x in f}
+            for k, f in boundary:
+                if k not in seed:
+                    if f not in sees:
+                        sees[f] = orient(f[0], f[2], f[1], q)
+                    if sees[f] <= 0:
+                        bad.append(k)
             if inner:
-                bad += [k for k in cavity if k not in seed and inner & set(self.T[k])]
+                bad += [k for k in cavity if k not in seed and not inner.isdisjoint(T[k])]
             if not bad:
                 break
             cavity -= set(bad)
@@ -149,9 +173,9 @@ class _RecoveryMesh(_InsertionMesh):
 
     journal: list | None = None
 
-    def replace(self, old, new_sets) -> bool:
+    def replace(self, old, new_sets, sides=None) -> bool:
         before, first = [self.T[k] for k in old], len(self.T)
-        ok = super().replace(old, new_sets)
+        ok = super().replace(old, new_sets, sides)
         if ok and self.journal is not None:
             self.journal.append((before, self.T[first:]))
         return ok
@@ -354,7 +378,9 @@ def _flip_slivers(points, tets, required, free, owner, n: int) -> np.ndarray:
         return max(tv) < n and any(free[v] for v in tv) and len({owner[v] for v in tv}) > 1
 
     for _ in range(4):
-        alive = [k for k, a in enumerate(mesh.alive) if a and allowed(mesh.T[k])]
+        alive = np.nonzero(mesh.alive)[0]
+        t = np.asarray([mesh.T[k] for k in alive.tolist()], dtype=np.int64)
+        alive = alive[(t < n).all(axis=1) & free[t].any(axis=1) & (owner[t] != owner[t[:, :1]]).any(axis=1)].tolist()  # allowed(), vectorized
         q = quality([mesh.T[k] for k in alive])
         slivers = [alive[i] for i in np.argsort(q, kind="stable") if q[i] < SLIVER_QUALITY]
         flipped = sum(mesh.alive[k] and mesh.improve(k, quality, allowed) for k in slivers)
@@ -366,6 +392,18 @@ def _flip_slivers(points, tets, required, free, owner, n: int) -> np.ndarray:
 def conforming_air(points, surfaces: list[Surface], margin: float) -> ConformingAir:
     """Air tets (global ids into ``points`` (n, 3)) between ``surfaces`` within ``margin`` [m] of the cloth
     (see the module's docstring); InputError naming the surface and triangle where it cannot conform."""
+    # the flips and insertions make millions of small tuples and sets, none in a reference cycle: the cyclic
+    # collector's passes over them took a third to a half of the build (BENCHMARKS.md, garments)
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _conforming_air(points, surfaces, margin)
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _conforming_air(points, surfaces: list[Surface], margin: float) -> ConformingAir:
     p = np.asarray(points, dtype=np.float64)
     n = len(p)
     if not any(s.free for s in surfaces):

@@ -167,6 +167,15 @@ def _skey(f):
     return tuple(sorted(f))
 
 
+def _tet_face_keys(tv) -> tuple:
+    """The sorted keys of tet ``tv``'s four faces, in _FACE_LIST order (face i is opposite vertex i): one sort
+    instead of one per face."""
+    w, x, y, z = sorted(tv)
+    omit = {w: (x, y, z), x: (w, y, z), y: (w, x, z), z: (w, x, y)}
+    a, b, c, d = tv
+    return omit[a], omit[b], omit[c], omit[d]
+
+
 class _FlipMesh:
     """Mutable tet mesh with face and vertex incidence, for local flips."""
 
@@ -174,9 +183,10 @@ class _FlipMesh:
         self.P = [tuple(r) for r in points.tolist()]
         self.orient, self.insphere = indexed_predicates_3d(self.P, tie_break)  # exact, on vertex ids
         self.T: list = []
+        self.FK: list = []  # each tet's face keys (_tet_face_keys), kept so that no face is sorted twice
         self.alive: list = []
         self.face = defaultdict(set)  # sorted face -> tets
-        self.vert = defaultdict(set)  # vertex -> tets
+        self.vert = [set() for _ in range(len(self.P))]  # vertex -> tets
         self.protected = protected  # sorted faces that must not be destroyed
         for tv in tets.tolist():
             self.add(tuple(tv))
@@ -184,24 +194,28 @@ class _FlipMesh:
     def add(self, tv) -> int:
         k = len(self.T)
         self.T.append(tv)
+        keys = _tet_face_keys(tv)
+        self.FK.append(keys)
         self.alive.append(True)
-        for f in _FACE_LIST:
-            self.face[_skey([tv[f[0]], tv[f[1]], tv[f[2]]])].add(k)
+        face = self.face
+        for key in keys:
+            face[key].add(k)
+        vert = self.vert
         for v in tv:
-            self.vert[v].add(k)
+            vert[v].add(k)
         return k
 
     def remove(self, k: int):
-        tv = self.T[k]
         self.alive[k] = False
-        for f in _FACE_LIST:
-            key = _skey([tv[f[0]], tv[f[1]], tv[f[2]]])
-            s = self.face[key]
+        face = self.face
+        for key in self.FK[k]:
+            s = face[key]
             s.discard(k)
             if not s:
-                del self.face[key]
-        for v in tv:
-            self.vert[v].discard(k)
+                del face[key]
+        vert = self.vert
+        for v in self.T[k]:
+            vert[v].discard(k)
 
     def has_face(self, f) -> bool:
         return _skey(f) in self.face
@@ -213,45 +227,32 @@ class _FlipMesh:
         return bool(self.edge_tets(u, v))
 
 
-    def replace(self, old: list, new_sets: list) -> bool:
+    def _sides(self, old: list) -> tuple[dict, set]:
+        """(the boundary of tets ``old``: sorted face -> outward face, their interior faces)."""
+        T = self.T
+        count, bnd = {}, {}
+        for k in old:
+            tv = T[k]
+            for f, key in zip(_FACE_LIST, self.FK[k]):
+                count[key] = count.get(key, 0) + 1
+                bnd[key] = (tv[f[0]], tv[f[1]], tv[f[2]])
+        return {k: v for k, v in bnd.items() if count[k] == 1}, {k for k, c in count.items() if c == 2}
+
+    def replace(self, old: list, new_sets: list, sides=None) -> bool:
         """Replaces tets ``old`` by tets with vertex sets ``new_sets`` if that is a valid flip.
 
         Valid: same boundary (as oriented faces), no protected face destroyed, no new interior face
         already present elsewhere, and every new tet, oriented by a boundary face it contains, has
         strictly positive exact volume (a positively oriented complex with the same boundary tiles
-        the same region).
+        the same region). ``sides``: ``_sides(old)`` when the caller tries several ``new_sets`` of one ``old``.
         """
-        bnd = {}
-        count = defaultdict(int)
-        for k in old:
-            tv = self.T[k]
-            for f in _FACE_LIST:
-                tri = (tv[f[0]], tv[f[1]], tv[f[2]])
-                key = _skey(tri)
-                count[key] += 1
-                bnd[key] = tri
-        old_interior = {k for k, c in count.items() if c == 2}
-        bnd = {k: v for k, v in bnd.items() if count[k] == 1}
-        new_count = defaultdict(int)
+        bnd, old_interior = sides or self._sides(old)
+        # the orientations first: most rejected flips (an edge's non-convex fans) fail there
+        oriented, new_keys = [], []
         for s in new_sets:
-            s = list(s)
-            for f in _FACE_LIST:
-                new_count[_skey([s[f[0]], s[f[1]], s[f[2]]])] += 1
-        new_bnd = {k for k, c in new_count.items() if c == 1}
-        new_interior = {k for k, c in new_count.items() if c == 2}
-        if new_bnd != set(bnd) or any(c > 2 for c in new_count.values()):
-            return False
-        if old_interior & self.protected - new_interior:
-            return False
-        for key in new_interior - old_interior:
-            if key in self.face:
-                return False
-        oriented = []
-        for s in new_sets:
-            s = list(s)
-            done = False
-            for f in _FACE_LIST:
-                key = _skey([s[f[0]], s[f[1]], s[f[2]]])
+            keys = _tet_face_keys(s)
+            new_keys.append(keys)
+            for key in keys:  # the first face (in _FACE_LIST order) on the boundary orients the tet
                 if key in bnd:
                     a, b, c = bnd[key]
                     (w,) = [x for x in s if x not in key]
@@ -259,9 +260,22 @@ class _FlipMesh:
                     if self.orient(*tv) <= 0:
                         return False
                     oriented.append(tv)
-                    done = True
                     break
-            if not done:
+            else:
+                return False
+        new_count = {}
+        for keys in new_keys:
+            for key in keys:
+                new_count[key] = new_count.get(key, 0) + 1
+        new_bnd = {k for k, c in new_count.items() if c == 1}
+        new_interior = {k for k, c in new_count.items() if c == 2}
+        if new_bnd != bnd.keys() or any(c > 2 for c in new_count.values()):
+            return False
+        # old_interior & (protected - new_interior), without copying the whole protected set per flip
+        if any(key in self.protected and key not in new_interior for key in old_interior):
+            return False
+        for key in new_interior - old_interior:
+            if key in self.face:
                 return False
         for k in old:
             self.remove(k)
@@ -317,7 +331,8 @@ class _FlipMesh:
     def flip_edge(self, u, v, want=None) -> bool:
         """Edge removal (:meth:`edge_removals`): the first valid one is applied."""
         ts, removals = self.edge_removals(u, v, want)
-        return any(self.replace(ts, sets) for sets in removals)
+        sides = self._sides(ts) if removals else None
+        return any(self.replace(ts, sets, sides) for sets in removals)
 
     def recover_edge(self, p, q, budget: int) -> bool:
         for _ in range(budget):
