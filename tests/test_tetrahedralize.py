@@ -12,6 +12,10 @@ from airmesh_warp.geometry.predicates import (
     orient3d_np,
 )
 from airmesh_warp.geometry.tetrahedralize import (
+    _FACE_LIST,
+    _FlipMesh,
+    _skey,
+    _tet_face_keys,
     air_region_tets,
     boundary_faces,
     check_conforming,
@@ -236,3 +240,45 @@ def test_air_region_drops_corner_only_tets():
     assert np.all((air_region_tets(T, n, min_particle_vertices=2) < n).sum(axis=1) >= 2)
     dropped = T[(T < n).sum(axis=1) == 0]
     assert len(R) + len(dropped) == len(T)
+
+
+@given(st.lists(st.integers(0, 10**6), min_size=4, max_size=4, unique=True))
+def test_tet_face_keys_are_the_sorted_faces(tv):
+    assert _tet_face_keys(tuple(tv)) == tuple(_skey([tv[i] for i in f]) for f in _FACE_LIST)
+
+
+def _incidence_is_consistent(mesh) -> bool:
+    alive = [k for k, a in enumerate(mesh.alive) if a]
+    faces = {}
+    for k in alive:
+        assert mesh.FK[k] == _tet_face_keys(mesh.T[k])
+        for key in mesh.FK[k]:
+            faces.setdefault(key, set()).add(k)
+    verts = [set() for _ in mesh.vert]
+    for k in alive:
+        for v in mesh.T[k]:
+            verts[v].add(k)
+    return dict(mesh.face) == faces and mesh.vert == verts
+
+
+def test_flips_keep_incidence_and_never_destroy_a_protected_face():
+    """The flip mesh's face keys and incidence stay those of its live tets through flips; an edge removal that
+    would destroy a protected face (one through the edge) is refused, where the same removal unprotected is done."""
+    x = np.random.default_rng(5).random((60, 3))
+    tets = delaunay_tets(x).astype(np.int64)
+    mesh = _FlipMesh(x, tets, set())
+    interior = sorted(key for key, ts in mesh.face.items() if len(ts) == 2)
+    bnd, inner = mesh._sides(sorted(mesh.face[interior[0]]))
+    assert inner == {interior[0]} and len(bnd) == 6 and all(_skey(f) == key for key, f in bnd.items())
+    done = 0
+    for key in interior:
+        for u, v in ((key[0], key[1]), (key[1], key[2]), (key[0], key[2])):
+            protected = _FlipMesh(x, tets, {key})
+            assert not protected.flip_edge(u, v) and key in protected.face
+            free = _FlipMesh(x, tets, set())
+            if free.flip_edge(u, v):
+                assert key not in free.face and _incidence_is_consistent(free) and mesh_report(x, free.tets())["ok"]
+                done += 1
+        if done >= 3:
+            break
+    assert done >= 3
