@@ -6,13 +6,13 @@ frame, with the exact intersection check and the inverted-tet count at every fra
     python benchmarks/bench_garments.py --sizes fine,fine_x2,fine_x4 --frames 0   # builds only
 
 Sizes: ``default``; ``fine`` (every resolution doubled: 4,370 particles); ``fine_x2`` and ``fine_x4`` (about 2x and
-4x the fine size's particles, as a real garment on a character has). ``--frames 0`` builds only.
+4x the fine size's particles: a real garment on a character has 10k-50k vertices). ``--frames 0`` builds only.
 
 ``build_s`` is the scene script (mesh checks, start-state check, conforming air), ``air_s`` the conforming air in it,
 split into phases (timed by wrapping conforming_air.py's functions, so the same script times an older checkout):
 ``delaunay_s`` (the first surface's Delaunay mesh), ``insertion_s`` (the other surfaces' vertices inserted),
-``recovery_s`` (their triangles recovered by flips, lookahead included), ``caps_s``, ``slivers_s`` (the flips of
-steps 3), ``margin_s`` (the margin distances), ``rest_s`` (the rest: meshes' set-up, checks, the cut). ``model_s`` is
+``recovery_s`` (their triangles recovered by flips, lookahead included), ``caps_s``, ``slivers_s`` (step 3's
+flips), ``margin_s`` (the margin distances), ``rest_s`` (the rest: meshes' set-up, checks, the cut). ``model_s`` is
 the model (colorings, upload). Prints a table and writes benchmarks/results/garments.json (or ``--out``).
 """
 
@@ -36,7 +36,6 @@ SIZES = {
     "fine_x4": {"around": 80, "along": 64, "inner_around": 96, "inner_rings": 72, "outer_around": 72, "outer_rings": 60},
 }
 FRAMES = {"default": 120, "fine": 30}  # larger sizes: build only
-
 
 
 def _phases():

@@ -532,3 +532,22 @@ def test_batched_replicas_keep_their_own_arm_animation():
     for v, c in zip(values, arms):
         rest = batch.model.rest_positions[c.start : c.start + c.count]
         assert np.abs(x[c.start : c.start + c.count] - ArmAnimation(rest, v)(2.0 / v["fps"])).max() < 1e-6
+
+
+def test_bench_phase_times_split_the_build_and_restore_the_functions(small):
+    """bench_garments' phases: each of conforming_air's steps timed inside the scene script's air, and every wrapped
+    function put back after the block."""
+    import importlib.util
+    from pathlib import Path
+
+    from airmesh_warp.geometry import conforming_air as ca
+
+    spec = importlib.util.spec_from_file_location("bench_garments", Path(__file__).resolve().parents[1] / "benchmarks" / "bench_garments.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    before = [getattr(owner, attr) for _, owner, attr in bench._phases()]
+    with bench.phase_times() as seconds:
+        SCENE.builder(small)
+    assert [getattr(owner, attr) for _, owner, attr in bench._phases()] == before and ca._InsertionMesh.insert is before[1]
+    steps = {name: s for name, s in seconds.items() if name != "air"}
+    assert all(s > 0.0 for name, s in steps.items() if name != "slivers") and sum(steps.values()) < seconds["air"]
