@@ -47,6 +47,8 @@ class RunSummary:
     unresolved_frames: int = 0  # frames that still ended with new inverted air elements at max_substeps
     measure_every: int = 1  # the exact intersection check ran on frames 0, N, 2N, ... and the last (1: every frame)
     frames_checked: int = 0  # frames the exact intersection check ran on
+    frames_intersecting: int = 0  # frames checked that had intersecting pairs
+    first_intersection: dict | None = None  # record_run: that first frame's pairs by owner (intersection_report)
 
     def line(self) -> str:
         return (

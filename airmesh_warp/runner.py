@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from typing import Callable
 
 from . import __version__
 from .errors import InputError, SimulationError
+from .intersection_report import IntersectionReport, intersection_report
 from .simulation import FrameMetrics, RunSummary, Simulation
 from .usd_writer import PrimSpec, StageWriter, check_writable
 
@@ -51,14 +53,18 @@ def record_run(
         objects=objects, colliders=colliders, write_air=write_air, version=__version__,
     )
     t0 = time.perf_counter()
+    first_hit: list[IntersectionReport] = []
 
     def record(m: FrameMetrics) -> None:
         air = sim.model.air.elements if sim.topology_changed else None
         sim.topology_changed = False
+        positions = sim.positions()
         writer.add_frame(
-            m.frame, sim.positions(), inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
+            m.frame, positions, inverted_count=m.inverted, min_quality=m.min_quality, flips=m.flips,
             air_elements=air, air_quality=sim.air_quality.numpy(), substeps=m.substeps, retries=m.retries,
         )
+        if m.intersections > 0 and not first_hit:  # what went through what, once: the run's warning names it
+            first_hit.append(intersection_report(sim.model, positions, m.frame))
         if on_frame is not None:
             on_frame(sim, m)
         check_interrupt()
@@ -87,4 +93,6 @@ def record_run(
         sim.history = history
     summary.failed_frame = None if failed is None else failed.frame
     summary.error = None if failed is None else str(failed)
+    if first_hit:
+        summary.first_intersection = asdict(first_hit[0])
     return summary

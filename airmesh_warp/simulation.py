@@ -583,5 +583,6 @@ class Simulation(AirRemeshing):
             unresolved_frames=sum(m.unresolved for m in history),
             measure_every=rep.settings.measure_every,
             frames_checked=sum(m.intersections >= 0 for m in history),
+            frames_intersecting=sum(m.intersections > 0 for m in history),
         )
 

@@ -11,6 +11,7 @@ import time
 
 from .. import __version__
 from ..errors import InputError
+from ..intersection_report import warning_line
 from ..params import parse_set_options
 from ..quiet import init_warp_quietly
 from ..runner import record_run
@@ -149,6 +150,9 @@ def _run(args, interrupt) -> int:
         preview.save(sim)
     if summary.status != "ok":
         print(f"error: {summary.error}; the stage keeps frames 0 to {summary.failed_frame - 1}", file=sys.stderr)
+    warning = warning_line(summary, scene.dimension)
+    if warning is not None:
+        print(warning, file=sys.stderr)
     if args.json:
         print(json.dumps(summary.as_dict()))
     else:
