@@ -70,7 +70,7 @@ def slide(phases: Phases, size: int, steps: int, shift: float, device) -> dict:
     pts, tets, prot, n, cell = bench.slab(size)
     rem = remesh3d.TetRemesher(tets, prot, device, flip_quality=0.3)
     rest, fraction = remesh3d.six_volumes(pts, tets), np.full(len(tets), 0.05)
-    totals, rounds, passes = defaultdict(float), [], 0
+    totals, rounds, passes, pass_ms = defaultdict(float), [], 0, []
     for s in range(steps + 1):
         x = wp.array(bench.slid(pts, n, cell, shift, s, steps).astype(np.float32), dtype=wp.vec3, device=device)
         for _ in range(2):
@@ -84,12 +84,14 @@ def slide(phases: Phases, size: int, steps: int, shift: float, device) -> dict:
             if s > 0 and r.flips:
                 passes += 1
                 rounds.append(r.rounds)
+                pass_ms.append(total)
                 totals["pass"] += total
                 for name, ms in phases.ms.items():
                     totals[name] += ms
     per_pass = {name: ms / passes for name, ms in totals.items()}
     per_pass["other"] = per_pass["pass"] - sum(v for k, v in per_pass.items() if k != "pass")
-    return {"air_tets": int(len(tets)), "flipping_passes": passes, "rounds_mean": float(np.mean(rounds)), "ms_per_pass": per_pass}
+    return {"air_tets": int(len(tets)), "flipping_passes": passes, "rounds_mean": float(np.mean(rounds)), "ms_per_pass": per_pass,
+            "ms_per_flipping_pass_median": float(np.median(pass_ms))}
 
 
 def passes_best(phases: Phases, size: int, steps: int, shift: float, device, runs: int) -> list[dict]:
@@ -123,14 +125,19 @@ def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
     sim.run(2)
     phases.ms.clear()
     wrapped = sim.remesher.remesh
-    total = [0.0]
+    total, passes = [0.0], []  # passes: (CPU ms, flips) of each pass
 
     def timed(*args, **kwargs):
         t0 = time.process_time()
+        flips = 0
         try:
-            return wrapped(*args, **kwargs)
+            result = wrapped(*args, **kwargs)
+            flips = result.flips
+            return result
         finally:
-            total[0] += (time.process_time() - t0) * 1e3
+            ms = (time.process_time() - t0) * 1e3
+            total[0] += ms
+            passes.append((ms, flips))
     sim.remesher.remesh = timed
     phases.on = True
     sim.run(frames)
@@ -140,8 +147,14 @@ def scene_run(phases: Phases, scene: str, frames: int, device) -> dict:
     inside = list(dict.fromkeys(name for name, _, _ in PHASES))
     per_frame["other"] = per_frame["pass"] - sum(per_frame.get(k, 0.0) for k in inside)
     h = sim.history[-frames:]
+    ms, flips = np.array([p[0] for p in passes]), np.array([p[1] for p in passes])
+    flipped = ms[flips > 0]
     return {"scene": scene, "frames": frames, "remesh_ms_per_frame": float(np.mean([m.remesh_ms for m in h])),
-            "cpu_ms_per_frame": per_frame}
+            "cpu_ms_per_frame": per_frame, "air_tets": int(sim.model.air.count), "passes": int(len(ms)),
+            "flipping_passes": int(len(flipped)), "flips_per_flipping_pass": float(np.mean(flips[flips > 0])) if len(flipped) else 0.0,
+            "ms_per_pass_median": float(np.median(ms)) if len(ms) else 0.0,
+            "ms_per_flipping_pass_median": float(np.median(flipped)) if len(flipped) else 0.0,
+            "ms_per_flipping_pass_quartiles": [float(q) for q in np.percentile(flipped, [25, 75])] if len(flipped) else []}
 
 
 def show(title: str, ms: dict) -> None:
@@ -179,6 +192,11 @@ def main():
     scenes = [scene_run(phases, a.scene, a.frames, dev)] if a.scene else []
     for r in scenes:
         show(f"{r['scene']} ({r['frames']} frames): CPU ms a frame (remesh_ms a frame: {r['remesh_ms_per_frame']:.1f})", r["cpu_ms_per_frame"])
+        print(f"  {r['air_tets']} air tets, {r['passes']} passes, {r['flipping_passes']} of them flipping ({r['flips_per_flipping_pass']:.0f} flips each):"
+              f" CPU ms a flipping pass, median {r['ms_per_flipping_pass_median']:.2f} (quartiles {', '.join(f'{q:.2f}' for q in r['ms_per_flipping_pass_quartiles'])}),"
+              f" a pass {r['ms_per_pass_median']:.2f}")
+    for r in rows:
+        print(f"  the slide at {r['air_tets']} air tets: CPU ms a flipping pass, median {r['ms_per_flipping_pass_median']:.2f}")
     commit = git_commit()
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
