@@ -15,7 +15,7 @@ A 3D scene file (TOML or JSON; paths relative to the file)::
     prim = "/Body"
     motion = { sway = [0.05, 0, 0], turn = 10.0, period = 1.5, ramp = 0.3 }   # optional, static meshes only
     [air]
-    margin = 0.05                # m: air only within this distance of the cloth
+    margin = 0.05                # m: air only within this distance of the cloth (default: out to every collider)
     [parameters]                 # defaults of solver parameters
     frames = 120
 """
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .air_coverage import default_margin, uncovered_colliders, warn_uncovered
 from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
@@ -87,9 +88,11 @@ class SwayMotion:
         return tuple(self.sway * a), axis_angle_quaternion((0.0, 1.0, 0.0), self.turn * a)
 
 
-def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float) -> SceneBuilder:
+def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float | None, on_air=None) -> SceneBuilder:
     """A 3D builder of ``garments`` (sheets) around ``bodies`` (kinematic colliders), each surface checked
-    (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m]."""
+    (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m] (None:
+    air_coverage.default_margin, out to every collider). ``on_air(points, surfaces, tets, margin)``, when
+    given, sees the air that was built (the scene file's coverage warning)."""
     b = SceneBuilder(name, dimension=3)
     parts, surfaces = [], []
     for g in garments:
@@ -117,8 +120,12 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         raise InputError(f"scene '{name}': a garment scene needs at least one [[cloth]]")
     points = b.arrays()[0]
     check_apart(parts, points)
+    if margin is None:
+        margin = default_margin(points, surfaces)
     air = conforming_air(points, surfaces, margin)
     b.add_air_tets(air.tets, cut_faces=air.cut_faces)
+    if on_air is not None:
+        on_air(points, surfaces, air.tets, margin)
     return b
 
 
@@ -210,7 +217,7 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
     air = data.get("air", {})
     if not isinstance(air, dict) or sorted(set(air) - {"margin"}):
         raise InputError(f"scene file '{path}': [air] takes only 'margin' (m)")
-    margin = _number(f"scene file '{path}': air.margin", air.get("margin", 0.05), positive=True)
+    margin = _number(f"scene file '{path}': air.margin", air["margin"], positive=True) if "margin" in air else None
     parameters = scene_file_parameters(path, data)
     garments = [_garment(path, t) for t in cloths]
     bodies = [_body(path, t) for t in colliders]
@@ -218,9 +225,16 @@ def load_scene_file_3d(path: str, data: dict) -> SceneDef:
     if len(set(names)) != len(names):
         raise InputError(f"scene file '{path}': two objects are named '{next(n for n in names if names.count(n) > 1)}'")
 
+    warned = []
+
+    def warn_once(points, surfaces, tets, used) -> None:  # a sweep builds the geometry again: one warning a scene
+        if not warned:
+            warned.append(True)
+            warn_uncovered(uncovered_colliders(points, surfaces, tets, used), used, explicit=margin is not None)
+
     def geometry(values) -> SceneBuilder:  # reads no value: a batch's points (solver settings) share its conforming air
         try:
-            return build_garments(name, garments, bodies, margin)
+            return build_garments(name, garments, bodies, margin, on_air=warn_once)
         except InputError as exc:
             raise InputError(f"scene file '{path}': {exc}") from None
 
