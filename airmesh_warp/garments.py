@@ -123,6 +123,7 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
     if margin is None:
         margin = default_margin(points, surfaces)
     air = conforming_air(points, surfaces, margin)
+    b.air_margin = margin  # the margin used [m] (the benchmarks report it)
     b.add_air_tets(air.tets, cut_faces=air.cut_faces)
     if on_air is not None:
         on_air(points, surfaces, air.tets, margin)
