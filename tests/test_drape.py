@@ -79,3 +79,37 @@ def test_the_shipped_garment_files_do_not_warn(capsys, tmp_path):
     assert main(["run", os.path.join(DATA, "garment_on_body_3d.toml"), "--frames", "0", "--quiet", "--device", "cpu",
                  "--out", str(tmp_path / "g.usda")]) == 0
     assert capsys.readouterr().err == ""
+
+
+def _curtain_files(tmp_path, n=12, z=0.15):
+    """A 0.6 m curtain of n x n vertices hanging in the plane z (its top row, ids 0..n-1, pinned) in front of the
+    shipped ball, which swings 0.4 m into it and back within 0.75 s (3.4 m/s at most)."""
+    import meshio
+
+    xs = np.linspace(-0.3, 0.3, n)
+    gx, gy = np.meshgrid(xs, xs[::-1])
+    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    tris = np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]])
+    meshio.write_points_cells(str(tmp_path / "curtain.obj"), np.c_[gx.ravel(), gy.ravel(), np.full(n * n, z)], [("triangle", tris)])
+    (tmp_path / "drape_ball.obj").write_text(open(os.path.join(DATA, "drape_ball.obj")).read())
+    (tmp_path / "curtain.toml").write_text(
+        f'dimension = 3\n[[cloth]]\nname = "curtain"\nmesh = "curtain.obj"\npinned = {list(range(n))}\n'
+        '[[collider]]\nname = "ball"\nmesh = "drape_ball.obj"\nmotion = { sway = [0.0, 0.0, 0.4], period = 0.75, ramp = 0.3 }\n')
+    return tmp_path / "curtain.toml"
+
+
+def test_a_pinned_curtain_that_a_ball_swings_into_is_clean_every_frame(tmp_path):
+    """Air tets of pinned cloth vertices and collider vertices only constrain nothing and the moving ball inverted
+    them (16 x 16: up to 12 inverted tets in 24 of 90 frames, docs/LIMITS.md): they are dropped at build."""
+    scene = load_scene(str(_curtain_files(tmp_path)))
+    sim = Simulation(scene, scene.resolve({"frames": 45}), device="cpu")
+    moving = sim.model.inv_mass_np > 0.0
+    assert moving[sim.model.air.elements].any(axis=1).all()  # every air tet has a vertex that moves
+    ball, curtain, reach = sim.model.colliders[0], sim.model.objects[0], []
+    for _ in range(45):
+        m = sim.step_frame()
+        assert m.intersections == 0 and m.inverted == 0, m
+        x = sim.positions()
+        reach.append((x[ball.start : ball.start + ball.count, 2].mean(), x[curtain.indices, 2].max()))
+    ball_z, curtain_z = np.max(reach, axis=0)
+    assert ball_z > 0.3 and curtain_z > ball_z + 0.1  # the ball swung through the curtain's plane, pushing it out
