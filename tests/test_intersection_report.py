@@ -74,5 +74,6 @@ def test_a_drape_beyond_the_air_is_reported(tmp_path, capsys):
     first = summary["first_intersection"]
     assert first["pairs"] > 0 and first["by_owners"][0][:2] == ["cloth", "ball"] and first["without_air"] > 0
     lines = [line for line in captured.err.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("warning: the exact check found intersecting triangles")
-    assert f"first at frame {first['frame']}: cloth with ball" in lines[0] and "[air] margin" in lines[0]
+    assert len(lines) == 2 and lines[0].startswith("warning: collider 'ball': ")  # the build's: its underside has no air
+    assert lines[1].startswith("warning: the exact check found intersecting triangles")
+    assert f"first at frame {first['frame']}: cloth with ball" in lines[1] and "[air] margin" in lines[1]
