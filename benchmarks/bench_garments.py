@@ -4,9 +4,12 @@ frame, with the exact intersection check and the inverted-tet count at every fra
     python benchmarks/bench_garments.py                    # default (120 frames), fine (30), fine_x2 and fine_x4 (build only)
     python benchmarks/bench_garments.py --sizes default --frames 120 --device cpu
     python benchmarks/bench_garments.py --sizes fine,fine_x2,fine_x4 --frames 0   # builds only
+    python benchmarks/bench_garments.py --sizes "" --scene-file scenes/data/drape_on_ball.toml --frames 0 --rounds 3
 
 Sizes: ``default``; ``fine`` (every resolution doubled: 4,370 particles); ``fine_x2`` and ``fine_x4`` (about 2x and
 4x the fine size's particles: a real garment on a character has 10k-50k vertices). ``--frames 0`` builds only.
+``--scene-file`` (repeatable) adds a 3D scene file's build at its own settings (its row's ``size`` is the file's
+name); ``--rounds N`` builds every row N times (one process: the first build loads the modules).
 
 ``build_s`` is the scene script (mesh checks, start-state check, conforming air), ``air_s`` the conforming air in it,
 split into phases (timed by wrapping conforming_air.py's functions, so the same script times an older checkout):
@@ -75,13 +78,15 @@ def phase_times():
             setattr(owner, attr, f)
 
 
-def measure(size: str, frames: int, device: str) -> dict:
-    from airmesh_warp import Simulation
+def measure(size: str, frames: int, device: str, scene_file: str | None = None) -> dict:
+    """One row: the built-in garment at ``size``, or the scene file ``scene_file`` (``size`` names it)."""
+    from airmesh_warp import Simulation, load_scene
     from airmesh_warp.kernels import distance3d
-    from airmesh_warp.scenes.garment_on_body_3d import SCENE
+    from airmesh_warp.scenes.garment_on_body_3d import SCENE as GARMENT
 
     wp.load_module(distance3d, device=wp.get_device())  # the margin kernel loaded before the clock runs
-    values = SCENE.resolve({**SIZES[size], "frames": max(frames, 1)})
+    SCENE = load_scene(scene_file) if scene_file else GARMENT
+    values = SCENE.resolve({**SIZES.get(size, {}), "frames": max(frames, 1)})
     t = time.perf_counter()
     with phase_times() as seconds:
         builder = SCENE.builder(values)
@@ -113,16 +118,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", default=",".join(SIZES))
     parser.add_argument("--frames", type=int, default=None, help="frames per size (default: 120, fine: 30, larger: 0 = build only)")
+    parser.add_argument("--scene-file", action="append", default=[], help="a 3D scene file to build too (repeatable)")
+    parser.add_argument("--rounds", type=int, default=1, help="build (and run) every row this many times")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "garments.json"))
     args = parser.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     rows = []
-    for size in args.sizes.split(","):
-        frames = args.frames if args.frames is not None else FRAMES.get(size, 0)
-        rows.append(measure(size, frames, args.device))
-        print(rows[-1], flush=True)
+    cases = [(size, None) for size in args.sizes.split(",") if size] + [(os.path.basename(f), f) for f in args.scene_file]
+    for _ in range(args.rounds):
+        for size, scene_file in cases:
+            frames = args.frames if args.frames is not None else FRAMES.get(size, 0)
+            rows.append(measure(size, frames, args.device, scene_file))
+            print(rows[-1], flush=True)
     keys = list(dict.fromkeys(k for r in rows for k in r))
     print("| " + " | ".join(keys) + " |\n|" + " --- |" * len(keys))
     for r in rows:

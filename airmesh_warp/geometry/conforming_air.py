@@ -41,6 +41,7 @@ import warp as wp
 from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .measures import tet_qualities
+from .slivers import SliverMesh
 from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys,
                              nonpositive_tets, tet_faces)
 
@@ -210,27 +211,6 @@ class _RecoveryMesh(_InsertionMesh):
         finally:
             self.journal = None
 
-    def improve(self, k: int, quality, allowed) -> bool:
-        """Applies the first flip of tet k (a 2-3 flip of a face, a removal of an edge) that raises the
-        minimum ``quality`` (tet tuples -> array) of the tets it replaces and makes only ``allowed`` tets.
-        The trials are vertex tuples: an undone trial re-adds the tets under new ids."""
-        tv = self.T[k]
-        trials = [(None, f) for f in self._faces_of(k)]
-        for i, j in _EDGES.tolist():
-            trials += [((tv[i], tv[j]), sets) for sets in self.edge_removals(tv[i], tv[j])[1]]
-        self.journal = []
-        try:
-            for edge, x in trials:
-                if not (self.flip23(x) if edge is None else self.replace(list(self.edge_tets(*edge)), x)):
-                    continue
-                before, added = self.journal[-1]
-                if all(allowed(t) for t in added) and quality(added).min() > quality(before).min():
-                    return True
-                self._rollback(0)
-            return False
-        finally:
-            self.journal = None
-
 
 # Air tets of a lower quality (paper eq. 4) are slivers that flips replace where they can: where surfaces'
 # vertices are (nearly) coplanar, such as a ring of the arm and one of a sleeve in the same plane, the
@@ -365,25 +345,23 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
 def _flip_slivers(points, tets, required, free, owner, n: int) -> np.ndarray:
     """Flips away the air's slivers (below SLIVER_QUALITY) where a flip of one raises the minimum quality of
     the tets it replaces and keeps every new tet air (a cloth vertex, no box corner, two surfaces' vertices:
-    no cap); exact signs."""
+    no cap); exact signs (slivers.py)."""
     air = (tets < n).all(axis=1) & free[tets].any(axis=1) & (owner[tets] != owner[tets[:, :1]]).any(axis=1)
     if not (air & (tet_qualities(points, tets) < SLIVER_QUALITY)).any():
         return tets
-    mesh = _RecoveryMesh(points, tets, {_skey(f) for f in required.tolist()})
-
-    def quality(ts) -> np.ndarray:
-        return tet_qualities(points, np.asarray(ts, dtype=np.int64))
+    free_of, owner_of = free.tolist(), owner.tolist()
 
     def allowed(tv) -> bool:
-        return max(tv) < n and any(free[v] for v in tv) and len({owner[v] for v in tv}) > 1
+        return max(tv) < n and any(free_of[v] for v in tv) and len({owner_of[v] for v in tv}) > 1
 
+    mesh = SliverMesh(points, tets, {_skey(f) for f in required.tolist()}, allowed)
     for _ in range(4):
         alive = np.nonzero(mesh.alive)[0]
         t = np.asarray([mesh.T[k] for k in alive.tolist()], dtype=np.int64)
         alive = alive[(t < n).all(axis=1) & free[t].any(axis=1) & (owner[t] != owner[t[:, :1]]).any(axis=1)].tolist()  # allowed(), vectorized
-        q = quality([mesh.T[k] for k in alive])
+        q = tet_qualities(points, np.asarray([mesh.T[k] for k in alive], dtype=np.int64))
         slivers = [alive[i] for i in np.argsort(q, kind="stable") if q[i] < SLIVER_QUALITY]
-        flipped = sum(mesh.alive[k] and mesh.improve(k, quality, allowed) for k in slivers)
+        flipped = sum(mesh.alive[k] and mesh.improve(k) for k in slivers)
         if not flipped:
             break
     return mesh.tets()

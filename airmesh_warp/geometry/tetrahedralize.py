@@ -239,13 +239,29 @@ class _FlipMesh:
         return {k: v for k, v in bnd.items() if count[k] == 1}, {k for k, c in count.items() if c == 2}
 
     def replace(self, old: list, new_sets: list, sides=None) -> bool:
-        """Replaces tets ``old`` by tets with vertex sets ``new_sets`` if that is a valid flip.
+        """Replaces tets ``old`` by tets with vertex sets ``new_sets`` if that is a valid flip
+        (:meth:`replacement`). ``sides``: ``_sides(old)`` when the caller tries several ``new_sets`` of one ``old``."""
+        oriented = self.replacement(old, new_sets, sides)
+        if oriented is None:
+            return False
+        self.exchange(old, oriented)
+        return True
+
+    def exchange(self, old: list, oriented: list) -> None:
+        """Removes tets ``old``, then adds the tets ``oriented`` (in that order: the new ids follow it)."""
+        for k in old:
+            self.remove(k)
+        for tv in oriented:
+            self.add(tv)
+
+    def replacement(self, old: list, new_sets: list, sides=None) -> list | None:
+        """The new tets (oriented) that replace tets ``old`` if tets with vertex sets ``new_sets`` are a valid flip
+        of them, else None; the mesh is not changed.
 
         Valid: same boundary (as oriented faces), no protected face destroyed, no new interior face
         already present elsewhere, and every new tet, oriented by a boundary face it contains, has
         strictly positive exact volume (a positively oriented complex with the same boundary tiles
-        the same region). ``sides``: ``_sides(old)`` when the caller tries several ``new_sets`` of one ``old``.
-        """
+        the same region)."""
         bnd, old_interior = sides or self._sides(old)
         # the orientations first: most rejected flips (an edge's non-convex fans) fail there
         oriented, new_keys = [], []
@@ -258,11 +274,11 @@ class _FlipMesh:
                     (w,) = [x for x in s if x not in key]
                     tv = (a, c, b, w)  # outward face (a, b, c) of a positive tet (a, c, b, w)
                     if self.orient(*tv) <= 0:
-                        return False
+                        return None
                     oriented.append(tv)
                     break
             else:
-                return False
+                return None
         new_count = {}
         for keys in new_keys:
             for key in keys:
@@ -270,18 +286,14 @@ class _FlipMesh:
         new_bnd = {k for k, c in new_count.items() if c == 1}
         new_interior = {k for k, c in new_count.items() if c == 2}
         if new_bnd != bnd.keys() or any(c > 2 for c in new_count.values()):
-            return False
+            return None
         # old_interior & (protected - new_interior), without copying the whole protected set per flip
         if any(key in self.protected and key not in new_interior for key in old_interior):
-            return False
+            return None
         for key in new_interior - old_interior:
             if key in self.face:
-                return False
-        for k in old:
-            self.remove(k)
-        for tv in oriented:
-            self.add(tv)
-        return True
+                return None
+        return oriented
 
     def flip23(self, face) -> bool:
         ts = list(self.face.get(_skey(face), ()))

@@ -1,0 +1,109 @@
+"""The conforming air's sliver flips (step 3 of conforming_air.py): each sliver's flips are tried in turn, the first
+that raises the minimum quality of the tets it replaces and makes only allowed tets is kept.
+
+A trial is judged before it changes the mesh (:meth:`_FlipMesh.replacement`, scalar qualities), so that an
+invalid or rejected one builds nothing. A valid but rejected one still makes and undoes its tets, set for set
+as a trial and its rollback did: the flips' results follow the iteration order of the mesh's small sets of tet
+ids (a face's two tets, an edge's tets), and that order depends on each set's history, so the same history
+gives the same tets, row for row, as the build before this module (BENCHMARKS.md, "Real garments' sizes").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .measures import tet_qualities
+from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey
+
+_EDGE_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+_QUALITY_SCALE = 12.0 / math.sqrt(2.0) / 6.0
+
+# The scalar quality differs from tet_qualities' (numpy's order of sums) by rounding only: at most some
+# 1e-13 (a six-volume's rounding, 10 eps times the product of three edges, over l_rms^3, times 42). Closer
+# minima than this are compared on tet_qualities itself, so every decision is the vectorized one's.
+QUALITY_TIE = 1e-9
+
+
+def tet_quality(P: list, tv) -> float:
+    """tet_qualities (measures.py) of one tet ``tv`` over points ``P`` (a list of 3-tuples), in scalar floats."""
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = P[tv[0]], P[tv[1]], P[tv[2]], P[tv[3]]
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    wx, wy, wz = dx - ax, dy - ay, dz - az
+    squares = ux * ux + uy * uy + uz * uz + vx * vx + vy * vy + vz * vz + wx * wx + wy * wy + wz * wz
+    for px, py, pz, qx, qy, qz in ((bx, by, bz, cx, cy, cz), (bx, by, bz, dx, dy, dz), (cx, cy, cz, dx, dy, dz)):
+        squares += (qx - px) ** 2 + (qy - py) ** 2 + (qz - pz) ** 2
+    if squares <= 0.0:
+        return 0.0
+    six_volume = (uy * vz - uz * vy) * wx + (uz * vx - ux * vz) * wy + (ux * vy - uy * vx) * wz
+    return _QUALITY_SCALE * six_volume / math.sqrt(squares / 6.0) ** 3
+
+
+class SliverMesh(_FlipMesh):
+    """A flip mesh whose :meth:`improve` flips a sliver into better tets (see the module's docstring)."""
+
+    def __init__(self, points: np.ndarray, tets: np.ndarray, protected: set, allowed):
+        super().__init__(points, tets, protected)
+        self.points = points
+        self.allowed = allowed  # tet tuple -> bool: may a flip make this tet
+
+    def raises_quality(self, new: list, old: list) -> bool:
+        """min quality of tets ``new`` > min quality of tets ``old`` (tuples), as tet_qualities decides it."""
+        P = self.P
+        q_new, q_old = min(tet_quality(P, t) for t in new), min(tet_quality(P, t) for t in old)
+        if abs(q_new - q_old) > QUALITY_TIE:
+            return q_new > q_old
+        return tet_qualities(self.points, np.asarray(new, np.int64)).min() > tet_qualities(self.points, np.asarray(old, np.int64)).min()
+
+    def _trial(self, old: list, new_sets: list, sides=None) -> bool:
+        """Applies the flip of tets ``old`` into ``new_sets`` if it is valid and improves; else the mesh is as
+        before, its sets' history included."""
+        oriented = self.replacement(old, new_sets, sides)
+        if oriented is None:
+            return False
+        T = self.T
+        before = [T[k] for k in old]
+        first = len(T)
+        accept = all(self.allowed(t) for t in oriented) and self.raises_quality(oriented, before)
+        self.exchange(old, oriented)
+        if accept:
+            return True
+        # the rollback of a trial: its tets go (ids first, first + 1, ...), the old tets come back under new ids
+        for k in range(first, first + len(oriented)):
+            self.remove(k)
+        for tv in before:
+            self.add(tv)
+        return False
+
+    def _flip23_trial(self, f) -> bool:
+        """flip23 of face ``f`` as a trial."""
+        key = _skey(f)
+        ts = list(self.face.get(key, ()))
+        if len(ts) != 2 or key in self.protected:
+            return False
+        x, y, z = f
+        u = [v for v in self.T[ts[0]] if v not in f][0]
+        w = [v for v in self.T[ts[1]] if v not in f][0]
+        return self._trial(ts, [(u, w, x, y), (u, w, y, z), (u, w, z, x)])
+
+    def improve(self, k: int) -> bool:
+        """Applies the first flip of tet k (a 2-3 flip of a face, then a removal of an edge: each of its
+        fans) that raises the minimum quality of the tets it replaces and makes only allowed tets."""
+        tv = self.T[k]
+        for a, b, c in _FACE_LIST:
+            if self._flip23_trial((tv[a], tv[b], tv[c])):
+                return True
+        for i, j in _EDGE_PAIRS:
+            # a rolled-back trial leaves the same tets (as tuples) under new ids: the removals and the
+            # edge's boundary, computed once, hold for every trial of the edge
+            removals = self.edge_removals(tv[i], tv[j])[1]
+            sides = None
+            for sets in removals:
+                old = list(self.edge_tets(tv[i], tv[j]))
+                if sides is None:
+                    sides = self._sides(old)
+                if self._trial(old, sets, sides):
+                    return True
+        return False
