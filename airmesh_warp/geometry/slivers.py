@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from .measures import tet_qualities
-from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey
+from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey, _tet_face_keys
 
 _EDGE_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 _QUALITY_SCALE = 12.0 / math.sqrt(2.0) / 6.0
@@ -41,6 +41,15 @@ def tet_quality(P: list, tv) -> float:
     return _QUALITY_SCALE * six_volume / math.sqrt(squares / 6.0) ** 3
 
 
+def _interior_faces(sets: list) -> set:
+    """The face keys that two of the tets ``sets`` share."""
+    count = {}
+    for s in sets:
+        for key in _tet_face_keys(s):
+            count[key] = count.get(key, 0) + 1
+    return {key for key, c in count.items() if c == 2}
+
+
 class SliverMesh(_FlipMesh):
     """A flip mesh whose :meth:`improve` flips a sliver into better tets (see the module's docstring)."""
 
@@ -48,6 +57,11 @@ class SliverMesh(_FlipMesh):
         super().__init__(points, tets, protected)
         self.points = points
         self.allowed = allowed  # tet tuple -> bool: may a flip make this tet
+        self.clock = 0  # kept flips so far
+        self.changed: dict = {}  # sorted edge -> the clock of the last kept flip that made or removed a tet on it
+        # sliver tuple -> (clock, the faces beyond its edges' tets that it looked up and whether they were there,
+        # its valid trials), where improve kept no flip
+        self.failed: dict = {}
 
     def raises_quality(self, new: list, old: list) -> bool:
         """min quality of tets ``new`` > min quality of tets ``old`` (tuples), as tet_qualities decides it."""
@@ -57,28 +71,35 @@ class SliverMesh(_FlipMesh):
             return q_new > q_old
         return tet_qualities(self.points, np.asarray(new, np.int64)).min() > tet_qualities(self.points, np.asarray(old, np.int64)).min()
 
-    def _trial(self, old: list, new_sets: list, sides=None) -> bool:
-        """Applies the flip of tets ``old`` into ``new_sets`` if it is valid and improves; else the mesh is as
-        before, its sets' history included."""
+    def _trial(self, old: list, new_sets: list, sides, valid: list, what) -> bool:
+        """Keeps the flip of tets ``old`` into ``new_sets`` if it is valid and improves; a valid one that does not
+        is made and undone (``valid`` gets ``(what, its tets)``), so the mesh is as before, its sets' history included."""
         oriented = self.replacement(old, new_sets, sides)
         if oriented is None:
             return False
-        T = self.T
-        before = [T[k] for k in old]
-        first = len(T)
-        accept = all(self.allowed(t) for t in oriented) and self.raises_quality(oriented, before)
-        self.exchange(old, oriented)
-        if accept:
+        before = [self.T[k] for k in old]
+        if all(self.allowed(t) for t in oriented) and self.raises_quality(oriented, before):
+            self.exchange(old, oriented)
+            self.clock += 1
+            for t in before + oriented:
+                for i, j in _EDGE_PAIRS:
+                    self.changed[_skey((t[i], t[j]))] = self.clock
             return True
-        # the rollback of a trial: its tets go (ids first, first + 1, ...), the old tets come back under new ids
+        self._made_and_undone(old, before, oriented)
+        valid.append((what, oriented))
+        return False
+
+    def _made_and_undone(self, old: list, before: list, oriented: list) -> None:
+        """A rejected trial: its tets made, then gone (ids first, first + 1, ...), the old tets back under new ids."""
+        first = len(self.T)
+        self.exchange(old, oriented)
         for k in range(first, first + len(oriented)):
             self.remove(k)
         for tv in before:
             self.add(tv)
-        return False
 
-    def _flip23_trial(self, f) -> bool:
-        """flip23 of face ``f`` as a trial."""
+    def _flip23_trial(self, f, valid: list | None) -> bool:
+        """flip23 of face ``f`` as a trial; ``valid`` None: the replay of a valid, rejected one."""
         key = _skey(f)
         ts = list(self.face.get(key, ()))
         if len(ts) != 2 or key in self.protected:
@@ -86,24 +107,62 @@ class SliverMesh(_FlipMesh):
         x, y, z = f
         u = [v for v in self.T[ts[0]] if v not in f][0]
         w = [v for v in self.T[ts[1]] if v not in f][0]
-        return self._trial(ts, [(u, w, x, y), (u, w, y, z), (u, w, z, x)])
+        sets = [(u, w, x, y), (u, w, y, z), (u, w, z, x)]
+        if valid is not None:
+            return self._trial(ts, sets, None, valid, f)
+        self._made_and_undone(ts, [self.T[k] for k in ts], self.replacement(ts, sets))  # tets in the order of ts now
+        return False
 
     def improve(self, k: int) -> bool:
         """Applies the first flip of tet k (a 2-3 flip of a face, then a removal of an edge: each of its
-        fans) that raises the minimum quality of the tets it replaces and makes only allowed tets."""
+        fans) that raises the minimum quality of the tets it replaces and makes only allowed tets.
+
+        Every trial reads only the tets on k's edges (its faces' two tets, its edges' rings) and looks up faces:
+        where it found none before, and since then no flip kept made or removed a tet on its edges, and the
+        faces that its edge removals looked up are there or not as they were, it finds none again after the
+        same valid trials: those are made and undone again, the rest skipped."""
         tv = self.T[k]
+        memo = self.failed.get(tv)
+        face = self.face
+        if (memo is not None and all(self.changed.get(_skey((tv[i], tv[j])), 0) <= memo[0] for i, j in _EDGE_PAIRS)
+                and all((key in face) is was for key, was in memo[1])):
+            for what, oriented in memo[2]:
+                if len(what) == 3:
+                    self._flip23_trial(what, None)
+                else:
+                    old = list(self.edge_tets(*what))
+                    self._made_and_undone(old, [self.T[j] for j in old], oriented)
+            return False
+        valid, looked_up = [], []
         for a, b, c in _FACE_LIST:
-            if self._flip23_trial((tv[a], tv[b], tv[c])):
+            if self._flip23_trial((tv[a], tv[b], tv[c]), valid):
                 return True
         for i, j in _EDGE_PAIRS:
             # a rolled-back trial leaves the same tets (as tuples) under new ids: the removals and the
             # edge's boundary, computed once, hold for every trial of the edge
-            removals = self.edge_removals(tv[i], tv[j])[1]
-            sides = None
+            ts, removals = self.edge_removals(tv[i], tv[j])
+            if not removals:
+                continue
+            sides = self._sides(ts)
+            if not self.protected.isdisjoint(sides[1]):
+                continue  # every removal destroys the faces around the edge, and one is a surface's
             for sets in removals:
-                old = list(self.edge_tets(tv[i], tv[j]))
-                if sides is None:
-                    sides = self._sides(old)
-                if self._trial(old, sets, sides):
+                if self._fan_folds(sets, sides[0]):
+                    continue
+                # replacement() looks up its new interior faces: beyond tv's edges (a flip23's hold one of them)
+                looked_up += [(key, key in face) for key in _interior_faces(sets) - sides[1]]
+                if self._trial(list(self.edge_tets(tv[i], tv[j])), sets, sides, valid, (tv[i], tv[j])):
                     return True
+        # what it read: the tets on its edges (all its trials' old tets), the faces it looked up
+        self.failed[tv] = (self.clock, looked_up, valid)
+        return False
+
+    def _fan_folds(self, sets: list, bnd: dict) -> bool:
+        """True where an edge removal's new tet is not positive, oriented as replacement() orients it (by its
+        face opposite its first vertex, on the edge's boundary): such a removal is invalid, and needs no trial."""
+        orient = self.orient
+        for s in sets:
+            face = bnd.get(_skey(s[1:]))
+            if face is not None and orient(face[0], face[2], face[1], s[0]) <= 0:
+                return True
         return False
