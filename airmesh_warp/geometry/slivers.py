@@ -62,6 +62,7 @@ class SliverMesh(_FlipMesh):
         # sliver tuple -> (clock, the faces beyond its edges' tets that it looked up and whether they were there,
         # its valid trials), where improve kept no flip
         self.failed: dict = {}
+        self.removals: dict = {}  # (u, v) -> (clock, _removals(u, v))
 
     def raises_quality(self, new: list, old: list) -> bool:
         """min quality of tets ``new`` > min quality of tets ``old`` (tuples), as tet_qualities decides it."""
@@ -90,11 +91,36 @@ class SliverMesh(_FlipMesh):
         return False
 
     def _made_and_undone(self, old: list, before: list, oriented: list) -> None:
-        """A rejected trial: its tets made, then gone (ids first, first + 1, ...), the old tets back under new ids."""
-        first = len(self.T)
-        self.exchange(old, oriented)
-        for k in range(first, first + len(oriented)):
+        """A rejected trial: tets ``old`` removed, tets ``oriented`` added (ids first, first + 1, ...) and
+        removed, the old tets added back under new ids, each set of tet ids getting the adds and discards that
+        ``exchange`` and ``remove`` would give it, in their order. The new tets' interior faces, which no tet had,
+        get sets that go again (the face dict is never iterated: its own history is no result's), and so do the
+        faces on the mesh's boundary (fresh sets, as the old tets' re-adding makes them)."""
+        T, FK, face, vert = self.T, self.FK, self.face, self.vert
+        for k in old:
             self.remove(k)
+        first = len(T)
+        ids = range(first, first + len(oriented))
+        keys = [_tet_face_keys(tv) for tv in oriented]
+        T += oriented
+        FK += keys
+        self.alive += [False] * len(oriented)
+        for k, kk in zip(ids, keys):
+            for key in kk:
+                s = face.get(key)
+                if s is not None:  # a face of the old tets' boundary, with its tet outside: the new tet's add, then discard
+                    s.add(k)
+                    s.discard(k)
+        made = {}
+        for k, tv in zip(ids, oriented):
+            for v in tv:
+                made.setdefault(v, []).append(k)
+        for v, ks in made.items():  # per vertex: the new tets' adds, then their discards, in id order
+            s = vert[v]
+            for k in ks:
+                s.add(k)
+            for k in ks:
+                s.discard(k)
         for tv in before:
             self.add(tv)
 
@@ -138,24 +164,33 @@ class SliverMesh(_FlipMesh):
             if self._flip23_trial((tv[a], tv[b], tv[c]), valid):
                 return True
         for i, j in _EDGE_PAIRS:
-            # a rolled-back trial leaves the same tets (as tuples) under new ids: the removals and the
-            # edge's boundary, computed once, hold for every trial of the edge
-            ts, removals = self.edge_removals(tv[i], tv[j])
-            if not removals:
-                continue
-            sides = self._sides(ts)
-            if not self.protected.isdisjoint(sides[1]):
-                continue  # every removal destroys the faces around the edge, and one is a surface's
-            for sets in removals:
-                if self._fan_folds(sets, sides[0]):
-                    continue
+            sides, candidates = self._removals(tv[i], tv[j])
+            for sets, interior in candidates:
                 # replacement() looks up its new interior faces: beyond tv's edges (a flip23's hold one of them)
-                looked_up += [(key, key in face) for key in _interior_faces(sets) - sides[1]]
+                looked_up += [(key, key in face) for key in interior]
                 if self._trial(list(self.edge_tets(tv[i], tv[j])), sets, sides, valid, (tv[i], tv[j])):
                     return True
         # what it read: the tets on its edges (all its trials' old tets), the faces it looked up
         self.failed[tv] = (self.clock, looked_up, valid)
         return False
+
+    def _removals(self, u: int, v: int) -> tuple:
+        """(``_sides`` of edge uv's tets, [(an edge removal whose fan does not fold, its new interior faces
+        beyond the edge's tets)]): a pure function of the tets on the edge, so kept while no kept flip changes
+        them. (A rolled-back trial leaves the same tets, as tuples, under new ids.)"""
+        edge = _skey((u, v))
+        kept = self.removals.get((u, v))
+        if kept is not None and self.changed.get(edge, 0) <= kept[0]:
+            return kept[1]
+        ts, removals = self.edge_removals(u, v)
+        sides, candidates = None, []
+        if removals:
+            sides = self._sides(ts)
+            # protected faces around the edge: every removal destroys them (invalid)
+            if self.protected.isdisjoint(sides[1]):
+                candidates = [(sets, _interior_faces(sets) - sides[1]) for sets in removals if not self._fan_folds(sets, sides[0])]
+        self.removals[(u, v)] = (self.clock, (sides, candidates))
+        return sides, candidates
 
     def _fan_folds(self, sets: list, bnd: dict) -> bool:
         """True where an edge removal's new tet is not positive, oriented as replacement() orients it (by its
