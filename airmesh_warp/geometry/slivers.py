@@ -62,7 +62,7 @@ class SliverMesh(_FlipMesh):
         # sliver tuple -> (clock, the faces beyond its edges' tets that it looked up and whether they were there,
         # its valid trials), where improve kept no flip
         self.failed: dict = {}
-        self.removals: dict = {}  # (u, v) -> (clock, _removals(u, v))
+        self.removals: dict = {}  # sorted edge -> (clock, _removals of it)
 
     def raises_quality(self, new: list, old: list) -> bool:
         """min quality of tets ``new`` > min quality of tets ``old`` (tuples), as tet_qualities decides it."""
@@ -177,20 +177,22 @@ class SliverMesh(_FlipMesh):
     def _removals(self, u: int, v: int) -> tuple:
         """(``_sides`` of edge uv's tets, [(an edge removal whose fan does not fold, its new interior faces
         beyond the edge's tets)]): a pure function of the tets on the edge, so kept while no kept flip changes
-        them. (A rolled-back trial leaves the same tets, as tuples, under new ids.)"""
+        them (a rolled-back trial leaves the same tets, as tuples, under new ids), and for both directions of
+        the edge (the ring and its fans are the same; each new tet pair lists u's tet first)."""
         edge = _skey((u, v))
-        kept = self.removals.get((u, v))
-        if kept is not None and self.changed.get(edge, 0) <= kept[0]:
-            return kept[1]
-        ts, removals = self.edge_removals(u, v)
-        sides, candidates = None, []
-        if removals:
-            sides = self._sides(ts)
-            # protected faces around the edge: every removal destroys them (invalid)
-            if self.protected.isdisjoint(sides[1]):
-                candidates = [(sets, _interior_faces(sets) - sides[1]) for sets in removals if not self._fan_folds(sets, sides[0])]
-        self.removals[(u, v)] = (self.clock, (sides, candidates))
-        return sides, candidates
+        kept = self.removals.get(edge)
+        if kept is None or self.changed.get(edge, 0) > kept[0]:
+            ts, removals = self.edge_removals(*edge)
+            sides, candidates = None, []
+            if removals:
+                sides = self._sides(ts)
+                # protected faces around the edge: every removal destroys them (invalid)
+                if self.protected.isdisjoint(sides[1]):
+                    candidates = [(sets, _interior_faces(sets) - sides[1]) for sets in removals if not self._fan_folds(sets, sides[0])]
+            kept = self.removals[edge] = (self.clock, sides, candidates)
+        if u < v:
+            return kept[1], kept[2]
+        return kept[1], [([sets[i ^ 1] for i in range(len(sets))], interior) for sets, interior in kept[2]]
 
     def _fan_folds(self, sets: list, bnd: dict) -> bool:
         """True where an edge removal's new tet is not positive, oriented as replacement() orients it (by its
