@@ -9,7 +9,7 @@ from airmesh_warp.geometry import conforming_air as ca
 from airmesh_warp.geometry.conforming_air import SLIVER_QUALITY, Surface, _RecoveryMesh, conforming_air
 from airmesh_warp.geometry.measures import tet_qualities
 from airmesh_warp.geometry.slivers import SliverMesh, tet_quality
-from airmesh_warp.geometry.tetrahedralize import _FACE_LIST, _skey, delaunay_tets
+from airmesh_warp.geometry.tetrahedralize import _FACE_LIST, _skey
 from airmesh_warp.shapes import square_sheet
 
 

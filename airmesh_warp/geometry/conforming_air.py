@@ -19,7 +19,7 @@ margin of the cloth.
 3. Caps (tets whose four vertices are one surface's and lie within two edges of each other: flat tets on
    a surface that its own bending, or the body's deformation, would invert) are flipped into tets that join
    them to a neighbouring surface where flips allow (:func:`_flip_caps_away`); slivers of the air (below
-   SLIVER_QUALITY) are flipped where a flip raises the quality (:func:`_flip_slivers`), exact signs.
+   SLIVER_QUALITY) are flipped where a flip raises the quality (:func:`_flip_slivers`, slivers.py), exact signs.
 4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
    nothing, and a deforming body would invert them itself), the caps left, tets that reach farther than
    ``margin`` from the cloth (measured at the corners, edge midpoints and centroid), and slivers left flat

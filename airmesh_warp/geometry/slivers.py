@@ -1,11 +1,16 @@
 """The conforming air's sliver flips (step 3 of conforming_air.py): each sliver's flips are tried in turn, the first
 that raises the minimum quality of the tets it replaces and makes only allowed tets is kept.
 
-A trial is judged before it changes the mesh (:meth:`_FlipMesh.replacement`, scalar qualities), so that an
-invalid or rejected one builds nothing. A valid but rejected one still makes and undoes its tets, set for set
-as a trial and its rollback did: the flips' results follow the iteration order of the mesh's small sets of tet
-ids (a face's two tets, an edge's tets), and that order depends on each set's history, so the same history
-gives the same tets, row for row, as the build before this module (BENCHMARKS.md, "Real garments' sizes").
+The result is the trial-and-rollback algorithm's, tet for tet (each trial made, judged, undone), but cheaper:
+
+* a trial is judged before it changes the mesh (:meth:`_FlipMesh.replacement`, scalar qualities), and an edge
+  removal whose fan folds (a new tet not positive) is no trial at all;
+* a valid but rejected trial still makes and undoes its tets, set for set (``_made_and_undone``): the flips'
+  results follow the iteration order of the mesh's small sets of tet ids (a face's two tets, an edge's tets),
+  and that order depends on each set's history, so the same history gives the same tets;
+* an edge's removals are kept while no kept flip changes its tets, and a sliver where no flip was kept is
+  replayed (its valid trials made and undone again, the rest skipped) while nothing it read has changed.
+(BENCHMARKS.md, "Real garments' sizes".)
 """
 
 from __future__ import annotations
@@ -20,9 +25,9 @@ from .tetrahedralize import _FACE_LIST, _FlipMesh, _skey, _tet_face_keys
 _EDGE_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 _QUALITY_SCALE = 12.0 / math.sqrt(2.0) / 6.0
 
-# The scalar quality differs from tet_qualities' (numpy's order of sums) by rounding only: at most some
-# 1e-13 (a six-volume's rounding, 10 eps times the product of three edges, over l_rms^3, times 42). Closer
-# minima than this are compared on tet_qualities itself, so every decision is the vectorized one's.
+# The scalar quality differs from tet_qualities' (numpy's order of sums) by rounding only: about 1e-13 at
+# most (a six-volume's rounding, some 10 eps times the product of three edges, over l_rms^3, times 42). Closer
+# minima than this are compared on tet_qualities itself, so that every decision is the vectorized one's.
 QUALITY_TIE = 1e-9
 
 
