@@ -92,7 +92,7 @@ def test_a_rejected_trial_leaves_the_sets_of_its_trial_and_rollback(sliver_input
             if oriented is None:
                 continue
             before = [emulated.T[j] for j in ts]
-            emulated._made_and_undone(ts, before, oriented)
+            emulated._made_and_undone(ts, oriented)
             first = len(literal.T)
             literal.exchange(ts, oriented)
             for j in range(first, first + len(oriented)):

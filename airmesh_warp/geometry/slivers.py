@@ -72,9 +72,15 @@ class SliverMesh(_FlipMesh):
     def raises_quality(self, new: list, old: list) -> bool:
         """min quality of tets ``new`` > min quality of tets ``old`` (tuples), as tet_qualities decides it."""
         P = self.P
-        q_new, q_old = min(tet_quality(P, t) for t in new), min(tet_quality(P, t) for t in old)
-        if abs(q_new - q_old) > QUALITY_TIE:
-            return q_new > q_old
+        q_old = min(tet_quality(P, t) for t in old)
+        near = False
+        for t in new:
+            q = tet_quality(P, t)
+            if q < q_old - QUALITY_TIE:
+                return False
+            near = near or q <= q_old + QUALITY_TIE
+        if not near:
+            return True
         return tet_qualities(self.points, np.asarray(new, np.int64)).min() > tet_qualities(self.points, np.asarray(old, np.int64)).min()
 
     def _trial(self, old: list, new_sets: list, sides, valid: list, what) -> bool:
@@ -91,43 +97,56 @@ class SliverMesh(_FlipMesh):
                 for i, j in _EDGE_PAIRS:
                     self.changed[_skey((t[i], t[j]))] = self.clock
             return True
-        self._made_and_undone(old, before, oriented)
+        self._made_and_undone(old, oriented)
         valid.append((what, oriented))
         return False
 
-    def _made_and_undone(self, old: list, before: list, oriented: list) -> None:
+    def _made_and_undone(self, old: list, oriented: list) -> None:
         """A rejected trial: tets ``old`` removed, tets ``oriented`` added (ids first, first + 1, ...) and
         removed, the old tets added back under new ids, each set of tet ids getting the adds and discards that
         ``exchange`` and ``remove`` would give it, in their order. The new tets' interior faces, which no tet had,
         get sets that go again (the face dict is never iterated: its own history is no result's), and so do the
         faces on the mesh's boundary (fresh sets, as the old tets' re-adding makes them)."""
-        T, FK, face, vert = self.T, self.FK, self.face, self.vert
-        for k in old:
-            self.remove(k)
+        T, FK, alive, face, vert = self.T, self.FK, self.alive, self.face, self.vert
+        for k in old:  # self.remove(k), inlined
+            alive[k] = False
+            for key in FK[k]:
+                s = face[key]
+                s.discard(k)
+                if not s:
+                    del face[key]
+            for v in T[k]:
+                vert[v].discard(k)
         first = len(T)
         ids = range(first, first + len(oriented))
         keys = [_tet_face_keys(tv) for tv in oriented]
         T += oriented
         FK += keys
-        self.alive += [False] * len(oriented)
+        alive += [False] * len(oriented)
         for k, kk in zip(ids, keys):
             for key in kk:
                 s = face.get(key)
                 if s is not None:  # a face of the old tets' boundary, with its tet outside: the new tet's add, then discard
                     s.add(k)
                     s.discard(k)
-        made = {}
+        # per vertex: the new tets' adds, then their discards, in id order (other sets' operations commute)
         for k, tv in zip(ids, oriented):
             for v in tv:
-                made.setdefault(v, []).append(k)
-        for v, ks in made.items():  # per vertex: the new tets' adds, then their discards, in id order
-            s = vert[v]
-            for k in ks:
-                s.add(k)
-            for k in ks:
-                s.discard(k)
-        for tv in before:
-            self.add(tv)
+                vert[v].add(k)
+        for k, tv in zip(ids, oriented):
+            for v in tv:
+                vert[v].discard(k)
+        k = len(T)
+        for j in old:  # self.add(T[j]), inlined, with the face keys FK[j] it had
+            tv, kk = T[j], FK[j]
+            T.append(tv)
+            FK.append(kk)
+            alive.append(True)
+            for key in kk:
+                face[key].add(k)
+            for v in tv:
+                vert[v].add(k)
+            k += 1
 
     def _flip23_trial(self, f, valid: list | None) -> bool:
         """flip23 of face ``f`` as a trial; ``valid`` None: the replay of a valid, rejected one."""
@@ -141,7 +160,7 @@ class SliverMesh(_FlipMesh):
         sets = [(u, w, x, y), (u, w, y, z), (u, w, z, x)]
         if valid is not None:
             return self._trial(ts, sets, None, valid, f)
-        self._made_and_undone(ts, [self.T[k] for k in ts], self.replacement(ts, sets))  # tets in the order of ts now
+        self._made_and_undone(ts, self.replacement(ts, sets))  # tets in the order of ts now
         return False
 
     def improve(self, k: int) -> bool:
@@ -162,7 +181,7 @@ class SliverMesh(_FlipMesh):
                     self._flip23_trial(what, None)
                 else:
                     old = list(self.edge_tets(*what))
-                    self._made_and_undone(old, [self.T[j] for j in old], oriented)
+                    self._made_and_undone(old, oriented)
             return False
         valid, looked_up = [], []
         for a, b, c in _FACE_LIST:
