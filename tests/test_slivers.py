@@ -143,3 +143,17 @@ def test_the_sliver_flips_are_the_trial_and_rollback_ones_tet_for_tet(sliver_inp
     new = ca._flip_slivers(*sliver_input)
     assert len(new) != len(tets) or not np.array_equal(new, tets)  # flips happened
     assert np.array_equal(new, _reference_flip_slivers(*sliver_input))
+
+
+def test_bench_garments_times_a_scene_files_build():
+    """bench_garments' --scene-file rows: a 3D scene file's build, phase by phase (the shipped drape: 418 particles)."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("bench_garments", root / "benchmarks" / "bench_garments.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    row = bench.measure("drape_on_ball.toml", 0, "cpu", str(root / "scenes" / "data" / "drape_on_ball.toml"))
+    assert row["size"] == "drape_on_ball.toml" and row["particles"] == 418 and row["air_tets"] > 0
+    assert row["slivers_s"] > 0.0 and row["air_s"] > row["slivers_s"]
