@@ -52,11 +52,11 @@ def two_cloth_file(directory: str, turn: float) -> str:
     c, s = np.cos(turn), np.sin(turn)
     points = np.c_[c * gx.ravel() - s * gz.ravel(), np.full(n * n, 0.18), s * gx.ravel() + c * gz.ravel()]
     a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
-    meshio.write_points_cells(os.path.join(directory, "over.obj"), points, [("triangle", np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]]))])
+    meshio.write_points_cells(os.path.join(directory, f"over_{turn}.obj"), points, [("triangle", np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]]))])
     path = os.path.join(directory, f"two_cloths_{turn}.toml")
     with open(path, "w") as f:
         f.write(f'name = "two_cloths"\ndimension = 3\n[[cloth]]\nname = "under"\nmesh = "{_data("drape_cloth.obj")}"\n'
-                f'[[cloth]]\nname = "over"\nmesh = "over.obj"\n[[collider]]\nname = "ball"\nmesh = "{_data("drape_ball.obj")}"\n')
+                f'[[cloth]]\nname = "over"\nmesh = "over_{turn}.obj"\n[[collider]]\nname = "ball"\nmesh = "{_data("drape_ball.obj")}"\n')
     return path
 
 
