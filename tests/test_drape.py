@@ -1,5 +1,6 @@
 """A cloth draped over a ball from files (scenes/data/drape_on_ball.toml): the default air reaches the ball's far
-side, so the drape does not pass through it; a margin that leaves the ball bare is warned about at build."""
+side, so the drape does not pass through it; a margin that leaves the ball bare is warned about at build. Two
+cloths over it, a pinned curtain it swings into."""
 
 import os
 
@@ -33,12 +34,17 @@ def test_drape_on_ball_is_clean_every_frame_and_hangs_below_the_equator():
     assert np.linalg.norm(x, axis=1).min() > 0.1  # outside the ball (radius 0.1 m at the origin)
 
 
+def _grid_triangles(n):
+    """The triangles of an n x n grid of vertices (row-major), two per square."""
+    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    return np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]])
+
+
 def _sheet_over_ball(n=6, size=0.4, y=0.13, radius=0.1):
     xs = np.linspace(-size / 2, size / 2, n)
     gx, gz = np.meshgrid(xs, xs)
     cloth = np.c_[gx.ravel(), np.full(n * n, y), gz.ravel()]
-    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
-    tris = np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]])
+    tris = _grid_triangles(n)
     octa = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float) * radius
     ball = np.array([[0, 4, 2], [4, 1, 2], [1, 5, 2], [5, 0, 2], [4, 0, 3], [1, 4, 3], [5, 1, 3], [0, 5, 3]]) + n * n
     return np.vstack([cloth, octa]), [Surface("cloth 'c'", 0, n * n, tris, True), Surface("collider 'b'", n * n, 6, ball, False)]
@@ -88,8 +94,7 @@ def _curtain_files(tmp_path, n=12, z=0.15):
 
     xs = np.linspace(-0.3, 0.3, n)
     gx, gy = np.meshgrid(xs, xs[::-1])
-    a = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
-    tris = np.concatenate([np.c_[a, a + 1, a + n], np.c_[a + 1, a + n + 1, a + n]])
+    tris = _grid_triangles(n)
     meshio.write_points_cells(str(tmp_path / "curtain.obj"), np.c_[gx.ravel(), gy.ravel(), np.full(n * n, z)], [("triangle", tris)])
     (tmp_path / "drape_ball.obj").write_text(open(os.path.join(DATA, "drape_ball.obj")).read())
     (tmp_path / "curtain.toml").write_text(
@@ -113,3 +118,35 @@ def test_a_pinned_curtain_that_a_ball_swings_into_is_clean_every_frame(tmp_path)
         reach.append((x[ball.start : ball.start + ball.count, 2].mean(), x[curtain.indices, 2].max()))
     ball_z, curtain_z = np.max(reach, axis=0)
     assert ball_z > 0.3 and curtain_z > ball_z + 0.1  # the ball swung through the curtain's plane, pushing it out
+
+
+def _two_cloth_files(tmp_path, n_under=12, n_over=10, turn=0.4):
+    """The shipped ball under a 0.6 m cloth of n_under x n_under vertices (y = 0.15) and a 0.5 m one of n_over x
+    n_over above it (y = 0.18), turned ``turn`` rad about +Y; no [air] margin."""
+    import meshio
+
+    c, s = np.cos(turn), np.sin(turn)
+    for name, n, size, y, (u, w) in (("under", n_under, 0.6, 0.15, (1.0, 0.0)), ("over", n_over, 0.5, 0.18, (c, s))):
+        xs = np.linspace(-size / 2, size / 2, n)
+        gx, gz = np.meshgrid(xs, xs)
+        points = np.c_[u * gx.ravel() - w * gz.ravel(), np.full(n * n, y), w * gx.ravel() + u * gz.ravel()]
+        meshio.write_points_cells(str(tmp_path / f"{name}.obj"), points, [("triangle", _grid_triangles(n))])
+    (tmp_path / "drape_ball.obj").write_text(open(os.path.join(DATA, "drape_ball.obj")).read())
+    (tmp_path / "two.toml").write_text('dimension = 3\n[[cloth]]\nname = "under"\nmesh = "under.obj"\n[[cloth]]\nname = "over"\n'
+                                       'mesh = "over.obj"\n[[collider]]\nname = "ball"\nmesh = "drape_ball.obj"\n')
+    return tmp_path / "two.toml"
+
+
+def test_two_cloths_over_the_ball_hang_past_its_bottom_clean_every_frame(tmp_path):
+    """A cloth under a second one hangs less far than alone (docs/LIMITS.md, "A drape over a ball": the pressed
+    air's friction between the cloths and air tets at their minimum between them hold it), but past the ball's
+    bottom (y = -0.1) and clean by the exact check every frame."""
+    scene = load_scene(str(_two_cloth_files(tmp_path)))
+    sim = Simulation(scene, scene.resolve({"frames": 40}), device="cpu")
+    under, over = sim.model.objects
+    for _ in range(40):
+        m = sim.step_frame()
+        assert m.intersections == 0 and m.inverted == 0, m
+    x = sim.positions()
+    assert x[under.indices, 1].min() < -0.15 and x[over.indices, 1].min() < -0.1, (x[under.indices, 1].min(), x[over.indices, 1].min())
+    assert np.linalg.norm(x[np.r_[under.indices, over.indices]], axis=1).min() > 0.1  # outside the ball (radius 0.1 m)
