@@ -52,16 +52,23 @@ def measure(name: str, margin: str, frames: int, device: str) -> dict:
     finally:
         os.remove(path)
     sim = Simulation(scene, values, device=device, model=builder.finalize(device, min_area_fraction=values["min_area_fraction"]))
+    run = run_checked(sim, frames)
+    cloth = sim.positions()[sim.model.objects[0].indices]
+    return {"scene": name, "margin": margin, "margin_m": round(builder.air_margin, 4), "air_tets": sim.model.air.count, "build_s": round(build_s, 3),
+            **run, "cloth_y_min": round(float(cloth[:, 1].min()), 4)}
+
+
+def run_checked(sim, frames: int) -> dict:
+    """Steps ``frames`` frames (the exact check and inverted count as the settings say: every frame by default):
+    ms per frame, the most inverted tets in a frame, intersecting pairs summed over frames, frames with either."""
     inverted = pairs = bad = 0
     t = time.perf_counter()
     for _ in range(frames):
         m = sim.step_frame()
         inverted, pairs, bad = max(inverted, m.inverted), pairs + m.intersections, bad + bool(m.inverted or m.intersections)
     wall = time.perf_counter() - t
-    cloth = sim.positions()[sim.model.objects[0].indices]
-    return {"scene": name, "margin": margin, "margin_m": round(builder.air_margin, 4), "air_tets": sim.model.air.count, "build_s": round(build_s, 3),
-            "ms_per_frame": round(1000.0 * wall / frames, 1), "frames": frames, "max_inverted": inverted,
-            "intersections": pairs, "frames_failing": bad, "cloth_y_min": round(float(cloth[:, 1].min()), 4)}
+    return {"ms_per_frame": round(1000.0 * wall / frames, 1), "frames": frames, "max_inverted": inverted, "intersections": pairs,
+            "frames_failing": bad}
 
 
 def main() -> None:

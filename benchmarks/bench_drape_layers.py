@@ -21,10 +21,10 @@ import os
 import platform
 import statistics
 import tempfile
-import time
 
 import numpy as np
 from airmesh_warp.tools.bench import git_commit
+from bench_air_margin import run_checked
 
 FLIPS = {"quality_floor": 0.02, "flip_quality": 0.3}
 CONFIGS = {
@@ -74,17 +74,11 @@ def measure(scene_name: str, path: str, config: str, frames: int, device: str) -
         owner = sim.solver._owner.numpy()
         owner[owner < len(sim.model.objects)] = 0
         sim.solver._owner.assign(owner)
-    inverted = pairs = bad = 0
-    t = time.perf_counter()
-    for _ in range(frames):
-        m = sim.step_frame()
-        inverted, pairs, bad = max(inverted, m.inverted), pairs + m.intersections, bad + bool(m.inverted or m.intersections)
-    wall = time.perf_counter() - t
+    run = run_checked(sim, frames)
     x = sim.positions()
     objects = sim.model.objects
     under = x[objects[0].indices]
-    row = {"scene": scene_name, "config": config, "frames": frames, "ms_per_frame": round(1000.0 * wall / frames, 1),
-           "max_inverted": inverted, "intersections": pairs, "frames_failing": bad,
+    row = {"scene": scene_name, "config": config, **run,
            "under_lowest": round(float(under[:, 1].min()), 3), "under_hem": round(float(under[_hem(16), 1].mean()), 3),
            "top": [round(float(x[o.indices, 1].max()), 3) for o in objects]}
     if len(objects) > 1:
