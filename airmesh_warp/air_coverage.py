@@ -1,6 +1,5 @@
 """How far a scene file's conforming air reaches: the default ``[air] margin`` derived from the scene, the
-build's warning about colliders whose triangles the air leaves uncovered, and the air tets that no simulated
-vertex moves (pinned cloth against a collider), which are dropped.
+build's warning about colliders whose triangles the air leaves uncovered.
 
 The air reaches only ``margin`` from the cloth (geometry/conforming_air.py): a collider triangle farther away
 is a face of no air tet, and cloth that later reaches it is not kept out (a drape over a ball went through
@@ -14,9 +13,8 @@ import sys
 
 import numpy as np
 
-from .errors import InputError
 from .geometry.conforming_air import Surface, _distances
-from .geometry.tets import face_keys, tet_faces
+from .geometry.tetrahedralize import check_conforming
 
 # A scene without colliders (cloth alone): the margin of the README's example, air around the cloth only.
 CLOTH_ONLY_MARGIN = 0.05
@@ -51,13 +49,13 @@ def uncovered_colliders(points: np.ndarray, surfaces: list[Surface], air_tets: n
     cloth = np.concatenate([p[s.start : s.start + s.count] for s in surfaces if s.free])
     across = [a for a in range(3) if a != up]
     lo, hi = cloth[:, across].min(axis=0), cloth[:, across].max(axis=0)
-    kept = face_keys(tet_faces(air_tets))
     rows = []
     for s in surfaces:
         if s.free:
             continue
         centroids = p[s.triangles].mean(axis=1)
-        bare = ~np.isin(face_keys(s.triangles), kept)
+        bare = np.zeros(len(s.triangles), bool)
+        bare[check_conforming(air_tets, s.triangles)] = True
         bare &= ((centroids[:, across] >= lo) & (centroids[:, across] <= hi)).all(axis=1)
         if not bare.any():
             continue
@@ -76,24 +74,3 @@ def warn_uncovered(rows: list[dict], margin: float, explicit: bool) -> None:
         print(f"warning: {r['what']}: {100.0 * r['count'] / r['total']:.0f} % of its triangles ({r['count']} of {r['total']}) have no air "
               f"(beyond [air] margin {margin:g} m of the cloth: {r['nearest']:.2g}-{r['farthest']:.2g} m from it); cloth that reaches "
               f"them is not kept out: {advice}", file=sys.stderr)
-
-
-def without_kinematic_tets(tets: np.ndarray, cut_faces: np.ndarray, surfaces: list[Surface], pinned: np.ndarray):
-    """(tets, cut_faces) without the air tets all of whose vertices are kinematic: a collider's or a cloth's
-    ``pinned`` (global ids). The conforming air cuts those of colliders alone; with pinned cloth vertices they
-    constrain nothing either, and a moving collider inverts them (a curtain's pinned top row that a ball swings
-    into: up to 12 inverted tets, each such frame redone up to 64 substeps; docs/LIMITS.md). A surface triangle
-    they leave without air joins ``cut_faces`` (model3d's conformity check)."""
-    moving = np.zeros(max(s.start + s.count for s in surfaces), bool)
-    for s in surfaces:
-        moving[s.start : s.start + s.count] = s.free
-    moving[np.asarray(pinned, dtype=np.int64)] = False
-    keep = moving[tets].any(axis=1)
-    if keep.all():
-        return tets, cut_faces
-    if not keep.any():
-        raise InputError("no air tetrahedron has a vertex that moves: the cloth near the colliders is all pinned")
-    required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
-    keys = face_keys(required)
-    bare = np.isin(keys, face_keys(tet_faces(tets[~keep]))) & ~np.isin(keys, face_keys(tet_faces(tets[keep])))
-    return tets[keep], np.concatenate([cut_faces, required[bare]])

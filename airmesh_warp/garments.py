@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .air_coverage import default_margin, uncovered_colliders, warn_uncovered, without_kinematic_tets
+from .air_coverage import default_margin, uncovered_colliders, warn_uncovered
 from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
@@ -94,7 +94,7 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
     air_coverage.default_margin, out to every collider). ``on_air(points, surfaces, tets, margin)``, when
     given, sees the air that was built (the scene file's coverage warning)."""
     b = SceneBuilder(name, dimension=3)
-    parts, surfaces, pinned_ids = [], [], []
+    parts, surfaces = [], []
     for g in garments:
         what = f"cloth '{g.name}'"
         check_surface(what, g.mesh.source, g.mesh.points, g.mesh.triangles)
@@ -104,8 +104,7 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         o = b.add_sheet(g.name, g.mesh.points, g.mesh.triangles, g.density, g.stretch_compliance, g.bend_compliance,
                         pinned=pinned, velocity=g.velocity)
         parts.append((what, g.mesh.source, o.start, g.mesh.triangles))
-        surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True))
-        pinned_ids.append(o.start + pinned)
+        surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True, pinned=o.start + pinned))
     for body in bodies:
         what = f"collider '{body.name}'"
         check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles, closed=True)
@@ -125,10 +124,9 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         margin = default_margin(points, surfaces)
     air = conforming_air(points, surfaces, margin)
     b.air_margin = margin  # the margin used [m] (the benchmarks report it)
-    tets, cut_faces = without_kinematic_tets(air.tets, air.cut_faces, surfaces, np.concatenate(pinned_ids))
-    b.add_air_tets(tets, cut_faces=cut_faces)
+    b.add_air_tets(air.tets, cut_faces=air.cut_faces)
     if on_air is not None:
-        on_air(points, surfaces, tets, margin)
+        on_air(points, surfaces, air.tets, margin)
     return b
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from .geometry.intersections import find_segment_intersections
 from .geometry.intersections3d import find_triangle_intersections
-from .geometry.tets import face_keys, tet_faces
+from .geometry.tetrahedralize import check_conforming
 
 
 @dataclass
@@ -33,21 +33,17 @@ class IntersectionReport:
         return ", ".join(named) + (f" and {more} more" if more > 0 else "")
 
 
-def _keys_of(elements: np.ndarray, dimension: int) -> np.ndarray:
-    """Sorted keys of the air's faces (3D) or edges (2D)."""
-    e = np.asarray(elements, dtype=np.int64)
+def _covered(elements: np.ndarray, air: np.ndarray, dimension: int) -> np.ndarray:
+    """Per boundary element: whether it is a face (3D: tetrahedralize.check_conforming) or an edge (2D) of an
+    air element."""
+    covered = np.ones(len(elements), bool)
     if dimension == 3:
-        return np.unique(face_keys(tet_faces(e)))
-    edges = np.sort(np.concatenate([e[:, [0, 1]], e[:, [1, 2]], e[:, [2, 0]]]), axis=1)
-    return np.unique(edges[:, 0] * (1 << 31) + edges[:, 1])
-
-
-def _element_keys(elements: np.ndarray, dimension: int) -> np.ndarray:
-    e = np.asarray(elements, dtype=np.int64)
-    if dimension == 3:
-        return face_keys(e)
-    e = np.sort(e, axis=1)
-    return e[:, 0] * (1 << 31) + e[:, 1]
+        covered[check_conforming(air, elements)] = False
+        return covered
+    a = np.asarray(air, dtype=np.int64)
+    edges = np.sort(np.concatenate([a[:, [0, 1]], a[:, [1, 2]], a[:, [2, 0]]]), axis=1)
+    e = np.sort(np.asarray(elements, dtype=np.int64), axis=1)
+    return np.isin(e[:, 0] * (1 << 31) + e[:, 1], edges[:, 0] * (1 << 31) + edges[:, 1])
 
 
 def intersection_report(model, positions: np.ndarray, frame: int) -> IntersectionReport:
@@ -64,7 +60,7 @@ def intersection_report(model, positions: np.ndarray, frame: int) -> Intersectio
     owner = np.asarray(owner, dtype=np.int64)
     counts = Counter((min(owner[i], owner[j]), max(owner[i], owner[j])) for i, j in pairs)  # objects come before colliders
     by_owners = [(names[a], names[b], n) for (a, b), n in sorted(counts.items(), key=lambda g: (-g[1], g[0]))]
-    covered = np.isin(_element_keys(elements, model.dimension), _keys_of(model.air.elements, model.dimension))
+    covered = _covered(elements, model.air.elements, model.dimension)
     without_air = int(np.sum(~(covered[pairs[:, 0]] & covered[pairs[:, 1]]))) if len(pairs) else 0
     return IntersectionReport(frame, len(pairs), by_owners, without_air)
 

@@ -33,7 +33,7 @@ for the model's conformity check (model3d.air_tets), which would otherwise take 
 from __future__ import annotations
 
 import gc
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
@@ -42,8 +42,7 @@ from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .measures import tet_qualities
 from .slivers import SliverMesh
-from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, face_keys,
-                             nonpositive_tets, tet_faces)
+from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, nonpositive_tets)
 
 _EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 
@@ -51,13 +50,15 @@ _EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 @dataclass
 class Surface:
     """One surface of the scene: ``what`` names it in messages ("cloth 'shirt'"), ``triangles`` (f, 3) are
-    global vertex ids ``start .. start + count - 1``, ``free``: a simulated cloth (else kinematic)."""
+    global vertex ids ``start .. start + count - 1``, ``free``: a simulated cloth (else kinematic); ``pinned``:
+    a cloth's vertices that do not move (global ids), kinematic as a collider's are."""
 
     what: str
     start: int
     count: int
     triangles: np.ndarray
     free: bool
+    pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 @dataclass
@@ -425,10 +426,15 @@ def _conforming_air(points, surfaces: list[Surface], margin: float) -> Conformin
     tets = _flip_slivers(allp, tets, required, free, owner, n)
     total = len(tets)
     tets = tets[(tets < n).all(axis=1)]
-    tets = tets[free[tets].any(axis=1)]
+    # an air tet with no vertex that moves (a collider's and a cloth's pinned ones only) constrains nothing, and a
+    # moving collider inverts it (a ball swinging into a curtain pinned by its top row: docs/LIMITS.md)
+    moving = free.copy()
+    for s in surfaces:
+        moving[np.asarray(s.pinned, dtype=np.int64)] = False
+    tets = tets[moving[tets].any(axis=1)]
     tets = tets[~_caps(tets, surfaces, owner)]
     if len(tets) == 0:
-        raise InputError("no air tetrahedron joins two surfaces or two parts of one: the air mesh is empty")
+        raise InputError("no air tetrahedron joins two surfaces or two parts of one with a vertex that moves (a cloth's, not pinned): the air mesh is empty")
     corners = p[tets]
     queries = np.concatenate([corners, 0.5 * (corners[:, _EDGES[:, 0]] + corners[:, _EDGES[:, 1]]), corners.mean(axis=1, keepdims=True)], axis=1)
     reach = _distances(p, surfaces, queries.reshape(-1, 3), 2.0 * margin).reshape(len(tets), -1).max(axis=1)
@@ -439,6 +445,5 @@ def _conforming_air(points, surfaces: list[Surface], margin: float) -> Conformin
     tets = np.delete(tets, flat, axis=0)
     if len(tets) == 0:
         raise InputError(f"no air tetrahedron lies within the margin {margin:g} m of the cloth: a larger margin")
-    kept = face_keys(tet_faces(tets))
-    cut = required[~np.isin(face_keys(required), kept)]
+    cut = required[check_conforming(tets, required)]
     return ConformingAir(tets, cut, total, tie_break)
