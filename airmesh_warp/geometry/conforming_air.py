@@ -20,8 +20,8 @@ margin of the cloth.
    a surface that its own bending, or the body's deformation, would invert) are flipped into tets that join
    them to a neighbouring surface where flips allow (:func:`_flip_caps_away`); slivers of the air (below
    SLIVER_QUALITY) are flipped where a flip raises the quality (:func:`_flip_slivers`, slivers.py), exact signs.
-4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (they constrain
-   nothing, and a deforming body would invert them itself), the caps left, tets that reach farther than
+4. The cut, tet by tet: the box corners' tets go; so do tets of kinematic vertices only (a collider's, a cloth's
+   ``pinned``: they constrain nothing, and a deforming body would invert them itself), the caps left, tets that reach farther than
    ``margin`` from the cloth (measured at the corners, edge midpoints and centroid), and slivers left flat
    (below FLAT_QUALITY, or not positive on the float32 points: such as the tie-break's flat tets).
 
