@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-
 import warp as wp
 
 from . import block_solver
@@ -61,13 +60,13 @@ def locality_order(elements: np.ndarray) -> np.ndarray:
     return np.argsort(np.asarray(elements).min(axis=1), kind="stable").astype(np.int32)
 
 
-
 class Chebyshev(NamedTuple):
     """chebyshev_rho > 0: the last two accelerated iterates, the weights of a substep's sweeps (None: plain)."""
     last: wp.array
     older: wp.array
     iterations: list
     passes: list
+
 
 class Solver:
     def __init__(self, model: Model, settings: SolverSettings | None = None):
