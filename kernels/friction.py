@@ -42,6 +42,67 @@ def element_grad(t: wp.vec4i, slot: int, x: wp.array(dtype=wp.vec3)):
     return air_tet_grad(slot, x[t[0]], x[t[1]], x[t[2]], x[t[3]])
 
 
+CONTACT_GAP_RATIO = wp.constant(4.0)
+
+
+@wp.func
+def smallest_height(t: wp.vec3i, x: wp.array(dtype=wp.vec3)):
+    """A pressed air triangle's smallest height: twice its area over its longest edge."""
+    a, b, c = x[t[0]], x[t[1]], x[t[2]]
+    longest = wp.max(wp.length(b - a), wp.max(wp.length(c - b), wp.length(a - c)))
+    return wp.abs(air_triangle_c(a, b, c)) / wp.max(longest, 1.0e-30)
+
+
+@wp.func
+def smallest_height(t: wp.vec4i, x: wp.array(dtype=wp.vec3)):
+    """A pressed air tet's smallest height: the least distance of a vertex to its opposite face's plane or of an
+    edge to its opposite edge's line (six times the volume over twice a face's area or over the edges' cross)."""
+    a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
+    v6 = wp.abs(air_tet_c(a, b, c, d))
+    big = wp.max(wp.length(wp.cross(c - b, d - b)), wp.max(wp.length(wp.cross(c - a, d - a)),
+                 wp.max(wp.length(wp.cross(b - a, d - a)), wp.length(wp.cross(b - a, c - a)))))
+    big = wp.max(big, wp.max(wp.length(wp.cross(b - a, d - c)), wp.max(wp.length(wp.cross(c - a, d - b)), wp.length(wp.cross(d - a, c - b)))))
+    return v6 / wp.max(big, 1.0e-30)
+
+
+@wp.func
+def owners_gap(t: wp.vec3i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
+    """A pressed air triangle of two owners: the distance of the lone owner's vertex to the other's edge line.
+    Three owners: 0 (every pair is a contact)."""
+    gap = float(0.0)
+    for k in range(3):
+        i, j = t[(k + 1) % 3], t[(k + 2) % 3]
+        if owner[i] == owner[j] and owner[t[k]] != owner[i]:
+            edge = x[j] - x[i]
+            gap = wp.abs(air_triangle_c(x[t[k]], x[i], x[j])) / wp.max(wp.length(edge), 1.0e-30)
+    return gap
+
+
+@wp.func
+def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
+    """A pressed air tet of two owners: the distance between their parts, a lone vertex to the other's face
+    plane (1 + 3) or the two edges' lines (2 + 2). Three or four owners: 0 (every pair is a contact)."""
+    a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
+    o0, o1, o2, o3 = owner[t[0]], owner[t[1]], owner[t[2]], owner[t[3]]
+    v6 = wp.abs(air_tet_c(a, b, c, d))
+    gap = float(0.0)
+    if o1 == o2 and o2 == o3 and o0 != o1:
+        gap = v6 / wp.max(wp.length(wp.cross(c - b, d - b)), 1.0e-30)
+    elif o0 == o2 and o2 == o3 and o1 != o0:
+        gap = v6 / wp.max(wp.length(wp.cross(c - a, d - a)), 1.0e-30)
+    elif o0 == o1 and o1 == o3 and o2 != o0:
+        gap = v6 / wp.max(wp.length(wp.cross(b - a, d - a)), 1.0e-30)
+    elif o0 == o1 and o1 == o2 and o3 != o0:
+        gap = v6 / wp.max(wp.length(wp.cross(b - a, c - a)), 1.0e-30)
+    elif o0 == o1 and o2 == o3:
+        gap = v6 / wp.max(wp.length(wp.cross(b - a, d - c)), 1.0e-30)
+    elif o0 == o2 and o1 == o3:
+        gap = v6 / wp.max(wp.length(wp.cross(c - a, d - b)), 1.0e-30)
+    elif o0 == o3 and o1 == o2:
+        gap = v6 / wp.max(wp.length(wp.cross(d - a, c - b)), 1.0e-30)
+    return gap
+
+
 @wp.struct
 class Friction:
     """The contact friction's inputs and per-element results: ``rows`` the air's incidence rows (incidence.py),
@@ -80,6 +141,8 @@ def mark_contact(e: int, elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp
         return  # air along one object's own boundary or surface is no contact
     if element_c(t, p.x) >= f.factor * c_min[e]:
         return
+    if owners_gap(t, f.owner, p.x) > CONTACT_GAP_RATIO * smallest_height(t, p.x):
+        return  # pressed across one object's own fold, not between its owners (a far vertex of another's rides along)
     momentum = wp.vec3(0.0)
     mass = float(0.0)
     v_kin = wp.vec3(0.0)
