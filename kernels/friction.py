@@ -68,7 +68,7 @@ def smallest_height(t: wp.vec4i, x: wp.array(dtype=wp.vec3)):
 @wp.func
 def owners_gap(t: wp.vec3i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
     """A pressed air triangle of two owners: the distance of the lone owner's vertex to the other's edge line.
-    Three owners: 0 (every pair is a contact)."""
+    One or three owners: 0."""
     gap = float(0.0)
     for k in range(3):
         i, j = t[(k + 1) % 3], t[(k + 2) % 3]
@@ -81,7 +81,7 @@ def owners_gap(t: wp.vec3i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=w
 @wp.func
 def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
     """A pressed air tet of two owners: the distance between their parts, a lone vertex to the other's face
-    plane (1 + 3) or the two edges' lines (2 + 2). Three or four owners: 0 (every pair is a contact)."""
+    plane (1 + 3) or the two edges' lines (2 + 2). One, three or four owners: 0."""
     a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
     o0, o1, o2, o3 = owner[t[0]], owner[t[1]], owner[t[2]], owner[t[3]]
     v6 = wp.abs(air_tet_c(a, b, c, d))
@@ -94,11 +94,11 @@ def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=w
         gap = v6 / wp.max(wp.length(wp.cross(b - a, d - a)), 1.0e-30)
     elif o0 == o1 and o1 == o2 and o3 != o0:
         gap = v6 / wp.max(wp.length(wp.cross(b - a, c - a)), 1.0e-30)
-    elif o0 == o1 and o2 == o3:
+    elif o0 == o1 and o2 == o3 and o0 != o2:
         gap = v6 / wp.max(wp.length(wp.cross(b - a, d - c)), 1.0e-30)
-    elif o0 == o2 and o1 == o3:
+    elif o0 == o2 and o1 == o3 and o0 != o1:
         gap = v6 / wp.max(wp.length(wp.cross(c - a, d - b)), 1.0e-30)
-    elif o0 == o3 and o1 == o2:
+    elif o0 == o3 and o1 == o2 and o0 != o1:
         gap = v6 / wp.max(wp.length(wp.cross(d - a, c - b)), 1.0e-30)
     return gap
 
