@@ -6,6 +6,12 @@ some), less the Coulomb part against kinematic geometry (constraints.coulomb_par
 resists sliding: a box resting on flat air triangles creeps sideways for ever, layers slide on each other
 (a sheared prism keeps its volume), and a sheet draped on a sphere slides off.
 
+A pressed element is a contact of its owners only where the gap between their parts (owners_gap: a lone vertex
+to the other's face, or edge to edge) is within CONTACT_GAP_RATIO of its smallest height (smallest_height): air
+pressed flat across one object's own fold, beside a far vertex of another (a floor's corner), is that object's
+self-contact, not a contact with the other, whose velocity it would otherwise pull the fold toward (docs/LIMITS.md,
+"A cloth folding onto itself").
+
 One thread per element decides once whether it is a pressed contact and its target (air_contact_targets);
 then one thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
 codes e * 4 + slot, ids ascending), so there are no atomics: the sums are the same on every run and device,
