@@ -392,10 +392,11 @@ class SceneBuilder(Dressing):
         inv = np.concatenate(self._inv_mass) if self._inv_mass else np.zeros(0)
         return pts, vel, inv
 
-    def finalize(self, device=None, min_area_fraction: float = 1e-3):
-        """Tessellates the air, colors the constraints and returns the device :class:`Model`."""
+    def finalize(self, device=None, min_area_fraction: float = 1e-3, air_min_height: float = 0.0):
+        """Tessellates the air, colors the constraints and returns the device :class:`Model`; the air's minimum
+        as the settings of those names say (``params.air_minimum(values)`` gives both)."""
         build = build_model3d if self.dimension == 3 else build_model
-        return build(self, device, min_area_fraction=min_area_fraction)
+        return build(self, device, min_area_fraction=min_area_fraction, air_min_height=air_min_height)
 
     # =============================================================================================
     # 3D: sheets (cloth), closed surface colliders and the air region. Used with dimension=3 only;

@@ -13,6 +13,7 @@ import warp as wp
 from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
+from .geometry.measures import air_min_fractions
 from .geometry.triangulate import air_triangles
 from .transfer import new_array, upload
 
@@ -342,7 +343,8 @@ PARALLEL_COLORING = 50_000
 
 
 def assemble_model(
-    builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float, air_coloring=None
+    builder: SceneBuilder, device, air_elements: np.ndarray, air_rest: np.ndarray, min_area_fraction: float, air_coloring=None,
+    air_min_height: float = 0.0,
 ) -> Model:
     """What 2D and 3D models share: particles, the air constraints with their minimum, object distances and
     the scripted colliders (the dimension's own parts are added by build_model / build_model3d).
@@ -377,13 +379,13 @@ def assemble_model(
         colliders=builder.colliders,
         air=_constraint_set(air_elements, air_rest, None, n, device, with_lambdas=False, coloring=air_coloring),
     )
-    set_air_minimum(model.air, np.full(len(air_elements), float(min_area_fraction)))
+    set_air_minimum(model.air, air_min_fractions(x, np.asarray(air_elements), min_area_fraction, air_min_height))
     model.distances = distance_set(builder, x, device, coloring=distance_coloring)
     model.kinematics = kinematic_set(builder, x, device)
     return model
 
 
-def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3) -> Model:
+def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3, air_min_height: float = 0.0) -> Model:
     """The 2D Model of a builder (SceneBuilder.finalize; model3d.build_model3d for 3D)."""
     device = wp.get_device(device)
     x, v, inv_mass = builder.arrays()
@@ -415,7 +417,7 @@ def build_model(builder: SceneBuilder, device=None, min_area_fraction: float = 1
     if len(air_tris) == 0 or np.any(rest_c <= 0.0):
         raise InputError(f"scene '{builder.name}': the air mesh has degenerate triangles")
 
-    model = assemble_model(builder, device, air_tris, rest_c, min_area_fraction)
+    model = assemble_model(builder, device, air_tris, rest_c, min_area_fraction, air_min_height=air_min_height)
     model.check_segments = segments
     model.check_owner = segment_owner
     model.owner_names = owner_names

@@ -105,7 +105,7 @@ def surface_triangles(model) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(tris), np.concatenate(owner)
 
 
-def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3):
+def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float = 1e-3, air_min_height: float = 0.0):
     """Tetrahedralizes the air of a 3D builder and returns the device Model (see model.build_model)."""
     device = wp.get_device(device)
     x = builder.arrays()[0]
@@ -123,7 +123,7 @@ def build_model3d(builder: SceneBuilder, device=None, min_area_fraction: float =
         rest_c = signed_six_volumes(x, tets)
         if np.any(rest_c <= 0.0) or not np.all(np.isfinite(rest_c)):
             raise InputError(f"scene '{builder.name}': the air mesh has degenerate tetrahedra")
-        model = assemble_model(builder, device, tets32, rest_c, min_area_fraction, air_coloring=early)
+        model = assemble_model(builder, device, tets32, rest_c, min_area_fraction, air_coloring=early, air_min_height=air_min_height)
     model.check_triangles, model.check_triangle_owner = surface_triangles(model)
     model.owner_names = [o.name for o in list(builder.objects) + list(builder.colliders)]
     model.layer_checks = list(builder.layer_checks)

@@ -102,6 +102,7 @@ class SolverSettings:
     damping: float = setting(0.5, "1/s", "velocity damping rate", low=0.0)
     object_min_area: float = setting(0.1, "", "2D: object triangles are kept above this fraction of their rest area by a unilateral constraint like the air's, projected with it (so a crushed body flattens instead of folding through itself; 0 = off)", low=0.0, high=0.9)
     min_area_fraction: float = setting(1e-3, "", "air elements are restored to this fraction of their rest area", low=0.0, high=0.5, batch=PER_REPLICA)
+    air_min_height: float = setting(0.0, "m", "and at most to this height of their corner across from their smallest face (edge in 2D), so that what comes to rest on an object lies within it of it, not min_area_fraction of its starting distance away (0 = off)", low=0.0, batch=PER_REPLICA)
     remesh_interval: int = setting(1, "substeps", "remesh every this many substeps (0 = off)", low=0)
     remesh_on: str = setting("auto", "", "where 2D edge flips run: device (kernels inside the captured substep loop, read back once a frame; gs only), host (candidates read back every substep, flipped in numpy), or auto: device on CUDA, host on the CPU (the two choose flips differently: docs/LIMITS.md)", choices=("auto", "host", "device"))
     remesh_lookahead: float = setting(0.0, "substeps", "flip edges also by the quality the air will have this many substeps ahead at the current velocities (0 = now only): lets contacts slide past wall vertices", low=0.0)
@@ -152,6 +153,11 @@ PARAMETER_NAMES = tuple(p.name for p in SOLVER_PARAMS)
 # Settings the merged solver of a batch applies to every replica: runs differing in one never share a batch.
 BATCH_KEY = tuple(f.name for f in _SETTING_FIELDS if f.metadata["batch"] == SHARED)
 SOLVER_MODES = _PARAM_OF_FIELD["solver"].choices
+
+
+def air_minimum(values: dict[str, Any]) -> dict[str, float]:
+    """The settings of the air's minimum, as ``SceneBuilder.finalize`` takes them (one place names them)."""
+    return {"min_area_fraction": float(values["min_area_fraction"]), "air_min_height": float(values["air_min_height"])}
 
 
 def batch_key(values: dict[str, Any]) -> tuple:

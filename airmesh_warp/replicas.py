@@ -265,11 +265,12 @@ def merge_models(models: list[Model], device=None) -> Model:
     return Model(**{f.name: rules[f.name](models, p_off, device) for f in fields(Model)})
 
 
-def finalize_batch(builders: list, min_area_fractions: list[float], device=None) -> Model:
+def finalize_batch(builders: list, minima: list[dict], device=None) -> Model:
     """The batch of ``builders``' scenes: each finalized on the host (its own air mesh and colorings; builders of
-    one geometry share one: shared_build.py), then merged into one Model on ``device``."""
+    one geometry share one: shared_build.py), then merged into one Model on ``device``. ``minima``: each one's
+    ``params.air_minimum``."""
     finalize = SharedFinalize()
-    return merge_models([finalize(b, f) for b, f in zip(builders, min_area_fractions)], device)
+    return merge_models([finalize(b, **m) for b, m in zip(builders, minima)], device)
 
 
 class _ReplicaState:

@@ -7,7 +7,7 @@ names: ``geometry_key`` is every input of ``build_model`` that is not a per-elem
 constraints' particle ids, the objects' and colliders' names, boundaries, kinds, pivots and whether they move;
 in 3D also their triangles and the air's layers, tets and cut faces, which ``build_model3d`` checks and keeps),
 as exact bytes, so a point shares a model only with points whose finalize would compute the same topology.
-No number of a finalize decides a topology (``min_area_fraction`` only scales c_min, in 2D and 3D).
+No number of a finalize decides a topology (``min_area_fraction`` and ``air_min_height`` only scale c_min, in 2D and 3D).
 What a point keeps of its own is ``NUMBERS``' list, taken from its own builder by array operations (the formulas
 of ``model.assemble_model`` / ``build_model``); its objects, colliders, motions and hooks are its builder's own,
 and its layer checks copies of its builder's (a check keeps its device meshes and sides: model3d.layer_meshes).
@@ -28,6 +28,7 @@ import warp as wp
 
 from .builder import SceneBuilder
 from .coloring import color_groups
+from .geometry.measures import air_min_fractions
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, kinematic_bodies, set_air_minimum
 from .transfer import new_array
 
@@ -80,8 +81,8 @@ def _with_compliance(cs: ConstraintSet | None, compliance: np.ndarray) -> Constr
     return own
 
 
-def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None) -> Model:
-    """``builder.finalize("cpu", min_area_fraction)`` for a builder of ``template``'s geometry key: the template's
+def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None, air_min_height: float = 0.0) -> Model:
+    """``builder.finalize("cpu", min_area_fraction, air_min_height)`` for a builder of ``template``'s geometry key: the template's
     topology (the same arrays) with this builder's numbers, parts, motions, drivers and layer checks (``arrays``:
     its ``builder.arrays()`` when made already)."""
     _, v, inv_mass = arrays or builder.arrays()
@@ -92,7 +93,8 @@ def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None
     model.objects, model.colliders = builder.objects, builder.colliders
     model.air = copy.copy(template.air)
     model.air.c_min = None  # a new array of its own (set_air_minimum writes into one it has)
-    set_air_minimum(model.air, np.full(template.air.count, float(min_area_fraction)), np.asarray(template.air.rest))
+    fractions = air_min_fractions(template.rest_positions, template.air.elements, min_area_fraction, air_min_height)
+    set_air_minimum(model.air, fractions, np.asarray(template.air.rest))
     model.distances = _with_compliance(template.distances, builder.constraint_arrays("distances")[1])
     model.areas = _with_compliance(template.areas, builder.constraint_arrays("areas")[1])
     if template.kinematics is not None:
@@ -117,15 +119,15 @@ class SharedFinalize:
     def __init__(self):
         self._templates: dict[tuple, Model] = {}
 
-    def __call__(self, builder, min_area_fraction: float) -> Model:
+    def __call__(self, builder, min_area_fraction: float, air_min_height: float = 0.0) -> Model:
         if type(builder).finalize is not SceneBuilder.finalize or builder.spin_drivers and builder.dimension == 3:  # its own, or one that fails
-            return builder.finalize("cpu", min_area_fraction=min_area_fraction)
+            return builder.finalize("cpu", min_area_fraction=min_area_fraction, air_min_height=air_min_height)
         arrays = builder.arrays()
         key = geometry_key(builder, arrays[0])
         template = self._templates.get(key)
         if template is not None:
-            return with_numbers(template, builder, min_area_fraction, arrays)
-        model = builder.finalize("cpu", min_area_fraction=min_area_fraction)
+            return with_numbers(template, builder, min_area_fraction, arrays, air_min_height)
+        model = builder.finalize("cpu", min_area_fraction=min_area_fraction, air_min_height=air_min_height)
         self._templates[key] = model
         return model
 

@@ -20,7 +20,7 @@ from .frame_metrics import FrameMetrics, RunSummary
 from .kernels import metrics as mk
 from .measure import FrameMeasure
 from .model import Model
-from .params import SolverSettings
+from .params import SolverSettings, air_minimum
 from .readback import Readback
 from .run_remesh import AirRemeshing
 from .replicas import Replica, finalize_batch, merge_models, record_checks, segment_checker
@@ -69,9 +69,9 @@ class Simulation(AirRemeshing):
             builders = [scene.builder(v, geometry) for v in values_list]
             models = None
         if len(values_list) == 1:
-            self.model: Model = model or (models[0] if models else builders[0].finalize(device, min_area_fraction=s.min_area_fraction))
+            self.model: Model = model or (models[0] if models else builders[0].finalize(device, **air_minimum(values_list[0])))
         elif models is None:
-            self.model = finalize_batch(builders, [v.min_area_fraction for v in settings], device)
+            self.model = finalize_batch(builders, [air_minimum(v) for v in values_list], device)
         else:
             self.model = merge_models(models, device)
         self.device = self.model.device

@@ -41,6 +41,7 @@ def _scene_file(name: str, margin: str) -> str:
 
 def measure(name: str, margin: str, frames: int, device: str) -> dict:
     from airmesh_warp import Simulation, load_scene
+    from airmesh_warp.params import air_minimum
 
     path = _scene_file(name, margin)
     try:
@@ -51,7 +52,7 @@ def measure(name: str, margin: str, frames: int, device: str) -> dict:
         build_s = time.perf_counter() - t
     finally:
         os.remove(path)
-    sim = Simulation(scene, values, device=device, model=builder.finalize(device, min_area_fraction=values["min_area_fraction"]))
+    sim = Simulation(scene, values, device=device, model=builder.finalize(device, **air_minimum(values)))
     run = run_checked(sim, frames)
     cloth = sim.positions()[sim.model.objects[0].indices]
     return {"scene": name, "margin": margin, "margin_m": round(builder.air_margin, 4), "air_tets": sim.model.air.count, "build_s": round(build_s, 3),

@@ -55,6 +55,7 @@ def cases(size: str) -> list[tuple[str, object, dict]]:
 def bench(label: str, scene, overrides: dict, device: str, repeat: int) -> dict:
     """Times of the fastest of ``repeat`` builds (the first one also pays for the process's first touch of
     its memory, which on a fresh VM can be a second or more: ``first_build_s``)."""
+    from airmesh_warp.params import air_minimum
     from airmesh_warp.simulation import Simulation
 
     values = scene.resolve({**overrides, "check_intersections": False})
@@ -64,7 +65,7 @@ def bench(label: str, scene, overrides: dict, device: str, repeat: int) -> dict:
         t0 = time.perf_counter()
         builder = scene.build(values)
         t1 = time.perf_counter()
-        model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+        model = builder.finalize(device, **air_minimum(values))
         t2 = time.perf_counter()
         Simulation(scene, values, device=device, model=model)
         t3 = time.perf_counter()

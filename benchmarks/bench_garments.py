@@ -31,6 +31,11 @@ import time
 
 import warp as wp
 from airmesh_warp.tools.bench import git_commit
+try:
+    from airmesh_warp.params import air_minimum
+except ImportError:  # an older checkout on PYTHONPATH (before air_min_height)
+    def air_minimum(values):
+        return {"min_area_fraction": values["min_area_fraction"]}
 
 SIZES = {
     "default": {},
@@ -98,7 +103,7 @@ def measure(size: str, frames: int, device: str, scene_file: str | None = None) 
     if frames == 0:
         return row
     t = time.perf_counter()
-    model = builder.finalize(device, min_area_fraction=values["min_area_fraction"])
+    model = builder.finalize(device, **air_minimum(values))
     model_s = time.perf_counter() - t
     sim = Simulation(SCENE, values, device=device, model=model)
     inverted = intersections = substeps = 0

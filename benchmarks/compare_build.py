@@ -22,6 +22,11 @@ import numpy as np
 import warp as wp
 
 from airmesh_warp.incidence import incidence_rows
+try:
+    from airmesh_warp.params import air_minimum
+except ImportError:  # an older checkout on PYTHONPATH (before air_min_height)
+    def air_minimum(values):
+        return {"min_area_fraction": values["min_area_fraction"]}
 
 SKIPPED = ("objects", "colliders", "device", "layer_checks")  # descriptions of the input, not built arrays
 
@@ -70,7 +75,7 @@ def dump(path: str, scene: str, size: str | None, bodies: int | None = None) -> 
 
     sd = bench_suites.BODY_GRID if bodies is not None else {**BUILTIN, **HARD_2D, **HARD_3D}[scene]
     values = sd.resolve(overrides)
-    model = sd.build(values).finalize("cpu", min_area_fraction=values["min_area_fraction"])
+    model = sd.build(values).finalize("cpu", **air_minimum(values))
     arrays = model_arrays(model)
     np.savez(path, **arrays)
     print(f"wrote {path}: {len(arrays)} arrays")

@@ -2,10 +2,7 @@
 float64 references, and a curtain dropped on a floor: its folds are pressed beside the floor's far corners, which
 must not hold it up."""
 
-import os
-
 import numpy as np
-import pytest
 import warp as wp
 
 from airmesh_warp.kernels import friction as fk

@@ -8,6 +8,7 @@ import pytest
 import warp as wp
 
 from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.params import air_minimum
 from airmesh_warp.replicas import merge_models
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.scene import SceneDef
@@ -53,8 +54,8 @@ def _points(scene, overrides):
     values = [scene.resolve(o) for o in overrides]
     finalize, geometry = SharedFinalize(), GeometryMemo()
     builders = [scene.builder(v, geometry) for v in values]
-    shared = [finalize(b, v["min_area_fraction"]) for b, v in zip(builders, values)]
-    alone = [scene.builder(v).finalize("cpu", min_area_fraction=v["min_area_fraction"]) for v in values]
+    shared = [finalize(b, **air_minimum(v)) for b, v in zip(builders, values)]
+    alone = [scene.builder(v).finalize("cpu", **air_minimum(v)) for v in values]
     return builders, shared, alone
 
 

@@ -7,6 +7,7 @@ import functools
 import numpy as np
 import pytest
 
+from airmesh_warp.params import air_minimum
 from airmesh_warp.replicas import merge_models
 from airmesh_warp.scenes import BUILTIN
 from airmesh_warp.scenes_api import load_scene
@@ -22,8 +23,8 @@ SLIDE = {"resolution": 6}
 # per scene: points that differ in dress numbers or solver settings (group 0) and one of other geometry (group 1)
 CASES = {
     "garment_on_body_3d": [GARMENT, {**GARMENT, "density": 0.37, "stretch_compliance": 3e-5, "bend_compliance": 2e-3, "bend": 20.0,
-                                     "sway": 0.01, "min_area_fraction": 0.05, "quality_floor": 0.01}, {**GARMENT, "seed": 3}],
-    "layers_drop_3d": [DROP, {**DROP, "density": 0.7, "bend_compliance": 1e-3, "min_area_fraction": 0.02}, {**DROP, "gap": 0.03}],
+                                     "sway": 0.01, "min_area_fraction": 0.05, "air_min_height": 0.0005, "quality_floor": 0.01}, {**GARMENT, "seed": 3}],
+    "layers_drop_3d": [DROP, {**DROP, "density": 0.7, "bend_compliance": 1e-3, "min_area_fraction": 0.02, "air_min_height": 0.0002}, {**DROP, "gap": 0.03}],
     "cloth_on_moving_body_3d": [BODY, {**BODY, "density": 0.5, "sway": 0.02, "turn": 10.0, "period": 1.0}, {**BODY, "layers": 3}],
     "layers_slide_3d": [SLIDE, {**SLIDE, "slide": 0.05, "stretch_compliance": 1e-5, "density": 0.3, "quality_floor": 0.05},
                         {**SLIDE, "seed": 2}],
@@ -126,9 +127,9 @@ def test_a_garment_scene_file_builds_its_conforming_air_once(tmp_path):
     scene = load_scene(toml)
     values = [scene.resolve({"collider_friction": f}) for f in (0.0, 0.5)]
     memo, finalize = GeometryMemo(), SharedFinalize()
-    shared = [finalize(scene.builder(v, memo), v["min_area_fraction"]) for v in values]
+    shared = [finalize(scene.builder(v, memo), **air_minimum(v)) for v in values]
     assert len(memo._entries) == 1 and share_topology(shared)
-    assert_same_model(shared[1], scene.builder(values[1]).finalize("cpu", min_area_fraction=values[1]["min_area_fraction"]))
+    assert_same_model(shared[1], scene.builder(values[1]).finalize("cpu", **air_minimum(values[1])))
 
 
 def test_a_sweeps_points_that_run_apart_build_their_geometry_once_a_process(monkeypatch):

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import __version__, error_metrics
 from ..errors import InputError, SimulationError
-from ..params import batch_key
+from ..params import air_minimum, batch_key
 from ..quiet import init_warp_quietly
 from ..runner import prims_of
 from ..scenes_api import load_scene
@@ -174,7 +174,7 @@ def _run_single(item: dict, scene, point: dict, values: dict) -> dict:
     t0 = time.perf_counter()
     try:
         b = scene.builder(values, _geometry_memo(item))
-        sim = Simulation(scene, values, device=device, built=[(b, b.finalize(device, min_area_fraction=values["min_area_fraction"]))])
+        sim = Simulation(scene, values, device=device, built=[(b, b.finalize(device, **air_minimum(values)))])
     except InputError as exc:
         return _finish_row(row, [], values, "input-error", str(exc), None, time.perf_counter() - t0, 1)
     except Exception as exc:  # a scene that fails to build in an unforeseen way: this point fails, the sweep goes on
@@ -209,7 +209,7 @@ def _run_batch(item: dict, scene, points: list[dict], values_list: list[dict]) -
     for k, (p, v) in enumerate(zip(points, values_list)):
         try:
             b = scene.builder(v, geometry)
-            built.append((b, finalize(b, v["min_area_fraction"])))
+            built.append((b, finalize(b, **air_minimum(v))))
             keep.append(k)
         except Exception as exc:  # this point fails to build: recorded, the others go on
             error = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
