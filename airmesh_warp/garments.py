@@ -43,8 +43,7 @@ from .scene import SceneDef
 # air passes (not 5 % and 12): thin gaps (2 mm) and a 60-degree bend then run clean, and as no frame is redone the
 # adaptive substeps stay near 8, so that a frame costs less than before (docs/LIMITS.md, "3D garments").
 GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
-                           "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1,
-                           "air_min_height": 0.002}
+                           "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
 
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})

@@ -13,9 +13,9 @@ import warp as wp
 from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
-from .geometry.measures import air_min_fractions
 from .geometry.triangulate import air_triangles
 from .transfer import new_array, upload
+from .kernels import friction as fk
 
 if TYPE_CHECKING:  # annotations only: the builder imports this module
     from .builder import SceneBuilder
@@ -259,6 +259,34 @@ def restore_air(air: ConstraintSet, elements: np.ndarray, rest: np.ndarray, min_
     air.offsets = list(offsets)
 
 
+def particle_owners(parts: list, n: int) -> np.ndarray:
+    """Which part (objects first, then colliders) each of n particles is of; -1: none."""
+    owner = np.full(n, -1, dtype=np.int32)
+    for k, part in enumerate(parts):
+        owner[part.start : part.start + part.count] = k
+    return owner
+
+
+def air_min_fractions(x: np.ndarray, elements: np.ndarray, owner: np.ndarray, fraction: float, min_height: float) -> np.ndarray:
+    """c_min / C_rest per air element: ``fraction``, or less for an element between two parts where that would
+    hold them farther apart than ``min_height`` (their gap at rest, friction.owners_gap: a vertex to the other's
+    face, or edge to edge), so that what comes to rest on an object lies within ``min_height`` of it, not at
+    ``fraction`` of its starting distance (a cloth dropped 0.3 m at 0.1: 3 cm). One part's own air keeps
+    ``fraction``. ``min_height`` 0: no cap."""
+    fractions = np.full(len(elements), float(fraction))
+    if min_height <= 0.0 or len(elements) == 0:
+        return fractions
+    elements = np.asarray(elements, np.int32)
+    vec = wp.vec4i if elements.shape[1] == 4 else wp.vec3i
+    gaps = wp.zeros(len(elements), dtype=float, device="cpu")
+    wp.launch(fk.owners_gaps, len(elements), inputs=[wp.array(elements, dtype=vec, device="cpu"), wp.array(owner, dtype=wp.int32, device="cpu"),
+                                                     wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")], outputs=[gaps], device="cpu")
+    gap = gaps.numpy().astype(np.float64)
+    apart = gap > 0.0
+    fractions[apart] = np.minimum(fraction, min_height / gap[apart])
+    return fractions
+
+
 def set_air_minimum(air: ConstraintSet, min_fraction: np.ndarray, rest: np.ndarray | None = None) -> None:
     """c_min = min_fraction * rest per air element (rest: host values, default the device copy)."""
     rest = air.rest.numpy() if rest is None else rest
@@ -379,7 +407,8 @@ def assemble_model(
         colliders=builder.colliders,
         air=_constraint_set(air_elements, air_rest, None, n, device, with_lambdas=False, coloring=air_coloring),
     )
-    set_air_minimum(model.air, air_min_fractions(x, np.asarray(air_elements), min_area_fraction, air_min_height))
+    owner = particle_owners(list(builder.objects) + list(builder.colliders), n)
+    set_air_minimum(model.air, air_min_fractions(x, air_elements, owner, min_area_fraction, air_min_height))
     model.distances = distance_set(builder, x, device, coloring=distance_coloring)
     model.kinematics = kinematic_set(builder, x, device)
     return model

@@ -28,8 +28,7 @@ import warp as wp
 
 from .builder import SceneBuilder
 from .coloring import color_groups
-from .geometry.measures import air_min_fractions
-from .model import ConstraintSet, DriverSet, KinematicSet, Model, kinematic_bodies, set_air_minimum
+from .model import ConstraintSet, DriverSet, KinematicSet, Model, air_min_fractions, kinematic_bodies, particle_owners, set_air_minimum
 from .transfer import new_array
 
 # What a point of a shared geometry has of its own: the Model fields (and fields of its sets) that ``with_numbers``
@@ -93,7 +92,8 @@ def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None
     model.objects, model.colliders = builder.objects, builder.colliders
     model.air = copy.copy(template.air)
     model.air.c_min = None  # a new array of its own (set_air_minimum writes into one it has)
-    fractions = air_min_fractions(template.rest_positions, template.air.elements, min_area_fraction, air_min_height)
+    owner = particle_owners(list(template.objects) + list(template.colliders), template.num_particles)
+    fractions = air_min_fractions(template.rest_positions, template.air.elements, owner, min_area_fraction, air_min_height)
     set_air_minimum(model.air, fractions, np.asarray(template.air.rest))
     model.distances = _with_compliance(template.distances, builder.constraint_arrays("distances")[1])
     model.areas = _with_compliance(template.areas, builder.constraint_arrays("areas")[1])

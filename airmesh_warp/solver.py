@@ -33,7 +33,7 @@ from .kernels import friction as fk
 from .kernels import integrate as ik
 from .kernels import particles as pk
 from .launch_ranges import ColorRanges
-from .model import ConstraintSet, Control, Model, State
+from .model import ConstraintSet, Control, Model, State, particle_owners
 from .motion import BatchedMotion, batched_transform_rows, transform_rows
 from .particle_sweep import ParticleSweep
 from .params import SolverSettings
@@ -82,9 +82,7 @@ class Solver:
         self._no_push = wp.zeros(0, dtype=wp.float32, device=dev)
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
-        owner = np.full(model.num_particles, -1, dtype=np.int32)  # which object or collider a particle is of
-        for k, part in enumerate(list(model.objects) + list(model.colliders)):
-            owner[part.start : part.start + part.count] = k
+        owner = particle_owners(list(model.objects) + list(model.colliders), model.num_particles)  # which object or collider a particle is of
         self._owner = wp.array(owner, dtype=wp.int32, device=dev)
         self._graphs: dict = {}
         self.block = None  # block_solver.BlockSubsteps, set last

@@ -109,6 +109,13 @@ def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=w
     return gap
 
 
+@wp.kernel
+def owners_gaps(elements: wp.array(dtype=Any), owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3), gaps: wp.array(dtype=float)):
+    """owners_gap of every element (model.air_min_fractions, at rest)."""
+    e = wp.tid()
+    gaps[e] = owners_gap(elements[e], owner, x)
+
+
 @wp.struct
 class Friction:
     """The contact friction's inputs and per-element results: ``rows`` the air's incidence rows (incidence.py),

@@ -1,52 +1,24 @@
-"""The air's minimum capped at a height (air_min_height): the largest heights against float64 distances, the
-fractions it gives, and a cloth dropped on a floor coming to rest within it instead of at a tenth of its drop."""
+"""The air's minimum capped at a height (air_min_height): the fractions it gives, and a cloth dropped on a floor
+coming to rest within it instead of at a tenth of its drop."""
 
 import numpy as np
 
-from airmesh_warp.geometry.measures import air_min_fractions, largest_heights
+from airmesh_warp.model import air_min_fractions
 
 
-def point_plane(p, a, b, c):
-    n = np.cross(b - a, c - a)
-    return abs(np.dot(p - a, n)) / np.linalg.norm(n)
+def test_the_cap_lowers_only_the_fractions_of_two_parts_far_apart():
+    """A tenth of rest, or less where that would keep two parts more than min_height apart (their gap at rest:
+    friction.owners_gap, tested in test_contact_gap.py); one part's own air keeps its tenth."""
+    x = np.array([[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.005], [0, 0, 0.3]], float)  # a 1 cm corner, 5 mm and 0.3 m over it
+    two, one = [0, 0, 0, 1, 1], [0, 0, 0, 1, 0]  # the particles' parts: the far one of the other part, or the corner's
 
+    def fraction(tet, owner, min_height):
+        return air_min_fractions(x, np.array([tet]), np.array(owner, np.int32), 0.1, min_height)[0]
 
-def point_line_2d(p, a, b):
-    u = (b - a) / np.linalg.norm(b - a)
-    r = p - a
-    return abs(r[0] * u[1] - r[1] * u[0])
-
-
-def test_largest_heights_are_the_vertex_across_from_the_smallest_face():
-    rng = np.random.default_rng(5)
-    x = rng.normal(size=(200, 3))
-    tets = np.array([rng.choice(200, 4, replace=False) for _ in range(300)])
-    faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)]
-    want = []
-    for t in tets:
-        p = x[t]
-        areas = [np.linalg.norm(np.cross(p[b] - p[a], p[c] - p[a])) for a, b, c in faces]
-        k = int(np.argmin(areas))
-        want.append(point_plane(p[k], *p[list(faces[k])]))
-    np.testing.assert_allclose(largest_heights(x, tets), want, rtol=1e-9)
-    x2 = np.concatenate([rng.normal(size=(200, 2)), np.zeros((200, 1))], axis=1)
-    tris = np.array([rng.choice(200, 3, replace=False) for _ in range(300)])
-    want2 = []
-    for t in tris:
-        p = x2[t, :2]
-        lengths = [np.linalg.norm(p[(k + 1) % 3] - p[k]) for k in range(3)]
-        k = int(np.argmin(lengths))  # edge k -> k+1; the vertex across is k+2
-        want2.append(point_line_2d(p[(k + 2) % 3], p[k], p[(k + 1) % 3]))
-    np.testing.assert_allclose(largest_heights(x2, tris), want2, rtol=1e-9)
-
-
-def test_the_cap_lowers_only_tall_elements_fractions():
-    x = np.array([[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.005], [0, 0, 0.3]], float)
-    tets = np.array([[0, 1, 2, 3], [0, 1, 2, 4]])  # 5 mm and 0.3 m over a 1 cm corner
-    np.testing.assert_array_equal(air_min_fractions(x, tets, 0.1, 0.0), [0.1, 0.1])
-    f = air_min_fractions(x, tets, 0.1, 0.002)
-    assert f[0] == 0.1  # a tenth of 5 mm is below 2 mm already
-    np.testing.assert_allclose(f[1], 0.002 / 0.3)  # the 0.3 m corner may come within 2 mm
+    assert fraction([0, 1, 2, 3], two, 0.002) == 0.1  # a tenth of 5 mm is below 2 mm already
+    np.testing.assert_allclose(fraction([0, 1, 2, 4], two, 0.002), 0.002 / 0.3, rtol=1e-6)  # 0.3 m away: within 2 mm
+    assert fraction([0, 1, 2, 4], one, 0.002) == 0.1
+    assert fraction([0, 1, 2, 4], two, 0.0) == 0.1  # off
 
 
 def flat_cloth_scene(tmp_path, n=8, size=0.4, height=0.3):
@@ -70,12 +42,12 @@ def flat_cloth_scene(tmp_path, n=8, size=0.4, height=0.3):
 
 def test_a_cloth_dropped_on_a_floor_comes_to_rest_on_it(tmp_path):
     """At a tenth of its rest volume the air between a cloth and a floor's far corners held the cloth a tenth of
-    its drop above the floor (3 cm from 0.3 m); capped at air_min_height (the scene files' 2 mm) it lies within that."""
+    its drop above the floor (3 cm from 0.3 m); capped at air_min_height = 2 mm it lies at 2 mm."""
     from airmesh_warp import Simulation, load_scene
 
     scene = load_scene(flat_cloth_scene(tmp_path))
-    cap = scene.resolve({})["air_min_height"]
-    assert cap == 0.002
+    cap = 0.002
+    assert scene.resolve({})["air_min_height"] == 0.0  # off by default: see docs/LIMITS.md for its price
     tops = {}
     for h in (0.0, cap):
         sim = Simulation(scene, scene.resolve({"frames": 45, "air_min_height": h}), device="cpu")
@@ -83,4 +55,4 @@ def test_a_cloth_dropped_on_a_floor_comes_to_rest_on_it(tmp_path):
         assert all(m.intersections == 0 and m.inverted == 0 for m in sim.history)
         tops[h] = float(sim.positions()[sim.model.objects[0].indices, 1].max())
     assert tops[0.0] > 0.02  # before: resting at 3 cm
-    assert tops[cap] < cap, tops
+    assert tops[cap] < 1.01 * cap, tops  # at the cap: 2.0000001 mm

@@ -33,24 +33,3 @@ def tet_qualities(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
         q = (12.0 / np.sqrt(2.0)) * signed_six_volumes(x, tets) / 6.0 / l_rms**3
     return np.where(squares > 0.0, q, 0.0)
 
-
-def largest_heights(x: np.ndarray, elements: np.ndarray) -> np.ndarray:
-    """Per air element, the height of the vertex across from its smallest face (tets: 3 |V| over that face's area)
-    or from its shortest edge (triangles: 2 |A| over that edge's length): how far its corners can come to lie."""
-    p = x[elements]
-    if elements.shape[1] == 4:
-        faces = [(1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)]
-        doubled = np.stack([np.linalg.norm(np.cross(p[:, b] - p[:, a], p[:, c] - p[:, a]), axis=1) for a, b, c in faces], axis=1)
-        return np.abs(signed_six_volumes(x, elements)) / np.maximum(doubled.min(axis=1), 1e-300)
-    edges = np.stack([np.linalg.norm(p[:, (k + 1) % 3, :2] - p[:, k, :2], axis=1) for k in range(3)], axis=1)
-    return np.abs(signed_double_areas(x, elements)) / np.maximum(edges.min(axis=1), 1e-300)
-
-
-def air_min_fractions(x: np.ndarray, elements: np.ndarray, fraction: float, min_height: float) -> np.ndarray:
-    """c_min / C_rest per air element: ``fraction``, or less where that would keep the element's largest height
-    (largest_heights) above ``min_height`` (0: no cap): so that what rests on an object comes to lie within
-    ``min_height`` of it, not at ``fraction`` of wherever it started from (a cloth dropped from 0.3 m at 0.1: 3 cm)."""
-    fractions = np.full(len(elements), float(fraction))
-    if min_height > 0.0 and len(elements):
-        fractions = np.minimum(fractions, min_height / np.maximum(largest_heights(x, elements), 1e-300))
-    return fractions
