@@ -7,7 +7,7 @@ margin of the cloth.
    tetrahedron may lose flat tets); its triangles recovered as faces by flips
    (:func:`.tetrahedralize.conform_partially`: 2-3 flips and edge removal, exact).
 2. Each further surface: its vertices inserted without crossing the surfaces already there
-   (:class:`_InsertionMesh`), then its triangles recovered by flips (a face the greedy flips leave gets a
+   (:class:`.insertion.InsertionMesh`), then its triangles recovered by flips (a face the greedy flips leave gets a
    lookahead with undo, :class:`_RecoveryMesh`). Recovering all surfaces of one
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
    one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
@@ -41,6 +41,7 @@ import warp as wp
 from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .measures import tet_qualities
+from .insertion import InsertionMesh as _InsertionMesh  # its old name here: bench_garments times _InsertionMesh.insert
 from .slivers import SliverMesh
 from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, nonpositive_tets)
 
@@ -69,106 +70,7 @@ class ConformingAir:
     tie_broken: bool = False  # built with the predicates' ties broken (the exact signs' build left triangles)
 
 
-class _InsertionMesh(_FlipMesh):
-    """A tet mesh into which points are inserted without crossing protected faces (constrained
-    Bowyer-Watson): a new point's cavity grows from the tets that contain it through unprotected faces into
-    tets whose circumsphere holds it, then shrinks until every new tet is positive. A new edge therefore never
-    crosses a surface already recovered: adding surfaces one at a time keeps edges from spanning two gaps,
-    the configuration that flips cannot repair."""
-
-    def _neighbour(self, k: int, face) -> int:
-        return self._across(k, _skey(face))
-
-    def _across(self, k: int, key) -> int:
-        """The tet on the other side of tet k's face ``key`` (sorted), -1 on the boundary."""
-        for j in self.face.get(key, ()):
-            if j != k:
-                return j
-        return -1
-
-    def _faces_of(self, k: int):
-        tv = self.T[k]
-        return [(tv[a], tv[b], tv[c]) for a, b, c in _FACE_LIST]
-
-    def _locate(self, q: int, start: int) -> list[int]:
-        """The tets whose closure holds point q (walk by exact orientations)."""
-        T, FK, orient = self.T, self.FK, self.orient
-        k = start
-        for _ in range(4 * len(T) + 16):
-            moved = False
-            tv = T[k]
-            for (i, j, m), key in zip(_FACE_LIST, FK[k]):
-                if orient(tv[i], tv[m], tv[j], q) < 0:  # beyond outward face (tv[i], tv[j], tv[m])
-                    nb = self._across(k, key)
-                    if nb >= 0:
-                        k, moved = nb, True
-                        break
-            if not moved:
-                break
-        signs = [orient(a, c, b, q) for a, b, c in self._faces_of(k)]
-        if min(signs) < 0:
-            raise RuntimeError("a surface vertex lies outside the air mesh's box (bug)")
-        if min(signs) > 0:
-            return [k]
-        # q on a face or an edge of k: every tet around it holds it too (they share a vertex of k)
-        near = set().union(*(self.vert[v] for v in T[k]))
-        return [j for j in near if all(orient(a, c, b, q) >= 0 for a, b, c in self._faces_of(j))]
-
-    def insert(self, q: int, start: int) -> int:
-        T, FK, face, protected, insphere, orient = self.T, self.FK, self.face, self.protected, self.insphere, self.orient
-        seed = self._locate(q, start)
-        cavity, stack = set(seed), list(seed)
-        outside = set()  # tets whose circumsphere was tested and does not hold q: a neighbour of several cavity tets is tested once
-        while stack:
-            k = stack.pop()
-            for key in FK[k]:
-                nb = -1
-                for j in face[key]:  # _across, inlined: the hottest loop of the build
-                    if j != k:
-                        nb = j
-                        break
-                if nb < 0 or nb in cavity or nb in outside or key in protected:
-                    continue
-                a, b, c, d = T[nb]
-                if insphere(a, b, c, d, q) > 0:
-                    cavity.add(nb)
-                    stack.append(nb)
-                else:
-                    outside.add(nb)
-        sees = {}  # boundary face (outward) -> orient(face, q), kept over the shrink's rounds
-        while True:  # shrink to a star around q: every boundary face must see q on its inner side
-            faces, bad = {}, []
-            for k in cavity:
-                tv = T[k]
-                for (i, j, m), key in zip(_FACE_LIST, FK[k]):
-                    if key in faces:
-                        if key in protected:  # two cavity tets on either side of a surface
-                            bad.append(k if k not in seed else faces[key][0])
-                        faces[key] = None
-                    else:
-                        faces[key] = (k, (tv[i], tv[j], tv[m]))
-            boundary = [v for v in faces.values() if v is not None]
-            inner = {x for k in cavity for x in T[k]} - {x for _, f in boundary for x in f}
-            for k, f in boundary:
-                if k not in seed:
-                    if f not in sees:
-                        sees[f] = orient(f[0], f[2], f[1], q)
-                    if sees[f] <= 0:
-                        bad.append(k)
-            if inner:
-                bad += [k for k in cavity if k not in seed and not inner.isdisjoint(T[k])]
-            if not bad:
-                break
-            cavity -= set(bad)
-        for k in cavity:
-            self.remove(k)
-        last = -1
-        for _, (a, b, c) in boundary:
-            last = self.add((a, c, b, q))
-        return last
-
-
-class _RecoveryMesh(_InsertionMesh):
+class _RecoveryMesh(_FlipMesh):
     """The flips of :class:`_FlipMesh` with a journal, so that a trial sequence can be undone: a face the
     greedy recovery (``recover_face``) cannot restore is tried again after each single flip near it, every
     failed trial rolled back (a 2-3 flip or an edge removal that first makes room)."""
@@ -252,7 +154,7 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
     for s in surfaces[1:]:
         if len(still):
             break
-        mesh = _InsertionMesh(points, tets, {_skey(f) for f in required[:done].tolist()}, tie_break)
+        mesh = _InsertionMesh(points, tets, required[:done], tie_break)
         last = 0
         for q in range(s.start, s.start + s.count):
             last = mesh.insert(q, last)
@@ -314,7 +216,7 @@ def _flip_caps_away(points, tets, required, surfaces, owner) -> np.ndarray:
     leaves is no air: when the body bends at the elbow, its surface under a hole moves out past the hole's
     other faces, and a sleeve vertex reaches it without inverting any tet (measured: 8 intersecting pairs
     with the arm at frame 41 of garment_on_body_3d before this step)."""
-    mesh = _InsertionMesh(points, tets, {_skey(f) for f in required.tolist()})
+    mesh = _FlipMesh(points, tets, {_skey(f) for f in required.tolist()})
     rings = _two_rings(surfaces, len(owner))
     edges = {_skey(e) for e in required[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).tolist()}
     for _ in range(3):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import types
+from math import sqrt
 
 import numpy as np
 
@@ -170,6 +171,13 @@ def _insphere_on(X, Y, Z, errbound, fallback):
         det = (clift * dab - dlift * abc) + (alift * bcd - blift * cda)
         if exact:
             return (det > 0) - (det < 0)
+        if not bounded:
+            # a cheaper bound first, without the permanent's 20 abs(): it is at most 12 L**2.5 for the largest
+            # lift L (each |x y| + |z w| of the four at most L, each |z| at most sqrt(L)); 13 covers the rounding
+            lift = max(alift, blift, clift, dlift)
+            eb = 13.0 * errbound * lift * lift * sqrt(lift)
+            if det > eb or -det > eb:
+                return 1 if det > 0.0 else -1
         aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
         ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
         cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)

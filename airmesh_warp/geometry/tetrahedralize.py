@@ -220,6 +220,11 @@ class _FlipMesh:
     def has_face(self, f) -> bool:
         return _skey(f) in self.face
 
+    def _faces_of(self, k: int):
+        """Tet k's four outward faces (face i opposite vertex i)."""
+        tv = self.T[k]
+        return [(tv[a], tv[b], tv[c]) for a, b, c in _FACE_LIST]
+
     def edge_tets(self, u, v) -> set:
         return self.vert[u] & self.vert[v]
 
