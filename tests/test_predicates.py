@@ -219,6 +219,29 @@ def test_3d_predicates_against_fractions_at_every_scale(scale):
     assert [isp(*range(5 * i, 5 * i + 5)) for i in range(len(cases))] == ref_i
 
 
+def test_insphere_near_its_filters_bounds():
+    """The indexed insphere's two float filters (a bound from the largest lift, then Shewchuk's permanent) and the
+    exact path: five points on a sphere, the fifth moved off it by 10**-16 .. 10**-6 of the radius, far from the
+    other four and next to them (a small tet on a big sphere), and five of a cube's corners (exact ties), all equal
+    to the Fraction reference."""
+    rng = np.random.default_rng(11)
+    cases = []
+    for spread in (1.0, 1e-3):
+        for eps in (0.0, 1e-16, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10, 1e-8, 1e-6):
+            u = rng.normal(size=(40, 5, 3))
+            u[:, :4] = u[:, :1] + spread * u[:, :4]  # the tet's four points near one another (spread 1e-3) or not
+            u /= np.linalg.norm(u, axis=2, keepdims=True)
+            u[:, 4] *= 1.0 + eps * rng.choice([-1.0, 1.0], size=(40, 1))
+            cases.append(rng.uniform(-3, 3, 3) + 2.0 * u)
+    cube = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    cases.append(np.stack([cube[rng.choice(8, 5, replace=False)] * 0.5**k + 0.25 for k in range(8)]))  # co-spherical
+    cases = np.concatenate(cases)
+    o3, isp = indexed_predicates_3d(cases.reshape(-1, 3))
+    got = [isp(*range(5 * i, 5 * i + 5)) for i in range(len(cases))]
+    assert got == [ref_insphere(*c) for c in cases]
+    assert 0 < sum(g == 0 for g in got) < len(got)
+
+
 def test_exact_degenerate_3d():
     cube = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 1.0)]
     assert orient3d(*cube[:4]) == 1 and orient3d(cube[0], cube[2], cube[1], cube[3]) == -1

@@ -143,41 +143,36 @@ class InsertionMesh:
 
     def _fill(self, q: int, cavity: set, boundary: list, faces: list) -> int:
         """Replaces the tets ``cavity`` by q joined to each boundary face 4 k + i (vertices ``faces``, outward), in
-        the boundary's order."""
+        the boundary's order: new tet n on face (a, b, c) is (a, c, b, q), its faces 0, 1, 2 through q and the
+        face's edges b-c, a-b, c-a, and the new tet across one of them is that of the boundary face that holds
+        the edge the other way round."""
         T, N, guard, alive, vert = self.T, self.N, self.guard, self.alive, self.vert
         for k in cavity:
             alive[k] = False
             for v in T[k]:
                 vert[v].discard(k)
-        edges = {}  # a boundary face's directed edge u << 21 | w -> 4 (its new tet) + (the new tet's face through it)
-        new = len(T)
-        for f, (a, b, c) in zip(boundary, faces):
-            k, i = f >> 2, f & 3
-            nb = N[k][i]
+        first = len(T)
+        edge = {}  # a boundary face's directed edge u << 21 | w -> its new tet
+        for n, (a, b, c) in enumerate(faces, first):
+            edge[b << 21 | c] = edge[a << 21 | b] = edge[c << 21 | a] = n
+        try:
+            around = [[edge[c << 21 | b], edge[b << 21 | a], edge[a << 21 | c], N[f >> 2][f & 3]] for f, (a, b, c) in zip(boundary, faces)]
+        except KeyError:
+            raise RuntimeError("an insertion's cavity boundary is not a closed surface (bug)") from None
+        for n, (f, nb) in enumerate(zip(boundary, [x[3] for x in around]), first):
             if nb >= 0:
-                across = N[nb]
-                across[across.index(k)] = new
-            around = [-1, -1, -1, nb]
-            # the new tet (a, c, b, q): its faces 0, 1, 2 hold q and the face's edges b-c, a-b, c-a; the face next to
-            # this one across an edge holds that edge the other way round
-            for slot, u, w in ((0, b, c), (1, a, b), (2, c, a)):
-                other = edges.pop(w << 21 | u, -1)
-                if other < 0:
-                    edges[u << 21 | w] = 4 * new + slot
-                else:
-                    around[slot] = other >> 2
-                    N[other >> 2][other & 3] = new
-            tv = (a, c, b, q)
-            T.append(tv)
-            N.append(around)
-            guard.append(8 if guard[k] >> i & 1 else 0)
-            alive.append(True)
-            for v in tv:
-                vert[v].add(new)
-            new += 1
-        if edges:
-            raise RuntimeError("an insertion's cavity boundary is not a closed surface (bug)")
-        return new - 1
+                back = N[nb]
+                back[back.index(f >> 2)] = n
+        T += [(a, c, b, q) for a, b, c in faces]
+        N += around
+        guard += [8 if guard[f >> 2] >> (f & 3) & 1 else 0 for f in boundary]
+        alive += [True] * len(faces)
+        for n, (a, b, c) in enumerate(faces, first):
+            vert[a].add(n)
+            vert[c].add(n)
+            vert[b].add(n)
+        vert[q].update(range(first, len(T)))
+        return len(T) - 1
 
     def tets(self) -> np.ndarray:
         return np.asarray([tv for tv, al in zip(self.T, self.alive) if al], dtype=np.int64).reshape(-1, 4)
