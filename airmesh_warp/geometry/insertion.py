@@ -6,7 +6,7 @@ set of tets. No face is sorted or looked up by its vertices: a new tet's faces a
 the neighbour and protection of the tet it replaces, and three faces through the new point, which no protected
 face contains (the surfaces already recovered are other surfaces' triangles), linked to each other by their edges.
 
-The result is that of the face-keyed mesh this replaced (BENCHMARKS.md, session 17), tet for tet in the same
+The result is that of the face-keyed mesh this replaced (tests/test_insertion.py keeps it), tet for tet in the same
 order: the predicates are called on the same vertices, and the cavity is the same Python set built by the same
 additions, so that its iteration order, which orders the new tets, is the same too. The vertices' sets are kept
 for that reason: a point on a face or an edge starts its cavity from the tets around it in their set's order.
@@ -50,7 +50,7 @@ class InsertionMesh:
         self.N = across.reshape(-1, 4).tolist()  # N[k][i]: the tet across face i of tet k, -1 on the boundary
         self.guard = bits.tolist()  # bit i of guard[k]: face i of tet k is protected
         self.alive = [True] * len(self.T)
-        self.vert = [set() for _ in range(len(points))]  # vertex -> tets, filled in the order the old mesh's were
+        self.vert = [set() for _ in range(len(points))]  # vertex -> tets, each filled in increasing id as the flip mesh's
         vert = self.vert
         for k, tv in enumerate(self.T):
             for v in tv:
@@ -82,7 +82,7 @@ class InsertionMesh:
             return [k]
         # q on a face or an edge of k: every tet around it holds it too (they share a vertex of k)
         near = set().union(*(self.vert[v] for v in T[k]))
-        return [j for j in near if all(orient(T[j][i], T[j][m], T[j][jj], q) >= 0 for i, jj, m in _FACE_LIST)]
+        return [j for j in near if all(orient(a, c, b, q) >= 0 for a, b, c in (face(T[j]) for face in _FACE_OF))]
 
     def insert(self, q: int, start: int) -> int:
         """Inserts vertex q (the walk starts at tet ``start``); returns the id of the last new tet."""
