@@ -40,8 +40,8 @@ import warp as wp
 
 from ..errors import InputError
 from ..kernels import distance3d as _kd
-from .measures import tet_qualities
 from .insertion import InsertionMesh as _InsertionMesh  # its old name here: bench_garments times _InsertionMesh.insert
+from .measures import tet_qualities
 from .slivers import SliverMesh
 from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, nonpositive_tets)
 

@@ -6,7 +6,8 @@ takes its signs from here.
 Each predicate evaluates its determinant once in floating point and compares it with a proven error
 bound (Shewchuk 1997, "Adaptive precision floating-point arithmetic and fast robust geometric
 predicates": ``ccwerrboundA``, ``iccerrboundA``, ``o3derrboundA``, ``isperrboundA``, the 3D ones
-doubled). Only when the bound cannot decide the sign is the determinant recomputed exactly, with the
+doubled; insphere tries a cheaper bound from the largest lift before it forms the permanent). Only when the
+bound cannot decide the sign is the determinant recomputed exactly, with the
 same formula in Python integers (every float64 is a dyadic rational, so scaling all coordinates by
 their common power-of-two denominator gives integers and leaves the sign unchanged).
 
@@ -172,8 +173,9 @@ def _insphere_on(X, Y, Z, errbound, fallback):
         if exact:
             return (det > 0) - (det < 0)
         if not bounded:
-            # a cheaper bound first, without the permanent's 20 abs(): it is at most 12 L**2.5 for the largest
-            # lift L (each |x y| + |z w| of the four at most L, each |z| at most sqrt(L)); 13 covers the rounding
+            # a cheaper bound first, without the permanent's 20 abs(): the permanent is at most 12 L**2.5 for the
+            # largest lift L (of its 12 terms each a lift, at most L, times a |x y| + |z w| of two points' coordinates,
+            # at most (x**2 + y**2 + z**2 + w**2) / 2 <= L, times a |z|, at most sqrt(L)); 13 covers the rounding
             lift = max(alift, blift, clift, dlift)
             eb = 13.0 * errbound * lift * lift * sqrt(lift)
             if det > eb or -det > eb:
