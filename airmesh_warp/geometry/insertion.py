@@ -18,6 +18,7 @@ from operator import itemgetter
 
 import numpy as np
 
+from ..errors import InputError
 from .predicates import indexed_predicates_3d
 from .tets import _FACE_LIST, _FACES, _packed_keys, face_keys
 
@@ -34,6 +35,8 @@ class InsertionMesh:
     ``tets`` (t, 4) positive, ``protected`` (m, 3) the triangles (vertex triples) that must stay faces."""
 
     def __init__(self, points: np.ndarray, tets: np.ndarray, protected: np.ndarray, tie_break: bool = False):
+        if len(points) > 1 << 21:  # the faces' keys and the edges' (u << 21 | w) pack ids in 21 bits
+            raise InputError("vertex ids must lie in [0, 2**21) for face keys")
         self.orient, self.insphere = indexed_predicates_3d(points, tie_break)  # exact, on vertex ids
         t = np.asarray(tets, dtype=np.int64).reshape(-1, 4)
         f = t[:, _FACES]
