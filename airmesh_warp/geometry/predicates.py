@@ -6,7 +6,8 @@ takes its signs from here.
 Each predicate evaluates its determinant once in floating point and compares it with a proven error
 bound (Shewchuk 1997, "Adaptive precision floating-point arithmetic and fast robust geometric
 predicates": ``ccwerrboundA``, ``iccerrboundA``, ``o3derrboundA``, ``isperrboundA``, the 3D ones
-doubled). Only when the bound cannot decide the sign is the determinant recomputed exactly, with the
+doubled; insphere tries a cheaper bound from the largest lift before it forms the permanent). Only when the
+bound cannot decide the sign is the determinant recomputed exactly, with the
 same formula in Python integers (every float64 is a dyadic rational, so scaling all coordinates by
 their common power-of-two denominator gives integers and leaves the sign unchanged).
 
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import math
 import types
+from math import sqrt
 
 import numpy as np
 
@@ -170,6 +172,14 @@ def _insphere_on(X, Y, Z, errbound, fallback):
         det = (clift * dab - dlift * abc) + (alift * bcd - blift * cda)
         if exact:
             return (det > 0) - (det < 0)
+        if not bounded:
+            # a cheaper bound first, without the permanent's 20 abs(): the permanent is at most 12 L**2.5 for the
+            # largest lift L (of its 12 terms each a lift, at most L, times a |x y| + |z w| of two points' coordinates,
+            # at most (x**2 + y**2 + z**2 + w**2) / 2 <= L, times a |z|, at most sqrt(L)); 13 covers the rounding
+            lift = max(alift, blift, clift, dlift)
+            eb = 13.0 * errbound * lift * lift * sqrt(lift)
+            if det > eb or -det > eb:
+                return 1 if det > 0.0 else -1
         aezp, bezp, cezp, dezp = abs(aez), abs(bez), abs(cez), abs(dez)
         ab_p, bc_p = abs(aexbey) + abs(bexaey), abs(bexcey) + abs(cexbey)
         cd_p, da_p = abs(cexdey) + abs(dexcey), abs(dexaey) + abs(aexdey)
