@@ -54,7 +54,7 @@ def drivers_of(drivers) -> ik.Drivers:
 
 def particles_of(solver, state) -> Particles:
     """``state``'s particles with ``solver``'s per-particle buffers (solver.py), the air's pushes recorded where
-    collider friction reads them."""
+    Coulomb friction (collider_friction, object_friction) reads them."""
     return fill(Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=solver.model.inv_mass, push=solver._air_push(),
                 delta=solver._delta, count=solver._count, dv_coulomb=solver._dv_coulomb, count_coulomb=solver._count_coulomb)
 
@@ -73,9 +73,9 @@ def unilateral_of(c_min, mass_ratio: float, push) -> ck.Unilateral:
 def friction_of(solver, contact_factor: float, dt: float) -> fk.Friction:
     """``solver``'s contact friction settings and buffers for a substep of length dt."""
     s = solver.settings
-    return fill(fk.Friction(), on=int(s.air_friction > 0.0 or s.collider_friction > 0.0), owner=solver._owner,
+    return fill(fk.Friction(), on=int(s.air_friction > 0.0 or solver.coulomb), owner=solver._owner,
                 rows=rows_of(solver.air_incidence), target=solver._contact_target, contact=solver._contact, factor=contact_factor,
-                strength=s.air_friction, mu_inv_dt=s.collider_friction / dt)
+                strength=s.air_friction, mu_inv_dt=s.collider_friction / dt, mu_objects_inv_dt=s.object_friction / dt)
 
 
 class StructMemo:

@@ -10,7 +10,7 @@ One substep, as in Mueller's Ten Minute Physics:
     repeat air_passes times:                     # the air constraints alone
         project air elements
     v = (x - x_prev) / dt                        # update_velocities
-    friction in pressed air                      # friction.damp_air_contacts (air_friction or collider_friction > 0)
+    friction in pressed air                      # friction.damp_air_contacts (air_friction, collider_friction or object_friction > 0)
 """
 
 from __future__ import annotations
@@ -76,8 +76,9 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
-        # how far the air pushed each particle this substep, for collider friction; the air kernels get the
-        # empty array instead while it is off, and then record nothing
+        # how far the air pushed each particle this substep, for Coulomb friction (collider_friction,
+        # object_friction); the air kernels get the empty array instead while both are off, and record nothing
+        self.coulomb = settings.collider_friction > 0.0 or settings.object_friction > 0.0
         self._push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev)
         self._no_push = wp.zeros(0, dtype=wp.float32, device=dev)
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
@@ -181,8 +182,8 @@ class Solver:
         if self.block is not None:
             return 1  # one block launch runs a chunk of substeps (all of a frame's between two device flips)
         fixed = 2 + (m.drivers is not None) + (m.kinematics is not None)  # predict, kinematics, drive, velocities
-        if s.air_friction > 0.0 or s.collider_friction > 0.0:
-            fixed += 3 + (s.collider_friction > 0.0)
+        if s.air_friction > 0.0 or self.coulomb:
+            fixed += 3 + self.coulomb
         def sweep(cs):
             if s.mode in ("gs", "vgs") and self.per_color_launches:
                 return self._ranges[id(cs)].launches
@@ -475,7 +476,7 @@ class Solver:
             self._apply_jacobi(p.x)
 
     def _air_push(self) -> wp.array:
-        return self._push if self.settings.collider_friction > 0.0 else self._no_push
+        return self._push if self.coulomb else self._no_push
 
     def _apply_jacobi(self, x, omega: float | None = None) -> None:
         if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
@@ -534,7 +535,7 @@ class Solver:
                 self._set_params(cs).lambdas.zero_()
         if self._particles is not None:
             self._particles.zero_lambdas()
-        if s.collider_friction > 0.0:
+        if self.coulomb:
             self._push.zero_()
         iteration_omegas, pass_omegas = [None] * s.iterations, [None] * s.air_passes
         if self._chebyshev is not None:
@@ -553,12 +554,12 @@ class Solver:
                 self._project_air(p, omega)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
-        if s.air_friction > 0.0 or s.collider_friction > 0.0:
+        if s.air_friction > 0.0 or self.coulomb:
             f, air = friction_of(self, AIR_CONTACT_FACTOR, dt), m.air
             wp.launch(fk.air_contact_targets, dim=air.count, inputs=[air.elements_wp, air.c_min, f, p], device=dev)
             wp.launch(fk.damp_air_contacts, dim=m.num_particles, inputs=[air.elements_wp, f, p], device=dev)
             wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._delta, self._count, 1.0], outputs=[state.v], device=dev)
-            if s.collider_friction > 0.0:
+            if self.coulomb:
                 wp.launch(ik.apply_jacobi_deltas, dim=m.num_particles, inputs=[self._dv_coulomb, self._count_coulomb, 1.0], outputs=[state.v], device=dev)
 
     def advance(self, state: State, dt: float, substeps: int, first: int = 0, control: Control | None = None,

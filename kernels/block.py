@@ -151,7 +151,7 @@ def friction_pass(b: int, lane: int, stride: int, sp: Spans, f: fk.Friction, air
     block_sync()
     for i in range(p0 + lane, p1, stride):
         ik.apply_delta(i, p.delta, p.count, 1.0, p.v)
-        if f.mu_inv_dt > 0.0:
+        if f.mu_inv_dt > 0.0 or f.mu_objects_inv_dt > 0.0:
             ik.apply_delta(i, p.dv_coulomb, p.count_coulomb, 1.0, p.v)
     block_sync()
 

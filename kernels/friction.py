@@ -2,9 +2,24 @@
 
 Where an air element of particle i is pressed (C < contact_factor * c_min), i's velocity is pulled by
 ``strength`` toward the element's mass-weighted mean velocity (that of its kinematic vertices where it has
-some), less the Coulomb part against kinematic geometry (constraints.coulomb_part). Without it nothing
-resists sliding: a box resting on flat air triangles creeps sideways for ever, layers slide on each other
-(a sheared prism keeps its volume), and a sheet draped on a sphere slides off.
+some), less the Coulomb part (constraints.coulomb_part): against kinematic geometry with collider_friction,
+between free objects with object_friction. Without it nothing resists sliding: a box resting on flat air
+triangles creeps sideways for ever, layers slide on each other (a sheared prism keeps its volume), and a
+sheet draped on a sphere slides off.
+
+Momentum between free objects: each vertex of a pressed element is pulled toward the element's mean
+velocity, its Coulomb part capped by its own push. Take one vertex a side, a and b (masses m_a, m_b, M their
+sum, relative tangential velocity u): the pulls toward the mean are m_b u / M and m_a u / M; the air moved
+each corner by s w grad, and the gradients sum to zero (a flat element's nearly along one line), so the
+normal impulses balance, m_a push_a = m_b push_b = J, and both caps bind at the same fraction
+mu J M / (m_a m_b u dt): the two changes of momentum are equal and opposite, sticking or sliding, and each
+is at most mu times its side's normal impulse. What the kernel does not balance exactly is bookkeeping: a
+vertex's push sums all the air that moved it this substep (a cloth between a ball and a second cloth counts
+both contacts, so its cap toward the second cloth is too generous), each part is averaged over the vertex's
+elements, the tangent is each vertex's own gradient's, and contact_mass_ratio changes the masses the air
+sees. Every pull goes toward the element's mean and at most reaches it, so the imbalance only takes away
+relative motion, never reverses or adds to it; an exact split (pushes per element and corner, impulses
+applied in pairs) would need a buffer per incidence and a second gather.
 
 One thread per element decides once whether it is a pressed contact and its target (air_contact_targets);
 then one thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
@@ -47,7 +62,8 @@ class Friction:
     """The contact friction's inputs and per-element results: ``rows`` the air's incidence rows (incidence.py),
     ``owner`` each particle's object or collider, per air element its ``target`` velocity and ``contact`` kind
     (mark_contact); ``factor`` the pressed threshold (C < factor * c_min), ``strength`` the viscous pull,
-    ``mu_inv_dt`` the Coulomb coefficient over dt. ``on``: friction at all (kernels/block.py)."""
+    ``mu_inv_dt`` the Coulomb coefficient against kinematic geometry over dt (contact kind 2),
+    ``mu_objects_inv_dt`` that between free objects (kind 1). ``on``: friction at all (kernels/block.py)."""
 
     on: int
     owner: wp.array(dtype=wp.int32)
@@ -57,12 +73,14 @@ class Friction:
     factor: float
     strength: float
     mu_inv_dt: float
+    mu_objects_inv_dt: float
 
 
 @wp.kernel
 def air_contact_targets(elements: wp.array(dtype=Any), c_min: wp.array(dtype=wp.float32), f: Friction, p: Particles):
-    """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes; 2: yes, with a kinematic
-    vertex, so Coulomb friction applies), and the velocity its free vertices are pulled toward. The gather
+    """Per air element, once: is it a pressed contact (contact[e] = 0: no; 1: yes, of free objects only, so
+    object_friction's Coulomb part applies; 2: yes, with a kinematic vertex, so collider_friction's), and the
+    velocity its free vertices are pulled toward. The gather
     then reads one flag per incidence instead of deciding each element again for each of its vertices."""
     mark_contact(wp.tid(), elements, c_min, f, p)
 
@@ -121,10 +139,11 @@ def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particl
                 continue
             rel = f.target[e] - p.v[i]
             c = wp.vec3(0.0)
-            if kind == 2 and f.mu_inv_dt > 0.0:  # Coulomb friction against kinematic geometry only
+            mu_inv_dt = wp.where(kind == 2, f.mu_inv_dt, f.mu_objects_inv_dt)  # against kinematic geometry, or between objects
+            if mu_inv_dt > 0.0:
                 normal = element_grad(elements[e], code - 4 * e, p.x)
                 if wp.length(normal) > 0.0:
-                    c = coulomb_part(rel, normal, f.mu_inv_dt, p.push[i])
+                    c = coulomb_part(rel, normal, mu_inv_dt, p.push[i])
                     acc_c += c
                     n_c += 1
             acc += (rel - c) * f.strength

@@ -1,0 +1,144 @@
+"""object_friction: Coulomb friction between free objects in pressed air (kernels/friction.py, contact kind 1).
+
+The physics is checked on an inclined plane, independently of the implementation: a small body resting on a
+larger free one tilted at theta stays where mu > tan(theta) and slides down it at g (sin - mu cos) where
+mu < tan(theta). The larger body rests on a kinematic ramp and is held there by collider_friction (kind 2,
+well above tan(theta)), so that every pressed air element of the small body is of the two free bodies only.
+Without viscous friction (air_friction 0: a pull toward the mean by a fraction per substep damps the sliding
+whatever mu is, and by an amount that depends on the substep count) and without damping. The exact
+intersection check and the inverted-element count run every frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from airmesh_warp import Simulation
+from airmesh_warp.builder import SceneBuilder
+from airmesh_warp.scene import SceneDef
+from airmesh_warp.shapes import box_surface, match_vertices, square_sheet
+
+TAN = 0.3  # the slope: theta = atan(0.3), 16.7 degrees
+THETA = math.atan(TAN)
+DOWNHILL = -np.array([math.cos(THETA), math.sin(THETA), 0.0])  # both ramps rise along +x
+G = 9.81
+
+
+def incline_2d() -> SceneBuilder:
+    """A 0.1 x 0.05 m box on a 1.2 x 0.05 m plank (both rigid, 1:12 in mass) on a kinematic ramp, 2 mm apart.
+    The plank has no vertex but its corners, so the box slides without catching on one (docs/LIMITS.md)."""
+    c, s = math.cos(THETA), math.sin(THETA)
+    b = SceneBuilder("incline_2d")
+    b.set_container(0.0, 0.0, 2.0, 1.0, spacing=0.1)
+    x0, y0, length = 0.2, 0.1, 1.6
+    b.add_collider("ramp", [(x0, y0), (x0 + length * c, y0), (x0 + length * c, y0 + length * s)], spacing=0.1)
+    u, n = np.array([c, s]), np.array([-s, c])
+
+    def rect(along, size, height, lift):
+        o = np.array([x0, y0]) + u * along + n * lift
+        return [o, o + u * size, o + u * size + n * height, o + n * height]
+
+    gap = 0.002
+    b.add_rigid_polygon("plank", rect(0.2, 1.2, 0.05, gap), density=100.0)
+    b.add_rigid_polygon("box", rect(0.9, 0.1, 0.05, 2 * gap + 0.05), density=100.0)
+    return b
+
+
+def incline_3d() -> SceneBuilder:
+    """Two 0.2 m cloth squares (6 x 6 vertices, the over one 1/5 the under one's density) 5 mm apart on the
+    tilted top face of a kinematic box, the air layered from that face through both (conforming by
+    construction; the layers stay flat, so sliding shears the air tets without changing their volumes)."""
+    c, s = math.cos(THETA), math.sin(THETA)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    b = SceneBuilder("incline_3d", dimension=3)
+    res, width, gap = 6, 0.2, 0.005
+    flat, tris = square_sheet((0.0, 0.0, 0.0), width, res)
+    cell = width / (res - 1)
+    plane_pts, plane_tris = box_surface((0.0, -0.5 * cell, 0.0), (width, cell, width), (res - 1, 1, res - 1))
+    face = match_vertices(plane_pts, flat, 1e-6 * width)
+    plane = b.add_surface_collider("plane", plane_pts @ rot.T, plane_tris)
+    under = b.add_sheet("under", (flat + [0.0, gap, 0.0]) @ rot.T, tris, 1.0, 1e-7, 1e-5)
+    over = b.add_sheet("over", (flat + [0.0, 2 * gap, 0.0]) @ rot.T, tris, 0.2, 1e-7, 1e-5)
+    b.add_air_layers([plane.start + face, under.indices, over.indices], tris)
+    return b
+
+
+SCENES = {
+    2: SceneDef("incline_2d", 2, "a box on a plank on a ramp", (), lambda p: incline_2d(), {}),
+    3: SceneDef("incline_3d", 3, "a cloth square on another on a tilted plane", (), lambda p: incline_3d(), {}),
+}
+SETTINGS = {2: {"min_area_fraction": 0.05}, 3: {"min_area_fraction": 0.05, "remesh_interval": 0, "quality_floor": 0.0, "iterations": 8}}
+
+
+def simulation(dimension: int, mu: float, **settings) -> Simulation:
+    scene = SCENES[dimension]
+    values = scene.resolve({"object_friction": mu, "collider_friction": 2.0, "air_friction": 0.0, "damping": 0.0, "substeps": 8,
+                            "adaptive_substeps": False, **SETTINGS[dimension], **settings})
+    return Simulation(scene, values, device="cpu")
+
+
+def slide(dimension: int, mu: float, frames: int, **settings) -> np.ndarray:
+    """How far the small body moved down the slope relative to the large one, per frame (frame 0: 0) [m];
+    every frame clean by the exact check."""
+    sim = simulation(dimension, mu, **settings)
+    under, over = sim.model.objects
+
+    def along():
+        x = sim.positions()
+        return float((x[over.indices].mean(axis=0) - x[under.indices].mean(axis=0)) @ DOWNHILL)
+
+    start, out = along(), [0.0]
+    for _ in range(frames):
+        m = sim.step_frame()
+        assert m.intersections == 0 and m.inverted == 0
+        out.append(along() - start)
+    return np.array(out)
+
+
+def acceleration(path: np.ndarray, first: int = 4) -> float:
+    """The least-squares acceleration of path (one entry a frame at 60 fps) from frame ``first`` on (the first
+    frames settle the 2 or 5 mm gaps onto the air's minimum)."""
+    t = np.arange(len(path))[first:] / 60.0
+    return float(np.linalg.lstsq(np.c_[np.ones_like(t), t, 0.5 * t * t], path[first:], rcond=None)[0][2])
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+@pytest.mark.parametrize("substeps", [8, 16])
+def test_above_tan_theta_it_stays(dimension, substeps):
+    """mu = 0.5 > tan(theta) = 0.3: the small body stays on the large one, at either substep count, up to a creep
+    of one substep's lag: the friction takes back each substep's g sin(theta) dt after the positions moved with it,
+    so a body held creeps at about g sin(theta) dt (measured 1.4x that for the cloth, 2.3x for the box, whose top
+    corners touch nothing; halving with dt). Checked: under 3 g sin(theta) dt over 20 frames once settled
+    (5.9 mm at 8 substeps; sliding freely it would go 157 mm)."""
+    path = slide(dimension, 0.5, 24, substeps=substeps)
+    lag = G * math.sin(THETA) / (60.0 * substeps)
+    assert abs(path[-1] - path[4]) < 3.0 * lag * 20 / 60.0, path
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_without_friction_it_slides_at_g_sin_theta(dimension):
+    """mu = 0 (and no viscous friction): g sin(theta) within 2 %, so the other measurements mean friction."""
+    assert acceleration(slide(dimension, 0.0, 20)) == pytest.approx(G * math.sin(THETA), rel=0.02)
+
+
+@pytest.mark.parametrize("substeps", [8, 16])
+@pytest.mark.parametrize("mu", [0.1, 0.2])
+def test_cloth_below_tan_theta_slides_at_g_sin_minus_mu_cos(mu, substeps):
+    """3D, mu < tan(theta): the over cloth slides at g (sin - mu cos) within 15 % (measured 10 % and 13 % low: the
+    air's push, the Coulomb bound, also counts the corrections that undo the cloth's own stretch, so friction is
+    a little stronger than mu), at either substep count."""
+    expected = G * (math.sin(THETA) - mu * math.cos(THETA))
+    assert acceleration(slide(3, mu, 20, substeps=substeps)) == pytest.approx(expected, rel=0.15)
+
+
+@pytest.mark.parametrize("substeps", [8, 16])
+def test_box_below_tan_theta_slides(substeps):
+    """2D, mu = 0.1 < tan(theta): the box slides, but at about g (sin - 2 mu cos): on a plank with no vertex but
+    its corners the box's pressed air triangles reach the plank's far corners, and those push the box's corners
+    both ways as it rocks; the push, the sum of the lengths, then counts about twice the load
+    (docs/LIMITS.md). Checked between g (sin - 2.5 mu cos) and g (sin - mu cos), at either substep count."""
+    a = acceleration(slide(2, 0.1, 24, substeps=substeps))
+    assert G * (math.sin(THETA) - 0.25 * math.cos(THETA)) < a < G * (math.sin(THETA) - 0.1 * math.cos(THETA)), a
