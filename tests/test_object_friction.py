@@ -142,3 +142,51 @@ def test_box_below_tan_theta_slides(substeps):
     (docs/LIMITS.md). Checked between g (sin - 2.5 mu cos) and g (sin - mu cos), at either substep count."""
     a = acceleration(slide(2, 0.1, 24, substeps=substeps))
     assert G * (math.sin(THETA) - 0.25 * math.cos(THETA)) < a < G * (math.sin(THETA) - 0.1 * math.cos(THETA)), a
+
+
+PATHS = {
+    2: [{"solver": "gs", "gs_launch": "colors"}, {"solver": "gs", "gs_launch": "block"}, {"solver": "gs", "gs_launch": "colors", "remesh_on": "device"},
+        {"solver": "jacobi"}, {"solver": "jacobi", "deterministic": True}, {"solver": "jacobi", "jacobi_gather": True}, {"solver": "vgs"},
+        {"solver": "serial"}],
+    3: [{"solver": "gs"}, {"solver": "jacobi"}, {"solver": "jacobi", "deterministic": True}, {"solver": "jacobi", "jacobi_gather": True},
+        {"solver": "vgs"}],
+}
+
+
+def _final(dimension: int, mu: float, frames: int = 8, **settings) -> np.ndarray:
+    sim = simulation(dimension, mu, **settings)
+    for _ in range(frames):
+        sim.step_frame()
+    return sim
+
+
+@pytest.mark.parametrize("dimension, path", [(d, p) for d in PATHS for p in PATHS[d]], ids=lambda v: str(v))
+def test_every_solver_path_honours_it(dimension, path):
+    """Each solver path (gs per color and as one block, 2D device flips, jacobi scattered, stored and gathered, vgs,
+    serial) applies the Coulomb part between the objects: the box or cloth ends elsewhere than without it; and
+    object_friction alone (no collider_friction) has the air record its push."""
+    with_it, without = _final(dimension, 0.5, **path), _final(dimension, 0.0, **path)
+    if path.get("gs_launch") == "block":
+        assert with_it.solver.block is not None
+    over = with_it.model.objects[1].indices
+    assert np.abs(with_it.positions()[over] - without.positions()[over]).max() > 5e-3
+    alone = _final(dimension, 0.5, frames=6, collider_friction=0.0, **path)  # object_friction alone makes the air record its push
+    assert alone.solver.coulomb and (alone.solver._push.numpy()[over] > 0.0).any()
+
+
+def test_replicas_of_a_batch_honour_it():
+    """A batch (replicas.py, one merged solver: object_friction is in the batch key) runs each replica's own
+    arithmetic with the friction: bit for bit its single run on the CPU, and not the run without it."""
+    scene = SCENES[2]
+    base = {"object_friction": 0.5, "collider_friction": 2.0, "air_friction": 0.0, "damping": 0.0, "substeps": 8, "adaptive_substeps": False}
+    values = [scene.resolve({**base, "min_area_fraction": f}) for f in (0.05, 0.04)]
+    batch = Simulation(scene, values, device="cpu")
+    batch.run(8)
+    assert batch.model.num_replicas == 2
+    for rep, v in zip(batch.replicas, values):
+        single = Simulation(scene, v, device="cpu")
+        single.run(8)
+        assert np.array_equal(rep.positions(), single.positions())
+    frictionless = Simulation(scene, {**values[0], "object_friction": 0.0}, device="cpu")
+    frictionless.run(8)
+    assert np.abs(batch.replicas[0].positions() - frictionless.positions()).max() > 5e-3

@@ -258,7 +258,7 @@ def test_points_differing_in_a_solver_setting_never_share_a_batch():
     scene = BUILTIN["pile_2d"]
     base = scene.resolve({})
     changed = {"solver": "jacobi", "iterations": 5, "relaxation": 1.2, "gravity": -5.0, "damping": 0.1, "air_passes": 2,
-               "air_friction": 0.3, "collider_friction": 0.25, "contact_mass_ratio": 5.0, "deterministic": True, "jacobi_gather": True, "object_min_area": 0.2,
+               "air_friction": 0.3, "collider_friction": 0.25, "object_friction": 0.4, "contact_mass_ratio": 5.0, "deterministic": True, "jacobi_gather": True, "object_min_area": 0.2,
                "chebyshev_rho": 0.9, "chebyshev_start": 3, "chebyshev_air": "restart",
                "frames": 7, "fps": 30.0, "substeps": 3, "adaptive_substeps": False, "max_substeps": 9, "remesh_interval": 2,
                "remesh_lookahead": 1.0, "flip_quality": 0.7, "flip_hysteresis": 0.1, "measure_every": 3, "remesh_on": "device",
