@@ -1,10 +1,11 @@
 """How far a cloth hangs over the ball of scenes/data/drape_on_ball.toml alone and under a second cloth, and what
-holds the two up: the scene files' defaults against less contact friction, no friction between the cloths, and
-3D flips once a frame or every substep. Exact intersection check and inverted-tet count every frame; configurations
+holds the two up: the scene files' defaults against less contact friction, no friction between the cloths, Coulomb
+friction between them (object_friction) instead of the viscous air_friction, and 3D flips once a frame or every substep. Exact intersection check and inverted-tet count every frame; configurations
 alternated over rounds (ms per frame: medians and best).
 
     python benchmarks/bench_drape_layers.py                      # 90 frames, 3 rounds
     python benchmarks/bench_drape_layers.py --frames 120 --rounds 1 --configs default,flips_frame
+    python benchmarks/bench_drape_layers.py --interleave --configs default,object_0.3_air_0.3 --out /tmp/cost.json
 
 The two-cloth drape: the shipped 16 x 16 cloth (0.6 m, y = 0.15 m) under a 13 x 13 one (0.5 m, y = 0.18 m) turned
 by --turns radians about +Y. Per run: the under cloth's lowest point, its edge's mean height (the hem: steadier
@@ -30,6 +31,11 @@ FLIPS = {"quality_floor": 0.02, "flip_quality": 0.3}
 CONFIGS = {
     "default": {},
     "air_friction_0.1": {"air_friction": 0.1},
+    "air_friction_0": {"air_friction": 0.0},
+    "object_friction_0.3": {"air_friction": 0.0, "object_friction": 0.3},  # Coulomb between the cloths instead of viscous
+    "object_friction_0.5": {"air_friction": 0.0, "object_friction": 0.5},
+    "object_0.5_air_0.1": {"air_friction": 0.1, "object_friction": 0.5},
+    "object_0.3_air_0.3": {"object_friction": 0.3},  # the default's viscous pull as well: what the Coulomb part costs
     "no_layer_friction": {},  # the default, the cloths' air counted as one object's by the friction (below)
     "flips_frame": {"remesh_interval": 8, **FLIPS},  # 8 substeps: once a frame
     "flips_substep": {"remesh_interval": 1, **FLIPS},
@@ -86,6 +92,25 @@ def measure(scene_name: str, path: str, config: str, frames: int, device: str) -
     return row
 
 
+def interleaved(path: str, configs: list[str], frames: int, device: str) -> dict:
+    """ms per frame of each config, their frames stepped in turn in one process (A B C A B C ...: a shared
+    machine's load then falls on all alike): median and quartiles of the frames' times, the exact check included."""
+    import time
+
+    from airmesh_warp import Simulation, load_scene
+
+    scene = load_scene(path)
+    sims = {c: Simulation(scene, scene.resolve({"frames": frames, **CONFIGS[c]}), device=device) for c in configs}
+    times = {c: [] for c in configs}
+    for _ in range(frames):
+        for c, sim in sims.items():
+            t = time.perf_counter()
+            m = sim.step_frame()
+            times[c].append(1000.0 * (time.perf_counter() - t))
+            assert m.intersections == 0 and m.inverted == 0, (c, m.intersections, m.inverted)
+    return {c: [round(float(q), 1) for q in np.percentile(v, [25, 50, 75])] for c, v in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=90)
@@ -94,11 +119,24 @@ def main() -> None:
     parser.add_argument("--configs", default=",".join(CONFIGS))
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "drape_layers.json"))
+    parser.add_argument("--interleave", action="store_true", help="only time the configs on the first turn's drape, frames in turn")
     args = parser.parse_args()
     from airmesh_warp.quiet import init_warp_quietly
 
     init_warp_quietly()
     configs = args.configs.split(",")
+    if args.interleave:
+        with tempfile.TemporaryDirectory() as tmp:
+            turn = args.turns.split(",")[0]
+            quartiles = interleaved(two_cloth_file(tmp, float(turn)), configs, args.frames, args.device)
+        print(f"two, turned {turn}: ms/frame, frames stepped in turn (25 %, median, 75 %)")
+        for c, q in quartiles.items():
+            print(f"| {c} | {q[1]} | {q[0]}-{q[2]} |")
+        with open(args.out, "w") as f:
+            json.dump({"benchmark": "drape_layers interleaved", "commit": git_commit(), "turn": float(turn), "frames": args.frames,
+                       "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "ms_per_frame_quartiles": quartiles}, f, indent=1)
+        print(f"wrote {args.out}")
+        return
     with tempfile.TemporaryDirectory() as tmp:
         scenes = {"one cloth": _data("drape_on_ball.toml")}
         for turn in args.turns.split(","):
