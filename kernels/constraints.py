@@ -368,10 +368,11 @@ def contact_target(momentum: wp.vec3, mass: float, v_kinematic: wp.vec3, n_kinem
 @wp.func
 def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, push_i: float):
     """Friction on a free vertex of a pressed air element whose vertices should move at a target velocity,
-    ``rel`` = target - v. Coulomb part (mu_inv_dt = friction coefficient / dt > 0, elements with a kinematic
-    vertex): the velocity relative to the target, tangential to ``normal`` (the element's gradient of C at
-    the vertex), is removed up to mu * push / dt, push being how far the air pushed the vertex this substep
-    (the friction bound of XPBD, Mueller et al. 2020). It also takes back the sideways push a slightly tilted
+    ``rel`` = target - v. Coulomb part (mu_inv_dt = friction coefficient / dt > 0: collider_friction's in elements
+    with a kinematic vertex, object_friction's in those of free objects only): the velocity relative to the
+    target, tangential to ``normal`` (the element's gradient of C at the vertex), is removed up to
+    mu * push / dt, push being how far the air pushed the vertex this substep (the friction bound of XPBD,
+    Mueller et al. 2020). It also takes back the sideways push a slightly tilted
     body gets from the floor's air (docs/LIMITS.md, creep), which the viscous part only damps. The viscous
     part, (rel - coulomb) * strength, pulls what is left toward the target. Each part is averaged over the
     elements that contribute to it (apply_jacobi_deltas): averaged together, the many body-body elements of

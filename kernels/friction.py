@@ -16,7 +16,7 @@ mu J M / (m_a m_b u dt): the two changes of momentum are equal and opposite, sti
 is at most mu times its side's normal impulse. What the kernel does not balance exactly is bookkeeping: a
 vertex's push sums all the air that moved it this substep (a cloth between a ball and a second cloth counts
 both contacts, so its cap toward the second cloth is too generous), each part is averaged over the vertex's
-elements, the tangent is each vertex's own gradient's, and contact_mass_ratio changes the masses the air
+elements (the Coulomb parts of both kinds together), the tangent is each vertex's own gradient's, and contact_mass_ratio changes the masses the air
 sees. Every pull goes toward the element's mean and at most reaches it, so the imbalance only takes away
 relative motion, never reverses or adds to it; an exact split (pushes per element and corner, impulses
 applied in pairs) would need a buffer per incidence and a second gather.

@@ -127,19 +127,20 @@ def test_without_friction_it_slides_at_g_sin_theta(dimension):
 @pytest.mark.parametrize("substeps", [8, 16])
 @pytest.mark.parametrize("mu", [0.1, 0.2])
 def test_cloth_below_tan_theta_slides_at_g_sin_minus_mu_cos(mu, substeps):
-    """3D, mu < tan(theta): the over cloth slides at g (sin - mu cos) within 15 % (measured 10 % and 13 % low: the
-    air's push, the Coulomb bound, also counts the corrections that undo the cloth's own stretch, so friction is
-    a little stronger than mu), at either substep count."""
+    """3D, mu < tan(theta): the over cloth slides at g (sin - mu cos) within 15 %, at either substep count (measured
+    10 % and 13 % low, as if mu were 1.2 and 1.06 times larger: the Coulomb bound, the push, sums the lengths of the
+    air's corrections of a vertex, which is more than its load where they do not all point one way; see below)."""
     expected = G * (math.sin(THETA) - mu * math.cos(THETA))
     assert acceleration(slide(3, mu, 20, substeps=substeps)) == pytest.approx(expected, rel=0.15)
 
 
 @pytest.mark.parametrize("substeps", [8, 16])
 def test_box_below_tan_theta_slides(substeps):
-    """2D, mu = 0.1 < tan(theta): the box slides, but at about g (sin - 2 mu cos): on a plank with no vertex but
-    its corners the box's pressed air triangles reach the plank's far corners, and those push the box's corners
-    both ways as it rocks; the push, the sum of the lengths, then counts about twice the load
-    (docs/LIMITS.md). Checked between g (sin - 2.5 mu cos) and g (sin - mu cos), at either substep count."""
+    """2D, mu = 0.1 < tan(theta): the box slides, but as if mu were 1.7 times larger (1.18 m/s^2 against 1.88): on a
+    plank with no vertex but its corners, a pressed air triangle of the box's two bottom corners and a far plank
+    corner pushes one of them down into the plank while another pushes it up (the lever of the far corner), and
+    the push sums both lengths, about twice the load (docs/LIMITS.md). Checked between g (sin - 2.5 mu cos) and
+    g (sin - mu cos), at either substep count."""
     a = acceleration(slide(2, 0.1, 24, substeps=substeps))
     assert G * (math.sin(THETA) - 0.25 * math.cos(THETA)) < a < G * (math.sin(THETA) - 0.1 * math.cos(THETA)), a
 
