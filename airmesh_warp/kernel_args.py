@@ -56,6 +56,7 @@ def particles_of(solver, state) -> Particles:
     """``state``'s particles with ``solver``'s per-particle buffers (solver.py), the air's pushes recorded where
     Coulomb friction (collider_friction, object_friction) reads them."""
     return fill(Particles(), x=state.x, v=state.v, x_prev=state.x_prev, inv_mass=solver.model.inv_mass, push=solver._air_push(),
+                net_push=solver._net_push if solver.settings.object_friction > 0.0 else solver._no_net_push,
                 delta=solver._delta, count=solver._count, dv_coulomb=solver._dv_coulomb, count_coulomb=solver._count_coulomb)
 
 

@@ -76,11 +76,11 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
-        # how far the air pushed each particle this substep, for Coulomb friction (collider_friction,
-        # object_friction); the air kernels get the empty array instead while both are off, and record nothing
+        # how far the air pushed each particle this substep, for Coulomb friction (and as vectors, object_friction's:
+        # constraints.record_net_push); the air kernels get the empty arrays while it is off, and record nothing
         self.coulomb = settings.collider_friction > 0.0 or settings.object_friction > 0.0
-        self._push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev)
-        self._no_push = wp.zeros(0, dtype=wp.float32, device=dev)
+        self._push, self._no_push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev), wp.zeros(0, dtype=wp.float32, device=dev)
+        self._net_push, self._no_net_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = np.full(model.num_particles, -1, dtype=np.int32)  # which object or collider a particle is of
@@ -536,7 +536,7 @@ class Solver:
         if self._particles is not None:
             self._particles.zero_lambdas()
         if self.coulomb:
-            self._push.zero_()
+            self._push.zero_(), self._net_push.zero_()
         iteration_omegas, pass_omegas = [None] * s.iterations, [None] * s.air_passes
         if self._chebyshev is not None:
             iteration_omegas, pass_omegas = self._chebyshev.iterations, self._chebyshev.passes

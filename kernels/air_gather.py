@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import Unilateral, air_triangle_grad, air_triangle_step, limit_mass_ratios, triangle_at
+from .constraints import Unilateral, air_triangle_grad, air_triangle_step, all_free, limit_mass_ratios, triangle_at
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c
 from .particle_state import Particles, Rows
@@ -72,6 +72,7 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
         d = wp.vec3(0.0)
         n = int(0)
         pushed = start_push(i, air)
+        net = wp.vec3(0.0)
         for k in range(rows.start[i], rows.start[i + 1]):
             code = rows.codes[k]
             if code >= 0:  # a free slot of a row with room is -1 (incidence.py)
@@ -80,7 +81,11 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
                     d = d + c
                     n = n + 1
                     pushed = pushed + wp.length(c)
+                    if all_free(elements[code // 4], p.inv_mass) != 0:
+                        net = net + c
         add_sums(i, d, n, pushed, air, p)
+        if n > 0 and air.push.shape[0] > 0 and p.net_push.shape[0] > 0:
+            p.net_push[i] = p.net_push[i] + net  # constraints.record_net_push
 
 
 @wp.func

@@ -183,6 +183,8 @@ def solve_substeps(
         if has_push:
             for i in range(p0 + lane, p1, stride):
                 p.push[i] = 0.0
+                if p.net_push.shape[0] > 0:
+                    p.net_push[i] = wp.vec3(0.0)
         block_sync()
         for _it in range(s.iterations):
             sweep(b, lane, stride, d.layout, d.pairs, d.xpbd, p)

@@ -145,16 +145,47 @@ def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.flo
 
 
 @wp.func
+def record_net_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free: int, count: wp.array(dtype=wp.int32), net: wp.array(dtype=wp.vec3)):
+    """Sums the air's move d of particle i as a vector where element e has no kinematic vertex (``free``):
+    object_friction's bound, the net load of i's contacts with other free objects (friction.damp_particle).
+    Summed as lengths (record_push), a vertex pushed both ways by two elements, one pressing it into the other
+    body and one lifting it, counts more than its load (docs/LIMITS.md, the inclined plane). Empty ``net``:
+    nothing. Deterministic jacobi marks the stored correction (count 2) for gather_corrections to add."""
+    if net.shape[0] > 0 and free != 0:
+        if accumulate == ATOMIC:
+            wp.atomic_add(net, i, d)
+        elif accumulate == STORED:
+            count[e * 4 + slot] = 2
+        else:
+            net[i] = net[i] + d
+
+
+@wp.func
 def push_air_corner(
-    i: int, e: int, slot: int, w: float, grad: wp.vec3, s: float, accumulate: int, x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32),
+    i: int, e: int, slot: int, w: float, grad: wp.vec3, s: float, accumulate: int, free: int, x: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32), net: wp.array(dtype=wp.vec3),
 ):
     """An air element's corner ``slot`` (particle i, inverse mass w) moves along its gradient by the step s,
-    and the move is recorded as its push (record_push); a corner that cannot move (w = 0) stays."""
+    and the move is recorded as its push (record_push; and record_net_push where the air records pushes at all);
+    a corner that cannot move (w = 0) stays."""
     if w > 0.0:
         d = grad * (s * w)
         move_particle(i, e, slot, d, accumulate, x, delta, count)
         record_push(i, d, accumulate, push)
+        if push.shape[0] > 0:
+            record_net_push(i, e, slot, d, accumulate, free, count, net)
+
+
+@wp.func
+def all_free(t: wp.vec3i, inv_mass: wp.array(dtype=wp.float32)):
+    """1 where no vertex of air triangle t is kinematic (record_net_push), else 0."""
+    return int(inv_mass[t[0]] > 0.0 and inv_mass[t[1]] > 0.0 and inv_mass[t[2]] > 0.0)
+
+
+@wp.func
+def all_free(t: wp.vec4i, inv_mass: wp.array(dtype=wp.float32)):
+    """1 where no vertex of air tet t is kinematic (record_net_push), else 0."""
+    return int(inv_mass[t[0]] > 0.0 and inv_mass[t[1]] > 0.0 and inv_mass[t[2]] > 0.0 and inv_mass[t[3]] > 0.0)
 
 
 @wp.func
@@ -231,12 +262,13 @@ def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), air: Unilat
     w1 = p.inv_mass[i]
     w2 = p.inv_mass[j]
     w3 = p.inv_mass[l]
+    free = all_free(tris[e], p.inv_mass)
     w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, air.mass_ratio)
     s = air_triangle_step(p1, p2, p3, w1, w2, w3, air.c_min[e])
     if s > 0.0:
-        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
-        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
-        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(i, e, 0, w1, air_triangle_grad1(p1, p2, p3), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
+        push_air_corner(j, e, 1, w2, air_triangle_grad2(p1, p2, p3), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
+        push_air_corner(l, e, 2, w3, air_triangle_grad3(p1, p2, p3), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
 
 
 @wp.func
@@ -257,13 +289,14 @@ def project(e: int, accumulate: int, tets: wp.array(dtype=wp.vec4i), air: Unilat
     w2 = p.inv_mass[i2]
     w3 = p.inv_mass[i3]
     w4 = p.inv_mass[i4]
+    free = all_free(t, p.inv_mass)
     w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, air.mass_ratio)
     s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, air.c_min[e])
     if s > 0.0:
-        push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
-        push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
-        push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
-        push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, p.x, p.delta, p.count, air.push)
+        push_air_corner(i1, e, 0, w1, air_tet_grad1(p1, p2, p3, p4), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
+        push_air_corner(i2, e, 1, w2, air_tet_grad2(p1, p2, p3, p4), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
+        push_air_corner(i3, e, 2, w3, air_tet_grad3(p1, p2, p3, p4), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
+        push_air_corner(i4, e, 3, w4, air_tet_grad4(p1, p2, p3, p4), s, accumulate, free, p.x, p.delta, p.count, air.push, p.net_push)
 
 
 @wp.func

@@ -143,7 +143,9 @@ def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particl
             if mu_inv_dt > 0.0:
                 normal = element_grad(elements[e], code - 4 * e, p.x)
                 if wp.length(normal) > 0.0:
-                    c = coulomb_part(rel, normal, mu_inv_dt, p.push[i])
+                    # the load: between objects the net push of their elements (constraints.record_net_push)
+                    load = wp.where(kind == 2, p.push[i], wp.length(p.net_push[i]))
+                    c = coulomb_part(rel, normal, mu_inv_dt, load)
                     acc_c += c
                     n_c += 1
             acc += (rel - c) * f.strength

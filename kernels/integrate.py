@@ -165,7 +165,8 @@ def chebyshev_omegas(sweeps: int, rho: float, start: int) -> list[float]:
 def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count: wp.array(dtype=wp.int32), p: Particles):
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
     accumulate = 2) in its incidence rows' order (constraint ids ascending) to p.delta / p.count, then clears
-    them; a non-empty ``p.push`` (the air, with collider friction) also sums their lengths (record_push). The
+    them; a non-empty ``p.push`` (the air, with Coulomb friction) also sums their lengths (record_push), and a
+    non-empty ``p.net_push`` the marked ones as vectors (record_net_push). The
     sums are the same on every run and device, and on the CPU the same as the atomic scatter's."""
     i = wp.tid()
     for j in range(rows.start[i], rows.start[i + 1]):
@@ -175,6 +176,8 @@ def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count
             p.count[i] = p.count[i] + 1
             if p.push.shape[0] > 0:
                 p.push[i] = p.push[i] + wp.length(stored[code])
+            if p.net_push.shape[0] > 0 and stored_count[code] == 2:  # a free objects' element (constraints.record_net_push)
+                p.net_push[i] = p.net_push[i] + stored[code]
             stored[code] = wp.vec3(0.0)
             stored_count[code] = 0
 

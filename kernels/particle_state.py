@@ -12,7 +12,8 @@ class Particles:
     v: wp.array(dtype=wp.vec3)
     x_prev: wp.array(dtype=wp.vec3)
     inv_mass: wp.array(dtype=wp.float32)
-    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without collider friction
+    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without Coulomb friction
+    net_push: wp.array(dtype=wp.vec3)  # their vector sum over free objects' elements (record_net_push); empty without object_friction
     delta: wp.array(dtype=wp.vec3)  # Jacobi sums (constraints.move_particle), and the friction's pulls
     count: wp.array(dtype=wp.int32)
     dv_coulomb: wp.array(dtype=wp.vec3)  # the friction's Coulomb parts (friction.damp_particle)

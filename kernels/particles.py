@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import Launch, Unilateral, Xpbd, air_triangle_grad, air_triangle_step, heaviest, launch_span, limit_mass_ratio
+from .constraints import Launch, Unilateral, Xpbd, air_triangle_grad, air_triangle_step, all_free, heaviest, launch_span, limit_mass_ratio
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3
 from .particle_state import Particles, Rows
@@ -119,12 +119,17 @@ def solve_particles(
                 areas.lambdas[j] = areas.lambdas[j] + dlambda
                 p = p + air_triangle_grad(slot, p1, p2, p3) * (0.5 * w * dlambda)
     pushed = float(0.0)
+    net = wp.vec3(0.0)
     for j in range(a_rows.start[i], a_rows.start[i + 1]):
         e = a_rows.codes[j] // 4
         slot = a_rows.codes[j] - 4 * e
         d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, particles.x) * air_scale
         p = p + d
         pushed += wp.length(d)
+        if all_free(air[e], inv_mass) != 0:
+            net = net + d
     particles.x[i] = p
     if unilateral.push.shape[0] > 0:
         unilateral.push[i] = unilateral.push[i] + pushed
+        if particles.net_push.shape[0] > 0:
+            particles.net_push[i] = particles.net_push[i] + net  # constraints.record_net_push

@@ -124,25 +124,35 @@ def test_without_friction_it_slides_at_g_sin_theta(dimension):
     assert acceleration(slide(dimension, 0.0, 20)) == pytest.approx(G * math.sin(THETA), rel=0.02)
 
 
+@pytest.mark.parametrize("dimension", [2, 3])
 @pytest.mark.parametrize("substeps", [8, 16])
 @pytest.mark.parametrize("mu", [0.1, 0.2])
-def test_cloth_below_tan_theta_slides_at_g_sin_minus_mu_cos(mu, substeps):
-    """3D, mu < tan(theta): the over cloth slides at g (sin - mu cos) within 15 %, at either substep count (measured
-    10 % and 13 % low, as if mu were 1.2 and 1.06 times larger: the Coulomb bound, the push, sums the lengths of the
-    air's corrections of a vertex, which is more than its load where they do not all point one way; see below)."""
+def test_below_tan_theta_it_slides_at_g_sin_minus_mu_cos(dimension, mu, substeps):
+    """mu < tan(theta): the small body slides at g (sin - mu cos) within 5 %, at either substep count (gs, the
+    default solver; measured within 3 %: the bound is the net push of the air between the two bodies,
+    constraints.record_net_push. With the sum of the pushes' lengths instead, collider_friction's bound, the
+    box felt 1.7 mu and the cloth 1.06-1.2 mu: docs/LIMITS.md)."""
     expected = G * (math.sin(THETA) - mu * math.cos(THETA))
-    assert acceleration(slide(3, mu, 20, substeps=substeps)) == pytest.approx(expected, rel=0.15)
+    assert acceleration(slide(dimension, mu, 24 if dimension == 2 else 20, substeps=substeps)) == pytest.approx(expected, rel=0.05)
 
 
-@pytest.mark.parametrize("substeps", [8, 16])
-def test_box_below_tan_theta_slides(substeps):
-    """2D, mu = 0.1 < tan(theta): the box slides, but as if mu were 1.7 times larger (1.18 m/s^2 against 1.88): on a
-    plank with no vertex but its corners, a pressed air triangle of the box's two bottom corners and a far plank
-    corner pushes one of them down into the plank while another pushes it up (the lever of the far corner), and
-    the push sums both lengths, about twice the load (docs/LIMITS.md). Checked between g (sin - 2.5 mu cos) and
-    g (sin - mu cos), at either substep count."""
-    a = acceleration(slide(2, 0.1, 24, substeps=substeps))
-    assert G * (math.sin(THETA) - 0.25 * math.cos(THETA)) < a < G * (math.sin(THETA) - 0.1 * math.cos(THETA)), a
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_the_net_push_is_the_load(dimension):
+    """The bound's load, independently: resting on the slope (mu 0.5), the small body's net pushes (the air's moves
+    of its vertices summed as vectors over the elements of the two bodies, the last substep's) times their masses
+    add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 0.999 and 1.007).
+    The sum of the lengths (collider_friction's push) counts the box's 1.68 times (its corners pushed both ways)."""
+    sim = simulation(dimension, 0.5)
+    for _ in range(12):
+        sim.step_frame()
+    over = sim.model.objects[1].indices
+    mass = 1.0 / sim.model.inv_mass_np[over]
+    dt = 1.0 / (60.0 * 8)
+    weight = mass.sum() * G * math.cos(THETA) * dt * dt
+    net = float((mass * np.linalg.norm(sim.solver._net_push.numpy()[over], axis=1)).sum())
+    assert net == pytest.approx(weight, rel=0.03)
+    if dimension == 2:
+        assert float((mass * sim.solver._push.numpy()[over]).sum()) > 1.5 * weight
 
 
 PATHS = {
@@ -165,14 +175,15 @@ def _final(dimension: int, mu: float, frames: int = 8, **settings) -> np.ndarray
 def test_every_solver_path_honours_it(dimension, path):
     """Each solver path (gs per color and as one block, 2D device flips, jacobi scattered, stored and gathered, vgs,
     serial) applies the Coulomb part between the objects: the box or cloth ends elsewhere than without it; and
-    object_friction alone (no collider_friction) has the air record its push."""
+    object_friction alone (no collider_friction) has the air record its pushes, as lengths and as net vectors."""
     with_it, without = _final(dimension, 0.5, **path), _final(dimension, 0.0, **path)
     if path.get("gs_launch") == "block":
         assert with_it.solver.block is not None
     over = with_it.model.objects[1].indices
     assert np.abs(with_it.positions()[over] - without.positions()[over]).max() > 5e-3
-    alone = _final(dimension, 0.5, frames=6, collider_friction=0.0, **path)  # object_friction alone makes the air record its push
+    alone = _final(dimension, 0.5, frames=6, collider_friction=0.0, **path)  # object_friction alone makes the air record its pushes
     assert alone.solver.coulomb and (alone.solver._push.numpy()[over] > 0.0).any()
+    assert (np.abs(alone.solver._net_push.numpy()[over]) > 0.0).any()
 
 
 def test_replicas_of_a_batch_honour_it():
