@@ -405,7 +405,7 @@ def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, push_i: float)
     with a kinematic vertex, object_friction's in those of free objects only): the velocity relative to the
     target, tangential to ``normal`` (the element's gradient of C at the vertex), is removed up to
     mu * push / dt, push being how far the air pushed the vertex this substep (the friction bound of XPBD,
-    Mueller et al. 2020). It also takes back the sideways push a slightly tilted
+    Mueller et al. 2020; between objects the net push, record_net_push). It also takes back the sideways push a slightly tilted
     body gets from the floor's air (docs/LIMITS.md, creep), which the viscous part only damps. The viscous
     part, (rel - coulomb) * strength, pulls what is left toward the target. Each part is averaged over the
     elements that contribute to it (apply_jacobi_deltas): averaged together, the many body-body elements of

@@ -7,19 +7,24 @@ between free objects with object_friction. Without it nothing resists sliding: a
 triangles creeps sideways for ever, layers slide on each other (a sheared prism keeps its volume), and a
 sheet draped on a sphere slides off.
 
+Between free objects the Coulomb part's bound is the vertex's net push (constraints.record_net_push: the
+air's moves of it summed as vectors over the elements of free objects only), not the sum of their lengths
+that bounds collider friction: a vertex pressed into the other body by one element and lifted by another
+(a 2D box's corner, where a pressed triangle reaches a far corner of the plank) then counts its load once,
+and a cloth between a ball and a second cloth counts only the second cloth's load (the ball's elements have
+a kinematic vertex).
+
 Momentum between free objects: each vertex of a pressed element is pulled toward the element's mean
-velocity, its Coulomb part capped by its own push. Take one vertex a side, a and b (masses m_a, m_b, M their
+velocity, its Coulomb part capped by its own load. Take one vertex a side, a and b (masses m_a, m_b, M their
 sum, relative tangential velocity u): the pulls toward the mean are m_b u / M and m_a u / M; the air moved
-each corner by s w grad, and the gradients sum to zero (a flat element's nearly along one line), so the
-normal impulses balance, m_a push_a = m_b push_b = J, and both caps bind at the same fraction
-mu J M / (m_a m_b u dt): the two changes of momentum are equal and opposite, sticking or sliding, and each
-is at most mu times its side's normal impulse. What the kernel does not balance exactly is bookkeeping: a
-vertex's push sums all the air that moved it this substep (a cloth between a ball and a second cloth counts
-both contacts, so its cap toward the second cloth is too generous), each part is averaged over the vertex's
-elements (the Coulomb parts of both kinds together), the tangent is each vertex's own gradient's, and contact_mass_ratio changes the masses the air
-sees. Every pull goes toward the element's mean and at most reaches it, so the imbalance only takes away
-relative motion, never reverses or adds to it; an exact split (pushes per element and corner, impulses
-applied in pairs) would need a buffer per incidence and a second gather.
+each corner by s w grad and the gradients sum to zero, so the normal impulses balance, m_a load_a =
+m_b load_b = J, and both caps bind at the same fraction mu J M / (m_a m_b u dt): the two changes of momentum
+are equal and opposite, sticking or sliding, and each is at most mu times its side's normal impulse. What
+the kernel does not balance exactly is bookkeeping: each part is averaged over the vertex's elements (the
+Coulomb parts of both kinds together), the tangent is each vertex's own gradient's, and contact_mass_ratio
+changes the masses the air sees. Every pull goes toward the element's mean and at most reaches it, so the
+imbalance only takes away relative motion, never reverses or adds to it; pairing the impulses exactly would
+need a buffer per incidence and a second gather.
 
 One thread per element decides once whether it is a pressed contact and its target (air_contact_targets);
 then one thread per particle gathers its elements' pulls (``air_start``/``air_incidence``: incidence.py's rows,
@@ -143,7 +148,7 @@ def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particl
             if mu_inv_dt > 0.0:
                 normal = element_grad(elements[e], code - 4 * e, p.x)
                 if wp.length(normal) > 0.0:
-                    # the load: between objects the net push of their elements (constraints.record_net_push)
+                    # the load: against kinematic geometry the pushes' lengths, between objects their net (module docstring)
                     load = wp.where(kind == 2, p.push[i], wp.length(p.net_push[i]))
                     c = coulomb_part(rel, normal, mu_inv_dt, load)
                     acc_c += c
