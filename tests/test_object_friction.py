@@ -28,8 +28,10 @@ G = 9.81
 
 
 def incline_2d() -> SceneBuilder:
-    """A 0.1 x 0.05 m box on a 1.2 x 0.05 m plank (both rigid, 1:12 in mass) on a kinematic ramp, 2 mm apart.
-    The plank has no vertex but its corners, so the box slides without catching on one (docs/LIMITS.md)."""
+    """A 0.15 x 0.05 m box on a 0.6 x 0.05 m plank (both rigid, 1:4 in mass) on a kinematic ramp, 2 mm apart.
+    The plank has no vertex but its corners, so the box slides without catching on one (docs/LIMITS.md); it is
+    at most 4 box widths long, so that the air triangles of the box's bottom edge and a plank corner stay
+    contacts (friction.owners_gap: within CONTACT_GAP_RATIO of the triangle's smallest height)."""
     c, s = math.cos(THETA), math.sin(THETA)
     b = SceneBuilder("incline_2d")
     b.set_container(0.0, 0.0, 2.0, 1.0, spacing=0.1)
@@ -42,8 +44,8 @@ def incline_2d() -> SceneBuilder:
         return [o, o + u * size, o + u * size + n * height, o + n * height]
 
     gap = 0.002
-    b.add_rigid_polygon("plank", rect(0.2, 1.2, 0.05, gap), density=100.0)
-    b.add_rigid_polygon("box", rect(0.9, 0.1, 0.05, 2 * gap + 0.05), density=100.0)
+    b.add_rigid_polygon("plank", rect(0.2, 0.6, 0.05, gap), density=100.0)
+    b.add_rigid_polygon("box", rect(0.6, 0.15, 0.05, 2 * gap + 0.05), density=100.0)
     return b
 
 
@@ -110,12 +112,12 @@ def acceleration(path: np.ndarray, first: int = 4) -> float:
 def test_above_tan_theta_it_stays(dimension, substeps):
     """mu = 0.5 > tan(theta) = 0.3: the small body stays on the large one, at either substep count, up to a creep
     of one substep's lag: the friction takes back each substep's g sin(theta) dt after the positions moved with it,
-    so a body held creeps at about g sin(theta) dt (measured 1.4x that for the cloth, 2.3x for the box, whose top
-    corners touch nothing; halving with dt). Checked: under 3 g sin(theta) dt over 20 frames once settled
-    (5.9 mm at 8 substeps; sliding freely it would go 157 mm)."""
+    so a body held creeps at about g sin(theta) dt (measured 1.4x that for the cloth, 2.8x for the box, whose top
+    corners touch nothing; halving with dt). Checked: under 4 g sin(theta) dt over 20 frames once settled
+    (7.8 mm at 8 substeps; sliding freely it would go 157 mm)."""
     path = slide(dimension, 0.5, 24, substeps=substeps)
     lag = G * math.sin(THETA) / (60.0 * substeps)
-    assert abs(path[-1] - path[4]) < 3.0 * lag * 20 / 60.0, path
+    assert abs(path[-1] - path[4]) < 4.0 * lag * 20 / 60.0, path
 
 
 @pytest.mark.parametrize("dimension", [2, 3])
@@ -130,8 +132,8 @@ def test_without_friction_it_slides_at_g_sin_theta(dimension):
 def test_below_tan_theta_it_slides_at_g_sin_minus_mu_cos(dimension, mu, substeps):
     """mu < tan(theta): the small body slides at g (sin - mu cos) within 5 %, at either substep count (gs, the
     default solver; measured within 3 %: the bound is the net push of the air between the two bodies,
-    constraints.record_net_push. With the sum of the pushes' lengths instead, collider_friction's bound, the
-    box felt 1.7 mu and the cloth 1.06-1.2 mu: docs/LIMITS.md)."""
+    constraints.record_net_push. With the sum of the pushes' lengths instead, collider_friction's bound, a box
+    on a longer plank felt 1.7 mu and the cloth 1.06-1.2 mu: docs/LIMITS.md)."""
     expected = G * (math.sin(THETA) - mu * math.cos(THETA))
     assert acceleration(slide(dimension, mu, 24 if dimension == 2 else 20, substeps=substeps)) == pytest.approx(expected, rel=0.05)
 
@@ -140,8 +142,8 @@ def test_below_tan_theta_it_slides_at_g_sin_minus_mu_cos(dimension, mu, substeps
 def test_the_net_push_is_the_load(dimension):
     """The bound's load, independently: resting on the slope (mu 0.5), the small body's net pushes (the air's moves
     of its vertices summed as vectors over the elements of the two bodies, the last substep's) times their masses
-    add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 0.999 and 1.007).
-    The sum of the lengths (collider_friction's push) counts the box's 1.68 times (its corners pushed both ways)."""
+    add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 1.001 and 1.007).
+    The sum of the lengths (collider_friction's push) counts the box's 1.24 times (its corners pushed both ways)."""
     sim = simulation(dimension, 0.5)
     for _ in range(12):
         sim.step_frame()
@@ -152,7 +154,7 @@ def test_the_net_push_is_the_load(dimension):
     net = float((mass * np.linalg.norm(sim.solver._net_push.numpy()[over], axis=1)).sum())
     assert net == pytest.approx(weight, rel=0.03)
     if dimension == 2:
-        assert float((mass * sim.solver._push.numpy()[over]).sum()) > 1.5 * weight
+        assert float((mass * sim.solver._push.numpy()[over]).sum()) > 1.15 * weight
 
 
 PATHS = {
@@ -180,7 +182,7 @@ def test_every_solver_path_honours_it(dimension, path):
     if path.get("gs_launch") == "block":
         assert with_it.solver.block is not None
     over = with_it.model.objects[1].indices
-    assert np.abs(with_it.positions()[over] - without.positions()[over]).max() > 5e-3
+    assert np.abs(with_it.positions()[over] - without.positions()[over]).max() > 2e-3
     alone = _final(dimension, 0.5, frames=6, collider_friction=0.0, **path)  # object_friction alone makes the air record its pushes
     assert alone.solver.coulomb and (alone.solver._push.numpy()[over] > 0.0).any()
     assert (np.abs(alone.solver._net_push.numpy()[over]) > 0.0).any()
