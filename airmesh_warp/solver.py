@@ -534,7 +534,8 @@ class Solver:
         if self._particles is not None:
             self._particles.zero_lambdas()
         if self.coulomb:
-            self._push.zero_(), self._net_push.zero_()
+            self._push.zero_()
+            self._net_push.zero_()
         iteration_omegas, pass_omegas = [None] * s.iterations, [None] * s.air_passes
         if self._chebyshev is not None:
             iteration_omegas, pass_omegas = self._chebyshev.iterations, self._chebyshev.passes

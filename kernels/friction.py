@@ -105,6 +105,13 @@ def owners_gap(t: wp.vec3i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=w
 
 
 @wp.func
+def gap_across(v6: float, u: wp.vec3, w: wp.vec3):
+    """Six times a tet's volume over |u x w|: a vertex's distance to the plane of the face whose edges are u and
+    w, or the distance between the lines of the edges u and w."""
+    return v6 / wp.max(wp.length(wp.cross(u, w)), 1.0e-30)
+
+
+@wp.func
 def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
     """A pressed air tet of two owners: the distance between their parts, a lone vertex to the other's face
     plane (1 + 3) or the two edges' lines (2 + 2). One, three or four owners: 0."""
@@ -113,19 +120,19 @@ def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=w
     v6 = wp.abs(air_tet_c(a, b, c, d))
     gap = float(0.0)
     if o1 == o2 and o2 == o3 and o0 != o1:
-        gap = v6 / wp.max(wp.length(wp.cross(c - b, d - b)), 1.0e-30)
+        gap = gap_across(v6, c - b, d - b)
     elif o0 == o2 and o2 == o3 and o1 != o0:
-        gap = v6 / wp.max(wp.length(wp.cross(c - a, d - a)), 1.0e-30)
+        gap = gap_across(v6, c - a, d - a)
     elif o0 == o1 and o1 == o3 and o2 != o0:
-        gap = v6 / wp.max(wp.length(wp.cross(b - a, d - a)), 1.0e-30)
+        gap = gap_across(v6, b - a, d - a)
     elif o0 == o1 and o1 == o2 and o3 != o0:
-        gap = v6 / wp.max(wp.length(wp.cross(b - a, c - a)), 1.0e-30)
+        gap = gap_across(v6, b - a, c - a)
     elif o0 == o1 and o2 == o3 and o0 != o2:
-        gap = v6 / wp.max(wp.length(wp.cross(b - a, d - c)), 1.0e-30)
+        gap = gap_across(v6, b - a, d - c)
     elif o0 == o2 and o1 == o3 and o0 != o1:
-        gap = v6 / wp.max(wp.length(wp.cross(c - a, d - b)), 1.0e-30)
+        gap = gap_across(v6, c - a, d - b)
     elif o0 == o3 and o1 == o2 and o0 != o1:
-        gap = v6 / wp.max(wp.length(wp.cross(d - a, c - b)), 1.0e-30)
+        gap = gap_across(v6, d - a, c - b)
     return gap
 
 

@@ -2,6 +2,7 @@
 coming to rest within it instead of at a tenth of its drop."""
 
 import numpy as np
+from floor_scenes import cloth_on_floor_file
 
 from airmesh_warp.model import air_min_fractions
 
@@ -26,18 +27,7 @@ def flat_cloth_scene(tmp_path, n=8, size=0.4, height=0.3):
     xs = np.linspace(-size / 2, size / 2, n + 1)
     v = [(a, height, b) for b in xs for a in xs]
     f = [t for j in range(n) for i in range(n) for a in [j * (n + 1) + i] for t in ((a, a + n + 2, a + 1), (a, a + n + 1, a + n + 2))]
-    with open(tmp_path / "cloth.obj", "w") as fh:
-        fh.writelines("v %.6f %.6f %.6f\n" % p for p in v)
-        fh.writelines("f %d %d %d\n" % (t[0] + 1, t[1] + 1, t[2] + 1) for t in f)
-    corners = [(x, y, z) for x in (-1, 1) for y in (-0.1, 0.0) for z in (-1, 1)]
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    with open(tmp_path / "floor.obj", "w") as fh:
-        fh.writelines("v %g %g %g\n" % p for p in corners)
-        fh.writelines("f %d %d %d %d\n" % tuple(k + 1 for k in q) for q in quads)
-    path = tmp_path / "flat_drop.toml"
-    path.write_text('name = "flat_drop"\ndimension = 3\n[[cloth]]\nname = "cloth"\nmesh = "cloth.obj"\ndensity = 0.2\n'
-                    '[[collider]]\nname = "floor"\nmesh = "floor.obj"\n[parameters]\nframes = 45\n')
-    return str(path)
+    return cloth_on_floor_file(tmp_path, "flat_drop", v, f, 45)
 
 
 def test_a_cloth_dropped_on_a_floor_comes_to_rest_on_it(tmp_path):

@@ -4,6 +4,7 @@ must not hold it up."""
 
 import numpy as np
 import warp as wp
+from floor_scenes import cloth_on_floor_file
 
 from airmesh_warp.kernels import friction as fk
 
@@ -120,18 +121,7 @@ def curtain_scene(tmp_path, n=12, size=0.5):
         for i in range(n):
             a = j * (n + 1) + i
             f += [(a, a + 1, a + n + 2), (a, a + n + 2, a + n + 1)] if (i + j) % 2 == 0 else [(a, a + 1, a + n + 1), (a + 1, a + n + 2, a + n + 1)]
-    with open(tmp_path / "curtain.obj", "w") as fh:
-        fh.writelines("v %.6f %.6f %.6f\n" % p for p in v)
-        fh.writelines("f %d %d %d\n" % (t[0] + 1, t[1] + 1, t[2] + 1) for t in f)
-    corners = [(x, y, z) for x in (-1, 1) for y in (-0.1, 0.0) for z in (-1, 1)]
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    with open(tmp_path / "floor.obj", "w") as fh:
-        fh.writelines("v %g %g %g\n" % p for p in corners)
-        fh.writelines("f %d %d %d %d\n" % tuple(k + 1 for k in q) for q in quads)
-    path = tmp_path / "curtain_drop.toml"
-    path.write_text('name = "curtain_drop"\ndimension = 3\n[[cloth]]\nname = "curtain"\nmesh = "curtain.obj"\n'
-                    'density = 0.2\n[[collider]]\nname = "floor"\nmesh = "floor.obj"\n[parameters]\nframes = 60\n')
-    return str(path)
+    return cloth_on_floor_file(tmp_path, "curtain_drop", v, f, 60)
 
 
 def test_a_curtain_dropped_on_a_floor_folds_down_instead_of_standing_on_its_folds(tmp_path):
