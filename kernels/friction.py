@@ -115,24 +115,16 @@ def gap_across(v6: float, u: wp.vec3, w: wp.vec3):
 def owners_gap(t: wp.vec4i, owner: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3)):
     """A pressed air tet of two owners: the distance between their parts, a lone vertex to the other's face
     plane (1 + 3) or the two edges' lines (2 + 2). One, three or four owners: 0."""
-    a, b, c, d = x[t[0]], x[t[1]], x[t[2]], x[t[3]]
-    o0, o1, o2, o3 = owner[t[0]], owner[t[1]], owner[t[2]], owner[t[3]]
-    v6 = wp.abs(air_tet_c(a, b, c, d))
+    v6 = wp.abs(air_tet_c(x[t[0]], x[t[1]], x[t[2]], x[t[3]]))
     gap = float(0.0)
-    if o1 == o2 and o2 == o3 and o0 != o1:
-        gap = gap_across(v6, c - b, d - b)
-    elif o0 == o2 and o2 == o3 and o1 != o0:
-        gap = gap_across(v6, c - a, d - a)
-    elif o0 == o1 and o1 == o3 and o2 != o0:
-        gap = gap_across(v6, b - a, d - a)
-    elif o0 == o1 and o1 == o2 and o3 != o0:
-        gap = gap_across(v6, b - a, c - a)
-    elif o0 == o1 and o2 == o3 and o0 != o2:
-        gap = gap_across(v6, b - a, d - c)
-    elif o0 == o2 and o1 == o3 and o0 != o1:
-        gap = gap_across(v6, c - a, d - b)
-    elif o0 == o3 and o1 == o2 and o0 != o1:
-        gap = gap_across(v6, d - a, c - b)
+    for k in range(4):  # 1 + 3: vertex k alone, the others (in increasing slots) one owner's face
+        i, j, m = t[wp.where(k == 0, 1, 0)], t[wp.where(k <= 1, 2, 1)], t[wp.where(k <= 2, 3, 2)]
+        if owner[i] == owner[j] and owner[j] == owner[m] and owner[t[k]] != owner[i]:
+            gap = gap_across(v6, x[j] - x[i], x[m] - x[i])
+    for k in range(1, 4):  # 2 + 2: edge (0, k) against the other two slots' edge
+        i, j = t[wp.where(k == 1, 2, 1)], t[wp.where(k == 3, 2, 3)]
+        if owner[t[0]] == owner[t[k]] and owner[i] == owner[j] and owner[t[0]] != owner[i]:
+            gap = gap_across(v6, x[t[k]] - x[t[0]], x[j] - x[i])
     return gap
 
 
