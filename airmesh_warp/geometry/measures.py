@@ -32,4 +32,3 @@ def tet_qualities(x: np.ndarray, tets: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         q = (12.0 / np.sqrt(2.0)) * signed_six_volumes(x, tets) / 6.0 / l_rms**3
     return np.where(squares > 0.0, q, 0.0)
-
