@@ -81,8 +81,9 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
                     d = d + c
                     n = n + 1
                     pushed = pushed + wp.length(c)
-                    if all_free(elements[code // 4], p.inv_mass) != 0:
-                        net = net + c
+                    if p.net_push.shape[0] > 0:  # object_friction on
+                        if all_free(elements[code // 4], p.inv_mass) != 0:
+                            net = net + c
         add_sums(i, d, n, pushed, air, p)
         if n > 0 and air.push.shape[0] > 0 and p.net_push.shape[0] > 0:
             p.net_push[i] = p.net_push[i] + net  # constraints.record_net_push

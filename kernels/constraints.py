@@ -262,7 +262,7 @@ def project(e: int, accumulate: int, tris: wp.array(dtype=wp.vec3i), air: Unilat
     w1 = p.inv_mass[i]
     w2 = p.inv_mass[j]
     w3 = p.inv_mass[l]
-    free = all_free(tris[e], p.inv_mass)
+    free = int(w1 > 0.0 and w2 > 0.0 and w3 > 0.0)  # all_free, from the masses loaded already
     w1, w2, w3, _unused = limit_mass_ratios(w1, w2, w3, 0.0, air.mass_ratio)
     s = air_triangle_step(p1, p2, p3, w1, w2, w3, air.c_min[e])
     if s > 0.0:
@@ -289,7 +289,7 @@ def project(e: int, accumulate: int, tets: wp.array(dtype=wp.vec4i), air: Unilat
     w2 = p.inv_mass[i2]
     w3 = p.inv_mass[i3]
     w4 = p.inv_mass[i4]
-    free = all_free(t, p.inv_mass)
+    free = int(w1 > 0.0 and w2 > 0.0 and w3 > 0.0 and w4 > 0.0)  # all_free, from the masses loaded already
     w1, w2, w3, w4 = limit_mass_ratios(w1, w2, w3, w4, air.mass_ratio)
     s = air_tet_step(p1, p2, p3, p4, w1, w2, w3, w4, air.c_min[e])
     if s > 0.0:

@@ -126,8 +126,9 @@ def solve_particles(
         d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, particles.x) * air_scale
         p = p + d
         pushed += wp.length(d)
-        if all_free(air[e], inv_mass) != 0:
-            net = net + d
+        if particles.net_push.shape[0] > 0:  # object_friction on
+            if all_free(air[e], inv_mass) != 0:
+                net = net + d
     particles.x[i] = p
     if unilateral.push.shape[0] > 0:
         unilateral.push[i] = unilateral.push[i] + pushed
