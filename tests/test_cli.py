@@ -214,3 +214,38 @@ def test_container_is_periodic_and_piston_has_no_zero_area_face(tmp_path, capsys
     lo, hi = x.min(axis=0), x.max(axis=0)
     assert areas.min() > 1e-6 * (hi - lo)[0] * (hi - lo)[1], "every face has area, counter-clockwise"
     assert areas.sum() == pytest.approx((hi - lo)[0] * (hi - lo)[1], rel=1e-5), "the faces cover the piston"
+
+
+class _Terminal:
+    """stderr as a terminal (Progress writes only to one)."""
+
+    def __init__(self):
+        self.text = ""
+
+    def isatty(self):
+        return True
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_notes_the_build_then_counts_frames(monkeypatch):
+    from airmesh_warp.tools.common import Progress
+
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    p = Progress(2, "frames", True)
+    p.note("building x ...")
+    p.note("built x in 1.0 s\n")
+    p.update(1)
+    p.close()
+    building, built, bar = term.text.split("\r", 3)[1:]
+    assert (building, built) == ("building x ...", "built x in 1.0 s\n")
+    assert bar.startswith("[###############") and "1/2 frames" in bar
+    quiet = Progress(2, "frames", False)
+    quiet.note("building x ...")
+    quiet.update(1)
+    assert term.text.count("building") == 1  # --quiet: nothing more

@@ -45,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--fps", type=float, help="frames per second of the animation (default 60)")
     r.add_argument("--substeps", type=int, help="PBD substeps per frame")
     r.add_argument("--iterations", type=int, help="solver iterations per substep")
-    r.add_argument("--solver", help="gs, jacobi or serial")
+    r.add_argument("--solver", help="gs, jacobi, serial or vgs")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any scene or solver parameter")
     r.add_argument("--out", help="output .usda, .usdc or .usd (default out/<scene>.usdc)")
     r.add_argument("--no-air", action="store_true", help="do not write the air mesh prim")
@@ -133,8 +133,10 @@ def _run(args, interrupt) -> int:
     device = resolve_device(args.device)
 
     t0 = time.perf_counter()
-    sim = Simulation(scene, values, device=device)
     progress = Progress(values["frames"], "frames", not args.quiet)
+    progress.note(f"building {scene.name} ...")  # a garment's conforming air can take a minute at real sizes
+    sim = Simulation(scene, values, device=device)
+    progress.note(f"built {scene.name} in {time.perf_counter() - t0:.1f} s\n")
 
     def on_frame(s: Simulation, m) -> None:
         if preview is not None:

@@ -41,6 +41,14 @@ class Progress:
         sys.stderr.write(f"\r[{bar:<30}] {done}/{self.total} {self.unit}{fail}, {eta:6.1f} s left ")
         sys.stderr.flush()
 
+    def note(self, text: str) -> None:
+        """A line of what happens before the first unit (a long build), overwritten by the first update; the time
+        left counts from here."""
+        self.t0 = time.perf_counter()
+        if self.enabled:
+            sys.stderr.write(f"\r{text}")
+            sys.stderr.flush()
+
     def close(self) -> None:
         if self.enabled:
             sys.stderr.write("\n")
