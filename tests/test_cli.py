@@ -249,3 +249,15 @@ def test_progress_notes_the_build_then_counts_frames(monkeypatch):
     quiet.note("building x ...")
     quiet.update(1)
     assert term.text.count("building") == 1  # --quiet: nothing more
+
+
+def test_bad_input_in_the_build_starts_its_own_line(monkeypatch, tmp_path, capsys):
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    (tmp_path / "sq.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n")
+    bad = tmp_path / "bad.toml"  # two cloths in one place: check_apart fails in the build, after "building ..."
+    bad.write_text('dimension = 3\n[[cloth]]\nname = "a"\nmesh = "sq.obj"\n[[cloth]]\nname = "b"\nmesh = "sq.obj"\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o.usdc")]) == 2
+    error = [line for line in term.text.replace("\r", "\n").splitlines() if "error" in line]
+    assert len(error) == 1 and error[0].startswith("error: ") and "building" in term.text
+    assert not (tmp_path / "o.usdc").exists()

@@ -135,7 +135,11 @@ def _run(args, interrupt) -> int:
     t0 = time.perf_counter()
     progress = Progress(values["frames"], "frames", not args.quiet)
     progress.note(f"building {scene.name} ...")  # a garment's conforming air can take a minute at real sizes
-    sim = Simulation(scene, values, device=device)
+    try:
+        sim = Simulation(scene, values, device=device)
+    except BaseException:  # bad input: its error line starts a line of its own
+        progress.close()
+        raise
     progress.note(f"built {scene.name} in {time.perf_counter() - t0:.1f} s\n")
 
     def on_frame(s: Simulation, m) -> None:
