@@ -463,7 +463,8 @@ class SceneBuilder(Dressing):
         return obj
 
     def add_surface_collider(self, name, points, triangles, motion: Motion | None = None, pivot=None, animation=None) -> ColliderInfo:
-        """A kinematic closed triangle surface (outward winding): its vertices are particles of the air
+        """A kinematic triangle surface, closed (a body, outward winding) or open (a floor, a table top, a body
+        mesh with holes; a manifold, every edge in one or two triangles): its vertices are particles of the air
         mesh with inverse mass 0, moved by ``motion(t) -> ((dx, dy, dz), rotation)`` about ``pivot``
         (default: the centroid of its vertices); see :data:`Motion`. Or, for a deforming body,
         ``animation(t)`` gives all its (count, 3) positions at time t [s] (vertex by vertex)."""
@@ -475,8 +476,8 @@ class SceneBuilder(Dressing):
         tris = check_triangles(name, triangles, len(points))
         edges = np.sort(tris[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
         _, counts = np.unique(edges[:, 0] * len(points) + edges[:, 1], return_counts=True)  # one key per edge (unique rows sort far slower)
-        if np.any(counts != 2):
-            raise InputError(f"collider '{name}': the surface is not closed ({int(np.sum(counts != 2))} edges not shared by two triangles)")
+        if np.any(counts > 2):
+            raise InputError(f"collider '{name}': the surface is not a manifold ({int(np.sum(counts > 2))} edges in more than two triangles)")
         if pivot is None:
             pivot = points.mean(axis=0)
         start = self._add_particles(points, 0.0)

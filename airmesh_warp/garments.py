@@ -11,7 +11,7 @@ A 3D scene file (TOML or JSON; paths relative to the file)::
     density = 0.2                # kg/m^2; optional: stretch_compliance, bend_compliance, pinned, velocity
     [[collider]]
     name = "body"
-    mesh = "body.usda"           # a closed Mesh; time-sampled points: a baked animation (interpolated)
+    mesh = "body.usda"           # a Mesh, closed or open (a floor quad); time-sampled points: a baked animation
     prim = "/Body"
     motion = { sway = [0.05, 0, 0], turn = 10.0, period = 1.5, ramp = 0.3 }   # optional, static meshes only
     [air]
@@ -107,7 +107,7 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True, pinned=o.start + pinned))
     for body in bodies:
         what = f"collider '{body.name}'"
-        check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles, closed=True)
+        check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles)  # open ones too: a floor quad
         anim = body.animation
         if body.mesh.samples is not None:
             if body.motion is not None:

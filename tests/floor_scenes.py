@@ -2,17 +2,29 @@
 pytest puts tests/ on the path)."""
 
 
-def cloth_on_floor_file(tmp_path, name: str, vertices, triangles, frames: int) -> str:
-    """Writes ``name``.toml with the cloth (vertices, triangles) and a 2 m floor slab of 8 vertices (its top at y = 0):
-    the floor's only vertices are its corners. Returns the scene file's path."""
-    with open(tmp_path / "cloth.obj", "w") as fh:
+def _obj(path, vertices, faces) -> None:
+    with open(path, "w") as fh:
         fh.writelines("v %.6f %.6f %.6f\n" % tuple(p) for p in vertices)
-        fh.writelines("f %d %d %d\n" % (t[0] + 1, t[1] + 1, t[2] + 1) for t in triangles)
-    corners = [(x, y, z) for x in (-1, 1) for y in (-0.1, 0.0) for z in (-1, 1)]
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    with open(tmp_path / "floor.obj", "w") as fh:
-        fh.writelines("v %g %g %g\n" % p for p in corners)
-        fh.writelines("f %d %d %d %d\n" % tuple(k + 1 for k in q) for q in quads)
+        fh.writelines("f " + " ".join(str(k + 1) for k in f) + "\n" for f in faces)
+
+
+def grid(n: int, size: float, height: float):
+    """A level square of n x n cells, ``size`` [m] wide, centred over the origin at ``height``: (vertices, triangles)."""
+    xs = [size * (i / n - 0.5) for i in range(n + 1)]
+    v = [(a, height, b) for b in xs for a in xs]
+    f = [t for j in range(n) for i in range(n) for a in [j * (n + 1) + i] for t in ((a, a + n + 2, a + 1), (a, a + n + 1, a + n + 2))]
+    return v, f
+
+
+def cloth_on_floor_file(tmp_path, name: str, vertices, triangles, frames: int, floor=None) -> str:
+    """Writes ``name``.toml with the cloth (vertices, triangles) and a 2 m floor slab of 8 vertices (its top at y = 0):
+    the floor's only vertices are its corners; or ``floor`` (vertices, faces), an open surface say. Returns the
+    scene file's path."""
+    _obj(tmp_path / "cloth.obj", vertices, triangles)
+    if floor is None:
+        corners = [(x, y, z) for x in (-1, 1) for y in (-0.1, 0.0) for z in (-1, 1)]
+        floor = corners, [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    _obj(tmp_path / "floor.obj", *floor)
     path = tmp_path / f"{name}.toml"
     path.write_text(f'name = "{name}"\ndimension = 3\n[[cloth]]\nname = "cloth"\nmesh = "cloth.obj"\ndensity = 0.2\n'
                     f'[[collider]]\nname = "floor"\nmesh = "floor.obj"\n[parameters]\nframes = {frames}\n')

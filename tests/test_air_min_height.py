@@ -2,7 +2,7 @@
 coming to rest within it instead of at a tenth of its drop."""
 
 import numpy as np
-from floor_scenes import cloth_on_floor_file
+from floor_scenes import cloth_on_floor_file, grid
 
 from airmesh_warp.model import air_min_fractions
 
@@ -24,10 +24,7 @@ def test_the_cap_lowers_only_the_fractions_of_two_parts_far_apart():
 
 def flat_cloth_scene(tmp_path, n=8, size=0.4, height=0.3):
     """A level cloth 0.3 m over a floor slab (a scene file with the garment defaults)."""
-    xs = np.linspace(-size / 2, size / 2, n + 1)
-    v = [(a, height, b) for b in xs for a in xs]
-    f = [t for j in range(n) for i in range(n) for a in [j * (n + 1) + i] for t in ((a, a + n + 2, a + 1), (a, a + n + 1, a + n + 2))]
-    return cloth_on_floor_file(tmp_path, "flat_drop", v, f, 45)
+    return cloth_on_floor_file(tmp_path, "flat_drop", *grid(n, size, height), 45)
 
 
 def test_a_cloth_dropped_on_a_floor_comes_to_rest_on_it(tmp_path):

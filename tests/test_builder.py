@@ -68,16 +68,3 @@ def test_particles_out_of_bounds_or_not_finite_are_refused(bad, message):
 
     with pytest.raises(InputError, match=message):
         SceneBuilder("bad").add_strand("s", [(0.0, 0.0), (1.0, 0.0), (bad, 1.0)])
-
-
-def test_surface_collider_must_be_closed():
-    from airmesh_warp.errors import InputError
-    from airmesh_warp.shapes import box_surface
-
-    points, tris = box_surface((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (2, 2, 2))
-    SceneBuilder("closed", dimension=3).add_surface_collider("box", points, tris)
-    with pytest.raises(InputError, match=r"collider 'box': the surface is not closed \(3 edges not shared by two triangles\)"):
-        SceneBuilder("open", dimension=3).add_surface_collider("box", points, tris[1:])
-    with pytest.raises(InputError, match=r"\(3 edges not shared by two triangles\)"):  # one triangle twice: its edges thrice
-        SceneBuilder("doubled", dimension=3).add_surface_collider("box", points, np.vstack([tris, tris[:1]]))
-

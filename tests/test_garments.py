@@ -377,7 +377,8 @@ def test_margin_distances_against_the_exact_distance_to_a_square():
 
 
 def test_usd_cloth_and_an_open_collider(files, small):
-    """A cloth from a USD prim (read at its first sample); a collider with a hole is refused by name."""
+    """A cloth from a USD prim (read at its first sample); a collider with a hole (a body mesh open at its neck,
+    say) is taken: the air's tets of its vertices alone are cut as inside a closed one, and the run is clean."""
     m = read_mesh(str(files / "inner_sleeve.obj"))
     _usd_mesh(files / "inner.usda", {None: m.points}, m.triangles, prim="/Garments/Inner")
     toml = files / "garment_on_body_3d.toml"
@@ -389,9 +390,14 @@ def test_usd_cloth_and_an_open_collider(files, small):
     arm, arm_tris, _ = garment_meshes(small)
     meshio.write_points_cells(str(files / "arm.obj"), arm, [("triangle", arm_tris[1:])])
     toml.write_text(text.replace('mesh = "arm.usdc"\nprim = "/Arm"', 'mesh = "arm.obj"'))
-    with pytest.raises(InputError, match=r"collider 'arm' \(.*arm.obj\): the surface is not closed"):
-        scene = load_scene(str(toml))
-        scene.builder(scene.resolve())
+    scene = load_scene(str(toml))
+    values = scene.resolve({"frames": 6})
+    b = scene.builder(values)
+    arm_ids = np.arange(b.colliders[0].start, b.colliders[0].start + b.colliders[0].count)
+    assert not np.isin(np.concatenate(b.air_tets), arm_ids).all(axis=1).any()
+    sim = Simulation(scene, values, device="cpu")
+    sim.run(6)
+    assert all(m.intersections == 0 and m.inverted == 0 for m in sim.history)
 
 
 def test_degenerate_cylinder_quads_conform(small):
