@@ -98,9 +98,13 @@ def check_surface(what: str, source: str, points: np.ndarray, tris: np.ndarray, 
     if len(bad):
         raise InputError(f"{where}: vertex {int(bad[0])} joins {int(fans[bad[0]])} separate fans of triangles (non-manifold)")
     _, inv_p, pcount = np.unique(points, axis=0, return_inverse=True, return_counts=True)
-    dup = np.nonzero(pcount[inv_p.reshape(-1)] > 1)[0]
+    inv_p = inv_p.reshape(-1)
+    dup = np.nonzero(pcount[inv_p] > 1)[0]
     if len(dup):
-        raise InputError(f"{where}: vertices {int(dup[0])} and {int(dup[1])} are at the same point")
+        a = int(dup[0])
+        b = int(np.nonzero(inv_p == inv_p[a])[0][1])  # a's own twin, not the next vertex that has one
+        raise InputError(f"{where}: vertices {a} and {b} are at the same point ({int(np.sum(pcount > 1))} such points): "
+                         "a seam not welded? (Blender: Merge by Distance)")
     pairs = find_triangle_intersections(points, tris)  # Warp's default device (the GPU machines' Warp has no CPU)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])

@@ -140,6 +140,7 @@ def test_missing_file_prim_and_not_a_mesh(files, capsys):
     ("self_intersecting", ["intersect", "self-intersecting"]),
     ("unused_vertex", ["belongs to no triangle"]),
     ("nan", ["non-finite vertex position"]),
+    ("seam", ["vertices 3 and N are at the same point (2 such points)", "Merge by Distance"]),
 ])
 def test_bad_surfaces_are_refused_by_name(files, spoil, words):
     path = files / "outer_sleeve.obj"
@@ -160,6 +161,12 @@ def test_bad_surfaces_are_refused_by_name(files, spoil, words):
         pts = np.vstack([pts, [9.0, 9.0, 9.0]])
     elif spoil == "nan":
         pts[3, 1] = np.nan
+    elif spoil == "seam":  # vertices 7 and 3 split off one triangle each, as panels not welded: 3's twin is the last
+        for v in (7, 3):
+            k = int(np.nonzero((tris == v).any(axis=1))[0][0])
+            pts = np.vstack([pts, pts[v]])
+            tris[k][tris[k] == v] = len(pts) - 1
+        words = [w.replace("N", str(len(pts) - 1)) for w in words]
     _rewrite_obj(path, pts, tris)
     with pytest.raises(InputError) as exc:
         scene = load_scene(str(files / "garment_on_body_3d.toml"))
