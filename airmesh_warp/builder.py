@@ -15,6 +15,7 @@ import numpy as np
 from .builder_dress import DensityPlan, Dressing, inverse_masses, per_row
 from .errors import InputError
 from .geometry.triangulate import air_triangles
+from .held import Held, check_held
 from .limits import MAX_COORDINATE, check_particle_count, current_particle_limit
 from .model import build_model
 from .model3d import build_model3d
@@ -160,6 +161,7 @@ class SceneBuilder(Dressing):
         self.air_tets: list[np.ndarray] = []
         self.air_cut_faces: list[np.ndarray] = []
         self.layer_checks: list[LayerCheck] = []
+        self.held: list[Held] = []  # pinned cloth vertices a moving collider carries (hold_by_collider)
         self._sheet_topology: tuple = (None, None, None)  # add_sheet's last (triangles bytes, edges, bending)
         self._blocks: dict[str, tuple[int, int]] = {}  # a strip's or blob's distance and area blocks (set_compliance)
         self._sheet_blocks: dict[str, tuple[int, int]] = {}  # a sheet's stretch and bend blocks (set_sheet_compliance)
@@ -531,6 +533,15 @@ class SceneBuilder(Dressing):
             raise InputError(f"scene '{self.name}': a link references a particle outside 0..{self.num_particles - 1}")
         self._add_distances(0, pairs, float(compliance))
         self._link_blocks.append(len(self.distances) - 1)
+
+    def hold_by_collider(self, collider: str, particles, what: str = "") -> None:
+        """Pinned particles (global ids) that collider ``collider`` carries as it moves (airmesh_warp.held): on a
+        rigid one as its own, on an animated one on their nearest triangles; a fixed one leaves them pinned."""
+        particles = np.asarray(particles, dtype=np.int64).reshape(-1)
+        check_held(self, collider, particles, what or f"scene '{self.name}'")
+        if np.any(self.arrays()[2][particles] != 0.0):
+            raise InputError(f"{what or self.name}: pin_to carries pinned vertices only (mass 0)")
+        self.held.append(Held(collider, particles))
 
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:
         """Layers whose order the simulation checks every frame (see :class:`LayerCheck`)."""

@@ -8,7 +8,8 @@ A 3D scene file (TOML or JSON; paths relative to the file)::
     [[cloth]]                    # in order, innermost first (only for reading; the air does not need it)
     name = "shirt"
     mesh = "shirt.obj"           # .obj, .ply, or a USD file with prim = "/Path"
-    density = 0.2                # kg/m^2; optional: stretch_compliance, bend_compliance, pinned, velocity
+    density = 0.2                # kg/m^2; optional: stretch_compliance, bend_compliance, pinned, velocity,
+    pin_to = "body"              # optional: the pinned vertices move with this collider (else they stay put)
     [[collider]]
     name = "body"
     mesh = "body.usda"           # a Mesh, closed or open (a floor quad); time-sampled points: a baked animation
@@ -45,7 +46,7 @@ from .scene import SceneDef
 GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
                            "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
 
-_CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "velocity"})
+_CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})
 _MOTION_KEYS = {"sway", "turn", "period", "ramp"}
 _TOP_KEYS = {"name", "summary", "dimension", "cloth", "collider", "air", "parameters"}
@@ -61,6 +62,7 @@ class Garment:
     stretch_compliance: float = 1e-6
     bend_compliance: float = 1e-2
     pinned: tuple = ()
+    pin_to: str | None = None  # a collider that carries the pinned vertices as it moves (held.py); None: the world
     velocity: tuple = (0.0, 0.0, 0.0)
 
 
@@ -118,6 +120,9 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
         surfaces.append(Surface(what, c.start, c.count, c.start + body.mesh.triangles, False))
     if not garments:
         raise InputError(f"scene '{name}': a garment scene needs at least one [[cloth]]")
+    for g, o in zip(garments, b.objects):
+        if g.pin_to is not None:
+            b.hold_by_collider(g.pin_to, o.start + np.asarray(list(g.pinned), dtype=np.int64), f"cloth '{g.name}'")
     points = b.arrays()[0]
     check_apart(parts, points)
     if margin is None:
@@ -181,6 +186,10 @@ def _garment(path: str, t: dict) -> Garment:
     if not isinstance(pinned, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in pinned):
         raise InputError(f"{where} 'pinned': {pinned!r} is not a list of vertex ids")
     g.pinned = tuple(pinned)
+    if "pin_to" in t:
+        if not isinstance(t["pin_to"], str):
+            raise InputError(f"{where} 'pin_to': {t['pin_to']!r} is not a collider's name")
+        g.pin_to = t["pin_to"]
     if "velocity" in t:
         g.velocity = _vec3(f"{where} 'velocity'", t["velocity"])
     return g

@@ -13,6 +13,7 @@ import warp as wp
 from .parts import ColliderInfo, ObjectInfo, SpinDriver
 from .coloring import color_constraints, color_groups, recolor_changed
 from .errors import InputError
+from .held import moving_parts
 from .geometry.triangulate import air_triangles
 from .transfer import new_array, upload
 from .kernels import friction as fk
@@ -341,28 +342,27 @@ def distance_set(builder: SceneBuilder, x: np.ndarray, device, coloring=None) ->
 
 
 def kinematic_set(builder: SceneBuilder, x: np.ndarray, device) -> KinematicSet | None:
-    """The scripted colliders' particles with their positions about each collider's pivot."""
-    moving = [c for c in builder.colliders if c.motion is not None or c.animation is not None]
+    """The scripted colliders' particles (and the pinned vertices they carry: held.py) with their positions about
+    each collider's pivot."""
+    moving = moving_parts(builder, x)
     if not moving:
         return None
     particle, local, body = [], [], []
     b = 0
-    for c in moving:
-        idx = c.indices
-        particle.append(idx)
+    for c, ids, places in moving:
+        particle.append(ids)
+        local.append(places)
         if c.animation is not None:
-            local.append(np.zeros((len(idx), 3)))
-            body.append(b + np.arange(len(idx)))
-            b += len(idx)
+            body.append(b + np.arange(len(ids)))
+            b += len(ids)
         else:
-            local.append(x[idx] - np.asarray(c.pivot))
-            body.append(np.full(len(idx), b))
+            body.append(np.full(len(ids), b))
             b += 1
     return KinematicSet(
         particle=new_array(np.concatenate(particle).astype(np.int32), wp.int32, device),
         local=new_array(np.vstack(local).astype(np.float32), wp.vec3, device),
         body=new_array(np.concatenate(body).astype(np.int32), wp.int32, device),
-        colliders=moving,
+        colliders=[c for c, _, _ in moving],
     )
 
 

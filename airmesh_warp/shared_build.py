@@ -28,6 +28,7 @@ import warp as wp
 
 from .builder import SceneBuilder
 from .coloring import color_groups
+from .held import moving_parts
 from .model import ConstraintSet, DriverSet, KinematicSet, Model, air_min_fractions, kinematic_bodies, particle_owners, set_air_minimum
 from .transfer import new_array
 
@@ -99,7 +100,7 @@ def with_numbers(template: Model, builder, min_area_fraction: float, arrays=None
     model.areas = _with_compliance(template.areas, builder.constraint_arrays("areas")[1])
     if template.kinematics is not None:
         k = template.kinematics
-        moving = [c for c in builder.colliders if c.motion is not None or c.animation is not None]
+        moving = [c for c, _, _ in moving_parts(builder, template.rest_positions)]
         model.kinematics = KinematicSet(particle=k.particle, local=k.local, body=k.body, colliders=moving)
     if template.drivers is not None:
         drv = builder.spin_drivers
