@@ -25,6 +25,7 @@ class IntersectionReport:
     pairs: int
     by_owners: list[tuple[str, str, int]]  # (owner, other owner, pairs), most pairs first
     without_air: int  # pairs with a triangle (3D) or segment (2D) that is a face (edge) of no air element
+    pinned: int = 0  # pairs with an object's element that has a pinned vertex (held in the world)
 
     def describe(self) -> str:
         """'cloth with ball (166 pairs), cloth with itself (57 pairs)'; at most three groups named."""
@@ -62,7 +63,11 @@ def intersection_report(model, positions: np.ndarray, frame: int) -> Intersectio
     by_owners = [(names[a], names[b], n) for (a, b), n in sorted(counts.items(), key=lambda g: (-g[1], g[0]))]
     covered = _covered(elements, model.air.elements, model.dimension)
     without_air = int(np.sum(~(covered[pairs[:, 0]] & covered[pairs[:, 1]]))) if len(pairs) else 0
-    return IntersectionReport(frame, len(pairs), by_owners, without_air)
+    pinned = 0
+    if len(pairs) and hasattr(model, "inv_mass_np"):  # objects own the first owner ids, colliders the rest
+        held = (np.asarray(model.inv_mass_np)[np.asarray(elements)] == 0.0).any(axis=1) & (owner < len(model.objects))
+        pinned = int(np.sum(held[pairs[:, 0]] | held[pairs[:, 1]]))
+    return IntersectionReport(frame, len(pairs), by_owners, without_air, pinned)
 
 
 def warning_line(summary, dimension: int) -> str | None:
@@ -74,6 +79,10 @@ def warning_line(summary, dimension: int) -> str | None:
     line = f"warning: the exact check found intersecting {'triangles' if dimension == 3 else 'boundary segments'} in {frames} of {summary.frames_checked} frames checked"
     if report is not None:
         line += f" (first at frame {report.frame}: {report.describe()})"
+        if report.pinned and dimension == 3:
+            share = "all" if report.pinned == report.pairs else f"{report.pinned} of the"
+            return line + (f"; {share} {report.pairs} pairs there involve cloth with a pinned vertex, held in the world: "
+                           "a moving collider meets it (pin_to lets the collider carry a cloth's pinned vertices)")
         if report.without_air:
             share = "all" if report.without_air == report.pairs else f"{report.without_air} of the"
             fix = ": beyond the air's margin (a scene file's [air] margin must span the gaps that close)" if dimension == 3 else ""

@@ -77,3 +77,19 @@ def test_a_drape_beyond_the_air_is_reported(tmp_path, capsys):
     assert len(lines) == 2 and lines[0].startswith("warning: collider 'ball': ")  # the build's: its underside has no air
     assert lines[1].startswith("warning: the exact check found intersecting triangles")
     assert f"first at frame {first['frame']}: cloth with ball" in lines[1] and "[air] margin" in lines[1]
+
+
+def test_cloth_pinned_in_the_world_is_named_with_pin_to():
+    """A pair whose cloth triangle has a pinned vertex (mass 0): the warning names pin_to, not the margin."""
+    import dataclasses
+
+    model, pts = _crossing_3d(cover_both=False)
+    model.inv_mass_np, model.objects = np.array([0, 0, 0, 0.0, 1, 1, 0, 0]), ["cloth"]
+    report = intersection_report(model, pts, frame=3)
+    assert (report.pinned, report.without_air) == (1, 1)
+    summary = RunSummary("s", "cpu", "gs", 3, 0.0, 0.0, 0, 1, 0, 1.0, 0.0, frames_checked=4, frames_intersecting=1,
+                         first_intersection=dataclasses.asdict(report))
+    line = warning_line(summary, 3)
+    assert "all 1 pairs there involve cloth with a pinned vertex, held in the world" in line and "pin_to" in line
+    model.inv_mass_np = np.array([0, 0, 0, 1.0, 1, 1, 0, 0])  # the ball's vertices alone pinned: not the cloth
+    assert intersection_report(model, pts, frame=3).pinned == 0
