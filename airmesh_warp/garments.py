@@ -8,6 +8,7 @@ A 3D scene file (TOML or JSON; paths relative to the file)::
     [[cloth]]                    # in order, innermost first (only for reading; the air does not need it)
     name = "shirt"
     mesh = "shirt.obj"           # .obj, .ply, or a USD file with prim = "/Path"
+    weld = true                  # optional: vertices at one point merged (panels exported with unwelded seams)
     density = 0.2                # kg/m^2; optional: stretch_compliance, bend_compliance, pinned, velocity,
     pin_to = "body"              # optional: the pinned vertices move with this collider (else they stay put)
     [[collider]]
@@ -34,7 +35,7 @@ from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
 from .mesh_checks import check_apart, check_surface
-from .mesh_io import Interpolator, MeshData, read_mesh
+from .mesh_io import Interpolator, MeshData, read_mesh, weld_coincident
 from .motion import axis_angle_quaternion
 from .params import scene_file_parameters
 from .scene import SceneDef
@@ -46,8 +47,8 @@ from .scene import SceneDef
 GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_passes": 24, "damping": 1.0,
                            "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
 
-_CLOTH_KEYS = ({"name", "mesh"}, {"prim", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
-_COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "motion"})
+_CLOTH_KEYS = ({"name", "mesh"}, {"prim", "weld", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
+_COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "weld", "motion"})
 _MOTION_KEYS = {"sway", "turn", "period", "ramp"}
 _TOP_KEYS = {"name", "summary", "dimension", "cloth", "collider", "air", "parameters"}
 
@@ -171,20 +172,31 @@ def _tables(path: str, data: dict, kind: str, keys) -> list[dict]:
     return tables
 
 
-def _mesh_of(path: str, kind: str, t: dict) -> MeshData:
+def _mesh_of(path: str, kind: str, t: dict) -> tuple[MeshData, np.ndarray | None]:
+    """The table's mesh, welded where it says ``weld = true``, and then each file vertex's id in it."""
     mesh_path = os.path.join(os.path.dirname(os.path.abspath(path)), t["mesh"])
-    return read_mesh(mesh_path, t.get("prim"), f"scene file '{path}': {kind} '{t['name']}'")
+    mesh = read_mesh(mesh_path, t.get("prim"), f"scene file '{path}': {kind} '{t['name']}'")
+    weld = t.get("weld", False)
+    if not isinstance(weld, bool):
+        raise InputError(f"scene file '{path}': {kind} '{t['name']}' 'weld': {weld!r} is not true or false")
+    return weld_coincident(mesh) if weld else (mesh, None)
 
 
 def _garment(path: str, t: dict) -> Garment:
     where = f"scene file '{path}': cloth '{t['name']}'"
-    g = Garment(t["name"], _mesh_of(path, "cloth", t))
+    mesh, of_file = _mesh_of(path, "cloth", t)
+    g = Garment(t["name"], mesh)
     g.density = _number(f"{where} 'density'", t.get("density", g.density), positive=True)
     g.stretch_compliance = _number(f"{where} 'stretch_compliance'", t.get("stretch_compliance", g.stretch_compliance), nonnegative=True)
     g.bend_compliance = _number(f"{where} 'bend_compliance'", t.get("bend_compliance", g.bend_compliance), nonnegative=True)
     pinned = t.get("pinned", [])
     if not isinstance(pinned, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in pinned):
         raise InputError(f"{where} 'pinned': {pinned!r} is not a list of vertex ids")
+    if of_file is not None:  # ids of the file, as the user sees them: the welded mesh's after
+        bad = [v for v in pinned if not 0 <= v < len(of_file)]
+        if bad:
+            raise InputError(f"{where} 'pinned': vertex {bad[0]} is not a vertex of {mesh.source} (0..{len(of_file) - 1})")
+        pinned = sorted({int(of_file[v]) for v in pinned})
     g.pinned = tuple(pinned)
     if "pin_to" in t:
         if not isinstance(t["pin_to"], str):
@@ -208,7 +220,7 @@ def _body(path: str, t: dict) -> Body:
         motion = SwayMotion(_vec3(f"{where}.sway", m.get("sway", [0.0, 0.0, 0.0])), _number(f"{where}.turn", m.get("turn", 0.0)),
                             _number(f"{where}.period", m.get("period", 1.5), positive=True),
                             _number(f"{where}.ramp", m.get("ramp", 0.3), nonnegative=True))
-    return Body(t["name"], _mesh_of(path, "collider", t), motion)
+    return Body(t["name"], _mesh_of(path, "collider", t)[0], motion)
 
 
 def load_scene_file_3d(path: str, data: dict) -> SceneDef:

@@ -104,7 +104,7 @@ def check_surface(what: str, source: str, points: np.ndarray, tris: np.ndarray, 
         a = int(dup[0])
         b = int(np.nonzero(inv_p == inv_p[a])[0][1])  # a's own twin, not the next vertex that has one
         raise InputError(f"{where}: vertices {a} and {b} are at the same point ({int(np.sum(pcount > 1))} such points): "
-                         "a seam not welded? (Blender: Merge by Distance)")
+                         "a seam not welded? (weld = true in its scene file table, or Blender's Merge by Distance)")
     pairs = find_triangle_intersections(points, tris)  # Warp's default device (the GPU machines' Warp has no CPU)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])

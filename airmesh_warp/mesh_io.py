@@ -201,3 +201,17 @@ class Interpolator:
             return self.samples[-1]
         u = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
         return (1.0 - u) * self.samples[k] + u * self.samples[k + 1]
+
+
+def weld_coincident(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
+    """The mesh with the vertices at exactly one point merged into the first of them (panels of a garment whose
+    seams were exported unwelded), in the file's order otherwise; and each file vertex's new id."""
+    _, first, inverse = np.unique(mesh.points, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    new_id = np.empty(len(order), np.int64)
+    new_id[order] = np.arange(len(order))
+    kept = first[order]
+    of_file = new_id[inverse.reshape(-1)]
+    samples = None if mesh.samples is None else mesh.samples[:, kept]
+    return MeshData(mesh.points[kept], of_file[mesh.triangles], mesh.source, mesh.times, samples), of_file
+

@@ -564,3 +564,26 @@ def test_bench_phase_times_split_the_build_and_restore_the_functions(small):
     assert [getattr(owner, attr) for _, owner, attr in bench._phases()] == before and ca._InsertionMesh.insert is before[1]
     steps = {name: s for name, s in seconds.items() if name != "air"}
     assert all(s > 0.0 for name, s in steps.items() if name != "slivers") and sum(steps.values()) < seconds["air"]
+
+
+def test_weld_merges_a_seam_and_maps_pinned_ids(files):
+    """weld = true: the split vertices merged into their first twins, the file's other ids kept, a pinned id of
+    a twin mapped to the vertex it merged into; the scene builds as the unsplit sleeve does."""
+    path = files / "outer_sleeve.obj"
+    m = read_mesh(str(path))
+    pts, tris = m.points.copy(), m.triangles.copy()
+    k = int(np.nonzero((tris == 3).any(axis=1))[0][0])
+    pts = np.vstack([pts, pts[3]])
+    tris[k][tris[k] == 3] = len(pts) - 1
+    _rewrite_obj(path, pts, tris)
+    toml = files / "garment_on_body_3d.toml"
+    toml.write_text(toml.read_text().replace('mesh = "outer_sleeve.obj"\n', f'mesh = "outer_sleeve.obj"\nweld = true\npinned = [{len(pts) - 1}]\n', 1))
+    scene = load_scene(str(toml))
+    b = scene.builder(scene.resolve())
+    outer = b.objects[1]
+    assert outer.count == len(m.points) and np.array_equal(b.points_of(outer), m.points)
+    assert np.array_equal(np.sort(outer.faces, axis=1), np.sort(m.triangles, axis=1))
+    assert b.arrays()[2][outer.start + 3] == 0.0  # the twin's pin is on vertex 3
+    toml.write_text(toml.read_text().replace("weld = true", "weld = 1"))
+    with pytest.raises(InputError, match="'weld': 1 is not true or false"):
+        load_scene(str(toml))
