@@ -100,3 +100,7 @@ def check_held(builder, collider: str, particles: np.ndarray, what: str) -> None
         raise InputError(f"{what}: pin_to '{collider}' is not a collider of the scene ({', '.join(names) or 'none'})")
     if len(particles) == 0:
         raise InputError(f"{what}: pin_to '{collider}' needs pinned vertices to carry")
+    for h in builder.held:
+        twice = np.intersect1d(h.particles, particles)
+        if len(twice):
+            raise InputError(f"{what}: particle {int(twice[0])} is carried by collider '{h.collider}' already")

@@ -120,3 +120,19 @@ def test_a_batch_carries_each_replicas_ring_as_its_run_alone(sleeve_files):
         alone.run(3)
         n = alone.model.num_particles
         assert np.array_equal(batch.positions()[r * n : (r + 1) * n], alone.positions())
+
+
+def test_the_builder_carries_pinned_particles_once():
+    from airmesh_warp import SceneBuilder
+    from airmesh_warp.shapes import box_surface, square_sheet
+
+    b = SceneBuilder("t", dimension=3)
+    b.add_sheet("c", *square_sheet((0.0, 0.5, 0.0), 0.3, 4), 0.2, 1e-6, 1e-2, pinned=[0, 1])
+    box = box_surface((0.0, 0.0, 0.0), (0.2, 0.2, 0.2), (1, 1, 1))
+    b.add_surface_collider("a", *box)
+    b.add_surface_collider("b", box[0] + [1.0, 0.0, 0.0], box[1])
+    b.hold_by_collider("a", [0, 1])
+    with pytest.raises(InputError, match="particle 1 is carried by collider 'a' already"):
+        b.hold_by_collider("b", [1])
+    with pytest.raises(InputError, match="pin_to carries pinned vertices only"):
+        b.hold_by_collider("b", [2])
