@@ -15,13 +15,12 @@ One substep, as in Mueller's Ten Minute Physics:
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 import warp as wp
 
 from . import block_solver
 from .block_solver import BlockSubsteps
+from .chebyshev import chebyshev_of
 from .colored_copy import ColoredCopy
 from .incidence import Incidence
 from .kernel_args import (
@@ -60,14 +59,6 @@ def locality_order(elements: np.ndarray) -> np.ndarray:
     return np.argsort(np.asarray(elements).min(axis=1), kind="stable").astype(np.int32)
 
 
-class Chebyshev(NamedTuple):
-    """chebyshev_rho > 0: the last two accelerated iterates, the weights of a substep's sweeps (None: plain)."""
-    last: wp.array
-    older: wp.array
-    iterations: list
-    passes: list
-
-
 class Solver:
     def __init__(self, model: Model, settings: SolverSettings | None = None):
         """``settings``: default SolverSettings(), the defaults of ``airmesh run``."""
@@ -81,6 +72,10 @@ class Solver:
         self.coulomb = settings.collider_friction > 0.0 or settings.object_friction > 0.0
         self._push, self._no_push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev), wp.zeros(0, dtype=wp.float32, device=dev)
         self._net_push, self._no_net_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)
+        # jacobi with object_friction: an air sweep's net corrections, of which its apply adds the part it moves by
+        # (integrate.take_net_push); None elsewhere (the other solvers record the moves they make)
+        on_jacobi = settings.mode == "jacobi" and settings.object_friction > 0.0
+        self._net_sweep = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev) if on_jacobi else None
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = particle_owners(list(model.objects) + list(model.colliders), model.num_particles)  # which object or collider a particle is of
@@ -123,11 +118,7 @@ class Solver:
                 n = 4 * cs.count
                 self._stored[id(cs)] = (rows, wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.int32, device=dev))
         self._particles = ParticleSweep(model, self.air_incidence) if settings.mode == "vgs" else None
-        # chebyshev_rho > 0 (jacobi): its iterates' buffers and weights (_chebyshev_schedule)
-        self._chebyshev = None
-        if settings.mode == "jacobi" and settings.chebyshev_rho > 0.0:
-            n = model.num_particles
-            self._chebyshev = Chebyshev(wp.zeros(n, dtype=wp.vec3, device=dev), wp.zeros(n, dtype=wp.vec3, device=dev), *self._chebyshev_schedule())
+        self._chebyshev = chebyshev_of(settings, model.num_particles, dev)  # chebyshev_rho > 0 (jacobi): its iterates and weights
         # the air elements: triangles in 2D, tetrahedra in 3D (same calling convention)
         self._air_kernel = ck.solve_air_tets if model.dimension == 3 else ck.solve_air_triangles
         self.mass_ratio = effective_mass_ratio(settings.contact_mass_ratio, model.inv_mass_np)
@@ -145,16 +136,6 @@ class Solver:
         # 30x its launch cost; replay is nearly free), so a loop is captured only once the topology has
         # stayed the same for this many calls: at once on CUDA, after a while on the CPU.
         self.capture_after = 2 if model.device.is_cuda else 24
-
-    def _chebyshev_schedule(self) -> tuple[list, list]:
-        """The blend weights of the iterations and of the air passes (None: a plain pass), from chebyshev_air."""
-        s = self.settings
-        rho, start = s.chebyshev_rho, s.chebyshev_start
-        if s.chebyshev_air == "continue":
-            omegas = ik.chebyshev_omegas(s.iterations + s.air_passes, rho, start)
-            return omegas[: s.iterations], omegas[s.iterations :]
-        passes = ik.chebyshev_omegas(s.air_passes, rho, start) if s.chebyshev_air == "restart" else [None] * s.air_passes
-        return ik.chebyshev_omegas(s.iterations, rho, start), passes
 
     def _air_arrays_now(self) -> tuple:
         air = self.model.air
@@ -197,6 +178,8 @@ class Solver:
             objects -= len(kinds) - 1  # the object kinds share one apply (_iterate)
         restarts = self._chebyshev is not None and self.settings.chebyshev_air == "restart"
         fixed += (self._chebyshev is not None) + restarts  # the copies starting its sequences (substep)
+        if self._chebyshev is not None and self._net_sweep is not None:  # take_net_pushes before each accelerated apply
+            fixed += s.iterations + (s.air_passes if s.chebyshev_air != "plain" else 0)
         return fixed + s.iterations * (objects + sweep(m.air)) + s.air_passes * sweep(m.air)
 
     def invalidate_graphs(self) -> None:
@@ -465,7 +448,7 @@ class Solver:
             wp.launch(gather, dim=self.model.num_particles, inputs=[rows, cs.elements_wp, air, p], device=self.model.device)
         else:
             self._project(self._air_kernel, cs, air, p)
-        self._apply_jacobi(p.x, omega)
+        self._apply_jacobi(p.x, omega, air=True)
 
     def _object_minimum(self, p) -> None:
         """The object triangles' unilateral minimum area (once a substep, after the air passes)."""
@@ -476,16 +459,20 @@ class Solver:
     def _air_push(self) -> wp.array:
         return self._push if self.coulomb else self._no_push
 
-    def _apply_jacobi(self, x, omega: float | None = None) -> None:
+    def _apply_jacobi(self, x, omega: float | None = None, air: bool = False) -> None:
+        """Jacobi: applies a sweep's summed corrections to ``x``; ``air``: an air sweep's, whose net push the apply
+        takes where object_friction records it (integrate.take_net_push)."""
+        dev, relaxation, n = self.model.device, self.settings.relaxation, self.model.num_particles
+        net = air and self._net_sweep is not None
         if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
             c = self._chebyshev
-            wp.launch(ik.apply_chebyshev_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation, omega, c.last, c.older],
-                      outputs=[x], device=self.model.device)
+            if net:
+                wp.launch(ik.take_net_pushes, dim=n, inputs=[self._count, relaxation * omega, self._net_sweep, self._net_push], device=dev)
+            wp.launch(ik.apply_chebyshev_deltas, dim=n, inputs=[self._delta, self._count, relaxation, omega, c.last, c.older], outputs=[x], device=dev)
+        elif net:
+            wp.launch(ik.apply_air_deltas, dim=n, inputs=[self._delta, self._count, relaxation, self._net_sweep, self._net_push], outputs=[x], device=dev)
         elif self.settings.mode == "jacobi":
-            wp.launch(
-                ik.apply_jacobi_deltas, dim=self.model.num_particles, inputs=[self._delta, self._count, self.settings.relaxation],
-                outputs=[x], device=self.model.device,
-            )
+            wp.launch(ik.apply_jacobi_deltas, dim=n, inputs=[self._delta, self._count, relaxation], outputs=[x], device=dev)
 
     def _sweep_particles(self, p, dt: float, air_only: int) -> None:
         ps, m = self._particles, self.model
@@ -524,6 +511,8 @@ class Solver:
             d = m.drivers
             wp.launch(ik.drive_spin, dim=len(d.drivers), inputs=[drivers_of(d)], outputs=[state.x, state.v], device=dev)
         p = particles_of(self, state)
+        # the sweeps' particles: jacobi with object_friction sums each air sweep's net corrections apart (_apply_jacobi)
+        sweeps = p if self._net_sweep is None else particles_with(p, net_push=self._net_sweep)
         wp.launch(ik.predict_positions, dim=m.num_particles, inputs=[p, wp.vec3(0.0, s.gravity, 0.0), s.damping, dt], device=dev)
         if m.kinematics is not None:
             kin = m.kinematics
@@ -541,7 +530,7 @@ class Solver:
             iteration_omegas, pass_omegas = self._chebyshev.iterations, self._chebyshev.passes
             wp.copy(self._chebyshev.last, state.x)  # the sequence's q(0)
         for omega in iteration_omegas:
-            self._iterate(p, dt, omega)
+            self._iterate(sweeps, dt, omega)
         if self._chebyshev is not None and s.chebyshev_air == "restart":
             wp.copy(self._chebyshev.last, state.x)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
@@ -550,7 +539,7 @@ class Solver:
             if self._particles is not None:
                 self._sweep_particles(p, dt, 1)
             else:
-                self._project_air(p, omega)
+                self._project_air(sweeps, omega)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold
         wp.launch(ik.update_velocities, dim=m.num_particles, inputs=[p, 1.0 / dt], device=dev)
         if s.air_friction > 0.0 or self.coulomb:

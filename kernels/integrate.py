@@ -118,6 +118,41 @@ def apply_delta(i: int, delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp
 
 
 @wp.kernel
+def apply_air_deltas(
+    delta: wp.array(dtype=wp.vec3),
+    count: wp.array(dtype=wp.int32),
+    relaxation: float,
+    net_sweep: wp.array(dtype=wp.vec3),
+    net_push: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+):
+    """Jacobi's apply of an air sweep where object_friction records the net push: apply_jacobi_deltas, the sweep's
+    net push taken first (take_net_push)."""
+    i = wp.tid()
+    take_net_push(i, count, relaxation, net_sweep, net_push)
+    apply_delta(i, delta, count, relaxation, x)
+
+
+@wp.kernel
+def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3)):
+    """take_net_push of every particle, before apply_chebyshev_deltas (which clears the counts); the solver passes
+    relaxation times the blend weight omega, the part of the sweep's move that the blend keeps (docs/LIMITS.md)."""
+    take_net_push(wp.tid(), count, relaxation, net_sweep, net_push)
+
+
+@wp.func
+def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3)):
+    """Jacobi: adds to particle i's net push (constraints.record_net_push) the part of the air sweep's corrections of
+    free objects' elements that the apply moves it by, relaxation / count of their sum (apply_delta), and clears the
+    sweep's sum. Recorded before that average, a cloth vertex in a dozen pressed tets counted its load about
+    count / relaxation times (docs/LIMITS.md, the inclined plane)."""
+    n = count[i]
+    if n > 0:
+        net_push[i] = net_push[i] + net_sweep[i] * (relaxation / float(n))
+        net_sweep[i] = wp.vec3(0.0)
+
+
+@wp.kernel
 def apply_chebyshev_deltas(
     delta: wp.array(dtype=wp.vec3),
     count: wp.array(dtype=wp.int32),
