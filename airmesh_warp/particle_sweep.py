@@ -12,8 +12,9 @@ from .model import Model
 
 
 class ParticleSweep:
-    """What the particle-colored solver (``vgs``) reads: each particle's constraints (incidence rows, one
-    XPBD multiplier per row entry) and the coloring of the moving particles (kernels/particles.py)."""
+    """What the particle-colored solver (``vgs``) reads: each particle's constraints (incidence rows; per row entry
+    the part of the constraint's XPBD multiplier, the set's own ``lambdas``, that the particle has moved by) and
+    the coloring of the moving particles (kernels/particles.py)."""
 
     def __init__(self, model: Model, air: Incidence):
         dev, n = model.device, model.num_particles
@@ -23,11 +24,13 @@ class ParticleSweep:
         for cs, vec in ((model.distances, wp.vec2i), (model.areas, wp.vec3i)):
             if cs is None:
                 rows = Incidence(np.zeros((0, 1), np.int32), n, dev)
-                self.sets.append((rows, wp.zeros(0, dtype=vec, device=dev), empty_f, empty_f, empty_f))
+                self.sets.append((rows, wp.zeros(0, dtype=vec, device=dev), empty_f, empty_f, empty_f, empty_f))
             else:
                 rows = Incidence(cs.elements, n, dev)
                 lambdas = wp.zeros(rows.codes.shape[0], dtype=wp.float32, device=dev)
-                self.sets.append((rows, cs.elements_wp, cs.rest, cs.compliance, lambdas))
+                self.sets.append((rows, cs.elements_wp, cs.rest, cs.compliance, lambdas, cs.lambdas))
+        # XPBD constraints to catch up on after the iterations (kernels/particles.py, CATCH_UP)
+        self.catches_up = model.distances is not None or model.areas is not None
         self._moving = model.inv_mass_np > 0.0
         order, offsets = self._coloring()
         self.count = len(order)
@@ -50,13 +53,13 @@ class ParticleSweep:
         return self.ranges.update(offsets)
 
     def zero_lambdas(self) -> None:
-        for *_, lambdas in self.sets:
+        for *_, lambdas, _shared in self.sets:
             if lambdas.shape[0]:
                 lambdas.zero_()
 
-    def inputs(self, inv_dt_sq: float, air_only: int, unilateral, air_scale: float) -> list:
+    def inputs(self, inv_dt_sq: float, part: int, unilateral, air_scale: float) -> list:
         """solve_particles' inputs after its launch and before its moves."""
-        (d, pairs, d_rest, d_comp, d_lam), (a, soft, s_rest, s_comp, s_lam) = self.sets
+        (d, pairs, d_rest, d_comp, d_lam, d_shared), (a, soft, s_rest, s_comp, s_lam, s_shared) = self.sets
         air = self.model.air
         distances, areas = xpbd_of(d_rest, d_comp, d_lam, inv_dt_sq), xpbd_of(s_rest, s_comp, s_lam, inv_dt_sq)
-        return [air_only, rows_of(d), pairs, distances, rows_of(a), soft, areas, rows_of(self.air), air.elements_wp, unilateral, air_scale]
+        return [part, rows_of(d), pairs, distances, d_shared, rows_of(a), soft, areas, s_shared, rows_of(self.air), air.elements_wp, unilateral, air_scale]

@@ -171,7 +171,7 @@ class Solver:
             fixed += sweep(m.areas)
         if self._particles is not None:
             per_sweep = self._particles.ranges.launches if self.per_color_launches else 1
-            return fixed + (s.iterations + s.air_passes) * per_sweep
+            return fixed + (s.iterations + s.air_passes + self._particles.catches_up) * per_sweep
         kinds = [cs for cs in (m.distances, m.areas) if cs is not None]
         objects = sum(sweep(cs) for cs in kinds)
         if s.mode == "jacobi" and kinds:
@@ -474,10 +474,10 @@ class Solver:
         elif self.settings.mode == "jacobi":
             wp.launch(ik.apply_jacobi_deltas, dim=n, inputs=[self._delta, self._count, relaxation], outputs=[x], device=dev)
 
-    def _sweep_particles(self, p, dt: float, air_only: int) -> None:
+    def _sweep_particles(self, p, dt: float, part: int) -> None:
         ps, m = self._particles, self.model
         unilateral = self._structs(unilateral_of, m.air.c_min, self.mass_ratio, self._air_push())
-        inputs = ps.inputs(1.0 / (dt * dt), air_only, unilateral, self.settings.relaxation)
+        inputs = ps.inputs(1.0 / (dt * dt), part, unilateral, self.settings.relaxation)
         r = ps.ranges
         bounds = [r.bounds(c) for c in range(len(r.capacity))] if self.per_color_launches else [(0, ps.count)]
         dims = r.capacity if self.per_color_launches else [ps.count]  # the CPU: one launch over the colored order, as gs
@@ -486,7 +486,7 @@ class Solver:
 
     def _iterate(self, p, dt: float, omega: float | None = None) -> None:
         if self._particles is not None:
-            self._sweep_particles(p, dt, 0)
+            self._sweep_particles(p, dt, pk.EVERY)
             return
         m = self.model
         inv_dt_sq = 1.0 / (dt * dt)
@@ -533,11 +533,13 @@ class Solver:
             self._iterate(sweeps, dt, omega)
         if self._chebyshev is not None and s.chebyshev_air == "restart":
             wp.copy(self._chebyshev.last, state.x)
+        if self._particles is not None and self._particles.catches_up:  # vgs: the object constraints' steps each particle still owes
+            self._sweep_particles(p, dt, pk.CATCH_UP)
         # Extra sweeps of the air constraints alone: where object constraints and collisions still disagree
         # after the iterations, the objects stay slightly deformed rather than passing through each other.
         for omega in pass_omegas:
             if self._particles is not None:
-                self._sweep_particles(p, dt, 1)
+                self._sweep_particles(p, dt, pk.AIR_ONLY)
             else:
                 self._project_air(sweeps, omega)
         self._object_minimum(p)  # once a substep, last: it only acts on a triangle about to fold

@@ -4,9 +4,16 @@ One thread per particle of a color (no two particles of a color share a constrai
 constraint it takes part in, in turn (incidence.py's rows, codes e * 4 + slot), and moves only itself, by its
 share of the constraint's mass-weighted correction (the other particles take theirs in their own colors). So
 one launch per particle color serves every kind of constraint, no thread writes another's particle, and there
-are no atomics. XPBD multipliers are kept per (constraint, particle): each particle's displacement is then
-w_i grad_i lambda_i, and at convergence both particles of a constraint agree on C + alpha lambda = 0.
-One kernel for 2D (air triangles, soft-body areas) and 3D (air tets; no areas: empty arrays).
+are no atomics. An XPBD constraint (distance, soft-body area) keeps one multiplier lambda, as in gs, and each of its
+particles the part of it that it has moved by (one per incidence row): a particle's visit first moves it by its
+share w_i grad_i of the others' steps since its last visit, then steps lambda for the constraint as it is now
+and moves by its own share. Every particle of a constraint so moves by w_i grad_i times the same lambda, and
+the constraint takes no momentum from the body. (Each particle's own multiplier instead, each of them stepped
+by its share of what it saw, let the later particles see less: a rigid box resting on a plank was held 26 % by
+its own distances and its air carried 74 % of its weight, which halved its Coulomb friction: docs/LIMITS.md.)
+The steps a particle has not yet taken when the iterations end are taken in one catch-up sweep (CATCH_UP)
+before the air passes. One kernel for 2D (air triangles, soft-body areas) and 3D (air tets; no areas: empty
+arrays).
 """
 
 from typing import Any
@@ -17,6 +24,12 @@ from .constraints import Launch, Unilateral, Xpbd, air_triangle_grad, air_triang
 from .constraints3d import air_tet_grad, air_tet_step, det3
 from .geometry import air_triangle_c, air_triangle_grad1, air_triangle_grad2, air_triangle_grad3
 from .particle_state import Particles, Rows
+
+# solve_particles' part of a sweep: every constraint, the air alone (the air passes), or only the XPBD
+# constraints' steps a particle has not taken yet (after the iterations)
+EVERY = wp.constant(0)
+AIR_ONLY = wp.constant(1)
+CATCH_UP = wp.constant(2)
 
 
 @wp.func
@@ -67,21 +80,25 @@ def air_share(t: wp.vec4i, slot: int, p: wp.vec3, w: float, c_min: float, mass_r
 @wp.kernel
 def solve_particles(
     launch: Launch,
-    air_only: int,
+    part: int,
     d_rows: Rows,
     pairs: wp.array(dtype=wp.vec2i),
     distances: Xpbd,
+    d_shared: wp.array(dtype=wp.float32),
     s_rows: Rows,
     soft: wp.array(dtype=wp.vec3i),
     areas: Xpbd,
+    s_shared: wp.array(dtype=wp.float32),
     a_rows: Rows,
     air: wp.array(dtype=Any),
     unilateral: Unilateral,
     air_scale: float,
     particles: Particles,
 ):
-    """Distances and soft-body areas (unless ``air_only``), then the air elements, each particle's share;
-    ``air_scale`` over-relaxes the air shares (each is a fraction of the correction)."""
+    """Distances and soft-body areas (``part`` EVERY; CATCH_UP: only the shares a particle owes them), then the
+    air elements (EVERY, AIR_ONLY), each particle's share; ``air_scale`` over-relaxes the air shares (each is a
+    fraction of the correction). ``d_shared``, ``s_shared``: the distances' and areas' multipliers; the
+    Xpbd structs' ``lambdas``, one per incidence row, the part of them each particle has moved by."""
     tid = wp.tid()
     start, n = launch_span(tid, launch)
     if n == 0:
@@ -90,7 +107,7 @@ def solve_particles(
     inv_mass = particles.inv_mass
     w = inv_mass[i]
     p = particles.x[i]
-    if air_only == 0:
+    if part != AIR_ONLY:
         for j in range(d_rows.start[i], d_rows.start[i + 1]):
             e = d_rows.codes[j] // 4
             other = pairs[e][1 - (d_rows.codes[j] - 4 * e)]
@@ -99,9 +116,14 @@ def solve_particles(
             alpha = distances.compliance[e] * distances.inv_dt_sq
             denom = w + inv_mass[other] + alpha
             if length > 1.0e-12 and denom > 0.0:
-                dlambda = (distances.rest[e] - length - alpha * distances.lambdas[j]) / denom
-                distances.lambdas[j] = distances.lambdas[j] + dlambda
-                p = p + d * (w * dlambda / length)
+                # its share of the partner's steps since its last visit moves it along d: the length after it, exactly
+                lam = d_shared[e]
+                caught_up = length + w * (lam - distances.lambdas[j])
+                if part == EVERY:
+                    lam = lam + (distances.rest[e] - caught_up - alpha * lam) / denom
+                    d_shared[e] = lam
+                p = p + d * (w * (lam - distances.lambdas[j]) / length)
+                distances.lambdas[j] = lam
         for j in range(s_rows.start[i], s_rows.start[i + 1]):
             e = s_rows.codes[j] // 4
             slot = s_rows.codes[j] - 4 * e
@@ -109,15 +131,25 @@ def solve_particles(
             p1 = corner(slot, 0, p, particles.x[t[0]])
             p2 = corner(slot, 1, p, particles.x[t[1]])
             p3 = corner(slot, 2, p, particles.x[t[2]])
-            g1 = air_triangle_grad1(p1, p2, p3) * 0.5
-            g2 = air_triangle_grad2(p1, p2, p3) * 0.5
-            g3 = air_triangle_grad3(p1, p2, p3) * 0.5
-            alpha = areas.compliance[e] * areas.inv_dt_sq
-            denom = inv_mass[t[0]] * wp.dot(g1, g1) + inv_mass[t[1]] * wp.dot(g2, g2) + inv_mass[t[2]] * wp.dot(g3, g3) + alpha
-            if denom > 0.0:
-                dlambda = (areas.rest[e] - 0.5 * air_triangle_c(p1, p2, p3) - alpha * areas.lambdas[j]) / denom
-                areas.lambdas[j] = areas.lambdas[j] + dlambda
-                p = p + air_triangle_grad(slot, p1, p2, p3) * (0.5 * w * dlambda)
+            g = air_triangle_grad(slot, p1, p2, p3) * 0.5
+            lam = s_shared[e]
+            if part == EVERY:
+                g1 = air_triangle_grad1(p1, p2, p3) * 0.5
+                g2 = air_triangle_grad2(p1, p2, p3) * 0.5
+                g3 = air_triangle_grad3(p1, p2, p3) * 0.5
+                alpha = areas.compliance[e] * areas.inv_dt_sq
+                denom = inv_mass[t[0]] * wp.dot(g1, g1) + inv_mass[t[1]] * wp.dot(g2, g2) + inv_mass[t[2]] * wp.dot(g3, g3) + alpha
+                if denom > 0.0:
+                    # the area is linear in one corner, and its gradient there independent of it: the area after the
+                    # particle's share of the others' steps since its last visit (along g), exactly
+                    caught_up = 0.5 * air_triangle_c(p1, p2, p3) + w * (lam - areas.lambdas[j]) * wp.dot(g, g)
+                    lam = lam + (areas.rest[e] - caught_up - alpha * lam) / denom
+                    s_shared[e] = lam
+            p = p + g * (w * (lam - areas.lambdas[j]))
+            areas.lambdas[j] = lam
+    if part == CATCH_UP:
+        particles.x[i] = p
+        return
     pushed = float(0.0)
     net = wp.vec3(0.0)
     for j in range(a_rows.start[i], a_rows.start[i + 1]):
