@@ -139,12 +139,15 @@ def test_below_tan_theta_it_slides_at_g_sin_minus_mu_cos(dimension, mu, substeps
 
 
 @pytest.mark.parametrize("dimension", [2, 3])
-def test_the_net_push_is_the_load(dimension):
+@pytest.mark.parametrize("solver", ["gs", "serial", "jacobi", "vgs"])
+def test_the_net_push_is_the_load(dimension, solver):
     """The bound's load, independently: resting on the slope (mu 0.5), the small body's net pushes (the air's moves
     of its vertices summed as vectors over the elements of the two bodies, the last substep's) times their masses
-    add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 1.001 and 1.007).
+    add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 1.001 and 1.007,
+    with every solver). Before, jacobi recorded its corrections before averaging them (3D: 6.8 times the load) and
+    vgs's own distances held the box (its air: 0.74 of the load): docs/LIMITS.md.
     The sum of the lengths (collider_friction's push) counts the box's 1.24 times (its corners pushed both ways)."""
-    sim = simulation(dimension, 0.5)
+    sim = simulation(dimension, 0.5, solver=solver)
     for _ in range(12):
         sim.step_frame()
     over = sim.model.objects[1].indices
@@ -153,8 +156,35 @@ def test_the_net_push_is_the_load(dimension):
     weight = mass.sum() * G * math.cos(THETA) * dt * dt
     net = float((mass * np.linalg.norm(sim.solver._net_push.numpy()[over], axis=1)).sum())
     assert net == pytest.approx(weight, rel=0.03)
-    if dimension == 2:
+    if dimension == 2 and solver == "gs":
         assert float((mass * sim.solver._push.numpy()[over]).sum()) > 1.15 * weight
+
+
+# the solvers besides gs (tested above at both substep counts): each jacobi path records the net push its own way
+SOLVERS = [{"solver": "serial"}, {"solver": "jacobi"}, {"solver": "jacobi", "deterministic": True}, {"solver": "jacobi", "jacobi_gather": True},
+           {"solver": "vgs"}]
+FIRST_OF_EACH = [{"solver": "serial"}, {"solver": "jacobi"}, {"solver": "vgs"}]
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+@pytest.mark.parametrize("mu, path", [(0.2, p) for p in SOLVERS] + [(0.1, p) for p in FIRST_OF_EACH], ids=str)
+def test_every_solver_slides_at_g_sin_minus_mu_cos(dimension, mu, path):
+    """Each solver slides the small body at g (sin - mu cos) within 5 % at 8 substeps (measured within 3 %), 3D vgs
+    within 7 % (+6 % at mu 0.2: the friction it feels is 3 % short of mu; its frictionless slide at 16 substeps is
+    1.3 % fast). Before, 3D jacobi stuck at mu 0.1 and 2D vgs slid at 2.16 times the rate at mu 0.2 (docs/LIMITS.md)."""
+    expected = G * (math.sin(THETA) - mu * math.cos(THETA))
+    rel = 0.07 if dimension == 3 and path["solver"] == "vgs" else 0.05
+    assert acceleration(slide(dimension, mu, 24 if dimension == 2 else 20, **path)) == pytest.approx(expected, rel=rel)
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+@pytest.mark.parametrize("path", FIRST_OF_EACH, ids=str)
+def test_every_solver_holds_it_above_tan_theta(dimension, path):
+    """mu = 0.5 > tan(theta): with each solver the small body stays, up to the creep of one substep's lag
+    (test_above_tan_theta_it_stays)."""
+    path_ = slide(dimension, 0.5, 24, **path)
+    lag = G * math.sin(THETA) / (60.0 * 8)
+    assert abs(path_[-1] - path_[4]) < 4.0 * lag * 20 / 60.0, path_
 
 
 PATHS = {
@@ -204,3 +234,22 @@ def test_replicas_of_a_batch_honour_it():
     frictionless = Simulation(scene, {**values[0], "object_friction": 0.0}, device="cpu")
     frictionless.run(8)
     assert np.abs(batch.replicas[0].positions() - frictionless.positions()).max() > 5e-3
+
+
+@pytest.mark.parametrize("extra", [{}, {"chebyshev_rho": 0.5}, {"chebyshev_rho": 0.5, "chebyshev_air": "continue"}], ids=str)
+def test_jacobi_launches_what_it_counts(monkeypatch, extra):
+    """jacobi with object_friction takes each air sweep's net push in its apply (one launch more per accelerated
+    sweep with chebyshev_rho): launches_per_substep counts the launches (and the Chebyshev copies) a substep issues."""
+    import warp as wp
+
+    sim = simulation(3, 0.3, solver="jacobi", **extra)
+    issued = []
+    real_launch, real_copy = wp.launch, wp.copy
+    monkeypatch.setattr(wp, "launch", lambda kernel, *a, **k: (issued.append(kernel.key), real_launch(kernel, *a, **k))[1])
+    monkeypatch.setattr(wp, "copy", lambda *a, **k: (issued.append("copy"), real_copy(*a, **k))[1])
+    sim.solver.substep(sim.state, 1.0 / 480.0)
+    monkeypatch.setattr(wp, "launch", real_launch)
+    monkeypatch.setattr(wp, "copy", real_copy)
+    sweeps = sim.solver.settings.iterations + sim.solver.settings.air_passes
+    assert issued.count("apply_air_deltas") + issued.count("take_net_pushes") >= sweeps
+    assert len(issued) == sim.solver.launches_per_substep()
