@@ -189,6 +189,35 @@ def test_particle_colored_gs_converges():
     assert errors[2] < errors[1] < errors[0], errors
 
 
+@pytest.mark.parametrize("mode", ["gs", "vgs"])
+def test_object_constraints_take_no_momentum(mode):
+    """A rigid box (six zero-compliance distances) with one corner pushed 5 mm into it, at rest, weightless, its air
+    untouched: a substep restores it and leaves its centre of mass where it was. gs exactly; vgs within 0.1 mm now
+    that each distance keeps one multiplier (kernels/particles.py; measured 5.7 um: its partners' steps are caught up
+    along the present direction), where a multiplier per particle moved it 0.84 mm (docs/LIMITS.md)."""
+    from airmesh_warp.builder import SceneBuilder
+    from airmesh_warp.scene import SceneDef
+
+    def build(_):
+        b = SceneBuilder("box")
+        b.set_container(0.0, 0.0, 1.0, 1.0, spacing=0.1)
+        b.add_rigid_polygon("box", [(0.4, 0.4), (0.6, 0.4), (0.6, 0.5), (0.4, 0.5)], density=100.0)
+        return b
+
+    scene = SceneDef("box", 2, "a box", (), build, {})
+    sim = Simulation(scene, scene.resolve({"solver": mode, "gravity": 0.0, "adaptive_substeps": False}), device="cpu")
+    box = sim.model.objects[0].indices
+    m = 1.0 / sim.model.inv_mass_np[box]
+    x = sim.state.x.numpy().copy()  # on the CPU numpy() is a view
+    x[box[0]] += np.array([0.004, 0.003, 0.0], np.float32)
+    sim.state.x.assign(x)
+    sim.solver.substep(sim.state, 1.0 / 480.0)
+    after = sim.state.x.numpy()
+    moved = np.abs((m[:, None] * (after[box] - x[box])).sum(axis=0) / m.sum()).max()
+    assert moved < (1e-6 if mode == "gs" else 1e-4), moved
+    assert np.linalg.norm(after[box[1]] - after[box[0]]) == pytest.approx(0.2, abs=1e-3)
+
+
 def test_particle_coloring_separates_particles_that_share_a_constraint():
     sim = squeezed_state()
     solver = Solver(sim.model, SolverSettings(solver="vgs"))
