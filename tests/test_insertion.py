@@ -7,6 +7,7 @@ import pytest
 
 from airmesh_warp.geometry import conforming_air as ca
 from airmesh_warp.geometry.conforming_air import conforming_air
+from airmesh_warp.geometry.delaunay3d import _morton_order
 from airmesh_warp.geometry.insertion import InsertionMesh
 from airmesh_warp.geometry.predicates import orient3d_np
 from airmesh_warp.geometry.tetrahedralize import _FACE_LIST, _FlipMesh, _skey, delaunay_tets
@@ -144,3 +145,37 @@ def test_conforming_air_as_with_the_face_keyed_insertion(monkeypatch, overrides)
     old = conforming_air(points, surfaces, p["margin"])
     assert np.array_equal(new.tets, old.tets) and np.array_equal(new.cut_faces, old.cut_faces)
     assert (new.complete_tets, new.tie_broken) == (old.complete_tets, old.tie_broken)
+
+
+def test_brio_order_is_a_fixed_permutation_in_doubling_rounds():
+    """The insertion order: a permutation of the ids, the same on every call (a fixed seed: the same tets on every
+    run and machine), random rounds of doubling size (each round's points drawn from the whole surface)."""
+    from airmesh_warp.geometry.insertion import BRIO_FIRST_ROUND, brio_order
+
+    rng = np.random.default_rng(1)
+    points = rng.random((1000, 3))
+    ids = np.arange(200, 900)
+    order = brio_order(points, ids)
+    assert order.dtype == np.int64 and np.array_equal(np.sort(order), ids)
+    assert np.array_equal(order, brio_order(points.copy(), ids.copy()))
+    assert not np.array_equal(order, brio_order(points, ids, seed=1))
+    # the last round is the last half: drawn at random, so not the ids' own last half
+    half = order[len(ids) // 2 :]
+    assert len(np.intersect1d(half, ids[len(ids) // 2 :])) < 0.75 * len(half)
+    few = ids[:BRIO_FIRST_ROUND]  # one round: its Morton order
+    assert np.array_equal(brio_order(points, few), few[_morton_order(points[few])])
+    assert len(brio_order(points, ids[:0])) == 0 and brio_order(points, ids[:1]).tolist() == [200]
+
+
+def test_delaunay_in_another_order_is_the_same_mesh():
+    """delaunay_tets in the conforming air's order: the same Delaunay tets as in Morton order (random points: no
+    ties), as a set; an order that is no permutation is refused."""
+    from airmesh_warp.geometry.insertion import brio_order
+
+    x = np.random.default_rng(5).random((400, 3))
+    morton = delaunay_tets(x)
+    brio = delaunay_tets(x, order=brio_order(x, np.arange(len(x))))
+    as_set = [{tuple(sorted(r)) for r in t.tolist()} for t in (morton, brio)]
+    assert as_set[0] == as_set[1]
+    with pytest.raises(ValueError):
+        delaunay_tets(x, order=np.zeros(len(x), np.int64))

@@ -41,6 +41,7 @@ import warp as wp
 from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .insertion import InsertionMesh as _InsertionMesh  # its old name here: bench_garments times _InsertionMesh.insert
+from .insertion import brio_order
 from .measures import tet_qualities
 from .slivers import SliverMesh
 from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, nonpositive_tets)
@@ -146,7 +147,8 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
     (tets, ids of the required triangles that are still missing). ``tie_break``: every sign with exact ties
     broken by one symbolic perturbation of the points (predicates.indexed_predicates_3d), so tets may be flat."""
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
-    first_tets = ids[delaunay_tets(points[ids], tie_break=tie_break).astype(np.int64)]
+    first = points[ids]
+    first_tets = ids[delaunay_tets(first, tie_break=tie_break, order=brio_order(first, np.arange(len(ids)))).astype(np.int64)]
     tets, still = conform_partially(points, first_tets, surfaces[0].triangles, tie_break=tie_break)
     if len(still):
         tets, still = _recover_rest(points, tets, surfaces[0].triangles, still, tie_break)
@@ -156,7 +158,7 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
             break
         mesh = _InsertionMesh(points, tets, required[:done], tie_break)
         last = 0
-        for q in range(s.start, s.start + s.count):
+        for q in brio_order(points, np.arange(s.start, s.start + s.count)).tolist():
             last = mesh.insert(q, last)
         done += len(s.triangles)
         tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)

@@ -19,10 +19,32 @@ from operator import itemgetter
 import numpy as np
 
 from ..errors import InputError
+from .delaunay3d import _morton_order
 from .predicates import indexed_predicates_3d
 from .tets import _FACE_LIST, _FACES, _packed_keys, face_keys
 
 _FACE_OF = [itemgetter(*f) for f in _FACE_LIST]  # a tet's outward face i
+
+# numpy's default_rng seed of the insertion order: a constant, so that a scene builds the same tets on every run
+# and machine
+BRIO_SEED = 2003
+BRIO_FIRST_ROUND = 64  # the first round's size at most (the rounds before it would be a few points each)
+
+
+def brio_order(points: np.ndarray, ids: np.ndarray, seed: int = BRIO_SEED) -> np.ndarray:
+    """``ids`` in a biased randomized insertion order (Amenta, Choi and Rote 2003; CGAL's and TetGen's): a random
+    permutation cut into rounds of doubling size (the last half, the quarter before it, ...), each round in Morton
+    order of its points, so that the walk from the last new tet is short. Vertices in the user's order (a
+    sleeve ring by ring) make each cavity a layer of tets that reaches across the surface: its size grows
+    like sqrt(n) (BENCHMARKS.md, "Real garments' sizes")."""
+    ids = np.asarray(ids, dtype=np.int64)
+    drawn = ids[np.random.default_rng(seed).permutation(len(ids))]
+    rounds, end = [], len(drawn)
+    while end > BRIO_FIRST_ROUND:
+        rounds.append(drawn[end // 2 : end])
+        end //= 2
+    rounds.append(drawn[:end])
+    return np.concatenate([r[_morton_order(points[r])] for r in reversed(rounds) if len(r)] or [ids])
 
 
 class InsertionMesh:
