@@ -166,16 +166,3 @@ def test_brio_order_is_a_fixed_permutation_in_doubling_rounds():
     assert np.array_equal(brio_order(points, few), few[_morton_order(points[few])])
     assert len(brio_order(points, ids[:0])) == 0 and brio_order(points, ids[:1]).tolist() == [200]
 
-
-def test_delaunay_in_another_order_is_the_same_mesh():
-    """delaunay_tets in the conforming air's order: the same Delaunay tets as in Morton order (random points: no
-    ties), as a set; an order that is no permutation is refused."""
-    from airmesh_warp.geometry.insertion import brio_order
-
-    x = np.random.default_rng(5).random((400, 3))
-    morton = delaunay_tets(x)
-    brio = delaunay_tets(x, order=brio_order(x, np.arange(len(x))))
-    as_set = [{tuple(sorted(r)) for r in t.tolist()} for t in (morton, brio)]
-    assert as_set[0] == as_set[1]
-    with pytest.raises(ValueError):
-        delaunay_tets(x, order=np.zeros(len(x), np.int64))

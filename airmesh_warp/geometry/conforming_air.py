@@ -147,8 +147,7 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
     (tets, ids of the required triangles that are still missing). ``tie_break``: every sign with exact ties
     broken by one symbolic perturbation of the points (predicates.indexed_predicates_3d), so tets may be flat."""
     required = np.concatenate([s.triangles for s in surfaces]).astype(np.int64)
-    first = points[ids]
-    first_tets = ids[delaunay_tets(first, tie_break=tie_break, order=brio_order(first, np.arange(len(ids)))).astype(np.int64)]
+    first_tets = ids[delaunay_tets(points[ids], tie_break=tie_break).astype(np.int64)]
     tets, still = conform_partially(points, first_tets, surfaces[0].triangles, tie_break=tie_break)
     if len(still):
         tets, still = _recover_rest(points, tets, surfaces[0].triangles, still, tie_break)

@@ -29,7 +29,7 @@ def _morton_order(p: np.ndarray) -> np.ndarray:
 _OTHER_TWO = [[tuple(m for m in range(4) if m not in (i, j)) if i != j else () for j in range(4)] for i in range(4)]
 
 
-def delaunay_tets(points, stats: dict | None = None, tie_break: bool = False, order=None) -> np.ndarray:
+def delaunay_tets(points, stats: dict | None = None, tie_break: bool = False) -> np.ndarray:
     """Delaunay tetrahedralization of ``points`` (n, 3) float64 by incremental Bowyer-Watson.
 
     * Exact predicates: point location walks with exact orient3d; the cavity is the connected set
@@ -38,8 +38,7 @@ def delaunay_tets(points, stats: dict | None = None, tie_break: bool = False, or
       cavity star-shaped: each new tet (point + cavity boundary face) then has strictly positive
       volume, so no zero-volume sliver is ever created. The output is re-checked with exact
       orient3d (a failure there raises RuntimeError: a bug, never returned).
-    * Deterministic: points are inserted in Morton order (ties by index), or in ``order`` (a permutation of
-      ``range(n)``: the conforming air's, insertion.brio_order).
+    * Deterministic: points are inserted in Morton order (ties by index), with no randomness.
     * A finite enclosing tetrahedron (4096 times the point set's size) is used and removed at the
       end, so very flat hull tets whose circumsphere reaches it may be missing: the union of the
       output tets can be slightly smaller than the convex hull near hull faces.
@@ -77,10 +76,7 @@ def delaunay_tets(points, stats: dict | None = None, tie_break: bool = False, or
     last = 0
     walk_steps = 0
     cavity_total = 0
-    sequence = _morton_order(p) if order is None else np.asarray(order, dtype=np.int64)
-    if order is not None and not np.array_equal(np.sort(sequence), np.arange(n)):
-        raise ValueError("delaunay_tets: order must be a permutation of the points' ids")
-    for stamp, vid in enumerate(sequence.tolist(), start=1):
+    for stamp, vid in enumerate(_morton_order(p).tolist(), start=1):
         q = vid
         # --- locate: visibility walk with exact orient3d
         t = last
