@@ -6,8 +6,10 @@ set of tets. No face is sorted or looked up by its vertices: a new tet's faces a
 the neighbour and protection of the tet it replaces, and three faces through the new point, which no protected
 face contains (the surfaces already recovered are other surfaces' triangles), linked to each other by their edges.
 
-The result is that of the face-keyed mesh this replaced (tests/test_insertion.py keeps it), tet for tet in the same
-order: the predicates are called on the same vertices, and the cavity is the same Python set built by the same
+The points go in in the caller's order, which decides the tets: conforming_air.py inserts each surface's vertices in
+:func:`brio_order` (a surface's own order, ring by ring, made cavities that grow like the square root of its size).
+For a given order the result is that of the face-keyed mesh this replaced (tests/test_insertion.py keeps it), tet
+for tet in the same order: the predicates are called on the same vertices, and the cavity is the same Python set built by the same
 additions, so that its iteration order, which orders the new tets, is the same too. The vertices' sets are kept
 for that reason: a point on a face or an edge starts its cavity from the tets around it in their set's order.
 """
@@ -34,9 +36,9 @@ BRIO_FIRST_ROUND = 64  # the first round's size at most (the rounds before it wo
 def brio_order(points: np.ndarray, ids: np.ndarray, seed: int = BRIO_SEED) -> np.ndarray:
     """``ids`` in a biased randomized insertion order (Amenta, Choi and Rote 2003; CGAL's and TetGen's): a random
     permutation cut into rounds of doubling size (the last half, the quarter before it, ...), each round in Morton
-    order of its points, so that the walk from the last new tet is short. Vertices in the user's order (a
-    sleeve ring by ring) make each cavity a layer of tets that reaches across the surface: its size grows
-    like sqrt(n) (BENCHMARKS.md, "Real garments' sizes")."""
+    order of its points, so that the walk from the last new tet is short. The random rounds keep each cavity
+    small: a surface's own order (a sleeve ring by ring) grows each cavity with the surface's size (BENCHMARKS.md,
+    "Real garments' sizes")."""
     ids = np.asarray(ids, dtype=np.int64)
     drawn = ids[np.random.default_rng(seed).permutation(len(ids))]
     rounds, end = [], len(drawn)
