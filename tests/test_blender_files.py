@@ -80,13 +80,21 @@ def test_blender_obj_export_with_normals_and_uvs_per_corner():
     check_surface("cube", path, m.points, m.triangles, closed=True)
 
 
-def test_round_arm_from_blender_unlocks_by_rescue_flips(tmp_path):
+def test_round_arm_from_blender_unlocks_by_rescue_flips(tmp_path, monkeypatch):
     """Blender's arm exactly round (benchmarks/blender_roundtrip.py --jitter 0 --keep: its UsdSkel export, quads split
     one way, rings co-circular) under the project's sleeves: at frame 34 the air between the sleeves' ends and the
     arm's last ring locks (two tets on one arm edge pressed flat, their volumes summing below their two minima,
     docs/LIMITS.md), and one stayed inverted at max_substeps (frames 34-35). rescue_flips runs that frame again
     after flipping the air's slivers at its start: no inverted tet, no intersecting pair, every new tet with a cloth
-    vertex, the air still conforming."""
+    vertex, the air still conforming.
+
+    The sleeves' vertices go in in their own order, as the conforming air inserted them when this lock was found:
+    its biased randomized order (insertion.brio_order) builds the same tets here, in another row order, which
+    changes the solver's order enough that the air does not lock (no flip in 35 frames at 8, 10 and 12 air passes,
+    nor in 48 at 12)."""
+    from airmesh_warp.geometry import conforming_air
+
+    monkeypatch.setattr(conforming_air, "brio_order", lambda points, ids: np.asarray(ids))
     text = open(os.path.join(SCENE_DATA, "sleeves_on_blender_arm.toml"), encoding="utf-8").read()
     for name in ("inner_sleeve.obj", "outer_sleeve.obj"):
         text = text.replace(f'"{name}"', json.dumps(os.path.join(SCENE_DATA, name)))  # a TOML string: the same quoting

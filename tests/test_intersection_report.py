@@ -54,14 +54,15 @@ def test_no_warning_without_pairs():
 
 def _small_drape(tmp_path, margin: float):
     """An 11 x 11 cloth of 0.4 m, 2 cm above a ball of radius 6 cm: with the air cut to ``margin`` of the cloth,
-    the ball's underside has none, and the draping cloth reaches it (at frame 29 on this CPU)."""
+    the ball's underside has none, and the draping cloth reaches it (at frame 48 on this CPU; 29 with the cloth's
+    vertices inserted in their own order, before the conforming air's biased randomized order)."""
     cloth, tris = square_sheet((0.0, 0.08, 0.0), 0.4, 11)
     ball, ball_tris = sphere_surface((0.0, 0.0, 0.0), 0.06, 3)
     meshio.write(tmp_path / "cloth.obj", meshio.Mesh(cloth, [("triangle", tris)]))
     meshio.write(tmp_path / "ball.obj", meshio.Mesh(ball, [("triangle", ball_tris)]))
     (tmp_path / "drape.toml").write_text(
         f'name = "drape"\ndimension = 3\n[[cloth]]\nname = "cloth"\nmesh = "cloth.obj"\n'
-        f'[[collider]]\nname = "ball"\nmesh = "ball.obj"\n[air]\nmargin = {margin}\n[parameters]\nframes = 40\n')
+        f'[[collider]]\nname = "ball"\nmesh = "ball.obj"\n[air]\nmargin = {margin}\n[parameters]\nframes = 60\n')
     return str(tmp_path / "drape.toml")
 
 

@@ -156,14 +156,21 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
     for s in surfaces[1:]:
         if len(still):
             break
-        mesh = _InsertionMesh(points, tets, required[:done], tie_break)
-        last = 0
-        for q in brio_order(points, np.arange(s.start, s.start + s.count)).tolist():
-            last = mesh.insert(q, last)
-        done += len(s.triangles)
-        tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)
-        if len(still):
-            tets, still = _recover_rest(points, tets, required[:done], still, tie_break)
+        before, done = tets, done + len(s.triangles)
+        own = np.arange(s.start, s.start + s.count)
+        # the biased randomized order first; where its triangles are left (an exactly flat grid's quads: the order
+        # decides their exact ties, which the surface's own order decides one way along the grid, as its triangles
+        # are split), the surface's own order, before the whole build goes again with the ties broken
+        for order in (brio_order(points, own), own):
+            mesh = _InsertionMesh(points, before, required[:done - len(s.triangles)], tie_break)
+            last = 0
+            for q in order.tolist():
+                last = mesh.insert(q, last)
+            tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)
+            if len(still):
+                tets, still = _recover_rest(points, tets, required[:done], still, tie_break)
+            if len(still) == 0:
+                break
     if len(still) == 0:
         still = check_conforming(tets, required)
     return tets.astype(np.int64), still
