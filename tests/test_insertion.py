@@ -166,3 +166,25 @@ def test_brio_order_is_a_fixed_permutation_in_doubling_rounds():
     assert np.array_equal(brio_order(points, few), few[_morton_order(points[few])])
     assert len(brio_order(points, ids[:0])) == 0 and brio_order(points, ids[:1]).tolist() == [200]
 
+
+
+def test_a_flat_grid_that_brio_leaves_goes_in_its_own_order(monkeypatch):
+    """An exactly flat 16 x 16 grid over a ball: in the biased randomized order the exact ties of its co-circular
+    squares leave some of its triangles, so the grid goes in again in its own order, which builds it with exact signs
+    (no tie-broken build), the air that that order alone builds."""
+    from test_drape import _sheet_over_ball
+
+    points, surfaces = _sheet_over_ball(n=16, size=0.4, y=0.13)
+    built = []
+
+    class Counted(InsertionMesh):
+        def __init__(self, *args, **kwargs):
+            built.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(ca, "_InsertionMesh", Counted)
+    air = conforming_air(points, surfaces, 0.3)
+    assert len(built) == 2 and not air.tie_broken
+    monkeypatch.setattr(ca, "brio_order", lambda points, ids: np.asarray(ids))
+    own = conforming_air(points, surfaces, 0.3)
+    assert np.array_equal(air.tets, own.tets) and np.array_equal(air.cut_faces, own.cut_faces)

@@ -8,7 +8,7 @@ margin of the cloth.
    (:func:`.tetrahedralize.conform_partially`: 2-3 flips and edge removal, exact).
 2. Each further surface: its vertices inserted without crossing the surfaces already there
    (:class:`.insertion.InsertionMesh`), in a biased randomized order (:func:`.insertion.brio_order`, a fixed seed:
-   the same tets on every run), then its triangles recovered by flips (a face the greedy flips leave gets a
+   the same tets on every run; where it leaves the surface's triangles, in the surface's own order), then its triangles recovered by flips (a face the greedy flips leave gets a
    lookahead with undo, :class:`_RecoveryMesh`). Recovering all surfaces of one
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
    one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
