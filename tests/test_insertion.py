@@ -7,6 +7,7 @@ import pytest
 
 from airmesh_warp.geometry import conforming_air as ca
 from airmesh_warp.geometry.conforming_air import conforming_air
+from airmesh_warp.geometry.delaunay3d import _morton_order
 from airmesh_warp.geometry.insertion import InsertionMesh
 from airmesh_warp.geometry.predicates import orient3d_np
 from airmesh_warp.geometry.tetrahedralize import _FACE_LIST, _FlipMesh, _skey, delaunay_tets
@@ -144,3 +145,46 @@ def test_conforming_air_as_with_the_face_keyed_insertion(monkeypatch, overrides)
     old = conforming_air(points, surfaces, p["margin"])
     assert np.array_equal(new.tets, old.tets) and np.array_equal(new.cut_faces, old.cut_faces)
     assert (new.complete_tets, new.tie_broken) == (old.complete_tets, old.tie_broken)
+
+
+def test_brio_order_is_a_fixed_permutation_in_doubling_rounds():
+    """The insertion order: a permutation of the ids, the same on every call (a fixed seed: the same tets on every
+    run and machine), random rounds of doubling size (each round's points drawn from the whole surface)."""
+    from airmesh_warp.geometry.insertion import BRIO_FIRST_ROUND, brio_order
+
+    rng = np.random.default_rng(1)
+    points = rng.random((1000, 3))
+    ids = np.arange(200, 900)
+    order = brio_order(points, ids)
+    assert order.dtype == np.int64 and np.array_equal(np.sort(order), ids)
+    assert np.array_equal(order, brio_order(points.copy(), ids.copy()))
+    assert not np.array_equal(order, brio_order(points, ids, seed=1))
+    # the last round is the last half: drawn at random, so not the ids' own last half
+    half = order[len(ids) // 2 :]
+    assert len(np.intersect1d(half, ids[len(ids) // 2 :])) < 0.75 * len(half)
+    few = ids[:BRIO_FIRST_ROUND]  # one round: its Morton order
+    assert np.array_equal(brio_order(points, few), few[_morton_order(points[few])])
+    assert len(brio_order(points, ids[:0])) == 0 and brio_order(points, ids[:1]).tolist() == [200]
+
+
+
+def test_a_flat_grid_that_brio_leaves_goes_in_its_own_order(monkeypatch):
+    """An exactly flat 16 x 16 grid over a ball: in the biased randomized order the exact ties of its co-circular
+    squares leave some of its triangles, so the grid goes in again in its own order, which builds it with exact signs
+    (no tie-broken build), the air that that order alone builds."""
+    from test_drape import _sheet_over_ball
+
+    points, surfaces = _sheet_over_ball(n=16, size=0.4, y=0.13)
+    built = []
+
+    class Counted(InsertionMesh):
+        def __init__(self, *args, **kwargs):
+            built.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(ca, "_InsertionMesh", Counted)
+    air = conforming_air(points, surfaces, 0.3)
+    assert len(built) == 2 and not air.tie_broken
+    monkeypatch.setattr(ca, "brio_order", lambda points, ids: np.asarray(ids))
+    own = conforming_air(points, surfaces, 0.3)
+    assert np.array_equal(air.tets, own.tets) and np.array_equal(air.cut_faces, own.cut_faces)

@@ -7,7 +7,8 @@ margin of the cloth.
    tetrahedron may lose flat tets); its triangles recovered as faces by flips
    (:func:`.tetrahedralize.conform_partially`: 2-3 flips and edge removal, exact).
 2. Each further surface: its vertices inserted without crossing the surfaces already there
-   (:class:`.insertion.InsertionMesh`), then its triangles recovered by flips (a face the greedy flips leave gets a
+   (:class:`.insertion.InsertionMesh`), in a biased randomized order (:func:`.insertion.brio_order`, a fixed seed:
+   the same tets on every run; where it leaves the surface's triangles, in the surface's own order), then its triangles recovered by flips (a face the greedy flips leave gets a
    lookahead with undo, :class:`_RecoveryMesh`). Recovering all surfaces of one
    Delaunay mesh at once fails where an edge spans two gaps (body to outer sleeve through the inner one);
    one surface at a time, no edge does. No Steiner vertex is ever added: the air's vertices are exactly the
@@ -41,6 +42,7 @@ import warp as wp
 from ..errors import InputError
 from ..kernels import distance3d as _kd
 from .insertion import InsertionMesh as _InsertionMesh  # its old name here: bench_garments times _InsertionMesh.insert
+from .insertion import brio_order
 from .measures import tet_qualities
 from .slivers import SliverMesh
 from .tetrahedralize import (_FACE_LIST, _FlipMesh, _skey, check_conforming, conform_partially, delaunay_tets, nonpositive_tets)
@@ -154,14 +156,21 @@ def _surfaces_by_insertion(points: np.ndarray, surfaces: list, ids: np.ndarray, 
     for s in surfaces[1:]:
         if len(still):
             break
-        mesh = _InsertionMesh(points, tets, required[:done], tie_break)
-        last = 0
-        for q in range(s.start, s.start + s.count):
-            last = mesh.insert(q, last)
-        done += len(s.triangles)
-        tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)
-        if len(still):
-            tets, still = _recover_rest(points, tets, required[:done], still, tie_break)
+        before, done = tets, done + len(s.triangles)
+        own = np.arange(s.start, s.start + s.count)
+        # the biased randomized order first; where its triangles are left (an exactly flat grid's quads: the order
+        # decides their exact ties, which the surface's own order decides one way along the grid, as its triangles
+        # are split), the surface's own order, before the whole build goes again with the ties broken
+        for order in (brio_order(points, own), own):
+            mesh = _InsertionMesh(points, before, required[:done - len(s.triangles)], tie_break)
+            last = 0
+            for q in order.tolist():
+                last = mesh.insert(q, last)
+            tets, still = conform_partially(points, mesh.tets(), required[:done], tie_break=tie_break)
+            if len(still):
+                tets, still = _recover_rest(points, tets, required[:done], still, tie_break)
+            if len(still) == 0:
+                break
     if len(still) == 0:
         still = check_conforming(tets, required)
     return tets.astype(np.int64), still

@@ -6,8 +6,10 @@ set of tets. No face is sorted or looked up by its vertices: a new tet's faces a
 the neighbour and protection of the tet it replaces, and three faces through the new point, which no protected
 face contains (the surfaces already recovered are other surfaces' triangles), linked to each other by their edges.
 
-The result is that of the face-keyed mesh this replaced (tests/test_insertion.py keeps it), tet for tet in the same
-order: the predicates are called on the same vertices, and the cavity is the same Python set built by the same
+The points go in in the caller's order, which decides the tets: conforming_air.py inserts each surface's vertices in
+:func:`brio_order` (a surface's own order, ring by ring, made cavities that grow like the square root of its size).
+For a given order the result is that of the face-keyed mesh this replaced (tests/test_insertion.py keeps it), tet
+for tet in the same order: the predicates are called on the same vertices, and the cavity is the same Python set built by the same
 additions, so that its iteration order, which orders the new tets, is the same too. The vertices' sets are kept
 for that reason: a point on a face or an edge starts its cavity from the tets around it in their set's order.
 """
@@ -19,10 +21,32 @@ from operator import itemgetter
 import numpy as np
 
 from ..errors import InputError
+from .delaunay3d import _morton_order
 from .predicates import indexed_predicates_3d
 from .tets import _FACE_LIST, _FACES, _packed_keys, face_keys
 
 _FACE_OF = [itemgetter(*f) for f in _FACE_LIST]  # a tet's outward face i
+
+# numpy's default_rng seed of the insertion order: a constant, so that a scene builds the same tets on every run
+# and machine
+BRIO_SEED = 2003
+BRIO_FIRST_ROUND = 64  # the first round's size at most (the rounds before it would be a few points each)
+
+
+def brio_order(points: np.ndarray, ids: np.ndarray, seed: int = BRIO_SEED) -> np.ndarray:
+    """``ids`` in a biased randomized insertion order (Amenta, Choi and Rote 2003; CGAL's and TetGen's): a random
+    permutation cut into rounds of doubling size (the last half, the quarter before it, ...), each round in Morton
+    order of its points, so that the walk from the last new tet is short. The random rounds keep each cavity
+    small: a surface's own order (a sleeve ring by ring) grows each cavity with the surface's size (BENCHMARKS.md,
+    "Real garments' sizes")."""
+    ids = np.asarray(ids, dtype=np.int64)
+    drawn = ids[np.random.default_rng(seed).permutation(len(ids))]
+    rounds, end = [], len(drawn)
+    while end > BRIO_FIRST_ROUND:
+        rounds.append(drawn[end // 2 : end])
+        end //= 2
+    rounds.append(drawn[:end])
+    return np.concatenate([r[_morton_order(points[r])] for r in reversed(rounds) if len(r)] or [ids])
 
 
 class InsertionMesh:
