@@ -12,7 +12,6 @@ garment_on_body_3d at default (120 frames) and fine (30). Prints one line per ca
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -65,8 +64,9 @@ def main() -> None:
             rows.append(run_case(label, kind, values, args.device))
             print(rows[-1], flush=True)
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            json.dump(rows, f, indent=1)
+        from airmesh_warp.tools.bench import write_rows_json
+
+        write_rows_json(args.out, args.device, rows)  # with the commit and the device
 
 
 if __name__ == "__main__":

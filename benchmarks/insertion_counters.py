@@ -15,7 +15,6 @@ writes JSON with ``--out``.
 from __future__ import annotations
 
 import argparse
-import json
 import pickle
 import time
 from collections import Counter
@@ -155,8 +154,9 @@ def main() -> None:
             rows.append({"name": case["name"], "order": args.order or "checkout", "air_s": round(seconds, 3), **per_point(counts)})
             print(rows[-1], flush=True)
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            json.dump(rows, f, indent=1)
+        from airmesh_warp.tools.bench import write_rows_json
+
+        write_rows_json(args.out, "cpu", rows)  # with the commit and the device
 
 
 if __name__ == "__main__":
