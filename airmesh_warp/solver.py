@@ -76,6 +76,8 @@ class Solver:
         # (integrate.take_net_push); None elsewhere (the other solvers record the moves they make)
         on_jacobi = settings.mode == "jacobi" and settings.object_friction > 0.0
         self._net_sweep = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev) if on_jacobi else None
+        # the same for the push, the sum of the moves' lengths (collider_friction's bound)
+        self._push_sweep = wp.zeros(model.num_particles, dtype=wp.float32, device=dev) if settings.mode == "jacobi" and self.coulomb else None
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = particle_owners(list(model.objects) + list(model.colliders), model.num_particles)  # which object or collider a particle is of
@@ -178,7 +180,7 @@ class Solver:
             objects -= len(kinds) - 1  # the object kinds share one apply (_iterate)
         restarts = self._chebyshev is not None and self.settings.chebyshev_air == "restart"
         fixed += (self._chebyshev is not None) + restarts  # the copies starting its sequences (substep)
-        if self._chebyshev is not None and self._net_sweep is not None:  # take_net_pushes before each accelerated apply
+        if self._chebyshev is not None and self._push_sweep is not None:  # take_net_pushes before each accelerated apply
             fixed += s.iterations + (s.air_passes if s.chebyshev_air != "plain" else 0)
         return fixed + s.iterations * (objects + sweep(m.air)) + s.air_passes * sweep(m.air)
 
@@ -393,7 +395,7 @@ class Solver:
         elif mode == "jacobi" and id(cs) in self._stored:
             rows, stored, stored_count = self._stored[id(cs)]
             launch(cs.count, None, ck.STORED, particles_with(p, delta=stored, count=stored_count))
-            push = self._air_push() if cs is self.model.air else self._no_push
+            push = self._sweep_push() if cs is self.model.air else self._no_push
             wp.launch(ik.gather_corrections, dim=self.model.num_particles, inputs=[rows_of(rows), stored, stored_count, particles_with(p, push=push)],
                       device=dev)
         elif mode == "jacobi":
@@ -441,7 +443,7 @@ class Solver:
         """One sweep of the air constraints (triangles in 2D, tets in 3D); ``omega``: its Chebyshev blend weight
         (None: a plain sweep)."""
         cs = self.model.air
-        air = self._structs(unilateral_of, self._set_params(cs).c_min, self.mass_ratio, self._air_push())
+        air = self._structs(unilateral_of, self._set_params(cs).c_min, self.mass_ratio, self._sweep_push())
         if self.gathers_air:
             rows = self._structs(rows_at, self.air_incidence.start, self.air_incidence.codes)
             gather = ag.gather_air_tets if self.model.dimension == 3 else ag.gather_air_triangles
@@ -459,18 +461,25 @@ class Solver:
     def _air_push(self) -> wp.array:
         return self._push if self.coulomb else self._no_push
 
+    def _sweep_push(self) -> wp.array:
+        """Where an air sweep records its push: jacobi's sweep buffer, whose part the apply takes (_apply_jacobi)."""
+        return self._air_push() if self._push_sweep is None else self._push_sweep
+
     def _apply_jacobi(self, x, omega: float | None = None, air: bool = False) -> None:
         """Jacobi: applies a sweep's summed corrections to ``x``; ``air``: an air sweep's, whose net push the apply
-        takes where object_friction records it (integrate.take_net_push)."""
+        takes where Coulomb friction records them (integrate.take_net_push)."""
         dev, relaxation, n = self.model.device, self.settings.relaxation, self.model.num_particles
-        net = air and self._net_sweep is not None
+        net = air and self._push_sweep is not None
+        if net:
+            no_net = self._net_sweep is None
+            sweeps = [self._no_net_push if no_net else self._net_sweep, self._no_net_push if no_net else self._net_push, self._push_sweep, self._push]
         if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
             c = self._chebyshev
             if net:
-                wp.launch(ik.take_net_pushes, dim=n, inputs=[self._count, relaxation * omega, self._net_sweep, self._net_push], device=dev)
+                wp.launch(ik.take_net_pushes, dim=n, inputs=[self._count, relaxation * omega, *sweeps], device=dev)
             wp.launch(ik.apply_chebyshev_deltas, dim=n, inputs=[self._delta, self._count, relaxation, omega, c.last, c.older], outputs=[x], device=dev)
         elif net:
-            wp.launch(ik.apply_air_deltas, dim=n, inputs=[self._delta, self._count, relaxation, self._net_sweep, self._net_push], outputs=[x], device=dev)
+            wp.launch(ik.apply_air_deltas, dim=n, inputs=[self._delta, self._count, relaxation, *sweeps], outputs=[x], device=dev)
         elif self.settings.mode == "jacobi":
             wp.launch(ik.apply_jacobi_deltas, dim=n, inputs=[self._delta, self._count, relaxation], outputs=[x], device=dev)
 

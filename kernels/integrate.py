@@ -124,32 +124,41 @@ def apply_air_deltas(
     relaxation: float,
     net_sweep: wp.array(dtype=wp.vec3),
     net_push: wp.array(dtype=wp.vec3),
+    push_sweep: wp.array(dtype=wp.float32),
+    push: wp.array(dtype=wp.float32),
     x: wp.array(dtype=wp.vec3),
 ):
-    """Jacobi's apply of an air sweep where object_friction records the net push: apply_jacobi_deltas, the sweep's
-    net push taken first (take_net_push)."""
+    """Jacobi's apply of an air sweep where Coulomb friction records the pushes: apply_jacobi_deltas, the sweep's
+    pushes taken first (take_net_push)."""
     i = wp.tid()
-    take_net_push(i, count, relaxation, net_sweep, net_push)
+    take_net_push(i, count, relaxation, net_sweep, net_push, push_sweep, push)
     apply_delta(i, delta, count, relaxation, x)
 
 
 @wp.kernel
-def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3)):
+def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3),
+                    push_sweep: wp.array(dtype=wp.float32), push: wp.array(dtype=wp.float32)):
     """take_net_push of every particle, before apply_chebyshev_deltas (which clears the counts); the solver passes
     relaxation times the blend weight omega, the part of the sweep's move that the blend keeps (docs/LIMITS.md)."""
-    take_net_push(wp.tid(), count, relaxation, net_sweep, net_push)
+    take_net_push(wp.tid(), count, relaxation, net_sweep, net_push, push_sweep, push)
 
 
 @wp.func
-def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3)):
-    """Jacobi: adds to particle i's net push (constraints.record_net_push) the part of the air sweep's corrections of
-    free objects' elements that the apply moves it by, relaxation / count of their sum (apply_delta), and clears the
-    sweep's sum. Recorded before that average, a cloth vertex in a dozen pressed tets counted its load about
-    count / relaxation times (docs/LIMITS.md, the inclined plane)."""
+def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3),
+                  push_sweep: wp.array(dtype=wp.float32), push: wp.array(dtype=wp.float32)):
+    """Jacobi: adds to particle i's net push (constraints.record_net_push; empty ``net_sweep``: none) and push
+    (record_push, the lengths' sum) the part of the air sweep's corrections that the apply moves it by,
+    relaxation / count of their sums (apply_delta), and clears the sweep's sums. Recorded before that average, a
+    cloth vertex in a dozen pressed tets counted its load about count / relaxation times (docs/LIMITS.md, the
+    inclined plane)."""
     n = count[i]
     if n > 0:
-        net_push[i] = net_push[i] + net_sweep[i] * (relaxation / float(n))
-        net_sweep[i] = wp.vec3(0.0)
+        share = relaxation / float(n)
+        if net_sweep.shape[0] > 0:
+            net_push[i] = net_push[i] + net_sweep[i] * share
+            net_sweep[i] = wp.vec3(0.0)
+        push[i] = push[i] + push_sweep[i] * share
+        push_sweep[i] = 0.0
 
 
 @wp.kernel

@@ -253,3 +253,26 @@ def test_jacobi_launches_what_it_counts(monkeypatch, extra):
     sweeps = sim.solver.settings.iterations + sim.solver.settings.air_passes
     assert issued.count("apply_air_deltas") + issued.count("take_net_pushes") >= sweeps
     assert len(issued) == sim.solver.launches_per_substep()
+
+
+def _ramp_slide(dimension: int, mu: float, solver: str, frames: int = 20) -> float:
+    """The large body's acceleration down the kinematic ramp or plane at collider_friction mu (the small one held
+    on it by object_friction 2) [m/s^2]; every frame clean."""
+    sim = simulation(dimension, 2.0, collider_friction=mu, solver=solver)
+    under = sim.model.objects[0]
+    start, path = sim.positions()[under.indices].mean(axis=0) @ DOWNHILL, [0.0]
+    for _ in range(frames):
+        m = sim.step_frame()
+        assert m.intersections == 0 and m.inverted == 0
+        path.append(float(sim.positions()[under.indices].mean(axis=0) @ DOWNHILL - start))
+    return acceleration(np.array(path))
+
+
+@pytest.mark.parametrize("dimension, mu", [(2, 0.1), (3, 0.2)])
+def test_jacobi_collider_friction_takes_the_load_it_applies(dimension, mu):
+    """collider_friction's push (the sum of the air's moves' lengths) in jacobi is the part of each sweep the apply
+    moves a vertex by, as the net push is: recorded before the average it counted the load many times, and the
+    bodies stuck on the ramp (0.0 m/s^2, where gs slides at 1.49 and 1.43). Now within 15 % of gs (2D 1.451
+    against 1.488, 3D 1.612 against 1.432; the bound itself is gs's, 0.6-1.5 mu: docs/LIMITS.md)."""
+    gs, jacobi = _ramp_slide(dimension, mu, "gs"), _ramp_slide(dimension, mu, "jacobi")
+    assert gs > 0.5 and jacobi == pytest.approx(gs, rel=0.15), (gs, jacobi)
