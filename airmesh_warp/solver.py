@@ -76,8 +76,10 @@ class Solver:
         # (integrate.take_net_push); None elsewhere (the other solvers record the moves they make)
         on_jacobi = settings.mode == "jacobi" and settings.object_friction > 0.0
         self._net_sweep = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev) if on_jacobi else None
-        # the same for the push, the sum of the moves' lengths (collider_friction's bound)
+        # the same for the push, the sum of the moves' lengths (collider_friction's bound); the apply's arguments
         self._push_sweep = wp.zeros(model.num_particles, dtype=wp.float32, device=dev) if settings.mode == "jacobi" and self.coulomb else None
+        net = (self._no_net_push, self._no_net_push) if self._net_sweep is None else (self._net_sweep, self._net_push)
+        self._sweep_pushes = None if self._push_sweep is None else [*net, self._push_sweep, self._push]
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count_coulomb = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         owner = particle_owners(list(model.objects) + list(model.colliders), model.num_particles)  # which object or collider a particle is of
@@ -469,17 +471,14 @@ class Solver:
         """Jacobi: applies a sweep's summed corrections to ``x``; ``air``: an air sweep's, whose net push the apply
         takes where Coulomb friction records them (integrate.take_net_push)."""
         dev, relaxation, n = self.model.device, self.settings.relaxation, self.model.num_particles
-        net = air and self._push_sweep is not None
-        if net:
-            no_net = self._net_sweep is None
-            sweeps = [self._no_net_push if no_net else self._net_sweep, self._no_net_push if no_net else self._net_push, self._push_sweep, self._push]
+        takes = air and self._sweep_pushes is not None
         if omega is not None:  # chebyshev_rho > 0: the sweep ends a step of the Chebyshev sequence
             c = self._chebyshev
-            if net:
-                wp.launch(ik.take_net_pushes, dim=n, inputs=[self._count, relaxation * omega, *sweeps], device=dev)
+            if takes:
+                wp.launch(ik.take_net_pushes, dim=n, inputs=[self._count, relaxation * omega, *self._sweep_pushes], device=dev)
             wp.launch(ik.apply_chebyshev_deltas, dim=n, inputs=[self._delta, self._count, relaxation, omega, c.last, c.older], outputs=[x], device=dev)
-        elif net:
-            wp.launch(ik.apply_air_deltas, dim=n, inputs=[self._delta, self._count, relaxation, *sweeps], outputs=[x], device=dev)
+        elif takes:
+            wp.launch(ik.apply_air_deltas, dim=n, inputs=[self._delta, self._count, relaxation, *self._sweep_pushes], outputs=[x], device=dev)
         elif self.settings.mode == "jacobi":
             wp.launch(ik.apply_jacobi_deltas, dim=n, inputs=[self._delta, self._count, relaxation], outputs=[x], device=dev)
 
