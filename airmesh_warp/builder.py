@@ -539,8 +539,6 @@ class SceneBuilder(Dressing):
         rigid one as its own, on an animated one on their nearest triangles; a fixed one leaves them pinned."""
         particles = np.asarray(particles, dtype=np.int64).reshape(-1)
         check_held(self, collider, particles, what or f"scene '{self.name}'")
-        if np.any(self.arrays()[2][particles] != 0.0):
-            raise InputError(f"{what or self.name}: pin_to carries pinned vertices only (mass 0)")
         self.held.append(Held(collider, particles))
 
     def add_layer_check(self, name, layers, kind="stack", triangles=None) -> LayerCheck:

@@ -94,12 +94,15 @@ def moving_parts(builder, x: np.ndarray) -> list[tuple]:
 
 
 def check_held(builder, collider: str, particles: np.ndarray, what: str) -> None:
-    """InputError unless ``collider`` is one of the builder's colliders and ``particles`` are pinned (mass 0)."""
+    """InputError unless ``collider`` is one of the builder's colliders and ``particles`` are pinned (mass 0) and
+    carried by no other."""
     names = [c.name for c in builder.colliders]
     if collider not in names:
         raise InputError(f"{what}: pin_to '{collider}' is not a collider of the scene ({', '.join(names) or 'none'})")
     if len(particles) == 0:
         raise InputError(f"{what}: pin_to '{collider}' needs pinned vertices to carry")
+    if np.any(builder.arrays()[2][particles] != 0.0):
+        raise InputError(f"{what}: pin_to carries pinned vertices only (mass 0)")
     for h in builder.held:
         twice = np.intersect1d(h.particles, particles)
         if len(twice):
