@@ -25,7 +25,7 @@ class IntersectionReport:
     pairs: int
     by_owners: list[tuple[str, str, int]]  # (owner, other owner, pairs), most pairs first
     without_air: int  # pairs with a triangle (3D) or segment (2D) that is a face (edge) of no air element
-    pinned: int = 0  # pairs with an object's element that has a pinned vertex (held in the world)
+    pinned: int = 0  # pairs with an object's element that has a vertex pinned in the world (no collider carries it)
 
     def describe(self) -> str:
         """'cloth with ball (166 pairs), cloth with itself (57 pairs)'; at most three groups named."""
@@ -65,7 +65,11 @@ def intersection_report(model, positions: np.ndarray, frame: int) -> Intersectio
     without_air = int(np.sum(~(covered[pairs[:, 0]] & covered[pairs[:, 1]]))) if len(pairs) else 0
     pinned = 0
     if len(pairs) and hasattr(model, "inv_mass_np"):  # objects own the first owner ids, colliders the rest
-        held = (np.asarray(model.inv_mass_np)[np.asarray(elements)] == 0.0).any(axis=1) & (owner < len(model.objects))
+        fixed = np.asarray(model.inv_mass_np) == 0.0
+        kin = getattr(model, "kinematics", None)
+        if kin is not None:  # what a collider moves (its own vertices, the pinned ones it carries: held.py) is not fixed
+            fixed[kin.particle.numpy()] = False
+        held = fixed[np.asarray(elements)].any(axis=1) & (owner < len(model.objects))
         pinned = int(np.sum(held[pairs[:, 0]] | held[pairs[:, 1]]))
     return IntersectionReport(frame, len(pairs), by_owners, without_air, pinned)
 

@@ -94,3 +94,13 @@ def test_cloth_pinned_in_the_world_is_named_with_pin_to():
     assert "all 1 pairs there involve cloth with a pinned vertex, held in the world" in line and "pin_to" in line
     model.inv_mass_np = np.array([0, 0, 0, 1.0, 1, 1, 0, 0])  # the ball's vertices alone pinned: not the cloth
     assert intersection_report(model, pts, frame=3).pinned == 0
+
+
+def test_cloth_a_collider_carries_is_not_told_as_pinned_in_the_world():
+    """A pinned vertex that a moving collider carries (pin_to: a kinematic particle) is not held in the world."""
+    import warp as wp
+
+    model, pts = _crossing_3d(cover_both=False)
+    model.inv_mass_np, model.objects = np.array([0, 0, 0, 0.0, 1, 1, 0, 0]), ["cloth"]
+    model.kinematics = SimpleNamespace(particle=wp.array(np.array([0, 1, 2, 3], np.int32), device="cpu"))
+    assert intersection_report(model, pts, frame=3).pinned == 0
