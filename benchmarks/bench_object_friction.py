@@ -1,10 +1,12 @@
-"""object_friction on the inclined plane with every solver: the small body's acceleration down the slope relative to
-the large one [m/s^2] against g (sin theta - mu cos theta), per solver path, mu and substep count (the scenes and the
-fit of tests/test_object_friction.py, imported from there rather than copied; CPU).
+"""Coulomb friction on the inclined plane with every solver, against g (sin theta - mu cos theta), per solver path,
+mu and substep count (the scenes and the fit of tests/test_object_friction.py, imported from there rather than
+copied; CPU). ``--kind object``: object_friction mu, the small body's acceleration down the slope relative to the
+large one [m/s^2]; ``--kind collider``: collider_friction mu, the large body's down the kinematic ramp or plane
+(the small one held on it by object_friction 2).
 
-    python benchmarks/bench_object_friction.py [--mu 0,0.1,0.2] [--substeps 8,16] [--label L]
+    python benchmarks/bench_object_friction.py [--kind object|collider] [--mu 0,0.1,0.2] [--substeps 8,16] [--label L]
 
-Writes benchmarks/results/object_friction_<L>.json. "unclean": a frame with an intersecting pair or an inverted
+Writes benchmarks/results/object_friction_<L>.json (collider_friction_<L>.json). "unclean": a frame with an intersecting pair or an inverted
 element (the tests' exact check), no rate.
 """
 
@@ -26,8 +28,10 @@ PATHS = [{"solver": "gs"}, {"solver": "serial"}, {"solver": "jacobi"}, {"solver"
          {"solver": "jacobi", "jacobi_gather": True}, {"solver": "vgs"}]
 
 
-def rate(dimension: int, mu: float, substeps: int, path: dict) -> float | None:
+def rate(kind: str, dimension: int, mu: float, substeps: int, path: dict) -> float | None:
     try:
+        if kind == "collider":
+            return incline.ramp_slide(dimension, mu, substeps=substeps, **path)
         return incline.acceleration(incline.slide(dimension, mu, 24 if dimension == 2 else 20, substeps=substeps, **path))
     except AssertionError:
         return None
@@ -35,6 +39,7 @@ def rate(dimension: int, mu: float, substeps: int, path: dict) -> float | None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kind", choices=("object", "collider"), default="object")
     ap.add_argument("--mu", default="0,0.1,0.2")
     ap.add_argument("--substeps", default="8,16")
     ap.add_argument("--label", default="main")
@@ -43,19 +48,19 @@ def main() -> int:
     substeps = [int(s) for s in args.substeps.split(",")]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
     rows = []
-    print(f"commit {commit}; | dim | path | mu | g (sin - mu cos) | " + " | ".join(f"{s} substeps" for s in substeps) + " |")
+    print(f"commit {commit}; {args.kind}_friction; | dim | path | mu | g (sin - mu cos) | " + " | ".join(f"{s} substeps" for s in substeps) + " |")
     for dimension in (2, 3):
         for path in PATHS:
             name = ", ".join(f"{k}={v}" for k, v in path.items())
             for mu in mus:
                 expected = incline.G * (math.sin(incline.THETA) - mu * math.cos(incline.THETA))
-                rates = [rate(dimension, mu, s, path) for s in substeps]
+                rates = [rate(args.kind, dimension, mu, s, path) for s in substeps]
                 rows.append({"dimension": dimension, "path": path, "mu": mu, "expected": expected, "rates": dict(zip(map(str, substeps), rates))})
                 cells = " | ".join("unclean" if r is None else f"{r:.3f}" for r in rates)
                 print(f"| {dimension}D | {name} | {mu} | {expected:.3f} | {cells} |", flush=True)
-    out = os.path.join(HERE, "results", f"object_friction_{args.label}.json")
+    out = os.path.join(HERE, "results", f"{args.kind}_friction_{args.label}.json")
     with open(out, "w") as f:
-        json.dump({"commit": commit, "rows": rows}, f, indent=1)
+        json.dump({"commit": commit, "kind": args.kind, "rows": rows}, f, indent=1)
     print("wrote", out)
     return 0
 

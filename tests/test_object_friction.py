@@ -255,10 +255,10 @@ def test_jacobi_launches_what_it_counts(monkeypatch, extra):
     assert len(issued) == sim.solver.launches_per_substep()
 
 
-def _ramp_slide(dimension: int, mu: float, solver: str, frames: int = 20) -> float:
+def ramp_slide(dimension: int, mu: float, frames: int = 20, **settings) -> float:
     """The large body's acceleration down the kinematic ramp or plane at collider_friction mu (the small one held
     on it by object_friction 2) [m/s^2]; every frame clean."""
-    sim = simulation(dimension, 2.0, collider_friction=mu, solver=solver)
+    sim = simulation(dimension, 2.0, collider_friction=mu, **settings)
     under = sim.model.objects[0]
     start, path = sim.positions()[under.indices].mean(axis=0) @ DOWNHILL, [0.0]
     for _ in range(frames):
@@ -274,5 +274,5 @@ def test_jacobi_collider_friction_takes_the_load_it_applies(dimension, mu):
     moves a vertex by, as the net push is: recorded before the average it counted the load many times, and the
     bodies stuck on the ramp (0.0 m/s^2, where gs slides at 1.49 and 1.43). Now within 15 % of gs (2D 1.451
     against 1.488, 3D 1.612 against 1.432; the bound itself is gs's, 0.6-1.5 mu: docs/LIMITS.md)."""
-    gs, jacobi = _ramp_slide(dimension, mu, "gs"), _ramp_slide(dimension, mu, "jacobi")
+    gs, jacobi = ramp_slide(dimension, mu, solver="gs"), ramp_slide(dimension, mu, solver="jacobi")
     assert gs > 0.5 and jacobi == pytest.approx(gs, rel=0.15), (gs, jacobi)
