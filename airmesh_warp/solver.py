@@ -67,17 +67,18 @@ class Solver:
         dev = model.device
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
-        # how far the air pushed each particle this substep, for Coulomb friction (and as vectors, object_friction's:
-        # constraints.record_net_push); the air kernels get the empty arrays while it is off, and record nothing
+        # how far the air pushed each particle this substep, as vectors, for Coulomb friction: against kinematic geometry
+        # (collider_friction's bound, constraints.record_push) and between free objects (object_friction's,
+        # record_net_push); the air kernels get the empty arrays while it is off, and record nothing
         self.coulomb = settings.collider_friction > 0.0 or settings.object_friction > 0.0
-        self._push, self._no_push = wp.zeros(model.num_particles, dtype=wp.float32, device=dev), wp.zeros(0, dtype=wp.float32, device=dev)
+        self._push, self._no_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)
         self._net_push, self._no_net_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)
         # jacobi with object_friction: an air sweep's net corrections, of which its apply adds the part it moves by
         # (integrate.take_net_push); None elsewhere (the other solvers record the moves they make)
         on_jacobi = settings.mode == "jacobi" and settings.object_friction > 0.0
         self._net_sweep = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev) if on_jacobi else None
-        # the same for the push, the sum of the moves' lengths (collider_friction's bound); the apply's arguments
-        self._push_sweep = wp.zeros(model.num_particles, dtype=wp.float32, device=dev) if settings.mode == "jacobi" and self.coulomb else None
+        # the same for the push against kinematic geometry (collider_friction's bound); the apply's arguments
+        self._push_sweep = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev) if settings.mode == "jacobi" and self.coulomb else None
         net = (self._no_net_push, self._no_net_push) if self._net_sweep is None else (self._net_sweep, self._net_push)
         self._sweep_pushes = None if self._push_sweep is None else [*net, self._push_sweep, self._push]
         self._dv_coulomb = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)

@@ -2,7 +2,7 @@
 incidence row of the air (incidence.py: codes e * 4 + slot, constraint ids ascending) and evaluates each
 incident air element as ``constraints.project`` does (the C test against c_min, limit_mass_ratios, the step,
 the corner's gradient), keeping only its own corner's correction. It sums those, their count and (with
-collider friction) their lengths, the push, into the solver's Jacobi buffers with no atomics, in the row's
+Coulomb friction) the pushes as vectors, against kinematic geometry and between free objects, into the solver's Jacobi buffers with no atomics, in the row's
 fixed order: the sums are the same on every run, and on the CPU bit for bit those of the stored
 (``deterministic``) path, which adds the same corrections in the same order (integrate.gather_corrections).
 Each violated element is evaluated once per corner instead of once (more arithmetic, no atomics); the
@@ -66,7 +66,7 @@ def air_corner(e: int, slot: int, tets: wp.array(dtype=wp.vec4i), air: Unilatera
 @wp.func
 def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: Unilateral, p: Particles):
     """Particle i's corrections from its air elements (triangles or tets), added to p.delta / p.count (and
-    air.push), in its row's order."""
+    air.push and p.net_push: constraints.record_push, record_net_push), in its row's order."""
     # a particle that cannot move (w = 0) gets no correction from any element: its row is not walked
     if p.inv_mass[i] > 0.0:
         d = wp.vec3(0.0)
@@ -80,9 +80,10 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
                 if moved != 0:
                     d = d + c
                     n = n + 1
-                    pushed = pushed + wp.length(c)
-                    if p.net_push.shape[0] > 0:  # object_friction on
-                        if all_free(elements[code // 4], p.inv_mass) != 0:
+                    if air.push.shape[0] > 0:  # Coulomb friction on
+                        if all_free(elements[code // 4], p.inv_mass) == 0:
+                            pushed = pushed + c
+                        else:
                             net = net + c
         add_sums(i, d, n, pushed, air, p)
         if n > 0 and air.push.shape[0] > 0 and p.net_push.shape[0] > 0:
@@ -91,17 +92,17 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
 
 @wp.func
 def start_push(i: int, air: Unilateral):
-    """Particle i's push so far this substep, which its corrections' lengths are added to one by one (the
-    order of the stored path's sums); 0 where collider friction is off (air.push empty)."""
+    """Particle i's push so far this substep, which its corrections against kinematic geometry are added to one by
+    one (the order of the stored path's sums); 0 where Coulomb friction is off (air.push empty)."""
     if air.push.shape[0] > 0:
         return air.push[i]
-    return 0.0
+    return wp.vec3(0.0)
 
 
 @wp.func
-def add_sums(i: int, d: wp.vec3, n: int, pushed: float, air: Unilateral, p: Particles):
+def add_sums(i: int, d: wp.vec3, n: int, pushed: wp.vec3, air: Unilateral, p: Particles):
     """Adds particle i's gathered sums to its Jacobi buffers (empty before an air sweep: every apply clears
-    them) and writes its push where collider friction reads it; nothing where nothing moved the particle."""
+    them) and writes its push where Coulomb friction reads it; nothing where nothing moved the particle."""
     if n > 0:
         p.delta[i] = p.delta[i] + d
         p.count[i] = p.count[i] + n

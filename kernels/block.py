@@ -182,7 +182,7 @@ def solve_substeps(
             a.xpbd.lambdas[e] = 0.0
         if has_push:
             for i in range(p0 + lane, p1, stride):
-                p.push[i] = 0.0
+                p.push[i] = wp.vec3(0.0)
                 if p.net_push.shape[0] > 0:
                     p.net_push[i] = wp.vec3(0.0)
         block_sync()

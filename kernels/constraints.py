@@ -86,11 +86,11 @@ class Xpbd:
 @wp.struct
 class Unilateral:
     """The air's constraint C >= c_min per element; ``mass_ratio`` as in limit_mass_ratio (0: unlimited);
-    ``push`` where it records how far it moved each particle (record_push; empty: nowhere)."""
+    ``push`` where it records its moves of each particle against kinematic geometry (record_push; empty: nowhere)."""
 
     c_min: wp.array(dtype=wp.float32)
     mass_ratio: float
-    push: wp.array(dtype=wp.float32)
+    push: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -131,26 +131,29 @@ def move_particle(
 
 
 @wp.func
-def record_push(i: int, d: wp.vec3, accumulate: int, push: wp.array(dtype=wp.float32)):
-    """Sums how far the air constraints moved particle i this substep (the normal "impulse" that bounds
-    Coulomb friction, coulomb_part); an empty ``push`` records nothing (no collider friction). Within a
-    Gauss-Seidel color no other thread touches i, so only Jacobi needs (and pays for) the atomic."""
-    if push.shape[0] > 0:
+def record_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free: int, count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.vec3)):
+    """Sums the air's move d of particle i as a vector where element e has a kinematic vertex (not ``free``):
+    collider_friction's bound, the net load of i against kinematic geometry this substep (friction.damp_particle;
+    the friction bound of XPBD, Mueller et al. 2020). Summed as lengths, a vertex pressed into the collider by one
+    element and lifted by another counted more than its load (docs/LIMITS.md, the inclined plane). Empty
+    ``push``: nothing (no Coulomb friction). Within a Gauss-Seidel color no other thread touches i, so only
+    Jacobi needs (and pays for) the atomic; deterministic jacobi marks the stored correction (count 3) for
+    gather_corrections to add."""
+    if push.shape[0] > 0 and free == 0:
         if accumulate == ATOMIC:
-            wp.atomic_add(push, i, wp.length(d))
+            wp.atomic_add(push, i, d)
         elif accumulate == STORED:
-            return  # deterministic jacobi: integrate.gather_corrections sums the stored corrections' lengths
+            count[e * 4 + slot] = 3
         else:
-            push[i] = push[i] + wp.length(d)
+            push[i] = push[i] + d
 
 
 @wp.func
 def record_net_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free: int, count: wp.array(dtype=wp.int32), net: wp.array(dtype=wp.vec3)):
     """Sums the air's move d of particle i as a vector where element e has no kinematic vertex (``free``):
-    object_friction's bound, the net load of i's contacts with other free objects (friction.damp_particle).
-    Summed as lengths (record_push), a vertex pushed both ways by two elements, one pressing it into the other
-    body and one lifting it, counts more than its load (docs/LIMITS.md, the inclined plane). Empty ``net``:
-    nothing. Deterministic jacobi marks the stored correction (count 2) for gather_corrections to add."""
+    object_friction's bound, the net load of i's contacts with other free objects (friction.damp_particle), as
+    record_push is collider_friction's. Empty ``net``: nothing. Deterministic jacobi marks the stored correction
+    (count 2) for gather_corrections to add."""
     if net.shape[0] > 0 and free != 0:
         if accumulate == ATOMIC:
             wp.atomic_add(net, i, d)
@@ -163,16 +166,16 @@ def record_net_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free
 @wp.func
 def push_air_corner(
     i: int, e: int, slot: int, w: float, grad: wp.vec3, s: float, accumulate: int, free: int, x: wp.array(dtype=wp.vec3),
-    delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.float32), net: wp.array(dtype=wp.vec3),
+    delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.vec3), net: wp.array(dtype=wp.vec3),
 ):
     """An air element's corner ``slot`` (particle i, inverse mass w) moves along its gradient by the step s,
-    and the move is recorded as its push (record_push; and record_net_push where the air records pushes at all);
-    a corner that cannot move (w = 0) stays."""
+    and the move is recorded as its push against kinematic geometry (record_push) or between free objects
+    (record_net_push), where the air records pushes at all; a corner that cannot move (w = 0) stays."""
     if w > 0.0:
         d = grad * (s * w)
         move_particle(i, e, slot, d, accumulate, x, delta, count)
-        record_push(i, d, accumulate, push)
         if push.shape[0] > 0:
+            record_push(i, e, slot, d, accumulate, free, count, push)
             record_net_push(i, e, slot, d, accumulate, free, count, net)
 
 
@@ -399,26 +402,31 @@ def contact_target(momentum: wp.vec3, mass: float, v_kinematic: wp.vec3, n_kinem
 
 
 @wp.func
-def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, push_i: float):
+def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, load: float):
     """Friction on a free vertex of a pressed air element whose vertices should move at a target velocity,
     ``rel`` = target - v. Coulomb part (mu_inv_dt = friction coefficient / dt > 0: collider_friction's in elements
     with a kinematic vertex, object_friction's in those of free objects only): the velocity relative to the
     target, tangential to ``normal`` (the element's gradient of C at the vertex), is removed up to
-    mu * push / dt, push being how far the air pushed the vertex this substep (the friction bound of XPBD,
-    Mueller et al. 2020; between objects the net push, record_net_push). It also takes back the sideways push a slightly tilted
-    body gets from the floor's air (docs/LIMITS.md, creep), which the viscous part only damps. The viscous
-    part, (rel - coulomb) * strength, pulls what is left toward the target. Each part is averaged over the
-    elements that contribute to it (apply_jacobi_deltas): averaged together, the many body-body elements of
-    a vertex would dilute the floor's Coulomb part, and a cluster of touching bodies would slide as one."""
-    c = wp.vec3(0.0)
+    mu * load / dt, the load being how far the air pushed the vertex this substep, as a vector sum over the
+    elements of that kind (record_push, record_net_push: the friction bound of XPBD, Mueller et al. 2020). It also
+    takes back the sideways push a slightly tilted body gets from the floor's air (docs/LIMITS.md, creep), which
+    the viscous part only damps. The viscous part, (rel - coulomb) * strength, pulls what is left toward the
+    target. friction.damp_particle averages the Coulomb parts of each kind apart and adds the two."""
+    c = tangential_part(rel, normal)
+    t_len = wp.length(c)
+    if t_len > 0.0:
+        c = c * wp.min(1.0, mu_inv_dt * load / t_len)
+    return c
+
+
+@wp.func
+def tangential_part(rel: wp.vec3, normal: wp.vec3):
+    """rel less its part along ``normal`` (0 where normal is 0): what coulomb_part removes where the vertex sticks."""
     n_len = wp.length(normal)
     if n_len > 0.0:
         n = normal / n_len
-        tangential = rel - n * wp.dot(rel, n)
-        t_len = wp.length(tangential)
-        if t_len > 0.0:
-            c = tangential * wp.min(1.0, mu_inv_dt * push_i / t_len)
-    return c
+        return rel - n * wp.dot(rel, n)
+    return wp.vec3(0.0)
 
 
 @wp.func

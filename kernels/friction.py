@@ -7,12 +7,13 @@ between free objects with object_friction. Without it nothing resists sliding: a
 triangles creeps sideways for ever, layers slide on each other (a sheared prism keeps its volume), and a
 sheet draped on a sphere slides off.
 
-Between free objects the Coulomb part's bound is the vertex's net push (constraints.record_net_push: the
-air's moves of it summed as vectors over the elements of free objects only), not the sum of their lengths
-that bounds collider friction: a vertex pressed into the other body by one element and lifted by another
-(a 2D box's corner, where a pressed triangle reaches a far corner of the plank) then counts its load once,
-and a cloth between a ball and a second cloth counts only the second cloth's load (the ball's elements have
-a kinematic vertex).
+The Coulomb part's bound is the vertex's net push of the element's kind: against kinematic geometry the air's
+moves of it summed as vectors over its elements with a kinematic vertex (constraints.record_push), between
+free objects over the others (record_net_push). Not the sum of their lengths: a vertex pressed into the other
+body by one element and lifted by another (a 2D box's corner, where a pressed triangle reaches a far corner
+of the plank) then counts its load once, and a cloth between a ball and a second cloth counts the ball's load
+against the ball and only the second cloth's against it. A vertex's Coulomb parts are averaged per kind and
+the two means added (coulomb_sum).
 
 Momentum between free objects: each vertex of a pressed element is pulled toward the element's mean
 velocity, its Coulomb part capped by its own load. Take one vertex a side, a and b (masses m_a, m_b, M their
@@ -21,9 +22,10 @@ each corner by s w grad and the gradients sum to zero, so the normal impulses ba
 m_b load_b = J, and both caps bind at the same fraction mu J M / (m_a m_b u dt): the two changes of momentum
 are equal and opposite, sticking or sliding, and each is at most mu times its side's normal impulse. What
 the kernel does not balance exactly is bookkeeping: each part is averaged over the vertex's elements (the
-Coulomb parts of both kinds together), the tangent is each vertex's own gradient's, and contact_mass_ratio
+Coulomb parts per kind, the two means added), the tangent is each vertex's own gradient's, and contact_mass_ratio
 changes the masses the air sees. Every pull goes toward the element's mean and at most reaches it, so the
-imbalance only takes away relative motion, never reverses or adds to it; pairing the impulses exactly would
+imbalance only takes away relative motion, never reverses or adds to it (a vertex in both kinds: coulomb_sum
+holds the two parts' sum short of carrying it past the collider's velocity); pairing the impulses exactly would
 need a buffer per incidence and a second gather.
 
 A pressed element is a contact of its owners only where the gap between their parts (owners_gap: a lone vertex
@@ -42,7 +44,7 @@ from typing import Any
 
 import warp as wp
 
-from .constraints import air_triangle_grad, contact_target, coulomb_part
+from .constraints import air_triangle_grad, contact_target, coulomb_part, tangential_part
 from .constraints3d import air_tet_grad
 from .geometry import air_tet_c, air_triangle_c
 from .particle_state import Particles, Rows
@@ -206,8 +208,11 @@ def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particl
     """Particle i of damp_air_contacts: its pulls toward its pressed air elements' targets."""
     acc = wp.vec3(0.0)
     n = int(0)
-    acc_c = wp.vec3(0.0)
-    n_c = int(0)
+    acc_kin = wp.vec3(0.0)  # the Coulomb parts against kinematic geometry (contact kind 2) and between objects (1)
+    stick_kin = wp.vec3(0.0)  # kind 2's tangential velocities relative to their targets: what sticking would remove
+    n_kin = int(0)
+    acc_obj = wp.vec3(0.0)
+    n_obj = int(0)
     if p.inv_mass[i] > 0.0:
         for j in range(f.rows.start[i], f.rows.start[i + 1]):
             code = f.rows.codes[j]
@@ -223,14 +228,40 @@ def damp_particle(i: int, elements: wp.array(dtype=Any), f: Friction, p: Particl
             if mu_inv_dt > 0.0:
                 normal = element_grad(elements[e], code - 4 * e, p.x)
                 if wp.length(normal) > 0.0:
-                    # the load: against kinematic geometry the pushes' lengths, between objects their net (module docstring)
-                    load = wp.where(kind == 2, p.push[i], wp.length(p.net_push[i]))
-                    c = coulomb_part(rel, normal, mu_inv_dt, load)
-                    acc_c += c
-                    n_c += 1
+                    if kind == 2:  # the load: the air's net push of the vertex by elements of its kind (module docstring)
+                        c = coulomb_part(rel, normal, mu_inv_dt, wp.length(p.push[i]))
+                        acc_kin += c
+                        stick_kin += tangential_part(rel, normal)
+                        n_kin += 1
+                    else:
+                        c = coulomb_part(rel, normal, mu_inv_dt, wp.length(p.net_push[i]))
+                        acc_obj += c
+                        n_obj += 1
             acc += (rel - c) * f.strength
             n += 1
     p.delta[i] = acc
     p.count[i] = n
-    p.dv_coulomb[i] = acc_c
-    p.count_coulomb[i] = n_c
+    p.dv_coulomb[i] = coulomb_sum(acc_kin, stick_kin, n_kin, acc_obj, n_obj)
+    p.count_coulomb[i] = wp.where(n_kin + n_obj > 0, 1, 0)
+
+
+@wp.func
+def coulomb_sum(acc_kin: wp.vec3, stick_kin: wp.vec3, n_kin: int, acc_obj: wp.vec3, n_obj: int):
+    """A vertex's Coulomb change of velocity: the mean part against kinematic geometry plus the mean part between
+    objects. Averaged together, the elements of the cloth or body on top diluted the collider's friction of a
+    vertex in both kinds (the under cloth on an inclined plane felt 0.75 mu: docs/LIMITS.md). Both means are of
+    the velocity before the change; where they point the same way the sum could carry the vertex past the
+    collider's velocity, so its part along the mean tangential velocity relative to the collider (``stick_kin``
+    over n_kin) is held to that velocity's length."""
+    c = wp.vec3(0.0)
+    if n_kin > 0:
+        c = acc_kin / float(n_kin)
+    if n_obj > 0:
+        c = c + acc_obj / float(n_obj)
+        reach = wp.length(stick_kin) / float(wp.max(n_kin, 1))
+        if reach > 0.0:
+            towards = stick_kin / (reach * float(n_kin))
+            along = wp.dot(c, towards)
+            if along > reach:
+                c = c - towards * (along - reach)
+    return c

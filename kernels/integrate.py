@@ -124,8 +124,8 @@ def apply_air_deltas(
     relaxation: float,
     net_sweep: wp.array(dtype=wp.vec3),
     net_push: wp.array(dtype=wp.vec3),
-    push_sweep: wp.array(dtype=wp.float32),
-    push: wp.array(dtype=wp.float32),
+    push_sweep: wp.array(dtype=wp.vec3),
+    push: wp.array(dtype=wp.vec3),
     x: wp.array(dtype=wp.vec3),
 ):
     """Jacobi's apply of an air sweep where Coulomb friction records the pushes: apply_jacobi_deltas, the sweep's
@@ -137,7 +137,7 @@ def apply_air_deltas(
 
 @wp.kernel
 def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3),
-                    push_sweep: wp.array(dtype=wp.float32), push: wp.array(dtype=wp.float32)):
+                    push_sweep: wp.array(dtype=wp.vec3), push: wp.array(dtype=wp.vec3)):
     """take_net_push of every particle, before apply_chebyshev_deltas (which clears the counts); the solver passes
     relaxation times the blend weight omega, the part of the sweep's move that the blend keeps (docs/LIMITS.md)."""
     take_net_push(wp.tid(), count, relaxation, net_sweep, net_push, push_sweep, push)
@@ -145,9 +145,9 @@ def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_swee
 
 @wp.func
 def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3),
-                  push_sweep: wp.array(dtype=wp.float32), push: wp.array(dtype=wp.float32)):
+                  push_sweep: wp.array(dtype=wp.vec3), push: wp.array(dtype=wp.vec3)):
     """Jacobi: adds to particle i's net push (constraints.record_net_push; empty ``net_sweep``: none) and push
-    (record_push, the lengths' sum) the part of the air sweep's corrections that the apply moves it by,
+    (record_push, against kinematic geometry) the part of the air sweep's corrections that the apply moves it by,
     relaxation / count of their sums (apply_delta), and clears the sweep's sums. Recorded before that average, a
     cloth vertex in a dozen pressed tets counted its load about count / relaxation times (docs/LIMITS.md, the
     inclined plane)."""
@@ -158,7 +158,7 @@ def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, ne
             net_push[i] = net_push[i] + net_sweep[i] * share
             net_sweep[i] = wp.vec3(0.0)
         push[i] = push[i] + push_sweep[i] * share
-        push_sweep[i] = 0.0
+        push_sweep[i] = wp.vec3(0.0)
 
 
 @wp.kernel
@@ -209,8 +209,8 @@ def chebyshev_omegas(sweeps: int, rho: float, start: int) -> list[float]:
 def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count: wp.array(dtype=wp.int32), p: Particles):
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
     accumulate = 2) in its incidence rows' order (constraint ids ascending) to p.delta / p.count, then clears
-    them; a non-empty ``p.push`` (the air, with Coulomb friction) also sums their lengths (record_push), and a
-    non-empty ``p.net_push`` the marked ones as vectors (record_net_push). The
+    them; a non-empty ``p.push`` (the air, with Coulomb friction) also sums the ones marked against kinematic
+    geometry (record_push), and a non-empty ``p.net_push`` those marked between free objects (record_net_push). The
     sums are the same on every run and device, and on the CPU the same as the atomic scatter's."""
     i = wp.tid()
     for j in range(rows.start[i], rows.start[i + 1]):
@@ -218,8 +218,8 @@ def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count
         if stored_count[code] != 0:
             p.delta[i] = p.delta[i] + stored[code]
             p.count[i] = p.count[i] + 1
-            if p.push.shape[0] > 0:
-                p.push[i] = p.push[i] + wp.length(stored[code])
+            if p.push.shape[0] > 0 and stored_count[code] == 3:  # an element with a kinematic vertex (constraints.record_push)
+                p.push[i] = p.push[i] + stored[code]
             if p.net_push.shape[0] > 0 and stored_count[code] == 2:  # a free objects' element (constraints.record_net_push)
                 p.net_push[i] = p.net_push[i] + stored[code]
             stored[code] = wp.vec3(0.0)

@@ -12,7 +12,7 @@ class Particles:
     v: wp.array(dtype=wp.vec3)
     x_prev: wp.array(dtype=wp.vec3)
     inv_mass: wp.array(dtype=wp.float32)
-    push: wp.array(dtype=wp.float32)  # the air's pushes (constraints.record_push); empty without Coulomb friction
+    push: wp.array(dtype=wp.vec3)  # the air's moves summed as vectors over elements with a kinematic vertex (constraints.record_push); empty without Coulomb friction
     net_push: wp.array(dtype=wp.vec3)  # their vector sum over free objects' elements (record_net_push); empty without object_friction
     delta: wp.array(dtype=wp.vec3)  # Jacobi sums (constraints.move_particle), and the friction's pulls
     count: wp.array(dtype=wp.int32)

@@ -150,16 +150,17 @@ def solve_particles(
     if part == CATCH_UP:
         particles.x[i] = p
         return
-    pushed = float(0.0)
+    pushed = wp.vec3(0.0)
     net = wp.vec3(0.0)
     for j in range(a_rows.start[i], a_rows.start[i + 1]):
         e = a_rows.codes[j] // 4
         slot = a_rows.codes[j] - 4 * e
         d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, particles.x) * air_scale
         p = p + d
-        pushed += wp.length(d)
-        if particles.net_push.shape[0] > 0:  # object_friction on
-            if all_free(air[e], inv_mass) != 0:
+        if unilateral.push.shape[0] > 0:  # Coulomb friction on: constraints.record_push, record_net_push
+            if all_free(air[e], inv_mass) == 0:
+                pushed = pushed + d
+            else:
                 net = net + d
     particles.x[i] = p
     if unilateral.push.shape[0] > 0:

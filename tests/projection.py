@@ -16,7 +16,7 @@ def project_air_once(device, p, w, c_min, mass_ratio=0.0):
     x = wp.array(np.asarray(p, np.float32), dtype=wp.vec3, device=device)
     launch = launch_of(wp.array([0], dtype=wp.int32, device=device), wp.array([0, 1], dtype=wp.int32, device=device), 0, 1, ck.GS)
     elements = wp.array([list(range(n))], dtype=dtype, device=device)
-    air = unilateral_of(wp.array([c_min], dtype=wp.float32, device=device), mass_ratio, wp.zeros(n, dtype=wp.float32, device=device))
+    air = unilateral_of(wp.array([c_min], dtype=wp.float32, device=device), mass_ratio, wp.zeros(n, dtype=wp.vec3, device=device))
     particles = fill(Particles(), inv_mass=wp.array(np.asarray(w, np.float32), device=device), x=x, delta=wp.zeros(n, dtype=wp.vec3, device=device),
                      count=wp.zeros(n, dtype=wp.int32, device=device))
     wp.launch(kernel, dim=1, inputs=[launch, elements, air, particles], device=device)

@@ -39,11 +39,12 @@ def _pressed_state(name, device, seed=3):
 
 
 def _one_air_sweep(model, state, gather: bool):
-    """Positions and pushes after one Jacobi sweep of the air (and its apply) from ``state``, which is kept."""
-    solver = Solver(model, SolverSettings(solver="jacobi", jacobi_gather=gather, collider_friction=0.5))
+    """Positions and pushes (against kinematic geometry, and between free objects, end to end) after one Jacobi
+    sweep of the air (and its apply) from ``state``, which is kept."""
+    solver = Solver(model, SolverSettings(solver="jacobi", jacobi_gather=gather, collider_friction=0.5, object_friction=0.5))
     x0 = wp.clone(state.x)
     solver._project_air(particles_of(solver, state))
-    out = state.x.numpy().copy(), solver._push.numpy().copy()
+    out = state.x.numpy().copy(), np.concatenate([solver._push.numpy(), solver._net_push.numpy()], axis=1)
     wp.copy(state.x, x0)
     return solver, out
 
@@ -57,10 +58,12 @@ def test_one_gather_sweep_is_the_scatter_sweep_to_float32_rounding(name, device)
     assert gather_solver.mass_ratio > 0.0  # the limit binds: masses 10^4 apart
     x0 = state.x.numpy()
     moved = np.abs(x_scatter - x0).max(axis=1) > 0.0
-    assert moved.sum() > 20 and (push_scatter > 0).sum() == moved.sum()  # not vacuous: many particles pushed
+    pushed = np.abs(push_scatter).max(axis=1) > 0.0
+    assert moved.sum() > 20 and pushed.sum() == moved.sum()  # not vacuous: many particles pushed
+    assert np.abs(push_scatter[:, :3]).max(axis=1).astype(bool).sum() >= 8  # some against kinematic geometry
     scale = np.abs(x_scatter - x0).max()
     np.testing.assert_allclose(x_gather, x_scatter, rtol=0.0, atol=1e-5 * scale + 1e-6 * np.abs(x0).max())
-    np.testing.assert_allclose(push_gather, push_scatter, rtol=1e-5, atol=1e-5 * push_scatter.max())
+    np.testing.assert_allclose(push_gather, push_scatter, rtol=1e-5, atol=1e-5 * np.abs(push_scatter).max())
     w0 = model.inv_mass_np == 0.0
     assert w0.any() and np.array_equal(x_gather[w0], x0[w0]), "a corner with w = 0 does not move"
 

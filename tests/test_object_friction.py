@@ -145,8 +145,8 @@ def test_the_net_push_is_the_load(dimension, solver):
     of its vertices summed as vectors over the elements of the two bodies, the last substep's) times their masses
     add up to its weight's normal part over a substep, M g cos(theta) dt^2, within 3 % (measured 1.001 and 1.007,
     with every solver). Before, jacobi recorded its corrections before averaging them (3D: 6.8 times the load) and
-    vgs's own distances held the box (its air: 0.74 of the load): docs/LIMITS.md.
-    The sum of the lengths (collider_friction's push) counts the box's 1.24 times (its corners pushed both ways)."""
+    vgs's own distances held the box (its air: 0.74 of the load): docs/LIMITS.md. The small body touches no
+    kinematic vertex, so collider_friction's push (the same sum over elements with one) records nothing of it."""
     sim = simulation(dimension, 0.5, solver=solver)
     for _ in range(12):
         sim.step_frame()
@@ -156,8 +156,7 @@ def test_the_net_push_is_the_load(dimension, solver):
     weight = mass.sum() * G * math.cos(THETA) * dt * dt
     net = float((mass * np.linalg.norm(sim.solver._net_push.numpy()[over], axis=1)).sum())
     assert net == pytest.approx(weight, rel=0.03)
-    if dimension == 2 and solver == "gs":
-        assert float((mass * sim.solver._push.numpy()[over]).sum()) > 1.15 * weight
+    assert not sim.solver._push.numpy()[over].any()
 
 
 # the solvers besides gs (tested above at both substep counts): each jacobi path records the net push its own way
@@ -207,15 +206,17 @@ def _final(dimension: int, mu: float, frames: int = 8, **settings) -> np.ndarray
 def test_every_solver_path_honours_it(dimension, path):
     """Each solver path (gs per color and as one block, 2D device flips, jacobi scattered, stored and gathered, vgs,
     serial) applies the Coulomb part between the objects: the box or cloth ends elsewhere than without it; and
-    object_friction alone (no collider_friction) has the air record its pushes, as lengths and as net vectors."""
+    object_friction alone (no collider_friction) has the air record its pushes: between the bodies, and against
+    the kinematic ramp or plane for the body on it."""
     with_it, without = _final(dimension, 0.5, **path), _final(dimension, 0.0, **path)
     if path.get("gs_launch") == "block":
         assert with_it.solver.block is not None
     over = with_it.model.objects[1].indices
     assert np.abs(with_it.positions()[over] - without.positions()[over]).max() > 2e-3
     alone = _final(dimension, 0.5, frames=6, collider_friction=0.0, **path)  # object_friction alone makes the air record its pushes
-    assert alone.solver.coulomb and (alone.solver._push.numpy()[over] > 0.0).any()
-    assert (np.abs(alone.solver._net_push.numpy()[over]) > 0.0).any()
+    under = with_it.model.objects[0].indices
+    assert alone.solver.coulomb and np.abs(alone.solver._push.numpy()[under]).max() > 0.0
+    assert np.abs(alone.solver._net_push.numpy()[over]).max() > 0.0
 
 
 def test_replicas_of_a_batch_honour_it():
@@ -255,9 +256,12 @@ def test_jacobi_launches_what_it_counts(monkeypatch, extra):
     assert len(issued) == sim.solver.launches_per_substep()
 
 
-def ramp_slide(dimension: int, mu: float, frames: int = 20, **settings) -> float:
+def ramp_slide(dimension: int, mu: float, frames: int | None = None, **settings) -> float:
     """The large body's acceleration down the kinematic ramp or plane at collider_friction mu (the small one held
-    on it by object_friction 2) [m/s^2]; every frame clean."""
+    on it by object_friction 2) [m/s^2]; every frame clean. 2D: 14 frames, before the plank's lower end meets the
+    next ramp vertex (95 mm down, frame 15 at mu 0), where a sliding body stops dead at the default
+    remesh_lookahead 0 (docs/LIMITS.md, "Sliding contact: locking at wall vertices")."""
+    frames = frames or (14 if dimension == 2 else 20)
     sim = simulation(dimension, 2.0, collider_friction=mu, **settings)
     under = sim.model.objects[0]
     start, path = sim.positions()[under.indices].mean(axis=0) @ DOWNHILL, [0.0]
@@ -266,6 +270,21 @@ def ramp_slide(dimension: int, mu: float, frames: int = 20, **settings) -> float
         assert m.intersections == 0 and m.inverted == 0
         path.append(float(sim.positions()[under.indices].mean(axis=0) @ DOWNHILL - start))
     return acceleration(np.array(path))
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+@pytest.mark.parametrize("mu", [0.1, 0.2])
+@pytest.mark.parametrize("solver", ["gs", "jacobi"])
+def test_collider_friction_slides_at_g_sin_minus_mu_cos(dimension, mu, solver):
+    """The large body on the kinematic ramp (2D) or plane (3D) slides at g (sin - mu cos) within 5 % at
+    collider_friction mu (measured within 4 %; 3D jacobi at mu 0.2 within 14 %, so 15 % there). The bound is the
+    air's net push against kinematic geometry (constraints.record_push) and the Coulomb parts of the two kinds
+    are averaged apart (friction.coulomb_sum): with the sum of the moves' lengths over all elements, averaged
+    together with the parts between the two cloths, the 3D under cloth felt 0.75-0.8 mu (2.075 and 1.432 m/s^2,
+    docs/LIMITS.md)."""
+    expected = G * (math.sin(THETA) - mu * math.cos(THETA))
+    rel = 0.15 if (dimension, mu, solver) == (3, 0.2, "jacobi") else 0.05
+    assert ramp_slide(dimension, mu, solver=solver) == pytest.approx(expected, rel=rel)
 
 
 @pytest.mark.parametrize("dimension, mu", [(2, 0.1), (3, 0.2)])

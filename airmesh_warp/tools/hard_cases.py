@@ -398,8 +398,11 @@ KNOWN_FAILURES: dict[str, str] = {
                          "more substeps alone fall short (40: 1.004e-4) or leave the strips wobbling (56, 64); "
                          "32 substeps x 8 iterations pass",
     "large_steps_passes_0": "inversions persist for tens of frames at 1 substep x 1 iteration of 1/30 s without the extra "
-                            "air passes, also at the adaptive defaults (up to max_substeps); collider_friction 0.5 passes "
-                            "at this size (not at full size: 4 inverted, 1,322 pairs)",
+                            "air passes, also at the adaptive defaults (up to max_substeps); collider_friction 0.5 passed "
+                            "at this size while its bound summed the lengths of all the air's moves of a vertex (the bodies' "
+                            "pushes on each other counted as load on the floor; not at full size: 4 inverted, 1,322 pairs); "
+                            "with the net push against kinematic geometry (session 19) no friction tried passes (collider "
+                            "0.5, 1, 2, with object 0.5 or 1, air_friction 0.3: 25-37 frames in a row inverted)",
     "long_run": "resting bodies still creep a little: ~3-5 mm over 3000 substeps at air_friction 0.1 (7 mm/s without "
                 "friction; 1.2 mm at 0.3, 4.4 at 0.5, 15.8 at 8 iterations): the flat air triangles under a box push "
                 "it sideways a little every projection; collider_friction 0.5 (Coulomb against the floor) passes here and at full size",
@@ -415,7 +418,6 @@ KNOWN_FAILURES: dict[str, str] = {
 # run each). Failures not listed here have no passing setting yet (docs/LIMITS.md says what was tried).
 PASSING_SETTINGS: dict[str, dict] = {
     "total_compression": {"substeps": 32, "iterations": 8},
-    "large_steps_passes_0": {"collider_friction": 0.5},
     "long_run": {"collider_friction": 0.5},
     "3d_total_compression": {"air_passes": 24},
 }
