@@ -35,7 +35,7 @@ from .builder import SceneBuilder
 from .errors import InputError
 from .geometry.conforming_air import Surface, conforming_air
 from .mesh_checks import check_apart, check_surface
-from .mesh_io import Interpolator, MeshData, read_mesh, weld_coincident
+from .mesh_io import Interpolator, MeshData, read_mesh, refine_long_edges, weld_coincident, with_midpoints
 from .motion import axis_angle_quaternion
 from .params import scene_file_parameters
 from .scene import SceneDef
@@ -48,7 +48,12 @@ GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_p
                            "air_friction": 0.3, "remesh_interval": 0, "quality_floor": 0.0, "min_area_fraction": 0.1}
 
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "weld", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
-_COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "weld", "motion"})
+_COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "weld", "refine", "motion"})
+
+# A collider's edges longer than this many times the cloth's median edge are split (mesh_io.refine_long_edges,
+# the scene file's ``refine``): a floor quad's air was flat tets that the build cut, and a cloth 1 cm over it
+# fell through (docs/LIMITS.md, "Open colliders").
+COLLIDER_EDGE_RATIO = 2.0
 _MOTION_KEYS = {"sway", "turn", "period", "ramp"}
 _TOP_KEYS = {"name", "summary", "dimension", "cloth", "collider", "air", "parameters"}
 
@@ -76,6 +81,7 @@ class Body:
     mesh: MeshData
     motion: object = None
     animation: object = None
+    refine: bool = True  # edges over COLLIDER_EDGE_RATIO times the cloth's median edge split
 
 
 class SwayMotion:
@@ -108,10 +114,16 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
                         pinned=pinned, velocity=g.velocity)
         parts.append((what, g.mesh.source, o.start, g.mesh.triangles))
         surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True, pinned=o.start + pinned))
+    longest = COLLIDER_EDGE_RATIO * _median_edge([g.mesh for g in garments]) if garments else np.inf
     for body in bodies:
         what = f"collider '{body.name}'"
         check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles)  # open ones too: a floor quad
         anim = body.animation
+        if body.refine:
+            mesh, parents = refine_long_edges(body.mesh, longest)
+            if parents and anim is not None:
+                anim = _with_midpoints_of(anim, parents)
+            body = Body(body.name, mesh, body.motion, anim, body.refine)
         if body.mesh.samples is not None:
             if body.motion is not None:
                 raise InputError(f"{what}: {body.mesh.source} is animated (time-sampled points): it takes no scripted motion")
@@ -134,6 +146,16 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
     if on_air is not None:
         on_air(points, surfaces, air.tets, margin)
     return b
+
+
+def _with_midpoints_of(animation, parents: list):
+    """An animation (t -> the file's vertices) of the refined collider: with its new vertices' midpoints."""
+    return lambda t: with_midpoints(np.asarray(animation(t), dtype=np.float64), parents)
+
+
+def _median_edge(meshes: list[MeshData]) -> float:
+    lengths = [np.linalg.norm(m.points[m.triangles] - m.points[np.roll(m.triangles, 1, axis=1)], axis=2).ravel() for m in meshes]
+    return float(np.median(np.concatenate(lengths)))
 
 
 # -- the scene file ------------------------------------------------------------------------------
@@ -220,7 +242,10 @@ def _body(path: str, t: dict) -> Body:
         motion = SwayMotion(_vec3(f"{where}.sway", m.get("sway", [0.0, 0.0, 0.0])), _number(f"{where}.turn", m.get("turn", 0.0)),
                             _number(f"{where}.period", m.get("period", 1.5), positive=True),
                             _number(f"{where}.ramp", m.get("ramp", 0.3), nonnegative=True))
-    return Body(t["name"], _mesh_of(path, "collider", t)[0], motion)
+    refine = t.get("refine", True)
+    if not isinstance(refine, bool):
+        raise InputError(f"scene file '{path}': collider '{t['name']}' 'refine': {refine!r} is not true or false")
+    return Body(t["name"], _mesh_of(path, "collider", t)[0], motion, refine=refine)
 
 
 def load_scene_file_3d(path: str, data: dict) -> SceneDef:

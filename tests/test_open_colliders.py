@@ -30,3 +30,56 @@ def test_a_cloth_drapes_over_an_open_table_top(tmp_path):
     over = (np.abs(x[:, 0]) < 0.13) & (np.abs(x[:, 2]) < 0.13)
     assert over.sum() >= 9 and x[over, 1].min() > 0.0  # on the top
     assert x[:, 1].min() < -0.05  # over its edges
+
+
+def test_long_collider_edges_are_split_longest_first():
+    """mesh_io.refine_long_edges on a 2 m quad of two triangles: every edge at most the length asked, the same
+    surface (area, one orientation, manifold), the file's vertices first with their ids, each new vertex (and
+    its time samples) the midpoint of its parents; a mesh already fine comes back as it is."""
+    from airmesh_warp.mesh_checks import check_surface
+    from airmesh_warp.mesh_io import MeshData, refine_long_edges
+
+    quad = np.array([[-1.0, 0.0, -1.0], [1.0, 0.0, -1.0], [1.0, 0.0, 1.0], [-1.0, 0.0, 1.0]])
+    tris = np.array([[0, 2, 1], [0, 3, 2]])
+    samples = np.stack([quad, quad + [0.0, 0.5, 0.0], quad * 2.0])
+    mesh, parents = refine_long_edges(MeshData(quad, tris, "quad", np.array([0.0, 0.5, 1.0]), samples), 0.09)
+    p, t = mesh.points, mesh.triangles
+    lengths = np.linalg.norm(p[t] - p[np.roll(t, 1, axis=1)], axis=2)
+    assert lengths.max() <= 0.09 and lengths.min() > 0.06  # right isosceles halves: 0.0884 and 0.0625
+    normals = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
+    assert (normals[:, 1] > 0.0).all() and np.isclose(0.5 * np.linalg.norm(normals, axis=1).sum(), 4.0)
+    check_surface("collider 'quad'", "quad", p, t)
+    assert np.array_equal(p[:4], quad) and len(parents) == len(p) - 4 == 1085
+    for j, (a, b) in enumerate(parents):
+        assert a < 4 + j and b < 4 + j  # parents come before
+        assert np.array_equal(p[4 + j], 0.5 * (p[a] + p[b])) and np.allclose(mesh.samples[:, 4 + j], 0.5 * (mesh.samples[:, a] + mesh.samples[:, b]))
+    assert np.array_equal(mesh.samples[:, :4], samples)
+    fine = MeshData(p, t, "fine")
+    assert refine_long_edges(fine, 0.09) == (fine, [])
+
+
+def test_a_cloth_just_over_a_floor_quad_stays_on_it(tmp_path):
+    """A 0.5 m cloth 1 cm over a 2 m floor of two triangles: its air was flat tets of a cloth triangle and a far
+    corner, cut by the build, and the cloth fell through the floor from frame 3 (2,166 intersecting pairs over
+    30 frames). The scene file splits the collider's edges longer than twice the cloth's median edge: clean at
+    every frame, resting on the floor. ``refine = false`` keeps the quad's triangles (and the old failure)."""
+    path = cloth_on_floor_file(tmp_path, "quad", *grid(11, 0.5, 0.01), 20, floor=grid(1, 2.0, 0.0))
+    scene = load_scene(path)
+    sim = Simulation(scene, scene.resolve({}), device="cpu")
+    assert sim.model.colliders[0].count > 1000  # the 4 corners and the split edges' midpoints
+    sim.run(20)
+    assert all(m.intersections == 0 and m.inverted == 0 for m in sim.history)
+    x = sim.positions()[sim.model.objects[0].indices]
+    assert 0.0 < x[:, 1].min() and x[:, 1].max() < 0.01
+    with open(path) as fh:
+        text = fh.read()
+    with open(path, "w") as fh:
+        fh.write(text.replace('mesh = "floor.obj"\n', 'mesh = "floor.obj"\nrefine = false\n'))
+    kept = Simulation(load_scene(path), scene.resolve({}), device="cpu")
+    assert kept.model.colliders[0].count == 4
+    kept.run(6)
+    assert sum(m.intersections for m in kept.history) > 0
+    with open(path, "w") as fh:
+        fh.write(text.replace('mesh = "floor.obj"\n', 'mesh = "floor.obj"\nrefine = "yes"\n'))
+    with pytest.raises(InputError, match="collider 'floor' 'refine': 'yes' is not true or false"):
+        load_scene(path)
