@@ -83,3 +83,28 @@ def test_a_cloth_just_over_a_floor_quad_stays_on_it(tmp_path):
         fh.write(text.replace('mesh = "floor.obj"\n', 'mesh = "floor.obj"\nrefine = "yes"\n'))
     with pytest.raises(InputError, match="collider 'floor' 'refine': 'yes' is not true or false"):
         load_scene(path)
+
+
+def test_a_refined_animated_collider_moves_its_new_vertices_with_their_parents():
+    """A collider with an animation (t -> the file's vertices) and long edges: the builder's collider has the split
+    mesh, and its animation gives each new vertex the midpoint of its parents at every time."""
+    from airmesh_warp.garments import Body, Garment, build_garments
+    from airmesh_warp.mesh_io import MeshData
+
+    cloth_v, cloth_f = grid(6, 0.3, 0.05)
+    floor_v, floor_f = grid(1, 1.0, 0.0)
+    floor = np.asarray(floor_v, dtype=np.float64)
+
+    def rise(t):
+        return floor + [0.0, 0.01 * t, 0.0] + np.outer(floor[:, 0], [0.0, 0.02 * t, 0.0])  # lifts and tilts
+
+    body = Body("floor", MeshData(floor, np.asarray(floor_f), "floor"), animation=rise)
+    b = build_garments("lift", [Garment("cloth", MeshData(np.asarray(cloth_v, dtype=np.float64), np.asarray(cloth_f), "cloth"))], [body], None)
+    c = b.colliders[0]
+    assert (c.count, len(c.faces)) == (17 * 17, 512)  # 16 x 16 cells, split across: edges under twice the cloth's 5 cm
+    rest = b.arrays()[0][c.start : c.start + c.count]
+    assert np.array_equal(c.animation(0.0), rest)
+    x = c.animation(0.7)
+    assert np.array_equal(x[:4], rise(0.7))
+    u = (rest[:, [0, 2]] + 0.5)  # the split vertices' places on the quad, in [0, 1]^2: the bilinear rise is exact there
+    assert np.allclose(x[:, 1], 0.007 + 0.014 * rest[:, 0]) and u.min() >= 0.0 and u.max() <= 1.0
