@@ -89,6 +89,7 @@ def warning_line(summary, dimension: int) -> str | None:
                            "a moving collider meets it (pin_to lets the collider carry a cloth's pinned vertices)")
         if report.without_air:
             share = "all" if report.without_air == report.pairs else f"{report.without_air} of the"
-            fix = ": beyond the air's margin (a scene file's [air] margin must span the gaps that close)" if dimension == 3 else ""
+            fix = (": beyond the air's margin, or where the build cut the air as flat (a scene file's [air] margin must span the "
+                   "gaps that close; a collider's long edges are split unless it says refine = false)") if dimension == 3 else ""
             return line + f"; {share} {report.pairs} pairs there involve a part that no air element covers{fix}"
     return line + "; more substeps or iterations (or adaptive_substeps with a higher max_substeps) resolve contacts more firmly"
