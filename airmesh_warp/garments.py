@@ -33,7 +33,8 @@ import numpy as np
 from .air_coverage import default_margin, uncovered_colliders, warn_uncovered
 from .builder import SceneBuilder
 from .errors import InputError
-from .geometry.conforming_air import Surface, conforming_air
+from .geometry.conforming_air import Surface, _distances, conforming_air
+from .geometry.tetrahedralize import check_conforming
 from .mesh_checks import check_apart, check_surface
 from .mesh_io import Interpolator, MeshData, read_mesh, refine_long_edges, weld_coincident, with_midpoints
 from .motion import axis_angle_quaternion
@@ -50,9 +51,13 @@ GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_p
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "weld", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "weld", "refine", "motion"})
 
-# A collider's edges longer than this many times the cloth's median edge are split (mesh_io.refine_long_edges,
-# the scene file's ``refine``): a floor quad's air was flat tets that the build cut, and a cloth 1 cm over it
-# fell through (docs/LIMITS.md, "Open colliders").
+# Where the build leaves cloth triangles in no air tet, a collider's edges longer than COLLIDER_FLATNESS times their
+# distance to those triangles are split (mesh_io.refine_long_edges; not below COLLIDER_EDGE_RATIO times the cloth's
+# median edge) and the air built again (the scene file's ``refine``): a cloth 1 cm over a floor quad had no air
+# at all (its tets to the quad's corners were flat, and cut) and fell through; 0.3 m over it (a tenth of the
+# quad's diagonal) it is held. Only there: without 3D flips a cloth vertex stays in the star of its tets, and a
+# floor split everywhere kept a falling curtain standing (docs/LIMITS.md, "Open colliders").
+COLLIDER_FLATNESS = 10.0
 COLLIDER_EDGE_RATIO = 2.0
 _MOTION_KEYS = {"sway", "turn", "period", "ramp"}
 _TOP_KEYS = {"name", "summary", "dimension", "cloth", "collider", "air", "parameters"}
@@ -97,11 +102,13 @@ class SwayMotion:
         return tuple(self.sway * a), axis_angle_quaternion((0.0, 1.0, 0.0), self.turn * a)
 
 
-def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float | None, on_air=None) -> SceneBuilder:
+def build_garments(name: str, garments: list[Garment], bodies: list[Body], margin: float | None, on_air=None, refine: bool = True) -> SceneBuilder:
     """A 3D builder of ``garments`` (sheets) around ``bodies`` (kinematic colliders), each surface checked
     (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m] (None:
     air_coverage.default_margin, out to every collider). ``on_air(points, surfaces, tets, margin)``, when
-    given, sees the air that was built (the scene file's coverage warning)."""
+    given, sees the air that was built (the scene file's coverage warning). ``refine``: where cloth triangles
+    are in no air tet, the colliders that allow it are split near them and the air built again (COLLIDER_FLATNESS);
+    the first build is kept where that one fails."""
     b = SceneBuilder(name, dimension=3)
     parts, surfaces = [], []
     for g in garments:
@@ -114,16 +121,10 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
                         pinned=pinned, velocity=g.velocity)
         parts.append((what, g.mesh.source, o.start, g.mesh.triangles))
         surfaces.append(Surface(what, o.start, o.count, o.start + g.mesh.triangles, True, pinned=o.start + pinned))
-    longest = COLLIDER_EDGE_RATIO * _median_edge([g.mesh for g in garments]) if garments else np.inf
     for body in bodies:
         what = f"collider '{body.name}'"
         check_surface(what, body.mesh.source, body.mesh.points, body.mesh.triangles)  # open ones too: a floor quad
         anim = body.animation
-        if body.refine:
-            mesh, parents = refine_long_edges(body.mesh, longest)
-            if parents and anim is not None:
-                anim = _with_midpoints_of(anim, parents)
-            body = Body(body.name, mesh, body.motion, anim, body.refine)
         if body.mesh.samples is not None:
             if body.motion is not None:
                 raise InputError(f"{what}: {body.mesh.source} is animated (time-sampled points): it takes no scripted motion")
@@ -138,9 +139,17 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
             b.hold_by_collider(g.pin_to, o.start + np.asarray(list(g.pinned), dtype=np.int64), f"cloth '{g.name}'")
     points = b.arrays()[0]
     check_apart(parts, points)
+    margin_given = margin
     if margin is None:
         margin = default_margin(points, surfaces)
     air = conforming_air(points, surfaces, margin)
+    if refine and any(body.refine for body in bodies):
+        split = _split_near(points, surfaces, air.tets, garments, bodies)
+        if split is not None:
+            try:
+                return build_garments(name, garments, split, margin_given, on_air, refine=False)
+            except InputError:
+                pass  # the split colliders' air does not conform: the first build stands
     b.air_margin = margin  # the margin used [m] (the benchmarks report it)
     b.add_air_tets(air.tets, cut_faces=air.cut_faces)
     if on_air is not None:
@@ -153,9 +162,39 @@ def _with_midpoints_of(animation, parents: list):
     return lambda t: with_midpoints(np.asarray(animation(t), dtype=np.float64), parents)
 
 
-def _median_edge(meshes: list[MeshData]) -> float:
-    lengths = [np.linalg.norm(m.points[m.triangles] - m.points[np.roll(m.triangles, 1, axis=1)], axis=2).ravel() for m in meshes]
-    return float(np.median(np.concatenate(lengths)))
+def _split_near(points: np.ndarray, surfaces: list[Surface], tets: np.ndarray, garments: list[Garment], bodies: list[Body]) -> list[Body] | None:
+    """``bodies`` with the edges of those that allow it split where longer than COLLIDER_FLATNESS times a lower
+    bound of their distance to the bare cloth: its triangles in no air tet ``tets`` and within COLLIDER_EDGE_RATIO
+    times its median edge of a collider (cloth next to a collider with no air between). Not below that length;
+    None where no edge is split."""
+    lengths = np.concatenate([np.linalg.norm(g.mesh.points[g.mesh.triangles] - g.mesh.points[np.roll(g.mesh.triangles, 1, axis=1)], axis=2).ravel()
+                              for g in garments])
+    shortest = COLLIDER_EDGE_RATIO * float(np.median(lengths))
+    cloth = np.concatenate([s.triangles for s in surfaces if s.free])
+    bare = cloth[check_conforming(tets, cloth)]
+    cap = 2.0 * float(np.ptp(points, axis=0).max()) + 1.0
+    colliders = [Surface("the colliders", 0, len(points), np.concatenate([s.triangles for s in surfaces if not s.free]), True)]
+    if len(bare):
+        bare = bare[_distances(points, colliders, points[bare].mean(axis=1), cap) < shortest]
+    if len(bare) == 0:
+        return None
+    near_cloth = [Surface("the bare cloth", 0, len(points), bare, True)]
+
+    def allowed(ends: np.ndarray) -> np.ndarray:
+        # every point of an edge is within a quarter of its length of its ends or midpoint: L <= k (near - L / 4)
+        near = _distances(points, near_cloth, np.concatenate([ends[:, 0], ends.mean(axis=1), ends[:, 1]]), cap).reshape(3, -1).min(axis=0)
+        return np.maximum(shortest, COLLIDER_FLATNESS * near / (1.0 + 0.25 * COLLIDER_FLATNESS))
+
+    out, changed = [], False
+    for body in bodies:
+        if not body.refine:
+            out.append(body)
+            continue
+        mesh, parents = refine_long_edges(body.mesh, allowed)
+        anim = _with_midpoints_of(body.animation, parents) if parents and body.animation is not None else body.animation
+        out.append(Body(body.name, mesh, body.motion, anim, body.refine))
+        changed |= bool(parents)
+    return out if changed else None
 
 
 # -- the scene file ------------------------------------------------------------------------------

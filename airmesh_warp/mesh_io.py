@@ -219,14 +219,15 @@ def weld_coincident(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
 
 
 
-def refine_long_edges(mesh: MeshData, longest: float) -> tuple[MeshData, list]:
-    """The mesh with every edge longer than ``longest`` [m] split at its midpoint, the longest first (longest-edge
-    bisection: an edge split is the longest of both its triangles, so the angles stay bounded; no hanging
-    vertex), its time samples split alike; and each new vertex's two parents (with_midpoints). The file's
-    vertices keep their ids; the new ones follow. A
-    collider of a few large triangles (a floor quad, a table top) under a cloth otherwise leaves the air
-    between them flat tets of a cloth triangle and a far corner, which the build cuts (conforming_air:
-    FLAT_QUALITY) or the cloth's first bend inverts: a cloth 1 cm over a 2 m quad fell through it."""
+
+def refine_long_edges(mesh: MeshData, allowed) -> tuple[MeshData, list]:
+    """The mesh with its edges longer than ``allowed`` split at their midpoints, the longest first (longest-edge
+    bisection: no hanging vertex, and an edge split is the longest of both its triangles within a round, so the
+    angles stay bounded), its time samples split alike; and each new vertex's two parents (with_midpoints). The
+    file's vertices keep their ids; the new ones follow. ``allowed``: a length [m], or a function of the edges'
+    end points (e, 2, 3) giving each one's, evaluated again after each round of splits. Used for colliders of a
+    few large triangles (a floor quad, a table top), whose air to a cloth just over them was flat tets that the
+    build cut (garments.COLLIDER_FLATNESS)."""
     points = np.asarray(mesh.points, dtype=np.float64)
     new_points, parents = [], []
     tris = np.asarray(mesh.triangles, dtype=np.int64).tolist()
@@ -238,37 +239,35 @@ def refine_long_edges(mesh: MeshData, longest: float) -> tuple[MeshData, list]:
     def at(v: int) -> np.ndarray:
         return points[v] if v < len(points) else new_points[v - len(points)]
 
-    def length(e: tuple) -> float:
-        return float(np.linalg.norm(at(e[0]) - at(e[1])))
-
-    heap = [(-length(e), e) for e in edges if length(e) > longest]
-    heapq.heapify(heap)
-    while heap:
-        _, (a, b) = heapq.heappop(heap)
-        m = len(points) + len(new_points)
-        new_points.append(0.5 * (at(a) + at(b)))
-        parents.append((a, b))
-        for k in edges.pop((a, b)):
-            t = tris[k]
-            i = t.index(a)
-            u, v, c = (a, b, t[(i + 2) % 3]) if t[(i + 1) % 3] == b else (b, a, t[(i + 1) % 3])  # t is (u, v, c) rotated
-            k2 = len(tris)
-            tris[k] = [u, m, c]
-            tris.append([m, v, c])
-            edges[_edge_key(v, c)] = [k2 if x == k else x for x in edges[_edge_key(v, c)]]
-            edges[_edge_key(m, c)] = [k, k2]
-            edges.setdefault(_edge_key(u, m), []).append(k)
-            edges.setdefault(_edge_key(m, v), []).append(k2)
-            if length((m, c)) > longest:
-                heapq.heappush(heap, (-length((m, c)), _edge_key(m, c)))
-        for half in (_edge_key(a, m), _edge_key(m, b)):
-            if length(half) > longest:
-                heapq.heappush(heap, (-length(half), half))
+    while True:
+        keys = list(edges)
+        ends = np.array([[at(a), at(b)] for a, b in keys])
+        lengths = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
+        limit = allowed(ends) if callable(allowed) else np.full(len(keys), float(allowed))
+        heap = [(-lengths[k], keys[k]) for k in np.nonzero(lengths > limit)[0].tolist()]
+        if not heap:
+            break
+        heapq.heapify(heap)
+        while heap:  # the round's edges, longest first; the edges its splits make wait for the next round
+            _, (a, b) = heapq.heappop(heap)
+            m = len(points) + len(new_points)
+            new_points.append(0.5 * (at(a) + at(b)))
+            parents.append((a, b))
+            for k in edges.pop((a, b)):
+                t = tris[k]
+                i = t.index(a)
+                u, v, c = (a, b, t[(i + 2) % 3]) if t[(i + 1) % 3] == b else (b, a, t[(i + 1) % 3])  # t is (u, v, c) rotated
+                k2 = len(tris)
+                tris[k] = [u, m, c]
+                tris.append([m, v, c])
+                edges[_edge_key(v, c)] = [k2 if x == k else x for x in edges[_edge_key(v, c)]]
+                edges[_edge_key(m, c)] = [k, k2]
+                edges.setdefault(_edge_key(u, m), []).append(k)
+                edges.setdefault(_edge_key(m, v), []).append(k2)
     if not parents:
         return mesh, parents
     samples = None if mesh.samples is None else with_midpoints(mesh.samples, parents)
     return MeshData(np.vstack([points, new_points]), np.asarray(tris, dtype=np.int64), mesh.source, mesh.times, samples), parents
-
 
 def with_midpoints(points: np.ndarray, parents: list) -> np.ndarray:
     """``points`` (..., n, 3) followed by refine_long_edges' new vertices, each the midpoint of its ``parents`` pair

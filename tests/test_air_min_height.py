@@ -42,4 +42,4 @@ def test_a_cloth_dropped_on_a_floor_comes_to_rest_on_it(tmp_path):
         assert all(m.intersections == 0 and m.inverted == 0 for m in sim.history)
         tops[h] = float(sim.positions()[sim.model.objects[0].indices, 1].max())
     assert tops[0.0] > 0.02  # before: resting at 3 cm
-    assert tops[cap] < 1.05 * cap, tops  # at the cap: 2.03 mm (2.0000001 over the slab's 8 vertices, before its edges were split)
+    assert tops[cap] < 1.01 * cap, tops  # at the cap: 2.0000001 mm

@@ -56,17 +56,20 @@ def test_long_collider_edges_are_split_longest_first():
     assert np.array_equal(mesh.samples[:, :4], samples)
     fine = MeshData(p, t, "fine")
     assert refine_long_edges(fine, 0.09) == (fine, [])
+    near = refine_long_edges(MeshData(quad, tris, "quad"), lambda ends: np.where(np.abs(ends.mean(axis=1)).max(axis=1) < 0.5, 0.2, 9.0))[0]
+    assert 4 < len(near.points) < len(p)  # a length per edge: split near the middle only
 
 
 def test_a_cloth_just_over_a_floor_quad_stays_on_it(tmp_path):
     """A 0.5 m cloth 1 cm over a 2 m floor of two triangles: its air was flat tets of a cloth triangle and a far
-    corner, cut by the build, and the cloth fell through the floor from frame 3 (2,166 intersecting pairs over
-    30 frames). The scene file splits the collider's edges longer than twice the cloth's median edge: clean at
-    every frame, resting on the floor. ``refine = false`` keeps the quad's triangles (and the old failure)."""
+    corner, all cut by the build (no cloth triangle in an air tet), and the cloth fell through the floor from
+    frame 3 (2,166 intersecting pairs over 30 frames). The build then splits the floor's edges near the bare
+    cloth and builds again: clean at every frame, resting on the floor. ``refine = false`` keeps the quad's
+    triangles (and the old failure)."""
     path = cloth_on_floor_file(tmp_path, "quad", *grid(11, 0.5, 0.01), 20, floor=grid(1, 2.0, 0.0))
     scene = load_scene(path)
     sim = Simulation(scene, scene.resolve({}), device="cpu")
-    assert sim.model.colliders[0].count > 1000  # the 4 corners and the split edges' midpoints
+    assert sim.model.colliders[0].count > 100  # the 4 corners and the split edges' midpoints
     sim.run(20)
     assert all(m.intersections == 0 and m.inverted == 0 for m in sim.history)
     x = sim.positions()[sim.model.objects[0].indices]
@@ -86,13 +89,14 @@ def test_a_cloth_just_over_a_floor_quad_stays_on_it(tmp_path):
 
 
 def test_a_refined_animated_collider_moves_its_new_vertices_with_their_parents():
-    """A collider with an animation (t -> the file's vertices) and long edges: the builder's collider has the split
-    mesh, and its animation gives each new vertex the midpoint of its parents at every time."""
+    """A collider with an animation (t -> the file's vertices) and long edges, 1 cm under the cloth (no air between
+    before the split): the builder's collider has the split mesh, and its animation gives each new vertex the
+    midpoint of its parents at every time."""
     from airmesh_warp.garments import Body, Garment, build_garments
     from airmesh_warp.mesh_io import MeshData
 
-    cloth_v, cloth_f = grid(6, 0.3, 0.05)
-    floor_v, floor_f = grid(1, 1.0, 0.0)
+    cloth_v, cloth_f = grid(6, 0.3, 0.01)
+    floor_v, floor_f = grid(1, 3.0, 0.0)
     floor = np.asarray(floor_v, dtype=np.float64)
 
     def rise(t):
@@ -101,10 +105,9 @@ def test_a_refined_animated_collider_moves_its_new_vertices_with_their_parents()
     body = Body("floor", MeshData(floor, np.asarray(floor_f), "floor"), animation=rise)
     b = build_garments("lift", [Garment("cloth", MeshData(np.asarray(cloth_v, dtype=np.float64), np.asarray(cloth_f), "cloth"))], [body], None)
     c = b.colliders[0]
-    assert (c.count, len(c.faces)) == (17 * 17, 512)  # 16 x 16 cells, split across: edges under twice the cloth's 5 cm
+    assert c.count > 20 and len(c.faces) > 2
     rest = b.arrays()[0][c.start : c.start + c.count]
     assert np.array_equal(c.animation(0.0), rest)
     x = c.animation(0.7)
     assert np.array_equal(x[:4], rise(0.7))
-    u = (rest[:, [0, 2]] + 0.5)  # the split vertices' places on the quad, in [0, 1]^2: the bilinear rise is exact there
-    assert np.allclose(x[:, 1], 0.007 + 0.014 * rest[:, 0]) and u.min() >= 0.0 and u.max() <= 1.0
+    assert np.allclose(x[:, 1], 0.007 + 0.014 * rest[:, 0])  # the rise is affine in x: its midpoints are exact
