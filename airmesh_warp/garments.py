@@ -107,8 +107,8 @@ def build_garments(name: str, garments: list[Garment], bodies: list[Body], margi
     (mesh_checks), none touching another at the start, with the conforming air within ``margin`` [m] (None:
     air_coverage.default_margin, out to every collider). ``on_air(points, surfaces, tets, margin)``, when
     given, sees the air that was built (the scene file's coverage warning). ``refine``: where cloth triangles
-    are in no air tet, the colliders that allow it are split near them and the air built again (COLLIDER_FLATNESS);
-    the first build is kept where that one fails."""
+    next to a collider are in no air tet, the colliders that allow it are split near them and the air built again
+    (_split_near); the first build is kept where that one fails."""
     b = SceneBuilder(name, dimension=3)
     parts, surfaces = [], []
     for g in garments:
