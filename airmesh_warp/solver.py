@@ -68,8 +68,7 @@ class Solver:
         self._delta = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev)
         self._count = wp.zeros(model.num_particles, dtype=wp.int32, device=dev)
         # how far the air pushed each particle this substep, as vectors, for Coulomb friction: against kinematic geometry
-        # (collider_friction's bound, constraints.record_push) and between free objects (object_friction's,
-        # record_net_push); the air kernels get the empty arrays while it is off, and record nothing
+        # (collider_friction's bound) and between free objects (object_friction's: constraints.record_push); the air kernels get the empty arrays while it is off, and record nothing
         self.coulomb = settings.collider_friction > 0.0 or settings.object_friction > 0.0
         self._push, self._no_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)
         self._net_push, self._no_net_push = wp.zeros(model.num_particles, dtype=wp.vec3, device=dev), wp.zeros(0, dtype=wp.vec3, device=dev)

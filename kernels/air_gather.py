@@ -66,7 +66,7 @@ def air_corner(e: int, slot: int, tets: wp.array(dtype=wp.vec4i), air: Unilatera
 @wp.func
 def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: Unilateral, p: Particles):
     """Particle i's corrections from its air elements (triangles or tets), added to p.delta / p.count (and
-    air.push and p.net_push: constraints.record_push, record_net_push), in its row's order."""
+    air.push and p.net_push: constraints.record_push), in its row's order."""
     # a particle that cannot move (w = 0) gets no correction from any element: its row is not walked
     if p.inv_mass[i] > 0.0:
         d = wp.vec3(0.0)
@@ -87,7 +87,7 @@ def gather_air_particle(i: int, rows: Rows, elements: wp.array(dtype=Any), air: 
                             net = net + c
         add_sums(i, d, n, pushed, air, p)
         if n > 0 and air.push.shape[0] > 0 and p.net_push.shape[0] > 0:
-            p.net_push[i] = p.net_push[i] + net  # constraints.record_net_push
+            p.net_push[i] = p.net_push[i] + net  # constraints.record_push
 
 
 @wp.func

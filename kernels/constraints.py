@@ -30,7 +30,7 @@ from .geometry import (
     air_triangle_grad3,
     cross_2d,
 )
-from .particle_state import Particles
+from .particle_state import FREE_PUSH, KINEMATIC_PUSH, Particles
 
 
 # accumulate: how a kernel applies its corrections (see move_particle); SERIAL also walks the range in one thread
@@ -131,36 +131,20 @@ def move_particle(
 
 
 @wp.func
-def record_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free: int, count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.vec3)):
-    """Sums the air's move d of particle i as a vector where element e has a kinematic vertex (not ``free``):
-    collider_friction's bound, the net load of i against kinematic geometry this substep (friction.damp_particle;
-    the friction bound of XPBD, Mueller et al. 2020). Summed as lengths, a vertex pressed into the collider by one
-    element and lifted by another counted more than its load (docs/LIMITS.md, the inclined plane). Empty
-    ``push``: nothing (no Coulomb friction). Within a Gauss-Seidel color no other thread touches i, so only
-    Jacobi needs (and pays for) the atomic; deterministic jacobi marks the stored correction (count 3) for
-    gather_corrections to add."""
-    if push.shape[0] > 0 and free == 0:
+def record_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, mark: int, count: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.vec3)):
+    """Sums the air's move d of particle i into ``sums`` as a vector: the load that bounds Coulomb friction this
+    substep (friction.damp_particle; the friction bound of XPBD, Mueller et al. 2020), one array per kind of
+    element (push_air_corner). Summed as lengths, a vertex pressed into the other part by one element and lifted
+    by another counted more than its load (docs/LIMITS.md, the inclined plane). Empty ``sums``: nothing. Within a
+    Gauss-Seidel color no other thread touches i, so only Jacobi needs (and pays for) the atomic; deterministic
+    jacobi marks the stored correction (``mark``: KINEMATIC_PUSH or FREE_PUSH) for gather_corrections to add."""
+    if sums.shape[0] > 0:
         if accumulate == ATOMIC:
-            wp.atomic_add(push, i, d)
+            wp.atomic_add(sums, i, d)
         elif accumulate == STORED:
-            count[e * 4 + slot] = 3
+            count[e * 4 + slot] = mark
         else:
-            push[i] = push[i] + d
-
-
-@wp.func
-def record_net_push(i: int, e: int, slot: int, d: wp.vec3, accumulate: int, free: int, count: wp.array(dtype=wp.int32), net: wp.array(dtype=wp.vec3)):
-    """Sums the air's move d of particle i as a vector where element e has no kinematic vertex (``free``):
-    object_friction's bound, the net load of i's contacts with other free objects (friction.damp_particle), as
-    record_push is collider_friction's. Empty ``net``: nothing. Deterministic jacobi marks the stored correction
-    (count 2) for gather_corrections to add."""
-    if net.shape[0] > 0 and free != 0:
-        if accumulate == ATOMIC:
-            wp.atomic_add(net, i, d)
-        elif accumulate == STORED:
-            count[e * 4 + slot] = 2
-        else:
-            net[i] = net[i] + d
+            sums[i] = sums[i] + d
 
 
 @wp.func
@@ -169,25 +153,28 @@ def push_air_corner(
     delta: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), push: wp.array(dtype=wp.vec3), net: wp.array(dtype=wp.vec3),
 ):
     """An air element's corner ``slot`` (particle i, inverse mass w) moves along its gradient by the step s,
-    and the move is recorded as its push against kinematic geometry (record_push) or between free objects
-    (record_net_push), where the air records pushes at all; a corner that cannot move (w = 0) stays."""
+    and the move is recorded (record_push, where the air records pushes at all) as its push against kinematic
+    geometry in ``push`` (the element has a kinematic vertex: not ``free``) or between free objects in ``net``;
+    a corner that cannot move (w = 0) stays."""
     if w > 0.0:
         d = grad * (s * w)
         move_particle(i, e, slot, d, accumulate, x, delta, count)
         if push.shape[0] > 0:
-            record_push(i, e, slot, d, accumulate, free, count, push)
-            record_net_push(i, e, slot, d, accumulate, free, count, net)
+            if free == 0:
+                record_push(i, e, slot, d, accumulate, KINEMATIC_PUSH, count, push)
+            else:
+                record_push(i, e, slot, d, accumulate, FREE_PUSH, count, net)
 
 
 @wp.func
 def all_free(t: wp.vec3i, inv_mass: wp.array(dtype=wp.float32)):
-    """1 where no vertex of air triangle t is kinematic (record_net_push), else 0."""
+    """1 where no vertex of air triangle t is kinematic (push_air_corner), else 0."""
     return int(inv_mass[t[0]] > 0.0 and inv_mass[t[1]] > 0.0 and inv_mass[t[2]] > 0.0)
 
 
 @wp.func
 def all_free(t: wp.vec4i, inv_mass: wp.array(dtype=wp.float32)):
-    """1 where no vertex of air tet t is kinematic (record_net_push), else 0."""
+    """1 where no vertex of air tet t is kinematic (push_air_corner), else 0."""
     return int(inv_mass[t[0]] > 0.0 and inv_mass[t[1]] > 0.0 and inv_mass[t[2]] > 0.0 and inv_mass[t[3]] > 0.0)
 
 
@@ -408,7 +395,7 @@ def coulomb_part(rel: wp.vec3, normal: wp.vec3, mu_inv_dt: float, load: float):
     with a kinematic vertex, object_friction's in those of free objects only): the velocity relative to the
     target, tangential to ``normal`` (the element's gradient of C at the vertex), is removed up to
     mu * load / dt, the load being how far the air pushed the vertex this substep, as a vector sum over the
-    elements of that kind (record_push, record_net_push: the friction bound of XPBD, Mueller et al. 2020). It also
+    elements of that kind (record_push: the friction bound of XPBD, Mueller et al. 2020). It also
     takes back the sideways push a slightly tilted body gets from the floor's air (docs/LIMITS.md, creep), which
     the viscous part only damps. The viscous part, (rel - coulomb) * strength, pulls what is left toward the
     target. friction.damp_particle averages the Coulomb parts of each kind apart and adds the two."""

@@ -9,7 +9,7 @@ sheet draped on a sphere slides off.
 
 The Coulomb part's bound is the vertex's net push of the element's kind: against kinematic geometry the air's
 moves of it summed as vectors over its elements with a kinematic vertex (constraints.record_push), between
-free objects over the others (record_net_push). Not the sum of their lengths: a vertex pressed into the other
+free objects over the others. Not the sum of their lengths: a vertex pressed into the other
 body by one element and lifted by another (a 2D box's corner, where a pressed triangle reaches a far corner
 of the plank) then counts its load once, and a cloth between a ball and a second cloth counts the ball's load
 against the ball and only the second cloth's against it. A vertex's Coulomb parts are averaged per kind and

@@ -2,7 +2,7 @@
 
 import warp as wp
 
-from .particle_state import Particles, Rows
+from .particle_state import FREE_PUSH, KINEMATIC_PUSH, Particles, Rows
 
 
 @wp.struct
@@ -146,8 +146,8 @@ def take_net_pushes(count: wp.array(dtype=wp.int32), relaxation: float, net_swee
 @wp.func
 def take_net_push(i: int, count: wp.array(dtype=wp.int32), relaxation: float, net_sweep: wp.array(dtype=wp.vec3), net_push: wp.array(dtype=wp.vec3),
                   push_sweep: wp.array(dtype=wp.vec3), push: wp.array(dtype=wp.vec3)):
-    """Jacobi: adds to particle i's net push (constraints.record_net_push; empty ``net_sweep``: none) and push
-    (record_push, against kinematic geometry) the part of the air sweep's corrections that the apply moves it by,
+    """Jacobi: adds to particle i's net push (between free objects: constraints.record_push; empty ``net_sweep``: none) and push
+    (against kinematic geometry) the part of the air sweep's corrections that the apply moves it by,
     relaxation / count of their sums (apply_delta), and clears the sweep's sums. Recorded before that average, a
     cloth vertex in a dozen pressed tets counted its load about count / relaxation times (docs/LIMITS.md, the
     inclined plane)."""
@@ -210,7 +210,7 @@ def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count
     """Deterministic Jacobi: particle i adds the corrections its constraints stored for it (move_particle with
     accumulate = 2) in its incidence rows' order (constraint ids ascending) to p.delta / p.count, then clears
     them; a non-empty ``p.push`` (the air, with Coulomb friction) also sums the ones marked against kinematic
-    geometry (record_push), and a non-empty ``p.net_push`` those marked between free objects (record_net_push). The
+    geometry, and a non-empty ``p.net_push`` those marked between free objects (constraints.record_push). The
     sums are the same on every run and device, and on the CPU the same as the atomic scatter's."""
     i = wp.tid()
     for j in range(rows.start[i], rows.start[i + 1]):
@@ -218,9 +218,9 @@ def gather_corrections(rows: Rows, stored: wp.array(dtype=wp.vec3), stored_count
         if stored_count[code] != 0:
             p.delta[i] = p.delta[i] + stored[code]
             p.count[i] = p.count[i] + 1
-            if p.push.shape[0] > 0 and stored_count[code] == 3:  # an element with a kinematic vertex (constraints.record_push)
+            if p.push.shape[0] > 0 and stored_count[code] == KINEMATIC_PUSH:  # an element with a kinematic vertex (constraints.record_push)
                 p.push[i] = p.push[i] + stored[code]
-            if p.net_push.shape[0] > 0 and stored_count[code] == 2:  # a free objects' element (constraints.record_net_push)
+            if p.net_push.shape[0] > 0 and stored_count[code] == FREE_PUSH:  # a free objects' element
                 p.net_push[i] = p.net_push[i] + stored[code]
             stored[code] = wp.vec3(0.0)
             stored_count[code] = 0

@@ -157,7 +157,7 @@ def solve_particles(
         slot = a_rows.codes[j] - 4 * e
         d = air_share(air[e], slot, p, w, unilateral.c_min[e], unilateral.mass_ratio, inv_mass, particles.x) * air_scale
         p = p + d
-        if unilateral.push.shape[0] > 0:  # Coulomb friction on: constraints.record_push, record_net_push
+        if unilateral.push.shape[0] > 0:  # Coulomb friction on: constraints.record_push
             if all_free(air[e], inv_mass) == 0:
                 pushed = pushed + d
             else:
@@ -166,4 +166,4 @@ def solve_particles(
     if unilateral.push.shape[0] > 0:
         unilateral.push[i] = unilateral.push[i] + pushed
         if particles.net_push.shape[0] > 0:
-            particles.net_push[i] = particles.net_push[i] + net  # constraints.record_net_push
+            particles.net_push[i] = particles.net_push[i] + net  # constraints.record_push

@@ -132,7 +132,7 @@ def test_without_friction_it_slides_at_g_sin_theta(dimension):
 def test_below_tan_theta_it_slides_at_g_sin_minus_mu_cos(dimension, mu, substeps):
     """mu < tan(theta): the small body slides at g (sin - mu cos) within 5 %, at either substep count (gs, the
     default solver; measured within 3 %: the bound is the net push of the air between the two bodies,
-    constraints.record_net_push. With the sum of the pushes' lengths instead, collider_friction's bound, a box
+    constraints.record_push. With the sum of the pushes' lengths instead, collider_friction's bound, a box
     on a longer plank felt 1.7 mu and the cloth 1.06-1.2 mu: docs/LIMITS.md)."""
     expected = G * (math.sin(THETA) - mu * math.cos(THETA))
     assert acceleration(slide(dimension, mu, 24 if dimension == 2 else 20, substeps=substeps)) == pytest.approx(expected, rel=0.05)
