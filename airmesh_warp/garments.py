@@ -51,9 +51,10 @@ GARMENT_SOLVER_DEFAULTS = {"frames": 120, "substeps": 8, "iterations": 8, "air_p
 _CLOTH_KEYS = ({"name", "mesh"}, {"prim", "weld", "density", "stretch_compliance", "bend_compliance", "pinned", "pin_to", "velocity"})
 _COLLIDER_KEYS = ({"name", "mesh"}, {"prim", "weld", "refine", "motion"})
 
-# Where the build leaves cloth triangles in no air tet, a collider's edges longer than COLLIDER_FLATNESS times their
-# distance to those triangles are split (mesh_io.refine_long_edges; not below COLLIDER_EDGE_RATIO times the cloth's
-# median edge) and the air built again (the scene file's ``refine``): a cloth 1 cm over a floor quad had no air
+# Where the build leaves cloth triangles in no air tet within COLLIDER_EDGE_RATIO times the cloth's median edge of a
+# collider, the collider's edges longer than COLLIDER_FLATNESS times their distance to those triangles are split
+# (mesh_io.refine_long_edges; not below that length) and the air built again (_split_near; the scene file's
+# ``refine``): a cloth 1 cm over a floor quad had no air
 # at all (its tets to the quad's corners were flat, and cut) and fell through; 0.3 m over it (a tenth of the
 # quad's diagonal) it is held. Only there: without 3D flips a cloth vertex stays in the star of its tets, and a
 # floor split everywhere kept a falling curtain standing (docs/LIMITS.md, "Open colliders").
@@ -86,7 +87,7 @@ class Body:
     mesh: MeshData
     motion: object = None
     animation: object = None
-    refine: bool = True  # edges over COLLIDER_EDGE_RATIO times the cloth's median edge split
+    refine: bool = True  # its long edges split where cloth next to it has no air (_split_near)
 
 
 class SwayMotion:

@@ -90,6 +90,6 @@ def warning_line(summary, dimension: int) -> str | None:
         if report.without_air:
             share = "all" if report.without_air == report.pairs else f"{report.without_air} of the"
             fix = (": beyond the air's margin, or where the build cut the air as flat (a scene file's [air] margin must span the "
-                   "gaps that close; a collider's long edges are split unless it says refine = false)") if dimension == 3 else ""
+                   "gaps that close; a collider's long edges next to cloth left without air are split unless it says refine = false)") if dimension == 3 else ""
             return line + f"; {share} {report.pairs} pairs there involve a part that no air element covers{fix}"
     return line + "; more substeps or iterations (or adaptive_substeps with a higher max_substeps) resolve contacts more firmly"

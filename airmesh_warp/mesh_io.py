@@ -217,9 +217,6 @@ def weld_coincident(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
     return MeshData(mesh.points[kept], of_file[mesh.triangles], mesh.source, mesh.times, samples), of_file
 
 
-
-
-
 def refine_long_edges(mesh: MeshData, allowed) -> tuple[MeshData, list]:
     """The mesh with its edges longer than ``allowed`` split at their midpoints, the longest first (longest-edge
     bisection: no hanging vertex, and an edge split is the longest of both its triangles within a round, so the
@@ -268,6 +265,7 @@ def refine_long_edges(mesh: MeshData, allowed) -> tuple[MeshData, list]:
         return mesh, parents
     samples = None if mesh.samples is None else with_midpoints(mesh.samples, parents)
     return MeshData(np.vstack([points, new_points]), np.asarray(tris, dtype=np.int64), mesh.source, mesh.times, samples), parents
+
 
 def with_midpoints(points: np.ndarray, parents: list) -> np.ndarray:
     """``points`` (..., n, 3) followed by refine_long_edges' new vertices, each the midpoint of its ``parents`` pair
